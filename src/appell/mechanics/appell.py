@@ -1,0 +1,512 @@
+"""The Gibbs–Appell method on sympy.physics.mechanics objects.
+
+Given generalized coordinates ``q``, pseudo-velocities ``sigma`` defined linearly in
+``q'`` (seed paper eq. 17), nonholonomic velocity constraints (eqs. 10–11) and
+holonomic ones (eq. 13), bodies and loads, :class:`AppellMethod` derives
+
+* the kinematic equations ``q' = W(q) sigma`` by solving the linear system of eq. 18,
+* the acceleration energy (Gibbs function) ``S = sum_i S_i`` with
+  ``S_i = 1/2 m a^2 + 1/2 alpha.J alpha + alpha.(omega x J omega)`` (eqs. 20, 26, 33, 37, 38),
+* the pseudo-forces ``Pi`` from the virtual power of the active loads (eqs. 41–49),
+* the Appell equations ``dS/dsigma'_i = Pi_i`` (eq. 50) arranged as
+  ``mass_matrix @ sigma' = forcing`` (eq. 51),
+
+with the member names of :class:`sympy.physics.mechanics.KanesMethod`.
+The derivation works from ``S`` and the virtual power only; it never calls Kane's or
+Lagrange's method.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import sympy as sm
+import sympy.physics.mechanics as me
+from sympy.physics.vector import Vector
+
+from appell.errors import ModelDefinitionError, SingularKinematicsError
+
+__all__ = ["AppellMethod", "BodyGibbs"]
+
+_t = me.dynamicsymbols._t
+
+
+def _is_dynamic(expr: sm.Expr) -> bool:
+    return bool(me.find_dynamicsymbols(expr))
+
+
+class BodyGibbs:
+    """Kinematic quantities and acceleration energy of one body.
+
+    Attributes
+    ----------
+    name : str
+        Name of the sympy body.
+    frame : ReferenceFrame or None
+        Frame in which the vectors below are resolved (one in which the body's
+        inertia is constant, e.g. F2 for the wheel as in eq. 21).
+    velocity, angular_velocity, acceleration, angular_acceleration : Matrix
+        Column matrices (3x1) resolved in ``frame``, in terms of q, sigma and sigma'
+        (eqs. 22–25, 28–32, 35–36).
+    gibbs : Expr
+        The full acceleration energy of the body.
+    """
+
+    def __init__(self, name: str, frame: Any, velocity: sm.Matrix, angular_velocity: sm.Matrix,
+                 acceleration: sm.Matrix, angular_acceleration: sm.Matrix, gibbs: sm.Expr,
+                 kinetic_energy: sm.Expr) -> None:
+        self.name = name
+        self.frame = frame
+        self.velocity = velocity
+        self.angular_velocity = angular_velocity
+        self.acceleration = acceleration
+        self.angular_acceleration = angular_acceleration
+        self.gibbs = gibbs
+        self.kinetic_energy = kinetic_energy
+
+
+class AppellMethod:
+    r"""Gibbs–Appell equations of motion of a nonholonomic multibody system.
+
+    Parameters
+    ----------
+    frame : ReferenceFrame
+        The inertial frame (F0 of the paper).
+    q_ind : sequence of dynamicsymbols
+        Independent generalized coordinates.
+    sigma : sequence of dynamicsymbols
+        Pseudo-velocities.
+    sigma_definitions : sequence of Expr
+        ``sigma[i] = sigma_definitions[i]``, each linear in the coordinate rates
+        (eq. 17).
+    bodies : sequence of RigidBody or Particle
+        Bodies whose mass centres' velocities (and frames' angular velocities) are
+        known to sympy in ``frame``.
+    loads : sequence of (Point, Vector) or (ReferenceFrame, Vector)
+        Active forces on points and torques on frames; an internal torque is given as
+        an equal and opposite pair (eqs. 40, 43, 47). sympy ``Force`` / ``Torque``
+        objects are accepted too.
+    q_dependent : sequence of dynamicsymbols, optional
+        Coordinates eliminated by the holonomic constraints (``z_G`` of eq. 13).
+    holonomic : sequence of Expr, optional
+        Holonomic constraints ``f(q) = 0`` (eq. 13), one per dependent coordinate.
+    nonholonomic : sequence of Expr, optional
+        Velocity constraints ``g(q, q') = 0``, linear in ``q'`` (eqs. 10–11).
+    inputs : sequence of Symbol or dynamicsymbols, optional
+        Input symbols that appear in the loads (the motor torques, eq. 55).
+    state : sequence of dynamicsymbols, optional
+        Order of the first-order state used by ``mass_matrix_full``,
+        ``forcing_full`` and the numeric code; defaults to ``[*q_ind, *sigma]``
+        (KanesMethod's order). The paper's order (eq. 54) puts sigma first.
+    potential_energy : Expr, optional
+        Potential energy ``V(q)`` used by :attr:`energy`; by default the sum of the
+        bodies' ``potential_energy`` attributes.
+    expression_frames : mapping, optional
+        Body -> frame in which its vectors are resolved. By default a neighbour of
+        the body's frame in which its inertia stays constant is chosen (F2 for the
+        wheel, F3 for the flywheels), which keeps expressions short.
+    simplify : bool, optional
+        Simplify the mass matrix, the kinematic matrix and the pseudo-forces with
+        ``trigsimp`` (default True). The forcing is left unsimplified and is
+        shortened by common-subexpression elimination when compiled.
+
+    Notes
+    -----
+    Since S is quadratic in the pseudo-accelerations the Appell equations are linear
+    in them: ``mass_matrix[i, j] = d^2 S / dsigma'_i dsigma'_j`` and
+    ``forcing[i] = Pi_i - dS/dsigma'_i |_{sigma'=0}``.
+    """
+
+    def __init__(
+        self,
+        frame: me.ReferenceFrame,
+        q_ind: Sequence[sm.Function],
+        sigma: Sequence[sm.Function],
+        sigma_definitions: Sequence[sm.Expr],
+        bodies: Sequence[me.RigidBody | me.Particle],
+        loads: Sequence[Any] = (),
+        *,
+        q_dependent: Sequence[sm.Function] = (),
+        holonomic: Sequence[sm.Expr] = (),
+        nonholonomic: Sequence[sm.Expr] = (),
+        inputs: Sequence[sm.Basic] = (),
+        state: Sequence[sm.Function] | None = None,
+        potential_energy: sm.Expr | None = None,
+        expression_frames: Mapping[Any, me.ReferenceFrame] | None = None,
+        simplify: bool = True,
+    ) -> None:
+        if not isinstance(frame, me.ReferenceFrame):
+            raise ModelDefinitionError(
+                f"frame={frame!r} is not a sympy ReferenceFrame; pass the inertial frame "
+                "of the system (F0)."
+            )
+        self.frame = frame
+        self.q = sm.Matrix(list(q_ind))
+        self.u = sm.Matrix(list(sigma))  # KanesMethod's name for the speeds
+        self.sigma = self.u
+        self.q_dependent = sm.Matrix(list(q_dependent))
+        self.inputs = sm.Matrix(list(inputs))
+        self.bodies = list(bodies)
+        self.loads = [self._check_load(load) for load in loads]
+        self._simplify = simplify
+        self._expression_frames = dict(expression_frames or {})
+        self._validate_symbols()
+        self._sigma_definitions = [sm.sympify(e) for e in sigma_definitions]
+        self._holonomic = [sm.sympify(e) for e in holonomic]
+        self._nonholonomic = [sm.sympify(e) for e in nonholonomic]
+        self._validate_counts()
+        self.state = sm.Matrix(list(state)) if state is not None else sm.Matrix([*self.q, *self.u])
+        if set(self.state) != set(self.q) | set(self.u) or len(self.state) != len(self.q) + len(
+            self.u
+        ):
+            raise ModelDefinitionError(
+                f"state={list(self.state)} must list every independent coordinate and "
+                "pseudo-velocity exactly once."
+            )
+        self._potential_energy = potential_energy
+        self.timings: dict[str, float] = {}
+        self._derive()
+
+    # ------------------------------------------------------------------ validation
+    def _validate_symbols(self) -> None:
+        for name, group in (("q_ind", self.q), ("sigma", self.u), ("q_dependent", self.q_dependent)):
+            for s in group:
+                if not (isinstance(s, sm.core.function.AppliedUndef) and s.args == (_t,)):
+                    raise ModelDefinitionError(
+                        f"{name} entry {s!r} is not a dynamicsymbol of time; create it with "
+                        "sympy.physics.mechanics.dynamicsymbols."
+                    )
+        seen = list(self.q) + list(self.u) + list(self.q_dependent)
+        if len(set(seen)) != len(seen):
+            raise ModelDefinitionError(
+                "a symbol appears twice among q_ind, sigma and q_dependent: "
+                f"{seen}; each coordinate and pseudo-velocity must be distinct."
+            )
+        for body in self.bodies:
+            if not isinstance(body, (me.RigidBody, me.Particle)):
+                raise ModelDefinitionError(
+                    f"body {body!r} is not a sympy RigidBody or Particle."
+                )
+
+    def _validate_counts(self) -> None:
+        n_q, n_s = len(self.q), len(self.u)
+        if len(self._sigma_definitions) != n_s:
+            raise ModelDefinitionError(
+                f"{len(self._sigma_definitions)} sigma_definitions for {n_s} pseudo-velocities; "
+                "give one definition (eq. 17) per pseudo-velocity."
+            )
+        if len(self._holonomic) != len(self.q_dependent):
+            raise ModelDefinitionError(
+                f"{len(self._holonomic)} holonomic constraints for {len(self.q_dependent)} "
+                "dependent coordinates; give one constraint per dependent coordinate."
+            )
+        if n_s + len(self._nonholonomic) != n_q:
+            raise ModelDefinitionError(
+                f"{n_s} pseudo-velocities + {len(self._nonholonomic)} nonholonomic constraints "
+                f"!= {n_q} independent coordinates: the kinematic system (eq. 18) must be square."
+            )
+        qd_all = [s.diff(_t) for s in [*self.q, *self.q_dependent]]
+        for i, expr in enumerate(self._sigma_definitions + self._nonholonomic):
+            what = (
+                f"sigma_definitions[{i}]"
+                if i < n_s
+                else f"nonholonomic[{i - n_s}]"
+            )
+            if any(expr.has(s) for s in self.u):
+                raise ModelDefinitionError(f"{what} = {expr} contains a pseudo-velocity.")
+            for qd in qd_all:
+                if sm.diff(expr, qd, 2) != 0:
+                    raise ModelDefinitionError(
+                        f"{what} = {expr} is not linear in {qd}; pseudo-velocities and "
+                        "velocity constraints must be linear in the coordinate rates."
+                    )
+
+    def _check_load(self, load: Any) -> tuple[Any, Vector]:
+        if isinstance(load, (me.Force, me.Torque)) or (
+            isinstance(load, tuple) and len(load) == 2
+        ):
+            where, vec = load[0], load[1]
+        else:
+            raise ModelDefinitionError(
+                f"load {load!r} is not a (Point, Vector) or (ReferenceFrame, Vector) pair."
+            )
+        if not isinstance(where, (me.Point, me.ReferenceFrame)):
+            raise ModelDefinitionError(
+                f"load {load!r}: the first element must be a Point (force) or a "
+                "ReferenceFrame (torque)."
+            )
+        if vec == 0:
+            vec = Vector(0)
+        if not isinstance(vec, Vector):
+            raise ModelDefinitionError(f"load {load!r}: the second element must be a Vector.")
+        return where, vec
+
+    # ------------------------------------------------------------------ derivation
+    def _trig(self, expr: sm.Expr) -> sm.Expr:
+        return sm.trigsimp(expr) if self._simplify else expr
+
+    def _derive(self) -> None:
+        t0 = time.perf_counter()
+        self._solve_holonomic()
+        self._solve_kinematics()
+        self.timings["kinematics"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        self._gibbs_functions()
+        self.timings["gibbs"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        self._pseudo_forces()
+        self.timings["pseudo_forces"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        self._appell_equations()
+        self.timings["appell"] = time.perf_counter() - t0
+
+    def _solve_holonomic(self) -> None:
+        self._dep_subs: dict[sm.Basic, sm.Expr] = {}
+        if not self._holonomic:
+            return
+        sol = sm.solve(self._holonomic, list(self.q_dependent), dict=True)
+        if len(sol) != 1:
+            raise ModelDefinitionError(
+                f"the holonomic constraints {self._holonomic} do not give one explicit "
+                f"solution for {list(self.q_dependent)} (found {len(sol)})."
+            )
+        for qdep in self.q_dependent:
+            expr = sol[0][qdep]
+            self._dep_subs[qdep] = expr
+            self._dep_subs[qdep.diff(_t)] = expr.diff(_t)
+
+    def _solve_kinematics(self) -> None:
+        """Solve eq. 18 for q' in terms of sigma (eq. 19)."""
+        qd = sm.Matrix([s.diff(_t) for s in self.q])
+        rows = [e.subs(self._dep_subs) for e in self._sigma_definitions + self._nonholonomic]
+        rows_m = sm.Matrix(rows)
+        coeff = rows_m.jacobian(qd)
+        rest = (rows_m - coeff * qd).applyfunc(sm.expand)
+        target = sm.Matrix([*self.u, *([0] * len(self._nonholonomic))]) - rest
+        self.kinematic_system = coeff  # the square matrix of eq. 18
+        det = self._trig(coeff.det(method="berkowitz"))
+        det = sm.factor(det) if self._simplify else det
+        self.kinematic_determinant = det
+        if det == 0:
+            raise SingularKinematicsError(
+                "the kinematic system (eq. 18) is singular everywhere: the chosen "
+                "pseudo-velocities and constraints do not determine the coordinate rates."
+            )
+        sol = coeff.LUsolve(target)
+        sol = sol.applyfunc(lambda e: self._trig(sm.cancel(e)))
+        self.qdot = sol  # q' as functions of q and sigma (eq. 19)
+        self.kinematic_matrix = sol.jacobian(self.u).applyfunc(self._trig)  # W(q)
+        self.kdes = qd - sol  # kinematic differential equations, = 0
+        self._kin_subs = dict(zip(qd, sol))
+        for qdep in self.q_dependent:
+            dep_rate = self._dep_subs[qdep.diff(_t)].subs(self._kin_subs)
+            self._kin_subs[qdep.diff(_t)] = dep_rate
+            self._kin_subs[qdep] = self._dep_subs[qdep]
+
+    def _to_sigma(self, expr: Any) -> Any:
+        """Replace coordinate rates (and dependent coordinates) by their sigma forms."""
+        # substitute rates first so that derivatives of dependent coordinates resolve
+        rates = {k: v for k, v in self._kin_subs.items() if isinstance(k, sm.Derivative)}
+        coords = {k: v for k, v in self._kin_subs.items() if not isinstance(k, sm.Derivative)}
+        return expr.subs(rates).subs(coords)
+
+    def _expression_frame(self, body: Any) -> me.ReferenceFrame:
+        if body in self._expression_frames:
+            return self._expression_frames[body]
+        if isinstance(body, me.Particle):
+            return self.frame
+        inertia = body.central_inertia
+        current = body.frame
+        visited = {current}
+        # walk to neighbouring frames while the inertia stays constant in them
+        while True:
+            best = None
+            best_ops = None
+            for nb in list(current._dcm_dict.keys()):
+                if nb in visited:
+                    continue
+                visited.add(nb)
+                mat = inertia.to_matrix(nb).applyfunc(sm.trigsimp)
+                if _is_dynamic(mat):
+                    continue
+                ops = sm.count_ops(nb.ang_vel_in(self.frame).to_matrix(nb))
+                if best_ops is None or ops < best_ops:
+                    best, best_ops = nb, ops
+            if best is None:
+                return current
+            current = best
+
+    def _gibbs_functions(self) -> None:
+        n = len(self.u)
+        self._sd = sm.Matrix(sm.symbols(f"_sigmadot1:{n + 1}"))
+        self._sd_subs = {s.diff(_t): d for s, d in zip(self.u, self._sd)}
+        self.body_gibbs: list[BodyGibbs] = []
+        total = sm.S.Zero
+        kinetic = sm.S.Zero
+        for body in self.bodies:
+            ef = self._expression_frame(body)
+            try:
+                vel = body.masscenter.vel(self.frame)
+            except ValueError as exc:
+                raise ModelDefinitionError(
+                    f"the velocity of {body.masscenter.name} in {self.frame.name} is unknown: "
+                    f"{exc}. Set the velocity of a point of the kinematic chain."
+                ) from exc
+            v = vel.to_matrix(ef).applyfunc(lambda e: self._trig(self._to_sigma(e)))
+            if isinstance(body, me.RigidBody):
+                w_body = body.frame.ang_vel_in(self.frame).to_matrix(ef)
+                w_body = w_body.applyfunc(lambda e: self._trig(self._to_sigma(e)))
+                J = body.central_inertia.to_matrix(ef).applyfunc(sm.trigsimp)
+            else:
+                w_body = sm.zeros(3, 1)
+                J = sm.zeros(3, 3)
+            w_frame = ef.ang_vel_in(self.frame).to_matrix(ef)
+            w_frame = w_frame.applyfunc(lambda e: self._trig(self._to_sigma(e)))
+            # time derivatives in the inertial frame via frame derivatives (eq. 25)
+            acc = (self._to_sigma(v.diff(_t)) + w_frame.cross(v)).subs(self._sd_subs)
+            alpha = (self._to_sigma(w_body.diff(_t)) + w_frame.cross(w_body)).subs(self._sd_subs)
+            m = body.mass
+            gibbs = (
+                m * (acc.T * acc)[0] / 2
+                + (alpha.T * J * alpha)[0] / 2
+                + (alpha.T * w_body.cross(J * w_body))[0]
+            )
+            ke = m * (v.T * v)[0] / 2 + (w_body.T * J * w_body)[0] / 2
+            self.body_gibbs.append(
+                BodyGibbs(body.name, ef, v, w_body, acc, alpha, gibbs, ke)
+            )
+            total += gibbs
+            kinetic += ke
+        self._gibbs_sd = total  # in terms of the plain symbols _sigmadot
+        self.kinetic_energy = kinetic
+        if self._potential_energy is not None:
+            pe = sm.sympify(self._potential_energy)
+        else:
+            pe = sum((b.potential_energy for b in self.bodies), sm.S.Zero)
+        self.potential_energy = self._to_sigma(pe)
+        self.energy = self.kinetic_energy + self.potential_energy
+
+    @property
+    def gibbs_function(self) -> sm.Expr:
+        """The total acceleration energy S (eq. 20), in terms of q, sigma and sigma'."""
+        back = {d: s.diff(_t) for s, d in zip(self.u, self._sd)}
+        return self._gibbs_sd.subs(back)
+
+    def reduced_gibbs(self, body: int | str | None = None) -> sm.Expr:
+        """S (or one body's S_i) without the terms free of sigma' (eqs. 26, 33, 37, 38).
+
+        Parameters
+        ----------
+        body : int or str, optional
+            Index or name of a body; the total when omitted.
+        """
+        if body is None:
+            expr = self._gibbs_sd
+        else:
+            bodies = self.body_gibbs
+            match = [b for i, b in enumerate(bodies) if body in (i, b.name)]
+            if not match:
+                raise ModelDefinitionError(
+                    f"body={body!r} is not one of {[b.name for b in bodies]}."
+                )
+            expr = match[0].gibbs
+        zero = {d: 0 for d in self._sd}
+        reduced = sm.expand(expr - expr.subs(zero))
+        back = {d: s.diff(_t) for s, d in zip(self.u, self._sd)}
+        return reduced.subs(back)
+
+    def _pseudo_forces(self) -> None:
+        """Pi_i: coefficients of delta sigma_i in the virtual power (eqs. 41–49)."""
+        n = len(self.u)
+        pis = [sm.S.Zero] * n
+        for where, vec in self.loads:
+            if isinstance(where, me.Point):
+                vel = where.vel(self.frame)
+            else:
+                vel = where.ang_vel_in(self.frame)
+            vel = Vector([(self._to_sigma(m), f) for m, f in vel.args])
+            partials = me.partial_velocity([vel], list(self.u), self.frame)[0]
+            for i, p in enumerate(partials):
+                pis[i] += vec.dot(p)
+        self.pseudo_forces = sm.Matrix(pis).applyfunc(lambda e: self._trig(self._to_sigma(e)))
+        delta = sm.Matrix(sm.symbols(f"delta_sigma1:{n + 1}"))
+        self.virtual_power = (self.pseudo_forces.T * delta)[0]
+
+    def _appell_equations(self) -> None:
+        n = len(self.u)
+        grad = sm.Matrix([sm.diff(self._gibbs_sd, d) for d in self._sd])
+        mass = grad.jacobian(self._sd)
+        mass = mass.applyfunc(lambda e: self._trig(sm.expand(e)))
+        zero = {d: 0 for d in self._sd}
+        inertial = grad.subs(zero)
+        self.mass_matrix = mass
+        self.forcing = self.pseudo_forces - inertial
+        self._inertial_forces = inertial
+        assert mass.shape == (n, n)
+        back = {d: s.diff(_t) for s, d in zip(self.u, self._sd)}
+        self.appell_equations = [
+            sm.Eq(grad[i].subs(back), self.pseudo_forces[i]) for i in range(n)
+        ]
+
+    # ------------------------------------------------------------------ full state
+    @property
+    def mass_matrix_full(self) -> sm.Matrix:
+        """Mass matrix of the whole first-order state (order :attr:`state`)."""
+        nq, n = len(self.q), len(self.state)
+        full = sm.zeros(n, n)
+        index = {s: i for i, s in enumerate(self.state)}
+        iq = [index[s] for s in self.q]
+        iu = [index[s] for s in self.u]
+        for i in iq:
+            full[i, i] = 1
+        for a, i in enumerate(iu):
+            for b, j in enumerate(iu):
+                full[i, j] = self.mass_matrix[a, b]
+        del nq
+        return full
+
+    @property
+    def forcing_full(self) -> sm.Matrix:
+        """Right-hand side of the whole first-order state (order :attr:`state`)."""
+        index = {s: i for i, s in enumerate(self.state)}
+        full = sm.zeros(len(self.state), 1)
+        for k, s in enumerate(self.q):
+            full[index[s]] = self.qdot[k]
+        for k, s in enumerate(self.u):
+            full[index[s]] = self.forcing[k]
+        return full
+
+    def rhs(self) -> sm.Matrix:
+        """Explicit symbolic right-hand side ``x' = f(x, u)`` (order :attr:`state`).
+
+        Solves the small mass matrix symbolically with LU; meant for inspection. The
+        numeric code never inverts a symbolic matrix.
+        """
+        sigma_dot = self.mass_matrix.LUsolve(self.forcing)
+        index = {s: i for i, s in enumerate(self.state)}
+        full = sm.zeros(len(self.state), 1)
+        for k, s in enumerate(self.q):
+            full[index[s]] = self.qdot[k]
+        for k, s in enumerate(self.u):
+            full[index[s]] = sigma_dot[k]
+        return full
+
+    def input_power(self) -> sm.Expr:
+        """Power of the input loads: ``sum_i sigma_i dPi_i/du . u``.
+
+        With ideal rolling constraints the energy changes only through this power.
+        """
+        if not len(self.inputs):
+            return sm.S.Zero
+        jac = self.pseudo_forces.jacobian(self.inputs)
+        return sm.expand((self.u.T * jac * self.inputs)[0])
+
+    def free_symbols(self) -> set[sm.Symbol]:
+        """Constant symbols (parameters and inputs) of the equations."""
+        exprs: Iterable[sm.Basic] = [self.mass_matrix, self.forcing, self.qdot, self.energy]
+        out: set[sm.Symbol] = set()
+        for e in exprs:
+            out |= {s for s in e.free_symbols if s != _t}
+        return out

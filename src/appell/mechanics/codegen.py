@@ -1,0 +1,121 @@
+"""Numeric code generation from symbolic matrices.
+
+The symbolic result is crossed to numbers once: every output matrix is written as one
+Python function with common-subexpression elimination, whose arguments are the state
+``x`` (shape ``(..., n)``), the inputs ``u`` (``(..., m)``) and the parameter vector
+``p`` (``(k,)`` or ``(..., k)``). Outputs are filled element by element into
+preallocated arrays so that the same source works for one state or a batch, and,
+being plain scalar arithmetic, can also be compiled by numba.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import sympy as sm
+from sympy.printing.numpy import NumPyPrinter
+
+__all__ = ["GeneratedFunction", "generate_source", "operation_count", "compile_source"]
+
+
+@dataclass(frozen=True)
+class GeneratedFunction:
+    """Source text of a generated function and its operation counts."""
+
+    name: str
+    source: str
+    ops_before_cse: int
+    ops_after_cse: int
+
+
+class _Printer(NumPyPrinter):
+    def __init__(self) -> None:
+        super().__init__({"fully_qualified_modules": False, "inline": True})
+
+    def _print_Pow(self, expr: sm.Pow, rational: bool = False) -> str:  # noqa: ARG002
+        base, exp = expr.as_base_exp()
+        if exp.is_Integer and 1 < int(exp) <= 4:
+            b = self.parenthesize(base, sm.printing.precedence.PRECEDENCE["Mul"])
+            return "*".join([b] * int(exp))
+        if exp.is_Integer and -4 <= int(exp) < 0:
+            b = self.parenthesize(base, sm.printing.precedence.PRECEDENCE["Mul"])
+            return "1.0/(" + "*".join([b] * -int(exp)) + ")"
+        if exp == sm.S.Half:
+            return f"sqrt({self._print(base)})"
+        return super()._print_Pow(expr)
+
+
+def operation_count(exprs: Sequence[sm.Expr]) -> int:
+    """Number of arithmetic operations of a list of expressions (sympy ``count_ops``)."""
+    return int(sum(sm.count_ops(e) for e in exprs))
+
+
+def generate_source(
+    name: str,
+    outputs: Mapping[str, sm.Matrix],
+    arguments: Mapping[str, Sequence[sm.Symbol]],
+) -> GeneratedFunction:
+    """Write one function computing several matrices with shared subexpressions.
+
+    Parameters
+    ----------
+    name : str
+        Function name.
+    outputs : mapping of str to Matrix
+        Output name -> symbolic matrix (a column matrix gives a vector output).
+    arguments : mapping of str to sequence of Symbol
+        Argument name -> the symbols its last axis holds, in order.
+
+    Returns
+    -------
+    GeneratedFunction
+        ``def name(<arguments>) -> tuple of arrays`` in the order of ``outputs``.
+    """
+    printer = _Printer()
+    flat: list[sm.Expr] = []
+    layout: list[tuple[str, tuple[int, int], bool]] = []
+    for key, mat in outputs.items():
+        mat = sm.Matrix(mat)
+        is_vector = mat.shape[1] == 1
+        layout.append((key, mat.shape, is_vector))
+        flat.extend(list(mat))
+    before = operation_count(flat)
+    replacements, reduced = sm.cse(flat, symbols=sm.numbered_symbols("_c"), optimizations="basic")
+    after = operation_count([r for _, r in replacements]) + operation_count(reduced)
+    lines = [f"def {name}({', '.join(arguments)}):"]
+    lead = arguments and next(iter(arguments))
+    for arg, syms in arguments.items():
+        for i, s in enumerate(syms):
+            lines.append(f"    {printer.doprint(s)} = {arg}[..., {i}]")
+    shape_src = f"{lead}.shape[:-1]" if lead else "()"
+    for key, shape, is_vector in layout:
+        dims = f"({shape[0]},)" if is_vector else f"({shape[0]}, {shape[1]})"
+        lines.append(f"    {key} = zeros({shape_src} + {dims})")
+    for sym, expr in replacements:
+        lines.append(f"    {printer.doprint(sym)} = {printer.doprint(expr)}")
+    k = 0
+    for key, shape, is_vector in layout:
+        for i in range(shape[0]):
+            for j in range(shape[1]):
+                expr = reduced[k]
+                k += 1
+                if expr == 0:
+                    continue
+                index = f"[..., {i}]" if is_vector else f"[..., {i}, {j}]"
+                lines.append(f"    {key}{index} = {printer.doprint(expr)}")
+    lines.append(f"    return ({', '.join(key for key, _, _ in layout)},)")
+    return GeneratedFunction(name, "\n".join(lines) + "\n", before, after)
+
+
+_NAMESPACE_SRC = (
+    "from numpy import (zeros, sin, cos, tan, sqrt, exp, log, abs, arctan2, arcsin, arccos,"
+    " arctan, sinh, cosh, tanh, pi, sign)\n"
+)
+
+
+def compile_source(source: str, name: str) -> object:
+    """Execute generated source in a numpy namespace and return the named function."""
+    namespace: dict[str, object] = {}
+    exec(compile(_NAMESPACE_SRC + source, f"<appell-generated {name}>", "exec"), namespace)
+    return namespace[name]

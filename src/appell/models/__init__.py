@@ -1,0 +1,17 @@
+"""Published models derived with the Gibbs–Appell engine."""
+
+from __future__ import annotations
+
+__all__ = ["Unicycle", "RollingDisc"]
+
+
+def __getattr__(name: str):  # noqa: ANN202
+    if name == "Unicycle":
+        from appell.models.unicycle import Unicycle
+
+        return Unicycle
+    if name == "RollingDisc":
+        from appell.models.rolling_disc import RollingDisc
+
+        return RollingDisc
+    raise AttributeError(name)

@@ -1,0 +1,443 @@
+"""Common numeric layer of the models: parameters, cached derivation, compiled rhs.
+
+A model subclass describes its mechanics once (:meth:`Model.build`) with every
+parameter kept as a sympy symbol. The derivation by :class:`~appell.mechanics.AppellMethod`
+is cached on disk together with the generated numeric code, keyed by the source of
+the model and the engine, so a later process loads it without deriving (and without
+importing sympy until something symbolic is asked for).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+
+from appell.errors import InvalidInputError, InvalidParameterError, InvalidStateError
+from appell.mechanics import cache
+
+if TYPE_CHECKING:  # pragma: no cover
+    import sympy as sm
+
+__all__ = ["Model", "SymbolicResult", "Parameter"]
+
+_CACHE_FORMAT = "3"
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A physical parameter with its default (paper table), unit and description."""
+
+    name: str
+    default: float
+    unit: str
+    description: str
+    positive: bool = True
+
+
+@dataclass
+class SymbolicResult:
+    """The symbolic equations of motion in plain sympy symbols.
+
+    Attributes
+    ----------
+    state, inputs, params : list of Symbol
+        Plain symbols for the state (model order), the inputs and the parameters.
+    sigma, q : list of Symbol
+        Pseudo-velocities and independent coordinates (plain symbols).
+    mass_matrix, forcing : Matrix
+        Appell equations ``mass_matrix @ sigma' = forcing`` (eq. 51).
+    qdot : Matrix
+        Kinematic equations ``q' = W(q) sigma`` (eq. 19).
+    kinematic_matrix : Matrix
+        ``W(q)``.
+    kinematic_determinant : Expr
+        Determinant of the kinematic system of eq. 18.
+    pseudo_forces : Matrix
+        ``Pi`` (eq. 49).
+    energy, input_power : Expr
+        Total mechanical energy and the power of the inputs.
+    extras : dict
+        Model-specific expressions (e.g. reduced Gibbs functions for display).
+    """
+
+    state: list[Any]
+    inputs: list[Any]
+    params: list[Any]
+    sigma: list[Any]
+    q: list[Any]
+    mass_matrix: Any
+    forcing: Any
+    qdot: Any
+    kinematic_matrix: Any
+    kinematic_determinant: Any
+    pseudo_forces: Any
+    energy: Any
+    input_power: Any
+    extras: dict[str, Any]
+
+    def symbol(self, name: str) -> Any:
+        """The plain symbol (state, input or parameter) called ``name``."""
+        for s in [*self.state, *self.inputs, *self.params]:
+            if s.name == name:
+                return s
+        raise KeyError(name)
+
+
+def _source_fingerprint(paths: Sequence[Path]) -> str:
+    parts = []
+    for path in paths:
+        try:
+            parts.append(path.read_bytes())
+        except OSError:
+            parts.append(b"")
+    return cache.digest(*parts)
+
+
+class Model:
+    """Base class of the numeric models.
+
+    Subclasses set :attr:`parameters`, :attr:`state_names`, :attr:`input_names` and
+    implement :meth:`build`, which returns an :class:`~appell.mechanics.AppellMethod`
+    with the state order of :attr:`state_names` and a mapping of parameter names to
+    the sympy symbols used.
+    """
+
+    name: ClassVar[str] = "model"
+    parameters: ClassVar[tuple[Parameter, ...]] = ()
+    state_names: ClassVar[tuple[str, ...]] = ()
+    input_names: ClassVar[tuple[str, ...]] = ()
+    sigma_names: ClassVar[tuple[str, ...]] = ()
+    citation: ClassVar[str] = ""
+
+    _loaded: ClassVar[dict[str, Any]] = {}
+
+    def __init__(self, **params: float) -> None:
+        names = [p.name for p in self.parameters]
+        unknown = [k for k in params if k not in names]
+        if unknown:
+            raise InvalidParameterError(
+                f"unknown parameter {unknown[0]!r} for {type(self).__name__}; "
+                f"valid names are {', '.join(names)}."
+            )
+        values: dict[str, float] = {}
+        for p in self.parameters:
+            raw = params.get(p.name, p.default)
+            try:
+                value = float(raw)
+            except (TypeError, ValueError):
+                raise InvalidParameterError(
+                    f"parameter {p.name}={raw!r} is not a number; give a value in {p.unit}."
+                ) from None
+            if not math.isfinite(value):
+                raise InvalidParameterError(
+                    f"parameter {p.name}={value} is not finite; give a finite value in {p.unit}."
+                )
+            if p.positive and value <= 0:
+                raise InvalidParameterError(
+                    f"parameter {p.name}={value} must be positive ({p.description}); "
+                    f"give a value > 0 in {p.unit}."
+                )
+            values[p.name] = value
+        self._check_parameters(values)
+        self.params: dict[str, float] = values
+        self.p = np.array([values[n] for n in names], dtype=float)
+        self.n_states = len(self.state_names)
+        self.n_inputs = len(self.input_names)
+
+    # ----------------------------------------------------------- subclass hooks
+    def _check_parameters(self, values: Mapping[str, float]) -> None:
+        """Extra consistency checks of a parameter set (override)."""
+
+    @classmethod
+    def build(cls) -> tuple[Any, dict[str, Any]]:  # pragma: no cover - abstract
+        """Return ``(AppellMethod, {parameter name: symbol})``."""
+        raise NotImplementedError
+
+    @classmethod
+    def _extras(cls, method: Any, to_plain: Any) -> dict[str, Any]:
+        """Model-specific symbolic extras stored with the derivation (override)."""
+        return {}
+
+    @classmethod
+    def _source_files(cls) -> list[Path]:
+        import inspect
+
+        here = Path(__file__).resolve().parent
+        mech = here.parent / "mechanics"
+        files = [Path(inspect.getfile(cls)), here / "base.py", mech / "appell.py", mech / "codegen.py"]
+        return files
+
+    # ----------------------------------------------------------- derivation cache
+    @classmethod
+    def cache_key(cls) -> str:
+        """Key of the cached derivation: model name, sources and library versions."""
+        import numpy
+
+        try:
+            from importlib.metadata import version
+
+            sympy_version = version("sympy")
+        except Exception:  # pragma: no cover
+            sympy_version = "unknown"
+        return cache.digest(
+            _CACHE_FORMAT, cls.__name__, sympy_version, numpy.__version__,
+            _source_fingerprint(cls._source_files()),
+        )
+
+    @classmethod
+    def derive(cls) -> SymbolicResult:
+        """Derive the equations of motion symbolically (no cache)."""
+        import sympy as sm
+        import sympy.physics.mechanics as me
+
+        method, psyms = cls.build()
+        dyn = list(method.state)
+        plain = {s: sm.Symbol(cls.state_names[i]) for i, s in enumerate(dyn)}
+        to_plain_map = dict(plain)
+
+        def to_plain(expr: Any) -> Any:
+            return sm.sympify(expr).subs(to_plain_map) if expr is not None else None
+
+        inputs = [sm.Symbol(str(s)) if isinstance(s, sm.Symbol) else s for s in method.inputs]
+        for s, name in zip(method.inputs, cls.input_names):
+            if not isinstance(s, sm.Symbol):  # dynamicsymbol input
+                to_plain_map[s] = sm.Symbol(name)
+        inputs = [to_plain_map.get(s, s) for s in method.inputs]
+        del me
+        result = SymbolicResult(
+            state=[plain[s] for s in dyn],
+            inputs=list(inputs),
+            params=[psyms[p.name] for p in cls.parameters],
+            sigma=[plain[s] for s in method.u],
+            q=[plain[s] for s in method.q],
+            mass_matrix=to_plain(method.mass_matrix),
+            forcing=to_plain(method.forcing),
+            qdot=to_plain(method.qdot),
+            kinematic_matrix=to_plain(method.kinematic_matrix),
+            kinematic_determinant=to_plain(method.kinematic_determinant),
+            pseudo_forces=to_plain(method.pseudo_forces),
+            energy=to_plain(method.energy),
+            input_power=to_plain(method.input_power()),
+            extras=cls._extras(method, to_plain),
+        )
+        result.extras.setdefault("timings", dict(method.timings))
+        return result
+
+    @classmethod
+    def symbolic(cls) -> SymbolicResult:
+        """The symbolic equations, loaded from the disk cache or derived and stored."""
+        key = cls.cache_key()
+        memo = cls._loaded.get(key + ".sym")
+        if memo is not None:
+            return memo
+        result = cache.load_pickle(key, "sym")
+        if not isinstance(result, SymbolicResult):
+            result = cls.derive()
+            try:
+                cache.store_pickle(key, "sym", result)
+            except OSError:  # a read-only cache directory must not stop the work
+                pass
+        cls._loaded[key + ".sym"] = result
+        return result
+
+    @classmethod
+    def _generate(cls) -> dict[str, Any]:
+        import sympy as sm
+
+        from appell.mechanics.codegen import generate_source
+
+        sym = cls.symbolic()
+        x, u, p = sym.state, sym.inputs, sym.params
+        args = {"x": x, "u": u, "p": p}
+        n_s = len(sym.sigma)
+        sdot = sm.Matrix(sm.symbols(f"_sd0:{n_s}"))
+        core = generate_source("core", {"M": sym.mass_matrix, "F": sym.forcing, "qd": sym.qdot}, args)
+        energy = generate_source(
+            "energy", {"E": sm.Matrix([sym.energy]), "P": sm.Matrix([sym.input_power])}, args
+        )
+        residual = sym.forcing - sym.mass_matrix * sdot
+        xs = sm.Matrix(x)
+        jac = generate_source(
+            "jacobians",
+            {
+                "M": sym.mass_matrix,
+                "dr_dx": residual.jacobian(xs),
+                "dF_du": sym.forcing.jacobian(sm.Matrix(u)) if u else sm.zeros(n_s, 1),
+                "dqd_dx": sym.qdot.jacobian(xs),
+            },
+            {"x": x, "u": u, "s": list(sdot), "p": p},
+        )
+        return {
+            "core": core.source,
+            "energy": energy.source,
+            "jacobians": jac.source,
+            "ops": {
+                "core": [core.ops_before_cse, core.ops_after_cse],
+                "energy": [energy.ops_before_cse, energy.ops_after_cse],
+                "jacobians": [jac.ops_before_cse, jac.ops_after_cse],
+            },
+        }
+
+    @classmethod
+    def numeric_code(cls) -> dict[str, Any]:
+        """Generated numeric source (cached on disk)."""
+        key = cls.cache_key()
+        memo = cls._loaded.get(key + ".num")
+        if memo is not None:
+            return memo
+        code = cache.load_pickle(key, "num")
+        if not (isinstance(code, dict) and {"core", "energy", "jacobians", "ops"} <= set(code)):
+            code = cls._generate()
+            try:
+                cache.store_pickle(key, "num", code)
+            except OSError:
+                pass
+        from appell.mechanics.codegen import compile_source
+
+        code = dict(code)
+        code["functions"] = {
+            name: compile_source(code[name], name) for name in ("core", "energy", "jacobians")
+        }
+        cls._loaded[key + ".num"] = code
+        return code
+
+    # ----------------------------------------------------------- array checking
+    def _check_state(self, x: Any, name: str = "x") -> np.ndarray:
+        arr = np.asarray(x, dtype=float)
+        if arr.ndim not in (1, 2) or arr.shape[-1] != self.n_states:
+            raise InvalidStateError(
+                f"{name} has shape {arr.shape}; expected ({self.n_states},) or "
+                f"(N, {self.n_states}) in the state order {self.state_names}."
+            )
+        if not np.all(np.isfinite(arr)):
+            bad = np.argwhere(~np.isfinite(arr))[0]
+            raise InvalidStateError(
+                f"{name} contains a non-finite value at index {tuple(int(i) for i in bad)} "
+                f"({self.state_names[int(bad[-1])]}); states must be finite numbers."
+            )
+        return arr
+
+    def _check_input(self, u: Any, x: np.ndarray) -> np.ndarray:
+        if u is None:
+            return np.zeros(x.shape[:-1] + (self.n_inputs,))
+        arr = np.asarray(u, dtype=float)
+        if arr.ndim not in (1, 2) or arr.shape[-1] != self.n_inputs:
+            raise InvalidInputError(
+                f"u has shape {arr.shape}; expected ({self.n_inputs},) or (N, {self.n_inputs}) "
+                f"in the input order {self.input_names}."
+            )
+        if arr.ndim == 2 and x.ndim == 2 and arr.shape[0] != x.shape[0]:
+            raise InvalidInputError(
+                f"u has {arr.shape[0]} rows but x has {x.shape[0]}; give one input row per state."
+            )
+        if not np.all(np.isfinite(arr)):
+            raise InvalidInputError("u contains a non-finite value; inputs must be finite numbers.")
+        return arr
+
+    def _functions(self) -> dict[str, Any]:
+        return self.numeric_code()["functions"]
+
+    # ----------------------------------------------------------- public numerics
+    def rhs(self, x: Any, u: Any = None) -> np.ndarray:
+        """Time derivative of the state, ``x' = f(x, u)`` (eqs. 51 and 19).
+
+        Parameters
+        ----------
+        x : array_like, shape (n,) or (N, n)
+            State in :attr:`state_names` order.
+        u : array_like, shape (m,) or (N, m), optional
+            Inputs in :attr:`input_names` order; zero when omitted.
+
+        Returns
+        -------
+        ndarray
+            Same shape as ``x`` (broadcast with ``u``).
+        """
+        xs = self._check_state(x)
+        us = self._check_input(u, xs)
+        return self._rhs_unchecked(xs, us)
+
+    def _rhs_unchecked(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        if x.ndim == 1 and u.ndim == 2:
+            x = np.broadcast_to(x, u.shape[:-1] + x.shape)
+        M, F, qd = self._functions()["core"](x, u, self.p)
+        sigma_dot = np.linalg.solve(M, F[..., None])[..., 0]
+        return self._assemble(sigma_dot, qd)
+
+    def _assemble(self, sigma_dot: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        n_s = sigma_dot.shape[-1]
+        # the model's state lists sigma first (eq. 54); subclasses with another order override
+        return np.concatenate([sigma_dot, qd], axis=-1) if n_s else qd
+
+    def energy(self, x: Any) -> np.ndarray | float:
+        """Total mechanical energy ``T + V`` of the state(s) (J)."""
+        xs = self._check_state(x)
+        E, _ = self._functions()["energy"](xs, np.zeros(xs.shape[:-1] + (self.n_inputs,)), self.p)
+        out = E[..., 0]
+        return float(out) if out.ndim == 0 else out
+
+    def input_power(self, x: Any, u: Any) -> np.ndarray | float:
+        """Power delivered by the inputs (W); equals dE/dt for ideal rolling."""
+        xs = self._check_state(x)
+        us = self._check_input(u, xs)
+        _, P = self._functions()["energy"](xs, us, self.p)
+        out = P[..., 0]
+        return float(out) if out.ndim == 0 else out
+
+    def mass_matrix(self, x: Any) -> np.ndarray:
+        """Numeric mass matrix ``M(q)`` of the Appell equations."""
+        xs = self._check_state(x)
+        M, _, _ = self._functions()["core"](xs, np.zeros(xs.shape[:-1] + (self.n_inputs,)), self.p)
+        return M
+
+    def state_index(self, name: str) -> int:
+        """Index of a state variable by name."""
+        try:
+            return self.state_names.index(name)
+        except ValueError:
+            raise InvalidStateError(
+                f"unknown state variable {name!r}; valid names are {', '.join(self.state_names)}."
+            ) from None
+
+    def jacobian(self, x: Any, u: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """Exact Jacobians ``(df/dx, df/du)`` of the nonlinear rhs at one state.
+
+        Uses the generated derivatives of the Appell equations:
+        ``dsigma'/dx = M^-1 d(F - M s)/dx`` at ``s = sigma'(x, u)``, which is
+        correct at operating points with nonzero pseudo-velocities and at states
+        that are not equilibria.
+        """
+        xs = self._check_state(x)
+        if xs.ndim != 1:
+            raise InvalidStateError("jacobian takes one state of shape (n,).")
+        us = self._check_input(u, xs)
+        f = self._functions()
+        M, F, qd = f["core"](xs, us, self.p)
+        s = np.linalg.solve(M, F)
+        M2, dr_dx, dF_du, dqd_dx = f["jacobians"](xs, us, s, self.p)
+        A_s = np.linalg.solve(M2, dr_dx)
+        B_s = np.linalg.solve(M2, dF_du)
+        n_s = len(s)
+        A = np.zeros((self.n_states, self.n_states))
+        B = np.zeros((self.n_states, self.n_inputs))
+        A[:n_s] = A_s
+        A[n_s:] = dqd_dx
+        B[:n_s] = B_s
+        return A, B
+
+    def describe_parameters(self) -> list[tuple[str, float, str, str]]:
+        """Rows (name, value, unit, description) of the parameter table."""
+        return [(p.name, self.params[p.name], p.unit, p.description) for p in self.parameters]
+
+    def __repr__(self) -> str:
+        changed = {k: v for k, v in self.params.items() if v != self._default(k)}
+        inner = ", ".join(f"{k}={v:g}" for k, v in changed.items())
+        return f"{type(self).__name__}({inner})"
+
+    def _default(self, name: str) -> float:
+        return next(p.default for p in self.parameters if p.name == name)

@@ -1,0 +1,314 @@
+"""The autonomous unicycle of the seed paper.
+
+Cao, Bui, Takács, Orosz, *Autonomous Unicycle: Modeling, Dynamics, and Control*:
+a wheel rolling without slipping, a body, a lateral balancing flywheel and a
+steering flywheel, driven by three internal motor torques. Frames F0–F3 follow
+eqs. 1–4, the pseudo-velocities eq. 17, the state order eq. 54 and the inputs eq. 55.
+Parameters default to Table 2.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from appell.errors import InvalidInputError
+from appell.models.base import Model, Parameter
+
+__all__ = ["Unicycle", "TABLE_2", "STATE_NAMES", "INPUT_NAMES"]
+
+#: Table 2 of the paper (SI units), plus gravity.
+TABLE_2: dict[str, float] = {
+    "m_w": 2.0,
+    "R": 0.15,
+    "m": 3.0,
+    "h": 0.3,
+    "J_x": 0.1,
+    "J_y": 0.1,
+    "J_z": 0.02,
+    "m_b": 1.0,
+    "r_b": 0.15,
+    "m_s": 1.0,
+    "r_s": 0.15,
+    "g": 9.81,
+}
+
+#: State order of eq. 54.
+STATE_NAMES = (
+    "sigma1", "sigma2", "sigma3", "sigma4", "sigma5", "sigma6",
+    "theta", "gamma", "psi", "x_G", "y_G", "phi", "alpha", "beta",
+)
+#: Input order of eq. 55.
+INPUT_NAMES = ("M_w", "M_b", "M_s")
+
+_PARAMETERS = (
+    Parameter("m_w", TABLE_2["m_w"], "kg", "mass of rolling wheel"),
+    Parameter("R", TABLE_2["R"], "m", "radius of rolling wheel"),
+    Parameter("m", TABLE_2["m"], "kg", "mass of body"),
+    Parameter("h", TABLE_2["h"], "m", "distance between wheel centre and body mass centre"),
+    Parameter("J_x", TABLE_2["J_x"], "kg m^2", "principal moment of inertia of the body about x3"),
+    Parameter("J_y", TABLE_2["J_y"], "kg m^2", "principal moment of inertia of the body about y3"),
+    Parameter("J_z", TABLE_2["J_z"], "kg m^2", "principal moment of inertia of the body about z3"),
+    Parameter("m_b", TABLE_2["m_b"], "kg", "mass of balancing flywheel"),
+    Parameter("r_b", TABLE_2["r_b"], "m", "radius of balancing flywheel"),
+    Parameter("m_s", TABLE_2["m_s"], "kg", "mass of steering flywheel"),
+    Parameter("r_s", TABLE_2["r_s"], "m", "radius of steering flywheel"),
+    Parameter("g", TABLE_2["g"], "m/s^2", "gravitational acceleration"),
+)
+
+
+class Unicycle(Model):
+    """The autonomous unicycle (seed paper, sections 2–3).
+
+    Parameters
+    ----------
+    **params : float
+        Any of ``m_w R m h J_x J_y J_z m_b r_b m_s r_s g`` (Table 1, SI units);
+        the others take their Table 2 values.
+
+    Examples
+    --------
+    >>> model = Unicycle()
+    >>> x = model.operating_point(speed=5.0)
+    >>> model.rhs(x, [0.0, 0.0, 0.0]).shape
+    (14,)
+    """
+
+    name = "unicycle"
+    parameters = _PARAMETERS
+    state_names = STATE_NAMES
+    input_names = INPUT_NAMES
+    sigma_names = STATE_NAMES[:6]
+    citation = (
+        "X. Cao, D. C. Bui, D. Takács, G. Orosz, Autonomous Unicycle: Modeling, "
+        "Dynamics, and Control (Appellian approach)."
+    )
+
+    @classmethod
+    def build(cls) -> tuple[Any, dict[str, Any]]:
+        """Describe the unicycle with sympy.physics.mechanics and derive it.
+
+        Returns
+        -------
+        tuple
+            ``(AppellMethod, {parameter name: symbol})``.
+        """
+        import sympy as sm
+        import sympy.physics.mechanics as me
+
+        from appell.mechanics import AppellMethod
+
+        theta, gamma, psi, x_G, y_G, phi, alpha, beta, z_G = me.dynamicsymbols(
+            "theta gamma psi x_G y_G phi alpha beta z_G"
+        )
+        sigma = me.dynamicsymbols("sigma1:7")
+        names = [p.name for p in _PARAMETERS]
+        psyms = {n: sm.Symbol(n, positive=True) for n in names}
+        m_w, R, m, h = psyms["m_w"], psyms["R"], psyms["m"], psyms["h"]
+        J_x, J_y, J_z = psyms["J_x"], psyms["J_y"], psyms["J_z"]
+        m_b, r_b, m_s, r_s, g = psyms["m_b"], psyms["r_b"], psyms["m_s"], psyms["r_s"], psyms["g"]
+        M_w, M_b, M_s = sm.symbols("M_w M_b M_s")
+
+        # frames of eqs. 1-2: yaw psi about z0, tilt theta about x1, pitch gamma about y2
+        F0 = me.ReferenceFrame("F0")
+        F1 = F0.orientnew("F1", "Axis", (psi, F0.z))
+        F2 = F1.orientnew("F2", "Axis", (theta, F1.x))
+        F3 = F2.orientnew("F3", "Axis", (gamma, F2.y))
+        wheel_frame = F2.orientnew("W", "Axis", (phi, F2.y))
+        balance_frame = F3.orientnew("Fb", "Axis", (alpha, F3.x))
+        steer_frame = F3.orientnew("Fs", "Axis", (beta, F3.z))
+
+        origin = me.Point("O")
+        origin.set_vel(F0, 0)
+        G = origin.locatenew("G", x_G * F0.x + y_G * F0.y + z_G * F0.z)
+        G.set_vel(F0, G.pos_from(origin).dt(F0))
+        B = G.locatenew("B", h * F3.z)  # eq. 30
+        B.v2pt_theory(G, F0, F3)
+        P = G.locatenew("P", -R * F2.z)  # eq. 8
+        P.v2pt_theory(G, F0, wheel_frame)  # eq. 5
+
+        # rolling without slipping, eqs. 9-11 (the vertical one is eq. 12 / 13)
+        v_P = P.vel(F0)
+        nonholonomic = [v_P.dot(F0.x), v_P.dot(F0.y)]
+        # pseudo-velocities, eq. 17
+        w_wheel = wheel_frame.ang_vel_in(F0)
+        definitions = [
+            w_wheel.dot(F2.x),
+            w_wheel.dot(F2.y),
+            w_wheel.dot(F2.z),
+            F3.ang_vel_in(F0).dot(F3.y),
+            balance_frame.ang_vel_in(F0).dot(F3.x),
+            steer_frame.ang_vel_in(F0).dot(F3.z),
+        ]
+        definitions = [sm.trigsimp(d) for d in definitions]
+
+        # bodies with the inertia tensors of eqs. 21, 27, 34
+        wheel = me.RigidBody(
+            "wheel", G, wheel_frame, m_w,
+            (me.inertia(F2, m_w * R**2 / 4, m_w * R**2 / 2, m_w * R**2 / 4), G),
+        )
+        body = me.RigidBody("body", B, F3, m, (me.inertia(F3, J_x, J_y, J_z), B))
+        balance = me.RigidBody(
+            "balance", B, balance_frame, m_b,
+            (me.inertia(F3, m_b * r_b**2 / 2, m_b * r_b**2 / 4, m_b * r_b**2 / 4), B),
+        )
+        steer = me.RigidBody(
+            "steer", B, steer_frame, m_s,
+            (me.inertia(F3, m_s * r_s**2 / 4, m_s * r_s**2 / 4, m_s * r_s**2 / 2), B),
+        )
+        bodies = [wheel, body, balance, steer]
+        for b in bodies:
+            b.potential_energy = b.mass * g * b.masscenter.pos_from(origin).dot(F0.z)
+
+        loads = [
+            (G, -m_w * g * F0.z),  # eq. 39
+            (B, -(m + m_b + m_s) * g * F0.z),  # eqs. 42, 46
+            (wheel_frame, M_w * F2.y),  # eq. 40
+            (balance_frame, M_b * F3.x),  # eq. 43
+            (steer_frame, M_s * F3.z),
+            (F3, -M_w * F2.y - M_b * F3.x - M_s * F3.z),  # reactions on the body, eq. 47
+        ]
+        method = AppellMethod(
+            F0,
+            [theta, gamma, psi, x_G, y_G, phi, alpha, beta],
+            sigma,
+            definitions,
+            bodies,
+            loads,
+            q_dependent=[z_G],
+            holonomic=[z_G - R * sm.cos(theta)],
+            nonholonomic=nonholonomic,
+            inputs=[M_w, M_b, M_s],
+            state=[*sigma, theta, gamma, psi, x_G, y_G, phi, alpha, beta],
+        )
+        return method, psyms
+
+    @classmethod
+    def _extras(cls, method: Any, to_plain: Any) -> dict[str, Any]:
+        return {
+            "reduced_gibbs_wheel": to_plain(method.reduced_gibbs("wheel")),
+            "kinematic_system": to_plain(method.kinematic_system),
+            "qdot_order": [str(s.func) for s in method.q],
+        }
+
+    # --------------------------------------------------------------- helpers
+    @staticmethod
+    def _finite(name: str, value: float) -> float:
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"{name}={value!r} is not a number.") from None
+        if not np.isfinite(v):
+            raise InvalidInputError(f"{name}={v} is not finite; give a finite number.")
+        return v
+
+    def operating_point(
+        self, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0, t: float = 0.0
+    ) -> np.ndarray:
+        """Straight running upright along x0, eq. 57.
+
+        Parameters
+        ----------
+        speed : float
+            Forward speed v* (m/s); negative rolls backwards.
+        omega_b, omega_s : float
+            Spin rates of the balancing and steering flywheels (rad/s).
+        t : float
+            Time at which the cyclic coordinates are evaluated (s).
+        """
+        v = self._finite("speed", speed)
+        wb = self._finite("omega_b", omega_b)
+        ws = self._finite("omega_s", omega_s)
+        R = self.params["R"]
+        x = np.zeros(self.n_states)
+        x[1] = v / R
+        x[4] = wb
+        x[5] = ws
+        x[9] = v * t
+        x[11] = v / R * t
+        x[12] = wb * t
+        x[13] = ws * t
+        return x
+
+    def initial_state(
+        self,
+        speed: float = 0.0,
+        theta: float = 0.0,
+        gamma: float = 0.0,
+        psi: float = 0.0,
+        omega_b: float = 0.0,
+        omega_s: float = 0.0,
+    ) -> np.ndarray:
+        """Initial condition of eq. 73: upright rolling at ``speed`` with perturbed angles.
+
+        Angles are in radians; the flywheel rates default to zero as in the paper.
+        """
+        x = self.operating_point(speed, omega_b, omega_s)
+        for name, value, idx in (("theta", theta, 6), ("gamma", gamma, 7), ("psi", psi, 8)):
+            v = self._finite(name, value)
+            if idx != 8 and abs(v) >= np.pi / 2:
+                raise InvalidInputError(
+                    f"{name}={v} rad is at or beyond the singularity |angle| = pi/2 of eq. 18; "
+                    "give an angle of magnitude below pi/2."
+                )
+            x[idx] = v
+        return x
+
+    def linearize(
+        self, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Linearization ``(A, B)`` about the straight running of eq. 57 (eqs. 60–61).
+
+        Parameters
+        ----------
+        speed : float
+            Forward speed v* (m/s).
+        omega_b, omega_s : float
+            Flywheel spin rates (rad/s).
+
+        Returns
+        -------
+        A : ndarray, shape (14, 14)
+        B : ndarray, shape (14, 3)
+        """
+        x = self.operating_point(speed, omega_b, omega_s)
+        return self.jacobian(x, np.zeros(self.n_inputs))
+
+    def state_space(self, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0) -> Any:
+        """The linearization as a python-control ``StateSpace`` (outputs: the full state)."""
+        import control
+
+        A, B = self.linearize(speed, omega_b, omega_s)
+        C = np.eye(self.n_states)
+        D = np.zeros((self.n_states, self.n_inputs))
+        return control.ss(
+            A, B, C, D,
+            inputs=list(self.input_names),
+            outputs=list(self.state_names),
+            states=list(self.state_names),
+        )
+
+    def contact_point_velocity(self, x: Any) -> np.ndarray:
+        """Velocity of the wheel's material contact point P in F0 (eq. 5); zero by eq. 9.
+
+        Computed from the state independently of the kinematic equations: from
+        ``v_G = (x_G', y_G', z_G')`` of eq. 19 with eq. 13 and ``omega_w x r_GP``.
+        """
+        xs = self._check_state(x)
+        qd = self.rhs(xs)[..., 6:]
+        s1, s2, s3 = xs[..., 0], xs[..., 1], xs[..., 2]
+        theta, psi = xs[..., 6], xs[..., 8]
+        R = self.params["R"]
+        theta_dot, x_dot, y_dot = qd[..., 0], qd[..., 3], qd[..., 4]
+        z_dot = -R * np.sin(theta) * theta_dot
+        # omega_w x r_GP in F2 with omega_w = (s1, s2, s3), r_GP = (0, 0, -R)
+        c_f2 = np.stack([-R * s2, R * s1, np.zeros_like(s1)], axis=-1)
+        cps, sps, cth, sth = np.cos(psi), np.sin(psi), np.cos(theta), np.sin(theta)
+        # rotate F2 components into F0: T02^T
+        e2x = np.stack([cps, sps, np.zeros_like(psi)], -1)
+        e2y = np.stack([-sps * cth, cps * cth, sth], -1)
+        e2z = np.stack([sps * sth, -cps * sth, cth], -1)
+        cross = c_f2[..., :1] * e2x + c_f2[..., 1:2] * e2y + c_f2[..., 2:3] * e2z
+        v_G = np.stack([x_dot, y_dot, z_dot], -1)
+        return v_G + cross
