@@ -16,7 +16,13 @@ from dataclasses import dataclass
 import sympy as sm
 from sympy.printing.numpy import NumPyPrinter
 
-__all__ = ["GeneratedFunction", "generate_source", "operation_count", "compile_source"]
+__all__ = [
+    "GeneratedFunction",
+    "compile_source",
+    "generate_source",
+    "namespace_source",
+    "operation_count",
+]
 
 
 @dataclass(frozen=True)
@@ -55,6 +61,8 @@ def generate_source(
     name: str,
     outputs: Mapping[str, sm.Matrix],
     arguments: Mapping[str, Sequence[sm.Symbol]],
+    *,
+    scalar: bool = False,
 ) -> GeneratedFunction:
     """Write one function computing several matrices with shared subexpressions.
 
@@ -66,6 +74,11 @@ def generate_source(
         Output name -> symbolic matrix (a column matrix gives a vector output).
     arguments : mapping of str to sequence of Symbol
         Argument name -> the symbols its last axis holds, in order.
+
+    scalar : bool, optional
+        Write a function of one state (arguments of shape ``(n,)``) with ``math``
+        functions, which is several times faster for a single state in pure Python
+        and is the form numba compiles.
 
     Returns
     -------
@@ -87,8 +100,9 @@ def generate_source(
     lead = arguments and next(iter(arguments))
     for arg, syms in arguments.items():
         for i, s in enumerate(syms):
-            lines.append(f"    {printer.doprint(s)} = {arg}[..., {i}]")
-    shape_src = f"{lead}.shape[:-1]" if lead else "()"
+            index = f"[{i}]" if scalar else f"[..., {i}]"
+            lines.append(f"    {printer.doprint(s)} = {arg}{index}")
+    shape_src = "()" if scalar or not lead else f"{lead}.shape[:-1]"
     for key, shape, is_vector in layout:
         dims = f"({shape[0]},)" if is_vector else f"({shape[0]}, {shape[1]})"
         lines.append(f"    {key} = zeros({shape_src} + {dims})")
@@ -102,7 +116,10 @@ def generate_source(
                 k += 1
                 if expr == 0:
                     continue
-                index = f"[..., {i}]" if is_vector else f"[..., {i}, {j}]"
+                if scalar:
+                    index = f"[{i}]" if is_vector else f"[{i}, {j}]"
+                else:
+                    index = f"[..., {i}]" if is_vector else f"[..., {i}, {j}]"
                 lines.append(f"    {key}{index} = {printer.doprint(expr)}")
     lines.append(f"    return ({', '.join(key for key, _, _ in layout)},)")
     return GeneratedFunction(name, "\n".join(lines) + "\n", before, after)
@@ -112,10 +129,21 @@ _NAMESPACE_SRC = (
     "from numpy import (zeros, sin, cos, tan, sqrt, exp, log, abs, arctan2, arcsin, arccos,"
     " arctan, sinh, cosh, tanh, pi, sign)\n"
 )
+_SCALAR_NAMESPACE_SRC = (
+    "from numpy import zeros\n"
+    "from math import (sin, cos, tan, sqrt, exp, log, fabs as abs, atan2 as arctan2,"
+    " asin as arcsin, acos as arccos, atan as arctan, sinh, cosh, tanh, pi)\n"
+)
 
 
-def compile_source(source: str, name: str) -> object:
-    """Execute generated source in a numpy namespace and return the named function."""
+def namespace_source(scalar: bool) -> str:
+    """Import lines the generated source needs (numpy ufuncs, or ``math`` for scalars)."""
+    return _SCALAR_NAMESPACE_SRC if scalar else _NAMESPACE_SRC
+
+
+def compile_source(source: str, name: str, *, scalar: bool = False) -> object:
+    """Execute generated source in its namespace and return the named function."""
     namespace: dict[str, object] = {}
-    exec(compile(_NAMESPACE_SRC + source, f"<appell-generated {name}>", "exec"), namespace)
+    code = namespace_source(scalar) + source
+    exec(compile(code, f"<appell-generated {name}>", "exec"), namespace)
     return namespace[name]

@@ -26,6 +26,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["Model", "SymbolicResult", "Parameter"]
 
 _CACHE_FORMAT = "3"
+_GENERATED = ("core", "core_scalar", "energy", "jacobians")
 
 
 @dataclass(frozen=True)
@@ -176,6 +177,9 @@ class Model:
     @classmethod
     def cache_key(cls) -> str:
         """Key of the cached derivation: model name, sources and library versions."""
+        memo = cls._loaded.get(f"key:{cls.__module__}.{cls.__qualname__}")
+        if memo is not None:
+            return memo
         import numpy
 
         try:
@@ -184,16 +188,17 @@ class Model:
             sympy_version = version("sympy")
         except Exception:  # pragma: no cover
             sympy_version = "unknown"
-        return cache.digest(
+        key = cache.digest(
             _CACHE_FORMAT, cls.__name__, sympy_version, numpy.__version__,
             _source_fingerprint(cls._source_files()),
         )
+        cls._loaded[f"key:{cls.__module__}.{cls.__qualname__}"] = key
+        return key
 
     @classmethod
     def derive(cls) -> SymbolicResult:
         """Derive the equations of motion symbolically (no cache)."""
         import sympy as sm
-        import sympy.physics.mechanics as me
 
         method, psyms = cls.build()
         dyn = list(method.state)
@@ -203,12 +208,10 @@ class Model:
         def to_plain(expr: Any) -> Any:
             return sm.sympify(expr).subs(to_plain_map) if expr is not None else None
 
-        inputs = [sm.Symbol(str(s)) if isinstance(s, sm.Symbol) else s for s in method.inputs]
         for s, name in zip(method.inputs, cls.input_names):
             if not isinstance(s, sm.Symbol):  # dynamicsymbol input
                 to_plain_map[s] = sm.Symbol(name)
         inputs = [to_plain_map.get(s, s) for s in method.inputs]
-        del me
         result = SymbolicResult(
             state=[plain[s] for s in dyn],
             inputs=list(inputs),
@@ -256,7 +259,9 @@ class Model:
         args = {"x": x, "u": u, "p": p}
         n_s = len(sym.sigma)
         sdot = sm.Matrix(sm.symbols(f"_sd0:{n_s}"))
-        core = generate_source("core", {"M": sym.mass_matrix, "F": sym.forcing, "qd": sym.qdot}, args)
+        core_outputs = {"M": sym.mass_matrix, "F": sym.forcing, "qd": sym.qdot}
+        core = generate_source("core", core_outputs, args)
+        core_scalar = generate_source("core_scalar", core_outputs, args, scalar=True)
         energy = generate_source(
             "energy", {"E": sm.Matrix([sym.energy]), "P": sm.Matrix([sym.input_power])}, args
         )
@@ -274,6 +279,7 @@ class Model:
         )
         return {
             "core": core.source,
+            "core_scalar": core_scalar.source,
             "energy": energy.source,
             "jacobians": jac.source,
             "ops": {
@@ -291,7 +297,7 @@ class Model:
         if memo is not None:
             return memo
         code = cache.load_pickle(key, "num")
-        if not (isinstance(code, dict) and {"core", "energy", "jacobians", "ops"} <= set(code)):
+        if not (isinstance(code, dict) and set(_GENERATED) | {"ops"} <= set(code)):
             code = cls._generate()
             try:
                 cache.store_pickle(key, "num", code)
@@ -301,7 +307,8 @@ class Model:
 
         code = dict(code)
         code["functions"] = {
-            name: compile_source(code[name], name) for name in ("core", "energy", "jacobians")
+            name: compile_source(code[name], name, scalar=name.endswith("_scalar"))
+            for name in _GENERATED
         }
         cls._loaded[key + ".num"] = code
         return code
@@ -340,7 +347,11 @@ class Model:
         return arr
 
     def _functions(self) -> dict[str, Any]:
-        return self.numeric_code()["functions"]
+        funcs = self.__dict__.get("_funcs")
+        if funcs is None:
+            funcs = self.numeric_code()["functions"]
+            self.__dict__["_funcs"] = funcs
+        return funcs
 
     # ----------------------------------------------------------- public numerics
     def rhs(self, x: Any, u: Any = None) -> np.ndarray:
@@ -363,6 +374,9 @@ class Model:
         return self._rhs_unchecked(xs, us)
 
     def _rhs_unchecked(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        if x.ndim == 1 and u.ndim == 1:
+            M, F, qd = self._functions()["core_scalar"](x, u, self.p)
+            return self._assemble(np.linalg.solve(M, F), qd)
         if x.ndim == 1 and u.ndim == 2:
             x = np.broadcast_to(x, u.shape[:-1] + x.shape)
         M, F, qd = self._functions()["core"](x, u, self.p)

@@ -312,3 +312,15 @@ class Unicycle(Model):
         cross = c_f2[..., :1] * e2x + c_f2[..., 1:2] * e2y + c_f2[..., 2:3] * e2z
         v_G = np.stack([x_dot, y_dot, z_dot], -1)
         return v_G + cross
+
+
+def _derived_columns(self: Unicycle, x: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
+    """Angle rates (eq. 19), the speed R phi' of Fig. 6(h) and the flywheel rates of Fig. 7."""
+    xdot = self._rhs_unchecked(x, u) if len(x) else np.zeros_like(x)
+    out = {f"{name}_dot": xdot[:, i] for i, name in enumerate(self.state_names) if i >= 6}
+    out["speed"] = self.params["R"] * out["phi_dot"]
+    return out
+
+
+Unicycle.derived_columns = _derived_columns  # type: ignore[attr-defined]
+Unicycle.fall_states = ("theta", "gamma")  # type: ignore[attr-defined]

@@ -1,0 +1,259 @@
+"""Control design: pole placement for the structured PD law, full-state place/LQR.
+
+The PD law (eqs. 67–68) makes the closed-loop matrix affine in the six gains,
+``A_bar(g) = A + B sum_k g_k K_k``. Pole placement matches the coefficients of
+p(lambda) (eq. 71) to those of the requested poles by Newton iterations (scipy's
+``root``) from many starting points; every solution is verified by ``eig(A_bar)``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from appell.analysis.linear import (
+    CLOSED_LOOP_BLOCK,
+    closed_loop_eigenvalues,
+    closed_loop_matrix,
+    controllability,
+)
+from appell.control.laws import PD, StateFeedback
+from appell.errors import AppellError, InvalidInputError
+
+__all__ = [
+    "PolePlacementError",
+    "pd_from_poles",
+    "place_pd",
+    "place_full_state",
+    "lqr_full_state",
+    "FullStateDesign",
+]
+
+_GAIN_NAMES = ("p_w", "d_w", "p_b", "d_b", "p_s", "d_s")
+
+
+class PolePlacementError(AppellError, ValueError):
+    """The requested closed-loop poles cannot be reached by the controller's gains."""
+
+
+def _poles(poles: Sequence[complex], n: int) -> np.ndarray:
+    arr = np.asarray(poles, dtype=complex).ravel()
+    if arr.shape != (n,):
+        raise InvalidInputError(f"give exactly {n} desired poles; got {arr.shape[0]}.")
+    if not np.all(np.isfinite(arr)):
+        raise InvalidInputError("desired poles must be finite.")
+    coeffs = np.poly(arr)
+    if np.max(np.abs(coeffs.imag)) > 1e-9 * np.max(np.abs(coeffs)):
+        raise InvalidInputError(
+            "complex desired poles must come in conjugate pairs (the gains are real)."
+        )
+    return arr
+
+
+def _pd_basis(model: Any, speed: float, omega_b: float, omega_s: float) -> tuple[np.ndarray, list[np.ndarray], list[int]]:
+    A0 = closed_loop_matrix(model, PD(0, 0, 0, 0, 0, 0), speed, omega_b, omega_s)
+    cols = []
+    for k in range(6):
+        g = [0.0] * 6
+        g[k] = 1.0
+        cols.append(closed_loop_matrix(model, PD(*g), speed, omega_b, omega_s) - A0)
+    idx = [model.state_index(n) for n in CLOSED_LOOP_BLOCK]
+    return A0, cols, idx
+
+
+def pd_from_poles(
+    model: Any,
+    poles: Sequence[complex],
+    speed: float = 0.0,
+    omega_b: float = 0.0,
+    omega_s: float = 0.0,
+    *,
+    starts: int = 48,
+    seed: int = 0,
+    tol: float = 1e-8,
+) -> list[PD]:
+    """Every set of PD gains found that places the six closed-loop poles at ``poles``.
+
+    Parameters
+    ----------
+    model : Unicycle
+    poles : sequence of 6 complex
+        Desired roots of p(lambda) (eq. 71); complex ones in conjugate pairs.
+    speed, omega_b, omega_s : float
+        Operating point (eq. 57).
+    starts : int
+        Number of starting points of the Newton solver.
+    seed : int
+        Seed of the starting points.
+    tol : float
+        Relative tolerance on the placed poles.
+
+    Returns
+    -------
+    list of PD
+        Distinct solutions, smallest gain norm first.
+
+    Raises
+    ------
+    PolePlacementError
+        When no gains reach the poles (the structured law cannot place them).
+    """
+    from scipy.optimize import root
+
+    target_poles = _poles(poles, 6)
+    target = np.real(np.poly(target_poles))[1:]
+    scale = np.maximum(np.abs(target), 1.0)
+    A0, cols, idx = _pd_basis(model, speed, omega_b, omega_s)
+    sub0 = A0[np.ix_(idx, idx)]
+    subs = [c[np.ix_(idx, idx)] for c in cols]
+
+    def residual(g: np.ndarray) -> np.ndarray:
+        Ab = sub0 + sum(gk * ck for gk, ck in zip(g, subs))
+        return (np.real(np.poly(Ab))[1:] - target) / scale
+
+    rng = np.random.default_rng(seed)
+    magnitude = max(1.0, float(np.max(np.abs(target_poles))))
+    guesses = [np.array(PD().gains)]
+    for _ in range(starts - 1):
+        guesses.append(rng.uniform(-1, 1, 6) * 10 ** rng.uniform(0, math.log10(10 * magnitude) + 1, 6))
+    found: list[np.ndarray] = []
+    for g0 in guesses:
+        sol = root(residual, g0, method="hybr", options={"xtol": 1e-13})
+        g = sol.x
+        if not np.all(np.isfinite(g)):
+            continue
+        Ab = sub0 + sum(gk * ck for gk, ck in zip(g, subs))
+        got = np.linalg.eigvals(Ab)
+        if _same_poles(got, target_poles, tol):
+            if not any(np.allclose(g, f, rtol=1e-6, atol=1e-8) for f in found):
+                found.append(g)
+    if not found:
+        raise PolePlacementError(
+            f"no PD gains place the closed-loop poles at {np.round(target_poles, 6).tolist()} "
+            f"at speed={speed} m/s, omega_b={omega_b}, omega_s={omega_s} rad/s; the structured "
+            "PD law cannot reach them (try other poles, or full-state feedback)."
+        )
+    found.sort(key=lambda g: float(np.linalg.norm(g)))
+    return [PD(*map(float, g)) for g in found]
+
+
+def _same_poles(got: np.ndarray, want: np.ndarray, tol: float) -> bool:
+    got = list(got)
+    for w in want:
+        d = [abs(g - w) for g in got]
+        k = int(np.argmin(d))
+        if d[k] > tol * max(1.0, abs(w)) * 10:
+            return False
+        got.pop(k)
+    return True
+
+
+def place_pd(
+    model: Any,
+    poles: Sequence[complex] | None = None,
+    speed: float = 0.0,
+    omega_b: float = 0.0,
+    omega_s: float = 0.0,
+    *,
+    margin: float | None = None,
+    near: PD | None = None,
+) -> PD:
+    """PD gains that place the six closed-loop poles (or meet a stability margin).
+
+    Parameters
+    ----------
+    model : Unicycle
+    poles : sequence of 6 complex, optional
+        Desired closed-loop poles.
+    speed, omega_b, omega_s : float
+        Operating point.
+    margin : float, optional
+        Instead of ``poles``: place the poles at ``-margin * (1, 1.5, 2, 2.5, 3, 3.5)``,
+        so that every mode decays at least as fast as ``exp(-margin t)``.
+    near : PD, optional
+        Among several solutions return the one closest to these gains (default: the
+        smallest gains).
+    """
+    if (poles is None) == (margin is None):
+        raise InvalidInputError("give either poles (6 values) or margin (a positive decay rate).")
+    if margin is not None:
+        m = float(margin)
+        if not (math.isfinite(m) and m > 0):
+            raise InvalidInputError(f"margin={margin!r} must be a positive finite decay rate (1/s).")
+        poles = [-m * f for f in (1.0, 1.5, 2.0, 2.5, 3.0, 3.5)]
+    assert poles is not None
+    sols = pd_from_poles(model, poles, speed, omega_b, omega_s)
+    if near is None:
+        return sols[0]
+    ref = np.array(near.gains)
+    return min(sols, key=lambda c: float(np.linalg.norm(np.array(c.gains) - ref)))
+
+
+@dataclass(frozen=True)
+class FullStateDesign:
+    """A full-state feedback design on the controllable part of the linearization."""
+
+    controller: StateFeedback
+    K: np.ndarray
+    closed_loop_eigenvalues: np.ndarray
+    controllable_rank: int
+    uncontrollable_eigenvalues: np.ndarray
+
+
+def _controllable_part(model: Any, speed: float, omega_b: float, omega_s: float) -> tuple[Any, ...]:
+    x = model.operating_point(speed, omega_b, omega_s)
+    A, B = model.linearize(speed, omega_b, omega_s)
+    ctr = controllability(A, B, tuple(model.state_names))
+    T = ctr.basis
+    return x, A, B, T, ctr
+
+
+def place_full_state(
+    model: Any, poles: Sequence[complex], speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0
+) -> FullStateDesign:
+    """Full-state pole placement (python-control ``place``) on the controllable subspace.
+
+    ``poles`` must have as many entries as the controllable subspace has dimensions;
+    the uncontrollable modes (which no feedback moves) are reported.
+    """
+    import control
+
+    x, A, B, T, ctr = _controllable_part(model, speed, omega_b, omega_s)
+    p = _poles(poles, ctr.rank)
+    Ac, Bc = T.T @ A @ T, T.T @ B
+    Kc = control.place(Ac, Bc, p)
+    K = Kc @ T.T
+    Acl = A - B @ K
+    return FullStateDesign(StateFeedback(K, x), K, np.linalg.eigvals(Acl), ctr.rank, ctr.uncontrollable_eigenvalues)
+
+
+def lqr_full_state(
+    model: Any,
+    Q: Any = None,
+    R: Any = None,
+    speed: float = 0.0,
+    omega_b: float = 0.0,
+    omega_s: float = 0.0,
+) -> FullStateDesign:
+    """LQR (python-control ``lqr``) on the controllable subspace.
+
+    ``Q`` is given in the full state (14 x 14, default identity) and projected;
+    ``R`` is (3 x 3), default identity.
+    """
+    import control
+
+    x, A, B, T, ctr = _controllable_part(model, speed, omega_b, omega_s)
+    n, m = A.shape[0], B.shape[1]
+    Qf = np.eye(n) if Q is None else np.asarray(Q, dtype=float)
+    Rm = np.eye(m) if R is None else np.asarray(R, dtype=float)
+    if Qf.shape != (n, n) or Rm.shape != (m, m):
+        raise InvalidInputError(f"Q must be ({n}, {n}) and R ({m}, {m}); got {Qf.shape}, {Rm.shape}.")
+    Ac, Bc = T.T @ A @ T, T.T @ B
+    Kc, _, _ = control.lqr(Ac, Bc, T.T @ Qf @ T, Rm)
+    K = np.asarray(Kc) @ T.T
+    Acl = A - B @ K
+    return FullStateDesign(StateFeedback(K, x), K, np.linalg.eigvals(Acl), ctr.rank, ctr.uncontrollable_eigenvalues)
