@@ -18,6 +18,7 @@ Lagrange's method.
 
 from __future__ import annotations
 
+import random
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
@@ -35,6 +36,30 @@ _t = me.dynamicsymbols._t
 
 def _is_dynamic(expr: sm.Expr) -> bool:
     return bool(me.find_dynamicsymbols(expr))
+
+
+def _constant_matrix(mat: sm.Matrix, trials: int = 3) -> bool:
+    """Whether ``mat`` is free of the time-dependent symbols (checked at random values).
+
+    A numeric test is much cheaper than trigsimp and decides constancy of an inertia
+    matrix under a rotation (e.g. a disc about its axis) reliably.
+    """
+    dyn = sorted(me.find_dynamicsymbols(mat), key=str)
+    if not dyn:
+        return True
+    free = sorted(mat.free_symbols - {_t}, key=str)
+    rng = random.Random(12345)
+    values = {s: rng.uniform(0.5, 1.5) for s in free}
+    first = None
+    for _ in range(trials):
+        point = dict(values)
+        point.update({d: rng.uniform(-3, 3) for d in dyn})
+        num = mat.xreplace(point).evalf()
+        if first is None:
+            first = num
+        elif (num - first).norm() > 1e-9 * (1 + first.norm()):
+            return False
+    return True
 
 
 class BodyGibbs:
@@ -247,6 +272,45 @@ class AppellMethod:
     def _trig(self, expr: sm.Expr) -> sm.Expr:
         return sm.trigsimp(expr) if self._simplify else expr
 
+    def _trig_poly(self, expr: sm.Expr) -> sm.Expr:
+        """Cheap canonical form of a polynomial in sines and cosines.
+
+        Expands and rewrites ``sin(a)**2`` as ``1 - cos(a)**2`` so that Pythagorean
+        identities cancel exactly; much faster than ``trigsimp`` on large sums.
+        """
+        if not self._simplify:
+            return expr
+        expr = sm.expand(expr)
+
+        def rewrite(e: sm.Basic) -> sm.Basic:
+            if e.is_Pow and isinstance(e.base, sm.sin) and e.exp.is_Integer and e.exp >= 2:
+                k = int(e.exp)
+                return (1 - sm.cos(e.base.args[0]) ** 2) ** (k // 2) * e.base ** (k % 2)
+            return e
+
+        pows = {p: rewrite(p) for p in expr.atoms(sm.Pow)}
+        pows = {k: v for k, v in pows.items() if k != v}
+        return sm.expand(expr.xreplace(pows)) if pows else expr
+
+    def _trig_linear(self, expr: sm.Expr) -> sm.Expr:
+        """Simplify an expression linear in sigma coefficient by coefficient.
+
+        Velocities are linear in the pseudo-velocities; simplifying each (small)
+        trigonometric coefficient is far cheaper than simplifying the whole sum.
+        """
+        if not self._simplify:
+            return expr
+        expr = sm.expand(expr)
+        out = sm.S.Zero
+        rest = expr
+        for s in self.u:
+            c = expr.coeff(s)
+            if c != 0:
+                out += sm.factor_terms(self._trig_poly(c)) * s
+                rest -= c * s
+        rest = sm.expand(rest)
+        return out + (self._trig_poly(rest) if rest != 0 else 0)
+
     def _derive(self) -> None:
         t0 = time.perf_counter()
         self._solve_holonomic()
@@ -308,9 +372,11 @@ class AppellMethod:
     def _to_sigma(self, expr: Any) -> Any:
         """Replace coordinate rates (and dependent coordinates) by their sigma forms."""
         # substitute rates first so that derivatives of dependent coordinates resolve
+        # xreplace: exact atom replacement, much faster than subs on large expressions
         rates = {k: v for k, v in self._kin_subs.items() if isinstance(k, sm.Derivative)}
         coords = {k: v for k, v in self._kin_subs.items() if not isinstance(k, sm.Derivative)}
-        return expr.subs(rates).subs(coords)
+        out = expr.xreplace(rates)
+        return out.xreplace(coords) if coords else out
 
     def _expression_frame(self, body: Any) -> me.ReferenceFrame:
         if body in self._expression_frames:
@@ -323,17 +389,16 @@ class AppellMethod:
         # walk to neighbouring frames while the inertia stays constant in them
         while True:
             best = None
-            best_ops = None
+            best_cost = None
             for nb in list(current._dcm_dict.keys()):
                 if nb in visited:
                     continue
                 visited.add(nb)
-                mat = inertia.to_matrix(nb).applyfunc(sm.trigsimp)
-                if _is_dynamic(mat):
+                if not _constant_matrix(inertia.to_matrix(nb)):
                     continue
-                ops = sm.count_ops(nb.ang_vel_in(self.frame).to_matrix(nb))
-                if best_ops is None or ops < best_ops:
-                    best, best_ops = nb, ops
+                cost = len(me.find_dynamicsymbols(nb.dcm(self.frame)))
+                if best_cost is None or cost < best_cost:
+                    best, best_cost = nb, cost
             if best is None:
                 return current
             current = best
@@ -354,19 +419,21 @@ class AppellMethod:
                     f"the velocity of {body.masscenter.name} in {self.frame.name} is unknown: "
                     f"{exc}. Set the velocity of a point of the kinematic chain."
                 ) from exc
-            v = vel.to_matrix(ef).applyfunc(lambda e: self._trig(self._to_sigma(e)))
+            v = vel.to_matrix(ef).applyfunc(lambda e: self._trig_linear(self._to_sigma(e)))
             if isinstance(body, me.RigidBody):
                 w_body = body.frame.ang_vel_in(self.frame).to_matrix(ef)
-                w_body = w_body.applyfunc(lambda e: self._trig(self._to_sigma(e)))
+                w_body = w_body.applyfunc(lambda e: self._trig_linear(self._to_sigma(e)))
                 J = body.central_inertia.to_matrix(ef).applyfunc(sm.trigsimp)
             else:
                 w_body = sm.zeros(3, 1)
                 J = sm.zeros(3, 3)
             w_frame = ef.ang_vel_in(self.frame).to_matrix(ef)
-            w_frame = w_frame.applyfunc(lambda e: self._trig(self._to_sigma(e)))
+            w_frame = w_frame.applyfunc(lambda e: self._trig_linear(self._to_sigma(e)))
             # time derivatives in the inertial frame via frame derivatives (eq. 25)
-            acc = (self._to_sigma(v.diff(_t)) + w_frame.cross(v)).subs(self._sd_subs)
-            alpha = (self._to_sigma(w_body.diff(_t)) + w_frame.cross(w_body)).subs(self._sd_subs)
+            acc = (self._to_sigma(v.diff(_t)) + w_frame.cross(v)).xreplace(self._sd_subs)
+            alpha = (self._to_sigma(w_body.diff(_t)) + w_frame.cross(w_body)).xreplace(
+                self._sd_subs
+            )
             m = body.mass
             gibbs = (
                 m * (acc.T * acc)[0] / 2
@@ -392,7 +459,7 @@ class AppellMethod:
     def gibbs_function(self) -> sm.Expr:
         """The total acceleration energy S (eq. 20), in terms of q, sigma and sigma'."""
         back = {d: s.diff(_t) for s, d in zip(self.u, self._sd)}
-        return self._gibbs_sd.subs(back)
+        return self._gibbs_sd.xreplace(back)
 
     def reduced_gibbs(self, body: int | str | None = None) -> sm.Expr:
         """S (or one body's S_i) without the terms free of sigma' (eqs. 26, 33, 37, 38).
@@ -412,10 +479,10 @@ class AppellMethod:
                     f"body={body!r} is not one of {[b.name for b in bodies]}."
                 )
             expr = match[0].gibbs
-        zero = {d: 0 for d in self._sd}
-        reduced = sm.expand(expr - expr.subs(zero))
+        zero = {d: sm.S.Zero for d in self._sd}
+        reduced = sm.expand(expr - expr.xreplace(zero))
         back = {d: s.diff(_t) for s, d in zip(self.u, self._sd)}
-        return reduced.subs(back)
+        return reduced.xreplace(back)
 
     def _pseudo_forces(self) -> None:
         """Pi_i: coefficients of delta sigma_i in the virtual power (eqs. 41–49)."""
@@ -430,7 +497,9 @@ class AppellMethod:
             partials = me.partial_velocity([vel], list(self.u), self.frame)[0]
             for i, p in enumerate(partials):
                 pis[i] += vec.dot(p)
-        self.pseudo_forces = sm.Matrix(pis).applyfunc(lambda e: self._trig(self._to_sigma(e)))
+        self.pseudo_forces = sm.Matrix(pis).applyfunc(
+            lambda e: sm.factor_terms(self._trig_poly(self._to_sigma(e)))
+        )
         delta = sm.Matrix(sm.symbols(f"delta_sigma1:{n + 1}"))
         self.virtual_power = (self.pseudo_forces.T * delta)[0]
 
@@ -438,16 +507,16 @@ class AppellMethod:
         n = len(self.u)
         grad = sm.Matrix([sm.diff(self._gibbs_sd, d) for d in self._sd])
         mass = grad.jacobian(self._sd)
-        mass = mass.applyfunc(lambda e: self._trig(sm.expand(e)))
-        zero = {d: 0 for d in self._sd}
-        inertial = grad.subs(zero)
+        mass = mass.applyfunc(lambda e: sm.factor_terms(self._trig_poly(e)))
+        zero = {d: sm.S.Zero for d in self._sd}
+        inertial = grad.xreplace(zero)
         self.mass_matrix = mass
         self.forcing = self.pseudo_forces - inertial
         self._inertial_forces = inertial
         assert mass.shape == (n, n)
         back = {d: s.diff(_t) for s, d in zip(self.u, self._sd)}
         self.appell_equations = [
-            sm.Eq(grad[i].subs(back), self.pseudo_forces[i]) for i in range(n)
+            sm.Eq(grad[i].xreplace(back), self.pseudo_forces[i]) for i in range(n)
         ]
 
     # ------------------------------------------------------------------ full state
