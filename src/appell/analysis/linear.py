@@ -198,6 +198,17 @@ class Controllability:
     basis: np.ndarray
     uncontrollable_eigenvalues: np.ndarray
     uncontrollable_states: tuple[str, ...]
+    uncontrollable_directions: np.ndarray
+
+    def describe_directions(self, state_names: tuple[str, ...], threshold: float = 0.05) -> list[str]:
+        """Each uncontrollable direction as a readable combination of states."""
+        out = []
+        for k in range(self.uncontrollable_directions.shape[1]):
+            v = self.uncontrollable_directions[:, k]
+            v = v / v[np.argmax(np.abs(v))]
+            terms = [f"{c:+.3g} {n}" for c, n in zip(v, state_names) if abs(c) > threshold]
+            out.append(" ".join(terms))
+        return out
 
     @property
     def controllable(self) -> bool:
@@ -234,8 +245,9 @@ def controllability(A: np.ndarray, B: np.ndarray, state_names: tuple[str, ...] =
         U = full[:, r:]
         unc = np.linalg.eigvals(U.T @ A @ U)
     else:
+        U = np.zeros((n, 0))
         unc = np.array([], dtype=complex)
     names = state_names or tuple(f"x{i}" for i in range(n))
     proj = np.sum(V**2, axis=1)
     unreachable = tuple(nm for nm, p in zip(names, proj) if p < 1e-12)
-    return Controllability(r, n, V, unc, unreachable)
+    return Controllability(r, n, V, unc, unreachable, U)

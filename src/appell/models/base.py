@@ -444,6 +444,26 @@ class Model:
         B[:n_s] = B_s
         return A, B
 
+    def jacobian_batch(self, X: Any, U: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """Exact Jacobians at many states at once: arrays ``(N, n, n)`` and ``(N, n, m)``."""
+        xs = self._check_state(X, "X")
+        if xs.ndim != 2:
+            raise InvalidStateError("jacobian_batch takes states of shape (N, n).")
+        us = self._check_input(U, xs)
+        if us.ndim == 1:
+            us = np.broadcast_to(us, xs.shape[:-1] + us.shape)
+        f = self._functions()
+        M, F, qd = f["core"](xs, us, self.p)
+        s = np.linalg.solve(M, F[..., None])[..., 0]
+        M2, dr_dx, dF_du, dqd_dx = f["jacobians"](xs, us, s, self.p)
+        n_s = s.shape[-1]
+        A = np.zeros((len(xs), self.n_states, self.n_states))
+        B = np.zeros((len(xs), self.n_states, self.n_inputs))
+        A[:, :n_s] = np.linalg.solve(M2, dr_dx)
+        A[:, n_s:] = dqd_dx
+        B[:, :n_s] = np.linalg.solve(M2, dF_du)
+        return A, B
+
     def describe_parameters(self) -> list[tuple[str, float, str, str]]:
         """Rows (name, value, unit, description) of the parameter table."""
         return [(p.name, self.params[p.name], p.unit, p.description) for p in self.parameters]

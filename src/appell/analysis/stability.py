@@ -1,0 +1,205 @@
+"""Critical speed and root loci of straight running (section 4.1, Figs. 3–5)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from appell.analysis.linear import LATERAL_LONGITUDINAL, _finite
+from appell.errors import InvalidInputError
+
+__all__ = ["critical_speed", "critical_speed_closed_form", "RootLocus", "root_locus", "tilt_eigenvalues"]
+
+
+def _block_polys(model: Any, speeds: np.ndarray, omega_b: float, omega_s: float) -> np.ndarray:
+    """Jacobians of the closed 5x5 block at many speeds at once (batched generated code)."""
+    idx = [model.state_index(n) for n in LATERAL_LONGITUDINAL]
+    X = np.stack([model.operating_point(float(v), omega_b, omega_s) for v in speeds])
+    A = model.jacobian_batch(X)[0]
+    return A[:, idx][:, :, idx]
+
+
+def _split_roots(roots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Split the four roots of the quartic (eqs. 62/66) into the pitch and tilt pairs.
+
+    The pitch pair is real with one unstable root (section 4.1): it holds the largest
+    real root. If a complex-conjugate pair exists it is the tilt pair; if all roots are
+    real, the pitch partner is the most negative root (Figs. 3–5).
+    """
+    order = np.argsort(-roots.real)
+    r = roots[order]
+    top = r[0]
+    rest = r[1:]
+    is_complex = np.abs(rest.imag) > 1e-9 * max(1.0, float(np.max(np.abs(roots))))
+    if np.count_nonzero(is_complex) >= 2:
+        tilt = rest[is_complex][:2]
+        partner = rest[~is_complex]
+        partner = partner[0] if len(partner) else rest[np.argmin(rest.real)]
+    else:
+        partner = rest[np.argmin(rest.real)]
+        tilt = np.delete(rest, int(np.argmin(rest.real)))
+    pitch = np.sort_complex(np.array([partner, top], dtype=complex).real.astype(complex))
+    tilt = np.asarray(tilt, dtype=complex)
+    tilt = tilt[np.lexsort((tilt.imag, tilt.real))]
+    return pitch, tilt
+
+
+def _split_modes(model: Any, blocks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pitch and tilt pairs of each 5x5 block (one structural zero root is dropped)."""
+    pitch = np.zeros((len(blocks), 2), complex)
+    tilt = np.zeros((len(blocks), 2), complex)
+    for k in range(len(blocks)):
+        quartic = np.real(np.poly(blocks[k]))[:-1]
+        pitch[k], tilt[k] = _split_roots(np.roots(quartic))
+    return pitch, tilt
+
+
+def tilt_eigenvalues(model: Any, speed: float, omega_b: float = 0.0, omega_s: float = 0.0) -> np.ndarray:
+    """The tilt/yaw pair lambda_{3,4} at one speed."""
+    blocks = _block_polys(model, np.array([_finite("speed", speed)]), omega_b, omega_s)
+    return _split_modes(model, blocks)[1][0]
+
+
+def critical_speed_closed_form(model: Any) -> float:
+    """Eq. 64 with the model's parameters (valid for omega_b* = omega_s* = 0)."""
+    p = model.params
+    mh = p["m"] + p["m_b"] + p["m_s"]
+    num = (p["m_w"] * p["R"] ** 2 + p["m_b"] * p["r_b"] ** 2 + 4 * p["J_z"]) * (
+        p["m_w"] * p["R"] + mh * (p["R"] + p["h"])
+    ) * p["g"]
+    den = (3 * p["m_w"] * p["R"] + 2 * mh * (p["R"] + p["h"])) * p["m_w"] * p["R"]
+    return math.sqrt(num / den)
+
+
+def critical_speed(
+    model: Any,
+    omega_b: float = 0.0,
+    omega_s: float = 0.0,
+    *,
+    v_max: float = 50.0,
+    n_grid: int = 400,
+    tol: float = 1e-9,
+    closed_form: bool = True,
+) -> float:
+    """Speed above which the tilt pair stops being unstable (section 4.1).
+
+    For non-spinning flywheels this is eq. 64 in closed form. Otherwise the largest
+    real part of the tilt pair is scanned over ``0 <= v <= v_max`` and the last
+    unstable-to-stable crossing is refined by bisection. Returns 0 when the tilt is
+    stable at every speed (the paper's omega* = 100 rad/s case).
+
+    Parameters
+    ----------
+    model : Unicycle
+    omega_b, omega_s : float
+        Flywheel rates (rad/s).
+    v_max : float
+        Upper end of the scan (m/s).
+    n_grid : int
+        Scan points.
+    tol : float
+        Real parts below ``tol * max(1, |pitch|)`` count as stable (neutral).
+    closed_form : bool
+        Use eq. 64 when both rates are zero (default); ``False`` always scans.
+
+    Raises
+    ------
+    InvalidInputError
+        If the tilt is still unstable at ``v_max``.
+    """
+    omega_b, omega_s = _finite("omega_b", omega_b), _finite("omega_s", omega_s)
+    v_max = _finite("v_max", v_max)
+    if v_max <= 0:
+        raise InvalidInputError(f"v_max={v_max} must be positive.")
+    if closed_form and omega_b == 0.0 and omega_s == 0.0:
+        return critical_speed_closed_form(model)
+    speeds = np.linspace(0.0, v_max, n_grid)
+    pitch, tilt = _split_modes(model, _block_polys(model, speeds, omega_b, omega_s))
+    scale = max(1.0, float(np.max(np.abs(pitch))))
+    unstable = np.max(tilt.real, axis=1) > tol * scale
+    if unstable[-1]:
+        raise InvalidInputError(
+            f"the tilt pair is still unstable at v_max={v_max} m/s for omega_b={omega_b}, "
+            f"omega_s={omega_s} rad/s; raise v_max."
+        )
+    if not np.any(unstable):
+        return 0.0
+    k = int(np.nonzero(unstable)[0][-1])
+    lo, hi = float(speeds[k]), float(speeds[k + 1])
+    # refine the bracket on batched grids (each round shrinks it 63-fold)
+    for _ in range(6):
+        grid = np.linspace(lo, hi, 64)
+        tilt_g = _split_modes(model, _block_polys(model, grid, omega_b, omega_s))[1]
+        unst = np.max(tilt_g.real, axis=1) > tol * scale
+        if not unst[0]:  # pragma: no cover - bracket lost to round-off
+            break
+        j = int(np.nonzero(unst)[0][-1])
+        if j == len(grid) - 1:  # pragma: no cover
+            break
+        lo, hi = float(grid[j]), float(grid[j + 1])
+        if hi - lo < 1e-12 * max(1.0, hi):
+            break
+    return 0.5 * (lo + hi)
+
+
+@dataclass(frozen=True)
+class RootLocus:
+    """Nonzero eigenvalues as functions of the speed (Figs. 3–5).
+
+    Attributes
+    ----------
+    speeds : ndarray (K,)
+    pitch : ndarray (K, 2)
+        lambda_{1,2}.
+    tilt : ndarray (K, 2)
+        lambda_{3,4}.
+    omega_b, omega_s : float
+    critical_speed : float
+    """
+
+    speeds: np.ndarray
+    pitch: np.ndarray
+    tilt: np.ndarray
+    omega_b: float
+    omega_s: float
+    critical_speed: float
+
+    def table(self) -> np.ndarray:
+        """Columns: v, Re/Im of lambda_1..4 (pitch then tilt)."""
+        cols = [self.speeds]
+        for arr in (self.pitch, self.tilt):
+            for j in range(2):
+                cols += [arr[:, j].real, arr[:, j].imag]
+        return np.column_stack(cols)
+
+    def to_csv(self, path: Any) -> Any:
+        """Write :meth:`table` with a header."""
+        header = "v,re_l1,im_l1,re_l2,im_l2,re_l3,im_l3,re_l4,im_l4"
+        np.savetxt(path, self.table(), delimiter=",", header=header, comments="")
+        return path
+
+
+def root_locus(
+    model: Any,
+    omega_b: float = 0.0,
+    omega_s: float = 0.0,
+    *,
+    v_min: float = 0.0,
+    v_max: float = 10.0,
+    n: int = 201,
+) -> RootLocus:
+    """Pitch and tilt eigenvalues for ``n`` speeds in ``[v_min, v_max]`` (Figs. 3–5)."""
+    omega_b, omega_s = _finite("omega_b", omega_b), _finite("omega_s", omega_s)
+    v_min, v_max = _finite("v_min", v_min), _finite("v_max", v_max)
+    if not (v_max > v_min) or n < 2:
+        raise InvalidInputError(f"need v_max > v_min and n >= 2 (got {v_min}, {v_max}, {n}).")
+    speeds = np.linspace(v_min, v_max, int(n))
+    pitch, tilt = _split_modes(model, _block_polys(model, speeds, omega_b, omega_s))
+    try:
+        vcr = critical_speed(model, omega_b, omega_s)
+    except InvalidInputError:
+        vcr = float("nan")
+    return RootLocus(speeds, pitch, tilt, omega_b, omega_s, vcr)

@@ -1,0 +1,239 @@
+"""A thin uniform disc rolling without slipping: the engine's validation model.
+
+The rolling wheel of the seed paper on its own (sections 2–3 without body and
+flywheels): frames by yaw ``psi`` about z0, lean ``theta`` about x1 and spin ``phi``
+about y2 (eqs. 1–2), rolling constraints eqs. 9–11, ``z = R cos(theta)`` (eq. 13),
+pseudo-velocities the wheel's angular velocity in F2 (the first three of eq. 17),
+inertia eq. 21 and gravity (eq. 39). The upright straight rolling at speed ``v`` is
+stable exactly when ``v**2 > g R / 3`` (the classical thin-disc result).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from appell.errors import InvalidInputError, InvalidStateError
+from appell.models.base import Model, Parameter
+
+__all__ = ["RollingDisc", "DEFAULTS", "STATE_NAMES"]
+
+#: Default parameters (SI units).
+DEFAULTS: dict[str, float] = {"m": 1.0, "R": 0.3, "g": 9.81}
+
+#: State order: pseudo-velocities first (as eq. 54), then theta, psi, x, y, phi.
+STATE_NAMES = ("sigma1", "sigma2", "sigma3", "theta", "psi", "x", "y", "phi")
+
+_PARAMETERS = (
+    Parameter("m", DEFAULTS["m"], "kg", "mass of the disc"),
+    Parameter("R", DEFAULTS["R"], "m", "radius of the disc"),
+    Parameter("g", DEFAULTS["g"], "m/s^2", "gravitational acceleration"),
+)
+
+
+class RollingDisc(Model):
+    """Thin uniform disc rolling without slipping on a horizontal plane.
+
+    Parameters
+    ----------
+    **params : float
+        Any of ``m R g`` (SI units); the others take their defaults
+        (``m = 1 kg``, ``R = 0.3 m``, ``g = 9.81 m/s^2``).
+
+    Notes
+    -----
+    The state is ``(sigma1, sigma2, sigma3, theta, psi, x, y, phi)`` where
+    ``sigma = (theta', phi' + psi' sin(theta), psi' cos(theta))`` are the components
+    of the disc's angular velocity in the lean frame F2 (eq. 17, first three) and
+    ``(x, y)`` is the position of the centre. The model has no inputs.
+
+    Examples
+    --------
+    >>> disc = RollingDisc()
+    >>> disc.rhs(disc.operating_point(speed=2.0)).shape
+    (8,)
+    """
+
+    name = "rolling_disc"
+    parameters = _PARAMETERS
+    state_names = STATE_NAMES
+    input_names = ()
+    sigma_names = STATE_NAMES[:3]
+    fall_states = ("theta",)
+    citation = (
+        "Rolling wheel of X. Cao, D. C. Bui, D. Takács, G. Orosz, Autonomous Unicycle: "
+        "Modeling, Dynamics, and Control, eqs. 1-25; stability bound v^2 > g R / 3."
+    )
+
+    @classmethod
+    def build(cls) -> tuple[Any, dict[str, Any]]:
+        """Describe the disc with sympy.physics.mechanics and derive it.
+
+        Returns
+        -------
+        tuple
+            ``(AppellMethod, {parameter name: symbol})``.
+        """
+        import sympy as sm
+        import sympy.physics.mechanics as me
+
+        from appell.mechanics import AppellMethod
+
+        theta, psi, x, y, phi, z = me.dynamicsymbols("theta psi x y phi z")
+        sigma = me.dynamicsymbols("sigma1:4")
+        psyms = {p.name: sm.Symbol(p.name, positive=True) for p in _PARAMETERS}
+        m, R, g = psyms["m"], psyms["R"], psyms["g"]
+
+        # frames of eqs. 1-2 without the pitch: yaw psi about z0, lean theta about x1
+        F0 = me.ReferenceFrame("F0")
+        F1 = F0.orientnew("F1", "Axis", (psi, F0.z))
+        F2 = F1.orientnew("F2", "Axis", (theta, F1.x))
+        disc_frame = F2.orientnew("D", "Axis", (phi, F2.y))
+
+        origin = me.Point("O")
+        origin.set_vel(F0, 0)
+        G = origin.locatenew("G", x * F0.x + y * F0.y + z * F0.z)
+        G.set_vel(F0, G.pos_from(origin).dt(F0))
+        P = G.locatenew("P", -R * F2.z)  # eq. 8
+        P.v2pt_theory(G, F0, disc_frame)  # eq. 5
+
+        v_P = P.vel(F0)
+        nonholonomic = [v_P.dot(F0.x), v_P.dot(F0.y)]  # eqs. 10-11
+        w_disc = disc_frame.ang_vel_in(F0)  # eq. 7
+        definitions = [sm.trigsimp(w_disc.dot(axis)) for axis in (F2.x, F2.y, F2.z)]
+
+        disc = me.RigidBody(
+            "disc", G, disc_frame, m,
+            (me.inertia(F2, m * R**2 / 4, m * R**2 / 2, m * R**2 / 4), G),  # eq. 21
+        )
+        disc.potential_energy = m * g * G.pos_from(origin).dot(F0.z)
+        method = AppellMethod(
+            F0,
+            [theta, psi, x, y, phi],
+            sigma,
+            definitions,
+            [disc],
+            [(G, -m * g * F0.z)],  # eq. 39
+            q_dependent=[z],
+            holonomic=[z - R * sm.cos(theta)],  # eq. 13
+            nonholonomic=nonholonomic,
+            state=[*sigma, theta, psi, x, y, phi],
+        )
+        return method, psyms
+
+    @classmethod
+    def _extras(cls, method: Any, to_plain: Any) -> dict[str, Any]:
+        return {
+            "reduced_gibbs_disc": to_plain(method.reduced_gibbs("disc")),
+            "kinematic_system": to_plain(method.kinematic_system),
+            "qdot_order": [str(s.func) for s in method.q],
+        }
+
+    @classmethod
+    def _generate(cls) -> dict[str, Any]:
+        """Generate the numeric code from symbols renamed away from the argument names.
+
+        Work-around: :func:`appell.mechanics.codegen.generate_source` binds each state
+        symbol to a local variable of its own name, so a state called ``x`` shadows
+        the argument ``x`` of the generated function. The code is generated from a
+        copy of the symbolic result whose ``x`` and ``y`` are renamed; the stored
+        :meth:`symbolic` result keeps the public names.
+        """
+        import dataclasses
+
+        import sympy as sm
+
+        sym = cls.symbolic()
+        clash = {"x", "y", "u", "p", "s", "M", "F", "qd", "E", "P"}
+        rename = {s: sm.Symbol(f"_st_{s.name}") for s in sym.state if s.name in clash}
+        if not rename:
+            return super()._generate()
+
+        def sub(expr: Any) -> Any:
+            return expr.xreplace(rename)
+
+        safe = dataclasses.replace(
+            sym,
+            state=[rename.get(s, s) for s in sym.state],
+            sigma=[rename.get(s, s) for s in sym.sigma],
+            q=[rename.get(s, s) for s in sym.q],
+            mass_matrix=sub(sym.mass_matrix),
+            forcing=sub(sym.forcing),
+            qdot=sub(sym.qdot),
+            kinematic_matrix=sub(sym.kinematic_matrix),
+            kinematic_determinant=sub(sym.kinematic_determinant),
+            pseudo_forces=sub(sym.pseudo_forces),
+            energy=sub(sym.energy),
+            input_power=sub(sym.input_power),
+        )
+        memo = cls.cache_key() + ".sym"
+        cls._loaded[memo] = safe
+        try:
+            return super()._generate()
+        finally:
+            cls._loaded[memo] = sym
+
+    def jacobian(self, x: Any, u: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """Exact Jacobians ``(df/dx, df/du)`` at one state; ``df/du`` has no columns.
+
+        Same formula as :meth:`Model.jacobian` (``dsigma'/dx = M^-1 d(F - M s)/dx``),
+        written out here because the base method cannot place the input Jacobian of
+        a model without inputs (shape ``(n_sigma,)`` into ``(n_sigma, 0)``).
+        """
+        xs = self._check_state(x)
+        if xs.ndim != 1:
+            raise InvalidStateError("jacobian takes one state of shape (n,).")
+        us = self._check_input(u, xs)
+        f = self._functions()
+        M, F, _ = f["core"](xs, us, self.p)
+        s = np.linalg.solve(M, F)
+        M2, dr_dx, _, dqd_dx = f["jacobians"](xs, us, s, self.p)
+        A = np.vstack([np.linalg.solve(M2, dr_dx), dqd_dx])
+        return A, np.zeros((self.n_states, 0))
+
+    # --------------------------------------------------------------- helpers
+    @staticmethod
+    def _finite(name: str, value: float) -> float:
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"{name}={value!r} is not a number.") from None
+        if not np.isfinite(v):
+            raise InvalidInputError(f"{name}={v} is not finite; give a finite number.")
+        return v
+
+    @property
+    def critical_speed(self) -> float:
+        """Lowest speed of stable upright rolling, ``sqrt(g R / 3)`` (m/s)."""
+        return float(np.sqrt(self.params["g"] * self.params["R"] / 3.0))
+
+    def operating_point(self, speed: float = 0.0, t: float = 0.0) -> np.ndarray:
+        """Upright straight rolling along x0 at ``speed`` (the disc's analogue of eq. 57).
+
+        Parameters
+        ----------
+        speed : float
+            Forward speed ``v = R sigma2`` (m/s); negative rolls backwards.
+        t : float
+            Time at which the cyclic coordinates ``x`` and ``phi`` are evaluated (s).
+        """
+        v = self._finite("speed", speed)
+        tt = self._finite("t", t)
+        R = self.params["R"]
+        x = np.zeros(self.n_states)
+        x[1] = v / R
+        x[5] = v * tt
+        x[7] = v / R * tt
+        return x
+
+    def linearize(self, speed: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Linearization ``(A, B)`` about upright straight rolling at ``speed``.
+
+        Returns
+        -------
+        A : ndarray, shape (8, 8)
+        B : ndarray, shape (8, 0)
+            Empty: the disc has no inputs.
+        """
+        return self.jacobian(self.operating_point(speed))
