@@ -9,13 +9,13 @@ from __future__ import annotations
 
 __all__ = [
     "AppellError",
-    "ModelDefinitionError",
+    "CacheError",
+    "InvalidInputError",
     "InvalidParameterError",
     "InvalidStateError",
-    "InvalidInputError",
-    "SingularKinematicsError",
-    "CacheError",
+    "ModelDefinitionError",
     "ScenarioError",
+    "SingularKinematicsError",
 ]
 
 

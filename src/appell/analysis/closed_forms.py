@@ -12,11 +12,11 @@ from typing import Any
 import sympy as sm
 
 __all__ = [
+    "APPENDIX_B_A",
+    "APPENDIX_B_B",
     "appendix_b",
     "appendix_b_closed_loop",
     "critical_speed_formula",
-    "APPENDIX_B_A",
-    "APPENDIX_B_B",
 ]
 
 #: (row, column) of the entries of A listed in Appendix B (1-based, as printed).

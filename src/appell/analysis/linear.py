@@ -16,17 +16,17 @@ import numpy as np
 from appell.errors import InvalidInputError
 
 __all__ = [
-    "Mode",
+    "CLOSED_LOOP_BLOCK",
+    "LATERAL_LONGITUDINAL",
+    "Controllability",
     "EigenAnalysis",
-    "eigen_analysis",
-    "open_loop_polynomial",
+    "Mode",
+    "closed_loop_eigenvalues",
     "closed_loop_matrix",
     "closed_loop_polynomial",
-    "closed_loop_eigenvalues",
     "controllability",
-    "Controllability",
-    "LATERAL_LONGITUDINAL",
-    "CLOSED_LOOP_BLOCK",
+    "eigen_analysis",
+    "open_loop_polynomial",
 ]
 
 #: States of the unicycle's closed 5x5 block whose spectrum is the nonzero open-loop one.

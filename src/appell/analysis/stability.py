@@ -11,7 +11,7 @@ import numpy as np
 from appell.analysis.linear import LATERAL_LONGITUDINAL, _finite
 from appell.errors import InvalidInputError
 
-__all__ = ["critical_speed", "critical_speed_closed_form", "RootLocus", "root_locus", "tilt_eigenvalues"]
+__all__ = ["RootLocus", "critical_speed", "critical_speed_closed_form", "root_locus", "tilt_eigenvalues"]
 
 
 def _block_polys(model: Any, speeds: np.ndarray, omega_b: float, omega_s: float) -> np.ndarray:

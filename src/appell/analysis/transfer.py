@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["TransferFunctionInfo", "transfer_functions", "transfer_functions_closed_form", "PAIRS"]
+__all__ = ["PAIRS", "TransferFunctionInfo", "transfer_functions", "transfer_functions_closed_form"]
 
 #: (input, output) pairs of Appendix D.
 PAIRS = (

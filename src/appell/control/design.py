@@ -9,6 +9,7 @@ p(lambda) (eq. 71) to those of the requested poles by Newton iterations (scipy's
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -17,7 +18,6 @@ import numpy as np
 
 from appell.analysis.linear import (
     CLOSED_LOOP_BLOCK,
-    closed_loop_eigenvalues,
     closed_loop_matrix,
     controllability,
 )
@@ -25,12 +25,12 @@ from appell.control.laws import PD, StateFeedback
 from appell.errors import AppellError, InvalidInputError
 
 __all__ = [
-    "PolePlacementError",
-    "pd_from_poles",
-    "place_pd",
-    "place_full_state",
-    "lqr_full_state",
     "FullStateDesign",
+    "PolePlacementError",
+    "lqr_full_state",
+    "pd_from_poles",
+    "place_full_state",
+    "place_pd",
 ]
 
 _GAIN_NAMES = ("p_w", "d_w", "p_b", "d_b", "p_s", "d_s")
@@ -90,7 +90,7 @@ def pd_from_poles(
     seed : int
         Seed of the starting points.
     tol : float
-        Relative tolerance on the placed poles.
+        Tolerance on the coefficients of p(lambda), relative to the requested ones.
 
     Returns
     -------
@@ -126,9 +126,8 @@ def pd_from_poles(
         g = sol.x
         if not np.all(np.isfinite(g)):
             continue
-        Ab = sub0 + sum(gk * ck for gk, ck in zip(g, subs))
-        got = np.linalg.eigvals(Ab)
-        if _same_poles(got, target_poles, tol):
+        # verify on the coefficients: eigenvalues of repeated poles are ill-conditioned
+        if np.max(np.abs(residual(g))) < tol:
             if not any(np.allclose(g, f, rtol=1e-6, atol=1e-8) for f in found):
                 found.append(g)
     if not found:
@@ -139,17 +138,6 @@ def pd_from_poles(
         )
     found.sort(key=lambda g: float(np.linalg.norm(g)))
     return [PD(*map(float, g)) for g in found]
-
-
-def _same_poles(got: np.ndarray, want: np.ndarray, tol: float) -> bool:
-    got = list(got)
-    for w in want:
-        d = [abs(g - w) for g in got]
-        k = int(np.argmin(d))
-        if d[k] > tol * max(1.0, abs(w)) * 10:
-            return False
-        got.pop(k)
-    return True
 
 
 def place_pd(
@@ -225,8 +213,14 @@ def place_full_state(
     x, A, B, T, ctr = _controllable_part(model, speed, omega_b, omega_s)
     p = _poles(poles, ctr.rank)
     Ac, Bc = T.T @ A @ T, T.T @ B
-    Kc = control.place(Ac, Bc, p)
+    with warnings.catch_warnings():
+        # the YT iteration only optimizes robustness; the poles are verified below
+        warnings.filterwarnings("ignore", message="Convergence was not reached")
+        Kc = control.place(Ac, Bc, p)
     K = Kc @ T.T
+    got = np.linalg.eigvals(Ac - Bc @ Kc)
+    if np.max(np.abs(np.sort_complex(got) - np.sort_complex(p))) > 1e-6 * max(1.0, np.max(np.abs(p))):
+        raise PolePlacementError(f"full-state placement missed the poles: got {np.sort_complex(got)}.")
     Acl = A - B @ K
     return FullStateDesign(StateFeedback(K, x), K, np.linalg.eigvals(Acl), ctr.rank, ctr.uncontrollable_eigenvalues)
 

@@ -17,7 +17,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-__all__ = ["cache_dir", "digest", "load", "store", "load_pickle", "store_pickle"]
+__all__ = ["cache_dir", "digest", "load", "load_pickle", "store", "store_pickle"]
 
 _FORMAT = 1
 

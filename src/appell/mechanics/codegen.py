@@ -39,7 +39,7 @@ class _Printer(NumPyPrinter):
     def __init__(self) -> None:
         super().__init__({"fully_qualified_modules": False, "inline": True})
 
-    def _print_Pow(self, expr: sm.Pow, rational: bool = False) -> str:  # noqa: ARG002
+    def _print_Pow(self, expr: sm.Pow, rational: bool = False) -> str:
         base, exp = expr.as_base_exp()
         if exp.is_Integer and 1 < int(exp) <= 4:
             b = self.parenthesize(base, sm.printing.precedence.PRECEDENCE["Mul"])

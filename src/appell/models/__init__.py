@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-__all__ = ["Unicycle", "RollingDisc"]
+__all__ = ["RollingDisc", "Unicycle"]
 
 
-def __getattr__(name: str):  # noqa: ANN202
+def __getattr__(name: str):
     if name == "Unicycle":
         from appell.models.unicycle import Unicycle
 

@@ -21,9 +21,9 @@ from appell.errors import InvalidInputError, InvalidParameterError, InvalidState
 from appell.mechanics import cache
 
 if TYPE_CHECKING:  # pragma: no cover
-    import sympy as sm
+    pass
 
-__all__ = ["Model", "SymbolicResult", "Parameter"]
+__all__ = ["Model", "Parameter", "SymbolicResult"]
 
 _CACHE_FORMAT = "3"
 _GENERATED = ("core", "core_scalar", "energy", "jacobians")

@@ -17,7 +17,7 @@ import numpy as np
 from appell.errors import InvalidInputError, InvalidStateError
 from appell.models.base import Model, Parameter
 
-__all__ = ["RollingDisc", "DEFAULTS", "STATE_NAMES"]
+__all__ = ["DEFAULTS", "STATE_NAMES", "RollingDisc"]
 
 #: Default parameters (SI units).
 DEFAULTS: dict[str, float] = {"m": 1.0, "R": 0.3, "g": 9.81}

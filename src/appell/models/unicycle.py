@@ -16,7 +16,7 @@ import numpy as np
 from appell.errors import InvalidInputError
 from appell.models.base import Model, Parameter
 
-__all__ = ["Unicycle", "TABLE_2", "STATE_NAMES", "INPUT_NAMES"]
+__all__ = ["INPUT_NAMES", "STATE_NAMES", "TABLE_2", "Unicycle"]
 
 #: Table 2 of the paper (SI units), plus gravity.
 TABLE_2: dict[str, float] = {

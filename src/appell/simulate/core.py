@@ -13,7 +13,7 @@ from appell.errors import InvalidInputError, InvalidStateError
 from appell.simulate.solution import FELL, FINISHED, NON_FINITE, Solution
 from appell.simulate.solvers import DOP853, RK4, Solver, get_solver
 
-__all__ = ["simulate", "closed_loop_field", "DEFAULT_FALL_ANGLE"]
+__all__ = ["DEFAULT_FALL_ANGLE", "closed_loop_field", "simulate"]
 
 #: Default fall limit on |theta| and |gamma|: 80 degrees, before the singularity of eq. 18.
 DEFAULT_FALL_ANGLE = math.radians(80.0)

@@ -13,7 +13,7 @@ import numpy as np
 
 from appell.errors import InvalidInputError
 
-__all__ = ["Solution", "FINISHED", "FELL", "NON_FINITE"]
+__all__ = ["FELL", "FINISHED", "NON_FINITE", "Solution"]
 
 FINISHED = "finished"
 FELL = "fell"

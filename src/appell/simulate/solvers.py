@@ -14,7 +14,7 @@ import numpy as np
 
 from appell.errors import InvalidInputError
 
-__all__ = ["RK4", "DOP853", "Solver", "SOLVERS", "get_solver"]
+__all__ = ["DOP853", "RK4", "SOLVERS", "Solver", "get_solver"]
 
 VectorField = Callable[[float, np.ndarray], np.ndarray]
 

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["root_locus_figure", "simulation_figure", "flywheel_figure", "save_figure"]
+__all__ = ["flywheel_figure", "root_locus_figure", "save_figure", "simulation_figure"]
 
 
 def _plt() -> Any:

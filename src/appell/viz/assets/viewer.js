@@ -1,0 +1,499 @@
+// appell 3D viewer: a simulated unicycle run (seed paper, sections 2.1-2.3).
+// Module loaded from a blob: URL by the bootstrap script of the page written by
+// appell.viz.animation.write_html. Data: <script id="appell-data" type="application/json">.
+// World axes are the ground frame F0 (z up). Poses come precomputed from
+// appell.viz.geometry (positions in m, quaternions x, y, z, w).
+import * as THREE from 'three';
+import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+
+const D = JSON.parse(document.getElementById('appell-data').textContent);
+const F = D.frames;
+const N = F.t.length;
+const T0 = F.t[0];
+const T_END = F.t[N - 1];
+const viewer = (window.appellViewer = Object.assign(window.appellViewer || {}, {
+  ready: false,
+  frame: 0,
+  nFrames: N,
+  webgl: false,
+  playing: false,
+  firstFrameMs: null,
+}));
+
+const $ = (id) => document.getElementById(id);
+const ui = {
+  play: $('play'),
+  slider: $('slider'),
+  time: $('time'),
+  speed: $('speed'),
+  follow: $('follow'),
+  reset: $('reset-view'),
+  view: $('view'),
+  plots: $('plots'),
+  banner: $('end-banner'),
+  msg: $('webgl-msg'),
+  status: $('status'),
+};
+
+ui.slider.min = '0';
+ui.slider.max = String(N - 1);
+ui.slider.step = '1';
+ui.slider.value = '0';
+ui.status.textContent = D.status_line;
+document.title = D.title;
+$('title').textContent = D.title;
+
+let frame = 0;
+let playing = false;
+let simTime = T0;
+let needsRender = true;
+
+function fmtTime(t) {
+  return 't = ' + t.toFixed(3) + ' s';
+}
+
+function frameAt(t) {
+  // frames are uniform at D.fps except that the last one is the run's final time
+  const k = Math.floor((t - T0) * D.fps + 1e-6);
+  if (t >= T_END - 1e-12) return N - 1;
+  return Math.max(0, Math.min(N - 1, k));
+}
+
+// ------------------------------------------------------------------ 3D scene
+const scene3d = { ok: false };
+
+function webglAvailable() {
+  try {
+    const c = document.createElement('canvas');
+    return !!(c.getContext('webgl2') || c.getContext('webgl'));
+  } catch (e) {
+    return false;
+  }
+}
+
+function vec(arr, k) {
+  return new THREE.Vector3(arr[3 * k], arr[3 * k + 1], arr[3 * k + 2]);
+}
+
+function buildScene() {
+  const P = D.params;
+  const R = P.R;
+  const h = P.h;
+  const renderer = new THREE.WebGLRenderer({ antialias: true });
+  renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+  renderer.setClearColor(0xeef2f6, 1);
+  ui.view.appendChild(renderer.domElement);
+  renderer.domElement.id = 'scene';
+
+  const scene = new THREE.Scene();
+  scene.fog = new THREE.Fog(0xeef2f6, 8, 40);
+  const camera = new THREE.PerspectiveCamera(40, 1, 0.01, 500);
+  camera.up.set(0, 0, 1);
+
+  scene.add(new THREE.HemisphereLight(0xffffff, 0x667788, 2.0));
+  const sun = new THREE.DirectionalLight(0xffffff, 1.6);
+  sun.position.set(3, -4, 6);
+  scene.add(sun);
+
+  // ground: a plane and a 0.5 m grid (GridHelper lies in x-z; turn it into x-y)
+  const b = D.bounds;
+  const cx = 0.5 * (b.xmin + b.xmax);
+  const cy = 0.5 * (b.ymin + b.ymax);
+  const size = Math.ceil(Math.max(b.xmax - b.xmin, b.ymax - b.ymin) + 10);
+  const ground = new THREE.Mesh(
+    new THREE.PlaneGeometry(size + 40, size + 40),
+    new THREE.MeshLambertMaterial({ color: 0xdfe5dc })
+  );
+  ground.position.set(cx, cy, -0.002);
+  scene.add(ground);
+  const divisions = Math.min(2 * size, 2000);
+  const grid = new THREE.GridHelper(divisions * 0.5, divisions, 0x8a9a8a, 0xb5c0b5);
+  grid.rotation.x = Math.PI / 2;
+  grid.position.set(Math.round(cx), Math.round(cy), 0);
+  scene.add(grid);
+  const axes = new THREE.AxesHelper(0.5);
+  axes.position.set(0, 0, 0.003);
+  scene.add(axes);
+
+  // trace of the contact point P (drawn up to the current frame)
+  const traceGeom = new THREE.BufferGeometry();
+  const tracePos = new Float32Array(3 * N);
+  for (let k = 0; k < N; k++) {
+    tracePos[3 * k] = F.P[3 * k];
+    tracePos[3 * k + 1] = F.P[3 * k + 1];
+    tracePos[3 * k + 2] = 0.004;
+  }
+  traceGeom.setAttribute('position', new THREE.BufferAttribute(tracePos, 3));
+  traceGeom.setDrawRange(0, 1);
+  const trace = new THREE.Line(traceGeom, new THREE.LineBasicMaterial({ color: 0x1f5fbf }));
+  trace.frustumCulled = false;
+  scene.add(trace);
+
+  const mat = (color, extra = {}) => new THREE.MeshLambertMaterial({ color, ...extra });
+
+  // rolling wheel: axle along y (rotation phi about y2), plane x-z
+  const wheel = new THREE.Group();
+  const tube = Math.max(0.08 * R, 0.006);
+  const tire = new THREE.Mesh(new THREE.TorusGeometry(R - tube, tube, 12, 64), mat(0x3a3a3a));
+  tire.geometry.rotateX(Math.PI / 2);
+  wheel.add(tire);
+  const hub = new THREE.Mesh(new THREE.CylinderGeometry(0.12 * R, 0.12 * R, 0.3 * R, 20), mat(0x888888));
+  wheel.add(hub);
+  const nSpokes = 8;
+  for (let i = 0; i < nSpokes; i++) {
+    const pivot = new THREE.Group();
+    const marked = i === 0;
+    const spoke = new THREE.Mesh(
+      new THREE.BoxGeometry(marked ? 0.1 * R : 0.035 * R, marked ? 0.08 * R : 0.035 * R, R - tube),
+      mat(marked ? 0xd81b1b : 0xc8c8c8)
+    );
+    spoke.position.z = -(R - tube) / 2;
+    pivot.add(spoke);
+    pivot.rotation.y = (2 * Math.PI * i) / nSpokes;
+    wheel.add(pivot);
+  }
+  const valve = new THREE.Mesh(new THREE.SphereGeometry(1.6 * tube, 12, 8), mat(0xd81b1b));
+  valve.position.set(0, 0, -(R - tube));
+  wheel.add(valve);
+  scene.add(wheel);
+
+  // body: origin at G, axes F3; fork, crown and mast up to B = G + h z3
+  const body = new THREE.Group();
+  const bodyMat = mat(0x1d1d22);
+  const crownZ = R + 0.25 * (h - R > 0 ? h - R : R);
+  const forkGap = 0.3 * R + 0.05 * R;
+  for (const side of [-1, 1]) {
+    const leg = new THREE.Mesh(new THREE.BoxGeometry(0.15 * R, 0.07 * R, crownZ), bodyMat);
+    leg.position.set(0, side * forkGap, crownZ / 2);
+    body.add(leg);
+  }
+  const crown = new THREE.Mesh(new THREE.BoxGeometry(0.25 * R, 2 * forkGap + 0.07 * R, 0.12 * R), bodyMat);
+  crown.position.z = crownZ;
+  body.add(crown);
+  const mastTop = h + 0.25 * R;
+  const mast = new THREE.Mesh(new THREE.BoxGeometry(0.2 * R, 0.2 * R, mastTop - crownZ), bodyMat);
+  mast.position.z = 0.5 * (mastTop + crownZ);
+  body.add(mast);
+  const com = new THREE.Mesh(new THREE.SphereGeometry(0.16 * R, 16, 12), mat(0xf2c200));
+  com.position.z = h;
+  body.add(com);
+  scene.add(body);
+
+  // flywheel: rim, translucent disc and a marked diameter; spin axis given
+  function flywheel(radius, color, axis) {
+    const g = new THREE.Group();
+    const rimTube = Math.max(0.06 * radius, 0.004);
+    const rim = new THREE.Mesh(new THREE.TorusGeometry(radius - rimTube, rimTube, 10, 64), mat(color));
+    const disc = new THREE.Mesh(
+      new THREE.CylinderGeometry(radius - rimTube, radius - rimTube, 0.02 * radius, 48),
+      mat(color, { transparent: true, opacity: 0.35, depthWrite: false })
+    );
+    const bar = new THREE.Mesh(new THREE.BoxGeometry(2 * radius - 2 * rimTube, 0.1 * radius, 0.05 * radius), mat(color));
+    const tip = new THREE.Mesh(new THREE.BoxGeometry(0.22 * radius, 0.16 * radius, 0.08 * radius), mat(0xffffff));
+    tip.position.x = 0.78 * radius;
+    // build around z (torus default), then turn z onto the spin axis
+    disc.geometry.rotateX(Math.PI / 2);
+    for (const m of [rim, disc, bar, tip]) g.add(m);
+    const holder = new THREE.Group();
+    holder.add(g);
+    if (axis === 'x') g.rotation.y = Math.PI / 2;
+    return holder;
+  }
+  const balance = flywheel(P.r_b, 0xd62728, 'x');
+  const steer = flywheel(P.r_s, 0x2ca02c, 'z');
+  scene.add(balance, steer);
+
+  const controls = new OrbitControls(camera, renderer.domElement);
+  controls.enableDamping = false;
+  controls.addEventListener('change', () => {
+    needsRender = true;
+  });
+
+  function resetView() {
+    const g = vec(F.G, frame);
+    const target = new THREE.Vector3(g.x, g.y, 0.5 * (R + h));
+    camera.position.set(target.x - 1.3, target.y - 1.7, target.z + 0.8);
+    controls.target.copy(target);
+    controls.update();
+    needsRender = true;
+  }
+
+  const q = new THREE.Quaternion();
+  function pose(k) {
+    const set = (obj, posArr, quatArr) => {
+      obj.position.set(posArr[3 * k], posArr[3 * k + 1], posArr[3 * k + 2]);
+      q.set(quatArr[4 * k], quatArr[4 * k + 1], quatArr[4 * k + 2], quatArr[4 * k + 3]);
+      obj.quaternion.copy(q);
+    };
+    set(wheel, F.G, F.q_wheel);
+    set(body, F.G, F.q_body);
+    set(balance, F.B, F.q_balance);
+    set(steer, F.B, F.q_steer);
+    traceGeom.setDrawRange(0, k + 1);
+    if (ui.follow.checked) {
+      const target = new THREE.Vector3(F.G[3 * k], F.G[3 * k + 1], 0.5 * (R + h));
+      const delta = target.clone().sub(controls.target);
+      camera.position.add(delta);
+      controls.target.copy(target);
+      controls.update();
+    }
+  }
+
+  function resize() {
+    const w = Math.max(1, ui.view.clientWidth);
+    const hgt = Math.max(1, ui.view.clientHeight);
+    renderer.setSize(w, hgt, true);
+    camera.aspect = w / hgt;
+    camera.updateProjectionMatrix();
+    needsRender = true;
+  }
+
+  Object.assign(scene3d, {
+    ok: true,
+    render: () => renderer.render(scene, camera),
+    pose,
+    resize,
+    resetView,
+  });
+  resize();
+  resetView();
+}
+
+// ------------------------------------------------------------------ time plots
+const plot = { ctx: null, bg: null, panels: [], w: 0, h: 0, dpr: 1 };
+
+function niceTicks(lo, hi, n) {
+  const span = hi - lo || 1;
+  const raw = span / n;
+  const mag = Math.pow(10, Math.floor(Math.log10(raw)));
+  const step = [1, 2, 2.5, 5, 10].map((m) => m * mag).find((s) => s >= raw) || 10 * mag;
+  const ticks = [];
+  for (let v = Math.ceil(lo / step) * step; v <= hi + 1e-9 * span; v += step) ticks.push(+v.toPrecision(12));
+  return ticks;
+}
+
+function layoutPlots() {
+  const canvas = ui.plots;
+  const dpr = window.devicePixelRatio || 1;
+  const w = Math.max(1, canvas.clientWidth);
+  const h = Math.max(1, canvas.clientHeight);
+  canvas.width = Math.round(w * dpr);
+  canvas.height = Math.round(h * dpr);
+  Object.assign(plot, { ctx: canvas.getContext('2d'), w, h, dpr });
+  const groups = D.plots.groups;
+  const left = 58;
+  const right = 12;
+  const top = 8;
+  const gap = 34;
+  const bottom = 30;
+  const ph = (h - top - bottom - gap * (groups.length - 1)) / groups.length;
+  const t = D.plots.t;
+  const tmin = t[0];
+  const tmax = t[t.length - 1] > tmin ? t[t.length - 1] : tmin + 1;
+  plot.panels = groups.map((g, i) => {
+    let lo = Infinity;
+    let hi = -Infinity;
+    for (const s of g.series) for (const v of s.values) { if (v < lo) lo = v; if (v > hi) hi = v; }
+    if (!isFinite(lo)) { lo = -1; hi = 1; }
+    if (hi - lo < 1e-9) { lo -= 1; hi += 1; }
+    const pad = 0.06 * (hi - lo);
+    return { g, x0: left, x1: w - right, y0: top + i * (ph + gap), y1: top + i * (ph + gap) + ph,
+             lo: lo - pad, hi: hi + pad, tmin, tmax };
+  });
+  // static layer
+  const bg = document.createElement('canvas');
+  bg.width = canvas.width;
+  bg.height = canvas.height;
+  const c = bg.getContext('2d');
+  c.scale(dpr, dpr);
+  c.fillStyle = '#ffffff';
+  c.fillRect(0, 0, w, h);
+  c.font = '11px system-ui, sans-serif';
+  for (const p of plot.panels) {
+    const X = (tt) => p.x0 + ((tt - p.tmin) / (p.tmax - p.tmin)) * (p.x1 - p.x0);
+    const Y = (v) => p.y1 - ((v - p.lo) / (p.hi - p.lo)) * (p.y1 - p.y0);
+    c.strokeStyle = '#e3e3e3';
+    c.fillStyle = '#555';
+    c.lineWidth = 1;
+    c.textAlign = 'right';
+    c.textBaseline = 'middle';
+    for (const v of niceTicks(p.lo, p.hi, 4)) {
+      c.beginPath(); c.moveTo(p.x0, Y(v)); c.lineTo(p.x1, Y(v)); c.stroke();
+      c.fillText(String(+v.toPrecision(4)), p.x0 - 4, Y(v));
+    }
+    c.textAlign = 'center';
+    c.textBaseline = 'top';
+    for (const v of niceTicks(p.tmin, p.tmax, 6)) {
+      c.beginPath(); c.moveTo(X(v), p.y0); c.lineTo(X(v), p.y1); c.stroke();
+      c.fillText(String(+v.toPrecision(4)), X(v), p.y1 + 3);
+    }
+    c.strokeStyle = '#999';
+    c.strokeRect(p.x0, p.y0, p.x1 - p.x0, p.y1 - p.y0);
+    c.save();
+    c.beginPath(); c.rect(p.x0, p.y0, p.x1 - p.x0, p.y1 - p.y0); c.clip();
+    for (const s of p.g.series) {
+      c.strokeStyle = s.color;
+      c.lineWidth = 1.4;
+      c.beginPath();
+      s.values.forEach((v, i) => (i ? c.lineTo(X(t[i]), Y(v)) : c.moveTo(X(t[i]), Y(v))));
+      c.stroke();
+    }
+    c.restore();
+    // y label and legend
+    c.save();
+    c.translate(12, 0.5 * (p.y0 + p.y1));
+    c.rotate(-Math.PI / 2);
+    c.textAlign = 'center';
+    c.textBaseline = 'middle';
+    c.fillStyle = '#333';
+    c.fillText(p.g.label, 0, 0);
+    c.restore();
+    let lx = p.x0 + 8;
+    c.textAlign = 'left';
+    c.textBaseline = 'middle';
+    for (const s of p.g.series) {
+      c.fillStyle = s.color;
+      c.fillRect(lx, p.y0 + 9, 14, 3);
+      c.fillStyle = '#222';
+      c.fillText(s.label, lx + 18, p.y0 + 10);
+      lx += 24 + c.measureText(s.label).width;
+    }
+  }
+  c.fillStyle = '#333';
+  c.textAlign = 'center';
+  c.textBaseline = 'bottom';
+  c.fillText('t (s)', 0.5 * (left + w - right), h - 1);
+  plot.bg = bg;
+}
+
+function drawPlots() {
+  const { ctx, bg, dpr } = plot;
+  if (!ctx) return;
+  ctx.setTransform(1, 0, 0, 1, 0, 0);
+  ctx.drawImage(bg, 0, 0);
+  ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+  const t = F.t[frame];
+  for (const p of plot.panels) {
+    const x = p.x0 + ((t - p.tmin) / (p.tmax - p.tmin)) * (p.x1 - p.x0);
+    ctx.strokeStyle = '#e0115f';
+    ctx.lineWidth = 1.5;
+    ctx.beginPath(); ctx.moveTo(x, p.y0); ctx.lineTo(x, p.y1); ctx.stroke();
+  }
+}
+
+function timeFromPlotX(clientX) {
+  const rect = ui.plots.getBoundingClientRect();
+  const p = plot.panels[0];
+  if (!p) return null;
+  const x = clientX - rect.left;
+  return p.tmin + ((x - p.x0) / (p.x1 - p.x0)) * (p.tmax - p.tmin);
+}
+
+// ------------------------------------------------------------------ state and UI
+function setFrame(k, fromTime = false) {
+  frame = Math.max(0, Math.min(N - 1, k | 0));
+  if (!fromTime) simTime = F.t[frame];
+  viewer.frame = frame;
+  ui.slider.value = String(frame);
+  ui.time.textContent = fmtTime(F.t[frame]);
+  ui.banner.hidden = !(D.end_text && frame === N - 1);
+  if (scene3d.ok) scene3d.pose(frame);
+  drawPlots();
+  needsRender = true;
+}
+
+function setPlaying(on) {
+  playing = on;
+  viewer.playing = on;
+  ui.play.textContent = on ? 'Pause' : 'Play';
+  ui.play.setAttribute('aria-pressed', on ? 'true' : 'false');
+}
+
+ui.play.addEventListener('click', () => {
+  if (!playing && frame >= N - 1) setFrame(0);
+  setPlaying(!playing);
+});
+ui.slider.addEventListener('input', () => {
+  setPlaying(false);
+  setFrame(parseInt(ui.slider.value, 10));
+});
+ui.speed.addEventListener('change', () => {
+  ui.speed.blur();
+});
+ui.follow.addEventListener('change', () => {
+  if (scene3d.ok) scene3d.pose(frame);
+  needsRender = true;
+});
+ui.reset.addEventListener('click', () => {
+  if (scene3d.ok) scene3d.resetView();
+});
+let dragging = false;
+ui.plots.addEventListener('pointerdown', (e) => {
+  dragging = true;
+  setPlaying(false);
+  const t = timeFromPlotX(e.clientX);
+  if (t !== null) setFrame(frameAt(t));
+});
+window.addEventListener('pointerup', () => { dragging = false; });
+ui.plots.addEventListener('pointermove', (e) => {
+  if (!dragging) return;
+  const t = timeFromPlotX(e.clientX);
+  if (t !== null) setFrame(frameAt(t));
+});
+window.addEventListener('keydown', (e) => {
+  if (e.target && e.target.tagName === 'INPUT' && e.target.type !== 'range' && e.target.type !== 'checkbox') return;
+  if (e.code === 'Space') { e.preventDefault(); ui.play.click(); }
+  else if (e.code === 'ArrowRight' && e.target === document.body) setFrame(frame + 1);
+  else if (e.code === 'ArrowLeft' && e.target === document.body) setFrame(frame - 1);
+});
+window.addEventListener('resize', () => {
+  if (scene3d.ok) scene3d.resize();
+  layoutPlots();
+  drawPlots();
+});
+
+let last = performance.now();
+function tick(now) {
+  const dt = Math.min(0.1, Math.max(0, (now - last) / 1000));
+  last = now;
+  if (playing) {
+    simTime += dt * parseFloat(ui.speed.value || '1');
+    if (simTime >= T_END) {
+      simTime = T_END;
+      setPlaying(false);
+    }
+    const k = frameAt(simTime);
+    if (k !== frame) setFrame(k, true);
+  }
+  if (needsRender && scene3d.ok) {
+    scene3d.render();
+    needsRender = false;
+  }
+  requestAnimationFrame(tick);
+}
+
+// ------------------------------------------------------------------ start
+if (webglAvailable()) {
+  try {
+    buildScene();
+    viewer.webgl = true;
+  } catch (err) {
+    ui.msg.hidden = false;
+    ui.msg.textContent = '3D view unavailable (' + err.message + '); the time plots still work.';
+  }
+} else {
+  ui.msg.hidden = false;
+  ui.msg.textContent = 'WebGL is not available in this browser, so the 3D view is off; the time plots, slider and playback still work.';
+}
+layoutPlots();
+setFrame(0);
+if (scene3d.ok) {
+  scene3d.render();
+  needsRender = false;
+}
+requestAnimationFrame(() => {
+  viewer.ready = true;
+  viewer.firstFrameMs = performance.now();
+  document.body.dataset.ready = '1';
+});
+requestAnimationFrame(tick);
