@@ -73,11 +73,23 @@ def test_closed_loop_entries_eq_b7_and_polynomial_b9(unicycle):
     gains = dict(zip(("p_w", "d_w", "p_b", "d_b", "p_s", "d_s"), rng.uniform(1, 40, 6)))
     speed, wb, ws = 4.0, 20.0, -10.0
     Ab = closed_loop_matrix(unicycle, PD(**gains), speed, wb, ws)
-    cl = {k: float(v) for k, v in appendix_b_closed_loop(gains, unicycle.params, speed=speed,
-                                                          omega_b=wb, omega_s=ws).items()}
+    cl = {
+        k: float(v)
+        for k, v in appendix_b_closed_loop(
+            gains, unicycle.params, speed=speed, omega_b=wb, omega_s=ws
+        ).items()
+    }
     ol = {k: float(v) for k, v in appendix_b(unicycle.params, speed, wb, ws).items()}
-    pos = {"A11": (1, 1), "A17": (1, 7), "A24": (2, 4), "A28": (2, 8), "A33": (3, 3),
-           "A39": (3, 9), "A44": (4, 4), "A48": (4, 8)}
+    pos = {
+        "A11": (1, 1),
+        "A17": (1, 7),
+        "A24": (2, 4),
+        "A28": (2, 8),
+        "A33": (3, 3),
+        "A39": (3, 9),
+        "A44": (4, 4),
+        "A48": (4, 8),
+    }
     for key, (i, j) in pos.items():
         assert Ab[i - 1, j - 1] == pytest.approx(cl[key], rel=1e-10), key
     # the reliable coefficients of (B9); the lambda^2 one is garbled in the text
@@ -85,10 +97,23 @@ def test_closed_loop_entries_eq_b7_and_polynomial_b9(unicycle):
     A13, A14, A31, A34, A41, A43 = (ol[k] for k in ("A13", "A14", "A31", "A34", "A41", "A43"))
     p = closed_loop_polynomial(Ab, unicycle)
     assert p[1] == pytest.approx(-(a["A11"] + a["A33"] + a["A44"]), rel=1e-9)
-    c4 = (a["A11"] * a["A33"] + a["A11"] * a["A44"] - A13 * A31 - A14 * A41 + a["A33"] * a["A44"]
-          - A34 * A43 - a["A17"] - a["A39"] - a["A48"])
+    c4 = (
+        a["A11"] * a["A33"]
+        + a["A11"] * a["A44"]
+        - A13 * A31
+        - A14 * A41
+        + a["A33"] * a["A44"]
+        - A34 * A43
+        - a["A17"]
+        - a["A39"]
+        - a["A48"]
+    )
     assert p[2] == pytest.approx(c4, rel=1e-9)
-    c1 = -(a["A11"] * a["A39"] * a["A48"] + a["A17"] * a["A33"] * a["A48"] + a["A17"] * a["A39"] * a["A44"])
+    c1 = -(
+        a["A11"] * a["A39"] * a["A48"]
+        + a["A17"] * a["A33"] * a["A48"]
+        + a["A17"] * a["A39"] * a["A44"]
+    )
     assert p[5] == pytest.approx(c1, rel=1e-9)
     assert p[6] == pytest.approx(-a["A17"] * a["A39"] * a["A48"], rel=1e-9)
 

@@ -39,8 +39,19 @@ def test_entries_the_appendix_does_not_list(symbolic_AB):
     p = {s.name: s for s in sym.params}
     assert sm.simplify(B[4, 1] - 2 / (p["m_b"] * p["r_b"] ** 2)) == 0
     assert sm.simplify(B[5, 2] - 2 / (p["m_s"] * p["r_s"] ** 2)) == 0
-    kin = {(7, 1): 1, (8, 4): 1, (9, 3): 1, (10, 2): p["R"], (11, 1): -p["R"], (11, 9): v,
-           (12, 2): 1, (13, 1): -1, (13, 5): 1, (14, 3): -1, (14, 6): 1}
+    kin = {
+        (7, 1): 1,
+        (8, 4): 1,
+        (9, 3): 1,
+        (10, 2): p["R"],
+        (11, 1): -p["R"],
+        (11, 9): v,
+        (12, 2): 1,
+        (13, 1): -1,
+        (13, 5): 1,
+        (14, 3): -1,
+        (14, 6): 1,
+    }
     for i in range(6, 14):
         for j in range(14):
             want = kin.get((i + 1, j + 1), 0)

@@ -20,7 +20,19 @@ __all__ = [
 ]
 
 #: (row, column) of the entries of A listed in Appendix B (1-based, as printed).
-APPENDIX_B_A = ((1, 3), (1, 4), (1, 7), (2, 1), (2, 3), (2, 8), (3, 1), (3, 4), (4, 1), (4, 3), (4, 8))
+APPENDIX_B_A = (
+    (1, 3),
+    (1, 4),
+    (1, 7),
+    (2, 1),
+    (2, 3),
+    (2, 8),
+    (3, 1),
+    (3, 4),
+    (4, 1),
+    (4, 3),
+    (4, 8),
+)
 #: (row, column) of the entries of B listed in Appendix B.
 APPENDIX_B_B = ((1, 2), (2, 1), (3, 3), (4, 1))
 
@@ -33,7 +45,10 @@ def _symbols(params: Mapping[str, Any] | None) -> dict[str, Any]:
 
 
 def appendix_b(
-    params: Mapping[str, Any] | None = None, speed: Any = None, omega_b: Any = None, omega_s: Any = None
+    params: Mapping[str, Any] | None = None,
+    speed: Any = None,
+    omega_b: Any = None,
+    omega_s: Any = None,
 ) -> dict[str, Any]:
     """Entries A_ij, B_ij and Q1–Q3 of Appendix B (eqs. B5, B6, B8).
 
@@ -61,7 +76,10 @@ def appendix_b(
     Q2 = (3 * m_w + 2 * mh) * (m_b * r_b**2 + m_s * r_s**2 + 4 * J_y) + 12 * mh * m_w * h**2
     Q3 = m_w * R**2 + m_b * r_b**2 + 4 * J_z
     out = {
-        "m_hat": mh, "Q1": Q1, "Q2": Q2, "Q3": Q3,
+        "m_hat": mh,
+        "Q1": Q1,
+        "Q2": Q2,
+        "Q3": Q3,
         "A13": 2 * (3 * m_w * R + 2 * mh * (R + h)) * v / Q1,
         "A14": -2 * m_s * r_s**2 * ws / Q1,
         "A17": 4 * (m_w * R + mh * (R + h)) * g / Q1,
@@ -94,7 +112,9 @@ def appendix_b_closed_loop(
     mh, Q1, Q2, Q3 = b["m_hat"], b["Q1"], b["Q2"], b["Q3"]
     m_w, J_y = p["m_w"], p["J_y"]
     m_b, r_b, m_s, r_s = p["m_b"], p["r_b"], p["m_s"], p["r_s"]
-    pw, dw, pb, db, ps, ds = (sm.sympify(gains[k]) for k in ("p_w", "d_w", "p_b", "d_b", "p_s", "d_s"))
+    pw, dw, pb, db, ps, ds = (
+        sm.sympify(gains[k]) for k in ("p_w", "d_w", "p_b", "d_b", "p_s", "d_s")
+    )
     k2 = 4 * mh * (R + h) * h + m_b * r_b**2 + m_s * r_s**2 + 4 * J_y
     return {
         "A11": -4 * db / Q1,
@@ -116,6 +136,8 @@ def critical_speed_formula(params: Mapping[str, Any] | None = None) -> Any:
     m_b, r_b = p["m_b"], p["r_b"]
     mh = p["m"] + m_b + p["m_s"]
     return sm.sqrt(
-        (m_w * R**2 + m_b * r_b**2 + 4 * J_z) * (m_w * R + mh * (R + h)) * g
+        (m_w * R**2 + m_b * r_b**2 + 4 * J_z)
+        * (m_w * R + mh * (R + h))
+        * g
         / ((3 * m_w * R + 2 * mh * (R + h)) * m_w * R)
     )

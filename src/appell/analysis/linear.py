@@ -85,7 +85,12 @@ class EigenAnalysis:
 
 
 def _label_modes(
-    model: Any, A: np.ndarray, roots: np.ndarray, block: list[int], pitch_name: str, tilt_names: tuple[str, ...]
+    model: Any,
+    A: np.ndarray,
+    roots: np.ndarray,
+    block: list[int],
+    pitch_name: str,
+    tilt_names: tuple[str, ...],
 ) -> list[Mode]:
     """Eigenvectors of the full A for the block's roots, labelled by which angle dominates."""
     n = A.shape[0]
@@ -122,7 +127,9 @@ def open_loop_polynomial(A: np.ndarray, model: Any) -> np.ndarray:
     return c[:-1]
 
 
-def eigen_analysis(model: Any, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0) -> EigenAnalysis:
+def eigen_analysis(
+    model: Any, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0
+) -> EigenAnalysis:
     """Eigenvalues and labelled modes of the open loop at straight running (eq. 57).
 
     Parameters
@@ -133,12 +140,16 @@ def eigen_analysis(model: Any, speed: float = 0.0, omega_b: float = 0.0, omega_s
     omega_b, omega_s : float
         Flywheel spin rates (rad/s).
     """
-    speed, omega_b, omega_s = (_finite(k, v) for k, v in (("speed", speed), ("omega_b", omega_b), ("omega_s", omega_s)))
+    speed, omega_b, omega_s = (
+        _finite(k, v) for k, v in (("speed", speed), ("omega_b", omega_b), ("omega_s", omega_s))
+    )
     A, _ = model.linearize(speed=speed, omega_b=omega_b, omega_s=omega_s)
     w, V = np.linalg.eig(A)
     poly = open_loop_polynomial(A, model)
     roots = np.roots(poly)
-    modes = _label_modes(model, A, roots, _block(model, LATERAL_LONGITUDINAL), "gamma", ("theta", "psi"))
+    modes = _label_modes(
+        model, A, roots, _block(model, LATERAL_LONGITUDINAL), "gamma", ("theta", "psi")
+    )
     return EigenAnalysis(A, w, V, tuple(modes), poly, float(np.trace(A)))
 
 
@@ -160,7 +171,9 @@ def closed_loop_matrix(
     -------
     ndarray, shape (14, 14)
     """
-    speed, omega_b, omega_s = (_finite(k, v) for k, v in (("speed", speed), ("omega_b", omega_b), ("omega_s", omega_s)))
+    speed, omega_b, omega_s = (
+        _finite(k, v) for k, v in (("speed", speed), ("omega_b", omega_b), ("omega_s", omega_s))
+    )
     x = model.operating_point(speed, omega_b, omega_s)
     u0 = np.asarray(controller(x), dtype=float)
     A, B = model.jacobian(x, u0)
@@ -200,7 +213,9 @@ class Controllability:
     uncontrollable_states: tuple[str, ...]
     uncontrollable_directions: np.ndarray
 
-    def describe_directions(self, state_names: tuple[str, ...], threshold: float = 0.05) -> list[str]:
+    def describe_directions(
+        self, state_names: tuple[str, ...], threshold: float = 0.05
+    ) -> list[str]:
         """Each uncontrollable direction as a readable combination of states."""
         out = []
         for k in range(self.uncontrollable_directions.shape[1]):
@@ -224,7 +239,9 @@ def _orth(M: np.ndarray, tol: float) -> np.ndarray:
     return u[:, :r]
 
 
-def controllability(A: np.ndarray, B: np.ndarray, state_names: tuple[str, ...] = (), tol: float = 1e-9) -> Controllability:
+def controllability(
+    A: np.ndarray, B: np.ndarray, state_names: tuple[str, ...] = (), tol: float = 1e-9
+) -> Controllability:
     """Controllable subspace of (A, B) by orthogonal Krylov iteration (stable, unlike ctrb powers).
 
     Returns its dimension (the rank of the controllability matrix), an orthonormal

@@ -11,7 +11,13 @@ import numpy as np
 from appell.analysis.linear import LATERAL_LONGITUDINAL, _finite
 from appell.errors import InvalidInputError
 
-__all__ = ["RootLocus", "critical_speed", "critical_speed_closed_form", "root_locus", "tilt_eigenvalues"]
+__all__ = [
+    "RootLocus",
+    "critical_speed",
+    "critical_speed_closed_form",
+    "root_locus",
+    "tilt_eigenvalues",
+]
 
 
 def _block_polys(model: Any, speeds: np.ndarray, omega_b: float, omega_s: float) -> np.ndarray:
@@ -57,7 +63,9 @@ def _split_modes(model: Any, blocks: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return pitch, tilt
 
 
-def tilt_eigenvalues(model: Any, speed: float, omega_b: float = 0.0, omega_s: float = 0.0) -> np.ndarray:
+def tilt_eigenvalues(
+    model: Any, speed: float, omega_b: float = 0.0, omega_s: float = 0.0
+) -> np.ndarray:
     """The tilt/yaw pair lambda_{3,4} at one speed."""
     blocks = _block_polys(model, np.array([_finite("speed", speed)]), omega_b, omega_s)
     return _split_modes(model, blocks)[1][0]
@@ -67,9 +75,11 @@ def critical_speed_closed_form(model: Any) -> float:
     """Eq. 64 with the model's parameters (valid for omega_b* = omega_s* = 0)."""
     p = model.params
     mh = p["m"] + p["m_b"] + p["m_s"]
-    num = (p["m_w"] * p["R"] ** 2 + p["m_b"] * p["r_b"] ** 2 + 4 * p["J_z"]) * (
-        p["m_w"] * p["R"] + mh * (p["R"] + p["h"])
-    ) * p["g"]
+    num = (
+        (p["m_w"] * p["R"] ** 2 + p["m_b"] * p["r_b"] ** 2 + 4 * p["J_z"])
+        * (p["m_w"] * p["R"] + mh * (p["R"] + p["h"]))
+        * p["g"]
+    )
     den = (3 * p["m_w"] * p["R"] + 2 * mh * (p["R"] + p["h"])) * p["m_w"] * p["R"]
     return math.sqrt(num / den)
 

@@ -11,8 +11,15 @@ __all__ = ["PAIRS", "TransferFunctionInfo", "transfer_functions", "transfer_func
 
 #: (input, output) pairs of Appendix D.
 PAIRS = (
-    ("M_w", "gamma"), ("M_b", "theta"), ("M_s", "psi"), ("M_b", "psi"), ("M_s", "theta"),
-    ("M_w", "theta"), ("M_b", "gamma"), ("M_s", "gamma"), ("M_w", "psi"),
+    ("M_w", "gamma"),
+    ("M_b", "theta"),
+    ("M_s", "psi"),
+    ("M_b", "psi"),
+    ("M_s", "theta"),
+    ("M_w", "theta"),
+    ("M_b", "gamma"),
+    ("M_s", "gamma"),
+    ("M_w", "psi"),
 )
 
 
@@ -47,7 +54,9 @@ def _info(inp: str, out: str, tf: Any) -> TransferFunctionInfo:
 
     if np.all(np.abs(tf.num[0][0]) < 1e-12):
         return TransferFunctionInfo(inp, out, control.tf([0.0], [1.0]), np.array([]), np.array([]))
-    return TransferFunctionInfo(inp, out, tf, np.asarray(control.poles(tf)), np.asarray(control.zeros(tf)))
+    return TransferFunctionInfo(
+        inp, out, tf, np.asarray(control.poles(tf)), np.asarray(control.zeros(tf))
+    )
 
 
 def _minimal_tf(A: np.ndarray, B: np.ndarray, C: np.ndarray, tol: float) -> Any:
@@ -99,7 +108,9 @@ def transfer_functions(
     return out
 
 
-def transfer_functions_closed_form(model: Any, speed: float = 0.0) -> dict[tuple[str, str], TransferFunctionInfo]:
+def transfer_functions_closed_form(
+    model: Any, speed: float = 0.0
+) -> dict[tuple[str, str], TransferFunctionInfo]:
     """Appendix D's closed forms (non-spinning flywheels) with the entries A_ij, B_ij."""
     import control
 

@@ -79,9 +79,17 @@ class BodyGibbs:
         The full acceleration energy of the body.
     """
 
-    def __init__(self, name: str, frame: Any, velocity: sm.Matrix, angular_velocity: sm.Matrix,
-                 acceleration: sm.Matrix, angular_acceleration: sm.Matrix, gibbs: sm.Expr,
-                 kinetic_energy: sm.Expr) -> None:
+    def __init__(
+        self,
+        name: str,
+        frame: Any,
+        velocity: sm.Matrix,
+        angular_velocity: sm.Matrix,
+        acceleration: sm.Matrix,
+        angular_acceleration: sm.Matrix,
+        gibbs: sm.Expr,
+        kinetic_energy: sm.Expr,
+    ) -> None:
         self.name = name
         self.frame = frame
         self.velocity = velocity
@@ -196,7 +204,11 @@ class AppellMethod:
 
     # ------------------------------------------------------------------ validation
     def _validate_symbols(self) -> None:
-        for name, group in (("q_ind", self.q), ("sigma", self.u), ("q_dependent", self.q_dependent)):
+        for name, group in (
+            ("q_ind", self.q),
+            ("sigma", self.u),
+            ("q_dependent", self.q_dependent),
+        ):
             for s in group:
                 if not (isinstance(s, sm.core.function.AppliedUndef) and s.args == (_t,)):
                     raise ModelDefinitionError(
@@ -211,9 +223,7 @@ class AppellMethod:
             )
         for body in self.bodies:
             if not isinstance(body, (me.RigidBody, me.Particle)):
-                raise ModelDefinitionError(
-                    f"body {body!r} is not a sympy RigidBody or Particle."
-                )
+                raise ModelDefinitionError(f"body {body!r} is not a sympy RigidBody or Particle.")
 
     def _validate_counts(self) -> None:
         n_q, n_s = len(self.q), len(self.u)
@@ -234,11 +244,7 @@ class AppellMethod:
             )
         qd_all = [s.diff(_t) for s in [*self.q, *self.q_dependent]]
         for i, expr in enumerate(self._sigma_definitions + self._nonholonomic):
-            what = (
-                f"sigma_definitions[{i}]"
-                if i < n_s
-                else f"nonholonomic[{i - n_s}]"
-            )
+            what = f"sigma_definitions[{i}]" if i < n_s else f"nonholonomic[{i - n_s}]"
             if any(expr.has(s) for s in self.u):
                 raise ModelDefinitionError(f"{what} = {expr} contains a pseudo-velocity.")
             for qd in qd_all:
@@ -249,9 +255,7 @@ class AppellMethod:
                     )
 
     def _check_load(self, load: Any) -> tuple[Any, Vector]:
-        if isinstance(load, (me.Force, me.Torque)) or (
-            isinstance(load, tuple) and len(load) == 2
-        ):
+        if isinstance(load, (me.Force, me.Torque)) or (isinstance(load, tuple) and len(load) == 2):
             where, vec = load[0], load[1]
         else:
             raise ModelDefinitionError(
@@ -441,9 +445,7 @@ class AppellMethod:
                 + (alpha.T * w_body.cross(J * w_body))[0]
             )
             ke = m * (v.T * v)[0] / 2 + (w_body.T * J * w_body)[0] / 2
-            self.body_gibbs.append(
-                BodyGibbs(body.name, ef, v, w_body, acc, alpha, gibbs, ke)
-            )
+            self.body_gibbs.append(BodyGibbs(body.name, ef, v, w_body, acc, alpha, gibbs, ke))
             total += gibbs
             kinetic += ke
         self._gibbs_sd = total  # in terms of the plain symbols _sigmadot

@@ -170,7 +170,12 @@ class Model:
 
         here = Path(__file__).resolve().parent
         mech = here.parent / "mechanics"
-        files = [Path(inspect.getfile(cls)), here / "base.py", mech / "appell.py", mech / "codegen.py"]
+        files = [
+            Path(inspect.getfile(cls)),
+            here / "base.py",
+            mech / "appell.py",
+            mech / "codegen.py",
+        ]
         return files
 
     # ----------------------------------------------------------- derivation cache
@@ -189,7 +194,10 @@ class Model:
         except Exception:  # pragma: no cover
             sympy_version = "unknown"
         key = cache.digest(
-            _CACHE_FORMAT, cls.__name__, sympy_version, numpy.__version__,
+            _CACHE_FORMAT,
+            cls.__name__,
+            sympy_version,
+            numpy.__version__,
             _source_fingerprint(cls._source_files()),
         )
         cls._loaded[f"key:{cls.__module__}.{cls.__qualname__}"] = key

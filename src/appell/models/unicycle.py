@@ -36,8 +36,20 @@ TABLE_2: dict[str, float] = {
 
 #: State order of eq. 54.
 STATE_NAMES = (
-    "sigma1", "sigma2", "sigma3", "sigma4", "sigma5", "sigma6",
-    "theta", "gamma", "psi", "x_G", "y_G", "phi", "alpha", "beta",
+    "sigma1",
+    "sigma2",
+    "sigma3",
+    "sigma4",
+    "sigma5",
+    "sigma6",
+    "theta",
+    "gamma",
+    "psi",
+    "x_G",
+    "y_G",
+    "phi",
+    "alpha",
+    "beta",
 )
 #: Input order of eq. 55.
 INPUT_NAMES = ("M_w", "M_b", "M_s")
@@ -145,16 +157,25 @@ class Unicycle(Model):
 
         # bodies with the inertia tensors of eqs. 21, 27, 34
         wheel = me.RigidBody(
-            "wheel", G, wheel_frame, m_w,
+            "wheel",
+            G,
+            wheel_frame,
+            m_w,
             (me.inertia(F2, m_w * R**2 / 4, m_w * R**2 / 2, m_w * R**2 / 4), G),
         )
         body = me.RigidBody("body", B, F3, m, (me.inertia(F3, J_x, J_y, J_z), B))
         balance = me.RigidBody(
-            "balance", B, balance_frame, m_b,
+            "balance",
+            B,
+            balance_frame,
+            m_b,
             (me.inertia(F3, m_b * r_b**2 / 2, m_b * r_b**2 / 4, m_b * r_b**2 / 4), B),
         )
         steer = me.RigidBody(
-            "steer", B, steer_frame, m_s,
+            "steer",
+            B,
+            steer_frame,
+            m_s,
             (me.inertia(F3, m_s * r_s**2 / 4, m_s * r_s**2 / 4, m_s * r_s**2 / 2), B),
         )
         bodies = [wheel, body, balance, steer]
@@ -283,7 +304,10 @@ class Unicycle(Model):
         C = np.eye(self.n_states)
         D = np.zeros((self.n_states, self.n_inputs))
         return control.ss(
-            A, B, C, D,
+            A,
+            B,
+            C,
+            D,
             inputs=list(self.input_names),
             outputs=list(self.state_names),
             states=list(self.state_names),

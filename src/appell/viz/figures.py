@@ -29,8 +29,14 @@ def root_locus_figure(locus: Any, title: str | None = None) -> Any:
     colors = {"pitch": "tab:blue", "tilt": "tab:red"}
     for label, arr in (("pitch", locus.pitch), ("tilt", locus.tilt)):
         for j in range(2):
-            ax_c.plot(arr[:, j].real, arr[:, j].imag, ".", ms=2.5, color=colors[label],
-                      label=f"{label} $\\lambda_{{{1 + 2 * (label == 'tilt') + j}}}$" if j == 0 else None)
+            ax_c.plot(
+                arr[:, j].real,
+                arr[:, j].imag,
+                ".",
+                ms=2.5,
+                color=colors[label],
+                label=f"{label} $\\lambda_{{{1 + 2 * (label == 'tilt') + j}}}$" if j == 0 else None,
+            )
             ax_re.plot(locus.speeds, arr[:, j].real, color=colors[label], lw=1.5)
             ax_im.plot(locus.speeds, arr[:, j].imag, color=colors[label], lw=1.5)
     ax_c.axhline(0, color="0.6", lw=0.6)
@@ -44,13 +50,21 @@ def root_locus_figure(locus: Any, title: str | None = None) -> Any:
         ax.axhline(0, color="0.6", lw=0.6)
         if np.isfinite(vcr) and vcr > 0:
             ax.axvline(vcr, color="k", ls="--", lw=1)
-            ax.annotate(f"$v^*_{{cr}}$ = {vcr:.3g} m/s", (vcr, 0), xytext=(6, 8),
-                        textcoords="offset points", fontsize=8)
+            ax.annotate(
+                f"$v^*_{{cr}}$ = {vcr:.3g} m/s",
+                (vcr, 0),
+                xytext=(6, 8),
+                textcoords="offset points",
+                fontsize=8,
+            )
         ax.set_xlabel("$v^*$ [m/s]")
         ax.set_title(name)
-    fig.suptitle(title or (
-        f"Open-loop eigenvalues, $\\omega_b^*$ = {locus.omega_b:g}, $\\omega_s^*$ = {locus.omega_s:g} rad/s"
-    ))
+    fig.suptitle(
+        title
+        or (
+            f"Open-loop eigenvalues, $\\omega_b^*$ = {locus.omega_b:g}, $\\omega_s^*$ = {locus.omega_s:g} rad/s"
+        )
+    )
     return fig
 
 
@@ -89,7 +103,9 @@ def simulation_figure(solutions: Sequence[Any], labels: Sequence[str] | None = N
     ax.set_xlabel("t [s]")
     for sol in solutions:
         if sol.status != "finished":
-            flat[0].annotate(sol.message, (0.02, 0.02), xycoords="axes fraction", fontsize=7, color="r")
+            flat[0].annotate(
+                sol.message, (0.02, 0.02), xycoords="axes fraction", fontsize=7, color="r"
+            )
     return fig
 
 
@@ -98,8 +114,10 @@ def flywheel_figure(solutions: Sequence[Any], labels: Sequence[str] | None = Non
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), constrained_layout=True)
     labels = list(labels or [f"run {i + 1}" for i in range(len(solutions))])
-    for col, ax, title in (("alpha_dot", axes[0], "(a) balancing flywheel $\\dot\\alpha$ [rad/s]"),
-                           ("beta_dot", axes[1], "(b) steering flywheel $\\dot\\beta$ [rad/s]")):
+    for col, ax, title in (
+        ("alpha_dot", axes[0], "(a) balancing flywheel $\\dot\\alpha$ [rad/s]"),
+        ("beta_dot", axes[1], "(b) steering flywheel $\\dot\\beta$ [rad/s]"),
+    ):
         for sol, lab in zip(solutions, labels):
             ax.plot(sol.t, sol[col], lw=1.2, label=lab)
         ax.set_title(title)
