@@ -1,4 +1,4 @@
-"""Linearization about straight running (eqs. 57, 60–61) against Appendix B and finite differences."""
+"""Linearization about straight running (eqs. 57, 60–61) vs Appendix B and differences."""
 
 from __future__ import annotations
 
@@ -103,7 +103,7 @@ def test_jacobian_away_from_equilibrium_matches_differences(unicycle):
     x = rng.normal(size=14)
     x[6:8] = rng.uniform(-0.8, 0.8, 2)
     u = rng.normal(size=3)
-    A, B = unicycle.jacobian(x, u)
+    A, _B = unicycle.jacobian(x, u)
     A_fd = np.zeros_like(A)
     for j in range(14):
         e = np.zeros(14)

@@ -1,4 +1,4 @@
-"""Eigenvalues, critical speeds, root loci, transfer functions and controllability (section 4.1, App. C–D)."""
+"""Eigenvalues, critical speeds, root loci, transfer functions, controllability (4.1, C–D)."""
 
 from __future__ import annotations
 

@@ -190,7 +190,10 @@ def closed_loop_matrix(
 
 
 def closed_loop_polynomial(A_bar: np.ndarray, model: Any) -> np.ndarray:
-    """Coefficients of p(lambda) of eq. 71 / (B9): ``det(lambda I - A_bar) = p(lambda) lambda^8``."""
+    """Coefficients of p(lambda) of eq. 71 / (B9).
+
+    ``det(lambda I - A_bar) = p(lambda) lambda^8``.
+    """
     idx = _block(model, CLOSED_LOOP_BLOCK)
     return np.real(np.poly(A_bar[np.ix_(idx, idx)]))
 

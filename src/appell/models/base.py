@@ -439,7 +439,7 @@ class Model:
             raise InvalidStateError("jacobian takes one state of shape (n,).")
         us = self._check_input(u, xs)
         f = self._functions()
-        M, F, qd = f["core"](xs, us, self.p)
+        M, F, _qd = f["core"](xs, us, self.p)
         s = np.linalg.solve(M, F)
         M2, dr_dx, dF_du, dqd_dx = f["jacobians"](xs, us, s, self.p)
         A_s = np.linalg.solve(M2, dr_dx)
@@ -461,7 +461,7 @@ class Model:
         if us.ndim == 1:
             us = np.broadcast_to(us, xs.shape[:-1] + us.shape)
         f = self._functions()
-        M, F, qd = f["core"](xs, us, self.p)
+        M, F, _qd = f["core"](xs, us, self.p)
         s = np.linalg.solve(M, F[..., None])[..., 0]
         M2, dr_dx, dF_du, dqd_dx = f["jacobians"](xs, us, s, self.p)
         n_s = s.shape[-1]

@@ -321,7 +321,7 @@ class Unicycle(Model):
         """
         xs = self._check_state(x)
         qd = self.rhs(xs)[..., 6:]
-        s1, s2, s3 = xs[..., 0], xs[..., 1], xs[..., 2]
+        s1, s2, _s3 = xs[..., 0], xs[..., 1], xs[..., 2]
         theta, psi = xs[..., 6], xs[..., 8]
         R = self.params["R"]
         theta_dot, x_dot, y_dot = qd[..., 0], qd[..., 3], qd[..., 4]

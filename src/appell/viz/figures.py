@@ -43,7 +43,7 @@ def root_locus_figure(locus: Any, title: str | None = None) -> Any:
     ax_c.axvline(0, color="0.6", lw=0.6)
     ax_c.set_xlabel("Re $\\lambda$ [1/s]")
     ax_c.set_ylabel("Im $\\lambda$ [1/s]")
-    ax_c.set_title("(a) root locus, $v^*$: %.3g → %.3g m/s" % (locus.speeds[0], locus.speeds[-1]))
+    ax_c.set_title(f"(a) root locus, $v^*$: {locus.speeds[0]:.3g} → {locus.speeds[-1]:.3g} m/s")
     ax_c.legend(loc="best", fontsize=8)
     vcr = locus.critical_speed
     for ax, name in ((ax_re, "(b) Re $\\lambda$"), (ax_im, "(c) Im $\\lambda$")):
@@ -62,7 +62,8 @@ def root_locus_figure(locus: Any, title: str | None = None) -> Any:
     fig.suptitle(
         title
         or (
-            f"Open-loop eigenvalues, $\\omega_b^*$ = {locus.omega_b:g}, $\\omega_s^*$ = {locus.omega_s:g} rad/s"
+            f"Open-loop eigenvalues, $\\omega_b^*$ = {locus.omega_b:g}, "
+            f"$\\omega_s^*$ = {locus.omega_s:g} rad/s"
         )
     )
     return fig
