@@ -67,8 +67,9 @@ def _mono(**powers: int) -> tuple[int, ...]:
     return tuple(powers.get(f"d{i}", 0) for i in range(1, 7))
 
 
-def _compare_gibbs(paper: Paper, body: str, expected: dict[tuple[int, ...], sm.Expr],
-                   complete: bool) -> None:
+def _compare_gibbs(
+    paper: Paper, body: str, expected: dict[tuple[int, ...], sm.Expr], complete: bool
+) -> None:
     got = paper.gibbs_poly(body)
     for mono, coeff in expected.items():
         assert _vanishes(got.get(mono, 0) - coeff), (
@@ -95,20 +96,23 @@ def test_kinematic_matrix_eq18_appendix_e(paper: Paper) -> None:
     c, s = sm.cos, sm.sin
     # rows: x constraint, y constraint, sigma1..sigma6;
     # columns: x', y', psi', theta', phi', gamma', alpha', beta' (Appendix E, eqs. 10, 11, 17)
-    appendix_e = sm.Matrix([
-        [1, 0, -R * c(ps) * s(th), -R * c(th) * s(ps), -R * c(ps), 0, 0, 0],
-        [0, 1, -R * s(ps) * s(th), R * c(ps) * c(th), -R * s(ps), 0, 0, 0],
-        [0, 0, 0, 1, 0, 0, 0, 0],
-        [0, 0, s(th), 0, 1, 0, 0, 0],
-        [0, 0, c(th), 0, 0, 0, 0, 0],
-        [0, 0, s(th), 0, 0, 1, 0, 0],
-        [0, 0, -c(th) * s(ga), c(ga), 0, 0, 1, 0],
-        [0, 0, c(ga) * c(th), s(ga), 0, 0, 0, 1],
-    ])
+    appendix_e = sm.Matrix(
+        [
+            [1, 0, -R * c(ps) * s(th), -R * c(th) * s(ps), -R * c(ps), 0, 0, 0],
+            [0, 1, -R * s(ps) * s(th), R * c(ps) * c(th), -R * s(ps), 0, 0, 0],
+            [0, 0, 0, 1, 0, 0, 0, 0],
+            [0, 0, s(th), 0, 1, 0, 0, 0],
+            [0, 0, c(th), 0, 0, 0, 0, 0],
+            [0, 0, s(th), 0, 0, 1, 0, 0],
+            [0, 0, -c(th) * s(ga), c(ga), 0, 0, 1, 0],
+            [0, 0, c(ga) * c(th), s(ga), 0, 0, 0, 1],
+        ]
+    )
     engine = paper.method.kinematic_system  # rows: sigma defs then constraints; cols: q order
     q = list(paper.method.q)
-    cols = [q.index(v) for v in (paper.x_G, paper.y_G, ps, th, paper.phi, ga, paper.alpha,
-                                 paper.beta)]
+    cols = [
+        q.index(v) for v in (paper.x_G, paper.y_G, ps, th, paper.phi, ga, paper.alpha, paper.beta)
+    ]
     rows = [6, 7, 0, 1, 2, 3, 4, 5]
     arranged = engine.extract(rows, cols)
     assert all(_vanishes(e) for e in arranged - appendix_e)
@@ -137,8 +141,9 @@ def test_kinematic_equations_eq19(paper: Paper) -> None:
         got = paper.method.qdot[k]
         assert _vanishes(got - expected[coord]), f"{coord}': engine {got}, eq. 19 {expected[coord]}"
     assert paper.method.kinematic_matrix.shape == (8, 6)
-    assert all(_vanishes(e) for e in paper.method.kinematic_matrix * sm.Matrix(paper.s)
-               - paper.method.qdot)
+    assert all(
+        _vanishes(e) for e in paper.method.kinematic_matrix * sm.Matrix(paper.s) - paper.method.qdot
+    )
 
 
 # --------------------------------------------------------------------- Gibbs function
@@ -148,13 +153,17 @@ def test_wheel_acceleration_energy_eq26(paper: Paper) -> None:
     d1, d2, d3 = (s.diff(_t) for s in paper.s[:3])
     m_w, R = paper.p["m_w"], paper.p["R"]
     tt = sm.tan(paper.theta)
-    eq26 = m_w * R**2 * (
-        sm.Rational(5, 8) * d1**2
-        + (s3**2 * tt - 6 * s2 * s3) / 4 * d1
-        + sm.Rational(3, 4) * d2**2
-        + s1 * s3 * d2
-        + sm.Rational(1, 8) * d3**2
-        + (2 * s1 * s2 - s1 * s3 * tt) / 4 * d3
+    eq26 = (
+        m_w
+        * R**2
+        * (
+            sm.Rational(5, 8) * d1**2
+            + (s3**2 * tt - 6 * s2 * s3) / 4 * d1
+            + sm.Rational(3, 4) * d2**2
+            + s1 * s3 * d2
+            + sm.Rational(1, 8) * d3**2
+            + (2 * s1 * s2 - s1 * s3 * tt) / 4 * d3
+        )
     )
     assert _vanishes(paper.method.reduced_gibbs("wheel") - eq26)
 
@@ -195,23 +204,35 @@ def test_balance_flywheel_acceleration_energy_eq37(paper: Paper) -> None:
     assert _vanishes(paper.gibbs_poly("balance")[_mono(d1=2)] - c1)
     expected = {
         _mono(d1=2): c1,
-        _mono(d1=1): m_b * (
-            s3**2 * a * tt + s1 * s3 * (k * cg + R * h) * tt * sg
-            - 2 * s1 * s4 * (k * cg + R * h) * sg - s2 * s3 * (R**2 + R * h * cg)
-            - 2 * s3 * s4 * a - HALF * s4 * s5 * r_b**2 * sg
+        _mono(d1=1): m_b
+        * (
+            s3**2 * a * tt
+            + s1 * s3 * (k * cg + R * h) * tt * sg
+            - 2 * s1 * s4 * (k * cg + R * h) * sg
+            - s2 * s3 * (R**2 + R * h * cg)
+            - 2 * s3 * s4 * a
+            - HALF * s4 * s5 * r_b**2 * sg
         ),
         _mono(d2=2): HALF * m_b * R**2,
         _mono(d2=1): -m_b * ((s3**2 + s4**2) * R * h * sg - s1 * s3 * (R**2 + R * h * cg)),
         _mono(d3=2): HALF * m_b * b,
-        _mono(d3=1): m_b * (
-            -s3**2 * k * tt * cg * sg - s1 * s3 * b * tt + 2 * s1 * s4 * b
-            + s2 * s3 * R * h * sg + 2 * s3 * s4 * k * cg * sg - HALF * s4 * s5 * r_b**2 * cg
+        _mono(d3=1): m_b
+        * (
+            -(s3**2) * k * tt * cg * sg
+            - s1 * s3 * b * tt
+            + 2 * s1 * s4 * b
+            + s2 * s3 * R * h * sg
+            + 2 * s3 * s4 * k * cg * sg
+            - HALF * s4 * s5 * r_b**2 * cg
         ),
         _mono(d4=2): HALF * m_b * (h**2 + r_b**2 / 4),
-        _mono(d4=1): m_b * (
-            s1**2 * (k * cg + R * h) * sg - s3**2 * k * cg * sg
+        _mono(d4=1): m_b
+        * (
+            s1**2 * (k * cg + R * h) * sg
+            - s3**2 * k * cg * sg
             + s1 * s3 * (k * (cg**2 - sg**2) + R * h * cg)
-            + HALF * s1 * s5 * r_b**2 * sg + s2 * s3 * R * h * tt * sg
+            + HALF * s1 * s5 * r_b**2 * sg
+            + s2 * s3 * R * h * tt * sg
             + HALF * s3 * s5 * r_b**2 * cg
         ),
         _mono(d5=2): QUARTER * m_b * r_b**2,
@@ -234,23 +255,35 @@ def test_steer_flywheel_acceleration_energy_eq38(paper: Paper) -> None:
     assert _vanishes(paper.gibbs_poly("steer")[_mono(d1=2)] - c1)
     expected = {
         _mono(d1=2): c1,
-        _mono(d1=1): m_s * (
-            s3**2 * a * tt + s1 * s3 * (k * cg + R * h) * tt * sg
-            - 2 * s1 * s4 * (k * cg + R * h) * sg - s2 * s3 * (R**2 + R * h * cg)
-            - 2 * s3 * s4 * a + HALF * s4 * s6 * r_s**2 * cg
+        _mono(d1=1): m_s
+        * (
+            s3**2 * a * tt
+            + s1 * s3 * (k * cg + R * h) * tt * sg
+            - 2 * s1 * s4 * (k * cg + R * h) * sg
+            - s2 * s3 * (R**2 + R * h * cg)
+            - 2 * s3 * s4 * a
+            + HALF * s4 * s6 * r_s**2 * cg
         ),
         _mono(d2=2): HALF * m_s * R**2,
         _mono(d2=1): -m_s * ((s3**2 + s4**2) * R * h * sg - s1 * s3 * (R**2 + R * h * cg)),
         _mono(d3=2): HALF * m_s * k * sg**2,
-        _mono(d3=1): m_s * (
-            -s3**2 * k * tt * cg * sg - s1 * s3 * k * sg**2 * tt + 2 * s1 * s4 * k * sg**2
-            + s2 * s3 * R * h * sg + 2 * s3 * s4 * k * cg * sg - HALF * s4 * s6 * r_s**2 * sg
+        _mono(d3=1): m_s
+        * (
+            -(s3**2) * k * tt * cg * sg
+            - s1 * s3 * k * sg**2 * tt
+            + 2 * s1 * s4 * k * sg**2
+            + s2 * s3 * R * h * sg
+            + 2 * s3 * s4 * k * cg * sg
+            - HALF * s4 * s6 * r_s**2 * sg
         ),
         _mono(d4=2): HALF * m_s * k,
-        _mono(d4=1): m_s * (
-            s1**2 * (k * cg + R * h) * sg - s3**2 * k * cg * sg
+        _mono(d4=1): m_s
+        * (
+            s1**2 * (k * cg + R * h) * sg
+            - s3**2 * k * cg * sg
             + s1 * s3 * (k * (cg**2 - sg**2) + R * h * cg)
-            - HALF * s1 * s6 * r_s**2 * cg + s2 * s3 * R * h * tt * sg
+            - HALF * s1 * s6 * r_s**2 * cg
+            + s2 * s3 * R * h * tt * sg
             + HALF * s3 * s6 * r_s**2 * sg
         ),
         _mono(d6=2): QUARTER * m_s * r_s**2,
@@ -264,8 +297,9 @@ def test_steer_flywheel_acceleration_energy_eq38(paper: Paper) -> None:
 def test_total_gibbs_is_sum_of_bodies(paper: Paper) -> None:
     """Eq. 20: S = S_wheel + S_body + S_balance + S_steer."""
     total = paper.method.reduced_gibbs()
-    parts = sum((paper.method.reduced_gibbs(b) for b in ("wheel", "body", "balance", "steer")),
-                sm.S.Zero)
+    parts = sum(
+        (paper.method.reduced_gibbs(b) for b in ("wheel", "body", "balance", "steer")), sm.S.Zero
+    )
     assert sm.expand(total - parts) == 0
 
 
@@ -358,14 +392,19 @@ def test_particle_reference_result() -> None:
 @pytest.mark.parametrize(
     ("overrides", "fragment"),
     [
-        ({"sigma_definitions": lambda x, y, u1, u2, N, P: [x.diff(_t)]},
-         "1 sigma_definitions for 2"),
-        ({"nonholonomic": lambda x, y, u1, u2, N, P: [x.diff(_t) - y.diff(_t)]},
-         "must be square"),
-        ({"q_dependent": lambda x, y, u1, u2, N, P: [me.dynamicsymbols("z")]},
-         "0 holonomic constraints for 1"),
-        ({"sigma_definitions": lambda x, y, u1, u2, N, P: [x.diff(_t) ** 2, y.diff(_t)]},
-         "not linear"),
+        (
+            {"sigma_definitions": lambda x, y, u1, u2, N, P: [x.diff(_t)]},
+            "1 sigma_definitions for 2",
+        ),
+        ({"nonholonomic": lambda x, y, u1, u2, N, P: [x.diff(_t) - y.diff(_t)]}, "must be square"),
+        (
+            {"q_dependent": lambda x, y, u1, u2, N, P: [me.dynamicsymbols("z")]},
+            "0 holonomic constraints for 1",
+        ),
+        (
+            {"sigma_definitions": lambda x, y, u1, u2, N, P: [x.diff(_t) ** 2, y.diff(_t)]},
+            "not linear",
+        ),
         pytest.param(
             {"sigma_definitions": lambda x, y, u1, u2, N, P: [x.diff(_t) * y.diff(_t), y.diff(_t)]},
             "not linear",
@@ -377,8 +416,10 @@ def test_particle_reference_result() -> None:
             ),
             id="bilinear-rates",
         ),
-        ({"sigma_definitions": lambda x, y, u1, u2, N, P: [x.diff(_t) + u1, y.diff(_t)]},
-         "contains a pseudo-velocity"),
+        (
+            {"sigma_definitions": lambda x, y, u1, u2, N, P: [x.diff(_t) + u1, y.diff(_t)]},
+            "contains a pseudo-velocity",
+        ),
         ({"q_ind": lambda x, y, u1, u2, N, P: [sm.Symbol("xs"), y]}, "xs"),
         ({"q_ind": lambda x, y, u1, u2, N, P: [sm.Function("xf")(sm.Symbol("s")), y]}, "xf"),
         ({"sigma": lambda x, y, u1, u2, N, P: [u1, sm.Symbol("w2")]}, "w2"),
@@ -402,9 +443,12 @@ def test_bad_definitions_raise(overrides: dict[str, Any], fragment: str) -> None
 def test_singular_kinematics() -> None:
     """Pseudo-velocities that do not determine q' (det of eq. 18 = 0) are rejected."""
     with pytest.raises(SingularKinematicsError, match="singular"):
-        _particle(sigma_definitions=lambda x, y, u1, u2, N, P: [
-            x.diff(_t) + y.diff(_t), 2 * x.diff(_t) + 2 * y.diff(_t)
-        ])
+        _particle(
+            sigma_definitions=lambda x, y, u1, u2, N, P: [
+                x.diff(_t) + y.diff(_t),
+                2 * x.diff(_t) + 2 * y.diff(_t),
+            ]
+        )
 
 
 def test_reduced_gibbs_unknown_body() -> None:

@@ -104,7 +104,10 @@ class RollingDisc(Model):
         definitions = [sm.trigsimp(w_disc.dot(axis)) for axis in (F2.x, F2.y, F2.z)]
 
         disc = me.RigidBody(
-            "disc", G, disc_frame, m,
+            "disc",
+            G,
+            disc_frame,
+            m,
             (me.inertia(F2, m * R**2 / 4, m * R**2 / 2, m * R**2 / 4), G),  # eq. 21
         )
         disc.potential_energy = m * g * G.pos_from(origin).dot(F0.z)
@@ -174,23 +177,35 @@ class RollingDisc(Model):
         finally:
             cls._loaded[memo] = sym
 
-    def jacobian(self, x: Any, u: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """Exact Jacobians ``(df/dx, df/du)`` at one state; ``df/du`` has no columns.
+    def _state_jacobian(self, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
+        """``df/dx`` at one state ``(n,)`` or a batch ``(N, n)``.
 
-        Same formula as :meth:`Model.jacobian` (``dsigma'/dx = M^-1 d(F - M s)/dx``),
-        written out here because the base method cannot place the input Jacobian of
-        a model without inputs (shape ``(n_sigma,)`` into ``(n_sigma, 0)``).
+        Same formula as :meth:`Model.jacobian` (``dsigma'/dx = M^-1 d(F - M s)/dx`` at
+        ``s = sigma'``). Written out here because the base methods cannot place the input
+        Jacobian of a model without inputs (generated with shape ``(n_sigma,)``, not
+        ``(n_sigma, 0)``).
         """
+        f = self._functions()
+        M, F, _ = f["core"](xs, us, self.p)
+        s = np.linalg.solve(M, F[..., None])[..., 0]
+        M2, dr_dx, _, dqd_dx = f["jacobians"](xs, us, s, self.p)
+        return np.concatenate([np.linalg.solve(M2, dr_dx), dqd_dx], axis=-2)
+
+    def jacobian(self, x: Any, u: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """Exact Jacobians ``(df/dx, df/du)`` at one state; ``df/du`` has no columns."""
         xs = self._check_state(x)
         if xs.ndim != 1:
             raise InvalidStateError("jacobian takes one state of shape (n,).")
-        us = self._check_input(u, xs)
-        f = self._functions()
-        M, F, _ = f["core"](xs, us, self.p)
-        s = np.linalg.solve(M, F)
-        M2, dr_dx, _, dqd_dx = f["jacobians"](xs, us, s, self.p)
-        A = np.vstack([np.linalg.solve(M2, dr_dx), dqd_dx])
+        A = self._state_jacobian(xs, self._check_input(u, xs))
         return A, np.zeros((self.n_states, 0))
+
+    def jacobian_batch(self, X: Any, U: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """Exact Jacobians at many states: arrays ``(N, n, n)`` and ``(N, n, 0)``."""
+        xs = self._check_state(X, "X")
+        if xs.ndim != 2:
+            raise InvalidStateError("jacobian_batch takes states of shape (N, n).")
+        A = self._state_jacobian(xs, self._check_input(U, xs))
+        return A, np.zeros((len(xs), self.n_states, 0))
 
     # --------------------------------------------------------------- helpers
     @staticmethod

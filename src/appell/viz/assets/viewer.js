@@ -54,7 +54,7 @@ function fmtTime(t) {
 
 function frameAt(t) {
   // frames are uniform at D.fps except that the last one is the run's final time
-  const k = Math.floor((t - T0) * D.fps + 1e-6);
+  const k = Math.floor((t - T0) * D.fps + 1e-3);
   if (t >= T_END - 1e-12) return N - 1;
   return Math.max(0, Math.min(N - 1, k));
 }
@@ -86,7 +86,7 @@ function buildScene() {
   renderer.domElement.id = 'scene';
 
   const scene = new THREE.Scene();
-  scene.fog = new THREE.Fog(0xeef2f6, 8, 40);
+  scene.fog = new THREE.Fog(0xeef2f6, 10, 45);
   const camera = new THREE.PerspectiveCamera(40, 1, 0.01, 500);
   camera.up.set(0, 0, 1);
 
@@ -95,22 +95,38 @@ function buildScene() {
   sun.position.set(3, -4, 6);
   scene.add(sun);
 
-  // ground: a plane and a 0.5 m grid (GridHelper lies in x-z; turn it into x-y)
+  // ground: one plane with a tiled grid texture (1 m cells, 0.25 m minor lines). A texture
+  // rather than long grid lines: some software rasterizers drop lines that cross the near plane.
   const b = D.bounds;
-  const cx = 0.5 * (b.xmin + b.xmax);
-  const cy = 0.5 * (b.ymin + b.ymax);
-  const size = Math.ceil(Math.max(b.xmax - b.xmin, b.ymax - b.ymin) + 10);
+  const gx0 = Math.floor(b.xmin) - 20;
+  const gy0 = Math.floor(b.ymin) - 20;
+  const size = Math.ceil(Math.max(b.xmax - gx0, b.ymax - gy0)) + 20;
+  const tile = document.createElement('canvas');
+  tile.width = tile.height = 256;
+  const tc = tile.getContext('2d');
+  tc.fillStyle = '#dfe5dc';
+  tc.fillRect(0, 0, 256, 256);
+  tc.fillStyle = '#c2ccc0';
+  for (let i = 1; i < 4; i++) {
+    tc.fillRect(i * 64 - 1, 0, 2, 256);
+    tc.fillRect(0, i * 64 - 1, 256, 2);
+  }
+  tc.fillStyle = '#97a697';
+  tc.fillRect(0, 0, 3, 256);
+  tc.fillRect(253, 0, 3, 256);
+  tc.fillRect(0, 0, 256, 3);
+  tc.fillRect(0, 253, 256, 3);
+  const tex = new THREE.CanvasTexture(tile);
+  tex.colorSpace = THREE.SRGBColorSpace;
+  tex.wrapS = tex.wrapT = THREE.RepeatWrapping;
+  tex.repeat.set(size, size);
+  tex.anisotropy = renderer.capabilities.getMaxAnisotropy();
   const ground = new THREE.Mesh(
-    new THREE.PlaneGeometry(size + 40, size + 40),
-    new THREE.MeshLambertMaterial({ color: 0xdfe5dc })
+    new THREE.PlaneGeometry(size, size),
+    new THREE.MeshBasicMaterial({ map: tex })
   );
-  ground.position.set(cx, cy, -0.002);
+  ground.position.set(gx0 + size / 2, gy0 + size / 2, 0);
   scene.add(ground);
-  const divisions = Math.min(2 * size, 2000);
-  const grid = new THREE.GridHelper(divisions * 0.5, divisions, 0x8a9a8a, 0xb5c0b5);
-  grid.rotation.x = Math.PI / 2;
-  grid.position.set(Math.round(cx), Math.round(cy), 0);
-  scene.add(grid);
   const axes = new THREE.AxesHelper(0.5);
   axes.position.set(0, 0, 0.003);
   scene.add(axes);
@@ -248,6 +264,8 @@ function buildScene() {
     needsRender = true;
   }
 
+  // for debugging and tests; not enumerable so the viewer state stays a small plain object
+  Object.defineProperty(viewer, 'three', { value: { THREE, scene, camera, controls, renderer } });
   Object.assign(scene3d, {
     ok: true,
     render: () => renderer.render(scene, camera),
@@ -395,7 +413,7 @@ function setFrame(k, fromTime = false) {
   if (!fromTime) simTime = F.t[frame];
   viewer.frame = frame;
   ui.slider.value = String(frame);
-  ui.time.textContent = fmtTime(F.t[frame]);
+  ui.time.textContent = frame === N - 1 ? D.t_end_text : fmtTime(F.t[frame]);
   ui.banner.hidden = !(D.end_text && frame === N - 1);
   if (scene3d.ok) scene3d.pose(frame);
   drawPlots();
