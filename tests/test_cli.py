@@ -101,7 +101,7 @@ def test_bad_scenarios_give_one_line_and_exit_2(capsys, tmp_path, case):
     out_dir = tmp_path / "out"
     out_dir.mkdir()
     (out_dir / "keep.txt").write_text("precious")
-    code, out, err = run(capsys, "simulate", str(path), "--out", str(out_dir))
+    code, _out, err = run(capsys, "simulate", str(path), "--out", str(out_dir))
     assert code == 2
     lines = [ln for ln in err.strip().splitlines() if ln.strip()]
     assert len(lines) == 1 and "Traceback" not in err, err

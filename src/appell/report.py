@@ -250,7 +250,8 @@ def write_report(out: Path, *, console: Any = None, animations: bool = True) -> 
             f"<h3>Pseudo-forces (eq. 49)</h3><pre>{html.escape(pis)}</pre>"
             f"<h3>Appell equations M(q) σ′ = F(q, σ, u) (eqs. 50–51)</h3><pre>M(q) = {html.escape(mass)}</pre>"
             f"<p>Flywheel rows decouple (eq. 52): M<sub>55</sub> = <code>{html.escape(str(f56[0]))}</code>, "
-            f"M<sub>66</sub> = <code>{html.escape(str(f56[1]))}</code>, so σ̇<sub>5</sub> = 2M<sub>b</sub>/(m<sub>b</sub>r<sub>b</sub>²), "
+            f"M<sub>66</sub> = <code>{html.escape(str(f56[1]))}</code>, "
+            "so σ̇<sub>5</sub> = 2M<sub>b</sub>/(m<sub>b</sub>r<sub>b</sub>²), "
             "σ̇<sub>6</sub> = 2M<sub>s</sub>/(m<sub>s</sub>r<sub>s</sub>²).</p>"
             f"<details><summary>F(q, σ, u) in full</summary><pre>{html.escape(forcing)}</pre></details>"
         )
