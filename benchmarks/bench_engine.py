@@ -113,9 +113,7 @@ def _run(script: str, cache_dir: Path, extra_path: Path | None = None) -> dict[s
     paths = [str(SRC)] + ([str(extra_path)] if extra_path else [])
     env["PYTHONPATH"] = os.pathsep.join([*paths, env.get("PYTHONPATH", "")])
     t0 = time.perf_counter()
-    out = subprocess.run(
-        [sys.executable, "-c", script], env=env, capture_output=True, text=True, check=False
-    )
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t0
     if out.returncode != 0:
         raise RuntimeError(f"benchmark subprocess failed:\n{out.stderr}")
@@ -325,9 +323,7 @@ def _table(res: dict[str, Any]) -> str:
         ),
     ]
     if "kane_lambdified_single_state_us" in r:
-        rows.append(
-            ("Kane lambdified rhs, one state", f"{r['kane_lambdified_single_state_us']:.1f} µs", "")
-        )
+        rows.append(("Kane lambdified rhs, one state", f"{r['kane_lambdified_single_state_us']:.1f} µs", ""))
     w0 = max(len(a) for a, _, _ in rows)
     w1 = max(len(b) for _, b, _ in rows)
     lines = [f"{'quantity':<{w0}}  {'value':>{w1}}  target", "-" * (w0 + w1 + 30)]
@@ -354,9 +350,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         results["rhs"] = bench_rhs(args.batch)
     d, c, r = results["derivation"], results["cache"], results["rhs"]
     results["targets"] = {
-        "cold_derivation_not_slower_than_kane": (
-            d["appell_derive_s"]["median"] <= d["kane_derive_s"]["median"]
-        ),
+        "cold_derivation_not_slower_than_kane": (d["appell_derive_s"]["median"] <= d["kane_derive_s"]["median"]),
         "cached_load_below_2s": c["cached_load_s"]["median"] < TARGET_CACHED_LOAD_S,
         "batched_rhs_below_2us": r["batch_per_state_us"] < TARGET_BATCH_US,
     }

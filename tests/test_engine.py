@@ -47,9 +47,7 @@ class Paper:
 
     def __init__(self, method: AppellMethod, params: dict[str, Any]) -> None:
         self.method = method
-        self.theta, self.gamma, self.psi, self.x_G, self.y_G, self.phi, self.alpha, self.beta = (
-            method.q
-        )
+        self.theta, self.gamma, self.psi, self.x_G, self.y_G, self.phi, self.alpha, self.beta = method.q
         self.s = list(method.u)
         self.p = params
         self.sd = sm.symbols("sd1:7")  # plain stand-ins for the pseudo-accelerations
@@ -67,9 +65,7 @@ def _mono(**powers: int) -> tuple[int, ...]:
     return tuple(powers.get(f"d{i}", 0) for i in range(1, 7))
 
 
-def _compare_gibbs(
-    paper: Paper, body: str, expected: dict[tuple[int, ...], sm.Expr], complete: bool
-) -> None:
+def _compare_gibbs(paper: Paper, body: str, expected: dict[tuple[int, ...], sm.Expr], complete: bool) -> None:
     got = paper.gibbs_poly(body)
     for mono, coeff in expected.items():
         assert _vanishes(got.get(mono, 0) - coeff), (
@@ -110,9 +106,7 @@ def test_kinematic_matrix_eq18_appendix_e(paper: Paper) -> None:
     )
     engine = paper.method.kinematic_system  # rows: sigma defs then constraints; cols: q order
     q = list(paper.method.q)
-    cols = [
-        q.index(v) for v in (paper.x_G, paper.y_G, ps, th, paper.phi, ga, paper.alpha, paper.beta)
-    ]
+    cols = [q.index(v) for v in (paper.x_G, paper.y_G, ps, th, paper.phi, ga, paper.alpha, paper.beta)]
     rows = [6, 7, 0, 1, 2, 3, 4, 5]
     arranged = engine.extract(rows, cols)
     assert all(_vanishes(e) for e in arranged - appendix_e)
@@ -141,9 +135,7 @@ def test_kinematic_equations_eq19(paper: Paper) -> None:
         got = paper.method.qdot[k]
         assert _vanishes(got - expected[coord]), f"{coord}': engine {got}, eq. 19 {expected[coord]}"
     assert paper.method.kinematic_matrix.shape == (8, 6)
-    assert all(
-        _vanishes(e) for e in paper.method.kinematic_matrix * sm.Matrix(paper.s) - paper.method.qdot
-    )
+    assert all(_vanishes(e) for e in paper.method.kinematic_matrix * sm.Matrix(paper.s) - paper.method.qdot)
 
 
 # --------------------------------------------------------------------- Gibbs function
@@ -297,9 +289,7 @@ def test_steer_flywheel_acceleration_energy_eq38(paper: Paper) -> None:
 def test_total_gibbs_is_sum_of_bodies(paper: Paper) -> None:
     """Eq. 20: S = S_wheel + S_body + S_balance + S_steer."""
     total = paper.method.reduced_gibbs()
-    parts = sum(
-        (paper.method.reduced_gibbs(b) for b in ("wheel", "body", "balance", "steer")), sm.S.Zero
-    )
+    parts = sum((paper.method.reduced_gibbs(b) for b in ("wheel", "body", "balance", "steer")), sm.S.Zero)
     assert sm.expand(total - parts) == 0
 
 
@@ -405,16 +395,9 @@ def test_particle_reference_result() -> None:
             {"sigma_definitions": lambda x, y, u1, u2, N, P: [x.diff(_t) ** 2, y.diff(_t)]},
             "not linear",
         ),
-        pytest.param(
+        (
             {"sigma_definitions": lambda x, y, u1, u2, N, P: [x.diff(_t) * y.diff(_t), y.diff(_t)]},
             "not linear",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="engine bug: AppellMethod._validate_counts tests d^2/dq'^2 of each rate "
-                "only, so a bilinear term x'*y' passes; check that the Jacobian in q' is free "
-                "of q' instead",
-            ),
-            id="bilinear-rates",
         ),
         (
             {"sigma_definitions": lambda x, y, u1, u2, N, P: [x.diff(_t) + u1, y.diff(_t)]},

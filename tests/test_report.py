@@ -52,3 +52,24 @@ def test_report_writes_html_and_every_figure(report_dir):
     for k in (1, 2, 3):
         assert (report_dir / f"table3-set{k}.csv").exists()
         assert f"table3-set{k}.html" in html
+
+
+@pytest.mark.slow
+@pytest.mark.browser
+def test_report_renders_in_a_real_browser(report_dir):
+    """Headless Chromium opens the report: no console errors, every image loads."""
+    from browser import launch  # tests/browser.py
+
+    with launch() as page:
+        errors: list[str] = []
+        page.on("console", lambda msg: errors.append(msg.text) if msg.type == "error" else None)
+        page.on("pageerror", lambda exc: errors.append(str(exc)))
+        page.goto((report_dir / "index.html").as_uri())
+        page.wait_for_load_state("load")
+        images = page.eval_on_selector_all(
+            "img", "els => els.map(e => [e.complete, e.naturalWidth, e.alt])"
+        )
+        assert len(images) >= 5
+        assert all(ok and width > 0 for ok, width, _ in images), images
+        assert page.locator("h1").inner_text().startswith("Autonomous unicycle")
+        assert errors == []

@@ -321,9 +321,7 @@ def _corrupt(path: Path, how: str) -> None:
 
 
 @pytest.mark.parametrize("kind", ["sym", "num"])
-@pytest.mark.parametrize(
-    "how", ["flip-payload", "flip-header", "truncate", "empty", "wrong-key", "wrong-type"]
-)
+@pytest.mark.parametrize("how", ["flip-payload", "flip-header", "truncate", "empty", "wrong-key", "wrong-type"])
 def test_corrupted_cache_is_rebuilt(
     cache_dir: Path,
     monkeypatch: pytest.MonkeyPatch,

@@ -233,7 +233,12 @@ def write_report(out: Path, *, console: Any = None, animations: bool = True) -> 
         kin = "\n".join(
             rf"\dot{{{sm.latex(q)}}} = {sm.latex(e)}" for q, e in zip(sym.q, sym.qdot, strict=True)
         )
-        det = sm.latex(sym.kinematic_determinant)
+        # the paper orders eq. 18 as rows (x, y constraints, sigma1..6), columns (x', y', psi',
+        # theta', phi', gamma', alpha', beta'); our rows/columns follow q and sigma
+        ks = sym.extras["kinematic_system"]
+        order = [sym.q.index(sym.symbol(n)) for n in ("x_G", "y_G", "psi", "theta", "phi", "gamma", "alpha", "beta")]
+        rows_p = [6, 7, 0, 1, 2, 3, 4, 5]
+        det = sm.latex(sm.trigsimp(ks.extract(rows_p, order).det(method="berkowitz")))
         pis = "\n".join(
             rf"\Pi_{{{i + 1}}} = {sm.latex(e)}" for i, e in enumerate(sym.pseudo_forces)
         )
@@ -245,7 +250,7 @@ def write_report(out: Path, *, console: Any = None, animations: bool = True) -> 
             "<p>Derived by the Gibbs–Appell engine from the acceleration energy and the virtual power; "
             "LaTeX source below (also <code>appell equations --latex</code>). "
             f"Determinant of the kinematic system (eq. 18): <code>{html.escape(det)}</code> "
-            "(paper: cos θ, up to the sign set by the row order).</p>"
+            "in the paper's row and column order (paper: cos θ).</p>"
             f"<h3>Kinematic equations (eq. 19)</h3><pre>{html.escape(kin)}</pre>"
             f"<h3>Pseudo-forces (eq. 49)</h3><pre>{html.escape(pis)}</pre>"
             f"<h3>Appell equations M(q) σ′ = F(q, σ, u) (eqs. 50–51)</h3><pre>M(q) = {html.escape(mass)}</pre>"

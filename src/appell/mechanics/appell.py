@@ -243,16 +243,19 @@ class AppellMethod:
                 f"!= {n_q} independent coordinates: the kinematic system (eq. 18) must be square."
             )
         qd_all = [s.diff(_t) for s in [*self.q, *self.q_dependent]]
+        qd_m = sm.Matrix(qd_all)
         for i, expr in enumerate(self._sigma_definitions + self._nonholonomic):
             what = f"sigma_definitions[{i}]" if i < n_s else f"nonholonomic[{i - n_s}]"
             if any(expr.has(s) for s in self.u):
                 raise ModelDefinitionError(f"{what} = {expr} contains a pseudo-velocity.")
-            for qd in qd_all:
-                if sm.diff(expr, qd, 2) != 0:
-                    raise ModelDefinitionError(
-                        f"{what} = {expr} is not linear in {qd}; pseudo-velocities and "
-                        "velocity constraints must be linear in the coordinate rates."
-                    )
+            # linear in the rates: the coefficients of the rates contain no rate
+            coeffs = sm.Matrix([expr]).jacobian(qd_m)
+            bad = [qd for qd in qd_all if coeffs.has(qd)]
+            if bad:
+                raise ModelDefinitionError(
+                    f"{what} = {expr} is not linear in {bad[0]}; pseudo-velocities and "
+                    "velocity constraints must be linear in the coordinate rates."
+                )
 
     def _check_load(self, load: Any) -> tuple[Any, Vector]:
         if isinstance(load, (me.Force, me.Torque)) or (isinstance(load, tuple) and len(load) == 2):
@@ -284,7 +287,8 @@ class AppellMethod:
         """
         if not self._simplify:
             return expr
-        expr = sm.expand(expr)
+        tans = {t: sm.sin(t.args[0]) / sm.cos(t.args[0]) for t in expr.atoms(sm.tan)}
+        expr = sm.expand(expr.xreplace(tans) if tans else expr)
 
         def rewrite(e: sm.Basic) -> sm.Basic:
             if e.is_Pow and isinstance(e.base, sm.sin) and e.exp.is_Integer and e.exp >= 2:

@@ -10,6 +10,7 @@ being plain scalar arithmetic, can also be compiled by numba.
 
 from __future__ import annotations
 
+import keyword
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -33,6 +34,12 @@ class GeneratedFunction:
     source: str
     ops_before_cse: int
     ops_after_cse: int
+
+
+_RESERVED = {
+    "zeros", "sin", "cos", "tan", "sqrt", "exp", "log", "abs", "arctan2", "arcsin", "arccos",
+    "arctan", "sinh", "cosh", "tanh", "pi", "sign",
+}
 
 
 class _Printer(NumPyPrinter):
@@ -86,6 +93,18 @@ def generate_source(
         ``def name(<arguments>) -> tuple of arrays`` in the order of ``outputs``.
     """
     printer = _Printer()
+    # a symbol printed like an argument, an output or a namespace function (a state
+    # called ``x``, a parameter ``M``) would shadow it: give such locals a new name
+    reserved = set(arguments) | set(outputs) | _RESERVED | set(keyword.kwlist)
+    clash = {
+        sym: sm.Symbol(f"{printer.doprint(sym)}_")
+        for syms in arguments.values()
+        for sym in syms
+        if printer.doprint(sym) in reserved
+    }
+    if clash:
+        arguments = {k: [clash.get(v, v) for v in syms] for k, syms in arguments.items()}
+        outputs = {k: sm.Matrix(m).xreplace(clash) for k, m in outputs.items()}
     flat: list[sm.Expr] = []
     layout: list[tuple[str, tuple[int, int], bool]] = []
     for key, mat in outputs.items():

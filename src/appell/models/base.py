@@ -214,7 +214,8 @@ class Model:
         to_plain_map = dict(plain)
 
         def to_plain(expr: Any) -> Any:
-            return sm.sympify(expr).subs(to_plain_map) if expr is not None else None
+            # xreplace: exact replacement of the dynamicsymbols, much faster than subs
+            return sm.sympify(expr).xreplace(to_plain_map) if expr is not None else None
 
         for s, name in zip(method.inputs, cls.input_names):
             if not isinstance(s, sm.Symbol):  # dynamicsymbol input
@@ -280,7 +281,7 @@ class Model:
             {
                 "M": sym.mass_matrix,
                 "dr_dx": residual.jacobian(xs),
-                "dF_du": sym.forcing.jacobian(sm.Matrix(u)) if u else sm.zeros(n_s, 1),
+                "dF_du": sym.forcing.jacobian(sm.Matrix(u)) if u else sm.zeros(n_s, 0),
                 "dqd_dx": sym.qdot.jacobian(xs),
             },
             {"x": x, "u": u, "s": list(sdot), "p": p},

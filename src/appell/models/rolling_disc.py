@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from appell.errors import InvalidInputError, InvalidStateError
+from appell.errors import InvalidInputError
 from appell.models.base import Model, Parameter
 
 __all__ = ["DEFAULTS", "STATE_NAMES", "RollingDisc"]
@@ -132,80 +132,6 @@ class RollingDisc(Model):
             "kinematic_system": to_plain(method.kinematic_system),
             "qdot_order": [str(s.func) for s in method.q],
         }
-
-    @classmethod
-    def _generate(cls) -> dict[str, Any]:
-        """Generate the numeric code from symbols renamed away from the argument names.
-
-        Work-around: :func:`appell.mechanics.codegen.generate_source` binds each state
-        symbol to a local variable of its own name, so a state called ``x`` shadows
-        the argument ``x`` of the generated function. The code is generated from a
-        copy of the symbolic result whose ``x`` and ``y`` are renamed; the stored
-        :meth:`symbolic` result keeps the public names.
-        """
-        import dataclasses
-
-        import sympy as sm
-
-        sym = cls.symbolic()
-        clash = {"x", "y", "u", "p", "s", "M", "F", "qd", "E", "P"}
-        rename = {s: sm.Symbol(f"_st_{s.name}") for s in sym.state if s.name in clash}
-        if not rename:
-            return super()._generate()
-
-        def sub(expr: Any) -> Any:
-            return expr.xreplace(rename)
-
-        safe = dataclasses.replace(
-            sym,
-            state=[rename.get(s, s) for s in sym.state],
-            sigma=[rename.get(s, s) for s in sym.sigma],
-            q=[rename.get(s, s) for s in sym.q],
-            mass_matrix=sub(sym.mass_matrix),
-            forcing=sub(sym.forcing),
-            qdot=sub(sym.qdot),
-            kinematic_matrix=sub(sym.kinematic_matrix),
-            kinematic_determinant=sub(sym.kinematic_determinant),
-            pseudo_forces=sub(sym.pseudo_forces),
-            energy=sub(sym.energy),
-            input_power=sub(sym.input_power),
-        )
-        memo = cls.cache_key() + ".sym"
-        cls._loaded[memo] = safe
-        try:
-            return super()._generate()
-        finally:
-            cls._loaded[memo] = sym
-
-    def _state_jacobian(self, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
-        """``df/dx`` at one state ``(n,)`` or a batch ``(N, n)``.
-
-        Same formula as :meth:`Model.jacobian` (``dsigma'/dx = M^-1 d(F - M s)/dx`` at
-        ``s = sigma'``). Written out here because the base methods cannot place the input
-        Jacobian of a model without inputs (generated with shape ``(n_sigma,)``, not
-        ``(n_sigma, 0)``).
-        """
-        f = self._functions()
-        M, F, _ = f["core"](xs, us, self.p)
-        s = np.linalg.solve(M, F[..., None])[..., 0]
-        M2, dr_dx, _, dqd_dx = f["jacobians"](xs, us, s, self.p)
-        return np.concatenate([np.linalg.solve(M2, dr_dx), dqd_dx], axis=-2)
-
-    def jacobian(self, x: Any, u: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """Exact Jacobians ``(df/dx, df/du)`` at one state; ``df/du`` has no columns."""
-        xs = self._check_state(x)
-        if xs.ndim != 1:
-            raise InvalidStateError("jacobian takes one state of shape (n,).")
-        A = self._state_jacobian(xs, self._check_input(u, xs))
-        return A, np.zeros((self.n_states, 0))
-
-    def jacobian_batch(self, X: Any, U: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """Exact Jacobians at many states: arrays ``(N, n, n)`` and ``(N, n, 0)``."""
-        xs = self._check_state(X, "X")
-        if xs.ndim != 2:
-            raise InvalidStateError("jacobian_batch takes states of shape (N, n).")
-        A = self._state_jacobian(xs, self._check_input(U, xs))
-        return A, np.zeros((len(xs), self.n_states, 0))
 
     # --------------------------------------------------------------- helpers
     @staticmethod

@@ -83,6 +83,7 @@ _HEADER_PREFIX = "# appell-jit "
 _CONTROLLER_OPEN_LOOP = 0
 _CONTROLLER_PD = 1
 _CONTROLLER_STATE_FEEDBACK = 2
+_KIND_SUFFIX = {_CONTROLLER_OPEN_LOOP: "_ol", _CONTROLLER_PD: "_pd", _CONTROLLER_STATE_FEEDBACK: "_sf"}
 
 _lock = threading.RLock()
 _modules: dict[str, ModuleType] = {}
@@ -285,34 +286,7 @@ def _emit_power(model_cls: type) -> tuple[str, bool]:
 
 
 # ----------------------------------------------------------------------------- kernels
-_KERNELS = '''
-@njit(**_JIT)
-def control(ckind, x, gains, K, xr, ur, u):
-    """Inputs u for the state x: open loop (0), PD of eq. 68 (1), u* - K (x - x*) (2)."""
-    if ckind == 1:
-        th = x[PD_THETA]
-        c = cos(th)
-        u[0] = gains[0] * x[PD_GAMMA] + gains[1] * (x[PD_S4] - x[PD_S3] * sin(th) / c)
-        u[1] = gains[2] * th + gains[3] * x[PD_S1]
-        u[2] = gains[4] * x[PD_PSI] + gains[5] * x[PD_S3] / c
-    elif ckind == 2:
-        for i in range(u.shape[0]):
-            s = 0.0
-            for j in range(x.shape[0]):
-                s += (x[j] - xr[j]) * K[i, j]
-            u[i] = ur[i] - s
-    else:
-        for i in range(u.shape[0]):
-            u[i] = ur[i]
-
-
-@njit(**_JIT)
-def field(ckind, x, p, gains, K, xr, ur, u, out):
-    """Closed-loop vector field x' = f(x, k(x)) (eq. 59)."""
-    control(ckind, x, gains, K, xr, ur, u)
-    rhs(x, u, p, out)
-
-
+_SHARED_KERNELS = '''
 @njit(**_JIT)
 def rhs_checked(x, u, p, out):
     rhs(x, u, p, out)
@@ -321,28 +295,29 @@ def rhs_checked(x, u, p, out):
 @njit(**_JIT_PARALLEL)
 def rhs_many(X, U, P, OUT):
     """Rhs at many states (rows), in parallel."""
-    for i in prange(X.shape[0]):
-        iu = i if U.shape[0] > 1 else 0
-        ip = i if P.shape[0] > 1 else 0
+    for k in prange(X.shape[0]):
+        i = np.int64(k)
+        iu = i if U.shape[0] > 1 else np.int64(0)
+        ip = i if P.shape[0] > 1 else np.int64(0)
         rhs(X[i], U[iu], P[ip], OUT[i])
 
 
 @njit(**_JIT)
 def _update_metrics(x, u, p, c, peak, dt, pw, fst):
     """Peaks of |x|, |u| and the trapezoidal motor energy (fst[1] = int |P_j|, fst[2] = int P)."""
-    n = x.shape[0]
+    n = N_STATES
     for i in range(n):
         v = abs(x[i])
         if v > peak[i]:
             peak[i] = v
-    for j in range(u.shape[0]):
+    for j in range(N_INPUTS):
         v = abs(u[j])
         if v > peak[n + j]:
             peak[n + j] = v
     power_coeffs(x, p, c)
     pa = 0.0
     pn = 0.0
-    for j in range(u.shape[0]):
+    for j in range(N_INPUTS):
         w = u[j] * c[j]
         pa += abs(w)
         pn += w
@@ -362,144 +337,18 @@ def _fell(x, fall_idx, fall):
 
 
 @njit(**_JIT)
-def _finish(ckind, x, p, gains, K, xr, ur, xf, uf, xdf):
-    for i in range(x.shape[0]):
-        xf[i] = x[i]
-    field(ckind, x, p, gains, K, xr, ur, uf, xdf)
-
-
-@njit(**_JIT)
-def rk4_core(x0, p, ckind, gains, K, xr, ur, dt, n_steps, save_every, fall_idx, fall,
-             store, T, X, U, xf, uf, xdf, istat, fstat, peak, metrics):
-    """Fixed-step classical RK4 of the closed loop with the fall event; returns #saved."""
-    n = x0.shape[0]
-    m = ur.shape[0]
-    x = x0.copy()
-    xn = np.empty(n)
-    tmp = np.empty(n)
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    u = np.empty(m)
-    c = np.empty(m)
-    pw = np.zeros(2)
-    h2 = dt / 2
-    h6 = dt / 6
-    status = 0
-    done = 0
-    nfev = 0
-    t_end = 0.0
-    for i in range(fstat.shape[0]):
-        fstat[i] = 0.0
-    control(ckind, x, gains, K, xr, ur, u)
-    j = 0
-    if store:
-        T[0] = 0.0
-        for i in range(n):
-            X[0, i] = x[i]
-        for i in range(m):
-            U[0, i] = u[i]
-        j = 1
-    if metrics:
-        for i in range(peak.shape[0]):
-            peak[i] = 0.0
-        _update_metrics(x, u, p, c, peak, 0.0, pw, fstat)
-    for k in range(1, n_steps + 1):
-        t_prev = (k - 1) * dt
-        field(ckind, x, p, gains, K, xr, ur, u, k1)
-        for i in range(n):
-            tmp[i] = x[i] + h2 * k1[i]
-        field(ckind, tmp, p, gains, K, xr, ur, u, k2)
-        for i in range(n):
-            tmp[i] = x[i] + h2 * k2[i]
-        field(ckind, tmp, p, gains, K, xr, ur, u, k3)
-        for i in range(n):
-            tmp[i] = x[i] + dt * k3[i]
-        field(ckind, tmp, p, gains, K, xr, ur, u, k4)
-        nfev += 4
-        finite = True
-        for i in range(n):
-            v = x[i] + h6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
-            xn[i] = v
-            if not (v - v == 0.0):
-                finite = False
-        t_new = k * dt
-        if not finite:
-            status = 2
-            if store and T[j - 1] != t_prev:
-                control(ckind, x, gains, K, xr, ur, u)
-                T[j] = t_prev
-                for i in range(n):
-                    X[j, i] = x[i]
-                for i in range(m):
-                    U[j, i] = u[i]
-                j += 1
-            break
-        for i in range(n):
-            x[i] = xn[i]
-        done = k
-        t_end = t_new
-        control(ckind, x, gains, K, xr, ur, u)
-        if metrics:
-            _update_metrics(x, u, p, c, peak, dt, pw, fstat)
-        fell = _fell(x, fall_idx, fall)
-        if store and (fell or k % save_every == 0 or k == n_steps):
-            T[j] = t_new
-            for i in range(n):
-                X[j, i] = x[i]
-            for i in range(m):
-                U[j, i] = u[i]
-            j += 1
-        if fell:
-            status = 1
-            break
-    _finish(ckind, x, p, gains, K, xr, ur, xf, uf, xdf)
-    istat[0] = status
-    istat[1] = done
-    istat[2] = 0
-    istat[3] = nfev
-    istat[4] = 0
-    fstat[0] = t_end
-    return j
-
-
-@njit(**_JIT)
 def _rms_scaled(a, y, atol, rtol):
     s = 0.0
-    for i in range(a.shape[0]):
+    for i in range(N_STATES):
         v = a[i] / (atol + abs(y[i]) * rtol)
         s += v * v
-    return sqrt(s / a.shape[0])
-
-
-@njit(**_JIT)
-def _dop_stages(ckind, y, f, h, p, gains, K, xr, ur, u, Ks, tmp, ynew, fnew):
-    """One DOP853 step: stages K[0..11], the 8th-order solution and K[12] = f(y_new)."""
-    n = y.shape[0]
-    for i in range(n):
-        Ks[0, i] = f[i]
-    for s in range(1, 12):
-        for i in range(n):
-            acc = 0.0
-            for r in range(s):
-                acc += Ks[r, i] * DOP_A[s, r]
-            tmp[i] = y[i] + acc * h
-        field(ckind, tmp, p, gains, K, xr, ur, u, Ks[s])
-    for i in range(n):
-        acc = 0.0
-        for r in range(12):
-            acc += Ks[r, i] * DOP_B[r]
-        ynew[i] = y[i] + h * acc
-    field(ckind, ynew, p, gains, K, xr, ur, u, fnew)
-    for i in range(n):
-        Ks[12, i] = fnew[i]
+    return sqrt(s / N_STATES)
 
 
 @njit(**_JIT)
 def _dop_error(Ks, y, ynew, h, atol, rtol):
     """Error norm of the 5th- and 3rd-order estimates (Hairer's DOP853, as scipy)."""
-    n = y.shape[0]
+    n = N_STATES
     e5s = 0.0
     e3s = 0.0
     for i in range(n):
@@ -519,16 +368,199 @@ def _dop_error(Ks, y, ynew, h, atol, rtol):
 
 
 @njit(**_JIT)
-def _dop_dense(ckind, y, ynew, fnew, h, p, gains, K, xr, ur, u, Ks, tmp, Fd):
+def _dop_eval(Fd, y, s, out):
+    for i in range(N_STATES):
+        acc = 0.0
+        for q in range(6, -1, -1):
+            acc += Fd[q, i]
+            if (6 - q) % 2 == 0:
+                acc *= s
+            else:
+                acc *= 1 - s
+        out[i] = acc + y[i]
+
+@njit(**_JIT)
+def control_ol(x, gains, K, xr, ur, u):
+    """Open loop: the constant input u*."""
+    for i in range(N_INPUTS):
+        u[i] = ur[i]
+
+
+@njit(**_JIT)
+def control_pd(x, gains, K, xr, ur, u):
+    """The PD law of eqs. 67-68 with the angle rates of eq. 19."""
+    th = x[PD_THETA]
+    c = cos(th)
+    u[0] = gains[0] * x[PD_GAMMA] + gains[1] * (x[PD_S4] - x[PD_S3] * sin(th) / c)
+    u[1] = gains[2] * th + gains[3] * x[PD_S1]
+    u[2] = gains[4] * x[PD_PSI] + gains[5] * x[PD_S3] / c
+
+
+@njit(**_JIT)
+def control_sf(x, gains, K, xr, ur, u):
+    """Full-state feedback u = u* - K (x - x*)."""
+    for i in range(N_INPUTS):
+        s = 0.0
+        for j in range(N_STATES):
+            s += (x[j] - xr[j]) * K[i, j]
+        u[i] = ur[i] - s
+
+'''
+
+# instantiated once per controller kind (__K__ -> ol, pd, sf) so that the controller
+# is a compile-time choice and inlines into the solver loops
+_KIND_KERNELS = '''
+@njit(**_JIT)
+def field__K__(x, p, gains, K, xr, ur, u, out):
+    """Closed-loop vector field x' = f(x, k(x)) (eq. 59) with the controller control__K__."""
+    control__K__(x, gains, K, xr, ur, u)
+    rhs(x, u, p, out)
+
+
+@njit(**_JIT)
+def _finish__K__(x, p, gains, K, xr, ur, xf, uf, xdf):
+    for i in range(N_STATES):
+        xf[i] = x[i]
+    field__K__(x, p, gains, K, xr, ur, uf, xdf)
+
+
+@njit(**_JIT)
+def rk4_core__K__(x0, p, gains, K, xr, ur, dt, n_steps, save_every, fall_idx, fall,
+                  store, T, X, U, xf, uf, xdf, istat, fstat, peak, metrics):
+    """Fixed-step classical RK4 of the closed loop with the fall event; returns #saved."""
+    n = N_STATES
+    m = N_INPUTS
+    x = x0.copy()
+    xn = np.empty(n)
+    tmp = np.empty(n)
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    u = np.empty(m)
+    c = np.empty(m)
+    pw = np.zeros(2)
+    h2 = dt / 2
+    h6 = dt / 6
+    status = 0
+    done = 0
+    nfev = 0
+    t_end = 0.0
+    for i in range(fstat.shape[0]):
+        fstat[i] = 0.0
+    control__K__(x, gains, K, xr, ur, u)
+    j = 0
+    if store:
+        T[0] = 0.0
+        for i in range(n):
+            X[0, i] = x[i]
+        for i in range(m):
+            U[0, i] = u[i]
+        j = 1
+    if metrics:
+        for i in range(peak.shape[0]):
+            peak[i] = 0.0
+        _update_metrics(x, u, p, c, peak, 0.0, pw, fstat)
+    for k in range(1, n_steps + 1):
+        t_prev = (k - 1) * dt
+        control__K__(x, gains, K, xr, ur, u)
+        rhs(x, u, p, k1)
+        for i in range(n):
+            tmp[i] = x[i] + h2 * k1[i]
+        control__K__(tmp, gains, K, xr, ur, u)
+        rhs(tmp, u, p, k2)
+        for i in range(n):
+            tmp[i] = x[i] + h2 * k2[i]
+        control__K__(tmp, gains, K, xr, ur, u)
+        rhs(tmp, u, p, k3)
+        for i in range(n):
+            tmp[i] = x[i] + dt * k3[i]
+        control__K__(tmp, gains, K, xr, ur, u)
+        rhs(tmp, u, p, k4)
+        nfev += 4
+        acc = 0.0
+        for i in range(n):
+            v = x[i] + h6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
+            xn[i] = v
+            acc += v - v
+        t_new = k * dt
+        if not (acc == 0.0):  # a NaN or an infinity in the new state
+            status = 2
+            if store and T[j - 1] != t_prev:
+                control__K__(x, gains, K, xr, ur, u)
+                T[j] = t_prev
+                for i in range(n):
+                    X[j, i] = x[i]
+                for i in range(m):
+                    U[j, i] = u[i]
+                j += 1
+            break
+        for i in range(n):
+            x[i] = xn[i]
+        done = k
+        t_end = t_new
+        if metrics:
+            control__K__(x, gains, K, xr, ur, u)
+            _update_metrics(x, u, p, c, peak, dt, pw, fstat)
+        fell = _fell(x, fall_idx, fall)
+        if store and (fell or k % save_every == 0 or k == n_steps):
+            control__K__(x, gains, K, xr, ur, u)
+            T[j] = t_new
+            for i in range(n):
+                X[j, i] = x[i]
+            for i in range(m):
+                U[j, i] = u[i]
+            j += 1
+        if fell:
+            status = 1
+            break
+    _finish__K__(x, p, gains, K, xr, ur, xf, uf, xdf)
+    istat[0] = status
+    istat[1] = done
+    istat[2] = 0
+    istat[3] = nfev
+    istat[4] = 0
+    fstat[0] = t_end
+    return j
+
+
+@njit(**_JIT)
+def _dop_stages__K__(y, f, h, p, gains, K, xr, ur, u, Ks, tmp, ynew, fnew):
+    """One DOP853 step: stages K[0..11], the 8th-order solution and K[12] = f(y_new)."""
+    n = N_STATES
+    for i in range(n):
+        Ks[0, i] = f[i]
+    for s in range(1, 12):
+        for i in range(n):
+            acc = 0.0
+            for r in range(s):
+                acc += Ks[r, i] * DOP_A[s, r]
+            tmp[i] = y[i] + acc * h
+        control__K__(tmp, gains, K, xr, ur, u)
+        rhs(tmp, u, p, Ks[s])
+    for i in range(n):
+        acc = 0.0
+        for r in range(12):
+            acc += Ks[r, i] * DOP_B[r]
+        ynew[i] = y[i] + h * acc
+    control__K__(ynew, gains, K, xr, ur, u)
+    rhs(ynew, u, p, fnew)
+    for i in range(n):
+        Ks[12, i] = fnew[i]
+
+
+@njit(**_JIT)
+def _dop_dense__K__(y, ynew, fnew, h, p, gains, K, xr, ur, u, Ks, tmp, Fd):
     """Coefficients of the 7th-order continuous extension over the last step."""
-    n = y.shape[0]
+    n = N_STATES
     for s in range(13, 16):
         for i in range(n):
             acc = 0.0
             for r in range(s):
                 acc += Ks[r, i] * DOP_A[s, r]
             tmp[i] = y[i] + acc * h
-        field(ckind, tmp, p, gains, K, xr, ur, u, Ks[s])
+        control__K__(tmp, gains, K, xr, ur, u)
+        rhs(tmp, u, p, Ks[s])
     for i in range(n):
         dy = ynew[i] - y[i]
         Fd[0, i] = dy
@@ -542,20 +574,7 @@ def _dop_dense(ckind, y, ynew, fnew, h, p, gains, K, xr, ur, u, Ks, tmp, Fd):
 
 
 @njit(**_JIT)
-def _dop_eval(Fd, y, s, out):
-    for i in range(y.shape[0]):
-        acc = 0.0
-        for q in range(6, -1, -1):
-            acc += Fd[q, i]
-            if (6 - q) % 2 == 0:
-                acc *= s
-            else:
-                acc *= 1 - s
-        out[i] = acc + y[i]
-
-
-@njit(**_JIT)
-def dop853_core(x0, p, ckind, gains, K, xr, ur, t_final, grid, rtol, atol, max_steps,
+def dop853_core__K__(x0, p, gains, K, xr, ur, t_final, grid, rtol, atol, max_steps,
                 fall_idx, fall, store, T, X, U, xf, uf, xdf, istat, fstat, peak, metrics):
     """Adaptive Dormand-Prince 8(5,3) with step control as scipy's DOP853.
 
@@ -563,8 +582,8 @@ def dop853_core(x0, p, ckind, gains, K, xr, ur, t_final, grid, rtol, atol, max_s
     extension, or exact where a step ends on them); the fall event is located on the
     continuous extension by bisection. Returns the number of saved samples.
     """
-    n = x0.shape[0]
-    m = ur.shape[0]
+    n = N_STATES
+    m = N_INPUTS
     y = x0.copy()
     ynew = np.empty(n)
     f = np.empty(n)
@@ -587,7 +606,7 @@ def dop853_core(x0, p, ckind, gains, K, xr, ur, t_final, grid, rtol, atol, max_s
     n_grid = grid.shape[0]
     jg = 0
     j = 0
-    control(ckind, y, gains, K, xr, ur, u)
+    control__K__(y, gains, K, xr, ur, u)
     if metrics:
         for i in range(peak.shape[0]):
             peak[i] = 0.0
@@ -601,7 +620,7 @@ def dop853_core(x0, p, ckind, gains, K, xr, ur, t_final, grid, rtol, atol, max_s
                 U[j, i] = u[i]
             j += 1
         jg += 1
-    field(ckind, y, p, gains, K, xr, ur, u, f)
+    field__K__(y, p, gains, K, xr, ur, u, f)
     nfev += 1
     # initial step (Hairer, Norsett, Wanner II.4, as scipy's select_initial_step)
     interval = t_final
@@ -614,7 +633,7 @@ def dop853_core(x0, p, ckind, gains, K, xr, ur, t_final, grid, rtol, atol, max_s
     h0 = min(h0, interval)
     for i in range(n):
         tmp[i] = y[i] + h0 * f[i]
-    field(ckind, tmp, p, gains, K, xr, ur, u, fnew)
+    field__K__(tmp, p, gains, K, xr, ur, u, fnew)
     nfev += 1
     for i in range(n):
         yk[i] = fnew[i] - f[i]
@@ -645,7 +664,7 @@ def dop853_core(x0, p, ckind, gains, K, xr, ur, t_final, grid, rtol, atol, max_s
                 t_new = t_final
             h = t_new - t
             h_abs = abs(h)
-            _dop_stages(ckind, y, f, h, p, gains, K, xr, ur, u, Ks, tmp, ynew, fnew)
+            _dop_stages__K__(y, f, h, p, gains, K, xr, ur, u, Ks, tmp, ynew, fnew)
             nfev += 12
             err = _dop_error(Ks, y, ynew, h, atol, rtol)
             if err < 1.0:
@@ -680,7 +699,7 @@ def dop853_core(x0, p, ckind, gains, K, xr, ur, t_final, grid, rtol, atol, max_s
         dense = False
         s_ev = 1.0
         if fell:
-            _dop_dense(ckind, y, ynew, fnew, h, p, gains, K, xr, ur, u, Ks, tmp, Fd)
+            _dop_dense__K__(y, ynew, fnew, h, p, gains, K, xr, ur, u, Ks, tmp, Fd)
             nfev += 3
             dense = True
             lo = 0.0
@@ -703,12 +722,12 @@ def dop853_core(x0, p, ckind, gains, K, xr, ur, t_final, grid, rtol, atol, max_s
                         yk[i] = ynew[i]
                 else:
                     if not dense:
-                        _dop_dense(ckind, y, ynew, fnew, h, p, gains, K, xr, ur, u, Ks, tmp,
+                        _dop_dense__K__(y, ynew, fnew, h, p, gains, K, xr, ur, u, Ks, tmp,
                                    Fd)
                         nfev += 3
                         dense = True
                     _dop_eval(Fd, y, (grid[jg] - t) / h, yk)
-                control(ckind, yk, gains, K, xr, ur, u)
+                control__K__(yk, gains, K, xr, ur, u)
                 T[j] = grid[jg]
                 for i in range(n):
                     X[j, i] = yk[i]
@@ -719,7 +738,7 @@ def dop853_core(x0, p, ckind, gains, K, xr, ur, t_final, grid, rtol, atol, max_s
         if fell:
             if s_ev < 1.0:
                 _dop_eval(Fd, y, s_ev, ynew)
-            control(ckind, ynew, gains, K, xr, ur, u)
+            control__K__(ynew, gains, K, xr, ur, u)
             if metrics:
                 _update_metrics(ynew, u, p, c, peak, s_ev * h, pw, fstat)
             if store:
@@ -735,7 +754,7 @@ def dop853_core(x0, p, ckind, gains, K, xr, ur, t_final, grid, rtol, atol, max_s
             status = 1
             break
         if metrics:
-            control(ckind, ynew, gains, K, xr, ur, u)
+            control__K__(ynew, gains, K, xr, ur, u)
             _update_metrics(ynew, u, p, c, peak, h, pw, fstat)
         t = t_new
         for i in range(n):
@@ -744,7 +763,7 @@ def dop853_core(x0, p, ckind, gains, K, xr, ur, t_final, grid, rtol, atol, max_s
     if status == 0:
         while jg < n_grid:  # grid times that round to t_final
             if store:
-                control(ckind, y, gains, K, xr, ur, u)
+                control__K__(y, gains, K, xr, ur, u)
                 T[j] = grid[jg]
                 for i in range(n):
                     X[j, i] = y[i]
@@ -752,7 +771,7 @@ def dop853_core(x0, p, ckind, gains, K, xr, ur, t_final, grid, rtol, atol, max_s
                     U[j, i] = u[i]
                 j += 1
             jg += 1
-    _finish(ckind, y, p, gains, K, xr, ur, xf, uf, xdf)
+    _finish__K__(y, p, gains, K, xr, ur, xf, uf, xdf)
     istat[0] = status
     istat[1] = n_acc
     istat[2] = n_rej
@@ -763,29 +782,31 @@ def dop853_core(x0, p, ckind, gains, K, xr, ur, t_final, grid, rtol, atol, max_s
 
 
 @njit(**_JIT_PARALLEL)
-def rk4_batch(X0, P, G, ckind, K, xr, ur, dt, n_steps, save_every, fall_idx, fall,
+def rk4_batch__K__(X0, P, G, K, xr, ur, dt, n_steps, save_every, fall_idx, fall,
               store, T, X, U, NS, XF, UF, XDF, IST, FST, PEAK, metrics):
     """RK4 runs i = 0..N-1 in parallel (rows of X0, P, G broadcast when they have one)."""
-    for i in prange(XF.shape[0]):
-        ix = i if X0.shape[0] > 1 else 0
-        ip = i if P.shape[0] > 1 else 0
-        ig = i if G.shape[0] > 1 else 0
-        js = i if store else 0
-        NS[i] = rk4_core(X0[ix], P[ip], ckind, G[ig], K, xr, ur, dt, n_steps, save_every,
+    for k in prange(XF.shape[0]):
+        i = np.int64(k)
+        ix = i if X0.shape[0] > 1 else np.int64(0)
+        ip = i if P.shape[0] > 1 else np.int64(0)
+        ig = i if G.shape[0] > 1 else np.int64(0)
+        js = i if store else np.int64(0)
+        NS[i] = rk4_core__K__(X0[ix], P[ip], G[ig], K, xr, ur, dt, n_steps, save_every,
                          fall_idx, fall, store, T[js], X[js], U[js], XF[i], UF[i], XDF[i],
                          IST[i], FST[i], PEAK[i], metrics)
 
 
 @njit(**_JIT_PARALLEL)
-def dop853_batch(X0, P, G, ckind, K, xr, ur, t_final, grid, rtol, atol, max_steps,
+def dop853_batch__K__(X0, P, G, K, xr, ur, t_final, grid, rtol, atol, max_steps,
                  fall_idx, fall, store, T, X, U, NS, XF, UF, XDF, IST, FST, PEAK, metrics):
     """DOP853 runs i = 0..N-1 in parallel."""
-    for i in prange(XF.shape[0]):
-        ix = i if X0.shape[0] > 1 else 0
-        ip = i if P.shape[0] > 1 else 0
-        ig = i if G.shape[0] > 1 else 0
-        js = i if store else 0
-        NS[i] = dop853_core(X0[ix], P[ip], ckind, G[ig], K, xr, ur, t_final, grid, rtol,
+    for k in prange(XF.shape[0]):
+        i = np.int64(k)
+        ix = i if X0.shape[0] > 1 else np.int64(0)
+        ip = i if P.shape[0] > 1 else np.int64(0)
+        ig = i if G.shape[0] > 1 else np.int64(0)
+        js = i if store else np.int64(0)
+        NS[i] = dop853_core__K__(X0[ix], P[ip], G[ig], K, xr, ur, t_final, grid, rtol,
                             atol, max_steps, fall_idx, fall, store, T[js], X[js], U[js],
                             XF[i], UF[i], XDF[i], IST[i], FST[i], PEAK[i], metrics)
 '''
@@ -860,7 +881,8 @@ def _module_body(model_cls: type) -> tuple[str, str]:
         rhs_src,
         "\n\n",
         power_src,
-        _KERNELS,
+        _SHARED_KERNELS,
+        *(_KIND_KERNELS.replace("__K__", suffix) for suffix in _KIND_SUFFIX.values()),
     ]
     return "".join(parts), variant
 
@@ -1032,10 +1054,16 @@ def _call(mod: ModuleType, fname: str, *args: Any) -> Any:
 
 
 def compile_stats(model: Any) -> dict[str, dict[str, int]]:
-    """Per kernel: number of compiled signatures and numba cache hits / misses so far."""
+    """Per kernel: number of compiled signatures and numba cache hits / misses so far.
+
+    Only kernels that have been called in this process appear with nonzero counts.
+    """
     mod = kernels(model)
+    names = ["rhs", "rhs_checked", "rhs_many"]
+    for suffix in _KIND_SUFFIX.values():
+        names += [f"{k}{suffix}" for k in ("rk4_core", "dop853_core", "rk4_batch", "dop853_batch")]
     out: dict[str, dict[str, int]] = {}
-    for fname in ("rhs", "rhs_many", "rk4_core", "dop853_core", "rk4_batch", "dop853_batch"):
+    for fname in names:
         disp = getattr(mod, fname)
         stats = disp.stats
         out[fname] = {
@@ -1044,6 +1072,11 @@ def compile_stats(model: Any) -> dict[str, dict[str, int]]:
             "cache_misses": int(sum(stats.cache_misses.values())),
         }
     return out
+
+
+def kernel_name(base: str, ctrl: ControllerArguments) -> str:
+    """Name of the kernel ``base`` (``"rk4_batch"``, ...) specialised for the controller kind."""
+    return base + _KIND_SUFFIX[ctrl.kind]
 
 
 # ----------------------------------------------------------------------------- support
@@ -1295,7 +1328,7 @@ def run_rk4(
     peak = np.zeros(n + m)
     pv = np.ascontiguousarray(model.p if p is None else p, dtype=float)
     k = _call(
-        mod, "rk4_core", np.ascontiguousarray(x0, dtype=float), pv, int(ctrl.kind),
+        mod, "rk4_core" + _KIND_SUFFIX[ctrl.kind], np.ascontiguousarray(x0, dtype=float), pv,
         ctrl.gains, ctrl.K, ctrl.x_ref, ctrl.u_ref, float(dt), int(n_steps), int(save_every),
         _fall_array(fall_idx), float(fall), bool(store), T, X, U, xf, uf, xdf, ist, fst, peak,
         bool(metrics),
@@ -1331,7 +1364,7 @@ def run_dop853(
     peak = np.zeros(n + m)
     pv = np.ascontiguousarray(model.p if p is None else p, dtype=float)
     k = _call(
-        mod, "dop853_core", np.ascontiguousarray(x0, dtype=float), pv, int(ctrl.kind),
+        mod, "dop853_core" + _KIND_SUFFIX[ctrl.kind], np.ascontiguousarray(x0, dtype=float), pv,
         ctrl.gains, ctrl.K, ctrl.x_ref, ctrl.u_ref, float(t_final), g, float(rtol),
         float(atol), int(max_steps), _fall_array(fall_idx), float(fall), bool(store), T, X, U,
         xf, uf, xdf, ist, fst, peak, bool(metrics),

@@ -16,6 +16,7 @@ from __future__ import annotations
 import html
 import json
 import math
+import os
 import shutil
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -449,9 +450,9 @@ class _VideoScene:
         p = clip.params
         R, h, r_b, r_s = p["R"], p["h"], p["r_b"], p["r_s"]
         self.top = R + h + max(r_b, r_s) + 0.05
-        ax = fig.add_axes((0.0, 0.0, 0.56, 0.94), projection="3d")
+        ax = fig.add_axes((-0.05, -0.04, 0.66, 1.04), projection="3d")
         ax.set_axis_off()
-        ax.set_box_aspect((1.0, 1.0, self.top / (2 * self.HALF)))
+        ax.set_box_aspect((1.0, 1.0, self.top / (2 * self.HALF)), zoom=1.35)
         ax.view_init(elev=18, azim=-60)
         ax.set_zlim(0.0, self.top)
         self.ax = ax
@@ -487,13 +488,25 @@ class _VideoScene:
         self.bal_bar = line("#d62728", 2.2)
         self.steer_rim = line("#2ca02c", 1.8)
         self.steer_bar = line("#2ca02c", 2.2)
-        self.time_text = fig.text(0.02, 0.95, "", fontsize=11, weight="bold", family="monospace")
-        self.banner = fig.text(0.28, 0.86, clip.end_text, fontsize=13, weight="bold",
+        self.time_text = fig.text(0.02, 0.94, "", fontsize=11, weight="bold", family="monospace")
+        self.banner = fig.text(0.29, 0.86, clip.end_text, fontsize=13, weight="bold",
                                color="white", ha="center",
                                bbox={"facecolor": "#be1414", "edgecolor": "none", "pad": 4})
         self.banner.set_visible(False)
-        # time plots
-        self.cursors = []
+        self.cursors = self._static_plots(fig)
+
+    def _static_plots(self, fig: Any) -> list[Any]:
+        """Draw the time plots once into an image on ``fig``; return the cursor lines.
+
+        The plots never change, so they are rendered by a separate figure and pasted as
+        pixels (``figimage``); each frame only moves the cursors. This keeps the per-frame
+        cost to the 3D view (ticks and legends are the expensive part of a matplotlib draw).
+        """
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+        from matplotlib.lines import Line2D
+
+        clip = self.clip
         panels = [(label, [s for s in series if s[0] in clip.plot])
                   for _u, label, series in _PLOT_PANELS]
         panels = [pn for pn in panels if pn[1]]
@@ -503,8 +516,13 @@ class _VideoScene:
         t_lo, t_hi = float(clip.plot_t[0]), float(clip.plot_t[-1])
         if t_hi <= t_lo:
             t_hi = t_lo + 1.0
+        bg = Figure(figsize=fig.get_size_inches(), dpi=fig.dpi)
+        canvas = FigureCanvasAgg(bg)
+        boxes = []
         for i, (label, series) in enumerate(panels):
-            pax = fig.add_axes((x0, y_top - (i + 1) * hgt - i * gap, w, hgt))
+            box = (x0, y_top - (i + 1) * hgt - i * gap, w, hgt)
+            boxes.append(box)
+            pax = bg.add_axes(box)
             for col, lab, color in series:
                 pax.plot(clip.plot_t, clip.plot[col], color=color, lw=1.1, label=lab)
             pax.set_xlim(t_lo, t_hi)
@@ -517,7 +535,25 @@ class _VideoScene:
                 pax.tick_params(labelbottom=False)
             else:
                 pax.set_xlabel("t (s)", fontsize=8)
-            self.cursors.append(pax.axvline(t_lo, color="#e0115f", lw=1.1))
+        bg.text(0.01, 0.015, "wheel: grey, red spoke · body: black, B yellow · flywheels: "
+                "balancing red, steering green · contact trace: blue",
+                fontsize=6.5, color="#444444")
+        canvas.draw()
+        pixels = np.asarray(canvas.buffer_rgba())
+        # paste the right-hand plots and the bottom caption strip
+        height_px, width_px = pixels.shape[:2]
+        left = int(0.575 * width_px)
+        strip = int(0.045 * height_px)
+        fig.figimage(pixels[:, left:], xo=left, yo=0, origin="upper", zorder=1)
+        fig.figimage(pixels[height_px - strip:, :left], xo=0, yo=0, origin="upper", zorder=1)
+        self._cursor_map = (x0, w, t_lo, t_hi)
+        cursors = []
+        for bx, by, bw, bh in boxes:
+            ln = Line2D([bx, bx], [by, by + bh], transform=fig.transFigure, color="#e0115f",
+                        lw=1.1, zorder=2)
+            fig.add_artist(ln)
+            cursors.append(ln)
+        return cursors
 
     def _world(self, rot: np.ndarray, centre: np.ndarray, pts: np.ndarray) -> np.ndarray:
         return centre + pts @ rot.T
@@ -559,10 +595,12 @@ class _VideoScene:
         self._set(self.steer_bar, self._world(g.steer[k], B, self.bar_s))
         last = k == len(self.clip.t) - 1
         t = self.clip.t_end if last else float(self.clip.t[k])
-        self.time_text.set_text(f"t = {t:7.3f} s")
+        self.time_text.set_text(f"t = {t:.3f} s")
         self.banner.set_visible(bool(self.clip.end_text) and last)
+        x0, w, t_lo, t_hi = self._cursor_map
+        xf = x0 + w * (min(max(t, t_lo), t_hi) - t_lo) / (t_hi - t_lo)
         for c in self.cursors:
-            c.set_xdata([t, t])
+            c.set_xdata([xf, xf])
 
 
 def write_video(
@@ -630,8 +668,15 @@ def write_video(
             fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p"]
         )
     out.parent.mkdir(parents=True, exist_ok=True)
-    with writer.saving(fig, str(out), dpi=fig.dpi):
-        for k in range(len(clip.t)):
-            scene.update(k)
-            writer.grab_frame()
+    # write next to the target with the format's own suffix (the writers pick the container
+    # from it), then move into place: no half-written file is left on failure
+    tmp = out.with_name(f".{out.name}.partial.{kind}")
+    try:
+        with writer.saving(fig, str(tmp), dpi=fig.dpi):
+            for k in range(len(clip.t)):
+                scene.update(k)
+                writer.grab_frame()
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
     return out
