@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from appell.errors import InvalidInputError
+from appell._validate import finite
 
 __all__ = [
     "CLOSED_LOOP_BLOCK",
@@ -35,14 +35,7 @@ LATERAL_LONGITUDINAL = ("sigma1", "sigma3", "sigma4", "theta", "gamma")
 CLOSED_LOOP_BLOCK = ("sigma1", "sigma3", "sigma4", "theta", "gamma", "psi")
 
 
-def _finite(name: str, value: Any) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name}={value!r} is not a number.") from None
-    if not math.isfinite(v):
-        raise InvalidInputError(f"{name}={v} is not finite; give a finite number.")
-    return v
+_finite = finite
 
 
 def _block(model: Any, names: tuple[str, ...]) -> list[int]:
@@ -127,9 +120,7 @@ def open_loop_polynomial(A: np.ndarray, model: Any) -> np.ndarray:
     return c[:-1]
 
 
-def eigen_analysis(
-    model: Any, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0
-) -> EigenAnalysis:
+def eigen_analysis(model: Any, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0) -> EigenAnalysis:
     """Eigenvalues and labelled modes of the open loop at straight running (eq. 57).
 
     Parameters
@@ -140,16 +131,12 @@ def eigen_analysis(
     omega_b, omega_s : float
         Flywheel spin rates (rad/s).
     """
-    speed, omega_b, omega_s = (
-        _finite(k, v) for k, v in (("speed", speed), ("omega_b", omega_b), ("omega_s", omega_s))
-    )
+    speed, omega_b, omega_s = (_finite(k, v) for k, v in (("speed", speed), ("omega_b", omega_b), ("omega_s", omega_s)))
     A, _ = model.linearize(speed=speed, omega_b=omega_b, omega_s=omega_s)
     w, V = np.linalg.eig(A)
     poly = open_loop_polynomial(A, model)
     roots = np.roots(poly)
-    modes = _label_modes(
-        model, A, roots, _block(model, LATERAL_LONGITUDINAL), "gamma", ("theta", "psi")
-    )
+    modes = _label_modes(model, A, roots, _block(model, LATERAL_LONGITUDINAL), "gamma", ("theta", "psi"))
     return EigenAnalysis(A, w, V, tuple(modes), poly, float(np.trace(A)))
 
 
@@ -171,9 +158,7 @@ def closed_loop_matrix(
     -------
     ndarray, shape (14, 14)
     """
-    speed, omega_b, omega_s = (
-        _finite(k, v) for k, v in (("speed", speed), ("omega_b", omega_b), ("omega_s", omega_s))
-    )
+    speed, omega_b, omega_s = (_finite(k, v) for k, v in (("speed", speed), ("omega_b", omega_b), ("omega_s", omega_s)))
     x = model.operating_point(speed, omega_b, omega_s)
     u0 = np.asarray(controller(x), dtype=float)
     A, B = model.jacobian(x, u0)
@@ -216,9 +201,7 @@ class Controllability:
     uncontrollable_states: tuple[str, ...]
     uncontrollable_directions: np.ndarray
 
-    def describe_directions(
-        self, state_names: tuple[str, ...], threshold: float = 0.05
-    ) -> list[str]:
+    def describe_directions(self, state_names: tuple[str, ...], threshold: float = 0.05) -> list[str]:
         """Each uncontrollable direction as a readable combination of states."""
         out = []
         for k in range(self.uncontrollable_directions.shape[1]):

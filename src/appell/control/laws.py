@@ -8,6 +8,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from appell._validate import finite
 from appell.errors import InvalidInputError
 
 __all__ = ["PD", "Controller", "StateFeedback"]
@@ -26,13 +27,7 @@ class Controller(Protocol):
 
 
 def _gain(name: str, value: float) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"gain {name}={value!r} is not a number.") from None
-    if not math.isfinite(v):
-        raise InvalidInputError(f"gain {name}={v} is not finite; give a finite number.")
-    return v
+    return finite(f"gain {name}", value)
 
 
 @dataclass(frozen=True)

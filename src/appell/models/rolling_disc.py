@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from appell.errors import InvalidInputError
+from appell._validate import finite
 from appell.models.base import Model, Parameter
 
 __all__ = ["DEFAULTS", "STATE_NAMES", "RollingDisc"]
@@ -134,16 +134,6 @@ class RollingDisc(Model):
         }
 
     # --------------------------------------------------------------- helpers
-    @staticmethod
-    def _finite(name: str, value: float) -> float:
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
-            raise InvalidInputError(f"{name}={value!r} is not a number.") from None
-        if not np.isfinite(v):
-            raise InvalidInputError(f"{name}={v} is not finite; give a finite number.")
-        return v
-
     @property
     def critical_speed(self) -> float:
         """Lowest speed of stable upright rolling, ``sqrt(g R / 3)`` (m/s)."""
@@ -159,8 +149,8 @@ class RollingDisc(Model):
         t : float
             Time at which the cyclic coordinates ``x`` and ``phi`` are evaluated (s).
         """
-        v = self._finite("speed", speed)
-        tt = self._finite("t", t)
+        v = finite("speed", speed)
+        tt = finite("t", t)
         R = self.params["R"]
         x = np.zeros(self.n_states)
         x[1] = v / R

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from appell._validate import finite
 from appell.errors import InvalidInputError
 from appell.models.base import Model, Parameter
 
@@ -214,16 +215,6 @@ class Unicycle(Model):
         }
 
     # --------------------------------------------------------------- helpers
-    @staticmethod
-    def _finite(name: str, value: float) -> float:
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
-            raise InvalidInputError(f"{name}={value!r} is not a number.") from None
-        if not np.isfinite(v):
-            raise InvalidInputError(f"{name}={v} is not finite; give a finite number.")
-        return v
-
     def operating_point(
         self, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0, t: float = 0.0
     ) -> np.ndarray:
@@ -238,9 +229,9 @@ class Unicycle(Model):
         t : float
             Time at which the cyclic coordinates are evaluated (s).
         """
-        v = self._finite("speed", speed)
-        wb = self._finite("omega_b", omega_b)
-        ws = self._finite("omega_s", omega_s)
+        v = finite("speed", speed)
+        wb = finite("omega_b", omega_b)
+        ws = finite("omega_s", omega_s)
         R = self.params["R"]
         x = np.zeros(self.n_states)
         x[1] = v / R
@@ -267,7 +258,7 @@ class Unicycle(Model):
         """
         x = self.operating_point(speed, omega_b, omega_s)
         for name, value, idx in (("theta", theta, 6), ("gamma", gamma, 7), ("psi", psi, 8)):
-            v = self._finite(name, value)
+            v = finite(name, value)
             if idx != 8 and abs(v) >= np.pi / 2:
                 raise InvalidInputError(
                     f"{name}={v} rad is at or beyond the singularity |angle| = pi/2 of eq. 18; "
