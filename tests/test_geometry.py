@@ -13,6 +13,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from appell.errors import InvalidInputError, InvalidParameterError
+from appell.models.unicycle import Unicycle
 from appell.viz.geometry import (
     frame_rotations,
     rotation_to_quaternion,
@@ -159,13 +160,12 @@ def test_constructed_straight_roll_one_turn_moves_two_pi_r() -> None:
 
 
 @pytest.fixture(scope="module")
-def model():  # noqa: ANN201 - the compiled Unicycle
-    from appell.models.unicycle import Unicycle
-
+def model() -> Unicycle:
+    """The compiled unicycle model (loaded from the derivation cache)."""
     return Unicycle()
 
 
-def test_simulated_straight_roll_one_turn(model) -> None:  # noqa: ANN001
+def test_simulated_straight_roll_one_turn(model: Unicycle) -> None:
     """A simulated upright run at v = 1 m/s: one wheel turn covers 2 pi R = R phi."""
     from appell.simulate import simulate
 
@@ -183,7 +183,7 @@ def test_simulated_straight_roll_one_turn(model) -> None:  # noqa: ANN001
     np.testing.assert_allclose(g.wheel[-1], g.wheel[0], atol=1e-9)
 
 
-def test_simulated_run_rolls_without_slipping(model) -> None:  # noqa: ANN001
+def test_simulated_run_rolls_without_slipping(model: Unicycle) -> None:
     """The wheel's material point at P has zero velocity (eq. 9) in a controlled run.
 
     Follows the wheel-fixed point that is at P at step k to steps k +- 1 with the rendered

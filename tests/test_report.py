@@ -60,16 +60,16 @@ def test_report_renders_in_a_real_browser(report_dir):
     """Headless Chromium opens the report: no console errors, every image loads."""
     from browser import launch  # tests/browser.py
 
-    with launch() as page:
-        errors: list[str] = []
-        page.on("console", lambda msg: errors.append(msg.text) if msg.type == "error" else None)
-        page.on("pageerror", lambda exc: errors.append(str(exc)))
+    with launch() as session:
+        page = session.page
         page.goto((report_dir / "index.html").as_uri())
         page.wait_for_load_state("load")
-        images = page.eval_on_selector_all(
-            "img", "els => els.map(e => [e.complete, e.naturalWidth, e.alt])"
-        )
+        images = page.eval_on_selector_all("img", "els => els.map(e => [e.complete, e.naturalWidth, e.alt])")
         assert len(images) >= 5
         assert all(ok and width > 0 for ok, width, _ in images), images
         assert page.locator("h1").inner_text().startswith("Autonomous unicycle")
-        assert errors == []
+        # the embedded animations load too, offline
+        frames = page.locator("iframe")
+        assert frames.count() == 3
+        assert session.console_errors() == []
+        assert session.external_requests() == []

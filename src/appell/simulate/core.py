@@ -102,8 +102,19 @@ def simulate(
         Step of the fixed-step solver and spacing of the saved samples (s), > 0.
     controller : callable, optional
         Feedback law ``u = k(x)`` (e.g. :class:`appell.control.PD`).
-    method : {"rk4", "dop853"} or Solver
-        Fixed-step RK4 (the paper's choice) or scipy's adaptive DOP853.
+    method : str or Solver
+        ``"rk4"`` — fixed-step classical RK4 (the paper's choice, section 4.3);
+        ``"dop853"`` — adaptive Dormand–Prince 8(5,3) with ``rtol``/``atol``, saving at
+        multiples of ``dt * save_every`` by its 7th-order continuous extension.
+        Both run compiled (numba; :mod:`appell.simulate.compiled`: rhs, controller and
+        fall event in machine code) when the model and the controller have a compiled
+        form — an :class:`~appell.models.base.Model` with no controller and a constant
+        input, :class:`~appell.control.PD` or :class:`~appell.control.StateFeedback` —
+        and fall back to the Python reference otherwise. ``"rk4-python"`` (NumPy loop
+        over ``Model.rhs``) and ``"dop853-scipy"`` (``scipy.integrate.solve_ivp``) force
+        the references; ``"rk4-compiled"`` and ``"dop853-compiled"`` force the compiled
+        solvers (an error says why when they are unavailable). ``solution.meta["backend"]``
+        records which one ran.
     u : array_like or callable, optional
         Open-loop input (constant or ``u(t, x)``) when no controller is given.
     fall_angle : float
@@ -143,30 +154,94 @@ def simulate(
             " or another fall variable; start inside the limit."
         )
     solver = get_solver(method, rtol=rtol, atol=atol)
-    field, law = closed_loop_field(model, controller, u)
-    started = time.perf_counter()
-    if isinstance(solver, RK4):
-        t, x, status, message = _run_rk4(field, x0, t_final, dt, fall_idx, fall, save_every)
-    elif isinstance(solver, DOP853):
-        t, x, status, message = _run_scipy(solver, field, x0, t_final, dt * save_every, fall_idx, fall)
-    else:
+    if not isinstance(solver, (RK4, DOP853)):
         raise InvalidInputError(f"solver {solver!r} is not supported by simulate.")
-    wall = time.perf_counter() - started
-    inputs = np.array([law(ti, xi) for ti, xi in zip(t, x)]).reshape(len(t), model.n_inputs)
+    field, law = closed_loop_field(model, controller, u)
+    backend, reason = _backend(solver, model, controller, u)
+    extra: dict[str, Any] = {}
+    if backend == "compiled":
+        t, x, inputs, status, message, extra, wall = _run_compiled(
+            solver, model, x0, controller, u, t_final, dt, save_every, fall_idx, fall
+        )
+    else:
+        started = time.perf_counter()
+        if isinstance(solver, RK4):
+            t, x, status, message = _run_rk4(field, x0, t_final, dt, fall_idx, fall, save_every)
+        else:
+            t, x, status, message = _run_scipy(
+                solver, field, x0, t_final, dt * save_every, fall_idx, fall
+            )
+        wall = time.perf_counter() - started
+        inputs = np.array([law(ti, xi) for ti, xi in zip(t, x)]).reshape(len(t), model.n_inputs)
     meta = {
         "model": type(model).__name__,
         "params": dict(getattr(model, "params", {})),
         "controller": controller.describe() if hasattr(controller, "describe") else repr(controller),
         "method": solver.name,
+        "backend": backend,
         "dt": dt,
         "t_final": t_final,
         "fall_angle": fall,
         "wall_time": wall,
+        **extra,
     }
+    if reason:
+        meta["backend_reason"] = reason
     sol = Solution(t, x, inputs, status, message, tuple(model.state_names), tuple(model.input_names), meta)
     if hasattr(model, "derived_columns") and len(t):
         sol.meta["derived"] = model.derived_columns(x, inputs)
     return sol
+
+
+def _backend(solver: Solver, model: Any, controller: Any, u: Any) -> tuple[str, str]:
+    """Which implementation runs: ``"compiled"``, ``"python"`` or ``"scipy"``, and why."""
+    reference = "python" if isinstance(solver, RK4) else "scipy"
+    if solver.backend == reference:
+        return reference, ""
+    from appell.simulate import compiled
+
+    reason = compiled.supports(model, controller, u)
+    if reason is None:
+        return "compiled", ""
+    if solver.backend == "compiled":
+        raise InvalidInputError(
+            f"method={solver.name!r} needs the compiled solver, which cannot run this case: "
+            f"{reason}. Use method={solver.name.split('-')[0]!r} to fall back to Python."
+        )
+    return reference, reason
+
+
+def _run_compiled(
+    solver: Solver,
+    model: Any,
+    x0: np.ndarray,
+    controller: Any,
+    u: Any,
+    t_final: float,
+    dt: float,
+    save_every: int,
+    fall_idx: list[int],
+    fall: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, str, str, dict[str, Any], float]:
+    from appell.simulate import compiled
+
+    ctrl = compiled.controller_arguments(model, controller, u)
+    assert not isinstance(ctrl, str)
+    compiled.kernels(model)  # build / load outside the timed part
+    started = time.perf_counter()
+    if isinstance(solver, RK4):
+        out = compiled.run_rk4(
+            model, x0, ctrl, t_final, dt, save_every=save_every, fall_idx=fall_idx, fall=fall
+        )
+    else:
+        assert isinstance(solver, DOP853)
+        out = compiled.run_dop853(
+            model, x0, ctrl, t_final, dt * save_every, rtol=solver.rtol, atol=solver.atol,
+            max_steps=solver.max_steps, fall_idx=fall_idx, fall=fall,
+        )
+    wall = time.perf_counter() - started
+    extra = {"n_steps": out.n_steps, "n_rejected": out.n_rejected, "n_fev": out.n_fev}
+    return out.t, out.x, out.u, out.status, out.message, extra, wall
 
 
 def _run_rk4(

@@ -35,7 +35,7 @@ from appell.viz.geometry import (
     unicycle_geometry,
 )
 
-__all__ = ["frame_times", "write_html", "write_video", "VIDEO_FORMATS"]
+__all__ = ["VIDEO_FORMATS", "frame_times", "write_html", "write_video"]
 
 #: Formats :func:`write_video` writes.
 VIDEO_FORMATS = ("gif", "mp4")
@@ -129,6 +129,7 @@ class _Clip:
 
     @property
     def time_text_end(self) -> str:
+        """Time read-out of the last frame (the run's exact final time)."""
         return f"t = {self.t_end:.3f} s"
 
 
@@ -181,7 +182,9 @@ def _prepare(solution: Any, params: Mapping[str, float] | None, fps: float) -> _
     idx = np.arange(0, t.size, stride)
     if idx[-1] != t.size - 1:
         idx = np.append(idx, t.size - 1)
-    plot = {k: (np.degrees(v[idx]) if k in _ANGLES else v[idx]) for k, v in cols.items()}
+    plotted = {col for _, _, series in _PLOT_PANELS for col, _, _ in series}
+    plot = {k: (np.degrees(v[idx]) if k in _ANGLES else v[idx])
+            for k, v in cols.items() if k in plotted}
     meta = getattr(solution, "meta", None) or {}
     meta = meta if isinstance(meta, Mapping) else {}
     controller = str(meta.get("controller") or "")
@@ -548,7 +551,7 @@ class _VideoScene:
         fig.figimage(pixels[height_px - strip:, :left], xo=0, yo=0, origin="upper", zorder=1)
         self._cursor_map = (x0, w, t_lo, t_hi)
         cursors = []
-        for bx, by, bw, bh in boxes:
+        for bx, by, _bw, bh in boxes:
             ln = Line2D([bx, bx], [by, by + bh], transform=fig.transFigure, color="#e0115f",
                         lw=1.1, zorder=2)
             fig.add_artist(ln)

@@ -112,10 +112,10 @@ function buildScene() {
     tc.fillRect(0, i * 64 - 1, 256, 2);
   }
   tc.fillStyle = '#97a697';
-  tc.fillRect(0, 0, 3, 256);
-  tc.fillRect(253, 0, 3, 256);
-  tc.fillRect(0, 0, 256, 3);
-  tc.fillRect(0, 253, 256, 3);
+  tc.fillRect(0, 0, 2, 256);
+  tc.fillRect(254, 0, 2, 256);
+  tc.fillRect(0, 0, 256, 2);
+  tc.fillRect(0, 254, 256, 2);
   const tex = new THREE.CanvasTexture(tile);
   tex.colorSpace = THREE.SRGBColorSpace;
   tex.wrapS = tex.wrapT = THREE.RepeatWrapping;

@@ -1,0 +1,43 @@
+"""Sweeps at scale on Dask: stability maps, basins of attraction and robustness, resumable.
+
+* :func:`load_sweep` / :class:`SweepSpec` — a sweep file (TOML): a base scenario, axes over
+  any numeric scenario field (grids or seeded random draws) and the metrics to record.
+* :func:`run_sweep` — run it on a local or remote Dask cluster in chunks of runs, each with
+  the batched compiled solver; results go to a Parquet dataset (one file per chunk) and a
+  manifest, and an interrupted sweep resumes where it stopped.
+* :func:`load` — the results as a pandas DataFrame, one row per run.
+* :mod:`appell.sweep.studies` — the built-in studies (stability map, basin, robustness).
+"""
+
+from __future__ import annotations
+
+from appell.sweep.run import (
+    SweepResult,
+    chunk_path,
+    completed_chunks,
+    evaluate,
+    load,
+    local_cluster,
+    metrics_from_solution,
+    read_manifest,
+    run_sweep,
+)
+from appell.sweep.spec import Axis, SweepError, SweepSpec, load_sweep, shipped_sweeps, spec_from_dict
+
+__all__ = [
+    "Axis",
+    "SweepError",
+    "SweepResult",
+    "SweepSpec",
+    "chunk_path",
+    "completed_chunks",
+    "evaluate",
+    "load",
+    "load_sweep",
+    "local_cluster",
+    "metrics_from_solution",
+    "read_manifest",
+    "run_sweep",
+    "shipped_sweeps",
+    "spec_from_dict",
+]

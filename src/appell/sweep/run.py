@@ -1,0 +1,714 @@
+"""Running sweeps on Dask: chunks of runs as tasks, one Parquet file per chunk, resumable.
+
+Layout of an output folder ``DIR``::
+
+    DIR/manifest.json                 spec hash, chunk size, chunk ids, total runs, the spec
+    DIR/runs/chunk-000000.parquet     one file per completed chunk (run_id, axes, metrics)
+    DIR/runs/chunk-000001.parquet
+    ...
+
+Each chunk is computed by one task (:func:`run_chunk`) with the batched compiled solver
+(:func:`appell.simulate.simulate_batch`) or, for ``kind = "linear"``, batched eigenvalues of
+the linearization; the client writes its table to a temporary file and moves it into place
+with :func:`os.replace`, so a chunk file is either complete or absent. Running again into
+the same folder computes only the chunks without a file; a folder whose manifest belongs to
+another spec is refused.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import time
+import uuid
+from collections import Counter
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from appell.sweep.spec import SweepError, SweepSpec, load_sweep
+
+__all__ = [
+    "MANIFEST_NAME",
+    "RUNS_DIR",
+    "SweepResult",
+    "chunk_path",
+    "completed_chunks",
+    "evaluate",
+    "load",
+    "local_cluster",
+    "metrics_from_solution",
+    "read_manifest",
+    "run_chunk",
+    "run_sweep",
+]
+
+MANIFEST_NAME = "manifest.json"
+RUNS_DIR = "runs"
+_FORMAT = 1
+_TOL = 1e-9  # the neutral-stability tolerance of appell.analysis.stability.critical_speed
+_SETTLE_DT = 0.01  # spacing (s) of the samples the settling time is read from
+
+
+# ============================================================================ evaluation
+def _settle_every(dt: float) -> int:
+    return max(1, int(round(_SETTLE_DT / dt)))
+
+
+def _settle_time(t: np.ndarray, angles: np.ndarray, band: float, finished: bool) -> float:
+    """First saved time after which every saved max |angle| stays within ``band`` (NaN if none)."""
+    if not finished or len(t) == 0:
+        return math.nan
+    outside = np.nonzero(np.max(np.abs(angles), axis=1) > band)[0]
+    if len(outside) == 0:
+        return float(t[0])
+    k = int(outside[-1]) + 1
+    return float(t[k]) if k < len(t) else math.nan
+
+
+def metrics_from_solution(sol: Any, spec: SweepSpec) -> dict[str, Any]:
+    """The metrics of one run computed from a full :class:`~appell.simulate.Solution`.
+
+    The reference for a sweep's rows: ``sol`` must be saved at every step
+    (``save_every=1``); peaks are taken over all steps and the settling time over the
+    samples every ``0.01 s`` (the spacing the batched path saves), plus the last sample.
+
+    Parameters
+    ----------
+    sol : Solution
+        A run of the unicycle (e.g. ``spec.scenario(i).run()``).
+    spec : SweepSpec
+        Gives the settling band.
+
+    Returns
+    -------
+    dict
+        Column name to value, as in a sweep's row.
+    """
+    names = sol.state_names
+    idx = [names.index(n) for n in ("theta", "gamma", "psi")]
+    dt = float(sol.meta.get("dt", sol.t[1] - sol.t[0] if len(sol.t) > 1 else 1.0))
+    every = _settle_every(dt)
+    steps = np.rint(sol.t / dt).astype(np.int64)
+    keep = (steps % every == 0) | (np.arange(len(sol.t)) == len(sol.t) - 1)
+    band = math.radians(spec.settle_band_deg)
+    peak = np.max(np.abs(sol.x[:, idx]), axis=0)
+    upeak = np.max(np.abs(sol.u), axis=0)
+    derived = sol.meta.get("derived") or {}
+    row: dict[str, Any] = {
+        "status": sol.status,
+        "t_end": float(sol.t[-1]),
+        "settle_time": _settle_time(sol.t[keep], sol.x[keep][:, idx], band, sol.status == "finished"),
+        "peak_theta_deg": math.degrees(peak[0]),
+        "peak_gamma_deg": math.degrees(peak[1]),
+        "peak_psi_deg": math.degrees(peak[2]),
+        "peak_M_w": float(upeak[0]),
+        "peak_M_b": float(upeak[1]),
+        "peak_M_s": float(upeak[2]),
+        "final_speed": float(np.asarray(derived["speed"])[-1]) if "speed" in derived else math.nan,
+        "final_omega_b": float(np.asarray(derived["alpha_dot"])[-1]) if "alpha_dot" in derived else math.nan,
+        "final_omega_s": float(np.asarray(derived["beta_dot"])[-1]) if "beta_dot" in derived else math.nan,
+        "energy": math.nan,
+    }
+    if "alpha_dot" in derived:
+        from appell.models.unicycle import Unicycle
+
+        model = Unicycle(**sol.meta.get("params", {}))
+        power = np.abs(_input_powers(model, sol.x, sol.u)).sum(axis=1)
+        row["energy"] = float(np.sum(0.5 * np.diff(sol.t) * (power[1:] + power[:-1])))
+    return {k: row[k] for k in spec.metric_columns}
+
+
+def _input_powers(model: Any, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Power of each motor, ``u_j dP/du_j`` (columns M_w, M_b, M_s)."""
+    m = u.shape[1]
+    out = np.empty_like(u)
+    for j in range(m):
+        e = np.zeros_like(u)
+        e[:, j] = u[:, j]
+        out[:, j] = np.asarray(model.input_power(x, e), dtype=float)
+    return out
+
+
+def _scenarios(spec: SweepSpec, runs: range | np.ndarray) -> list[Any]:
+    from appell.scenario import Scenario
+
+    design = spec.design(runs)
+    out = []
+    for i in range(len(runs)):
+        values = {p: float(design[p][i]) for p in spec.axes}
+        out.append(Scenario.model_validate(spec.scenario_data(values)))
+    return out
+
+
+def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = None) -> dict[str, np.ndarray]:
+    """Metrics of the runs with the batched compiled solver, grouped by solver settings."""
+    from appell.control import PD
+    from appell.simulate import simulate_batch
+
+    n = len(scenarios)
+    cols: dict[str, np.ndarray] = {
+        c: (np.empty(n, dtype=object) if c == "status" else np.full(n, np.nan)) for c in spec.metric_columns
+    }
+    groups: dict[tuple[Any, ...], list[int]] = {}
+    for i, sc in enumerate(scenarios):
+        s = sc.solver
+        key = (sc.controller.type, s.method, s.dt, s.t_final, s.rtol, s.atol, sc.limits.fall_angle_deg)
+        groups.setdefault(key, []).append(i)
+    band = math.radians(spec.settle_band_deg)
+    want_settle = "settle_time" in cols
+    for (ctype, method, dt, t_final, rtol, atol, fall_deg), members in groups.items():
+        built = [scenarios[i].build() for i in members]
+        model = built[0][0]
+        X0 = np.stack([b[1] for b in built])
+        P = np.stack([np.asarray(b[0].p, dtype=float) for b in built])
+        kwargs: dict[str, Any] = {}
+        if ctype == "pd":
+            kwargs["gains"] = np.stack([np.asarray(scenarios[i].controller.gains, dtype=float) for i in members])
+        res = simulate_batch(
+            model,
+            X0,
+            t_final,
+            dt,
+            controller=PD() if ctype == "pd" else None,
+            method=method.removesuffix("-python").removesuffix("-scipy"),
+            save="all" if want_settle else "final",
+            params=P,
+            fall_angle=math.radians(fall_deg),
+            save_every=_settle_every(dt) if want_settle else 1,
+            rtol=rtol,
+            atol=atol,
+            threads=threads,
+            memory_limit=math.inf,
+            **kwargs,
+        )
+        got = _batch_columns(res, band)
+        idx = np.asarray(members)
+        for c in cols:
+            cols[c][idx] = got[c]
+    return cols
+
+
+def _batch_columns(res: Any, band: float) -> dict[str, np.ndarray]:
+    """The sweep's metric columns from a :class:`appell.simulate.BatchResult`."""
+    m = res.metrics()
+    status = np.asarray(res.status, dtype=object)
+    out: dict[str, np.ndarray] = {
+        "status": status,
+        "t_end": np.asarray(m["t_end"], dtype=float),
+        "peak_theta_deg": np.degrees(m["peak_abs_theta"]),
+        "peak_gamma_deg": np.degrees(m["peak_abs_gamma"]),
+        "peak_psi_deg": np.degrees(m["peak_abs_psi"]),
+        "peak_M_w": m["peak_abs_M_w"],
+        "peak_M_b": m["peak_abs_M_b"],
+        "peak_M_s": m["peak_abs_M_s"],
+        "final_speed": m["final_speed"],
+        "final_omega_b": m["final_alpha_dot"],
+        "final_omega_s": m["final_beta_dot"],
+        "energy": m["motor_energy_abs"],
+    }
+    if res.x is not None:
+        idx = [res.state_names.index(n) for n in ("theta", "gamma", "psi")]
+        settle = np.full(len(status), np.nan)
+        for i in range(len(status)):
+            k = int(res.n_saved[i])
+            settle[i] = _settle_time(res.t[i, :k], res.x[i, :k][:, idx], band, status[i] == "finished")
+        out["settle_time"] = settle
+    return out
+
+
+def _linear_rows(spec: SweepSpec, scenarios: list[Any]) -> dict[str, np.ndarray]:
+    """Open- and closed-loop eigenvalue metrics of the runs, batched per parameter set."""
+    from appell.analysis.linear import closed_loop_eigenvalues, closed_loop_matrix
+    from appell.analysis.stability import _block_polys, _split_modes
+    from appell.control import PD
+    from appell.models.unicycle import Unicycle
+
+    n = len(scenarios)
+    cols = {c: np.full(n, np.nan) for c in LINEAR_COLUMNS}
+    groups: dict[tuple[tuple[str, float], ...], list[int]] = {}
+    for i, sc in enumerate(scenarios):
+        groups.setdefault(tuple(sorted(sc.model.params().items())), []).append(i)
+    for params, members in groups.items():
+        model = Unicycle(**dict(params))
+        idx = np.asarray(members)
+        for wb, ws in {(scenarios[i].operating_point.omega_b, scenarios[i].operating_point.omega_s) for i in members}:
+            sub = idx[[scenarios[i].operating_point.omega_b == wb and scenarios[i].operating_point.omega_s == ws
+                       for i in members]]
+            speeds = np.array([scenarios[i].operating_point.speed for i in sub])
+            pitch, tilt = _split_modes(model, _block_polys(model, speeds, wb, ws))
+            scale = np.maximum(1.0, np.max(np.abs(pitch), axis=1))
+            cols["pitch_max_re"][sub] = np.max(pitch.real, axis=1)
+            cols["tilt_max_re"][sub] = np.max(tilt.real, axis=1)
+            cols["tilt_freq_hz"][sub] = np.max(np.abs(tilt.imag), axis=1) / (2 * math.pi)
+            cols["tilt_stable"][sub] = cols["tilt_max_re"][sub] <= _TOL * scale
+            cols["open_max_re"][sub] = np.maximum(cols["pitch_max_re"][sub], cols["tilt_max_re"][sub])
+        if "closed_max_re" in spec.metric_columns or "closed_stable" in spec.metric_columns:
+            for i in members:
+                sc = scenarios[i]
+                if sc.controller.type != "pd":
+                    continue
+                op = sc.operating_point
+                A_bar = closed_loop_matrix(model, PD(*sc.controller.gains), op.speed, op.omega_b, op.omega_s)
+                cols["closed_max_re"][i] = float(np.max(closed_loop_eigenvalues(A_bar, model).real))
+        cols["closed_stable"] = np.where(np.isnan(cols["closed_max_re"]), np.nan, cols["closed_max_re"] < 0)
+    out: dict[str, np.ndarray] = {}
+    for c in spec.metric_columns:
+        out[c] = cols[c].astype(bool) if c == "tilt_stable" else cols[c]
+    return out
+
+
+LINEAR_COLUMNS = (
+    "pitch_max_re",
+    "tilt_max_re",
+    "tilt_freq_hz",
+    "tilt_stable",
+    "open_max_re",
+    "closed_max_re",
+    "closed_stable",
+)
+
+
+def evaluate(spec: SweepSpec, runs: Sequence[int] | range | None = None, *, threads: int | None = None) -> Any:
+    """Compute the rows of some runs in this process (what one chunk task does).
+
+    Parameters
+    ----------
+    spec : SweepSpec
+    runs : range or sequence of int, optional
+        Run ids (all runs by default).
+    threads : int, optional
+        Threads of the batched solver (default: numba's, i.e. all cores).
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``run_id``, one column per axis, then the metric columns.
+    """
+    import pandas as pd
+
+    if runs is None:
+        runs = range(spec.n_runs)
+    elif not isinstance(runs, range):
+        runs = np.asarray(runs, dtype=np.int64)
+    scenarios = _scenarios(spec, runs)
+    rows = _simulate_rows(spec, scenarios, threads) if spec.kind == "simulate" else _linear_rows(spec, scenarios)
+    design = spec.design(runs)
+    data: dict[str, Any] = {"run_id": np.asarray(runs, dtype=np.int64)}
+    data.update(design)
+    for c in spec.metric_columns:
+        v = rows[c]
+        data[c] = v.astype(str) if c == "status" else v
+    return pd.DataFrame(data)
+
+
+_SPEC_CACHE: dict[str, SweepSpec] = {}
+
+
+def run_chunk(spec_json: str, chunk: int) -> Any:
+    """The Dask task: the rows of one chunk (the numba kernels use one thread per task)."""
+    spec = _SPEC_CACHE.get(spec_json)
+    if spec is None:
+        spec = SweepSpec.model_validate_json(spec_json)
+        _SPEC_CACHE.clear()
+        _SPEC_CACHE[spec_json] = spec
+    return evaluate(spec, spec.chunk_range(chunk), threads=1)
+
+
+# ============================================================================ storage
+def chunk_path(out: str | Path, chunk: int) -> Path:
+    """Path of the Parquet file of one chunk."""
+    return Path(out) / RUNS_DIR / f"chunk-{chunk:06d}.parquet"
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _write_chunk(out: Path, chunk: int, df: Any) -> Path:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = chunk_path(out, chunk)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        pq.write_table(pa.Table.from_pandas(df, preserve_index=False), tmp)
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def _manifest(spec: SweepSpec) -> dict[str, Any]:
+    from appell import __version__
+
+    return {
+        "format": _FORMAT,
+        "name": spec.name,
+        "spec_hash": spec.spec_hash(),
+        "chunk_size": spec.chunk_size,
+        "n_chunks": spec.n_chunks,
+        "chunk_ids": list(range(spec.n_chunks)),
+        "total_runs": spec.n_runs,
+        "kind": spec.kind,
+        "axes": list(spec.axis_names),
+        "metrics": list(spec.metric_columns),
+        "appell_version": __version__,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "spec": json.loads(spec.model_dump_json()),
+    }
+
+
+def read_manifest(out: str | Path) -> dict[str, Any]:
+    """The manifest of a sweep folder.
+
+    Raises
+    ------
+    SweepError
+        If the folder has no readable manifest.
+    """
+    path = Path(out) / MANIFEST_NAME
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise SweepError(f"{out}: not a sweep folder (no {MANIFEST_NAME})") from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise SweepError(f"{path}: unreadable manifest ({exc})") from None
+    if not isinstance(data, dict) or data.get("format") != _FORMAT or "spec_hash" not in data:
+        raise SweepError(f"{path}: not a manifest of appell sweep format {_FORMAT}")
+    return data
+
+
+def _prepare(out: Path, spec: SweepSpec) -> None:
+    """Create the folder and manifest, or check that an existing one is for this spec."""
+    path = out / MANIFEST_NAME
+    if path.exists():
+        m = read_manifest(out)
+        if m["spec_hash"] != spec.spec_hash():
+            raise SweepError(
+                f"{out} holds the results of a different sweep ({m.get('name')!r}, spec hash "
+                f"{m['spec_hash'][:12]} != {spec.spec_hash()[:12]}); choose another --out or remove the folder"
+            )
+        if m["chunk_size"] != spec.chunk_size or m["total_runs"] != spec.n_runs:
+            raise SweepError(
+                f"{out} was started with chunk_size = {m['chunk_size']} ({m['total_runs']} runs); "
+                f"resume with the same chunk size (got {spec.chunk_size})"
+            )
+        return
+    if (out / RUNS_DIR).exists() and any((out / RUNS_DIR).iterdir()):
+        raise SweepError(f"{out}/{RUNS_DIR} has files but no {MANIFEST_NAME}; choose another --out")
+    (out / RUNS_DIR).mkdir(parents=True, exist_ok=True)
+    _atomic_write_bytes(path, (json.dumps(_manifest(spec), indent=2) + "\n").encode())
+
+
+def completed_chunks(out: str | Path, spec: SweepSpec | None = None) -> set[int]:
+    """Chunk ids whose Parquet file is present and holds the chunk's number of rows."""
+    import pyarrow.parquet as pq
+
+    out = Path(out)
+    if spec is None:
+        m = read_manifest(out)
+        sizes = {k: min(m["chunk_size"], m["total_runs"] - k * m["chunk_size"]) for k in m["chunk_ids"]}
+    else:
+        sizes = {k: len(spec.chunk_range(k)) for k in range(spec.n_chunks)}
+    done = set()
+    for k, size in sizes.items():
+        path = chunk_path(out, k)
+        if not path.exists():
+            continue
+        try:
+            if pq.read_metadata(path).num_rows == size:
+                done.add(k)
+        except (OSError, ValueError):  # an unreadable file is recomputed (and replaced)
+            continue
+    return done
+
+
+def load(out: str | Path, *, require_complete: bool = False) -> Any:
+    """The results of a sweep folder: one row per run, sorted by ``run_id``.
+
+    Parameters
+    ----------
+    out : str or Path
+        Folder written by :func:`run_sweep` (or ``appell sweep``).
+    require_complete : bool
+        Raise when chunks are missing (default: return the completed runs).
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``run_id``, the axis values (columns named by their paths) and the metrics.
+        ``df.attrs`` holds ``spec_hash``, ``total_runs`` and ``complete``.
+
+    Raises
+    ------
+    SweepError
+        No manifest, missing chunks with ``require_complete``, or duplicate run ids.
+    """
+    import pandas as pd
+
+    out = Path(out)
+    m = read_manifest(out)
+    done = completed_chunks(out)
+    missing = sorted(set(m["chunk_ids"]) - done)
+    if require_complete and missing:
+        raise SweepError(f"{out}: {len(missing)} of {m['n_chunks']} chunks are missing; run the sweep again")
+    frames = [pd.read_parquet(chunk_path(out, k)) for k in sorted(done)]
+    if frames:
+        df = pd.concat(frames, ignore_index=True).sort_values("run_id", kind="stable").reset_index(drop=True)
+    else:
+        df = pd.DataFrame({"run_id": pd.Series([], dtype="int64")})
+    if df["run_id"].duplicated().any():
+        raise SweepError(f"{out}: duplicate run ids in the chunk files")
+    df.attrs.update({"spec_hash": m["spec_hash"], "total_runs": m["total_runs"], "complete": not missing})
+    return df
+
+
+# ============================================================================ execution
+@dataclass
+class SweepResult:
+    """What :func:`run_sweep` did.
+
+    Attributes
+    ----------
+    out : Path
+        The output folder.
+    spec : SweepSpec
+    computed : list of int
+        Chunks computed by this call.
+    skipped : list of int
+        Chunks already on disk (resumed).
+    status_counts : dict
+        Outcomes of the runs computed by this call (``finished``/``fell``/``non-finite``).
+    wall_time : float
+        Seconds spent (cluster start included).
+    """
+
+    out: Path
+    spec: SweepSpec
+    computed: list[int] = field(default_factory=list)
+    skipped: list[int] = field(default_factory=list)
+    status_counts: dict[str, int] = field(default_factory=dict)
+    wall_time: float = 0.0
+
+    @property
+    def n_runs(self) -> int:
+        """Total runs of the sweep."""
+        return self.spec.n_runs
+
+    def load(self) -> Any:
+        """The results as a DataFrame (see :func:`load`)."""
+        return load(self.out)
+
+
+def local_cluster(n_workers: int | None = None, **kwargs: Any) -> Any:
+    """A :class:`distributed.LocalCluster` of worker processes with one thread each.
+
+    Parameters
+    ----------
+    n_workers : int, optional
+        Number of worker processes (default: the cores available to this process).
+    **kwargs
+        Passed on to ``LocalCluster``.
+    """
+    from distributed import LocalCluster
+
+    if n_workers is None:
+        n_workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    options: dict[str, Any] = {
+        "n_workers": n_workers,
+        "threads_per_worker": 1,
+        "processes": True,
+        "dashboard_address": None,
+        "silence_logs": logging.ERROR,
+    }
+    options.update(kwargs)
+    return LocalCluster(**options)
+
+
+@contextmanager
+def _client(scheduler: str | None, n_workers: int | None, client: Any) -> Iterator[Any]:
+    if client is not None:
+        yield client
+        return
+    from distributed import Client
+
+    if scheduler:
+        with Client(scheduler, set_as_default=False) as c:
+            yield c
+        return
+    with local_cluster(n_workers) as cluster, Client(cluster, set_as_default=False) as c:
+        yield c
+
+
+def _progress(progress: Any, spec: SweepSpec) -> Any:
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    console = progress if isinstance(progress, Console) else Console(stderr=True)
+    label = "fell/non-finite" if spec.kind == "simulate" else "tilt-unstable"
+    return Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("runs"),
+        TextColumn("[red]{task.fields[failures]}[/red] " + label),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+        console=console,
+        disable=progress is False,
+    )
+
+
+def _failures(spec: SweepSpec, df: Any) -> int:
+    if spec.kind == "simulate":
+        return int((df["status"] != "finished").sum())
+    if "tilt_stable" in df:
+        return int((~df["tilt_stable"].astype(bool)).sum())
+    return 0
+
+
+def run_sweep(
+    spec: SweepSpec | str | Path,
+    out: str | Path,
+    *,
+    scheduler: str | None = None,
+    n_workers: int | None = None,
+    client: Any = None,
+    progress: Any = True,
+    max_in_flight: int | None = None,
+) -> SweepResult:
+    """Run (or resume) a sweep on Dask and write its results to ``out``.
+
+    Parameters
+    ----------
+    spec : SweepSpec, str or Path
+        The sweep, or a sweep file / shipped name for :func:`~appell.sweep.load_sweep`.
+    out : str or Path
+        Output folder; chunks already there (for the same spec) are not recomputed.
+    scheduler : str, optional
+        Address of a running scheduler (``tcp://HOST:PORT``); by default a
+        :func:`local_cluster` on this machine's cores is started and closed again.
+    n_workers : int, optional
+        Workers of the local cluster.
+    client : distributed.Client, optional
+        Use this client (and its cluster) instead.
+    progress : bool or rich.console.Console
+        Show a progress bar (runs done, failures, ETA); ``False`` for none.
+    max_in_flight : int, optional
+        Chunks submitted at a time (default: four per worker thread, at least 8).
+
+    Returns
+    -------
+    SweepResult
+
+    Raises
+    ------
+    SweepError
+        ``out`` holds another sweep, or a chunk task failed (completed chunks are kept).
+    """
+    started = time.perf_counter()
+    if not isinstance(spec, SweepSpec):
+        spec = load_sweep(spec)
+    out = Path(out)
+    _prepare(out, spec)
+    for stale in (out / RUNS_DIR).glob(".chunk-*.tmp"):
+        stale.unlink(missing_ok=True)
+    done = completed_chunks(out, spec)
+    todo = [k for k in range(spec.n_chunks) if k not in done]
+    result = SweepResult(out, spec, skipped=sorted(done))
+    counts: Counter[str] = Counter()
+    if todo:
+        spec_json = spec.model_dump_json()
+        token = uuid.uuid4().hex[:8]
+        with _client(scheduler, n_workers, client) as c, _progress(progress, spec) as bar:
+            task = bar.add_task(
+                spec.name, total=spec.n_runs, completed=sum(len(spec.chunk_range(k)) for k in done), failures=0
+            )
+            counts = _drive(c, spec, spec_json, token, todo, out, bar, task, max_in_flight, result)
+    result.status_counts = dict(counts)
+    result.wall_time = time.perf_counter() - started
+    return result
+
+
+def _drive(
+    client: Any,
+    spec: SweepSpec,
+    spec_json: str,
+    token: str,
+    todo: list[int],
+    out: Path,
+    bar: Any,
+    task: Any,
+    max_in_flight: int | None,
+    result: SweepResult,
+) -> Counter[str]:
+    from distributed import as_completed
+
+    threads = sum(client.nthreads().values()) or 1
+    window = max_in_flight or max(8, 4 * threads)
+    queue = list(todo)
+    counts: Counter[str] = Counter()
+    failures = 0
+    key_of: dict[str, int] = {}
+
+    def submit(k: int) -> Any:
+        fut = client.submit(run_chunk, spec_json, k, key=f"appell-sweep-{token}-{k:06d}", pure=False)
+        key_of[fut.key] = k
+        return fut
+
+    initial = [submit(queue.pop(0)) for _ in range(min(window, len(queue)))]
+    stream = as_completed(initial, loop=client.loop)
+    try:
+        for fut in stream:
+            k = key_of.pop(fut.key)
+            try:
+                df = fut.result()
+            except Exception as exc:
+                raise SweepError(
+                    f"chunk {k} failed on the cluster: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+                    f" ({len(result.computed)} chunks saved in {out}; run again to resume)"
+                ) from exc
+            finally:
+                fut.release()
+            _write_chunk(out, k, df)
+            result.computed.append(k)
+            if spec.kind == "simulate":
+                counts.update(df["status"].astype(str).tolist())
+            failures += _failures(spec, df)
+            bar.update(task, advance=len(df), failures=failures)
+            if queue:
+                stream.add(submit(queue.pop(0)))
+    except BaseException:
+        for f in list(stream.futures):
+            f.cancel()
+        raise
+    return counts
+

@@ -1,0 +1,617 @@
+"""Sweep files: many runs of one base scenario, described in TOML and validated like scenarios.
+
+A sweep is a base :class:`~appell.scenario.Scenario` and a set of *axes*, each varying one
+numeric scenario field addressed by its dotted path. Grid axes (``values = [...]`` or
+``start``/``stop``/``num``) form a Cartesian product; random axes (``distribution =
+"uniform"`` or ``"normal"``) are drawn jointly, ``samples`` times from a generator seeded by
+``seed``, and every draw is combined with every grid point (the draws are shared by all grid
+points, so grid points are compared on the same random parameter sets). Example::
+
+    name = "basin-theta-gamma"
+    kind = "simulate"            # "simulate" (nonlinear runs) or "linear" (eigenvalues)
+    base = "table3-set2"         # a shipped scenario, a path, or an inline [base] table
+    chunk_size = 200             # runs per task (and per Parquet file)
+    metrics = ["status", "settle_time", "peak_angles", "peak_torques", "energy"]
+    settle_band_deg = 1.0
+
+    [axes."initial.theta_deg"]
+    start = -40.0
+    stop = 40.0
+    num = 81
+
+    [axes."initial.gamma_deg"]
+    values = [-10.0, 0.0, 10.0]
+    link = ["initial.psi_deg"]  # these fields take the same value
+
+    [axes."model.m_w"]
+    distribution = "uniform"     # or "normal" with mean/std
+    low = 0.8
+    high = 1.2
+    relative = true              # values multiply the base value (here: +-20 %)
+
+with ``samples = 500`` and ``seed = 1`` at the top level when any axis is random.
+
+Axis paths: ``model.<Table 1 name>``, ``operating_point.speed|omega_b|omega_s``,
+``initial.theta|gamma|psi`` (rad) or ``initial.theta_deg|gamma_deg|psi_deg``,
+``controller.gains[i]`` or ``controller.p_w|d_w|p_b|d_b|p_s|d_s``, ``solver.dt|t_final|rtol|atol``
+and ``limits.fall_angle_deg``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+import tomllib
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from appell.errors import AppellError, ScenarioError
+from appell.scenario import Scenario, format_validation_error, load_scenario
+
+__all__ = [
+    "GAIN_NAMES",
+    "LINEAR_METRICS",
+    "METRIC_GROUPS",
+    "SIMULATE_METRICS",
+    "Axis",
+    "FieldRef",
+    "SweepError",
+    "SweepSpec",
+    "load_sweep",
+    "resolve_path",
+    "shipped_sweeps",
+    "spec_from_dict",
+]
+
+#: Names of the six PD gains of eq. 68, in the order of ``controller.gains``.
+GAIN_NAMES = ("p_w", "d_w", "p_b", "d_b", "p_s", "d_s")
+
+#: Per-run columns of a ``kind = "simulate"`` sweep (units in the names or SI).
+SIMULATE_METRICS = (
+    "status",
+    "t_end",
+    "settle_time",
+    "peak_theta_deg",
+    "peak_gamma_deg",
+    "peak_psi_deg",
+    "peak_M_w",
+    "peak_M_b",
+    "peak_M_s",
+    "final_speed",
+    "final_omega_b",
+    "final_omega_s",
+    "energy",
+)
+
+#: Per-run columns of a ``kind = "linear"`` sweep (eigenvalues of the linearization).
+LINEAR_METRICS = (
+    "pitch_max_re",
+    "tilt_max_re",
+    "tilt_freq_hz",
+    "tilt_stable",
+    "open_max_re",
+    "closed_max_re",
+    "closed_stable",
+)
+
+#: Names accepted in ``metrics = [...]`` besides single column names.
+METRIC_GROUPS: dict[str, tuple[str, ...]] = {
+    "peak_angles": ("peak_theta_deg", "peak_gamma_deg", "peak_psi_deg"),
+    "peak_theta": ("peak_theta_deg",),
+    "peak_gamma": ("peak_gamma_deg",),
+    "peak_psi": ("peak_psi_deg",),
+    "peak_torques": ("peak_M_w", "peak_M_b", "peak_M_s"),
+    "final_flywheel_rates": ("final_omega_b", "final_omega_s"),
+    "open_loop": ("pitch_max_re", "tilt_max_re", "tilt_freq_hz", "tilt_stable", "open_max_re"),
+    "closed_loop": ("closed_max_re", "closed_stable"),
+}
+
+_SECTION_FIELDS: dict[str, tuple[str, ...]] = {
+    "model": ("m_w", "R", "m", "h", "J_x", "J_y", "J_z", "m_b", "r_b", "m_s", "r_s", "g"),
+    "operating_point": ("speed", "omega_b", "omega_s"),
+    "initial": ("theta", "gamma", "psi", "theta_deg", "gamma_deg", "psi_deg"),
+    "solver": ("dt", "t_final", "rtol", "atol"),
+    "limits": ("fall_angle_deg",),
+}
+#: Sections whose fields do not change the linearization (rejected on ``kind = "linear"``).
+_NOT_LINEAR = ("initial", "solver", "limits")
+_PATH = re.compile(r"^([a-z_]+)\.([A-Za-z_]+)(?:\[(\d+)\])?$")
+
+
+class SweepError(AppellError, RuntimeError):
+    """A sweep cannot run or be read: mismatched output folder, failed chunk, missing data."""
+
+
+class _KeyedError(ValueError):
+    """A validation error whose message names its own location (``axes.<path>...``)."""
+
+    def __init__(self, loc: str, msg: str) -> None:
+        super().__init__(f"{loc}: {msg}")
+        self.loc = loc
+        self.msg = msg
+
+
+@dataclass(frozen=True)
+class FieldRef:
+    """A numeric scenario field addressed by an axis path.
+
+    Attributes
+    ----------
+    section, key : str
+        Scenario section and field (``"controller"``, ``"gains"``).
+    index : int or None
+        Element of ``controller.gains``.
+    """
+
+    section: str
+    key: str
+    index: int | None = None
+
+    @property
+    def canonical(self) -> str:
+        """``section.key`` or ``controller.gains[i]``."""
+        return f"{self.section}.{self.key}" + (f"[{self.index}]" if self.index is not None else "")
+
+    def get(self, data: Mapping[str, Any]) -> float | None:
+        """The field's value in a scenario dump (``None`` when unset)."""
+        value = data[self.section][self.key]
+        if self.index is not None:
+            value = value[self.index]
+        return None if value is None else float(value)
+
+    def set(self, data: dict[str, Any], value: float) -> None:
+        """Write ``value`` into a scenario dump (clearing the other unit of an angle)."""
+        section = data[self.section]
+        if self.index is not None:
+            gains = list(section[self.key])
+            gains[self.index] = value
+            section[self.key] = gains
+            return
+        section[self.key] = value
+        if self.section == "initial":  # the axis overrides the base angle in either unit
+            other = self.key.removesuffix("_deg") if self.key.endswith("_deg") else f"{self.key}_deg"
+            section[other] = None
+
+    def base_value(self, data: Mapping[str, Any]) -> float:
+        """The value in the base scenario, with Table 2 / default for unset fields."""
+        value = self.get(data)
+        if value is not None:
+            return value
+        if self.section == "model":
+            from appell.models.unicycle import TABLE_2
+
+            return float(TABLE_2[self.key])
+        if self.section == "initial":
+            name = self.key.removesuffix("_deg")
+            other = data["initial"][name if self.key.endswith("_deg") else f"{name}_deg"]
+            if other is None:
+                return 0.0
+            return math.degrees(other) if self.key.endswith("_deg") else math.radians(other)
+        return 0.0
+
+
+def _examples() -> str:
+    return "e.g. operating_point.speed, model.m_w, initial.theta_deg, controller.gains[2], controller.p_b"
+
+
+def resolve_path(path: str) -> FieldRef:
+    """The scenario field named by an axis path.
+
+    Raises
+    ------
+    ValueError
+        If the path does not name a numeric scenario field.
+    """
+    m = _PATH.match(path.strip())
+    if m is None:
+        raise ValueError(f"unknown axis (write section.field, {_examples()})")
+    section, key, index = m.group(1), m.group(2), m.group(3)
+    if section == "controller":
+        if key in GAIN_NAMES and index is None:
+            return FieldRef("controller", "gains", GAIN_NAMES.index(key))
+        if key == "gains" and index is not None:
+            i = int(index)
+            if not 0 <= i < len(GAIN_NAMES):
+                raise ValueError(f"unknown axis: controller.gains has indices 0..{len(GAIN_NAMES) - 1}")
+            return FieldRef("controller", "gains", i)
+        raise ValueError(
+            "unknown axis: controller fields are gains[0..5] or " + ", ".join(GAIN_NAMES)
+        )
+    fields = _SECTION_FIELDS.get(section)
+    if fields is None:
+        raise ValueError(
+            f"unknown axis: no numeric section {section!r} (sections: controller, {', '.join(_SECTION_FIELDS)})"
+        )
+    if key not in fields or index is not None:
+        raise ValueError(f"unknown axis: {section} has the numeric fields {', '.join(fields)}")
+    return FieldRef(section, key)
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Axis(_Strict):
+    """One swept field: a grid (``values`` or ``start``/``stop``/``num``) or a distribution."""
+
+    values: tuple[float, ...] | None = Field(None, min_length=1, description="explicit grid")
+    start: float | None = Field(None, description="first grid value")
+    stop: float | None = Field(None, description="last grid value (included)")
+    num: int | None = Field(None, ge=1, description="number of grid values")
+    distribution: Literal["uniform", "normal"] | None = Field(None, description="random axis")
+    low: float | None = Field(None, description="uniform: lower bound")
+    high: float | None = Field(None, description="uniform: upper bound")
+    mean: float | None = Field(None, description="normal: mean")
+    std: float | None = Field(None, gt=0, description="normal: standard deviation")
+    relative: bool = Field(False, description="values multiply the base value")
+    link: tuple[str, ...] = Field((), description="other fields set to the same value")
+
+    @field_validator("values", "start", "stop", "low", "high", "mean", "std")
+    @classmethod
+    def _finite(cls, v: Any) -> Any:
+        items = v if isinstance(v, tuple) else (v,)
+        for x in items:
+            if x is not None and not math.isfinite(x):
+                raise ValueError("must be finite numbers")
+        return v
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> Axis:
+        grid_range = [self.start, self.stop, self.num]
+        kinds = [
+            self.values is not None,
+            any(v is not None for v in grid_range),
+            self.distribution is not None,
+        ]
+        if sum(kinds) != 1:
+            raise ValueError(
+                "give exactly one of values = [...], start/stop/num, or distribution = \"uniform\"|\"normal\""
+            )
+        if kinds[1] and any(v is None for v in grid_range):
+            missing = [n for n, v in zip(("start", "stop", "num"), grid_range) if v is None]
+            raise ValueError(f"a range needs start, stop and num (missing {', '.join(missing)})")
+        if self.distribution == "uniform":
+            if self.low is None or self.high is None:
+                raise ValueError("uniform needs low and high")
+            if not self.low < self.high:
+                raise ValueError(f"empty range: low = {self.low} must be below high = {self.high}")
+        elif self.low is not None or self.high is not None:
+            raise ValueError("low/high belong to distribution = \"uniform\"")
+        if self.distribution == "normal":
+            if self.mean is None or self.std is None:
+                raise ValueError("normal needs mean and std")
+        elif self.mean is not None or self.std is not None:
+            raise ValueError("mean/std belong to distribution = \"normal\"")
+        return self
+
+    @property
+    def is_random(self) -> bool:
+        """Whether the axis is sampled (``distribution``) rather than a grid."""
+        return self.distribution is not None
+
+    def grid(self) -> np.ndarray:
+        """The grid values (raw, before ``relative`` scaling)."""
+        if self.values is not None:
+            return np.asarray(self.values, dtype=float)
+        if self.num is not None:
+            return np.linspace(float(self.start), float(self.stop), int(self.num))  # type: ignore[arg-type]
+        raise ValueError("a random axis has no grid")
+
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` draws (raw, before ``relative`` scaling)."""
+        if self.distribution == "uniform":
+            return rng.uniform(float(self.low), float(self.high), n)  # type: ignore[arg-type]
+        return rng.normal(float(self.mean), float(self.std), n)  # type: ignore[arg-type]
+
+
+_SIM_GROUPS = {"settle_time", "energy", "final_speed", "t_end", "status"}
+
+
+class SweepSpec(_Strict):
+    """A validated sweep: base scenario, axes, sampling, chunking and metrics.
+
+    Build it with :func:`load_sweep` from a TOML file, or directly (``base`` as a
+    :class:`~appell.scenario.Scenario`, ``axes`` as a mapping of paths to :class:`Axis`).
+    """
+
+    name: str = Field("sweep", pattern=r"^[A-Za-z0-9_.-]+$")
+    description: str = ""
+    kind: Literal["simulate", "linear"] = "simulate"
+    base: Scenario = Scenario()
+    axes: dict[str, Axis] = Field(..., min_length=1)
+    samples: int | None = Field(None, ge=1, description="number of joint random draws")
+    seed: int = Field(0, ge=0, description="seed of the random draws")
+    chunk_size: int = Field(100, ge=1, description="runs per task and per Parquet file")
+    metrics: tuple[str, ...] | None = Field(None, description="metrics to record (default: all)")
+    settle_band_deg: float = Field(1.0, gt=0, lt=90, description="settling band on |theta|,|gamma|,|psi|")
+
+    @model_validator(mode="after")
+    def _semantics(self) -> SweepSpec:
+        seen: dict[str, str] = {}
+        base = self.base.model_dump()
+        for path, axis in self.axes.items():
+            for target in (path, *axis.link):
+                loc = f"axes.{path}" if target == path else f"axes.{path}.link"
+                try:
+                    ref = resolve_path(target)
+                except ValueError as exc:
+                    raise _KeyedError(loc, f"{exc} (got {target!r})") from None
+                if ref.canonical in seen:
+                    raise _KeyedError(loc, f"{ref.canonical} is already swept by axes.{seen[ref.canonical]}")
+                seen[ref.canonical] = path
+                if self.kind == "linear" and ref.section in _NOT_LINEAR:
+                    raise _KeyedError(loc, f"{target} does not change the linearization (kind = \"linear\")")
+                if axis.relative and ref.base_value(base) == 0.0:
+                    raise _KeyedError(loc, f"relative = true needs a nonzero base value of {target}")
+        random = [p for p, a in self.axes.items() if a.is_random]
+        if random and self.samples is None:
+            raise _KeyedError("samples", f"random axes ({', '.join(random)}) need samples = N (and seed)")
+        if self.samples is not None and not random:
+            raise _KeyedError("samples", "samples is given but no axis has a distribution")
+        if self.metrics is not None:
+            allowed = set(self.all_metrics) | {
+                g for g, cols in METRIC_GROUPS.items() if set(cols) <= set(self.all_metrics)
+            }
+            if self.kind == "simulate":
+                allowed |= _SIM_GROUPS
+            for i, name in enumerate(self.metrics):
+                if name not in allowed:
+                    raise _KeyedError(
+                        f"metrics[{i}]", f"unknown metric {name!r} for kind = {self.kind!r} "
+                        f"(choose from {', '.join(sorted(allowed))})"
+                    )
+        return self
+
+    # ------------------------------------------------------------------ layout
+    @property
+    def all_metrics(self) -> tuple[str, ...]:
+        """Every metric column of this kind of sweep."""
+        return SIMULATE_METRICS if self.kind == "simulate" else LINEAR_METRICS
+
+    @property
+    def metric_columns(self) -> tuple[str, ...]:
+        """The metric columns recorded per run (``status`` and ``t_end`` always, when simulating)."""
+        if self.metrics is None:
+            return self.all_metrics
+        wanted: set[str] = set()
+        for name in self.metrics:
+            wanted |= set(METRIC_GROUPS.get(name, (name,)))
+        if self.kind == "simulate":
+            wanted |= {"status", "t_end"}
+        return tuple(c for c in self.all_metrics if c in wanted)
+
+    @property
+    def axis_names(self) -> tuple[str, ...]:
+        """Axis paths in declaration order (the design's columns)."""
+        return tuple(self.axes)
+
+    @cached_property
+    def refs(self) -> dict[str, tuple[FieldRef, ...]]:
+        """Scenario fields written by each axis (the axis itself, then its links)."""
+        return {p: tuple(resolve_path(t) for t in (p, *a.link)) for p, a in self.axes.items()}
+
+    @property
+    def grid_shape(self) -> tuple[int, ...]:
+        """Lengths of the grid axes (declaration order)."""
+        return tuple(len(a.grid()) for a in self.axes.values() if not a.is_random)
+
+    @property
+    def n_runs(self) -> int:
+        """Total number of runs: product of grid lengths times ``samples``."""
+        return int(math.prod(self.grid_shape)) * (self.samples or 1)
+
+    @property
+    def n_chunks(self) -> int:
+        """Number of chunks (tasks, Parquet files)."""
+        return -(-self.n_runs // self.chunk_size)
+
+    def chunk_range(self, chunk: int) -> range:
+        """Run ids of one chunk."""
+        if not 0 <= chunk < self.n_chunks:
+            raise IndexError(f"chunk {chunk} is outside 0..{self.n_chunks - 1}")
+        lo = chunk * self.chunk_size
+        return range(lo, min(lo + self.chunk_size, self.n_runs))
+
+    # ------------------------------------------------------------------ design
+    @cached_property
+    def _design(self) -> dict[str, np.ndarray]:
+        grid_axes = [(p, a) for p, a in self.axes.items() if not a.is_random]
+        random_axes = [(p, a) for p, a in self.axes.items() if a.is_random]
+        base = self.base.model_dump()
+        n_samples = self.samples or 1
+        grids = [a.grid() for _, a in grid_axes]
+        mesh = np.meshgrid(*grids, indexing="ij") if grids else []
+        cols: dict[str, np.ndarray] = {}
+        for (path, _), m in zip(grid_axes, mesh):
+            cols[path] = np.repeat(m.reshape(-1), n_samples)
+        n_grid = int(math.prod(len(g) for g in grids))
+        rng = np.random.default_rng(self.seed)
+        for path, axis in random_axes:
+            cols[path] = np.tile(axis.sample(rng, n_samples), n_grid)
+        out: dict[str, np.ndarray] = {}
+        for path, axis in self.axes.items():
+            raw = cols[path]
+            if axis.relative:
+                raw = raw * self.refs[path][0].base_value(base)
+            out[path] = np.ascontiguousarray(raw, dtype=float)
+        return out
+
+    def design(self, runs: Sequence[int] | range | None = None) -> dict[str, np.ndarray]:
+        """Axis values of the runs (all runs by default), one array per axis path.
+
+        Grid axes vary in C order (the first axis slowest); random draws are innermost.
+        ``relative`` axes are already multiplied by their base value.
+        """
+        d = self._design
+        if runs is None:
+            return {k: v.copy() for k, v in d.items()}
+        idx = np.asarray(runs, dtype=np.int64) if not isinstance(runs, range) else slice(runs.start, runs.stop)
+        return {k: np.array(v[idx]) for k, v in d.items()}
+
+    def values_for(self, path: str, value: float) -> Iterator[tuple[FieldRef, float]]:
+        """The (field, value) writes of one axis value (links included, relative applied)."""
+        axis = self.axes[path]
+        base = self.base.model_dump()
+        refs = self.refs[path]
+        factor = value / refs[0].base_value(base) if axis.relative else None
+        for ref in refs:
+            yield ref, (factor * ref.base_value(base) if factor is not None else value)
+
+    def scenario_data(self, values: Mapping[str, float]) -> dict[str, Any]:
+        """Scenario dump of the base with the given axis values written in."""
+        data = self.base.model_dump()
+        for path, value in values.items():
+            for ref, v in self.values_for(path, float(value)):
+                ref.set(data, v)
+        return data
+
+    def scenario(self, run: int) -> Scenario:
+        """The complete :class:`~appell.scenario.Scenario` of one run (for checks and replays)."""
+        if not 0 <= run < self.n_runs:
+            raise IndexError(f"run {run} is outside 0..{self.n_runs - 1}")
+        d = self._design
+        return Scenario.model_validate(self.scenario_data({p: d[p][run] for p in self.axes}))
+
+    def check_design(self, source: str = "sweep") -> None:
+        """Validate the scenarios at the extremes of every axis (each alone, then all at once).
+
+        Raises
+        ------
+        ScenarioError
+            Naming the axis and the scenario field that an extreme value makes invalid.
+        """
+        d = self._design
+        if self.n_runs == 0:  # pragma: no cover - excluded by validation
+            raise ScenarioError(f"{source}: the sweep has no runs")
+        lo = {p: float(np.min(v)) for p, v in d.items()}
+        hi = {p: float(np.max(v)) for p, v in d.items()}
+        trials: list[tuple[str, dict[str, float]]] = []
+        for p in self.axes:
+            trials += [(f"axes.{p}", {p: lo[p]}), (f"axes.{p}", {p: hi[p]})]
+        if len(self.axes) > 1:
+            trials += [("axes", lo), ("axes", hi)]
+        for loc, values in trials:
+            try:
+                Scenario.model_validate(self.scenario_data(values))
+            except ValidationError as exc:
+                where = format_validation_error(exc, "scenario").removeprefix("scenario: ")
+                shown = ", ".join(f"{k} = {v:g}" for k, v in values.items())
+                raise ScenarioError(f"{source}: {loc}: {shown} makes the run invalid: {where}") from None
+
+    # ------------------------------------------------------------------ identity
+    def identity(self) -> dict[str, Any]:
+        """Everything that determines the runs and their results (hashed by :meth:`spec_hash`)."""
+        return {
+            "kind": self.kind,
+            "base": self.base.model_dump(mode="json", exclude={"output", "description"}),
+            "axes": {p: a.model_dump(mode="json") for p, a in self.axes.items()},
+            "samples": self.samples,
+            "seed": self.seed,
+            "metrics": list(self.metric_columns),
+            "settle_band_deg": self.settle_band_deg,
+        }
+
+    def spec_hash(self) -> str:
+        """SHA-256 of :meth:`identity` (names, descriptions and chunking do not enter)."""
+        text = json.dumps(self.identity(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def with_overrides(self, **changes: Any) -> SweepSpec:
+        """A copy with some top-level fields replaced (validated again)."""
+        data = {k: getattr(self, k) for k in type(self).model_fields}
+        data.update(changes)
+        return type(self).model_validate(data)
+
+
+def _format(exc: ValidationError, source: str) -> str:
+    err = exc.errors()[0]
+    inner = (err.get("ctx") or {}).get("error")
+    if isinstance(inner, _KeyedError):
+        more = f" (and {len(exc.errors()) - 1} more)" if len(exc.errors()) > 1 else ""
+        return f"{source}: {inner.loc}: {inner.msg}{more}"
+    return format_validation_error(exc, source)
+
+
+def shipped_sweeps() -> dict[str, Path]:
+    """Sweep files shipped with the package (``appell/sweeps/*.toml``), by name."""
+    from importlib import resources
+
+    root = resources.files("appell") / "sweeps"
+    if not root.is_dir():
+        return {}
+    return {p.name.removesuffix(".toml"): Path(str(p)) for p in root.iterdir() if p.name.endswith(".toml")}
+
+
+def _resolve_base(value: Any, root: Path, source: str) -> Any:
+    if not isinstance(value, str):
+        return value
+    candidate = Path(value)
+    if not candidate.is_absolute() and (root / candidate).exists():
+        candidate = root / candidate
+    try:
+        return load_scenario(candidate if candidate.exists() else value)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{source}: base: {exc}") from None
+
+
+def spec_from_dict(data: Mapping[str, Any], source: str = "sweep", root: Path | None = None) -> SweepSpec:
+    """Validate a parsed sweep (TOML tables as dicts); ``base`` may be a name or path.
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the source, the key and the problem.
+    """
+    data = dict(data)
+    if "base" in data:
+        data["base"] = _resolve_base(data["base"], root or Path.cwd(), source)
+    try:
+        spec = SweepSpec.model_validate(data)
+    except ValidationError as exc:
+        raise ScenarioError(_format(exc, source)) from None
+    spec.check_design(source)
+    return spec
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    """Read and validate a sweep file (or a shipped name such as ``basin-theta-gamma``).
+
+    Parameters
+    ----------
+    path : str or Path
+        TOML file; a relative ``base = "file.toml"`` is looked up next to it first.
+
+    Returns
+    -------
+    SweepSpec
+
+    Raises
+    ------
+    ScenarioError
+        One-line message naming the file, the key and the problem (unknown axis, empty
+        range, negative sample count, invalid base scenario, ...).
+    """
+    p = Path(path)
+    if not p.exists():
+        shipped = shipped_sweeps()
+        if str(path) in shipped:
+            p = shipped[str(path)]
+        else:
+            names = ", ".join(sorted(shipped)) or "none"
+            raise ScenarioError(f"{path}: no such sweep file (shipped sweeps: {names})")
+    try:
+        data = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{p}: invalid TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{p}: cannot read: {exc}") from None
+    data.setdefault("name", re.sub(r"[^A-Za-z0-9_.-]", "-", p.stem) or "sweep")
+    return spec_from_dict(data, str(p), p.parent)
