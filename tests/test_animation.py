@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
 from pathlib import Path
 from typing import Any
 
@@ -202,16 +201,19 @@ def test_gif_of_a_fall_ends_on_the_fall(tmp_path: Path) -> None:
 
 
 def test_mp4_without_ffmpeg_is_a_clear_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(shutil, "which", lambda name, *a, **k: None)
+    import appell.viz.animation as animation
+
+    monkeypatch.setattr(animation, "ffmpeg_path", lambda: None)
     with pytest.raises(InvalidInputError, match=r"ffmpeg.*--gif"):
         write_video(synthetic_run(0.2), tmp_path / "run.mp4")
     assert not (tmp_path / "run.mp4").exists()
 
 
-@pytest.mark.skipif(shutil.which("ffmpeg") is None, reason="ffmpeg is not installed")
 def test_mp4_with_ffmpeg(tmp_path: Path) -> None:
+    """MP4 through ffmpeg (from PATH, or the imageio-ffmpeg test dependency)."""
     out = write_video(synthetic_run(0.5), tmp_path / "run.mp4", fps=10)
-    assert out.stat().st_size > 1000
+    data = out.read_bytes()
+    assert len(data) > 1000 and data[4:8] == b"ftyp"  # an MP4 container
 
 
 def test_video_format_errors(tmp_path: Path) -> None:

@@ -128,7 +128,8 @@ def test_compiled_dop853_meets_its_tolerance(unicycle):
     x0 = _set2(unicycle)
     t_final = 4.0
     fine = simulate(unicycle, x0, t_final, 1.25e-4, PD(), method="rk4", save_every=8)
-    for rtol in (1e-7, 1e-10):
+    # (the reference itself is good to ~6e-9 relative: RK4 error at dt = 1.25e-4)
+    for rtol in (1e-7, 1e-9):
         sol = simulate(
             unicycle, x0, t_final, 1e-3, PD(), method="dop853", rtol=rtol, atol=rtol * 1e-2
         )
@@ -138,9 +139,10 @@ def test_compiled_dop853_meets_its_tolerance(unicycle):
         err = np.max(np.abs(sol.x - fine.x) / (1.0 + np.abs(fine.x)))
         assert err < 50 * rtol, (rtol, err)
     # and it takes scipy's steps: same answer as solve_ivp(DOP853) to far below rtol
+    ours = simulate(unicycle, x0, t_final, 1e-3, PD(), method="dop853", rtol=1e-10, atol=1e-12)
     ref = simulate(unicycle, x0, t_final, 1e-3, PD(), method="dop853-scipy", rtol=1e-10,
                    atol=1e-12)
-    assert _close(sol.x, ref.x) < 1e-11
+    assert _close(ours.x, ref.x) < 1e-11
 
 
 def test_fall_event_in_compiled_code(unicycle):

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from appell.sweep.spec import SweepError, SweepSpec, load_sweep
+from appell.sweep.spec import LINEAR_METRICS, SweepError, SweepSpec, load_sweep
 
 __all__ = [
     "MANIFEST_NAME",
@@ -47,6 +47,7 @@ __all__ = [
     "read_manifest",
     "run_chunk",
     "run_sweep",
+    "sweep_client",
 ]
 
 MANIFEST_NAME = "manifest.json"
@@ -223,33 +224,35 @@ def _batch_columns(res: Any, band: float) -> dict[str, np.ndarray]:
     return out
 
 
-def _linear_rows(spec: SweepSpec, scenarios: list[Any]) -> dict[str, np.ndarray]:
-    """Open- and closed-loop eigenvalue metrics of the runs, batched per parameter set."""
+def _linear_rows(spec: SweepSpec, scenarios: list[Any]) -> dict[str, Any]:
+    """Open- and closed-loop eigenvalue metrics of the runs, batched per parameter set and rates."""
+    import pandas as pd
+
     from appell.analysis.linear import closed_loop_eigenvalues, closed_loop_matrix
     from appell.analysis.stability import _block_polys, _split_modes
     from appell.control import PD
     from appell.models.unicycle import Unicycle
 
     n = len(scenarios)
-    cols = {c: np.full(n, np.nan) for c in LINEAR_COLUMNS}
-    groups: dict[tuple[tuple[str, float], ...], list[int]] = {}
+    cols = {c: np.full(n, np.nan) for c in LINEAR_METRICS}
+    groups: dict[tuple[Any, ...], list[int]] = {}
     for i, sc in enumerate(scenarios):
-        groups.setdefault(tuple(sorted(sc.model.params().items())), []).append(i)
-    for params, members in groups.items():
+        op = sc.operating_point
+        groups.setdefault((tuple(sorted(sc.model.params().items())), op.omega_b, op.omega_s), []).append(i)
+    closed = "closed_max_re" in spec.metric_columns or "closed_stable" in spec.metric_columns
+    for (params, wb, ws), members in groups.items():
         model = Unicycle(**dict(params))
         idx = np.asarray(members)
-        for wb, ws in {(scenarios[i].operating_point.omega_b, scenarios[i].operating_point.omega_s) for i in members}:
-            sub = idx[[scenarios[i].operating_point.omega_b == wb and scenarios[i].operating_point.omega_s == ws
-                       for i in members]]
-            speeds = np.array([scenarios[i].operating_point.speed for i in sub])
-            pitch, tilt = _split_modes(model, _block_polys(model, speeds, wb, ws))
-            scale = np.maximum(1.0, np.max(np.abs(pitch), axis=1))
-            cols["pitch_max_re"][sub] = np.max(pitch.real, axis=1)
-            cols["tilt_max_re"][sub] = np.max(tilt.real, axis=1)
-            cols["tilt_freq_hz"][sub] = np.max(np.abs(tilt.imag), axis=1) / (2 * math.pi)
-            cols["tilt_stable"][sub] = cols["tilt_max_re"][sub] <= _TOL * scale
-            cols["open_max_re"][sub] = np.maximum(cols["pitch_max_re"][sub], cols["tilt_max_re"][sub])
-        if "closed_max_re" in spec.metric_columns or "closed_stable" in spec.metric_columns:
+        speeds = np.array([scenarios[i].operating_point.speed for i in members])
+        # the same pitch/tilt split and neutral-stability tolerance as critical_speed
+        pitch, tilt = _split_modes(model, _block_polys(model, speeds, wb, ws))
+        scale = np.maximum(1.0, np.max(np.abs(pitch), axis=1))
+        cols["pitch_max_re"][idx] = np.max(pitch.real, axis=1)
+        cols["tilt_max_re"][idx] = np.max(tilt.real, axis=1)
+        cols["tilt_freq_hz"][idx] = np.max(np.abs(tilt.imag), axis=1) / (2 * math.pi)
+        cols["tilt_stable"][idx] = np.max(tilt.real, axis=1) <= _TOL * scale
+        cols["open_max_re"][idx] = np.maximum(np.max(pitch.real, axis=1), np.max(tilt.real, axis=1))
+        if closed:
             for i in members:
                 sc = scenarios[i]
                 if sc.controller.type != "pd":
@@ -257,22 +260,16 @@ def _linear_rows(spec: SweepSpec, scenarios: list[Any]) -> dict[str, np.ndarray]
                 op = sc.operating_point
                 A_bar = closed_loop_matrix(model, PD(*sc.controller.gains), op.speed, op.omega_b, op.omega_s)
                 cols["closed_max_re"][i] = float(np.max(closed_loop_eigenvalues(A_bar, model).real))
-        cols["closed_stable"] = np.where(np.isnan(cols["closed_max_re"]), np.nan, cols["closed_max_re"] < 0)
-    out: dict[str, np.ndarray] = {}
+    re = cols["closed_max_re"]
+    out: dict[str, Any] = {}
     for c in spec.metric_columns:
-        out[c] = cols[c].astype(bool) if c == "tilt_stable" else cols[c]
+        if c == "tilt_stable":
+            out[c] = cols[c].astype(bool)
+        elif c == "closed_stable":
+            out[c] = pd.array([None if np.isnan(r) else bool(r < 0) for r in re], dtype="boolean")
+        else:
+            out[c] = cols[c]
     return out
-
-
-LINEAR_COLUMNS = (
-    "pitch_max_re",
-    "tilt_max_re",
-    "tilt_freq_hz",
-    "tilt_stable",
-    "open_max_re",
-    "closed_max_re",
-    "closed_stable",
-)
 
 
 def evaluate(spec: SweepSpec, runs: Sequence[int] | range | None = None, *, threads: int | None = None) -> Any:
@@ -304,7 +301,7 @@ def evaluate(spec: SweepSpec, runs: Sequence[int] | range | None = None, *, thre
     data.update(design)
     for c in spec.metric_columns:
         v = rows[c]
-        data[c] = v.astype(str) if c == "status" else v
+        data[c] = np.asarray(v, dtype=str) if c == "status" else v
     return pd.DataFrame(data)
 
 
@@ -546,7 +543,11 @@ def local_cluster(n_workers: int | None = None, **kwargs: Any) -> Any:
 
 
 @contextmanager
-def _client(scheduler: str | None, n_workers: int | None, client: Any) -> Iterator[Any]:
+def sweep_client(scheduler: str | None = None, n_workers: int | None = None, client: Any = None) -> Iterator[Any]:
+    """A Dask client for sweeps: ``client`` itself, one connected to ``scheduler``, or a local cluster's.
+
+    The client (and the local cluster) are closed on exit unless ``client`` was given.
+    """
     if client is not None:
         yield client
         return
@@ -648,7 +649,7 @@ def run_sweep(
     if todo:
         spec_json = spec.model_dump_json()
         token = uuid.uuid4().hex[:8]
-        with _client(scheduler, n_workers, client) as c, _progress(progress, spec) as bar:
+        with sweep_client(scheduler, n_workers, client) as c, _progress(progress, spec) as bar:
             task = bar.add_task(
                 spec.name, total=spec.n_runs, completed=sum(len(spec.chunk_range(k)) for k in done), failures=0
             )

@@ -35,7 +35,7 @@ from appell.viz.geometry import (
     unicycle_geometry,
 )
 
-__all__ = ["VIDEO_FORMATS", "frame_times", "write_html", "write_video"]
+__all__ = ["VIDEO_FORMATS", "ffmpeg_path", "frame_times", "write_html", "write_video"]
 
 #: Formats :func:`write_video` writes.
 VIDEO_FORMATS = ("gif", "mp4")
@@ -606,6 +606,21 @@ class _VideoScene:
             c.set_xdata([xf, xf])
 
 
+def ffmpeg_path() -> str | None:
+    """The ffmpeg executable: on ``PATH``, else the one of the ``imageio-ffmpeg`` package."""
+    found = shutil.which("ffmpeg")
+    if found:
+        return found
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        return None
+    try:
+        return str(imageio_ffmpeg.get_ffmpeg_exe())
+    except (RuntimeError, OSError):
+        return None
+
+
 def write_video(
     solution: Any,
     path: str | Path,
@@ -649,11 +664,12 @@ def write_video(
     out = Path(path)
     kind = _video_format(out, fmt)
     fps = _check_fps(fps, "video")
-    if kind == "mp4" and shutil.which("ffmpeg") is None:
+    ffmpeg = ffmpeg_path() if kind == "mp4" else None
+    if kind == "mp4" and ffmpeg is None:
         raise InvalidInputError(
             "MP4 export needs ffmpeg, which was not found on PATH. Install ffmpeg "
-            "(e.g. apt-get install ffmpeg) or write a GIF instead: `appell animate RUN --gif` "
-            "or write_video(..., fmt='gif')."
+            "(e.g. apt-get install ffmpeg, or pip install imageio-ffmpeg) or write a GIF instead: "
+            "`appell animate RUN --gif` or write_video(..., fmt='gif')."
         )
     clip = _prepare(solution, params, fps)
 
@@ -667,6 +683,9 @@ def write_video(
     if kind == "gif":
         writer: Any = animation.PillowWriter(fps=fps)
     else:
+        import matplotlib
+
+        matplotlib.rcParams["animation.ffmpeg_path"] = ffmpeg
         writer = animation.FFMpegWriter(
             fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p"]
         )
