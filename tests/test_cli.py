@@ -143,3 +143,25 @@ def test_failed_run_does_not_overwrite_previous_output(capsys, tmp_path, monkeyp
     assert code == 2 and "simulated failure" in err
     assert (out_dir / "run.csv").read_text() == "old"
     assert sorted(p.name for p in out_dir.parent.iterdir()) == ["o", "s.toml"]
+
+
+def test_animate_command_and_simulate_animate(capsys, tmp_path):
+    sc = tmp_path / "short.toml"
+    text = Path(shipped_scenarios()["table3-set3"]).read_text()
+    sc.write_text(text.replace("t_final = 20.0", "t_final = 0.5").replace('"table3-set3"', '"s3"'))
+    code, _, err = run(capsys, "simulate", str(sc), "--out", str(tmp_path / "o"), "--animate")
+    assert code == 0, err
+    html = (tmp_path / "o" / "s3.html").read_text()
+    assert "OrbitControls" in html and "<script src=" not in html
+    code, out, err = run(capsys, "animate", str(tmp_path / "o" / "s3.npz"), "--gif", "--fps", "10")
+    assert code == 0, err
+    from PIL import Image
+
+    with Image.open(tmp_path / "o" / "s3.gif") as im:
+        assert im.n_frames == 6  # 0, 0.1, ..., 0.5 s
+    code, out, err = run(capsys, "animate", str(tmp_path / "o" / "s3.npz"), "--out", str(tmp_path / "v.html"))
+    assert code == 0 and (tmp_path / "v.html").exists()
+    code, _, err = run(capsys, "animate", str(tmp_path / "missing.npz"))
+    assert code == 2 and "does not exist" in err
+    code, _, err = run(capsys, "animate", str(tmp_path / "o" / "s3.npz"), "--gif", "--mp4")
+    assert code == 2 and "one of" in err

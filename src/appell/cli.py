@@ -309,6 +309,87 @@ def animate(
     console.print(f"written: {path}")
 
 
+@app.command()
+def sweep(
+    spec: Annotated[str, typer.Argument(help="Sweep TOML file or shipped name (basin-theta-gamma)")],
+    out: Annotated[
+        Path | None, typer.Option(help="Output folder (default sweeps/NAME); an interrupted sweep resumes")
+    ] = None,
+    scheduler: Annotated[
+        str | None, typer.Option(help="Dask scheduler tcp://HOST:PORT (default: a local cluster)")
+    ] = None,
+    workers: Annotated[int | None, typer.Option(help="Worker processes of the local cluster (default: cores)")] = None,
+    chunk_size: Annotated[int | None, typer.Option("--chunk-size", help="Runs per task (overrides the file)")] = None,
+    progress: Annotated[bool, typer.Option(help="Show a progress bar")] = True,
+) -> None:
+    """Run (or resume) a sweep on Dask: one Parquet file per chunk of runs plus a manifest."""
+    from appell.sweep import load_sweep, run_sweep
+
+    if workers is not None and workers < 1:
+        raise InvalidInputError(f"--workers {workers}: need at least one worker")
+    if chunk_size is not None and chunk_size < 1:
+        raise InvalidInputError(f"--chunk-size {chunk_size}: need at least one run per chunk")
+    sw = load_sweep(spec)
+    if chunk_size is not None:
+        sw = sw.with_overrides(chunk_size=chunk_size)
+    target = out or Path("sweeps") / sw.name
+    console.print(
+        f"sweep [bold]{sw.name}[/bold]: {sw.n_runs} runs in {sw.n_chunks} chunks of {sw.chunk_size} "
+        f"({sw.kind}), output {target}"
+    )
+    res = run_sweep(sw, target, scheduler=scheduler, n_workers=workers, progress=console if progress else False)
+    counts = ", ".join(f"{k}: {v}" for k, v in sorted(res.status_counts.items())) or "-"
+    console.print(
+        f"computed {len(res.computed)} chunks, {len(res.skipped)} already done; outcomes of the new runs: "
+        f"{counts}; {res.wall_time:.1f} s"
+    )
+    console.print(f"results: {target}/ (load with appell.sweep.load({str(target)!r}))")
+
+
+@app.command()
+def study(
+    name: Annotated[str, typer.Argument(help="stability-map, basin or robustness")],
+    out: Annotated[Path | None, typer.Option(help="Output folder (default studies/NAME)")] = None,
+    fine: Annotated[
+        bool, typer.Option("--fine", help="Use the shipped sweep files' resolution (for a cluster)")
+    ] = False,
+    scheduler: Annotated[
+        str | None, typer.Option(help="Dask scheduler tcp://HOST:PORT (default: a local cluster)")
+    ] = None,
+    workers: Annotated[int | None, typer.Option(help="Worker processes of the local cluster (default: cores)")] = None,
+    progress: Annotated[bool, typer.Option(help="Show progress bars")] = True,
+) -> None:
+    """Built-in studies with figures: stability-map, basin, robustness (resumable)."""
+    from appell.sweep.studies import STUDIES, run_study
+
+    if name not in STUDIES:
+        raise InvalidInputError(f"unknown study {name!r}; choose one of {', '.join(STUDIES)}")
+    if workers is not None and workers < 1:
+        raise InvalidInputError(f"--workers {workers}: need at least one worker")
+    target = out or Path("studies") / name
+    res = run_study(
+        name, target, fine=fine, scheduler=scheduler, n_workers=workers, progress=console if progress else False
+    )
+    s = res.summary
+    if name == "stability-map":
+        vcr = ", ".join(f"{v:.3f} m/s at {w} rad/s" for w, v in s["critical_speed_at"].items())
+        console.print(f"{s['points']} grid points; critical speed {vcr}")
+    elif name == "basin":
+        for key, m in s["maps"].items():
+            console.print(f"{key}: {m['runs']} runs, {100 * m['success_fraction']:.1f} % settle")
+        for row in s["table3"]:
+            console.print(
+                f"Table 3 set {row['angles_deg']:g} deg: {row['status']}, "
+                + ("settled" if row["success"] else "[red]not settled[/red]")
+            )
+    else:
+        per = ", ".join(f"{k} deg: {100 * v['success_rate']:.1f} %" for k, v in s["per_set"].items())
+        console.print(f"{s['runs']} runs; success rate {100 * s['success_rate']:.1f} % ({per})")
+    for fig in res.figures:
+        console.print(f"written: {fig}")
+    console.print(f"summary: {target / 'summary.json'}")
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: run the app, mapping domain errors to one line and exit code 2."""
     try:
