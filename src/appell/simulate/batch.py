@@ -64,6 +64,9 @@ class BatchResult:
         ``(N, K, m)``; samples after a run's end are NaN. ``None`` with ``save="final"``.
     n_saved : ndarray of int64 or None
         Number of valid samples of each run (``save="all"``).
+    reason_code : ndarray of int8 or None
+        Why an adaptive run ended ``"non-finite"``: 1 step size too small, 2 ``max_steps``
+        reached (0 otherwise).
     meta : dict
         Model, method, step, tolerances, threads, wall time, parameter and gain arrays.
     """
@@ -86,6 +89,7 @@ class BatchResult:
     x: np.ndarray | None = None
     u: np.ndarray | None = None
     n_saved: np.ndarray | None = None
+    reason_code: np.ndarray | None = None
     meta: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -167,8 +171,9 @@ class BatchResult:
             raise InvalidInputError(f"run index {i} is outside 0..{self.n_runs - 1}.")
         k = int(self.n_saved[i])
         code = int(self.status_code[i])
+        reason = 0 if self.reason_code is None else int(self.reason_code[i])
         message = compiled.status_message(
-            code, 0, float(self.t_end[i]), float(self.meta["t_final"]),
+            code, reason, float(self.t_end[i]), float(self.meta["t_final"]),
             float(self.meta["fall_angle"]),
         )
         meta = {key: v for key, v in self.meta.items() if key not in ("params", "gains")}
@@ -400,6 +405,13 @@ def simulate_batch(
 
     import numba
 
+    if threads is not None and not (
+        isinstance(threads, int) and 1 <= threads <= numba.config.NUMBA_NUM_THREADS
+    ):
+        raise InvalidInputError(
+            f"threads={threads!r} must be an integer in 1..{numba.config.NUMBA_NUM_THREADS} "
+            "(numba's thread pool size, NUMBA_NUM_THREADS)."
+        )
     mod = compiled.kernels(model)
     previous = numba.get_num_threads()
     started = time.perf_counter()
@@ -467,5 +479,6 @@ def simulate_batch(
         x=XS if store else None,
         u=US if store else None,
         n_saved=NS if store else None,
+        reason_code=IST[:, 4].astype(np.int8),
         meta=meta,
     )

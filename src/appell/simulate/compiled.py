@@ -15,7 +15,10 @@ numba's ``cache=True`` on-disk cache of the machine code is reused by later proc
   is rewritten (and numba's cached machine code for it removed) before anything is
   imported.
 * Parameters, gains and tolerances are run-time arguments: a changed parameter set uses
-  the same machine code (nothing is recompiled).
+  the same machine code (nothing is recompiled). The state and input sizes are compile-time
+  constants of the module, and each solver is instantiated once per controller kind (open
+  loop, PD, state feedback) so that the controller inlines into the loop; only the kernels
+  a process calls are compiled (lazily, then loaded from numba's cache).
 * ``M sigma' = F`` is solved inside the kernel. When ``M`` is symmetric (always for the
   Appell equations: ``M`` is the Hessian of the Gibbs function in the pseudo-accelerations,
   eq. 51) the entries are kept in registers and an unrolled LDL^T factorisation that skips
@@ -30,6 +33,7 @@ The entry points are :func:`kernels` (the compiled module of a model class),
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import json
 import math
@@ -60,10 +64,15 @@ __all__ = [
     "compile_stats",
     "controller_arguments",
     "ensure_module_file",
+    "kernel_name",
     "kernels",
     "module_path",
+    "rk4_capacity",
+    "rk4_steps",
     "run_dop853",
     "run_rk4",
+    "save_grid",
+    "status_message",
     "supports",
     "verify_module_file",
 ]
@@ -942,8 +951,6 @@ def verify_module_file(path: Path, key: str) -> bool:
     except (ValueError, UnicodeDecodeError):
         return False
     body = raw[newline + 1 :]
-    import hashlib
-
     return (
         isinstance(header, dict)
         and header.get("format") == _FORMAT
@@ -964,11 +971,31 @@ def _purge_numba_cache(path: Path) -> None:
             pass
 
 
+def _write_module(path: Path, key: str, body: str, model_name: str) -> None:
+    header = json.dumps(
+        {"format": _FORMAT, "key": key, "sha256": hashlib.sha256(body.encode()).hexdigest(),
+         "model": model_name}
+    )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _purge_numba_cache(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".py")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(_HEADER_PREFIX + header + "\n" + body)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    _builds[str(path)] += 1
+
+
 def ensure_module_file(model: Any) -> Path:
     """Write the compiled module file of ``model`` unless a valid one exists; its path.
 
-    A missing, stale (other key) or corrupted (hash mismatch) file is rebuilt, and the
-    rebuild is counted (:func:`build_count`).
+    A missing, stale (other key) or corrupted (hash mismatch) file is rebuilt, its numba
+    machine-code cache removed, and the rebuild counted (:func:`build_count`). When the
+    cache directory cannot be written, a per-user directory under the system's temporary
+    directory is used instead.
     """
     cls = model if isinstance(model, type) else type(model)
     path = module_path(cls)
@@ -977,24 +1004,15 @@ def ensure_module_file(model: Any) -> Path:
         if verify_module_file(path, key):
             return path
         body, _ = _module_body(cls)
-        import hashlib
-
-        header = json.dumps(
-            {"format": _FORMAT, "key": key, "sha256": hashlib.sha256(body.encode()).hexdigest(),
-             "model": cls.__name__}
-        )
-        path.parent.mkdir(parents=True, exist_ok=True)
-        _purge_numba_cache(path)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".py")
         try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(_HEADER_PREFIX + header + "\n" + body)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        _builds[str(path)] += 1
-        return path
+            _write_module(path, key, body, cls.__name__)
+            return path
+        except OSError:
+            uid = os.getuid() if hasattr(os, "getuid") else 0
+            alt = Path(tempfile.gettempdir()) / f"appell-jit-{uid}" / path.name
+            if not verify_module_file(alt, key):
+                _write_module(alt, key, body, cls.__name__)
+            return alt
 
 
 def build_count(model: Any) -> int:
@@ -1317,7 +1335,35 @@ def run_rk4(
     metrics: bool = False,
     p: np.ndarray | None = None,
 ) -> RunOutput:
-    """One compiled fixed-step RK4 run (same step sequence and saving as ``"rk4-python"``)."""
+    """One compiled fixed-step RK4 run (same step sequence and saving as ``"rk4-python"``).
+
+    Parameters
+    ----------
+    model : Model
+        The model (its compiled module is built or loaded on first use).
+    x0 : ndarray, shape (n,)
+        Initial state.
+    ctrl : ControllerArguments
+        From :func:`controller_arguments` (PD of eq. 68, state feedback or open loop).
+    t_final, dt : float
+        Duration and step (s); the step count is :func:`rk4_steps`.
+    save_every : int
+        Keep every ``save_every``-th step (and the last one).
+    fall_idx : sequence of int
+        State indices of the fall event ``|x_i| >= fall`` (theta, gamma for the unicycle).
+    fall : float
+        Fall angle (rad).
+    store : bool
+        Keep the samples; ``False`` returns only the final state and statistics.
+    metrics : bool
+        Track peaks of ``|x|``, ``|u|`` and the motor energy (see ``BatchResult``).
+    p : ndarray, optional
+        Parameter vector (``model.p`` by default).
+
+    Returns
+    -------
+    RunOutput
+    """
     mod = kernels(model)
     n, m = model.n_states, model.n_inputs
     n_steps = rk4_steps(t_final, dt)
@@ -1353,7 +1399,19 @@ def run_dop853(
     p: np.ndarray | None = None,
     grid: np.ndarray | None = None,
 ) -> RunOutput:
-    """One compiled adaptive DOP853 run saving at multiples of ``save_dt`` (or ``grid``)."""
+    """One compiled adaptive DOP853 run saving at multiples of ``save_dt`` (or ``grid``).
+
+    The steps follow scipy's ``DOP853`` (tableau, error norm, step control and initial
+    step); samples between step ends come from the 7th-order continuous extension, and
+    the fall event is located on it by bisection. Parameters as :func:`run_rk4`, plus
+    ``rtol``/``atol`` (tolerances), ``max_steps`` (limit on accepted steps; reaching it
+    ends the run ``"non-finite"`` with a message) and ``grid`` (explicit save times in
+    ``[0, t_final]``, increasing).
+
+    Returns
+    -------
+    RunOutput
+    """
     mod = kernels(model)
     n, m = model.n_states, model.n_inputs
     g = save_grid(t_final, save_dt) if grid is None else np.ascontiguousarray(grid, float)
@@ -1388,6 +1446,3 @@ def _pack(
     )
 
 
-def call_kernel(model: Any, fname: str, *args: Any) -> Any:
-    """Call a kernel of the compiled module of ``model`` by name (used by the batch runner)."""
-    return _call(kernels(model), fname, *args)
