@@ -312,7 +312,7 @@ class Model:
                 cache.store_pickle(key, "num", code)
             except OSError:
                 pass
-        from appell.mechanics.codegen import compile_source
+        from appell.mechanics._runtime import compile_source
 
         code = dict(code)
         code["functions"] = {

@@ -853,7 +853,7 @@ _PD_NAMES = {
 
 def _module_body(model_cls: type) -> tuple[str, str]:
     """Source of the compiled module of ``model_cls`` and the solve variant used."""
-    from appell.mechanics.codegen import namespace_source
+    from appell.mechanics._runtime import namespace_source
 
     code = model_cls.numeric_code()
     source = code["core_scalar"]
