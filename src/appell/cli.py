@@ -337,7 +337,14 @@ def sweep(
         f"sweep [bold]{sw.name}[/bold]: {sw.n_runs} runs in {sw.n_chunks} chunks of {sw.chunk_size} "
         f"({sw.kind}), output {target}"
     )
-    res = run_sweep(sw, target, scheduler=scheduler, n_workers=workers, progress=console if progress else False)
+    try:
+        res = run_sweep(sw, target, scheduler=scheduler, n_workers=workers, progress=console if progress else False)
+    except KeyboardInterrupt:
+        from appell.sweep import completed_chunks
+
+        done = len(completed_chunks(target, sw)) if (target / "manifest.json").exists() else 0
+        err_console.print(f"interrupted: {done} of {sw.n_chunks} chunks are saved in {target}; run again to resume")
+        raise SystemExit(130) from None
     counts = ", ".join(f"{k}: {v}" for k, v in sorted(res.status_counts.items())) or "-"
     console.print(
         f"computed {len(res.computed)} chunks, {len(res.skipped)} already done; outcomes of the new runs: "
@@ -367,9 +374,13 @@ def study(
     if workers is not None and workers < 1:
         raise InvalidInputError(f"--workers {workers}: need at least one worker")
     target = out or Path("studies") / name
-    res = run_study(
-        name, target, fine=fine, scheduler=scheduler, n_workers=workers, progress=console if progress else False
-    )
+    try:
+        res = run_study(
+            name, target, fine=fine, scheduler=scheduler, n_workers=workers, progress=console if progress else False
+        )
+    except KeyboardInterrupt:
+        err_console.print(f"interrupted: the finished chunks are kept in {target}; run again to resume")
+        raise SystemExit(130) from None
     s = res.summary
     if name == "stability-map":
         vcr = ", ".join(f"{v:.3f} m/s at {w} rad/s" for w, v in s["critical_speed_at"].items())

@@ -252,6 +252,8 @@ def _linear_rows(spec: SweepSpec, scenarios: list[Any]) -> dict[str, Any]:
         cols["tilt_freq_hz"][idx] = np.max(np.abs(tilt.imag), axis=1) / (2 * math.pi)
         cols["tilt_stable"][idx] = np.max(tilt.real, axis=1) <= _TOL * scale
         cols["open_max_re"][idx] = np.maximum(np.max(pitch.real, axis=1), np.max(tilt.real, axis=1))
+        roots = np.concatenate([pitch, tilt], axis=1).real
+        cols["n_unstable"][idx] = np.sum(roots > _TOL * scale[:, None], axis=1)
         if closed:
             for i in members:
                 sc = scenarios[i]
@@ -265,6 +267,8 @@ def _linear_rows(spec: SweepSpec, scenarios: list[Any]) -> dict[str, Any]:
     for c in spec.metric_columns:
         if c == "tilt_stable":
             out[c] = cols[c].astype(bool)
+        elif c == "n_unstable":
+            out[c] = cols[c].astype(np.int64)
         elif c == "closed_stable":
             out[c] = pd.array([None if np.isnan(r) else bool(r < 0) for r in re], dtype="boolean")
         else:
@@ -308,11 +312,33 @@ def evaluate(spec: SweepSpec, runs: Sequence[int] | range | None = None, *, thre
 _SPEC_CACHE: dict[str, SweepSpec] = {}
 
 
-def run_chunk(spec_json: str, chunk: int) -> Any:
-    """The Dask task: the rows of one chunk (the numba kernels use one thread per task)."""
+def run_chunk(spec_json: str, chunk: int, spec_hash: str | None = None) -> Any:
+    """The Dask task: the rows of one chunk (the numba kernels use one thread per task).
+
+    Parameters
+    ----------
+    spec_json : str
+        ``SweepSpec.model_dump_json()`` of the sweep.
+    chunk : int
+        Chunk id.
+    spec_hash : str, optional
+        The client's :meth:`~appell.sweep.SweepSpec.spec_hash`; a worker whose appell reads
+        the spec differently (another version) refuses to compute.
+
+    Returns
+    -------
+    pandas.DataFrame
+    """
     spec = _SPEC_CACHE.get(spec_json)
     if spec is None:
         spec = SweepSpec.model_validate_json(spec_json)
+        if spec_hash is not None and spec.spec_hash() != spec_hash:
+            from appell import __version__
+
+            raise SweepError(
+                f"this worker (appell {__version__}) reads the sweep as spec hash {spec.spec_hash()[:12]}, "
+                f"the client as {spec_hash[:12]}; install the same appell on the client and the workers"
+            )
         _SPEC_CACHE.clear()
         _SPEC_CACHE[spec_json] = spec
     return evaluate(spec, spec.chunk_range(chunk), threads=1)
@@ -397,6 +423,8 @@ def read_manifest(out: str | Path) -> dict[str, Any]:
 
 def _prepare(out: Path, spec: SweepSpec) -> None:
     """Create the folder and manifest, or check that an existing one is for this spec."""
+    if out.exists() and not out.is_dir():
+        raise SweepError(f"{out} is a file; --out must be a folder")
     path = out / MANIFEST_NAME
     if path.exists():
         m = read_manifest(out)
@@ -536,6 +564,9 @@ def local_cluster(n_workers: int | None = None, **kwargs: Any) -> Any:
         "threads_per_worker": 1,
         "processes": True,
         "dashboard_address": None,
+        # no dashboard; the scheduler's small HTTP server (metrics) on a free port, so that a
+        # second cluster on this machine does not warn that port 8787 is taken
+        "scheduler_kwargs": {"dashboard_address": "127.0.0.1:0"},
         "silence_logs": logging.ERROR,
     }
     options.update(kwargs)
@@ -634,6 +665,13 @@ def run_sweep(
     ------
     SweepError
         ``out`` holds another sweep, or a chunk task failed (completed chunks are kept).
+
+    Notes
+    -----
+    The local cluster starts its worker processes with ``spawn``: a script that calls
+    ``run_sweep`` without ``scheduler`` or ``client`` needs the ``if __name__ == "__main__":``
+    guard. An interruption (``KeyboardInterrupt``, a killed client) keeps every chunk
+    written so far; calling again with the same ``out`` resumes.
     """
     started = time.perf_counter()
     if not isinstance(spec, SweepSpec):
@@ -676,12 +714,13 @@ def _drive(
     threads = sum(client.nthreads().values()) or 1
     window = max_in_flight or max(8, 4 * threads)
     queue = list(todo)
+    spec_hash = spec.spec_hash()
     counts: Counter[str] = Counter()
     failures = 0
     key_of: dict[str, int] = {}
 
     def submit(k: int) -> Any:
-        fut = client.submit(run_chunk, spec_json, k, key=f"appell-sweep-{token}-{k:06d}", pure=False)
+        fut = client.submit(run_chunk, spec_json, k, spec_hash, key=f"appell-sweep-{token}-{k:06d}", pure=False)
         key_of[fut.key] = k
         return fut
 
@@ -693,9 +732,10 @@ def _drive(
             try:
                 df = fut.result()
             except Exception as exc:
+                first = str(exc).splitlines()[0] if str(exc) else ""
                 raise SweepError(
-                    f"chunk {k} failed on the cluster: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
-                    f" ({len(result.computed)} chunks saved in {out}; run again to resume)"
+                    f"chunk {k} failed on the cluster: {type(exc).__name__}: {first} "
+                    f"({len(result.computed)} chunks saved in {out}; run again to resume)"
                 ) from exc
             finally:
                 fut.release()
@@ -712,4 +752,3 @@ def _drive(
             f.cancel()
         raise
     return counts
-

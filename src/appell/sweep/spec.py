@@ -12,7 +12,7 @@ points, so grid points are compared on the same random parameter sets). Example:
     base = "table3-set2"         # a shipped scenario, a path, or an inline [base] table
     chunk_size = 200             # runs per task (and per Parquet file)
     metrics = ["status", "settle_time", "peak_angles", "peak_torques", "energy"]
-    settle_band_deg = 1.0
+    settle_band_deg = 0.5
 
     [axes."initial.theta_deg"]
     start = -40.0
@@ -98,6 +98,7 @@ LINEAR_METRICS = (
     "tilt_freq_hz",
     "tilt_stable",
     "open_max_re",
+    "n_unstable",
     "closed_max_re",
     "closed_stable",
 )
@@ -110,7 +111,7 @@ METRIC_GROUPS: dict[str, tuple[str, ...]] = {
     "peak_psi": ("peak_psi_deg",),
     "peak_torques": ("peak_M_w", "peak_M_b", "peak_M_s"),
     "final_flywheel_rates": ("final_omega_b", "final_omega_s"),
-    "open_loop": ("pitch_max_re", "tilt_max_re", "tilt_freq_hz", "tilt_stable", "open_max_re"),
+    "open_loop": ("pitch_max_re", "tilt_max_re", "tilt_freq_hz", "tilt_stable", "open_max_re", "n_unstable"),
     "closed_loop": ("closed_max_re", "closed_stable"),
 }
 
@@ -222,9 +223,7 @@ def resolve_path(path: str) -> FieldRef:
             if not 0 <= i < len(GAIN_NAMES):
                 raise ValueError(f"unknown axis: controller.gains has indices 0..{len(GAIN_NAMES) - 1}")
             return FieldRef("controller", "gains", i)
-        raise ValueError(
-            "unknown axis: controller fields are gains[0..5] or " + ", ".join(GAIN_NAMES)
-        )
+        raise ValueError("unknown axis: controller fields are gains[0..5] or " + ", ".join(GAIN_NAMES))
     fields = _SECTION_FIELDS.get(section)
     if fields is None:
         raise ValueError(
@@ -272,9 +271,7 @@ class Axis(_Strict):
             self.distribution is not None,
         ]
         if sum(kinds) != 1:
-            raise ValueError(
-                "give exactly one of values = [...], start/stop/num, or distribution = \"uniform\"|\"normal\""
-            )
+            raise ValueError('give exactly one of values = [...], start/stop/num, or distribution = "uniform"|"normal"')
         if kinds[1] and any(v is None for v in grid_range):
             missing = [n for n, v in zip(("start", "stop", "num"), grid_range) if v is None]
             raise ValueError(f"a range needs start, stop and num (missing {', '.join(missing)})")
@@ -284,12 +281,12 @@ class Axis(_Strict):
             if not self.low < self.high:
                 raise ValueError(f"empty range: low = {self.low} must be below high = {self.high}")
         elif self.low is not None or self.high is not None:
-            raise ValueError("low/high belong to distribution = \"uniform\"")
+            raise ValueError('low/high belong to distribution = "uniform"')
         if self.distribution == "normal":
             if self.mean is None or self.std is None:
                 raise ValueError("normal needs mean and std")
         elif self.mean is not None or self.std is not None:
-            raise ValueError("mean/std belong to distribution = \"normal\"")
+            raise ValueError('mean/std belong to distribution = "normal"')
         return self
 
     @property
@@ -312,9 +309,6 @@ class Axis(_Strict):
         return rng.normal(float(self.mean), float(self.std), n)  # type: ignore[arg-type]
 
 
-_SIM_GROUPS = {"settle_time", "energy", "final_speed", "t_end", "status"}
-
-
 class SweepSpec(_Strict):
     """A validated sweep: base scenario, axes, sampling, chunking and metrics.
 
@@ -331,7 +325,7 @@ class SweepSpec(_Strict):
     seed: int = Field(0, ge=0, description="seed of the random draws")
     chunk_size: int = Field(100, ge=1, description="runs per task and per Parquet file")
     metrics: tuple[str, ...] | None = Field(None, description="metrics to record (default: all)")
-    settle_band_deg: float = Field(1.0, gt=0, lt=90, description="settling band on |theta|,|gamma|,|psi|")
+    settle_band_deg: float = Field(0.5, gt=0, lt=90, description="settling band on |theta|,|gamma|,|psi|")
 
     @model_validator(mode="after")
     def _semantics(self) -> SweepSpec:
@@ -348,7 +342,7 @@ class SweepSpec(_Strict):
                     raise _KeyedError(loc, f"{ref.canonical} is already swept by axes.{seen[ref.canonical]}")
                 seen[ref.canonical] = path
                 if self.kind == "linear" and ref.section in _NOT_LINEAR:
-                    raise _KeyedError(loc, f"{target} does not change the linearization (kind = \"linear\")")
+                    raise _KeyedError(loc, f'{target} does not change the linearization (kind = "linear")')
                 if axis.relative and ref.base_value(base) == 0.0:
                     raise _KeyedError(loc, f"relative = true needs a nonzero base value of {target}")
         random = [p for p, a in self.axes.items() if a.is_random]
@@ -360,13 +354,11 @@ class SweepSpec(_Strict):
             allowed = set(self.all_metrics) | {
                 g for g, cols in METRIC_GROUPS.items() if set(cols) <= set(self.all_metrics)
             }
-            if self.kind == "simulate":
-                allowed |= _SIM_GROUPS
             for i, name in enumerate(self.metrics):
                 if name not in allowed:
                     raise _KeyedError(
-                        f"metrics[{i}]", f"unknown metric {name!r} for kind = {self.kind!r} "
-                        f"(choose from {', '.join(sorted(allowed))})"
+                        f"metrics[{i}]",
+                        f"unknown metric {name!r} for kind = {self.kind!r} (choose from {', '.join(sorted(allowed))})",
                     )
         return self
 

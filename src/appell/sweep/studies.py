@@ -150,14 +150,20 @@ def stability_map(
     model = Unicycle(**spec.base.model.params())
     bounds = boundary(df)
     omegas = np.array(sorted(df["operating_point.omega_b"].unique()))
-    fine_omegas = np.linspace(omegas[0], omegas[-1], max(101, len(omegas)))
+    # the curve on the grid's rates and midway between them
+    fine_omegas = np.linspace(omegas[0], omegas[-1], max(41, 2 * len(omegas) - 1))
     vcr = np.array([critical_speed(model, w, w) for w in fine_omegas])
+    known = dict(zip(fine_omegas.tolist(), vcr.tolist()))
     rows = []
     for w, (lo, hi) in bounds.items():
-        rows.append({"omega": w, "critical_speed": critical_speed(model, w, w), "grid_below": lo, "grid_above": hi})
+        v = known[w] if w in known else critical_speed(model, w, w)
+        rows.append({"omega": w, "critical_speed": v, "grid_below": lo, "grid_above": hi})
     np.savetxt(
-        out / "critical_speed.csv", np.column_stack([fine_omegas, vcr]), delimiter=",",
-        header="omega_b=omega_s [rad/s],v_cr [m/s]", comments="",
+        out / "critical_speed.csv",
+        np.column_stack([fine_omegas, vcr]),
+        delimiter=",",
+        header="omega_b=omega_s [rad/s],v_cr [m/s]",
+        comments="",
     )
     figures = _stability_figure(df, fine_omegas, vcr, out / "stability_map")
     summary = {
@@ -199,7 +205,6 @@ def _stability_figure(df: Any, omegas: np.ndarray, vcr: np.ndarray, stem: Path) 
 
     plt = _plt()
     piv = df.pivot_table(index="operating_point.omega_b", columns="operating_point.speed", values="tilt_max_re")
-    freq = df.pivot_table(index="operating_point.omega_b", columns="operating_point.speed", values="tilt_freq_hz")
     v = piv.columns.to_numpy(dtype=float)
     w = piv.index.to_numpy(dtype=float)
     re = piv.to_numpy(dtype=float)
@@ -218,12 +223,16 @@ def _stability_figure(df: Any, omegas: np.ndarray, vcr: np.ndarray, stem: Path) 
     ax1.set_ylabel("$\\omega_b^* = \\omega_s^*$ [rad/s]")
     ax1.set_title("(a) tilt pair: unstable (red) / stable (blue); o: paper's values")
     ax1.legend(loc="upper right", fontsize=8)
-    mesh2 = ax2.pcolormesh(v, w, freq.to_numpy(dtype=float), shading="nearest", cmap="viridis")
-    fig.colorbar(mesh2, ax=ax2, label="tilt frequency |Im $\\lambda_{3,4}$| / 2$\\pi$ [Hz]")
-    ax2.plot(vcr, omegas, color="w", lw=1.5, ls="--")
+    nu = df.pivot_table(index="operating_point.omega_b", columns="operating_point.speed", values="n_unstable")
+    top = max(2, int(np.nanmax(nu.to_numpy(dtype=float))))
+    mesh2 = ax2.pcolormesh(
+        v, w, nu.to_numpy(dtype=float), shading="nearest", cmap=plt.get_cmap("Reds", top + 1), vmin=-0.5, vmax=top + 0.5
+    )
+    fig.colorbar(mesh2, ax=ax2, label="unstable open-loop eigenvalues", ticks=range(top + 1))
+    ax2.plot(vcr, omegas, color="gold", lw=1.5, ls="--")
     ax2.set_xlabel("$v^*$ [m/s]")
     ax2.set_ylabel("$\\omega_b^* = \\omega_s^*$ [rad/s]")
-    ax2.set_title("(b) tilt vibration frequency")
+    ax2.set_title("(b) number of unstable eigenvalues (no mode labels)")
     fig.suptitle("Open-loop stability of straight running (generalizes Figs. 3–5); pitch is always unstable")
     return save_figure(fig, stem, svg=True)
 
@@ -455,7 +464,7 @@ def _robustness_figure(df: Any, spec: SweepSpec, params: list[str], set_col: str
     ax1.set_xlabel("Table 3 set ($\\theta_0 = \\gamma_0 = \\psi_0$)")
     ax1.set_ylabel("success rate [%]")
     ax1.set_title(f"(a) settled within {spec.settle_band_deg:g}° in {spec.base.solver.t_final:g} s")
-    for (a, g), lab in zip(groups, labels):
+    for (_, g), lab in zip(groups, labels):
         st = g["settle_time"].dropna()
         if len(st):
             ax2.hist(st, bins=30, histtype="step", lw=1.5, label=lab)
