@@ -83,9 +83,7 @@ def _gains(text: str | None) -> Any:
         return None
     parts = [p for p in text.replace(",", " ").split() if p]
     if len(parts) != 6:
-        raise InvalidInputError(
-            f"--gains {text!r}: give six numbers p_w,d_w,p_b,d_b,p_s,d_s (e.g. 15,15,30,15,15,15)"
-        )
+        raise InvalidInputError(f"--gains {text!r}: give six numbers p_w,d_w,p_b,d_b,p_s,d_s (e.g. 15,15,30,15,15,15)")
     try:
         return PD(*map(float, parts))
     except ValueError:
@@ -98,9 +96,7 @@ def _fmt(z: complex) -> str:
     return f"{z.real:.4f} {'+' if z.imag >= 0 else '-'} {abs(z.imag):.4f}i"
 
 
-ParamOpt = Annotated[
-    list[str] | None, typer.Option("--param", "-p", help="Parameter NAME=VALUE (Table 1, SI)")
-]
+ParamOpt = Annotated[list[str] | None, typer.Option("--param", "-p", help="Parameter NAME=VALUE (Table 1, SI)")]
 
 
 @app.command()
@@ -139,12 +135,8 @@ def equations(
 @app.command()
 def analyze(
     speed: Annotated[float, typer.Option(help="v* (m/s)")] = 5.0,
-    omega_b: Annotated[
-        float, typer.Option("--omega-b", help="balancing flywheel rate (rad/s)")
-    ] = 0.0,
-    omega_s: Annotated[
-        float, typer.Option("--omega-s", help="steering flywheel rate (rad/s)")
-    ] = 0.0,
+    omega_b: Annotated[float, typer.Option("--omega-b", help="balancing flywheel rate (rad/s)")] = 0.0,
+    omega_s: Annotated[float, typer.Option("--omega-s", help="steering flywheel rate (rad/s)")] = 0.0,
     gains: Annotated[str | None, typer.Option(help="PD gains p_w,d_w,p_b,d_b,p_s,d_s")] = None,
     param: ParamOpt = None,
 ) -> None:
@@ -161,8 +153,7 @@ def analyze(
     pd = _gains(gains)
     ea = eigen_analysis(model, speed, omega_b, omega_s)
     table = Table(
-        title=f"Open-loop eigenvalues at v* = {speed:g} m/s, ω_b* = {omega_b:g}, "
-        f"ω_s* = {omega_s:g} rad/s (eqs. 62-66)"
+        title=f"Open-loop eigenvalues at v* = {speed:g} m/s, ω_b* = {omega_b:g}, ω_s* = {omega_s:g} rad/s (eqs. 62-66)"
     )
     table.add_column("mode")
     table.add_column("eigenvalue [1/s]")
@@ -172,36 +163,25 @@ def analyze(
     table.add_row("(10 zero eigenvalues)", "0", "")
     console.print(table)
     vcr = critical_speed(model, omega_b, omega_s)
+    console.print(f"critical speed v*_cr (tilt stabilizes above it, eq. 64): [bold]{vcr:.4f} m/s[/bold]")
     console.print(
-        f"critical speed v*_cr (tilt stabilizes above it, eq. 64): [bold]{vcr:.4f} m/s[/bold]"
-    )
-    console.print(
-        f"trace(A) = {ea.trace:.3e}; sum of nonzero eigenvalues = "
-        f"{_fmt(complex(sum(ea.nonzero_eigenvalues)))}"
+        f"trace(A) = {ea.trace:.3e}; sum of nonzero eigenvalues = {_fmt(complex(sum(ea.nonzero_eigenvalues)))}"
     )
     A, B = model.linearize(speed, omega_b, omega_s)
     ctr = controllability(A, B, model.state_names)
     console.print(f"controllability rank: {ctr.rank} of {ctr.n_states}")
     if pd is not None:
         lam = closed_loop_eigenvalues(closed_loop_matrix(model, pd, speed, omega_b, omega_s), model)
-        console.print(
-            f"closed-loop eigenvalues ({pd.describe()}, eq. 71): " + ", ".join(_fmt(z) for z in lam)
-        )
+        console.print(f"closed-loop eigenvalues ({pd.describe()}, eq. 71): " + ", ".join(_fmt(z) for z in lam))
         stable = bool(max(z.real for z in lam) < 0)
-        console.print(
-            "closed loop is " + ("[green]stable[/green]" if stable else "[red]unstable[/red]")
-        )
+        console.print("closed loop is " + ("[green]stable[/green]" if stable else "[red]unstable[/red]"))
 
 
 @app.command()
 def simulate(
-    scenario: Annotated[
-        str, typer.Argument(help="Scenario TOML file or shipped name (table3-set2)")
-    ],
+    scenario: Annotated[str, typer.Argument(help="Scenario TOML file or shipped name (table3-set2)")],
     out: Annotated[Path, typer.Option(help="Output folder")] = Path("out"),
-    animate: Annotated[
-        bool, typer.Option("--animate", help="Also write an HTML animation")
-    ] = False,
+    animate: Annotated[bool, typer.Option("--animate", help="Also write an HTML animation")] = False,
 ) -> None:
     """Run one scenario; write the solution (CSV, NPZ), its figures, and a summary."""
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
@@ -213,9 +193,7 @@ def simulate(
     name = sc.output.name
     with (
         staged_output(out) as stage,
-        Progress(
-            SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(), console=console
-        ) as progress,
+        Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(), console=console) as progress,
     ):
         task = progress.add_task(f"simulating {name} ({sc.solver.method}, {sc.solver.t_final:g} s)")
         sol = sc.run()
@@ -240,21 +218,14 @@ def simulate(
     for k, v in summary["final_state"].items():
         t.add_row(k, f"{math.degrees(v):.4f} deg" if k in ("theta", "gamma", "psi") else f"{v:.6g}")
     console.print(t)
-    console.print(
-        "peak |torque| [N m]: "
-        + ", ".join(f"{k} = {v:.4g}" for k, v in summary["peak_inputs"].items())
-    )
+    console.print("peak |torque| [N m]: " + ", ".join(f"{k} = {v:.4g}" for k, v in summary["peak_inputs"].items()))
     console.print(f"written to {out}/")
 
 
 @app.command()
 def locus(
-    omega_b: Annotated[
-        float, typer.Option("--omega-b", help="balancing flywheel rate (rad/s)")
-    ] = 0.0,
-    omega_s: Annotated[
-        float, typer.Option("--omega-s", help="steering flywheel rate (rad/s)")
-    ] = 0.0,
+    omega_b: Annotated[float, typer.Option("--omega-b", help="balancing flywheel rate (rad/s)")] = 0.0,
+    omega_s: Annotated[float, typer.Option("--omega-s", help="steering flywheel rate (rad/s)")] = 0.0,
     vmax: Annotated[float, typer.Option(help="highest speed (m/s)")] = 10.0,
     n: Annotated[int, typer.Option(help="number of speeds")] = 401,
     out: Annotated[Path, typer.Option(help="Output folder")] = Path("out"),
@@ -274,16 +245,12 @@ def locus(
     with staged_output(out) as stage:
         rl.to_csv(stage / f"{stem}.csv")
         save_figure(root_locus_figure(rl), stage / stem, svg=True)
-    console.print(
-        f"critical speed: {rl.critical_speed:.4f} m/s; written {out / stem}.png/.svg/.csv"
-    )
+    console.print(f"critical speed: {rl.critical_speed:.4f} m/s; written {out / stem}.png/.svg/.csv")
 
 
 @app.command()
 def animate(
-    run: Annotated[
-        Path, typer.Argument(help="A solution file (.npz or .csv) from `appell simulate`")
-    ],
+    run: Annotated[Path, typer.Argument(help="A solution file (.npz or .csv) from `appell simulate`")],
     out: Annotated[Path | None, typer.Option(help="Output file (.html, .gif or .mp4)")] = None,
     gif: Annotated[bool, typer.Option("--gif", help="Write an animated GIF")] = False,
     mp4: Annotated[bool, typer.Option("--mp4", help="Write an MP4 (needs ffmpeg)")] = False,
@@ -404,7 +371,7 @@ def study(
 def main(argv: list[str] | None = None) -> None:
     """Entry point: run the app, mapping domain errors to one line and exit code 2."""
     try:
-        app(args=argv, standalone_mode=False)
+        rc = app(args=argv, standalone_mode=False)
     except (AppellError, FileNotFoundError, PermissionError, IsADirectoryError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         err_console.print(f"error: {msg}", highlight=False, soft_wrap=True)
@@ -421,6 +388,8 @@ def main(argv: list[str] | None = None) -> None:
             err_console.print(f"error: {exc.format_message()}", highlight=False, soft_wrap=True)
             raise SystemExit(exc.exit_code) from None
         raise
+    if isinstance(rc, int) and rc:  # e.g. 130 after Ctrl-C in non-standalone mode
+        raise SystemExit(rc)
 
 
 if __name__ == "__main__":  # pragma: no cover

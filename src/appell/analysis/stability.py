@@ -63,9 +63,19 @@ def _split_modes(model: Any, blocks: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return pitch, tilt
 
 
-def tilt_eigenvalues(
-    model: Any, speed: float, omega_b: float = 0.0, omega_s: float = 0.0
-) -> np.ndarray:
+def _tilt_unstable(pitch: np.ndarray, tilt: np.ndarray, tol: float) -> np.ndarray:
+    """Whether more than the one pitch root is unstable, at each speed.
+
+    The pitch pair always has exactly one unstable root (section 4.1), so the tilt is
+    unstable exactly when two or more roots of the quartic have positive real parts.
+    Counting avoids labelling the modes, which mix strongly when the flywheels spin
+    fast (then two unstable real roots can both look like pitch).
+    """
+    roots = np.concatenate([pitch, tilt], axis=1)
+    return np.sum(roots.real > tol, axis=1) >= 2
+
+
+def tilt_eigenvalues(model: Any, speed: float, omega_b: float = 0.0, omega_s: float = 0.0) -> np.ndarray:
     """The tilt/yaw pair lambda_{3,4} at one speed."""
     blocks = _block_polys(model, np.array([_finite("speed", speed)]), omega_b, omega_s)
     return _split_modes(model, blocks)[1][0]
@@ -96,8 +106,9 @@ def critical_speed(
 ) -> float:
     """Speed above which the tilt pair stops being unstable (section 4.1).
 
-    For non-spinning flywheels this is eq. 64 in closed form. Otherwise the largest
-    real part of the tilt pair is scanned over ``0 <= v <= v_max`` and the last
+    For non-spinning flywheels this is eq. 64 in closed form. Otherwise the number of
+    unstable roots of the quartic (eq. 66) is scanned (the tilt is unstable while more
+    than the one pitch root is) over ``0 <= v <= v_max`` and the last
     unstable-to-stable crossing is refined by bisection. Returns 0 when the tilt is
     stable at every speed (the paper's omega* = 100 rad/s case).
 
@@ -129,7 +140,7 @@ def critical_speed(
     speeds = np.linspace(0.0, v_max, n_grid)
     pitch, tilt = _split_modes(model, _block_polys(model, speeds, omega_b, omega_s))
     scale = max(1.0, float(np.max(np.abs(pitch))))
-    unstable = np.max(tilt.real, axis=1) > tol * scale
+    unstable = _tilt_unstable(pitch, tilt, tol * scale)
     if unstable[-1]:
         raise InvalidInputError(
             f"the tilt pair is still unstable at v_max={v_max} m/s for omega_b={omega_b}, "
@@ -142,8 +153,8 @@ def critical_speed(
     # refine the bracket on batched grids (each round shrinks it 63-fold)
     for _ in range(6):
         grid = np.linspace(lo, hi, 64)
-        tilt_g = _split_modes(model, _block_polys(model, grid, omega_b, omega_s))[1]
-        unst = np.max(tilt_g.real, axis=1) > tol * scale
+        pitch_g, tilt_g = _split_modes(model, _block_polys(model, grid, omega_b, omega_s))
+        unst = _tilt_unstable(pitch_g, tilt_g, tol * scale)
         if not unst[0]:  # pragma: no cover - bracket lost to round-off
             break
         j = int(np.nonzero(unst)[0][-1])

@@ -229,7 +229,7 @@ def _linear_rows(spec: SweepSpec, scenarios: list[Any]) -> dict[str, Any]:
     import pandas as pd
 
     from appell.analysis.linear import closed_loop_eigenvalues, closed_loop_matrix
-    from appell.analysis.stability import _block_polys, _split_modes
+    from appell.analysis.stability import _block_polys, _split_modes, _tilt_unstable
     from appell.control import PD
     from appell.models.unicycle import Unicycle
 
@@ -250,7 +250,8 @@ def _linear_rows(spec: SweepSpec, scenarios: list[Any]) -> dict[str, Any]:
         cols["pitch_max_re"][idx] = np.max(pitch.real, axis=1)
         cols["tilt_max_re"][idx] = np.max(tilt.real, axis=1)
         cols["tilt_freq_hz"][idx] = np.max(np.abs(tilt.imag), axis=1) / (2 * math.pi)
-        cols["tilt_stable"][idx] = np.max(tilt.real, axis=1) <= _TOL * scale
+        # the tilt is stable when only the pitch root is unstable (as critical_speed counts)
+        cols["tilt_stable"][idx] = ~_tilt_unstable(pitch, tilt, _TOL * scale[:, None])
         cols["open_max_re"][idx] = np.maximum(np.max(pitch.real, axis=1), np.max(tilt.real, axis=1))
         roots = np.concatenate([pitch, tilt], axis=1).real
         cols["n_unstable"][idx] = np.sum(roots > _TOL * scale[:, None], axis=1)
