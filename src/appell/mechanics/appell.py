@@ -23,6 +23,7 @@ import time
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
+import numpy as np
 import sympy as sm
 import sympy.physics.mechanics as me
 from sympy.physics.vector import Vector
@@ -38,26 +39,40 @@ def _is_dynamic(expr: sm.Expr) -> bool:
     return bool(me.find_dynamicsymbols(expr))
 
 
-def _constant_matrix(mat: sm.Matrix, trials: int = 3) -> bool:
-    """Whether ``mat`` is free of the time-dependent symbols (checked at random values).
+def _tan_form(expr: sm.Expr) -> sm.Expr:
+    """Write ``sin(a)/cos(a)`` as ``tan(a)`` where ``1/cos(a)`` occurs (the paper's eq. 19)."""
+    angles = {
+        p.base.args[0]
+        for p in expr.atoms(sm.Pow)
+        if isinstance(p.base, sm.cos) and p.exp.is_negative
+    }
+    for a in angles:
+        expr = expr.subs(sm.sin(a), sm.tan(a) * sm.cos(a))
+    return expr
 
-    A numeric test is much cheaper than trigsimp and decides constancy of an inertia
-    matrix under a rotation (e.g. a disc about its axis) reliably.
+
+def _constant_rotated(D: sm.Matrix, J: sm.Matrix, trials: int = 3) -> bool:
+    """Whether ``D J D^T`` is free of the time-dependent symbols (checked at random values).
+
+    A numeric test is much cheaper than simplifying the product and decides whether an
+    inertia matrix stays constant under a rotation (e.g. a disc about its axis).
     """
-    dyn = sorted(me.find_dynamicsymbols(mat), key=str)
+    dyn = sorted(me.find_dynamicsymbols(D) | me.find_dynamicsymbols(J), key=str)
     if not dyn:
         return True
-    free = sorted(mat.free_symbols - {_t}, key=str)
+    free = sorted((D.free_symbols | J.free_symbols) - {_t}, key=str)
     rng = random.Random(12345)
-    values = {s: rng.uniform(0.5, 1.5) for s in free}
+    base = {s: sm.Float(rng.uniform(0.5, 1.5)) for s in free}
     first = None
     for _ in range(trials):
-        point = dict(values)
-        point.update({d: rng.uniform(-3, 3) for d in dyn})
-        num = mat.xreplace(point).evalf()
+        point = dict(base)
+        point.update({d: sm.Float(rng.uniform(-3, 3)) for d in dyn})
+        Dn = np.array(D.xreplace(point).evalf(), dtype=float)
+        Jn = np.array(J.xreplace(point).evalf(), dtype=float)
+        value = Dn @ Jn @ Dn.T
         if first is None:
-            first = num
-        elif (num - first).norm() > 1e-9 * (1 + first.norm()):
+            first = value
+        elif np.max(np.abs(value - first)) > 1e-9 * (1 + np.max(np.abs(first))):
             return False
     return True
 
@@ -367,9 +382,11 @@ class AppellMethod:
                 "pseudo-velocities and constraints do not determine the coordinate rates."
             )
         sol = coeff.LUsolve(target)
-        sol = sol.applyfunc(lambda e: self._trig(sm.cancel(e)))
+        # linear in sigma: canonicalize coefficient by coefficient (cheaper than trigsimp),
+        # then write sin/cos back as tan for the display of eq. 19
+        sol = sol.applyfunc(lambda e: _tan_form(self._trig_linear(sm.cancel(e))))
         self.qdot = sol  # q' as functions of q and sigma (eq. 19)
-        self.kinematic_matrix = sol.jacobian(self.u).applyfunc(self._trig)  # W(q)
+        self.kinematic_matrix = sol.jacobian(self.u)  # W(q); entries already canonical
         self.kdes = qd - sol  # kinematic differential equations, = 0
         self._kin_subs = dict(zip(qd, sol))
         for qdep in self.q_dependent:
@@ -394,6 +411,7 @@ class AppellMethod:
         inertia = body.central_inertia
         current = body.frame
         visited = {current}
+        J_cur = inertia.to_matrix(current)
         # walk to neighbouring frames while the inertia stays constant in them
         while True:
             best = None
@@ -402,13 +420,15 @@ class AppellMethod:
                 if nb in visited:
                     continue
                 visited.add(nb)
-                if not _constant_matrix(inertia.to_matrix(nb)):
+                D = nb.dcm(current)  # a direct neighbour: one elementary rotation
+                if not _constant_rotated(D, J_cur):
                     continue
                 cost = len(me.find_dynamicsymbols(nb.dcm(self.frame)))
                 if best_cost is None or cost < best_cost:
                     best, best_cost = nb, cost
             if best is None:
                 return current
+            J_cur = inertia.to_matrix(best)
             current = best
 
     def _gibbs_functions(self) -> None:
@@ -416,6 +436,7 @@ class AppellMethod:
         self._sd = sm.Matrix(sm.symbols(f"_sigmadot1:{n + 1}"))
         self._sd_subs = {s.diff(_t): d for s, d in zip(self.u, self._sd)}
         self.body_gibbs: list[BodyGibbs] = []
+        self._terms: list[tuple[Any, sm.Matrix, sm.Matrix, sm.Matrix, sm.Matrix]] = []
         total = sm.S.Zero
         kinetic = sm.S.Zero
         for body in self.bodies:
@@ -431,7 +452,7 @@ class AppellMethod:
             if isinstance(body, me.RigidBody):
                 w_body = body.frame.ang_vel_in(self.frame).to_matrix(ef)
                 w_body = w_body.applyfunc(lambda e: self._trig_linear(self._to_sigma(e)))
-                J = body.central_inertia.to_matrix(ef).applyfunc(sm.trigsimp)
+                J = body.central_inertia.to_matrix(ef).applyfunc(self._trig_poly)
             else:
                 w_body = sm.zeros(3, 1)
                 J = sm.zeros(3, 3)
@@ -450,6 +471,7 @@ class AppellMethod:
             )
             ke = m * (v.T * v)[0] / 2 + (w_body.T * J * w_body)[0] / 2
             self.body_gibbs.append(BodyGibbs(body.name, ef, v, w_body, acc, alpha, gibbs, ke))
+            self._terms.append((m, J, w_body, acc, alpha))
             total += gibbs
             kinetic += ke
         self._gibbs_sd = total  # in terms of the plain symbols _sigmadot
@@ -510,20 +532,37 @@ class AppellMethod:
         self.virtual_power = (self.pseudo_forces.T * delta)[0]
 
     def _appell_equations(self) -> None:
+        """dS/dsigma'_i = Pi_i (eq. 50), arranged as M sigma' = F (eq. 51).
+
+        S is quadratic in sigma', so with the partial accelerations
+        ``P_a = da/dsigma'`` and ``P_alpha = dalpha/dsigma'`` of each body
+
+            dS/dsigma' = sum m P_a^T a + P_alpha^T (J alpha + omega x J omega),
+
+        which gives ``M = sum m P_a^T P_a + P_alpha^T J P_alpha`` and the sigma'-free
+        part at sigma' = 0, without differentiating the (large) expanded S.
+        """
         n = len(self.u)
-        grad = sm.Matrix([sm.diff(self._gibbs_sd, d) for d in self._sd])
-        mass = grad.jacobian(self._sd)
-        mass = mass.applyfunc(lambda e: sm.factor_terms(self._trig_poly(e)))
         zero = {d: sm.S.Zero for d in self._sd}
-        inertial = grad.xreplace(zero)
-        self.mass_matrix = mass
+        mass = sm.zeros(n, n)
+        inertial = sm.zeros(n, 1)
+        for m, J, w, acc, alpha in self._terms:
+            Pa = acc.jacobian(self._sd)
+            Pw = alpha.jacobian(self._sd)
+            a0 = acc.xreplace(zero)
+            alpha0 = alpha.xreplace(zero)
+            mass += m * (Pa.T * Pa) + Pw.T * J * Pw
+            inertial += m * (Pa.T * a0) + Pw.T * (J * alpha0 + w.cross(J * w))
+        self.mass_matrix = mass.applyfunc(lambda e: sm.factor_terms(self._trig_poly(e)))
         self.forcing = self.pseudo_forces - inertial
         self._inertial_forces = inertial
-        assert mass.shape == (n, n)
+
+    @property
+    def appell_equations(self) -> list[sm.Eq]:
+        """The Appell equations dS/dsigma'_i = Pi_i (eq. 50), differentiated from S itself."""
         back = {d: s.diff(_t) for s, d in zip(self.u, self._sd)}
-        self.appell_equations = [
-            sm.Eq(grad[i].xreplace(back), self.pseudo_forces[i]) for i in range(n)
-        ]
+        grad = [sm.diff(self._gibbs_sd, d) for d in self._sd]
+        return [sm.Eq(g.xreplace(back), p) for g, p in zip(grad, self.pseudo_forces)]
 
     # ------------------------------------------------------------------ full state
     @property

@@ -101,7 +101,7 @@ class RollingDisc(Model):
         v_P = P.vel(F0)
         nonholonomic = [v_P.dot(F0.x), v_P.dot(F0.y)]  # eqs. 10-11
         w_disc = disc_frame.ang_vel_in(F0)  # eq. 7
-        definitions = [sm.trigsimp(w_disc.dot(axis)) for axis in (F2.x, F2.y, F2.z)]
+        definitions = [w_disc.dot(axis) for axis in (F2.x, F2.y, F2.z)]
 
         disc = me.RigidBody(
             "disc",

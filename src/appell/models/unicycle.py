@@ -154,7 +154,6 @@ class Unicycle(Model):
             balance_frame.ang_vel_in(F0).dot(F3.x),
             steer_frame.ang_vel_in(F0).dot(F3.z),
         ]
-        definitions = [sm.trigsimp(d) for d in definitions]
 
         # bodies with the inertia tensors of eqs. 21, 27, 34
         wheel = me.RigidBody(
