@@ -57,8 +57,7 @@ def run(out: Path, t_final: float = 20.0, gif_fps: float = 20.0, html_fps: float
 
     model = Unicycle()
     t0 = time.perf_counter()
-    sol = simulate(model, model.initial_state(5.0, 0.14, 0.14, 0.14), t_final, 1e-3,
-                   controller=PD())
+    sol = simulate(model, model.initial_state(5.0, 0.14, 0.14, 0.14), t_final, 1e-3, controller=PD())
     t_sim = time.perf_counter() - t0
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -88,8 +87,7 @@ def run(out: Path, t_final: float = 20.0, gif_fps: float = 20.0, html_fps: float
             "matplotlib": matplotlib.__version__,
             "pillow": PIL.__version__,
         },
-        "run": {"t_final_s": t_final, "status": sol.status, "samples": len(sol.t),
-                "simulate_s": round(t_sim, 3)},
+        "run": {"t_final_s": t_final, "status": sol.status, "samples": len(sol.t), "simulate_s": round(t_sim, 3)},
         "gif": {
             "fps": gif_fps,
             "frames": gif_frames,
@@ -117,8 +115,7 @@ def run(out: Path, t_final: float = 20.0, gif_fps: float = 20.0, html_fps: float
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; returns 0 when both budgets are met."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path,
-                        default=Path(__file__).parent / "results" / "animation.json")
+    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "animation.json")
     args = parser.parse_args(argv)
     res = run(args.out)
     print(json.dumps({"gif": res["gif"], "html": res["html"]}, indent=2))

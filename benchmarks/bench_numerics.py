@@ -89,9 +89,7 @@ def machine() -> dict[str, Any]:
 
     gcc = shutil.which("gcc")
     gcc_version = (
-        subprocess.run([gcc, "--version"], capture_output=True, text=True).stdout.splitlines()[0]
-        if gcc
-        else None
+        subprocess.run([gcc, "--version"], capture_output=True, text=True).stdout.splitlines()[0] if gcc else None
     )
     return {
         "cpu": cpu,
@@ -154,7 +152,7 @@ def c_source(model: Unicycle, solve: str) -> str:
     nz = {ij for ij, e in m_expr.items() if e != 0}
     if solve == "ldlt":
         assert all(m_expr[(i, j)] == m_expr[(j, i)] for i, j in nz), "M is not symmetric"
-        for (i, j) in sorted(nz):
+        for i, j in sorted(nz):
             if i >= j:
                 body.append(f"    const double M_{i}_{j} = {pr.doprint(m_expr[(i, j)])};")
         for i in range(n_s):
@@ -186,7 +184,9 @@ def c_source(model: Unicycle, solve: str) -> str:
             for j in range(n_s):
                 body.append(f"    A[{i}][{j}] = {pr.doprint(m_expr[(i, j)])};")
             body.append(f"    b[{i}] = {pr.doprint(f_expr[i])};")
-        body.append(textwrap.indent(textwrap.dedent(f"""\
+        body.append(
+            textwrap.indent(
+                textwrap.dedent(f"""\
             for (int k = 0; k < {n_s}; ++k) {{
                 int piv = k; double best = fabs(A[k][k]);
                 for (int i = k + 1; i < {n_s}; ++i) {{
@@ -210,10 +210,12 @@ def c_source(model: Unicycle, solve: str) -> str:
                 double s = b[i];
                 for (int j = i + 1; j < {n_s}; ++j) s -= A[i][j] * out[j];
                 out[i] = s / A[i][i];
-            }}"""), "    "))
+            }}"""),
+                "    ",
+            )
+        )
     n = len(sym.state)
-    idx = {name: model.state_names.index(name) for name in
-           ("sigma1", "sigma3", "sigma4", "theta", "gamma", "psi")}
+    idx = {name: model.state_names.index(name) for name in ("sigma1", "sigma3", "sigma4", "theta", "gamma", "psi")}
     return textwrap.dedent(f"""\
         #include <math.h>
         #include <string.h>
@@ -226,10 +228,10 @@ def c_source(model: Unicycle, solve: str) -> str:
 
         static inline void pd(const double *restrict x, const double *restrict g,
                               double *restrict u) {{
-            const double th = x[{idx['theta']}], c = cos(th);
-            u[0] = g[0] * x[{idx['gamma']}] + g[1] * (x[{idx['sigma4']}] - x[{idx['sigma3']}] * sin(th) / c);
-            u[1] = g[2] * th + g[3] * x[{idx['sigma1']}];
-            u[2] = g[4] * x[{idx['psi']}] + g[5] * x[{idx['sigma3']}] / c;
+            const double th = x[{idx["theta"]}], c = cos(th);
+            u[0] = g[0] * x[{idx["gamma"]}] + g[1] * (x[{idx["sigma4"]}] - x[{idx["sigma3"]}] * sin(th) / c);
+            u[1] = g[2] * th + g[3] * x[{idx["sigma1"]}];
+            u[2] = g[4] * x[{idx["psi"]}] + g[5] * x[{idx["sigma3"]}] / c;
         }}
 
         int rk4_pd(const double *x0, const double *p, const double *g, double dt, long n_steps,
@@ -256,7 +258,7 @@ def c_source(model: Unicycle, solve: str) -> str:
                 }}
                 if (!(acc == 0.0)) {{ status = 2; break; }}
                 memcpy(x, xn, sizeof x);
-                if (fabs(x[{idx['theta']}]) >= fall || fabs(x[{idx['gamma']}]) >= fall) {{
+                if (fabs(x[{idx["theta"]}]) >= fall || fabs(x[{idx["gamma"]}]) >= fall) {{
                     status = 1; break;
                 }}
             }}
@@ -287,14 +289,23 @@ class CReference:
         self.fn.restype = ctypes.c_int
         self.source_lines = len(src.read_text().splitlines())
 
-    def run(self, x0: np.ndarray, p: np.ndarray, g: np.ndarray, dt: float, n_steps: int
-            ) -> tuple[float, np.ndarray, int]:
+    def run(
+        self, x0: np.ndarray, p: np.ndarray, g: np.ndarray, dt: float, n_steps: int
+    ) -> tuple[float, np.ndarray, int]:
         dp = ctypes.POINTER(ctypes.c_double)
         x0c, pc, gc = (np.ascontiguousarray(a, dtype=float) for a in (x0, p, g))
         xf = np.empty(len(x0c))
         sec = ctypes.c_double()
-        status = self.fn(x0c.ctypes.data_as(dp), pc.ctypes.data_as(dp), gc.ctypes.data_as(dp),
-                         dt, n_steps, FALL, xf.ctypes.data_as(dp), ctypes.byref(sec))
+        status = self.fn(
+            x0c.ctypes.data_as(dp),
+            pc.ctypes.data_as(dp),
+            gc.ctypes.data_as(dp),
+            dt,
+            n_steps,
+            FALL,
+            xf.ctypes.data_as(dp),
+            ctypes.byref(sec),
+        )
         return sec.value, xf, int(status)
 
 
@@ -304,17 +315,20 @@ def lambdified_field(model: Unicycle) -> Callable[[float, np.ndarray], np.ndarra
     import sympy as sm
 
     sym = model.symbolic()
-    fn = sm.lambdify([sym.state, sym.inputs, sym.params],
-                     [sym.mass_matrix, sym.forcing, sym.qdot], modules="numpy", cse=True)
+    fn = sm.lambdify(
+        [sym.state, sym.inputs, sym.params], [sym.mass_matrix, sym.forcing, sym.qdot], modules="numpy", cse=True
+    )
     p = [float(v) for v in model.p]
     g = PD().gains
 
     def field(t: float, x: np.ndarray) -> np.ndarray:
         th = x[6]
         c = math.cos(th)
-        u = [g[0] * x[7] + g[1] * (x[3] - x[2] * math.sin(th) / c),
-             g[2] * th + g[3] * x[0],
-             g[4] * x[8] + g[5] * x[2] / c]
+        u = [
+            g[0] * x[7] + g[1] * (x[3] - x[2] * math.sin(th) / c),
+            g[2] * th + g[3] * x[0],
+            g[4] * x[8] + g[5] * x[2] / c,
+        ]
         M, F, qd = fn(x, u, p)
         sd = np.linalg.solve(M, F)
         return np.concatenate([sd.ravel(), np.asarray(qd, dtype=float).ravel()])
@@ -322,8 +336,7 @@ def lambdified_field(model: Unicycle) -> Callable[[float, np.ndarray], np.ndarra
     return field
 
 
-def python_rk4(field: Callable[[float, np.ndarray], np.ndarray], x0: np.ndarray, dt: float,
-               n_steps: int) -> np.ndarray:
+def python_rk4(field: Callable[[float, np.ndarray], np.ndarray], x0: np.ndarray, dt: float, n_steps: int) -> np.ndarray:
     x = x0.copy()
     for k in range(n_steps):
         t = k * dt
@@ -362,19 +375,25 @@ print(json.dumps({"n_runs": N, "wall": wall, "wall_total": time.perf_counter() -
 def run_batch(n_runs: int, t_final: float, dt: float) -> dict[str, Any]:
     env = dict(os.environ, PYTHONPATH=str(SRC))
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    proc = subprocess.run([sys.executable, "-c", BATCH_CHILD, str(n_runs), str(t_final),
-                           str(dt)], capture_output=True, text=True, env=env, check=True)
+    proc = subprocess.run(
+        [sys.executable, "-c", BATCH_CHILD, str(n_runs), str(t_final), str(dt)],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=True,
+    )
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     after = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     out["children_maxrss_mb"] = max(before, after) / 1024
     return out
 
 
-WARM_RHS = ("from appell.models.unicycle import Unicycle; m = Unicycle(); "
-            "m.rhs(m.operating_point(5.0), [0.0, 0.0, 0.0])")
-WARM_SIM = ("from appell.models.unicycle import Unicycle; from appell.control import PD; "
-            "from appell.simulate import simulate; m = Unicycle(); "
-            "simulate(m, m.initial_state(5.0, 0.14, 0.14, 0.14), 1.0, 1e-3, PD())")
+WARM_RHS = "from appell.models.unicycle import Unicycle; m = Unicycle(); m.rhs(m.operating_point(5.0), [0.0, 0.0, 0.0])"
+WARM_SIM = (
+    "from appell.models.unicycle import Unicycle; from appell.control import PD; "
+    "from appell.simulate import simulate; m = Unicycle(); "
+    "simulate(m, m.initial_state(5.0, 0.14, 0.14, 0.14), 1.0, 1e-3, PD())"
+)
 
 
 def warm_start(code: str, repeats: int) -> float:
@@ -391,13 +410,18 @@ def warm_start(code: str, repeats: int) -> float:
 # --------------------------------------------------------------------------- work-precision
 def time_at(points: list[dict[str, Any]], target: float) -> dict[str, Any]:
     """Log-log interpolated time at ``target`` error from (error, time) points."""
-    pts = sorted((p for p in points if p["error"] > 0 and math.isfinite(p["error"])
-                  and p.get("status", "finished") == "finished"), key=lambda p: p["time"])
+    pts = sorted(
+        (
+            p
+            for p in points
+            if p["error"] > 0 and math.isfinite(p["error"]) and p.get("status", "finished") == "finished"
+        ),
+        key=lambda p: p["time"],
+    )
     reached = [p for p in pts if p["error"] <= target]
     if not reached:
         best = min(pts, key=lambda p: p["error"]) if pts else None
-        return {"time": None, "how": "not reached",
-                "best_error": best["error"] if best else None}
+        return {"time": None, "how": "not reached", "best_error": best["error"] if best else None}
     first = reached[0]
     before = [p for p in pts if p["time"] < first["time"] and p["error"] > target]
     if not before:
@@ -436,8 +460,30 @@ def main(argv: list[str] | None = None) -> int:
         T, X, U = np.empty(1), np.empty((1, n)), np.empty((1, m))
         xf, uf, xdf = np.empty(n), np.empty(m), np.empty(n)
         ist, fst, peak = np.zeros(5, np.int64), np.zeros(4), np.zeros(n + m)
-        args = (x0, model.p, ctrl.gains, ctrl.K, ctrl.x_ref, ctrl.u_ref, dt, steps, 1, fidx,
-                FALL, False, T, X, U, xf, uf, xdf, ist, fst, peak, False)
+        args = (
+            x0,
+            model.p,
+            ctrl.gains,
+            ctrl.K,
+            ctrl.x_ref,
+            ctrl.u_ref,
+            dt,
+            steps,
+            1,
+            fidx,
+            FALL,
+            False,
+            T,
+            X,
+            U,
+            xf,
+            uf,
+            xdf,
+            ist,
+            fst,
+            peak,
+            False,
+        )
         fn = mod.rk4_core_pd
         compiled._call(mod, "rk4_core_pd", *args)
         t0 = time.perf_counter()
@@ -450,8 +496,32 @@ def main(argv: list[str] | None = None) -> int:
         T, X, U = np.empty(1), np.empty((1, n)), np.empty((1, m))
         xf, uf, xdf = np.empty(n), np.empty(m), np.empty(n)
         ist, fst, peak = np.zeros(5, np.int64), np.zeros(4), np.zeros(n + m)
-        args = (x0, model.p, ctrl.gains, ctrl.K, ctrl.x_ref, ctrl.u_ref, T_FINAL, grid, rtol,
-                atol, 10_000_000, fidx, FALL, False, T, X, U, xf, uf, xdf, ist, fst, peak, False)
+        args = (
+            x0,
+            model.p,
+            ctrl.gains,
+            ctrl.K,
+            ctrl.x_ref,
+            ctrl.u_ref,
+            T_FINAL,
+            grid,
+            rtol,
+            atol,
+            10_000_000,
+            fidx,
+            FALL,
+            False,
+            T,
+            X,
+            U,
+            xf,
+            uf,
+            xdf,
+            ist,
+            fst,
+            peak,
+            False,
+        )
         compiled._call(mod, "dop853_core_pd", *args)
         t0 = time.perf_counter()
         mod.dop853_core_pd(*args)
@@ -497,21 +567,25 @@ def main(argv: list[str] | None = None) -> int:
         for k, ref in c_refs.items():
             sec, xc, status = ref.run(x0, model.p, gains, 1e-3, steps)
             c_times[k].append(sec)
-            c_results.setdefault(k, {})["final_diff_vs_numba"] = float(
-                np.max(np.abs(xc - x_numba)))
+            c_results.setdefault(k, {})["final_diff_vs_numba"] = float(np.max(np.abs(xc - x_numba)))
             c_results[k]["status"] = status
     numba_rk4_time = min(rk_times)
     for k, ref in c_refs.items():
-        c_results[k].update(time=min(c_times[k]), compile_time=ref.compile_time,
-                            command=ref.command, source_lines=ref.source_lines,
-                            ratio_numba_over_c=numba_rk4_time / min(c_times[k]))
+        c_results[k].update(
+            time=min(c_times[k]),
+            compile_time=ref.compile_time,
+            command=ref.command,
+            source_lines=ref.source_lines,
+            ratio_numba_over_c=numba_rk4_time / min(c_times[k]),
+        )
     shutil.rmtree(workdir, ignore_errors=True)
     # full simulate() including saving 20,001 samples, inputs and derived columns
     from appell.simulate import simulate
 
     sim_time, _ = best_of(lambda: simulate(model, x0, T_FINAL, 1e-3, pd, method="rk4"), reps)
-    kernel_store, _ = best_of(lambda: compiled.run_rk4(model, x0, ctrl, T_FINAL, 1e-3,
-                                                       fall_idx=[6, 7], fall=FALL), reps)
+    kernel_store, _ = best_of(
+        lambda: compiled.run_rk4(model, x0, ctrl, T_FINAL, 1e-3, fall_idx=[6, 7], fall=FALL), reps
+    )
 
     # ---- work-precision
     print("[bench] work-precision sweeps")
@@ -527,19 +601,22 @@ def main(argv: list[str] | None = None) -> int:
         point["error"] = err(point.pop("x"))
         point.setdefault("status", "finished")
         series.setdefault(name, []).append(point)
-        print(f"    {name:34s} {point.get('setting', '')!s:>14} err={point['error']:.3e} "
-              f"t={point['time']:.4g}s")
+        print(f"    {name:34s} {point.get('setting', '')!s:>14} err={point['error']:.3e} t={point['time']:.4g}s")
 
-    rk_dts = [8e-3, 4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4, 1.25e-4] if not quick else [
-        4e-3, 1e-3, 2.5e-4]
+    rk_dts = [8e-3, 4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4, 1.25e-4] if not quick else [4e-3, 1e-3, 2.5e-4]
     for dt in rk_dts:
         tt = min(numba_rk4(dt)[0] for _ in range(3 if dt >= 5e-4 else 1))
         _, xf, status = numba_rk4(dt)
-        add("appell compiled RK4", setting=f"dt={dt:g}", time=tt, x=xf, status=status,
-            n_fev=4 * compiled.rk4_steps(T_FINAL, dt))
+        add(
+            "appell compiled RK4",
+            setting=f"dt={dt:g}",
+            time=tt,
+            x=xf,
+            status=status,
+            n_fev=4 * compiled.rk4_steps(T_FINAL, dt),
+        )
     # (the closed loop limits DOP853's step by stability: loose tolerances are accurate)
-    dop_tols = [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12] if not quick else [
-        1e-4, 1e-6, 1e-9]
+    dop_tols = [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12] if not quick else [1e-4, 1e-6, 1e-9]
     for rtol in dop_tols:
         tt, xf, nfev = numba_dop(rtol, rtol * 1e-3)
         tt = min([tt] + [numba_dop(rtol, rtol * 1e-3)[0] for _ in range(2)])
@@ -548,30 +625,42 @@ def main(argv: list[str] | None = None) -> int:
     for rtol in sc_tols:
         t0 = time.perf_counter()
         res = solve_ivp(field, (0.0, T_FINAL), x0, method="DOP853", rtol=rtol, atol=rtol * 1e-3)
-        add("scipy DOP853 + lambdify", setting=f"rtol={rtol:g}", time=time.perf_counter() - t0,
-            x=res.y[:, -1], n_fev=int(res.nfev))
+        add(
+            "scipy DOP853 + lambdify",
+            setting=f"rtol={rtol:g}",
+            time=time.perf_counter() - t0,
+            x=res.y[:, -1],
+            n_fev=int(res.nfev),
+        )
     for rtol in (1e-6, 1e-10) if not quick else (1e-6,):
         t0 = time.perf_counter()
-        res = solve_ivp(appell_field, (0.0, T_FINAL), x0, method="DOP853", rtol=rtol,
-                        atol=rtol * 1e-3)
-        add("scipy DOP853 + appell Model.rhs", setting=f"rtol={rtol:g}",
-            time=time.perf_counter() - t0, x=res.y[:, -1], n_fev=int(res.nfev))
+        res = solve_ivp(appell_field, (0.0, T_FINAL), x0, method="DOP853", rtol=rtol, atol=rtol * 1e-3)
+        add(
+            "scipy DOP853 + appell Model.rhs",
+            setting=f"rtol={rtol:g}",
+            time=time.perf_counter() - t0,
+            x=res.y[:, -1],
+            n_fev=int(res.nfev),
+        )
     rk45_tols = [1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9] if not quick else [1e-5, 1e-7]
     for rtol in rk45_tols:
         t0 = time.perf_counter()
         res = solve_ivp(field, (0.0, T_FINAL), x0, method="RK45", rtol=rtol, atol=rtol * 1e-3)
-        add("scipy RK45 + lambdify", setting=f"rtol={rtol:g}", time=time.perf_counter() - t0,
-            x=res.y[:, -1], n_fev=int(res.nfev))
+        add(
+            "scipy RK45 + lambdify",
+            setting=f"rtol={rtol:g}",
+            time=time.perf_counter() - t0,
+            x=res.y[:, -1],
+            n_fev=int(res.nfev),
+        )
     py_dts = [4e-3, 2e-3, 1e-3] if not quick else [4e-3]
     for dt in py_dts:
         steps_py = compiled.rk4_steps(T_FINAL, dt)
         t0 = time.perf_counter()
         xf = python_rk4(field, x0, dt, steps_py)
-        add("Python RK4 + lambdify", setting=f"dt={dt:g}", time=time.perf_counter() - t0,
-            x=xf, n_fev=4 * steps_py)
+        add("Python RK4 + lambdify", setting=f"dt={dt:g}", time=time.perf_counter() - t0, x=xf, n_fev=4 * steps_py)
     at_target = {name: time_at(pts, TARGET_ERROR) for name, pts in series.items()}
-    ours = {k: v for k, v in at_target.items() if k.startswith("appell compiled")
-            and v["time"] is not None}
+    ours = {k: v for k, v in at_target.items() if k.startswith("appell compiled") and v["time"] is not None}
     fastest = min(ours, key=lambda k: ours[k]["time"]) if ours else None
     scipy_t = at_target.get("scipy DOP853 + lambdify", {}).get("time")
     speedup = (scipy_t / ours[fastest]["time"]) if (fastest and scipy_t) else None
@@ -682,8 +771,10 @@ def markdown(r: dict[str, Any]) -> str:
     for k, label in (("ldlt", "C, same sparse LDL^T solve"), ("dense", "C, dense GE with pivoting")):
         c = rk["C"].get(k, {})
         if "time" in c:
-            lines.append(f"| {label} (`{c['command']}`) | {c['time'] * 1e3:.2f} | "
-                         f"{c['time'] / rk['appell_compiled_kernel']:.2f} |")
+            lines.append(
+                f"| {label} (`{c['command']}`) | {c['time'] * 1e3:.2f} | "
+                f"{c['time'] / rk['appell_compiled_kernel']:.2f} |"
+            )
     lines += [
         f"| appell `compiled.run_rk4` saving 20,001 samples and inputs | "
         f"{rk['appell_compiled_run_rk4_with_saving'] * 1e3:.2f} | "
@@ -704,12 +795,12 @@ def markdown(r: dict[str, Any]) -> str:
     for name, v in r["time_at_error_1e-8"].items():
         extra = f" (best error {v['best_error']:.2e})" if v.get("best_error") else ""
         lines.append(f"| {name} | {_fmt(v['time'], '.4g')} | {v['how']}{extra} |")
-    lines += ["", "| method | setting | error | time (s) | f evaluations | status |",
-              "|---|---|---|---|---|---|"]
+    lines += ["", "| method | setting | error | time (s) | f evaluations | status |", "|---|---|---|---|---|---|"]
     for name, pts in r["work_precision"].items():
         for p in pts:
-            lines.append(f"| {name} | {p['setting']} | {p['error']:.2e} | {p['time']:.4g} | "
-                         f"{p['n_fev']} | {p['status']} |")
+            lines.append(
+                f"| {name} | {p['setting']} | {p['error']:.2e} | {p['time']:.4g} | {p['n_fev']} | {p['status']} |"
+            )
     b = r["batch"]
     lines += [
         "",
@@ -744,8 +835,12 @@ def figure(series: dict[str, list[dict[str, Any]]], path: Path, quick: bool) -> 
     markers = "os^vDPX*"
     for k, (name, pts) in enumerate(series.items()):
         pts = sorted((p for p in pts if p["status"] == "finished"), key=lambda p: p["time"])
-        ax.loglog([p["time"] for p in pts], [max(p["error"], 1e-16) for p in pts],
-                  marker=markers[k % len(markers)], label=name)
+        ax.loglog(
+            [p["time"] for p in pts],
+            [max(p["error"], 1e-16) for p in pts],
+            marker=markers[k % len(markers)],
+            label=name,
+        )
     ax.axhline(TARGET_ERROR, color="0.5", ls="--", lw=1)
     ax.text(ax.get_xlim()[0] * 1.1, TARGET_ERROR * 1.3, "error 1e-8", color="0.4", fontsize=8)
     ax.set_xlabel("wall time of a 20 s run (s)")

@@ -90,9 +90,7 @@ class BrowserSession:
 
 
 @contextmanager
-def launch(
-    *, extra_args: Sequence[str] = (), viewport: tuple[int, int] = (1280, 720)
-) -> Iterator[BrowserSession]:
+def launch(*, extra_args: Sequence[str] = (), viewport: tuple[int, int] = (1280, 720)) -> Iterator[BrowserSession]:
     """Start headless chromium and open one page that records console, errors and requests.
 
     Parameters
@@ -118,16 +116,11 @@ def launch(
         )
     with sync_playwright() as pw:
         try:
-            browser = pw.chromium.launch(
-                executable_path=str(exe), headless=True, args=[*CHROMIUM_ARGS, *extra_args]
-            )
+            browser = pw.chromium.launch(executable_path=str(exe), headless=True, args=[*CHROMIUM_ARGS, *extra_args])
         except PlaywrightError as exc:
-            pytest.fail(f"browser test: chromium at {exe} could not be launched: {exc}",
-                        pytrace=False)
+            pytest.fail(f"browser test: chromium at {exe} could not be launched: {exc}", pytrace=False)
         try:
-            context = browser.new_context(
-                viewport={"width": viewport[0], "height": viewport[1]}, device_scale_factor=1
-            )
+            context = browser.new_context(viewport={"width": viewport[0], "height": viewport[1]}, device_scale_factor=1)
             page = context.new_page()
             session = BrowserSession(page)
             page.on("console", lambda m: session.console.append((m.type, m.text)))

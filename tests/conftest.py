@@ -9,9 +9,7 @@ import pytest
 
 # Keep the derivation cache inside the test run unless the caller chose one, so a
 # clean CI clone derives once and every test shares it.
-os.environ.setdefault(
-    "APPELL_CACHE_DIR", str(Path(__file__).resolve().parent.parent / ".pytest_cache" / "appell")
-)
+os.environ.setdefault("APPELL_CACHE_DIR", str(Path(__file__).resolve().parent.parent / ".pytest_cache" / "appell"))
 
 
 @pytest.fixture(scope="session")

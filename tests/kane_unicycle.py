@@ -31,13 +31,34 @@ __all__ = ["PARAM_NAMES", "TABLE_2", "KaneUnicycle", "derive_kane"]
 
 #: Parameter names (Table 1 plus gravity).
 PARAM_NAMES: tuple[str, ...] = (
-    "m_w", "R", "m", "h", "J_x", "J_y", "J_z", "m_b", "r_b", "m_s", "r_s", "g",
+    "m_w",
+    "R",
+    "m",
+    "h",
+    "J_x",
+    "J_y",
+    "J_z",
+    "m_b",
+    "r_b",
+    "m_s",
+    "r_s",
+    "g",
 )
 
 #: Table 2 of the paper (SI units), plus g.
 TABLE_2: dict[str, float] = {
-    "m_w": 2.0, "R": 0.15, "m": 3.0, "h": 0.3, "J_x": 0.1, "J_y": 0.1, "J_z": 0.02,
-    "m_b": 1.0, "r_b": 0.15, "m_s": 1.0, "r_s": 0.15, "g": 9.81,
+    "m_w": 2.0,
+    "R": 0.15,
+    "m": 3.0,
+    "h": 0.3,
+    "J_x": 0.1,
+    "J_y": 0.1,
+    "J_z": 0.02,
+    "m_b": 1.0,
+    "r_b": 0.15,
+    "m_s": 1.0,
+    "r_s": 0.15,
+    "g": 9.81,
 }
 
 
@@ -62,15 +83,11 @@ class KaneUnicycle(NamedTuple):
 
 def _build() -> tuple[me.KanesMethod, list[Any], list[Any], sm.Matrix, list[Any], list[Any]]:
     """Set up the multibody system and form Kane's equations (symbolic parameters)."""
-    theta, gamma, psi, x_g, y_g, phi, alpha, beta = me.dynamicsymbols(
-        "theta gamma psi x_G y_G phi alpha beta"
-    )
+    theta, gamma, psi, x_g, y_g, phi, alpha, beta = me.dynamicsymbols("theta gamma psi x_G y_G phi alpha beta")
     q = [theta, gamma, psi, x_g, y_g, phi, alpha, beta]
     s = list(me.dynamicsymbols("sigma1:7"))
     u_x, u_y = me.dynamicsymbols("u_x u_y")  # x_G', y_G' (dependent speeds)
-    m_w, R, m, h, J_x, J_y, J_z, m_b, r_b, m_s, r_s, g = params = list(
-        sm.symbols(" ".join(PARAM_NAMES), positive=True)
-    )
+    m_w, R, m, h, J_x, J_y, J_z, m_b, r_b, m_s, r_s, g = params = list(sm.symbols(" ".join(PARAM_NAMES), positive=True))
     M_w, M_b, M_s = inputs = list(sm.symbols("M_w M_b M_s"))
     qd = [qi.diff(me.dynamicsymbols._t) for qi in q]
     thd, gad, psd, xd, yd, phd, ald, bed = qd
@@ -116,16 +133,10 @@ def _build() -> tuple[me.KanesMethod, list[Any], list[Any], sm.Matrix, list[Any]
     ]
 
     # Bodies with the inertia tensors of eqs. 21, 27, 34.
-    wheel = me.RigidBody(
-        "wheel", G, Fw, m_w, (me.inertia(F2, 1, 2, 1) * m_w * R**2 / 4, G)
-    )
+    wheel = me.RigidBody("wheel", G, Fw, m_w, (me.inertia(F2, 1, 2, 1) * m_w * R**2 / 4, G))
     body = me.RigidBody("body", B, F3, m, (me.inertia(F3, J_x, J_y, J_z), B))
-    balance = me.RigidBody(
-        "balance", B, Fb, m_b, (me.inertia(F3, 2, 1, 1) * m_b * r_b**2 / 4, B)
-    )
-    steer = me.RigidBody(
-        "steer", B, Fs, m_s, (me.inertia(F3, 1, 1, 2) * m_s * r_s**2 / 4, B)
-    )
+    balance = me.RigidBody("balance", B, Fb, m_b, (me.inertia(F3, 2, 1, 1) * m_b * r_b**2 / 4, B))
+    steer = me.RigidBody("steer", B, Fs, m_s, (me.inertia(F3, 1, 1, 2) * m_s * r_s**2 / 4, B))
 
     # Loads: gravity -g z0 on every body, internal torques (eqs. 39-47).
     loads = [
@@ -162,7 +173,7 @@ def derive_kane() -> KaneUnicycle:
     qdot = sm.Matrix([kin[qi.diff(me.dynamicsymbols._t)] for qi in q])
     t1 = time.perf_counter()
 
-    speeds = [*s, *kane.u[len(s):]]
+    speeds = [*s, *kane.u[len(s) :]]
     f_dep = sm.lambdify((q, s, params), dep, modules="numpy", cse=True)
     f_mass = sm.lambdify((q, speeds, params), mass, modules="numpy", cse=True)
     f_forcing = sm.lambdify((q, speeds, inputs, params), forcing, modules="numpy", cse=True)

@@ -22,9 +22,7 @@ from appell.viz import frame_times, write_html, write_video
 R = TABLE_2["R"]
 
 
-def synthetic_run(
-    t_final: float = 1.0, dt: float = 1e-3, *, status: str = "finished", speed: float = 2.0
-) -> Solution:
+def synthetic_run(t_final: float = 1.0, dt: float = 1e-3, *, status: str = "finished", speed: float = 2.0) -> Solution:
     """A cheap, smooth unicycle-shaped run (no simulation): a gently weaving roll.
 
     Kinematically consistent for the drawing (x_G' = R phi' cos psi, y_G' = R phi' sin psi),
@@ -53,8 +51,16 @@ def synthetic_run(
         "fell": f"fell: |tilt| or |pitch| reached 80 deg at t = {t_final:.6g} s",
         "non-finite": "the state became non-finite",
     }[status]
-    return Solution(t, x, u, status, message, STATE_NAMES, INPUT_NAMES,
-                    {"model": "Unicycle", "params": dict(TABLE_2), "controller": "synthetic"})
+    return Solution(
+        t,
+        x,
+        u,
+        status,
+        message,
+        STATE_NAMES,
+        INPUT_NAMES,
+        {"model": "Unicycle", "params": dict(TABLE_2), "controller": "synthetic"},
+    )
 
 
 def viewer_data(path: Path) -> dict[str, Any]:

@@ -35,9 +35,7 @@ def test_shipped_scenarios_are_table_3():
 def test_simulate_command_writes_solution_and_figures(capsys, tmp_path):
     sc = tmp_path / "short.toml"
     text = Path(shipped_scenarios()["table3-set2"]).read_text()
-    sc.write_text(
-        text.replace("t_final = 20.0", "t_final = 1.0").replace('"table3-set2"', '"short"')
-    )
+    sc.write_text(text.replace("t_final = 20.0", "t_final = 1.0").replace('"table3-set2"', '"short"'))
     code, out, err = run(capsys, "simulate", str(sc), "--out", str(tmp_path / "o"))
     assert code == 0, err
     for f in ("short.csv", "short.npz", "short_fig6.png", "short_fig7.png"):
@@ -153,13 +151,13 @@ def test_animate_command_and_simulate_animate(capsys, tmp_path):
     assert code == 0, err
     html = (tmp_path / "o" / "s3.html").read_text()
     assert "OrbitControls" in html and "<script src=" not in html
-    code, out, err = run(capsys, "animate", str(tmp_path / "o" / "s3.npz"), "--gif", "--fps", "10")
+    code, _, err = run(capsys, "animate", str(tmp_path / "o" / "s3.npz"), "--gif", "--fps", "10")
     assert code == 0, err
     from PIL import Image
 
     with Image.open(tmp_path / "o" / "s3.gif") as im:
         assert im.n_frames == 6  # 0, 0.1, ..., 0.5 s
-    code, out, err = run(capsys, "animate", str(tmp_path / "o" / "s3.npz"), "--out", str(tmp_path / "v.html"))
+    code, _out, err = run(capsys, "animate", str(tmp_path / "o" / "s3.npz"), "--out", str(tmp_path / "v.html"))
     assert code == 0 and (tmp_path / "v.html").exists()
     code, _, err = run(capsys, "animate", str(tmp_path / "missing.npz"))
     assert code == 2 and "does not exist" in err

@@ -100,7 +100,7 @@ def test_compiled_rk4_matches_python_rk4(unicycle):
     assert _close(fast.u, ref.u) < 1e-10
     # thinning keeps the same samples
     thin = simulate(unicycle, x0, 3.0, 1e-3, PD(), method="rk4", save_every=7)
-    np.testing.assert_array_equal(thin.x, fast.x[np.r_[0:len(fast.t):7, len(fast.t) - 1]])
+    np.testing.assert_array_equal(thin.x, fast.x[np.r_[0 : len(fast.t) : 7, len(fast.t) - 1]])
 
 
 def test_state_feedback_and_open_loop_compiled(unicycle):
@@ -130,9 +130,7 @@ def test_compiled_dop853_meets_its_tolerance(unicycle):
     fine = simulate(unicycle, x0, t_final, 1.25e-4, PD(), method="rk4", save_every=8)
     # (the reference itself is good to ~6e-9 relative: RK4 error at dt = 1.25e-4)
     for rtol in (1e-7, 1e-9):
-        sol = simulate(
-            unicycle, x0, t_final, 1e-3, PD(), method="dop853", rtol=rtol, atol=rtol * 1e-2
-        )
+        sol = simulate(unicycle, x0, t_final, 1e-3, PD(), method="dop853", rtol=rtol, atol=rtol * 1e-2)
         assert sol.meta["backend"] == "compiled" and sol.status == "finished"
         np.testing.assert_allclose(sol.t, fine.t, rtol=0, atol=1e-12)
         # the global error stays within a modest multiple of the local tolerance
@@ -140,8 +138,7 @@ def test_compiled_dop853_meets_its_tolerance(unicycle):
         assert err < 50 * rtol, (rtol, err)
     # and it takes scipy's steps: same answer as solve_ivp(DOP853) to far below rtol
     ours = simulate(unicycle, x0, t_final, 1e-3, PD(), method="dop853", rtol=1e-10, atol=1e-12)
-    ref = simulate(unicycle, x0, t_final, 1e-3, PD(), method="dop853-scipy", rtol=1e-10,
-                   atol=1e-12)
+    ref = simulate(unicycle, x0, t_final, 1e-3, PD(), method="dop853-scipy", rtol=1e-10, atol=1e-12)
     assert _close(ours.x, ref.x) < 1e-11
 
 
@@ -161,8 +158,7 @@ def test_fall_event_in_compiled_code(unicycle):
     assert abs(dp.t[-1] - sp.t[-1]) < 1e-7
     assert abs(abs(dp.x[-1, 6]) - fall) < 1e-9
     mirrored = unicycle.initial_state(0.0, -0.3, 0.0)
-    batch = simulate_batch(unicycle, np.stack([x0, mirrored]), 5.0, 1e-3, controller=None,
-                           fall_angle=fall)
+    batch = simulate_batch(unicycle, np.stack([x0, mirrored]), 5.0, 1e-3, controller=None, fall_angle=fall)
     assert list(batch.status) == ["fell", "fell"]
     np.testing.assert_array_equal(batch.t_end, [rk.t[-1], rk.t[-1]])
     np.testing.assert_array_equal(batch.x_final[0], rk.x[-1])
@@ -179,14 +175,14 @@ def test_batch_equals_one_at_a_time(unicycle):
     gains = np.array([[15, 15, 30, 15, 15, 15], [12, 14, 28, 15, 13, 15], [20, 15, 35, 12, 15, 18]])
     t_final = 1.0
     for method in ("rk4", "dop853"):
-        res = simulate_batch(unicycle, X0, t_final, 1e-3, method=method, params=params,
-                             gains=gains, save="all", save_every=10)
+        res = simulate_batch(
+            unicycle, X0, t_final, 1e-3, method=method, params=params, gains=gains, save="all", save_every=10
+        )
         assert isinstance(res, BatchResult) and res.n_runs == 3
         assert res.counts() == {"finished": 3, "fell": 0, "non-finite": 0}
         for i in range(3):
             model = Unicycle(h=params[i, 3])
-            sol = simulate(model, X0[i], t_final, 1e-3, PD(*gains[i]), method=method,
-                           save_every=10)
+            sol = simulate(model, X0[i], t_final, 1e-3, PD(*gains[i]), method=method, save_every=10)
             np.testing.assert_array_equal(res.x_final[i], sol.x[-1])
             np.testing.assert_array_equal(res.solution(i).x, sol.x)
             np.testing.assert_array_equal(res.solution(i).u, sol.u)
@@ -201,8 +197,7 @@ def test_batch_equals_one_at_a_time(unicycle):
     np.testing.assert_array_equal(full.peak_abs_u, np.nanmax(np.abs(full.u), axis=1))
     metrics = fin.metrics()
     np.testing.assert_allclose(metrics["final_speed"], params[:, 1] * fin.xdot_final[:, 11])
-    assert set(metrics) >= {"peak_abs_theta", "peak_abs_M_w", "final_alpha_dot",
-                            "motor_energy_abs", "motor_energy_net"}
+    assert set(metrics) >= {"peak_abs_theta", "peak_abs_M_w", "final_alpha_dot", "motor_energy_abs", "motor_energy_net"}
     # net motor work = change of energy T + V (ideal rolling), abs >= |net|
     for i in range(3):
         model = Unicycle(h=params[i, 3])

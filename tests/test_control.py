@@ -75,9 +75,7 @@ def test_closed_loop_entries_eq_b7_and_polynomial_b9(unicycle):
     Ab = closed_loop_matrix(unicycle, PD(**gains), speed, wb, ws)
     cl = {
         k: float(v)
-        for k, v in appendix_b_closed_loop(
-            gains, unicycle.params, speed=speed, omega_b=wb, omega_s=ws
-        ).items()
+        for k, v in appendix_b_closed_loop(gains, unicycle.params, speed=speed, omega_b=wb, omega_s=ws).items()
     }
     ol = {k: float(v) for k, v in appendix_b(unicycle.params, speed, wb, ws).items()}
     pos = {
@@ -109,11 +107,7 @@ def test_closed_loop_entries_eq_b7_and_polynomial_b9(unicycle):
         - a["A48"]
     )
     assert p[2] == pytest.approx(c4, rel=1e-9)
-    c1 = -(
-        a["A11"] * a["A39"] * a["A48"]
-        + a["A17"] * a["A33"] * a["A48"]
-        + a["A17"] * a["A39"] * a["A44"]
-    )
+    c1 = -(a["A11"] * a["A39"] * a["A48"] + a["A17"] * a["A33"] * a["A48"] + a["A17"] * a["A39"] * a["A44"])
     assert p[5] == pytest.approx(c1, rel=1e-9)
     assert p[6] == pytest.approx(-a["A17"] * a["A39"] * a["A48"], rel=1e-9)
 

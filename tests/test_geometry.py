@@ -96,17 +96,14 @@ def test_body_rotations_are_proper_and_spin_about_their_axes() -> None:
 def test_elementary_rotations_and_quaternions_agree_with_scipy() -> None:
     angles = np.linspace(-7, 7, 31)
     for fn, axis in ((rotation_x, "x"), (rotation_y, "y"), (rotation_z, "z")):
-        np.testing.assert_allclose(
-            fn(angles), Rotation.from_euler(axis, angles[:, None]).as_matrix(), atol=1e-14
-        )
+        np.testing.assert_allclose(fn(angles), Rotation.from_euler(axis, angles[:, None]).as_matrix(), atol=1e-14)
     mats = Rotation.random(2000, random_state=5).as_matrix()
     q = rotation_to_quaternion(mats)
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-14)
     np.testing.assert_allclose(Rotation.from_quat(q).as_matrix(), mats, atol=1e-13)
     # 180-degree turns (trace -1) are the delicate branch
     flips = Rotation.from_rotvec(np.pi * np.eye(3)).as_matrix()
-    np.testing.assert_allclose(Rotation.from_quat(rotation_to_quaternion(flips)).as_matrix(),
-                               flips, atol=1e-14)
+    np.testing.assert_allclose(Rotation.from_quat(rotation_to_quaternion(flips)).as_matrix(), flips, atol=1e-14)
 
 
 def test_quaternions_are_sign_continuous() -> None:

@@ -71,10 +71,7 @@ def test_agreement_random_parameters(kane: KaneUnicycle) -> None:
         params = {k: TABLE_2[k] * rng.uniform(0.5, 1.5) for k in PARAM_NAMES}
         x, u = _random_states(rng, 6)
         worst, i, diff = _max_rel_error(kane, params, x, u)
-        assert worst <= RTOL, (
-            f"max rel. error {worst:.3e} with params={params} at x={x[i]}, u={u[i]}: "
-            f"diff={diff}"
-        )
+        assert worst <= RTOL, f"max rel. error {worst:.3e} with params={params} at x={x[i]}, u={u[i]}: diff={diff}"
 
 
 def test_kane_straight_running_eigenvalues(kane: KaneUnicycle) -> None:
@@ -91,9 +88,7 @@ def test_kane_straight_running_eigenvalues(kane: KaneUnicycle) -> None:
     np.testing.assert_allclose(f0[:6], 0.0, atol=1e-12)  # equilibrium of eq. 57
     step = 1e-6
     eye = np.eye(14)
-    jac = np.column_stack(
-        [(f(x_star + step * e) - f(x_star - step * e)) / (2 * step) for e in eye]
-    )
+    jac = np.column_stack([(f(x_star + step * e) - f(x_star - step * e)) / (2 * step) for e in eye])
     eig = np.linalg.eigvals(jac)
     for target in (7.2494, -7.2494, 14.5776j, -14.5776j):
         closest = eig[np.argmin(np.abs(eig - target))]

@@ -29,15 +29,10 @@ def test_api_as_written(unicycle):
 def test_rk4_converges_with_order_four(unicycle):
     x0 = unicycle.initial_state(speed=5.0, theta=8 * DEG, gamma=8 * DEG, psi=8 * DEG)
     # reference: the adaptive 8th-order solver at a tight tolerance
-    ref = simulate(
-        unicycle, x0, 1.0, 1e-2, controller=PD(), method="dop853", rtol=1e-13, atol=1e-14
-    ).x[-1]
+    ref = simulate(unicycle, x0, 1.0, 1e-2, controller=PD(), method="dop853", rtol=1e-13, atol=1e-14).x[-1]
     # the closed loop has a pole at -405 1/s: stay inside RK4's stability region
     dts = [0.001, 0.0005, 0.00025, 0.000125]
-    errs = [
-        np.max(np.abs(simulate(unicycle, x0, 1.0, dt, controller=PD(), method="rk4").x[-1] - ref))
-        for dt in dts
-    ]
+    errs = [np.max(np.abs(simulate(unicycle, x0, 1.0, dt, controller=PD(), method="rk4").x[-1] - ref)) for dt in dts]
     slope = np.polyfit(np.log(dts), np.log(errs), 1)[0]
     assert 3.7 < slope < 4.3, (slope, errs)
 

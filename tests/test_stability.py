@@ -125,9 +125,7 @@ def test_transfer_functions_state_space_vs_closed_form(unicycle):
             continue
         w = np.array([0.3j, 2.0j, 10.0 + 1.0j, 50.0j])
         np.testing.assert_allclose(info.tf(w), other.tf(w), rtol=1e-7)
-        np.testing.assert_allclose(
-            np.sort_complex(info.zeros), np.sort_complex(other.zeros), atol=1e-6
-        )
+        np.testing.assert_allclose(np.sort_complex(info.zeros), np.sort_complex(other.zeros), atol=1e-6)
     assert ss[("M_s", "psi")].non_minimum_phase
     assert [k for k, i in ss.items() if i.non_minimum_phase] == [("M_s", "psi")]
     pitch = ss[("M_w", "gamma")].poles

@@ -65,22 +65,14 @@ def equations_latex() -> str:
 
     sym = _symbolic()
     out = ["% Kinematic equations (eq. 19)", r"\begin{align}"]
-    rows = [
-        rf"\dot{{{sm.latex(q)}}} &= {sm.latex(e)}" for q, e in zip(sym.q, sym.qdot, strict=True)
-    ]
+    rows = [rf"\dot{{{sm.latex(q)}}} &= {sm.latex(e)}" for q, e in zip(sym.q, sym.qdot, strict=True)]
     out.append(" \\\\\n".join(rows))
     out += [r"\end{align}", "% Pseudo-forces (eq. 49)", r"\begin{align}"]
-    out.append(
-        " \\\\\n".join(
-            rf"\Pi_{{{i + 1}}} &= {sm.latex(e)}" for i, e in enumerate(sym.pseudo_forces)
-        )
-    )
+    out.append(" \\\\\n".join(rf"\Pi_{{{i + 1}}} &= {sm.latex(e)}" for i, e in enumerate(sym.pseudo_forces)))
     out += [r"\end{align}", "% Appell equations M(q) sigma' = F (eqs. 50-51)", r"\begin{equation}"]
     out.append(r"M(q) = " + sm.latex(sym.mass_matrix))
     out += [r"\end{equation}", r"\begin{align}"]
-    out.append(
-        " \\\\\n".join(rf"F_{{{i + 1}}} &= {sm.latex(e)}" for i, e in enumerate(sym.forcing))
-    )
+    out.append(" \\\\\n".join(rf"F_{{{i + 1}}} &= {sm.latex(e)}" for i, e in enumerate(sym.forcing)))
     out.append(r"\end{align}")
     return "\n".join(out) + "\n"
 
@@ -223,25 +215,18 @@ def write_report(out: Path, *, console: Any = None, animations: bool = True) -> 
 
         # ---- parameters (Table 2)
         rows = [[f"<code>{n}</code>", f"{v:g}", u, d] for n, v, u, d in model.describe_parameters()]
-        sections.append(
-            "<h2>Parameters (Table 2)</h2>"
-            + _table(["parameter", "value", "unit", "description"], rows)
-        )
+        sections.append("<h2>Parameters (Table 2)</h2>" + _table(["parameter", "value", "unit", "description"], rows))
 
         # ---- equations
         progress.update(task, description="equations of motion")
-        kin = "\n".join(
-            rf"\dot{{{sm.latex(q)}}} = {sm.latex(e)}" for q, e in zip(sym.q, sym.qdot, strict=True)
-        )
+        kin = "\n".join(rf"\dot{{{sm.latex(q)}}} = {sm.latex(e)}" for q, e in zip(sym.q, sym.qdot, strict=True))
         # the paper orders eq. 18 as rows (x, y constraints, sigma1..6), columns (x', y', psi',
         # theta', phi', gamma', alpha', beta'); our rows/columns follow q and sigma
         ks = sym.extras["kinematic_system"]
         order = [sym.q.index(sym.symbol(n)) for n in ("x_G", "y_G", "psi", "theta", "phi", "gamma", "alpha", "beta")]
         rows_p = [6, 7, 0, 1, 2, 3, 4, 5]
         det = sm.latex(sm.trigsimp(ks.extract(rows_p, order).det(method="berkowitz")))
-        pis = "\n".join(
-            rf"\Pi_{{{i + 1}}} = {sm.latex(e)}" for i, e in enumerate(sym.pseudo_forces)
-        )
+        pis = "\n".join(rf"\Pi_{{{i + 1}}} = {sm.latex(e)}" for i, e in enumerate(sym.pseudo_forces))
         mass = sm.latex(sym.mass_matrix)
         forcing = "\n".join(rf"F_{{{i + 1}}} = {sm.latex(e)}" for i, e in enumerate(sym.forcing))
         f56 = [sm.simplify(sym.mass_matrix[k, k]) for k in (4, 5)]
@@ -289,9 +274,7 @@ def write_report(out: Path, *, console: Any = None, animations: bool = True) -> 
             )
         nz = [(i, j, A[i, j]) for i in range(14) for j in range(14) if abs(A[i, j]) > 0]
         full = "\n".join(f"A[{i + 1},{j + 1}] = {v:.8g}" for i, j, v in nz)
-        nzb = "\n".join(
-            f"B[{i + 1},{j + 1}] = {B[i, j]:.8g}" for i in range(14) for j in range(3) if B[i, j]
-        )
+        nzb = "\n".join(f"B[{i + 1},{j + 1}] = {B[i, j]:.8g}" for i in range(14) for j in range(3) if B[i, j])
         sections.append(
             "<h2>Linearization at v* = 5 m/s, ω* = 0 (eqs. 60–61, Appendix B)</h2>"
             + _table(["entry", "ours (engine)", "Appendix B closed form", ""], rows)
@@ -376,9 +359,7 @@ def write_report(out: Path, *, console: Any = None, animations: bool = True) -> 
                     f"{inp} → {outp}",
                     ", ".join(_c(p) for p in np.sort_complex(info.poles)),
                     ", ".join(_c(z) for z in np.sort_complex(info.zeros)) or "—",
-                    '<span class="bad">non-minimum phase</span>'
-                    if info.non_minimum_phase
-                    else "minimum phase",
+                    '<span class="bad">non-minimum phase</span>' if info.non_minimum_phase else "minimum phase",
                     "NMP (paper: only M<sub>s</sub>→ψ)" if info.non_minimum_phase else "",
                 ]
             )

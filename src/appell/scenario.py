@@ -115,9 +115,7 @@ class Initial(_Strict):
         for name in ("theta", "gamma"):
             value = self.radians(name)
             if abs(value) >= math.pi / 2:
-                raise ValueError(
-                    f"{name} = {math.degrees(value):g} deg is at or beyond the singularity at 90 deg"
-                )
+                raise ValueError(f"{name} = {math.degrees(value):g} deg is at or beyond the singularity at 90 deg")
         return self
 
     def radians(self, name: str) -> float:
@@ -246,11 +244,7 @@ def format_validation_error(exc: ValidationError, source: str) -> str:
 def shipped_scenarios() -> dict[str, Path]:
     """Scenario files shipped with the package (the paper's Table 3 sets)."""
     root = resources.files("appell") / "scenarios"
-    return {
-        p.name.removesuffix(".toml"): Path(str(p))
-        for p in root.iterdir()
-        if p.name.endswith(".toml")
-    }
+    return {p.name.removesuffix(".toml"): Path(str(p)) for p in root.iterdir() if p.name.endswith(".toml")}
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -267,9 +261,7 @@ def load_scenario(path: str | Path) -> Scenario:
         if str(path) in shipped:
             p = shipped[str(path)]
         else:
-            raise ScenarioError(
-                f"{path}: no such scenario file (shipped scenarios: {', '.join(sorted(shipped))})"
-            )
+            raise ScenarioError(f"{path}: no such scenario file (shipped scenarios: {', '.join(sorted(shipped))})")
     try:
         data = tomllib.loads(p.read_text())
     except tomllib.TOMLDecodeError as exc:

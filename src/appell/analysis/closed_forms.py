@@ -112,9 +112,7 @@ def appendix_b_closed_loop(
     mh, Q1, Q2, Q3 = b["m_hat"], b["Q1"], b["Q2"], b["Q3"]
     m_w, J_y = p["m_w"], p["J_y"]
     m_b, r_b, m_s, r_s = p["m_b"], p["r_b"], p["m_s"], p["r_s"]
-    pw, dw, pb, db, ps, ds = (
-        sm.sympify(gains[k]) for k in ("p_w", "d_w", "p_b", "d_b", "p_s", "d_s")
-    )
+    pw, dw, pb, db, ps, ds = (sm.sympify(gains[k]) for k in ("p_w", "d_w", "p_b", "d_b", "p_s", "d_s"))
     k2 = 4 * mh * (R + h) * h + m_b * r_b**2 + m_s * r_s**2 + 4 * J_y
     return {
         "A11": -4 * db / Q1,
@@ -124,8 +122,7 @@ def appendix_b_closed_loop(
         "A33": -4 * ds / Q3,
         "A39": -4 * ps / Q3,
         "A44": -4 * (3 * m_w * R + 2 * mh * (R + h)) * dw / (R * Q2),
-        "A48": (4 * mh * (3 * m_w + 2 * mh) * R * h * g - 4 * (3 * m_w * R + 2 * mh * (R + h)) * pw)
-        / (R * Q2),
+        "A48": (4 * mh * (3 * m_w + 2 * mh) * R * h * g - 4 * (3 * m_w * R + 2 * mh * (R + h)) * pw) / (R * Q2),
     }
 
 

@@ -54,9 +54,7 @@ def _info(inp: str, out: str, tf: Any) -> TransferFunctionInfo:
 
     if np.all(np.abs(tf.num[0][0]) < 1e-12):
         return TransferFunctionInfo(inp, out, control.tf([0.0], [1.0]), np.array([]), np.array([]))
-    return TransferFunctionInfo(
-        inp, out, tf, np.asarray(control.poles(tf)), np.asarray(control.zeros(tf))
-    )
+    return TransferFunctionInfo(inp, out, tf, np.asarray(control.poles(tf)), np.asarray(control.zeros(tf)))
 
 
 def _minimal_tf(A: np.ndarray, B: np.ndarray, C: np.ndarray, tol: float) -> Any:
@@ -108,9 +106,7 @@ def transfer_functions(
     return out
 
 
-def transfer_functions_closed_form(
-    model: Any, speed: float = 0.0
-) -> dict[tuple[str, str], TransferFunctionInfo]:
+def transfer_functions_closed_form(model: Any, speed: float = 0.0) -> dict[tuple[str, str], TransferFunctionInfo]:
     """Appendix D's closed forms (non-spinning flywheels) with the entries A_ij, B_ij."""
     import control
 

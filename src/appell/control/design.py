@@ -48,9 +48,7 @@ def _poles(poles: Sequence[complex], n: int) -> np.ndarray:
         raise InvalidInputError("desired poles must be finite.")
     coeffs = np.poly(arr)
     if np.max(np.abs(coeffs.imag)) > 1e-9 * np.max(np.abs(coeffs)):
-        raise InvalidInputError(
-            "complex desired poles must come in conjugate pairs (the gains are real)."
-        )
+        raise InvalidInputError("complex desired poles must come in conjugate pairs (the gains are real).")
     return arr
 
 
@@ -121,9 +119,7 @@ def pd_from_poles(
     magnitude = max(1.0, float(np.max(np.abs(target_poles))))
     guesses = [np.array(PD().gains)]
     for _ in range(starts - 1):
-        guesses.append(
-            rng.uniform(-1, 1, 6) * 10 ** rng.uniform(0, math.log10(10 * magnitude) + 1, 6)
-        )
+        guesses.append(rng.uniform(-1, 1, 6) * 10 ** rng.uniform(0, math.log10(10 * magnitude) + 1, 6))
     found: list[np.ndarray] = []
     for g0 in guesses:
         sol = root(residual, g0, method="hybr", options={"xtol": 1e-13})
@@ -175,9 +171,7 @@ def place_pd(
     if margin is not None:
         m = float(margin)
         if not (math.isfinite(m) and m > 0):
-            raise InvalidInputError(
-                f"margin={margin!r} must be a positive finite decay rate (1/s)."
-            )
+            raise InvalidInputError(f"margin={margin!r} must be a positive finite decay rate (1/s).")
         poles = [-m * f for f in (1.0, 1.5, 2.0, 2.5, 3.0, 3.5)]
     assert poles is not None
     sols = pd_from_poles(model, poles, speed, omega_b, omega_s)
@@ -229,16 +223,10 @@ def place_full_state(
         Kc = control.place(Ac, Bc, p)
     K = Kc @ T.T
     got = np.linalg.eigvals(Ac - Bc @ Kc)
-    if np.max(np.abs(np.sort_complex(got) - np.sort_complex(p))) > 1e-6 * max(
-        1.0, np.max(np.abs(p))
-    ):
-        raise PolePlacementError(
-            f"full-state placement missed the poles: got {np.sort_complex(got)}."
-        )
+    if np.max(np.abs(np.sort_complex(got) - np.sort_complex(p))) > 1e-6 * max(1.0, np.max(np.abs(p))):
+        raise PolePlacementError(f"full-state placement missed the poles: got {np.sort_complex(got)}.")
     Acl = A - B @ K
-    return FullStateDesign(
-        StateFeedback(K, x), K, np.linalg.eigvals(Acl), ctr.rank, ctr.uncontrollable_eigenvalues
-    )
+    return FullStateDesign(StateFeedback(K, x), K, np.linalg.eigvals(Acl), ctr.rank, ctr.uncontrollable_eigenvalues)
 
 
 def lqr_full_state(
@@ -261,13 +249,9 @@ def lqr_full_state(
     Qf = np.eye(n) if Q is None else np.asarray(Q, dtype=float)
     Rm = np.eye(m) if R is None else np.asarray(R, dtype=float)
     if Qf.shape != (n, n) or Rm.shape != (m, m):
-        raise InvalidInputError(
-            f"Q must be ({n}, {n}) and R ({m}, {m}); got {Qf.shape}, {Rm.shape}."
-        )
+        raise InvalidInputError(f"Q must be ({n}, {n}) and R ({m}, {m}); got {Qf.shape}, {Rm.shape}.")
     Ac, Bc = T.T @ A @ T, T.T @ B
     Kc, _, _ = control.lqr(Ac, Bc, T.T @ Qf @ T, Rm)
     K = np.asarray(Kc) @ T.T
     Acl = A - B @ K
-    return FullStateDesign(
-        StateFeedback(K, x), K, np.linalg.eigvals(Acl), ctr.rank, ctr.uncontrollable_eigenvalues
-    )
+    return FullStateDesign(StateFeedback(K, x), K, np.linalg.eigvals(Acl), ctr.rank, ctr.uncontrollable_eigenvalues)

@@ -41,11 +41,7 @@ def _is_dynamic(expr: sm.Expr) -> bool:
 
 def _tan_form(expr: sm.Expr) -> sm.Expr:
     """Write ``sin(a)/cos(a)`` as ``tan(a)`` where ``1/cos(a)`` occurs (the paper's eq. 19)."""
-    angles = {
-        p.base.args[0]
-        for p in expr.atoms(sm.Pow)
-        if isinstance(p.base, sm.cos) and p.exp.is_negative
-    }
+    angles = {p.base.args[0] for p in expr.atoms(sm.Pow) if isinstance(p.base, sm.cos) and p.exp.is_negative}
     for a in angles:
         expr = expr.subs(sm.sin(a), sm.tan(a) * sm.cos(a))
     return expr
@@ -187,8 +183,7 @@ class AppellMethod:
     ) -> None:
         if not isinstance(frame, me.ReferenceFrame):
             raise ModelDefinitionError(
-                f"frame={frame!r} is not a sympy ReferenceFrame; pass the inertial frame "
-                "of the system (F0)."
+                f"frame={frame!r} is not a sympy ReferenceFrame; pass the inertial frame of the system (F0)."
             )
         self.frame = frame
         self.q = sm.Matrix(list(q_ind))
@@ -206,12 +201,9 @@ class AppellMethod:
         self._nonholonomic = [sm.sympify(e) for e in nonholonomic]
         self._validate_counts()
         self.state = sm.Matrix(list(state)) if state is not None else sm.Matrix([*self.q, *self.u])
-        if set(self.state) != set(self.q) | set(self.u) or len(self.state) != len(self.q) + len(
-            self.u
-        ):
+        if set(self.state) != set(self.q) | set(self.u) or len(self.state) != len(self.q) + len(self.u):
             raise ModelDefinitionError(
-                f"state={list(self.state)} must list every independent coordinate and "
-                "pseudo-velocity exactly once."
+                f"state={list(self.state)} must list every independent coordinate and pseudo-velocity exactly once."
             )
         self._potential_energy = potential_energy
         self.timings: dict[str, float] = {}
@@ -276,13 +268,10 @@ class AppellMethod:
         if isinstance(load, (me.Force, me.Torque)) or (isinstance(load, tuple) and len(load) == 2):
             where, vec = load[0], load[1]
         else:
-            raise ModelDefinitionError(
-                f"load {load!r} is not a (Point, Vector) or (ReferenceFrame, Vector) pair."
-            )
+            raise ModelDefinitionError(f"load {load!r} is not a (Point, Vector) or (ReferenceFrame, Vector) pair.")
         if not isinstance(where, (me.Point, me.ReferenceFrame)):
             raise ModelDefinitionError(
-                f"load {load!r}: the first element must be a Point (force) or a "
-                "ReferenceFrame (torque)."
+                f"load {load!r}: the first element must be a Point (force) or a ReferenceFrame (torque)."
             )
         if vec == 0:
             vec = Vector(0)
@@ -460,15 +449,9 @@ class AppellMethod:
             w_frame = w_frame.applyfunc(lambda e: self._trig_linear(self._to_sigma(e)))
             # time derivatives in the inertial frame via frame derivatives (eq. 25)
             acc = (self._to_sigma(v.diff(_t)) + w_frame.cross(v)).xreplace(self._sd_subs)
-            alpha = (self._to_sigma(w_body.diff(_t)) + w_frame.cross(w_body)).xreplace(
-                self._sd_subs
-            )
+            alpha = (self._to_sigma(w_body.diff(_t)) + w_frame.cross(w_body)).xreplace(self._sd_subs)
             m = body.mass
-            gibbs = (
-                m * (acc.T * acc)[0] / 2
-                + (alpha.T * J * alpha)[0] / 2
-                + (alpha.T * w_body.cross(J * w_body))[0]
-            )
+            gibbs = m * (acc.T * acc)[0] / 2 + (alpha.T * J * alpha)[0] / 2 + (alpha.T * w_body.cross(J * w_body))[0]
             ke = m * (v.T * v)[0] / 2 + (w_body.T * J * w_body)[0] / 2
             self.body_gibbs.append(BodyGibbs(body.name, ef, v, w_body, acc, alpha, gibbs, ke))
             self._terms.append((m, J, w_body, acc, alpha))
@@ -503,9 +486,7 @@ class AppellMethod:
             bodies = self.body_gibbs
             match = [b for i, b in enumerate(bodies) if body in (i, b.name)]
             if not match:
-                raise ModelDefinitionError(
-                    f"body={body!r} is not one of {[b.name for b in bodies]}."
-                )
+                raise ModelDefinitionError(f"body={body!r} is not one of {[b.name for b in bodies]}.")
             expr = match[0].gibbs
         zero = {d: sm.S.Zero for d in self._sd}
         reduced = sm.expand(expr - expr.xreplace(zero))
@@ -525,9 +506,7 @@ class AppellMethod:
             partials = me.partial_velocity([vel], list(self.u), self.frame)[0]
             for i, p in enumerate(partials):
                 pis[i] += vec.dot(p)
-        self.pseudo_forces = sm.Matrix(pis).applyfunc(
-            lambda e: sm.factor_terms(self._trig_poly(self._to_sigma(e)))
-        )
+        self.pseudo_forces = sm.Matrix(pis).applyfunc(lambda e: sm.factor_terms(self._trig_poly(self._to_sigma(e))))
         delta = sm.Matrix(sm.symbols(f"delta_sigma1:{n + 1}"))
         self.virtual_power = (self.pseudo_forces.T * delta)[0]
 

@@ -77,9 +77,7 @@ def store(key: str, kind: str, payload: bytes) -> Path:
     """Write an entry atomically (temporary file + rename) and return its path."""
     directory = cache_dir()
     directory.mkdir(parents=True, exist_ok=True)
-    header = json.dumps(
-        {"format": _FORMAT, "key": key, "sha256": hashlib.sha256(payload).hexdigest()}
-    ).encode()
+    header = json.dumps({"format": _FORMAT, "key": key, "sha256": hashlib.sha256(payload).hexdigest()}).encode()
     fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-")
     try:
         with os.fdopen(fd, "wb") as fh:

@@ -37,8 +37,23 @@ class GeneratedFunction:
 
 
 _RESERVED = {
-    "zeros", "sin", "cos", "tan", "sqrt", "exp", "log", "abs", "arctan2", "arcsin", "arccos",
-    "arctan", "sinh", "cosh", "tanh", "pi", "sign",
+    "zeros",
+    "sin",
+    "cos",
+    "tan",
+    "sqrt",
+    "exp",
+    "log",
+    "abs",
+    "arctan2",
+    "arcsin",
+    "arccos",
+    "arctan",
+    "sinh",
+    "cosh",
+    "tanh",
+    "pi",
+    "sign",
 }
 
 

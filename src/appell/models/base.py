@@ -122,8 +122,7 @@ class Model:
         unknown = [k for k in params if k not in names]
         if unknown:
             raise InvalidParameterError(
-                f"unknown parameter {unknown[0]!r} for {type(self).__name__}; "
-                f"valid names are {', '.join(names)}."
+                f"unknown parameter {unknown[0]!r} for {type(self).__name__}; valid names are {', '.join(names)}."
             )
         values: dict[str, float] = {}
         for p in self.parameters:
@@ -140,8 +139,7 @@ class Model:
                 )
             if p.positive and value <= 0:
                 raise InvalidParameterError(
-                    f"parameter {p.name}={value} must be positive ({p.description}); "
-                    f"give a value > 0 in {p.unit}."
+                    f"parameter {p.name}={value} must be positive ({p.description}); give a value > 0 in {p.unit}."
                 )
             values[p.name] = value
         self._check_parameters(values)
@@ -271,9 +269,7 @@ class Model:
         core_outputs = {"M": sym.mass_matrix, "F": sym.forcing, "qd": sym.qdot}
         core = generate_source("core", core_outputs, args)
         core_scalar = generate_source("core_scalar", core_outputs, args, scalar=True)
-        energy = generate_source(
-            "energy", {"E": sm.Matrix([sym.energy]), "P": sm.Matrix([sym.input_power])}, args
-        )
+        energy = generate_source("energy", {"E": sm.Matrix([sym.energy]), "P": sm.Matrix([sym.input_power])}, args)
         residual = sym.forcing - sym.mass_matrix * sdot
         xs = sm.Matrix(x)
         jac = generate_source(
@@ -316,8 +312,7 @@ class Model:
 
         code = dict(code)
         code["functions"] = {
-            name: compile_source(code[name], name, scalar=name.endswith("_scalar"))
-            for name in _GENERATED
+            name: compile_source(code[name], name, scalar=name.endswith("_scalar")) for name in _GENERATED
         }
         cls._loaded[key + ".num"] = code
         return code
@@ -348,9 +343,7 @@ class Model:
                 f"in the input order {self.input_names}."
             )
         if arr.ndim == 2 and x.ndim == 2 and arr.shape[0] != x.shape[0]:
-            raise InvalidInputError(
-                f"u has {arr.shape[0]} rows but x has {x.shape[0]}; give one input row per state."
-            )
+            raise InvalidInputError(f"u has {arr.shape[0]} rows but x has {x.shape[0]}; give one input row per state.")
         if not np.all(np.isfinite(arr)):
             raise InvalidInputError("u contains a non-finite value; inputs must be finite numbers.")
         return arr

@@ -105,8 +105,7 @@ class BatchResult:
     def counts(self) -> dict[str, int]:
         """Number of runs per status."""
         return {
-            name: int(np.count_nonzero(self.status_code == code))
-            for code, name in enumerate(compiled.STATUS_NAMES)
+            name: int(np.count_nonzero(self.status_code == code)) for code, name in enumerate(compiled.STATUS_NAMES)
         }
 
     def _state(self, name: str) -> int | None:
@@ -148,8 +147,7 @@ class BatchResult:
             v = np.asarray(values, dtype=float)
             finite = v[np.isfinite(v)]
             rows[key] = (
-                {"min": float(finite.min()), "max": float(finite.max()),
-                 "mean": float(finite.mean())}
+                {"min": float(finite.min()), "max": float(finite.max()), "mean": float(finite.mean())}
                 if finite.size
                 else {"min": math.nan, "max": math.nan, "mean": math.nan}
             )
@@ -164,8 +162,7 @@ class BatchResult:
         """Run ``i`` as a :class:`~appell.simulate.Solution` (needs ``save="all"``)."""
         if self.t is None or self.x is None or self.u is None or self.n_saved is None:
             raise InvalidInputError(
-                "this batch kept final states only; run simulate_batch(..., save='all') "
-                "to get whole trajectories."
+                "this batch kept final states only; run simulate_batch(..., save='all') to get whole trajectories."
             )
         if not 0 <= i < self.n_runs:
             raise InvalidInputError(f"run index {i} is outside 0..{self.n_runs - 1}.")
@@ -173,14 +170,23 @@ class BatchResult:
         code = int(self.status_code[i])
         reason = 0 if self.reason_code is None else int(self.reason_code[i])
         message = compiled.status_message(
-            code, reason, float(self.t_end[i]), float(self.meta["t_final"]),
+            code,
+            reason,
+            float(self.t_end[i]),
+            float(self.meta["t_final"]),
             float(self.meta["fall_angle"]),
         )
         meta = {key: v for key, v in self.meta.items() if key not in ("params", "gains")}
         meta["run"] = i
         return Solution(
-            self.t[i, :k].copy(), self.x[i, :k].copy(), self.u[i, :k].copy(),
-            compiled.STATUS_NAMES[code], message, self.state_names, self.input_names, meta,
+            self.t[i, :k].copy(),
+            self.x[i, :k].copy(),
+            self.u[i, :k].copy(),
+            compiled.STATUS_NAMES[code],
+            message,
+            self.state_names,
+            self.input_names,
+            meta,
         )
 
 
@@ -189,14 +195,10 @@ def _rows(name: str, value: Any, width: int) -> np.ndarray:
     if arr.ndim == 1:
         arr = arr[None, :]
     if arr.ndim != 2 or arr.shape[1] != width:
-        raise InvalidInputError(
-            f"{name} has shape {np.shape(value)}; expected ({width},) or (N, {width})."
-        )
+        raise InvalidInputError(f"{name} has shape {np.shape(value)}; expected ({width},) or (N, {width}).")
     if not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
-        raise InvalidInputError(
-            f"{name} has a non-finite value at {tuple(int(i) for i in bad)}; give finite numbers."
-        )
+        raise InvalidInputError(f"{name} has a non-finite value at {tuple(int(i) for i in bad)}; give finite numbers.")
     return np.ascontiguousarray(arr)
 
 
@@ -207,9 +209,7 @@ def _param_rows(model: Any, params: Any) -> np.ndarray:
     if isinstance(params, Mapping):
         unknown = [k for k in params if k not in names]
         if unknown:
-            raise InvalidParameterError(
-                f"unknown parameter {unknown[0]!r}; valid names are {', '.join(names)}."
-            )
+            raise InvalidParameterError(f"unknown parameter {unknown[0]!r}; valid names are {', '.join(names)}.")
         cols = {k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in params.items()}
         lengths = {len(v) for v in cols.values()} - {1}
         if len(lengths) > 1:
@@ -235,9 +235,7 @@ def _param_rows(model: Any, params: Any) -> np.ndarray:
             raise InvalidParameterError(f"parameter {p.name} has a non-finite value in params.")
         if p.positive and np.any(col <= 0):
             i = int(np.argmax(col <= 0))
-            raise InvalidParameterError(
-                f"parameter {p.name}={col[i]} (row {i}) must be positive ({p.description})."
-            )
+            raise InvalidParameterError(f"parameter {p.name}={col[i]} (row {i}) must be positive ({p.description}).")
     for row in np.unique(P, axis=0):
         model._check_parameters(dict(zip(names, map(float, row))))
     return np.ascontiguousarray(P)
@@ -339,19 +337,13 @@ def simulate_batch(
     fall = float(fall_angle)
     if not (0 < fall < math.pi / 2):
         raise InvalidInputError(
-            f"fall_angle={fall_angle!r} rad must lie in (0, pi/2): the kinematics (eq. 18) "
-            "are singular at 90 degrees."
+            f"fall_angle={fall_angle!r} rad must lie in (0, pi/2): the kinematics (eq. 18) are singular at 90 degrees."
         )
     solver = get_solver(method, rtol=rtol, atol=atol)
     if not isinstance(solver, (RK4, DOP853)) or solver.backend not in ("auto", "compiled"):
-        raise InvalidInputError(
-            f"method={method!r}: batched runs use the compiled solvers; choose 'rk4' or "
-            "'dop853'."
-        )
+        raise InvalidInputError(f"method={method!r}: batched runs use the compiled solvers; choose 'rk4' or 'dop853'.")
     if gains is not None and type(controller) is not PD:
-        raise InvalidInputError(
-            "gains= gives PD gain sets (p_w, d_w, p_b, d_b, p_s, d_s); pass controller=PD()."
-        )
+        raise InvalidInputError("gains= gives PD gain sets (p_w, d_w, p_b, d_b, p_s, d_s); pass controller=PD().")
     reason = compiled.supports(model, controller, u)
     if reason is not None:
         raise InvalidInputError(f"simulate_batch cannot compile this case: {reason}.")
@@ -371,9 +363,7 @@ def simulate_batch(
         over = np.abs(X[:, fall_idx]) >= fall
         if np.any(over):
             i = int(np.argwhere(over)[0, 0])
-            raise InvalidStateError(
-                f"X0 row {i} already has |angle| >= fall_angle={fall:.4g} rad; start inside."
-            )
+            raise InvalidStateError(f"X0 row {i} already has |angle| >= fall_angle={fall:.4g} rad; start inside.")
 
     if isinstance(solver, RK4):
         n_steps = compiled.rk4_steps(t_final, dt)
@@ -405,9 +395,7 @@ def simulate_batch(
 
     import numba
 
-    if threads is not None and not (
-        isinstance(threads, int) and 1 <= threads <= numba.config.NUMBA_NUM_THREADS
-    ):
+    if threads is not None and not (isinstance(threads, int) and 1 <= threads <= numba.config.NUMBA_NUM_THREADS):
         raise InvalidInputError(
             f"threads={threads!r} must be an integer in 1..{numba.config.NUMBA_NUM_THREADS} "
             "(numba's thread pool size, NUMBA_NUM_THREADS)."
@@ -421,17 +409,62 @@ def simulate_batch(
         with numba.parallel_chunksize(chunksize):
             if isinstance(solver, RK4):
                 compiled._call(
-                    mod, compiled.kernel_name("rk4_batch", ctrl), X, P, G, ctrl.K, ctrl.x_ref,
-                    ctrl.u_ref, float(dt), int(n_steps), int(save_every), fidx, fall, store,
-                    T, XS, US, NS, XF, UF, XDF, IST, FST, PEAK, True,
+                    mod,
+                    compiled.kernel_name("rk4_batch", ctrl),
+                    X,
+                    P,
+                    G,
+                    ctrl.K,
+                    ctrl.x_ref,
+                    ctrl.u_ref,
+                    float(dt),
+                    int(n_steps),
+                    int(save_every),
+                    fidx,
+                    fall,
+                    store,
+                    T,
+                    XS,
+                    US,
+                    NS,
+                    XF,
+                    UF,
+                    XDF,
+                    IST,
+                    FST,
+                    PEAK,
+                    True,
                 )
             else:
                 assert grid is not None and isinstance(solver, DOP853)
                 compiled._call(
-                    mod, compiled.kernel_name("dop853_batch", ctrl), X, P, G, ctrl.K,
-                    ctrl.x_ref, ctrl.u_ref, float(t_final), grid, float(solver.rtol),
-                    float(solver.atol), int(solver.max_steps), fidx, fall, store, T, XS, US,
-                    NS, XF, UF, XDF, IST, FST, PEAK, True,
+                    mod,
+                    compiled.kernel_name("dop853_batch", ctrl),
+                    X,
+                    P,
+                    G,
+                    ctrl.K,
+                    ctrl.x_ref,
+                    ctrl.u_ref,
+                    float(t_final),
+                    grid,
+                    float(solver.rtol),
+                    float(solver.atol),
+                    int(solver.max_steps),
+                    fidx,
+                    fall,
+                    store,
+                    T,
+                    XS,
+                    US,
+                    NS,
+                    XF,
+                    UF,
+                    XDF,
+                    IST,
+                    FST,
+                    PEAK,
+                    True,
                 )
     finally:
         numba.set_num_threads(previous)

@@ -187,9 +187,7 @@ def _emit_rhs_ldlt(parsed: _Parsed, n_sigma: int, n_q: int) -> str | None:
     low: set[tuple[int, int]] = set()
     n = n_sigma
     for j in range(n):
-        terms = "".join(
-            f" - _aL_{j}_{k}*_aL_{j}_{k}*_ad_{k}" for k in range(j) if (j, k) in low
-        )
+        terms = "".join(f" - _aL_{j}_{k}*_aL_{j}_{k}*_ad_{k}" for k in range(j) if (j, k) in low)
         lines.append(f"    _ad_{j} = _aM_{j}_{j}{terms}")
         lines.append(f"    _ai_{j} = 1.0/_ad_{j}")
         for i in range(j + 1, n):
@@ -264,10 +262,7 @@ def rhs(x, u, p, out):
 def _emit_power(model_cls: type) -> tuple[str, bool]:
     """``power_coeffs(x, p, out)``: ``dP/du_j``, the rate each motor drives (input power)."""
     n_u = len(model_cls.input_names)
-    fallback = (
-        "@njit(**_JIT)\ndef power_coeffs(x, p, out):\n"
-        f"    for i in range({n_u}):\n        out[i] = np.nan\n"
-    )
+    fallback = f"@njit(**_JIT)\ndef power_coeffs(x, p, out):\n    for i in range({n_u}):\n        out[i] = np.nan\n"
     if n_u == 0:
         return "@njit(**_JIT)\ndef power_coeffs(x, p, out):\n    pass\n", False
     try:
@@ -281,7 +276,9 @@ def _emit_power(model_cls: type) -> tuple[str, bool]:
         if any(set(c.free_symbols) & set(sym.inputs) for c in coeffs):
             return fallback, False  # not linear in the inputs
         gen = generate_source(
-            "power_scalar", {"c": sm.Matrix(coeffs)}, {"x": sym.state, "p": sym.params},
+            "power_scalar",
+            {"c": sm.Matrix(coeffs)},
+            {"x": sym.state, "p": sym.params},
             scalar=True,
         )
         parsed = _parse_generated(gen.source)
@@ -880,8 +877,7 @@ def _module_body(model_cls: type) -> tuple[str, str]:
         namespace_source(True),
         "from numba import njit, prange\n\n",
         '_JIT = {"cache": True, "error_model": "numpy", "nogil": True}\n',
-        '_JIT_PARALLEL = {"cache": True, "error_model": "numpy", "nogil": True,'
-        ' "parallel": True}\n',
+        '_JIT_PARALLEL = {"cache": True, "error_model": "numpy", "nogil": True, "parallel": True}\n',
         f"N_STATES = {n_states}\nN_SIGMA = {n_sigma}\nN_INPUTS = {len(model_cls.input_names)}\n",
         f"N_PARAMS = {len(model_cls.parameters)}\nSOLVE_VARIANT = {variant!r}\n",
         pd,
@@ -912,8 +908,12 @@ def _module_key(model_cls: type) -> str:
     if memo in loaded:
         return loaded[memo]
     key = cache.digest(
-        "appell-jit", str(_FORMAT), model_cls.cache_key(), Path(__file__).read_bytes(),
-        _numba_version(), f"{sys.version_info[0]}.{sys.version_info[1]}",
+        "appell-jit",
+        str(_FORMAT),
+        model_cls.cache_key(),
+        Path(__file__).read_bytes(),
+        _numba_version(),
+        f"{sys.version_info[0]}.{sys.version_info[1]}",
     )
     loaded[memo] = key
     return key
@@ -973,8 +973,7 @@ def _purge_numba_cache(path: Path) -> None:
 
 def _write_module(path: Path, key: str, body: str, model_name: str) -> None:
     header = json.dumps(
-        {"format": _FORMAT, "key": key, "sha256": hashlib.sha256(body.encode()).hexdigest(),
-         "model": model_name}
+        {"format": _FORMAT, "key": key, "sha256": hashlib.sha256(body.encode()).hexdigest(), "model": model_name}
     )
     path.parent.mkdir(parents=True, exist_ok=True)
     _purge_numba_cache(path)
@@ -1122,9 +1121,7 @@ def _model_reason(model: Any) -> str | None:
     return None
 
 
-def controller_arguments(
-    model: Any, controller: Any = None, u: Any = None
-) -> ControllerArguments | str:
+def controller_arguments(model: Any, controller: Any = None, u: Any = None) -> ControllerArguments | str:
     """The kernel form of ``controller`` (or open-loop ``u``), or why it is not supported.
 
     Supported: no controller with a constant (or no) input, :class:`appell.control.PD`
@@ -1141,15 +1138,16 @@ def controller_arguments(
         ur = np.zeros(m) if u is None else np.asarray(u, dtype=float).reshape(-1)
         if ur.shape != (m,) or not np.all(np.isfinite(ur)):
             return f"u has shape {np.shape(u)}; expected ({m},) finite inputs"
-        return ControllerArguments(
-            _CONTROLLER_OPEN_LOOP, np.zeros(6), zeros_k, zeros_x, np.ascontiguousarray(ur)
-        )
+        return ControllerArguments(_CONTROLLER_OPEN_LOOP, np.zeros(6), zeros_k, zeros_x, np.ascontiguousarray(ur))
     if type(controller) is PD:
         missing = [v for v in _PD_NAMES.values() if v not in model.state_names]
         if missing or m != 3:
             return f"the PD law of eq. 68 needs the unicycle's states and 3 inputs ({missing})"
         return ControllerArguments(
-            _CONTROLLER_PD, np.array(controller.gains, dtype=float), zeros_k, zeros_x,
+            _CONTROLLER_PD,
+            np.array(controller.gains, dtype=float),
+            zeros_k,
+            zeros_x,
             np.zeros(m),
         )
     if type(controller) is StateFeedback:
@@ -1157,7 +1155,9 @@ def controller_arguments(
         if K.shape != (m, n):
             return f"StateFeedback K has shape {K.shape}; the model needs ({m}, {n})"
         return ControllerArguments(
-            _CONTROLLER_STATE_FEEDBACK, np.zeros(6), K,
+            _CONTROLLER_STATE_FEEDBACK,
+            np.zeros(6),
+            K,
             np.ascontiguousarray(controller.x_ref, dtype=float),
             np.ascontiguousarray(controller.u_ref, dtype=float),
         )
@@ -1243,9 +1243,7 @@ class CompiledModel:
         N = max(X.shape[0], U.shape[0], P.shape[0])
         for name, arr in (("x", X), ("u", U), ("p", P)):
             if arr.shape[0] not in (1, N):
-                raise InvalidInputError(
-                    f"{name} has {arr.shape[0]} rows; give 1 or {N} (one per state)."
-                )
+                raise InvalidInputError(f"{name} has {arr.shape[0]} rows; give 1 or {N} (one per state).")
         if X.shape[0] != N:
             X = np.ascontiguousarray(np.broadcast_to(X, (N, X.shape[1])))
         out = np.empty((N, model.n_states))
@@ -1280,9 +1278,7 @@ def status_message(code: int, reason: int, t_end: float, t_final: float, fall: f
     if code == 0:
         return f"reached t_final = {t_final:g} s"
     if code == 1:
-        return (
-            f"fell: |tilt| or |pitch| reached {math.degrees(fall):.4g} deg at t = {t_end:.6g} s"
-        )
+        return f"fell: |tilt| or |pitch| reached {math.degrees(fall):.4g} deg at t = {t_end:.6g} s"
     if reason:
         return f"the adaptive solver failed: {_REASONS.get(reason, 'unknown')} (t = {t_end:.6g} s)"
     return f"the state became non-finite after t = {t_end:.6g} s; data kept up to {t_end:.6g} s"
@@ -1313,9 +1309,7 @@ def _fall_array(fall_idx: Any) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(list(fall_idx), dtype=np.int64).reshape(-1))
 
 
-def _output(
-    cap: int, n: int, m: int, store: bool
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _output(cap: int, n: int, m: int, store: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if store:
         return np.empty(cap), np.empty((cap, n)), np.empty((cap, m))
     return np.empty(1), np.empty((1, n)), np.empty((1, m))
@@ -1374,9 +1368,29 @@ def run_rk4(
     peak = np.zeros(n + m)
     pv = np.ascontiguousarray(model.p if p is None else p, dtype=float)
     k = _call(
-        mod, "rk4_core" + _KIND_SUFFIX[ctrl.kind], np.ascontiguousarray(x0, dtype=float), pv,
-        ctrl.gains, ctrl.K, ctrl.x_ref, ctrl.u_ref, float(dt), int(n_steps), int(save_every),
-        _fall_array(fall_idx), float(fall), bool(store), T, X, U, xf, uf, xdf, ist, fst, peak,
+        mod,
+        "rk4_core" + _KIND_SUFFIX[ctrl.kind],
+        np.ascontiguousarray(x0, dtype=float),
+        pv,
+        ctrl.gains,
+        ctrl.K,
+        ctrl.x_ref,
+        ctrl.u_ref,
+        float(dt),
+        int(n_steps),
+        int(save_every),
+        _fall_array(fall_idx),
+        float(fall),
+        bool(store),
+        T,
+        X,
+        U,
+        xf,
+        uf,
+        xdf,
+        ist,
+        fst,
+        peak,
         bool(metrics),
     )
     return _pack(T, X, U, k, store, xf, uf, xdf, ist, fst, peak, t_final, fall)
@@ -1422,27 +1436,67 @@ def run_dop853(
     peak = np.zeros(n + m)
     pv = np.ascontiguousarray(model.p if p is None else p, dtype=float)
     k = _call(
-        mod, "dop853_core" + _KIND_SUFFIX[ctrl.kind], np.ascontiguousarray(x0, dtype=float), pv,
-        ctrl.gains, ctrl.K, ctrl.x_ref, ctrl.u_ref, float(t_final), g, float(rtol),
-        float(atol), int(max_steps), _fall_array(fall_idx), float(fall), bool(store), T, X, U,
-        xf, uf, xdf, ist, fst, peak, bool(metrics),
+        mod,
+        "dop853_core" + _KIND_SUFFIX[ctrl.kind],
+        np.ascontiguousarray(x0, dtype=float),
+        pv,
+        ctrl.gains,
+        ctrl.K,
+        ctrl.x_ref,
+        ctrl.u_ref,
+        float(t_final),
+        g,
+        float(rtol),
+        float(atol),
+        int(max_steps),
+        _fall_array(fall_idx),
+        float(fall),
+        bool(store),
+        T,
+        X,
+        U,
+        xf,
+        uf,
+        xdf,
+        ist,
+        fst,
+        peak,
+        bool(metrics),
     )
     return _pack(T, X, U, k, store, xf, uf, xdf, ist, fst, peak, t_final, fall)
 
 
 def _pack(
-    T: np.ndarray, X: np.ndarray, U: np.ndarray, k: int, store: bool, xf: np.ndarray,
-    uf: np.ndarray, xdf: np.ndarray, ist: np.ndarray, fst: np.ndarray, peak: np.ndarray,
-    t_final: float, fall: float,
+    T: np.ndarray,
+    X: np.ndarray,
+    U: np.ndarray,
+    k: int,
+    store: bool,
+    xf: np.ndarray,
+    uf: np.ndarray,
+    xdf: np.ndarray,
+    ist: np.ndarray,
+    fst: np.ndarray,
+    peak: np.ndarray,
+    t_final: float,
+    fall: float,
 ) -> RunOutput:
     code = int(ist[0])
     k = int(k) if store else 0
     return RunOutput(
-        t=T[:k].copy(), x=X[:k].copy(), u=U[:k].copy(), status=STATUS_NAMES[code],
+        t=T[:k].copy(),
+        x=X[:k].copy(),
+        u=U[:k].copy(),
+        status=STATUS_NAMES[code],
         message=status_message(code, int(ist[4]), float(fst[0]), t_final, fall),
-        x_final=xf, u_final=uf, xdot_final=xdf, t_end=float(fst[0]), n_steps=int(ist[1]),
-        n_rejected=int(ist[2]), n_fev=int(ist[3]), peak=peak, energy_abs=float(fst[1]),
+        x_final=xf,
+        u_final=uf,
+        xdot_final=xdf,
+        t_end=float(fst[0]),
+        n_steps=int(ist[1]),
+        n_rejected=int(ist[2]),
+        n_fev=int(ist[3]),
+        peak=peak,
+        energy_abs=float(fst[1]),
         energy_net=float(fst[2]),
     )
-
-

@@ -54,8 +54,7 @@ def closed_loop_field(
         u_const = np.zeros(n_u) if u is None else np.asarray(u, dtype=float)
         if u_const.shape != (n_u,) or not np.all(np.isfinite(u_const)):
             raise InvalidInputError(
-                f"u has shape {u_const.shape}; expected ({n_u},) finite inputs "
-                f"{model.input_names}."
+                f"u has shape {u_const.shape}; expected ({n_u},) finite inputs {model.input_names}."
             )
 
         def law(t: float, x: np.ndarray) -> np.ndarray:
@@ -138,8 +137,7 @@ def simulate(
     fall = float(fall_angle)
     if not (0 < fall < math.pi / 2):
         raise InvalidInputError(
-            f"fall_angle={fall_angle!r} rad must lie in (0, pi/2): the kinematics (eq. 18) "
-            "are singular at 90 degrees."
+            f"fall_angle={fall_angle!r} rad must lie in (0, pi/2): the kinematics (eq. 18) are singular at 90 degrees."
         )
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (model.n_states,):
@@ -168,9 +166,7 @@ def simulate(
         if isinstance(solver, RK4):
             t, x, status, message = _run_rk4(field, x0, t_final, dt, fall_idx, fall, save_every)
         else:
-            t, x, status, message = _run_scipy(
-                solver, field, x0, t_final, dt * save_every, fall_idx, fall
-            )
+            t, x, status, message = _run_scipy(solver, field, x0, t_final, dt * save_every, fall_idx, fall)
         wall = time.perf_counter() - started
         inputs = np.array([law(ti, xi) for ti, xi in zip(t, x)]).reshape(len(t), model.n_inputs)
     meta = {
@@ -230,14 +226,20 @@ def _run_compiled(
     compiled.kernels(model)  # build / load outside the timed part
     started = time.perf_counter()
     if isinstance(solver, RK4):
-        out = compiled.run_rk4(
-            model, x0, ctrl, t_final, dt, save_every=save_every, fall_idx=fall_idx, fall=fall
-        )
+        out = compiled.run_rk4(model, x0, ctrl, t_final, dt, save_every=save_every, fall_idx=fall_idx, fall=fall)
     else:
         assert isinstance(solver, DOP853)
         out = compiled.run_dop853(
-            model, x0, ctrl, t_final, dt * save_every, rtol=solver.rtol, atol=solver.atol,
-            max_steps=solver.max_steps, fall_idx=fall_idx, fall=fall,
+            model,
+            x0,
+            ctrl,
+            t_final,
+            dt * save_every,
+            rtol=solver.rtol,
+            atol=solver.atol,
+            max_steps=solver.max_steps,
+            fall_idx=fall_idx,
+            fall=fall,
         )
     wall = time.perf_counter() - started
     extra = {"n_steps": out.n_steps, "n_rejected": out.n_rejected, "n_fev": out.n_fev}
@@ -313,8 +315,14 @@ def _run_scipy(
     t_eval = t_eval[t_eval <= t_final + 1e-12]
     with np.errstate(all="ignore"):
         res = solve_ivp(
-            field, (0.0, t_final), x0, method="DOP853", t_eval=t_eval,
-            rtol=solver.rtol, atol=solver.atol, events=events or None,
+            field,
+            (0.0, t_final),
+            x0,
+            method="DOP853",
+            t_eval=t_eval,
+            rtol=solver.rtol,
+            atol=solver.atol,
+            events=events or None,
         )
     t, x = res.t, res.y.T
     if res.status == 1:

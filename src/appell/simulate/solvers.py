@@ -139,9 +139,7 @@ def get_solver(method: str | Solver, **options: float) -> Solver:
         return method
     key = str(method).lower()
     if key not in METHODS:
-        raise InvalidInputError(
-            f"method={method!r} is not a known solver; choose one of {', '.join(METHODS)}."
-        )
+        raise InvalidInputError(f"method={method!r} is not a known solver; choose one of {', '.join(METHODS)}.")
     cls, backend = METHODS[key]
     if cls is RK4:
         return RK4(name=key, backend=backend)

@@ -44,8 +44,11 @@ VIDEO_FORMATS = ("gif", "mp4")
 _PLOT_PANELS: tuple[tuple[str, str, tuple[tuple[str, str, str], ...]], ...] = (
     ("deg", "tilt, pitch (deg)", (("theta", "θ tilt", "#1f77b4"), ("gamma", "γ pitch", "#9467bd"))),
     ("deg", "yaw (deg)", (("psi", "ψ yaw", "#17becf"),)),
-    ("N m", "torque (N m)", (("M_w", "M_w wheel", "#555555"), ("M_b", "M_b balance", "#d62728"),
-                              ("M_s", "M_s steer", "#2ca02c"))),
+    (
+        "N m",
+        "torque (N m)",
+        (("M_w", "M_w wheel", "#555555"), ("M_b", "M_b balance", "#d62728"), ("M_s", "M_s steer", "#2ca02c")),
+    ),
 )
 _ANGLES = {"theta", "gamma", "psi"}
 _MAX_PLOT_POINTS = 2000
@@ -148,8 +151,7 @@ def _prepare(solution: Any, params: Mapping[str, float] | None, fps: float) -> _
         states = {name: np.asarray(solution[name], dtype=float) for name in GEOMETRY_STATES}
     except KeyError as exc:
         raise InvalidInputError(
-            f"the solution lacks a state the animation needs ({exc}); a unicycle run has "
-            f"{GEOMETRY_STATES}."
+            f"the solution lacks a state the animation needs ({exc}); a unicycle run has {GEOMETRY_STATES}."
         ) from None
     inputs: dict[str, np.ndarray] = {}
     for _, _, series in _PLOT_PANELS:
@@ -183,8 +185,7 @@ def _prepare(solution: Any, params: Mapping[str, float] | None, fps: float) -> _
     if idx[-1] != t.size - 1:
         idx = np.append(idx, t.size - 1)
     plotted = {col for _, _, series in _PLOT_PANELS for col, _, _ in series}
-    plot = {k: (np.degrees(v[idx]) if k in _ANGLES else v[idx])
-            for k, v in cols.items() if k in plotted}
+    plot = {k: (np.degrees(v[idx]) if k in _ANGLES else v[idx]) for k, v in cols.items() if k in plotted}
     meta = getattr(solution, "meta", None) or {}
     meta = meta if isinstance(meta, Mapping) else {}
     controller = str(meta.get("controller") or "")
@@ -226,8 +227,10 @@ def _viewer_data(clip: _Clip) -> dict[str, Any]:
     P = g.P
     pad = 2.0
     bounds = {
-        "xmin": float(P[:, 0].min() - pad), "xmax": float(P[:, 0].max() + pad),
-        "ymin": float(P[:, 1].min() - pad), "ymax": float(P[:, 1].max() + pad),
+        "xmin": float(P[:, 0].min() - pad),
+        "xmax": float(P[:, 0].max() + pad),
+        "ymin": float(P[:, 1].min() - pad),
+        "ymax": float(P[:, 1].max() + pad),
     }
     groups = []
     for _unit, label, series in _PLOT_PANELS:
@@ -492,9 +495,16 @@ class _VideoScene:
         self.steer_rim = line("#2ca02c", 1.8)
         self.steer_bar = line("#2ca02c", 2.2)
         self.time_text = fig.text(0.02, 0.94, "", fontsize=11, weight="bold", family="monospace")
-        self.banner = fig.text(0.29, 0.86, clip.end_text, fontsize=13, weight="bold",
-                               color="white", ha="center",
-                               bbox={"facecolor": "#be1414", "edgecolor": "none", "pad": 4})
+        self.banner = fig.text(
+            0.29,
+            0.86,
+            clip.end_text,
+            fontsize=13,
+            weight="bold",
+            color="white",
+            ha="center",
+            bbox={"facecolor": "#be1414", "edgecolor": "none", "pad": 4},
+        )
         self.banner.set_visible(False)
         self.cursors = self._static_plots(fig)
 
@@ -510,8 +520,7 @@ class _VideoScene:
         from matplotlib.lines import Line2D
 
         clip = self.clip
-        panels = [(label, [s for s in series if s[0] in clip.plot])
-                  for _u, label, series in _PLOT_PANELS]
+        panels = [(label, [s for s in series if s[0] in clip.plot]) for _u, label, series in _PLOT_PANELS]
         panels = [pn for pn in panels if pn[1]]
         n = len(panels)
         x0, w, y_top, y_bot, gap = 0.64, 0.34, 0.95, 0.09, 0.05
@@ -532,15 +541,21 @@ class _VideoScene:
             pax.set_ylabel(label, fontsize=8)
             pax.tick_params(labelsize=7, length=2)
             pax.grid(True, lw=0.4, color="#e0e0e0")
-            pax.legend(fontsize=6.5, loc="upper right", frameon=False, ncol=len(series),
-                       handlelength=1.2, columnspacing=0.8)
+            pax.legend(
+                fontsize=6.5, loc="upper right", frameon=False, ncol=len(series), handlelength=1.2, columnspacing=0.8
+            )
             if i < n - 1:
                 pax.tick_params(labelbottom=False)
             else:
                 pax.set_xlabel("t (s)", fontsize=8)
-        bg.text(0.01, 0.015, "wheel: grey, red spoke · body: black, B yellow · flywheels: "
-                "balancing red, steering green · contact trace: blue",
-                fontsize=6.5, color="#444444")
+        bg.text(
+            0.01,
+            0.015,
+            "wheel: grey, red spoke · body: black, B yellow · flywheels: "
+            "balancing red, steering green · contact trace: blue",
+            fontsize=6.5,
+            color="#444444",
+        )
         canvas.draw()
         pixels = np.asarray(canvas.buffer_rgba())
         # paste the right-hand plots and the bottom caption strip
@@ -548,12 +563,11 @@ class _VideoScene:
         left = int(0.575 * width_px)
         strip = int(0.045 * height_px)
         fig.figimage(pixels[:, left:], xo=left, yo=0, origin="upper", zorder=1)
-        fig.figimage(pixels[height_px - strip:, :left], xo=0, yo=0, origin="upper", zorder=1)
+        fig.figimage(pixels[height_px - strip :, :left], xo=0, yo=0, origin="upper", zorder=1)
         self._cursor_map = (x0, w, t_lo, t_hi)
         cursors = []
         for bx, by, _bw, bh in boxes:
-            ln = Line2D([bx, bx], [by, by + bh], transform=fig.transFigure, color="#e0115f",
-                        lw=1.1, zorder=2)
+            ln = Line2D([bx, bx], [by, by + bh], transform=fig.transFigure, color="#e0115f", lw=1.1, zorder=2)
             fig.add_artist(ln)
             cursors.append(ln)
         return cursors
@@ -686,9 +700,7 @@ def write_video(
         import matplotlib
 
         matplotlib.rcParams["animation.ffmpeg_path"] = ffmpeg
-        writer = animation.FFMpegWriter(
-            fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p"]
-        )
+        writer = animation.FFMpegWriter(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p"])
     out.parent.mkdir(parents=True, exist_ok=True)
     # write next to the target with the format's own suffix (the writers pick the container
     # from it), then move into place: no half-written file is left on failure

@@ -60,11 +60,7 @@ def root_locus_figure(locus: Any, title: str | None = None) -> Any:
         ax.set_xlabel("$v^*$ [m/s]")
         ax.set_title(name)
     fig.suptitle(
-        title
-        or (
-            f"Open-loop eigenvalues, $\\omega_b^*$ = {locus.omega_b:g}, "
-            f"$\\omega_s^*$ = {locus.omega_s:g} rad/s"
-        )
+        title or (f"Open-loop eigenvalues, $\\omega_b^*$ = {locus.omega_b:g}, $\\omega_s^*$ = {locus.omega_s:g} rad/s")
     )
     return fig
 
@@ -104,9 +100,7 @@ def simulation_figure(solutions: Sequence[Any], labels: Sequence[str] | None = N
     ax.set_xlabel("t [s]")
     for sol in solutions:
         if sol.status != "finished":
-            flat[0].annotate(
-                sol.message, (0.02, 0.02), xycoords="axes fraction", fontsize=7, color="r"
-            )
+            flat[0].annotate(sol.message, (0.02, 0.02), xycoords="axes fraction", fontsize=7, color="r")
     return fig
 
 

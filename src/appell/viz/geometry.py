@@ -107,9 +107,7 @@ def rotation_z(angle: ArrayLike) -> FloatArray:
     return _elementary(angle, 2)
 
 
-def frame_rotations(
-    psi: ArrayLike, theta: ArrayLike, gamma: ArrayLike
-) -> tuple[FloatArray, FloatArray, FloatArray]:
+def frame_rotations(psi: ArrayLike, theta: ArrayLike, gamma: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Orientations of the frames F1, F2, F3 in the ground frame F0 (eqs. 1-2).
 
     Parameters
@@ -122,9 +120,7 @@ def frame_rotations(
     C01, C02, C03 : ndarray, shape ``S + (3, 3)``
         ``C0j = T_{0,j}^T``: column k is the k-th unit vector of F_j in F0 components.
     """
-    psi, theta, gamma = np.broadcast_arrays(
-        *(np.asarray(v, dtype=float) for v in (psi, theta, gamma))
-    )
+    psi, theta, gamma = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (psi, theta, gamma)))
     c01 = rotation_z(psi)
     c02 = c01 @ rotation_x(theta)
     c03 = c02 @ rotation_y(gamma)
@@ -229,8 +225,7 @@ class UnicycleGeometry:
             Keyed by body name; consecutive quaternions along the first axis are sign-aligned
             (q and -q are the same rotation) so they can be interpolated.
         """
-        return {name: _sign_continuous(rotation_to_quaternion(self.rotation(name)))
-                for name in self.BODIES}
+        return {name: _sign_continuous(rotation_to_quaternion(self.rotation(name))) for name in self.BODIES}
 
 
 def _sign_continuous(q: FloatArray) -> FloatArray:
@@ -271,16 +266,42 @@ def rotation_to_quaternion(rot: ArrayLike) -> FloatArray:
         s2 = 2.0 * np.sqrt(np.maximum(1.0 - m00 + m11 - m22, 0.0))
         s3 = 2.0 * np.sqrt(np.maximum(1.0 - m00 - m11 + m22, 0.0))
         options = [
-            np.stack([(m[..., 2, 1] - m[..., 1, 2]) / s0, (m[..., 0, 2] - m[..., 2, 0]) / s0,
-                      (m[..., 1, 0] - m[..., 0, 1]) / s0, 0.25 * s0], axis=-1),
-            np.stack([0.25 * s1, (m[..., 0, 1] + m[..., 1, 0]) / s1,
-                      (m[..., 0, 2] + m[..., 2, 0]) / s1, (m[..., 2, 1] - m[..., 1, 2]) / s1],
-                     axis=-1),
-            np.stack([(m[..., 0, 1] + m[..., 1, 0]) / s2, 0.25 * s2,
-                      (m[..., 1, 2] + m[..., 2, 1]) / s2, (m[..., 0, 2] - m[..., 2, 0]) / s2],
-                     axis=-1),
-            np.stack([(m[..., 0, 2] + m[..., 2, 0]) / s3, (m[..., 1, 2] + m[..., 2, 1]) / s3,
-                      0.25 * s3, (m[..., 1, 0] - m[..., 0, 1]) / s3], axis=-1),
+            np.stack(
+                [
+                    (m[..., 2, 1] - m[..., 1, 2]) / s0,
+                    (m[..., 0, 2] - m[..., 2, 0]) / s0,
+                    (m[..., 1, 0] - m[..., 0, 1]) / s0,
+                    0.25 * s0,
+                ],
+                axis=-1,
+            ),
+            np.stack(
+                [
+                    0.25 * s1,
+                    (m[..., 0, 1] + m[..., 1, 0]) / s1,
+                    (m[..., 0, 2] + m[..., 2, 0]) / s1,
+                    (m[..., 2, 1] - m[..., 1, 2]) / s1,
+                ],
+                axis=-1,
+            ),
+            np.stack(
+                [
+                    (m[..., 0, 1] + m[..., 1, 0]) / s2,
+                    0.25 * s2,
+                    (m[..., 1, 2] + m[..., 2, 1]) / s2,
+                    (m[..., 0, 2] - m[..., 2, 0]) / s2,
+                ],
+                axis=-1,
+            ),
+            np.stack(
+                [
+                    (m[..., 0, 2] + m[..., 2, 0]) / s3,
+                    (m[..., 1, 2] + m[..., 2, 1]) / s3,
+                    0.25 * s3,
+                    (m[..., 1, 0] - m[..., 0, 1]) / s3,
+                ],
+                axis=-1,
+            ),
         ]
     for i, opt in enumerate(options):
         sel = k == i
@@ -341,9 +362,7 @@ def unicycle_geometry(
     """
     R = _length("R", R)
     h = _length("h", h)
-    arrays = np.broadcast_arrays(
-        *(np.asarray(v, dtype=float) for v in (x_G, y_G, psi, theta, gamma, phi, alpha, beta))
-    )
+    arrays = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (x_G, y_G, psi, theta, gamma, phi, alpha, beta)))
     x_G, y_G, psi, theta, gamma, phi, alpha, beta = arrays
     _, c02, c03 = frame_rotations(psi, theta, gamma)
     G = np.stack([x_G, y_G, R * np.cos(theta)], axis=-1)  # eq. 13
@@ -384,8 +403,7 @@ def solution_geometry(solution: Any, params: Mapping[str, float] | None = None) 
         cols = [np.asarray(solution[name], dtype=float) for name in GEOMETRY_STATES]
     except KeyError as exc:
         raise InvalidInputError(
-            f"the solution lacks a state the geometry needs ({exc}); a unicycle run has "
-            f"{GEOMETRY_STATES}."
+            f"the solution lacks a state the geometry needs ({exc}); a unicycle run has {GEOMETRY_STATES}."
         ) from None
     return unicycle_geometry(*cols, R=p["R"], h=p["h"])
 
@@ -413,14 +431,10 @@ def resolve_params(solution: Any, params: Mapping[str, float] | None = None) -> 
         out.update({k: float(v) for k, v in stored.items() if k in TABLE_2})
     if params is not None:
         if not isinstance(params, Mapping):
-            raise InvalidParameterError(
-                f"params={params!r} must be a mapping such as {{'R': 0.15, 'h': 0.3}}."
-            )
+            raise InvalidParameterError(f"params={params!r} must be a mapping such as {{'R': 0.15, 'h': 0.3}}.")
         unknown = sorted(set(params) - set(TABLE_2))
         if unknown:
-            raise InvalidParameterError(
-                f"unknown parameter(s) {unknown}; known: {sorted(TABLE_2)}."
-            )
+            raise InvalidParameterError(f"unknown parameter(s) {unknown}; known: {sorted(TABLE_2)}.")
         out.update({k: float(v) for k, v in params.items()})
     for name in ("R", "h", "r_b", "r_s"):
         out[name] = _length(name, out[name])
