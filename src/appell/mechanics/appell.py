@@ -392,12 +392,27 @@ class AppellMethod:
         out = expr.xreplace(rates)
         return out.xreplace(coords) if coords else out
 
+    @staticmethod
+    def _frames_related(a: me.ReferenceFrame, b: me.ReferenceFrame) -> bool:
+        try:
+            a.dcm(b)
+        except ValueError:
+            return False
+        return True
+
     def _expression_frame(self, body: Any) -> me.ReferenceFrame:
         if body in self._expression_frames:
             return self._expression_frames[body]
         if isinstance(body, me.Particle):
             return self.frame
         inertia = body.central_inertia
+        # the frame the inertia was written in (eqs. 21, 27, 34 use F2 and F3) is the
+        # natural choice: there its components are the constants the user gave
+        own = {v.args[0][1] for _, v1, v2 in inertia.args for v in (v1, v2) if v.args}
+        if len(own) == 1:
+            frame = own.pop()
+            if frame is body.frame or frame in body.frame._dcm_dict or self._frames_related(frame, body.frame):
+                return frame
         current = body.frame
         visited = {current}
         J_cur = inertia.to_matrix(current)
