@@ -138,3 +138,22 @@ def test_bad_initial_states(unicycle):
         simulate(unicycle, x0, 1.0, 1e-3)
     with pytest.raises(InvalidInputError, match="singularity"):
         unicycle.initial_state(speed=1.0, theta=math.pi / 2)
+
+
+@pytest.mark.parametrize("method", ["rk4", "rk4-python", "dop853", "dop853-scipy"])
+def test_non_finite_runs_stop_with_finite_data(unicycle, method):
+    """A torque that overflows the state ends the run with status non-finite, never NaN data."""
+    x0 = unicycle.initial_state(speed=5.0)
+    sol = simulate(unicycle, x0, 1.0, 1e-3, u=[0.0, 1e306, 0.0], method=method)
+    assert sol.status == "non-finite" and np.all(np.isfinite(sol.x)) and len(sol.t) >= 1
+    np.testing.assert_array_equal(sol.x[0], x0)
+
+
+def test_non_finite_mid_run_keeps_the_regular_part(unicycle):
+    def torque(t, x):
+        return np.array([0.0, 1e306 if t >= 0.2 else 0.0, 0.0])
+
+    x0 = unicycle.initial_state(speed=5.0, theta=0.01)
+    sol = simulate(unicycle, x0, 1.0, 1e-3, u=torque, method="rk4")
+    assert sol.status == "non-finite"
+    assert 0.19 <= sol.t[-1] <= 0.2 and np.all(np.isfinite(sol.x))

@@ -330,7 +330,8 @@ class Unicycle(Model):
 
 def _derived_columns(self: Unicycle, x: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
     """Angle rates (eq. 19), the speed R phi' of Fig. 6(h) and the flywheel rates of Fig. 7."""
-    xdot = self._rhs_unchecked(x, u) if len(x) else np.zeros_like(x)
+    with np.errstate(all="ignore"):  # a run that ended non-finite may hold huge states
+        xdot = self._rhs_unchecked(x, u) if len(x) else np.zeros_like(x)
     out = {f"{name}_dot": xdot[:, i] for i, name in enumerate(self.state_names) if i >= 6}
     out["speed"] = self.params["R"] * out["phi_dot"]
     return out

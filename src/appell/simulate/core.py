@@ -314,17 +314,24 @@ def _run_scipy(
     t_eval = np.linspace(0.0, n * save_dt, n + 1)
     t_eval = t_eval[t_eval <= t_final + 1e-12]
     with np.errstate(all="ignore"):
-        res = solve_ivp(
-            field,
-            (0.0, t_final),
-            x0,
-            method="DOP853",
-            t_eval=t_eval,
-            rtol=solver.rtol,
-            atol=solver.atol,
-            events=events or None,
-        )
-    t, x = res.t, res.y.T
+        try:
+            res = solve_ivp(
+                field,
+                (0.0, t_final),
+                x0,
+                method="DOP853",
+                t_eval=t_eval,
+                rtol=solver.rtol,
+                atol=solver.atol,
+                events=events or None,
+            )
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+            return np.array([0.0]), x0[None, :].copy(), NON_FINITE, f"the adaptive solver failed: {exc}"
+    t = np.asarray(res.t, dtype=float)
+    y = np.asarray(res.y, dtype=float)
+    x = y.T if y.ndim == 2 and y.size else np.empty((0, len(x0)))
+    if len(t) == 0:  # failed before the first saved point: keep the initial state
+        t, x = np.array([0.0]), x0[None, :].copy()
     if res.status == 1:
         te, xe = res.t_events[0], res.y_events[0]
         if len(te):
