@@ -50,6 +50,8 @@ import json, time
 t0 = time.perf_counter()
 from appell.models.unicycle import Unicycle
 import sympy
+import sympy.physics.mechanics  # imported before timing, as the Kane script's import does
+import appell.mechanics.appell
 t1 = time.perf_counter()
 result = Unicycle.derive()
 t2 = time.perf_counter()
@@ -61,6 +63,8 @@ _COLD_BUILD = r"""
 import json, time
 from appell.models.unicycle import Unicycle
 import sympy
+import sympy.physics.mechanics  # imported before timing, as the Kane script's import does
+import appell.mechanics.appell
 t1 = time.perf_counter()
 method, _ = Unicycle.build()
 t2 = time.perf_counter()
