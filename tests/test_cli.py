@@ -163,3 +163,36 @@ def test_animate_command_and_simulate_animate(capsys, tmp_path):
     assert code == 2 and "does not exist" in err
     code, _, err = run(capsys, "animate", str(tmp_path / "o" / "s3.npz"), "--gif", "--mp4")
     assert code == 2 and "one of" in err
+
+
+@pytest.mark.parametrize(
+    "args",
+    [("analyze", "--speed", "abc"), ("analyze", "--bogus"), ("simulate",), ("nosuchcommand",), ("locus", "--n", "x")],
+)
+def test_usage_errors_are_one_line_exit_2(capsys, args):
+    code, _, err = run(capsys, *args)
+    assert code == 2
+    assert "Traceback" not in err and len([ln for ln in err.splitlines() if ln.strip()]) == 1, err
+
+
+def test_out_that_is_a_file_is_refused_before_running(capsys, tmp_path):
+    target = tmp_path / "afile"
+    target.write_text("keep")
+    code, _, err = run(capsys, "locus", "--n", "5", "--out", str(target))
+    assert code == 2 and "not a folder" in err
+    assert target.read_text() == "keep" and sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
+def test_out_of_range_operating_point_and_bad_steps(capsys, tmp_path):
+    code, _, err = run(capsys, "analyze", "--speed", "1e300")
+    assert code == 2 and "speed" in err
+    sc = tmp_path / "s.toml"
+    sc.write_text("[solver]\ndt = 1e-3\nt_final = 0.0105\n")
+    code, _, err = run(capsys, "simulate", str(sc), "--out", str(tmp_path / "o"))
+    assert code == 2 and "multiple of dt" in err
+    sc.write_text("[solver]\ndt = 1e-9\nt_final = 100.0\n")
+    code, _, err = run(capsys, "simulate", str(sc), "--out", str(tmp_path / "o"))
+    assert code == 2 and "GB" in err
+    sc.write_text("[initial]\ngamma_deg = 85.0\n")
+    code, _, err = run(capsys, "simulate", str(sc), "--out", str(tmp_path / "o"))
+    assert code == 2 and "|gamma|" in err

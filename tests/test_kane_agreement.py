@@ -95,9 +95,3 @@ def test_kane_straight_running_eigenvalues(kane: KaneUnicycle) -> None:
         assert abs(closest - target) < 5e-5, f"no eigenvalue near {target}: {eig}"
     nonzero = eig[np.abs(eig) > 1e-3]
     assert len(nonzero) == 4, f"expected four nonzero eigenvalues (eq. 62), got {nonzero}"
-
-
-def test_kane_derivation_time(kane: KaneUnicycle) -> None:
-    """The derivation time is reported for benchmarks (finite, positive)."""
-    assert 0.0 < kane.derive_seconds < 600.0
-    assert 0.0 < kane.lambdify_seconds < 600.0

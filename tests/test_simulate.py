@@ -157,3 +157,28 @@ def test_non_finite_mid_run_keeps_the_regular_part(unicycle):
     sol = simulate(unicycle, x0, 1.0, 1e-3, u=torque, method="rk4")
     assert sol.status == "non-finite"
     assert 0.19 <= sol.t[-1] <= 0.2 and np.all(np.isfinite(sol.x))
+
+
+def test_a_fallen_run_survives_csv_and_npz(unicycle, tmp_path):
+    x0 = unicycle.initial_state(speed=5.0, theta=0.01, gamma=0.01)
+    sol = simulate(unicycle, x0, 5.0, 1e-3)
+    assert sol.status == "fell"
+    for path in (sol.to_csv(tmp_path / "f.csv"), sol.to_npz(tmp_path / "f.npz")):
+        back = Solution.load(path)
+        assert back.status == "fell" and back.message == sol.message
+        assert back.meta["params"] == unicycle.params
+        np.testing.assert_allclose(back.x, sol.x, rtol=1e-15)
+    (tmp_path / "empty.csv").write_text("")
+    with pytest.raises(InvalidInputError, match="not a solution CSV"):
+        Solution.load(tmp_path / "empty.csv")
+    (tmp_path / "bad.csv").write_text("t,theta\n0.0,abc\n")
+    with pytest.raises(InvalidInputError, match="not all numbers"):
+        Solution.load(tmp_path / "bad.csv")
+
+
+@pytest.mark.parametrize("method", ["rk4", "rk4-python", "dop853", "dop853-scipy"])
+def test_every_solver_ends_exactly_at_t_final(unicycle, method):
+    x0 = unicycle.initial_state(speed=5.0, theta=0.1)
+    sol = simulate(unicycle, x0, 0.01, 1e-3, controller=PD(), method=method, save_every=3)
+    assert sol.t[-1] == pytest.approx(0.01, abs=1e-15)
+    np.testing.assert_allclose(sol.t, [0.0, 0.003, 0.006, 0.009, 0.01], atol=1e-15)

@@ -43,6 +43,8 @@ def staged_output(out: Path) -> Iterator[Path]:
 
     An existing output is never overwritten by a run that fails.
     """
+    if out.exists() and not out.is_dir():
+        raise InvalidInputError(f"--out {out}: exists and is not a folder; give a folder to write into.")
     out.parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
     try:
@@ -381,10 +383,9 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(1) from None
     except SystemExit:
         raise
-    except Exception as exc:  # click usage errors
-        import click
-
-        if isinstance(exc, click.exceptions.ClickException):
+    except Exception as exc:
+        # usage errors: click's ClickException, or the copy typer vendors (typer._click)
+        if hasattr(exc, "format_message") and isinstance(getattr(exc, "exit_code", None), int):
             err_console.print(f"error: {exc.format_message()}", highlight=False, soft_wrap=True)
             raise SystemExit(exc.exit_code) from None
         raise

@@ -40,7 +40,12 @@ def equations_text() -> str:
     import sympy as sm
 
     sym = _symbolic()
-    lines = ["# Kinematic equations q' = W(q) sigma (eq. 19)"]
+    lines = [
+        f"# det of the kinematic system (eq. 18), rows sigma1..6 then the rolling constraints: "
+        f"{sm.sstr(sym.kinematic_determinant)} (cos(theta) in the paper's order)",
+        "",
+        "# Kinematic equations q' = W(q) sigma (eq. 19)",
+    ]
     for q, e in zip(sym.q, sym.qdot, strict=True):
         lines.append(f"d{q}/dt = {sm.sstr(e)}")
     lines.append("")
@@ -130,7 +135,8 @@ img{max-width:100%;border:1px solid #ddd} figure{margin:1em 0} figcaption{font-s
 
 
 def _table(header: list[str], rows: list[list[Any]]) -> str:
-    h = "".join(f"<th>{html.escape(str(c))}</th>" for c in header)
+    # headers are our own markup (e.g. v*<sub>cr</sub>), not user text
+    h = "".join(f"<th>{c}</th>" for c in header)
     body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rows)
     return f"<table><tr>{h}</tr>{body}</table>"
 

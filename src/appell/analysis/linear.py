@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from appell._validate import finite
+from appell.errors import InvalidInputError
 
 __all__ = [
     "CLOSED_LOOP_BLOCK",
@@ -159,6 +160,10 @@ def closed_loop_matrix(
     ndarray, shape (14, 14)
     """
     speed, omega_b, omega_s = (_finite(k, v) for k, v in (("speed", speed), ("omega_b", omega_b), ("omega_s", omega_s)))
+    if not callable(controller):
+        raise InvalidInputError(
+            f"controller={controller!r} is not a feedback law u = k(x); pass e.g. appell.control.PD()."
+        )
     x = model.operating_point(speed, omega_b, omega_s)
     u0 = np.asarray(controller(x), dtype=float)
     A, B = model.jacobian(x, u0)
@@ -234,6 +239,10 @@ def controllability(
     basis, the eigenvalues of the uncontrollable part, and the states that have no
     component in the controllable subspace.
     """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    if A.ndim != 2 or A.shape[0] != A.shape[1] or B.ndim != 2 or B.shape[0] != A.shape[0]:
+        raise InvalidInputError(f"controllability needs A (n, n) and B (n, m); got A {A.shape} and B {B.shape}.")
     n = A.shape[0]
     V = _orth(B, tol)
     while True:

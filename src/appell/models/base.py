@@ -99,6 +99,14 @@ def _source_fingerprint(paths: Sequence[Path]) -> str:
     return cache.digest(*parts)
 
 
+def _check_finite_jacobian(A: np.ndarray, B: np.ndarray, where: str) -> None:
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+        raise InvalidStateError(
+            f"the linearization is not finite at {where}: the speed, rates or angles are too large "
+            "for double precision; use physically sized values."
+        )
+
+
 class Model:
     """Base class of the numeric models.
 
@@ -433,17 +441,23 @@ class Model:
             raise InvalidStateError("jacobian takes one state of shape (n,).")
         us = self._check_input(u, xs)
         f = self._functions()
-        M, F, _qd = f["core"](xs, us, self.p)
-        s = np.linalg.solve(M, F)
-        M2, dr_dx, dF_du, dqd_dx = f["jacobians"](xs, us, s, self.p)
-        A_s = np.linalg.solve(M2, dr_dx)
-        B_s = np.linalg.solve(M2, dF_du)
+        try:
+            with np.errstate(all="ignore"):
+                M, F, _qd = f["core"](xs, us, self.p)
+                s = np.linalg.solve(M, F)
+                M2, dr_dx, dF_du, dqd_dx = f["jacobians"](xs, us, s, self.p)
+                A_s = np.linalg.solve(M2, dr_dx)
+                B_s = np.linalg.solve(M2, dF_du)
+        except np.linalg.LinAlgError:
+            _check_finite_jacobian(np.array([np.nan]), np.zeros(0), "this state")
+            raise
         n_s = len(s)
         A = np.zeros((self.n_states, self.n_states))
         B = np.zeros((self.n_states, self.n_inputs))
         A[:n_s] = A_s
         A[n_s:] = dqd_dx
         B[:n_s] = B_s
+        _check_finite_jacobian(A, B, "this state")
         return A, B
 
     def jacobian_batch(self, X: Any, U: Any = None) -> tuple[np.ndarray, np.ndarray]:
@@ -455,15 +469,21 @@ class Model:
         if us.ndim == 1:
             us = np.broadcast_to(us, xs.shape[:-1] + us.shape)
         f = self._functions()
-        M, F, _qd = f["core"](xs, us, self.p)
-        s = np.linalg.solve(M, F[..., None])[..., 0]
-        M2, dr_dx, dF_du, dqd_dx = f["jacobians"](xs, us, s, self.p)
-        n_s = s.shape[-1]
-        A = np.zeros((len(xs), self.n_states, self.n_states))
-        B = np.zeros((len(xs), self.n_states, self.n_inputs))
-        A[:, :n_s] = np.linalg.solve(M2, dr_dx)
-        A[:, n_s:] = dqd_dx
-        B[:, :n_s] = np.linalg.solve(M2, dF_du)
+        try:
+            with np.errstate(all="ignore"):
+                M, F, _qd = f["core"](xs, us, self.p)
+                s = np.linalg.solve(M, F[..., None])[..., 0]
+                M2, dr_dx, dF_du, dqd_dx = f["jacobians"](xs, us, s, self.p)
+                n_s = s.shape[-1]
+                A = np.zeros((len(xs), self.n_states, self.n_states))
+                B = np.zeros((len(xs), self.n_states, self.n_inputs))
+                A[:, :n_s] = np.linalg.solve(M2, dr_dx)
+                A[:, n_s:] = dqd_dx
+                B[:, :n_s] = np.linalg.solve(M2, dF_du)
+        except np.linalg.LinAlgError:
+            _check_finite_jacobian(np.array([np.nan]), np.zeros(0), "one of these states")
+            raise
+        _check_finite_jacobian(A, B, "one of these states")
         return A, B
 
     def describe_parameters(self) -> list[tuple[str, float, str, str]]:

@@ -52,6 +52,10 @@ STATE_NAMES = (
     "alpha",
     "beta",
 )
+#: Largest |v*| (m/s) and |omega*| (rad/s) accepted for an operating point.
+MAX_SPEED = 1.0e4
+MAX_RATE = 1.0e6
+
 #: Input order of eq. 55.
 INPUT_NAMES = ("M_w", "M_b", "M_s")
 
@@ -231,6 +235,12 @@ class Unicycle(Model):
         v = finite("speed", speed)
         wb = finite("omega_b", omega_b)
         ws = finite("omega_s", omega_s)
+        # beyond these the linear algebra overflows double precision; nothing physical is lost
+        if abs(v) > MAX_SPEED:
+            raise InvalidInputError(f"speed={v:g} m/s is outside |speed| <= {MAX_SPEED:g} m/s.")
+        for name, w in (("omega_b", wb), ("omega_s", ws)):
+            if abs(w) > MAX_RATE:
+                raise InvalidInputError(f"{name}={w:g} rad/s is outside |{name}| <= {MAX_RATE:g} rad/s.")
         R = self.params["R"]
         x = np.zeros(self.n_states)
         x[1] = v / R

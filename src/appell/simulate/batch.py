@@ -221,7 +221,13 @@ def _param_rows(model: Any, params: Any) -> np.ndarray:
         for k, v in cols.items():
             P[:, names.index(k)] = v
     else:
-        P = np.asarray(params, dtype=float)
+        try:
+            P = np.asarray(params, dtype=float)
+        except (TypeError, ValueError):
+            raise InvalidParameterError(
+                f"params must be an (N, {len(names)}) array in the order {', '.join(names)} or a mapping "
+                "name -> values; a list of dicts is not accepted (use one mapping of arrays)."
+            ) from None
         if P.ndim == 1:
             P = P[None, :]
         if P.ndim != 2 or P.shape[1] != len(names):

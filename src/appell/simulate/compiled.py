@@ -1302,6 +1302,8 @@ def save_grid(t_final: float, save_dt: float) -> np.ndarray:
     n = int(round(t_final / save_dt))
     grid = np.linspace(0.0, n * save_dt, n + 1)
     grid = grid[grid <= t_final + 1e-12]
+    if t_final - grid[-1] > 1e-9 * max(1.0, t_final):  # always end on t_final, as RK4 does
+        grid = np.append(grid, t_final)
     return np.ascontiguousarray(np.minimum(grid, t_final))
 
 

@@ -15,6 +15,9 @@ from appell.simulate.solvers import DOP853, RK4, Solver, get_solver
 
 __all__ = ["DEFAULT_FALL_ANGLE", "closed_loop_field", "simulate"]
 
+#: Largest amount of saved data one run may hold (bytes).
+MAX_SAVED_BYTES = 2e9
+
 #: Default fall limit on |theta| and |gamma|: 80 degrees, before the singularity of eq. 18.
 DEFAULT_FALL_ANGLE = math.radians(80.0)
 
@@ -134,6 +137,18 @@ def simulate(
         raise InvalidInputError(f"dt={dt} is larger than t_final={t_final}; choose dt <= t_final.")
     if not (isinstance(save_every, int) and save_every >= 1):
         raise InvalidInputError(f"save_every={save_every!r} must be an integer >= 1.")
+    n_steps = t_final / dt
+    if abs(n_steps - round(n_steps)) > 1e-9 * max(1.0, n_steps):
+        raise InvalidInputError(
+            f"t_final={t_final:g} s is not a whole number of steps dt={dt:g} s; choose t_final as a "
+            "multiple of dt so that every solver ends exactly at t_final."
+        )
+    n_saved = round(n_steps) // save_every + 2
+    if n_saved * (model.n_states + model.n_inputs + 1) * 8 > MAX_SAVED_BYTES:
+        raise InvalidInputError(
+            f"t_final={t_final:g} s at dt={dt:g} s saves {n_saved:,} samples, more than "
+            f"{MAX_SAVED_BYTES / 1e9:g} GB; raise save_every or dt, or use simulate_batch(save='final')."
+        )
     fall = float(fall_angle)
     if not (0 < fall < math.pi / 2):
         raise InvalidInputError(
@@ -146,10 +161,11 @@ def simulate(
         )
     model._check_state(x0, "x0")
     fall_idx = _fall_indices(model)
-    if fall_idx and np.any(np.abs(x0[fall_idx]) >= fall):
+    over = [i for i in fall_idx if abs(x0[i]) >= fall]
+    if over:
+        name = model.state_names[over[0]]
         raise InvalidStateError(
-            f"x0 already has |angle| >= fall_angle={fall:.4g} rad in {model.state_names[fall_idx[0]]}"
-            " or another fall variable; start inside the limit."
+            f"x0 has |{name}| = {abs(x0[over[0]]):.4g} rad >= fall_angle={fall:.4g} rad; start inside the limit."
         )
     solver = get_solver(method, rtol=rtol, atol=atol)
     if not isinstance(solver, (RK4, DOP853)):
@@ -313,6 +329,9 @@ def _run_scipy(
     n = int(round(t_final / save_dt))
     t_eval = np.linspace(0.0, n * save_dt, n + 1)
     t_eval = t_eval[t_eval <= t_final + 1e-12]
+    if t_final - t_eval[-1] > 1e-9 * max(1.0, t_final):  # end on t_final, as RK4 does
+        t_eval = np.append(t_eval, t_final)
+    t_eval = np.minimum(t_eval, t_final)
     with np.errstate(all="ignore"):
         try:
             res = solve_ivp(

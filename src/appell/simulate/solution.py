@@ -83,9 +83,17 @@ class Solution:
         return np.column_stack([self.t, self.x, self.u])
 
     def to_csv(self, path: str | Path) -> Path:
-        """Write ``t``, states and inputs as CSV with a header row; returns the path."""
+        """Write ``t``, states and inputs as CSV with a header row; returns the path.
+
+        Three leading ``#`` lines keep the status, the message and the metadata (JSON), so
+        :meth:`load` restores a run that fell as one that fell.
+        """
         path = Path(path)
+        meta = {k: v for k, v in self.meta.items() if k != "derived"}
         with path.open("w", newline="") as fh:
+            fh.write(f"# status: {self.status}\n")
+            fh.write(f"# message: {self.message}\n")
+            fh.write(f"# meta: {json.dumps(meta, default=str)}\n")
             writer = csv.writer(fh)
             writer.writerow(self.columns)
             for row in self.table():
@@ -136,11 +144,28 @@ class Solution:
 
     @classmethod
     def _load_csv(cls, path: Path, input_names: Sequence[str] = ("M_w", "M_b", "M_s")) -> Solution:
+        info: dict[str, str] = {}
+        header: list[str] | None = None
         with path.open() as fh:
-            header = next(csv.reader(fh))
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-        if header[0] != "t":
-            raise InvalidInputError(f"{str(path)!r}: first CSV column must be 't'.")
+            for line in fh:
+                if line.startswith("#"):
+                    key, _, value = line[1:].partition(":")
+                    info[key.strip()] = value.strip()
+                    continue
+                header = next(csv.reader([line]))
+                break
+        if not header or header[0] != "t":
+            raise InvalidInputError(f"{str(path)!r}: not a solution CSV (its first column must be 't').")
+        try:
+            data = np.loadtxt(path, delimiter=",", comments="#", skiprows=len(info) + 1, ndmin=2)
+        except ValueError as exc:
+            raise InvalidInputError(f"{str(path)!r}: the CSV data are not all numbers ({exc}).") from None
+        if data.shape[0] == 0 or data.shape[1] != len(header):
+            raise InvalidInputError(f"{str(path)!r}: expected rows of {len(header)} numbers under the header.")
+        try:
+            meta = json.loads(info.get("meta", "{}"))
+        except ValueError:
+            meta = {}
         names = header[1:]
         inputs = [n for n in names if n in input_names]
         states = [n for n in names if n not in input_names]
@@ -149,10 +174,11 @@ class Solution:
             t=data[:, 0],
             x=data[:, 1 : 1 + n_s],
             u=data[:, 1 + n_s :],
-            status="finished",
-            message="loaded from CSV (status not recorded)",
+            status=info.get("status", "finished"),
+            message=info.get("message", "loaded from CSV (status not recorded)"),
             state_names=tuple(states),
             input_names=tuple(inputs),
+            meta=meta if isinstance(meta, dict) else {},
         )
 
     def summary(self) -> dict[str, Any]:
