@@ -157,25 +157,11 @@ def c_source(model: Unicycle, solve: str) -> str:
                 body.append(f"    const double M_{i}_{j} = {pr.doprint(m_expr[(i, j)])};")
         for i in range(n_s):
             body.append(f"    const double F_{i} = {pr.doprint(f_expr[i])};")
-        low: set[tuple[int, int]] = set()
-        for j in range(n_s):
-            t = "".join(f" - L_{j}_{k}*L_{j}_{k}*d_{k}" for k in range(j) if (j, k) in low)
-            body.append(f"    const double d_{j} = M_{j}_{j}{t};")
-            body.append(f"    const double i_{j} = 1.0/d_{j};")
-            for i in range(j + 1, n_s):
-                ks = [k for k in range(j) if (i, k) in low and (j, k) in low]
-                if (i, j) not in nz and not ks:
-                    continue
-                low.add((i, j))
-                first = f"M_{i}_{j}" if (i, j) in nz else "0.0"
-                rest = "".join(f" - L_{i}_{k}*L_{j}_{k}*d_{k}" for k in ks)
-                body.append(f"    const double L_{i}_{j} = ({first}{rest})*i_{j};")
-        for i in range(n_s):
-            rest = "".join(f" - L_{i}_{k}*y_{k}" for k in range(i) if (i, k) in low)
-            body.append(f"    const double y_{i} = F_{i}{rest};")
-        for i in range(n_s - 1, -1, -1):
-            rest = "".join(f" - L_{k}_{i}*s_{k}" for k in range(i + 1, n_s) if (k, i) in low)
-            body.append(f"    const double s_{i} = y_{i}*i_{i}{rest};")
+        from appell.simulate.compiled import sparse_ldlt_statements
+
+        names = {"M": "M", "F": "F", "L": "L", "d": "d", "i": "i", "y": "y", "s": "s"}
+        for target, expr in sparse_ldlt_statements(n_s, nz, set(range(n_s)), names):
+            body.append(f"    const double {target} = {expr};")
         body += [f"    out[{i}] = s_{i};" for i in range(n_s)]
     else:
         body.append(f"    double A[{n_s}][{n_s}];")

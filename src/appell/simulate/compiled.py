@@ -157,6 +157,41 @@ def _parse_generated(source: str) -> _Parsed:
 
 
 # ----------------------------------------------------------------------------- emitters
+def sparse_ldlt_statements(
+    n: int, m_nonzero: set[tuple[int, int]], f_nonzero: set[int], names: dict[str, str]
+) -> list[tuple[str, str]]:
+    """Assignments ``(target, expression)`` of an unrolled sparse LDL^T solve of ``M s = F``.
+
+    ``M`` is symmetric with structural nonzeros ``m_nonzero``; ``M = L D L^T`` with unit lower
+    ``L`` keeps track of the fill-in, so the zeros of M (the decoupled flywheel rows of eq. 52,
+    for instance) cost nothing. ``names`` maps ``"M", "F", "L", "d", "i", "y", "s"`` to the
+    variable prefixes of the target language (``{prefix}_{i}_{j}`` / ``{prefix}_{i}``).
+    """
+    M, F, L, d, inv, y, sol = (names[k] for k in ("M", "F", "L", "d", "i", "y", "s"))
+    out: list[tuple[str, str]] = []
+    low: set[tuple[int, int]] = set()
+    for j in range(n):
+        terms = "".join(f" - {L}_{j}_{k}*{L}_{j}_{k}*{d}_{k}" for k in range(j) if (j, k) in low)
+        out.append((f"{d}_{j}", f"{M}_{j}_{j}{terms}"))
+        out.append((f"{inv}_{j}", f"1.0/{d}_{j}"))
+        for i in range(j + 1, n):
+            ks = [k for k in range(j) if (i, k) in low and (j, k) in low]
+            if (i, j) not in m_nonzero and not ks:
+                continue
+            low.add((i, j))
+            first = f"{M}_{i}_{j}" if (i, j) in m_nonzero else "0.0"
+            rest = "".join(f" - {L}_{i}_{k}*{L}_{j}_{k}*{d}_{k}" for k in ks)
+            out.append((f"{L}_{i}_{j}", f"({first}{rest})*{inv}_{j}"))
+    for i in range(n):
+        first = f"{F}_{i}" if i in f_nonzero else "0.0"
+        rest = "".join(f" - {L}_{i}_{k}*{y}_{k}" for k in range(i) if (i, k) in low)
+        out.append((f"{y}_{i}", f"{first}{rest}"))
+    for i in range(n - 1, -1, -1):
+        rest = "".join(f" - {L}_{k}_{i}*{sol}_{k}" for k in range(i + 1, n) if (k, i) in low)
+        out.append((f"{sol}_{i}", f"{y}_{i}*{inv}_{i}{rest}"))
+    return out
+
+
 def _emit_rhs_ldlt(parsed: _Parsed, n_sigma: int, n_q: int) -> str | None:
     """Rhs with ``M`` and ``F`` in locals and an unrolled sparse LDL^T solve (symmetric M)."""
     if parsed.args != ("x", "u", "p") or set(parsed.shapes) != {"M", "F", "qd"}:
@@ -183,28 +218,11 @@ def _emit_rhs_ldlt(parsed: _Parsed, n_sigma: int, n_q: int) -> str | None:
     for i in range(n_q):
         if (i, 0) not in parsed.outputs["qd"]:
             lines.append(f"    out[{n_sigma + i}] = 0.0")
-    # M = L D L^T with unit lower L; track the structural nonzeros (fill-in included)
-    low: set[tuple[int, int]] = set()
+    names = {"M": "_aM", "F": "_aF", "L": "_aL", "d": "_ad", "i": "_ai", "y": "_ay", "s": "_as"}
+    f_nonzero = {i for (i, _) in parsed.outputs["F"]}
     n = n_sigma
-    for j in range(n):
-        terms = "".join(f" - _aL_{j}_{k}*_aL_{j}_{k}*_ad_{k}" for k in range(j) if (j, k) in low)
-        lines.append(f"    _ad_{j} = _aM_{j}_{j}{terms}")
-        lines.append(f"    _ai_{j} = 1.0/_ad_{j}")
-        for i in range(j + 1, n):
-            ks = [k for k in range(j) if (i, k) in low and (j, k) in low]
-            if (i, j) not in mat and not ks:
-                continue
-            low.add((i, j))
-            first = f"_aM_{i}_{j}" if (i, j) in mat else "0.0"
-            rest = "".join(f" - _aL_{i}_{k}*_aL_{j}_{k}*_ad_{k}" for k in ks)
-            lines.append(f"    _aL_{i}_{j} = ({first}{rest})*_ai_{j}")
-    for i in range(n):
-        first = f"_aF_{i}" if (i, 0) in parsed.outputs["F"] else "0.0"
-        rest = "".join(f" - _aL_{i}_{k}*_ay_{k}" for k in range(i) if (i, k) in low)
-        lines.append(f"    _ay_{i} = {first}{rest}")
-    for i in range(n - 1, -1, -1):
-        rest = "".join(f" - _aL_{k}_{i}*_as_{k}" for k in range(i + 1, n) if (k, i) in low)
-        lines.append(f"    _as_{i} = _ay_{i}*_ai_{i}{rest}")
+    for target, expr in sparse_ldlt_statements(n, set(mat), f_nonzero, names):
+        lines.append(f"    {target} = {expr}")
     for i in range(n):
         lines.append(f"    out[{i}] = _as_{i}")
     return "\n".join(lines) + "\n"
