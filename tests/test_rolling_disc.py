@@ -238,7 +238,8 @@ def test_interface() -> None:
     """State names, fall states, the parameter table and the empty input vector."""
     disc = RollingDisc()
     assert disc.state_names == ("sigma1", "sigma2", "sigma3", "theta", "psi", "x", "y", "phi")
-    assert disc.fall_states == ("theta",)
+    assert disc.fall is not None and disc.fall.states == ("theta",)
+    assert disc.cyclic_coordinates == ("psi", "x", "y", "phi")
     assert disc.input_names == ()
     assert disc.params == {"m": 1.0, "R": 0.3, "g": 9.81}
     x = disc.operating_point(1.0)

@@ -9,7 +9,6 @@ importing sympy until something symbolic is asked for).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,25 +18,15 @@ import numpy as np
 
 from appell.errors import InvalidInputError, InvalidParameterError, InvalidStateError
 from appell.mechanics import cache
+from appell.models.protocol import FallCondition, Parameter
 
 if TYPE_CHECKING:  # pragma: no cover
     pass
 
-__all__ = ["Model", "Parameter", "SymbolicResult"]
+__all__ = ["FallCondition", "Model", "Parameter", "SymbolicResult"]
 
 _CACHE_FORMAT = "3"
 _GENERATED = ("core", "core_scalar", "energy", "jacobians")
-
-
-@dataclass(frozen=True)
-class Parameter:
-    """A physical parameter with its default (paper table), unit and description."""
-
-    name: str
-    default: float
-    unit: str
-    description: str
-    positive: bool = True
 
 
 @dataclass
@@ -108,12 +97,58 @@ def _check_finite_jacobian(A: np.ndarray, B: np.ndarray, where: str) -> None:
 
 
 class Model:
-    """Base class of the numeric models.
+    """Base class of the numeric models, and the protocol every layer relies on.
 
-    Subclasses set :attr:`parameters`, :attr:`state_names`, :attr:`input_names` and
-    implement :meth:`build`, which returns an :class:`~appell.mechanics.AppellMethod`
-    with the state order of :attr:`state_names` and a mapping of parameter names to
-    the sympy symbols used.
+    A subclass describes its mechanics once and declares what the generic layers need.
+
+    Required
+    --------
+    name : str
+        Registry name (``[model] name = "..."`` in scenario files, ``--model`` in the CLI).
+    parameters : tuple of Parameter
+        Physical parameters with defaults, units, bounds and descriptions: the single
+        source of scenario ``[model]`` keys, sweep axes ``model.<name>``, the CLI's
+        ``--param NAME=VALUE`` and the report's parameter table.
+    state_names, input_names, sigma_names : tuple of str
+        State order (pseudo-velocities first unless :meth:`_assemble` is overridden),
+        inputs, and the pseudo-velocities among the states.
+    build() : classmethod
+        Returns ``(AppellMethod, {parameter name: symbol})``.
+    operating_point(**keywords) : method
+        A steady motion as a full state vector at ``t = 0`` (or at ``t=``); its
+        keywords are declared by :attr:`operating_point_parameters`.
+
+    Declared (with defaults)
+    ------------------------
+    state_units, input_units : tuple of str
+        SI unit of each state and input (default: ``rad`` for :attr:`angle_states`,
+        ``rad/s`` for pseudo-velocities, ``m`` otherwise; ``N m`` for inputs).
+    angle_states : tuple of str
+        States that are angles (radians in the API, ``<name>_deg`` in scenario files).
+    cyclic_coordinates : tuple of str
+        Ignorable coordinates: the right-hand side does not depend on them, so the
+        other states form an exact reduced system (steady motions are its equilibria).
+    fall : FallCondition or None
+        When a run counts as fallen; ``None`` for a model that cannot fall.
+    monitored_states : tuple of str
+        States whose peak magnitudes a run summary or sweep reports (default: the
+        non-cyclic angle states).
+    operating_point_parameters : tuple of Parameter
+        Keywords of :meth:`operating_point` with defaults, units and bounds.
+    derived_units : dict
+        Units of the columns returned by :meth:`derived_columns`.
+    citation : str
+        Where the model comes from.
+
+    Hooks (override as needed)
+    --------------------------
+    derived_columns(x, u)
+        Extra named output columns of a run (e.g. the unicycle's speed ``R phi'``).
+    default_controller()
+        A controller that stabilises the model's operating point, or ``None``.
+    geometry()
+        Bodies as primitives placed from the state, for the 3D viewer (``None``:
+        the model cannot be drawn).
     """
 
     name: ClassVar[str] = "model"
@@ -121,6 +156,14 @@ class Model:
     state_names: ClassVar[tuple[str, ...]] = ()
     input_names: ClassVar[tuple[str, ...]] = ()
     sigma_names: ClassVar[tuple[str, ...]] = ()
+    state_units: ClassVar[tuple[str, ...]] = ()
+    input_units: ClassVar[tuple[str, ...]] = ()
+    angle_states: ClassVar[tuple[str, ...]] = ()
+    cyclic_coordinates: ClassVar[tuple[str, ...]] = ()
+    fall: ClassVar[FallCondition | None] = None
+    monitored_states: ClassVar[tuple[str, ...]] = ()
+    operating_point_parameters: ClassVar[tuple[Parameter, ...]] = ()
+    derived_units: ClassVar[dict[str, str]] = {}
     citation: ClassVar[str] = ""
 
     _loaded: ClassVar[dict[str, Any]] = {}
@@ -132,24 +175,7 @@ class Model:
             raise InvalidParameterError(
                 f"unknown parameter {unknown[0]!r} for {type(self).__name__}; valid names are {', '.join(names)}."
             )
-        values: dict[str, float] = {}
-        for p in self.parameters:
-            raw = params.get(p.name, p.default)
-            try:
-                value = float(raw)
-            except (TypeError, ValueError):
-                raise InvalidParameterError(
-                    f"parameter {p.name}={raw!r} is not a number; give a value in {p.unit}."
-                ) from None
-            if not math.isfinite(value):
-                raise InvalidParameterError(
-                    f"parameter {p.name}={value} is not finite; give a finite value in {p.unit}."
-                )
-            if p.positive and value <= 0:
-                raise InvalidParameterError(
-                    f"parameter {p.name}={value} must be positive ({p.description}); give a value > 0 in {p.unit}."
-                )
-            values[p.name] = value
+        values = {p.name: p.check(params.get(p.name, p.default)) for p in self.parameters}
         self._check_parameters(values)
         self.params: dict[str, float] = values
         self.p = np.array([values[n] for n in names], dtype=float)
@@ -485,6 +511,134 @@ class Model:
             raise
         _check_finite_jacobian(A, B, "one of these states")
         return A, B
+
+    # ----------------------------------------------------------- the protocol
+    @classmethod
+    def unit(cls, name: str) -> str:
+        """SI unit of a state, an input or a derived column called ``name``."""
+        if name in cls.state_names:
+            i = cls.state_names.index(name)
+            if cls.state_units:
+                return cls.state_units[i]
+            if name in cls.angle_states:
+                return "rad"
+            return "rad/s" if name in cls.sigma_names else "m"
+        if name in cls.input_names:
+            return cls.input_units[cls.input_names.index(name)] if cls.input_units else "N m"
+        if name in cls.derived_units:
+            return cls.derived_units[name]
+        if name.endswith("_dot"):
+            base = name[: -len("_dot")]
+            if base in cls.state_names:
+                return f"{cls.unit(base)}/s"
+        return ""
+
+    @classmethod
+    def parameter(cls, name: str) -> Parameter:
+        """The declared :class:`Parameter` called ``name`` (error naming the valid ones)."""
+        for p in cls.parameters:
+            if p.name == name:
+                return p
+        raise InvalidParameterError(
+            f"unknown parameter {name!r} for {cls.__name__}; valid names are "
+            f"{', '.join(p.name for p in cls.parameters)}."
+        )
+
+    @classmethod
+    def reported_states(cls) -> tuple[str, ...]:
+        """States whose peak magnitudes a run summary reports (see :attr:`monitored_states`)."""
+        if cls.monitored_states:
+            return cls.monitored_states
+        return tuple(s for s in cls.angle_states if s not in cls.cyclic_coordinates)
+
+    def operating_point_values(self, **keywords: Any) -> dict[str, float]:
+        """Validated operating-point keywords (defaults filled in).
+
+        Raises
+        ------
+        InvalidInputError
+            For an unknown keyword (naming the valid ones) or a value out of bounds.
+        """
+        declared = {p.name: p for p in self.operating_point_parameters}
+        unknown = [k for k in keywords if k not in declared and k != "t"]
+        if unknown:
+            valid = ", ".join(declared) or "none"
+            raise InvalidInputError(
+                f"unknown operating-point keyword {unknown[0]!r} for {type(self).__name__}; valid keywords: {valid}."
+            )
+        return {n: p.check(keywords.get(n, p.default), error=InvalidInputError) for n, p in declared.items()}
+
+    def operating_point(self, **keywords: Any) -> np.ndarray:  # pragma: no cover - abstract
+        """A steady motion of the model as a full state vector (override).
+
+        Parameters
+        ----------
+        **keywords : float
+            The model's :attr:`operating_point_parameters` (and ``t``, the time at which
+            cyclic coordinates are evaluated).
+        """
+        raise NotImplementedError(f"{type(self).__name__} declares no operating point.")
+
+    def initial_state(self, **keywords: Any) -> np.ndarray:
+        """The operating point with some states set to given values.
+
+        Keywords that are operating-point parameters select the steady motion; keywords
+        that are state names set that state (radians for angles), e.g.
+        ``model.initial_state(speed=5.0, theta=0.14)``.
+        """
+        op = {k: v for k, v in keywords.items() if k not in self.state_names}
+        x = self.operating_point(**op)
+        for name, value in keywords.items():
+            if name in self.state_names:
+                x[self.state_names.index(name)] = self._check_initial_value(name, value)
+        return x
+
+    def _check_initial_value(self, name: str, value: Any) -> float:
+        """Validate one initial state value (override for model limits)."""
+        from appell._validate import finite
+
+        return finite(name, value)
+
+    def linearize(self, **keywords: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Exact linearization ``(A, B)`` at ``operating_point(**keywords)`` with zero input."""
+        x = self.operating_point(**keywords)
+        return self.jacobian(x, np.zeros(self.n_inputs))
+
+    def state_space(self, **keywords: Any) -> Any:
+        """The linearization as a python-control ``StateSpace`` (outputs: the full state)."""
+        import control
+
+        A, B = self.linearize(**keywords)
+        return control.ss(
+            A,
+            B,
+            np.eye(self.n_states),
+            np.zeros((self.n_states, self.n_inputs)),
+            inputs=list(self.input_names),
+            outputs=list(self.state_names),
+            states=list(self.state_names),
+        )
+
+    def derived_columns(self, x: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
+        """Extra output columns of a run at saved states ``x`` (N, n) and inputs ``u`` (N, m).
+
+        The default gives the rate ``<name>_dot`` of every coordinate (from the kinematic
+        equations, eq. 19); models add their own (override and extend).
+        """
+        n_s = len(self.sigma_names)
+        if not len(x):
+            return {f"{name}_dot": np.zeros(0) for name in self.state_names[n_s:]}
+        with np.errstate(all="ignore"):  # a run that ended non-finite may hold huge states
+            xdot = self._rhs_unchecked(np.asarray(x, float), np.asarray(u, float))
+        return {f"{name}_dot": xdot[:, n_s + i] for i, name in enumerate(self.state_names[n_s:])}
+
+    def default_controller(self) -> Any:
+        """A controller that stabilises the model's operating point, or ``None``."""
+        return None
+
+    def geometry(self) -> Any:
+        """Viewer geometry (bodies as primitives placed from the state), or ``None``."""
+        return None
 
     def describe_parameters(self) -> list[tuple[str, float, str, str]]:
         """Rows (name, value, unit, description) of the parameter table."""

@@ -10,12 +10,14 @@ stable exactly when ``v**2 > g R / 3`` (the classical thin-disc result).
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
 from appell._validate import finite
 from appell.models.base import Model, Parameter
+from appell.models.protocol import FallCondition
 
 __all__ = ["DEFAULTS", "STATE_NAMES", "RollingDisc"]
 
@@ -60,7 +62,14 @@ class RollingDisc(Model):
     state_names = STATE_NAMES
     input_names = ()
     sigma_names = STATE_NAMES[:3]
-    fall_states = ("theta",)
+    state_units = ("rad/s", "rad/s", "rad/s", "rad", "rad", "m", "m", "rad")
+    angle_states = ("theta", "psi", "phi")
+    cyclic_coordinates = ("psi", "x", "y", "phi")
+    #: the disc lies on the ground at |theta| = pi/2 (singular kinematics): stop at 80 degrees
+    fall = FallCondition(("theta",), math.radians(80.0), "the disc fell over")
+    operating_point_parameters = (
+        Parameter("speed", 0.0, "m/s", "forward speed R sigma2", positive=False, lower=-1e4, upper=1e4),
+    )
     citation = (
         "Rolling wheel of X. Cao, D. C. Bui, D. Takács, G. Orosz, Autonomous Unicycle: "
         "Modeling, Dynamics, and Control, eqs. 1-25; stability bound v^2 > g R / 3."
@@ -149,7 +158,7 @@ class RollingDisc(Model):
         t : float
             Time at which the cyclic coordinates ``x`` and ``phi`` are evaluated (s).
         """
-        v = finite("speed", speed)
+        v = self.operating_point_values(speed=speed)["speed"]
         tt = finite("t", t)
         R = self.params["R"]
         x = np.zeros(self.n_states)
@@ -167,4 +176,4 @@ class RollingDisc(Model):
         B : ndarray, shape (8, 0)
             Empty: the disc has no inputs.
         """
-        return self.jacobian(self.operating_point(speed))
+        return super().linearize(speed=speed)

@@ -9,13 +9,15 @@ Parameters default to Table 2.
 
 from __future__ import annotations
 
-from typing import Any
+import math
+from typing import Any, ClassVar
 
 import numpy as np
 
 from appell._validate import finite
 from appell.errors import InvalidInputError
 from appell.models.base import Model, Parameter
+from appell.models.protocol import FallCondition
 
 __all__ = ["INPUT_NAMES", "STATE_NAMES", "TABLE_2", "Unicycle"]
 
@@ -52,9 +54,21 @@ STATE_NAMES = (
     "alpha",
     "beta",
 )
-#: Largest |v*| (m/s) and |omega*| (rad/s) accepted for an operating point.
+#: Largest |v*| (m/s) and |omega*| (rad/s) accepted for an operating point (beyond these
+#: the linear algebra overflows double precision; nothing physical is lost).
 MAX_SPEED = 1.0e4
 MAX_RATE = 1.0e6
+
+#: Keywords of the straight running of eq. 57.
+_OPERATING_POINT = (
+    Parameter("speed", 0.0, "m/s", "forward speed v* of eq. 57", positive=False, lower=-MAX_SPEED, upper=MAX_SPEED),
+    Parameter(
+        "omega_b", 0.0, "rad/s", "spin rate of the balancing flywheel", positive=False, lower=-MAX_RATE, upper=MAX_RATE
+    ),
+    Parameter(
+        "omega_s", 0.0, "rad/s", "spin rate of the steering flywheel", positive=False, lower=-MAX_RATE, upper=MAX_RATE
+    ),
+)
 
 #: Input order of eq. 55.
 INPUT_NAMES = ("M_w", "M_b", "M_s")
@@ -97,6 +111,15 @@ class Unicycle(Model):
     state_names = STATE_NAMES
     input_names = INPUT_NAMES
     sigma_names = STATE_NAMES[:6]
+    state_units = ("rad/s",) * 6 + ("rad", "rad", "rad", "m", "m", "rad", "rad", "rad")
+    input_units = ("N m", "N m", "N m")
+    angle_states = ("theta", "gamma", "psi", "phi", "alpha", "beta")
+    cyclic_coordinates = ("psi", "x_G", "y_G", "phi", "alpha", "beta")
+    #: 80 degrees of tilt or pitch, before the singularity of eq. 18 at |theta| = pi/2
+    fall = FallCondition(("theta", "gamma"), math.radians(80.0), "the body fell over")
+    monitored_states = ("theta", "gamma", "psi")
+    operating_point_parameters = _OPERATING_POINT
+    derived_units: ClassVar[dict[str, str]] = {"speed": "m/s"}
     citation = (
         "X. Cao, D. C. Bui, D. Takács, G. Orosz, Autonomous Unicycle: Modeling, "
         "Dynamics, and Control (Appellian approach)."
@@ -232,15 +255,9 @@ class Unicycle(Model):
         t : float
             Time at which the cyclic coordinates are evaluated (s).
         """
-        v = finite("speed", speed)
-        wb = finite("omega_b", omega_b)
-        ws = finite("omega_s", omega_s)
-        # beyond these the linear algebra overflows double precision; nothing physical is lost
-        if abs(v) > MAX_SPEED:
-            raise InvalidInputError(f"speed={v:g} m/s is outside |speed| <= {MAX_SPEED:g} m/s.")
-        for name, w in (("omega_b", wb), ("omega_s", ws)):
-            if abs(w) > MAX_RATE:
-                raise InvalidInputError(f"{name}={w:g} rad/s is outside |{name}| <= {MAX_RATE:g} rad/s.")
+        op = self.operating_point_values(speed=speed, omega_b=omega_b, omega_s=omega_s)
+        v, wb, ws = op["speed"], op["omega_b"], op["omega_s"]
+        t = finite("t", t)
         R = self.params["R"]
         x = np.zeros(self.n_states)
         x[1] = v / R
@@ -265,16 +282,16 @@ class Unicycle(Model):
 
         Angles are in radians; the flywheel rates default to zero as in the paper.
         """
-        x = self.operating_point(speed, omega_b, omega_s)
-        for name, value, idx in (("theta", theta, 6), ("gamma", gamma, 7), ("psi", psi, 8)):
-            v = finite(name, value)
-            if idx != 8 and abs(v) >= np.pi / 2:
-                raise InvalidInputError(
-                    f"{name}={v} rad is at or beyond the singularity |angle| = pi/2 of eq. 18; "
-                    "give an angle of magnitude below pi/2."
-                )
-            x[idx] = v
-        return x
+        return super().initial_state(speed=speed, omega_b=omega_b, omega_s=omega_s, theta=theta, gamma=gamma, psi=psi)
+
+    def _check_initial_value(self, name: str, value: Any) -> float:
+        v = finite(name, value)
+        if name in ("theta", "gamma") and abs(v) >= np.pi / 2:
+            raise InvalidInputError(
+                f"{name}={v} rad is at or beyond the singularity |angle| = pi/2 of eq. 18; "
+                "give an angle of magnitude below pi/2."
+            )
+        return v
 
     def linearize(
         self, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0
@@ -293,25 +310,19 @@ class Unicycle(Model):
         A : ndarray, shape (14, 14)
         B : ndarray, shape (14, 3)
         """
-        x = self.operating_point(speed, omega_b, omega_s)
-        return self.jacobian(x, np.zeros(self.n_inputs))
+        return super().linearize(speed=speed, omega_b=omega_b, omega_s=omega_s)
 
-    def state_space(self, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0) -> Any:
-        """The linearization as a python-control ``StateSpace`` (outputs: the full state)."""
-        import control
+    def derived_columns(self, x: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
+        """Angle rates (eq. 19), the speed ``R phi'`` of Fig. 6(h) and the flywheel rates of Fig. 7."""
+        out = super().derived_columns(x, u)
+        out["speed"] = self.params["R"] * out["phi_dot"]
+        return out
 
-        A, B = self.linearize(speed, omega_b, omega_s)
-        C = np.eye(self.n_states)
-        D = np.zeros((self.n_states, self.n_inputs))
-        return control.ss(
-            A,
-            B,
-            C,
-            D,
-            inputs=list(self.input_names),
-            outputs=list(self.state_names),
-            states=list(self.state_names),
-        )
+    def default_controller(self) -> Any:
+        """The paper's PD law (eqs. 67-68) with the gains (72)."""
+        from appell.control import PD
+
+        return PD()
 
     def contact_point_velocity(self, x: Any) -> np.ndarray:
         """Velocity of the wheel's material contact point P in F0 (eq. 5); zero by eq. 9.
@@ -336,16 +347,3 @@ class Unicycle(Model):
         cross = c_f2[..., :1] * e2x + c_f2[..., 1:2] * e2y + c_f2[..., 2:3] * e2z
         v_G = np.stack([x_dot, y_dot, z_dot], -1)
         return v_G + cross
-
-
-def _derived_columns(self: Unicycle, x: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
-    """Angle rates (eq. 19), the speed R phi' of Fig. 6(h) and the flywheel rates of Fig. 7."""
-    with np.errstate(all="ignore"):  # a run that ended non-finite may hold huge states
-        xdot = self._rhs_unchecked(x, u) if len(x) else np.zeros_like(x)
-    out = {f"{name}_dot": xdot[:, i] for i, name in enumerate(self.state_names) if i >= 6}
-    out["speed"] = self.params["R"] * out["phi_dot"]
-    return out
-
-
-Unicycle.derived_columns = _derived_columns  # type: ignore[attr-defined]
-Unicycle.fall_states = ("theta", "gamma")  # type: ignore[attr-defined]

@@ -1,0 +1,149 @@
+"""What a model declares so that every layer after the engine can use it.
+
+A :class:`~appell.models.base.Model` subclass states its physics once (``build``) and
+declares, with the small value types of this module, everything the generic layers
+(simulation, control, sweeps, scenario files, the CLI, the viewer, the report) need:
+
+* its parameters (:class:`Parameter`: name, default, unit, bounds, description) — the
+  single source from which scenario files, sweep axes, the CLI's ``--param`` and the
+  report's parameter table are generated;
+* state and input names with units (:attr:`Model.state_units`, :attr:`Model.input_units`),
+  which states are angles and which coordinates are cyclic;
+* the fall condition of a run (:class:`FallCondition`);
+* the keywords of its steady motions (:attr:`Model.operating_point_parameters`, each a
+  :class:`Parameter`), taken by ``model.operating_point(**keywords)``;
+* derived output columns, the states a run summary monitors, viewer geometry and a
+  default controller.
+
+Nothing here knows any model by name.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from appell.errors import InvalidInputError, InvalidParameterError
+
+__all__ = ["FallCondition", "Parameter"]
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A named scalar with its default, unit, bounds and description.
+
+    Used for the physical parameters of a model (the paper's Table 1/2) and for the
+    keywords of its operating points (speed, spin rates, ...).
+
+    Parameters
+    ----------
+    name : str
+        Identifier (also the keyword, the scenario key and the sweep axis name).
+    default : float
+        Default value (SI units), e.g. from the paper's parameter table.
+    unit : str
+        SI unit, e.g. ``"kg m^2"``; ``""`` for dimensionless values.
+    description : str
+        One line of text for tables and error messages.
+    positive : bool
+        Whether the value must be strictly positive (masses, lengths).
+    lower, upper : float, optional
+        Inclusive bounds (in addition to ``positive``).
+    """
+
+    name: str
+    default: float
+    unit: str
+    description: str
+    positive: bool = True
+    lower: float | None = None
+    upper: float | None = None
+
+    def check(self, value: Any, *, error: type[ValueError] = InvalidParameterError) -> float:
+        """``value`` as a float inside this parameter's range, else ``error`` naming it.
+
+        Parameters
+        ----------
+        value : float-like
+            The candidate value.
+        error : exception type
+            Raised on a bad value (``InvalidParameterError`` for model parameters,
+            ``InvalidInputError`` for operating-point keywords).
+
+        Returns
+        -------
+        float
+        """
+        unit = f" {self.unit}" if self.unit else ""
+        if isinstance(value, bool):
+            raise error(f"{self.name}={value!r} is not a number; give a value in{unit or ' SI units'}.")
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise error(f"{self.name}={value!r} is not a number; give a value in{unit or ' SI units'}.") from None
+        if not math.isfinite(v):
+            raise error(f"{self.name}={v} is not finite; give a finite value ({self.description}).")
+        if self.positive and v <= 0:
+            raise error(f"{self.name}={v} must be positive ({self.description}); give a value > 0{unit}.")
+        if self.lower is not None and v < self.lower:
+            raise error(f"{self.name}={v:g} is below its lower bound {self.lower:g}{unit} ({self.description}).")
+        if self.upper is not None and v > self.upper:
+            raise error(f"{self.name}={v:g} is above its upper bound {self.upper:g}{unit} ({self.description}).")
+        return v
+
+    def bounds_text(self) -> str:
+        """Human-readable admissible range, e.g. ``"> 0"``, ``"[-1e+04, 1e+04]"``."""
+        lo = f"{self.lower:g}" if self.lower is not None else ("0" if self.positive else "")
+        hi = f"{self.upper:g}" if self.upper is not None else ""
+        if self.positive and self.lower is None:
+            return "> 0" if not hi else f"(0, {hi}]"
+        if lo and hi:
+            return f"[{lo}, {hi}]"
+        if lo:
+            return f">= {lo}"
+        return f"<= {hi}" if hi else "any finite value"
+
+
+@dataclass(frozen=True)
+class FallCondition:
+    """When a run counts as fallen: ``|x_i| >= limit`` for one of ``states``.
+
+    The compiled solvers check exactly this form inside their loops (as an event).
+    ``function``, when given, is an additional Python predicate ``fell(x) -> bool``
+    evaluated by the Python reference solvers only.
+
+    Parameters
+    ----------
+    states : tuple of str
+        State names whose magnitude is limited (e.g. the lean angles).
+    limit : float
+        Default limit (rad for angles); a run may override it (``fall_angle``).
+    description : str
+        Text used in run summaries ("|theta| or |gamma| reached 80 deg").
+    function : callable, optional
+        ``fell(x) -> bool`` for conditions not of the form above.
+    """
+
+    states: tuple[str, ...]
+    limit: float
+    description: str = ""
+    function: Callable[[np.ndarray], bool] | None = None
+
+    def indices(self, state_names: Sequence[str]) -> list[int]:
+        """Positions of :attr:`states` in ``state_names`` (all must be present)."""
+        missing = [s for s in self.states if s not in state_names]
+        if missing:
+            raise InvalidInputError(
+                f"fall condition names {missing[0]!r}, which is not a state ({', '.join(state_names)})."
+            )
+        return [list(state_names).index(s) for s in self.states]
+
+    def text(self, limit: float | None = None) -> str:
+        """``"|theta| or |gamma| reached 80 deg"`` for the limit in force."""
+        lim = self.limit if limit is None else limit
+        names = " or ".join(f"|{s}|" for s in self.states)
+        return f"{names} reached {math.degrees(lim):.4g} deg"

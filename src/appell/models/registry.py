@@ -1,0 +1,106 @@
+"""One registry of models: scenario files, sweeps and the CLI name a model, this resolves it.
+
+Models come from three places, later ones overriding earlier ones:
+
+1. appell's own (``unicycle``, ``rolling_disc``, ``whipple``);
+2. installed packages, through the entry-point group ``appell.models`` — a package adds
+   a model with, in its ``pyproject.toml``::
+
+       [project.entry-points."appell.models"]
+       sleigh = "my_package.sleigh:ChaplyginSleigh"
+
+3. :func:`register` at run time (e.g. a model written in a script).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from appell.errors import InvalidInputError
+from appell.models.base import Model
+
+__all__ = ["ENTRY_POINT_GROUP", "available_models", "create_model", "model_class", "register"]
+
+#: Entry-point group through which installed packages add models.
+ENTRY_POINT_GROUP = "appell.models"
+
+_BUILTIN: dict[str, str] = {
+    "unicycle": "appell.models.unicycle:Unicycle",
+    "rolling_disc": "appell.models.rolling_disc:RollingDisc",
+    "whipple": "appell.models.bicycle:WhippleBicycle",
+}
+_registered: dict[str, type[Model]] = {}
+
+
+def _entry_points() -> dict[str, Any]:
+    from importlib.metadata import entry_points
+
+    try:
+        return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    except Exception:  # pragma: no cover - broken metadata of some other package
+        return {}
+
+
+def register(name: str, cls: type[Model]) -> type[Model]:
+    """Make ``cls`` available as ``name`` (scenario ``[model] name``, ``--model``).
+
+    Parameters
+    ----------
+    name : str
+        Registry name.
+    cls : type
+        A :class:`~appell.models.base.Model` subclass.
+
+    Returns
+    -------
+    type
+        ``cls`` (so that ``register`` can be used as ``register("x", X)`` in one line).
+    """
+    if not (isinstance(cls, type) and issubclass(cls, Model)):
+        raise InvalidInputError(
+            f"register({name!r}, {cls!r}): the model must be a subclass of appell.models.base.Model."
+        )
+    if not name or not name.replace("_", "").replace("-", "").isalnum():
+        raise InvalidInputError(f"model name {name!r} must be a non-empty word (letters, digits, '_' or '-').")
+    _registered[name] = cls
+    return cls
+
+
+def available_models() -> list[str]:
+    """Names of every model that can be resolved, sorted."""
+    return sorted(set(_BUILTIN) | set(_entry_points()) | set(_registered))
+
+
+def model_class(name: str) -> type[Model]:
+    """The model class registered as ``name``.
+
+    Raises
+    ------
+    InvalidInputError
+        For an unknown name (listing the available ones) or a registration that does not
+        import.
+    """
+    if name in _registered:
+        return _registered[name]
+    eps = _entry_points()
+    try:
+        if name in eps:
+            cls = eps[name].load()
+        elif name in _BUILTIN:
+            module, _, attr = _BUILTIN[name].partition(":")
+            cls = getattr(importlib.import_module(module), attr)
+        else:
+            raise InvalidInputError(f"unknown model {name!r}; available models: {', '.join(available_models())}.")
+    except InvalidInputError:
+        raise
+    except (ImportError, AttributeError) as exc:
+        raise InvalidInputError(f"model {name!r} is registered but cannot be imported: {exc}.") from None
+    if not (isinstance(cls, type) and issubclass(cls, Model)):
+        raise InvalidInputError(f"model {name!r} resolves to {cls!r}, which is not an appell Model subclass.")
+    return cls
+
+
+def create_model(name: str, **params: float) -> Model:
+    """An instance of the model ``name`` with the given parameters (SI units)."""
+    return model_class(name)(**params)
