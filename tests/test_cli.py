@@ -84,7 +84,10 @@ def test_locus_and_equations_commands(capsys, tmp_path):
 BAD = {
     "unknown key": ("[solver]\nmethod = 'rk4'\nstep = 0.1\n", r"solver\.step: unknown key"),
     "wrong type": ("[solver]\ndt = 'small'\n", r"solver\.dt: .*number"),
-    "negative mass": ("[model]\nm_w = -2.0\n", r"model\.m_w: .*greater than 0"),
+    "negative mass": ("[model]\nm_w = -2.0\n", r"model\.m_w: .*must be positive"),
+    "unknown model": ("[model]\nname = 'tricycle'\n", r"model\.name: unknown model 'tricycle'"),
+    "unknown parameter": ("[model]\nm_q = 1.0\n", r"model\.m_q: unknown key"),
+    "unknown state": ("[initial]\nomega_deg = 1.0\n", r"initial\.omega_deg: unknown key"),
     "dt <= 0": ("[solver]\ndt = 0.0\n", r"solver\.dt: .*greater than 0"),
     "invalid toml": ("[solver\ndt = 1\n", r"invalid TOML"),
     "angle at singularity": ("[initial]\ntheta_deg = 95.0\n", r"singularity"),

@@ -2,21 +2,22 @@
 
 Example (the paper's Table 3, set 2)::
 
-    [model]              # any subset of Table 1 (SI units); Table 2 for the rest
-    m_w = 2.0
+    [model]
+    name = "unicycle"    # a registered model (appell.models.registry); the default
+    m_w = 2.0            # any subset of the model's parameters (SI units)
 
     [operating_point]
     speed = 5.0          # v* (m/s)
     omega_b = 0.0        # flywheel rates (rad/s)
     omega_s = 0.0
 
-    [initial]            # eq. 73; *_deg in degrees, or theta/gamma/psi in radians
+    [initial]            # eq. 73; states by name in radians, angles also as <name>_deg
     theta_deg = 8.0
     gamma_deg = 8.0
     psi_deg = 8.0
 
     [controller]
-    type = "pd"          # "pd" (eqs. 67-68) or "none"
+    type = "pd"          # the model's PD law (eqs. 67-68), "default" or "none"
     gains = [15.0, 15.0, 30.0, 15.0, 15.0, 15.0]   # (p_w, d_w, p_b, d_b, p_s, d_s), eq. 72
 
     [solver]
@@ -25,7 +26,12 @@ Example (the paper's Table 3, set 2)::
     t_final = 20.0
 
     [limits]
-    fall_angle_deg = 80.0
+    fall_angle_deg = 80.0  # the model's fall condition (default: the model's limit)
+
+Every section whose keys belong to a model (``[model]``, ``[operating_point]``,
+``[initial]``, the number of PD gains) is validated against the protocol the model
+declares (:class:`appell.models.base.Model`): an unknown key or an out-of-range value
+gives one line naming the key.
 
     [output]
     name = "table3-set2"
@@ -42,6 +48,8 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from appell.errors import ScenarioError
+from appell.models.base import Model
+from appell.models.registry import DEFAULT_MODEL
 
 __all__ = ["Scenario", "format_validation_error", "load_scenario", "shipped_scenarios"]
 
@@ -56,87 +64,62 @@ def _finite(v: float) -> float:
     return v
 
 
-class ModelSection(_Strict):
-    """Table 1 parameters (SI units); omitted ones take their Table 2 values."""
+class _Open(BaseModel):
+    """A section whose keys the model declares (validated by :class:`Scenario` once the model is known)."""
 
-    m_w: float | None = Field(None, gt=0, description="mass of rolling wheel (kg)")
-    R: float | None = Field(None, gt=0, description="wheel radius (m)")
-    m: float | None = Field(None, gt=0, description="body mass (kg)")
-    h: float | None = Field(None, gt=0, description="wheel centre to body mass centre (m)")
-    J_x: float | None = Field(None, gt=0, description="body inertia about x3 (kg m^2)")
-    J_y: float | None = Field(None, gt=0, description="body inertia about y3 (kg m^2)")
-    J_z: float | None = Field(None, gt=0, description="body inertia about z3 (kg m^2)")
-    m_b: float | None = Field(None, gt=0, description="balancing flywheel mass (kg)")
-    r_b: float | None = Field(None, gt=0, description="balancing flywheel radius (m)")
-    m_s: float | None = Field(None, gt=0, description="steering flywheel mass (kg)")
-    r_s: float | None = Field(None, gt=0, description="steering flywheel radius (m)")
-    g: float | None = Field(None, gt=0, description="gravity (m/s^2)")
+    model_config = ConfigDict(extra="allow", frozen=True)
 
-    @field_validator("*")
-    @classmethod
-    def _is_finite(cls, v: float | None) -> float | None:
-        return None if v is None else _finite(v)
+    def values(self) -> dict[str, float]:
+        """The keys that were given, with their values."""
+        return {k: v for k, v in (self.model_extra or {}).items() if v is not None}
+
+    def __getattr__(self, item: str) -> Any:
+        # a key the file did not give reads as None (the model's default applies)
+        try:
+            return super().__getattr__(item)  # type: ignore[misc]
+        except AttributeError:
+            if item.startswith("_"):
+                raise
+            return None
+
+
+class ModelSection(_Open):
+    """Which model (``name``, from the registry) and any subset of its parameters (SI units)."""
+
+    name: str = Field(DEFAULT_MODEL, description="registry name of the model")
 
     def params(self) -> dict[str, float]:
         """The parameters that were given."""
-        return {k: v for k, v in self.model_dump().items() if v is not None}
+        return self.values()
 
 
-class OperatingPoint(_Strict):
-    """Straight running of eq. 57."""
-
-    speed: float = Field(5.0, description="v* (m/s); negative rolls backwards")
-    omega_b: float = Field(0.0, description="balancing flywheel rate (rad/s)")
-    omega_s: float = Field(0.0, description="steering flywheel rate (rad/s)")
-
-    _fin = field_validator("speed", "omega_b", "omega_s")(classmethod(lambda cls, v: _finite(v)))
+class OperatingPoint(_Open):
+    """The steady motion the run starts from: the model's operating-point keywords."""
 
 
-class Initial(_Strict):
-    """Initial angles of eq. 73: radians, or degrees with the ``_deg`` suffix."""
+class Initial(_Open):
+    """Initial values of states: radians for angles, or degrees with the ``_deg`` suffix."""
 
-    theta: float | None = None
-    gamma: float | None = None
-    psi: float | None = None
-    theta_deg: float | None = None
-    gamma_deg: float | None = None
-    psi_deg: float | None = None
-
-    @field_validator("*")
-    @classmethod
-    def _is_finite(cls, v: float | None) -> float | None:
-        return None if v is None else _finite(v)
-
-    @model_validator(mode="after")
-    def _one_unit(self) -> Initial:
-        for name in ("theta", "gamma", "psi"):
-            if getattr(self, name) is not None and getattr(self, f"{name}_deg") is not None:
-                raise ValueError(f"give either {name} (rad) or {name}_deg (deg), not both")
-        for name in ("theta", "gamma"):
-            value = self.radians(name)
-            if abs(value) >= math.pi / 2:
-                raise ValueError(f"{name} = {math.degrees(value):g} deg is at or beyond the singularity at 90 deg")
-        return self
-
-    def radians(self, name: str) -> float:
-        """The angle ``name`` in radians."""
-        rad = getattr(self, name)
-        if rad is not None:
-            return float(rad)
-        deg = getattr(self, f"{name}_deg")
-        return math.radians(deg) if deg is not None else 0.0
+    def radians(self, name: str) -> float | None:
+        """The state ``name`` as given (degrees converted), or ``None`` when not given."""
+        values = self.values()
+        if name in values:
+            return float(values[name])
+        if f"{name}_deg" in values:
+            return math.radians(float(values[f"{name}_deg"]))
+        return None
 
 
 class ControllerSection(_Strict):
-    """The feedback law."""
+    """The feedback law: the model's PD law, its default controller, or none."""
 
-    type: Literal["pd", "none"] = "pd"
-    gains: tuple[float, float, float, float, float, float] = (15.0, 15.0, 30.0, 15.0, 15.0, 15.0)
+    type: Literal["pd", "default", "none"] = "pd"
+    gains: tuple[float, ...] | None = Field(None, description="PD gains (p_1, d_1, p_2, d_2, ...); model default")
 
     @field_validator("gains")
     @classmethod
-    def _finite_gains(cls, v: tuple[float, ...]) -> tuple[float, ...]:
-        for g in v:
+    def _finite_gains(cls, v: tuple[float, ...] | None) -> tuple[float, ...] | None:
+        for g in v or ():
             _finite(g)
         return v
 
@@ -161,9 +144,9 @@ class SolverSection(_Strict):
 
 
 class Limits(_Strict):
-    """Fall limit on |theta| and |gamma|."""
+    """The fall limit of the model's fall condition (degrees; the model's default when omitted)."""
 
-    fall_angle_deg: float = Field(80.0, gt=0, lt=90)
+    fall_angle_deg: float | None = Field(None, gt=0, lt=90)
 
 
 class OutputSection(_Strict):
@@ -188,23 +171,45 @@ class Scenario(_Strict):
     output: OutputSection = OutputSection()
     description: str = ""
 
-    def build(self) -> tuple[Any, Any, Any]:
-        """``(model, x0, controller)`` of the scenario."""
-        from appell.control import PD
-        from appell.models.unicycle import Unicycle
+    @model_validator(mode="after")
+    def _check_against_model(self) -> Scenario:
+        _check_sections(self)
+        return self
 
-        model = Unicycle(**self.model.params())
-        op = self.operating_point
-        x0 = model.initial_state(
-            speed=op.speed,
-            theta=self.initial.radians("theta"),
-            gamma=self.initial.radians("gamma"),
-            psi=self.initial.radians("psi"),
-            omega_b=op.omega_b,
-            omega_s=op.omega_s,
-        )
-        controller = PD(*self.controller.gains) if self.controller.type == "pd" else None
-        return model, x0, controller
+    def model_class(self) -> type[Model]:
+        """The model class named by ``[model] name``."""
+        return _model_class(self.model.name)
+
+    def fall_angle(self) -> float | None:
+        """The fall limit in radians (the model's default when not given; None if it cannot fall)."""
+        cls = self.model_class()
+        if self.limits.fall_angle_deg is not None:
+            return math.radians(self.limits.fall_angle_deg)
+        return cls.fall.limit if cls.fall is not None else None
+
+    def build(self) -> tuple[Model, Any, Any]:
+        """``(model, x0, controller)`` of the scenario."""
+        cls = self.model_class()
+        model = cls(**self.model.params())
+        initial: dict[str, float] = {}
+        for name in cls.state_names:
+            value = self.initial.radians(name)
+            if value is not None:
+                initial[name] = value
+        x0 = model.initial_state(**self.operating_point.values(), **initial)
+        return model, x0, self.controller_for(model)
+
+    def controller_for(self, model: Model) -> Any:
+        """The controller of the ``[controller]`` section for ``model`` (None for ``"none"``)."""
+        kind = self.controller.type
+        if kind == "none":
+            return None
+        if kind == "default":
+            return model.default_controller()
+        from appell.control import PD
+
+        gains = self.controller.gains
+        return PD(*(gains if gains is not None else type(model).pd_default_gains))
 
     def run(self) -> Any:
         """Simulate the scenario and return the :class:`~appell.simulate.Solution`."""
@@ -212,6 +217,10 @@ class Scenario(_Strict):
 
         model, x0, controller = self.build()
         s = self.solver
+        extra: dict[str, Any] = {}
+        fall = self.fall_angle()
+        if fall is not None:
+            extra["fall_angle"] = fall
         sol = simulate(
             model,
             x0,
@@ -219,18 +228,96 @@ class Scenario(_Strict):
             s.dt,
             controller=controller,
             method=s.method,
-            fall_angle=math.radians(self.limits.fall_angle_deg),
             save_every=s.save_every,
             rtol=s.rtol,
             atol=s.atol,
+            **extra,
         )
         sol.meta["scenario"] = self.output.name
         return sol
 
 
+def _model_class(name: str) -> type[Model]:
+    from appell.errors import InvalidInputError
+    from appell.models.registry import model_class
+
+    try:
+        return model_class(name)
+    except InvalidInputError as exc:
+        raise _SectionError("model.name", str(exc).rstrip(".")) from None
+
+
+class _SectionError(ValueError):
+    """A problem with one key of a model-declared section (its location is ``loc``)."""
+
+    def __init__(self, loc: str, msg: str) -> None:
+        super().__init__(f"{loc}: {msg}")
+        self.loc = loc
+        self.msg = msg
+
+
+def _check_sections(sc: Scenario) -> None:
+    """Validate the model-declared sections against the model's protocol."""
+    from appell.errors import InvalidInputError, InvalidParameterError
+
+    cls = _model_class(sc.model.name)
+    for key, value in sc.model.values().items():
+        try:
+            cls.parameter(key).check(value)
+        except InvalidParameterError as exc:
+            if key not in {p.name for p in cls.parameters}:
+                names = ", ".join(p.name for p in cls.parameters)
+                raise _SectionError(f"model.{key}", f"unknown key (parameters of {cls.name}: {names})") from None
+            raise _SectionError(f"model.{key}", str(exc).rstrip(".")) from None
+    declared = {p.name: p for p in cls.operating_point_parameters}
+    for key, value in sc.operating_point.values().items():
+        if key not in declared:
+            names = ", ".join(declared) or "none"
+            raise _SectionError(f"operating_point.{key}", f"unknown key (keywords of {cls.name}: {names})")
+        try:
+            declared[key].check(value, error=InvalidInputError)
+        except InvalidInputError as exc:
+            raise _SectionError(f"operating_point.{key}", str(exc).rstrip(".")) from None
+    given = sc.initial.values()
+    for key, value in given.items():
+        name = key.removesuffix("_deg") if key.endswith("_deg") else key
+        if name not in cls.state_names or (key.endswith("_deg") and name not in cls.angle_states):
+            angles = ", ".join(f"{a}_deg" for a in cls.angle_states)
+            raise _SectionError(
+                f"initial.{key}",
+                f"unknown key (states of {cls.name}: {', '.join(cls.state_names)}; in degrees: {angles})",
+            )
+        if name != key and name in given:
+            raise _SectionError(f"initial.{key}", f"give either {name} (rad) or {key} (deg), not both")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise _SectionError(f"initial.{key}", f"must be a finite number (got {value!r})")
+    if sc.controller.type == "pd":
+        names = cls.gain_names()
+        if not names:
+            raise _SectionError("controller.type", f'{cls.name} declares no PD law; use type = "none" or "default"')
+        if sc.controller.gains is not None and len(sc.controller.gains) != len(names):
+            raise _SectionError(
+                "controller.gains",
+                f"{cls.name}'s PD law has {len(names)} gains ({', '.join(names)}); got {len(sc.controller.gains)}",
+            )
+    if sc.limits.fall_angle_deg is not None and cls.fall is None:
+        raise _SectionError("limits.fall_angle_deg", f"{cls.name} declares no fall condition")
+    # the model's own checks of the initial state (e.g. the singularity of eq. 18)
+    try:
+        model = cls(**sc.model.params())
+        initial = {n: sc.initial.radians(n) for n in cls.state_names if sc.initial.radians(n) is not None}
+        model.initial_state(**sc.operating_point.values(), **initial)
+    except (InvalidInputError, InvalidParameterError) as exc:
+        raise _SectionError("initial", str(exc).rstrip(".")) from None
+
+
 def format_validation_error(exc: ValidationError, source: str) -> str:
     """One line naming the first offending key and the problem."""
     err = exc.errors()[0]
+    inner = (err.get("ctx") or {}).get("error")
+    if isinstance(inner, _SectionError):
+        more = f" (and {len(exc.errors()) - 1} more)" if len(exc.errors()) > 1 else ""
+        return f"{source}: {inner.loc}: {inner.msg}{more}"
     loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
     msg = err["msg"]
     if err["type"] == "extra_forbidden":

@@ -18,8 +18,10 @@ from appell.analysis.stability import (
     RootLocus,
     critical_speed,
     critical_speed_closed_form,
+    pitch_tilt_pairs,
     root_locus,
     tilt_eigenvalues,
+    tilt_unstable,
 )
 from appell.analysis.transfer import (
     TransferFunctionInfo,
@@ -41,8 +43,10 @@ __all__ = [
     "critical_speed_closed_form",
     "eigen_analysis",
     "open_loop_polynomial",
+    "pitch_tilt_pairs",
     "root_locus",
     "tilt_eigenvalues",
+    "tilt_unstable",
     "transfer_functions",
     "transfer_functions_closed_form",
 ]

@@ -12,12 +12,18 @@ from appell.analysis.linear import LATERAL_LONGITUDINAL, _finite
 from appell.errors import InvalidInputError
 
 __all__ = [
+    "NEUTRAL_TOLERANCE",
     "RootLocus",
     "critical_speed",
     "critical_speed_closed_form",
+    "pitch_tilt_pairs",
     "root_locus",
     "tilt_eigenvalues",
+    "tilt_unstable",
 ]
+
+#: Relative tolerance below which a real part counts as neutral (critical_speed, sweeps).
+NEUTRAL_TOLERANCE = 1e-9
 
 
 def _block_polys(model: Any, speeds: np.ndarray, omega_b: float, omega_s: float) -> np.ndarray:
@@ -73,6 +79,32 @@ def _tilt_unstable(pitch: np.ndarray, tilt: np.ndarray, tol: float) -> np.ndarra
     """
     roots = np.concatenate([pitch, tilt], axis=1)
     return np.sum(roots.real > tol, axis=1) >= 2
+
+
+def pitch_tilt_pairs(
+    model: Any, speeds: Any, omega_b: float = 0.0, omega_s: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """The pitch pair lambda_{1,2} and the tilt/yaw pair lambda_{3,4} at many speeds (eqs. 62-66).
+
+    Parameters
+    ----------
+    model : Unicycle
+    speeds : array_like, shape (K,)
+        Speeds v* (m/s).
+    omega_b, omega_s : float
+        Flywheel spin rates (rad/s).
+
+    Returns
+    -------
+    pitch, tilt : ndarray, shape (K, 2)
+    """
+    v = np.atleast_1d(np.asarray(speeds, dtype=float))
+    return _split_modes(model, _block_polys(model, v, omega_b, omega_s))
+
+
+def tilt_unstable(pitch: np.ndarray, tilt: np.ndarray, tol: Any = NEUTRAL_TOLERANCE) -> np.ndarray:
+    """Whether the tilt is unstable at each speed (more than the one pitch root unstable)."""
+    return _tilt_unstable(pitch, tilt, tol)
 
 
 def tilt_eigenvalues(model: Any, speed: float, omega_b: float = 0.0, omega_s: float = 0.0) -> np.ndarray:

@@ -137,6 +137,19 @@ class Model:
         Keywords of :meth:`operating_point` with defaults, units and bounds.
     derived_units : dict
         Units of the columns returned by :meth:`derived_columns`.
+    final_outputs : dict
+        Summary columns of a run or sweep taken from the final value of a derived
+        column (``{"final_speed": "speed"}``).
+    pd_channels : tuple of (suffix, input, state)
+        Channels of a decentralised PD law ``input = p_<suffix> state + d_<suffix> state'``
+        (the state's rate from the kinematic equations); empty when the model has none.
+    pd_default_gains : tuple of float
+        Default gains ``(p_1, d_1, p_2, d_2, ...)`` of that law.
+    mode_metric_names : tuple of str
+        Columns :meth:`mode_metrics` adds to linear sweeps (e.g. the unicycle's pitch and
+        tilt modes).
+    metric_groups : dict
+        Model-specific names of groups of sweep columns (``metrics = ["..."]``).
     citation : str
         Where the model comes from.
 
@@ -164,6 +177,11 @@ class Model:
     monitored_states: ClassVar[tuple[str, ...]] = ()
     operating_point_parameters: ClassVar[tuple[Parameter, ...]] = ()
     derived_units: ClassVar[dict[str, str]] = {}
+    final_outputs: ClassVar[dict[str, str]] = {}
+    pd_channels: ClassVar[tuple[tuple[str, str, str], ...]] = ()
+    pd_default_gains: ClassVar[tuple[float, ...]] = ()
+    mode_metric_names: ClassVar[tuple[str, ...]] = ()
+    metric_groups: ClassVar[dict[str, tuple[str, ...]]] = {}
     citation: ClassVar[str] = ""
 
     _loaded: ClassVar[dict[str, Any]] = {}
@@ -550,6 +568,47 @@ class Model:
         if cls.monitored_states:
             return cls.monitored_states
         return tuple(s for s in cls.angle_states if s not in cls.cyclic_coordinates)
+
+    @classmethod
+    def gain_names(cls) -> tuple[str, ...]:
+        """Names ``p_<suffix>, d_<suffix>`` of the PD gains, in :attr:`pd_channels` order."""
+        return tuple(f"{k}_{suffix}" for suffix, _, _ in cls.pd_channels for k in ("p", "d"))
+
+    def linear_metrics(
+        self, speeds: Any, controllers: Sequence[Any] | None = None, **operating_point: float
+    ) -> dict[str, np.ndarray]:
+        """Linear-stability columns of a ``kind = "linear"`` sweep over ``speeds``.
+
+        The generic columns are ``open_max_re`` and ``n_unstable`` (eigenvalues of the
+        linearization at ``operating_point(speed=v, **operating_point)`` that are not
+        structural zeros) and, for each given controller, ``closed_max_re`` of
+        ``A + B dk/dx``. A model adds :attr:`mode_metric_names` columns by overriding.
+
+        Parameters
+        ----------
+        speeds : array_like, shape (K,)
+        controllers : sequence, optional
+            One controller (with ``jacobian(x)``) or ``None`` per speed.
+        **operating_point : float
+            The other operating-point keywords.
+        """
+        v = np.atleast_1d(np.asarray(speeds, dtype=float))
+        out = {k: np.full(len(v), np.nan) for k in ("open_max_re", "n_unstable", "closed_max_re")}
+        for k, speed in enumerate(v):
+            x = self.operating_point(speed=float(speed), **operating_point)
+            A, B = self.jacobian(x, np.zeros(self.n_inputs))
+            w = np.linalg.eigvals(A)
+            scale = max(1.0, float(np.max(np.abs(w))))
+            w = w[np.abs(w) > 1e-6 * scale]  # structural zeros of the kinematic rows
+            out["open_max_re"][k] = float(np.max(w.real)) if len(w) else 0.0
+            out["n_unstable"][k] = float(np.sum(w.real > 1e-9 * scale))
+            ctrl = controllers[k] if controllers is not None else None
+            if ctrl is not None:
+                Acl = A + B @ np.asarray(ctrl.jacobian(x), dtype=float)
+                wc = np.linalg.eigvals(Acl)
+                wc = wc[np.abs(wc) > 1e-6 * max(1.0, float(np.max(np.abs(wc))))]
+                out["closed_max_re"][k] = float(np.max(wc.real)) if len(wc) else 0.0
+        return out
 
     def operating_point_values(self, **keywords: Any) -> dict[str, float]:
         """Validated operating-point keywords (defaults filled in).

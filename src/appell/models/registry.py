@@ -20,7 +20,10 @@ from typing import Any
 from appell.errors import InvalidInputError
 from appell.models.base import Model
 
-__all__ = ["ENTRY_POINT_GROUP", "available_models", "create_model", "model_class", "register"]
+__all__ = ["DEFAULT_MODEL", "ENTRY_POINT_GROUP", "available_models", "create_model", "model_class", "register"]
+
+#: The model of a scenario or sweep file that names none (the seed paper's unicycle).
+DEFAULT_MODEL = "unicycle"
 
 #: Entry-point group through which installed packages add models.
 ENTRY_POINT_GROUP = "appell.models"

@@ -120,6 +120,19 @@ class Unicycle(Model):
     monitored_states = ("theta", "gamma", "psi")
     operating_point_parameters = _OPERATING_POINT
     derived_units: ClassVar[dict[str, str]] = {"speed": "m/s"}
+    final_outputs: ClassVar[dict[str, str]] = {
+        "final_speed": "speed",
+        "final_omega_b": "alpha_dot",
+        "final_omega_s": "beta_dot",
+    }
+    #: the PD law of eq. 67: M_w on the pitch, M_b on the tilt, M_s on the yaw
+    pd_channels = (("w", "M_w", "gamma"), ("b", "M_b", "theta"), ("s", "M_s", "psi"))
+    #: the gains (72)
+    pd_default_gains = (15.0, 15.0, 30.0, 15.0, 15.0, 15.0)
+    mode_metric_names = ("pitch_max_re", "tilt_max_re", "tilt_freq_hz", "tilt_stable")
+    metric_groups: ClassVar[dict[str, tuple[str, ...]]] = {
+        "final_flywheel_rates": ("final_omega_b", "final_omega_s"),
+    }
     citation = (
         "X. Cao, D. C. Bui, D. Takács, G. Orosz, Autonomous Unicycle: Modeling, "
         "Dynamics, and Control (Appellian approach)."
@@ -316,6 +329,43 @@ class Unicycle(Model):
         """Angle rates (eq. 19), the speed ``R phi'`` of Fig. 6(h) and the flywheel rates of Fig. 7."""
         out = super().derived_columns(x, u)
         out["speed"] = self.params["R"] * out["phi_dot"]
+        return out
+
+    def linear_metrics(
+        self, speeds: Any, controllers: Any = None, omega_b: float = 0.0, omega_s: float = 0.0, **_: float
+    ) -> dict[str, np.ndarray]:
+        """Pitch and tilt columns (eqs. 62-66) and the closed loop's spectrum (eq. 71) over ``speeds``.
+
+        The pitch/tilt split and the neutral-stability tolerance are those of
+        :func:`appell.analysis.critical_speed`; ``closed_max_re`` is the largest real part
+        of the six roots of p(lambda) for each given controller.
+        """
+        from appell.analysis import (
+            closed_loop_eigenvalues,
+            closed_loop_matrix,
+            pitch_tilt_pairs,
+            tilt_unstable,
+        )
+        from appell.analysis.stability import NEUTRAL_TOLERANCE
+
+        v = np.atleast_1d(np.asarray(speeds, dtype=float))
+        pitch, tilt = pitch_tilt_pairs(self, v, omega_b, omega_s)
+        scale = np.maximum(1.0, np.max(np.abs(pitch), axis=1))
+        roots = np.concatenate([pitch, tilt], axis=1).real
+        out = {
+            "pitch_max_re": np.max(pitch.real, axis=1),
+            "tilt_max_re": np.max(tilt.real, axis=1),
+            "tilt_freq_hz": np.max(np.abs(tilt.imag), axis=1) / (2 * math.pi),
+            # the tilt is stable when only the pitch root is unstable (as critical_speed counts)
+            "tilt_stable": ~tilt_unstable(pitch, tilt, NEUTRAL_TOLERANCE * scale[:, None]),
+            "open_max_re": np.maximum(np.max(pitch.real, axis=1), np.max(tilt.real, axis=1)),
+            "n_unstable": np.sum(roots > NEUTRAL_TOLERANCE * scale[:, None], axis=1).astype(float),
+            "closed_max_re": np.full(len(v), np.nan),
+        }
+        for k, ctrl in enumerate(controllers if controllers is not None else [None] * len(v)):
+            if ctrl is not None:
+                A_bar = closed_loop_matrix(self, ctrl, float(v[k]), omega_b, omega_s)
+                out["closed_max_re"][k] = float(np.max(closed_loop_eigenvalues(A_bar, self).real))
         return out
 
     def default_controller(self) -> Any:

@@ -32,7 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from appell.sweep.spec import LINEAR_METRICS, SweepError, SweepSpec, load_sweep
+from appell.models.base import Model
+from appell.sweep.spec import SweepError, SweepSpec, load_sweep, peak_column
 
 __all__ = [
     "MANIFEST_NAME",
@@ -53,7 +54,6 @@ __all__ = [
 MANIFEST_NAME = "manifest.json"
 RUNS_DIR = "runs"
 _FORMAT = 1
-_TOL = 1e-9  # the neutral-stability tolerance of appell.analysis.stability.critical_speed
 _SETTLE_DT = 0.01  # spacing (s) of the samples the settling time is read from
 
 
@@ -83,51 +83,46 @@ def metrics_from_solution(sol: Any, spec: SweepSpec) -> dict[str, Any]:
     Parameters
     ----------
     sol : Solution
-        A run of the unicycle (e.g. ``spec.scenario(i).run()``).
+        A run of the sweep's model (e.g. ``spec.scenario(i).run()``).
     spec : SweepSpec
-        Gives the settling band.
+        Gives the model and the settling band.
 
     Returns
     -------
     dict
         Column name to value, as in a sweep's row.
     """
+    cls = spec.model_class
     names = sol.state_names
-    idx = [names.index(n) for n in ("theta", "gamma", "psi")]
+    reported = cls.reported_states()
+    idx = [names.index(n) for n in reported]
     dt = float(sol.meta.get("dt", sol.t[1] - sol.t[0] if len(sol.t) > 1 else 1.0))
     every = _settle_every(dt)
     steps = np.rint(sol.t / dt).astype(np.int64)
     keep = (steps % every == 0) | (np.arange(len(sol.t)) == len(sol.t) - 1)
     band = math.radians(spec.settle_band_deg)
     peak = np.max(np.abs(sol.x[:, idx]), axis=0)
-    upeak = np.max(np.abs(sol.u), axis=0)
-    derived = sol.meta.get("derived") or {}
+    upeak = np.max(np.abs(sol.u), axis=0) if sol.u.shape[1] else np.zeros(0)
     row: dict[str, Any] = {
         "status": sol.status,
         "t_end": float(sol.t[-1]),
         "settle_time": _settle_time(sol.t[keep], sol.x[keep][:, idx], band, sol.status == "finished"),
-        "peak_theta_deg": math.degrees(peak[0]),
-        "peak_gamma_deg": math.degrees(peak[1]),
-        "peak_psi_deg": math.degrees(peak[2]),
-        "peak_M_w": float(upeak[0]),
-        "peak_M_b": float(upeak[1]),
-        "peak_M_s": float(upeak[2]),
-        "final_speed": float(np.asarray(derived["speed"])[-1]) if "speed" in derived else math.nan,
-        "final_omega_b": float(np.asarray(derived["alpha_dot"])[-1]) if "alpha_dot" in derived else math.nan,
-        "final_omega_s": float(np.asarray(derived["beta_dot"])[-1]) if "beta_dot" in derived else math.nan,
-        "energy": math.nan,
     }
-    if "alpha_dot" in derived:
-        from appell.models.unicycle import Unicycle
-
-        model = Unicycle(**sol.meta.get("params", {}))
+    for name, value in zip(reported, peak):
+        row[peak_column(cls, name)] = math.degrees(value) if name in cls.angle_states else float(value)
+    for name, value in zip(cls.input_names, upeak):
+        row[peak_column(cls, name)] = float(value)
+    for column, derived in cls.final_outputs.items():
+        row[column] = float(np.asarray(sol[derived])[-1])
+    if cls.input_names:
+        model = cls(**sol.meta.get("params", {}))
         power = np.abs(_input_powers(model, sol.x, sol.u)).sum(axis=1)
         row["energy"] = float(np.sum(0.5 * np.diff(sol.t) * (power[1:] + power[:-1])))
     return {k: row[k] for k in spec.metric_columns}
 
 
-def _input_powers(model: Any, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Power of each motor, ``u_j dP/du_j`` (columns M_w, M_b, M_s)."""
+def _input_powers(model: Model, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Power of each input, ``u_j dP/du_j`` (one column per input)."""
     m = u.shape[1]
     out = np.empty_like(u)
     for j in range(m):
@@ -150,7 +145,6 @@ def _scenarios(spec: SweepSpec, runs: range | np.ndarray) -> list[Any]:
 
 def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = None) -> dict[str, np.ndarray]:
     """Metrics of the runs with the batched compiled solver, grouped by solver settings."""
-    from appell.control import PD
     from appell.simulate import simulate_batch
 
     n = len(scenarios)
@@ -160,28 +154,31 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
     groups: dict[tuple[Any, ...], list[int]] = {}
     for i, sc in enumerate(scenarios):
         s = sc.solver
-        key = (sc.controller.type, s.method, s.dt, s.t_final, s.rtol, s.atol, sc.limits.fall_angle_deg)
+        key = (sc.controller.type, s.method, s.dt, s.t_final, s.rtol, s.atol, sc.fall_angle())
         groups.setdefault(key, []).append(i)
     band = math.radians(spec.settle_band_deg)
     want_settle = "settle_time" in cols
-    for (ctype, method, dt, t_final, rtol, atol, fall_deg), members in groups.items():
+    for (ctype, method, dt, t_final, rtol, atol, fall), members in groups.items():
         built = [scenarios[i].build() for i in members]
         model = built[0][0]
         X0 = np.stack([b[1] for b in built])
         P = np.stack([np.asarray(b[0].p, dtype=float) for b in built])
         kwargs: dict[str, Any] = {}
         if ctype == "pd":
-            kwargs["gains"] = np.stack([np.asarray(scenarios[i].controller.gains, dtype=float) for i in members])
+            kwargs["gains"] = np.stack(
+                [np.asarray(scenarios[i].controller.gains or type(model).pd_default_gains, float) for i in members]
+            )
+        if fall is not None:
+            kwargs["fall_angle"] = fall
         res = simulate_batch(
             model,
             X0,
             t_final,
             dt,
-            controller=PD() if ctype == "pd" else None,
+            controller=built[0][2],
             method=method.removesuffix("-python").removesuffix("-scipy"),
             save="all" if want_settle else "final",
             params=P,
-            fall_angle=math.radians(fall_deg),
             save_every=_settle_every(dt) if want_settle else 1,
             rtol=rtol,
             atol=atol,
@@ -189,33 +186,29 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
             memory_limit=math.inf,
             **kwargs,
         )
-        got = _batch_columns(res, band)
+        got = _batch_columns(res, band, type(model))
         idx = np.asarray(members)
         for c in cols:
             cols[c][idx] = got[c]
     return cols
 
 
-def _batch_columns(res: Any, band: float) -> dict[str, np.ndarray]:
+def _batch_columns(res: Any, band: float, cls: type[Model]) -> dict[str, np.ndarray]:
     """The sweep's metric columns from a :class:`appell.simulate.BatchResult`."""
     m = res.metrics()
     status = np.asarray(res.status, dtype=object)
-    out: dict[str, np.ndarray] = {
-        "status": status,
-        "t_end": np.asarray(m["t_end"], dtype=float),
-        "peak_theta_deg": np.degrees(m["peak_abs_theta"]),
-        "peak_gamma_deg": np.degrees(m["peak_abs_gamma"]),
-        "peak_psi_deg": np.degrees(m["peak_abs_psi"]),
-        "peak_M_w": m["peak_abs_M_w"],
-        "peak_M_b": m["peak_abs_M_b"],
-        "peak_M_s": m["peak_abs_M_s"],
-        "final_speed": m["final_speed"],
-        "final_omega_b": m["final_alpha_dot"],
-        "final_omega_s": m["final_beta_dot"],
-        "energy": m["motor_energy_abs"],
-    }
+    out: dict[str, np.ndarray] = {"status": status, "t_end": np.asarray(m["t_end"], dtype=float)}
+    for name in cls.reported_states():
+        peak = np.asarray(m[f"peak_abs_{name}"], dtype=float)
+        out[peak_column(cls, name)] = np.degrees(peak) if name in cls.angle_states else peak
+    for name in cls.input_names:
+        out[peak_column(cls, name)] = m[f"peak_abs_{name}"]
+    for column, derived in cls.final_outputs.items():
+        out[column] = m[f"final_{derived}"]
+    if cls.input_names:
+        out["energy"] = m["motor_energy_abs"]
     if res.x is not None:
-        idx = [res.state_names.index(n) for n in ("theta", "gamma", "psi")]
+        idx = [res.state_names.index(n) for n in cls.reported_states()]
         settle = np.full(len(status), np.nan)
         for i in range(len(status)):
             k = int(res.n_saved[i])
@@ -225,48 +218,33 @@ def _batch_columns(res: Any, band: float) -> dict[str, np.ndarray]:
 
 
 def _linear_rows(spec: SweepSpec, scenarios: list[Any]) -> dict[str, Any]:
-    """Open- and closed-loop eigenvalue metrics of the runs, batched per parameter set and rates."""
+    """Open- and closed-loop eigenvalue metrics of the runs, batched per parameter set and operating point."""
     import pandas as pd
 
-    from appell.analysis.linear import closed_loop_eigenvalues, closed_loop_matrix
-    from appell.analysis.stability import _block_polys, _split_modes, _tilt_unstable
-    from appell.control import PD
-    from appell.models.unicycle import Unicycle
-
+    cls = spec.model_class
     n = len(scenarios)
-    cols = {c: np.full(n, np.nan) for c in LINEAR_METRICS}
+    cols = {c: np.full(n, np.nan) for c in spec.all_metrics}
     groups: dict[tuple[Any, ...], list[int]] = {}
     for i, sc in enumerate(scenarios):
-        op = sc.operating_point
-        groups.setdefault((tuple(sorted(sc.model.params().items())), op.omega_b, op.omega_s), []).append(i)
+        others = tuple(sorted((k, v) for k, v in sc.operating_point.values().items() if k != "speed"))
+        groups.setdefault((tuple(sorted(sc.model.params().items())), others), []).append(i)
     closed = "closed_max_re" in spec.metric_columns or "closed_stable" in spec.metric_columns
-    for (params, wb, ws), members in groups.items():
-        model = Unicycle(**dict(params))
+    declared = {p.name: p.default for p in cls.operating_point_parameters}
+    for (params, others), members in groups.items():
+        model = cls(**dict(params))
         idx = np.asarray(members)
-        speeds = np.array([scenarios[i].operating_point.speed for i in members])
-        # the same pitch/tilt split and neutral-stability tolerance as critical_speed
-        pitch, tilt = _split_modes(model, _block_polys(model, speeds, wb, ws))
-        scale = np.maximum(1.0, np.max(np.abs(pitch), axis=1))
-        cols["pitch_max_re"][idx] = np.max(pitch.real, axis=1)
-        cols["tilt_max_re"][idx] = np.max(tilt.real, axis=1)
-        cols["tilt_freq_hz"][idx] = np.max(np.abs(tilt.imag), axis=1) / (2 * math.pi)
-        # the tilt is stable when only the pitch root is unstable (as critical_speed counts)
-        cols["tilt_stable"][idx] = ~_tilt_unstable(pitch, tilt, _TOL * scale[:, None])
-        cols["open_max_re"][idx] = np.maximum(np.max(pitch.real, axis=1), np.max(tilt.real, axis=1))
-        roots = np.concatenate([pitch, tilt], axis=1).real
-        cols["n_unstable"][idx] = np.sum(roots > _TOL * scale[:, None], axis=1)
-        if closed:
-            for i in members:
-                sc = scenarios[i]
-                if sc.controller.type != "pd":
-                    continue
-                op = sc.operating_point
-                A_bar = closed_loop_matrix(model, PD(*sc.controller.gains), op.speed, op.omega_b, op.omega_s)
-                cols["closed_max_re"][i] = float(np.max(closed_loop_eigenvalues(A_bar, model).real))
+        speeds = np.array(
+            [scenarios[i].operating_point.values().get("speed", declared.get("speed", 0.0)) for i in members]
+        )
+        controllers = [scenarios[i].controller_for(model) for i in members] if closed else None
+        got = model.linear_metrics(speeds, controllers, **dict(others))
+        for c, v in got.items():
+            if c in cols:
+                cols[c][idx] = v
     re = cols["closed_max_re"]
     out: dict[str, Any] = {}
     for c in spec.metric_columns:
-        if c == "tilt_stable":
+        if c.endswith("_stable") and c != "closed_stable":
             out[c] = cols[c].astype(bool)
         elif c == "n_unstable":
             out[c] = cols[c].astype(np.int64)

@@ -31,10 +31,11 @@ points, so grid points are compared on the same random parameter sets). Example:
 
 with ``samples = 500`` and ``seed = 1`` at the top level when any axis is random.
 
-Axis paths: ``model.<Table 1 name>``, ``operating_point.speed|omega_b|omega_s``,
-``initial.theta|gamma|psi`` (rad) or ``initial.theta_deg|gamma_deg|psi_deg``,
-``controller.gains[i]`` or ``controller.p_w|d_w|p_b|d_b|p_s|d_s``, ``solver.dt|t_final|rtol|atol``
-and ``limits.fall_angle_deg``.
+Axis paths come from the base scenario's model (``[model] name``, its declared protocol):
+``model.<parameter>``, ``operating_point.<keyword>``, ``initial.<state>`` (rad for angles)
+or ``initial.<angle>_deg``, ``controller.gains[i]`` or ``controller.<gain name>`` (the
+model's PD gains, e.g. ``p_w`` for the unicycle), ``solver.dt|t_final|rtol|atol`` and
+``limits.fall_angle_deg``.
 """
 
 from __future__ import annotations
@@ -54,77 +55,83 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from appell.errors import AppellError, ScenarioError
+from appell.models.base import Model
 from appell.scenario import Scenario, format_validation_error, load_scenario
 
 __all__ = [
-    "GAIN_NAMES",
     "LINEAR_METRICS",
-    "METRIC_GROUPS",
-    "SIMULATE_METRICS",
     "Axis",
     "FieldRef",
     "SweepError",
     "SweepSpec",
+    "linear_metrics",
     "load_sweep",
+    "metric_groups",
+    "peak_column",
     "resolve_path",
+    "section_fields",
     "shipped_sweeps",
+    "simulate_metrics",
     "spec_from_dict",
 ]
 
-#: Names of the six PD gains of eq. 68, in the order of ``controller.gains``.
-GAIN_NAMES = ("p_w", "d_w", "p_b", "d_b", "p_s", "d_s")
+#: Generic per-run columns of a ``kind = "linear"`` sweep (eigenvalues of the linearization);
+#: a model adds its own mode columns (:attr:`appell.models.base.Model.mode_metric_names`).
+LINEAR_METRICS = ("open_max_re", "n_unstable", "closed_max_re", "closed_stable")
 
-#: Per-run columns of a ``kind = "simulate"`` sweep (units in the names or SI).
-SIMULATE_METRICS = (
-    "status",
-    "t_end",
-    "settle_time",
-    "peak_theta_deg",
-    "peak_gamma_deg",
-    "peak_psi_deg",
-    "peak_M_w",
-    "peak_M_b",
-    "peak_M_s",
-    "final_speed",
-    "final_omega_b",
-    "final_omega_s",
-    "energy",
-)
-
-#: Per-run columns of a ``kind = "linear"`` sweep (eigenvalues of the linearization).
-LINEAR_METRICS = (
-    "pitch_max_re",
-    "tilt_max_re",
-    "tilt_freq_hz",
-    "tilt_stable",
-    "open_max_re",
-    "n_unstable",
-    "closed_max_re",
-    "closed_stable",
-)
-
-#: Names accepted in ``metrics = [...]`` besides single column names.
-METRIC_GROUPS: dict[str, tuple[str, ...]] = {
-    "peak_angles": ("peak_theta_deg", "peak_gamma_deg", "peak_psi_deg"),
-    "peak_theta": ("peak_theta_deg",),
-    "peak_gamma": ("peak_gamma_deg",),
-    "peak_psi": ("peak_psi_deg",),
-    "peak_torques": ("peak_M_w", "peak_M_b", "peak_M_s"),
-    "final_flywheel_rates": ("final_omega_b", "final_omega_s"),
-    "open_loop": ("pitch_max_re", "tilt_max_re", "tilt_freq_hz", "tilt_stable", "open_max_re", "n_unstable"),
-    "closed_loop": ("closed_max_re", "closed_stable"),
-}
-
-_SECTION_FIELDS: dict[str, tuple[str, ...]] = {
-    "model": ("m_w", "R", "m", "h", "J_x", "J_y", "J_z", "m_b", "r_b", "m_s", "r_s", "g"),
-    "operating_point": ("speed", "omega_b", "omega_s"),
-    "initial": ("theta", "gamma", "psi", "theta_deg", "gamma_deg", "psi_deg"),
-    "solver": ("dt", "t_final", "rtol", "atol"),
-    "limits": ("fall_angle_deg",),
-}
+_SOLVER_FIELDS = ("dt", "t_final", "rtol", "atol")
 #: Sections whose fields do not change the linearization (rejected on ``kind = "linear"``).
 _NOT_LINEAR = ("initial", "solver", "limits")
-_PATH = re.compile(r"^([a-z_]+)\.([A-Za-z_]+)(?:\[(\d+)\])?$")
+_PATH = re.compile(r"^([a-z_]+)\.([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
+
+
+def peak_column(model_cls: type[Model], name: str) -> str:
+    """Column of the peak magnitude of a state or input: ``peak_<angle>_deg`` or ``peak_<name>``."""
+    return f"peak_{name}_deg" if name in model_cls.angle_states else f"peak_{name}"
+
+
+def simulate_metrics(model_cls: type[Model]) -> tuple[str, ...]:
+    """Per-run columns of a ``kind = "simulate"`` sweep of ``model_cls`` (units in the names or SI)."""
+    cols = ["status", "t_end", "settle_time"]
+    cols += [peak_column(model_cls, s) for s in model_cls.reported_states()]
+    cols += [peak_column(model_cls, u) for u in model_cls.input_names]
+    cols += list(model_cls.final_outputs)
+    if model_cls.input_names:
+        cols.append("energy")
+    return tuple(cols)
+
+
+def linear_metrics(model_cls: type[Model]) -> tuple[str, ...]:
+    """Per-run columns of a ``kind = "linear"`` sweep of ``model_cls``."""
+    return tuple(model_cls.mode_metric_names) + LINEAR_METRICS
+
+
+def metric_groups(model_cls: type[Model]) -> dict[str, tuple[str, ...]]:
+    """Names accepted in ``metrics = [...]`` besides single column names."""
+    angles = tuple(peak_column(model_cls, s) for s in model_cls.reported_states() if s in model_cls.angle_states)
+    groups: dict[str, tuple[str, ...]] = {
+        "peak_angles": angles,
+        "peak_inputs": tuple(peak_column(model_cls, u) for u in model_cls.input_names),
+        "peak_torques": tuple(peak_column(model_cls, u) for u in model_cls.input_names),
+        "final_outputs": tuple(model_cls.final_outputs),
+        "open_loop": (*model_cls.mode_metric_names, "open_max_re", "n_unstable"),
+        "closed_loop": ("closed_max_re", "closed_stable"),
+    }
+    for st in model_cls.reported_states():
+        groups[f"peak_{st}"] = (peak_column(model_cls, st),)
+    groups.update(model_cls.metric_groups)
+    return {k: v for k, v in groups.items() if v}
+
+
+def section_fields(model_cls: type[Model]) -> dict[str, tuple[str, ...]]:
+    """The numeric scenario fields an axis may address, by section, for ``model_cls``."""
+    return {
+        "model": tuple(p.name for p in model_cls.parameters),
+        "operating_point": tuple(p.name for p in model_cls.operating_point_parameters),
+        "initial": tuple(model_cls.state_names) + tuple(f"{a}_deg" for a in model_cls.angle_states),
+        "solver": _SOLVER_FIELDS,
+        "limits": ("fall_angle_deg",) if model_cls.fall is not None else (),
+    }
 
 
 class SweepError(AppellError, RuntimeError):
@@ -163,7 +170,7 @@ class FieldRef:
 
     def get(self, data: Mapping[str, Any]) -> float | None:
         """The field's value in a scenario dump (``None`` when unset)."""
-        value = data[self.section][self.key]
+        value = data[self.section].get(self.key)
         if self.index is not None:
             value = value[self.index]
         return None if value is None else float(value)
@@ -179,58 +186,71 @@ class FieldRef:
         section[self.key] = value
         if self.section == "initial":  # the axis overrides the base angle in either unit
             other = self.key.removesuffix("_deg") if self.key.endswith("_deg") else f"{self.key}_deg"
-            section[other] = None
+            section.pop(other, None)
 
-    def base_value(self, data: Mapping[str, Any]) -> float:
-        """The value in the base scenario, with Table 2 / default for unset fields."""
+    def base_value(self, data: Mapping[str, Any], model_cls: type[Model]) -> float:
+        """The value in the base scenario, with the model's default for unset fields."""
         value = self.get(data)
         if value is not None:
             return value
         if self.section == "model":
-            from appell.models.unicycle import TABLE_2
-
-            return float(TABLE_2[self.key])
+            return float(model_cls.parameter(self.key).default)
+        if self.section == "operating_point":
+            declared = {p.name: p for p in model_cls.operating_point_parameters}
+            return float(declared[self.key].default)
+        if self.section == "controller" and self.index is not None:
+            return float(model_cls.pd_default_gains[self.index])
         if self.section == "initial":
             name = self.key.removesuffix("_deg")
-            other = data["initial"][name if self.key.endswith("_deg") else f"{name}_deg"]
+            other = data["initial"].get(name if self.key.endswith("_deg") else f"{name}_deg")
             if other is None:
                 return 0.0
             return math.degrees(other) if self.key.endswith("_deg") else math.radians(other)
+        if self.section == "limits" and model_cls.fall is not None:
+            return math.degrees(model_cls.fall.limit)
         return 0.0
 
 
-def _examples() -> str:
-    return "e.g. operating_point.speed, model.m_w, initial.theta_deg, controller.gains[2], controller.p_b"
+def _examples(model_cls: type[Model]) -> str:
+    fields = section_fields(model_cls)
+    ex = [f"{sec}.{names[0]}" for sec, names in fields.items() if names]
+    if model_cls.gain_names():
+        ex.append(f"controller.{model_cls.gain_names()[0]}")
+    return "e.g. " + ", ".join(ex)
 
 
-def resolve_path(path: str) -> FieldRef:
-    """The scenario field named by an axis path.
+def resolve_path(path: str, model_cls: type[Model]) -> FieldRef:
+    """The scenario field named by an axis path, for a scenario of ``model_cls``.
 
     Raises
     ------
     ValueError
-        If the path does not name a numeric scenario field.
+        If the path does not name a numeric scenario field of that model.
     """
     m = _PATH.match(path.strip())
     if m is None:
-        raise ValueError(f"unknown axis (write section.field, {_examples()})")
+        raise ValueError(f"unknown axis (write section.field, {_examples(model_cls)})")
     section, key, index = m.group(1), m.group(2), m.group(3)
+    gains = model_cls.gain_names()
     if section == "controller":
-        if key in GAIN_NAMES and index is None:
-            return FieldRef("controller", "gains", GAIN_NAMES.index(key))
-        if key == "gains" and index is not None:
+        if key in gains and index is None:
+            return FieldRef("controller", "gains", gains.index(key))
+        if key == "gains" and index is not None and gains:
             i = int(index)
-            if not 0 <= i < len(GAIN_NAMES):
-                raise ValueError(f"unknown axis: controller.gains has indices 0..{len(GAIN_NAMES) - 1}")
+            if not 0 <= i < len(gains):
+                raise ValueError(f"unknown axis: controller.gains has indices 0..{len(gains) - 1}")
             return FieldRef("controller", "gains", i)
-        raise ValueError("unknown axis: controller fields are gains[0..5] or " + ", ".join(GAIN_NAMES))
-    fields = _SECTION_FIELDS.get(section)
+        if not gains:
+            raise ValueError(f"unknown axis: {model_cls.name} declares no PD gains")
+        raise ValueError(f"unknown axis: controller fields are gains[0..{len(gains) - 1}] or " + ", ".join(gains))
+    all_fields = section_fields(model_cls)
+    fields = all_fields.get(section)
     if fields is None:
         raise ValueError(
-            f"unknown axis: no numeric section {section!r} (sections: controller, {', '.join(_SECTION_FIELDS)})"
+            f"unknown axis: no numeric section {section!r} (sections: controller, {', '.join(all_fields)})"
         )
     if key not in fields or index is not None:
-        raise ValueError(f"unknown axis: {section} has the numeric fields {', '.join(fields)}")
+        raise ValueError(f"unknown axis: {section} has the numeric fields {', '.join(fields) or 'none'}")
     return FieldRef(section, key)
 
 
@@ -325,17 +345,18 @@ class SweepSpec(_Strict):
     seed: int = Field(0, ge=0, description="seed of the random draws")
     chunk_size: int = Field(100, ge=1, description="runs per task and per Parquet file")
     metrics: tuple[str, ...] | None = Field(None, description="metrics to record (default: all)")
-    settle_band_deg: float = Field(0.5, gt=0, lt=90, description="settling band on |theta|,|gamma|,|psi|")
+    settle_band_deg: float = Field(0.5, gt=0, lt=90, description="settling band on the model's reported states")
 
     @model_validator(mode="after")
     def _semantics(self) -> SweepSpec:
         seen: dict[str, str] = {}
         base = self.base.model_dump()
+        cls = self.model_class
         for path, axis in self.axes.items():
             for target in (path, *axis.link):
                 loc = f"axes.{path}" if target == path else f"axes.{path}.link"
                 try:
-                    ref = resolve_path(target)
+                    ref = resolve_path(target, cls)
                 except ValueError as exc:
                     raise _KeyedError(loc, f"{exc} (got {target!r})") from None
                 if ref.canonical in seen:
@@ -343,7 +364,7 @@ class SweepSpec(_Strict):
                 seen[ref.canonical] = path
                 if self.kind == "linear" and ref.section in _NOT_LINEAR:
                     raise _KeyedError(loc, f'{target} does not change the linearization (kind = "linear")')
-                if axis.relative and ref.base_value(base) == 0.0:
+                if axis.relative and ref.base_value(base, cls) == 0.0:
                     raise _KeyedError(loc, f"relative = true needs a nonzero base value of {target}")
         random = [p for p, a in self.axes.items() if a.is_random]
         if random and self.samples is None:
@@ -352,7 +373,7 @@ class SweepSpec(_Strict):
             raise _KeyedError("samples", "samples is given but no axis has a distribution")
         if self.metrics is not None:
             allowed = set(self.all_metrics) | {
-                g for g, cols in METRIC_GROUPS.items() if set(cols) <= set(self.all_metrics)
+                g for g, cols in metric_groups(cls).items() if set(cols) <= set(self.all_metrics)
             }
             for i, name in enumerate(self.metrics):
                 if name not in allowed:
@@ -364,9 +385,15 @@ class SweepSpec(_Strict):
 
     # ------------------------------------------------------------------ layout
     @property
+    def model_class(self) -> type[Model]:
+        """The model of the base scenario."""
+        return self.base.model_class()
+
+    @property
     def all_metrics(self) -> tuple[str, ...]:
         """Every metric column of this kind of sweep."""
-        return SIMULATE_METRICS if self.kind == "simulate" else LINEAR_METRICS
+        cls = self.model_class
+        return simulate_metrics(cls) if self.kind == "simulate" else linear_metrics(cls)
 
     @property
     def metric_columns(self) -> tuple[str, ...]:
@@ -375,7 +402,7 @@ class SweepSpec(_Strict):
             return self.all_metrics
         wanted: set[str] = set()
         for name in self.metrics:
-            wanted |= set(METRIC_GROUPS.get(name, (name,)))
+            wanted |= set(metric_groups(self.model_class).get(name, (name,)))
         if self.kind == "simulate":
             wanted |= {"status", "t_end"}
         return tuple(c for c in self.all_metrics if c in wanted)
@@ -388,7 +415,7 @@ class SweepSpec(_Strict):
     @cached_property
     def refs(self) -> dict[str, tuple[FieldRef, ...]]:
         """Scenario fields written by each axis (the axis itself, then its links)."""
-        return {p: tuple(resolve_path(t) for t in (p, *a.link)) for p, a in self.axes.items()}
+        return {p: tuple(resolve_path(t, self.model_class) for t in (p, *a.link)) for p, a in self.axes.items()}
 
     @property
     def grid_shape(self) -> tuple[int, ...]:
@@ -432,7 +459,7 @@ class SweepSpec(_Strict):
         for path, axis in self.axes.items():
             raw = cols[path]
             if axis.relative:
-                raw = raw * self.refs[path][0].base_value(base)
+                raw = raw * self.refs[path][0].base_value(base, self.model_class)
             out[path] = np.ascontiguousarray(raw, dtype=float)
         return out
 
@@ -453,9 +480,10 @@ class SweepSpec(_Strict):
         axis = self.axes[path]
         base = self.base.model_dump()
         refs = self.refs[path]
-        factor = value / refs[0].base_value(base) if axis.relative else None
+        cls = self.model_class
+        factor = value / refs[0].base_value(base, cls) if axis.relative else None
         for ref in refs:
-            yield ref, (factor * ref.base_value(base) if factor is not None else value)
+            yield ref, (factor * ref.base_value(base, cls) if factor is not None else value)
 
     def scenario_data(self, values: Mapping[str, float]) -> dict[str, Any]:
         """Scenario dump of the base with the given axis values written in."""
