@@ -220,8 +220,12 @@ class Model:
 
         here = Path(__file__).resolve().parent
         mech = here.parent / "mechanics"
+        try:
+            own = [Path(inspect.getfile(cls))]
+        except (TypeError, OSError):  # a class defined interactively: no source file to key on
+            own = []
         files = [
-            Path(inspect.getfile(cls)),
+            *own,
             here / "base.py",
             mech / "appell.py",
             mech / "codegen.py",

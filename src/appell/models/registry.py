@@ -20,7 +20,15 @@ from typing import Any
 from appell.errors import InvalidInputError
 from appell.models.base import Model
 
-__all__ = ["DEFAULT_MODEL", "ENTRY_POINT_GROUP", "available_models", "create_model", "model_class", "register"]
+__all__ = [
+    "DEFAULT_MODEL",
+    "ENTRY_POINT_GROUP",
+    "available_models",
+    "create_model",
+    "model_class",
+    "register",
+    "runtime_registered",
+]
 
 #: The model of a scenario or sweep file that names none (the seed paper's unicycle).
 DEFAULT_MODEL = "unicycle"
@@ -68,6 +76,14 @@ def register(name: str, cls: type[Model]) -> type[Model]:
         raise InvalidInputError(f"model name {name!r} must be a non-empty word (letters, digits, '_' or '-').")
     _registered[name] = cls
     return cls
+
+
+def runtime_registered(name: str) -> type[Model] | None:
+    """The class registered as ``name`` with :func:`register` in this process, if any.
+
+    Sweeps send such a class to their workers, which cannot import it by name.
+    """
+    return _registered.get(name)
 
 
 def available_models() -> list[str]:

@@ -291,7 +291,7 @@ def evaluate(spec: SweepSpec, runs: Sequence[int] | range | None = None, *, thre
 _SPEC_CACHE: dict[str, SweepSpec] = {}
 
 
-def run_chunk(spec_json: str, chunk: int, spec_hash: str | None = None) -> Any:
+def run_chunk(spec_json: str, chunk: int, spec_hash: str | None = None, model: type[Model] | None = None) -> Any:
     """The Dask task: the rows of one chunk (the numba kernels use one thread per task).
 
     Parameters
@@ -303,11 +303,18 @@ def run_chunk(spec_json: str, chunk: int, spec_hash: str | None = None) -> Any:
     spec_hash : str, optional
         The client's :meth:`~appell.sweep.SweepSpec.spec_hash`; a worker whose appell reads
         the spec differently (another version) refuses to compute.
+    model : type, optional
+        The model class, sent along when the client registered it at run time (a model
+        defined in a script, which the worker cannot import by name).
 
     Returns
     -------
     pandas.DataFrame
     """
+    if model is not None:
+        from appell.models.registry import register
+
+        register(model.name, model)
     spec = _SPEC_CACHE.get(spec_json)
     if spec is None:
         spec = SweepSpec.model_validate_json(spec_json)
@@ -698,8 +705,12 @@ def _drive(
     failures = 0
     key_of: dict[str, int] = {}
 
+    from appell.models.registry import runtime_registered
+
+    model = runtime_registered(spec.base.model.name)
+
     def submit(k: int) -> Any:
-        fut = client.submit(run_chunk, spec_json, k, spec_hash, key=f"appell-sweep-{token}-{k:06d}", pure=False)
+        fut = client.submit(run_chunk, spec_json, k, spec_hash, model, key=f"appell-sweep-{token}-{k:06d}", pure=False)
         key_of[fut.key] = k
         return fut
 
