@@ -40,7 +40,8 @@ def test_simulate_command_writes_solution_and_figures(capsys, tmp_path):
     assert code == 0, err
     for f in ("short.csv", "short.npz", "short_fig6.png", "short_fig7.png"):
         assert (tmp_path / "o" / f).exists(), f
-    assert "status: finished" in out and "peak |torque|" in out
+    assert "status: finished" in out and "peak |input|: M_w = " in out and " N m" in out
+    assert " rad/s" in out and " deg" in out  # every final state with its unit
     sol = Solution.load(tmp_path / "o" / "short.npz")
     assert sol.t[-1] == pytest.approx(1.0) and sol.status == "finished"
 
@@ -117,7 +118,7 @@ def test_missing_file_and_bad_options(capsys, tmp_path):
     code, _, err = run(capsys, "analyze", "--speed", "nan")
     assert code == 2 and "speed" in err
     code, _, err = run(capsys, "analyze", "--gains", "1,2,3")
-    assert code == 2 and "six numbers" in err
+    assert code == 2 and "give 6 numbers p_w,d_w,p_b,d_b,p_s,d_s" in err
     code, _, err = run(capsys, "analyze", "--param", "m_w=-1")
     assert code == 2 and "m_w" in err
     code, _, err = run(capsys, "locus", "--vmax", "-3")
@@ -199,3 +200,29 @@ def test_out_of_range_operating_point_and_bad_steps(capsys, tmp_path):
     sc.write_text("[initial]\ngamma_deg = 85.0\n")
     code, _, err = run(capsys, "simulate", str(sc), "--out", str(tmp_path / "o"))
     assert code == 2 and "|gamma|" in err
+
+
+def test_generic_model_options(capsys, tmp_path):
+    """analyze and locus work on any registered model through its declared protocol."""
+    code, out, err = run(capsys, "analyze", "--model", "rolling_disc", "--speed", "2.0")
+    assert code == 0, err
+    # the disc's upright rolling is (neutrally) stable above sqrt(gR/3) = 0.99 m/s: two lean/yaw roots
+    assert "RollingDisc" in out and "8.9726i" in out and "open loop is stable" in out
+    code, out, err = run(capsys, "analyze", "--model", "rolling_disc", "--speed", "0.5")
+    assert code == 0 and "open loop is unstable" in out
+    code, out, err = run(capsys, "locus", "--model", "rolling_disc", "--vmax", "3", "--n", "61", "--out", str(tmp_path))
+    assert code == 0, err
+    assert "stable for speeds 1" in out and (tmp_path / "locus_rolling_disc.csv").exists()
+    for args, fragment in (
+        (("analyze", "--model", "tricycle"), "unknown model 'tricycle'"),
+        (("analyze", "--model", "rolling_disc", "--omega-b", "3"), "--omega-b: rolling_disc has no operating-point"),
+        (("analyze", "--op", "foo=1"), "--op foo: unicycle has no operating-point keyword 'foo'"),
+        (("analyze", "--op", "speed"), "--op 'speed': write NAME=VALUE"),
+        (("analyze", "--speed", "1e9"), "--speed 1e+09: speed=1e+09 is above its upper bound"),
+        (("analyze", "--param", "m_w=-1"), "--param m_w=-1: m_w=-1.0 must be positive"),
+        (("analyze", "--param", "m_q=1"), "unknown parameter 'm_q'"),
+        (("analyze", "--model", "rolling_disc", "--gains", "1,2"), "rolling_disc declares no PD law"),
+    ):
+        code, _, err = run(capsys, *args)
+        assert code == 2 and fragment in err, (args, err)
+        assert len(err.strip().splitlines()) == 1

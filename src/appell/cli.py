@@ -27,7 +27,7 @@ __all__ = ["app", "main"]
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
-    help="Gibbs–Appell dynamics of the autonomous unicycle: derive, analyse, control, simulate.",
+    help="Gibbs–Appell dynamics of nonholonomic vehicles: derive, analyse, control, simulate.",
 )
 console = Console()
 err_console = Console(stderr=True)
@@ -63,33 +63,74 @@ def staged_output(out: Path) -> Iterator[Path]:
     shutil.rmtree(stage, ignore_errors=True)
 
 
-def _model(params: list[str] | None = None) -> Any:
-    from appell.models.unicycle import Unicycle
-
+def _pairs(items: list[str] | None, option: str, example: str) -> dict[str, float]:
     values: dict[str, float] = {}
-    for item in params or []:
+    for item in items or []:
         if "=" not in item:
-            raise InvalidInputError(f"--param {item!r}: write NAME=VALUE, e.g. --param m_w=2.5")
+            raise InvalidInputError(f"{option} {item!r}: write NAME=VALUE, e.g. {option} {example}")
         k, v = item.split("=", 1)
         try:
             values[k.strip()] = float(v)
         except ValueError:
-            raise InvalidInputError(f"--param {item!r}: {v!r} is not a number") from None
-    return Unicycle(**values)
+            raise InvalidInputError(f"{option} {item!r}: {v!r} is not a number") from None
+    return values
 
 
-def _gains(text: str | None) -> Any:
+def _model(params: list[str] | None = None, name: str | None = None) -> Any:
+    """The model ``name`` (the registry's default when None) with ``--param`` values."""
+    from appell.models.registry import DEFAULT_MODEL, model_class
+
+    cls = model_class(name or DEFAULT_MODEL)
+    example = f"{cls.parameters[0].name}=1.0" if cls.parameters else "NAME=1.0"
+    values = _pairs(params, "--param", example)
+    for key, value in values.items():
+        try:
+            cls.parameter(key).check(value)
+        except AppellError as exc:
+            raise InvalidInputError(f"--param {key}={value:g}: {str(exc).rstrip('.')}") from None
+    return cls(**values)
+
+
+def _operating_point(model: Any, given: dict[str, float | None], ops: list[str] | None) -> dict[str, float]:
+    """Operating-point keywords from the dedicated options and ``--op KEY=VALUE``."""
+    declared = {p.name: p for p in type(model).operating_point_parameters}
+    values = {k: v for k, v in given.items() if v is not None}
+    values.update(_pairs(ops, "--op", f"{next(iter(declared), 'speed')}=1.0"))
+    for key, value in values.items():
+        if key not in declared:
+            names = ", ".join(declared) or "none"
+            option = "--" + key.replace("_", "-") if key in given else f"--op {key}"
+            raise InvalidInputError(f"{option}: {type(model).name} has no operating-point keyword {key!r} ({names})")
+        try:
+            declared[key].check(value, error=InvalidInputError)
+        except InvalidInputError as exc:
+            option = "--" + key.replace("_", "-") if key in given else f"--op {key}"
+            raise InvalidInputError(f"{option} {value:g}: {str(exc).rstrip('.')}") from None
+    return values
+
+
+def _gains(text: str | None, model: Any) -> Any:
     from appell.control import PD
 
     if text is None:
         return None
+    names = type(model).gain_names()
+    if not names:
+        raise InvalidInputError(f"--gains: {type(model).name} declares no PD law")
+    defaults = ",".join(f"{g:g}" for g in type(model).pd_default_gains)
     parts = [p for p in text.replace(",", " ").split() if p]
-    if len(parts) != 6:
-        raise InvalidInputError(f"--gains {text!r}: give six numbers p_w,d_w,p_b,d_b,p_s,d_s (e.g. 15,15,30,15,15,15)")
+    if len(parts) != len(names):
+        raise InvalidInputError(
+            f"--gains {text!r}: give {len(names)} numbers {','.join(names)} (e.g. {defaults or '...'})"
+        )
     try:
-        return PD(*map(float, parts))
+        values = [float(p) for p in parts]
     except ValueError:
-        raise InvalidInputError(f"--gains {text!r}: all six gains must be numbers") from None
+        raise InvalidInputError(f"--gains {text!r}: all {len(names)} gains must be numbers") from None
+    for name, value in zip(names, values):
+        if not math.isfinite(value) or abs(value) > 1e12:
+            raise InvalidInputError(f"--gains: {name} = {value!r} must be a finite number of magnitude <= 1e12")
+    return PD(*values)
 
 
 def _fmt(z: complex) -> str:
@@ -98,7 +139,9 @@ def _fmt(z: complex) -> str:
     return f"{z.real:.4f} {'+' if z.imag >= 0 else '-'} {abs(z.imag):.4f}i"
 
 
-ParamOpt = Annotated[list[str] | None, typer.Option("--param", "-p", help="Parameter NAME=VALUE (Table 1, SI)")]
+ModelOpt = Annotated[str | None, typer.Option("--model", "-m", help="Model name (appell.models.registry)")]
+OpOpt = Annotated[list[str] | None, typer.Option("--op", help="Operating-point keyword KEY=VALUE (SI units)")]
+ParamOpt = Annotated[list[str] | None, typer.Option("--param", "-p", help="Model parameter NAME=VALUE (SI units)")]
 
 
 @app.command()
@@ -136,46 +179,38 @@ def equations(
 
 @app.command()
 def analyze(
-    speed: Annotated[float, typer.Option(help="v* (m/s)")] = 5.0,
-    omega_b: Annotated[float, typer.Option("--omega-b", help="balancing flywheel rate (rad/s)")] = 0.0,
-    omega_s: Annotated[float, typer.Option("--omega-s", help="steering flywheel rate (rad/s)")] = 0.0,
-    gains: Annotated[str | None, typer.Option(help="PD gains p_w,d_w,p_b,d_b,p_s,d_s")] = None,
+    model_name: ModelOpt = None,
+    speed: Annotated[float | None, typer.Option(help="Operating-point speed (m/s); the model's default")] = None,
+    omega_b: Annotated[float | None, typer.Option("--omega-b", help="Keyword omega_b (rad/s), where declared")] = None,
+    omega_s: Annotated[float | None, typer.Option("--omega-s", help="Keyword omega_s (rad/s), where declared")] = None,
+    op: OpOpt = None,
+    gains: Annotated[str | None, typer.Option(help="PD gains, comma-separated, in the model's order")] = None,
     param: ParamOpt = None,
 ) -> None:
-    """Open-loop eigenvalues and modes, critical speed, and the closed loop for given gains."""
-    from appell.analysis import (
-        closed_loop_eigenvalues,
-        closed_loop_matrix,
-        controllability,
-        critical_speed,
-        eigen_analysis,
-    )
+    """Eigenvalues and modes of the linearization at a steady motion, and the closed loop for given gains."""
+    from appell.analysis.summary import linear_summary
 
-    model = _model(param)
-    pd = _gains(gains)
-    ea = eigen_analysis(model, speed, omega_b, omega_s)
-    table = Table(
-        title=f"Open-loop eigenvalues at v* = {speed:g} m/s, ω_b* = {omega_b:g}, ω_s* = {omega_s:g} rad/s (eqs. 62-66)"
-    )
+    model = _model(param, model_name)
+    values = _operating_point(model, {"speed": speed, "omega_b": omega_b, "omega_s": omega_s}, op)
+    pd = _gains(gains, model)
+    summary = linear_summary(model, pd, **values)
+    table = Table(title=summary.title)
     table.add_column("mode")
     table.add_column("eigenvalue [1/s]")
     table.add_column("frequency [Hz]")
-    for m in ea.modes:
-        table.add_row(m.label, _fmt(m.eigenvalue), f"{m.frequency_hz:.3f}")
-    table.add_row("(10 zero eigenvalues)", "0", "")
+    for label, z in summary.eigenvalues:
+        table.add_row(label, _fmt(z), f"{abs(z.imag) / (2 * math.pi):.3f}")
     console.print(table)
-    vcr = critical_speed(model, omega_b, omega_s)
-    console.print(f"critical speed v*_cr (tilt stabilizes above it, eq. 64): [bold]{vcr:.4f} m/s[/bold]")
-    console.print(
-        f"trace(A) = {ea.trace:.3e}; sum of nonzero eigenvalues = {_fmt(complex(sum(ea.nonzero_eigenvalues)))}"
-    )
-    A, B = model.linearize(speed, omega_b, omega_s)
-    ctr = controllability(A, B, model.state_names)
-    console.print(f"controllability rank: {ctr.rank} of {ctr.n_states}")
+    for name, value, unit in summary.quantities:
+        shown = f"{value:.4f}" if value != int(value) else f"{int(value)}"
+        console.print(f"{name}: [bold]{shown}[/bold] {unit}".rstrip())
+    for line in summary.notes:
+        console.print(line)
+    console.print("open loop is " + ("[green]stable[/green]" if summary.stable else "[red]unstable[/red]"))
     if pd is not None:
-        lam = closed_loop_eigenvalues(closed_loop_matrix(model, pd, speed, omega_b, omega_s), model)
-        console.print(f"closed-loop eigenvalues ({pd.describe()}, eq. 71): " + ", ".join(_fmt(z) for z in lam))
-        stable = bool(max(z.real for z in lam) < 0)
+        lam = summary.closed_loop
+        console.print(f"closed-loop eigenvalues ({pd.describe()}) [1/s]: " + ", ".join(_fmt(z) for z in lam))
+        stable = bool(lam) and max(z.real for z in lam) < 0
         console.print("closed loop is " + ("[green]stable[/green]" if stable else "[red]unstable[/red]"))
 
 
@@ -192,6 +227,7 @@ def simulate(
     from appell.viz.figures import flywheel_figure, save_figure, simulation_figure
 
     sc = load_scenario(scenario)
+    model = sc.model_class()
     name = sc.output.name
     with (
         staged_output(out) as stage,
@@ -214,40 +250,52 @@ def simulate(
         progress.update(task, description=f"done: {name}")
     summary = sol.summary()
     console.print(f"status: [bold]{summary['status']}[/bold] — {summary['message']}")
+    cls = model
     t = Table(title=f"final state at t = {summary['t_final']:g} s")
     t.add_column("state")
     t.add_column("value")
     for k, v in summary["final_state"].items():
-        t.add_row(k, f"{math.degrees(v):.4f} deg" if k in ("theta", "gamma", "psi") else f"{v:.6g}")
+        unit = cls.unit(k)
+        shown = f"{math.degrees(v):.4f} deg" if unit == "rad" else f"{v:.6g} {unit}".rstrip()
+        t.add_row(k, shown)
     console.print(t)
-    console.print("peak |torque| [N m]: " + ", ".join(f"{k} = {v:.4g}" for k, v in summary["peak_inputs"].items()))
+    if summary["peak_inputs"]:
+        console.print(
+            "peak |input|: "
+            + ", ".join(f"{k} = {v:.4g} {cls.unit(k)}".rstrip() for k, v in summary["peak_inputs"].items())
+        )
     console.print(f"written to {out}/")
 
 
 @app.command()
 def locus(
-    omega_b: Annotated[float, typer.Option("--omega-b", help="balancing flywheel rate (rad/s)")] = 0.0,
-    omega_s: Annotated[float, typer.Option("--omega-s", help="steering flywheel rate (rad/s)")] = 0.0,
+    model_name: ModelOpt = None,
+    omega_b: Annotated[float | None, typer.Option("--omega-b", help="Keyword omega_b (rad/s), where declared")] = None,
+    omega_s: Annotated[float | None, typer.Option("--omega-s", help="Keyword omega_s (rad/s), where declared")] = None,
+    op: OpOpt = None,
     vmax: Annotated[float, typer.Option(help="highest speed (m/s)")] = 10.0,
     n: Annotated[int, typer.Option(help="number of speeds")] = 401,
     out: Annotated[Path, typer.Option(help="Output folder")] = Path("out"),
     param: ParamOpt = None,
 ) -> None:
-    """Root locus of the open-loop eigenvalues against the speed (Figs. 3–5): figure and CSV."""
-    from appell.analysis import root_locus
-    from appell.viz.figures import root_locus_figure, save_figure
+    """Eigenvalues of the linearization against the speed (root locus, e.g. Figs. 3–5): figure and CSV."""
+    from appell.analysis.summary import speed_locus
+    from appell.viz.figures import save_figure
 
-    if not (math.isfinite(vmax) and vmax > 0):
-        raise InvalidInputError(f"--vmax {vmax}: must be a positive speed (m/s)")
-    if n < 2:
-        raise InvalidInputError(f"--n {n}: need at least 2 speeds")
-    model = _model(param)
-    rl = root_locus(model, omega_b, omega_s, v_max=vmax, n=n)
-    stem = f"locus_wb{omega_b:g}_ws{omega_s:g}"
+    if not (math.isfinite(vmax) and 0 < vmax <= 1e4):
+        raise InvalidInputError(f"--vmax {vmax}: must be a positive speed of at most 1e4 m/s")
+    if not 2 <= n <= 100_000:
+        raise InvalidInputError(f"--n {n}: give between 2 and 100000 speeds")
+    model = _model(param, model_name)
+    values = _operating_point(model, {"omega_b": omega_b, "omega_s": omega_s}, op)
+    values.pop("speed", None)
+    rl = speed_locus(model, vmax, n, **values)
+    suffix = "".join(f"_{k}{v:g}" for k, v in values.items())
+    stem = getattr(rl, "stem", None) or f"locus_{type(model).name}{suffix}"
     with staged_output(out) as stage:
         rl.to_csv(stage / f"{stem}.csv")
-        save_figure(root_locus_figure(rl), stage / stem, svg=True)
-    console.print(f"critical speed: {rl.critical_speed:.4f} m/s; written {out / stem}.png/.svg/.csv")
+        save_figure(rl.figure(), stage / stem, svg=True)
+    console.print(f"{rl.headline()}; written {out / stem}.png/.svg/.csv")
 
 
 @app.command()

@@ -556,6 +556,11 @@ class Model:
         return ""
 
     @classmethod
+    def unit_of_keyword(cls, name: str) -> str:
+        """SI unit of an operating-point keyword (``""`` when unknown)."""
+        return next((p.unit for p in cls.operating_point_parameters if p.name == name), "")
+
+    @classmethod
     def parameter(cls, name: str) -> Parameter:
         """The declared :class:`Parameter` called ``name`` (error naming the valid ones)."""
         for p in cls.parameters:

@@ -61,7 +61,8 @@ MAX_RATE = 1.0e6
 
 #: Keywords of the straight running of eq. 57.
 _OPERATING_POINT = (
-    Parameter("speed", 0.0, "m/s", "forward speed v* of eq. 57", positive=False, lower=-MAX_SPEED, upper=MAX_SPEED),
+    # the declared default is the paper's running speed (section 4.3), used by scenario files and the CLI
+    Parameter("speed", 5.0, "m/s", "forward speed v* of eq. 57", positive=False, lower=-MAX_SPEED, upper=MAX_SPEED),
     Parameter(
         "omega_b", 0.0, "rad/s", "spin rate of the balancing flywheel", positive=False, lower=-MAX_RATE, upper=MAX_RATE
     ),

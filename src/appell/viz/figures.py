@@ -8,16 +8,25 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["flywheel_figure", "root_locus_figure", "save_figure", "simulation_figure"]
+__all__ = ["flywheel_figure", "new_figure", "pyplot", "root_locus_figure", "save_figure", "simulation_figure"]
 
 
-def _plt() -> Any:
+def pyplot() -> Any:
+    """``matplotlib.pyplot`` with a non-interactive backend (imported on first use)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
     return plt
+
+
+_plt = pyplot
+
+
+def new_figure(nrows: int = 1, ncols: int = 1, **kwargs: Any) -> tuple[Any, Any]:
+    """A figure and its axes (``pyplot().subplots``) in the house style."""
+    return pyplot().subplots(nrows, ncols, **kwargs)
 
 
 def root_locus_figure(locus: Any, title: str | None = None) -> Any:

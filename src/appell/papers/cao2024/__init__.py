@@ -1,0 +1,1 @@
+"""Cao, Bui, Takács & Orosz, *Autonomous Unicycle: Modeling, Dynamics, and Control* (placeholder)."""
