@@ -177,3 +177,48 @@ class RollingDisc(Model):
             Empty: the disc has no inputs.
         """
         return super().linearize(speed=speed)
+
+    def geometry(self) -> Any:
+        """Viewer geometry: the disc with a marked radius, its contact point traced.
+
+        The disc's centre G is at ``(x, y, R cos theta)`` (eq. 13) with axes
+        ``C02 Ry(phi)`` (eqs. 1-2 without the pitch); the contact point is
+        ``P = G - R z2`` (eq. 8).
+
+        Returns
+        -------
+        appell.models.geometry.Scene
+        """
+        from appell.models.geometry import Body, Cylinder, Rod, Scene, Torus, TracedPoint, frame_rotations, rotation_y
+
+        R = self.params["R"]
+        tube = max(0.05 * R, 0.004)
+        disc = Body(
+            "disc",
+            (
+                Torus("rim", radius=R - tube, tube=tube, axis="y", color="#3a3a3a"),
+                Cylinder("face", radius=R - tube, length=0.04 * R, axis="y", color="#8fa9c8", opacity=0.8),
+                Rod("marked radius", start=(0, 0, 0), end=(0, 0, -(R - tube)), radius=0.04 * R, color="#d81b1b"),
+            ),
+        )
+
+        def centre(s: Any, p: Any) -> tuple[np.ndarray, np.ndarray]:
+            _, c02, _ = frame_rotations(s["psi"], s["theta"], 0.0)
+            G = np.stack([s["x"], s["y"], p["R"] * np.cos(s["theta"])], axis=-1)  # eq. 13
+            return G, c02
+
+        def pose(s: Any, p: Any) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+            G, c02 = centre(s, p)
+            return {"disc": (G, c02 @ rotation_y(s["phi"]))}
+
+        def contact(s: Any, p: Any) -> np.ndarray:
+            G, c02 = centre(s, p)
+            return G - p["R"] * c02[..., :, 2]  # eq. 8
+
+        return Scene(
+            (disc,),
+            self.state_names,
+            pose,
+            traced=(TracedPoint("contact point P", contact),),
+            caption="disc: grey rim, red marked radius",
+        )

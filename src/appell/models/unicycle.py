@@ -347,3 +347,16 @@ class Unicycle(Model):
         cross = c_f2[..., :1] * e2x + c_f2[..., 1:2] * e2y + c_f2[..., 2:3] * e2z
         v_G = np.stack([x_dot, y_dot, z_dot], -1)
         return v_G + cross
+
+    def geometry(self) -> Any:
+        """Viewer geometry: wheel, body and both flywheels of Fig. 1, placed by eqs. 1-4, 8, 13, 30.
+
+        Returns
+        -------
+        appell.models.geometry.Scene
+            See :func:`appell.models.unicycle_geometry.unicycle_scene`; sizes from this
+            model's ``R``, ``h``, ``r_b`` and ``r_s``.
+        """
+        from appell.models.unicycle_geometry import unicycle_scene
+
+        return unicycle_scene(self.params)

@@ -1,12 +1,19 @@
-"""See it move: a simulated unicycle run as an offline 3D web page or as a video.
+"""See it move: a simulated run of any model as an offline 3D web page or as a video.
+
+What is drawn comes from the model: ``model.geometry()`` returns an
+:class:`appell.models.geometry.Scene` — rigid bodies made of primitives (cylinders, tori,
+boxes, spheres, rods) in their own axes, a pose function that places them from the state
+(for the seed paper's unicycle: eqs. 1-4, 8, 13, 30) and traced points such as the
+wheel-ground contact point. This module only draws that description.
 
 :func:`write_html` writes ONE self-contained HTML file: a three.js scene (vendored in
-``appell/viz/assets`` and inlined, so the page fetches nothing from the network) with the
-ground, the trace of the contact point, the wheel, the body and both flywheels, playback
-controls and linked time plots of the tilt, pitch and yaw angles and the three motor
-torques. :func:`write_video` renders the same motion with matplotlib (``mplot3d``) to a GIF
-(Pillow) or an MP4 (ffmpeg). Poses come from :mod:`appell.viz.geometry` (eqs. 1-4, 8, 13, 30
-of the seed paper); the run is resampled at the frame rate.
+``appell/viz/assets`` and inlined, so the page fetches nothing from the network) that
+builds a mesh per primitive, the ground, the trace of every traced point, playback
+controls and linked time plots of the model's reported states and its inputs (units from
+``model.unit``). :func:`write_video` renders the same primitives as wireframes with
+matplotlib (``mplot3d``) to a GIF (Pillow) or an MP4 (ffmpeg). The run is resampled at the
+frame rate. The model of a saved run is found from its metadata (``meta["model"]``,
+``meta["params"]``) through :func:`appell.models.registry.model_class`.
 
 matplotlib is imported only inside :func:`write_video`.
 """
@@ -28,29 +35,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from appell.errors import InvalidInputError
-from appell.viz.geometry import (
-    GEOMETRY_STATES,
-    UnicycleGeometry,
-    resolve_params,
-    unicycle_geometry,
-)
+from appell.models.base import Model
+from appell.models.geometry import Scene, rotation_to_quaternion, sign_continuous
 
-__all__ = ["VIDEO_FORMATS", "ffmpeg_path", "frame_times", "write_html", "write_video"]
+__all__ = ["VIDEO_FORMATS", "ffmpeg_path", "frame_times", "model_for", "scene_for", "write_html", "write_video"]
 
 #: Formats :func:`write_video` writes.
 VIDEO_FORMATS = ("gif", "mp4")
 
-#: The time series shown next to the animation: (panel label, [(column, label, colour)]).
-_PLOT_PANELS: tuple[tuple[str, str, tuple[tuple[str, str, str], ...]], ...] = (
-    ("deg", "tilt, pitch (deg)", (("theta", "θ tilt", "#1f77b4"), ("gamma", "γ pitch", "#9467bd"))),
-    ("deg", "yaw (deg)", (("psi", "ψ yaw", "#17becf"),)),
-    (
-        "N m",
-        "torque (N m)",
-        (("M_w", "M_w wheel", "#555555"), ("M_b", "M_b balance", "#d62728"), ("M_s", "M_s steer", "#2ca02c")),
-    ),
-)
-_ANGLES = {"theta", "gamma", "psi"}
+_PALETTE = ("#1f77b4", "#9467bd", "#17becf", "#d62728", "#2ca02c", "#ff7f0e", "#8c564b", "#e377c2", "#555555")
 _MAX_PLOT_POINTS = 2000
 _FPS_RANGE = {"html": (1.0, 240.0), "video": (1.0, 120.0)}
 
@@ -107,15 +100,184 @@ def _check_fps(fps: Any, kind: str) -> float:
     return v
 
 
+# ---------------------------------------------------------------- which model, which scene
+def _check_solution(solution: Any) -> None:
+    for attr in ("t", "x", "status"):
+        if not hasattr(solution, attr):
+            raise InvalidInputError(
+                f"{type(solution).__name__} object is not a Solution (no {attr!r}); pass the "
+                "result of appell.simulate.simulate or Solution.load(path)."
+            )
+
+
+def _meta(solution: Any) -> dict[str, Any]:
+    meta = getattr(solution, "meta", None) or {}
+    return dict(meta) if isinstance(meta, Mapping) else {}
+
+
+def _class_by_name(name: str) -> type[Model]:
+    """A model class from a registry name (``unicycle``) or a class name (``Unicycle``)."""
+    from appell.models.registry import available_models, model_class
+
+    try:
+        return model_class(name)
+    except InvalidInputError as first:
+        for key in available_models():
+            try:
+                cls = model_class(key)
+            except InvalidInputError:
+                continue
+            if name in (cls.__name__, cls.name) or name.lower() == cls.__name__.lower():
+                return cls
+        raise InvalidInputError(
+            f"the run's model {name!r} is not a registered model ({first}); register it with "
+            "appell.models.register(name, cls) or pass model=... to draw it."
+        ) from None
+
+
+def model_for(
+    solution: Any, model: Model | type[Model] | str | None = None, params: Mapping[str, float] | None = None
+) -> Model:
+    """The model instance that produced a run, with the run's parameters.
+
+    Parameters
+    ----------
+    solution : appell.simulate.Solution
+        Its ``meta["model"]`` names the model (registry or class name) and
+        ``meta["params"]`` holds the parameters (e.g. Table 2 of the seed paper).
+    model : Model, Model subclass or str, optional
+        Overrides ``meta["model"]``; an instance keeps its own parameters.
+    params : mapping, optional
+        Parameter overrides (SI units); unknown names are an error naming the valid ones.
+
+    Returns
+    -------
+    Model
+
+    Raises
+    ------
+    InvalidInputError
+        When the run names no model and none is given, or the name is not registered.
+    """
+    meta = _meta(solution)
+    if params is not None and not isinstance(params, Mapping):
+        raise InvalidInputError(f"params={params!r} must be a mapping such as {{'R': 0.15}}.")
+    if isinstance(model, Model):
+        return type(model)(**{**model.params, **(params or {})}) if params else model
+    if isinstance(model, type) and issubclass(model, Model):
+        cls = model
+    elif isinstance(model, str):
+        cls = _class_by_name(model)
+    elif model is None:
+        name = meta.get("model")
+        if not name:
+            raise InvalidInputError(
+                "the run does not say which model produced it (no meta['model']); pass model=... "
+                "(e.g. model='unicycle') or scene=... to draw it."
+            )
+        cls = _class_by_name(str(name))
+    else:
+        raise InvalidInputError(f"model={model!r} is not a model, a model class or a registered model name.")
+    names = {p.name for p in cls.parameters}
+    stored = meta.get("params")
+    values: dict[str, float] = {}
+    if isinstance(stored, Mapping):
+        values.update({k: v for k, v in stored.items() if k in names})
+    values.update(params or {})
+    return cls(**values)
+
+
+def scene_for(
+    solution: Any,
+    *,
+    model: Model | type[Model] | str | None = None,
+    params: Mapping[str, float] | None = None,
+) -> tuple[Scene, dict[str, float], Model]:
+    """The viewer geometry of a run: its model's :meth:`~appell.models.base.Model.geometry`.
+
+    Parameters
+    ----------
+    solution : appell.simulate.Solution
+    model, params
+        See :func:`model_for`.
+
+    Returns
+    -------
+    scene : Scene
+    params : dict of str to float
+        The parameters the scene is placed with (the model's).
+    model : Model
+
+    Raises
+    ------
+    InvalidInputError
+        ``model X declares no viewer geometry`` when ``geometry()`` returns ``None``.
+    """
+    m = model_for(solution, model, params)
+    scene = m.geometry()
+    if scene is None:
+        raise InvalidInputError(
+            f"model {m.name!r} ({type(m).__name__}) declares no viewer geometry: its geometry() returns None. "
+            "Give the model a geometry() that returns an appell.models.geometry.Scene (see docs/viewer.md) "
+            "to animate its runs."
+        )
+    if not isinstance(scene, Scene):
+        raise InvalidInputError(
+            f"model {m.name!r}: geometry() returned {type(scene).__name__}, not an appell.models.geometry.Scene."
+        )
+    return scene, dict(m.params), m
+
+
+def _display(values: np.ndarray, unit: str) -> tuple[np.ndarray, str]:
+    """Values and unit as plotted: angles in degrees, everything else as given."""
+    if unit == "rad":
+        return np.degrees(values), "deg"
+    return values, unit
+
+
+def _plot_columns(solution: Any, scene: Scene, model: Model | None) -> list[tuple[str, list[str]]]:
+    """Panels of the time plots: (unit key, columns), generic over models.
+
+    With a model: its :meth:`~appell.models.base.Model.reported_states` (non-cyclic ones and
+    cyclic ones in separate panels), then its inputs, each grouped by unit. Without one:
+    the scene's states, then the run's inputs.
+    """
+    have = set(getattr(solution, "state_names", ())) | set(getattr(solution, "input_names", ()))
+    if model is not None:
+        states = [s for s in model.reported_states() if s in have]
+        groups = [
+            [s for s in states if s not in model.cyclic_coordinates],
+            [s for s in states if s in model.cyclic_coordinates],
+            [u for u in model.input_names if u in have],
+        ]
+        unit = model.unit
+    else:
+        groups = [[s for s in scene.state_names if s in have], list(getattr(solution, "input_names", ()))]
+
+        def unit(name: str) -> str:
+            return ""
+
+    panels: list[tuple[str, list[str]]] = []
+    for cols in groups:
+        by_unit: dict[str, list[str]] = {}
+        for c in cols:
+            by_unit.setdefault(unit(c), []).append(c)
+        panels.extend((u, names) for u, names in by_unit.items())
+    return panels
+
+
 @dataclass(frozen=True)
 class _Clip:
-    """A run resampled for drawing: frames, poses, plot series and how it ended."""
+    """A run resampled for drawing: frames, poses, traces, plot series and how it ended."""
 
     t: NDArray[np.float64]  # frame times (n,)
-    geometry: UnicycleGeometry  # poses at the frame times
+    scene: Scene
+    poses: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]  # at the frame times
+    traces: dict[str, NDArray[np.float64]]
     params: dict[str, float]
     plot_t: NDArray[np.float64]  # times of the plot samples
-    plot: dict[str, NDArray[np.float64]]  # column -> values (angles in deg)
+    plot: dict[str, NDArray[np.float64]]  # column -> displayed values (angles in deg)
+    panels: list[tuple[str, list[str]]]  # (displayed unit, columns)
     status: str
     message: str
     t_end: float
@@ -135,33 +297,48 @@ class _Clip:
         """Time read-out of the last frame (the run's exact final time)."""
         return f"t = {self.t_end:.3f} s"
 
+    def size(self) -> float:
+        """Characteristic size of the drawing (m): height span of the bodies plus their extent."""
+        z = np.concatenate([pos[:1, 2] for pos, _ in self.poses.values()])
+        return float(z.max() - z.min() + 2 * self.scene.extent())
 
-def _prepare(solution: Any, params: Mapping[str, float] | None, fps: float) -> _Clip:
-    for attr in ("t", "x", "status"):
-        if not hasattr(solution, attr):
-            raise InvalidInputError(
-                f"{type(solution).__name__} object is not a Solution (no {attr!r}); pass the "
-                "result of appell.simulate.simulate or Solution.load(path)."
-            )
-    p = resolve_params(solution, params)
+    def target_z(self) -> float:
+        """Height the camera looks at: the middle of the bodies' origins at the first frame."""
+        z = np.concatenate([pos[:1, 2] for pos, _ in self.poses.values()])
+        return float(0.5 * (z.max() + z.min()))
+
+
+def _prepare(
+    solution: Any,
+    *,
+    model: Model | type[Model] | str | None,
+    scene: Scene | None,
+    params: Mapping[str, float] | None,
+    fps: float,
+) -> _Clip:
+    _check_solution(solution)
+    meta = _meta(solution)
+    m: Model | None
+    if scene is not None:
+        if not isinstance(scene, Scene):
+            raise InvalidInputError(f"scene={scene!r} is not an appell.models.geometry.Scene.")
+        m = model_for(solution, model, params) if model is not None else None
+        p = dict(m.params) if m is not None else {**(meta.get("params") or {}), **(params or {})}
+    else:
+        scene, p, m = scene_for(solution, model=model, params=params)
     t = np.asarray(solution.t, dtype=float)
     if t.ndim != 1 or t.size == 0:
         raise InvalidInputError(f"the solution has no saved times (t has shape {t.shape}).")
+    owner = f"model {m.name!r}" if m is not None else "scene"
     try:
-        states = {name: np.asarray(solution[name], dtype=float) for name in GEOMETRY_STATES}
+        states = {name: np.asarray(solution[name], dtype=float) for name in scene.state_names}
     except KeyError as exc:
         raise InvalidInputError(
-            f"the solution lacks a state the animation needs ({exc}); a unicycle run has {GEOMETRY_STATES}."
+            f"the solution lacks a state the geometry of {owner} needs ({exc}); it needs {scene.state_names}."
         ) from None
-    inputs: dict[str, np.ndarray] = {}
-    for _, _, series in _PLOT_PANELS:
-        for col, _, _ in series:
-            if col not in states:
-                try:
-                    inputs[col] = np.asarray(solution[col], dtype=float)
-                except KeyError:
-                    continue
-    cols = {**states, **inputs}
+    panels = _plot_columns(solution, scene, m)
+    plotted = [c for _, cols in panels for c in cols]
+    cols = {**states, **{c: np.asarray(solution[c], dtype=float) for c in plotted if c not in states}}
     finite = np.isfinite(t)
     for v in cols.values():
         finite &= np.isfinite(v)
@@ -175,28 +352,35 @@ def _prepare(solution: Any, params: Mapping[str, float] | None, fps: float) -> _
     # frames: interpolate the (continuous, unwrapped) states at the frame times
     tf = frame_times(t, fps)
     if t.size == 1:
-        at = {k: np.full(tf.shape, v[0]) for k, v in cols.items()}
+        x = np.column_stack([np.full(tf.shape, cols[name][0]) for name in scene.state_names])
     else:
-        at = {k: np.interp(tf, t, v) for k, v in cols.items()}
-    geom = unicycle_geometry(*(at[name] for name in GEOMETRY_STATES), R=p["R"], h=p["h"])
+        x = np.column_stack([np.interp(tf, t, cols[name]) for name in scene.state_names])
+    poses = scene.poses(x, p)
+    traces = scene.traces(x, p)
     # plots: the saved samples themselves (strided to at most _MAX_PLOT_POINTS, last kept)
     stride = max(1, math.ceil(t.size / _MAX_PLOT_POINTS))
     idx = np.arange(0, t.size, stride)
     if idx[-1] != t.size - 1:
         idx = np.append(idx, t.size - 1)
-    plotted = {col for _, _, series in _PLOT_PANELS for col, _, _ in series}
-    plot = {k: (np.degrees(v[idx]) if k in _ANGLES else v[idx]) for k, v in cols.items() if k in plotted}
-    meta = getattr(solution, "meta", None) or {}
-    meta = meta if isinstance(meta, Mapping) else {}
+    plot: dict[str, np.ndarray] = {}
+    shown: list[tuple[str, list[str]]] = []
+    for unit, names in panels:
+        disp = unit
+        for c in names:
+            plot[c], disp = _display(cols[c][idx], unit)
+        shown.append((disp, names))
     controller = str(meta.get("controller") or "")
-    model = str(meta.get("model") or "Unicycle")
-    title = f"{model} run — " + (controller if controller not in ("", "None") else "open loop")
+    name = str(meta.get("model") or (type(m).__name__ if m is not None else "scene"))
+    title = f"{name} run — " + (controller if controller not in ("", "None") else "open loop")
     return _Clip(
         t=tf,
-        geometry=geom,
+        scene=scene,
+        poses=poses,
+        traces=traces,
         params=p,
         plot_t=t[idx],
         plot=plot,
+        panels=shown,
         status=str(solution.status),
         message=str(getattr(solution, "message", "")),
         t_end=float(t[-1]),
@@ -222,28 +406,35 @@ def _num(a: np.ndarray, decimals: int) -> list[float]:
 
 
 def _viewer_data(clip: _Clip) -> dict[str, Any]:
-    g = clip.geometry
-    quats = g.quaternions()
-    P = g.P
-    pad = 2.0
+    """The JSON payload of the page: scene description, per-frame poses, traces, plots."""
+    pts = [pos[:, :2] for pos, _ in clip.poses.values()] + [tr[:, :2] for tr in clip.traces.values()]
+    xy = np.concatenate(pts, axis=0)
+    size = clip.size()
+    pad = max(2.0, 3.0 * size)
     bounds = {
-        "xmin": float(P[:, 0].min() - pad),
-        "xmax": float(P[:, 0].max() + pad),
-        "ymin": float(P[:, 1].min() - pad),
-        "ymax": float(P[:, 1].max() + pad),
+        "xmin": float(xy[:, 0].min() - pad),
+        "xmax": float(xy[:, 0].max() + pad),
+        "ymin": float(xy[:, 1].min() - pad),
+        "ymax": float(xy[:, 1].max() + pad),
     }
     groups = []
-    for _unit, label, series in _PLOT_PANELS:
-        present = [
-            {"name": col, "label": lab, "color": color, "values": _num(clip.plot[col], 4)}
-            for col, lab, color in series
-            if col in clip.plot
-        ]
-        if present:
-            groups.append({"label": label, "series": present})
+    k = 0
+    for unit, names in clip.panels:
+        series = []
+        for c in names:
+            series.append(
+                {"name": c, "label": c, "color": _PALETTE[k % len(_PALETTE)], "values": _num(clip.plot[c], 4)}
+            )
+            k += 1
+        label = ", ".join(names) + (f" ({unit})" if unit else "")
+        groups.append({"label": label, "unit": unit, "series": series})
     status_line = clip.end_text or f"{clip.status}"
     if clip.message:
         status_line += f" — {clip.message}"
+    bodies = []
+    for name, (pos, rot) in clip.poses.items():
+        q = sign_continuous(rotation_to_quaternion(rot))
+        bodies.append({"name": name, "p": _num(pos, 4), "q": _num(q, 5)})
     return {
         "title": clip.title,
         "status": clip.status,
@@ -251,14 +442,14 @@ def _viewer_data(clip: _Clip) -> dict[str, Any]:
         "end_text": clip.end_text,
         "t_end_text": clip.time_text_end,
         "fps": None,  # set by write_html
-        "params": {k: clip.params[k] for k in ("R", "h", "r_b", "r_s")},
+        "params": {k: float(v) for k, v in clip.params.items()},
+        "scene": clip.scene.to_dict(),
+        "view": {"size": size, "target_z": clip.target_z()},
         "bounds": bounds,
         "frames": {
             "t": _num(clip.t, 6),
-            "G": _num(g.G, 4),
-            "B": _num(g.B, 4),
-            "P": _num(P, 4),
-            **{f"q_{name}": _num(q, 5) for name, q in quats.items()},
+            "bodies": bodies,
+            "traces": [{"name": n, "points": _num(tr, 4)} for n, tr in clip.traces.items()],
         },
         "plots": {"t": _num(clip.plot_t, 4), "groups": groups},
     }
@@ -314,11 +505,7 @@ _PAGE = """<!doctype html>
   <div id="view">
     <div id="end-banner" hidden>@@END_TEXT@@</div>
     <div id="webgl-msg" hidden></div>
-    <div id="legend3d"><span style="background:#3a3a3a"></span>wheel<span
-      style="background:#1d1d22"></span>body<span style="background:#f2c200"></span>B<span
-      style="background:#d62728"></span>balancing flywheel<span
-      style="background:#2ca02c"></span>steering flywheel<span
-      style="background:#1f5fbf"></span>contact trace</div>
+    <div id="legend3d"></div>
   </div>
   <div id="side"><canvas id="plots" aria-label="time plots"></canvas></div>
 </main>
@@ -349,29 +536,36 @@ def write_html(
     solution: Any,
     path: str | Path,
     *,
+    model: Model | type[Model] | str | None = None,
+    scene: Scene | None = None,
     params: Mapping[str, float] | None = None,
     fps: float = 60,
 ) -> Path:
     """Write a self-contained, offline 3D animation of a run as one HTML file.
 
-    The page shows the ground grid, the trace of the contact point P, the rolling wheel
-    (spokes and a red marked spoke, so rolling is visible), the body (fork, mast, mass
-    centre B) and the balancing and steering flywheels (with marked diameters); play/pause,
-    a time slider, the playback speed, orbit/zoom (OrbitControls), a follow-camera toggle,
-    and linked time plots of theta, gamma, psi and the torques M_w, M_b, M_s with a cursor at
-    the current time (click or drag in the plots to seek). A run with status ``"fell"``
-    ends on the fall and shows ``FELL at t = ... s``. Without WebGL the plots still work
-    and a message says why the 3D view is off.
+    The page draws every body of the model's :class:`~appell.models.geometry.Scene` as
+    three.js meshes built from its primitives, the ground grid and the path of each traced
+    point on the ground (for the unicycle: wheel, body, both flywheels and the contact
+    point P, placed by eqs. 1-4, 8, 13, 30 of the seed paper); play/pause, a time slider,
+    the playback speed, orbit/zoom (OrbitControls), a follow-camera toggle, and linked
+    time plots of the model's reported states and inputs with a cursor at the current time
+    (click or drag in the plots to seek). A run with status ``"fell"`` ends on the fall
+    and shows ``FELL at t = ... s``. Without WebGL the plots still work and a message says
+    why the 3D view is off.
 
     Parameters
     ----------
     solution : appell.simulate.Solution
-        A unicycle run (``simulate(...)`` or ``Solution.load(path)``).
+        A run (``simulate(...)`` or ``Solution.load(path)``).
     path : str or Path
         Output file (conventionally ``.html``); parent folders are created.
+    model : Model, Model subclass or str, optional
+        The model to draw; default ``solution.meta["model"]`` resolved by the registry.
+    scene : Scene, optional
+        Draw this geometry instead of the model's (no model needed; ``params`` and
+        ``meta["params"]`` are handed to its pose function).
     params : mapping, optional
-        Sizes to draw with (``R``, ``h``, ``r_b``, ``r_s``); default: the run's
-        ``meta["params"]``, then Table 2.
+        Parameter overrides to draw with; default the run's ``meta["params"]``.
     fps : float
         Frames per second of simulated time, in [1, 240]; the run is resampled to it.
 
@@ -379,9 +573,15 @@ def write_html(
     -------
     Path
         The written file.
+
+    Raises
+    ------
+    appell.errors.InvalidInputError
+        For a model that declares no geometry, a run without the states the geometry
+        needs, or a bad ``fps``.
     """
     fps = _check_fps(fps, "html")
-    clip = _prepare(solution, params, fps)
+    clip = _prepare(solution, model=model, scene=scene, params=params, fps=fps)
     data = _viewer_data(clip)
     data["fps"] = fps
     payload = json.dumps(data, separators=(",", ":"), allow_nan=False, ensure_ascii=False)
@@ -432,68 +632,66 @@ def _video_format(path: Path, fmt: str | None) -> str:
     return f
 
 
-def _circle(radius: float, axis: int, n: int = 40) -> np.ndarray:
-    """Closed polygon of a circle about body axis ``axis`` (0=x, 1=y, 2=z), shape (n+1, 3)."""
-    a = np.linspace(0.0, 2 * np.pi, n + 1)
-    u, v = radius * np.cos(a), radius * np.sin(a)
-    pts = np.zeros((n + 1, 3))
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]
-    pts[:, i], pts[:, j] = u, v
-    return pts
+def _video_color(color: str) -> str:
+    """Primitive colour on the white video background (near-white parts become grey)."""
+    r, g, b = (int(color[i : i + 2], 16) for i in (1, 3, 5))
+    return "#8a8a8a" if 0.2126 * r + 0.7152 * g + 0.0722 * b > 225 else color
+
+
+_LINE_WIDTH = {"torus": 2.4, "rod": 1.6, "box": 1.3, "cylinder": 1.0, "sphere": 1.2}
 
 
 class _VideoScene:
-    """matplotlib artists of one video frame, updated in place (no re-creation)."""
+    """matplotlib artists of one video frame, updated in place (no re-creation).
 
-    HALF = 0.55  # half-width of the followed 3D box (m)
+    Every primitive of every body is drawn as its outline polylines (body axes, from
+    :meth:`appell.models.geometry.Primitive.outline`) moved by the body's pose.
+    """
+
     GRID = 0.25  # ground grid spacing (m)
 
     def __init__(self, fig: Any, clip: _Clip) -> None:
+        from matplotlib.colors import to_rgba
         from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
         self.clip = clip
-        g = clip.geometry
-        p = clip.params
-        R, h, r_b, r_s = p["R"], p["h"], p["r_b"], p["r_s"]
-        self.top = R + h + max(r_b, r_s) + 0.05
+        scene = clip.scene
+        # body-fixed polylines, moved to every frame at once: world[body] has shape (n, M, 3)
+        self.lines: list[tuple[np.ndarray, np.ndarray]] = []  # (world points (n, M, 3), split offsets)
+        colors: list[Any] = []
+        widths: list[float] = []
+        z_top = -np.inf
+        for body in scene.bodies:
+            pos, rot = clip.poses[body.name]
+            outline = body.outline()
+            pts = np.concatenate([line for line, _ in outline], axis=0)
+            world = pos[:, None, :] + np.einsum("kij,mj->kmi", rot, pts)
+            offsets = np.cumsum([len(line) for line, _ in outline])[:-1]
+            self.lines.append((world, offsets))
+            z_top = max(z_top, float(world[..., 2].max()))
+            for _, prim in outline:
+                colors.append(to_rgba(_video_color(prim.color), alpha=max(0.35, prim.opacity)))
+                widths.append(_LINE_WIDTH.get(prim.kind, 1.2))
+        size = clip.size()
+        self.half = max(0.3, 0.6 * size)
+        self.ground = scene.ground if scene.ground is not None else float(min(w[..., 2].min() for w, _ in self.lines))
+        self.top = max(z_top, self.ground + 1e-3) + 0.05 * size
         ax = fig.add_axes((-0.05, -0.04, 0.66, 1.04), projection="3d")
         ax.set_axis_off()
-        ax.set_box_aspect((1.0, 1.0, self.top / (2 * self.HALF)), zoom=1.35)
+        ax.set_box_aspect((1.0, 1.0, (self.top - self.ground) / (2 * self.half)), zoom=1.35)
         ax.view_init(elev=18, azim=-60)
-        ax.set_zlim(0.0, self.top)
+        ax.set_zlim(self.ground, self.top)
         self.ax = ax
-        # body-fixed point sets
-        self.rim_w = _circle(R, 1)
-        spokes = []
-        for k in range(8):
-            a = 2 * np.pi * k / 8
-            spokes.append([[0.0, 0.0, 0.0], [-R * np.sin(a), 0.0, -R * np.cos(a)]])
-        self.spokes_w = np.array(spokes[1:]).reshape(-1, 3)
-        self.mark_w = np.array(spokes[0])
-        self.rim_b = _circle(r_b, 0)
-        self.bar_b = np.array([[0.0, -r_b, 0.0], [0.0, r_b, 0.0]])
-        self.rim_s = _circle(r_s, 2)
-        self.bar_s = np.array([[-r_s, 0.0, 0.0], [r_s, 0.0, 0.0]])
-        self.body_pts = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, h + 0.2 * R]])
-        self.P = g.P
-
-        def line(color: str, lw: float, **kw: Any) -> Any:
-            (ln,) = ax.plot([0, 0], [0, 0], [0, 0], color=color, lw=lw, **kw)
-            return ln
-
+        self.follow = clip.poses[scene.follow][0]
         self.grid = Line3DCollection([], colors="#c3cbc3", linewidths=0.6)
-        ax.add_collection3d(self.grid, autolim=False)
-        self.trace = line("#1f5fbf", 1.4)
-        self.wheel_rim = line("#3a3a3a", 2.6)
-        self.wheel_spokes = Line3DCollection([], colors="#9a9a9a", linewidths=0.9)
-        ax.add_collection3d(self.wheel_spokes, autolim=False)
-        self.wheel_mark = line("#d81b1b", 2.4)
-        self.body = line("#1d1d22", 4.0, solid_capstyle="round")
-        self.com = line("#f2c200", 0, marker="o", markersize=5)
-        self.bal_rim = line("#d62728", 1.8)
-        self.bal_bar = line("#d62728", 2.2)
-        self.steer_rim = line("#2ca02c", 1.8)
-        self.steer_bar = line("#2ca02c", 2.2)
+        if scene.ground is not None:
+            ax.add_collection3d(self.grid, autolim=False)
+        self.traces = []
+        for tp in scene.traced:
+            (ln,) = ax.plot([0, 0], [0, 0], [0, 0], color=tp.color, lw=1.4)
+            self.traces.append((ln, clip.traces[tp.name]))
+        self.parts = Line3DCollection([], colors=colors, linewidths=widths)
+        ax.add_collection3d(self.parts, autolim=False)
         self.time_text = fig.text(0.02, 0.94, "", fontsize=11, weight="bold", family="monospace")
         self.banner = fig.text(
             0.29,
@@ -508,6 +706,16 @@ class _VideoScene:
         self.banner.set_visible(False)
         self.cursors = self._static_plots(fig)
 
+    def _caption(self) -> str:
+        scene = self.clip.scene
+        if scene.caption:
+            text = scene.caption
+        else:
+            text = " · ".join(b.label for b in scene.bodies)
+        if scene.traced:
+            text += " · traces: " + ", ".join(tp.name for tp in scene.traced)
+        return text
+
     def _static_plots(self, fig: Any) -> list[Any]:
         """Draw the time plots once into an image on ``fig``; return the cursor lines.
 
@@ -520,8 +728,7 @@ class _VideoScene:
         from matplotlib.lines import Line2D
 
         clip = self.clip
-        panels = [(label, [s for s in series if s[0] in clip.plot]) for _u, label, series in _PLOT_PANELS]
-        panels = [pn for pn in panels if pn[1]]
+        panels = clip.panels
         n = len(panels)
         x0, w, y_top, y_bot, gap = 0.64, 0.34, 0.95, 0.09, 0.05
         hgt = (y_top - y_bot - gap * (n - 1)) / max(n, 1)
@@ -531,31 +738,26 @@ class _VideoScene:
         bg = Figure(figsize=fig.get_size_inches(), dpi=fig.dpi)
         canvas = FigureCanvasAgg(bg)
         boxes = []
-        for i, (label, series) in enumerate(panels):
+        k = 0
+        for i, (unit, names) in enumerate(panels):
             box = (x0, y_top - (i + 1) * hgt - i * gap, w, hgt)
             boxes.append(box)
             pax = bg.add_axes(box)
-            for col, lab, color in series:
-                pax.plot(clip.plot_t, clip.plot[col], color=color, lw=1.1, label=lab)
+            for col in names:
+                pax.plot(clip.plot_t, clip.plot[col], color=_PALETTE[k % len(_PALETTE)], lw=1.1, label=col)
+                k += 1
             pax.set_xlim(t_lo, t_hi)
-            pax.set_ylabel(label, fontsize=8)
+            pax.set_ylabel(unit, fontsize=8)
             pax.tick_params(labelsize=7, length=2)
             pax.grid(True, lw=0.4, color="#e0e0e0")
             pax.legend(
-                fontsize=6.5, loc="upper right", frameon=False, ncol=len(series), handlelength=1.2, columnspacing=0.8
+                fontsize=6.5, loc="upper right", frameon=False, ncol=len(names), handlelength=1.2, columnspacing=0.8
             )
             if i < n - 1:
                 pax.tick_params(labelbottom=False)
             else:
                 pax.set_xlabel("t (s)", fontsize=8)
-        bg.text(
-            0.01,
-            0.015,
-            "wheel: grey, red spoke · body: black, B yellow · flywheels: "
-            "balancing red, steering green · contact trace: blue",
-            fontsize=6.5,
-            color="#444444",
-        )
+        bg.text(0.01, 0.015, self._caption(), fontsize=6.5, color="#444444")
         canvas.draw()
         pixels = np.asarray(canvas.buffer_rgba())
         # paste the right-hand plots and the bottom caption strip
@@ -572,44 +774,31 @@ class _VideoScene:
             cursors.append(ln)
         return cursors
 
-    def _world(self, rot: np.ndarray, centre: np.ndarray, pts: np.ndarray) -> np.ndarray:
-        return centre + pts @ rot.T
-
-    @staticmethod
-    def _set(line: Any, pts: np.ndarray) -> None:
-        line.set_data_3d(pts[:, 0], pts[:, 1], pts[:, 2])
-
     def update(self, k: int) -> None:
         """Move every artist to frame ``k``."""
-        g = self.clip.geometry
-        G, B = g.G[k], g.B[k]
-        half, s = self.HALF, self.GRID
-        cx, cy = float(G[0]), float(G[1])
+        half, s, z0 = self.half, self.GRID, self.ground
+        cx, cy = float(self.follow[k, 0]), float(self.follow[k, 1])
         ax = self.ax
         ax.set_xlim(cx - half, cx + half)
         ax.set_ylim(cy - half, cy + half)
         xs = np.arange(math.ceil((cx - half) / s), math.floor((cx + half) / s) + 1) * s
         ys = np.arange(math.ceil((cy - half) / s), math.floor((cy + half) / s) + 1) * s
-        segs = [[(x, cy - half, 0.0), (x, cy + half, 0.0)] for x in xs]
-        segs += [[(cx - half, y, 0.0), (cx + half, y, 0.0)] for y in ys]
+        segs = [[(x, cy - half, z0), (x, cy + half, z0)] for x in xs]
+        segs += [[(cx - half, y, z0), (cx + half, y, z0)] for y in ys]
         self.grid.set_segments(segs)
-        # trace of P so far, inside the box only
-        i_now = int(np.searchsorted(self.clip.t, self.clip.t[k], side="right"))
-        trace = self.P[:i_now].copy()
-        out = (np.abs(trace[:, 0] - cx) > half) | (np.abs(trace[:, 1] - cy) > half)
-        trace[out] = np.nan
-        self._set(self.trace, trace if len(trace) > 1 else np.repeat(trace, 2, axis=0))
-        wr = g.wheel[k]
-        self._set(self.wheel_rim, self._world(wr, G, self.rim_w))
-        sp = self._world(wr, G, self.spokes_w).reshape(-1, 2, 3)
-        self.wheel_spokes.set_segments(list(sp))
-        self._set(self.wheel_mark, self._world(wr, G, self.mark_w))
-        self._set(self.body, self._world(g.body[k], G, self.body_pts))
-        self._set(self.com, B[None, :])
-        self._set(self.bal_rim, self._world(g.balance[k], B, self.rim_b))
-        self._set(self.bal_bar, self._world(g.balance[k], B, self.bar_b))
-        self._set(self.steer_rim, self._world(g.steer[k], B, self.rim_s))
-        self._set(self.steer_bar, self._world(g.steer[k], B, self.bar_s))
+        # traces so far, on the ground and inside the box only
+        for ln, path in self.traces:
+            trace = path[: k + 1].copy()
+            trace[:, 2] = z0
+            out = (np.abs(trace[:, 0] - cx) > half) | (np.abs(trace[:, 1] - cy) > half)
+            trace[out] = np.nan
+            if len(trace) == 1:
+                trace = np.repeat(trace, 2, axis=0)
+            ln.set_data_3d(trace[:, 0], trace[:, 1], trace[:, 2])
+        segments: list[np.ndarray] = []
+        for world, offsets in self.lines:
+            segments.extend(np.split(world[k], offsets))
+        self.parts.set_segments(segments)
         last = k == len(self.clip.t) - 1
         t = self.clip.t_end if last else float(self.clip.t[k])
         self.time_text.set_text(f"t = {t:.3f} s")
@@ -639,26 +828,26 @@ def write_video(
     solution: Any,
     path: str | Path,
     *,
+    model: Model | type[Model] | str | None = None,
+    scene: Scene | None = None,
     params: Mapping[str, float] | None = None,
     fps: float = 20,
     fmt: str | None = None,
 ) -> Path:
     """Render a run as a GIF (Pillow) or MP4 (ffmpeg) with matplotlib.
 
-    Each frame shows a 3D view (mplot3d) that follows the wheel — ground grid, trace of
-    the contact point, the wheel with spokes and a red marked spoke, the body, the mass
-    centre B and both flywheels with a marked diameter — next to the time plots of theta,
-    gamma, psi and the torques with a cursor at the current time. A run that fell ends on
-    a ``FELL at t = ... s`` banner.
+    Each frame shows a 3D view (mplot3d) that follows the scene's ``follow`` body — ground
+    grid, the traces on the ground, and every primitive of every body as a wireframe in
+    its colour — next to the time plots of the model's reported states and inputs with a
+    cursor at the current time. A run that fell ends on a ``FELL at t = ... s`` banner.
 
     Parameters
     ----------
     solution : appell.simulate.Solution
-        A unicycle run.
     path : str or Path
         Output file; parent folders are created.
-    params : mapping, optional
-        Sizes to draw with; default the run's ``meta["params"]``, then Table 2.
+    model, scene, params
+        As for :func:`write_html`.
     fps : float
         Frames per second of simulated time, in [1, 120]; one frame per ``1/fps`` s
         (see :func:`frame_times`).
@@ -673,7 +862,7 @@ def write_video(
     Raises
     ------
     appell.errors.InvalidInputError
-        For an unknown format, a bad ``fps``, or MP4 without ffmpeg.
+        For an unknown format, a bad ``fps``, MP4 without ffmpeg, or a model without geometry.
     """
     out = Path(path)
     kind = _video_format(out, fmt)
@@ -685,7 +874,7 @@ def write_video(
             "(e.g. apt-get install ffmpeg, or pip install imageio-ffmpeg) or write a GIF instead: "
             "`appell animate RUN --gif` or write_video(..., fmt='gif')."
         )
-    clip = _prepare(solution, params, fps)
+    clip = _prepare(solution, model=model, scene=scene, params=params, fps=fps)
 
     from matplotlib import animation
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -693,7 +882,7 @@ def write_video(
 
     fig = Figure(figsize=(8.0, 4.5), dpi=80)
     FigureCanvasAgg(fig)
-    scene = _VideoScene(fig, clip)
+    drawing = _VideoScene(fig, clip)
     if kind == "gif":
         writer: Any = animation.PillowWriter(fps=fps)
     else:
@@ -708,7 +897,7 @@ def write_video(
     try:
         with writer.saving(fig, str(tmp), dpi=fig.dpi):
             for k in range(len(clip.t)):
-                scene.update(k)
+                drawing.update(k)
                 writer.grab_frame()
         os.replace(tmp, out)
     finally:

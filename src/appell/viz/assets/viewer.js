@@ -1,8 +1,10 @@
-// appell 3D viewer: a simulated unicycle run (seed paper, sections 2.1-2.3).
+// appell 3D viewer: a simulated run of any model that declares its geometry.
 // Module loaded from a blob: URL by the bootstrap script of the page written by
 // appell.viz.animation.write_html. Data: <script id="appell-data" type="application/json">.
-// World axes are the ground frame F0 (z up). Poses come precomputed from
-// appell.viz.geometry (positions in m, quaternions x, y, z, w).
+// World axes are the ground frame F0 (z up). The scene (bodies made of primitives:
+// cylinder, torus, box, sphere, rod, in body axes) comes from the model's geometry()
+// (appell.models.geometry.Scene); per-frame body poses come precomputed (positions in m,
+// quaternions x, y, z, w), and so do the traced points drawn on the ground.
 import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 
@@ -71,14 +73,54 @@ function webglAvailable() {
   }
 }
 
-function vec(arr, k) {
-  return new THREE.Vector3(arr[3 * k], arr[3 * k + 1], arr[3 * k + 2]);
+const UP = { cylinder: [0, 1, 0], torus: [0, 0, 1] }; // three.js default axes
+
+function primitiveMesh(p) {
+  const mat = new THREE.MeshLambertMaterial({ color: p.color });
+  if (p.opacity < 1) Object.assign(mat, { transparent: true, opacity: p.opacity, depthWrite: false });
+  let geom;
+  let from = null;
+  let to = null;
+  const mesh = new THREE.Mesh();
+  if (p.kind === 'cylinder') {
+    geom = new THREE.CylinderGeometry(p.radius, p.radius, p.length, 48);
+    from = UP.cylinder;
+    to = p.axis;
+    mesh.position.fromArray(p.center);
+  } else if (p.kind === 'torus') {
+    geom = new THREE.TorusGeometry(p.radius, p.tube, 12, 64);
+    from = UP.torus;
+    to = p.axis;
+    mesh.position.fromArray(p.center);
+  } else if (p.kind === 'box') {
+    geom = new THREE.BoxGeometry(p.size[0], p.size[1], p.size[2]);
+    mesh.position.fromArray(p.center);
+  } else if (p.kind === 'sphere') {
+    geom = new THREE.SphereGeometry(p.radius, 16, 12);
+    mesh.position.fromArray(p.center);
+  } else if (p.kind === 'rod') {
+    const a = new THREE.Vector3().fromArray(p.start);
+    const b = new THREE.Vector3().fromArray(p.end);
+    const d = b.clone().sub(a);
+    geom = new THREE.CylinderGeometry(p.radius, p.radius, d.length(), 12);
+    from = UP.cylinder;
+    to = d.normalize().toArray();
+    mesh.position.copy(a.add(b).multiplyScalar(0.5));
+  } else {
+    throw new Error('unknown primitive kind ' + p.kind);
+  }
+  if (from) {
+    mesh.quaternion.setFromUnitVectors(new THREE.Vector3().fromArray(from), new THREE.Vector3().fromArray(to));
+  }
+  mesh.geometry = geom;
+  mesh.material = mat;
+  mesh.name = p.name;
+  return mesh;
 }
 
 function buildScene() {
-  const P = D.params;
-  const R = P.R;
-  const h = P.h;
+  const S = D.scene;
+  const V = D.view;
   const renderer = new THREE.WebGLRenderer({ antialias: true });
   renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
   renderer.setClearColor(0xeef2f6, 1);
@@ -86,8 +128,8 @@ function buildScene() {
   renderer.domElement.id = 'scene';
 
   const scene = new THREE.Scene();
-  scene.fog = new THREE.Fog(0xeef2f6, 10, 45);
-  const camera = new THREE.PerspectiveCamera(40, 1, 0.01, 500);
+  scene.fog = new THREE.Fog(0xeef2f6, 15 * V.size, 70 * V.size);
+  const camera = new THREE.PerspectiveCamera(40, 1, 0.01 * V.size, 800 * V.size);
   camera.up.set(0, 0, 1);
 
   scene.add(new THREE.HemisphereLight(0xffffff, 0x667788, 2.0));
@@ -97,127 +139,68 @@ function buildScene() {
 
   // ground: one plane with a tiled grid texture (1 m cells, 0.25 m minor lines). A texture
   // rather than long grid lines: some software rasterizers drop lines that cross the near plane.
-  const b = D.bounds;
-  const gx0 = Math.floor(b.xmin) - 20;
-  const gy0 = Math.floor(b.ymin) - 20;
-  const size = Math.ceil(Math.max(b.xmax - gx0, b.ymax - gy0)) + 20;
-  const tile = document.createElement('canvas');
-  tile.width = tile.height = 256;
-  const tc = tile.getContext('2d');
-  tc.fillStyle = '#dfe5dc';
-  tc.fillRect(0, 0, 256, 256);
-  tc.fillStyle = '#c2ccc0';
-  for (let i = 1; i < 4; i++) {
-    tc.fillRect(i * 64 - 1, 0, 2, 256);
-    tc.fillRect(0, i * 64 - 1, 256, 2);
+  const groundZ = S.ground === null ? 0 : S.ground;
+  if (S.ground !== null) {
+    const b = D.bounds;
+    const gx0 = Math.floor(b.xmin) - 20;
+    const gy0 = Math.floor(b.ymin) - 20;
+    const size = Math.ceil(Math.max(b.xmax - gx0, b.ymax - gy0)) + 20;
+    const tile = document.createElement('canvas');
+    tile.width = tile.height = 256;
+    const tc = tile.getContext('2d');
+    tc.fillStyle = '#dfe5dc';
+    tc.fillRect(0, 0, 256, 256);
+    tc.fillStyle = '#c2ccc0';
+    for (let i = 1; i < 4; i++) {
+      tc.fillRect(i * 64 - 1, 0, 2, 256);
+      tc.fillRect(0, i * 64 - 1, 256, 2);
+    }
+    tc.fillStyle = '#97a697';
+    tc.fillRect(0, 0, 2, 256);
+    tc.fillRect(254, 0, 2, 256);
+    tc.fillRect(0, 0, 256, 2);
+    tc.fillRect(0, 254, 256, 2);
+    const tex = new THREE.CanvasTexture(tile);
+    tex.colorSpace = THREE.SRGBColorSpace;
+    tex.wrapS = tex.wrapT = THREE.RepeatWrapping;
+    tex.repeat.set(size, size);
+    tex.anisotropy = renderer.capabilities.getMaxAnisotropy();
+    const ground = new THREE.Mesh(new THREE.PlaneGeometry(size, size), new THREE.MeshBasicMaterial({ map: tex }));
+    ground.position.set(gx0 + size / 2, gy0 + size / 2, groundZ);
+    scene.add(ground);
+    const axes = new THREE.AxesHelper(0.5);
+    axes.position.set(0, 0, groundZ + 0.003);
+    scene.add(axes);
   }
-  tc.fillStyle = '#97a697';
-  tc.fillRect(0, 0, 2, 256);
-  tc.fillRect(254, 0, 2, 256);
-  tc.fillRect(0, 0, 256, 2);
-  tc.fillRect(0, 254, 256, 2);
-  const tex = new THREE.CanvasTexture(tile);
-  tex.colorSpace = THREE.SRGBColorSpace;
-  tex.wrapS = tex.wrapT = THREE.RepeatWrapping;
-  tex.repeat.set(size, size);
-  tex.anisotropy = renderer.capabilities.getMaxAnisotropy();
-  const ground = new THREE.Mesh(
-    new THREE.PlaneGeometry(size, size),
-    new THREE.MeshBasicMaterial({ map: tex })
-  );
-  ground.position.set(gx0 + size / 2, gy0 + size / 2, 0);
-  scene.add(ground);
-  const axes = new THREE.AxesHelper(0.5);
-  axes.position.set(0, 0, 0.003);
-  scene.add(axes);
 
-  // trace of the contact point P (drawn up to the current frame)
-  const traceGeom = new THREE.BufferGeometry();
-  const tracePos = new Float32Array(3 * N);
-  for (let k = 0; k < N; k++) {
-    tracePos[3 * k] = F.P[3 * k];
-    tracePos[3 * k + 1] = F.P[3 * k + 1];
-    tracePos[3 * k + 2] = 0.004;
-  }
-  traceGeom.setAttribute('position', new THREE.BufferAttribute(tracePos, 3));
-  traceGeom.setDrawRange(0, 1);
-  const trace = new THREE.Line(traceGeom, new THREE.LineBasicMaterial({ color: 0x1f5fbf }));
-  trace.frustumCulled = false;
-  scene.add(trace);
+  // traced points: their path on the ground, drawn up to the current frame
+  const traces = F.traces.map((tr, i) => {
+    const geom = new THREE.BufferGeometry();
+    const pos = new Float32Array(3 * N);
+    for (let k = 0; k < N; k++) {
+      pos[3 * k] = tr.points[3 * k];
+      pos[3 * k + 1] = tr.points[3 * k + 1];
+      pos[3 * k + 2] = groundZ + 0.004;
+    }
+    geom.setAttribute('position', new THREE.BufferAttribute(pos, 3));
+    geom.setDrawRange(0, 1);
+    const line = new THREE.Line(geom, new THREE.LineBasicMaterial({ color: S.traced[i].color }));
+    line.frustumCulled = false;
+    line.name = tr.name;
+    scene.add(line);
+    return geom;
+  });
 
-  const mat = (color, extra = {}) => new THREE.MeshLambertMaterial({ color, ...extra });
-
-  // rolling wheel: axle along y (rotation phi about y2), plane x-z
-  const wheel = new THREE.Group();
-  const tube = Math.max(0.08 * R, 0.006);
-  const tire = new THREE.Mesh(new THREE.TorusGeometry(R - tube, tube, 12, 64), mat(0x3a3a3a));
-  tire.geometry.rotateX(Math.PI / 2);
-  wheel.add(tire);
-  const hub = new THREE.Mesh(new THREE.CylinderGeometry(0.12 * R, 0.12 * R, 0.3 * R, 20), mat(0x888888));
-  wheel.add(hub);
-  const nSpokes = 8;
-  for (let i = 0; i < nSpokes; i++) {
-    const pivot = new THREE.Group();
-    const marked = i === 0;
-    const spoke = new THREE.Mesh(
-      new THREE.BoxGeometry(marked ? 0.1 * R : 0.035 * R, marked ? 0.08 * R : 0.035 * R, R - tube),
-      mat(marked ? 0xd81b1b : 0xc8c8c8)
-    );
-    spoke.position.z = -(R - tube) / 2;
-    pivot.add(spoke);
-    pivot.rotation.y = (2 * Math.PI * i) / nSpokes;
-    wheel.add(pivot);
-  }
-  const valve = new THREE.Mesh(new THREE.SphereGeometry(1.6 * tube, 12, 8), mat(0xd81b1b));
-  valve.position.set(0, 0, -(R - tube));
-  wheel.add(valve);
-  scene.add(wheel);
-
-  // body: origin at G, axes F3; fork, crown and mast up to B = G + h z3
-  const body = new THREE.Group();
-  const bodyMat = mat(0x1d1d22);
-  const crownZ = R + 0.25 * (h - R > 0 ? h - R : R);
-  const forkGap = 0.3 * R + 0.05 * R;
-  for (const side of [-1, 1]) {
-    const leg = new THREE.Mesh(new THREE.BoxGeometry(0.15 * R, 0.07 * R, crownZ), bodyMat);
-    leg.position.set(0, side * forkGap, crownZ / 2);
-    body.add(leg);
-  }
-  const crown = new THREE.Mesh(new THREE.BoxGeometry(0.25 * R, 2 * forkGap + 0.07 * R, 0.12 * R), bodyMat);
-  crown.position.z = crownZ;
-  body.add(crown);
-  const mastTop = h + 0.25 * R;
-  const mast = new THREE.Mesh(new THREE.BoxGeometry(0.2 * R, 0.2 * R, mastTop - crownZ), bodyMat);
-  mast.position.z = 0.5 * (mastTop + crownZ);
-  body.add(mast);
-  const com = new THREE.Mesh(new THREE.SphereGeometry(0.16 * R, 16, 12), mat(0xf2c200));
-  com.position.z = h;
-  body.add(com);
-  scene.add(body);
-
-  // flywheel: rim, translucent disc and a marked diameter; spin axis given
-  function flywheel(radius, color, axis) {
+  // bodies: one group per body (origin and axes = its pose), one mesh per primitive
+  const groups = S.bodies.map((body) => {
     const g = new THREE.Group();
-    const rimTube = Math.max(0.06 * radius, 0.004);
-    const rim = new THREE.Mesh(new THREE.TorusGeometry(radius - rimTube, rimTube, 10, 64), mat(color));
-    const disc = new THREE.Mesh(
-      new THREE.CylinderGeometry(radius - rimTube, radius - rimTube, 0.02 * radius, 48),
-      mat(color, { transparent: true, opacity: 0.35, depthWrite: false })
-    );
-    const bar = new THREE.Mesh(new THREE.BoxGeometry(2 * radius - 2 * rimTube, 0.1 * radius, 0.05 * radius), mat(color));
-    const tip = new THREE.Mesh(new THREE.BoxGeometry(0.22 * radius, 0.16 * radius, 0.08 * radius), mat(0xffffff));
-    tip.position.x = 0.78 * radius;
-    // build around z (torus default), then turn z onto the spin axis
-    disc.geometry.rotateX(Math.PI / 2);
-    for (const m of [rim, disc, bar, tip]) g.add(m);
-    const holder = new THREE.Group();
-    holder.add(g);
-    if (axis === 'x') g.rotation.y = Math.PI / 2;
-    return holder;
-  }
-  const balance = flywheel(P.r_b, 0xd62728, 'x');
-  const steer = flywheel(P.r_s, 0x2ca02c, 'z');
-  scene.add(balance, steer);
+    g.name = body.name;
+    for (const p of body.primitives) g.add(primitiveMesh(p));
+    scene.add(g);
+    return g;
+  });
+  const followIndex = Math.max(0, S.bodies.findIndex((b) => b.name === S.follow));
+  const followP = F.bodies[followIndex].p;
 
   const controls = new OrbitControls(camera, renderer.domElement);
   controls.enableDamping = false;
@@ -225,10 +208,10 @@ function buildScene() {
     needsRender = true;
   });
 
+  const s = V.size / 0.9; // the camera offsets below suit a body about 0.9 m tall
   function resetView() {
-    const g = vec(F.G, frame);
-    const target = new THREE.Vector3(g.x, g.y, 0.5 * (R + h));
-    camera.position.set(target.x - 1.3, target.y - 1.7, target.z + 0.8);
+    const target = new THREE.Vector3(followP[3 * frame], followP[3 * frame + 1], V.target_z);
+    camera.position.set(target.x - 1.3 * s, target.y - 1.7 * s, target.z + 0.8 * s);
     controls.target.copy(target);
     controls.update();
     needsRender = true;
@@ -236,18 +219,15 @@ function buildScene() {
 
   const q = new THREE.Quaternion();
   function pose(k) {
-    const set = (obj, posArr, quatArr) => {
-      obj.position.set(posArr[3 * k], posArr[3 * k + 1], posArr[3 * k + 2]);
-      q.set(quatArr[4 * k], quatArr[4 * k + 1], quatArr[4 * k + 2], quatArr[4 * k + 3]);
-      obj.quaternion.copy(q);
-    };
-    set(wheel, F.G, F.q_wheel);
-    set(body, F.G, F.q_body);
-    set(balance, F.B, F.q_balance);
-    set(steer, F.B, F.q_steer);
-    traceGeom.setDrawRange(0, k + 1);
+    for (let i = 0; i < groups.length; i++) {
+      const fb = F.bodies[i];
+      groups[i].position.set(fb.p[3 * k], fb.p[3 * k + 1], fb.p[3 * k + 2]);
+      q.set(fb.q[4 * k], fb.q[4 * k + 1], fb.q[4 * k + 2], fb.q[4 * k + 3]);
+      groups[i].quaternion.copy(q);
+    }
+    for (const geom of traces) geom.setDrawRange(0, k + 1);
     if (ui.follow.checked) {
-      const target = new THREE.Vector3(F.G[3 * k], F.G[3 * k + 1], 0.5 * (R + h));
+      const target = new THREE.Vector3(followP[3 * k], followP[3 * k + 1], V.target_z);
       const delta = target.clone().sub(controls.target);
       camera.position.add(delta);
       controls.target.copy(target);
@@ -275,6 +255,18 @@ function buildScene() {
   });
   resize();
   resetView();
+}
+
+function buildLegend() {
+  const el = $('legend3d');
+  const items = D.scene.bodies.map((b) => [b.color, b.label]).concat(D.scene.traced.map((t) => [t.color, t.name]));
+  for (const [color, label] of items) {
+    const sw = document.createElement('span');
+    sw.style.background = color;
+    el.appendChild(sw);
+    el.appendChild(document.createTextNode(label));
+  }
+  viewer.legend = items.map((it) => it[1]);
 }
 
 // ------------------------------------------------------------------ time plots
@@ -503,6 +495,7 @@ if (webglAvailable()) {
   ui.msg.hidden = false;
   ui.msg.textContent = 'WebGL is not available in this browser, so the 3D view is off; the time plots, slider and playback still work.';
 }
+buildLegend();
 layoutPlots();
 setFrame(0);
 if (scene3d.ok) {
