@@ -1,9 +1,10 @@
-"""Poses of the unicycle's bodies in F0 (appell.viz.geometry) against the paper's kinematics.
+"""Poses of the unicycle's bodies in F0 (appell.models.unicycle_geometry) against the paper's kinematics.
 
 Frames F0-F3 (eqs. 1-2) are rebuilt here from the printed transformation matrices; the
 contact point P (eq. 8) must stay on the ground, G sits at R cos(theta) (eq. 13), B is h
 above G along z3 (eq. 30), the wheel rolls without slipping (eq. 9) in a simulated run and
-one wheel turn carries the centre 2 pi R.
+one wheel turn carries the centre 2 pi R. ``Unicycle().geometry()`` (the viewer's scene)
+places its bodies exactly there.
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ from scipy.spatial.transform import Rotation
 
 from appell.errors import InvalidInputError, InvalidParameterError
 from appell.models.unicycle import Unicycle
-from appell.viz.geometry import (
+from appell.models.geometry import Scene
+from appell.models.unicycle_geometry import (
     frame_rotations,
     rotation_to_quaternion,
     rotation_x,
@@ -204,3 +206,42 @@ def test_simulated_run_rolls_without_slipping(model: Unicycle) -> None:
     assert np.max(np.linalg.norm(v_material, axis=1)) < 5e-3
     # and the contact point itself stays on the ground throughout
     np.testing.assert_allclose(g.P[:, 2], 0.0, atol=1e-14)
+
+
+# ---------------------------------------------------------------- the declared viewer scene
+def test_unicycle_declares_its_scene_placed_as_the_kinematics() -> None:
+    """Unicycle.geometry(): wheel at G, body and both flywheels at B, P traced on the ground."""
+    model = Unicycle()  # the scene needs only the parameters, not the derivation
+    scene = model.geometry()
+    assert isinstance(scene, Scene)
+    assert scene.body_names == ("wheel", "body", "balance", "steer")
+    assert scene.state_names == model.state_names and scene.follow == "wheel"
+    rng = np.random.default_rng(7)
+    x = rng.normal(size=(60, model.n_states))
+    x[:, model.state_index("x_G")] *= 20
+    cols = {n: x[:, i] for i, n in enumerate(model.state_names)}
+    g = unicycle_geometry(*(cols[n] for n in ("x_G", "y_G", "psi", "theta", "gamma", "phi", "alpha", "beta")), R=R, h=H)
+    poses = scene.poses(x, model.params)
+    for name, centre in (("wheel", g.G), ("body", g.B), ("balance", g.B), ("steer", g.B)):
+        np.testing.assert_allclose(poses[name][0], centre, atol=1e-14)
+        np.testing.assert_allclose(poses[name][1], g.rotation(name), atol=1e-14)
+    (trace,) = scene.traces(x, model.params).values()
+    np.testing.assert_allclose(trace, g.P, atol=1e-14)
+    np.testing.assert_allclose(trace[:, 2], 0.0, atol=1e-14)
+
+
+def test_unicycle_scene_sizes_follow_the_parameters() -> None:
+    """The tyre reaches radius R, the mast top is above B, flywheel rims have r_b and r_s."""
+    small = Unicycle(R=0.1, h=0.25, r_b=0.12, r_s=0.08).geometry()
+    wheel = small.body("wheel")
+    tyre = next(p for p in wheel.primitives if p.name == "tyre")
+    assert tyre.radius + tyre.tube == pytest.approx(0.1)
+    assert tyre.axis == (0.0, 1.0, 0.0)  # the axle is y2
+    for body, r, axis in (("balance", 0.12, (1.0, 0.0, 0.0)), ("steer", 0.08, (0.0, 0.0, 1.0))):
+        rim = next(p for p in small.body(body).primitives if p.name == "rim")
+        assert rim.radius + rim.tube == pytest.approx(r) and rim.axis == axis
+    # the fork reaches down to the axle at z3 = -h (the body's origin is B)
+    legs = [p for p in small.body("body").primitives if "fork leg" in p.name]
+    assert len(legs) == 2
+    for leg in legs:
+        assert leg.center[2] - leg.size[2] / 2 == pytest.approx(-0.25)

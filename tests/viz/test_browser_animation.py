@@ -3,7 +3,8 @@
 Opens the page from a file:// URL and checks: no console errors, no network requests (only
 the file itself and its inline blob:/data: URLs), the first frame within 3 s, playback
 changes the rendered 3D canvas, the slider reaches the final time, a fall shows its banner,
-and without WebGL the plots and a clear message remain.
+and without WebGL the plots and a clear message remain. The page builds its meshes from the
+scene the model declares: checked with the unicycle, the rolling disc and a model-free box.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from PIL import Image
 
 from appell.viz import write_html
 from browser import BrowserSession, launch
-from test_animation import synthetic_run
+from test_animation import box_run, box_scene, disc_run, synthetic_run
 
 pytestmark = pytest.mark.browser
 
@@ -126,5 +127,73 @@ def test_viewer_without_webgl_keeps_plots(run_html: Path) -> None:
         assert plots.std() > 5, "the time plots are blank"
         page.locator("#slider").fill("600")
         assert page.text_content("#time") == "t = 10.000 s"
+        assert not s.console_errors(), s.console_errors()
+        assert not s.external_requests(), s.external_requests()
+
+
+def _meshes(session: BrowserSession) -> dict[str, list[str]]:
+    """Names of the meshes under each body group of the three.js scene."""
+    return session.page.evaluate(
+        """() => {
+          const out = {};
+          for (const g of window.appellViewer.three.scene.children) {
+            if (g.type === 'Group') out[g.name] = g.children.map((m) => m.name);
+          }
+          return out;
+        }"""
+    )
+
+
+def _plays(session: BrowserSession, frames: int) -> float:
+    """Play from the start until ``frames``; the fraction of the 3D canvas that changed."""
+    page = session.page
+    before = _shot(session, "#scene")
+    assert before.std() > 5, "the 3D canvas is blank"
+    page.click("#play")
+    page.wait_for_function(f"() => window.appellViewer.frame >= {frames}", timeout=15_000)
+    after = _shot(session, "#scene")
+    return float(np.mean(np.any(np.abs(after - before) > 24, axis=-1)))
+
+
+def test_viewer_builds_the_declared_primitives(run_html: Path) -> None:
+    from appell.models.unicycle import Unicycle
+
+    scene = Unicycle().geometry()
+    with launch() as s:
+        _open(s, run_html)
+        meshes = _meshes(s)
+        assert meshes == {b.name: [p.name for p in b.primitives] for b in scene.bodies}
+        legend = s.page.text_content("#legend3d")
+        for label in ("wheel", "balancing flywheel", "steering flywheel", "contact point P"):
+            assert label in legend
+        assert not s.console_errors(), s.console_errors()
+
+
+def test_viewer_draws_a_model_free_scene(tmp_path: Path) -> None:
+    """A box sliding along x0 (no model): drawn, played, and its trace on the ground."""
+    out = write_html(box_run(), tmp_path / "box.html", scene=box_scene(), fps=30)
+    with launch() as s:
+        elapsed = _open(s, out)
+        assert elapsed < 3.0, f"first frame after {elapsed:.2f} s"
+        assert s.page.evaluate("window.appellViewer.webgl") is True
+        assert _meshes(s) == {"cart": ["hull", "lamp"]}
+        s.page.uncheck("#follow")  # a fixed camera sees the box move
+        changed = _plays(s, 30)
+        assert changed > 0.005, f"only {changed:.2%} of the canvas changed while the box slid"
+        n = s.page.evaluate("window.appellViewer.nFrames")
+        s.page.locator("#slider").fill(str(n - 1))
+        assert s.page.text_content("#time") == "t = 3.000 s"
+        assert not s.console_errors(), s.console_errors()
+        assert not s.external_requests(), s.external_requests()
+
+
+def test_viewer_animates_the_rolling_disc(tmp_path: Path) -> None:
+    out = write_html(disc_run(), tmp_path / "disc.html", fps=30)
+    with launch() as s:
+        _open(s, out)
+        assert _meshes(s) == {"disc": ["rim", "face", "marked radius"]}
+        changed = _plays(s, 30)
+        assert changed > 0.005, f"only {changed:.2%} of the canvas changed while the disc rolled"
+        assert "disc" in s.page.text_content("#legend3d")
         assert not s.console_errors(), s.console_errors()
         assert not s.external_requests(), s.external_requests()
