@@ -210,7 +210,7 @@ def simulate(
         if animate or sc.output.animate:
             from appell.viz.animation import write_html
 
-            write_html(sol, stage / f"{name}.html", params=sol.meta.get("params"))
+            write_html(sol, stage / f"{name}.html")
         progress.update(task, description=f"done: {name}")
     summary = sol.summary()
     console.print(f"status: [bold]{summary['status']}[/bold] — {summary['message']}")
@@ -258,7 +258,10 @@ def animate(
     mp4: Annotated[bool, typer.Option("--mp4", help="Write an MP4 (needs ffmpeg)")] = False,
     fps: Annotated[int | None, typer.Option(help="Frames per second")] = None,
 ) -> None:
-    """Animate a simulated run: interactive 3D HTML (default), GIF or MP4."""
+    """Animate a simulated run: interactive 3D HTML (default), GIF or MP4.
+
+    The run's model (saved in the file) says what to draw (its geometry()).
+    """
     from appell.simulate import Solution
     from appell.viz.animation import write_html, write_video
 
@@ -267,14 +270,13 @@ def animate(
     if fps is not None and fps <= 0:
         raise InvalidInputError(f"--fps {fps}: must be a positive integer")
     sol = Solution.load(run)
-    params = sol.meta.get("params") or None
     if gif or mp4:
         fmt = "gif" if gif else "mp4"
         target = out or run.with_suffix(f".{fmt}")
-        path = write_video(sol, target, params=params, fps=fps or 20, fmt=fmt)
+        path = write_video(sol, target, fps=fps or 20, fmt=fmt)
     else:
         target = out or run.with_suffix(".html")
-        path = write_html(sol, target, params=params, fps=fps or 60)
+        path = write_html(sol, target, fps=fps or 60)
     console.print(f"written: {path}")
 
 

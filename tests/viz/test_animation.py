@@ -365,3 +365,31 @@ def test_gif_of_a_20s_run_has_every_frame(tmp_path: Path) -> None:
     sol = synthetic_run(20.0)
     out = write_video(sol, tmp_path / "run.gif", fps=20)
     assert _gif_frames(out)[0] == 401
+
+
+def test_cli_animate_names_a_model_without_geometry(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`appell animate` resolves the saved run's model; one without geometry is a one-line error."""
+    import appell.models.registry as registry
+    from appell.cli import main
+
+    class Sleigh(Model):
+        name = "sleigh"
+        state_names = ("x",)
+
+    run = Solution(np.array([0.0, 1.0]), np.zeros((2, 1)), np.zeros((2, 0)), "finished", "", ("x",), ())
+    run.meta["model"] = "sleigh"
+    saved = run.to_npz(tmp_path / "sleigh.npz")
+    registry.register("sleigh", Sleigh)
+    try:
+        with pytest.raises(SystemExit) as exc:
+            main(["animate", str(saved)])
+    finally:
+        registry._registered.pop("sleigh", None)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "model 'sleigh' (Sleigh) declares no viewer geometry" in err
+    assert not (tmp_path / "sleigh.html").exists()
+    # and a disc run saved to a file is animated by the same command
+    disc = disc_run(0.5).to_npz(tmp_path / "disc.npz")
+    main(["animate", str(disc), "--fps", "10"])
+    assert viewer_data(tmp_path / "disc.html")["scene"]["bodies"][0]["name"] == "disc"
