@@ -89,7 +89,9 @@ def test_bad_primitives_and_bodies_are_named(make, error, match) -> None:
 
 
 def test_scene_poses_are_vectorized_and_checked() -> None:
-    scene = _slider_scene(traced=(TracedPoint("centre", lambda s, p: np.column_stack([s["x"], 0 * s["x"], 0 * s["x"]])),))
+    scene = _slider_scene(
+        traced=(TracedPoint("centre", lambda s, p: np.column_stack([s["x"], 0 * s["x"], 0 * s["x"]])),)
+    )
     x = np.linspace(0, 1, 5)[:, None]
     pos, rot = scene.poses(x, {})["cart"]
     assert pos.shape == (5, 3) and rot.shape == (5, 3, 3)  # a constant rotation is broadcast

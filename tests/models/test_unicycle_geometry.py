@@ -14,8 +14,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from appell.errors import InvalidInputError, InvalidParameterError
-from appell.models.unicycle import Unicycle
 from appell.models.geometry import Scene
+from appell.models.unicycle import Unicycle
 from appell.models.unicycle_geometry import (
     frame_rotations,
     rotation_to_quaternion,

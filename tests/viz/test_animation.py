@@ -293,7 +293,7 @@ def test_a_model_free_scene_is_drawn(tmp_path: Path) -> None:
 def test_the_rolling_disc_is_animated_from_its_metadata(tmp_path: Path) -> None:
     run = disc_run()
     scene, params, model = scene_for(run)
-    assert isinstance(model, RollingDisc) and params["R"] == 0.3
+    assert isinstance(model, RollingDisc) and params["R"] == 0.3 and scene.body_names == ("disc",)
     data = viewer_data(write_html(run, tmp_path / "disc.html", fps=20))
     assert data["scene"] == RollingDisc(R=0.3).geometry().to_dict()
     (disc,) = data["frames"]["bodies"]

@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from PIL import Image
+from test_animation import box_run, box_scene, disc_run, synthetic_run
 
 from appell.viz import write_html
 from browser import BrowserSession, launch
-from test_animation import box_run, box_scene, disc_run, synthetic_run
 
 pytestmark = pytest.mark.browser
 
