@@ -103,6 +103,12 @@ def test_scene_poses_are_vectorized_and_checked() -> None:
     bad = Scene(scene.bodies, ("x",), lambda s, p: {})
     with pytest.raises(InvalidInputError, match="no pose for body 'cart'"):
         bad.poses(x, {})
+    shapes = Scene(scene.bodies, ("x",), lambda s, p: {"cart": (np.zeros((2, 3)), np.eye(3))})
+    with pytest.raises(InvalidInputError, match=r"pose of body 'cart' has shapes \(2, 3\)"):
+        shapes.poses(x, {})
+    scaled = Scene(scene.bodies, ("x",), lambda s, p: {"cart": (np.zeros(3), 2 * np.eye(3))})
+    with pytest.raises(InvalidInputError, match="rotation of body 'cart' at row 0 is not a rotation matrix"):
+        scaled.poses(x, {})
     with pytest.raises(InvalidInputError, match="follow='wheel'"):
         _slider_scene(follow="wheel")
     with pytest.raises(InvalidInputError, match=r"\['cart'\] repeat"):

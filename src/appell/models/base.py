@@ -21,7 +21,7 @@ from appell.mechanics import cache
 from appell.models.protocol import FallCondition, Parameter
 
 if TYPE_CHECKING:  # pragma: no cover
-    pass
+    from appell.models.geometry import Scene
 
 __all__ = ["FallCondition", "Model", "Parameter", "SymbolicResult"]
 
@@ -636,8 +636,15 @@ class Model:
         """A controller that stabilises the model's operating point, or ``None``."""
         return None
 
-    def geometry(self) -> Any:
-        """Viewer geometry (bodies as primitives placed from the state), or ``None``."""
+    def geometry(self) -> Scene | None:
+        """Viewer geometry (bodies as primitives placed from the state), or ``None``.
+
+        Returns
+        -------
+        appell.models.geometry.Scene or None
+            ``None`` (the default): the model cannot be drawn, and animating its runs is an
+            error that says so. See ``docs/viewer.md``.
+        """
         return None
 
     def describe_parameters(self) -> list[tuple[str, float, str, str]]:

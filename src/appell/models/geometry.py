@@ -775,8 +775,23 @@ class Scene:
                 pos, rot = raw[name]
             except (TypeError, ValueError):
                 raise InvalidInputError(f"pose of body {name!r} must be a pair (position, rotation).") from None
-            pos = np.broadcast_to(np.asarray(pos, dtype=float), (n, 3))
-            rot = np.broadcast_to(np.asarray(rot, dtype=float), (n, 3, 3))
+            pos, rot = np.asarray(pos, dtype=float), np.asarray(rot, dtype=float)
+            try:
+                pos = np.broadcast_to(pos, (n, 3))
+                rot = np.broadcast_to(rot, (n, 3, 3))
+            except ValueError:
+                raise InvalidInputError(
+                    f"pose of body {name!r} has shapes {pos.shape} and {rot.shape}; the pose function must return "
+                    f"a position ({n}, 3) and rotation matrices ({n}, 3, 3) for the {n} given states."
+                ) from None
+            err = np.abs(np.einsum("kij,kil->kjl", rot, rot) - np.eye(3)).max(axis=(1, 2)) if n else np.zeros(0)
+            bad = np.flatnonzero(~(err < 1e-6))
+            if bad.size:
+                raise InvalidInputError(
+                    f"the rotation of body {name!r} at row {int(bad[0])} is not a rotation matrix (C^T C differs "
+                    f"from the identity by {err[bad[0]]:.3g}); give orthonormal matrices whose columns are the "
+                    "body's axes in F0."
+                )
             out[name] = (pos, rot)
         return out
 

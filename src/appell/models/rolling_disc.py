@@ -17,6 +17,7 @@ import numpy as np
 
 from appell._validate import finite
 from appell.models.base import Model, Parameter
+from appell.models.geometry import Scene
 from appell.models.protocol import FallCondition
 
 __all__ = ["DEFAULTS", "STATE_NAMES", "RollingDisc"]
@@ -178,7 +179,7 @@ class RollingDisc(Model):
         """
         return super().linearize(speed=speed)
 
-    def geometry(self) -> Any:
+    def geometry(self) -> Scene:
         """Viewer geometry: the disc with a marked radius, its contact point traced.
 
         The disc's centre G is at ``(x, y, R cos theta)`` (eq. 13) with axes
@@ -189,7 +190,7 @@ class RollingDisc(Model):
         -------
         appell.models.geometry.Scene
         """
-        from appell.models.geometry import Body, Cylinder, Rod, Scene, Torus, TracedPoint, frame_rotations, rotation_y
+        from appell.models.geometry import Body, Cylinder, Rod, Torus, TracedPoint, frame_rotations, rotation_y
 
         R = self.params["R"]
         tube = max(0.05 * R, 0.004)

@@ -17,6 +17,7 @@ import numpy as np
 from appell._validate import finite
 from appell.errors import InvalidInputError
 from appell.models.base import Model, Parameter
+from appell.models.geometry import Scene
 from appell.models.protocol import FallCondition
 
 __all__ = ["INPUT_NAMES", "STATE_NAMES", "TABLE_2", "Unicycle"]
@@ -348,7 +349,7 @@ class Unicycle(Model):
         v_G = np.stack([x_dot, y_dot, z_dot], -1)
         return v_G + cross
 
-    def geometry(self) -> Any:
+    def geometry(self) -> Scene:
         """Viewer geometry: wheel, body and both flywheels of Fig. 1, placed by eqs. 1-4, 8, 13, 30.
 
         Returns
