@@ -236,7 +236,7 @@ def test_html_rejects_bad_input(tmp_path: Path) -> None:
     with pytest.raises(InvalidInputError, match="lacks a state the geometry of model 'unicycle' needs"):
         write_html(bare, tmp_path / "x.html")
     anonymous = Solution(sol.t, sol.x, sol.u, "finished", "", STATE_NAMES, INPUT_NAMES)
-    with pytest.raises(InvalidInputError, match=r"does not say which model.*model='unicycle'"):
+    with pytest.raises(InvalidInputError, match=r"does not say which model.*pass model=NAME \(one of .*unicycle"):
         write_html(anonymous, tmp_path / "x.html")
     assert write_html(anonymous, tmp_path / "named.html", model="unicycle").is_file()
     with pytest.raises(InvalidInputError, match="'sleigh' is not a registered model"):

@@ -171,9 +171,11 @@ def model_for(
     elif model is None:
         name = meta.get("model")
         if not name:
+            from appell.models.registry import available_models
+
             raise InvalidInputError(
-                "the run does not say which model produced it (no meta['model']); pass model=... "
-                "(e.g. model='unicycle') or scene=... to draw it."
+                "the run does not say which model produced it (no meta['model']); pass model=NAME "
+                f"(one of {', '.join(available_models())}), a Model, or scene=... to draw it."
             )
         cls = _class_by_name(str(name))
     else:
