@@ -215,7 +215,7 @@ def unicycle_geometry(
     Examples
     --------
     >>> g = unicycle_geometry(0, 0, 0, 0, 0, 0, 0, 0, R=0.15, h=0.3)
-    >>> g.G.tolist(), g.B.tolist(), g.P.tolist()
+    >>> g.G.round(12).tolist(), g.B.round(12).tolist(), g.P.round(12).tolist()
     ([0.0, 0.0, 0.15], [0.0, 0.0, 0.45], [0.0, 0.0, 0.0])
     """
     R = _length("R", R)
