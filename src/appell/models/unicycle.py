@@ -17,6 +17,7 @@ import numpy as np
 from appell._validate import finite
 from appell.errors import InvalidInputError
 from appell.models.base import Model, Parameter
+from appell.models.geometry import Scene
 from appell.models.protocol import FallCondition
 
 __all__ = ["INPUT_NAMES", "STATE_NAMES", "TABLE_2", "Unicycle"]
@@ -398,3 +399,16 @@ class Unicycle(Model):
         cross = c_f2[..., :1] * e2x + c_f2[..., 1:2] * e2y + c_f2[..., 2:3] * e2z
         v_G = np.stack([x_dot, y_dot, z_dot], -1)
         return v_G + cross
+
+    def geometry(self) -> Scene:
+        """Viewer geometry: wheel, body and both flywheels of Fig. 1, placed by eqs. 1-4, 8, 13, 30.
+
+        Returns
+        -------
+        appell.models.geometry.Scene
+            See :func:`appell.models.unicycle_geometry.unicycle_scene`; sizes from this
+            model's ``R``, ``h``, ``r_b`` and ``r_s``.
+        """
+        from appell.models.unicycle_geometry import unicycle_scene
+
+        return unicycle_scene(self.params)
