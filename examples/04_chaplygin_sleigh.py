@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from appell.models import FallCondition, Model, Parameter, register
-from appell.models.geometry import Body, Box, Scene, Sphere, rotation_z
+from appell.models.geometry import Body, Box, Scene, Sphere, TracedPoint, rotation_z
 
 
 class ChaplyginSleigh(Model):
@@ -111,14 +111,8 @@ class ChaplyginSleigh(Model):
         return out
 
     def geometry(self) -> Scene:
-        """A box for the body, a thin plate for the blade, a ball at G."""
+        """A box for the body, a thin plate for the blade at C, a ball at G; C is traced."""
         a = self.params["a"]
-
-        def poses(x: np.ndarray, params: dict[str, float]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-            rot = rotation_z(x[:, 4])
-            pos = np.stack([x[:, 2], x[:, 3], np.zeros(len(x))], axis=-1)
-            return {"sleigh": (pos, rot)}
-
         body = Body(
             "sleigh",
             (
@@ -127,7 +121,15 @@ class ChaplyginSleigh(Model):
                 Sphere("G", radius=0.03, center=(a, 0.0, 0.12), color="#d62728"),
             ),
         )
-        return Scene(bodies=(body,), poses=poses, traces={"C": lambda x, p: np.stack([x[:, 2], x[:, 3]], -1)})
+
+        def pose(s: dict[str, np.ndarray], p: dict[str, float]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+            position = np.column_stack([s["x"], s["y"], np.zeros(len(s["x"]))])
+            return {"sleigh": (position, rotation_z(s["theta"]))}
+
+        def contact(s: dict[str, np.ndarray], p: dict[str, float]) -> np.ndarray:
+            return np.column_stack([s["x"], s["y"], np.zeros(len(s["x"]))])
+
+        return Scene((body,), self.state_names, pose, traced=(TracedPoint("C", contact),))
 
 
 register(ChaplyginSleigh.name, ChaplyginSleigh)
@@ -164,15 +166,16 @@ def main() -> None:
 
     X0 = np.stack([model.initial_state(speed=0.5, omega=w) for w in np.linspace(-3.0, 3.0, 7)])
     batch = simulate_batch(model, X0, 10.0, 1e-3, method="rk4", save="final")
-    print(f"batch of {batch.n_runs}: statuses {batch.counts}; max |omega(10 s)| = {np.max(np.abs(batch.x_final[:, 1])):.3e}")
+    w_final = float(np.max(np.abs(batch.x_final[:, 1])))
+    print(f"batch of {batch.n_runs}: statuses {batch.counts}; max |omega(10 s)| = {w_final:.3e}")
 
-    A, B = model.linearize(speed=1.0)
+    A, _ = model.linearize(speed=1.0)
     lam = np.linalg.eigvals(A[:2, :2])
     print(f"linearization at v = 1 m/s: eigenvalues of the (v, omega) block {np.sort(lam.real)}")
     print(f"omega decays at rate m a v / (I_G + m a^2) = {p['m'] * p['a'] / (p['I_G'] + p['m'] * p['a'] ** 2):.4f} 1/s")
 
-    from appell.sweep import SweepSpec, run_sweep
     from appell.scenario import Scenario
+    from appell.sweep import SweepSpec, run_sweep
 
     base = Scenario.model_validate(
         {
@@ -192,7 +195,7 @@ def main() -> None:
     from appell.viz.animation import write_html
 
     sol = simulate(model, x0, t_final=10.0, dt=1e-2, method="rk4")
-    page = write_html(sol, out / "sleigh.html")
+    page = write_html(sol, out / "sleigh.html", model=model)
     print(f"3D viewer: {page}")
 
 
