@@ -1,48 +1,334 @@
-"""``appell report``: one self-contained HTML page reproducing the seed paper.
+"""``appell report``: one self-contained HTML page assembled from sections, for any model.
 
-Every table and figure is labelled with the equation/figure it reproduces and shows
-the value the paper prints beside ours.
+The machinery here knows no model and no paper. A report is a list of :class:`Section`
+objects (id, title, HTML body, sub-sections, the figure files it wrote). Where they come
+from:
+
+* by default, from the paper packages that report on the model
+  (:func:`appell.papers.papers_for`): each contributes a :class:`ReportPart` (page title,
+  heading, introduction and a generator of sections, with progress steps). For the
+  unicycle this is the seed paper, :mod:`appell.papers.cao2024.report` (every table and
+  figure labelled with the equation/figure it reproduces, the paper's printed value
+  beside ours);
+* or given explicitly: ``write_report(out, sections=[...])``.
+
+It also prints the equations of motion of any model (:func:`equations_text`,
+:func:`equations_latex`, :func:`equations_c`: eq. 19, the pseudo-forces of eq. 49 and
+``M(q) sigma' = F`` of eq. 51 from :meth:`appell.models.base.Model.symbolic`), and
+offers the HTML helpers the sections use (:func:`html_table`, :func:`check_mark`,
+:func:`embed_image`, :func:`format_complex`, :func:`parameters_section`).
 """
 
 from __future__ import annotations
 
 import base64
 import html
-import math
+import importlib
+import re
 import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from appell.errors import InvalidInputError
 
-__all__ = ["PAPER", "equations_c", "equations_latex", "equations_text", "write_report"]
+__all__ = [
+    "CSS",
+    "ReportPart",
+    "ReportProgress",
+    "Section",
+    "check_mark",
+    "embed_image",
+    "equations_c",
+    "equations_latex",
+    "equations_text",
+    "format_complex",
+    "html_table",
+    "parameters_section",
+    "render_page",
+    "write_report",
+]
 
-#: Values printed in the seed paper.
-PAPER: dict[str, Any] = {
-    "pitch": 7.2494,
-    "tilt": 14.5776,
-    "critical_speeds": {0.0: 1.51, 30.0: 1.34, 100.0: 0.0},
-    "frequency_10": 4.8,
-    "closed_loop": [-0.35, -0.57, -0.93, -13.09, -119.97, -405.18],
-    "gains": (15.0, 15.0, 30.0, 15.0, 15.0, 15.0),
-}
+
+# --------------------------------------------------------------------- sections
+@dataclass
+class Section:
+    """One section of the report.
+
+    Parameters
+    ----------
+    id : str
+        Anchor of the section (``index.html#<id>``); letters, digits, ``-`` and ``_``.
+    title : str
+        Heading, as HTML (our own markup such as ``v*<sub>cr</sub>``, not user text).
+    html : str
+        Body, as HTML, placed after the heading.
+    children : sequence of Section
+        Sub-sections, rendered after the body one heading level lower.
+    figures : sequence of Path
+        The figure files the section wrote (embedded in ``html`` or linked from it).
+    """
+
+    id: str
+    title: str
+    html: str = ""
+    children: Sequence[Section] = ()
+    figures: Sequence[Path] = ()
+
+    def __post_init__(self) -> None:
+        if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_-]*", self.id):
+            raise InvalidInputError(f"section id {self.id!r}: use letters, digits, '-' and '_' (a letter first).")
+
+    def render(self, level: int = 2) -> str:
+        """The section as HTML: ``<h{level} id=...>`` heading, body, then the sub-sections."""
+        level = min(level, 6)
+        head = f'<h{level} id="{self.id}">{self.title}</h{level}>'
+        return head + self.html + "".join(c.render(level + 1) for c in self.children)
+
+    def all_figures(self) -> list[Path]:
+        """The figure files of this section and of its sub-sections."""
+        return [*self.figures, *(f for c in self.children for f in c.all_figures())]
+
+
+class ReportProgress:
+    """Progress of a report shown on a rich console (or nowhere).
+
+    Section builders call :meth:`describe` when a step starts and :meth:`advance` when it
+    ends.
+    """
+
+    def __init__(self, progress: Any = None, task: Any = None) -> None:
+        self._progress = progress
+        self._task = task
+
+    def describe(self, text: str) -> None:
+        """Show ``text`` as the current step."""
+        if self._progress is not None:
+            self._progress.update(self._task, description=text)
+
+    def advance(self, steps: int = 1) -> None:
+        """Count ``steps`` steps as done."""
+        if self._progress is not None:
+            self._progress.advance(self._task, steps)
+
+
+@dataclass(frozen=True)
+class ReportPart:
+    """What one source (a paper package) contributes to a report.
+
+    Parameters
+    ----------
+    title : str
+        Text of the page's ``<title>`` (when this part comes first).
+    heading : str
+        Text of the page's ``<h1>``.
+    intro : str
+        HTML of the introduction paragraph (the generation time is appended).
+    steps : int
+        Progress steps :attr:`build` reports.
+    build : callable
+        ``build(out, progress)`` writes the part's files into ``out`` and returns (or
+        yields) its :class:`Section` objects; ``progress`` is a :class:`ReportProgress`.
+    """
+
+    title: str
+    heading: str
+    intro: str
+    steps: int
+    build: Callable[[Path, ReportProgress], Iterable[Section]]
+
+
+# --------------------------------------------------------------------- html helpers
+#: The page's style sheet.
+CSS = """
+body{font-family:system-ui,sans-serif;max-width:1150px;margin:2em auto;padding:0 1em;color:#222}
+h1{font-size:1.7em} h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:2em}
+table{border-collapse:collapse;margin:.6em 0} td,th{border:1px solid #bbb;padding:.25em .6em;
+text-align:right} th{background:#f2f2f2} td:first-child,th:first-child{text-align:left}
+.ok{color:#137333;font-weight:600} .bad{color:#b3261e;font-weight:600}
+pre{background:#f7f7f7;padding:.7em;overflow-x:auto;font-size:.8em;max-height:28em}
+img{max-width:100%;border:1px solid #ddd} figure{margin:1em 0} figcaption{font-size:.9em;color:#555}
+.note{font-size:.9em;color:#555} iframe{width:100%;height:640px;border:1px solid #ccc}
+"""
+
+
+def html_table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
+    """An HTML table; cells are inserted as given (our own markup, not user text)."""
+    h = "".join(f"<th>{c}</th>" for c in header)
+    body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rows)
+    return f"<table><tr>{h}</tr>{body}</table>"
+
+
+def check_mark(ok: bool) -> str:
+    """``✓ matches`` (green) or ``✗ differs`` (red): our value against the reference."""
+    return '<span class="ok">✓ matches</span>' if ok else '<span class="bad">✗ differs</span>'
+
+
+def embed_image(path: Path, caption: str) -> str:
+    """A ``<figure>`` embedding the PNG ``path`` as a data URL, with its caption and file name."""
+    data = base64.b64encode(Path(path).read_bytes()).decode()
+    return (
+        f'<figure><img alt="{html.escape(caption)}" src="data:image/png;base64,{data}">'
+        f"<figcaption>{html.escape(caption)} (file: {Path(path).name})</figcaption></figure>"
+    )
+
+
+def format_complex(z: complex) -> str:
+    """``a`` for a real number, ``a ± bi`` otherwise, four decimals."""
+    if abs(z.imag) < 1e-9 * max(1.0, abs(z)):
+        return f"{z.real:.4f}"
+    return f"{z.real:.4f} {'+' if z.imag >= 0 else '−'} {abs(z.imag):.4f}i"
+
+
+def parameters_section(model: Any, title: str = "Parameters", id: str = "parameters") -> Section:
+    """The table of a model's parameters (name, value, unit, description).
+
+    Parameters
+    ----------
+    model : appell.models.base.Model
+        The instance whose values are shown (:meth:`~appell.models.base.Model.describe_parameters`).
+    title : str
+        Heading, e.g. ``"Parameters (Table 2)"``.
+    id : str
+        Anchor.
+    """
+    rows = [[f"<code>{n}</code>", f"{v:g}", u, d] for n, v, u, d in model.describe_parameters()]
+    return Section(id, title, html_table(["parameter", "value", "unit", "description"], rows))
+
+
+def render_page(sections: Sequence[Section], *, title: str, heading: str, intro: str) -> str:
+    """The whole HTML page: ``<title>``, style, ``<h1>``, introduction and the sections."""
+    return (
+        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+        f"<title>{html.escape(title)}</title>"
+        f"<style>{CSS}</style></head><body>"
+        f"<h1>{html.escape(heading)}</h1>"
+        f"<p>{intro}</p>" + "".join(s.render() for s in sections) + "</body></html>"
+    )
+
+
+# --------------------------------------------------------------------- write_report
+def _parts_for(model: str, animations: bool) -> list[ReportPart]:
+    from appell.papers import PAPERS, papers_for
+
+    packages = papers_for(model)
+    if not packages:
+        raise InvalidInputError(
+            f"no paper package reports on model {model!r} (papers: "
+            + ", ".join(f"{k} ({', '.join(e.models)})" for k, e in PAPERS.items())
+            + "); pass the sections explicitly."
+        )
+    return [pkg.report_part(model=model, animations=animations) for pkg in packages]
+
+
+def write_report(
+    out: Path,
+    *,
+    model: str = "unicycle",
+    sections: Sequence[Section | ReportPart] | None = None,
+    console: Any = None,
+    animations: bool = True,
+    title: str | None = None,
+    heading: str | None = None,
+    intro: str | None = None,
+) -> Path:
+    """Assemble the report's sections and write ``out/index.html`` (plus their files).
+
+    Parameters
+    ----------
+    out : Path
+        Folder to write into (created).
+    model : str
+        Registry name of the model; without ``sections``, the sections of every paper
+        package that reports on it (:func:`appell.papers.papers_for`): for the unicycle,
+        the seed paper's sections (equations, Appendix B, eigenvalues, Figs. 3–7, ...).
+    sections : sequence of Section or ReportPart, optional
+        The report's content instead: finished sections, or parts to build into ``out``.
+    console : rich.console.Console, optional
+        Where progress is shown.
+    animations : bool
+        Passed to the paper packages (embed the 3D animations of their runs).
+    title, heading, intro : str, optional
+        Page title, ``<h1>`` and introduction; default: those of the first part, or
+        generic ones naming the model.
+
+    Returns
+    -------
+    Path
+        The HTML file (``out/index.html``).
+
+    Raises
+    ------
+    InvalidInputError
+        When no sections are given and no paper package reports on ``model``.
+    """
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    items: list[Section | ReportPart] = list(sections) if sections is not None else list(_parts_for(model, animations))
+    for item in items:
+        if not isinstance(item, Section | ReportPart):
+            raise InvalidInputError(f"report sections must be Section or ReportPart objects, got {item!r}.")
+    parts = [p for p in items if isinstance(p, ReportPart)]
+    first = parts[0] if parts else None
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    built: list[Section] = []
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total}"),
+        TimeElapsedColumn(),
+        console=console,
+        disable=console is None,
+    ) as progress:
+        task = progress.add_task("report", total=max(1, sum(p.steps for p in parts)))
+        reporter = ReportProgress(progress, task)
+        for item in items:
+            if isinstance(item, Section):
+                built.append(item)
+            else:
+                built.extend(item.build(out, reporter))
+    elapsed = time.perf_counter() - started
+    text = intro if intro is not None else (first.intro if first else f"Results for the model <code>{model}</code>.")
+    page = render_page(
+        built,
+        title=title or (first.title if first else f"appell — {model}"),
+        heading=heading or (first.heading if first else f"appell report: {model}"),
+        intro=f"{text} Generated in {elapsed:.1f} s.",
+    )
+    index = out / "index.html"
+    index.write_text(page, encoding="utf-8")
+    return index
 
 
 # --------------------------------------------------------------------- equations
-def _symbolic() -> Any:
-    from appell.models.unicycle import Unicycle
+def _model_class(model: Any) -> Any:
+    from appell.models.registry import DEFAULT_MODEL, model_class
 
-    return Unicycle.symbolic()
+    if model is None:
+        return model_class(DEFAULT_MODEL)
+    if isinstance(model, str):
+        return model_class(model)
+    return model if isinstance(model, type) else type(model)
 
 
-def equations_text() -> str:
-    """Kinematic equations (eq. 19) and Appell equations (eqs. 49–51) as plain text."""
+def equations_text(model: Any = None) -> str:
+    """Kinematic equations (eq. 19), pseudo-forces (eq. 49) and Appell equations (eqs. 50–51) as text.
+
+    Parameters
+    ----------
+    model : Model class, instance or registry name, optional
+        Whose equations (default: the default model, the unicycle).
+    """
     import sympy as sm
 
-    sym = _symbolic()
+    sym = _model_class(model).symbolic()
+    n = len(sym.sigma)
     lines = [
-        f"# det of the kinematic system (eq. 18), rows sigma1..6 then the rolling constraints: "
-        f"{sm.sstr(sym.kinematic_determinant)} (cos(theta) in the paper's order)",
+        f"# det of the kinematic system (eq. 18), rows sigma1..{n} then the constraints: "
+        f"{sm.sstr(sym.kinematic_determinant)}",
         "",
         "# Kinematic equations q' = W(q) sigma (eq. 19)",
     ]
@@ -54,7 +340,6 @@ def equations_text() -> str:
         lines.append(f"Pi_{i + 1} = {sm.sstr(e)}")
     lines.append("")
     lines.append("# Appell equations M(q) sigma' = F(q, sigma, u) (eqs. 50-51)")
-    n = len(sym.sigma)
     for i in range(n):
         for j in range(n):
             if sym.mass_matrix[i, j] != 0:
@@ -64,11 +349,11 @@ def equations_text() -> str:
     return "\n".join(lines) + "\n"
 
 
-def equations_latex() -> str:
-    """The same equations as LaTeX (``align`` environments)."""
+def equations_latex(model: Any = None) -> str:
+    """The equations of :func:`equations_text` as LaTeX (``align`` environments)."""
     import sympy as sm
 
-    sym = _symbolic()
+    sym = _model_class(model).symbolic()
     out = ["% Kinematic equations (eq. 19)", r"\begin{align}"]
     rows = [rf"\dot{{{sm.latex(q)}}} &= {sm.latex(e)}" for q, e in zip(sym.q, sym.qdot, strict=True)]
     out.append(" \\\\\n".join(rows))
@@ -82,23 +367,32 @@ def equations_latex() -> str:
     return "\n".join(out) + "\n"
 
 
-def equations_c() -> str:
-    """C code (sympy's C99 printer with CSE) of M(q), F(q, sigma, u) and q' = W(q) sigma."""
+def equations_c(model: Any = None) -> str:
+    """C code (sympy's C99 printer with CSE) of M(q), F(q, sigma, u) and q' = W(q) sigma.
+
+    The function is ``void appell_<model name>(x, u, p, M, F, qd)`` with the state, the
+    inputs and the parameters in the model's order.
+    """
     import sympy as sm
     from sympy.printing.c import C99CodePrinter
 
-    sym = _symbolic()
+    cls = _model_class(model)
+    sym = cls.symbolic()
     printer = C99CodePrinter()
     exprs = list(sym.mass_matrix) + list(sym.forcing) + list(sym.qdot)
     reps, reduced = sm.cse(exprs, symbols=sm.numbered_symbols("c"))
     n, nq = len(sym.sigma), len(sym.q)
+    fname = "appell_" + re.sub(r"\W", "_", cls.name)
     lines = [
-        "/* Generated by appell: the unicycle's Appell equations M sigma' = F and q' = W sigma.",
-        " * x: state (eq. 54), u: inputs (eq. 55), p: parameters (Table 1 order).",
-        " * Outputs: M (row-major 6x6), F (6), qd (8). */",
+        f"/* Generated by appell: the Appell equations M sigma' = F and q' = W sigma of {cls.name}.",
+        " * x: state, u: inputs, p: parameters (the model's order:",
+        f" *   x = ({', '.join(str(s) for s in sym.state)}),",
+        f" *   u = ({', '.join(str(s) for s in sym.inputs)}),",
+        f" *   p = ({', '.join(str(s) for s in sym.params)})).",
+        f" * Outputs: M (row-major {n}x{n}), F ({n}), qd ({nq}). */",
         "#include <math.h>",
-        "void appell_unicycle(const double *x, const double *u, const double *p,",
-        "                     double *M, double *F, double *qd) {",
+        f"void {fname}(const double *x, const double *u, const double *p,",
+        " " * (len(fname) + 6) + "double *M, double *F, double *qd) {",
     ]
     for i, s in enumerate(sym.state):
         lines.append(f"    const double {s} = x[{i}];")
@@ -117,360 +411,11 @@ def equations_c() -> str:
             target = f"qd[{k - n * n - n}]"
         lines.append(f"    {target} = {printer.doprint(e)};")
     lines.append("}")
-    del nq
     return "\n".join(lines) + "\n"
 
 
-# --------------------------------------------------------------------- html
-_CSS = """
-body{font-family:system-ui,sans-serif;max-width:1150px;margin:2em auto;padding:0 1em;color:#222}
-h1{font-size:1.7em} h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:2em}
-table{border-collapse:collapse;margin:.6em 0} td,th{border:1px solid #bbb;padding:.25em .6em;
-text-align:right} th{background:#f2f2f2} td:first-child,th:first-child{text-align:left}
-.ok{color:#137333;font-weight:600} .bad{color:#b3261e;font-weight:600}
-pre{background:#f7f7f7;padding:.7em;overflow-x:auto;font-size:.8em;max-height:28em}
-img{max-width:100%;border:1px solid #ddd} figure{margin:1em 0} figcaption{font-size:.9em;color:#555}
-.note{font-size:.9em;color:#555} iframe{width:100%;height:640px;border:1px solid #ccc}
-"""
-
-
-def _table(header: list[str], rows: list[list[Any]]) -> str:
-    # headers are our own markup (e.g. v*<sub>cr</sub>), not user text
-    h = "".join(f"<th>{c}</th>" for c in header)
-    body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rows)
-    return f"<table><tr>{h}</tr>{body}</table>"
-
-
-def _check(ok: bool) -> str:
-    return '<span class="ok">✓ matches</span>' if ok else '<span class="bad">✗ differs</span>'
-
-
-def _img(path: Path, caption: str) -> str:
-    data = base64.b64encode(path.read_bytes()).decode()
-    return (
-        f'<figure><img alt="{html.escape(caption)}" src="data:image/png;base64,{data}">'
-        f"<figcaption>{html.escape(caption)} (file: {path.name})</figcaption></figure>"
-    )
-
-
-def _c(z: complex) -> str:
-    if abs(z.imag) < 1e-9 * max(1.0, abs(z)):
-        return f"{z.real:.4f}"
-    return f"{z.real:.4f} {'+' if z.imag >= 0 else '−'} {abs(z.imag):.4f}i"
-
-
-def write_report(out: Path, *, console: Any = None, animations: bool = True) -> Path:
-    """Compute every result of the paper and write ``out/index.html`` plus figures.
-
-    Parameters
-    ----------
-    out : Path
-        Folder to write into (created).
-    console : rich.console.Console, optional
-        Where progress is shown.
-    animations : bool
-        Write and embed the 3D animation of each Table 3 run.
-
-    Returns
-    -------
-    Path
-        The HTML file.
-    """
-    import sympy as sm
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from appell.analysis import (
-        closed_loop_eigenvalues,
-        closed_loop_matrix,
-        controllability,
-        critical_speed,
-        eigen_analysis,
-        root_locus,
-        tilt_eigenvalues,
-        transfer_functions,
-    )
-    from appell.analysis.closed_forms import APPENDIX_B_A, APPENDIX_B_B, appendix_b
-    from appell.control import PD
-    from appell.models.unicycle import Unicycle
-    from appell.scenario import load_scenario
-    from appell.viz.figures import (
-        flywheel_figure,
-        root_locus_figure,
-        save_figure,
-        simulation_figure,
-    )
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    started = time.perf_counter()
-    sections: list[str] = []
-    steps = 8 + (3 if animations else 0)
-    with Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total}"),
-        TimeElapsedColumn(),
-        console=console,
-        disable=console is None,
-    ) as progress:
-        task = progress.add_task("deriving the unicycle (or loading the cache)", total=steps)
-        model = Unicycle()
-        sym = Unicycle.symbolic()
-        model.rhs(model.operating_point(5.0))
-        progress.advance(task)
-
-        # ---- parameters (Table 2)
-        rows = [[f"<code>{n}</code>", f"{v:g}", u, d] for n, v, u, d in model.describe_parameters()]
-        sections.append("<h2>Parameters (Table 2)</h2>" + _table(["parameter", "value", "unit", "description"], rows))
-
-        # ---- equations
-        progress.update(task, description="equations of motion")
-        kin = "\n".join(rf"\dot{{{sm.latex(q)}}} = {sm.latex(e)}" for q, e in zip(sym.q, sym.qdot, strict=True))
-        # the paper orders eq. 18 as rows (x, y constraints, sigma1..6), columns (x', y', psi',
-        # theta', phi', gamma', alpha', beta'); our rows/columns follow q and sigma
-        ks = sym.extras["kinematic_system"]
-        order = [sym.q.index(sym.symbol(n)) for n in ("x_G", "y_G", "psi", "theta", "phi", "gamma", "alpha", "beta")]
-        rows_p = [6, 7, 0, 1, 2, 3, 4, 5]
-        det = sm.latex(sm.trigsimp(ks.extract(rows_p, order).det(method="berkowitz")))
-        pis = "\n".join(rf"\Pi_{{{i + 1}}} = {sm.latex(e)}" for i, e in enumerate(sym.pseudo_forces))
-        mass = sm.latex(sym.mass_matrix)
-        forcing = "\n".join(rf"F_{{{i + 1}}} = {sm.latex(e)}" for i, e in enumerate(sym.forcing))
-        f56 = [sm.simplify(sym.mass_matrix[k, k]) for k in (4, 5)]
-        sections.append(
-            "<h2>Equations of motion (eqs. 17–52)</h2>"
-            "<p>Derived by the Gibbs–Appell engine from the acceleration energy and the virtual power; "
-            "LaTeX source below (also <code>appell equations --latex</code>). "
-            f"Determinant of the kinematic system (eq. 18): <code>{html.escape(det)}</code> "
-            "in the paper's row and column order (paper: cos θ).</p>"
-            f"<h3>Kinematic equations (eq. 19)</h3><pre>{html.escape(kin)}</pre>"
-            f"<h3>Pseudo-forces (eq. 49)</h3><pre>{html.escape(pis)}</pre>"
-            f"<h3>Appell equations M(q) σ′ = F(q, σ, u) (eqs. 50–51)</h3><pre>M(q) = {html.escape(mass)}</pre>"
-            f"<p>Flywheel rows decouple (eq. 52): M<sub>55</sub> = <code>{html.escape(str(f56[0]))}</code>, "
-            f"M<sub>66</sub> = <code>{html.escape(str(f56[1]))}</code>, "
-            "so σ̇<sub>5</sub> = 2M<sub>b</sub>/(m<sub>b</sub>r<sub>b</sub>²), "
-            "σ̇<sub>6</sub> = 2M<sub>s</sub>/(m<sub>s</sub>r<sub>s</sub>²).</p>"
-            f"<details><summary>F(q, σ, u) in full</summary><pre>{html.escape(forcing)}</pre></details>"
-        )
-        progress.advance(task)
-
-        # ---- linearization, Appendix B
-        progress.update(task, description="linearization at v* = 5 m/s (Appendix B)")
-        A, B = model.linearize(5.0, 0.0, 0.0)
-        closed = appendix_b(model.params, 5.0, 0.0, 0.0)
-        rows = []
-        for i, j in APPENDIX_B_A:
-            ref = float(closed[f"A{i}{j}"])
-            rows.append(
-                [
-                    f"A<sub>{i}{j}</sub>",
-                    f"{A[i - 1, j - 1]:.6g}",
-                    f"{ref:.6g}",
-                    _check(math.isclose(A[i - 1, j - 1], ref, rel_tol=1e-10, abs_tol=1e-12)),
-                ]
-            )
-        for i, j in APPENDIX_B_B:
-            ref = float(closed[f"B{i}{j}"])
-            rows.append(
-                [
-                    f"B<sub>{i}{j}</sub>",
-                    f"{B[i - 1, j - 1]:.6g}",
-                    f"{ref:.6g}",
-                    _check(math.isclose(B[i - 1, j - 1], ref, rel_tol=1e-10)),
-                ]
-            )
-        nz = [(i, j, A[i, j]) for i in range(14) for j in range(14) if abs(A[i, j]) > 0]
-        full = "\n".join(f"A[{i + 1},{j + 1}] = {v:.8g}" for i, j, v in nz)
-        nzb = "\n".join(f"B[{i + 1},{j + 1}] = {B[i, j]:.8g}" for i in range(14) for j in range(3) if B[i, j])
-        sections.append(
-            "<h2>Linearization at v* = 5 m/s, ω* = 0 (eqs. 60–61, Appendix B)</h2>"
-            + _table(["entry", "ours (engine)", "Appendix B closed form", ""], rows)
-            + "<p class='note'>Every nonzero entry (including those eq. 61 omits: flywheel rows of B, "
-            "kinematic rows such as A<sub>11,9</sub> = v*):</p>" + f"<pre>{full}\n{nzb}</pre>"
-        )
-        progress.advance(task)
-
-        # ---- eigenvalues and critical speeds
-        progress.update(task, description="eigenvalues and critical speeds")
-        ea = eigen_analysis(model, 5.0)
-        rows = []
-        for m in sorted(ea.modes, key=lambda m: (m.label, m.eigenvalue.real, m.eigenvalue.imag)):
-            ref = PAPER["pitch"] if m.label == "pitch" else PAPER["tilt"]
-            val = abs(m.eigenvalue.real) if m.label == "pitch" else abs(m.eigenvalue.imag)
-            paper = ("±" if m.label == "pitch" else "±i·") + f"{ref}"
-            rows.append([m.label, _c(m.eigenvalue), paper, _check(abs(val - ref) < 5e-5)])
-        sections.append(
-            "<h2>Open-loop eigenvalues at v* = 5 m/s (eqs. 62–63, Appendix C)</h2>"
-            + _table(["mode", "ours", "paper", ""], rows)
-            + f"<p>trace(A) = {ea.trace:.2e}; sum of the nonzero eigenvalues = "
-            f"{abs(sum(ea.nonzero_eigenvalues)):.2e}; plus 10 zero eigenvalues.</p>"
-        )
-        rows = []
-        vcr = {}
-        for w, ref in PAPER["critical_speeds"].items():
-            vcr[w] = critical_speed(model, w, w)
-            rows.append(
-                [
-                    f"ω<sub>b</sub>* = ω<sub>s</sub>* = {w:g} rad/s",
-                    f"{vcr[w]:.4f}",
-                    f"{ref:g}",
-                    _check(abs(vcr[w] - ref) < 0.005),
-                ]
-            )
-        f10 = abs(tilt_eigenvalues(model, 10.0)[0].imag) / (2 * math.pi)
-        rows.append(
-            [
-                "tilt frequency at 10 m/s, ω* = 0 [Hz]",
-                f"{f10:.3f}",
-                "≈ 4.8",
-                _check(abs(f10 - 4.8) < 0.05),
-            ]
-        )
-        sections.append(
-            "<h2>Critical speeds (eq. 64, Figs. 3–5)</h2>"
-            + _table(["flywheel rates", "v*<sub>cr</sub> ours [m/s]", "paper [m/s]", ""], rows)
-        )
-        progress.advance(task)
-
-        # ---- root loci
-        progress.update(task, description="root loci (Figs. 3-5)")
-        figs = []
-        for fig_no, w in ((3, 0.0), (4, 30.0), (5, 100.0)):
-            rl = root_locus(model, w, w, v_max=10.0, n=401)
-            rl.to_csv(out / f"fig{fig_no}_locus.csv")
-            paths = save_figure(
-                root_locus_figure(rl, f"Fig. {fig_no}: ω_b* = ω_s* = {w:g} rad/s"),
-                out / f"fig{fig_no}_root_locus",
-                svg=True,
-            )
-            figs.append(
-                _img(
-                    paths[0],
-                    f"Fig. {fig_no} — root locus and Re/Im vs v*, ω* = {w:g} rad/s, "
-                    f"v*_cr = {rl.critical_speed:.3f} m/s",
-                )
-            )
-        sections.append("<h2>Root loci (Figs. 3–5)</h2>" + "".join(figs))
-        progress.advance(task)
-
-        # ---- transfer functions
-        progress.update(task, description="transfer functions (Appendix D)")
-        tfs = transfer_functions(model, 5.0)
-        rows = []
-        for (inp, outp), info in tfs.items():
-            if info.is_zero:
-                rows.append([f"{inp} → {outp}", "0", "", "", "0 (paper: 0)"])
-                continue
-            rows.append(
-                [
-                    f"{inp} → {outp}",
-                    ", ".join(_c(p) for p in np.sort_complex(info.poles)),
-                    ", ".join(_c(z) for z in np.sort_complex(info.zeros)) or "—",
-                    '<span class="bad">non-minimum phase</span>' if info.non_minimum_phase else "minimum phase",
-                    "NMP (paper: only M<sub>s</sub>→ψ)" if info.non_minimum_phase else "",
-                ]
-            )
-        sections.append(
-            "<h2>Transfer functions at v* = 5 m/s (Appendix D)</h2>"
-            + _table(["input → output", "poles", "zeros", "phase", "paper"], rows)
-        )
-        ctr = controllability(A, B, model.state_names)
-        sections.append(
-            "<h2>Controllability (section 4.2)</h2>"
-            f"<p>Rank of the controllability matrix: <b>{ctr.rank}</b> of {ctr.n_states} — the linearization "
-            "is not controllable, as the paper remarks. Uncontrollable directions (eigenvalue 0):</p><pre>"
-            + "\n".join(ctr.describe_directions(model.state_names))
-            + "</pre>"
-        )
-        progress.advance(task)
-
-        # ---- closed loop
-        progress.update(task, description="closed loop with gains (72)")
-        lam = closed_loop_eigenvalues(closed_loop_matrix(model, PD(), 5.0), model)
-        ref = sorted(PAPER["closed_loop"])
-        rows = [
-            [f"λ<sub>{k + 1}</sub>", _c(z), f"{r:g}", _check(abs(z - r) < 0.005)]
-            for k, (z, r) in enumerate(zip(sorted(lam, key=lambda z: z.real), ref, strict=True))
-        ]
-        sections.append(
-            "<h2>Closed loop with PD gains (72) = (15, 15, 30, 15, 15, 15) at v* = 5 m/s (eqs. 67–71)</h2>"
-            + _table(["eigenvalue", "ours", "paper", ""], rows)
-        )
-        progress.advance(task)
-
-        # ---- simulations
-        progress.update(task, description="Table 3 simulations (Figs. 6-7)")
-        sols, names = [], []
-        for k in (1, 2, 3):
-            sc = load_scenario(f"table3-set{k}")
-            sol = sc.run()
-            sol.to_csv(out / f"table3-set{k}.csv")
-            sol.to_npz(out / f"table3-set{k}.npz")
-            sols.append(sol)
-            names.append(f"set {k}")
-        p6 = save_figure(simulation_figure(sols, names), out / "fig6_simulation", svg=True)
-        p7 = save_figure(flywheel_figure(sols, names), out / "fig7_flywheels", svg=True)
-        rows = []
-        for name, sol in zip(names, sols, strict=True):
-            fs = sol.x[-1]
-            rows.append(
-                [
-                    name,
-                    sol.status,
-                    f"{math.degrees(fs[6]):.4f}",
-                    f"{math.degrees(fs[7]):.4f}",
-                    f"{math.degrees(fs[8]):.4f}",
-                    f"{sol['speed'][-1]:.4f}",
-                    ", ".join(f"{v:.3g}" for v in np.max(np.abs(sol.u), axis=0)),
-                ]
-            )
-        sections.append(
-            "<h2>Nonlinear closed-loop simulations of Table 3 (section 4.3, Figs. 6–7)</h2>"
-            "<p>RK4, dt = 1 ms, 20 s, v* = 5 m/s, gains (72). The paper: the body returns upright, "
-            "heads along +x<sub>0</sub>, and the speed Rφ′ settles at a level different from 5 m/s.</p>"
-            + _table(
-                [
-                    "run",
-                    "status",
-                    "θ(20 s) [deg]",
-                    "γ(20 s) [deg]",
-                    "ψ(20 s) [deg]",
-                    "Rφ′(20 s) [m/s]",
-                    "peak |M_w|, |M_b|, |M_s| [N m]",
-                ],
-                rows,
-            )
-            + _img(p6[0], "Fig. 6 — tilt, pitch, yaw, torques, trajectory of G, speed Rφ′")
-            + _img(p7[0], "Fig. 7 — flywheel rates α′ and β′")
-        )
-        progress.advance(task)
-
-        if animations:
-            from appell.viz.animation import write_html
-
-            anims = []
-            for k, sol in enumerate(sols, start=1):
-                progress.update(task, description=f"animation of set {k}")
-                write_html(sol, out / f"table3-set{k}.html", params=model.params, fps=30)
-                anims.append(
-                    f"<h3>Set {k}</h3><iframe title='animation of Table 3 set {k}' "
-                    f"src='table3-set{k}.html' loading='lazy'></iframe>"
-                )
-                progress.advance(task)
-            sections.append("<h2>3D animations of the Table 3 runs</h2>" + "".join(anims))
-
-    elapsed = time.perf_counter() - started
-    page = (
-        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
-        "<title>appell — Autonomous unicycle: the seed paper reproduced</title>"
-        f"<style>{_CSS}</style></head><body>"
-        "<h1>Autonomous unicycle — the seed paper reproduced with appell</h1>"
-        "<p>Cao, Bui, Takács, Orosz: <i>Autonomous Unicycle: Modeling, Dynamics, and Control</i>. "
-        "Equations of motion by the Gibbs–Appell method (sympy.physics.mechanics), linear analysis, "
-        "PD control and nonlinear simulation. Each section names the equation or figure it reproduces "
-        f"and shows the paper's printed value beside ours. Generated in {elapsed:.1f} s.</p>"
-        + "".join(sections)
-        + "</body></html>"
-    )
-    index = out / "index.html"
-    index.write_text(page, encoding="utf-8")
-    return index
+def __getattr__(name: str) -> Any:
+    # backward compatibility: the seed paper's printed values moved with its report sections
+    if name == "PAPER":
+        return importlib.import_module("appell.papers.cao2024.report").PAPER
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

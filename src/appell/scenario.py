@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import math
 import tomllib
-from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
@@ -329,9 +328,15 @@ def format_validation_error(exc: ValidationError, source: str) -> str:
 
 
 def shipped_scenarios() -> dict[str, Path]:
-    """Scenario files shipped with the package (the paper's Table 3 sets)."""
-    root = resources.files("appell") / "scenarios"
-    return {p.name.removesuffix(".toml"): Path(str(p)) for p in root.iterdir() if p.name.endswith(".toml")}
+    """Scenario files shipped with the package, by name.
+
+    Those of ``appell/scenarios/`` and of every paper package's ``scenarios/`` folder
+    (:func:`appell.papers.shipped_files`), e.g. ``table3-set2`` of
+    :mod:`appell.papers.cao2024`.
+    """
+    from appell.papers import shipped_files
+
+    return shipped_files("scenarios")
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -6,7 +6,8 @@
   the batched compiled solver; results go to a Parquet dataset (one file per chunk) and a
   manifest, and an interrupted sweep resumes where it stopped.
 * :func:`load` — the results as a pandas DataFrame, one row per run.
-* :mod:`appell.sweep.studies` — the built-in studies (stability map, basin, robustness).
+* the studies built on sweeps belong to a paper: :mod:`appell.papers.cao2024.studies`
+  (stability map, basin, robustness of the seed paper; :mod:`appell.sweep.studies` is an alias).
 """
 
 from __future__ import annotations

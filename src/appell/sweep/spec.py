@@ -7,21 +7,21 @@ numeric scenario field addressed by its dotted path. Grid axes (``values = [...]
 ``seed``, and every draw is combined with every grid point (the draws are shared by all grid
 points, so grid points are compared on the same random parameter sets). Example::
 
-    name = "basin-theta-gamma"
+    name = "yaw-and-spin"
     kind = "simulate"            # "simulate" (nonlinear runs) or "linear" (eigenvalues)
     base = "table3-set2"         # a shipped scenario, a path, or an inline [base] table
     chunk_size = 200             # runs per task (and per Parquet file)
     metrics = ["status", "settle_time", "peak_angles", "peak_torques", "energy"]
     settle_band_deg = 0.5
 
-    [axes."initial.theta_deg"]
+    [axes."initial.psi_deg"]
     start = -40.0
     stop = 40.0
     num = 81
 
-    [axes."initial.gamma_deg"]
-    values = [-10.0, 0.0, 10.0]
-    link = ["initial.psi_deg"]  # these fields take the same value
+    [axes."operating_point.omega_b"]
+    values = [0.0, 10.0, 20.0]
+    link = ["operating_point.omega_s"]  # these fields take the same value
 
     [axes."model.m_w"]
     distribution = "uniform"     # or "normal" with mean/std
@@ -561,13 +561,14 @@ def _format(exc: ValidationError, source: str) -> str:
 
 
 def shipped_sweeps() -> dict[str, Path]:
-    """Sweep files shipped with the package (``appell/sweeps/*.toml``), by name."""
-    from importlib import resources
+    """Sweep files shipped with the package, by name.
 
-    root = resources.files("appell") / "sweeps"
-    if not root.is_dir():
-        return {}
-    return {p.name.removesuffix(".toml"): Path(str(p)) for p in root.iterdir() if p.name.endswith(".toml")}
+    Those of ``appell/sweeps/`` and of every paper package's ``sweeps/`` folder
+    (:func:`appell.papers.shipped_files`).
+    """
+    from appell.papers import shipped_files
+
+    return shipped_files("sweeps")
 
 
 def _resolve_base(value: Any, root: Path, source: str) -> Any:
@@ -602,7 +603,7 @@ def spec_from_dict(data: Mapping[str, Any], source: str = "sweep", root: Path | 
 
 
 def load_sweep(path: str | Path) -> SweepSpec:
-    """Read and validate a sweep file (or a shipped name such as ``basin-theta-gamma``).
+    """Read and validate a sweep file (or a shipped name such as ``stability-map``).
 
     Parameters
     ----------
