@@ -16,8 +16,8 @@ from pathlib import Path
 from appell.analysis import closed_loop_eigenvalues, closed_loop_matrix
 from appell.control import PD, place_pd
 from appell.models.unicycle import Unicycle
+from appell.papers.cao2024.figures import save_figure, simulation_figure
 from appell.simulate import simulate
-from appell.viz.figures import save_figure, simulation_figure
 
 parser = argparse.ArgumentParser(description=__doc__)
 parser.add_argument("--out", type=Path, default=Path("out"))

@@ -189,7 +189,7 @@ def simulate(
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
     from appell.scenario import load_scenario
-    from appell.viz.figures import flywheel_figure, save_figure, simulation_figure
+    from appell.papers.cao2024.figures import flywheel_figure, save_figure, simulation_figure
 
     sc = load_scenario(scenario)
     name = sc.output.name
@@ -235,7 +235,7 @@ def locus(
 ) -> None:
     """Root locus of the open-loop eigenvalues against the speed (Figs. 3–5): figure and CSV."""
     from appell.analysis import root_locus
-    from appell.viz.figures import root_locus_figure, save_figure
+    from appell.papers.cao2024.figures import root_locus_figure, save_figure
 
     if not (math.isfinite(vmax) and vmax > 0):
         raise InvalidInputError(f"--vmax {vmax}: must be a positive speed (m/s)")
@@ -336,7 +336,7 @@ def study(
     progress: Annotated[bool, typer.Option(help="Show progress bars")] = True,
 ) -> None:
     """Built-in studies with figures: stability-map, basin, robustness (resumable)."""
-    from appell.sweep.studies import STUDIES, run_study
+    from appell.papers.cao2024.studies import STUDIES, run_study
 
     if name not in STUDIES:
         raise InvalidInputError(f"unknown study {name!r}; choose one of {', '.join(STUDIES)}")
