@@ -188,8 +188,8 @@ def simulate(
     """Run one scenario; write the solution (CSV, NPZ), its figures, and a summary."""
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
-    from appell.scenario import load_scenario
     from appell.papers.cao2024.figures import flywheel_figure, save_figure, simulation_figure
+    from appell.scenario import load_scenario
 
     sc = load_scenario(scenario)
     name = sc.output.name

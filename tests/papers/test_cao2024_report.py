@@ -1,4 +1,4 @@
-"""``appell report``: the HTML reproduces the paper's printed values and writes every figure."""
+"""``appell report`` with the seed paper's sections (appell.papers.cao2024.report): printed values, figures."""
 
 from __future__ import annotations
 
