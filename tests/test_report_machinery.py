@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from appell.errors import InvalidInputError
-from appell.papers import PAPERS, paper, papers_for, shipped_files
+from appell.papers import PAPERS, all_studies, paper, papers_for, shipped_files
 from appell.report import ReportPart, ReportProgress, Section, equations_c, equations_text, write_report
 
 SRC = Path(__file__).resolve().parent.parent / "src" / "appell"
@@ -20,6 +20,9 @@ def test_papers_for_finds_the_seed_paper_for_the_unicycle_only():
     assert found[0].MODELS == ("unicycle",) and callable(found[0].report_part)
     assert papers_for("rolling_disc") == []
     assert set(PAPERS) == {"cao2024"} and paper("cao2024") is found[0]
+    for key, entry in PAPERS.items():  # the index agrees with the packages it names
+        assert paper(key).MODELS == entry.models, key
+    assert set(all_studies()) == {"stability-map", "basin", "robustness"}
     with pytest.raises(InvalidInputError, match="unknown paper 'nope'"):
         paper("nope")
 

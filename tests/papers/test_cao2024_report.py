@@ -52,6 +52,21 @@ def test_report_writes_html_and_every_figure(report_dir):
     for k in (1, 2, 3):
         assert (report_dir / f"table3-set{k}.csv").exists()
         assert f"table3-set{k}.html" in html
+    # the paper's sections, in the paper's order, each with an anchor
+    ids = re.findall(r'<h2 id="([^"]+)">', html)
+    assert ids == [
+        "parameters",
+        "equations",
+        "linearization",
+        "eigenvalues",
+        "critical-speeds",
+        "root-loci",
+        "transfer-functions",
+        "controllability",
+        "closed-loop",
+        "table3",
+        "animations",
+    ]
 
 
 @pytest.mark.slow
