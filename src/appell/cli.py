@@ -224,7 +224,7 @@ def simulate(
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
     from appell.scenario import load_scenario
-    from appell.viz.figures import flywheel_figure, save_figure, simulation_figure
+    from appell.viz.figures import run_figures, save_figure
 
     sc = load_scenario(scenario)
     model = sc.model_class()
@@ -241,8 +241,8 @@ def simulate(
         if sc.output.npz:
             sol.to_npz(stage / f"{name}.npz")
         if sc.output.figures:
-            save_figure(simulation_figure([sol], [name]), stage / f"{name}_fig6")
-            save_figure(flywheel_figure([sol], [name]), stage / f"{name}_fig7")
+            for suffix, fig in run_figures([sol], [name]).items():
+                save_figure(fig, stage / f"{name}_{suffix}")
         if animate or sc.output.animate:
             from appell.viz.animation import write_html
 
@@ -386,7 +386,7 @@ def study(
     progress: Annotated[bool, typer.Option(help="Show progress bars")] = True,
 ) -> None:
     """Built-in studies with figures: stability-map, basin, robustness (resumable)."""
-    from appell.sweep.studies import STUDIES, run_study
+    from appell.papers.cao2024.studies import STUDIES, run_study
 
     if name not in STUDIES:
         raise InvalidInputError(f"unknown study {name!r}; choose one of {', '.join(STUDIES)}")

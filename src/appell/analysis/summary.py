@@ -67,10 +67,10 @@ def register_analysis(
 
 def _load_plugins(model: Model) -> None:
     try:
-        from appell.papers import papers_for
+        from appell.papers import load_plugins
     except ImportError:  # pragma: no cover - the papers index is optional
         return
-    papers_for(type(model).name)
+    load_plugins(type(model).name)
 
 
 @dataclass(frozen=True)

@@ -24,8 +24,9 @@ from appell.analysis import (
 )
 from appell.analysis.summary import LinearSummary, register_analysis
 from appell.models.base import Model
+from appell.viz.figures import register_run_figures
 
-__all__ = ["PaperLocus", "linear_summary", "speed_locus"]
+__all__ = ["PaperLocus", "linear_summary", "run_figures", "speed_locus"]
 
 MODEL = "unicycle"
 
@@ -81,7 +82,7 @@ class PaperLocus:
 
     def figure(self) -> Any:
         """Figs. 3–5 style: (a) complex plane, (b) real and (c) imaginary parts against v*."""
-        from appell.viz.figures import root_locus_figure
+        from appell.papers.cao2024.figures import root_locus_figure
 
         return root_locus_figure(self.locus)
 
@@ -92,4 +93,12 @@ def speed_locus(model: Model, v_max: float, n: int, **op: float) -> PaperLocus:
     return PaperLocus(root_locus(model, values["omega_b"], values["omega_s"], v_max=v_max, n=n))
 
 
+def run_figures(solutions: Any, labels: Any = None) -> dict[str, Any]:
+    """Figs. 6 and 7 (section 4.3) of a run of the unicycle: ``{"fig6": ..., "fig7": ...}``."""
+    from appell.papers.cao2024.figures import flywheel_figure, simulation_figure
+
+    return {"fig6": simulation_figure(solutions, labels), "fig7": flywheel_figure(solutions, labels)}
+
+
 register_analysis(MODEL, summary=linear_summary, locus=speed_locus)
+register_run_figures(MODEL, run_figures)
