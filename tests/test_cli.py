@@ -226,3 +226,23 @@ def test_generic_model_options(capsys, tmp_path):
         code, _, err = run(capsys, *args)
         assert code == 2 and fragment in err, (args, err)
         assert len(err.strip().splitlines()) == 1
+
+
+def test_simulate_any_model_scenario(capsys, tmp_path):
+    """A scenario of another registered model runs through the same command, with generic figures."""
+    sc = tmp_path / "disc.toml"
+    sc.write_text(
+        '[model]\nname = "rolling_disc"\nR = 0.25\n[operating_point]\nspeed = 2.0\n[initial]\ntheta_deg = 5.0\n'
+        '[controller]\ntype = "none"\n[solver]\nt_final = 1.0\n[output]\nname = "disc"\n'
+    )
+    code, out, err = run(capsys, "simulate", str(sc), "--out", str(tmp_path / "o"))
+    assert code == 0, err
+    assert "status: finished" in out and "theta" in out and " deg" in out
+    assert (tmp_path / "o" / "disc_run.png").exists() and (tmp_path / "o" / "disc.npz").exists()
+    from appell.simulate import Solution
+
+    sol = Solution.load(tmp_path / "o" / "disc.npz")
+    assert sol.state_names[:3] == ("sigma1", "sigma2", "sigma3")
+    assert sol.meta["params"]["R"] == 0.25
+    # above sqrt(gR/3) = 0.90 m/s the disc keeps rolling: the lean stays bounded, far from falling
+    assert sol.status == "finished" and np.max(np.abs(sol["theta"])) < np.radians(20.0)

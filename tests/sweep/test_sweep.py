@@ -35,7 +35,7 @@ from appell.sweep import (
     spec_from_dict,
 )
 
-SRC = Path(__file__).resolve().parent.parent / "src"
+SRC = Path(__file__).resolve().parents[2] / "src"
 
 
 def run_cli(capsys, *args: str) -> tuple[int, str, str]:

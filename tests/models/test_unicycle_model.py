@@ -31,7 +31,7 @@ from appell.mechanics import cache
 from appell.models.base import Model, SymbolicResult
 from appell.models.unicycle import TABLE_2, Unicycle
 
-SRC = Path(__file__).resolve().parents[1] / "src"
+SRC = Path(__file__).resolve().parents[2] / "src"
 N_STATES = 60
 
 
