@@ -13,9 +13,9 @@ from collections.abc import Mapping
 
 import numpy as np
 import pytest
+from kane_unicycle import PARAM_NAMES, TABLE_2, KaneUnicycle, derive_kane
 
 from appell.models.unicycle import Unicycle
-from kane_unicycle import PARAM_NAMES, TABLE_2, KaneUnicycle, derive_kane
 
 RTOL = 1e-10
 ABS_FLOOR = 1e-9  # absolute floor on the norm of xdot in the relative error

@@ -1,5 +1,8 @@
-"""Linear analysis: linearization, eigenvalues and modes, critical speed, root loci,
-transfer functions, controllability and the closed loop (paper section 4, App. B–D)."""
+"""Linear analysis of steady motions (paper section 4, Appendices B–D).
+
+Linearization, eigenvalues and modes, critical speed, root loci, transfer functions,
+controllability and the closed loop; generic summaries for any model in :mod:`.summary`.
+"""
 
 from __future__ import annotations
 

@@ -19,6 +19,7 @@ class Controller(Protocol):
     """Anything that maps a state (``(n,)`` or ``(N, n)``) to inputs (``(m,)`` or ``(N, m)``)."""
 
     def __call__(self, x: np.ndarray) -> np.ndarray:  # pragma: no cover - protocol
+        """Inputs ``u = k(x)`` for the state(s) ``x``."""
         ...
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:  # pragma: no cover - protocol
