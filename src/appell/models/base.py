@@ -636,7 +636,7 @@ class Model:
             )
         return {n: p.check(keywords.get(n, p.default), error=InvalidInputError) for n, p in declared.items()}
 
-    def operating_point(self, **keywords: Any) -> np.ndarray:  # pragma: no cover - abstract
+    def operating_point(self, *args: Any, **keywords: Any) -> np.ndarray:  # pragma: no cover - abstract
         """A steady motion of the model as a full state vector (override).
 
         Parameters
@@ -647,7 +647,7 @@ class Model:
         """
         raise NotImplementedError(f"{type(self).__name__} declares no operating point.")
 
-    def initial_state(self, **keywords: Any) -> np.ndarray:
+    def initial_state(self, *args: Any, **keywords: Any) -> np.ndarray:
         """The operating point with some states set to given values.
 
         Keywords that are operating-point parameters select the steady motion; keywords
@@ -655,7 +655,7 @@ class Model:
         ``model.initial_state(speed=5.0, theta=0.14)``.
         """
         op = {k: v for k, v in keywords.items() if k not in self.state_names}
-        x = self.operating_point(**op)
+        x = self.operating_point(*args, **op)
         for name, value in keywords.items():
             if name in self.state_names:
                 x[self.state_names.index(name)] = self._check_initial_value(name, value)
@@ -667,9 +667,9 @@ class Model:
 
         return finite(name, value)
 
-    def linearize(self, **keywords: Any) -> tuple[np.ndarray, np.ndarray]:
-        """Exact linearization ``(A, B)`` at ``operating_point(**keywords)`` with zero input."""
-        x = self.operating_point(**keywords)
+    def linearize(self, *args: Any, **keywords: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Exact linearization ``(A, B)`` at ``operating_point(*args, **keywords)`` with zero input."""
+        x = self.operating_point(*args, **keywords)
         return self.jacobian(x, np.zeros(self.n_inputs))
 
     def state_space(self, **keywords: Any) -> Any:
