@@ -1,0 +1,38 @@
+"""Maneuvering along a path: steady turns, paths and shipped routes (issue #13).
+
+* :mod:`appell.maneuver.trim` — steady turns as equilibria of the reduced system of the
+  non-cyclic states (:func:`steady_turn`, :func:`trim_family`), their linearization
+  and stability, the lean figure;
+* :mod:`appell.maneuver.paths` — lines, arcs, clothoids, waypoint splines, Frenet
+  errors, speed profiles and parsing of a ``[path]`` table;
+* :mod:`appell.maneuver.routes` — route data (ISO 3888-1 lane change scaled to the
+  unicycle, figure-eight, clothoid entry, a delivery route) and gate passing.
+"""
+
+from __future__ import annotations
+
+from appell.maneuver.trim import (
+    Trim,
+    TrimFamily,
+    TurnSpec,
+    lean_figure,
+    reduced_linearization,
+    reduced_state_names,
+    steady_turn,
+    trim_family,
+    turn_spec,
+    turn_stability,
+)
+
+__all__ = [
+    "Trim",
+    "TrimFamily",
+    "TurnSpec",
+    "lean_figure",
+    "reduced_linearization",
+    "reduced_state_names",
+    "steady_turn",
+    "trim_family",
+    "turn_spec",
+    "turn_stability",
+]
