@@ -26,11 +26,13 @@ Routes
     ``g`` and the same lean as the car's roll demand): the usual 80 km/h entry speed
     becomes 9.07 m/s, which on the lane centres needs 2.3 g, so the shipped route is
     scaled from 30 km/h (3.40 m/s, 0.32 g peak). A run-in and run-out of 10 m (scaled)
-    precede the first and follow the last gate; ``x = 0`` is the entry gate. Layout as read here: the right-hand cone rows of sections 1 and 5
-    lie on ``y = 0``, the right-hand row of section 3 at the offset; the reference path
-    runs along the lane centres, joined by S-curves of four clothoids (continuous
-    curvature). The dimensions are those of the standard's table as commonly
-    reproduced; compare with the standard's figure before quantitative claims.
+    precede the first and follow the last gate; ``x = 0`` is the entry gate. Layout as
+    read here: the right-hand cone rows of sections 1 and 5 lie on ``y = 0``, the
+    right-hand row of section 3 at the offset; the reference path runs along the lane
+    centres, joined by S-curves of four clothoids (continuous curvature). The
+    dimensions are those of the standard's table as commonly reproduced (the standard's
+    text was not at hand here); compare with its figure before quantitative claims.
+    The contact point's path, not G's, is what the gates check.
 ``figure_eight``
     Two tangent circles of radius 5 m (left, then right) from their tangent point,
     at 3 m/s; curvature jumps from ``+1/5`` to ``-1/5`` 1/m at the tangent point.
