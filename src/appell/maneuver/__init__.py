@@ -11,10 +11,24 @@
 
 from __future__ import annotations
 
+from appell.maneuver.paths import (
+    Arc,
+    Clothoid,
+    Line,
+    Path,
+    PathError,
+    SpeedProfile,
+    Waypoints,
+    frenet,
+    path_from_dict,
+    speed_profile_from_dict,
+)
+from appell.maneuver.routes import ROUTES, Gate, Route, gates_passed, route
 from appell.maneuver.trim import (
     Trim,
     TrimFamily,
     TurnSpec,
+    contact_point,
     lean_figure,
     reduced_linearization,
     reduced_state_names,
@@ -25,12 +39,28 @@ from appell.maneuver.trim import (
 )
 
 __all__ = [
+    "ROUTES",
+    "Arc",
+    "Clothoid",
+    "Gate",
+    "Line",
+    "Path",
+    "PathError",
+    "Route",
+    "SpeedProfile",
     "Trim",
     "TrimFamily",
     "TurnSpec",
+    "Waypoints",
+    "contact_point",
+    "frenet",
+    "gates_passed",
     "lean_figure",
+    "path_from_dict",
     "reduced_linearization",
     "reduced_state_names",
+    "route",
+    "speed_profile_from_dict",
     "steady_turn",
     "trim_family",
     "turn_spec",

@@ -51,6 +51,7 @@ __all__ = [
     "Trim",
     "TrimFamily",
     "TurnSpec",
+    "contact_point",
     "lean_figure",
     "reduced_linearization",
     "reduced_state_names",
@@ -85,6 +86,9 @@ class TurnSpec:
         ``{"omega_b": "alpha", "omega_s": "beta"}`` for the flywheel spins.
     free_inputs : tuple of str or None
         Inputs left as unknowns of the trim (``None``: all inputs); the others are 0.
+    wheel_radius : str or None
+        Parameter that is the radius of the wheel whose centre is the reference point
+        (the contact point is then ``G - R z2``, eq. 8); ``None`` when there is none.
     """
 
     lean: str
@@ -93,6 +97,7 @@ class TurnSpec:
     pitch: str | None = None
     rates: Mapping[str, str] = field(default_factory=dict)
     free_inputs: tuple[str, ...] | None = None
+    wheel_radius: str | None = "R"
 
 
 _KNOWN_SPECS: dict[str, TurnSpec] = {
@@ -174,6 +179,10 @@ class Trim:
         Centre of the circle of the reference point in ``F0`` (m); ``(nan, nan)`` straight.
     rates : ndarray, shape (n,)
         Full state derivative at the trim (zero in the non-cyclic entries).
+    contact_radius : float
+        Signed radius of the circle of the wheel's contact point (m), the radius of the
+        path a Frenet reference should have (``radius - R sin(theta*)``); ``nan`` when
+        the model has no wheel radius.
     """
 
     state: np.ndarray
@@ -186,6 +195,7 @@ class Trim:
     residual: float
     centre: tuple[float, float]
     rates: np.ndarray
+    contact_radius: float = math.nan
     model_name: str = ""
     position: tuple[int, int] = (0, 0)
     heading: int = 0
@@ -365,8 +375,15 @@ class _TurnProblem:
         rates[self.nc] = 0.0
         if kappa != 0.0:
             rates[list(self.i_pos)] = 0.0  # the position follows the circle (Trim.state_at)
+        contact = math.nan
+        if kappa == 0.0:
+            contact = math.inf
+        elif self.spec.wheel_radius is not None and self.spec.wheel_radius in self.model.params:
+            xp, yp = contact_point(self.model, x)
+            contact = math.copysign(math.hypot(float(xp) - centre[0], float(yp) - centre[1]), radius)
         return Trim(
             state=x,
+            contact_radius=contact,
             inputs=u,
             lean=float(x[self.i_lean]),
             pitch=float(x[self.i_pitch]) if self.i_pitch is not None else math.nan,
@@ -608,6 +625,37 @@ def trim_family(
     Y = np.array([y for _, y in branch])
     lean_col = int(np.flatnonzero(problem.nc == problem.i_lean)[0])
     return TrimFamily(speed=problem.speed, curvature=kap, lean=Y[:, lean_col], unknowns=Y, trims=trims)
+
+
+def contact_point(model: Model, x: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Ground-plane coordinates of the wheel's contact point P for state(s) ``x`` (m).
+
+    ``P = G - R z2`` (eq. 8) with ``z2 = -sin(theta) y1 + cos(theta) z1`` (eqs. 1-2), so
+    ``x_P = x_G - R sin(theta) sin(psi)`` and ``y_P = y_G + R sin(theta) cos(psi)``: in a
+    left turn (``theta < 0``) P runs outside G's circle. The lean, heading, position and
+    wheel radius are those of the model's :class:`TurnSpec`.
+
+    Parameters
+    ----------
+    model : Model
+    x : array_like, shape (n,) or (N, n)
+
+    Returns
+    -------
+    x_P, y_P : ndarray
+    """
+    spec = turn_spec(model)
+    if spec.wheel_radius is None or spec.wheel_radius not in model.params:
+        raise InvalidInputError(
+            f"model {model.name!r} declares no wheel radius parameter for the contact point "
+            f"(turn_spec.wheel_radius = {spec.wheel_radius!r}); set it to the parameter's name."
+        )
+    X = np.asarray(x, dtype=float)
+    R = model.params[spec.wheel_radius]
+    names = model.state_names
+    lean, psi = X[..., names.index(spec.lean)], X[..., names.index(spec.heading)]
+    xg, yg = X[..., names.index(spec.position[0])], X[..., names.index(spec.position[1])]
+    return xg - R * np.sin(lean) * np.sin(psi), yg + R * np.sin(lean) * np.cos(psi)
 
 
 # ----------------------------------------------------------------------------- linearization
