@@ -99,6 +99,43 @@ def test_lean_matches_moment_balance(unicycle, v, rho, omega_s):
     assert trim.radius == pytest.approx(rho, rel=1e-12)
 
 
+@pytest.mark.parametrize(("v", "rho", "omega_s"), [(5.0, 10.0, 0.0), (3.0, -4.0, 40.0)])
+def test_lean_matches_the_symbolic_balance(unicycle, v, rho, omega_s):
+    """Second check: the Appell equations (51) from ``Unicycle.symbolic()`` at the steady turn.
+
+    With ``sigma' = 0`` the equations ``M sigma' = F`` reduce to ``F = 0``; substituting
+    sigma1 = sigma5 = 0, sigma2 = v/R, sigma3 = Omega cos(theta), sigma4 = Omega sin(theta),
+    sigma6 = omega_s + Omega cos(theta), gamma = 0 and zero torques leaves scalar equations
+    in theta, solved at 30 digits with sympy/mpmath.
+    """
+    import sympy as sm
+
+    sym = unicycle.symbolic()
+    p = {sym.symbol(k): val for k, val in TABLE_2.items()}
+    th = sym.symbol("theta")
+    omega = v / rho
+    subs = {
+        sym.symbol("sigma1"): 0,
+        sym.symbol("sigma2"): sm.Float(v) / sm.Float(TABLE_2["R"]),
+        sym.symbol("sigma3"): omega * sm.cos(th),
+        sym.symbol("sigma4"): omega * sm.sin(th),
+        sym.symbol("sigma5"): 0,
+        sym.symbol("sigma6"): omega_s + omega * sm.cos(th),
+        sym.symbol("gamma"): 0,
+        **{u: 0 for u in sym.inputs},
+        **p,
+    }
+    F = [sm.sympify(sm.sympify(f).xreplace(subs)) for f in sym.forcing]
+    assert all(f.free_symbols <= {th} for f in F)
+    roll = F[0]  # the sigma1 (= theta') equation: the roll balance
+    guess = steady_turn(unicycle, v, rho, omega_s).lean
+    theta = float(sm.nsolve(roll, th, guess, prec=30))
+    for f in F:  # gamma = 0 and zero torques balance every equation
+        assert abs(float(f.subs(th, theta))) < 1e-12
+    assert math.degrees(abs(theta - guess)) < 1e-6
+    assert math.degrees(abs(theta - roll_balance_lean(TABLE_2, v, rho, omega_s))) < 1e-6
+
+
 def test_lean_at_5_m_s_on_10_m_circle(unicycle):
     trim = steady_turn(unicycle, 5.0, 10.0)
     lean = math.degrees(trim.lean)
@@ -118,6 +155,16 @@ def test_spinning_steering_flywheel_changes_the_lean(unicycle):
     minus = steady_turn(unicycle, 5.0, 10.0, omega_s=-60.0).lean
     assert math.degrees(abs(plus - base)) > 0.05
     assert (plus - base) * (minus - base) < 0  # opposite spins shift it opposite ways
+
+
+def test_spinning_balancing_flywheel_admits_no_steady_turn(unicycle):
+    """Its spin about x3 turns with the yaw: a pitch moment Omega H_x that gravity can only
+    balance by moving the mass centre ahead of the contact point, which then needs a yaw
+    moment about P that no contact force provides. The straight run still exists."""
+    straight = steady_turn(unicycle, 5.0, math.inf, omega_b=20.0)
+    assert straight.state[4] == pytest.approx(20.0)
+    with pytest.raises(InvalidInputError, match="omega_b=20"):
+        steady_turn(unicycle, 5.0, 10.0, omega_b=20.0)
 
 
 def test_trim_held_open_loop_keeps_g_on_its_circle(unicycle):

@@ -475,7 +475,7 @@ class Path:
     def _polyline(self) -> tuple[np.ndarray, np.ndarray]:
         if self._cache is None:
             kmax = max(1e-9, float(np.max(np.abs(self.curvature(np.linspace(0, self.length, 2001))))))
-            spacing = min(self.length / 200.0, 0.05 / math.sqrt(kmax), max(self.length / 20000.0, 1e-3))
+            spacing = max(min(self.length / 200.0, 0.05 / math.sqrt(kmax)), self.length / 20000.0)
             s, x, y = self.sample(spacing)
             self._cache = (spacing, s, np.stack([x, y], axis=-1))
         return self._cache[1], self._cache[2]
@@ -535,7 +535,7 @@ def frenet(
     if s_guess is not None:
         guess = np.broadcast_to(np.asarray(s_guess, dtype=float), shape).ravel()
         w = math.inf if window is None else _positive("frenet window", window)
-    chunk = max(1, int(4_000_000 // max(1, len(a))))
+    chunk = max(1, int(1_000_000 // max(1, len(a))))
     for i in range(0, n, chunk):
         p = P[i : i + chunk]
         t = np.clip(np.einsum("pmk,mk->pm", p[:, None, :] - a[None], d) / dd, 0.0, 1.0)

@@ -256,7 +256,7 @@ class TrimFamily:
     def radius(self) -> np.ndarray:
         """``1 / curvature`` (m); ``inf`` at the straight run."""
         with np.errstate(divide="ignore"):
-            return np.where(self.curvature == 0.0, np.inf, 1.0 / np.where(self.curvature == 0, 1, self.curvature))
+            return 1.0 / self.curvature
 
 
 # ----------------------------------------------------------------------------- the problem
@@ -483,9 +483,11 @@ def steady_turn(
         fam = _continue(problem, [kappa], kappa_max=abs(kappa), direction=math.copysign(1.0, kappa or 1.0))
         y, res = fam[1][0]
     if not res < TOLERANCE:
+        fixed = ", ".join(f"{k}={v:g}" for k, v in _rates(model, omega_s, rates).items()) or "none"
         raise InvalidInputError(
-            f"no steady turn of {model.name!r} found at speed={speed} m/s, radius={radius} m (residual {res:.2e}); "
-            "the turn may be too tight for this speed: try a larger radius."
+            f"no steady turn of {model.name!r} at speed={speed} m/s, radius={radius} m (least-squares residual "
+            f"{res:.2e} of the trim conditions): the turn may be too tight for this speed, or the fixed rates "
+            f"({fixed}) admit none; try a larger radius or other rates."
         )
     problem.check_isolated(y)
     return problem.trim(y, kappa, res)
