@@ -78,6 +78,22 @@ def roll_balance_lean(p: dict[str, float], v: float, rho: float, omega_s: float 
     return brentq(balance, sign * 1e-9, sign * (math.pi / 2 - 1e-6), xtol=1e-15, rtol=1e-15)
 
 
+def test_cyclic_coordinates_drop_out(unicycle, disc):
+    """sigma' and the non-cyclic kinematic rows do not depend on the cyclic coordinates."""
+    rng = np.random.default_rng(7)
+    for model in (unicycle, disc):
+        cyc = [model.state_index(c) for c in model.cyclic_coordinates]
+        nc = [i for i in range(model.n_states) if i not in cyc]
+        for _ in range(5):
+            x = rng.uniform(-1.0, 1.0, model.n_states)
+            u = rng.uniform(-1.0, 1.0, model.n_inputs)
+            y = x.copy()
+            y[cyc] = rng.uniform(-10.0, 10.0, len(cyc))
+            np.testing.assert_allclose(model.rhs(y, u)[nc], model.rhs(x, u)[nc], rtol=1e-12, atol=1e-12)
+            A, _ = model.jacobian(x, u)
+            assert np.max(np.abs(A[np.ix_(nc, cyc)])) < 1e-12
+
+
 @pytest.mark.parametrize(
     ("v", "rho", "omega_s"),
     [(5.0, 10.0, 0.0), (5.0, -10.0, 0.0), (2.0, 3.0, 0.0), (8.0, 25.0, 0.0), (5.0, 10.0, 60.0), (5.0, 10.0, -60.0)],
@@ -292,8 +308,11 @@ def test_turn_spec_defaults_and_hooks(unicycle, disc):
     class Renamed(RollingDisc):
         name = "renamed_disc"
 
-    spec = turn_spec(Renamed())  # generic default from the protocol
+    renamed = Renamed()
+    spec = turn_spec(renamed)  # generic default from the protocol
     assert (spec.lean, spec.heading, spec.position) == ("theta", "psi", ("x", "y"))
+    # and it solves the same steady turn as the shipped table's entry
+    assert steady_turn(renamed, 2.0, 3.0).lean == pytest.approx(steady_turn(disc, 2.0, 3.0).lean, abs=1e-12)
 
 
 def test_domain_errors(unicycle, disc):

@@ -183,6 +183,10 @@ class Trim:
         Signed radius of the circle of the wheel's contact point (m), the radius of the
         path a Frenet reference should have (``radius - R sin(theta*)``); ``nan`` when
         the model has no wheel radius.
+    model_name : str
+        :attr:`Model.name` of the model it belongs to.
+    position, heading : int
+        Indices of the position coordinates and of the heading in the state.
     """
 
     state: np.ndarray
@@ -306,7 +310,7 @@ class _TurnProblem:
     def initial(self) -> np.ndarray:
         try:
             x0 = self.model.operating_point(speed=self.speed)
-        except Exception:  # a model without a speed keyword: its default steady motion
+        except (InvalidInputError, TypeError):  # no speed keyword: the model's default steady motion
             x0 = self.model.operating_point()
         return np.concatenate([x0[self.nc], np.zeros(len(self.free))])
 
@@ -352,6 +356,17 @@ class _TurnProblem:
         return y, float(np.max(np.abs(r)))
 
     def check_isolated(self, y: np.ndarray) -> None:
+        """The declared cyclic coordinates drop out at the trim, and the trim is isolated."""
+        x, u = self.unpack(y)
+        A, _ = self.model.jacobian(x, u)
+        cyc = [i for i in range(self.model.n_states) if i not in set(self.nc.tolist())]
+        coupling = np.abs(A[np.ix_(self.nc, cyc)])
+        if coupling.size and np.max(coupling) > 1e-9 * max(1.0, float(np.max(np.abs(A)))):
+            i, j = np.unravel_index(int(np.argmax(coupling)), coupling.shape)
+            raise InvalidInputError(
+                f"{self.model.name!r} declares {self.model.state_names[cyc[j]]!r} cyclic but the rate of "
+                f"{self.model.state_names[self.nc[i]]!r} depends on it; fix cyclic_coordinates."
+            )
         J, _ = self.jacobian(y)
         s = np.linalg.svd(J, compute_uv=False)
         if len(s) < self.n_y or s[-1] < 1e-9 * max(1.0, s[0]):
