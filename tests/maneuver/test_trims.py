@@ -196,6 +196,23 @@ def test_trim_held_open_loop_keeps_g_on_its_circle(unicycle):
     assert np.max(np.abs(sol.x - trim.state_at(sol.t))) < 1e-6
 
 
+def test_contact_point_follows_its_circle_with_zero_frenet_errors(unicycle):
+    from appell.maneuver import Arc, Path, contact_point, frenet
+    from appell.simulate import simulate
+
+    trim = steady_turn(unicycle, 5.0, 10.0)
+    R = TABLE_2["R"]
+    assert trim.contact_radius == pytest.approx(10.0 - R * math.sin(trim.lean), rel=1e-12)  # outside G's circle
+    x0, y0 = contact_point(unicycle, trim.state)
+    assert (float(x0), float(y0)) == pytest.approx((0.0, R * math.sin(trim.lean)), abs=1e-15)
+    path = Path([Arc(trim.contact_radius, 12.0)], start=(float(x0), float(y0)), heading=0.0)
+    sol = simulate(unicycle, trim.state, 2.0, 1e-3, method="rk4-python", u=trim.inputs, save_every=10)
+    xp, yp = contact_point(unicycle, sol.x)
+    s, e_y, e_psi = frenet(path, xp, yp, sol.x[:, unicycle.state_index("psi")])
+    assert np.max(np.abs(e_y)) < 1e-6 and np.max(np.abs(e_psi)) < 1e-6
+    np.testing.assert_allclose(s, trim.contact_radius * trim.yaw_rate * sol.t, atol=1e-6)
+
+
 def test_continuation_reaches_the_straight_run(unicycle):
     fam = trim_family(unicycle, 5.0, [20.0, 10.0, 5.0], min_radius=4.0)
     assert fam.curvature[0] == 0.0
