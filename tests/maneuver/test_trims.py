@@ -224,6 +224,8 @@ def test_continuation_reaches_the_straight_run(unicycle):
         direct = steady_turn(unicycle, 5.0, rho)
         assert trim.radius == pytest.approx(rho, rel=1e-12)
         assert trim.lean == pytest.approx(direct.lean, abs=1e-12)
+    right = trim_family(unicycle, 5.0, [-10.0])
+    assert right.curvature[-1] < 0 and right.trims[0].lean == pytest.approx(-fam.trims[1].lean, abs=1e-12)
     # towards the straight run the lean vanishes like the curvature
     small = fam.curvature[1:4]
     assert np.all(np.abs(fam.lean[1:4]) < 2.0 * small / fam.curvature[-1] * abs(fam.lean[-1]) + 1e-12)
