@@ -107,6 +107,7 @@ class Line(Segment):
         object.__setattr__(self, "length", _positive("line length", self.length))
 
     def local(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Position ``(x, y)``, heading and curvature at arc length ``s`` in the segment's own frame."""
         s = np.asarray(s, dtype=float)
         z = np.zeros_like(s)
         return s.copy(), z, z.copy(), z.copy()
@@ -142,6 +143,7 @@ class Arc(Segment):
         return self.length / self.radius
 
     def local(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Position ``(x, y)``, heading and curvature at arc length ``s`` in the segment's own frame."""
         s = np.asarray(s, dtype=float)
         r = self.radius
         h = s / r
@@ -213,6 +215,7 @@ class Clothoid(Segment):
         return (self.curvature_end - self.curvature_start) / self.length
 
     def local(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Position ``(x, y)``, heading and curvature at arc length ``s`` in the segment's own frame."""
         s = np.asarray(s, dtype=float)
         k0, c = self.curvature_start, self.sharpness
         h = k0 * s + 0.5 * c * s**2
@@ -358,6 +361,7 @@ class Waypoints(Segment):
         return self._sx(u), self._sy(u), h, kappa
 
     def local(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Position ``(x, y)``, heading and curvature at arc length ``s`` in the segment's own frame."""
         s = np.asarray(s, dtype=float)
         x, y, h, k = self.global_(s)
         c, sn = math.cos(self._h0), math.sin(self._h0)
