@@ -34,6 +34,11 @@ __all__ = ["AppellMethod", "BodyGibbs"]
 
 _t = me.dynamicsymbols._t
 
+_FORMS = ("auto", "explicit", "implicit")
+
+#: ``form="auto"`` chooses the explicit form up to this many bodies (without dependent speeds).
+AUTO_EXPLICIT_MAX_BODIES = 4
+
 
 def _is_dynamic(expr: sm.Expr) -> bool:
     return bool(me.find_dynamicsymbols(expr))
@@ -155,6 +160,9 @@ class AppellMethod:
         Simplify the mass matrix, the kinematic matrix and the pseudo-forces with
         ``trigsimp`` (default True). The forcing is left unsimplified and is
         shortened by common-subexpression elimination when compiled.
+    form : {"auto", "explicit"}, optional
+        This constructor always forms the explicit equations (eqs. 19, 51); the implicit
+        form, for systems beyond a few bodies, is built by :meth:`from_speeds`.
 
     Notes
     -----
@@ -180,7 +188,17 @@ class AppellMethod:
         potential_energy: sm.Expr | None = None,
         expression_frames: Mapping[Any, me.ReferenceFrame] | None = None,
         simplify: bool = True,
+        form: str = "auto",
     ) -> None:
+        if form not in _FORMS:
+            raise ModelDefinitionError(f"form={form!r} is not one of {', '.join(map(repr, _FORMS))}.")
+        if form == "implicit":
+            raise ModelDefinitionError(
+                "form='implicit' needs the speeds given as in KanesMethod (kd_eqs, u_dependent, "
+                "velocity_constraints); build the system with AppellMethod.from_speeds(...), or use "
+                "form='explicit' with this constructor."
+            )
+        self.form = "explicit"
         if not isinstance(frame, me.ReferenceFrame):
             raise ModelDefinitionError(
                 f"frame={frame!r} is not a sympy ReferenceFrame; pass the inertial frame of the system (F0)."
@@ -206,8 +224,304 @@ class AppellMethod:
                 f"state={list(self.state)} must list every independent coordinate and pseudo-velocity exactly once."
             )
         self._potential_energy = potential_energy
+        self.q_all = sm.Matrix([*self.q, *self.q_dependent])
+        self.u_all = self.u
+        self.n_ind_q = len(self.q)
+        self.n_ind_u = len(self.u)
         self.timings: dict[str, float] = {}
         self._derive()
+
+    # ------------------------------------------------------------------ speeds form
+    @classmethod
+    def from_speeds(
+        cls,
+        frame: me.ReferenceFrame,
+        q_ind: Sequence[sm.Function],
+        u_ind: Sequence[sm.Function],
+        kd_eqs: Sequence[sm.Expr],
+        bodies: Sequence[me.RigidBody | me.Particle],
+        loads: Sequence[Any] = (),
+        *,
+        q_dependent: Sequence[sm.Function] = (),
+        configuration_constraints: Sequence[sm.Expr] = (),
+        u_dependent: Sequence[sm.Function] = (),
+        velocity_constraints: Sequence[sm.Expr] = (),
+        inputs: Sequence[sm.Basic] = (),
+        state: Sequence[sm.Function] | None = None,
+        potential_energy: sm.Expr | None = None,
+        expression_frames: Mapping[Any, me.ReferenceFrame] | None = None,
+        form: str = "auto",
+    ) -> AppellMethod:
+        r"""Gibbs–Appell equations from speeds given as in :class:`~sympy.physics.mechanics.KanesMethod`.
+
+        The pseudo-velocities are the independent speeds (``sigma = u_ind``, eq. 17 with the
+        identity); the dependent speeds are eliminated through the velocity constraints, and
+        the dependent coordinates are kept as coordinates, their holonomic constraints used
+        only to complete a configuration by Newton's method (never solved symbolically).
+
+        Parameters
+        ----------
+        frame : ReferenceFrame
+            The inertial frame.
+        q_ind, q_dependent : sequence of dynamicsymbols
+            Independent and dependent coordinates (as KanesMethod's ``q_ind``,
+            ``q_dependent``).
+        u_ind, u_dependent : sequence of dynamicsymbols
+            Independent speeds (the pseudo-velocities ``sigma``) and dependent speeds.
+            A speed needs no coordinate behind it (e.g. a wheel's spin rate when its angle
+            is ignorable).
+        kd_eqs : sequence of Expr
+            Kinematic differential equations ``= 0``, one per coordinate and each holding
+            that coordinate's rate linearly on its own (``q1' - u1``, ``x' - f(q, u)``).
+        velocity_constraints : sequence of Expr
+            ``A_c(q) u = 0`` once ``q'`` is replaced: the nonholonomic constraints (eqs. 10–11)
+            and the velocity form of every holonomic constraint; one per dependent speed.
+        configuration_constraints : sequence of Expr
+            Holonomic constraints ``f(q) = 0`` (eq. 13), one per dependent coordinate.
+        bodies, loads, inputs, potential_energy, expression_frames
+            As for :class:`AppellMethod`.
+        state : sequence of dynamicsymbols, optional
+            First-order state order; default ``[*q_ind, *q_dependent, *u_ind]``.
+        form : {"auto", "explicit", "implicit"}
+            ``"explicit"`` forms ``M`` and ``F`` (eq. 51) symbolically as the classic
+            constructor does; it needs no dependent speeds or coordinates. ``"implicit"``
+            forms only the per-body pieces of :mod:`appell.mechanics.implicit` and leaves the
+            eliminations to the generated numeric code. ``"auto"`` is explicit for systems
+            with at most :data:`AUTO_EXPLICIT_MAX_BODIES` bodies and no dependent speeds,
+            implicit otherwise.
+
+        Returns
+        -------
+        AppellMethod
+            With ``form`` set. Implicit: :attr:`implicit` holds the pieces, :attr:`qdot` the
+            kinematic equations; ``mass_matrix``/``forcing`` are not formed.
+        """
+        if form not in _FORMS:
+            raise ModelDefinitionError(f"form={form!r} is not one of {', '.join(map(repr, _FORMS))}.")
+        self = cls.__new__(cls)
+        if not isinstance(frame, me.ReferenceFrame):
+            raise ModelDefinitionError(
+                f"frame={frame!r} is not a sympy ReferenceFrame; pass the inertial frame of the system."
+            )
+        self.frame = frame
+        self.q = sm.Matrix(list(q_ind))
+        self.q_dependent = sm.Matrix(list(q_dependent))
+        self.u = sm.Matrix(list(u_ind))
+        self.sigma = self.u
+        self.u_dependent = sm.Matrix(list(u_dependent))
+        self.q_all = sm.Matrix([*self.q, *self.q_dependent])
+        self.u_all = sm.Matrix([*self.u, *self.u_dependent])
+        self.n_ind_q = len(self.q)
+        self.n_ind_u = len(self.u)
+        self.inputs = sm.Matrix(list(inputs))
+        self.bodies = list(bodies)
+        self.loads = [self._check_load(load) for load in loads]
+        self._simplify = False
+        self._expression_frames = dict(expression_frames or {})
+        self._potential_energy = potential_energy
+        self.timings = {}
+        for name, group in (
+            ("q_ind", self.q),
+            ("q_dependent", self.q_dependent),
+            ("u_ind", self.u),
+            ("u_dependent", self.u_dependent),
+        ):
+            for sym in group:
+                if not (isinstance(sym, sm.core.function.AppliedUndef) and sym.args == (_t,)):
+                    raise ModelDefinitionError(
+                        f"{name} entry {sym!r} is not a dynamicsymbol of time; create it with "
+                        "sympy.physics.mechanics.dynamicsymbols."
+                    )
+        seen = [*self.q_all, *self.u_all]
+        if len(set(seen)) != len(seen):
+            raise ModelDefinitionError(f"a symbol appears twice among the coordinates and speeds: {seen}.")
+        for body in self.bodies:
+            if not isinstance(body, (me.RigidBody, me.Particle)):
+                raise ModelDefinitionError(f"body {body!r} is not a sympy RigidBody or Particle.")
+        if len(configuration_constraints) != len(self.q_dependent):
+            raise ModelDefinitionError(
+                f"{len(configuration_constraints)} configuration constraints for {len(self.q_dependent)} "
+                "dependent coordinates; give one holonomic constraint per dependent coordinate."
+            )
+        if len(velocity_constraints) != len(self.u_dependent):
+            raise ModelDefinitionError(
+                f"{len(velocity_constraints)} velocity constraints for {len(self.u_dependent)} dependent "
+                "speeds; give one per dependent speed (including the velocity form of each holonomic one)."
+            )
+        small = not len(self.u_dependent) and not len(self.q_dependent)
+        if form == "auto":
+            form = "explicit" if small and len(self.bodies) <= AUTO_EXPLICIT_MAX_BODIES else "implicit"
+        if form == "explicit" and not small:
+            raise ModelDefinitionError(
+                "form='explicit' cannot eliminate dependent speeds or coordinates without the symbolic "
+                "solves that do not scale; use form='implicit' (or 'auto')."
+            )
+        self.form = form
+        default_state = [*self.q_all, *self.u]
+        self.state = sm.Matrix(list(state)) if state is not None else sm.Matrix(default_state)
+        if set(self.state) != set(default_state) or len(self.state) != len(default_state):
+            raise ModelDefinitionError(
+                f"state={list(self.state)} must list every coordinate (independent and dependent) and "
+                "every independent speed exactly once."
+            )
+        from appell.mechanics.implicit import _solve_kd
+
+        t0 = time.perf_counter()
+        kin = _solve_kd(kd_eqs, list(self.q_all))
+        self.qdot = sm.Matrix([kin[s.diff(_t)] for s in self.q_all])
+        self.kdes = sm.Matrix([s.diff(_t) for s in self.q_all]) - self.qdot
+        self.timings["kinematics"] = time.perf_counter() - t0
+        if form == "explicit":
+            self._dep_subs = {}
+            self._kin_subs = dict(kin)
+            self.kinematic_matrix = self.qdot.jacobian(self.u)
+            self.kinematic_system = sm.eye(len(self.q))
+            self.kinematic_determinant = sm.S.One
+            t0 = time.perf_counter()
+            self._gibbs_functions()
+            self.timings["gibbs"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            self._pseudo_forces()
+            self.timings["pseudo_forces"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            self._appell_equations()
+            self.timings["appell"] = time.perf_counter() - t0
+            return self
+        from appell.mechanics.implicit import derive_implicit
+
+        t0 = time.perf_counter()
+        self.implicit = derive_implicit(
+            self,
+            kd_eqs=kd_eqs,
+            velocity_constraints=velocity_constraints,
+            configuration_constraints=configuration_constraints,
+            potential_energy=potential_energy,
+        )
+        self.timings["pieces"] = time.perf_counter() - t0
+        return self
+
+    # ------------------------------------------------------------------ linearization
+    def _numeric(self) -> dict[str, Any]:
+        """Generated complex-safe numeric code of this system in plain symbols (memoized)."""
+        cached = getattr(self, "_numeric_memo", None)
+        if cached is not None:
+            return cached
+        from appell.mechanics.codegen import generate_source
+
+        plain = {s: sm.Symbol(f"_x{i}") for i, s in enumerate(self.state)}
+        inputs = [sm.Symbol(f"_u{i}") for i in range(len(self.inputs))]
+        to_plain = dict(plain)
+        to_plain.update(zip(self.inputs, inputs))
+        if self.form == "implicit":
+            exprs: list[Any] = [self.implicit.qdot, self.implicit.constraint_matrix, self.implicit.active_forces]
+            exprs += [b.partial_velocity for b in self.implicit.bodies] + [b.inertia for b in self.implicit.bodies]
+            exprs += [b.mass for b in self.implicit.bodies] + [self.implicit.configuration_constraints]
+        else:
+            exprs = [self.mass_matrix, self.forcing, self.qdot]
+        free: set[sm.Symbol] = set()
+        for e in exprs:
+            free |= {s for s in sm.sympify(e).free_symbols if s != _t}
+        params = sorted(free - set(inputs) - set(self.inputs), key=str)
+        memo: dict[str, Any] = {"state": list(self.state), "params": params, "plain": to_plain}
+        if self.form == "implicit":
+            from appell.mechanics._implicit_runtime import ImplicitFunctions
+            from appell.mechanics.implicit import generate_implicit
+
+            dyn = dict(to_plain)
+            pieces = self.implicit.xreplace(dyn)
+            code = generate_implicit(pieces, [plain[s] for s in self.state], inputs, params)
+            memo["implicit"] = ImplicitFunctions(code)
+        else:
+            from appell.mechanics._implicit_runtime import _compile
+
+            outputs = {
+                "M": self.mass_matrix.xreplace(to_plain),
+                "F": self.forcing.xreplace(to_plain),
+                "qd": self.qdot.xreplace(to_plain),
+            }
+            args = {"x": [plain[s] for s in self.state], "u": inputs, "p": params}
+            memo["core"] = _compile(generate_source("core", outputs, args, dtype_of=("x", "u", "p")).source, "core")
+        self._numeric_memo = memo
+        return memo
+
+    def linearize(
+        self,
+        op_point: Mapping[Any, float],
+        params: Mapping[Any, float] | None = None,
+        inputs: Mapping[Any, float] | None = None,
+        *,
+        constrained: bool = True,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        r"""Numeric linearization ``(A, B)`` of ``x' = f(x, u)`` at an operating point.
+
+        The derivatives are exact to round-off: the generated numeric code is evaluated at
+        complex states (complex step, ``df/dx_j = Im f(x + i h e_j) / h``); nothing is
+        differentiated symbolically (in either form).
+
+        Parameters
+        ----------
+        op_point : mapping
+            Value of every state symbol (:attr:`state`; coordinates and independent speeds).
+            Dependent coordinates are completed by Newton's method on the configuration
+            constraints (the given value is the starting guess, 0 when omitted).
+        params : mapping, optional
+            Value of every parameter symbol of the equations.
+        inputs : mapping, optional
+            Input values (zero by default).
+        constrained : bool
+            Fold the dependent coordinates into the independent ones along the constraint
+            manifold, ``A[:, ind] += A[:, dep] dq_dep/dq_ind`` with
+            ``dq_dep/dq_ind = -(df/dq_dep)^-1 df/dq_ind``, and zero the dependent columns
+            (the linearization on the constraint manifold, as KanesMethod's linearizer).
+
+        Returns
+        -------
+        A : ndarray, shape (n, n)
+        B : ndarray, shape (n, m)
+            In the order of :attr:`state` and :attr:`inputs`.
+        """
+        from appell.mechanics import _implicit_runtime as rt
+
+        num = self._numeric()
+        params = dict(params or {})
+        missing = [s for s in num["params"] if s not in params]
+        if missing:
+            raise ModelDefinitionError(
+                f"linearize needs a value for every parameter; missing {missing}. Pass params={{symbol: value}}."
+            )
+        p = np.array([float(params[s]) for s in num["params"]], dtype=float)
+        dep = set(self.q_dependent)
+        absent = [s for s in self.state if s not in op_point and s not in dep]
+        if absent:
+            raise ModelDefinitionError(
+                f"op_point has no value for {absent}; give every coordinate and independent speed."
+            )
+        x = np.array([float(op_point.get(s, 0.0)) for s in self.state])
+        u = np.array([float((inputs or {}).get(s, 0.0)) for s in self.inputs])
+        if self.form == "implicit":
+            fn = num["implicit"]
+            x = rt.complete_configuration(fn, x, p)
+
+            def f(X: np.ndarray, U: np.ndarray) -> np.ndarray:
+                return rt.implicit_rhs(fn, X, U, p)
+
+        else:
+            core = num["core"]
+            index = {s: i for i, s in enumerate(self.state)}
+            iq = [index[s] for s in self.q]
+            iu = [index[s] for s in self.u]
+
+            def f(X: np.ndarray, U: np.ndarray) -> np.ndarray:
+                M, F, qd = core(X, U, p)
+                out = np.empty(X.shape, dtype=complex)
+                out[..., iu] = np.linalg.solve(M, F[..., None])[..., 0]
+                out[..., iq] = qd
+                return out
+
+        A, B = rt.complex_step_jacobian(f, x, u)
+        if constrained and self.form == "implicit" and num["implicit"].layout["n_h"]:
+            A = rt.fold_dependent(num["implicit"], A, x, p)
+        return A, B
 
     # ------------------------------------------------------------------ validation
     def _validate_symbols(self) -> None:

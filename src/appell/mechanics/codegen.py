@@ -85,6 +85,7 @@ def generate_source(
     arguments: Mapping[str, Sequence[sm.Symbol]],
     *,
     scalar: bool = False,
+    dtype_of: Sequence[str] | None = None,
 ) -> GeneratedFunction:
     """Write one function computing several matrices with shared subexpressions.
 
@@ -101,6 +102,11 @@ def generate_source(
         Write a function of one state (arguments of shape ``(n,)``) with ``math``
         functions, which is several times faster for a single state in pure Python
         and is the form numba compiles.
+    dtype_of : sequence of str, optional
+        Argument names whose common dtype (``numpy.result_type``) the outputs take, so that
+        complex arguments (complex-step differentiation) pass through; needs ``result_type``
+        in the namespace the source is executed in. Ignored for ``scalar``; by default the
+        outputs are float arrays.
 
     Returns
     -------
@@ -137,9 +143,13 @@ def generate_source(
             index = f"[{i}]" if scalar else f"[..., {i}]"
             lines.append(f"    {printer.doprint(s)} = {arg}{index}")
     shape_src = "()" if scalar or not lead else f"{lead}.shape[:-1]"
+    dtype_src = ""
+    if dtype_of and not scalar:
+        lines.append(f"    _dtype = result_type({', '.join(dtype_of)})")
+        dtype_src = ", dtype=_dtype"
     for key, shape, is_vector in layout:
         dims = f"({shape[0]},)" if is_vector else f"({shape[0]}, {shape[1]})"
-        lines.append(f"    {key} = zeros({shape_src} + {dims})")
+        lines.append(f"    {key} = zeros({shape_src} + {dims}{dtype_src})")
     for sym, expr in replacements:
         lines.append(f"    {printer.doprint(sym)} = {printer.doprint(expr)}")
     k = 0

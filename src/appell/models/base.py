@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from appell.errors import InvalidInputError, InvalidParameterError, InvalidStateError
+from appell.errors import InvalidInputError, InvalidParameterError, InvalidStateError, ModelDefinitionError
 from appell.mechanics import cache
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -27,6 +27,7 @@ __all__ = ["Model", "Parameter", "SymbolicResult"]
 
 _CACHE_FORMAT = "3"
 _GENERATED = ("core", "core_scalar", "energy", "jacobians")
+_IMPLICIT_GENERATED = ("constraint", "constraint_scalar", "pieces", "pieces_scalar", "config", "layout")
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,12 @@ class SymbolicResult:
         Total mechanical energy and the power of the inputs.
     extras : dict
         Model-specific expressions (e.g. reduced Gibbs functions for display).
+    form : str
+        ``"explicit"`` (the fields above are formed) or ``"implicit"`` (``mass_matrix``,
+        ``forcing``, ``kinematic_matrix``, ``pseudo_forces``, ``input_power`` are ``None``;
+        :attr:`implicit` holds the per-body pieces, see :mod:`appell.mechanics.implicit`).
+    implicit : ImplicitPieces or None
+        The implicit form's pieces in plain symbols.
     """
 
     state: list[Any]
@@ -80,6 +87,8 @@ class SymbolicResult:
     energy: Any
     input_power: Any
     extras: dict[str, Any]
+    form: str = "explicit"
+    implicit: Any = None
 
     def symbol(self, name: str) -> Any:
         """The plain symbol (state, input or parameter) called ``name``."""
@@ -181,6 +190,8 @@ class Model:
             here / "base.py",
             mech / "appell.py",
             mech / "codegen.py",
+            mech / "implicit.py",
+            mech / "_implicit_runtime.py",
         ]
         return files
 
@@ -216,6 +227,7 @@ class Model:
 
         method, psyms = cls.build()
         dyn = list(method.state)
+        cls._check_state_order(method)
         plain = {s: sm.Symbol(cls.state_names[i]) for i, s in enumerate(dyn)}
         to_plain_map = dict(plain)
 
@@ -227,6 +239,30 @@ class Model:
             if not isinstance(s, sm.Symbol):  # dynamicsymbol input
                 to_plain_map[s] = sm.Symbol(name)
         inputs = [to_plain_map.get(s, s) for s in method.inputs]
+        if getattr(method, "form", "explicit") == "implicit":
+            for s in method.u_all:
+                to_plain_map.setdefault(s, sm.Symbol(str(s.func)))
+            pieces = method.implicit.xreplace(to_plain_map)
+            result = SymbolicResult(
+                state=[plain[s] for s in dyn],
+                inputs=list(inputs),
+                params=[psyms[p.name] for p in cls.parameters],
+                sigma=[plain[s] for s in method.u],
+                q=[plain[s] for s in method.q_all],
+                mass_matrix=None,
+                forcing=None,
+                qdot=pieces.qdot,
+                kinematic_matrix=None,
+                kinematic_determinant=None,
+                pseudo_forces=None,
+                energy=None,
+                input_power=None,
+                extras=cls._extras(method, to_plain),
+                form="implicit",
+                implicit=pieces,
+            )
+            result.extras.setdefault("timings", dict(method.timings))
+            return result
         result = SymbolicResult(
             state=[plain[s] for s in dyn],
             inputs=list(inputs),
@@ -245,6 +281,31 @@ class Model:
         )
         result.extras.setdefault("timings", dict(method.timings))
         return result
+
+    @classmethod
+    def _check_state_order(cls, method: Any) -> None:
+        """The model's :attr:`state_names` must be the method's state, in its order (note item 7).
+
+        The explicit numeric layer puts the pseudo-velocities first (eq. 54), so an explicit
+        method must have ``state = [*sigma, *q]``; an implicit one may use any order.
+        """
+        names = [str(getattr(s, "func", s)) for s in method.state]
+        if names != list(cls.state_names):
+            raise ModelDefinitionError(
+                f"{cls.__name__}.state_names = {list(cls.state_names)} does not match the state of the method "
+                f"{names}; pass state=[...] to the method in the order of state_names (or fix state_names)."
+            )
+        sigma = [str(s.func) for s in method.u]
+        if sigma != list(cls.sigma_names):
+            raise ModelDefinitionError(
+                f"{cls.__name__}.sigma_names = {list(cls.sigma_names)} does not match the method's pseudo-velocities "
+                f"{sigma}; list them in the same order."
+            )
+        if getattr(method, "form", "explicit") != "implicit" and list(method.state) != [*method.u, *method.q]:
+            raise ModelDefinitionError(
+                f"{cls.__name__}: the explicit form needs the state [*sigma, *q] = "
+                f"{[str(s.func) for s in [*method.u, *method.q]]} (eq. 54), got {names}; pass that order as state=."
+            )
 
     @classmethod
     def symbolic(cls) -> SymbolicResult:
@@ -271,6 +332,12 @@ class Model:
 
         sym = cls.symbolic()
         x, u, p = sym.state, sym.inputs, sym.params
+        if sym.form == "implicit":
+            from appell.mechanics.implicit import generate_implicit
+
+            code = generate_implicit(sym.implicit, x, u, p)
+            code["form"] = "implicit"
+            return code
         args = {"x": x, "u": u, "p": p}
         n_s = len(sym.sigma)
         sdot = sm.Matrix(sm.symbols(f"_sd0:{n_s}"))
@@ -310,7 +377,8 @@ class Model:
         if memo is not None:
             return memo
         code = cache.load_pickle(key, "num")
-        if not (isinstance(code, dict) and set(_GENERATED) | {"ops"} <= set(code)):
+        needed = _IMPLICIT_GENERATED if isinstance(code, dict) and code.get("form") == "implicit" else _GENERATED
+        if not (isinstance(code, dict) and set(needed) | {"ops"} <= set(code)):
             code = cls._generate()
             try:
                 cache.store_pickle(key, "num", code)
@@ -319,9 +387,14 @@ class Model:
         from appell.mechanics._runtime import compile_source
 
         code = dict(code)
-        code["functions"] = {
-            name: compile_source(code[name], name, scalar=name.endswith("_scalar")) for name in _GENERATED
-        }
+        if code.get("form") == "implicit":
+            from appell.mechanics._implicit_runtime import ImplicitFunctions
+
+            code["functions"] = {"implicit": ImplicitFunctions(code)}
+        else:
+            code["functions"] = {
+                name: compile_source(code[name], name, scalar=name.endswith("_scalar")) for name in _GENERATED
+            }
         cls._loaded[key + ".num"] = code
         return code
 
@@ -383,7 +456,21 @@ class Model:
         us = self._check_input(u, xs)
         return self._rhs_unchecked(xs, us)
 
+    def _implicit(self) -> Any:
+        """The implicit form's numeric functions, or ``None`` for an explicit model."""
+        return self._functions().get("implicit")
+
+    @property
+    def form(self) -> str:
+        """``"explicit"`` or ``"implicit"`` (see :class:`~appell.mechanics.AppellMethod`)."""
+        return "implicit" if self._implicit() is not None else "explicit"
+
     def _rhs_unchecked(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        fn = self._implicit()
+        if fn is not None:
+            from appell.mechanics._implicit_runtime import implicit_rhs
+
+            return implicit_rhs(fn, x, u, self.p)
         if x.ndim == 1 and u.ndim == 1:
             M, F, qd = self._functions()["core_scalar"](x, u, self.p)
             return self._assemble(np.linalg.solve(M, F), qd)
@@ -401,6 +488,12 @@ class Model:
     def energy(self, x: Any) -> np.ndarray | float:
         """Total mechanical energy ``T + V`` of the state(s) (J)."""
         xs = self._check_state(x)
+        fn = self._implicit()
+        if fn is not None:
+            from appell.mechanics._implicit_runtime import implicit_energy
+
+            out = implicit_energy(fn, xs, np.zeros(xs.shape[:-1] + (self.n_inputs,)), self.p)[0]
+            return float(out) if out.ndim == 0 else out
         E, _ = self._functions()["energy"](xs, np.zeros(xs.shape[:-1] + (self.n_inputs,)), self.p)
         out = E[..., 0]
         return float(out) if out.ndim == 0 else out
@@ -409,6 +502,12 @@ class Model:
         """Power delivered by the inputs (W); equals dE/dt for ideal rolling."""
         xs = self._check_state(x)
         us = self._check_input(u, xs)
+        fn = self._implicit()
+        if fn is not None:
+            from appell.mechanics._implicit_runtime import implicit_energy
+
+            out = implicit_energy(fn, xs, us, self.p)[1]
+            return float(out) if out.ndim == 0 else out
         _, P = self._functions()["energy"](xs, us, self.p)
         out = P[..., 0]
         return float(out) if out.ndim == 0 else out
@@ -416,6 +515,11 @@ class Model:
     def mass_matrix(self, x: Any) -> np.ndarray:
         """Numeric mass matrix ``M(q)`` of the Appell equations."""
         xs = self._check_state(x)
+        fn = self._implicit()
+        if fn is not None:
+            from appell.mechanics._implicit_runtime import implicit_mass_matrix
+
+            return implicit_mass_matrix(fn, xs, self.p)
         M, _, _ = self._functions()["core"](xs, np.zeros(xs.shape[:-1] + (self.n_inputs,)), self.p)
         return M
 
@@ -440,6 +544,10 @@ class Model:
         if xs.ndim != 1:
             raise InvalidStateError("jacobian takes one state of shape (n,).")
         us = self._check_input(u, xs)
+        if self._implicit() is not None:
+            A, B = self._complex_step(xs, us)
+            _check_finite_jacobian(A, B, "this state")
+            return A, B
         f = self._functions()
         try:
             with np.errstate(all="ignore"):
@@ -468,6 +576,12 @@ class Model:
         us = self._check_input(U, xs)
         if us.ndim == 1:
             us = np.broadcast_to(us, xs.shape[:-1] + us.shape)
+        if self._implicit() is not None:
+            pairs = [self._complex_step(xi, ui) for xi, ui in zip(xs, us)]
+            A = np.array([a for a, _ in pairs]).reshape(len(xs), self.n_states, self.n_states)
+            B = np.array([b for _, b in pairs]).reshape(len(xs), self.n_states, self.n_inputs)
+            _check_finite_jacobian(A, B, "one of these states")
+            return A, B
         f = self._functions()
         try:
             with np.errstate(all="ignore"):
@@ -485,6 +599,117 @@ class Model:
             raise
         _check_finite_jacobian(A, B, "one of these states")
         return A, B
+
+    def _complex_step(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        from appell.mechanics._implicit_runtime import complex_step_jacobian, implicit_rhs
+
+        fn = self._implicit()
+        with np.errstate(all="ignore"):
+            try:
+                return complex_step_jacobian(lambda X, U: implicit_rhs(fn, X, U, self.p), x, u)
+            except np.linalg.LinAlgError:
+                _check_finite_jacobian(np.array([np.nan]), np.zeros(0), "this state")
+                raise
+
+    # ----------------------------------------------------------- holonomic constraints
+    def complete_configuration(self, x: Any) -> np.ndarray:
+        """The state(s) with the dependent coordinates solved from the holonomic constraints.
+
+        Newton's method on ``f_h(q) = 0`` (the model's configuration constraints) for the
+        dependent coordinates, starting from their values in ``x``; the independent
+        coordinates and the speeds are kept. Explicit models (no configuration
+        constraints) return a copy of ``x``.
+
+        Raises
+        ------
+        InvalidStateError
+            When Newton's method does not converge from this starting point.
+        """
+        xs = self._check_state(x)
+        fn = self._implicit()
+        if fn is None:
+            return np.array(xs, copy=True)
+        from appell.mechanics._implicit_runtime import complete_configuration
+
+        return complete_configuration(fn, xs, self.p)
+
+    def configuration_residual(self, x: Any) -> np.ndarray:
+        """Residuals ``f_h(q)`` of the holonomic constraints, shape ``(..., n_h)`` (empty if none)."""
+        xs = self._check_state(x)
+        fn = self._implicit()
+        if fn is None:
+            return np.zeros(xs.shape[:-1] + (0,))
+        from appell.mechanics._implicit_runtime import configuration_residual
+
+        return configuration_residual(fn, xs, self.p)
+
+    def dependent_speeds(self, x: Any) -> np.ndarray:
+        """All speeds, independent then dependent (``u_dep = -A_d^-1 A_i sigma``), at ``x``."""
+        xs = self._check_state(x)
+        fn = self._implicit()
+        if fn is None:
+            return np.array(xs[..., : len(self.sigma_names)], copy=True)
+        from appell.mechanics._implicit_runtime import dependent_speeds
+
+        return dependent_speeds(fn, xs, self.p)
+
+    def constrained_jacobian(self, x: Any, u: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`jacobian` on the constraint manifold (dependent coordinates folded in).
+
+        ``A[:, ind] += A[:, dep] dq_dep/dq_ind`` with ``dq_dep/dq_ind = -(df/dq_dep)^-1 df/dq_ind``,
+        then the dependent columns are zero; the same as :meth:`jacobian` without holonomic
+        constraints.
+        """
+        A, B = self.jacobian(x, u)
+        fn = self._implicit()
+        if fn is None:
+            return A, B
+        from appell.mechanics._implicit_runtime import fold_dependent
+
+        return fold_dependent(fn, A, self._check_state(x), self.p), B
+
+    # ----------------------------------------------------------- compiled kernel hook
+    @classmethod
+    def rhs_kernel_source(cls) -> str:
+        """numba source of ``rhs(x, u, p, out)`` for :mod:`appell.simulate.compiled`.
+
+        Explicit models: the generated ``M``, ``F``, ``q'`` with the unrolled sparse LDL^T
+        solve (symmetric ``M``) or a dense pivoting elimination, written by
+        ``compiled._emit_rhs_ldlt`` / ``_emit_rhs_dense``. Implicit models: the numeric
+        assembly of :func:`appell.mechanics._implicit_runtime.implicit_kernel_source`.
+        The source uses ``np``, ``njit`` and ``_JIT`` of the module it is pasted into.
+        """
+        return cls._rhs_kernel()[0]
+
+    @classmethod
+    def rhs_kernel_variant(cls) -> str:
+        """How :meth:`rhs_kernel_source` solves for ``sigma'``: ``"ldlt"``, ``"dense"`` or ``"implicit"``."""
+        return cls._rhs_kernel()[1]
+
+    @classmethod
+    def _rhs_kernel(cls) -> tuple[str, str]:
+        memo = cls._loaded.get(cls.cache_key() + ".kernel")
+        if memo is not None:
+            return memo
+        code = cls.numeric_code()
+        if code.get("form") == "implicit":
+            from appell.mechanics._implicit_runtime import implicit_kernel_source
+
+            out = (implicit_kernel_source(code), "implicit")
+        else:
+            from appell.simulate.compiled import _emit_rhs_dense, _emit_rhs_ldlt, _FormatError, _parse_generated
+
+            source = code["core_scalar"]
+            n_sigma = len(cls.sigma_names)
+            n_q = len(cls.state_names) - n_sigma
+            rhs_src: str | None
+            try:
+                rhs_src = _emit_rhs_ldlt(_parse_generated(source), n_sigma, n_q)
+            except _FormatError:
+                rhs_src = None
+            out = (rhs_src, "ldlt") if rhs_src is not None else (_emit_rhs_dense(source, n_sigma, n_q), "dense")
+        cls._loaded[cls.cache_key() + ".kernel"] = out
+        return out
 
     def describe_parameters(self) -> list[tuple[str, float, str, str]]:
         """Rows (name, value, unit, description) of the parameter table."""

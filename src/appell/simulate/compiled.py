@@ -870,20 +870,11 @@ def _module_body(model_cls: type) -> tuple[str, str]:
     """Source of the compiled module of ``model_cls`` and the solve variant used."""
     from appell.mechanics._runtime import namespace_source
 
-    code = model_cls.numeric_code()
-    source = code["core_scalar"]
     n_sigma = len(model_cls.sigma_names)
     n_states = len(model_cls.state_names)
-    n_q = n_states - n_sigma
-    variant = "ldlt"
-    rhs_src: str | None
-    try:
-        rhs_src = _emit_rhs_ldlt(_parse_generated(source), n_sigma, n_q)
-    except _FormatError:
-        rhs_src = None
-    if rhs_src is None:
-        variant = "dense"
-        rhs_src = _emit_rhs_dense(source, n_sigma, n_q)
+    # the model emits its rhs kernel (explicit: _emit_rhs_ldlt / _emit_rhs_dense below)
+    rhs_src = model_cls.rhs_kernel_source()
+    variant = model_cls.rhs_kernel_variant()
     power_src, _ = _emit_power(model_cls)
     names = list(model_cls.state_names)
     pd = "".join(f"{k} = {names.index(v) if v in names else 0}\n" for k, v in _PD_NAMES.items())
