@@ -1,8 +1,16 @@
 """Linear analysis: linearization, eigenvalues and modes, critical speed, root loci,
-transfer functions, controllability and the closed loop (paper section 4, App. B–D)."""
+transfer functions, controllability and the closed loop (paper section 4, App. B–D);
+the Whipple bicycle's eigenvalues against speed and self-stable speeds (Meijaard 2007)."""
 
 from __future__ import annotations
 
+from appell.analysis.bicycle import (
+    BicycleEigenAnalysis,
+    bicycle_eigen_analysis,
+    bicycle_eigenvalues,
+    plot_bicycle_eigenvalues,
+    self_stable_speeds,
+)
 from appell.analysis.linear import (
     Controllability,
     EigenAnalysis,
@@ -28,11 +36,14 @@ from appell.analysis.transfer import (
 )
 
 __all__ = [
+    "BicycleEigenAnalysis",
     "Controllability",
     "EigenAnalysis",
     "Mode",
     "RootLocus",
     "TransferFunctionInfo",
+    "bicycle_eigen_analysis",
+    "bicycle_eigenvalues",
     "closed_loop_eigenvalues",
     "closed_loop_matrix",
     "closed_loop_polynomial",
@@ -41,7 +52,9 @@ __all__ = [
     "critical_speed_closed_form",
     "eigen_analysis",
     "open_loop_polynomial",
+    "plot_bicycle_eigenvalues",
     "root_locus",
+    "self_stable_speeds",
     "tilt_eigenvalues",
     "transfer_functions",
     "transfer_functions_closed_form",

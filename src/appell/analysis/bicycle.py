@@ -1,0 +1,185 @@
+"""Linear analysis of the Whipple bicycle: eigenvalues against speed, modes, self-stability.
+
+Meijaard, Papadopoulos, Ruina & Schwab (2007), section 6 and Fig. 3: the lean and steer
+equations ``M q'' + v C1 q' + (g K0 + v^2 K2) q = 0`` (eq. 5.3) have, above a small speed,
+a complex pair (*weave*), a real eigenvalue close to zero (*capsize*) and a large negative
+real one (*castering*). The bicycle is self-stable between the weave speed (the weave pair
+crosses into the left half plane) and the capsize speed (the capsize eigenvalue becomes
+positive): 4.29238 and 6.02426 m/s for the benchmark (section 6). Everything here is computed
+from the engine's linearization of the nonlinear model (``model.linearize(speed)``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from appell.errors import InvalidInputError
+
+__all__ = [
+    "LEAN_STEER",
+    "BicycleEigenAnalysis",
+    "bicycle_eigen_analysis",
+    "bicycle_eigenvalues",
+    "plot_bicycle_eigenvalues",
+    "self_stable_speeds",
+]
+
+#: The lean/steer states of the benchmark's linear equations (eq. 5.3).
+LEAN_STEER = ("phi", "delta", "phi_dot", "delta_dot")
+
+
+@dataclass(frozen=True)
+class BicycleEigenAnalysis:
+    """Eigenvalues of the lean/steer dynamics at one speed with their mode names.
+
+    Attributes
+    ----------
+    speed : float
+        Forward speed (m/s).
+    eigenvalues : ndarray, shape (4,)
+        Sorted by decreasing real part (ties: positive imaginary part first).
+    modes : tuple of str
+        ``"weave"`` (complex pair), ``"capsize"`` (the real eigenvalue nearest to zero above the
+        weave bifurcation), ``"castering"`` (the most negative real one), or ``"real"`` for the
+        further real eigenvalues below the weave bifurcation (where all four are real).
+    stable : bool
+        All real parts negative.
+    """
+
+    speed: float
+    eigenvalues: np.ndarray
+    modes: tuple[str, ...]
+    stable: bool
+
+    def of(self, mode: str) -> np.ndarray:
+        """The eigenvalues labelled ``mode``."""
+        return self.eigenvalues[[i for i, m in enumerate(self.modes) if m == mode]]
+
+
+def _lean_steer(model: Any, A: np.ndarray) -> np.ndarray:
+    idx = [model.state_index(n) for n in LEAN_STEER]
+    return A[np.ix_(idx, idx)]
+
+
+def bicycle_eigenvalues(model: Any, speeds: Any) -> np.ndarray:
+    """Lean/steer eigenvalues at each speed, shape ``(len(speeds), 4)`` (decreasing real part)."""
+    vs = np.atleast_1d(np.asarray(speeds, dtype=float))
+    if vs.ndim != 1 or not np.all(np.isfinite(vs)):
+        raise InvalidInputError(f"speeds={speeds!r} must be a finite 1-d sequence of speeds (m/s).")
+    out = np.empty((len(vs), 4), dtype=complex)
+    for k, v in enumerate(vs):
+        ev = np.linalg.eigvals(_lean_steer(model, model.linearize(float(v))[0]))
+        out[k] = ev[np.lexsort((-ev.imag, -ev.real))]
+    return out
+
+
+def _label(ev: np.ndarray) -> tuple[str, ...]:
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(ev))))
+    labels = ["real"] * len(ev)
+    cplx = [i for i, e in enumerate(ev) if abs(e.imag) > tol]
+    for i in cplx:
+        labels[i] = "weave"
+    real = [i for i, e in enumerate(ev) if abs(e.imag) <= tol]
+    if real:
+        labels[min(real, key=lambda i: ev[i].real)] = "castering"
+        rest = [i for i in real if labels[i] == "real"]
+        if cplx and rest:
+            labels[min(rest, key=lambda i: abs(ev[i].real))] = "capsize"
+        elif rest:  # below the weave bifurcation: the largest real eigenvalue capsizes
+            labels[max(rest, key=lambda i: ev[i].real)] = "capsize"
+    return tuple(labels)
+
+
+def bicycle_eigen_analysis(model: Any, speed: float) -> BicycleEigenAnalysis:
+    """Eigenvalues and mode names of the upright straight run at ``speed`` (Meijaard 2007, Fig. 3).
+
+    Parameters
+    ----------
+    model : WhippleBicycle
+    speed : float
+        Forward speed (m/s).
+    """
+    ev = bicycle_eigenvalues(model, [speed])[0]
+    return BicycleEigenAnalysis(float(speed), ev, _label(ev), bool(np.all(ev.real < 0)))
+
+
+def _max_real(model: Any, v: float) -> float:
+    return float(np.max(bicycle_eigenvalues(model, [v])[0].real))
+
+
+def self_stable_speeds(model: Any, v_max: float = 10.0, step: float = 0.05, xtol: float = 1e-12) -> tuple[float, float]:
+    """``(weave speed, capsize speed)``: the speed range of self-stability (Meijaard 2007, section 6).
+
+    The largest real part of the lean/steer eigenvalues is scanned over ``[step, v_max]``; the
+    first change of sign from unstable to stable is the weave speed, the next change back is the
+    capsize speed; both are refined by Brent's method to ``xtol``.
+
+    Raises
+    ------
+    InvalidInputError
+        When the scan finds no stable speed range.
+    """
+    from scipy.optimize import brentq
+
+    if not (v_max > 0 and step > 0):
+        raise InvalidInputError(f"v_max={v_max} and step={step} must be positive (m/s).")
+    grid = np.arange(step, v_max + 0.5 * step, step)
+    h = np.max(bicycle_eigenvalues(model, grid).real, axis=1)
+    down = [k for k in range(len(grid) - 1) if h[k] > 0 >= h[k + 1]]
+    if not down:
+        raise InvalidInputError(
+            f"no self-stable speed range in (0, {v_max}] m/s for {model!r}; raise v_max or check the parameters."
+        )
+    k = down[0]
+    weave = brentq(lambda v: _max_real(model, v), grid[k], grid[k + 1], xtol=xtol)
+    up = [j for j in range(k + 1, len(grid) - 1) if h[j] <= 0 < h[j + 1]]
+    if not up:
+        return float(weave), float("inf")
+    j = up[0]
+    capsize = brentq(lambda v: _max_real(model, v), grid[j], grid[j + 1], xtol=xtol)
+    return float(weave), float(capsize)
+
+
+def plot_bicycle_eigenvalues(model: Any, speeds: Any = None, ax: Any = None) -> Any:
+    """Eigenvalues against speed (Meijaard 2007, Fig. 3): real parts solid, imaginary dashed.
+
+    Parameters
+    ----------
+    model : WhippleBicycle
+    speeds : array_like, optional
+        Default ``linspace(0, 10, 201)`` m/s.
+    ax : matplotlib Axes, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+
+    vs = np.linspace(0.0, 10.0, 201) if speeds is None else np.asarray(speeds, dtype=float)
+    ev = bicycle_eigenvalues(model, vs)
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    else:
+        fig = ax.figure
+    ax.plot(vs, ev.real, "k.", markersize=2)
+    im = np.abs(ev.imag)
+    ax.plot(vs, np.where(im > 1e-9, im, np.nan), ".", color="0.5", markersize=2)
+    ax.plot([], [], "k.", label="Re(λ)")
+    ax.plot([], [], ".", color="0.5", label="|Im(λ)|")
+    try:
+        vw, vc = self_stable_speeds(model, v_max=float(vs.max()))
+        ax.axvspan(vw, vc, color="tab:green", alpha=0.15, label=f"self-stable {vw:.3f}–{vc:.3f} m/s")
+    except InvalidInputError:
+        pass
+    ax.axhline(0.0, color="0.7", linewidth=0.8)
+    ax.set_ylim(-10, 10)
+    ax.set_xlim(vs.min(), vs.max())
+    ax.set_xlabel("forward speed v (m/s)")
+    ax.set_ylabel("eigenvalue λ (1/s)")
+    ax.set_title("Whipple bicycle: lean/steer eigenvalues (cf. Meijaard 2007, Fig. 3)")
+    ax.legend(loc="lower left", fontsize="small")
+    return fig
