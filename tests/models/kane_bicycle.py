@@ -93,7 +93,9 @@ def build_kane() -> tuple[me.KanesMethod, dict[str, Any]]:
     Q.v2pt_theory(F0, N, Fw)
 
     rear_wheel = me.RigidBody("R", R0, Rw, p["mR"], (me.inertia(Bf, p["IRxx"], p["IRyy"], p["IRxx"]), R0))
-    rear_body = me.RigidBody("B", B0, Bf, p["mB"], (me.inertia(Bf, p["IBxx"], p["IByy"], p["IBzz"], 0, 0, p["IBxz"]), B0))
+    rear_body = me.RigidBody(
+        "B", B0, Bf, p["mB"], (me.inertia(Bf, p["IBxx"], p["IByy"], p["IBzz"], 0, 0, p["IBxz"]), B0)
+    )
     front_frame = me.RigidBody(
         "H", H0, Hf, p["mH"], (me.inertia(Hf, p["IHxx"], p["IHyy"], p["IHzz"], 0, 0, p["IHxz"]), H0)
     )

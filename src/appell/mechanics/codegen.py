@@ -86,6 +86,7 @@ def generate_source(
     *,
     scalar: bool = False,
     dtype_of: Sequence[str] | None = None,
+    optimizations: str | None = "basic",
 ) -> GeneratedFunction:
     """Write one function computing several matrices with shared subexpressions.
 
@@ -107,6 +108,10 @@ def generate_source(
         complex arguments (complex-step differentiation) pass through; needs ``result_type``
         in the namespace the source is executed in. Ignored for ``scalar``; by default the
         outputs are float arrays.
+    optimizations : str or None, optional
+        Passed to :func:`sympy.cse` (``"basic"`` factors terms first, which pays on
+        expanded expressions; ``None`` skips that pass, much faster on large sums of
+        products such as the implicit form's pieces).
 
     Returns
     -------
@@ -134,7 +139,7 @@ def generate_source(
         layout.append((key, mat.shape, is_vector))
         flat.extend(list(mat))
     before = operation_count(flat)
-    replacements, reduced = sm.cse(flat, symbols=sm.numbered_symbols("_c"), optimizations="basic")
+    replacements, reduced = sm.cse(flat, symbols=sm.numbered_symbols("_c"), optimizations=optimizations)
     after = operation_count([r for _, r in replacements]) + operation_count(reduced)
     lines = [f"def {name}({', '.join(arguments)}):"]
     lead = arguments and next(iter(arguments))

@@ -44,6 +44,9 @@ __all__ = ["BodyPieces", "ImplicitPieces", "derive_implicit"]
 
 _t = me.dynamicsymbols._t
 
+#: ``sympy.cse`` optimizations for the implicit pieces (see ``codegen.generate_source``).
+CSE_OPTIMIZATIONS: str | None = None
+
 
 @dataclass
 class BodyPieces:
@@ -338,6 +341,23 @@ def derive_implicit(
     )
 
 
+def _scalar_form(source: str, name: str, lead: str) -> str:
+    """The one-state (numba) form of a batched generated function, by rewriting its text.
+
+    ``generate_source`` prints the same expressions in both forms; they differ only in the
+    argument and output indexing (``[..., i]`` / ``[i]``), the output allocation and the dtype
+    line, so the common-subexpression elimination is not done twice.
+    """
+    lines = []
+    for line in source.split("\n"):
+        if line.startswith("    _dtype = result_type("):
+            continue
+        line = line.replace(f"zeros({lead}.shape[:-1] + ", "zeros(() + ").replace(", dtype=_dtype)", ")")
+        lines.append(line.replace("[..., ", "["))
+    text = "\n".join(lines)
+    return text.replace(f"def {name}(", f"def {name}_scalar(", 1)
+
+
 def generate_implicit(
     pieces: ImplicitPieces,
     state: Sequence[Any],
@@ -406,9 +426,9 @@ def generate_implicit(
         ("pieces", stage2, args2),
         ("config", config, args1),
     ):
-        gen = generate_source(name, outputs, args, dtype_of=tuple(args))
+        gen = generate_source(name, outputs, args, dtype_of=tuple(args), optimizations=CSE_OPTIMIZATIONS)
         out[name] = gen.source
-        out[f"{name}_scalar"] = generate_source(f"{name}_scalar", outputs, args, scalar=True).source
+        out[f"{name}_scalar"] = _scalar_form(gen.source, name, next(iter(args)))
         out["ops"][name] = [gen.ops_before_cse, gen.ops_after_cse]
     index = {s: i for i, s in enumerate(state)}
     q_idx = [index[s] for s in pieces.q]

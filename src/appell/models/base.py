@@ -243,6 +243,14 @@ class Model:
             for s in method.u_all:
                 to_plain_map.setdefault(s, sm.Symbol(str(s.func)))
             pieces = method.implicit.xreplace(to_plain_map)
+            # input power w . (df/du_in) u_in; kept when it needs only the state (the compiled
+            # solvers' motor-energy metrics), e.g. T_phi phi' + T_delta delta' + T_R theta_R'
+            power = None
+            if inputs:
+                u_in = sm.Matrix(inputs)
+                power = (sm.Matrix(pieces.u).T * pieces.active_forces.jacobian(u_in) * u_in)[0]
+                if power.free_symbols & (set(pieces.u) - set(plain.values())):
+                    power = None
             result = SymbolicResult(
                 state=[plain[s] for s in dyn],
                 inputs=list(inputs),
@@ -256,7 +264,7 @@ class Model:
                 kinematic_determinant=None,
                 pseudo_forces=None,
                 energy=None,
-                input_power=None,
+                input_power=power,
                 extras=cls._extras(method, to_plain),
                 form="implicit",
                 implicit=pieces,
