@@ -444,6 +444,40 @@ class AppellMethod:
         self._numeric_memo = memo
         return memo
 
+    def numeric_rhs(self, x: Any, params: Mapping[Any, float], inputs: Any = None) -> np.ndarray:
+        """``x' = f(x, u)`` evaluated by the generated numeric code (either form).
+
+        Parameters
+        ----------
+        x : array_like, shape (n,) or (N, n)
+            States in the order of :attr:`state` (real or complex).
+        params : mapping
+            Value of every parameter symbol.
+        inputs : array_like, optional
+            Inputs in the order of :attr:`inputs` (zero by default).
+        """
+        from appell.mechanics import _implicit_runtime as rt
+
+        num = self._numeric()
+        missing = [s for s in num["params"] if s not in params]
+        if missing:
+            raise ModelDefinitionError(f"numeric_rhs needs a value for every parameter; missing {missing}.")
+        p = np.array([float(params[s]) for s in num["params"]], dtype=float)
+        X = np.asarray(x)
+        U = np.zeros(X.shape[:-1] + (len(self.inputs),)) if inputs is None else np.asarray(inputs)
+        if self.form == "implicit":
+            return rt.implicit_rhs(num["implicit"], X, U, p)
+        return self._explicit_rhs(num["core"], X, U, p)
+
+    def _explicit_rhs(self, core: Any, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> np.ndarray:
+        U = np.broadcast_to(U, X.shape[:-1] + U.shape[-1:])
+        index = {s: i for i, s in enumerate(self.state)}
+        M, F, qd = core(X, U, p)
+        out = np.empty(X.shape, dtype=np.result_type(X, U, p))
+        out[..., [index[s] for s in self.u]] = np.linalg.solve(M, F[..., None])[..., 0]
+        out[..., [index[s] for s in self.q]] = qd
+        return out
+
     def linearize(
         self,
         op_point: Mapping[Any, float],
@@ -507,16 +541,9 @@ class AppellMethod:
 
         else:
             core = num["core"]
-            index = {s: i for i, s in enumerate(self.state)}
-            iq = [index[s] for s in self.q]
-            iu = [index[s] for s in self.u]
 
             def f(X: np.ndarray, U: np.ndarray) -> np.ndarray:
-                M, F, qd = core(X, U, p)
-                out = np.empty(X.shape, dtype=complex)
-                out[..., iu] = np.linalg.solve(M, F[..., None])[..., 0]
-                out[..., iq] = qd
-                return out
+                return self._explicit_rhs(core, X, U, p)
 
         A, B = rt.complex_step_jacobian(f, x, u)
         if constrained and self.form == "implicit" and num["implicit"].layout["n_h"]:
