@@ -19,6 +19,17 @@ Run from the repository root::
     PYTHONPATH=src python3 benchmarks/bench_engine.py [--repeat 3] [--batch 10000]
 
 Results go to ``benchmarks/results/engine.json``.
+
+With ``--model bicycle`` it measures the Whipple bicycle (Meijaard et al. 2007) in the implicit
+form instead: in each fresh process both the cold ``AppellMethod`` derivation
+(``WhippleBicycle.build()``, then ``derive()``) and sympy's ``KanesMethod`` on the bicycle of
+``sympy/physics/mechanics/tests/test_kane3.py`` (its setup and ``kanes_equations``, executed
+from that file), in alternating order; the code generation (first ``numeric_code()``), the
+operation counts before/after CSE, and the cached load in a fresh process. Targets: the
+AppellMethod derivation no slower than KanesMethod's; cached load < 1 s. Results go to
+``benchmarks/results/engine_bicycle.json``::
+
+    PYTHONPATH=src python3 benchmarks/bench_engine.py --model bicycle --repeat 3
 """
 
 from __future__ import annotations
@@ -111,13 +122,85 @@ print(json.dumps({"import_s": t1 - t0, "symbolic_s": t2 - t1, "numeric_s": t3 - 
 """
 
 
-def _run(script: str, cache_dir: Path, extra_path: Path | None = None) -> dict[str, Any]:
+_KANE3 = r"""
+import inspect, textwrap
+import sympy.physics.mechanics.tests.test_kane3 as _t3
+
+def kane3_kanes_equations():
+    # the test's own setup, executed up to and including KM.kanes_equations(BL, FL)
+    src = inspect.getsource(_t3.test_bicycle)
+    body = src.split("def test_bicycle():", 1)[1]
+    end = body.index("(fr, frstar) = KM.kanes_equations(BL, FL)") + len("(fr, frstar) = KM.kanes_equations(BL, FL)")
+    code = textwrap.dedent(body[:end])
+    ns = dict(vars(_t3))
+    t0 = time.perf_counter()
+    exec(compile(code, "test_kane3_setup", "exec"), ns)
+    return time.perf_counter() - t0
+"""
+
+_BICYCLE_COLD = (
+    r"""
+import json, sys, time
+import sympy
+import sympy.physics.mechanics
+import appell.mechanics.appell
+from appell.models.bicycle import WhippleBicycle
+"""
+    + _KANE3
+    + r"""
+order = sys.argv[1]
+out = {"order": order}
+def appell():
+    t0 = time.perf_counter()
+    method, _ = WhippleBicycle.build()
+    t1 = time.perf_counter()
+    out["appell_build_s"] = t1 - t0
+    out["engine_timings"] = dict(method.timings)
+    t1 = time.perf_counter()
+    WhippleBicycle.derive()
+    out["appell_derive_s"] = time.perf_counter() - t1
+def kane():
+    out["kane3_s"] = kane3_kanes_equations()
+for step in ((appell, kane) if order == "appell-first" else (kane, appell)):
+    step()
+print(json.dumps(out))
+"""
+)
+
+_BICYCLE_FIRST_USE = r"""
+import json, time
+from appell.models.bicycle import WhippleBicycle
+t1 = time.perf_counter()
+WhippleBicycle.symbolic()
+t2 = time.perf_counter()
+code = WhippleBicycle.numeric_code()
+t3 = time.perf_counter()
+print(json.dumps({"symbolic_s": t2 - t1, "numeric_code_s": t3 - t2, "ops": code["ops"]}))
+"""
+
+_BICYCLE_CACHED = r"""
+import json, sys, time
+t0 = time.perf_counter()
+from appell.models.bicycle import WhippleBicycle
+def refuse(cls):
+    raise RuntimeError("cache miss: a derivation was attempted")
+WhippleBicycle.derive = classmethod(refuse)
+WhippleBicycle._generate = classmethod(refuse)
+t1 = time.perf_counter()
+model = WhippleBicycle()
+model.rhs(model.operating_point(5.0))
+t2 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "load_and_first_rhs_s": t2 - t1, "sympy_imported": "sympy" in sys.modules}))
+"""
+
+
+def _run(script: str, cache_dir: Path, extra_path: Path | None = None, args: tuple[str, ...] = ()) -> dict[str, Any]:
     """Run ``script`` in a fresh interpreter; return its JSON line and the wall time."""
     env = dict(os.environ, APPELL_CACHE_DIR=str(cache_dir))
     paths = [str(SRC)] + ([str(extra_path)] if extra_path else [])
     env["PYTHONPATH"] = os.pathsep.join([*paths, env.get("PYTHONPATH", "")])
     t0 = time.perf_counter()
-    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=False)
+    out = subprocess.run([sys.executable, "-c", script, *args], env=env, capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t0
     if out.returncode != 0:
         raise RuntimeError(f"benchmark subprocess failed:\n{out.stderr}")
@@ -335,15 +418,64 @@ def _table(res: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def bench_bicycle(repeat: int) -> dict[str, Any]:
+    """The Whipple bicycle: cold AppellMethod vs test_kane3's KanesMethod, codegen, cached load."""
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="appell-bench-empty-") as empty:
+        for k in range(repeat):
+            order = "appell-first" if k % 2 == 0 else "kane-first"
+            rows.append(_run(_BICYCLE_COLD, Path(empty), args=(order,)))
+    with tempfile.TemporaryDirectory(prefix="appell-bench-cache-") as cache_dir:
+        first = _run(_BICYCLE_FIRST_USE, Path(cache_dir))
+        loads = [_run(_BICYCLE_CACHED, Path(cache_dir)) for _ in range(repeat)]
+    build = [r["appell_build_s"] for r in rows]
+    derive = [r["appell_derive_s"] for r in rows]
+    kane = [r["kane3_s"] for r in rows]
+    load = [ld["load_and_first_rhs_s"] for ld in loads]
+    return {
+        "runs": rows,
+        "appell_build_s": _summary(build),
+        "appell_derive_s": _summary(derive),
+        "kane3_setup_and_kanes_equations_s": _summary(kane),
+        "first_use_symbolic_s": first["symbolic_s"],
+        "first_use_numeric_code_s": first["numeric_code_s"],
+        "ops_before_after_cse": first["ops"],
+        "cached_load_s": _summary(load),
+        "cached_import_s": _summary([ld["import_s"] for ld in loads]),
+        "cached_load_imports_sympy": any(ld["sympy_imported"] for ld in loads),
+        "targets": {
+            "appell_derivation_not_slower_than_kane": statistics.median(build) <= statistics.median(kane),
+            "cached_load_below_1s": statistics.median(load) < 1.0,
+        },
+    }
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run all measurements, write the JSON file and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3, help="fresh processes per timing")
     parser.add_argument("--batch", type=int, default=10_000, help="states in the batched rhs")
-    parser.add_argument("--output", type=Path, default=DEFAULT_OUTPUT)
+    parser.add_argument("--output", type=Path, default=None)
+    parser.add_argument("--model", choices=("unicycle", "bicycle"), default="unicycle")
     args = parser.parse_args(argv)
     if args.repeat < 1 or args.batch < 1:
         parser.error("--repeat and --batch must be positive")
+    if args.model == "bicycle":
+        output = args.output or DEFAULT_OUTPUT.with_name("engine_bicycle.json")
+        res = {"machine": machine(), "repeat": args.repeat, "bicycle": bench_bicycle(args.repeat)}
+        output.parent.mkdir(parents=True, exist_ok=True)
+        output.write_text(json.dumps(res, indent=2) + "\n")
+        b = res["bicycle"]
+        print(f"AppellMethod (WhippleBicycle.build): {b['appell_build_s']['median']:.2f} s")
+        print(f"  derive() incl. plain symbols:      {b['appell_derive_s']['median']:.2f} s")
+        kane = b["kane3_setup_and_kanes_equations_s"]["median"]
+        print(f"KanesMethod (test_kane3 setup + kanes_equations): {kane:.2f} s")
+        gen = b["first_use_numeric_code_s"]
+        print(f"code generation (first numeric_code): {gen:.2f} s, ops {b['ops_before_after_cse']}")
+        print(f"cached load + first rhs: {b['cached_load_s']['median']:.3f} s; targets {b['targets']}")
+        print(f"\nwritten to {output}")
+        return res
+    args.output = args.output or DEFAULT_OUTPUT
 
     results: dict[str, Any] = {"machine": machine(), "repeat": args.repeat}
     results["derivation"] = bench_derivation(args.repeat)
