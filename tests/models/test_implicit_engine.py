@@ -162,3 +162,43 @@ def test_model_state_order_is_checked():
     with pytest.raises(ModelDefinitionError, match="sigma_names"):
         WrongSigma.derive()
     assert issubclass(Misordered, Model)
+
+
+def test_speed_without_coordinate(reference):
+    """A speed needs no coordinate behind it: the disc's spin angle left out (note item 8)."""
+    theta, psi, x, y, z = me.dynamicsymbols("theta psi x y z")
+    s1, s2, s3 = me.dynamicsymbols("sigma1:4")
+    ux, uy, uz = me.dynamicsymbols("u_x u_y u_z")
+    m, R, g = sm.symbols("m R g", positive=True)
+    F0 = me.ReferenceFrame("F0")
+    F1 = F0.orientnew("F1", "Axis", (psi, F0.z))
+    F2 = F1.orientnew("F2", "Axis", (theta, F1.x))
+    D = me.ReferenceFrame("D")  # not oriented: only its angular velocity is known
+    D.set_ang_vel(F2, (s2 - s3 * sm.tan(theta)) * F2.y)
+    O = me.Point("O")
+    O.set_vel(F0, 0)
+    G = O.locatenew("G", x * F0.x + y * F0.y + z * F0.z)
+    G.set_vel(F0, ux * F0.x + uy * F0.y + uz * F0.z)
+    P = G.locatenew("P", -R * F2.z)
+    P.v2pt_theory(G, F0, D)
+    disc = me.RigidBody("disc", G, D, m, (me.inertia(F2, m * R**2 / 4, m * R**2 / 2, m * R**2 / 4), G))
+    method = AppellMethod.from_speeds(
+        F0,
+        [theta, psi, x, y],
+        [s1, s2, s3],
+        [theta.diff() - s1, psi.diff() - s3 / sm.cos(theta), x.diff() - ux, y.diff() - uy, z.diff() - uz],
+        [disc],
+        [(G, -m * g * F0.z)],
+        q_dependent=[z],
+        configuration_constraints=[z - R * sm.cos(theta)],
+        u_dependent=[ux, uy, uz],
+        velocity_constraints=[P.vel(F0).dot(F0.x), P.vel(F0).dot(F0.y), P.vel(F0).dot(F0.z)],
+    )
+    assert method.form == "implicit" and len(method.state) == 8
+    params = {m: PARAMS["m"], R: PARAMS["R"], g: PARAMS["g"]}
+    xr = _states(np.random.default_rng(1), 4)
+    xi = np.concatenate([xr[:, 3:7], PARAMS["R"] * np.cos(xr[:, 3:4]), xr[:, :3]], axis=1)
+    fi = method.numeric_rhs(xi, params)
+    fr = reference.rhs(xr)
+    np.testing.assert_allclose(fi[:, 5:8], fr[:, :3], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(fi[:, 0:4], fr[:, 3:7], rtol=1e-12, atol=1e-12)

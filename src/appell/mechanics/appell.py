@@ -754,6 +754,10 @@ class AppellMethod:
             frame = own.pop()
             if frame is body.frame or frame in body.frame._dcm_dict or self._frames_related(frame, body.frame):
                 return frame
+            if not self._frames_related(body.frame, self.frame):
+                # a body frame known by its angular velocity only (a spin with no angle
+                # coordinate): the inertia's own frame is the one its orientation is known in
+                return frame
         current = body.frame
         visited = {current}
         J_cur = inertia.to_matrix(current)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["RollingDisc", "Unicycle"]
+__all__ = ["RollingDisc", "Unicycle", "WhippleBicycle"]
 
 
 def __getattr__(name: str):
@@ -14,4 +14,8 @@ def __getattr__(name: str):
         from appell.models.rolling_disc import RollingDisc
 
         return RollingDisc
+    if name == "WhippleBicycle":
+        from appell.models.bicycle import WhippleBicycle
+
+        return WhippleBicycle
     raise AttributeError(name)
