@@ -152,15 +152,20 @@ class ImplicitPieces:
 
 
 def _rates_rest(mat: sm.Matrix, q: Sequence[Any], qdot: sm.Matrix) -> sm.Matrix:
-    """``sum_k d(mat)/dq_k q_k'``: the time derivative of ``mat(q, u)`` at ``u' = 0``."""
+    """``sum_k d(mat)/dq_k q_k'``: the time derivative of ``mat(q, u)`` at ``u' = 0``.
+
+    Each entry is differentiated only by the coordinates it contains (one ``free_symbols``
+    pass instead of a traversal per coordinate).
+    """
     out = sm.zeros(*mat.shape)
-    for k, qk in enumerate(q):
-        if qdot[k] == 0:
-            continue
-        d = mat.diff(qk)
-        if d.is_zero_matrix:
-            continue
-        out += d * qdot[k]
+    for idx in range(len(mat)):
+        e = mat[idx]
+        present = e.free_symbols
+        acc = sm.S.Zero
+        for k, qk in enumerate(q):
+            if qk in present and qdot[k] != 0:
+                acc += e.diff(qk) * qdot[k]
+        out[idx] = acc
     return out
 
 
@@ -249,10 +254,17 @@ def derive_implicit(
             f"the kinematic differential equations give q' = {bad[0]}, which involves symbols other than "
             f"the coordinates {q} and speeds {u}."
         )
+    # differentiate with respect to plain symbols: much faster than with respect to q(t)
+    q_s = [sm.Symbol(f"_q{i}", real=True) for i in range(len(q))]
+    u_s = [sm.Symbol(f"_u{i}", real=True) for i in range(len(u))]
+    to_sym = dict(zip(q, q_s)) | dict(zip(u, u_s))
+    back = dict(zip(q_s, q)) | dict(zip(u_s, u))
+    qdot = qdot.xreplace(to_sym)
+    q, u = q_s, u_s
     u_m = sm.Matrix(u)
 
     def speeds_form(expr: Any) -> Any:
-        return expr.xreplace(kin)
+        return expr.xreplace(kin).xreplace(to_sym)
 
     # velocity constraints A_c(q) u = 0 and their derivative remainder
     cons = sm.Matrix([speeds_form(sm.sympify(e)) for e in velocity_constraints])
@@ -271,11 +283,11 @@ def derive_implicit(
                     f"velocity_constraints[{i}] has a part free of the speeds ({rest}); the constraints must "
                     "be homogeneous in the speeds (A_c(q) u = 0)."
                 )
-            if any(me.find_dynamicsymbols(a) - set(q) for a in Ac[i, :]):
+            if any(a.has(*u) for a in Ac[i, :]):
                 raise ModelDefinitionError(
                     f"velocity_constraints[{i}] is not linear in the speeds {u}; write it as A_c(q) u = 0."
                 )
-        Ac_rest = _rates_rest(Ac * u_m, q, qdot)
+        Ac_rest = _rates_rest(cons, q, qdot)  # cons = A_c u (homogeneous, checked above)
     else:
         Ac = sm.zeros(0, len(u))
         Ac_rest = sm.zeros(0, 1)
@@ -304,11 +316,11 @@ def derive_implicit(
             al_rest = sm.zeros(3, 1)
             J = sm.zeros(3, 3)
         for name, mat in (("velocity", V), ("angular velocity", W)):
-            extra = me.find_dynamicsymbols(mat) - set(q)
+            extra = me.find_dynamicsymbols(mat) | {s for s in u if mat.has(s)}
             if extra:
                 raise ModelDefinitionError(
                     f"the {name} of {body.name} is not linear in the speeds: its partial velocities contain "
-                    f"{sorted(map(str, extra))}."
+                    f"{sorted(str(back.get(e, e)) for e in extra)}."
                 )
         bodies.append(BodyPieces(body.name, ef.name, body.mass, J, V, W, a_rest, al_rest))
 
@@ -319,13 +331,20 @@ def derive_implicit(
     power = speeds_form(power)
     forces = sm.Matrix([power]).jacobian(u_m).T if power != 0 else sm.zeros(len(u), 1)
 
-    fh = sm.Matrix([sm.sympify(e) for e in configuration_constraints])
+    fh = sm.Matrix([sm.sympify(e).xreplace(to_sym) for e in configuration_constraints])
     fh_jac = fh.jacobian(sm.Matrix(q)) if len(fh) else sm.zeros(0, len(q))
     if potential_energy is not None:
         pe = sm.sympify(potential_energy)
     else:
         pe = sum((getattr(b, "potential_energy", 0) for b in method.bodies), sm.S.Zero)
-    return ImplicitPieces(
+    pe = sm.sympify(pe).xreplace(to_sym)
+    for name, expr in (("configuration constraints", fh), ("potential energy", sm.Matrix([pe]))):
+        if me.find_dynamicsymbols(expr) or any(expr.has(s) for s in u):
+            raise ModelDefinitionError(
+                f"the {name} must depend on the coordinates only; found "
+                f"{sorted(map(str, me.find_dynamicsymbols(expr.xreplace(back))))}."
+            )
+    pieces = ImplicitPieces(
         q=q,
         u=u,
         n_ind_q=method.n_ind_q,
@@ -339,6 +358,7 @@ def derive_implicit(
         potential_energy=pe,
         bodies=bodies,
     )
+    return pieces.xreplace(back)
 
 
 def _scalar_form(source: str, name: str, lead: str) -> str:
