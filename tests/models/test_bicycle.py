@@ -171,10 +171,10 @@ def test_energy_and_constraint_over_10_s(bike):
     sol = simulate(bike, x0, 10.0, dt=1e-3, method="dop853", rtol=1e-11, atol=1e-12)
     assert sol.status == "finished"
     E = bike.energy(sol.x)
-    assert np.max(np.abs(E - E[0])) < 1e-7 * abs(E[0])
+    assert np.max(np.abs(E - E[0])) < 1e-10 * abs(E[0])
     # the holonomic constraint is kept by its velocity form (no projection): only drift remains
     h = bike.front_contact_height(sol.x)
-    assert np.max(np.abs(h)) < 1e-9
+    assert np.max(np.abs(h)) < 1e-11
     assert abs(sol.x[:, bike.state_index("pitch")]).max() > 1e-4  # the pitch really moved
 
 
@@ -184,6 +184,11 @@ def test_simulate_batch_open_loop(bike):
     assert list(res.status) == ["finished", "fell"]
     single = simulate(bike, X0[0], 10.0, dt=1e-2, method="rk4")
     np.testing.assert_allclose(res.x_final[0], single.x[-1], rtol=1e-12, atol=1e-12)
+    # a rear-wheel torque: the motor work equals the change of T + V (ideal rolling)
+    driven = simulate_batch(bike, X0[:1], t_final=2.0, dt=1e-3, controller=None, u=[0.0, 0.0, -2.0])
+    gain = bike.energy(driven.x_final[0]) - bike.energy(X0[0])
+    assert gain > 1.0
+    assert driven.energy_net[0] == pytest.approx(gain, rel=1e-6)
 
 
 # --------------------------------------------------------------------------- parameters
