@@ -240,3 +240,11 @@ def test_rhs_matches_kane(bike):
     for i in range(len(x)):
         ref = kane.rhs(x[i], u[i], bike.params)
         assert np.max(np.abs(ours[i] - ref)) < 1e-10 * max(1.0, np.max(np.abs(ref)))
+
+
+def test_symbolic_linearization_refused_for_implicit():
+    from appell.errors import ModelDefinitionError
+    from appell.mechanics.linearize import linearize_symbolic
+
+    with pytest.raises(ModelDefinitionError, match="implicit"):
+        linearize_symbolic(WhippleBicycle.symbolic(), {})

@@ -202,3 +202,13 @@ def test_speed_without_coordinate(reference):
     fr = reference.rhs(xr)
     np.testing.assert_allclose(fi[:, 5:8], fr[:, :3], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(fi[:, 0:4], fr[:, 3:7], rtol=1e-12, atol=1e-12)
+
+
+def test_implicit_members():
+    method, syms = _disc("implicit")
+    with pytest.raises(AttributeError, match="implicit form"):
+        _ = method.mass_matrix
+    assert method.free_symbols() == set(syms.values())
+    assert method.input_power() == 0
+    with pytest.raises(ModelDefinitionError, match="missing"):
+        method.linearize(dict.fromkeys(method.state, 0.0), {})

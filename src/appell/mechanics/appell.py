@@ -14,6 +14,16 @@ holonomic ones (eq. 13), bodies and loads, :class:`AppellMethod` derives
 with the member names of :class:`sympy.physics.mechanics.KanesMethod`.
 The derivation works from ``S`` and the virtual power only; it never calls Kane's or
 Lagrange's method.
+
+Beyond a few bodies the symbolic eliminations of this *explicit* form do not scale (the
+Whipple bicycle: hours). :meth:`AppellMethod.from_speeds` takes the speeds as KanesMethod does
+(kinematic differential equations, dependent speeds with velocity constraints, dependent
+coordinates with configuration constraints) and, with ``form="implicit"`` (chosen by
+``form="auto"`` beyond :data:`AUTO_EXPLICIT_MAX_BODIES` bodies or with dependent speeds), forms
+only small per-body pieces (partial velocities, acceleration remainders; see
+:mod:`appell.mechanics.implicit`) and leaves the eliminations and ``M sigma' = F`` (eq. 51) to
+generated numeric code. :meth:`AppellMethod.linearize` gives the exact numeric ``(A, B)`` in
+either form (complex step on the generated code).
 """
 
 from __future__ import annotations
@@ -551,6 +561,32 @@ class AppellMethod:
         return A, B
 
     # ------------------------------------------------------------------ validation
+    _EXPLICIT_ONLY = frozenset(
+        {
+            "mass_matrix",
+            "forcing",
+            "kinematic_matrix",
+            "kinematic_system",
+            "kinematic_determinant",
+            "pseudo_forces",
+            "virtual_power",
+            "body_gibbs",
+            "kinetic_energy",
+            "energy",
+            "potential_energy",
+        }
+    )
+
+    def __getattr__(self, name: str) -> Any:
+        # only reached when the attribute is missing: say why for the implicit form
+        if name in AppellMethod._EXPLICIT_ONLY and self.__dict__.get("form") == "implicit":
+            raise AttributeError(
+                f"{name} is not formed in the implicit form (it would need the symbolic eliminations that do "
+                "not scale); use the per-body pieces in .implicit, .linearize(...) or .numeric_rhs(...), or "
+                "form='explicit' for a small system."
+            )
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
     def _validate_symbols(self) -> None:
         for name, group in (
             ("q_ind", self.q),
@@ -953,12 +989,22 @@ class AppellMethod:
         """
         if not len(self.inputs):
             return sm.S.Zero
+        if self.form == "implicit":  # over all speeds: sum_i u_i df_i/du_in . u_in
+            jac = self.implicit.active_forces.jacobian(self.inputs)
+            return sm.expand((self.u_all.T * jac * self.inputs)[0])
         jac = self.pseudo_forces.jacobian(self.inputs)
         return sm.expand((self.u.T * jac * self.inputs)[0])
 
     def free_symbols(self) -> set[sm.Symbol]:
         """Constant symbols (parameters and inputs) of the equations."""
-        exprs: Iterable[sm.Basic] = [self.mass_matrix, self.forcing, self.qdot, self.energy]
+        if self.form == "implicit":
+            pc = self.implicit
+            exprs: Iterable[sm.Basic] = [pc.qdot, pc.constraint_matrix, pc.active_forces, pc.potential_energy]
+            exprs = [*exprs, *(b.partial_velocity for b in pc.bodies), *(b.inertia for b in pc.bodies)]
+            exprs = [*exprs, *(b.mass for b in pc.bodies), *(b.acceleration_rest for b in pc.bodies)]
+            exprs = [*exprs, pc.configuration_constraints]
+        else:
+            exprs = [self.mass_matrix, self.forcing, self.qdot, self.energy]
         out: set[sm.Symbol] = set()
         for e in exprs:
             out |= {s for s in e.free_symbols if s != _t}

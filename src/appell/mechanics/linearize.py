@@ -46,7 +46,21 @@ def linearize_symbolic(
     -------
     A : Matrix (n x n), B : Matrix (n x m)
         In the state order of ``sym.state`` (sigma first for the unicycle, eq. 54).
+
+    Raises
+    ------
+    ModelDefinitionError
+        For an implicit-form result (no symbolic ``M``, ``F``): linearize it numerically
+        with ``Model.jacobian`` / ``Model.constrained_jacobian`` or ``AppellMethod.linearize``.
     """
+    if getattr(sym, "form", "explicit") == "implicit":
+        from appell.errors import ModelDefinitionError
+
+        raise ModelDefinitionError(
+            "linearize_symbolic needs the explicit form (symbolic M and F); this result is in the implicit "
+            "form. Use Model.constrained_jacobian(x, u) or AppellMethod.linearize(op_point, params), which "
+            "are exact (complex step on the generated code)."
+        )
     point = {s: sm.sympify(operating_point.get(s, 0)) for s in sym.state}
     point.update({u: sm.sympify((input_point or {}).get(u, 0)) for u in sym.inputs})
     x = sm.Matrix(sym.state)
