@@ -123,6 +123,20 @@ class Model:
     implement :meth:`build`, which returns an :class:`~appell.mechanics.AppellMethod`
     with the state order of :attr:`state_names` and a mapping of parameter names to
     the sympy symbols used.
+
+    Notes
+    -----
+    The state order is taken from the method and checked: :attr:`state_names` must name
+    the method's ``state`` in order and :attr:`sigma_names` its pseudo-velocities, and an
+    explicit method must have ``state = [*sigma, *q]`` (eq. 54); otherwise the derivation
+    raises :class:`~appell.errors.ModelDefinitionError` instead of silently misordering.
+
+    Explicit models evaluate the generated ``M``, ``F``, ``q'`` (eqs. 51, 19) and their
+    symbolic Jacobians. Implicit models (``AppellMethod.from_speeds(..., form="implicit")``)
+    evaluate the generated per-body pieces and assemble the Appell equations numerically
+    (:mod:`appell.mechanics._implicit_runtime`); their Jacobians are exact by the complex
+    step, and :meth:`complete_configuration` solves the holonomic constraints by Newton's
+    method. :meth:`rhs_kernel_source` gives the numba kernel the compiled solvers use.
     """
 
     name: ClassVar[str] = "model"
