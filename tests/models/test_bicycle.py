@@ -248,3 +248,19 @@ def test_symbolic_linearization_refused_for_implicit():
 
     with pytest.raises(ModelDefinitionError, match="implicit"):
         linearize_symbolic(WhippleBicycle.symbolic(), {})
+
+
+def test_eigenvalue_figure(bike):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from appell.analysis import plot_bicycle_eigenvalues
+
+    fig = plot_bicycle_eigenvalues(bike, np.linspace(0.0, 10.0, 41))
+    ax = fig.axes[0]
+    assert "self-stable" in " ".join(t.get_text() for t in ax.get_legend().get_texts())
+    plt.close(fig)
+    with pytest.raises(InvalidInputError):
+        bicycle_eigenvalues(bike, [np.nan])
