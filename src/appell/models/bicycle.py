@@ -109,9 +109,6 @@ _PARAMETERS = (
     Parameter("IFyy", BENCHMARK["IFyy"], "kg m^2", "front wheel moment of inertia about the axle"),
 )
 
-#: BicycleParameters' benchmark names that differ from Table 1's (the rest are equal).
-_BP_NAMES = {"lam": "lam", "w": "w", "c": "c", "g": "g"}
-
 #: Largest |speed| (m/s) accepted for an operating point.
 MAX_SPEED = 1.0e3
 
