@@ -1,11 +1,19 @@
 """Linear analysis of steady motions (paper section 4, Appendices B–D).
 
 Linearization, eigenvalues and modes, critical speed, root loci, transfer functions,
-controllability and the closed loop; generic summaries for any model in :mod:`.summary`.
+controllability and the closed loop; generic summaries for any model in :mod:`.summary`;
+the Whipple bicycle's eigenvalues against speed and self-stable speeds (Meijaard 2007).
 """
 
 from __future__ import annotations
 
+from appell.analysis.bicycle import (
+    BicycleEigenAnalysis,
+    bicycle_eigen_analysis,
+    bicycle_eigenvalues,
+    plot_bicycle_eigenvalues,
+    self_stable_speeds,
+)
 from appell.analysis.linear import (
     Controllability,
     EigenAnalysis,
@@ -33,11 +41,14 @@ from appell.analysis.transfer import (
 )
 
 __all__ = [
+    "BicycleEigenAnalysis",
     "Controllability",
     "EigenAnalysis",
     "Mode",
     "RootLocus",
     "TransferFunctionInfo",
+    "bicycle_eigen_analysis",
+    "bicycle_eigenvalues",
     "closed_loop_eigenvalues",
     "closed_loop_matrix",
     "closed_loop_polynomial",
@@ -47,7 +58,9 @@ __all__ = [
     "eigen_analysis",
     "open_loop_polynomial",
     "pitch_tilt_pairs",
+    "plot_bicycle_eigenvalues",
     "root_locus",
+    "self_stable_speeds",
     "tilt_eigenvalues",
     "tilt_unstable",
     "transfer_functions",

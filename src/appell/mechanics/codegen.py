@@ -73,6 +73,22 @@ class _Printer(NumPyPrinter):
             return f"sqrt({self._print(base)})"
         return super()._print_Pow(expr)
 
+    def _print_Mul(self, expr: sm.Mul) -> str:
+        # A single denominator factor b**k (k = 2..4) is printed by _print_Pow as the product
+        # "b*b", which the Mul printer appends as ".../b*b" (= (.../b)*b): parenthesize it.
+        text = super()._print_Mul(expr)
+        den = [
+            f
+            for f in sm.Mul.make_args(expr)
+            if f.is_commutative and f.is_Pow and f.exp.is_Rational and f.exp.is_negative
+        ]
+        if len(den) == 1 and den[0].exp.is_Integer and -4 <= int(den[0].exp) < -1:
+            b = self._print(sm.Pow(den[0].base, -den[0].exp, evaluate=False))
+            suffix = "/" + b
+            if text.endswith(suffix):
+                return text[: -len(suffix)] + "/(" + b + ")"
+        return text
+
 
 def operation_count(exprs: Sequence[sm.Expr]) -> int:
     """Number of arithmetic operations of a list of expressions (sympy ``count_ops``)."""
@@ -85,6 +101,8 @@ def generate_source(
     arguments: Mapping[str, Sequence[sm.Symbol]],
     *,
     scalar: bool = False,
+    dtype_of: Sequence[str] | None = None,
+    optimizations: str | None = "basic",
 ) -> GeneratedFunction:
     """Write one function computing several matrices with shared subexpressions.
 
@@ -101,6 +119,15 @@ def generate_source(
         Write a function of one state (arguments of shape ``(n,)``) with ``math``
         functions, which is several times faster for a single state in pure Python
         and is the form numba compiles.
+    dtype_of : sequence of str, optional
+        Argument names whose common dtype (``numpy.result_type``) the outputs take, so that
+        complex arguments (complex-step differentiation) pass through; needs ``result_type``
+        in the namespace the source is executed in. Ignored for ``scalar``; by default the
+        outputs are float arrays.
+    optimizations : str or None, optional
+        Passed to :func:`sympy.cse` (``"basic"`` factors terms first, which pays on
+        expanded expressions; ``None`` skips that pass, much faster on large sums of
+        products such as the implicit form's pieces).
 
     Returns
     -------
@@ -128,7 +155,7 @@ def generate_source(
         layout.append((key, mat.shape, is_vector))
         flat.extend(list(mat))
     before = operation_count(flat)
-    replacements, reduced = sm.cse(flat, symbols=sm.numbered_symbols("_c"), optimizations="basic")
+    replacements, reduced = sm.cse(flat, symbols=sm.numbered_symbols("_c"), optimizations=optimizations)
     after = operation_count([r for _, r in replacements]) + operation_count(reduced)
     lines = [f"def {name}({', '.join(arguments)}):"]
     lead = arguments and next(iter(arguments))
@@ -137,9 +164,13 @@ def generate_source(
             index = f"[{i}]" if scalar else f"[..., {i}]"
             lines.append(f"    {printer.doprint(s)} = {arg}{index}")
     shape_src = "()" if scalar or not lead else f"{lead}.shape[:-1]"
+    dtype_src = ""
+    if dtype_of and not scalar:
+        lines.append(f"    _dtype = result_type({', '.join(dtype_of)})")
+        dtype_src = ", dtype=_dtype"
     for key, shape, is_vector in layout:
         dims = f"({shape[0]},)" if is_vector else f"({shape[0]}, {shape[1]})"
-        lines.append(f"    {key} = zeros({shape_src} + {dims})")
+        lines.append(f"    {key} = zeros({shape_src} + {dims}{dtype_src})")
     for sym, expr in replacements:
         lines.append(f"    {printer.doprint(sym)} = {printer.doprint(expr)}")
     k = 0

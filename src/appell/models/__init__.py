@@ -19,6 +19,7 @@ __all__ = [
     "Parameter",
     "RollingDisc",
     "Unicycle",
+    "WhippleBicycle",
     "available_models",
     "create_model",
     "model_class",
@@ -35,4 +36,8 @@ def __getattr__(name: str) -> Any:
         from appell.models.rolling_disc import RollingDisc
 
         return RollingDisc
+    if name == "WhippleBicycle":
+        from appell.models.bicycle import WhippleBicycle
+
+        return WhippleBicycle
     raise AttributeError(name)

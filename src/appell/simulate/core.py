@@ -72,8 +72,8 @@ def closed_loop_field(
 
 
 def _fall_indices(model: Any) -> list[int]:
-    names = getattr(model, "fall_states", ("theta", "gamma"))
-    return [model.state_names.index(n) for n in names if n in model.state_names]
+    fall = getattr(model, "fall", None)
+    return fall.indices(model.state_names) if fall is not None else []
 
 
 def simulate(
