@@ -437,7 +437,7 @@ def main(argv: list[str] | None = None) -> None:
         # usage errors: click's ClickException, or the copy typer vendors (typer._click)
         if hasattr(exc, "format_message") and isinstance(getattr(exc, "exit_code", None), int):
             err_console.print(f"error: {exc.format_message()}", highlight=False, soft_wrap=True)
-            raise SystemExit(exc.exit_code) from None
+            raise SystemExit(getattr(exc, "exit_code", 2)) from None
         raise
     if isinstance(rc, int) and rc:  # e.g. 130 after Ctrl-C in non-standalone mode
         raise SystemExit(rc)

@@ -291,13 +291,14 @@ def _check_sections(sc: Scenario) -> None:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise _SectionError(f"initial.{key}", f"must be a finite number (got {value!r})")
     if sc.controller.type == "pd":
-        names = cls.gain_names()
-        if not names:
+        gain_names = cls.gain_names()
+        if not gain_names:
             raise _SectionError("controller.type", f'{cls.name} declares no PD law; use type = "none" or "default"')
-        if sc.controller.gains is not None and len(sc.controller.gains) != len(names):
+        if sc.controller.gains is not None and len(sc.controller.gains) != len(gain_names):
             raise _SectionError(
                 "controller.gains",
-                f"{cls.name}'s PD law has {len(names)} gains ({', '.join(names)}); got {len(sc.controller.gains)}",
+                f"{cls.name}'s PD law has {len(gain_names)} gains ({', '.join(gain_names)}); "
+                f"got {len(sc.controller.gains)}",
             )
     if sc.limits.fall_angle_deg is not None and cls.fall is None:
         raise _SectionError("limits.fall_angle_deg", f"{cls.name} declares no fall condition")

@@ -360,7 +360,7 @@ class _TurnProblem:
         x, u = self.unpack(y)
         A, _ = self.model.jacobian(x, u)
         cyc = [i for i in range(self.model.n_states) if i not in set(self.nc.tolist())]
-        coupling = np.abs(A[np.ix_(self.nc, cyc)])
+        coupling = np.abs(A[np.ix_(self.nc, np.asarray(cyc, dtype=np.int64))])
         if coupling.size and np.max(coupling) > 1e-9 * max(1.0, float(np.max(np.abs(A)))):
             i, j = np.unravel_index(int(np.argmax(coupling)), coupling.shape)
             raise InvalidInputError(

@@ -80,6 +80,7 @@ def _assemble(
     batch = x.shape[:-1]
     t0 = np.zeros(batch + (ns + nd,), dtype=x.dtype)
     if nd:
+        assert Ad is not None  # dependent speeds come with their constraint block
         t0[..., ns:] = -np.linalg.solve(Ad, bc[..., :nd, None])[..., 0]
     VT = (V @ T).reshape(batch + (nb, 3, ns))
     WT = (W @ T).reshape(batch + (nb, 3, ns))

@@ -181,6 +181,10 @@ class AppellMethod:
     ``forcing[i] = Pi_i - dS/dsigma'_i |_{sigma'=0}``.
     """
 
+    #: dependent speeds and the implicit pieces (set by :meth:`from_speeds`)
+    u_dependent: sm.Matrix
+    implicit: Any
+
     def __init__(
         self,
         frame: me.ReferenceFrame,

@@ -158,7 +158,7 @@ def generate_source(
     replacements, reduced = sm.cse(flat, symbols=sm.numbered_symbols("_c"), optimizations=optimizations)
     after = operation_count([r for _, r in replacements]) + operation_count(reduced)
     lines = [f"def {name}({', '.join(arguments)}):"]
-    lead = arguments and next(iter(arguments))
+    lead = next(iter(arguments)) if arguments else None
     for arg, syms in arguments.items():
         for i, s in enumerate(syms):
             index = f"[{i}]" if scalar else f"[..., {i}]"

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -310,7 +310,7 @@ def _opacity(value: Any, where: str) -> float:
     return v
 
 
-def _circle(radius: float, axis: Sequence[float], centre: Sequence[float], n: int) -> FloatArray:
+def _circle(radius: float, axis: ArrayLike, centre: ArrayLike, n: int) -> FloatArray:
     """Closed polygon (n + 1, 3) of a circle of ``radius`` about unit ``axis`` at ``centre``."""
     a = np.asarray(axis, dtype=float)
     helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])

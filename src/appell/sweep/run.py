@@ -255,7 +255,9 @@ def _linear_rows(spec: SweepSpec, scenarios: list[Any]) -> dict[str, Any]:
     return out
 
 
-def evaluate(spec: SweepSpec, runs: Sequence[int] | range | None = None, *, threads: int | None = None) -> Any:
+def evaluate(
+    spec: SweepSpec, runs: Sequence[int] | range | np.ndarray | None = None, *, threads: int | None = None
+) -> Any:
     """Compute the rows of some runs in this process (what one chunk task does).
 
     Parameters
@@ -273,11 +275,15 @@ def evaluate(spec: SweepSpec, runs: Sequence[int] | range | None = None, *, thre
     """
     import pandas as pd
 
+    ids: range | np.ndarray
     if runs is None:
-        runs = range(spec.n_runs)
-    elif not isinstance(runs, range):
-        runs = np.asarray(runs, dtype=np.int64)
-    scenarios = _scenarios(spec, runs)
+        ids = range(spec.n_runs)
+    elif isinstance(runs, range):
+        ids = runs
+    else:
+        ids = np.asarray(runs, dtype=np.int64)
+    runs = ids
+    scenarios = _scenarios(spec, ids)
     rows = _simulate_rows(spec, scenarios, threads) if spec.kind == "simulate" else _linear_rows(spec, scenarios)
     design = spec.design(runs)
     data: dict[str, Any] = {"run_id": np.asarray(runs, dtype=np.int64)}

@@ -463,7 +463,7 @@ class SweepSpec(_Strict):
             out[path] = np.ascontiguousarray(raw, dtype=float)
         return out
 
-    def design(self, runs: Sequence[int] | range | None = None) -> dict[str, np.ndarray]:
+    def design(self, runs: Sequence[int] | range | np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Axis values of the runs (all runs by default), one array per axis path.
 
         Grid axes vary in C order (the first axis slowest); random draws are innermost.

@@ -886,12 +886,12 @@ def write_video(
     FigureCanvasAgg(fig)
     drawing = _VideoScene(fig, clip)
     if kind == "gif":
-        writer: Any = animation.PillowWriter(fps=fps)
+        writer: Any = animation.PillowWriter(fps=fps)  # type: ignore[arg-type]  # a float rate works
     else:
         import matplotlib
 
         matplotlib.rcParams["animation.ffmpeg_path"] = ffmpeg
-        writer = animation.FFMpegWriter(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p"])
+        writer = animation.FFMpegWriter(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p"])  # type: ignore[arg-type]
     out.parent.mkdir(parents=True, exist_ok=True)
     # write next to the target with the format's own suffix (the writers pick the container
     # from it), then move into place: no half-written file is left on failure
