@@ -164,6 +164,8 @@ def closed_loop_matrix(
         raise InvalidInputError(
             f"controller={controller!r} is not a feedback law u = k(x); pass e.g. appell.control.PD()."
         )
+    if hasattr(controller, "bind"):  # e.g. PD takes its channels and default gains from the model
+        controller = controller.bind(model)
     x = model.operating_point(speed, omega_b, omega_s)
     u0 = np.asarray(controller(x), dtype=float)
     A, B = model.jacobian(x, u0)

@@ -1,14 +1,24 @@
-"""Controllers ``u = k(x)`` (eq. 58) and their design.
+"""Controllers ``u = k(t, x)`` (eq. 58), each with its compiled kernel, and their design.
 
-* :class:`PD` — the paper's PD law on pitch, tilt and yaw (eqs. 67–68), gains (72) by default.
-* :class:`StateFeedback` — full-state feedback ``u = -K (x - x*)``.
+* :class:`Controller` — the protocol: reference ``__call__``/``jacobian`` and the numba
+  kernel the solvers inline (:mod:`appell.control.base`).
+* :class:`PD` — the PD law of eq. 67 on the model's PD channels (eq. 68 for the unicycle),
+  gains (72) by default for the unicycle.
+* :class:`StateFeedback` — full-state feedback ``u = u* - K (x - x*)``.
+* :class:`CompiledFunction` — your numba-compilable ``law(t, x, params)``.
+* :class:`SymbolicController` — your sympy expressions of the states.
 * :func:`place_pd` — structured pole placement for the PD gains.
 * :func:`place_full_state`, :func:`lqr_full_state` — python-control ``place``/``lqr``
   on the controllable part of the linearization.
+
+A plain Python callable ``k(x)`` also works, on the reference solver only (see
+:class:`PythonLaw`).
 """
 
 from __future__ import annotations
 
+from appell.control.base import Controller, ControllerKernel, OpenLoop, PythonLaw, as_controller
+from appell.control.custom import CompiledFunction
 from appell.control.design import (
     PolePlacementError,
     lqr_full_state,
@@ -16,13 +26,21 @@ from appell.control.design import (
     place_full_state,
     place_pd,
 )
-from appell.control.laws import PD, Controller, StateFeedback
+from appell.control.laws import StateFeedback
+from appell.control.pd import PD
+from appell.control.symbolic import SymbolicController
 
 __all__ = [
     "PD",
+    "CompiledFunction",
     "Controller",
+    "ControllerKernel",
+    "OpenLoop",
     "PolePlacementError",
+    "PythonLaw",
     "StateFeedback",
+    "SymbolicController",
+    "as_controller",
     "lqr_full_state",
     "pd_from_poles",
     "place_full_state",

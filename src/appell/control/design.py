@@ -33,9 +33,6 @@ __all__ = [
     "place_pd",
 ]
 
-_GAIN_NAMES = ("p_w", "d_w", "p_b", "d_b", "p_s", "d_s")
-
-
 class PolePlacementError(AppellError, ValueError):
     """The requested closed-loop poles cannot be reached by the controller's gains."""
 
@@ -80,7 +77,7 @@ def pd_from_poles(
 
     Parameters
     ----------
-    model : Unicycle
+    model : Model
     poles : sequence of 6 complex
         Desired roots of p(lambda) (eq. 71); complex ones in conjugate pairs.
     speed, omega_b, omega_s : float
@@ -117,7 +114,7 @@ def pd_from_poles(
 
     rng = np.random.default_rng(seed)
     magnitude = max(1.0, float(np.max(np.abs(target_poles))))
-    guesses = [np.array(PD().gains)]
+    guesses = [np.array(PD().bind(model).gains)]
     for _ in range(starts - 1):
         guesses.append(rng.uniform(-1, 1, 6) * 10 ** rng.uniform(0, math.log10(10 * magnitude) + 1, 6))
     found: list[np.ndarray] = []
@@ -154,7 +151,7 @@ def place_pd(
 
     Parameters
     ----------
-    model : Unicycle
+    model : Model
     poles : sequence of 6 complex, optional
         Desired closed-loop poles.
     speed, omega_b, omega_s : float

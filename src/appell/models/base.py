@@ -137,6 +137,11 @@ class Model:
         Keywords of :meth:`operating_point` with defaults, units and bounds.
     derived_units : dict
         Units of the columns returned by :meth:`derived_columns`.
+    pd_channels : tuple of (str, str, str)
+        Channels ``(suffix, input, angle)`` of the PD law of eq. 67
+        (``input = p_<suffix> angle + d_<suffix> angle'``, :class:`appell.control.PD`).
+    pd_default_gains : tuple of float
+        Default PD gains ``(p_<c1>, d_<c1>, ...)`` in channel order (empty: none).
     citation : str
         Where the model comes from.
 
@@ -164,6 +169,8 @@ class Model:
     monitored_states: ClassVar[tuple[str, ...]] = ()
     operating_point_parameters: ClassVar[tuple[Parameter, ...]] = ()
     derived_units: ClassVar[dict[str, str]] = {}
+    pd_channels: ClassVar[tuple[tuple[str, str, str], ...]] = ()
+    pd_default_gains: ClassVar[tuple[float, ...]] = ()
     citation: ClassVar[str] = ""
 
     _loaded: ClassVar[dict[str, Any]] = {}
@@ -350,6 +357,18 @@ class Model:
         }
         cls._loaded[key + ".num"] = code
         return code
+
+    @classmethod
+    def rhs_kernel_source(cls) -> str:
+        """Numba source of ``rhs(x, u, p, out)``, the compiled right-hand side (eqs. 51, 19).
+
+        The default solves ``M sigma' = F`` of the generated code with an unrolled sparse
+        LDL^T (or a dense elimination) by :func:`appell.simulate.jit.emit.rhs_source`; an
+        implicit model overrides it with its own kernel (decorated ``@njit(**_JIT)``).
+        """
+        from appell.simulate.jit.emit import rhs_source
+
+        return rhs_source(cls)[0]
 
     # ----------------------------------------------------------- array checking
     def _check_state(self, x: Any, name: str = "x") -> np.ndarray:

@@ -120,6 +120,10 @@ class Unicycle(Model):
     monitored_states = ("theta", "gamma", "psi")
     operating_point_parameters = _OPERATING_POINT
     derived_units: ClassVar[dict[str, str]] = {"speed": "m/s"}
+    #: PD channels of eq. 67: pitch by the wheel motor, tilt by the balancing, yaw by the steering
+    pd_channels = (("w", "M_w", "gamma"), ("b", "M_b", "theta"), ("s", "M_s", "psi"))
+    #: the paper's gains (72): (p_w, d_w, p_b, d_b, p_s, d_s)
+    pd_default_gains = (15.0, 15.0, 30.0, 15.0, 15.0, 15.0)
     citation = (
         "X. Cao, D. C. Bui, D. Takács, G. Orosz, Autonomous Unicycle: Modeling, "
         "Dynamics, and Control (Appellian approach)."

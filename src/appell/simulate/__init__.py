@@ -1,20 +1,27 @@
-"""Simulation: solvers separate from the vector field, and the ``Solution`` they return.
+"""Simulation: vector field, solver, saving and event as separate objects.
 
 * :func:`simulate` — one run; ``method="rk4"`` / ``"dop853"`` run compiled (numba) where
   the model and controller allow it, ``"rk4-python"`` / ``"dop853-scipy"`` are the
-  pure-Python references.
-* :func:`simulate_batch` — many runs (initial states, parameter sets or PD gain sets) in
+  pure-Python references (:mod:`appell.simulate.api`).
+* :func:`simulate_batch` — many runs (initial states, parameter sets or gain sets) in
   parallel, returning a :class:`BatchResult`.
-* :class:`CompiledModel` — the compiled right-hand side (:mod:`appell.simulate.compiled`).
+* Solvers (:mod:`appell.simulate.solvers`: one module per method), saving
+  (:class:`SaveAt`), the model's fall event (:class:`FallEvent`), results
+  (:class:`Solution`, :class:`BatchResult`), one runner (:mod:`appell.simulate.runner`)
+  and the generated kernels (:mod:`appell.simulate.jit`).
+* :class:`CompiledModel` — the compiled right-hand side.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from appell.simulate.core import DEFAULT_FALL_ANGLE, closed_loop_field, simulate
-from appell.simulate.solution import FELL, FINISHED, NON_FINITE, Solution
-from appell.simulate.solvers import DOP853, METHODS, RK4, Solver, get_solver
+from appell.simulate.api import DEFAULT_FALL_ANGLE, simulate, simulate_batch
+from appell.simulate.events import FallEvent
+from appell.simulate.runner import closed_loop_field
+from appell.simulate.saving import SaveAt
+from appell.simulate.solution import FELL, FINISHED, NON_FINITE, STATUS_NAMES, BatchResult, Solution
+from appell.simulate.solvers import DOP853, METHODS, RK4, Solver, get_solver, register
 
 __all__ = [
     "DEFAULT_FALL_ANGLE",
@@ -24,23 +31,23 @@ __all__ = [
     "METHODS",
     "NON_FINITE",
     "RK4",
+    "STATUS_NAMES",
     "BatchResult",
     "CompiledModel",
+    "FallEvent",
+    "SaveAt",
     "Solution",
     "Solver",
     "closed_loop_field",
     "get_solver",
+    "register",
     "simulate",
     "simulate_batch",
 ]
 
 
 def __getattr__(name: str) -> Any:
-    # the batch runner and the compiled model import numba lazily (only when used)
-    if name in ("BatchResult", "simulate_batch"):
-        from appell.simulate import batch
-
-        return getattr(batch, name)
+    # the compiled model imports numba lazily (only when used)
     if name == "CompiledModel":
         from appell.simulate.compiled import CompiledModel
 

@@ -1,23 +1,36 @@
-"""The result of a simulation: times, states, inputs, status, and saving."""
+"""The results of simulations: one run (:class:`Solution`) and many (:class:`BatchResult`).
+
+A :class:`Solution` holds the saved times, states and inputs of one run with its status
+and how it ended, reads columns by name (states, inputs, the model's derived columns) and
+saves itself as CSV or ``.npz``. A :class:`BatchResult` holds one row per run of a batch:
+status, final state, peaks and the input work tracked inside the kernels, and computes the
+model's summary metrics (:meth:`BatchResult.metrics`) from the model's declarations
+(``model.reported_states()``, ``model.derived_columns``), never from state names.
+"""
 
 from __future__ import annotations
 
 import csv
+import math
 import json
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from appell.errors import InvalidInputError
 
-__all__ = ["FELL", "FINISHED", "NON_FINITE", "Solution"]
+if TYPE_CHECKING:  # pragma: no cover
+    from appell.models.base import Model
+
+__all__ = ["FELL", "FINISHED", "NON_FINITE", "STATUS_NAMES", "BatchResult", "Solution"]
 
 FINISHED = "finished"
 FELL = "fell"
 NON_FINITE = "non-finite"
+#: Status codes of the solvers (index -> status string).
+STATUS_NAMES = (FINISHED, FELL, NON_FINITE)
 
 
 @dataclass
@@ -33,7 +46,7 @@ class Solution:
     u : ndarray, shape (K, m)
         Inputs applied at the saved times (eq. 55).
     status : str
-        ``"finished"``, ``"fell"`` (|theta| or |gamma| reached the limit) or
+        ``"finished"``, ``"fell"`` (the model's fall condition was met) or
         ``"non-finite"`` (the integration produced NaN/inf; data are kept up to the
         last finite step).
     message : str
@@ -93,6 +106,7 @@ class Solution:
         with path.open("w", newline="") as fh:
             fh.write(f"# status: {self.status}\n")
             fh.write(f"# message: {self.message}\n")
+            fh.write(f"# inputs: {','.join(self.input_names)}\n")
             fh.write(f"# meta: {json.dumps(meta, default=str)}\n")
             writer = csv.writer(fh)
             writer.writerow(self.columns)
@@ -143,7 +157,7 @@ class Solution:
             ) from None
 
     @classmethod
-    def _load_csv(cls, path: Path, input_names: Sequence[str] = ("M_w", "M_b", "M_s")) -> Solution:
+    def _load_csv(cls, path: Path) -> Solution:
         info: dict[str, str] = {}
         header: list[str] | None = None
         with path.open() as fh:
@@ -167,6 +181,7 @@ class Solution:
         except ValueError:
             meta = {}
         names = header[1:]
+        input_names = _csv_inputs(info, meta if isinstance(meta, dict) else {})
         inputs = [n for n in names if n in input_names]
         states = [n for n in names if n not in input_names]
         n_s = len(states)
@@ -192,3 +207,184 @@ class Solution:
             if len(self.u)
             else {},
         }
+
+
+def _csv_inputs(info: dict[str, str], meta: dict[str, Any]) -> tuple[str, ...]:
+    """Input columns of a CSV: its ``# inputs:`` line, else the inputs of its model."""
+    if "inputs" in info:
+        return tuple(n for n in info["inputs"].split(",") if n)
+    name = meta.get("model_name")
+    if isinstance(name, str):
+        try:
+            from appell.models.registry import model_class
+
+            return tuple(model_class(name).input_names)
+        except Exception:  # an unknown model: every column is a state
+            return ()
+    return ()
+
+
+@dataclass
+class BatchResult:
+    """Outcome of :func:`~appell.simulate.simulate_batch`: one row per run.
+
+    Attributes
+    ----------
+    status_code : ndarray of int8, shape (N,)
+        Index into :data:`STATUS_NAMES`: 0 ``"finished"``, 1 ``"fell"`` (the model's fall
+        condition, e.g. |theta| or |gamma| of the unicycle reached ``fall_angle``), 2
+        ``"non-finite"`` (NaN/inf, or the adaptive solver gave up).
+    t_end : ndarray, shape (N,)
+        Time at which each run ended (s): ``t_final``, the fall time or the last finite step.
+    x_final, u_final, xdot_final : ndarray, shapes (N, n), (N, m), (N, n)
+        State, input ``k(x)`` and state derivative at ``t_end``.
+    peak_abs_x, peak_abs_u : ndarray, shapes (N, n), (N, m)
+        Largest ``|x_i|`` and ``|u_j|`` over the integration points (every fixed step; every
+        accepted step of an adaptive solver).
+    energy_abs, energy_net : ndarray, shape (N,)
+        Input work (J). With the power of input ``j``, ``P_j = u_j dP/du_j`` (for the
+        unicycle ``M_w (phi' - gamma')``, ``M_b alpha'``, ``M_s beta'``),
+        ``energy_abs = int sum_j |P_j| dt`` (no regeneration) and
+        ``energy_net = int sum_j P_j dt`` (the net work, equal to the change of the total
+        energy ``T + V`` for ideal rolling), by the trapezoidal rule over the integration
+        points. NaN when the model's input power is not available.
+    n_steps, n_rejected, n_fev : ndarray of int64, shape (N,)
+        Accepted steps, rejected steps (adaptive) and vector-field evaluations.
+    state_names, input_names : tuple of str
+    t, x, u : ndarray or None
+        With ``save="all"``: saved times ``(N, K)``, states ``(N, K, n)`` and inputs
+        ``(N, K, m)``; samples after a run's end are NaN. ``None`` with ``save="final"``.
+    n_saved : ndarray of int64 or None
+        Number of valid samples of each run (``save="all"``).
+    reason_code : ndarray of int8 or None
+        Why an adaptive run ended ``"non-finite"``: 1 step size too small, 2 ``max_steps``
+        reached (0 otherwise).
+    meta : dict
+        Model, method, step, tolerances, threads, wall time, parameter and gain arrays.
+    model : Model, optional
+        The model of the runs (for :meth:`metrics` and :meth:`solution`).
+    """
+
+    status_code: np.ndarray
+    t_end: np.ndarray
+    x_final: np.ndarray
+    u_final: np.ndarray
+    xdot_final: np.ndarray
+    peak_abs_x: np.ndarray
+    peak_abs_u: np.ndarray
+    energy_abs: np.ndarray
+    energy_net: np.ndarray
+    n_steps: np.ndarray
+    n_rejected: np.ndarray
+    n_fev: np.ndarray
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    t: np.ndarray | None = None
+    x: np.ndarray | None = None
+    u: np.ndarray | None = None
+    n_saved: np.ndarray | None = None
+    reason_code: np.ndarray | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+    model: Model | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def n_runs(self) -> int:
+        """Number of runs ``N``."""
+        return int(self.status_code.shape[0])
+
+    @property
+    def status(self) -> np.ndarray:
+        """Status strings, shape (N,): ``"finished"``, ``"fell"`` or ``"non-finite"``."""
+        return np.asarray(STATUS_NAMES, dtype=object)[self.status_code]
+
+    def counts(self) -> dict[str, int]:
+        """Number of runs per status."""
+        return {name: int(np.count_nonzero(self.status_code == code)) for code, name in enumerate(STATUS_NAMES)}
+
+    def final_derived(self) -> dict[str, np.ndarray]:
+        """The model's derived columns (``model.derived_columns``) at each run's final state.
+
+        Each run uses its own parameter set (``meta["params"]``), so e.g. the unicycle's
+        speed ``R phi'`` takes each run's wheel radius.
+        """
+        model = self.model
+        if model is None or not self.n_runs:
+            return {}
+        P = np.asarray(self.meta.get("params", model.p[None, :]), dtype=float)
+        names = [p.name for p in model.parameters]
+        out: dict[str, np.ndarray] = {}
+        if P.shape[0] == 1:
+            groups = [(P[0], np.ones(self.n_runs, dtype=bool))]
+        else:
+            uniq, inverse = np.unique(P, axis=0, return_inverse=True)
+            groups = [(row, inverse.reshape(-1) == k) for k, row in enumerate(uniq)]
+        for row, rows in groups:
+            same = np.array_equal(row, model.p)
+            m = model if same else type(model)(**dict(zip(names, map(float, row))))
+            cols = m.derived_columns(self.x_final[rows], self.u_final[rows])
+            for key, values in cols.items():
+                out.setdefault(key, np.full(self.n_runs, np.nan))[rows] = np.asarray(values, dtype=float)
+        return out
+
+    def metrics(self) -> dict[str, np.ndarray]:
+        """Summary metrics per run, shape (N,) each.
+
+        ``peak_abs_<state>`` for the model's reported states (``model.reported_states()``,
+        e.g. the unicycle's theta, gamma and psi, rad), ``peak_abs_<input>`` for each input,
+        ``final_<column>`` for each derived column of the model at ``t_end`` (e.g.
+        ``final_speed`` = ``R phi'`` of Fig. 6(h), ``final_alpha_dot`` of Fig. 7),
+        ``motor_energy_abs`` and ``motor_energy_net`` (J, see the class docstring; for
+        models with inputs), ``t_end`` (s).
+        """
+        out: dict[str, np.ndarray] = {}
+        reported = self.model.reported_states() if self.model is not None else self.meta.get("reported_states", ())
+        for name in reported:
+            if name in self.state_names:
+                out[f"peak_abs_{name}"] = self.peak_abs_x[:, self.state_names.index(name)]
+        for j, name in enumerate(self.input_names):
+            out[f"peak_abs_{name}"] = self.peak_abs_u[:, j]
+        for key, values in self.final_derived().items():
+            out[f"final_{key}"] = values
+        if self.input_names:
+            out["motor_energy_abs"] = self.energy_abs
+            out["motor_energy_net"] = self.energy_net
+        out["t_end"] = self.t_end
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        """Counts per status, wall time and the range of each metric."""
+        rows = {}
+        for key, values in self.metrics().items():
+            v = np.asarray(values, dtype=float)
+            finite = v[np.isfinite(v)]
+            rows[key] = (
+                {"min": float(finite.min()), "max": float(finite.max()), "mean": float(finite.mean())}
+                if finite.size
+                else {"min": math.nan, "max": math.nan, "mean": math.nan}
+            )
+        return {"n_runs": self.n_runs, "counts": self.counts(), "wall_time": self.meta.get("wall_time"), "metrics": rows}
+
+    def solution(self, i: int) -> Solution:
+        """Run ``i`` as a :class:`Solution` (needs ``save="all"``)."""
+        if self.t is None or self.x is None or self.u is None or self.n_saved is None:
+            raise InvalidInputError(
+                "this batch kept final states only; run simulate_batch(..., save='all') to get whole trajectories."
+            )
+        if not 0 <= i < self.n_runs:
+            raise InvalidInputError(f"run index {i} is outside 0..{self.n_runs - 1}.")
+        k = int(self.n_saved[i])
+        code = int(self.status_code[i])
+        meta = {key: v for key, v in self.meta.items() if key not in ("params", "gains", "messages")}
+        meta["run"] = i
+        messages = self.meta.get("messages")
+        message = messages[i] if messages is not None else STATUS_NAMES[code]
+        return Solution(
+            self.t[i, :k].copy(),
+            self.x[i, :k].copy(),
+            self.u[i, :k].copy(),
+            STATUS_NAMES[code],
+            message,
+            self.state_names,
+            self.input_names,
+            meta,
+        )

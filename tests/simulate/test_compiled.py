@@ -24,9 +24,10 @@ import pytest
 from appell.control import PD, StateFeedback
 from appell.errors import InvalidInputError
 from appell.models.unicycle import Unicycle
-from appell.simulate import BatchResult, CompiledModel, compiled, simulate, simulate_batch
+from appell.simulate import BatchResult, CompiledModel, simulate, simulate_batch
+from appell.simulate.jit import emit, module
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DEG = math.pi / 180
 
 
@@ -71,7 +72,7 @@ def test_compiled_rhs_matches_python_rhs(unicycle):
 def test_dense_solve_variant_matches(unicycle):
     """The fallback (generated function unchanged + pivoting elimination) is also right."""
     numba = pytest.importorskip("numba")
-    src = compiled._emit_rhs_dense(unicycle.numeric_code()["core_scalar"], 6, 8)
+    src = emit.emit_rhs_dense(unicycle.numeric_code()["core_scalar"], 6, 8)
     from appell.mechanics.codegen import namespace_source
 
     ns: dict = {}
@@ -234,45 +235,45 @@ def test_unsupported_cases_fall_back_or_explain(unicycle):
 def test_changed_parameter_does_not_recompile(unicycle):
     x0 = _set2(unicycle)
     first = simulate(unicycle, x0, 0.5, 1e-3, PD(), method="rk4")
-    path = compiled.module_path(unicycle)
+    path = module.module_path(unicycle)
     mtime = path.stat().st_mtime_ns
-    builds = compiled.build_count(unicycle)
-    stats = compiled.compile_stats(unicycle)
+    builds = module.build_count(unicycle)
+    stats = module.compile_stats(unicycle)
     other = simulate(Unicycle(h=0.35, m=3.5), x0, 0.5, 1e-3, PD(), method="rk4")
     assert np.max(np.abs(other.x[-1] - first.x[-1])) > 1e-6
-    assert compiled.build_count(unicycle) == builds
+    assert module.build_count(unicycle) == builds
     assert path.stat().st_mtime_ns == mtime
-    assert compiled.compile_stats(unicycle) == stats  # no new signature, no cache miss
+    assert module.compile_stats(unicycle) == stats  # no new signature, no cache miss
 
 
 def test_stale_or_corrupted_module_is_rebuilt(unicycle, tmp_path, monkeypatch):
     monkeypatch.setenv("APPELL_CACHE_DIR", str(tmp_path))
-    key = compiled._module_key(Unicycle)
-    path = compiled.ensure_module_file(Unicycle)
-    assert path.parent.parent == tmp_path and compiled.verify_module_file(path, key)
-    built = compiled.build_count(Unicycle)
-    assert compiled.ensure_module_file(Unicycle) == path  # valid: kept as is
-    assert compiled.build_count(Unicycle) == built
+    key = module.module_key(Unicycle)
+    path = module.ensure_module_file(Unicycle)
+    assert path.parent.parent == tmp_path and module.verify_module_file(path, key)
+    built = module.build_count(Unicycle)
+    assert module.ensure_module_file(Unicycle) == path  # valid: kept as is
+    assert module.build_count(Unicycle) == built
     good = path.read_bytes()
     # corrupted body: the recorded hash no longer matches
-    path.write_bytes(good.replace(b"def control_pd", b"def control_pX", 1))
-    fake = path.parent / "__pycache__" / f"{path.stem}.rk4_core_pd-1.py311.nbi"
+    path.write_bytes(good.replace(b"def rhs_checked", b"def rhs_checkeX", 1))
+    fake = path.parent / "__pycache__" / f"{path.stem}.rhs_many-1.py311.nbi"
     fake.parent.mkdir(exist_ok=True)
     fake.write_bytes(b"stale machine code index")
-    assert not compiled.verify_module_file(path, key)
-    compiled.ensure_module_file(Unicycle)
-    assert compiled.build_count(Unicycle) == built + 1
+    assert not module.verify_module_file(path, key)
+    module.ensure_module_file(Unicycle)
+    assert module.build_count(Unicycle) == built + 1
     assert path.read_bytes() == good and not fake.exists()
     # stale: a header written for another key
     header, body = good.split(b"\n", 1)
     path.write_bytes(header.replace(key.encode(), b"0" * len(key)) + b"\n" + body)
-    assert not compiled.verify_module_file(path, key)
-    compiled.ensure_module_file(Unicycle)
-    assert compiled.build_count(Unicycle) == built + 2 and path.read_bytes() == good
+    assert not module.verify_module_file(path, key)
+    module.ensure_module_file(Unicycle)
+    assert module.build_count(Unicycle) == built + 2 and path.read_bytes() == good
     # truncated / garbage file
     path.write_bytes(b"garbage")
-    compiled.ensure_module_file(Unicycle)
-    assert compiled.verify_module_file(path, key)
+    module.ensure_module_file(Unicycle)
+    assert module.verify_module_file(path, key)
 
 
 def test_operation_counts_within_baseline():

@@ -22,7 +22,7 @@ def test_api_as_written(unicycle):
     assert sol.status == "finished"
     np.testing.assert_array_equal(sol["theta"], sol.x[:, 6])
     np.testing.assert_allclose(sol["M_b"], sol.u[:, 1])
-    np.testing.assert_allclose(sol.u, PD()(sol.x), rtol=1e-12)
+    np.testing.assert_allclose(sol.u, PD().bind(unicycle)(sol.x), rtol=1e-12)
     assert x0[1] == pytest.approx(5.0 / 0.15) and x0[6] == 0.14
 
 

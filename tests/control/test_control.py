@@ -21,13 +21,13 @@ from appell.models.unicycle import Unicycle
 PAPER_POLES = [-405.18, -119.97, -13.09, -0.93, -0.57, -0.35]
 
 
-def test_default_gains_are_eq_72():
-    assert PD().gains == (15.0, 15.0, 30.0, 15.0, 15.0, 15.0)
+def test_default_gains_are_eq_72(unicycle):
+    assert PD().bind(unicycle).gains == (15.0, 15.0, 30.0, 15.0, 15.0, 15.0)
 
 
 def test_pd_law_eq_68_and_its_jacobian(unicycle):
     rng = np.random.default_rng(0)
-    pd = PD(1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
+    pd = PD(1.0, 2.0, 3.0, 4.0, 5.0, 6.0, model=unicycle)
     x = rng.normal(size=14)
     x[6] = 0.3
     u = pd(x)
@@ -58,7 +58,7 @@ def test_closed_loop_eigenvalues_of_the_paper(unicycle):
 
 
 def test_closed_loop_matches_finite_difference_jacobian(unicycle):
-    pd = PD()
+    pd = PD(model=unicycle)
     x0 = unicycle.operating_point(5.0)
     f = lambda x: unicycle.rhs(x, pd(x))  # noqa: E731
     J = np.array([(f(x0 + e) - f(x0 - e)) / 2e-6 for e in np.eye(14) * 1e-6]).T

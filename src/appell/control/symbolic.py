@@ -1,0 +1,201 @@
+"""Laws written as sympy expressions of the model's states, compiled for both paths.
+
+:class:`SymbolicController` takes one expression per input in the model's state symbols
+(matched by name: ``sympy.Symbol("theta")``), its parameters (``R``, ...), named gains and
+optionally the time ``t``. Binding it to a model emits, once, the numba kernel
+``control(t, x, p, g, u)`` and a vectorised NumPy reference with the exact Jacobian
+``du/dx`` (by :mod:`appell.simulate.jit.emit`); the gains are the run-time array ``g``, so
+another gain set compiles nothing. The generated sources are cached on disk with the
+model's derivation (:func:`law_sources`), so a warm process imports no sympy to run a
+compiled law. The PD law of eq. 67 (:class:`~appell.control.pd.PD`) is built this way.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from appell.control.base import Controller, ControllerKernel, check_gain
+from appell.errors import InvalidInputError
+from appell.mechanics import cache
+
+if TYPE_CHECKING:  # pragma: no cover
+    from appell.models.base import Model
+
+__all__ = ["SymbolicController", "law_sources"]
+
+_LAW_FORMAT = "1"
+_memo: dict[str, tuple[str, str]] = {}
+
+
+def law_sources(
+    model_cls: type[Model],
+    identity: str,
+    build: Callable[[], tuple[Sequence[Any], Sequence[Any], Any]],
+) -> tuple[str, str]:
+    """``(kernel source, numpy source)`` of a law, cached on disk by model and ``identity``.
+
+    Parameters
+    ----------
+    model_cls : type of Model
+        The model (its :meth:`~appell.models.base.Model.cache_key` is part of the key).
+    identity : str
+        What determines the expressions (e.g. the PD channels, or ``srepr`` of them).
+    build : callable
+        ``() -> (expressions, gain symbols, time symbol or None)`` in the model's plain
+        symbols; called only when the sources are not cached.
+    """
+    from appell.simulate.jit.emit import sympy_kernel
+
+    key = cache.digest("appell-law", _LAW_FORMAT, model_cls.cache_key(), identity, sympy_kernel.__doc__ or "")
+    hit = _memo.get(key)
+    if hit is not None:
+        return hit
+    stored = cache.load_pickle(key, "law")
+    if isinstance(stored, tuple) and len(stored) == 2 and all(isinstance(s, str) for s in stored):
+        _memo[key] = stored
+        return stored
+    import sympy as sm
+
+    from appell.simulate.jit.emit import sympy_numpy
+
+    exprs, gains, time = build()
+    sym = model_cls.symbolic()
+    args = {"x": sym.state, "p": sym.params, "g": list(gains)}
+    U = sm.Matrix(list(exprs))
+    kernel = sympy_kernel("control", list(exprs), args, time=time)
+    numpy_src = sympy_numpy("law", {"u": U, "K": U.jacobian(sm.Matrix(sym.state))}, args, time=time)
+    out = (kernel, numpy_src)
+    try:
+        cache.store_pickle(key, "law", out)
+    except OSError:  # a read-only cache must not stop the work
+        pass
+    _memo[key] = out
+    return out
+
+
+class CompiledLaw(Controller):
+    """A law bound to a model with its kernel and NumPy sources (see :func:`law_sources`)."""
+
+    def __init__(
+        self,
+        model: Model,
+        sources: tuple[str, str],
+        gains: np.ndarray,
+        gain_names: tuple[str, ...],
+        tag: str,
+        timed: bool,
+        label: str,
+    ) -> None:
+        self.model = model
+        self.sources = sources
+        self.gains = np.ascontiguousarray(gains, dtype=float)
+        self.gain_names = gain_names
+        self.tag = tag
+        self.timed = timed
+        self.label = label
+        self._fn: Any = None
+
+    def _numpy(self) -> Any:
+        if self._fn is None:
+            from appell.mechanics.codegen import compile_source
+
+            self._fn = compile_source(self.sources[1], "law")
+        return self._fn
+
+    def evaluate(self, t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Inputs and Jacobian ``du/dx`` at the state(s) ``x`` and time ``t``."""
+        x = np.asarray(x, dtype=float)
+        args = [x, self.model.p, self.gains] + ([np.array([float(t)])] if self.timed else [])
+        with np.errstate(all="ignore"):
+            u, K = self._numpy()(*args)
+        return np.asarray(u, dtype=float), np.asarray(K, dtype=float)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return self.evaluate(0.0, x)[0]
+
+    def law(self, t: float, x: np.ndarray) -> np.ndarray:
+        return self.evaluate(t, x)[0]
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        return self.evaluate(0.0, x)[1]
+
+    def kernel(self) -> ControllerKernel:
+        return ControllerKernel(self.sources[0], self.gains, self.tag)
+
+    def describe(self) -> str:
+        return self.label
+
+
+class SymbolicController(Controller):
+    """A law ``u_i = e_i(t, x; parameters, gains)`` given as sympy expressions.
+
+    Parameters
+    ----------
+    expressions : sequence of sympy expressions
+        One per input of the model, in its input order, in symbols named like the model's
+        states and parameters (``sympy.Symbol("theta")``), the gains and the time.
+    gains : mapping of str to float, optional
+        Values of the other symbols (run-time gains: a batch may vary them).
+    time : str
+        Name of the time symbol (default ``"t"``).
+
+    Examples
+    --------
+    >>> import sympy as sm
+    >>> theta, sigma1 = sm.symbols("theta sigma1")
+    >>> law = SymbolicController([0, 30 * theta + 15 * sigma1, 0])  # M_b only
+    """
+
+    name = "SymbolicController"
+
+    def __init__(self, expressions: Sequence[Any], *, gains: Mapping[str, float] | None = None, time: str = "t"):
+        self.expressions = tuple(expressions)
+        self.gain_values = {str(k): check_gain(str(k), v) for k, v in (gains or {}).items()}
+        self.gain_names = tuple(self.gain_values)
+        self.time = time
+
+    def bind(self, model: Model) -> CompiledLaw:
+        import sympy as sm
+
+        if len(self.expressions) != model.n_inputs:
+            raise InvalidInputError(
+                f"SymbolicController has {len(self.expressions)} expressions; {type(model).__name__} has "
+                f"{model.n_inputs} inputs {tuple(model.input_names)}: give one expression per input."
+            )
+        sym = type(model).symbolic()
+        known = {s.name: s for s in [*sym.state, *sym.params]}
+        gain_syms = [sm.Symbol(f"_gain_{n}") for n in self.gain_names]
+        gains_by_name = dict(zip(self.gain_names, gain_syms))
+        time_sym = sm.Symbol("_time")
+        exprs = []
+        timed = False
+        for e in self.expressions:
+            e = sm.sympify(e)
+            mapping = {}
+            for s in e.free_symbols:
+                if s.name in gains_by_name:
+                    mapping[s] = gains_by_name[s.name]
+                elif s.name in known:
+                    mapping[s] = known[s.name]
+                elif s.name == self.time:
+                    mapping[s] = time_sym
+                    timed = True
+                else:
+                    raise InvalidInputError(
+                        f"symbol {s.name!r} of the SymbolicController is neither a state, a parameter of "
+                        f"{type(model).__name__}, the time {self.time!r} nor a gain; give its value in gains=."
+                    )
+            exprs.append(e.xreplace(mapping))
+        identity = sm.srepr((tuple(exprs), tuple(gain_syms), timed))
+        sources = law_sources(type(model), identity, lambda: (exprs, gain_syms, time_sym if timed else None))
+        gains = np.array([self.gain_values[n] for n in self.gain_names], dtype=float)
+        return CompiledLaw(model, sources, gains, self.gain_names, "sym", timed, self.describe())
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        raise InvalidInputError("a SymbolicController needs its model: use controller.bind(model)(x).")
+
+    def describe(self) -> str:
+        return f"SymbolicController({len(self.expressions)} expressions)"

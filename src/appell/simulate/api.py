@@ -1,0 +1,483 @@
+"""``simulate`` and ``simulate_batch``: one preparation, one validation, one runner.
+
+Both integrate the closed loop ``x' = f(x, k(t, x))`` (eq. 59) of a model and a
+controller. :func:`prepare` checks every option once — the times, the solver, the saving,
+the model's fall event and the controller (bound to the model) — and decides whether the
+compiled kernels can run the case; :mod:`appell.simulate.runner` then runs it. A
+:class:`~appell.control.base.PythonLaw` (a plain Python callable) has no kernel, so
+``simulate`` falls back to the reference solver (noted in ``meta["backend_reason"]``) and
+``simulate_batch`` refuses it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from appell.control.base import Controller, as_controller
+from appell.errors import InvalidInputError, InvalidParameterError, InvalidStateError
+from appell.simulate.events import FallEvent, status_message
+from appell.simulate.runner import compiled_reason, run_compiled, run_reference
+from appell.simulate.saving import SaveAt, fixed_steps
+from appell.simulate.solution import STATUS_NAMES, BatchResult, Solution
+from appell.simulate.solvers import Solver, get_solver
+
+if TYPE_CHECKING:  # pragma: no cover
+    from appell.models.base import Model
+
+__all__ = [
+    "DEFAULT_FALL_ANGLE",
+    "DEFAULT_MEMORY_LIMIT",
+    "MAX_SAVED_BYTES",
+    "Prepared",
+    "prepare",
+    "simulate",
+    "simulate_batch",
+]
+
+#: Largest amount of saved data one run of :func:`simulate` may hold (bytes).
+MAX_SAVED_BYTES = 2e9
+#: Default limit (bytes) on the trajectories kept by ``simulate_batch(save="all")``.
+DEFAULT_MEMORY_LIMIT = 1_000_000_000
+#: The fall limit of the models shipped (80 degrees, before the singularity of eq. 18);
+#: a run uses its model's ``model.fall.limit`` unless ``fall_angle`` is given.
+DEFAULT_FALL_ANGLE = math.radians(80.0)
+
+_DEFAULT = object()
+
+
+def _positive(name: str, value: Any) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name}={value!r} is not a number.") from None
+    if not math.isfinite(v) or v <= 0:
+        raise InvalidInputError(f"{name}={v} must be a positive finite number (seconds).")
+    return v
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """A checked run description: the bound pieces and the backend that runs them."""
+
+    model: Model
+    solver: Solver
+    controller: Controller
+    event: FallEvent
+    save: SaveAt
+    t_final: float
+    dt: float
+    backend: str
+    reason: str
+
+    def meta(self) -> dict[str, Any]:
+        """Metadata common to single runs and batches."""
+        return {
+            "model": type(self.model).__name__,
+            "model_name": self.model.name,
+            "controller": self.controller.describe(),
+            "method": self.solver.name,
+            "backend": self.backend,
+            "dt": self.dt,
+            "t_final": self.t_final,
+            "fall_angle": self.event.limit,
+        }
+
+
+def prepare(
+    model: Model,
+    t_final: float,
+    dt: float,
+    controller: Any,
+    method: str | Solver,
+    *,
+    u: Any = None,
+    fall_angle: float | None = None,
+    save: SaveAt,
+    rtol: float | None = None,
+    atol: float | None = None,
+    compiled_only: bool = False,
+) -> Prepared:
+    """Check the options of a run (or batch) once and choose its backend.
+
+    Raises
+    ------
+    InvalidInputError
+        Bad times, solver, saving, fall limit or controller; with ``compiled_only`` (batches)
+        a case the compiled kernels cannot run.
+    """
+    t_final = _positive("t_final", t_final)
+    dt = _positive("dt", dt)
+    if dt > t_final:
+        raise InvalidInputError(f"dt={dt} is larger than t_final={t_final}; choose dt <= t_final.")
+    n_steps = t_final / dt
+    if abs(n_steps - round(n_steps)) > 1e-9 * max(1.0, n_steps):
+        raise InvalidInputError(
+            f"t_final={t_final:g} s is not a whole number of steps dt={dt:g} s; choose t_final as a "
+            "multiple of dt so that every solver ends exactly at t_final."
+        )
+    event = FallEvent.from_model(model, fall_angle)
+    solver = get_solver(method, rtol=rtol, atol=atol)
+    ctrl = as_controller(controller, model, u)
+    reference = solver.reference
+    if solver.backend == reference:
+        if compiled_only:
+            raise InvalidInputError(
+                f"method={solver.name!r}: batched runs use the compiled solvers; choose one of "
+                f"{type(solver).__name__.lower()!r} or {type(solver).__name__.lower() + '-compiled'!r}."
+            )
+        return Prepared(model, solver, ctrl, event, save, t_final, dt, reference, "")
+    reason = compiled_reason(model, solver, ctrl)
+    if reason is None:
+        return Prepared(model, solver, ctrl, event, save, t_final, dt, "compiled", "")
+    if compiled_only:
+        raise InvalidInputError(f"simulate_batch cannot compile this case: {reason}.")
+    if solver.backend == "compiled":
+        raise InvalidInputError(
+            f"method={solver.name!r} needs the compiled solver, which cannot run this case: "
+            f"{reason}. Use method={solver.name.split('-')[0]!r} to fall back to Python."
+        )
+    return Prepared(model, solver, ctrl, event, save, t_final, dt, reference, reason)
+
+
+def simulate(
+    model: Model,
+    x0: Any,
+    t_final: float,
+    dt: float = 1e-3,
+    controller: Any = None,
+    method: str | Solver = "rk4",
+    *,
+    u: Any = None,
+    fall_angle: float | None = None,
+    save_every: int = 1,
+    rtol: float | None = None,
+    atol: float | None = None,
+) -> Solution:
+    """Simulate the nonlinear (closed-loop) model from ``x0``.
+
+    Parameters
+    ----------
+    model : Model
+        E.g. :class:`appell.models.unicycle.Unicycle`.
+    x0 : array_like, shape (n,)
+        Initial state (eq. 73 via ``model.initial_state``).
+    t_final : float
+        Duration (s), > 0, a whole number of steps ``dt``.
+    dt : float
+        Step of the fixed-step solver and spacing of the saved samples (s), > 0.
+    controller : Controller or callable, optional
+        Feedback law ``u = k(x)`` (e.g. :class:`appell.control.PD`, bound to ``model``
+        here). A plain Python callable runs on the reference solver, roughly a hundred
+        times slower; :class:`appell.control.CompiledFunction` and
+        :class:`appell.control.SymbolicController` compile a law of your own.
+    method : str or Solver
+        ``"rk4"`` — fixed-step classical RK4 (the paper's choice, section 4.3);
+        ``"dop853"`` — adaptive Dormand–Prince 8(5,3) with ``rtol``/``atol``, saving at
+        multiples of ``dt * save_every`` by its 7th-order continuous extension.
+        Both run compiled (rhs, controller and fall event in machine code) when the model
+        and the controller have a compiled form and fall back to the Python reference
+        otherwise; ``"rk4-python"`` / ``"dop853-scipy"`` force the references,
+        ``"rk4-compiled"`` / ``"dop853-compiled"`` the compiled solvers (an error says why
+        when they are unavailable). ``solution.meta["backend"]`` records which one ran.
+        Any registered solver (:func:`appell.simulate.solvers.register`) is accepted.
+    u : array_like or callable, optional
+        Open-loop input (constant or ``u(t, x)``) when no controller is given.
+    fall_angle : float, optional
+        Limit of the model's fall condition (``model.fall``, e.g. |theta| and |gamma| of
+        the unicycle) in rad; the run stops with status ``"fell"`` once it is reached.
+        Default: the model's (80 degrees for the unicycle).
+    save_every : int
+        Keep every ``save_every``-th step.
+    rtol, atol : float, optional
+        Tolerances of the adaptive solver (defaults 1e-10, 1e-12).
+
+    Returns
+    -------
+    Solution
+    """
+    save = SaveAt(every=save_every)
+    run = prepare(
+        model, t_final, dt, controller, method, u=u, fall_angle=fall_angle, save=save, rtol=rtol, atol=atol
+    )
+    n_saved = fixed_steps(run.t_final, run.dt) // save_every + 2
+    if n_saved * (model.n_states + model.n_inputs + 1) * 8 > MAX_SAVED_BYTES:
+        raise InvalidInputError(
+            f"t_final={run.t_final:g} s at dt={run.dt:g} s saves {n_saved:,} samples, more than "
+            f"{MAX_SAVED_BYTES / 1e9:g} GB; raise save_every or dt, or use simulate_batch(save='final')."
+        )
+    x0 = np.asarray(x0, dtype=float)
+    if x0.shape != (model.n_states,):
+        raise InvalidStateError(
+            f"x0 has shape {x0.shape}; expected ({model.n_states},) in the order {model.state_names}."
+        )
+    model._check_state(x0, "x0")
+    run.event.check_initial(x0, tuple(model.state_names))
+    extra: dict[str, Any] = {}
+    if run.backend == "compiled":
+        kernel = run.controller.kernel()
+        assert kernel is not None
+        out = run_compiled(
+            model, run.solver, run.controller, run.event, save, run.t_final, run.dt,
+            x0[None, :], model.p[None, :], kernel.gains[None, :],
+        )  # fmt: skip
+        k = int(out.n_saved[0])
+        code, reason = int(out.istat[0, 0]), int(out.istat[0, 4])
+        t, x, inputs = out.T[0, :k], out.X[0, :k], out.U[0, :k]
+        status = STATUS_NAMES[code]
+        message = status_message(code, reason, float(out.fstat[0, 0]), run.t_final, run.event)
+        wall = out.wall
+        extra = {"n_steps": int(out.istat[0, 1]), "n_rejected": int(out.istat[0, 2]), "n_fev": int(out.istat[0, 3])}
+    else:
+        t, x, inputs, status, message, wall = run_reference(
+            model, run.solver, run.controller, run.event, save, run.t_final, run.dt, x0
+        )
+    meta = run.meta() | {"params": dict(model.params), "wall_time": wall, **extra}
+    if run.reason:
+        meta["backend_reason"] = run.reason
+    sol = Solution(t, x, inputs, status, message, tuple(model.state_names), tuple(model.input_names), meta)
+    if len(t):
+        sol.meta["derived"] = model.derived_columns(x, inputs)
+    return sol
+
+
+def _rows(name: str, value: Any, width: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 1:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != width:
+        raise InvalidInputError(f"{name} has shape {np.shape(value)}; expected ({width},) or (N, {width}).")
+    if not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise InvalidInputError(f"{name} has a non-finite value at {tuple(int(i) for i in bad)}; give finite numbers.")
+    return np.ascontiguousarray(arr)
+
+
+def _param_rows(model: Model, params: Any) -> np.ndarray:
+    names = [p.name for p in model.parameters]
+    if params is None:
+        return np.ascontiguousarray(model.p[None, :], dtype=float)
+    if isinstance(params, Mapping):
+        unknown = [k for k in params if k not in names]
+        if unknown:
+            raise InvalidParameterError(f"unknown parameter {unknown[0]!r}; valid names are {', '.join(names)}.")
+        cols = {k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in params.items()}
+        lengths = {len(v) for v in cols.values()} - {1}
+        if len(lengths) > 1:
+            raise InvalidParameterError(
+                f"parameter arrays have different lengths {sorted(lengths)}; give equal lengths."
+            )
+        n = lengths.pop() if lengths else 1
+        P = np.repeat(model.p[None, :], n, axis=0)
+        for k, v in cols.items():
+            P[:, names.index(k)] = v
+    else:
+        try:
+            P = np.asarray(params, dtype=float)
+        except (TypeError, ValueError):
+            raise InvalidParameterError(
+                f"params must be an (N, {len(names)}) array in the order {', '.join(names)} or a mapping "
+                "name -> values; a list of dicts is not accepted (use one mapping of arrays)."
+            ) from None
+        if P.ndim == 1:
+            P = P[None, :]
+        if P.ndim != 2 or P.shape[1] != len(names):
+            raise InvalidParameterError(
+                f"params has shape {np.shape(params)}; expected (N, {len(names)}) in the order "
+                f"{', '.join(names)} (or a mapping name -> values)."
+            )
+    for j, p in enumerate(model.parameters):
+        col = P[:, j]
+        bad = ~np.isfinite(col) | ((col <= 0) if p.positive else np.zeros(len(col), dtype=bool))
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            try:
+                p.check(col[i])
+            except InvalidParameterError as exc:
+                raise InvalidParameterError(f"{exc} (params row {i})") from None
+    for row in np.unique(P, axis=0):
+        model._check_parameters(dict(zip(names, map(float, row))))
+    return np.ascontiguousarray(P)
+
+
+def _n_runs(**rows: np.ndarray) -> int:
+    counts = {k: v.shape[0] for k, v in rows.items()}
+    n = max(counts.values())
+    bad = {k: c for k, c in counts.items() if c not in (1, n)}
+    if bad:
+        raise InvalidInputError(
+            f"the batch inputs disagree on the number of runs: {counts}; give each either one "
+            f"row or the same number N of rows."
+        )
+    return n
+
+
+def simulate_batch(
+    model: Model,
+    X0: Any,
+    t_final: float = 20.0,
+    dt: float = 1e-3,
+    controller: Any = _DEFAULT,
+    method: str | Solver = "rk4",
+    save: str = "final",
+    *,
+    params: Any = None,
+    gains: Any = None,
+    u: Any = None,
+    fall_angle: float | None = None,
+    save_every: int = 1,
+    rtol: float | None = None,
+    atol: float | None = None,
+    memory_limit: float = DEFAULT_MEMORY_LIMIT,
+    threads: int | None = None,
+    chunksize: int = 4,
+) -> BatchResult:
+    """Simulate ``N`` closed-loop runs in parallel with the compiled solvers.
+
+    Parameters
+    ----------
+    model : Model
+        E.g. :class:`appell.models.unicycle.Unicycle`; its parameters are the default set.
+    X0 : array_like, shape (N, n) or (n,)
+        Initial states (one row is shared by all runs).
+    t_final : float
+        Duration of every run (s).
+    dt : float
+        Fixed step, and spacing of the saved samples (s).
+    controller : Controller or None
+        Feedback law with a compiled form (eq. 58); by default the model's
+        ``default_controller()`` (the PD law with gains (72) for the unicycle). ``None``
+        runs open loop with the constant input ``u``.
+    method : str or Solver
+        A compiled solver (``"rk4"``, ``"dop853"``, or any registered one).
+    save : {"final", "all"}
+        Keep only final states and metrics (memory ``O(N)``), or also the trajectories
+        (``N * K * (1 + n + m) * 8`` bytes for ``K`` samples per run).
+    params : array_like (N, k) or (k,), or mapping of name to values, optional
+        Parameter sets in the model's parameter order (``model.parameters``); a mapping
+        overrides some parameters and keeps the model's others.
+    gains : array_like (N, k) or (k,), optional
+        Run-time gain sets of the controller (``controller.gain_names``; for the unicycle's
+        PD ``(p_w, d_w, p_b, d_b, p_s, d_s)``).
+    u : array_like, shape (m,), optional
+        Constant open-loop input when ``controller`` is ``None``.
+    fall_angle : float, optional
+        Limit of the model's fall condition (rad); the model's by default.
+    save_every : int
+        With ``save="all"``, keep every ``save_every``-th step.
+    rtol, atol : float, optional
+        Tolerances of ``"dop853"`` (defaults 1e-10, 1e-12).
+    memory_limit : float
+        Refuse ``save="all"`` when the trajectories would need more bytes than this.
+    threads : int, optional
+        Number of threads (default: numba's, i.e. all cores).
+    chunksize : int
+        Runs handed to a thread at a time (dynamic scheduling balances runs that fall early).
+
+    Returns
+    -------
+    BatchResult
+
+    Raises
+    ------
+    InvalidInputError
+        Bad shapes or options, a controller without a compiled form, or ``save="all"``
+        above ``memory_limit``.
+    """
+    if save not in ("final", "all"):
+        raise InvalidInputError(f"save={save!r} must be 'final' or 'all'.")
+    if not (isinstance(chunksize, int) and chunksize >= 1):
+        raise InvalidInputError(f"chunksize={chunksize!r} must be an integer >= 1.")
+    if controller is _DEFAULT:
+        controller = model.default_controller()
+    saving = SaveAt(every=save_every, final=save == "final")
+    run = prepare(
+        model, t_final, dt, controller, method, u=u, fall_angle=fall_angle, save=saving, rtol=rtol, atol=atol,
+        compiled_only=True,
+    )  # fmt: skip
+    kernel = run.controller.kernel()
+    assert kernel is not None
+    n, m = model.n_states, model.n_inputs
+    try:
+        X = _rows("X0", X0, n)
+    except InvalidInputError as exc:
+        raise InvalidStateError(str(exc)) from None
+    P = _param_rows(model, params)
+    G = run.controller.gain_rows(gains) if gains is not None else kernel.gains[None, :].copy()
+    N = _n_runs(X0=X, params=P, gains=G)
+    run.event.check_initial(X, tuple(model.state_names), "X0")
+    if saving.store:
+        capacity = saving.capacity(run.solver.adaptive, run.t_final, run.dt)
+        need = float(N) * capacity * (1 + n + m) * 8
+        if need > memory_limit:
+            raise InvalidInputError(
+                f"save='all' would keep {N} runs x {capacity} samples x {1 + n + m} values "
+                f"= {need / 1e9:.3g} GB, above memory_limit={memory_limit / 1e9:.3g} GB; use "
+                "save='final', a larger save_every, fewer runs, or raise memory_limit."
+            )
+    import numba
+
+    if threads is not None and not (isinstance(threads, int) and 1 <= threads <= numba.config.NUMBA_NUM_THREADS):
+        raise InvalidInputError(
+            f"threads={threads!r} must be an integer in 1..{numba.config.NUMBA_NUM_THREADS} "
+            "(numba's thread pool size, NUMBA_NUM_THREADS)."
+        )
+    if N > 1 and X.shape[0] == 1 and P.shape[0] == 1 and G.shape[0] == 1:
+        X = np.ascontiguousarray(np.repeat(X, N, axis=0))
+    out = run_compiled(
+        model, run.solver, run.controller, run.event, saving, run.t_final, run.dt, X, P, G,
+        metrics=True, threads=threads, chunksize=chunksize, fill=math.nan,
+    )  # fmt: skip
+    codes = out.istat[:, 0].astype(np.int8)
+    reasons = out.istat[:, 4].astype(np.int8)
+    messages = [
+        status_message(int(c), int(r), float(te), run.t_final, run.event)
+        for c, r, te in zip(codes, reasons, out.fstat[:, 0])
+    ]
+    from appell.simulate.jit.module import model_module
+
+    has_power = bool(getattr(model_module(model), "HAS_POWER", False))
+    energy_abs = out.fstat[:, 1].copy() if has_power else np.full(N, math.nan)
+    energy_net = out.fstat[:, 2].copy() if has_power else np.full(N, math.nan)
+    meta = run.meta() | {
+        "save": save,
+        "save_every": save_every,
+        "threads": int(threads) if threads is not None else numba.get_num_threads(),
+        "wall_time": out.wall,
+        "params": P,
+        "parameter_names": tuple(p.name for p in model.parameters),
+        "gains": G if run.controller.gain_names else None,
+        "gain_names": run.controller.gain_names,
+        "reported_states": model.reported_states(),
+        "messages": messages,
+    }
+    if run.solver.adaptive:
+        meta.update({k: getattr(run.solver, k) for k in ("rtol", "atol") if hasattr(run.solver, k)})
+    store = saving.store
+    return BatchResult(
+        status_code=codes,
+        t_end=out.fstat[:, 0].copy(),
+        x_final=out.x_final,
+        u_final=out.u_final,
+        xdot_final=out.xdot_final,
+        peak_abs_x=np.ascontiguousarray(out.peak[:, :n]),
+        peak_abs_u=np.ascontiguousarray(out.peak[:, n:]),
+        energy_abs=energy_abs,
+        energy_net=energy_net,
+        n_steps=out.istat[:, 1].copy(),
+        n_rejected=out.istat[:, 2].copy(),
+        n_fev=out.istat[:, 3].copy(),
+        state_names=tuple(model.state_names),
+        input_names=tuple(model.input_names),
+        t=out.T if store else None,
+        x=out.X if store else None,
+        u=out.U if store else None,
+        n_saved=out.n_saved if store else None,
+        reason_code=reasons,
+        meta=meta,
+        model=model,
+    )

@@ -1,0 +1,143 @@
+"""The fall event declared by the model, and how a run's end is worded.
+
+A model declares when a run counts as fallen with ``model.fall``, a
+:class:`~appell.models.protocol.FallCondition` ``|x_i| >= limit`` for some states (the
+unicycle's tilt and pitch, the rolling disc's lean). :class:`FallEvent` is that condition
+for one run: the state indices, the limit in force (``fall_angle`` overrides the model's)
+and the texts. The compiled solvers test it in their loops with ``_fell`` of
+:data:`FALL_KERNEL`; the Python references with :meth:`FallEvent.fell`. Every message
+about how a run ended is written here once (:func:`status_message`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from appell.errors import InvalidInputError, InvalidStateError
+from appell.simulate.solution import STATUS_NAMES
+
+if TYPE_CHECKING:  # pragma: no cover
+    from appell.models.base import Model
+
+__all__ = ["FALL_KERNEL", "REASONS", "FallEvent", "status_message"]
+
+#: Why an adaptive run ended ``"non-finite"`` (``istat[4]`` of the kernels).
+REASONS = {
+    0: "",
+    1: "the step size fell below the resolution of the time axis",
+    2: "the maximum number of steps was reached",
+}
+
+#: Numba source of the event test ``|x_i| >= fall`` for ``i`` in ``fall_idx``.
+FALL_KERNEL = '''
+@njit(**_JIT)
+def _fell(x, fall_idx, fall):
+    for ii in range(fall_idx.shape[0]):
+        if abs(x[fall_idx[ii]]) >= fall:
+            return True
+    return False
+'''
+
+
+@dataclass(frozen=True)
+class FallEvent:
+    """The model's fall condition with the limit of one run.
+
+    Attributes
+    ----------
+    states : tuple of str
+        Monitored states (empty: the model cannot fall).
+    indices : ndarray of int64
+        Their positions in the state vector.
+    limit : float
+        ``|x_i| >= limit`` ends the run with status ``"fell"`` (``inf`` when none).
+    """
+
+    states: tuple[str, ...]
+    indices: np.ndarray
+    limit: float
+
+    @classmethod
+    def from_model(cls, model: Model, limit: float | None = None) -> FallEvent:
+        """The event of ``model.fall`` with ``limit`` (rad) in place of the declared one.
+
+        Raises
+        ------
+        InvalidInputError
+            A limit that is not positive, or (for angle states) not below pi/2: a lean of
+            90 degrees lies on the ground, where the kinematics (eq. 18) are singular.
+        """
+        cond = model.fall
+        if cond is None:
+            return cls((), np.zeros(0, dtype=np.int64), math.inf)
+        value = cond.limit if limit is None else limit
+        try:
+            lim = float(value)
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"fall_angle={value!r} is not a number; give the fall limit in rad.") from None
+        angles = all(s in model.angle_states for s in cond.states)
+        if angles and not (0 < lim < math.pi / 2):
+            raise InvalidInputError(
+                f"fall_angle={value!r} rad must lie in (0, pi/2) for {', '.join(cond.states)}: a lean of "
+                "90 degrees lies on the ground and the kinematics (eq. 18) are singular there."
+            )
+        if not (lim > 0 and math.isfinite(lim)):
+            raise InvalidInputError(f"fall_angle={value!r} must be a positive finite limit.")
+        idx = np.asarray(cond.indices(model.state_names), dtype=np.int64)
+        return cls(tuple(cond.states), idx, lim)
+
+    def fell(self, x: np.ndarray) -> bool:
+        """Whether the state ``x`` has reached the limit."""
+        return bool(len(self.indices)) and bool(np.any(np.abs(x[self.indices]) >= self.limit))
+
+    def distance(self, x: np.ndarray) -> float:
+        """``limit - max |x_i|``: positive inside, zero on the event (for scipy's events)."""
+        return self.limit - float(np.max(np.abs(x[self.indices])))
+
+    def check_initial(self, X0: np.ndarray, names: tuple[str, ...], what: str = "x0") -> None:
+        """Refuse initial states already at or beyond the limit (one row or many)."""
+        if not len(self.indices):
+            return
+        rows = np.atleast_2d(X0)
+        over = np.abs(rows[:, self.indices]) >= self.limit
+        if np.any(over):
+            r, c = (int(v) for v in np.argwhere(over)[0])
+            i = int(self.indices[c])
+            where = f"{what} row {r}" if X0.ndim == 2 else what
+            raise InvalidStateError(
+                f"{where} has |{names[i]}| = {abs(rows[r, i]):.4g} rad >= fall_angle={self.limit:.4g} rad; "
+                "start inside the limit."
+            )
+
+    def text(self) -> str:
+        """``"|theta| or |gamma| reached 80 deg"``."""
+        names = " or ".join(f"|{s}|" for s in self.states)
+        return f"{names} reached {math.degrees(self.limit):.4g} deg"
+
+
+def status_message(code: int, reason: int, t_end: float, t_final: float, event: FallEvent) -> str:
+    """The account of how a run ended (the same words for every solver).
+
+    Parameters
+    ----------
+    code : int
+        Index into :data:`~appell.simulate.solution.STATUS_NAMES`.
+    reason : int
+        :data:`REASONS` code of a failed adaptive run (0 otherwise).
+    t_end, t_final : float
+        Time the run ended and the requested duration (s).
+    event : FallEvent
+        The fall event of the run.
+    """
+    status = STATUS_NAMES[code]
+    if status == "finished":
+        return f"reached t_final = {t_final:g} s"
+    if status == "fell":
+        return f"fell: {event.text()} at t = {t_end:.6g} s"
+    if reason:
+        return f"the adaptive solver failed: {REASONS.get(reason, 'unknown')} (t = {t_end:.6g} s)"
+    return f"the state became non-finite after t = {t_end:.6g} s; data kept up to {t_end:.6g} s"

@@ -1,0 +1,412 @@
+"""Generated kernel modules: writing, verifying and importing them, and numba's cache.
+
+Two kinds of module file live under ``appell.mechanics.cache.cache_dir() / "jit"``:
+
+* the **model module** (one per model class): ``rhs(x, u, p, out)`` — from
+  ``model_cls.rhs_kernel_source()`` when the model class overrides
+  :meth:`~appell.models.base.Model.rhs_kernel_source` (an implicit model such as the
+  Whipple bicycle supplies its own), else from the explicit LDL^T / dense emitter of
+  :mod:`appell.simulate.jit.emit` — with ``rhs_checked``, the parallel ``rhs_many``,
+  ``power_coeffs`` and the size constants ``N_STATES``, ``N_INPUTS``, ...;
+* a **run module** (one per model, solver and controller kernel): it imports the model
+  module's kernels and holds the controller's ``control(t, x, p, g, u)``, the fall event,
+  the run metrics, the solver's ``solver_core`` and the parallel ``solve_batch`` over it
+  (:func:`run_module`).
+
+Each file starts with a header line embedding its key and the SHA-256 of the rest. The key
+of the model module is :meth:`Model.cache_key` (model, engine and codegen sources, library
+versions) with the sources of this package, numba's and Python's versions; a run module's
+key adds the controller and solver sources. A file whose header does not parse, whose key
+differs or whose body does not hash to the recorded value is stale or corrupted: it is
+rewritten (and numba's cached machine code for it removed) before anything is imported.
+Modules are imported from those files, so numba's ``cache=True`` on-disk machine code is
+reused by later processes; parameters, gains and tolerances are run-time arguments, so a
+changed parameter set compiles nothing.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+import os
+import sys
+import tempfile
+import threading
+import warnings
+from collections import Counter
+from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
+
+from appell.errors import InvalidInputError
+from appell.mechanics import cache
+
+if TYPE_CHECKING:  # pragma: no cover
+    from appell.models.base import Model
+
+__all__ = [
+    "build_count",
+    "call",
+    "clear_memory_cache",
+    "compile_stats",
+    "ensure_module_file",
+    "model_module",
+    "model_reason",
+    "module_key",
+    "module_path",
+    "run_module",
+    "verify_module_file",
+]
+
+_FORMAT = 2
+_HEADER_PREFIX = "# appell-jit "
+_HERE = Path(__file__).resolve().parent
+
+_lock = threading.RLock()
+_modules: dict[str, ModuleType] = {}
+_builds: Counter[str] = Counter()
+_warm: set[tuple[str, str]] = set()
+_keys: dict[str, str] = {}
+
+_PRELUDE = (
+    "import numpy as np\n"
+    "{namespace}"
+    "from numba import njit, prange\n\n"
+    '_JIT = {{"cache": True, "error_model": "numpy", "nogil": True}}\n'
+    '_JIT_PARALLEL = {{"cache": True, "error_model": "numpy", "nogil": True, "parallel": True}}\n'
+)
+
+_MODEL_KERNELS = '''
+
+@njit(**_JIT)
+def rhs_checked(x, u, p, out):
+    rhs(x, u, p, out)
+
+
+@njit(**_JIT_PARALLEL)
+def rhs_many(X, U, P, OUT):
+    """Rhs at many states (rows), in parallel."""
+    for k in prange(X.shape[0]):
+        i = np.int64(k)
+        iu = i if U.shape[0] > 1 else np.int64(0)
+        ip = i if P.shape[0] > 1 else np.int64(0)
+        rhs(X[i], U[iu], P[ip], OUT[i])
+'''
+
+
+def _cls(model: Any) -> type[Model]:
+    return model if isinstance(model, type) else type(model)
+
+
+def _numba_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("numba")
+    except Exception:  # pragma: no cover
+        return "unknown"
+
+
+def _package_sources() -> bytes:
+    parts = [p.read_bytes() for p in sorted(_HERE.glob("*.py"))]
+    return b"\n".join(parts)
+
+
+def model_reason(model: Any) -> str | None:
+    """``None`` when the model's rhs can be compiled, else why not (one line)."""
+    from appell.models.base import Model
+
+    if importlib.util.find_spec("numba") is None:
+        return "numba is not installed"
+    cls = _cls(model)
+    if not (isinstance(cls, type) and issubclass(cls, Model)):
+        return f"{cls.__name__} is not an appell Model"
+    if _own_rhs_source(cls):
+        return None
+    if cls._assemble is not Model._assemble:
+        return f"{cls.__name__} overrides the state layout (_assemble) and supplies no rhs_kernel_source"
+    if len(cls.sigma_names) == 0:
+        return f"{cls.__name__} has no pseudo-velocities"
+    return None
+
+
+def _own_rhs_source(cls: type[Model]) -> bool:
+    from appell.models.base import Model
+
+    return getattr(cls.rhs_kernel_source, "__func__", None) is not Model.rhs_kernel_source.__func__
+
+
+def module_key(model: Any) -> str:
+    """Key of the model module of a model class or instance."""
+    cls = _cls(model)
+    memo = f"{cls.__module__}.{cls.__qualname__}"
+    key = _keys.get(memo)
+    if key is None:
+        key = cache.digest(
+            "appell-jit",
+            str(_FORMAT),
+            cls.cache_key(),
+            _package_sources(),
+            _numba_version(),
+            f"{sys.version_info[0]}.{sys.version_info[1]}",
+        )
+        _keys[memo] = key
+    return key
+
+
+def _module_name(cls: type[Model]) -> str:
+    return f"appell_jit_{cls.__name__.lower()}_{module_key(cls)[:20]}"
+
+
+def _jit_dir() -> Path:
+    return cache.cache_dir() / "jit"
+
+
+def module_path(model: Any) -> Path:
+    """Path of the model module file of a model (class or instance)."""
+    return _jit_dir() / f"{_module_name(_cls(model))}.py"
+
+
+def verify_module_file(path: Path, key: str) -> bool:
+    """True when ``path`` holds a module written for ``key`` whose body hashes as recorded."""
+    try:
+        raw = path.read_bytes()
+    except OSError:
+        return False
+    newline = raw.find(b"\n")
+    if newline < 0 or not raw.startswith(_HEADER_PREFIX.encode()):
+        return False
+    try:
+        header = json.loads(raw[len(_HEADER_PREFIX) : newline])
+    except (ValueError, UnicodeDecodeError):
+        return False
+    body = raw[newline + 1 :]
+    return (
+        isinstance(header, dict)
+        and header.get("format") == _FORMAT
+        and header.get("key") == key
+        and header.get("sha256") == hashlib.sha256(body).hexdigest()
+    )
+
+
+def _purge_numba_cache(path: Path) -> None:
+    """Remove numba's cached machine code of a module file (index and object files)."""
+    pycache = path.parent / "__pycache__"
+    if not pycache.is_dir():
+        return
+    for entry in pycache.glob(f"{path.stem}.*"):
+        try:
+            entry.unlink()
+        except OSError:
+            pass
+
+
+def _write(path: Path, key: str, body: str, owner: str) -> None:
+    header = json.dumps(
+        {"format": _FORMAT, "key": key, "sha256": hashlib.sha256(body.encode()).hexdigest(), "model": owner}
+    )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _purge_numba_cache(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".py")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(_HEADER_PREFIX + header + "\n" + body)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    _builds[owner] += 1
+
+
+def _ensure(path: Path, key: str, make_body: Any, owner: str) -> Path:
+    with _lock:
+        if verify_module_file(path, key):
+            return path
+        body = make_body()
+        try:
+            _write(path, key, body, owner)
+            return path
+        except OSError:  # a read-only cache directory: a per-user temporary one
+            uid = os.getuid() if hasattr(os, "getuid") else 0
+            alt = Path(tempfile.gettempdir()) / f"appell-jit-{uid}" / path.name
+            if not verify_module_file(alt, key):
+                _write(alt, key, body, owner)
+            return alt
+
+
+def _prelude() -> str:
+    from appell.mechanics.codegen import namespace_source
+
+    return _PRELUDE.format(namespace=namespace_source(True))
+
+
+def _model_body(cls: type[Model]) -> str:
+    from appell.simulate.jit.emit import power_source, rhs_source
+
+    if _own_rhs_source(cls):
+        rhs, variant = cls.rhs_kernel_source(), "model"
+    else:
+        rhs, variant = rhs_source(cls)
+    power, has_power = power_source(cls)
+    return "".join(
+        [
+            f'"""numba kernels of {cls.__name__} written by appell.simulate.jit (rewritten when stale)."""\n',
+            "# ruff: noqa\n",
+            _prelude(),
+            f"N_STATES = {len(cls.state_names)}\nN_SIGMA = {len(cls.sigma_names)}\n",
+            f"N_INPUTS = {len(cls.input_names)}\nN_PARAMS = {len(cls.parameters)}\n",
+            f"SOLVE_VARIANT = {variant!r}\nHAS_POWER = {has_power!r}\n\n\n",
+            rhs,
+            "\n\n",
+            power,
+            _MODEL_KERNELS,
+        ]
+    )
+
+
+def ensure_module_file(model: Any) -> Path:
+    """Write the model module file of ``model`` unless a valid one exists; its path.
+
+    A missing, stale (other key) or corrupted (hash mismatch) file is rebuilt, its numba
+    machine-code cache removed, and the rebuild counted (:func:`build_count`). When the
+    cache directory cannot be written, a per-user directory under the system's temporary
+    directory is used instead.
+    """
+    cls = _cls(model)
+    return _ensure(module_path(cls), module_key(cls), lambda: _model_body(cls), cls.__name__)
+
+
+def build_count(model: Any) -> int:
+    """How many times this process has (re)written module files of ``model``'s class."""
+    return _builds[_cls(model).__name__]
+
+
+def clear_memory_cache() -> None:
+    """Forget the modules loaded by this process (the files and numba's cache stay)."""
+    with _lock:
+        _modules.clear()
+
+
+def _import(name: str, path: Path) -> ModuleType:
+    mod = sys.modules.get(name)
+    if mod is None or getattr(mod, "__file__", None) != str(path):
+        spec = importlib.util.spec_from_file_location(name, path)
+        if spec is None or spec.loader is None:  # pragma: no cover
+            raise ImportError(f"cannot import the compiled module {path}")
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[name] = mod
+        try:
+            spec.loader.exec_module(mod)
+        except BaseException:
+            sys.modules.pop(name, None)
+            raise
+    _modules[name] = mod
+    return mod
+
+
+def model_module(model: Any) -> ModuleType:
+    """The compiled model module of a model class or instance (built and imported on first use).
+
+    Raises
+    ------
+    InvalidInputError
+        When the model cannot be compiled (see :func:`model_reason`).
+    """
+    cls = _cls(model)
+    name = _module_name(cls)
+    with _lock:
+        mod = _modules.get(name)
+        if mod is not None:
+            return mod
+        reason = model_reason(cls)
+        if reason is not None:
+            raise InvalidInputError(f"cannot compile {cls.__name__}: {reason}.")
+        return _import(name, ensure_module_file(cls))
+
+
+def run_module(model: Any, solver_source: str, solver_name: str, control_source: str, control_tag: str) -> ModuleType:
+    """The run module of a model with one solver kernel and one controller kernel.
+
+    Parameters
+    ----------
+    model : Model or type
+        The model (its model module is built or loaded first).
+    solver_source : str
+        Numba source defining ``solver_core`` (see :mod:`appell.simulate.solvers.base`).
+    solver_name, control_tag : str
+        Readable parts of the module name.
+    control_source : str
+        Numba source defining ``control(t, x, p, g, u)`` (see :mod:`appell.control.base`).
+    """
+    from appell.simulate.events import FALL_KERNEL
+    from appell.simulate.solvers.base import BATCH_KERNEL, FIELD_KERNELS, METRICS_KERNEL
+
+    cls = _cls(model)
+    base = model_module(cls)
+    key = cache.digest("appell-run", str(_FORMAT), module_key(cls), solver_source, control_source)
+    tag = "".join(c if c.isalnum() else "_" for c in f"{solver_name}_{control_tag}").lower()
+    name = f"appell_run_{cls.__name__.lower()}_{tag}_{key[:16]}"
+    with _lock:
+        mod = _modules.get(name)
+        if mod is not None:
+            return mod
+
+        def body() -> str:
+            return "".join(
+                [
+                    f'"""{solver_name} with controller {control_tag} for {cls.__name__} '
+                    '(written by appell.simulate.jit; rewritten when stale)."""\n',
+                    "# ruff: noqa\n",
+                    _prelude(),
+                    f"from {base.__name__} import rhs, power_coeffs, N_STATES, N_SIGMA, N_INPUTS, N_PARAMS\n\n\n",
+                    control_source,
+                    "\n\n",
+                    FALL_KERNEL,
+                    METRICS_KERNEL,
+                    FIELD_KERNELS,
+                    "\n\n",
+                    solver_source,
+                    "\n\n",
+                    BATCH_KERNEL,
+                ]
+            )
+
+        path = _ensure(_jit_dir() / f"{name}.py", key, body, cls.__name__)
+        return _import(name, path)
+
+
+def call(mod: ModuleType, fname: str, *args: Any) -> Any:
+    """Call a kernel; its first call (numba compile or cache load) filters numba's warnings."""
+    fn = getattr(mod, fname)
+    tag = (mod.__name__, fname)
+    if tag in _warm:
+        return fn(*args)
+    from numba.core.errors import NumbaWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NumbaWarning)
+        out = fn(*args)
+    _warm.add(tag)
+    return out
+
+
+def compile_stats(model: Any) -> dict[str, dict[str, int]]:
+    """Per kernel of the model's loaded modules: compiled signatures and numba cache hits / misses."""
+    cls = _cls(model)
+    prefixes = (f"appell_jit_{cls.__name__.lower()}_", f"appell_run_{cls.__name__.lower()}_")
+    out: dict[str, dict[str, int]] = {}
+    for name, mod in sorted(_modules.items()):
+        if not name.startswith(prefixes):
+            continue
+        for fname in ("rhs", "rhs_checked", "rhs_many", "solver_core", "solve_batch"):
+            disp = getattr(mod, fname, None)
+            if disp is None or not hasattr(disp, "stats"):
+                continue
+            stats = disp.stats
+            out[f"{name}.{fname}"] = {
+                "signatures": len(disp.signatures),
+                "cache_hits": int(sum(stats.cache_hits.values())),
+                "cache_misses": int(sum(stats.cache_misses.values())),
+            }
+    return out

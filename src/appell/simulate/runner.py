@@ -1,0 +1,186 @@
+"""One runner for single runs and batches, compiled and reference.
+
+:func:`run_compiled` builds (or loads) the run module of the model, the solver and the
+controller kernel (:func:`appell.simulate.jit.module.run_module`) and calls its
+``solver_core`` for one run or its parallel ``solve_batch`` for many (one numba ``prange``
+iteration per run, dynamically scheduled); a single run is the batch's code path with
+``N = 1``, so the two agree bit for bit. :func:`run_reference` integrates the closed loop
+``x' = f(x, k(t, x))`` (eq. 59, :func:`closed_loop_field`) with the solver's Python
+reference. Both return raw arrays; :mod:`appell.simulate.api` builds the results.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from appell.control.base import Controller
+from appell.errors import InvalidInputError
+from appell.simulate.events import FallEvent
+from appell.simulate.saving import SaveAt
+from appell.simulate.solvers.base import Solver
+
+if TYPE_CHECKING:  # pragma: no cover
+    from appell.models.base import Model
+
+__all__ = ["RunArrays", "closed_loop_field", "compiled_reason", "run_compiled", "run_module_of", "run_reference"]
+
+
+def closed_loop_field(
+    model: Model, controller: Controller | Callable[[np.ndarray], np.ndarray] | None, u: Any = None
+) -> tuple[Callable[[float, np.ndarray], np.ndarray], Callable[[float, np.ndarray], np.ndarray]]:
+    """Vector field ``f(t, x)`` of the closed loop (eq. 59) and the input law ``u(t, x)``.
+
+    ``controller`` maps states to inputs (eq. 58). Without one, ``u`` is a constant input
+    vector, a callable ``u(t, x)``, or zero.
+    """
+    from appell.control.base import as_controller
+
+    law = as_controller(controller, model, u).law
+    rhs = model._rhs_unchecked
+
+    def field(t: float, x: np.ndarray) -> np.ndarray:
+        return rhs(x, law(t, x))
+
+    return field, law
+
+
+def compiled_reason(model: Model, solver: Solver, controller: Controller) -> str | None:
+    """``None`` when the compiled kernels can run this case, else why not (one line)."""
+    from appell.simulate.jit.module import model_reason
+
+    if not solver.kernel_source:
+        return f"{type(solver).__name__} has no compiled kernel"
+    return model_reason(model) or controller.compiled_reason()
+
+
+def run_module_of(model: Model, solver: Solver, controller: Controller) -> ModuleType:
+    """The compiled run module of this model, solver and (bound, compilable) controller."""
+    from appell.simulate.jit.module import run_module
+
+    kernel = controller.kernel()
+    if kernel is None:  # pragma: no cover - callers check compiled_reason first
+        raise InvalidInputError(f"controller {controller.describe()} has no compiled form.")
+    return run_module(model, solver.kernel(), type(solver).__name__, kernel.source, kernel.tag)
+
+
+@dataclass
+class RunArrays:
+    """What the kernels write, one row per run (``T, X, U`` hold one row when not stored)."""
+
+    T: np.ndarray
+    X: np.ndarray
+    U: np.ndarray
+    n_saved: np.ndarray
+    x_final: np.ndarray
+    u_final: np.ndarray
+    xdot_final: np.ndarray
+    istat: np.ndarray
+    fstat: np.ndarray
+    peak: np.ndarray
+    wall: float
+
+
+def run_compiled(
+    model: Model,
+    solver: Solver,
+    controller: Controller,
+    event: FallEvent,
+    save: SaveAt,
+    t_final: float,
+    dt: float,
+    X0: np.ndarray,
+    P: np.ndarray,
+    G: np.ndarray,
+    *,
+    metrics: bool = False,
+    threads: int | None = None,
+    chunksize: int = 4,
+    fill: float | None = None,
+) -> RunArrays:
+    """Run ``N = max(rows of X0, P, G)`` runs with the compiled kernels.
+
+    Parameters
+    ----------
+    model, solver, controller, event, save
+        The bound pieces of the run (see :func:`appell.simulate.api.prepare`).
+    t_final, dt : float
+        Duration and step / save spacing (s).
+    X0, P, G : ndarray, shapes (N or 1, n), (N or 1, k), (N or 1, n_g)
+        Initial states, parameter sets and controller arrays (one row is shared).
+    metrics : bool
+        Track peaks of ``|x|``, ``|u|`` and the input work.
+    threads, chunksize
+        Threads (numba's by default) and runs per scheduling chunk of a batch.
+    fill : float, optional
+        Initial value of the saved arrays (NaN for batches; uninitialised otherwise).
+    """
+    from appell.simulate.jit.module import call
+
+    mod = run_module_of(model, solver, controller)
+    n, m = model.n_states, model.n_inputs
+    N = max(X0.shape[0], P.shape[0], G.shape[0])
+    store = save.store
+    grid = save.grid(t_final, dt) if solver.adaptive else np.zeros(1)
+    capacity = save.capacity(solver.adaptive, t_final, dt) if store else 1
+    rows = N if store else 1
+    alloc = np.empty if fill is None else (lambda shape: np.full(shape, fill))
+    T, XS, US = alloc((rows, capacity)), alloc((rows, capacity, n)), alloc((rows, capacity, m))
+    NS = np.zeros(N, dtype=np.int64)
+    XF, UF, XDF = np.empty((N, n)), np.empty((N, m)), np.empty((N, n))
+    IST = np.zeros((N, 5), dtype=np.int64)
+    FST = np.zeros((N, 4))
+    PEAK = np.zeros((N, n + m))
+    opts = np.ascontiguousarray(solver.kernel_options(t_final, dt), dtype=float)
+    scalars = (float(t_final), float(dt), grid, int(save.every), opts, event.indices, float(event.limit), store)
+    if N == 1:
+        started = time.perf_counter()
+        NS[0] = call(
+            mod, "solver_core", X0[0], P[0], G[0], *scalars, T[0], XS[0], US[0], XF[0], UF[0], XDF[0], IST[0],
+            FST[0], PEAK[0], bool(metrics),
+        )  # fmt: skip
+        wall = time.perf_counter() - started
+    else:
+        import numba
+
+        previous = numba.get_num_threads()
+        started = time.perf_counter()
+        try:
+            if threads is not None:
+                numba.set_num_threads(int(threads))
+            with numba.parallel_chunksize(chunksize):
+                call(mod, "solve_batch", X0, P, G, *scalars, T, XS, US, NS, XF, UF, XDF, IST, FST, PEAK, bool(metrics))
+        finally:
+            numba.set_num_threads(previous)
+        wall = time.perf_counter() - started
+    return RunArrays(T, XS, US, NS, XF, UF, XDF, IST, FST, PEAK, wall)
+
+
+def run_reference(
+    model: Model,
+    solver: Solver,
+    controller: Controller,
+    event: FallEvent,
+    save: SaveAt,
+    t_final: float,
+    dt: float,
+    x0: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, str, str, float]:
+    """One run with the solver's Python reference: ``(t, x, u, status, message, wall)``."""
+    rhs = model._rhs_unchecked
+    law = controller.law
+
+    def field(t: float, x: np.ndarray) -> np.ndarray:
+        return rhs(x, law(t, x))
+
+    started = time.perf_counter()
+    t, x, status, message = solver.reference_run(field, x0, t_final, dt, save, event)
+    wall = time.perf_counter() - started
+    with np.errstate(all="ignore"):
+        u = np.array([law(ti, xi) for ti, xi in zip(t, x)]).reshape(len(t), model.n_inputs)
+    return t, x, u, status, message, wall

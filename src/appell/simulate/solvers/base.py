@@ -1,0 +1,281 @@
+"""The solver protocol, the registry of methods, and the kernels every solver shares.
+
+A solver is one module of this package holding its tableau, its Python reference and its
+compiled kernel (the manner of diffrax: the vector field, the solver, the saving and the
+event are separate objects, combined by :mod:`appell.simulate.runner`). A new solver is a
+subclass of :class:`Solver` decorated with :func:`register`:
+
+* ``kernel_source`` — numba source of ``solver_core(x0, p, g, t_final, dt, grid,
+  save_every, opts, fall_idx, fall, store, T, X, U, xf, uf, xdf, istat, fstat, peak,
+  metrics)``: one run of the closed loop from ``x0`` with parameters ``p`` and controller
+  arguments ``g``, saving ``T, X, U`` (every ``save_every``-th step of a fixed-step method,
+  or at the times ``grid`` of an adaptive one) when ``store``, stopping on the fall event
+  ``_fell(x, fall_idx, fall)``, tracking the peaks and input work with
+  ``_update_metrics`` when ``metrics``, writing the final state, input and derivative
+  with ``_finish`` and the statistics ``istat = (status, accepted, rejected, n_fev,
+  reason)``, ``fstat[0] = t_end``; it returns the number of saved samples. It may call
+  ``rhs(x, u, p, out)``, ``control(t, x, p, g, u)``, ``field(t, x, p, g, u, out)``,
+  ``_save(j, t, x, p, g, u, T, X, U)`` and the constants ``N_STATES``, ``N_INPUTS``.
+* ``step`` (fixed-step methods) — one step of the Python reference, or
+  :meth:`Solver.reference_run` for a reference of another form (scipy's DOP853).
+* :meth:`Solver.kernel_options` — the float array ``opts`` the kernel reads (step count,
+  tolerances, ...).
+
+The registry gives each solver the method names ``"<name>"`` (compiled where possible,
+else the reference), ``"<name>-compiled"`` and ``"<name>-<reference>"``
+(:data:`METHODS`, :func:`get_solver`). Nothing else changes when a solver is added.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
+
+import numpy as np
+
+from appell.errors import InvalidInputError
+from appell.simulate.solution import FELL, FINISHED, NON_FINITE
+
+if TYPE_CHECKING:  # pragma: no cover
+    from appell.simulate.events import FallEvent
+    from appell.simulate.saving import SaveAt
+
+__all__ = [
+    "BATCH_KERNEL",
+    "FIELD_KERNELS",
+    "METHODS",
+    "METRICS_KERNEL",
+    "SOLVERS",
+    "Solver",
+    "VectorField",
+    "get_solver",
+    "register",
+]
+
+VectorField = Callable[[float, np.ndarray], np.ndarray]
+
+#: ``field`` (the closed loop ``x' = f(x, k(t, x))`` of eq. 59), ``_finish`` and ``_save``.
+FIELD_KERNELS = '''
+
+@njit(**_JIT)
+def field(t, x, p, g, u, out):
+    """Closed-loop vector field x' = f(x, k(t, x)) (eq. 59)."""
+    control(t, x, p, g, u)
+    rhs(x, u, p, out)
+
+
+@njit(**_JIT)
+def _finish(t, x, p, g, xf, uf, xdf):
+    for i in range(N_STATES):
+        xf[i] = x[i]
+    field(t, x, p, g, uf, xdf)
+
+
+@njit(**_JIT)
+def _save(j, t, x, p, g, u, T, X, U):
+    """Save sample j (time, state and the input k(t, x)); returns j + 1."""
+    control(t, x, p, g, u)
+    T[j] = t
+    for i in range(N_STATES):
+        X[j, i] = x[i]
+    for i in range(N_INPUTS):
+        U[j, i] = u[i]
+    return j + 1
+'''
+
+#: ``_update_metrics``: peaks of |x|, |u| and the trapezoidal input work.
+METRICS_KERNEL = '''
+
+@njit(**_JIT)
+def _update_metrics(x, u, p, c, peak, dt, pw, fst):
+    """Peaks of |x|, |u| and the trapezoidal input work (fst[1] = int |P_j|, fst[2] = int P)."""
+    n = N_STATES
+    for i in range(n):
+        v = abs(x[i])
+        if v > peak[i]:
+            peak[i] = v
+    for j in range(N_INPUTS):
+        v = abs(u[j])
+        if v > peak[n + j]:
+            peak[n + j] = v
+    power_coeffs(x, p, c)
+    pa = 0.0
+    pn = 0.0
+    for j in range(N_INPUTS):
+        w = u[j] * c[j]
+        pa += abs(w)
+        pn += w
+    if dt > 0.0:
+        fst[1] += 0.5 * dt * (pw[0] + pa)
+        fst[2] += 0.5 * dt * (pw[1] + pn)
+    pw[0] = pa
+    pw[1] = pn
+'''
+
+#: ``solve_batch``: runs i = 0..N-1 of ``solver_core`` in parallel (one run is N = 1).
+BATCH_KERNEL = '''
+@njit(**_JIT_PARALLEL)
+def solve_batch(X0, P, G, t_final, dt, grid, save_every, opts, fall_idx, fall, store,
+                T, X, U, NS, XF, UF, XDF, IST, FST, PEAK, metrics):
+    """Runs i = 0..N-1 in parallel (rows of X0, P, G broadcast when they have one)."""
+    for k in prange(XF.shape[0]):
+        i = np.int64(k)
+        ix = i if X0.shape[0] > 1 else np.int64(0)
+        ip = i if P.shape[0] > 1 else np.int64(0)
+        ig = i if G.shape[0] > 1 else np.int64(0)
+        js = i if store else np.int64(0)
+        NS[i] = solver_core(X0[ix], P[ip], G[ig], t_final, dt, grid, save_every, opts, fall_idx,
+                            fall, store, T[js], X[js], U[js], XF[i], UF[i], XDF[i], IST[i],
+                            FST[i], PEAK[i], metrics)
+'''
+
+
+@dataclass(frozen=True)
+class Solver:
+    """Base class of the integration methods.
+
+    Attributes
+    ----------
+    name : str
+        Method name (``simulate(method=...)``).
+    order : int
+        Order of accuracy.
+    adaptive : bool
+        Whether the step size is controlled (saving on a time grid) or fixed (saving every
+        k-th step).
+    backend : str
+        ``"auto"`` (compiled where the model and controller allow it, else the reference),
+        ``"compiled"`` (or an error saying why not) or :attr:`reference` (the Python
+        reference).
+    """
+
+    name: str = ""
+    order: ClassVar[int] = 0
+    adaptive: ClassVar[bool] = False
+    backend: str = "auto"
+    #: Name of the reference backend (``"python"``, ``"scipy"``).
+    reference: ClassVar[str] = "python"
+    #: Numba source defining ``solver_core`` (see the module docstring).
+    kernel_source: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        if self.backend not in self.backends:
+            raise InvalidInputError(
+                f"backend={self.backend!r} is not available for {type(self).__name__}; "
+                f"choose one of {', '.join(self.backends)}."
+            )
+
+    @property
+    def backends(self) -> tuple[str, ...]:
+        """The backends this solver offers."""
+        return ("auto", "compiled", self.reference) if self.kernel_source else ("auto", self.reference)
+
+    # ------------------------------------------------------------------ compiled
+    def kernel(self) -> str:
+        """The numba source of ``solver_core`` (default: :attr:`kernel_source`)."""
+        return self.kernel_source
+
+    def kernel_options(self, t_final: float, dt: float) -> np.ndarray:
+        """Float array ``opts`` of the kernel (default: ``[number of fixed steps]``)."""
+        from appell.simulate.saving import fixed_steps
+
+        return np.array([float(fixed_steps(t_final, dt))])
+
+    # ------------------------------------------------------------------ reference
+    @staticmethod
+    def step(f: VectorField, t: float, x: np.ndarray, dt: float) -> np.ndarray:  # pragma: no cover - abstract
+        """One step of size ``dt`` from ``(t, x)`` (fixed-step methods)."""
+        raise NotImplementedError
+
+    def reference_run(
+        self, field: VectorField, x0: np.ndarray, t_final: float, dt: float, save: SaveAt, event: FallEvent
+    ) -> tuple[np.ndarray, np.ndarray, str, str]:
+        """The Python reference run: ``(t, x, status, message)``.
+
+        The default is the fixed-step loop over :meth:`step` with the same step sequence,
+        saving and fall event as the compiled kernels.
+        """
+        from appell.simulate.events import status_message
+        from appell.simulate.saving import fixed_steps
+
+        n_steps = fixed_steps(t_final, dt)
+        every = save.every
+        ts = [0.0]
+        xs = [x0.copy()]
+        x = x0.copy()
+        status = FINISHED
+        t_end = 0.0
+        for k in range(1, n_steps + 1):
+            t_prev = (k - 1) * dt
+            with np.errstate(all="ignore"):
+                try:
+                    x_new = self.step(field, t_prev, x, dt)
+                except (FloatingPointError, ValueError, ZeroDivisionError, np.linalg.LinAlgError):
+                    x_new = np.full_like(x, np.nan)
+            t_new = k * dt
+            if not np.all(np.isfinite(x_new)):
+                status = NON_FINITE
+                if ts[-1] != t_prev:
+                    ts.append(t_prev)
+                    xs.append(x.copy())
+                break
+            x = x_new
+            t_end = t_new
+            if event.fell(x):
+                status = FELL
+                ts.append(t_new)
+                xs.append(x.copy())
+                break
+            if k % every == 0 or k == n_steps:
+                ts.append(t_new)
+                xs.append(x.copy())
+        code = (FINISHED, FELL, NON_FINITE).index(status)
+        return np.array(ts), np.array(xs), status, status_message(code, 0, t_end, t_final, event)
+
+
+#: Registered solver classes by name.
+SOLVERS: dict[str, type[Solver]] = {}
+
+#: Method name -> (solver class, backend).
+METHODS: dict[str, tuple[type[Solver], str]] = {}
+
+S = TypeVar("S", bound=type[Solver])
+
+
+def register(cls: S) -> S:
+    """Class decorator: make a solver available as ``"<name>"``, ``"<name>-compiled"`` and
+    ``"<name>-<reference>"`` (see :data:`METHODS`)."""
+    name = cls.name if isinstance(cls.name, str) and cls.name else cls.__name__.lower()
+    SOLVERS[name] = cls
+    METHODS[name] = (cls, "auto")
+    if cls.kernel_source:
+        METHODS[f"{name}-compiled"] = (cls, "compiled")
+    METHODS[f"{name}-{cls.reference}"] = (cls, cls.reference)
+    return cls
+
+
+def get_solver(method: str | Solver, **options: Any) -> Solver:
+    """Solver instance from a method name (see :data:`METHODS`) or pass an instance through.
+
+    ``options`` (e.g. ``rtol``, ``atol``; ``None`` values are ignored) go to the solvers
+    that take them.
+    """
+    if isinstance(method, Solver):
+        return method
+    key = str(method).lower()
+    if key not in METHODS:
+        raise InvalidInputError(f"method={method!r} is not a known solver; choose one of {', '.join(METHODS)}.")
+    cls, backend = METHODS[key]
+    accepted = {f.name for f in dataclasses.fields(cls)}
+    opts = {k: v for k, v in options.items() if v is not None and k in accepted}
+    return cls(name=key, backend=backend, **opts)
+
+
+def check_tolerance(name: str, value: Any) -> float:
+    """A positive finite tolerance, else an error naming it."""
+    if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0):
+        raise InvalidInputError(f"{name}={value!r} must be a positive finite tolerance.")
+    return float(value)
