@@ -116,9 +116,9 @@ def test_pole_placement_round_trips(unicycle):
     Ab = closed_loop_matrix(unicycle, PD(), speed=5.0)
     poles = closed_loop_eigenvalues(Ab, unicycle)
     sols = pd_from_poles(unicycle, poles, speed=5.0)
-    assert any(np.allclose(s.gains, PD().gains, rtol=1e-6) for s in sols)
+    assert any(np.allclose(s.gains, PD(model=unicycle).gains, rtol=1e-6) for s in sols)
     back = place_pd(unicycle, poles, speed=5.0, near=PD(14, 14, 29, 14, 14, 14))
-    np.testing.assert_allclose(back.gains, PD().gains, rtol=1e-6)
+    np.testing.assert_allclose(back.gains, PD(model=unicycle).gains, rtol=1e-6)
     request = [-2.0, -3.0, -4.0 + 1.0j, -4.0 - 1.0j, -6.0, -8.0]
     pd = place_pd(unicycle, request, speed=5.0)
     got = closed_loop_eigenvalues(closed_loop_matrix(unicycle, pd, speed=5.0), unicycle)

@@ -221,9 +221,10 @@ def test_batch_refuses_trajectories_above_the_memory_budget(unicycle):
 
 def test_unsupported_cases_fall_back_or_explain(unicycle):
     x0 = _set2(unicycle)
+    pd = PD().bind(unicycle)
 
     def law(x: np.ndarray) -> np.ndarray:
-        return PD()(x)
+        return pd(x)
 
     sol = simulate(unicycle, x0, 0.05, 1e-3, law, method="rk4")
     assert sol.meta["backend"] == "python" and "no compiled form" in sol.meta["backend_reason"]

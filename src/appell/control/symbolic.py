@@ -28,6 +28,7 @@ __all__ = ["SymbolicController", "law_sources"]
 
 _LAW_FORMAT = "1"
 _memo: dict[str, tuple[str, str]] = {}
+_functions: dict[str, Any] = {}
 
 
 def law_sources(
@@ -100,9 +101,12 @@ class CompiledLaw(Controller):
 
     def _numpy(self) -> Any:
         if self._fn is None:
-            from appell.mechanics.codegen import compile_source
+            fn = _functions.get(self.sources[1])
+            if fn is None:
+                from appell.mechanics.codegen import compile_source
 
-            self._fn = compile_source(self.sources[1], "law")
+                fn = _functions[self.sources[1]] = compile_source(self.sources[1], "law")
+            self._fn = fn
         return self._fn
 
     def evaluate(self, t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
