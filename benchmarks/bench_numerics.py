@@ -11,7 +11,7 @@ The run: the unicycle of the seed paper with Table 2 parameters, theta0 = gamma0
   and called through ctypes; the loop is timed inside C (``clock_gettime``);
 * scipy ``solve_ivp`` RK45 and DOP853 over a ``sympy.lambdify``'d rhs (``cse=True``), and
   a Python RK4 loop over the same lambdified rhs;
-* our compiled RK4 and compiled DOP853 (:mod:`appell.simulate.compiled`);
+* our compiled RK4 and compiled DOP853 (:mod:`appell.simulate.solvers`, kernels called directly);
 * our batched runs (:func:`appell.simulate.simulate_batch`) in a subprocess whose peak
   RSS is measured, and the warm start of a new process.
 
@@ -53,7 +53,11 @@ if str(SRC) not in sys.path:
 
 from appell.control import PD  # noqa: E402
 from appell.models.unicycle import Unicycle  # noqa: E402
-from appell.simulate import compiled  # noqa: E402
+from appell.simulate import DOP853, RK4, FallEvent, SaveAt  # noqa: E402
+from appell.simulate.jit.module import call  # noqa: E402
+from appell.simulate.runner import run_compiled, run_module_of  # noqa: E402
+from appell.simulate.saving import fixed_steps  # noqa: E402
+from appell.simulate.solution import STATUS_NAMES  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
 T_FINAL = 20.0
@@ -157,7 +161,7 @@ def c_source(model: Unicycle, solve: str) -> str:
                 body.append(f"    const double M_{i}_{j} = {pr.doprint(m_expr[(i, j)])};")
         for i in range(n_s):
             body.append(f"    const double F_{i} = {pr.doprint(f_expr[i])};")
-        from appell.simulate.compiled import sparse_ldlt_statements
+        from appell.simulate.jit.emit import sparse_ldlt_statements
 
         names = {"M": "M", "F": "F", "L": "L", "d": "d", "i": "i", "y": "y", "s": "s"}
         for target, expr in sparse_ldlt_statements(n_s, nz, set(range(n_s)), names):
@@ -431,31 +435,30 @@ def main(argv: list[str] | None = None) -> int:
     info = machine()
     model = Unicycle()
     x0 = model.initial_state(5.0, 8 * DEG, 8 * DEG, 8 * DEG)
-    pd = PD()
+    pd = PD().bind(model)
     gains = np.array(pd.gains)
-    ctrl = compiled.controller_arguments(model, pd)
-    assert not isinstance(ctrl, str)
-    mod = compiled.kernels(model)
+    g = pd.kernel().gains
+    mod_rk = run_module_of(model, RK4(), pd)
+    mod_dop = run_module_of(model, DOP853(), pd)
     n, m = model.n_states, model.n_inputs
-    fidx = np.array([6, 7], dtype=np.int64)
+    fidx = FallEvent.from_model(model).indices
     print(f"[bench] machine: {info['cpu']}, {info['cores']} cores, load {info['load_average_start']}")
 
     # ---- compiled kernels, called directly (the integration loop only)
     def numba_rk4(dt: float) -> tuple[float, np.ndarray, str]:
-        steps = compiled.rk4_steps(T_FINAL, dt)
+        steps = fixed_steps(T_FINAL, dt)
         T, X, U = np.empty(1), np.empty((1, n)), np.empty((1, m))
         xf, uf, xdf = np.empty(n), np.empty(m), np.empty(n)
         ist, fst, peak = np.zeros(5, np.int64), np.zeros(4), np.zeros(n + m)
         args = (
             x0,
             model.p,
-            ctrl.gains,
-            ctrl.K,
-            ctrl.x_ref,
-            ctrl.u_ref,
+            g,
+            T_FINAL,
             dt,
-            steps,
+            np.zeros(1),
             1,
+            np.array([float(steps)]),
             fidx,
             FALL,
             False,
@@ -470,11 +473,11 @@ def main(argv: list[str] | None = None) -> int:
             peak,
             False,
         )
-        fn = mod.rk4_core_pd
-        compiled._call(mod, "rk4_core_pd", *args)
+        fn = mod_rk.solver_core
+        call(mod_rk, "solver_core", *args)
         t0 = time.perf_counter()
         fn(*args)
-        return time.perf_counter() - t0, xf.copy(), compiled.STATUS_NAMES[int(ist[0])]
+        return time.perf_counter() - t0, xf.copy(), STATUS_NAMES[int(ist[0])]
 
     grid = np.array([0.0, T_FINAL])
 
@@ -485,15 +488,12 @@ def main(argv: list[str] | None = None) -> int:
         args = (
             x0,
             model.p,
-            ctrl.gains,
-            ctrl.K,
-            ctrl.x_ref,
-            ctrl.u_ref,
+            g,
+            T_FINAL,
             T_FINAL,
             grid,
-            rtol,
-            atol,
-            10_000_000,
+            1,
+            np.array([rtol, atol, 1e7]),
             fidx,
             FALL,
             False,
@@ -508,9 +508,9 @@ def main(argv: list[str] | None = None) -> int:
             peak,
             False,
         )
-        compiled._call(mod, "dop853_core_pd", *args)
+        call(mod_dop, "solver_core", *args)
         t0 = time.perf_counter()
-        mod.dop853_core_pd(*args)
+        mod_dop.solver_core(*args)
         return time.perf_counter() - t0, xf.copy(), int(ist[3])
 
     numba_rk4(1e-2)
@@ -569,8 +569,12 @@ def main(argv: list[str] | None = None) -> int:
     from appell.simulate import simulate
 
     sim_time, _ = best_of(lambda: simulate(model, x0, T_FINAL, 1e-3, pd, method="rk4"), reps)
+    event = FallEvent.from_model(model, FALL)
     kernel_store, _ = best_of(
-        lambda: compiled.run_rk4(model, x0, ctrl, T_FINAL, 1e-3, fall_idx=[6, 7], fall=FALL), reps
+        lambda: run_compiled(
+            model, RK4(), pd, event, SaveAt(), T_FINAL, 1e-3, x0[None, :], model.p[None, :], g[None, :]
+        ),
+        reps,
     )
 
     # ---- work-precision
@@ -578,7 +582,7 @@ def main(argv: list[str] | None = None) -> int:
     field = lambdified_field(model)
     from scipy.integrate import solve_ivp
 
-    from appell.simulate.core import closed_loop_field
+    from appell.simulate import closed_loop_field
 
     appell_field, _ = closed_loop_field(model, pd)
     series: dict[str, list[dict[str, Any]]] = {}
@@ -599,7 +603,7 @@ def main(argv: list[str] | None = None) -> int:
             time=tt,
             x=xf,
             status=status,
-            n_fev=4 * compiled.rk4_steps(T_FINAL, dt),
+            n_fev=4 * fixed_steps(T_FINAL, dt),
         )
     # (the closed loop limits DOP853's step by stability: loose tolerances are accurate)
     dop_tols = [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12] if not quick else [1e-4, 1e-6, 1e-9]
@@ -641,7 +645,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     py_dts = [4e-3, 2e-3, 1e-3] if not quick else [4e-3]
     for dt in py_dts:
-        steps_py = compiled.rk4_steps(T_FINAL, dt)
+        steps_py = fixed_steps(T_FINAL, dt)
         t0 = time.perf_counter()
         xf = python_rk4(field, x0, dt, steps_py)
         add("Python RK4 + lambdify", setting=f"dt={dt:g}", time=time.perf_counter() - t0, x=xf, n_fev=4 * steps_py)
@@ -762,7 +766,7 @@ def markdown(r: dict[str, Any]) -> str:
                 f"{c['time'] / rk['appell_compiled_kernel']:.2f} |"
             )
     lines += [
-        f"| appell `compiled.run_rk4` saving 20,001 samples and inputs | "
+        f"| appell `runner.run_compiled` (RK4) saving 20,001 samples and inputs | "
         f"{rk['appell_compiled_run_rk4_with_saving'] * 1e3:.2f} | "
         f"{rk['appell_compiled_run_rk4_with_saving'] / rk['appell_compiled_kernel']:.2f} |",
         f"| appell `simulate(method='rk4')` (+ Solution, derived columns) | "

@@ -193,9 +193,7 @@ class OpenLoop(Controller):
         m = model.n_inputs
         u = np.zeros(m) if self.u is None else self.u
         if u.shape != (m,) or not np.all(np.isfinite(u)):
-            raise InvalidInputError(
-                f"u has shape {u.shape}; expected ({m},) finite inputs {tuple(model.input_names)}."
-            )
+            raise InvalidInputError(f"u has shape {u.shape}; expected ({m},) finite inputs {tuple(model.input_names)}.")
         return OpenLoop(u, m)
 
     def _value(self) -> np.ndarray:

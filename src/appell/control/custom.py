@@ -73,7 +73,8 @@ class CompiledFunction(Controller):
             src = textwrap.dedent(inspect.getsource(self.py_func))
         except (OSError, TypeError):
             raise InvalidInputError(
-                f"the source of {self.py_func!r} is not available; define the law in a file (or use SymbolicController)."
+                f"the source of {self.py_func!r} is not available; define the law in a file "
+                "(or use SymbolicController)."
             ) from None
         lines = src.splitlines()
         while lines and lines[0].lstrip().startswith("@"):

@@ -21,7 +21,8 @@ from appell.analysis.linear import (
     closed_loop_matrix,
     controllability,
 )
-from appell.control.laws import PD, StateFeedback
+from appell.control.laws import StateFeedback
+from appell.control.pd import PD
 from appell.errors import AppellError, InvalidInputError
 
 __all__ = [
@@ -32,6 +33,7 @@ __all__ = [
     "place_full_state",
     "place_pd",
 ]
+
 
 class PolePlacementError(AppellError, ValueError):
     """The requested closed-loop poles cannot be reached by the controller's gains."""

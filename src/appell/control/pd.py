@@ -3,12 +3,15 @@
 A model lists its channels in :attr:`~appell.models.base.Model.pd_channels`, each
 ``(suffix, input, angle)``: the input is driven by the angle and its rate,
 ``input = p_<suffix> angle + d_<suffix> angle'`` (eq. 67), with the rate from the model's
-own kinematic equations ``q' = W(q) sigma`` (eq. 19). For the unicycle the channels are
-``(w, M_w, gamma)``, ``(b, M_b, theta)``, ``(s, M_s, psi)``, and the rates of eq. 19 turn
-eq. 67 into eq. 68 (``gamma' = sigma4 - sigma3 tan(theta)``, ``theta' = sigma1``,
-``psi' = sigma3 / cos(theta)``) — derived, not written by hand. The law is emitted as a
+own kinematic equations ``q' = W(q) sigma`` (eq. 19). For the unicycle (pitch by the wheel
+motor, tilt by the balancing flywheel, yaw by the steering flywheel) the rates of eq. 19
+turn eq. 67 into eq. 68 — derived, not written by hand. The law is emitted as a
 :class:`~appell.control.symbolic.SymbolicController` would be: a numba kernel with the
 gains as run-time arguments and a NumPy reference with the exact Jacobian.
+
+>>> from appell.models.unicycle import Unicycle
+>>> Unicycle.pd_channels
+(('w', 'M_w', 'gamma'), ('b', 'M_b', 'theta'), ('s', 'M_s', 'psi'))
 """
 
 from __future__ import annotations
@@ -164,9 +167,7 @@ def resolve_gains(
 ) -> tuple[float, ...]:
     """The full gain tuple from positional and named gains and the model's defaults."""
     if len(positional) > len(names):
-        raise InvalidInputError(
-            f"PD got {len(positional)} gains; {owner} has {len(names)} ({', '.join(names)})."
-        )
+        raise InvalidInputError(f"PD got {len(positional)} gains; {owner} has {len(names)} ({', '.join(names)}).")
     unknown = [k for k in named if k not in names]
     if unknown:
         raise InvalidInputError(f"unknown PD gain {unknown[0]!r} for {owner}; its gains are {', '.join(names)}.")

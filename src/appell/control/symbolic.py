@@ -1,7 +1,7 @@
 """Laws written as sympy expressions of the model's states, compiled for both paths.
 
 :class:`SymbolicController` takes one expression per input in the model's state symbols
-(matched by name: ``sympy.Symbol("theta")``), its parameters (``R``, ...), named gains and
+(matched by name: ``sympy.Symbol("<state name>")``), its parameters, named gains and
 optionally the time ``t``. Binding it to a model emits, once, the numba kernel
 ``control(t, x, p, g, u)`` and a vectorised NumPy reference with the exact Jacobian
 ``du/dx`` (by :mod:`appell.simulate.jit.emit`); the gains are the run-time array ``g``, so
@@ -140,7 +140,7 @@ class SymbolicController(Controller):
     ----------
     expressions : sequence of sympy expressions
         One per input of the model, in its input order, in symbols named like the model's
-        states and parameters (``sympy.Symbol("theta")``), the gains and the time.
+        states and parameters (``sympy.Symbol("<name>")``), the gains and the time.
     gains : mapping of str to float, optional
         Values of the other symbols (run-time gains: a batch may vary them).
     time : str

@@ -163,7 +163,7 @@ def simulate(
     Parameters
     ----------
     model : Model
-        E.g. :class:`appell.models.unicycle.Unicycle`.
+        Any :class:`~appell.models.base.Model` (e.g. ``create_model("unicycle")``).
     x0 : array_like, shape (n,)
         Initial state (eq. 73 via ``model.initial_state``).
     t_final : float
@@ -188,8 +188,8 @@ def simulate(
     u : array_like or callable, optional
         Open-loop input (constant or ``u(t, x)``) when no controller is given.
     fall_angle : float, optional
-        Limit of the model's fall condition (``model.fall``, e.g. |theta| and |gamma| of
-        the unicycle) in rad; the run stops with status ``"fell"`` once it is reached.
+        Limit of the model's fall condition (``model.fall``, e.g. the lean angles) in
+        rad; the run stops with status ``"fell"`` once it is reached.
         Default: the model's (80 degrees for the unicycle).
     save_every : int
         Keep every ``save_every``-th step.
@@ -201,9 +201,7 @@ def simulate(
     Solution
     """
     save = SaveAt(every=save_every)
-    run = prepare(
-        model, t_final, dt, controller, method, u=u, fall_angle=fall_angle, save=save, rtol=rtol, atol=atol
-    )
+    run = prepare(model, t_final, dt, controller, method, u=u, fall_angle=fall_angle, save=save, rtol=rtol, atol=atol)
     n_saved = fixed_steps(run.t_final, run.dt) // save_every + 2
     if n_saved * (model.n_states + model.n_inputs + 1) * 8 > MAX_SAVED_BYTES:
         raise InvalidInputError(
@@ -341,7 +339,7 @@ def simulate_batch(
     Parameters
     ----------
     model : Model
-        E.g. :class:`appell.models.unicycle.Unicycle`; its parameters are the default set.
+        Any :class:`~appell.models.base.Model`; its parameters are the default set.
     X0 : array_like, shape (N, n) or (n,)
         Initial states (one row is shared by all runs).
     t_final : float
@@ -426,8 +424,6 @@ def simulate_batch(
             f"threads={threads!r} must be an integer in 1..{numba.config.NUMBA_NUM_THREADS} "
             "(numba's thread pool size, NUMBA_NUM_THREADS)."
         )
-    if N > 1 and X.shape[0] == 1 and P.shape[0] == 1 and G.shape[0] == 1:
-        X = np.ascontiguousarray(np.repeat(X, N, axis=0))
     out = run_compiled(
         model, run.solver, run.controller, run.event, saving, run.t_final, run.dt, X, P, G,
         metrics=True, threads=threads, chunksize=chunksize, fill=math.nan,

@@ -33,14 +33,14 @@ REASONS = {
 }
 
 #: Numba source of the event test ``|x_i| >= fall`` for ``i`` in ``fall_idx``.
-FALL_KERNEL = '''
+FALL_KERNEL = """
 @njit(**_JIT)
 def _fell(x, fall_idx, fall):
     for ii in range(fall_idx.shape[0]):
         if abs(x[fall_idx[ii]]) >= fall:
             return True
     return False
-'''
+"""
 
 
 @dataclass(frozen=True)
@@ -114,7 +114,7 @@ class FallEvent:
             )
 
     def text(self) -> str:
-        """``"|theta| or |gamma| reached 80 deg"``."""
+        """``"|<state>| or |<state>| reached <limit> deg"`` for the monitored states."""
         names = " or ".join(f"|{s}|" for s in self.states)
         return f"{names} reached {math.degrees(self.limit):.4g} deg"
 

@@ -11,8 +11,8 @@ model's summary metrics (:meth:`BatchResult.metrics`) from the model's declarati
 from __future__ import annotations
 
 import csv
-import math
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -232,7 +232,7 @@ class BatchResult:
     ----------
     status_code : ndarray of int8, shape (N,)
         Index into :data:`STATUS_NAMES`: 0 ``"finished"``, 1 ``"fell"`` (the model's fall
-        condition, e.g. |theta| or |gamma| of the unicycle reached ``fall_angle``), 2
+        condition, e.g. a lean angle reached ``fall_angle``), 2
         ``"non-finite"`` (NaN/inf, or the adaptive solver gave up).
     t_end : ndarray, shape (N,)
         Time at which each run ended (s): ``t_final``, the fall time or the last finite step.
@@ -242,8 +242,8 @@ class BatchResult:
         Largest ``|x_i|`` and ``|u_j|`` over the integration points (every fixed step; every
         accepted step of an adaptive solver).
     energy_abs, energy_net : ndarray, shape (N,)
-        Input work (J). With the power of input ``j``, ``P_j = u_j dP/du_j`` (for the
-        unicycle ``M_w (phi' - gamma')``, ``M_b alpha'``, ``M_s beta'``),
+        Input work (J). With the power of input ``j``, ``P_j = u_j dP/du_j`` (a motor
+        torque times the relative rate it drives),
         ``energy_abs = int sum_j |P_j| dt`` (no regeneration) and
         ``energy_net = int sum_j P_j dt`` (the net work, equal to the change of the total
         energy ``T + V`` for ideal rolling), by the trapezoidal rule over the integration
@@ -330,7 +330,7 @@ class BatchResult:
         """Summary metrics per run, shape (N,) each.
 
         ``peak_abs_<state>`` for the model's reported states (``model.reported_states()``,
-        e.g. the unicycle's theta, gamma and psi, rad), ``peak_abs_<input>`` for each input,
+        e.g. the unicycle's three body angles, rad), ``peak_abs_<input>`` for each input,
         ``final_<column>`` for each derived column of the model at ``t_end`` (e.g.
         ``final_speed`` = ``R phi'`` of Fig. 6(h), ``final_alpha_dot`` of Fig. 7),
         ``motor_energy_abs`` and ``motor_energy_net`` (J, see the class docstring; for
@@ -362,7 +362,12 @@ class BatchResult:
                 if finite.size
                 else {"min": math.nan, "max": math.nan, "mean": math.nan}
             )
-        return {"n_runs": self.n_runs, "counts": self.counts(), "wall_time": self.meta.get("wall_time"), "metrics": rows}
+        return {
+            "n_runs": self.n_runs,
+            "counts": self.counts(),
+            "wall_time": self.meta.get("wall_time"),
+            "metrics": rows,
+        }
 
     def solution(self, i: int) -> Solution:
         """Run ``i`` as a :class:`Solution` (needs ``save="all"``)."""

@@ -420,4 +420,3 @@ class DOP853(Solver):
             keep = np.argmin(finite) if not np.all(finite) else len(t)
             return t[:keep], x[:keep], NON_FINITE, f"the adaptive solver failed: {res.message}"
         return t, x, FINISHED, status_message(0, 0, t_final, t_final, event)
-
