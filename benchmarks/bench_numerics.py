@@ -309,7 +309,7 @@ def lambdified_field(model: Unicycle) -> Callable[[float, np.ndarray], np.ndarra
         [sym.state, sym.inputs, sym.params], [sym.mass_matrix, sym.forcing, sym.qdot], modules="numpy", cse=True
     )
     p = [float(v) for v in model.p]
-    g = PD().gains
+    g = PD().bind(model).gains
 
     def field(t: float, x: np.ndarray) -> np.ndarray:
         th = x[6]

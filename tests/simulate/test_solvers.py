@@ -49,10 +49,12 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
         _update_metrics(x, u, p, c, peak, 0.0, pw, fstat)
     for k in range(1, n_steps + 1):
         t_prev = (k - 1) * dt
-        field(t_prev, x, p, g, u, k1)
+        control(t_prev, x, p, g, u)
+        rhs(x, u, p, k1)
         for i in range(n):
             tmp[i] = x[i] + dt * k1[i]
-        field(t_prev + dt, tmp, p, g, u, k2)
+        control(t_prev + dt, tmp, p, g, u)
+        rhs(tmp, u, p, k2)
         finite = True
         for i in range(n):
             tmp[i] = x[i] + 0.5 * dt * (k1[i] + k2[i])

@@ -23,7 +23,7 @@ from appell.errors import InvalidInputError, InvalidParameterError, InvalidState
 from appell.simulate.events import FallEvent, status_message
 from appell.simulate.runner import compiled_reason, run_compiled, run_reference
 from appell.simulate.saving import SaveAt, fixed_steps
-from appell.simulate.solution import STATUS_NAMES, BatchResult, Solution
+from appell.simulate.solution import STATUS_NAMES, BatchResult, LazyColumns, Solution
 from appell.simulate.solvers import Solver, get_solver
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -239,7 +239,7 @@ def simulate(
         meta["backend_reason"] = run.reason
     sol = Solution(t, x, inputs, status, message, tuple(model.state_names), tuple(model.input_names), meta)
     if len(t):
-        sol.meta["derived"] = model.derived_columns(x, inputs)
+        sol.meta["derived"] = LazyColumns(lambda: model.derived_columns(x, inputs))
     return sol
 
 

@@ -12,6 +12,7 @@ about how a run ended is written here once (:func:`status_message`).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -55,11 +56,16 @@ class FallEvent:
         Their positions in the state vector.
     limit : float
         ``|x_i| >= limit`` ends the run with status ``"fell"`` (``inf`` when none).
+    function : callable, optional
+        The condition's extra predicate ``fell(x) -> bool``
+        (:attr:`~appell.models.protocol.FallCondition.function`), evaluated by the Python
+        reference solvers only; the compiled kernels test the ``|x_i| >= limit`` form.
     """
 
     states: tuple[str, ...]
     indices: np.ndarray
     limit: float
+    function: Callable[[np.ndarray], bool] | None = None
 
     @classmethod
     def from_model(cls, model: Model, limit: float | None = None) -> FallEvent:
@@ -88,11 +94,13 @@ class FallEvent:
         if not (lim > 0 and math.isfinite(lim)):
             raise InvalidInputError(f"fall_angle={value!r} must be a positive finite limit.")
         idx = np.asarray(cond.indices(model.state_names), dtype=np.int64)
-        return cls(tuple(cond.states), idx, lim)
+        return cls(tuple(cond.states), idx, lim, cond.function)
 
     def fell(self, x: np.ndarray) -> bool:
-        """Whether the state ``x`` has reached the limit."""
-        return bool(len(self.indices)) and bool(np.any(np.abs(x[self.indices]) >= self.limit))
+        """Whether the state ``x`` has reached the limit (or meets the extra predicate)."""
+        if len(self.indices) and bool(np.any(np.abs(x[self.indices]) >= self.limit)):
+            return True
+        return self.function is not None and bool(self.function(x))
 
     def distance(self, x: np.ndarray) -> float:
         """``limit - max |x_i|``: positive inside, zero on the event (for scipy's events)."""

@@ -56,6 +56,8 @@ def compiled_reason(model: Model, solver: Solver, controller: Controller) -> str
 
     if not solver.kernel_source:
         return f"{type(solver).__name__} has no compiled kernel"
+    if model.fall is not None and model.fall.function is not None:
+        return "the model's fall condition has a Python predicate, evaluated by the reference solvers only"
     return model_reason(model) or controller.compiled_reason()
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -24,13 +25,36 @@ from appell.errors import InvalidInputError
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
-__all__ = ["FELL", "FINISHED", "NON_FINITE", "STATUS_NAMES", "BatchResult", "Solution"]
+__all__ = ["FELL", "FINISHED", "NON_FINITE", "STATUS_NAMES", "BatchResult", "LazyColumns", "Solution"]
 
 FINISHED = "finished"
 FELL = "fell"
 NON_FINITE = "non-finite"
 #: Status codes of the solvers (index -> status string).
 STATUS_NAMES = (FINISHED, FELL, NON_FINITE)
+
+
+class LazyColumns(Mapping[str, np.ndarray]):
+    """Named columns computed on first access (the model's derived columns of a run)."""
+
+    def __init__(self, compute: Callable[[], Mapping[str, np.ndarray]]) -> None:
+        self._compute: Callable[[], Mapping[str, np.ndarray]] | None = compute
+        self._values: Mapping[str, np.ndarray] = {}
+
+    def _get(self) -> Mapping[str, np.ndarray]:
+        if self._compute is not None:
+            self._values = dict(self._compute())
+            self._compute = None
+        return self._values
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self._get()[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._get())
+
+    def __len__(self) -> int:
+        return len(self._get())
 
 
 @dataclass
@@ -53,7 +77,9 @@ class Solution:
         Human-readable account of how the run ended.
     state_names, input_names : tuple of str
     meta : dict
-        Model name and parameters, controller, solver and options.
+        Model name and parameters, controller, solver and options; ``meta["derived"]``
+        holds the model's derived columns (``model.derived_columns``), computed on first
+        access.
     """
 
     t: np.ndarray

@@ -16,6 +16,8 @@ subclass of :class:`Solver` decorated with :func:`register`:
   reason)``, ``fstat[0] = t_end``; it returns the number of saved samples. It may call
   ``rhs(x, u, p, out)``, ``control(t, x, p, g, u)``, ``field(t, x, p, g, u, out)``,
   ``_save(j, t, x, p, g, u, T, X, U)`` and the constants ``N_STATES``, ``N_INPUTS``.
+  In the stage loop call ``control`` and ``rhs`` directly: LLVM does not inline the
+  ``field`` wrapper around the large rhs, and the call costs about half the speed.
 * ``step`` (fixed-step methods) — one step of the Python reference, or
   :meth:`Solver.reference_run` for a reference of another form (scipy's DOP853).
 * :meth:`Solver.kernel_options` — the float array ``opts`` the kernel reads (step count,

@@ -107,13 +107,15 @@ def _dop_stages(t, y, f, h, p, g, u, Ks, tmp, ynew, fnew):
             for r in range(s):
                 acc += Ks[r, i] * DOP_A[s, r]
             tmp[i] = y[i] + acc * h
-        field(t + DOP_C[s] * h, tmp, p, g, u, Ks[s])
+        control(t + DOP_C[s] * h, tmp, p, g, u)
+        rhs(tmp, u, p, Ks[s])
     for i in range(n):
         acc = 0.0
         for r in range(12):
             acc += Ks[r, i] * DOP_B[r]
         ynew[i] = y[i] + h * acc
-    field(t + h, ynew, p, g, u, fnew)
+    control(t + h, ynew, p, g, u)
+    rhs(ynew, u, p, fnew)
     for i in range(n):
         Ks[12, i] = fnew[i]
 
@@ -128,7 +130,8 @@ def _dop_dense(t, y, ynew, fnew, h, p, g, u, Ks, tmp, Fd):
             for r in range(s):
                 acc += Ks[r, i] * DOP_A[s, r]
             tmp[i] = y[i] + acc * h
-        field(t + DOP_C[s] * h, tmp, p, g, u, Ks[s])
+        control(t + DOP_C[s] * h, tmp, p, g, u)
+        rhs(tmp, u, p, Ks[s])
     for i in range(n):
         dy = ynew[i] - y[i]
         Fd[0, i] = dy
@@ -186,7 +189,8 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
         if store:
             j = _save(j, grid[jg], y, p, g, u, T, X, U)
         jg += 1
-    field(0.0, y, p, g, u, f)
+    control(0.0, y, p, g, u)
+    rhs(y, u, p, f)
     nfev += 1
     # initial step (Hairer, Norsett, Wanner II.4, as scipy's select_initial_step)
     interval = t_final
@@ -199,7 +203,8 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
     h0 = min(h0, interval)
     for i in range(n):
         tmp[i] = y[i] + h0 * f[i]
-    field(h0, tmp, p, g, u, fnew)
+    control(h0, tmp, p, g, u)
+    rhs(tmp, u, p, fnew)
     nfev += 1
     for i in range(n):
         yk[i] = fnew[i] - f[i]

@@ -53,16 +53,20 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
         _update_metrics(x, u, p, c, peak, 0.0, pw, fstat)
     for k in range(1, n_steps + 1):
         t_prev = (k - 1) * dt
-        field(t_prev, x, p, g, u, k1)
+        control(t_prev, x, p, g, u)
+        rhs(x, u, p, k1)
         for i in range(n):
             tmp[i] = x[i] + h2 * k1[i]
-        field(t_prev + h2, tmp, p, g, u, k2)
+        control(t_prev + h2, tmp, p, g, u)
+        rhs(tmp, u, p, k2)
         for i in range(n):
             tmp[i] = x[i] + h2 * k2[i]
-        field(t_prev + h2, tmp, p, g, u, k3)
+        control(t_prev + h2, tmp, p, g, u)
+        rhs(tmp, u, p, k3)
         for i in range(n):
             tmp[i] = x[i] + dt * k3[i]
-        field(t_prev + dt, tmp, p, g, u, k4)
+        control(t_prev + dt, tmp, p, g, u)
+        rhs(tmp, u, p, k4)
         nfev += 4
         acc = 0.0
         for i in range(n):
