@@ -164,3 +164,21 @@ def test_rolling_disc_falls_by_its_own_condition_compiled():
     np.testing.assert_allclose(metrics["final_phi_dot"], res.xdot_final[:, 7])
     with pytest.raises(InvalidInputError, match="theta"):
         simulate(disc, x0, 1.0, 1e-3, fall_angle=math.pi / 2)
+
+
+def test_save_at_explicit_times(unicycle):
+    from appell.control import PD
+    from appell.simulate import SaveAt
+
+    ts = [0.0, 0.013, 0.1, 0.25]
+    x0 = unicycle.initial_state(5.0, 4 * DEG, 4 * DEG, 4 * DEG)
+    fast = simulate(unicycle, x0, 0.25, 1e-3, PD(), method="dop853", saveat=SaveAt(ts=ts))
+    ref = simulate(unicycle, x0, 0.25, 1e-3, PD(), method="dop853-scipy", saveat=SaveAt(ts=ts))
+    assert fast.meta["backend"] == "compiled"
+    np.testing.assert_array_equal(fast.t, ts)
+    np.testing.assert_allclose(ref.t, ts)
+    assert _close(fast.x, ref.x) < 1e-9
+    with pytest.raises(InvalidInputError, match="fixed step"):
+        simulate(unicycle, x0, 0.25, 1e-3, PD(), method="rk4", saveat=SaveAt(ts=ts))
+    with pytest.raises(InvalidInputError, match="increasing"):
+        SaveAt(ts=[0.2, 0.1])

@@ -136,7 +136,7 @@ def pd_from_poles(
             "PD law cannot reach them (try other poles, or full-state feedback)."
         )
     found.sort(key=lambda g: float(np.linalg.norm(g)))
-    return [PD(*map(float, g)) for g in found]
+    return [PD(*map(float, g), model=model) for g in found]
 
 
 def place_pd(
@@ -176,7 +176,7 @@ def place_pd(
     sols = pd_from_poles(model, poles, speed, omega_b, omega_s)
     if near is None:
         return sols[0]
-    ref = np.array(near.gains)
+    ref = np.array(near.bind(model).gains)
     return min(sols, key=lambda c: float(np.linalg.norm(np.array(c.gains) - ref)))
 
 

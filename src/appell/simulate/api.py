@@ -157,6 +157,7 @@ def simulate(
     save_every: int = 1,
     rtol: float | None = None,
     atol: float | None = None,
+    saveat: SaveAt | None = None,
 ) -> Solution:
     """Simulate the nonlinear (closed-loop) model from ``x0``.
 
@@ -195,14 +196,30 @@ def simulate(
         Keep every ``save_every``-th step.
     rtol, atol : float, optional
         Tolerances of the adaptive solver (defaults 1e-10, 1e-12).
+    saveat : SaveAt, optional
+        Which samples to keep, in place of ``save_every``: ``SaveAt(every=k)``, or
+        ``SaveAt(ts=times)`` (explicit save times; adaptive solvers).
 
     Returns
     -------
     Solution
     """
-    save = SaveAt(every=save_every)
+    save = SaveAt(every=save_every) if saveat is None else saveat
+    if save.final:
+        raise InvalidInputError(
+            "simulate keeps the trajectory; for final states only use simulate_batch(save='final')."
+        )
     run = prepare(model, t_final, dt, controller, method, u=u, fall_angle=fall_angle, save=save, rtol=rtol, atol=atol)
-    n_saved = fixed_steps(run.t_final, run.dt) // save_every + 2
+    if save.ts is not None and not run.solver.adaptive:
+        raise InvalidInputError(
+            f"{type(run.solver).__name__} has a fixed step and saves every k-th step; use SaveAt(every=k) "
+            "or an adaptive solver (method='dop853') for explicit save times."
+        )
+    n_saved = (
+        len(save.grid(run.t_final, run.dt))
+        if save.ts is not None
+        else fixed_steps(run.t_final, run.dt) // save.every + 2
+    )
     if n_saved * (model.n_states + model.n_inputs + 1) * 8 > MAX_SAVED_BYTES:
         raise InvalidInputError(
             f"t_final={run.t_final:g} s at dt={run.dt:g} s saves {n_saved:,} samples, more than "
