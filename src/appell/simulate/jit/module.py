@@ -344,7 +344,8 @@ def run_module(model: Any, solver_source: str, solver_name: str, control_source:
 
     cls = _cls(model)
     base = model_module(cls)
-    key = cache.digest("appell-run", str(_FORMAT), module_key(cls), solver_source, control_source)
+    shared = (FALL_KERNEL, METRICS_KERNEL, FIELD_KERNELS, BATCH_KERNEL, _PRELUDE)
+    key = cache.digest("appell-run", str(_FORMAT), module_key(cls), solver_source, control_source, *shared)
     tag = "".join(c if c.isalnum() else "_" for c in f"{solver_name}_{control_tag}").lower()
     name = f"appell_run_{cls.__name__.lower()}_{tag}_{key[:16]}"
     with _lock:
