@@ -12,7 +12,7 @@ compiled kernels can run the case; :mod:`appell.simulate.runner` then runs it. A
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -149,7 +149,7 @@ def simulate(
     x0: Any,
     t_final: float,
     dt: float = 1e-3,
-    controller: Any = None,
+    controller: Controller | Callable[[np.ndarray], np.ndarray] | None = None,
     method: str | Solver = "rk4",
     *,
     u: Any = None,
@@ -336,7 +336,7 @@ def simulate_batch(
     X0: Any,
     t_final: float = 20.0,
     dt: float = 1e-3,
-    controller: Any = _DEFAULT,
+    controller: Controller | object | None = _DEFAULT,
     method: str | Solver = "rk4",
     save: str = "final",
     *,
