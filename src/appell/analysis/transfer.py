@@ -63,9 +63,9 @@ def _minimal_tf(A: np.ndarray, B: np.ndarray, C: np.ndarray, tol: float) -> Any:
     Removing the uncontrollable/unobservable states first (orthogonal Krylov bases)
     cancels the pole-zero pairs at the origin exactly, without slycot.
     """
+    import control
     from scipy.signal import ss2tf
 
-    import control
     from appell.analysis.linear import controllability
 
     V = controllability(A, B, tol=tol).basis
