@@ -239,14 +239,18 @@ def _csv_inputs(info: dict[str, str], meta: dict[str, Any]) -> tuple[str, ...]:
     """Input columns of a CSV: its ``# inputs:`` line, else the inputs of its model."""
     if "inputs" in info:
         return tuple(n for n in info["inputs"].split(",") if n)
-    name = meta.get("model_name")
-    if isinstance(name, str):
-        try:
-            from appell.models.registry import model_class
+    try:
+        from appell.models.registry import available_models, model_class
 
+        name = meta.get("model_name")
+        if isinstance(name, str):
             return tuple(model_class(name).input_names)
-        except Exception:  # an unknown model: every column is a state
-            return ()
+        for key in available_models():  # files written before "# inputs:": the model's class name
+            cls = model_class(key)
+            if cls.__name__ == meta.get("model"):
+                return tuple(cls.input_names)
+    except Exception:  # an unknown model: every column is a state
+        pass
     return ()
 
 
