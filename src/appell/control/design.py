@@ -21,7 +21,8 @@ from appell.analysis.linear import (
     closed_loop_matrix,
     controllability,
 )
-from appell.control.laws import PD, StateFeedback
+from appell.control.laws import StateFeedback
+from appell.control.pd import PD
 from appell.errors import AppellError, InvalidInputError
 
 __all__ = [
@@ -32,8 +33,6 @@ __all__ = [
     "place_full_state",
     "place_pd",
 ]
-
-_GAIN_NAMES = ("p_w", "d_w", "p_b", "d_b", "p_s", "d_s")
 
 
 class PolePlacementError(AppellError, ValueError):
@@ -80,7 +79,7 @@ def pd_from_poles(
 
     Parameters
     ----------
-    model : Unicycle
+    model : Model
     poles : sequence of 6 complex
         Desired roots of p(lambda) (eq. 71); complex ones in conjugate pairs.
     speed, omega_b, omega_s : float
@@ -117,7 +116,7 @@ def pd_from_poles(
 
     rng = np.random.default_rng(seed)
     magnitude = max(1.0, float(np.max(np.abs(target_poles))))
-    guesses = [np.array(PD().gains)]
+    guesses = [np.array(PD().bind(model).gains)]
     for _ in range(starts - 1):
         guesses.append(rng.uniform(-1, 1, 6) * 10 ** rng.uniform(0, math.log10(10 * magnitude) + 1, 6))
     found: list[np.ndarray] = []
@@ -137,7 +136,7 @@ def pd_from_poles(
             "PD law cannot reach them (try other poles, or full-state feedback)."
         )
     found.sort(key=lambda g: float(np.linalg.norm(g)))
-    return [PD(*map(float, g)) for g in found]
+    return [PD(*map(float, g), model=model) for g in found]
 
 
 def place_pd(
@@ -154,7 +153,7 @@ def place_pd(
 
     Parameters
     ----------
-    model : Unicycle
+    model : Model
     poles : sequence of 6 complex, optional
         Desired closed-loop poles.
     speed, omega_b, omega_s : float
@@ -177,7 +176,7 @@ def place_pd(
     sols = pd_from_poles(model, poles, speed, omega_b, omega_s)
     if near is None:
         return sols[0]
-    ref = np.array(near.gains)
+    ref = np.array(near.bind(model).gains)
     return min(sols, key=lambda c: float(np.linalg.norm(np.array(c.gains) - ref)))
 
 

@@ -926,7 +926,7 @@ class Model:
 
         Explicit models: the generated ``M``, ``F``, ``q'`` with the unrolled sparse LDL^T
         solve (symmetric ``M``) or a dense pivoting elimination, written by
-        ``compiled._emit_rhs_ldlt`` / ``_emit_rhs_dense``. Implicit models: the numeric
+        :func:`appell.simulate.jit.emit.rhs_source`. Implicit models: the numeric
         assembly of :func:`appell.mechanics._implicit_runtime.implicit_kernel_source`.
         The source uses ``np``, ``njit`` and ``_JIT`` of the module it is pasted into.
         """
@@ -948,17 +948,9 @@ class Model:
 
             out = (implicit_kernel_source(code), "implicit")
         else:
-            from appell.simulate.compiled import _emit_rhs_dense, _emit_rhs_ldlt, _FormatError, _parse_generated
+            from appell.simulate.jit.emit import rhs_source
 
-            source = code["core_scalar"]
-            n_sigma = len(cls.sigma_names)
-            n_q = len(cls.state_names) - n_sigma
-            rhs_src: str | None
-            try:
-                rhs_src = _emit_rhs_ldlt(_parse_generated(source), n_sigma, n_q)
-            except _FormatError:
-                rhs_src = None
-            out = (rhs_src, "ldlt") if rhs_src is not None else (_emit_rhs_dense(source, n_sigma, n_q), "dense")
+            out = rhs_source(cls)
         cls._loaded[cls.cache_key() + ".kernel"] = out
         return out
 
