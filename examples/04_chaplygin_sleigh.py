@@ -161,13 +161,15 @@ def main() -> None:
             f"v(10 s) = {v_end:.6f} m/s, max relative energy drift {drift:.1e}"
         )
         # analytic invariant: v^2 + (I_G + m a^2)/m omega^2 is constant (kinetic energy)
+        slip0, slip1 = float(sol["slip_angle"][0]), float(sol["slip_angle"][-1])
+        print(f"{method}: angle between the velocity of G and the blade {slip0:.4f} rad -> {slip1:.2e} rad")
         v_inf = math.sqrt(0.5**2 + (p["I_G"] + p["m"] * p["a"] ** 2) / p["m"] * 2.0**2)
         print(f"{method}: final speed {v_end:.6f} m/s vs sqrt(v0^2 + k^2 omega0^2) = {v_inf:.6f} m/s")
 
     X0 = np.stack([model.initial_state(speed=0.5, omega=w) for w in np.linspace(-3.0, 3.0, 7)])
     batch = simulate_batch(model, X0, 10.0, 1e-3, method="rk4", save="final")
     w_final = float(np.max(np.abs(batch.x_final[:, 1])))
-    print(f"batch of {batch.n_runs}: statuses {batch.counts}; max |omega(10 s)| = {w_final:.3e}")
+    print(f"batch of {batch.n_runs}: statuses {batch.counts()}; max |omega(10 s)| = {w_final:.3e}")
 
     A, _ = model.linearize(speed=1.0)
     lam = np.linalg.eigvals(A[:2, :2])
