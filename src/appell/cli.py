@@ -330,7 +330,7 @@ def animate(
 
 @app.command()
 def sweep(
-    spec: Annotated[str, typer.Argument(help="Sweep TOML file or shipped name (basin-theta-gamma)")],
+    spec: Annotated[str, typer.Argument(help="Sweep TOML file or the name of a shipped sweep")],
     out: Annotated[
         Path | None, typer.Option(help="Output folder (default sweeps/NAME); an interrupted sweep resumes")
     ] = None,

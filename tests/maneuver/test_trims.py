@@ -244,7 +244,7 @@ def test_pd_with_turn_references_is_unstable(unicycle):
     keep = ("psi",)  # psi - Omega t: the yaw error the law feeds back
     A, B = reduced_linearization(unicycle, trim, keep=keep)
     idx = [unicycle.state_index(s) for s in reduced_state_names(unicycle, keep)]
-    K = PD().jacobian(trim.state)[:, idx]  # references shift the law, not its Jacobian
+    K = PD().bind(unicycle).jacobian(trim.state)[:, idx]  # references shift the law, not its Jacobian
     w = np.linalg.eigvals(A + B @ K)
     assert np.min(np.abs(w - (0.29 + 0.80j))) < 0.01
     assert np.min(np.abs(w - (0.29 - 0.80j))) < 0.01
@@ -252,7 +252,7 @@ def test_pd_with_turn_references_is_unstable(unicycle):
     # the same law stabilises the straight run (seed paper, section 4)
     straight = steady_turn(unicycle, 5.0, math.inf)
     A0, B0 = reduced_linearization(unicycle, straight, keep=keep)
-    w0 = np.linalg.eigvals(A0 + B0 @ PD().jacobian(straight.state)[:, idx])
+    w0 = np.linalg.eigvals(A0 + B0 @ PD().bind(unicycle).jacobian(straight.state)[:, idx])
     w0 = w0[np.abs(w0) > 1e-9]
     assert np.max(w0.real) < 0
 

@@ -6,7 +6,7 @@ __all__ = ["compile_source", "namespace_source"]
 
 _NAMESPACE_SRC = (
     "from numpy import (zeros, sin, cos, tan, sqrt, exp, log, abs, arctan2, arcsin, arccos,"
-    " arctan, sinh, cosh, tanh, pi, sign)\n"
+    " arctan, sinh, cosh, tanh, pi, sign, minimum, maximum)\n"
 )
 _SCALAR_NAMESPACE_SRC = (
     "from numpy import zeros\n"

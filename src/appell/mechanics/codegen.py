@@ -54,6 +54,10 @@ _RESERVED = {
     "tanh",
     "pi",
     "sign",
+    "min",
+    "max",
+    "minimum",
+    "maximum",
 }
 
 
@@ -63,6 +67,24 @@ class _Printer(NumPyPrinter):
         # denominators b**k (k = 2..4) of the Muls being printed: their product form
         # "b*b" needs parentheses after "/" (x/b**2 must not print as x/b*b)
         self._denominators: list[set[sm.Expr]] = []
+
+    #: scalar code (math functions, numba) prints min/max; array code numpy's minimum/maximum
+    scalar = False
+
+    def _print_minmax(self, expr: sm.Expr, scalar_name: str, array_name: str) -> str:
+        args = [self._print(a) for a in expr.args]
+        if self.scalar:
+            return f"{scalar_name}({', '.join(args)})"
+        out = args[0]
+        for a in args[1:]:
+            out = f"{array_name}({out}, {a})"
+        return out
+
+    def _print_Min(self, expr: sm.Min) -> str:
+        return self._print_minmax(expr, "min", "minimum")
+
+    def _print_Max(self, expr: sm.Max) -> str:
+        return self._print_minmax(expr, "max", "maximum")
 
     def _print_Mul(self, expr: sm.Mul) -> str:
         dens = set()
@@ -152,6 +174,7 @@ def generate_source(
         ``def name(<arguments>) -> tuple of arrays`` in the order of ``outputs``.
     """
     printer = _Printer()
+    printer.scalar = scalar
     # a symbol printed like an argument, an output or a namespace function (a state
     # called ``x``, a parameter ``M``) would shadow it: give such locals a new name
     reserved = set(arguments) | set(outputs) | _RESERVED | set(keyword.kwlist)
