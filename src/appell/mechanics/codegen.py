@@ -64,9 +64,6 @@ _RESERVED = {
 class _Printer(NumPyPrinter):
     def __init__(self) -> None:
         super().__init__({"fully_qualified_modules": False, "inline": True})
-        # denominators b**k (k = 2..4) of the Muls being printed: their product form
-        # "b*b" needs parentheses after "/" (x/b**2 must not print as x/b*b)
-        self._denominators: list[set[sm.Expr]] = []
 
     #: scalar code (math functions, numba) prints min/max; array code numpy's minimum/maximum
     scalar = False
@@ -86,25 +83,11 @@ class _Printer(NumPyPrinter):
     def _print_Max(self, expr: sm.Max) -> str:
         return self._print_minmax(expr, "max", "maximum")
 
-    def _print_Mul(self, expr: sm.Mul) -> str:
-        dens = set()
-        for f in expr.args:
-            if f.is_Pow and f.exp.is_Integer and -4 <= int(f.exp) <= -2:
-                dens.add(sm.Pow(f.base, -f.exp))
-        self._denominators.append(dens)
-        try:
-            return super()._print_Mul(expr)
-        finally:
-            self._denominators.pop()
-
     def _print_Pow(self, expr: sm.Pow, rational: bool = False) -> str:
         base, exp = expr.as_base_exp()
         if exp.is_Integer and 1 < int(exp) <= 4:
             b = self.parenthesize(base, sm.printing.precedence.PRECEDENCE["Mul"])
-            product = "*".join([b] * int(exp))
-            if self._denominators and expr in self._denominators[-1]:
-                return f"({product})"
-            return product
+            return "*".join([b] * int(exp))
         if exp.is_Integer and -4 <= int(exp) < 0:
             b = self.parenthesize(base, sm.printing.precedence.PRECEDENCE["Mul"])
             return "1.0/(" + "*".join([b] * -int(exp)) + ")"

@@ -436,9 +436,10 @@ def simulate_batch(
             )
     import numba
 
-    if threads is not None and not (isinstance(threads, int) and 1 <= threads <= numba.config.NUMBA_NUM_THREADS):
+    pool = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
+    if threads is not None and not (isinstance(threads, int) and 1 <= threads <= pool):
         raise InvalidInputError(
-            f"threads={threads!r} must be an integer in 1..{numba.config.NUMBA_NUM_THREADS} "
+            f"threads={threads!r} must be an integer in 1..{pool} "
             "(numba's thread pool size, NUMBA_NUM_THREADS)."
         )
     out = run_compiled(

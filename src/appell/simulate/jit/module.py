@@ -134,7 +134,8 @@ def model_reason(model: Any) -> str | None:
 def _own_rhs_source(cls: type[Model]) -> bool:
     from appell.models.base import Model
 
-    return getattr(cls.rhs_kernel_source, "__func__", None) is not Model.rhs_kernel_source.__func__
+    own = getattr(cls.rhs_kernel_source, "__func__", None)
+    return own is not getattr(Model.rhs_kernel_source, "__func__", None)
 
 
 def module_key(model: Any) -> str:
