@@ -12,11 +12,14 @@ from the engine's linearization of the nonlinear model (``model.linearize(speed)
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from appell.errors import InvalidInputError
+
+if TYPE_CHECKING:  # pragma: no cover - types only (no import cycle at run time)
+    from appell.models.base import Model
 
 __all__ = [
     "LEAN_STEER",
@@ -59,12 +62,12 @@ class BicycleEigenAnalysis:
         return self.eigenvalues[[i for i, m in enumerate(self.modes) if m == mode]]
 
 
-def _lean_steer(model: Any, A: np.ndarray) -> np.ndarray:
+def _lean_steer(model: Model, A: np.ndarray) -> np.ndarray:
     idx = [model.state_index(n) for n in LEAN_STEER]
     return A[np.ix_(idx, idx)]
 
 
-def bicycle_eigenvalues(model: Any, speeds: Any) -> np.ndarray:
+def bicycle_eigenvalues(model: Model, speeds: Any) -> np.ndarray:
     """Lean/steer eigenvalues at each speed, shape ``(len(speeds), 4)`` (decreasing real part)."""
     vs = np.atleast_1d(np.asarray(speeds, dtype=float))
     if vs.ndim != 1 or not np.all(np.isfinite(vs)):
@@ -93,7 +96,7 @@ def _label(ev: np.ndarray) -> tuple[str, ...]:
     return tuple(labels)
 
 
-def bicycle_eigen_analysis(model: Any, speed: float) -> BicycleEigenAnalysis:
+def bicycle_eigen_analysis(model: Model, speed: float) -> BicycleEigenAnalysis:
     """Eigenvalues and mode names of the upright straight run at ``speed`` (Meijaard 2007, Fig. 3).
 
     Parameters
@@ -106,11 +109,13 @@ def bicycle_eigen_analysis(model: Any, speed: float) -> BicycleEigenAnalysis:
     return BicycleEigenAnalysis(float(speed), ev, _label(ev), bool(np.all(ev.real < 0)))
 
 
-def _max_real(model: Any, v: float) -> float:
+def _max_real(model: Model, v: float) -> float:
     return float(np.max(bicycle_eigenvalues(model, [v])[0].real))
 
 
-def self_stable_speeds(model: Any, v_max: float = 10.0, step: float = 0.05, xtol: float = 1e-12) -> tuple[float, float]:
+def self_stable_speeds(
+    model: Model, v_max: float = 10.0, step: float = 0.05, xtol: float = 1e-12
+) -> tuple[float, float]:
     """``(weave speed, capsize speed)``: the speed range of self-stability (Meijaard 2007, section 6).
 
     The largest real part of the lean/steer eigenvalues is scanned over ``[step, v_max]``; the
@@ -143,7 +148,7 @@ def self_stable_speeds(model: Any, v_max: float = 10.0, step: float = 0.05, xtol
     return float(weave), float(capsize)
 
 
-def plot_bicycle_eigenvalues(model: Any, speeds: Any = None, ax: Any = None) -> Any:
+def plot_bicycle_eigenvalues(model: Model, speeds: Any = None, ax: Any = None) -> Any:
     """Eigenvalues against speed (Meijaard 2007, Fig. 3): real parts solid, imaginary dashed.
 
     Parameters

@@ -9,12 +9,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from appell._validate import finite
 from appell.errors import InvalidInputError
+
+if TYPE_CHECKING:  # pragma: no cover - types only (no import cycle at run time)
+    from appell.models.base import Model
 
 __all__ = [
     "CLOSED_LOOP_BLOCK",
@@ -39,7 +42,7 @@ CLOSED_LOOP_BLOCK = ("sigma1", "sigma3", "sigma4", "theta", "gamma", "psi")
 _finite = finite
 
 
-def _block(model: Any, names: tuple[str, ...]) -> list[int]:
+def _block(model: Model, names: tuple[str, ...]) -> list[int]:
     return [model.state_index(n) for n in names]
 
 
@@ -79,7 +82,7 @@ class EigenAnalysis:
 
 
 def _label_modes(
-    model: Any,
+    model: Model,
     A: np.ndarray,
     roots: np.ndarray,
     block: list[int],
@@ -109,7 +112,7 @@ def _label_modes(
     return [Mode(complex(r), v, lab) for r, v, lab in zip(roots, modes, labels)]
 
 
-def open_loop_polynomial(A: np.ndarray, model: Any) -> np.ndarray:
+def open_loop_polynomial(A: np.ndarray, model: Model) -> np.ndarray:
     """Coefficients of the quartic of eqs. 62/66 (highest power first).
 
     ``det(lambda I - A) = quartic(lambda) lambda^10``; the quartic is the
@@ -121,7 +124,7 @@ def open_loop_polynomial(A: np.ndarray, model: Any) -> np.ndarray:
     return c[:-1]
 
 
-def eigen_analysis(model: Any, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0) -> EigenAnalysis:
+def eigen_analysis(model: Model, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0) -> EigenAnalysis:
     """Eigenvalues and labelled modes of the open loop at straight running (eq. 57).
 
     Parameters
@@ -142,7 +145,7 @@ def eigen_analysis(model: Any, speed: float = 0.0, omega_b: float = 0.0, omega_s
 
 
 def closed_loop_matrix(
-    model: Any, controller: Any, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0
+    model: Model, controller: Any, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0
 ) -> np.ndarray:
     """Closed-loop matrix ``A_bar = A + B dk/dx`` at straight running (eqs. 69–70).
 
@@ -181,7 +184,7 @@ def closed_loop_matrix(
     return A + B @ K
 
 
-def closed_loop_polynomial(A_bar: np.ndarray, model: Any) -> np.ndarray:
+def closed_loop_polynomial(A_bar: np.ndarray, model: Model) -> np.ndarray:
     """Coefficients of p(lambda) of eq. 71 / (B9).
 
     ``det(lambda I - A_bar) = p(lambda) lambda^8``.
@@ -190,7 +193,7 @@ def closed_loop_polynomial(A_bar: np.ndarray, model: Any) -> np.ndarray:
     return np.real(np.poly(A_bar[np.ix_(idx, idx)]))
 
 
-def closed_loop_eigenvalues(A_bar: np.ndarray, model: Any) -> np.ndarray:
+def closed_loop_eigenvalues(A_bar: np.ndarray, model: Model) -> np.ndarray:
     """The six nonzero closed-loop eigenvalues (roots of p(lambda)), sorted by real part."""
     idx = _block(model, CLOSED_LOOP_BLOCK)
     w = np.linalg.eigvals(A_bar[np.ix_(idx, idx)])

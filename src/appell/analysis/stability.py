@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from appell.analysis.linear import LATERAL_LONGITUDINAL, _finite
 from appell.errors import InvalidInputError
+
+if TYPE_CHECKING:  # pragma: no cover - types only (no import cycle at run time)
+    from appell.models.base import Model
 
 __all__ = [
     "NEUTRAL_TOLERANCE",
@@ -26,7 +29,7 @@ __all__ = [
 NEUTRAL_TOLERANCE = 1e-9
 
 
-def _block_polys(model: Any, speeds: np.ndarray, omega_b: float, omega_s: float) -> np.ndarray:
+def _block_polys(model: Model, speeds: np.ndarray, omega_b: float, omega_s: float) -> np.ndarray:
     """Jacobians of the closed 5x5 block at many speeds at once (batched generated code)."""
     idx = [model.state_index(n) for n in LATERAL_LONGITUDINAL]
     X = np.stack([model.operating_point(float(v), omega_b, omega_s) for v in speeds])
@@ -59,7 +62,7 @@ def _split_roots(roots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return pitch, tilt
 
 
-def _split_modes(model: Any, blocks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _split_modes(model: Model, blocks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pitch and tilt pairs of each 5x5 block (one structural zero root is dropped)."""
     pitch = np.zeros((len(blocks), 2), complex)
     tilt = np.zeros((len(blocks), 2), complex)
@@ -82,7 +85,7 @@ def _tilt_unstable(pitch: np.ndarray, tilt: np.ndarray, tol: float) -> np.ndarra
 
 
 def pitch_tilt_pairs(
-    model: Any, speeds: Any, omega_b: float = 0.0, omega_s: float = 0.0
+    model: Model, speeds: Any, omega_b: float = 0.0, omega_s: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """The pitch pair lambda_{1,2} and the tilt/yaw pair lambda_{3,4} at many speeds (eqs. 62-66).
 
@@ -107,13 +110,13 @@ def tilt_unstable(pitch: np.ndarray, tilt: np.ndarray, tol: Any = NEUTRAL_TOLERA
     return _tilt_unstable(pitch, tilt, tol)
 
 
-def tilt_eigenvalues(model: Any, speed: float, omega_b: float = 0.0, omega_s: float = 0.0) -> np.ndarray:
+def tilt_eigenvalues(model: Model, speed: float, omega_b: float = 0.0, omega_s: float = 0.0) -> np.ndarray:
     """The tilt/yaw pair lambda_{3,4} at one speed."""
     blocks = _block_polys(model, np.array([_finite("speed", speed)]), omega_b, omega_s)
     return _split_modes(model, blocks)[1][0]
 
 
-def critical_speed_closed_form(model: Any) -> float:
+def critical_speed_closed_form(model: Model) -> float:
     """Eq. 64 with the model's parameters (valid for omega_b* = omega_s* = 0)."""
     p = model.params
     mh = p["m"] + p["m_b"] + p["m_s"]
@@ -127,7 +130,7 @@ def critical_speed_closed_form(model: Any) -> float:
 
 
 def critical_speed(
-    model: Any,
+    model: Model,
     omega_b: float = 0.0,
     omega_s: float = 0.0,
     *,
@@ -236,7 +239,7 @@ class RootLocus:
 
 
 def root_locus(
-    model: Any,
+    model: Model,
     omega_b: float = 0.0,
     omega_s: float = 0.0,
     *,

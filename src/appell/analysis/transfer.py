@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover - types only (no import cycle at run time)
+    from appell.models.base import Model
 
 __all__ = ["PAIRS", "TransferFunctionInfo", "transfer_functions", "transfer_functions_closed_form"]
 
@@ -82,7 +85,7 @@ def _minimal_tf(A: np.ndarray, B: np.ndarray, C: np.ndarray, tol: float) -> Any:
 
 
 def transfer_functions(
-    model: Any, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0, *, tol: float = 1e-7
+    model: Model, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0, *, tol: float = 1e-7
 ) -> dict[tuple[str, str], TransferFunctionInfo]:
     """Transfer functions of Appendix D from the state space, with cancellations removed.
 
@@ -106,7 +109,7 @@ def transfer_functions(
     return out
 
 
-def transfer_functions_closed_form(model: Any, speed: float = 0.0) -> dict[tuple[str, str], TransferFunctionInfo]:
+def transfer_functions_closed_form(model: Model, speed: float = 0.0) -> dict[tuple[str, str], TransferFunctionInfo]:
     """Appendix D's closed forms (non-spinning flywheels) with the entries A_ij, B_ij."""
     import control
 

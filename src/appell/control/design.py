@@ -12,7 +12,7 @@ import math
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -24,6 +24,9 @@ from appell.analysis.linear import (
 from appell.control.laws import StateFeedback
 from appell.control.pd import PD
 from appell.errors import AppellError, InvalidInputError
+
+if TYPE_CHECKING:  # pragma: no cover - types only (no import cycle at run time)
+    from appell.models.base import Model
 
 __all__ = [
     "FullStateDesign",
@@ -52,7 +55,7 @@ def _poles(poles: Sequence[complex], n: int) -> np.ndarray:
 
 
 def _pd_basis(
-    model: Any, speed: float, omega_b: float, omega_s: float
+    model: Model, speed: float, omega_b: float, omega_s: float
 ) -> tuple[np.ndarray, list[np.ndarray], list[int]]:
     A0 = closed_loop_matrix(model, PD(0, 0, 0, 0, 0, 0), speed, omega_b, omega_s)
     cols = []
@@ -65,7 +68,7 @@ def _pd_basis(
 
 
 def pd_from_poles(
-    model: Any,
+    model: Model,
     poles: Sequence[complex],
     speed: float = 0.0,
     omega_b: float = 0.0,
@@ -140,7 +143,7 @@ def pd_from_poles(
 
 
 def place_pd(
-    model: Any,
+    model: Model,
     poles: Sequence[complex] | None = None,
     speed: float = 0.0,
     omega_b: float = 0.0,
@@ -191,7 +194,7 @@ class FullStateDesign:
     uncontrollable_eigenvalues: np.ndarray
 
 
-def _controllable_part(model: Any, speed: float, omega_b: float, omega_s: float) -> tuple[Any, ...]:
+def _controllable_part(model: Model, speed: float, omega_b: float, omega_s: float) -> tuple[Any, ...]:
     x = model.operating_point(speed, omega_b, omega_s)
     A, B = model.linearize(speed, omega_b, omega_s)
     ctr = controllability(A, B, tuple(model.state_names))
@@ -200,7 +203,7 @@ def _controllable_part(model: Any, speed: float, omega_b: float, omega_s: float)
 
 
 def place_full_state(
-    model: Any,
+    model: Model,
     poles: Sequence[complex],
     speed: float = 0.0,
     omega_b: float = 0.0,
@@ -229,7 +232,7 @@ def place_full_state(
 
 
 def lqr_full_state(
-    model: Any,
+    model: Model,
     Q: Any = None,
     R: Any = None,
     speed: float = 0.0,

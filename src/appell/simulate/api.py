@@ -439,8 +439,7 @@ def simulate_batch(
     pool = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
     if threads is not None and not (isinstance(threads, int) and 1 <= threads <= pool):
         raise InvalidInputError(
-            f"threads={threads!r} must be an integer in 1..{pool} "
-            "(numba's thread pool size, NUMBA_NUM_THREADS)."
+            f"threads={threads!r} must be an integer in 1..{pool} (numba's thread pool size, NUMBA_NUM_THREADS)."
         )
     out = run_compiled(
         model, run.solver, run.controller, run.event, saving, run.t_final, run.dt, X, P, G,

@@ -95,7 +95,7 @@ def rhs_many(X, U, P, OUT):
 '''
 
 
-def _cls(model: Any) -> type[Model]:
+def _cls(model: Model | type[Model]) -> type[Model]:
     return model if isinstance(model, type) else type(model)
 
 
@@ -113,7 +113,7 @@ def _package_sources() -> bytes:
     return b"\n".join(parts)
 
 
-def model_reason(model: Any) -> str | None:
+def model_reason(model: Model | type[Model]) -> str | None:
     """``None`` when the model's rhs can be compiled, else why not (one line)."""
     from appell.models.base import Model
 
@@ -138,7 +138,7 @@ def _own_rhs_source(cls: type[Model]) -> bool:
     return own is not getattr(Model.rhs_kernel_source, "__func__", None)
 
 
-def module_key(model: Any) -> str:
+def module_key(model: Model | type[Model]) -> str:
     """Key of the model module of a model class or instance."""
     cls = _cls(model)
     memo = f"{cls.__module__}.{cls.__qualname__}"
@@ -164,7 +164,7 @@ def _jit_dir() -> Path:
     return cache.cache_dir() / "jit"
 
 
-def module_path(model: Any) -> Path:
+def module_path(model: Model | type[Model]) -> Path:
     """Path of the model module file of a model (class or instance)."""
     return _jit_dir() / f"{_module_name(_cls(model))}.py"
 
@@ -263,7 +263,7 @@ def _model_body(cls: type[Model]) -> str:
     )
 
 
-def ensure_module_file(model: Any) -> Path:
+def ensure_module_file(model: Model | type[Model]) -> Path:
     """Write the model module file of ``model`` unless a valid one exists; its path.
 
     A missing, stale (other key) or corrupted (hash mismatch) file is rebuilt, its numba
@@ -275,7 +275,7 @@ def ensure_module_file(model: Any) -> Path:
     return _ensure(module_path(cls), module_key(cls), lambda: _model_body(cls), cls.__name__)
 
 
-def build_count(model: Any) -> int:
+def build_count(model: Model | type[Model]) -> int:
     """How many times this process has (re)written module files of ``model``'s class."""
     return _builds[_cls(model).__name__]
 
@@ -303,7 +303,7 @@ def _import(name: str, path: Path) -> ModuleType:
     return mod
 
 
-def model_module(model: Any) -> ModuleType:
+def model_module(model: Model | type[Model]) -> ModuleType:
     """The compiled model module of a model class or instance (built and imported on first use).
 
     Raises
@@ -323,7 +323,9 @@ def model_module(model: Any) -> ModuleType:
         return _import(name, ensure_module_file(cls))
 
 
-def run_module(model: Any, solver_source: str, solver_name: str, control_source: str, control_tag: str) -> ModuleType:
+def run_module(
+    model: Model | type[Model], solver_source: str, solver_name: str, control_source: str, control_tag: str
+) -> ModuleType:
     """The run module of a model with one solver kernel and one controller kernel.
 
     Parameters
@@ -390,7 +392,7 @@ def call(mod: ModuleType, fname: str, *args: Any) -> Any:
     return out
 
 
-def compile_stats(model: Any) -> dict[str, dict[str, int]]:
+def compile_stats(model: Model | type[Model]) -> dict[str, dict[str, int]]:
     """Per kernel of the model's loaded modules: compiled signatures and numba cache hits / misses."""
     cls = _cls(model)
     prefixes = (f"appell_jit_{cls.__name__.lower()}_", f"appell_run_{cls.__name__.lower()}_")
