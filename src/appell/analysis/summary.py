@@ -13,6 +13,7 @@ labelled pitch/tilt modes and critical speed of eq. 64 for the unicycle):
 
 from __future__ import annotations
 
+import cmath
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -21,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from appell.errors import InvalidInputError
+from appell.errors import InvalidInputError, InvalidStateError
 from appell.models.base import Model
 
 __all__ = [
@@ -174,10 +175,31 @@ def linear_summary(model: Model, controller: Any = None, **operating_point: floa
         The model's operating-point keywords.
     """
     _load_plugins(model)
-    fn = _SUMMARIES.get(type(model).name)
-    if fn is not None:
-        return fn(model, controller, **operating_point)
-    return _generic_summary(model, controller, **operating_point)
+    fn = _SUMMARIES.get(type(model).name) or _generic_summary
+    try:
+        with np.errstate(all="ignore"):
+            summary = fn(model, controller, **operating_point)
+    except np.linalg.LinAlgError as exc:
+        raise InvalidStateError(
+            f"the linearization of {type(model).name} cannot be computed ({exc}): the parameters, gains or "
+            "operating point are too large or degenerate for double precision; use physically sized values."
+        ) from None
+    _check_finite_summary(model, summary)
+    return summary
+
+
+def _check_finite_summary(model: Model, summary: LinearSummary) -> None:
+    """Refuse a summary with NaN quantities or non-finite eigenvalues (overflowed arithmetic)."""
+    bad: list[str] = [name for name, value, _ in summary.quantities if math.isnan(value)]
+    bad += [f"eigenvalue {label}" for label, z in summary.eigenvalues if not cmath.isfinite(z)]
+    if any(not cmath.isfinite(z) for z in summary.closed_loop):
+        bad.append("closed-loop eigenvalues")
+    if bad:
+        given = ", ".join(f"{k}={v:g}" for k, v in model.params.items() if v != model._default(k)) or "defaults"
+        raise InvalidStateError(
+            f"the analysis of {type(model).name} gives non-finite results ({', '.join(bad[:3])}) with the "
+            f"parameters {given}: the values overflow double precision; use physically sized values."
+        )
 
 
 @dataclass

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from appell.errors import InvalidInputError, InvalidParameterError, InvalidStateError
+from appell.errors import InvalidInputError, InvalidParameterError, InvalidStateError, SingularKinematicsError
 from appell.mechanics import cache
 from appell.models.protocol import FallCondition, Parameter
 
@@ -203,6 +203,45 @@ class Model:
     # ----------------------------------------------------------- subclass hooks
     def _check_parameters(self, values: Mapping[str, float]) -> None:
         """Extra consistency checks of a parameter set (override)."""
+
+    def singular(self, x: np.ndarray) -> np.ndarray | bool:
+        """Whether state(s) lie at a singular configuration of the kinematics (override).
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            Checked states (finite, in :attr:`state_names` order).
+
+        Returns
+        -------
+        bool or ndarray of bool
+            One flag per state; the default model has no singular configuration.
+        """
+        return False
+
+    def singular_reason(self) -> str:
+        """What makes a configuration singular, for the error message (override)."""
+        return "the kinematics are singular there"
+
+    def check_configuration(self, x: np.ndarray, name: str = "x") -> None:
+        """Refuse states at a singular configuration (:meth:`singular`).
+
+        Raises
+        ------
+        SingularKinematicsError
+            Naming the first singular state and why it is singular.
+        """
+        flags = np.asarray(self.singular(x), dtype=bool)
+        if not flags.any():
+            return
+        first = int(np.flatnonzero(flags.reshape(-1))[0])
+        row = x if x.ndim == 1 else x.reshape(-1, x.shape[-1])[first]
+        where = f"{name}" if x.ndim == 1 else f"{name}[{first}]"
+        shown = ", ".join(f"{n}={v:.6g}" for n, v in zip(self.state_names, row) if n in self.angle_states)
+        raise SingularKinematicsError(
+            f"{where} ({shown}) is a singular configuration of {self.name}: {self.singular_reason()}; "
+            "the equations of motion are not defined there, move the state away from it."
+        )
 
     @classmethod
     def build(cls) -> tuple[Any, dict[str, Any]]:  # pragma: no cover - abstract
@@ -429,6 +468,7 @@ class Model:
         """
         xs = self._check_state(x)
         us = self._check_input(u, xs)
+        self.check_configuration(xs)
         return self._rhs_unchecked(xs, us)
 
     def _rhs_unchecked(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -488,6 +528,7 @@ class Model:
         if xs.ndim != 1:
             raise InvalidStateError("jacobian takes one state of shape (n,).")
         us = self._check_input(u, xs)
+        self.check_configuration(xs)
         f = self._functions()
         try:
             with np.errstate(all="ignore"):
@@ -514,6 +555,7 @@ class Model:
         if xs.ndim != 2:
             raise InvalidStateError("jacobian_batch takes states of shape (N, n).")
         us = self._check_input(U, xs)
+        self.check_configuration(xs, "X")
         if us.ndim == 1:
             us = np.broadcast_to(us, xs.shape[:-1] + us.shape)
         f = self._functions()

@@ -10,12 +10,13 @@ Parameters default to Table 2.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
 
 from appell._validate import finite
-from appell.errors import InvalidInputError
+from appell.errors import InvalidInputError, InvalidParameterError
 from appell.models.base import Model, Parameter
 from appell.models.geometry import Scene
 from appell.models.protocol import FallCondition
@@ -298,6 +299,26 @@ class Unicycle(Model):
         Angles are in radians; the flywheel rates default to zero as in the paper.
         """
         return super().initial_state(speed=speed, omega_b=omega_b, omega_s=omega_s, theta=theta, gamma=gamma, psi=psi)
+
+    def _check_parameters(self, values: Mapping[str, float]) -> None:
+        """The body's principal moments must satisfy the triangle inequality of a rigid body."""
+        J = {k: values[k] for k in ("J_x", "J_y", "J_z")}
+        for k, (a, b) in {"J_z": ("J_x", "J_y"), "J_y": ("J_x", "J_z"), "J_x": ("J_y", "J_z")}.items():
+            if J[a] + J[b] < J[k] * (1 - 1e-12):
+                raise InvalidParameterError(
+                    f"{a} + {b} = {J[a] + J[b]:g} kg m^2 is less than {k} = {J[k]:g} kg m^2: no rigid body has "
+                    "these principal moments of inertia (each must be at most the sum of the other two); "
+                    f"lower {k} or raise {a}/{b}."
+                )
+
+    def singular(self, x: np.ndarray) -> np.ndarray | bool:
+        """States at the singularity of eq. 18: tilt or pitch at |angle| = pi/2 (to 1e-9 in cos)."""
+        i, j = self.state_names.index("theta"), self.state_names.index("gamma")
+        return (np.abs(np.cos(x[..., i])) < 1e-9) | (np.abs(np.cos(x[..., j])) < 1e-9)
+
+    def singular_reason(self) -> str:
+        """Why: eq. 18 divides by cos(theta) and cos(gamma)."""
+        return "the kinematics of eq. 18 divide by cos(theta) and cos(gamma), zero at |angle| = pi/2"
 
     def _check_initial_value(self, name: str, value: Any) -> float:
         v = finite(name, value)
