@@ -7,7 +7,7 @@ from typing import Any
 
 from appell.errors import InvalidInputError
 
-__all__ = ["finite"]
+__all__ = ["DEFAULT_MEMORY_BUDGET", "check_memory", "finite", "format_bytes", "memory_budget"]
 
 
 def finite(name: str, value: Any) -> float:
@@ -19,3 +19,42 @@ def finite(name: str, value: Any) -> float:
     if not math.isfinite(v):
         raise InvalidInputError(f"{name}={v} is not finite; give a finite number.")
     return v
+
+
+#: Default budget (bytes) for the arrays a scenario, a sweep or a locus allocates up front.
+DEFAULT_MEMORY_BUDGET = 4_000_000_000
+
+
+def memory_budget() -> float:
+    """The memory budget in bytes: ``$APPELL_MEMORY_LIMIT`` (e.g. ``8e9``, ``16G``, ``500M``) or 4 GB."""
+    import os
+
+    text = os.environ.get("APPELL_MEMORY_LIMIT", "").strip()
+    if not text:
+        return float(DEFAULT_MEMORY_BUDGET)
+    scale = {"K": 1e3, "M": 1e6, "G": 1e9, "T": 1e12}.get(text[-1].upper(), 1.0)
+    try:
+        value = float(text[:-1] if scale != 1.0 else text) * scale
+    except ValueError:
+        raise InvalidInputError(f"APPELL_MEMORY_LIMIT={text!r} is not a size; write bytes or e.g. 8G, 500M.") from None
+    if not value > 0:
+        raise InvalidInputError(f"APPELL_MEMORY_LIMIT={text!r} must be positive.")
+    return value
+
+
+def format_bytes(n: float) -> str:
+    """``n`` bytes as ``'7.45 GiB'`` (binary units)."""
+    for unit, size in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{n:.0f} B"
+
+
+def check_memory(what: str, need: float, fix: str) -> None:
+    """Refuse an allocation of ``need`` bytes above :func:`memory_budget`, naming ``what`` and a fix."""
+    budget = memory_budget()
+    if need > budget:
+        raise InvalidInputError(
+            f"{what} needs about {format_bytes(need)} of memory, above the budget of {format_bytes(budget)} "
+            f"(APPELL_MEMORY_LIMIT); {fix}."
+        )

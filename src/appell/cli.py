@@ -14,7 +14,7 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, NoReturn
 
 import typer
 from rich.console import Console
@@ -37,30 +37,98 @@ class _Fail(Exception):
     """A user error to be reported as one line with exit code 2."""
 
 
+def _check_target(path: Path) -> None:
+    """Refuse an output file target that cannot be replaced (a folder, or below a file)."""
+    if path.is_dir() and not path.is_symlink():
+        raise InvalidInputError(f"{path}: is a folder, cannot write the file there; remove or rename it.")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise InvalidInputError(f"{path}: {parent} is a file, not a folder; choose another --out.")
+            break
+
+
 @contextmanager
 def staged_output(out: Path) -> Iterator[Path]:
     """Write into a temporary folder and move the files into ``out`` only on success.
 
-    An existing output is never overwritten by a run that fails.
+    An existing output is never overwritten by a run that fails: every target is
+    checked before anything is moved, and if a move fails anyway the files already
+    moved are put back (the previous run's files are restored) and the stage is removed.
     """
-    if out.exists() and not out.is_dir():
-        raise InvalidInputError(f"--out {out}: exists and is not a folder; give a folder to write into.")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    _check_out_folder(out)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=f".{out.name[:40]}-", dir=out.parent))
+    except OSError as exc:
+        raise InvalidInputError(f"--out {out}: cannot create the output folder ({_os_reason(exc)})") from None
     try:
         yield stage
-    except BaseException:
+        _commit_stage(stage, out)
+    finally:
         shutil.rmtree(stage, ignore_errors=True)
-        raise
-    out.mkdir(parents=True, exist_ok=True)
-    for path in sorted(stage.rglob("*")):
-        target = out / path.relative_to(stage)
-        if path.is_dir():
-            target.mkdir(parents=True, exist_ok=True)
-        else:
+
+
+def _check_out_folder(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise InvalidInputError(f"--out {out}: exists and is not a folder; give a folder to write into.")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise InvalidInputError(f"--out {out}: {parent} is a file, not a folder; give a folder path.")
+            break
+
+
+def _commit_stage(stage: Path, out: Path) -> None:
+    """Move the staged files into ``out``: all targets checked first, rolled back on failure."""
+    files = [p for p in sorted(stage.rglob("*")) if not p.is_dir()]
+    targets = [out / p.relative_to(stage) for p in files]
+    for target in targets:
+        _check_target(target)
+    backup = stage / ".previous"
+    moved: list[tuple[Path, Path | None]] = []  # (target, its backup or None)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        for k, (path, target) in enumerate(zip(files, targets)):
             target.parent.mkdir(parents=True, exist_ok=True)
+            saved: Path | None = None
+            if target.exists():
+                saved = backup / str(k)
+                saved.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(target, saved)
+            moved.append((target, saved))
             os.replace(path, target)
-    shutil.rmtree(stage, ignore_errors=True)
+    except OSError as exc:
+        for target, saved in reversed(moved):
+            try:
+                if saved is not None:
+                    os.replace(saved, target)
+                else:
+                    target.unlink(missing_ok=True)
+            except OSError:  # pragma: no cover - best effort
+                pass
+        raise InvalidInputError(
+            f"--out {out}: could not move the results into place ({_os_reason(exc)}); the previous files are unchanged"
+        ) from None
+
+
+def _os_reason(exc: OSError) -> str:
+    """``strerror: filename`` of an OSError, on one line."""
+    reason = exc.strerror or type(exc).__name__
+    name = exc.filename if exc.filename is not None else ""
+    return f"{reason}: {name}" if name else reason
+
+
+def _write_text_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in its folder (the old file stays on failure)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:40]}-", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
 
 
 def _pairs(items: list[str] | None, option: str, example: str) -> dict[str, float]:
@@ -171,7 +239,8 @@ def equations(
         raise InvalidInputError("choose one of --latex, --text, --c")
     body = equations_latex() if latex else equations_c() if c else equations_text()
     if out is not None:
-        out.write_text(body)
+        _check_target(out)
+        _write_text_atomic(out, body)
         console.print(f"written: {out}")
     else:
         sys.stdout.write(body)
@@ -310,22 +379,68 @@ def animate(
 
     The run's model (saved in the file) says what to draw (its geometry()).
     """
-    from appell.simulate import Solution
     from appell.viz.animation import write_html, write_video
 
     if gif and mp4:
         raise InvalidInputError("choose one of --gif and --mp4")
     if fps is not None and fps <= 0:
         raise InvalidInputError(f"--fps {fps}: must be a positive integer")
-    sol = Solution.load(run)
-    if gif or mp4:
-        fmt = "gif" if gif else "mp4"
-        target = out or run.with_suffix(f".{fmt}")
-        path = write_video(sol, target, fps=fps or 20, fmt=fmt)
-    else:
-        target = out or run.with_suffix(".html")
+    fmt = "gif" if gif else "mp4" if mp4 else "html"
+    target = out or run.with_suffix(f".{fmt}")
+    _refuse_same_file(run, target)
+    if out is not None:
+        _check_target(out)
+    sol = _load_solution(run)
+    if fmt == "html":
         path = write_html(sol, target, fps=fps or 60)
+    else:
+        path = write_video(sol, target, fps=fps or 20, fmt=fmt)
     console.print(f"written: {path}")
+
+
+def _refuse_same_file(run: Path, target: Path) -> None:
+    """Refuse an output that is the input (it would be replaced by the animation)."""
+    same = run.resolve() == target.resolve()
+    if not same and run.exists() and target.exists():
+        try:
+            same = os.path.samefile(run, target)
+        except OSError:
+            same = False
+    if same:
+        raise InvalidInputError(
+            f"--out {target}: is the input run itself and would be overwritten; give another output file "
+            "(e.g. --out run.html)"
+        )
+
+
+def _load_solution(run: Path) -> Any:
+    """:meth:`Solution.load` with every kind of damaged file as one ``InvalidInputError``."""
+    import zipfile
+
+    from appell.simulate import Solution
+
+    if run.exists() and not run.is_file():
+        raise InvalidInputError(f"{run}: not a regular file; give a run written by `appell simulate` (.npz or .csv)")
+    try:
+        return Solution.load(run)
+    except AppellError:
+        raise
+    except (zipfile.BadZipFile, EOFError, UnicodeDecodeError, ValueError, KeyError, TypeError, OSError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InvalidInputError(
+            f"{run}: not a readable solution file ({first[:200]}); give a run written by `appell simulate`"
+        ) from None
+
+
+def _check_scheduler(scheduler: str | None) -> None:
+    if scheduler is None:
+        return
+    import re
+
+    if not re.fullmatch(r"(tcp|tls|inproc|ws|wss|ucx)://[^\s/:]+(:\d{1,5})?/?", scheduler):
+        raise InvalidInputError(
+            f"--scheduler {scheduler!r}: not a scheduler address; write tcp://HOST:PORT (e.g. tcp://127.0.0.1:8786)"
+        )
 
 
 @app.command()
@@ -348,10 +463,12 @@ def sweep(
         raise InvalidInputError(f"--workers {workers}: need at least one worker")
     if chunk_size is not None and chunk_size < 1:
         raise InvalidInputError(f"--chunk-size {chunk_size}: need at least one run per chunk")
+    _check_scheduler(scheduler)
     sw = load_sweep(spec)
     if chunk_size is not None:
         sw = sw.with_overrides(chunk_size=chunk_size)
     target = out or Path("sweeps") / sw.name
+    _check_out_folder(target)
     console.print(
         f"sweep [bold]{sw.name}[/bold]: {sw.n_runs} runs in {sw.n_chunks} chunks of {sw.chunk_size} "
         f"({sw.kind}), output {target}"
@@ -392,7 +509,9 @@ def study(
         raise InvalidInputError(f"unknown study {name!r}; choose one of {', '.join(STUDIES)}")
     if workers is not None and workers < 1:
         raise InvalidInputError(f"--workers {workers}: need at least one worker")
+    _check_scheduler(scheduler)
     target = out or Path("studies") / name
+    _check_out_folder(target)
     try:
         res = run_study(
             name, target, fine=fine, scheduler=scheduler, n_workers=workers, progress=console if progress else False
@@ -420,14 +539,23 @@ def study(
     console.print(f"summary: {target / 'summary.json'}")
 
 
+def _fail(msg: str) -> NoReturn:
+    """Print ``error: msg`` (one line, no markup) and exit with code 2."""
+    err_console.print(f"error: {msg}", highlight=False, soft_wrap=True, markup=False)
+    raise SystemExit(2) from None
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: run the app, mapping domain errors to one line and exit code 2."""
     try:
         rc = app(args=argv, standalone_mode=False)
-    except (AppellError, FileNotFoundError, PermissionError, IsADirectoryError) as exc:
+    except AppellError as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        err_console.print(f"error: {msg}", highlight=False, soft_wrap=True)
-        raise SystemExit(2) from None
+        _fail(msg)
+    except OSError as exc:  # disk full, name too long, permission denied, not a folder, ...
+        _fail(_os_reason(exc))
+    except MemoryError:
+        _fail("out of memory; reduce the problem size (runs, samples, speeds or duration)")
     except typer.Abort:
         err_console.print("aborted")
         raise SystemExit(1) from None
@@ -436,7 +564,7 @@ def main(argv: list[str] | None = None) -> None:
     except Exception as exc:
         # usage errors: click's ClickException, or the copy typer vendors (typer._click)
         if hasattr(exc, "format_message") and isinstance(getattr(exc, "exit_code", None), int):
-            err_console.print(f"error: {exc.format_message()}", highlight=False, soft_wrap=True)
+            err_console.print(f"error: {exc.format_message()}", highlight=False, soft_wrap=True, markup=False)
             raise SystemExit(exc.exit_code) from None
         raise
     if isinstance(rc, int) and rc:  # e.g. 130 after Ctrl-C in non-standalone mode

@@ -41,16 +41,26 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from appell._validate import check_memory
 from appell.errors import ScenarioError
 from appell.models.base import Model
 from appell.models.registry import DEFAULT_MODEL
 
 __all__ = ["Scenario", "format_validation_error", "load_scenario", "shipped_scenarios"]
+
+
+#: Upper bound of ``[solver] save_every`` (an int64 in the compiled loops).
+MAX_SAVE_EVERY = 1_000_000_000
+#: Upper bound of the number of steps ``t_final / dt`` of one run.
+MAX_STEPS = 1e10
+#: Lower bound of ``rtol`` (100 times the machine precision, as scipy's solve_ivp).
+MIN_RTOL = 100 * 2.220446049250313e-16
 
 
 class _Strict(BaseModel):
@@ -118,8 +128,9 @@ class ControllerSection(_Strict):
     @field_validator("gains")
     @classmethod
     def _finite_gains(cls, v: tuple[float, ...] | None) -> tuple[float, ...] | None:
-        for g in v or ():
-            _finite(g)
+        for i, g in enumerate(v or ()):
+            if not math.isfinite(g):
+                raise ValueError(f"gains[{i}] = {g} must be a finite number")
         return v
 
 
@@ -131,7 +142,7 @@ class SolverSection(_Strict):
     t_final: float = Field(20.0, gt=0, description="duration (s)")
     rtol: float | None = Field(None, gt=0)
     atol: float | None = Field(None, gt=0)
-    save_every: int = Field(1, ge=1)
+    save_every: int = Field(1, ge=1, le=MAX_SAVE_EVERY)
 
     @model_validator(mode="after")
     def _dt_fits(self) -> SolverSection:
@@ -139,7 +150,27 @@ class SolverSection(_Strict):
         _finite(self.t_final)
         if self.dt > self.t_final:
             raise ValueError(f"dt = {self.dt} is larger than t_final = {self.t_final}")
+        steps = self.t_final / self.dt
+        if not math.isfinite(steps) or steps > MAX_STEPS:
+            raise ValueError(
+                f"t_final / dt = {self.t_final:g} / {self.dt:g} = {steps:.3g} steps, more than {MAX_STEPS:.0e}; "
+                "use a larger dt or a shorter t_final"
+            )
+        for name in ("rtol", "atol"):
+            value = getattr(self, name)
+            if value is not None and not math.isfinite(value):
+                raise ValueError(f"{name} = {value} must be a finite number")
+        if self.rtol is not None and self.rtol < MIN_RTOL:
+            raise ValueError(
+                f"rtol = {self.rtol:g} is below {MIN_RTOL:.3g} (100 x machine precision), which no step size can "
+                "meet; give rtol >= 1e-13"
+            )
         return self
+
+    @property
+    def n_saved(self) -> int:
+        """Number of saved samples of a run (the initial state included)."""
+        return int(self.t_final / self.dt) // self.save_every + 1
 
 
 class Limits(_Strict):
@@ -301,6 +332,12 @@ def _check_sections(sc: Scenario) -> None:
             )
     if sc.limits.fall_angle_deg is not None and cls.fall is None:
         raise _SectionError("limits.fall_angle_deg", f"{cls.name} declares no fall condition")
+    need = sc.solver.n_saved * (len(cls.state_names) + len(cls.input_names) + 1) * 8.0 * 2
+    try:
+        fix = "use a larger dt or save_every, or a shorter t_final"
+        check_memory(f"the solution ({sc.solver.n_saved:.3g} samples)", need, fix)
+    except InvalidInputError as exc:
+        raise _SectionError("solver", str(exc).rstrip(".")) from None
     # the model's own checks of the initial state (e.g. the singularity of eq. 18)
     try:
         model = cls(**sc.model.params())
@@ -339,6 +376,51 @@ def shipped_scenarios() -> dict[str, Path]:
     return shipped_files("scenarios")
 
 
+def _exists(p: Path) -> bool:
+    try:
+        return p.exists()
+    except OSError:  # e.g. a name longer than 255 characters
+        return False
+
+
+def resolve_input_file(path: str | Path, shipped: Mapping[str, Path], what: str) -> Path:
+    """The regular file ``path`` names, or the shipped file of that name.
+
+    Raises
+    ------
+    ScenarioError
+        If there is neither, the name is too long, or the path is not a regular file
+        (a folder, a FIFO, a device: reading one could block forever).
+    """
+    p = Path(path)
+    if not _exists(p):
+        if str(path) in shipped:
+            return shipped[str(path)]
+        too_long = any(len(part.encode()) > 255 for part in p.parts)
+        if too_long:
+            raise ScenarioError(f"{str(path)[:60]}...: file name longer than 255 bytes; give a shorter path")
+        names = ", ".join(sorted(shipped)) or "none"
+        raise ScenarioError(f"{path}: no such {what} file (shipped {what}s: {names})")
+    if not p.is_file():
+        kind = "a folder" if p.is_dir() else "not a regular file (a FIFO, socket or device)"
+        raise ScenarioError(f"{p}: is {kind}; give a {what} TOML file")
+    return p
+
+
+def read_toml(p: Path) -> dict[str, Any]:
+    """Parse a TOML file, every failure as one-line :class:`ScenarioError`."""
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{p}: invalid TOML: {str(exc).splitlines()[0]}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{p}: not a text file (not UTF-8); give a TOML file") from None
+    except OSError as exc:
+        raise ScenarioError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{p}: invalid TOML: nested too deeply") from None
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file (or a shipped name such as ``table3-set2``).
 
@@ -347,19 +429,13 @@ def load_scenario(path: str | Path) -> Scenario:
     ScenarioError
         One-line message naming the file, the key and the problem.
     """
-    p = Path(path)
-    if not p.exists():
-        shipped = shipped_scenarios()
-        if str(path) in shipped:
-            p = shipped[str(path)]
-        else:
-            raise ScenarioError(f"{path}: no such scenario file (shipped scenarios: {', '.join(sorted(shipped))})")
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p}: invalid TOML: {exc}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{p}: cannot read: {exc}") from None
+    p = resolve_input_file(path, shipped_scenarios(), "scenario")
+    data = read_toml(p)
+    if not data:
+        raise ScenarioError(
+            f"{p}: the scenario file is empty; write at least one section, e.g. [solver] t_final = 5.0 "
+            "(an empty file is refused rather than run with all defaults)"
+        )
     try:
         return Scenario.model_validate(data)
     except ValidationError as exc:

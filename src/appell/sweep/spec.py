@@ -44,7 +44,6 @@ import hashlib
 import json
 import math
 import re
-import tomllib
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -56,7 +55,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from appell.errors import AppellError, ScenarioError
 from appell.models.base import Model
-from appell.scenario import Scenario, format_validation_error, load_scenario
+from appell.scenario import Scenario, format_validation_error, load_scenario, read_toml, resolve_input_file
 
 __all__ = [
     "LINEAR_METRICS",
@@ -620,19 +619,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
         One-line message naming the file, the key and the problem (unknown axis, empty
         range, negative sample count, invalid base scenario, ...).
     """
-    p = Path(path)
-    if not p.exists():
-        shipped = shipped_sweeps()
-        if str(path) in shipped:
-            p = shipped[str(path)]
-        else:
-            names = ", ".join(sorted(shipped)) or "none"
-            raise ScenarioError(f"{path}: no such sweep file (shipped sweeps: {names})")
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p}: invalid TOML: {exc}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{p}: cannot read: {exc}") from None
+    p = resolve_input_file(path, shipped_sweeps(), "sweep")
+    data = read_toml(p)
     data.setdefault("name", re.sub(r"[^A-Za-z0-9_.-]", "-", p.stem) or "sweep")
     return spec_from_dict(data, str(p), p.parent)
