@@ -481,6 +481,9 @@ def sweep(
         done = len(completed_chunks(target, sw)) if (target / "manifest.json").exists() else 0
         err_console.print(f"interrupted: {done} of {sw.n_chunks} chunks are saved in {target}; run again to resume")
         raise SystemExit(130) from None
+    if not progress:
+        for line in res.notes:
+            err_console.print(f"note: {line}", markup=False, highlight=False)
     counts = ", ".join(f"{k}: {v}" for k, v in sorted(res.status_counts.items())) or "-"
     console.print(
         f"computed {len(res.computed)} chunks, {len(res.skipped)} already done; outcomes of the new runs: "

@@ -14,12 +14,14 @@ from __future__ import annotations
 
 from appell.sweep.run import (
     SweepResult,
+    check_chunks,
     chunk_path,
     completed_chunks,
     evaluate,
     load,
     local_cluster,
     metrics_from_solution,
+    quarantine,
     read_manifest,
     run_sweep,
 )
@@ -30,6 +32,7 @@ __all__ = [
     "SweepError",
     "SweepResult",
     "SweepSpec",
+    "check_chunks",
     "chunk_path",
     "completed_chunks",
     "evaluate",
@@ -37,6 +40,7 @@ __all__ = [
     "load_sweep",
     "local_cluster",
     "metrics_from_solution",
+    "quarantine",
     "read_manifest",
     "run_sweep",
     "shipped_sweeps",

@@ -39,12 +39,14 @@ __all__ = [
     "MANIFEST_NAME",
     "RUNS_DIR",
     "SweepResult",
+    "check_chunks",
     "chunk_path",
     "completed_chunks",
     "evaluate",
     "load",
     "local_cluster",
     "metrics_from_solution",
+    "quarantine",
     "read_manifest",
     "run_chunk",
     "run_sweep",
@@ -54,6 +56,8 @@ __all__ = [
 MANIFEST_NAME = "manifest.json"
 RUNS_DIR = "runs"
 _FORMAT = 1
+#: How long a client waits for ``--scheduler`` to answer.
+SCHEDULER_TIMEOUT = "10s"
 _SETTLE_DT = 0.01  # spacing (s) of the samples the settling time is read from
 
 
@@ -348,14 +352,31 @@ def _atomic_write_bytes(path: Path, data: bytes) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def _write_chunk(out: Path, chunk: int, df: Any) -> Path:
+#: Keys of the identity every chunk file carries in its Parquet metadata.
+META_SPEC_HASH = b"appell.spec_hash"
+META_CHUNK = b"appell.chunk"
+META_VERSION = b"appell.version"
+QUARANTINE_DIR = "quarantine"
+LOCK_NAME = ".lock"
+
+
+def _write_chunk(out: Path, chunk: int, df: Any, spec_hash: str) -> Path:
+    """Write one chunk atomically, with its identity (spec hash, chunk id) in the Parquet metadata."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    from appell import __version__
+
     path = chunk_path(out, chunk)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    meta = dict(table.schema.metadata or {})
+    meta.update(
+        {META_SPEC_HASH: spec_hash.encode(), META_CHUNK: str(chunk).encode(), META_VERSION: __version__.encode()}
+    )
+    table = table.replace_schema_metadata(meta)
     try:
-        pq.write_table(pa.Table.from_pandas(df, preserve_index=False), tmp)
+        pq.write_table(table, tmp)
         fd = os.open(tmp, os.O_RDONLY)
         try:
             os.fsync(fd)
@@ -407,11 +428,17 @@ def read_manifest(out: str | Path) -> dict[str, Any]:
     return data
 
 
-def _prepare(out: Path, spec: SweepSpec) -> None:
-    """Create the folder and manifest, or check that an existing one is for this spec."""
+def _prepare(out: Path, spec: SweepSpec) -> list[str]:
+    """Create the folder and manifest, or check that an existing one is for this spec.
+
+    Returns the notes for the user (a manifest written by another appell version).
+    """
+    from appell import __version__
+
     if out.exists() and not out.is_dir():
         raise SweepError(f"{out} is a file; --out must be a folder")
     path = out / MANIFEST_NAME
+    notes: list[str] = []
     if path.exists():
         m = read_manifest(out)
         if m["spec_hash"] != spec.spec_hash():
@@ -424,34 +451,110 @@ def _prepare(out: Path, spec: SweepSpec) -> None:
                 f"{out} was started with chunk_size = {m['chunk_size']} ({m['total_runs']} runs); "
                 f"resume with the same chunk size (got {spec.chunk_size})"
             )
-        return
+        if m.get("appell_version") != __version__:
+            notes.append(
+                f"{out} was started by appell {m.get('appell_version', '?')}, this is appell {__version__}; the spec "
+                "hash matches, so the chunks are resumed (each chunk file records the version that wrote it)"
+            )
+        (out / RUNS_DIR).mkdir(parents=True, exist_ok=True)
+        return notes
     if (out / RUNS_DIR).exists() and any((out / RUNS_DIR).iterdir()):
         raise SweepError(f"{out}/{RUNS_DIR} has files but no {MANIFEST_NAME}; choose another --out")
     (out / RUNS_DIR).mkdir(parents=True, exist_ok=True)
     _atomic_write_bytes(path, (json.dumps(_manifest(spec), indent=2) + "\n").encode())
+    return notes
 
 
-def completed_chunks(out: str | Path, spec: SweepSpec | None = None) -> set[int]:
-    """Chunk ids whose Parquet file is present and holds the chunk's number of rows."""
+def _chunk_problem(path: Path, chunk: int, size: int, spec_hash: str) -> str | None:
+    """Why the file of ``chunk`` is not a valid part of the sweep (None when it is)."""
+    import pyarrow.parquet as pq
+
+    try:
+        meta = pq.read_metadata(path)
+        kv = meta.metadata or {}
+        if meta.num_rows != size:
+            return f"{meta.num_rows} rows instead of {size}"
+        got_hash = kv.get(META_SPEC_HASH)
+        if got_hash is None:
+            return "no spec hash in its metadata (written by another program or an older appell)"
+        if got_hash.decode() != spec_hash:
+            return f"spec hash {got_hash.decode()[:12]} (another sweep) instead of {spec_hash[:12]}"
+        got_chunk = kv.get(META_CHUNK)
+        if got_chunk is None or got_chunk.decode() != str(chunk):
+            return f"chunk id {got_chunk.decode() if got_chunk else '?'} instead of {chunk}"
+    except (OSError, ValueError, KeyError, UnicodeDecodeError) as exc:
+        return f"unreadable ({type(exc).__name__})"
+    return None
+
+
+def _expected(out: Path, spec: SweepSpec | None) -> tuple[dict[int, range], str]:
+    if spec is None:
+        m = read_manifest(out)
+        size = m["chunk_size"]
+        ranges = {k: range(k * size, min((k + 1) * size, m["total_runs"])) for k in m["chunk_ids"]}
+        return ranges, m["spec_hash"]
+    return {k: spec.chunk_range(k) for k in range(spec.n_chunks)}, spec.spec_hash()
+
+
+def check_chunks(out: str | Path, spec: SweepSpec | None = None) -> tuple[set[int], dict[int, str]]:
+    """The valid chunk files of a sweep folder, and why the others present are not valid.
+
+    A chunk is valid when its Parquet file holds the chunk's number of rows, carries the
+    sweep's spec hash and its own chunk id in its metadata, and its run ids are those of the
+    chunk.
+
+    Returns
+    -------
+    done : set of int
+    rejected : dict
+        Chunk id to the reason its file does not belong (absent files are not listed).
+    """
     import pyarrow.parquet as pq
 
     out = Path(out)
-    if spec is None:
-        m = read_manifest(out)
-        sizes = {k: min(m["chunk_size"], m["total_runs"] - k * m["chunk_size"]) for k in m["chunk_ids"]}
-    else:
-        sizes = {k: len(spec.chunk_range(k)) for k in range(spec.n_chunks)}
-    done = set()
-    for k, size in sizes.items():
+    ranges, spec_hash = _expected(out, spec)
+    done: set[int] = set()
+    rejected: dict[int, str] = {}
+    for k, rng in ranges.items():
         path = chunk_path(out, k)
         if not path.exists():
             continue
-        try:
-            if pq.read_metadata(path).num_rows == size:
-                done.add(k)
-        except (OSError, ValueError):  # an unreadable file is recomputed (and replaced)
+        problem = _chunk_problem(path, k, len(rng), spec_hash)
+        if problem is None:
+            try:
+                ids = pq.read_table(path, columns=["run_id"]).column("run_id").to_numpy()
+            except (OSError, ValueError, KeyError) as exc:
+                problem = f"unreadable ({type(exc).__name__})"
+            else:
+                if not np.array_equal(np.sort(ids), np.arange(rng.start, rng.stop)):
+                    problem = f"the run ids of another chunk (expected {rng.start}..{rng.stop - 1})"
+        if problem is None:
+            done.add(k)
+        else:
+            rejected[k] = problem
+    return done, rejected
+
+
+def completed_chunks(out: str | Path, spec: SweepSpec | None = None) -> set[int]:
+    """Chunk ids whose Parquet file is present and valid (see :func:`check_chunks`)."""
+    return check_chunks(out, spec)[0]
+
+
+def quarantine(out: str | Path, chunks: Sequence[int]) -> list[Path]:
+    """Move the files of ``chunks`` aside into ``out/quarantine/`` (kept for inspection, never read)."""
+    out = Path(out)
+    qdir = out / QUARANTINE_DIR
+    moved = []
+    stamp = time.strftime("%Y%m%dT%H%M%S")
+    for k in chunks:
+        src = chunk_path(out, k)
+        if not src.exists():
             continue
-    return done
+        qdir.mkdir(exist_ok=True)
+        dst = qdir / f"{src.stem}.{stamp}.{uuid.uuid4().hex[:6]}{src.suffix}"
+        os.replace(src, dst)
+        moved.append(dst)
+    return moved
 
 
 def load(out: str | Path, *, require_complete: bool = False) -> Any:
@@ -460,37 +563,46 @@ def load(out: str | Path, *, require_complete: bool = False) -> Any:
     Parameters
     ----------
     out : str or Path
-        Folder written by :func:`run_sweep` (or ``appell sweep``).
+        Folder written by :func:`run_sweep` (or ``appell sweep``), or the folder of a study
+        (``appell study NAME --out DIR``), whose sub-folders are sweeps.
     require_complete : bool
         Raise when chunks are missing (default: return the completed runs).
 
     Returns
     -------
-    pandas.DataFrame
+    pandas.DataFrame or dict of str to pandas.DataFrame
         ``run_id``, the axis values (columns named by their paths) and the metrics.
-        ``df.attrs`` holds ``spec_hash``, ``total_runs`` and ``complete``.
+        ``df.attrs`` holds ``spec_hash``, ``total_runs``, ``complete`` and ``rejected``
+        (chunk id to the reason a file present does not belong to the sweep; such chunks
+        count as missing and are recomputed by the next run). For a study folder, a dict
+        of such frames keyed by the sub-folder (map) name.
 
     Raises
     ------
     SweepError
-        No manifest, missing chunks with ``require_complete``, or duplicate run ids.
+        No manifest (and no sweep sub-folders), missing chunks with ``require_complete``.
     """
     import pandas as pd
 
     out = Path(out)
+    if not (out / MANIFEST_NAME).exists() and out.is_dir():
+        subs = sorted(p for p in out.iterdir() if p.is_dir() and (p / MANIFEST_NAME).exists())
+        if subs:
+            return {p.name: load(p, require_complete=require_complete) for p in subs}
     m = read_manifest(out)
-    done = completed_chunks(out)
+    done, rejected = check_chunks(out)
     missing = sorted(set(m["chunk_ids"]) - done)
     if require_complete and missing:
-        raise SweepError(f"{out}: {len(missing)} of {m['n_chunks']} chunks are missing; run the sweep again")
+        why = f" ({len(rejected)} rejected: chunk {min(rejected)}: {rejected[min(rejected)]})" if rejected else ""
+        raise SweepError(f"{out}: {len(missing)} of {m['n_chunks']} chunks are missing{why}; run the sweep again")
     frames = [pd.read_parquet(chunk_path(out, k)) for k in sorted(done)]
     if frames:
         df = pd.concat(frames, ignore_index=True).sort_values("run_id", kind="stable").reset_index(drop=True)
     else:
         df = pd.DataFrame({"run_id": pd.Series([], dtype="int64")})
-    if df["run_id"].duplicated().any():
-        raise SweepError(f"{out}: duplicate run ids in the chunk files")
-    df.attrs.update({"spec_hash": m["spec_hash"], "total_runs": m["total_runs"], "complete": not missing})
+    df.attrs.update(
+        {"spec_hash": m["spec_hash"], "total_runs": m["total_runs"], "complete": not missing, "rejected": rejected}
+    )
     return df
 
 
@@ -512,6 +624,9 @@ class SweepResult:
         Outcomes of the runs computed by this call (``finished``/``fell``/``non-finite``).
     wall_time : float
         Seconds spent (cluster start included).
+    notes : list of str
+        One-line notes: chunk files quarantined and recomputed, a manifest written by
+        another appell version.
     """
 
     out: Path
@@ -520,6 +635,7 @@ class SweepResult:
     skipped: list[int] = field(default_factory=list)
     status_counts: dict[str, int] = field(default_factory=dict)
     wall_time: float = 0.0
+    notes: list[str] = field(default_factory=list)
 
     @property
     def n_runs(self) -> int:
@@ -571,7 +687,15 @@ def sweep_client(scheduler: str | None = None, n_workers: int | None = None, cli
     from distributed import Client
 
     if scheduler:
-        with Client(scheduler, set_as_default=False) as c:
+        try:
+            c = Client(scheduler, set_as_default=False, timeout=SCHEDULER_TIMEOUT)
+        except (OSError, TimeoutError, ValueError) as exc:
+            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise SweepError(
+                f"--scheduler {scheduler}: cannot connect within {SCHEDULER_TIMEOUT} ({first[:160]}); "
+                "start the scheduler or check the address"
+            ) from None
+        with c:
             yield c
         return
     with local_cluster(n_workers) as cluster, Client(cluster, set_as_default=False) as c:
@@ -663,12 +787,41 @@ def run_sweep(
     if not isinstance(spec, SweepSpec):
         spec = load_sweep(spec)
     out = Path(out)
-    _prepare(out, spec)
+    with _sweep_lock(out):
+        return _run_locked(spec, out, started, scheduler, n_workers, client, progress, max_in_flight)
+
+
+def _run_locked(
+    spec: SweepSpec,
+    out: Path,
+    started: float,
+    scheduler: str | None,
+    n_workers: int | None,
+    client: Any,
+    progress: Any,
+    max_in_flight: int | None,
+) -> SweepResult:
+    notes = _prepare(out, spec)
+    # this client holds the lock: temporary files left in the folder are from dead clients
     for stale in (out / RUNS_DIR).glob(".chunk-*.tmp"):
         stale.unlink(missing_ok=True)
-    done = completed_chunks(out, spec)
+    done, rejected = check_chunks(out, spec)
+    if rejected:
+        moved = quarantine(out, sorted(rejected))
+        k = min(rejected)
+        notes.append(
+            f"{len(rejected)} chunk file(s) did not belong to this sweep (chunk {k}: {rejected[k]}); "
+            f"moved to {out / QUARANTINE_DIR} and recomputed"
+            + (f" ({len(moved)} moved)" if len(moved) != len(rejected) else "")
+        )
     todo = [k for k in range(spec.n_chunks) if k not in done]
-    result = SweepResult(out, spec, skipped=sorted(done))
+    result = SweepResult(out, spec, skipped=sorted(done), notes=notes)
+    if progress is not False and notes:
+        from rich.console import Console
+
+        console = progress if isinstance(progress, Console) else Console(stderr=True)
+        for line in notes:
+            console.print(f"note: {line}", markup=False, highlight=False)
     counts: Counter[str] = Counter()
     if todo:
         spec_json = spec.model_dump_json()
@@ -681,6 +834,44 @@ def run_sweep(
     result.status_counts = dict(counts)
     result.wall_time = time.perf_counter() - started
     return result
+
+
+@contextmanager
+def _sweep_lock(out: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``out/.lock`` (``fcntl.flock``) while a client runs the sweep.
+
+    Raises
+    ------
+    SweepError
+        If another client holds it (naming its pid), or the folder cannot be created.
+    """
+    import fcntl
+
+    if out.exists() and not out.is_dir():
+        raise SweepError(f"{out} is a file; --out must be a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd = os.open(out / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise SweepError(f"{out}: cannot create the sweep folder ({exc.strerror or exc})") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+            raise SweepError(
+                f"{out} is in use by another sweep client (pid {holder}); wait for it to finish or stop it, "
+                "then run again to resume"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        try:
+            yield
+        finally:
+            os.ftruncate(fd, 0)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
 
 
 def _drive(
@@ -729,7 +920,7 @@ def _drive(
                 ) from exc
             finally:
                 fut.release()
-            _write_chunk(out, k, df)
+            _write_chunk(out, k, df, spec_hash)
             result.computed.append(k)
             if spec.kind == "simulate":
                 counts.update(df["status"].astype(str).tolist())

@@ -53,6 +53,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from appell._validate import check_memory, format_bytes
 from appell.errors import AppellError, ScenarioError
 from appell.models.base import Model
 from appell.scenario import Scenario, format_validation_error, load_scenario, read_toml, resolve_input_file
@@ -77,6 +78,9 @@ __all__ = [
 #: Generic per-run columns of a ``kind = "linear"`` sweep (eigenvalues of the linearization);
 #: a model adds its own mode columns (:attr:`appell.models.base.Model.mode_metric_names`).
 LINEAR_METRICS = ("open_max_re", "n_unstable", "closed_max_re", "closed_stable")
+
+#: Most runs one sweep may have.
+MAX_RUNS = 1e9
 
 _SOLVER_FIELDS = ("dt", "t_final", "rtol", "atol")
 #: Sections whose fields do not change the linearization (rejected on ``kind = "linear"``).
@@ -161,6 +165,13 @@ class FieldRef:
     section: str
     key: str
     index: int | None = None
+
+    @property
+    def quantity(self) -> str:
+        """The physical quantity written, whatever the unit: ``initial.theta`` for ``initial.theta_deg``."""
+        if self.section == "initial":
+            return f"initial.{self.key.removesuffix('_deg')}"
+        return self.canonical
 
     @property
     def canonical(self) -> str:
@@ -263,7 +274,7 @@ class Axis(_Strict):
     values: tuple[float, ...] | None = Field(None, min_length=1, description="explicit grid")
     start: float | None = Field(None, description="first grid value")
     stop: float | None = Field(None, description="last grid value (included)")
-    num: int | None = Field(None, ge=1, description="number of grid values")
+    num: int | None = Field(None, ge=1, le=10**12, description="number of grid values")
     distribution: Literal["uniform", "normal"] | None = Field(None, description="random axis")
     low: float | None = Field(None, description="uniform: lower bound")
     high: float | None = Field(None, description="uniform: upper bound")
@@ -309,6 +320,13 @@ class Axis(_Strict):
         return self
 
     @property
+    def length(self) -> int:
+        """Number of grid values (1 for a random axis), without building the grid."""
+        if self.values is not None:
+            return len(self.values)
+        return int(self.num) if self.num is not None else 1
+
+    @property
     def is_random(self) -> bool:
         """Whether the axis is sampled (``distribution``) rather than a grid."""
         return self.distribution is not None
@@ -340,9 +358,9 @@ class SweepSpec(_Strict):
     kind: Literal["simulate", "linear"] = "simulate"
     base: Scenario = Scenario()
     axes: dict[str, Axis] = Field(..., min_length=1)
-    samples: int | None = Field(None, ge=1, description="number of joint random draws")
-    seed: int = Field(0, ge=0, description="seed of the random draws")
-    chunk_size: int = Field(100, ge=1, description="runs per task and per Parquet file")
+    samples: int | None = Field(None, ge=1, le=10**12, description="number of joint random draws")
+    seed: int = Field(0, ge=0, lt=2**63, description="seed of the random draws")
+    chunk_size: int = Field(100, ge=1, le=10**7, description="runs per task and per Parquet file")
     metrics: tuple[str, ...] | None = Field(None, description="metrics to record (default: all)")
     settle_band_deg: float = Field(0.5, gt=0, lt=90, description="settling band on the model's reported states")
 
@@ -358,13 +376,19 @@ class SweepSpec(_Strict):
                     ref = resolve_path(target, cls)
                 except ValueError as exc:
                     raise _KeyedError(loc, f"{exc} (got {target!r})") from None
-                if ref.canonical in seen:
-                    raise _KeyedError(loc, f"{ref.canonical} is already swept by axes.{seen[ref.canonical]}")
-                seen[ref.canonical] = path
+                quantity = ref.quantity
+                if quantity in seen:
+                    raise _KeyedError(
+                        loc,
+                        f"{target} sets the same quantity as axes.{seen[quantity]} "
+                        f"({quantity}{' in another unit' if seen[quantity] != target else ''}); keep one of them",
+                    )
+                seen[quantity] = path
                 if self.kind == "linear" and ref.section in _NOT_LINEAR:
                     raise _KeyedError(loc, f'{target} does not change the linearization (kind = "linear")')
                 if axis.relative and ref.base_value(base, cls) == 0.0:
                     raise _KeyedError(loc, f"relative = true needs a nonzero base value of {target}")
+        self._check_size()
         random = [p for p, a in self.axes.items() if a.is_random]
         if random and self.samples is None:
             raise _KeyedError("samples", f"random axes ({', '.join(random)}) need samples = N (and seed)")
@@ -381,6 +405,23 @@ class SweepSpec(_Strict):
                         f"unknown metric {name!r} for kind = {self.kind!r} (choose from {', '.join(sorted(allowed))})",
                     )
         return self
+
+    def _check_size(self) -> None:
+        """Refuse a design whose arrays would not fit the memory budget (estimated, nothing allocated)."""
+        n_runs = float(math.prod(float(a.length) for a in self.axes.values() if not a.is_random))
+        n_runs *= float(self.samples or 1)
+        # the design (one float per axis and run, plus the mesh and a copy while it is built) and run ids
+        need = n_runs * 8.0 * (3 * len(self.axes) + 1)
+        if n_runs > MAX_RUNS:
+            raise _KeyedError(
+                "axes",
+                f"the sweep has {n_runs:.3g} runs (about {format_bytes(need)} for its design alone), more than "
+                f"{MAX_RUNS:.0e}; use fewer grid points or samples",
+            )
+        try:
+            check_memory(f"the sweep's design ({n_runs:.3g} runs)", need, "use fewer grid points or samples")
+        except AppellError as exc:
+            raise _KeyedError("axes", str(exc).rstrip(".")) from None
 
     # ------------------------------------------------------------------ layout
     @property
