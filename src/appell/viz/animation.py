@@ -24,6 +24,7 @@ import html
 import json
 import math
 import os
+import re
 import shutil
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -457,6 +458,8 @@ def _viewer_data(clip: _Clip) -> dict[str, Any]:
     }
 
 
+_PLACEHOLDER = re.compile(r"@@[A-Z0-9_]+@@")
+
 _BOOTSTRAP = """
 (function () {
   'use strict';
@@ -602,19 +605,21 @@ def write_html(
         "@@END_TEXT@@": html.escape(clip.end_text),
         "@@T0_TEXT@@": html.escape(f"t = {clip.t[0]:.3f} s"),
     }
-    page = _PAGE
-    for key, value in text_parts.items():
-        page = page.replace(key, value)
-    # the large raw parts last, one pass each, so their content is never re-scanned
-    pieces = [page]
-    for key, value in parts.items():
-        head, sep, tail = pieces[-1].partition(key)
-        if not sep:  # pragma: no cover - template and keys are fixed
-            raise RuntimeError(f"template placeholder {key} missing")
-        pieces[-1:] = [head, value, tail]
+    values = {**text_parts, **parts}
+    # one pass over the template only: text from the run (a title, a status line, the data)
+    # is never scanned again, so a placeholder inside it stays literal text
+    page = _PLACEHOLDER.sub(lambda m: values[m.group(0)], _PAGE)
+    missing = set(values) - set(_PLACEHOLDER.findall(_PAGE))
+    if missing:  # pragma: no cover - template and keys are fixed
+        raise RuntimeError(f"template placeholder {sorted(missing)[0]} missing")
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text("".join(pieces), encoding="utf-8")
+    tmp = out.with_name(f".{out.name[:40]}.{os.getpid()}.partial")
+    try:
+        tmp.write_text(page, encoding="utf-8")
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
     return out
 
 
