@@ -421,6 +421,20 @@ def _load_solution(run: Path) -> Any:
 
     if run.exists() and not run.is_file():
         raise InvalidInputError(f"{run}: not a regular file; give a run written by `appell simulate` (.npz or .csv)")
+    if run.is_file() and run.suffix != ".csv":
+        # check the archive first: numpy leaves the file open when the zip is damaged
+        try:
+            with zipfile.ZipFile(run) as archive:
+                names = set(archive.namelist())
+        except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
+            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise InvalidInputError(
+                f"{run}: not a readable solution file ({first[:200]}); give a run written by `appell simulate`"
+            ) from None
+        wanted = {f"{k}.npy" for k in ("t", "x", "u", "status", "state_names", "meta")}
+        if not wanted <= names:
+            missing = ", ".join(sorted(k.removesuffix(".npy") for k in wanted - names))
+            raise InvalidInputError(f"{run}: not a solution file written by `appell simulate` (no {missing})")
     try:
         return Solution.load(run)
     except AppellError:

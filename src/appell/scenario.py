@@ -43,9 +43,9 @@ import math
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, field_validator, model_validator
 
 from appell._validate import check_memory
 from appell.errors import ScenarioError
@@ -61,6 +61,12 @@ MAX_SAVE_EVERY = 1_000_000_000
 MAX_STEPS = 1e10
 #: Lower bound of ``rtol`` (100 times the machine precision, as scipy's solve_ivp).
 MIN_RTOL = 100 * 2.220446049250313e-16
+
+
+#: Types without lax coercion: ``true`` is not 1.0, ``"yes"`` is not a bool, ``1.5`` is not an int.
+SFloat = Annotated[float, Strict()]
+SInt = Annotated[int, Strict()]
+SBool = Annotated[bool, Strict()]
 
 
 class _Strict(BaseModel):
@@ -123,7 +129,7 @@ class ControllerSection(_Strict):
     """The feedback law: the model's PD law, its default controller, or none."""
 
     type: Literal["pd", "default", "none"] = "pd"
-    gains: tuple[float, ...] | None = Field(None, description="PD gains (p_1, d_1, p_2, d_2, ...); model default")
+    gains: tuple[SFloat, ...] | None = Field(None, description="PD gains (p_1, d_1, p_2, d_2, ...); model default")
 
     @field_validator("gains")
     @classmethod
@@ -138,11 +144,11 @@ class SolverSection(_Strict):
     """Integration method, step and duration."""
 
     method: Literal["rk4", "dop853", "rk4-python", "dop853-scipy"] = "rk4"
-    dt: float = Field(1e-3, gt=0, description="step / sample spacing (s)")
-    t_final: float = Field(20.0, gt=0, description="duration (s)")
-    rtol: float | None = Field(None, gt=0)
-    atol: float | None = Field(None, gt=0)
-    save_every: int = Field(1, ge=1, le=MAX_SAVE_EVERY)
+    dt: SFloat = Field(1e-3, gt=0, description="step / sample spacing (s)")
+    t_final: SFloat = Field(20.0, gt=0, description="duration (s)")
+    rtol: SFloat | None = Field(None, gt=0)
+    atol: SFloat | None = Field(None, gt=0)
+    save_every: SInt = Field(1, ge=1, le=MAX_SAVE_EVERY)
 
     @model_validator(mode="after")
     def _dt_fits(self) -> SolverSection:
@@ -176,17 +182,17 @@ class SolverSection(_Strict):
 class Limits(_Strict):
     """The fall limit of the model's fall condition (degrees; the model's default when omitted)."""
 
-    fall_angle_deg: float | None = Field(None, gt=0, lt=90)
+    fall_angle_deg: SFloat | None = Field(None, gt=0, lt=90)
 
 
 class OutputSection(_Strict):
     """What to write."""
 
     name: str = Field("run", pattern=r"^[A-Za-z0-9_.-]+$")
-    csv: bool = True
-    npz: bool = True
-    figures: bool = True
-    animate: bool = False
+    csv: SBool = True
+    npz: SBool = True
+    figures: SBool = True
+    animate: SBool = False
 
 
 class Scenario(_Strict):
@@ -291,6 +297,10 @@ def _check_sections(sc: Scenario) -> None:
     from appell.errors import InvalidInputError, InvalidParameterError
 
     cls = _model_class(sc.model.name)
+    for section, values in (("model", sc.model.values()), ("operating_point", sc.operating_point.values())):
+        for key, value in values.items():
+            if key != "name" and (isinstance(value, bool) or not isinstance(value, (int, float))):
+                raise _SectionError(f"{section}.{key}", f"must be a number (got {value!r})")
     for key, value in sc.model.values().items():
         try:
             cls.parameter(key).check(value)

@@ -56,7 +56,16 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from appell._validate import check_memory, format_bytes
 from appell.errors import AppellError, ScenarioError
 from appell.models.base import Model
-from appell.scenario import Scenario, format_validation_error, load_scenario, read_toml, resolve_input_file
+from appell.scenario import (
+    SBool,
+    Scenario,
+    SFloat,
+    SInt,
+    format_validation_error,
+    load_scenario,
+    read_toml,
+    resolve_input_file,
+)
 
 __all__ = [
     "LINEAR_METRICS",
@@ -271,16 +280,16 @@ class _Strict(BaseModel):
 class Axis(_Strict):
     """One swept field: a grid (``values`` or ``start``/``stop``/``num``) or a distribution."""
 
-    values: tuple[float, ...] | None = Field(None, min_length=1, description="explicit grid")
-    start: float | None = Field(None, description="first grid value")
-    stop: float | None = Field(None, description="last grid value (included)")
-    num: int | None = Field(None, ge=1, le=10**12, description="number of grid values")
+    values: tuple[SFloat, ...] | None = Field(None, min_length=1, description="explicit grid")
+    start: SFloat | None = Field(None, description="first grid value")
+    stop: SFloat | None = Field(None, description="last grid value (included)")
+    num: SInt | None = Field(None, ge=1, le=10**12, description="number of grid values")
     distribution: Literal["uniform", "normal"] | None = Field(None, description="random axis")
-    low: float | None = Field(None, description="uniform: lower bound")
-    high: float | None = Field(None, description="uniform: upper bound")
-    mean: float | None = Field(None, description="normal: mean")
-    std: float | None = Field(None, gt=0, description="normal: standard deviation")
-    relative: bool = Field(False, description="values multiply the base value")
+    low: SFloat | None = Field(None, description="uniform: lower bound")
+    high: SFloat | None = Field(None, description="uniform: upper bound")
+    mean: SFloat | None = Field(None, description="normal: mean")
+    std: SFloat | None = Field(None, gt=0, description="normal: standard deviation")
+    relative: SBool = Field(False, description="values multiply the base value")
     link: tuple[str, ...] = Field((), description="other fields set to the same value")
 
     @field_validator("values", "start", "stop", "low", "high", "mean", "std")
@@ -358,11 +367,11 @@ class SweepSpec(_Strict):
     kind: Literal["simulate", "linear"] = "simulate"
     base: Scenario = Scenario()
     axes: dict[str, Axis] = Field(..., min_length=1)
-    samples: int | None = Field(None, ge=1, le=10**12, description="number of joint random draws")
-    seed: int = Field(0, ge=0, lt=2**63, description="seed of the random draws")
-    chunk_size: int = Field(100, ge=1, le=10**7, description="runs per task and per Parquet file")
+    samples: SInt | None = Field(None, ge=1, le=10**12, description="number of joint random draws")
+    seed: SInt = Field(0, ge=0, lt=2**63, description="seed of the random draws")
+    chunk_size: SInt = Field(100, ge=1, le=10**7, description="runs per task and per Parquet file")
     metrics: tuple[str, ...] | None = Field(None, description="metrics to record (default: all)")
-    settle_band_deg: float = Field(0.5, gt=0, lt=90, description="settling band on the model's reported states")
+    settle_band_deg: SFloat = Field(0.5, gt=0, lt=90, description="settling band on the model's reported states")
 
     @model_validator(mode="after")
     def _semantics(self) -> SweepSpec:

@@ -1,0 +1,432 @@
+"""A corpus of bad command lines and files: every one is a one-line error with exit code 2.
+
+Table-driven over every command (``report``, ``equations``, ``analyze``, ``simulate``,
+``locus``, ``animate``, ``sweep``, ``study``). Each case runs in-process through
+:func:`appell.cli.main` under an alarm (no hang), and checks: exit code 2, exactly one line
+``error: ...`` on stderr containing the expected fragment, no traceback, and every file that
+existed before (an earlier run's outputs among them) is unchanged.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from appell.cli import main
+
+GOOD_SCENARIO = """
+[operating_point]
+speed = 5.0
+[initial]
+theta_deg = 5.0
+[solver]
+t_final = 0.05
+[output]
+name = "run"
+figures = false
+"""
+
+GOOD_SWEEP = """
+name = "tiny"
+kind = "linear"
+chunk_size = 2
+[axes."operating_point.speed"]
+values = [1.0, 2.0]
+"""
+
+LONG = "n" * 300
+
+#: Bad scenario files: (file body, fragment of the error line).
+SCENARIOS: dict[str, tuple[str, str]] = {
+    "invalid-toml": ("[solver\n", "invalid TOML"),
+    "invalid-toml-value": ("[solver]\ndt = \n", "invalid TOML"),
+    "duplicate-key": ("[solver]\ndt = 1e-3\ndt = 2e-3\n", "invalid TOML"),
+    "empty": ("", "the scenario file is empty"),
+    "only-comments": ("# nothing\n# here\n", "the scenario file is empty"),
+    "unknown-section": ("[solvr]\ndt = 1e-3\n", "solvr: unknown key"),
+    "unknown-top-key": ('colour = "red"\n', "colour: unknown key"),
+    "unknown-solver-key": ("[solver]\nstep = 1e-3\n", "solver.step: unknown key"),
+    "unknown-method": ('[solver]\nmethod = "euler"\n', "solver.method"),
+    "dt-zero": ("[solver]\ndt = 0.0\n", "solver.dt"),
+    "dt-negative": ("[solver]\ndt = -1e-3\n", "solver.dt"),
+    "dt-nan": ("[solver]\ndt = nan\n", "solver.dt"),
+    "dt-inf": ("[solver]\ndt = inf\n", "solver"),
+    "dt-denormal": ("[solver]\ndt = 1e-320\n", "steps"),
+    "dt-string": ('[solver]\ndt = "fast"\n', "solver.dt"),
+    "dt-above-t-final": ("[solver]\ndt = 2.0\nt_final = 1.0\n", "larger than t_final"),
+    "t-final-zero": ("[solver]\nt_final = 0.0\n", "solver.t_final"),
+    "t-final-nan": ("[solver]\nt_final = nan\n", "solver.t_final"),
+    "t-final-huge": ("[solver]\nt_final = 1e9\n", "steps"),
+    "t-final-bool": ("[solver]\nt_final = true\n", "solver.t_final"),
+    "save-every-zero": ("[solver]\nsave_every = 0\n", "solver.save_every"),
+    "save-every-2-64": ("[solver]\nsave_every = 18446744073709551616\n", "solver.save_every"),
+    "save-every-float": ("[solver]\nsave_every = 1.5\n", "solver.save_every"),
+    "rtol-zero": ('[solver]\nmethod = "dop853"\nrtol = 0.0\n', "solver.rtol"),
+    "rtol-tiny": ('[solver]\nmethod = "dop853"\nrtol = 1e-300\n', "rtol = 1e-300"),
+    "atol-negative": ('[solver]\nmethod = "dop853"\natol = -1.0\n', "solver.atol"),
+    "atol-inf": ('[solver]\nmethod = "dop853"\natol = inf\n', "atol"),
+    "unknown-model": ('[model]\nname = "bicycle"\n', "model.name"),
+    "unknown-parameter": ("[model]\nmass = 2.0\n", "model.mass: unknown key"),
+    "parameter-zero": ("[model]\nm_w = 0.0\n", "model.m_w"),
+    "parameter-negative": ("[model]\nR = -0.1\n", "model.R"),
+    "parameter-nan": ("[model]\nm = nan\n", "model.m"),
+    "parameter-string": ('[model]\nm = "heavy"\n', "model.m"),
+    "parameter-huge-inertia": ("[model]\nJ_x = 1e308\n", "no rigid body"),
+    "triangle-inequality": ("[model]\nJ_z = 0.5\n", "no rigid body"),
+    "unknown-op-key": ("[operating_point]\nvelocity = 5.0\n", "operating_point.velocity: unknown key"),
+    "op-speed-huge": ("[operating_point]\nspeed = 1e300\n", "operating_point.speed"),
+    "op-speed-nan": ("[operating_point]\nspeed = nan\n", "operating_point.speed"),
+    "op-speed-string": ('[operating_point]\nspeed = "fast"\n', "operating_point.speed"),
+    "unknown-initial": ("[initial]\nlean = 0.1\n", "initial.lean: unknown key"),
+    "initial-deg-of-non-angle": ("[initial]\nx_G_deg = 1.0\n", "initial.x_G_deg: unknown key"),
+    "initial-both-units": ("[initial]\ntheta = 0.1\ntheta_deg = 5.0\n", "not both"),
+    "initial-singular": ("[initial]\ntheta_deg = 90.0\n", "singularity"),
+    "initial-beyond": ("[initial]\ngamma = 2.0\n", "singularity"),
+    "initial-nan": ("[initial]\npsi = nan\n", "initial.psi"),
+    "initial-string": ('[initial]\npsi = "a"\n', "initial.psi"),
+    "initial-bool": ("[initial]\npsi = true\n", "initial.psi"),
+    "gains-count": ("[controller]\ngains = [1.0, 2.0]\n", "controller.gains"),
+    "gains-nan": ("[controller]\ngains = [nan, 15.0, 30.0, 15.0, 15.0, 15.0]\n", "gains[0] = nan"),
+    "gains-inf": ("[controller]\ngains = [15.0, 15.0, inf, 15.0, 15.0, 15.0]\n", "gains[2] = inf"),
+    "gains-strings": ('[controller]\ngains = ["a", "b", "c", "d", "e", "f"]\n', "controller.gains"),
+    "controller-type": ('[controller]\ntype = "lqr"\n', "controller.type"),
+    "fall-angle-90": ("[limits]\nfall_angle_deg = 90.0\n", "limits.fall_angle_deg"),
+    "fall-angle-zero": ("[limits]\nfall_angle_deg = 0.0\n", "limits.fall_angle_deg"),
+    "output-name-slash": ('[output]\nname = "../x"\n', "output.name"),
+    "output-name-space": ('[output]\nname = "a b"\n', "output.name"),
+    "output-csv-string": ('[output]\ncsv = "yes"\n', "output.csv"),
+    "output-figures-int": ("[output]\nfigures = 1\n", "output.figures"),
+    "dt-bool": ("[solver]\ndt = true\n", "solver.dt"),
+    "parameter-numeric-string": ('[model]\nm_w = "2.0"\n', "model.m_w"),
+    "op-bool": ("[operating_point]\nspeed = true\n", "operating_point.speed"),
+    "section-not-table": ("solver = 3\n", "solver"),
+    "disc-with-pd": ('[model]\nname = "rolling_disc"\n', "declares no PD law"),
+    "disc-unknown-op": (
+        '[model]\nname = "rolling_disc"\n[controller]\ntype = "none"\n[operating_point]\nomega_b = 1.0\n',
+        "operating_point.omega_b",
+    ),
+}
+
+#: Bad sweep files.
+SWEEPS: dict[str, tuple[str, str]] = {
+    "invalid-toml": ("[axes\n", "invalid TOML"),
+    "empty": ("", "axes"),
+    "no-axes": ('name = "x"\n', "axes"),
+    "empty-axes": ("[axes]\n", "axes"),
+    "unknown-axis": ('[axes."initial.lean"]\nvalues = [1.0]\n', "unknown axis"),
+    "unknown-section": ('[axes."modle.m_w"]\nvalues = [1.0]\n', "unknown axis"),
+    "bad-path": ('[axes."m_w"]\nvalues = [1.0]\n', "unknown axis"),
+    "gain-index": ('[axes."controller.gains[6]"]\nvalues = [1.0]\n', "unknown axis"),
+    "two-units": (
+        '[axes."initial.theta"]\nvalues = [0.1]\n[axes."initial.theta_deg"]\nvalues = [20.0]\n',
+        "same quantity",
+    ),
+    "link-other-unit": ('[axes."initial.psi_deg"]\nvalues = [1.0]\nlink = ["initial.psi"]\n', "same quantity"),
+    "link-same": ('[axes."initial.psi_deg"]\nvalues = [1.0]\nlink = ["initial.psi_deg"]\n', "same quantity"),
+    "link-unknown": ('[axes."initial.psi_deg"]\nvalues = [1.0]\nlink = ["initial.nope"]\n', "unknown axis"),
+    "gain-twice": (
+        '[axes."controller.p_w"]\nvalues = [1.0]\n[axes."controller.gains[0]"]\nvalues = [2.0]\n',
+        "same quantity",
+    ),
+    "values-and-range": ('[axes."initial.psi_deg"]\nvalues = [1.0]\nstart = 0.0\nstop = 1.0\nnum = 2\n', "exactly one"),
+    "range-missing-num": ('[axes."initial.psi_deg"]\nstart = 0.0\nstop = 1.0\n', "missing num"),
+    "num-zero": ('[axes."initial.psi_deg"]\nstart = 0.0\nstop = 1.0\nnum = 0\n', "num"),
+    "num-huge": ('[axes."initial.psi_deg"]\nstart = 0.0\nstop = 1.0\nnum = 1000000000\n', "of memory"),
+    "num-astronomic": ('[axes."initial.psi_deg"]\nstart = 0.0\nstop = 1.0\nnum = 10000000000000\n', "num"),
+    "runs-1e10": (
+        '[axes."initial.psi_deg"]\nstart = 0.0\nstop = 1.0\nnum = 100000\n'
+        '[axes."initial.theta_deg"]\nstart = 0.0\nstop = 1.0\nnum = 100000\n',
+        "1e+10 runs",
+    ),
+    "values-empty": ('[axes."initial.psi_deg"]\nvalues = []\n', "values"),
+    "values-nan": ('[axes."initial.psi_deg"]\nvalues = [nan]\n', "finite"),
+    "values-strings": ('[axes."initial.psi_deg"]\nvalues = ["a"]\n', "values"),
+    "uniform-empty": (
+        'samples = 3\n[axes."model.m_w"]\ndistribution = "uniform"\nlow = 2.0\nhigh = 2.0\n',
+        "empty range",
+    ),
+    "uniform-no-high": ('samples = 3\n[axes."model.m_w"]\ndistribution = "uniform"\nlow = 2.0\n', "low and high"),
+    "normal-no-std": ('samples = 3\n[axes."model.m_w"]\ndistribution = "normal"\nmean = 2.0\n', "mean and std"),
+    "normal-std-zero": ('samples = 3\n[axes."model.m_w"]\ndistribution = "normal"\nmean = 2.0\nstd = 0.0\n', "std"),
+    "distribution-unknown": ('samples = 3\n[axes."model.m_w"]\ndistribution = "beta"\n', "distribution"),
+    "no-samples": ('[axes."model.m_w"]\ndistribution = "normal"\nmean = 2.0\nstd = 0.1\n', "need samples"),
+    "samples-no-random": ('samples = 3\n[axes."model.m_w"]\nvalues = [1.0]\n', "no axis has a distribution"),
+    "samples-negative": (
+        'samples = -1\n[axes."model.m_w"]\ndistribution = "normal"\nmean = 2.0\nstd = 0.1\n',
+        "samples",
+    ),
+    "samples-1e9": (
+        'samples = 1000000000\n[axes."model.m_w"]\ndistribution = "normal"\nmean = 2.0\nstd = 0.1\n',
+        "of memory",
+    ),
+    "seed-negative": ('seed = -1\n[axes."model.m_w"]\nvalues = [1.0]\n', "seed"),
+    "chunk-float": ('chunk_size = 2.5\n[axes."model.m_w"]\nvalues = [1.0]\n', "chunk_size"),
+    "values-bools": ('[axes."model.m_w"]\nvalues = [true]\n', "values"),
+    "relative-string": ('[axes."model.m_w"]\nvalues = [1.0]\nrelative = "yes"\n', "relative"),
+    "chunk-zero": ('chunk_size = 0\n[axes."model.m_w"]\nvalues = [1.0]\n', "chunk_size"),
+    "kind-unknown": ('kind = "fast"\n[axes."model.m_w"]\nvalues = [1.0]\n', "kind"),
+    "linear-initial": (
+        'kind = "linear"\n[axes."initial.psi_deg"]\nvalues = [1.0]\n',
+        "does not change the linearization",
+    ),
+    "unknown-metric": ('metrics = ["spin"]\n[axes."model.m_w"]\nvalues = [1.0]\n', "metrics[0]"),
+    "relative-zero-base": ('[axes."initial.psi_deg"]\nvalues = [1.0]\nrelative = true\n', "nonzero base value"),
+    "singular-extreme": ('[axes."initial.theta_deg"]\nvalues = [10.0, 95.0]\n', "95"),
+    "parameter-extreme": ('[axes."model.m_w"]\nvalues = [1.0, -1.0]\n', "model.m_w"),
+    "triangle-extreme": ('[axes."model.J_z"]\nvalues = [0.02, 5.0]\n', "no rigid body"),
+    "band-90": ('settle_band_deg = 90.0\n[axes."model.m_w"]\nvalues = [1.0]\n', "settle_band_deg"),
+    "base-missing": ('base = "nope.toml"\n[axes."model.m_w"]\nvalues = [1.0]\n', "base"),
+    "base-invalid": ('[base.solver]\ndt = -1.0\n[axes."model.m_w"]\nvalues = [1.0]\n', "base.solver.dt"),
+    "name-slash": ('name = "a/b"\n[axes."model.m_w"]\nvalues = [1.0]\n', "name"),
+    "unknown-top": ('colour = 1\n[axes."model.m_w"]\nvalues = [1.0]\n', "colour: unknown key"),
+}
+
+
+def _tiny_npz(path: Path, meta: dict | None = None) -> None:
+    from appell.models.unicycle import INPUT_NAMES, STATE_NAMES, TABLE_2
+
+    t = np.linspace(0.0, 0.2, 21)
+    x = np.zeros((len(t), len(STATE_NAMES)))
+    with open(path, "wb") as fh:
+        np.savez(
+            fh,
+            t=t,
+            x=x,
+            u=np.zeros((len(t), 3)),
+            status="finished",
+            message="ok",
+            state_names=np.array(STATE_NAMES),
+            input_names=np.array(INPUT_NAMES),
+            meta=json.dumps(meta or {"model": "Unicycle", "params": dict(TABLE_2), "controller": "none"}),
+        )
+
+
+def _files(tmp: Path) -> None:
+    """Input files shared by the cases, and an earlier run's outputs that nothing may change."""
+    (tmp / "good.toml").write_text(GOOD_SCENARIO)
+    (tmp / "sweep.toml").write_text(GOOD_SWEEP)
+    (tmp / "afile").write_text("a regular file")
+    (tmp / "adir.toml").mkdir()
+    os.mkfifo(tmp / "fifo.toml")
+    (tmp / "binary.toml").write_bytes(b"\x00\xff\xfe\x80binary")
+    _tiny_npz(tmp / "run.npz")
+    _tiny_npz(tmp / "run.html")  # an NPZ named .html
+    data = (tmp / "run.npz").read_bytes()
+    (tmp / "truncated.npz").write_bytes(data[: len(data) // 2])
+    (tmp / "junk.npz").write_bytes(os.urandom(2000))
+    (tmp / "empty.npz").write_bytes(b"")
+    (tmp / "binary.csv").write_bytes(b"\x00\xff\xfe\x80\x81" * 100)
+    (tmp / "text.csv").write_text("a,b\n1,2\n")
+    (tmp / "letters.csv").write_text("t,theta\n0.0,abc\n")
+    (tmp / "empty.csv").write_text("")
+    np.savez(tmp / "other.npz", a=np.zeros(3))
+    (tmp / "pickled.npz").write_bytes(b"PK\x03\x04" + b"\x00" * 100)
+    (tmp / "adir.npz").mkdir()
+    out = tmp / "out"
+    out.mkdir()
+    (out / "run.csv").write_text("earlier run")
+    (out / "report.html").write_text("earlier report")
+    study = tmp / "studyfile"
+    study.write_text("not a folder")
+    for name, (body, _) in SCENARIOS.items():
+        (tmp / f"sc-{name}.toml").write_text(body)
+    for name, (body, _) in SWEEPS.items():
+        (tmp / f"sw-{name}.toml").write_text(body)
+
+
+#: Command lines: (arguments with {tmp}, fragment of the error line).
+COMMANDS: dict[str, tuple[list[str], str]] = {
+    # --- usage, all commands
+    "no-such-command": (["frobnicate"], "No such command"),
+    "report-extra-arg": (["report", "extra"], "unexpected extra argument"),
+    "report-bad-option": (["report", "--bogus"], "No such option"),
+    "report-out-file": (["report", "--out", "{tmp}/afile"], "is not a folder"),
+    "report-out-in-file": (["report", "--out", "{tmp}/afile/report"], "is a file, not a folder"),
+    "report-out-long": (["report", "--out", "{tmp}/" + LONG], "too long"),
+    "equations-two-formats": (["equations", "--latex", "--text"], "choose one of"),
+    "equations-three-formats": (["equations", "--latex", "--text", "--c"], "choose one of"),
+    "equations-out-dir": (["equations", "--out", "{tmp}/out"], "is a folder"),
+    "equations-out-in-file": (["equations", "--out", "{tmp}/afile/eq.txt"], "is a file, not a folder"),
+    "equations-out-long": (["equations", "--out", "{tmp}/" + LONG], "too long"),
+    "equations-bad-option": (["equations", "--pdf"], "No such option"),
+    # --- analyze
+    "analyze-speed-nan": (["analyze", "--speed", "nan"], "--speed"),
+    "analyze-speed-inf": (["analyze", "--speed", "inf"], "--speed"),
+    "analyze-speed-huge": (["analyze", "--speed", "1e300"], "--speed"),
+    "analyze-speed-text": (["analyze", "--speed", "fast"], "--speed"),
+    "analyze-omega-b-nan": (["analyze", "--omega-b", "nan"], "--omega-b"),
+    "analyze-omega-s-huge": (["analyze", "--omega-s", "1e300"], "--omega-s"),
+    "analyze-op-unknown": (["analyze", "--op", "velocity=1"], "no operating-point keyword"),
+    "analyze-op-no-value": (["analyze", "--op", "speed"], "NAME=VALUE"),
+    "analyze-op-text": (["analyze", "--op", "speed=fast"], "is not a number"),
+    "analyze-param-zero": (["analyze", "--param", "m_w=0"], "--param m_w=0"),
+    "analyze-param-negative": (["analyze", "--param", "R=-1"], "--param R=-1"),
+    "analyze-param-nan": (["analyze", "--param", "m=nan"], "not finite"),
+    "analyze-param-inf": (["analyze", "--param", "m=inf"], "not finite"),
+    "analyze-param-unknown": (["analyze", "--param", "mass=1"], "unknown parameter"),
+    "analyze-param-no-value": (["analyze", "--param", "m_w"], "NAME=VALUE"),
+    "analyze-param-text": (["analyze", "--param", "m_w=heavy"], "is not a number"),
+    "analyze-param-empty-value": (["analyze", "--param", "m_w="], "is not a number"),
+    "analyze-triangle-z": (["analyze", "--param", "J_z=0.5"], "no rigid body"),
+    "analyze-triangle-x": (["analyze", "--param", "J_x=1.0"], "no rigid body"),
+    "analyze-triangle-y": (["analyze", "--param", "J_y=1.0"], "no rigid body"),
+    "analyze-J-x-1e308": (["analyze", "--param", "J_x=1e308"], "no rigid body"),
+    "analyze-m-w-1e308": (["analyze", "--param", "m_w=1e308"], "non-finite"),
+    "analyze-gains-count": (["analyze", "--gains", "1,2"], "give 6 numbers"),
+    "analyze-gains-text": (["analyze", "--gains", "a,b,c,d,e,f"], "must be numbers"),
+    "analyze-gains-nan": (["analyze", "--gains", "nan,1,1,1,1,1"], "p_w = nan"),
+    "analyze-gains-inf": (["analyze", "--gains", "1,inf,1,1,1,1"], "d_w = inf"),
+    "analyze-gains-1e308": (["analyze", "--gains", "1e308,1,1,1,1,1"], "magnitude"),
+    "analyze-gains-1e13": (["analyze", "--gains", "1,1,1,1,1,1e13"], "d_s"),
+    "analyze-gains-empty": (["analyze", "--gains", ""], "give 6 numbers"),
+    "analyze-model-unknown": (["analyze", "--model", "bicycle"], "bicycle"),
+    "analyze-disc-gains": (["analyze", "--model", "rolling_disc", "--gains", "1,1,1,1,1,1"], "declares no PD law"),
+    "analyze-disc-omega": (["analyze", "--model", "rolling_disc", "--omega-b", "3"], "no operating-point keyword"),
+    "analyze-disc-param": (["analyze", "--model", "rolling_disc", "--param", "m_w=1"], "unknown parameter"),
+    "analyze-extra-arg": (["analyze", "now"], "unexpected extra argument"),
+    # --- locus
+    "locus-vmax-huge": (["locus", "--vmax", "1e300", "--out", "{tmp}/out"], "--vmax"),
+    "locus-vmax-zero": (["locus", "--vmax", "0", "--out", "{tmp}/out"], "--vmax"),
+    "locus-vmax-negative": (["locus", "--vmax", "-5", "--out", "{tmp}/out"], "--vmax"),
+    "locus-vmax-nan": (["locus", "--vmax", "nan", "--out", "{tmp}/out"], "--vmax"),
+    "locus-n-one": (["locus", "--n", "1", "--out", "{tmp}/out"], "--n 1"),
+    "locus-n-huge": (["locus", "--n", "100000000", "--out", "{tmp}/out"], "--n 100000000"),
+    "locus-n-negative": (["locus", "--n", "-3", "--out", "{tmp}/out"], "--n -3"),
+    "locus-n-float": (["locus", "--n", "2.5", "--out", "{tmp}/out"], "--n"),
+    "locus-omega-nan": (["locus", "--omega-b", "nan", "--out", "{tmp}/out"], "--omega-b"),
+    "locus-op-speed-unknown": (["locus", "--op", "lean=1", "--out", "{tmp}/out"], "no operating-point keyword"),
+    "locus-param-bad": (["locus", "--param", "g=-9.81", "--out", "{tmp}/out"], "--param g=-9.81"),
+    "locus-triangle": (["locus", "--param", "J_z=1", "--out", "{tmp}/out"], "no rigid body"),
+    "locus-out-file": (["locus", "--out", "{tmp}/afile"], "is not a folder"),
+    "locus-out-in-file": (["locus", "--out", "{tmp}/afile/x"], "is a file, not a folder"),
+    "locus-model-unknown": (["locus", "--model", "nope", "--out", "{tmp}/out"], "nope"),
+    # --- simulate: arguments and files
+    "simulate-missing": (["simulate", "{tmp}/missing.toml", "--out", "{tmp}/out"], "no such scenario file"),
+    "simulate-unknown-name": (["simulate", "table9", "--out", "{tmp}/out"], "shipped scenarios"),
+    "simulate-folder": (["simulate", "{tmp}/adir.toml", "--out", "{tmp}/out"], "is a folder"),
+    "simulate-fifo": (["simulate", "{tmp}/fifo.toml", "--out", "{tmp}/out"], "not a regular file"),
+    "simulate-binary": (["simulate", "{tmp}/binary.toml", "--out", "{tmp}/out"], "not a text file"),
+    "simulate-long-name": (["simulate", "{tmp}/" + LONG + ".toml", "--out", "{tmp}/out"], "longer than 255"),
+    "simulate-out-file": (["simulate", "{tmp}/good.toml", "--out", "{tmp}/afile"], "is not a folder"),
+    "simulate-out-in-file": (["simulate", "{tmp}/good.toml", "--out", "{tmp}/afile/o"], "is a file, not a folder"),
+    "simulate-no-argument": (["simulate"], "Missing argument"),
+    "simulate-bad-option": (["simulate", "{tmp}/good.toml", "--fast"], "No such option"),
+    # --- animate
+    "animate-out-is-input": (["animate", "{tmp}/run.npz", "--out", "{tmp}/run.npz"], "is the input run itself"),
+    "animate-out-is-input-dotted": (["animate", "{tmp}/run.npz", "--out", "{tmp}/./run.npz"], "is the input run"),
+    "animate-html-named-npz": (["animate", "{tmp}/run.html"], "is the input run itself"),
+    "animate-missing": (["animate", "{tmp}/nope.npz"], "does not exist"),
+    "animate-truncated": (["animate", "{tmp}/truncated.npz", "--out", "{tmp}/a.html"], "truncated.npz"),
+    "animate-junk": (["animate", "{tmp}/junk.npz", "--out", "{tmp}/a.html"], "junk.npz"),
+    "animate-empty": (["animate", "{tmp}/empty.npz", "--out", "{tmp}/a.html"], "empty.npz"),
+    "animate-zip-header": (["animate", "{tmp}/pickled.npz", "--out", "{tmp}/a.html"], "pickled.npz"),
+    "animate-other-npz": (["animate", "{tmp}/other.npz", "--out", "{tmp}/a.html"], "other.npz"),
+    "animate-binary-csv": (["animate", "{tmp}/binary.csv", "--out", "{tmp}/a.html"], "binary.csv"),
+    "animate-text-csv": (["animate", "{tmp}/text.csv", "--out", "{tmp}/a.html"], "text.csv"),
+    "animate-letters-csv": (["animate", "{tmp}/letters.csv", "--out", "{tmp}/a.html"], "letters.csv"),
+    "animate-empty-csv": (["animate", "{tmp}/empty.csv", "--out", "{tmp}/a.html"], "empty.csv"),
+    "animate-folder": (["animate", "{tmp}/adir.npz", "--out", "{tmp}/a.html"], "not a regular file"),
+    "animate-out-folder": (["animate", "{tmp}/run.npz", "--out", "{tmp}/out"], "is a folder"),
+    "animate-out-in-file": (["animate", "{tmp}/run.npz", "--out", "{tmp}/afile/a.html"], "is a file, not a folder"),
+    "animate-gif-and-mp4": (["animate", "{tmp}/run.npz", "--gif", "--mp4"], "choose one of"),
+    "animate-fps-zero": (["animate", "{tmp}/run.npz", "--fps", "0"], "--fps 0"),
+    "animate-fps-negative": (["animate", "{tmp}/run.npz", "--fps", "-5"], "--fps -5"),
+    "animate-fps-text": (["animate", "{tmp}/run.npz", "--fps", "fast"], "--fps"),
+    "animate-no-argument": (["animate"], "Missing argument"),
+    # --- sweep: arguments
+    "sweep-missing": (["sweep", "{tmp}/nope.toml", "--out", "{tmp}/sw"], "no such sweep file"),
+    "sweep-unknown-name": (["sweep", "basin-nope", "--out", "{tmp}/sw"], "shipped sweeps"),
+    "sweep-fifo": (["sweep", "{tmp}/fifo.toml", "--out", "{tmp}/sw"], "not a regular file"),
+    "sweep-folder": (["sweep", "{tmp}/adir.toml", "--out", "{tmp}/sw"], "is a folder"),
+    "sweep-binary": (["sweep", "{tmp}/binary.toml", "--out", "{tmp}/sw"], "not a text file"),
+    "sweep-long-name": (["sweep", "{tmp}/" + LONG, "--out", "{tmp}/sw"], "longer than 255"),
+    "sweep-workers-zero": (["sweep", "{tmp}/sweep.toml", "--workers", "0"], "--workers 0"),
+    "sweep-chunk-zero": (["sweep", "{tmp}/sweep.toml", "--chunk-size", "0"], "--chunk-size 0"),
+    "sweep-out-file": (["sweep", "{tmp}/sweep.toml", "--out", "{tmp}/afile"], "is not a folder"),
+    "sweep-out-in-file": (["sweep", "{tmp}/sweep.toml", "--out", "{tmp}/afile/sw"], "is a file, not a folder"),
+    "sweep-scheduler-garbage": (["sweep", "{tmp}/sweep.toml", "--scheduler", "not an address"], "--scheduler"),
+    "sweep-scheduler-http": (["sweep", "{tmp}/sweep.toml", "--scheduler", "http://x:1"], "--scheduler"),
+    "sweep-scheduler-unreachable": (
+        ["sweep", "{tmp}/sweep.toml", "--out", "{tmp}/sw", "--scheduler", "tcp://127.0.0.1:9", "--no-progress"],
+        "cannot connect",
+    ),
+    # --- study
+    "study-unknown": (["study", "basins"], "unknown study"),
+    "study-out-file": (["study", "basin", "--out", "{tmp}/studyfile"], "is not a folder"),
+    "study-out-in-file": (["study", "basin", "--out", "{tmp}/studyfile/x"], "is a file, not a folder"),
+    "study-workers-zero": (["study", "basin", "--workers", "0", "--out", "{tmp}/st"], "--workers 0"),
+    "study-scheduler-garbage": (["study", "basin", "--scheduler", "localhost", "--out", "{tmp}/st"], "--scheduler"),
+    "study-no-argument": (["study"], "Missing argument"),
+}
+for _name, (_body, _fragment) in SCENARIOS.items():
+    COMMANDS[f"scenario-{_name}"] = (["simulate", f"{{tmp}}/sc-{_name}.toml", "--out", "{tmp}/out"], _fragment)
+for _name, (_body, _fragment) in SWEEPS.items():
+    COMMANDS[f"sweep-file-{_name}"] = (["sweep", f"{{tmp}}/sw-{_name}.toml", "--out", "{tmp}/sw"], _fragment)
+
+
+def _snapshot(tmp: Path) -> dict[str, bytes | None]:
+    snap: dict[str, bytes | None] = {}
+    for p in sorted(tmp.rglob("*")):
+        if p.is_fifo():
+            snap[str(p)] = b"<fifo>"
+        elif p.is_file():
+            snap[str(p)] = p.read_bytes()
+        else:
+            snap[str(p)] = None
+    return snap
+
+
+@pytest.fixture(scope="module")
+def corpus_dir(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("corpus")
+    _files(tmp)
+    return tmp
+
+
+class _Hang(Exception):
+    pass
+
+
+def _alarm(signum, frame):  # pragma: no cover - only on a hang
+    raise _Hang("the command did not finish within 60 s")
+
+
+def test_the_corpus_is_large():
+    assert len(COMMANDS) >= 150
+    commands = {args[0] for args, _ in COMMANDS.values()}
+    assert {"report", "equations", "analyze", "simulate", "locus", "animate", "sweep", "study"} <= commands
+
+
+@pytest.mark.parametrize("case", sorted(COMMANDS))
+def test_bad_input_is_one_line_and_exit_2(case, corpus_dir, capsys, monkeypatch):
+    monkeypatch.setattr("appell.sweep.run.SCHEDULER_TIMEOUT", "2s")
+    monkeypatch.setenv("APPELL_MEMORY_LIMIT", "4G")
+    args, fragment = COMMANDS[case]
+    argv = [a.replace("{tmp}", str(corpus_dir)) for a in args]
+    before = _snapshot(corpus_dir)
+    old = signal.signal(signal.SIGALRM, _alarm)
+    signal.alarm(60)
+    try:
+        main(argv)
+        code = 0
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+    err = capsys.readouterr().err
+    assert code == 2, f"exit {code}: {err}"
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("error: ") and "Traceback" not in err
+    assert fragment in lines[0], lines[0]
+    after = _snapshot(corpus_dir)
+    changed = [k for k, v in before.items() if after.get(k, b"<gone>") != v]
+    assert not changed, f"changed: {changed}"
+    if not case.startswith("sweep-scheduler-unreachable"):
+        assert set(after) == set(before), f"new files: {sorted(set(after) - set(before))}"
