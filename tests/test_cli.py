@@ -196,7 +196,10 @@ def test_out_of_range_operating_point_and_bad_steps(capsys, tmp_path):
     assert code == 2 and "multiple of dt" in err
     sc.write_text("[solver]\ndt = 1e-9\nt_final = 100.0\n")
     code, _, err = run(capsys, "simulate", str(sc), "--out", str(tmp_path / "o"))
-    assert code == 2 and "GB" in err
+    assert code == 2 and "1e+11 steps" in err  # refused at validation, before any allocation
+    sc.write_text("[solver]\ndt = 1e-7\nt_final = 100.0\n")
+    code, _, err = run(capsys, "simulate", str(sc), "--out", str(tmp_path / "o"))
+    assert code == 2 and "GiB of memory" in err
     sc.write_text("[initial]\ngamma_deg = 85.0\n")
     code, _, err = run(capsys, "simulate", str(sc), "--out", str(tmp_path / "o"))
     assert code == 2 and "|gamma|" in err
