@@ -375,7 +375,7 @@ class SweepSpec(_Strict):
 
     @model_validator(mode="after")
     def _semantics(self) -> SweepSpec:
-        seen: dict[str, str] = {}
+        seen: dict[str, tuple[str, str]] = {}
         base = self.base.model_dump()
         cls = self.model_class
         for path, axis in self.axes.items():
@@ -387,12 +387,15 @@ class SweepSpec(_Strict):
                     raise _KeyedError(loc, f"{exc} (got {target!r})") from None
                 quantity = ref.quantity
                 if quantity in seen:
+                    other, canonical = seen[quantity]
+                    if canonical == ref.canonical:
+                        raise _KeyedError(loc, f"{ref.canonical} is already swept by axes.{other} (same quantity)")
                     raise _KeyedError(
                         loc,
-                        f"{target} sets the same quantity as axes.{seen[quantity]} "
-                        f"({quantity}{' in another unit' if seen[quantity] != target else ''}); keep one of them",
+                        f"{target} sets the same quantity as axes.{other} ({canonical}) in another unit; "
+                        "the run would use one value and record both: keep one of them",
                     )
-                seen[quantity] = path
+                seen[quantity] = (path, ref.canonical)
                 if self.kind == "linear" and ref.section in _NOT_LINEAR:
                     raise _KeyedError(loc, f'{target} does not change the linearization (kind = "linear")')
                 if axis.relative and ref.base_value(base, cls) == 0.0:
