@@ -273,6 +273,21 @@ class Scenario(_Strict):
         return sol
 
 
+def initial_states(cls: type[Model]) -> tuple[str, ...]:
+    """The states an ``[initial]`` section (and a sweep's ``initial.`` axes) may set.
+
+    Those :meth:`Model.initial_state` accepts: every state when it takes ``**keywords``
+    (the base class), else the states among its named parameters.
+    """
+    import inspect
+
+    params = inspect.signature(cls.initial_state).parameters.values()
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
+        return tuple(cls.state_names)
+    named = {p.name for p in params}
+    return tuple(n for n in cls.state_names if n in named)
+
+
 def _model_class(name: str) -> type[Model]:
     from appell.errors import InvalidInputError
     from appell.models.registry import model_class
@@ -321,11 +336,12 @@ def _check_sections(sc: Scenario) -> None:
     given = sc.initial.values()
     for key, value in given.items():
         name = key.removesuffix("_deg") if key.endswith("_deg") else key
-        if name not in cls.state_names or (key.endswith("_deg") and name not in cls.angle_states):
-            angles = ", ".join(f"{a}_deg" for a in cls.angle_states)
+        settable = initial_states(cls)
+        if name not in settable or (key.endswith("_deg") and name not in cls.angle_states):
+            angles = ", ".join(f"{a}_deg" for a in settable if a in cls.angle_states)
             raise _SectionError(
                 f"initial.{key}",
-                f"unknown key (states of {cls.name}: {', '.join(cls.state_names)}; in degrees: {angles})",
+                f"unknown key (initial states of {cls.name}: {', '.join(settable)}; in degrees: {angles})",
             )
         if name != key and name in given:
             raise _SectionError(f"initial.{key}", f"give either {name} (rad) or {key} (deg), not both")

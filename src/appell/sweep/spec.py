@@ -62,6 +62,7 @@ from appell.scenario import (
     SFloat,
     SInt,
     format_validation_error,
+    initial_states,
     load_scenario,
     read_toml,
     resolve_input_file,
@@ -140,7 +141,8 @@ def section_fields(model_cls: type[Model]) -> dict[str, tuple[str, ...]]:
     return {
         "model": tuple(p.name for p in model_cls.parameters),
         "operating_point": tuple(p.name for p in model_cls.operating_point_parameters),
-        "initial": tuple(model_cls.state_names) + tuple(f"{a}_deg" for a in model_cls.angle_states),
+        "initial": initial_states(model_cls)
+        + tuple(f"{a}_deg" for a in initial_states(model_cls) if a in model_cls.angle_states),
         "solver": _SOLVER_FIELDS,
         "limits": ("fall_angle_deg",) if model_cls.fall is not None else (),
     }
