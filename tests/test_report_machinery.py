@@ -86,7 +86,14 @@ def test_moved_figure_styles_keep_their_old_names():
     assert generic.simulation_figure is figures.simulation_figure
     assert generic.root_locus_figure is figures.root_locus_figure
     assert generic.flywheel_figure is figures.flywheel_figure
-    assert generic.__all__ == ["new_figure", "pyplot", "register_run_figures", "run_figure", "run_figures", "save_figure"]
+    assert generic.__all__ == [
+        "new_figure",
+        "pyplot",
+        "register_run_figures",
+        "run_figure",
+        "run_figures",
+        "save_figure",
+    ]
     with pytest.raises(AttributeError):
         _ = generic.no_such_figure
 

@@ -162,6 +162,11 @@ class SolverSection(_Strict):
                 f"t_final / dt = {self.t_final:g} / {self.dt:g} = {steps:.3g} steps, more than {MAX_STEPS:.0e}; "
                 "use a larger dt or a shorter t_final"
             )
+        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+            raise ValueError(
+                f"t_final = {self.t_final:g} s is not a whole number of steps dt = {self.dt:g} s; choose t_final "
+                "as a multiple of dt (every solver, single runs and sweeps alike, ends exactly at t_final)"
+            )
         for name in ("rtol", "atol"):
             value = getattr(self, name)
             if value is not None and not math.isfinite(value):
@@ -381,11 +386,12 @@ def format_validation_error(exc: ValidationError, source: str) -> str:
         more = f" (and {len(exc.errors()) - 1} more)" if len(exc.errors()) > 1 else ""
         return f"{source}: {inner.loc}: {inner.msg}{more}"
     loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
-    msg = err["msg"]
+    msg = str(err["msg"]).removeprefix("Value error, ")
     if err["type"] == "extra_forbidden":
         msg = "unknown key"
-    elif "input" in err and err["type"] not in ("missing",):
-        msg = f"{msg} (got {err['input']!r})"
+    elif "input" in err and err["type"] not in ("missing",) and not isinstance(err["input"], dict):
+        shown = repr(err["input"])
+        msg = f"{msg} (got {shown if len(shown) <= 80 else shown[:77] + '...'})"
     more = f" (and {len(exc.errors()) - 1} more)" if len(exc.errors()) > 1 else ""
     return f"{source}: {loc}: {msg}{more}"
 

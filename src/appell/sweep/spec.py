@@ -570,6 +570,10 @@ class SweepSpec(_Strict):
         trials: list[tuple[str, dict[str, float]]] = []
         for p in self.axes:
             trials += [(f"axes.{p}", {p: lo[p]}), (f"axes.{p}", {p: hi[p]})]
+        for p, axis in self.axes.items():
+            # solver axes: every value, since t_final must be a whole number of steps dt
+            if any(ref.section == "solver" for ref in self.refs[p]) and not axis.is_random:
+                trials += [(f"axes.{p}", {p: float(v)}) for v in np.unique(d[p])[:10_000]]
         if len(self.axes) > 1:
             trials += [("axes", lo), ("axes", hi)]
         for loc, values in trials:
