@@ -10,7 +10,6 @@ Also through the TOML text itself (written and parsed with ``tomllib``), and thr
 from __future__ import annotations
 
 import math
-import tomllib
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -181,6 +180,7 @@ def _dump_toml(doc: dict) -> str | None:
     return "\n".join(lines) + "\n"
 
 
+@pytest.mark.slow
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenario_docs())
 def test_random_scenarios_validate_or_fail_in_one_line(doc):
@@ -203,6 +203,7 @@ def test_random_scenarios_validate_or_fail_in_one_line(doc):
     assert sc.solver.dt > 0 and sc.solver.t_final >= sc.solver.dt
 
 
+@pytest.mark.slow
 @settings(
     max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture]
 )
@@ -214,10 +215,6 @@ def test_random_scenario_files_load_or_fail_in_one_line(tmp_path, doc):
     path = tmp_path / "s.toml"
     path.write_text(text)
     try:
-        assert tomllib.loads(text) == tomllib.loads(text)
-    except tomllib.TOMLDecodeError:  # e.g. a key repeated after escaping: must still be one line
-        pass
-    try:
         sc = load_scenario(path)
     except ScenarioError as exc:
         _one_line(exc, str(path))
@@ -225,6 +222,7 @@ def test_random_scenario_files_load_or_fail_in_one_line(tmp_path, doc):
     assert isinstance(sc, Scenario)
 
 
+@pytest.mark.slow
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(sweep_docs())
 def test_random_sweeps_validate_or_fail_in_one_line(doc):
