@@ -492,3 +492,14 @@ def test_load_reads_a_study_folder(tmp_path):
 
 def test_invalid_state_error_is_still_a_value_error():
     assert issubclass(InvalidStateError, ValueError) and issubclass(SingularKinematicsError, ValueError)
+
+
+def test_the_rolling_disc_refuses_lying_flat():
+    from appell.models.rolling_disc import RollingDisc
+
+    disc = RollingDisc()
+    x = disc.operating_point(2.0)
+    assert np.all(np.isfinite(disc.rhs(x)))
+    x[disc.state_index("theta")] = -math.pi / 2
+    with pytest.raises(SingularKinematicsError, match="lies flat"):
+        disc.rhs(x)

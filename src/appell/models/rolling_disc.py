@@ -168,6 +168,14 @@ class RollingDisc(Model):
         x[7] = v / R * tt
         return x
 
+    def singular(self, x: np.ndarray) -> np.ndarray | bool:
+        """States with the disc flat on the ground, |theta| = pi/2 (to 1e-9 in cos)."""
+        return np.abs(np.cos(x[..., self.state_names.index("theta")])) < 1e-9
+
+    def singular_reason(self) -> str:
+        """Why: psi' = sigma3 / cos(theta)."""
+        return "the disc lies flat (|theta| = pi/2), where psi' = sigma3 / cos(theta) is undefined"
+
     def linearize(self, speed: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Linearization ``(A, B)`` about upright straight rolling at ``speed``.
 
