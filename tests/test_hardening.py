@@ -503,3 +503,14 @@ def test_the_rolling_disc_refuses_lying_flat():
     x[disc.state_index("theta")] = -math.pi / 2
     with pytest.raises(SingularKinematicsError, match="lies flat"):
         disc.rhs(x)
+
+
+def test_a_sweep_whose_random_draws_are_not_rigid_bodies_is_refused_up_front():
+    axis = {"distribution": "uniform", "low": 0.8, "high": 1.2, "relative": True}
+    with pytest.raises(ScenarioError, match=r"axes: run \d+ .*no rigid body"):
+        spec_from_dict({"samples": 50, "axes": {"model.J_x": axis, "model.J_y": axis}})
+    # the shipped robustness sweep draws J_x and J_y with one factor: every draw is a rigid body
+    from appell.sweep import load_sweep
+
+    spec = load_sweep("robustness")
+    assert spec.axes["model.J_x"].link == ("model.J_y",) and "model.J_y" not in spec.axes

@@ -86,7 +86,9 @@ def test_critical_speeds_of_the_paper(unicycle):
 def test_numeric_critical_speed_agrees_with_eq_64():
     rng = np.random.default_rng(3)
     for _ in range(3):
-        model = Unicycle(**{k: v * rng.uniform(0.7, 1.3) for k, v in TABLE_2.items()})
+        params = {k: v * rng.uniform(0.7, 1.3) for k, v in TABLE_2.items()}
+        params["J_y"] = params["J_x"]  # a rigid body: the triangle inequality of the inertias holds
+        model = Unicycle(**params)
         closed = critical_speed_closed_form(model)
         numeric = critical_speed(model, closed_form=False)
         assert numeric == pytest.approx(closed, rel=1e-6)

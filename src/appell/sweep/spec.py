@@ -576,6 +576,7 @@ class SweepSpec(_Strict):
                 trials += [(f"axes.{p}", {p: float(v)}) for v in np.unique(d[p])[:10_000]]
         if len(self.axes) > 1:
             trials += [("axes", lo), ("axes", hi)]
+        self._check_parameter_sets(source)
         for loc, values in trials:
             try:
                 Scenario.model_validate(self.scenario_data(values))
@@ -583,6 +584,45 @@ class SweepSpec(_Strict):
                 where = format_validation_error(exc, "scenario").removeprefix("scenario: ")
                 shown = ", ".join(f"{k} = {v:g}" for k, v in values.items())
                 raise ScenarioError(f"{source}: {loc}: {shown} makes the run invalid: {where}") from None
+
+    def _check_parameter_sets(self, source: str, limit: int = 2_000_000) -> None:
+        """Every distinct model parameter set of the design must be valid as a whole.
+
+        The extremes of each axis can be valid while a combination is not (e.g. random
+        inertias violating the triangle inequality); this finds it before any run starts.
+        """
+        paths = [p for p in self.axes if any(ref.section == "model" for ref in self.refs[p])]
+        if not paths or self.n_runs > limit:
+            return
+        cls = self.model_class
+        base = self.base.model_dump()
+        d = self._design
+        names = [p.name for p in cls.parameters]
+        columns = {n: np.full(self.n_runs, float(cls.parameter(n).default)) for n in names}
+        for n, v in self.base.model.params().items():
+            columns[n][:] = float(v)
+        for path in paths:
+            axis, refs = self.axes[path], self.refs[path]
+            for ref in refs:
+                if ref.section != "model":
+                    continue
+                if axis.relative:
+                    columns[ref.key] = d[path] / refs[0].base_value(base, cls) * ref.base_value(base, cls)
+                else:
+                    columns[ref.key] = d[path]
+        table = np.column_stack([columns[n] for n in names])
+        unique, first = np.unique(table, axis=0, return_index=True)
+        for row, run in zip(unique, first):
+            try:
+                cls(**dict(zip(names, map(float, row))))
+            except AppellError as exc:
+                swept = ", ".join(f"{n} = {v:g}" for n, v in zip(names, row) if f"model.{n}" in self._model_paths())
+                raise ScenarioError(
+                    f"{source}: axes: run {int(run)} ({swept}) has an invalid parameter set: {str(exc).rstrip('.')}"
+                ) from None
+
+    def _model_paths(self) -> set[str]:
+        return {ref.canonical for refs in self.refs.values() for ref in refs if ref.section == "model"}
 
     # ------------------------------------------------------------------ identity
     def identity(self) -> dict[str, Any]:

@@ -436,7 +436,9 @@ def robustness(
         "study": "robustness",
         "runs": len(df),
         "samples": spec.samples,
-        "uncertain_parameters": [p.removeprefix("model.") for p in params],
+        "uncertain_parameters": [
+            t.removeprefix("model.") for p in params for t in (p, *spec.axes[p].link) if t.startswith("model.")
+        ],
         "success_rate": float(ok.mean()),
         "per_set": per_set,
         "status": {str(k): int(v) for k, v in df["status"].value_counts().items()},
