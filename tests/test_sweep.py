@@ -165,7 +165,8 @@ def test_shipped_sweep_files_are_valid():
         assert spec.n_runs > 10_000, name
     rob = load_sweep("robustness")
     assert rob.base.controller.gains == (15.0, 15.0, 30.0, 15.0, 15.0, 15.0)
-    assert len([p for p in rob.axes if p.startswith("model.")]) == 11
+    uncertain = [t for p, a in rob.axes.items() for t in (p, *a.link) if t.startswith("model.")]
+    assert len(uncertain) == 11 and len([p for p in rob.axes if p.startswith("model.")]) == 10
 
 
 # ----------------------------------------------------------------------------- correctness
