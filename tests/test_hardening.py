@@ -514,3 +514,18 @@ def test_a_sweep_whose_random_draws_are_not_rigid_bodies_is_refused_up_front():
 
     spec = load_sweep("robustness")
     assert spec.axes["model.J_x"].link == ("model.J_y",) and "model.J_y" not in spec.axes
+
+
+def test_chunks_too_large_for_memory_are_refused(capsys, tmp_path, monkeypatch):
+    monkeypatch.delenv("APPELL_MEMORY_LIMIT", raising=False)
+    axes = {"initial.theta_deg": {"start": 0.0, "stop": 1.0, "num": 10**6}}
+    with pytest.raises(ScenarioError, match=r"chunk_size: one chunk .* GiB of memory"):
+        spec_from_dict({"chunk_size": 10**6, "axes": axes})
+    spec = spec_from_dict({"chunk_size": 100, "axes": axes})
+    with pytest.raises(ScenarioError, match="chunk_size: one chunk"):
+        spec.with_overrides(chunk_size=10**6)
+    p = tmp_path / "s.toml"
+    p.write_text('[axes."initial.theta_deg"]\nstart = 0.0\nstop = 1.0\nnum = 1000000\n')
+    code, _, err = run(capsys, "sweep", str(p), "--chunk-size", "1000000", "--out", str(tmp_path / "o"))
+    one_line_error(code, err, "chunk_size: one chunk")
+    assert not (tmp_path / "o").exists()

@@ -69,6 +69,8 @@ def test_agreement_random_parameters(kane: KaneUnicycle) -> None:
     rng = np.random.default_rng(7)
     for _ in range(12):
         params = {k: TABLE_2[k] * rng.uniform(0.5, 1.5) for k in PARAM_NAMES}
+        # a rigid body: the triangle inequality |J_x - J_y| <= J_z holds (Unicycle refuses others)
+        params["J_z"] = max(params["J_z"], 1.01 * abs(params["J_x"] - params["J_y"]))
         x, u = _random_states(rng, 6)
         worst, i, diff = _max_rel_error(kane, params, x, u)
         assert worst <= RTOL, f"max rel. error {worst:.3e} with params={params} at x={x[i]}, u={u[i]}: diff={diff}"

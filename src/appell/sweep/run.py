@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from appell.models.base import Model
-from appell.sweep.spec import SweepError, SweepSpec, load_sweep, peak_column
+from appell.sweep.spec import SETTLE_DT, SweepError, SweepSpec, load_sweep, peak_column
 
 __all__ = [
     "MANIFEST_NAME",
@@ -58,7 +58,7 @@ RUNS_DIR = "runs"
 _FORMAT = 1
 #: How long a client waits for ``--scheduler`` to answer.
 SCHEDULER_TIMEOUT = "10s"
-_SETTLE_DT = 0.01  # spacing (s) of the samples the settling time is read from
+_SETTLE_DT = SETTLE_DT  # spacing (s) of the samples the settling time is read from
 
 
 # ============================================================================ evaluation

@@ -91,6 +91,8 @@ LINEAR_METRICS = ("open_max_re", "n_unstable", "closed_max_re", "closed_stable")
 
 #: Most runs one sweep may have.
 MAX_RUNS = 1e9
+#: Spacing (s) of the samples a simulate sweep keeps to read the settling time from.
+SETTLE_DT = 0.01
 
 _SOLVER_FIELDS = ("dt", "t_final", "rtol", "atol")
 #: Sections whose fields do not change the linearization (rejected on ``kind = "linear"``).
@@ -179,7 +181,7 @@ class FieldRef:
 
     @property
     def quantity(self) -> str:
-        """The physical quantity written, whatever the unit: ``initial.theta`` for ``initial.theta_deg``."""
+        """The physical quantity written, whatever the unit: ``initial.<angle>`` for ``initial.<angle>_deg``."""
         if self.section == "initial":
             return f"initial.{self.key.removesuffix('_deg')}"
         return self.canonical
@@ -577,6 +579,7 @@ class SweepSpec(_Strict):
         if len(self.axes) > 1:
             trials += [("axes", lo), ("axes", hi)]
         self._check_parameter_sets(source)
+        self._check_chunk_memory(source)
         for loc, values in trials:
             try:
                 Scenario.model_validate(self.scenario_data(values))
@@ -621,6 +624,31 @@ class SweepSpec(_Strict):
                     f"{source}: axes: run {int(run)} ({swept}) has an invalid parameter set: {str(exc).rstrip('.')}"
                 ) from None
 
+    def _check_chunk_memory(self, source: str) -> None:
+        """Refuse chunks whose trajectories (kept for the settling time) would not fit the memory budget."""
+        if self.kind != "simulate" or "settle_time" not in self.metric_columns:
+            return
+        cls = self.model_class
+        t_final = self.base.solver.t_final
+        dt = self.base.solver.dt
+        for path, refs in self.refs.items():
+            for ref in refs:
+                if ref.canonical == "solver.t_final":
+                    t_final = max(t_final, float(np.max(self._design[path])))
+                if ref.canonical == "solver.dt":
+                    dt = min(dt, float(np.min(self._design[path])))
+        samples = t_final / max(dt, SETTLE_DT) + 2
+        runs = min(self.chunk_size, self.n_runs)
+        need = runs * samples * (len(cls.state_names) + len(cls.input_names) + 1) * 8.0
+        try:
+            check_memory(
+                f"one chunk ({runs} runs of {samples:.3g} samples each, for the settling time)",
+                need,
+                "use a smaller chunk_size, a shorter t_final, or leave settle_time out of metrics",
+            )
+        except AppellError as exc:
+            raise ScenarioError(f"{source}: chunk_size: {str(exc).rstrip('.')}") from None
+
     def _model_paths(self) -> set[str]:
         return {ref.canonical for refs in self.refs.values() for ref in refs if ref.section == "model"}
 
@@ -646,7 +674,13 @@ class SweepSpec(_Strict):
         """A copy with some top-level fields replaced (validated again)."""
         data = {k: getattr(self, k) for k in type(self).model_fields}
         data.update(changes)
-        return type(self).model_validate(data)
+        try:
+            spec = type(self).model_validate(data)
+        except ValidationError as exc:
+            raise ScenarioError(_format(exc, self.name)) from None
+        if "chunk_size" in changes:
+            spec._check_chunk_memory(self.name)
+        return spec
 
 
 def _format(exc: ValidationError, source: str) -> str:
