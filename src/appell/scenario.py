@@ -35,6 +35,12 @@ gives one line naming the key.
 
     [output]
     name = "table3-set2"
+
+An empty file (nothing but whitespace and comments) is refused rather than run with all
+defaults; so are a path that is not a regular file (a folder, a FIFO), non-UTF-8 text, lax
+types (``t_final = true``, ``csv = "yes"``), a ``t_final`` that is not a whole number of steps
+``dt``, more than 1e10 steps, and a solution larger than the memory budget
+(``$APPELL_MEMORY_LIMIT``, 4 GB by default). See ``docs/failure-modes.md``.
 """
 
 from __future__ import annotations
