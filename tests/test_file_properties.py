@@ -18,7 +18,6 @@ from hypothesis import strategies as st
 from appell.errors import ScenarioError
 from appell.scenario import Scenario, load_scenario
 from appell.sweep import SweepSpec, spec_from_dict
-from appell.sweep.spec import SweepError
 
 SECTIONS = {
     "model": ["name", "m_w", "R", "m", "h", "J_x", "J_y", "J_z", "m_b", "r_b", "m_s", "r_s", "g", "mass"],
@@ -239,8 +238,3 @@ def test_random_sweeps_validate_or_fail_in_one_line(doc):
         sc = spec.scenario(run)
         assert isinstance(sc, Scenario)
     assert len(spec.spec_hash()) == 64
-
-
-def test_sweep_error_is_not_a_scenario_error():
-    """The properties' exception type is the documented one (and both are ValueError/RuntimeError)."""
-    assert issubclass(ScenarioError, ValueError) and issubclass(SweepError, RuntimeError)

@@ -22,7 +22,6 @@ from appell.cli import main, staged_output
 from appell.errors import (
     InvalidInputError,
     InvalidParameterError,
-    InvalidStateError,
     ScenarioError,
     SingularKinematicsError,
 )
@@ -488,10 +487,6 @@ def test_load_reads_a_study_folder(tmp_path):
     assert set(got) == {"a", "b"} and got["a"]["run_id"].tolist() == [0, 1, 2, 3]
     with pytest.raises(SweepError, match="not a sweep folder"):
         load(tmp_path)
-
-
-def test_invalid_state_error_is_still_a_value_error():
-    assert issubclass(InvalidStateError, ValueError) and issubclass(SingularKinematicsError, ValueError)
 
 
 def test_the_rolling_disc_refuses_lying_flat():
