@@ -578,8 +578,6 @@ class SweepSpec(_Strict):
                 trials += [(f"axes.{p}", {p: float(v)}) for v in np.unique(d[p])[:10_000]]
         if len(self.axes) > 1:
             trials += [("axes", lo), ("axes", hi)]
-        self._check_parameter_sets(source)
-        self._check_chunk_memory(source)
         for loc, values in trials:
             try:
                 Scenario.model_validate(self.scenario_data(values))
@@ -587,6 +585,8 @@ class SweepSpec(_Strict):
                 where = format_validation_error(exc, "scenario").removeprefix("scenario: ")
                 shown = ", ".join(f"{k} = {v:g}" for k, v in values.items())
                 raise ScenarioError(f"{source}: {loc}: {shown} makes the run invalid: {where}") from None
+        self._check_parameter_sets(source)
+        self._check_chunk_memory(source)
 
     def _check_parameter_sets(self, source: str, limit: int = 2_000_000) -> None:
         """Every distinct model parameter set of the design must be valid as a whole.
