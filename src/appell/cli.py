@@ -354,7 +354,11 @@ def locus(
     if not (math.isfinite(vmax) and 0 < vmax <= 1e4):
         raise InvalidInputError(f"--vmax {vmax}: must be a positive speed of at most 1e4 m/s")
     if not 2 <= n <= 100_000:
-        raise InvalidInputError(f"--n {n}: give between 2 and 100000 speeds")
+        from appell._validate import format_bytes
+
+        # per speed: the eigenvalues (complex) and a Jacobian of the largest shipped model (14 states)
+        need = format_bytes(max(n, 0) * (14 * 16 + 14 * 14 * 8))
+        raise InvalidInputError(f"--n {n}: give between 2 and 100000 speeds ({n} speeds would need about {need})")
     model = _model(param, model_name)
     values = _operating_point(model, {"omega_b": omega_b, "omega_s": omega_s}, op)
     values.pop("speed", None)
