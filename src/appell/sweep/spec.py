@@ -44,7 +44,6 @@ import hashlib
 import json
 import math
 import re
-import tomllib
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -54,9 +53,20 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from appell._validate import check_memory, format_bytes
 from appell.errors import AppellError, ScenarioError
 from appell.models.base import Model
-from appell.scenario import Scenario, format_validation_error, load_scenario
+from appell.scenario import (
+    SBool,
+    Scenario,
+    SFloat,
+    SInt,
+    format_validation_error,
+    initial_states,
+    load_scenario,
+    read_toml,
+    resolve_input_file,
+)
 
 __all__ = [
     "LINEAR_METRICS",
@@ -78,6 +88,11 @@ __all__ = [
 #: Generic per-run columns of a ``kind = "linear"`` sweep (eigenvalues of the linearization);
 #: a model adds its own mode columns (:attr:`appell.models.base.Model.mode_metric_names`).
 LINEAR_METRICS = ("open_max_re", "n_unstable", "closed_max_re", "closed_stable")
+
+#: Most runs one sweep may have.
+MAX_RUNS = 1e9
+#: Spacing (s) of the samples a simulate sweep keeps to read the settling time from.
+SETTLE_DT = 0.01
 
 _SOLVER_FIELDS = ("dt", "t_final", "rtol", "atol")
 #: Sections whose fields do not change the linearization (rejected on ``kind = "linear"``).
@@ -128,7 +143,8 @@ def section_fields(model_cls: type[Model]) -> dict[str, tuple[str, ...]]:
     return {
         "model": tuple(p.name for p in model_cls.parameters),
         "operating_point": tuple(p.name for p in model_cls.operating_point_parameters),
-        "initial": tuple(model_cls.state_names) + tuple(f"{a}_deg" for a in model_cls.angle_states),
+        "initial": initial_states(model_cls)
+        + tuple(f"{a}_deg" for a in initial_states(model_cls) if a in model_cls.angle_states),
         "solver": _SOLVER_FIELDS,
         "limits": ("fall_angle_deg",) if model_cls.fall is not None else (),
     }
@@ -162,6 +178,13 @@ class FieldRef:
     section: str
     key: str
     index: int | None = None
+
+    @property
+    def quantity(self) -> str:
+        """The physical quantity written, whatever the unit: ``initial.<angle>`` for ``initial.<angle>_deg``."""
+        if self.section == "initial":
+            return f"initial.{self.key.removesuffix('_deg')}"
+        return self.canonical
 
     @property
     def canonical(self) -> str:
@@ -261,16 +284,16 @@ class _Strict(BaseModel):
 class Axis(_Strict):
     """One swept field: a grid (``values`` or ``start``/``stop``/``num``) or a distribution."""
 
-    values: tuple[float, ...] | None = Field(None, min_length=1, description="explicit grid")
-    start: float | None = Field(None, description="first grid value")
-    stop: float | None = Field(None, description="last grid value (included)")
-    num: int | None = Field(None, ge=1, description="number of grid values")
+    values: tuple[SFloat, ...] | None = Field(None, min_length=1, description="explicit grid")
+    start: SFloat | None = Field(None, description="first grid value")
+    stop: SFloat | None = Field(None, description="last grid value (included)")
+    num: SInt | None = Field(None, ge=1, le=10**12, description="number of grid values")
     distribution: Literal["uniform", "normal"] | None = Field(None, description="random axis")
-    low: float | None = Field(None, description="uniform: lower bound")
-    high: float | None = Field(None, description="uniform: upper bound")
-    mean: float | None = Field(None, description="normal: mean")
-    std: float | None = Field(None, gt=0, description="normal: standard deviation")
-    relative: bool = Field(False, description="values multiply the base value")
+    low: SFloat | None = Field(None, description="uniform: lower bound")
+    high: SFloat | None = Field(None, description="uniform: upper bound")
+    mean: SFloat | None = Field(None, description="normal: mean")
+    std: SFloat | None = Field(None, gt=0, description="normal: standard deviation")
+    relative: SBool = Field(False, description="values multiply the base value")
     link: tuple[str, ...] = Field((), description="other fields set to the same value")
 
     @field_validator("values", "start", "stop", "low", "high", "mean", "std")
@@ -310,6 +333,13 @@ class Axis(_Strict):
         return self
 
     @property
+    def length(self) -> int:
+        """Number of grid values (1 for a random axis), without building the grid."""
+        if self.values is not None:
+            return len(self.values)
+        return int(self.num) if self.num is not None else 1
+
+    @property
     def is_random(self) -> bool:
         """Whether the axis is sampled (``distribution``) rather than a grid."""
         return self.distribution is not None
@@ -341,15 +371,15 @@ class SweepSpec(_Strict):
     kind: Literal["simulate", "linear"] = "simulate"
     base: Scenario = Scenario()
     axes: dict[str, Axis] = Field(..., min_length=1)
-    samples: int | None = Field(None, ge=1, description="number of joint random draws")
-    seed: int = Field(0, ge=0, description="seed of the random draws")
-    chunk_size: int = Field(100, ge=1, description="runs per task and per Parquet file")
+    samples: SInt | None = Field(None, ge=1, le=10**12, description="number of joint random draws")
+    seed: SInt = Field(0, ge=0, lt=2**63, description="seed of the random draws")
+    chunk_size: SInt = Field(100, ge=1, le=10**7, description="runs per task and per Parquet file")
     metrics: tuple[str, ...] | None = Field(None, description="metrics to record (default: all)")
-    settle_band_deg: float = Field(0.5, gt=0, lt=90, description="settling band on the model's reported states")
+    settle_band_deg: SFloat = Field(0.5, gt=0, lt=90, description="settling band on the model's reported states")
 
     @model_validator(mode="after")
     def _semantics(self) -> SweepSpec:
-        seen: dict[str, str] = {}
+        seen: dict[str, tuple[str, str]] = {}
         base = self.base.model_dump()
         cls = self.model_class
         for path, axis in self.axes.items():
@@ -359,13 +389,22 @@ class SweepSpec(_Strict):
                     ref = resolve_path(target, cls)
                 except ValueError as exc:
                     raise _KeyedError(loc, f"{exc} (got {target!r})") from None
-                if ref.canonical in seen:
-                    raise _KeyedError(loc, f"{ref.canonical} is already swept by axes.{seen[ref.canonical]}")
-                seen[ref.canonical] = path
+                quantity = ref.quantity
+                if quantity in seen:
+                    other, canonical = seen[quantity]
+                    if canonical == ref.canonical:
+                        raise _KeyedError(loc, f"{ref.canonical} is already swept by axes.{other} (same quantity)")
+                    raise _KeyedError(
+                        loc,
+                        f"{target} sets the same quantity as axes.{other} ({canonical}) in another unit; "
+                        "the run would use one value and record both: keep one of them",
+                    )
+                seen[quantity] = (path, ref.canonical)
                 if self.kind == "linear" and ref.section in _NOT_LINEAR:
                     raise _KeyedError(loc, f'{target} does not change the linearization (kind = "linear")')
                 if axis.relative and ref.base_value(base, cls) == 0.0:
                     raise _KeyedError(loc, f"relative = true needs a nonzero base value of {target}")
+        self._check_size()
         random = [p for p, a in self.axes.items() if a.is_random]
         if random and self.samples is None:
             raise _KeyedError("samples", f"random axes ({', '.join(random)}) need samples = N (and seed)")
@@ -382,6 +421,23 @@ class SweepSpec(_Strict):
                         f"unknown metric {name!r} for kind = {self.kind!r} (choose from {', '.join(sorted(allowed))})",
                     )
         return self
+
+    def _check_size(self) -> None:
+        """Refuse a design whose arrays would not fit the memory budget (estimated, nothing allocated)."""
+        n_runs = float(math.prod(float(a.length) for a in self.axes.values() if not a.is_random))
+        n_runs *= float(self.samples or 1)
+        # the design (one float per axis and run, plus the mesh and a copy while it is built) and run ids
+        need = n_runs * 8.0 * (3 * len(self.axes) + 1)
+        if n_runs > MAX_RUNS:
+            raise _KeyedError(
+                "axes",
+                f"the sweep has {n_runs:.3g} runs (about {format_bytes(need)} for its design alone), more than "
+                f"{MAX_RUNS:.0e}; use fewer grid points or samples",
+            )
+        try:
+            check_memory(f"the sweep's design ({n_runs:.3g} runs)", need, "use fewer grid points or samples")
+        except AppellError as exc:
+            raise _KeyedError("axes", str(exc).rstrip(".")) from None
 
     # ------------------------------------------------------------------ layout
     @property
@@ -516,6 +572,10 @@ class SweepSpec(_Strict):
         trials: list[tuple[str, dict[str, float]]] = []
         for p in self.axes:
             trials += [(f"axes.{p}", {p: lo[p]}), (f"axes.{p}", {p: hi[p]})]
+        for p, axis in self.axes.items():
+            # solver axes: every value, since t_final must be a whole number of steps dt
+            if any(ref.section == "solver" for ref in self.refs[p]) and not axis.is_random:
+                trials += [(f"axes.{p}", {p: float(v)}) for v in np.unique(d[p])[:10_000]]
         if len(self.axes) > 1:
             trials += [("axes", lo), ("axes", hi)]
         for loc, values in trials:
@@ -525,6 +585,72 @@ class SweepSpec(_Strict):
                 where = format_validation_error(exc, "scenario").removeprefix("scenario: ")
                 shown = ", ".join(f"{k} = {v:g}" for k, v in values.items())
                 raise ScenarioError(f"{source}: {loc}: {shown} makes the run invalid: {where}") from None
+        self._check_parameter_sets(source)
+        self._check_chunk_memory(source)
+
+    def _check_parameter_sets(self, source: str, limit: int = 2_000_000) -> None:
+        """Every distinct model parameter set of the design must be valid as a whole.
+
+        The extremes of each axis can be valid while a combination is not (e.g. random
+        inertias violating the triangle inequality); this finds it before any run starts.
+        """
+        paths = [p for p in self.axes if any(ref.section == "model" for ref in self.refs[p])]
+        if not paths or self.n_runs > limit:
+            return
+        cls = self.model_class
+        base = self.base.model_dump()
+        d = self._design
+        names = [p.name for p in cls.parameters]
+        columns = {n: np.full(self.n_runs, float(cls.parameter(n).default)) for n in names}
+        for n, v in self.base.model.params().items():
+            columns[n][:] = float(v)
+        for path in paths:
+            axis, refs = self.axes[path], self.refs[path]
+            for ref in refs:
+                if ref.section != "model":
+                    continue
+                if axis.relative:
+                    columns[ref.key] = d[path] / refs[0].base_value(base, cls) * ref.base_value(base, cls)
+                else:
+                    columns[ref.key] = d[path]
+        table = np.column_stack([columns[n] for n in names])
+        unique, first = np.unique(table, axis=0, return_index=True)
+        for row, run in zip(unique, first):
+            try:
+                cls(**dict(zip(names, map(float, row))))
+            except AppellError as exc:
+                swept = ", ".join(f"{n} = {v:g}" for n, v in zip(names, row) if f"model.{n}" in self._model_paths())
+                raise ScenarioError(
+                    f"{source}: axes: run {int(run)} ({swept}) has an invalid parameter set: {str(exc).rstrip('.')}"
+                ) from None
+
+    def _check_chunk_memory(self, source: str) -> None:
+        """Refuse chunks whose trajectories (kept for the settling time) would not fit the memory budget."""
+        if self.kind != "simulate" or "settle_time" not in self.metric_columns:
+            return
+        cls = self.model_class
+        t_final = self.base.solver.t_final
+        dt = self.base.solver.dt
+        for path, refs in self.refs.items():
+            for ref in refs:
+                if ref.canonical == "solver.t_final":
+                    t_final = max(t_final, float(np.max(self._design[path])))
+                if ref.canonical == "solver.dt":
+                    dt = min(dt, float(np.min(self._design[path])))
+        samples = t_final / max(dt, SETTLE_DT) + 2
+        runs = min(self.chunk_size, self.n_runs)
+        need = runs * samples * (len(cls.state_names) + len(cls.input_names) + 1) * 8.0
+        try:
+            check_memory(
+                f"one chunk ({runs} runs of {samples:.3g} samples each, for the settling time)",
+                need,
+                "use a smaller chunk_size, a shorter t_final, or leave settle_time out of metrics",
+            )
+        except AppellError as exc:
+            raise ScenarioError(f"{source}: chunk_size: {str(exc).rstrip('.')}") from None
+
+    def _model_paths(self) -> set[str]:
+        return {ref.canonical for refs in self.refs.values() for ref in refs if ref.section == "model"}
 
     # ------------------------------------------------------------------ identity
     def identity(self) -> dict[str, Any]:
@@ -548,7 +674,13 @@ class SweepSpec(_Strict):
         """A copy with some top-level fields replaced (validated again)."""
         data = {k: getattr(self, k) for k in type(self).model_fields}
         data.update(changes)
-        return type(self).model_validate(data)
+        try:
+            spec = type(self).model_validate(data)
+        except ValidationError as exc:
+            raise ScenarioError(_format(exc, self.name)) from None
+        if "chunk_size" in changes:
+            spec._check_chunk_memory(self.name)
+        return spec
 
 
 def _format(exc: ValidationError, source: str) -> str:
@@ -620,19 +752,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
         One-line message naming the file, the key and the problem (unknown axis, empty
         range, negative sample count, invalid base scenario, ...).
     """
-    p = Path(path)
-    if not p.exists():
-        shipped = shipped_sweeps()
-        if str(path) in shipped:
-            p = shipped[str(path)]
-        else:
-            names = ", ".join(sorted(shipped)) or "none"
-            raise ScenarioError(f"{path}: no such sweep file (shipped sweeps: {names})")
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p}: invalid TOML: {exc}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{p}: cannot read: {exc}") from None
+    p = resolve_input_file(path, shipped_sweeps(), "sweep")
+    data = read_toml(p)
     data.setdefault("name", re.sub(r"[^A-Za-z0-9_.-]", "-", p.stem) or "sweep")
     return spec_from_dict(data, str(p), p.parent)
