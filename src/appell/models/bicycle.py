@@ -352,23 +352,38 @@ class WhippleBicycle(Model):
         x[self.state_index("theta_R_dot")] = -v / self.params["rR"]
         return self.complete_configuration(x)
 
-    def initial_state(
-        self,
-        speed: float = 0.0,
-        phi: float = 0.0,
-        delta: float = 0.0,
-        phi_dot: float = 0.0,
-        delta_dot: float = 0.0,
-    ) -> np.ndarray:
-        """Straight run at ``speed`` with perturbed lean and steer; pitch completed by Newton."""
-        x = np.zeros(self.n_states)
-        x[self.state_index("theta_R_dot")] = -finite("speed", speed) / self.params["rR"]
-        for name, value in (("phi", phi), ("delta", delta), ("phi_dot", phi_dot), ("delta_dot", delta_dot)):
-            v = finite(name, value)
-            if name in ("phi", "delta") and abs(v) >= math.pi / 2:
-                raise InvalidInputError(f"{name}={v} rad must have magnitude below pi/2.")
-            x[self.state_index(name)] = v
+    def initial_state(self, *args: Any, **keywords: Any) -> np.ndarray:
+        """Straight run at ``speed`` with any states set by name; pitch completed by Newton.
+
+        Parameters
+        ----------
+        *args, **keywords
+            The operating-point keyword ``speed`` (m/s, positionally or by name) and any of
+            :data:`STATE_NAMES` by name (radians for angles), e.g.
+            ``initial_state(speed=5.0, phi=0.05, delta_dot=0.5)``. A given ``pitch`` is the
+            starting guess of the Newton completion of the front contact constraint.
+
+        Returns
+        -------
+        ndarray, shape (11,)
+            The state, on the configuration manifold (:meth:`complete_configuration`).
+
+        Raises
+        ------
+        InvalidInputError
+            For an unknown keyword, a non-finite value, or a lean or steer angle of
+            magnitude pi/2 or more (the wheel would lie flat).
+        """
+        x = super().initial_state(*args, **keywords)
         return self.complete_configuration(x)
+
+    def _check_initial_value(self, name: str, value: Any) -> float:
+        v = finite(name, value)
+        if name in ("phi", "delta") and abs(v) >= math.pi / 2:
+            raise InvalidInputError(
+                f"{name}={v} rad must have magnitude below pi/2: the wheel would lie flat; give a smaller angle."
+            )
+        return v
 
     def linearize(self, speed: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Linearization ``(A, B)`` about the upright straight run at ``speed`` (m/s).

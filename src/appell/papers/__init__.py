@@ -63,6 +63,12 @@ PAPERS: dict[str, PaperEntry] = {
         ("unicycle",),
         "Cao, Bui, Takács, Orosz (2024): Autonomous Unicycle: Modeling, Dynamics, and Control",
     ),
+    "meijaard2007": PaperEntry(
+        "appell.papers.meijaard2007",
+        ("whipple",),
+        "Meijaard, Papadopoulos, Ruina, Schwab (2007): Linearized dynamics equations for the balance and "
+        "steer of a bicycle: a benchmark and review",
+    ),
 }
 
 
