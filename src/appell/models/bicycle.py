@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -31,6 +31,9 @@ from appell._validate import finite
 from appell.errors import InvalidInputError, InvalidParameterError
 from appell.models.base import Model, Parameter
 from appell.models.protocol import FallCondition
+
+if TYPE_CHECKING:  # pragma: no cover
+    from appell.models.geometry import Scene
 
 __all__ = ["BENCHMARK", "INPUT_NAMES", "STATE_NAMES", "WhippleBicycle", "canonical_matrices"]
 
@@ -407,6 +410,20 @@ class WhippleBicycle(Model):
     def front_contact_height(self, x: Any) -> np.ndarray:
         """Holonomic constraint residual: height of the front contact above the ground (m)."""
         return self.configuration_residual(x)[..., 0]
+
+    def geometry(self) -> Scene:
+        """Viewer geometry: the four bodies of Meijaard 2007, Fig. 1, placed from the state.
+
+        Returns
+        -------
+        appell.models.geometry.Scene
+            See :func:`appell.models.bicycle_geometry.bicycle_scene`: rear wheel, rear frame
+            with the rider at ``(xB, zB)``, front fork and handlebar along the steer axis, front
+            wheel; both contact points traced. Sizes from this instance's parameters.
+        """
+        from appell.models.bicycle_geometry import bicycle_scene
+
+        return bicycle_scene(self.params)
 
     def derived_columns(self, x: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
         """Forward speed, the dependent speeds (yaw, pitch, front wheel rates) and the contact residual."""
