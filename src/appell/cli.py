@@ -374,7 +374,9 @@ def sweep(
 
 @app.command()
 def study(
-    name: Annotated[str, typer.Argument(help="stability-map, basin or robustness")],
+    name: Annotated[
+        str, typer.Argument(help="stability-map, basin, robustness (cao2024), self-stable-range (meijaard2007)")
+    ],
     out: Annotated[Path | None, typer.Option(help="Output folder (default studies/NAME)")] = None,
     fine: Annotated[
         bool, typer.Option("--fine", help="Use the shipped sweep files' resolution (for a cluster)")
@@ -385,17 +387,18 @@ def study(
     workers: Annotated[int | None, typer.Option(help="Worker processes of the local cluster (default: cores)")] = None,
     progress: Annotated[bool, typer.Option(help="Show progress bars")] = True,
 ) -> None:
-    """Built-in studies with figures: stability-map, basin, robustness (resumable)."""
-    from appell.papers.cao2024.studies import STUDIES, run_study
+    """Built-in studies with figures of every paper package (appell.papers.all_studies; resumable)."""
+    from appell.papers import all_studies
 
+    STUDIES = all_studies()
     if name not in STUDIES:
         raise InvalidInputError(f"unknown study {name!r}; choose one of {', '.join(STUDIES)}")
     if workers is not None and workers < 1:
         raise InvalidInputError(f"--workers {workers}: need at least one worker")
     target = out or Path("studies") / name
     try:
-        res = run_study(
-            name, target, fine=fine, scheduler=scheduler, n_workers=workers, progress=console if progress else False
+        res = STUDIES[name](
+            target, fine=fine, scheduler=scheduler, n_workers=workers, progress=console if progress else False
         )
     except KeyboardInterrupt:
         err_console.print(f"interrupted: the finished chunks are kept in {target}; run again to resume")
@@ -412,9 +415,11 @@ def study(
                 f"Table 3 set {row['angles_deg']:g} deg: {row['status']}, "
                 + ("settled" if row["success"] else "[red]not settled[/red]")
             )
-    else:
+    elif name == "robustness":
         per = ", ".join(f"{k} deg: {100 * v['success_rate']:.1f} %" for k, v in s["per_set"].items())
         console.print(f"{s['runs']} runs; success rate {100 * s['success_rate']:.1f} % ({per})")
+    elif "headline" in s:
+        console.print(s["headline"])
     for fig in res.figures:
         console.print(f"written: {fig}")
     console.print(f"summary: {target / 'summary.json'}")
