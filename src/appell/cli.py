@@ -148,12 +148,15 @@ ParamOpt = Annotated[list[str] | None, typer.Option("--param", "-p", help="Model
 def report(
     out: Annotated[Path, typer.Option(help="Output folder")] = Path("report"),
     animations: Annotated[bool, typer.Option(help="Embed 3D animations of the runs")] = True,
+    model_name: Annotated[
+        str, typer.Option("--model", "-m", help="Model whose papers to report on (unicycle, whipple)")
+    ] = "unicycle",
 ) -> None:
     """Reproduce the whole paper as a self-contained HTML report (the main job)."""
     from appell.report import write_report
 
     with staged_output(out) as stage:
-        index = write_report(stage, console=console, animations=animations)
+        index = write_report(stage, model=model_name, console=console, animations=animations)
     console.print(f"[green]report written:[/green] {out / index.name}")
 
 
