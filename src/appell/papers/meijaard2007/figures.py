@@ -68,6 +68,16 @@ def eigenvalue_figure(
     return fig
 
 
+def _speed(sol: Any) -> np.ndarray:
+    """The forward speed ``v = -rR theta_R'`` of a run (derived column, or from the run's model)."""
+    try:
+        return np.asarray(sol["speed"], dtype=float)
+    except KeyError:  # a loaded run keeps only states and inputs
+        from appell.viz.animation import model_for
+
+        return np.asarray(model_for(sol).forward_speed(sol.x), dtype=float)
+
+
 def run_figure(solutions: Sequence[Any], labels: Sequence[str] | None = None) -> Any:
     """Lean ``phi`` and steer ``delta`` (degrees) and the forward speed of uncontrolled runs.
 
@@ -88,7 +98,7 @@ def run_figure(solutions: Sequence[Any], labels: Sequence[str] | None = None) ->
     for sol, lab in zip(solutions, labels):
         axes[0].plot(sol.t, np.degrees(np.asarray(sol["phi"], dtype=float)), lw=1.1, label=lab)
         axes[1].plot(sol.t, np.degrees(np.asarray(sol["delta"], dtype=float)), lw=1.1, label=lab)
-        axes[2].plot(sol.t, np.asarray(sol["speed"], dtype=float), lw=1.1, label=lab)
+        axes[2].plot(sol.t, _speed(sol), lw=1.1, label=lab)
     axes[0].set_ylabel(r"lean $\phi$ [deg]")
     axes[1].set_ylabel(r"steer $\delta$ [deg]")
     axes[2].set_ylabel(r"speed $v$ [m/s]")
@@ -136,7 +146,8 @@ def stability_range_figure(table: Any, x: str = "mB", y: str = "c") -> Any:
         fig.colorbar(mesh, ax=ax, label=label)
         ax.set_xlabel({"mB": r"rear body mass $m_B$ [kg]", "c": r"trail $c$ [m]"}.get(x, x))
         ax.set_ylabel({"mB": r"rear body mass $m_B$ [kg]", "c": r"trail $c$ [m]"}.get(y, y))
-        ax.plot([85.0], [0.08], "w*", ms=10, mec="k") if (x, y) == ("mB", "c") else None
+        if (x, y) == ("mB", "c"):  # the benchmark bicycle (Table 1)
+            ax.plot([85.0], [0.08], "w*", ms=10, mec="k")
         ax.set_title(label.split(" [")[0])
     fig.suptitle("Self-stable speed range of the Whipple bicycle (Meijaard et al. 2007, section 6)")
     return fig
