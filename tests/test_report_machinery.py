@@ -19,10 +19,11 @@ def test_papers_for_finds_the_seed_paper_for_the_unicycle_only():
     assert [m.__name__ for m in found] == ["appell.papers.cao2024"]
     assert found[0].MODELS == ("unicycle",) and callable(found[0].report_part)
     assert papers_for("rolling_disc") == []
-    assert set(PAPERS) == {"cao2024"} and paper("cao2024") is found[0]
+    assert set(PAPERS) == {"cao2024", "meijaard2007"} and paper("cao2024") is found[0]
+    assert [m.__name__ for m in papers_for("whipple")] == ["appell.papers.meijaard2007"]
     for key, entry in PAPERS.items():  # the index agrees with the packages it names
         assert paper(key).MODELS == entry.models, key
-    assert set(all_studies()) == {"stability-map", "basin", "robustness"}
+    assert set(all_studies()) == {"stability-map", "basin", "robustness", "self-stable-range"}
     with pytest.raises(InvalidInputError, match="unknown paper 'nope'"):
         paper("nope")
 
@@ -31,9 +32,13 @@ def test_shipped_files_come_from_the_paper_packages():
     scenarios, sweeps = shipped_files("scenarios"), shipped_files("sweeps")
     assert {"table3-set1", "table3-set2", "table3-set3"} <= set(scenarios)
     assert {"basin-theta-gamma", "basin-theta-psi", "robustness", "stability-map"} <= set(sweeps)
+    assert {"whipple-self-stable", "whipple-weave", "whipple-capsize"} <= set(scenarios)
+    assert "self-stable-range" in sweeps
     for path in [*scenarios.values(), *sweeps.values()]:
-        assert path.parent.parent == SRC / "papers" / "cao2024", path
-        assert 'name = "unicycle"' in path.read_text(), path
+        key = path.parent.parent.name
+        assert path.parent.parent == SRC / "papers" / key and key in PAPERS, path
+        (model,) = PAPERS[key].models
+        assert f'name = "{model}"' in path.read_text(), path
 
 
 def test_write_report_assembles_explicit_sections_and_parts(tmp_path):

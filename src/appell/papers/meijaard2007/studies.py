@@ -83,7 +83,7 @@ def self_stable_range(
         A ``kind = "linear"`` sweep of the ``whipple`` model over ``model.mB`` and
         ``model.c``; :func:`self_stable_range_spec` by default.
     fine : bool
-        Use the shipped file's grid (19 x 13 parameter sets).
+        Use the shipped file's grid (91 x 121 parameter sets, sized for a cluster).
     n_mass, n_trail : int
         Grid of the default (coarse) map.
     **options
