@@ -75,7 +75,8 @@ def _speed(sol: Any) -> np.ndarray:
     except KeyError:  # a loaded run keeps only states and inputs
         from appell.viz.animation import model_for
 
-        return np.asarray(model_for(sol).forward_speed(sol.x), dtype=float)
+        model: Any = model_for(sol)
+        return np.asarray(model.forward_speed(sol.x), dtype=float)
 
 
 def run_figure(solutions: Sequence[Any], labels: Sequence[str] | None = None) -> Any:

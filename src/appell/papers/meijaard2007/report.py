@@ -190,15 +190,17 @@ def sections(out: Path, progress: ReportProgress | None = None, *, animations: b
             + html_table(["v [m/s]", "ours: mode: λ [1/s]", "|ours − eq. A1|", "", "self-stable"], rows),
         )
     )
-    rows = []
+    speed_rows = []
     for name, ours_v in (("weave", locus.weave), ("capsize", locus.capsize)):
-        ref = PRINTED_SPEEDS[name]
-        rows.append([f"{name} speed", f"{ref:.5f}", f"{ours_v:.8f}", check_mark(abs(ours_v - ref) < 5e-6)])
+        printed = PRINTED_SPEEDS[name]
+        speed_rows.append(
+            [f"{name} speed", f"{printed:.5f}", f"{ours_v:.8f}", check_mark(bool(abs(ours_v - printed) < 5e-6))]
+        )
     children.append(
         Section(
             "self-stable-speeds",
             "Weave and capsize speeds: the self-stable range (section 6)",
-            html_table(["", "printed [m/s]", "ours [m/s]", ""], rows)
+            html_table(["", "printed [m/s]", "ours [m/s]", ""], speed_rows)
             + f"<p>The benchmark bicycle is self-stable for v in ({locus.weave:.4f}, {locus.capsize:.4f}) m/s "
             "(<code>appell analyze --model whipple --speed 5</code>; over rider mass and trail: "
             "<code>appell study self-stable-range</code>).</p>",
