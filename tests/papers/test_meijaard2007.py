@@ -71,6 +71,13 @@ def test_analyze_below_the_weave_speed_is_unstable(capsys):
     assert "open loop is unstable" in out and "weave" in out
 
 
+def test_analyze_without_a_self_stable_range(capsys):
+    # a negative trail (the front contact ahead of the steer axis): no speed up to 10 m/s is stable
+    code, out, err = run(capsys, "analyze", "--model", "whipple", "--speed", "5", "--param", "c=-0.05")
+    assert code == 0, err
+    assert "no self-stable speed range up to 10 m/s" in out and "weave speed" not in out
+
+
 def test_analyze_with_gains_is_a_one_line_error(capsys):
     code, _, err = run(capsys, "analyze", "--model", "whipple", "--speed", "5", "--gains", "1,2")
     assert code == 2 and "declares no PD law" in err

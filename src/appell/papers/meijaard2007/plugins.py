@@ -25,6 +25,8 @@ from appell.viz.figures import register_run_figures
 __all__ = ["BicycleLocus", "linear_summary", "run_figures", "speed_locus", "stable_range"]
 
 MODEL = "whipple"
+#: Highest speed (m/s) scanned for the self-stable range (Fig. 3 spans 0 to 10 m/s).
+V_MAX = 10.0
 
 
 def stable_range(model: Model, v_max: float = 10.0) -> tuple[float, float]:
@@ -62,15 +64,18 @@ def linear_summary(model: Model, controller: Any = None, **op: float) -> LinearS
         raise InvalidInputError("the Whipple bicycle declares no PD law: analyze it uncontrolled (drop --gains).")
     speed = model.operating_point_values(**op)["speed"]
     ea = bicycle_eigen_analysis(model, speed)
-    weave, capsize = stable_range(model, v_max=max(10.0, 1.5 * abs(speed)))
-    quantities: list[tuple[str, float, str]] = [
-        ("weave speed (weave pair stable above it, section 6)", weave, "m/s"),
-        ("capsize speed (capsize mode unstable above it, section 6)", capsize, "m/s"),
-    ]
+    weave, capsize = stable_range(model, v_max=V_MAX)
+    quantities: list[tuple[str, float, str]] = []
     if np.isfinite(weave):
+        quantities.append(("weave speed (weave pair stable above it, section 6)", weave, "m/s"))
+    if np.isfinite(capsize):
+        quantities.append(("capsize speed (capsize mode unstable above it, section 6)", capsize, "m/s"))
+    if np.isfinite(weave) and np.isfinite(capsize):
         note = f"self-stable for v in ({weave:.4f}, {capsize:.4f}) m/s (benchmark: 4.29238 to 6.02426 m/s)"
+    elif np.isfinite(weave):
+        note = f"self-stable for v > {weave:.4f} m/s (no capsize speed up to {V_MAX:g} m/s)"
     else:
-        note = "no self-stable speed range up to 10 m/s for these parameters"
+        note = f"no self-stable speed range up to {V_MAX:g} m/s for these parameters"
     return LinearSummary(
         title=f"Whipple bicycle: lean/steer eigenvalues at v = {speed:g} m/s (Meijaard et al. 2007, eq. 5.3)",
         eigenvalues=tuple((mode, complex(z)) for mode, z in zip(ea.modes, ea.eigenvalues)),
@@ -106,7 +111,9 @@ class BicycleLocus:
     def headline(self) -> str:
         """The self-stable range."""
         if not np.isfinite(self.weave):
-            return "no self-stable speed range"
+            return f"no self-stable speed range up to {V_MAX:g} m/s"
+        if not np.isfinite(self.capsize):
+            return f"self-stable for v > {self.weave:.4f} m/s (no capsize speed up to {V_MAX:g} m/s)"
         return f"self-stable for v in ({self.weave:.4f}, {self.capsize:.4f}) m/s"
 
     def to_csv(self, path: str | Path) -> Path:
@@ -128,7 +135,7 @@ def speed_locus(model: Model, v_max: float, n: int, **op: float) -> BicycleLocus
     """Fig. 3 of Meijaard 2007 over ``[0, v_max]`` with ``n`` speeds."""
     model.operating_point_values(**op)  # no keyword but speed: an unknown one is an error
     speeds = np.linspace(0.0, v_max, n)
-    weave, capsize = stable_range(model, v_max=max(v_max, 10.0))
+    weave, capsize = stable_range(model, v_max=V_MAX)
     return BicycleLocus(speeds, bicycle_eigenvalues(model, speeds), weave, capsize)
 
 
