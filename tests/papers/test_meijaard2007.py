@@ -103,6 +103,21 @@ def _short(name: str, tmp_path: Path, t_final: float) -> Path:
     return path
 
 
+def test_initial_state_takes_any_state_and_completes_the_pitch(bike):
+    from appell.errors import InvalidInputError
+
+    x = bike.initial_state(speed=4.0, phi=0.1, delta=0.3, psi=0.2, y=1.5, delta_dot=0.4)
+    for name, value in (("phi", 0.1), ("delta", 0.3), ("psi", 0.2), ("y", 1.5), ("delta_dot", 0.4)):
+        assert x[bike.state_index(name)] == value, name
+    assert bike.forward_speed(x) == pytest.approx(4.0)
+    assert abs(x[bike.state_index("pitch")]) > 1e-4  # steered and leaned: the rear frame pitches
+    assert abs(bike.front_contact_height(x)) < 1e-12
+    with pytest.raises(InvalidInputError, match="unknown operating-point keyword 'theta'"):
+        bike.initial_state(speed=4.0, theta=0.1)
+    with pytest.raises(InvalidInputError, match=r"phi=1\.6 rad must have magnitude below pi/2"):
+        bike.initial_state(speed=4.0, phi=1.6)
+
+
 def test_scenarios_declare_the_benchmark_speeds():
     speeds = {n: load_scenario(n).operating_point.speed for n in ("whipple-weave", "whipple-self-stable")}
     assert speeds["whipple-weave"] < WEAVE_SPEED < speeds["whipple-self-stable"] < CAPSIZE_SPEED

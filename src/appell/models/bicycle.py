@@ -383,7 +383,9 @@ class WhippleBicycle(Model):
             For an unknown keyword, a non-finite value, or a lean or steer angle of
             magnitude pi/2 or more (the wheel would lie flat).
         """
-        x = super().initial_state(*args, **keywords)
+        # unknown keywords: one error naming the valid ones (not a TypeError of operating_point)
+        self.operating_point_values(**{k: v for k, v in keywords.items() if k not in self.state_names and k != "t"})
+        x = super().initial_state(*args, **{k: v for k, v in keywords.items() if k != "t"})
         return self.complete_configuration(x)
 
     def _check_initial_value(self, name: str, value: Any) -> float:
