@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -31,6 +31,9 @@ from appell._validate import finite
 from appell.errors import InvalidInputError, InvalidParameterError
 from appell.models.base import Model, Parameter
 from appell.models.protocol import FallCondition
+
+if TYPE_CHECKING:  # pragma: no cover
+    from appell.models.geometry import Scene
 
 __all__ = ["BENCHMARK", "INPUT_NAMES", "STATE_NAMES", "WhippleBicycle", "canonical_matrices"]
 
@@ -161,6 +164,12 @@ class WhippleBicycle(Model):
         "front_contact_height": "m",
     }
     final_outputs: ClassVar[dict[str, str]] = {"final_speed": "speed"}
+    #: linear-sweep columns (Meijaard 2007, section 6): the self-stable range of the parameter set
+    #: and the weave/capsize eigenvalues at each swept speed
+    mode_metric_names = ("weave_speed", "capsize_speed", "weave_max_re", "capsize_re", "lean_steer_stable")
+    metric_groups: ClassVar[dict[str, tuple[str, ...]]] = {
+        "self_stable_range": ("weave_speed", "capsize_speed"),
+    }
     citation = (
         "J. P. Meijaard, J. M. Papadopoulos, A. Ruina, A. L. Schwab, Linearized dynamics equations for the "
         "balance and steer of a bicycle: a benchmark and review, Proc. R. Soc. A 463 (2007) 1955-1982."
@@ -352,23 +361,40 @@ class WhippleBicycle(Model):
         x[self.state_index("theta_R_dot")] = -v / self.params["rR"]
         return self.complete_configuration(x)
 
-    def initial_state(
-        self,
-        speed: float = 0.0,
-        phi: float = 0.0,
-        delta: float = 0.0,
-        phi_dot: float = 0.0,
-        delta_dot: float = 0.0,
-    ) -> np.ndarray:
-        """Straight run at ``speed`` with perturbed lean and steer; pitch completed by Newton."""
-        x = np.zeros(self.n_states)
-        x[self.state_index("theta_R_dot")] = -finite("speed", speed) / self.params["rR"]
-        for name, value in (("phi", phi), ("delta", delta), ("phi_dot", phi_dot), ("delta_dot", delta_dot)):
-            v = finite(name, value)
-            if name in ("phi", "delta") and abs(v) >= math.pi / 2:
-                raise InvalidInputError(f"{name}={v} rad must have magnitude below pi/2.")
-            x[self.state_index(name)] = v
+    def initial_state(self, *args: Any, **keywords: Any) -> np.ndarray:
+        """Straight run at ``speed`` with any states set by name; pitch completed by Newton.
+
+        Parameters
+        ----------
+        *args, **keywords
+            The operating-point keyword ``speed`` (m/s, positionally or by name) and any of
+            :data:`STATE_NAMES` by name (radians for angles), e.g.
+            ``initial_state(speed=5.0, phi=0.05, delta_dot=0.5)``. A given ``pitch`` is the
+            starting guess of the Newton completion of the front contact constraint.
+
+        Returns
+        -------
+        ndarray, shape (11,)
+            The state, on the configuration manifold (:meth:`complete_configuration`).
+
+        Raises
+        ------
+        InvalidInputError
+            For an unknown keyword, a non-finite value, or a lean or steer angle of
+            magnitude pi/2 or more (the wheel would lie flat).
+        """
+        # unknown keywords: one error naming the valid ones (not a TypeError of operating_point)
+        self.operating_point_values(**{k: v for k, v in keywords.items() if k not in self.state_names and k != "t"})
+        x = super().initial_state(*args, **{k: v for k, v in keywords.items() if k != "t"})
         return self.complete_configuration(x)
+
+    def _check_initial_value(self, name: str, value: Any) -> float:
+        v = finite(name, value)
+        if name in ("phi", "delta") and abs(v) >= math.pi / 2:
+            raise InvalidInputError(
+                f"{name}={v} rad must have magnitude below pi/2: the wheel would lie flat; give a smaller angle."
+            )
+        return v
 
     def linearize(self, speed: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Linearization ``(A, B)`` about the upright straight run at ``speed`` (m/s).
@@ -392,6 +418,66 @@ class WhippleBicycle(Model):
     def front_contact_height(self, x: Any) -> np.ndarray:
         """Holonomic constraint residual: height of the front contact above the ground (m)."""
         return self.configuration_residual(x)[..., 0]
+
+    def linear_metrics(self, speeds: Any, controllers: Any = None, **operating_point: float) -> dict[str, np.ndarray]:
+        """Linear-sweep columns over ``speeds``: the lean/steer modes and the self-stable range.
+
+        ``weave_speed`` and ``capsize_speed`` (m/s) bound the self-stable range of this
+        parameter set (Meijaard 2007, section 6; NaN when no speed up to 10 m/s is
+        self-stable, inf when the capsize mode stays stable); they do not depend on the row's
+        speed. Per speed: ``weave_max_re`` (real part of the weave pair, NaN where all four
+        eigenvalues are real), ``capsize_re`` (the capsize eigenvalue), ``lean_steer_stable``,
+        and the generic ``open_max_re``, ``n_unstable`` of the four lean/steer eigenvalues of
+        eq. 5.3 (the structural zeros of the yaw, wheel, contact and speed coordinates left
+        out). The bicycle declares no feedback law: ``closed_max_re`` is NaN.
+
+        Parameters
+        ----------
+        speeds : array_like, shape (K,)
+            Forward speeds (m/s).
+        controllers : sequence, optional
+            Ignored (the bicycle is analysed uncontrolled).
+        **operating_point : float
+            No further keywords are declared; an unknown one is an error.
+        """
+        from appell.analysis.bicycle import bicycle_eigen_analysis, self_stable_speeds
+
+        self.operating_point_values(**operating_point)
+        v = np.atleast_1d(np.asarray(speeds, dtype=float))
+        try:
+            weave, capsize = self_stable_speeds(self, v_max=10.0, step=0.1)
+        except InvalidInputError:
+            weave, capsize = math.nan, math.nan
+        out = {k: np.full(len(v), np.nan) for k in (*self.mode_metric_names, "open_max_re", "n_unstable")}
+        out["closed_max_re"] = np.full(len(v), np.nan)
+        out["weave_speed"][:] = weave
+        out["capsize_speed"][:] = capsize
+        for k, speed in enumerate(v):
+            ea = bicycle_eigen_analysis(self, float(speed))
+            ev = ea.eigenvalues
+            scale = max(1.0, float(np.max(np.abs(ev))))
+            if len(ea.of("weave")):
+                out["weave_max_re"][k] = float(np.max(ea.of("weave").real))
+            if len(ea.of("capsize")):
+                out["capsize_re"][k] = float(ea.of("capsize")[0].real)
+            out["lean_steer_stable"][k] = float(ea.stable)
+            out["open_max_re"][k] = float(np.max(ev.real))
+            out["n_unstable"][k] = float(np.sum(ev.real > 1e-9 * scale))
+        return out
+
+    def geometry(self) -> Scene:
+        """Viewer geometry: the four bodies of Meijaard 2007, Fig. 1, placed from the state.
+
+        Returns
+        -------
+        appell.models.geometry.Scene
+            See :func:`appell.models.bicycle_geometry.bicycle_scene`: rear wheel, rear frame
+            with the rider at ``(xB, zB)``, front fork and handlebar along the steer axis, front
+            wheel; both contact points traced. Sizes from this instance's parameters.
+        """
+        from appell.models.bicycle_geometry import bicycle_scene
+
+        return bicycle_scene(self.params)
 
     def derived_columns(self, x: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
         """Forward speed, the dependent speeds (yaw, pitch, front wheel rates) and the contact residual."""
