@@ -30,6 +30,7 @@ import hashlib
 import importlib.util
 import json
 import os
+import stat
 import sys
 import tempfile
 import threading
@@ -39,7 +40,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
-from appell.errors import InvalidInputError
+from appell.errors import CacheError, InvalidInputError
 from appell.mechanics import cache
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -228,12 +229,55 @@ def _ensure(path: Path, key: str, make_body: Any, owner: str) -> Path:
         try:
             _write(path, key, body, owner)
             return path
-        except OSError:  # a read-only cache directory: a per-user temporary one
-            uid = os.getuid() if hasattr(os, "getuid") else 0
-            alt = Path(tempfile.gettempdir()) / f"appell-jit-{uid}" / path.name
-            if not verify_module_file(alt, key):
+        except OSError:  # a read-only cache directory: a private per-user temporary one
+            alt = private_fallback_dir() / path.name
+            if not (verify_module_file(alt, key) and _owned_private_file(alt)):
+                alt.unlink(missing_ok=True)
                 _write(alt, key, body, owner)
             return alt
+
+
+def private_fallback_dir() -> Path:
+    """The directory for compiled modules when the cache directory cannot be written.
+
+    ``<temp>/appell-jit-<uid>``, created with mode 0700; on every use it must be a real
+    directory (not a symbolic link) owned by the current user and closed to others, since
+    the modules in it are imported and run: another local user could otherwise plant one.
+
+    Raises
+    ------
+    CacheError
+        When the directory exists but is not private to this user (it is then never used).
+    """
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    path = Path(tempfile.gettempdir()) / f"appell-jit-{uid}"
+    try:
+        os.mkdir(path, 0o700)
+    except FileExistsError:
+        pass
+    info = os.lstat(path)
+    if stat.S_ISLNK(info.st_mode) or not stat.S_ISDIR(info.st_mode):
+        problem = "is not a directory (a symbolic link or a file)"
+    elif hasattr(os, "getuid") and info.st_uid != uid:
+        problem = f"belongs to user id {info.st_uid}, not to you ({uid})"
+    elif info.st_mode & 0o077:
+        problem = f"is open to other users (mode {stat.S_IMODE(info.st_mode):o})"
+    else:
+        return path
+    raise CacheError(
+        f"{path} {problem}, so appell will not import compiled modules from it; the cache directory "
+        f"{cache.cache_dir()} cannot be written: set APPELL_CACHE_DIR to a writable directory of yours."
+    )
+
+
+def _owned_private_file(path: Path) -> bool:
+    """A regular file owned by this user that no one else can write (checked before importing)."""
+    try:
+        info = os.lstat(path)
+    except OSError:
+        return False
+    mine = not hasattr(os, "getuid") or info.st_uid == os.getuid()
+    return stat.S_ISREG(info.st_mode) and mine and not info.st_mode & 0o022
 
 
 def _prelude() -> str:
@@ -378,7 +422,15 @@ def run_module(
 
 
 def call(mod: ModuleType, fname: str, *args: Any) -> Any:
-    """Call a kernel; its first call (numba compile or cache load) filters numba's warnings."""
+    """Call a kernel; its first call (numba compile or cache load) filters numba's warnings.
+
+    A first call that fails inside numba's cache machinery (a truncated or swapped
+    ``*.nbi``/``*.nbc`` file: an unpickling error, a wrong-signature ``TypeError``, ...) is
+    taken for a damaged machine-code cache: the cache files of the module and of the
+    model module it imports are removed, both modules imported afresh (so the kernels are
+    compiled again), the call is retried once, and one line says so (``logging``, logger
+    ``appell``).
+    """
     fn = getattr(mod, fname)
     tag = (mod.__name__, fname)
     if tag in _warm:
@@ -387,9 +439,75 @@ def call(mod: ModuleType, fname: str, *args: Any) -> Any:
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NumbaWarning)
-        out = fn(*args)
+        try:
+            out = fn(*args)
+        except (KeyboardInterrupt, InvalidInputError):
+            raise
+        except Exception as exc:
+            if not _damaged_cache(mod):
+                raise
+            _heal(mod, exc)
+            out = getattr(mod, fname)(*args)
     _warm.add(tag)
     return out
+
+
+def _cache_files(mod: ModuleType) -> list[Path]:
+    """Numba's index and machine-code files of a module and of the modules it imports from."""
+    out: list[Path] = []
+    for m in _related_modules(mod):
+        path = Path(getattr(m, "__file__", "") or "")
+        pycache = path.parent / "__pycache__"
+        if path.name and pycache.is_dir():
+            out += [p for p in pycache.glob(f"{path.stem}.*") if p.suffix in (".nbi", ".nbc")]
+    return out
+
+
+def _related_modules(mod: ModuleType) -> list[ModuleType]:
+    names = [mod.__name__] + [
+        m.__module__ for m in vars(mod).values() if hasattr(m, "py_func") and getattr(m, "__module__", "")
+    ]
+    seen: list[ModuleType] = []
+    for name in dict.fromkeys(names):
+        m = sys.modules.get(name)
+        if m is not None and str(getattr(m, "__file__", "")).startswith(str(_jit_root(mod))):
+            seen.append(m)
+    return seen
+
+
+def _jit_root(mod: ModuleType) -> Path:
+    return Path(getattr(mod, "__file__", "") or ".").parent
+
+
+def _damaged_cache(mod: ModuleType) -> bool:
+    """Whether the module has numba cache files (a failure may then come from them)."""
+    return bool(_cache_files(mod))
+
+
+def _heal(mod: ModuleType, exc: BaseException) -> None:
+    """Purge the numba cache of ``mod`` (and its model module) and re-import them in place."""
+    import logging
+
+    related = _related_modules(mod)
+    for m in related:
+        _purge_numba_cache(Path(m.__file__ or ""))
+    logging.getLogger("appell").warning(
+        "appell: the compiled-code cache of %s was damaged (%s: %s); it was removed and the kernels recompiled.",
+        mod.__name__,
+        type(exc).__name__,
+        str(exc).splitlines()[0][:120] if str(exc) else "",
+    )
+    # model module first: the run module imports its rhs
+    for m in sorted(related, key=lambda m: m is mod):
+        spec = importlib.util.spec_from_file_location(m.__name__, m.__file__ or "")
+        if spec is None or spec.loader is None:  # pragma: no cover
+            raise exc
+        fresh = importlib.util.module_from_spec(spec)
+        sys.modules[m.__name__] = fresh
+        spec.loader.exec_module(fresh)
+        m.__dict__.update(fresh.__dict__)  # callers that hold the old module see the new kernels
+        sys.modules[m.__name__] = m
+        _warm.difference_update({t for t in _warm if t[0] == m.__name__})
 
 
 def compile_stats(model: Model | type[Model]) -> dict[str, dict[str, int]]:
