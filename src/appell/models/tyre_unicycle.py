@@ -1,0 +1,549 @@
+"""The autonomous unicycle on a slipping tyre contact (issue #14).
+
+Same bodies, frames and loads as :class:`appell.models.unicycle.Unicycle` (seed paper,
+sections 2–3), derived with the same :class:`~appell.mechanics.AppellMethod`, but the two
+no-slip constraints (eqs. 10–11) are dropped: the longitudinal and lateral velocities of
+the wheel's material contact point P along ``x1`` and ``y1``,
+
+    v_sx = v_P . x1,      v_sy = v_P . y1,
+
+become pseudo-velocities (eq. 17 gets two rows), so the state has 16 entries
+
+    (sigma1..sigma6, theta, gamma, psi, x_G, y_G, phi, alpha, beta, v_sx, v_sy)
+
+(the paper's eq. 54 with the slip velocities appended, so that index-based laws such as
+the PD law of eq. 68 keep working). The contact force ``F_x x1 + F_y y1`` at P and the
+rolling-resistance moment about ``y1`` on the wheel are applied loads from a tyre law
+(:mod:`appell.models.tyre`).
+
+Normal force
+------------
+The vertical constraint ``z_G = R cos(theta)`` (eq. 13) is kept, so the normal force N is a
+constraint force that does no virtual work. It is reconstructed from the vertical momentum
+balance of the whole system,
+
+    N = (m_w + m + m_b + m_s) g + sum_i m_i a_i . z0,
+
+which is linear in sigma' (``N = n0(x) + n(x) . sigma'``). All tyre laws give forces
+proportional to N (``F = N f(slip)``), so the pseudo-forces are ``Pi = Pi0 + N pi(x)`` and the
+Appell equations (eq. 51) with the normal force eliminated in closed form are
+
+    (M - pi n^T) sigma' = F0 + pi n0,
+
+a linear system of the same size, solved per step by the generic numeric layer. The
+``mass_matrix`` of this model is that (non-symmetric) matrix.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from appell.errors import InvalidInputError, InvalidParameterError
+from appell.models.base import Model, SymbolicResult
+from appell.models.geometry import Scene
+from appell.models.protocol import FallCondition
+from appell.models.tyre import LinearTyre, MagicFormulaTyre, TyreLaw
+from appell.models.unicycle import _OPERATING_POINT, _PARAMETERS, INPUT_NAMES
+
+__all__ = ["TYRE_STATE_NAMES", "MagicFormulaTyreUnicycle", "TyreUnicycle"]
+
+#: State order: eq. 54, then the slip velocities of the contact point.
+TYRE_STATE_NAMES = (
+    "sigma1",
+    "sigma2",
+    "sigma3",
+    "sigma4",
+    "sigma5",
+    "sigma6",
+    "theta",
+    "gamma",
+    "psi",
+    "x_G",
+    "y_G",
+    "phi",
+    "alpha",
+    "beta",
+    "v_sx",
+    "v_sy",
+)
+_SIGMA_NAMES = (*TYRE_STATE_NAMES[:6], "v_sx", "v_sy")
+#: rows of the base layer's [sigma'; q'] in this model's state order
+_PERM = np.array([0, 1, 2, 3, 4, 5, 8, 9, 10, 11, 12, 13, 14, 15, 6, 7])
+_CONTACT_OUTPUTS = ("N", "F_x", "F_y", "kappa", "s_y", "V_cx", "M_roll", "P_slip", "P_roll")
+
+
+class TyreUnicycle(Model):
+    """The unicycle with a slipping tyre contact (16 states), linear tyre law by default.
+
+    Parameters
+    ----------
+    tyre : TyreLaw, optional
+        :class:`~appell.models.tyre.LinearTyre` (default) or
+        :class:`~appell.models.tyre.MagicFormulaTyre`; its fields become run-time
+        parameters of the generated code (a new law value needs no re-derivation).
+    **params : float
+        Any of the unicycle's parameters (Table 2) or of the tyre law's fields (these
+        override the values of ``tyre``).
+
+    Examples
+    --------
+    >>> from appell.models.tyre import LinearTyre
+    >>> model = TyreUnicycle(tyre=LinearTyre(mu=0.8))
+    >>> model.rhs(model.operating_point(speed=5.0), [0.0, 0.0, 0.0]).shape
+    (16,)
+    """
+
+    name = "tyre_unicycle"
+    tyre_class: ClassVar[type[TyreLaw]] = LinearTyre
+    parameters = _PARAMETERS + LinearTyre.default_parameters()
+    state_names = TYRE_STATE_NAMES
+    input_names = INPUT_NAMES
+    sigma_names = _SIGMA_NAMES
+    state_units = ("rad/s",) * 6 + ("rad", "rad", "rad", "m", "m", "rad", "rad", "rad", "m/s", "m/s")
+    input_units = ("N m", "N m", "N m")
+    angle_states = ("theta", "gamma", "psi", "phi", "alpha", "beta")
+    cyclic_coordinates = ("psi", "x_G", "y_G", "phi", "alpha", "beta")
+    fall = FallCondition(("theta", "gamma"), math.radians(80.0), "the body fell over")
+    monitored_states = ("theta", "gamma", "psi")
+    operating_point_parameters = _OPERATING_POINT
+    derived_units: ClassVar[dict[str, str]] = {
+        "speed": "m/s",
+        "V_cx": "m/s",
+        "slip_velocity_x": "m/s",
+        "slip_velocity_y": "m/s",
+        "slip_ratio": "",
+        "slip_angle": "rad",
+        "F_x": "N",
+        "F_y": "N",
+        "N": "N",
+        "friction_use": "",
+        "M_roll": "N m",
+        "P_slip": "W",
+        "P_roll": "W",
+    }
+    final_outputs: ClassVar[dict[str, str]] = {"final_speed": "speed"}
+    pd_channels = (("w", "M_w", "gamma"), ("b", "M_b", "theta"), ("s", "M_s", "psi"))
+    pd_default_gains = (15.0, 15.0, 30.0, 15.0, 15.0, 15.0)
+    citation = (
+        "X. Cao, D. C. Bui, D. Takács, G. Orosz, Autonomous Unicycle (Appellian approach), with the "
+        "tyre contact of H. B. Pacejka, Tire and Vehicle Dynamics, 3rd ed., 2012."
+    )
+
+    def __new__(cls, tyre: TyreLaw | None = None, **params: float) -> TyreUnicycle:
+        """Pick the variant derived for ``type(tyre)`` (one derivation per law family)."""
+        if tyre is None or type(tyre) is cls.tyre_class:
+            return super().__new__(cls)
+        for variant in _VARIANTS:
+            if type(tyre) is variant.tyre_class:
+                if not issubclass(variant, cls):
+                    raise InvalidParameterError(
+                        f"{cls.__name__} is derived for {cls.tyre_class.__name__}, not "
+                        f"{type(tyre).__name__}; use TyreUnicycle(tyre=...)."
+                    )
+                return super().__new__(variant)
+        raise InvalidParameterError(
+            f"tyre={tyre!r} is not a supported tyre law; give a LinearTyre or a MagicFormulaTyre "
+            "(appell.models.tyre)."
+        )
+
+    def __init__(self, tyre: TyreLaw | None = None, **params: float) -> None:
+        law = self.tyre_class() if tyre is None else tyre
+        tyre_fields = set(law.field_names())
+        overrides = {k: v for k, v in params.items() if k in tyre_fields}
+        if overrides:
+            law = dataclasses.replace(law, **overrides)
+        if law.relaxation_length != 0.0:
+            raise InvalidParameterError(
+                f"relaxation_length={law.relaxation_length} m: the tyre model has no lag states yet "
+                "(issue #14, item 2); use relaxation_length=0 (the lag element alone is "
+                "TyreLaw.lagged_slip_rate)."
+            )
+        rest = {k: v for k, v in params.items() if k not in tyre_fields}
+        super().__init__(**{**law.values(), **rest})
+        self.tyre = law
+
+    def __reduce__(self) -> Any:
+        return (_rebuild, (type(self), self.tyre, {p.name: self.params[p.name] for p in _PARAMETERS}))
+
+    # ----------------------------------------------------------- derivation
+    @classmethod
+    def _source_files(cls) -> list[Path]:
+        here = Path(__file__).resolve().parent
+        return [*super()._source_files(), here / "tyre.py", here / "unicycle.py"]
+
+    @classmethod
+    def build(cls) -> tuple[Any, dict[str, Any]]:
+        """The unicycle of eqs. 1–49 without eqs. 10–11, slip velocities as pseudo-velocities.
+
+        Returns
+        -------
+        tuple
+            ``(AppellMethod, {parameter name: symbol})``; the contact loads carry the
+            plain symbols ``F_x_c``, ``F_y_c`` (N, along x1, y1 at P) and ``M_roll_c``
+            (N m about y1 on the wheel), replaced by the tyre law in :meth:`derive`.
+        """
+        import sympy as sm
+        import sympy.physics.mechanics as me
+
+        from appell.mechanics import AppellMethod
+
+        theta, gamma, psi, x_G, y_G, phi, alpha, beta, z_G = me.dynamicsymbols(
+            "theta gamma psi x_G y_G phi alpha beta z_G"
+        )
+        sigma = me.dynamicsymbols("sigma1:7")
+        v_sx, v_sy = me.dynamicsymbols("v_sx v_sy")
+        psyms = {p.name: sm.Symbol(p.name, positive=True) if p.positive else sm.Symbol(p.name) for p in cls.parameters}
+        m_w, R, m, h = psyms["m_w"], psyms["R"], psyms["m"], psyms["h"]
+        J_x, J_y, J_z = psyms["J_x"], psyms["J_y"], psyms["J_z"]
+        m_b, r_b, m_s, r_s, g = psyms["m_b"], psyms["r_b"], psyms["m_s"], psyms["r_s"], psyms["g"]
+        M_w, M_b, M_s = sm.symbols("M_w M_b M_s")
+        F_x, F_y, M_roll = sm.symbols("F_x_c F_y_c M_roll_c")
+
+        F0 = me.ReferenceFrame("F0")
+        F1 = F0.orientnew("F1", "Axis", (psi, F0.z))
+        F2 = F1.orientnew("F2", "Axis", (theta, F1.x))
+        F3 = F2.orientnew("F3", "Axis", (gamma, F2.y))
+        wheel_frame = F2.orientnew("W", "Axis", (phi, F2.y))
+        balance_frame = F3.orientnew("Fb", "Axis", (alpha, F3.x))
+        steer_frame = F3.orientnew("Fs", "Axis", (beta, F3.z))
+
+        origin = me.Point("O")
+        origin.set_vel(F0, 0)
+        G = origin.locatenew("G", x_G * F0.x + y_G * F0.y + z_G * F0.z)
+        G.set_vel(F0, G.pos_from(origin).dt(F0))
+        B = G.locatenew("B", h * F3.z)  # eq. 30
+        B.v2pt_theory(G, F0, F3)
+        P = G.locatenew("P", -R * F2.z)  # eq. 8, the material contact point
+        P.v2pt_theory(G, F0, wheel_frame)  # eq. 5
+
+        v_P = P.vel(F0)
+        w_wheel = wheel_frame.ang_vel_in(F0)
+        definitions = [
+            w_wheel.dot(F2.x),
+            w_wheel.dot(F2.y),
+            w_wheel.dot(F2.z),
+            F3.ang_vel_in(F0).dot(F3.y),
+            balance_frame.ang_vel_in(F0).dot(F3.x),
+            steer_frame.ang_vel_in(F0).dot(F3.z),
+            v_P.dot(F1.x),  # slip velocities replace the constraints of eqs. 10-11
+            v_P.dot(F1.y),
+        ]
+        wheel = me.RigidBody(
+            "wheel", G, wheel_frame, m_w, (me.inertia(F2, m_w * R**2 / 4, m_w * R**2 / 2, m_w * R**2 / 4), G)
+        )
+        body = me.RigidBody("body", B, F3, m, (me.inertia(F3, J_x, J_y, J_z), B))
+        balance = me.RigidBody(
+            "balance",
+            B,
+            balance_frame,
+            m_b,
+            (me.inertia(F3, m_b * r_b**2 / 2, m_b * r_b**2 / 4, m_b * r_b**2 / 4), B),
+        )
+        steer = me.RigidBody(
+            "steer",
+            B,
+            steer_frame,
+            m_s,
+            (me.inertia(F3, m_s * r_s**2 / 4, m_s * r_s**2 / 4, m_s * r_s**2 / 2), B),
+        )
+        bodies = [wheel, body, balance, steer]
+        for b in bodies:
+            b.potential_energy = b.mass * g * b.masscenter.pos_from(origin).dot(F0.z)
+        loads = [
+            (G, -m_w * g * F0.z),  # eq. 39
+            (B, -(m + m_b + m_s) * g * F0.z),  # eqs. 42, 46
+            (wheel_frame, M_w * F2.y),  # eq. 40
+            (balance_frame, M_b * F3.x),  # eq. 43
+            (steer_frame, M_s * F3.z),
+            (F3, -M_w * F2.y - M_b * F3.x - M_s * F3.z),  # eq. 47
+            (P, F_x * F1.x + F_y * F1.y),  # tyre force at the material contact point
+            (wheel_frame, M_roll * F1.y),  # rolling resistance (normal force ahead of P)
+        ]
+        state = [*sigma, theta, gamma, psi, x_G, y_G, phi, alpha, beta, v_sx, v_sy]
+        method = AppellMethod(
+            F0,
+            [theta, gamma, psi, x_G, y_G, phi, alpha, beta],
+            [*sigma, v_sx, v_sy],
+            definitions,
+            bodies,
+            loads,
+            q_dependent=[z_G],
+            holonomic=[z_G - R * sm.cos(theta)],
+            inputs=[M_w, M_b, M_s],
+            state=state,
+        )
+        # quantities the tyre law and the energy balance need, in sigma form
+        C = G.locatenew("C", -R * F2.z)  # geometric contact point (moves with the frame F2)
+        v_C = C.pos_from(origin).dt(F0)
+        method.tyre_extras = {
+            "V_cx": method._trig_linear(method._to_sigma(v_C.dot(F1.x))),
+            "omega_roll": method._trig_linear(method._to_sigma(w_wheel.dot(F1.y))),
+        }
+        return method, psyms
+
+    @classmethod
+    def _extras(cls, method: Any, to_plain: Any) -> dict[str, Any]:
+        import sympy as sm
+
+        z0 = method.frame.z
+        vertical = sm.S.Zero
+        for bg, body in zip(method.body_gibbs, method.bodies):
+            z_ef = sm.Matrix([z0.dot(bg.frame.x), z0.dot(bg.frame.y), z0.dot(bg.frame.z)])
+            vertical += body.mass * (bg.acceleration.T * z_ef)[0]
+        return {
+            "vertical_momentum_rate": to_plain(vertical),
+            "sigmadot_symbols": list(method._sd),
+            "V_cx": to_plain(method.tyre_extras["V_cx"]),
+            "omega_roll": to_plain(method.tyre_extras["omega_roll"]),
+            "input_power_matrix": to_plain(method.pseudo_forces.jacobian(method.inputs)),
+            "qdot_order": [str(s.func) for s in method.q],
+        }
+
+    @classmethod
+    def derive(cls) -> SymbolicResult:
+        """Derive once with generic contact loads, then insert the tyre law and eliminate N.
+
+        The law's coefficients are the model parameters (symbols), so changing a law value
+        changes only the parameter vector of the generated code.
+        """
+        import sympy as sm
+
+        sym = super().derive()
+        ex = sym.extras
+        P = {p.name: sym.params[i] for i, p in enumerate(cls.parameters)}
+        st = {s.name: s for s in sym.state}
+        F_x, F_y, M_roll = sm.symbols("F_x_c F_y_c M_roll_c")
+        N = sm.Symbol("N_c")
+        sd = ex.pop("sigmadot_symbols")
+
+        V_cx = ex["V_cx"]
+        V_ref = sm.sqrt(V_cx**2 + P["low_speed"] ** 2)
+        kappa = -st["v_sx"] / V_ref
+        s_y = -st["v_sy"] / V_ref
+        camber = -st["theta"]
+        fx, fy = cls.tyre_class.coefficients(kappa, s_y, camber, P, lib=sm)
+        m_roll = -P["rolling_resistance"] * P["R"] * sm.tanh(P["R"] * st["sigma2"] / P["low_speed"])
+        load = {F_x: N * fx, F_y: N * fy, M_roll: N * m_roll}
+        forcing = sym.forcing.xreplace(load)
+        pi = forcing.diff(N)
+        f0 = forcing.xreplace({N: 0})
+        m_tot = P["m_w"] + P["m"] + P["m_b"] + P["m_s"]
+        vert = ex.pop("vertical_momentum_rate")
+        n_row = sm.Matrix([[vert.diff(d) for d in sd]])
+        n0 = m_tot * P["g"] + vert.xreplace({d: 0 for d in sd})
+        sym.mass_matrix = sym.mass_matrix - pi * n_row
+        sym.forcing = f0 + pi * n0
+        sym.pseudo_forces = sym.pseudo_forces.xreplace(load)
+        s = sm.Matrix(sm.symbols(f"_sd0:{len(sd)}"))
+        N_expr = n0 + (n_row * s)[0]
+        F_x_e, F_y_e, M_roll_e = N_expr * fx, N_expr * fy, N_expr * m_roll
+        ex["contact"] = {
+            "N": N_expr,
+            "F_x": F_x_e,
+            "F_y": F_y_e,
+            "kappa": kappa,
+            "s_y": s_y,
+            "V_cx": V_cx,
+            "M_roll": M_roll_e,
+            "P_slip": F_x_e * st["v_sx"] + F_y_e * st["v_sy"],
+            "P_roll": M_roll_e * ex["omega_roll"],
+        }
+        ex["contact_args"] = list(s)
+        return sym
+
+    @classmethod
+    def _generate(cls) -> dict[str, Any]:
+        import sympy as sm
+
+        from appell.mechanics.codegen import generate_source
+
+        code = super()._generate()
+        sym = cls.symbolic()
+        c = sym.extras["contact"]
+        gen = generate_source(
+            "contact",
+            {k: sm.Matrix([c[k]]) for k in _CONTACT_OUTPUTS},
+            {"x": sym.state, "u": sym.inputs, "s": sym.extras["contact_args"], "p": sym.params},
+        )
+        code["contact"] = gen.source
+        return code
+
+    @classmethod
+    def numeric_code(cls) -> dict[str, Any]:
+        """Generated numeric source (cached on disk), with the contact-force function."""
+        code = super().numeric_code()
+        if "contact" not in code["functions"]:
+            from appell.mechanics._runtime import compile_source
+
+            code["functions"]["contact"] = compile_source(code["contact"], "contact")
+        return code
+
+    # ----------------------------------------------------------- numerics in this state order
+    def _assemble(self, sigma_dot: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        return np.concatenate([sigma_dot[..., :6], qd, sigma_dot[..., 6:]], axis=-1)
+
+    def jacobian(self, x: Any, u: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """Exact Jacobians ``(df/dx, df/du)`` (16 x 16, 16 x 3) in this model's state order."""
+        A, B = super().jacobian(x, u)
+        return A[_PERM], B[_PERM]
+
+    def jacobian_batch(self, X: Any, U: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """Exact Jacobians at many states, ``(N, 16, 16)`` and ``(N, 16, 3)``."""
+        A, B = super().jacobian_batch(X, U)
+        return A[:, _PERM], B[:, _PERM]
+
+    def contact(self, x: Any, u: Any = None) -> dict[str, np.ndarray]:
+        """Contact quantities at states ``x`` (n,) or (N, n) and inputs ``u``.
+
+        Returns
+        -------
+        dict
+            ``N`` (normal force, N), ``F_x``, ``F_y`` (tyre force along x1, y1, N),
+            ``kappa``, ``s_y`` (slip ratio and tan of the slip angle), ``V_cx`` (forward
+            speed of the contact centre), ``M_roll`` (rolling-resistance moment, N m),
+            ``P_slip`` and ``P_roll`` (power of the tyre force on the sliding contact point
+            and of the rolling resistance, W; both <= 0).
+        """
+        xs = self._check_state(x)
+        us = self._check_input(u, xs)
+        x2 = np.atleast_2d(xs)
+        u2 = np.broadcast_to(us, x2.shape[:-1] + (self.n_inputs,)) if us.ndim == 1 else us
+        f = self._functions()
+        with np.errstate(all="ignore"):
+            M, F, _ = f["core"](x2, u2, self.p)
+            s = np.linalg.solve(M, F[..., None])[..., 0]
+            out = f["contact"](x2, u2, s, self.p)
+        res = {k: np.asarray(v)[..., 0] for k, v in zip(_CONTACT_OUTPUTS, out)}
+        if xs.ndim == 1:
+            res = {k: v[0] for k, v in res.items()}
+        return res
+
+    def power_balance(self, x: Any, u: Any = None) -> dict[str, np.ndarray]:
+        """Terms of ``dE/dt = P_motor + P_slip + P_roll`` (W) at states ``x``."""
+        c = self.contact(x, u)
+        return {"P_motor": np.asarray(self.input_power(x, u)), "P_slip": c["P_slip"], "P_roll": c["P_roll"]}
+
+    # ----------------------------------------------------------- protocol helpers
+    def operating_point(
+        self, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0, t: float = 0.0
+    ) -> np.ndarray:
+        """Straight running upright along x0 without slip (eq. 57 with ``v_sx = v_sy = 0``).
+
+        With rolling resistance this is not an equilibrium (the wheel slows down); the
+        linearization there is still exact (see :meth:`Model.jacobian`).
+        """
+        from appell._validate import finite
+
+        op = self.operating_point_values(speed=speed, omega_b=omega_b, omega_s=omega_s)
+        v, wb, ws = op["speed"], op["omega_b"], op["omega_s"]
+        t = finite("t", t)
+        R = self.params["R"]
+        x = np.zeros(self.n_states)
+        x[1] = v / R
+        x[4] = wb
+        x[5] = ws
+        x[9] = v * t
+        x[11] = v / R * t
+        x[12] = wb * t
+        x[13] = ws * t
+        return x
+
+    def initial_state(
+        self,
+        speed: float = 0.0,
+        theta: float = 0.0,
+        gamma: float = 0.0,
+        psi: float = 0.0,
+        omega_b: float = 0.0,
+        omega_s: float = 0.0,
+    ) -> np.ndarray:
+        """Initial condition of eq. 73 (no slip at t = 0); angles in radians."""
+        return super().initial_state(speed=speed, omega_b=omega_b, omega_s=omega_s, theta=theta, gamma=gamma, psi=psi)
+
+    def _check_initial_value(self, name: str, value: Any) -> float:
+        from appell._validate import finite
+
+        v = finite(name, value)
+        if name in ("theta", "gamma") and abs(v) >= np.pi / 2:
+            raise InvalidInputError(
+                f"{name}={v} rad is at or beyond the singularity |angle| = pi/2 of eq. 18; "
+                "give an angle of magnitude below pi/2."
+            )
+        return v
+
+    def linearize(
+        self, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Linearization ``(A, B)`` (16 x 16, 16 x 3) about straight running (eq. 57, no slip)."""
+        return super().linearize(speed=speed, omega_b=omega_b, omega_s=omega_s)
+
+    @staticmethod
+    def from_no_slip(x: Any) -> np.ndarray:
+        """A state of :class:`~appell.models.unicycle.Unicycle` (14) with zero slip (16)."""
+        x = np.asarray(x, dtype=float)
+        return np.concatenate([x, np.zeros(x.shape[:-1] + (2,))], axis=-1)
+
+    @staticmethod
+    def to_no_slip(x: Any) -> np.ndarray:
+        """The 14 states shared with :class:`~appell.models.unicycle.Unicycle`."""
+        return np.asarray(x, dtype=float)[..., :14]
+
+    def derived_columns(self, x: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
+        """Coordinate rates (eq. 19), speed ``R phi'``, slips, contact forces and friction use.
+
+        ``friction_use = sqrt(F_x^2 + F_y^2) / (mu N)`` (1: the tyre is at its friction limit).
+        """
+        x = np.asarray(x, dtype=float)
+        u = np.asarray(u, dtype=float)
+        names = self.state_names[6:14]
+        if not len(x):
+            keys = [f"{n}_dot" for n in names] + list(self.derived_units)
+            return {k: np.zeros(0) for k in keys}
+        with np.errstate(all="ignore"):
+            xdot = self._rhs_unchecked(x, u)
+            c = self.contact(x, u)
+        out = {f"{n}_dot": xdot[:, 6 + i] for i, n in enumerate(names)}
+        out["speed"] = self.params["R"] * out["phi_dot"]
+        out["V_cx"] = c["V_cx"]
+        out["slip_velocity_x"] = x[:, 14]
+        out["slip_velocity_y"] = x[:, 15]
+        out["slip_ratio"] = c["kappa"]
+        out["slip_angle"] = np.arctan(c["s_y"])
+        for k in ("F_x", "F_y", "N", "M_roll", "P_slip", "P_roll"):
+            out[k] = c[k]
+        with np.errstate(all="ignore"):
+            out["friction_use"] = np.hypot(c["F_x"], c["F_y"]) / (self.params["mu"] * c["N"])
+        return out
+
+    def default_controller(self) -> Any:
+        """The paper's PD law (eqs. 67-68) with the gains (72); it reads states 0–8 only."""
+        from appell.control import PD
+
+        return PD()
+
+    def geometry(self) -> Scene:
+        """The unicycle's scene (states are looked up by name)."""
+        from appell.models.unicycle_geometry import unicycle_scene
+
+        return unicycle_scene(self.params)
+
+
+class MagicFormulaTyreUnicycle(TyreUnicycle):
+    """:class:`TyreUnicycle` derived for :class:`~appell.models.tyre.MagicFormulaTyre`."""
+
+    name = "tyre_unicycle_mf"
+    tyre_class: ClassVar[type[TyreLaw]] = MagicFormulaTyre
+    parameters = _PARAMETERS + MagicFormulaTyre.default_parameters()
+
+
+_VARIANTS: tuple[type[TyreUnicycle], ...] = (TyreUnicycle, MagicFormulaTyreUnicycle)
+
+
+def _rebuild(cls: type[TyreUnicycle], tyre: TyreLaw, params: dict[str, float]) -> TyreUnicycle:
+    return cls(tyre=tyre, **params)
+
