@@ -65,7 +65,8 @@ class _Printer(NumPyPrinter):
         base, exp = expr.as_base_exp()
         if exp.is_Integer and 1 < int(exp) <= 4:
             b = self.parenthesize(base, sm.printing.precedence.PRECEDENCE["Mul"])
-            return "*".join([b] * int(exp))
+            # parenthesized: printed in a denominator, ``a/x*x`` would read as ``(a/x)*x``
+            return "(" + "*".join([b] * int(exp)) + ")"
         if exp.is_Integer and -4 <= int(exp) < 0:
             b = self.parenthesize(base, sm.printing.precedence.PRECEDENCE["Mul"])
             return "1.0/(" + "*".join([b] * -int(exp)) + ")"

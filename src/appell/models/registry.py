@@ -2,7 +2,8 @@
 
 Models come from three places, later ones overriding earlier ones:
 
-1. appell's own (``unicycle``, ``rolling_disc``, ``whipple``);
+1. appell's own (``unicycle``, ``rolling_disc``, ``whipple``, ``tyre_unicycle``,
+   ``tyre_unicycle_mf``);
 2. installed packages, through the entry-point group ``appell.models`` — a package adds
    a model with, in its ``pyproject.toml``::
 
@@ -40,6 +41,8 @@ _BUILTIN: dict[str, str] = {
     "unicycle": "appell.models.unicycle:Unicycle",
     "rolling_disc": "appell.models.rolling_disc:RollingDisc",
     "whipple": "appell.models.bicycle:WhippleBicycle",
+    "tyre_unicycle": "appell.models.tyre_unicycle:TyreUnicycle",
+    "tyre_unicycle_mf": "appell.models.tyre_unicycle:MagicFormulaTyreUnicycle",
 }
 _registered: dict[str, type[Model]] = {}
 

@@ -20,7 +20,7 @@ from appell.models.base import Model, Parameter
 from appell.models.geometry import Scene
 from appell.models.protocol import FallCondition
 
-__all__ = ["INPUT_NAMES", "STATE_NAMES", "TABLE_2", "Unicycle"]
+__all__ = ["INPUT_NAMES", "STATE_NAMES", "TABLE_2", "TyreUnicycle", "Unicycle"]
 
 #: Table 2 of the paper (SI units), plus gravity.
 TABLE_2: dict[str, float] = {
@@ -412,3 +412,12 @@ class Unicycle(Model):
         from appell.models.unicycle_geometry import unicycle_scene
 
         return unicycle_scene(self.params)
+
+
+def __getattr__(name: str) -> Any:
+    """``TyreUnicycle``, the slipping-contact variant (issue #14), imported on first use."""
+    if name == "TyreUnicycle":
+        from appell.models.tyre_unicycle import TyreUnicycle
+
+        return TyreUnicycle
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
