@@ -133,7 +133,7 @@ def test_normal_force_from_the_vertical_momentum_balance(mf_model):
         th, ga = x[..., 6], x[..., 7]
         return (m_tot * p["R"] * np.cos(th) + m_B * p["h"] * np.cos(th) * np.cos(ga)) / m_tot
 
-    h = 1e-3
+    h = 1e-4
     sol = solve_ivp(lambda t, x: m.rhs(x, u), (0, 2 * h), x0, method="DOP853", rtol=1e-13, atol=1e-13, t_eval=[0, h, 2 * h])
     z = z_com(sol.y.T)
     zdd = (z[2] - 2 * z[1] + z[0]) / h**2
