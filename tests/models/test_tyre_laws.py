@@ -97,7 +97,12 @@ def test_relaxation_length_lag_time_constant():
     tau = tyre.relaxation_time(V)
     assert tau == pytest.approx(0.12 / 4.0)
     sol = solve_ivp(
-        lambda t, y: [tyre.lagged_slip_rate(y[0], 0.05, V)], (0, 10 * tau), [0.0], rtol=1e-11, atol=1e-14, dense_output=True
+        lambda t, y: [tyre.lagged_slip_rate(y[0], 0.05, V)],
+        (0, 10 * tau),
+        [0.0],
+        rtol=1e-11,
+        atol=1e-14,
+        dense_output=True,
     )
     # a first-order lag reaches 1 - 1/e of a step after one time constant
     from scipy.optimize import brentq

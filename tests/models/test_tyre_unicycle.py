@@ -10,7 +10,13 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import fsolve
 
-from appell.analysis.stiff_limit import SET2, slow_eigenvalue_error, stiff_limit_figure, stiff_limit_table, stiff_reference
+from appell.analysis.stiff_limit import (
+    SET2,
+    slow_eigenvalue_error,
+    stiff_limit_figure,
+    stiff_limit_table,
+    stiff_reference,
+)
 from appell.control import PD
 from appell.errors import InvalidInputError, InvalidParameterError
 from appell.models.registry import create_model, model_class
@@ -134,7 +140,9 @@ def test_normal_force_from_the_vertical_momentum_balance(mf_model):
         return (m_tot * p["R"] * np.cos(th) + m_B * p["h"] * np.cos(th) * np.cos(ga)) / m_tot
 
     h = 1e-4
-    sol = solve_ivp(lambda t, x: m.rhs(x, u), (0, 2 * h), x0, method="DOP853", rtol=1e-13, atol=1e-13, t_eval=[0, h, 2 * h])
+    sol = solve_ivp(
+        lambda t, x: m.rhs(x, u), (0, 2 * h), x0, method="DOP853", rtol=1e-13, atol=1e-13, t_eval=[0, h, 2 * h]
+    )
     z = z_com(sol.y.T)
     zdd = (z[2] - 2 * z[1] + z[0]) / h**2
     N_mid = m.contact(sol.y.T[1], u)["N"]

@@ -83,7 +83,9 @@ def stiff_reference(
         return A
 
     t_eval = np.linspace(0.0, t_final, 501) if t_eval is None else np.asarray(t_eval, dtype=float)
-    sol = solve_ivp(field, (0.0, t_final), np.asarray(x0, float), method=method, jac=jac, t_eval=t_eval, rtol=rtol, atol=atol)
+    sol = solve_ivp(
+        field, (0.0, t_final), np.asarray(x0, float), method=method, jac=jac, t_eval=t_eval, rtol=rtol, atol=atol
+    )
     if not sol.success:
         raise InvalidInputError(f"the stiff reference integration failed: {sol.message}; loosen rtol/atol.")
     return sol.t, sol.y.T
@@ -205,7 +207,7 @@ def stiff_limit_figure(rows: Sequence[dict[str, float]], path: Any = None) -> An
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.6), constrained_layout=True)
     for key in rows[0]:
         if key.startswith("eig_error_v"):
-            ax1.loglog(k, [r[key] for r in rows], "o-", label=f"v* = {key[len('eig_error_v'):]} m/s")
+            ax1.loglog(k, [r[key] for r in rows], "o-", label=f"v* = {key[len('eig_error_v') :]} m/s")
     ax1.set_xlabel("stiffness factor")
     ax1.set_ylabel("slow eigenvalue error")
     ax1.set_title("(a) straight running, eqs. 60-61")

@@ -198,8 +198,11 @@ class TyreLaw:
 
     def rolling_moment(self, load: Any, radius: float, rolling_speed: Any) -> Any:
         """Rolling-resistance moment ``-f_r R N tanh(V_r / low_speed)`` (N m) about the axle."""
-        return -self.rolling_resistance * radius * np.asarray(load, float) * np.tanh(
-            np.asarray(rolling_speed, float) / self.low_speed
+        return (
+            -self.rolling_resistance
+            * radius
+            * np.asarray(load, float)
+            * np.tanh(np.asarray(rolling_speed, float) / self.low_speed)
         )
 
     # ------------------------------------------------------------ relaxation length

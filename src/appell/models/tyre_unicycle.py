@@ -147,8 +147,7 @@ class TyreUnicycle(Model):
                     )
                 return super().__new__(variant)
         raise InvalidParameterError(
-            f"tyre={tyre!r} is not a supported tyre law; give a LinearTyre or a MagicFormulaTyre "
-            "(appell.models.tyre)."
+            f"tyre={tyre!r} is not a supported tyre law; give a LinearTyre or a MagicFormulaTyre (appell.models.tyre)."
         )
 
     def __init__(self, tyre: TyreLaw | None = None, **params: float) -> None:
@@ -546,4 +545,3 @@ _VARIANTS: tuple[type[TyreUnicycle], ...] = (TyreUnicycle, MagicFormulaTyreUnicy
 
 def _rebuild(cls: type[TyreUnicycle], tyre: TyreLaw, params: dict[str, float]) -> TyreUnicycle:
     return cls(tyre=tyre, **params)
-

@@ -20,7 +20,7 @@ from appell.models.base import Model, Parameter
 from appell.models.geometry import Scene
 from appell.models.protocol import FallCondition
 
-__all__ = ["INPUT_NAMES", "STATE_NAMES", "TABLE_2", "TyreUnicycle", "Unicycle"]
+__all__ = ["INPUT_NAMES", "STATE_NAMES", "TABLE_2", "Unicycle"]
 
 #: Table 2 of the paper (SI units), plus gravity.
 TABLE_2: dict[str, float] = {
