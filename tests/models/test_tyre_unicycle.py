@@ -21,7 +21,12 @@ from appell.control import PD
 from appell.errors import InvalidInputError, InvalidParameterError
 from appell.models.registry import create_model, model_class
 from appell.models.tyre import LinearTyre, MagicFormulaTyre
-from appell.models.tyre_unicycle import MagicFormulaTyreUnicycle, TyreUnicycle
+from appell.models.tyre_unicycle import (
+    LaggedMagicFormulaTyreUnicycle,
+    LaggedTyreUnicycle,
+    MagicFormulaTyreUnicycle,
+    TyreUnicycle,
+)
 from appell.models.unicycle import Unicycle
 
 D8, D15 = math.radians(8.0), math.radians(15.0)
@@ -48,6 +53,8 @@ def _general_state(model):
 def test_registry_and_dispatch():
     assert model_class("tyre_unicycle") is TyreUnicycle
     assert model_class("tyre_unicycle_mf") is MagicFormulaTyreUnicycle
+    assert model_class("tyre_unicycle_lag") is LaggedTyreUnicycle
+    assert model_class("tyre_unicycle_mf_lag") is LaggedMagicFormulaTyreUnicycle
     assert type(create_model("tyre_unicycle", mu=0.3)) is TyreUnicycle
     m = TyreUnicycle(tyre=MagicFormulaTyre(mu=0.2), cornering_stiffness=123.0, R=0.2)
     assert type(m) is MagicFormulaTyreUnicycle
@@ -63,8 +70,8 @@ def test_pickle_round_trip(mf_model):
 
 
 def test_construction_errors():
-    with pytest.raises(InvalidParameterError, match="relaxation_length"):
-        TyreUnicycle(tyre=LinearTyre(relaxation_length=0.1))
+    with pytest.raises(InvalidParameterError, match=r"relaxation_length=0\.0 m does not fit LaggedTyreUnicycle"):
+        LaggedTyreUnicycle(relaxation_length=0.0)
     with pytest.raises(InvalidParameterError, match="shape_factor"):
         TyreUnicycle(shape_factor=1.3)  # not a field of the linear law
     with pytest.raises(InvalidParameterError, match="derived for MagicFormulaTyre"):
@@ -278,3 +285,36 @@ def test_ice_slips_and_asphalt_matches_no_slip():
     sol, use, onset = out[0.8]
     assert onset is None and use.max() < 0.5
     assert np.max(np.abs(sol.x[:, 6:9] - base.x[:, 6:9])) < 0.02  # about 5 % of the 15 deg start
+
+
+@pytest.fixture(scope="module")
+def lagged_model():
+    return TyreUnicycle(tyre=MagicFormulaTyre(relaxation_length=0.1))
+
+
+def test_relaxation_length_adds_lag_states(lagged_model):
+    m = lagged_model
+    assert type(m) is LaggedMagicFormulaTyreUnicycle and m.n_states == 18
+    assert m.state_names[16:] == ("kappa_lag", "s_y_lag") and m.params["relaxation_length"] == 0.1
+    x = np.concatenate([_general_state(TyreUnicycle()), [0.01, -0.02]])
+    u = np.array([0.7, -0.4, 0.3])
+    xd = m.rhs(x, u)
+    c = m.contact(x, u)
+    V_ref = math.hypot(c["V_cx"], m.params["low_speed"])
+    # sigma s_lag' = V_ref (s - s_lag), s = -v_s / V_ref (Pacejka 2012, ch. 7)
+    assert xd[16] == pytest.approx(V_ref * (c["kappa"] - x[16]) / 0.1, rel=1e-12)
+    assert xd[17] == pytest.approx(V_ref * (c["s_y"] - x[17]) / 0.1, rel=1e-12)
+    # the force follows the lagged slip, not the kinematic one
+    fx, fy = m.tyre.forces(x[16], x[17], -x[6], load=c["N"])
+    assert (c["F_x"], c["F_y"]) == (pytest.approx(fx, rel=1e-12), pytest.approx(fy, rel=1e-12))
+    A, _ = m.jacobian(x, u)
+    h = 1e-6
+    An = np.stack([(m.rhs(x + h * e, u) - m.rhs(x - h * e, u)) / (2 * h) for e in np.eye(18)], axis=1)
+    assert np.max(np.abs(A - An)) < 1e-6 * np.max(np.abs(A))
+    # lag time constant relaxation_length / V_ref
+    assert -1.0 / A[16, 16] == pytest.approx(0.1 / V_ref, rel=1e-9)
+    # the energy balance still holds
+    dE = (m.energy(x + h * xd) - m.energy(x - h * xd)) / (2 * h)
+    pb = m.power_balance(x, u)
+    assert dE == pytest.approx(float(pb["P_motor"] + pb["P_slip"] + pb["P_roll"]), rel=1e-7)
+    assert m.from_no_slip(np.zeros(14)).shape == (18,)

@@ -3,7 +3,7 @@
 Models come from three places, later ones overriding earlier ones:
 
 1. appell's own (``unicycle``, ``rolling_disc``, ``whipple``, ``tyre_unicycle``,
-   ``tyre_unicycle_mf``);
+   ``tyre_unicycle_mf``, ``tyre_unicycle_lag``, ``tyre_unicycle_mf_lag``);
 2. installed packages, through the entry-point group ``appell.models`` — a package adds
    a model with, in its ``pyproject.toml``::
 
@@ -43,6 +43,8 @@ _BUILTIN: dict[str, str] = {
     "whipple": "appell.models.bicycle:WhippleBicycle",
     "tyre_unicycle": "appell.models.tyre_unicycle:TyreUnicycle",
     "tyre_unicycle_mf": "appell.models.tyre_unicycle:MagicFormulaTyreUnicycle",
+    "tyre_unicycle_lag": "appell.models.tyre_unicycle:LaggedTyreUnicycle",
+    "tyre_unicycle_mf_lag": "appell.models.tyre_unicycle:LaggedMagicFormulaTyreUnicycle",
 }
 _registered: dict[str, type[Model]] = {}
 

@@ -78,6 +78,9 @@ _E_CURVE = 0.0
 #: Relaxation length (m): ~0.5-1 wheel radius for pneumatic tyres (Pacejka 2012, ch. 7,
 #: single contact point transient model); 0 = no lag (the model's default).
 _SIGMA_RELAX = 0.0
+#: Relaxation length declared by the lagged model when none is given: half the wheel radius
+#: (Pacejka 2012, ch. 7: sigma ~ 0.5-1 R for pneumatic tyres; shorter for solid rubber).
+_SIGMA_LAGGED = 0.075
 #: Low-speed regularisation of V_ref (m/s): well below the paper's 5 m/s runs.
 _LOW_SPEED = 0.1
 
@@ -137,33 +140,40 @@ class TyreLaw:
         return tuple(f.name for f in dataclasses.fields(cls))
 
     @classmethod
-    def model_fields(cls) -> tuple[str, ...]:
-        """Fields that become run-time parameters of the tyre model."""
-        return tuple(n for n in cls.field_names() if n not in cls._not_parameters)
+    def model_fields(cls, lagged: bool = False) -> tuple[str, ...]:
+        """Fields that become run-time parameters of the tyre model.
+
+        ``relaxation_length`` is one only for the model with lag states (``lagged``).
+        """
+        skip = () if lagged else cls._not_parameters
+        return tuple(n for n in cls.field_names() if n not in skip)
 
     @classmethod
-    def _parameter(cls, name: str, default: float | None = None) -> Parameter:
+    def _parameter(cls, name: str, default: float | None = None, lagged: bool = False) -> Parameter:
         unit, text, positive = cls._descriptions[name]
         fld = next(f for f in dataclasses.fields(cls) if f.name == name)
         value = fld.default if default is None else default
+        if name == "relaxation_length" and lagged:
+            positive = True
+            value = value if value > 0 else _SIGMA_LAGGED
         if name == "curvature_factor":
             lower, upper = -10.0, 0.999
         else:
             lower, upper = (None if positive else 0.0), None
         return Parameter(name, float(value), unit, text, positive=positive, lower=lower, upper=upper)
 
-    def parameters(self) -> tuple[Parameter, ...]:
+    def parameters(self, lagged: bool = False) -> tuple[Parameter, ...]:
         """The law's model parameters, with this law's values as defaults."""
-        return tuple(self._parameter(n, getattr(self, n)) for n in self.model_fields())
+        return tuple(self._parameter(n, getattr(self, n), lagged) for n in self.model_fields(lagged))
 
     @classmethod
-    def default_parameters(cls) -> tuple[Parameter, ...]:
+    def default_parameters(cls, lagged: bool = False) -> tuple[Parameter, ...]:
         """The law's model parameters with the class defaults."""
-        return tuple(cls._parameter(n) for n in cls.model_fields())
+        return tuple(cls._parameter(n, lagged=lagged) for n in cls.model_fields(lagged))
 
-    def values(self) -> dict[str, float]:
+    def values(self, lagged: bool = False) -> dict[str, float]:
         """``{field: value}`` of the model parameters."""
-        return {n: float(getattr(self, n)) for n in self.model_fields()}
+        return {n: float(getattr(self, n)) for n in self.model_fields(lagged)}
 
     # ------------------------------------------------------------ the law
     @classmethod

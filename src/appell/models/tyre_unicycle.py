@@ -50,7 +50,13 @@ from appell.models.protocol import FallCondition
 from appell.models.tyre import LinearTyre, MagicFormulaTyre, TyreLaw
 from appell.models.unicycle import _OPERATING_POINT, _PARAMETERS, INPUT_NAMES
 
-__all__ = ["TYRE_STATE_NAMES", "MagicFormulaTyreUnicycle", "TyreUnicycle"]
+__all__ = [
+    "TYRE_STATE_NAMES",
+    "LaggedMagicFormulaTyreUnicycle",
+    "LaggedTyreUnicycle",
+    "MagicFormulaTyreUnicycle",
+    "TyreUnicycle",
+]
 
 #: State order: eq. 54, then the slip velocities of the contact point.
 TYRE_STATE_NAMES = (
@@ -72,8 +78,10 @@ TYRE_STATE_NAMES = (
     "v_sy",
 )
 _SIGMA_NAMES = (*TYRE_STATE_NAMES[:6], "v_sx", "v_sy")
-#: rows of the base layer's [sigma'; q'] in this model's state order
-_PERM = np.array([0, 1, 2, 3, 4, 5, 8, 9, 10, 11, 12, 13, 14, 15, 6, 7])
+#: the lag states of a tyre with relaxation length (Pacejka 2012, ch. 7)
+LAG_STATE_NAMES = ("kappa_lag", "s_y_lag")
+#: rows of the base layer's [sigma'; q'; lag'] in this model's state order
+_PERM = np.array([0, 1, 2, 3, 4, 5, 8, 9, 10, 11, 12, 13, 14, 15, 6, 7, 16, 17])
 _CONTACT_OUTPUTS = ("N", "F_x", "F_y", "kappa", "s_y", "V_cx", "M_roll", "P_slip", "P_roll")
 
 
@@ -100,6 +108,8 @@ class TyreUnicycle(Model):
 
     name = "tyre_unicycle"
     tyre_class: ClassVar[type[TyreLaw]] = LinearTyre
+    #: whether the slips reach the force law through relaxation-length lags (2 more states)
+    lagged: ClassVar[bool] = False
     parameters = _PARAMETERS + LinearTyre.default_parameters()
     state_names = TYRE_STATE_NAMES
     input_names = INPUT_NAMES
@@ -136,10 +146,10 @@ class TyreUnicycle(Model):
 
     def __new__(cls, tyre: TyreLaw | None = None, **params: float) -> TyreUnicycle:
         """Pick the variant derived for ``type(tyre)`` (one derivation per law family)."""
-        if tyre is None or type(tyre) is cls.tyre_class:
+        if tyre is None or (type(tyre) is cls.tyre_class and (tyre.relaxation_length > 0) == cls.lagged):
             return super().__new__(cls)
         for variant in _VARIANTS:
-            if type(tyre) is variant.tyre_class:
+            if type(tyre) is variant.tyre_class and (tyre.relaxation_length > 0) == variant.lagged:
                 if not issubclass(variant, cls):
                     raise InvalidParameterError(
                         f"{cls.__name__} is derived for {cls.tyre_class.__name__}, not "
@@ -156,14 +166,14 @@ class TyreUnicycle(Model):
         overrides = {k: v for k, v in params.items() if k in tyre_fields}
         if overrides:
             law = dataclasses.replace(law, **overrides)
-        if law.relaxation_length != 0.0:
+        if (law.relaxation_length > 0) != self.lagged:
             raise InvalidParameterError(
-                f"relaxation_length={law.relaxation_length} m: the tyre model has no lag states yet "
-                "(issue #14, item 2); use relaxation_length=0 (the lag element alone is "
-                "TyreLaw.lagged_slip_rate)."
+                f"relaxation_length={law.relaxation_length} m does not fit {type(self).__name__}, "
+                f"which is derived {'with' if self.lagged else 'without'} lag states; create the model "
+                "as TyreUnicycle(tyre=...), which picks the variant."
             )
         rest = {k: v for k, v in params.items() if k not in tyre_fields}
-        super().__init__(**{**law.values(), **rest})
+        super().__init__(**{**law.values(self.lagged), **rest})
         self.tyre = law
 
     def __reduce__(self) -> Any:
@@ -325,7 +335,16 @@ class TyreUnicycle(Model):
         kappa = -st["v_sx"] / V_ref
         s_y = -st["v_sy"] / V_ref
         camber = -st["theta"]
-        fx, fy = cls.tyre_class.coefficients(kappa, s_y, camber, P, lib=sm)
+        if cls.lagged:
+            # first-order lags sigma s_lag' + V_ref s_lag = V_ref s (Pacejka 2012, ch. 7)
+            lag = [sm.Symbol(n) for n in LAG_STATE_NAMES]
+            sym.state = [*sym.state, *lag]
+            sigma_r = P["relaxation_length"]
+            rates = [(-st["v_sx"] - V_ref * lag[0]) / sigma_r, (-st["v_sy"] - V_ref * lag[1]) / sigma_r]
+            sym.qdot = sm.Matrix([*sym.qdot, *rates])
+            fx, fy = cls.tyre_class.coefficients(lag[0], lag[1], camber, P, lib=sm)
+        else:
+            fx, fy = cls.tyre_class.coefficients(kappa, s_y, camber, P, lib=sm)
         m_roll = -P["rolling_resistance"] * P["R"] * sm.tanh(P["R"] * st["sigma2"] / P["low_speed"])
         load = {F_x: N * fx, F_y: N * fy, M_roll: N * m_roll}
         forcing = sym.forcing.xreplace(load)
@@ -384,17 +403,20 @@ class TyreUnicycle(Model):
 
     # ----------------------------------------------------------- numerics in this state order
     def _assemble(self, sigma_dot: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        return np.concatenate([sigma_dot[..., :6], qd, sigma_dot[..., 6:]], axis=-1)
+        # qd holds the 8 coordinate rates, then the lag rates of a lagged model
+        return np.concatenate([sigma_dot[..., :6], qd[..., :8], sigma_dot[..., 6:], qd[..., 8:]], axis=-1)
 
     def jacobian(self, x: Any, u: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """Exact Jacobians ``(df/dx, df/du)`` (16 x 16, 16 x 3) in this model's state order."""
+        """Exact Jacobians ``(df/dx, df/du)`` (n x n, n x 3) in this model's state order."""
         A, B = super().jacobian(x, u)
-        return A[_PERM], B[_PERM]
+        perm = _PERM[: self.n_states]
+        return A[perm], B[perm]
 
     def jacobian_batch(self, X: Any, U: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """Exact Jacobians at many states, ``(N, 16, 16)`` and ``(N, 16, 3)``."""
+        """Exact Jacobians at many states, ``(N, n, n)`` and ``(N, n, 3)``."""
         A, B = super().jacobian_batch(X, U)
-        return A[:, _PERM], B[:, _PERM]
+        perm = _PERM[: self.n_states]
+        return A[:, perm], B[:, perm]
 
     def contact(self, x: Any, u: Any = None) -> dict[str, np.ndarray]:
         """Contact quantities at states ``x`` (n,) or (N, n) and inputs ``u``.
@@ -481,11 +503,11 @@ class TyreUnicycle(Model):
         """Linearization ``(A, B)`` (16 x 16, 16 x 3) about straight running (eq. 57, no slip)."""
         return super().linearize(speed=speed, omega_b=omega_b, omega_s=omega_s)
 
-    @staticmethod
-    def from_no_slip(x: Any) -> np.ndarray:
-        """A state of :class:`~appell.models.unicycle.Unicycle` (14) with zero slip (16)."""
+    @classmethod
+    def from_no_slip(cls, x: Any) -> np.ndarray:
+        """A state of :class:`~appell.models.unicycle.Unicycle` (14) with zero slip (and lags)."""
         x = np.asarray(x, dtype=float)
-        return np.concatenate([x, np.zeros(x.shape[:-1] + (2,))], axis=-1)
+        return np.concatenate([x, np.zeros(x.shape[:-1] + (len(cls.state_names) - 14,))], axis=-1)
 
     @staticmethod
     def to_no_slip(x: Any) -> np.ndarray:
@@ -540,7 +562,37 @@ class MagicFormulaTyreUnicycle(TyreUnicycle):
     parameters = _PARAMETERS + MagicFormulaTyre.default_parameters()
 
 
-_VARIANTS: tuple[type[TyreUnicycle], ...] = (TyreUnicycle, MagicFormulaTyreUnicycle)
+class LaggedTyreUnicycle(TyreUnicycle):
+    """:class:`TyreUnicycle` with relaxation-length lags of the slips (18 states).
+
+    The force law sees the lagged slips ``kappa_lag``, ``s_y_lag`` with
+    ``relaxation_length * s_lag' = -v_s - V_ref s_lag``, i.e. time constant
+    ``relaxation_length / V_ref`` (Pacejka 2012, ch. 7, single contact point model).
+    """
+
+    name = "tyre_unicycle_lag"
+    lagged: ClassVar[bool] = True
+    parameters = _PARAMETERS + LinearTyre.default_parameters(lagged=True)
+    state_names = TYRE_STATE_NAMES + LAG_STATE_NAMES
+    state_units = TyreUnicycle.state_units + ("", "")
+
+
+class LaggedMagicFormulaTyreUnicycle(MagicFormulaTyreUnicycle):
+    """:class:`MagicFormulaTyreUnicycle` with relaxation-length lags of the slips (18 states)."""
+
+    name = "tyre_unicycle_mf_lag"
+    lagged: ClassVar[bool] = True
+    parameters = _PARAMETERS + MagicFormulaTyre.default_parameters(lagged=True)
+    state_names = TYRE_STATE_NAMES + LAG_STATE_NAMES
+    state_units = TyreUnicycle.state_units + ("", "")
+
+
+_VARIANTS: tuple[type[TyreUnicycle], ...] = (
+    TyreUnicycle,
+    MagicFormulaTyreUnicycle,
+    LaggedTyreUnicycle,
+    LaggedMagicFormulaTyreUnicycle,
+)
 
 
 def _rebuild(cls: type[TyreUnicycle], tyre: TyreLaw, params: dict[str, float]) -> TyreUnicycle:
