@@ -79,7 +79,8 @@ def stiff_reference(
         uu = controller(x) if controller is not None else u_const
         A, B = model.jacobian(x, uu)
         if controller is not None:
-            A = A + B @ np.asarray(controller.jacobian(x), dtype=float)  # type: ignore[attr-defined]
+            K = np.asarray(controller.jacobian(x), dtype=np.float64)  # type: ignore[attr-defined]
+            A = A + B @ K
         return A
 
     t_eval = np.linspace(0.0, t_final, 501) if t_eval is None else np.asarray(t_eval, dtype=float)

@@ -151,15 +151,14 @@ class TyreLaw:
     @classmethod
     def _parameter(cls, name: str, default: float | None = None, lagged: bool = False) -> Parameter:
         unit, text, positive = cls._descriptions[name]
-        fld = next(f for f in dataclasses.fields(cls) if f.name == name)
-        value = fld.default if default is None else default
+        value: float = float(getattr(cls, name)) if default is None else float(default)
         if name == "relaxation_length" and lagged:
             positive = True
             value = value if value > 0 else _SIGMA_LAGGED
+        lower: float | None = None if positive else 0.0
+        upper: float | None = None
         if name == "curvature_factor":
             lower, upper = -10.0, 0.999
-        else:
-            lower, upper = (None if positive else 0.0), None
         return Parameter(name, float(value), unit, text, positive=positive, lower=lower, upper=upper)
 
     def parameters(self, lagged: bool = False) -> tuple[Parameter, ...]:

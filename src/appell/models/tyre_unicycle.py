@@ -111,10 +111,21 @@ class TyreUnicycle(Model):
     #: whether the slips reach the force law through relaxation-length lags (2 more states)
     lagged: ClassVar[bool] = False
     parameters = _PARAMETERS + LinearTyre.default_parameters()
-    state_names = TYRE_STATE_NAMES
+    state_names: ClassVar[tuple[str, ...]] = TYRE_STATE_NAMES
     input_names = INPUT_NAMES
     sigma_names = _SIGMA_NAMES
-    state_units = ("rad/s",) * 6 + ("rad", "rad", "rad", "m", "m", "rad", "rad", "rad", "m/s", "m/s")
+    state_units: ClassVar[tuple[str, ...]] = ("rad/s",) * 6 + (
+        "rad",
+        "rad",
+        "rad",
+        "m",
+        "m",
+        "rad",
+        "rad",
+        "rad",
+        "m/s",
+        "m/s",
+    )
     input_units = ("N m", "N m", "N m")
     angle_states = ("theta", "gamma", "psi", "phi", "alpha", "beta")
     cyclic_coordinates = ("psi", "x_G", "y_G", "phi", "alpha", "beta")
