@@ -157,6 +157,16 @@ def test_normal_force_from_the_vertical_momentum_balance(mf_model):
     assert abs(N_mid - m_tot * p["g"]) > 1.0  # a dynamic state: N is not the weight
 
 
+def test_friction_report_errors(tyre_model):
+    x = np.stack([tyre_model.operating_point(speed=5.0)] * 3)
+    with pytest.raises(InvalidInputError, match="threshold"):
+        tyre_model.friction_report([0, 1, 2], x, np.zeros((3, 3)), threshold=1.5)
+    with pytest.raises(InvalidInputError, match="t has 2 samples"):
+        tyre_model.friction_report([0, 1], x, np.zeros((3, 3)))
+    rep = tyre_model.friction_report([0, 1, 2], x, np.zeros((3, 3)))
+    assert rep["max_friction_use"] == 0.0 and math.isnan(rep["slip_onset_time"])
+
+
 def test_derived_columns(tyre_model):
     m = tyre_model
     x = np.stack([_general_state(m), m.operating_point(speed=5.0)])
@@ -276,14 +286,14 @@ def test_ice_slips_and_asphalt_matches_no_slip():
     for mu in (0.1, 0.8):
         m = TyreUnicycle(tyre=MagicFormulaTyre(mu=mu))
         sol = _run(m, TyreUnicycle.from_no_slip(x0), 10.0)
-        use = m.derived_columns(sol.x, sol.u)["friction_use"]
-        onset = sol.t[np.argmax(use >= 0.99)] if np.any(use >= 0.99) else None
-        out[mu] = (sol, use, onset)
-    sol, use, onset = out[0.1]
-    assert use.max() > 0.999 and onset is not None and 0.0 < onset < 10.0
+        out[mu] = (sol, m.friction_report(sol.t, sol.x, sol.u))
+    sol, rep = out[0.1]
+    assert rep["max_friction_use"] > 0.999 and 0.0 < rep["slip_onset_time"] < 10.0
+    assert rep["max_abs_slip_ratio"] > 0.5  # the wheel spins on ice
     assert np.max(np.abs(sol.x[:, 6:9] - base.x[:, 6:9])) > 0.05  # ice changes the run
-    sol, use, onset = out[0.8]
-    assert onset is None and use.max() < 0.5
+    sol, rep = out[0.8]
+    assert math.isnan(rep["slip_onset_time"]) and rep["max_friction_use"] < 0.5
+    assert rep["min_normal_force"] > 0.5 * 68.67
     assert np.max(np.abs(sol.x[:, 6:9] - base.x[:, 6:9])) < 0.02  # about 5 % of the 15 deg start
 
 

@@ -552,6 +552,42 @@ class TyreUnicycle(Model):
             out["friction_use"] = np.hypot(c["F_x"], c["F_y"]) / (self.params["mu"] * c["N"])
         return out
 
+    def friction_report(self, t: Any, x: Any, u: Any, threshold: float = 0.99) -> dict[str, float]:
+        """Friction use along a run: its peak, the slip onset and the largest slips.
+
+        Parameters
+        ----------
+        t : array_like, shape (K,)
+            Saved times (s).
+        x, u : array_like, shapes (K, n), (K, 3)
+            States and inputs of the run (e.g. ``solution.x``, ``solution.u``).
+        threshold : float
+            Friction use ``sqrt(F_x^2 + F_y^2) / (mu N)`` taken as the onset of sliding.
+
+        Returns
+        -------
+        dict
+            ``max_friction_use``, ``slip_onset_time`` (s; NaN when never reached),
+            ``max_abs_slip_ratio``, ``max_abs_slip_angle`` (rad), ``min_normal_force`` (N).
+        """
+        if not 0 < threshold <= 1:
+            raise InvalidInputError(f"threshold={threshold!r} must be in (0, 1]; 0.99 marks sliding.")
+        t = np.asarray(t, dtype=float)
+        d = self.derived_columns(np.asarray(x, dtype=float), np.asarray(u, dtype=float))
+        if len(t) != len(d["friction_use"]):
+            raise InvalidInputError(
+                f"t has {len(t)} samples but x has {len(d['friction_use'])}; give one time per state."
+            )
+        use = d["friction_use"]
+        hit = np.nonzero(use >= threshold)[0]
+        return {
+            "max_friction_use": float(np.max(use)),
+            "slip_onset_time": float(t[hit[0]]) if len(hit) else math.nan,
+            "max_abs_slip_ratio": float(np.max(np.abs(d["slip_ratio"]))),
+            "max_abs_slip_angle": float(np.max(np.abs(d["slip_angle"]))),
+            "min_normal_force": float(np.min(d["N"])),
+        }
+
     def default_controller(self) -> Any:
         """The paper's PD law (eqs. 67-68) with the gains (72); it reads states 0–8 only."""
         from appell.control import PD
