@@ -328,3 +328,9 @@ def test_relaxation_length_adds_lag_states(lagged_model):
     pb = m.power_balance(x, u)
     assert dE == pytest.approx(float(pb["P_motor"] + pb["P_slip"] + pb["P_roll"]), rel=1e-7)
     assert m.from_no_slip(np.zeros(14)).shape == (18,)
+
+
+def test_stiff_limit_table_trajectory_column():
+    (row,) = stiff_limit_table(factors=(1e4,), speeds=(5.0,), trajectory=True, t_final=2.0)
+    assert row["trajectory_error"] < 1e-3 and row["eig_error_v5"] < 1e-3
+    assert row["fast_mode"] < -1e6

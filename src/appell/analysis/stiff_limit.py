@@ -177,7 +177,7 @@ def stiff_limit_table(
         row["fast_mode"] = fastest
         row["trajectory_error"] = np.nan
         if trajectory:
-            _, x = stiff_reference(model, TyreUnicycle.from_no_slip(x0), t_final, PD(), t_eval=t_eval)
+            _, x = stiff_reference(model, model.from_no_slip(x0), t_final, PD(), t_eval=t_eval)
             row["trajectory_error"] = float(np.max(np.abs(x[:, 6:9] - x_ref[:, 6:9])))
         rows.append(row)
     return rows

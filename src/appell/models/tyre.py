@@ -19,6 +19,9 @@ forward speed ``V_cx`` of the contact centre,
 ``low_speed`` regularising standstill (there the law acts as a stiff damper).
 The camber angle is the lean of the wheel plane towards +y1 (``-theta`` of eq. 2).
 
+Section numbers refer to the structure of Pacejka's 3rd edition as recalled when this was
+written; check them against the book before quoting them further.
+
 Every stiffness field has ``stiffness`` in its name, so a stiff limit can scale them with
 :func:`dataclasses.replace`; every numeric field listed by :meth:`TyreLaw.model_fields`
 becomes a run-time parameter of the generated code (no re-derivation on change).
@@ -61,12 +64,12 @@ _KX_NORMALISED = 15.0
 #: ch. 1); the low end for a narrow solid wheel. An assumption, not a measurement.
 _KY_NORMALISED = 10.0
 #: Normalised camber stiffness C_Fg / F_z (1/rad): ~1 for round-crowned motorcycle tyres
-#: (Pacejka 2012, §11.2 motorcycle tyre data, camber thrust ~ F_z * gamma); a thin disc
+#: (Pacejka 2012, ch. 11 motorcycle tyres, camber thrust ~ F_z * gamma); a thin disc
 #: wheel like the paper's has its camber geometry already in the rolling kinematics, so
 #: the default adds no camber thrust. Set it to study crowned tyres.
 _KG_NORMALISED = 0.0
-#: Friction coefficient: rubber on dry asphalt ~0.8 (ice ~0.1), the values of issue #14;
-#: both within the ranges Pacejka 2012 §4.3.2 quotes for the MF scaling factor lambda_mu.
+#: Friction coefficient: rubber on dry asphalt ~0.8 (ice ~0.1), the values of issue #14
+#: (common textbook values for rubber on dry asphalt and on ice).
 _MU = 0.8
 #: Rolling-resistance coefficient f_r = M_y / (R F_z): 0.01-0.02 for solid rubber on hard
 #: ground (Pacejka 2012, §4.3.2 rolling resistance moment, q_sy1 ~ 0.01); 0.015 taken.
