@@ -433,3 +433,12 @@ class Unicycle(Model):
         from appell.models.unicycle_geometry import unicycle_scene
 
         return unicycle_scene(self.params)
+
+
+def __getattr__(name: str) -> Any:
+    """``TyreUnicycle``, the slipping-contact variant (issue #14), imported on first use."""
+    if name == "TyreUnicycle":
+        from appell.models.tyre_unicycle import TyreUnicycle
+
+        return TyreUnicycle
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
