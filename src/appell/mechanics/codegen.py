@@ -96,22 +96,6 @@ class _Printer(NumPyPrinter):
             return f"sqrt({self._print(base)})"
         return super()._print_Pow(expr)
 
-    def _print_Mul(self, expr: sm.Mul) -> str:
-        # A single denominator factor b**k (k = 2..4) is printed by _print_Pow as the product
-        # "b*b", which the Mul printer appends as ".../b*b" (= (.../b)*b): parenthesize it.
-        text = super()._print_Mul(expr)
-        den = [
-            f
-            for f in sm.Mul.make_args(expr)
-            if f.is_commutative and f.is_Pow and f.exp.is_Rational and f.exp.is_negative
-        ]
-        if len(den) == 1 and den[0].exp.is_Integer and -4 <= int(den[0].exp) < -1:
-            b = self._print(sm.Pow(den[0].base, -den[0].exp, evaluate=False))
-            suffix = "/" + b
-            if text.endswith(suffix):
-                return text[: -len(suffix)] + "/(" + b + ")"
-        return text
-
 
 def operation_count(exprs: Sequence[sm.Expr]) -> int:
     """Number of arithmetic operations of a list of expressions (sympy ``count_ops``)."""

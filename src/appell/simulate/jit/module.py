@@ -464,9 +464,7 @@ def _cache_files(mod: ModuleType) -> list[Path]:
 
 
 def _related_modules(mod: ModuleType) -> list[ModuleType]:
-    names = [mod.__name__] + [
-        m.__module__ for m in vars(mod).values() if hasattr(m, "py_func") and getattr(m, "__module__", "")
-    ]
+    names = [mod.__name__] + [str(m.__module__) for m in vars(mod).values() if hasattr(m, "py_func")]
     seen: list[ModuleType] = []
     for name in dict.fromkeys(names):
         m = sys.modules.get(name)
