@@ -20,7 +20,7 @@ import numpy as np
 
 from appell.control.base import Controller, as_controller
 from appell.errors import InvalidInputError, InvalidParameterError, InvalidStateError
-from appell.simulate.events import FallEvent, status_message
+from appell.simulate.events import FallEvent, diverged, diverged_message, status_message
 from appell.simulate.runner import compiled_reason, run_compiled, run_reference
 from appell.simulate.saving import SaveAt, fixed_steps
 from appell.simulate.solution import STATUS_NAMES, BatchResult, LazyColumns, Solution
@@ -245,12 +245,16 @@ def simulate(
         t, x, inputs = out.T[0, :k], out.X[0, :k], out.U[0, :k]
         status = STATUS_NAMES[code]
         message = status_message(code, reason, float(out.fstat[0, 0]), run.t_final, run.event)
+        if status == "fell" and diverged(out.x_final[:1], run.event.indices)[0]:
+            status, message = "non-finite", diverged_message(out.x_final[0], float(out.fstat[0, 0]))
         wall = out.wall
         extra = {"n_steps": int(out.istat[0, 1]), "n_rejected": int(out.istat[0, 2]), "n_fev": int(out.istat[0, 3])}
     else:
         t, x, inputs, status, message, wall = run_reference(
             model, run.solver, run.controller, run.event, save, run.t_final, run.dt, x0
         )
+        if status == "fell" and len(x) and diverged(x[-1:], run.event.indices)[0]:
+            status, message = "non-finite", diverged_message(x[-1], float(t[-1]))
     meta = run.meta() | {"params": dict(model.params), "wall_time": wall, **extra}
     if run.reason:
         meta["backend_reason"] = run.reason
@@ -451,6 +455,10 @@ def simulate_batch(
         status_message(int(c), int(r), float(te), run.t_final, run.event)
         for c, r, te in zip(codes, reasons, out.fstat[:, 0])
     ]
+    blown = (codes == STATUS_NAMES.index("fell")) & diverged(out.x_final, run.event.indices)
+    for i in np.nonzero(blown)[0]:  # a state that blew up did not fall: it diverged
+        codes[i] = STATUS_NAMES.index("non-finite")
+        messages[i] = diverged_message(out.x_final[i], float(out.fstat[i, 0]))
     from appell.simulate.jit.module import model_module
 
     has_power = bool(getattr(model_module(model), "HAS_POWER", False))

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -24,7 +24,7 @@ from appell.simulate.solution import STATUS_NAMES
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
-__all__ = ["FALL_KERNEL", "REASONS", "FallEvent", "status_message"]
+__all__ = ["DIVERGED", "FALL_KERNEL", "REASONS", "FallEvent", "diverged", "diverged_message", "status_message"]
 
 #: Why an adaptive run ended ``"non-finite"`` (``istat[4]`` of the kernels).
 REASONS = {
@@ -149,3 +149,32 @@ def status_message(code: int, reason: int, t_end: float, t_final: float, event: 
     if reason:
         return f"the adaptive solver failed: {REASONS.get(reason, 'unknown')} (t = {t_end:.6g} s)"
     return f"the state became non-finite after t = {t_end:.6g} s; data kept up to {t_end:.6g} s"
+
+
+#: A state component beyond this magnitude means the integration diverged (not a fall).
+DIVERGED = 1e12
+
+
+def diverged(x: np.ndarray, fall_indices: Any = ()) -> np.ndarray:
+    """Whether each final state (rows of ``x``) has blown up rather than fallen.
+
+    A state component beyond :data:`DIVERGED` or non-finite, or a fall angle beyond pi:
+    a fall is caught at the first step past the fall limit (below pi/2), so an angle past
+    pi in that step means the step did not resolve the motion — the integration diverged.
+    """
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    with np.errstate(invalid="ignore"):
+        out = ~np.all(np.isfinite(x) & (np.abs(x) <= DIVERGED), axis=1)
+        idx = np.asarray(fall_indices, dtype=np.int64)
+        if idx.size:
+            out |= np.any(np.abs(x[:, idx]) > math.pi, axis=1)
+    return out
+
+
+def diverged_message(x: np.ndarray, t_end: float) -> str:
+    """The account of a run whose state blew up (reported as ``non-finite``, not ``fell``)."""
+    big = float(np.nanmax(np.abs(np.where(np.isfinite(x), x, np.inf)))) if np.size(x) else math.inf
+    return (
+        f"the state diverged (|x| reached {big:.3g}) at t = {t_end:.6g} s: the integration blew up, "
+        "this is not a fall; reduce dt or the gains"
+    )

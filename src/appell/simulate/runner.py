@@ -11,6 +11,7 @@ reference. Both return raw arrays; :mod:`appell.simulate.api` builds the results
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -28,7 +29,15 @@ from appell.simulate.solvers.base import Solver
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
-__all__ = ["RunArrays", "closed_loop_field", "compiled_reason", "run_compiled", "run_module_of", "run_reference"]
+__all__ = [
+    "RunArrays",
+    "closed_loop_field",
+    "compiled_reason",
+    "interruptible",
+    "run_compiled",
+    "run_module_of",
+    "run_reference",
+]
 
 
 def closed_loop_field(
@@ -141,26 +150,56 @@ def run_compiled(
     opts = np.ascontiguousarray(solver.kernel_options(t_final, dt), dtype=float)
     scalars = (float(t_final), float(dt), grid, int(save.every), opts, event.indices, float(event.limit), store)
     if N == 1:
-        started = time.perf_counter()
-        NS[0] = call(
-            mod, "solver_core", X0[0], P[0], G[0], *scalars, T[0], XS[0], US[0], XF[0], UF[0], XDF[0], IST[0],
-            FST[0], PEAK[0], bool(metrics),
-        )  # fmt: skip
-        wall = time.perf_counter() - started
-    else:
-        import numba
 
-        previous = numba.get_num_threads()
-        started = time.perf_counter()
-        try:
-            if threads is not None:
+        def work() -> None:
+            NS[0] = call(
+                mod, "solver_core", X0[0], P[0], G[0], *scalars, T[0], XS[0], US[0], XF[0], UF[0], XDF[0], IST[0],
+                FST[0], PEAK[0], bool(metrics),
+            )  # fmt: skip
+
+    else:
+
+        def work() -> None:
+            import numba
+
+            if threads is not None:  # numba's thread count is per calling thread
                 numba.set_num_threads(int(threads))
             with numba.parallel_chunksize(chunksize):
                 call(mod, "solve_batch", X0, P, G, *scalars, T, XS, US, NS, XF, UF, XDF, IST, FST, PEAK, bool(metrics))
-        finally:
-            numba.set_num_threads(previous)
-        wall = time.perf_counter() - started
+
+    started = time.perf_counter()
+    interruptible(work)
+    wall = time.perf_counter() - started
     return RunArrays(T, XS, US, NS, XF, UF, XDF, IST, FST, PEAK, wall)
+
+
+def interruptible(work: Callable[[], None]) -> None:
+    """Run a compiled kernel so that Ctrl-C stops the caller at once.
+
+    The kernels release the GIL (``nogil``) and cannot see Python's signals, so from the
+    main thread they run in a worker thread while the main thread waits in short joins:
+    SIGINT raises :class:`KeyboardInterrupt` in the caller within a fraction of a second
+    (the CLI then removes its staging folder and exits with 130). The abandoned kernel
+    finishes its run in the background, bounded by the run's step budget; its results are
+    discarded. From other threads (Dask workers, a user's pool) the kernel runs directly.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        work()
+        return
+    failure: list[BaseException] = []
+
+    def target() -> None:
+        try:
+            work()
+        except BaseException as exc:  # handed to the caller below
+            failure.append(exc)
+
+    worker = threading.Thread(target=target, name="appell-kernel", daemon=True)
+    worker.start()
+    while worker.is_alive():
+        worker.join(0.05)
+    if failure:
+        raise failure[0]
 
 
 def run_reference(

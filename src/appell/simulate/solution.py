@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import zipfile
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -163,8 +164,15 @@ class Solution:
         path = Path(path)
         if not path.exists():
             raise InvalidInputError(f"solution file {str(path)!r} does not exist.")
+        if not path.is_file():
+            raise InvalidInputError(f"{str(path)!r} is not a file; give a solution .npz or .csv written by appell.")
         if path.suffix == ".csv":
-            return cls._load_csv(path)
+            try:
+                return cls._load_csv(path)
+            except UnicodeDecodeError:
+                raise InvalidInputError(f"{str(path)!r} is not a text CSV written by Solution.to_csv.") from None
+        if not zipfile.is_zipfile(path):  # checked first: numpy keeps a damaged zip's handle open
+            raise InvalidInputError(f"{str(path)!r} is not an NPZ archive (truncated or another kind of file).")
         try:
             with np.load(path, allow_pickle=False) as data:
                 return cls(
@@ -177,7 +185,7 @@ class Solution:
                     input_names=tuple(str(s) for s in data["input_names"]),
                     meta=json.loads(str(data["meta"])),
                 )
-        except (OSError, KeyError, ValueError) as exc:
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
             raise InvalidInputError(
                 f"{str(path)!r} is not a solution file written by Solution.to_npz ({exc})."
             ) from None

@@ -279,8 +279,18 @@ def get_solver(method: str | Solver, **options: Any) -> Solver:
     return cls(name=key, backend=backend, **opts)
 
 
+#: Smallest relative tolerance an adaptive solver accepts: 100 x machine precision (below it
+#: no step size can meet the tolerance and the run would only spend its step budget).
+MIN_RTOL = 100 * float(np.finfo(float).eps)
+
+
 def check_tolerance(name: str, value: Any) -> float:
-    """A positive finite tolerance, else an error naming it."""
+    """A positive finite tolerance (``rtol`` at least :data:`MIN_RTOL`), else an error naming it."""
     if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0):
         raise InvalidInputError(f"{name}={value!r} must be a positive finite tolerance.")
+    if name == "rtol" and value < MIN_RTOL:
+        raise InvalidInputError(
+            f"rtol={value:g} is below {MIN_RTOL:.3g} (100 x machine precision), which no step size can meet; "
+            "give rtol >= 1e-13."
+        )
     return float(value)
