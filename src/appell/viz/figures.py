@@ -15,7 +15,30 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["new_figure", "pyplot", "register_run_figures", "run_figure", "run_figures", "save_figure"]
+__all__ = ["STYLE", "new_figure", "pyplot", "register_run_figures", "run_figure", "run_figures", "save_figure"]
+
+#: The one figure style of appell (the report's and the CLI's figures alike): font sizes,
+#: math text (``$...$`` with the DejaVu fonts, no LaTeX install needed), line widths, a
+#: light grid, deterministic SVG ids. Applied by :func:`pyplot` (hence by :func:`new_figure`).
+STYLE: dict[str, Any] = {
+    "font.family": "DejaVu Sans",
+    "mathtext.fontset": "dejavusans",
+    "font.size": 10.0,
+    "axes.titlesize": 10.0,
+    "axes.labelsize": 10.0,
+    "xtick.labelsize": 9.0,
+    "ytick.labelsize": 9.0,
+    "legend.fontsize": 8.5,
+    "figure.titlesize": 11.5,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "grid.linewidth": 0.6,
+    "lines.linewidth": 1.3,
+    "legend.framealpha": 0.9,
+    "svg.fonttype": "path",
+    "svg.hashsalt": "appell",
+    "savefig.bbox": None,
+}
 
 #: Names that moved to a paper package, and where they live now.
 _MOVED = {
@@ -38,11 +61,15 @@ def pyplot() -> Any:
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
+    matplotlib.rcParams.update(STYLE)
     return plt
 
 
 def new_figure(nrows: int = 1, ncols: int = 1, **kwargs: Any) -> tuple[Any, Any]:
-    """A figure and its axes (``pyplot().subplots``)."""
+    """A figure and its axes (``pyplot().subplots``) in appell's :data:`STYLE`.
+
+    Every figure of the report and of the CLI is made here, so fonts and sizes agree.
+    """
     return pyplot().subplots(nrows, ncols, **kwargs)
 
 

@@ -12,8 +12,7 @@ ours. Built only on appell's public API.
 
 from __future__ import annotations
 
-import html
-import math
+import math as _m
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -25,9 +24,15 @@ from appell.report import (
     ReportProgress,
     Section,
     check_mark,
-    embed_image,
+    data_links,
+    embed_figure,
+    embed_page,
+    equation,
     format_complex,
+    format_number,
     html_table,
+    math,
+    matrix_of_entries,
     parameters_section,
 )
 
@@ -84,6 +89,73 @@ def report_part(*, model: str = "unicycle", animations: bool = True) -> ReportPa
     )
 
 
+# LaTeX of the formulas in the text (module constants: no backslash in f-string fields on 3.11)
+_T0 = r"\cos\theta"
+_T1 = r"\sigma_1, \dots, \sigma_6"
+_T2 = r"\dot q"
+_T3 = r"\dot q = W(q)\,\sigma"
+_T4 = r"\partial S / \partial \dot\sigma_i = \Pi_i"
+_T5 = r"M(q)\,\dot\sigma = F(q, \sigma, u)"
+_T6 = r"\dot\sigma_5 = \frac{2 M_b}{m_b r_b^2}"
+_T7 = r"\dot\sigma_6 = \frac{2 M_s}{m_s r_s^2}"
+_T8 = r"F(q, \sigma, u)"
+_T9 = r"\operatorname{tr} A"
+_TF = r"F(q, \sigma, u)"
+_RATES = r"\omega_b^* = \omega_s^* = {w:g}"
+
+
+def _poly_latex(coeffs: Any, var: str = "s") -> str:
+    """A polynomial with coefficients ``coeffs`` (highest power first) as LaTeX, 4 significant digits."""
+    c = [float(x) for x in np.atleast_1d(np.asarray(coeffs, dtype=float))]
+    deg = len(c) - 1
+    terms: list[str] = []
+    for k, a in enumerate(c):
+        if abs(a) < 1e-12 * max(1.0, max(abs(x) for x in c)):
+            continue
+        p = deg - k
+        mag = abs(a)
+        num = "" if (p > 0 and abs(mag - 1) < 1e-12) else f"{mag:.4g}".replace("e+0", "e").replace("e-0", "e-")
+        if "e" in num:
+            m, e = num.split("e")
+            num = rf"{m} \cdot 10^{{{int(e)}}}"
+        power = "" if p == 0 else (var if p == 1 else f"{var}^{{{p}}}")
+        sign = ("-" if a < 0 else "+") if terms else ("-" if a < 0 else "")
+        terms.append(f"{sign} {num}{power}".strip())
+    return " ".join(terms) or "0"
+
+
+def _tf_math(info: Any) -> str:
+    """The transfer function of ``info`` as MathML: ``G(s) = num(s) / den(s)``."""
+    num, den = info.tf.num[0][0], info.tf.den[0][0]
+    return math(rf"\frac{{{_poly_latex(num)}}}{{{_poly_latex(den)}}}")
+
+
+_NAMES_TEX = {"M_w": "M_w", "M_b": "M_b", "M_s": "M_s", "theta": r"\theta", "gamma": r"\gamma", "psi": r"\psi"}
+
+
+def _io(inp: str, out: str) -> str:
+    return math(rf"{_NAMES_TEX.get(inp, inp)} \to {_NAMES_TEX.get(out, out)}")
+
+
+def _state_tex(name: str) -> str:
+    """LaTeX of a state name of eq. 54 (``sigma1`` → ``\\sigma_{1}``, ``x_G`` → ``x_{G}``)."""
+    import sympy as sm
+
+    return sm.latex(sm.Symbol(name))
+
+
+def _direction_tex(line: str) -> str:
+    """``"+1 sigma5 -0.5 alpha"`` (:meth:`describe_directions`) as LaTeX ``\\sigma_{5} - 0.5\\,\\alpha``."""
+    tokens = line.split()
+    terms = []
+    for k, (c, name) in enumerate(zip(tokens[::2], tokens[1::2], strict=True)):
+        value = float(c)
+        coef = "" if abs(abs(value) - 1) < 1e-12 else f"{abs(value):.3g}\\,"
+        sign = "-" if value < 0 else ("+" if k else "")
+        terms.append(f"{sign} {coef}{_state_tex(name)}".strip())
+    return " ".join(terms)
+
+
 def sections(out: Path, progress: ReportProgress | None = None, *, animations: bool = True) -> Iterator[Section]:
     """Compute every result of the paper, write its figures and data into ``out``, yield the sections.
 
@@ -91,7 +163,8 @@ def sections(out: Path, progress: ReportProgress | None = None, *, animations: b
     ----------
     out : Path
         Folder for the figures (``fig3_root_locus.png`` ... ``fig7_flywheels.svg``), the
-        root-locus CSVs, the Table 3 runs (CSV, NPZ) and their animations (HTML).
+        root-locus CSVs, the Table 3 runs (CSV, NPZ) and their animations (HTML); the
+        report links to them and embeds the figures and animations.
     progress : ReportProgress, optional
         Told about each of the 8 steps (11 with animations).
     animations : bool
@@ -130,36 +203,64 @@ def sections(out: Path, progress: ReportProgress | None = None, *, animations: b
     progress.advance()
 
     # ---- parameters (Table 2)
-    yield parameters_section(model, "Parameters (Table 2)")
+    par = parameters_section(model, "Parameters (section 2.1, Table 2)")
+    yield Section(
+        par.id,
+        par.title,
+        par.html.replace("<table>", "<table><caption>Table 2 of the paper: the values used throughout.</caption>", 1),
+    )
 
     # ---- equations
     progress.describe("equations of motion")
-    kin = "\n".join(rf"\dot{{{sm.latex(q)}}} = {sm.latex(e)}" for q, e in zip(sym.q, sym.qdot, strict=True))
     # the paper orders eq. 18 as rows (x, y constraints, sigma1..6), columns (x', y', psi',
     # theta', phi', gamma', alpha', beta'); our rows/columns follow q and sigma
     ks = sym.extras["kinematic_system"]
     order = [sym.q.index(sym.symbol(n)) for n in ("x_G", "y_G", "psi", "theta", "phi", "gamma", "alpha", "beta")]
     rows_p = [6, 7, 0, 1, 2, 3, 4, 5]
-    det = sm.latex(sm.trigsimp(ks.extract(rows_p, order).det(method="berkowitz")))
-    pis = "\n".join(rf"\Pi_{{{i + 1}}} = {sm.latex(e)}" for i, e in enumerate(sym.pseudo_forces))
-    mass = sm.latex(sym.mass_matrix)
-    forcing = "\n".join(rf"F_{{{i + 1}}} = {sm.latex(e)}" for i, e in enumerate(sym.forcing))
+    det = sm.trigsimp(ks.extract(rows_p, order).det(method="berkowitz"))
+    kin = "".join(equation(rf"\dot{{{sm.latex(q)}}}", e) for q, e in zip(sym.q, sym.qdot, strict=True))
+    pis = "".join(equation(rf"\Pi_{{{i + 1}}}", e) for i, e in enumerate(sym.pseudo_forces))
+    forcing = "".join(equation(rf"F_{{{i + 1}}}", e) for i, e in enumerate(sym.forcing))
     f56 = [sm.simplify(sym.mass_matrix[k, k]) for k in (4, 5)]
+    eq_cmd = "appell equations --latex"
+    children = [
+        Section(
+            "kinematics",
+            "Kinematic equations (eqs. 17–19)",
+            f"<p>Determinant of the kinematic system (eq. 18) in the paper's row and column order: "
+            f"{math(sm.latex(det))} (paper: {math(_T0)}). "
+            f"The pseudo-velocities {math(_T1)} are linear in "
+            f"{math(_T2)} (eq. 17); solving gives {math(_T3)} (eq. 19):</p>"
+            f'<div class="eqlist">{kin}</div>',
+        ),
+        Section(
+            "pseudo-forces",
+            "Pseudo-forces (eq. 49)",
+            f"<p>From the virtual power of the torques {math('M_w, M_b, M_s')} and gravity:</p>"
+            f'<div class="eqlist">{pis}</div>',
+        ),
+        Section(
+            "appell-equations",
+            "Appell equations (eqs. 50–52)",
+            f"<p>{math(_T4)} (eq. 50) is linear in the "
+            f"pseudo-accelerations: {math(_T5)} (eq. 51) with</p>"
+            + matrix_of_entries("M(q)", sym.mass_matrix)
+            + f"<p>The flywheel rows decouple (eq. 52): {math('M_{55} = ' + sm.latex(f56[0]))}, "
+            f"{math('M_{66} = ' + sm.latex(f56[1]))}, so "
+            f"{math(_T6)} and "
+            f"{math(_T7)} (paper: the same).</p>"
+            f"<details><summary>{math(_T8)} entry by entry</summary>"
+            f'<div class="eqlist">{forcing}</div></details>'
+            f'<p class="reproduce">Reproduce this: <code>{eq_cmd}</code> (LaTeX), '
+            "<code>appell equations --text</code>, <code>appell equations --c</code> (C code).</p>",
+        ),
+    ]
     yield Section(
         "equations",
-        "Equations of motion (eqs. 17–52)",
-        "<p>Derived by the Gibbs–Appell engine from the acceleration energy and the virtual power; "
-        "LaTeX source below (also <code>appell equations --latex</code>). "
-        f"Determinant of the kinematic system (eq. 18): <code>{html.escape(det)}</code> "
-        "in the paper's row and column order (paper: cos θ).</p>"
-        f"<h3>Kinematic equations (eq. 19)</h3><pre>{html.escape(kin)}</pre>"
-        f"<h3>Pseudo-forces (eq. 49)</h3><pre>{html.escape(pis)}</pre>"
-        f"<h3>Appell equations M(q) σ′ = F(q, σ, u) (eqs. 50–51)</h3><pre>M(q) = {html.escape(mass)}</pre>"
-        f"<p>Flywheel rows decouple (eq. 52): M<sub>55</sub> = <code>{html.escape(str(f56[0]))}</code>, "
-        f"M<sub>66</sub> = <code>{html.escape(str(f56[1]))}</code>, "
-        "so σ̇<sub>5</sub> = 2M<sub>b</sub>/(m<sub>b</sub>r<sub>b</sub>²), "
-        "σ̇<sub>6</sub> = 2M<sub>s</sub>/(m<sub>s</sub>r<sub>s</sub>²).</p>"
-        f"<details><summary>F(q, σ, u) in full</summary><pre>{html.escape(forcing)}</pre></details>",
+        "Equations of motion (section 3, eqs. 17–52)",
+        "<p>Derived by the Gibbs–Appell engine from the acceleration energy and the virtual power "
+        "(sympy.physics.mechanics); the state is ordered as in eq. 54.</p>",
+        children=children,
     )
     progress.advance()
 
@@ -172,31 +273,37 @@ def sections(out: Path, progress: ReportProgress | None = None, *, animations: b
         ref = float(closed[f"A{i}{j}"])
         rows.append(
             [
-                f"A<sub>{i}{j}</sub>",
+                math(f"A_{{{i}{j}}}"),
                 f"{A[i - 1, j - 1]:.6g}",
                 f"{ref:.6g}",
-                check_mark(math.isclose(A[i - 1, j - 1], ref, rel_tol=1e-10, abs_tol=1e-12)),
+                check_mark(_m.isclose(A[i - 1, j - 1], ref, rel_tol=1e-10, abs_tol=1e-12)),
             ]
         )
     for i, j in APPENDIX_B_B:
         ref = float(closed[f"B{i}{j}"])
         rows.append(
             [
-                f"B<sub>{i}{j}</sub>",
+                math(f"B_{{{i}{j}}}"),
                 f"{B[i - 1, j - 1]:.6g}",
                 f"{ref:.6g}",
-                check_mark(math.isclose(B[i - 1, j - 1], ref, rel_tol=1e-10)),
+                check_mark(_m.isclose(B[i - 1, j - 1], ref, rel_tol=1e-10)),
             ]
         )
-    nz = [(i, j, A[i, j]) for i in range(14) for j in range(14) if abs(A[i, j]) > 0]
-    full = "\n".join(f"A[{i + 1},{j + 1}] = {v:.8g}" for i, j, v in nz)
-    nzb = "\n".join(f"B[{i + 1},{j + 1}] = {B[i, j]:.8g}" for i in range(14) for j in range(3) if B[i, j])
+    nz = [(f"A_{{{i + 1},{j + 1}}}", A[i, j]) for i in range(14) for j in range(14) if abs(A[i, j]) > 0]
+    nz += [(f"B_{{{i + 1},{j + 1}}}", B[i, j]) for i in range(14) for j in range(3) if B[i, j]]
+    full = ", ".join(math(f"{name} = {format_number(v, 6) if abs(v) >= 1e-3 else f'{v:.6g}'}") for name, v in nz)
     yield Section(
         "linearization",
-        "Linearization at v* = 5 m/s, ω* = 0 (eqs. 60–61, Appendix B)",
-        html_table(["entry", "ours (engine)", "Appendix B closed form", ""], rows)
+        "Linearization at v* = 5 m/s, ω* = 0 (section 4.1, eqs. 60–61, Appendix B)",
+        html_table(
+            ["entry", "ours (engine)", "Appendix B closed form", ""],
+            rows,
+            caption="Eq. 61 / Appendix B: the entries of A and B at v* = 5 m/s, Table 2 parameters, "
+            "against the paper's closed forms evaluated at the same point.",
+            command="appell analyze --speed 5",
+        )
         + "<p class='note'>Every nonzero entry (including those eq. 61 omits: flywheel rows of B, "
-        "kinematic rows such as A<sub>11,9</sub> = v*):</p>" + f"<pre>{full}\n{nzb}</pre>",
+        f"kinematic rows such as {math('A_{11,9} = v^*')}): {full}.</p>",
     )
     progress.advance()
 
@@ -211,9 +318,14 @@ def sections(out: Path, progress: ReportProgress | None = None, *, animations: b
         rows.append([m.label, format_complex(m.eigenvalue), paper, check_mark(abs(val - ref) < 5e-5)])
     yield Section(
         "eigenvalues",
-        "Open-loop eigenvalues at v* = 5 m/s (eqs. 62–63, Appendix C)",
-        html_table(["mode", "ours", "paper", ""], rows)
-        + f"<p>trace(A) = {ea.trace:.2e}; sum of the nonzero eigenvalues = "
+        "Open-loop eigenvalues at v* = 5 m/s (section 4.1, eqs. 62–63, Appendix C)",
+        html_table(
+            ["mode", "ours [1/s]", "paper [1/s]", ""],
+            rows,
+            caption="Eqs. 62–63: pitch pair ±7.2494 and tilt/yaw pair ±14.5776i printed by the paper.",
+            command="appell analyze --speed 5",
+        )
+        + f"<p>{math(_T9)} = {ea.trace:.2e}; sum of the nonzero eigenvalues = "
         f"{abs(sum(ea.nonzero_eigenvalues)):.2e}; plus 10 zero eigenvalues.</p>",
     )
     rows = []
@@ -221,18 +333,23 @@ def sections(out: Path, progress: ReportProgress | None = None, *, animations: b
         vcr = critical_speed(model, w, w)
         rows.append(
             [
-                f"ω<sub>b</sub>* = ω<sub>s</sub>* = {w:g} rad/s",
-                f"{vcr:.4f}",
+                math(rf"\omega_b^* = \omega_s^* = {w:g}") + " rad/s",
+                format_number(vcr),
                 f"{ref:g}",
                 check_mark(abs(vcr - ref) < 0.005),
             ]
         )
-    f10 = abs(tilt_eigenvalues(model, 10.0)[0].imag) / (2 * math.pi)
+    f10 = abs(tilt_eigenvalues(model, 10.0)[0].imag) / (2 * _m.pi)
     rows.append(["tilt frequency at 10 m/s, ω* = 0 [Hz]", f"{f10:.3f}", "≈ 4.8", check_mark(abs(f10 - 4.8) < 0.05)])
     yield Section(
         "critical-speeds",
-        "Critical speeds (eq. 64, Figs. 3–5)",
-        html_table(["flywheel rates", "v*<sub>cr</sub> ours [m/s]", "paper [m/s]", ""], rows),
+        "Critical speeds (section 4.1, eq. 64, Figs. 3–5)",
+        html_table(
+            ["flywheel rates", "v*<sub>cr</sub> ours [m/s]", "paper [m/s]", ""],
+            rows,
+            caption="Eq. 64 and Figs. 3–5: the paper prints 1.51, 1.34 and 0 m/s, and ≈ 4.8 Hz at 10 m/s.",
+            command="appell analyze --omega-b 30 --omega-s 30",
+        ),
     )
     progress.advance()
 
@@ -241,20 +358,23 @@ def sections(out: Path, progress: ReportProgress | None = None, *, animations: b
     figs, files = [], []
     for fig_no, w in ((3, 0.0), (4, 30.0), (5, 100.0)):
         rl = root_locus(model, w, w, v_max=10.0, n=401)
-        rl.to_csv(out / f"fig{fig_no}_locus.csv")
-        paths = save_figure(
-            root_locus_figure(rl, f"Fig. {fig_no}: ω_b* = ω_s* = {w:g} rad/s"),
-            out / f"fig{fig_no}_root_locus",
-            svg=True,
-        )
-        files += paths
+        csv = out / f"fig{fig_no}_locus.csv"
+        rl.to_csv(csv)
+        paths = save_figure(root_locus_figure(rl, figure_number=fig_no), out / f"fig{fig_no}_root_locus", svg=True)
+        files += [*paths, csv]
+        ref = PAPER["critical_speeds"][w]
         figs.append(
-            embed_image(
-                paths[0],
-                f"Fig. {fig_no} — root locus and Re/Im vs v*, ω* = {w:g} rad/s, v*_cr = {rl.critical_speed:.3f} m/s",
+            embed_figure(
+                paths[1],
+                f"<b>Fig. {fig_no}</b> — open-loop eigenvalues against v* for "
+                f"{math(_RATES.format(w=w))} rad/s: (a) the root locus, (b) real and "
+                f"(c) imaginary parts; v*<sub>cr</sub> = {format_number(rl.critical_speed, 3)} m/s "
+                f"(paper: {ref:g} m/s).",
+                files=[*paths, csv],
+                command=f"appell locus --omega-b {w:g} --omega-s {w:g} --vmax 10",
             )
         )
-    yield Section("root-loci", "Root loci (Figs. 3–5)", "".join(figs), figures=files)
+    yield Section("root-loci", "Root loci (section 4.1, Figs. 3–5)", "".join(figs), figures=files)
     progress.advance()
 
     # ---- transfer functions
@@ -263,30 +383,37 @@ def sections(out: Path, progress: ReportProgress | None = None, *, animations: b
     rows = []
     for (inp, outp), info in tfs.items():
         if info.is_zero:
-            rows.append([f"{inp} → {outp}", "0", "", "", "0 (paper: 0)"])
+            rows.append([_io(inp, outp), math("0"), "—", "—", "—", "0"])
             continue
         rows.append(
             [
-                f"{inp} → {outp}",
+                _io(inp, outp),
+                _tf_math(info),
                 ", ".join(format_complex(p) for p in np.sort_complex(info.poles)),
                 ", ".join(format_complex(z) for z in np.sort_complex(info.zeros)) or "—",
                 '<span class="bad">non-minimum phase</span>' if info.non_minimum_phase else "minimum phase",
-                "NMP (paper: only M<sub>s</sub>→ψ)" if info.non_minimum_phase else "",
+                "NMP (only M<sub>s</sub> → ψ)" if info.non_minimum_phase else "minimum phase",
             ]
         )
     yield Section(
         "transfer-functions",
         "Transfer functions at v* = 5 m/s (Appendix D)",
-        html_table(["input → output", "poles", "zeros", "phase", "paper"], rows),
+        html_table(
+            ["input → output", "G(s)", "poles [1/s]", "zeros [1/s]", "phase", "paper (Appendix D)"],
+            rows,
+            caption="Appendix D: the paper finds the zero transfers and a non-minimum-phase zero only "
+            "from the steering torque to the yaw angle.",
+            command="appell report",
+        ),
     )
     ctr = controllability(A, B, model.state_names)
+    dirs = "".join(f"<li>{math(_direction_tex(line))}</li>" for line in ctr.describe_directions(model.state_names))
     yield Section(
         "controllability",
         "Controllability (section 4.2)",
         f"<p>Rank of the controllability matrix: <b>{ctr.rank}</b> of {ctr.n_states} — the linearization "
-        "is not controllable, as the paper remarks. Uncontrollable directions (eigenvalue 0):</p><pre>"
-        + "\n".join(ctr.describe_directions(model.state_names))
-        + "</pre>",
+        "is not controllable, as the paper remarks. Uncontrollable directions (eigenvalue 0):</p>"
+        f"<ul>{dirs}</ul>",
     )
     progress.advance()
 
@@ -295,27 +422,45 @@ def sections(out: Path, progress: ReportProgress | None = None, *, animations: b
     lam = closed_loop_eigenvalues(closed_loop_matrix(model, PD(), 5.0), model)
     ref_cl = sorted(PAPER["closed_loop"])
     rows = [
-        [f"λ<sub>{k + 1}</sub>", format_complex(z), f"{r:g}", check_mark(abs(z - r) < 0.005)]
+        [math(f"\\lambda_{{{k + 1}}}"), format_complex(z), f"{r:g}", check_mark(abs(z - r) < 0.005)]
         for k, (z, r) in enumerate(zip(sorted(lam, key=lambda z: z.real), ref_cl, strict=True))
     ]
     yield Section(
         "closed-loop",
-        "Closed loop with PD gains (72) = (15, 15, 30, 15, 15, 15) at v* = 5 m/s (eqs. 67–71)",
-        html_table(["eigenvalue", "ours", "paper", ""], rows),
+        "Closed loop with PD gains (72) = (15, 15, 30, 15, 15, 15) at v* = 5 m/s (section 4.2, eqs. 67–71)",
+        html_table(
+            ["eigenvalue", "ours [1/s]", "paper [1/s]", ""],
+            rows,
+            caption="Eq. 71: the roots of the closed-loop characteristic polynomial for the gains (72); "
+            "the paper prints −0.35, −0.57, −0.93, −13.09, −119.97, −405.18.",
+            command="appell analyze --speed 5 --gains 15,15,30,15,15,15",
+        ),
     )
     progress.advance()
 
     # ---- simulations
     progress.describe("Table 3 simulations (Figs. 6-7)")
-    sols, names = [], []
+    sols, names, scenarios, data = [], [], [], []
     for k in (1, 2, 3):
-        sol = load_scenario(f"table3-set{k}").run()
+        sc = load_scenario(f"table3-set{k}")
+        sol = sc.run()
         sol.to_csv(out / f"table3-set{k}.csv")
         sol.to_npz(out / f"table3-set{k}.npz")
+        data += [out / f"table3-set{k}.csv", out / f"table3-set{k}.npz"]
         sols.append(sol)
+        scenarios.append(sc)
         names.append(f"set {k}")
     p6 = save_figure(simulation_figure(sols, names), out / "fig6_simulation", svg=True)
     p7 = save_figure(flywheel_figure(sols, names), out / "fig7_flywheels", svg=True)
+    paper_t3 = {1: 1.0, 2: 8.0, 3: 15.0}
+    init_rows = [
+        [
+            f"set {k}",
+            *(f"{getattr(sc.initial, a):g}°" for a in ("theta_deg", "gamma_deg", "psi_deg")),
+            f"{paper_t3[k]:g}°, {paper_t3[k]:g}°, {paper_t3[k]:g}°",
+        ]
+        for k, sc in enumerate(scenarios, start=1)
+    ]
     rows = []
     for name, sol in zip(names, sols, strict=True):
         fs = sol.x[-1]
@@ -323,18 +468,31 @@ def sections(out: Path, progress: ReportProgress | None = None, *, animations: b
             [
                 name,
                 sol.status,
-                f"{math.degrees(fs[6]):.4f}",
-                f"{math.degrees(fs[7]):.4f}",
-                f"{math.degrees(fs[8]):.4f}",
-                f"{sol['speed'][-1]:.4f}",
-                ", ".join(f"{v:.3g}" for v in np.max(np.abs(sol.u), axis=0)),
+                format_number(_m.degrees(fs[6])),
+                format_number(_m.degrees(fs[7])),
+                format_number(_m.degrees(fs[8])),
+                format_number(sol["speed"][-1]),
+                ", ".join(format_number(v, 3) for v in np.max(np.abs(sol.u), axis=0)),
             ]
         )
     yield Section(
         "table3",
         "Nonlinear closed-loop simulations of Table 3 (section 4.3, Figs. 6–7)",
-        "<p>RK4, dt = 1 ms, 20 s, v* = 5 m/s, gains (72). The paper: the body returns upright, "
-        "heads along +x<sub>0</sub>, and the speed Rφ′ settles at a level different from 5 m/s.</p>"
+        "<p>RK4, dt = 1 ms, 20 s, v* = 5 m/s, gains (72), initial state of eq. 73. The paper: the body "
+        "returns upright, heads along +x<sub>0</sub>, and the speed Rφ′ settles at a level different "
+        "from 5 m/s.</p>"
+        + html_table(
+            [
+                "run",
+                math(r"\theta_0"),
+                math(r"\gamma_0"),
+                math(r"\psi_0"),
+                math(r"\theta_0, \gamma_0, \psi_0") + " in the paper",
+            ],
+            init_rows,
+            caption="Table 3: initial conditions of the three runs (paper: 1°, 8°, 15°).",
+            command="appell simulate table3-set1   # and table3-set2, table3-set3",
+        )
         + html_table(
             [
                 "run",
@@ -343,12 +501,26 @@ def sections(out: Path, progress: ReportProgress | None = None, *, animations: b
                 "γ(20 s) [deg]",
                 "ψ(20 s) [deg]",
                 "Rφ′(20 s) [m/s]",
-                "peak |M_w|, |M_b|, |M_s| [N m]",
+                "peak |M<sub>w</sub>|, |M<sub>b</sub>|, |M<sub>s</sub>| [N m]",
             ],
             rows,
+            caption="Section 4.3: the state after 20 s (paper: upright, heading along +x<sub>0</sub>).",
         )
-        + embed_image(p6[0], "Fig. 6 — tilt, pitch, yaw, torques, trajectory of G, speed Rφ′")
-        + embed_image(p7[0], "Fig. 7 — flywheel rates α′ and β′"),
+        + data_links(data, "Data of the runs (time histories)")
+        + embed_figure(
+            p6[1],
+            "<b>Fig. 6</b> — tilt, balancing torque, pitch, driving torque, yaw, steering torque, "
+            "trajectory of G and speed Rφ′ of the three Table 3 runs (paper: every run returns upright; "
+            "larger initial angles overshoot more and need larger torques).",
+            files=p6,
+            command="appell simulate table3-set2",
+        )
+        + embed_figure(
+            p7[1],
+            "<b>Fig. 7</b> — flywheel rates α′ and β′ of the Table 3 runs.",
+            files=p7,
+            command="appell simulate table3-set2",
+        ),
         figures=[*p6, *p7],
     )
     progress.advance()
@@ -359,12 +531,14 @@ def sections(out: Path, progress: ReportProgress | None = None, *, animations: b
         anims = []
         for k, sol in enumerate(sols, start=1):
             progress.describe(f"animation of set {k}")
-            write_html(sol, out / f"table3-set{k}.html", params=model.params, fps=30)
+            page = write_html(sol, out / f"table3-set{k}.html", params=model.params, fps=30)
             anims.append(
                 Section(
                     f"animation-set{k}",
-                    f"Set {k}",
-                    f"<iframe title='animation of Table 3 set {k}' src='table3-set{k}.html' loading='lazy'></iframe>",
+                    f"Set {k} ({paper_t3[k]:g}°)",
+                    embed_page(page, f"animation of Table 3 set {k}")
+                    + data_links([page], "The viewer on its own")
+                    + f'<p class="reproduce">Reproduce this: <code>appell simulate table3-set{k} --animate</code></p>',
                 )
             )
             progress.advance()
