@@ -25,12 +25,70 @@ from appell.errors import AppellError, InvalidInputError
 __all__ = ["app", "main"]
 
 app = typer.Typer(
-    add_completion=False,
+    add_completion=True,
     no_args_is_help=True,
-    help="Gibbs–Appell dynamics of nonholonomic vehicles: derive, analyse, control, simulate.",
+    help=(
+        "Gibbs–Appell dynamics of nonholonomic vehicles: derive, analyse, control, simulate. "
+        "`appell report` reproduces the seed paper (Cao, Bui, Takács, Orosz) as one HTML file."
+    ),
 )
 console = Console()
 err_console = Console(stderr=True)
+
+
+def _hide_flag_types() -> None:
+    """Show no ``<bool>`` type after flags such as ``--help`` or ``--gif`` in the help screens.
+
+    Typer's rich help prints the value type of every option, flags included, as if they
+    took a value; a flag takes none.
+    """
+    from typer import core
+
+    original = core.TyperOption.display_type_rich
+    if getattr(original, "_appell_flags", False):
+        return
+
+    def display_type_rich(self: Any, ctx: Any) -> str | None:
+        if getattr(self, "is_flag", False) or getattr(self, "count", False):
+            return None
+        return original(self, ctx)
+
+    display_type_rich._appell_flags = True  # type: ignore[attr-defined]
+    core.TyperOption.display_type_rich = display_type_rich  # type: ignore[method-assign]
+
+
+_hide_flag_types()
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("appell")
+    except PackageNotFoundError:  # pragma: no cover - running from a source tree
+        from appell import __version__
+
+        return __version__
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        console.print(f"appell {_version()}", highlight=False)
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option("--version", callback=_print_version, is_eager=True, help="Print the version and exit."),
+    ] = False,
+) -> None:
+    """Gibbs–Appell dynamics of nonholonomic vehicles: derive, analyse, control, simulate.
+
+    `appell report` reproduces the seed paper (Cao, Bui, Takács, Orosz) as one HTML file.
+    Shell completion: `appell --install-completion` (bash, zsh, fish, PowerShell).
+    """
 
 
 class _Fail(Exception):
@@ -146,15 +204,26 @@ ParamOpt = Annotated[list[str] | None, typer.Option("--param", "-p", help="Model
 
 @app.command()
 def report(
-    out: Annotated[Path, typer.Option(help="Output folder")] = Path("report"),
-    animations: Annotated[bool, typer.Option(help="Embed 3D animations of the runs")] = True,
+    out: Annotated[Path, typer.Option(help="Output folder (report.html and its data files)")] = Path("report"),
+    animations: Annotated[
+        bool,
+        typer.Option(
+            "--animations/--no-animations", help="Embed the 3D animations of the Table 3 runs (--no-animations: light)"
+        ),
+    ] = True,
 ) -> None:
-    """Reproduce the whole paper as a self-contained HTML report (the main job)."""
+    """Reproduce the whole paper as one self-contained HTML file, report.html (the main job).
+
+    Sections 3–4 and Appendices B–D, Figs. 3–7 and Table 3, each beside the value the
+    paper prints; figures, equations (MathML) and animations are embedded; the data
+    files (CSV, NPZ, PNG, SVG) are written beside it and linked.
+    """
     from appell.report import write_report
 
     with staged_output(out) as stage:
         index = write_report(stage, console=console, animations=animations)
-    console.print(f"[green]report written:[/green] {out / index.name}")
+    size = (out / index.name).stat().st_size / 1e6
+    console.print(f"[green]report written:[/green] {out / index.name} ({size:.1f} MB)", highlight=False)
 
 
 @app.command()
@@ -221,8 +290,9 @@ def simulate(
     animate: Annotated[bool, typer.Option("--animate", help="Also write an HTML animation")] = False,
 ) -> None:
     """Run one scenario; write the solution (CSV, NPZ), its figures, and a summary."""
-    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+    from rich.progress import SpinnerColumn, TextColumn, TimeElapsedColumn
 
+    from appell.progress import make_progress
     from appell.scenario import load_scenario
     from appell.viz.figures import run_figures, save_figure
 
@@ -231,7 +301,7 @@ def simulate(
     name = sc.output.name
     with (
         staged_output(out) as stage,
-        Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(), console=console) as progress,
+        make_progress(console, SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn()) as progress,
     ):
         task = progress.add_task(f"simulating {name} ({sc.solver.method}, {sc.solver.t_final:g} s)")
         sol = sc.run()
@@ -319,9 +389,17 @@ def animate(
         raise InvalidInputError(f"--fps {fps}: must be a positive integer")
     sol = Solution.load(run)
     if gif or mp4:
+        from appell.progress import make_progress
+
         fmt = "gif" if gif else "mp4"
         target = out or run.with_suffix(f".{fmt}")
-        path = write_video(sol, target, fps=fps or 20, fmt=fmt)
+        with make_progress(console) as progress:
+            task = progress.add_task(f"rendering {target.name} frames", total=None)
+
+            def frame(done: int, total: int) -> None:
+                progress.update(task, completed=done, total=total)
+
+            path = write_video(sol, target, fps=fps or 20, fmt=fmt, progress=frame)
     else:
         target = out or run.with_suffix(".html")
         path = write_html(sol, target, fps=fps or 60)
@@ -407,10 +485,18 @@ def study(
     elif name == "basin":
         for key, m in s["maps"].items():
             console.print(f"{key}: {m['runs']} runs, {100 * m['success_fraction']:.1f} % settle")
-        for row in s["table3"]:
+        for k, row in enumerate(s["table3"], start=1):
+            angle = row["angles_deg"]
+            settle = row.get("settle_time")
+            if not row["success"]:
+                outcome = "[red]not settled[/red]"
+            elif settle is not None:
+                outcome = f"settled after {settle:.2f} s"
+            else:
+                outcome = "settled"
             console.print(
-                f"Table 3 set {row['angles_deg']:g} deg: {row['status']}, "
-                + ("settled" if row["success"] else "[red]not settled[/red]")
+                f"Table 3 set {k} (θ0 = γ0 = ψ0 = {angle:g} deg): {row['status']}, {outcome}",
+                highlight=False,
             )
     else:
         per = ", ".join(f"{k} deg: {100 * v['success_rate']:.1f} %" for k, v in s["per_set"].items())
@@ -421,9 +507,15 @@ def study(
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point: run the app, mapping domain errors to one line and exit code 2."""
+    """Entry point: run the app, mapping domain errors to one line and exit code 2.
+
+    Without arguments it prints the help and exits with 0.
+    """
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args:
+        args = ["--help"]
     try:
-        rc = app(args=argv, standalone_mode=False)
+        rc = app(args=args, prog_name="appell", standalone_mode=False)
     except (AppellError, FileNotFoundError, PermissionError, IsADirectoryError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         err_console.print(f"error: {msg}", highlight=False, soft_wrap=True)

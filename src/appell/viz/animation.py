@@ -25,7 +25,7 @@ import json
 import math
 import os
 import shutil
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -835,6 +835,7 @@ def write_video(
     params: Mapping[str, float] | None = None,
     fps: float = 20,
     fmt: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> Path:
     """Render a run as a GIF (Pillow) or MP4 (ffmpeg) with matplotlib.
 
@@ -855,6 +856,8 @@ def write_video(
         (see :func:`frame_times`).
     fmt : {"gif", "mp4"}, optional
         Default: from the suffix of ``path``. MP4 needs ``ffmpeg`` on ``PATH``.
+    progress : callable, optional
+        ``progress(done, total)`` after each frame (``appell animate`` shows a bar with it).
 
     Returns
     -------
@@ -898,9 +901,12 @@ def write_video(
     tmp = out.with_name(f".{out.name}.partial.{kind}")
     try:
         with writer.saving(fig, str(tmp), dpi=fig.dpi):
-            for k in range(len(clip.t)):
+            n_frames = len(clip.t)
+            for k in range(n_frames):
                 drawing.update(k)
                 writer.grab_frame()
+                if progress is not None:
+                    progress(k + 1, n_frames)
         os.replace(tmp, out)
     finally:
         tmp.unlink(missing_ok=True)

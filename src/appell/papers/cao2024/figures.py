@@ -91,10 +91,7 @@ def root_locus_figure(locus: Any, title: str | None = None, *, figure_number: in
     ax_c.axvline(0, color="0.6", lw=0.6)
     ax_c.set_xlabel("Re $\\lambda$ [1/s]")
     ax_c.set_ylabel("Im $\\lambda$ [1/s]")
-    ax_c.set_title(
-        f"(a) root locus, $v^*$ = {locus.speeds[0]:.3g} → {locus.speeds[-1]:.3g} m/s (arrows: $v^*$ increasing)"
-    )
-    ax_c.legend(loc="best")
+    ax_c.set_title(f"(a) root locus, $v^*$ = {locus.speeds[0]:.3g} → {locus.speeds[-1]:.3g} m/s")
     vcr = locus.critical_speed
     for ax, name, ylabel in (
         (ax_re, "(b) real parts against $v^*$", "Re $\\lambda$ [1/s]"),

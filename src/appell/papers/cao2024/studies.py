@@ -337,6 +337,32 @@ def _outcome_codes(df: Any) -> np.ndarray:
     return np.where(success(df), 0, codes)
 
 
+#: Colours and names of the outcomes other than "settled" in the basin maps.
+_OUTCOMES = {1: ("#d0d0d0", "upright, not settled"), 2: ("#d62728", "fell"), 3: ("#000000", "non-finite")}
+
+
+def _outcome_legend(codes: np.ndarray) -> list[Any]:
+    """Legend entries for the outcomes that occur in ``codes`` (never one that does not)."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    present = {int(v) for v in np.unique(codes[np.isfinite(codes)])}
+    handles: list[Any] = [
+        Patch(color=_OUTCOMES[k][0], label=_OUTCOMES[k][1]) for k in sorted(present) if k in _OUTCOMES
+    ]
+    if 0 in present:
+        handles.insert(0, Patch(color=_viridis_mid(), label="settled (colour: settling time)"))
+    handles.append(Line2D([], [], marker="*", ls="", ms=10, mfc="w", mec="k", label="Table 3 sets"))
+    return handles
+
+
+def _viridis_mid() -> Any:
+    """The middle colour of the settling-time colour map."""
+    from appell.viz.figures import pyplot
+
+    return pyplot().get_cmap("viridis")(0.5)
+
+
 def _basin_figure(data: dict[str, Any], specs: dict[str, SweepSpec], stem: Path) -> list[Path]:
     from matplotlib.colors import ListedColormap
 
@@ -364,7 +390,8 @@ def _basin_figure(data: dict[str, Any], specs: dict[str, SweepSpec], stem: Path)
         ax.set_xlabel(_label(xcol))
         ax.set_ylabel(_label(ycol))
         share = float(success(df).mean())
-        ax.set_title(f"{key}: {100 * share:.1f} % settle (grey: upright, not settled; red: fell)", fontsize=9)
+        ax.set_title(f"{key}: {100 * share:.1f} % settle", fontsize=9)
+        ax.legend(handles=_outcome_legend(c), loc="upper left", fontsize=8)
     fig.suptitle("Basin of attraction of the PD law (72), v* = 5 m/s, 20 s runs; * Table 3 sets (1, 8, 15 deg)")
     return save_figure(fig, stem, svg=True)
 
