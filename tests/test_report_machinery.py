@@ -50,16 +50,29 @@ def test_write_report_assembles_explicit_sections_and_parts(tmp_path):
         Section("last", "Last", "<p>gamma-omega</p>"),
     ]
     index = write_report(tmp_path / "r", model="rolling_disc", sections=sections)
-    assert index == tmp_path / "r" / "index.html" and (tmp_path / "r" / "data.csv").exists()
+    assert index == tmp_path / "r" / "report.html" and (tmp_path / "r" / "data.csv").exists()
     page = index.read_text()
     assert "<title>Fake title</title>" in page and "<h1>Fake heading</h1>" in page
     assert re.search(r"<p>An <b>intro</b>\. Generated in \d+\.\d s\.</p>", page)
-    order = [page.index(s) for s in ('<h2 id="first">', '<h3 id="sub">Sub</h3><p>beta</p>', '<h2 id="built">')]
-    assert order == sorted(order) and page.index('<h2 id="built">') < page.index('<h2 id="last">Last</h2>')
+    no = '<span class="secno">{}</span> '
+    order = [
+        page.index(s)
+        for s in (
+            f'<h2 id="first">{no.format(1)}First section</h2>',
+            f'<h3 id="sub">{no.format("1.1")}Sub</h3><p>beta</p>',
+            f'<h2 id="built">{no.format(2)}Built <i>part</i></h2>',
+            f'<h2 id="last">{no.format(3)}Last</h2>',
+        )
+    ]
+    assert order == sorted(order)
     assert "<p>from a part</p>" in page and "<p>gamma-omega</p>" in page
+    # the table of contents links every section and sub-section, numbered, before the first section
+    toc = page[page.index('<nav class="toc"') : page.index("</nav>")]
+    assert re.findall(r'<a href="#([^"]+)">', toc) == ["first", "sub", "built", "last"]
+    assert f'<a href="#sub">{no.format("1.1")}Sub</a>' in toc and page.index("</nav>") < order[0]
     # only sections: generic title naming the model
     page = write_report(tmp_path / "s", model="rolling_disc", sections=[Section("x", "X", "<p>x</p>")]).read_text()
-    assert "<title>appell — rolling_disc</title>" in page and '<h2 id="x">X</h2><p>x</p>' in page
+    assert "<title>appell — rolling_disc</title>" in page and f'<h2 id="x">{no.format(1)}X</h2><p>x</p>' in page
 
 
 def test_write_report_without_a_paper_for_the_model_is_refused(tmp_path):
@@ -86,7 +99,15 @@ def test_moved_figure_styles_keep_their_old_names():
     assert generic.simulation_figure is figures.simulation_figure
     assert generic.root_locus_figure is figures.root_locus_figure
     assert generic.flywheel_figure is figures.flywheel_figure
-    assert generic.__all__ == ["new_figure", "pyplot", "register_run_figures", "run_figure", "run_figures", "save_figure"]
+    assert generic.__all__ == [
+        "STYLE",
+        "new_figure",
+        "pyplot",
+        "register_run_figures",
+        "run_figure",
+        "run_figures",
+        "save_figure",
+    ]
     with pytest.raises(AttributeError):
         _ = generic.no_such_figure
 
@@ -102,3 +123,91 @@ def test_generic_layers_name_no_model():
         if pattern.search(line) and ">>>" not in line
     ]
     assert hits == []
+
+
+def test_math_is_mathml_and_long_sums_break_between_terms():
+    import sympy as sm
+
+    from appell.report import equation, math
+
+    assert math(r"\frac{a}{b}").startswith('<math xmlns="http://www.w3.org/1998/Math/MathML" display="inline">')
+    assert "<mfrac>" in math(r"\frac{a}{b}") and 'display="block"' in math("x", display=True)
+    x = sm.symbols("x1:30")
+    long = equation("F_{1}", sum(sm.cos(s) for s in x), width=60)
+    assert long.count("<mtr>") >= 5 and "\\" not in long  # one row per line, no LaTeX left
+    assert equation("F", sm.Symbol("a") + 1).count("<mtr>") == 0
+
+
+def test_matrix_of_entries_names_each_entry_and_lists_it_below():
+    import sympy as sm
+
+    from appell.report import matrix_of_entries
+
+    a, b, c = sm.symbols("a b c")
+    out = matrix_of_entries("M(q)", sm.Matrix([[a, c, 0], [c, b, 0], [0, 0, a + b]]))
+    matrix, listed = out.split('<div class="eqlist">')
+    # the matrix shows names (M_21 = M_12 by symmetry), zeros, and no expression
+    assert matrix.count("<mtr>") == 3 and "<mi>a</mi>" not in matrix and "M<sub>ji</sub>" in matrix
+    # below it, one equation per distinct nonzero entry: M_11, M_12, M_22, M_33
+    assert listed.count('<div class="eq">') == 4 and "<mi>a</mi>" in listed
+
+
+def test_numbers_never_show_minus_zero_and_rows_must_fill_the_columns():
+    from appell.report import format_complex, format_number, html_table
+
+    assert format_number(-0.00001) == "0.0000" and format_number(-1e-9, 0) == "0"
+    assert format_number(-0.0, 6, significant=True) == "0" and format_number(-2.5e-7, 3, significant=True) == "-2.5e-07"
+    assert format_number(-1.23456) == "-1.2346"
+    assert format_complex(complex(-1e-12, 14.5776)) == "0.0000 + 14.5776i"
+    assert format_complex(complex(-3e-7, 0)) == "0.0000"
+    with pytest.raises(InvalidInputError, match="2 cells for 3 columns"):
+        html_table(["a", "b", "c"], [["1", "2"]])
+    t = html_table(["a"], [["1"]], caption="Table 3", command="appell report")
+    assert "<caption>Table 3</caption>" in t and "Reproduce this: <code>appell report</code>" in t
+
+
+def test_figures_and_pages_are_embedded_and_data_linked(tmp_path):
+    from appell.report import data_links, embed_figure, embed_page
+
+    svg = tmp_path / "f.svg"
+    svg.write_text('<?xml version="1.0"?>\n<!DOCTYPE svg>\n<svg xmlns="http://www.w3.org/2000/svg" width="10"></svg>')
+    fig = embed_figure(svg, "<b>Fig. 3</b> caption", files=[svg], command="appell locus")
+    assert fig.startswith('<figure><svg role="img" aria-label="Fig. 3 caption" xmlns=') and "<?xml" not in fig
+    assert '<a href="f.svg">f.svg</a>' in fig and "Reproduce this: <code>appell locus</code>" in fig
+    page = tmp_path / "p.html"
+    page.write_text('<html><body><p class="x">"a" & b</p></body></html>')
+    frame = embed_page(page, "viewer")
+    assert 'srcdoc="&lt;html&gt;&lt;body&gt;&lt;p class=&quot;x&quot;&gt;&quot;a&quot; &amp; b' in frame
+    assert "src=" not in frame.replace("srcdoc=", "")
+    assert (
+        data_links([tmp_path / "run.csv"], "Data") == '<p class="note">Data: <a href="run.csv" download>run.csv</a></p>'
+    )
+
+
+def test_generated_c_code_declares_only_what_it_uses():
+    import re as _re
+
+    code = equations_c("unicycle")
+    names = _re.findall(r"const double (\w+) = ", code)
+    body = code.split("{", 1)[1]
+    for name in names:
+        assert len(_re.findall(rf"\b{name}\b", body)) >= 2, name  # declared and used
+    assert "const double x_G" not in code and "const double alpha " not in code  # cyclic coordinates unused
+
+
+def test_generated_c_code_compiles_without_warnings(tmp_path):
+    import shutil
+    import subprocess
+
+    gcc = shutil.which("gcc") or shutil.which("cc")
+    if gcc is None:
+        pytest.skip("no C compiler on this machine")
+    src = tmp_path / "eom.c"
+    src.write_text(equations_c("unicycle"))
+    res = subprocess.run(
+        [gcc, "-Wall", "-Wextra", "-Werror", "-c", str(src), "-o", str(tmp_path / "eom.o")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert res.returncode == 0, res.stderr

@@ -316,11 +316,25 @@ def matrix_of_entries(name: str, matrix: Any, *, entry: str | None = None, width
     )
 
 
-def format_number(x: float, digits: int = 4) -> str:
-    """``x`` with ``digits`` decimals, never ``-0`` or ``-0.0000`` (a rounded zero shows as ``0``)."""
-    text = f"{x:.{digits}f}"
-    if float(text) == 0.0:
-        return f"{0.0:.{digits}f}" if digits else "0"
+def format_number(x: float, digits: int = 4, *, significant: bool = False) -> str:
+    """``x`` with ``digits`` decimals (or significant digits), never ``-0`` or ``-0.0000``.
+
+    Parameters
+    ----------
+    x : float
+    digits : int
+        Decimals (``f`` format), or significant digits when ``significant`` (``g`` format).
+    significant : bool
+        Use ``g`` formatting.
+
+    Returns
+    -------
+    str
+        The number; a value that rounds to zero shows without a sign.
+    """
+    text = f"{x:.{digits}{'g' if significant else 'f'}}"
+    if text.startswith("-") and float(text) == 0.0:
+        text = text[1:]
     return text
 
 

@@ -274,8 +274,8 @@ def sections(out: Path, progress: ReportProgress | None = None, *, animations: b
         rows.append(
             [
                 math(f"A_{{{i}{j}}}"),
-                f"{A[i - 1, j - 1]:.6g}",
-                f"{ref:.6g}",
+                format_number(A[i - 1, j - 1], 6, significant=True),
+                format_number(ref, 6, significant=True),
                 check_mark(_m.isclose(A[i - 1, j - 1], ref, rel_tol=1e-10, abs_tol=1e-12)),
             ]
         )
@@ -284,14 +284,14 @@ def sections(out: Path, progress: ReportProgress | None = None, *, animations: b
         rows.append(
             [
                 math(f"B_{{{i}{j}}}"),
-                f"{B[i - 1, j - 1]:.6g}",
-                f"{ref:.6g}",
+                format_number(B[i - 1, j - 1], 6, significant=True),
+                format_number(ref, 6, significant=True),
                 check_mark(_m.isclose(B[i - 1, j - 1], ref, rel_tol=1e-10)),
             ]
         )
     nz = [(f"A_{{{i + 1},{j + 1}}}", A[i, j]) for i in range(14) for j in range(14) if abs(A[i, j]) > 0]
     nz += [(f"B_{{{i + 1},{j + 1}}}", B[i, j]) for i in range(14) for j in range(3) if B[i, j]]
-    full = ", ".join(math(f"{name} = {format_number(v, 6) if abs(v) >= 1e-3 else f'{v:.6g}'}") for name, v in nz)
+    full = ", ".join(math(f"{name} = {format_number(v, 8, significant=True)}") for name, v in nz)
     yield Section(
         "linearization",
         "Linearization at v* = 5 m/s, ω* = 0 (section 4.1, eqs. 60–61, Appendix B)",
