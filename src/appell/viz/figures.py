@@ -21,7 +21,7 @@ __all__ = ["STYLE", "new_figure", "pyplot", "register_run_figures", "run_figure"
 #: math text (``$...$`` with the DejaVu fonts, no LaTeX install needed), line widths, a
 #: light grid, deterministic SVG ids. Applied by :func:`pyplot` (hence by :func:`new_figure`).
 STYLE: dict[str, Any] = {
-    "font.family": "DejaVu Sans",
+    "font.family": ["DejaVu Sans"],
     "mathtext.fontset": "dejavusans",
     "font.size": 10.0,
     "axes.titlesize": 10.0,
