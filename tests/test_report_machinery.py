@@ -211,3 +211,12 @@ def test_generated_c_code_compiles_without_warnings(tmp_path):
         check=False,
     )
     assert res.returncode == 0, res.stderr
+
+
+def test_latex_equations_show_the_mass_matrix_by_named_entries():
+    from appell.report import equations_latex
+
+    tex = equations_latex("unicycle")
+    (line,) = [ln for ln in tex.splitlines() if ln.startswith("M(q) = ")]
+    assert len(line) < 300 and "M_{11} & 0 & M_{13}" in line and "M_{13} & 0 & M_{33}" in line
+    assert "\nM_{11} &= " in tex and "\nM_{66} &= " in tex and "\nM_{31} &= " not in tex

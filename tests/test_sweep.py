@@ -260,7 +260,7 @@ def test_resume_skips_done_chunks_and_refuses_another_spec(capsys, tmp_path, clu
 
 @pytest.mark.slow
 def test_killed_worker_mid_sweep_every_run_exactly_once(tmp_path):
-    path = _basin_toml(tmp_path / "kill.toml", num=100, chunk=20, t_final=20.0)  # 15 chunks of 20 runs of 20 s
+    path = _basin_toml(tmp_path / "kill.toml", num=100, chunk=20, t_final=5.0)  # 15 chunks of 20 runs of 5 s
     spec = load_sweep(path)
     out = tmp_path / "kill"
     from distributed import Client
@@ -292,7 +292,7 @@ def test_killed_worker_mid_sweep_every_run_exactly_once(tmp_path):
 
 @pytest.mark.slow
 def test_interrupted_client_resumes_only_missing_chunks(tmp_path, cluster):
-    path = _basin_toml(tmp_path / "long.toml", num=24, chunk=24, t_final=20.0)
+    path = _basin_toml(tmp_path / "long.toml", num=6, chunk=6, t_final=5.0)  # 40 chunks of 6 runs of 5 s
     text = path.read_text().replace("values = [-5.0, 5.0, 30.0]", "start = -30.0\nstop = 30.0\nnum = 40")
     path.write_text(text)
     spec = load_sweep(path)

@@ -626,9 +626,22 @@ def equations_latex(model: Any = None) -> str:
     out.append(" \\\\\n".join(rows))
     out += [r"\end{align}", "% Pseudo-forces (eq. 49)", r"\begin{align}"]
     out.append(" \\\\\n".join(rf"\Pi_{{{i + 1}}} &= {sm.latex(e)}" for i, e in enumerate(sym.pseudo_forces)))
-    out += [r"\end{align}", "% Appell equations M(q) sigma' = F (eqs. 50-51)", r"\begin{equation}"]
-    out.append(r"M(q) = " + sm.latex(sym.mass_matrix))
+    out += [r"\end{align}", "% Appell equations M(q) sigma' = F (eqs. 50-51): M by named entries", r"\begin{equation}"]
+    n = sym.mass_matrix.shape[0]
+    names = [
+        [f"M_{{{min(i, j) + 1}{max(i, j) + 1}}}" if sym.mass_matrix[i, j] != 0 else "0" for j in range(n)]
+        for i in range(n)
+    ]
+    out.append(r"M(q) = \begin{bmatrix} " + r" \\ ".join(" & ".join(r) for r in names) + r" \end{bmatrix}")
     out += [r"\end{equation}", r"\begin{align}"]
+    entries = [
+        rf"M_{{{i + 1}{j + 1}}} &= {sm.latex(sym.mass_matrix[i, j])}"
+        for i in range(n)
+        for j in range(i, n)
+        if sym.mass_matrix[i, j] != 0
+    ]
+    out.append(" \\\\\n".join(entries))
+    out += [r"\end{align}", r"\begin{align}"]
     out.append(" \\\\\n".join(rf"F_{{{i + 1}}} &= {sm.latex(e)}" for i, e in enumerate(sym.forcing)))
     out.append(r"\end{align}")
     return "\n".join(out) + "\n"

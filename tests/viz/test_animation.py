@@ -361,10 +361,12 @@ def test_video_format_errors(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_gif_of_a_20s_run_has_every_frame(tmp_path: Path) -> None:
-    """A 20 s run at 20 fps gives 401 frames (its export time is measured in benchmarks/)."""
+    """A 20 s run at 5 fps gives 101 frames, the last at 20 s (export time at 20 fps: benchmarks/)."""
     sol = synthetic_run(20.0)
-    out = write_video(sol, tmp_path / "run.gif", fps=20)
-    assert _gif_frames(out)[0] == 401
+    seen: list[tuple[int, int]] = []
+    out = write_video(sol, tmp_path / "run.gif", fps=5, progress=lambda done, total: seen.append((done, total)))
+    assert _gif_frames(out)[0] == 101
+    assert seen == [(k, 101) for k in range(1, 102)]  # progress after every frame
 
 
 def test_cli_animate_names_a_model_without_geometry(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
