@@ -91,7 +91,7 @@ def test_report_progress_is_printed_when_piped(tmp_path):
     write_report(tmp_path, sections=[ReportPart("t", "h", "i", 3, build)], console=Console(file=buf, width=100))
     lines = [ln.split(" (")[0] for ln in buf.getvalue().splitlines()]
     # each step is announced as it starts, and the last line counts all steps done
-    assert lines[0] == "report: 0/3" and lines[-1] == "step 2: 3/3"
+    assert lines[0] == "report: 0/3" and lines[-2:] == ["step 2: 3/3", "writing report.html: 3/3"]
     assert [ln for ln in lines if ln.startswith("step") and ln.endswith(f"{ln[5]}/3")] == [
         "step 0: 0/3",
         "step 1: 1/3",

@@ -176,7 +176,7 @@ body{font-family:system-ui,sans-serif;max-width:1150px;margin:2em auto;padding:0
 h1{font-size:1.7em} h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:2em}
 .secno{color:#666;margin-right:.3em}
 nav.toc{background:#f7f7f7;border:1px solid #ddd;padding:.4em 1.2em;margin:1em 0}
-nav.toc ol{margin:.2em 0;padding-left:1.4em} nav.toc li{margin:.1em 0}
+nav.toc ol{margin:.2em 0;padding-left:1.4em;list-style:none} nav.toc li{margin:.1em 0} nav.toc a{text-decoration:none}
 table{border-collapse:collapse;margin:.6em 0} td,th{border:1px solid #bbb;padding:.25em .6em;
 text-align:right} th{background:#f2f2f2} td:first-child,th:first-child{text-align:left}
 table caption{caption-side:top;text-align:left;font-size:.9em;color:#444;padding:.2em 0}
@@ -186,7 +186,7 @@ img,figure svg{max-width:100%;height:auto} figure{margin:1em 0}
 figcaption{font-size:.9em;color:#444} .note{font-size:.9em;color:#555}
 .reproduce{font-size:.85em;color:#444;margin:.2em 0 1.2em} .reproduce code{background:#f2f2f2;padding:.1em .3em}
 .eq{overflow-x:auto;margin:.5em 0} .eqlist .eq{margin:.3em 0}
-math[display=block]{margin:.4em 0} math{font-size:1.05em} td math{math-style:normal}
+math[display=block]{margin:.4em 0} math{font-size:1.05em} td math,.eq mtd{math-style:normal}
 mtable.matrix{border-left:1.5px solid #333;border-right:1.5px solid #333;border-radius:5px;padding:0 .35em}
 iframe{width:100%;height:640px;border:1px solid #ccc}
 """
@@ -449,7 +449,20 @@ def parameters_section(model: Any, title: str = "Parameters", id: str = "paramet
     id : str
         Anchor.
     """
-    rows = [[f"<code>{n}</code>", f"{v:g}", u, d] for n, v, u, d in model.describe_parameters()]
+    import sympy as sm
+
+    def unit(u: str) -> str:
+        return html.escape(u).replace("^2", "²").replace("^3", "³").replace("^-1", "⁻¹")
+
+    rows = [
+        [
+            f"{math(sm.latex(sm.Symbol(n)))} <code>{html.escape(n)}</code>",
+            f"{v:g}",
+            unit(u),
+            f'<span style="display:block;text-align:left">{html.escape(d)}</span>',
+        ]
+        for n, v, u, d in model.describe_parameters()
+    ]
     return Section(id, title, html_table(["parameter", "value", "unit", "description"], rows))
 
 
@@ -557,6 +570,7 @@ def write_report(
                 built.append(item)
             else:
                 built.extend(item.build(out, reporter))
+        reporter.describe(f"writing {REPORT_FILE}")
     elapsed = time.perf_counter() - started
     text = intro if intro is not None else (first.intro if first else f"Results for the model <code>{model}</code>.")
     page = render_page(
