@@ -154,3 +154,11 @@ def test_appell_entry_point_without_arguments_exits_0():
         env={"PYTHONPATH": str(ROOT / "src"), "PATH": "/usr/bin:/bin", "COLUMNS": "100"},
     )
     assert res.returncode == 0 and res.stderr == "" and "Usage: appell" in res.stdout
+
+
+def test_analyze_prints_units_and_no_minus_zero(capsys):
+    code, out, err = run(capsys, "analyze", "--speed", "5")
+    assert code == 0, err
+    assert "-0.0000" not in out and "0.0000 + 14.5776i" in out
+    assert re.search(r"trace\(A\) = \S+ 1/s; sum of nonzero eigenvalues = \S+ 1/s", out)
+    assert "1.5092 m/s" in out and "eigenvalue [1/s]" in out and "frequency [Hz]" in out

@@ -192,9 +192,12 @@ def _gains(text: str | None, model: Any) -> Any:
 
 
 def _fmt(z: complex) -> str:
+    """``a`` or ``a ± bi`` with four decimals, never ``-0.0000``."""
+    from appell.report import format_number
+
     if abs(z.imag) < 1e-9 * max(1.0, abs(z)):
-        return f"{z.real:.4f}"
-    return f"{z.real:.4f} {'+' if z.imag >= 0 else '-'} {abs(z.imag):.4f}i"
+        return format_number(z.real)
+    return f"{format_number(z.real)} {'+' if z.imag >= 0 else '-'} {abs(z.imag):.4f}i"
 
 
 ModelOpt = Annotated[str | None, typer.Option("--model", "-m", help="Model name (appell.models.registry)")]

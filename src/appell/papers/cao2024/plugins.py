@@ -54,8 +54,8 @@ def linear_summary(model: Model, controller: Any = None, **op: float) -> LinearS
             ("controllability rank", float(ctr.rank), f"of {ctr.n_states}"),
         ),
         notes=(
-            f"trace(A) = {ea.trace:.3e}; sum of nonzero eigenvalues = "
-            f"{complex(sum(ea.nonzero_eigenvalues)).real:.3e} (Liouville, section 4.1)",
+            f"trace(A) = {ea.trace:.3e} 1/s; sum of nonzero eigenvalues = "
+            f"{complex(sum(ea.nonzero_eigenvalues)).real:.3e} 1/s (Liouville, section 4.1)",
         ),
         closed_loop=closed,
     )
