@@ -144,3 +144,15 @@ def test_report_renders_in_a_real_browser(report_dir):
             frame.click("#play")  # pause
         assert session.console_errors() == []
         assert session.external_requests() == []
+
+
+@pytest.mark.slow
+def test_report_without_animations_is_light(tmp_path):
+    try:
+        main(["report", "--out", str(tmp_path), "--no-animations"])
+    except SystemExit as exc:  # pragma: no cover - a failure shows the exit code
+        assert exc.code in (0, None)
+    html = (tmp_path / "report.html").read_text()
+    assert "<iframe" not in html and 'id="animations"' not in html and 'href="#animations"' not in html
+    assert html.count("<figure><svg") == 5 and not list(tmp_path.glob("table3-set*.html"))
+    assert (tmp_path / "report.html").stat().st_size < 1_500_000
