@@ -41,9 +41,17 @@ def test_stability_map_boundary_is_the_critical_speed(tmp_path, cluster):
     from appell.analysis import critical_speed
     from appell.models.unicycle import Unicycle
 
-    res = stability_map(tmp_path / "map", n_speed=81, n_omega=11, scheduler=cluster.scheduler_address, progress=False)
+    # the paper's rates (0, 30, 100 rad/s) and a few between, on a 0.125 m/s speed grid
+    spec = load_sweep("stability-map").with_overrides(
+        axes={
+            "operating_point.omega_b": {"values": [0.0, 10.0, 20.0, 30.0, 100.0], "link": ["operating_point.omega_s"]},
+            "operating_point.speed": {"start": 0.0, "stop": 10.0, "num": 81},
+        },
+        chunk_size=81,
+    )
+    res = stability_map(tmp_path / "map", spec=spec, scheduler=cluster.scheduler_address, progress=False)
     df = res.data["sweep"]
-    assert len(df) == 81 * 11 and (tmp_path / "map" / "stability_map.png").exists()
+    assert len(df) == 81 * 5 and (tmp_path / "map" / "stability_map.png").exists()
     model = Unicycle()
     for w, (below, above) in boundary(df).items():
         vcr = critical_speed(model, w, w)
