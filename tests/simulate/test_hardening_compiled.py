@@ -171,3 +171,14 @@ def test_damaged_solution_files_give_one_error(tmp_path):
     with pytest.raises(InvalidInputError, match="not a file"):
         Solution.load(tmp_path)
     assert Solution.load(good).status == "finished"
+
+
+def test_run_length_is_bounded(unicycle):
+    """t_final = 1e9 s at dt = 1e-3 s (1e12 steps) is refused up front, also with save='final'."""
+    x0 = unicycle.initial_state(5.0, 0.01)
+    for call in (
+        lambda: simulate_batch(unicycle, x0[None], 1e9, 1e-3, save="final"),
+        lambda: simulate(unicycle, x0, 1e9, 1e-3, save_every=10**9),
+    ):
+        with pytest.raises(InvalidInputError, match="more than 1e\\+10 per run"):
+            call()

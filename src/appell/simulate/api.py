@@ -39,6 +39,10 @@ __all__ = [
     "simulate_batch",
 ]
 
+#: Most fixed steps (t_final / dt) one run may take: bounds the work of a run (and of a
+#: kernel abandoned by Ctrl-C) to hours, not centuries.
+MAX_STEPS = 1e10
+
 #: Largest amount of saved data one run of :func:`simulate` may hold (bytes).
 MAX_SAVED_BYTES = 2e9
 #: Default limit (bytes) on the trajectories kept by ``simulate_batch(save="all")``.
@@ -115,6 +119,11 @@ def prepare(
     if dt > t_final:
         raise InvalidInputError(f"dt={dt} is larger than t_final={t_final}; choose dt <= t_final.")
     n_steps = t_final / dt
+    if not math.isfinite(n_steps) or n_steps > MAX_STEPS:
+        raise InvalidInputError(
+            f"t_final / dt = {t_final:g} / {dt:g} = {n_steps:.3g} steps, more than {MAX_STEPS:.0e} per run; "
+            "use a larger dt or a shorter t_final."
+        )
     if abs(n_steps - round(n_steps)) > 1e-9 * max(1.0, n_steps):
         raise InvalidInputError(
             f"t_final={t_final:g} s is not a whole number of steps dt={dt:g} s; choose t_final as a "
