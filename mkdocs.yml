@@ -10,8 +10,13 @@ nav:
   - How-to:
       - Reproduce the paper: howto/reproduce-the-paper.md
       - Add a model: howto/add-a-model.md
+      - Add a solver: howto/add-a-solver.md
+      - Add a controller: howto/add-a-controller.md
       - Sweeps on Dask: sweeps.md
       - The 3D viewer: viewer.md
+      - Maneuvering (steady turns, paths): maneuver.md
+      - Tyre contact: tyre.md
+      - Failure modes: failure-modes.md
   - API reference:
       - Report: api/report.md
       - Figures and animations: api/viz.md
