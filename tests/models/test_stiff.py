@@ -65,7 +65,7 @@ def test_matches_scipy_radau_on_the_stiff_tyre_unicycle():
     from appell.models.tyre_unicycle import TyreUnicycle
 
     m = TyreUnicycle(tyre=LinearTyre(rolling_resistance=0.0).scaled(1e4))
-    pd = PD()
+    pd = PD().bind(m)
     x0 = m.initial_state(**SET2)
     t_eval = np.linspace(0.0, 0.5, 6)
     _, x_ref = stiff_reference(m, x0, 0.5, pd, t_eval=t_eval, rtol=1e-10, atol=1e-12)

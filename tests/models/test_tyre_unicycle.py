@@ -31,7 +31,7 @@ from appell.models.unicycle import Unicycle
 
 D8, D15 = math.radians(8.0), math.radians(15.0)
 #: a second parameter set: heavier, taller body on a larger wheel
-OTHER = {"m": 4.0, "h": 0.4, "R": 0.2, "J_y": 0.15, "m_w": 2.5}
+OTHER = {"m": 4.0, "h": 0.4, "R": 0.2, "J_y": 0.15, "J_x": 0.13, "m_w": 2.5}  # a rigid body: J_y <= J_x + J_z
 
 
 @pytest.fixture(scope="module")
@@ -260,7 +260,7 @@ def _run(model, x0, t_final):
 def test_energy_balance_with_slipping():
     """E(T) - E(0) = motor work + slip work + rolling-resistance work (both <= 0), set 3 on ice."""
     m = TyreUnicycle(tyre=MagicFormulaTyre(mu=0.1))
-    ctrl = PD()
+    ctrl = PD().bind(m)
     x0 = m.initial_state(speed=5.0, theta=D15, gamma=D15, psi=D15)
 
     def f(_t, y):

@@ -142,7 +142,7 @@ def test_self_stable_scenario_recovers(capsys, tmp_path):
 def test_weave_scenario_grows_and_falls(tmp_path):
     sol = load_scenario(_short("whipple-weave", tmp_path, 4.0)).run()
     assert sol.status == "fell"
-    assert np.max(np.abs(np.asarray(sol["phi"]))) > np.radians(60.0)
+    assert np.max(np.abs(np.asarray(sol["phi"]))) >= np.radians(60.0)  # the fall limit of the model
 
 
 @pytest.mark.slow
@@ -169,7 +169,7 @@ def test_study_maps_the_self_stable_range(bike, tmp_path):
 def test_report_part_renders(capsys, tmp_path):
     code, _, err = run(capsys, "report", "--model", "whipple", "--no-animations", "--out", str(tmp_path))
     assert code == 0, err
-    page = (tmp_path / "index.html").read_text()
+    page = (tmp_path / "report.html").read_text()
     assert "The Whipple bicycle (Meijaard et al. 2007)" in page
     assert 'id="canonical-matrices"' in page
     # eq. A1's printed M_12 beside ours, matched

@@ -65,6 +65,8 @@ def stiff_reference(
     """
     from scipy.integrate import solve_ivp
 
+    if controller is not None and hasattr(controller, "bind"):
+        controller = controller.bind(model)  # PD: its channels and kinematics come from the model
     if not (np.isfinite(t_final) and t_final > 0):
         raise InvalidInputError(f"t_final={t_final!r} must be a positive number of seconds.")
     if method not in ("Radau", "BDF"):

@@ -193,7 +193,6 @@ def _pd_expressions(cls: type[Model], channels: tuple[tuple[str, str, str], ...]
     import sympy as sm
 
     sym = cls.symbolic()
-    n_sigma = len(sym.sigma)
     names = [s.name for s in sym.state]
     inputs = list(cls.input_names)
     exprs: list[Any] = [sm.Integer(0)] * len(inputs)
@@ -203,11 +202,11 @@ def _pd_expressions(cls: type[Model], channels: tuple[tuple[str, str, str], ...]
             raise InvalidInputError(
                 f"PD channel {(suffix, inp, angle)!r} of {cls.__name__} names an unknown input or state."
             )
-        i = names.index(angle)
-        if i < n_sigma:
+        coordinates = [q.name for q in sym.q]
+        if angle not in coordinates:
             raise InvalidInputError(f"PD channel angle {angle!r} of {cls.__name__} is not a coordinate.")
+        k = coordinates.index(angle)  # q' = W(q) sigma lists the rates in the order of q (eq. 19)
         p, d = sm.Symbol(f"_gain_p_{suffix}"), sm.Symbol(f"_gain_d_{suffix}")
         gains += [p, d]
-        rate = sym.qdot[i - n_sigma]
-        exprs[inputs.index(inp)] = exprs[inputs.index(inp)] + p * sym.state[i] + d * rate
+        exprs[inputs.index(inp)] = exprs[inputs.index(inp)] + p * sym.q[k] + d * sym.qdot[k]
     return exprs, gains, None

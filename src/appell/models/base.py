@@ -405,7 +405,9 @@ class Model:
         method must have ``state = [*sigma, *q]``; an implicit one may use any order.
         """
         names = [str(getattr(s, "func", s)) for s in method.state]
-        if names != list(cls.state_names):
+        # a model that overrides _assemble lays out its own state (e.g. the tyre unicycle's lags)
+        custom_layout = cls._assemble is not Model._assemble
+        if names != list(cls.state_names) and not custom_layout:
             raise ModelDefinitionError(
                 f"{cls.__name__}.state_names = {list(cls.state_names)} does not match the state of the method "
                 f"{names}; pass state=[...] to the method in the order of state_names (or fix state_names)."
@@ -416,7 +418,8 @@ class Model:
                 f"{cls.__name__}.sigma_names = {list(cls.sigma_names)} does not match the method's pseudo-velocities "
                 f"{sigma}; list them in the same order."
             )
-        if getattr(method, "form", "explicit") != "implicit" and list(method.state) != [*method.u, *method.q]:
+        explicit = getattr(method, "form", "explicit") != "implicit"
+        if explicit and not custom_layout and list(method.state) != [*method.u, *method.q]:
             raise ModelDefinitionError(
                 f"{cls.__name__}: the explicit form needs the state [*sigma, *q] = "
                 f"{[str(s.func) for s in [*method.u, *method.q]]} (eq. 54), got {names}; pass that order as state=."

@@ -148,8 +148,9 @@ class WhippleBicycle(Model):
     input_units = ("N m", "N m", "N m")
     angle_states = ("phi", "delta", "psi", "theta_R", "theta_F", "pitch")
     cyclic_coordinates = ("psi", "theta_R", "theta_F", "x", "y")
-    #: a lean of 80 degrees: the bicycle lies on the ground long before the equations fail
-    fall = FallCondition(("phi",), math.radians(80.0), "the bicycle fell over")
+    #: a lean of 60 degrees: pedals and handlebar touch the ground about there, and past it the
+    #: steer, no longer held by the ground, spins up and the equations turn stiff
+    fall = FallCondition(("phi",), math.radians(60.0), "the bicycle fell over")
     monitored_states = ("phi", "delta")
     operating_point_parameters = (
         Parameter(
