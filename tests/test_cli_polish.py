@@ -117,7 +117,7 @@ def test_animate_gif_shows_progress_when_piped(capsys, tmp_path, monkeypatch):
 def test_basin_study_output_names_the_set_and_the_angle(capsys, monkeypatch, tmp_path):
     from appell.papers.cao2024 import studies
 
-    def fake(name, target, **kw):
+    def fake(target, **kw):
         summary = {
             "maps": {"theta-gamma": {"runs": 36, "success_fraction": 0.5}},
             "table3": [
@@ -128,7 +128,10 @@ def test_basin_study_output_names_the_set_and_the_angle(capsys, monkeypatch, tmp
         }
         return studies.StudyResult("basin", Path(target), {}, [], summary)
 
-    monkeypatch.setattr(studies, "run_study", fake)
+    import appell.papers
+
+    real = appell.papers.all_studies
+    monkeypatch.setattr(appell.papers, "all_studies", lambda: {**real(), "basin": fake})
     code, out, err = run(capsys, "study", "basin", "--out", str(tmp_path / "b"))
     assert code == 0, err
     assert "Table 3 set 1 (θ0 = γ0 = ψ0 = 1 deg): finished, settled after 3.20 s" in out
