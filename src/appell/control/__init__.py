@@ -7,6 +7,7 @@
 * :class:`StateFeedback` — full-state feedback ``u = u* - K (x - x*)``.
 * :class:`CompiledFunction` — your numba-compilable ``law(t, x, params)``.
 * :class:`SymbolicController` — your sympy expressions of the states.
+* :class:`PathFollower` — gain-scheduled LQR path following of the contact point.
 * :func:`place_pd` — structured pole placement for the PD gains.
 * :func:`place_full_state`, :func:`lqr_full_state` — python-control ``place``/``lqr``
   on the controllable part of the linearization.
@@ -27,6 +28,7 @@ from appell.control.design import (
     place_pd,
 )
 from appell.control.laws import StateFeedback
+from appell.control.pathfollow import PathFollower
 from appell.control.pd import PD
 from appell.control.symbolic import SymbolicController
 
@@ -36,6 +38,7 @@ __all__ = [
     "Controller",
     "ControllerKernel",
     "OpenLoop",
+    "PathFollower",
     "PolePlacementError",
     "PythonLaw",
     "StateFeedback",

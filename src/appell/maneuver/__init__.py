@@ -11,6 +11,8 @@
 
 from __future__ import annotations
 
+from appell.maneuver.follow import follow, follower_for
+from appell.maneuver.metrics import closure_error, path_metrics, saturation_fractions
 from appell.maneuver.paths import (
     Arc,
     Clothoid,
@@ -52,14 +54,19 @@ __all__ = [
     "TrimFamily",
     "TurnSpec",
     "Waypoints",
+    "closure_error",
     "contact_point",
+    "follow",
+    "follower_for",
     "frenet",
     "gates_passed",
     "lean_figure",
     "path_from_dict",
+    "path_metrics",
     "reduced_linearization",
     "reduced_state_names",
     "route",
+    "saturation_fractions",
     "speed_profile_from_dict",
     "steady_turn",
     "trim_family",

@@ -129,6 +129,9 @@ class Unicycle(Model):
     }
     #: the PD law of eq. 67: M_w on the pitch, M_b on the tilt, M_s on the yaw
     pd_channels = (("w", "M_w", "gamma"), ("b", "M_b", "theta"), ("s", "M_s", "psi"))
+    #: each flywheel motor and the coordinate whose rate (relative to the body, eq. 19) is its
+    #: flywheel speed: the flywheel speed limits of issue 13 apply to these
+    motor_coordinates: ClassVar[dict[str, str]] = {"M_b": "alpha", "M_s": "beta"}
     #: the gains (72)
     pd_default_gains = (15.0, 15.0, 30.0, 15.0, 15.0, 15.0)
     mode_metric_names = ("pitch_max_re", "tilt_max_re", "tilt_freq_hz", "tilt_stable")

@@ -1,0 +1,704 @@
+"""Path following by gain-scheduled LQR on the reduced error model, compiled into the solvers.
+
+:class:`PathFollower` drives the model's *contact point* along a planar
+:class:`~appell.maneuver.paths.Path` at the speed of a
+:class:`~appell.maneuver.paths.SpeedProfile`. It is generic: everything it needs from the
+model comes from the protocol and the model's :class:`~appell.maneuver.trim.TurnSpec`
+(lean, heading, position pair, wheel radius) and, for the flywheel speed limits, the
+model's ``motor_coordinates`` (input -> cyclic coordinate whose rate is that motor's
+flywheel speed relative to the body).
+
+The law (per call of the kernel, a pure function of ``(t, x, p, g)``):
+
+1. the contact point ``P = G - R z2`` (seed paper, eq. 8) from the lean, heading and
+   position states;
+2. the reference arc length ``s_ref(t)`` and speed ``v_ref(t)`` of the speed profile
+   (tabulated in time, so stops with a dwell work), and the nearest point of the sampled
+   path in a window ``|s - s_ref(t)| <= window`` (this also disambiguates self-crossing
+   paths such as the figure-eight); Frenet errors ``e_y`` (left positive) and
+   ``e_psi = psi - heading(s)``;
+3. a speed command ``v_c = v_ref - k_s (s - s_ref)`` (speed tracking with the along-track
+   error);
+4. bilinear interpolation in ``(v_c, kappa(s))`` of the tables of the steady turns
+   (:func:`~appell.maneuver.trim.steady_turn`: the non-cyclic trim states ``x*`` — lean,
+   pitch, the rates of eq. 54 — and the trim inputs ``u*``, the feed-forward) and of the
+   LQR gains ``K``;
+5. ``u = u* - K e`` with ``e = (x_nc - x*, e_psi, e_y)``, then the actuator limits: each
+   torque clipped to ``[-M_max, M_max]`` and, for a motor whose flywheel is at its top
+   speed (the rate of its coordinate at the limit), a torque that would spin it further is set to zero.
+
+The gains: at every node ``(v, kappa)`` the model's exact Jacobian at the trim
+(:meth:`~appell.models.base.Model.jacobian`; the reduced system of the non-cyclic states,
+eq. 51 and the non-cyclic rows of eq. 19) is extended by the heading and the lateral
+position (kept cyclic coordinates), the lateral position is changed to that of the
+contact point (``delta y_P = delta y_G + R cos(lean*) delta lean``), the curvature
+coupling ``e_psi' = psi' - kappa v (1 + kappa e_y)`` is added, and
+:func:`control.lqr` gives ``K``. Below ``lateral_speed`` the lateral offset is not
+controllable (a unicycle at rest cannot move sideways), so those nodes leave it out.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from appell.control.base import Controller, ControllerKernel
+from appell.errors import InvalidInputError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from appell.maneuver.paths import Path, SpeedProfile
+    from appell.models.base import Model
+
+__all__ = ["HEADER", "PathFollower", "limits_arrays", "start_state"]
+
+#: Length of the header of the run-time array ``g``.
+HEADER = 24
+
+_KERNEL = '''
+@njit(**_JIT)
+def control(t, x, p, g, u):
+    """Gain-scheduled LQR path following; g = header, limits, path, time table, gain tables."""
+    n_s = int(g[0])
+    ds = g[1]
+    n_t = int(g[2])
+    dt_t = g[3]
+    n_v = int(g[4])
+    n_k = int(g[5])
+    nr = int(g[6])
+    win = g[7]
+    k_s = g[8]
+    i_lean = int(g[9])
+    i_head = int(g[10])
+    i_x = int(g[11])
+    i_y = int(g[12])
+    R = p[int(g[13])]
+    n_nc = nr - 2
+    o = 24
+    o_nc = o
+    o_lim = o_nc + n_nc
+    o_rl = o_lim + N_INPUTS
+    o_ri = o_rl + N_INPUTS
+    o_px = o_ri + N_INPUTS
+    o_py = o_px + n_s
+    o_ph = o_py + n_s
+    o_pk = o_ph + n_s
+    o_ts = o_pk + n_s
+    o_tv = o_ts + n_t
+    o_vg = o_tv + n_t
+    o_kg = o_vg + n_v
+    o_tab = o_kg + n_k
+    blk = N_INPUTS * nr + nr + N_INPUTS
+    # contact point P = G - R z2 (eq. 8)
+    th = x[i_lean]
+    ps = x[i_head]
+    xp = x[i_x] - R * np.sin(th) * np.sin(ps)
+    yp = x[i_y] + R * np.sin(th) * np.cos(ps)
+    # reference arc length and speed at t (uniform time table)
+    ft = t / dt_t
+    if ft < 0.0:
+        ft = 0.0
+    it = int(ft)
+    if it >= n_t - 1:
+        it = n_t - 2
+        ft = n_t - 1.0
+    wt = ft - it
+    s_ref = g[o_ts + it] * (1.0 - wt) + g[o_ts + it + 1] * wt
+    v_ref = g[o_tv + it] * (1.0 - wt) + g[o_tv + it + 1] * wt
+    # nearest sample in the window around s_ref
+    j0 = int((s_ref - win) / ds)
+    j1 = int((s_ref + win) / ds) + 1
+    if j0 < 0:
+        j0 = 0
+    if j1 > n_s - 1:
+        j1 = n_s - 1
+    jb = j0
+    db = 1e300
+    for j in range(j0, j1 + 1):
+        dx = xp - g[o_px + j]
+        dy = yp - g[o_py + j]
+        d = dx * dx + dy * dy
+        if d < db:
+            db = d
+            jb = j
+    # project on the neighbouring segments
+    best = 1e300
+    s = jb * ds
+    ja = jb
+    wa = 0.0
+    for jj in range(jb - 1, jb + 1):
+        if jj < 0 or jj > n_s - 2:
+            continue
+        ax = g[o_px + jj]
+        ay = g[o_py + jj]
+        bx = g[o_px + jj + 1] - ax
+        by = g[o_py + jj + 1] - ay
+        L2 = bx * bx + by * by
+        tau = ((xp - ax) * bx + (yp - ay) * by) / L2 if L2 > 0.0 else 0.0
+        if tau < 0.0:
+            tau = 0.0
+        if tau > 1.0:
+            tau = 1.0
+        dx = xp - ax - tau * bx
+        dy = yp - ay - tau * by
+        d = dx * dx + dy * dy
+        if d < best:
+            best = d
+            ja = jj
+            wa = tau
+    if n_s < 2:
+        ja = 0
+        wa = 0.0
+    j2 = ja + 1 if ja + 1 < n_s else ja
+    s = (ja + wa) * ds
+    hx = g[o_px + ja] * (1.0 - wa) + g[o_px + j2] * wa
+    hy = g[o_py + ja] * (1.0 - wa) + g[o_py + j2] * wa
+    hh = g[o_ph + ja] * (1.0 - wa) + g[o_ph + j2] * wa
+    # curvature of the schedule: previewed ahead by v_ref * t_preview (the lean must lead the turn)
+    sp = s + g[14] * v_ref
+    jp = int(sp / ds)
+    if jp > n_s - 2:
+        jp = n_s - 2
+    if jp < 0:
+        jp = 0
+    wp = sp / ds - jp
+    if wp > 1.0:
+        wp = 1.0
+    if wp < 0.0:
+        wp = 0.0
+    kap = g[o_pk + jp] * (1.0 - wp) + g[o_pk + jp + 1] * wp
+    sh = np.sin(hh)
+    ch = np.cos(hh)
+    e_y = -(xp - hx) * sh + (yp - hy) * ch
+    e_psi = ps - hh
+    e_psi = e_psi - 2.0 * np.pi * np.floor((e_psi + np.pi) / (2.0 * np.pi))
+    # speed command with the along-track error
+    v_c = v_ref - k_s * (s - s_ref)
+    # bilinear weights in (v, kappa)
+    iv = 0
+    while iv < n_v - 2 and v_c > g[o_vg + iv + 1]:
+        iv += 1
+    wv = (v_c - g[o_vg + iv]) / (g[o_vg + iv + 1] - g[o_vg + iv]) if n_v > 1 else 0.0
+    if wv < 0.0:
+        wv = 0.0
+    if wv > 1.0:
+        wv = 1.0
+    ik = 0
+    while ik < n_k - 2 and kap > g[o_kg + ik + 1]:
+        ik += 1
+    wk = (kap - g[o_kg + ik]) / (g[o_kg + ik + 1] - g[o_kg + ik]) if n_k > 1 else 0.0
+    if wk < 0.0:
+        wk = 0.0
+    if wk > 1.0:
+        wk = 1.0
+    iv2 = iv + 1 if n_v > 1 else iv
+    ik2 = ik + 1 if n_k > 1 else ik
+    b00 = o_tab + (iv * n_k + ik) * blk
+    b01 = o_tab + (iv * n_k + ik2) * blk
+    b10 = o_tab + (iv2 * n_k + ik) * blk
+    b11 = o_tab + (iv2 * n_k + ik2) * blk
+    c00 = (1.0 - wv) * (1.0 - wk)
+    c01 = (1.0 - wv) * wk
+    c10 = wv * (1.0 - wk)
+    c11 = wv * wk
+    nK = N_INPUTS * nr
+    e = np.empty(nr)
+    for j in range(n_nc):
+        q = nK + j
+        xs = c00 * g[b00 + q] + c01 * g[b01 + q] + c10 * g[b10 + q] + c11 * g[b11 + q]
+        e[j] = x[int(g[o_nc + j])] - xs
+    e[n_nc] = e_psi
+    e[n_nc + 1] = e_y
+    for i in range(N_INPUTS):
+        q = nK + nr + i
+        ui = c00 * g[b00 + q] + c01 * g[b01 + q] + c10 * g[b10 + q] + c11 * g[b11 + q]
+        for j in range(nr):
+            q = i * nr + j
+            kij = c00 * g[b00 + q] + c01 * g[b01 + q] + c10 * g[b10 + q] + c11 * g[b11 + q]
+            ui -= kij * e[j]
+        lim = g[o_lim + i]
+        if ui > lim:
+            ui = lim
+        if ui < -lim:
+            ui = -lim
+        u[i] = ui
+    # flywheel speed limits: no torque that spins a flywheel past its top speed
+    r = np.zeros(N_INPUTS)
+    _motor_rates(t, x, p, g, r)
+    for i in range(N_INPUTS):
+        if g[o_ri + i] > 0.5:
+            rl = g[o_rl + i]
+            if r[i] >= rl and u[i] > 0.0:
+                u[i] = 0.0
+            if r[i] <= -rl and u[i] < 0.0:
+                u[i] = 0.0
+'''
+
+_NO_RATES = """@njit(**_JIT)
+def _motor_rates(t, x, p, g, u):
+    for i in range(N_INPUTS):
+        u[i] = 0.0
+"""
+
+
+class _PyJit:
+    """Stand-in for numba's ``njit`` when the kernel source runs as plain Python."""
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        if args and callable(args[0]):
+            return args[0]
+        return lambda f: f
+
+
+def limits_arrays(
+    model: Model, torque: Any = None, flywheel_rate: Any = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-input torque limits, flywheel rate limits and flags from user values.
+
+    Parameters
+    ----------
+    model : Model
+    torque : float, sequence or mapping, optional
+        One limit for every motor (N m), one per input, or ``{input name: limit}``.
+    flywheel_rate : float or mapping, optional
+        Top flywheel speed (rad/s) of every motor that declares a flywheel (the model's
+        ``motor_coordinates``), or ``{input name: limit}``.
+
+    Returns
+    -------
+    torque, rate, flag : ndarray, shape (m,)
+        ``inf`` where unlimited; ``flag`` is 1 where a rate limit applies.
+    """
+    m = model.n_inputs
+    names = tuple(model.input_names)
+    tl = np.full(m, np.inf)
+    if torque is not None:
+        if isinstance(torque, Mapping):
+            for k, v in torque.items():
+                if k not in names:
+                    raise InvalidInputError(
+                        f"torque limit for {k!r}: {model.name!r} has inputs {', '.join(names)}; name one of them."
+                    )
+                tl[names.index(k)] = float(v)
+        elif np.ndim(torque) == 0:
+            tl[:] = float(torque)
+        else:
+            arr = np.asarray(torque, dtype=float).ravel()
+            if arr.shape != (m,):
+                raise InvalidInputError(
+                    f"torque limits have shape {arr.shape}; {model.name!r} needs one value or ({m},) for {names}."
+                )
+            tl[:] = arr
+    if np.any(~(tl > 0)):
+        raise InvalidInputError(f"torque limits {tl.tolist()} N m must be positive; give limits > 0 (or none).")
+    coords: Mapping[str, str] = getattr(model, "motor_coordinates", {}) or {}
+    rl = np.full(m, np.inf)
+    flag = np.zeros(m)
+    if flywheel_rate is not None:
+        items = flywheel_rate.items() if isinstance(flywheel_rate, Mapping) else [(k, flywheel_rate) for k in coords]
+        if not coords:
+            raise InvalidInputError(
+                f"flywheel_rate limit given, but {model.name!r} declares no motor_coordinates (flywheels); "
+                "leave the flywheel_rate limit out."
+            )
+        for k, v in items:
+            if k not in coords:
+                raise InvalidInputError(
+                    f"flywheel_rate limit for {k!r}: the motors with flywheels of {model.name!r} are "
+                    f"{', '.join(coords)}; name one of them."
+                )
+            val = float(v)
+            if not val > 0:
+                raise InvalidInputError(f"flywheel_rate limit {k} = {v} rad/s must be positive.")
+            rl[names.index(k)] = val
+            flag[names.index(k)] = 1.0
+    return tl, rl, flag
+
+
+class PathFollower(Controller):
+    """Gain-scheduled LQR path following of the contact point (see the module docstring).
+
+    Parameters
+    ----------
+    path : Path
+        Path of the contact point.
+    speed : SpeedProfile
+        Speed schedule along it.
+    torque_limit : float, sequence or mapping, optional
+        Torque saturation per motor (N m); see :func:`limits_arrays`.
+    flywheel_rate_limit : float or mapping, optional
+        Top flywheel speeds relative to the body (rad/s).
+    weights : mapping, optional
+        LQR state weights by reduced-state name (the model's non-cyclic states, ``"e_psi"``,
+        ``"e_y"``): ``Q = diag(weights)``; missing entries take Bryson-rule defaults.
+    input_weight : float
+        ``R = input_weight * I`` of the LQR (1/(N m)^2).
+    speed_gain : float
+        ``k_s`` of the speed command (1/s).
+    window : float
+        Half-width of the nearest-point search around ``s_ref(t)`` (m).
+    spacing : float
+        Arc-length spacing of the sampled path (m).
+    lateral_speed : float
+        Below this speed (m/s) the gains leave the lateral offset out.
+    """
+
+    name = "PathFollower"
+
+    def __init__(
+        self,
+        path: Path,
+        speed: SpeedProfile,
+        *,
+        torque_limit: Any = None,
+        flywheel_rate_limit: Any = None,
+        weights: Mapping[str, float] | None = None,
+        input_weight: float = 1.0,
+        speed_gain: float = 0.5,
+        window: float = 1.5,
+        spacing: float = 0.02,
+        lateral_speed: float = 0.3,
+        t_pad: float = 5.0,
+        preview: float = 0.3,
+    ) -> None:
+        self.path = path
+        self.speed = speed
+        self.torque_limit = torque_limit
+        self.flywheel_rate_limit = flywheel_rate_limit
+        self.weights = dict(weights or {})
+        self.input_weight = float(input_weight)
+        self.speed_gain = float(speed_gain)
+        self.window = float(window)
+        self.spacing = float(spacing)
+        self.lateral_speed = float(lateral_speed)
+        self.t_pad = float(t_pad)
+        self.preview = float(preview)
+        self.model: Model | None = None
+        self._g: np.ndarray | None = None
+        self._source: str | None = None
+        self._py: Any = None
+
+    # ------------------------------------------------------------------ design
+    def bind(self, model: Model) -> PathFollower:
+        """This controller designed for ``model``: trims, LQR gain tables and the sampled path."""
+        if self.model is model and self._g is not None:
+            return self
+        out = PathFollower(
+            self.path,
+            self.speed,
+            torque_limit=self.torque_limit,
+            flywheel_rate_limit=self.flywheel_rate_limit,
+            weights=self.weights,
+            input_weight=self.input_weight,
+            speed_gain=self.speed_gain,
+            window=self.window,
+            spacing=self.spacing,
+            lateral_speed=self.lateral_speed,
+            t_pad=self.t_pad,
+            preview=self.preview,
+        )
+        out._design(model)
+        return out
+
+    def _design(self, model: Model) -> None:
+        from appell.maneuver.trim import turn_spec
+
+        spec = turn_spec(model)
+        names = tuple(model.state_names)
+        if spec.wheel_radius is None or spec.wheel_radius not in model.params:
+            raise InvalidInputError(
+                f"PathFollower needs the wheel radius of {model.name!r} (turn_spec.wheel_radius) for the contact point."
+            )
+        cyclic = set(model.cyclic_coordinates)
+        nc = [i for i, s in enumerate(names) if s not in cyclic]
+        self.reduced_names = tuple(names[i] for i in nc) + ("e_psi", "e_y")
+        unknown = [k for k in self.weights if k not in self.reduced_names]
+        if unknown:
+            raise InvalidInputError(
+                f"PathFollower weight {unknown[0]!r} is not a reduced state; valid: {', '.join(self.reduced_names)}."
+            )
+        tl, rl, flag = limits_arrays(model, self.torque_limit, self.flywheel_rate_limit)
+        self.torque_limits, self.rate_limits, self.rate_flags = tl, rl, flag
+        # sampled path
+        L = self.path.length
+        n_s = max(2, int(math.ceil(L / self.spacing)) + 1)
+        ds = L / (n_s - 1)
+        s = np.linspace(0.0, L, n_s)
+        px, py, ph, pk = (np.asarray(a, dtype=float) for a in self.path.evaluate(s))
+        ph = np.unwrap(ph)
+        # run-out: the path continued straight along its end tangent, for the time after the profile
+        n_ext = int(math.ceil((self.t_pad * max(self.speed.v_end, 0.5) + 2 * self.window) / ds))
+        e = ds * np.arange(1, n_ext + 1)
+        px = np.concatenate([px, px[-1] + e * math.cos(ph[-1])])
+        py = np.concatenate([py, py[-1] + e * math.sin(ph[-1])])
+        ph = np.concatenate([ph, np.full(n_ext, ph[-1])])
+        pk = np.concatenate([pk[:n_s], np.zeros(n_ext)])
+        n_s = len(px)
+        # time table of the reference
+        dt_t = 0.02
+        T = self.speed.duration + self.t_pad
+        tt = np.arange(0.0, T + dt_t, dt_t)
+        s_ref = np.asarray(self.speed.s_at(tt), dtype=float)
+        v_ref = np.asarray(self.speed.speed(s_ref), dtype=float)
+        after = tt > self.speed.duration
+        v_ref[after] = self.speed.v_end
+        s_ref[after] = self.speed.length + self.speed.v_end * (tt[after] - self.speed.duration)
+        # dwell: at rest
+        dwell = np.r_[np.diff(s_ref) <= 0, False]
+        v_ref[dwell & (v_ref < 1e-9)] = 0.0
+        # grids
+        vmax = float(np.max(self.speed.v))
+        v_grid = np.unique(np.concatenate([[0.0, self.lateral_speed], np.linspace(0.5, vmax + 0.5, 6)]))
+        v_grid = v_grid[v_grid <= vmax + 0.5 + 1e-9]
+        kmax = max(0.01, 1.1 * float(np.max(np.abs(pk))))
+        k_grid = np.linspace(-kmax, kmax, 7)
+        self.v_grid, self.k_grid = v_grid, k_grid
+        nr = len(nc) + 2
+        tables = self._gain_tables(model, spec, nc, v_grid, k_grid)
+        i_R = list(model.params).index(spec.wheel_radius)
+        header = np.zeros(HEADER)
+        header[:15] = [
+            n_s,
+            ds,
+            len(tt),
+            dt_t,
+            len(v_grid),
+            len(k_grid),
+            nr,
+            self.window,
+            self.speed_gain,
+            names.index(spec.lean),
+            names.index(spec.heading),
+            names.index(spec.position[0]),
+            names.index(spec.position[1]),
+            i_R,
+            self.preview,
+        ]
+        big = 1e300
+        g = np.concatenate(
+            [
+                header,
+                np.array(nc, dtype=float),
+                np.where(np.isfinite(tl), tl, big),
+                np.where(np.isfinite(rl), rl, big),
+                flag,
+                px,
+                py,
+                ph,
+                pk,
+                s_ref,
+                v_ref,
+                v_grid,
+                k_grid,
+                tables.ravel(),
+            ]
+        )
+        self._g = np.ascontiguousarray(g)
+        self._source = self._rates_source(model) + "\n" + _KERNEL
+        self.model = model
+        self._py = None
+
+    def _weights(self, names: Sequence[str], spec: Any) -> np.ndarray:
+        q = []
+        for n in names:
+            if n in self.weights:
+                q.append(float(self.weights[n]))
+            elif n == "e_y":
+                q.append(1.0 / 0.02**2)
+            elif n == "e_psi":
+                q.append(1.0 / 0.1**2)
+            elif n == spec.lean:
+                q.append(1.0 / 0.2**2)
+            elif n == spec.pitch:
+                q.append(1.0 / 0.1**2)
+            else:
+                q.append(1.0 / 3.0**2)
+        return np.diag(q)
+
+    def _gain_tables(
+        self, model: Model, spec: Any, nc: list[int], v_grid: np.ndarray, k_grid: np.ndarray
+    ) -> np.ndarray:
+        import control as ct
+
+        from appell.maneuver.trim import steady_turn
+
+        names = tuple(model.state_names)
+        m = model.n_inputs
+        nr = len(nc) + 2
+        idx = [*nc, names.index(spec.heading), names.index(spec.position[1])]
+        i_lean_r = nc.index(names.index(spec.lean))
+        R = model.params[spec.wheel_radius]
+        Q = self._weights(self.reduced_names, spec)
+        Rm = self.input_weight * np.eye(m)
+        out = np.zeros((len(v_grid), len(k_grid), m * nr + nr + m))
+        for a, v in enumerate(v_grid):
+            guess = None
+            order = np.argsort(np.abs(k_grid))
+            for b in order:
+                kap = float(k_grid[b])
+                if v < self.lateral_speed - 1e-12 or v == 0.0:
+                    x = _rest_state(model, float(v))
+                    u = np.zeros(m)
+                    kap_eff = 0.0
+                else:
+                    radius = math.inf if kap == 0.0 else 1.0 / kap
+                    trim = steady_turn(model, float(v), radius, guess=guess if kap != 0.0 else None)
+                    guess = trim if kap != 0.0 else None
+                    x, u = trim.state, trim.inputs
+                    kap_eff = kap
+                A_full, B_full = model.jacobian(x, u)
+                A = A_full[np.ix_(idx, idx)].copy()
+                B = B_full[idx].copy()
+                A[:, -1] = 0.0
+                # contact-point lateral offset: z_y = y_G + R cos(lean*) lean
+                T = np.eye(nr)
+                T[-1, i_lean_r] = R * math.cos(x[names.index(spec.lean)])
+                Ti = np.linalg.inv(T)
+                A = T @ A @ Ti
+                B = T @ B
+                A[-2, -1] += -(kap_eff**2) * float(v)
+                keep = list(range(nr - 1)) if (v < self.lateral_speed - 1e-12 or v == 0.0) else list(range(nr))
+                K = np.zeros((m, nr))
+                K[:, keep] = _lqr_invariant_free(ct, A[np.ix_(keep, keep)], B[keep], Q[np.ix_(keep, keep)], Rm)
+                out[a, b, : m * nr] = np.asarray(K).ravel()
+                out[a, b, m * nr : m * nr + nr - 2] = x[nc]
+                out[a, b, m * nr + nr :] = u
+        return out
+
+    def _rates_source(self, model: Model) -> str:
+        coords: Mapping[str, str] = getattr(model, "motor_coordinates", {}) or {}
+        if not coords:
+            return _NO_RATES
+        from appell.control.symbolic import law_sources
+
+        cls = type(model)
+
+        def build() -> tuple[list[Any], list[Any], None]:
+            import sympy as sm
+
+            sym = cls.symbolic()
+            snames = [s.name for s in sym.state]
+            n_sigma = len(sym.sigma)
+            exprs: list[Any] = []
+            for inp in cls.input_names:
+                c = coords.get(inp)
+                exprs.append(sym.qdot[snames.index(c) - n_sigma] if c else sm.Integer(0))
+            return exprs, [], None
+
+        src = law_sources(cls, f"motor_rates:{sorted(coords.items())!r}", build)[0]
+        return src.replace("def control(", "def _motor_rates(", 1)
+
+    # ------------------------------------------------------------------ the law
+    def _bound(self) -> tuple[np.ndarray, str]:
+        if self._g is None or self._source is None or self.model is None:
+            raise InvalidInputError("this PathFollower is not bound to a model: use PathFollower(...).bind(model).")
+        return self._g, self._source
+
+    def law(self, t: float, x: np.ndarray) -> np.ndarray:
+        """Inputs at time ``t`` and state ``x`` (the kernel's source run as Python)."""
+        g, src = self._bound()
+        assert self.model is not None
+        if self._py is None:
+            ns: dict[str, Any] = {
+                "np": np,
+                "math": math,
+                "njit": _PyJit(),
+                "_JIT": {},
+                "N_STATES": self.model.n_states,
+                "N_INPUTS": self.model.n_inputs,
+            }
+            from appell.mechanics._runtime import namespace_source
+
+            exec(compile(namespace_source(True) + src, "<PathFollower>", "exec"), ns)
+            self._py = ns["control"]
+        X = np.asarray(x, dtype=float)
+        if X.ndim == 2:
+            return np.stack([self.law(t, xi) for xi in X])
+        u = np.zeros(self.model.n_inputs)
+        self._py(float(t), X, self.model.p, g, u)
+        return u
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Inputs at ``t = 0`` for the state(s) ``x``."""
+        return self.law(0.0, x)
+
+    def kernel(self) -> ControllerKernel:
+        """The compiled form, which the solvers inline (:class:`ControllerKernel`)."""
+        g, src = self._bound()
+        return ControllerKernel(src, g, "path")
+
+    def describe(self) -> str:
+        """One-line description."""
+        return f"PathFollower(length={self.path.length:.2f} m, duration={self.speed.duration:.2f} s)"
+
+
+def _rest_state(model: Model, v: float) -> np.ndarray:
+    try:
+        return np.asarray(model.operating_point(speed=v), dtype=float)
+    except (InvalidInputError, TypeError):
+        return np.asarray(model.operating_point(), dtype=float)
+
+
+def start_state(model: Model, path: Path, speed: float, *, lateral: float = 0.0, heading: float = 0.0) -> np.ndarray:
+    """The steady motion at the path's start: its trim, with the contact point on the path.
+
+    At ``speed > 0`` on a curved start the non-cyclic states are those of the steady turn
+    (:func:`~appell.maneuver.trim.steady_turn`, leaning into it); on a straight start or at
+    rest those of eq. 57 (upright). The heading is the path's start heading plus
+    ``heading`` (rad); G is placed so that the contact point ``P = G - R z2`` (eq. 8) lies
+    ``lateral`` (m, to the left) off the path's start.
+    """
+    from appell.maneuver.trim import steady_turn, turn_spec
+
+    spec = turn_spec(model)
+    names = tuple(model.state_names)
+    x0, y0, h0, k0 = (float(np.asarray(a).reshape(-1)[0]) for a in path.evaluate(np.array([0.0])))
+    if speed > 0 and abs(k0) > 1e-9:
+        x = steady_turn(model, float(speed), 1.0 / k0).state.copy()
+    else:
+        x = _rest_state(model, float(speed)).copy()
+    psi = h0 + heading
+    th = x[names.index(spec.lean)]
+    R = model.params[spec.wheel_radius] if spec.wheel_radius else 0.0
+    xp, yp = x0 - lateral * math.sin(h0), y0 + lateral * math.cos(h0)
+    x[names.index(spec.heading)] = psi
+    x[names.index(spec.position[0])] = xp + R * math.sin(th) * math.sin(psi)
+    x[names.index(spec.position[1])] = yp - R * math.sin(th) * math.cos(psi)
+    return x
+
+
+def _lqr_invariant_free(
+    ct: Any, A: np.ndarray, B: np.ndarray, Q: np.ndarray, Rm: np.ndarray, rtol: float = 1e-6
+) -> np.ndarray:
+    """LQR gain with the linear invariants of ``[A B]`` absorbed by equilibrium directions.
+
+    A left null vector ``w`` of ``[A B]`` (``w^T A = 0``, ``w^T B = 0``) is a conserved
+    quantity no input can change (for the unicycle at the straight run: the vertical angular
+    momentum, see :mod:`appell.maneuver.trim`); the Riccati equation has no stabilising
+    solution with it, and a feedback that fights it leaves a steady offset. The design is made
+    on the complement ``N`` (orthonormal basis of ``w^T x = 0``, invariant under ``A``), and
+    the error is first moved along an equilibrium direction ``v`` (the projection of ``w`` on
+    the null space of ``A``; for the unicycle the steering flywheel's rate, which stores the
+    conserved momentum) onto that complement: ``K = K_N N^T (I - v w^T / (w^T v))``.
+    """
+    M = np.hstack([A, B])
+    U, S, _ = np.linalg.svd(M)
+    rank = int(np.sum(S > rtol * max(1.0, S[0])))
+    n = A.shape[0]
+    if rank == n:
+        K, _, _ = ct.lqr(A, B, Q, Rm)
+        return np.asarray(K)
+    N = U[:, :rank]
+    W = U[:, rank:]
+    Qn = N.T @ Q @ N
+    Kn, _, _ = ct.lqr(N.T @ A @ N, N.T @ B, 0.5 * (Qn + Qn.T), Rm)
+    _, Sa, Vta = np.linalg.svd(A)
+    null = Vta[int(np.sum(Sa > rtol * max(1.0, Sa[0]))) :].T
+    V = null @ (null.T @ W)
+    P = np.eye(n)
+    WV = W.T @ V
+    if null.shape[1] and abs(np.linalg.det(WV)) > 1e-12:
+        P = P - V @ np.linalg.solve(WV, W.T)
+    return np.asarray(Kn) @ N.T @ P

@@ -1,0 +1,139 @@
+"""Metrics of a path-following run, computed from the saved trajectory alone.
+
+Nothing here reads the controller's own bookkeeping: the contact point is recomputed
+from the saved states (eq. 8, :func:`~appell.maneuver.trim.contact_point`), the Frenet
+errors by :func:`~appell.maneuver.paths.frenet` (searched near the reference arc length
+``s_ref(t)`` of the speed profile, which disambiguates self-crossing paths), the gates by
+:func:`~appell.maneuver.routes.gates_passed` on the contact trace, and the saturation
+from the saved inputs against the limits.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from appell.maneuver.paths import Path, SpeedProfile, frenet
+from appell.maneuver.trim import contact_point, turn_spec
+
+if TYPE_CHECKING:  # pragma: no cover
+    from appell.maneuver.routes import Route
+    from appell.models.base import Model
+    from appell.simulate.solution import Solution
+
+__all__ = ["closure_error", "path_metrics", "saturation_fractions"]
+
+
+def saturation_fractions(u: np.ndarray, limits: Any, rtol: float = 1e-6) -> np.ndarray:
+    """Fraction of the saved samples at which each input sits at its limit.
+
+    Parameters
+    ----------
+    u : ndarray, shape (K, m)
+        Saved inputs (N m).
+    limits : array_like, shape (m,)
+        Torque limits (N m), ``inf`` where none.
+    rtol : float
+        Relative tolerance of "at the limit".
+    """
+    U = np.abs(np.asarray(u, dtype=float))
+    L = np.asarray(limits, dtype=float)
+    with np.errstate(invalid="ignore"):
+        at = np.isfinite(L) & (U >= L * (1.0 - rtol))
+    return at.mean(axis=0) if len(U) else np.zeros(len(L))
+
+
+def closure_error(model: Model, solution: Solution, path: Path, speed: SpeedProfile) -> float:
+    """How far the contact trace comes back to the start of a closed path (m).
+
+    The smallest distance between the path's start point and the contact point over the
+    samples after 75 % of the speed profile's duration (the run's return to its start).
+    """
+    xp, yp = contact_point(model, solution.x)
+    x0, y0 = (float(np.asarray(a).reshape(-1)[0]) for a in path.position(np.array([0.0])))
+    late = np.asarray(solution.t) >= 0.75 * speed.duration
+    if not np.any(late):
+        return math.inf
+    return float(np.min(np.hypot(xp[late] - x0, yp[late] - y0)))
+
+
+def path_metrics(
+    model: Model,
+    solution: Solution,
+    path: Path,
+    speed: SpeedProfile,
+    *,
+    route: Route | None = None,
+    torque_limits: Any = None,
+    window: float = 2.0,
+) -> dict[str, Any]:
+    """Cross-track, heading and speed errors, torques, flywheel speeds, lateral acceleration, gates.
+
+    Parameters
+    ----------
+    model : Model
+    solution : Solution
+        A saved run (all samples).
+    path, speed : Path, SpeedProfile
+        The reference.
+    route : Route, optional
+        With gates: ``gates_passed`` and ``all_gates_passed`` are added.
+    torque_limits : array_like, shape (m,), optional
+        Per-input limits (N m) for the saturation fractions.
+    window : float
+        Half-width of the Frenet search around ``s_ref(t)`` (m).
+
+    Returns
+    -------
+    dict
+        ``status``, ``max_cross_track``/``rms_cross_track`` (m), ``max_heading_error``/
+        ``rms_heading_error`` (rad), ``max_speed_error``/``rms_speed_error`` (m/s, G's speed
+        against ``v_ref(t)``), ``peak_torque`` and ``saturation_fraction`` (per input
+        name), ``peak_flywheel_rate`` (per motor with a flywheel, rad/s),
+        ``max_lateral_accel`` (m/s^2, speed times yaw rate), ``closure_error`` (m, closed
+        paths) and the gates.
+    """
+    spec = turn_spec(model)
+    X = np.asarray(solution.x, dtype=float)
+    U = np.asarray(solution.u, dtype=float)
+    t = np.asarray(solution.t, dtype=float)
+    names = tuple(model.state_names)
+    xp, yp = contact_point(model, X)
+    s_ref = np.asarray(speed.s_at(t), dtype=float)
+    _s, e_y, e_psi = frenet(path, xp, yp, X[:, names.index(spec.heading)], s_guess=s_ref, window=window)
+    f = model.rhs(X, U)
+    vx, vy = f[:, names.index(spec.position[0])], f[:, names.index(spec.position[1])]
+    v = np.hypot(vx, vy)
+    v_ref = np.asarray(speed.speed(s_ref), dtype=float)
+    v_ref[t > speed.duration] = speed.v_end
+    yaw_rate = f[:, names.index(spec.heading)]
+    out: dict[str, Any] = {
+        "status": solution.status,
+        "max_cross_track": float(np.max(np.abs(e_y))),
+        "rms_cross_track": float(np.sqrt(np.mean(e_y**2))),
+        "max_heading_error": float(np.max(np.abs(e_psi))),
+        "rms_heading_error": float(np.sqrt(np.mean(e_psi**2))),
+        "max_speed_error": float(np.max(np.abs(v - v_ref))),
+        "rms_speed_error": float(np.sqrt(np.mean((v - v_ref) ** 2))),
+        "peak_torque": {n: float(np.max(np.abs(U[:, i]))) for i, n in enumerate(model.input_names)},
+        "max_lateral_accel": float(np.max(np.abs(v * yaw_rate))),
+    }
+    limits = np.full(model.n_inputs, np.inf) if torque_limits is None else np.asarray(torque_limits, dtype=float)
+    sat = saturation_fractions(U, limits)
+    out["saturation_fraction"] = {n: float(sat[i]) for i, n in enumerate(model.input_names)}
+    coords: Mapping[str, str] = getattr(model, "motor_coordinates", {}) or {}
+    out["peak_flywheel_rate"] = {
+        inp: float(np.max(np.abs(f[:, names.index(c)]))) for inp, c in coords.items() if c in names
+    }
+    if path.is_closed:
+        out["closure_error"] = closure_error(model, solution, path, speed)
+    if route is not None and route.gates:
+        from appell.maneuver.routes import gates_passed
+
+        passed = gates_passed(route, xp, yp)
+        out["gates_passed"] = passed
+        out["all_gates_passed"] = bool(all(passed))
+    return out
