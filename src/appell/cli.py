@@ -264,7 +264,30 @@ def simulate(
             "peak |input|: "
             + ", ".join(f"{k} = {v:.4g} {cls.unit(k)}".rstrip() for k, v in summary["peak_inputs"].items())
         )
+    _print_actuators_and_path(sol)
     console.print(f"written to {out}/")
+
+
+def _print_actuators_and_path(sol: Any) -> None:
+    """Saturation fractions, peak flywheel speeds and, for a path run, its metrics (issue #13)."""
+    act = sol.meta.get("actuators")
+    if act:
+        sat = ", ".join(f"{k} {100 * v:.2f} %" for k, v in act["saturation_fraction"].items())
+        console.print(f"time at the torque limit: {sat}")
+        if act["peak_flywheel_rate"]:
+            rates = ", ".join(f"{k} {v:.4g} rad/s" for k, v in act["peak_flywheel_rate"].items())
+            console.print(f"peak flywheel speeds: {rates}")
+    pm = sol.meta.get("path_metrics")
+    if pm:
+        console.print(
+            f"cross-track error: max {pm['max_cross_track']:.4g} m, RMS {pm['rms_cross_track']:.4g} m; "
+            f"heading error max {pm['max_heading_error']:.4g} rad; speed error max {pm['max_speed_error']:.4g} m/s"
+        )
+        if "gates_passed" in pm:
+            n = sum(pm["gates_passed"])
+            console.print(f"gates passed: {n} of {len(pm['gates_passed'])}")
+        if "closure_error" in pm:
+            console.print(f"closure error: {pm['closure_error']:.4g} m")
 
 
 @app.command()

@@ -27,6 +27,15 @@ Example (the paper's Table 3, set 2)::
 
     [limits]
     fall_angle_deg = 80.0  # the model's fall condition (default: the model's limit)
+    torque_Nm = 5.0        # torque saturation of every motor (or {M_w = 5.0, ...} per motor)
+    flywheel_rate = 300.0  # top flywheel speed (rad/s) of the motors the model declares flywheels for
+
+Path following (issue #13): a ``[path]`` section — a shipped route by name
+(``route = "iso_lane_change"``) or an inline path table (``start``, ``heading_deg``,
+``segments`` or ``waypoints``, and a ``[path.speed]`` sub-table; see
+:func:`appell.maneuver.paths.path_from_dict`) — with ``[controller] type = "path"``
+(:class:`appell.control.PathFollower`). The run starts in the steady motion at the path's
+start (``[operating_point]`` does not apply; ``[initial]`` values replace states of it).
 
 Every section whose keys belong to a model (``[model]``, ``[operating_point]``,
 ``[initial]``, the number of PD gains) is validated against the protocol the model
@@ -112,8 +121,11 @@ class Initial(_Open):
 class ControllerSection(_Strict):
     """The feedback law: the model's PD law, its default controller, or none."""
 
-    type: Literal["pd", "default", "none"] = "pd"
+    type: Literal["pd", "default", "none", "path"] = "pd"
     gains: tuple[float, ...] | None = Field(None, description="PD gains (p_1, d_1, p_2, d_2, ...); model default")
+    preview: float | None = Field(None, ge=0, description="path follower: curvature preview time (s)")
+    speed_gain: float | None = Field(None, ge=0, description="path follower: along-track gain (1/s)")
+    input_weight: float | None = Field(None, gt=0, description="path follower: LQR input weight")
 
     @field_validator("gains")
     @classmethod
@@ -143,9 +155,24 @@ class SolverSection(_Strict):
 
 
 class Limits(_Strict):
-    """The fall limit of the model's fall condition (degrees; the model's default when omitted)."""
+    """The fall limit (degrees; the model's default when omitted) and the actuator limits.
+
+    ``torque_Nm``: torque saturation (N m) of every motor, or per motor by input name;
+    ``flywheel_rate``: top flywheel speed (rad/s) of every motor with a flywheel (the model's
+    ``motor_coordinates``), or per motor.
+    """
 
     fall_angle_deg: float | None = Field(None, gt=0, lt=90)
+    torque_Nm: float | dict[str, float] | None = None
+    flywheel_rate: float | dict[str, float] | None = None
+
+    def actuator_limits(self) -> dict[str, Any]:
+        """Keywords ``torque_limit``/``flywheel_rate_limit`` of the given actuator limits."""
+        return {"torque_limit": self.torque_Nm, "flywheel_rate_limit": self.flywheel_rate}
+
+    def has_actuator_limits(self) -> bool:
+        """Whether a torque or flywheel speed limit is given."""
+        return self.torque_Nm is not None or self.flywheel_rate is not None
 
 
 class OutputSection(_Strict):
@@ -168,6 +195,7 @@ class Scenario(_Strict):
     solver: SolverSection = SolverSection()
     limits: Limits = Limits()
     output: OutputSection = OutputSection()
+    path: dict[str, Any] | None = None
     description: str = ""
 
     @model_validator(mode="after")
@@ -186,6 +214,24 @@ class Scenario(_Strict):
             return math.radians(self.limits.fall_angle_deg)
         return cls.fall.limit if cls.fall is not None else None
 
+    def reference(self) -> tuple[Any, Any, Any]:
+        """``(path, speed profile, route or None)`` of the ``[path]`` section."""
+        from appell.maneuver.paths import path_from_dict, speed_profile_from_dict
+        from appell.maneuver.routes import route
+
+        table = dict(self.path or {})
+        if "route" in table:
+            name = table.pop("route")
+            if table:
+                raise _SectionError(f"path.{next(iter(table))}", "a route takes no other keys; give route or a path")
+            rt = route(str(name))
+            return rt.path, rt.speed, rt
+        speed = table.pop("speed", None)
+        if speed is None:
+            raise _SectionError("path.speed", "missing (give a [path.speed] table with cruise, accel, decel)")
+        path = path_from_dict(table)
+        return path, speed_profile_from_dict(speed, path), None
+
     def build(self) -> tuple[Model, Any, Any]:
         """``(model, x0, controller)`` of the scenario."""
         cls = self.model_class()
@@ -195,20 +241,50 @@ class Scenario(_Strict):
             value = self.initial.radians(name)
             if value is not None:
                 initial[name] = value
-        x0 = model.initial_state(**self.operating_point.values(), **initial)
+        if self.controller.type == "path":
+            from appell.control.pathfollow import start_state
+
+            path, speed, _ = self.reference()
+            x0 = start_state(model, path, speed.v_start)
+            for name, value in initial.items():
+                x0[cls.state_names.index(name)] = value
+        else:
+            x0 = model.initial_state(**self.operating_point.values(), **initial)
         return model, x0, self.controller_for(model)
 
     def controller_for(self, model: Model) -> Any:
-        """The controller of the ``[controller]`` section for ``model`` (None for ``"none"``)."""
+        """The controller of the ``[controller]`` section for ``model`` (None for ``"none"``).
+
+        With actuator limits in ``[limits]`` the PD and default laws are wrapped in
+        :class:`appell.control.limits.Saturated`; the path follower applies them itself.
+        """
         kind = self.controller.type
+        limits = self.limits.actuator_limits()
+        if kind == "path":
+            from appell.control.pathfollow import PathFollower
+
+            path, speed, _ = self.reference()
+            c = self.controller
+            options = {
+                k: v
+                for k, v in (("preview", c.preview), ("speed_gain", c.speed_gain), ("input_weight", c.input_weight))
+                if v is not None
+            }
+            return PathFollower(path, speed, **limits, **options).bind(model)
         if kind == "none":
             return None
         if kind == "default":
-            return model.default_controller()
-        from appell.control import PD
+            law = model.default_controller()
+        else:
+            from appell.control import PD
 
-        gains = self.controller.gains
-        return PD(*(gains if gains is not None else type(model).pd_default_gains))
+            gains = self.controller.gains
+            law = PD(*(gains if gains is not None else type(model).pd_default_gains))
+        if self.limits.has_actuator_limits():
+            from appell.control.limits import Saturated
+
+            return Saturated(law, **limits).bind(model)
+        return law
 
     def run(self) -> Any:
         """Simulate the scenario and return the :class:`~appell.simulate.Solution`."""
@@ -233,7 +309,31 @@ class Scenario(_Strict):
             **extra,
         )
         sol.meta["scenario"] = self.output.name
+        self._report(model, controller, sol)
         return sol
+
+    def _report(self, model: Model, controller: Any, sol: Any) -> None:
+        """Actuator use (saturation fractions, peak flywheel speeds) and, with a path, its metrics."""
+        import numpy as np
+
+        from appell.control.limits import limits_arrays, motor_coordinates
+        from appell.maneuver.metrics import path_metrics, saturation_fractions
+
+        torque, _, _ = limits_arrays(model, self.limits.torque_Nm, self.limits.flywheel_rate)
+        if len(sol.t):
+            f = model.rhs(np.asarray(sol.x), np.asarray(sol.u))
+            names = tuple(model.state_names)
+            sat = saturation_fractions(sol.u, torque)
+            sol.meta["actuators"] = {
+                "torque_limit": {n: float(v) for n, v in zip(model.input_names, torque)},
+                "saturation_fraction": {n: float(v) for n, v in zip(model.input_names, sat)},
+                "peak_flywheel_rate": {
+                    inp: float(np.max(np.abs(f[:, names.index(c)]))) for inp, c in motor_coordinates(model).items()
+                },
+            }
+            if self.controller.type == "path":
+                path, speed, rt = self.reference()
+                sol.meta["path_metrics"] = path_metrics(model, sol, path, speed, route=rt, torque_limits=torque)
 
 
 def _model_class(name: str) -> type[Model]:
@@ -300,6 +400,24 @@ def _check_sections(sc: Scenario) -> None:
                 f"{cls.name}'s PD law has {len(gain_names)} gains ({', '.join(gain_names)}); "
                 f"got {len(sc.controller.gains)}",
             )
+    if sc.controller.type == "path" and sc.path is None:
+        raise _SectionError("controller.type", 'type = "path" needs a [path] section (a route or a path table)')
+    if sc.path is not None and sc.controller.type != "path":
+        raise _SectionError("path", f'a [path] needs [controller] type = "path" (got {sc.controller.type!r})')
+    if sc.path is not None:
+        from appell.errors import ScenarioError as _ScenarioError
+
+        try:
+            sc.reference()
+        except _ScenarioError as exc:
+            raise _SectionError("path", str(exc).rstrip(".")) from None
+    if sc.limits.has_actuator_limits():
+        from appell.control.limits import limits_arrays
+
+        try:
+            limits_arrays(cls(**sc.model.params()), sc.limits.torque_Nm, sc.limits.flywheel_rate)
+        except (InvalidInputError, TypeError, ValueError) as exc:
+            raise _SectionError("limits", str(exc).rstrip(".")) from None
     if sc.limits.fall_angle_deg is not None and cls.fall is None:
         raise _SectionError("limits.fall_angle_deg", f"{cls.name} declares no fall condition")
     # the model's own checks of the initial state (e.g. the singularity of eq. 18)

@@ -46,13 +46,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from appell.control.base import Controller, ControllerKernel
+from appell.control.limits import PyJit, limits_arrays, motor_rates_source
 from appell.errors import InvalidInputError
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.maneuver.paths import Path, SpeedProfile
     from appell.models.base import Model
 
-__all__ = ["HEADER", "PathFollower", "limits_arrays", "start_state"]
+__all__ = ["HEADER", "PathFollower", "limits_arrays", "start_state"]  # limits_arrays re-exported
 
 #: Length of the header of the run-time array ``g``.
 HEADER = 24
@@ -236,86 +237,6 @@ def control(t, x, p, g, u):
                 u[i] = 0.0
 '''
 
-_NO_RATES = """@njit(**_JIT)
-def _motor_rates(t, x, p, g, u):
-    for i in range(N_INPUTS):
-        u[i] = 0.0
-"""
-
-
-class _PyJit:
-    """Stand-in for numba's ``njit`` when the kernel source runs as plain Python."""
-
-    def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        if args and callable(args[0]):
-            return args[0]
-        return lambda f: f
-
-
-def limits_arrays(
-    model: Model, torque: Any = None, flywheel_rate: Any = None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-input torque limits, flywheel rate limits and flags from user values.
-
-    Parameters
-    ----------
-    model : Model
-    torque : float, sequence or mapping, optional
-        One limit for every motor (N m), one per input, or ``{input name: limit}``.
-    flywheel_rate : float or mapping, optional
-        Top flywheel speed (rad/s) of every motor that declares a flywheel (the model's
-        ``motor_coordinates``), or ``{input name: limit}``.
-
-    Returns
-    -------
-    torque, rate, flag : ndarray, shape (m,)
-        ``inf`` where unlimited; ``flag`` is 1 where a rate limit applies.
-    """
-    m = model.n_inputs
-    names = tuple(model.input_names)
-    tl = np.full(m, np.inf)
-    if torque is not None:
-        if isinstance(torque, Mapping):
-            for k, v in torque.items():
-                if k not in names:
-                    raise InvalidInputError(
-                        f"torque limit for {k!r}: {model.name!r} has inputs {', '.join(names)}; name one of them."
-                    )
-                tl[names.index(k)] = float(v)
-        elif np.ndim(torque) == 0:
-            tl[:] = float(torque)
-        else:
-            arr = np.asarray(torque, dtype=float).ravel()
-            if arr.shape != (m,):
-                raise InvalidInputError(
-                    f"torque limits have shape {arr.shape}; {model.name!r} needs one value or ({m},) for {names}."
-                )
-            tl[:] = arr
-    if np.any(~(tl > 0)):
-        raise InvalidInputError(f"torque limits {tl.tolist()} N m must be positive; give limits > 0 (or none).")
-    coords: Mapping[str, str] = getattr(model, "motor_coordinates", {}) or {}
-    rl = np.full(m, np.inf)
-    flag = np.zeros(m)
-    if flywheel_rate is not None:
-        items = flywheel_rate.items() if isinstance(flywheel_rate, Mapping) else [(k, flywheel_rate) for k in coords]
-        if not coords:
-            raise InvalidInputError(
-                f"flywheel_rate limit given, but {model.name!r} declares no motor_coordinates (flywheels); "
-                "leave the flywheel_rate limit out."
-            )
-        for k, v in items:
-            if k not in coords:
-                raise InvalidInputError(
-                    f"flywheel_rate limit for {k!r}: the motors with flywheels of {model.name!r} are "
-                    f"{', '.join(coords)}; name one of them."
-                )
-            val = float(v)
-            if not val > 0:
-                raise InvalidInputError(f"flywheel_rate limit {k} = {v} rad/s must be positive.")
-            rl[names.index(k)] = val
-            flag[names.index(k)] = 1.0
-    return tl, rl, flag
-
 
 class PathFollower(Controller):
     """Gain-scheduled LQR path following of the contact point (see the module docstring).
@@ -496,7 +417,7 @@ class PathFollower(Controller):
             ]
         )
         self._g = np.ascontiguousarray(g)
-        self._source = self._rates_source(model) + "\n" + _KERNEL
+        self._source = motor_rates_source(model) + "\n" + _KERNEL
         self.model = model
         self._py = None
 
@@ -567,29 +488,6 @@ class PathFollower(Controller):
                 out[a, b, m * nr + nr :] = u
         return out
 
-    def _rates_source(self, model: Model) -> str:
-        coords: Mapping[str, str] = getattr(model, "motor_coordinates", {}) or {}
-        if not coords:
-            return _NO_RATES
-        from appell.control.symbolic import law_sources
-
-        cls = type(model)
-
-        def build() -> tuple[list[Any], list[Any], None]:
-            import sympy as sm
-
-            sym = cls.symbolic()
-            snames = [s.name for s in sym.state]
-            n_sigma = len(sym.sigma)
-            exprs: list[Any] = []
-            for inp in cls.input_names:
-                c = coords.get(inp)
-                exprs.append(sym.qdot[snames.index(c) - n_sigma] if c else sm.Integer(0))
-            return exprs, [], None
-
-        src = law_sources(cls, f"motor_rates:{sorted(coords.items())!r}", build)[0]
-        return src.replace("def control(", "def _motor_rates(", 1)
-
     # ------------------------------------------------------------------ the law
     def _bound(self) -> tuple[np.ndarray, str]:
         if self._g is None or self._source is None or self.model is None:
@@ -604,7 +502,7 @@ class PathFollower(Controller):
             ns: dict[str, Any] = {
                 "np": np,
                 "math": math,
-                "njit": _PyJit(),
+                "njit": PyJit(),
                 "_JIT": {},
                 "N_STATES": self.model.n_states,
                 "N_INPUTS": self.model.n_inputs,

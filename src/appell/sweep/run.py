@@ -155,10 +155,10 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
     for i, sc in enumerate(scenarios):
         s = sc.solver
         key = (sc.controller.type, s.method, s.dt, s.t_final, s.rtol, s.atol, sc.fall_angle())
-        groups.setdefault(key, []).append(i)
+        groups.setdefault(key + (_limits_key(sc),), []).append(i)
     band = math.radians(spec.settle_band_deg)
     want_settle = "settle_time" in cols
-    for (ctype, method, dt, t_final, rtol, atol, fall), members in groups.items():
+    for (ctype, method, dt, t_final, rtol, atol, fall, _), members in groups.items():
         built = [scenarios[i].build() for i in members]
         model = built[0][0]
         X0 = np.stack([b[1] for b in built])
@@ -191,6 +191,14 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
         for c in cols:
             cols[c][idx] = got[c]
     return cols
+
+
+def _limits_key(sc: Any) -> str:
+    """What else a batch shares: the actuator limits and the path (one controller per group)."""
+    import json
+
+    lim = sc.limits
+    return json.dumps([lim.torque_Nm, lim.flywheel_rate, sc.path], sort_keys=True, default=str)
 
 
 def _batch_columns(res: Any, band: float, cls: type[Model]) -> dict[str, np.ndarray]:

@@ -130,7 +130,7 @@ def section_fields(model_cls: type[Model]) -> dict[str, tuple[str, ...]]:
         "operating_point": tuple(p.name for p in model_cls.operating_point_parameters),
         "initial": tuple(model_cls.state_names) + tuple(f"{a}_deg" for a in model_cls.angle_states),
         "solver": _SOLVER_FIELDS,
-        "limits": ("fall_angle_deg",) if model_cls.fall is not None else (),
+        "limits": (("fall_angle_deg",) if model_cls.fall is not None else ()) + ("torque_Nm", "flywheel_rate"),
     }
 
 

@@ -1,0 +1,255 @@
+"""Actuators as they are: torque saturation per motor and flywheel speed limits.
+
+A motor's torque is clipped to ``[-M_max, M_max]``; a motor whose flywheel spins at its top
+speed (the rate, relative to the body, of the coordinate the model declares for it in
+``motor_coordinates``, from the kinematic equations ``q' = W(q) sigma``, eq. 19) cannot
+accelerate it further: a torque of the sign of that rate is set to zero. The body may still
+drive the flywheel past the limit (the motor is then back-driven), which is physical.
+
+:class:`Saturated` wraps any controller with a compiled kernel (e.g. the PD law of eq. 67)
+with these limits in its kernel; :class:`~appell.control.pathfollow.PathFollower` applies
+them itself. The model-specific part (which coordinate is which motor's flywheel) is the
+model's ``motor_coordinates`` mapping, e.g. ``{"M_b": "<balancing flywheel angle>", ...}``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from appell.control.base import Controller, ControllerKernel
+from appell.errors import InvalidInputError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from appell.models.base import Model
+
+__all__ = ["PyJit", "Saturated", "limits_arrays", "motor_coordinates", "motor_rates_source"]
+
+NO_RATES = """@njit(**_JIT)
+def _motor_rates(t, x, p, g, u):
+    for i in range(N_INPUTS):
+        u[i] = 0.0
+"""
+
+_WRAPPER = '''
+@njit(**_JIT)
+def control(t, x, p, g, u):
+    """The inner law, then torque saturation and flywheel speed limits; g = (inner g, limits, offset)."""
+    o = int(g[g.shape[0] - 1])
+    _inner_control(t, x, p, g, u)
+    r = np.zeros(N_INPUTS)
+    _motor_rates(t, x, p, g, r)
+    for i in range(N_INPUTS):
+        lim = g[o + i]
+        if u[i] > lim:
+            u[i] = lim
+        if u[i] < -lim:
+            u[i] = -lim
+        if g[o + 2 * N_INPUTS + i] > 0.5:
+            rl = g[o + N_INPUTS + i]
+            if r[i] >= rl and u[i] > 0.0:
+                u[i] = 0.0
+            if r[i] <= -rl and u[i] < 0.0:
+                u[i] = 0.0
+'''
+
+
+class PyJit:
+    """Stand-in for numba's ``njit`` when a kernel source runs as plain Python."""
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        """``njit(f)`` or ``njit(**options)(f)``: the function itself."""
+        if args and callable(args[0]):
+            return args[0]
+        return lambda f: f
+
+
+def motor_coordinates(model: Model) -> Mapping[str, str]:
+    """The model's ``motor_coordinates`` (input name -> coordinate of its flywheel), or ``{}``."""
+    return getattr(model, "motor_coordinates", {}) or {}
+
+
+def limits_arrays(
+    model: Model, torque: Any = None, flywheel_rate: Any = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-input torque limits, flywheel rate limits and flags from user values.
+
+    Parameters
+    ----------
+    model : Model
+    torque : float, sequence or mapping, optional
+        One limit for every motor (N m), one per input, or ``{input name: limit}``.
+    flywheel_rate : float or mapping, optional
+        Top flywheel speed (rad/s) of every motor that declares a flywheel (the model's
+        ``motor_coordinates``), or ``{input name: limit}``.
+
+    Returns
+    -------
+    torque, rate, flag : ndarray, shape (m,)
+        ``inf`` where unlimited; ``flag`` is 1 where a rate limit applies.
+
+    Raises
+    ------
+    InvalidInputError
+        An unknown input name, a non-positive limit, or a rate limit on a motor without a
+        flywheel.
+    """
+    m = model.n_inputs
+    names = tuple(model.input_names)
+    tl = np.full(m, np.inf)
+    if torque is not None:
+        if isinstance(torque, Mapping):
+            for k, v in torque.items():
+                if k not in names:
+                    raise InvalidInputError(
+                        f"torque limit for {k!r}: {model.name!r} has inputs {', '.join(names)}; name one of them."
+                    )
+                tl[names.index(k)] = float(v)
+        elif np.ndim(torque) == 0:
+            tl[:] = float(torque)
+        else:
+            arr = np.asarray(torque, dtype=float).ravel()
+            if arr.shape != (m,):
+                raise InvalidInputError(
+                    f"torque limits have shape {arr.shape}; {model.name!r} needs one value or ({m},) for {names}."
+                )
+            tl[:] = arr
+    if np.any(~(tl > 0)):
+        raise InvalidInputError(f"torque limits {tl.tolist()} N m must be positive; give limits > 0 (or none).")
+    coords = motor_coordinates(model)
+    rl = np.full(m, np.inf)
+    flag = np.zeros(m)
+    if flywheel_rate is not None:
+        if not coords:
+            raise InvalidInputError(
+                f"flywheel_rate limit given, but {model.name!r} declares no motor_coordinates (flywheels); "
+                "leave the flywheel_rate limit out."
+            )
+        items = flywheel_rate.items() if isinstance(flywheel_rate, Mapping) else [(k, flywheel_rate) for k in coords]
+        for k, v in items:
+            if k not in coords:
+                raise InvalidInputError(
+                    f"flywheel_rate limit for {k!r}: the motors with flywheels of {model.name!r} are "
+                    f"{', '.join(coords)}; name one of them."
+                )
+            val = float(v)
+            if not val > 0:
+                raise InvalidInputError(f"flywheel_rate limit {k} = {v} rad/s must be positive; give a top speed > 0.")
+            rl[names.index(k)] = val
+            flag[names.index(k)] = 1.0
+    return tl, rl, flag
+
+
+def motor_rates_source(model: Model) -> str:
+    """Numba source of ``_motor_rates(t, x, p, g, r)``: each motor's flywheel rate (eq. 19)."""
+    coords = motor_coordinates(model)
+    if not coords:
+        return NO_RATES
+    from appell.control.symbolic import law_sources
+
+    cls = type(model)
+
+    def build() -> tuple[list[Any], list[Any], None]:
+        import sympy as sm
+
+        sym = cls.symbolic()
+        snames = [s.name for s in sym.state]
+        n_sigma = len(sym.sigma)
+        exprs: list[Any] = []
+        for inp in cls.input_names:
+            c = coords.get(inp)
+            exprs.append(sym.qdot[snames.index(c) - n_sigma] if c else sm.Integer(0))
+        return exprs, [], None
+
+    src = law_sources(cls, f"motor_rates:{sorted(coords.items())!r}", build)[0]
+    return src.replace("def control(", "def _motor_rates(", 1)
+
+
+class Saturated(Controller):
+    """A compiled controller with torque saturation and flywheel speed limits.
+
+    Parameters
+    ----------
+    inner : Controller
+        Any controller with a compiled kernel (e.g. ``PD()``).
+    torque_limit, flywheel_rate_limit : optional
+        See :func:`limits_arrays`.
+    """
+
+    name = "Saturated"
+
+    def __init__(self, inner: Controller, torque_limit: Any = None, flywheel_rate_limit: Any = None) -> None:
+        self.inner = inner
+        self.torque_limit = torque_limit
+        self.flywheel_rate_limit = flywheel_rate_limit
+        self.model: Model | None = None
+        self.torque_limits = np.zeros(0)
+
+    def bind(self, model: Model) -> Saturated:
+        """Bind the inner law to ``model`` and check the limits against its inputs."""
+        out = Saturated(self.inner.bind(model), self.torque_limit, self.flywheel_rate_limit)
+        out.torque_limits, out.rate_limits, out.rate_flags = limits_arrays(
+            model, self.torque_limit, self.flywheel_rate_limit
+        )
+        out.model = model
+        out.gain_names = tuple(out.inner.gain_names)
+        return out
+
+    def _tail(self) -> np.ndarray:
+        big = 1e300
+        return np.concatenate(
+            [
+                np.where(np.isfinite(self.torque_limits), self.torque_limits, big),
+                np.where(np.isfinite(self.rate_limits), self.rate_limits, big),
+                self.rate_flags,
+            ]
+        )
+
+    def gain_rows(self, values: Any) -> np.ndarray:
+        """The inner law's gain rows with the limits appended (a batch varies the inner gains)."""
+        rows = self.inner.gain_rows(values)
+        tail = np.concatenate([self._tail(), [float(rows.shape[1])]])
+        return np.ascontiguousarray(np.hstack([rows, np.broadcast_to(tail, (rows.shape[0], len(tail)))]))
+
+    def _rates(self, x: np.ndarray) -> np.ndarray:
+        assert self.model is not None
+        names = tuple(self.model.state_names)
+        coords = motor_coordinates(self.model)
+        X = np.asarray(x, dtype=float)
+        f = self.model.rhs(X, np.zeros(X.shape[:-1] + (self.model.n_inputs,)))
+        r = np.zeros(X.shape[:-1] + (self.model.n_inputs,))
+        for i, inp in enumerate(self.model.input_names):
+            if inp in coords:
+                r[..., i] = f[..., names.index(coords[inp])]
+        return r
+
+    def law(self, t: float, x: np.ndarray) -> np.ndarray:
+        """The inner law's inputs at ``(t, x)``, limited."""
+        if self.model is None:
+            raise InvalidInputError("this Saturated controller is not bound: use Saturated(...).bind(model).")
+        u = np.clip(np.asarray(self.inner.law(t, x), dtype=float), -self.torque_limits, self.torque_limits)
+        r = self._rates(x)
+        on = self.rate_flags > 0.5
+        block = on & (((r >= self.rate_limits) & (u > 0)) | ((r <= -self.rate_limits) & (u < 0)))
+        return np.where(block, 0.0, u)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Inputs at ``t = 0`` for the state(s) ``x``."""
+        return self.law(0.0, x)
+
+    def kernel(self) -> ControllerKernel | None:
+        """The inner kernel renamed, the limits appended to its ``g`` (offset in the last entry)."""
+        inner = self.inner.kernel()
+        if inner is None or self.model is None:
+            return None
+        src = inner.source.replace("def control(", "def _inner_control(", 1)
+        g = np.concatenate([inner.gains, self._tail(), [float(len(inner.gains))]])
+        source = motor_rates_source(self.model) + "\n" + src + "\n" + _WRAPPER
+        return ControllerKernel(source, np.ascontiguousarray(g), f"sat-{inner.tag}")
+
+    def describe(self) -> str:
+        """One-line description."""
+        limits = f"torque={self.torque_limit}, flywheel_rate={self.flywheel_rate_limit}"
+        return f"Saturated({self.inner.describe()}, {limits})"
