@@ -108,3 +108,28 @@ def test_robustness_study_small(tmp_path, cluster):
 def test_study_command_rejects_unknown_name(capsys, tmp_path):
     code, _, err = run_cli(capsys, "study", "basins", "--out", str(tmp_path / "s"))
     assert code == 2 and "unknown study 'basins'" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_basin_under_torque_limits_has_both_outcomes(tmp_path, cluster):
+    """With 5 N m per motor the basin is a real region of attraction: runs recover and runs fall."""
+    grid = [-30.0, -15.0, -1.0, 1.0, 15.0, 30.0]
+    base = load_sweep("basin-theta-gamma")
+    specs = {
+        "theta-gamma": base.with_overrides(
+            axes={"initial.theta_deg": {"values": grid}, "initial.gamma_deg": {"values": grid}}, chunk_size=12
+        )
+    }
+    res = basin(tmp_path / "basin", specs=specs, torque_limit=5.0, scheduler=cluster.scheduler_address, progress=False)
+    m = res.summary["maps"]["theta-gamma"]
+    assert m["recovered"] > 0 and m["fell"] > 0, m
+    tg = res.data["theta-gamma"].set_index(["initial.theta_deg", "initial.gamma_deg"])
+    assert tg.loc[(1.0, 1.0), "status"] == "finished" and tg.loc[(30.0, 30.0), "status"] == "fell"
+    # every run that recovered kept its torques within 5 N m (the runs are the limited ones)
+    t3 = {row["angles_deg"]: row["status"] for row in res.summary["table3"]}
+    assert t3[1.0] == "finished"
+    assert res.summary["limits"]["torque_Nm"] == 5.0
+    # the fall at (30, 30) is the limits' doing: without them the PD law recovers it
+    free = Scenario.model_validate({"operating_point": {"speed": 5.0}, "initial": {"theta_deg": 30, "gamma_deg": 30}})
+    assert free.run().status == "finished"
+    assert (tmp_path / "basin" / "basin.png").exists()

@@ -271,9 +271,16 @@ def basin(
     fine: bool = False,
     n: int = 41,
     t_final: float = 20.0,
+    torque_limit: float | None = None,
+    flywheel_rate_limit: float | None = None,
     **options: Any,
 ) -> StudyResult:
     """Basin of attraction of the PD law (72) at v* = 5 m/s over (theta0, gamma0) and (theta0, psi0).
+
+    With ``torque_limit`` (N m per motor) and ``flywheel_rate_limit`` (rad/s) the runs use
+    the actuators as they are (issue #13, :class:`appell.control.limits.Saturated`): the
+    basin is then a real region of attraction, bounded by runs that fall;
+    ``summary["maps"][key]["recovered"]``/``["fell"]`` count both outcomes.
 
     A run is a *success* when it finishes (never reaches the fall angle, stays finite)
     and ends settled: |theta|, |gamma| and |psi| stay within ``settle_band_deg`` from
@@ -303,11 +310,14 @@ def basin(
     """
     out = Path(out)
     specs = specs or basin_specs(fine=fine, n=n, t_final=t_final)
+    limits = {"torque_Nm": torque_limit, "flywheel_rate": flywheel_rate_limit}
+    if torque_limit is not None or flywheel_rate_limit is not None:
+        specs = {key: _with_limits(spec, limits) for key, spec in specs.items()}
     data = {key: _run(spec, out / key, options) for key, spec in specs.items()}
     first = next(iter(specs.values()))
     t3 = _run(table3_spec(first), out / "table3", options)
     data["table3"] = t3
-    summary: dict[str, Any] = {"study": "basin", "maps": {}, "table3": []}
+    summary: dict[str, Any] = {"study": "basin", "maps": {}, "table3": [], "limits": limits}
     for key, df in data.items():
         if key == "table3":
             continue
@@ -316,6 +326,8 @@ def basin(
             "runs": len(df),
             "success_fraction": float(ok.mean()),
             "status": {str(k): int(v) for k, v in df["status"].value_counts().items()},
+            "recovered": int(ok.sum()),
+            "fell": int((df["status"] == "fell").sum()),
         }
     for _, row in t3.iterrows():
         summary["table3"].append(
@@ -326,7 +338,7 @@ def basin(
                 "success": bool(row["status"] == "finished" and not math.isnan(row["settle_time"])),
             }
         )
-    figures = _basin_figure(data, specs, out / "basin")
+    figures = _basin_figure(data, specs, out / "basin", limits if any(v is not None for v in limits.values()) else None)
     _write_summary(out, summary)
     return StudyResult("basin", out, data, figures, summary)
 
@@ -337,7 +349,15 @@ def _outcome_codes(df: Any) -> np.ndarray:
     return np.where(success(df), 0, codes)
 
 
-def _basin_figure(data: dict[str, Any], specs: dict[str, SweepSpec], stem: Path) -> list[Path]:
+def _with_limits(spec: SweepSpec, limits: dict[str, Any]) -> SweepSpec:
+    """The sweep with actuator limits in its base scenario's ``[limits]``."""
+    lim = spec.base.limits.model_copy(update=limits)
+    return spec.with_overrides(base=spec.base.model_copy(update={"limits": lim}))
+
+
+def _basin_figure(
+    data: dict[str, Any], specs: dict[str, SweepSpec], stem: Path, limits: dict[str, Any] | None = None
+) -> list[Path]:
     from matplotlib.colors import ListedColormap
 
     from appell.viz.figures import pyplot, save_figure
@@ -364,8 +384,13 @@ def _basin_figure(data: dict[str, Any], specs: dict[str, SweepSpec], stem: Path)
         ax.set_xlabel(_label(xcol))
         ax.set_ylabel(_label(ycol))
         share = float(success(df).mean())
-        ax.set_title(f"{key}: {100 * share:.1f} % settle (grey: upright, not settled; red: fell)", fontsize=9)
-    fig.suptitle("Basin of attraction of the PD law (72), v* = 5 m/s, 20 s runs; * Table 3 sets (1, 8, 15 deg)")
+        counts = f"{int(success(df).sum())} recover, {int((df['status'] == 'fell').sum())} fall"
+        ax.set_title(f"{key}: {100 * share:.1f} % settle, {counts} (grey: not settled; red: fell)", fontsize=9)
+    title = "Basin of attraction of the PD law (72), v* = 5 m/s; * Table 3 sets (1, 8, 15 deg)"
+    if limits is not None:
+        shown = ", ".join(f"{k} = {v:g}" for k, v in limits.items() if v is not None)
+        title = f"Region of attraction under actuator limits ({shown}): PD law (72), v* = 5 m/s"
+    fig.suptitle(title)
     return save_figure(fig, stem, svg=True)
 
 
