@@ -222,9 +222,13 @@ class Scenario(_Strict):
         table = dict(self.path or {})
         if "route" in table:
             name = table.pop("route")
+            cruise = table.pop("cruise", None)
             if table:
-                raise _SectionError(f"path.{next(iter(table))}", "a route takes no other keys; give route or a path")
-            rt = route(str(name))
+                raise _SectionError(
+                    f"path.{next(iter(table))}",
+                    "a route takes only cruise (m/s) besides its name; give route or a path",
+                )
+            rt = route(str(name), cruise)
             return rt.path, rt.speed, rt
         speed = table.pop("speed", None)
         if speed is None:

@@ -14,6 +14,7 @@ model's ``motor_coordinates`` mapping, e.g. ``{"M_b": "<balancing flywheel angle
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
@@ -28,9 +29,8 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["PyJit", "Saturated", "limits_arrays", "motor_coordinates", "motor_rates_source"]
 
 NO_RATES = """@njit(**_JIT)
-def _motor_rates(t, x, p, g, u):
-    for i in range(N_INPUTS):
-        u[i] = 0.0
+def _motor_rate(t, x, p, k):
+    return 0.0
 """
 
 _WRAPPER = '''
@@ -39,8 +39,6 @@ def control(t, x, p, g, u):
     """The inner law, then torque saturation and flywheel speed limits; g = (inner g, limits, offset)."""
     o = int(g[g.shape[0] - 1])
     _inner_control(t, x, p, g, u)
-    r = np.zeros(N_INPUTS)
-    _motor_rates(t, x, p, g, r)
     for i in range(N_INPUTS):
         lim = g[o + i]
         if u[i] > lim:
@@ -49,9 +47,10 @@ def control(t, x, p, g, u):
             u[i] = -lim
         if g[o + 2 * N_INPUTS + i] > 0.5:
             rl = g[o + N_INPUTS + i]
-            if r[i] >= rl and u[i] > 0.0:
+            r = _motor_rate(t, x, p, i)
+            if r >= rl and u[i] > 0.0:
                 u[i] = 0.0
-            if r[i] <= -rl and u[i] < 0.0:
+            if r <= -rl and u[i] < 0.0:
                 u[i] = 0.0
 '''
 
@@ -143,7 +142,7 @@ def limits_arrays(
 
 
 def motor_rates_source(model: Model) -> str:
-    """Numba source of ``_motor_rates(t, x, p, g, r)``: each motor's flywheel rate (eq. 19)."""
+    """Numba source of ``_motor_rate(t, x, p, k)``: motor ``k``'s flywheel rate (eq. 19), 0 without one."""
     coords = motor_coordinates(model)
     if not coords:
         return NO_RATES
@@ -164,7 +163,16 @@ def motor_rates_source(model: Model) -> str:
         return exprs, [], None
 
     src = law_sources(cls, f"motor_rates:{sorted(coords.items())!r}", build)[0]
-    return src.replace("def control(", "def _motor_rates(", 1)
+    lines = []
+    for line in src.splitlines():
+        m = re.match(r"^    u\[(\d+)\] = (.*)$", line)
+        if m:
+            lines += [f"    if k == {m.group(1)}:", f"        return {m.group(2)}"]
+        elif line.startswith("def control("):
+            lines.append("def _motor_rate(t, x, p, k):")
+        else:
+            lines.append(line)
+    return "\n".join([*lines, "    return 0.0", ""])
 
 
 class Saturated(Controller):

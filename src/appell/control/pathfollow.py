@@ -108,7 +108,7 @@ def control(t, x, p, g, u):
     wt = ft - it
     s_ref = g[o_ts + it] * (1.0 - wt) + g[o_ts + it + 1] * wt
     v_ref = g[o_tv + it] * (1.0 - wt) + g[o_tv + it + 1] * wt
-    # nearest sample in the window around s_ref
+    # nearest sample in the window around s_ref: coarse (every 8th sample), then fine
     j0 = int((s_ref - win) / ds)
     j1 = int((s_ref + win) / ds) + 1
     if j0 < 0:
@@ -117,7 +117,20 @@ def control(t, x, p, g, u):
         j1 = n_s - 1
     jb = j0
     db = 1e300
-    for j in range(j0, j1 + 1):
+    for j in range(j0, j1 + 1, 8):
+        dx = xp - g[o_px + j]
+        dy = yp - g[o_py + j]
+        d = dx * dx + dy * dy
+        if d < db:
+            db = d
+            jb = j
+    f0 = jb - 8
+    f1 = jb + 8
+    if f0 < j0:
+        f0 = j0
+    if f1 > j1:
+        f1 = j1
+    for j in range(f0, f1 + 1):
         dx = xp - g[o_px + j]
         dy = yp - g[o_py + j]
         d = dx * dx + dy * dy
@@ -205,35 +218,35 @@ def control(t, x, p, g, u):
     c10 = wv * (1.0 - wk)
     c11 = wv * wk
     nK = N_INPUTS * nr
-    e = np.empty(nr)
-    for j in range(n_nc):
-        q = nK + j
-        xs = c00 * g[b00 + q] + c01 * g[b01 + q] + c10 * g[b10 + q] + c11 * g[b11 + q]
-        e[j] = x[int(g[o_nc + j])] - xs
-    e[n_nc] = e_psi
-    e[n_nc + 1] = e_y
+    # feed-forward u*, then u -= K e column by column (no scratch arrays)
     for i in range(N_INPUTS):
         q = nK + nr + i
-        ui = c00 * g[b00 + q] + c01 * g[b01 + q] + c10 * g[b10 + q] + c11 * g[b11 + q]
-        for j in range(nr):
+        u[i] = c00 * g[b00 + q] + c01 * g[b01 + q] + c10 * g[b10 + q] + c11 * g[b11 + q]
+    for j in range(nr):
+        if j < n_nc:
+            q = nK + j
+            xs = c00 * g[b00 + q] + c01 * g[b01 + q] + c10 * g[b10 + q] + c11 * g[b11 + q]
+            ej = x[int(g[o_nc + j])] - xs
+        elif j == n_nc:
+            ej = e_psi
+        else:
+            ej = e_y
+        for i in range(N_INPUTS):
             q = i * nr + j
-            kij = c00 * g[b00 + q] + c01 * g[b01 + q] + c10 * g[b10 + q] + c11 * g[b11 + q]
-            ui -= kij * e[j]
-        lim = g[o_lim + i]
-        if ui > lim:
-            ui = lim
-        if ui < -lim:
-            ui = -lim
-        u[i] = ui
-    # flywheel speed limits: no torque that spins a flywheel past its top speed
-    r = np.zeros(N_INPUTS)
-    _motor_rates(t, x, p, g, r)
+            u[i] -= (c00 * g[b00 + q] + c01 * g[b01 + q] + c10 * g[b10 + q] + c11 * g[b11 + q]) * ej
+    # actuator limits: torque saturation; no torque that spins a flywheel past its top speed
     for i in range(N_INPUTS):
+        lim = g[o_lim + i]
+        if u[i] > lim:
+            u[i] = lim
+        if u[i] < -lim:
+            u[i] = -lim
         if g[o_ri + i] > 0.5:
             rl = g[o_rl + i]
-            if r[i] >= rl and u[i] > 0.0:
+            r = _motor_rate(t, x, p, i)
+            if r >= rl and u[i] > 0.0:
                 u[i] = 0.0
-            if r[i] <= -rl and u[i] < 0.0:
+            if r <= -rl and u[i] < 0.0:
                 u[i] = 0.0
 '''
 
@@ -281,7 +294,7 @@ class PathFollower(Controller):
         window: float = 1.5,
         spacing: float = 0.02,
         lateral_speed: float = 0.3,
-        t_pad: float = 5.0,
+        t_pad: float = 15.0,
         preview: float = 0.3,
     ) -> None:
         self.path = path
@@ -417,6 +430,8 @@ class PathFollower(Controller):
             ]
         )
         self._g = np.ascontiguousarray(g)
+        self._limit_offset = HEADER + len(nc)
+        self.gain_names = tuple(f"torque_max_{n}" for n in model.input_names)
         self._source = motor_rates_source(model) + "\n" + _KERNEL
         self.model = model
         self._py = None
@@ -521,6 +536,27 @@ class PathFollower(Controller):
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Inputs at ``t = 0`` for the state(s) ``x``."""
         return self.law(0.0, x)
+
+    def gain_rows(self, values: Any) -> np.ndarray:
+        """Full ``g`` rows for a batch whose runs differ in their torque limits (N m per input).
+
+        The run-time gains of this controller are the torque limits ``torque_max_<input>``
+        (``inf`` for none); the path, the schedule and the gain tables are shared.
+        """
+        g, _ = self._bound()
+        arr = np.asarray(values, dtype=float)
+        if arr.ndim == 1:
+            arr = arr[None, :]
+        m = len(self.gain_names)
+        if arr.ndim != 2 or arr.shape[1] != m or np.any(~(arr > 0)):
+            raise InvalidInputError(
+                f"gains for PathFollower are torque limits of shape (N, {m}) ({', '.join(self.gain_names)}), "
+                f"all > 0; got shape {np.shape(values)}."
+            )
+        rows = np.repeat(g[None, :], arr.shape[0], axis=0)
+        o = self._limit_offset
+        rows[:, o : o + m] = np.where(np.isfinite(arr), arr, 1e300)
+        return np.ascontiguousarray(rows)
 
     def kernel(self) -> ControllerKernel:
         """The compiled form, which the solvers inline (:class:`ControllerKernel`)."""

@@ -299,12 +299,32 @@ def _build(name: str, description: str, table: Mapping[str, Any]) -> Route:
     return Route(name, description, path, speed, gates, dict(table))
 
 
-def route(name: str) -> Route:
-    """The shipped route called ``name`` (see :data:`ROUTES`)."""
+def route(name: str, cruise: float | None = None) -> Route:
+    """The shipped route called ``name`` (see :data:`ROUTES`).
+
+    Parameters
+    ----------
+    name : str
+    cruise : float, optional
+        Another cruise speed (m/s): the profile's cruise speed, and its start and end speeds
+        where they equal the cruise speed (a flying start), are replaced.
+    """
     if name not in ROUTES:
         raise PathError(f"unknown route {name!r}; the shipped routes are {', '.join(ROUTES)}.")
     entry = ROUTES[name]
-    return _build(name, entry["description"], entry["table"])
+    table = entry["table"]
+    if cruise is not None:
+        v = float(cruise)
+        if not (math.isfinite(v) and v > 0):
+            raise PathError(f"route {name!r}: cruise = {cruise!r} m/s must be a positive speed.")
+        speed = dict(table.get("speed", {}))
+        old = speed.get("cruise")
+        for key in ("v_start", "v_end"):
+            if key in speed and speed[key] == old:
+                speed[key] = v
+        speed["cruise"] = v
+        table = {**table, "speed": speed}
+    return _build(name, entry["description"], table)
 
 
 def _crosses(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:

@@ -1,0 +1,127 @@
+"""Cost of the compiled path follower: a 20 s lane change against a 20 s PD run, and a Dask sweep.
+
+* one 20 s run of the scaled ISO 3888-1 lane change with
+  :class:`appell.control.PathFollower` (RK4, dt = 1e-3, warm: compiled and designed
+  beforehand), beside one 20 s run of the PD law (72) from Table 3 set 2 (target: the path
+  follower costs no more than 1.5x the PD run; reported, not asserted); best of ``--repeat``;
+* ``--sweep N``: a lane-change sweep of about N runs over (speed, torque limit, offset) on a
+  local Dask cluster (:func:`appell.maneuver.studies.lane_change_sweep`), wall time and
+  success fraction.
+
+Run from the repository root::
+
+    PYTHONPATH=src python3 benchmarks/bench_pathfollow.py              # the 1.5x check
+    PYTHONPATH=src python3 benchmarks/bench_pathfollow.py --sweep 1000 # and the 1,000-run sweep
+
+Results: ``benchmarks/results/pathfollow.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SRC = ROOT / "src"
+if str(SRC) not in sys.path:
+    sys.path.insert(0, str(SRC))
+
+
+def _best(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--sweep", type=int, default=0, help="also run a lane-change sweep of about this many runs")
+    ap.add_argument("--workers", type=int, default=None)
+    args = ap.parse_args()
+
+    from appell.control import PD
+    from appell.control.pathfollow import PathFollower, start_state
+    from appell.maneuver import route
+    from appell.models.unicycle import Unicycle
+    from appell.simulate import simulate
+
+    model = Unicycle()
+    rt = route("iso_lane_change")
+    t0 = time.perf_counter()
+    ctrl = PathFollower(rt.path, rt.speed, torque_limit=5.0, flywheel_rate_limit=300.0).bind(model)
+    design = time.perf_counter() - t0
+    x_path = start_state(model, rt.path, rt.speed.v_start)
+    x_pd = model.initial_state(speed=5.0, theta=math.radians(8), gamma=math.radians(8), psi=math.radians(8))
+    pd = PD().bind(model)
+    sol = simulate(model, x_path, 20.0, 1e-3, controller=ctrl)  # warm-up (compile)
+    simulate(model, x_pd, 20.0, 1e-3, controller=pd)
+    t_path = _best(lambda: simulate(model, x_path, 20.0, 1e-3, controller=ctrl), args.repeat)
+    t_pd = _best(lambda: simulate(model, x_pd, 20.0, 1e-3, controller=pd), args.repeat)
+    result = {
+        "machine": platform.platform(),
+        "python": sys.version.split()[0],
+        "commit": subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip(),
+        "design_s": design,
+        "path_20s_run_s": t_path,
+        "pd_20s_run_s": t_pd,
+        "ratio": t_path / t_pd,
+        "target_ratio": 1.5,
+        "path_status": sol.status,
+    }
+    print(f"design (trims, LQR tables): {design:.2f} s")
+    print(
+        f"20 s lane change, path follower: {t_path * 1e3:.1f} ms; 20 s PD run: {t_pd * 1e3:.1f} ms; "
+        f"ratio {t_path / t_pd:.2f} (target <= 1.5)"
+    )
+    if args.sweep:
+        from appell.maneuver.studies import lane_change_sweep
+
+        n_side = max(2, round(args.sweep ** (1 / 3)))
+        speeds = np.linspace(2.0, 4.5, n_side)
+        limits = np.linspace(1.0, 8.0, n_side)
+        offsets = np.linspace(-0.05, 0.05, max(1, args.sweep // (n_side * n_side)))
+        t = time.perf_counter()
+        with tempfile.TemporaryDirectory() as tmp:
+            from appell.sweep import local_cluster
+
+            with local_cluster(args.workers) as cluster:
+                t_start = time.perf_counter() - t
+                t = time.perf_counter()
+                df = lane_change_sweep(tmp, speeds, limits, offsets, scheduler=cluster.scheduler_address)
+                wall = time.perf_counter() - t
+                out_fig = ROOT / "benchmarks" / "results" / "lane_change_sweep.png"
+                (Path(tmp) / "lane_change.png").replace(out_fig)
+        result["sweep"] = {
+            "runs": len(df),
+            "wall_s": wall,
+            "cluster_start_s": t_start,
+            "success_fraction": float(df["success"].mean()),
+            "status": {str(k): int(v) for k, v in df["status"].value_counts().items()},
+            "speeds": speeds.tolist(),
+            "torque_limits": limits.tolist(),
+            "offsets": offsets.tolist(),
+        }
+        print(
+            f"sweep: {len(df)} runs in {wall:.1f} s (cluster start {t_start:.1f} s), "
+            f"success {100 * df['success'].mean():.1f} %"
+        )
+    out = ROOT / "benchmarks" / "results" / "pathfollow.json"
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"written {out}")
+
+
+if __name__ == "__main__":
+    main()
