@@ -246,7 +246,13 @@ def simulate(
         if animate or sc.output.animate:
             from appell.viz.animation import write_html
 
-            write_html(sol, stage / f"{name}.html")
+            decorations: list[Any] = []
+            if sc.path is not None:
+                from appell.maneuver.routes import route_decorations
+
+                path, _, rt = sc.reference()
+                decorations = route_decorations(path, rt)
+            write_html(sol, stage / f"{name}.html", decorations=decorations)
         progress.update(task, description=f"done: {name}")
     summary = sol.summary()
     console.print(f"status: [bold]{summary['status']}[/bold] — {summary['message']}")

@@ -25,7 +25,7 @@ from appell.maneuver.paths import (
     path_from_dict,
     speed_profile_from_dict,
 )
-from appell.maneuver.routes import ROUTES, Gate, Route, gates_passed, route
+from appell.maneuver.routes import ROUTES, Gate, Route, gates_passed, route, route_decorations
 from appell.maneuver.trim import (
     Trim,
     TrimFamily,
@@ -66,6 +66,7 @@ __all__ = [
     "reduced_linearization",
     "reduced_state_names",
     "route",
+    "route_decorations",
     "saturation_fractions",
     "speed_profile_from_dict",
     "steady_turn",

@@ -71,6 +71,7 @@ __all__ = [
     "gates_passed",
     "iso_lane_change",
     "route",
+    "route_decorations",
     "s_curve",
 ]
 
@@ -374,3 +375,19 @@ def gates_passed(
         raise PathError("gates_passed got a non-finite trajectory sample; give finite coordinates (m).")
     P = np.stack([X, Y], axis=-1)
     return [_crosses(P[:-1], P[1:], np.array(g.left), np.array(g.right)) for g in route.gates]
+
+
+def route_decorations(path: Path, route: Route | None = None, spacing: float = 0.05) -> list[Any]:
+    """Viewer decorations of a reference: the path as a polyline, a route's cones as markers.
+
+    Returns :class:`appell.models.geometry.Decoration` objects in ``F0`` (on the ground,
+    ``z = 0``) for :func:`appell.viz.animation.write_html` (``decorations=``).
+    """
+    from appell.models.geometry import Decoration
+
+    _, x, y = path.sample(spacing)
+    out = [Decoration("reference path", "polyline", np.stack([x, y, np.zeros_like(x)], axis=-1), color="#2a7ab0")]
+    if route is not None and route.gates:
+        c = route.cones
+        out.append(Decoration("cones", "markers", np.column_stack([c, np.zeros(len(c))]), color="#ff7f0e", size=0.03))
+    return out

@@ -48,6 +48,7 @@ __all__ = [
     "Body",
     "Box",
     "Cylinder",
+    "Decoration",
     "Pose",
     "PoseFunction",
     "Primitive",
@@ -657,6 +658,58 @@ class TracedPoint:
         object.__setattr__(self, "color", _color(self.color, f"TracedPoint {self.name!r}"))
 
 
+_DECORATION_KINDS = ("polyline", "markers")
+
+
+@dataclass(frozen=True)
+class Decoration:
+    """A static drawing in world coordinates: a polyline (a reference path) or markers (cones).
+
+    Parameters
+    ----------
+    name : str
+    kind : {"polyline", "markers"}
+        A line through the points, or a small upright cone at each point.
+    points : array_like, shape (K, 3)
+        Points in ``F0`` (m).
+    color : str
+        CSS colour.
+    size : float
+        Marker radius (m); markers are three radii tall.
+    """
+
+    name: str
+    kind: str
+    points: Any
+    color: str = "#444444"
+    size: float = 0.03
+
+    def __post_init__(self) -> None:
+        if self.kind not in _DECORATION_KINDS:
+            raise InvalidInputError(
+                f"Decoration {self.name!r}: kind={self.kind!r} is not one of {', '.join(_DECORATION_KINDS)}."
+            )
+        pts = np.asarray(self.points, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)) or len(pts) < 1:
+            raise InvalidInputError(
+                f"Decoration {self.name!r}: points have shape {pts.shape}; give finite (K, 3) world coordinates (m)."
+            )
+        object.__setattr__(self, "points", pts)
+        object.__setattr__(self, "color", _color(self.color, f"Decoration {self.name!r}"))
+        if not (math.isfinite(float(self.size)) and float(self.size) > 0):
+            raise InvalidInputError(f"Decoration {self.name!r}: size={self.size!r} must be a positive length (m).")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (points flattened)."""
+        return {
+            "name": self.name,
+            "kind": self.kind,
+            "points": [float(v) for v in np.asarray(self.points).ravel()],
+            "color": self.color,
+            "size": float(self.size),
+        }
+
+
 @dataclass(frozen=True)
 class Scene:
     """Everything the viewer draws of a model: bodies, how they move, traced points, ground.
@@ -687,6 +740,8 @@ class Scene:
     follow: str = ""
     #: free-form notes for the page (e.g. what the colours mean)
     caption: str = field(default="")
+    #: static drawings in world coordinates (a reference path, cones), see :class:`Decoration`
+    decorations: tuple[Decoration, ...] = ()
 
     def __post_init__(self) -> None:
         bodies = tuple(self.bodies)
@@ -720,6 +775,17 @@ class Scene:
         object.__setattr__(self, "state_names", states)
         object.__setattr__(self, "traced", traced)
         object.__setattr__(self, "follow", follow)
+        decorations = tuple(self.decorations)
+        for d in decorations:
+            if not isinstance(d, Decoration):
+                raise InvalidInputError(f"Scene: {d!r} is not a Decoration.")
+        object.__setattr__(self, "decorations", decorations)
+
+    def with_decorations(self, *decorations: Decoration) -> Scene:
+        """This scene with more static decorations (path, cones) drawn."""
+        import dataclasses
+
+        return dataclasses.replace(self, decorations=(*self.decorations, *decorations))
 
     @property
     def body_names(self) -> tuple[str, ...]:
@@ -831,4 +897,5 @@ class Scene:
             "ground": self.ground,
             "follow": self.follow,
             "caption": self.caption,
+            "decorations": [d.to_dict() for d in self.decorations],
         }

@@ -542,6 +542,7 @@ def write_html(
     scene: Scene | None = None,
     params: Mapping[str, float] | None = None,
     fps: float = 60,
+    decorations: Any = (),
 ) -> Path:
     """Write a self-contained, offline 3D animation of a run as one HTML file.
 
@@ -570,6 +571,9 @@ def write_html(
         Parameter overrides to draw with; default the run's ``meta["params"]``.
     fps : float
         Frames per second of simulated time, in [1, 240]; the run is resampled to it.
+    decorations : sequence of Decoration
+        Static drawings added to the scene (e.g. a reference path and its cones,
+        :func:`appell.maneuver.route_decorations`).
 
     Returns
     -------
@@ -584,6 +588,10 @@ def write_html(
     """
     fps = _check_fps(fps, "html")
     clip = _prepare(solution, model=model, scene=scene, params=params, fps=fps)
+    if decorations:
+        import dataclasses
+
+        clip = dataclasses.replace(clip, scene=clip.scene.with_decorations(*decorations))
     data = _viewer_data(clip)
     data["fps"] = fps
     payload = json.dumps(data, separators=(",", ":"), allow_nan=False, ensure_ascii=False)

@@ -191,6 +191,36 @@ function buildScene() {
     return geom;
   });
 
+  // static decorations in world coordinates: reference paths (lines) and cones (markers)
+  for (const d of S.decorations || []) {
+    const K = d.points.length / 3;
+    if (d.kind === 'polyline') {
+      const geom = new THREE.BufferGeometry();
+      const pos = new Float32Array(3 * K);
+      for (let k = 0; k < K; k++) {
+        pos[3 * k] = d.points[3 * k];
+        pos[3 * k + 1] = d.points[3 * k + 1];
+        pos[3 * k + 2] = Math.max(d.points[3 * k + 2], groundZ + 0.003);
+      }
+      geom.setAttribute('position', new THREE.BufferAttribute(pos, 3));
+      const line = new THREE.Line(geom, new THREE.LineDashedMaterial({ color: d.color, dashSize: 0.1, gapSize: 0.05 }));
+      line.computeLineDistances();
+      line.frustumCulled = false;
+      line.name = d.name;
+      scene.add(line);
+    } else {
+      const cone = new THREE.ConeGeometry(d.size, 3 * d.size, 16);
+      const mat = new THREE.MeshStandardMaterial({ color: d.color });
+      for (let k = 0; k < K; k++) {
+        const mesh = new THREE.Mesh(cone, mat);
+        mesh.rotation.x = Math.PI / 2; // three.js cones point along +y; ours stand on the ground (+z)
+        mesh.position.set(d.points[3 * k], d.points[3 * k + 1], Math.max(d.points[3 * k + 2], groundZ) + 1.5 * d.size);
+        mesh.name = d.name;
+        scene.add(mesh);
+      }
+    }
+  }
+
   // bodies: one group per body (origin and axes = its pose), one mesh per primitive
   const groups = S.bodies.map((body) => {
     const g = new THREE.Group();
