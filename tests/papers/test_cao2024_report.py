@@ -66,7 +66,12 @@ def test_report_writes_html_and_every_figure(report_dir):
         "closed-loop",
         "table3",
         "animations",
+        "maneuvering",
     ]
+    # the maneuvering section: every shipped path scenario, figure and lane-change animation
+    for name in ("lane-change", "figure-eight", "clothoid-entry", "delivery"):
+        assert f"<td>{name}</td><td>finished</td>" in html, name
+    assert (report_dir / "maneuvering.png").exists() and (report_dir / "lane_change.html").exists()
 
 
 @pytest.mark.slow

@@ -189,7 +189,12 @@ def control(t, x, p, g, u):
     e_psi = ps - hh
     e_psi = e_psi - 2.0 * np.pi * np.floor((e_psi + np.pi) / (2.0 * np.pi))
     # speed command with the along-track error
-    v_c = v_ref - k_s * (s - s_ref)
+    dv = -k_s * (s - s_ref)
+    if dv > g[15]:
+        dv = g[15]
+    if dv < -g[15]:
+        dv = -g[15]
+    v_c = v_ref + dv
     # bilinear weights in (v, kappa)
     iv = 0
     while iv < n_v - 2 and v_c > g[o_vg + iv + 1]:
@@ -277,6 +282,12 @@ class PathFollower(Controller):
         Arc-length spacing of the sampled path (m).
     lateral_speed : float
         Below this speed (m/s) the gains leave the lateral offset out.
+    t_pad : float
+        Time after the speed profile's end the reference covers (s; the path continues straight).
+    preview : float
+        Curvature preview time of the schedule (s).
+    max_speed_correction : float
+        Largest change of the speed command by the along-track error (m/s).
     """
 
     name = "PathFollower"
@@ -296,6 +307,7 @@ class PathFollower(Controller):
         lateral_speed: float = 0.3,
         t_pad: float = 15.0,
         preview: float = 0.3,
+        max_speed_correction: float = 0.3,
     ) -> None:
         self.path = path
         self.speed = speed
@@ -309,6 +321,7 @@ class PathFollower(Controller):
         self.lateral_speed = float(lateral_speed)
         self.t_pad = float(t_pad)
         self.preview = float(preview)
+        self.max_speed_correction = float(max_speed_correction)
         self.model: Model | None = None
         self._g: np.ndarray | None = None
         self._source: str | None = None
@@ -332,6 +345,7 @@ class PathFollower(Controller):
             lateral_speed=self.lateral_speed,
             t_pad=self.t_pad,
             preview=self.preview,
+            max_speed_correction=self.max_speed_correction,
         )
         out._design(model)
         return out
@@ -393,7 +407,7 @@ class PathFollower(Controller):
         tables = self._gain_tables(model, spec, nc, v_grid, k_grid)
         i_R = list(model.params).index(spec.wheel_radius)
         header = np.zeros(HEADER)
-        header[:15] = [
+        header[:16] = [
             n_s,
             ds,
             len(tt),
@@ -409,6 +423,7 @@ class PathFollower(Controller):
             names.index(spec.position[1]),
             i_R,
             self.preview,
+            self.max_speed_correction,
         ]
         big = 1e300
         g = np.concatenate(

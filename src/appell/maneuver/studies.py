@@ -173,7 +173,7 @@ def lane_change_figure(df: Any, stem: str | Path) -> list[Path]:
     ax.set_ylabel("torque limit per motor (N m)")
     n_off = df["offset"].nunique()
     ax.set_title(
-        f"ISO 3888-1 lane change (scaled), path-following LQR: {len(df)} runs, "
+        f"ISO 3888-1 lane change (scaled), path-following LQR\n{len(df)} runs, "
         f"{n_off} offset(s) per cell; x: a run fell",
         fontsize=9,
     )

@@ -79,7 +79,7 @@ def report_part(*, model: str = "unicycle", animations: bool = True) -> ReportPa
         title=TITLE,
         heading=HEADING,
         intro=INTRO,
-        steps=8 + (3 if animations else 0),
+        steps=12 + (3 if animations else 0),
         build=lambda out, progress: sections(out, progress, animations=animations),
     )
 
@@ -93,7 +93,7 @@ def sections(out: Path, progress: ReportProgress | None = None, *, animations: b
         Folder for the figures (``fig3_root_locus.png`` ... ``fig7_flywheels.svg``), the
         root-locus CSVs, the Table 3 runs (CSV, NPZ) and their animations (HTML).
     progress : ReportProgress, optional
-        Told about each of the 8 steps (11 with animations).
+        Told about each of the 12 steps (15 with animations).
     animations : bool
         Write and embed the 3D animation of each Table 3 run.
 
@@ -369,3 +369,8 @@ def sections(out: Path, progress: ReportProgress | None = None, *, animations: b
             )
             progress.advance()
         yield Section("animations", "3D animations of the Table 3 runs", children=anims)
+
+    # ---- beyond the paper: path following with the actuators as they are (issue #13)
+    from appell.maneuver.report import maneuvering_section
+
+    yield maneuvering_section(out, progress, animations=animations)
