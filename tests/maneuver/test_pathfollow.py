@@ -133,3 +133,16 @@ def test_control_layer_has_no_model_names():
     src = (FsPath(__file__).parents[2] / "src/appell/control/pathfollow.py").read_text()
     for word in ("Unicycle", "theta", "gamma", "TABLE_2", '"R"', "alpha", "beta"):
         assert not re.search(rf"\b{re.escape(word)}\b" if word[0].isalpha() else re.escape(word), src), word
+
+
+@pytest.mark.slow
+def test_clothoid_entry_finishes(model):
+    sol, metrics = follow(model, "clothoid_entry", torque_limit=LIMIT, flywheel_rate_limit=300.0)
+    assert sol.status == "finished"
+    assert np.max(np.abs(sol.u)) <= LIMIT + 1e-12
+    assert metrics["max_cross_track"] < 0.5
+    # in the steady turn the lean is that of the trim (about 15 degrees into the turn)
+    end = route("clothoid_entry").speed.duration  # then the run-out continues straight
+    late = (sol.t > end - 3.0) & (sol.t < end - 0.5)
+    theta = sol.x[late, model.state_names.index("theta")]
+    assert np.degrees(np.mean(theta)) == pytest.approx(-15.0, abs=2.0)
