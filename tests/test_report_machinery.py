@@ -31,8 +31,12 @@ def test_shipped_files_come_from_the_paper_packages():
     scenarios, sweeps = shipped_files("scenarios"), shipped_files("sweeps")
     assert {"table3-set1", "table3-set2", "table3-set3"} <= set(scenarios)
     assert {"basin-theta-gamma", "basin-theta-psi", "robustness", "stability-map"} <= set(sweeps)
-    for path in [*scenarios.values(), *sweeps.values()]:
-        assert path.parent.parent == SRC / "papers" / "cao2024", path
+    # the path scenarios of issue #13 are appell's own (appell/scenarios/), the rest the paper's
+    own = {"lane-change", "figure-eight", "clothoid-entry", "delivery"}
+    assert own <= set(scenarios)
+    for name, path in [*scenarios.items(), *sweeps.items()]:
+        where = SRC / "scenarios" if name in own else SRC / "papers" / "cao2024" / path.parent.name
+        assert path.parent == where, path
         assert 'name = "unicycle"' in path.read_text(), path
 
 
