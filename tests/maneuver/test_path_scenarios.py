@@ -104,3 +104,18 @@ def test_lane_change_scenario_reports_metrics():
     assert set(act["saturation_fraction"]) == {"M_w", "M_b", "M_s"}
     assert set(act["peak_flywheel_rate"]) == {"M_b", "M_s"}
     assert np.max(np.abs(sol.u)) <= 5.0 + 1e-12
+
+
+@pytest.mark.slow
+def test_cli_simulate_with_a_path_section(tmp_path, capsys):
+    from appell.cli import main
+
+    try:
+        main(["simulate", "lane-change", "--out", str(tmp_path), "--animate"])
+    except SystemExit as exc:
+        assert exc.code in (0, None)
+    text = capsys.readouterr().out
+    assert "gates passed: 6 of 6" in text and "time at the torque limit" in text
+    page = (tmp_path / "lane-change.html").read_text()
+    assert '"name":"cones","kind":"markers"' in page
+    assert (tmp_path / "lane-change.npz").exists()
