@@ -269,7 +269,7 @@ class Scenario(_Strict):
 
             path, speed, _ = self.reference()
             c = self.controller
-            options = {
+            options: dict[str, Any] = {
                 k: v
                 for k, v in (("preview", c.preview), ("speed_gain", c.speed_gain), ("input_weight", c.input_weight))
                 if v is not None

@@ -194,6 +194,8 @@ class Saturated(Controller):
         self.flywheel_rate_limit = flywheel_rate_limit
         self.model: Model | None = None
         self.torque_limits = np.zeros(0)
+        self.rate_limits = np.zeros(0)
+        self.rate_flags = np.zeros(0)
 
     def bind(self, model: Model) -> Saturated:
         """Bind the inner law to ``model`` and check the limits against its inputs."""

@@ -91,7 +91,7 @@ def follow(
     if rt is not None:
         path, speed = rt.path, rt.speed
     else:
-        path, speed = reference  # type: ignore[misc]
+        path, speed = reference  # type: ignore[misc,assignment,str-unpack]
     ctrl = controller or follower_for(
         model, path, speed, torque_limit=torque_limit, flywheel_rate_limit=flywheel_rate_limit, **options
     )
