@@ -34,7 +34,14 @@ def test_shipped_files_come_from_the_paper_packages():
     assert {"basin-theta-gamma", "basin-theta-psi", "robustness", "stability-map"} <= set(sweeps)
     assert {"whipple-self-stable", "whipple-weave", "whipple-capsize"} <= set(scenarios)
     assert "self-stable-range" in sweeps
-    for path in [*scenarios.values(), *sweeps.values()]:
+    # the path scenarios of issue #13 are appell's own (appell/scenarios/), the rest a paper's
+    own = {"lane-change", "figure-eight", "clothoid-entry", "delivery"}
+    assert own <= set(scenarios)
+    for name, path in [*scenarios.items(), *sweeps.items()]:
+        if name in own:
+            assert path.parent == SRC / "scenarios", path
+            assert 'name = "unicycle"' in path.read_text(), path
+            continue
         key = path.parent.parent.name
         assert path.parent.parent == SRC / "papers" / key and key in PAPERS, path
         (model,) = PAPERS[key].models

@@ -11,6 +11,8 @@
 
 from __future__ import annotations
 
+from appell.maneuver.follow import follow, follower_for
+from appell.maneuver.metrics import closure_error, path_metrics, saturation_fractions
 from appell.maneuver.paths import (
     Arc,
     Clothoid,
@@ -23,7 +25,7 @@ from appell.maneuver.paths import (
     path_from_dict,
     speed_profile_from_dict,
 )
-from appell.maneuver.routes import ROUTES, Gate, Route, gates_passed, route
+from appell.maneuver.routes import ROUTES, Gate, Route, gates_passed, route, route_decorations
 from appell.maneuver.trim import (
     Trim,
     TrimFamily,
@@ -52,14 +54,20 @@ __all__ = [
     "TrimFamily",
     "TurnSpec",
     "Waypoints",
+    "closure_error",
     "contact_point",
+    "follow",
+    "follower_for",
     "frenet",
     "gates_passed",
     "lean_figure",
     "path_from_dict",
+    "path_metrics",
     "reduced_linearization",
     "reduced_state_names",
     "route",
+    "route_decorations",
+    "saturation_fractions",
     "speed_profile_from_dict",
     "steady_turn",
     "trim_family",

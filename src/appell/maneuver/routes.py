@@ -71,6 +71,7 @@ __all__ = [
     "gates_passed",
     "iso_lane_change",
     "route",
+    "route_decorations",
     "s_curve",
 ]
 
@@ -299,12 +300,32 @@ def _build(name: str, description: str, table: Mapping[str, Any]) -> Route:
     return Route(name, description, path, speed, gates, dict(table))
 
 
-def route(name: str) -> Route:
-    """The shipped route called ``name`` (see :data:`ROUTES`)."""
+def route(name: str, cruise: float | None = None) -> Route:
+    """The shipped route called ``name`` (see :data:`ROUTES`).
+
+    Parameters
+    ----------
+    name : str
+    cruise : float, optional
+        Another cruise speed (m/s): the profile's cruise speed, and its start and end speeds
+        where they equal the cruise speed (a flying start), are replaced.
+    """
     if name not in ROUTES:
         raise PathError(f"unknown route {name!r}; the shipped routes are {', '.join(ROUTES)}.")
     entry = ROUTES[name]
-    return _build(name, entry["description"], entry["table"])
+    table = entry["table"]
+    if cruise is not None:
+        v = float(cruise)
+        if not (math.isfinite(v) and v > 0):
+            raise PathError(f"route {name!r}: cruise = {cruise!r} m/s must be a positive speed.")
+        speed = dict(table.get("speed", {}))
+        old = speed.get("cruise")
+        for key in ("v_start", "v_end"):
+            if key in speed and speed[key] == old:
+                speed[key] = v
+        speed["cruise"] = v
+        table = {**table, "speed": speed}
+    return _build(name, entry["description"], table)
 
 
 def _crosses(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:
@@ -354,3 +375,19 @@ def gates_passed(
         raise PathError("gates_passed got a non-finite trajectory sample; give finite coordinates (m).")
     P = np.stack([X, Y], axis=-1)
     return [_crosses(P[:-1], P[1:], np.array(g.left), np.array(g.right)) for g in route.gates]
+
+
+def route_decorations(path: Path, route: Route | None = None, spacing: float = 0.05) -> list[Any]:
+    """Viewer decorations of a reference: the path as a polyline, a route's cones as markers.
+
+    Returns :class:`appell.models.geometry.Decoration` objects in ``F0`` (on the ground,
+    ``z = 0``) for :func:`appell.viz.animation.write_html` (``decorations=``).
+    """
+    from appell.models.geometry import Decoration
+
+    _, x, y = path.sample(spacing)
+    out = [Decoration("reference path", "polyline", np.stack([x, y, np.zeros_like(x)], axis=-1), color="#2a7ab0")]
+    if route is not None and route.gates:
+        c = route.cones
+        out.append(Decoration("cones", "markers", np.column_stack([c, np.zeros(len(c))]), color="#ff7f0e", size=0.03))
+    return out

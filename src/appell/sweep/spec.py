@@ -146,7 +146,7 @@ def section_fields(model_cls: type[Model]) -> dict[str, tuple[str, ...]]:
         "initial": initial_states(model_cls)
         + tuple(f"{a}_deg" for a in initial_states(model_cls) if a in model_cls.angle_states),
         "solver": _SOLVER_FIELDS,
-        "limits": ("fall_angle_deg",) if model_cls.fall is not None else (),
+        "limits": (("fall_angle_deg",) if model_cls.fall is not None else ()) + ("torque_Nm", "flywheel_rate"),
     }
 
 
