@@ -717,19 +717,18 @@ def sweep_client(scheduler: str | None = None, n_workers: int | None = None, cli
 
 
 def _progress(progress: Any, spec: SweepSpec) -> Any:
+    """A rich bar on a terminal, plain periodic lines when the output is piped, or nothing."""
     from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+    from appell.progress import make_progress
+
+    if progress is False:
+        return make_progress(None)
     console = progress if isinstance(progress, Console) else Console(stderr=True)
-    label = "fell/non-finite" if spec.kind == "simulate" else "tilt-unstable"
-    return Progress(
+    label = "fell/non-finite" if spec.kind == "simulate" else "unstable"
+    return make_progress(
+        console,
         TextColumn("[bold]{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
@@ -738,8 +737,6 @@ def _progress(progress: Any, spec: SweepSpec) -> Any:
         TimeElapsedColumn(),
         TextColumn("ETA"),
         TimeRemainingColumn(),
-        console=console,
-        disable=progress is False,
     )
 
 
