@@ -72,6 +72,48 @@ def test_eigenvalues_match_benchmark(bike):
         assert np.max(np.abs(ev[k] - ref)) < 1e-8, v
 
 
+#: Meijaard et al. (2007), Table 2: the benchmark's printed eigenvalues (14 decimals).
+#: Weave pair (Re, Im) at v = 1 ... 10 m/s and the real capsize and castering roots at v = 0 ... 10.
+TABLE2_WEAVE = {
+    1: (3.52696170990070, 0.80774027519930),
+    2: (2.68234517512745, 1.68066296590675),
+    3: (1.70675605663975, 2.31582447384325),
+    4: (0.41325331521125, 3.07910818603206),
+    5: (-0.77534188219585, 4.46486771378823),
+    6: (-1.52644486584142, 5.87673060598709),
+    7: (-2.13875644258362, 7.19525913329805),
+    8: (-2.69348683581097, 8.46037971396931),
+    9: (-3.21675402252485, 9.69377351531791),
+    10: (-3.72016840437287, 10.90681139476287),
+}
+TABLE2_REAL = {
+    1: (-3.13423125066578, -7.11008014637442),
+    2: (-3.07158645641514, -8.67387984831735),
+    3: (-2.63366137253667, -10.35101467245920),
+    4: (-1.42944427361326, -12.15861426576447),
+    5: (-0.32286642900409, -14.07838969279822),
+    6: (-0.00406690076970, -16.08537123098026),
+    7: (0.10268170574766, -18.15788466125262),
+    8: (0.14327879765713, -20.27940894394569),
+    9: (0.15790184030917, -22.43788559040858),
+    10: (0.16105338653172, -24.62459635017404),
+}
+#: At rest the four roots are real: +-3.13164324790656 and +-5.53094371765393.
+TABLE2_REST = (-5.53094371765393, -3.13164324790656, 3.13164324790656, 5.53094371765393)
+
+
+def test_eigenvalues_match_table_2(bike):
+    """The engine's lean/steer eigenvalues equal the benchmark's printed Table 2 to 1e-8 at v = 0 ... 10 m/s."""
+    rest = np.sort(bicycle_eigenvalues(bike, [0.0])[0].real)
+    np.testing.assert_allclose(rest, TABLE2_REST, atol=1e-8, rtol=0)
+    for v in range(1, 11):
+        ev = bicycle_eigenvalues(bike, [float(v)])[0]
+        re, im = TABLE2_WEAVE[v]
+        expected = [complex(re, im), complex(re, -im), *TABLE2_REAL[v]]
+        for z in expected:
+            assert np.min(np.abs(ev - z)) < 1e-8, (v, z, ev)
+
+
 def test_self_stable_speeds(bike):
     weave, capsize = self_stable_speeds(bike)
     assert abs(weave - WEAVE_SPEED) < 1e-5
