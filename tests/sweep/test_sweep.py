@@ -191,7 +191,8 @@ def test_sweep_equals_single_runs(tmp_path, cluster):
     shown = io.StringIO()
     res = run_sweep(spec, tmp_path / "eq", scheduler=cluster.scheduler_address, progress=Console(file=shown, width=120))
     assert sorted(res.computed) == list(range(spec.n_chunks)) and not res.skipped
-    assert "8/8 runs" in shown.getvalue() and "0 fell/non-finite" in shown.getvalue()
+    # a console that is not a terminal gets plain progress lines (a log stays readable)
+    assert "equal: 8/8" in shown.getvalue() and "\x1b[" not in shown.getvalue()
     assert res.status_counts == {"finished": 8}
     df = load(tmp_path / "eq", require_complete=True)
     assert list(df["run_id"]) == list(range(spec.n_runs)) and df.attrs["complete"]
