@@ -211,91 +211,34 @@ class TyreUnicycle(Model):
         import sympy.physics.mechanics as me
 
         from appell.mechanics import AppellMethod
+        from appell.models.unicycle import unicycle_mechanics
 
-        theta, gamma, psi, x_G, y_G, phi, alpha, beta, z_G = me.dynamicsymbols(
-            "theta gamma psi x_G y_G phi alpha beta z_G"
-        )
-        sigma = me.dynamicsymbols("sigma1:7")
-        v_sx, v_sy = me.dynamicsymbols("v_sx v_sy")
         psyms = {p.name: sm.Symbol(p.name, positive=True) if p.positive else sm.Symbol(p.name) for p in cls.parameters}
-        m_w, R, m, h = psyms["m_w"], psyms["R"], psyms["m"], psyms["h"]
-        J_x, J_y, J_z = psyms["J_x"], psyms["J_y"], psyms["J_z"]
-        m_b, r_b, m_s, r_s, g = psyms["m_b"], psyms["r_b"], psyms["m_s"], psyms["r_s"], psyms["g"]
-        M_w, M_b, M_s = sm.symbols("M_w M_b M_s")
+        R = psyms["R"]
+        u = unicycle_mechanics(psyms)  # the same bodies, frames and motor loads as the no-slip model
+        F0, F1, F2, origin, G, P = u.F0, u.F1, u.F2, u.origin, u.G, u.P
+        v_sx, v_sy = me.dynamicsymbols("v_sx v_sy")
         F_x, F_y, M_roll = sm.symbols("F_x_c F_y_c M_roll_c")
-
-        F0 = me.ReferenceFrame("F0")
-        F1 = F0.orientnew("F1", "Axis", (psi, F0.z))
-        F2 = F1.orientnew("F2", "Axis", (theta, F1.x))
-        F3 = F2.orientnew("F3", "Axis", (gamma, F2.y))
-        wheel_frame = F2.orientnew("W", "Axis", (phi, F2.y))
-        balance_frame = F3.orientnew("Fb", "Axis", (alpha, F3.x))
-        steer_frame = F3.orientnew("Fs", "Axis", (beta, F3.z))
-
-        origin = me.Point("O")
-        origin.set_vel(F0, 0)
-        G = origin.locatenew("G", x_G * F0.x + y_G * F0.y + z_G * F0.z)
-        G.set_vel(F0, G.pos_from(origin).dt(F0))
-        B = G.locatenew("B", h * F3.z)  # eq. 30
-        B.v2pt_theory(G, F0, F3)
-        P = G.locatenew("P", -R * F2.z)  # eq. 8, the material contact point
-        P.v2pt_theory(G, F0, wheel_frame)  # eq. 5
-
         v_P = P.vel(F0)
-        w_wheel = wheel_frame.ang_vel_in(F0)
-        definitions = [
-            w_wheel.dot(F2.x),
-            w_wheel.dot(F2.y),
-            w_wheel.dot(F2.z),
-            F3.ang_vel_in(F0).dot(F3.y),
-            balance_frame.ang_vel_in(F0).dot(F3.x),
-            steer_frame.ang_vel_in(F0).dot(F3.z),
-            v_P.dot(F1.x),  # slip velocities replace the constraints of eqs. 10-11
-            v_P.dot(F1.y),
-        ]
-        wheel = me.RigidBody(
-            "wheel", G, wheel_frame, m_w, (me.inertia(F2, m_w * R**2 / 4, m_w * R**2 / 2, m_w * R**2 / 4), G)
-        )
-        body = me.RigidBody("body", B, F3, m, (me.inertia(F3, J_x, J_y, J_z), B))
-        balance = me.RigidBody(
-            "balance",
-            B,
-            balance_frame,
-            m_b,
-            (me.inertia(F3, m_b * r_b**2 / 2, m_b * r_b**2 / 4, m_b * r_b**2 / 4), B),
-        )
-        steer = me.RigidBody(
-            "steer",
-            B,
-            steer_frame,
-            m_s,
-            (me.inertia(F3, m_s * r_s**2 / 4, m_s * r_s**2 / 4, m_s * r_s**2 / 2), B),
-        )
-        bodies = [wheel, body, balance, steer]
-        for b in bodies:
-            b.potential_energy = b.mass * g * b.masscenter.pos_from(origin).dot(F0.z)
+        w_wheel = u.wheel_frame.ang_vel_in(F0)
+        # slip velocities replace the constraints of eqs. 10-11
+        definitions = [*u.definitions, v_P.dot(F1.x), v_P.dot(F1.y)]
         loads = [
-            (G, -m_w * g * F0.z),  # eq. 39
-            (B, -(m + m_b + m_s) * g * F0.z),  # eqs. 42, 46
-            (wheel_frame, M_w * F2.y),  # eq. 40
-            (balance_frame, M_b * F3.x),  # eq. 43
-            (steer_frame, M_s * F3.z),
-            (F3, -M_w * F2.y - M_b * F3.x - M_s * F3.z),  # eq. 47
+            *u.loads,
             (P, F_x * F1.x + F_y * F1.y),  # tyre force at the material contact point
-            (wheel_frame, M_roll * F1.y),  # rolling resistance (normal force ahead of P)
+            (u.wheel_frame, M_roll * F1.y),  # rolling resistance (normal force ahead of P)
         ]
-        state = [*sigma, theta, gamma, psi, x_G, y_G, phi, alpha, beta, v_sx, v_sy]
         method = AppellMethod(
             F0,
-            [theta, gamma, psi, x_G, y_G, phi, alpha, beta],
-            [*sigma, v_sx, v_sy],
+            u.q,
+            [*u.sigma, v_sx, v_sy],
             definitions,
-            bodies,
+            u.bodies,
             loads,
-            q_dependent=[z_G],
-            holonomic=[z_G - R * sm.cos(theta)],
-            inputs=[M_w, M_b, M_s],
-            state=state,
+            q_dependent=[u.z_G],
+            holonomic=[u.z_G - R * sm.cos(u.theta)],
+            inputs=u.inputs,
+            state=[*u.sigma, *u.q, v_sx, v_sy],
         )
         # quantities the tyre law and the energy balance need, in sigma form
         C = G.locatenew("C", -R * F2.z)  # geometric contact point (moves with the frame F2)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
@@ -21,7 +22,7 @@ from appell.models.base import Model, Parameter
 from appell.models.geometry import Scene
 from appell.models.protocol import FallCondition
 
-__all__ = ["INPUT_NAMES", "STATE_NAMES", "TABLE_2", "Unicycle"]
+__all__ = ["INPUT_NAMES", "STATE_NAMES", "TABLE_2", "Unicycle", "UnicycleMechanics", "unicycle_mechanics"]
 
 #: Table 2 of the paper (SI units), plus gravity.
 TABLE_2: dict[str, float] = {
@@ -92,6 +93,145 @@ _PARAMETERS = (
 )
 
 
+@dataclass
+class UnicycleMechanics:
+    """The unicycle's frames, points, bodies and loads (eqs. 1–49), before any contact model.
+
+    Shared by :class:`Unicycle` (rolling without slipping, eqs. 9–11) and the tyre-contact
+    variant (:mod:`appell.models.tyre_unicycle`), so both are derived from the same bodies.
+    """
+
+    F0: Any
+    F1: Any
+    F2: Any
+    F3: Any
+    wheel_frame: Any
+    origin: Any
+    G: Any
+    B: Any
+    P: Any
+    theta: Any
+    z_G: Any
+    q: list[Any]
+    sigma: list[Any]
+    definitions: list[Any]
+    nonholonomic: list[Any]
+    bodies: list[Any]
+    loads: list[Any]
+    inputs: list[Any]
+
+
+def unicycle_mechanics(psyms: dict[str, Any]) -> UnicycleMechanics:
+    """The unicycle's mechanics: frames, points, bodies, loads and pseudo-velocities.
+
+    Frames F0–F3 (eqs. 1–2), points G, B, P (eqs. 5, 8, 30), the bodies (eqs. 21, 27, 34),
+    gravity and the motor torques (eqs. 39–47), the pseudo-velocities of eq. 17 and the
+    no-slip constraints of eqs. 10–11.
+
+    Parameters
+    ----------
+    psyms : dict
+        Parameter name (Table 1, and ``g``) to its sympy symbol.
+    """
+    import sympy as sm
+    import sympy.physics.mechanics as me
+
+    theta, gamma, psi, x_G, y_G, phi, alpha, beta, z_G = me.dynamicsymbols("theta gamma psi x_G y_G phi alpha beta z_G")
+    sigma = me.dynamicsymbols("sigma1:7")
+    m_w, R, m, h = psyms["m_w"], psyms["R"], psyms["m"], psyms["h"]
+    J_x, J_y, J_z = psyms["J_x"], psyms["J_y"], psyms["J_z"]
+    m_b, r_b, m_s, r_s, g = psyms["m_b"], psyms["r_b"], psyms["m_s"], psyms["r_s"], psyms["g"]
+    M_w, M_b, M_s = sm.symbols("M_w M_b M_s")
+
+    # frames of eqs. 1-2: yaw psi about z0, tilt theta about x1, pitch gamma about y2
+    F0 = me.ReferenceFrame("F0")
+    F1 = F0.orientnew("F1", "Axis", (psi, F0.z))
+    F2 = F1.orientnew("F2", "Axis", (theta, F1.x))
+    F3 = F2.orientnew("F3", "Axis", (gamma, F2.y))
+    wheel_frame = F2.orientnew("W", "Axis", (phi, F2.y))
+    balance_frame = F3.orientnew("Fb", "Axis", (alpha, F3.x))
+    steer_frame = F3.orientnew("Fs", "Axis", (beta, F3.z))
+
+    origin = me.Point("O")
+    origin.set_vel(F0, 0)
+    G = origin.locatenew("G", x_G * F0.x + y_G * F0.y + z_G * F0.z)
+    G.set_vel(F0, G.pos_from(origin).dt(F0))
+    B = G.locatenew("B", h * F3.z)  # eq. 30
+    B.v2pt_theory(G, F0, F3)
+    P = G.locatenew("P", -R * F2.z)  # eq. 8
+    P.v2pt_theory(G, F0, wheel_frame)  # eq. 5
+
+    # rolling without slipping, eqs. 9-11 (the vertical one is eq. 12 / 13)
+    v_P = P.vel(F0)
+    nonholonomic = [v_P.dot(F0.x), v_P.dot(F0.y)]
+    # pseudo-velocities, eq. 17
+    w_wheel = wheel_frame.ang_vel_in(F0)
+    definitions = [
+        w_wheel.dot(F2.x),
+        w_wheel.dot(F2.y),
+        w_wheel.dot(F2.z),
+        F3.ang_vel_in(F0).dot(F3.y),
+        balance_frame.ang_vel_in(F0).dot(F3.x),
+        steer_frame.ang_vel_in(F0).dot(F3.z),
+    ]
+
+    # bodies with the inertia tensors of eqs. 21, 27, 34
+    wheel = me.RigidBody(
+        "wheel",
+        G,
+        wheel_frame,
+        m_w,
+        (me.inertia(F2, m_w * R**2 / 4, m_w * R**2 / 2, m_w * R**2 / 4), G),
+    )
+    body = me.RigidBody("body", B, F3, m, (me.inertia(F3, J_x, J_y, J_z), B))
+    balance = me.RigidBody(
+        "balance",
+        B,
+        balance_frame,
+        m_b,
+        (me.inertia(F3, m_b * r_b**2 / 2, m_b * r_b**2 / 4, m_b * r_b**2 / 4), B),
+    )
+    steer = me.RigidBody(
+        "steer",
+        B,
+        steer_frame,
+        m_s,
+        (me.inertia(F3, m_s * r_s**2 / 4, m_s * r_s**2 / 4, m_s * r_s**2 / 2), B),
+    )
+    bodies = [wheel, body, balance, steer]
+    for b in bodies:
+        b.potential_energy = b.mass * g * b.masscenter.pos_from(origin).dot(F0.z)
+
+    loads = [
+        (G, -m_w * g * F0.z),  # eq. 39
+        (B, -(m + m_b + m_s) * g * F0.z),  # eqs. 42, 46
+        (wheel_frame, M_w * F2.y),  # eq. 40
+        (balance_frame, M_b * F3.x),  # eq. 43
+        (steer_frame, M_s * F3.z),
+        (F3, -M_w * F2.y - M_b * F3.x - M_s * F3.z),  # reactions on the body, eq. 47
+    ]
+    return UnicycleMechanics(
+        F0=F0,
+        F1=F1,
+        F2=F2,
+        F3=F3,
+        wheel_frame=wheel_frame,
+        origin=origin,
+        G=G,
+        B=B,
+        P=P,
+        theta=theta,
+        z_G=z_G,
+        q=[theta, gamma, psi, x_G, y_G, phi, alpha, beta],
+        sigma=list(sigma),
+        definitions=definitions,
+        nonholonomic=nonholonomic,
+        bodies=bodies,
+        loads=loads,
+        inputs=[M_w, M_b, M_s],
+    )
+
+
 class Unicycle(Model):
     """The autonomous unicycle (seed paper, sections 2–3).
 
@@ -154,100 +294,23 @@ class Unicycle(Model):
             ``(AppellMethod, {parameter name: symbol})``.
         """
         import sympy as sm
-        import sympy.physics.mechanics as me
 
         from appell.mechanics import AppellMethod
 
-        theta, gamma, psi, x_G, y_G, phi, alpha, beta, z_G = me.dynamicsymbols(
-            "theta gamma psi x_G y_G phi alpha beta z_G"
-        )
-        sigma = me.dynamicsymbols("sigma1:7")
-        names = [p.name for p in _PARAMETERS]
-        psyms = {n: sm.Symbol(n, positive=True) for n in names}
-        m_w, R, m, h = psyms["m_w"], psyms["R"], psyms["m"], psyms["h"]
-        J_x, J_y, J_z = psyms["J_x"], psyms["J_y"], psyms["J_z"]
-        m_b, r_b, m_s, r_s, g = psyms["m_b"], psyms["r_b"], psyms["m_s"], psyms["r_s"], psyms["g"]
-        M_w, M_b, M_s = sm.symbols("M_w M_b M_s")
-
-        # frames of eqs. 1-2: yaw psi about z0, tilt theta about x1, pitch gamma about y2
-        F0 = me.ReferenceFrame("F0")
-        F1 = F0.orientnew("F1", "Axis", (psi, F0.z))
-        F2 = F1.orientnew("F2", "Axis", (theta, F1.x))
-        F3 = F2.orientnew("F3", "Axis", (gamma, F2.y))
-        wheel_frame = F2.orientnew("W", "Axis", (phi, F2.y))
-        balance_frame = F3.orientnew("Fb", "Axis", (alpha, F3.x))
-        steer_frame = F3.orientnew("Fs", "Axis", (beta, F3.z))
-
-        origin = me.Point("O")
-        origin.set_vel(F0, 0)
-        G = origin.locatenew("G", x_G * F0.x + y_G * F0.y + z_G * F0.z)
-        G.set_vel(F0, G.pos_from(origin).dt(F0))
-        B = G.locatenew("B", h * F3.z)  # eq. 30
-        B.v2pt_theory(G, F0, F3)
-        P = G.locatenew("P", -R * F2.z)  # eq. 8
-        P.v2pt_theory(G, F0, wheel_frame)  # eq. 5
-
-        # rolling without slipping, eqs. 9-11 (the vertical one is eq. 12 / 13)
-        v_P = P.vel(F0)
-        nonholonomic = [v_P.dot(F0.x), v_P.dot(F0.y)]
-        # pseudo-velocities, eq. 17
-        w_wheel = wheel_frame.ang_vel_in(F0)
-        definitions = [
-            w_wheel.dot(F2.x),
-            w_wheel.dot(F2.y),
-            w_wheel.dot(F2.z),
-            F3.ang_vel_in(F0).dot(F3.y),
-            balance_frame.ang_vel_in(F0).dot(F3.x),
-            steer_frame.ang_vel_in(F0).dot(F3.z),
-        ]
-
-        # bodies with the inertia tensors of eqs. 21, 27, 34
-        wheel = me.RigidBody(
-            "wheel",
-            G,
-            wheel_frame,
-            m_w,
-            (me.inertia(F2, m_w * R**2 / 4, m_w * R**2 / 2, m_w * R**2 / 4), G),
-        )
-        body = me.RigidBody("body", B, F3, m, (me.inertia(F3, J_x, J_y, J_z), B))
-        balance = me.RigidBody(
-            "balance",
-            B,
-            balance_frame,
-            m_b,
-            (me.inertia(F3, m_b * r_b**2 / 2, m_b * r_b**2 / 4, m_b * r_b**2 / 4), B),
-        )
-        steer = me.RigidBody(
-            "steer",
-            B,
-            steer_frame,
-            m_s,
-            (me.inertia(F3, m_s * r_s**2 / 4, m_s * r_s**2 / 4, m_s * r_s**2 / 2), B),
-        )
-        bodies = [wheel, body, balance, steer]
-        for b in bodies:
-            b.potential_energy = b.mass * g * b.masscenter.pos_from(origin).dot(F0.z)
-
-        loads = [
-            (G, -m_w * g * F0.z),  # eq. 39
-            (B, -(m + m_b + m_s) * g * F0.z),  # eqs. 42, 46
-            (wheel_frame, M_w * F2.y),  # eq. 40
-            (balance_frame, M_b * F3.x),  # eq. 43
-            (steer_frame, M_s * F3.z),
-            (F3, -M_w * F2.y - M_b * F3.x - M_s * F3.z),  # reactions on the body, eq. 47
-        ]
+        psyms = {p.name: sm.Symbol(p.name, positive=True) for p in _PARAMETERS}
+        u = unicycle_mechanics(psyms)
         method = AppellMethod(
-            F0,
-            [theta, gamma, psi, x_G, y_G, phi, alpha, beta],
-            sigma,
-            definitions,
-            bodies,
-            loads,
-            q_dependent=[z_G],
-            holonomic=[z_G - R * sm.cos(theta)],
-            nonholonomic=nonholonomic,
-            inputs=[M_w, M_b, M_s],
-            state=[*sigma, theta, gamma, psi, x_G, y_G, phi, alpha, beta],
+            u.F0,
+            u.q,
+            u.sigma,
+            u.definitions,
+            u.bodies,
+            u.loads,
+            q_dependent=[u.z_G],
+            holonomic=[u.z_G - psyms["R"] * sm.cos(u.theta)],
+            nonholonomic=u.nonholonomic,
+            inputs=u.inputs,
+            state=[*u.sigma, *u.q],
         )
         return method, psyms
 
