@@ -443,6 +443,11 @@ class Model:
         return result
 
     @classmethod
+    def _residual(cls, sym: SymbolicResult, sdot: Any) -> Any:
+        """``F - M sigma'`` (eq. 51), differentiated for the exact Jacobians (override for a shorter form)."""
+        return sym.forcing - sym.mass_matrix * sdot
+
+    @classmethod
     def _generate(cls) -> dict[str, Any]:
         import sympy as sm
 
@@ -463,7 +468,7 @@ class Model:
         core = generate_source("core", core_outputs, args)
         core_scalar = generate_source("core_scalar", core_outputs, args, scalar=True)
         energy = generate_source("energy", {"E": sm.Matrix([sym.energy]), "P": sm.Matrix([sym.input_power])}, args)
-        residual = sym.forcing - sym.mass_matrix * sdot
+        residual = cls._residual(sym, sdot)
         xs = sm.Matrix(x)
         jac = generate_source(
             "jacobians",

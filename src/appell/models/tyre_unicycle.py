@@ -337,7 +337,7 @@ class TyreUnicycle(Model):
         from appell.mechanics.codegen import generate_source
 
         sym = cls.symbolic()
-        code = cls._generate_core(sym)
+        code = super()._generate()
         c = sym.extras["contact"]
         gen = generate_source(
             "contact",
@@ -348,49 +348,14 @@ class TyreUnicycle(Model):
         return code
 
     @classmethod
-    def _generate_core(cls, sym: SymbolicResult) -> dict[str, Any]:
-        """Generate the base layer's functions, differentiating the residual in factored form.
+    def _residual(cls, sym: SymbolicResult, sdot: Any) -> Any:
+        """``F - M s`` in factored form, shorter to differentiate than with the eliminated ``M - pi n^T``.
 
-        ``F0 - M0 s + pi (n0 + n.s)`` equals ``F - M s`` and is shorter to differentiate
-        than the eliminated matrix ``M - pi n^T``.
+        ``F0 - M0 s + pi (n0 + n.s)`` equals ``F - M s`` (the normal force eliminated).
         """
-        import sympy as sm
-
-        from appell.mechanics.codegen import generate_source
-
-        x, u, p = sym.state, sym.inputs, sym.params
-        args = {"x": x, "u": u, "p": p}
-        n_s = len(sym.sigma)
-        sdot = sm.Matrix(sm.symbols(f"_sd0:{n_s}"))
         fac = sym.extras["factored"]
-        core_outputs = {"M": sym.mass_matrix, "F": sym.forcing, "qd": sym.qdot}
-        core = generate_source("core", core_outputs, args)
-        core_scalar = generate_source("core_scalar", core_outputs, args, scalar=True)
-        energy = generate_source("energy", {"E": sm.Matrix([sym.energy]), "P": sm.Matrix([sym.input_power])}, args)
         normal = fac["n0"] + (fac["n_row"] * sdot)[0]
-        residual = fac["F0"] - fac["M0"] * sdot + fac["pi"] * normal
-        xs = sm.Matrix(x)
-        jac = generate_source(
-            "jacobians",
-            {
-                "M": sym.mass_matrix,
-                "dr_dx": residual.jacobian(xs),
-                "dF_du": sym.forcing.jacobian(sm.Matrix(u)),
-                "dqd_dx": sym.qdot.jacobian(xs),
-            },
-            {"x": x, "u": u, "s": list(sdot), "p": p},
-        )
-        return {
-            "core": core.source,
-            "core_scalar": core_scalar.source,
-            "energy": energy.source,
-            "jacobians": jac.source,
-            "ops": {
-                "core": [core.ops_before_cse, core.ops_after_cse],
-                "energy": [energy.ops_before_cse, energy.ops_after_cse],
-                "jacobians": [jac.ops_before_cse, jac.ops_after_cse],
-            },
-        }
+        return fac["F0"] - fac["M0"] * sdot + fac["pi"] * normal
 
     @classmethod
     def numeric_code(cls) -> dict[str, Any]:
