@@ -19,6 +19,7 @@ def _run(name: str, *args: str) -> str:
     return proc.stdout
 
 
+@pytest.mark.slow
 def test_derive_and_analyze_example():
     out = _run("01_derive_and_analyze.py")
     assert "7.2494" in out and "14.5776" in out and "1.509 m/s" in out and "1.341 m/s" in out

@@ -37,6 +37,7 @@ def test_old_import_path_is_the_same_module():
     assert set(old.__all__) >= {"basin", "robustness", "stability_map", "run_study", "STUDIES"}
 
 
+@pytest.mark.slow
 def test_stability_map_boundary_is_the_critical_speed(tmp_path, cluster):
     from appell.analysis import critical_speed
     from appell.models.unicycle import Unicycle
@@ -71,6 +72,7 @@ def test_stability_map_boundary_is_the_critical_speed(tmp_path, cluster):
         assert (g.loc[g["operating_point.speed"] > vcr, "n_unstable"] == 1).all()
 
 
+@pytest.mark.slow
 def test_basin_recovers_table3(tmp_path, cluster):
     grid = [-15.0, -8.0, -1.0, 1.0, 8.0, 15.0]
     base = load_sweep("basin-theta-gamma")
@@ -102,6 +104,7 @@ def test_basin_recovers_table3(tmp_path, cluster):
     assert (tmp_path / "basin" / "basin.png").exists() and (tmp_path / "basin" / "summary.json").exists()
 
 
+@pytest.mark.slow
 def test_robustness_study_small(tmp_path, cluster):
     res = robustness(tmp_path / "rob", samples=6, scheduler=cluster.scheduler_address, progress=False)
     s = res.summary

@@ -74,6 +74,7 @@ def test_private_fallback_directory_is_created_0700_and_used(unwritable_cache):
     assert any(p.suffix == ".py" for p in d.iterdir())
 
 
+@pytest.mark.slow
 def test_a_damaged_numba_cache_is_purged_and_rebuilt_once(tmp_path, caplog):
     """Truncating the numba index of a compiled module heals itself on the next process."""
     env = dict(os.environ, APPELL_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=str(SRC))
