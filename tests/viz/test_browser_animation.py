@@ -151,6 +151,9 @@ def _plays(session: BrowserSession, frames: int) -> float:
     assert before.std() > 5, "the 3D canvas is blank"
     page.click("#play")
     page.wait_for_function(f"() => window.appellViewer.frame >= {frames}", timeout=15_000)
+    # pause at once: a run that returns to its start (the box) would look unchanged if the
+    # screenshot of a slow, loaded machine came at the end of the playback
+    page.click("#play")
     after = _shot(session, "#scene")
     return float(np.mean(np.any(np.abs(after - before) > 24, axis=-1)))
 
