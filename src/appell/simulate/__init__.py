@@ -10,6 +10,7 @@
   (:class:`Solution`, :class:`BatchResult`), one runner (:mod:`appell.simulate.runner`)
   and the generated kernels (:mod:`appell.simulate.jit`).
 * :class:`CompiledModel` — the compiled right-hand side.
+* :func:`simulate_batch_jax` — the batch on JAX (``appell[jax]``; :mod:`appell.simulate.jax_backend`).
 """
 
 from __future__ import annotations
@@ -52,4 +53,8 @@ def __getattr__(name: str) -> Any:
         from appell.simulate.compiled import CompiledModel
 
         return CompiledModel
+    if name == "simulate_batch_jax":  # the optional JAX backend (appell[jax]) imports jax when run
+        from appell.simulate.jax_backend import simulate_batch_jax
+
+        return simulate_batch_jax
     raise AttributeError(f"module 'appell.simulate' has no attribute {name!r}")

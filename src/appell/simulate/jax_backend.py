@@ -50,6 +50,12 @@ __all__ = ["available", "jax_devices", "simulate_batch_jax", "translate_kernel"]
 _DEFAULT = object()
 _lock = threading.RLock()
 _programs: dict[tuple[Any, ...], Callable[..., Any]] = {}
+#: XLA options of the ``exact`` programs. LLVM's backend optimisation fuses ``a * b + c`` into
+#: one FMA instruction (one rounding instead of two), which the numba kernels do not do;
+#: one rounding of difference per step is amplified along an unstable run (a fall), so
+#: the exact programs compile without it and reproduce numba's arithmetic.
+EXACT_OPTIONS: dict[str, Any] = {"xla_backend_optimization_level": 0}
+
 _power_known: dict[tuple[str, str, str], bool] = {}
 
 #: Names of the math functions the generated scalar code imports (``math`` / ``numpy``).
@@ -218,7 +224,8 @@ def _dense_rhs(model_cls: type[Model], constants: dict[str, Any]) -> Callable[..
     def rhs(x: Any, u: Any, p: Any, out: Any) -> Any:
         M, F, qd = core(x, u, p)
         A = [[M[i, j] for j in range(n)] for i in range(n)]
-        b = [F[i, 0] for i in range(n)]
+        F = F.reshape(-1)  # a column is written 1-D by the code generator
+        b = [F[i] for i in range(n)]
         for k in range(n):
             # partial pivoting, first maximum (``v > best`` in the numba kernel)
             col = jnp.stack([jnp.abs(A[i][k]) for i in range(k, n)])
@@ -241,7 +248,7 @@ def _dense_rhs(model_cls: type[Model], constants: dict[str, Any]) -> Callable[..
             for j in range(i + 1, n):
                 acc = acc - A[i][j] * s[j]
             s[i] = acc / A[i][i]
-        return jnp.concatenate([jnp.stack(s), qd[:, 0]]).astype(out.dtype)
+        return jnp.concatenate([jnp.stack(s), qd.reshape(-1)]).astype(out.dtype)
 
     return rhs
 
@@ -280,10 +287,10 @@ def _model_key(model_cls: type[Model]) -> tuple[str, str, str]:
 
 
 def _program(
-    model_cls: type[Model], control_source: str, n_steps: int, metrics: bool
+    model_cls: type[Model], control_source: str, n_steps: int, metrics: bool, exact: bool
 ) -> Callable[..., Any]:
     """The jitted batch program ``(X0, P, G, dt, fall_idx_mask, fall) -> outputs``."""
-    key = (*_model_key(model_cls), control_source, n_steps, metrics)
+    key = (*_model_key(model_cls), control_source, n_steps, metrics, exact)
     with _lock:
         prog = _programs.get(key)
         if prog is not None:
@@ -334,6 +341,7 @@ def _program(
         def step(carry: Any, k: Any) -> tuple[Any, None]:
             x, status, done, t_end, active, peak, pw, en = carry
             t_prev = (k - 1).astype(jnp.float64) * dt
+            # the stages of RK4 (solvers/rk4.py), operation for operation
             k1 = rhs(x, control(t_prev, x, p, g), p)
             tmp = x + h2 * k1
             k2 = rhs(tmp, control(t_prev + h2, tmp, p, g), p)
@@ -372,7 +380,8 @@ def _program(
             "energy": en,
         }
 
-    batched = jax.jit(jax.vmap(one_run, in_axes=(0, 0, 0, None, None, None)))
+    options = dict(EXACT_OPTIONS) if exact else {}
+    batched = jax.jit(jax.vmap(one_run, in_axes=(0, 0, 0, None, None, None)), compiler_options=options)
     with _lock:
         _programs[key] = batched
     return batched
@@ -394,6 +403,7 @@ def simulate_batch_jax(
     u: Any = None,
     fall_angle: float | None = None,
     metrics: bool = True,
+    exact: bool = True,
     device: Any = None,
 ) -> BatchResult:
     """Batch of closed-loop RK4 runs on JAX: ``jax.vmap`` over runs, ``lax.scan`` over steps.
@@ -428,6 +438,11 @@ def simulate_batch_jax(
     metrics : bool
         Track the peaks of ``|x|``, ``|u|`` and the input work (one more controller
         evaluation per step) as the numba batch does; ``False`` leaves them NaN.
+    exact : bool
+        Compile without fused multiply-adds (:data:`EXACT_OPTIONS`), so that on a CPU the
+        arithmetic is the numba kernel's operation for operation (agreement to 1e-12);
+        ``False`` lets XLA fuse them (faster; a rounding of difference per step, which an
+        unstable run amplifies).
     device : jax.Device, optional
         Where to run (default: JAX's default device, a GPU when one is present).
 
@@ -475,7 +490,7 @@ def simulate_batch_jax(
     fall = float(run.event.limit)
     wall0 = time.perf_counter()
     with jax.enable_x64(True):
-        prog = _program(type(model), kernel.source, int(n_steps), bool(metrics))
+        prog = _program(type(model), kernel.source, int(n_steps), bool(metrics), bool(exact))
         args = [np.asarray(a, dtype=np.float64) for a in (X, P, G)]
         if device is not None:
             args = [jax.device_put(a, device) for a in args]
