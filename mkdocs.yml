@@ -12,6 +12,7 @@ nav:
       - Add a model: howto/add-a-model.md
       - Add a solver: howto/add-a-solver.md
       - Add a controller: howto/add-a-controller.md
+      - Batches on JAX (GPUs, TPUs): howto/jax.md
       - Sweeps on Dask: sweeps.md
       - The 3D viewer: viewer.md
       - Maneuvering (steady turns, paths): maneuver.md

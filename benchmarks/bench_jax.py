@@ -1,0 +1,189 @@
+"""Throughput of the JAX backend beside the numba batch, measured in the same run.
+
+Runs around Table 3 set 2 (the unicycle of the seed paper, Table 2 parameters, v* = 5 m/s,
+PD gains (72); theta0, gamma0, psi0 drawn in +-8 deg), fixed-step RK4 at dt = 1e-3, final
+states only. For each batch size N:
+
+* ``simulate_batch(..., method="rk4", save="final")`` — the numba kernels, all cores
+  (the baseline: every ratio is to it, measured in this process run);
+* ``simulate_batch_jax(..., exact=True)`` — JAX, compiled without fused multiply-adds, so
+  the final states equal numba's (the agreement is recorded);
+* ``simulate_batch_jax(..., exact=False)`` — JAX as XLA compiles it by default;
+* on every GPU JAX sees (none on a CPU-only machine; the entry then says so), the same runs
+  on that device.
+
+The time of a JAX entry is its steady state (best of ``--repeat`` calls after the first);
+the first call's extra time (tracing and XLA compilation, per batch size) is reported
+apart. Run ``PYTHONPATH=src python3 benchmarks/bench_jax.py`` (``--quick``: smaller
+batches). Writes ``benchmarks/results/jax.json`` and ``jax.md``. Nothing is asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SRC = ROOT / "src"
+if str(SRC) not in sys.path:
+    sys.path.insert(0, str(SRC))
+
+from appell.models.unicycle import Unicycle  # noqa: E402
+from appell.simulate import simulate_batch  # noqa: E402
+from appell.simulate.jax_backend import jax_devices, simulate_batch_jax  # noqa: E402
+
+RESULTS = ROOT / "benchmarks" / "results"
+DT = 1e-3
+
+
+def _machine() -> dict[str, Any]:
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    except OSError:
+        commit = ""
+    import jax
+    import numba
+
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "numba_threads": numba.get_num_threads(),
+        "jax": jax.__version__,
+        "jax_devices": jax_devices(),
+        "commit": commit,
+    }
+
+
+def _runs(model: Unicycle, n: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    angles = np.radians(rng.uniform(-8.0, 8.0, size=(n, 3)))
+    return np.stack([model.initial_state(speed=5.0, theta=a, gamma=b, psi=c) for a, b, c in angles])
+
+
+def _timed(fn: Any, repeat: int) -> tuple[float, float, Any]:
+    """(first call, best of the next ``repeat``, last result)."""
+    t0 = time.perf_counter()
+    out = fn()
+    first = time.perf_counter() - t0
+    best = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return first, best, out
+
+
+def _agreement(ref: Any, got: Any) -> dict[str, Any]:
+    err = np.abs(ref.x_final - got.x_final) / np.maximum(1.0, np.abs(ref.x_final))
+    return {
+        "max_rel_diff_x_final": float(np.max(err)),
+        "bitwise_equal_fraction": float(np.mean(ref.x_final == got.x_final)),
+        "same_status": bool(np.array_equal(ref.status_code, got.status_code)),
+    }
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    """Run the benchmark; print a table; write ``jax.json`` and ``jax.md``."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="batches of 16 and 128 runs")
+    ap.add_argument("--t-final", type=float, default=1.0, help="duration of each run (s), default 1")
+    ap.add_argument("--repeat", type=int, default=2, help="timed calls after the first, default 2")
+    args = ap.parse_args(argv)
+    import jax
+
+    sizes = [16, 128] if args.quick else [16, 128, 1024]
+    model = Unicycle()
+    machine = _machine()
+    steps = round(args.t_final / DT)
+    simulate_batch(model, _runs(model, 2), t_final=0.01, dt=DT)  # numba kernels loaded
+    rows: list[dict[str, Any]] = []
+    gpus = [d for d in jax.devices() if d.platform == "gpu"]
+    cpu = jax.devices("cpu")[0]
+    for n in sizes:
+        X0 = _runs(model, n)
+        _, t_nb, ref = _timed(lambda X0=X0: simulate_batch(model, X0, args.t_final, DT), args.repeat)
+        entries = [("numba (all cores)", None, t_nb, ref, None)]
+        for label, exact, device in [("jax cpu, exact", True, cpu), ("jax cpu, fused", False, cpu)] + [
+            (f"jax {d.platform} {getattr(d, 'device_kind', '')}, fused", False, d) for d in gpus
+        ]:
+            first, best, got = _timed(
+                lambda X0=X0, exact=exact, device=device: simulate_batch_jax(
+                    model, X0, t_final=args.t_final, dt=DT, exact=exact, device=device
+                ),
+                args.repeat,
+            )
+            entries.append((label, first - best, best, got, exact))
+        for label, compile_s, t, got, _ in entries:
+            row = {
+                "batch": n,
+                "backend": label,
+                "seconds": t,
+                "runs_per_s": n / t,
+                "steps_per_s": n * steps / t,
+                "ratio_to_numba": t / t_nb,
+                "first_call_extra_s": compile_s,
+            }
+            if got is not ref:
+                row.update(_agreement(ref, got))
+            rows.append(row)
+    result = {
+        "benchmark": "jax",
+        "run": f"unicycle, Table 3 set 2 +-8 deg random angles, PD gains (72), RK4 dt={DT}, t_final={args.t_final} s",
+        "steps_per_run": steps,
+        "machine": machine,
+        "gpu": [{"platform": d.platform, "kind": getattr(d, "device_kind", "")} for d in gpus] or None,
+        "gpu_note": None if gpus else "no GPU visible to JAX on this machine: no GPU figure",
+        "rows": rows,
+    }
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "jax.json").write_text(json.dumps(result, indent=2) + "\n")
+    lines = [
+        "# appell JAX backend benchmark",
+        "",
+        f"Run: {result['run']}. Machine: {machine['cpu']}, {machine['cores']} cores (load average at start "
+        f"{', '.join(f'{v:.2f}' for v in machine['load_average'] or [])}; the machine may be shared), "
+        f"jax {machine['jax']}, numba {machine['numba']} ({machine['numba_threads']} threads). "
+        f"GPU: {result['gpu'] or result['gpu_note']}.",
+        "Regenerate with `PYTHONPATH=src python3 benchmarks/bench_jax.py`.",
+        "",
+        "| batch | backend | runs/s | time (s) | ratio to numba | first call +s | max rel. diff | bitwise equal |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        diff = f"{r['max_rel_diff_x_final']:.2g}" if "max_rel_diff_x_final" in r else "—"
+        same = f"{r['bitwise_equal_fraction']:.0%}" if "bitwise_equal_fraction" in r else "—"
+        extra = f"{r['first_call_extra_s']:.1f}" if r["first_call_extra_s"] is not None else "—"
+        lines.append(
+            f"| {r['batch']} | {r['backend']} | {r['runs_per_s']:.1f} | {r['seconds']:.3f} | "
+            f"{r['ratio_to_numba']:.2f} | {extra} | {diff} | {same} |"
+        )
+    text = "\n".join(lines) + "\n"
+    (RESULTS / "jax.md").write_text(text)
+    print(text)
+    return result
+
+
+if __name__ == "__main__":
+    main()
