@@ -156,3 +156,26 @@ def test_refusals(unicycle):
     bike = create_model("whipple")
     with pytest.raises(InvalidInputError, match="implicit model"):
         simulate_batch_jax(bike, bike.initial_state(speed=5.0), t_final=0.01, dt=1e-3)
+
+
+def test_refuses_branching_kernels(unicycle):
+    """A controller kernel that branches on run-time values (torque limits) is refused by name."""
+    from appell.control import PD
+    from appell.control.limits import Saturated
+
+    limited = Saturated(PD(), torque_limit=1.0)
+    with pytest.raises(InvalidInputError, match="branch or loop on run-time values"):
+        simulate_batch_jax(unicycle, unicycle.initial_state(5.0), t_final=0.01, dt=1e-3, controller=limited)
+
+
+def test_missing_jax_is_a_domain_error(monkeypatch):
+    """Without jax the error names the extra to install."""
+    import sys
+
+    from appell.simulate import jax_backend
+
+    monkeypatch.setitem(sys.modules, "jax", None)
+    assert not jax_backend.available()
+    assert jax_backend.jax_devices() == []
+    with pytest.raises(InvalidInputError, match=r"appell\[jax\]"):
+        jax_backend._jax()

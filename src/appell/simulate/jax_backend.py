@@ -387,6 +387,12 @@ def _program(
     return batched
 
 
+def _tracing_errors(jax: Any) -> tuple[type[BaseException], ...]:
+    """JAX's errors for Python control flow on traced values (a branch, ``int(x)``, ...)."""
+    names = ("ConcretizationTypeError", "TracerBoolConversionError", "TracerIntegerConversionError")
+    return tuple(getattr(jax.errors, n) for n in names if hasattr(jax.errors, n))
+
+
 def _broadcast(name: str, arr: np.ndarray, N: int) -> np.ndarray:
     return np.ascontiguousarray(np.broadcast_to(arr, (N, arr.shape[1])) if arr.shape[0] == 1 else arr)
 
@@ -494,7 +500,14 @@ def simulate_batch_jax(
         args = [np.asarray(a, dtype=np.float64) for a in (X, P, G)]
         if device is not None:
             args = [jax.device_put(a, device) for a in args]
-        res = prog(*args, float(run.dt), mask, fall)
+        try:
+            res = prog(*args, float(run.dt), mask, fall)
+        except _tracing_errors(jax) as exc:
+            raise InvalidInputError(
+                f"the kernels of {type(model).__name__} with {run.controller.describe()} branch or loop on "
+                "run-time values, which the JAX backend does not translate (it maps straight-line kernels: "
+                f"PD, StateFeedback, symbolic laws, open loop); use simulate_batch. ({type(exc).__name__})"
+            ) from None
         res = {k: np.asarray(v) for k, v in jax.block_until_ready(res).items()}
     wall = time.perf_counter() - wall0
     codes = res["status"].astype(np.int8)
