@@ -45,7 +45,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
     from appell.simulate.solution import BatchResult
 
-__all__ = ["available", "jax_devices", "simulate_batch_jax", "translate_kernel"]
+__all__ = ["EXACT_OPTIONS", "available", "jax_devices", "simulate_batch_jax", "translate_kernel"]
 
 _DEFAULT = object()
 _lock = threading.RLock()
