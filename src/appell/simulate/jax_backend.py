@@ -409,7 +409,7 @@ def simulate_batch_jax(
     u: Any = None,
     fall_angle: float | None = None,
     metrics: bool = True,
-    exact: bool = True,
+    exact: bool | None = None,
     device: Any = None,
 ) -> BatchResult:
     """Batch of closed-loop RK4 runs on JAX: ``jax.vmap`` over runs, ``lax.scan`` over steps.
@@ -444,11 +444,12 @@ def simulate_batch_jax(
     metrics : bool
         Track the peaks of ``|x|``, ``|u|`` and the input work (one more controller
         evaluation per step) as the numba batch does; ``False`` leaves them NaN.
-    exact : bool
+    exact : bool, optional
         Compile without fused multiply-adds (:data:`EXACT_OPTIONS`), so that on a CPU the
         arithmetic is the numba kernel's operation for operation (agreement to 1e-12);
-        ``False`` lets XLA fuse them (faster; a rounding of difference per step, which an
-        unstable run amplifies).
+        ``False`` lets XLA fuse them (about 2-4x faster on a CPU; a rounding of difference
+        per step, which an unstable run amplifies). Default: ``True`` on a CPU, ``False``
+        on an accelerator (whose compilers fuse multiply-adds anyway).
     device : jax.Device, optional
         Where to run (default: JAX's default device, a GPU when one is present).
 
@@ -494,6 +495,9 @@ def simulate_batch_jax(
     mask = np.zeros(n, dtype=bool)
     mask[run.event.indices] = True
     fall = float(run.event.limit)
+    platform = jax.default_backend() if device is None else device.platform
+    if exact is None:
+        exact = platform == "cpu"
     wall0 = time.perf_counter()
     with jax.enable_x64(True):
         prog = _program(type(model), kernel.source, int(n_steps), bool(metrics), bool(exact))
@@ -522,12 +526,12 @@ def simulate_batch_jax(
     peak = res["peak"] if metrics else np.full((N, n + m), math.nan)
     has_energy = metrics and _has_power(type(model))
     energy = res["energy"] if has_energy else np.full((N, 2), math.nan)
-    platform = jax.devices()[0].platform if device is None else device.platform
     meta = run.meta() | {
         "backend": "jax",
         "method": "rk4",
         "save": "final",
         "device": platform,
+        "exact": bool(exact),
         "jax_version": jax.__version__,
         "wall_time": wall,
         "params": P,
