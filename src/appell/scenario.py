@@ -368,20 +368,14 @@ class Scenario(_Strict):
         """Actuator use (saturation fractions, peak flywheel speeds) and, with a path, its metrics."""
         import numpy as np
 
-        from appell.control.limits import limits_arrays, motor_coordinates
-        from appell.maneuver.metrics import path_metrics, saturation_fractions
+        from appell.control.limits import limits_arrays
+        from appell.maneuver.metrics import actuator_metrics, path_metrics
 
         torque, _, _ = limits_arrays(model, self.limits.torque_Nm, self.limits.flywheel_rate)
         if len(sol.t):
-            f = model.rhs(np.asarray(sol.x), np.asarray(sol.u))
-            names = tuple(model.state_names)
-            sat = saturation_fractions(sol.u, torque)
             sol.meta["actuators"] = {
                 "torque_limit": {n: float(v) for n, v in zip(model.input_names, torque)},
-                "saturation_fraction": {n: float(v) for n, v in zip(model.input_names, sat)},
-                "peak_flywheel_rate": {
-                    inp: float(np.max(np.abs(f[:, names.index(c)]))) for inp, c in motor_coordinates(model).items()
-                },
+                **actuator_metrics(model, np.asarray(sol.x), np.asarray(sol.u), torque),
             }
             if self.controller.type == "path":
                 path, speed, rt = self.reference()

@@ -11,7 +11,6 @@ from the saved inputs against the limits.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -24,7 +23,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
     from appell.simulate.solution import Solution
 
-__all__ = ["closure_error", "path_metrics", "saturation_fractions"]
+__all__ = ["actuator_metrics", "closure_error", "flywheel_rates", "path_metrics", "saturation_fractions"]
 
 
 def saturation_fractions(u: np.ndarray, limits: Any, rtol: float = 1e-6) -> np.ndarray:
@@ -44,6 +43,81 @@ def saturation_fractions(u: np.ndarray, limits: Any, rtol: float = 1e-6) -> np.n
     with np.errstate(invalid="ignore"):
         at = np.isfinite(L) & (U >= L * (1.0 - rtol))
     return at.mean(axis=0) if len(U) else np.zeros(len(L))
+
+
+def flywheel_rates(
+    model: Model, x: np.ndarray, u: np.ndarray | None = None, f: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
+    """Flywheel speed of every motor the model declares one for, at each sample (rad/s).
+
+    The rate, relative to the body, of the coordinate ``model.motor_coordinates[input]``,
+    read from the kinematic equations ``q' = W(q) sigma`` (eq. 19) of the model's
+    right-hand side.
+
+    Parameters
+    ----------
+    model : Model
+    x : ndarray, shape (K, n)
+        Saved states.
+    u : ndarray, shape (K, m), optional
+        Saved inputs (zeros by default: the kinematic rows do not depend on them).
+    f : ndarray, shape (K, n), optional
+        ``model.rhs(x, u)`` when the caller has it already.
+
+    Returns
+    -------
+    dict of str to ndarray, shape (K,)
+        By input name (e.g. ``M_b``, ``M_s`` for the unicycle); empty for a model without
+        ``motor_coordinates``.
+    """
+    from appell.control.limits import motor_coordinates
+
+    coords = motor_coordinates(model)
+    names = tuple(model.state_names)
+    X = np.asarray(x, dtype=float)
+    if not coords:
+        return {}
+    if f is None:
+        U = np.zeros((len(X), model.n_inputs)) if u is None else np.asarray(u, dtype=float)
+        f = model.rhs(X, U) if len(X) else np.zeros_like(X)
+    return {inp: np.asarray(f[:, names.index(c)], dtype=float) for inp, c in coords.items() if c in names}
+
+
+def actuator_metrics(
+    model: Model, x: np.ndarray, u: np.ndarray, torque_limits: Any = None, f: np.ndarray | None = None
+) -> dict[str, dict[str, float]]:
+    """Actuator use of one run (issue #13): time at the torque limit and peak flywheel speeds.
+
+    The one implementation behind the run summary of a scenario (``meta["actuators"]``),
+    :func:`path_metrics`, the rows of a sweep (``saturated_fraction_<input>``,
+    ``peak_<coordinate>_dot``) and the lane-change study.
+
+    Parameters
+    ----------
+    model : Model
+    x, u : ndarray, shapes (K, n) and (K, m)
+        Saved states and inputs (the inputs ``k(t, x)`` at the saved states).
+    torque_limits : array_like, shape (m,), optional
+        Per-input limits (N m), ``inf`` where none (default: none).
+    f : ndarray, shape (K, n), optional
+        ``model.rhs(x, u)`` if already computed.
+
+    Returns
+    -------
+    dict
+        ``saturation_fraction``: per input name, the fraction of the saved samples with
+        ``|u| >= limit`` (:func:`saturation_fractions`; 0 without a limit);
+        ``peak_flywheel_rate``: per motor with a flywheel, max |rate| over the saved samples
+        (rad/s; NaN without samples).
+    """
+    U = np.asarray(u, dtype=float)
+    limits = np.full(model.n_inputs, np.inf) if torque_limits is None else np.asarray(torque_limits, dtype=float)
+    sat = saturation_fractions(U, limits)
+    rates = flywheel_rates(model, x, U, f)
+    return {
+        "saturation_fraction": {n: float(sat[i]) for i, n in enumerate(model.input_names)},
+        "peak_flywheel_rate": {k: float(np.max(np.abs(r))) if len(r) else math.nan for k, r in rates.items()},
+    }
 
 
 def closure_error(model: Model, solution: Solution, path: Path, speed: SpeedProfile) -> float:
@@ -121,13 +195,7 @@ def path_metrics(
         "peak_torque": {n: float(np.max(np.abs(U[:, i]))) for i, n in enumerate(model.input_names)},
         "max_lateral_accel": float(np.max(np.abs(v * yaw_rate))),
     }
-    limits = np.full(model.n_inputs, np.inf) if torque_limits is None else np.asarray(torque_limits, dtype=float)
-    sat = saturation_fractions(U, limits)
-    out["saturation_fraction"] = {n: float(sat[i]) for i, n in enumerate(model.input_names)}
-    coords: Mapping[str, str] = getattr(model, "motor_coordinates", {}) or {}
-    out["peak_flywheel_rate"] = {
-        inp: float(np.max(np.abs(f[:, names.index(c)]))) for inp, c in coords.items() if c in names
-    }
+    out.update(actuator_metrics(model, X, U, torque_limits, f))
     if path.is_closed:
         out["closure_error"] = closure_error(model, solution, path, speed)
     if route is not None and route.gates:

@@ -33,7 +33,15 @@ from typing import Any
 import numpy as np
 
 from appell.models.base import Model
-from appell.sweep.spec import SETTLE_DT, SweepError, SweepSpec, load_sweep, peak_column
+from appell.sweep.spec import (
+    SETTLE_DT,
+    SweepError,
+    SweepSpec,
+    flywheel_peak_columns,
+    load_sweep,
+    peak_column,
+    saturation_column,
+)
 
 __all__ = [
     "MANIFEST_NAME",
@@ -81,13 +89,15 @@ def metrics_from_solution(sol: Any, spec: SweepSpec) -> dict[str, Any]:
     """The metrics of one run computed from a full :class:`~appell.simulate.Solution`.
 
     The reference for a sweep's rows: ``sol`` must be saved at every step
-    (``save_every=1``); peaks are taken over all steps and the settling time over the
-    samples every ``0.01 s`` (the spacing the batched path saves), plus the last sample.
+    (``save_every=1``); peaks are taken over all steps, the settling time, the saturation
+    fractions and the peak flywheel speeds over the samples every ``0.01 s`` (the spacing
+    the batched path saves), plus the last sample.
 
     Parameters
     ----------
     sol : Solution
-        A run of the sweep's model (e.g. ``spec.scenario(i).run()``).
+        A run of the sweep's model (e.g. ``spec.scenario(i).run()``, whose
+        ``meta["actuators"]["torque_limit"]`` gives the torque limits; none without it).
     spec : SweepSpec
         Gives the model and the settling band.
 
@@ -118,11 +128,25 @@ def metrics_from_solution(sol: Any, spec: SweepSpec) -> dict[str, Any]:
         row[peak_column(cls, name)] = float(value)
     for column, derived in cls.final_outputs.items():
         row[column] = float(np.asarray(sol[derived])[-1])
+    model = cls(**sol.meta.get("params", {}))
     if cls.input_names:
-        model = cls(**sol.meta.get("params", {}))
         power = np.abs(_input_powers(model, sol.x, sol.u)).sum(axis=1)
         row["energy"] = float(np.sum(0.5 * np.diff(sol.t) * (power[1:] + power[:-1])))
+    given = (sol.meta.get("actuators") or {}).get("torque_limit", {})
+    torque = np.array([float(given.get(n, math.inf)) for n in cls.input_names])
+    row.update(_actuator_row(model, sol.x[keep], sol.u[keep], torque))
     return {k: row[k] for k in spec.metric_columns}
+
+
+def _actuator_row(model: Model, x: np.ndarray, u: np.ndarray, torque: np.ndarray) -> dict[str, float]:
+    """The actuator columns of one run from its samples (:func:`appell.maneuver.metrics.actuator_metrics`)."""
+    from appell.maneuver.metrics import actuator_metrics
+
+    act = actuator_metrics(model, x, u, torque)
+    row = {saturation_column(n): v for n, v in act["saturation_fraction"].items()}
+    for inp, column in flywheel_peak_columns(type(model)).items():
+        row[column] = act["peak_flywheel_rate"].get(inp, math.nan)
+    return row
 
 
 def _input_powers(model: Model, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -161,7 +185,7 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
         key = (sc.controller.type, s.method, s.dt, s.t_final, s.rtol, s.atol, sc.fall_angle())
         groups.setdefault(key + (_limits_key(sc),), []).append(i)
     band = math.radians(spec.settle_band_deg)
-    want_settle = "settle_time" in cols
+    want_samples = spec.needs_trajectories
     for (ctype, method, dt, t_final, rtol, atol, fall, _), members in groups.items():
         built = [scenarios[i].build() for i in members]
         model = built[0][0]
@@ -181,16 +205,21 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
             dt,
             controller=built[0][2],
             method=method.removesuffix("-python").removesuffix("-scipy"),
-            save="all" if want_settle else "final",
+            save="all" if want_samples else "final",
             params=P,
-            save_every=_settle_every(dt) if want_settle else 1,
+            save_every=_settle_every(dt) if want_samples else 1,
             rtol=rtol,
             atol=atol,
             threads=threads,
             memory_limit=math.inf,
             **kwargs,
         )
-        got = _batch_columns(res, band, type(model))
+        from appell.control.limits import limits_arrays
+
+        lim = scenarios[members[0]].limits
+        torque = limits_arrays(model, lim.torque_Nm, lim.flywheel_rate)[0]
+        actuators = (torque, [b[0] for b in built]) if spec.actuator_columns else None
+        got = _batch_columns(res, band, type(model), actuators)
         idx = np.asarray(members)
         for c in cols:
             cols[c][idx] = got[c]
@@ -205,8 +234,15 @@ def _limits_key(sc: Any) -> str:
     return json.dumps([lim.torque_Nm, lim.flywheel_rate, sc.path], sort_keys=True, default=str)
 
 
-def _batch_columns(res: Any, band: float, cls: type[Model]) -> dict[str, np.ndarray]:
-    """The sweep's metric columns from a :class:`appell.simulate.BatchResult`."""
+def _batch_columns(
+    res: Any, band: float, cls: type[Model], actuators: tuple[np.ndarray, list[Model]] | None = None
+) -> dict[str, np.ndarray]:
+    """The sweep's metric columns from a :class:`appell.simulate.BatchResult`.
+
+    With ``actuators`` (the batch's torque limits and each run's model, whose parameters
+    the flywheel rates of eq. 19 depend on) and saved samples, also the actuator columns
+    (saturation fractions, peak flywheel speeds) from each run's samples.
+    """
     m = res.metrics()
     status = np.asarray(res.status, dtype=object)
     out: dict[str, np.ndarray] = {"status": status, "t_end": np.asarray(m["t_end"], dtype=float)}
@@ -226,6 +262,14 @@ def _batch_columns(res: Any, band: float, cls: type[Model]) -> dict[str, np.ndar
             k = int(res.n_saved[i])
             settle[i] = _settle_time(res.t[i, :k], res.x[i, :k][:, idx], band, status[i] == "finished")
         out["settle_time"] = settle
+        if actuators is not None:
+            torque, models = actuators
+            rows = []
+            for i in range(len(status)):
+                k = int(res.n_saved[i])
+                rows.append(_actuator_row(models[i], res.x[i, :k], res.u[i, :k], torque))
+            for column in rows[0] if rows else ():
+                out[column] = np.array([r[column] for r in rows], dtype=float)
     return out
 
 

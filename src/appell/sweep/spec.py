@@ -74,11 +74,13 @@ __all__ = [
     "FieldRef",
     "SweepError",
     "SweepSpec",
+    "flywheel_peak_columns",
     "linear_metrics",
     "load_sweep",
     "metric_groups",
     "peak_column",
     "resolve_path",
+    "saturation_column",
     "section_fields",
     "shipped_sweeps",
     "simulate_metrics",
@@ -105,11 +107,31 @@ def peak_column(model_cls: type[Model], name: str) -> str:
     return f"peak_{name}_deg" if name in model_cls.angle_states else f"peak_{name}"
 
 
+def saturation_column(input_name: str) -> str:
+    """Column of the fraction of a run's saved samples at which motor ``input_name`` is at its torque limit."""
+    return f"saturated_fraction_{input_name}"
+
+
+def flywheel_peak_columns(model_cls: type[Model]) -> dict[str, str]:
+    """Input name -> column of its flywheel's peak speed, ``peak_<coordinate>_dot`` (rad/s).
+
+    One per motor the model declares a flywheel for (``motor_coordinates``; for the
+    unicycle ``peak_alpha_dot`` and ``peak_beta_dot``, the rates of eq. 19).
+    """
+    coords = getattr(model_cls, "motor_coordinates", {}) or {}
+    return {inp: f"peak_{c}_dot" for inp, c in coords.items() if c in model_cls.state_names}
+
+
 def simulate_metrics(model_cls: type[Model]) -> tuple[str, ...]:
-    """Per-run columns of a ``kind = "simulate"`` sweep of ``model_cls`` (units in the names or SI)."""
+    """Per-run columns of a ``kind = "simulate"`` sweep of ``model_cls`` (units in the names or SI).
+
+    The ``saturated_fraction_<input>`` columns of the limited motors depend on the sweep's
+    limits and are added by :attr:`SweepSpec.all_metrics`.
+    """
     cols = ["status", "t_end", "settle_time"]
     cols += [peak_column(model_cls, s) for s in model_cls.reported_states()]
     cols += [peak_column(model_cls, u) for u in model_cls.input_names]
+    cols += list(flywheel_peak_columns(model_cls).values())
     cols += list(model_cls.final_outputs)
     if model_cls.input_names:
         cols.append("energy")
@@ -129,6 +151,7 @@ def metric_groups(model_cls: type[Model]) -> dict[str, tuple[str, ...]]:
         "peak_inputs": tuple(peak_column(model_cls, u) for u in model_cls.input_names),
         "peak_torques": tuple(peak_column(model_cls, u) for u in model_cls.input_names),
         "final_outputs": tuple(model_cls.final_outputs),
+        "peak_flywheel_rates": tuple(flywheel_peak_columns(model_cls).values()),
         "open_loop": (*model_cls.mode_metric_names, "open_max_re", "n_unstable"),
         "closed_loop": ("closed_max_re", "closed_stable"),
     }
@@ -446,22 +469,65 @@ class SweepSpec(_Strict):
         return self.base.model_class()
 
     @property
+    def limited_inputs(self) -> tuple[str, ...]:
+        """The motors with a torque limit in some run.
+
+        Those finite in the base's ``[limits]``, or all of them when an axis writes
+        ``limits.torque_Nm``.
+        """
+        cls = self.model_class
+        if self.kind != "simulate" or not cls.input_names:
+            return ()
+        if any(ref.canonical == "limits.torque_Nm" for refs in self.refs.values() for ref in refs):
+            return tuple(cls.input_names)
+        torque = self.base.limits.torque_Nm
+        if torque is None:
+            return ()
+        if isinstance(torque, Mapping):
+            return tuple(n for n in cls.input_names if n in torque and math.isfinite(float(torque[n])))
+        return tuple(cls.input_names) if math.isfinite(float(torque)) else ()
+
+    @property
+    def actuator_columns(self) -> tuple[str, ...]:
+        """Columns every row of a simulate sweep carries (issue #13).
+
+        ``saturated_fraction_<input>`` per limited motor and ``peak_<coordinate>_dot`` per
+        flywheel, read from the samples every ``SETTLE_DT``.
+        """
+        if self.kind != "simulate":
+            return ()
+        return tuple(saturation_column(n) for n in self.limited_inputs) + tuple(
+            flywheel_peak_columns(self.model_class).values()
+        )
+
+    @property
     def all_metrics(self) -> tuple[str, ...]:
         """Every metric column of this kind of sweep."""
         cls = self.model_class
-        return simulate_metrics(cls) if self.kind == "simulate" else linear_metrics(cls)
+        if self.kind != "simulate":
+            return linear_metrics(cls)
+        return simulate_metrics(cls) + tuple(saturation_column(n) for n in self.limited_inputs)
 
     @property
     def metric_columns(self) -> tuple[str, ...]:
-        """The metric columns recorded per run (``status`` and ``t_end`` always, when simulating)."""
+        """The metric columns recorded per run.
+
+        ``status``, ``t_end`` and :attr:`actuator_columns` always, when simulating.
+        """
         if self.metrics is None:
             return self.all_metrics
         wanted: set[str] = set()
         for name in self.metrics:
             wanted |= set(metric_groups(self.model_class).get(name, (name,)))
         if self.kind == "simulate":
-            wanted |= {"status", "t_end"}
+            wanted |= {"status", "t_end", *self.actuator_columns}
         return tuple(c for c in self.all_metrics if c in wanted)
+
+    @property
+    def needs_trajectories(self) -> bool:
+        """Whether a chunk keeps its runs' samples every ``SETTLE_DT`` (settling time, actuator columns)."""
+        cols = self.metric_columns
+        return self.kind == "simulate" and ("settle_time" in cols or any(c in cols for c in self.actuator_columns))
 
     @property
     def axis_names(self) -> tuple[str, ...]:
@@ -626,7 +692,7 @@ class SweepSpec(_Strict):
 
     def _check_chunk_memory(self, source: str) -> None:
         """Refuse chunks whose trajectories (kept for the settling time) would not fit the memory budget."""
-        if self.kind != "simulate" or "settle_time" not in self.metric_columns:
+        if not self.needs_trajectories:
             return
         cls = self.model_class
         t_final = self.base.solver.t_final
@@ -642,9 +708,9 @@ class SweepSpec(_Strict):
         need = runs * samples * (len(cls.state_names) + len(cls.input_names) + 1) * 8.0
         try:
             check_memory(
-                f"one chunk ({runs} runs of {samples:.3g} samples each, for the settling time)",
+                f"one chunk ({runs} runs of {samples:.3g} samples each, for the settling time and actuator use)",
                 need,
-                "use a smaller chunk_size, a shorter t_final, or leave settle_time out of metrics",
+                "use a smaller chunk_size or a shorter t_final",
             )
         except AppellError as exc:
             raise ScenarioError(f"{source}: chunk_size: {str(exc).rstrip('.')}") from None
