@@ -1,4 +1,4 @@
-"""Sweeps of path following on Dask: lane-change success over (speed, torque limit).
+"""The lane-change study on Dask: success over (speed, torque limit[, lateral offset]).
 
 :func:`lane_change_sweep` runs the scaled ISO 3888-1 lane change
 (:func:`~appell.maneuver.routes.route`) with the compiled path follower over a grid of
@@ -8,20 +8,52 @@ One Dask task per (speed, chunk of runs): it designs the
 one :func:`~appell.simulate.simulate_batch` call, the torque limits being the controller's
 run-time gains. A run *succeeds* when it finishes (never falls) and its contact trace,
 recomputed from the saved states (eq. 8), passes between the cones of every gate
-(:func:`~appell.maneuver.routes.gates_passed`).
+(:func:`~appell.maneuver.routes.gates_passed`). Every row also carries the actuator use of
+issue #13 (:func:`appell.sweep.actuator_row`: ``saturated_fraction_<input>`` and
+``peak_<coordinate>_dot``), read from the samples every 0.01 s.
+
+:func:`lane_change_study` is the shipped study (``appell study lane-change``): its default
+grid, the results as Parquet and CSV, the success map and a summary. The sweep cannot be a
+sweep file of :mod:`appell.sweep`: its axis ``cruise`` is a parameter of the route, not a
+numeric scenario field, and its outcome (every gate passed) is a path metric; the study's
+defaults are :data:`DEFAULT_GRID` (documented in ``docs/maneuver.md``).
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["lane_change_chunk", "lane_change_figure", "lane_change_sweep"]
+from appell.errors import InvalidInputError
+
+__all__ = [
+    "DEFAULT_GRID",
+    "STUDIES",
+    "LaneChangeStudy",
+    "lane_change_chunk",
+    "lane_change_figure",
+    "lane_change_grid",
+    "lane_change_study",
+    "lane_change_sweep",
+]
+
+#: The study's grid: cruise speeds (m/s) and torque limits per motor (N m) from ``low`` to
+#: ``high``, and lateral offsets of the contact point at the start (m, to the left) in
+#: ``[-offset, offset]``; ``fine`` is the 1,000-run sweep (10 x 10 x 10).
+DEFAULT_GRID: dict[str, Any] = {
+    "speed": (2.0, 4.5),
+    "torque_limit": (1.0, 8.0),
+    "offset": 0.05,
+    "coarse": {"n": 6, "offsets": 1},
+    "fine": {"n": 10, "offsets": 10},
+}
 
 
 def lane_change_chunk(
@@ -31,17 +63,43 @@ def lane_change_chunk(
     offsets: Sequence[float],
     dt: float = 1e-3,
     save_every: int = 10,
+    flywheel_rate_limit: float | None = None,
 ) -> list[dict[str, Any]]:
-    """Run one speed's runs (every torque limit x offset) and return one row per run."""
+    """Run one speed's runs (every torque limit x offset) and return one row per run.
+
+    Parameters
+    ----------
+    model_name : str
+        Registry name of the model.
+    speed : float
+        Cruise speed of the route (m/s).
+    torque_limits : sequence of float
+        Torque limit of every motor (N m), one value per run group.
+    offsets : sequence of float
+        Initial lateral offsets of the contact point (m).
+    dt : float
+        Solver step (s).
+    save_every : int
+        Steps between saved samples (the gates and the actuator columns are read from them).
+    flywheel_rate_limit : float, optional
+        Top flywheel speed (rad/s) of the motors with a flywheel.
+
+    Returns
+    -------
+    list of dict
+        ``speed``, ``torque_limit``, ``offset``, ``status``, ``gates_passed``, ``n_gates``,
+        ``success``, ``peak_torque`` and the actuator columns.
+    """
     from appell.control.pathfollow import PathFollower, start_state
     from appell.maneuver.routes import gates_passed, route
     from appell.maneuver.trim import contact_point
     from appell.models.registry import create_model
     from appell.simulate import simulate_batch
+    from appell.sweep import actuator_row
 
     model = create_model(model_name)
     rt = route("iso_lane_change", cruise=speed)
-    ctrl = PathFollower(rt.path, rt.speed).bind(model)
+    ctrl = PathFollower(rt.path, rt.speed, flywheel_rate_limit=flywheel_rate_limit).bind(model)
     pairs = [(float(L), float(o)) for L in torque_limits for o in offsets]
     X0 = np.stack([start_state(model, rt.path, rt.speed.v_start, lateral=o) for _, o in pairs])
     G = np.array([[L] * model.n_inputs for L, _ in pairs])
@@ -53,9 +111,9 @@ def lane_change_chunk(
     for i, (L, o) in enumerate(pairs):
         k = int(res.n_saved[i]) if res.n_saved is not None else 0
         x = res.x[i, :k] if res.x is not None else np.zeros((0, model.n_states))
+        u = res.u[i, :k] if res.u is not None else np.zeros((0, model.n_inputs))
         status = str(res.status[i])
         passed = gates_passed(rt, *contact_point(model, x)) if k >= 2 else [False] * len(rt.gates)
-        u = res.peak_abs_u[i]
         rows.append(
             {
                 "speed": float(speed),
@@ -65,10 +123,27 @@ def lane_change_chunk(
                 "gates_passed": int(sum(passed)),
                 "n_gates": len(passed),
                 "success": bool(status == "finished" and all(passed)),
-                "peak_torque": float(np.max(u)),
+                "peak_torque": float(np.max(res.peak_abs_u[i])),
+                **actuator_row(model, x, u, np.full(model.n_inputs, L)),
             }
         )
     return rows
+
+
+def _check_values(name: str, values: Sequence[float], *, positive: bool) -> list[float]:
+    out = []
+    for v in values:
+        try:
+            f = float(v)
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"{name} value {v!r} is not a number; give numbers.") from None
+        if not math.isfinite(f) or (positive and f <= 0):
+            need = "positive finite numbers" if positive else "finite numbers"
+            raise InvalidInputError(f"{name} value {v!r} is not allowed; give {need}.")
+        out.append(f)
+    if not out:
+        raise InvalidInputError(f"{name} is empty; give at least one value.")
+    return out
 
 
 def lane_change_sweep(
@@ -80,15 +155,18 @@ def lane_change_sweep(
     model_name: str = "unicycle",
     scheduler: str | None = None,
     client: Any = None,
+    n_workers: int | None = None,
     dt: float = 1e-3,
     chunk_size: int = 50,
+    flywheel_rate_limit: float | None = None,
 ) -> Any:
     """Lane-change success over (speed, torque limit[, lateral offset]) on Dask.
 
     Parameters
     ----------
     out : str or Path
-        Folder for ``lane_change.csv``, ``lane_change.png/.svg`` and ``summary.json``.
+        Folder for ``lane_change.parquet``/``.csv``, ``lane_change.png/.svg`` and
+        ``summary.json``.
     speeds : sequence of float
         Cruise speeds (m/s) of the route (its flying start and end take the same speed).
     torque_limits : sequence of float
@@ -99,82 +177,242 @@ def lane_change_sweep(
         Registry name of the model.
     scheduler : str, optional
         Address of a running Dask scheduler; with neither it nor ``client`` a local cluster
-        (:func:`appell.sweep.local_cluster`) is started and closed.
+        (:func:`appell.sweep.local_cluster`, ``n_workers`` processes) is started and closed.
     client : distributed.Client, optional
+    n_workers : int, optional
+        Workers of the local cluster (default: the cores).
     dt : float
         Solver step (s).
     chunk_size : int
         Runs per task (a task designs its controller once).
+    flywheel_rate_limit : float, optional
+        Top flywheel speed (rad/s) of the motors with a flywheel.
 
     Returns
     -------
     pandas.DataFrame
         One row per run: ``speed``, ``torque_limit``, ``offset``, ``status``,
-        ``gates_passed``, ``n_gates``, ``success``, ``peak_torque``.
+        ``gates_passed``, ``n_gates``, ``success``, ``peak_torque``,
+        ``saturated_fraction_<input>``, ``peak_<coordinate>_dot``; ``df.attrs["wall_s"]``
+        is the time the runs took (cluster start included when it is started here).
+
+    Raises
+    ------
+    InvalidInputError
+        A non-positive speed or torque limit, a non-finite offset, an empty grid.
     """
     import pandas as pd
-    from distributed import Client
 
+    from appell.sweep.run import sweep_client
+
+    started = time.perf_counter()
+    v_all = _check_values("speeds", speeds, positive=True)
+    limits = _check_values("torque_limits", torque_limits, positive=True)
+    offs = _check_values("offsets", offsets, positive=False)
+    if flywheel_rate_limit is not None:
+        _check_values("flywheel_rate_limit", [flywheel_rate_limit], positive=True)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    limits = [float(v) for v in torque_limits]
-    offs = [float(v) for v in offsets]
     per = max(1, chunk_size // max(1, len(offs)))
-    tasks = [(float(v), limits[i : i + per]) for v in speeds for i in range(0, len(limits), per)]
-    own_cluster = None
-    if client is None:
-        if scheduler is None:
-            from appell.sweep import local_cluster
-
-            own_cluster = local_cluster()
-            client = Client(own_cluster)
-        else:
-            client = Client(scheduler)
-        own_client = True
-    else:
-        own_client = False
-    try:
-        futures = [client.submit(lane_change_chunk, model_name, v, lims, offs, dt, pure=False) for v, lims in tasks]
+    tasks = [(v, limits[i : i + per]) for v in v_all for i in range(0, len(limits), per)]
+    with sweep_client(scheduler, n_workers, client) as c:
+        futures = [
+            c.submit(lane_change_chunk, model_name, v, lims, offs, dt, 10, flywheel_rate_limit, pure=False)
+            for v, lims in tasks
+        ]
         rows = [r for f in futures for r in f.result()]
-    finally:
-        if own_client:
-            client.close()
-        if own_cluster is not None:
-            own_cluster.close()
+    wall = time.perf_counter() - started
     df = pd.DataFrame(rows).sort_values(["speed", "torque_limit", "offset"]).reset_index(drop=True)
     df.to_csv(out / "lane_change.csv", index=False)
-    summary = {
-        "runs": len(df),
-        "success_fraction": float(df["success"].mean()) if len(df) else math.nan,
-        "status": {str(k): int(v) for k, v in df["status"].value_counts().items()},
-    }
+    df.to_parquet(out / "lane_change.parquet", index=False)
+    summary = _summary(df, wall)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     lane_change_figure(df, out / "lane_change")
+    df.attrs["wall_s"] = wall
     return df
 
 
+def _summary(df: Any, wall: float) -> dict[str, Any]:
+    """Counts of the outcomes, the actuator use and the headline of a lane-change sweep."""
+    runs = len(df)
+    ok = int(df["success"].sum()) if runs else 0
+    fell = int((df["status"] == "fell").sum()) if runs else 0
+    sat = {c.removeprefix("saturated_fraction_"): float(df[c].mean()) for c in df if c.startswith("saturated_")}
+    peaks = {c: float(df[c].max()) for c in df if c.startswith("peak_") and c.endswith("_dot")}
+    frac = ok / runs if runs else math.nan
+    headline = (
+        f"lane change: {runs} runs, {ok} pass every gate ({100 * frac:.1f} %), {fell} fell; {wall:.1f} s on the cluster"
+    )
+    return {
+        "study": "lane-change",
+        "runs": runs,
+        "success": ok,
+        "success_fraction": frac,
+        "fell": fell,
+        "status": {str(k): int(v) for k, v in df["status"].value_counts().items()},
+        "speeds": sorted(float(v) for v in df["speed"].unique()),
+        "torque_limits": sorted(float(v) for v in df["torque_limit"].unique()),
+        "offsets": sorted(float(v) for v in df["offset"].unique()),
+        "mean_saturated_fraction": sat,
+        "max_peak_flywheel_rate": peaks,
+        "wall_s": wall,
+        "headline": headline,
+    }
+
+
 def lane_change_figure(df: Any, stem: str | Path) -> list[Path]:
-    """Success fraction of the lane change over (speed, torque limit), the fraction of offsets."""
+    """Success map over (speed, torque limit): the fraction of runs passing every gate, and how many fell.
+
+    Each cell's colour is the fraction of its runs (one per lateral offset) that finish and
+    pass every gate; the number written in a cell is how many of its runs fell.
+    """
     from appell.viz.figures import pyplot, save_figure
 
     plt = pyplot()
     piv = df.pivot_table(index="torque_limit", columns="speed", values="success", aggfunc="mean")
-    fell = df.assign(f=df["status"] == "fell").pivot_table(index="torque_limit", columns="speed", values="f")
-    fig, ax = plt.subplots(figsize=(6.4, 4.6), constrained_layout=True)
+    fell = (
+        df.assign(f=(df["status"] == "fell").astype(int))
+        .pivot_table(index="torque_limit", columns="speed", values="f", aggfunc="sum")
+        .reindex(index=piv.index, columns=piv.columns)
+        .to_numpy(dtype=float)
+    )
+    fig, ax = plt.subplots(figsize=(6.8, 4.9), constrained_layout=True)
     x = piv.columns.to_numpy(dtype=float)
     y = piv.index.to_numpy(dtype=float)
     mesh = ax.pcolormesh(x, y, piv.to_numpy(dtype=float), shading="nearest", cmap="RdYlGn", vmin=0, vmax=1)
     fig.colorbar(mesh, ax=ax, label="success fraction (finished, every gate passed)")
     for j, v in enumerate(x):
         for i, L in enumerate(y):
-            if fell.to_numpy()[i, j] > 0:
-                ax.plot([v], [L], "kx", ms=5)
+            if fell[i, j] > 0:
+                ax.text(v, L, f"{int(fell[i, j])}", ha="center", va="center", fontsize=7, color="k")
     ax.set_xlabel("cruise speed (m/s)")
     ax.set_ylabel("torque limit per motor (N m)")
     n_off = df["offset"].nunique()
+    n_fell = int((df["status"] == "fell").sum())
     ax.set_title(
-        f"ISO 3888-1 lane change (scaled), path-following LQR\n{len(df)} runs, "
-        f"{n_off} offset(s) per cell; x: a run fell",
+        f"ISO 3888-1 lane change (scaled), path-following LQR: {len(df)} runs, "
+        f"{int(df['success'].sum())} pass every gate, {n_fell} fell\n"
+        f"{n_off} lateral offset(s) per cell; numbers: runs of the cell that fell",
         fontsize=9,
     )
     return save_figure(fig, Path(stem), svg=True)
+
+
+@dataclass
+class LaneChangeStudy:
+    """What :func:`lane_change_study` produced (the attributes of the papers' ``StudyResult``).
+
+    Attributes
+    ----------
+    name : str
+        ``"lane-change"``.
+    out : Path
+        Output folder.
+    data : dict of str to pandas.DataFrame
+        ``{"runs": rows}``.
+    figures : list of Path
+    summary : dict
+        The numbers of ``summary.json`` (``headline``: the one-line result).
+    """
+
+    name: str
+    out: Path
+    data: dict[str, Any] = field(default_factory=dict)
+    figures: list[Path] = field(default_factory=list)
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+def lane_change_grid(
+    *, fine: bool = False, grid: int | None = None, offsets: int | None = None
+) -> dict[str, list[float]]:
+    """The study's speeds, torque limits and offsets (:data:`DEFAULT_GRID`).
+
+    Parameters
+    ----------
+    fine : bool
+        The 1,000-run grid (10 speeds x 10 torque limits x 10 offsets).
+    grid : int, optional
+        Points of the speed and the torque-limit axes (at least 1).
+    offsets : int, optional
+        Lateral offsets per cell (at least 1; one offset is 0).
+
+    Raises
+    ------
+    InvalidInputError
+        A grid size below 1.
+    """
+    size = DEFAULT_GRID["fine" if fine else "coarse"]
+    n = size["n"] if grid is None else grid
+    k = size["offsets"] if offsets is None else offsets
+    for name, value in (("grid", n), ("offsets", k)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise InvalidInputError(f"{name}={value!r}: the lane-change grid needs an integer >= 1 points per axis.")
+    half = float(DEFAULT_GRID["offset"])
+    return {
+        "speeds": np.linspace(*DEFAULT_GRID["speed"], n).tolist(),
+        "torque_limits": np.linspace(*DEFAULT_GRID["torque_limit"], n).tolist(),
+        "offsets": np.linspace(-half, half, k).tolist() if k > 1 else [0.0],
+    }
+
+
+def lane_change_study(
+    out: str | Path,
+    *,
+    fine: bool = False,
+    grid: int | None = None,
+    offsets: int | None = None,
+    speeds: Sequence[float] | None = None,
+    torque_limits: Sequence[float] | None = None,
+    flywheel_rate_limit: float | None = None,
+    scheduler: str | None = None,
+    n_workers: int | None = None,
+    client: Any = None,
+    progress: Any = None,
+    **options: Any,
+) -> LaneChangeStudy:
+    """The lane-change study: :func:`lane_change_sweep` on the grid of :func:`lane_change_grid`.
+
+    Parameters
+    ----------
+    out : str or Path
+        Output folder: ``lane_change.parquet``/``.csv`` (one row per run),
+        ``lane_change.png/.svg`` (the success map), ``summary.json``.
+    fine : bool
+        The 1,000-run grid.
+    grid, offsets : int, optional
+        Points per speed/torque axis and lateral offsets per cell (see :func:`lane_change_grid`).
+    speeds, torque_limits : sequence of float, optional
+        Explicit axes instead of the grid's.
+    flywheel_rate_limit : float, optional
+        Top flywheel speed (rad/s) of the balancing and steering motors.
+    scheduler, n_workers, client
+        Where to run (default: a local cluster on the cores).
+    progress : optional
+        Accepted for the ``appell study`` interface (the study prints its result at the end).
+    **options
+        Passed to :func:`lane_change_sweep` (``dt``, ``chunk_size``, ``model_name``).
+
+    Returns
+    -------
+    LaneChangeStudy
+    """
+    g = lane_change_grid(fine=fine, grid=grid, offsets=offsets)
+    out = Path(out)
+    df = lane_change_sweep(
+        out,
+        g["speeds"] if speeds is None else speeds,
+        g["torque_limits"] if torque_limits is None else torque_limits,
+        g["offsets"],
+        scheduler=scheduler,
+        client=client,
+        n_workers=n_workers,
+        flywheel_rate_limit=flywheel_rate_limit,
+        **options,
+    )
+    summary = json.loads((out / "summary.json").read_text())
+    figures = [out / "lane_change.png", out / "lane_change.svg"]
+    return LaneChangeStudy("lane-change", out, {"runs": df}, figures, summary)
+
+
+#: The studies of this module by name (``appell study NAME``).
+STUDIES: dict[str, Callable[..., LaneChangeStudy]] = {"lane-change": lane_change_study}

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from appell.sweep.run import (
     SweepResult,
+    actuator_row,
     check_chunks,
     chunk_path,
     completed_chunks,
@@ -32,6 +33,7 @@ __all__ = [
     "SweepError",
     "SweepResult",
     "SweepSpec",
+    "actuator_row",
     "check_chunks",
     "chunk_path",
     "completed_chunks",

@@ -47,6 +47,7 @@ __all__ = [
     "MANIFEST_NAME",
     "RUNS_DIR",
     "SweepResult",
+    "actuator_row",
     "check_chunks",
     "chunk_path",
     "completed_chunks",
@@ -134,12 +135,28 @@ def metrics_from_solution(sol: Any, spec: SweepSpec) -> dict[str, Any]:
         row["energy"] = float(np.sum(0.5 * np.diff(sol.t) * (power[1:] + power[:-1])))
     given = (sol.meta.get("actuators") or {}).get("torque_limit", {})
     torque = np.array([float(given.get(n, math.inf)) for n in cls.input_names])
-    row.update(_actuator_row(model, sol.x[keep], sol.u[keep], torque))
+    row.update(actuator_row(model, sol.x[keep], sol.u[keep], torque))
     return {k: row[k] for k in spec.metric_columns}
 
 
-def _actuator_row(model: Model, x: np.ndarray, u: np.ndarray, torque: np.ndarray) -> dict[str, float]:
-    """The actuator columns of one run from its samples (:func:`appell.maneuver.metrics.actuator_metrics`)."""
+def actuator_row(model: Model, x: np.ndarray, u: np.ndarray, torque: Any) -> dict[str, float]:
+    """The actuator columns of one run from its samples (:func:`appell.maneuver.metrics.actuator_metrics`).
+
+    Parameters
+    ----------
+    model : Model
+        The run's model (its parameters enter the flywheel rates of eq. 19).
+    x, u : ndarray, shapes (K, n) and (K, m)
+        The run's samples.
+    torque : array_like, shape (m,)
+        Torque limits (N m), ``inf`` where none.
+
+    Returns
+    -------
+    dict
+        ``saturated_fraction_<input>`` for every input and ``peak_<coordinate>_dot`` (rad/s)
+        for every flywheel (:func:`~appell.sweep.spec.flywheel_peak_columns`).
+    """
     from appell.maneuver.metrics import actuator_metrics
 
     act = actuator_metrics(model, x, u, torque)
@@ -267,7 +284,7 @@ def _batch_columns(
             rows = []
             for i in range(len(status)):
                 k = int(res.n_saved[i])
-                rows.append(_actuator_row(models[i], res.x[i, :k], res.u[i, :k], torque))
+                rows.append(actuator_row(models[i], res.x[i, :k], res.u[i, :k], torque))
             for column in rows[0] if rows else ():
                 out[column] = np.array([r[column] for r in rows], dtype=float)
     return out
