@@ -626,7 +626,10 @@ def sweep(
 @app.command()
 def study(
     name: Annotated[
-        str, typer.Argument(help="stability-map, basin, robustness (cao2024), self-stable-range (meijaard2007)")
+        str,
+        typer.Argument(
+            help="stability-map, basin, robustness (cao2024), self-stable-range (meijaard2007), lane-change"
+        ),
     ],
     out: Annotated[Path | None, typer.Option(help="Output folder (default studies/NAME)")] = None,
     fine: Annotated[
@@ -637,21 +640,48 @@ def study(
     ] = None,
     workers: Annotated[int | None, typer.Option(help="Worker processes of the local cluster (default: cores)")] = None,
     progress: Annotated[bool, typer.Option(help="Show progress bars")] = True,
+    grid: Annotated[
+        int | None,
+        typer.Option(help="Points per axis of the default grid (basin: per angle; lane-change: speeds x torques)"),
+    ] = None,
+    offsets: Annotated[int | None, typer.Option(help="lane-change: lateral offsets per cell (+-5 cm)")] = None,
+    torque_limit: Annotated[
+        float | None, typer.Option("--torque-limit", help="basin: torque limit of every motor (N m)")
+    ] = None,
+    flywheel_rate_limit: Annotated[
+        float | None,
+        typer.Option("--flywheel-rate-limit", help="basin, lane-change: top flywheel speed (rad/s)"),
+    ] = None,
 ) -> None:
-    """Built-in studies with figures of every paper package (appell.papers.all_studies; resumable)."""
+    """Built-in studies with figures (every paper package's, appell.papers.all_studies, and the lane change).
+
+    The paper studies resume; `lane-change` runs the ISO 3888-1 lane change over (speed, torque
+    limit, lateral offset) on Dask (appell.maneuver.studies.lane_change_study).
+    """
+    import inspect
+
+    from appell.maneuver.studies import STUDIES as MANEUVER_STUDIES
     from appell.papers import all_studies
 
-    STUDIES = all_studies()
+    STUDIES = {**all_studies(), **MANEUVER_STUDIES}
     if name not in STUDIES:
         raise InvalidInputError(f"unknown study {name!r}; choose one of {', '.join(STUDIES)}")
     if workers is not None and workers < 1:
         raise InvalidInputError(f"--workers {workers}: need at least one worker")
     _check_scheduler(scheduler)
+    extra = _study_options(
+        name,
+        inspect.signature(STUDIES[name]).parameters,
+        grid=grid,
+        offsets=offsets,
+        torque_limit=torque_limit,
+        flywheel_rate_limit=flywheel_rate_limit,
+    )
     target = out or Path("studies") / name
     _check_out_folder(target)
     try:
         res = STUDIES[name](
-            target, fine=fine, scheduler=scheduler, n_workers=workers, progress=console if progress else False
+            target, fine=fine, scheduler=scheduler, n_workers=workers, progress=console if progress else False, **extra
         )
     except KeyboardInterrupt:
         err_console.print(f"interrupted: the finished chunks are kept in {target}; run again to resume")
@@ -684,6 +714,43 @@ def study(
     for fig in res.figures:
         console.print(f"written: {fig}")
     console.print(f"summary: {target / 'summary.json'}")
+
+
+#: Keyword of a study that ``--grid`` sets (points per axis of its default grid).
+_GRID_KEYWORDS = ("n", "grid")
+
+
+def _study_options(name: str, accepted: Any, **given: Any) -> dict[str, Any]:
+    """The keywords of ``appell study`` options that were given, checked against the study's signature.
+
+    Raises
+    ------
+    InvalidInputError
+        A value out of range, or an option the study does not take.
+    """
+    out: dict[str, Any] = {}
+    flags = {
+        "grid": "--grid",
+        "offsets": "--offsets",
+        "torque_limit": "--torque-limit",
+        "flywheel_rate_limit": "--flywheel-rate-limit",
+    }
+    for key, value in given.items():
+        if value is None:
+            continue
+        flag = flags[key]
+        if key in ("grid", "offsets") and value < 1:
+            raise InvalidInputError(f"{flag} {value}: need at least one point per axis")
+        if key in ("torque_limit", "flywheel_rate_limit") and not (math.isfinite(value) and value > 0):
+            unit = "N m" if key == "torque_limit" else "rad/s"
+            raise InvalidInputError(f"{flag} {value:g} {unit}: a limit must be a positive finite number")
+        keyword = key
+        if key == "grid":
+            keyword = next((k for k in _GRID_KEYWORDS if k in accepted), key)
+        if keyword not in accepted:
+            raise InvalidInputError(f"{flag}: the study {name!r} does not take this option; leave it out")
+        out[keyword] = value
+    return out
 
 
 def _fail(msg: str) -> NoReturn:
