@@ -95,3 +95,39 @@ def test_study_bad_options_give_one_line_and_exit_2(capsys, tmp_path, args, expe
     code, _, err = run_cli(capsys, "study", *args, "--out", str(tmp_path / "s"))
     assert code == 2 and expected in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "s").exists()
+
+
+@pytest.mark.slow
+def test_basin_study_with_a_torque_limit_shows_both_outcomes(capsys, tmp_path):
+    """``appell study basin --torque-limit 5``: runs recover and runs fall, and the legend says so."""
+    from appell.papers.cao2024.studies import _outcome_codes, _outcome_legend
+    from appell.sweep import load
+
+    out = tmp_path / "basin"
+    code, text, err = run_cli(
+        capsys,
+        "study",
+        "basin",
+        "--torque-limit",
+        "5",
+        "--grid",
+        "3",
+        "--workers",
+        "1",
+        "--no-progress",
+        "--out",
+        str(out),
+    )
+    assert code == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["limits"]["torque_Nm"] == 5.0
+    m = summary["maps"]["theta-gamma"]
+    assert m["runs"] == 9 and m["recovered"] > 0 and m["fell"] > 0, m
+    df = load(out / "theta-gamma")
+    labels = [h.get_label() for h in _outcome_legend(_outcome_codes(df).astype(float))]
+    assert "fell" in labels and any(lab.startswith("settled") for lab in labels)
+    # the limits hold: no run's torque exceeds 5 N m, and the saturated runs are reported
+    assert (df[["peak_M_w", "peak_M_b", "peak_M_s"]].to_numpy() <= 5.0 + 1e-12).all()
+    sat = df[["saturated_fraction_M_w", "saturated_fraction_M_b", "saturated_fraction_M_s"]].max(axis=1)
+    assert (sat[df["status"] == "fell"] > 0).all()  # every run that fell had a motor at its limit
+    assert (out / "basin.png").exists() and "theta-gamma: 9 runs" in text
