@@ -40,9 +40,11 @@ def saturation_fractions(u: np.ndarray, limits: Any, rtol: float = 1e-6) -> np.n
     """
     U = np.abs(np.asarray(u, dtype=float))
     L = np.asarray(limits, dtype=float)
-    with np.errstate(invalid="ignore"):
-        at = np.isfinite(L) & (U >= L * (1.0 - rtol))
-    return at.mean(axis=0) if len(U) else np.zeros(len(L))
+    if not len(U):
+        return np.zeros(len(L))
+    limited = np.isfinite(L)
+    threshold = np.where(limited, L * (1.0 - rtol), np.inf)
+    return ((U >= threshold) & limited).mean(axis=0)
 
 
 def flywheel_rates(
@@ -77,10 +79,40 @@ def flywheel_rates(
     X = np.asarray(x, dtype=float)
     if not coords:
         return {}
-    if f is None:
-        U = np.zeros((len(X), model.n_inputs)) if u is None else np.asarray(u, dtype=float)
-        f = model.rhs(X, U) if len(X) else np.zeros_like(X)
-    return {inp: np.asarray(f[:, names.index(c)], dtype=float) for inp, c in coords.items() if c in names}
+    if f is not None:
+        return {inp: np.asarray(f[:, names.index(c)], dtype=float) for inp, c in coords.items() if c in names}
+    # the motor-rate rows of the limits' kernel (eq. 19), evaluated on all samples at once:
+    # a fraction of the cost of the full right-hand side (no mass-matrix solve)
+    rate = _motor_rate_function(model)
+    XT = X.T
+    with np.errstate(all="ignore"):  # a run that ended non-finite may hold huge states
+        return {
+            inp: np.broadcast_to(np.asarray(rate(0.0, XT, model.p, i), dtype=float), (len(X),)).copy()
+            for i, inp in enumerate(model.input_names)
+            if inp in coords and coords[inp] in names
+        }
+
+
+_RATE_FUNCTIONS: dict[tuple[Any, ...], Any] = {}
+
+
+def _motor_rate_function(model: Model) -> Any:
+    """``_motor_rate(t, x, p, k)`` of :func:`appell.control.limits.motor_rates_source` as NumPy code.
+
+    The kernel source run as Python on ``x`` of shape ``(n, K)`` (one column per sample)
+    with NumPy's functions; cached per model class and motor coordinates.
+    """
+    from appell.control.limits import PyJit, motor_coordinates, motor_rates_source
+    from appell.mechanics._runtime import namespace_source
+
+    key = (type(model), type(model).cache_key(), tuple(sorted(motor_coordinates(model).items())))
+    fn = _RATE_FUNCTIONS.get(key)
+    if fn is None:
+        ns: dict[str, Any] = {"np": np, "math": math, "njit": PyJit(), "_JIT": {}}
+        src = namespace_source(False) + motor_rates_source(model)
+        exec(compile(src, "<appell motor rates>", "exec"), ns)
+        fn = _RATE_FUNCTIONS[key] = ns["_motor_rate"]
+    return fn
 
 
 def actuator_metrics(
