@@ -96,3 +96,27 @@ def test_torque_limit_axis_gives_each_run_its_own_fraction():
             float(np.mean(np.abs(sol.u[keep, 1]) >= limit * (1 - 1e-6))), abs=1e-12
         )
         assert math.isfinite(df.loc[limit, "peak_alpha_dot"])
+
+
+def test_batch_actuator_columns_need_saved_samples():
+    from appell.control import PD
+    from appell.control.limits import Saturated
+    from appell.errors import InvalidInputError
+    from appell.models.unicycle import Unicycle
+    from appell.simulate import simulate, simulate_batch
+    from appell.sweep import batch_actuator_columns
+
+    model = Unicycle()
+    ctrl = Saturated(PD(), torque_limit=3.0).bind(model)
+    X0 = np.stack([model.initial_state(speed=5.0, theta=math.radians(a), gamma=math.radians(a)) for a in (2, 12)])
+    res = simulate_batch(model, X0, 2.0, 1e-3, controller=ctrl, save="all", save_every=10)
+    got = batch_actuator_columns(res, [3.0, 3.0, 3.0])
+    for i in range(2):
+        sol = simulate(model, X0[i], 2.0, 1e-3, controller=ctrl, save_every=10)
+        sat = saturation_fractions(sol.u, [3.0, 3.0, 3.0])
+        assert got["saturated_fraction_M_b"][i] == pytest.approx(sat[1], abs=1e-12)
+        assert got["peak_beta_dot"][i] == pytest.approx(float(np.max(np.abs(sol["beta_dot"]))), rel=1e-9)
+    assert got["saturated_fraction_M_b"][0] < got["saturated_fraction_M_b"][1]
+    final = simulate_batch(model, X0, 2.0, 1e-3, controller=ctrl)
+    with pytest.raises(InvalidInputError, match="save='all'"):
+        batch_actuator_columns(final, [3.0, 3.0, 3.0])

@@ -15,6 +15,7 @@ from __future__ import annotations
 from appell.sweep.run import (
     SweepResult,
     actuator_row,
+    batch_actuator_columns,
     check_chunks,
     chunk_path,
     completed_chunks,
@@ -34,6 +35,7 @@ __all__ = [
     "SweepResult",
     "SweepSpec",
     "actuator_row",
+    "batch_actuator_columns",
     "check_chunks",
     "chunk_path",
     "completed_chunks",

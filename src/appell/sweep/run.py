@@ -48,6 +48,7 @@ __all__ = [
     "RUNS_DIR",
     "SweepResult",
     "actuator_row",
+    "batch_actuator_columns",
     "check_chunks",
     "chunk_path",
     "completed_chunks",
@@ -280,14 +281,65 @@ def _batch_columns(
             settle[i] = _settle_time(res.t[i, :k], res.x[i, :k][:, idx], band, status[i] == "finished")
         out["settle_time"] = settle
         if actuators is not None:
-            torque, models = actuators
-            rows = []
-            for i in range(len(status)):
-                k = int(res.n_saved[i])
-                rows.append(actuator_row(models[i], res.x[i, :k], res.u[i, :k], torque))
-            for column in rows[0] if rows else ():
-                out[column] = np.array([r[column] for r in rows], dtype=float)
+            out.update(batch_actuator_columns(res, actuators[0], models=actuators[1]))
     return out
+
+
+def batch_actuator_columns(
+    result: Any, torque_limits: Any = None, *, models: Sequence[Model] | None = None
+) -> dict[str, np.ndarray]:
+    """The actuator columns of every run of a batch (issue #13), from its saved samples.
+
+    :func:`actuator_row` on each run of a :class:`~appell.simulate.BatchResult` computed
+    with ``save="all"``: the fractions are over the saved samples (``save_every``) and the
+    peaks of the flywheel speeds too (the compiled kernels track only |x| and |u|).
+
+    Parameters
+    ----------
+    result : BatchResult
+        From :func:`appell.simulate.simulate_batch` with ``save="all"``.
+    torque_limits : array_like, shape (m,), optional
+        The torque limits the batch ran with (N m; none by default).
+    models : sequence of Model, optional
+        Each run's model; by default built from the batch's parameter rows.
+
+    Returns
+    -------
+    dict of str to ndarray, shape (N,)
+        ``saturated_fraction_<input>`` and ``peak_<coordinate>_dot`` (rad/s).
+
+    Raises
+    ------
+    InvalidInputError
+        A batch without saved samples (``save="final"``).
+    """
+    from appell.errors import InvalidInputError
+
+    if result.x is None or result.n_saved is None:
+        raise InvalidInputError(
+            "saturation fractions and peak flywheel speeds need the saved samples; run simulate_batch with "
+            "save='all' (e.g. save_every=10) for them."
+        )
+    model = result.model
+    n = len(result.status)
+    torque = np.full(model.n_inputs, np.inf) if torque_limits is None else np.asarray(torque_limits, dtype=float)
+    if models is None:
+        P = np.asarray(result.meta.get("params", model.p[None, :]), dtype=float)
+        names = result.meta.get("parameter_names", tuple(p.name for p in model.parameters))
+        built: dict[bytes, Model] = {}
+        models = []
+        for i in range(n):
+            row = P[i if P.shape[0] > 1 else 0]
+            key = row.tobytes()
+            if key not in built:
+                built[key] = type(model)(**dict(zip(names, map(float, row))))
+            models.append(built[key])
+    rows = [
+        actuator_row(models[i], result.x[i, : int(result.n_saved[i])], result.u[i, : int(result.n_saved[i])], torque)
+        for i in range(n)
+    ]
+    columns = list(rows[0]) if rows else []
+    return {c: np.array([r[c] for r in rows], dtype=float) for c in columns}
 
 
 def _linear_rows(spec: SweepSpec, scenarios: list[Any]) -> dict[str, Any]:
