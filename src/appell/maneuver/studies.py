@@ -348,9 +348,10 @@ def lane_change_grid(
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise InvalidInputError(f"{name}={value!r}: the lane-change grid needs an integer >= 1 points per axis.")
     half = float(DEFAULT_GRID["offset"])
+    (v0, v1), (t0, t1) = DEFAULT_GRID["speed"], DEFAULT_GRID["torque_limit"]
     return {
-        "speeds": np.linspace(*DEFAULT_GRID["speed"], n).tolist(),
-        "torque_limits": np.linspace(*DEFAULT_GRID["torque_limit"], n).tolist(),
+        "speeds": np.linspace(float(v0), float(v1), int(n)).tolist(),
+        "torque_limits": np.linspace(float(t0), float(t1), int(n)).tolist(),
         "offsets": np.linspace(-half, half, k).tolist() if k > 1 else [0.0],
     }
 
