@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from appell.sweep.run import (
     SweepResult,
+    actuator_row,
+    batch_actuator_columns,
     check_chunks,
     chunk_path,
     completed_chunks,
@@ -32,6 +34,8 @@ __all__ = [
     "SweepError",
     "SweepResult",
     "SweepSpec",
+    "actuator_row",
+    "batch_actuator_columns",
     "check_chunks",
     "chunk_path",
     "completed_chunks",

@@ -33,12 +33,22 @@ from typing import Any
 import numpy as np
 
 from appell.models.base import Model
-from appell.sweep.spec import SETTLE_DT, SweepError, SweepSpec, load_sweep, peak_column
+from appell.sweep.spec import (
+    SETTLE_DT,
+    SweepError,
+    SweepSpec,
+    flywheel_peak_columns,
+    load_sweep,
+    peak_column,
+    saturation_column,
+)
 
 __all__ = [
     "MANIFEST_NAME",
     "RUNS_DIR",
     "SweepResult",
+    "actuator_row",
+    "batch_actuator_columns",
     "check_chunks",
     "chunk_path",
     "completed_chunks",
@@ -81,13 +91,15 @@ def metrics_from_solution(sol: Any, spec: SweepSpec) -> dict[str, Any]:
     """The metrics of one run computed from a full :class:`~appell.simulate.Solution`.
 
     The reference for a sweep's rows: ``sol`` must be saved at every step
-    (``save_every=1``); peaks are taken over all steps and the settling time over the
-    samples every ``0.01 s`` (the spacing the batched path saves), plus the last sample.
+    (``save_every=1``); peaks are taken over all steps, the settling time, the saturation
+    fractions and the peak flywheel speeds over the samples every ``0.01 s`` (the spacing
+    the batched path saves), plus the last sample.
 
     Parameters
     ----------
     sol : Solution
-        A run of the sweep's model (e.g. ``spec.scenario(i).run()``).
+        A run of the sweep's model (e.g. ``spec.scenario(i).run()``, whose
+        ``meta["actuators"]["torque_limit"]`` gives the torque limits; none without it).
     spec : SweepSpec
         Gives the model and the settling band.
 
@@ -118,11 +130,41 @@ def metrics_from_solution(sol: Any, spec: SweepSpec) -> dict[str, Any]:
         row[peak_column(cls, name)] = float(value)
     for column, derived in cls.final_outputs.items():
         row[column] = float(np.asarray(sol[derived])[-1])
+    model = cls(**sol.meta.get("params", {}))
     if cls.input_names:
-        model = cls(**sol.meta.get("params", {}))
         power = np.abs(_input_powers(model, sol.x, sol.u)).sum(axis=1)
         row["energy"] = float(np.sum(0.5 * np.diff(sol.t) * (power[1:] + power[:-1])))
+    given = (sol.meta.get("actuators") or {}).get("torque_limit", {})
+    torque = np.array([float(given.get(n, math.inf)) for n in cls.input_names])
+    row.update(actuator_row(model, sol.x[keep], sol.u[keep], torque))
     return {k: row[k] for k in spec.metric_columns}
+
+
+def actuator_row(model: Model, x: np.ndarray, u: np.ndarray, torque: Any) -> dict[str, float]:
+    """The actuator columns of one run from its samples (:func:`appell.maneuver.metrics.actuator_metrics`).
+
+    Parameters
+    ----------
+    model : Model
+        The run's model (its parameters enter the flywheel rates of eq. 19).
+    x, u : ndarray, shapes (K, n) and (K, m)
+        The run's samples.
+    torque : array_like, shape (m,)
+        Torque limits (N m), ``inf`` where none.
+
+    Returns
+    -------
+    dict
+        ``saturated_fraction_<input>`` for every input and ``peak_<coordinate>_dot`` (rad/s)
+        for every flywheel (:func:`~appell.sweep.spec.flywheel_peak_columns`).
+    """
+    from appell.maneuver.metrics import actuator_metrics
+
+    act = actuator_metrics(model, x, u, torque)
+    row = {saturation_column(n): v for n, v in act["saturation_fraction"].items()}
+    for inp, column in flywheel_peak_columns(type(model)).items():
+        row[column] = act["peak_flywheel_rate"].get(inp, math.nan)
+    return row
 
 
 def _input_powers(model: Model, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -161,7 +203,7 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
         key = (sc.controller.type, s.method, s.dt, s.t_final, s.rtol, s.atol, sc.fall_angle())
         groups.setdefault(key + (_limits_key(sc),), []).append(i)
     band = math.radians(spec.settle_band_deg)
-    want_settle = "settle_time" in cols
+    want_samples = spec.needs_trajectories
     for (ctype, method, dt, t_final, rtol, atol, fall, _), members in groups.items():
         built = [scenarios[i].build() for i in members]
         model = built[0][0]
@@ -181,16 +223,21 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
             dt,
             controller=built[0][2],
             method=method.removesuffix("-python").removesuffix("-scipy"),
-            save="all" if want_settle else "final",
+            save="all" if want_samples else "final",
             params=P,
-            save_every=_settle_every(dt) if want_settle else 1,
+            save_every=_settle_every(dt) if want_samples else 1,
             rtol=rtol,
             atol=atol,
             threads=threads,
             memory_limit=math.inf,
             **kwargs,
         )
-        got = _batch_columns(res, band, type(model))
+        from appell.control.limits import limits_arrays
+
+        lim = scenarios[members[0]].limits
+        torque = limits_arrays(model, lim.torque_Nm, lim.flywheel_rate)[0]
+        actuators = (torque, [b[0] for b in built]) if spec.actuator_columns else None
+        got = _batch_columns(res, band, type(model), actuators)
         idx = np.asarray(members)
         for c in cols:
             cols[c][idx] = got[c]
@@ -205,8 +252,15 @@ def _limits_key(sc: Any) -> str:
     return json.dumps([lim.torque_Nm, lim.flywheel_rate, sc.path], sort_keys=True, default=str)
 
 
-def _batch_columns(res: Any, band: float, cls: type[Model]) -> dict[str, np.ndarray]:
-    """The sweep's metric columns from a :class:`appell.simulate.BatchResult`."""
+def _batch_columns(
+    res: Any, band: float, cls: type[Model], actuators: tuple[np.ndarray, list[Model]] | None = None
+) -> dict[str, np.ndarray]:
+    """The sweep's metric columns from a :class:`appell.simulate.BatchResult`.
+
+    With ``actuators`` (the batch's torque limits and each run's model, whose parameters
+    the flywheel rates of eq. 19 depend on) and saved samples, also the actuator columns
+    (saturation fractions, peak flywheel speeds) from each run's samples.
+    """
     m = res.metrics()
     status = np.asarray(res.status, dtype=object)
     out: dict[str, np.ndarray] = {"status": status, "t_end": np.asarray(m["t_end"], dtype=float)}
@@ -226,7 +280,66 @@ def _batch_columns(res: Any, band: float, cls: type[Model]) -> dict[str, np.ndar
             k = int(res.n_saved[i])
             settle[i] = _settle_time(res.t[i, :k], res.x[i, :k][:, idx], band, status[i] == "finished")
         out["settle_time"] = settle
+        if actuators is not None:
+            out.update(batch_actuator_columns(res, actuators[0], models=actuators[1]))
     return out
+
+
+def batch_actuator_columns(
+    result: Any, torque_limits: Any = None, *, models: Sequence[Model] | None = None
+) -> dict[str, np.ndarray]:
+    """The actuator columns of every run of a batch (issue #13), from its saved samples.
+
+    :func:`actuator_row` on each run of a :class:`~appell.simulate.BatchResult` computed
+    with ``save="all"``: the fractions are over the saved samples (``save_every``) and the
+    peaks of the flywheel speeds too (the compiled kernels track only |x| and |u|).
+
+    Parameters
+    ----------
+    result : BatchResult
+        From :func:`appell.simulate.simulate_batch` with ``save="all"``.
+    torque_limits : array_like, shape (m,), optional
+        The torque limits the batch ran with (N m; none by default).
+    models : sequence of Model, optional
+        Each run's model; by default built from the batch's parameter rows.
+
+    Returns
+    -------
+    dict of str to ndarray, shape (N,)
+        ``saturated_fraction_<input>`` and ``peak_<coordinate>_dot`` (rad/s).
+
+    Raises
+    ------
+    InvalidInputError
+        A batch without saved samples (``save="final"``).
+    """
+    from appell.errors import InvalidInputError
+
+    if result.x is None or result.n_saved is None:
+        raise InvalidInputError(
+            "saturation fractions and peak flywheel speeds need the saved samples; run simulate_batch with "
+            "save='all' (e.g. save_every=10) for them."
+        )
+    model = result.model
+    n = len(result.status)
+    torque = np.full(model.n_inputs, np.inf) if torque_limits is None else np.asarray(torque_limits, dtype=float)
+    if models is None:
+        P = np.asarray(result.meta.get("params", model.p[None, :]), dtype=float)
+        names = result.meta.get("parameter_names", tuple(p.name for p in model.parameters))
+        built: dict[bytes, Model] = {}
+        models = []
+        for i in range(n):
+            row = P[i if P.shape[0] > 1 else 0]
+            key = row.tobytes()
+            if key not in built:
+                built[key] = type(model)(**dict(zip(names, map(float, row))))
+            models.append(built[key])
+    rows = [
+        actuator_row(models[i], result.x[i, : int(result.n_saved[i])], result.u[i, : int(result.n_saved[i])], torque)
+        for i in range(n)
+    ]
+    columns = list(rows[0]) if rows else []
+    return {c: np.array([r[c] for r in rows], dtype=float) for c in columns}
 
 
 def _linear_rows(spec: SweepSpec, scenarios: list[Any]) -> dict[str, Any]:
