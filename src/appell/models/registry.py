@@ -15,6 +15,7 @@ Models come from three places, later ones overriding earlier ones:
 
 from __future__ import annotations
 
+import functools
 import importlib
 from typing import Any
 
@@ -49,7 +50,10 @@ _BUILTIN: dict[str, str] = {
 _registered: dict[str, type[Model]] = {}
 
 
+@functools.cache
 def _entry_points() -> dict[str, Any]:
+    # read once per process: scanning the installed distributions costs ~45 ms, and sweeps
+    # look a model up several times per run
     from importlib.metadata import entry_points
 
     try:
