@@ -35,7 +35,7 @@ def test_shipped_files_come_from_the_paper_packages():
     assert {"whipple-self-stable", "whipple-weave", "whipple-capsize"} <= set(scenarios)
     assert "self-stable-range" in sweeps
     # the path scenarios of issue #13 are appell's own (appell/scenarios/), the rest a paper's
-    own = {"lane-change", "figure-eight", "clothoid-entry", "delivery"}
+    own = {"lane-change", "figure-eight", "clothoid-entry", "delivery", "tyre-lane-change"}
     assert own <= set(scenarios)
     for name, path in [*scenarios.items(), *sweeps.items()]:
         if name in own:

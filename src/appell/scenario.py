@@ -37,6 +37,24 @@ Path following (issue #13): a ``[path]`` section — a shipped route by name
 (:class:`appell.control.PathFollower`). The run starts in the steady motion at the path's
 start (``[operating_point]`` does not apply; ``[initial]`` values replace states of it).
 
+A tyre contact (issue #14): a ``[tyre]`` section runs the unicycle on a slipping tyre
+(:class:`appell.models.tyre_unicycle.TyreUnicycle`, 16 states) instead of rolling without
+slipping. Its keys are the fields of the law (:func:`appell.models.tyre.tyre_from_dict`)::
+
+    [tyre]
+    law = "magic_formula"     # or "linear"
+    mu = 0.1                  # friction coefficient (ice)
+    longitudinal_stiffness = 1030.05   # N, at the nominal load
+    cornering_stiffness = 686.7        # N/rad
+    rolling_resistance = 0.015
+    relaxation_length = 0.0   # m; > 0 adds the two lag states
+
+``[model] name`` stays ``"unicycle"`` (the law picks the variant) or names the matching
+``tyre_unicycle*`` variant. Controllers are designed on the no-slip model with the same
+parameters and act on the 14 states the two models share
+(:class:`appell.control.no_slip_design.NoSlipDesign`). The run's ``meta["tyre"]`` holds the
+friction report (peak friction use, slip onset, time fraction sliding, smallest normal force).
+
 Every section whose keys belong to a model (``[model]``, ``[operating_point]``,
 ``[initial]``, the number of PD gains) is validated against the protocol the model
 declares (:class:`appell.models.base.Model`): an unknown key or an out-of-range value
@@ -244,6 +262,7 @@ class Scenario(_Strict):
     limits: Limits = Limits()
     output: OutputSection = OutputSection()
     path: dict[str, Any] | None = None
+    tyre: dict[str, Any] | None = None
     description: str = ""
 
     @model_validator(mode="after")
@@ -252,8 +271,35 @@ class Scenario(_Strict):
         return self
 
     def model_class(self) -> type[Model]:
-        """The model class named by ``[model] name``."""
-        return _model_class(self.model.name)
+        """The model class named by ``[model] name`` (its tyre-contact variant with a ``[tyre]``)."""
+        cls = _model_class(self.model.name)
+        law = self.tyre_law()
+        if law is None:
+            return cls
+        from appell.models.tyre_unicycle import tyre_model_class
+
+        return tyre_model_class(law)
+
+    def tyre_law(self) -> Any:
+        """The :class:`~appell.models.tyre.TyreLaw` of the ``[tyre]`` section, or None."""
+        if self.tyre is None:
+            return None
+        from appell.models.tyre import tyre_from_dict
+
+        return tyre_from_dict(dict(self.tyre))
+
+    def make_model(self) -> Model:
+        """The model with the ``[model]`` parameters (and the ``[tyre]`` law)."""
+        cls = self.model_class()
+        law = self.tyre_law()
+        if law is None:
+            return cls(**self.model.params())
+        return cls(tyre=law, **self.model.params())  # type: ignore[call-arg]
+
+    def design_model(self, model: Model) -> Model:
+        """The model controllers are designed on: the no-slip model of a tyre run, else ``model``."""
+        no_slip = getattr(model, "no_slip_model", None)
+        return no_slip() if no_slip is not None and self.tyre is not None else model
 
     def fall_angle(self) -> float | None:
         """The fall limit in radians (the model's default when not given; None if it cannot fall)."""
@@ -286,8 +332,10 @@ class Scenario(_Strict):
 
     def build(self) -> tuple[Model, Any, Any]:
         """``(model, x0, controller)`` of the scenario."""
+        import numpy as np
+
         cls = self.model_class()
-        model = cls(**self.model.params())
+        model = self.make_model()
         initial: dict[str, float] = {}
         for name in cls.state_names:
             value = self.initial.radians(name)
@@ -297,7 +345,10 @@ class Scenario(_Strict):
             from appell.control.pathfollow import start_state
 
             path, speed, _ = self.reference()
-            x0 = start_state(model, path, speed.v_start)
+            design = self.design_model(model)
+            x0 = start_state(design, path, speed.v_start)
+            if design is not model:
+                x0 = np.asarray(model.from_no_slip(x0), dtype=float)  # type: ignore[attr-defined]
             for name, value in initial.items():
                 x0[cls.state_names.index(name)] = value
         else:
@@ -309,7 +360,19 @@ class Scenario(_Strict):
 
         With actuator limits in ``[limits]`` the PD and default laws are wrapped in
         :class:`appell.control.limits.Saturated`; the path follower applies them itself.
+        With a ``[tyre]`` section the path follower is designed on the no-slip model and
+        applied to the shared states (:class:`~appell.control.no_slip_design.NoSlipDesign`);
+        the PD law reads the states of eq. 54 by name, which the tyre model keeps.
         """
+        design = self.design_model(model) if self.controller.type == "path" else model
+        law = self._controller_for(design)
+        if design is model or law is None:
+            return law
+        from appell.control.no_slip_design import NoSlipDesign
+
+        return NoSlipDesign(law, tuple(design.state_names))
+
+    def _controller_for(self, model: Model) -> Any:
         kind = self.controller.type
         limits = self.limits.actuator_limits()
         if kind == "path":
@@ -386,6 +449,41 @@ class Scenario(_Strict):
             if self.controller.type == "path":
                 path, speed, rt = self.reference()
                 sol.meta["path_metrics"] = path_metrics(model, sol, path, speed, route=rt, torque_limits=torque)
+            if self.tyre is not None:
+                sol.meta["tyre"] = tyre_summary(model, sol)
+
+
+def tyre_summary(model: Model, sol: Any, threshold: float | None = None) -> dict[str, Any]:
+    """The friction report of a tyre run, JSON-ready (``slip_onset_time`` None when it never slides).
+
+    Parameters
+    ----------
+    model : TyreUnicycle
+        The run's model.
+    sol : Solution
+        The run.
+    threshold : float, optional
+        Friction use taken as sliding (default
+        :data:`appell.models.tyre_unicycle.SLIP_THRESHOLD`).
+
+    Returns
+    -------
+    dict
+        ``law``, ``mu``, ``threshold``, ``max_friction_use``, ``slip_onset_time`` (s or
+        None), ``slip_fraction``, ``slipped`` (bool), ``min_normal_force`` (N),
+        ``max_abs_slip_ratio``, ``max_abs_slip_angle`` (rad).
+    """
+    from appell.models.tyre_unicycle import SLIP_THRESHOLD
+
+    rep = model.friction_report(  # type: ignore[attr-defined]
+        sol.t, sol.x, sol.u, threshold=SLIP_THRESHOLD if threshold is None else threshold
+    )
+    onset = rep["slip_onset_time"]
+    out: dict[str, Any] = {"law": type(model.tyre).law, "mu": float(model.params["mu"])}  # type: ignore[attr-defined]
+    out.update({k: float(v) for k, v in rep.items() if k != "slip_onset_time"})
+    out["slip_onset_time"] = None if math.isnan(onset) else float(onset)
+    out["slipped"] = not math.isnan(onset)
+    return out
 
 
 def initial_states(cls: type[Model]) -> tuple[str, ...]:
@@ -426,7 +524,7 @@ def _check_sections(sc: Scenario) -> None:
     """Validate the model-declared sections against the model's protocol."""
     from appell.errors import InvalidInputError, InvalidParameterError
 
-    cls = _model_class(sc.model.name)
+    cls = _check_tyre(sc)
     for section, values in (("model", sc.model.values()), ("operating_point", sc.operating_point.values())):
         for key, value in values.items():
             if key != "name" and (isinstance(value, bool) or not isinstance(value, (int, float))):
@@ -487,7 +585,7 @@ def _check_sections(sc: Scenario) -> None:
         from appell.control.limits import limits_arrays
 
         try:
-            limits_arrays(cls(**sc.model.params()), sc.limits.torque_Nm, sc.limits.flywheel_rate)
+            limits_arrays(sc.make_model(), sc.limits.torque_Nm, sc.limits.flywheel_rate)
         except (InvalidInputError, TypeError, ValueError) as exc:
             raise _SectionError("limits", str(exc).rstrip(".")) from None
     if sc.limits.fall_angle_deg is not None and cls.fall is None:
@@ -500,11 +598,49 @@ def _check_sections(sc: Scenario) -> None:
         raise _SectionError("solver", str(exc).rstrip(".")) from None
     # the model's own checks of the initial state (e.g. the singularity of eq. 18)
     try:
-        model = cls(**sc.model.params())
+        model = sc.make_model()
         initial = {n: sc.initial.radians(n) for n in cls.state_names if sc.initial.radians(n) is not None}
         model.initial_state(**sc.operating_point.values(), **initial)
     except (InvalidInputError, InvalidParameterError) as exc:
         raise _SectionError("initial", str(exc).rstrip(".")) from None
+
+
+def _check_tyre(sc: Scenario) -> type[Model]:
+    """The model class of the scenario, the ``[tyre]`` section checked against ``[model] name``."""
+    cls = _model_class(sc.model.name)
+    if sc.tyre is None:
+        return cls
+    from appell.errors import InvalidParameterError
+    from appell.errors import ScenarioError as _ScenarioError
+    from appell.models.tyre import tyre_from_dict
+    from appell.models.tyre_unicycle import TyreUnicycle, tyre_model_class
+    from appell.models.unicycle import Unicycle
+
+    if not (cls is Unicycle or issubclass(cls, TyreUnicycle)):
+        raise _SectionError(
+            "tyre", f'{cls.name} has no tyre-contact variant; a [tyre] section needs [model] name = "unicycle"'
+        )
+    try:
+        law = tyre_from_dict(dict(sc.tyre))
+    except _ScenarioError as exc:
+        key = getattr(exc, "key", None)
+        raise _SectionError(f"tyre.{key}" if key else "tyre", str(exc).removeprefix("[tyre] ").rstrip(".")) from None
+    try:
+        variant = tyre_model_class(law)
+    except InvalidParameterError as exc:  # pragma: no cover - tyre_from_dict builds supported laws only
+        raise _SectionError("tyre", str(exc).rstrip(".")) from None
+    if cls is not Unicycle and cls is not variant:
+        raise _SectionError(
+            "model.name",
+            f"{cls.name} is derived for {cls.tyre_class.__name__}"  # type: ignore[attr-defined]
+            f"{' with lag states' if cls.lagged else ''}, but [tyre] gives law = {type(law).law!r} with "  # type: ignore[attr-defined]
+            f"relaxation_length = {law.relaxation_length:g}; use {variant.name!r} or name = \"unicycle\"",
+        )
+    fields = set(law.field_names())
+    for key in sc.model.values():
+        if key in fields:
+            raise _SectionError(f"model.{key}", f"{key} is a tyre field; give it in the [tyre] section")
+    return variant
 
 
 def format_validation_error(exc: ValidationError, source: str) -> str:

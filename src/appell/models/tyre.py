@@ -356,22 +356,33 @@ def tyre_from_dict(section: dict[str, Any]) -> TyreLaw:
     Raises
     ------
     ScenarioError
-        One line naming the key: an unknown law or key, or a bad value.
+        One line naming the key: an unknown law or key, or a bad value. The key is also
+        the error's ``key`` attribute (``None`` for a section that is not a table), so a
+        scenario file can report it as ``tyre.<key>``.
     """
     if not isinstance(section, dict):
-        raise ScenarioError(f"[tyre] must be a table of keys, not {type(section).__name__}.")
+        raise _keyed(None, f"[tyre] must be a table of keys, not {type(section).__name__}.")
     data = dict(section)
     law = data.pop("law", "linear")
-    if law not in _LAWS:
-        raise ScenarioError(f"[tyre] law={law!r} is unknown; use one of {', '.join(_LAWS)}.")
+    if not isinstance(law, str) or law not in _LAWS:
+        raise _keyed("law", f"[tyre] law={law!r} is unknown; use one of {', '.join(_LAWS)}.")
     cls = _LAWS[law]
     valid = cls.field_names()
     for key, value in data.items():
         if key not in valid:
-            raise ScenarioError(f"[tyre] key {key!r} is unknown for law {law!r}; valid keys: law, {', '.join(valid)}.")
+            raise _keyed(key, f"[tyre] key {key!r} is unknown for law {law!r}; valid keys: law, {', '.join(valid)}.")
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ScenarioError(f"[tyre] {key}={value!r} is not a number; give a value in SI units.")
+            raise _keyed(key, f"[tyre] {key}={value!r} is not a number; give a value in SI units.")
     try:
         return cls(**{k: float(v) for k, v in data.items()})
     except InvalidParameterError as exc:
-        raise ScenarioError(f"[tyre] {exc}") from None
+        named = str(exc).split("=", 1)[0]
+        key = named if named in data else None
+        raise _keyed(key, f"[tyre] {exc}") from None
+
+
+def _keyed(key: str | None, message: str) -> ScenarioError:
+    """A :class:`ScenarioError` that carries the offending ``[tyre]`` key."""
+    exc = ScenarioError(message)
+    exc.key = key  # type: ignore[attr-defined]
+    return exc

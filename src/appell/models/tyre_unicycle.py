@@ -51,12 +51,17 @@ from appell.models.tyre import LinearTyre, MagicFormulaTyre, TyreLaw
 from appell.models.unicycle import _OPERATING_POINT, _PARAMETERS, INPUT_NAMES
 
 __all__ = [
+    "SLIP_THRESHOLD",
     "TYRE_STATE_NAMES",
     "LaggedMagicFormulaTyreUnicycle",
     "LaggedTyreUnicycle",
     "MagicFormulaTyreUnicycle",
     "TyreUnicycle",
+    "tyre_model_class",
 ]
+
+#: Friction use ``sqrt(F_x^2 + F_y^2) / (mu N)`` from which the contact counts as sliding.
+SLIP_THRESHOLD = 0.99
 
 #: State order: eq. 54, then the slip velocities of the contact point.
 TYRE_STATE_NAMES = (
@@ -129,6 +134,8 @@ class TyreUnicycle(Model):
     input_units = ("N m", "N m", "N m")
     angle_states = ("theta", "gamma", "psi", "phi", "alpha", "beta")
     cyclic_coordinates = ("psi", "x_G", "y_G", "phi", "alpha", "beta")
+    #: the flywheel each motor drives (for the flywheel-speed limit), as in the no-slip model
+    motor_coordinates: ClassVar[dict[str, str]] = {"M_b": "alpha", "M_s": "beta"}
     fall = FallCondition(("theta", "gamma"), math.radians(80.0), "the body fell over")
     monitored_states = ("theta", "gamma", "psi")
     operating_point_parameters = _OPERATING_POINT
@@ -507,8 +514,8 @@ class TyreUnicycle(Model):
             out["friction_use"] = np.hypot(c["F_x"], c["F_y"]) / (self.params["mu"] * c["N"])
         return out
 
-    def friction_report(self, t: Any, x: Any, u: Any, threshold: float = 0.99) -> dict[str, float]:
-        """Friction use along a run: its peak, the slip onset and the largest slips.
+    def friction_report(self, t: Any, x: Any, u: Any, threshold: float = SLIP_THRESHOLD) -> dict[str, float]:
+        """Friction use along a run: its peak, the slip onset, the time spent sliding, the largest slips.
 
         Parameters
         ----------
@@ -523,25 +530,60 @@ class TyreUnicycle(Model):
         -------
         dict
             ``max_friction_use``, ``slip_onset_time`` (s; NaN when never reached),
-            ``max_abs_slip_ratio``, ``max_abs_slip_angle`` (rad), ``min_normal_force`` (N).
+            ``slip_fraction`` (share of the run's duration with friction use at or above
+            ``threshold``, each sample weighted by its time step), ``max_abs_slip_ratio``,
+            ``max_abs_slip_angle`` (rad), ``min_normal_force`` (N) and ``threshold``.
         """
-        if not 0 < threshold <= 1:
-            raise InvalidInputError(f"threshold={threshold!r} must be in (0, 1]; 0.99 marks sliding.")
+        threshold = _check_threshold(threshold)
         t = np.asarray(t, dtype=float)
         d = self.derived_columns(np.asarray(x, dtype=float), np.asarray(u, dtype=float))
         if len(t) != len(d["friction_use"]):
             raise InvalidInputError(
                 f"t has {len(t)} samples but x has {len(d['friction_use'])}; give one time per state."
             )
+        if not len(t):
+            raise InvalidInputError("the run has no samples; a friction report needs at least one state.")
         use = d["friction_use"]
-        hit = np.nonzero(use >= threshold)[0]
+        sliding = use >= threshold
+        hit = np.nonzero(sliding)[0]
         return {
             "max_friction_use": float(np.max(use)),
             "slip_onset_time": float(t[hit[0]]) if len(hit) else math.nan,
+            "slip_fraction": _time_fraction(t, sliding),
             "max_abs_slip_ratio": float(np.max(np.abs(d["slip_ratio"]))),
             "max_abs_slip_angle": float(np.max(np.abs(d["slip_angle"]))),
             "min_normal_force": float(np.min(d["N"])),
+            "threshold": threshold,
         }
+
+    def friction_use(self, x: Any, u: Any) -> np.ndarray:
+        """``sqrt(F_x^2 + F_y^2) / (mu N)`` at states ``x`` (K, n) and inputs ``u`` (K, 3)."""
+        x2 = np.atleast_2d(np.asarray(x, dtype=float))
+        u2 = np.atleast_2d(np.asarray(u, dtype=float))
+        if not len(x2):
+            return np.zeros(0)
+        c = self.contact(x2, u2)
+        with np.errstate(all="ignore"):
+            return np.asarray(np.hypot(c["F_x"], c["F_y"]) / (self.params["mu"] * c["N"]), dtype=float)
+
+    def slip_flags(self, x: Any, u: Any, threshold: float = SLIP_THRESHOLD) -> np.ndarray:
+        """Whether the contact slides (friction use at or above ``threshold``) at each state.
+
+        The viewer (:func:`appell.viz.animation.write_html`) colours the contact trace with
+        these flags.
+        """
+        threshold = _check_threshold(threshold)
+        return np.asarray(self.friction_use(x, u) >= threshold, dtype=bool)
+
+    def no_slip_model(self) -> Any:
+        """The :class:`~appell.models.unicycle.Unicycle` with this model's Table 2 parameters.
+
+        Controllers designed on it (the PD law (72), the path follower) act on the first
+        14 states, which the two models share (:meth:`to_no_slip`).
+        """
+        from appell.models.unicycle import Unicycle
+
+        return Unicycle(**{p.name: self.params[p.name] for p in _PARAMETERS})
 
     def default_controller(self) -> Any:
         """The paper's PD law (eqs. 67-68) with the gains (72); it reads states 0–8 only."""
@@ -599,3 +641,35 @@ _VARIANTS: tuple[type[TyreUnicycle], ...] = (
 
 def _rebuild(cls: type[TyreUnicycle], tyre: TyreLaw, params: dict[str, float]) -> TyreUnicycle:
     return cls(tyre=tyre, **params)
+
+
+def tyre_model_class(tyre: TyreLaw) -> type[TyreUnicycle]:
+    """The variant of :class:`TyreUnicycle` derived for ``tyre`` (law family, with or without lag).
+
+    Raises
+    ------
+    InvalidParameterError
+        For an object that is not a supported tyre law.
+    """
+    for variant in _VARIANTS:
+        if type(tyre) is variant.tyre_class and (tyre.relaxation_length > 0) == variant.lagged:
+            return variant
+    raise InvalidParameterError(
+        f"tyre={tyre!r} is not a supported tyre law; give a LinearTyre or a MagicFormulaTyre (appell.models.tyre)."
+    )
+
+
+def _check_threshold(threshold: Any) -> float:
+    if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not 0 < threshold <= 1:
+        raise InvalidInputError(
+            f"threshold={threshold!r} must be a number in (0, 1]; {SLIP_THRESHOLD} marks sliding."
+        )
+    return float(threshold)
+
+
+def _time_fraction(t: np.ndarray, flags: np.ndarray) -> float:
+    """Share of ``[t_0, t_end]`` during which ``flags`` hold (sample k stands for ``[t_k, t_k+1)``)."""
+    if len(t) < 2 or t[-1] <= t[0]:
+        return float(np.mean(flags)) if len(flags) else 0.0
+    dt = np.diff(t)
+    return float(np.sum(dt * flags[:-1]) / (t[-1] - t[0]))
