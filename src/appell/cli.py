@@ -416,7 +416,27 @@ def simulate(
             + ", ".join(f"{k} = {v:.4g} {cls.unit(k)}".rstrip() for k, v in summary["peak_inputs"].items())
         )
     _print_actuators_and_path(sol)
+    _print_tyre(sol)
     console.print(f"written to {out}/")
+
+
+def _print_tyre(sol: Any) -> None:
+    """Friction use of a tyre run (issue #14): peak, slip onset, time sliding, smallest normal force."""
+    ty = sol.meta.get("tyre")
+    if not ty:
+        return
+    onset = ty["slip_onset_time"]
+    slip = (
+        f"[red]slips[/red]: first at t = {onset:.3f} s, {100 * ty['slip_fraction']:.1f} % of the time"
+        if onset is not None
+        else "[green]no slip[/green]"
+    )
+    console.print(
+        f"tyre ({ty['law']}, mu = {ty['mu']:g}): peak friction use {ty['max_friction_use']:.3f} "
+        f"(sqrt(F_x^2 + F_y^2) / (mu N); sliding at >= {ty['threshold']:g}); {slip}; "
+        f"min normal force {ty['min_normal_force']:.4g} N",
+        highlight=False,
+    )
 
 
 def _print_actuators_and_path(sol: Any) -> None:
