@@ -14,6 +14,9 @@ sized for a cluster. Built only on appell's public API (:mod:`appell.sweep`,
 * :func:`basin` — outcome of 20 s runs of the PD law (72) at v* = 5 m/s over
   (theta0, gamma0) at psi0 = 0 and over (theta0, psi0) at gamma0 = 0, with a direct check
   of the Table 3 sets.
+* :func:`tyre_friction` — set 3 on the slipping-tyre unicycle (issue #14) over friction
+  coefficient x speed: peak friction use, sliding and falls
+  (:mod:`appell.papers.cao2024.tyre_studies`).
 * :func:`robustness` — Monte Carlo over +-20 % uniform uncertainty of the Table 1
   parameters, from the Table 3 sets: success rate and worst cases.
 """
@@ -46,6 +49,7 @@ __all__ = [
     "stability_map_spec",
     "success",
     "table3_spec",
+    "tyre_friction",
 ]
 
 #: Initial angles theta0 = gamma0 = psi0 (deg) of the paper's Table 3, sets 1-3.
@@ -544,10 +548,19 @@ def _robustness_figure(df: Any, spec: SweepSpec, params: list[str], set_col: str
 
 
 # ============================================================================ registry
+def tyre_friction(out: str | Path, **options: Any) -> StudyResult:
+    """Set 3 on a slipping tyre over mu x v* (issue #14); see :mod:`appell.papers.cao2024.tyre_studies`."""
+    from appell.papers.cao2024.tyre_studies import tyre_friction as study
+
+    result: StudyResult = study(out, **options)
+    return result
+
+
 STUDIES: dict[str, Callable[..., StudyResult]] = {
     "stability-map": stability_map,
     "basin": basin,
     "robustness": robustness,
+    "tyre-friction": tyre_friction,
 }
 
 
