@@ -285,6 +285,8 @@ class _Clip:
     message: str
     t_end: float
     title: str
+    #: per frame: whether the contact slid since the previous frame (tyre models), else None
+    slip: NDArray[np.bool_] | None = None
 
     @property
     def end_text(self) -> str:
@@ -360,6 +362,7 @@ def _prepare(
         x = np.column_stack([np.interp(tf, t, cols[name]) for name in scene.state_names])
     poses = scene.poses(x, p)
     traces = scene.traces(x, p)
+    slip = _slip_frames(solution, m, keep, t, tf)
     # plots: the saved samples themselves (strided to at most _MAX_PLOT_POINTS, last kept)
     stride = max(1, math.ceil(t.size / _MAX_PLOT_POINTS))
     idx = np.arange(0, t.size, stride)
@@ -388,7 +391,35 @@ def _prepare(
         message=str(getattr(solution, "message", "")),
         t_end=float(t[-1]),
         title=title,
+        slip=slip,
     )
+
+
+#: Colour of the contact trace where the tyre slides.
+SLIP_COLOR = "#e8000b"
+
+
+def _slip_frames(
+    solution: Any, model: Model | None, keep: np.ndarray, t: np.ndarray, tf: np.ndarray
+) -> NDArray[np.bool_] | None:
+    """Per frame, whether any saved sample since the previous frame slid (``model.slip_flags``).
+
+    ``None`` for a model that cannot slide (it declares no ``slip_flags``, e.g. rolling
+    without slipping) or a run without the inputs the contact forces need.
+    """
+    flags_of = getattr(model, "slip_flags", None)
+    if flags_of is None or model is None:
+        return None
+    x = np.asarray(solution.x, dtype=float)
+    u = np.asarray(getattr(solution, "u", np.zeros((len(x), 0))), dtype=float)
+    if x.ndim != 2 or x.shape[1] != model.n_states or u.ndim != 2 or u.shape != (len(x), model.n_inputs):
+        return None
+    flags = np.asarray(flags_of(x[keep], u[keep]), dtype=bool)
+    # samples in (tf[k-1], tf[k]] belong to frame k (frame 0: those up to tf[0])
+    last = np.searchsorted(t, tf, side="right")
+    count = np.concatenate([[0], np.cumsum(flags)])
+    first = np.concatenate([[0], last[:-1]])
+    return np.asarray(count[last] - count[first] > 0, dtype=bool)
 
 
 # ---------------------------------------------------------------- HTML
@@ -434,6 +465,10 @@ def _viewer_data(clip: _Clip) -> dict[str, Any]:
     status_line = clip.end_text or f"{clip.status}"
     if clip.message:
         status_line += f" — {clip.message}"
+    scene_dict = clip.scene.to_dict()
+    if clip.slip is not None and clip.scene.traced:
+        note = f"{clip.scene.traced[0].name} trace: red where the tyre slides"
+        scene_dict["caption"] = f"{scene_dict.get('caption') or ''} · {note}".lstrip(" ·")
     bodies = []
     for name, (pos, rot) in clip.poses.items():
         q = sign_continuous(rotation_to_quaternion(rot))
@@ -446,7 +481,7 @@ def _viewer_data(clip: _Clip) -> dict[str, Any]:
         "t_end_text": clip.time_text_end,
         "fps": None,  # set by write_html
         "params": {k: float(v) for k, v in clip.params.items()},
-        "scene": clip.scene.to_dict(),
+        "scene": scene_dict,
         "view": {"size": size, "target_z": clip.target_z()},
         "bounds": bounds,
         "frames": {
@@ -455,6 +490,22 @@ def _viewer_data(clip: _Clip) -> dict[str, Any]:
             "traces": [{"name": n, "points": _num(tr, 4)} for n, tr in clip.traces.items()],
         },
         "plots": {"t": _num(clip.plot_t, 4), "groups": groups},
+        **(_slip_data(clip) if clip.slip is not None else {}),
+    }
+
+
+def _slip_data(clip: _Clip) -> dict[str, Any]:
+    """Slip marking of the page: per-frame flags and the trace they colour (the first traced point)."""
+    assert clip.slip is not None
+    trace = clip.scene.traced[0].name if clip.scene.traced else ""
+    return {
+        "slip": {
+            "trace": trace,
+            "color": SLIP_COLOR,
+            "flags": [int(f) for f in clip.slip],
+            "frames_slipping": int(np.sum(clip.slip)),
+            "label": "red trace: the tyre slides (friction use >= threshold)",
+        }
     }
 
 

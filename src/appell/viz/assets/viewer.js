@@ -184,7 +184,25 @@ function buildScene() {
     }
     geom.setAttribute('position', new THREE.BufferAttribute(pos, 3));
     geom.setDrawRange(0, 1);
-    const line = new THREE.Line(geom, new THREE.LineBasicMaterial({ color: S.traced[i].color }));
+    // a tyre run colours its contact trace where the tyre slides (data.slip, issue #14)
+    const slip = D.slip && D.slip.trace === tr.name ? D.slip : null;
+    let material;
+    if (slip) {
+      const base = new THREE.Color(S.traced[i].color);
+      const hot = new THREE.Color(slip.color);
+      const col = new Float32Array(3 * N);
+      for (let k = 0; k < N; k++) {
+        const c = slip.flags[k] ? hot : base;
+        col[3 * k] = c.r;
+        col[3 * k + 1] = c.g;
+        col[3 * k + 2] = c.b;
+      }
+      geom.setAttribute('color', new THREE.BufferAttribute(col, 3));
+      material = new THREE.LineBasicMaterial({ vertexColors: true });
+    } else {
+      material = new THREE.LineBasicMaterial({ color: S.traced[i].color });
+    }
+    const line = new THREE.Line(geom, material);
     line.frustumCulled = false;
     line.name = tr.name;
     scene.add(line);
