@@ -1,0 +1,56 @@
+"""The viewer marks where the tyre slides (issue #14): per-frame slip flags colour the contact trace."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+
+from appell.control import PD
+from appell.models.tyre import MagicFormulaTyre
+from appell.models.unicycle import TyreUnicycle, Unicycle
+from appell.simulate import Solution, simulate
+from appell.viz.animation import SLIP_COLOR, write_html
+
+
+def _page_data(path) -> dict:
+    text = path.read_text()
+    m = re.search(r'<script type="application/json" id="appell-data">(.*?)</script>', text, re.S)
+    assert m is not None
+    return json.loads(m.group(1))
+
+
+def _set3(model):
+    x0 = model.initial_state(speed=5.0, theta=np.radians(15), gamma=np.radians(15), psi=np.radians(15))
+    return simulate(model, x0, 0.4, 2e-3, controller=PD(), method="rk4")
+
+
+def test_tyre_run_carries_slip_flags_per_frame_and_no_slip_run_none(tmp_path):
+    model = TyreUnicycle(tyre=MagicFormulaTyre(mu=0.1))
+    sol = _set3(model)
+    sol.to_npz(tmp_path / "ice.npz")
+    page = write_html(Solution.load(tmp_path / "ice.npz"), tmp_path / "ice.html", fps=50)
+    data = _page_data(page)
+    slip = data["slip"]
+    flags = np.array(slip["flags"], dtype=bool)
+    assert len(flags) == len(data["frames"]["t"])
+    assert slip["trace"] == data["scene"]["traced"][0]["name"] == "contact point P"
+    assert slip["color"] == SLIP_COLOR and "slides" in data["scene"]["caption"]
+    # the flags are the model's own, sample by sample: a frame slides when a sample since the last one did
+    use = model.friction_use(sol.x, sol.u)
+    t_frames = np.array(data["frames"]["t"])
+    for k, tk in enumerate(t_frames):
+        lo = t_frames[k - 1] if k else -np.inf
+        window = (sol.t > lo + 1e-12) & (sol.t <= tk + 1e-12)
+        assert flags[k] == bool(np.any(use[window] >= 0.99)), k
+    assert flags.any() and slip["frames_slipping"] == int(flags.sum())
+    # the rolling-without-slipping model cannot slide: no flags
+    plain = write_html(_set3(Unicycle()), tmp_path / "plain.html", fps=50)
+    assert "slip" not in _page_data(plain)
+
+
+def test_asphalt_run_has_flags_all_clear(tmp_path):
+    sol = _set3(TyreUnicycle(tyre=MagicFormulaTyre(mu=0.8)))
+    data = _page_data(write_html(sol, tmp_path / "dry.html", fps=50))
+    assert len(data["slip"]["flags"]) == len(data["frames"]["t"]) and not any(data["slip"]["flags"])
