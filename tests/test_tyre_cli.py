@@ -67,7 +67,7 @@ def test_simulate_without_tyre_prints_no_tyre_line(capsys, tmp_path):
 def test_bad_tyre_key_is_one_line_exit_2(capsys, tmp_path, section, needle):
     f = tmp_path / "bad.toml"
     f.write_text('[model]\nname = "unicycle"\n' + section + "[solver]\nt_final = 1.0\n")
-    code, out, err = run(capsys, "simulate", str(f), "--out", str(tmp_path / "o"))
+    code, _, err = run(capsys, "simulate", str(f), "--out", str(tmp_path / "o"))
     assert code == 2
     assert len(err.strip().splitlines()) == 1 and needle in err, err
     assert not (tmp_path / "o").exists()

@@ -646,7 +646,10 @@ def sweep(
 @app.command()
 def study(
     name: Annotated[
-        str, typer.Argument(help="stability-map, basin, robustness, tyre-friction (cao2024), self-stable-range (meijaard2007)")
+        str,
+        typer.Argument(
+            help="stability-map, basin, robustness, tyre-friction (cao2024), self-stable-range (meijaard2007)"
+        ),
     ],
     out: Annotated[Path | None, typer.Option(help="Output folder (default studies/NAME)")] = None,
     fine: Annotated[

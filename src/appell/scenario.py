@@ -634,7 +634,7 @@ def _check_tyre(sc: Scenario) -> type[Model]:
             "model.name",
             f"{cls.name} is derived for {cls.tyre_class.__name__}"  # type: ignore[attr-defined]
             f"{' with lag states' if cls.lagged else ''}, but [tyre] gives law = {type(law).law!r} with "  # type: ignore[attr-defined]
-            f"relaxation_length = {law.relaxation_length:g}; use {variant.name!r} or name = \"unicycle\"",
+            f'relaxation_length = {law.relaxation_length:g}; use {variant.name!r} or name = "unicycle"',
         )
     fields = set(law.field_names())
     for key in sc.model.values():

@@ -37,7 +37,7 @@ def test_shipped_set3_tyre_scenarios(name, mu):
     # the same run as Table 3 set 3, on a tyre
     for section in ("operating_point", "initial", "controller", "limits"):
         assert getattr(sc, section) == getattr(plain, section), section
-    model, x0, controller = sc.build()
+    model, x0, _ = sc.build()
     assert model.params["mu"] == mu and isinstance(model.tyre, MagicFormulaTyre)
     assert x0.shape == (16,)
     assert np.array_equal(TyreUnicycle.to_no_slip(x0), plain.build()[1])

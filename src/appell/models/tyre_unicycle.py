@@ -661,9 +661,7 @@ def tyre_model_class(tyre: TyreLaw) -> type[TyreUnicycle]:
 
 def _check_threshold(threshold: Any) -> float:
     if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not 0 < threshold <= 1:
-        raise InvalidInputError(
-            f"threshold={threshold!r} must be a number in (0, 1]; {SLIP_THRESHOLD} marks sliding."
-        )
+        raise InvalidInputError(f"threshold={threshold!r} must be a number in (0, 1]; {SLIP_THRESHOLD} marks sliding.")
     return float(threshold)
 
 
