@@ -629,11 +629,12 @@ def _check_tyre(sc: Scenario) -> type[Model]:
         variant = tyre_model_class(law)
     except InvalidParameterError as exc:  # pragma: no cover - tyre_from_dict builds supported laws only
         raise _SectionError("tyre", str(exc).rstrip(".")) from None
-    if cls is not Unicycle and cls is not variant:
+    named: Any = cls
+    if issubclass(cls, TyreUnicycle) and cls is not variant:
         raise _SectionError(
             "model.name",
-            f"{cls.name} is derived for {cls.tyre_class.__name__}"  # type: ignore[attr-defined]
-            f"{' with lag states' if cls.lagged else ''}, but [tyre] gives law = {type(law).law!r} with "  # type: ignore[attr-defined]
+            f"{cls.name} is derived for {named.tyre_class.__name__}"
+            f"{' with lag states' if named.lagged else ''}, but [tyre] gives law = {type(law).law!r} with "
             f'relaxation_length = {law.relaxation_length:g}; use {variant.name!r} or name = "unicycle"',
         )
     fields = set(law.field_names())

@@ -377,8 +377,7 @@ def tyre_from_dict(section: dict[str, Any]) -> TyreLaw:
         return cls(**{k: float(v) for k, v in data.items()})
     except InvalidParameterError as exc:
         named = str(exc).split("=", 1)[0]
-        key = named if named in data else None
-        raise _keyed(key, f"[tyre] {exc}") from None
+        raise _keyed(named if named in data else None, f"[tyre] {exc}") from None
 
 
 def _keyed(key: str | None, message: str) -> ScenarioError:
