@@ -6,6 +6,7 @@ import json
 import re
 
 import numpy as np
+import pytest
 
 from appell.control import PD
 from appell.models.tyre import MagicFormulaTyre
@@ -54,3 +55,28 @@ def test_asphalt_run_has_flags_all_clear(tmp_path):
     sol = _set3(TyreUnicycle(tyre=MagicFormulaTyre(mu=0.8)))
     data = _page_data(write_html(sol, tmp_path / "dry.html", fps=50))
     assert len(data["slip"]["flags"]) == len(data["frames"]["t"]) and not any(data["slip"]["flags"])
+
+
+@pytest.mark.browser
+def test_browser_colours_the_contact_trace_where_it_slides(tmp_path):
+    """In chromium: the contact trace has per-vertex colours, red exactly on the slipping frames."""
+    from browser import launch
+
+    sol = _set3(TyreUnicycle(tyre=MagicFormulaTyre(mu=0.1)))
+    page_path = write_html(sol, tmp_path / "ice.html", fps=50)
+    flags = _page_data(page_path)["slip"]["flags"]
+    with launch() as s:
+        s.page.goto(page_path.as_uri())
+        s.page.wait_for_function("() => !!(window.appellViewer && window.appellViewer.ready)", timeout=10_000)
+        colours = s.page.evaluate(
+            """() => {
+              const line = window.appellViewer.three.scene.getObjectByName('contact point P');
+              const c = line.geometry.getAttribute('color');
+              return {vertexColors: line.material.vertexColors, rgb: c ? Array.from(c.array) : null};
+            }"""
+        )
+        assert not s.console_errors(), s.console_errors()
+    assert colours["vertexColors"] is True and colours["rgb"] is not None
+    rgb = np.array(colours["rgb"]).reshape(-1, 3)
+    red = (rgb[:, 0] > 0.5) & (rgb[:, 1] < 0.2) & (rgb[:, 2] < 0.2)
+    assert len(rgb) == len(flags) and np.array_equal(red, np.array(flags, dtype=bool))
