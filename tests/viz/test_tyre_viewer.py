@@ -80,3 +80,21 @@ def test_browser_colours_the_contact_trace_where_it_slides(tmp_path):
     rgb = np.array(colours["rgb"]).reshape(-1, 3)
     red = (rgb[:, 0] > 0.5) & (rgb[:, 1] < 0.2) & (rgb[:, 2] < 0.2)
     assert len(rgb) == len(flags) and np.array_equal(red, np.array(flags, dtype=bool))
+
+
+def test_gif_draws_the_slipping_segments_in_red(tmp_path):
+    """The video overlays the slipping part of the contact trace in SLIP_COLOR."""
+    from PIL import Image
+
+    from appell.viz.animation import write_video
+
+    def red_pixels(mu: float) -> int:
+        gif = write_video(_set3(TyreUnicycle(tyre=MagicFormulaTyre(mu=mu))), tmp_path / f"{mu}.gif", fps=10, fmt="gif")
+        with Image.open(gif) as im:
+            im.seek(1)  # t = 0.1 s: the frame whose interval holds the slide of the first 10 ms
+            rgb = np.asarray(im.convert("RGB"), dtype=int)
+        left = rgb[:, : int(0.55 * rgb.shape[1])]  # the 3D view
+        # SLIP_COLOR #e8000b; the spoke and the balancing flywheel are red in both runs
+        return int(np.sum((left[..., 0] > 180) & (left[..., 1] < 60) & (left[..., 2] < 60)))
+
+    assert red_pixels(0.1) > red_pixels(0.8) + 5

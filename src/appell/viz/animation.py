@@ -756,6 +756,13 @@ class _VideoScene:
         for tp in scene.traced:
             (ln,) = ax.plot([0, 0], [0, 0], [0, 0], color=tp.color, lw=1.4)
             self.traces.append((ln, clip.traces[tp.name]))
+        if clip.slip is not None and scene.traced:
+            # the segments into slipping frames, drawn over the contact trace (as in the page)
+            shown = clip.slip | np.append(clip.slip[1:], False)
+            hot = clip.traces[scene.traced[0].name].copy()
+            hot[~shown] = np.nan
+            (ln,) = ax.plot([0, 0], [0, 0], [0, 0], color=SLIP_COLOR, lw=2.2)
+            self.traces.append((ln, hot))
         self.parts = Line3DCollection([], colors=colors, linewidths=widths)
         ax.add_collection3d(self.parts, autolim=False)
         self.time_text = fig.text(0.02, 0.94, "", fontsize=11, weight="bold", family="monospace")
@@ -780,6 +787,8 @@ class _VideoScene:
             text = " · ".join(b.label for b in scene.bodies)
         if scene.traced:
             text += " · traces: " + ", ".join(tp.name for tp in scene.traced)
+            if self.clip.slip is not None:
+                text += " (red where the tyre slides)"
         return text
 
     def _static_plots(self, fig: Any) -> list[Any]:
