@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from appell.control.no_slip_design import NoSlipDesign
 from appell.errors import InvalidInputError, ScenarioError
@@ -199,3 +201,35 @@ def test_lane_change_on_asphalt_passes_the_gates_and_on_ice_slides():
     # on ice the path follower designed for rolling without slipping asks for more than mu N
     assert ice.meta["tyre"]["slipped"]
     assert ice.meta["tyre"]["max_friction_use"] >= SLIP_THRESHOLD
+
+
+_TYRE_KEYS = ("law", "mu", "cornering_stiffness", "shape_factor", "curvature_factor", "relaxation_length", "grip")
+_VALUES = st.one_of(
+    st.sampled_from(["linear", "magic_formula", "brush", ""]),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-5, 5),
+    st.booleans(),
+    st.lists(st.integers(), max_size=2),
+    st.none(),
+)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.dictionaries(st.sampled_from(_TYRE_KEYS), _VALUES, max_size=4))
+def test_random_tyre_sections_validate_or_fail_in_one_line(table):
+    """Any [tyre] table either gives a tyre model or one line that names a tyre key."""
+    from pydantic import ValidationError
+
+    from appell.scenario import format_validation_error
+
+    try:
+        sc = Scenario.model_validate({"tyre": table, "solver": {"t_final": 1.0}})
+    except ValidationError as exc:
+        message = format_validation_error(exc, "s.toml")
+        assert "\n" not in message and message.startswith("s.toml: tyre"), message
+        return
+    model = sc.make_model()
+    assert isinstance(model, TyreUnicycle)
+    for key, value in table.items():
+        if key != "law" and key in model.params:
+            assert model.params[key] == value
