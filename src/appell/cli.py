@@ -399,7 +399,7 @@ def simulate(
                 decorations = route_decorations(path, rt)
             write_html(sol, stage / f"{name}.html", decorations=decorations)
         progress.update(task, description=f"done: {name}")
-    summary = sol.summary()
+    summary = sc.summary(sol)
     console.print(f"status: [bold]{summary['status']}[/bold] — {summary['message']}")
     cls = model
     t = Table(title=f"final state at t = {summary['t_final']:g} s")
@@ -416,13 +416,13 @@ def simulate(
             + ", ".join(f"{k} = {v:.4g} {cls.unit(k)}".rstrip() for k, v in summary["peak_inputs"].items())
         )
     _print_actuators_and_path(sol)
-    _print_tyre(sol)
+    _print_tyre(summary)
     console.print(f"written to {out}/")
 
 
-def _print_tyre(sol: Any) -> None:
+def _print_tyre(summary: dict[str, Any]) -> None:
     """Friction use of a tyre run (issue #14): peak, slip onset, time sliding, smallest normal force."""
-    ty = sol.meta.get("tyre")
+    ty = summary.get("tyre")
     if not ty:
         return
     onset = ty["slip_onset_time"]

@@ -427,6 +427,20 @@ class Scenario(_Strict):
         self._report(model, controller, sol)
         return sol
 
+    def summary(self, sol: Any) -> dict[str, Any]:
+        """The run summary: :meth:`Solution.summary` plus what this scenario measured.
+
+        Adds ``actuators`` (saturation fractions, peak flywheel speeds), ``path_metrics``
+        (a path run) and ``tyre`` (a run with a ``[tyre]`` section: peak friction use,
+        ``slipped``, ``slip_onset_time`` (None without slip), ``slip_fraction``,
+        ``min_normal_force``; see :func:`tyre_summary`) where :meth:`run` recorded them.
+        """
+        out: dict[str, Any] = dict(sol.summary())
+        for key in ("actuators", "path_metrics", "tyre"):
+            if key in sol.meta:
+                out[key] = sol.meta[key]
+        return out
+
     def _report(self, model: Model, controller: Any, sol: Any) -> None:
         """Actuator use (saturation fractions, peak flywheel speeds) and, with a path, its metrics."""
         import numpy as np

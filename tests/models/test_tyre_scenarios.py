@@ -120,8 +120,12 @@ def test_short_runs_ice_slips_asphalt_does_not_and_friction_use_scales_with_mu()
     friction use times mu (the force per unit load) agrees between the two; on ice the
     demanded force per unit load exceeds mu = 0.1, so the tyre saturates and slides.
     """
-    runs = {name: _run(name, dt=2e-3, t_final=1.0) for name in SET3}
-    rep = {name: sol.meta["tyre"] for name, sol in runs.items()}
+    scenarios = {name: Scenario.model_validate(_data(name, dt=2e-3, t_final=1.0)) for name in SET3}
+    runs = {name: sc.run() for name, sc in scenarios.items()}
+    rep = {name: scenarios[name].summary(sol)["tyre"] for name, sol in runs.items()}
+    assert all(rep[name] == sol.meta["tyre"] for name, sol in runs.items())
+    full = scenarios["table3-set3-ice"].summary(runs["table3-set3-ice"])
+    assert set(full) >= {"status", "final_state", "peak_inputs", "actuators", "tyre"}
     dry, wet, ice = rep["table3-set3-asphalt"], rep["table3-set3-wet"], rep["table3-set3-ice"]
     assert not dry["slipped"] and not wet["slipped"]
     assert dry["slip_onset_time"] is None and dry["slip_fraction"] == 0.0
