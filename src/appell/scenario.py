@@ -50,10 +50,12 @@ slipping. Its keys are the fields of the law (:func:`appell.models.tyre.tyre_fro
     relaxation_length = 0.0   # m; > 0 adds the two lag states
 
 ``[model] name`` stays ``"unicycle"`` (the law picks the variant) or names the matching
-``tyre_unicycle*`` variant. Controllers are designed on the no-slip model with the same
-parameters and act on the 14 states the two models share
-(:class:`appell.control.no_slip_design.NoSlipDesign`). The run's ``meta["tyre"]`` holds the
-friction report (peak friction use, slip onset, time fraction sliding, smallest normal force).
+``tyre_unicycle*`` variant. The PD law (72) runs unchanged (the tyre model keeps eq. 54's
+states first); the path follower is designed on the no-slip model with the same parameters
+and acts on the 14 states the two models share
+(:class:`appell.control.no_slip_design.NoSlipDesign`). The run's ``meta["tyre"]`` (and
+``Scenario.summary(solution)["tyre"]``) holds the friction report: peak friction use, slip
+onset, time fraction sliding, smallest normal force (:func:`tyre_summary`).
 
 Every section whose keys belong to a model (``[model]``, ``[operating_point]``,
 ``[initial]``, the number of PD gains) is validated against the protocol the model
@@ -85,7 +87,7 @@ from appell.errors import ScenarioError
 from appell.models.base import Model
 from appell.models.registry import DEFAULT_MODEL
 
-__all__ = ["Scenario", "format_validation_error", "load_scenario", "shipped_scenarios"]
+__all__ = ["Scenario", "format_validation_error", "load_scenario", "shipped_scenarios", "tyre_summary"]
 
 
 #: Upper bound of ``[solver] save_every`` (an int64 in the compiled loops).
