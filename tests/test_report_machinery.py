@@ -23,7 +23,7 @@ def test_papers_for_finds_the_seed_paper_for_the_unicycle_only():
     assert [m.__name__ for m in papers_for("whipple")] == ["appell.papers.meijaard2007"]
     for key, entry in PAPERS.items():  # the index agrees with the packages it names
         assert paper(key).MODELS == entry.models, key
-    assert set(all_studies()) == {"stability-map", "basin", "robustness", "self-stable-range"}
+    assert set(all_studies()) == {"stability-map", "basin", "robustness", "tyre-friction", "self-stable-range"}
     with pytest.raises(InvalidInputError, match="unknown paper 'nope'"):
         paper("nope")
 
@@ -35,7 +35,7 @@ def test_shipped_files_come_from_the_paper_packages():
     assert {"whipple-self-stable", "whipple-weave", "whipple-capsize"} <= set(scenarios)
     assert "self-stable-range" in sweeps
     # the path scenarios of issue #13 are appell's own (appell/scenarios/), the rest a paper's
-    own = {"lane-change", "figure-eight", "clothoid-entry", "delivery"}
+    own = {"lane-change", "figure-eight", "clothoid-entry", "delivery", "tyre-lane-change"}
     assert own <= set(scenarios)
     for name, path in [*scenarios.items(), *sweeps.items()]:
         if name in own:
