@@ -648,7 +648,10 @@ def study(
     name: Annotated[
         str,
         typer.Argument(
-            help="stability-map, basin, robustness, tyre-friction, lane-change (cao2024), self-stable-range (meijaard2007)"
+            help=(
+                "stability-map, basin, robustness, tyre-friction, lane-change (cao2024),"
+                " self-stable-range (meijaard2007)"
+            )
         ),
     ],
     out: Annotated[Path | None, typer.Option(help="Output folder (default studies/NAME)")] = None,
