@@ -367,6 +367,45 @@ class TyreUnicycle(Model):
             code["functions"]["contact"] = compile_source(code["contact"], "contact")
         return code
 
+    @classmethod
+    def rhs_kernel_source(cls) -> str:
+        """Numba ``rhs(x, u, p, out)`` in this model's state order, for the compiled solvers.
+
+        ``M - pi n^T`` is not symmetric, so the unrolled LDL^T of the explicit models does
+        not apply: the generated ``M``, ``F``, ``q'`` are solved by the dense elimination with
+        partial pivoting of :func:`appell.simulate.jit.emit.emit_rhs_dense` (8 x 8), written
+        in the base layer's order ``[sigma'; q'; lag']``, and permuted into this model's
+        order (:data:`_PERM`, the same map as :meth:`_assemble`).
+        """
+        return cls._tyre_kernel()[0]
+
+    @classmethod
+    def rhs_kernel_variant(cls) -> str:
+        """``"dense"``: the pivoting solve of the non-symmetric ``M - pi n^T``."""
+        return cls._tyre_kernel()[1]
+
+    @classmethod
+    def _tyre_kernel(cls) -> tuple[str, str]:
+        key = cls.cache_key() + ".tyre_kernel"
+        memo = cls._loaded.get(key)
+        if memo is not None:
+            return memo
+        from appell.simulate.jit.emit import emit_rhs_dense
+
+        n = len(cls.state_names)
+        n_sigma = len(cls.sigma_names)
+        natural = emit_rhs_dense(cls.numeric_code()["core_scalar"], n_sigma, n - n_sigma)
+        natural = natural.replace("def rhs(x, u, p, out):", "def _rhs_base_order(x, u, p, out):", 1)
+        perm = _PERM[:n]
+        moves = "".join(f"    out[{k}] = buf[{int(j)}]\n" for k, j in enumerate(perm))
+        source = (
+            f"{natural}\n\n@njit(**_JIT)\ndef rhs(x, u, p, out):\n"
+            f"    buf = np.empty({n})\n    _rhs_base_order(x, u, p, buf)\n{moves}"
+        )
+        out = (source, "dense")
+        cls._loaded[key] = out
+        return out
+
     # ----------------------------------------------------------- numerics in this state order
     def _assemble(self, sigma_dot: np.ndarray, qd: np.ndarray) -> np.ndarray:
         # qd holds the 8 coordinate rates, then the lag rates of a lagged model

@@ -24,7 +24,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from appell.simulate.events import FallEvent
     from appell.simulate.saving import SaveAt
 
-__all__ = ["DOP853"]
+__all__ = ["DOP853", "scipy_reference_run"]
 
 
 def _array_literal(name: str, arr: np.ndarray) -> str:
@@ -382,46 +382,65 @@ class DOP853(Solver):
         self, field: VectorField, x0: np.ndarray, t_final: float, dt: float, save: SaveAt, event: FallEvent
     ) -> tuple[np.ndarray, np.ndarray, str, str]:
         """``scipy.integrate.solve_ivp(method="DOP853")`` on the save grid, with the event."""
-        from scipy.integrate import solve_ivp
+        return scipy_reference_run("DOP853", field, x0, t_final, dt, save, event, self.rtol, self.atol)
 
-        from appell.simulate.events import status_message
 
-        events = []
-        if len(event.indices):
+def scipy_reference_run(
+    method: str,
+    field: VectorField,
+    x0: np.ndarray,
+    t_final: float,
+    dt: float,
+    save: SaveAt,
+    event: FallEvent,
+    rtol: float,
+    atol: float,
+) -> tuple[np.ndarray, np.ndarray, str, str]:
+    """``scipy.integrate.solve_ivp(method=method)`` on the save grid with the fall event.
 
-            def fell(t: float, x: np.ndarray) -> float:
-                return event.distance(x)
+    The reference backend of the adaptive solvers (``"dop853-scipy"``, ``"radau-scipy"``):
+    ``(t, x, status, message)`` as :meth:`Solver.reference_run`.
+    """
+    from scipy.integrate import solve_ivp
 
-            fell.terminal = True  # type: ignore[attr-defined]
-            events.append(fell)
-        t_eval = save.grid(t_final, dt)
-        with np.errstate(all="ignore"):
-            try:
-                res = solve_ivp(
-                    field,
-                    (0.0, t_final),
-                    x0,
-                    method="DOP853",
-                    t_eval=t_eval,
-                    rtol=self.rtol,
-                    atol=self.atol,
-                    events=events or None,
-                )
-            except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
-                return np.array([0.0]), x0[None, :].copy(), NON_FINITE, f"the adaptive solver failed: {exc}"
-        t = np.asarray(res.t, dtype=float)
-        y = np.asarray(res.y, dtype=float)
-        x = y.T if y.ndim == 2 and y.size else np.empty((0, len(x0)))
-        if len(t) == 0:  # failed before the first saved point: keep the initial state
-            t, x = np.array([0.0]), x0[None, :].copy()
-        if res.status == 1:
-            te, xe = res.t_events[0], res.y_events[0]
-            if len(te):
-                t = np.append(t, te[0])
-                x = np.vstack([x, xe[0]])
-            return t, x, FELL, status_message(1, 0, float(t[-1]), t_final, event)
-        finite = np.all(np.isfinite(x), axis=1)
-        if res.status < 0 or not np.all(finite):
-            keep = np.argmin(finite) if not np.all(finite) else len(t)
-            return t[:keep], x[:keep], NON_FINITE, f"the adaptive solver failed: {res.message}"
-        return t, x, FINISHED, status_message(0, 0, t_final, t_final, event)
+    from appell.simulate.events import status_message
+
+    events = []
+    if len(event.indices):
+
+        def fell(t: float, x: np.ndarray) -> float:
+            return event.distance(x)
+
+        fell.terminal = True  # type: ignore[attr-defined]
+        events.append(fell)
+    t_eval = save.grid(t_final, dt)
+    with np.errstate(all="ignore"):
+        try:
+            res = solve_ivp(
+                field,
+                (0.0, t_final),
+                x0,
+                method=method,
+                t_eval=t_eval,
+                rtol=rtol,
+                atol=atol,
+                events=events or None,
+            )
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+            return np.array([0.0]), x0[None, :].copy(), NON_FINITE, f"the adaptive solver failed: {exc}"
+    t = np.asarray(res.t, dtype=float)
+    y = np.asarray(res.y, dtype=float)
+    x = y.T if y.ndim == 2 and y.size else np.empty((0, len(x0)))
+    if len(t) == 0:  # failed before the first saved point: keep the initial state
+        t, x = np.array([0.0]), x0[None, :].copy()
+    if res.status == 1:
+        te, xe = res.t_events[0], res.y_events[0]
+        if len(te):
+            t = np.append(t, te[0])
+            x = np.vstack([x, xe[0]])
+        return t, x, FELL, status_message(1, 0, float(t[-1]), t_final, event)
+    finite = np.all(np.isfinite(x), axis=1)
+    if res.status < 0 or not np.all(finite):
+        keep = np.argmin(finite) if not np.all(finite) else len(t)
+        return t[:keep], x[:keep], NON_FINITE, f"the adaptive solver failed: {res.message}"
+    return t, x, FINISHED, status_message(0, 0, t_final, t_final, event)
