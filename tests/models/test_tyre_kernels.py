@@ -40,7 +40,7 @@ def test_compiled_rhs_equals_model_rhs(factor):
     sigma = [0, 1, 2, 3, 4, 5, 14, 15]
     for x, u, r, out in zip(X, U, ref, outs):
         mod.rhs(x, u, model.p, out)
-        M, F, qd = core(x, u, model.p)
+        M, F, _qd = core(x, u, model.p)
         # backward stable: the kernel's sigma' solves M s = F to rounding
         s = out[sigma]
         assert np.max(np.abs(M @ s - F)) / (np.max(np.abs(M)) * np.max(np.abs(s)) + np.max(np.abs(F))) < 1e-14
