@@ -397,6 +397,38 @@ def warm_start(code: str, repeats: int) -> float:
     return best
 
 
+# --------------------------------------------------------------------------- stiff solver rows
+def radau_points(model: Unicycle, pd: Any, x0: np.ndarray, quick: bool) -> list[dict[str, Any]]:
+    """Work–precision points of the compiled Radau IIA (issue #14) on this run (kernel called directly).
+
+    The no-slip run is not stiff, so the implicit method is expected to cost more than
+    DOP853 here; ``benchmarks/bench_stiff.py`` measures it where it is meant to be used.
+    """
+    from appell.simulate.solvers.radau import Radau
+
+    mod = run_module_of(model, Radau(), pd)
+    g = pd.kernel().gains
+    n, m = model.n_states, model.n_inputs
+    fidx = FallEvent.from_model(model).indices
+    points = []
+    for rtol in [1e-4, 1e-6, 1e-8, 1e-10] if not quick else [1e-5, 1e-8]:
+        T, X, U = np.empty(1), np.empty((1, n)), np.empty((1, m))
+        xf, uf, xdf = np.empty(n), np.empty(m), np.empty(n)
+        ist, fst, peak = np.zeros(5, np.int64), np.zeros(4), np.zeros(n + m)
+        opts = np.array([rtol, rtol * 1e-3, 1e7])
+        args = (x0, model.p, g, T_FINAL, T_FINAL, np.array([0.0, T_FINAL]), 1, opts, fidx, FALL, False,
+                T, X, U, xf, uf, xdf, ist, fst, peak, False)  # fmt: skip
+        call(mod, "solver_core", *args)
+        best = math.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            mod.solver_core(*args)
+            best = min(best, time.perf_counter() - t0)
+        point = {"setting": f"rtol={rtol:g}", "time": best, "x": xf.copy(), "n_fev": int(ist[3])}
+        points.append({**point, "status": STATUS_NAMES[int(ist[0])]})
+    return points
+
+
 # --------------------------------------------------------------------------- work-precision
 def time_at(points: list[dict[str, Any]], target: float) -> dict[str, Any]:
     """Log-log interpolated time at ``target`` error from (error, time) points."""
@@ -611,6 +643,8 @@ def main(argv: list[str] | None = None) -> int:
         tt, xf, nfev = numba_dop(rtol, rtol * 1e-3)
         tt = min([tt] + [numba_dop(rtol, rtol * 1e-3)[0] for _ in range(2)])
         add("appell compiled DOP853", setting=f"rtol={rtol:g}", time=tt, x=xf, n_fev=nfev)
+    for point in radau_points(model, pd, x0, quick):  # the stiff solver beside RK4 and DOP853
+        add("appell compiled Radau IIA", **point)
     sc_tols = [1e-3, 1e-4, 1e-5, 1e-6, 1e-8, 1e-10, 1e-12] if not quick else [1e-4, 1e-6, 1e-9]
     for rtol in sc_tols:
         t0 = time.perf_counter()

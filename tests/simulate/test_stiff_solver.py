@@ -213,3 +213,24 @@ def test_compiled_radau_follows_scipys_radau_reference_backend():
     np.testing.assert_allclose(fast.t, ref.t)
     # the same algorithm (the finite-difference Jacobians differ): agreement at the tolerance
     assert np.max(np.abs(fast.x - ref.x) / (1e-9 + np.abs(ref.x))) < 1e-7
+
+
+def test_agrees_with_the_independent_plain_newton_radau(textbook):
+    # appell.models.stiff.radau5: the untransformed 3n Newton system and step doubling
+    from appell.models.stiff import radau5
+
+    lam = np.array([[-1e5, 1.0], [0.0, -0.5]])
+    A = np.zeros((4, 4))
+    A[:2, :2] = lam
+    A[2, 3], A[3, 2] = 1.0, -1.0
+    p = np.concatenate([[0.0], A.ravel()])
+    x0 = np.array([1.0, 1.0, 0.0, 1.0])
+    grid = np.linspace(0.0, 4.0, 9)
+    _, X, ist = _run(textbook, 1e-10, 1e-12, x0, p, 4.0, grid)
+    t2, X2 = radau5(lambda t, x: A @ x, lambda t, x: A, (0.0, 4.0), x0, t_eval=grid, rtol=1e-10, atol=1e-12)
+    assert ist[0] == 0
+    np.testing.assert_allclose(t2, grid)
+    assert np.max(np.abs(X - X2)) < 1e-8
+    # and both follow the exact slow solution: x2 = e^(-t/2), (x3, x4) a rotation
+    np.testing.assert_allclose(X[:, 1], np.exp(-0.5 * grid), rtol=1e-8)
+    np.testing.assert_allclose(X[:, 3], np.cos(grid), atol=1e-8)

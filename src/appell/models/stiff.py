@@ -1,12 +1,14 @@
-"""A solver-agnostic Radau IIA (order 5) integrator for stiff models (issue #14, item 4, draft).
+"""An independent NumPy Radau IIA (order 5) for stiff models: the plain 3n-system cross-check.
 
-The tyre-contact unicycle in its stiff limit has tyre modes at ``~ -K/(m V)`` (1e6 1/s and
-more), far beyond what explicit solvers can step over. This module is the plain-NumPy
-reference form of the three-stage Radau IIA collocation method (Hairer & Wanner, *Solving
-Ordinary Differential Equations II*, 2nd ed., 1996, §IV.5; order 5, L-stable, stiffly
-accurate), written for any ``f(t, x)`` and its Jacobian ``jac(t, x)`` so that the compiled
-version the lead plans in ``appell.simulate`` can be checked against it and against
-scipy's Radau.
+The solver to use is the compiled :class:`appell.simulate.solvers.radau.Radau`
+(``simulate(..., method="radau")``, issue #14 item 4): Hairer & Wanner's RADAU5 with the
+transformed real/complex Newton systems, the embedded error estimate and the predictive
+step-size control, as scipy's ``Radau``. This module keeps the first draft as a second,
+independently written route to the same collocation solutions: the three-stage Radau IIA
+method (Hairer & Wanner, *Solving Ordinary Differential Equations II*, 2nd ed., 1996,
+section IV.5; order 5, L-stable, stiffly accurate) for any ``f(t, x)`` and its Jacobian
+``jac(t, x)``, with the untransformed 3n x 3n Newton system and step doubling instead of
+the embedded estimate. The tests compare the compiled solver with it.
 
 Each step solves the stage equations ``Z = h (A ⊗ I) F(x + Z)`` by simplified Newton
 iterations with the Jacobian at the start of the step, and the step size is controlled by
@@ -23,20 +25,9 @@ from typing import Any
 import numpy as np
 
 from appell.errors import InvalidInputError
+from appell.simulate.solvers.radau import RADAU_A, RADAU_C
 
 __all__ = ["RADAU_A", "RADAU_C", "radau5"]
-
-_S6 = math.sqrt(6.0)
-#: Butcher matrix of the three-stage Radau IIA method (Hairer & Wanner 1996, Table IV.5.6).
-RADAU_A = np.array(
-    [
-        [(88 - 7 * _S6) / 360, (296 - 169 * _S6) / 1800, (-2 + 3 * _S6) / 225],
-        [(296 + 169 * _S6) / 1800, (88 + 7 * _S6) / 360, (-2 - 3 * _S6) / 225],
-        [(16 - _S6) / 36, (16 + _S6) / 36, 1 / 9],
-    ]
-)
-#: Its nodes; the last stage is the step's end (stiffly accurate: b = last row of A).
-RADAU_C = np.array([(4 - _S6) / 10, (4 + _S6) / 10, 1.0])
 
 
 def _step(
