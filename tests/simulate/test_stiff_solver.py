@@ -234,3 +234,17 @@ def test_agrees_with_the_independent_plain_newton_radau(textbook):
     # and both follow the exact slow solution: x2 = e^(-t/2), (x3, x4) a rotation
     np.testing.assert_allclose(X[:, 1], np.exp(-0.5 * grid), rtol=1e-8)
     np.testing.assert_allclose(X[:, 3], np.cos(grid), atol=1e-8)
+
+
+@pytest.mark.slow
+def test_fall_event_located_as_by_dop853():
+    # no controller: the slipping unicycle falls over; both adaptive kernels locate |theta| or
+    # |gamma| = 80 deg on their continuous extensions
+    m = _tyre(1.0)
+    x0 = m.initial_state(speed=1.0, theta=0.3, gamma=0.3)
+    stiff = simulate(m, x0, 5.0, 0.01, method="radau", rtol=1e-10, atol=1e-12)
+    explicit = simulate(m, x0, 5.0, 0.01, method="dop853", rtol=1e-10, atol=1e-12)
+    assert stiff.meta["backend"] == explicit.meta["backend"] == "compiled"
+    assert stiff.status == explicit.status == "fell"
+    assert abs(stiff.t[-1] - explicit.t[-1]) < 1e-6
+    assert max(abs(stiff["theta"][-1]), abs(stiff["gamma"][-1])) == pytest.approx(math.radians(80.0), abs=1e-6)
