@@ -187,7 +187,7 @@ def sweep(factor: float, quick: bool) -> dict[str, Any]:
         opts = np.array([float(steps)])
         wall, xf, ist = best(lambda opts=opts, dt=dt: rk4(opts, dt))
         add("appell compiled RK4", f"dt={dt:g}", wall, xf, 4 * steps, steps, STATUS_NAMES[int(ist[0])])
-    sc_tols = {"Radau": [1e-5, 1e-6, 1e-7, 1e-8], "BDF": [1e-6, 1e-7, 1e-8, 1e-9, 1e-10]}
+    sc_tols = {"Radau": [1e-5, 1e-6, 1e-7, 1e-8], "BDF": [1e-7, 1e-8, 1e-9, 1e-10, 1e-11]}
     for method in ("Radau", "BDF"):
         for rtol in sc_tols[method] if not quick else [1e-6]:
             wall, xf, nfev, status = scipy_run(model, x0, method, rtol)
