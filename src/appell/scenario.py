@@ -161,7 +161,7 @@ class ControllerSection(_Strict):
 class SolverSection(_Strict):
     """Integration method, step and duration."""
 
-    method: Literal["rk4", "dop853", "rk4-python", "dop853-scipy"] = "rk4"
+    method: Literal["rk4", "dop853", "radau", "rk4-python", "dop853-scipy", "radau-scipy"] = "rk4"
     dt: SFloat = Field(1e-3, gt=0, description="step / sample spacing (s)")
     t_final: SFloat = Field(20.0, gt=0, description="duration (s)")
     rtol: SFloat | None = Field(None, gt=0)

@@ -46,7 +46,18 @@ if TYPE_CHECKING:  # pragma: no cover
     from appell.simulate.events import FallEvent
     from appell.simulate.saving import SaveAt
 
-__all__ = ["RADAU_A", "RADAU_C", "RADAU_E", "RADAU_P", "RADAU_T", "RADAU_TI", "Radau", "radau_constants_source"]
+__all__ = [
+    "MU_COMPLEX",
+    "MU_REAL",
+    "RADAU_A",
+    "RADAU_C",
+    "RADAU_E",
+    "RADAU_P",
+    "RADAU_T",
+    "RADAU_TI",
+    "Radau",
+    "radau_constants_source",
+]
 
 _S6 = math.sqrt(6.0)
 #: Butcher matrix of the three-stage Radau IIA method (Hairer & Wanner 1996, Table IV.5.6).
