@@ -248,3 +248,17 @@ def test_fall_event_located_as_by_dop853():
     assert stiff.status == explicit.status == "fell"
     assert abs(stiff.t[-1] - explicit.t[-1]) < 1e-6
     assert max(abs(stiff["theta"][-1]), abs(stiff["gamma"][-1])) == pytest.approx(math.radians(80.0), abs=1e-6)
+
+
+@pytest.mark.slow
+def test_batch_of_stiff_runs_equals_one_at_a_time():
+    from appell.control import PD
+    from appell.simulate import simulate_batch
+
+    m = _tyre(1e4)
+    X0 = np.array([m.initial_state(speed=v, theta=0.1, gamma=-0.05, psi=0.1) for v in (2.0, 3.5, 5.0)])
+    batch = simulate_batch(m, X0, 0.5, 0.05, PD(), method="radau", rtol=1e-8, atol=1e-10)
+    for i, x0 in enumerate(X0):
+        one = simulate(m, x0, 0.5, 0.05, PD(), method="radau", rtol=1e-8, atol=1e-10)
+        np.testing.assert_array_equal(batch.x_final[i], one.x[-1])  # the same kernel, bit for bit
+        assert batch.n_steps[i] == one.meta["n_steps"]
