@@ -623,6 +623,11 @@ class Radau(Solver):
     max_steps : int
         Limit on accepted steps of the compiled solver (the run ends ``"non-finite"`` with
         a message when it is reached).
+
+    Notes
+    -----
+    The run statistics count a step halved after a failed Newton iteration as rejected,
+    and the finite-difference Jacobians in ``n_fev`` (``n`` evaluations each).
     """
 
     name: str = "radau"
