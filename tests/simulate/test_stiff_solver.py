@@ -7,8 +7,10 @@ field kernels, as :mod:`appell.simulate.jit.module` does for a model.
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import math
+import sys
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -58,11 +60,15 @@ def _standalone(solver: Any, rhs_source: str, n: int, folder: Path) -> ModuleTyp
             solver.kernel(),
         ]
     )
-    path = folder / "radau_textbook.py"
-    path.write_text(source)
-    spec = importlib.util.spec_from_file_location("radau_textbook", path)
+    # named by its content, so numba's on-disk cache of an unchanged kernel is reused
+    name = "radau_textbook_" + hashlib.sha256(source.encode()).hexdigest()[:16]
+    path = folder / f"{name}.py"
+    if not path.exists() or path.read_text() != source:
+        path.write_text(source)
+    spec = importlib.util.spec_from_file_location(name, path)
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod  # numba's cached machine code looks its module up by name
     spec.loader.exec_module(mod)
     return mod
 
@@ -85,7 +91,14 @@ def _run(mod: ModuleType, rtol: float, atol: float, x0: Any, p: Any, t_final: fl
 
 @pytest.fixture(scope="module")
 def textbook(tmp_path_factory: pytest.TempPathFactory) -> ModuleType:
-    return _standalone(get_solver("radau"), _TEXTBOOK_RHS, 4, tmp_path_factory.mktemp("radau"))
+    from appell.mechanics import cache
+
+    folder = cache.cache_dir() / "tests"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:  # a read-only cache: compile in a temporary folder
+        folder = tmp_path_factory.mktemp("radau")
+    return _standalone(get_solver("radau"), _TEXTBOOK_RHS, 4, folder)
 
 
 def test_constants_are_radau_iia_and_scipys():
