@@ -24,7 +24,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from appell.simulate.events import FallEvent
     from appell.simulate.saving import SaveAt
 
-__all__ = ["DOP853", "scipy_reference_run"]
+__all__ = ["DOP853", "AdaptiveSolver", "scipy_reference_run"]
 
 
 def _array_literal(name: str, arr: np.ndarray) -> str:
@@ -335,9 +335,42 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
 '''
 
 
+@dataclass(frozen=True)
+class AdaptiveSolver(Solver):
+    """An adaptive solver with tolerances, a step limit and scipy's ``solve_ivp`` as reference.
+
+    Subclasses set ``scipy_method`` (the ``solve_ivp`` method of the same algorithm), the
+    kernel and its constants.
+    """
+
+    rtol: float = 1e-10
+    atol: float = 1e-12
+    max_steps: int = 10_000_000
+    adaptive: ClassVar[bool] = True
+    reference: ClassVar[str] = "scipy"
+    scipy_method: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        check_tolerance("rtol", self.rtol)
+        check_tolerance("atol", self.atol)
+        if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
+            raise InvalidInputError(f"max_steps={self.max_steps!r} must be an integer >= 1.")
+        super().__post_init__()
+
+    def kernel_options(self, t_final: float, dt: float) -> np.ndarray:
+        """``[rtol, atol, max_steps]``."""
+        return np.array([self.rtol, self.atol, float(self.max_steps)])
+
+    def reference_run(
+        self, field: VectorField, x0: np.ndarray, t_final: float, dt: float, save: SaveAt, event: FallEvent
+    ) -> tuple[np.ndarray, np.ndarray, str, str]:
+        """``scipy.integrate.solve_ivp(method=scipy_method)`` on the save grid, with the event."""
+        return scipy_reference_run(self.scipy_method, field, x0, t_final, dt, save, event, self.rtol, self.atol)
+
+
 @register
 @dataclass(frozen=True)
-class DOP853(Solver):
+class DOP853(AdaptiveSolver):
     """Adaptive Dormand–Prince 8(5,3) with the step control of Hairer's DOP853.
 
     Parameters
@@ -359,30 +392,12 @@ class DOP853(Solver):
     atol: float = 1e-12
     max_steps: int = 10_000_000
     order: ClassVar[int] = 8
-    adaptive: ClassVar[bool] = True
-    reference: ClassVar[str] = "scipy"
+    scipy_method: ClassVar[str] = "DOP853"
     kernel_source: ClassVar[str] = _KERNEL
-
-    def __post_init__(self) -> None:
-        check_tolerance("rtol", self.rtol)
-        check_tolerance("atol", self.atol)
-        if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
-            raise InvalidInputError(f"max_steps={self.max_steps!r} must be an integer >= 1.")
-        super().__post_init__()
 
     def kernel(self) -> str:
         """The kernel source with scipy's tableau prepended as constants."""
         return _tableau_source() + self.kernel_source
-
-    def kernel_options(self, t_final: float, dt: float) -> np.ndarray:
-        """``[rtol, atol, max_steps]``."""
-        return np.array([self.rtol, self.atol, float(self.max_steps)])
-
-    def reference_run(
-        self, field: VectorField, x0: np.ndarray, t_final: float, dt: float, save: SaveAt, event: FallEvent
-    ) -> tuple[np.ndarray, np.ndarray, str, str]:
-        """``scipy.integrate.solve_ivp(method="DOP853")`` on the save grid, with the event."""
-        return scipy_reference_run("DOP853", field, x0, t_final, dt, save, event, self.rtol, self.atol)
 
 
 def scipy_reference_run(

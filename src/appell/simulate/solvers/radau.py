@@ -39,12 +39,11 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from appell.errors import InvalidInputError
-from appell.simulate.solvers.base import Solver, VectorField, check_tolerance, register
+from appell.simulate.solvers.base import register
+from appell.simulate.solvers.dop853 import AdaptiveSolver
 
 if TYPE_CHECKING:  # pragma: no cover
-    from appell.simulate.events import FallEvent
-    from appell.simulate.saving import SaveAt
+    pass
 
 __all__ = [
     "MU_COMPLEX",
@@ -606,7 +605,7 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
 
 @register
 @dataclass(frozen=True)
-class Radau(Solver):
+class Radau(AdaptiveSolver):
     """Radau IIA of order 5 with the step control of Hairer & Wanner's RADAU5 (as scipy's Radau).
 
     L-stable and stiffly accurate: for the stiff tyre-contact unicycle (issue #14), whose
@@ -636,29 +635,10 @@ class Radau(Solver):
     atol: float = 1e-10
     max_steps: int = 10_000_000
     order: ClassVar[int] = 5
-    adaptive: ClassVar[bool] = True
-    reference: ClassVar[str] = "scipy"
+    scipy_method: ClassVar[str] = "Radau"
     kernel_source: ClassVar[str] = _KERNEL
-
-    def __post_init__(self) -> None:
-        check_tolerance("rtol", self.rtol)
-        check_tolerance("atol", self.atol)
-        if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
-            raise InvalidInputError(f"max_steps={self.max_steps!r} must be an integer >= 1.")
-        super().__post_init__()
 
     def kernel(self) -> str:
         """The kernel source with the method's constants prepended."""
         return radau_constants_source() + self.kernel_source
 
-    def kernel_options(self, t_final: float, dt: float) -> np.ndarray:
-        """``[rtol, atol, max_steps]``."""
-        return np.array([self.rtol, self.atol, float(self.max_steps)])
-
-    def reference_run(
-        self, field: VectorField, x0: np.ndarray, t_final: float, dt: float, save: SaveAt, event: FallEvent
-    ) -> tuple[np.ndarray, np.ndarray, str, str]:
-        """``scipy.integrate.solve_ivp(method="Radau")`` on the save grid, with the event."""
-        from appell.simulate.solvers.dop853 import scipy_reference_run
-
-        return scipy_reference_run("Radau", field, x0, t_final, dt, save, event, self.rtol, self.atol)
