@@ -58,7 +58,130 @@ __all__ = ["HEADER", "PathFollower", "limits_arrays", "start_state"]  # limits_a
 #: Length of the header of the run-time array ``g``.
 HEADER = 24
 
+#: The nearest-point searches: the O(1) segment steps (with the window search as fallback), or
+#: the brute-force window search on every call (the reference).
+_PROJECTIONS = ("fast", "window")
+
+#: Segment steps of the O(1) projection before it falls back to the window search.
+_STEPS = 8
+
+
+def _constants_source(model: Model, spec: Any, nc: Sequence[int], i_R: int) -> str:
+    """The model's sizes and state indices as constants of the kernel source.
+
+    They depend on the model only (one source, hence one compiled module, for every path and
+    speed profile of a model); as compile-time constants they let numba unroll the gain loops.
+    """
+    from appell.control.limits import motor_coordinates
+
+    names = tuple(model.state_names)
+    m = model.n_inputs
+    nr = len(nc) + 2
+    coords = motor_coordinates(model)
+    motors = [i for i, n in enumerate(model.input_names) if coords.get(n)]
+    return (
+        "\n"
+        f"PF_NC = {tuple(int(i) for i in nc)!r}\n"
+        f"PF_NNC = {len(nc)}\n"
+        f"PF_NR = {nr}\n"
+        f"PF_BLK = {m * nr + nr + m}\n"
+        f"PF_LEAN = {names.index(spec.lean)}\n"
+        f"PF_HEAD = {names.index(spec.heading)}\n"
+        f"PF_X = {names.index(spec.position[0])}\n"
+        f"PF_Y = {names.index(spec.position[1])}\n"
+        f"PF_IR = {int(i_R)}\n"
+        f"PF_STEPS = {_STEPS}\n"
+        + _gains_source(nc, m, motors)
+    )
+
+
+def _gains_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
+    """Numba source of ``_pf_law``: ``u = u* - K e`` with ``(x*, u*, K)`` bilinear in the cell, then the limits.
+
+    Generated straight-line for the model's sizes (``nc``: the non-cyclic states, ``m``
+    inputs, ``motors``: the inputs with a flywheel): every product stays in a register (a
+    loop that updates ``u[i]`` in place must go through memory, as ``u`` might alias ``g``),
+    and the flywheel rates are evaluated side by side so that their common terms (the
+    trigonometric functions of eq. 19) are computed once. The operations are those of the
+    loop ``u_i = u*_i; u_i -= K_ij e_j (j = 0, 1, ...)``, in that order, then the torque
+    clip to ``[-M_max, M_max]`` and, for a flywheel at its top speed, no torque that spins
+    it further.
+    """
+    n_nc = len(nc)
+    nr = n_nc + 2
+    nK = m * nr
+
+    def lerp(q: int) -> str:
+        return f"(c00 * g[b00 + {q}] + c01 * g[b01 + {q}] + c10 * g[b10 + {q}] + c11 * g[b11 + {q}])"
+
+    lines = [
+        "",
+        "@njit(inline='always', **_JIT)",  # numba-level: no array reference counting per call
+        "def _pf_law(t, x, p, g, b00, b01, b10, b11, c00, c01, c10, c11, e_psi, e_y, o_lim, u):",
+        '    """u = u* - K e in the cell b.. with the corner weights c.., then the actuator limits (generated)."""',
+    ]
+    lines += [f"    e{j} = x[{int(nc[j])}] - {lerp(nK + j)}" for j in range(n_nc)]
+    lines += [f"    e{n_nc} = e_psi", f"    e{n_nc + 1} = e_y"]
+    for i in range(m):
+        lines.append(f"    u{i} = {lerp(nK + nr + i)}")
+        lines += [f"    u{i} -= {lerp(i * nr + j)} * e{j}" for j in range(nr)]
+    lines += [f"    r{k} = _motor_rate(t, x, p, {k})" for k in motors]
+    for i in range(m):
+        lines += [
+            f"    lim = g[o_lim + {i}]",
+            f"    if u{i} > lim:",
+            f"        u{i} = lim",
+            f"    if u{i} < -lim:",
+            f"        u{i} = -lim",
+        ]
+        if i in motors:
+            lines += [
+                f"    if g[o_lim + {2 * m + i}] > 0.5:",
+                f"        rl = g[o_lim + {m + i}]",
+                f"        if r{i} >= rl and u{i} > 0.0:",
+                f"            u{i} = 0.0",
+                f"        if r{i} <= -rl and u{i} < 0.0:",
+                f"            u{i} = 0.0",
+            ]
+    lines += [f"    u[{i}] = u{i}" for i in range(m)]
+    return "\n".join(lines) + "\n"
+
+
 _KERNEL = '''
+@njit(**_JIT)
+def _pf_segment(xp, yp, g, o_px, o_py, j):
+    """Projection of P on path segment j: (squared distance, clamped tau, raw tau)."""
+    ax = g[o_px + j]
+    ay = g[o_py + j]
+    bx = g[o_px + j + 1] - ax
+    by = g[o_py + j + 1] - ay
+    L2 = bx * bx + by * by
+    tr = ((xp - ax) * bx + (yp - ay) * by) / L2 if L2 > 0.0 else 0.0
+    tau = tr
+    if tau < 0.0:
+        tau = 0.0
+    if tau > 1.0:
+        tau = 1.0
+    dx = xp - ax - tau * bx
+    dy = yp - ay - tau * by
+    return dx * dx + dy * dy, tau, tr
+
+
+@njit(**_JIT)
+def _pf_window(xp, yp, g, o_px, o_py, j0, j1):
+    """Nearest point of P on the segments j0 .. j1 - 1 (the brute-force reference): (j, tau)."""
+    ja = j0
+    wa = 0.0
+    best = 1e300
+    for jj in range(j0, j1):
+        d, tau, tr = _pf_segment(xp, yp, g, o_px, o_py, jj)
+        if d < best:
+            best = d
+            ja = jj
+            wa = tau
+    return ja, wa
+
+
 @njit(**_JIT)
 def control(t, x, p, g, u):
     """Gain-scheduled LQR path following; g = header, limits, path, time table, gain tables."""
@@ -68,35 +191,26 @@ def control(t, x, p, g, u):
     dt_t = g[3]
     n_v = int(g[4])
     n_k = int(g[5])
-    nr = int(g[6])
     win = g[7]
     k_s = g[8]
-    i_lean = int(g[9])
-    i_head = int(g[10])
-    i_x = int(g[11])
-    i_y = int(g[12])
-    R = p[int(g[13])]
-    n_nc = nr - 2
-    o = 24
-    o_nc = o
-    o_lim = o_nc + n_nc
-    o_rl = o_lim + N_INPUTS
-    o_ri = o_rl + N_INPUTS
-    o_px = o_ri + N_INPUTS
+    R = p[PF_IR]
+    o_lim = 24 + PF_NNC
+    o_px = o_lim + 3 * N_INPUTS
     o_py = o_px + n_s
     o_ph = o_py + n_s
     o_pk = o_ph + n_s
-    o_ts = o_pk + n_s
+    o_pc = o_pk + n_s
+    o_pn = o_pc + n_s
+    o_ts = o_pn + n_s
     o_tv = o_ts + n_t
     o_vg = o_tv + n_t
     o_kg = o_vg + n_v
     o_tab = o_kg + n_k
-    blk = N_INPUTS * nr + nr + N_INPUTS
     # contact point P = G - R z2 (eq. 8)
-    th = x[i_lean]
-    ps = x[i_head]
-    xp = x[i_x] - R * np.sin(th) * np.sin(ps)
-    yp = x[i_y] + R * np.sin(th) * np.cos(ps)
+    rs = R * np.sin(x[PF_LEAN])
+    ps = x[PF_HEAD]
+    xp = x[PF_X] - rs * np.sin(ps)
+    yp = x[PF_Y] + rs * np.cos(ps)
     # reference arc length and speed at t (uniform time table)
     ft = t / dt_t
     if ft < 0.0:
@@ -108,68 +222,85 @@ def control(t, x, p, g, u):
     wt = ft - it
     s_ref = g[o_ts + it] * (1.0 - wt) + g[o_ts + it + 1] * wt
     v_ref = g[o_tv + it] * (1.0 - wt) + g[o_tv + it + 1] * wt
-    # nearest sample in the window around s_ref: coarse (every 8th sample), then fine
+    # nearest point of the sampled path on the segments j0 .. j1 - 1 of the window around s_ref
     j0 = int((s_ref - win) / ds)
     j1 = int((s_ref + win) / ds) + 1
     if j0 < 0:
         j0 = 0
     if j1 > n_s - 1:
         j1 = n_s - 1
-    jb = j0
-    db = 1e300
-    for j in range(j0, j1 + 1, 8):
-        dx = xp - g[o_px + j]
-        dy = yp - g[o_py + j]
-        d = dx * dx + dy * dy
-        if d < db:
-            db = d
-            jb = j
-    f0 = jb - 8
-    f1 = jb + 8
-    if f0 < j0:
-        f0 = j0
-    if f1 > j1:
-        f1 = j1
-    for j in range(f0, f1 + 1):
-        dx = xp - g[o_px + j]
-        dy = yp - g[o_py + j]
-        d = dx * dx + dy * dy
-        if d < db:
-            db = d
-            jb = j
-    # project on the neighbouring segments
-    best = 1e300
-    s = jb * ds
-    ja = jb
-    wa = 0.0
-    for jj in range(jb - 1, jb + 1):
-        if jj < 0 or jj > n_s - 2:
-            continue
-        ax = g[o_px + jj]
-        ay = g[o_py + jj]
-        bx = g[o_px + jj + 1] - ax
-        by = g[o_py + jj + 1] - ay
-        L2 = bx * bx + by * by
-        tau = ((xp - ax) * bx + (yp - ay) * by) / L2 if L2 > 0.0 else 0.0
-        if tau < 0.0:
-            tau = 0.0
-        if tau > 1.0:
-            tau = 1.0
-        dx = xp - ax - tau * bx
-        dy = yp - ay - tau * by
-        d = dx * dx + dy * dy
-        if d < best:
-            best = d
-            ja = jj
-            wa = tau
-    if n_s < 2:
-        ja = 0
-        wa = 0.0
-    j2 = ja + 1 if ja + 1 < n_s else ja
+    if j0 > j1 - 1:
+        j0 = j1 - 1
+    if g[16] > 0.5:
+        ja, wa = _pf_window(xp, yp, g, o_px, o_py, j0, j1)
+    else:
+        # O(1): segment steps from the segment at s_ref (on a straight one the first step lands),
+        # then the neighbour on the near side; the window search where that gives no local
+        # minimum within the uniqueness radius g[17]
+        j = int(s_ref / ds)
+        if j < j0:
+            j = j0
+        if j > j1 - 1:
+            j = j1 - 1
+        jprev = -1
+        d, wa, tr = _pf_segment(xp, yp, g, o_px, o_py, j)
+        ok = False
+        for _it in range(PF_STEPS):
+            if tr < 0.0 and j > j0:
+                jn = j + int(np.floor(tr))
+                if jn < j0:
+                    jn = j0
+            elif tr > 1.0 and j < j1 - 1:
+                jn = j + int(np.floor(tr))
+                if jn > j1 - 1:
+                    jn = j1 - 1
+            else:
+                ok = True
+                break
+            if jn == jprev:
+                ok = True
+                break  # back and forth over one vertex: that vertex is the nearest point
+            jprev = j
+            j = jn
+            d, wa, tr = _pf_segment(xp, yp, g, o_px, o_py, j)
+        ja = j
+        jb = j - 1 if wa < 0.5 else j + 1
+        if jb >= j0 and jb <= j1 - 1:
+            db, wb, tb = _pf_segment(xp, yp, g, o_px, o_py, jb)
+            if db < d or (db == d and jb < j):
+                d = db
+                ja = jb
+                wa = wb
+        # a local minimum (not at an open end of the segments looked at), near enough to be the only one
+        lo = jb if (jb < j and jb >= j0) else j
+        hi = jb if (jb > j and jb <= j1 - 1) else j
+        ok = ok and d <= g[17]
+        if wa == 0.0 and ja == lo and lo > j0:
+            ok = False
+        if wa == 1.0 and ja == hi and hi < j1 - 1:
+            ok = False
+        if not ok:
+            ja, wa = _pf_window(xp, yp, g, o_px, o_py, j0, j1)
+    j2 = ja + 1
     s = (ja + wa) * ds
     hx = g[o_px + ja] * (1.0 - wa) + g[o_px + j2] * wa
     hy = g[o_py + ja] * (1.0 - wa) + g[o_py + j2] * wa
-    hh = g[o_ph + ja] * (1.0 - wa) + g[o_ph + j2] * wa
+    h0 = g[o_ph + ja]
+    hh = h0 * (1.0 - wa) + g[o_ph + j2] * wa
+    # sin, cos of the heading: the sample's tabulated values turned by a = hh - h0 (Taylor series,
+    # exact to rounding for |a| < 0.05: a sample spacing times the curvature)
+    a = hh - h0
+    if a < 0.05 and a > -0.05:
+        a2 = a * a
+        sa = a * (1.0 - a2 * (1.0 / 6.0) * (1.0 - a2 * (1.0 / 20.0) * (1.0 - a2 * (1.0 / 42.0))))
+        ca = 1.0 - a2 * 0.5 * (1.0 - a2 * (1.0 / 12.0) * (1.0 - a2 * (1.0 / 30.0) * (1.0 - a2 * (1.0 / 56.0))))
+        c0 = g[o_pc + ja]
+        s0 = g[o_pn + ja]
+        sh = s0 * ca + c0 * sa
+        ch = c0 * ca - s0 * sa
+    else:
+        sh = np.sin(hh)
+        ch = np.cos(hh)
     # curvature of the schedule: previewed ahead by v_ref * t_preview (the lean must lead the turn)
     sp = s + g[14] * v_ref
     jp = int(sp / ds)
@@ -183,8 +314,6 @@ def control(t, x, p, g, u):
     if wp < 0.0:
         wp = 0.0
     kap = g[o_pk + jp] * (1.0 - wp) + g[o_pk + jp + 1] * wp
-    sh = np.sin(hh)
-    ch = np.cos(hh)
     e_y = -(xp - hx) * sh + (yp - hy) * ch
     e_psi = ps - hh
     e_psi = e_psi - 2.0 * np.pi * np.floor((e_psi + np.pi) / (2.0 * np.pi))
@@ -195,8 +324,14 @@ def control(t, x, p, g, u):
     if dv < -g[15]:
         dv = -g[15]
     v_c = v_ref + dv
-    # bilinear weights in (v, kappa)
+    # bilinear weights in (v, kappa): the cells guessed by index arithmetic, then exact
     iv = 0
+    if v_c > g[18]:  # the uniform part of the speed grid
+        iv = int(g[20]) + int((v_c - g[18]) * g[19])
+        if iv > n_v - 2:
+            iv = n_v - 2
+    while iv > 0 and v_c <= g[o_vg + iv]:
+        iv -= 1
     while iv < n_v - 2 and v_c > g[o_vg + iv + 1]:
         iv += 1
     wv = (v_c - g[o_vg + iv]) / (g[o_vg + iv + 1] - g[o_vg + iv]) if n_v > 1 else 0.0
@@ -205,6 +340,14 @@ def control(t, x, p, g, u):
     if wv > 1.0:
         wv = 1.0
     ik = 0
+    if n_k > 2:  # the uniform curvature grid
+        ik = int((kap - g[o_kg]) / (g[o_kg + 1] - g[o_kg]))
+        if ik < 0:
+            ik = 0
+        if ik > n_k - 2:
+            ik = n_k - 2
+    while ik > 0 and kap <= g[o_kg + ik]:
+        ik -= 1
     while ik < n_k - 2 and kap > g[o_kg + ik + 1]:
         ik += 1
     wk = (kap - g[o_kg + ik]) / (g[o_kg + ik + 1] - g[o_kg + ik]) if n_k > 1 else 0.0
@@ -214,45 +357,15 @@ def control(t, x, p, g, u):
         wk = 1.0
     iv2 = iv + 1 if n_v > 1 else iv
     ik2 = ik + 1 if n_k > 1 else ik
-    b00 = o_tab + (iv * n_k + ik) * blk
-    b01 = o_tab + (iv * n_k + ik2) * blk
-    b10 = o_tab + (iv2 * n_k + ik) * blk
-    b11 = o_tab + (iv2 * n_k + ik2) * blk
+    b00 = o_tab + (iv * n_k + ik) * PF_BLK
+    b01 = o_tab + (iv * n_k + ik2) * PF_BLK
+    b10 = o_tab + (iv2 * n_k + ik) * PF_BLK
+    b11 = o_tab + (iv2 * n_k + ik2) * PF_BLK
     c00 = (1.0 - wv) * (1.0 - wk)
     c01 = (1.0 - wv) * wk
     c10 = wv * (1.0 - wk)
     c11 = wv * wk
-    nK = N_INPUTS * nr
-    # feed-forward u*, then u -= K e column by column (no scratch arrays)
-    for i in range(N_INPUTS):
-        q = nK + nr + i
-        u[i] = c00 * g[b00 + q] + c01 * g[b01 + q] + c10 * g[b10 + q] + c11 * g[b11 + q]
-    for j in range(nr):
-        if j < n_nc:
-            q = nK + j
-            xs = c00 * g[b00 + q] + c01 * g[b01 + q] + c10 * g[b10 + q] + c11 * g[b11 + q]
-            ej = x[int(g[o_nc + j])] - xs
-        elif j == n_nc:
-            ej = e_psi
-        else:
-            ej = e_y
-        for i in range(N_INPUTS):
-            q = i * nr + j
-            u[i] -= (c00 * g[b00 + q] + c01 * g[b01 + q] + c10 * g[b10 + q] + c11 * g[b11 + q]) * ej
-    # actuator limits: torque saturation; no torque that spins a flywheel past its top speed
-    for i in range(N_INPUTS):
-        lim = g[o_lim + i]
-        if u[i] > lim:
-            u[i] = lim
-        if u[i] < -lim:
-            u[i] = -lim
-        if g[o_ri + i] > 0.5:
-            rl = g[o_rl + i]
-            r = _motor_rate(t, x, p, i)
-            if r >= rl and u[i] > 0.0:
-                u[i] = 0.0
-            if r <= -rl and u[i] < 0.0:
-                u[i] = 0.0
+    _pf_law(t, x, p, g, b00, b01, b10, b11, c00, c01, c10, c11, e_psi, e_y, o_lim, u)
 '''
 
 
@@ -308,7 +421,14 @@ class PathFollower(Controller):
         t_pad: float = 15.0,
         preview: float = 0.3,
         max_speed_correction: float = 0.3,
+        projection: str = "fast",
     ) -> None:
+        if projection not in _PROJECTIONS:
+            raise InvalidInputError(
+                f"PathFollower projection={projection!r} is not one of {', '.join(map(repr, _PROJECTIONS))}; "
+                "use 'fast' (the default) or 'window' (the brute-force reference)."
+            )
+        self.projection = projection
         self.path = path
         self.speed = speed
         self.torque_limit = torque_limit
@@ -346,6 +466,7 @@ class PathFollower(Controller):
             t_pad=self.t_pad,
             preview=self.preview,
             max_speed_correction=self.max_speed_correction,
+            projection=self.projection,
         )
         out._design(model)
         return out
@@ -384,6 +505,10 @@ class PathFollower(Controller):
         ph = np.concatenate([ph, np.full(n_ext, ph[-1])])
         pk = np.concatenate([pk[:n_s], np.zeros(n_ext)])
         n_s = len(px)
+        # radius within which the nearest point on the window's polyline is unique (O(1) projection)
+        turn = float(np.max(np.abs(np.diff(ph)))) / ds if n_s > 1 else 0.0
+        k_all = max(float(np.max(np.abs(pk))), turn, 1e-9)
+        self.unique_radius = min(self.window, 0.5 / k_all)
         # time table of the reference
         dt_t = 0.02
         T = self.speed.duration + self.t_pad
@@ -407,7 +532,7 @@ class PathFollower(Controller):
         tables = self._gain_tables(model, spec, nc, v_grid, k_grid)
         i_R = list(model.params).index(spec.wheel_radius)
         header = np.zeros(HEADER)
-        header[:16] = [
+        header[:21] = [
             n_s,
             ds,
             len(tt),
@@ -424,6 +549,9 @@ class PathFollower(Controller):
             i_R,
             self.preview,
             self.max_speed_correction,
+            1.0 if self.projection == "window" else 0.0,
+            self.unique_radius**2,
+            *_uniform_tail(v_grid),
         ]
         big = 1e300
         g = np.concatenate(
@@ -437,6 +565,8 @@ class PathFollower(Controller):
                 py,
                 ph,
                 pk,
+                np.cos(ph),
+                np.sin(ph),
                 s_ref,
                 v_ref,
                 v_grid,
@@ -447,7 +577,7 @@ class PathFollower(Controller):
         self._g = np.ascontiguousarray(g)
         self._limit_offset = HEADER + len(nc)
         self.gain_names = tuple(f"torque_max_{n}" for n in model.input_names)
-        self._source = motor_rates_source(model) + "\n" + _KERNEL
+        self._source = motor_rates_source(model) + _constants_source(model, spec, nc, i_R) + _KERNEL
         self.model = model
         self._py = None
 
@@ -582,6 +712,16 @@ class PathFollower(Controller):
         """One-line description."""
         return f"PathFollower(length={self.path.length:.2f} m, duration={self.speed.duration:.2f} s)"
 
+
+def _uniform_tail(grid: np.ndarray) -> tuple[float, float, int]:
+    """``(start, 1 / step, index)`` of the uniform tail of a sorted grid (the kernel's cell guess)."""
+    if len(grid) < 3:
+        return float(grid[0]), 0.0, 0
+    h = np.diff(grid)
+    i = len(h) - 1
+    while i > 0 and abs(h[i - 1] - h[-1]) <= 1e-9 * abs(h[-1]):
+        i -= 1
+    return float(grid[i]), 1.0 / float(h[-1]), int(i)
 
 def _rest_state(model: Model, v: float) -> np.ndarray:
     try:
