@@ -66,8 +66,8 @@ _PROJECTIONS = ("fast", "window")
 _STEPS = 8
 
 
-def _constants_source(model: Model, spec: Any, nc: Sequence[int], i_R: int) -> str:
-    """The model's sizes and state indices as constants of the kernel source.
+def _kernel_source(model: Model, spec: Any, nc: Sequence[int], i_R: int) -> str:
+    """The kernel's source for ``model``: its sizes and state indices as constants, the law generated.
 
     They depend on the model only (one source, hence one compiled module, for every path and
     speed profile of a model); as compile-time constants they let numba unroll the gain loops.
@@ -91,16 +91,30 @@ def _constants_source(model: Model, spec: Any, nc: Sequence[int], i_R: int) -> s
         f"PF_Y = {names.index(spec.position[1])}\n"
         f"PF_IR = {int(i_R)}\n"
         f"PF_STEPS = {_STEPS}\n"
-        + _gains_source(nc, m, motors)
-    )
+    ) + _with_frenet(_KERNEL.replace("    #: LAW\n", _law_source(nc, m, motors)))
 
 
-def _gains_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
-    """Numba source of ``_pf_law``: ``u = u* - K e`` with ``(x*, u*, K)`` bilinear in the cell, then the limits.
+def _with_frenet(src: str) -> str:
+    """The kernel source and ``frenet(t, x, p, g, out)``: the same code up to the Frenet errors.
+
+    ``out = (s, e_y, e_psi, s_ref)``; the tests compare it with a brute-force projection.
+    """
+    start = src.index("@njit(**_JIT)\ndef control(")
+    head = src[start : src.index("    # speed command with the along-track error\n")]
+    head = head.replace("def control(t, x, p, g, u):", "def frenet(t, x, p, g, out):", 1)
+    doc = head.splitlines()[2]
+    head = head.replace(doc, '    """Frenet errors of the kernel: out = (s, e_y, e_psi, s_ref)."""', 1)
+    return src + "\n\n" + head + "    out[0] = s\n    out[1] = e_y\n    out[2] = e_psi\n    out[3] = s_ref\n"
+
+
+def _law_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
+    """Kernel lines of ``u = u* - K e`` with ``(x*, u*, K)`` bilinear in the cell, then the limits.
 
     Generated straight-line for the model's sizes (``nc``: the non-cyclic states, ``m``
-    inputs, ``motors``: the inputs with a flywheel): every product stays in a register (a
-    loop that updates ``u[i]`` in place must go through memory, as ``u`` might alias ``g``),
+    inputs, ``motors``: the inputs with a flywheel) into the kernel's body (a function
+    taking the arrays would cost their reference counting on every call): every product
+    stays in a register (a loop that updates ``u[i]`` in place must go through memory, as
+    ``u`` might alias ``g``),
     and the flywheel rates are evaluated side by side so that their common terms (the
     trigonometric functions of eq. 19) are computed once. The operations are those of the
     loop ``u_i = u*_i; u_i -= K_ij e_j (j = 0, 1, ...)``, in that order, then the torque
@@ -114,34 +128,23 @@ def _gains_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
     def lerp(q: int) -> str:
         return f"(c00 * g[b00 + {q}] + c01 * g[b01 + {q}] + c10 * g[b10 + {q}] + c11 * g[b11 + {q}])"
 
-    lines = [
-        "",
-        "@njit(inline='always', **_JIT)",  # numba-level: no array reference counting per call
-        "def _pf_law(t, x, p, g, b00, b01, b10, b11, c00, c01, c10, c11, e_psi, e_y, o_lim, u):",
-        '    """u = u* - K e in the cell b.. with the corner weights c.., then the actuator limits (generated)."""',
-    ]
+    lines: list[str] = []
     lines += [f"    e{j} = x[{int(nc[j])}] - {lerp(nK + j)}" for j in range(n_nc)]
     lines += [f"    e{n_nc} = e_psi", f"    e{n_nc + 1} = e_y"]
     for i in range(m):
         lines.append(f"    u{i} = {lerp(nK + nr + i)}")
         lines += [f"    u{i} -= {lerp(i * nr + j)} * e{j}" for j in range(nr)]
     lines += [f"    r{k} = _motor_rate(t, x, p, {k})" for k in motors]
+    # branch-free (min, max, non-short-circuit & |): the branches keep numba from pruning the
+    # reference counts of the kernel's arrays, which then cost two atomic operations each per call
     for i in range(m):
-        lines += [
-            f"    lim = g[o_lim + {i}]",
-            f"    if u{i} > lim:",
-            f"        u{i} = lim",
-            f"    if u{i} < -lim:",
-            f"        u{i} = -lim",
-        ]
+        lines.append(f"    u{i} = min(max(u{i}, -g[o_lim + {i}]), g[o_lim + {i}])")
         if i in motors:
+            rl = f"g[o_lim + {m + i}]"
+            pushes = f"((r{i} >= {rl}) & (u{i} > 0.0)) | ((r{i} <= -{rl}) & (u{i} < 0.0))"
             lines += [
-                f"    if g[o_lim + {2 * m + i}] > 0.5:",
-                f"        rl = g[o_lim + {m + i}]",
-                f"        if r{i} >= rl and u{i} > 0.0:",
-                f"            u{i} = 0.0",
-                f"        if r{i} <= -rl and u{i} < 0.0:",
-                f"            u{i} = 0.0",
+                f"    top{i} = (g[o_lim + {2 * m + i}] > 0.5) & ({pushes})",
+                f"    u{i} = 0.0 if top{i} else u{i}",
             ]
     lines += [f"    u[{i}] = u{i}" for i in range(m)]
     return "\n".join(lines) + "\n"
@@ -149,12 +152,10 @@ def _gains_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
 
 _KERNEL = '''
 @njit(**_JIT)
-def _pf_segment(xp, yp, g, o_px, o_py, j):
-    """Projection of P on path segment j: (squared distance, clamped tau, raw tau)."""
-    ax = g[o_px + j]
-    ay = g[o_py + j]
-    bx = g[o_px + j + 1] - ax
-    by = g[o_py + j + 1] - ay
+def _pf_seg(xp, yp, ax, ay, ex, ey):
+    """Projection of P on the segment from (ax, ay) to (ex, ey): (squared distance, clamped tau, raw tau)."""
+    bx = ex - ax
+    by = ey - ay
     L2 = bx * bx + by * by
     tr = ((xp - ax) * bx + (yp - ay) * by) / L2 if L2 > 0.0 else 0.0
     tau = tr
@@ -174,7 +175,7 @@ def _pf_window(xp, yp, g, o_px, o_py, j0, j1):
     wa = 0.0
     best = 1e300
     for jj in range(j0, j1):
-        d, tau, tr = _pf_segment(xp, yp, g, o_px, o_py, jj)
+        d, tau, tr = _pf_seg(xp, yp, g[o_px + jj], g[o_py + jj], g[o_px + jj + 1], g[o_py + jj + 1])
         if d < best:
             best = d
             ja = jj
@@ -243,7 +244,7 @@ def control(t, x, p, g, u):
         if j > j1 - 1:
             j = j1 - 1
         jprev = -1
-        d, wa, tr = _pf_segment(xp, yp, g, o_px, o_py, j)
+        d, wa, tr = _pf_seg(xp, yp, g[o_px + j], g[o_py + j], g[o_px + j + 1], g[o_py + j + 1])
         ok = False
         for _it in range(PF_STEPS):
             if tr < 0.0 and j > j0:
@@ -262,11 +263,11 @@ def control(t, x, p, g, u):
                 break  # back and forth over one vertex: that vertex is the nearest point
             jprev = j
             j = jn
-            d, wa, tr = _pf_segment(xp, yp, g, o_px, o_py, j)
+            d, wa, tr = _pf_seg(xp, yp, g[o_px + j], g[o_py + j], g[o_px + j + 1], g[o_py + j + 1])
         ja = j
         jb = j - 1 if wa < 0.5 else j + 1
         if jb >= j0 and jb <= j1 - 1:
-            db, wb, tb = _pf_segment(xp, yp, g, o_px, o_py, jb)
+            db, wb, tb = _pf_seg(xp, yp, g[o_px + jb], g[o_py + jb], g[o_px + jb + 1], g[o_py + jb + 1])
             if db < d or (db == d and jb < j):
                 d = db
                 ja = jb
@@ -365,7 +366,8 @@ def control(t, x, p, g, u):
     c01 = (1.0 - wv) * wk
     c10 = wv * (1.0 - wk)
     c11 = wv * wk
-    _pf_law(t, x, p, g, b00, b01, b10, b11, c00, c01, c10, c11, e_psi, e_y, o_lim, u)
+    # u = u* - K e, then the actuator limits: generated for the model's sizes (see _law_source)
+    #: LAW
 '''
 
 
@@ -446,6 +448,7 @@ class PathFollower(Controller):
         self._g: np.ndarray | None = None
         self._source: str | None = None
         self._py: Any = None
+        self._frenet: Any = None
 
     # ------------------------------------------------------------------ design
     def bind(self, model: Model) -> PathFollower:
@@ -577,9 +580,10 @@ class PathFollower(Controller):
         self._g = np.ascontiguousarray(g)
         self._limit_offset = HEADER + len(nc)
         self.gain_names = tuple(f"torque_max_{n}" for n in model.input_names)
-        self._source = motor_rates_source(model) + _constants_source(model, spec, nc, i_R) + _KERNEL
+        self._source = motor_rates_source(model) + _kernel_source(model, spec, nc, i_R)
         self.model = model
         self._py = None
+        self._frenet = None
 
     def _weights(self, names: Sequence[str], spec: Any) -> np.ndarray:
         q = []
@@ -678,6 +682,36 @@ class PathFollower(Controller):
         self._py(float(t), X, self.model.p, g, u)
         return u
 
+    def frenet(self, t: float, x: np.ndarray) -> np.ndarray:
+        """``(s, e_y, e_psi, s_ref)`` of the compiled kernel at time ``t`` and state(s) ``x``.
+
+        The arc length of the contact point's nearest point on the sampled path (m), its
+        lateral offset (m, left positive), the heading error (rad) and the reference arc length
+        ``s_ref(t)`` (m), by this controller's projection (``"fast"`` or ``"window"``).
+        """
+        g, src = self._bound()
+        assert self.model is not None
+        if self._frenet is None:
+            from numba import njit
+
+            from appell.mechanics._runtime import namespace_source
+
+            ns: dict[str, Any] = {
+                "np": np,
+                "njit": njit,
+                "_JIT": {"error_model": "numpy"},
+                "N_STATES": self.model.n_states,
+                "N_INPUTS": self.model.n_inputs,
+            }
+            exec(compile(namespace_source(True) + src, "<PathFollower.frenet>", "exec"), ns)
+            self._frenet = ns["frenet"]
+        X = np.asarray(x, dtype=float)
+        if X.ndim == 2:
+            return np.stack([self.frenet(t, xi) for xi in X])
+        out = np.zeros(4)
+        self._frenet(float(t), np.ascontiguousarray(X), self.model.p, g, out)
+        return out
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Inputs at ``t = 0`` for the state(s) ``x``."""
         return self.law(0.0, x)
@@ -722,6 +756,7 @@ def _uniform_tail(grid: np.ndarray) -> tuple[float, float, int]:
     while i > 0 and abs(h[i - 1] - h[-1]) <= 1e-9 * abs(h[-1]):
         i -= 1
     return float(grid[i]), 1.0 / float(h[-1]), int(i)
+
 
 def _rest_state(model: Model, v: float) -> np.ndarray:
     try:
