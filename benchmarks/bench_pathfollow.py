@@ -4,16 +4,20 @@
   :class:`appell.control.PathFollower` (RK4, dt = 1e-3, warm: compiled and designed
   beforehand), beside one 20 s run of the PD law (72) from Table 3 set 2 (target: the path
   follower costs no more than 1.5x the PD run; reported, not asserted); best of ``--repeat``;
+* the same run with the brute-force window projection (``projection="window"``, the
+  reference the O(1) projection reproduces) and the cost per control call above the PD
+  law's (the solver calls the law five times a step: four RK4 stages and the saved sample);
 * ``--sweep N``: a lane-change sweep of about N runs over (speed, torque limit, offset) on a
   local Dask cluster (:func:`appell.maneuver.studies.lane_change_sweep`), wall time and
   success fraction.
 
 Run from the repository root::
 
-    PYTHONPATH=src python3 benchmarks/bench_pathfollow.py              # the 1.5x check
+    PYTHONPATH=src python3 benchmarks/bench_pathfollow.py              # the 1.5x check only
     PYTHONPATH=src python3 benchmarks/bench_pathfollow.py --sweep 1000 # and the 1,000-run sweep
 
-Results: ``benchmarks/results/pathfollow.json``.
+Results: ``benchmarks/results/pathfollow.json`` (a run without ``--sweep`` keeps the sweep
+section of the previous results, with the commit it was measured at).
 """
 
 from __future__ import annotations
@@ -45,10 +49,20 @@ def _best(fn, repeat: int) -> float:
     return min(times)
 
 
+def _best_cpu(fn, repeat: int) -> float:
+    """Best process CPU time (less sensitive than the wall clock on a shared machine)."""
+    times = []
+    for _ in range(repeat):
+        t = time.process_time()
+        fn()
+        times.append(time.process_time() - t)
+    return min(times)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--sweep", type=int, default=0, help="also run a lane-change sweep of about this many runs")
+    ap.add_argument("--sweep", type=int, default=0, help="also a lane-change sweep of about N runs (0: skip)")
     ap.add_argument("--workers", type=int, default=None)
     args = ap.parse_args()
 
@@ -66,10 +80,20 @@ def main() -> None:
     x_path = start_state(model, rt.path, rt.speed.v_start)
     x_pd = model.initial_state(speed=5.0, theta=math.radians(8), gamma=math.radians(8), psi=math.radians(8))
     pd = PD().bind(model)
+    ref = PathFollower(rt.path, rt.speed, torque_limit=5.0, flywheel_rate_limit=300.0, projection="window")
+    ref = ref.bind(model)
     sol = simulate(model, x_path, 20.0, 1e-3, controller=ctrl)  # warm-up (compile)
+    sol_ref = simulate(model, x_path, 20.0, 1e-3, controller=ref)
     simulate(model, x_pd, 20.0, 1e-3, controller=pd)
-    t_path = _best(lambda: simulate(model, x_path, 20.0, 1e-3, controller=ctrl), args.repeat)
-    t_pd = _best(lambda: simulate(model, x_pd, 20.0, 1e-3, controller=pd), args.repeat)
+    runs = {
+        "path": lambda: simulate(model, x_path, 20.0, 1e-3, controller=ctrl),
+        "window": lambda: simulate(model, x_path, 20.0, 1e-3, controller=ref),
+        "pd": lambda: simulate(model, x_pd, 20.0, 1e-3, controller=pd),
+    }
+    wall = {k: _best(f, args.repeat) for k, f in runs.items()}
+    cpu = {k: _best_cpu(f, args.repeat) for k, f in runs.items()}
+    t_path, t_pd = wall["path"], wall["pd"]
+    calls = 5 * 20000  # four RK4 stages and the saved sample per step
     result = {
         "machine": platform.platform(),
         "python": sys.version.split()[0],
@@ -80,11 +104,21 @@ def main() -> None:
         "ratio": t_path / t_pd,
         "target_ratio": 1.5,
         "path_status": sol.status,
+        "window_20s_run_s": wall["window"],
+        "window_ratio": wall["window"] / t_pd,
+        "cpu_s": cpu,
+        "cpu_ratio": cpu["path"] / cpu["pd"],
+        "extra_ns_per_call": 1e9 * (t_path - t_pd) / calls,
+        "fast_equals_window_run": bool(np.max(np.abs(sol.x - sol_ref.x)) <= 1e-9),
     }
     print(f"design (trims, LQR tables): {design:.2f} s")
     print(
         f"20 s lane change, path follower: {t_path * 1e3:.1f} ms; 20 s PD run: {t_pd * 1e3:.1f} ms; "
-        f"ratio {t_path / t_pd:.2f} (target <= 1.5)"
+        f"ratio {t_path / t_pd:.2f} (target <= 1.5; CPU time {result['cpu_ratio']:.2f})"
+    )
+    print(
+        f"brute-force window projection: {wall['window'] * 1e3:.1f} ms (ratio {wall['window'] / t_pd:.2f}); "
+        f"path follower above PD: {result['extra_ns_per_call']:.0f} ns per control call"
     )
     if args.sweep:
         from appell.maneuver.studies import lane_change_sweep
@@ -105,6 +139,7 @@ def main() -> None:
                 out_fig = ROOT / "benchmarks" / "results" / "lane_change_sweep.png"
                 (Path(tmp) / "lane_change.png").replace(out_fig)
         result["sweep"] = {
+            "commit": result["commit"],
             "runs": len(df),
             "wall_s": wall,
             "cluster_start_s": t_start,
@@ -119,6 +154,10 @@ def main() -> None:
             f"success {100 * df['success'].mean():.1f} %"
         )
     out = ROOT / "benchmarks" / "results" / "pathfollow.json"
+    if not args.sweep and out.exists():  # keep the last sweep, with the commit it was measured at
+        old = json.loads(out.read_text())
+        if "sweep" in old:
+            result["sweep"] = {**old["sweep"], "commit": old["sweep"].get("commit", old.get("commit"))}
     out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"written {out}")
 
