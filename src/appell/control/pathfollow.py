@@ -126,7 +126,9 @@ def _law_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
     nK = m * nr
 
     def lerp(q: int) -> str:
-        return f"(c00 * g[b00 + {q}] + c01 * g[b01 + {q}] + c10 * g[b10 + {q}] + c11 * g[b11 + {q}])"
+        # unsigned indices: numba then skips its negative-index wraparound on each of these reads
+        u = f"np.uint64({q})"
+        return f"(c00 * g[b00 + {u}] + c01 * g[b01 + {u}] + c10 * g[b10 + {u}] + c11 * g[b11 + {u}])"
 
     lines: list[str] = []
     lines += [f"    e{j} = x[{int(nc[j])}] - {lerp(nK + j)}" for j in range(n_nc)]
@@ -189,7 +191,6 @@ def control(t, x, p, g, u):
     n_s = int(g[0])
     ds = g[1]
     n_t = int(g[2])
-    dt_t = g[3]
     n_v = int(g[4])
     n_k = int(g[5])
     win = g[7]
@@ -213,7 +214,7 @@ def control(t, x, p, g, u):
     xp = x[PF_X] - rs * np.sin(ps)
     yp = x[PF_Y] + rs * np.cos(ps)
     # reference arc length and speed at t (uniform time table)
-    ft = t / dt_t
+    ft = t * g[21]  # 1 / dt_t: multiplications by header reciprocals, not divisions
     if ft < 0.0:
         ft = 0.0
     it = int(ft)
@@ -224,8 +225,8 @@ def control(t, x, p, g, u):
     s_ref = g[o_ts + it] * (1.0 - wt) + g[o_ts + it + 1] * wt
     v_ref = g[o_tv + it] * (1.0 - wt) + g[o_tv + it + 1] * wt
     # nearest point of the sampled path on the segments j0 .. j1 - 1 of the window around s_ref
-    j0 = int((s_ref - win) / ds)
-    j1 = int((s_ref + win) / ds) + 1
+    j0 = int((s_ref - win) * g[22])
+    j1 = int((s_ref + win) * g[22]) + 1
     if j0 < 0:
         j0 = 0
     if j1 > n_s - 1:
@@ -238,7 +239,7 @@ def control(t, x, p, g, u):
         # O(1): segment steps from the segment at s_ref (on a straight one the first step lands),
         # then the neighbour on the near side; the window search where that gives no local
         # minimum within the uniqueness radius g[17]
-        j = int(s_ref / ds)
+        j = int(s_ref * g[22])
         if j < j0:
             j = j0
         if j > j1 - 1:
@@ -304,12 +305,13 @@ def control(t, x, p, g, u):
         ch = np.cos(hh)
     # curvature of the schedule: previewed ahead by v_ref * t_preview (the lean must lead the turn)
     sp = s + g[14] * v_ref
-    jp = int(sp / ds)
+    fp = sp * g[22]
+    jp = int(fp)
     if jp > n_s - 2:
         jp = n_s - 2
     if jp < 0:
         jp = 0
-    wp = sp / ds - jp
+    wp = fp - jp
     if wp > 1.0:
         wp = 1.0
     if wp < 0.0:
@@ -317,7 +319,7 @@ def control(t, x, p, g, u):
     kap = g[o_pk + jp] * (1.0 - wp) + g[o_pk + jp + 1] * wp
     e_y = -(xp - hx) * sh + (yp - hy) * ch
     e_psi = ps - hh
-    e_psi = e_psi - 2.0 * np.pi * np.floor((e_psi + np.pi) / (2.0 * np.pi))
+    e_psi = e_psi - 2.0 * np.pi * np.floor((e_psi + np.pi) * (0.5 / np.pi))
     # speed command with the along-track error
     dv = -k_s * (s - s_ref)
     if dv > g[15]:
@@ -358,10 +360,10 @@ def control(t, x, p, g, u):
         wk = 1.0
     iv2 = iv + 1 if n_v > 1 else iv
     ik2 = ik + 1 if n_k > 1 else ik
-    b00 = o_tab + (iv * n_k + ik) * PF_BLK
-    b01 = o_tab + (iv * n_k + ik2) * PF_BLK
-    b10 = o_tab + (iv2 * n_k + ik) * PF_BLK
-    b11 = o_tab + (iv2 * n_k + ik2) * PF_BLK
+    b00 = np.uint64(o_tab + (iv * n_k + ik) * PF_BLK)
+    b01 = np.uint64(o_tab + (iv * n_k + ik2) * PF_BLK)
+    b10 = np.uint64(o_tab + (iv2 * n_k + ik) * PF_BLK)
+    b11 = np.uint64(o_tab + (iv2 * n_k + ik2) * PF_BLK)
     c00 = (1.0 - wv) * (1.0 - wk)
     c01 = (1.0 - wv) * wk
     c10 = wv * (1.0 - wk)
@@ -535,7 +537,7 @@ class PathFollower(Controller):
         tables = self._gain_tables(model, spec, nc, v_grid, k_grid)
         i_R = list(model.params).index(spec.wheel_radius)
         header = np.zeros(HEADER)
-        header[:21] = [
+        header[:23] = [
             n_s,
             ds,
             len(tt),
@@ -555,6 +557,8 @@ class PathFollower(Controller):
             1.0 if self.projection == "window" else 0.0,
             self.unique_radius**2,
             *_uniform_tail(v_grid),
+            1.0 / dt_t,
+            1.0 / ds,
         ]
         big = 1e300
         g = np.concatenate(
