@@ -333,6 +333,8 @@ def control(t, x, p, g, u):
         iv = int(g[20]) + int((v_c - g[18]) * g[19])
         if iv > n_v - 2:
             iv = n_v - 2
+        if iv < 0:
+            iv = 0
     while iv > 0 and v_c <= g[o_vg + iv]:
         iv -= 1
     while iv < n_v - 2 and v_c > g[o_vg + iv + 1]:
@@ -358,12 +360,12 @@ def control(t, x, p, g, u):
         wk = 0.0
     if wk > 1.0:
         wk = 1.0
-    iv2 = iv + 1 if n_v > 1 else iv
-    ik2 = ik + 1 if n_k > 1 else ik
-    b00 = np.uint64(o_tab + (iv * n_k + ik) * PF_BLK)
-    b01 = np.uint64(o_tab + (iv * n_k + ik2) * PF_BLK)
-    b10 = np.uint64(o_tab + (iv2 * n_k + ik) * PF_BLK)
-    b11 = np.uint64(o_tab + (iv2 * n_k + ik2) * PF_BLK)
+    # the cell's four corner blocks lie side by side (see _cell_tables): one contiguous read
+    n_ck = n_k - 1 if n_k > 1 else 1
+    b00 = np.uint64(o_tab + (iv * n_ck + ik) * 4 * PF_BLK)
+    b01 = b00 + np.uint64(PF_BLK)
+    b10 = b00 + np.uint64(2 * PF_BLK)
+    b11 = b00 + np.uint64(3 * PF_BLK)
     c00 = (1.0 - wv) * (1.0 - wk)
     c01 = (1.0 - wv) * wk
     c10 = wv * (1.0 - wk)
@@ -578,7 +580,7 @@ class PathFollower(Controller):
                 v_ref,
                 v_grid,
                 k_grid,
-                tables.ravel(),
+                _cell_tables(tables).ravel(),
             ]
         )
         self._g = np.ascontiguousarray(g)
@@ -749,6 +751,22 @@ class PathFollower(Controller):
     def describe(self) -> str:
         """One-line description."""
         return f"PathFollower(length={self.path.length:.2f} m, duration={self.speed.duration:.2f} s)"
+
+
+def _cell_tables(tables: np.ndarray) -> np.ndarray:
+    """The node tables ``(n_v, n_k, blk)`` regrouped by cell: ``(cells_v, cells_k, 4, blk)``.
+
+    Cell ``(i, k)`` holds the blocks of its corners ``(i, k), (i, k+1), (i+1, k), (i+1, k+1)``
+    side by side, so that the kernel's bilinear interpolation reads one contiguous stretch
+    (a single grid line keeps one cell of repeated nodes).
+    """
+    n_v, n_k = tables.shape[:2]
+    iv = np.arange(max(n_v - 1, 1))
+    ik = np.arange(max(n_k - 1, 1))
+    iv2 = np.minimum(iv + 1, n_v - 1)
+    ik2 = np.minimum(ik + 1, n_k - 1)
+    corners = [tables[np.ix_(a, b)] for a, b in ((iv, ik), (iv, ik2), (iv2, ik), (iv2, ik2))]
+    return np.ascontiguousarray(np.stack(corners, axis=2))
 
 
 def _uniform_tail(grid: np.ndarray) -> tuple[float, float, int]:
