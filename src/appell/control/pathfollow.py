@@ -14,8 +14,8 @@ The law (per call of the kernel, a pure function of ``(t, x, p, g)``):
    position states;
 2. the reference arc length ``s_ref(t)`` and speed ``v_ref(t)`` of the speed profile
    (tabulated in time, so stops with a dwell work), and the nearest point of the sampled
-   path in a window ``|s - s_ref(t)| <= window`` (this also disambiguates self-crossing
-   paths such as the figure-eight); Frenet errors ``e_y`` (left positive) and
+   path (its polyline) in a window ``|s - s_ref(t)| <= window`` (this also disambiguates
+   self-crossing paths such as the figure-eight; found in O(1), see below); Frenet errors ``e_y`` (left positive) and
    ``e_psi = psi - heading(s)``;
 3. a speed command ``v_c = v_ref - k_s (s - s_ref)`` (speed tracking with the along-track
    error);
@@ -35,6 +35,42 @@ contact point (``delta y_P = delta y_G + R cos(lean*) delta lean``), the curvatu
 coupling ``e_psi' = psi' - kappa v (1 + kappa e_y)`` is added, and
 :func:`control.lqr` gives ``K``. Below ``lateral_speed`` the lateral offset is not
 controllable (a unicycle at rest cannot move sideways), so those nodes leave it out.
+
+Cost (issue #13: a 20 s lane change should cost little more than a 20 s PD run; measured by
+``benchmarks/bench_pathfollow.py``). Profiling the first kernel showed the time spread over
+the nearest-point search, the gain interpolation and per-call overheads, so each was cut
+without changing the law:
+
+* **projection in O(1)**: instead of scanning the window (about 150 samples), the kernel
+  starts on the segment at ``s_ref(t)`` and steps by the projection parameter
+  ``tau`` (``j <- j + floor(tau)``: on a straight segment the first step lands, on a curve
+  two or three do), then compares the neighbouring segment on the near side (the inner
+  side of a bend, where the feet on two segments overlap). The result is the nearest point
+  of the window's polyline whenever it is an interior local minimum closer than the
+  uniqueness radius ``min(window, 0.5 / kappa_max)`` (within that distance of a path whose
+  window turns by less than a half circle the nearest point is unique); otherwise (a
+  point far off the path, a minimum at an open end, no convergence in 8 steps) the kernel
+  falls back to the brute-force window search. Starting from ``s_ref`` (not from the
+  previous call's answer) keeps the kernel a pure function of ``(t, x)`` and keeps the
+  figure-eight's self-crossing on the branch of the reference, as the window did.
+  ``projection="window"`` runs the brute-force search on every call (the reference the
+  tests and the benchmark compare with: the same runs to rounding);
+* **the heading's sine and cosine** from tabulated ``cos, sin`` of the samples turned by
+  the small interpolated angle (Taylor series, exact to rounding below 0.05 rad);
+* **the gain law generated straight-line** for the model's sizes (:func:`_law_source`):
+  the interpolated products stay in registers (a loop updating ``u[i]`` goes through
+  memory), the flywheel rates share their trigonometric terms, the gain tables are regrouped
+  by cell (the four corner blocks side by side) and indexed unsigned (no wraparound
+  checks), the cells are found by index arithmetic, and divisions by constants are
+  multiplications by header reciprocals;
+* **no reference counting per call**: the limits are branch-free (``min``/``max``), which
+  lets numba prune the increments and decrements of the arrays' reference counts (two
+  atomic operations per array and call otherwise).
+
+A sampled-data law (a zero-order hold at, e.g., 1 kHz) would cut the calls further, but it
+needs the held input as solver state: the kernel protocol ``control(t, x, p, g, u)`` is a
+pure function of the stage's state, which cannot know the state at the last sample
+instant, so it is not offered here.
 """
 
 from __future__ import annotations
@@ -407,6 +443,10 @@ class PathFollower(Controller):
         Curvature preview time of the schedule (s).
     max_speed_correction : float
         Largest change of the speed command by the along-track error (m/s).
+    projection : {"fast", "window"}
+        Nearest-point search: the O(1) segment steps with the window search as a fallback
+        (the default), or the brute-force search of the window on every call (the reference;
+        same results, several times slower).
     """
 
     name = "PathFollower"
