@@ -159,7 +159,22 @@ def main() -> None:
         if "sweep" in old:
             result["sweep"] = {**old["sweep"], "commit": old["sweep"].get("commit", old.get("commit"))}
     out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"written {out}")
+    md = [
+        "# Path follower cost (benchmarks/bench_pathfollow.py)",
+        "",
+        f"commit {result['commit'][:10]}, {result['machine']}, Python {result['python']}; best of {args.repeat}",
+        "",
+        "| 20 s run (RK4, dt = 1e-3) | wall (ms) | CPU (ms) | / PD (wall) | / PD (CPU) |",
+        "|---|---|---|---|---|",
+    ]
+    for key, label in (("pd", "PD law (72)"), ("path", "PathFollower"), ("window", "PathFollower, window search")):
+        md.append(
+            f"| {label} | {wall[key] * 1e3:.1f} | {cpu[key] * 1e3:.1f} | {wall[key] / t_pd:.2f} | "
+            f"{cpu[key] / cpu['pd']:.2f} |"
+        )
+    md += ["", f"target: PathFollower / PD <= 1.5; above PD: {result['extra_ns_per_call']:.0f} ns per control call", ""]
+    out.with_suffix(".md").write_text("\n".join(md))
+    print(f"written {out} (and .md)")
 
 
 if __name__ == "__main__":
