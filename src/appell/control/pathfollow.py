@@ -281,15 +281,18 @@ def control(t, x, p, g, u):
         if j > j1 - 1:
             j = j1 - 1
         jprev = -1
-        d, wa, tr = _pf_seg(xp, yp, g[o_px + j], g[o_py + j], g[o_px + j + 1], g[o_py + j + 1])
         ok = False
         for _it in range(PF_STEPS):
-            if tr < 0.0 and j > j0:
-                jn = j + int(np.floor(tr))
+            # the step needs tau only roughly: the chord length is ds (to 1e-5), no division
+            ax = g[o_px + j]
+            ay = g[o_py + j]
+            tq = ((xp - ax) * (g[o_px + j + 1] - ax) + (yp - ay) * (g[o_py + j + 1] - ay)) * g[23]
+            if tq < 0.0 and j > j0:
+                jn = j + int(np.floor(tq))
                 if jn < j0:
                     jn = j0
-            elif tr > 1.0 and j < j1 - 1:
-                jn = j + int(np.floor(tr))
+            elif tq >= 1.0 and j < j1 - 1:
+                jn = j + int(np.floor(tq))
                 if jn > j1 - 1:
                     jn = j1 - 1
             else:
@@ -300,7 +303,7 @@ def control(t, x, p, g, u):
                 break  # back and forth over one vertex: that vertex is the nearest point
             jprev = j
             j = jn
-            d, wa, tr = _pf_seg(xp, yp, g[o_px + j], g[o_py + j], g[o_px + j + 1], g[o_py + j + 1])
+        d, wa, tr = _pf_seg(xp, yp, g[o_px + j], g[o_py + j], g[o_px + j + 1], g[o_py + j + 1])
         ja = j
         jb = j - 1 if wa < 0.5 else j + 1
         if jb >= j0 and jb <= j1 - 1:
@@ -579,7 +582,7 @@ class PathFollower(Controller):
         tables = self._gain_tables(model, spec, nc, v_grid, k_grid)
         i_R = list(model.params).index(spec.wheel_radius)
         header = np.zeros(HEADER)
-        header[:23] = [
+        header[:24] = [
             n_s,
             ds,
             len(tt),
@@ -601,6 +604,7 @@ class PathFollower(Controller):
             *_uniform_tail(v_grid),
             1.0 / dt_t,
             1.0 / ds,
+            1.0 / ds**2,
         ]
         big = 1e300
         g = np.concatenate(
