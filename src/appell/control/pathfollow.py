@@ -14,8 +14,8 @@ The law (per call of the kernel, a pure function of ``(t, x, p, g)``):
    position states;
 2. the reference arc length ``s_ref(t)`` and speed ``v_ref(t)`` of the speed profile
    (tabulated in time, so stops with a dwell work), and the nearest point of the sampled
-   path in a window ``|s - s_ref(t)| <= window`` (this also disambiguates self-crossing
-   paths such as the figure-eight); Frenet errors ``e_y`` (left positive) and
+   path (its polyline) in a window ``|s - s_ref(t)| <= window`` (this also disambiguates
+   self-crossing paths such as the figure-eight; found in O(1), see below); Frenet errors ``e_y`` (left positive) and
    ``e_psi = psi - heading(s)``;
 3. a speed command ``v_c = v_ref - k_s (s - s_ref)`` (speed tracking with the along-track
    error);
@@ -35,6 +35,42 @@ contact point (``delta y_P = delta y_G + R cos(lean*) delta lean``), the curvatu
 coupling ``e_psi' = psi' - kappa v (1 + kappa e_y)`` is added, and
 :func:`control.lqr` gives ``K``. Below ``lateral_speed`` the lateral offset is not
 controllable (a unicycle at rest cannot move sideways), so those nodes leave it out.
+
+Cost (issue #13: a 20 s lane change should cost little more than a 20 s PD run; measured by
+``benchmarks/bench_pathfollow.py``). Profiling the first kernel showed the time spread over
+the nearest-point search, the gain interpolation and per-call overheads, so each was cut
+without changing the law:
+
+* **projection in O(1)**: instead of scanning the window (about 150 samples), the kernel
+  starts on the segment at ``s_ref(t)`` and steps by the projection parameter
+  ``tau`` (``j <- j + floor(tau)``: on a straight segment the first step lands, on a curve
+  two or three do), then compares the neighbouring segment on the near side (the inner
+  side of a bend, where the feet on two segments overlap). The result is the nearest point
+  of the window's polyline whenever it is an interior local minimum closer than the
+  uniqueness radius ``min(window, 0.5 / kappa_max)`` (within that distance of a path whose
+  window turns by less than a half circle the nearest point is unique); otherwise (a
+  point far off the path, a minimum at an open end, no convergence in 8 steps) the kernel
+  falls back to the brute-force window search. Starting from ``s_ref`` (not from the
+  previous call's answer) keeps the kernel a pure function of ``(t, x)`` and keeps the
+  figure-eight's self-crossing on the branch of the reference, as the window did.
+  ``projection="window"`` runs the brute-force search on every call (the reference the
+  tests and the benchmark compare with: the same runs to rounding);
+* **the heading's sine and cosine** from tabulated ``cos, sin`` of the samples turned by
+  the small interpolated angle (Taylor series, exact to rounding below 0.05 rad);
+* **the gain law generated straight-line** for the model's sizes (:func:`_law_source`):
+  the interpolated products stay in registers (a loop updating ``u[i]`` goes through
+  memory), the flywheel rates share their trigonometric terms, the gain tables are regrouped
+  by cell (the four corner blocks side by side) and indexed unsigned (no wraparound
+  checks), the cells are found by index arithmetic, and divisions by constants are
+  multiplications by header reciprocals;
+* **no reference counting per call**: the limits are branch-free (``min``/``max``), which
+  lets numba prune the increments and decrements of the arrays' reference counts (two
+  atomic operations per array and call otherwise).
+
+A sampled-data law (a zero-order hold at, e.g., 1 kHz) would cut the calls further, but it
+needs the held input as solver state: the kernel protocol ``control(t, x, p, g, u)`` is a
+pure function of the stage's state, which cannot know the state at the last sample
+instant, so it is not offered here.
 """
 
 from __future__ import annotations
@@ -58,47 +94,163 @@ __all__ = ["HEADER", "PathFollower", "limits_arrays", "start_state"]  # limits_a
 #: Length of the header of the run-time array ``g``.
 HEADER = 24
 
+#: The nearest-point searches: the O(1) segment steps (with the window search as fallback), or
+#: the brute-force window search on every call (the reference).
+_PROJECTIONS = ("fast", "window")
+
+#: Segment steps of the O(1) projection before it falls back to the window search.
+_STEPS = 8
+
+
+def _kernel_source(model: Model, spec: Any, nc: Sequence[int], i_R: int) -> str:
+    """The kernel's source for ``model``: its sizes and state indices as constants, the law generated.
+
+    They depend on the model only (one source, hence one compiled module, for every path and
+    speed profile of a model); as compile-time constants they let numba unroll the gain loops.
+    """
+    from appell.control.limits import motor_coordinates
+
+    names = tuple(model.state_names)
+    m = model.n_inputs
+    nr = len(nc) + 2
+    coords = motor_coordinates(model)
+    motors = [i for i, n in enumerate(model.input_names) if coords.get(n)]
+    return (
+        "\n"
+        f"PF_NC = {tuple(int(i) for i in nc)!r}\n"
+        f"PF_NNC = {len(nc)}\n"
+        f"PF_NR = {nr}\n"
+        f"PF_BLK = {m * nr + nr + m}\n"
+        f"PF_LEAN = {names.index(spec.lean)}\n"
+        f"PF_HEAD = {names.index(spec.heading)}\n"
+        f"PF_X = {names.index(spec.position[0])}\n"
+        f"PF_Y = {names.index(spec.position[1])}\n"
+        f"PF_IR = {int(i_R)}\n"
+        f"PF_STEPS = {_STEPS}\n"
+    ) + _with_frenet(_KERNEL.replace("    #: LAW\n", _law_source(nc, m, motors)))
+
+
+def _with_frenet(src: str) -> str:
+    """The kernel source and ``frenet(t, x, p, g, out)``: the same code up to the Frenet errors.
+
+    ``out = (s, e_y, e_psi, s_ref)``; the tests compare it with a brute-force projection.
+    """
+    start = src.index("@njit(**_JIT)\ndef control(")
+    head = src[start : src.index("    # speed command with the along-track error\n")]
+    head = head.replace("def control(t, x, p, g, u):", "def frenet(t, x, p, g, out):", 1)
+    doc = head.splitlines()[2]
+    head = head.replace(doc, '    """Frenet errors of the kernel: out = (s, e_y, e_psi, s_ref)."""', 1)
+    return src + "\n\n" + head + "    out[0] = s\n    out[1] = e_y\n    out[2] = e_psi\n    out[3] = s_ref\n"
+
+
+def _law_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
+    """Kernel lines of ``u = u* - K e`` with ``(x*, u*, K)`` bilinear in the cell, then the limits.
+
+    Generated straight-line for the model's sizes (``nc``: the non-cyclic states, ``m``
+    inputs, ``motors``: the inputs with a flywheel) into the kernel's body (a function
+    taking the arrays would cost their reference counting on every call): every product
+    stays in a register (a loop that updates ``u[i]`` in place must go through memory, as
+    ``u`` might alias ``g``),
+    and the flywheel rates are evaluated side by side so that their common terms (the
+    trigonometric functions of eq. 19) are computed once. The operations are those of the
+    loop ``u_i = u*_i; u_i -= K_ij e_j (j = 0, 1, ...)``, in that order, then the torque
+    clip to ``[-M_max, M_max]`` and, for a flywheel at its top speed, no torque that spins
+    it further.
+    """
+    n_nc = len(nc)
+    nr = n_nc + 2
+    nK = m * nr
+
+    def lerp(q: int) -> str:
+        # unsigned indices: numba then skips its negative-index wraparound on each of these reads
+        u = f"np.uint64({q})"
+        return f"(c00 * g[b00 + {u}] + c01 * g[b01 + {u}] + c10 * g[b10 + {u}] + c11 * g[b11 + {u}])"
+
+    lines: list[str] = []
+    lines += [f"    e{j} = x[{int(nc[j])}] - {lerp(nK + j)}" for j in range(n_nc)]
+    lines += [f"    e{n_nc} = e_psi", f"    e{n_nc + 1} = e_y"]
+    for i in range(m):
+        lines.append(f"    u{i} = {lerp(nK + nr + i)}")
+        lines += [f"    u{i} -= {lerp(i * nr + j)} * e{j}" for j in range(nr)]
+    lines += [f"    r{k} = _motor_rate(t, x, p, {k})" for k in motors]
+    # branch-free (min, max, non-short-circuit & |): the branches keep numba from pruning the
+    # reference counts of the kernel's arrays, which then cost two atomic operations each per call
+    for i in range(m):
+        lines.append(f"    u{i} = min(max(u{i}, -g[o_lim + {i}]), g[o_lim + {i}])")
+        if i in motors:
+            rl = f"g[o_lim + {m + i}]"
+            pushes = f"((r{i} >= {rl}) & (u{i} > 0.0)) | ((r{i} <= -{rl}) & (u{i} < 0.0))"
+            lines += [
+                f"    top{i} = (g[o_lim + {2 * m + i}] > 0.5) & ({pushes})",
+                f"    u{i} = 0.0 if top{i} else u{i}",
+            ]
+    lines += [f"    u[{i}] = u{i}" for i in range(m)]
+    return "\n".join(lines) + "\n"
+
+
 _KERNEL = '''
+@njit(**_JIT)
+def _pf_seg(xp, yp, ax, ay, ex, ey):
+    """Projection of P on the segment from (ax, ay) to (ex, ey): (squared distance, clamped tau, raw tau)."""
+    bx = ex - ax
+    by = ey - ay
+    L2 = bx * bx + by * by
+    tr = ((xp - ax) * bx + (yp - ay) * by) / L2 if L2 > 0.0 else 0.0
+    tau = tr
+    if tau < 0.0:
+        tau = 0.0
+    if tau > 1.0:
+        tau = 1.0
+    dx = xp - ax - tau * bx
+    dy = yp - ay - tau * by
+    return dx * dx + dy * dy, tau, tr
+
+
+@njit(**_JIT)
+def _pf_window(xp, yp, g, o_px, o_py, j0, j1):
+    """Nearest point of P on the segments j0 .. j1 - 1 (the brute-force reference): (j, tau)."""
+    ja = j0
+    wa = 0.0
+    best = 1e300
+    for jj in range(j0, j1):
+        d, tau, tr = _pf_seg(xp, yp, g[o_px + jj], g[o_py + jj], g[o_px + jj + 1], g[o_py + jj + 1])
+        if d < best:
+            best = d
+            ja = jj
+            wa = tau
+    return ja, wa
+
+
 @njit(**_JIT)
 def control(t, x, p, g, u):
     """Gain-scheduled LQR path following; g = header, limits, path, time table, gain tables."""
     n_s = int(g[0])
     ds = g[1]
     n_t = int(g[2])
-    dt_t = g[3]
     n_v = int(g[4])
     n_k = int(g[5])
-    nr = int(g[6])
     win = g[7]
     k_s = g[8]
-    i_lean = int(g[9])
-    i_head = int(g[10])
-    i_x = int(g[11])
-    i_y = int(g[12])
-    R = p[int(g[13])]
-    n_nc = nr - 2
-    o = 24
-    o_nc = o
-    o_lim = o_nc + n_nc
-    o_rl = o_lim + N_INPUTS
-    o_ri = o_rl + N_INPUTS
-    o_px = o_ri + N_INPUTS
+    R = p[PF_IR]
+    o_lim = 24 + PF_NNC
+    o_px = o_lim + 3 * N_INPUTS
     o_py = o_px + n_s
     o_ph = o_py + n_s
     o_pk = o_ph + n_s
-    o_ts = o_pk + n_s
+    o_pc = o_pk + n_s
+    o_pn = o_pc + n_s
+    o_ts = o_pn + n_s
     o_tv = o_ts + n_t
     o_vg = o_tv + n_t
     o_kg = o_vg + n_v
     o_tab = o_kg + n_k
-    blk = N_INPUTS * nr + nr + N_INPUTS
     # contact point P = G - R z2 (eq. 8)
-    th = x[i_lean]
-    ps = x[i_head]
-    xp = x[i_x] - R * np.sin(th) * np.sin(ps)
-    yp = x[i_y] + R * np.sin(th) * np.cos(ps)
+    rs = R * np.sin(x[PF_LEAN])
+    ps = x[PF_HEAD]
+    xp = x[PF_X] - rs * np.sin(ps)
+    yp = x[PF_Y] + rs * np.cos(ps)
     # reference arc length and speed at t (uniform time table)
-    ft = t / dt_t
+    ft = t * g[21]  # 1 / dt_t: multiplications by header reciprocals, not divisions
     if ft < 0.0:
         ft = 0.0
     it = int(ft)
@@ -108,86 +260,105 @@ def control(t, x, p, g, u):
     wt = ft - it
     s_ref = g[o_ts + it] * (1.0 - wt) + g[o_ts + it + 1] * wt
     v_ref = g[o_tv + it] * (1.0 - wt) + g[o_tv + it + 1] * wt
-    # nearest sample in the window around s_ref: coarse (every 8th sample), then fine
-    j0 = int((s_ref - win) / ds)
-    j1 = int((s_ref + win) / ds) + 1
+    # nearest point of the sampled path on the segments j0 .. j1 - 1 of the window around s_ref
+    j0 = int((s_ref - win) * g[22])
+    j1 = int((s_ref + win) * g[22]) + 1
     if j0 < 0:
         j0 = 0
     if j1 > n_s - 1:
         j1 = n_s - 1
-    jb = j0
-    db = 1e300
-    for j in range(j0, j1 + 1, 8):
-        dx = xp - g[o_px + j]
-        dy = yp - g[o_py + j]
-        d = dx * dx + dy * dy
-        if d < db:
-            db = d
-            jb = j
-    f0 = jb - 8
-    f1 = jb + 8
-    if f0 < j0:
-        f0 = j0
-    if f1 > j1:
-        f1 = j1
-    for j in range(f0, f1 + 1):
-        dx = xp - g[o_px + j]
-        dy = yp - g[o_py + j]
-        d = dx * dx + dy * dy
-        if d < db:
-            db = d
-            jb = j
-    # project on the neighbouring segments
-    best = 1e300
-    s = jb * ds
-    ja = jb
-    wa = 0.0
-    for jj in range(jb - 1, jb + 1):
-        if jj < 0 or jj > n_s - 2:
-            continue
-        ax = g[o_px + jj]
-        ay = g[o_py + jj]
-        bx = g[o_px + jj + 1] - ax
-        by = g[o_py + jj + 1] - ay
-        L2 = bx * bx + by * by
-        tau = ((xp - ax) * bx + (yp - ay) * by) / L2 if L2 > 0.0 else 0.0
-        if tau < 0.0:
-            tau = 0.0
-        if tau > 1.0:
-            tau = 1.0
-        dx = xp - ax - tau * bx
-        dy = yp - ay - tau * by
-        d = dx * dx + dy * dy
-        if d < best:
-            best = d
-            ja = jj
-            wa = tau
-    if n_s < 2:
-        ja = 0
-        wa = 0.0
-    j2 = ja + 1 if ja + 1 < n_s else ja
+    if j0 > j1 - 1:
+        j0 = j1 - 1
+    if g[16] > 0.5:
+        ja, wa = _pf_window(xp, yp, g, o_px, o_py, j0, j1)
+    else:
+        # O(1): segment steps from the segment at s_ref (on a straight one the first step lands),
+        # then the neighbour on the near side; the window search where that gives no local
+        # minimum within the uniqueness radius g[17]
+        j = int(s_ref * g[22])
+        if j < j0:
+            j = j0
+        if j > j1 - 1:
+            j = j1 - 1
+        jprev = -1
+        ok = False
+        for _it in range(PF_STEPS):
+            # the step needs tau only roughly: the chord length is ds (to 1e-5), no division
+            ax = g[o_px + j]
+            ay = g[o_py + j]
+            tq = ((xp - ax) * (g[o_px + j + 1] - ax) + (yp - ay) * (g[o_py + j + 1] - ay)) * g[23]
+            if tq < 0.0 and j > j0:
+                jn = j + int(np.floor(tq))
+                if jn < j0:
+                    jn = j0
+            elif tq >= 1.0 and j < j1 - 1:
+                jn = j + int(np.floor(tq))
+                if jn > j1 - 1:
+                    jn = j1 - 1
+            else:
+                ok = True
+                break
+            if jn == jprev:
+                ok = True
+                break  # back and forth over one vertex: that vertex is the nearest point
+            jprev = j
+            j = jn
+        d, wa, tr = _pf_seg(xp, yp, g[o_px + j], g[o_py + j], g[o_px + j + 1], g[o_py + j + 1])
+        ja = j
+        jb = j - 1 if wa < 0.5 else j + 1
+        if jb >= j0 and jb <= j1 - 1:
+            db, wb, tb = _pf_seg(xp, yp, g[o_px + jb], g[o_py + jb], g[o_px + jb + 1], g[o_py + jb + 1])
+            if db < d or (db == d and jb < j):
+                d = db
+                ja = jb
+                wa = wb
+        # a local minimum (not at an open end of the segments looked at), near enough to be the only one
+        lo = jb if (jb < j and jb >= j0) else j
+        hi = jb if (jb > j and jb <= j1 - 1) else j
+        ok = ok and d <= g[17]
+        if wa == 0.0 and ja == lo and lo > j0:
+            ok = False
+        if wa == 1.0 and ja == hi and hi < j1 - 1:
+            ok = False
+        if not ok:
+            ja, wa = _pf_window(xp, yp, g, o_px, o_py, j0, j1)
+    j2 = ja + 1
     s = (ja + wa) * ds
     hx = g[o_px + ja] * (1.0 - wa) + g[o_px + j2] * wa
     hy = g[o_py + ja] * (1.0 - wa) + g[o_py + j2] * wa
-    hh = g[o_ph + ja] * (1.0 - wa) + g[o_ph + j2] * wa
+    h0 = g[o_ph + ja]
+    hh = h0 * (1.0 - wa) + g[o_ph + j2] * wa
+    # sin, cos of the heading: the sample's tabulated values turned by a = hh - h0 (Taylor series,
+    # exact to rounding for |a| < 0.05: a sample spacing times the curvature)
+    a = hh - h0
+    if a < 0.05 and a > -0.05:
+        a2 = a * a
+        sa = a * (1.0 - a2 * (1.0 / 6.0) * (1.0 - a2 * (1.0 / 20.0) * (1.0 - a2 * (1.0 / 42.0))))
+        ca = 1.0 - a2 * 0.5 * (1.0 - a2 * (1.0 / 12.0) * (1.0 - a2 * (1.0 / 30.0) * (1.0 - a2 * (1.0 / 56.0))))
+        c0 = g[o_pc + ja]
+        s0 = g[o_pn + ja]
+        sh = s0 * ca + c0 * sa
+        ch = c0 * ca - s0 * sa
+    else:
+        sh = np.sin(hh)
+        ch = np.cos(hh)
     # curvature of the schedule: previewed ahead by v_ref * t_preview (the lean must lead the turn)
     sp = s + g[14] * v_ref
-    jp = int(sp / ds)
+    fp = sp * g[22]
+    jp = int(fp)
     if jp > n_s - 2:
         jp = n_s - 2
     if jp < 0:
         jp = 0
-    wp = sp / ds - jp
+    wp = fp - jp
     if wp > 1.0:
         wp = 1.0
     if wp < 0.0:
         wp = 0.0
     kap = g[o_pk + jp] * (1.0 - wp) + g[o_pk + jp + 1] * wp
-    sh = np.sin(hh)
-    ch = np.cos(hh)
     e_y = -(xp - hx) * sh + (yp - hy) * ch
     e_psi = ps - hh
-    e_psi = e_psi - 2.0 * np.pi * np.floor((e_psi + np.pi) / (2.0 * np.pi))
+    e_psi = e_psi - 2.0 * np.pi * np.floor((e_psi + np.pi) * (0.5 / np.pi))
     # speed command with the along-track error
     dv = -k_s * (s - s_ref)
     if dv > g[15]:
@@ -195,8 +366,16 @@ def control(t, x, p, g, u):
     if dv < -g[15]:
         dv = -g[15]
     v_c = v_ref + dv
-    # bilinear weights in (v, kappa)
+    # bilinear weights in (v, kappa): the cells guessed by index arithmetic, then exact
     iv = 0
+    if v_c > g[18]:  # the uniform part of the speed grid
+        iv = int(g[20]) + int((v_c - g[18]) * g[19])
+        if iv > n_v - 2:
+            iv = n_v - 2
+        if iv < 0:
+            iv = 0
+    while iv > 0 and v_c <= g[o_vg + iv]:
+        iv -= 1
     while iv < n_v - 2 and v_c > g[o_vg + iv + 1]:
         iv += 1
     wv = (v_c - g[o_vg + iv]) / (g[o_vg + iv + 1] - g[o_vg + iv]) if n_v > 1 else 0.0
@@ -205,6 +384,14 @@ def control(t, x, p, g, u):
     if wv > 1.0:
         wv = 1.0
     ik = 0
+    if n_k > 2:  # the uniform curvature grid
+        ik = int((kap - g[o_kg]) / (g[o_kg + 1] - g[o_kg]))
+        if ik < 0:
+            ik = 0
+        if ik > n_k - 2:
+            ik = n_k - 2
+    while ik > 0 and kap <= g[o_kg + ik]:
+        ik -= 1
     while ik < n_k - 2 and kap > g[o_kg + ik + 1]:
         ik += 1
     wk = (kap - g[o_kg + ik]) / (g[o_kg + ik + 1] - g[o_kg + ik]) if n_k > 1 else 0.0
@@ -212,47 +399,18 @@ def control(t, x, p, g, u):
         wk = 0.0
     if wk > 1.0:
         wk = 1.0
-    iv2 = iv + 1 if n_v > 1 else iv
-    ik2 = ik + 1 if n_k > 1 else ik
-    b00 = o_tab + (iv * n_k + ik) * blk
-    b01 = o_tab + (iv * n_k + ik2) * blk
-    b10 = o_tab + (iv2 * n_k + ik) * blk
-    b11 = o_tab + (iv2 * n_k + ik2) * blk
+    # the cell's four corner blocks lie side by side (see _cell_tables): one contiguous read
+    n_ck = n_k - 1 if n_k > 1 else 1
+    b00 = np.uint64(o_tab + (iv * n_ck + ik) * 4 * PF_BLK)
+    b01 = b00 + np.uint64(PF_BLK)
+    b10 = b00 + np.uint64(2 * PF_BLK)
+    b11 = b00 + np.uint64(3 * PF_BLK)
     c00 = (1.0 - wv) * (1.0 - wk)
     c01 = (1.0 - wv) * wk
     c10 = wv * (1.0 - wk)
     c11 = wv * wk
-    nK = N_INPUTS * nr
-    # feed-forward u*, then u -= K e column by column (no scratch arrays)
-    for i in range(N_INPUTS):
-        q = nK + nr + i
-        u[i] = c00 * g[b00 + q] + c01 * g[b01 + q] + c10 * g[b10 + q] + c11 * g[b11 + q]
-    for j in range(nr):
-        if j < n_nc:
-            q = nK + j
-            xs = c00 * g[b00 + q] + c01 * g[b01 + q] + c10 * g[b10 + q] + c11 * g[b11 + q]
-            ej = x[int(g[o_nc + j])] - xs
-        elif j == n_nc:
-            ej = e_psi
-        else:
-            ej = e_y
-        for i in range(N_INPUTS):
-            q = i * nr + j
-            u[i] -= (c00 * g[b00 + q] + c01 * g[b01 + q] + c10 * g[b10 + q] + c11 * g[b11 + q]) * ej
-    # actuator limits: torque saturation; no torque that spins a flywheel past its top speed
-    for i in range(N_INPUTS):
-        lim = g[o_lim + i]
-        if u[i] > lim:
-            u[i] = lim
-        if u[i] < -lim:
-            u[i] = -lim
-        if g[o_ri + i] > 0.5:
-            rl = g[o_rl + i]
-            r = _motor_rate(t, x, p, i)
-            if r >= rl and u[i] > 0.0:
-                u[i] = 0.0
-            if r <= -rl and u[i] < 0.0:
-                u[i] = 0.0
+    # u = u* - K e, then the actuator limits: generated for the model's sizes (see _law_source)
+    #: LAW
 '''
 
 
@@ -288,6 +446,10 @@ class PathFollower(Controller):
         Curvature preview time of the schedule (s).
     max_speed_correction : float
         Largest change of the speed command by the along-track error (m/s).
+    projection : {"fast", "window"}
+        Nearest-point search: the O(1) segment steps with the window search as a fallback
+        (the default), or the brute-force search of the window on every call (the reference;
+        same results, several times slower).
     """
 
     name = "PathFollower"
@@ -308,7 +470,14 @@ class PathFollower(Controller):
         t_pad: float = 15.0,
         preview: float = 0.3,
         max_speed_correction: float = 0.3,
+        projection: str = "fast",
     ) -> None:
+        if projection not in _PROJECTIONS:
+            raise InvalidInputError(
+                f"PathFollower projection={projection!r} is not one of {', '.join(map(repr, _PROJECTIONS))}; "
+                "use 'fast' (the default) or 'window' (the brute-force reference)."
+            )
+        self.projection = projection
         self.path = path
         self.speed = speed
         self.torque_limit = torque_limit
@@ -326,6 +495,7 @@ class PathFollower(Controller):
         self._g: np.ndarray | None = None
         self._source: str | None = None
         self._py: Any = None
+        self._frenet: Any = None
 
     # ------------------------------------------------------------------ design
     def bind(self, model: Model) -> PathFollower:
@@ -346,6 +516,7 @@ class PathFollower(Controller):
             t_pad=self.t_pad,
             preview=self.preview,
             max_speed_correction=self.max_speed_correction,
+            projection=self.projection,
         )
         out._design(model)
         return out
@@ -384,6 +555,10 @@ class PathFollower(Controller):
         ph = np.concatenate([ph, np.full(n_ext, ph[-1])])
         pk = np.concatenate([pk[:n_s], np.zeros(n_ext)])
         n_s = len(px)
+        # radius within which the nearest point on the window's polyline is unique (O(1) projection)
+        turn = float(np.max(np.abs(np.diff(ph)))) / ds if n_s > 1 else 0.0
+        k_all = max(float(np.max(np.abs(pk))), turn, 1e-9)
+        self.unique_radius = min(self.window, 0.5 / k_all)
         # time table of the reference
         dt_t = 0.02
         T = self.speed.duration + self.t_pad
@@ -407,7 +582,7 @@ class PathFollower(Controller):
         tables = self._gain_tables(model, spec, nc, v_grid, k_grid)
         i_R = list(model.params).index(spec.wheel_radius)
         header = np.zeros(HEADER)
-        header[:16] = [
+        header[:24] = [
             n_s,
             ds,
             len(tt),
@@ -424,6 +599,12 @@ class PathFollower(Controller):
             i_R,
             self.preview,
             self.max_speed_correction,
+            1.0 if self.projection == "window" else 0.0,
+            self.unique_radius**2,
+            *_uniform_tail(v_grid),
+            1.0 / dt_t,
+            1.0 / ds,
+            1.0 / ds**2,
         ]
         big = 1e300
         g = np.concatenate(
@@ -437,19 +618,22 @@ class PathFollower(Controller):
                 py,
                 ph,
                 pk,
+                np.cos(ph),
+                np.sin(ph),
                 s_ref,
                 v_ref,
                 v_grid,
                 k_grid,
-                tables.ravel(),
+                _cell_tables(tables).ravel(),
             ]
         )
         self._g = np.ascontiguousarray(g)
         self._limit_offset = HEADER + len(nc)
         self.gain_names = tuple(f"torque_max_{n}" for n in model.input_names)
-        self._source = motor_rates_source(model) + "\n" + _KERNEL
+        self._source = motor_rates_source(model) + _kernel_source(model, spec, nc, i_R)
         self.model = model
         self._py = None
+        self._frenet = None
 
     def _weights(self, names: Sequence[str], spec: Any) -> np.ndarray:
         q = []
@@ -548,6 +732,36 @@ class PathFollower(Controller):
         self._py(float(t), X, self.model.p, g, u)
         return u
 
+    def frenet(self, t: float, x: np.ndarray) -> np.ndarray:
+        """``(s, e_y, e_psi, s_ref)`` of the compiled kernel at time ``t`` and state(s) ``x``.
+
+        The arc length of the contact point's nearest point on the sampled path (m), its
+        lateral offset (m, left positive), the heading error (rad) and the reference arc length
+        ``s_ref(t)`` (m), by this controller's projection (``"fast"`` or ``"window"``).
+        """
+        g, src = self._bound()
+        assert self.model is not None
+        if self._frenet is None:
+            from numba import njit
+
+            from appell.mechanics._runtime import namespace_source
+
+            ns: dict[str, Any] = {
+                "np": np,
+                "njit": njit,
+                "_JIT": {"error_model": "numpy"},
+                "N_STATES": self.model.n_states,
+                "N_INPUTS": self.model.n_inputs,
+            }
+            exec(compile(namespace_source(True) + src, "<PathFollower.frenet>", "exec"), ns)
+            self._frenet = ns["frenet"]
+        X = np.asarray(x, dtype=float)
+        if X.ndim == 2:
+            return np.stack([self.frenet(t, xi) for xi in X])
+        out = np.zeros(4)
+        self._frenet(float(t), np.ascontiguousarray(X), self.model.p, g, out)
+        return out
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Inputs at ``t = 0`` for the state(s) ``x``."""
         return self.law(0.0, x)
@@ -581,6 +795,33 @@ class PathFollower(Controller):
     def describe(self) -> str:
         """One-line description."""
         return f"PathFollower(length={self.path.length:.2f} m, duration={self.speed.duration:.2f} s)"
+
+
+def _cell_tables(tables: np.ndarray) -> np.ndarray:
+    """The node tables ``(n_v, n_k, blk)`` regrouped by cell: ``(cells_v, cells_k, 4, blk)``.
+
+    Cell ``(i, k)`` holds the blocks of its corners ``(i, k), (i, k+1), (i+1, k), (i+1, k+1)``
+    side by side, so that the kernel's bilinear interpolation reads one contiguous stretch
+    (a single grid line keeps one cell of repeated nodes).
+    """
+    n_v, n_k = tables.shape[:2]
+    iv = np.arange(max(n_v - 1, 1))
+    ik = np.arange(max(n_k - 1, 1))
+    iv2 = np.minimum(iv + 1, n_v - 1)
+    ik2 = np.minimum(ik + 1, n_k - 1)
+    corners = [tables[np.ix_(a, b)] for a, b in ((iv, ik), (iv, ik2), (iv2, ik), (iv2, ik2))]
+    return np.ascontiguousarray(np.stack(corners, axis=2))
+
+
+def _uniform_tail(grid: np.ndarray) -> tuple[float, float, int]:
+    """``(start, 1 / step, index)`` of the uniform tail of a sorted grid (the kernel's cell guess)."""
+    if len(grid) < 3:
+        return float(grid[0]), 0.0, 0
+    h = np.diff(grid)
+    i = len(h) - 1
+    while i > 0 and abs(h[i - 1] - h[-1]) <= 1e-9 * abs(h[-1]):
+        i -= 1
+    return float(grid[i]), 1.0 / float(h[-1]), int(i)
 
 
 def _rest_state(model: Model, v: float) -> np.ndarray:
