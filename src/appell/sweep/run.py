@@ -8,7 +8,8 @@ Layout of an output folder ``DIR``::
     ...
 
 Each chunk is computed by one task (:func:`run_chunk`) with the batched compiled solver
-(:func:`appell.simulate.simulate_batch`) or, for ``kind = "linear"``, batched eigenvalues of
+(:func:`appell.simulate.simulate_batch`; one batch per tyre-law family on a tyre model,
+whose law values are run-time parameters) or, for ``kind = "linear"``, batched eigenvalues of
 the linearization; the client writes its table to a temporary file and moves it into place
 with :func:`os.replace`, so a chunk file is either complete or absent. Running again into
 the same folder computes only the chunks without a file; a folder whose manifest belongs to
@@ -35,6 +36,7 @@ import numpy as np
 from appell.models.base import Model
 from appell.sweep.spec import (
     SETTLE_DT,
+    TYRE_METRICS,
     SweepError,
     SweepSpec,
     flywheel_peak_columns,
@@ -137,7 +139,33 @@ def metrics_from_solution(sol: Any, spec: SweepSpec) -> dict[str, Any]:
     given = (sol.meta.get("actuators") or {}).get("torque_limit", {})
     torque = np.array([float(given.get(n, math.inf)) for n in cls.input_names])
     row.update(actuator_row(model, sol.x[keep], sol.u[keep], torque))
+    if spec.tyre_columns:
+        row.update(tyre_row(model, sol.t, sol.x, sol.u))
     return {k: row[k] for k in spec.metric_columns}
+
+
+def tyre_row(model: Model, t: np.ndarray, x: np.ndarray, u: np.ndarray) -> dict[str, Any]:
+    """The tyre columns of one run (:data:`~appell.sweep.spec.TYRE_METRICS`) from its samples.
+
+    :func:`appell.scenario.tyre_summary` (the friction report ``appell simulate`` prints),
+    with ``slip_onset_time`` NaN when the tyre never slid.
+
+    Parameters
+    ----------
+    model : TyreUnicycle
+        The run's model (its law and ``mu``).
+    t, x, u : ndarray, shapes (K,), (K, n), (K, m)
+        The run's samples.
+    """
+    from types import SimpleNamespace
+
+    from appell.scenario import tyre_summary
+
+    rep = tyre_summary(model, SimpleNamespace(t=t, x=x, u=u))
+    onset = rep["slip_onset_time"]
+    row: dict[str, Any] = {c: rep[c] for c in TYRE_METRICS}
+    row["slip_onset_time"] = math.nan if onset is None else float(onset)
+    return row
 
 
 def actuator_row(model: Model, x: np.ndarray, u: np.ndarray, torque: Any) -> dict[str, float]:
@@ -194,17 +222,19 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
     from appell.simulate import simulate_batch
 
     n = len(scenarios)
-    cols: dict[str, np.ndarray] = {
-        c: (np.empty(n, dtype=object) if c == "status" else np.full(n, np.nan)) for c in spec.metric_columns
-    }
+    cols: dict[str, np.ndarray] = {c: _empty_column(c, n) for c in spec.metric_columns}
     groups: dict[tuple[Any, ...], list[int]] = {}
+    tyre_cols = spec.tyre_columns
     for i, sc in enumerate(scenarios):
         s = sc.solver
         key = (sc.controller.type, s.method, s.dt, s.t_final, s.rtol, s.atol, sc.fall_angle())
-        groups.setdefault(key + (_limits_key(sc),), []).append(i)
+        # one batch per model class: a tyre axis may change the law family (relaxation_length > 0
+        # adds lag states); the law's values are run-time parameters, shared by one kernel
+        extra = (sc.model_class().name, s.save_every if tyre_cols else 1)
+        groups.setdefault(key + (_limits_key(sc), *extra), []).append(i)
     band = math.radians(spec.settle_band_deg)
     want_samples = spec.needs_trajectories
-    for (ctype, method, dt, t_final, rtol, atol, fall, _), members in groups.items():
+    for (ctype, method, dt, t_final, rtol, atol, fall, _, _, every_saved), members in groups.items():
         built = [scenarios[i].build() for i in members]
         model = built[0][0]
         X0 = np.stack([b[1] for b in built])
@@ -216,6 +246,9 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
             )
         if fall is not None:
             kwargs["fall_angle"] = fall
+        settle_every = _settle_every(dt)
+        # the friction report reads the steps the single run saves: keep both sample sets
+        save_every = math.gcd(settle_every, every_saved) if tyre_cols else settle_every
         res = simulate_batch(
             model,
             X0,
@@ -225,7 +258,7 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
             method=method.removesuffix("-python").removesuffix("-scipy"),
             save="all" if want_samples else "final",
             params=P,
-            save_every=_settle_every(dt) if want_samples else 1,
+            save_every=save_every if want_samples else 1,
             rtol=rtol,
             atol=atol,
             threads=threads,
@@ -237,11 +270,48 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
         lim = scenarios[members[0]].limits
         torque = limits_arrays(model, lim.torque_Nm, lim.flywheel_rate)[0]
         actuators = (torque, [b[0] for b in built]) if spec.actuator_columns else None
-        got = _batch_columns(res, band, type(model), actuators)
+        keep = None
+        if want_samples and save_every != settle_every:
+            keep = [_on_steps(res.t[i, : int(res.n_saved[i])], dt, settle_every) for i in range(len(members))]
+        got = _batch_columns(res, band, type(model), actuators, keep)
+        if tyre_cols:
+            got.update(_tyre_columns(res, [b[0] for b in built], dt, every_saved))
         idx = np.asarray(members)
         for c in cols:
             cols[c][idx] = got[c]
     return cols
+
+
+def _empty_column(name: str, n: int) -> np.ndarray:
+    if name == "status":
+        return np.empty(n, dtype=object)
+    if name == "slipped":
+        return np.zeros(n, dtype=bool)
+    return np.full(n, np.nan)
+
+
+def _on_steps(t: np.ndarray, dt: float, every: int) -> np.ndarray:
+    """Mask of the samples at steps ``0, every, 2 every, ...`` and the last (as :func:`metrics_from_solution`)."""
+    steps = np.rint(t / dt).astype(np.int64)
+    keep = steps % every == 0
+    if len(keep):
+        keep[-1] = True
+    return keep
+
+
+def _tyre_columns(res: Any, models: list[Model], dt: float, every: int) -> dict[str, np.ndarray]:
+    """The tyre columns of every run of a batch, over the steps ``[solver] save_every`` keeps."""
+    n = len(models)
+    out = {c: _empty_column(c, n) for c in TYRE_METRICS}
+    for i in range(n):
+        k = int(res.n_saved[i])
+        t = res.t[i, :k]
+        steps = np.rint(t / dt).astype(np.int64)
+        m = steps % every == 0
+        row = tyre_row(models[i], t[m], res.x[i, :k][m], res.u[i, :k][m])
+        for c in TYRE_METRICS:
+            out[c][i] = row[c]
+    return out
 
 
 def _limits_key(sc: Any) -> str:
@@ -253,14 +323,21 @@ def _limits_key(sc: Any) -> str:
 
 
 def _batch_columns(
-    res: Any, band: float, cls: type[Model], actuators: tuple[np.ndarray, list[Model]] | None = None
+    res: Any,
+    band: float,
+    cls: type[Model],
+    actuators: tuple[np.ndarray, list[Model]] | None = None,
+    keep: list[np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
     """The sweep's metric columns from a :class:`appell.simulate.BatchResult`.
 
     With ``actuators`` (the batch's torque limits and each run's model, whose parameters
     the flywheel rates of eq. 19 depend on) and saved samples, also the actuator columns
-    (saturation fractions, peak flywheel speeds) from each run's samples.
+    (saturation fractions, peak flywheel speeds) from each run's samples. ``keep`` (one
+    mask per run) picks the samples every ``0.01 s`` when the batch saved more of them.
     """
+    if keep is not None and res.x is not None:
+        res = _subsampled(res, keep)
     m = res.metrics()
     status = np.asarray(res.status, dtype=object)
     out: dict[str, np.ndarray] = {"status": status, "t_end": np.asarray(m["t_end"], dtype=float)}
@@ -283,6 +360,23 @@ def _batch_columns(
         if actuators is not None:
             out.update(batch_actuator_columns(res, actuators[0], models=actuators[1]))
     return out
+
+
+def _subsampled(res: Any, keep: list[np.ndarray]) -> Any:
+    """A copy of a batch result whose saved samples are only those ``keep`` marks."""
+    import dataclasses
+
+    n_max = max((int(m.sum()) for m in keep), default=0)
+    t = np.zeros((len(keep), n_max))
+    x = np.zeros((len(keep), n_max, res.x.shape[2]))
+    u = np.zeros((len(keep), n_max, res.u.shape[2]))
+    n_saved = np.zeros(len(keep), dtype=np.int64)
+    for i, m in enumerate(keep):
+        k = int(res.n_saved[i])
+        j = int(m.sum())
+        t[i, :j], x[i, :j], u[i, :j] = res.t[i, :k][m], res.x[i, :k][m], res.u[i, :k][m]
+        n_saved[i] = j
+    return dataclasses.replace(res, t=t, x=x, u=u, n_saved=n_saved)
 
 
 def batch_actuator_columns(

@@ -35,7 +35,15 @@ Axis paths come from the base scenario's model (``[model] name``, its declared p
 ``model.<parameter>``, ``operating_point.<keyword>``, ``initial.<state>`` (rad for angles)
 or ``initial.<angle>_deg``, ``controller.gains[i]`` or ``controller.<gain name>`` (the
 model's PD gains, e.g. ``p_w`` for the unicycle), ``solver.dt|t_final|rtol|atol`` and
-``limits.fall_angle_deg``.
+``limits.fall_angle_deg``. A base scenario with a ``[tyre]`` section (issue #14) adds
+``tyre.<field>``, the fields of its law (``tyre.mu``, ``tyre.cornering_stiffness``, ...;
+:func:`appell.models.tyre.tyre_from_dict`), and its rows carry the friction report
+(:data:`TYRE_METRICS`, from :func:`appell.scenario.tyre_summary`)::
+
+    base = "table3-set3-asphalt"
+
+    [axes."tyre.mu"]
+    values = [0.1, 0.3, 0.5, 0.8]
 """
 
 from __future__ import annotations
@@ -70,6 +78,7 @@ from appell.scenario import (
 
 __all__ = [
     "LINEAR_METRICS",
+    "TYRE_METRICS",
     "Axis",
     "FieldRef",
     "SweepError",
@@ -90,6 +99,19 @@ __all__ = [
 #: Generic per-run columns of a ``kind = "linear"`` sweep (eigenvalues of the linearization);
 #: a model adds its own mode columns (:attr:`appell.models.base.Model.mode_metric_names`).
 LINEAR_METRICS = ("open_max_re", "n_unstable", "closed_max_re", "closed_stable")
+
+#: Per-run columns of a simulate sweep on a tyre model (:func:`appell.scenario.tyre_summary`):
+#: peak ``sqrt(F_x^2 + F_y^2) / (mu N)``, whether and when it reached the slip threshold, the
+#: share of the run spent there, the smallest normal force (N), the largest slips (-, rad).
+TYRE_METRICS = (
+    "max_friction_use",
+    "slipped",
+    "slip_onset_time",
+    "slip_fraction",
+    "min_normal_force",
+    "max_abs_slip_ratio",
+    "max_abs_slip_angle",
+)
 
 #: Most runs one sweep may have.
 MAX_RUNS = 1e9
@@ -135,7 +157,19 @@ def simulate_metrics(model_cls: type[Model]) -> tuple[str, ...]:
     cols += list(model_cls.final_outputs)
     if model_cls.input_names:
         cols.append("energy")
+    if _is_tyre_model(model_cls):
+        cols += TYRE_METRICS
     return tuple(cols)
+
+
+def _is_tyre_model(model_cls: type[Model]) -> bool:
+    """Whether ``model_cls`` has a tyre law (``tyre_class``) and a friction report."""
+    return hasattr(model_cls, "tyre_class") and hasattr(model_cls, "friction_report")
+
+
+def _tyre_fields(model_cls: type[Model]) -> tuple[str, ...]:
+    """The fields of the model's tyre law (``[tyre]`` keys besides ``law``), none without one."""
+    return tuple(model_cls.tyre_class.field_names()) if _is_tyre_model(model_cls) else ()  # type: ignore[attr-defined]
 
 
 def linear_metrics(model_cls: type[Model]) -> tuple[str, ...]:
@@ -154,6 +188,7 @@ def metric_groups(model_cls: type[Model]) -> dict[str, tuple[str, ...]]:
         "peak_flywheel_rates": tuple(flywheel_peak_columns(model_cls).values()),
         "open_loop": (*model_cls.mode_metric_names, "open_max_re", "n_unstable"),
         "closed_loop": ("closed_max_re", "closed_stable"),
+        "tyre": TYRE_METRICS if _is_tyre_model(model_cls) else (),
     }
     for st in model_cls.reported_states():
         groups[f"peak_{st}"] = (peak_column(model_cls, st),)
@@ -162,15 +197,22 @@ def metric_groups(model_cls: type[Model]) -> dict[str, tuple[str, ...]]:
 
 
 def section_fields(model_cls: type[Model]) -> dict[str, tuple[str, ...]]:
-    """The numeric scenario fields an axis may address, by section, for ``model_cls``."""
-    return {
-        "model": tuple(p.name for p in model_cls.parameters),
+    """The numeric scenario fields an axis may address, by section, for ``model_cls``.
+
+    A tyre model's law fields are in ``tyre`` (the ``[tyre]`` section), not in ``model``.
+    """
+    tyre = _tyre_fields(model_cls)
+    fields = {
+        "model": tuple(p.name for p in model_cls.parameters if p.name not in tyre),
         "operating_point": tuple(p.name for p in model_cls.operating_point_parameters),
         "initial": initial_states(model_cls)
         + tuple(f"{a}_deg" for a in initial_states(model_cls) if a in model_cls.angle_states),
         "solver": _SOLVER_FIELDS,
         "limits": (("fall_angle_deg",) if model_cls.fall is not None else ()) + ("torque_Nm", "flywheel_rate"),
     }
+    if tyre:
+        fields["tyre"] = tyre
+    return fields
 
 
 class SweepError(AppellError, RuntimeError):
@@ -216,13 +258,16 @@ class FieldRef:
 
     def get(self, data: Mapping[str, Any]) -> float | None:
         """The field's value in a scenario dump (``None`` when unset)."""
-        value = data[self.section].get(self.key)
+        value = (data[self.section] or {}).get(self.key)
         if self.index is not None:
             value = value[self.index]
         return None if value is None else float(value)
 
     def set(self, data: dict[str, Any], value: float) -> None:
         """Write ``value`` into a scenario dump (clearing the other unit of an angle)."""
+        if self.section == "tyre":  # a plain table: write a copy, the base dump stays as it was
+            data["tyre"] = {**(data.get("tyre") or {}), self.key: value}
+            return
         section = data[self.section]
         if self.index is not None:
             gains = list(section[self.key])
@@ -241,6 +286,8 @@ class FieldRef:
             return value
         if self.section == "model":
             return float(model_cls.parameter(self.key).default)
+        if self.section == "tyre":  # the law's own default (stiffnesses scale with the nominal load)
+            return float(getattr(model_cls.tyre_class(), self.key))  # type: ignore[attr-defined]
         if self.section == "operating_point":
             declared = {p.name: p for p in model_cls.operating_point_parameters}
             return float(declared[self.key].default)
@@ -292,10 +339,13 @@ def resolve_path(path: str, model_cls: type[Model]) -> FieldRef:
     all_fields = section_fields(model_cls)
     fields = all_fields.get(section)
     if fields is None:
+        hint = " (tyre axes need a base scenario with a [tyre] section)" if section == "tyre" else ""
         raise ValueError(
-            f"unknown axis: no numeric section {section!r} (sections: controller, {', '.join(all_fields)})"
+            f"unknown axis: no numeric section {section!r} (sections: controller, {', '.join(all_fields)}){hint}"
         )
     if key not in fields or index is not None:
+        if section == "model" and key in _tyre_fields(model_cls):
+            raise ValueError(f"unknown axis: {key} is a tyre field; sweep it as tyre.{key}")
         raise ValueError(f"unknown axis: {section} has the numeric fields {', '.join(fields) or 'none'}")
     return FieldRef(section, key)
 
@@ -527,7 +577,14 @@ class SweepSpec(_Strict):
     def needs_trajectories(self) -> bool:
         """Whether a chunk keeps its runs' samples every ``SETTLE_DT`` (settling time, actuator columns)."""
         cols = self.metric_columns
-        return self.kind == "simulate" and ("settle_time" in cols or any(c in cols for c in self.actuator_columns))
+        return self.kind == "simulate" and (
+            "settle_time" in cols or any(c in cols for c in (*self.actuator_columns, *TYRE_METRICS))
+        )
+
+    @property
+    def tyre_columns(self) -> tuple[str, ...]:
+        """The friction-report columns recorded (:data:`TYRE_METRICS`; none off a tyre model)."""
+        return tuple(c for c in self.metric_columns if c in TYRE_METRICS)
 
     @property
     def axis_names(self) -> tuple[str, ...]:
@@ -703,12 +760,15 @@ class SweepSpec(_Strict):
                     t_final = max(t_final, float(np.max(self._design[path])))
                 if ref.canonical == "solver.dt":
                     dt = min(dt, float(np.min(self._design[path])))
-        samples = t_final / max(dt, SETTLE_DT) + 2
+        # the friction report reads every saved step of the run ([solver] save_every)
+        spacing = dt * self.base.solver.save_every if self.tyre_columns else SETTLE_DT
+        samples = t_final / max(dt, min(spacing, SETTLE_DT)) + 2
         runs = min(self.chunk_size, self.n_runs)
         need = runs * samples * (len(cls.state_names) + len(cls.input_names) + 1) * 8.0
         try:
             check_memory(
-                f"one chunk ({runs} runs of {samples:.3g} samples each, for the settling time and actuator use)",
+                f"one chunk ({runs} runs of {samples:.3g} samples each, for the settling time, actuator use "
+                "and friction report)",
                 need,
                 "use a smaller chunk_size or a shorter t_final",
             )
