@@ -10,7 +10,11 @@ the smallest normal force, and whether the body fell. The map shows the peak fri
 over the grid with the runs that slid or fell marked.
 
 ``appell study tyre-friction`` runs it with the small default grid (4 mu x 4 speeds, 3 s
-runs); ``--fine`` takes 8 x 8 points and 10 s runs.
+runs); ``--fine`` takes 8 x 8 points and 10 s runs. The grid is the shipped sweep
+``tyre-friction`` (``appell sweep tyre-friction`` runs its full 101 x 101 map), run on Dask
+in chunks, each one compiled batch (:func:`appell.simulate.simulate_batch`).
+:func:`friction_point` is one run made with :func:`appell.simulate.simulate`, the
+reference a row is checked against.
 """
 
 from __future__ import annotations
@@ -24,8 +28,16 @@ from typing import Any
 import numpy as np
 
 from appell.errors import InvalidInputError
+from appell.models.tyre_unicycle import SLIP_THRESHOLD
 
-__all__ = ["DEFAULT_MUS", "DEFAULT_SPEEDS", "friction_point", "tyre_friction", "tyre_friction_figure"]
+__all__ = [
+    "DEFAULT_MUS",
+    "DEFAULT_SPEEDS",
+    "friction_point",
+    "tyre_friction",
+    "tyre_friction_figure",
+    "tyre_friction_spec",
+]
 
 #: Friction coefficients of the default map: ice, packed snow, wet and dry asphalt.
 DEFAULT_MUS = (0.1, 0.3, 0.5, 0.8)
@@ -109,6 +121,54 @@ def _grid(values: Sequence[float] | None, default: Sequence[float], name: str, p
     return sorted(float(v) for v in vals)
 
 
+def tyre_friction_spec(
+    mus: Sequence[float],
+    speeds: Sequence[float],
+    *,
+    t_final: float = 3.0,
+    dt: float = 2e-3,
+    angle_deg: float = 15.0,
+    law: str = "magic_formula",
+    chunk_size: int | None = None,
+) -> Any:
+    """The shipped ``tyre-friction`` sweep on the grid ``mus x speeds`` (``tyre.mu``, ``operating_point.speed``).
+
+    Parameters
+    ----------
+    mus, speeds : sequence of float
+        Friction coefficients and forward speeds v* (m/s).
+    t_final, dt : float
+        Duration and RK4 step (s).
+    angle_deg : float
+        Initial theta0 = gamma0 = psi0 (deg).
+    law : {"magic_formula", "linear"}
+        The tyre law of the base scenario.
+    chunk_size : int, optional
+        Runs per Dask task (one compiled batch each); default a quarter of the runs, so a
+        small map still spreads over a few workers.
+
+    Returns
+    -------
+    appell.sweep.SweepSpec
+    """
+    from appell.sweep import Axis, load_sweep
+
+    spec = load_sweep("tyre-friction")
+    base = spec.base.model_dump()
+    base["tyre"] = {"law": law, "mu": float(mus[0])}
+    base["initial"] = {f"{n}_deg": float(angle_deg) for n in ("theta", "gamma", "psi")}
+    base["solver"].update(dt=float(dt), t_final=float(t_final))
+    n = len(mus) * len(speeds)
+    return spec.with_overrides(
+        base=base,
+        axes={
+            "tyre.mu": Axis(values=tuple(float(m) for m in mus)),
+            "operating_point.speed": Axis(values=tuple(float(v) for v in speeds)),
+        },
+        chunk_size=chunk_size or max(1, math.ceil(n / 4)),
+    )
+
+
 def tyre_friction(
     out: str | Path,
     *,
@@ -124,13 +184,19 @@ def tyre_friction(
     client: Any = None,
     progress: Any = False,
 ) -> Any:
-    """Map of the peak friction use and of sliding over ``mu x v*`` (one Dask task per run).
+    """Map of the peak friction use and of sliding over ``mu x v*``, as a sweep on Dask.
+
+    The grid is the shipped ``tyre-friction`` sweep (:func:`tyre_friction_spec`) run by
+    :func:`appell.sweep.run_sweep` into ``out/sweep``: each Dask task runs a chunk of the
+    map as one compiled batch (:func:`appell.simulate.simulate_batch`; ``mu`` is a
+    run-time parameter of the tyre model's kernel), and its rows carry the friction report
+    of :func:`appell.scenario.tyre_summary`. Running again into the same folder resumes.
 
     Parameters
     ----------
     out : str or Path
         Output folder: ``rows.csv`` (and ``rows.parquet``), ``tyre_friction.png/.svg``,
-        ``summary.json``.
+        ``summary.json``, and the sweep folder ``sweep/``.
     fine : bool
         8 x 8 grid and 10 s runs instead of the default 4 x 4 and 3 s.
     mus, speeds : sequence of float, optional
@@ -148,7 +214,7 @@ def tyre_friction(
     client : distributed.Client, optional
         Use this client instead.
     progress : bool or rich.console.Console
-        Print a line per finished run on this console.
+        Show the sweep's progress bar (on this console).
 
     Returns
     -------
@@ -156,43 +222,17 @@ def tyre_friction(
         ``data["rows"]`` (a DataFrame, one row per run, sorted by mu then speed),
         ``summary`` (grid, counts of runs that slid and fell, the headline).
     """
-    import pandas as pd
-
     from appell.papers.cao2024.studies import StudyResult, _write_summary
-    from appell.sweep.run import sweep_client
+    from appell.sweep import load, run_sweep
 
     out = Path(out)
     mu_grid = _grid(mus, _FINE_MUS if fine and mus is None else DEFAULT_MUS, "mus", 2.0)
     v_grid = _grid(speeds, _FINE_SPEEDS if fine and speeds is None else DEFAULT_SPEEDS, "speeds", 20.0)
     duration = float(t_final if t_final is not None else (10.0 if fine else 3.0))
-    points = [(m, v) for m in mu_grid for v in v_grid]
-    options = {"t_final": duration, "dt": dt, "angle_deg": angle_deg, "law": law}
-    from appell.scenario import Scenario
-
-    # validate once here (a bad dt or law is one line before any worker starts)
-    Scenario.model_validate(
-        {
-            "tyre": {"law": law, "mu": mu_grid[0]},
-            "initial": {f"{n}_deg": float(angle_deg) for n in ("theta", "gamma", "psi")},
-            "solver": {"dt": float(dt), "t_final": duration},
-        }
-    )
-    out.mkdir(parents=True, exist_ok=True)
-    rows: list[dict[str, Any]] = []
-    with sweep_client(scheduler, n_workers, client) as c:
-        futures = [c.submit(friction_point, m, v, **options, pure=False) for m, v in points]
-        for done, fut in enumerate(futures, start=1):  # in grid order (the client is not the default one)
-            row = fut.result()
-            rows.append(row)
-            if progress:
-                con = progress if hasattr(progress, "print") else None
-                text = (
-                    f"[{done}/{len(points)}] mu = {row['mu']:g}, v* = {row['speed']:g} m/s: "
-                    f"peak friction use {row['max_friction_use']:.3f}, "
-                    f"{'slid' if row['slipped'] else 'no slip'}, {row['status']}"
-                )
-                con.print(text, highlight=False) if con is not None else print(text)
-    df = pd.DataFrame(rows).sort_values(["mu", "speed"]).reset_index(drop=True)
+    # validated here: a bad dt or law is one line before any worker starts
+    spec = tyre_friction_spec(mu_grid, v_grid, t_final=duration, dt=dt, angle_deg=angle_deg, law=law)
+    run_sweep(spec, out / "sweep", scheduler=scheduler, n_workers=n_workers, client=client, progress=progress)
+    df = _rows(load(out / "sweep", require_complete=True))
     df.to_csv(out / "rows.csv", index=False)
     try:
         df.to_parquet(out / "rows.parquet", index=False)
@@ -222,6 +262,33 @@ def tyre_friction(
     }
     _write_summary(out, summary)
     return StudyResult("tyre-friction", out, {"rows": df}, figures, summary)
+
+
+#: Columns of the study's rows (those of :func:`friction_point`), from the sweep's columns.
+_ROW_COLUMNS = (
+    "mu",
+    "speed",
+    "status",
+    "fell",
+    "t_end",
+    "max_friction_use",
+    "slip_fraction",
+    "max_abs_slip_ratio",
+    "max_abs_slip_angle",
+    "min_normal_force",
+    "threshold",
+    "slipped",
+    "slip_onset_time",
+)
+
+
+def _rows(sweep: Any) -> Any:
+    """The study's table from the sweep's: grid columns renamed, ``fell`` added, sorted by mu then speed."""
+    df = sweep.rename(columns={"tyre.mu": "mu", "operating_point.speed": "speed"})
+    df["fell"] = df["status"] == "fell"
+    df["threshold"] = SLIP_THRESHOLD
+    df["slipped"] = df["slipped"].astype(bool)
+    return df[list(_ROW_COLUMNS)].sort_values(["mu", "speed"]).reset_index(drop=True)
 
 
 def tyre_friction_figure(df: Any, stem: Path, *, t_final: float, angle_deg: float) -> list[Path]:
