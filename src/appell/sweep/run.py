@@ -300,14 +300,13 @@ def _on_steps(t: np.ndarray, dt: float, every: int) -> np.ndarray:
 
 
 def _tyre_columns(res: Any, models: list[Model], dt: float, every: int) -> dict[str, np.ndarray]:
-    """The tyre columns of every run of a batch, over the steps ``[solver] save_every`` keeps."""
+    """The tyre columns of every run of a batch, over the steps ``[solver] save_every`` keeps (and the last)."""
     n = len(models)
     out = {c: _empty_column(c, n) for c in TYRE_METRICS}
     for i in range(n):
         k = int(res.n_saved[i])
         t = res.t[i, :k]
-        steps = np.rint(t / dt).astype(np.int64)
-        m = steps % every == 0
+        m = _on_steps(t, dt, every)  # the steps a single run saves, and its last (end or fall)
         row = tyre_row(models[i], t[m], res.x[i, :k][m], res.u[i, :k][m])
         for c in TYRE_METRICS:
             out[c][i] = row[c]
