@@ -15,7 +15,7 @@ Two measurements, each a ratio against a baseline measured in the same run:
 
 Usage::
 
-    PYTHONPATH=src python3 benchmarks/bench_tyre_compiled.py [--workers 2] [--grid 4] [--t-final 3]
+    PYTHONPATH=src python3 benchmarks/bench_tyre_compiled.py [--workers 2] [--maps 4:3,8:10] [--lane-seconds 3]
 
 Writes ``benchmarks/results/tyre_compiled.json`` and ``tyre_compiled.md``. Nothing is asserted.
 """
@@ -63,7 +63,23 @@ def lane_change(seconds: float) -> dict[str, Any]:
     t0 = time.perf_counter()
     ref = run("rk4-python")
     t_ref = time.perf_counter() - t0
+    # the whole scenario run (9 s manoeuvre, path metrics and friction report included)
+    import tomllib
+
+    from appell.scenario import Scenario, shipped_scenarios
+
+    data = tomllib.loads(Path(shipped_scenarios()["tyre-lane-change"]).read_text())
+    whole = {}
+    for method in ("rk4", "rk4-python"):
+        data["solver"]["method"] = method
+        full = Scenario.model_validate(data)
+        t0 = time.perf_counter()
+        sol = full.run()
+        whole[method] = (time.perf_counter() - t0, bool(sol.meta["path_metrics"]["all_gates_passed"]))
     return {
+        "scenario_run_compiled_s": whole["rk4"][0],
+        "scenario_run_python_s": whole["rk4-python"][0],
+        "scenario_gates_passed": [whole["rk4"][1], whole["rk4-python"][1]],
         "seconds_simulated": seconds,
         "compiled_s": t_fast,
         "python_reference_s": t_ref,
@@ -211,7 +227,14 @@ def friction_map(workers: int, grid: int, t_final: float) -> dict[str, Any]:
 
 def markdown(result: dict[str, Any]) -> str:
     """The results as a Markdown table."""
-    lc, fm = result["lane_change"], result["friction_map"]
+    lc = result["lane_change"]
+    maps = [
+        f"| tyre-friction study, {fm['runs']} runs of {fm['t_final']:g} s on {fm['workers']} workers | one "
+        f"simulate per task {fm['per_task_simulate_s']:.2f} s | sweep (batched) {fm['sweep_batched_s']:.2f} s "
+        f"| {fm['speedup']:.2f}x |"
+        for fm in result["friction_map"]
+    ]
+    diff = max(fm["max_friction_use_difference"] for fm in result["friction_map"])
     return "\n".join(
         [
             "# Tyre runs compiled (issue #14)",
@@ -222,13 +245,14 @@ def markdown(result: dict[str, Any]) -> str:
             "| --- | --- | --- | --- |",
             f"| tyre lane change, {lc['seconds_simulated']:g} s simulated | Python reference "
             f"{lc['python_reference_s']:.3f} s | compiled {lc['compiled_s']:.4f} s | {lc['speedup']:.0f}x faster |",
-            f"| tyre-friction map, {fm['runs']} runs of {fm['t_final']:g} s on {fm['workers']} workers | one "
-            f"simulate per task {fm['per_task_simulate_s']:.2f} s | sweep (batched) {fm['sweep_batched_s']:.2f} s "
-            f"| {fm['speedup']:.2f}x |",
+            f"| `tyre-lane-change` scenario run (9 s, with path metrics and friction report) | Python reference "
+            f"{lc['scenario_run_python_s']:.2f} s | compiled {lc['scenario_run_compiled_s']:.2f} s | "
+            f"{lc['scenario_run_python_s'] / lc['scenario_run_compiled_s']:.1f}x faster |",
+            *maps,
             "",
             f"Lane change: largest state difference compiled vs reference {lc['max_abs_state_difference']:.1e}. "
             f"Map: largest difference of the peak friction use between the two paths "
-            f"{fm['max_friction_use_difference']:.1e}.",
+            f"{diff:.1e}.",
             "",
         ]
     )
@@ -238,15 +262,18 @@ def main() -> None:
     """Run both measurements and write the results."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--grid", type=int, default=4, help="points per axis of the map (grid x grid runs)")
-    ap.add_argument("--t-final", type=float, default=3.0, help="duration of each map run (s)")
+    ap.add_argument(
+        "--maps", default="4:3,8:10", help="maps as points-per-axis:seconds, comma-separated (the default and --fine)"
+    )
     ap.add_argument("--lane-seconds", type=float, default=3.0, help="seconds of the lane change")
     args = ap.parse_args()
     result = {
         "date": datetime.now(UTC).isoformat(timespec="seconds"),
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}",
         "lane_change": lane_change(args.lane_seconds),
-        "friction_map": friction_map(args.workers, args.grid, args.t_final),
+        "friction_map": [
+            friction_map(args.workers, int(g), float(t)) for g, t in (m.split(":") for m in args.maps.split(","))
+        ],
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "tyre_compiled.json").write_text(json.dumps(result, indent=2) + "\n")
