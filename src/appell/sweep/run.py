@@ -152,8 +152,8 @@ def tyre_row(model: Model, t: np.ndarray, x: np.ndarray, u: np.ndarray) -> dict[
 
     Parameters
     ----------
-    model : TyreUnicycle
-        The run's model (its law and ``mu``).
+    model : Model
+        The run's model, with a tyre law (``friction_report``, ``tyre``, ``mu``).
     t, x, u : ndarray, shapes (K,), (K, n), (K, m)
         The run's samples.
     """
