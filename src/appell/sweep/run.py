@@ -271,8 +271,9 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
         torque = limits_arrays(model, lim.torque_Nm, lim.flywheel_rate)[0]
         actuators = (torque, [b[0] for b in built]) if spec.actuator_columns else None
         keep = None
-        if want_samples and save_every != settle_every:
-            keep = [_on_steps(res.t[i, : int(res.n_saved[i])], dt, settle_every) for i in range(len(members))]
+        if want_samples and save_every != settle_every and res.t is not None and res.n_saved is not None:
+            saved_t, n_saved = np.asarray(res.t), np.asarray(res.n_saved)
+            keep = [_on_steps(saved_t[i][: int(n_saved[i])], dt, settle_every) for i in range(len(members))]
         got = _batch_columns(res, band, type(model), actuators, keep)
         if tyre_cols:
             got.update(_tyre_columns(res, [b[0] for b in built], dt, every_saved))

@@ -258,7 +258,7 @@ class FieldRef:
 
     def get(self, data: Mapping[str, Any]) -> float | None:
         """The field's value in a scenario dump (``None`` when unset)."""
-        value = (data[self.section] or {}).get(self.key)
+        value: Any = (data[self.section] or {}).get(self.key)
         if self.index is not None:
             value = value[self.index]
         return None if value is None else float(value)
