@@ -125,6 +125,7 @@ BAD = {
         "tyre.mu",
     ),
     "no-tyre-section": ('base = "table3-set3"\n[axes."tyre.mu"]\nvalues = [0.3]\n', "axes.tyre.mu", "[tyre] section"),
+    "linear-kind": (ICE + 'kind = "linear"\n[axes."tyre.mu"]\nvalues = [0.3]\n', "axes.tyre.mu", 'kind = "simulate"'),
     "negative-mu": (ICE + '[axes."tyre.mu"]\nvalues = [-0.5, 0.3]\n', "axes.tyre.mu", "tyre.mu"),
 }
 

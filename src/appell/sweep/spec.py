@@ -473,6 +473,10 @@ class SweepSpec(_Strict):
                         "the run would use one value and record both: keep one of them",
                     )
                 seen[quantity] = (path, ref.canonical)
+                if self.kind == "linear" and ref.section == "tyre":
+                    raise _KeyedError(
+                        loc, f'{target}: tyre axes need kind = "simulate" (linear sweeps of a tyre model are not built)'
+                    )
                 if self.kind == "linear" and ref.section in _NOT_LINEAR:
                     raise _KeyedError(loc, f'{target} does not change the linearization (kind = "linear")')
                 if axis.relative and ref.base_value(base, cls) == 0.0:
