@@ -21,7 +21,7 @@ import numpy as np
 from appell.control.base import Controller, as_controller
 from appell.errors import InvalidInputError, InvalidParameterError, InvalidStateError
 from appell.simulate.events import FallEvent, diverged, diverged_message, status_message
-from appell.simulate.runner import compiled_reason, run_compiled, run_reference
+from appell.simulate.runner import compiled_reason, lane_reason_of, run_compiled, run_reference
 from appell.simulate.saving import SaveAt, fixed_steps
 from appell.simulate.solution import STATUS_NAMES, BatchResult, LazyColumns, Solution
 from appell.simulate.solvers import Solver, get_solver
@@ -363,6 +363,7 @@ def simulate_batch(
     memory_limit: float = DEFAULT_MEMORY_LIMIT,
     threads: int | None = None,
     chunksize: int = 4,
+    lanes: bool | None = None,
 ) -> BatchResult:
     """Simulate ``N`` closed-loop runs in parallel with the compiled solvers.
 
@@ -405,6 +406,15 @@ def simulate_batch(
         Number of threads (default: numba's, i.e. all cores).
     chunksize : int
         Runs handed to a thread at a time (dynamic scheduling balances runs that fall early).
+    lanes : bool, optional
+        Run on the lane kernels (:mod:`appell.simulate.jit.lanes`): blocks of
+        ``LANES`` runs with every expression evaluated for the whole block in SIMD
+        registers, bit for bit the single-run kernel's results. ``None`` (default) uses them
+        whenever they apply — a fixed-step solver with a lane kernel (``"rk4"``),
+        ``save="final"``, a model rhs and controller with a lane form (PD, state feedback,
+        open loop, symbolic laws) — and the per-run kernel otherwise; ``False`` forces the
+        per-run kernel (the path before lanes); ``True`` requires the lanes (an error says
+        why they do not apply). ``meta["kernel"]`` records ``"lanes"`` or ``"per-run"``.
 
     Returns
     -------
@@ -454,9 +464,19 @@ def simulate_batch(
         raise InvalidInputError(
             f"threads={threads!r} must be an integer in 1..{pool} (numba's thread pool size, NUMBA_NUM_THREADS)."
         )
+    if lanes not in (None, True, False):
+        raise InvalidInputError(f"lanes={lanes!r} must be None (automatic), True or False.")
+    lane_why = lane_reason_of(model, run.solver, run.controller, saving) if lanes is not False else "lanes=False"
+    if lanes is True and lane_why is not None:
+        raise InvalidInputError(f"lanes=True, but the lane kernels cannot run this batch: {lane_why}.")
+    use_lanes = lane_why is None
+    if use_lanes:
+        from appell.simulate.jit.lanes import LANES
+
+        chunksize = max(1, chunksize // LANES)  # blocks of LANES runs per scheduling chunk
     out = run_compiled(
         model, run.solver, run.controller, run.event, saving, run.t_final, run.dt, X, P, G,
-        metrics=True, threads=threads, chunksize=chunksize, fill=math.nan,
+        metrics=True, threads=threads, chunksize=chunksize, fill=math.nan, lanes=use_lanes,
     )  # fmt: skip
     codes = out.istat[:, 0].astype(np.int8)
     reasons = out.istat[:, 4].astype(np.int8)
@@ -484,7 +504,10 @@ def simulate_batch(
         "gain_names": run.controller.gain_names,
         "reported_states": model.reported_states(),
         "messages": messages,
+        "kernel": "lanes" if use_lanes else "per-run",
     }
+    if not use_lanes:
+        meta["lanes_reason"] = lane_why
     if run.solver.adaptive:
         meta.update({k: getattr(run.solver, k) for k in ("rtol", "atol") if hasattr(run.solver, k)})
     store = saving.store

@@ -34,6 +34,7 @@ __all__ = [
     "closed_loop_field",
     "compiled_reason",
     "interruptible",
+    "lane_reason_of",
     "run_compiled",
     "run_module_of",
     "run_reference",
@@ -80,6 +81,25 @@ def run_module_of(model: Model, solver: Solver, controller: Controller) -> Modul
     return run_module(model, solver.kernel(), type(solver).__name__, kernel.source, kernel.tag)
 
 
+def lane_reason_of(model: Model, solver: Solver, controller: Controller, save: SaveAt) -> str | None:
+    """``None`` when a batch of this case can run on the lane kernels, else why not (one line).
+
+    The lane kernels (:mod:`appell.simulate.jit.lanes`) run fixed-step solvers that declare
+    one (:attr:`Solver.lane_kernel_source`, RK4), final states only (``save="final"``), a
+    straight-line model rhs and a controller kernel with a lane form.
+    """
+    from appell.simulate.jit.lanes import lane_reason
+
+    if save.store:
+        return "the lane kernels keep final states only (save='final')"
+    if solver.adaptive or not solver.lane_kernel_source:
+        return f"{type(solver).__name__} has no lane kernel"
+    kernel = controller.kernel()
+    if kernel is None:
+        return f"controller {controller.describe()} has no compiled form"
+    return lane_reason(model, solver.lane_kernel_source, kernel.source)
+
+
 @dataclass
 class RunArrays:
     """What the kernels write, one row per run (``T, X, U`` hold one row when not stored)."""
@@ -113,6 +133,7 @@ def run_compiled(
     threads: int | None = None,
     chunksize: int = 4,
     fill: float | None = None,
+    lanes: bool = False,
 ) -> RunArrays:
     """Run ``N = max(rows of X0, P, G)`` runs with the compiled kernels.
 
@@ -130,9 +151,14 @@ def run_compiled(
         Threads (numba's by default) and runs per scheduling chunk of a batch.
     fill : float, optional
         Initial value of the saved arrays (NaN for batches; uninitialised otherwise).
+    lanes : bool
+        Run the solver's lane kernel over blocks of runs (checked by :func:`lane_reason_of`;
+        ``chunksize`` then counts blocks), else ``solve_batch`` / ``solver_core``.
     """
     from appell.simulate.jit.module import call
 
+    if lanes:
+        return _run_lanes(model, solver, controller, event, t_final, dt, X0, P, G, metrics, threads, chunksize)
     mod = run_module_of(model, solver, controller)
     n, m = model.n_states, model.n_inputs
     N = max(X0.shape[0], P.shape[0], G.shape[0])
@@ -171,6 +197,52 @@ def run_compiled(
     interruptible(work)
     wall = time.perf_counter() - started
     return RunArrays(T, XS, US, NS, XF, UF, XDF, IST, FST, PEAK, wall)
+
+
+def _run_lanes(
+    model: Model,
+    solver: Solver,
+    controller: Controller,
+    event: FallEvent,
+    t_final: float,
+    dt: float,
+    X0: np.ndarray,
+    P: np.ndarray,
+    G: np.ndarray,
+    metrics: bool,
+    threads: int | None,
+    chunksize: int,
+) -> RunArrays:
+    """A final-state batch on the lane kernels (blocks of ``LANES`` runs, threads across blocks)."""
+    from appell.simulate.jit.lanes import lane_module
+    from appell.simulate.jit.module import call
+    from appell.simulate.saving import fixed_steps
+
+    kernel = controller.kernel()
+    assert kernel is not None
+    mod = lane_module(model, solver, type(solver).__name__, kernel.source, kernel.tag, len(kernel.gains))
+    n, m = model.n_states, model.n_inputs
+    N = max(X0.shape[0], P.shape[0], G.shape[0])
+    XF, UF, XDF = np.empty((N, n)), np.empty((N, m)), np.empty((N, n))
+    IST = np.zeros((N, 5), dtype=np.int64)
+    FST = np.zeros((N, 4))
+    PEAK = np.zeros((N, n + m))
+    n_steps = fixed_steps(t_final, dt)
+
+    def work() -> None:
+        import numba
+
+        if threads is not None:
+            numba.set_num_threads(int(threads))
+        with numba.parallel_chunksize(chunksize):
+            call(mod, "solve_lanes", X0, P, G, float(dt), n_steps, event.indices, float(event.limit),
+                 XF, UF, XDF, IST, FST, PEAK, bool(metrics))  # fmt: skip
+
+    started = time.perf_counter()
+    interruptible(work)
+    wall = time.perf_counter() - started
+    T, XS, US = np.empty((1, 1)), np.empty((1, 1, n)), np.empty((1, 1, m))
+    return RunArrays(T, XS, US, np.zeros(N, dtype=np.int64), XF, UF, XDF, IST, FST, PEAK, wall)
 
 
 def interruptible(work: Callable[[], None]) -> None:

@@ -162,6 +162,9 @@ class Solver:
     reference: ClassVar[str] = "python"
     #: Numba source defining ``solver_core`` (see the module docstring).
     kernel_source: ClassVar[str] = ""
+    #: Numba source of ``solve_lanes`` over blocks of runs (see :mod:`appell.simulate.jit.lanes`);
+    #: empty when the solver has no lane kernel (batches then run ``solve_batch``).
+    lane_kernel_source: ClassVar[str] = ""
 
     def __post_init__(self) -> None:
         if self.backend not in self.backends:
@@ -185,6 +188,15 @@ class Solver:
         from appell.simulate.saving import fixed_steps
 
         return np.array([float(fixed_steps(t_final, dt))])
+
+    @staticmethod
+    def lane_rows(n: int, m: int) -> tuple[tuple[str, int], ...]:
+        """Rows ``(name, count)`` the lane kernel keeps in the block buffer beyond the shared ones.
+
+        ``n`` states, ``m`` inputs; the lane kernel reads them as ``S[O_<name> + ...]``
+        (see :mod:`appell.simulate.jit.lanes`).
+        """
+        return ()
 
     # ------------------------------------------------------------------ reference
     @staticmethod

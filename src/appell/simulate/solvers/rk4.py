@@ -103,6 +103,168 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
 '''
 
 
+#: Lane kernel: :data:`~appell.simulate.jit.lanes.LANES` runs of the RK4 loop above at once.
+#: Each lane takes the scalar kernel's operations in the same order, so a lane run agrees
+#: bit for bit with ``solver_core``; runs that diverge, fall or pad the block are masked
+#: (their state frozen), and the block stops when no lane is active.
+_LANE_KERNEL = '''
+@njit(**_JIT)
+def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, XF, UF, XDF, IST, FST, PEAK):
+    n = N_STATES
+    m = N_INPUTS
+    L = LANES
+    nL = N_STATES * LANES
+    N = XF.shape[0]
+    nl = min(L, N - start)
+    S = np.zeros(N_ROWS * L)
+    peak = np.zeros((n + m, L))
+    pw = np.zeros((2, L))
+    en = np.zeros((2, L))
+    acc = np.empty(L)
+    active = np.zeros(L, dtype=np.bool_)
+    status = np.zeros(L, dtype=np.int64)
+    done = np.zeros(L, dtype=np.int64)
+    t_end = np.zeros(L)
+    for l in range(L):
+        r = start + l if l < nl else start  # padding lanes repeat the block's first run
+        ix = r if X0.shape[0] > 1 else 0
+        ip = r if P.shape[0] > 1 else 0
+        ig = r if G.shape[0] > 1 else 0
+        for i in range(n):
+            S[O_X + i * L + l] = X0[ix, i]
+        for i in range(N_PARAMS):
+            S[O_P + i * L + l] = P[ip, i]
+        for i in range(N_GAINS):
+            S[O_G + i * L + l] = G[ig, i]
+        active[l] = l < nl
+    h2 = dt / 2
+    h6 = dt / 6
+    n_active = nl
+    if metrics:
+        _metrics_lanes(S, 0.0, 0.0, peak, pw, en, active)
+    for k in range(1, n_steps + 1):
+        t_prev = (k - 1) * dt
+        for j in range(nL):
+            S[O_XS + j] = S[O_X + j]
+        control_lanes(t_prev, S)
+        rhs_lanes_s(S)
+        for j in range(nL):
+            v = S[O_K + j]
+            S[O_K1 + j] = v
+            S[O_XS + j] = S[O_X + j] + h2 * v
+        control_lanes(t_prev + h2, S)
+        rhs_lanes_s(S)
+        for j in range(nL):
+            v = S[O_K + j]
+            S[O_K2 + j] = v
+            S[O_XS + j] = S[O_X + j] + h2 * v
+        control_lanes(t_prev + h2, S)
+        rhs_lanes_s(S)
+        for j in range(nL):
+            v = S[O_K + j]
+            S[O_K3 + j] = v
+            S[O_XS + j] = S[O_X + j] + dt * v
+        control_lanes(t_prev + dt, S)
+        rhs_lanes_s(S)
+        for j in range(nL):
+            S[O_XN + j] = S[O_X + j] + h6 * (S[O_K1 + j] + 2 * S[O_K2 + j] + 2 * S[O_K3 + j] + S[O_K + j])
+        for l in range(L):
+            acc[l] = 0.0
+        for i in range(n):
+            for l in range(L):
+                v = S[O_XN + i * L + l]
+                acc[l] += v - v
+        t_new = k * dt
+        for l in range(L):
+            if active[l] and not (acc[l] == 0.0):  # a NaN or an infinity in the new state
+                status[l] = 2
+                active[l] = False
+                n_active -= 1
+        for i in range(n):
+            for l in range(L):
+                if active[l]:
+                    S[O_X + i * L + l] = S[O_XN + i * L + l]
+        for l in range(L):
+            if active[l]:
+                done[l] = k
+                t_end[l] = t_new
+        if metrics:
+            _metrics_lanes(S, t_new, dt, peak, pw, en, active)
+        for l in range(L):
+            if active[l]:
+                for ii in range(fall_idx.shape[0]):
+                    if abs(S[O_X + fall_idx[ii] * L + l]) >= fall:
+                        status[l] = 1
+                        active[l] = False
+                        n_active -= 1
+                        break
+        if n_active == 0:
+            break
+    xl = np.empty(n)
+    for l in range(nl):
+        r = start + l
+        ip = r if P.shape[0] > 1 else 0
+        ig = r if G.shape[0] > 1 else 0
+        for i in range(n):
+            xl[i] = S[O_X + i * L + l]
+        _finish(t_end[l], xl, P[ip], G[ig], XF[r], UF[r], XDF[r])
+        IST[r, 0] = status[l]
+        IST[r, 1] = done[l]
+        IST[r, 2] = 0
+        IST[r, 3] = 4 * (done[l] + (1 if status[l] == 2 else 0))
+        IST[r, 4] = 0
+        FST[r, 0] = t_end[l]
+        FST[r, 1] = en[0, l]
+        FST[r, 2] = en[1, l]
+        FST[r, 3] = 0.0
+        for i in range(n + m):
+            PEAK[r, i] = peak[i, l]
+
+
+@njit(**_JIT)
+def _metrics_lanes(S, t, dt, peak, pw, en, active):
+    """Per active lane: peaks of |x|, |u(t, x)| and the trapezoidal input work (as _update_metrics)."""
+    n = N_STATES
+    L = LANES
+    for j in range(n * L):
+        S[O_XS + j] = S[O_X + j]
+    control_lanes(t, S)
+    for i in range(n):
+        for l in range(L):
+            v = abs(S[O_X + i * L + l])
+            if active[l] and v > peak[i, l]:
+                peak[i, l] = v
+    for i in range(N_INPUTS):
+        for l in range(L):
+            v = abs(S[O_U + i * L + l])
+            if active[l] and v > peak[n + i, l]:
+                peak[n + i, l] = v
+    power_lanes_s(S)
+    for l in range(L):
+        pa = 0.0
+        pn = 0.0
+        for i in range(N_INPUTS):
+            w = S[O_U + i * L + l] * S[O_C + i * L + l]
+            pa += abs(w)
+            pn += w
+        if active[l]:
+            if dt > 0.0:
+                en[0, l] += 0.5 * dt * (pw[0, l] + pa)
+                en[1, l] += 0.5 * dt * (pw[1, l] + pn)
+            pw[0, l] = pa
+            pw[1, l] = pn
+
+
+@njit(**_JIT_PARALLEL)
+def solve_lanes(X0, P, G, dt, n_steps, fall_idx, fall, XF, UF, XDF, IST, FST, PEAK, metrics):
+    """Blocks of LANES runs in parallel (rows of X0, P, G broadcast when they have one)."""
+    n_blocks = (XF.shape[0] + LANES - 1) // LANES
+    for b in prange(n_blocks):
+        _lane_block(X0, P, G, np.int64(b) * LANES, dt, n_steps, fall_idx, fall, metrics, XF, UF, XDF, IST,
+                    FST, PEAK)
+'''
+
+
 @register
 @dataclass(frozen=True)
 class RK4(Solver):
@@ -122,9 +284,15 @@ class RK4(Solver):
     adaptive: ClassVar[bool] = False
     reference: ClassVar[str] = "python"
     kernel_source: ClassVar[str] = _KERNEL
+    lane_kernel_source: ClassVar[str] = _LANE_KERNEL
     #: Butcher tableau.
     c: ClassVar[tuple[float, ...]] = (0.0, 0.5, 0.5, 1.0)
     b: ClassVar[tuple[float, ...]] = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
+
+    @staticmethod
+    def lane_rows(n: int, m: int) -> tuple[tuple[str, int], ...]:
+        """Block-buffer rows of the lane kernel: the state, three stage slopes, the new state."""
+        return (("X", n), ("K1", n), ("K2", n), ("K3", n), ("XN", n))
 
     @staticmethod
     def step(f: VectorField, t: float, x: np.ndarray, dt: float) -> np.ndarray:
