@@ -41,6 +41,10 @@ __all__ = [
 ]
 
 
+#: Fixed steps up to which a single run calls its kernel directly instead of in a worker
+#: thread (:func:`interruptible`): at most ~0.1 s before Ctrl-C is seen.
+SHORT_RUN_STEPS = 200_000
+
 def closed_loop_field(
     model: Model, controller: Controller | Callable[[np.ndarray], np.ndarray] | None, u: Any = None
 ) -> tuple[Callable[[float, np.ndarray], np.ndarray], Callable[[float, np.ndarray], np.ndarray]]:
@@ -194,7 +198,13 @@ def run_compiled(
                 call(mod, "solve_batch", X0, P, G, *scalars, T, XS, US, NS, XF, UF, XDF, IST, FST, PEAK, bool(metrics))
 
     started = time.perf_counter()
-    interruptible(work)
+    # a short run (under ~0.1 s) is not worth a worker thread for Ctrl-C (its start and join
+    # cost 0.1-0.2 ms, a few per cent of a 20 s run at dt = 1e-3)
+    short = N == 1 and not solver.adaptive and t_final / dt <= SHORT_RUN_STEPS
+    if short:
+        work()
+    else:
+        interruptible(work)
     wall = time.perf_counter() - started
     return RunArrays(T, XS, US, NS, XF, UF, XDF, IST, FST, PEAK, wall)
 

@@ -69,6 +69,7 @@ _modules: dict[str, ModuleType] = {}
 _builds: Counter[str] = Counter()
 _warm: set[tuple[str, str]] = set()
 _keys: dict[str, str] = {}
+_run_keys: dict[tuple[str, str, str], str] = {}
 
 _PRELUDE = (
     "import numpy as np\n"
@@ -388,8 +389,13 @@ def run_module(
 
     cls = _cls(model)
     base = model_module(cls)
-    shared = (FALL_KERNEL, METRICS_KERNEL, FIELD_KERNELS, BATCH_KERNEL, _PRELUDE)
-    key = cache.digest("appell-run", str(_FORMAT), module_key(cls), solver_source, control_source, *shared)
+    memo = (base.__name__, solver_source, control_source)
+    key = _run_keys.get(memo)
+    if key is None:  # hashing the sources costs ~40 us a call: once per process
+        shared = (FALL_KERNEL, METRICS_KERNEL, FIELD_KERNELS, BATCH_KERNEL, _PRELUDE)
+        key = _run_keys[memo] = cache.digest(
+            "appell-run", str(_FORMAT), module_key(cls), solver_source, control_source, *shared
+        )
     tag = "".join(c if c.isalnum() else "_" for c in f"{solver_name}_{control_tag}").lower()
     name = f"appell_run_{cls.__name__.lower()}_{tag}_{key[:16]}"
     with _lock:

@@ -59,7 +59,7 @@ __all__ = [
 
 VectorField = Callable[[float, np.ndarray], np.ndarray]
 
-#: ``field`` (the closed loop ``x' = f(x, k(t, x))`` of eq. 59), ``_finish`` and ``_save``.
+#: ``field`` (the closed loop ``x' = f(x, k(t, x))`` of eq. 59), ``_finish``, ``_save`` and ``_store``.
 FIELD_KERNELS = '''
 
 @njit(**_JIT)
@@ -80,6 +80,17 @@ def _finish(t, x, p, g, xf, uf, xdf):
 def _save(j, t, x, p, g, u, T, X, U):
     """Save sample j (time, state and the input k(t, x)); returns j + 1."""
     control(t, x, p, g, u)
+    T[j] = t
+    for i in range(N_STATES):
+        X[j, i] = x[i]
+    for i in range(N_INPUTS):
+        U[j, i] = u[i]
+    return j + 1
+
+
+@njit(**_JIT)
+def _store(j, t, x, u, T, X, U):
+    """Save sample j with the input u already evaluated at (t, x); returns j + 1."""
     T[j] = t
     for i in range(N_STATES):
         X[j, i] = x[i]

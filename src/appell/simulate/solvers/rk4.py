@@ -44,16 +44,19 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
     for i in range(fstat.shape[0]):
         fstat[i] = 0.0
     control(0.0, x, p, g, u)
+    fresh = True  # u holds control(t, x) at the current (t, x): the next stage 1 reuses it
     j = 0
     if store:
-        j = _save(j, 0.0, x, p, g, u, T, X, U)
+        j = _store(j, 0.0, x, u, T, X, U)
     if metrics:
         for i in range(peak.shape[0]):
             peak[i] = 0.0
         _update_metrics(x, u, p, c, peak, 0.0, pw, fstat)
     for k in range(1, n_steps + 1):
         t_prev = (k - 1) * dt
-        control(t_prev, x, p, g, u)
+        if not fresh:
+            control(t_prev, x, p, g, u)
+        fresh = False
         rhs(x, u, p, k1)
         for i in range(n):
             tmp[i] = x[i] + h2 * k1[i]
@@ -85,10 +88,14 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
         t_end = t_new
         if metrics:
             control(t_new, x, p, g, u)
+            fresh = True
             _update_metrics(x, u, p, c, peak, dt, pw, fstat)
         fell = _fell(x, fall_idx, fall)
         if store and (fell or k % save_every == 0 or k == n_steps):
-            j = _save(j, t_new, x, p, g, u, T, X, U)
+            if not fresh:
+                control(t_new, x, p, g, u)
+                fresh = True
+            j = _store(j, t_new, x, u, T, X, U)
         if fell:
             status = 1
             break
