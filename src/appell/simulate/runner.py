@@ -34,6 +34,7 @@ __all__ = [
     "closed_loop_field",
     "compiled_reason",
     "interruptible",
+    "lane_module_of",
     "lane_reason_of",
     "run_compiled",
     "run_module_of",
@@ -44,6 +45,7 @@ __all__ = [
 #: Fixed steps up to which a single run calls its kernel directly instead of in a worker
 #: thread (:func:`interruptible`): at most ~0.1 s before Ctrl-C is seen.
 SHORT_RUN_STEPS = 200_000
+
 
 def closed_loop_field(
     model: Model, controller: Controller | Callable[[np.ndarray], np.ndarray] | None, u: Any = None
@@ -102,6 +104,16 @@ def lane_reason_of(model: Model, solver: Solver, controller: Controller, save: S
     if kernel is None:
         return f"controller {controller.describe()} has no compiled form"
     return lane_reason(model, solver.lane_kernel_source, kernel.source)
+
+
+def lane_module_of(model: Model, solver: Solver, controller: Controller) -> ModuleType:
+    """The lane module (:func:`appell.simulate.jit.lanes.lane_module`) of a batch case."""
+    from appell.simulate.jit.lanes import lane_module
+
+    kernel = controller.kernel()
+    if kernel is None:  # pragma: no cover - callers check lane_reason_of first
+        raise InvalidInputError(f"controller {controller.describe()} has no compiled form.")
+    return lane_module(model, solver, type(solver).__name__, kernel.source, kernel.tag, len(kernel.gains))
 
 
 @dataclass
@@ -224,13 +236,10 @@ def _run_lanes(
     chunksize: int,
 ) -> RunArrays:
     """A final-state batch on the lane kernels (blocks of ``LANES`` runs, threads across blocks)."""
-    from appell.simulate.jit.lanes import lane_module
     from appell.simulate.jit.module import call
     from appell.simulate.saving import fixed_steps
 
-    kernel = controller.kernel()
-    assert kernel is not None
-    mod = lane_module(model, solver, type(solver).__name__, kernel.source, kernel.tag, len(kernel.gains))
+    mod = lane_module_of(model, solver, controller)
     n, m = model.n_states, model.n_inputs
     N = max(X0.shape[0], P.shape[0], G.shape[0])
     XF, UF, XDF = np.empty((N, n)), np.empty((N, m)), np.empty((N, n))

@@ -182,7 +182,7 @@ def lane_function(source: str, new_name: str, rows: dict[str, str]) -> tuple[str
     body = list(fn.body)
     if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
         body = body[1:]  # docstring
-    arrays: set[str] = set()
+    arrays: set[str] = {a for a in args if a in rows}  # an unused array argument (no inputs) too
     for node in ast.walk(fn):
         if isinstance(node, ast.Subscript) and isinstance(node.value, ast.Name) and node.value.id in args:
             arrays.add(node.value.id)
@@ -193,6 +193,8 @@ def lane_function(source: str, new_name: str, rows: dict[str, str]) -> tuple[str
     locals_: set[str] = set()
     counter = [0]
     for node in body:
+        if isinstance(node, ast.Pass):
+            continue
         if not (isinstance(node, ast.Assign) and len(node.targets) == 1):
             raise LaneFormatError(f"unsupported statement {ast.unparse(node)!r}")
         target = node.targets[0]
@@ -302,6 +304,14 @@ def control_lanes(t, S):
             S[O_U + i * LANES + l] = S[O_G + (nk + N_STATES + i) * LANES + l] - S[O_W + l]
 '''
 
+_NO_POWER_LANES = '''@njit(**_JIT)
+def power_lanes_s(S):
+    """The model has no input power: NaN rates (as its scalar power_coeffs)."""
+    for i in range(N_INPUTS):
+        for l in range(LANES):
+            S[O_C + i * LANES + l] = np.nan
+'''
+
 _OPEN_LOOP_LANES = '''@njit(**_JIT)
 def control_lanes(t, S):
     """Constant open-loop input per lane."""
@@ -342,12 +352,19 @@ def lane_sources(model: Model, control_source: str) -> tuple[str, int] | str:
     parts: list[str] = []
     n_work = 1
     try:
-        for name, new, rows in (("rhs", "rhs_lanes_s", _RHS_ROWS), ("power_coeffs", "power_lanes_s", _POWER_ROWS)):
-            src, nw = lane_function(_scalar_source(base, name), new, rows)
-            parts.append(src)
-            n_work = max(n_work, nw)
+        src, n_work = lane_function(_scalar_source(base, "rhs"), "rhs_lanes_s", _RHS_ROWS)
+        parts.append(src)
     except (LaneFormatError, OSError, TypeError) as exc:
         return f"the model's rhs is not straight-line code ({exc})"
+    if getattr(base, "HAS_POWER", False):
+        try:
+            src, nw = lane_function(_scalar_source(base, "power_coeffs"), "power_lanes_s", _POWER_ROWS)
+        except (LaneFormatError, OSError, TypeError) as exc:
+            return f"the model's input power is not straight-line code ({exc})"
+        parts.append(src)
+        n_work = max(n_work, nw)
+    else:  # as the scalar fallback: no power, NaN rates
+        parts.append(_NO_POWER_LANES)
     _builtin_controls()
     if control_source in _LANE_CONTROLS:
         parts.append(_LANE_CONTROLS[control_source])

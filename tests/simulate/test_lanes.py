@@ -1,0 +1,192 @@
+"""The lane (structure-of-arrays) kernels against the per-run kernels.
+
+* ``rhs_lanes``, ``control_lanes`` and ``power_lanes`` — derived from the scalar kernels by
+  :func:`appell.simulate.jit.lanes.lane_function` — equal the scalar ``rhs``, ``control``
+  and ``power_coeffs`` bit for bit at random states, inputs and parameter sets (unicycle
+  with PD and state feedback; rolling disc).
+* ``simulate_batch`` on the lane kernels equals the per-run kernel (``lanes=False``) bit
+  for bit in every field, for a batch that is not a multiple of the block size, with runs
+  that fall early, varied parameters and gains.
+* The automatic choice, the ``lanes=`` switch and its errors; a controller without a lane
+  form falls back with a reason; straight-line code only is rewritten.
+* On x86-64 the rhs lane loop is vectorized (packed-double instructions in its machine code).
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import re
+
+import numpy as np
+import pytest
+
+from appell.control import PD, StateFeedback
+from appell.errors import InvalidInputError
+from appell.simulate import simulate_batch
+from appell.simulate.jit.lanes import LANES, LaneFormatError, lane_function
+from appell.simulate.jit.module import model_module
+from appell.simulate.runner import lane_module_of, run_module_of
+from appell.simulate.solvers.rk4 import RK4
+
+DEG = math.pi / 180
+
+
+def _random(model, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    x = rng.normal(scale=2.0, size=(n, model.n_states))
+    for name in model.fall.states:  # angles away from the singular 90 degrees
+        x[:, model.state_names.index(name)] = rng.uniform(-1.2, 1.2, size=n)
+    u = rng.normal(scale=3.0, size=(n, model.n_inputs))
+    p = model.p[None, :] * rng.uniform(0.7, 1.3, size=(n, len(model.p)))
+    return x, u, p
+
+
+def _lanes(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a.T)
+
+
+@pytest.mark.parametrize("which", ["pd", "state_feedback"])
+def test_lane_functions_equal_scalar_kernels_bit_for_bit(unicycle, which):
+    rng = np.random.default_rng(11)
+    ctrl = PD().bind(unicycle) if which == "pd" else StateFeedback(rng.normal(size=(3, 14)), rng.normal(size=14))
+    ctrl = ctrl.bind(unicycle)
+    lanes = lane_module_of(unicycle, RK4(), ctrl)
+    scalar = run_module_of(unicycle, RK4(), ctrl)
+    g = ctrl.kernel().gains
+    for _ in range(4):
+        x, u, p = _random(unicycle, rng, LANES)
+        ref = np.empty((LANES, 14))
+        uref = np.empty((LANES, 3))
+        cref = np.empty((LANES, 3))
+        for i in range(LANES):
+            scalar.rhs(x[i], u[i], p[i], ref[i])
+            scalar.control(0.25, x[i], p[i], g, uref[i])
+            scalar.power_coeffs(x[i], p[i], cref[i])
+        out, uo, co = np.empty((14, LANES)), np.empty((3, LANES)), np.empty((3, LANES))
+        lanes.rhs_lanes(_lanes(x), _lanes(u), _lanes(p), out)
+        lanes.control_lanes_checked(0.25, _lanes(x), _lanes(p), _lanes(np.tile(g, (LANES, 1))), uo)
+        lanes.power_lanes(_lanes(x), _lanes(p), co)
+        assert np.isfinite(ref).all()
+        assert np.array_equal(out.T, ref)
+        assert np.array_equal(uo.T, uref)
+        assert np.array_equal(co.T, cref)
+
+
+def test_lane_rhs_of_another_model_bit_for_bit():
+    from appell.models.rolling_disc import RollingDisc
+
+    disc = RollingDisc()
+    rng = np.random.default_rng(3)
+    ctrl = disc.default_controller()
+    from appell.control.base import as_controller
+
+    ctrl = as_controller(ctrl, disc)
+    lanes = lane_module_of(disc, RK4(), ctrl)
+    base = model_module(disc)
+    x, u, p = _random(disc, rng, LANES)
+    ref = np.empty((LANES, disc.n_states))
+    for i in range(LANES):
+        base.rhs_checked(x[i], u[i], p[i], ref[i])
+    out = np.empty((disc.n_states, LANES))
+    lanes.rhs_lanes(_lanes(x), _lanes(u), _lanes(p), out)
+    assert np.array_equal(out.T, ref)
+
+
+def test_lane_batch_equals_per_run_batch_bit_for_bit(unicycle):
+    rng = np.random.default_rng(5)
+    N = 3 * LANES + 5  # a partial last block
+    X0 = np.array([unicycle.initial_state(5.0, *rng.uniform(-8, 8, 3) * DEG) for _ in range(N)])
+    X0[:4, 0] = rng.uniform(7.0, 9.0, 4)  # a tilt rate that makes these fall early (fall_angle = 0.3 rad)
+    X0[LANES + 2, 0] = -8.0
+    params = {"h": rng.uniform(0.15, 0.25, N), "m": rng.uniform(3.0, 5.0, N)}
+    gains = np.tile(PD().bind(unicycle).gains, (N, 1)) * rng.uniform(0.8, 1.2, (N, 6))
+    kw = dict(params=params, gains=gains, fall_angle=0.3)
+    per_run = simulate_batch(unicycle, X0, 1.5, 1e-3, lanes=False, **kw)
+    lanes = simulate_batch(unicycle, X0, 1.5, 1e-3, **kw)
+    assert lanes.meta["kernel"] == "lanes" and per_run.meta["kernel"] == "per-run"
+    counts = lanes.counts()
+    assert counts["fell"] >= 4 and counts["finished"] >= N - 8, counts
+    fell = lanes.status_code == 1
+    assert np.all(lanes.t_end[fell] < 1.5) and np.all(lanes.t_end[~fell] == 1.5)
+    for name in (
+        "status_code", "t_end", "x_final", "u_final", "xdot_final", "peak_abs_x", "peak_abs_u",
+        "energy_abs", "energy_net", "n_steps", "n_fev", "n_rejected",
+    ):  # fmt: skip
+        a, b = getattr(lanes, name), getattr(per_run, name)
+        assert np.array_equal(a, b, equal_nan=True), name
+    assert lanes.meta["messages"] == per_run.meta["messages"]
+
+
+def test_lane_batch_with_state_feedback_and_open_loop(unicycle):
+    rng = np.random.default_rng(9)
+    X0 = np.array([unicycle.initial_state(5.0, *rng.uniform(-4, 4, 3) * DEG) for _ in range(LANES + 1)])
+    K = np.zeros((3, 14))
+    K[1, 0], K[1, 6] = 15.0, 30.0  # M_b = -(15 sigma1 + 30 theta)
+    for ctrl in (StateFeedback(K, np.zeros(14)), None):
+        a = simulate_batch(unicycle, X0, 0.3, 1e-3, controller=ctrl)
+        b = simulate_batch(unicycle, X0, 0.3, 1e-3, controller=ctrl, lanes=False)
+        assert a.meta["kernel"] == "lanes"
+        assert np.array_equal(a.x_final, b.x_final) and np.array_equal(a.energy_net, b.energy_net)
+
+
+def test_lane_switch_and_fallbacks(unicycle):
+    x0 = unicycle.initial_state(5.0, 0.1, 0.1, 0.1)
+    with pytest.raises(InvalidInputError, match="save='final'"):
+        simulate_batch(unicycle, x0, 0.1, 1e-3, save="all", lanes=True)
+    with pytest.raises(InvalidInputError, match="no lane kernel"):
+        simulate_batch(unicycle, x0, 0.1, 1e-3, method="dop853", lanes=True)
+    with pytest.raises(InvalidInputError, match="lanes="):
+        simulate_batch(unicycle, x0, 0.1, 1e-3, lanes="yes")
+    res = simulate_batch(unicycle, x0, 0.1, 1e-3, method="dop853")
+    assert res.meta["kernel"] == "per-run" and "no lane kernel" in res.meta["lanes_reason"]
+    from appell.control.limits import Saturated
+
+    sat = Saturated(PD(), torque_limit=5.0)
+    res = simulate_batch(unicycle, x0, 0.1, 1e-3, controller=sat)
+    assert res.meta["kernel"] == "per-run" and "lane form" in res.meta["lanes_reason"]
+    forced = simulate_batch(unicycle, x0, 0.1, 1e-3, controller=sat, lanes=False)
+    assert np.array_equal(res.x_final, forced.x_final)
+
+
+def test_lane_function_rewrites_straight_line_code_only():
+    src = "@njit(**_JIT)\ndef f(x, p, out):\n    a = x[0]\n    b = sin(a) * p[1]\n    out[0] = b + cos(b)\n"
+    lane, n_work = lane_function(src, "f_lanes", {"x": "O_XS", "p": "O_P", "out": "O_K"})
+    # sin(a) in a scalar loop, the product in an arithmetic one, cos(b) in a second scalar loop
+    assert lane.count("for l in range(LANES)") == 4 and n_work == 3  # _lt0, b, _lt1 cross loops
+    ns = {
+        "LANES": 2,
+        "O_XS": 0,
+        "O_P": 2,
+        "O_K": 6,
+        "O_W": 8,
+        "sin": math.sin,
+        "cos": math.cos,
+        "njit": lambda **k: lambda f: f,
+        "_JIT": {},
+    }
+    exec(lane, ns)
+    S = np.zeros(14)
+    S[0:2] = (0.3, -0.7)
+    S[4:6] = (2.0, 3.0)
+    ns["f_lanes"](S)
+    assert S[6] == math.sin(0.3) * 2.0 + math.cos(math.sin(0.3) * 2.0)
+    assert S[7] == math.sin(-0.7) * 3.0 + math.cos(math.sin(-0.7) * 3.0)
+    loop = "def g(x, out):\n    for i in range(3):\n        out[i] = x[i]\n"
+    with pytest.raises(LaneFormatError, match="unsupported statement"):
+        lane_function(loop, "g", {"x": "O_XS", "out": "O_K"})
+    with pytest.raises(LaneFormatError, match="non-constant index"):
+        lane_function("def g(x, out):\n    out[0] = x[x[0]]\n", "g", {"x": "O_XS", "out": "O_K"})
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="x86-64 instruction names")
+def test_rhs_lane_loop_is_vectorized(unicycle):
+    import numba
+
+    lanes = lane_module_of(unicycle, RK4(), PD().bind(unicycle))
+    fn = numba.njit(error_model="numpy")(lanes.rhs_lanes_s.py_func)  # a fresh compile to read its assembly
+    S = np.zeros(lanes.N_ROWS * LANES)
+    fn(S)
+    asm = next(iter(fn.inspect_asm().values()))
+    packed = len(re.findall(r"^\s+v\w+pd\s", asm, re.M))  # packed-double AVX instructions
+    scalar = len(re.findall(r"^\s+v\w+sd\s", asm, re.M))
+    assert packed > 200 and packed > scalar, (packed, scalar)
