@@ -153,24 +153,16 @@ def test_lane_function_rewrites_straight_line_code_only():
     lane, n_work = lane_function(src, "f_lanes", {"x": "O_XS", "p": "O_P", "out": "O_K"})
     # sin(a) in a scalar loop, the product in an arithmetic one, cos(b) in a second scalar loop
     assert lane.count("for l in range(LANES)") == 4 and n_work == 3  # _lt0, b, _lt1 cross loops
-    ns = {
-        "LANES": 2,
-        "O_XS": 0,
-        "O_P": 2,
-        "O_K": 6,
-        "O_W": 8,
-        "sin": math.sin,
-        "cos": math.cos,
-        "njit": lambda **k: lambda f: f,
-        "_JIT": {},
-    }
+    L = LANES  # rows are LANES apart in the block buffer
+    ns = {"LANES": L, "O_XS": 0, "O_P": L, "O_K": 3 * L, "O_W": 4 * L, "sin": math.sin, "cos": math.cos}
+    ns |= {"njit": lambda **k: lambda f: f, "_JIT": {}}
     exec(lane, ns)
-    S = np.zeros(14)
-    S[0:2] = (0.3, -0.7)
-    S[4:6] = (2.0, 3.0)
+    S = np.zeros(7 * L)
+    S[0:2] = (0.3, -0.7)  # x[0] of lanes 0 and 1
+    S[2 * L : 2 * L + 2] = (2.0, 3.0)  # p[1]
     ns["f_lanes"](S)
-    assert S[6] == math.sin(0.3) * 2.0 + math.cos(math.sin(0.3) * 2.0)
-    assert S[7] == math.sin(-0.7) * 3.0 + math.cos(math.sin(-0.7) * 3.0)
+    assert S[3 * L] == math.sin(0.3) * 2.0 + math.cos(math.sin(0.3) * 2.0)
+    assert S[3 * L + 1] == math.sin(-0.7) * 3.0 + math.cos(math.sin(-0.7) * 3.0)
     loop = "def g(x, out):\n    for i in range(3):\n        out[i] = x[i]\n"
     with pytest.raises(LaneFormatError, match="unsupported statement"):
         lane_function(loop, "g", {"x": "O_XS", "out": "O_K"})
