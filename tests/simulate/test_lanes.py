@@ -149,20 +149,21 @@ def test_lane_switch_and_fallbacks(unicycle):
 
 
 def test_lane_function_rewrites_straight_line_code_only():
-    src = "@njit(**_JIT)\ndef f(x, p, out):\n    a = x[0]\n    b = sin(a) * p[1]\n    out[0] = b + cos(b)\n"
+    src = "@njit(**_JIT)\ndef f(x, p, out):\n    a = x[0]\n    b = exp(a) * p[1]\n    out[0] = b + log(b)\n"
     lane, n_work = lane_function(src, "f_lanes", {"x": "O_XS", "p": "O_P", "out": "O_K"})
-    # sin(a) in a scalar loop, the product in an arithmetic one, cos(b) in a second scalar loop
+    # exp(a) in a loop of libm calls, the product in an arithmetic one, log(b) in a second call loop
     assert lane.count("for l in range(LANES)") == 4 and n_work == 3  # _lt0, b, _lt1 cross loops
     L = LANES  # rows are LANES apart in the block buffer
-    ns = {"LANES": L, "O_XS": 0, "O_P": L, "O_K": 3 * L, "O_W": 4 * L, "sin": math.sin, "cos": math.cos}
+    ns = {"LANES": L, "O_XS": 0, "O_P": L, "O_K": 3 * L, "O_W": 4 * L, "exp": math.exp, "log": math.log}
     ns |= {"njit": lambda **k: lambda f: f, "_JIT": {}}
     exec(lane, ns)
     S = np.zeros(7 * L)
     S[0:2] = (0.3, -0.7)  # x[0] of lanes 0 and 1
+    S[2 * L : 3 * L] = 1.0
     S[2 * L : 2 * L + 2] = (2.0, 3.0)  # p[1]
     ns["f_lanes"](S)
-    assert S[3 * L] == math.sin(0.3) * 2.0 + math.cos(math.sin(0.3) * 2.0)
-    assert S[3 * L + 1] == math.sin(-0.7) * 3.0 + math.cos(math.sin(-0.7) * 3.0)
+    assert S[3 * L] == math.exp(0.3) * 2.0 + math.log(math.exp(0.3) * 2.0)
+    assert S[3 * L + 1] == math.exp(-0.7) * 3.0 + math.log(math.exp(-0.7) * 3.0)
     loop = "def g(x, out):\n    for i in range(3):\n        out[i] = x[i]\n"
     with pytest.raises(LaneFormatError, match="unsupported statement"):
         lane_function(loop, "g", {"x": "O_XS", "out": "O_K"})

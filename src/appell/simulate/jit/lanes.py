@@ -60,11 +60,10 @@ __all__ = [
 LANES = 8
 
 #: Calls hoisted out of the vectorized loops (libm functions without a vector variant).
-_CALLS = frozenset(
-    {"sin", "cos", "tan", "sqrt", "exp", "log", "arcsin", "arccos", "arctan", "arctan2", "sinh", "cosh", "tanh"}
-)
-#: Calls kept inline (LLVM intrinsics that vectorize).
-_INLINE_CALLS = frozenset({"abs", "min", "max"})
+_CALLS = frozenset({"sqrt", "exp", "log", "arcsin", "arccos", "arctan", "arctan2", "sinh", "cosh", "tanh"})
+#: Calls kept inline: LLVM intrinsics, and the arithmetic sin / cos / tan of
+#: :mod:`appell.simulate.jit.vmath` that every generated module uses.
+_INLINE_CALLS = frozenset({"abs", "min", "max", "sin", "cos", "tan"})
 
 #: Hand-written lane forms of scalar controller kernels that are not straight-line code
 #: (loops over the inputs), keyed by the scalar source (:func:`register_lane_control`).

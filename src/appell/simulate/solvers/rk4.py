@@ -116,6 +116,14 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
 #: (their state frozen), and the block stops when no lane is active.
 _LANE_KERNEL = '''
 @njit(**_JIT)
+def _deactivate(S, active, l):
+    """Mask lane l out: its state is frozen and its peaks no longer change."""
+    active[l] = False
+    for i in range(N_STATES + N_INPUTS):
+        S[O_MK + i * LANES + l] = 0.0
+
+
+@njit(**_JIT)
 def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, XF, UF, XDF, IST, FST, PEAK):
     n = N_STATES
     m = N_INPUTS
@@ -124,10 +132,8 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, XF, UF, X
     N = XF.shape[0]
     nl = min(L, N - start)
     S = np.zeros(N_ROWS * L)
-    peak = np.zeros((n + m, L))
     pw = np.zeros((2, L))
     en = np.zeros((2, L))
-    acc = np.empty(L)
     active = np.zeros(L, dtype=np.bool_)
     status = np.zeros(L, dtype=np.int64)
     done = np.zeros(L, dtype=np.int64)
@@ -143,17 +149,25 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, XF, UF, X
             S[O_P + i * L + l] = P[ip, i]
         for i in range(N_GAINS):
             S[O_G + i * L + l] = G[ig, i]
-        active[l] = l < nl
+        active[l] = True
+        for i in range(n + m):
+            S[O_MK + i * L + l] = 1.0
+        if l >= nl:
+            _deactivate(S, active, l)
     h2 = dt / 2
     h6 = dt / 6
     n_active = nl
+    fresh = False  # U holds control(t, x) at the current state (XS = X): stage 1 reuses it
     if metrics:
-        _metrics_lanes(S, 0.0, 0.0, peak, pw, en, active)
+        _metrics_lanes(S, 0.0, 0.0, pw, en, active)
+        fresh = True
     for k in range(1, n_steps + 1):
         t_prev = (k - 1) * dt
-        for j in range(nL):
-            S[O_XS + j] = S[O_X + j]
-        control_lanes(t_prev, S)
+        if not fresh:
+            for j in range(nL):
+                S[O_XS + j] = S[O_X + j]
+            control_lanes(t_prev, S)
+        fresh = False
         rhs_lanes_s(S)
         for j in range(nL):
             v = S[O_K + j]
@@ -173,36 +187,37 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, XF, UF, X
             S[O_XS + j] = S[O_X + j] + dt * v
         control_lanes(t_prev + dt, S)
         rhs_lanes_s(S)
+        n_bad = 0
         for j in range(nL):
-            S[O_XN + j] = S[O_X + j] + h6 * (S[O_K1 + j] + 2 * S[O_K2 + j] + 2 * S[O_K3 + j] + S[O_K + j])
-        for l in range(L):
-            acc[l] = 0.0
-        for i in range(n):
-            for l in range(L):
-                v = S[O_XN + i * L + l]
-                acc[l] += v - v
+            v = S[O_X + j] + h6 * (S[O_K1 + j] + 2 * S[O_K2 + j] + 2 * S[O_K3 + j] + S[O_K + j])
+            S[O_XN + j] = v
+            n_bad += (v - v) != 0.0  # NaN or infinity
         t_new = k * dt
-        for l in range(L):
-            if active[l] and not (acc[l] == 0.0):  # a NaN or an infinity in the new state
-                status[l] = 2
-                active[l] = False
-                n_active -= 1
-        for i in range(n):
+        if n_bad > 0:  # which lanes (the scalar kernel's test: the sum of v - v is not 0)
             for l in range(L):
-                if active[l]:
-                    S[O_X + i * L + l] = S[O_XN + i * L + l]
+                acc = 0.0
+                for i in range(n):
+                    v = S[O_XN + i * L + l]
+                    acc += v - v
+                if active[l] and not (acc == 0.0):
+                    status[l] = 2
+                    _deactivate(S, active, l)
+                    n_active -= 1
+        for j in range(nL):
+            S[O_X + j] = S[O_XN + j] if S[O_MK + j] != 0.0 else S[O_X + j]
         for l in range(L):
             if active[l]:
                 done[l] = k
                 t_end[l] = t_new
         if metrics:
-            _metrics_lanes(S, t_new, dt, peak, pw, en, active)
+            _metrics_lanes(S, t_new, dt, pw, en, active)
+            fresh = True
         for l in range(L):
             if active[l]:
                 for ii in range(fall_idx.shape[0]):
                     if abs(S[O_X + fall_idx[ii] * L + l]) >= fall:
                         status[l] = 1
-                        active[l] = False
+                        _deactivate(S, active, l)
                         n_active -= 1
                         break
         if n_active == 0:
@@ -225,27 +240,26 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, XF, UF, X
         FST[r, 2] = en[1, l]
         FST[r, 3] = 0.0
         for i in range(n + m):
-            PEAK[r, i] = peak[i, l]
+            PEAK[r, i] = S[O_PK + i * L + l]
 
 
 @njit(**_JIT)
-def _metrics_lanes(S, t, dt, peak, pw, en, active):
-    """Per active lane: peaks of |x|, |u(t, x)| and the trapezoidal input work (as _update_metrics)."""
-    n = N_STATES
+def _metrics_lanes(S, t, dt, pw, en, active):
+    """Per active lane: peaks of |x|, |u(t, x)| and the trapezoidal input work (as _update_metrics).
+
+    Leaves XS = X and U = control(t, X) for the next step's first stage.
+    """
     L = LANES
-    for j in range(n * L):
+    nL = N_STATES * LANES
+    for j in range(nL):
         S[O_XS + j] = S[O_X + j]
     control_lanes(t, S)
-    for i in range(n):
-        for l in range(L):
-            v = abs(S[O_X + i * L + l])
-            if active[l] and v > peak[i, l]:
-                peak[i, l] = v
-    for i in range(N_INPUTS):
-        for l in range(L):
-            v = abs(S[O_U + i * L + l])
-            if active[l] and v > peak[n + i, l]:
-                peak[n + i, l] = v
+    for j in range(nL):
+        v = abs(S[O_X + j])
+        S[O_PK + j] = v if (S[O_MK + j] != 0.0) & (v > S[O_PK + j]) else S[O_PK + j]
+    for j in range(N_INPUTS * LANES):
+        v = abs(S[O_U + j])
+        S[O_PK + nL + j] = v if (S[O_MK + nL + j] != 0.0) & (v > S[O_PK + nL + j]) else S[O_PK + nL + j]
     power_lanes_s(S)
     for l in range(L):
         pa = 0.0
@@ -298,8 +312,8 @@ class RK4(Solver):
 
     @staticmethod
     def lane_rows(n: int, m: int) -> tuple[tuple[str, int], ...]:
-        """Block-buffer rows of the lane kernel: the state, three stage slopes, the new state."""
-        return (("X", n), ("K1", n), ("K2", n), ("K3", n), ("XN", n))
+        """Block-buffer rows of the lane kernel (state, slopes, new state, lane mask, peaks)."""
+        return (("X", n), ("K1", n), ("K2", n), ("K3", n), ("XN", n), ("MK", n + m), ("PK", n + m))
 
     @staticmethod
     def step(f: VectorField, t: float, x: np.ndarray, dt: float) -> np.ndarray:
