@@ -547,7 +547,13 @@ def main(argv: list[str] | None = None) -> int:
     rk_times: list[float] = []
     c_times: dict[str, list[float]] = {k: [] for k in c_refs}
     x_numba = None
-    for _ in range(reps):  # interleaved, best of each (the machine may be shared)
+    from appell.simulate import simulate
+
+    event = FallEvent.from_model(model, FALL)
+    sim_times: list[float] = []
+    store_times: list[float] = []
+    simulate(model, x0, T_FINAL, 1e-3, pd, method="rk4")  # warm
+    for _ in range(max(reps, 9)):  # interleaved, best of each (the machine may be shared)
         tt, x_numba, _ = numba_rk4(1e-3)
         rk_times.append(tt)
         for k, ref in c_refs.items():
@@ -555,6 +561,14 @@ def main(argv: list[str] | None = None) -> int:
             c_times[k].append(sec)
             c_results.setdefault(k, {})["final_diff_vs_numba"] = float(np.max(np.abs(xc - x_numba)))
             c_results[k]["status"] = status
+        # the full simulate() (saving 20,001 samples and inputs, Solution with lazy derived columns)
+        t0 = time.perf_counter()
+        sol = simulate(model, x0, T_FINAL, 1e-3, pd, method="rk4")
+        sim_times.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        run_compiled(model, RK4(), pd, event, SaveAt(), T_FINAL, 1e-3, x0[None, :], model.p[None, :], g[None, :])
+        store_times.append(time.perf_counter() - t0)
+    sim_final_diff = float(np.max(np.abs(sol.x[-1] - x_numba)))
     numba_rk4_time = min(rk_times)
     for k, ref in c_refs.items():
         c_results[k].update(
@@ -565,17 +579,8 @@ def main(argv: list[str] | None = None) -> int:
             ratio_numba_over_c=numba_rk4_time / min(c_times[k]),
         )
     shutil.rmtree(workdir, ignore_errors=True)
-    # full simulate() including saving 20,001 samples, inputs and derived columns
-    from appell.simulate import simulate
-
-    sim_time, _ = best_of(lambda: simulate(model, x0, T_FINAL, 1e-3, pd, method="rk4"), reps)
-    event = FallEvent.from_model(model, FALL)
-    kernel_store, _ = best_of(
-        lambda: run_compiled(
-            model, RK4(), pd, event, SaveAt(), T_FINAL, 1e-3, x0[None, :], model.p[None, :], g[None, :]
-        ),
-        reps,
-    )
+    sim_time = min(sim_times)
+    kernel_store = min(store_times)
 
     # ---- work-precision
     print("[bench] work-precision sweeps")
@@ -690,6 +695,16 @@ def main(argv: list[str] | None = None) -> int:
             "met": bool(n_batch >= 10_000 and batch["wall"] < 60 and batch["maxrss_mb"] < 1000),
         },
         "warm_start_rhs": {"seconds": warm_rhs, "target": 1.5, "met": warm_rhs < 1.5},
+        "simulate_within_1.15x_kernel": {
+            "ratio": sim_time / numba_rk4_time,
+            "target": 1.15,
+            "met": sim_time / numba_rk4_time <= 1.15,
+        },
+        "simulate_within_1.1x_C": {
+            "ratio": (sim_time / c_ldlt) if c_ldlt else None,
+            "target": 1.1,
+            "met": bool(c_ldlt and sim_time / c_ldlt <= 1.1),
+        },
     }
     info["load_average_end"] = os.getloadavg()
     result = {
@@ -701,6 +716,7 @@ def main(argv: list[str] | None = None) -> int:
             "appell_compiled_kernel": numba_rk4_time,
             "appell_compiled_run_rk4_with_saving": kernel_store,
             "appell_simulate_total": sim_time,
+            "simulate_final_state_diff_vs_kernel": sim_final_diff,
             "C": c_results,
         },
         "work_precision": series,
@@ -751,6 +767,11 @@ def markdown(r: dict[str, Any]) -> str:
         f"{t['batch_10000_runs']['met']} |",
         f"| warm start `Unicycle().rhs(...)` in a new process | "
         f"{_fmt(t['warm_start_rhs']['seconds'])} s | < 1.5 s | {t['warm_start_rhs']['met']} |",
+        f"| `simulate(method='rk4')`, every step saved, vs the compiled kernel alone | "
+        f"{_fmt(t['simulate_within_1.15x_kernel']['ratio'])}x | <= 1.15x | "
+        f"{t['simulate_within_1.15x_kernel']['met']} |",
+        f"| `simulate(method='rk4')`, every step saved, vs C RK4 with run-time parameters | "
+        f"{_fmt(t['simulate_within_1.1x_C']['ratio'])}x | <= 1.1x | {t['simulate_within_1.1x_C']['met']} |",
         "",
         "## RK4, 20,000 steps (dt = 1e-3), integration loop only",
         "",
@@ -769,7 +790,7 @@ def markdown(r: dict[str, Any]) -> str:
         f"| appell `runner.run_compiled` (RK4) saving 20,001 samples and inputs | "
         f"{rk['appell_compiled_run_rk4_with_saving'] * 1e3:.2f} | "
         f"{rk['appell_compiled_run_rk4_with_saving'] / rk['appell_compiled_kernel']:.2f} |",
-        f"| appell `simulate(method='rk4')` (+ Solution, derived columns) | "
+        f"| appell `simulate(method='rk4')` (+ Solution; derived columns lazy) | "
         f"{rk['appell_simulate_total'] * 1e3:.2f} | "
         f"{rk['appell_simulate_total'] / rk['appell_compiled_kernel']:.2f} |",
         "",
