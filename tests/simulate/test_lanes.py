@@ -130,7 +130,7 @@ def test_lane_batch_with_state_feedback_and_open_loop(unicycle):
 
 
 def test_lane_switch_and_fallbacks(unicycle):
-    x0 = unicycle.initial_state(5.0, 0.1, 0.1, 0.1)
+    x0 = np.tile(unicycle.initial_state(5.0, 0.1, 0.1, 0.1), (4, 1))
     with pytest.raises(InvalidInputError, match="save='final'"):
         simulate_batch(unicycle, x0, 0.1, 1e-3, save="all", lanes=True)
     with pytest.raises(InvalidInputError, match="no lane kernel"):
@@ -146,6 +146,10 @@ def test_lane_switch_and_fallbacks(unicycle):
     assert res.meta["kernel"] == "per-run" and "lane form" in res.meta["lanes_reason"]
     forced = simulate_batch(unicycle, x0, 0.1, 1e-3, controller=sat, lanes=False)
     assert np.array_equal(res.x_final, forced.x_final)
+    few = simulate_batch(unicycle, x0[:3], 0.1, 1e-3)  # below LANE_MIN_RUNS: one run at a time
+    assert few.meta["kernel"] == "per-run" and "below 4" in few.meta["lanes_reason"]
+    one = simulate_batch(unicycle, x0[:1], 0.1, 1e-3, lanes=True)  # forced: a block with 7 padding lanes
+    assert one.meta["kernel"] == "lanes" and np.array_equal(one.x_final, few.x_final[:1])
 
 
 def test_lane_function_rewrites_straight_line_code_only():

@@ -32,6 +32,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "DEFAULT_FALL_ANGLE",
     "DEFAULT_MEMORY_LIMIT",
+    "LANE_MIN_RUNS",
     "MAX_SAVED_BYTES",
     "Prepared",
     "prepare",
@@ -52,6 +53,10 @@ DEFAULT_MEMORY_LIMIT = 1_000_000_000
 DEFAULT_FALL_ANGLE = math.radians(80.0)
 
 _DEFAULT = object()
+
+#: Smallest batch that ``simulate_batch(lanes=None)`` runs on the lane kernels: a block
+#: computes all its lanes, so 1-3 runs are faster one at a time.
+LANE_MIN_RUNS = 4
 
 
 def _positive(name: str, value: Any) -> float:
@@ -410,7 +415,8 @@ def simulate_batch(
         Run on the lane kernels (:mod:`appell.simulate.jit.lanes`): blocks of
         ``LANES`` runs with every expression evaluated for the whole block in SIMD
         registers, bit for bit the single-run kernel's results. ``None`` (default) uses them
-        whenever they apply — a fixed-step solver with a lane kernel (``"rk4"``),
+        whenever they apply — at least :data:`LANE_MIN_RUNS` runs, a fixed-step solver with a
+        lane kernel (``"rk4"``),
         ``save="final"``, a model rhs and controller with a lane form (PD, state feedback,
         open loop, symbolic laws) — and the per-run kernel otherwise; ``False`` forces the
         per-run kernel (the path before lanes); ``True`` requires the lanes (an error says
@@ -466,7 +472,12 @@ def simulate_batch(
         )
     if lanes not in (None, True, False):
         raise InvalidInputError(f"lanes={lanes!r} must be None (automatic), True or False.")
-    lane_why = lane_reason_of(model, run.solver, run.controller, saving) if lanes is not False else "lanes=False"
+    if lanes is False:
+        lane_why: str | None = "lanes=False"
+    elif lanes is None and N < LANE_MIN_RUNS:
+        lane_why = f"{N} run(s): below {LANE_MIN_RUNS} the per-run kernel is faster than a block of lanes"
+    else:
+        lane_why = lane_reason_of(model, run.solver, run.controller, saving)
     if lanes is True and lane_why is not None:
         raise InvalidInputError(f"lanes=True, but the lane kernels cannot run this batch: {lane_why}.")
     use_lanes = lane_why is None

@@ -236,6 +236,7 @@ def _run_lanes(
     chunksize: int,
 ) -> RunArrays:
     """A final-state batch on the lane kernels (blocks of ``LANES`` runs, threads across blocks)."""
+    from appell.simulate.jit.lanes import LANES
     from appell.simulate.jit.module import call
     from appell.simulate.saving import fixed_steps
 
@@ -251,6 +252,10 @@ def _run_lanes(
     def work() -> None:
         import numba
 
+        if N <= LANES:  # one block: no thread pool (its launch costs more than a short block)
+            call(mod, "_lane_block", X0, P, G, 0, float(dt), n_steps, event.indices, float(event.limit),
+                 bool(metrics), XF, UF, XDF, IST, FST, PEAK)  # fmt: skip
+            return
         if threads is not None:
             numba.set_num_threads(int(threads))
         with numba.parallel_chunksize(chunksize):

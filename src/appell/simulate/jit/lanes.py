@@ -41,7 +41,7 @@ import ast
 import inspect
 from dataclasses import dataclass
 from types import ModuleType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
@@ -439,6 +439,7 @@ def control_lanes_checked(t, X, P, G, U):
 
 
 _reasons: dict[tuple[str, str], str | None] = {}
+_lane_modules: dict[tuple[Any, ...], ModuleType] = {}
 
 
 def lane_reason(model: Model, solver_source: str, control_source: str) -> str | None:
@@ -470,6 +471,10 @@ def lane_module(
     from appell.mechanics import cache
     from appell.simulate.jit import module as jm
 
+    memo = (type(model), solver.lane_kernel_source, solver.kernel(), control_source, control_tag, control_gains)
+    hit = _lane_modules.get(memo)
+    if hit is not None and jm._modules.get(hit.__name__) is hit:
+        return hit
     reason = lane_reason(model, solver.lane_kernel_source, control_source)
     if reason is not None:
         raise InvalidInputError(f"no lane kernel for this case: {reason}.")
@@ -511,4 +516,5 @@ def lane_module(
             )
 
         path = jm._ensure(jm._jit_dir() / f"{name}.py", key, body, cls.__name__)
-        return jm._import(name, path)
+        mod = _lane_modules[memo] = jm._import(name, path)
+        return mod
