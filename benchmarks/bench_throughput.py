@@ -148,7 +148,19 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="N <= 1,000 and 2 s runs")
     ap.add_argument("--huge", action="store_true", help="also N = 100,000")
+    ap.add_argument("--render", action="store_true", help="only rewrite throughput.md from throughput.json")
     args = ap.parse_args(argv)
+    if args.render:
+        result = json.loads((RESULTS / "throughput.json").read_text())
+        for r in result["batches"]:
+            r["cores"] = _cores(r, r["n_runs"], r["path"])
+            r["ns_per_step_core"] = r["wall"] * r["cores"] / r["steps"] * 1e9
+            r["efficiency_vs_single_run"] = result["single_run_kernel"]["best_ns_per_step"] / r["ns_per_step_core"]
+        _targets(result)
+        (RESULTS / "throughput.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
+        (RESULTS / "throughput.md").write_text(markdown(result))
+        print((RESULTS / "throughput.md").read_text())
+        return 0
     t_final = 2.0 if args.quick else 20.0
     sizes = [1, 10, 100, 1000] if args.quick else [1, 10, 100, 1000, 10_000]
     if args.huge:
@@ -163,7 +175,8 @@ def main(argv: list[str] | None = None) -> int:
             r = child(n_runs, t_final, path)
             r["path"] = path
             r["runs_per_s"] = n_runs / r["wall"]
-            r["ns_per_step_core"] = r["wall"] * r["threads"] / r["steps"] * 1e9
+            r["cores"] = _cores(r, n_runs, path)
+            r["ns_per_step_core"] = r["wall"] * r["cores"] / r["steps"] * 1e9
             r["cpu_ns_per_step"] = r["cpu"] / r["steps"] * 1e9
             r["efficiency_vs_single_run"] = single["ns_per_step"] / r["ns_per_step_core"]
             rows.append(r)
@@ -177,26 +190,6 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         r["efficiency_vs_single_run"] = single_best / r["ns_per_step_core"]
     simd = simd_report()
-    big = [r for r in rows if r["path"] == "lanes" and r["n_runs"] == max(sizes)]
-    lane_big = big[0] if big else None
-    per_big = next(r for r in rows if r["path"] == "per-run" and r["n_runs"] == max(sizes))
-    targets = {
-        "ns_per_step_core_at_most_150": {
-            "n_runs": max(sizes),
-            "lanes": lane_big["ns_per_step_core"] if lane_big else None,
-            "per_run": per_big["ns_per_step_core"],
-            "met": bool(lane_big and lane_big["ns_per_step_core"] <= 150),
-        },
-        "at_least_2x_single_run_per_core": {
-            "lanes": lane_big["efficiency_vs_single_run"] if lane_big else None,
-            "per_run": per_big["efficiency_vs_single_run"],
-            "met": bool(lane_big and lane_big["efficiency_vs_single_run"] >= 2.0),
-        },
-        "peak_rss_below_1GB": {
-            "lanes_mb": lane_big["maxrss_mb"] if lane_big else None,
-            "met": bool(lane_big and lane_big["maxrss_mb"] < 1000),
-        },
-    }
     result = {
         "quick": args.quick,
         "t_final": t_final,
@@ -211,14 +204,51 @@ def main(argv: list[str] | None = None) -> int:
         "single_run_kernel": {"before": single, "after": single_after, "best_ns_per_step": single_best},
         "batches": rows,
         "simd": simd,
-        "targets": targets,
         "benchmark_wall": time.perf_counter() - started,
     }
+    _targets(result)
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "throughput.json").write_text(json.dumps(result, indent=2, default=float) + "\n")
     (RESULTS / "throughput.md").write_text(markdown(result))
     print((RESULTS / "throughput.md").read_text())
     return 0
+
+
+def _targets(result: dict[str, Any]) -> None:
+    """The issue-15 targets at the largest batch, from the rows of ``result``."""
+    rows = result["batches"]
+    n_max = max(r["n_runs"] for r in rows)
+    lane_big = next((r for r in rows if r["path"] == "lanes" and r["n_runs"] == n_max), None)
+    per_big = next((r for r in rows if r["path"] == "per-run" and r["n_runs"] == n_max), None)
+    result["targets"] = {
+        "ns_per_step_core_at_most_150": {
+            "n_runs": n_max,
+            "lanes": lane_big["ns_per_step_core"] if lane_big else None,
+            "per_run": per_big["ns_per_step_core"] if per_big else None,
+            "met": bool(lane_big and lane_big["ns_per_step_core"] <= 150),
+        },
+        "at_least_2x_single_run_per_core": {
+            "lanes": lane_big["efficiency_vs_single_run"] if lane_big else None,
+            "per_run": per_big["efficiency_vs_single_run"] if per_big else None,
+            "met": bool(lane_big and lane_big["efficiency_vs_single_run"] >= 2.0),
+        },
+        "peak_rss_below_1GB": {
+            "lanes_mb": lane_big["maxrss_mb"] if lane_big else None,
+            "met": bool(lane_big and lane_big["maxrss_mb"] < 1000),
+        },
+    }
+
+
+def _cores(r: dict[str, Any], n_runs: int, path: str) -> int:
+    """Cores a batch can keep busy: its threads, at most one per run (per-run) or per block (lanes)."""
+    from appell.simulate.api import LANE_MIN_RUNS
+    from appell.simulate.jit.lanes import LANES
+
+    if r["kernel"] == "lanes" and path == "lanes" and n_runs >= LANE_MIN_RUNS:
+        units = -(-n_runs // LANES)
+    else:
+        units = n_runs
+    return int(min(r["threads"], units))
 
 
 def _cpu() -> str:
@@ -263,13 +293,16 @@ def markdown(r: dict[str, Any]) -> str:
         "",
         "## Runs per second against batch size",
         "",
-        "| N | path | wall (s) | runs/s | ns/step/core | CPU ns/step | vs single run per core | "
+        "ns/step/core = wall x cores used / steps (cores used: the threads, at most one per run or "
+        "per block of lanes); CPU ns/step = process CPU time / steps.",
+        "",
+        "| N | path | wall (s) | runs/s | cores | ns/step/core | CPU ns/step | vs single run per core | "
         "peak RSS (MB) | statuses |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for b in r["batches"]:
         lines.append(
-            f"| {b['n_runs']:,} | {b['path']} | {b['wall']:.3f} | {b['runs_per_s']:.1f} | "
+            f"| {b['n_runs']:,} | {b['path']} | {b['wall']:.3f} | {b['runs_per_s']:.1f} | {b['cores']} | "
             f"{b['ns_per_step_core']:.0f} | {b['cpu_ns_per_step']:.0f} | {b['efficiency_vs_single_run']:.2f}x | "
             f"{b['maxrss_mb']:.0f} | {b['counts']} |"
         )
