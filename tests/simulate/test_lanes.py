@@ -2,11 +2,15 @@
 
 * ``rhs_lanes``, ``control_lanes`` and ``power_lanes`` — derived from the scalar kernels by
   :func:`appell.simulate.jit.lanes.lane_function` — equal the scalar ``rhs``, ``control``
-  and ``power_coeffs`` bit for bit at random states, inputs and parameter sets (unicycle
-  with PD and state feedback; rolling disc).
-* ``simulate_batch`` on the lane kernels equals the per-run kernel (``lanes=False``) bit
-  for bit in every field, for a batch that is not a multiple of the block size, with runs
-  that fall early, varied parameters and gains.
+  and ``power_coeffs`` bit for bit when these use the same (vectorizable) trigonometry of
+  :mod:`appell.simulate.jit.vmath`, and the libm-based per-run kernels to 1e-13 relative
+  (an ulp of the trigonometry, amplified by the equations at angles up to 1.2 rad), at
+  random states, inputs and parameter sets (unicycle with PD and state feedback; rolling
+  disc).
+* ``simulate_batch`` on the lane kernels agrees with the per-run kernel (``lanes=False``):
+  the same statuses, end times and step counts, every float to 1e-14 relative, for a batch
+  that is not a multiple of the block size, with runs that fall early, varied parameters
+  and gains.
 * The automatic choice, the ``lanes=`` switch and its errors; a controller without a lane
   form falls back with a reason; straight-line code only is rewritten.
 * On x86-64 the rhs lane loop is vectorized (packed-double instructions in its machine code).
@@ -45,34 +49,56 @@ def _lanes(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a.T)
 
 
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest difference relative to max(1, |b|) (NaN where both are NaN counts as equal)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    both = np.isnan(a) & np.isnan(b)
+    assert np.array_equal(np.isnan(a), np.isnan(b))
+    return float(np.max(np.where(both, 0.0, np.abs(a - b) / np.maximum(1.0, np.abs(b))), initial=0.0))
+
+
+def _with_vmath(dispatcher):
+    """The scalar kernel's Python source compiled with the lane kernels' sin/cos/tan."""
+    import types
+
+    import numba
+
+    from appell.simulate.jit import vmath
+
+    fn = dispatcher.py_func
+    glb = dict(fn.__globals__, sin=vmath.sin, cos=vmath.cos, tan=vmath.tan)
+    return numba.njit(error_model="numpy")(types.FunctionType(fn.__code__, glb, fn.__name__))
+
+
 @pytest.mark.parametrize("which", ["pd", "state_feedback"])
-def test_lane_functions_equal_scalar_kernels_bit_for_bit(unicycle, which):
+def test_lane_functions_against_scalar_kernels(unicycle, which):
     rng = np.random.default_rng(11)
     ctrl = PD().bind(unicycle) if which == "pd" else StateFeedback(rng.normal(size=(3, 14)), rng.normal(size=14))
     ctrl = ctrl.bind(unicycle)
     lanes = lane_module_of(unicycle, RK4(), ctrl)
     scalar = run_module_of(unicycle, RK4(), ctrl)
     g = ctrl.kernel().gains
+    same_trig = {name: _with_vmath(getattr(scalar, name)) for name in ("rhs", "control", "power_coeffs")}
     for _ in range(4):
         x, u, p = _random(unicycle, rng, LANES)
-        ref = np.empty((LANES, 14))
-        uref = np.empty((LANES, 3))
-        cref = np.empty((LANES, 3))
-        for i in range(LANES):
-            scalar.rhs(x[i], u[i], p[i], ref[i])
-            scalar.control(0.25, x[i], p[i], g, uref[i])
-            scalar.power_coeffs(x[i], p[i], cref[i])
         out, uo, co = np.empty((14, LANES)), np.empty((3, LANES)), np.empty((3, LANES))
         lanes.rhs_lanes(_lanes(x), _lanes(u), _lanes(p), out)
         lanes.control_lanes_checked(0.25, _lanes(x), _lanes(p), _lanes(np.tile(g, (LANES, 1))), uo)
         lanes.power_lanes(_lanes(x), _lanes(p), co)
-        assert np.isfinite(ref).all()
-        assert np.array_equal(out.T, ref)
-        assert np.array_equal(uo.T, uref)
-        assert np.array_equal(co.T, cref)
+        for fns, exact in ((same_trig, True), ({n: getattr(scalar, n) for n in same_trig}, False)):
+            ref, uref, cref = np.empty((LANES, 14)), np.empty((LANES, 3)), np.empty((LANES, 3))
+            for i in range(LANES):
+                fns["rhs"](x[i], u[i], p[i], ref[i])
+                fns["control"](0.25, x[i], p[i], g, uref[i])
+                fns["power_coeffs"](x[i], p[i], cref[i])
+            assert np.isfinite(ref).all()
+            if exact:  # the rewriting into lanes changes no operation
+                assert np.array_equal(out.T, ref) and np.array_equal(uo.T, uref) and np.array_equal(co.T, cref)
+            else:  # libm's sin/cos/tan against vmath's: an ulp or two, amplified by 1/cos at |angle| ~ 1.2
+                assert _rel(out.T, ref) < 1e-13 and _rel(uo.T, uref) < 1e-13 and _rel(co.T, cref) < 1e-13
 
 
-def test_lane_rhs_of_another_model_bit_for_bit():
+def test_lane_rhs_of_another_model():
     from appell.models.rolling_disc import RollingDisc
 
     disc = RollingDisc()
@@ -89,10 +115,14 @@ def test_lane_rhs_of_another_model_bit_for_bit():
         base.rhs_checked(x[i], u[i], p[i], ref[i])
     out = np.empty((disc.n_states, LANES))
     lanes.rhs_lanes(_lanes(x), _lanes(u), _lanes(p), out)
+    assert _rel(out.T, ref) < 1e-13
+    exact = _with_vmath(base.rhs)
+    for i in range(LANES):
+        exact(x[i], u[i], p[i], ref[i])
     assert np.array_equal(out.T, ref)
 
 
-def test_lane_batch_equals_per_run_batch_bit_for_bit(unicycle):
+def test_lane_batch_agrees_with_per_run_batch(unicycle):
     rng = np.random.default_rng(5)
     N = 3 * LANES + 5  # a partial last block
     X0 = np.array([unicycle.initial_state(5.0, *rng.uniform(-8, 8, 3) * DEG) for _ in range(N)])
@@ -108,12 +138,10 @@ def test_lane_batch_equals_per_run_batch_bit_for_bit(unicycle):
     assert counts["fell"] >= 4 and counts["finished"] >= N - 8, counts
     fell = lanes.status_code == 1
     assert np.all(lanes.t_end[fell] < 1.5) and np.all(lanes.t_end[~fell] == 1.5)
-    for name in (
-        "status_code", "t_end", "x_final", "u_final", "xdot_final", "peak_abs_x", "peak_abs_u",
-        "energy_abs", "energy_net", "n_steps", "n_fev", "n_rejected",
-    ):  # fmt: skip
-        a, b = getattr(lanes, name), getattr(per_run, name)
-        assert np.array_equal(a, b, equal_nan=True), name
+    for name in ("status_code", "t_end", "n_steps", "n_fev", "n_rejected"):
+        assert np.array_equal(getattr(lanes, name), getattr(per_run, name)), name
+    for name in ("x_final", "u_final", "xdot_final", "peak_abs_x", "peak_abs_u", "energy_abs", "energy_net"):
+        assert _rel(getattr(lanes, name), getattr(per_run, name)) < 1e-14, name
     assert lanes.meta["messages"] == per_run.meta["messages"]
 
 
@@ -126,7 +154,7 @@ def test_lane_batch_with_state_feedback_and_open_loop(unicycle):
         a = simulate_batch(unicycle, X0, 0.3, 1e-3, controller=ctrl)
         b = simulate_batch(unicycle, X0, 0.3, 1e-3, controller=ctrl, lanes=False)
         assert a.meta["kernel"] == "lanes"
-        assert np.array_equal(a.x_final, b.x_final) and np.array_equal(a.energy_net, b.energy_net)
+        assert _rel(a.x_final, b.x_final) < 1e-14 and _rel(a.energy_net, b.energy_net) < 1e-14
 
 
 def test_lane_switch_and_fallbacks(unicycle):
@@ -149,7 +177,7 @@ def test_lane_switch_and_fallbacks(unicycle):
     few = simulate_batch(unicycle, x0[:3], 0.1, 1e-3)  # below LANE_MIN_RUNS: one run at a time
     assert few.meta["kernel"] == "per-run" and "below 4" in few.meta["lanes_reason"]
     one = simulate_batch(unicycle, x0[:1], 0.1, 1e-3, lanes=True)  # forced: a block with 7 padding lanes
-    assert one.meta["kernel"] == "lanes" and np.array_equal(one.x_final, few.x_final[:1])
+    assert one.meta["kernel"] == "lanes" and _rel(one.x_final, few.x_final[:1]) < 1e-14
 
 
 def test_lane_function_rewrites_straight_line_code_only():

@@ -503,6 +503,7 @@ def lane_module(
                     f'{cls.__name__} (written by appell.simulate.jit.lanes; rewritten when stale)."""\n',
                     "# ruff: noqa\n",
                     jm._prelude(),
+                    "from appell.simulate.jit.vmath import sin, cos, tan  # arithmetic: they vectorize\n",
                     f"from {scalar.__name__} import rhs, control, power_coeffs, _fell, _finish, "
                     "N_STATES, N_SIGMA, N_INPUTS, N_PARAMS\n\n",
                     f"LANES = {LANES}\nN_WORK = {n_work}\nN_GAINS = {n_g}\n",

@@ -74,7 +74,6 @@ _run_keys: dict[tuple[str, str, str], str] = {}
 _PRELUDE = (
     "import numpy as np\n"
     "{namespace}"
-    "from appell.simulate.jit.vmath import sin, cos, tan  # vectorizable, the same in every kernel\n"
     "from numba import njit, prange\n\n"
     '_JIT = {{"cache": True, "error_model": "numpy", "nogil": True}}\n'
     '_JIT_PARALLEL = {{"cache": True, "error_model": "numpy", "nogil": True, "parallel": True}}\n'
