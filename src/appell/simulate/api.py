@@ -414,7 +414,8 @@ def simulate_batch(
     lanes : bool, optional
         Run on the lane kernels (:mod:`appell.simulate.jit.lanes`): blocks of
         ``LANES`` runs with every expression evaluated for the whole block in SIMD
-        registers, bit for bit the single-run kernel's results. ``None`` (default) uses them
+        registers; they agree with the per-run kernel to an ulp of the trigonometry
+        (~3e-15 relative after 20 s, the same statuses and step counts). ``None`` (default) uses them
         whenever they apply — at least :data:`LANE_MIN_RUNS` runs, a fixed-step solver with a
         lane kernel (``"rk4"``),
         ``save="final"``, a model rhs and controller with a lane form (PD, state feedback,

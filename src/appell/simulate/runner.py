@@ -4,7 +4,9 @@
 controller kernel (:func:`appell.simulate.jit.module.run_module`) and calls its
 ``solver_core`` for one run or its parallel ``solve_batch`` for many (one numba ``prange``
 iteration per run, dynamically scheduled); a single run is the batch's code path with
-``N = 1``, so the two agree bit for bit. :func:`run_reference` integrates the closed loop
+``N = 1``, so the two agree bit for bit. A final-state batch of a fixed-step solver with a
+lane kernel runs its ``solve_lanes`` instead (:mod:`appell.simulate.jit.lanes`: blocks of
+runs in SIMD registers, threads across blocks). :func:`run_reference` integrates the closed loop
 ``x' = f(x, k(t, x))`` (eq. 59, :func:`closed_loop_field`) with the solver's Python
 reference. Both return raw arrays; :mod:`appell.simulate.api` builds the results.
 """

@@ -16,16 +16,21 @@ model, solver and controller holds
 The lane functions are *derived* from the scalar kernels, not written twice:
 :func:`lane_function` rewrites a straight-line scalar kernel (``x[i]`` reads, ``_cN = ...``
 temporaries, ``out[i] = ...`` writes — what the LDL^T emitter and :func:`sympy_kernel` write)
-into loops over the lanes. LLVM vectorizes an arithmetic loop over contiguous lanes, but
-not one that calls ``sin``/``cos``/``tan``: numba maps them to libm, which has no vector
-variant here (no SVML). So every call is hoisted into its own temporary and the statements
-are scheduled into alternating segments — a scalar loop of libm calls, then a
-vectorizable loop of arithmetic and the LDL^T solve, and so on as the dependencies
-require; the values crossing a segment go through a workspace ``W`` of shape
-``(n_work, LANES)``. Each lane computes exactly the operations of the scalar kernel in the
-same order (no fast-math, no contraction), so the lane results are bit-for-bit those of
-the single-run kernel. Runs that fall, diverge or pad the last block are masked: their
-state is frozen, their lanes compute on and are ignored.
+into loops over the lanes of a flat *block buffer* ``S`` whose rows (state, inputs,
+parameters, gains, slopes, workspace) sit at compile-time offsets, so LLVM proves that
+they do not overlap and vectorizes without run-time alias checks. LLVM cannot vectorize a
+call into libm, so the lane modules take ``sin``, ``cos`` and ``tan`` from
+:mod:`appell.simulate.jit.vmath` (fdlibm's algorithms in branch-free arithmetic, <= 1-2
+ulp); other libm calls (``sqrt``, ``exp``, ...) are hoisted into scalar loops of their own,
+the statements scheduled into alternating segments with the values that cross them in
+workspace rows. Each lane computes the scalar kernel's operations in the same order (no
+fast-math, no contraction), so a lane function equals the scalar kernel compiled with the
+same trigonometry bit for bit, and the libm-based per-run kernels to an ulp of the
+trigonometry (a lane batch agrees with ``simulate_batch(lanes=False)`` to ~3e-15 relative
+after 20 s, with the same statuses and step counts). The per-run kernels keep libm: its
+scalar sin/cos are faster than the polynomials when nothing is vectorized. Runs that
+fall, diverge or pad the last block are masked: their state is frozen, their lanes compute
+on and are ignored.
 
 Why numba rather than generated C with ``#pragma omp simd``: numba is already the
 compiled backend of every solver (the lane module imports the scalar run module's
@@ -62,7 +67,7 @@ LANES = 8
 #: Calls hoisted out of the vectorized loops (libm functions without a vector variant).
 _CALLS = frozenset({"sqrt", "exp", "log", "arcsin", "arccos", "arctan", "arctan2", "sinh", "cosh", "tanh"})
 #: Calls kept inline: LLVM intrinsics, and the arithmetic sin / cos / tan of
-#: :mod:`appell.simulate.jit.vmath` that every generated module uses.
+#: :mod:`appell.simulate.jit.vmath` that the lane modules import.
 _INLINE_CALLS = frozenset({"abs", "min", "max", "sin", "cos", "tan"})
 
 #: Hand-written lane forms of scalar controller kernels that are not straight-line code

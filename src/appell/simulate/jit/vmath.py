@@ -8,14 +8,14 @@ for the unicycle) would dominate. These functions are the classic fdlibm algorit
 Cody–Waite reduction by pi/2 in three parts (``__ieee754_rem_pio2``'s medium case, done
 unconditionally) and the ``__kernel_sin`` / ``__kernel_cos`` minimax polynomials on
 ``[-pi/4, pi/4]`` — written without branches (quadrant by selects), so they inline and
-vectorize. They are accurate to about 1 ulp for ``|x| < 1e6`` (the error grows slowly
+vectorize. Against mpmath they are accurate to about 1 ulp for ``|x| < 1e6`` (the error grows slowly
 beyond: the reduction constants carry 33 + 33 + 33 bits of pi/2), ``tan`` = sin / cos of the
 same reduced argument to about 2 ulp; NaN and infinities give NaN.
 
-Every generated module (model, run and lane modules, :func:`appell.simulate.jit.module._prelude`)
-imports them in place of the ``math`` functions, so the per-run kernels and the lane
-kernels compute the same values bit for bit; against libm they differ by an ulp at most
-(tests compare the compiled rhs with the NumPy one to 1e-12).
+The lane modules import them in place of the ``math`` functions; the per-run kernels keep
+libm (faster in scalar code). The two differ by an ulp or two of these functions, which
+the tests bound (``tests/simulate/test_lanes.py``); a scalar kernel compiled with these
+functions equals its lane form bit for bit.
 """
 
 from __future__ import annotations

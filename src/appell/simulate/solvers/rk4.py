@@ -111,9 +111,10 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
 
 
 #: Lane kernel: :data:`~appell.simulate.jit.lanes.LANES` runs of the RK4 loop above at once.
-#: Each lane takes the scalar kernel's operations in the same order, so a lane run agrees
-#: bit for bit with ``solver_core``; runs that diverge, fall or pad the block are masked
-#: (their state frozen), and the block stops when no lane is active.
+#: Each lane takes the scalar kernel's operations in the same order (with the vectorizable
+#: trigonometry of :mod:`appell.simulate.jit.vmath`, an ulp from libm's), so a lane run
+#: agrees with ``solver_core`` to rounding; runs that diverge, fall or pad the block are
+#: masked (their state frozen), and the block stops when no lane is active.
 _LANE_KERNEL = '''
 @njit(**_JIT)
 def _deactivate(S, active, l):
