@@ -220,12 +220,25 @@ def _targets(result: dict[str, Any]) -> None:
     n_max = max(r["n_runs"] for r in rows)
     lane_big = next((r for r in rows if r["path"] == "lanes" and r["n_runs"] == n_max), None)
     per_big = next((r for r in rows if r["path"] == "per-run" and r["n_runs"] == n_max), None)
+    single = result["single_run_kernel"]["best_ns_per_step"]
+    for r in rows:
+        r["cpu_efficiency_vs_single_run"] = single / r["cpu_ns_per_step"]
     result["targets"] = {
         "ns_per_step_core_at_most_150": {
             "n_runs": n_max,
             "lanes": lane_big["ns_per_step_core"] if lane_big else None,
             "per_run": per_big["ns_per_step_core"] if per_big else None,
             "met": bool(lane_big and lane_big["ns_per_step_core"] <= 150),
+        },
+        "cpu_ns_per_step_at_most_150": {
+            "lanes": lane_big["cpu_ns_per_step"] if lane_big else None,
+            "per_run": per_big["cpu_ns_per_step"] if per_big else None,
+            "met": bool(lane_big and lane_big["cpu_ns_per_step"] <= 150),
+        },
+        "cpu_at_least_2x_single_run": {
+            "lanes": lane_big["cpu_efficiency_vs_single_run"] if lane_big else None,
+            "per_run": per_big["cpu_efficiency_vs_single_run"] if per_big else None,
+            "met": bool(lane_big and lane_big["cpu_efficiency_vs_single_run"] >= 2.0),
         },
         "at_least_2x_single_run_per_core": {
             "lanes": lane_big["efficiency_vs_single_run"] if lane_big else None,
@@ -288,8 +301,17 @@ def markdown(r: dict[str, Any]) -> str:
         f"{_f(t['at_least_2x_single_run_per_core']['lanes'], '.2f')}x | "
         f"{_f(t['at_least_2x_single_run_per_core']['per_run'], '.2f')}x | "
         f"{t['at_least_2x_single_run_per_core']['met']} |",
+        f"| CPU ns per step (process CPU time / steps; robust to a shared machine) (<= 150) | "
+        f"{_f(t['cpu_ns_per_step_at_most_150']['lanes'], '.0f')} | "
+        f"{_f(t['cpu_ns_per_step_at_most_150']['per_run'], '.0f')} | {t['cpu_ns_per_step_at_most_150']['met']} |",
+        f"| single-run kernel ns/step over CPU ns per step (>= 2x) | "
+        f"{_f(t['cpu_at_least_2x_single_run']['lanes'], '.2f')}x | "
+        f"{_f(t['cpu_at_least_2x_single_run']['per_run'], '.2f')}x | {t['cpu_at_least_2x_single_run']['met']} |",
         f"| peak RSS of the process (< 1 GB) | {_f(t['peak_rss_below_1GB']['lanes_mb'], '.0f')} MB | | "
         f"{t['peak_rss_below_1GB']['met']} |",
+        "",
+        "On a machine shared with other jobs the wall-clock rows count the time our threads "
+        "waited for a core; the CPU-time rows count only the time they ran.",
         "",
         "## Runs per second against batch size",
         "",
