@@ -410,7 +410,8 @@ def simulate_batch(
     threads : int, optional
         Number of threads (default: numba's, i.e. all cores).
     chunksize : int
-        Runs handed to a thread at a time (dynamic scheduling balances runs that fall early).
+        Runs handed to a thread at a time (dynamic scheduling balances runs that fall early);
+        on the lane kernels ``chunksize // LANES`` blocks (at least one).
     lanes : bool, optional
         Run on the lane kernels (:mod:`appell.simulate.jit.lanes`): blocks of
         ``LANES`` runs with every expression evaluated for the whole block in SIMD
