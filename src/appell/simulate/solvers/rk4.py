@@ -45,6 +45,7 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
         fstat[i] = 0.0
     control(0.0, x, p, g, u)
     fresh = True  # u holds control(t, x) at the current (t, x): the next stage 1 reuses it
+    until_save = save_every
     j = 0
     if store:
         j = _store(j, 0.0, x, u, T, X, U)
@@ -91,11 +92,14 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
             fresh = True
             _update_metrics(x, u, p, c, peak, dt, pw, fstat)
         fell = _fell(x, fall_idx, fall)
-        if store and (fell or k % save_every == 0 or k == n_steps):
+        until_save -= 1  # a countdown, not k % save_every: no integer division per step
+        if store and (fell or until_save == 0 or k == n_steps):
             if not fresh:
                 control(t_new, x, p, g, u)
                 fresh = True
             j = _store(j, t_new, x, u, T, X, U)
+        if until_save == 0:
+            until_save = save_every
         if fell:
             status = 1
             break
