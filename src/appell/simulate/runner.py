@@ -4,7 +4,9 @@
 controller kernel (:func:`appell.simulate.jit.module.run_module`) and calls its
 ``solver_core`` for one run or its parallel ``solve_batch`` for many (one numba ``prange``
 iteration per run, dynamically scheduled); a single run is the batch's code path with
-``N = 1``, so the two agree bit for bit. :func:`run_reference` integrates the closed loop
+``N = 1``, so the two agree bit for bit. A final-state batch of a fixed-step solver with a
+lane kernel runs its ``solve_lanes`` instead (:mod:`appell.simulate.jit.lanes`: blocks of
+runs in SIMD registers, threads across blocks). :func:`run_reference` integrates the closed loop
 ``x' = f(x, k(t, x))`` (eq. 59, :func:`closed_loop_field`) with the solver's Python
 reference. Both return raw arrays; :mod:`appell.simulate.api` builds the results.
 """
@@ -34,10 +36,17 @@ __all__ = [
     "closed_loop_field",
     "compiled_reason",
     "interruptible",
+    "lane_module_of",
+    "lane_reason_of",
     "run_compiled",
     "run_module_of",
     "run_reference",
 ]
+
+
+#: Fixed steps up to which a single run calls its kernel directly instead of in a worker
+#: thread (:func:`interruptible`): at most ~0.1 s before Ctrl-C is seen.
+SHORT_RUN_STEPS = 200_000
 
 
 def closed_loop_field(
@@ -80,6 +89,35 @@ def run_module_of(model: Model, solver: Solver, controller: Controller) -> Modul
     return run_module(model, solver.kernel(), type(solver).__name__, kernel.source, kernel.tag)
 
 
+def lane_reason_of(model: Model, solver: Solver, controller: Controller, save: SaveAt) -> str | None:
+    """``None`` when a batch of this case can run on the lane kernels, else why not (one line).
+
+    The lane kernels (:mod:`appell.simulate.jit.lanes`) run fixed-step solvers that declare
+    one (:attr:`Solver.lane_kernel_source`, RK4), final states only (``save="final"``), a
+    straight-line model rhs and a controller kernel with a lane form.
+    """
+    from appell.simulate.jit.lanes import lane_reason
+
+    if save.store:
+        return "the lane kernels keep final states only (save='final')"
+    if solver.adaptive or not solver.lane_kernel_source:
+        return f"{type(solver).__name__} has no lane kernel"
+    kernel = controller.kernel()
+    if kernel is None:
+        return f"controller {controller.describe()} has no compiled form"
+    return lane_reason(model, solver.lane_kernel_source, kernel.source)
+
+
+def lane_module_of(model: Model, solver: Solver, controller: Controller) -> ModuleType:
+    """The lane module (:func:`appell.simulate.jit.lanes.lane_module`) of a batch case."""
+    from appell.simulate.jit.lanes import lane_module
+
+    kernel = controller.kernel()
+    if kernel is None:  # pragma: no cover - callers check lane_reason_of first
+        raise InvalidInputError(f"controller {controller.describe()} has no compiled form.")
+    return lane_module(model, solver, type(solver).__name__, kernel.source, kernel.tag, len(kernel.gains))
+
+
 @dataclass
 class RunArrays:
     """What the kernels write, one row per run (``T, X, U`` hold one row when not stored)."""
@@ -113,6 +151,7 @@ def run_compiled(
     threads: int | None = None,
     chunksize: int = 4,
     fill: float | None = None,
+    lanes: bool = False,
 ) -> RunArrays:
     """Run ``N = max(rows of X0, P, G)`` runs with the compiled kernels.
 
@@ -130,9 +169,14 @@ def run_compiled(
         Threads (numba's by default) and runs per scheduling chunk of a batch.
     fill : float, optional
         Initial value of the saved arrays (NaN for batches; uninitialised otherwise).
+    lanes : bool
+        Run the solver's lane kernel over blocks of runs (checked by :func:`lane_reason_of`;
+        ``chunksize`` then counts blocks), else ``solve_batch`` / ``solver_core``.
     """
     from appell.simulate.jit.module import call
 
+    if lanes:
+        return _run_lanes(model, solver, controller, event, t_final, dt, X0, P, G, metrics, threads, chunksize)
     mod = run_module_of(model, solver, controller)
     n, m = model.n_states, model.n_inputs
     N = max(X0.shape[0], P.shape[0], G.shape[0])
@@ -168,9 +212,63 @@ def run_compiled(
                 call(mod, "solve_batch", X0, P, G, *scalars, T, XS, US, NS, XF, UF, XDF, IST, FST, PEAK, bool(metrics))
 
     started = time.perf_counter()
-    interruptible(work)
+    # a short run (under ~0.1 s) is not worth a worker thread for Ctrl-C (its start and join
+    # cost 0.1-0.2 ms, a few per cent of a 20 s run at dt = 1e-3)
+    short = N == 1 and not solver.adaptive and t_final / dt <= SHORT_RUN_STEPS
+    if short:
+        work()
+    else:
+        interruptible(work)
     wall = time.perf_counter() - started
     return RunArrays(T, XS, US, NS, XF, UF, XDF, IST, FST, PEAK, wall)
+
+
+def _run_lanes(
+    model: Model,
+    solver: Solver,
+    controller: Controller,
+    event: FallEvent,
+    t_final: float,
+    dt: float,
+    X0: np.ndarray,
+    P: np.ndarray,
+    G: np.ndarray,
+    metrics: bool,
+    threads: int | None,
+    chunksize: int,
+) -> RunArrays:
+    """A final-state batch on the lane kernels (blocks of ``LANES`` runs, threads across blocks)."""
+    from appell.simulate.jit.lanes import LANES
+    from appell.simulate.jit.module import call
+    from appell.simulate.saving import fixed_steps
+
+    mod = lane_module_of(model, solver, controller)
+    n, m = model.n_states, model.n_inputs
+    N = max(X0.shape[0], P.shape[0], G.shape[0])
+    XF, UF, XDF = np.empty((N, n)), np.empty((N, m)), np.empty((N, n))
+    IST = np.zeros((N, 5), dtype=np.int64)
+    FST = np.zeros((N, 4))
+    PEAK = np.zeros((N, n + m))
+    n_steps = fixed_steps(t_final, dt)
+
+    def work() -> None:
+        import numba
+
+        if N <= LANES:  # one block: no thread pool (its launch costs more than a short block)
+            call(mod, "_lane_block", X0, P, G, 0, float(dt), n_steps, event.indices, float(event.limit),
+                 bool(metrics), XF, UF, XDF, IST, FST, PEAK)  # fmt: skip
+            return
+        if threads is not None:
+            numba.set_num_threads(int(threads))
+        with numba.parallel_chunksize(chunksize):
+            call(mod, "solve_lanes", X0, P, G, float(dt), n_steps, event.indices, float(event.limit),
+                 XF, UF, XDF, IST, FST, PEAK, bool(metrics))  # fmt: skip
+
+    started = time.perf_counter()
+    interruptible(work)
+    wall = time.perf_counter() - started
+    T, XS, US = np.empty((1, 1)), np.empty((1, 1, n)), np.empty((1, 1, m))
+    return RunArrays(T, XS, US, np.zeros(N, dtype=np.int64), XF, UF, XDF, IST, FST, PEAK, wall)
 
 
 def interruptible(work: Callable[[], None]) -> None:

@@ -59,7 +59,7 @@ __all__ = [
 
 VectorField = Callable[[float, np.ndarray], np.ndarray]
 
-#: ``field`` (the closed loop ``x' = f(x, k(t, x))`` of eq. 59), ``_finish`` and ``_save``.
+#: ``field`` (the closed loop ``x' = f(x, k(t, x))`` of eq. 59), ``_finish``, ``_save`` and ``_store``.
 FIELD_KERNELS = '''
 
 @njit(**_JIT)
@@ -80,6 +80,17 @@ def _finish(t, x, p, g, xf, uf, xdf):
 def _save(j, t, x, p, g, u, T, X, U):
     """Save sample j (time, state and the input k(t, x)); returns j + 1."""
     control(t, x, p, g, u)
+    T[j] = t
+    for i in range(N_STATES):
+        X[j, i] = x[i]
+    for i in range(N_INPUTS):
+        U[j, i] = u[i]
+    return j + 1
+
+
+@njit(**_JIT)
+def _store(j, t, x, u, T, X, U):
+    """Save sample j with the input u already evaluated at (t, x); returns j + 1."""
     T[j] = t
     for i in range(N_STATES):
         X[j, i] = x[i]
@@ -162,6 +173,9 @@ class Solver:
     reference: ClassVar[str] = "python"
     #: Numba source defining ``solver_core`` (see the module docstring).
     kernel_source: ClassVar[str] = ""
+    #: Numba source of ``solve_lanes`` over blocks of runs (see :mod:`appell.simulate.jit.lanes`);
+    #: empty when the solver has no lane kernel (batches then run ``solve_batch``).
+    lane_kernel_source: ClassVar[str] = ""
 
     def __post_init__(self) -> None:
         if self.backend not in self.backends:
@@ -185,6 +199,15 @@ class Solver:
         from appell.simulate.saving import fixed_steps
 
         return np.array([float(fixed_steps(t_final, dt))])
+
+    @staticmethod
+    def lane_rows(n: int, m: int) -> tuple[tuple[str, int], ...]:
+        """Rows ``(name, count)`` the lane kernel keeps in the block buffer beyond the shared ones.
+
+        ``n`` states, ``m`` inputs; the lane kernel reads them as ``S[O_<name> + ...]``
+        (see :mod:`appell.simulate.jit.lanes`).
+        """
+        return ()
 
     # ------------------------------------------------------------------ reference
     @staticmethod

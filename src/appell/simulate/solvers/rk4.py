@@ -44,16 +44,20 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
     for i in range(fstat.shape[0]):
         fstat[i] = 0.0
     control(0.0, x, p, g, u)
+    fresh = True  # u holds control(t, x) at the current (t, x): the next stage 1 reuses it
+    until_save = save_every
     j = 0
     if store:
-        j = _save(j, 0.0, x, p, g, u, T, X, U)
+        j = _store(j, 0.0, x, u, T, X, U)
     if metrics:
         for i in range(peak.shape[0]):
             peak[i] = 0.0
         _update_metrics(x, u, p, c, peak, 0.0, pw, fstat)
     for k in range(1, n_steps + 1):
         t_prev = (k - 1) * dt
-        control(t_prev, x, p, g, u)
+        if not fresh:
+            control(t_prev, x, p, g, u)
+        fresh = False
         rhs(x, u, p, k1)
         for i in range(n):
             tmp[i] = x[i] + h2 * k1[i]
@@ -85,10 +89,17 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
         t_end = t_new
         if metrics:
             control(t_new, x, p, g, u)
+            fresh = True
             _update_metrics(x, u, p, c, peak, dt, pw, fstat)
         fell = _fell(x, fall_idx, fall)
-        if store and (fell or k % save_every == 0 or k == n_steps):
-            j = _save(j, t_new, x, p, g, u, T, X, U)
+        until_save -= 1  # a countdown, not k % save_every: no integer division per step
+        if store and (fell or until_save == 0 or k == n_steps):
+            if not fresh:
+                control(t_new, x, p, g, u)
+                fresh = True
+            j = _store(j, t_new, x, u, T, X, U)
+        if until_save == 0:
+            until_save = save_every
         if fell:
             status = 1
             break
@@ -100,6 +111,183 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
     istat[4] = 0
     fstat[0] = t_end
     return j
+'''
+
+
+#: Lane kernel: :data:`~appell.simulate.jit.lanes.LANES` runs of the RK4 loop above at once.
+#: Each lane takes the scalar kernel's operations in the same order (with the vectorizable
+#: trigonometry of :mod:`appell.simulate.jit.vmath`, an ulp from libm's), so a lane run
+#: agrees with ``solver_core`` to rounding; runs that diverge, fall or pad the block are
+#: masked (their state frozen), and the block stops when no lane is active.
+_LANE_KERNEL = '''
+@njit(**_JIT)
+def _deactivate(S, active, l):
+    """Mask lane l out: its state is frozen and its peaks no longer change."""
+    active[l] = False
+    for i in range(N_STATES + N_INPUTS):
+        S[O_MK + i * LANES + l] = 0.0
+
+
+@njit(**_JIT)
+def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, XF, UF, XDF, IST, FST, PEAK):
+    n = N_STATES
+    m = N_INPUTS
+    L = LANES
+    nL = N_STATES * LANES
+    N = XF.shape[0]
+    nl = min(L, N - start)
+    S = np.zeros(N_ROWS * L)
+    pw = np.zeros((2, L))
+    en = np.zeros((2, L))
+    active = np.zeros(L, dtype=np.bool_)
+    status = np.zeros(L, dtype=np.int64)
+    done = np.zeros(L, dtype=np.int64)
+    t_end = np.zeros(L)
+    for l in range(L):
+        r = start + l if l < nl else start  # padding lanes repeat the block's first run
+        ix = r if X0.shape[0] > 1 else 0
+        ip = r if P.shape[0] > 1 else 0
+        ig = r if G.shape[0] > 1 else 0
+        for i in range(n):
+            S[O_X + i * L + l] = X0[ix, i]
+        for i in range(N_PARAMS):
+            S[O_P + i * L + l] = P[ip, i]
+        for i in range(N_GAINS):
+            S[O_G + i * L + l] = G[ig, i]
+        active[l] = True
+        for i in range(n + m):
+            S[O_MK + i * L + l] = 1.0
+        if l >= nl:
+            _deactivate(S, active, l)
+    h2 = dt / 2
+    h6 = dt / 6
+    n_active = nl
+    fresh = False  # U holds control(t, x) at the current state (XS = X): stage 1 reuses it
+    if metrics:
+        _metrics_lanes(S, 0.0, 0.0, pw, en, active)
+        fresh = True
+    for k in range(1, n_steps + 1):
+        t_prev = (k - 1) * dt
+        if not fresh:
+            for j in range(nL):
+                S[O_XS + j] = S[O_X + j]
+            control_lanes(t_prev, S)
+        fresh = False
+        rhs_lanes_s(S)
+        for j in range(nL):
+            v = S[O_K + j]
+            S[O_K1 + j] = v
+            S[O_XS + j] = S[O_X + j] + h2 * v
+        control_lanes(t_prev + h2, S)
+        rhs_lanes_s(S)
+        for j in range(nL):
+            v = S[O_K + j]
+            S[O_K2 + j] = v
+            S[O_XS + j] = S[O_X + j] + h2 * v
+        control_lanes(t_prev + h2, S)
+        rhs_lanes_s(S)
+        for j in range(nL):
+            v = S[O_K + j]
+            S[O_K3 + j] = v
+            S[O_XS + j] = S[O_X + j] + dt * v
+        control_lanes(t_prev + dt, S)
+        rhs_lanes_s(S)
+        n_bad = 0
+        for j in range(nL):
+            v = S[O_X + j] + h6 * (S[O_K1 + j] + 2 * S[O_K2 + j] + 2 * S[O_K3 + j] + S[O_K + j])
+            S[O_XN + j] = v
+            n_bad += (v - v) != 0.0  # NaN or infinity
+        t_new = k * dt
+        if n_bad > 0:  # which lanes (the scalar kernel's test: the sum of v - v is not 0)
+            for l in range(L):
+                acc = 0.0
+                for i in range(n):
+                    v = S[O_XN + i * L + l]
+                    acc += v - v
+                if active[l] and not (acc == 0.0):
+                    status[l] = 2
+                    _deactivate(S, active, l)
+                    n_active -= 1
+        for j in range(nL):
+            S[O_X + j] = S[O_XN + j] if S[O_MK + j] != 0.0 else S[O_X + j]
+        for l in range(L):
+            if active[l]:
+                done[l] = k
+                t_end[l] = t_new
+        if metrics:
+            _metrics_lanes(S, t_new, dt, pw, en, active)
+            fresh = True
+        for l in range(L):
+            if active[l]:
+                for ii in range(fall_idx.shape[0]):
+                    if abs(S[O_X + fall_idx[ii] * L + l]) >= fall:
+                        status[l] = 1
+                        _deactivate(S, active, l)
+                        n_active -= 1
+                        break
+        if n_active == 0:
+            break
+    xl = np.empty(n)
+    for l in range(nl):
+        r = start + l
+        ip = r if P.shape[0] > 1 else 0
+        ig = r if G.shape[0] > 1 else 0
+        for i in range(n):
+            xl[i] = S[O_X + i * L + l]
+        _finish(t_end[l], xl, P[ip], G[ig], XF[r], UF[r], XDF[r])
+        IST[r, 0] = status[l]
+        IST[r, 1] = done[l]
+        IST[r, 2] = 0
+        IST[r, 3] = 4 * (done[l] + (1 if status[l] == 2 else 0))
+        IST[r, 4] = 0
+        FST[r, 0] = t_end[l]
+        FST[r, 1] = en[0, l]
+        FST[r, 2] = en[1, l]
+        FST[r, 3] = 0.0
+        for i in range(n + m):
+            PEAK[r, i] = S[O_PK + i * L + l]
+
+
+@njit(**_JIT)
+def _metrics_lanes(S, t, dt, pw, en, active):
+    """Per active lane: peaks of |x|, |u(t, x)| and the trapezoidal input work (as _update_metrics).
+
+    Leaves XS = X and U = control(t, X) for the next step's first stage.
+    """
+    L = LANES
+    nL = N_STATES * LANES
+    for j in range(nL):
+        S[O_XS + j] = S[O_X + j]
+    control_lanes(t, S)
+    for j in range(nL):
+        v = abs(S[O_X + j])
+        S[O_PK + j] = v if (S[O_MK + j] != 0.0) & (v > S[O_PK + j]) else S[O_PK + j]
+    for j in range(N_INPUTS * LANES):
+        v = abs(S[O_U + j])
+        S[O_PK + nL + j] = v if (S[O_MK + nL + j] != 0.0) & (v > S[O_PK + nL + j]) else S[O_PK + nL + j]
+    power_lanes_s(S)
+    for l in range(L):
+        pa = 0.0
+        pn = 0.0
+        for i in range(N_INPUTS):
+            w = S[O_U + i * L + l] * S[O_C + i * L + l]
+            pa += abs(w)
+            pn += w
+        if active[l]:
+            if dt > 0.0:
+                en[0, l] += 0.5 * dt * (pw[0, l] + pa)
+                en[1, l] += 0.5 * dt * (pw[1, l] + pn)
+            pw[0, l] = pa
+            pw[1, l] = pn
+
+
+@njit(**_JIT_PARALLEL)
+def solve_lanes(X0, P, G, dt, n_steps, fall_idx, fall, XF, UF, XDF, IST, FST, PEAK, metrics):
+    """Blocks of LANES runs in parallel (rows of X0, P, G broadcast when they have one)."""
+    n_blocks = (XF.shape[0] + LANES - 1) // LANES
+    for b in prange(n_blocks):
+        _lane_block(X0, P, G, np.int64(b) * LANES, dt, n_steps, fall_idx, fall, metrics, XF, UF, XDF, IST,
+                    FST, PEAK)
 '''
 
 
@@ -122,9 +310,15 @@ class RK4(Solver):
     adaptive: ClassVar[bool] = False
     reference: ClassVar[str] = "python"
     kernel_source: ClassVar[str] = _KERNEL
+    lane_kernel_source: ClassVar[str] = _LANE_KERNEL
     #: Butcher tableau.
     c: ClassVar[tuple[float, ...]] = (0.0, 0.5, 0.5, 1.0)
     b: ClassVar[tuple[float, ...]] = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
+
+    @staticmethod
+    def lane_rows(n: int, m: int) -> tuple[tuple[str, int], ...]:
+        """Block-buffer rows of the lane kernel (state, slopes, new state, lane mask, peaks)."""
+        return (("X", n), ("K1", n), ("K2", n), ("K3", n), ("XN", n), ("MK", n + m), ("PK", n + m))
 
     @staticmethod
     def step(f: VectorField, t: float, x: np.ndarray, dt: float) -> np.ndarray:
