@@ -4,9 +4,12 @@
   :class:`appell.control.PathFollower` (RK4, dt = 1e-3, warm: compiled and designed
   beforehand), beside one 20 s run of the PD law (72) from Table 3 set 2 (target: the path
   follower costs no more than 1.5x the PD run; reported, not asserted); best of ``--repeat``;
-* the same run with the brute-force window projection (``projection="window"``, the
-  reference the O(1) projection reproduces) and the cost per control call above the PD
-  law's (the solver calls the law five times a step: four RK4 stages and the saved sample);
+* the same run with the law evaluated at every RK4 stage (``hold_input=False``, a
+  continuous-time law; the default holds its input over each 1 ms step, as a digital
+  controller at 1 kHz does, and is called once a step), and with the brute-force window
+  projection (``projection="window"``, the reference the O(1) projection reproduces); the
+  cost per control call above the PD law's (the continuous law is called four times a
+  step: the first stage reuses the saved sample's input);
 * ``--sweep N``: a lane-change sweep of about N runs over (speed, torque limit, offset) on a
   local Dask cluster (:func:`appell.maneuver.studies.lane_change_sweep`), wall time and
   success fraction.
@@ -82,18 +85,22 @@ def main() -> None:
     pd = PD().bind(model)
     ref = PathFollower(rt.path, rt.speed, torque_limit=5.0, flywheel_rate_limit=300.0, projection="window")
     ref = ref.bind(model)
+    cont = PathFollower(rt.path, rt.speed, torque_limit=5.0, flywheel_rate_limit=300.0, hold_input=False)
+    cont = cont.bind(model)
     sol = simulate(model, x_path, 20.0, 1e-3, controller=ctrl)  # warm-up (compile)
     sol_ref = simulate(model, x_path, 20.0, 1e-3, controller=ref)
+    sol_cont = simulate(model, x_path, 20.0, 1e-3, controller=cont)
     simulate(model, x_pd, 20.0, 1e-3, controller=pd)
     runs = {
         "path": lambda: simulate(model, x_path, 20.0, 1e-3, controller=ctrl),
+        "continuous": lambda: simulate(model, x_path, 20.0, 1e-3, controller=cont),
         "window": lambda: simulate(model, x_path, 20.0, 1e-3, controller=ref),
         "pd": lambda: simulate(model, x_pd, 20.0, 1e-3, controller=pd),
     }
     wall = {k: _best(f, args.repeat) for k, f in runs.items()}
     cpu = {k: _best_cpu(f, args.repeat) for k, f in runs.items()}
     t_path, t_pd = wall["path"], wall["pd"]
-    calls = 5 * 20000  # four RK4 stages and the saved sample per step
+    calls = 4 * 20000  # the continuous law: four RK4 stages a step
     result = {
         "machine": platform.platform(),
         "python": sys.version.split()[0],
@@ -108,7 +115,11 @@ def main() -> None:
         "window_ratio": wall["window"] / t_pd,
         "cpu_s": cpu,
         "cpu_ratio": cpu["path"] / cpu["pd"],
-        "extra_ns_per_call": 1e9 * (t_path - t_pd) / calls,
+        "continuous_20s_run_s": wall["continuous"],
+        "continuous_ratio": wall["continuous"] / t_pd,
+        "continuous_status": sol_cont.status,
+        "held_minus_continuous_max_abs": float(np.max(np.abs(sol.x[:, :3] - sol_cont.x[:, :3]))),
+        "extra_ns_per_call": 1e9 * (wall["continuous"] - t_pd) / calls,
         "fast_equals_window_run": bool(np.max(np.abs(sol.x - sol_ref.x)) <= 1e-9),
     }
     print(f"design (trims, LQR tables): {design:.2f} s")
@@ -118,7 +129,8 @@ def main() -> None:
     )
     print(
         f"brute-force window projection: {wall['window'] * 1e3:.1f} ms (ratio {wall['window'] / t_pd:.2f}); "
-        f"path follower above PD: {result['extra_ns_per_call']:.0f} ns per control call"
+        f"continuous law: {wall['continuous'] * 1e3:.1f} ms (ratio {wall['continuous'] / t_pd:.2f}), "
+        f"{result['extra_ns_per_call']:.0f} ns per control call above PD"
     )
     if args.sweep:
         from appell.maneuver.studies import lane_change_sweep
@@ -135,13 +147,13 @@ def main() -> None:
                 t_start = time.perf_counter() - t
                 t = time.perf_counter()
                 df = lane_change_sweep(tmp, speeds, limits, offsets, scheduler=cluster.scheduler_address)
-                wall = time.perf_counter() - t
+                sweep_wall = time.perf_counter() - t
                 out_fig = ROOT / "benchmarks" / "results" / "lane_change_sweep.png"
                 (Path(tmp) / "lane_change.png").replace(out_fig)
         result["sweep"] = {
             "commit": result["commit"],
             "runs": len(df),
-            "wall_s": wall,
+            "wall_s": sweep_wall,
             "cluster_start_s": t_start,
             "success_fraction": float(df["success"].mean()),
             "status": {str(k): int(v) for k, v in df["status"].value_counts().items()},
@@ -150,7 +162,7 @@ def main() -> None:
             "offsets": offsets.tolist(),
         }
         print(
-            f"sweep: {len(df)} runs in {wall:.1f} s (cluster start {t_start:.1f} s), "
+            f"sweep: {len(df)} runs in {sweep_wall:.1f} s (cluster start {t_start:.1f} s), "
             f"success {100 * df['success'].mean():.1f} %"
         )
     out = ROOT / "benchmarks" / "results" / "pathfollow.json"
@@ -167,7 +179,13 @@ def main() -> None:
         "| 20 s run (RK4, dt = 1e-3) | wall (ms) | CPU (ms) | / PD (wall) | / PD (CPU) |",
         "|---|---|---|---|---|",
     ]
-    for key, label in (("pd", "PD law (72)"), ("path", "PathFollower"), ("window", "PathFollower, window search")):
+    labels = (
+        ("pd", "PD law (72)"),
+        ("path", "PathFollower (input held over each step, 1 kHz)"),
+        ("continuous", "PathFollower, hold_input=False (law at every stage)"),
+        ("window", "PathFollower, window search"),
+    )
+    for key, label in labels:
         md.append(
             f"| {label} | {wall[key] * 1e3:.1f} | {cpu[key] * 1e3:.1f} | {wall[key] / t_pd:.2f} | "
             f"{cpu[key] / cpu['pd']:.2f} |"

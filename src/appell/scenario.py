@@ -168,6 +168,9 @@ class ControllerSection(_Strict):
     preview: float | None = Field(None, ge=0, description="path follower: curvature preview time (s)")
     speed_gain: float | None = Field(None, ge=0, description="path follower: along-track gain (1/s)")
     input_weight: float | None = Field(None, gt=0, description="path follower: LQR input weight")
+    hold_input: bool | None = Field(
+        None, description="path follower: hold the input over each RK4 step (1/dt sampling; default true)"
+    )
 
     @field_validator("gains")
     @classmethod
@@ -384,7 +387,12 @@ class Scenario(_Strict):
             c = self.controller
             options: dict[str, Any] = {
                 k: v
-                for k, v in (("preview", c.preview), ("speed_gain", c.speed_gain), ("input_weight", c.input_weight))
+                for k, v in (
+                    ("preview", c.preview),
+                    ("speed_gain", c.speed_gain),
+                    ("input_weight", c.input_weight),
+                    ("hold_input", c.hold_input),
+                )
                 if v is not None
             }
             return PathFollower(path, speed, **limits, **options).bind(model)

@@ -37,7 +37,16 @@ from appell.errors import InvalidInputError
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
-__all__ = ["PYTHON_NOTE", "Controller", "ControllerKernel", "OpenLoop", "PythonLaw", "as_controller", "check_gain"]
+__all__ = [
+    "HOLD_INPUT_SOURCE",
+    "PYTHON_NOTE",
+    "Controller",
+    "ControllerKernel",
+    "OpenLoop",
+    "PythonLaw",
+    "as_controller",
+    "check_gain",
+]
 
 #: Why a plain Python law is not compiled, and what it costs.
 PYTHON_NOTE = (
@@ -50,6 +59,11 @@ PYTHON_NOTE = (
 def check_gain(name: str, value: Any) -> float:
     """A gain as a finite float, else an error naming it (the one check of every gain)."""
     return finite(f"gain {name}", value)
+
+
+#: First line of a controller kernel that holds its input over each fixed step (the run
+#: module defines ``HOLD_INPUT = False`` before the controller's source).
+HOLD_INPUT_SOURCE = "HOLD_INPUT = True  # zero-order hold: the solver calls control once per step\n"
 
 
 @dataclass(frozen=True)
@@ -76,6 +90,9 @@ class Controller:
     """Base class of the feedback laws ``u = k(t, x)`` (eq. 58)."""
 
     name: str = "controller"
+    #: Sampled-data control: the input is computed at the start of each fixed step and held
+    #: over it (a zero-order hold); the compiled RK4 and its reference skip the stage calls.
+    hold_input: bool = False
     #: Names of the run-time gains (the entries of the kernel's ``g`` a batch may vary).
     gain_names: tuple[str, ...] = ()
 

@@ -97,6 +97,8 @@ class NoSlipDesign(Controller):
         if not isinstance(inner, Controller):
             raise InvalidInputError(f"inner={inner!r} is not an appell Controller; bind one to the no-slip model.")
         self.inner = inner
+        # a held input (zero-order hold) stays held: the kernel is the inner one
+        self.hold_input = bool(getattr(inner, "hold_input", False))
         self.state_names = tuple(state_names)
         self.n_shared = len(self.state_names)
         self.target: Model | None = None

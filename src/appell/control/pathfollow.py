@@ -81,7 +81,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from appell.control.base import Controller, ControllerKernel
+from appell.control.base import HOLD_INPUT_SOURCE, Controller, ControllerKernel
 from appell.control.limits import PyJit, limits_arrays, motor_rates_source
 from appell.errors import InvalidInputError
 
@@ -450,6 +450,13 @@ class PathFollower(Controller):
         Nearest-point search: the O(1) segment steps with the window search as a fallback
         (the default), or the brute-force search of the window on every call (the reference;
         same results, several times slower).
+    hold_input : bool
+        Sampled-data control (the default): the law is evaluated once per RK4 step, at its
+        start, and its input held over the step (a zero-order hold at the solver's step, as
+        a digital controller running at 1/dt, 1 kHz at dt = 1e-3). The law is then called
+        once per step instead of once per stage (about a third of the cost of a run).
+        ``False`` evaluates it at every stage (a continuous-time law); needed for the
+        adaptive solvers, which have no fixed sample instants.
     """
 
     name = "PathFollower"
@@ -471,6 +478,7 @@ class PathFollower(Controller):
         preview: float = 0.3,
         max_speed_correction: float = 0.3,
         projection: str = "fast",
+        hold_input: bool = True,
     ) -> None:
         if projection not in _PROJECTIONS:
             raise InvalidInputError(
@@ -478,6 +486,7 @@ class PathFollower(Controller):
                 "use 'fast' (the default) or 'window' (the brute-force reference)."
             )
         self.projection = projection
+        self.hold_input = bool(hold_input)
         self.path = path
         self.speed = speed
         self.torque_limit = torque_limit
@@ -517,6 +526,7 @@ class PathFollower(Controller):
             preview=self.preview,
             max_speed_correction=self.max_speed_correction,
             projection=self.projection,
+            hold_input=self.hold_input,
         )
         out._design(model)
         return out
@@ -790,7 +800,9 @@ class PathFollower(Controller):
     def kernel(self) -> ControllerKernel:
         """The compiled form, which the solvers inline (:class:`ControllerKernel`)."""
         g, src = self._bound()
-        return ControllerKernel(src, g, "path")
+        if self.hold_input:
+            src = HOLD_INPUT_SOURCE + src
+        return ControllerKernel(src, g, "path-held" if self.hold_input else "path")
 
     def describe(self) -> str:
         """One-line description."""

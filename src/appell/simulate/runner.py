@@ -313,9 +313,19 @@ def run_reference(
     """One run with the solver's Python reference: ``(t, x, u, status, message, wall)``."""
     rhs = model._rhs_unchecked
     law = controller.law
+    calls = [0]
+    held: list[np.ndarray] = []
+    hold = bool(getattr(controller, "hold_input", False))
 
     def field(t: float, x: np.ndarray) -> np.ndarray:
-        return rhs(x, law(t, x))
+        if not hold:
+            return rhs(x, law(t, x))
+        # RK4 calls the field four times a step, the first at the step's start (prepare
+        # admits held inputs only with RK4): that call's input is held over the step
+        if calls[0] % 4 == 0:
+            held[:] = [np.asarray(law(t, x), dtype=float)]
+        calls[0] += 1
+        return rhs(x, held[0])
 
     started = time.perf_counter()
     t, x, status, message = solver.reference_run(field, x0, t_final, dt, save, event)

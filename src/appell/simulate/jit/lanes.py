@@ -141,8 +141,9 @@ class _Lanes(ast.NodeTransformer):
 
     def visit_Subscript(self, node: ast.Subscript) -> ast.AST:
         if isinstance(node.value, ast.Name) and node.value.id in self.rows:
-            assert isinstance(node.slice, ast.Constant)
-            new = ast.parse(_slot(self.rows[node.value.id], int(node.slice.value)), mode="eval").body
+            assert isinstance(node.slice, ast.Constant) and isinstance(node.slice.value, int)
+            tree = ast.parse(_slot(self.rows[node.value.id], node.slice.value), mode="eval")
+            new = tree.body
             new.ctx = node.ctx  # type: ignore[attr-defined]
             return new
         return self.generic_visit(node)

@@ -21,12 +21,13 @@ functions equals its lane form bit for bit.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from numba import njit
 
 __all__ = ["cos", "sin", "tan"]
 
-_JIT = {"cache": True, "error_model": "numpy", "nogil": True, "inline": "always"}
+_JIT: dict[str, Any] = {"cache": True, "error_model": "numpy", "nogil": True, "inline": "always"}
 
 _INVPIO2 = 6.36619772367581382433e-01  # 2 / pi
 _PIO2_1 = 1.57079632673412561417e00  # first 33 bits of pi/2

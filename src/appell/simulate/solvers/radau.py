@@ -641,4 +641,3 @@ class Radau(AdaptiveSolver):
     def kernel(self) -> str:
         """The kernel source with the method's constants prepended."""
         return radau_constants_source() + self.kernel_source
-

@@ -61,15 +61,18 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
         rhs(x, u, p, k1)
         for i in range(n):
             tmp[i] = x[i] + h2 * k1[i]
-        control(t_prev + h2, tmp, p, g, u)
+        if not HOLD_INPUT:  # a compile-time constant: a held input skips the stage calls
+            control(t_prev + h2, tmp, p, g, u)
         rhs(tmp, u, p, k2)
         for i in range(n):
             tmp[i] = x[i] + h2 * k2[i]
-        control(t_prev + h2, tmp, p, g, u)
+        if not HOLD_INPUT:
+            control(t_prev + h2, tmp, p, g, u)
         rhs(tmp, u, p, k3)
         for i in range(n):
             tmp[i] = x[i] + dt * k3[i]
-        control(t_prev + dt, tmp, p, g, u)
+        if not HOLD_INPUT:
+            control(t_prev + dt, tmp, p, g, u)
         rhs(tmp, u, p, k4)
         nfev += 4
         acc = 0.0
