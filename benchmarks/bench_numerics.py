@@ -257,6 +257,39 @@ def c_source(model: Unicycle, solve: str) -> str:
             memcpy(xf, x, sizeof x);
             return status;
         }}
+
+        /* the same loop saving t, x and u at every step into the caller's arrays (what
+           simulate returns): the like-for-like baseline of simulate, timed from Python */
+        long rk4_pd_save(const double *x0, const double *p, const double *g, double dt, long n_steps,
+                         double fall, double *T, double *X, double *U) {{
+            double x[{n}], xn[{n}], tmp[{n}], k1[{n}], k2[{n}], k3[{n}], k4[{n}], u[3];
+            const double h2 = dt / 2, h6 = dt / 6;
+            long j = 0;
+            memcpy(x, x0, sizeof x);
+            pd(x, g, u);
+            T[0] = 0.0; memcpy(X, x, sizeof x); memcpy(U, u, sizeof u); j = 1;
+            for (long k = 1; k <= n_steps; ++k) {{
+                rhs(x, u, p, k1);
+                for (int i = 0; i < {n}; ++i) tmp[i] = x[i] + h2 * k1[i];
+                pd(tmp, g, u); rhs(tmp, u, p, k2);
+                for (int i = 0; i < {n}; ++i) tmp[i] = x[i] + h2 * k2[i];
+                pd(tmp, g, u); rhs(tmp, u, p, k3);
+                for (int i = 0; i < {n}; ++i) tmp[i] = x[i] + dt * k3[i];
+                pd(tmp, g, u); rhs(tmp, u, p, k4);
+                double acc = 0.0;
+                for (int i = 0; i < {n}; ++i) {{
+                    const double v = x[i] + h6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
+                    xn[i] = v;
+                    acc += v - v;
+                }}
+                if (!(acc == 0.0)) break;
+                memcpy(x, xn, sizeof x);
+                pd(x, g, u);  /* the saved input, reused by the next step's first stage */
+                T[j] = k * dt; memcpy(X + j * {n}, x, sizeof x); memcpy(U + j * 3, u, sizeof u); ++j;
+                if (fabs(x[{idx["theta"]}]) >= fall || fabs(x[{idx["gamma"]}]) >= fall) break;
+            }}
+            return j;
+        }}
         """).replace("%BODY%", "\n".join(body))
 
 
@@ -277,6 +310,9 @@ class CReference:
         self.fn = self.lib.rk4_pd
         self.fn.argtypes = [dp, dp, dp, ctypes.c_double, ctypes.c_long, ctypes.c_double, dp, dp]
         self.fn.restype = ctypes.c_int
+        self.fn_save = self.lib.rk4_pd_save
+        self.fn_save.argtypes = [dp, dp, dp, ctypes.c_double, ctypes.c_long, ctypes.c_double, dp, dp, dp]
+        self.fn_save.restype = ctypes.c_long
         self.source_lines = len(src.read_text().splitlines())
 
     def run(
@@ -297,6 +333,21 @@ class CReference:
             ctypes.byref(sec),
         )
         return sec.value, xf, int(status)
+
+    def run_saving(
+        self, x0: np.ndarray, p: np.ndarray, g: np.ndarray, dt: float, n_steps: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The saving loop as a user calls it from Python: fresh output arrays, one call."""
+        dp = ctypes.POINTER(ctypes.c_double)
+        x0c, pc, gc = (np.ascontiguousarray(a, dtype=float) for a in (x0, p, g))
+        T = np.empty(n_steps + 1)
+        X = np.empty((n_steps + 1, len(x0c)))
+        U = np.empty((n_steps + 1, 3))
+        j = self.fn_save(
+            x0c.ctypes.data_as(dp), pc.ctypes.data_as(dp), gc.ctypes.data_as(dp), dt, n_steps, FALL,
+            T.ctypes.data_as(dp), X.ctypes.data_as(dp), U.ctypes.data_as(dp),
+        )  # fmt: skip
+        return T[:j], X[:j], U[:j]
 
 
 # --------------------------------------------------------------------------- python rhs
@@ -578,6 +629,7 @@ def main(argv: list[str] | None = None) -> int:
     steps = 20_000
     rk_times: list[float] = []
     c_times: dict[str, list[float]] = {k: [] for k in c_refs}
+    c_save_times: dict[str, list[float]] = {}
     x_numba = None
     from appell.simulate import simulate
 
@@ -593,6 +645,10 @@ def main(argv: list[str] | None = None) -> int:
             c_times[k].append(sec)
             c_results.setdefault(k, {})["final_diff_vs_numba"] = float(np.max(np.abs(xc - x_numba)))
             c_results[k]["status"] = status
+            t0 = time.perf_counter()
+            _, xs, _ = ref.run_saving(x0, model.p, gains, 1e-3, steps)
+            c_save_times.setdefault(k, []).append(time.perf_counter() - t0)
+            c_results[k]["saving_final_diff_vs_numba"] = float(np.max(np.abs(xs[-1] - x_numba)))
         # the full simulate() (saving 20,001 samples and inputs, Solution with lazy derived columns)
         t0 = time.perf_counter()
         sol = simulate(model, x0, T_FINAL, 1e-3, pd, method="rk4")
@@ -609,6 +665,7 @@ def main(argv: list[str] | None = None) -> int:
             command=ref.command,
             source_lines=ref.source_lines,
             ratio_numba_over_c=numba_rk4_time / min(c_times[k]),
+            time_saving_every_step=min(c_save_times[k]),
         )
     shutil.rmtree(workdir, ignore_errors=True)
     sim_time = min(sim_times)
@@ -706,6 +763,7 @@ def main(argv: list[str] | None = None) -> int:
     warm_sim = warm_start(WARM_SIM, 3 if quick else 5)
 
     c_ldlt = c_results.get("ldlt", {}).get("time")
+    c_ldlt_save = c_results.get("ldlt", {}).get("time_saving_every_step")
     targets = {
         "compiled_rk4_within_1.25x_of_C": {
             "ratio_vs_C_same_algorithm": (numba_rk4_time / c_ldlt) if c_ldlt else None,
@@ -738,6 +796,11 @@ def main(argv: list[str] | None = None) -> int:
             "ratio": (sim_time / c_ldlt) if c_ldlt else None,
             "target": 1.1,
             "met": bool(c_ldlt and sim_time / c_ldlt <= 1.1),
+        },
+        "simulate_within_1.1x_C_saving": {
+            "ratio": (sim_time / c_ldlt_save) if c_ldlt_save else None,
+            "target": 1.1,
+            "met": bool(c_ldlt_save and sim_time / c_ldlt_save <= 1.1),
         },
     }
     info["load_average_end"] = os.getloadavg()
@@ -804,8 +867,13 @@ def markdown(r: dict[str, Any]) -> str:
         f"| `simulate(method='rk4')`, every step saved, vs the compiled kernel alone | "
         f"{_fmt(t['simulate_within_1.15x_kernel']['ratio'])}x | <= 1.15x | "
         f"{t['simulate_within_1.15x_kernel']['met']} |",
-        f"| `simulate(method='rk4')`, every step saved, vs C RK4 with run-time parameters | "
+        f"| `simulate(method='rk4')`, every step saved, vs C RK4 with run-time parameters (loop only, "
+        f"timed inside C, nothing saved) | "
         f"{_fmt(t['simulate_within_1.1x_C']['ratio'])}x | <= 1.1x | {t['simulate_within_1.1x_C']['met']} |",
+        f"| `simulate(method='rk4')` vs the same C RK4 saving t, x, u at every step into fresh arrays, "
+        f"called from Python (the same work) | "
+        f"{_fmt(t['simulate_within_1.1x_C_saving']['ratio'])}x | <= 1.1x | "
+        f"{t['simulate_within_1.1x_C_saving']['met']} |",
         "",
         "## RK4, 20,000 steps (dt = 1e-3), integration loop only",
         "",
@@ -820,6 +888,12 @@ def markdown(r: dict[str, Any]) -> str:
                 f"| {label} (`{c['command']}`) | {c['time'] * 1e3:.2f} | "
                 f"{c['time'] / rk['appell_compiled_kernel']:.2f} |"
             )
+            if "time_saving_every_step" in c:
+                lines.append(
+                    f"| {label}, saving every step, called from Python | "
+                    f"{c['time_saving_every_step'] * 1e3:.2f} | "
+                    f"{c['time_saving_every_step'] / rk['appell_compiled_kernel']:.2f} |"
+                )
     lines += [
         f"| appell `runner.run_compiled` (RK4) saving 20,001 samples and inputs | "
         f"{rk['appell_compiled_run_rk4_with_saving'] * 1e3:.2f} | "
