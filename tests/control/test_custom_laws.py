@@ -45,6 +45,7 @@ def _close(a: np.ndarray, b: np.ndarray) -> float:
 
 
 @pytest.mark.parametrize("method", ["rk4", "dop853"])
+@pytest.mark.slow
 def test_user_laws_run_compiled_and_match_the_reference(unicycle, method):
     x0 = unicycle.initial_state(5.0, 3 * DEG, 3 * DEG, 3 * DEG)
     reference = {"rk4": "rk4-python", "dop853": "dop853-scipy"}[method]

@@ -28,6 +28,7 @@ def test_path_follower_kernel_reads_only_the_shared_states():
     assert k.source == inner.source and np.array_equal(k.gains, inner.gains)
 
 
+@pytest.mark.slow
 def test_compiled_path_follower_on_the_tyre_lane_change_matches_the_reference():
     sc = load_scenario("tyre-lane-change")
     model, x0, controller = sc.build()

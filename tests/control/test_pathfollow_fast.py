@@ -126,6 +126,7 @@ def test_fast_projection_keeps_the_figure_eight_branch(model):
     assert checked == 6
 
 
+@pytest.mark.slow
 def test_fast_and_window_runs_agree(model):
     """A closed-loop second of the lane change: the fast projection reproduces the reference run."""
     rt = route("iso_lane_change")

@@ -187,6 +187,7 @@ def test_energy_rate_equals_input_power(bike):
         assert dE == pytest.approx(bike.input_power(xi, ui), rel=1e-6, abs=1e-6)
 
 
+@pytest.mark.slow
 def test_compiled_rhs_matches_numpy(bike):
     rng = np.random.default_rng(2)
     x, u = _random_states(bike, rng, 50)

@@ -82,6 +82,7 @@ def test_construction_errors():
         TyreUnicycle().initial_state(speed=1.0, theta=2.0)
 
 
+@pytest.mark.slow
 def test_straight_running_is_an_equilibrium_without_rolling_resistance():
     m = TyreUnicycle(rolling_resistance=0.0)
     for v in (0.0, 2.0, 5.0):
@@ -92,6 +93,7 @@ def test_straight_running_is_an_equilibrium_without_rolling_resistance():
 
 
 @pytest.mark.parametrize("which", ["linear", "mf"])
+@pytest.mark.slow
 def test_jacobian_is_exact(which, tyre_model, mf_model):
     m = tyre_model if which == "linear" else mf_model
     x, u = _general_state(m), np.array([0.7, -0.4, 0.3])
@@ -302,6 +304,7 @@ def lagged_model():
     return TyreUnicycle(tyre=MagicFormulaTyre(relaxation_length=0.1))
 
 
+@pytest.mark.slow
 def test_relaxation_length_adds_lag_states(lagged_model):
     m = lagged_model
     assert type(m) is LaggedMagicFormulaTyreUnicycle and m.n_states == 18

@@ -78,6 +78,7 @@ def test_private_fallback_directory_is_created_0700_and_used(unwritable_cache):
 def test_a_damaged_numba_cache_is_purged_and_rebuilt_once(tmp_path, caplog):
     """Truncating the numba index of a compiled module heals itself on the next process."""
     env = dict(os.environ, APPELL_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=str(SRC))
+    env.pop("NUMBA_CACHE_DIR", None)  # numba's cache beside the generated modules, where appell heals it
     script = (
         "from appell.models.rolling_disc import RollingDisc\n"
         "from appell.simulate import simulate\n"
@@ -98,6 +99,18 @@ def test_a_damaged_numba_cache_is_purged_and_rebuilt_once(tmp_path, caplog):
     assert "Traceback" not in second.stderr
     third = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=600)
     assert third.returncode == 0 and third.stdout == first.stdout and "damaged" not in third.stderr
+
+
+def _wait_for_the_run(proc: subprocess.Popen, stage_parent: Path, timeout: float = 120.0) -> None:
+    """Wait until the run is in its kernel, not in imports (a fixed sleep is not enough on a
+    loaded machine): the CLI creates its staging folder just before the run, then 2 s more."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        if list(stage_parent.glob(".out-*")):
+            time.sleep(2.0)  # model and kernels load from the caches warmed above
+            return
+        time.sleep(0.05)
+    raise AssertionError("the run did not create its staging folder")
 
 
 @pytest.mark.slow
@@ -121,7 +134,7 @@ def test_sigint_stops_a_compiled_run_within_a_second(tmp_path):
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
     try:
-        time.sleep(6.0)  # imports, model load, kernel start
+        _wait_for_the_run(proc, tmp_path)
         assert proc.poll() is None, "the long run ended before the interrupt"
         sent = time.monotonic()
         proc.send_signal(signal.SIGINT)

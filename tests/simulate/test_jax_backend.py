@@ -46,7 +46,9 @@ def test_agrees_with_numba_on_100_random_runs(unicycle):
     gains = np.array(unicycle.pd_default_gains) * rng.uniform(0.2, 1.5, size=(n_runs, 6))
     params = unicycle.p * rng.uniform(0.9, 1.1, size=(n_runs, len(unicycle.p)))
     kw = {"params": params, "gains": gains}
-    ref = simulate_batch(unicycle, X0, 2.0, 1e-3, method="rk4", save="final", **kw)
+    # the per-run kernels (libm trigonometry), which the exact JAX program reproduces; the lane
+    # kernels' vectorizable sin/cos differ by an ulp, which unstable runs amplify
+    ref = simulate_batch(unicycle, X0, 2.0, 1e-3, method="rk4", save="final", lanes=False, **kw)
     got = simulate_batch_jax(unicycle, X0, t_final=2.0, dt=1e-3, **kw)
     fell = int(np.sum(ref.status == "fell"))
     assert 5 <= fell <= 95, f"the sample should hold both outcomes; {fell} of {n_runs} fell"
@@ -63,7 +65,7 @@ def test_state_feedback_agrees(unicycle):
     sf = lqr_full_state(unicycle, speed=5.0).controller
     rng = np.random.default_rng(7)
     X0 = np.stack([unicycle.initial_state(speed=5.0, theta=t, gamma=-t) for t in rng.uniform(-0.2, 0.2, 12)])
-    ref = simulate_batch(unicycle, X0, 1.0, 1e-3, controller=sf)
+    ref = simulate_batch(unicycle, X0, 1.0, 1e-3, controller=sf, lanes=False)
     got = simulate_batch_jax(unicycle, X0, t_final=1.0, dt=1e-3, controller=sf)
     assert np.all(ref.status == "finished")
     _assert_same_runs(ref, got)
@@ -80,7 +82,7 @@ def test_generic_model_rolling_disc():
     rng = np.random.default_rng(3)
     X0 = np.tile(disc.initial_state(speed=3.0), (10, 1))
     X0[:, disc.state_names.index("theta")] += rng.uniform(-0.4, 0.4, 10)
-    ref = simulate_batch(disc, X0, 1.5, 1e-3, controller=None)
+    ref = simulate_batch(disc, X0, 1.5, 1e-3, controller=None, lanes=False)
     got = simulate_batch_jax(disc, X0, t_final=1.5, dt=1e-3, controller=None)
     _assert_same_runs(ref, got)
 

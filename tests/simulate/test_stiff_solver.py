@@ -124,6 +124,7 @@ def test_registry_names_and_bad_options():
         get_solver("radau", max_steps=0)
 
 
+@pytest.mark.slow
 def test_order_five_on_a_stiff_linear_problem(textbook):
     # x' = A x with eigenvalues +-i (slow) and -1e4, -1e6 (stiff), started on the slow
     # subspace: the exact solution is V (cos t, -sin t, 0, 0)
@@ -146,6 +147,7 @@ def test_order_five_on_a_stiff_linear_problem(textbook):
     assert steps[-1] < 300  # the -1e6 mode does not limit the step (explicit: h < 3e-6)
 
 
+@pytest.mark.slow
 def test_van_der_pol_mu_1000_matches_scipy_radau(textbook):
     from scipy.integrate import solve_ivp
 
@@ -197,6 +199,7 @@ def test_stiff_tyre_unicycle_matches_scipy_radau_and_bdf(factor):
         assert np.max(np.abs(sol.x - x_ref)) < 2e-8, method
 
 
+@pytest.mark.slow
 def test_stiff_tyre_radau_takes_few_steps_where_dop853_takes_many():
     from appell.analysis.stiff_limit import SET2
     from appell.control import PD
