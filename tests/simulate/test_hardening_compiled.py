@@ -123,7 +123,9 @@ def test_sigint_stops_a_compiled_run_within_a_second(tmp_path):
         '[output]\nname = "long"\ncsv = false\nnpz = false\nfigures = false\n'
     )
     out = tmp_path / "out"
-    env = dict(os.environ, PYTHONPATH=str(SRC))
+    # its own cache: no lock or file shared with tests compiling in other processes
+    env = dict(os.environ, PYTHONPATH=str(SRC), APPELL_CACHE_DIR=str(tmp_path / "cache"))
+    env.pop("NUMBA_CACHE_DIR", None)
     # warm the kernels first so that the interrupt lands in the integration, not in numba's compiler
     warm = tmp_path / "warm.toml"
     warm.write_text(scenario.read_text().replace("t_final = 20000.0", "t_final = 0.01"))
@@ -131,14 +133,19 @@ def test_sigint_stops_a_compiled_run_within_a_second(tmp_path):
                    env=env, capture_output=True, timeout=600, check=True)  # fmt: skip
     proc = subprocess.Popen(
         [sys.executable, "-m", "appell.cli", "simulate", str(scenario), "--out", str(out)],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        env=env, stdout=subprocess.DEVNULL, stderr=(tmp_path / "stderr.txt").open("w"),
     )  # fmt: skip
     try:
         _wait_for_the_run(proc, tmp_path)
         assert proc.poll() is None, "the long run ended before the interrupt"
         sent = time.monotonic()
         proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=5)
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(
+                "no exit 5 s after SIGINT; stderr: " + (tmp_path / "stderr.txt").read_text()[-2000:]
+            ) from None
         elapsed = time.monotonic() - sent
     finally:
         if proc.poll() is None:
