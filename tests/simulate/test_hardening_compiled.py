@@ -131,9 +131,10 @@ def test_sigint_stops_a_compiled_run_within_a_second(tmp_path):
     warm.write_text(scenario.read_text().replace("t_final = 20000.0", "t_final = 0.01"))
     subprocess.run([sys.executable, "-m", "appell.cli", "simulate", str(warm), "--out", str(tmp_path / "w")],
                    env=env, capture_output=True, timeout=600, check=True)  # fmt: skip
+    err = (tmp_path / "stderr.txt").open("w")
     proc = subprocess.Popen(
         [sys.executable, "-m", "appell.cli", "simulate", str(scenario), "--out", str(out)],
-        env=env, stdout=subprocess.DEVNULL, stderr=(tmp_path / "stderr.txt").open("w"),
+        env=env, stdout=subprocess.DEVNULL, stderr=err,
     )  # fmt: skip
     try:
         _wait_for_the_run(proc, tmp_path)
@@ -151,6 +152,7 @@ def test_sigint_stops_a_compiled_run_within_a_second(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        err.close()
     assert elapsed < 1.0, elapsed
     assert proc.returncode in (1, 130), proc.returncode
     assert not out.exists() or not any(out.iterdir())
