@@ -673,6 +673,9 @@ class SweepSpec(_Strict):
         data = self.base.model_dump()
         for path, value in values.items():
             for ref, v in self.values_for(path, float(value)):
+                if ref.section == "controller" and ref.key == "gains" and data["controller"].get("gains") is None:
+                    # a gain axis over a base that leaves the gains to the model: start from its defaults
+                    data["controller"]["gains"] = list(self.model_class.pd_default_gains)
                 ref.set(data, v)
         return data
 
