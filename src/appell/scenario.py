@@ -281,9 +281,7 @@ class Scenario(_Strict):
         law = self.tyre_law()
         if law is None:
             return cls
-        from appell.models.tyre_unicycle import tyre_model_class
-
-        return tyre_model_class(law)
+        return cls.tyre_variant(law)  # type: ignore[attr-defined]  # checked by _check_tyre
 
     def tyre_law(self) -> Any:
         """The :class:`~appell.models.tyre.TyreLaw` of the ``[tyre]`` section, or None."""
@@ -631,12 +629,13 @@ def _check_tyre(sc: Scenario) -> type[Model]:
     from appell.errors import InvalidParameterError
     from appell.errors import ScenarioError as _ScenarioError
     from appell.models.tyre import tyre_from_dict
-    from appell.models.tyre_unicycle import TyreUnicycle, tyre_model_class
-    from appell.models.unicycle import Unicycle
 
-    if not (cls is Unicycle or issubclass(cls, TyreUnicycle)):
+    variant_of = getattr(cls, "tyre_variant", None)  # the protocol: a model with a tyre-contact variant
+    if variant_of is None:
         raise _SectionError(
-            "tyre", f'{cls.name} has no tyre-contact variant; a [tyre] section needs [model] name = "unicycle"'
+            "tyre",
+            f"{cls.name} has no tyre-contact variant (it defines no tyre_variant); a [tyre] section needs "
+            'a model that has one, such as name = "unicycle"',
         )
     try:
         law = tyre_from_dict(dict(sc.tyre))
@@ -644,11 +643,11 @@ def _check_tyre(sc: Scenario) -> type[Model]:
         key = getattr(exc, "key", None)
         raise _SectionError(f"tyre.{key}" if key else "tyre", str(exc).removeprefix("[tyre] ").rstrip(".")) from None
     try:
-        variant = tyre_model_class(law)
+        variant = variant_of(law)
     except InvalidParameterError as exc:  # pragma: no cover - tyre_from_dict builds supported laws only
         raise _SectionError("tyre", str(exc).rstrip(".")) from None
     named: Any = cls
-    if issubclass(cls, TyreUnicycle) and cls is not variant:
+    if getattr(cls, "tyre_class", None) is not None and cls is not variant:
         raise _SectionError(
             "model.name",
             f"{cls.name} is derived for {named.tyre_class.__name__}"

@@ -113,6 +113,12 @@ class TyreUnicycle(Model):
 
     name = "tyre_unicycle"
     tyre_class: ClassVar[type[TyreLaw]] = LinearTyre
+
+    @classmethod
+    def tyre_variant(cls, tyre: Any) -> type[Model]:
+        """The variant derived for the law ``tyre`` (see :func:`tyre_model_class`)."""
+        return tyre_model_class(tyre)
+
     #: whether the slips reach the force law through relaxation-length lags (2 more states)
     lagged: ClassVar[bool] = False
     parameters = _PARAMETERS + LinearTyre.default_parameters()

@@ -260,6 +260,17 @@ class Unicycle(Model):
     cyclic_coordinates = ("psi", "x_G", "y_G", "phi", "alpha", "beta")
     #: 80 degrees of tilt or pitch, before the singularity of eq. 18 at |theta| = pi/2
     fall = FallCondition(("theta", "gamma"), math.radians(80.0), "the body fell over")
+
+    @classmethod
+    def tyre_variant(cls, tyre: Any) -> type[Model]:
+        """The tyre-contact variant of this model for the law ``tyre`` (a ``[tyre]`` section).
+
+        Models without one do not define this; scenario files then refuse ``[tyre]``.
+        """
+        from appell.models.tyre_unicycle import tyre_model_class
+
+        return tyre_model_class(tyre)
+
     monitored_states = ("theta", "gamma", "psi")
     operating_point_parameters = _OPERATING_POINT
     derived_units: ClassVar[dict[str, str]] = {"speed": "m/s"}
