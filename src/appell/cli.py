@@ -799,9 +799,9 @@ def main(argv: list[str] | None = None) -> None:
         _fail(_os_reason(exc))
     except MemoryError:
         _fail("out of memory; reduce the problem size (runs, samples, speeds or duration)")
-    except typer.Abort:
+    except typer.Abort:  # Ctrl-C: the staged output is already removed
         err_console.print("aborted")
-        raise SystemExit(1) from None
+        _interrupted_exit(1, argv)
     except SystemExit:
         raise
     except Exception as exc:
@@ -811,7 +811,23 @@ def main(argv: list[str] | None = None) -> None:
             raise SystemExit(getattr(exc, "exit_code", 2)) from None
         raise
     if isinstance(rc, int) and rc:  # e.g. 130 after Ctrl-C in non-standalone mode
+        if rc == 130:
+            _interrupted_exit(rc, argv)
         raise SystemExit(rc)
+
+
+def _interrupted_exit(code: int, argv: list[str] | None) -> None:
+    """Leave after Ctrl-C (the staged output is already removed).
+
+    From the command line the process ends at once: an abandoned compiled run may still be
+    computing in its worker thread, and finalizing the interpreter around it costs a few
+    tenths of a second, more on a loaded machine. In-process callers (tests) get SystemExit.
+    """
+    if argv is None:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    raise SystemExit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover
