@@ -73,6 +73,7 @@ def test_bad_tyre_key_is_one_line_exit_2(capsys, tmp_path, section, needle):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_study_tyre_friction_from_the_command_line(capsys, tmp_path, monkeypatch):
     import appell.papers.cao2024.tyre_studies as ts
 

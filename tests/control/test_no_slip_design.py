@@ -44,6 +44,7 @@ def test_compiled_path_follower_on_the_tyre_lane_change_matches_the_reference():
     assert np.max(np.abs(fast.x[:, 14:])) > 1e-6
 
 
+@pytest.mark.slow
 def test_a_kernel_with_literal_state_reads_is_reused():
     """The PD kernel reads x[0..13] literally: used as it is, it gives PD on the tyre model.
 

@@ -20,8 +20,6 @@ from appell.maneuver.trim import turn_spec
 from appell.models.unicycle import Unicycle
 from appell.simulate import simulate
 
-ROUTES = ("iso_lane_change", "figure_eight", "delivery", "clothoid_entry")
-
 
 @pytest.fixture(scope="module")
 def model() -> Unicycle:
@@ -73,7 +71,15 @@ def _state(model, spec, xp: float, yp: float, psi: float, lean: float) -> np.nda
     return x
 
 
-@pytest.mark.parametrize("name", ROUTES)
+@pytest.mark.parametrize(
+    "name",
+    [
+        "iso_lane_change",
+        "figure_eight",
+        pytest.param("delivery", marks=pytest.mark.slow),
+        pytest.param("clothoid_entry", marks=pytest.mark.slow),
+    ],
+)
 def test_fast_projection_matches_brute_force(model, name):
     """Random contact points near the shipped paths: the same (s, e_y, e_psi) to 1e-9."""
     rt = route(name)

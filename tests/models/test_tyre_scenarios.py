@@ -113,6 +113,7 @@ def test_bad_tyre_sections_are_one_line_naming_the_key(tmp_path, data, where):
     assert where in text, text
 
 
+@pytest.mark.slow
 def test_short_runs_ice_slips_asphalt_does_not_and_friction_use_scales_with_mu():
     """1 s of set 3: the force the PD law asks for is about the same on every surface.
 

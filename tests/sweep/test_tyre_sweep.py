@@ -60,6 +60,7 @@ def test_tyre_rows_equal_the_single_runs_summary():
     assert not dry["slipped"].any() and dry["slip_onset_time"].isna().all()
 
 
+@pytest.mark.slow
 def test_relaxation_length_axis_changes_the_law_family_and_batches_per_family():
     spec = spec_from_dict(
         {"name": "lag", "base": _base(0.3), "axes": {"tyre.relaxation_length": {"values": [0.0, 0.05]}}}
