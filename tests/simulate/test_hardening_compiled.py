@@ -135,6 +135,9 @@ def test_sigint_stops_a_compiled_run_within_a_second(tmp_path):
     proc = subprocess.Popen(
         [sys.executable, "-m", "appell.cli", "simulate", str(scenario), "--out", str(out)],
         env=env, stdout=subprocess.DEVNULL, stderr=err,
+        # SIGINT as a terminal leaves it: a test process may have inherited it ignored
+        # (SIG_IGN survives exec), and then no Python child ever sees Ctrl-C
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     try:
         _wait_for_the_run(proc, tmp_path)
