@@ -107,7 +107,6 @@ def per_task_study(
     """The study before the sweep path: one ``friction_point`` per Dask task (verbatim)."""
     import pandas as pd
 
-    from appell.papers.cao2024.studies import StudyResult, _write_summary
     from appell.papers.cao2024.tyre_studies import (
         _FINE_MUS,
         _FINE_SPEEDS,
@@ -115,7 +114,7 @@ def per_task_study(
         DEFAULT_SPEEDS,
         _grid,
         friction_point,
-        tyre_friction_figure,
+        friction_study_result,
     )
     from appell.sweep.run import sweep_client
 
@@ -151,35 +150,7 @@ def per_task_study(
                 )
                 con.print(text, highlight=False) if con is not None else print(text)
     df = pd.DataFrame(rows).sort_values(["mu", "speed"]).reset_index(drop=True)
-    df.to_csv(out / "rows.csv", index=False)
-    try:
-        df.to_parquet(out / "rows.parquet", index=False)
-    except ImportError:  # pragma: no cover - pyarrow is a dependency of the sweeps
-        pass
-    figures = tyre_friction_figure(df, out / "tyre_friction", t_final=duration, angle_deg=angle_deg)
-    n_slid, n_fell = int(df["slipped"].sum()), int(df["fell"].sum())
-    slid_mus = sorted(set(df.loc[df["slipped"], "mu"].tolist()))
-    headline = (
-        f"{len(df)} runs over mu {mu_grid[0]:g}-{mu_grid[-1]:g} x v* {v_grid[0]:g}-{v_grid[-1]:g} m/s "
-        f"({duration:g} s, {angle_deg:g} deg, PD (72)): {n_slid} slid"
-        + (f" (mu = {', '.join(f'{m:g}' for m in slid_mus)})" if slid_mus else "")
-        + f", {n_fell} fell; peak friction use {df['max_friction_use'].min():.3f}-{df['max_friction_use'].max():.3f}"
-    )
-    summary = {
-        "study": "tyre-friction",
-        "law": law,
-        "mus": mu_grid,
-        "speeds": v_grid,
-        "t_final": duration,
-        "angle_deg": angle_deg,
-        "runs": len(df),
-        "slipped": n_slid,
-        "fell": n_fell,
-        "headline": headline,
-        "rows": json.loads(df.to_json(orient="records")),
-    }
-    _write_summary(out, summary)
-    return StudyResult("tyre-friction", out, {"rows": df}, figures, summary)
+    return friction_study_result(df, out, mu_grid, v_grid, duration, angle_deg, law)
 
 
 def friction_map(workers: int, grid: int, t_final: float) -> dict[str, Any]:

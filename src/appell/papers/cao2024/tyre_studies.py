@@ -34,6 +34,7 @@ __all__ = [
     "DEFAULT_MUS",
     "DEFAULT_SPEEDS",
     "friction_point",
+    "friction_study_result",
     "tyre_friction",
     "tyre_friction_figure",
     "tyre_friction_spec",
@@ -222,7 +223,6 @@ def tyre_friction(
         ``data["rows"]`` (a DataFrame, one row per run, sorted by mu then speed),
         ``summary`` (grid, counts of runs that slid and fell, the headline).
     """
-    from appell.papers.cao2024.studies import StudyResult, _write_summary
     from appell.sweep import load, run_sweep
 
     out = Path(out)
@@ -233,35 +233,7 @@ def tyre_friction(
     spec = tyre_friction_spec(mu_grid, v_grid, t_final=duration, dt=dt, angle_deg=angle_deg, law=law)
     run_sweep(spec, out / "sweep", scheduler=scheduler, n_workers=n_workers, client=client, progress=progress)
     df = _rows(load(out / "sweep", require_complete=True))
-    df.to_csv(out / "rows.csv", index=False)
-    try:
-        df.to_parquet(out / "rows.parquet", index=False)
-    except ImportError:  # pragma: no cover - pyarrow is a dependency of the sweeps
-        pass
-    figures = tyre_friction_figure(df, out / "tyre_friction", t_final=duration, angle_deg=angle_deg)
-    n_slid, n_fell = int(df["slipped"].sum()), int(df["fell"].sum())
-    slid_mus = sorted(set(df.loc[df["slipped"], "mu"].tolist()))
-    headline = (
-        f"{len(df)} runs over mu {mu_grid[0]:g}-{mu_grid[-1]:g} x v* {v_grid[0]:g}-{v_grid[-1]:g} m/s "
-        f"({duration:g} s, {angle_deg:g} deg, PD (72)): {n_slid} slid"
-        + (f" (mu = {', '.join(f'{m:g}' for m in slid_mus)})" if slid_mus else "")
-        + f", {n_fell} fell; peak friction use {df['max_friction_use'].min():.3f}-{df['max_friction_use'].max():.3f}"
-    )
-    summary = {
-        "study": "tyre-friction",
-        "law": law,
-        "mus": mu_grid,
-        "speeds": v_grid,
-        "t_final": duration,
-        "angle_deg": angle_deg,
-        "runs": len(df),
-        "slipped": n_slid,
-        "fell": n_fell,
-        "headline": headline,
-        "rows": json.loads(df.to_json(orient="records")),
-    }
-    _write_summary(out, summary)
-    return StudyResult("tyre-friction", out, {"rows": df}, figures, summary)
+    return friction_study_result(df, out, mu_grid, v_grid, duration, angle_deg, law)
 
 
 #: Columns of the study's rows (those of :func:`friction_point`), from the sweep's columns.
@@ -321,3 +293,40 @@ def _edges(c: np.ndarray) -> np.ndarray:
         return np.array([c[0] - h, c[0] + h])
     mid = 0.5 * (c[1:] + c[:-1])
     return np.concatenate([[2 * c[0] - mid[0]], mid, [2 * c[-1] - mid[-1]]])
+
+
+def friction_study_result(
+    df: Any, out: Path, mu_grid: list[float], v_grid: list[float], duration: float, angle_deg: float, law: str
+) -> Any:
+    """Write the rows (CSV, Parquet), the map and ``summary.json`` of a friction study; its result."""
+    from appell.papers.cao2024.studies import StudyResult, _write_summary
+
+    df.to_csv(out / "rows.csv", index=False)
+    try:
+        df.to_parquet(out / "rows.parquet", index=False)
+    except ImportError:  # pragma: no cover - pyarrow is a dependency of the sweeps
+        pass
+    figures = tyre_friction_figure(df, out / "tyre_friction", t_final=duration, angle_deg=angle_deg)
+    n_slid, n_fell = int(df["slipped"].sum()), int(df["fell"].sum())
+    slid_mus = sorted(set(df.loc[df["slipped"], "mu"].tolist()))
+    headline = (
+        f"{len(df)} runs over mu {mu_grid[0]:g}-{mu_grid[-1]:g} x v* {v_grid[0]:g}-{v_grid[-1]:g} m/s "
+        f"({duration:g} s, {angle_deg:g} deg, PD (72)): {n_slid} slid"
+        + (f" (mu = {', '.join(f'{m:g}' for m in slid_mus)})" if slid_mus else "")
+        + f", {n_fell} fell; peak friction use {df['max_friction_use'].min():.3f}-{df['max_friction_use'].max():.3f}"
+    )
+    summary = {
+        "study": "tyre-friction",
+        "law": law,
+        "mus": mu_grid,
+        "speeds": v_grid,
+        "t_final": duration,
+        "angle_deg": angle_deg,
+        "runs": len(df),
+        "slipped": n_slid,
+        "fell": n_fell,
+        "headline": headline,
+        "rows": json.loads(df.to_json(orient="records")),
+    }
+    _write_summary(out, summary)
+    return StudyResult("tyre-friction", out, {"rows": df}, figures, summary)
