@@ -4,9 +4,9 @@
   :class:`appell.control.PathFollower` (RK4, dt = 1e-3, warm: compiled and designed
   beforehand), beside one 20 s run of the PD law (72) from Table 3 set 2 (target: the path
   follower costs no more than 1.5x the PD run; reported, not asserted); best of ``--repeat``;
-* the same run with the law evaluated at every RK4 stage (``hold_input=False``, a
-  continuous-time law; the default holds its input over each 1 ms step, as a digital
-  controller at 1 kHz does, and is called once a step), and with the brute-force window
+* the run with the input held over each 1 ms step (``hold_input=True``, as a digital
+  controller at 1 kHz; the law is called once a step), the default law evaluated at every
+  RK4 stage (``hold_input=False``, a continuous-time law), and the brute-force window
   projection (``projection="window"``, the reference the O(1) projection reproduces); the
   cost per control call above the PD law's (the continuous law is called four times a
   step: the first stage reuses the saved sample's input);
@@ -78,14 +78,14 @@ def main() -> None:
     model = Unicycle()
     rt = route("iso_lane_change")
     t0 = time.perf_counter()
-    ctrl = PathFollower(rt.path, rt.speed, torque_limit=5.0, flywheel_rate_limit=300.0).bind(model)
+    ctrl = PathFollower(rt.path, rt.speed, torque_limit=5.0, flywheel_rate_limit=300.0, hold_input=True).bind(model)
     design = time.perf_counter() - t0
     x_path = start_state(model, rt.path, rt.speed.v_start)
     x_pd = model.initial_state(speed=5.0, theta=math.radians(8), gamma=math.radians(8), psi=math.radians(8))
     pd = PD().bind(model)
     ref = PathFollower(rt.path, rt.speed, torque_limit=5.0, flywheel_rate_limit=300.0, projection="window")
     ref = ref.bind(model)
-    cont = PathFollower(rt.path, rt.speed, torque_limit=5.0, flywheel_rate_limit=300.0, hold_input=False)
+    cont = PathFollower(rt.path, rt.speed, torque_limit=5.0, flywheel_rate_limit=300.0)  # the default
     cont = cont.bind(model)
     sol = simulate(model, x_path, 20.0, 1e-3, controller=ctrl)  # warm-up (compile)
     sol_ref = simulate(model, x_path, 20.0, 1e-3, controller=ref)
@@ -120,7 +120,7 @@ def main() -> None:
         "continuous_status": sol_cont.status,
         "held_minus_continuous_max_abs": float(np.max(np.abs(sol.x[:, :3] - sol_cont.x[:, :3]))),
         "extra_ns_per_call": 1e9 * (wall["continuous"] - t_pd) / calls,
-        "fast_equals_window_run": bool(np.max(np.abs(sol.x - sol_ref.x)) <= 1e-9),
+        "fast_equals_window_run": bool(np.max(np.abs(sol_cont.x - sol_ref.x)) <= 1e-9),
     }
     print(f"design (trims, LQR tables): {design:.2f} s")
     print(
@@ -181,8 +181,8 @@ def main() -> None:
     ]
     labels = (
         ("pd", "PD law (72)"),
-        ("path", "PathFollower (input held over each step, 1 kHz)"),
-        ("continuous", "PathFollower, hold_input=False (law at every stage)"),
+        ("path", "PathFollower, hold_input=True (input held over each step, 1 kHz)"),
+        ("continuous", "PathFollower, default (law at every stage)"),
         ("window", "PathFollower, window search"),
     )
     for key, label in labels:

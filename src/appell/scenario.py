@@ -169,7 +169,7 @@ class ControllerSection(_Strict):
     speed_gain: float | None = Field(None, ge=0, description="path follower: along-track gain (1/s)")
     input_weight: float | None = Field(None, gt=0, description="path follower: LQR input weight")
     hold_input: bool | None = Field(
-        None, description="path follower: hold the input over each RK4 step (1/dt sampling; default true)"
+        None, description="path follower: hold the input over each RK4 step (1/dt sampling; default false)"
     )
 
     @field_validator("gains")

@@ -1,7 +1,7 @@
 """Sampled-data control: a controller that holds its input over each RK4 step (issue #13).
 
-The path follower holds its input by default (a zero-order hold at the solver's step, as a
-digital controller at 1/dt). The compiled RK4 then calls the law once a step; its Python
+With ``hold_input=True`` the path follower holds its input (a zero-order hold at the solver's
+step, as a digital controller at 1/dt). The compiled RK4 then calls the law once a step; its Python
 reference must hold the input the same way, the input must really be constant over each
 step, and the held and the continuous law must differ only by O(dt).
 """
@@ -22,8 +22,8 @@ from appell.simulate import simulate
 def setup():
     model = Unicycle()
     rt = route("iso_lane_change")
-    held = PathFollower(rt.path, rt.speed, torque_limit=5.0).bind(model)
-    cont = PathFollower(rt.path, rt.speed, torque_limit=5.0, hold_input=False).bind(model)
+    held = PathFollower(rt.path, rt.speed, torque_limit=5.0, hold_input=True).bind(model)
+    cont = PathFollower(rt.path, rt.speed, torque_limit=5.0).bind(model)  # the default: every stage
     x0 = start_state(model, rt.path, rt.speed.v_start, lateral=0.05)
     return model, held, cont, x0
 

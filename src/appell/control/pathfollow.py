@@ -451,12 +451,14 @@ class PathFollower(Controller):
         (the default), or the brute-force search of the window on every call (the reference;
         same results, several times slower).
     hold_input : bool
-        Sampled-data control (the default): the law is evaluated once per RK4 step, at its
-        start, and its input held over the step (a zero-order hold at the solver's step, as
-        a digital controller running at 1/dt, 1 kHz at dt = 1e-3). The law is then called
-        once per step instead of once per stage (about a third of the cost of a run).
-        ``False`` evaluates it at every stage (a continuous-time law); needed for the
-        adaptive solvers, which have no fixed sample instants.
+        Sampled-data control: the law is evaluated once per RK4 step, at its start, and its
+        input held over the step (a zero-order hold at the solver's step, as a digital
+        controller running at 1/dt, 1 kHz at dt = 1e-3). The law is then called once per
+        step instead of once per stage (the run costs about half). The default ``False``
+        evaluates it at every stage (a continuous-time law), as the adaptive solvers need;
+        the hold is not free of cost in accuracy either: on the delivery route (stops, flywheels
+        at their limits) it raises the largest cross-track error from 0.13 to 0.53 m, while
+        on the lane change it changes nothing visible.
     """
 
     name = "PathFollower"
@@ -478,7 +480,7 @@ class PathFollower(Controller):
         preview: float = 0.3,
         max_speed_correction: float = 0.3,
         projection: str = "fast",
-        hold_input: bool = True,
+        hold_input: bool = False,
     ) -> None:
         if projection not in _PROJECTIONS:
             raise InvalidInputError(
