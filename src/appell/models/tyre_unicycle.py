@@ -48,7 +48,7 @@ from appell.models.base import Model, SymbolicResult
 from appell.models.geometry import Scene
 from appell.models.protocol import FallCondition
 from appell.models.tyre import LinearTyre, MagicFormulaTyre, TyreLaw
-from appell.models.unicycle import _OPERATING_POINT, _PARAMETERS, INPUT_NAMES
+from appell.models.unicycle import _OPERATING_POINT, _PARAMETERS, INPUT_NAMES, straight_running
 
 __all__ = [
     "SLIP_THRESHOLD",
@@ -476,21 +476,7 @@ class TyreUnicycle(Model):
         With rolling resistance this is not an equilibrium (the wheel slows down); the
         linearization there is still exact (see :meth:`Model.jacobian`).
         """
-        from appell._validate import finite
-
-        op = self.operating_point_values(speed=speed, omega_b=omega_b, omega_s=omega_s)
-        v, wb, ws = op["speed"], op["omega_b"], op["omega_s"]
-        t = finite("t", t)
-        R = self.params["R"]
-        x = np.zeros(self.n_states)
-        x[1] = v / R
-        x[4] = wb
-        x[5] = ws
-        x[9] = v * t
-        x[11] = v / R * t
-        x[12] = wb * t
-        x[13] = ws * t
-        return x
+        return straight_running(self, speed, omega_b, omega_s, t)
 
     def initial_state(
         self,

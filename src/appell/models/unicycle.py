@@ -22,7 +22,15 @@ from appell.models.base import Model, Parameter
 from appell.models.geometry import Scene
 from appell.models.protocol import FallCondition
 
-__all__ = ["INPUT_NAMES", "STATE_NAMES", "TABLE_2", "Unicycle", "UnicycleMechanics", "unicycle_mechanics"]
+__all__ = [
+    "INPUT_NAMES",
+    "STATE_NAMES",
+    "TABLE_2",
+    "Unicycle",
+    "UnicycleMechanics",
+    "straight_running",
+    "unicycle_mechanics",
+]
 
 #: Table 2 of the paper (SI units), plus gravity.
 TABLE_2: dict[str, float] = {
@@ -348,19 +356,7 @@ class Unicycle(Model):
         t : float
             Time at which the cyclic coordinates are evaluated (s).
         """
-        op = self.operating_point_values(speed=speed, omega_b=omega_b, omega_s=omega_s)
-        v, wb, ws = op["speed"], op["omega_b"], op["omega_s"]
-        t = finite("t", t)
-        R = self.params["R"]
-        x = np.zeros(self.n_states)
-        x[1] = v / R
-        x[4] = wb
-        x[5] = ws
-        x[9] = v * t
-        x[11] = v / R * t
-        x[12] = wb * t
-        x[13] = ws * t
-        return x
+        return straight_running(self, speed, omega_b, omega_s, t)
 
     def initial_state(
         self,
@@ -519,3 +515,25 @@ def __getattr__(name: str) -> Any:
 
         return TyreUnicycle
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def straight_running(model: Model, speed: float, omega_b: float, omega_s: float, t: float) -> np.ndarray:
+    """Eq. 57 for a model with the unicycle's state layout (further states, such as slips, zero).
+
+    Shared by :class:`Unicycle` and the tyre-contact variant, whose first 14 states are these.
+    """
+    from appell._validate import finite
+
+    op = model.operating_point_values(speed=speed, omega_b=omega_b, omega_s=omega_s)
+    v, wb, ws = op["speed"], op["omega_b"], op["omega_s"]
+    t = finite("t", t)
+    R = model.params["R"]
+    x = np.zeros(model.n_states)
+    x[1] = v / R
+    x[4] = wb
+    x[5] = ws
+    x[9] = v * t
+    x[11] = v / R * t
+    x[12] = wb * t
+    x[13] = ws * t
+    return x
