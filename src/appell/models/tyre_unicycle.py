@@ -48,7 +48,7 @@ from appell.models.base import Model, SymbolicResult
 from appell.models.geometry import Scene
 from appell.models.protocol import FallCondition
 from appell.models.tyre import LinearTyre, MagicFormulaTyre, TyreLaw
-from appell.models.unicycle import _OPERATING_POINT, _PARAMETERS, INPUT_NAMES, straight_running
+from appell.models.unicycle import _OPERATING_POINT, _PARAMETERS, INPUT_NAMES, STATE_NAMES, straight_running
 
 __all__ = [
     "SLIP_THRESHOLD",
@@ -64,24 +64,7 @@ __all__ = [
 SLIP_THRESHOLD = 0.99
 
 #: State order: eq. 54, then the slip velocities of the contact point.
-TYRE_STATE_NAMES = (
-    "sigma1",
-    "sigma2",
-    "sigma3",
-    "sigma4",
-    "sigma5",
-    "sigma6",
-    "theta",
-    "gamma",
-    "psi",
-    "x_G",
-    "y_G",
-    "phi",
-    "alpha",
-    "beta",
-    "v_sx",
-    "v_sy",
-)
+TYRE_STATE_NAMES = (*STATE_NAMES, "v_sx", "v_sy")
 _SIGMA_NAMES = (*TYRE_STATE_NAMES[:6], "v_sx", "v_sy")
 #: the lag states of a tyre with relaxation length (Pacejka 2012, ch. 7)
 LAG_STATE_NAMES = ("kappa_lag", "s_y_lag")
