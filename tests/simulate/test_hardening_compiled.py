@@ -132,12 +132,16 @@ def test_sigint_stops_a_compiled_run_within_a_second(tmp_path):
     subprocess.run([sys.executable, "-m", "appell.cli", "simulate", str(warm), "--out", str(tmp_path / "w")],
                    env=env, capture_output=True, timeout=600, check=True)  # fmt: skip
     err = (tmp_path / "stderr.txt").open("w")
+    # SIGINT as a terminal leaves it: a test process may have inherited it ignored (SIG_IGN
+    # survives exec, and then no Python child sees Ctrl-C), so the child installs Python's
+    # own handler first. Not a preexec_fn: forking a process that has imported JAX warns.
+    launcher = (
+        "import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+        "sys.argv = ['appell'] + sys.argv[1:]; runpy.run_module('appell.cli', run_name='__main__')"
+    )
     proc = subprocess.Popen(
-        [sys.executable, "-m", "appell.cli", "simulate", str(scenario), "--out", str(out)],
+        [sys.executable, "-c", launcher, "simulate", str(scenario), "--out", str(out)],
         env=env, stdout=subprocess.DEVNULL, stderr=err,
-        # SIGINT as a terminal leaves it: a test process may have inherited it ignored
-        # (SIG_IGN survives exec), and then no Python child ever sees Ctrl-C
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     try:
         _wait_for_the_run(proc, tmp_path)
