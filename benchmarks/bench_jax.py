@@ -6,9 +6,10 @@ states only. For each batch size N:
 
 * ``simulate_batch(..., method="rk4", save="final")`` — the numba kernels, all cores
   (the baseline: every ratio is to it, measured in this process run);
-* ``simulate_batch_jax(..., exact=True)`` — JAX, compiled without fused multiply-adds, so
-  the final states equal numba's (the agreement is recorded);
-* ``simulate_batch_jax(..., exact=False)`` — JAX as XLA compiles it by default;
+* ``simulate_batch_jax(..., exact=True)`` — JAX, compiled without fused multiply-adds (the
+  expressions' arithmetic as written);
+* ``simulate_batch_jax(..., exact=False)`` — JAX as XLA compiles it by default, fusing
+  multiply-adds as the numba kernels do (the agreement of both with numba is recorded);
 * on every GPU JAX sees (none on a CPU-only machine; the entry then says so), the same runs
   on that device.
 

@@ -48,7 +48,8 @@ def test_compiled_rhs_equals_model_rhs(factor):
         # a condition number ~1e7, and two pivoting solves then differ by ~ cond * eps
         bound = max(1e-12, 20 * np.finfo(float).eps * np.linalg.cond(M))
         assert np.max(np.abs(out - r)) / (1.0 + np.max(np.abs(r))) < bound
-        np.testing.assert_array_equal(np.delete(out, sigma), np.delete(r, sigma))  # q' is not solved for
+        # q' is not solved for: the same expressions, to an ulp (the kernels fuse multiply-adds)
+        np.testing.assert_allclose(np.delete(out, sigma), np.delete(r, sigma), rtol=4e-16, atol=1e-15)
     # the parallel batch kernel of the model module uses the same rhs
     many = np.empty_like(X)
     mod.rhs_many(X, U, model.p[None, :], many)

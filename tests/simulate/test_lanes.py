@@ -29,7 +29,7 @@ from appell.control import PD, StateFeedback
 from appell.errors import InvalidInputError
 from appell.simulate import simulate_batch
 from appell.simulate.jit.lanes import LANES, LaneFormatError, lane_function
-from appell.simulate.jit.module import model_module
+from appell.simulate.jit.module import JIT_OPTIONS, model_module
 from appell.simulate.runner import lane_module_of, run_module_of
 from appell.simulate.solvers.rk4 import RK4
 
@@ -67,7 +67,8 @@ def _with_vmath(dispatcher):
 
     fn = dispatcher.py_func
     glb = dict(fn.__globals__, sin=vmath.sin, cos=vmath.cos, tan=vmath.tan)
-    return numba.njit(error_model="numpy")(types.FunctionType(fn.__code__, glb, fn.__name__))
+    options = {k: v for k, v in JIT_OPTIONS.items() if k != "cache"}  # the kernels' own (FMA contraction)
+    return numba.njit(**options)(types.FunctionType(fn.__code__, glb, fn.__name__))
 
 
 @pytest.mark.parametrize("which", ["pd", "state_feedback"])
@@ -208,7 +209,8 @@ def test_rhs_lane_loop_is_vectorized(unicycle):
     import numba
 
     lanes = lane_module_of(unicycle, RK4(), PD().bind(unicycle))
-    fn = numba.njit(error_model="numpy")(lanes.rhs_lanes_s.py_func)  # a fresh compile to read its assembly
+    options = {k: v for k, v in JIT_OPTIONS.items() if k != "cache"}
+    fn = numba.njit(**options)(lanes.rhs_lanes_s.py_func)  # a fresh compile to read its assembly
     S = np.zeros(lanes.N_ROWS * LANES)
     fn(S)
     asm = next(iter(fn.inspect_asm().values()))

@@ -734,6 +734,7 @@ class PathFollower(Controller):
                 "N_INPUTS": self.model.n_inputs,
             }
             from appell.mechanics._runtime import namespace_source
+            from appell.simulate.jit.module import JIT_OPTIONS
 
             exec(compile(namespace_source(True) + src, "<PathFollower>", "exec"), ns)
             self._py = ns["control"]
@@ -761,7 +762,7 @@ class PathFollower(Controller):
             ns: dict[str, Any] = {
                 "np": np,
                 "njit": njit,
-                "_JIT": {"error_model": "numpy"},
+                "_JIT": {k: v for k, v in JIT_OPTIONS.items() if k != "cache"},  # as the kernel
                 "N_STATES": self.model.n_states,
                 "N_INPUTS": self.model.n_inputs,
             }

@@ -97,6 +97,10 @@ class _Printer(NumPyPrinter):
         return super()._print_Pow(expr)
 
 
+def _sin_over_cos(arg: sm.Expr) -> sm.Expr:
+    return sm.sin(arg) / sm.cos(arg)
+
+
 def operation_count(exprs: Sequence[sm.Expr]) -> int:
     """Number of arithmetic operations of a list of expressions (sympy ``count_ops``)."""
     return int(sum(sm.count_ops(e) for e in exprs))
@@ -163,6 +167,9 @@ def generate_source(
         layout.append((key, mat.shape, is_vector))
         flat.extend(list(mat))
     before = operation_count(flat)
+    # tan(a) as sin(a)/cos(a): one fused sincos call serves both, and cos(a) is usually
+    # there already (the unicycle's eq. 51 and the PD law (67) use cos(theta) and tan(theta))
+    flat = [e.replace(sm.tan, _sin_over_cos) if e.has(sm.tan) else e for e in flat]
     replacements, reduced = sm.cse(flat, symbols=sm.numbered_symbols("_c"), optimizations=optimizations)
     after = operation_count([r for _, r in replacements]) + operation_count(reduced)
     lines = [f"def {name}({', '.join(arguments)}):"]

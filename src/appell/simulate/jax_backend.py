@@ -16,7 +16,9 @@ and ``power_coeffs(x, p, out)`` of the input power — are translated statement 
 into JAX functions (:func:`translate_kernel`): an in-place store ``out[i] = v`` becomes
 ``out = out.at[i].set(v)``, loops over constant ranges unroll, the math functions are
 :mod:`jax.numpy`'s. The arithmetic is therefore the numba kernel's, operation for
-operation, and on a CPU the final states agree with the numba path to rounding (1e-12).
+operation, up to where each compiler fuses a multiply and an add into one FMA instruction
+(both do, each where it chooses), and the final states agree with the numba path to
+rounding (1e-12 on runs that stay up).
 A model whose ``M`` is not symmetric (the ``"dense"`` variant) is solved by the same
 partial-pivoting Gaussian elimination as its numba kernel; an implicit model (numeric
 solves with data-dependent branches, e.g. the Whipple bicycle) is refused with the reason.
@@ -51,9 +53,9 @@ _DEFAULT = object()
 _lock = threading.RLock()
 _programs: dict[tuple[Any, ...], Callable[..., Any]] = {}
 #: XLA options of the ``exact`` programs. LLVM's backend optimisation fuses ``a * b + c`` into
-#: one FMA instruction (one rounding instead of two), which the numba kernels do not do;
-#: one rounding of difference per step is amplified along an unstable run (a fall), so
-#: the exact programs compile without it and reproduce numba's arithmetic.
+#: one FMA instruction (one rounding instead of two), where it sees fit; the exact programs
+#: compile without it, so that their arithmetic is the expressions' as written, the same on
+#: every CPU (the numba kernels fuse, as ``gcc -O3`` does: neither form is theirs bit for bit).
 EXACT_OPTIONS: dict[str, Any] = {"xla_backend_optimization_level": 0}
 
 _power_known: dict[tuple[str, str, str], bool] = {}
@@ -445,11 +447,11 @@ def simulate_batch_jax(
         Track the peaks of ``|x|``, ``|u|`` and the input work (one more controller
         evaluation per step) as the numba batch does; ``False`` leaves them NaN.
     exact : bool, optional
-        Compile without fused multiply-adds (:data:`EXACT_OPTIONS`), so that on a CPU the
-        arithmetic is the numba kernel's operation for operation (agreement to 1e-12);
-        ``False`` lets XLA fuse them (about 2-4x faster on a CPU; a rounding of difference
-        per step, which an unstable run amplifies). Default: ``True`` on a CPU, ``False``
-        on an accelerator (whose compilers fuse multiply-adds anyway).
+        ``True`` compiles without fused multiply-adds (:data:`EXACT_OPTIONS`): the arithmetic
+        of the expressions as written, the same on every CPU, at XLA's optimisation level 0
+        (2-4x slower on a CPU). Default ``False``: XLA fuses multiply-adds as the numba
+        kernels do (each compiler where it chooses), and either form agrees with the numba
+        path to rounding (1e-14 on runs that stay up; an unstable run amplifies it).
     device : jax.Device, optional
         Where to run (default: JAX's default device, a GPU when one is present).
 
@@ -497,7 +499,7 @@ def simulate_batch_jax(
     fall = float(run.event.limit)
     platform = jax.default_backend() if device is None else device.platform
     if exact is None:
-        exact = platform == "cpu"
+        exact = False
     wall0 = time.perf_counter()
     with jax.enable_x64(True):
         prog = _program(type(model), kernel.source, int(n_steps), bool(metrics), bool(exact))

@@ -47,6 +47,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
 __all__ = [
+    "JIT_OPTIONS",
     "build_count",
     "call",
     "clear_memory_cache",
@@ -71,12 +72,15 @@ _warm: set[tuple[str, str]] = set()
 _keys: dict[str, str] = {}
 _run_keys: dict[tuple[str, str, str], str] = {}
 
+#: numba options of every generated kernel. ``fastmath={"contract"}`` lets LLVM fuse a
+#: multiply and an add into one FMA instruction (one rounding instead of two) and nothing
+#: else of fast-math (no reassociation, NaNs and infinities kept): what ``gcc -O3`` does by
+#: default (``-ffp-contract=fast``), and 7-9 % of the unicycle's RK4 step.
+JIT_OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy", "nogil": True, "fastmath": {"contract"}}
+
 _PRELUDE = (
-    "import numpy as np\n"
-    "{namespace}"
-    "from numba import njit, prange\n\n"
-    '_JIT = {{"cache": True, "error_model": "numpy", "nogil": True}}\n'
-    '_JIT_PARALLEL = {{"cache": True, "error_model": "numpy", "nogil": True, "parallel": True}}\n'
+    "import numpy as np\n{namespace}from numba import njit, prange\n\n"
+    + f"_JIT = {JIT_OPTIONS!r}\n_JIT_PARALLEL = {JIT_OPTIONS | {'parallel': True}!r}\n".replace("{", "{{").replace("}", "}}")
 )
 
 _MODEL_KERNELS = '''
