@@ -734,7 +734,6 @@ class PathFollower(Controller):
                 "N_INPUTS": self.model.n_inputs,
             }
             from appell.mechanics._runtime import namespace_source
-            from appell.simulate.jit.module import JIT_OPTIONS
 
             exec(compile(namespace_source(True) + src, "<PathFollower>", "exec"), ns)
             self._py = ns["control"]
@@ -758,6 +757,7 @@ class PathFollower(Controller):
             from numba import njit
 
             from appell.mechanics._runtime import namespace_source
+            from appell.simulate.jit.module import JIT_OPTIONS
 
             ns: dict[str, Any] = {
                 "np": np,

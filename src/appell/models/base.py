@@ -529,7 +529,7 @@ class Model:
                 f"{name} has shape {arr.shape}; expected ({self.n_states},) or "
                 f"(N, {self.n_states}) in the state order {self.state_names}."
             )
-        if not np.all(np.isfinite(arr)):
+        if not np.isfinite(arr).all():
             bad = np.argwhere(~np.isfinite(arr))[0]
             raise InvalidStateError(
                 f"{name} contains a non-finite value at index {tuple(int(i) for i in bad)} "

@@ -26,6 +26,9 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["DIVERGED", "FALL_KERNEL", "REASONS", "FallEvent", "diverged", "diverged_message", "status_message"]
 
+#: Events by (class, model class, condition, state names, limit): built once per process.
+_events: dict[tuple[Any, ...], Any] = {}
+
 #: Why an adaptive run ended ``"non-finite"`` (``istat[4]`` of the kernels).
 REASONS = {
     0: "",
@@ -80,6 +83,13 @@ class FallEvent:
         cond = model.fall
         if cond is None:
             return cls((), np.zeros(0, dtype=np.int64), math.inf)
+        memo = (cls, type(model), cond, tuple(model.state_names), limit)
+        try:
+            known = _events.get(memo)
+        except TypeError:  # an unhashable limit: checked below
+            known = None
+        if known is not None:
+            return known
         value = cond.limit if limit is None else limit
         try:
             lim = float(value)
@@ -94,7 +104,11 @@ class FallEvent:
         if not (lim > 0 and math.isfinite(lim)):
             raise InvalidInputError(f"fall_angle={value!r} must be a positive finite limit.")
         idx = np.asarray(cond.indices(model.state_names), dtype=np.int64)
-        return cls(tuple(cond.states), idx, lim, cond.function)
+        idx.setflags(write=False)  # shared by the runs of this model and limit
+        event = cls(tuple(cond.states), idx, lim, cond.function)
+        if len(_events) < 256:
+            _events[memo] = event
+        return event
 
     def fell(self, x: np.ndarray) -> bool:
         """Whether the state ``x`` has reached the limit (or meets the extra predicate)."""
@@ -110,6 +124,10 @@ class FallEvent:
         """Refuse initial states already at or beyond the limit (one row or many)."""
         if not len(self.indices):
             return
+        if X0.ndim == 1 and len(X0) > int(self.indices.max()):  # one state: no array temporaries
+            limit = self.limit
+            if all(abs(float(X0[i])) < limit for i in self.indices.tolist()):
+                return
         rows = np.atleast_2d(X0)
         over = np.abs(rows[:, self.indices]) >= self.limit
         if np.any(over):

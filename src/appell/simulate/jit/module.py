@@ -71,6 +71,8 @@ _builds: Counter[str] = Counter()
 _warm: set[tuple[str, str]] = set()
 _keys: dict[str, str] = {}
 _run_keys: dict[tuple[str, str, str], str] = {}
+_reasons: dict[type, str | None] = {}
+_run_names: dict[tuple[Any, ...], str] = {}
 
 #: numba options of every generated kernel. ``fastmath={"contract"}`` lets LLVM fuse a
 #: multiply and an add into one FMA instruction (one rounding instead of two) and nothing
@@ -78,10 +80,10 @@ _run_keys: dict[tuple[str, str, str], str] = {}
 #: default (``-ffp-contract=fast``), and 7-9 % of the unicycle's RK4 step.
 JIT_OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy", "nogil": True, "fastmath": {"contract"}}
 
-_PRELUDE = (
-    "import numpy as np\n{namespace}from numba import njit, prange\n\n"
-    + f"_JIT = {JIT_OPTIONS!r}\n_JIT_PARALLEL = {JIT_OPTIONS | {'parallel': True}!r}\n".replace("{", "{{").replace("}", "}}")
-)
+_OPTION_LINES = f"_JIT = {JIT_OPTIONS!r}\n_JIT_PARALLEL = {JIT_OPTIONS | {'parallel': True}!r}\n"
+_PRELUDE = "import numpy as np\n{namespace}from numba import njit, prange\n\n" + _OPTION_LINES.replace(
+    "{", "{{"
+).replace("}", "}}")
 
 _MODEL_KERNELS = '''
 
@@ -121,11 +123,22 @@ def _package_sources() -> bytes:
 
 def model_reason(model: Model | type[Model]) -> str | None:
     """``None`` when the model's rhs can be compiled, else why not (one line)."""
+    cls = _cls(model)
+    try:
+        return _reasons[cls]
+    except (KeyError, TypeError):  # TypeError: not a class (its reason is computed below)
+        pass
+    reason = _model_reason(cls)
+    if isinstance(cls, type):  # numba's presence and a class's layout do not change in a process
+        _reasons[cls] = reason
+    return reason
+
+
+def _model_reason(cls: Any) -> str | None:
     from appell.models.base import Model
 
     if importlib.util.find_spec("numba") is None:
         return "numba is not installed"
-    cls = _cls(model)
     if not (isinstance(cls, type) and issubclass(cls, Model)):
         return f"{cls.__name__} is not an appell Model"
     if _own_rhs_source(cls):
@@ -392,6 +405,12 @@ def run_module(
     from appell.simulate.solvers.base import BATCH_KERNEL, FIELD_KERNELS, METRICS_KERNEL
 
     cls = _cls(model)
+    fast = (cls, solver_source, solver_name, control_source, control_tag)
+    known = _run_names.get(fast)
+    if known is not None:  # the loaded module by name: a cleared or healed one is looked up again
+        mod = _modules.get(known)
+        if mod is not None:
+            return mod
     base = model_module(cls)
     memo = (base.__name__, solver_source, control_source)
     key = _run_keys.get(memo)
@@ -402,6 +421,7 @@ def run_module(
         )
     tag = "".join(c if c.isalnum() else "_" for c in f"{solver_name}_{control_tag}").lower()
     name = f"appell_run_{cls.__name__.lower()}_{tag}_{key[:16]}"
+    _run_names[fast] = name
     with _lock:
         mod = _modules.get(name)
         if mod is not None:

@@ -297,9 +297,19 @@ def get_solver(method: str | Solver, **options: Any) -> Solver:
     if key not in METHODS:
         raise InvalidInputError(f"method={method!r} is not a known solver; choose one of {', '.join(METHODS)}.")
     cls, backend = METHODS[key]
+    if not any(v is not None for v in options.values()):  # the defaults: one frozen instance per method
+        known = _default_solvers.get(key)
+        if known is not None and type(known) is cls:
+            return known
     accepted = {f.name for f in dataclasses.fields(cls)}
     opts = {k: v for k, v in options.items() if v is not None and k in accepted}
-    return cls(name=key, backend=backend, **opts)
+    solver = cls(name=key, backend=backend, **opts)
+    if not opts:
+        _default_solvers[key] = solver
+    return solver
+
+
+_default_solvers: dict[str, Solver] = {}
 
 
 #: Smallest relative tolerance an adaptive solver accepts: 100 x machine precision (below it
