@@ -296,15 +296,16 @@ def c_source(model: Unicycle, solve: str) -> str:
 class CReference:
     """A compiled C reference (``gcc -O3 -march=native``) called through ctypes."""
 
-    def __init__(self, model: Unicycle, solve: str, workdir: Path) -> None:
-        src = workdir / f"unicycle_{solve}.c"
-        lib = workdir / f"libunicycle_{solve}.so"
+    def __init__(self, model: Unicycle, solve: str, workdir: Path, flags: tuple[str, ...] = ()) -> None:
+        tag = solve + "".join("_" + f.strip("-").replace("=", "_").replace("-", "_") for f in flags)
+        src = workdir / f"unicycle_{tag}.c"
+        lib = workdir / f"libunicycle_{tag}.so"
         src.write_text(c_source(model, solve))
-        cmd = ["gcc", "-O3", "-march=native", "-shared", "-fPIC", str(src), "-o", str(lib), "-lm"]
+        cmd = ["gcc", "-O3", "-march=native", *flags, "-shared", "-fPIC", str(src), "-o", str(lib), "-lm"]
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True, capture_output=True, text=True)
         self.compile_time = time.perf_counter() - t0
-        self.command = " ".join(cmd[:3]) + " -shared -fPIC"
+        self.command = " ".join(cmd[: 3 + len(flags)]) + " -shared -fPIC"
         self.lib = ctypes.CDLL(str(lib))
         dp = ctypes.POINTER(ctypes.c_double)
         self.fn = self.lib.rk4_pd
@@ -621,11 +622,14 @@ def main(argv: list[str] | None = None) -> int:
     workdir = Path(tempfile.mkdtemp(prefix="appell-bench-c-"))
     c_refs: dict[str, CReference] = {}
     if shutil.which("gcc"):
-        for solve in ("ldlt", "dense"):
+        # gcc contracts a * b + c into FMAs by default (-ffp-contract=fast), as our kernels do
+        # (numba fastmath={"contract"}); the no-FMA build shows what that is worth
+        variants = {"ldlt": ("ldlt", ()), "dense": ("dense", ()), "ldlt_nofma": ("ldlt", ("-ffp-contract=off",))}
+        for key, (solve, flags) in variants.items():
             try:
-                c_refs[solve] = CReference(model, solve, workdir)
+                c_refs[key] = CReference(model, solve, workdir, flags)
             except subprocess.CalledProcessError as exc:  # pragma: no cover
-                c_results[solve] = {"error": exc.stderr[-2000:]}
+                c_results[key] = {"error": exc.stderr[-2000:]}
     steps = 20_000
     rk_times: list[float] = []
     c_times: dict[str, list[float]] = {k: [] for k in c_refs}
@@ -881,7 +885,11 @@ def markdown(r: dict[str, Any]) -> str:
         "|---|---|---|",
         f"| appell compiled RK4 (numba kernel) | {rk['appell_compiled_kernel'] * 1e3:.2f} | 1 |",
     ]
-    for k, label in (("ldlt", "C, same sparse LDL^T solve"), ("dense", "C, dense GE with pivoting")):
+    for k, label in (
+        ("ldlt", "C, same sparse LDL^T solve"),
+        ("ldlt_nofma", "C, same sparse LDL^T solve, no FMA"),
+        ("dense", "C, dense GE with pivoting"),
+    ):
         c = rk["C"].get(k, {})
         if "time" in c:
             lines.append(
@@ -901,6 +909,10 @@ def markdown(r: dict[str, Any]) -> str:
         f"| appell `simulate(method='rk4')` (+ Solution; derived columns lazy) | "
         f"{rk['appell_simulate_total'] * 1e3:.2f} | "
         f"{rk['appell_simulate_total'] / rk['appell_compiled_kernel']:.2f} |",
+        "",
+        "gcc fuses `a * b + c` into FMA instructions by default (`-ffp-contract=fast`), and so do "
+        'appell\'s kernels (numba `fastmath={"contract"}`, nothing else of fast-math); the no-FMA '
+        "row is the same C with `-ffp-contract=off`, for what the fusion is worth here.",
         "",
         "## Work–precision (error = max |x_i(20 s) - x_ref,i| over the 14 states)",
         "",
