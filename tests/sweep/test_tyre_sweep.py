@@ -180,3 +180,28 @@ def test_appell_sweep_on_a_tyre_base_writes_the_tyre_columns(capsys, tmp_path):
     assert list(df["slipped"]) == [True, False]
     assert df["max_friction_use"][0] > 0.99 > df["max_friction_use"][1]
     assert (df["min_normal_force"] > 60.0).all()
+
+
+def test_linear_sweep_on_a_tyre_base_approaches_the_no_slip_sweep():
+    """A kind = "linear" sweep linearizes the [tyre] model of each run (its law, its PD law bound to it).
+
+    With the stiffnesses scaled by 1e4 the closed loop's slowest root (the largest real part)
+    is the no-slip one to 1e-3 (issue #14's stiff limit); the tyre modes are fast and damped.
+    """
+    from appell.models.tyre import LinearTyre
+
+    stiff = LinearTyre()
+    tyre = {
+        "law": "linear",
+        "mu": 0.8,
+        "rolling_resistance": 0.0,  # it damps the tilt a little (-0.348 against -0.345 at 3 m/s)
+        "longitudinal_stiffness": 1e4 * stiff.longitudinal_stiffness,
+        "cornering_stiffness": 1e4 * stiff.cornering_stiffness,
+        "camber_stiffness": 1e4 * stiff.camber_stiffness,
+    }
+    common = {"kind": "linear", "metrics": ["closed_loop"], "axes": {"operating_point.speed": {"values": [3.0, 5.0]}}}
+    base = {"model": {"name": "unicycle"}, "controller": {"type": "pd"}}
+    rows = evaluate(spec_from_dict({"name": "tyre-linear", "base": {**base, "tyre": tyre}, **common}))
+    no_slip = evaluate(spec_from_dict({"name": "no-slip-linear", "base": base, **common}))
+    np.testing.assert_allclose(rows["closed_max_re"], no_slip["closed_max_re"], atol=1e-3)
+    assert np.all(no_slip["closed_max_re"] < 0)  # the PD law (72) stabilizes straight running

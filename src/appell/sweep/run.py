@@ -446,11 +446,12 @@ def _linear_rows(spec: SweepSpec, scenarios: list[Any]) -> dict[str, Any]:
     groups: dict[tuple[Any, ...], list[int]] = {}
     for i, sc in enumerate(scenarios):
         others = tuple(sorted((k, v) for k, v in sc.operating_point.values().items() if k != "speed"))
-        groups.setdefault((tuple(sorted(sc.model.params().items())), others), []).append(i)
+        tyre = repr(sorted(sc.tyre.items())) if sc.tyre is not None else None  # a tyre axis: one model each
+        groups.setdefault((tuple(sorted(sc.model.params().items())), others, tyre), []).append(i)
     closed = "closed_max_re" in spec.metric_columns or "closed_stable" in spec.metric_columns
     declared = {p.name: p.default for p in cls.operating_point_parameters}
-    for (params, others), members in groups.items():
-        model = cls(**dict(params))
+    for (_, others, _), members in groups.items():
+        model = scenarios[members[0]].make_model()  # its parameters and its [tyre] law
         idx = np.asarray(members)
         speeds = np.array(
             [scenarios[i].operating_point.values().get("speed", declared.get("speed", 0.0)) for i in members]
