@@ -9,6 +9,7 @@
   (:class:`SaveAt`), the model's fall event (:class:`FallEvent`), results
   (:class:`Solution`, :class:`BatchResult`), one runner (:mod:`appell.simulate.runner`)
   and the generated kernels (:mod:`appell.simulate.jit`).
+* :class:`SettleBand` — a settling time per run of a batch (``simulate_batch(settle=...)``).
 * :class:`CompiledModel` — the compiled right-hand side.
 * :func:`simulate_batch_jax` — the batch on JAX (``appell[jax]``; :mod:`appell.simulate.jax_backend`).
 """
@@ -21,6 +22,7 @@ from appell.simulate.api import DEFAULT_FALL_ANGLE, simulate, simulate_batch
 from appell.simulate.events import FallEvent
 from appell.simulate.runner import closed_loop_field
 from appell.simulate.saving import SaveAt
+from appell.simulate.settle import SettleBand
 from appell.simulate.solution import FELL, FINISHED, NON_FINITE, STATUS_NAMES, BatchResult, Solution
 from appell.simulate.solvers import DOP853, METHODS, RK4, Solver, get_solver, register
 
@@ -37,6 +39,7 @@ __all__ = [
     "CompiledModel",
     "FallEvent",
     "SaveAt",
+    "SettleBand",
     "Solution",
     "Solver",
     "closed_loop_field",

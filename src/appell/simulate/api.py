@@ -23,6 +23,7 @@ from appell.errors import InvalidInputError, InvalidParameterError, InvalidState
 from appell.simulate.events import FallEvent, diverged, diverged_message, status_message
 from appell.simulate.runner import compiled_reason, lane_reason_of, run_compiled, run_reference
 from appell.simulate.saving import SaveAt, fixed_steps
+from appell.simulate.settle import SettleBand, settle_time
 from appell.simulate.solution import STATUS_NAMES, BatchResult, LazyColumns, Solution
 from appell.simulate.solvers import Solver, get_solver
 
@@ -375,6 +376,7 @@ def simulate_batch(
     threads: int | None = None,
     chunksize: int = 4,
     lanes: bool | None = None,
+    settle: SettleBand | None = None,
 ) -> BatchResult:
     """Simulate ``N`` closed-loop runs in parallel with the compiled solvers.
 
@@ -429,6 +431,15 @@ def simulate_batch(
         open loop, symbolic laws) — and the per-run kernel otherwise; ``False`` forces the
         per-run kernel (the path before lanes); ``True`` requires the lanes (an error says
         why they do not apply). ``meta["kernel"]`` records ``"lanes"`` or ``"per-run"``.
+    settle : SettleBand, optional
+        Also compute each run's settling time (:attr:`BatchResult.settle_time`): the first
+        sample time after which ``max |x_i|`` over ``settle.states`` stays within
+        ``settle.band``, over the samples at steps ``0, every, 2 every, ...`` and the last
+        (:func:`appell.simulate.settle.settle_time`); NaN for runs that did not finish or
+        whose last sample is outside. The lane kernels track it while integrating, so a
+        final-state batch keeps running on them; the per-run kernels save those samples
+        (within ``memory_limit``) and drop them again for ``save="final"``. Both give the
+        same times.
 
     Returns
     -------
@@ -444,16 +455,19 @@ def simulate_batch(
         raise InvalidInputError(f"save={save!r} must be 'final' or 'all'.")
     if not (isinstance(chunksize, int) and chunksize >= 1):
         raise InvalidInputError(f"chunksize={chunksize!r} must be an integer >= 1.")
+    if settle is not None and not isinstance(settle, SettleBand):
+        raise InvalidInputError(f"settle={settle!r} must be a SettleBand(states=..., band=..., every=...) or None.")
     if controller is _DEFAULT:
         controller = model.default_controller()
     saving = SaveAt(every=save_every, final=save == "final")
+    settle_idx = settle.indices(model) if settle is not None else None
     run = prepare(
         model, t_final, dt, controller, method, u=u, fall_angle=fall_angle, save=saving, rtol=rtol, atol=atol,
         compiled_only=True,
     )  # fmt: skip
     kernel = run.controller.kernel()
     assert kernel is not None
-    n, m = model.n_states, model.n_inputs
+    n = model.n_states
     try:
         X = _rows("X0", X0, n)
     except InvalidInputError as exc:
@@ -463,14 +477,7 @@ def simulate_batch(
     N = _n_runs(X0=X, params=P, gains=G)
     run.event.check_initial(X, tuple(model.state_names), "X0")
     if saving.store:
-        capacity = saving.capacity(run.solver.adaptive, run.t_final, run.dt)
-        need = float(N) * capacity * (1 + n + m) * 8
-        if need > memory_limit:
-            raise InvalidInputError(
-                f"save='all' would keep {N} runs x {capacity} samples x {1 + n + m} values "
-                f"= {need / 1e9:.3g} GB, above memory_limit={memory_limit / 1e9:.3g} GB; use "
-                "save='final', a larger save_every, fewer runs, or raise memory_limit."
-            )
+        _check_memory(saving, run, N, memory_limit, "save='all'")
     import numba
 
     pool = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
@@ -493,9 +500,18 @@ def simulate_batch(
         from appell.simulate.jit.lanes import LANES
 
         chunksize = max(1, chunksize // LANES)  # blocks of LANES runs per scheduling chunk
+    kept = saving
+    lane_settle = None
+    if settle is not None and use_lanes:
+        lane_settle = (settle_idx, settle.band, settle.every)
+    elif settle is not None:  # the per-run kernels: save the settling samples too
+        every = math.gcd(save_every, settle.every) if saving.store else settle.every
+        kept = SaveAt(every=every, final=False)
+        if kept != saving:
+            _check_memory(kept, run, N, memory_limit, f"settle={settle!r} on the per-run kernels")
     out = run_compiled(
-        model, run.solver, run.controller, run.event, saving, run.t_final, run.dt, X, P, G,
-        metrics=True, threads=threads, chunksize=chunksize, fill=math.nan, lanes=use_lanes,
+        model, run.solver, run.controller, run.event, kept, run.t_final, run.dt, X, P, G,
+        metrics=True, threads=threads, chunksize=chunksize, fill=math.nan, lanes=use_lanes, settle=lane_settle,
     )  # fmt: skip
     codes = out.istat[:, 0].astype(np.int8)
     reasons = out.istat[:, 4].astype(np.int8)
@@ -527,9 +543,18 @@ def simulate_batch(
     }
     if not use_lanes:
         meta["lanes_reason"] = lane_why
+    if settle is not None:
+        meta["settle"] = {"states": settle.states, "band": settle.band, "every": settle.every}
     if run.solver.adaptive:
         meta.update({k: getattr(run.solver, k) for k in ("rtol", "atol") if hasattr(run.solver, k)})
     store = saving.store
+    settle_times = np.full(N, math.nan)
+    if settle is not None and out.settle is not None:
+        settle_times = out.settle
+    elif settle is not None:
+        settle_times = _settle_from_samples(out, codes, settle, settle_idx, run.dt)
+        if store and kept != saving:  # back to the caller's save_every
+            _resample(out, saving, run, save_every)
     return BatchResult(
         status_code=codes,
         t_end=out.fstat[:, 0].copy(),
@@ -552,4 +577,53 @@ def simulate_batch(
         reason_code=reasons,
         meta=meta,
         model=model,
+        settle_time=settle_times,
     )
+
+
+def _check_memory(saving: SaveAt, run: Prepared, N: int, memory_limit: float, what: str) -> None:
+    n, m = run.model.n_states, run.model.n_inputs
+    capacity = saving.capacity(run.solver.adaptive, run.t_final, run.dt)
+    need = float(N) * capacity * (1 + n + m) * 8
+    if need > memory_limit:
+        raise InvalidInputError(
+            f"{what} would keep {N} runs x {capacity} samples x {1 + n + m} values "
+            f"= {need / 1e9:.3g} GB, above memory_limit={memory_limit / 1e9:.3g} GB; use "
+            "save='final', a larger save_every, fewer runs, or raise memory_limit."
+        )
+
+
+def _sample_steps(t: np.ndarray, dt: float, every: int) -> np.ndarray:
+    """Mask of the samples at steps ``0, every, 2 every, ...`` and the last one."""
+    keep = np.rint(t / dt).astype(np.int64) % every == 0
+    if len(keep):
+        keep[-1] = True
+    return keep
+
+
+def _settle_from_samples(out: Any, codes: np.ndarray, settle: SettleBand, idx: np.ndarray, dt: float) -> np.ndarray:
+    """Settling times of the runs of a per-run batch from its saved samples."""
+    got = np.full(len(codes), math.nan)
+    for i in range(len(codes)):
+        k = int(out.n_saved[i])
+        t = out.T[i, :k]
+        keep = _sample_steps(t, dt, settle.every)
+        got[i] = settle_time(t[keep], out.X[i, :k][keep][:, idx], settle.band, int(codes[i]) == 0)
+    return got
+
+
+def _resample(out: Any, saving: SaveAt, run: Prepared, every: int) -> None:
+    """Keep only the samples a batch saving every ``every``-th step keeps (in place)."""
+    N = len(out.n_saved)
+    capacity = saving.capacity(run.solver.adaptive, run.t_final, run.dt)
+    T = np.full((N, capacity), math.nan)
+    X = np.full((N, capacity, out.X.shape[2]), math.nan)
+    U = np.full((N, capacity, out.U.shape[2]), math.nan)
+    NS = np.zeros(N, dtype=np.int64)
+    for i in range(N):
+        k = int(out.n_saved[i])
+        keep = _sample_steps(out.T[i, :k], run.dt, every)
+        j = int(keep.sum())
+        T[i, :j], X[i, :j], U[i, :j] = out.T[i, :k][keep], out.X[i, :k][keep], out.U[i, :k][keep]
+        NS[i] = j
+    out.T, out.X, out.U, out.n_saved = T, X, U, NS

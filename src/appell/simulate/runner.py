@@ -13,6 +13,7 @@ reference. Both return raw arrays; :mod:`appell.simulate.api` builds the results
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -133,6 +134,7 @@ class RunArrays:
     fstat: np.ndarray
     peak: np.ndarray
     wall: float
+    settle: np.ndarray | None = None
 
 
 def run_compiled(
@@ -152,6 +154,7 @@ def run_compiled(
     chunksize: int = 4,
     fill: float | None = None,
     lanes: bool = False,
+    settle: tuple[np.ndarray, float, int] | None = None,
 ) -> RunArrays:
     """Run ``N = max(rows of X0, P, G)`` runs with the compiled kernels.
 
@@ -172,11 +175,16 @@ def run_compiled(
     lanes : bool
         Run the solver's lane kernel over blocks of runs (checked by :func:`lane_reason_of`;
         ``chunksize`` then counts blocks), else ``solve_batch`` / ``solver_core``.
+    settle : (indices, band, every), optional
+        On the lane kernels: track the settling time of ``|x[indices]|`` within ``band`` at
+        every ``every``-th step (:class:`~appell.simulate.settle.SettleBand`) into
+        :attr:`RunArrays.settle`. The per-run kernels ignore it (their caller reads it from
+        the saved samples).
     """
     from appell.simulate.jit.module import call
 
     if lanes:
-        return _run_lanes(model, solver, controller, event, t_final, dt, X0, P, G, metrics, threads, chunksize)
+        return _run_lanes(model, solver, controller, event, t_final, dt, X0, P, G, metrics, threads, chunksize, settle)
     mod = run_module_of(model, solver, controller)
     n, m = model.n_states, model.n_inputs
     N = max(X0.shape[0], P.shape[0], G.shape[0])
@@ -236,6 +244,7 @@ def _run_lanes(
     metrics: bool,
     threads: int | None,
     chunksize: int,
+    settle: tuple[np.ndarray, float, int] | None = None,
 ) -> RunArrays:
     """A final-state batch on the lane kernels (blocks of ``LANES`` runs, threads across blocks)."""
     from appell.simulate.jit.lanes import LANES
@@ -250,25 +259,32 @@ def _run_lanes(
     FST = np.zeros((N, 4))
     PEAK = np.zeros((N, n + m))
     n_steps = fixed_steps(t_final, dt)
+    SETTLE = np.full(N, np.nan)
+    if settle is None:  # the same compiled signature: every = 0 tracks nothing
+        band_of = (np.zeros(0, dtype=np.int64), math.inf, 0)
+    else:
+        band_of = (np.ascontiguousarray(settle[0], dtype=np.int64), float(settle[1]), int(settle[2]))
 
     def work() -> None:
         import numba
 
         if N <= LANES:  # one block: no thread pool (its launch costs more than a short block)
             call(mod, "_lane_block", X0, P, G, 0, float(dt), n_steps, event.indices, float(event.limit),
-                 bool(metrics), XF, UF, XDF, IST, FST, PEAK)  # fmt: skip
+                 bool(metrics), *band_of, XF, UF, XDF, IST, FST, PEAK, SETTLE)  # fmt: skip
             return
         if threads is not None:
             numba.set_num_threads(int(threads))
         with numba.parallel_chunksize(chunksize):
             call(mod, "solve_lanes", X0, P, G, float(dt), n_steps, event.indices, float(event.limit),
-                 XF, UF, XDF, IST, FST, PEAK, bool(metrics))  # fmt: skip
+                 *band_of, XF, UF, XDF, IST, FST, PEAK, SETTLE, bool(metrics))  # fmt: skip
 
     started = time.perf_counter()
     interruptible(work)
     wall = time.perf_counter() - started
     T, XS, US = np.empty((1, 1)), np.empty((1, 1, n)), np.empty((1, 1, m))
-    return RunArrays(T, XS, US, np.zeros(N, dtype=np.int64), XF, UF, XDF, IST, FST, PEAK, wall)
+    return RunArrays(
+        T, XS, US, np.zeros(N, dtype=np.int64), XF, UF, XDF, IST, FST, PEAK, wall, SETTLE if settle else None
+    )
 
 
 def interruptible(work: Callable[[], None]) -> None:

@@ -301,6 +301,10 @@ class BatchResult:
         Model, method, step, tolerances, threads, wall time, parameter and gain arrays.
     model : Model, optional
         The model of the runs (for :meth:`metrics` and :meth:`solution`).
+    settle_time : ndarray, shape (N,)
+        Settling time of each run (s) when ``simulate_batch(settle=SettleBand(...))`` asked
+        for it (:mod:`appell.simulate.settle`); NaN where a run did not settle, did not
+        finish, or none was asked for.
     """
 
     status_code: np.ndarray
@@ -324,6 +328,11 @@ class BatchResult:
     reason_code: np.ndarray | None = None
     meta: dict[str, Any] = field(default_factory=dict)
     model: Model | None = field(default=None, repr=False, compare=False)
+    settle_time: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.settle_time is None:
+            self.settle_time = np.full(self.status_code.shape[0], math.nan)
 
     @property
     def n_runs(self) -> int:

@@ -121,7 +121,10 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
 #: Each lane takes the scalar kernel's operations in the same order (with the vectorizable
 #: trigonometry of :mod:`appell.simulate.jit.vmath`, an ulp from libm's), so a lane run
 #: agrees with ``solver_core`` to rounding; runs that diverge, fall or pad the block are
-#: masked (their state frozen), and the block stops when no lane is active.
+#: masked (their state frozen), and the block stops when no lane is active. With
+#: ``settle_every > 0`` each lane also keeps the last sample step (steps ``0, every, ...`` and
+#: the last) at which some ``|x[settle_idx]|`` exceeded ``band``, for the settling time of
+#: :class:`~appell.simulate.settle.SettleBand`.
 _LANE_KERNEL = '''
 @njit(**_JIT)
 def _deactivate(S, active, l):
@@ -132,7 +135,19 @@ def _deactivate(S, active, l):
 
 
 @njit(**_JIT)
-def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, XF, UF, XDF, IST, FST, PEAK):
+def _settle_lanes(S, k, settle_idx, band, active, last_out):
+    """Per active lane: step k is the last sample so far with some |x[settle_idx]| > band."""
+    for l in range(LANES):
+        if active[l]:
+            for ii in range(settle_idx.shape[0]):
+                if abs(S[O_X + settle_idx[ii] * LANES + l]) > band:
+                    last_out[l] = k
+                    break
+
+
+@njit(**_JIT)
+def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, settle_idx, band, settle_every, XF, UF, XDF,
+                IST, FST, PEAK, SETTLE):
     n = N_STATES
     m = N_INPUTS
     L = LANES
@@ -169,6 +184,11 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, XF, UF, X
     if metrics:
         _metrics_lanes(S, 0.0, 0.0, pw, en, active)
         fresh = True
+    last_out = np.full(L, -1, dtype=np.int64)  # the last sample step outside the settling band
+    settle = settle_every > 0
+    until_settle = settle_every
+    if settle:
+        _settle_lanes(S, 0, settle_idx, band, active, last_out)
     for k in range(1, n_steps + 1):
         t_prev = (k - 1) * dt
         if not fresh:
@@ -228,6 +248,12 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, XF, UF, X
                         _deactivate(S, active, l)
                         n_active -= 1
                         break
+        if settle:  # the samples at steps 0, every, 2 every, ... and the last (a countdown)
+            until_settle -= 1
+            if until_settle == 0 or k == n_steps:
+                _settle_lanes(S, k, settle_idx, band, active, last_out)
+            if until_settle == 0:
+                until_settle = settle_every
         if n_active == 0:
             break
     xl = np.empty(n)
@@ -249,6 +275,13 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, XF, UF, X
         FST[r, 3] = 0.0
         for i in range(n + m):
             PEAK[r, i] = S[O_PK + i * L + l]
+        # settling time: the sample after the last one outside (NaN if that is the last step)
+        SETTLE[r] = np.nan
+        if settle and status[l] == 0:
+            if last_out[l] < 0:
+                SETTLE[r] = 0.0
+            elif last_out[l] < n_steps:
+                SETTLE[r] = min(last_out[l] + settle_every, n_steps) * dt
 
 
 @njit(**_JIT)
@@ -285,12 +318,16 @@ def _metrics_lanes(S, t, dt, pw, en, active):
 
 
 @njit(**_JIT_PARALLEL)
-def solve_lanes(X0, P, G, dt, n_steps, fall_idx, fall, XF, UF, XDF, IST, FST, PEAK, metrics):
-    """Blocks of LANES runs in parallel (rows of X0, P, G broadcast when they have one)."""
+def solve_lanes(X0, P, G, dt, n_steps, fall_idx, fall, settle_idx, band, settle_every, XF, UF, XDF, IST, FST,
+                PEAK, SETTLE, metrics):
+    """Blocks of LANES runs in parallel (rows of X0, P, G broadcast when they have one).
+
+    settle_every > 0 tracks the settling time of |x[settle_idx]| within band (SETTLE, s).
+    """
     n_blocks = (XF.shape[0] + LANES - 1) // LANES
     for b in prange(n_blocks):
-        _lane_block(X0, P, G, np.int64(b) * LANES, dt, n_steps, fall_idx, fall, metrics, XF, UF, XDF, IST,
-                    FST, PEAK)
+        _lane_block(X0, P, G, np.int64(b) * LANES, dt, n_steps, fall_idx, fall, metrics, settle_idx, band,
+                    settle_every, XF, UF, XDF, IST, FST, PEAK, SETTLE)
 '''
 
 

@@ -1,0 +1,116 @@
+"""Settling time of a run: when its chosen states enter a band for good.
+
+:class:`SettleBand` asks :func:`~appell.simulate.simulate_batch` for a settling time per
+run: the first sample time after which ``max_i |x_i|`` over the chosen states stays within
+``band``, read at the samples of steps ``0, every, 2 every, ...`` and the run's last step.
+The lane kernels track it while integrating (final-state batches need no trajectories);
+the per-run kernels save those samples and :func:`settle_time` reads them, so both give
+the same number. A sweep's ``settle_time`` column is this (``SETTLE_DT`` = 0.01 s).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from appell.errors import InvalidInputError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from appell.models.base import Model
+
+__all__ = ["SettleBand", "settle_time"]
+
+
+@dataclass(frozen=True)
+class SettleBand:
+    """A settling band on some states, checked every ``every`` fixed steps.
+
+    Parameters
+    ----------
+    states : tuple of str
+        State names whose largest absolute value is compared with ``band`` (e.g. the
+        unicycle's reported angles ``("theta", "gamma", "beta")``); a single name is accepted.
+    band : float
+        Half-width of the band, in the states' units (rad for angles), > 0 and finite.
+    every : int
+        Spacing of the samples it is read at, in steps (``>= 1``): steps ``0, every,
+        2 every, ...`` and the run's last step.
+
+    Raises
+    ------
+    InvalidInputError
+        No or non-string state names, a band that is not a positive finite number, or
+        ``every`` not an integer ``>= 1``. Names unknown to the model are refused by
+        :meth:`indices` (``simulate_batch``).
+    """
+
+    states: tuple[str, ...]
+    band: float
+    every: int = 1
+
+    def __post_init__(self) -> None:
+        states = (self.states,) if isinstance(self.states, str) else tuple(self.states)
+        if not states or not all(isinstance(s, str) for s in states):
+            raise InvalidInputError(f"SettleBand states={self.states!r} must be one or more state names.")
+        object.__setattr__(self, "states", states)
+        try:
+            band = float(self.band)
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"SettleBand band={self.band!r} is not a number.") from None
+        if not math.isfinite(band) or band <= 0:
+            raise InvalidInputError(f"SettleBand band={band!r} must be a positive finite number.")
+        object.__setattr__(self, "band", band)
+        every = self.every
+        if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+            raise InvalidInputError(f"SettleBand every={every!r} must be an integer >= 1 (steps).")
+        object.__setattr__(self, "every", int(every))
+
+    def indices(self, model: Model) -> np.ndarray:
+        """Indices of :attr:`states` in ``model.state_names`` (int64).
+
+        Raises
+        ------
+        InvalidInputError
+            A name that is not one of the model's states.
+        """
+        names = tuple(model.state_names)
+        unknown = [s for s in self.states if s not in names]
+        if unknown:
+            raise InvalidInputError(
+                f"SettleBand state {unknown[0]!r} is not a state of {type(model).__name__}; "
+                f"valid names are {', '.join(names)}."
+            )
+        return np.array([names.index(s) for s in self.states], dtype=np.int64)
+
+
+def settle_time(t: Any, values: Any, band: float, finished: bool) -> float:
+    """First sample time after which every sample's ``max |values|`` stays within ``band``.
+
+    Parameters
+    ----------
+    t : array_like, shape (K,)
+        Sample times (s).
+    values : array_like, shape (K, k)
+        The banded states at those samples.
+    band : float
+        Half-width of the band.
+    finished : bool
+        Whether the run ended at ``t_final`` (NaN otherwise).
+
+    Returns
+    -------
+    float
+        ``t[0]`` if no sample is outside, the time of the sample after the last one outside,
+        NaN if the run did not finish, has no samples, or its last sample is outside.
+    """
+    t = np.asarray(t, dtype=float)
+    if not finished or len(t) == 0:
+        return math.nan
+    outside = np.nonzero(np.max(np.abs(np.asarray(values, dtype=float)), axis=1) > band)[0]
+    if len(outside) == 0:
+        return float(t[0])
+    k = int(outside[-1]) + 1
+    return float(t[k]) if k < len(t) else math.nan
