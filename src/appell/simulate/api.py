@@ -460,7 +460,7 @@ def simulate_batch(
     if controller is _DEFAULT:
         controller = model.default_controller()
     saving = SaveAt(every=save_every, final=save == "final")
-    settle_idx = settle.indices(model) if settle is not None else None
+    settle_idx, rate_idx = settle.indices(model) if settle is not None else (None, None)
     run = prepare(
         model, t_final, dt, controller, method, u=u, fall_angle=fall_angle, save=saving, rtol=rtol, atol=atol,
         compiled_only=True,
@@ -503,7 +503,7 @@ def simulate_batch(
     kept = saving
     lane_settle = None
     if settle is not None and use_lanes:
-        lane_settle = (settle_idx, settle.band, settle.every)
+        lane_settle = (settle_idx, settle.band, settle.every, rate_idx)
     elif settle is not None:  # the per-run kernels: save the settling samples too
         every = math.gcd(save_every, settle.every) if saving.store else settle.every
         kept = SaveAt(every=every, final=False)
@@ -544,15 +544,16 @@ def simulate_batch(
     if not use_lanes:
         meta["lanes_reason"] = lane_why
     if settle is not None:
-        meta["settle"] = {"states": settle.states, "band": settle.band, "every": settle.every}
+        meta["settle"] = {"states": settle.states, "band": settle.band, "every": settle.every, "rates": settle.rates}
     if run.solver.adaptive:
         meta.update({k: getattr(run.solver, k) for k in ("rtol", "atol") if hasattr(run.solver, k)})
     store = saving.store
     settle_times = np.full(N, math.nan)
+    rate_peaks = None
     if settle is not None and out.settle is not None:
-        settle_times = out.settle
+        settle_times, rate_peaks = out.settle, out.rate_peak
     elif settle is not None:
-        settle_times = _settle_from_samples(out, codes, settle, settle_idx, run.dt)
+        settle_times, rate_peaks = _settle_from_samples(out, codes, settle, settle_idx, rate_idx, P, run)
         if store and kept != saving:  # back to the caller's save_every
             _resample(out, saving, run, save_every)
     return BatchResult(
@@ -578,6 +579,7 @@ def simulate_batch(
         meta=meta,
         model=model,
         settle_time=settle_times,
+        sample_rate_peak=rate_peaks,
     )
 
 
@@ -601,15 +603,34 @@ def _sample_steps(t: np.ndarray, dt: float, every: int) -> np.ndarray:
     return keep
 
 
-def _settle_from_samples(out: Any, codes: np.ndarray, settle: SettleBand, idx: np.ndarray, dt: float) -> np.ndarray:
-    """Settling times of the runs of a per-run batch from its saved samples."""
+def _settle_from_samples(
+    out: Any, codes: np.ndarray, settle: SettleBand, idx: np.ndarray, rate_idx: np.ndarray, P: np.ndarray, run: Prepared
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Settling times and sampled rate peaks of the runs of a per-run batch from its saved samples."""
+    model = run.model
     got = np.full(len(codes), math.nan)
+    peaks = np.full((len(codes), len(rate_idx)), math.nan) if settle.rates else None
+    names = [p.name for p in model.parameters]
+    models: dict[bytes, Any] = {}
     for i in range(len(codes)):
         k = int(out.n_saved[i])
         t = out.T[i, :k]
-        keep = _sample_steps(t, dt, settle.every)
+        keep = _sample_steps(t, run.dt, settle.every)
         got[i] = settle_time(t[keep], out.X[i, :k][keep][:, idx], settle.band, int(codes[i]) == 0)
-    return got
+        if peaks is not None and k:
+            row = P[i if P.shape[0] > 1 else 0]
+            key = row.tobytes()
+            if key not in models:
+                models[key] = (
+                    model if np.array_equal(row, model.p) else type(model)(**dict(zip(names, map(float, row))))
+                )
+            try:  # a run that ended non-finite may hold huge states
+                with np.errstate(all="ignore"):
+                    f = np.asarray(models[key]._rhs_unchecked(out.X[i, :k][keep], out.U[i, :k][keep]), dtype=float)
+            except np.linalg.LinAlgError:
+                continue
+            peaks[i] = np.max(np.abs(f[:, rate_idx]), axis=0)
+    return got, peaks
 
 
 def _resample(out: Any, saving: SaveAt, run: Prepared, every: int) -> None:

@@ -38,6 +38,12 @@ class SettleBand:
     every : int
         Spacing of the samples it is read at, in steps (``>= 1``): steps ``0, every,
         2 every, ...`` and the run's last step.
+    rates : tuple of str
+        States whose largest ``|x_i'|`` (the rhs at the sample and its input) over the same
+        samples — and the last one of every run, whatever its status — is also returned
+        (:attr:`BatchResult.sample_rate_peak`; e.g. the unicycle's flywheel speeds
+        ``("alpha", "beta")``, which a sweep's ``peak_<coordinate>_dot`` reads). None by
+        default.
 
     Raises
     ------
@@ -50,12 +56,17 @@ class SettleBand:
     states: tuple[str, ...]
     band: float
     every: int = 1
+    rates: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         states = (self.states,) if isinstance(self.states, str) else tuple(self.states)
         if not states or not all(isinstance(s, str) for s in states):
             raise InvalidInputError(f"SettleBand states={self.states!r} must be one or more state names.")
         object.__setattr__(self, "states", states)
+        rates = (self.rates,) if isinstance(self.rates, str) else tuple(self.rates)
+        if not all(isinstance(s, str) for s in rates):
+            raise InvalidInputError(f"SettleBand rates={self.rates!r} must be state names.")
+        object.__setattr__(self, "rates", rates)
         try:
             band = float(self.band)
         except (TypeError, ValueError):
@@ -68,8 +79,8 @@ class SettleBand:
             raise InvalidInputError(f"SettleBand every={every!r} must be an integer >= 1 (steps).")
         object.__setattr__(self, "every", int(every))
 
-    def indices(self, model: Model) -> np.ndarray:
-        """Indices of :attr:`states` in ``model.state_names`` (int64).
+    def indices(self, model: Model) -> tuple[np.ndarray, np.ndarray]:
+        """Indices of :attr:`states` and of :attr:`rates` in ``model.state_names`` (int64).
 
         Raises
         ------
@@ -77,13 +88,16 @@ class SettleBand:
             A name that is not one of the model's states.
         """
         names = tuple(model.state_names)
-        unknown = [s for s in self.states if s not in names]
+        unknown = [s for s in (*self.states, *self.rates) if s not in names]
         if unknown:
             raise InvalidInputError(
                 f"SettleBand state {unknown[0]!r} is not a state of {type(model).__name__}; "
                 f"valid names are {', '.join(names)}."
             )
-        return np.array([names.index(s) for s in self.states], dtype=np.int64)
+        return (
+            np.array([names.index(s) for s in self.states], dtype=np.int64),
+            np.array([names.index(s) for s in self.rates], dtype=np.int64),
+        )
 
 
 def settle_time(t: Any, values: Any, band: float, finished: bool) -> float:

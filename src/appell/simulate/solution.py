@@ -305,6 +305,9 @@ class BatchResult:
         Settling time of each run (s) when ``simulate_batch(settle=SettleBand(...))`` asked
         for it (:mod:`appell.simulate.settle`); NaN where a run did not settle, did not
         finish, or none was asked for.
+    sample_rate_peak : ndarray, shape (N, k), or None
+        Largest ``|x_i'|`` of the ``k`` states ``SettleBand.rates`` over the settling
+        samples (and each run's last); ``None`` when none was asked for.
     """
 
     status_code: np.ndarray
@@ -329,6 +332,7 @@ class BatchResult:
     meta: dict[str, Any] = field(default_factory=dict)
     model: Model | None = field(default=None, repr=False, compare=False)
     settle_time: np.ndarray | None = None
+    sample_rate_peak: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.settle_time is None:

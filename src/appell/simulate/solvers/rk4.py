@@ -146,8 +146,8 @@ def _settle_lanes(S, k, settle_idx, band, active, last_out):
 
 
 @njit(**_JIT)
-def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, settle_idx, band, settle_every, XF, UF, XDF,
-                IST, FST, PEAK, SETTLE):
+def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, settle_idx, band, settle_every, rate_idx,
+                XF, UF, XDF, IST, FST, PEAK, SETTLE, RPEAK):
     n = N_STATES
     m = N_INPUTS
     L = LANES
@@ -187,6 +187,9 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, settle_id
     last_out = np.full(L, -1, dtype=np.int64)  # the last sample step outside the settling band
     settle = settle_every > 0
     until_settle = settle_every
+    n_rates = rate_idx.shape[0]
+    rpeak = np.zeros((max(n_rates, 1), L))  # peaks of |x'[rate_idx]| at the samples before the last
+    sampled = settle and n_rates > 0  # the state at the step's start is a sample: its rhs is stage 1's slope
     if settle:
         _settle_lanes(S, 0, settle_idx, band, active, last_out)
     for k in range(1, n_steps + 1):
@@ -197,6 +200,13 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, settle_id
             control_lanes(t_prev, S)
         fresh = False
         rhs_lanes_s(S)
+        if sampled:
+            sampled = False
+            for l in range(L):
+                if active[l]:
+                    for ii in range(n_rates):
+                        v = abs(S[O_K + rate_idx[ii] * L + l])
+                        rpeak[ii, l] = v if v > rpeak[ii, l] else rpeak[ii, l]
         for j in range(nL):
             v = S[O_K + j]
             S[O_K1 + j] = v
@@ -254,6 +264,7 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, settle_id
                 _settle_lanes(S, k, settle_idx, band, active, last_out)
             if until_settle == 0:
                 until_settle = settle_every
+                sampled = n_rates > 0
         if n_active == 0:
             break
     xl = np.empty(n)
@@ -282,6 +293,9 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, settle_id
                 SETTLE[r] = 0.0
             elif last_out[l] < n_steps:
                 SETTLE[r] = min(last_out[l] + settle_every, n_steps) * dt
+        for ii in range(n_rates):  # the last sample (end, fall or last finite state) is XDF's
+            v = abs(XDF[r, rate_idx[ii]])
+            RPEAK[r, ii] = v if (v > rpeak[ii, l]) | (v != v) else rpeak[ii, l]
 
 
 @njit(**_JIT)
@@ -318,16 +332,17 @@ def _metrics_lanes(S, t, dt, pw, en, active):
 
 
 @njit(**_JIT_PARALLEL)
-def solve_lanes(X0, P, G, dt, n_steps, fall_idx, fall, settle_idx, band, settle_every, XF, UF, XDF, IST, FST,
-                PEAK, SETTLE, metrics):
+def solve_lanes(X0, P, G, dt, n_steps, fall_idx, fall, settle_idx, band, settle_every, rate_idx, XF, UF, XDF, IST,
+                FST, PEAK, SETTLE, RPEAK, metrics):
     """Blocks of LANES runs in parallel (rows of X0, P, G broadcast when they have one).
 
-    settle_every > 0 tracks the settling time of |x[settle_idx]| within band (SETTLE, s).
+    settle_every > 0 tracks the settling time of |x[settle_idx]| within band (SETTLE, s) and
+    the peaks of |x'[rate_idx]| (RPEAK) over the samples at steps 0, every, ... and the last.
     """
     n_blocks = (XF.shape[0] + LANES - 1) // LANES
     for b in prange(n_blocks):
         _lane_block(X0, P, G, np.int64(b) * LANES, dt, n_steps, fall_idx, fall, metrics, settle_idx, band,
-                    settle_every, XF, UF, XDF, IST, FST, PEAK, SETTLE)
+                    settle_every, rate_idx, XF, UF, XDF, IST, FST, PEAK, SETTLE, RPEAK)
 '''
 
 
