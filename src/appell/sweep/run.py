@@ -71,6 +71,11 @@ _FORMAT = 1
 #: How long a client waits for ``--scheduler`` to answer.
 SCHEDULER_TIMEOUT = "10s"
 _SETTLE_DT = SETTLE_DT  # spacing (s) of the samples the settling time is read from
+#: Compute the settling time and the peak flywheel speeds inside the kernels
+#: (``simulate_batch(save="final", settle=SettleBand(...))``, so that RK4 batches run on
+#: the lane kernels) when they are the only columns read from samples; ``False`` keeps
+#: the saved-samples path (for comparisons, ``benchmarks/bench_basin.py``).
+_SETTLE_IN_KERNEL = True
 
 
 # ============================================================================ evaluation
@@ -80,13 +85,9 @@ def _settle_every(dt: float) -> int:
 
 def _settle_time(t: np.ndarray, angles: np.ndarray, band: float, finished: bool) -> float:
     """First saved time after which every saved max |angle| stays within ``band`` (NaN if none)."""
-    if not finished or len(t) == 0:
-        return math.nan
-    outside = np.nonzero(np.max(np.abs(angles), axis=1) > band)[0]
-    if len(outside) == 0:
-        return float(t[0])
-    k = int(outside[-1]) + 1
-    return float(t[k]) if k < len(t) else math.nan
+    from appell.simulate.settle import settle_time
+
+    return settle_time(t, angles, band, finished)
 
 
 def metrics_from_solution(sol: Any, spec: SweepSpec) -> dict[str, Any]:
@@ -237,6 +238,14 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
     for (ctype, method, dt, t_final, rtol, atol, fall, _, _, every_saved), members in groups.items():
         built = [scenarios[i].build() for i in members]
         model = built[0][0]
+        # the settling time and peak flywheel speeds only: tracked in the kernels (lanes)
+        flywheels = flywheel_peak_columns(type(model))
+        in_kernel = (
+            _SETTLE_IN_KERNEL
+            and want_samples
+            and not tyre_cols
+            and set(spec.actuator_columns) <= set(flywheels.values())
+        )
         X0 = np.stack([b[1] for b in built])
         P = np.stack([np.asarray(b[0].p, dtype=float) for b in built])
         kwargs: dict[str, Any] = {}
@@ -249,6 +258,16 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
         settle_every = _settle_every(dt)
         # the friction report reads the steps the single run saves: keep both sample sets
         save_every = math.gcd(settle_every, every_saved) if tyre_cols else settle_every
+        if in_kernel:
+            from appell.simulate.settle import SettleBand
+
+            kwargs["settle"] = SettleBand(
+                type(model).reported_states(),
+                band,
+                settle_every,
+                rates=tuple(model.motor_coordinates[inp] for inp in flywheels) if spec.actuator_columns else (),
+            )
+        samples = want_samples and not in_kernel
         res = simulate_batch(
             model,
             X0,
@@ -256,9 +275,9 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
             dt,
             controller=built[0][2],
             method=method.removesuffix("-python").removesuffix("-scipy"),
-            save="all" if want_samples else "final",
+            save="all" if samples else "final",
             params=P,
-            save_every=save_every if want_samples else 1,
+            save_every=save_every if samples else 1,
             rtol=rtol,
             atol=atol,
             threads=threads,
@@ -350,6 +369,11 @@ def _batch_columns(
         out[column] = m[f"final_{derived}"]
     if cls.input_names:
         out["energy"] = m["motor_energy_abs"]
+    if res.x is None and res.meta.get("settle") is not None:  # tracked in the kernels
+        out["settle_time"] = np.asarray(res.settle_time, dtype=float)
+        if actuators is not None and res.sample_rate_peak is not None:
+            for j, column in enumerate(flywheel_peak_columns(cls).values()):
+                out[column] = res.sample_rate_peak[:, j]
     if res.x is not None:
         idx = [res.state_names.index(n) for n in cls.reported_states()]
         settle = np.full(len(status), np.nan)
