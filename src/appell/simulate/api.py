@@ -439,7 +439,8 @@ def simulate_batch(
         whose last sample is outside. The lane kernels track it while integrating, so a
         final-state batch keeps running on them; the per-run kernels save those samples
         (within ``memory_limit``) and drop them again for ``save="final"``. Both give the
-        same times.
+        same times. ``settle.rates`` also gives the peaks of ``|x_i'|`` over those samples
+        (:attr:`BatchResult.sample_rate_peak`).
 
     Returns
     -------
