@@ -504,6 +504,7 @@ def simulate_batch(
     kept = saving
     lane_settle = None
     if settle is not None and use_lanes:
+        assert settle_idx is not None and rate_idx is not None
         lane_settle = (settle_idx, settle.band, settle.every, rate_idx)
     elif settle is not None:  # the per-run kernels: save the settling samples too
         every = math.gcd(save_every, settle.every) if saving.store else settle.every
@@ -554,6 +555,7 @@ def simulate_batch(
     if settle is not None and out.settle is not None:
         settle_times, rate_peaks = out.settle, out.rate_peak
     elif settle is not None:
+        assert settle_idx is not None and rate_idx is not None
         settle_times, rate_peaks = _settle_from_samples(out, codes, settle, settle_idx, rate_idx, P, run)
         if store and kept != saving:  # back to the caller's save_every
             _resample(out, saving, run, save_every)
