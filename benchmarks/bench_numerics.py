@@ -641,25 +641,36 @@ def main(argv: list[str] | None = None) -> int:
     sim_times: list[float] = []
     store_times: list[float] = []
     simulate(model, x0, T_FINAL, 1e-3, pd, method="rk4")  # warm
-    for _ in range(max(reps, 9)):  # interleaved, best of each (the machine may be shared)
-        tt, x_numba, _ = numba_rk4(1e-3)
-        rk_times.append(tt)
+    # Rounds interleave the implementations (the machine may be shared); within a round each
+    # one runs BURST times back to back, so that its later calls meet the caches in its own
+    # steady state (a user's loop of runs) rather than as the previous implementation left them
+    # (a C run saving 2.9 MB evicts the interpreter's data, which then costs simulate's Python
+    # part a few tenths of a millisecond). Best of all calls.
+    burst = 3
+    for _ in range(max(reps, 9)):
+        for _ in range(burst):
+            tt, x_numba, _ = numba_rk4(1e-3)
+            rk_times.append(tt)
         for k, ref in c_refs.items():
-            sec, xc, status = ref.run(x0, model.p, gains, 1e-3, steps)
-            c_times[k].append(sec)
+            for _ in range(burst):
+                sec, xc, status = ref.run(x0, model.p, gains, 1e-3, steps)
+                c_times[k].append(sec)
             c_results.setdefault(k, {})["final_diff_vs_numba"] = float(np.max(np.abs(xc - x_numba)))
             c_results[k]["status"] = status
-            t0 = time.perf_counter()
-            _, xs, _ = ref.run_saving(x0, model.p, gains, 1e-3, steps)
-            c_save_times.setdefault(k, []).append(time.perf_counter() - t0)
+            for _ in range(burst):
+                t0 = time.perf_counter()
+                _, xs, _ = ref.run_saving(x0, model.p, gains, 1e-3, steps)
+                c_save_times.setdefault(k, []).append(time.perf_counter() - t0)
             c_results[k]["saving_final_diff_vs_numba"] = float(np.max(np.abs(xs[-1] - x_numba)))
         # the full simulate() (saving 20,001 samples and inputs, Solution with lazy derived columns)
-        t0 = time.perf_counter()
-        sol = simulate(model, x0, T_FINAL, 1e-3, pd, method="rk4")
-        sim_times.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        run_compiled(model, RK4(), pd, event, SaveAt(), T_FINAL, 1e-3, x0[None, :], model.p[None, :], g[None, :])
-        store_times.append(time.perf_counter() - t0)
+        for _ in range(burst):
+            t0 = time.perf_counter()
+            sol = simulate(model, x0, T_FINAL, 1e-3, pd, method="rk4")
+            sim_times.append(time.perf_counter() - t0)
+        for _ in range(burst):
+            t0 = time.perf_counter()
+            run_compiled(model, RK4(), pd, event, SaveAt(), T_FINAL, 1e-3, x0[None, :], model.p[None, :], g[None, :])
+            store_times.append(time.perf_counter() - t0)
     sim_final_diff = float(np.max(np.abs(sol.x[-1] - x_numba)))
     numba_rk4_time = min(rk_times)
     for k, ref in c_refs.items():
