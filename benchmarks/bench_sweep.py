@@ -5,9 +5,10 @@ shipped ``basin-theta-gamma`` sweep: ``n x n`` runs (100 x 100 = 10,000 by defau
 each with RK4 at dt = 1e-3 s. It is computed
 
 * by :func:`appell.simulate.simulate_batch` called directly on all runs, with every core
-  (numba threads), once keeping final states only (``save="final"``) and once saving the
-  samples the sweep reads the settling time from (``save="all"``, every 10 steps) — the same
-  work the sweep does;
+  (numba threads): keeping final states only (``save="final"``); with the settling time and
+  the peak flywheel speeds tracked in the kernels (``save="final", settle=SettleBand(...)``,
+  the lane kernels) — the same work the sweep does; and, for reference, saving the samples
+  the sweep read them from before (``save="all"``, every 10 steps, the per-run kernels);
 * by :func:`appell.sweep.run_sweep` on a local Dask cluster (one worker process per core,
   one thread each), chunks written to Parquet; the cluster start is timed apart.
 
@@ -105,16 +106,23 @@ class Direct:
         self.X0 = np.stack([b[1] for b in built])
         self.spec = spec
         self.controller = PD(*spec.base.controller.gains)
-        self.run("final", 0.01, self.X0[:2])
-        self.run("all", 0.01, self.X0[:2])
+        for mode in ("final", "settle", "all"):
+            self.run(mode, 0.01, self.X0[:16])
 
-    def run(self, save: str, t_final: float | None = None, X0: np.ndarray | None = None) -> dict[str, Any]:
-        """One timed call; ``save="all"`` keeps every 10th step, as the sweep does."""
-        from appell.simulate import simulate_batch
+    def run(self, mode: str, t_final: float | None = None, X0: np.ndarray | None = None) -> dict[str, Any]:
+        """One timed call: ``"final"``, ``"settle"`` (what the sweep runs) or ``"all"`` (every 10th step saved)."""
+        from appell.simulate import SettleBand, simulate_batch
+        from appell.sweep.spec import flywheel_peak_columns
 
         s = self.spec.base.solver
         X = self.X0 if X0 is None else X0
-        every = max(1, round(0.01 / s.dt)) if save == "all" else 1
+        every = max(1, round(0.01 / s.dt))
+        extra: dict[str, Any] = {}
+        if mode == "settle":  # the band the sweep builds (sweep.run._simulate_rows)
+            cls = type(self.model)
+            rates = tuple(self.model.motor_coordinates[i] for i in flywheel_peak_columns(cls))
+            band = math.radians(self.spec.settle_band_deg)
+            extra["settle"] = SettleBand(cls.reported_states(), band, every, rates=rates)
         t0 = time.perf_counter()
         res = simulate_batch(
             self.model,
@@ -122,9 +130,10 @@ class Direct:
             t_final or s.t_final,
             s.dt,
             controller=self.controller,
-            save=save,
-            save_every=every,
+            save="all" if mode == "all" else "final",
+            save_every=every if mode == "all" else 1,
             memory_limit=math.inf,
+            **extra,
         )
         wall = time.perf_counter() - t0
         return {"wall_s": wall, "runs_per_s": len(X) / wall, "threads": res.meta["threads"], "counts": res.counts()}
@@ -175,6 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="appell-bench-sweep-"))
     finals: list[float] = []
     sames: list[float] = []
+    saving: list[float] = []
     sweeps: list[float] = []
     try:
         t0 = time.perf_counter()
@@ -187,14 +197,17 @@ def main(argv: list[str] | None = None) -> int:
             t2 = time.perf_counter()
             for r in range(args.repeat):  # interleaved, so that load from other processes hits both alike
                 final = direct.run("final")
-                same = direct.run("all")
+                same = direct.run("settle")
+                saved = direct.run("all")
                 dask_res = on_dask(spec, client, tmp / f"sweep{r}")
                 finals.append(final["wall_s"])
                 sames.append(same["wall_s"])
+                saving.append(saved["wall_s"])
                 sweeps.append(dask_res["wall_s"])
                 print(
                     f"  repeat {r + 1}: simulate_batch final {final['wall_s']:.2f} s, same work "
-                    f"{same['wall_s']:.2f} s; Dask sweep {dask_res['wall_s']:.2f} s"
+                    f"{same['wall_s']:.2f} s, saving samples {saved['wall_s']:.2f} s; "
+                    f"Dask sweep {dask_res['wall_s']:.2f} s"
                 )
             t3 = time.perf_counter()
         t4 = time.perf_counter()
@@ -206,6 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     overhead_total = (best_sweep + startup) / best_same - 1
     print(f"  simulate_batch, save='final': {min(finals):.2f} s ({spec.n_runs / min(finals):.0f} runs/s), best")
     print(f"  simulate_batch, same work:    {best_same:.2f} s ({spec.n_runs / best_same:.0f} runs/s), best")
+    print(f"  simulate_batch, saving every 10th step (the former sweep path): {min(saving):.2f} s, best")
     print(
         f"  Dask ({workers} workers, {spec.n_chunks} chunks of {spec.chunk_size}): {best_sweep:.2f} s "
         f"({spec.n_runs / best_sweep:.0f} runs/s), best; cluster start {t1 - t0:.2f} s, worker warm-up "
@@ -233,6 +247,8 @@ def main(argv: list[str] | None = None) -> int:
         "repeat": args.repeat,
         "direct_final_s": _stats(finals),
         "direct_same_work_s": _stats(sames),
+        "direct_same_work": "save='final', settle=SettleBand(...) (lane kernels), as the sweep runs",
+        "direct_saving_samples_s": _stats(saving),
         "direct_threads": final["threads"],
         "dask_sweep_s": _stats(sweeps),
         "dask": {

@@ -76,7 +76,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -152,12 +152,21 @@ class Initial(_Open):
 
     def radians(self, name: str) -> float | None:
         """The state ``name`` as given (degrees converted), or ``None`` when not given."""
+        return _radians(self.values(), name)
+
+    def all_radians(self, names: Sequence[str]) -> dict[str, float]:
+        """The given states among ``names``, in radians (one pass over the section)."""
         values = self.values()
-        if name in values:
-            return float(values[name])
-        if f"{name}_deg" in values:
-            return math.radians(float(values[f"{name}_deg"]))
-        return None
+        out = {n: _radians(values, n) for n in names}
+        return {n: v for n, v in out.items() if v is not None}
+
+
+def _radians(values: dict[str, Any], name: str) -> float | None:
+    if name in values:
+        return float(values[name])
+    if f"{name}_deg" in values:
+        return math.radians(float(values[f"{name}_deg"]))
+    return None
 
 
 class ControllerSection(_Strict):
@@ -333,17 +342,17 @@ class Scenario(_Strict):
         path = path_from_dict(table)
         return path, speed_profile_from_dict(speed, path), None
 
-    def build(self) -> tuple[Model, Any, Any]:
-        """``(model, x0, controller)`` of the scenario."""
+    def build(self, model: Model | None = None) -> tuple[Model, Any, Any]:
+        """``(model, x0, controller)`` of the scenario.
+
+        ``model`` is this scenario's :meth:`make_model` when the caller has made it already
+        (a sweep shares one model among the runs of a parameter set); by default it is made here.
+        """
         import numpy as np
 
         cls = self.model_class()
-        model = self.make_model()
-        initial: dict[str, float] = {}
-        for name in cls.state_names:
-            value = self.initial.radians(name)
-            if value is not None:
-                initial[name] = value
+        model = self.make_model() if model is None else model
+        initial = self.initial.all_radians(cls.state_names)
         if self.controller.type == "path":
             from appell.control.pathfollow import start_state
 
@@ -508,13 +517,22 @@ def initial_states(cls: type[Model]) -> tuple[str, ...]:
     Those :meth:`Model.initial_state` accepts: every state when it takes ``**keywords``
     (the base class), else the states among its named parameters.
     """
+    known = _initial_states.get(cls)
+    if known is not None:
+        return known
     import inspect
 
     params = inspect.signature(cls.initial_state).parameters.values()
     if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
-        return tuple(cls.state_names)
-    named = {p.name for p in params}
-    return tuple(n for n in cls.state_names if n in named)
+        names = tuple(cls.state_names)
+    else:
+        named = {p.name for p in params}
+        names = tuple(n for n in cls.state_names if n in named)
+    _initial_states[cls] = names  # a sweep asks once per run
+    return names
+
+
+_initial_states: dict[type, tuple[str, ...]] = {}
 
 
 def _model_class(name: str) -> type[Model]:
@@ -615,8 +633,7 @@ def _check_sections(sc: Scenario) -> None:
     # the model's own checks of the initial state (e.g. the singularity of eq. 18)
     try:
         model = sc.make_model()
-        initial = {n: sc.initial.radians(n) for n in cls.state_names if sc.initial.radians(n) is not None}
-        model.initial_state(**sc.operating_point.values(), **initial)
+        model.initial_state(**sc.operating_point.values(), **sc.initial.all_radians(cls.state_names))
     except (InvalidInputError, InvalidParameterError) as exc:
         raise _SectionError("initial", str(exc).rstrip(".")) from None
 

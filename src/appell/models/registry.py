@@ -48,6 +48,7 @@ _BUILTIN: dict[str, str] = {
     "tyre_unicycle_mf_lag": "appell.models.tyre_unicycle:LaggedMagicFormulaTyreUnicycle",
 }
 _registered: dict[str, type[Model]] = {}
+_resolved: dict[str, type[Model]] = {}
 
 
 @functools.cache
@@ -111,6 +112,9 @@ def model_class(name: str) -> type[Model]:
     """
     if name in _registered:
         return _registered[name]
+    known = _resolved.get(name)
+    if known is not None:
+        return known
     eps = _entry_points()
     try:
         if name in eps:
@@ -126,6 +130,7 @@ def model_class(name: str) -> type[Model]:
         raise InvalidInputError(f"model {name!r} is registered but cannot be imported: {exc}.") from None
     if not (isinstance(cls, type) and issubclass(cls, Model)):
         raise InvalidInputError(f"model {name!r} resolves to {cls!r}, which is not an appell Model subclass.")
+    _resolved[name] = cls  # an entry point is loaded once per process (sweeps resolve it per run)
     return cls
 
 

@@ -218,6 +218,19 @@ def _scenarios(spec: SweepSpec, runs: range | np.ndarray) -> list[Any]:
     return out
 
 
+def _build_all(scenarios: list[Any]) -> list[tuple[Any, Any, Any]]:
+    """``Scenario.build()`` of each run, one model per parameter set and tyre (not per run)."""
+    models: dict[tuple[Any, ...], Any] = {}
+    out = []
+    for sc in scenarios:
+        key = (tuple(sorted(sc.model.values().items())), repr(sorted(sc.tyre.items())) if sc.tyre else None)
+        model = models.get(key)
+        if model is None:
+            model = models[key] = sc.make_model()
+        out.append(sc.build(model))
+    return out
+
+
 def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = None) -> dict[str, np.ndarray]:
     """Metrics of the runs with the batched compiled solver, grouped by solver settings."""
     from appell.simulate import simulate_batch
@@ -236,7 +249,7 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
     band = math.radians(spec.settle_band_deg)
     want_samples = spec.needs_trajectories
     for (ctype, method, dt, t_final, rtol, atol, fall, _, _, every_saved), members in groups.items():
-        built = [scenarios[i].build() for i in members]
+        built = _build_all([scenarios[i] for i in members])
         model = built[0][0]
         # the settling time and peak flywheel speeds only: tracked in the kernels (lanes)
         flywheels = flywheel_peak_columns(type(model))
