@@ -619,7 +619,7 @@ def _check_sections(sc: Scenario) -> None:
         from appell.control.limits import limits_arrays
 
         try:
-            limits_arrays(sc.make_model(), sc.limits.torque_Nm, sc.limits.flywheel_rate)
+            limits_arrays(_checking_model(sc), sc.limits.torque_Nm, sc.limits.flywheel_rate)
         except (InvalidInputError, TypeError, ValueError) as exc:
             raise _SectionError("limits", str(exc).rstrip(".")) from None
     if sc.limits.fall_angle_deg is not None and cls.fall is None:
@@ -632,10 +632,30 @@ def _check_sections(sc: Scenario) -> None:
         raise _SectionError("solver", str(exc).rstrip(".")) from None
     # the model's own checks of the initial state (e.g. the singularity of eq. 18)
     try:
-        model = sc.make_model()
+        model = _checking_model(sc)
         model.initial_state(**sc.operating_point.values(), **sc.initial.all_radians(cls.state_names))
     except (InvalidInputError, InvalidParameterError) as exc:
         raise _SectionError("initial", str(exc).rstrip(".")) from None
+
+
+#: Models the checks of :func:`_check_sections` use, by (name, parameters, tyre): a sweep
+#: validates thousands of scenarios that share one parameter set. Never handed out.
+_checking_models: dict[tuple[Any, ...], Model] = {}
+
+
+def _checking_model(sc: Scenario) -> Model:
+    tyre = repr(sorted(sc.tyre.items())) if sc.tyre else None
+    key = (sc.model_class(), tuple(sorted(sc.model.values().items())), tyre)
+    try:
+        model = _checking_models.get(key)
+    except TypeError:  # an unhashable value: no memo
+        return sc.make_model()
+    if model is None:
+        model = sc.make_model()
+        if len(_checking_models) >= 64:
+            _checking_models.clear()
+        _checking_models[key] = model
+    return model
 
 
 def _check_tyre(sc: Scenario) -> type[Model]:

@@ -909,6 +909,10 @@ class SweepResult:
 def local_cluster(n_workers: int | None = None, **kwargs: Any) -> Any:
     """A :class:`distributed.LocalCluster` of worker processes with one thread each.
 
+    Dask's statistical profiler is off in its workers (``distributed.worker.profile.enabled``):
+    it costs CPU time beside kernels that use every core. Workers of a cluster of your own
+    (``dask worker``) take it from their own configuration; see ``docs/sweeps.md``.
+
     Parameters
     ----------
     n_workers : int, optional
@@ -931,7 +935,13 @@ def local_cluster(n_workers: int | None = None, **kwargs: Any) -> Any:
         "silence_logs": logging.ERROR,
     }
     options.update(kwargs)
-    return LocalCluster(**options)
+    import dask
+
+    # Dask's statistical profiler samples every worker thread each 10 ms; beside kernels that
+    # keep every core busy it took ~10 % of a sweep on 2 cores (benchmarks/results/sweep.json).
+    # The workers take the configuration they are started with.
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        return LocalCluster(**options)
 
 
 @contextmanager
