@@ -661,12 +661,16 @@ class SweepSpec(_Strict):
     def values_for(self, path: str, value: float) -> Iterator[tuple[FieldRef, float]]:
         """The (field, value) writes of one axis value (links included, relative applied)."""
         axis = self.axes[path]
-        base = self.base.model_dump()
         refs = self.refs[path]
+        if not axis.relative:  # the common case: no base values needed (a sweep asks per run)
+            for ref in refs:
+                yield ref, value
+            return
+        base = self.base.model_dump()
         cls = self.model_class
-        factor = value / refs[0].base_value(base, cls) if axis.relative else None
+        factor = value / refs[0].base_value(base, cls)
         for ref in refs:
-            yield ref, (factor * ref.base_value(base, cls) if factor is not None else value)
+            yield ref, factor * ref.base_value(base, cls)
 
     def scenario_data(self, values: Mapping[str, float]) -> dict[str, Any]:
         """Scenario dump of the base with the given axis values written in."""
