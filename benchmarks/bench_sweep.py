@@ -13,7 +13,8 @@ each with RK4 at dt = 1e-3 s. It is computed
   one thread each), chunks written to Parquet; the cluster start is timed apart.
 
 The engine overhead is the sweep's wall time (cluster already started) over the direct
-same-work call, minus one; target < 10 % (reported, not asserted).
+same-work call made just before it, minus one, the median over the repeats (the machine may be
+shared, and its speed drifts from one minute to the next); target < 10 % (reported, not asserted).
 
 Run from the repository root::
 
@@ -197,8 +198,8 @@ def main(argv: list[str] | None = None) -> int:
             t2 = time.perf_counter()
             for r in range(args.repeat):  # interleaved, so that load from other processes hits both alike
                 final = direct.run("final")
-                same = direct.run("settle")
                 saved = direct.run("all")
+                same = direct.run("settle")  # right before the sweep it is compared with
                 dask_res = on_dask(spec, client, tmp / f"sweep{r}")
                 finals.append(final["wall_s"])
                 sames.append(same["wall_s"])
@@ -214,7 +215,11 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     best_same, best_sweep = min(sames), min(sweeps)
-    overhead = best_sweep / best_same - 1
+    # the machine may be shared and its speed drifts between minutes: each sweep is compared
+    # with the same-work call made just before it, and the median of those pairs is the figure
+    paired = [w / d - 1 for w, d in zip(sweeps, sames)]
+    overhead = float(np.median(paired))
+    overhead_best = best_sweep / best_same - 1
     startup = (t1 - t0) + (t2 - t1) + (t4 - t3)
     overhead_total = (best_sweep + startup) / best_same - 1
     print(f"  simulate_batch, save='final': {min(finals):.2f} s ({spec.n_runs / min(finals):.0f} runs/s), best")
@@ -228,9 +233,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  Dask vs the direct call keeping final states only: {100 * (best_sweep / min(finals) - 1):+.1f} %")
     status = "met" if overhead < TARGET_OVERHEAD else "MISSED"
     print(
-        f"  engine overhead vs the direct same-work call: {100 * overhead:+.1f} % (target < "
-        f"{100 * TARGET_OVERHEAD:.0f} %: {status}); with cluster start, warm-up and close "
-        f"{100 * overhead_total:+.1f} %"
+        f"  engine overhead vs the direct same-work call made just before: median "
+        f"{100 * overhead:+.1f} % over {len(paired)} pairs ({', '.join(f'{100 * p:+.1f}' for p in paired)}; "
+        f"target < {100 * TARGET_OVERHEAD:.0f} %: {status}); best against best {100 * overhead_best:+.1f} %; "
+        f"with cluster start, warm-up and close {100 * overhead_total:+.1f} %"
     )
     result = {
         "benchmark": "sweep",
@@ -269,6 +275,8 @@ def main(argv: list[str] | None = None) -> int:
             "dask_with_startup": spec.n_runs / (best_sweep + startup),
         },
         "overhead": overhead,
+        "overhead_pairs": paired,
+        "overhead_best_vs_best": overhead_best,
         "overhead_vs_direct_final": best_sweep / min(finals) - 1,
         "overhead_with_cluster_start": overhead_total,
         "target_overhead": TARGET_OVERHEAD,
