@@ -285,6 +285,28 @@ def simulate(
     return sol
 
 
+def batch_rows(
+    model: Model, run: Prepared, X0: Any, params: Any, gains: Any, name: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Checked rows of a batch: initial states, parameter sets, controller arrays and ``N``.
+
+    Shared by :func:`simulate_batch` and the JAX backend; ``name`` is the initial states'
+    argument name in the error messages. The initial states are checked against the fall
+    limit; rows are not broadcast to ``N`` here.
+    """
+    kernel = run.controller.kernel()
+    assert kernel is not None  # compiled_only refuses a controller without one
+    try:
+        X = _rows(name, X0, model.n_states)
+    except InvalidInputError as exc:
+        raise InvalidStateError(str(exc)) from None
+    P = _param_rows(model, params)
+    G = run.controller.gain_rows(gains) if gains is not None else kernel.gains[None, :].copy()
+    N = _n_runs(**{name: X}, params=P, gains=G)
+    run.event.check_initial(X, tuple(model.state_names), name)
+    return X, P, G, N
+
+
 def _rows(name: str, value: Any, width: int) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 1:
@@ -466,17 +488,8 @@ def simulate_batch(
         model, t_final, dt, controller, method, u=u, fall_angle=fall_angle, save=saving, rtol=rtol, atol=atol,
         compiled_only=True,
     )  # fmt: skip
-    kernel = run.controller.kernel()
-    assert kernel is not None
     n = model.n_states
-    try:
-        X = _rows("X0", X0, n)
-    except InvalidInputError as exc:
-        raise InvalidStateError(str(exc)) from None
-    P = _param_rows(model, params)
-    G = run.controller.gain_rows(gains) if gains is not None else kernel.gains[None, :].copy()
-    N = _n_runs(X0=X, params=P, gains=G)
-    run.event.check_initial(X, tuple(model.state_names), "X0")
+    X, P, G, N = batch_rows(model, run, X0, params, gains, "X0")
     if saving.store:
         _check_memory(saving, run, N, memory_limit, "save='all'")
     import numba

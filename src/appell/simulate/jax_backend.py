@@ -40,7 +40,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from appell.errors import InvalidInputError, InvalidStateError
+from appell.errors import InvalidInputError
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.control.base import Controller
@@ -470,7 +470,7 @@ def simulate_batch_jax(
         Initial states at or beyond the fall limit, or of the wrong shape.
     """
     jax = _jax()
-    from appell.simulate.api import _n_runs, _param_rows, _rows, prepare
+    from appell.simulate.api import batch_rows, prepare
     from appell.simulate.events import diverged, diverged_message, status_message
     from appell.simulate.saving import SaveAt, fixed_steps
     from appell.simulate.solution import STATUS_NAMES, BatchResult
@@ -484,14 +484,7 @@ def simulate_batch_jax(
     kernel = run.controller.kernel()
     assert kernel is not None  # compiled_only refuses a controller without one
     n, m = model.n_states, model.n_inputs
-    try:
-        X = _rows("x0s", x0s, n)
-    except InvalidInputError as exc:
-        raise InvalidStateError(str(exc)) from None
-    P = _param_rows(model, params)
-    G = run.controller.gain_rows(gains) if gains is not None else kernel.gains[None, :].copy()
-    N = _n_runs(x0s=X, params=P, gains=G)
-    run.event.check_initial(X, tuple(model.state_names), "x0s")
+    X, P, G, N = batch_rows(model, run, x0s, params, gains, "x0s")
     X, P, G = (_broadcast(k, a, N) for k, a in (("x0s", X), ("params", P), ("gains", G)))
     n_steps = fixed_steps(run.t_final, run.dt)
     mask = np.zeros(n, dtype=bool)
