@@ -397,7 +397,7 @@ rng = np.random.default_rng(2024)
 deg = math.pi / 180
 X0 = np.repeat(model.initial_state(5.0, 8 * deg, 8 * deg, 8 * deg)[None], N, axis=0)
 X0[:, 6:9] = rng.uniform(-8 * deg, 8 * deg, size=(N, 3))
-simulate_batch(model, X0[:2], 0.01, dt)          # load the compiled kernels (disk cache)
+simulate_batch(model, X0[:16], 0.01, dt)         # load the lane kernels (disk cache; 16 runs: lanes)
 t0 = time.perf_counter()
 res = simulate_batch(model, X0, t_final, dt)     # PD gains (72), save="final"
 wall = time.perf_counter() - t0

@@ -68,6 +68,7 @@ class PD(Controller):
         self.model = model
         self._bound: CompiledLaw | None = None
         self._values: tuple[float, ...] | None = None
+        self._last_bound: PD | None = None  # bind() of the same model object again returns it
         self.gain_names = ()
         if model is not None:
             self._bind_here(model)
@@ -93,7 +94,11 @@ class PD(Controller):
         """This PD law for ``model``: gains checked against its channels, defaults filled in."""
         if self.model is model and self._bound is not None:
             return self
-        return PD(*self._positional, model=model, **self._named)
+        last = self._last_bound
+        if last is not None and last.model is model:  # a law reads the model's parameters at each call
+            return last
+        bound = self._last_bound = PD(*self._positional, model=model, **self._named)
+        return bound
 
     def _law(self) -> CompiledLaw:
         if self._bound is None:

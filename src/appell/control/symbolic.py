@@ -28,6 +28,7 @@ __all__ = ["SymbolicController", "law_sources"]
 
 _LAW_FORMAT = "1"
 _memo: dict[str, tuple[str, str]] = {}
+_by_identity: dict[tuple[type, str], tuple[str, str]] = {}
 _functions: dict[str, Any] = {}
 
 
@@ -48,15 +49,19 @@ def law_sources(
         ``() -> (expressions, gain symbols, time symbol or None)`` in the model's plain
         symbols; called only when the sources are not cached.
     """
+    known = _by_identity.get((model_cls, identity))
+    if known is not None:  # the digest below costs ~5 us a call: once per process
+        return known
     from appell.simulate.jit.emit import sympy_kernel
 
     key = cache.digest("appell-law", _LAW_FORMAT, model_cls.cache_key(), identity, sympy_kernel.__doc__ or "")
     hit = _memo.get(key)
     if hit is not None:
+        _by_identity[(model_cls, identity)] = hit
         return hit
     stored = cache.load_pickle(key, "law")
     if isinstance(stored, tuple) and len(stored) == 2 and all(isinstance(s, str) for s in stored):
-        _memo[key] = stored
+        _memo[key] = _by_identity[(model_cls, identity)] = stored
         return stored
     import sympy as sm
 
@@ -73,7 +78,7 @@ def law_sources(
         cache.store_pickle(key, "law", out)
     except OSError:  # a read-only cache must not stop the work
         pass
-    _memo[key] = out
+    _memo[key] = _by_identity[(model_cls, identity)] = out
     return out
 
 

@@ -60,7 +60,10 @@ __all__ = [
 VectorField = Callable[[float, np.ndarray], np.ndarray]
 
 #: ``field`` (the closed loop ``x' = f(x, k(t, x))`` of eq. 59), ``_finish``, ``_save`` and ``_store``.
+#: The saved samples are written with streaming stores (:mod:`appell.simulate.jit.intrinsics`):
+#: nothing in a kernel reads them back, and ordinary stores would pull every line into the cache.
 FIELD_KERNELS = '''
+from appell.simulate.jit.intrinsics import store_fence, stream_store
 
 @njit(**_JIT)
 def field(t, x, p, g, u, out):
@@ -74,28 +77,26 @@ def _finish(t, x, p, g, xf, uf, xdf):
     for i in range(N_STATES):
         xf[i] = x[i]
     field(t, x, p, g, uf, xdf)
+    store_fence()  # the streamed samples are complete before another thread reads them
 
 
 @njit(**_JIT)
 def _save(j, t, x, p, g, u, T, X, U):
     """Save sample j (time, state and the input k(t, x)); returns j + 1."""
     control(t, x, p, g, u)
-    T[j] = t
-    for i in range(N_STATES):
-        X[j, i] = x[i]
-    for i in range(N_INPUTS):
-        U[j, i] = u[i]
-    return j + 1
+    return _store(j, t, x, u, T, X, U)
 
 
 @njit(**_JIT)
 def _store(j, t, x, u, T, X, U):
     """Save sample j with the input u already evaluated at (t, x); returns j + 1."""
-    T[j] = t
+    stream_store(T, j, t)
+    row = X[j]
     for i in range(N_STATES):
-        X[j, i] = x[i]
+        stream_store(row, i, x[i])
+    row = U[j]
     for i in range(N_INPUTS):
-        U[j, i] = u[i]
+        stream_store(row, i, u[i])
     return j + 1
 '''
 
