@@ -13,6 +13,11 @@ states only. For each batch size N:
 * on every GPU JAX sees (none on a CPU-only machine; the entry then says so), the same runs
   on that device.
 
+Batch sizes N = 1, 16, 128, 1,024, 10,000 (and 100,000 with ``--huge``: numba and JAX
+fused only, timed once after the first call). Each row also gives nanoseconds per RK4 step (wall and process CPU time),
+the per-core efficiency against the single-run kernel (``solver_core`` alone, measured in
+this run: its ns/step over the row's CPU ns/step), and the process's peak RSS after the row.
+
 The time of a JAX entry is its steady state (best of ``--repeat`` calls after the first);
 the first call's extra time (tracing and XLA compilation, per batch size) is reported
 apart. Run ``PYTHONPATH=src python3 benchmarks/bench_jax.py`` (``--quick``: smaller
@@ -26,6 +31,7 @@ import json
 import math
 import os
 import platform
+import resource
 import subprocess
 import sys
 import time
@@ -34,6 +40,7 @@ from typing import Any
 
 import numpy as np
 from _machine import cpu_name
+from bench_throughput import single_run_kernel
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
@@ -77,17 +84,20 @@ def _runs(model: Unicycle, n: int, seed: int = 0) -> np.ndarray:
     return np.stack([model.initial_state(speed=5.0, theta=a, gamma=b, psi=c) for a, b, c in angles])
 
 
-def _timed(fn: Any, repeat: int) -> tuple[float, float, Any]:
-    """(first call, best of the next ``repeat``, last result)."""
+def _timed(fn: Any, repeat: int) -> tuple[float, float, Any, float]:
+    """(first call, best of the next ``repeat``, last result, process CPU time of the best call)."""
     t0 = time.perf_counter()
     out = fn()
     first = time.perf_counter() - t0
-    best = math.inf
+    best, best_cpu = math.inf, math.inf
     for _ in range(repeat):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return first, best, out
+        wall = time.perf_counter() - t0
+        if wall < best:
+            best, best_cpu = wall, time.process_time() - c0
+    return first, best, out, best_cpu
 
 
 def _agreement(ref: Any, got: Any) -> dict[str, Any]:
@@ -105,32 +115,43 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--quick", action="store_true", help="batches of 16 and 128 runs")
     ap.add_argument("--t-final", type=float, default=1.0, help="duration of each run (s), default 1")
     ap.add_argument("--repeat", type=int, default=2, help="timed calls after the first, default 2")
+    ap.add_argument("--huge", action="store_true", help="also N = 100,000 (timed once after the first call)")
     args = ap.parse_args(argv)
     import jax
 
-    sizes = [16, 128] if args.quick else [16, 128, 1024]
+    sizes = [16, 128] if args.quick else [1, 16, 128, 1024, 10_000]
+    if args.huge:
+        sizes.append(100_000)
     model = Unicycle()
     machine = _machine()
     steps = round(args.t_final / DT)
     simulate_batch(model, _runs(model, 2), t_final=0.01, dt=DT)  # numba kernels loaded
+    simulate_batch(model, _runs(model, 16), t_final=0.01, dt=DT)  # and the lane kernels
+    single = single_run_kernel(args.t_final, 20)
     rows: list[dict[str, Any]] = []
     gpus = [d for d in jax.devices() if d.platform == "gpu"]
     cpu = jax.devices("cpu")[0]
     for n in sizes:
         X0 = _runs(model, n)
-        _, t_nb, ref = _timed(lambda X0=X0: simulate_batch(model, X0, args.t_final, DT), args.repeat)
-        entries = [("numba (all cores)", None, t_nb, ref, None)]
-        for label, exact, device in [("jax cpu, exact", True, cpu), ("jax cpu, fused", False, cpu)] + [
+        repeat = args.repeat if n <= 10_000 else 1
+        _, t_nb, ref, c_nb = _timed(lambda X0=X0: simulate_batch(model, X0, args.t_final, DT), repeat)
+        entries = [("numba (all cores)", None, t_nb, ref, None, c_nb)]
+        variants = [("jax cpu, exact", True, cpu), ("jax cpu, fused", False, cpu)]
+        if n > 10_000:  # the default (fused) only: exact takes ~3x as long, and its rows to 10,000 show the ratio
+            variants = variants[1:]
+        for label, exact, device in variants + [
             (f"jax {d.platform} {getattr(d, 'device_kind', '')}, fused", False, d) for d in gpus
         ]:
-            first, best, got = _timed(
+            first, best, got, cpu_s = _timed(
                 lambda X0=X0, exact=exact, device=device: simulate_batch_jax(
                     model, X0, t_final=args.t_final, dt=DT, exact=exact, device=device
                 ),
-                args.repeat,
+                repeat,
             )
-            entries.append((label, first - best, best, got, exact))
-        for label, compile_s, t, got, _ in entries:
+            entries.append((label, first - best, best, got, exact, cpu_s))
+        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        for label, compile_s, t, got, _, cpu_s in entries:
+            cpu_ns = cpu_s / (n * steps) * 1e9
             row = {
                 "batch": n,
                 "backend": label,
@@ -139,6 +160,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 "steps_per_s": n * steps / t,
                 "ratio_to_numba": t / t_nb,
                 "first_call_extra_s": compile_s,
+                "ns_per_step": t / (n * steps) * 1e9,
+                "cpu_ns_per_step": cpu_ns,
+                "per_core_vs_single_run": single["ns_per_step"] / cpu_ns,
+                "peak_rss_mb": rss,
             }
             if got is not ref:
                 row.update(_agreement(ref, got))
@@ -150,6 +175,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "machine": machine,
         "gpu": [{"platform": d.platform, "kind": getattr(d, "device_kind", "")} for d in gpus] or None,
         "gpu_note": None if gpus else "no GPU visible to JAX on this machine: no GPU figure",
+        "single_run_kernel": single,
         "rows": rows,
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
@@ -161,10 +187,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         f"{', '.join(f'{v:.2f}' for v in machine['load_average'] or [])}; the machine may be shared), "
         f"jax {machine['jax']}, numba {machine['numba']} ({machine['numba_threads']} threads). "
         f"GPU: {result['gpu'] or result['gpu_note']}.",
-        "Regenerate with `PYTHONPATH=src python3 benchmarks/bench_jax.py`.",
+        "Regenerate with `PYTHONPATH=src python3 benchmarks/bench_jax.py` (`--huge`: also 100,000 runs).",
         "",
-        "| batch | backend | runs/s | time (s) | ratio to numba | first call +s | max rel. diff | bitwise equal |",
-        "|---|---|---|---|---|---|---|---|",
+        f"Single-run kernel (`solver_core` alone, this run): {single['ns_per_step']:.0f} ns per RK4 step. "
+        "ns/step = wall / steps of the batch; CPU ns/step = process CPU time / steps (all threads); "
+        "per core vs single run = single-run ns/step / CPU ns/step (above 1: a core does more steps per "
+        "second in the batch than alone); peak RSS: the process's, after the row.",
+        "",
+        "| batch | backend | runs/s | time (s) | ratio to numba | first call +s | ns/step | CPU ns/step "
+        "| per core vs single run | peak RSS (MB) | max rel. diff | bitwise equal |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         diff = f"{r['max_rel_diff_x_final']:.2g}" if "max_rel_diff_x_final" in r else "—"
@@ -172,7 +204,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         extra = f"{r['first_call_extra_s']:.1f}" if r["first_call_extra_s"] is not None else "—"
         lines.append(
             f"| {r['batch']} | {r['backend']} | {r['runs_per_s']:.1f} | {r['seconds']:.3f} | "
-            f"{r['ratio_to_numba']:.2f} | {extra} | {diff} | {same} |"
+            f"{r['ratio_to_numba']:.2f} | {extra} | {r['ns_per_step']:.0f} | {r['cpu_ns_per_step']:.0f} | "
+            f"{r['per_core_vs_single_run']:.2f}x | {r['peak_rss_mb']:.0f} | {diff} | {same} |"
         )
     text = "\n".join(lines) + "\n"
     (RESULTS / "jax.md").write_text(text)

@@ -216,9 +216,10 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _targets(result: dict[str, Any]) -> None:
-    """The issue-15 targets at the largest batch, from the rows of ``result``."""
+    """The issue-15 targets at 10,000 runs (the issue's batch; else the largest), from ``result``."""
     rows = result["batches"]
-    n_max = max(r["n_runs"] for r in rows)
+    sizes = {r["n_runs"] for r in rows}
+    n_max = 10_000 if 10_000 in sizes else max(sizes)
     lane_big = next((r for r in rows if r["path"] == "lanes" and r["n_runs"] == n_max), None)
     per_big = next((r for r in rows if r["path"] == "per-run" and r["n_runs"] == n_max), None)
     single = result["single_run_kernel"]["best_ns_per_step"]

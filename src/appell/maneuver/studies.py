@@ -13,7 +13,8 @@ issue #13 (:func:`appell.sweep.actuator_row`: ``saturated_fraction_<input>`` and
 ``peak_<coordinate>_dot``), read from the samples every 0.01 s.
 
 :func:`lane_change_study` is the shipped study (``appell study lane-change``): its default
-grid, the results as Parquet and CSV, the success map and a summary. The sweep cannot be a
+grid, the results as Parquet and CSV, the success map and a summary; it resumes from the
+rows of the tasks an interrupted call finished (``chunks/``). The sweep cannot be a
 sweep file of :mod:`appell.sweep`: its axis ``cruise`` is a parameter of the route, not a
 numeric scenario field, and its outcome (every gate passed) is a path metric; the study's
 defaults are :data:`DEFAULT_GRID` (documented in ``docs/maneuver.md``).
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -159,8 +161,15 @@ def lane_change_sweep(
     dt: float = 1e-3,
     chunk_size: int = 50,
     flywheel_rate_limit: float | None = None,
+    progress: Any = False,
 ) -> Any:
     """Lane-change success over (speed, torque limit[, lateral offset]) on Dask.
+
+    Each finished task's rows are written at once to ``out/chunks/<key>.json`` (the key
+    digests the task: model, speed, torque limits, offsets, ``dt``, flywheel rate limit);
+    a second call on the same folder reuses them, so an interrupted study resumes where it
+    stopped. A damaged or foreign chunk file is recomputed. Delete the folder to recompute
+    after changing appell itself.
 
     Parameters
     ----------
@@ -187,6 +196,8 @@ def lane_change_sweep(
         Runs per task (a task designs its controller once).
     flywheel_rate_limit : float, optional
         Top flywheel speed (rad/s) of the motors with a flywheel.
+    progress : bool or rich.console.Console
+        A progress bar of the runs (``True``: on stderr); ``False`` for none.
 
     Returns
     -------
@@ -194,16 +205,20 @@ def lane_change_sweep(
         One row per run: ``speed``, ``torque_limit``, ``offset``, ``status``,
         ``gates_passed``, ``n_gates``, ``success``, ``peak_torque``,
         ``saturated_fraction_<input>``, ``peak_<coordinate>_dot``; ``df.attrs["wall_s"]``
-        is the time the runs took (cluster start included when it is started here).
+        is the time the runs took (cluster start included when it is started here),
+        ``df.attrs["resumed_runs"]`` how many rows came from chunk files of an earlier call.
 
     Raises
     ------
     InvalidInputError
-        A non-positive speed or torque limit, a non-finite offset, an empty grid.
+        A non-positive speed or torque limit, a non-finite offset, an empty grid, a bad
+        ``chunk_size``.
+    SweepError
+        Another client is running a study in ``out`` (its pid is named), or ``out`` is a file.
     """
     import pandas as pd
 
-    from appell.sweep.run import sweep_client
+    from appell.sweep.run import _sweep_lock, sweep_client
 
     started = time.perf_counter()
     v_all = _check_values("speeds", speeds, positive=True)
@@ -211,28 +226,97 @@ def lane_change_sweep(
     offs = _check_values("offsets", offsets, positive=False)
     if flywheel_rate_limit is not None:
         _check_values("flywheel_rate_limit", [flywheel_rate_limit], positive=True)
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+        raise InvalidInputError(f"chunk_size={chunk_size!r}: give the runs per task as an integer >= 1.")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     per = max(1, chunk_size // max(1, len(offs)))
     tasks = [(v, limits[i : i + per]) for v in v_all for i in range(0, len(limits), per)]
-    with sweep_client(scheduler, n_workers, client) as c:
-        futures = [
-            c.submit(lane_change_chunk, model_name, v, lims, offs, dt, 10, flywheel_rate_limit, pure=False)
-            for v, lims in tasks
-        ]
-        rows = [r for f in futures for r in f.result()]
+    with _sweep_lock(out):
+        chunks = out / CHUNK_DIR
+        chunks.mkdir(exist_ok=True)
+        keys = [_chunk_key(model_name, v, lims, offs, dt, flywheel_rate_limit) for v, lims in tasks]
+        found = {k: _load_chunk(chunks, k, len(lims) * len(offs)) for k, (_, lims) in zip(keys, tasks)}
+        todo = [(k, v, lims) for k, (v, lims) in zip(keys, tasks) if found[k] is None]
+        resumed = sum(len(r) for r in found.values() if r is not None)
+        if todo:
+            from distributed import as_completed
+
+            with sweep_client(scheduler, n_workers, client) as c, _progress(progress) as bar:
+                task = bar.add_task("lane change", total=len(v_all) * len(limits) * len(offs), completed=resumed)
+                futures = {
+                    c.submit(lane_change_chunk, model_name, v, lims, offs, dt, 10, flywheel_rate_limit, pure=False): k
+                    for k, v, lims in todo
+                }
+                for fut in as_completed(futures, loop=c.loop):
+                    rows_k = fut.result()
+                    _store_chunk(chunks, futures[fut], rows_k)  # kept at once: an interrupted study resumes
+                    found[futures[fut]] = rows_k
+                    bar.advance(task, len(rows_k))
+    rows = [r for k in keys for r in found[k] or ()]
     wall = time.perf_counter() - started
     df = pd.DataFrame(rows).sort_values(["speed", "torque_limit", "offset"]).reset_index(drop=True)
     df.to_csv(out / "lane_change.csv", index=False)
     df.to_parquet(out / "lane_change.parquet", index=False)
-    summary = _summary(df, wall)
+    summary = _summary(df, wall, resumed)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     lane_change_figure(df, out / "lane_change")
     df.attrs["wall_s"] = wall
+    df.attrs["resumed_runs"] = resumed
     return df
 
 
-def _summary(df: Any, wall: float) -> dict[str, Any]:
+#: Folder of the finished tasks' rows inside a study's output folder (one JSON file per task).
+CHUNK_DIR = "chunks"
+_CHUNK_FORMAT = "1"
+
+
+def _chunk_key(
+    model_name: str,
+    speed: float,
+    torque_limits: Sequence[float],
+    offsets: Sequence[float],
+    dt: float,
+    flywheel_rate_limit: float | None,
+) -> str:
+    """Name of a task's chunk file: a digest of everything its rows depend on."""
+    from appell.mechanics import cache
+
+    parts = (model_name, speed, list(torque_limits), list(offsets), dt, flywheel_rate_limit)
+    return cache.digest("appell-lane-change", _CHUNK_FORMAT, repr(parts))[:24]
+
+
+def _load_chunk(folder: Path, key: str, n_rows: int) -> list[dict[str, Any]] | None:
+    """The rows of a finished task, or ``None`` when its file is missing, damaged or not this task's."""
+    try:
+        data = json.loads((folder / f"{key}.json").read_text())
+    except (OSError, ValueError):
+        return None
+    rows = data.get("rows") if isinstance(data, dict) and data.get("key") == key else None
+    if not (isinstance(rows, list) and len(rows) == n_rows and all(isinstance(r, dict) for r in rows)):
+        return None
+    return rows
+
+
+def _store_chunk(folder: Path, key: str, rows: list[dict[str, Any]]) -> None:
+    """Write a task's rows atomically (a temporary file renamed over the chunk file)."""
+    path = folder / f"{key}.json"
+    tmp = path.with_suffix(f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps({"key": key, "rows": rows}) + "\n")
+    os.replace(tmp, path)
+
+
+def _progress(progress: Any) -> Any:
+    """A bar of the runs done (rich on a terminal, plain lines when piped), or nothing for ``False``/``None``."""
+    from rich.console import Console
+
+    from appell.progress import make_progress
+
+    if progress is False or progress is None:
+        return make_progress(None)
+    return make_progress(progress if isinstance(progress, Console) else Console(stderr=True))
+
+
+def _summary(df: Any, wall: float, resumed: int = 0) -> dict[str, Any]:
     """Counts of the outcomes, the actuator use and the headline of a lane-change sweep."""
     runs = len(df)
     ok = int(df["success"].sum()) if runs else 0
@@ -243,6 +327,8 @@ def _summary(df: Any, wall: float) -> dict[str, Any]:
     headline = (
         f"lane change: {runs} runs, {ok} pass every gate ({100 * frac:.1f} %), {fell} fell; {wall:.1f} s on the cluster"
     )
+    if resumed:
+        headline += f" ({resumed} runs kept from an earlier call)"
     return {
         "study": "lane-change",
         "runs": runs,
@@ -256,6 +342,7 @@ def _summary(df: Any, wall: float) -> dict[str, Any]:
         "mean_saturated_fraction": sat,
         "max_peak_flywheel_rate": peaks,
         "wall_s": wall,
+        "resumed_runs": resumed,
         "headline": headline,
     }
 
@@ -388,8 +475,8 @@ def lane_change_study(
         Top flywheel speed (rad/s) of the balancing and steering motors.
     scheduler, n_workers, client
         Where to run (default: a local cluster on the cores).
-    progress : optional
-        Accepted for the ``appell study`` interface (the study prints its result at the end).
+    progress : bool or rich.console.Console
+        A progress bar of the runs (``appell study`` passes its console); ``False`` for none.
     **options
         Passed to :func:`lane_change_sweep` (``dt``, ``chunk_size``, ``model_name``).
 
@@ -408,6 +495,7 @@ def lane_change_study(
         client=client,
         n_workers=n_workers,
         flywheel_rate_limit=flywheel_rate_limit,
+        progress=progress,
         **options,
     )
     summary = json.loads((out / "summary.json").read_text())

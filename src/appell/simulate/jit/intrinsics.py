@@ -14,9 +14,9 @@ Non-temporal stores are weakly ordered, so a kernel that streams ends with
 :func:`store_fence` (``sfence`` on x86-64, LLVM's ``fence seq_cst`` elsewhere) before
 another thread reads the arrays.
 
-Both are numba ``@intrinsic`` functions, callable from ``@njit`` code only. The generated
-modules name :data:`VERSION` in their import line, so changing these changes the modules'
-cache keys.
+Both are numba ``@intrinsic`` functions, callable from ``@njit`` code only. Numba inlines
+them into the cached machine code; the generated modules' keys hash every source of
+:mod:`appell.simulate.jit`, this one included, so a change here recompiles them.
 """
 
 from __future__ import annotations
@@ -29,10 +29,7 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-__all__ = ["VERSION", "store_fence", "stream_store"]
-
-#: Part of the generated modules' source (their import line), hence of their cache keys.
-VERSION = "1"
+__all__ = ["store_fence", "stream_store"]
 
 _I64 = ir.IntType(64)
 _X86_64 = platform.machine().lower() in ("x86_64", "amd64")

@@ -26,7 +26,6 @@ changed parameter set compiles nothing.
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import importlib.util
 import json
@@ -416,7 +415,7 @@ def run_module(
     memo = (base.__name__, solver_source, control_source)
     key = _run_keys.get(memo)
     if key is None:  # hashing the sources costs ~40 us a call: once per process
-        shared = (FALL_KERNEL, METRICS_KERNEL, FIELD_KERNELS, BATCH_KERNEL, _PRELUDE, _intrinsics_source())
+        shared = (FALL_KERNEL, METRICS_KERNEL, FIELD_KERNELS, BATCH_KERNEL, _PRELUDE)
         key = _run_keys[memo] = cache.digest(
             "appell-run", str(_FORMAT), module_key(cls), solver_source, control_source, *shared
         )
@@ -451,12 +450,6 @@ def run_module(
 
         path = _ensure(_jit_dir() / f"{name}.py", key, body, cls.__name__)
         return _import(name, path)
-
-
-@functools.cache
-def _intrinsics_source() -> str:
-    """The source of :mod:`.intrinsics`, part of the run modules' keys (numba inlines it)."""
-    return (_HERE / "intrinsics.py").read_text()
 
 
 def call(mod: ModuleType, fname: str, *args: Any) -> Any:
