@@ -52,10 +52,10 @@ class PlainProgress:
     def __exit__(self, *exc: object) -> None:
         return None
 
-    def add_task(self, description: str, total: float | None = None, **fields: Any) -> int:
-        """A new task; prints its description."""
+    def add_task(self, description: str, total: float | None = None, completed: float = 0, **fields: Any) -> int:
+        """A new task, ``completed`` steps of it already done (a resumed sweep); prints its description."""
         key = len(self._tasks)
-        self._tasks[key] = {"description": description, "total": total, "completed": 0.0, "printed": -1.0}
+        self._tasks[key] = {"description": description, "total": total, "completed": float(completed), "printed": -1.0}
         self._print(key)
         return key
 

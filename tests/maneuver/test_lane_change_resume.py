@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import json
 
+import numpy as np
 import pytest
 
 from appell.errors import InvalidInputError
@@ -30,8 +31,11 @@ def test_a_second_call_reuses_the_finished_tasks(tmp_path):
         )
         assert first.attrs["resumed_runs"] == 0 and len(_chunks(tmp_path)) == 2
         assert "lane change" in log.getvalue()
-        # everything kept: no task runs, and no cluster is needed
-        again = lane_change_sweep(tmp_path, *args, chunk_size=1)
+        # everything kept: no task runs, and no cluster is needed; a killed writer's file is removed
+        stale = tmp_path / CHUNK_DIR / "0123.json.tmp99"
+        stale.write_text("{")
+        again = lane_change_sweep(tmp_path, *args, chunk_size=np.int64(1), dt=np.float64(1e-3))
+        assert not stale.exists()
         assert again.attrs["resumed_runs"] == 2 and again.equals(first)
         summary = json.loads((tmp_path / "summary.json").read_text())
         assert summary["resumed_runs"] == 2 and summary["runs"] == 2
@@ -55,6 +59,8 @@ def test_a_chunk_of_other_runs_is_not_reused(tmp_path):
     from appell.maneuver.studies import _chunk_key, _load_chunk, _store_chunk
 
     key = _chunk_key("unicycle", 3.4, [0.3], [0.0], 1e-3, None)
+    assert key == _chunk_key("unicycle", np.float64(3.4), [0.3], [-0.0], np.float64(1e-3), None)
+    assert _chunk_key("unicycle", 3.4, [1], [0.0], 1e-3, 80) == _chunk_key("unicycle", 3.4, [1.0], [0.0], 1e-3, 80.0)
     assert key != _chunk_key("unicycle", 3.4, [0.3], [0.0], 5e-4, None)
     assert key != _chunk_key("unicycle", 3.4, [0.3], [0.0], 1e-3, 80.0)
     _store_chunk(tmp_path, key, [{"speed": 3.4}])
@@ -72,3 +78,15 @@ def test_a_folder_in_use_or_a_bad_chunk_size_is_refused(tmp_path):
         lane_change_sweep(tmp_path, [3.4], [5.0])
     with pytest.raises(InvalidInputError, match="chunk_size=0"):
         lane_change_sweep(tmp_path, [3.4], [5.0], chunk_size=0)
+
+
+def test_plain_progress_of_a_resumed_study_counts_from_the_runs_kept():
+    from rich.console import Console
+
+    from appell.progress import PlainProgress
+
+    log = io.StringIO()
+    bar = PlainProgress(Console(file=log, width=200))
+    task = bar.add_task("lane change", total=4, completed=2)
+    bar.advance(task, 2)
+    assert log.getvalue().splitlines()[-1].startswith("lane change: 4/4")

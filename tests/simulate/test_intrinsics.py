@@ -66,3 +66,14 @@ def test_stream_store_refuses_what_it_cannot_store() -> None:
 
     with pytest.raises(TypingError):
         into_ints(np.zeros(2, dtype=np.int64))
+
+    @njit(cache=False)
+    def complex_value(out: np.ndarray) -> None:
+        stream_store(out, 0, 1.0 + 2.0j)
+
+    with pytest.raises(TypingError):
+        complex_value(np.zeros(2))
+    frozen = np.zeros(2)
+    frozen.flags.writeable = False
+    with pytest.raises(TypingError):
+        _streamed(np.ones(2), frozen)

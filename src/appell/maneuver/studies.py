@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import math
+import numbers
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -219,6 +220,7 @@ def lane_change_sweep(
     import pandas as pd
 
     from appell.sweep.run import _sweep_lock, sweep_client
+    from appell.sweep.spec import SweepError
 
     started = time.perf_counter()
     v_all = _check_values("speeds", speeds, positive=True)
@@ -226,14 +228,21 @@ def lane_change_sweep(
     offs = _check_values("offsets", offsets, positive=False)
     if flywheel_rate_limit is not None:
         _check_values("flywheel_rate_limit", [flywheel_rate_limit], positive=True)
-    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, numbers.Integral) or chunk_size < 1:
         raise InvalidInputError(f"chunk_size={chunk_size!r}: give the runs per task as an integer >= 1.")
+    chunk_size = int(chunk_size)
+    dt = _check_values("dt", [dt], positive=True)[0]
     out = Path(out)
     per = max(1, chunk_size // max(1, len(offs)))
     tasks = [(v, limits[i : i + per]) for v in v_all for i in range(0, len(limits), per)]
     with _sweep_lock(out):
         chunks = out / CHUNK_DIR
-        chunks.mkdir(exist_ok=True)
+        try:
+            chunks.mkdir(exist_ok=True)
+        except OSError as exc:
+            raise SweepError(f"{chunks}: cannot create the folder of finished tasks ({exc.strerror or exc})") from None
+        for stale in chunks.glob("*.json.tmp*"):  # left by a client killed mid-write (we hold the lock)
+            stale.unlink(missing_ok=True)
         keys = [_chunk_key(model_name, v, lims, offs, dt, flywheel_rate_limit) for v, lims in tasks]
         found = {k: _load_chunk(chunks, k, len(lims) * len(offs)) for k, (_, lims) in zip(keys, tasks)}
         todo = [(k, v, lims) for k, (v, lims) in zip(keys, tasks) if found[k] is None]
@@ -252,14 +261,14 @@ def lane_change_sweep(
                     _store_chunk(chunks, futures[fut], rows_k)  # kept at once: an interrupted study resumes
                     found[futures[fut]] = rows_k
                     bar.advance(task, len(rows_k))
-    rows = [r for k in keys for r in found[k] or ()]
-    wall = time.perf_counter() - started
-    df = pd.DataFrame(rows).sort_values(["speed", "torque_limit", "offset"]).reset_index(drop=True)
-    df.to_csv(out / "lane_change.csv", index=False)
-    df.to_parquet(out / "lane_change.parquet", index=False)
-    summary = _summary(df, wall, resumed)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    lane_change_figure(df, out / "lane_change")
+        rows = [r for k in keys for r in found[k] or ()]
+        wall = time.perf_counter() - started
+        df = pd.DataFrame(rows).sort_values(["speed", "torque_limit", "offset"]).reset_index(drop=True)
+        df.to_csv(out / "lane_change.csv", index=False)
+        df.to_parquet(out / "lane_change.parquet", index=False)
+        summary = _summary(df, wall, resumed)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        lane_change_figure(df, out / "lane_change")
     df.attrs["wall_s"] = wall
     df.attrs["resumed_runs"] = resumed
     return df
@@ -281,7 +290,12 @@ def _chunk_key(
     """Name of a task's chunk file: a digest of everything its rows depend on."""
     from appell.mechanics import cache
 
-    parts = (model_name, speed, list(torque_limits), list(offsets), dt, flywheel_rate_limit)
+    # floats as floats (np.float64(1e-3), 80 and 80.0, -0.0 and 0.0 name the same task)
+    def num(v: float) -> float:
+        return float(v) + 0.0
+
+    frl = None if flywheel_rate_limit is None else num(flywheel_rate_limit)
+    parts = (model_name, num(speed), [num(v) for v in torque_limits], [num(v) for v in offsets], num(dt), frl)
     return cache.digest("appell-lane-change", _CHUNK_FORMAT, repr(parts))[:24]
 
 
@@ -300,7 +314,7 @@ def _load_chunk(folder: Path, key: str, n_rows: int) -> list[dict[str, Any]] | N
 def _store_chunk(folder: Path, key: str, rows: list[dict[str, Any]]) -> None:
     """Write a task's rows atomically (a temporary file renamed over the chunk file)."""
     path = folder / f"{key}.json"
-    tmp = path.with_suffix(f".tmp{os.getpid()}")
+    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
     tmp.write_text(json.dumps({"key": key, "rows": rows}) + "\n")
     os.replace(tmp, path)
 

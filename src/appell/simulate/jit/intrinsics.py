@@ -37,18 +37,21 @@ _X86_64 = platform.machine().lower() in ("x86_64", "amd64")
 
 @intrinsic
 def stream_store(typingctx: Any, array: Any, index: Any, value: Any) -> Any:
-    """``array[index] = value`` as a non-temporal store (1-D float64 array, int index).
+    """``array[index] = value`` as a non-temporal store.
 
-    No bounds check and no negative-index wraparound: the caller's index is in range
+    ``array`` is a writable 1-D float64 array, ``index`` an integer, ``value`` a real number
+    (converted to float64). No bounds check and no negative-index wraparound: the caller's index is in range
     (the kernels' saved-sample counters, below the capacity they were given).
     """
     if not (
         isinstance(array, types.Array)
         and array.ndim == 1
         and array.dtype == types.float64
+        and array.mutable
         and isinstance(index, types.Integer)
+        and isinstance(value, (types.Float, types.Integer, types.Boolean))
     ):
-        return None
+        return None  # numba then raises a TypingError naming the argument types
     sig = types.void(array, index, types.float64)
 
     def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
