@@ -46,6 +46,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from appell.simulate.saving import SaveAt
 
 __all__ = [
+    "ADAPTIVE_KERNELS",
     "BATCH_KERNEL",
     "FIELD_KERNELS",
     "METHODS",
@@ -98,6 +99,61 @@ def _store(j, t, x, u, T, X, U):
     for i in range(N_INPUTS):
         stream_store(row, i, u[i])
     return j + 1
+'''
+
+#: What the adaptive kernels (DOP853, Radau) share around their steps: the start (metrics, the
+#: samples at t = 0), the stop at a located fall, and the end (the grid times left, ``_finish``,
+#: the statistics). The solver's own parts (the stages, the dense output that locates the
+#: event and fills the grid) stay in its kernel.
+ADAPTIVE_KERNELS = '''
+
+@njit(**_JIT)
+def _adaptive_start(y, p, g, u, c, peak, pw, fstat, metrics, grid, store, T, X, U):
+    """Zero the statistics, start the metrics and save the grid times <= 0; returns (j, jg)."""
+    for i in range(fstat.shape[0]):
+        fstat[i] = 0.0
+    control(0.0, y, p, g, u)
+    if metrics:
+        for i in range(peak.shape[0]):
+            peak[i] = 0.0
+        _update_metrics(y, u, p, c, peak, 0.0, pw, fstat)
+    j = 0
+    jg = 0
+    while jg < grid.shape[0] and grid[jg] <= 0.0:
+        if store:
+            j = _save(j, grid[jg], y, p, g, u, T, X, U)
+        jg += 1
+    return j, jg
+
+
+@njit(**_JIT)
+def _adaptive_fall(j, t_stop, y_stop, h_stop, p, g, u, c, peak, pw, fstat, metrics, store, T, X, U):
+    """The run stops at the located fall (t_stop, y_stop), h_stop after the step's start; returns j."""
+    control(t_stop, y_stop, p, g, u)
+    if metrics:
+        _update_metrics(y_stop, u, p, c, peak, h_stop, pw, fstat)
+    if store:
+        j = _save(j, t_stop, y_stop, p, g, u, T, X, U)
+    return j
+
+
+@njit(**_JIT)
+def _adaptive_end(status, reason, n_acc, n_rej, nfev, j, jg, grid, t, y, p, g, u, store, T, X, U,
+                  xf, uf, xdf, istat, fstat):
+    """Save the grid times that round to t_final (a finished run), finish, write the statistics; returns j."""
+    if status == 0:
+        while jg < grid.shape[0]:
+            if store:
+                j = _save(j, grid[jg], y, p, g, u, T, X, U)
+            jg += 1
+    _finish(t, y, p, g, xf, uf, xdf)
+    istat[0] = status
+    istat[1] = n_acc
+    istat[2] = n_rej
+    istat[3] = nfev
+    istat[4] = reason
+    fstat[0] = t
+    return j
 '''
 
 #: ``_update_metrics``: peaks of |x|, |u| and the trapezoidal input work.

@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from appell.simulate.solvers.base import register
+from appell.simulate.solvers.base import ADAPTIVE_KERNELS, register
 from appell.simulate.solvers.dop853 import AdaptiveSolver
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -355,8 +355,6 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
     u = np.empty(m)
     c = np.empty(m)
     pw = np.zeros(2)
-    for i in range(fstat.shape[0]):
-        fstat[i] = 0.0
     status = 0
     reason = 0
     n_acc = 0
@@ -364,17 +362,7 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
     nfev = 0
     t = 0.0
     n_grid = grid.shape[0]
-    jg = 0
-    j = 0
-    control(0.0, y, p, g, u)
-    if metrics:
-        for i in range(peak.shape[0]):
-            peak[i] = 0.0
-        _update_metrics(y, u, p, c, peak, 0.0, pw, fstat)
-    while jg < n_grid and grid[jg] <= 0.0:
-        if store:
-            j = _save(j, grid[jg], y, p, g, u, T, X, U)
-        jg += 1
+    j, jg = _adaptive_start(y, p, g, u, c, peak, pw, fstat, metrics, grid, store, T, X, U)
     control(0.0, y, p, g, u)
     rhs(y, u, p, f)
     nfev += 1
@@ -553,11 +541,7 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
         if fell:
             if s_ev < 1.0:
                 _rad_eval(Q, y, s_ev, ynew)
-            control(t_stop, ynew, p, g, u)
-            if metrics:
-                _update_metrics(ynew, u, p, c, peak, s_ev * h, pw, fstat)
-            if store:
-                j = _save(j, t_stop, ynew, p, g, u, T, X, U)
+            j = _adaptive_fall(j, t_stop, ynew, s_ev * h, p, g, u, c, peak, pw, fstat, metrics, store, T, X, U)
             for i in range(n):
                 y[i] = ynew[i]
             t = t_stop
@@ -587,19 +571,8 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
         for i in range(n):
             y[i] = ynew[i]
             f[i] = fnew[i]
-    if status == 0:
-        while jg < n_grid:  # grid times that round to t_final
-            if store:
-                j = _save(j, grid[jg], y, p, g, u, T, X, U)
-            jg += 1
-    _finish(t, y, p, g, xf, uf, xdf)
-    istat[0] = status
-    istat[1] = n_acc
-    istat[2] = n_rej
-    istat[3] = nfev
-    istat[4] = reason
-    fstat[0] = t
-    return j
+    return _adaptive_end(status, reason, n_acc, n_rej, nfev, j, jg, grid, t, y, p, g, u, store, T, X, U,
+                         xf, uf, xdf, istat, fstat)
 '''
 
 
@@ -639,5 +612,5 @@ class Radau(AdaptiveSolver):
     kernel_source: ClassVar[str] = _KERNEL
 
     def kernel(self) -> str:
-        """The kernel source with the method's constants prepended."""
-        return radau_constants_source() + self.kernel_source
+        """The kernel source with the method's constants and the shared adaptive helpers prepended."""
+        return radau_constants_source() + ADAPTIVE_KERNELS + self.kernel_source
