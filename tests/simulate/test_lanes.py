@@ -168,17 +168,77 @@ def test_lane_switch_and_fallbacks(unicycle):
         simulate_batch(unicycle, x0, 0.1, 1e-3, lanes="yes")
     res = simulate_batch(unicycle, x0, 0.1, 1e-3, method="dop853")
     assert res.meta["kernel"] == "per-run" and "no lane kernel" in res.meta["lanes_reason"]
-    from appell.control.limits import Saturated
+    from appell.control.pathfollow import PathFollower
+    from appell.maneuver import route
 
-    sat = Saturated(PD(), torque_limit=5.0)
-    res = simulate_batch(unicycle, x0, 0.1, 1e-3, controller=sat)
+    rt = route("iso_lane_change")
+    follower = PathFollower(rt.path, rt.speed, torque_limit=5.0)  # branches: no lane form
+    res = simulate_batch(unicycle, x0, 0.1, 1e-3, controller=follower)
     assert res.meta["kernel"] == "per-run" and "lane form" in res.meta["lanes_reason"]
-    forced = simulate_batch(unicycle, x0, 0.1, 1e-3, controller=sat, lanes=False)
+    forced = simulate_batch(unicycle, x0, 0.1, 1e-3, controller=follower, lanes=False)
     assert np.array_equal(res.x_final, forced.x_final)
     few = simulate_batch(unicycle, x0[:3], 0.1, 1e-3)  # below LANE_MIN_RUNS: one run at a time
     assert few.meta["kernel"] == "per-run" and "below 4" in few.meta["lanes_reason"]
     one = simulate_batch(unicycle, x0[:1], 0.1, 1e-3, lanes=True)  # forced: a block with 7 padding lanes
     assert one.meta["kernel"] == "lanes" and _rel(one.x_final, few.x_final[:1]) < 1e-14
+
+
+@pytest.mark.parametrize("inner", ["pd", "state_feedback"])
+def test_saturated_lane_form_against_the_scalar_kernel(unicycle, inner):
+    from appell.control.limits import Saturated
+
+    rng = np.random.default_rng(21)
+    law = PD() if inner == "pd" else StateFeedback(rng.normal(scale=20.0, size=(3, 14)), np.zeros(14))
+    # the flywheel limit of 0.5 rad/s is exceeded by most random states: the blocking is exercised
+    ctrl = Saturated(law, torque_limit=[4.0, 2.0, 3.0], flywheel_rate_limit=0.5).bind(unicycle)
+    lanes = lane_module_of(unicycle, RK4(), ctrl)
+    scalar = run_module_of(unicycle, RK4(), ctrl)
+    g = ctrl.kernel().gains
+    limits = np.array([4.0, 2.0, 3.0])
+    seen = {"clipped": 0, "blocked": 0}
+    for _ in range(6):
+        x, _, p = _random(unicycle, rng, LANES)
+        uo = np.empty((3, LANES))
+        lanes.control_lanes_checked(0.25, _lanes(x), _lanes(p), _lanes(np.tile(g, (LANES, 1))), uo)
+        ref = np.empty((LANES, 3))
+        for i in range(LANES):
+            scalar.control(0.25, x[i], p[i], g, ref[i])
+        # the saturation and the blocking are the same decisions; the inner law an ulp from libm's trigonometry
+        assert np.array_equal(np.abs(uo.T) == limits, np.abs(ref) == limits)
+        assert np.array_equal(uo.T == 0.0, ref == 0.0)
+        assert _rel(uo.T, ref) < 1e-13
+        seen["clipped"] += int(np.sum(np.abs(ref[:, :]) == limits))
+        seen["blocked"] += int(np.sum(ref[:, 1:] == 0.0))
+    assert seen["clipped"] > 10 and seen["blocked"] > 10, seen
+
+
+def test_saturated_lane_batch_agrees_with_per_run_batch(unicycle):
+    from appell.control.limits import Saturated
+
+    rng = np.random.default_rng(3)
+    N = 2 * LANES + 3
+    X0 = np.array([unicycle.initial_state(5.0, *rng.uniform(-10, 10, 3) * DEG) for _ in range(N)])
+    torque_only = Saturated(PD(), torque_limit=2.0)
+    a = simulate_batch(unicycle, X0, 3.0, 1e-3, controller=torque_only)
+    b = simulate_batch(unicycle, X0, 3.0, 1e-3, controller=torque_only, lanes=False)
+    assert a.meta["kernel"] == "lanes" and b.meta["kernel"] == "per-run"
+    counts = a.counts()
+    assert counts["fell"] >= 3 and counts["finished"] >= 3, counts  # 2 N m cannot hold every start
+    assert np.max(a.peak_abs_u) == 2.0
+    for name in ("status_code", "t_end", "n_steps"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    for name in ("x_final", "u_final", "peak_abs_x", "peak_abs_u", "energy_abs"):
+        assert _rel(getattr(a, name), getattr(b, name)) < 1e-13, name
+    # a top flywheel speed switches each flywheel torque off and on (bang-bang): a switch one
+    # step apart would show, so this checks the same decisions at every step
+    rate_limited = Saturated(PD(), torque_limit=3.0, flywheel_rate_limit=8.0)
+    c = simulate_batch(unicycle, X0, 3.0, 1e-3, controller=rate_limited)
+    d = simulate_batch(unicycle, X0, 3.0, 1e-3, controller=rate_limited, lanes=False)
+    assert c.meta["kernel"] == "lanes"
+    assert np.array_equal(c.status_code, d.status_code) and np.array_equal(c.t_end, d.t_end)
+    assert _rel(c.x_final, d.x_final) < 1e-11
+    without = simulate_batch(unicycle, X0, 3.0, 1e-3, controller=Saturated(PD(), torque_limit=3.0))
+    assert np.nanmax(np.abs(without.x_final - c.x_final)) > 1.0  # the limit acted
 
 
 def test_lane_function_rewrites_straight_line_code_only():

@@ -143,9 +143,30 @@ def limits_arrays(
 
 def motor_rates_source(model: Model) -> str:
     """Numba source of ``_motor_rate(t, x, p, k)``: motor ``k``'s flywheel rate (eq. 19), 0 without one."""
+    src = _motor_rates_law(model)
+    if src is None:
+        return NO_RATES
+    lines = []
+    for line in src.splitlines():
+        m = re.match(r"^    u\[(\d+)\] = (.*)$", line)
+        if m:
+            lines += [f"    if k == {m.group(1)}:", f"        return {m.group(2)}"]
+        elif line.startswith("def control("):
+            lines.append("def _motor_rate(t, x, p, k):")
+        else:
+            lines.append(line)
+    return "\n".join([*lines, "    return 0.0", ""])
+
+
+def _motor_rates_law(model: Model) -> str | None:
+    """The flywheel rates as a straight-line law ``control(t, x, p, g, u)``, or ``None``.
+
+    It writes motor ``k``'s rate to ``u[k]`` (0 for a motor without a flywheel); ``None`` for
+    a model without any.
+    """
     coords = motor_coordinates(model)
     if not coords:
-        return NO_RATES
+        return None
     from appell.control.symbolic import law_sources
 
     cls = type(model)
@@ -162,17 +183,47 @@ def motor_rates_source(model: Model) -> str:
             exprs.append(sym.qdot[snames.index(c) - n_sigma] if c else sm.Integer(0))
         return exprs, [], None
 
-    src = law_sources(cls, f"motor_rates:{sorted(coords.items())!r}", build)[0]
-    lines = []
-    for line in src.splitlines():
-        m = re.match(r"^    u\[(\d+)\] = (.*)$", line)
-        if m:
-            lines += [f"    if k == {m.group(1)}:", f"        return {m.group(2)}"]
-        elif line.startswith("def control("):
-            lines.append("def _motor_rate(t, x, p, k):")
-        else:
-            lines.append(line)
-    return "\n".join([*lines, "    return 0.0", ""])
+    return law_sources(cls, f"motor_rates:{sorted(coords.items())!r}", build)[0]
+
+
+#: The lane form of :data:`_WRAPPER` after the inner law's and the rates' lane forms: the same
+#: comparisons per lane, as selects that LLVM vectorizes.
+_LANE_WRAPPER = '''
+_SAT_O = N_GAINS - 1 - 3 * N_INPUTS  # where the limits start in g (the scalar kernel's g[-1])
+
+
+@njit(**_JIT)
+def control_lanes(t, S):
+    """The inner law, then torque saturation and flywheel speed limits, per lane (as control)."""
+    {rates}
+    _inner_control_lanes(t, S)
+    for i in range(N_INPUTS):
+        for l in range(LANES):
+            lim = S[O_G + (_SAT_O + i) * LANES + l]
+            v = S[O_U + i * LANES + l]
+            v = lim if v > lim else v
+            v = -lim if v < -lim else v
+            on = S[O_G + (_SAT_O + 2 * N_INPUTS + i) * LANES + l] > 0.5
+            rl = S[O_G + (_SAT_O + N_INPUTS + i) * LANES + l]
+            r = {rate}
+            blocked = on & (((r >= rl) & (v > 0.0)) | ((r <= -rl) & (v < 0.0)))
+            S[O_U + i * LANES + l] = 0.0 if blocked else v
+'''
+
+
+def _saturated_lanes(inner_source: str, rates_law: str | None, n_inputs: int) -> tuple[str, int]:
+    """Lane form of a :class:`Saturated` kernel and its scratch rows (the rates after the inner law's)."""
+    from appell.simulate.jit.lanes import control_lane_form, lane_function
+
+    inner, n_inner = control_lane_form(inner_source, "_inner_control_lanes")
+    if rates_law is None:
+        return inner + _LANE_WRAPPER.format(rates="", rate="0.0"), n_inner
+    rows = {"x": "O_XS", "p": "O_P", "g": "O_G", "u": "O_SAT_R"}
+    rates, n_rates = lane_function(rates_law, "_motor_rates_lanes", rows)
+    base = max(n_inner, n_rates)  # the rates' rows follow every workspace row either function uses
+    head = f"O_SAT_R = O_W + {base} * LANES\n\n"
+    body = _LANE_WRAPPER.format(rates="_motor_rates_lanes(t, S)", rate="S[O_SAT_R + i * LANES + l]")
+    return head + rates + "\n\n" + inner + body, base + n_inputs
 
 
 class Saturated(Controller):
@@ -257,6 +308,10 @@ class Saturated(Controller):
         src = inner.source.replace("def control(", "def _inner_control(", 1)
         g = np.concatenate([inner.gains, self._tail(), [float(len(inner.gains))]])
         source = motor_rates_source(self.model) + "\n" + src + "\n" + _WRAPPER
+        from appell.simulate.jit.lanes import register_lane_control
+
+        inner_source, rates_law, m = inner.source, _motor_rates_law(self.model), self.model.n_inputs
+        register_lane_control(source, lambda: _saturated_lanes(inner_source, rates_law, m))
         return ControllerKernel(source, np.ascontiguousarray(g), f"sat-{inner.tag}")
 
     def describe(self) -> str:

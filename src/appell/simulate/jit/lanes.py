@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import ast
 import inspect
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
@@ -55,6 +56,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "LANES",
     "LaneFormatError",
+    "control_lane_form",
     "lane_function",
     "lane_module",
     "lane_reason",
@@ -71,8 +73,9 @@ _CALLS = frozenset({"sqrt", "exp", "log", "arcsin", "arccos", "arctan", "arctan2
 _INLINE_CALLS = frozenset({"abs", "min", "max", "sin", "cos", "tan"})
 
 #: Hand-written lane forms of scalar controller kernels that are not straight-line code
-#: (loops over the inputs), keyed by the scalar source (:func:`register_lane_control`).
-_LANE_CONTROLS: dict[str, str] = {}
+#: (loops over the inputs), keyed by the scalar source (:func:`register_lane_control`): the
+#: source, or a builder ``() -> (source, workspace rows)`` called when a lane module needs it.
+_LANE_CONTROLS: dict[str, str | Callable[[], tuple[str, int]]] = {}
 
 
 class LaneFormatError(ValueError):
@@ -281,16 +284,37 @@ def lane_function(source: str, new_name: str, rows: dict[str, str]) -> tuple[str
     return "\n".join(out) + "\n", max(len(work), 1)
 
 
-def register_lane_control(scalar_source: str, lane_source: str) -> None:
+def register_lane_control(scalar_source: str, lane_source: str | Callable[[], tuple[str, int]]) -> None:
     """Give a controller kernel that is not straight-line code a hand-written lane form.
 
     ``lane_source`` defines ``control_lanes(t, S)`` computing, for every lane
     ``l < LANES``, exactly what ``scalar_source``'s ``control(t, x, p, g, u)`` computes,
     reading ``x``, ``p``, ``g`` at the rows ``O_XS``, ``O_P``, ``O_G`` of the block buffer and
-    writing ``u`` at ``O_U`` (lane ``l`` of row ``i`` is ``S[O_U + i * LANES + l]``); the rows
-    from ``O_W`` are scratch space.
+    writing ``u`` at ``O_U`` (lane ``l`` of row ``i`` is ``S[O_U + i * LANES + l]``); the first
+    row from ``O_W`` is scratch space. It may instead be a builder ``() -> (source, rows)``,
+    called once a lane module needs it, whose form uses ``rows`` scratch rows from ``O_W``
+    (and may raise :class:`LaneFormatError`).
     """
     _LANE_CONTROLS[scalar_source] = lane_source
+
+
+def control_lane_form(control_source: str, name: str = "control_lanes") -> tuple[str, int]:
+    """The lane form ``name(t, S)`` of a controller kernel and its scratch rows from ``O_W``.
+
+    A registered form (:func:`register_lane_control`) renamed, else the rewrite of the
+    straight-line kernel by :func:`lane_function`.
+
+    Raises
+    ------
+    LaneFormatError
+        The kernel has neither.
+    """
+    _builtin_controls()
+    known = _LANE_CONTROLS.get(control_source)
+    if known is None:
+        return lane_function(control_source, name, _CONTROL_ROWS)
+    src, n_work = known() if callable(known) else (known, 1)
+    return src.replace("def control_lanes(", f"def {name}(", 1), n_work
 
 
 _STATE_FEEDBACK_LANES = '''@njit(**_JIT)
@@ -326,14 +350,18 @@ def control_lanes(t, S):
 '''
 
 
+_builtins_registered: list[bool] = []
+
+
 def _builtin_controls() -> None:
-    if _LANE_CONTROLS:
+    if _builtins_registered:  # once (other forms may be registered before: _LANE_CONTROLS says nothing)
         return
     from appell.control.base import OpenLoop
     from appell.control.laws import _KERNEL as state_feedback
 
     register_lane_control(state_feedback, _STATE_FEEDBACK_LANES)
     register_lane_control(OpenLoop(None, 1).kernel().source, _OPEN_LOOP_LANES)
+    _builtins_registered.append(True)
 
 
 def _scalar_source(mod: ModuleType, name: str) -> str:
@@ -370,16 +398,12 @@ def lane_sources(model: Model, control_source: str) -> tuple[str, int] | str:
         n_work = max(n_work, nw)
     else:  # as the scalar fallback: no power, NaN rates
         parts.append(_NO_POWER_LANES)
-    _builtin_controls()
-    if control_source in _LANE_CONTROLS:
-        parts.append(_LANE_CONTROLS[control_source])
-    else:
-        try:
-            src, nw = lane_function(control_source, "control_lanes", _CONTROL_ROWS)
-        except LaneFormatError as exc:
-            return f"the controller kernel has no lane form ({exc}); see register_lane_control"
-        parts.append(src)
-        n_work = max(n_work, nw)
+    try:
+        src, nw = control_lane_form(control_source)
+    except LaneFormatError as exc:
+        return f"the controller kernel has no lane form ({exc}); see register_lane_control"
+    parts.append(src)
+    n_work = max(n_work, nw)
     return "\n\n".join(parts), n_work
 
 
