@@ -9,6 +9,9 @@
   saved samples to 1e-12.
 * Asking for it changes nothing else: the lane results are bit for bit those without it,
   and ``save="all"`` keeps the caller's ``save_every``.
+* ``SettleBand.torque_limits``: the fractions of the same samples at each input's torque
+  limit equal :func:`appell.maneuver.metrics.saturation_fractions` on the saved inputs, exactly,
+  on the lane kernels (a ``Saturated`` law) and on the per-run kernels.
 * Bad bands are refused with the value in the message.
 """
 
@@ -123,9 +126,38 @@ def test_settle_leaves_the_other_results_unchanged(model):
     np.testing.assert_array_equal(both.settle_time, got.settle_time)
 
 
+@pytest.mark.parametrize("every", [10, 7])
+def test_kernel_saturated_fractions_equal_the_saved_samples(model, every):
+    from appell.control import PD
+    from appell.control.limits import Saturated
+    from appell.maneuver.metrics import saturation_fractions
+
+    N, t_final = 29, 2.0
+    X0 = _starts(model, N, 40 + every)
+    X0[:, model.state_names.index("theta")] *= 0.4  # within +-12 degrees: some runs hold, some fall
+    limits = {"M_w": 2.0, "M_b": 1.5}  # M_s unlimited
+    law = Saturated(PD(), torque_limit=[2.0, 1.5, math.inf])
+    band = SettleBand(("theta", "gamma"), 2 * DEG, every, torque_limits=limits)
+    common = dict(controller=law, fall_angle=FALL)
+    lanes = simulate_batch(model, X0, t_final, 1e-3, settle=band, **common)
+    per_run = simulate_batch(model, X0, t_final, 1e-3, settle=band, lanes=False, **common)
+    saved = simulate_batch(model, X0, t_final, 1e-3, save="all", save_every=every, lanes=False, **common)
+    assert lanes.meta["kernel"] == "lanes" and per_run.meta["kernel"] == "per-run"
+    ref = np.array([saturation_fractions(saved.u[i, : saved.n_saved[i]], [2.0, 1.5, math.inf]) for i in range(N)])
+    np.testing.assert_array_equal(lanes.saturated_fraction, ref)
+    np.testing.assert_array_equal(per_run.saturated_fraction, ref)
+    counts = lanes.counts()
+    assert counts["fell"] >= 3 and counts["finished"] >= 3, counts
+    assert np.all(ref[:, 2] == 0.0) and np.any(ref[:, 1] > 0.2) and np.any(ref[:, 0] == 0.0)
+    assert lanes.meta["settle"]["torque_limits"] == limits
+
+
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
+        (dict(states=("theta",), band=0.1, torque_limits={"M_w": 0.0}), "M_w=0.0"),
+        (dict(states=("theta",), band=0.1, torque_limits={"M_w": "x"}), "M_w='x'"),
+        (dict(states=("theta",), band=0.1, torque_limits=[5.0]), "must map input names to limits"),
         (dict(states=(), band=0.1), "states=()"),
         (dict(states=("theta",), band=0.0), "band=0.0"),
         (dict(states=("theta",), band=-1.0), "band=-1.0"),
@@ -148,4 +180,6 @@ def test_unknown_settle_state_is_refused(model):
         simulate_batch(model, X0, 0.1, 1e-3, settle=SettleBand("theta", 0.1, 10, rates="omega"))
     with pytest.raises(InvalidInputError, match="must be a SettleBand"):
         simulate_batch(model, X0, 0.1, 1e-3, settle=0.1)
+    with pytest.raises(InvalidInputError, match="torque limit for 'M_x': Unicycle has inputs M_w, M_b, M_s"):
+        simulate_batch(model, X0, 0.1, 1e-3, settle=SettleBand("theta", 0.1, 10, torque_limits={"M_x": 1.0}))
     assert SettleBand("theta", 0.1).states == ("theta",)

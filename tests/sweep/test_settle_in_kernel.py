@@ -99,15 +99,22 @@ def test_the_basin_runs_on_the_lanes(monkeypatch):
     assert band.states == ("theta", "gamma", "psi") and band.every == 10 and band.rates == ("alpha", "beta")
 
 
-def test_columns_needing_samples_keep_the_saved_path(monkeypatch):
-    calls = _spy(monkeypatch)
+def test_a_torque_limited_sweep_runs_on_the_lanes_with_the_saved_samples_rows(monkeypatch):
     limited = spec_from_dict(
         {
-            "base": {"operating_point": {"speed": 5.0}, "solver": {"t_final": 0.5}, "limits": {"torque_Nm": 5.0}},
-            "axes": {"initial.theta_deg": {"values": [1.0, 15.0, 20.0, 25.0]}},
+            "base": {"operating_point": {"speed": 5.0}, "solver": {"t_final": 2.0}, "limits": {"torque_Nm": 2.0}},
+            "axes": {"initial.theta_deg": {"values": [1.0, 6.0, 9.0, 12.0, 25.0]}},
         }
     )
     assert "saturated_fraction_M_w" in limited.metric_columns
-    df = evaluate(limited)  # the saturation fractions are read from samples: still computed
-    assert np.all(np.isfinite(df["saturated_fraction_M_w"])) and np.all(np.isfinite(df["peak_alpha_dot"]))
-    assert [(c["save"], c["settle"]) for c in calls] == [("all", None)]
+    calls = _spy(monkeypatch)
+    new = evaluate(limited)  # the saturated fractions counted in the lane kernels at the 0.01 s samples
+    assert [(c["save"], c["kernel"]) for c in calls] == [("final", "lanes")]
+    assert dict(calls[0]["settle"].torque_limits) == {"M_w": 2.0, "M_b": 2.0, "M_s": 2.0}
+    monkeypatch.setattr(sweep_run, "_SETTLE_IN_KERNEL", False)
+    old = evaluate(limited)
+    assert [(c["save"], c["kernel"]) for c in calls[1:]] == [("all", "per-run")]
+    _assert_same_rows(new, old)
+    sat = new["saturated_fraction_M_b"].to_numpy(float)
+    assert sat[0] == 0.0 and np.all(sat[2:] > 0.05), sat  # 2 N m bites from 9 degrees on
+    assert set(new["status"]) == {"finished", "fell"}

@@ -17,6 +17,7 @@ import numpy as np
 
 from appell.maneuver.paths import Path, SpeedProfile, frenet
 from appell.maneuver.trim import contact_point, turn_spec
+from appell.simulate.settle import SATURATION_RTOL
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.maneuver.routes import Route
@@ -26,7 +27,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["actuator_metrics", "closure_error", "flywheel_rates", "path_metrics", "saturation_fractions"]
 
 
-def saturation_fractions(u: np.ndarray, limits: Any, rtol: float = 1e-6) -> np.ndarray:
+def saturation_fractions(u: np.ndarray, limits: Any, rtol: float = SATURATION_RTOL) -> np.ndarray:
     """Fraction of the saved samples at which each input sits at its limit.
 
     Parameters

@@ -23,7 +23,7 @@ from appell.errors import InvalidInputError, InvalidParameterError, InvalidState
 from appell.simulate.events import FallEvent, diverged, diverged_message, status_message
 from appell.simulate.runner import compiled_reason, lane_reason_of, run_compiled, run_reference
 from appell.simulate.saving import SaveAt, fixed_steps
-from appell.simulate.settle import SettleBand, settle_time
+from appell.simulate.settle import SettleBand, saturated_fractions, settle_time
 from appell.simulate.solution import STATUS_NAMES, BatchResult, LazyColumns, Solution
 from appell.simulate.solvers import Solver, get_solver
 
@@ -462,7 +462,8 @@ def simulate_batch(
         final-state batch keeps running on them; the per-run kernels save those samples
         (within ``memory_limit``) and drop them again for ``save="final"``. Both give the
         same times. ``settle.rates`` also gives the peaks of ``|x_i'|`` over those samples
-        (:attr:`BatchResult.sample_rate_peak`).
+        (:attr:`BatchResult.sample_rate_peak`), ``settle.torque_limits`` the fraction of them
+        at each input's limit (:attr:`BatchResult.saturated_fraction`).
 
     Returns
     -------
@@ -484,6 +485,7 @@ def simulate_batch(
         controller = model.default_controller()
     saving = SaveAt(every=save_every, final=save == "final")
     settle_idx, rate_idx = settle.indices(model) if settle is not None else (None, None)
+    thresholds = settle.thresholds(model) if settle is not None and settle.torque_limits else np.zeros(0)
     run = prepare(
         model, t_final, dt, controller, method, u=u, fall_angle=fall_angle, save=saving, rtol=rtol, atol=atol,
         compiled_only=True,
@@ -518,7 +520,7 @@ def simulate_batch(
     lane_settle = None
     if settle is not None and use_lanes:
         assert settle_idx is not None and rate_idx is not None
-        lane_settle = (settle_idx, settle.band, settle.every, rate_idx)
+        lane_settle = (settle_idx, settle.band, settle.every, rate_idx, thresholds)
     elif settle is not None:  # the per-run kernels: save the settling samples too
         every = math.gcd(save_every, settle.every) if saving.store else settle.every
         kept = SaveAt(every=every, final=False)
@@ -559,17 +561,25 @@ def simulate_batch(
     if not use_lanes:
         meta["lanes_reason"] = lane_why
     if settle is not None:
-        meta["settle"] = {"states": settle.states, "band": settle.band, "every": settle.every, "rates": settle.rates}
+        meta["settle"] = {
+            "states": settle.states,
+            "band": settle.band,
+            "every": settle.every,
+            "rates": settle.rates,
+            "torque_limits": dict(settle.torque_limits),
+        }
     if run.solver.adaptive:
         meta.update({k: getattr(run.solver, k) for k in ("rtol", "atol") if hasattr(run.solver, k)})
     store = saving.store
     settle_times = np.full(N, math.nan)
-    rate_peaks = None
+    rate_peaks = saturated = None
     if settle is not None and out.settle is not None:
-        settle_times, rate_peaks = out.settle, out.rate_peak
+        settle_times, rate_peaks, saturated = out.settle, out.rate_peak, out.saturated
     elif settle is not None:
         assert settle_idx is not None and rate_idx is not None
-        settle_times, rate_peaks = _settle_from_samples(out, codes, settle, settle_idx, rate_idx, P, run)
+        settle_times, rate_peaks, saturated = _settle_from_samples(
+            out, codes, settle, settle_idx, rate_idx, thresholds, P, run
+        )
         if store and kept != saving:  # back to the caller's save_every
             _resample(out, saving, run, save_every)
     return BatchResult(
@@ -596,6 +606,7 @@ def simulate_batch(
         model=model,
         settle_time=settle_times,
         sample_rate_peak=rate_peaks,
+        saturated_fraction=saturated,
     )
 
 
@@ -620,12 +631,20 @@ def _sample_steps(t: np.ndarray, dt: float, every: int) -> np.ndarray:
 
 
 def _settle_from_samples(
-    out: Any, codes: np.ndarray, settle: SettleBand, idx: np.ndarray, rate_idx: np.ndarray, P: np.ndarray, run: Prepared
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """Settling times and sampled rate peaks of the runs of a per-run batch from its saved samples."""
+    out: Any,
+    codes: np.ndarray,
+    settle: SettleBand,
+    idx: np.ndarray,
+    rate_idx: np.ndarray,
+    thresholds: np.ndarray,
+    P: np.ndarray,
+    run: Prepared,
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Settling times, sampled rate peaks and saturated fractions of a per-run batch's runs from its samples."""
     model = run.model
     got = np.full(len(codes), math.nan)
     peaks = np.full((len(codes), len(rate_idx)), math.nan) if settle.rates else None
+    saturated = np.full((len(codes), len(thresholds)), math.nan) if len(thresholds) else None
     names = [p.name for p in model.parameters]
     models: dict[bytes, Any] = {}
     for i in range(len(codes)):
@@ -633,6 +652,8 @@ def _settle_from_samples(
         t = out.T[i, :k]
         keep = _sample_steps(t, run.dt, settle.every)
         got[i] = settle_time(t[keep], out.X[i, :k][keep][:, idx], settle.band, int(codes[i]) == 0)
+        if saturated is not None:
+            saturated[i] = saturated_fractions(out.U[i, :k][keep], thresholds)
         if peaks is not None and k:
             row = P[i if P.shape[0] > 1 else 0]
             key = row.tobytes()
@@ -646,7 +667,7 @@ def _settle_from_samples(
             except np.linalg.LinAlgError:
                 continue
             peaks[i] = np.max(np.abs(f[:, rate_idx]), axis=0)
-    return got, peaks
+    return got, peaks, saturated
 
 
 def _resample(out: Any, saving: SaveAt, run: Prepared, every: int) -> None:

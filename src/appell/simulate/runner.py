@@ -136,6 +136,7 @@ class RunArrays:
     wall: float
     settle: np.ndarray | None = None
     rate_peak: np.ndarray | None = None
+    saturated: np.ndarray | None = None
 
 
 def run_compiled(
@@ -155,7 +156,7 @@ def run_compiled(
     chunksize: int = 4,
     fill: float | None = None,
     lanes: bool = False,
-    settle: tuple[np.ndarray, float, int, np.ndarray] | None = None,
+    settle: tuple[np.ndarray, float, int, np.ndarray, np.ndarray] | None = None,
 ) -> RunArrays:
     """Run ``N = max(rows of X0, P, G)`` runs with the compiled kernels.
 
@@ -176,12 +177,14 @@ def run_compiled(
     lanes : bool
         Run the solver's lane kernel over blocks of runs (checked by :func:`lane_reason_of`;
         ``chunksize`` then counts blocks), else ``solve_batch`` / ``solver_core``.
-    settle : (indices, band, every, rate_indices), optional
+    settle : (indices, band, every, rate_indices, thresholds), optional
         On the lane kernels: track the settling time of ``|x[indices]|`` within ``band`` at
         every ``every``-th step (:class:`~appell.simulate.settle.SettleBand`) into
-        :attr:`RunArrays.settle`, and the peaks of ``|x'[rate_indices]|`` over the same
-        samples into :attr:`RunArrays.rate_peak`. The per-run kernels ignore it (their
-        caller reads both from the saved samples).
+        :attr:`RunArrays.settle`, the peaks of ``|x'[rate_indices]|`` over the same
+        samples into :attr:`RunArrays.rate_peak`, and the fractions of them with
+        ``|u_j| >= thresholds[j]`` (``SettleBand.thresholds``; an empty array for none) into
+        :attr:`RunArrays.saturated`. The per-run kernels ignore it (their caller reads all
+        three from the saved samples).
     """
     from appell.simulate.jit.module import call
 
@@ -246,7 +249,7 @@ def _run_lanes(
     metrics: bool,
     threads: int | None,
     chunksize: int,
-    settle: tuple[np.ndarray, float, int, np.ndarray] | None = None,
+    settle: tuple[np.ndarray, float, int, np.ndarray, np.ndarray] | None = None,
 ) -> RunArrays:
     """A final-state batch on the lane kernels (blocks of ``LANES`` runs, threads across blocks)."""
     from appell.simulate.jit.lanes import LANES
@@ -263,34 +266,36 @@ def _run_lanes(
     n_steps = fixed_steps(t_final, dt)
     SETTLE = np.full(N, np.nan)
     if settle is None:  # the same compiled signature: every = 0 tracks nothing
-        band_of = (np.zeros(0, dtype=np.int64), math.inf, 0, np.zeros(0, dtype=np.int64))
+        band_of = (np.zeros(0, dtype=np.int64), math.inf, 0, np.zeros(0, dtype=np.int64), np.zeros(0))
     else:
         band_of = (
             np.ascontiguousarray(settle[0], dtype=np.int64),
             float(settle[1]),
             int(settle[2]),
             np.ascontiguousarray(settle[3], dtype=np.int64),
+            np.ascontiguousarray(settle[4], dtype=float),
         )
     RPEAK = np.full((N, len(band_of[3])), np.nan)
+    SAT = np.full((N, len(band_of[4])), np.nan)
 
     def work() -> None:
         import numba
 
         if N <= LANES:  # one block: no thread pool (its launch costs more than a short block)
             call(mod, "_lane_block", X0, P, G, 0, float(dt), n_steps, event.indices, float(event.limit),
-                 bool(metrics), *band_of, XF, UF, XDF, IST, FST, PEAK, SETTLE, RPEAK)  # fmt: skip
+                 bool(metrics), *band_of, XF, UF, XDF, IST, FST, PEAK, SETTLE, RPEAK, SAT)  # fmt: skip
             return
         if threads is not None:
             numba.set_num_threads(int(threads))
         with numba.parallel_chunksize(chunksize):
             call(mod, "solve_lanes", X0, P, G, float(dt), n_steps, event.indices, float(event.limit),
-                 *band_of, XF, UF, XDF, IST, FST, PEAK, SETTLE, RPEAK, bool(metrics))  # fmt: skip
+                 *band_of, XF, UF, XDF, IST, FST, PEAK, SETTLE, RPEAK, SAT, bool(metrics))  # fmt: skip
 
     started = time.perf_counter()
     interruptible(work)
     wall = time.perf_counter() - started
     T, XS, US = np.empty((1, 1)), np.empty((1, 1, n)), np.empty((1, 1, m))
-    got = (SETTLE, RPEAK) if settle is not None else (None, None)
+    got = (SETTLE, RPEAK, SAT if len(band_of[4]) else None) if settle is not None else (None, None, None)
     return RunArrays(T, XS, US, np.zeros(N, dtype=np.int64), XF, UF, XDF, IST, FST, PEAK, wall, *got)
 
 

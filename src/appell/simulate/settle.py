@@ -11,6 +11,7 @@ the same number. A sweep's ``settle_time`` column is this (``SETTLE_DT`` = 0.01 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -21,7 +22,10 @@ from appell.errors import InvalidInputError
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
-__all__ = ["SettleBand", "settle_time"]
+__all__ = ["SATURATION_RTOL", "SettleBand", "saturated_fractions", "settle_time"]
+
+#: Relative tolerance of "at the torque limit" (an input clipped to its limit equals it).
+SATURATION_RTOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -44,19 +48,26 @@ class SettleBand:
         (:attr:`BatchResult.sample_rate_peak`; e.g. the unicycle's flywheel speeds
         ``("alpha", "beta")``, which a sweep's ``peak_<coordinate>_dot`` reads). None by
         default.
+    torque_limits : mapping of str to float, optional
+        Torque limits (N m) by input name: over the same samples, the fraction at which
+        ``|u_j| >= limit_j (1 - SATURATION_RTOL)`` is also returned
+        (:attr:`BatchResult.saturated_fraction`; 0 for an input without a limit), which a
+        sweep's ``saturated_fraction_<input>`` reads. None by default.
 
     Raises
     ------
     InvalidInputError
-        No or non-string state names, a band that is not a positive finite number, or
-        ``every`` not an integer ``>= 1``. Names unknown to the model are refused by
-        :meth:`indices` (``simulate_batch``).
+        No or non-string state names, a band that is not a positive finite number,
+        ``every`` not an integer ``>= 1``, or a torque limit that is not positive. Names
+        unknown to the model are refused by :meth:`indices` and :meth:`thresholds`
+        (``simulate_batch``).
     """
 
     states: tuple[str, ...]
     band: float
     every: int = 1
     rates: tuple[str, ...] = ()
+    torque_limits: Any = ()
 
     def __post_init__(self) -> None:
         states = (self.states,) if isinstance(self.states, str) else tuple(self.states)
@@ -78,6 +89,41 @@ class SettleBand:
         if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
             raise InvalidInputError(f"SettleBand every={every!r} must be an integer >= 1 (steps).")
         object.__setattr__(self, "every", int(every))
+        given = self.torque_limits
+        items = list(given.items()) if isinstance(given, Mapping) else list(given or ())
+        limits: list[tuple[str, float]] = []
+        for item in items:
+            if not (isinstance(item, tuple) and len(item) == 2 and isinstance(item[0], str)):
+                raise InvalidInputError(
+                    f"SettleBand torque_limits={given!r} must map input names to limits (N m), e.g. {{'M_w': 5.0}}."
+                )
+            name, value = item
+            try:
+                limit = float(value)
+            except (TypeError, ValueError):
+                raise InvalidInputError(f"SettleBand torque limit {name}={value!r} is not a number.") from None
+            if not limit > 0:
+                raise InvalidInputError(f"SettleBand torque limit {name}={limit!r} N m must be positive (or left out).")
+            limits.append((name, limit))
+        object.__setattr__(self, "torque_limits", tuple(limits))
+
+    def thresholds(self, model: Model) -> np.ndarray:
+        """``|u_j|`` at or above which input ``j`` counts as saturated; NaN without a limit (shape (m,)).
+
+        Raises
+        ------
+        InvalidInputError
+            A name that is not one of the model's inputs.
+        """
+        names = tuple(model.input_names)
+        out = np.full(len(names), math.nan)
+        for name, limit in self.torque_limits:
+            if name not in names:
+                raise InvalidInputError(
+                    f"SettleBand torque limit for {name!r}: {type(model).__name__} has inputs {', '.join(names)}."
+                )
+            out[names.index(name)] = limit * (1.0 - SATURATION_RTOL) if math.isfinite(limit) else math.nan
+        return out
 
     def indices(self, model: Model) -> tuple[np.ndarray, np.ndarray]:
         """Indices of :attr:`states` and of :attr:`rates` in ``model.state_names`` (int64).
@@ -128,3 +174,12 @@ def settle_time(t: Any, values: Any, band: float, finished: bool) -> float:
         return float(t[0])
     k = int(outside[-1]) + 1
     return float(t[k]) if k < len(t) else math.nan
+
+
+def saturated_fractions(u: Any, thresholds: np.ndarray) -> np.ndarray:
+    """Fraction of the samples ``u`` (shape (K, m)) with ``|u_j| >= thresholds[j]`` (0 where NaN)."""
+    U = np.abs(np.asarray(u, dtype=float))
+    if not len(U):
+        return np.zeros(len(thresholds))
+    with np.errstate(invalid="ignore"):
+        return (U >= thresholds).mean(axis=0)

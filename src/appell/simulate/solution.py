@@ -308,6 +308,10 @@ class BatchResult:
     sample_rate_peak : ndarray, shape (N, k), or None
         Largest ``|x_i'|`` of the ``k`` states ``SettleBand.rates`` over the settling
         samples (and each run's last); ``None`` when none was asked for.
+    saturated_fraction : ndarray, shape (N, m), or None
+        Fraction of the same samples at which each input sat at its
+        ``SettleBand.torque_limits`` limit (0 for an input without one); ``None`` when no
+        limits were given.
     """
 
     status_code: np.ndarray
@@ -333,6 +337,7 @@ class BatchResult:
     model: Model | None = field(default=None, repr=False, compare=False)
     settle_time: np.ndarray | None = None
     sample_rate_peak: np.ndarray | None = None
+    saturated_fraction: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.settle_time is None:

@@ -71,7 +71,7 @@ _FORMAT = 1
 #: How long a client waits for ``--scheduler`` to answer.
 SCHEDULER_TIMEOUT = "10s"
 _SETTLE_DT = SETTLE_DT  # spacing (s) of the samples the settling time is read from
-#: Compute the settling time and the peak flywheel speeds inside the kernels
+#: Compute the settling time, the peak flywheel speeds and the saturated fractions inside the kernels
 #: (``simulate_batch(save="final", settle=SettleBand(...))``, so that RK4 batches run on
 #: the lane kernels) when they are the only columns read from samples; ``False`` keeps
 #: the saved-samples path (for comparisons, ``benchmarks/bench_basin.py``).
@@ -251,13 +251,18 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
     for (ctype, method, dt, t_final, rtol, atol, fall, _, _, every_saved), members in groups.items():
         built = _build_all([scenarios[i] for i in members])
         model = built[0][0]
-        # the settling time and peak flywheel speeds only: tracked in the kernels (lanes)
+        from appell.control.limits import limits_arrays
+
+        lim = scenarios[members[0]].limits
+        torque = limits_arrays(model, lim.torque_Nm, lim.flywheel_rate)[0]
+        # the settling time, peak flywheel speeds and saturated fractions: tracked in the kernels (lanes)
         flywheels = flywheel_peak_columns(type(model))
+        saturation = {saturation_column(n) for n in type(model).input_names}
         in_kernel = (
             _SETTLE_IN_KERNEL
             and want_samples
             and not tyre_cols
-            and set(spec.actuator_columns) <= set(flywheels.values())
+            and set(spec.actuator_columns) <= set(flywheels.values()) | saturation
         )
         X0 = np.stack([b[1] for b in built])
         P = np.stack([np.asarray(b[0].p, dtype=float) for b in built])
@@ -274,11 +279,13 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
         if in_kernel:
             from appell.simulate.settle import SettleBand
 
+            limited = {n: float(v) for n, v in zip(type(model).input_names, torque) if math.isfinite(v)}
             kwargs["settle"] = SettleBand(
                 type(model).reported_states(),
                 band,
                 settle_every,
                 rates=tuple(model.motor_coordinates[inp] for inp in flywheels) if spec.actuator_columns else (),
+                torque_limits=limited if set(spec.actuator_columns) & saturation else {},
             )
         samples = want_samples and not in_kernel
         res = simulate_batch(
@@ -297,10 +304,6 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
             memory_limit=math.inf,
             **kwargs,
         )
-        from appell.control.limits import limits_arrays
-
-        lim = scenarios[members[0]].limits
-        torque = limits_arrays(model, lim.torque_Nm, lim.flywheel_rate)[0]
         actuators = (torque, [b[0] for b in built]) if spec.actuator_columns else None
         keep = None
         if want_samples and save_every != settle_every and res.t is not None and res.n_saved is not None:
@@ -387,6 +390,9 @@ def _batch_columns(
         if actuators is not None and res.sample_rate_peak is not None:
             for j, column in enumerate(flywheel_peak_columns(cls).values()):
                 out[column] = res.sample_rate_peak[:, j]
+        if actuators is not None and res.saturated_fraction is not None:
+            for j, name in enumerate(cls.input_names):
+                out[saturation_column(name)] = res.saturated_fraction[:, j]
     if res.x is not None:
         idx = [res.state_names.index(n) for n in cls.reported_states()]
         settle = np.full(len(status), np.nan)

@@ -147,7 +147,7 @@ def _settle_lanes(S, k, settle_idx, band, active, last_out):
 
 @njit(**_JIT)
 def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, settle_idx, band, settle_every, rate_idx,
-                XF, UF, XDF, IST, FST, PEAK, SETTLE, RPEAK):
+                sat_thr, XF, UF, XDF, IST, FST, PEAK, SETTLE, RPEAK, SAT):
     n = N_STATES
     m = N_INPUTS
     L = LANES
@@ -189,7 +189,11 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, settle_id
     until_settle = settle_every
     n_rates = rate_idx.shape[0]
     rpeak = np.zeros((max(n_rates, 1), L))  # peaks of |x'[rate_idx]| at the samples before the last
-    sampled = settle and n_rates > 0  # the state at the step's start is a sample: its rhs is stage 1's slope
+    n_sat = sat_thr.shape[0]  # thresholds of |u_j| (NaN: no limit) counted at the same samples
+    sat_n = np.zeros((max(n_sat, 1), L), dtype=np.int64)
+    n_samples = np.zeros(L, dtype=np.int64)
+    track = n_rates > 0 or n_sat > 0
+    sampled = settle and track  # the state at the step's start is a sample: stage 1 has its rhs and input
     if settle:
         _settle_lanes(S, 0, settle_idx, band, active, last_out)
     for k in range(1, n_steps + 1):
@@ -207,6 +211,10 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, settle_id
                     for ii in range(n_rates):
                         v = abs(S[O_K + rate_idx[ii] * L + l])
                         rpeak[ii, l] = v if v > rpeak[ii, l] else rpeak[ii, l]
+                    n_samples[l] += 1
+                    for jj in range(n_sat):
+                        if abs(S[O_U + jj * L + l]) >= sat_thr[jj]:
+                            sat_n[jj, l] += 1
         for j in range(nL):
             v = S[O_K + j]
             S[O_K1 + j] = v
@@ -264,7 +272,7 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, settle_id
                 _settle_lanes(S, k, settle_idx, band, active, last_out)
             if until_settle == 0:
                 until_settle = settle_every
-                sampled = n_rates > 0
+                sampled = track
         if n_active == 0:
             break
     xl = np.empty(n)
@@ -296,6 +304,12 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, settle_id
         for ii in range(n_rates):  # the last sample (end, fall or last finite state) is XDF's
             v = abs(XDF[r, rate_idx[ii]])
             RPEAK[r, ii] = v if (v > rpeak[ii, l]) | (v != v) else rpeak[ii, l]
+        if settle and n_sat > 0:
+            # the last sample is UF's, unless a non-finite step followed a sample already counted
+            last = 0 if (status[l] == 2 and done[l] % settle_every == 0) else 1
+            for jj in range(n_sat):
+                c = sat_n[jj, l] + (1 if last == 1 and abs(UF[r, jj]) >= sat_thr[jj] else 0)
+                SAT[r, jj] = c / (n_samples[l] + last)
 
 
 @njit(**_JIT)
@@ -332,17 +346,18 @@ def _metrics_lanes(S, t, dt, pw, en, active):
 
 
 @njit(**_JIT_PARALLEL)
-def solve_lanes(X0, P, G, dt, n_steps, fall_idx, fall, settle_idx, band, settle_every, rate_idx, XF, UF, XDF, IST,
-                FST, PEAK, SETTLE, RPEAK, metrics):
+def solve_lanes(X0, P, G, dt, n_steps, fall_idx, fall, settle_idx, band, settle_every, rate_idx, sat_thr, XF, UF,
+                XDF, IST, FST, PEAK, SETTLE, RPEAK, SAT, metrics):
     """Blocks of LANES runs in parallel (rows of X0, P, G broadcast when they have one).
 
-    settle_every > 0 tracks the settling time of |x[settle_idx]| within band (SETTLE, s) and
-    the peaks of |x'[rate_idx]| (RPEAK) over the samples at steps 0, every, ... and the last.
+    settle_every > 0 tracks the settling time of |x[settle_idx]| within band (SETTLE, s),
+    the peaks of |x'[rate_idx]| (RPEAK) and the fractions with |u_j| >= sat_thr[j] (SAT)
+    over the samples at steps 0, every, ... and the last.
     """
     n_blocks = (XF.shape[0] + LANES - 1) // LANES
     for b in prange(n_blocks):
         _lane_block(X0, P, G, np.int64(b) * LANES, dt, n_steps, fall_idx, fall, metrics, settle_idx, band,
-                    settle_every, rate_idx, XF, UF, XDF, IST, FST, PEAK, SETTLE, RPEAK)
+                    settle_every, rate_idx, sat_thr, XF, UF, XDF, IST, FST, PEAK, SETTLE, RPEAK, SAT)
 '''
 
 
