@@ -277,3 +277,10 @@ def test_rhs_lane_loop_is_vectorized(unicycle):
     packed = len(re.findall(r"^\s+v\w+pd\s", asm, re.M))  # packed-double AVX instructions
     scalar = len(re.findall(r"^\s+v\w+sd\s", asm, re.M))
     assert packed > 200 and packed > scalar, (packed, scalar)
+
+
+def test_a_saturated_law_inside_another_is_refused():
+    from appell.control.limits import Saturated
+
+    with pytest.raises(InvalidInputError, match=r"Saturated\(Saturated\(\.\.\.\)\): give the torque"):
+        Saturated(Saturated(PD(), torque_limit=1.0), torque_limit=2.0)

@@ -240,6 +240,10 @@ class Saturated(Controller):
     name = "Saturated"
 
     def __init__(self, inner: Controller, torque_limit: Any = None, flywheel_rate_limit: Any = None) -> None:
+        if isinstance(inner, Saturated):  # its kernel would define the same names twice
+            raise InvalidInputError(
+                "Saturated(Saturated(...)): give the torque and flywheel limits to one Saturated around the law."
+            )
         self.inner = inner
         self.torque_limit = torque_limit
         self.flywheel_rate_limit = flywheel_rate_limit

@@ -290,8 +290,8 @@ def register_lane_control(scalar_source: str, lane_source: str | Callable[[], tu
     ``lane_source`` defines ``control_lanes(t, S)`` computing, for every lane
     ``l < LANES``, exactly what ``scalar_source``'s ``control(t, x, p, g, u)`` computes,
     reading ``x``, ``p``, ``g`` at the rows ``O_XS``, ``O_P``, ``O_G`` of the block buffer and
-    writing ``u`` at ``O_U`` (lane ``l`` of row ``i`` is ``S[O_U + i * LANES + l]``); the first
-    row from ``O_W`` is scratch space. It may instead be a builder ``() -> (source, rows)``,
+    writing ``u`` at ``O_U`` (lane ``l`` of row ``i`` is ``S[O_U + i * LANES + l]``); it may use
+    the first row from ``O_W`` as scratch space, no more. It may instead be a builder ``() -> (source, rows)``,
     called once a lane module needs it, whose form uses ``rows`` scratch rows from ``O_W``
     (and may raise :class:`LaneFormatError`).
     """
