@@ -14,6 +14,9 @@ in the same run:
 
 Reported: the wall time of each (best of ``--repeat``), their ratio (old / new), and how
 the rows agree (``settle_time`` exactly; the largest relative difference of the others).
+The same comparison runs on the sweep with torque limits of ``--torque-limit`` N m per motor
+(``[limits] torque_Nm``; the PD law within ``Saturated``, whose saturated fractions the lane
+kernels count at the same samples).
 
 Run from the repository root::
 
@@ -91,12 +94,23 @@ def _agreement(new: Any, old: Any) -> dict[str, Any]:
     }
 
 
-def basin_sweep(n: int, t_final: float, repeat: int) -> dict[str, Any]:
+def _limited(spec: Any, torque: float) -> Any:
+    """The sweep with ``[limits] torque_Nm = torque`` in its base scenario."""
+    from appell.sweep import spec_from_dict
+
+    data = spec.model_dump(mode="json", exclude_none=True)
+    data["base"].setdefault("limits", {})["torque_Nm"] = torque
+    return spec_from_dict(data)
+
+
+def basin_sweep(n: int, t_final: float, repeat: int, torque: float | None = None) -> dict[str, Any]:
     """Wall times of the basin ``theta-gamma`` rows, new (lanes) and old (saved samples)."""
     from appell.papers.cao2024.studies import basin_specs
 
     spec = basin_specs(n=n, t_final=t_final)["theta-gamma"]
     warm = basin_specs(n=3, t_final=0.1)["theta-gamma"]
+    if torque is not None:
+        spec, warm = _limited(spec, torque), _limited(warm, torque)
     for mode in (True, False):  # compile (or load) both kernels first
         _evaluate(warm, mode)
     new_s: list[float] = []
@@ -110,7 +124,7 @@ def basin_sweep(n: int, t_final: float, repeat: int) -> dict[str, Any]:
     assert new is not None and old is not None
     runs = len(new)
     return {
-        "sweep": "basin-theta-gamma",
+        "sweep": "basin-theta-gamma" + (f", torque_Nm = {torque:g}" if torque is not None else ""),
         "grid": f"{n} x {n}",
         "runs": runs,
         "t_final_s": t_final,
@@ -129,14 +143,23 @@ def basin_sweep(n: int, t_final: float, repeat: int) -> dict[str, Any]:
 
 
 def _markdown(result: dict[str, Any]) -> str:
-    m, r = result["machine"], result["basin"]
+    m = result["machine"]
+    head = [
+        "# Basin study: settling time in the kernels",
+        "",
+        f"machine: {m['cpu']}, {m['cores']} cores, numba {m['numba']}, commit {m['commit'][:10]}",
+        "",
+    ]
+    parts = [_table(result["basin"])]
+    if "torque_limited" in result:
+        parts.append(_table(result["torque_limited"]))
+    return "\n".join(head) + "\n" + "\n".join(parts)
+
+
+def _table(r: dict[str, Any]) -> str:
     ag = r["agreement"]
     return "\n".join(
         [
-            "# Basin study: settling time in the kernels",
-            "",
-            f"machine: {m['cpu']}, {m['cores']} cores, numba {m['numba']}, commit {m['commit'][:10]}",
-            "",
             f"`appell.sweep.evaluate` of `{r['sweep']}` ({r['grid']} = {r['runs']} runs of {r['t_final_s']:g} s, "
             f"RK4 dt = {r['dt_s']:g} s, all cores), best of {r['repeat']}:",
             "",
@@ -159,13 +182,16 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=21, help="points per axis (default 21)")
     ap.add_argument("--t-final", type=float, default=20.0, help="run length (s, default 20)")
     ap.add_argument("--repeat", type=int, default=2, help="interleaved repetitions (best is reported)")
+    ap.add_argument("--torque-limit", type=float, default=5.0, help="N m per motor of the limited sweep (default 5)")
     args = ap.parse_args()
     result: dict[str, Any] = {"machine": _machine()}
-    result["basin"] = r = basin_sweep(args.n, args.t_final, args.repeat)
-    print(
-        f"{r['runs']} runs x {r['t_final_s']:g} s: new {r['new_s']:.2f} s, old {r['old_s']:.2f} s, "
-        f"old / new = {r['old_over_new']:.2f}; agreement {r['agreement']}"
-    )
+    result["basin"] = basin_sweep(args.n, args.t_final, args.repeat)
+    result["torque_limited"] = basin_sweep(args.n, args.t_final, args.repeat, args.torque_limit)
+    for r in (result["basin"], result["torque_limited"]):
+        print(
+            f"{r['sweep']}: {r['runs']} runs x {r['t_final_s']:g} s: new {r['new_s']:.2f} s, old {r['old_s']:.2f} s, "
+            f"old / new = {r['old_over_new']:.2f}; agreement {r['agreement']}"
+        )
     RESULTS.mkdir(parents=True, exist_ok=True)
     out = RESULTS / "basin.json"
     out.write_text(json.dumps(result, indent=2) + "\n")
