@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import os
 import platform
+import subprocess
+import sys
 from pathlib import Path
+from typing import Any
 
-__all__ = ["cpu_name"]
+__all__ = ["cpu_name", "machine_info"]
 
 
 def cpu_name() -> str:
@@ -17,3 +21,15 @@ def cpu_name() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine()
+
+
+def machine_info(root: Path) -> dict[str, Any]:
+    """Platform, Python version, usable cores and the git commit of the checkout at ``root``."""
+    return {
+        "machine": platform.platform(),
+        "python": sys.version.split()[0],
+        "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "commit": subprocess.run(
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=root, check=False
+        ).stdout.strip(),
+    }

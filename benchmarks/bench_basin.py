@@ -30,16 +30,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _machine import cpu_name
+from _machine import cpu_name, machine_info
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
@@ -51,17 +48,7 @@ if str(SRC) not in sys.path:
 def _machine() -> dict[str, Any]:
     import numba
 
-    cpu = cpu_name()
-    return {
-        "cpu": cpu,
-        "machine": platform.platform(),
-        "python": sys.version.split()[0],
-        "numba": numba.__version__,
-        "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
-        "commit": subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT, check=False
-        ).stdout.strip(),
-    }
+    return {"cpu": cpu_name(), "numba": numba.__version__, **machine_info(ROOT)}
 
 
 def _evaluate(spec: Any, in_kernel: bool) -> tuple[Any, float]:

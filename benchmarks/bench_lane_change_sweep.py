@@ -27,9 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import platform
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -37,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _machine import machine_info
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
@@ -46,16 +45,7 @@ if str(SRC) not in sys.path:
 
 
 def _machine() -> dict[str, Any]:
-    import os
-
-    return {
-        "machine": platform.platform(),
-        "python": sys.version.split()[0],
-        "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
-        "commit": subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT, check=False
-        ).stdout.strip(),
-    }
+    return machine_info(ROOT)
 
 
 def actuator_overhead(n_runs: int = 200) -> dict[str, Any]:

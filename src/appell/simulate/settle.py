@@ -35,8 +35,8 @@ class SettleBand:
     Parameters
     ----------
     states : tuple of str
-        State names whose largest absolute value is compared with ``band`` (e.g. the
-        unicycle's reported angles ``("theta", "gamma", "beta")``); a single name is accepted.
+        State names whose largest absolute value is compared with ``band`` (e.g. a model's
+        ``reported_states()``, the unicycle's three angles); a single name is accepted.
     band : float
         Half-width of the band, in the states' units (rad for angles), > 0 and finite.
     every : int
