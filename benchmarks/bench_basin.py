@@ -9,7 +9,7 @@ in the same run:
 * **new** — the sweep's default: ``simulate_batch(save="final", settle=SettleBand(...))``,
   the settling time and the peak flywheel speeds tracked inside the RK4 lane kernels
   (issue #15);
-* **old** — ``appell.sweep.run._SETTLE_IN_KERNEL = False``: the path before, the per-run
+* **old** — ``appell.sweep.rows._SETTLE_IN_KERNEL = False``: the path before, the per-run
   kernel saving every 10 steps (``save="all"``) and the columns read from the samples.
 
 Reported: the wall time of each (best of ``--repeat``), their ratio (old / new), and how
@@ -52,15 +52,15 @@ def _machine() -> dict[str, Any]:
 
 
 def _evaluate(spec: Any, in_kernel: bool) -> tuple[Any, float]:
-    import appell.sweep.run as sweep_run
+    import appell.sweep.rows as sweep_rows
 
-    sweep_run._SETTLE_IN_KERNEL = in_kernel
+    sweep_rows._SETTLE_IN_KERNEL = in_kernel
     try:
         t = time.perf_counter()
-        df = sweep_run.evaluate(spec)
+        df = sweep_rows.evaluate(spec)
         return df, time.perf_counter() - t
     finally:
-        sweep_run._SETTLE_IN_KERNEL = True
+        sweep_rows._SETTLE_IN_KERNEL = True
 
 
 def _agreement(new: Any, old: Any) -> dict[str, Any]:

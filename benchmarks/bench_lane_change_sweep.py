@@ -51,7 +51,7 @@ def _machine() -> dict[str, Any]:
 def actuator_overhead(n_runs: int = 200) -> dict[str, Any]:
     """Share of a basin chunk spent on the actuator columns."""
     from appell.sweep import actuator_row, evaluate, load_sweep
-    from appell.sweep.run import _settle_every
+    from appell.sweep.rows import _settle_every
 
     spec = load_sweep("basin-theta-gamma")
     lim = spec.base.limits.model_copy(update={"torque_Nm": 5.0})

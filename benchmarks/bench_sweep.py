@@ -113,7 +113,7 @@ class Direct:
         X = self.X0 if X0 is None else X0
         every = max(1, round(0.01 / s.dt))
         extra: dict[str, Any] = {}
-        if mode == "settle":  # the band the sweep builds (sweep.run._simulate_rows)
+        if mode == "settle":  # the band the sweep builds (sweep.rows._simulate_rows)
             cls = type(self.model)
             rates = tuple(self.model.motor_coordinates[i] for i in flywheel_peak_columns(cls))
             band = math.radians(self.spec.settle_band_deg)

@@ -27,7 +27,8 @@ from appell.errors import (
 )
 from appell.simulate import Solution
 from appell.sweep import SweepError, check_chunks, chunk_path, evaluate, load, read_manifest, spec_from_dict
-from appell.sweep.run import _prepare, _sweep_lock, _write_chunk
+from appell.sweep.run import _sweep_lock
+from appell.sweep.store import _prepare, _write_chunk
 
 SRC = Path(__file__).resolve().parent.parent / "src"
 

@@ -1,7 +1,7 @@
 """The settling time of a batch (``simulate_batch(settle=SettleBand(...))``) against saved samples.
 
 * On the lane kernels (tracked while integrating) and on the per-run kernels (read from the
-  samples they save) it equals :func:`appell.sweep.run._settle_time` — the sweep's reading —
+  samples they save) it equals :func:`appell.sweep.rows._settle_time` — the sweep's reading —
   on a ``save="all"`` batch saved every ``every`` steps, exactly, for random runs that fall,
   that never leave the band (0.0), that settle, and that are outside at their last sample
   (NaN); with ``every`` dividing the steps and not.
@@ -25,7 +25,7 @@ import pytest
 from appell.errors import InvalidInputError
 from appell.models import create_model
 from appell.simulate import SettleBand, simulate_batch
-from appell.sweep.run import _settle_time
+from appell.sweep.rows import _settle_time
 
 DEG = math.pi / 180
 FALL = 40 * DEG

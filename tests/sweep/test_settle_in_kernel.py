@@ -1,6 +1,6 @@
 """Sweep rows with the settling time tracked in the kernels equal the saved-samples path.
 
-:func:`appell.sweep.run._simulate_rows` reads ``settle_time`` and the peak flywheel speeds
+:func:`appell.sweep.rows._simulate_rows` reads ``settle_time`` and the peak flywheel speeds
 (``peak_alpha_dot``, ``peak_beta_dot``) from ``simulate_batch(save="final", settle=...)``
 — the lane kernels — when no other column needs the samples; with
 ``_SETTLE_IN_KERNEL = False`` it saves every 0.01 s and reads them as before. The rows of
@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import appell.sweep.run as sweep_run
+import appell.sweep.rows as sweep_rows
 from appell.papers.cao2024.studies import basin_specs
 from appell.sweep import evaluate, spec_from_dict
 
@@ -38,9 +38,9 @@ def _varied():
 
 def _both(spec, monkeypatch):
     new = evaluate(spec)
-    monkeypatch.setattr(sweep_run, "_SETTLE_IN_KERNEL", False)
+    monkeypatch.setattr(sweep_rows, "_SETTLE_IN_KERNEL", False)
     old = evaluate(spec)
-    monkeypatch.setattr(sweep_run, "_SETTLE_IN_KERNEL", True)
+    monkeypatch.setattr(sweep_rows, "_SETTLE_IN_KERNEL", True)
     return new, old
 
 
@@ -99,7 +99,7 @@ def test_the_basin_runs_on_the_lanes(monkeypatch):
     assert band.states == ("theta", "gamma", "psi") and band.every == 10 and band.rates == ("alpha", "beta")
 
 
-def test_a_torque_limited_sweep_runs_on_the_lanes_with_the_saved_samples_rows(monkeypatch):
+def test_a_torque_limited_sweep_rowss_on_the_lanes_with_the_saved_samples_rows(monkeypatch):
     limited = spec_from_dict(
         {
             "base": {"operating_point": {"speed": 5.0}, "solver": {"t_final": 2.0}, "limits": {"torque_Nm": 2.0}},
@@ -111,7 +111,7 @@ def test_a_torque_limited_sweep_runs_on_the_lanes_with_the_saved_samples_rows(mo
     new = evaluate(limited)  # the saturated fractions counted in the lane kernels at the 0.01 s samples
     assert [(c["save"], c["kernel"]) for c in calls] == [("final", "lanes")]
     assert dict(calls[0]["settle"].torque_limits) == {"M_w": 2.0, "M_b": 2.0, "M_s": 2.0}
-    monkeypatch.setattr(sweep_run, "_SETTLE_IN_KERNEL", False)
+    monkeypatch.setattr(sweep_rows, "_SETTLE_IN_KERNEL", False)
     old = evaluate(limited)
     assert [(c["save"], c["kernel"]) for c in calls[1:]] == [("all", "per-run")]
     _assert_same_rows(new, old)

@@ -12,7 +12,7 @@ from appell.errors import ScenarioError
 from appell.models.tyre_unicycle import MagicFormulaTyreUnicycle
 from appell.scenario import load_scenario
 from appell.sweep import load, load_sweep, spec_from_dict
-from appell.sweep.run import evaluate, metrics_from_solution
+from appell.sweep.rows import evaluate, metrics_from_solution
 from appell.sweep.spec import TYRE_METRICS, resolve_path
 
 

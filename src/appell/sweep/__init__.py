@@ -12,22 +12,10 @@
 
 from __future__ import annotations
 
-from appell.sweep.run import (
-    SweepResult,
-    actuator_row,
-    batch_actuator_columns,
-    check_chunks,
-    chunk_path,
-    completed_chunks,
-    evaluate,
-    load,
-    local_cluster,
-    metrics_from_solution,
-    quarantine,
-    read_manifest,
-    run_sweep,
-)
+from appell.sweep.rows import actuator_row, batch_actuator_columns, evaluate, metrics_from_solution
+from appell.sweep.run import SweepResult, local_cluster, run_sweep
 from appell.sweep.spec import Axis, SweepError, SweepSpec, load_sweep, shipped_sweeps, spec_from_dict
+from appell.sweep.store import check_chunks, chunk_path, completed_chunks, load, quarantine, read_manifest
 
 __all__ = [
     "Axis",
