@@ -9,7 +9,15 @@ import sys
 from pathlib import Path
 from typing import Any
 
-__all__ = ["cpu_name", "machine_info"]
+__all__ = ["RESULTS", "ROOT", "SRC", "cpu_name", "machine_info"]
+
+#: The repository, its ``src`` (put on ``sys.path`` so that a script runs without installing
+#: appell) and the folder the benchmarks write their results to.
+ROOT = Path(__file__).resolve().parents[1]
+SRC = ROOT / "src"
+RESULTS = ROOT / "benchmarks" / "results"
+if str(SRC) not in sys.path:
+    sys.path.insert(0, str(SRC))
 
 
 def cpu_name() -> str:

@@ -30,19 +30,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _machine import cpu_name, machine_info
-
-ROOT = Path(__file__).resolve().parents[1]
-SRC = ROOT / "src"
-RESULTS = ROOT / "benchmarks" / "results"
-if str(SRC) not in sys.path:
-    sys.path.insert(0, str(SRC))
+from _machine import RESULTS, ROOT, cpu_name, machine_info
 
 
 def _machine() -> dict[str, Any]:

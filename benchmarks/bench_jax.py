@@ -33,25 +33,17 @@ import os
 import platform
 import resource
 import subprocess
-import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _machine import cpu_name
+from _machine import RESULTS, ROOT, cpu_name
 from bench_throughput import single_run_kernel
 
-ROOT = Path(__file__).resolve().parents[1]
-SRC = ROOT / "src"
-if str(SRC) not in sys.path:
-    sys.path.insert(0, str(SRC))
+from appell.models.unicycle import Unicycle
+from appell.simulate import simulate_batch
+from appell.simulate.jax_backend import jax_devices, simulate_batch_jax
 
-from appell.models.unicycle import Unicycle  # noqa: E402
-from appell.simulate import simulate_batch  # noqa: E402
-from appell.simulate.jax_backend import jax_devices, simulate_batch_jax  # noqa: E402
-
-RESULTS = ROOT / "benchmarks" / "results"
 DT = 1e-3
 
 

@@ -28,20 +28,13 @@ import argparse
 import json
 import math
 import shutil
-import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _machine import machine_info
-
-ROOT = Path(__file__).resolve().parents[1]
-SRC = ROOT / "src"
-RESULTS = ROOT / "benchmarks" / "results"
-if str(SRC) not in sys.path:
-    sys.path.insert(0, str(SRC))
+from _machine import RESULTS, ROOT, machine_info
 
 
 def _machine() -> dict[str, Any]:

@@ -45,22 +45,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _machine import cpu_name
+from _machine import RESULTS, SRC, cpu_name
 
-ROOT = Path(__file__).resolve().parents[1]
-SRC = ROOT / "src"
-if str(SRC) not in sys.path:
-    sys.path.insert(0, str(SRC))
+from appell.control import PD
+from appell.models.unicycle import Unicycle
+from appell.simulate import DOP853, RK4, FallEvent, SaveAt
+from appell.simulate.jit.module import call
+from appell.simulate.runner import run_compiled, run_module_of
+from appell.simulate.saving import fixed_steps
+from appell.simulate.solution import STATUS_NAMES
 
-from appell.control import PD  # noqa: E402
-from appell.models.unicycle import Unicycle  # noqa: E402
-from appell.simulate import DOP853, RK4, FallEvent, SaveAt  # noqa: E402
-from appell.simulate.jit.module import call  # noqa: E402
-from appell.simulate.runner import run_compiled, run_module_of  # noqa: E402
-from appell.simulate.saving import fixed_steps  # noqa: E402
-from appell.simulate.solution import STATUS_NAMES  # noqa: E402
-
-RESULTS = ROOT / "benchmarks" / "results"
 T_FINAL = 20.0
 DEG = math.pi / 180
 TARGET_ERROR = 1e-8

@@ -32,30 +32,23 @@ import json
 import math
 import os
 import platform
-import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _machine import RESULTS
 
-ROOT = Path(__file__).resolve().parents[1]
-SRC = ROOT / "src"
-if str(SRC) not in sys.path:
-    sys.path.insert(0, str(SRC))
+from appell.control import PD
+from appell.models.tyre import LinearTyre, scale_stiffness
+from appell.models.tyre_unicycle import TyreUnicycle
+from appell.simulate import DOP853, RK4, FallEvent, Solver, simulate
+from appell.simulate.jit.module import call
+from appell.simulate.runner import run_module_of
+from appell.simulate.saving import fixed_steps
+from appell.simulate.solution import STATUS_NAMES
+from appell.simulate.solvers.radau import Radau
 
-from appell.control import PD  # noqa: E402
-from appell.models.tyre import LinearTyre, scale_stiffness  # noqa: E402
-from appell.models.tyre_unicycle import TyreUnicycle  # noqa: E402
-from appell.simulate import DOP853, RK4, FallEvent, Solver, simulate  # noqa: E402
-from appell.simulate.jit.module import call  # noqa: E402
-from appell.simulate.runner import run_module_of  # noqa: E402
-from appell.simulate.saving import fixed_steps  # noqa: E402
-from appell.simulate.solution import STATUS_NAMES  # noqa: E402
-from appell.simulate.solvers.radau import Radau  # noqa: E402
-
-RESULTS = ROOT / "benchmarks" / "results"
 T_FINAL = 20.0
 DEG = math.pi / 180
 TARGET_ERROR = 1e-6

@@ -34,22 +34,16 @@ import os
 import platform
 import shutil
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _machine import cpu_name
+from _machine import ROOT, cpu_name
 
-ROOT = Path(__file__).resolve().parents[1]
-SRC = ROOT / "src"
 DEFAULT_OUTPUT = ROOT / "benchmarks" / "results" / "sweep.json"
 TARGET_OVERHEAD = 0.10
-
-if str(SRC) not in sys.path:
-    sys.path.insert(0, str(SRC))
 
 
 def machine() -> dict[str, Any]:

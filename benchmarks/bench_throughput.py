@@ -36,17 +36,10 @@ import re
 import subprocess
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _machine import cpu_name
-
-ROOT = Path(__file__).resolve().parents[1]
-SRC = ROOT / "src"
-RESULTS = ROOT / "benchmarks" / "results"
-if str(SRC) not in sys.path:
-    sys.path.insert(0, str(SRC))
+from _machine import RESULTS, SRC, cpu_name
 
 CHILD = r"""
 import json, math, resource, sys, time
