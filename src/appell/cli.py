@@ -150,7 +150,7 @@ def _commit_stage(stage: Path, out: Path) -> None:
         for k, (path, target) in enumerate(zip(files, targets)):
             target.parent.mkdir(parents=True, exist_ok=True)
             saved: Path | None = None
-            if target.exists():
+            if os.path.lexists(target):  # a link is moved aside as a link (its target is never touched)
                 saved = backup / str(k)
                 saved.parent.mkdir(parents=True, exist_ok=True)
                 os.replace(target, saved)
@@ -179,14 +179,10 @@ def _os_reason(exc: OSError) -> str:
 
 def _write_text_atomic(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file in its folder (the old file stays on failure)."""
+    from appell._atomic import atomic_write_text
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:40]}-", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    atomic_write_text(path, text)
 
 
 def _pairs(items: list[str] | None, option: str, example: str) -> dict[str, float]:

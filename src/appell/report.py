@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from appell._atomic import atomic_write_text
 from appell.errors import InvalidInputError
 
 __all__ = [
@@ -580,7 +581,7 @@ def write_report(
         intro=f"{text} Generated in {elapsed:.1f} s.",
     )
     index = out / REPORT_FILE
-    index.write_text(page, encoding="utf-8")
+    atomic_write_text(index, page)
     return index
 
 

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from appell._atomic import atomic_open
 from appell.analysis.linear import LATERAL_LONGITUDINAL, _finite
 from appell.errors import InvalidInputError
 
@@ -234,7 +236,11 @@ class RootLocus:
     def to_csv(self, path: Any) -> Any:
         """Write :meth:`table` with a header."""
         header = "v,re_l1,im_l1,re_l2,im_l2,re_l3,im_l3,re_l4,im_l4"
-        np.savetxt(path, self.table(), delimiter=",", header=header, comments="")
+        if not isinstance(path, (str, os.PathLike)):  # a file object of the caller's
+            np.savetxt(path, self.table(), delimiter=",", header=header, comments="")
+            return path
+        with atomic_open(path) as fh:
+            np.savetxt(fh, self.table(), delimiter=",", header=header, comments="")
         return path
 
 

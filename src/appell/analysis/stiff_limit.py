@@ -224,5 +224,10 @@ def stiff_limit_figure(rows: Sequence[dict[str, float]], path: Any = None) -> An
     for ax in (ax1, ax2):
         ax.grid(True, which="both", alpha=0.3)
     if path is not None:
-        fig.savefig(path, dpi=150)
+        from pathlib import Path
+
+        from appell._atomic import atomic_path
+
+        with atomic_path(path, suffix=Path(path).suffix) as tmp:  # matplotlib picks the format from it
+            fig.savefig(tmp, dpi=150)
     return fig

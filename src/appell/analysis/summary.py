@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from appell._atomic import atomic_open
 from appell.errors import InvalidInputError, InvalidStateError
 from appell.models.base import Model
 
@@ -251,7 +252,8 @@ class SpeedLocus:
         r = self.eigenvalues.shape[1]
         header = ["speed"] + [f"re_{k}" for k in range(r)] + [f"im_{k}" for k in range(r)]
         data = np.column_stack([self.speeds, self.eigenvalues.real, self.eigenvalues.imag])
-        np.savetxt(path, data, delimiter=",", header=",".join(header), comments="")
+        with atomic_open(path) as fh:
+            np.savetxt(fh, data, delimiter=",", header=",".join(header), comments="")
         return path
 
     def figure(self) -> Any:

@@ -25,7 +25,6 @@ from __future__ import annotations
 import json
 import math
 import numbers
-import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -34,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from appell._atomic import atomic_open, atomic_write_text, remove_stale_temps
 from appell.errors import InvalidInputError
 
 __all__ = [
@@ -241,8 +241,11 @@ def lane_change_sweep(
             chunks.mkdir(exist_ok=True)
         except OSError as exc:
             raise SweepError(f"{chunks}: cannot create the folder of finished tasks ({exc.strerror or exc})") from None
-        for stale in chunks.glob("*.json.tmp*"):  # left by a client killed mid-write (we hold the lock)
+        # left by a client killed mid-write (we hold the lock) (*.json.tmp<pid>: by an older appell)
+        for stale in chunks.glob("*.json.tmp*"):
             stale.unlink(missing_ok=True)
+        for folder in (out, chunks):
+            remove_stale_temps(folder)
         keys = [_chunk_key(model_name, v, lims, offs, dt, flywheel_rate_limit) for v, lims in tasks]
         found = {k: _load_chunk(chunks, k, len(lims) * len(offs)) for k, (_, lims) in zip(keys, tasks)}
         todo = [(k, v, lims) for k, (v, lims) in zip(keys, tasks) if found[k] is None]
@@ -264,10 +267,12 @@ def lane_change_sweep(
         rows = [r for k in keys for r in found[k] or ()]
         wall = time.perf_counter() - started
         df = pd.DataFrame(rows).sort_values(["speed", "torque_limit", "offset"]).reset_index(drop=True)
-        df.to_csv(out / "lane_change.csv", index=False)
-        df.to_parquet(out / "lane_change.parquet", index=False)
+        with atomic_open(out / "lane_change.csv", newline="") as fh:
+            df.to_csv(fh, index=False)
+        with atomic_open(out / "lane_change.parquet", "wb") as fh:
+            df.to_parquet(fh, index=False)
         summary = _summary(df, wall, resumed)
-        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
         lane_change_figure(df, out / "lane_change")
     df.attrs["wall_s"] = wall
     df.attrs["resumed_runs"] = resumed
@@ -313,10 +318,7 @@ def _load_chunk(folder: Path, key: str, n_rows: int) -> list[dict[str, Any]] | N
 
 def _store_chunk(folder: Path, key: str, rows: list[dict[str, Any]]) -> None:
     """Write a task's rows atomically (a temporary file renamed over the chunk file)."""
-    path = folder / f"{key}.json"
-    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps({"key": key, "rows": rows}) + "\n")
-    os.replace(tmp, path)
+    atomic_write_text(folder / f"{key}.json", json.dumps({"key": key, "rows": rows}) + "\n")
 
 
 def _progress(progress: Any) -> Any:

@@ -13,9 +13,10 @@ import hashlib
 import json
 import os
 import pickle
-import tempfile
 from pathlib import Path
 from typing import Any
+
+from appell._atomic import atomic_write_bytes
 
 __all__ = ["cache_dir", "digest", "load", "load_pickle", "store", "store_pickle"]
 
@@ -78,15 +79,8 @@ def store(key: str, kind: str, payload: bytes) -> Path:
     directory = cache_dir()
     directory.mkdir(parents=True, exist_ok=True)
     header = json.dumps({"format": _FORMAT, "key": key, "sha256": hashlib.sha256(payload).hexdigest()}).encode()
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(header + b"\n" + payload)
-        os.replace(tmp, _path(key, kind))
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return _path(key, kind)
+    # private to the user (as mkstemp made it): the entries are unpickled
+    return atomic_write_bytes(_path(key, kind), header + b"\n" + payload, mode=0o600)
 
 
 def load_pickle(key: str, kind: str) -> Any | None:

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from appell._atomic import atomic_open
 from appell.errors import InvalidInputError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -130,7 +131,7 @@ class Solution:
         """
         path = Path(path)
         meta = {k: v for k, v in self.meta.items() if k != "derived"}
-        with path.open("w", newline="") as fh:
+        with atomic_open(path, "w", encoding=None, newline="") as fh:  # the encoding load reads
             fh.write(f"# status: {self.status}\n")
             fh.write(f"# message: {self.message}\n")
             fh.write(f"# inputs: {','.join(self.input_names)}\n")
@@ -144,19 +145,22 @@ class Solution:
     def to_npz(self, path: str | Path) -> Path:
         """Write a compressed columnar ``.npz`` (arrays plus JSON metadata)."""
         path = Path(path)
+        # numpy appends .npz to a name without it: the file written is that name
+        target = path if path.suffix == ".npz" else path.with_suffix(path.suffix + ".npz")
         meta = {k: v for k, v in self.meta.items() if k != "derived"}
-        np.savez_compressed(
-            path,
-            t=self.t,
-            x=self.x,
-            u=self.u,
-            status=np.array(self.status),
-            message=np.array(self.message),
-            state_names=np.array(self.state_names),
-            input_names=np.array(self.input_names),
-            meta=np.array(json.dumps(meta, default=str)),
-        )
-        return path if path.suffix == ".npz" else path.with_suffix(path.suffix + ".npz")
+        with atomic_open(target, "wb") as fh:
+            np.savez_compressed(
+                fh,
+                t=self.t,
+                x=self.x,
+                u=self.u,
+                status=np.array(self.status),
+                message=np.array(self.message),
+                state_names=np.array(self.state_names),
+                input_names=np.array(self.input_names),
+                meta=np.array(json.dumps(meta, default=str)),
+            )
+        return target
 
     @classmethod
     def load(cls, path: str | Path) -> Solution:

@@ -17,11 +17,12 @@ import time
 import uuid
 from collections import Counter
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from appell._atomic import remove_stale_temps
 from appell.sweep.rows import run_chunk
 from appell.sweep.spec import (
     SweepError,
@@ -248,8 +249,8 @@ def _run_locked(
 ) -> SweepResult:
     notes = _prepare(out, spec)
     # this client holds the lock: temporary files left in the folder are from dead clients
-    for stale in (out / RUNS_DIR).glob(".chunk-*.tmp"):
-        stale.unlink(missing_ok=True)
+    for folder in (out, out / RUNS_DIR):
+        remove_stale_temps(folder)
     done, rejected = check_chunks(out, spec)
     if rejected:
         moved = quarantine(out, sorted(rejected))
@@ -283,40 +284,39 @@ def _run_locked(
 
 @contextmanager
 def _sweep_lock(out: Path) -> Iterator[None]:
-    """Hold an exclusive lock on ``out/.lock`` (``fcntl.flock``) while a client runs the sweep.
+    """Hold an exclusive lock on ``out/.lock`` while a client runs the sweep.
+
+    The lock file is created exclusively and never through a link (a symbolic link planted
+    at ``out/.lock`` is replaced, its target untouched), locked with ``fcntl.flock`` (a
+    client that dies releases it) and removed on release: :func:`appell._atomic.exclusive_lock`.
 
     Raises
     ------
     SweepError
-        If another client holds it (naming its pid), or the folder cannot be created.
+        If another client holds it (naming its pid), or the folder or its lock file cannot
+        be created.
     """
-    import fcntl
+    from appell._atomic import LockBusyError, exclusive_lock
 
     if out.exists() and not out.is_dir():
         raise SweepError(f"{out} is a file; --out must be a folder")
     try:
         out.mkdir(parents=True, exist_ok=True)
-        fd = os.open(out / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
     except OSError as exc:
         raise SweepError(f"{out}: cannot create the sweep folder ({exc.strerror or exc})") from None
-    try:
+    with ExitStack() as stack:
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+            stack.enter_context(exclusive_lock(out / LOCK_NAME))
+        except LockBusyError as exc:
             raise SweepError(
-                f"{out} is in use by another sweep client (pid {holder}); wait for it to finish or stop it, "
+                f"{out} is in use by another sweep client (pid {exc.holder}); wait for it to finish or stop it, "
                 "then run again to resume"
             ) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-        try:
-            yield
-        finally:
-            os.ftruncate(fd, 0)
-            fcntl.flock(fd, fcntl.LOCK_UN)
-    finally:
-        os.close(fd)
+        except OSError as exc:
+            raise SweepError(
+                f"{out / LOCK_NAME}: cannot create the lock file ({exc.strerror or exc}); remove it and run again"
+            ) from None
+        yield
 
 
 def _drive(

@@ -7,7 +7,7 @@ Layout of an output folder ``DIR``::
     DIR/runs/chunk-000001.parquet
     ...
 
-A chunk file is written to a temporary file and moved into place with :func:`os.replace`,
+A chunk file is written to a temporary file and moved into place (:mod:`appell._atomic`),
 so it is either complete or absent; each carries its identity (spec hash, chunk id) in its
 Parquet metadata. :func:`check_chunks` tells the valid files from the damaged or foreign
 ones, which :func:`quarantine` moves aside; :func:`load` reads the dataset. A client that
@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from appell._atomic import atomic_path, atomic_write_bytes
 from appell.sweep.spec import (
     SweepError,
     SweepSpec,
@@ -54,18 +55,6 @@ def chunk_path(out: str | Path, chunk: int) -> Path:
     return Path(out) / RUNS_DIR / f"chunk-{chunk:06d}.parquet"
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 #: Keys of the identity every chunk file carries in its Parquet metadata.
 META_SPEC_HASH = b"appell.spec_hash"
 META_CHUNK = b"appell.chunk"
@@ -82,23 +71,14 @@ def _write_chunk(out: Path, chunk: int, df: Any, spec_hash: str) -> Path:
     from appell import __version__
 
     path = chunk_path(out, chunk)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
     table = pa.Table.from_pandas(df, preserve_index=False)
     meta = dict(table.schema.metadata or {})
     meta.update(
         {META_SPEC_HASH: spec_hash.encode(), META_CHUNK: str(chunk).encode(), META_VERSION: __version__.encode()}
     )
     table = table.replace_schema_metadata(meta)
-    try:
+    with atomic_path(path, fsync=True) as tmp:
         pq.write_table(table, tmp)
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path
 
 
@@ -175,7 +155,7 @@ def _prepare(out: Path, spec: SweepSpec) -> list[str]:
     if (out / RUNS_DIR).exists() and any((out / RUNS_DIR).iterdir()):
         raise SweepError(f"{out}/{RUNS_DIR} has files but no {MANIFEST_NAME}; choose another --out")
     (out / RUNS_DIR).mkdir(parents=True, exist_ok=True)
-    _atomic_write_bytes(path, (json.dumps(_manifest(spec), indent=2) + "\n").encode())
+    atomic_write_bytes(path, (json.dumps(_manifest(spec), indent=2) + "\n").encode(), fsync=True)
     return notes
 
 

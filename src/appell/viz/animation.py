@@ -23,7 +23,6 @@ from __future__ import annotations
 import html
 import json
 import math
-import os
 import re
 import shutil
 from collections.abc import Callable, Mapping
@@ -35,6 +34,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from appell._atomic import atomic_path, atomic_write_text
 from appell.errors import InvalidInputError
 from appell.models.base import Model
 from appell.models.geometry import Scene, rotation_to_quaternion, sign_continuous
@@ -673,12 +673,7 @@ def write_html(
         raise RuntimeError(f"template placeholder {sorted(missing)[0]} missing")
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name[:40]}.{os.getpid()}.partial")
-    try:
-        tmp.write_text(page, encoding="utf-8")
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
+    atomic_write_text(out, page)
     return out
 
 
@@ -971,8 +966,7 @@ def write_video(
     out.parent.mkdir(parents=True, exist_ok=True)
     # write next to the target with the format's own suffix (the writers pick the container
     # from it), then move into place: no half-written file is left on failure
-    tmp = out.with_name(f".{out.name}.partial.{kind}")
-    try:
+    with atomic_path(out, suffix=f".{kind}") as tmp:
         with writer.saving(fig, str(tmp), dpi=fig.dpi):
             n_frames = len(clip.t)
             for k in range(n_frames):
@@ -980,7 +974,4 @@ def write_video(
                 writer.grab_frame()
                 if progress is not None:
                     progress(k + 1, n_frames)
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
     return out

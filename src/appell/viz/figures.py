@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from appell._atomic import atomic_open
+
 __all__ = ["STYLE", "new_figure", "pyplot", "register_run_figures", "run_figure", "run_figures", "save_figure"]
 
 #: The one figure style of appell (the report's and the CLI's figures alike): font sizes,
@@ -153,10 +155,13 @@ def save_figure(fig: Any, path: str | Path, *, svg: bool = False, dpi: int = 110
     plt = pyplot()
     path = Path(path)
     out = [path.with_suffix(".png")]
-    fig.savefig(out[0], dpi=dpi)
+    # each file complete or absent (a temporary file renamed into place), links replaced
+    with atomic_open(out[0], "wb") as fh:
+        fig.savefig(fh, format="png", dpi=dpi)
     if svg:
         out.append(path.with_suffix(".svg"))
-        fig.savefig(out[1])
+        with atomic_open(out[1], "wb") as fh:
+            fig.savefig(fh, format="svg")
     plt.close(fig)
     return out
 

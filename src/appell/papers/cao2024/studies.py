@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from appell._atomic import atomic_open, atomic_write_text
 from appell.errors import InvalidInputError
 from appell.sweep import SweepSpec, load, load_sweep, run_sweep
 
@@ -94,7 +95,7 @@ def _grid_override(spec: SweepSpec, nums: dict[str, int]) -> SweepSpec:
 
 def _write_summary(out: Path, summary: dict[str, Any]) -> Path:
     path = out / "summary.json"
-    path.write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    atomic_write_text(path, json.dumps(summary, indent=2, default=float) + "\n")
     return path
 
 
@@ -161,13 +162,14 @@ def stability_map(
     for w, (lo, hi) in bounds.items():
         v = known[w] if w in known else critical_speed(model, w, w)
         rows.append({"omega": w, "critical_speed": v, "grid_below": lo, "grid_above": hi})
-    np.savetxt(
-        out / "critical_speed.csv",
-        np.column_stack([fine_omegas, vcr]),
-        delimiter=",",
-        header="omega_b=omega_s [rad/s],v_cr [m/s]",
-        comments="",
-    )
+    with atomic_open(out / "critical_speed.csv") as fh:
+        np.savetxt(
+            fh,
+            np.column_stack([fine_omegas, vcr]),
+            delimiter=",",
+            header="omega_b=omega_s [rad/s],v_cr [m/s]",
+            comments="",
+        )
     figures = _stability_figure(df, fine_omegas, vcr, out / "stability_map")
     summary = {
         "study": "stability-map",
@@ -487,7 +489,8 @@ def robustness(
         _fail=~ok, _settle=df["settle_time"].fillna(np.inf), _peak=df[["peak_theta_deg", "peak_gamma_deg"]].max(axis=1)
     ).sort_values(["_fail", "_settle", "_peak"], ascending=[False, False, False])
     worst_df = ranked.head(worst).drop(columns=["_fail", "_settle", "_peak"])
-    worst_df.to_csv(out / "worst_cases.csv", index=False)
+    with atomic_open(out / "worst_cases.csv", newline="") as fh:
+        worst_df.to_csv(fh, index=False)
     summary = {
         "study": "robustness",
         "runs": len(df),

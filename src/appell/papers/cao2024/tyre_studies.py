@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from appell._atomic import atomic_open
 from appell.errors import InvalidInputError
 from appell.models.tyre_unicycle import SLIP_THRESHOLD
 
@@ -301,9 +302,11 @@ def friction_study_result(
     """Write the rows (CSV, Parquet), the map and ``summary.json`` of a friction study; its result."""
     from appell.papers.cao2024.studies import StudyResult, _write_summary
 
-    df.to_csv(out / "rows.csv", index=False)
+    with atomic_open(out / "rows.csv", newline="") as fh:
+        df.to_csv(fh, index=False)
     try:
-        df.to_parquet(out / "rows.parquet", index=False)
+        with atomic_open(out / "rows.parquet", "wb") as fh:
+            df.to_parquet(fh, index=False)
     except ImportError:  # pragma: no cover - pyarrow is a dependency of the sweeps
         pass
     figures = tyre_friction_figure(df, out / "tyre_friction", t_final=duration, angle_deg=angle_deg)

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from appell._atomic import atomic_open
 from appell.analysis.bicycle import bicycle_eigen_analysis, bicycle_eigenvalues, self_stable_speeds
 from appell.analysis.summary import LinearSummary, register_analysis
 from appell.errors import InvalidInputError
@@ -121,7 +122,8 @@ class BicycleLocus:
         path = Path(path)
         header = ["speed"] + [f"re_{k}" for k in range(1, 5)] + [f"im_{k}" for k in range(1, 5)]
         data = np.column_stack([self.speeds, self.eigenvalues.real, self.eigenvalues.imag])
-        np.savetxt(path, data, delimiter=",", header=",".join(header), comments="")
+        with atomic_open(path) as fh:
+            np.savetxt(fh, data, delimiter=",", header=",".join(header), comments="")
         return path
 
     def figure(self) -> Any:

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from appell._atomic import atomic_open, atomic_write_text
 from appell.errors import InvalidInputError
 from appell.sweep import SweepSpec, load, load_sweep, run_sweep
 
@@ -114,7 +115,8 @@ def self_stable_range(
         .sort_values(["c", "mB"])
         .reset_index(drop=True)
     )
-    table.to_csv(out / "self_stable_range.csv", index=False)
+    with atomic_open(out / "self_stable_range.csv", newline="") as fh:
+        table.to_csv(fh, index=False)
     figures = save_figure(stability_range_figure(table), out / "self_stable_range", svg=True)
     finite = table[np.isfinite(table["weave_speed"])]
     bench = table[np.isclose(table["mB"], 85.0) & np.isclose(table["c"], 0.08)]
@@ -136,8 +138,9 @@ def self_stable_range(
             "capsize_speed": float(bench["capsize_speed"].iloc[0]),
         }
     summary["headline"] = describe(summary)
-    (out / "summary.json").write_text(
-        json.dumps(summary, indent=2, default=lambda v: None if not math.isfinite(v) else float(v)) + "\n"
+    atomic_write_text(
+        out / "summary.json",
+        json.dumps(summary, indent=2, default=lambda v: None if not math.isfinite(v) else float(v)) + "\n",
     )
     return StudyResult("self-stable-range", out, {"sweep": df, "table": table}, list(figures), summary)
 

@@ -40,6 +40,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
+from appell._atomic import atomic_write_text
 from appell.errors import CacheError, InvalidInputError
 from appell.mechanics import cache
 
@@ -228,14 +229,8 @@ def _write(path: Path, key: str, body: str, owner: str) -> None:
     )
     path.parent.mkdir(parents=True, exist_ok=True)
     _purge_numba_cache(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".py")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(_HEADER_PREFIX + header + "\n" + body)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    # private to the user (as mkstemp made it): the module is imported (see _owned_private_file)
+    atomic_write_text(path, _HEADER_PREFIX + header + "\n" + body, mode=0o600)
     _builds[owner] += 1
 
 
