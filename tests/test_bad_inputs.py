@@ -233,6 +233,7 @@ def _files(tmp: Path) -> None:
     (out / "report.html").write_text("earlier report")
     study = tmp / "studyfile"
     study.write_text("not a folder")
+    (tmp / "lockdir" / ".lock").mkdir(parents=True)  # a folder where the lock file goes
     for name, (body, _) in SCENARIOS.items():
         (tmp / f"sc-{name}.toml").write_text(body)
     for name, (body, _) in SWEEPS.items():
@@ -355,7 +356,12 @@ COMMANDS: dict[str, tuple[list[str], str]] = {
         ["sweep", "{tmp}/sweep.toml", "--out", "{tmp}/sw", "--scheduler", "tcp://127.0.0.1:9", "--no-progress"],
         "cannot connect",
     ),
+    "sweep-lock-is-folder": (
+        ["sweep", "{tmp}/sweep.toml", "--out", "{tmp}/lockdir", "--no-progress"],
+        "lockdir/.lock: cannot create the lock file",
+    ),
     # --- study
+    "study-lock-is-folder": (["study", "lane-change", "--out", "{tmp}/lockdir"], "cannot create the lock file"),
     "study-unknown": (["study", "basins"], "unknown study"),
     "study-out-file": (["study", "basin", "--out", "{tmp}/studyfile"], "is not a folder"),
     "study-out-in-file": (["study", "basin", "--out", "{tmp}/studyfile/x"], "is a file, not a folder"),
