@@ -144,7 +144,7 @@ def test_permissions_are_those_of_open_or_of_the_file_replaced(tmp_path):
         private.chmod(0o600)
         atomic_write_text(private, "new")
         assert stat.S_IMODE(private.stat().st_mode) == 0o600 and private.read_text() == "new"
-        forced = atomic_write_bytes(tmp_path / "cache.bin", b"x", mode=0o600)
+        forced = atomic_write_bytes(tmp_path / "cache.bin", b"x", permissions=0o600)
         assert stat.S_IMODE(forced.stat().st_mode) == 0o600
     finally:
         os.umask(umask)

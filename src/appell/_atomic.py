@@ -18,7 +18,7 @@ folder's lock removes (:func:`remove_stale_temps`).
 * :func:`exclusive_lock`: the lock file of an output folder (``DIR/.lock``).
 
 A new regular file gets the permissions ``open(path, "w")`` would give it (``0o666`` less the
-umask), or those of the regular file it replaces; ``mode=`` sets them explicitly (``0o600``
+umask), or those of the regular file it replaces; ``permissions=`` sets them (``0o600``
 for the caches whose files are imported or unpickled).
 """
 
@@ -84,10 +84,10 @@ def _create(tmp: Path, mode: int) -> int:
     return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | _NOFOLLOW | _CLOEXEC, mode)
 
 
-def _new_mode(path: Path, mode: int | None) -> int | None:
-    """Permissions for the new file: ``mode``, else those of the regular file it replaces (None: the default)."""
-    if mode is not None:
-        return mode
+def _new_mode(path: Path, permissions: int | None) -> int | None:
+    """Permission bits of the new file: ``permissions``, else those of the regular file it replaces (None: default)."""
+    if permissions is not None:
+        return permissions
     try:
         info = os.lstat(path)
     except OSError:
@@ -95,9 +95,9 @@ def _new_mode(path: Path, mode: int | None) -> int | None:
     return stat.S_IMODE(info.st_mode) if stat.S_ISREG(info.st_mode) else None
 
 
-def _finish(tmp: Path, path: Path, mode: int | None, fsync: bool) -> None:
+def _finish(tmp: Path, path: Path, permissions: int | None, fsync: bool) -> None:
     """Set the permissions, optionally flush to disk, and rename ``tmp`` over ``path``."""
-    keep = _new_mode(path, mode)
+    keep = _new_mode(path, permissions)
     if keep is not None:
         os.chmod(tmp, keep)
     if fsync:
@@ -111,7 +111,7 @@ def _finish(tmp: Path, path: Path, mode: int | None, fsync: bool) -> None:
 
 @contextmanager
 def atomic_path(
-    path: str | os.PathLike[str], *, suffix: str = "", mode: int | None = None, fsync: bool = False
+    path: str | os.PathLike[str], *, suffix: str = "", permissions: int | None = None, fsync: bool = False
 ) -> Iterator[Path]:
     """A temporary path beside ``path`` to write to; renamed over ``path`` when the block ends.
 
@@ -126,7 +126,7 @@ def atomic_path(
     suffix : str
         Appended to the temporary name (e.g. ``".gif"``) for tools that pick the format
         from the file name.
-    mode : int, optional
+    permissions : int, optional
         Permission bits of the new file (default: as :func:`open` would, or those of the
         regular file replaced).
     fsync : bool
@@ -139,10 +139,10 @@ def atomic_path(
     """
     dest = Path(path)
     tmp = _temp_path(dest, suffix)
-    os.close(_create(tmp, 0o600 if mode is not None else 0o666))
+    os.close(_create(tmp, 0o600 if permissions is not None else 0o666))
     try:
         yield tmp
-        _finish(tmp, dest, mode, fsync)
+        _finish(tmp, dest, permissions, fsync)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
@@ -204,10 +204,10 @@ def atomic_open(
 
 
 def atomic_write_bytes(
-    path: str | os.PathLike[str], data: bytes, *, mode: int | None = None, fsync: bool = False
+    path: str | os.PathLike[str], data: bytes, *, permissions: int | None = None, fsync: bool = False
 ) -> Path:
     """Write ``data`` to ``path`` through a temporary file and a rename; returns the path."""
-    with atomic_open(path, "wb", permissions=mode, fsync=fsync) as fh:
+    with atomic_open(path, "wb", permissions=permissions, fsync=fsync) as fh:
         fh.write(data)
     return Path(path)
 
@@ -218,11 +218,11 @@ def atomic_write_text(
     *,
     encoding: str = "utf-8",
     newline: str | None = None,
-    mode: int | None = None,
+    permissions: int | None = None,
     fsync: bool = False,
 ) -> Path:
     """Write ``text`` to ``path`` through a temporary file and a rename; returns the path."""
-    with atomic_open(path, "w", encoding=encoding, newline=newline, permissions=mode, fsync=fsync) as fh:
+    with atomic_open(path, "w", encoding=encoding, newline=newline, permissions=permissions, fsync=fsync) as fh:
         fh.write(text)
     return Path(path)
 
@@ -274,9 +274,10 @@ def exclusive_lock(path: str | os.PathLike[str]) -> Iterator[int]:
         try:
             fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_EXCL | _NOFOLLOW | _CLOEXEC, 0o644)
         except FileExistsError:
-            fd = _open_existing_lock(lock)
-            if fd is None:
+            existing = _open_existing_lock(lock)
+            if existing is None:
                 continue
+            fd = existing
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:

@@ -80,7 +80,7 @@ def store(key: str, kind: str, payload: bytes) -> Path:
     directory.mkdir(parents=True, exist_ok=True)
     header = json.dumps({"format": _FORMAT, "key": key, "sha256": hashlib.sha256(payload).hexdigest()}).encode()
     # private to the user (as mkstemp made it): the entries are unpickled
-    return atomic_write_bytes(_path(key, kind), header + b"\n" + payload, mode=0o600)
+    return atomic_write_bytes(_path(key, kind), header + b"\n" + payload, permissions=0o600)
 
 
 def load_pickle(key: str, kind: str) -> Any | None:

@@ -230,7 +230,7 @@ def _write(path: Path, key: str, body: str, owner: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     _purge_numba_cache(path)
     # private to the user (as mkstemp made it): the module is imported (see _owned_private_file)
-    atomic_write_text(path, _HEADER_PREFIX + header + "\n" + body, mode=0o600)
+    atomic_write_text(path, _HEADER_PREFIX + header + "\n" + body, permissions=0o600)
     _builds[owner] += 1
 
 
