@@ -323,19 +323,17 @@ def test_a_study_that_fails_mid_write_keeps_the_previous_outputs(tmp_path, monke
     assert _temps(out) == [] and not (out / ".lock").exists()
 
 
-def test_sweep_chunks_and_manifest_are_written_atomically_past_links(tmp_path):
+def test_sweep_chunks_are_written_atomically_past_links(tmp_path):
+    import pandas as pd
+
     from appell.sweep import spec_from_dict
     from appell.sweep.store import _prepare, _write_chunk, chunk_path, read_manifest
 
     spec = spec_from_dict(
         {"name": "tiny", "kind": "linear", "chunk_size": 2, "axes": {"operating_point.speed": {"values": [1.0, 2.0]}}}
     )
-    _plant(tmp_path / "manifest.json", tmp_path / "victim-manifest")
-    (tmp_path / "manifest.json").unlink()  # a manifest link is read, not written: only test the chunk
     _prepare(tmp_path, spec)
     assert read_manifest(tmp_path)["total_runs"] == 2 and _regular(tmp_path / "manifest.json")
-    import pandas as pd
-
     _plant(chunk_path(tmp_path, 0), tmp_path / "victim-chunk")
     _write_chunk(tmp_path, 0, pd.DataFrame({"run_id": [0, 1], "x": [1.0, 2.0]}), spec.spec_hash())
     assert (tmp_path / "victim-chunk").read_text() == PRECIOUS
