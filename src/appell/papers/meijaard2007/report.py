@@ -23,7 +23,9 @@ from appell.report import (
     ReportProgress,
     Section,
     check_mark,
+    data_links,
     embed_image,
+    embed_page,
     format_complex,
     html_table,
     parameters_section,
@@ -264,13 +266,15 @@ def sections(out: Path, progress: ReportProgress | None = None, *, animations: b
         from appell.viz import write_html
 
         progress.describe("animation of the self-stable run")
-        write_html(sols[1], out / "whipple-self-stable.html", params=model.params, fps=30)
+        page = write_html(sols[1], out / "whipple-self-stable.html", params=model.params, fps=30)
+        # embedded (srcdoc), not referenced: the report alone, moved or mailed, still plays it
         children.append(
             Section(
                 "bicycle-animation",
                 "3D animation of the self-stable run",
-                "<iframe title='animation of the self-stable Whipple bicycle run' src='whipple-self-stable.html' "
-                "loading='lazy'></iframe>",
+                embed_page(page, "animation of the self-stable Whipple bicycle run")
+                + data_links([page], "The viewer on its own")
+                + '<p class="reproduce">Reproduce this: <code>appell simulate whipple-self-stable --animate</code></p>',
             )
         )
         progress.advance()
