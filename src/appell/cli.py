@@ -13,6 +13,7 @@ import sys
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, NoReturn
 
@@ -300,6 +301,75 @@ def report(
     console.print(f"[green]report written:[/green] {out / index.name} ({size:.1f} MB)", highlight=False)
 
 
+@dataclass(frozen=True)
+class _Format:
+    """An output format of a command: the flag that selects it, what it writes, its file suffixes."""
+
+    flag: str
+    what: str
+    suffixes: tuple[str, ...]
+
+
+#: Formats of `appell equations` (plain text is the default).
+_EQUATION_FORMATS = {
+    "text": _Format("--text", "plain text", (".txt",)),
+    "latex": _Format("--latex", "LaTeX", (".tex",)),
+    "c": _Format("--c", "C code", (".c", ".h")),
+}
+#: Formats of `appell animate` (HTML is the default).
+_ANIMATE_FORMATS = {
+    "html": _Format("", "an HTML page", (".html", ".htm")),
+    "gif": _Format("--gif", "a GIF", (".gif",)),
+    "mp4": _Format("--mp4", "an MP4 video", (".mp4",)),
+}
+
+
+def _check_suffix(out: Path, fmt: str, formats: dict[str, _Format], *, given: bool, strict: bool) -> None:
+    """Refuse an ``--out`` whose suffix names another format than the one the flags chose.
+
+    Writing GIF bytes into ``x.html`` (or LaTeX into ``x.c``) gives a file that nothing
+    opens as what its name says; the flag and the suffix must agree, and the error names
+    both and the two ways to make them agree.
+
+    Parameters
+    ----------
+    out : Path
+        The ``--out`` file.
+    fmt : str
+        Key of the chosen format in ``formats``.
+    formats : dict
+        The command's formats.
+    given : bool
+        Whether the format's flag was given (else it is the command's default).
+    strict : bool
+        The suffix must be one of the chosen format's; otherwise only a suffix of another
+        format is refused (a plain-text file may be called anything).
+    """
+    suffix = out.suffix.lower()
+    chosen = formats[fmt]
+    if suffix in chosen.suffixes:
+        return
+    writes = f"{chosen.flag} writes" if given else "by default the command writes"
+    fix = out.with_suffix(chosen.suffixes[0]).name
+    for other in formats.values():
+        if suffix not in other.suffixes:
+            continue
+        if not other.flag or (not given and other.flag == chosen.flag):
+            switch = f"leave out {chosen.flag}"
+        elif given:
+            switch = f"give {other.flag} instead of {chosen.flag}"
+        else:
+            switch = f"add {other.flag}"
+        raise InvalidInputError(
+            f"--out {out}: the suffix {suffix} is for {other.what}, but {writes} {chosen.what}; "
+            f"use --out {fix}, or {switch} to write {other.what}"
+        )
+    if strict:
+        known = ", ".join(f"{'/'.join(f.suffixes)} ({f.flag or 'the default'})" for f in formats.values())
+        found = f"the suffix {suffix} is not one of {known}" if suffix else f"no suffix; give one of {known}"
+        raise InvalidInputError(f"--out {out}: {found}; {writes} {chosen.what}: use --out {fix}")
+
+
 @app.command()
 def equations(
     latex: Annotated[bool, typer.Option("--latex", help="LaTeX")] = False,
@@ -312,6 +382,9 @@ def equations(
 
     if sum([latex, text, c]) > 1:
         raise InvalidInputError("choose one of --latex, --text, --c")
+    fmt = "latex" if latex else "c" if c else "text"
+    if out is not None:
+        _check_suffix(out, fmt, _EQUATION_FORMATS, given=latex or c or text, strict=False)
     body = equations_latex() if latex else equations_c() if c else equations_text()
     if out is not None:
         _check_target(out)
@@ -519,6 +592,7 @@ def animate(
     _refuse_same_file(run, target)
     if out is not None:
         _check_target(out)
+        _check_suffix(out, fmt, _ANIMATE_FORMATS, given=gif or mp4, strict=True)
     sol = _load_solution(run)
     if fmt != "html":
         from appell.progress import make_progress

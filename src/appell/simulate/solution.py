@@ -160,7 +160,28 @@ class Solution:
 
     @classmethod
     def load(cls, path: str | Path) -> Solution:
-        """Read a solution written by :meth:`to_npz` or :meth:`to_csv`."""
+        """Read a solution written by :meth:`to_npz` or :meth:`to_csv`, checked before it is returned.
+
+        Parameters
+        ----------
+        path : str or Path
+            A ``.npz`` archive or a ``.csv`` file.
+
+        Returns
+        -------
+        Solution
+
+        Raises
+        ------
+        InvalidInputError
+            Naming the file and what is wrong with it: a missing or unreadable file, a missing
+            array, times ``t`` that are empty, not finite or decreasing, ``x``/``u`` whose shape
+            is not ``(len(t), len(state_names))`` / ``(len(t), len(input_names))``, a run that
+            lacks a state of the registered model its metadata names, metadata that is not a
+            JSON object, ``params`` that are not a mapping of that model's parameters to
+            numbers in range, or an unknown status. A model that is not registered in this
+            process (a user's own) is not checked against, so its runs still load.
+        """
         path = Path(path)
         if not path.exists():
             raise InvalidInputError(f"solution file {str(path)!r} does not exist.")
@@ -175,20 +196,32 @@ class Solution:
             raise InvalidInputError(f"{str(path)!r} is not an NPZ archive (truncated or another kind of file).")
         try:
             with np.load(path, allow_pickle=False) as data:
-                return cls(
-                    t=data["t"],
-                    x=data["x"],
-                    u=data["u"],
-                    status=str(data["status"]),
-                    message=str(data["message"]),
-                    state_names=tuple(str(s) for s in data["state_names"]),
-                    input_names=tuple(str(s) for s in data["input_names"]),
-                    meta=json.loads(str(data["meta"])),
-                )
+                arrays = {key: data[key] for key in ("t", "x", "u", "state_names", "input_names")}
+                status, message, meta_text = str(data["status"]), str(data["message"]), str(data["meta"])
         except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
             raise InvalidInputError(
                 f"{str(path)!r} is not a solution file written by Solution.to_npz ({exc})."
             ) from None
+        try:
+            meta = json.loads(meta_text)
+        except ValueError as exc:
+            raise InvalidInputError(
+                f"{str(path)!r}: the metadata 'meta' is not JSON ({exc}); give a run written by Solution.to_npz."
+            ) from None
+        names = {key: _names(path, key, arrays[key]) for key in ("state_names", "input_names")}
+        return _checked(
+            path,
+            cls(
+                t=arrays["t"],
+                x=arrays["x"],
+                u=arrays["u"],
+                status=status,
+                message=message,
+                state_names=names["state_names"],
+                input_names=names["input_names"],
+                meta=meta,
+            ),
+        )
 
     @classmethod
     def _load_csv(cls, path: Path) -> Solution:
@@ -212,22 +245,32 @@ class Solution:
             raise InvalidInputError(f"{str(path)!r}: expected rows of {len(header)} numbers under the header.")
         try:
             meta = json.loads(info.get("meta", "{}"))
-        except ValueError:
-            meta = {}
+        except ValueError as exc:
+            raise InvalidInputError(
+                f"{str(path)!r}: the '# meta:' line is not JSON ({exc}); give a run written by Solution.to_csv."
+            ) from None
+        if not isinstance(meta, dict):
+            raise InvalidInputError(
+                f"{str(path)!r}: the metadata is a JSON {type(meta).__name__}, not an object "
+                "({'model': ..., 'params': {...}}); give a run written by Solution.to_csv."
+            )
         names = header[1:]
-        input_names = _csv_inputs(info, meta if isinstance(meta, dict) else {})
+        input_names = _csv_inputs(info, meta)
         inputs = [n for n in names if n in input_names]
         states = [n for n in names if n not in input_names]
         n_s = len(states)
-        return cls(
-            t=data[:, 0],
-            x=data[:, 1 : 1 + n_s],
-            u=data[:, 1 + n_s :],
-            status=info.get("status", "finished"),
-            message=info.get("message", "loaded from CSV (status not recorded)"),
-            state_names=tuple(states),
-            input_names=tuple(inputs),
-            meta=meta if isinstance(meta, dict) else {},
+        return _checked(
+            path,
+            cls(
+                t=data[:, 0],
+                x=data[:, 1 : 1 + n_s],
+                u=data[:, 1 + n_s :],
+                status=info.get("status", "finished"),
+                message=info.get("message", "loaded from CSV (status not recorded)"),
+                state_names=tuple(states),
+                input_names=tuple(inputs),
+                meta=meta,
+            ),
         )
 
     def summary(self) -> dict[str, Any]:
@@ -241,6 +284,141 @@ class Solution:
             if len(self.u)
             else {},
         }
+
+
+def _names(path: Path, key: str, value: np.ndarray) -> tuple[str, ...]:
+    """The column names ``key`` of a saved run: a 1-D array of distinct strings."""
+    if value.ndim != 1 or value.dtype.kind != "U":
+        raise InvalidInputError(
+            f"{str(path)!r}: {key} must be a 1-D array of names; it is a {value.dtype} array of shape "
+            f"{value.shape}. Give a run written by Solution.to_npz."
+        )
+    names = tuple(str(s) for s in value)
+    if len(set(names)) != len(names):
+        twice = sorted({n for n in names if names.count(n) > 1})
+        raise InvalidInputError(f"{str(path)!r}: {key} names {', '.join(twice)} more than once; each column once.")
+    return names
+
+
+def _registered_model(meta: Mapping[str, Any]) -> type[Model] | None:
+    """The registered model class a run's metadata names (registry name, else class name); None if none."""
+    from appell.models.registry import available_models, model_class
+
+    name = meta.get("model_name")
+    if isinstance(name, str) and name in available_models():
+        return model_class(name)
+    cls_name = meta.get("model")
+    if isinstance(cls_name, str):
+        for key in available_models():
+            try:
+                cls = model_class(key)
+            except InvalidInputError:  # a registration that does not import: not this run's model
+                continue
+            if cls.__name__ == cls_name or key == cls_name:
+                return cls
+    return None
+
+
+def _checked(path: Path, sol: Solution) -> Solution:
+    """``sol`` read from ``path`` once its arrays fit together and its metadata is well typed.
+
+    Times ``t``: a non-empty 1-D array of finite, non-decreasing numbers; states ``x`` of
+    shape ``(len(t), len(state_names))``; inputs ``u`` of shape ``(len(t), len(input_names))``;
+    ``meta`` a mapping whose ``model`` / ``model_name`` are strings and whose ``params`` map
+    names to finite numbers. When the metadata names a registered model, the run must hold
+    every state of that model and ``params`` only that model's parameters, each within its
+    range. A model that is not registered here (a user's own) is not checked against.
+
+    Raises
+    ------
+    InvalidInputError
+        Naming the file, the array or key, and the shapes or values found.
+    """
+    where = repr(str(path))
+    t, x, u = np.asarray(sol.t), np.asarray(sol.x), np.asarray(sol.u)
+    for key, arr in (("t", t), ("x", x), ("u", u)):
+        if arr.dtype.kind not in "iuf":
+            raise InvalidInputError(
+                f"{where}: {key} holds {arr.dtype} values, not real numbers; give a run written by Solution.to_npz."
+            )
+    if t.ndim != 1 or t.size == 0:
+        raise InvalidInputError(f"{where}: t has shape {t.shape}; it must be a non-empty 1-D array of saved times.")
+    if not np.all(np.isfinite(t)):
+        k = int(np.flatnonzero(~np.isfinite(t))[0])
+        raise InvalidInputError(
+            f"{where}: t[{k}] = {float(t[k])} is not a finite time; saved times must be finite numbers."
+        )
+    backwards = np.flatnonzero(np.diff(t) < 0)
+    if backwards.size:
+        k = int(backwards[0])
+        raise InvalidInputError(
+            f"{where}: t is not increasing (t[{k}] = {float(t[k]):g} s, then t[{k + 1}] = {float(t[k + 1]):g} s); "
+            "saved times must not decrease."
+        )
+    n_t = t.size
+    for key, arr, label, names in (("x", x, "state_names", sol.state_names), ("u", u, "input_names", sol.input_names)):
+        if arr.ndim != 2:
+            raise InvalidInputError(
+                f"{where}: {key} has shape {arr.shape}; it must be 2-D, ({n_t}, {len(names)}): one row per time "
+                f"of t, one column per name of {label}."
+            )
+        if arr.shape[0] != n_t:
+            raise InvalidInputError(
+                f"{where}: t has {n_t} samples but {key} has {arr.shape[0]} rows (shape {arr.shape}); "
+                "t and the arrays must have one row per saved time. The file is damaged."
+            )
+        if arr.shape[1] != len(names):
+            raise InvalidInputError(
+                f"{where}: {key} has {arr.shape[1]} columns (shape {arr.shape}) but {label} names {len(names)}; "
+                "the file is damaged or was not written by appell."
+            )
+    if sol.status not in STATUS_NAMES:
+        raise InvalidInputError(
+            f"{where}: status {sol.status!r} is not one of {', '.join(STATUS_NAMES)}; the file is damaged."
+        )
+    meta = sol.meta
+    if not isinstance(meta, Mapping):
+        raise InvalidInputError(
+            f"{where}: the metadata is a JSON {type(meta).__name__}, not an object ({{'model': ..., "
+            "'params': {...}}); give a run written by Solution.to_npz."
+        )
+    for key in ("model", "model_name"):
+        if key in meta and not isinstance(meta[key], str):
+            raise InvalidInputError(
+                f"{where}: meta[{key!r}] = {meta[key]!r} is not a model name (a string such as 'unicycle')."
+            )
+    params = meta.get("params")
+    if params is not None and not isinstance(params, Mapping):
+        raise InvalidInputError(
+            f"{where}: meta['params'] is a {type(params).__name__} ({str(params)[:60]}), not a mapping of "
+            "parameter names to values such as {'R': 0.15}."
+        )
+    for name, value in (params or {}).items():
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise InvalidInputError(
+                f"{where}: meta['params'][{name!r}] = {value!r} is not a finite number; "
+                "parameters are numbers in SI units."
+            )
+    cls = _registered_model(meta)
+    if cls is None:
+        return sol
+    missing = [s for s in cls.state_names if s not in sol.state_names]
+    if missing:
+        raise InvalidInputError(
+            f"{where}: x has {len(sol.state_names)} state columns and lacks {', '.join(missing)} of the "
+            f"{len(cls.state_names)} states of its model {cls.name!r}; the file is damaged or belongs to another model."
+        )
+    known = {p.name: p for p in cls.parameters}
+    for name, value in (params or {}).items():
+        if name not in known:
+            raise InvalidInputError(
+                f"{where}: meta['params'] names {name!r}, not a parameter of {cls.name!r} ({', '.join(known)})."
+            )
+        try:
+            known[name].check(value, error=InvalidInputError)
+        except InvalidInputError as exc:
+            raise InvalidInputError(f"{where}: meta['params']: {str(exc).rstrip('.')}.") from None
+    return sol
 
 
 def _csv_inputs(info: dict[str, str], meta: dict[str, Any]) -> tuple[str, ...]:
