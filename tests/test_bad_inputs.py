@@ -187,23 +187,87 @@ SWEEPS: dict[str, tuple[str, str]] = {
 }
 
 
-def _tiny_npz(path: Path, meta: dict | None = None) -> None:
+def _tiny_npz(path: Path, meta: dict | str | None = None, **arrays: object) -> None:
+    """A 0.2 s unicycle run as ``Solution.to_npz`` writes it.
+
+    ``meta``: a dict (dumped as JSON) or the JSON text itself; ``arrays`` replace (or, None, remove) entries.
+    """
     from appell.models.unicycle import INPUT_NAMES, STATE_NAMES, TABLE_2
 
     t = np.linspace(0.0, 0.2, 21)
     x = np.zeros((len(t), len(STATE_NAMES)))
+    entries: dict[str, object] = {
+        "t": t,
+        "x": x,
+        "u": np.zeros((len(t), 3)),
+        "status": "finished",
+        "message": "ok",
+        "state_names": np.array(STATE_NAMES),
+        "input_names": np.array(INPUT_NAMES),
+        "meta": meta
+        if isinstance(meta, str)
+        else json.dumps(meta or {"model": "Unicycle", "params": dict(TABLE_2), "controller": "none"}),
+    }
+    for key, value in arrays.items():
+        if value is None:
+            entries.pop(key)
+        else:
+            entries[key] = value
     with open(path, "wb") as fh:
-        np.savez(
-            fh,
-            t=t,
-            x=x,
-            u=np.zeros((len(t), 3)),
-            status="finished",
-            message="ok",
-            state_names=np.array(STATE_NAMES),
-            input_names=np.array(INPUT_NAMES),
-            meta=json.dumps(meta or {"model": "Unicycle", "params": dict(TABLE_2), "controller": "none"}),
-        )
+        np.savez(fh, **entries)
+
+
+def _unicycle_meta(**changes: object) -> str:
+    from appell.models.unicycle import TABLE_2
+
+    meta: dict[str, object] = {"model": "Unicycle", "model_name": "unicycle", "params": dict(TABLE_2)}
+    meta.update(changes)
+    return json.dumps(meta)
+
+
+def _malformed_runs() -> dict[str, tuple[dict[str, object], str]]:
+    """Run files whose arrays or metadata do not fit together (issue #22, item 13).
+
+    Name -> (entries replaced in a good run, fragment of the error naming the array and shapes).
+    """
+    from appell.models.unicycle import STATE_NAMES, TABLE_2
+
+    t = np.linspace(0.0, 0.2, 21)
+    five = np.array(STATE_NAMES[:5])
+    return {
+        "x-few-columns": ({"x": np.zeros((21, 5))}, "x has 5 columns (shape (21, 5)) but state_names names 14"),
+        "x-fewer-than-model": (
+            {"x": np.zeros((21, 5)), "state_names": five},
+            "x has 5 state columns and lacks sigma6, theta",
+        ),
+        "x-1d": ({"x": np.zeros(21)}, "x has shape (21,); it must be 2-D, (21, 14)"),
+        "x-text": ({"x": np.full((21, 14), "a")}, "x holds <U1 values, not real numbers"),
+        "t-x-lengths": ({"t": np.linspace(0.0, 0.2, 10)}, "t has 10 samples but x has 21 rows"),
+        "t-2d": ({"t": np.zeros((21, 2))}, "t has shape (21, 2)"),
+        "t-empty": ({"t": np.zeros(0), "x": np.zeros((0, 14)), "u": np.zeros((0, 3))}, "t has shape (0,)"),
+        "t-nan": ({"t": np.where(np.arange(21) == 5, np.nan, t)}, "t[5] = nan is not a finite time"),
+        "t-inf": ({"t": np.where(np.arange(21) == 20, np.inf, t)}, "t[20] = inf is not a finite time"),
+        "t-decreasing": ({"t": t[::-1]}, "t is not increasing (t[0] = 0.2 s, then t[1] = 0.19 s)"),
+        "u-rows": ({"u": np.zeros((5, 3))}, "t has 21 samples but u has 5 rows"),
+        "u-columns": ({"u": np.zeros((21, 2))}, "u has 2 columns (shape (21, 2)) but input_names names 3"),
+        "no-x": ({"x": None}, "(no x)"),
+        "no-u-and-x": ({"u": None, "x": None}, "(no u, x)"),
+        "names-scalar": ({"state_names": np.array("theta")}, "state_names must be a 1-D array of names"),
+        "names-twice": ({"state_names": np.array([*STATE_NAMES[:-1], "theta"])}, "state_names names theta more"),
+        "meta-not-json": ({"meta": "{model"}, "the metadata 'meta' is not JSON"),
+        "meta-list": ({"meta": "[1, 2]"}, "the metadata is a JSON list, not an object"),
+        "model-number": ({"meta": json.dumps({"model": 3})}, "meta['model'] = 3 is not a model name"),
+        "params-list": ({"meta": _unicycle_meta(params=[1.0, 2.0])}, "meta['params'] is a list"),
+        "params-text": ({"meta": _unicycle_meta(params={**TABLE_2, "m": "heavy"})}, "meta['params']['m'] = 'heavy'"),
+        "params-bool": ({"meta": _unicycle_meta(params={"m": True})}, "meta['params']['m'] = True"),
+        "params-nan": ({"meta": _unicycle_meta(params={"m": float("nan")})}, "meta['params']['m'] = nan"),
+        "params-unknown": ({"meta": _unicycle_meta(params={"mass": 3.0})}, "names 'mass', not a parameter of"),
+        "params-negative": ({"meta": _unicycle_meta(params={"m": -1.0})}, "m=-1.0 must be positive"),
+        "status-unknown": ({"status": "exploded"}, "status 'exploded' is not one of finished, fell"),
+    }
+
+
+MALFORMED_RUNS = _malformed_runs()
 
 
 def _files(tmp: Path) -> None:
@@ -224,6 +288,11 @@ def _files(tmp: Path) -> None:
     (tmp / "text.csv").write_text("a,b\n1,2\n")
     (tmp / "letters.csv").write_text("t,theta\n0.0,abc\n")
     (tmp / "empty.csv").write_text("")
+    for name, (entries, _) in MALFORMED_RUNS.items():
+        _tiny_npz(tmp / f"bad-{name}.npz", **entries)
+    (tmp / "bad-meta.csv").write_text("# status: finished\n# meta: [1, 2]\nt,theta\n0.0,0.1\n")
+    (tmp / "bad-t.csv").write_text("# status: finished\nt,theta\n0.1,0.0\n0.0,0.1\n")
+    _tiny_npz(tmp / "bogus-model.npz", meta={"model": "Bogus", "params": {}})
     np.savez(tmp / "other.npz", a=np.zeros(3))
     (tmp / "pickled.npz").write_bytes(b"PK\x03\x04" + b"\x00" * 100)
     (tmp / "adir.npz").mkdir()
@@ -338,6 +407,53 @@ COMMANDS: dict[str, tuple[list[str], str]] = {
     "animate-fps-negative": (["animate", "{tmp}/run.npz", "--fps", "-5"], "--fps -5"),
     "animate-fps-text": (["animate", "{tmp}/run.npz", "--fps", "fast"], "--fps"),
     "animate-no-argument": (["animate"], "Missing argument"),
+    "animate-csv-meta-list": (["animate", "{tmp}/bad-meta.csv", "--out", "{tmp}/a.html"], "JSON list, not an object"),
+    "animate-csv-t-decreasing": (["animate", "{tmp}/bad-t.csv", "--out", "{tmp}/a.html"], "t is not increasing"),
+    "animate-model-unknown": (["animate", "{tmp}/bogus-model.npz", "--out", "{tmp}/a.html"], "'Bogus' is not a regis"),
+    # --- animate and equations: a format flag and an --out suffix that disagree (issue #22, item 5)
+    "animate-gif-into-html": (
+        ["animate", "{tmp}/run.npz", "--gif", "--out", "{tmp}/x.html"],
+        "--out {tmp}/x.html: the suffix .html is for an HTML page, but --gif writes a GIF; use --out x.gif, "
+        "or leave out --gif",
+    ),
+    "animate-mp4-into-html": (
+        ["animate", "{tmp}/run.npz", "--mp4", "--out", "{tmp}/x.htm"],
+        "the suffix .htm is for an HTML page, but --mp4 writes an MP4 video; use --out x.mp4",
+    ),
+    "animate-html-into-gif": (
+        ["animate", "{tmp}/run.npz", "--out", "{tmp}/x.gif"],
+        "but by default the command writes an HTML page; use --out x.html, or add --gif",
+    ),
+    "animate-html-into-mp4": (["animate", "{tmp}/run.npz", "--out", "{tmp}/x.MP4"], "or add --mp4 to write an MP4"),
+    "animate-gif-into-mp4": (
+        ["animate", "{tmp}/run.npz", "--gif", "--out", "{tmp}/x.mp4"],
+        "use --out x.gif, or give --mp4 instead of --gif",
+    ),
+    "animate-mp4-into-gif": (
+        ["animate", "{tmp}/run.npz", "--mp4", "--out", "{tmp}/x.gif"],
+        "use --out x.mp4, or give --gif instead of --mp4",
+    ),
+    "animate-gif-into-png": (
+        ["animate", "{tmp}/run.npz", "--gif", "--out", "{tmp}/x.png"],
+        "the suffix .png is not one of .html/.htm (the default), .gif (--gif), .mp4 (--mp4); --gif writes a GIF",
+    ),
+    "animate-html-no-suffix": (
+        ["animate", "{tmp}/run.npz", "--out", "{tmp}/anim"],
+        "no suffix; give one of .html/.htm (the default)",
+    ),
+    "animate-gif-into-npz": (["animate", "{tmp}/run.npz", "--gif", "--out", "{tmp}/y.npz"], "use --out y.gif"),
+    "equations-latex-into-c": (
+        ["equations", "--latex", "--out", "{tmp}/eq.c"],
+        "the suffix .c is for C code, but --latex writes LaTeX; use --out eq.tex, or give --c instead of --latex",
+    ),
+    "equations-c-into-tex": (["equations", "--c", "--out", "{tmp}/eq.tex"], "but --c writes C code; use --out eq.c"),
+    "equations-c-into-txt": (["equations", "--c", "--out", "{tmp}/eq.txt"], "the suffix .txt is for plain text"),
+    "equations-text-into-tex": (
+        ["equations", "--out", "{tmp}/eq.tex"],
+        "but by default the command writes plain text; use --out eq.txt, or add --latex",
+    ),
+    "equations-text-flag-into-h": (["equations", "--text", "--out", "{tmp}/eq.h"], "give --c instead of --text"),
+    "equations-latex-into-txt": (["equations", "--latex", "--out", "{tmp}/eq.txt"], "give --text instead of --latex"),
     # --- sweep: arguments
     "sweep-missing": (["sweep", "{tmp}/nope.toml", "--out", "{tmp}/sw"], "no such sweep file"),
     "sweep-unknown-name": (["sweep", "basin-nope", "--out", "{tmp}/sw"], "shipped sweeps"),
@@ -367,6 +483,8 @@ for _name, (_body, _fragment) in SCENARIOS.items():
     COMMANDS[f"scenario-{_name}"] = (["simulate", f"{{tmp}}/sc-{_name}.toml", "--out", "{tmp}/out"], _fragment)
 for _name, (_body, _fragment) in SWEEPS.items():
     COMMANDS[f"sweep-file-{_name}"] = (["sweep", f"{{tmp}}/sw-{_name}.toml", "--out", "{tmp}/sw"], _fragment)
+for _name, (_entries, _fragment) in MALFORMED_RUNS.items():
+    COMMANDS[f"animate-run-{_name}"] = (["animate", f"{{tmp}}/bad-{_name}.npz", "--out", "{tmp}/a.html"], _fragment)
 
 
 def _snapshot(tmp: Path) -> dict[str, bytes | None]:
@@ -408,6 +526,7 @@ def test_bad_input_is_one_line_and_exit_2(case, corpus_dir, capsys, monkeypatch)
     monkeypatch.setenv("APPELL_MEMORY_LIMIT", "4G")
     args, fragment = COMMANDS[case]
     argv = [a.replace("{tmp}", str(corpus_dir)) for a in args]
+    fragment = fragment.replace("{tmp}", str(corpus_dir))
     before = _snapshot(corpus_dir)
     old = signal.signal(signal.SIGALRM, _alarm)
     signal.alarm(60)
@@ -430,3 +549,49 @@ def test_bad_input_is_one_line_and_exit_2(case, corpus_dir, capsys, monkeypatch)
     assert not changed, f"changed: {changed}"
     if not case.startswith("sweep-scheduler-unreachable"):
         assert set(after) == set(before), f"new files: {sorted(set(after) - set(before))}"
+
+
+@pytest.mark.parametrize("case", sorted(MALFORMED_RUNS))
+def test_solution_load_refuses_a_malformed_run(case, corpus_dir):
+    """The library raises the error the CLI prints: naming the file, the array and the shapes."""
+    import re
+
+    from appell.errors import InvalidInputError
+    from appell.simulate import Solution
+
+    _, fragment = MALFORMED_RUNS[case]
+    path = corpus_dir / f"bad-{case}.npz"
+    with pytest.raises(InvalidInputError, match=re.escape(fragment)) as info:
+        Solution.load(path)
+    assert str(path) in str(info.value)
+
+
+def test_solution_load_still_reads_good_and_foreign_runs(tmp_path):
+    """The checks refuse only what does not fit: a good run, NaN states and a user's unregistered model load."""
+    from appell.errors import InvalidInputError
+    from appell.simulate import Solution
+
+    _tiny_npz(tmp_path / "good.npz")
+    good = Solution.load(tmp_path / "good.npz")
+    assert good.x.shape == (21, 14) and good.u.shape == (21, 3) and good.t[-1] == pytest.approx(0.2)
+    x = np.zeros((21, 14))
+    x[10:] = np.nan  # a run's states may end non-finite; the animation skips those samples
+    _tiny_npz(tmp_path / "nan.npz", x=x)
+    assert np.isnan(Solution.load(tmp_path / "nan.npz").x[-1]).all()
+    _tiny_npz(tmp_path / "mine.npz", meta={"model": "MyVehicle", "params": {"k": 2.0}})
+    assert Solution.load(tmp_path / "mine.npz").meta["params"] == {"k": 2.0}
+    good.to_csv(tmp_path / "good.csv")
+    assert Solution.load(tmp_path / "good.csv").x.shape == (21, 14)
+    (tmp_path / "bad.csv").write_text("# meta: {not json\nt,theta\n0.0,0.1\n")
+    with pytest.raises(InvalidInputError, match="the '# meta:' line is not JSON"):
+        Solution.load(tmp_path / "bad.csv")
+
+
+def test_animate_writes_the_format_its_flag_and_suffix_agree_on(corpus_dir, tmp_path, capsys):
+    """The suffix check lets the agreeing pairs through: .htm is HTML, --gif .GIF is a GIF."""
+    main(["animate", str(corpus_dir / "run.npz"), "--out", str(tmp_path / "a.htm"), "--fps", "10"])
+    assert (tmp_path / "a.htm").read_bytes().lstrip().lower().startswith(b"<!doctype html")
+    main(["animate", str(corpus_dir / "run.npz"), "--gif", "--out", str(tmp_path / "a.GIF"), "--fps", "10"])
+    assert (tmp_path / "a.GIF").read_bytes()[:6] == b"GIF89a"
+    main(["equations", "--latex", "--out", str(tmp_path / "eq.tex")])
+    assert "\\begin{align}" in (tmp_path / "eq.tex").read_text()

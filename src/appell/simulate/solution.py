@@ -196,12 +196,18 @@ class Solution:
             raise InvalidInputError(f"{str(path)!r} is not an NPZ archive (truncated or another kind of file).")
         try:
             with np.load(path, allow_pickle=False) as data:
-                arrays = {key: data[key] for key in ("t", "x", "u", "state_names", "input_names")}
-                status, message, meta_text = str(data["status"]), str(data["message"]), str(data["meta"])
+                missing = sorted(k for k in _NPZ_ENTRIES if k not in data.files)
+                if not missing:
+                    arrays = {key: data[key] for key in ("t", "x", "u", "state_names", "input_names")}
+                    status, message, meta_text = str(data["status"]), str(data["message"]), str(data["meta"])
         except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
             raise InvalidInputError(
                 f"{str(path)!r} is not a solution file written by Solution.to_npz ({exc})."
             ) from None
+        if missing:
+            raise InvalidInputError(
+                f"{str(path)!r} is not a solution file written by Solution.to_npz (no {', '.join(missing)})."
+            )
         try:
             meta = json.loads(meta_text)
         except ValueError as exc:
@@ -284,6 +290,10 @@ class Solution:
             if len(self.u)
             else {},
         }
+
+
+#: The entries of a run's ``.npz`` (:meth:`Solution.to_npz`).
+_NPZ_ENTRIES = ("t", "x", "u", "status", "message", "state_names", "input_names", "meta")
 
 
 def _names(path: Path, key: str, value: np.ndarray) -> tuple[str, ...]:
