@@ -298,6 +298,8 @@ _NPZ_ENTRIES = ("t", "x", "u", "status", "message", "state_names", "input_names"
 
 def _names(path: Path, key: str, value: np.ndarray) -> tuple[str, ...]:
     """The column names ``key`` of a saved run: a 1-D array of distinct strings."""
+    if value.ndim == 1 and value.size == 0:  # no inputs: numpy saves () as an empty float array
+        return ()
     if value.ndim != 1 or value.dtype.kind != "U":
         raise InvalidInputError(
             f"{str(path)!r}: {key} must be a 1-D array of names; it is a {value.dtype} array of shape "
