@@ -375,7 +375,9 @@ def equations(
     latex: Annotated[bool, typer.Option("--latex", help="LaTeX")] = False,
     text: Annotated[bool, typer.Option("--text", help="Plain text (default)")] = False,
     c: Annotated[bool, typer.Option("--c", help="Generated C code of the rhs")] = False,
-    out: Annotated[Path | None, typer.Option(help="Write to this file instead of stdout")] = None,
+    out: Annotated[
+        Path | None, typer.Option(help="Write to this file instead of stdout (.txt, .tex with --latex, .c with --c)")
+    ] = None,
 ) -> None:
     """Print the equations of motion: kinematics (eq. 19) and Appell equations (eq. 51)."""
     from appell.report import equations_c, equations_latex, equations_text
@@ -572,14 +574,18 @@ def locus(
 @app.command()
 def animate(
     run: Annotated[Path, typer.Argument(help="A solution file (.npz or .csv) from `appell simulate`")],
-    out: Annotated[Path | None, typer.Option(help="Output file (.html, .gif or .mp4)")] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(help="Output file: .html, or .gif with --gif, .mp4 with --mp4 (default: RUN with that suffix)"),
+    ] = None,
     gif: Annotated[bool, typer.Option("--gif", help="Write an animated GIF")] = False,
     mp4: Annotated[bool, typer.Option("--mp4", help="Write an MP4 (needs ffmpeg)")] = False,
     fps: Annotated[int | None, typer.Option(help="Frames per second")] = None,
 ) -> None:
     """Animate a simulated run: interactive 3D HTML (default), GIF or MP4.
 
-    The run's model (saved in the file) says what to draw (its geometry()).
+    The run's model (saved in the file) says what to draw (its geometry()). The suffix of
+    --out must match the format: a GIF is not written into x.html.
     """
     from appell.viz.animation import write_html, write_video
 
