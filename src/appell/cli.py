@@ -354,7 +354,7 @@ def _check_suffix(out: Path, fmt: str, formats: dict[str, _Format], *, given: bo
     for other in formats.values():
         if suffix not in other.suffixes:
             continue
-        if not other.flag or (not given and other.flag == chosen.flag):
+        if not other.flag:  # the other format is the default one
             switch = f"leave out {chosen.flag}"
         elif given:
             switch = f"give {other.flag} instead of {chosen.flag}"
