@@ -253,7 +253,7 @@ def _malformed_runs() -> dict[str, tuple[dict[str, object], str]]:
         "no-x": ({"x": None}, "(no x)"),
         "no-u-and-x": ({"u": None, "x": None}, "(no u, x)"),
         "names-scalar": ({"state_names": np.array("theta")}, "state_names must be a 1-D array of names"),
-        "names-twice": ({"state_names": np.array([*STATE_NAMES[:-1], "theta"])}, "state_names names theta more"),
+        "names-twice": ({"state_names": np.array([*STATE_NAMES[:-1], "theta"])}, "the column names repeat theta"),
         "meta-not-json": ({"meta": "{model"}, "the metadata 'meta' is not JSON"),
         "meta-list": ({"meta": "[1, 2]"}, "the metadata is a JSON list, not an object"),
         "model-number": ({"meta": json.dumps({"model": 3})}, "meta['model'] = 3 is not a model name"),
@@ -292,6 +292,7 @@ def _files(tmp: Path) -> None:
         _tiny_npz(tmp / f"bad-{name}.npz", **entries)
     (tmp / "bad-meta.csv").write_text("# status: finished\n# meta: [1, 2]\nt,theta\n0.0,0.1\n")
     (tmp / "bad-t.csv").write_text("# status: finished\nt,theta\n0.1,0.0\n0.0,0.1\n")
+    (tmp / "twice.csv").write_text("# status: finished\nt,theta,theta\n0.0,0.1,0.2\n")
     _tiny_npz(tmp / "bogus-model.npz", meta={"model": "Bogus", "params": {}})
     np.savez(tmp / "other.npz", a=np.zeros(3))
     (tmp / "pickled.npz").write_bytes(b"PK\x03\x04" + b"\x00" * 100)
@@ -409,6 +410,7 @@ COMMANDS: dict[str, tuple[list[str], str]] = {
     "animate-no-argument": (["animate"], "Missing argument"),
     "animate-csv-meta-list": (["animate", "{tmp}/bad-meta.csv", "--out", "{tmp}/a.html"], "JSON list, not an object"),
     "animate-csv-t-decreasing": (["animate", "{tmp}/bad-t.csv", "--out", "{tmp}/a.html"], "t is not increasing"),
+    "animate-csv-column-twice": (["animate", "{tmp}/twice.csv", "--out", "{tmp}/a.html"], "names repeat theta"),
     "animate-model-unknown": (["animate", "{tmp}/bogus-model.npz", "--out", "{tmp}/a.html"], "'Bogus' is not a regis"),
     # --- animate and equations: a format flag and an --out suffix that disagree (issue #22, item 5)
     "animate-gif-into-html": (

@@ -305,11 +305,7 @@ def _names(path: Path, key: str, value: np.ndarray) -> tuple[str, ...]:
             f"{str(path)!r}: {key} must be a 1-D array of names; it is a {value.dtype} array of shape "
             f"{value.shape}. Give a run written by Solution.to_npz."
         )
-    names = tuple(str(s) for s in value)
-    if len(set(names)) != len(names):
-        twice = sorted({n for n in names if names.count(n) > 1})
-        raise InvalidInputError(f"{str(path)!r}: {key} names {', '.join(twice)} more than once; each column once.")
-    return names
+    return tuple(str(s) for s in value)
 
 
 def _registered_model(meta: Mapping[str, Any]) -> type[Model] | None:
@@ -384,6 +380,12 @@ def _checked(path: Path, sol: Solution) -> Solution:
                 f"{where}: {key} has {arr.shape[1]} columns (shape {arr.shape}) but {label} names {len(names)}; "
                 "the file is damaged or was not written by appell."
             )
+    columns = ("t", *sol.state_names, *sol.input_names)
+    if len(set(columns)) != len(columns):
+        twice = sorted({n for n in columns if columns.count(n) > 1})
+        raise InvalidInputError(
+            f"{where}: the column names repeat {', '.join(twice)}; each of t, the states and the inputs is named once."
+        )
     if sol.status not in STATUS_NAMES:
         raise InvalidInputError(
             f"{where}: status {sol.status!r} is not one of {', '.join(STATUS_NAMES)}; the file is damaged."
