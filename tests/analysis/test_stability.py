@@ -151,3 +151,99 @@ def test_bad_input_in_analysis(unicycle):
         critical_speed(unicycle, omega_b=float("nan"))
     with pytest.raises(InvalidInputError, match="v_max"):
         root_locus(unicycle, v_max=-1.0)
+
+
+# ---------------------------------------------------------------- mode labels (issue 22, item 3)
+def _conjugate_groups(modes):
+    """Pairs of modes whose eigenvalues are complex conjugates."""
+    complex_modes = [m for m in modes if abs(m.eigenvalue.imag) > 1e-9]
+    return [
+        (a, b)
+        for i, a in enumerate(complex_modes)
+        for b in complex_modes[i + 1 :]
+        if abs(a.eigenvalue - b.eigenvalue.conjugate()) < 1e-9 * max(1.0, abs(a.eigenvalue))
+    ]
+
+
+def test_conjugate_pair_shares_its_label_where_the_flywheels_mix_the_modes(unicycle):
+    """v* = 0.4 m/s, omega* = 50 rad/s: the pair -4.48 +- 1.08i once got 'tilt/yaw' and 'pitch'."""
+    from appell.analysis.linear import MIXED_LABEL, MODE_MIX_THRESHOLD
+
+    ea = eigen_analysis(unicycle, 0.4, 50.0, 50.0)
+    (a, b), *_ = _conjugate_groups(ea.modes)
+    assert a.eigenvalue == pytest.approx(complex(-4.4794, 1.0840), abs=1e-4) or a.eigenvalue == pytest.approx(
+        complex(-4.4794, -1.0840), abs=1e-4
+    )
+    assert a.label == b.label
+    # its eigenvector is 38 % pitch, 62 % tilt (|gamma| / (|gamma| + |theta|)): mixed, and said so
+    iγ, iθ = unicycle.state_index("gamma"), unicycle.state_index("theta")
+    share = abs(a.eigenvector[iγ]) / (abs(a.eigenvector[iγ]) + abs(a.eigenvector[iθ]))
+    assert MODE_MIX_THRESHOLD < share < 1 - MODE_MIX_THRESHOLD
+    assert a.label == MIXED_LABEL
+    for m in ea.modes:  # every eigenvector is one of A
+        np.testing.assert_allclose(ea.A @ m.eigenvector, m.eigenvalue * m.eigenvector, atol=1e-8)
+
+
+def test_analyze_command_prints_one_label_for_the_pair(capsys):
+    from appell.cli import main
+
+    try:
+        main(["analyze", "--speed", "0.4", "--omega-b", "50", "--omega-s", "50"])
+    except SystemExit as exc:
+        assert not exc.code
+    out = capsys.readouterr().out
+    rows = [line for line in out.splitlines() if "4.4794" in line]
+    assert len(rows) == 2, out
+    labels = {row.split("│")[1].strip() for row in rows}
+    assert labels == {"pitch+tilt"}, out
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_conjugate_members_always_share_labels(unicycle, seed):
+    """Property: at random speeds and spin rates, the members of every conjugate pair agree."""
+    rng = np.random.default_rng(seed)
+    n_pairs = 0
+    for _ in range(40):
+        v, wb, ws = rng.uniform(0.0, 10.0), rng.uniform(-120.0, 120.0), rng.uniform(-120.0, 120.0)
+        if rng.random() < 0.5:
+            ws = wb  # the stability map's diagonal
+        ea = eigen_analysis(unicycle, v, wb, ws)
+        assert len(ea.modes) == 4
+        for a, b in _conjugate_groups(ea.modes):
+            n_pairs += 1
+            assert a.label == b.label, (v, wb, ws, a, b)
+        assert {m.label for m in ea.modes} <= {"pitch", "tilt/yaw", "pitch+tilt"}
+    assert n_pairs > 10  # the property was exercised
+
+
+def test_stability_map_has_no_island_from_labelling(unicycle):
+    """The map's colour (tilt_max_re) and its classification (tilt_stable) agree at every point,
+    and at each spin rate the tilt is stable on one interval of speeds above v*_cr."""
+    from appell.analysis.stability import NEUTRAL_TOLERANCE
+
+    speeds = np.linspace(0.0, 10.0, 101)
+    for w in np.linspace(0.0, 100.0, 11):
+        d = unicycle.linear_metrics(speeds, omega_b=w, omega_s=w)
+        # unstable is painted red (Re > 0), stable blue or white (Re <= neutral)
+        assert (d["tilt_max_re"][~d["tilt_stable"]] > 0).all(), w
+        assert (d["tilt_max_re"][d["tilt_stable"]] <= NEUTRAL_TOLERANCE * 1e3).all(), w
+        stable = d["tilt_stable"]
+        first = int(np.argmax(stable))
+        assert stable[first:].all(), (w, stable)  # no island below the boundary
+        vcr = critical_speed(unicycle, w, w)
+        assert speeds[first] >= vcr - 1e-12 and (first == 0 or speeds[first - 1] < vcr)
+
+
+def test_root_locus_split_never_separates_a_conjugate_pair(unicycle):
+    """At v* = 0, omega* = 50 rad/s the roots are +-4.62 +- 0.49i: each pair stays together."""
+    from appell.analysis import pitch_tilt_pairs
+
+    pitch, tilt = pitch_tilt_pairs(unicycle, [0.0], 50.0, 50.0)
+    np.testing.assert_allclose(pitch[0], [4.62205 - 0.48938j, 4.62205 + 0.48938j], atol=1e-5)
+    np.testing.assert_allclose(tilt[0], [-4.62205 - 0.48938j, -4.62205 + 0.48938j], atol=1e-5)
+    speeds = np.linspace(0.0, 10.0, 41)
+    for wb, ws in ((40.0, -40.0), (55.0, 55.0), (60.0, -60.0), (-50.0, -25.0), (100.0, 100.0)):
+        for pair in pitch_tilt_pairs(unicycle, speeds, wb, ws):
+            conjugate = np.abs(pair[:, 0] - np.conj(pair[:, 1])) < 1e-8
+            real = (np.abs(pair.imag) < 1e-9).all(axis=1)
+            assert (conjugate | real).all(), (wb, ws, pair[~(conjugate | real)])

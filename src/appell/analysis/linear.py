@@ -22,6 +22,8 @@ if TYPE_CHECKING:  # pragma: no cover - types only (no import cycle at run time)
 __all__ = [
     "CLOSED_LOOP_BLOCK",
     "LATERAL_LONGITUDINAL",
+    "MIXED_LABEL",
+    "MODE_MIX_THRESHOLD",
     "Controllability",
     "EigenAnalysis",
     "Mode",
@@ -48,7 +50,12 @@ def _block(model: Model, names: tuple[str, ...]) -> list[int]:
 
 @dataclass(frozen=True)
 class Mode:
-    """One eigenvalue with its eigenvector and a label (``"pitch"`` or ``"tilt/yaw"``)."""
+    """One eigenvalue with its eigenvector and a label.
+
+    The label is ``"pitch"``, ``"tilt/yaw"`` or, when the eigenvector mixes the two
+    substantially, ``"pitch+tilt"`` (:data:`MODE_MIX_THRESHOLD`). Both members of a
+    complex-conjugate pair always carry the same label.
+    """
 
     eigenvalue: complex
     eigenvector: np.ndarray
@@ -81,35 +88,63 @@ class EigenAnalysis:
         return np.array([m.eigenvalue for m in self.modes])
 
 
+#: Label of a mode whose eigenvector carries both pitch and tilt (see :data:`MODE_MIX_THRESHOLD`).
+MIXED_LABEL = "pitch+tilt"
+#: A mode is ``"pitch"`` when its pitch share |gamma| / (|gamma| + |theta|) is at least
+#: ``1 - MODE_MIX_THRESHOLD``, ``"tilt/yaw"`` when it is at most ``MODE_MIX_THRESHOLD``, and
+#: :data:`MIXED_LABEL` in between (the spinning flywheels couple pitch and tilt).
+MODE_MIX_THRESHOLD = 0.25
+
+
+def _null_vector(A: np.ndarray, lam: complex) -> np.ndarray:
+    """Eigenvector of ``A`` for ``lam``: null vector of ``A - lam I`` (SVD, robust for repeated roots)."""
+    _, _, vh = np.linalg.svd(A - lam * np.eye(A.shape[0]))
+    v = vh[-1].conj()
+    return v / v[np.argmax(np.abs(v))]
+
+
 def _label_modes(
     model: Model,
     A: np.ndarray,
     roots: np.ndarray,
-    block: list[int],
     pitch_name: str,
-    tilt_names: tuple[str, ...],
+    tilt_name: str,
 ) -> list[Mode]:
-    """Eigenvectors of the full A for the block's roots, labelled by which angle dominates."""
-    n = A.shape[0]
-    pitch_i = model.state_index(pitch_name)
-    tilt_i = [model.state_index(k) for k in tilt_names]
-    modes = []
-    scores = []
-    for lam in roots:
-        # eigenvector: null vector of (A - lam I) from the SVD (robust for repeated roots)
-        _, _, vh = np.linalg.svd(A - lam * np.eye(n))
-        v = vh[-1].conj()
-        v = v / v[np.argmax(np.abs(v))]
-        pitch = abs(v[pitch_i])
-        tilt = sum(abs(v[i]) for i in tilt_i)
-        scores.append(pitch / (pitch + tilt + 1e-300))
-        modes.append(v)
-    order = np.argsort(scores)[::-1]
-    labels = ["tilt/yaw"] * len(roots)
-    for k in order[:2]:
-        labels[k] = "pitch"
-    del block
-    return [Mode(complex(r), v, lab) for r, v, lab in zip(roots, modes, labels)]
+    """Eigenvectors of the full A for the block's roots, labelled by their pitch share.
+
+    One decision per complex-conjugate pair: the eigenvector of the member with
+    ``Im > 0`` is computed and labelled, and its partner gets the conjugate vector and
+    the same label. The share compares only the pitch and tilt angles: the yaw angle is
+    not a state of the block, it integrates the yaw rate, so its amplitude ~ 1/|lambda|
+    would make every slow mode look like yaw.
+    """
+    pitch_i, tilt_i = model.state_index(pitch_name), model.state_index(tilt_name)
+    scale = max(1.0, float(np.max(np.abs(roots)))) if len(roots) else 1.0
+    remaining = [complex(r) for r in roots]
+    modes: list[Mode] = []
+    while remaining:
+        lam = remaining.pop(0)
+        partner = None
+        if abs(lam.imag) > 1e-9 * scale:
+            # its conjugate partner: the nearest remaining root to conj(lam)
+            k = int(np.argmin([abs(r - lam.conjugate()) for r in remaining]))
+            partner = remaining.pop(k)
+            if lam.imag < 0:
+                lam, partner = partner, lam
+        v = _null_vector(A, lam)
+        pitch, tilt = abs(v[pitch_i]), abs(v[tilt_i])
+        share = pitch / (pitch + tilt) if pitch + tilt > 0 else 0.5
+        if share >= 1.0 - MODE_MIX_THRESHOLD:
+            label = "pitch"
+        elif share <= MODE_MIX_THRESHOLD:
+            label = "tilt/yaw"
+        else:
+            label = MIXED_LABEL
+        if partner is None:
+            modes.append(Mode(lam, v, label))
+        else:
+            modes += [Mode(lam, v, label), Mode(lam.conjugate(), v.conj(), label)]
+    return modes
 
 
 def open_loop_polynomial(A: np.ndarray, model: Model) -> np.ndarray:
@@ -134,13 +169,18 @@ def eigen_analysis(model: Model, speed: float = 0.0, omega_b: float = 0.0, omega
         v* (m/s).
     omega_b, omega_s : float
         Flywheel spin rates (rad/s).
+
+    Notes
+    -----
+    Each mode is labelled by the pitch share of its eigenvector (see :class:`Mode`);
+    a complex-conjugate pair is labelled once, so its two members never disagree.
     """
     speed, omega_b, omega_s = (_finite(k, v) for k, v in (("speed", speed), ("omega_b", omega_b), ("omega_s", omega_s)))
     A, _ = model.linearize(speed=speed, omega_b=omega_b, omega_s=omega_s)
     w, V = np.linalg.eig(A)
     poly = open_loop_polynomial(A, model)
     roots = np.roots(poly)
-    modes = _label_modes(model, A, roots, _block(model, LATERAL_LONGITUDINAL), "gamma", ("theta", "psi"))
+    modes = _label_modes(model, A, roots, "gamma", "theta")
     return EigenAnalysis(A, w, V, tuple(modes), poly, float(np.trace(A)))
 
 

@@ -41,23 +41,25 @@ def _split_roots(roots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Split the four roots of the quartic (eqs. 62/66) into the pitch and tilt pairs.
 
     The pitch pair is real with one unstable root (section 4.1): it holds the largest
-    real root. If a complex-conjugate pair exists it is the tilt pair; if all roots are
-    real, the pitch partner is the most negative root (Figs. 3–5).
+    real root, and its partner is the most negative other real root; the other two are
+    the tilt pair (Figs. 3–5). A complex-conjugate pair is never split: where the
+    spinning flywheels make a conjugate pair the most unstable root (e.g. at v* = 0,
+    omega* = 50 rad/s), that pair is the pitch pair and the other two are the tilt pair.
     """
-    order = np.argsort(-roots.real)
-    r = roots[order]
-    top = r[0]
-    rest = r[1:]
-    is_complex = np.abs(rest.imag) > 1e-9 * max(1.0, float(np.max(np.abs(roots))))
-    if np.count_nonzero(is_complex) >= 2:
-        tilt = rest[is_complex][:2]
-        partner = rest[~is_complex]
-        partner = partner[0] if len(partner) else rest[np.argmin(rest.real)]
+    order = np.argsort(-roots.real, kind="stable")
+    r = [complex(z) for z in roots[order]]
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(roots))))
+    top, rest = r[0], r[1:]
+    if abs(top.imag) > tol:
+        partner = rest.pop(int(np.argmin([abs(z - top.conjugate()) for z in rest])))
+        pitch = np.array([top, partner], dtype=complex)
     else:
-        partner = rest[np.argmin(rest.real)]
-        tilt = np.delete(rest, int(np.argmin(rest.real)))
-    pitch = np.sort_complex(np.array([partner, top], dtype=complex).real.astype(complex))
-    tilt = np.asarray(tilt, dtype=complex)
+        # complex roots come in pairs, so with a real top one more real root remains
+        reals = [k for k, z in enumerate(rest) if abs(z.imag) <= tol]
+        partner = rest.pop(min(reals, key=lambda k: rest[k].real))
+        pitch = np.array([partner.real, top.real], dtype=complex)
+    tilt = np.asarray(rest, dtype=complex)
+    pitch = pitch[np.lexsort((pitch.imag, pitch.real))]
     tilt = tilt[np.lexsort((tilt.imag, tilt.real))]
     return pitch, tilt
 

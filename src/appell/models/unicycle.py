@@ -433,7 +433,10 @@ class Unicycle(Model):
         """Pitch and tilt columns (eqs. 62-66) and the closed loop's spectrum (eq. 71) over ``speeds``.
 
         The pitch/tilt split and the neutral-stability tolerance are those of
-        :func:`appell.analysis.critical_speed`; ``closed_max_re`` is the largest real part
+        :func:`appell.analysis.critical_speed`; ``tilt_max_re`` is the largest real part
+        once the pitch root (the most unstable) is set aside, so that ``tilt_stable`` is
+        exactly ``tilt_max_re <= tolerance`` and no labelling of the modes enters the
+        map; ``closed_max_re`` is the largest real part
         of the six roots of p(lambda) for each given controller.
         """
         from appell.analysis import (
@@ -450,7 +453,11 @@ class Unicycle(Model):
         roots = np.concatenate([pitch, tilt], axis=1).real
         out = {
             "pitch_max_re": np.max(pitch.real, axis=1),
-            "tilt_max_re": np.max(tilt.real, axis=1),
+            # the largest real part after the pitch root's (the second largest of the four):
+            # the quantity tilt_stable thresholds, so the map's colour and its classification
+            # agree even where the spinning flywheels mix the modes and a split of the roots
+            # into a pitch and a tilt pair would call a stable conjugate pair "tilt"
+            "tilt_max_re": np.sort(roots, axis=1)[:, -2],
             "tilt_freq_hz": np.max(np.abs(tilt.imag), axis=1) / (2 * math.pi),
             # the tilt is stable when only the pitch root is unstable (as critical_speed counts)
             "tilt_stable": ~tilt_unstable(pitch, tilt, NEUTRAL_TOLERANCE * scale[:, None]),
