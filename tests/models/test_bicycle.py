@@ -307,3 +307,62 @@ def test_eigenvalue_figure(bike):
     plt.close(fig)
     with pytest.raises(InvalidInputError):
         bicycle_eigenvalues(bike, [np.nan])
+
+
+# ------------------------------------------------- states are checked (issue 22, item 11)
+@pytest.mark.parametrize("lean", [math.pi / 2, -math.pi / 2, math.pi / 2 - 1e-9, 3 * math.pi / 2])
+def test_rhs_at_a_lean_of_pi_over_2_is_singular_not_nan(bike, lean):
+    from appell.errors import SingularKinematicsError
+
+    x = bike.operating_point(5.0)
+    x[bike.state_index("phi")] = lean
+    with pytest.raises(SingularKinematicsError, match=r"phi=.*singular configuration of whipple: a wheel lies flat"):
+        bike.rhs(x)
+    X = np.stack([bike.operating_point(5.0), x])
+    with pytest.raises(SingularKinematicsError, match=r"x\[1\]"):
+        bike.rhs(X)
+    with pytest.raises(SingularKinematicsError):
+        bike.jacobian(x)
+    # just off the singularity the rhs is finite, and the check lets it through
+    x[bike.state_index("phi")] = math.pi / 2 - 1e-3
+    assert np.all(np.isfinite(bike.rhs(x)))
+
+
+def test_simulate_refuses_a_front_wheel_off_the_ground(bike):
+    from appell.errors import InvalidStateError
+
+    x0 = bike.operating_point(5.0)
+    x0[bike.state_index("delta")] = 0.2  # steered with the pitch of the straight run: front wheel lifted
+    height = float(bike.front_contact_height(x0))
+    assert height == pytest.approx(-4.63e-4, rel=1e-2)
+    with pytest.raises(InvalidStateError, match=r"x0 .*front wheel's lowest point is 0.000463 m above the ground"):
+        simulate(bike, x0, 0.1, dt=1e-3)
+    with pytest.raises(InvalidStateError, match=r"complete_configuration\(x0\)"):
+        simulate(bike, x0, 0.1, dt=1e-3, method="dop853")
+    good = bike.complete_configuration(x0)
+    assert abs(float(bike.front_contact_height(good))) < 1e-12
+    assert simulate(bike, good, 0.1, dt=1e-3).status == "finished"
+
+
+def test_simulate_batch_refuses_a_front_wheel_off_the_ground_per_row_parameters(bike):
+    from appell.errors import InvalidStateError
+
+    good = bike.initial_state(5.0, phi=0.05, delta=0.2)
+    lifted = good.copy()
+    lifted[bike.state_index("pitch")] += 0.01  # rear frame pitched: front wheel lifted
+    with pytest.raises(InvalidStateError, match=r"X0\[1\] .*above the ground.*complete_configuration\(X0\)"):
+        simulate_batch(bike, np.stack([good, lifted]), 0.1, dt=1e-3, controller=None)
+    pressed = good.copy()
+    pressed[bike.state_index("pitch")] -= 0.01
+    with pytest.raises(InvalidStateError, match=r"X0\[1\] .*below the ground"):
+        simulate_batch(bike, np.stack([good, pressed]), 0.1, dt=1e-3, controller=None)
+    # a batch over a parameter: each row completed with its own front wheel radius is accepted ...
+    other = WhippleBicycle(rF=0.30)
+    mine = other.initial_state(5.0, phi=0.05, delta=0.2)
+    assert abs(mine[bike.state_index("pitch")] - good[bike.state_index("pitch")]) > 1e-6
+    X0, P = np.stack([good, mine]), np.stack([bike.p, other.p])
+    res = simulate_batch(bike, X0, 0.1, dt=1e-3, controller=None, params=P)
+    assert list(res.status) == ["finished", "finished"]
+    # ... and checked against the wrong parameters it is off the ground
+    with pytest.raises(InvalidStateError, match=r"X0\[1\]"):
+        simulate_batch(bike, X0, 0.1, dt=1e-3, controller=None)

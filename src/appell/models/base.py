@@ -957,6 +957,62 @@ class Model:
 
         return configuration_residual(fn, xs, self.p)
 
+    #: Largest |f_h(q)| an initial state may have (units of the constraint, e.g. m):
+    #: :meth:`complete_configuration` reaches 1e-13, a hand-set state misses by far more.
+    configuration_tolerance: ClassVar[float] = 1e-9
+
+    def describe_configuration_residual(self, residual: np.ndarray) -> str:
+        """What the residuals ``f_h(q)`` of one state mean, for the error message (override)."""
+        return "the holonomic constraint residuals f_h(q) are " + ", ".join(f"{r:.3g}" for r in residual)
+
+    def check_constraints(self, x: np.ndarray, name: str = "x0", params: np.ndarray | None = None) -> None:
+        """Refuse states off the configuration manifold (holonomic constraints not satisfied).
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            Checked states.
+        name : str
+            The states' argument name for the message.
+        params : ndarray, shape (N, n_params) or (1, n_params), optional
+            Each state's parameter values (a batch over parameters); the model's by default.
+
+        Raises
+        ------
+        InvalidStateError
+            Naming the first state whose residual exceeds :attr:`configuration_tolerance`,
+            the residual, and how to complete the state.
+        """
+        fn = self._implicit()
+        if fn is None or fn.layout["n_h"] == 0:
+            return
+        from appell.mechanics._implicit_runtime import configuration_residual
+
+        if params is None or np.all(params == self.p):
+            residual = configuration_residual(fn, x, self.p)
+        else:  # one evaluation per distinct parameter set (a sweep over e.g. rF)
+            rows = np.atleast_2d(x)
+            P = np.broadcast_to(params, (max(len(rows), len(params)), params.shape[-1]))
+            rows = np.broadcast_to(rows, (len(P), rows.shape[-1]))
+            residual = np.zeros((len(P), fn.layout["n_h"]))
+            unique, which = np.unique(P, axis=0, return_inverse=True)
+            for k, p in enumerate(unique):
+                members = np.flatnonzero(which.reshape(-1) == k)
+                residual[members] = configuration_residual(fn, rows[members], np.ascontiguousarray(p))
+        bad = ~(np.abs(residual) <= self.configuration_tolerance).all(axis=-1)
+        if not bad.any():
+            return
+        first = int(np.flatnonzero(bad.reshape(-1))[0])
+        row = residual if residual.ndim == 1 else residual.reshape(-1, residual.shape[-1])[first]
+        where = name if residual.ndim == 1 else f"{name}[{first}]"
+        dependent = ", ".join(self.state_names[i] for i in np.atleast_1d(fn.layout["q_dep_idx"]))
+        raise InvalidStateError(
+            f"{where} does not satisfy the configuration constraints of {self.name}: "
+            f"{self.describe_configuration_residual(row)}, beyond the tolerance {self.configuration_tolerance:g}; "
+            f"solve the dependent coordinate(s) {dependent} with model.complete_configuration({name}), "
+            "or build the state with model.initial_state(...), which does."
+        )
+
     def dependent_speeds(self, x: Any) -> np.ndarray:
         """All speeds, independent then dependent (``u_dep = -A_d^-1 A_i sigma``), at ``x``."""
         xs = self._check_state(x)

@@ -176,6 +176,36 @@ class WhippleBicycle(Model):
         "balance and steer of a bicycle: a benchmark and review, Proc. R. Soc. A 463 (2007) 1955-1982."
     )
 
+    #: |cos(phi)| below this is a lean of pi/2: the rear wheel lies flat, and the generated
+    #: front-contact geometry loses every digit (NaN from |cos(phi)| ~ 1e-8 on)
+    SINGULAR_COS = 1e-6
+
+    def singular(self, x: np.ndarray) -> np.ndarray | bool:
+        """States with a wheel lying flat: lean |phi| = pi/2, or the front wheel's axle vertical.
+
+        The front contact is the wheel's lowest point, ``rF (n_z - (n_z.e_y) e_y) /
+        sqrt(1 - (n_z.e_y)^2)`` (:meth:`build`), undefined when the axle ``e_y`` is vertical;
+        the rear one is undefined when the rear wheel lies flat.
+        """
+        phi, delta, pitch = (x[..., self.state_names.index(k)] for k in ("phi", "delta", "pitch"))
+        a = pitch + self.params["lam"]
+        # vertical component of the front axle E.y (frames of build: Rx(phi) Ry(pitch + lam) Rz(delta))
+        axle_z = np.cos(delta) * np.sin(phi) + np.sin(delta) * np.sin(a) * np.cos(phi)
+        return (np.abs(np.cos(phi)) < self.SINGULAR_COS) | (1.0 - axle_z**2 < self.SINGULAR_COS**2)
+
+    def singular_reason(self) -> str:
+        """Why: a wheel lying flat has no single contact point."""
+        return (
+            "a wheel lies flat (lean |phi| = pi/2, or the front axle vertical), so its contact point with "
+            "the ground is not defined"
+        )
+
+    def describe_configuration_residual(self, residual: np.ndarray) -> str:
+        """The front contact's height: ``f_h`` is its z coordinate (z down), in m."""
+        h = float(residual[0])
+        where = "above" if h < 0 else "below"
+        return f"the front wheel's lowest point is {abs(h):.3g} m {where} the ground (front-contact residual {h:.3g} m)"
+
     def _check_parameters(self, values: Mapping[str, float]) -> None:
         for name in ("w", "rR", "rF"):
             if values[name] <= 0:

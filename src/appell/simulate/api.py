@@ -253,6 +253,8 @@ def simulate(
         )
     model._check_state(x0, "x0")
     run.event.check_initial(x0, tuple(model.state_names))
+    model.check_configuration(x0, "x0")
+    model.check_constraints(x0, "x0")
     extra: dict[str, Any] = {}
     if run.backend == "compiled":
         kernel = run.controller.kernel()
@@ -304,6 +306,8 @@ def batch_rows(
     G = run.controller.gain_rows(gains) if gains is not None else kernel.gains[None, :].copy()
     N = _n_runs(**{name: X}, params=P, gains=G)
     run.event.check_initial(X, tuple(model.state_names), name)
+    model.check_configuration(X, name)
+    model.check_constraints(X, name, P)  # each row with its own parameters (e.g. a sweep over rF)
     return X, P, G, N
 
 
