@@ -160,7 +160,7 @@ def test_unreachable_poles_are_reported():
 
 
 def test_full_state_feedback_on_controllable_part(unicycle):
-    d = lqr_full_state(unicycle, speed=5.0)
+    d = lqr_full_state(unicycle, speed=5.0, include_cyclic=True)  # the whole state, on request
     assert d.controllable_rank == 11 and len(d.uncontrollable_eigenvalues) == 3
     stable = d.closed_loop_eigenvalues[np.abs(d.closed_loop_eigenvalues) > 1e-5]
     assert len(stable) == 11 and np.all(stable.real < 0)
@@ -177,3 +177,75 @@ def test_bad_gains():
         PD(p_w=float("nan"))
     with pytest.raises(InvalidInputError, match="d_s"):
         PD(d_s="fast")  # type: ignore[arg-type]
+
+
+# ------------------------------------------- LQR leaves out the cyclic coordinates (issue 22, item 12)
+def test_lqr_does_not_feed_back_cyclic_coordinates_by_default(unicycle):
+    d = lqr_full_state(unicycle, speed=5.0)
+    cyclic = [unicycle.state_index(c) for c in unicycle.cyclic_coordinates]
+    assert set(unicycle.cyclic_coordinates) == {"psi", "x_G", "y_G", "phi", "alpha", "beta"}
+    assert np.all(d.K[:, cyclic] == 0.0)  # exactly: no sensor measures them
+    assert d.feedback_states == ("sigma1", "sigma2", "sigma3", "sigma4", "sigma5", "sigma6", "theta", "gamma")
+    # the reduced system (8 states) has a 7-dimensional controllable part; its 8th mode is the
+    # conserved vertical angular momentum (tilt, yaw rate and steering flywheel rate), at zero
+    assert d.controllable_rank == 7 and np.abs(d.uncontrollable_eigenvalues).max() < 1e-9
+    lam = d.closed_loop_eigenvalues
+    moving = lam[np.abs(lam) > 1e-6]
+    assert len(moving) == 7 and np.all(moving.real < -1.0)
+    # the opt-in: every cyclic coordinate, or the named ones
+    assert np.any(lqr_full_state(unicycle, speed=5.0, include_cyclic=True).K[:, cyclic] != 0.0)
+    heading = lqr_full_state(unicycle, speed=5.0, include_cyclic=("psi",))
+    assert heading.feedback_states[-1] == "psi" and np.all(heading.K[:, cyclic[1:]] == 0.0)
+    with pytest.raises(InvalidInputError, match="'theta', which is not a cyclic coordinate"):
+        lqr_full_state(unicycle, speed=5.0, include_cyclic=("theta",))
+    with pytest.raises(InvalidInputError, match="include_cyclic='psi'"):
+        lqr_full_state(unicycle, speed=5.0, include_cyclic="psi")  # type: ignore[arg-type]
+
+
+def test_default_lqr_keeps_table3_set2_up_where_the_whole_state_design_falls(unicycle):
+    """From Table 3 set 2 (8 degrees each) the default LQR comes back upright and straight, the
+    conserved vertical angular momentum held by the steering flywheel; feeding back the cyclic
+    coordinates (the old default) regulates the position and wheel angle of a unicycle running
+    at 5 m/s to those of the operating point, and falls within 3 s, spinning in yaw."""
+    from appell.scenario import load_scenario
+    from appell.simulate import simulate
+
+    _, x0, _ = load_scenario("table3-set2").build()
+    design = lqr_full_state(unicycle, speed=5.0)
+    sol = simulate(unicycle, x0, 20.0, 1e-3, controller=design.controller, method="rk4")
+    assert sol.status == "finished"
+    end = sol.x[-1]
+    i = unicycle.state_index
+    assert abs(end[i("theta")]) < 1e-9 and abs(end[i("gamma")]) < 1e-9
+    assert abs(sol.meta["derived"]["psi_dot"][-1]) < 1e-9  # no turn, no spin in yaw
+    assert end[i("sigma2")] == pytest.approx(x0[i("sigma2")], rel=1e-6)  # at the operating speed
+    # the steering flywheel stores the momentum: linearly w.x is conserved, here 0.14 rad of tilt
+    # (and psi) become 8.45 rad/s of flywheel rate
+    assert end[i("sigma6")] == pytest.approx(8.45, abs=0.01)
+    whole = lqr_full_state(unicycle, speed=5.0, include_cyclic=True).controller
+    fell = simulate(unicycle, x0, 8.0, 1e-3, controller=whole, method="rk4")
+    assert fell.status == "fell" and fell.t[-1] < 3.0
+    assert abs(fell.meta["derived"]["psi_dot"][-1]) > 10.0
+
+
+def test_readme_placements_in_the_nonlinear_run_from_table3_set2(unicycle):
+    """The README's claims: fast flywheel-rate poles stay up from set 2; -6, -8 hold set 1 only."""
+    from appell.scenario import load_scenario
+    from appell.simulate import simulate
+
+    placed = place_pd(unicycle, [-2, -3, -4 + 1j, -4 - 1j, -100, -400], speed=5.0)
+    slow = place_pd(unicycle, [-2, -3, -4 + 1j, -4 - 1j, -6, -8], speed=5.0)
+    robust = place_pd(unicycle, margin=1.0, speed=5.0)
+    np.testing.assert_allclose(placed.gains, [31.43, 12.69, 51.51, 9.56, 33.35, 14.86], atol=6e-3)
+    np.testing.assert_allclose(slow.gains[3:], [-8.55, 0.52, 0.86], atol=6e-3)
+    for c in (placed, slow, robust):  # all linearly stable
+        assert max(closed_loop_eigenvalues(closed_loop_matrix(unicycle, c, 5.0), unicycle).real) < -0.9
+    _, set1, _ = load_scenario("table3-set1").build()
+    _, set2, _ = load_scenario("table3-set2").build()
+    run = lambda c, x0: simulate(unicycle, x0, 20.0, 1e-3, controller=c, method="rk4")  # noqa: E731
+    up = run(placed, set2)
+    assert up.status == "finished" and np.max(np.abs(up["theta"][-1000:])) < 1e-6
+    assert run(slow, set1).status == "finished"
+    down = run(slow, set2)
+    assert down.status == "fell" and down.t[-1] < 1.0
+    assert run(robust, set2).status == "fell"

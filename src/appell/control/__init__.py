@@ -10,7 +10,8 @@
 * :class:`PathFollower` — gain-scheduled LQR path following of the contact point.
 * :func:`place_pd` — structured pole placement for the PD gains.
 * :func:`place_full_state`, :func:`lqr_full_state` — python-control ``place``/``lqr``
-  on the controllable part of the linearization.
+  on the controllable part of the linearization (the LQR leaves out the cyclic
+  coordinates unless ``include_cyclic`` opts in).
 
 A plain Python callable ``k(x)`` also works, on the reference solver only (see
 :class:`PythonLaw`).

@@ -185,13 +185,30 @@ def place_pd(
 
 @dataclass(frozen=True)
 class FullStateDesign:
-    """A full-state feedback design on the controllable part of the linearization."""
+    """A full-state feedback design on the controllable part of the linearization.
+
+    Attributes
+    ----------
+    controller : StateFeedback
+        The law ``u = u* - K (x - x*)``.
+    K : ndarray, shape (m, n)
+        Gains in the model's full state order (zero columns for states not fed back).
+    closed_loop_eigenvalues : ndarray, shape (n,)
+        Eigenvalues of ``A - B K`` (the full state, zeros of the left-out coordinates included).
+    controllable_rank : int
+        Dimension of the controllable subspace of the system the design was done on.
+    uncontrollable_eigenvalues : ndarray
+        Eigenvalues of its uncontrollable part (no feedback moves them).
+    feedback_states : tuple of str
+        The states whose columns of ``K`` may be nonzero (the design's reduced system).
+    """
 
     controller: StateFeedback
     K: np.ndarray
     closed_loop_eigenvalues: np.ndarray
     controllable_rank: int
     uncontrollable_eigenvalues: np.ndarray
+    feedback_states: tuple[str, ...] = ()
 
 
 def _controllable_part(model: Model, speed: float, omega_b: float, omega_s: float) -> tuple[Any, ...]:
@@ -228,7 +245,61 @@ def place_full_state(
     if np.max(np.abs(np.sort_complex(got) - np.sort_complex(p))) > 1e-6 * max(1.0, np.max(np.abs(p))):
         raise PolePlacementError(f"full-state placement missed the poles: got {np.sort_complex(got)}.")
     Acl = A - B @ K
-    return FullStateDesign(StateFeedback(K, x), K, np.linalg.eigvals(Acl), ctr.rank, ctr.uncontrollable_eigenvalues)
+    return FullStateDesign(
+        StateFeedback(K, x),
+        K,
+        np.linalg.eigvals(Acl),
+        ctr.rank,
+        ctr.uncontrollable_eigenvalues,
+        tuple(model.state_names),
+    )
+
+
+def _fed_back(model: Model, include_cyclic: bool | Sequence[str]) -> list[int]:
+    """Indices of the states an LQR feeds back: all but the cyclic coordinates not opted in."""
+    cyclic = tuple(c for c in type(model).cyclic_coordinates if c in model.state_names)
+    if isinstance(include_cyclic, bool):
+        included = cyclic if include_cyclic else ()
+    elif isinstance(include_cyclic, str) or not all(isinstance(c, str) for c in include_cyclic):
+        raise InvalidInputError(
+            f"include_cyclic={include_cyclic!r} must be True, False or a sequence of names of cyclic "
+            f"coordinates ({', '.join(cyclic) or 'none'})."
+        )
+    else:
+        included = tuple(include_cyclic)
+        unknown = [c for c in included if c not in cyclic]
+        if unknown:
+            raise InvalidInputError(
+                f"include_cyclic names {unknown[0]!r}, which is not a cyclic coordinate of {model.name}; "
+                f"choose from {', '.join(cyclic) or 'none'}."
+            )
+    return [i for i, n in enumerate(model.state_names) if n not in cyclic or n in included]
+
+
+def _invariant_projection(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``P = I - V (W^T V)^-1 W^T``: the error with its conserved part moved into momentum storage.
+
+    The left null vectors ``W`` of ``[A B]`` are quantities no input changes (for the
+    unicycle the vertical angular momentum, ``w.x`` with tilt, yaw rate and steering
+    flywheel rate). A law on the controllable part that drives the whole error to zero
+    fights them and settles in a steady turn. ``V`` is ``W`` projected on the states nothing
+    depends on (zero columns of ``A``: flywheel rates), equilibria that can hold the
+    conserved amount; ``K P`` then lets the loop settle there: upright, straight, the
+    flywheel spinning. The identity when there is no invariant or no such state.
+    """
+    from scipy.linalg import null_space
+
+    n = A.shape[0]
+    W = null_space(np.hstack([A, B]).T)
+    if W.shape[1] == 0:
+        return np.eye(n)
+    scale = max(1.0, float(np.max(np.abs(A))))
+    free = np.max(np.abs(A), axis=0) <= 1e-12 * scale
+    V = W * free[:, None]
+    M = W.T @ V
+    if np.linalg.cond(M) > 1e8:
+        return np.eye(n)
+    return np.eye(n) - V @ np.linalg.solve(M, W.T)
 
 
 def lqr_full_state(
@@ -238,22 +309,74 @@ def lqr_full_state(
     speed: float = 0.0,
     omega_b: float = 0.0,
     omega_s: float = 0.0,
+    *,
+    include_cyclic: bool | Sequence[str] = False,
 ) -> FullStateDesign:
-    """LQR (python-control ``lqr``) on the controllable subspace.
+    """LQR (python-control ``lqr``) on the controllable subspace, without the cyclic coordinates.
 
-    ``Q`` is given in the full state (14 x 14, default identity) and projected;
-    ``R`` is (3 x 3), default identity.
+    By default the law does not feed back the model's cyclic coordinates
+    (``model.cyclic_coordinates``; for the unicycle the yaw, the contact-point position and
+    the wheel and flywheel angles): no sensor measures them, the dynamics of the other states
+    do not depend on them, and a law that feeds them back falls or spins in yaw once they
+    are left out (dropped, or read as zero); on a running unicycle it would also regulate
+    the growing position and wheel angle back to the operating point's. The design is done
+    on the reduced system (the other states), and the gains on the cyclic columns of ``K``
+    are exactly zero. A quantity that no input changes (a left null vector of ``[A B]``, for
+    the unicycle the vertical angular momentum) is left to the states that store it (the
+    steering flywheel's rate), so the loop settles upright and straight rather than in a
+    turn; the closed-loop eigenvalues are the LQR's on the controllable part.
+
+    Parameters
+    ----------
+    model : Model
+    Q : array_like, shape (n, n), optional
+        State weight in the full state order (default identity); the rows and columns
+        of the states not fed back are unused.
+    R : array_like, shape (m, m), optional
+        Input weight (default identity).
+    speed, omega_b, omega_s : float
+        Operating point (eq. 57).
+    include_cyclic : bool or sequence of str
+        ``True`` feeds back every cyclic coordinate as well (the design on the whole
+        state); a sequence feeds back the named ones (e.g. ``("psi",)`` to hold the
+        heading where it is measured). Default ``False``.
+
+    Returns
+    -------
+    FullStateDesign
+        With ``feedback_states`` the states of the reduced system.
+
+    Raises
+    ------
+    InvalidInputError
+        For Q or R of the wrong shape, or ``include_cyclic`` naming a non-cyclic state.
     """
     import control
 
-    x, A, B, T, ctr = _controllable_part(model, speed, omega_b, omega_s)
+    x = model.operating_point(speed, omega_b, omega_s)
+    A, B = model.linearize(speed, omega_b, omega_s)
     n, m = A.shape[0], B.shape[1]
     Qf = np.eye(n) if Q is None else np.asarray(Q, dtype=float)
     Rm = np.eye(m) if R is None else np.asarray(R, dtype=float)
     if Qf.shape != (n, n) or Rm.shape != (m, m):
         raise InvalidInputError(f"Q must be ({n}, {n}) and R ({m}, {m}); got {Qf.shape}, {Rm.shape}.")
-    Ac, Bc = T.T @ A @ T, T.T @ B
-    Kc, _, _ = control.lqr(Ac, Bc, T.T @ Qf @ T, Rm)
-    K = np.asarray(Kc) @ T.T
+    fed = _fed_back(model, include_cyclic)
+    left = [i for i in range(n) if i not in fed]
+    if left and np.max(np.abs(A[np.ix_(fed, left)])) > 1e-12 * max(1.0, float(np.max(np.abs(A)))):
+        # a coordinate declared cyclic that the other states depend on (never for shipped models)
+        raise InvalidInputError(
+            f"the dynamics of {model.name} depend on its cyclic coordinates at this operating point; "
+            "pass include_cyclic=True to design on the whole state."
+        )
+    names = tuple(model.state_names[i] for i in fed)
+    Ar, Br = A[np.ix_(fed, fed)], B[fed]
+    ctr = controllability(Ar, Br, names)
+    T = ctr.basis
+    Ac, Bc = T.T @ Ar @ T, T.T @ Br
+    Kc, _, _ = control.lqr(Ac, Bc, T.T @ Qf[np.ix_(fed, fed)] @ T, Rm)
+    K = np.zeros((m, n))
+    K[:, fed] = np.asarray(Kc) @ T.T @ _invariant_projection(Ar, Br)
     Acl = A - B @ K
-    return FullStateDesign(StateFeedback(K, x), K, np.linalg.eigvals(Acl), ctr.rank, ctr.uncontrollable_eigenvalues)
+    return FullStateDesign(
+        StateFeedback(K, x), K, np.linalg.eigvals(Acl), ctr.rank, ctr.uncontrollable_eigenvalues, names
+    )
