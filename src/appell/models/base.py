@@ -177,6 +177,13 @@ class Model:
     geometry()
         Bodies as primitives placed from the state, for the 3D viewer (``None``:
         the model cannot be drawn).
+    singular(x), singular_reason()
+        States where the equations are undefined, refused by ``rhs``, the Jacobians and
+        the simulators with :class:`~appell.errors.SingularKinematicsError`.
+    describe_configuration_residual(residual)
+        What the holonomic constraint residuals mean, for the message of
+        :meth:`check_constraints` (with which the simulators refuse initial states off
+        the configuration manifold).
 
     Notes
     -----
