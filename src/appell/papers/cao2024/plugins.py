@@ -22,6 +22,7 @@ from appell.analysis import (
     eigen_analysis,
     root_locus,
 )
+from appell.analysis.linear import MIXED_LABEL, MODE_MIX_THRESHOLD
 from appell.analysis.summary import LinearSummary, register_analysis
 from appell.models.base import Model
 from appell.viz.figures import register_run_figures
@@ -56,6 +57,15 @@ def linear_summary(model: Model, controller: Any = None, **op: float) -> LinearS
         notes=(
             f"trace(A) = {ea.trace:.3e} 1/s; sum of nonzero eigenvalues = "
             f"{complex(sum(ea.nonzero_eigenvalues)).real:.3e} 1/s (Liouville, section 4.1)",
+            *(
+                (
+                    f"{MIXED_LABEL}: the spinning flywheels mix the modes; pitch share |gamma| / "
+                    f"(|gamma| + |theta|) of the eigenvector between {MODE_MIX_THRESHOLD:g} and "
+                    f"{1 - MODE_MIX_THRESHOLD:g}",
+                )
+                if any(m.label == MIXED_LABEL for m in ea.modes)
+                else ()
+            ),
         ),
         closed_loop=closed,
     )

@@ -214,7 +214,7 @@ def _stability_figure(df: Any, omegas: np.ndarray, vcr: np.ndarray, stem: Path) 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12.5, 4.6), constrained_layout=True)
     lim = float(np.nanmax(np.abs(re))) or 1.0
     mesh = ax1.pcolormesh(v, w, re, shading="nearest", cmap="RdBu_r", vmin=-lim, vmax=lim)
-    fig.colorbar(mesh, ax=ax1, label="max Re $\\lambda_{3,4}$ (tilt) [1/s]")
+    fig.colorbar(mesh, ax=ax1, label="tilt: Re of the 2nd most unstable root [1/s]")
     stable = df.pivot_table(index="operating_point.omega_b", columns="operating_point.speed", values="tilt_stable")
     if len(v) > 1 and len(w) > 1:
         ax1.contour(v, w, stable.to_numpy(dtype=float), levels=[0.5], colors="k", linewidths=0.8)
