@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from appell.control.base import Controller, ControllerKernel
-from appell.errors import InvalidInputError
+from appell.errors import InvalidInputError, ModelDefinitionError
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
@@ -66,8 +66,22 @@ class PyJit:
 
 
 def motor_coordinates(model: Model) -> Mapping[str, str]:
-    """The model's ``motor_coordinates`` (input name -> coordinate of its flywheel), or ``{}``."""
-    return getattr(model, "motor_coordinates", {}) or {}
+    """The model's ``motor_coordinates`` (input name -> coordinate of its flywheel), or ``{}``.
+
+    Raises
+    ------
+    ModelDefinitionError
+        A declared coordinate that is not a coordinate state of the model (unknown, or a
+        pseudo-velocity): its rate could not be found by name.
+    """
+    coords: Mapping[str, str] = getattr(model, "motor_coordinates", {}) or {}
+    for inp, c in coords.items():
+        if c not in model.state_names or c in model.sigma_names:
+            raise ModelDefinitionError(
+                f"{type(model).__name__}.motor_coordinates[{inp!r}] = {c!r} is not a coordinate of the model; "
+                f"name one of {', '.join(n for n in model.state_names if n not in model.sigma_names)}."
+            )
+    return coords
 
 
 def limits_arrays(
@@ -174,16 +188,14 @@ def _motor_rates_law(model: Model) -> str | None:
     def build() -> tuple[list[Any], list[Any], None]:
         import sympy as sm
 
-        sym = cls.symbolic()
-        snames = [s.name for s in sym.state]
-        n_sigma = len(sym.sigma)
-        exprs: list[Any] = []
-        for inp in cls.input_names:
-            c = coords.get(inp)
-            exprs.append(sym.qdot[snames.index(c) - n_sigma] if c else sm.Integer(0))
+        from appell.models.protocol import coordinate_rate
+
+        # by the coordinate's name (eq. 19), never by an offset: a model may append states
+        # after eq. 54's (the tyre unicycle's slip speeds)
+        exprs = [coordinate_rate(cls, coords[inp]) if coords.get(inp) else sm.Integer(0) for inp in cls.input_names]
         return exprs, [], None
 
-    return law_sources(cls, f"motor_rates:{sorted(coords.items())!r}", build)[0]
+    return law_sources(cls, f"motor_rates-by-name:{sorted(coords.items())!r}", build)[0]
 
 
 #: The lane form of :data:`_WRAPPER` after the inner law's and the rates' lane forms: the same

@@ -197,6 +197,8 @@ def _pd_expressions(cls: type[Model], channels: tuple[tuple[str, str, str], ...]
     """Eq. 67 in the model's symbols, with the rates from its kinematics (eq. 19)."""
     import sympy as sm
 
+    from appell.models.protocol import coordinate_rate
+
     sym = cls.symbolic()
     names = [s.name for s in sym.state]
     inputs = list(cls.input_names)
@@ -210,8 +212,8 @@ def _pd_expressions(cls: type[Model], channels: tuple[tuple[str, str, str], ...]
         coordinates = [q.name for q in sym.q]
         if angle not in coordinates:
             raise InvalidInputError(f"PD channel angle {angle!r} of {cls.__name__} is not a coordinate.")
-        k = coordinates.index(angle)  # q' = W(q) sigma lists the rates in the order of q (eq. 19)
         p, d = sm.Symbol(f"_gain_p_{suffix}"), sm.Symbol(f"_gain_d_{suffix}")
         gains += [p, d]
-        exprs[inputs.index(inp)] = exprs[inputs.index(inp)] + p * sym.q[k] + d * sym.qdot[k]
+        rate = coordinate_rate(cls, angle)  # by name (eq. 19), as every layer finds a coordinate's rate
+        exprs[inputs.index(inp)] = exprs[inputs.index(inp)] + p * sym.symbol(angle) + d * rate
     return exprs, gains, None

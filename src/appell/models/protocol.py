@@ -15,6 +15,12 @@ declares, with the small value types of this module, everything the generic laye
 * derived output columns, the states a run summary monitors, viewer geometry and a
   default controller.
 
+:func:`coordinate_rate` is the one way a generic layer finds the rate of a named
+coordinate in the symbolic equations: by name, through the model's coordinates ``q`` and
+its kinematic equations ``q' = W(q) sigma`` (eq. 19), never by an offset into the state
+(a model may append states after eq. 54's, as the tyre unicycle appends its slip speeds).
+Numerically, the rate of coordinate ``c`` is ``model.rhs(x)[model.state_index(c)]``.
+
 Nothing here knows any model by name.
 """
 
@@ -23,13 +29,16 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from appell.errors import InvalidInputError, InvalidParameterError
+from appell.errors import InvalidInputError, InvalidParameterError, InvalidStateError
 
-__all__ = ["FallCondition", "Parameter"]
+if TYPE_CHECKING:  # pragma: no cover
+    from appell.models.base import Model
+
+__all__ = ["FallCondition", "Parameter", "coordinate_rate", "coordinates"]
 
 
 @dataclass(frozen=True)
@@ -147,3 +156,35 @@ class FallCondition:
         lim = self.limit if limit is None else limit
         names = " or ".join(f"|{s}|" for s in self.states)
         return f"{names} reached {math.degrees(lim):.4g} deg"
+
+
+def coordinates(model_cls: type[Model]) -> tuple[str, ...]:
+    """Names of the coordinates ``q`` of ``model_cls``, in the order of its kinematic equations (eq. 19)."""
+    return tuple(q.name for q in model_cls.symbolic().q)
+
+
+def coordinate_rate(model_cls: type[Model], name: str) -> Any:
+    """The rate ``q_name'`` of coordinate ``name`` from the kinematic equations (eq. 19).
+
+    A sympy expression in the model's plain state and parameter symbols, found by the
+    coordinate's name among the model's coordinates ``q`` (the rows of ``q' = W(q) sigma``
+    are in the order of ``q``), whatever the model's state layout.
+
+    Parameters
+    ----------
+    model_cls : type of Model
+    name : str
+        A coordinate of the model (e.g. the unicycle's flywheel angle ``"alpha"``).
+
+    Raises
+    ------
+    InvalidStateError
+        ``name`` is not one of the model's coordinates (a pseudo-velocity, an appended
+        state such as a slip speed, or an unknown name).
+    """
+    names = coordinates(model_cls)
+    if name not in names:
+        raise InvalidStateError(
+            f"{name!r} is not a coordinate of {model_cls.__name__}; its coordinates are {', '.join(names)}."
+        )
+    return model_cls.symbolic().qdot[names.index(name)]
