@@ -415,7 +415,7 @@ def simulate(
             "peak |input|: "
             + ", ".join(f"{k} = {v:.4g} {cls.unit(k)}".rstrip() for k, v in summary["peak_inputs"].items())
         )
-    _print_actuators_and_path(sol)
+    _print_actuators_and_path(sol, cls)
     _print_tyre(summary)
     console.print(f"written to {out}/")
 
@@ -439,14 +439,30 @@ def _print_tyre(summary: dict[str, Any]) -> None:
     )
 
 
-def _print_actuators_and_path(sol: Any) -> None:
-    """Saturation fractions, peak flywheel speeds and, for a path run, its metrics (issue #13)."""
+def _print_actuators_and_path(sol: Any, model_cls: Any) -> None:
+    """Saturation fractions, peak flywheel speeds and, for a path run, its metrics (issue #13).
+
+    The time at the torque limit is shown for the motors that have one ("no torque limit"
+    when none has); the flywheel speeds are labelled with the rates they are, ``alpha_dot``
+    (the rate of the coordinate ``model_cls.motor_coordinates`` names), not the motors' torques.
+    """
+    from appell.control.limits import motor_coordinates
+
     act = sol.meta.get("actuators")
     if act:
-        sat = ", ".join(f"{k} {100 * v:.2f} %" for k, v in act["saturation_fraction"].items())
-        console.print(f"time at the torque limit: {sat}")
+        limits = act.get("torque_limit", {})
+        limited = [k for k in act["saturation_fraction"] if math.isfinite(limits.get(k, math.inf))]
+        if limited:
+            sat = ", ".join(
+                f"{k} {100 * act['saturation_fraction'][k]:.2f} % (limit {limits[k]:g} N m)" for k in limited
+            )
+            console.print(f"time at the torque limit: {sat}")
+        else:
+            console.print("no torque limit")
         if act["peak_flywheel_rate"]:
-            rates = ", ".join(f"{k} {v:.4g} rad/s" for k, v in act["peak_flywheel_rate"].items())
+            coords = motor_coordinates(model_cls)
+            peaks = act["peak_flywheel_rate"].items()
+            rates = ", ".join(f"{coords[k] + '_dot' if k in coords else k} {v:.4g} rad/s" for k, v in peaks)
             console.print(f"peak flywheel speeds: {rates}")
     pm = sol.meta.get("path_metrics")
     if pm:
