@@ -7,6 +7,8 @@ read the rates of the named coordinates (``alpha``, ``beta``), not the states at
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 import pytest
 
@@ -110,3 +112,15 @@ def test_sweep_peak_flywheel_columns_on_the_tyre_model_are_those_of_the_samples(
         keep = (steps % int(round(SETTLE_DT / float(sol.meta["dt"]))) == 0) | (np.arange(len(sol.t)) == len(sol.t) - 1)
         for column, rate in (("peak_alpha_dot", "alpha_dot"), ("peak_beta_dot", "beta_dot")):
             assert row[column] == pytest.approx(float(np.max(np.abs(np.asarray(sol[rate])[keep]))), rel=1e-9)
+
+
+def test_a_declared_flywheel_that_is_not_a_coordinate_is_refused():
+    from appell.control.limits import motor_coordinates
+    from appell.errors import ModelDefinitionError
+
+    class OffsetUnicycle(Unicycle):
+        motor_coordinates: ClassVar[dict[str, str]] = {"M_b": "sigma5", "M_s": "beta"}
+
+    with pytest.raises(ModelDefinitionError, match=r"motor_coordinates\['M_b'\] = 'sigma5' is not a coordinate"):
+        motor_coordinates(OffsetUnicycle)
+    assert motor_coordinates(Unicycle) == {"M_b": "alpha", "M_s": "beta"}

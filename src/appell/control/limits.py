@@ -65,7 +65,7 @@ class PyJit:
         return lambda f: f
 
 
-def motor_coordinates(model: Model) -> Mapping[str, str]:
+def motor_coordinates(model: Model | type[Model]) -> Mapping[str, str]:
     """The model's ``motor_coordinates`` (input name -> coordinate of its flywheel), or ``{}``.
 
     Raises
@@ -78,7 +78,8 @@ def motor_coordinates(model: Model) -> Mapping[str, str]:
     for inp, c in coords.items():
         if c not in model.state_names or c in model.sigma_names:
             raise ModelDefinitionError(
-                f"{type(model).__name__}.motor_coordinates[{inp!r}] = {c!r} is not a coordinate of the model; "
+                f"{getattr(model, '__name__', type(model).__name__)}.motor_coordinates[{inp!r}] = {c!r} is not a "
+                "coordinate of the model; "
                 f"name one of {', '.join(n for n in model.state_names if n not in model.sigma_names)}."
             )
     return coords

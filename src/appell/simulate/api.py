@@ -20,7 +20,13 @@ import numpy as np
 
 from appell.control.base import Controller, as_controller
 from appell.errors import InvalidInputError, InvalidParameterError, InvalidStateError
-from appell.simulate.events import FallEvent, diverged, diverged_message, status_message
+from appell.simulate.events import (
+    Divergence,
+    FallEvent,
+    divergence_candidates,
+    find_divergence,
+    status_message,
+)
 from appell.simulate.runner import compiled_reason, lane_reason_of, run_compiled, run_reference
 from appell.simulate.saving import SaveAt, fixed_steps
 from appell.simulate.settle import SettleBand, saturated_fractions, settle_time
@@ -266,16 +272,28 @@ def simulate(
         t, x, inputs = out.T[0, :k], out.X[0, :k], out.U[0, :k]
         status = STATUS_NAMES[code]
         message = status_message(code, reason, float(out.fstat[0, 0]), run.t_final, run.event)
-        if status == "fell" and diverged(out.x_final[:1], run.event.indices)[0]:
-            status, message = "non-finite", diverged_message(out.x_final[0], float(out.fstat[0, 0]))
+        blown = _divergence(
+            run, out.x_final[0], out.xdot_final[0], code, reason, int(out.istat[0, 1]), float(out.fstat[0, 0])
+        )
         wall = out.wall
         extra = {"n_steps": int(out.istat[0, 1]), "n_rejected": int(out.istat[0, 2]), "n_fev": int(out.istat[0, 3])}
     else:
         t, x, inputs, status, message, wall = run_reference(
             model, run.solver, run.controller, run.event, save, run.t_final, run.dt, x0
         )
-        if status == "fell" and len(x) and diverged(x[-1:], run.event.indices)[0]:
-            status, message = "non-finite", diverged_message(x[-1], float(t[-1]))
+        blown = None
+        # an adaptive reference (scipy) that failed keeps its own account of why
+        if len(x) and not (run.solver.adaptive and status == "non-finite"):
+            with np.errstate(all="ignore"):
+                try:
+                    xdot = model._rhs_unchecked(np.asarray(x[-1], float), np.asarray(inputs[-1], float))
+                except np.linalg.LinAlgError:
+                    xdot = np.full(model.n_states, np.nan)
+            steps = None if run.solver.adaptive else int(round(float(t[-1]) / run.dt))
+            blown = _divergence(run, x[-1], xdot, STATUS_NAMES.index(status), 0, steps, float(t[-1]))
+    if blown is not None:  # a state that blew up did not fall (nor finish): it diverged
+        status, message = "non-finite", blown.message()
+        extra["divergence"] = blown.as_dict()
     meta = run.meta() | {"params": dict(model.params), "wall_time": wall, **extra}
     if run.reason:
         meta["backend_reason"] = run.reason
@@ -283,6 +301,27 @@ def simulate(
     if len(t):
         sol.meta["derived"] = LazyColumns(lambda: model.derived_columns(x, inputs))
     return sol
+
+
+def _divergence(
+    run: Prepared, x: np.ndarray, xdot: np.ndarray, code: int, reason: int, steps: int | None, t_end: float
+) -> Divergence | None:
+    """The divergence of one run (:func:`~appell.simulate.events.find_divergence`), or ``None``.
+
+    An adaptive solver that gave up (``reason``) keeps its own account.
+    """
+    if code == STATUS_NAMES.index("non-finite") and reason:
+        return None
+    return find_divergence(
+        run.model,
+        x,
+        xdot,
+        code=code,
+        steps=steps,
+        t_end=t_end,
+        dt=None if run.solver.adaptive else run.dt,
+        fall_indices=run.event.indices,
+    )
 
 
 def batch_rows(
@@ -536,10 +575,16 @@ def simulate_batch(
         status_message(int(c), int(r), float(te), run.t_final, run.event)
         for c, r, te in zip(codes, reasons, out.fstat[:, 0])
     ]
-    blown = (codes == STATUS_NAMES.index("fell")) & diverged(out.x_final, run.event.indices)
-    for i in np.nonzero(blown)[0]:  # a state that blew up did not fall: it diverged
-        codes[i] = STATUS_NAMES.index("non-finite")
-        messages[i] = diverged_message(out.x_final[i], float(out.fstat[i, 0]))
+    divergence: dict[int, dict[str, Any]] = {}
+    dt_rule = None if run.solver.adaptive else run.dt
+    for i in divergence_candidates(model, out.x_final, out.xdot_final, codes, reasons, dt_rule, run.event.indices):
+        blown = _divergence(
+            run, out.x_final[i], out.xdot_final[i], int(codes[i]), 0, int(out.istat[i, 1]), float(out.fstat[i, 0])
+        )
+        if blown is not None:  # a state that blew up did not fall (nor finish): it diverged
+            codes[i] = STATUS_NAMES.index("non-finite")
+            messages[i] = blown.message()
+            divergence[int(i)] = blown.as_dict()
     from appell.simulate.jit.module import model_module
 
     has_power = bool(getattr(model_module(model), "HAS_POWER", False))
@@ -556,6 +601,7 @@ def simulate_batch(
         "gain_names": run.controller.gain_names,
         "reported_states": model.reported_states(),
         "messages": messages,
+        "divergence": divergence,
         "kernel": "lanes" if use_lanes else "per-run",
     }
     if not use_lanes:

@@ -435,8 +435,11 @@ class BatchResult:
             raise InvalidInputError(f"run index {i} is outside 0..{self.n_runs - 1}.")
         k = int(self.n_saved[i])
         code = int(self.status_code[i])
-        meta = {key: v for key, v in self.meta.items() if key not in ("params", "gains", "messages")}
+        meta = {key: v for key, v in self.meta.items() if key not in ("params", "gains", "messages", "divergence")}
         meta["run"] = i
+        blown = (self.meta.get("divergence") or {}).get(i)
+        if blown is not None:  # how run i blew up (appell.simulate.events.find_divergence)
+            meta["divergence"] = blown
         messages = self.meta.get("messages")
         message = messages[i] if messages is not None else STATUS_NAMES[code]
         return Solution(

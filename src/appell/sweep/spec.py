@@ -140,8 +140,10 @@ def flywheel_peak_columns(model_cls: type[Model]) -> dict[str, str]:
     One per motor the model declares a flywheel for (``motor_coordinates``; for the
     unicycle ``peak_alpha_dot`` and ``peak_beta_dot``, the rates of eq. 19).
     """
-    coords = getattr(model_cls, "motor_coordinates", {}) or {}
-    return {inp: f"peak_{c}_dot" for inp, c in coords.items() if c in model_cls.state_names}
+    from appell.control.limits import motor_coordinates
+
+    # by name: the rate of coordinate c, whatever the model appends to eq. 54's states
+    return {inp: f"peak_{c}_dot" for inp, c in motor_coordinates(model_cls).items()}
 
 
 def simulate_metrics(model_cls: type[Model]) -> tuple[str, ...]:
