@@ -72,8 +72,9 @@ class Solution:
         Inputs applied at the saved times (eq. 55).
     status : str
         ``"finished"``, ``"fell"`` (the model's fall condition was met) or
-        ``"non-finite"`` (the integration produced NaN/inf; data are kept up to the
-        last finite step).
+        ``"non-finite"`` (the integration produced NaN/inf, data are kept up to the
+        last finite step; or it diverged: ``meta["divergence"]`` gives the step and the
+        state, see :mod:`appell.simulate.events`).
     message : str
         Human-readable account of how the run ended.
     state_names, input_names : tuple of str
@@ -271,7 +272,8 @@ class BatchResult:
     status_code : ndarray of int8, shape (N,)
         Index into :data:`STATUS_NAMES`: 0 ``"finished"``, 1 ``"fell"`` (the model's fall
         condition, e.g. a lean angle reached ``fall_angle``), 2
-        ``"non-finite"`` (NaN/inf, or the adaptive solver gave up).
+        ``"non-finite"`` (NaN/inf, the adaptive solver gave up, or the integration diverged:
+        ``meta["divergence"][run]`` gives the step and the state).
     t_end : ndarray, shape (N,)
         Time at which each run ended (s): ``t_final``, the fall time or the last finite step.
     x_final, u_final, xdot_final : ndarray, shapes (N, n), (N, m), (N, n)
