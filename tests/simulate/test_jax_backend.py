@@ -112,18 +112,20 @@ def test_generic_model_rolling_disc():
 
 
 def test_dense_elimination_matches_ldlt(unicycle):
-    """The pivoting elimination (non-symmetric M) and the sparse LDL^T solve give one sigma'."""
+    """The translated pivoting elimination (non-symmetric M) and the sparse LDL^T solve give one sigma'."""
     import jax
 
-    from appell.simulate.jax_backend import _dense_rhs
+    from appell.simulate.jit.emit import emit_rhs_dense
 
     cls = type(unicycle)
     n, m = unicycle.n_states, unicycle.n_inputs
-    consts = {"N_STATES": n, "N_INPUTS": m, "N_SIGMA": len(cls.sigma_names), "N_PARAMS": len(cls.parameters)}
+    n_sigma = len(cls.sigma_names)
+    consts = {"N_STATES": n, "N_INPUTS": m, "N_SIGMA": n_sigma, "N_PARAMS": len(cls.parameters)}
+    dense_source = emit_rhs_dense(cls.numeric_code()["core_scalar"], n_sigma, n - n_sigma)
     rng = np.random.default_rng(11)
     with jax.enable_x64(True):
         ldlt = translate_kernel(cls.rhs_kernel_source(), ("rhs",), {"rhs": "out"}, consts)["rhs"]
-        dense = _dense_rhs(cls, consts)
+        dense = jax.jit(translate_kernel(dense_source, ("rhs",), {"rhs": "out"}, consts)["rhs"])
         for _ in range(5):
             x = unicycle.initial_state(speed=rng.uniform(0, 5), theta=rng.uniform(-1, 1), gamma=rng.uniform(-1, 1))
             x[:6] += rng.normal(size=6)
@@ -171,17 +173,12 @@ def test_x64_is_scoped(unicycle):
 
 def test_refusals(unicycle):
     """Bad input raises the domain errors, naming what is wrong."""
-    from appell.models.registry import create_model
-
     with pytest.raises(InvalidStateError, match="x0s has shape"):
         simulate_batch_jax(unicycle, np.zeros((2, 3)), t_final=0.1, dt=1e-3)
     with pytest.raises(InvalidInputError, match="compile"):
         simulate_batch_jax(unicycle, unicycle.initial_state(5.0), t_final=0.1, dt=1e-3, controller=lambda x: 0 * x[:3])
     with pytest.raises(InvalidInputError, match="whole number of steps"):
         simulate_batch_jax(unicycle, unicycle.initial_state(5.0), t_final=0.1005, dt=1e-3)
-    bike = create_model("whipple")
-    with pytest.raises(InvalidInputError, match="implicit model"):
-        simulate_batch_jax(bike, bike.initial_state(speed=5.0), t_final=0.01, dt=1e-3)
 
 
 def test_refuses_branching_kernels(unicycle):
@@ -205,3 +202,129 @@ def test_missing_jax_is_a_domain_error(monkeypatch):
     assert jax_backend.jax_devices() == []
     with pytest.raises(InvalidInputError, match=r"appell\[jax\]"):
         jax_backend._jax()
+
+
+# ---------------------------------------------------------------------------- every shipped model
+def _shipped_models() -> list[str]:
+    from importlib.metadata import entry_points
+
+    return sorted(ep.name for ep in entry_points(group="appell.models"))
+
+
+def _short_runs(model, n_runs: int = 3):
+    """``n_runs`` starts at 4 m/s with the model's fall angles tilted by a few degrees."""
+    tilts = np.radians([0.0, 2.0, -1.5, 3.0])[:n_runs]
+    return np.stack(
+        [
+            model.initial_state(speed=4.0, **{name: (k + 1) * a for k, name in enumerate(model.fall.states)})
+            for a in tilts
+        ]
+    )
+
+
+def _agreement_on_short_runs(name: str, t_final: float = 0.2) -> None:
+    from appell.models.registry import create_model
+
+    model = create_model(name)
+    X0 = _short_runs(model)
+    controller = model.default_controller()
+    ref = simulate_batch(model, X0, t_final, 1e-3, controller, method="rk4", save="final", lanes=False)
+    got = simulate_batch_jax(model, X0, t_final=t_final, dt=1e-3, controller=controller)
+    assert np.all(ref.status == "finished"), ref.status
+    _assert_same_runs(ref, got)
+    # the derivative's slots are the model's states: the rates at the end are the model's own rhs
+    u = np.zeros(model.n_inputs) if controller is None else None
+    for i in range(len(X0)):
+        want = model.rhs(got.x_final[i], got.u_final[i] if u is None else u)
+        np.testing.assert_allclose(got.xdot_final[i], want, rtol=1e-10, atol=1e-10)
+
+
+def test_tyre_model_agrees_with_numba():
+    """Issue #22 item 2: the tyre-contact unicycle on JAX is its numba kernel, to 1e-12.
+
+    Its state appends the slip speeds after eq. 54's coordinates, so its kernel writes the
+    derivative in its own order; the backend once rebuilt the pivoting solve in the
+    ``[sigma'; q']`` order, which put the slip-speed rates into the coordinate slots: the
+    runs differed after one step and all "fell" within 0.2 s.
+    """
+    _agreement_on_short_runs("tyre_unicycle")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [n for n in _shipped_models() if n != "tyre_unicycle"])
+def test_every_shipped_model_agrees_with_numba(name):
+    """Every model of the ``appell.models`` entry points (bicycle and rolling disc included)."""
+    _agreement_on_short_runs(name)
+
+
+def test_translate_kernel_branches_and_mutating_calls():
+    """Branches on run-time values and functions writing their arguments translate exactly.
+
+    The source runs as plain Python (the numba semantics) and as the jitted translation,
+    at inputs that take every branch.
+    """
+    import jax
+
+    from appell.control.limits import PyJit
+
+    src = (
+        "@njit(**_JIT)\n"
+        "def solve2(A, b):\n"
+        "    if abs(A[1, 0]) > abs(A[0, 0]):\n"
+        "        for j in range(2):\n"
+        "            tmp = A[0, j]\n"
+        "            A[0, j] = A[1, j]\n"
+        "            A[1, j] = tmp\n"
+        "        tmp = b[0]\n"
+        "        b[0] = b[1]\n"
+        "        b[1] = tmp\n"
+        "    fac = A[1, 0] / A[0, 0]\n"
+        "    if fac != 0.0:\n"
+        "        A[1, 1] -= fac * A[0, 1]\n"
+        "        b[1] -= fac * b[0]\n"
+        "    b[1] = b[1] / A[1, 1]\n"
+        "    b[0] = (b[0] - A[0, 1] * b[1]) / A[0, 0]\n"
+        "\n"
+        "@njit(**_JIT)\n"
+        "def k(x, out):\n"
+        "    A = np.empty((2, 2))\n"
+        "    A[0, 0] = x[0]\n"
+        "    A[0, 1] = 1.0\n"
+        "    A[1, 0] = x[1]\n"
+        "    A[1, 1] = 3.0\n"
+        "    b = np.zeros(2)\n"
+        "    b[0] = 1.0\n"
+        "    b[1] = x[2]\n"
+        "    solve2(A, b)\n"
+        "    out[0] = b[0]\n"
+        "    out[1] = b[1]\n"
+        "    if x[2] > 0.0 and not x[0] > 1.0:\n"
+        "        out[2] = 1.0\n"
+        "    elif x[2] > 0.0 or x[1] < -1.0:\n"
+        "        s = 2.0\n"
+        "        out[2] = s\n"
+        "    else:\n"
+        "        out[2] = -1.0 if x[1] > 0.0 else -2.0\n"
+        "    if N > 2:\n"
+        "        out[3] = A[1, 1]\n"
+    )
+    plain: dict = {"np": np, "njit": PyJit(), "_JIT": {}, "N": 3, "abs": abs}
+    exec(src, plain)
+    with jax.enable_x64(True):
+        f = jax.jit(translate_kernel(src, ("k",), {"k": "out"}, {"N": 3})["k"])
+        cases = [
+            (2.0, 0.5, 1.0),
+            (0.5, 2.0, 1.0),
+            (0.5, 0.0, 1.0),
+            (2.0, -3.0, -1.0),
+            (2.0, 0.5, -1.0),
+            (0.5, -0.5, -2.0),
+        ]
+        seen = set()
+        for case in cases:
+            x = np.array(case)
+            want = np.zeros(4)
+            plain["k"](x, want)
+            seen.add(want[2])
+            np.testing.assert_allclose(np.asarray(f(x, np.zeros(4))), want, rtol=1e-15, atol=0.0)
+    assert seen == {1.0, 2.0, -1.0, -2.0}  # every branch was taken

@@ -97,36 +97,230 @@ def jax_devices() -> list[dict[str, str]]:
 
 
 # ---------------------------------------------------------------------------- translation
+def _stored_name(target: ast.expr) -> str | None:
+    """The array an in-place store ``a[i] = v`` / ``a[i] op= v`` writes (``None``: not a store)."""
+    if isinstance(target, ast.Subscript):
+        if not isinstance(target.value, ast.Name):
+            raise InvalidInputError(f"cannot translate the store {ast.unparse(target)!r} to JAX (a named array only).")
+        return target.value.id
+    return None
+
+
+def _written_arguments(tree: ast.Module) -> dict[str, list[int]]:
+    """Per function of ``tree``: the positions of the arguments it writes in place.
+
+    A numba kernel returns its results in argument arrays (``rhs(x, u, p, out)`` writes
+    ``out``; a pivoting solve ``solve(A, B)`` writes both); calling such a function writes
+    the arrays passed there, so a caller that passes its own argument writes it too.
+    """
+    functions = [n for n in tree.body if isinstance(n, ast.FunctionDef)]
+    writes: dict[str, list[int]] = {f.name: [] for f in functions}
+    changed = True
+    while changed:  # to a fixed point: a caller may precede the function it calls
+        changed = False
+        for f in functions:
+            args = [a.arg for a in f.args.args]
+            names: set[str] = set()
+            for node in ast.walk(f):
+                if isinstance(node, ast.Assign):
+                    names.update(n for n in map(_stored_name, node.targets) if n)
+                elif isinstance(node, ast.AugAssign):
+                    name = _stored_name(node.target)
+                    if name:
+                        names.add(name)
+                elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in writes:
+                    for i in writes[node.func.id]:
+                        if i < len(node.args) and isinstance(node.args[i], ast.Name):
+                            names.add(node.args[i].id)
+            found = sorted(args.index(n) for n in names if n in args)
+            if found != writes[f.name]:
+                writes[f.name] = found
+                changed = True
+    return writes
+
+
 class _Stores(ast.NodeTransformer):
-    """``a[i] = v`` -> ``a = a.at[i].set(v)``; ``a[i] op= v`` -> ``a = a.at[i].set(a[i] op v)``."""
+    """Numba kernels as pure functions of JAX arrays (the statements that need rewriting).
+
+    * ``a[i] = v`` -> ``a = a.at[i].set(v)``; ``a[i] op= v`` -> ``a = a.at[i].set(a[i] op v)``;
+    * a function that writes argument arrays returns them, and a call statement
+      ``f(x, buf)`` of such a function rebinds them: ``buf = f(x, buf)``;
+    * ``if c:`` on a run-time value (a traced condition) runs both branches and keeps, for
+      every name either branch assigns, ``where(c, then-value, else-value)``: the values of
+      the branch the numba kernel takes (a condition known at trace time is a plain ``if``);
+      ``and``/``or``/``not`` in conditions and ``a if c else b`` select the same way.
+    """
+
+    def __init__(self, returns: dict[str, list[int]]) -> None:
+        self._returns = returns
+        self._uid = 0
 
     def visit_FunctionDef(self, node: ast.FunctionDef) -> Any:
         node.decorator_list = []
         body = node.body
         if body and isinstance(body[0], ast.Expr) and isinstance(getattr(body[0], "value", None), ast.Constant):
             body = body[1:]  # the docstring
-        node.body = [self.visit(s) for s in body] or [ast.Pass()]
+        node.body = [s for stmt in body for s in self._statements(stmt)] or [ast.Pass()]
+        written = self._returns.get(node.name, [])
+        if written:
+            if any(isinstance(n, ast.Return) for n in ast.walk(node)):
+                raise InvalidInputError(
+                    f"cannot translate the kernel {node.name} to JAX: it both returns a value and writes its arguments."
+                )
+            names = [ast.Name(node.args.args[i].arg, ast.Load()) for i in written]
+            node.body.append(ast.Return(names[0] if len(names) == 1 else ast.Tuple(names, ast.Load())))
         return node
+
+    def _statements(self, stmt: ast.stmt) -> list[ast.stmt]:
+        out = self.visit(stmt)
+        return out if isinstance(out, list) else [out]
 
     @staticmethod
     def _store(target: ast.Subscript, value: ast.expr) -> ast.Assign:
-        if not isinstance(target.value, ast.Name):
-            raise InvalidInputError(f"cannot translate the store {ast.unparse(target)!r} to JAX (a named array only).")
-        name = target.value.id
+        name = _stored_name(target)
+        assert name is not None
         at = ast.Subscript(ast.Attribute(ast.Name(name, ast.Load()), "at", ast.Load()), target.slice, ast.Load())
         call = ast.Call(ast.Attribute(at, "set", ast.Load()), [value], [])
         return ast.Assign([ast.Name(name, ast.Store())], call)
 
     def visit_Assign(self, node: ast.Assign) -> Any:
+        self.generic_visit(node)
         if len(node.targets) == 1 and isinstance(node.targets[0], ast.Subscript):
             return self._store(node.targets[0], node.value)
         return node
 
     def visit_AugAssign(self, node: ast.AugAssign) -> Any:
+        self.generic_visit(node)
         if isinstance(node.target, ast.Subscript):
             load = ast.Subscript(node.target.value, node.target.slice, ast.Load())
             return self._store(node.target, ast.BinOp(load, node.op, node.value))
         return node
+
+    def visit_Expr(self, node: ast.Expr) -> Any:
+        self.generic_visit(node)
+        call = node.value
+        if not (isinstance(call, ast.Call) and isinstance(call.func, ast.Name)):
+            return node
+        written = self._returns.get(call.func.id, [])
+        if not written:
+            return node
+        targets = []
+        for i in written:
+            arg = call.args[i] if i < len(call.args) else None
+            if not isinstance(arg, ast.Name):
+                raise InvalidInputError(
+                    f"cannot translate the call {ast.unparse(call)!r} to JAX: the array it writes must be a name."
+                )
+            targets.append(ast.Name(arg.id, ast.Store()))
+        target = targets[0] if len(targets) == 1 else ast.Tuple(targets, ast.Store())
+        return ast.Assign([target], call)
+
+    def visit_For(self, node: ast.For) -> Any:
+        node.iter = self.visit(node.iter)
+        node.body = [s for stmt in node.body for s in self._statements(stmt)]
+        node.orelse = [s for stmt in node.orelse for s in self._statements(stmt)]
+        return node
+
+    def visit_BoolOp(self, node: ast.BoolOp) -> Any:
+        self.generic_visit(node)
+        helper = "_jx_and" if isinstance(node.op, ast.And) else "_jx_or"
+        return ast.Call(ast.Name(helper, ast.Load()), list(node.values), [])
+
+    def visit_UnaryOp(self, node: ast.UnaryOp) -> Any:
+        self.generic_visit(node)
+        if isinstance(node.op, ast.Not):
+            return ast.Call(ast.Name("_jx_not", ast.Load()), [node.operand], [])
+        return node
+
+    def visit_IfExp(self, node: ast.IfExp) -> Any:
+        self.generic_visit(node)
+        lazy = [ast.Lambda(ast.arguments([], [], None, [], [], None, []), v) for v in (node.body, node.orelse)]
+        return ast.Call(ast.Name("_jx_ifexp", ast.Load()), [node.test, *lazy], [])
+
+    def visit_If(self, node: ast.If) -> Any:
+        test = self.visit(node.test)
+        body = [s for stmt in node.body for s in self._statements(stmt)] or [ast.Pass()]
+        orelse = [s for stmt in node.orelse for s in self._statements(stmt)]
+        self._uid += 1
+        cond = f"_jx_c{self._uid}"
+        loop_targets = [n.target for s in [*body, *orelse] for n in ast.walk(s) if isinstance(n, ast.For)]
+        loops = {t.id for target in loop_targets for t in ast.walk(target) if isinstance(t, ast.Name)}
+        assigned = sorted(
+            {
+                n.id
+                for s in [*body, *orelse]
+                for n in ast.walk(s)
+                if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store) and not n.id.startswith("_jx_")
+            }
+            - loops
+        )
+
+        def peek(name: str) -> ast.expr:  # the name's value, or the sentinel where it is not yet bound
+            locs = ast.Call(ast.Name("locals", ast.Load()), [], [])
+            return ast.Call(ast.Name("_jx_peek", ast.Load()), [locs, ast.Constant(name)], [])
+
+        def assign(name: str, value: ast.expr) -> ast.Assign:
+            return ast.Assign([ast.Name(name, ast.Store())], value)
+
+        traced = [assign(f"{cond}_before_{v}", peek(v)) for v in assigned]
+        traced += body
+        traced += [assign(f"{cond}_then_{v}", peek(v)) for v in assigned]
+        traced += [assign(v, ast.Name(f"{cond}_before_{v}", ast.Load())) for v in assigned]
+        traced += orelse
+        traced += [
+            assign(
+                v,
+                ast.Call(
+                    ast.Name("_jx_select", ast.Load()),
+                    [ast.Name(cond, ast.Load()), ast.Name(f"{cond}_then_{v}", ast.Load()), peek(v)],
+                    [],
+                ),
+            )
+            for v in assigned
+        ]
+        plain = ast.If(ast.Name(cond, ast.Load()), body, orelse)
+        concrete = ast.Call(ast.Name("_jx_concrete", ast.Load()), [ast.Name(cond, ast.Load())], [])
+        return [assign(cond, test), ast.If(concrete, [plain], traced or [ast.Pass()])]
+
+
+class _Unbound:
+    """A name not yet bound before a branch (it takes the value of the branch that binds it)."""
+
+
+_UNBOUND = _Unbound()
+
+
+def _branch_helpers(jnp: Any, tracer: type) -> dict[str, Any]:
+    """The functions the translated branches call (see :class:`_Stores`)."""
+
+    def concrete(c: Any) -> bool:
+        return not isinstance(c, tracer)
+
+    def select(c: Any, a: Any, b: Any) -> Any:
+        if a is _UNBOUND or a is b:
+            return b
+        if b is _UNBOUND:
+            return a
+        return jnp.where(c, a, b)
+
+    def logical(op: Callable[[Any, Any], Any], py: Callable[[Any, Any], Any]) -> Callable[..., Any]:
+        def f(*values: Any) -> Any:
+            acc = values[0]
+            for v in values[1:]:
+                acc = py(acc, v) if concrete(acc) and concrete(v) else op(acc, v)
+            return acc
+
+        return f
+
+    return {
+        "_jx_concrete": concrete,
+        "_jx_select": select,
+        "_jx_peek": lambda scope, name: scope.get(name, _UNBOUND),
+        "_jx_and": logical(jnp.logical_and, lambda a, b: a and b),
+        "_jx_or": logical(jnp.logical_or, lambda a, b: a or b),
+        "_jx_not": lambda v: (not v) if concrete(v) else jnp.logical_not(v),
+        "_jx_ifexp": lambda c, a, b: (a() if c else b()) if concrete(c) else jnp.where(c, a(), b()),
+    }
 
 
 class _NumpyShim:
@@ -136,15 +330,36 @@ class _NumpyShim:
         self._jnp = jnp
 
     def __getattr__(self, name: str) -> Any:
-        if name == "empty":
-            return lambda shape, dtype=None: self._jnp.zeros(shape, dtype=dtype or self._jnp.float64)
+        if name in ("empty", "zeros"):
+            return lambda shape, dtype=None: self._jnp.zeros(shape, dtype=self._dtype(dtype))
+        if name in ("array", "asarray"):
+            return lambda obj, dtype=None: self._jnp.asarray(obj, dtype=None if dtype is None else self._dtype(dtype))
         if name in ("int64", "intp", "int32"):
-            return lambda v: v  # loop counters stay Python integers (the loops unroll)
+            return _IntCast(self._jnp)
         if name == "float64":
             return lambda v: self._jnp.asarray(v, self._jnp.float64)
         if name == "nan":
             return math.nan
         return getattr(self._jnp, name)
+
+    def _dtype(self, dtype: Any) -> Any:
+        if dtype is None:
+            return self._jnp.float64
+        return dtype.dtype if isinstance(dtype, _IntCast) else dtype
+
+
+class _IntCast:
+    """``np.int64`` in a kernel: a no-op cast, and ``jnp.int64`` where it names a dtype.
+
+    Loop counters stay Python integers (the loops unroll); ``np.array([...], dtype=np.int64)``
+    (an index table of a kernel) becomes an integer array.
+    """
+
+    def __init__(self, jnp: Any) -> None:
+        self.dtype = jnp.int64
+
+    def __call__(self, v: Any) -> Any:
+        return v
 
 
 def _namespace(constants: dict[str, Any]) -> dict[str, Any]:
@@ -167,6 +382,7 @@ def _namespace(constants: dict[str, Any]) -> dict[str, Any]:
             "max": jnp.maximum,
         }
     )
+    ns.update(_branch_helpers(jnp, jax.core.Tracer))
     ns.update(constants)
     return ns
 
@@ -194,13 +410,16 @@ def translate_kernel(
     dict of str to callable
         Pure functions of JAX arrays, with the arithmetic of the source in the same order.
     """
-    tree = _Stores().visit(ast.parse(textwrap.dedent(source)))
+    tree = ast.parse(textwrap.dedent(source))
+    written = _written_arguments(tree)
     for node in tree.body:
         if isinstance(node, ast.FunctionDef) and node.name in returns:
+            args = [a.arg for a in node.args.args]
             target = returns[node.name]
-            if target not in [a.arg for a in node.args.args]:
+            if target not in args:
                 raise InvalidInputError(f"kernel {node.name} has no argument {target!r} to return.")
-            node.body.append(ast.Return(ast.Name(target, ast.Load())))
+            written[node.name] = [args.index(target)]
+    tree = _Stores(written).visit(tree)
     ast.fix_missing_locations(tree)
     ns = _namespace(constants)
     exec(compile(tree, "<appell-jax kernel>", "exec"), ns)
@@ -208,51 +427,6 @@ def translate_kernel(
     if missing:
         raise InvalidInputError(f"the kernel source defines no function {missing[0]!r}.")
     return {n: ns[n] for n in names}
-
-
-def _dense_rhs(model_cls: type[Model], constants: dict[str, Any]) -> Callable[..., Any]:
-    """Rhs of a model with a non-symmetric ``M``: the numba kernel's pivoting elimination."""
-    from appell.mechanics.codegen import namespace_source  # noqa: F401 - the layout is the codegen's
-    from appell.simulate.jit.parse import RE_DEF
-
-    jax = _jax()
-    jnp = jax.numpy
-    source = model_cls.numeric_code()["core_scalar"]
-    head = RE_DEF.match(source.split("\n", 1)[0])
-    fname = head.group(1) if head else "core_scalar"
-    core = translate_kernel(source, (fname,), {}, constants)[fname]
-    n = len(model_cls.sigma_names)
-
-    def rhs(x: Any, u: Any, p: Any, out: Any) -> Any:
-        M, F, qd = core(x, u, p)
-        A = [[M[i, j] for j in range(n)] for i in range(n)]
-        F = F.reshape(-1)  # a column is written 1-D by the code generator
-        b = [F[i] for i in range(n)]
-        for k in range(n):
-            # partial pivoting, first maximum (``v > best`` in the numba kernel)
-            col = jnp.stack([jnp.abs(A[i][k]) for i in range(k, n)])
-            piv = jnp.argmax(col) + k
-            for i in range(k + 1, n):
-                swap = piv == i
-                for j in range(k, n):
-                    A[k][j], A[i][j] = jnp.where(swap, A[i][j], A[k][j]), jnp.where(swap, A[k][j], A[i][j])
-                b[k], b[i] = jnp.where(swap, b[i], b[k]), jnp.where(swap, b[k], b[i])
-            inv = 1.0 / A[k][k]
-            for i in range(k + 1, n):
-                fac = A[i][k] * inv
-                keep = fac == 0.0  # the kernel skips a zero factor (same value unless inf/nan)
-                for j in range(k + 1, n):
-                    A[i][j] = jnp.where(keep, A[i][j], A[i][j] - fac * A[k][j])
-                b[i] = jnp.where(keep, b[i], b[i] - fac * b[k])
-        s = [None] * n
-        for i in range(n - 1, -1, -1):
-            acc = b[i]
-            for j in range(i + 1, n):
-                acc = acc - A[i][j] * s[j]
-            s[i] = acc / A[i][i]
-        return jnp.concatenate([jnp.stack(s), qd.reshape(-1)]).astype(out.dtype)
-
-    return rhs
 
 
 def _model_functions(model_cls: type[Model]) -> tuple[Callable[..., Any], Callable[..., Any] | None]:
@@ -265,16 +439,9 @@ def _model_functions(model_cls: type[Model]) -> tuple[Callable[..., Any], Callab
         "N_INPUTS": len(model_cls.input_names),
         "N_PARAMS": len(model_cls.parameters),
     }
-    variant = model_cls.rhs_kernel_variant()
-    if variant == "implicit":
-        raise InvalidInputError(
-            f"{model_cls.__name__} is an implicit model (numeric solves with data-dependent branches in its "
-            "kernel), which the JAX backend does not translate; use simulate_batch(method='rk4')."
-        )
-    if variant == "dense":
-        rhs = _dense_rhs(model_cls, constants)
-    else:
-        rhs = translate_kernel(model_cls.rhs_kernel_source(), ("rhs",), {"rhs": "out"}, constants)["rhs"]
+    # the kernel the numba path compiles, whatever its solve (LDL^T, pivoting, implicit) and
+    # its state layout (a model that orders its states itself permutes inside its kernel)
+    rhs = translate_kernel(model_cls.rhs_kernel_source(), ("rhs",), {"rhs": "out"}, constants)["rhs"]
     src, has_power = power_source(model_cls)
     _power_known[_model_key(model_cls)] = bool(has_power)
     power = None
