@@ -337,3 +337,15 @@ def test_stiff_limit_table_trajectory_column():
     (row,) = stiff_limit_table(factors=(1e4,), speeds=(5.0,), trajectory=True, t_final=2.0)
     assert row["trajectory_error"] < 1e-3 and row["eig_error_v5"] < 1e-3
     assert row["fast_mode"] < -1e6
+
+
+@pytest.mark.parametrize("name", ["tyre_unicycle_lag", "tyre_unicycle_mf_lag"])
+def test_lagged_models_construct_from_the_registry(name):
+    """Issue #22: the shipped lagged entry points build with no arguments, with the relaxation
+    length their parameter table declares (the default law had none, and was refused)."""
+    cls = model_class(name)
+    declared = next(p.default for p in cls.parameters if p.name == "relaxation_length")
+    model = create_model(name)
+    assert declared > 0
+    assert model.tyre.relaxation_length == model.params["relaxation_length"] == declared
+    assert model.n_states == 18

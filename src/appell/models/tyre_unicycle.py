@@ -169,6 +169,9 @@ class TyreUnicycle(Model):
 
     def __init__(self, tyre: TyreLaw | None = None, **params: float) -> None:
         law = self.tyre_class() if tyre is None else tyre
+        if tyre is None and self.lagged:
+            # the relaxation length the lagged model declares (a default law has none)
+            law = dataclasses.replace(law, relaxation_length=self._default("relaxation_length"))
         tyre_fields = set(law.field_names())
         overrides = {k: v for k, v in params.items() if k in tyre_fields}
         if overrides:

@@ -9,19 +9,21 @@ event of the model. Here the step loop is a :func:`jax.lax.scan`, the runs are m
 :func:`jax.devices` offers (CPU, GPU, TPU).
 
 Nothing is written by hand for a model: the numba kernels the compiled solvers use —
-``rhs(x, u, p, out)`` of :meth:`~appell.models.base.Model.rhs_kernel_source` (the generated
-common subexpressions and the unrolled sparse LDL^T solve of the symmetric ``M``),
+``rhs(x, u, p, out)`` of :meth:`~appell.models.base.Model.rhs_kernel_source` (whatever its
+solve: the unrolled sparse LDL^T of a symmetric ``M``, the partial-pivoting elimination of a
+general one, the numeric assembly of an implicit model; and in the model's own state order,
+which a model such as the tyre unicycle sets inside its kernel),
 ``control(t, x, p, g, u)`` of the controller's :meth:`~appell.control.base.Controller.kernel`
 and ``power_coeffs(x, p, out)`` of the input power — are translated statement by statement
 into JAX functions (:func:`translate_kernel`): an in-place store ``out[i] = v`` becomes
-``out = out.at[i].set(v)``, loops over constant ranges unroll, the math functions are
+``out = out.at[i].set(v)``, a function writing its argument arrays returns them (its call
+statements rebind them), loops over constant ranges unroll, a branch on a run-time value
+becomes a select of the values either branch assigns, the math functions are
 :mod:`jax.numpy`'s. The arithmetic is therefore the numba kernel's, operation for
 operation, up to where each compiler fuses a multiply and an add into one FMA instruction
 (both do, each where it chooses), and the final states agree with the numba path to
-rounding (1e-12 on runs that stay up).
-A model whose ``M`` is not symmetric (the ``"dense"`` variant) is solved by the same
-partial-pivoting Gaussian elimination as its numba kernel; an implicit model (numeric
-solves with data-dependent branches, e.g. the Whipple bicycle) is refused with the reason.
+rounding (1e-12 on runs that stay up). A kernel that needs a run-time value as a Python
+integer (an offset read from the gains) is refused with the reason.
 
 Precision: every array is float64. JAX defaults to float32; this module does not change the
 global setting (``jax.config.update("jax_enable_x64", True)``) but traces and runs under the
@@ -593,7 +595,7 @@ def simulate_batch_jax(
     Parameters
     ----------
     model : Model
-        An explicit model (symmetric or general ``M``); implicit models are refused.
+        A model with a compiled kernel (every shipped model: explicit or implicit).
     x0s : array_like, shape (N, n) or (n,)
         Initial states.
     t_final, dt : float
@@ -632,7 +634,7 @@ def simulate_batch_jax(
     ------
     InvalidInputError
         jax not installed, bad shapes or options, a controller without a compiled kernel,
-        or an implicit model.
+        or kernels that need run-time values as Python integers or loop bounds.
     InvalidStateError
         Initial states at or beyond the fall limit, or of the wrong shape.
     """
