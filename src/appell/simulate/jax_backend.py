@@ -132,8 +132,9 @@ def _written_arguments(tree: ast.Module) -> dict[str, list[int]]:
                         names.add(name)
                 elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in writes:
                     for i in writes[node.func.id]:
-                        if i < len(node.args) and isinstance(node.args[i], ast.Name):
-                            names.add(node.args[i].id)
+                        arg = node.args[i] if i < len(node.args) else None
+                        if isinstance(arg, ast.Name):
+                            names.add(arg.id)
             found = sorted(args.index(n) for n in names if n in args)
             if found != writes[f.name]:
                 writes[f.name] = found
@@ -169,7 +170,7 @@ class _Stores(ast.NodeTransformer):
                 raise InvalidInputError(
                     f"cannot translate the kernel {node.name} to JAX: it both returns a value and writes its arguments."
                 )
-            names = [ast.Name(node.args.args[i].arg, ast.Load()) for i in written]
+            names: list[ast.expr] = [ast.Name(node.args.args[i].arg, ast.Load()) for i in written]
             node.body.append(ast.Return(names[0] if len(names) == 1 else ast.Tuple(names, ast.Load())))
         return node
 
@@ -206,7 +207,7 @@ class _Stores(ast.NodeTransformer):
         written = self._returns.get(call.func.id, [])
         if not written:
             return node
-        targets = []
+        targets: list[ast.expr] = []
         for i in written:
             arg = call.args[i] if i < len(call.args) else None
             if not isinstance(arg, ast.Name):
@@ -264,7 +265,7 @@ class _Stores(ast.NodeTransformer):
         def assign(name: str, value: ast.expr) -> ast.Assign:
             return ast.Assign([ast.Name(name, ast.Store())], value)
 
-        traced = [assign(f"{cond}_before_{v}", peek(v)) for v in assigned]
+        traced: list[ast.stmt] = [assign(f"{cond}_before_{v}", peek(v)) for v in assigned]
         traced += body
         traced += [assign(f"{cond}_then_{v}", peek(v)) for v in assigned]
         traced += [assign(v, ast.Name(f"{cond}_before_{v}", ast.Load())) for v in assigned]
@@ -282,7 +283,7 @@ class _Stores(ast.NodeTransformer):
         ]
         plain = ast.If(ast.Name(cond, ast.Load()), body, orelse)
         concrete = ast.Call(ast.Name("_jx_concrete", ast.Load()), [ast.Name(cond, ast.Load())], [])
-        return [assign(cond, test), ast.If(concrete, [plain], traced or [ast.Pass()])]
+        return [assign(cond, test), ast.If(concrete, [plain], traced)]
 
 
 class _Unbound:
