@@ -251,6 +251,31 @@ def test_tyre_model_agrees_with_numba():
 
 
 @pytest.mark.slow
+def test_divergence_is_reported_as_the_numba_kernels_report_it():
+    """Issue #22 item 7 on the JAX backend: a blown-up tyre run is not a fall, with its step and state.
+
+    dt = 8 ms is too coarse for the tyre's slip (gamma jumps 165 deg in step 20); the JAX
+    backend once called this run 'fell'.
+    """
+    from appell.control.pd import PD
+    from appell.models.tyre_unicycle import TyreUnicycle
+
+    model = TyreUnicycle()
+    x0 = model.operating_point(speed=5.0)
+    x0[model.state_index("theta")] = 0.05
+    X0 = np.stack([x0, model.operating_point(speed=5.0)])
+    ref = simulate_batch(model, X0, 1.0, 8e-3, controller=PD())
+    got = simulate_batch_jax(model, X0, t_final=1.0, dt=8e-3, controller=PD())
+    assert list(got.status) == list(ref.status) == ["non-finite", "finished"]
+    d, r = got.meta["divergence"][0], ref.meta["divergence"][0]
+    # the same rule, step and state; the blown-up value agrees to rounding amplified by the blow-up
+    assert {k: v for k, v in d.items() if k != "value"} == {k: v for k, v in r.items() if k != "value"}
+    assert d["value"] == pytest.approx(r["value"], rel=1e-8)
+    assert got.meta["divergence"][0]["state"] == "gamma" and got.meta["divergence"][0]["step"] == 20
+    assert got.meta["messages"][0] == ref.meta["messages"][0]
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("name", [n for n in _shipped_models() if n != "tyre_unicycle"])
 def test_every_shipped_model_agrees_with_numba(name):
     """Every model of the ``appell.models`` entry points (bicycle and rolling disc included)."""

@@ -55,8 +55,6 @@ __all__ = [
     "REASONS",
     "Divergence",
     "FallEvent",
-    "diverged",
-    "diverged_message",
     "divergence_candidates",
     "find_divergence",
     "status_message",
@@ -207,31 +205,6 @@ def status_message(code: int, reason: int, t_end: float, t_final: float, event: 
 
 #: A state component beyond this magnitude means the integration diverged (not a fall).
 DIVERGED = 1e12
-
-
-def diverged(x: np.ndarray, fall_indices: Any = ()) -> np.ndarray:
-    """Whether each final state (rows of ``x``) has blown up rather than fallen.
-
-    A state component beyond :data:`DIVERGED` or non-finite, or a fall angle beyond pi:
-    a fall is caught at the first step past the fall limit (below pi/2), so an angle past
-    pi in that step means the step did not resolve the motion — the integration diverged.
-    """
-    x = np.atleast_2d(np.asarray(x, dtype=float))
-    with np.errstate(invalid="ignore"):
-        out = ~np.all(np.isfinite(x) & (np.abs(x) <= DIVERGED), axis=1)
-        idx = np.asarray(fall_indices, dtype=np.int64)
-        if idx.size:
-            out |= np.any(np.abs(x[:, idx]) > math.pi, axis=1)
-    return out
-
-
-def diverged_message(x: np.ndarray, t_end: float) -> str:
-    """The account of a run whose state blew up (reported as ``non-finite``, not ``fell``)."""
-    big = float(np.nanmax(np.abs(np.where(np.isfinite(x), x, np.inf)))) if np.size(x) else math.inf
-    return (
-        f"the state diverged (|x| reached {big:.3g}) at t = {t_end:.6g} s: the integration blew up, "
-        "this is not a fall; reduce dt or the gains"
-    )
 
 
 #: A fixed step that moves a non-cyclic angle state by more than this (rad) diverged.

@@ -641,7 +641,7 @@ def simulate_batch_jax(
     """
     jax = _jax()
     from appell.simulate.api import batch_rows, prepare
-    from appell.simulate.events import diverged, diverged_message, status_message
+    from appell.simulate.events import divergence_candidates, find_divergence, status_message
     from appell.simulate.saving import SaveAt, fixed_steps
     from appell.simulate.solution import STATUS_NAMES, BatchResult
 
@@ -683,11 +683,20 @@ def simulate_batch_jax(
     t_end = res["t_end"].astype(float)
     x_final = np.ascontiguousarray(res["x"], dtype=float)
     messages = [status_message(int(c), 0, float(te), run.t_final, run.event) for c, te in zip(codes, t_end)]
-    blown = (codes == STATUS_NAMES.index("fell")) & diverged(x_final, run.event.indices)
-    for i in np.nonzero(blown)[0]:  # a state that blew up did not fall: it diverged
-        codes[i] = STATUS_NAMES.index("non-finite")
-        messages[i] = diverged_message(x_final[i], float(t_end[i]))
     done = res["done"].astype(np.int64)
+    # the same divergence rule as the numba kernels (events.find_divergence), run by run
+    xdot_final = np.ascontiguousarray(res["xdot"], dtype=float)
+    reasons = np.zeros(N, dtype=np.int8)
+    divergence: dict[int, dict[str, Any]] = {}
+    for i in divergence_candidates(model, x_final, xdot_final, codes, reasons, run.dt, run.event.indices):
+        blown = find_divergence(
+            model, x_final[i], xdot_final[i], code=int(codes[i]), steps=int(done[i]), t_end=float(t_end[i]),
+            dt=run.dt, fall_indices=run.event.indices,
+        )  # fmt: skip
+        if blown is not None:  # a state that blew up did not fall (nor finish): it diverged
+            codes[i] = STATUS_NAMES.index("non-finite")
+            messages[i] = blown.message()
+            divergence[int(i)] = blown.as_dict()
     peak = res["peak"] if metrics else np.full((N, n + m), math.nan)
     has_energy = metrics and _has_power(type(model))
     energy = res["energy"] if has_energy else np.full((N, 2), math.nan)
@@ -705,13 +714,14 @@ def simulate_batch_jax(
         "gain_names": run.controller.gain_names,
         "reported_states": model.reported_states(),
         "messages": messages,
+        "divergence": divergence,
     }
     return BatchResult(
         status_code=codes,
         t_end=t_end,
         x_final=x_final,
         u_final=np.ascontiguousarray(res["u"], dtype=float),
-        xdot_final=np.ascontiguousarray(res["xdot"], dtype=float),
+        xdot_final=xdot_final,
         peak_abs_x=np.ascontiguousarray(peak[:, :n]),
         peak_abs_u=np.ascontiguousarray(peak[:, n:]),
         energy_abs=np.ascontiguousarray(energy[:, 0]),
