@@ -80,14 +80,35 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, field_validator, model_validator
+from pydantic import (
+    AllowInfNan,
+    BaseModel,
+    ConfigDict,
+    Field,
+    Strict,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from appell._validate import check_memory
 from appell.errors import ScenarioError
 from appell.models.base import Model
 from appell.models.registry import DEFAULT_MODEL
 
-__all__ = ["Scenario", "format_validation_error", "load_scenario", "shipped_scenarios", "tyre_summary"]
+__all__ = [
+    "FiniteFloat",
+    "NonNegativeFloat",
+    "PositiveFloat",
+    "SBool",
+    "SFloat",
+    "SInt",
+    "Scenario",
+    "format_validation_error",
+    "load_scenario",
+    "shipped_scenarios",
+    "tyre_summary",
+]
 
 
 #: Upper bound of ``[solver] save_every`` (an int64 in the compiled loops).
@@ -98,10 +119,21 @@ MAX_STEPS = 1e10
 MIN_RTOL = 100 * 2.220446049250313e-16
 
 
-#: Types without lax coercion: ``true`` is not 1.0, ``"yes"`` is not a bool, ``1.5`` is not an int.
+#: Types without lax coercion: ``true`` is not 1.0, ``"yes"`` is not a bool, ``1.5`` is not an int
+#: (an int is a float: ``5`` reads as ``5.0``).
 SFloat = Annotated[float, Strict()]
 SInt = Annotated[int, Strict()]
 SBool = Annotated[bool, Strict()]
+#: A strict float that is also finite (``inf``/``nan`` refused): weights, gains, limits, tolerances.
+FiniteFloat = Annotated[float, Strict(), AllowInfNan(False)]
+#: A finite float > 0 (a limit, a weight).
+PositiveFloat = Annotated[float, Strict(), AllowInfNan(False), Field(gt=0)]
+#: A finite float >= 0 (a preview time, a gain).
+NonNegativeFloat = Annotated[float, Strict(), AllowInfNan(False), Field(ge=0)]
+#: Largest tolerance ``rtol``/``atol`` (exclusive; see :data:`appell.simulate.solvers.base.MAX_TOLERANCE`).
+MAX_TOLERANCE = 1.0
+#: Methods that take the fixed step ``dt`` (no ``rtol``/``atol``).
+FIXED_STEP_METHODS = ("rk4", "rk4-python")
 
 
 class _Strict(BaseModel):
@@ -174,10 +206,10 @@ class ControllerSection(_Strict):
 
     type: Literal["pd", "default", "none", "path"] = "pd"
     gains: tuple[SFloat, ...] | None = Field(None, description="PD gains (p_1, d_1, p_2, d_2, ...); model default")
-    preview: float | None = Field(None, ge=0, description="path follower: curvature preview time (s)")
-    speed_gain: float | None = Field(None, ge=0, description="path follower: along-track gain (1/s)")
-    input_weight: float | None = Field(None, gt=0, description="path follower: LQR input weight")
-    hold_input: bool | None = Field(
+    preview: NonNegativeFloat | None = Field(None, description="path follower: curvature preview time (s)")
+    speed_gain: NonNegativeFloat | None = Field(None, description="path follower: along-track gain (1/s)")
+    input_weight: PositiveFloat | None = Field(None, description="path follower: LQR input weight")
+    hold_input: SBool | None = Field(
         None, description="path follower: hold the input over each RK4 step (1/dt sampling; default false)"
     )
 
@@ -196,8 +228,8 @@ class SolverSection(_Strict):
     method: Literal["rk4", "dop853", "radau", "rk4-python", "dop853-scipy", "radau-scipy"] = "rk4"
     dt: SFloat = Field(1e-3, gt=0, description="step / sample spacing (s)")
     t_final: SFloat = Field(20.0, gt=0, description="duration (s)")
-    rtol: SFloat | None = Field(None, gt=0)
-    atol: SFloat | None = Field(None, gt=0)
+    rtol: FiniteFloat | None = Field(None, gt=0)
+    atol: FiniteFloat | None = Field(None, gt=0)
     save_every: SInt = Field(1, ge=1, le=MAX_SAVE_EVERY)
 
     @model_validator(mode="after")
@@ -226,6 +258,25 @@ class SolverSection(_Strict):
                 f"rtol = {self.rtol:g} is below {MIN_RTOL:.3g} (100 x machine precision), which no step size can "
                 "meet; give rtol >= 1e-13"
             )
+        if self.rtol is not None and self.rtol >= MAX_TOLERANCE:
+            raise _SectionError(
+                "solver.rtol",
+                f"rtol = {self.rtol:g} is not below 1: a relative error of 100 % or more per step is no error "
+                "control; give e.g. rtol = 1e-8",
+            )
+        if self.atol is not None and self.atol >= MAX_TOLERANCE:
+            raise _SectionError(
+                "solver.atol",
+                f"atol = {self.atol:g} is not below 1: an absolute error of 1 rad (57 deg) or 1 m per step is "
+                "larger than the states themselves (the lean angles fall near 1.4 rad); give e.g. atol = 1e-10",
+            )
+        for name in ("rtol", "atol"):
+            if getattr(self, name) is not None and self.method in FIXED_STEP_METHODS:
+                raise _SectionError(
+                    f"solver.{name}",
+                    f"{name} does not apply to method = {self.method!r}, which takes the fixed step dt; remove "
+                    f'{name}, or choose an adaptive method ("dop853" or "radau")',
+                )
         return self
 
     @property
@@ -242,9 +293,30 @@ class Limits(_Strict):
     ``motor_coordinates``), or per motor.
     """
 
-    fall_angle_deg: SFloat | None = Field(None, gt=0, lt=90)
+    fall_angle_deg: FiniteFloat | None = Field(None, gt=0, lt=90)
     torque_Nm: float | dict[str, float] | None = None
     flywheel_rate: float | dict[str, float] | None = None
+
+    @field_validator("torque_Nm", "flywheel_rate", mode="before")
+    @classmethod
+    def _limit(cls, v: Any, info: Any) -> Any:
+        # a number or a table of numbers by motor, strictly: true is not 1 N m, and a limit is finite
+        unit = "N m" if info.field_name == "torque_Nm" else "rad/s"
+        items = v.items() if isinstance(v, dict) else [(None, v)] if v is not None else []
+        for motor, value in items:
+            key = f"{motor}: " if motor is not None else ""
+            # a scalar's value is shown by format_validation_error ("(got ...)"); a table entry's here
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(
+                    f"{key}must be a number: give a limit in {unit}, or a table {{M_w = 5.0, ...}} by motor"
+                    + (f" (got {value!r})" if motor is not None else "")
+                )
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(
+                    f"{key}must be a finite positive limit in {unit}; leave the key out for no limit"
+                    + (f" (got {value!r})" if motor is not None else "")
+                )
+        return v
 
     def actuator_limits(self) -> dict[str, Any]:
         """Keywords ``torque_limit``/``flywheel_rate_limit`` of the given actuator limits."""
@@ -604,6 +676,7 @@ def _check_sections(sc: Scenario) -> None:
                 f"{cls.name}'s PD law has {len(gain_names)} gains ({', '.join(gain_names)}); "
                 f"got {len(sc.controller.gains)}",
             )
+    _check_ignored(sc)
     if sc.controller.type == "path" and sc.path is None:
         raise _SectionError("controller.type", 'type = "path" needs a [path] section (a route or a path table)')
     if sc.path is not None and sc.controller.type != "path":
@@ -636,6 +709,45 @@ def _check_sections(sc: Scenario) -> None:
         model.initial_state(**sc.operating_point.values(), **sc.initial.all_radians(cls.state_names))
     except (InvalidInputError, InvalidParameterError) as exc:
         raise _SectionError("initial", str(exc).rstrip(".")) from None
+
+
+#: The ``[controller]`` keys of the path follower (``type = "path"``).
+_PATH_CONTROLLER_KEYS = ("preview", "speed_gain", "input_weight", "hold_input")
+
+
+def _check_ignored(sc: Scenario) -> None:
+    """Refuse keys the chosen combination of sections would silently ignore."""
+    kind = sc.controller.type
+    if sc.controller.gains is not None and kind != "pd":
+        raise _SectionError(
+            "controller.gains",
+            f'gains are the PD law\'s (type = "pd"); type = {kind!r} ignores them: remove gains, or set type = "pd"',
+        )
+    if kind != "path":
+        for key in _PATH_CONTROLLER_KEYS:
+            if getattr(sc.controller, key) is not None:
+                raise _SectionError(
+                    f"controller.{key}",
+                    f'{key} is an option of the path follower (type = "path"); type = {kind!r} ignores it: '
+                    'remove it, or set type = "path" with a [path] section',
+                )
+    if sc.limits.has_actuator_limits() and (
+        kind == "none" or (kind == "default" and _checking_model(sc).default_controller() is None)
+    ):
+        key = "torque_Nm" if sc.limits.torque_Nm is not None else "flywheel_rate"
+        what = "applies none" if kind == "none" else f"is none for {sc.model_class().name}"
+        raise _SectionError(
+            f"limits.{key}",
+            f"actuator limits bound the controller's torques, but type = {kind!r} {what}: remove {key}, or "
+            "choose a controller",
+        )
+    if kind == "path" and sc.operating_point.values():
+        key = next(iter(sc.operating_point.values()))
+        raise _SectionError(
+            f"operating_point.{key}",
+            "a path run starts in the steady motion at the path's start (its speed profile sets the speed), "
+            "so [operating_point] does not apply: remove it ([initial] may still set states)",
+        )
 
 
 #: Models the checks of :func:`_check_sections` use, by (name, parameters, tyre): a sweep

@@ -20,6 +20,7 @@ path), obtained from a state by :func:`appell.maneuver.trim.contact_point`.
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -55,24 +56,34 @@ def wrap_angle(a: Any) -> Any:
     return float(w) if np.ndim(w) == 0 else w
 
 
-def _positive(name: str, value: Any) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise PathError(f"{name} = {value!r} is not a number; give a positive length in metres.") from None
+def _is_number(value: Any) -> bool:
+    """Whether ``value`` is a real number, strictly: ``true`` and ``"5"`` are not."""
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
+def _positive(name: str, value: Any, unit: str = "m") -> float:
+    if not _is_number(value):
+        raise PathError(f"{name} = {value!r} is not a number; give a positive value in {unit}.")
+    v = float(value)
     if not (math.isfinite(v) and v > 0):
-        raise PathError(f"{name} = {value!r} must be a finite positive number (m); give a positive length.")
+        raise PathError(f"{name} = {value!r} must be a finite positive number ({unit}); give a positive value.")
     return v
 
 
 def _finite(name: str, value: Any, unit: str = "") -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise PathError(f"{name} = {value!r} is not a number; give a finite value{unit}.") from None
+    if not _is_number(value):
+        raise PathError(f"{name} = {value!r} is not a number; give a finite value{unit}.")
+    v = float(value)
     if not math.isfinite(v):
         raise PathError(f"{name} = {value!r} is not finite; give a finite value{unit}.")
     return v
+
+
+def _flag(name: str, value: Any) -> bool:
+    """``value`` if it is a boolean, else an error naming ``name`` (``"false"`` is not false)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise PathError(f"{name} = {value!r} is not a boolean; write true or false (without quotes).")
+    return bool(value)
 
 
 # ----------------------------------------------------------------------------- segments
@@ -134,8 +145,8 @@ class Arc(Segment):
     @classmethod
     def from_angle(cls, radius: float, angle: float) -> Arc:
         """Arc of ``radius`` (m) sweeping ``angle`` (rad, > 0) in the direction of the radius' sign."""
-        a = _positive("arc angle", angle)
-        return cls(radius, abs(float(radius)) * a)
+        a = _positive("arc angle", angle, "rad")
+        return cls(radius, abs(_finite("arc radius", radius, " in metres (positive to the left)")) * a)
 
     @property
     def angle(self) -> float:
@@ -267,6 +278,14 @@ class Waypoints(Segment):
     ) -> None:
         from scipy.interpolate import CubicSpline
 
+        closed = _flag("waypoints closed", closed)
+        rows = points if isinstance(points, (list, tuple)) else []
+        for i, row in enumerate(rows):
+            for c in row if isinstance(row, (list, tuple)) else [row]:
+                if not _is_number(c):
+                    raise PathError(f"waypoints[{i}] = {row!r} is not a pair of numbers; give [x, y] in metres.")
+        if isinstance(points, np.ndarray) and points.dtype.kind not in "iuf":
+            raise PathError(f"waypoints have dtype {points.dtype}; give [x, y] pairs of numbers in metres.")
         try:
             P = np.asarray(points, dtype=float)
         except (TypeError, ValueError):
@@ -624,9 +643,9 @@ class SpeedProfile:
         spacing: float = 0.01,
     ) -> None:
         self.length = _positive("speed profile length", length)
-        self.cruise = _positive("speed cruise", cruise)
-        self.accel = _positive("speed accel", accel)
-        self.decel = _positive("speed decel", decel)
+        self.cruise = _positive("speed cruise", cruise, "m/s")
+        self.accel = _positive("speed accel", accel, "m/s^2")
+        self.decel = _positive("speed decel", decel, "m/s^2")
         self.v_start = _finite("speed v_start", v_start, " (m/s)")
         self.v_end = _finite("speed v_end", v_end, " (m/s)")
         for name, v in (("v_start", self.v_start), ("v_end", self.v_end)):
@@ -635,6 +654,8 @@ class SpeedProfile:
         self.dwell = _finite("speed dwell", dwell, " (s)")
         if self.dwell < 0:
             raise PathError(f"speed dwell = {dwell} s is negative; give a dwell time >= 0 s.")
+        if isinstance(stops, (str, bytes, Mapping)) or not isinstance(stops, (Sequence, np.ndarray)):
+            raise PathError(f"speed stops = {stops!r} is not a list; give arc lengths in metres, e.g. stops = [5.0].")
         stops_arr = np.array([_finite(f"speed stops[{i}]", s, " (m)") for i, s in enumerate(stops)], dtype=float)
         for i, s in enumerate(stops_arr):
             if not 0.0 < s < self.length:
@@ -648,7 +669,7 @@ class SpeedProfile:
         if lateral_accel is not None:
             if path is None:
                 raise PathError("speed lateral_accel needs the path; pass path= to SpeedProfile.")
-            a_lat = _positive("speed lateral_accel", lateral_accel)
+            a_lat = _positive("speed lateral_accel", lateral_accel, "m/s^2")
             kappa = np.abs(path.curvature(grid))
             vmax = np.minimum(vmax, np.sqrt(a_lat / np.maximum(kappa, 1e-300)))
         vmax[0], vmax[-1] = min(vmax[0], self.v_start), min(vmax[-1], self.v_end)
@@ -771,7 +792,7 @@ def _segment_from_dict(table: Any, where: str) -> Segment:
         he = table.get("heading_end_deg")
         return Waypoints(
             _get(table, "points", where),
-            closed=bool(table.get("closed", False)),
+            closed=_flag(f"{where}.closed", table.get("closed", False)),
             heading_start=None if hs is None else math.radians(_finite(f"{where}.heading_start_deg", hs)),
             heading_end=None if he is None else math.radians(_finite(f"{where}.heading_end_deg", he)),
         )
@@ -807,8 +828,9 @@ def path_from_dict(table: Mapping[str, Any], where: str = "[path]") -> Path:
     if "waypoints" in table:
         if "start" in table or "heading" in table or "heading_deg" in table:
             raise PathError(f"{where}.start/heading do not apply to waypoints (the path starts at the first point).")
+        closed = _flag(f"{where}.closed", table.get("closed", False))
         try:
-            return Path.from_waypoints(table["waypoints"], closed=bool(table.get("closed", False)))
+            return Path.from_waypoints(table["waypoints"], closed=closed)
         except PathError as exc:
             raise PathError(f"{where}.waypoints: {exc}") from None
     if "closed" in table:

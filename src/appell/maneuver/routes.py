@@ -48,6 +48,7 @@ Routes
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -310,11 +311,13 @@ def route(name: str, cruise: float | None = None) -> Route:
         Another cruise speed (m/s): the profile's cruise speed, and its start and end speeds
         where they equal the cruise speed (a flying start), are replaced.
     """
-    if name not in ROUTES:
+    if not isinstance(name, str) or name not in ROUTES:
         raise PathError(f"unknown route {name!r}; the shipped routes are {', '.join(ROUTES)}.")
     entry = ROUTES[name]
     table = entry["table"]
     if cruise is not None:
+        if isinstance(cruise, bool) or not isinstance(cruise, numbers.Real):
+            raise PathError(f"route {name!r}: cruise = {cruise!r} is not a number; give a speed in m/s.")
         v = float(cruise)
         if not (math.isfinite(v) and v > 0):
             raise PathError(f"route {name!r}: cruise = {cruise!r} m/s must be a positive speed.")

@@ -30,7 +30,7 @@ import numpy as np
 from appell._validate import finite
 from appell.errors import InvalidInputError, InvalidParameterError
 from appell.models.base import Model, Parameter
-from appell.models.protocol import FallCondition
+from appell.models.protocol import MIN_RADIUS, RADIUS_REASON, FallCondition
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.geometry import Scene
@@ -89,7 +89,7 @@ _PARAMETERS = (
     Parameter("c", BENCHMARK["c"], "m", "trail", positive=False),
     Parameter("lam", BENCHMARK["lam"], "rad", "steer axis tilt (from vertical)", positive=False),
     Parameter("g", BENCHMARK["g"], "m/s^2", "gravitational acceleration"),
-    Parameter("rR", BENCHMARK["rR"], "m", "rear wheel radius"),
+    Parameter("rR", BENCHMARK["rR"], "m", "rear wheel radius", lower=MIN_RADIUS, reason=RADIUS_REASON),
     Parameter("mR", BENCHMARK["mR"], "kg", "rear wheel mass"),
     Parameter("IRxx", BENCHMARK["IRxx"], "kg m^2", "rear wheel moment of inertia about a diameter"),
     Parameter("IRyy", BENCHMARK["IRyy"], "kg m^2", "rear wheel moment of inertia about the axle"),
@@ -107,7 +107,7 @@ _PARAMETERS = (
     Parameter("IHyy", BENCHMARK["IHyy"], "kg m^2", "front frame inertia Iyy"),
     Parameter("IHzz", BENCHMARK["IHzz"], "kg m^2", "front frame inertia Izz"),
     Parameter("IHxz", BENCHMARK["IHxz"], "kg m^2", "front frame inertia Ixz (as printed)", positive=False),
-    Parameter("rF", BENCHMARK["rF"], "m", "front wheel radius"),
+    Parameter("rF", BENCHMARK["rF"], "m", "front wheel radius", lower=MIN_RADIUS, reason=RADIUS_REASON),
     Parameter("mF", BENCHMARK["mF"], "kg", "front wheel mass"),
     Parameter("IFxx", BENCHMARK["IFxx"], "kg m^2", "front wheel moment of inertia about a diameter"),
     Parameter("IFyy", BENCHMARK["IFyy"], "kg m^2", "front wheel moment of inertia about the axle"),
@@ -184,6 +184,21 @@ class WhippleBicycle(Model):
             raise InvalidParameterError(
                 f"parameter lam={values['lam']} rad must lie in (-pi/2, pi/2): the steer axis tilt from vertical."
             )
+        # the front contact swings about the steer axis's ground point, w + c ahead of the rear
+        # contact; over the admissible steer |delta| < pi/2 it stays ahead of the rear only if w + c > 0
+        if values["w"] + values["c"] <= 0:
+            raise InvalidParameterError(
+                f"parameter c={values['c']:g} m (trail) with w={values['w']:g} m puts the steer axis's ground point "
+                f"at w + c = {values['w'] + values['c']:g} m, not ahead of the rear contact: steered, the front "
+                "contact would swing behind the rear one; give a trail c > -w (the benchmark's is 0.08 m)."
+            )
+        # z points down (Meijaard 2007, Fig. 1): a mass centre at z >= 0 is at or below the ground
+        for name, body in (("zB", "rear body (rider) mass centre"), ("zH", "front frame mass centre")):
+            if values[name] >= 0:
+                raise InvalidParameterError(
+                    f"parameter {name}={values[name]:g} m puts the {body} at or below the ground (z points "
+                    f"down, the ground is z = 0); give {name} < 0 (the benchmark's is {BENCHMARK[name]:g} m)."
+                )
         for body, names in (
             ("rear body", ("IBxx", "IBzz", "IBxz")),
             ("front frame", ("IHxx", "IHzz", "IHxz")),

@@ -29,7 +29,14 @@ import numpy as np
 
 from appell.errors import InvalidInputError, InvalidParameterError
 
-__all__ = ["FallCondition", "Parameter"]
+__all__ = ["MIN_RADIUS", "FallCondition", "Parameter"]
+
+#: Smallest wheel or flywheel radius (m) a model accepts: below 1 mm the time scale
+#: ``sqrt(R / g)`` of the rolling motion (10 ms at 1 mm) falls below any usable step and the
+#: inertias ``m R^2`` underflow against the other terms; no vehicle this toolkit models has one.
+MIN_RADIUS = 1e-3
+#: Why a radius has :data:`MIN_RADIUS` as its lower bound (for error messages).
+RADIUS_REASON = "a radius below 1 mm makes the rolling time scale sqrt(R/g) shorter than any usable step"
 
 
 @dataclass(frozen=True)
@@ -52,7 +59,12 @@ class Parameter:
     positive : bool
         Whether the value must be strictly positive (masses, lengths).
     lower, upper : float, optional
-        Inclusive bounds (in addition to ``positive``).
+        Bounds (in addition to ``positive``); inclusive unless ``lower_open`` / ``upper_open``.
+    lower_open, upper_open : bool
+        Whether ``lower`` / ``upper`` itself is outside the range (an open end).
+    reason : str
+        Why the bounds are what they are (physics, not taste); quoted by the error a value
+        outside them raises.
     """
 
     name: str
@@ -62,6 +74,9 @@ class Parameter:
     positive: bool = True
     lower: float | None = None
     upper: float | None = None
+    lower_open: bool = False
+    upper_open: bool = False
+    reason: str = ""
 
     def check(self, value: Any, *, error: type[ValueError] = InvalidParameterError) -> float:
         """``value`` as a float inside this parameter's range, else ``error`` naming it.
@@ -89,23 +104,35 @@ class Parameter:
             raise error(f"{self.name}={v} is not finite; give a finite value ({self.description}).")
         if self.positive and v <= 0:
             raise error(f"{self.name}={v} must be positive ({self.description}); give a value > 0{unit}.")
-        if self.lower is not None and v < self.lower:
-            raise error(f"{self.name}={v:g} is below its lower bound {self.lower:g}{unit} ({self.description}).")
-        if self.upper is not None and v > self.upper:
-            raise error(f"{self.name}={v:g} is above its upper bound {self.upper:g}{unit} ({self.description}).")
+        why = f": {self.reason}" if self.reason else ""
+        if self.lower is not None and (v < self.lower or (self.lower_open and v == self.lower)):
+            bound = f"above {self.lower:g}" if self.lower_open else f"at least {self.lower:g}"
+            raise error(
+                f"{self.name}={v:g} is below its lower bound {self.lower:g}{unit} ({self.description}{why}); "
+                f"give a value {bound}{unit}."
+            )
+        if self.upper is not None and (v > self.upper or (self.upper_open and v == self.upper)):
+            bound = f"below {self.upper:g}" if self.upper_open else f"at most {self.upper:g}"
+            raise error(
+                f"{self.name}={v:g} is above its upper bound {self.upper:g}{unit} ({self.description}{why}); "
+                f"give a value {bound}{unit}."
+            )
         return v
 
     def bounds_text(self) -> str:
         """Human-readable admissible range, e.g. ``"> 0"``, ``"[-1e+04, 1e+04]"``."""
         lo = f"{self.lower:g}" if self.lower is not None else ("0" if self.positive else "")
         hi = f"{self.upper:g}" if self.upper is not None else ""
+        close = ")" if self.upper_open else "]"
         if self.positive and self.lower is None:
-            return "> 0" if not hi else f"(0, {hi}]"
+            return "> 0" if not hi else f"(0, {hi}{close}"
         if lo and hi:
-            return f"[{lo}, {hi}]"
+            return f"{'(' if self.lower_open else '['}{lo}, {hi}{close}"
         if lo:
-            return f">= {lo}"
-        return f"<= {hi}" if hi else "any finite value"
+            return f"> {lo}" if self.lower_open else f">= {lo}"
+        if hi:
+            return f"< {hi}" if self.upper_open else f"<= {hi}"
+        return "any finite value"
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ import numpy as np
 from appell._validate import finite
 from appell.models.base import Model, Parameter
 from appell.models.geometry import Scene
-from appell.models.protocol import FallCondition
+from appell.models.protocol import MIN_RADIUS, RADIUS_REASON, FallCondition
 
 __all__ = ["DEFAULTS", "STATE_NAMES", "RollingDisc"]
 
@@ -30,7 +30,7 @@ STATE_NAMES = ("sigma1", "sigma2", "sigma3", "theta", "psi", "x", "y", "phi")
 
 _PARAMETERS = (
     Parameter("m", DEFAULTS["m"], "kg", "mass of the disc"),
-    Parameter("R", DEFAULTS["R"], "m", "radius of the disc"),
+    Parameter("R", DEFAULTS["R"], "m", "radius of the disc", lower=MIN_RADIUS, reason=RADIUS_REASON),
     Parameter("g", DEFAULTS["g"], "m/s^2", "gravitational acceleration"),
 )
 

@@ -42,6 +42,7 @@ from appell.models.protocol import Parameter
 
 __all__ = [
     "DEFAULT_LOAD",
+    "MAX_MU",
     "LinearTyre",
     "MagicFormulaTyre",
     "TyreLaw",
@@ -87,6 +88,39 @@ _SIGMA_LAGGED = 0.075
 #: Low-speed regularisation of V_ref (m/s): well below the paper's 5 m/s runs.
 _LOW_SPEED = 0.1
 
+#: Largest friction coefficient accepted. Rubber on dry asphalt is ~0.8-1, racing slicks
+#: on a warm track ~1.5-1.8 (Pacejka 2012, ch. 1); 5 leaves room for any adhesive contact.
+MAX_MU = 5.0
+
+#: Physical ranges of law fields beyond ``positive``: (lower, upper, lower open, upper open, why).
+_BOUNDS: dict[str, tuple[float | None, float | None, bool, bool, str]] = {
+    "mu": (
+        None,
+        MAX_MU,
+        False,
+        False,
+        "rubber on dry asphalt is about 0.8-1 and racing slicks reach about 1.7; 0 < mu <= 5",
+    ),
+    "rolling_resistance": (
+        0.0,
+        1.0,
+        False,
+        True,
+        "f_r R is how far ahead of the contact point the normal force acts, inside the contact "
+        "patch, which is shorter than the radius, so 0 <= f_r < 1 (solid rubber 0.01-0.02); a few "
+        "units turn the normal force negative in a lean",
+    ),
+    "shape_factor": (
+        1.0,
+        2.0,
+        True,
+        True,
+        "C <= 1 gives a force without a peak and C >= 2 a force that reverses sign at large slip "
+        "(sin(C atan(x)) < 0 once C pi/2 > pi); Pacejka 2012, section 4.3.1: C ~ 1.3 lateral, ~ 1.65 "
+        "longitudinal",
+    ),
+}
+
 
 @dataclass(frozen=True)
 class TyreLaw:
@@ -95,9 +129,9 @@ class TyreLaw:
     Parameters
     ----------
     mu : float
-        Friction coefficient (peak force / normal load).
+        Friction coefficient (peak force / normal load), ``0 < mu <=`` :data:`MAX_MU`.
     rolling_resistance : float
-        Rolling-resistance coefficient ``f_r``: the wheel feels the moment
+        Rolling-resistance coefficient ``f_r``, ``0 <= f_r < 1``: the wheel feels the moment
         ``-f_r R N tanh(R sigma2 / low_speed)`` about ``y1`` (the normal force acting
         ``f_r R`` ahead of the contact point; Pacejka 2012, §4.3.2, ``M_y``).
     nominal_load : float
@@ -160,9 +194,24 @@ class TyreLaw:
             value = value if value > 0 else _SIGMA_LAGGED
         lower: float | None = None if positive else 0.0
         upper: float | None = None
+        lower_open = upper_open = False
+        reason = ""
         if name == "curvature_factor":
             lower, upper = -10.0, 0.999
-        return Parameter(name, float(value), unit, text, positive=positive, lower=lower, upper=upper)
+        elif name in _BOUNDS:
+            lower, upper, lower_open, upper_open, reason = _BOUNDS[name]
+        return Parameter(
+            name,
+            float(value),
+            unit,
+            text,
+            positive=positive,
+            lower=lower,
+            upper=upper,
+            lower_open=lower_open,
+            upper_open=upper_open,
+            reason=reason,
+        )
 
     def parameters(self, lagged: bool = False) -> tuple[Parameter, ...]:
         """The law's model parameters, with this law's values as defaults."""
@@ -305,7 +354,7 @@ class MagicFormulaTyre(TyreLaw):
     longitudinal_stiffness, cornering_stiffness, camber_stiffness : float
         As for :class:`LinearTyre`.
     shape_factor : float
-        ``C`` (> 1 for a peak).
+        ``C``, in the open interval (1, 2): a peak, and a force that keeps its sign.
     curvature_factor : float
         ``E`` (< 1).
     """

@@ -20,7 +20,7 @@ from appell._validate import finite
 from appell.errors import InvalidInputError, InvalidParameterError
 from appell.models.base import Model, Parameter
 from appell.models.geometry import Scene
-from appell.models.protocol import FallCondition
+from appell.models.protocol import MIN_RADIUS, RADIUS_REASON, FallCondition
 
 __all__ = [
     "INPUT_NAMES",
@@ -87,16 +87,16 @@ INPUT_NAMES = ("M_w", "M_b", "M_s")
 
 _PARAMETERS = (
     Parameter("m_w", TABLE_2["m_w"], "kg", "mass of rolling wheel"),
-    Parameter("R", TABLE_2["R"], "m", "radius of rolling wheel"),
+    Parameter("R", TABLE_2["R"], "m", "radius of rolling wheel", lower=MIN_RADIUS, reason=RADIUS_REASON),
     Parameter("m", TABLE_2["m"], "kg", "mass of body"),
     Parameter("h", TABLE_2["h"], "m", "distance between wheel centre and body mass centre"),
     Parameter("J_x", TABLE_2["J_x"], "kg m^2", "principal moment of inertia of the body about x3"),
     Parameter("J_y", TABLE_2["J_y"], "kg m^2", "principal moment of inertia of the body about y3"),
     Parameter("J_z", TABLE_2["J_z"], "kg m^2", "principal moment of inertia of the body about z3"),
     Parameter("m_b", TABLE_2["m_b"], "kg", "mass of balancing flywheel"),
-    Parameter("r_b", TABLE_2["r_b"], "m", "radius of balancing flywheel"),
+    Parameter("r_b", TABLE_2["r_b"], "m", "radius of balancing flywheel", lower=MIN_RADIUS, reason=RADIUS_REASON),
     Parameter("m_s", TABLE_2["m_s"], "kg", "mass of steering flywheel"),
-    Parameter("r_s", TABLE_2["r_s"], "m", "radius of steering flywheel"),
+    Parameter("r_s", TABLE_2["r_s"], "m", "radius of steering flywheel", lower=MIN_RADIUS, reason=RADIUS_REASON),
     Parameter("g", TABLE_2["g"], "m/s^2", "gravitational acceleration"),
 )
 

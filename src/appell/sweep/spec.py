@@ -59,15 +59,15 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from appell._validate import check_memory, format_bytes
 from appell.errors import AppellError, ScenarioError
 from appell.models.base import Model
 from appell.scenario import (
+    FiniteFloat,
     SBool,
     Scenario,
-    SFloat,
     SInt,
     format_validation_error,
     initial_states,
@@ -357,26 +357,17 @@ class _Strict(BaseModel):
 class Axis(_Strict):
     """One swept field: a grid (``values`` or ``start``/``stop``/``num``) or a distribution."""
 
-    values: tuple[SFloat, ...] | None = Field(None, min_length=1, description="explicit grid")
-    start: SFloat | None = Field(None, description="first grid value")
-    stop: SFloat | None = Field(None, description="last grid value (included)")
+    values: tuple[FiniteFloat, ...] | None = Field(None, min_length=1, description="explicit grid")
+    start: FiniteFloat | None = Field(None, description="first grid value")
+    stop: FiniteFloat | None = Field(None, description="last grid value (included)")
     num: SInt | None = Field(None, ge=1, le=10**12, description="number of grid values")
     distribution: Literal["uniform", "normal"] | None = Field(None, description="random axis")
-    low: SFloat | None = Field(None, description="uniform: lower bound")
-    high: SFloat | None = Field(None, description="uniform: upper bound")
-    mean: SFloat | None = Field(None, description="normal: mean")
-    std: SFloat | None = Field(None, gt=0, description="normal: standard deviation")
+    low: FiniteFloat | None = Field(None, description="uniform: lower bound")
+    high: FiniteFloat | None = Field(None, description="uniform: upper bound")
+    mean: FiniteFloat | None = Field(None, description="normal: mean")
+    std: FiniteFloat | None = Field(None, gt=0, description="normal: standard deviation")
     relative: SBool = Field(False, description="values multiply the base value")
     link: tuple[str, ...] = Field((), description="other fields set to the same value")
-
-    @field_validator("values", "start", "stop", "low", "high", "mean", "std")
-    @classmethod
-    def _finite(cls, v: Any) -> Any:
-        items = v if isinstance(v, tuple) else (v,)
-        for x in items:
-            if x is not None and not math.isfinite(x):
-                raise ValueError("must be finite numbers")
-        return v
 
     @model_validator(mode="after")
     def _one_kind(self) -> Axis:
@@ -448,7 +439,7 @@ class SweepSpec(_Strict):
     seed: SInt = Field(0, ge=0, lt=2**63, description="seed of the random draws")
     chunk_size: SInt = Field(100, ge=1, le=10**7, description="runs per task and per Parquet file")
     metrics: tuple[str, ...] | None = Field(None, description="metrics to record (default: all)")
-    settle_band_deg: SFloat = Field(0.5, gt=0, lt=90, description="settling band on the model's reported states")
+    settle_band_deg: FiniteFloat = Field(0.5, gt=0, lt=90, description="settling band on the model's reported states")
 
     @model_validator(mode="after")
     def _semantics(self) -> SweepSpec:

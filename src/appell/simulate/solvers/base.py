@@ -359,6 +359,13 @@ def get_solver(method: str | Solver, **options: Any) -> Solver:
         if known is not None and type(known) is cls:
             return known
     accepted = {f.name for f in dataclasses.fields(cls)}
+    ignored = [k for k, v in options.items() if v is not None and k not in accepted]
+    if ignored:  # an option the method would silently ignore is a mistake, not a default
+        adaptive = ", ".join(sorted({n.split("-")[0] for n, (c, _) in METHODS.items() if ignored[0] in _fields(c)}))
+        raise InvalidInputError(
+            f"{ignored[0]}={options[ignored[0]]!r} does not apply to method={key!r}, which takes the fixed step dt; "
+            f"leave {ignored[0]} out, or choose an adaptive method ({adaptive or 'none takes it'})."
+        )
     opts = {k: v for k, v in options.items() if v is not None and k in accepted}
     solver = cls(name=key, backend=backend, **opts)
     if not opts:
@@ -369,9 +376,16 @@ def get_solver(method: str | Solver, **options: Any) -> Solver:
 _default_solvers: dict[str, Solver] = {}
 
 
+def _fields(cls: type) -> set[str]:
+    return {f.name for f in dataclasses.fields(cls)} if dataclasses.is_dataclass(cls) else set()
+
+
 #: Smallest relative tolerance an adaptive solver accepts: 100 x machine precision (below it
 #: no step size can meet the tolerance and the run would only spend its step budget).
 MIN_RTOL = 100 * float(np.finfo(float).eps)
+#: Tolerances must be below this: ``rtol >= 1`` accepts any relative error, and ``atol >= 1``
+#: an absolute error as large as the states (angles in rad, which fall near 1.4 rad).
+MAX_TOLERANCE = 1.0
 
 
 def check_tolerance(name: str, value: Any) -> float:
@@ -383,4 +397,12 @@ def check_tolerance(name: str, value: Any) -> float:
             f"rtol={value:g} is below {MIN_RTOL:.3g} (100 x machine precision), which no step size can meet; "
             "give rtol >= 1e-13."
         )
+    if value >= MAX_TOLERANCE:
+        what = (
+            "a relative error of 100 % or more per step is no error control"
+            if name == "rtol"
+            else "an absolute error of 1 rad (57 deg) or 1 m per step is larger than the states themselves "
+            "(the lean angles fall at about 1.4 rad)"
+        )
+        raise InvalidInputError(f"{name}={value:g} is not below {MAX_TOLERANCE:g}: {what}; give e.g. {name}=1e-8.")
     return float(value)
