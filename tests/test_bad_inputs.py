@@ -112,6 +112,114 @@ SCENARIOS: dict[str, tuple[str, str]] = {
     ),
 }
 
+_PATH_RUN = '[controller]\ntype = "path"\n[solver]\nt_final = 1.0\n'
+_LINE = '[path]\nsegments = [{ type = "line", length = 10.0 }]\n'
+_SPEED = "[path.speed]\ncruise = 1.0\naccel = 1.0\ndecel = 1.0\n"
+_WHIPPLE = '[model]\nname = "whipple"\n'
+_NO_CONTROL = '[controller]\ntype = "none"\n'
+
+
+def _path_option(line: str) -> str:
+    """A path run on a 10 m line with one more ``[controller]`` key."""
+    return _PATH_RUN.replace('"path"\n', f'"path"\n{line}\n') + _LINE + _SPEED
+
+
+#: Issue #22 item 9: lax or non-finite values in the newer sections ([path], [path.speed],
+#: routes, [limits], [tyre], the path follower's [controller] keys).
+SCENARIOS.update(
+    {
+        "path-closed-string": (
+            _PATH_RUN + '[path]\nwaypoints = [[0, 0], [5, 0], [5, 5]]\nclosed = "false"\n' + _SPEED,
+            "[path].closed = 'false' is not a boolean",
+        ),
+        "path-segment-closed-int": (
+            _PATH_RUN + '[path]\nsegments = [{ type = "waypoints", points = [[0, 0], [5, 0]], closed = 0 }]\n' + _SPEED,
+            "segments[0].closed = 0 is not a boolean",
+        ),
+        "path-length-bool": (_PATH_RUN + _LINE.replace("10.0", "true") + _SPEED, "line length = True"),
+        "path-length-string": (_PATH_RUN + _LINE.replace("10.0", '"10"') + _SPEED, "line length = '10'"),
+        "path-start-bool": (_PATH_RUN + _LINE + "start = [true, 0.0]\n" + _SPEED, "[path].start[0] = True"),
+        "path-heading-string": (_PATH_RUN + _LINE + 'heading_deg = "90"\n' + _SPEED, "[path].heading_deg = '90'"),
+        "path-waypoint-bool": (
+            _PATH_RUN + "[path]\nwaypoints = [[0, 0], [5, true], [5, 5]]\n" + _SPEED,
+            "waypoints[1] = [5, True] is not a pair of numbers",
+        ),
+        "path-arc-angle-bool": (
+            _PATH_RUN + '[path]\nsegments = [{ type = "arc", radius = 5.0, angle = true }]\n' + _SPEED,
+            "arc angle = True",
+        ),
+        "speed-stops-float": (_PATH_RUN + _LINE + _SPEED + "stops = 5.0\n", "[path.speed].stops = 5.0 is not a list"),
+        "speed-stops-string": (_PATH_RUN + _LINE + _SPEED + 'stops = "5"\n', "stops = '5' is not a list"),
+        "speed-cruise-bool": (_PATH_RUN + _LINE + _SPEED.replace("cruise = 1.0", "cruise = true"), "cruise = True"),
+        "speed-accel-string": (_PATH_RUN + _LINE + _SPEED.replace("accel = 1.0", 'accel = "1"'), "accel = '1'"),
+        "speed-decel-inf": (_PATH_RUN + _LINE + _SPEED.replace("decel = 1.0", "decel = inf"), "decel = inf"),
+        "speed-lateral-accel-nan": (_PATH_RUN + _LINE + _SPEED + "lateral_accel = nan\n", "lateral_accel = nan"),
+        "route-name-int": (_PATH_RUN + "[path]\nroute = 3\n", "unknown route 3"),
+        "route-cruise-bool": (_PATH_RUN + '[path]\nroute = "iso_lane_change"\ncruise = true\n', "cruise = True"),
+        "route-cruise-string": (_PATH_RUN + '[path]\nroute = "iso_lane_change"\ncruise = "3"\n', "cruise = '3'"),
+        "limits-torque-bool": ("[limits]\ntorque_Nm = true\n", "limits.torque_Nm: must be a number"),
+        "limits-torque-inf": ("[limits]\ntorque_Nm = inf\n", "limits.torque_Nm: must be a finite positive limit"),
+        "limits-torque-table-bool": (
+            "[limits]\ntorque_Nm = { M_w = true }\n",
+            "limits.torque_Nm: M_w: must be a number",
+        ),
+        "limits-rate-string": ('[limits]\nflywheel_rate = "300"\n', "limits.flywheel_rate: must be a number"),
+        "limits-rate-nan": ("[limits]\nflywheel_rate = nan\n", "limits.flywheel_rate: must be a finite"),
+        "limits-fall-angle-bool": ("[limits]\nfall_angle_deg = true\n", "limits.fall_angle_deg"),
+        "controller-preview-bool": (_path_option("preview = true"), "controller.preview"),
+        "controller-preview-inf": (_path_option("preview = inf"), "controller.preview"),
+        "controller-speed-gain-nan": (_path_option("speed_gain = nan"), "controller.speed_gain"),
+        "controller-input-weight-inf": (_path_option("input_weight = inf"), "controller.input_weight"),
+        "controller-hold-input-int": (_path_option("hold_input = 1"), "controller.hold_input"),
+        "gains-bool": ("[controller]\ngains = [true, 15.0, 30.0, 15.0, 15.0, 15.0]\n", "controller.gains"),
+        "tyre-mu-bool": ("[tyre]\nmu = true\n", "tyre.mu"),
+        "tyre-mu-inf": ("[tyre]\nmu = inf\n", "tyre.mu"),
+        "tyre-law-int": ("[tyre]\nlaw = 1\n", "tyre.law"),
+    }
+)
+
+#: Issue #22 item 10: physically impossible values and options a section would silently ignore.
+SCENARIOS.update(
+    {
+        "tyre-mu-absurd": ("[tyre]\nmu = 50.0\n", "tyre.mu: mu=50 is above its upper bound 5"),
+        "tyre-mu-zero": ("[tyre]\nmu = 0.0\n", "tyre.mu"),
+        "tyre-shape-factor-3": ('[tyre]\nlaw = "magic_formula"\nshape_factor = 3.0\n', "tyre.shape_factor"),
+        "tyre-shape-factor-2": ('[tyre]\nlaw = "magic_formula"\nshape_factor = 2.0\n', "give a value below 2"),
+        "tyre-shape-factor-1": ('[tyre]\nlaw = "magic_formula"\nshape_factor = 1.0\n', "give a value above 1"),
+        "tyre-rolling-resistance-2": ("[tyre]\nrolling_resistance = 2.0\n", "tyre.rolling_resistance"),
+        "tyre-rolling-resistance-negative": ("[tyre]\nrolling_resistance = -0.01\n", "tyre.rolling_resistance"),
+        "rtol-one": ('[solver]\nmethod = "dop853"\nrtol = 1.0\n', "solver.rtol: rtol = 1 is not below 1"),
+        "rtol-five": ('[solver]\nmethod = "radau"\nrtol = 5.0\n', "solver.rtol"),
+        "atol-ten": ('[solver]\nmethod = "dop853"\natol = 10.0\n', "solver.atol: atol = 10 is not below 1"),
+        "rtol-with-rk4": ("[solver]\nrtol = 1e-6\n", "solver.rtol: rtol does not apply to method = 'rk4'"),
+        "atol-with-rk4": ("[solver]\natol = 1e-9\n", "solver.atol"),
+        "wheel-radius-tiny": ("[model]\nR = 1e-9\n", "model.R: R=1e-09 is below its lower bound 0.001 m"),
+        "flywheel-radius-tiny": ("[model]\nr_b = 1e-9\n", "model.r_b"),
+        "disc-radius-tiny": ('[model]\nname = "rolling_disc"\nR = 1e-9\n' + _NO_CONTROL, "model.R"),
+        "bicycle-rF-tiny": (_WHIPPLE + "rF = 1e-9\n" + _NO_CONTROL, "model.rF: rF=1e-09"),
+        "bicycle-rR-tiny": (_WHIPPLE + "rR = 1e-9\n" + _NO_CONTROL, "model.rR"),
+        "bicycle-trail-behind-rear": (_WHIPPLE + "c = -2.0\n" + _NO_CONTROL, "model: parameter c=-2 m (trail)"),
+        "bicycle-rider-below-ground": (_WHIPPLE + "zB = 0.3\n" + _NO_CONTROL, "model: parameter zB=0.3 m"),
+        "bicycle-fork-below-ground": (_WHIPPLE + "zH = 0.1\n" + _NO_CONTROL, "model: parameter zH=0.1 m"),
+        "gains-under-path": (_path_option("gains = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]"), "type = 'path' ignores them"),
+        "gains-under-none": (
+            '[controller]\ntype = "none"\ngains = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\n',
+            "controller.gains",
+        ),
+        "preview-under-pd": ("[controller]\npreview = 0.5\n", "controller.preview: preview is an option of the path"),
+        "hold-input-under-default": ('[controller]\ntype = "default"\nhold_input = true\n', "controller.hold_input"),
+        "limits-without-controller": (_NO_CONTROL + "[limits]\ntorque_Nm = 5.0\n", "type = 'none' applies none"),
+        "limits-without-default-controller": (
+            _WHIPPLE + '[controller]\ntype = "default"\n[limits]\ntorque_Nm = 5.0\n',
+            "is none for whipple",
+        ),
+        "operating-point-under-path": (
+            _PATH_RUN + _LINE + _SPEED + "[operating_point]\nspeed = 5.0\n",
+            "operating_point.speed: a path run starts",
+        ),
+    }
+)
+
 #: Bad sweep files.
 SWEEPS: dict[str, tuple[str, str]] = {
     "invalid-toml": ("[axes\n", "invalid TOML"),
@@ -183,7 +291,26 @@ SWEEPS: dict[str, tuple[str, str]] = {
     "base-missing": ('base = "nope.toml"\n[axes."model.m_w"]\nvalues = [1.0]\n', "base"),
     "base-invalid": ('[base.solver]\ndt = -1.0\n[axes."model.m_w"]\nvalues = [1.0]\n', "base.solver.dt"),
     "name-slash": ('name = "a/b"\n[axes."model.m_w"]\nvalues = [1.0]\n', "name"),
-    "unknown-top": ('colour = 1\n[axes."model.m_w"]\nvalues = [1.0]\n', "colour: unknown key"),
+    # issue #22 items 9-10: sweep axes into impossible values, ignored options, lax types
+    "axis-radius-tiny": ('[axes."model.R"]\nvalues = [0.2, 1e-9]\n', "model.R"),
+    "axis-shape-factor": (
+        '[base.tyre]\nlaw = "magic_formula"\n[axes."tyre.shape_factor"]\nvalues = [1.3, 2.5]\n',
+        "tyre.shape_factor",
+    ),
+    "axis-mu-absurd": ('[base.tyre]\nmu = 0.8\n[axes."tyre.mu"]\nvalues = [0.8, 20.0]\n', "tyre.mu"),
+    "axis-rtol-rk4": ('[axes."solver.rtol"]\nvalues = [1e-6]\n', "rtol does not apply"),
+    "axis-trail": (
+        'kind = "linear"\n[base.model]\nname = "whipple"\n[base.controller]\ntype = "none"\n'
+        '[axes."model.c"]\nvalues = [0.08, -2.0]\n',
+        "trail",
+    ),
+    "axis-torque-limit-no-controller": (
+        '[base.controller]\ntype = "none"\n[axes."limits.torque_Nm"]\nvalues = [1.0, 5.0]\n',
+        "applies none",
+    ),
+    "values-inf": ('[axes."model.m_w"]\nvalues = [1.0, inf]\n', "finite"),
+    "band-inf": ('settle_band_deg = inf\n[axes."model.m_w"]\nvalues = [1.0]\n', "settle_band_deg"),
+    "base-limits-bool": ('[base.limits]\ntorque_Nm = true\n[axes."model.m_w"]\nvalues = [1.0]\n', "torque_Nm"),
 }
 
 

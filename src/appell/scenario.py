@@ -406,7 +406,7 @@ class Scenario(_Strict):
                     f"path.{next(iter(table))}",
                     "a route takes only cruise (m/s) besides its name; give route or a path",
                 )
-            rt = route(str(name), cruise)
+            rt = route(name, cruise)  # route() checks the name is one (3 is not "3")
             return rt.path, rt.speed, rt
         speed = table.pop("speed", None)
         if speed is None:
@@ -643,6 +643,10 @@ def _check_sections(sc: Scenario) -> None:
                 names = ", ".join(p.name for p in cls.parameters)
                 raise _SectionError(f"model.{key}", f"unknown key (parameters of {cls.name}: {names})") from None
             raise _SectionError(f"model.{key}", str(exc).rstrip(".")) from None
+    try:  # the parameter set as a whole (e.g. a bicycle's trail against its wheel base)
+        _checking_model(sc)
+    except InvalidParameterError as exc:
+        raise _SectionError("model", str(exc).rstrip(".")) from None
     declared = {p.name: p for p in cls.operating_point_parameters}
     for key, value in sc.operating_point.values().items():
         if key not in declared:
