@@ -288,3 +288,30 @@ def test_lane_change_limits_stay_accepted():
     sc = load_scenario("lane-change")
     assert sc.limits.torque_Nm == 5.0 and sc.limits.flywheel_rate == 300.0
     assert math.isfinite(sc.limits.torque_Nm)
+
+
+def test_path_follower_options_are_finite_numbers():
+    from appell.control.pathfollow import PathFollower
+
+    rt = route("iso_lane_change")
+    for options, text in (
+        ({"preview": math.inf}, "preview=inf is not finite"),
+        ({"preview": True}, "preview=True is not a number"),
+        ({"input_weight": 0.0}, "input_weight=0 must be positive"),
+        ({"speed_gain": -1.0}, "speed_gain=-1 is negative"),
+        ({"weights": {"theta": math.nan}}, r"weights\['theta'\]=nan is not finite"),
+        ({"hold_input": 1}, "hold_input=1 is not a boolean"),
+    ):
+        with pytest.raises(InvalidInputError, match=text):
+            PathFollower(rt.path, rt.speed, **options)
+    assert PathFollower(rt.path, rt.speed, preview=0.0, weights={"theta": 2}).preview == 0.0
+
+
+def test_actuator_limits_are_not_booleans(unicycle):
+    from appell.control.limits import limits_arrays
+
+    for torque, rate in ((True, None), ({"M_w": True}, None), (None, True), ([5.0, True, 5.0], None)):
+        with pytest.raises(InvalidInputError, match="is not a number"):
+            limits_arrays(unicycle, torque, rate)
+    torque, _, _ = limits_arrays(unicycle, {"M_w": 5.0}, 300.0)
+    assert torque.tolist() == [5.0, math.inf, math.inf]

@@ -69,7 +69,13 @@ An empty file (nothing but whitespace and comments) is refused rather than run w
 defaults; so are a path that is not a regular file (a folder, a FIFO), non-UTF-8 text, lax
 types (``t_final = true``, ``csv = "yes"``), a ``t_final`` that is not a whole number of steps
 ``dt``, more than 1e10 steps, and a solution larger than the memory budget
-(``$APPELL_MEMORY_LIMIT``, 4 GB by default). See ``docs/failure-modes.md``.
+(``$APPELL_MEMORY_LIMIT``, 4 GB by default). The newer sections are as strict (issue #22):
+``closed = "false"``, ``torque_Nm = true``, ``preview = true``, ``stops = 5.0`` and ``inf``/``nan``
+in any gain, weight, preview, limit or tolerance are refused, as are physically impossible values
+(a radius below 1 mm, tyre ``mu`` outside (0, 5], ``rtol``/``atol >= 1``, ...) and options the
+chosen sections would silently ignore (``gains`` under a path controller, ``[limits]`` with no
+controller, ``[operating_point]`` in a path run, ``rtol`` with ``rk4``). See
+``docs/failure-modes.md``.
 """
 
 from __future__ import annotations

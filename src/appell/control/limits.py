@@ -97,6 +97,13 @@ def limits_arrays(
     """
     m = model.n_inputs
     names = tuple(model.input_names)
+    for what, given in (("torque", torque), ("flywheel_rate", flywheel_rate)):
+        if isinstance(given, Mapping) or isinstance(given, (list, tuple)):
+            values = list(given.values() if isinstance(given, Mapping) else given)
+        else:
+            values = [] if given is None else np.ravel(np.asarray(given, dtype=object)).tolist()
+        if any(isinstance(v, (bool, np.bool_, str)) for v in values):  # True is not a limit of 1
+            raise InvalidInputError(f"{what} limit {given!r} is not a number; give limits in SI units (or none).")
     tl = np.full(m, np.inf)
     if torque is not None:
         if isinstance(torque, Mapping):

@@ -414,6 +414,26 @@ def control(t, x, p, g, u):
 '''
 
 
+#: The path follower's numeric options that must be > 0 (the others must be >= 0).
+_POSITIVE_OPTIONS = ("input_weight", "window", "spacing", "lateral_speed")
+
+
+def _check_options(*, weights: Mapping[str, float] | None, hold_input: Any, **options: Any) -> None:
+    """Refuse a non-finite, non-numeric or negative option (``preview=inf``, ``input_weight=True``)."""
+    if not isinstance(hold_input, (bool, np.bool_)):
+        raise InvalidInputError(f"PathFollower hold_input={hold_input!r} is not a boolean; give True or False.")
+    items = [(f"weights[{k!r}]", v) for k, v in (weights or {}).items()] + list(options.items())
+    for name, value in items:
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise InvalidInputError(f"PathFollower {name}={value!r} is not a number; give a finite number.")
+        if not math.isfinite(value):
+            raise InvalidInputError(f"PathFollower {name}={value} is not finite; give a finite number.")
+        if name in _POSITIVE_OPTIONS and value <= 0:
+            raise InvalidInputError(f"PathFollower {name}={value:g} must be positive; give a value > 0.")
+        if value < 0:
+            raise InvalidInputError(f"PathFollower {name}={value:g} is negative; give a value >= 0.")
+
+
 class PathFollower(Controller):
     """Gain-scheduled LQR path following of the contact point (see the module docstring).
 
@@ -487,6 +507,18 @@ class PathFollower(Controller):
                 f"PathFollower projection={projection!r} is not one of {', '.join(map(repr, _PROJECTIONS))}; "
                 "use 'fast' (the default) or 'window' (the brute-force reference)."
             )
+        _check_options(
+            weights=weights,
+            input_weight=input_weight,
+            speed_gain=speed_gain,
+            window=window,
+            spacing=spacing,
+            lateral_speed=lateral_speed,
+            t_pad=t_pad,
+            preview=preview,
+            max_speed_correction=max_speed_correction,
+            hold_input=hold_input,
+        )
         self.projection = projection
         self.hold_input = bool(hold_input)
         self.path = path
