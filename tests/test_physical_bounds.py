@@ -315,3 +315,10 @@ def test_actuator_limits_are_not_booleans(unicycle):
             limits_arrays(unicycle, torque, rate)
     torque, _, _ = limits_arrays(unicycle, {"M_w": 5.0}, 300.0)
     assert torque.tolist() == [5.0, math.inf, math.inf]
+
+
+def test_waypoints_still_take_numpy_rows():
+    w = Waypoints([np.array([0.0, 0.0]), np.array([5.0, 0.0]), np.array([5.0, 5.0])])
+    assert w.length > 10.0
+    with pytest.raises(PathError, match=r"waypoints\[1\]"):
+        Waypoints([np.array([0.0, 0.0]), np.array([True, False])])

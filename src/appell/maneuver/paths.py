@@ -281,7 +281,8 @@ class Waypoints(Segment):
         closed = _flag("waypoints closed", closed)
         rows = points if isinstance(points, (list, tuple)) else []
         for i, row in enumerate(rows):
-            for c in row if isinstance(row, (list, tuple)) else [row]:
+            cells = row.tolist() if isinstance(row, np.ndarray) else row if isinstance(row, (list, tuple)) else [row]
+            for c in cells if isinstance(cells, list | tuple) else [cells]:
                 if not _is_number(c):
                     raise PathError(f"waypoints[{i}] = {row!r} is not a pair of numbers; give [x, y] in metres.")
         if isinstance(points, np.ndarray) and points.dtype.kind not in "iuf":
