@@ -416,6 +416,10 @@ COMMANDS: dict[str, tuple[list[str], str]] = {
     "analyze-disc-omega": (["analyze", "--model", "rolling_disc", "--omega-b", "3"], "no operating-point keyword"),
     "analyze-disc-param": (["analyze", "--model", "rolling_disc", "--param", "m_w=1"], "unknown parameter"),
     "analyze-extra-arg": (["analyze", "now"], "unexpected extra argument"),
+    "analyze-radius-tiny": (["analyze", "--param", "R=1e-9"], "R=1e-09 is below its lower bound 0.001 m"),
+    "analyze-bicycle-rF-tiny": (["analyze", "--model", "whipple", "--param", "rF=1e-9"], "--param rF=1e-09"),
+    "analyze-bicycle-trail": (["analyze", "--model", "whipple", "--param", "c=-3"], "c=-3 m (trail)"),
+    "analyze-bicycle-rider-below-ground": (["analyze", "--model", "whipple", "--param", "zB=0.5"], "zB=0.5 m"),
     # --- locus
     "locus-vmax-huge": (["locus", "--vmax", "1e300", "--out", "{tmp}/out"], "--vmax"),
     "locus-vmax-zero": (["locus", "--vmax", "0", "--out", "{tmp}/out"], "--vmax"),
