@@ -73,8 +73,9 @@ def test_compiled_solvers_follow_their_references_on_the_tyre_model(method, refe
 
     model = TyreUnicycle()
     x0 = model.initial_state(**SET2)
-    fast = simulate(model, x0, 0.2, 1e-3, PD(), method=method, rtol=1e-9, atol=1e-11, save_every=20)
-    slow = simulate(model, x0, 0.2, 1e-3, PD(), method=reference, rtol=1e-9, atol=1e-11, save_every=20)
+    tol = {} if method == "rk4" else {"rtol": 1e-9, "atol": 1e-11}  # rk4 refuses tolerances it would ignore
+    fast = simulate(model, x0, 0.2, 1e-3, PD(), method=method, save_every=20, **tol)
+    slow = simulate(model, x0, 0.2, 1e-3, PD(), method=reference, save_every=20, **tol)
     assert (fast.meta["backend"], slow.meta["backend"]) == ("compiled", reference.split("-")[1])
     np.testing.assert_allclose(fast.t, slow.t)
     bound = 1e-10 if method == "rk4" else 1e-8  # same steps / same algorithm up to rounding
