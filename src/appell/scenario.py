@@ -69,7 +69,13 @@ An empty file (nothing but whitespace and comments) is refused rather than run w
 defaults; so are a path that is not a regular file (a folder, a FIFO), non-UTF-8 text, lax
 types (``t_final = true``, ``csv = "yes"``), a ``t_final`` that is not a whole number of steps
 ``dt``, more than 1e10 steps, and a solution larger than the memory budget
-(``$APPELL_MEMORY_LIMIT``, 4 GB by default). See ``docs/failure-modes.md``.
+(``$APPELL_MEMORY_LIMIT``, 4 GB by default). The newer sections are as strict (issue #22):
+``closed = "false"``, ``torque_Nm = true``, ``preview = true``, ``stops = 5.0`` and ``inf``/``nan``
+in any gain, weight, preview, limit or tolerance are refused, as are physically impossible values
+(a radius below 1 mm, tyre ``mu`` outside (0, 5], ``rtol``/``atol >= 1``, ...) and options the
+chosen sections would silently ignore (``gains`` under a path controller, ``[limits]`` with no
+controller, ``[operating_point]`` in a path run, ``rtol`` with ``rk4``). See
+``docs/failure-modes.md``.
 """
 
 from __future__ import annotations
@@ -80,14 +86,35 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, field_validator, model_validator
+from pydantic import (
+    AllowInfNan,
+    BaseModel,
+    ConfigDict,
+    Field,
+    Strict,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from appell._validate import check_memory
 from appell.errors import ScenarioError
 from appell.models.base import Model
 from appell.models.registry import DEFAULT_MODEL
 
-__all__ = ["Scenario", "format_validation_error", "load_scenario", "shipped_scenarios", "tyre_summary"]
+__all__ = [
+    "FiniteFloat",
+    "NonNegativeFloat",
+    "PositiveFloat",
+    "SBool",
+    "SFloat",
+    "SInt",
+    "Scenario",
+    "format_validation_error",
+    "load_scenario",
+    "shipped_scenarios",
+    "tyre_summary",
+]
 
 
 #: Upper bound of ``[solver] save_every`` (an int64 in the compiled loops).
@@ -98,10 +125,21 @@ MAX_STEPS = 1e10
 MIN_RTOL = 100 * 2.220446049250313e-16
 
 
-#: Types without lax coercion: ``true`` is not 1.0, ``"yes"`` is not a bool, ``1.5`` is not an int.
+#: Types without lax coercion: ``true`` is not 1.0, ``"yes"`` is not a bool, ``1.5`` is not an int
+#: (an int is a float: ``5`` reads as ``5.0``).
 SFloat = Annotated[float, Strict()]
 SInt = Annotated[int, Strict()]
 SBool = Annotated[bool, Strict()]
+#: A strict float that is also finite (``inf``/``nan`` refused): weights, gains, limits, tolerances.
+FiniteFloat = Annotated[float, Strict(), AllowInfNan(False)]
+#: A finite float > 0 (a limit, a weight).
+PositiveFloat = Annotated[float, Strict(), AllowInfNan(False), Field(gt=0)]
+#: A finite float >= 0 (a preview time, a gain).
+NonNegativeFloat = Annotated[float, Strict(), AllowInfNan(False), Field(ge=0)]
+#: Largest tolerance ``rtol``/``atol`` (exclusive; see :data:`appell.simulate.solvers.base.MAX_TOLERANCE`).
+MAX_TOLERANCE = 1.0
+#: Methods that take the fixed step ``dt`` (no ``rtol``/``atol``).
+FIXED_STEP_METHODS = ("rk4", "rk4-python")
 
 
 class _Strict(BaseModel):
@@ -174,10 +212,10 @@ class ControllerSection(_Strict):
 
     type: Literal["pd", "default", "none", "path"] = "pd"
     gains: tuple[SFloat, ...] | None = Field(None, description="PD gains (p_1, d_1, p_2, d_2, ...); model default")
-    preview: float | None = Field(None, ge=0, description="path follower: curvature preview time (s)")
-    speed_gain: float | None = Field(None, ge=0, description="path follower: along-track gain (1/s)")
-    input_weight: float | None = Field(None, gt=0, description="path follower: LQR input weight")
-    hold_input: bool | None = Field(
+    preview: NonNegativeFloat | None = Field(None, description="path follower: curvature preview time (s)")
+    speed_gain: NonNegativeFloat | None = Field(None, description="path follower: along-track gain (1/s)")
+    input_weight: PositiveFloat | None = Field(None, description="path follower: LQR input weight")
+    hold_input: SBool | None = Field(
         None, description="path follower: hold the input over each RK4 step (1/dt sampling; default false)"
     )
 
@@ -196,8 +234,8 @@ class SolverSection(_Strict):
     method: Literal["rk4", "dop853", "radau", "rk4-python", "dop853-scipy", "radau-scipy"] = "rk4"
     dt: SFloat = Field(1e-3, gt=0, description="step / sample spacing (s)")
     t_final: SFloat = Field(20.0, gt=0, description="duration (s)")
-    rtol: SFloat | None = Field(None, gt=0)
-    atol: SFloat | None = Field(None, gt=0)
+    rtol: FiniteFloat | None = Field(None, gt=0)
+    atol: FiniteFloat | None = Field(None, gt=0)
     save_every: SInt = Field(1, ge=1, le=MAX_SAVE_EVERY)
 
     @model_validator(mode="after")
@@ -226,6 +264,25 @@ class SolverSection(_Strict):
                 f"rtol = {self.rtol:g} is below {MIN_RTOL:.3g} (100 x machine precision), which no step size can "
                 "meet; give rtol >= 1e-13"
             )
+        if self.rtol is not None and self.rtol >= MAX_TOLERANCE:
+            raise _SectionError(
+                "solver.rtol",
+                f"rtol = {self.rtol:g} is not below 1: a relative error of 100 % or more per step is no error "
+                "control; give e.g. rtol = 1e-8",
+            )
+        if self.atol is not None and self.atol >= MAX_TOLERANCE:
+            raise _SectionError(
+                "solver.atol",
+                f"atol = {self.atol:g} is not below 1: an absolute error of 1 rad (57 deg) or 1 m per step is "
+                "larger than the states themselves (the lean angles fall near 1.4 rad); give e.g. atol = 1e-10",
+            )
+        for name in ("rtol", "atol"):
+            if getattr(self, name) is not None and self.method in FIXED_STEP_METHODS:
+                raise _SectionError(
+                    f"solver.{name}",
+                    f"{name} does not apply to method = {self.method!r}, which takes the fixed step dt; remove "
+                    f'{name}, or choose an adaptive method ("dop853" or "radau")',
+                )
         return self
 
     @property
@@ -242,9 +299,30 @@ class Limits(_Strict):
     ``motor_coordinates``), or per motor.
     """
 
-    fall_angle_deg: SFloat | None = Field(None, gt=0, lt=90)
+    fall_angle_deg: FiniteFloat | None = Field(None, gt=0, lt=90)
     torque_Nm: float | dict[str, float] | None = None
     flywheel_rate: float | dict[str, float] | None = None
+
+    @field_validator("torque_Nm", "flywheel_rate", mode="before")
+    @classmethod
+    def _limit(cls, v: Any, info: Any) -> Any:
+        # a number or a table of numbers by motor, strictly: true is not 1 N m, and a limit is finite
+        unit = "N m" if info.field_name == "torque_Nm" else "rad/s"
+        items = v.items() if isinstance(v, dict) else [(None, v)] if v is not None else []
+        for motor, value in items:
+            key = f"{motor}: " if motor is not None else ""
+            # a scalar's value is shown by format_validation_error ("(got ...)"); a table entry's here
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(
+                    f"{key}must be a number: give a limit in {unit}, or a table {{M_w = 5.0, ...}} by motor"
+                    + (f" (got {value!r})" if motor is not None else "")
+                )
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(
+                    f"{key}must be a finite positive limit in {unit}; leave the key out for no limit"
+                    + (f" (got {value!r})" if motor is not None else "")
+                )
+        return v
 
     def actuator_limits(self) -> dict[str, Any]:
         """Keywords ``torque_limit``/``flywheel_rate_limit`` of the given actuator limits."""
@@ -334,7 +412,7 @@ class Scenario(_Strict):
                     f"path.{next(iter(table))}",
                     "a route takes only cruise (m/s) besides its name; give route or a path",
                 )
-            rt = route(str(name), cruise)
+            rt = route(name, cruise)  # route() checks the name is one (3 is not "3")
             return rt.path, rt.speed, rt
         speed = table.pop("speed", None)
         if speed is None:
@@ -571,6 +649,10 @@ def _check_sections(sc: Scenario) -> None:
                 names = ", ".join(p.name for p in cls.parameters)
                 raise _SectionError(f"model.{key}", f"unknown key (parameters of {cls.name}: {names})") from None
             raise _SectionError(f"model.{key}", str(exc).rstrip(".")) from None
+    try:  # the parameter set as a whole (e.g. a bicycle's trail against its wheel base)
+        _checking_model(sc)
+    except InvalidParameterError as exc:
+        raise _SectionError("model", str(exc).rstrip(".")) from None
     declared = {p.name: p for p in cls.operating_point_parameters}
     for key, value in sc.operating_point.values().items():
         if key not in declared:
@@ -604,6 +686,7 @@ def _check_sections(sc: Scenario) -> None:
                 f"{cls.name}'s PD law has {len(gain_names)} gains ({', '.join(gain_names)}); "
                 f"got {len(sc.controller.gains)}",
             )
+    _check_ignored(sc)
     if sc.controller.type == "path" and sc.path is None:
         raise _SectionError("controller.type", 'type = "path" needs a [path] section (a route or a path table)')
     if sc.path is not None and sc.controller.type != "path":
@@ -636,6 +719,45 @@ def _check_sections(sc: Scenario) -> None:
         model.initial_state(**sc.operating_point.values(), **sc.initial.all_radians(cls.state_names))
     except (InvalidInputError, InvalidParameterError) as exc:
         raise _SectionError("initial", str(exc).rstrip(".")) from None
+
+
+#: The ``[controller]`` keys of the path follower (``type = "path"``).
+_PATH_CONTROLLER_KEYS = ("preview", "speed_gain", "input_weight", "hold_input")
+
+
+def _check_ignored(sc: Scenario) -> None:
+    """Refuse keys the chosen combination of sections would silently ignore."""
+    kind = sc.controller.type
+    if sc.controller.gains is not None and kind != "pd":
+        raise _SectionError(
+            "controller.gains",
+            f'gains are the PD law\'s (type = "pd"); type = {kind!r} ignores them: remove gains, or set type = "pd"',
+        )
+    if kind != "path":
+        for key in _PATH_CONTROLLER_KEYS:
+            if getattr(sc.controller, key) is not None:
+                raise _SectionError(
+                    f"controller.{key}",
+                    f'{key} is an option of the path follower (type = "path"); type = {kind!r} ignores it: '
+                    'remove it, or set type = "path" with a [path] section',
+                )
+    if sc.limits.has_actuator_limits() and (
+        kind == "none" or (kind == "default" and _checking_model(sc).default_controller() is None)
+    ):
+        key = "torque_Nm" if sc.limits.torque_Nm is not None else "flywheel_rate"
+        what = "applies none" if kind == "none" else f"is none for {sc.model_class().name}"
+        raise _SectionError(
+            f"limits.{key}",
+            f"actuator limits bound the controller's torques, but type = {kind!r} {what}: remove {key}, or "
+            "choose a controller",
+        )
+    if kind == "path" and sc.operating_point.values():
+        key = next(iter(sc.operating_point.values()))
+        raise _SectionError(
+            f"operating_point.{key}",
+            "a path run starts in the steady motion at the path's start (its speed profile sets the speed), "
+            "so [operating_point] does not apply: remove it ([initial] may still set states)",
+        )
 
 
 #: Models the checks of :func:`_check_sections` use, by (name, parameters, tyre): a sweep
