@@ -41,6 +41,22 @@ values = [1.0, 2.0]
 
 LONG = "n" * 300
 
+#: A path scenario: a straight line of ``length`` m, ``accel`` m/s^2 and ``extra`` in [path.speed].
+_PATH_SCENARIO = """
+[path]
+segments = [{{ type = "line", length = {length} }}]
+[path.speed]
+cruise = 2.0
+accel = {accel}
+decel = 0.8
+{extra}
+[controller]
+type = "path"
+[solver]
+method = "rk4"
+t_final = 1.0
+"""
+
 #: Bad scenario files: (file body, fragment of the error line).
 SCENARIOS: dict[str, tuple[str, str]] = {
     "invalid-toml": ("[solver\n", "invalid TOML"),
@@ -106,6 +122,17 @@ SCENARIOS: dict[str, tuple[str, str]] = {
     "op-bool": ("[operating_point]\nspeed = true\n", "operating_point.speed"),
     "section-not-table": ("solver = 3\n", "solver"),
     "disc-with-pd": ('[model]\nname = "rolling_disc"\n', "declares no PD law"),
+    # refused at once with the estimate and the key to change (issue #22, item 8)
+    "path-accel-tiny": (_PATH_SCENARIO.format(length=20.0, accel=1e-12, extra=""), "[path.speed].accel = 1e-12"),
+    "path-spacing-tiny": (
+        _PATH_SCENARIO.format(length=20.0, accel=0.5, extra="spacing = 1e-9"),
+        "[path.speed].spacing = 1e-09 m on a path of 20 m: the speed profile has 2e+10 grid points",
+    ),
+    "path-1e9-m": (_PATH_SCENARIO.format(length=1e9, accel=0.5, extra=""), "on a path of 1e+09 m"),
+    "route-cruise-tiny": (
+        '[path]\nroute = "iso_lane_change"\ncruise = 1e-6\n[controller]\ntype = "path"\n',
+        "cruise = 1e-06 m/s",
+    ),
     "disc-unknown-op": (
         '[model]\nname = "rolling_disc"\n[controller]\ntype = "none"\n[operating_point]\nomega_b = 1.0\n',
         "operating_point.omega_b",
@@ -362,6 +389,19 @@ COMMANDS: dict[str, tuple[list[str], str]] = {
     "study-workers-zero": (["study", "basin", "--workers", "0", "--out", "{tmp}/st"], "--workers 0"),
     "study-scheduler-garbage": (["study", "basin", "--scheduler", "localhost", "--out", "{tmp}/st"], "--scheduler"),
     "study-no-argument": (["study"], "Missing argument"),
+    "study-lane-change-grid-2000": (
+        ["study", "lane-change", "--grid", "2000", "--out", "{tmp}/st"],
+        "4e+06 runs needs about 7.45 GiB of memory, above the budget of 3.73 GiB (APPELL_MEMORY_LIMIT); "
+        "use a smaller grid (--grid or grid=, now 2000)",
+    ),
+    "study-lane-change-offsets-1e6": (
+        ["study", "lane-change", "--offsets", "1000000", "--out", "{tmp}/st"],
+        "fewer offsets (--offsets or offsets=, now 1000000)",
+    ),
+    "study-lane-change-offsets-1e9": (
+        ["study", "lane-change", "--offsets", "1000000000", "--out", "{tmp}/st"],
+        "has 3.6e+10 runs",
+    ),
 }
 for _name, (_body, _fragment) in SCENARIOS.items():
     COMMANDS[f"scenario-{_name}"] = (["simulate", f"{{tmp}}/sc-{_name}.toml", "--out", "{tmp}/out"], _fragment)

@@ -7,7 +7,14 @@ from typing import Any
 
 from appell.errors import InvalidInputError
 
-__all__ = ["DEFAULT_MEMORY_BUDGET", "check_memory", "finite", "format_bytes", "memory_budget"]
+__all__ = [
+    "DEFAULT_MEMORY_BUDGET",
+    "check_budget",
+    "check_memory",
+    "finite",
+    "format_bytes",
+    "memory_budget",
+]
 
 
 def finite(name: str, value: Any) -> float:
@@ -58,3 +65,37 @@ def check_memory(what: str, need: float, fix: str) -> None:
             f"{what} needs about {format_bytes(need)} of memory, above the budget of {format_bytes(budget)} "
             f"(APPELL_MEMORY_LIMIT); {fix}."
         )
+
+
+def check_budget(what: str, count: float, limit: float, unit: str, fix: str, *, need: float | None = None) -> None:
+    """Refuse a job before it starts: ``count`` ``unit`` above ``limit``, or ``need`` bytes above the budget.
+
+    The one size check of the runs, studies and tables appell builds ahead of the work (the
+    sweeps' designs, the lane-change study, a speed profile's grid, the path follower's
+    tables): the message states the estimate and how to reduce it.
+
+    Parameters
+    ----------
+    what : str
+        What is being sized, e.g. ``"the lane-change study"``.
+    count : float
+        Its size in ``unit`` (runs, grid points, samples).
+    limit : float
+        The most ``unit`` allowed.
+    unit : str
+        E.g. ``"runs"``.
+    fix : str
+        What to change, naming the key or option (``"use a smaller --grid"``).
+    need : float, optional
+        Estimated memory (bytes), checked against :func:`memory_budget`.
+
+    Raises
+    ------
+    InvalidInputError
+        Above either bound.
+    """
+    memory = f" (about {format_bytes(need)})" if need is not None else ""
+    if not count <= limit:  # also refuses a NaN count
+        raise InvalidInputError(f"{what} has {count:.3g} {unit}{memory}, more than {limit:.3g}; {fix}.")
+    if need is not None:
+        check_memory(f"{what} with {count:.3g} {unit}", need, fix)

@@ -89,10 +89,14 @@ if TYPE_CHECKING:  # pragma: no cover
     from appell.maneuver.paths import Path, SpeedProfile
     from appell.models.base import Model
 
-__all__ = ["HEADER", "PathFollower", "limits_arrays", "start_state"]  # limits_arrays re-exported
+__all__ = ["HEADER", "MAX_TABLE_SAMPLES", "PathFollower", "limits_arrays", "start_state"]  # limits_arrays re-exported
 
 #: Length of the header of the run-time array ``g``.
 HEADER = 24
+
+#: Most samples of the path follower's path table and of its reference (time) table: 1e7
+#: (six and four arrays of 80 MB, built in a few seconds).
+MAX_TABLE_SAMPLES = 10_000_000
 
 #: The nearest-point searches: the O(1) segment steps (with the window search as fallback), or
 #: the brute-force window search on every call (the reference).
@@ -374,6 +378,7 @@ def control(t, x, p, g, u):
             iv = n_v - 2
         if iv < 0:
             iv = 0
+    # the index walks move one way each, at most n_v - 2 (n_k - 2) steps (a NaN stops at once)
     while iv > 0 and v_c <= g[o_vg + iv]:
         iv -= 1
     while iv < n_v - 2 and v_c > g[o_vg + iv + 1]:
@@ -509,6 +514,40 @@ class PathFollower(Controller):
         self._frenet: Any = None
 
     # ------------------------------------------------------------------ design
+    def _check_tables(self) -> None:
+        """Refuse path and time tables above :data:`MAX_TABLE_SAMPLES` before building them.
+
+        The design samples the path every ``spacing`` metres (plus the straight run-out) and
+        the reference every 0.02 s over the profile and ``t_pad``; both are arrays of the
+        controller's parameter vector.
+        """
+        from appell._validate import check_budget
+
+        for name, value in (("spacing", self.spacing), ("window", self.window), ("t_pad", self.t_pad)):
+            if not (math.isfinite(value) and (value > 0 if name == "spacing" else value >= 0)):
+                raise InvalidInputError(f"PathFollower {name}={value!r} must be a finite number > 0 (>= 0 for t_pad).")
+        run_out = self.t_pad * max(self.speed.v_end, 0.5) + 2 * self.window
+        path_samples = (self.path.length + run_out) / self.spacing + 2
+        time_samples = (self.speed.duration + self.t_pad) / 0.02 + 2
+        check_budget(
+            f"the path follower's path table (a {self.path.length:g} m path and {run_out:g} m of run-out "
+            f"every spacing = {self.spacing:g} m)",
+            path_samples,
+            MAX_TABLE_SAMPLES,
+            "samples",
+            "raise spacing, shorten the path or t_pad",
+            need=6 * 8.0 * path_samples,
+        )
+        check_budget(
+            f"the path follower's reference table ({self.speed.duration:g} s of speed profile and "
+            f"t_pad = {self.t_pad:g} s, every 0.02 s)",
+            time_samples,
+            MAX_TABLE_SAMPLES,
+            "samples",
+            "shorten the speed profile (higher accel, decel or cruise) or t_pad",
+            need=4 * 8.0 * time_samples,
+        )
+
     def bind(self, model: Model) -> PathFollower:
         """This controller designed for ``model``: trims, LQR gain tables and the sampled path."""
         if self.model is model and self._g is not None:
@@ -552,6 +591,7 @@ class PathFollower(Controller):
             )
         tl, rl, flag = limits_arrays(model, self.torque_limit, self.flywheel_rate_limit)
         self.torque_limits, self.rate_limits, self.rate_flags = tl, rl, flag
+        self._check_tables()
         # sampled path
         L = self.path.length
         n_s = max(2, int(math.ceil(L / self.spacing)) + 1)
@@ -834,7 +874,7 @@ def _uniform_tail(grid: np.ndarray) -> tuple[float, float, int]:
         return float(grid[0]), 0.0, 0
     h = np.diff(grid)
     i = len(h) - 1
-    while i > 0 and abs(h[i - 1] - h[-1]) <= 1e-9 * abs(h[-1]):
+    while i > 0 and abs(h[i - 1] - h[-1]) <= 1e-9 * abs(h[-1]):  # at most len(grid) - 2 steps
         i -= 1
     return float(grid[i]), 1.0 / float(h[-1]), int(i)
 

@@ -30,6 +30,8 @@ from scipy.special import fresnel
 from appell.errors import ScenarioError
 
 __all__ = [
+    "MAX_PROFILE_DURATION",
+    "MAX_PROFILE_POINTS",
     "Arc",
     "Clothoid",
     "Line",
@@ -576,6 +578,25 @@ def frenet(
 
 
 # ----------------------------------------------------------------------------- speed profile
+#: Most grid points of a :class:`SpeedProfile` (its two passes run point by point, about
+#: 5 microseconds a point: 2e6 points take about 10 s); the default spacing (0.01 m) allows a 20 km path.
+MAX_PROFILE_POINTS = 2_000_000
+#: Longest :class:`SpeedProfile` (s): the path follower tabulates the reference every 0.02 s
+#: (1e7 samples, 80 MB an array).
+MAX_PROFILE_DURATION = 2.0e5
+
+
+def _check_table(key: str, what: str, count: float, limit: float, unit: str, fix: str) -> None:
+    """:func:`appell._validate.check_budget` (8 bytes a point) as a :class:`PathError` led by ``key``."""
+    from appell._validate import check_budget
+    from appell.errors import InvalidInputError
+
+    try:
+        check_budget(what, count, limit, unit, fix, need=8.0 * count)
+    except InvalidInputError as exc:
+        raise PathError(f"{key}: {str(exc).rstrip('.')}.") from None
+
+
 class SpeedProfile:
     """A speed schedule along the path: accelerate, cruise, brake, stop.
 
@@ -642,7 +663,17 @@ class SpeedProfile:
                     f"speed stops[{i}] = {s} m is outside the path (0, {self.length:g}) m; give a stop on the path."
                 )
         self.stops = np.sort(stops_arr)
-        n = max(2, int(math.ceil(self.length / _positive("speed spacing", spacing))) + 1)
+        spacing = _positive("speed spacing", spacing)
+        points = self.length / spacing + 1
+        _check_table(
+            f"speed spacing = {spacing:g} m on a path of {self.length:g} m",
+            "the speed profile",
+            points,
+            MAX_PROFILE_POINTS,
+            "grid points",
+            "raise spacing or shorten the path",
+        )
+        n = max(2, int(math.ceil(self.length / spacing)) + 1)
         grid = np.unique(np.concatenate([np.linspace(0.0, self.length, n), self.stops]))
         vmax = np.full(grid.shape, self.cruise)
         if lateral_accel is not None:
@@ -677,6 +708,13 @@ class SpeedProfile:
         self._arrive = t + np.cumsum(dwell_before) - dwell_before
         self._depart = self._arrive + dwell_before
         self.duration = float(self._depart[-1])
+        if not self.duration <= MAX_PROFILE_DURATION:
+            raise PathError(
+                f"speed accel = {self.accel:g} m/s^2, decel = {self.decel:g} m/s^2, cruise = {self.cruise:g} m/s "
+                f"and dwell = {self.dwell:g} s on a path of {self.length:g} m: the profile lasts "
+                f"{self.duration:.3g} s, more than {MAX_PROFILE_DURATION:g} s (the path follower tabulates the "
+                "reference every 0.02 s); raise accel, decel or cruise, shorten the dwell or the path."
+            )
 
     def speed(self, s: Any) -> Any:
         """Speed (m/s) at arc length(s) ``s``."""

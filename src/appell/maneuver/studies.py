@@ -163,6 +163,7 @@ def lane_change_sweep(
     chunk_size: int = 50,
     flywheel_rate_limit: float | None = None,
     progress: Any = False,
+    fix: str = "",
 ) -> Any:
     """Lane-change success over (speed, torque limit[, lateral offset]) on Dask.
 
@@ -199,6 +200,9 @@ def lane_change_sweep(
         Top flywheel speed (rad/s) of the motors with a flywheel.
     progress : bool or rich.console.Console
         A progress bar of the runs (``True``: on stderr); ``False`` for none.
+    fix : str
+        What the refusal of a study too large says to change (:func:`lane_change_study`
+        names its ``grid`` and ``offsets``).
 
     Returns
     -------
@@ -213,7 +217,9 @@ def lane_change_sweep(
     ------
     InvalidInputError
         A non-positive speed or torque limit, a non-finite offset, an empty grid, a bad
-        ``chunk_size``.
+        ``chunk_size``; a study whose rows or one task's trajectories would not fit the memory
+        budget, or with more than :data:`appell.sweep.spec.MAX_RUNS` runs (refused before
+        anything runs, with the estimate).
     SweepError
         Another client is running a study in ``out`` (its pid is named), or ``out`` is a file.
     """
@@ -233,6 +239,7 @@ def lane_change_sweep(
     chunk_size = int(chunk_size)
     dt = _check_values("dt", [dt], positive=True)[0]
     out = Path(out)
+    _check_size(model_name, v_all, limits, offs, dt, chunk_size, fix or _SWEEP_FIX)
     per = max(1, chunk_size // max(1, len(offs)))
     tasks = [(v, limits[i : i + per]) for v in v_all for i in range(0, len(limits), per)]
     with _sweep_lock(out):
@@ -272,6 +279,59 @@ def lane_change_sweep(
     df.attrs["wall_s"] = wall
     df.attrs["resumed_runs"] = resumed
     return df
+
+
+_SWEEP_FIX = "use fewer speeds, torque_limits or offsets"
+
+#: Memory a run of the study holds until its tables are written (its row as a dict, in the
+#: DataFrame and while sorting: 1.35 kB measured, rounded up for the CSV and Parquet writers).
+ROW_BYTES = 2000.0
+
+
+def _check_size(
+    model_name: str,
+    speeds: Sequence[float],
+    torque_limits: Sequence[float],
+    offsets: Sequence[float],
+    dt: float,
+    chunk_size: int,
+    fix: str,
+) -> None:
+    """Refuse a study too large before anything runs: its runs, its rows and one task's trajectories.
+
+    The estimate (:func:`appell._validate.check_budget`): ``runs * ROW_BYTES`` for the rows,
+    and for the largest task (``chunk_size // len(offsets)`` torque limits, at least one, times
+    every offset) its saved samples every ``10 dt`` over the slowest speed's route.
+    """
+    from appell._validate import check_budget
+    from appell.maneuver.routes import route
+    from appell.models.registry import model_class
+    from appell.sweep.spec import MAX_RUNS
+
+    n_runs = float(len(speeds)) * len(torque_limits) * len(offsets)
+    shape = f"{len(speeds)} speeds x {len(torque_limits)} torque limits x {len(offsets)} offsets"
+    cls = model_class(model_name)
+    t_final = route("iso_lane_change", cruise=min(speeds)).speed.duration + 2.0
+    steps = n_runs * t_final / dt
+    check_budget(
+        f"the lane-change study ({shape}, {steps:.3g} solver steps)",
+        n_runs,
+        MAX_RUNS,
+        "runs",
+        fix,
+        need=n_runs * ROW_BYTES,
+    )
+    per_task = min(max(1, chunk_size // len(offsets)), len(torque_limits)) * len(offsets)
+    samples = t_final / (10 * dt) + 2
+    need = per_task * samples * (len(cls.state_names) + len(cls.input_names) + 1) * 8.0
+    check_budget(
+        f"one task of the lane-change study ({per_task} runs of {samples:.3g} saved samples)",
+        per_task,
+        MAX_RUNS,
+        "runs",
+        f"{fix}, or a smaller chunk_size",
+        need=need,
+    )
 
 
 #: Folder of the finished tasks' rows inside a study's output folder (one JSON file per task).
@@ -448,6 +508,18 @@ def lane_change_grid(
     for name, value in (("grid", n), ("offsets", k)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise InvalidInputError(f"{name}={value!r}: the lane-change grid needs an integer >= 1 points per axis.")
+    from appell._validate import check_budget
+    from appell.sweep.spec import MAX_RUNS
+
+    runs = float(n) * n * k
+    check_budget(
+        f"the lane-change study ({n} speeds x {n} torque limits x {k} offsets)",
+        runs,
+        MAX_RUNS,
+        "runs",
+        _grid_fix(n, k),
+        need=runs * ROW_BYTES,
+    )
     half = float(DEFAULT_GRID["offset"])
     (v0, v1), (t0, t1) = DEFAULT_GRID["speed"], DEFAULT_GRID["torque_limit"]
     return {
@@ -499,6 +571,7 @@ def lane_change_study(
     LaneChangeStudy
     """
     g = lane_change_grid(fine=fine, grid=grid, offsets=offsets)
+    n_grid = len(g["speeds"])
     out = Path(out)
     df = lane_change_sweep(
         out,
@@ -510,11 +583,17 @@ def lane_change_study(
         n_workers=n_workers,
         flywheel_rate_limit=flywheel_rate_limit,
         progress=progress,
+        fix=_grid_fix(n_grid, len(g["offsets"])) if speeds is None and torque_limits is None else _SWEEP_FIX,
         **options,
     )
     summary = json.loads((out / "summary.json").read_text())
     figures = [out / "lane_change.png", out / "lane_change.svg"]
     return LaneChangeStudy("lane-change", out, {"runs": df}, figures, summary)
+
+
+def _grid_fix(grid: int, offsets: int) -> str:
+    """What to change when the study's grid is too large: its ``grid`` and ``offsets``."""
+    return f"use a smaller grid (--grid or grid=, now {grid}) or fewer offsets (--offsets or offsets=, now {offsets})"
 
 
 #: The studies of this module by name (``appell study NAME``).

@@ -65,6 +65,8 @@ __all__ = [
 TOLERANCE = 1e-9
 #: The iteration stops early below this residual (round-off level).
 _TARGET = 1e-13
+#: Tries of the damped Gauss–Newton step: the full step and 14 halvings (to 2^-14 of it).
+_MAX_HALVINGS = 15
 
 
 @dataclass(frozen=True)
@@ -340,16 +342,16 @@ class _TurnProblem:
                 break
             J, _ = self.jacobian(y)
             step = np.linalg.lstsq(J, -r, rcond=None)[0]
-            lam = 1.0
-            while True:  # damped: accept the first step that reduces the residual
-                y_new = y + lam * step
+            # damped: accept the first step that reduces the residual, halving at most
+            # _MAX_HALVINGS - 1 times (to 2^-14 < 1e-4 of the step), then take the last try
+            for halving in range(_MAX_HALVINGS):
+                y_new = y + 0.5**halving * step
                 try:
                     r_new = self.residual(y_new, kappa)
                 except (ValueError, np.linalg.LinAlgError):
                     r_new = np.full_like(r, np.inf)
-                if np.linalg.norm(r_new) < np.linalg.norm(r) or lam < 1e-4:
+                if np.linalg.norm(r_new) < np.linalg.norm(r):
                     break
-                lam *= 0.5
             if not np.all(np.isfinite(r_new)) or not np.linalg.norm(r_new) < np.linalg.norm(r):
                 break  # no further progress (round-off level or a failed step)
             y, r = y_new, r_new
