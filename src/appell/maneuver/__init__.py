@@ -12,7 +12,7 @@
 from __future__ import annotations
 
 from appell.maneuver.follow import follow, follower_for
-from appell.maneuver.metrics import closure_error, path_metrics, saturation_fractions
+from appell.maneuver.metrics import closure_error, lateral_acceleration, path_metrics, saturation_fractions
 from appell.maneuver.paths import (
     Arc,
     Clothoid,
@@ -60,6 +60,7 @@ __all__ = [
     "follower_for",
     "frenet",
     "gates_passed",
+    "lateral_acceleration",
     "lean_figure",
     "path_from_dict",
     "path_metrics",

@@ -24,7 +24,14 @@ if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
     from appell.simulate.solution import Solution
 
-__all__ = ["actuator_metrics", "closure_error", "flywheel_rates", "path_metrics", "saturation_fractions"]
+__all__ = [
+    "actuator_metrics",
+    "closure_error",
+    "flywheel_rates",
+    "lateral_acceleration",
+    "path_metrics",
+    "saturation_fractions",
+]
 
 
 def saturation_fractions(u: np.ndarray, limits: Any, rtol: float = SATURATION_RTOL) -> np.ndarray:
@@ -153,6 +160,48 @@ def actuator_metrics(
     }
 
 
+def lateral_acceleration(model: Model, x: np.ndarray, u: np.ndarray, f: np.ndarray | None = None) -> np.ndarray:
+    """Lateral acceleration of the model's reference point at each sample (m/s^2, positive to the left).
+
+    The component of the point's ground-plane acceleration normal to its velocity,
+    ``a_lat = (v_x a_y - v_y a_x) / |v|``; the point is the one of the model's
+    :class:`~appell.maneuver.trim.TurnSpec` position (the mass centre G for the unicycle, whose
+    acceleration is the horizontal ground force over the mass). On a steady turn it is
+    ``v^2 / rho`` of the point's circle. The velocity is the model's kinematic rows
+    (``x_G'``, ``y_G'``); the acceleration their exact time derivative along the motion,
+    ``(g(x + h f) - g(x - h f)) / (2 h)`` with ``h = 1e-6`` s, so it does not depend on how
+    often the run was sampled. (Speed times yaw rate, ``v psi'``, equals it only in steady
+    motion: in a transient the wheel's heading swings faster than the mass centre's path turns.)
+
+    Parameters
+    ----------
+    model : Model
+    x, u : ndarray, shapes (K, n) and (K, m)
+        Saved states and inputs.
+    f : ndarray, shape (K, n), optional
+        ``model.rhs(x, u)`` if already computed.
+
+    Returns
+    -------
+    ndarray, shape (K,)
+        0 where the point is at rest (speed below 1e-9 m/s).
+    """
+    spec = turn_spec(model)
+    names = tuple(model.state_names)
+    i, j = names.index(spec.position[0]), names.index(spec.position[1])
+    X = np.asarray(x, dtype=float)
+    U = np.asarray(u, dtype=float)
+    F = model.rhs(X, U) if f is None else np.asarray(f, dtype=float)
+    h = 1e-6
+    with np.errstate(all="ignore"):  # a run that ended non-finite may hold huge states
+        ahead, behind = model.rhs(X + h * F, U), model.rhs(X - h * F, U)
+        ax = (ahead[:, i] - behind[:, i]) / (2 * h)
+        ay = (ahead[:, j] - behind[:, j]) / (2 * h)
+        vx, vy = F[:, i], F[:, j]
+        speed = np.hypot(vx, vy)
+        return np.where(speed > 1e-9, (vx * ay - vy * ax) / np.maximum(speed, 1e-9), 0.0)
+
+
 def closure_error(model: Model, solution: Solution, path: Path, speed: SpeedProfile) -> float:
     """How far the contact trace comes back to the start of a closed path (m).
 
@@ -177,7 +226,7 @@ def path_metrics(
     torque_limits: Any = None,
     window: float = 2.0,
 ) -> dict[str, Any]:
-    """Cross-track, heading and speed errors, torques, flywheel speeds, lateral acceleration, gates.
+    """Cross-track, heading and speed errors, torques, flywheel speeds, lateral accelerations, gates.
 
     Parameters
     ----------
@@ -200,8 +249,10 @@ def path_metrics(
         ``rms_heading_error`` (rad), ``max_speed_error``/``rms_speed_error`` (m/s, G's speed
         against ``v_ref(t)``), ``peak_torque`` and ``saturation_fraction`` (per input
         name), ``peak_flywheel_rate`` (per motor with a flywheel, rad/s),
-        ``max_lateral_accel`` (m/s^2, speed times yaw rate), ``closure_error`` (m, closed
-        paths) and the gates.
+        ``max_lateral_accel`` (m/s^2: the largest lateral acceleration of the mass centre,
+        :func:`lateral_acceleration`), ``max_path_lateral_accel`` (m/s^2: the largest
+        ``v_ref^2 |kappa|`` the reference asks for, speed profile times path curvature at
+        ``s_ref(t)``), ``closure_error`` (m, closed paths) and the gates.
     """
     spec = turn_spec(model)
     X = np.asarray(solution.x, dtype=float)
@@ -216,7 +267,8 @@ def path_metrics(
     v = np.hypot(vx, vy)
     v_ref = np.asarray(speed.speed(s_ref), dtype=float)
     v_ref[t > speed.duration] = speed.v_end
-    yaw_rate = f[:, names.index(spec.heading)]
+    kappa_ref = np.asarray(path.curvature(s_ref), dtype=float)
+    kappa_ref[t > speed.duration] = 0.0  # the run-out after the profile is straight
     out: dict[str, Any] = {
         "status": solution.status,
         "max_cross_track": float(np.max(np.abs(e_y))),
@@ -226,7 +278,8 @@ def path_metrics(
         "max_speed_error": float(np.max(np.abs(v - v_ref))),
         "rms_speed_error": float(np.sqrt(np.mean((v - v_ref) ** 2))),
         "peak_torque": {n: float(np.max(np.abs(U[:, i]))) for i, n in enumerate(model.input_names)},
-        "max_lateral_accel": float(np.max(np.abs(v * yaw_rate))),
+        "max_lateral_accel": float(np.max(np.abs(lateral_acceleration(model, X, U, f)))),
+        "max_path_lateral_accel": float(np.max(v_ref**2 * np.abs(kappa_ref))),
     }
     out.update(actuator_metrics(model, X, U, torque_limits, f))
     if path.is_closed:

@@ -49,7 +49,8 @@ def maneuvering_section(out: Path, progress: Any = None, *, animations: bool = T
     -------
     appell.report.Section
         Id ``maneuvering``: a metrics table per run (status, cross-track, heading and speed
-        errors, peak torques, saturation, peak flywheel speeds, gates, closure) and the figure.
+        errors, peak torques, saturation, peak flywheel speeds, lateral accelerations, gates, closure)
+        and the figure.
     """
     from appell.maneuver.routes import route_decorations
     from appell.report import Section, embed_image, html_table
@@ -82,7 +83,7 @@ def maneuvering_section(out: Path, progress: Any = None, *, animations: bool = T
                 ", ".join(f"{v:.2f}" for v in pm["peak_torque"].values()),
                 ", ".join(f"{100 * v:.1f}" for v in act["saturation_fraction"].values()),
                 ", ".join(f"{v:.0f}" for v in act["peak_flywheel_rate"].values()),
-                f"{pm['max_lateral_accel']:.2f}",
+                f"{pm['max_lateral_accel']:.2f} / {pm['max_path_lateral_accel']:.2f}",
                 gates,
                 closure,
             ]
@@ -105,7 +106,7 @@ def maneuvering_section(out: Path, progress: Any = None, *, animations: bool = T
             "peak torques (N m)",
             "at the limit (%)",
             "peak flywheel (rad/s)",
-            "max a_lat (m/s^2)",
+            "max lateral accel.: G / path v^2 kappa (m/s^2)",
             "gates",
             "closure (m)",
         ],
@@ -116,7 +117,11 @@ def maneuvering_section(out: Path, progress: Any = None, *, animations: bool = T
         "LQR on the reduced error model (lateral offset and heading of the contact point, the "
         "non-cyclic states of eq. 54) at the steady turns of a (speed, curvature) grid, feed-forward "
         "from the trims, compiled into the solver. Every motor is limited to 5 N m, the flywheels to "
-        "300 rad/s. All numbers are computed from the saved trajectories.</p>"
+        "300 rad/s. All numbers are computed from the saved trajectories. The lateral acceleration is "
+        "that of the mass centre G (the component of its acceleration normal to its velocity: the "
+        "horizontal ground force over the mass), beside the largest <i>v</i><sub>ref</sub><sup>2</sup> "
+        "|&kappa;| the reference asks for; on the steady arcs the two agree, the peaks of G's are "
+        "the transients at curvature jumps.</p>"
         + table
         + embed_image(next(f for f in files if f.suffix == ".png"), "contact traces over the paths")
     )
