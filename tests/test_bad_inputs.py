@@ -281,6 +281,13 @@ COMMANDS: dict[str, tuple[list[str], str]] = {
     "equations-out-in-file": (["equations", "--out", "{tmp}/afile/eq.txt"], "is a file, not a folder"),
     "equations-out-long": (["equations", "--out", "{tmp}/" + LONG], "too long"),
     "equations-bad-option": (["equations", "--pdf"], "No such option"),
+    "equations-model-unknown": (["equations", "--model", "bicycle"], "unknown model 'bicycle'"),
+    "equations-c-implicit": (["equations", "--model", "whipple", "--c"], "implicit form"),
+    "report-model-no-report": (
+        ["report", "--model", "rolling_disc", "--out", "{tmp}/rep"],
+        "reports on unicycle (cao2024), whipple (meijaard2007)",
+    ),
+    "report-model-unknown": (["report", "--model", "nope", "--out", "{tmp}/rep"], "unknown model 'nope'"),
     # --- analyze
     "analyze-speed-nan": (["analyze", "--speed", "nan"], "--speed"),
     "analyze-speed-inf": (["analyze", "--speed", "inf"], "--speed"),
@@ -389,6 +396,14 @@ COMMANDS: dict[str, tuple[list[str], str]] = {
     "study-workers-zero": (["study", "basin", "--workers", "0", "--out", "{tmp}/st"], "--workers 0"),
     "study-scheduler-garbage": (["study", "basin", "--scheduler", "localhost", "--out", "{tmp}/st"], "--scheduler"),
     "study-no-argument": (["study"], "Missing argument"),
+    "study-grid-not-taken": (
+        ["study", "robustness", "--grid", "3", "--out", "{tmp}/st"],
+        "--grid: the study 'robustness' does not take this option",
+    ),
+    "study-lane-change-torque-limit": (
+        ["study", "lane-change", "--torque-limit", "3", "--out", "{tmp}/st"],
+        "--torque-limit: the study 'lane-change' does not take this option",
+    ),
     "study-lane-change-grid-2000": (
         ["study", "lane-change", "--grid", "2000", "--out", "{tmp}/st"],
         "4e+06 runs needs about 7.45 GiB of memory, above the budget of 3.73 GiB (APPELL_MEMORY_LIMIT); "

@@ -294,10 +294,25 @@ def report(
     """
     from appell.report import write_report
 
+    _check_report_model(model_name)
     with staged_output(out) as stage:
         index = write_report(stage, model=model_name, console=console, animations=animations)
     size = (out / index.name).stat().st_size / 1e6
     console.print(f"[green]report written:[/green] {out / index.name} ({size:.1f} MB)", highlight=False)
+
+
+def _check_report_model(name: str) -> None:
+    """Refuse a model no paper package reports on, naming those that have reports."""
+    from appell.models.registry import model_class
+    from appell.papers import PAPERS, papers_for
+
+    model_class(name)  # an unknown model: the registry's error, with the known names
+    if not papers_for(name):
+        have = ", ".join(f"{m} ({key})" for key, entry in PAPERS.items() for m in entry.models)
+        raise InvalidInputError(
+            f"--model {name}: no report for this model; `appell report` reports on {have}. "
+            f"For {name} use appell analyze, locus or equations --model {name}, or appell simulate with a scenario"
+        )
 
 
 @app.command()
@@ -306,13 +321,20 @@ def equations(
     text: Annotated[bool, typer.Option("--text", help="Plain text (default)")] = False,
     c: Annotated[bool, typer.Option("--c", help="Generated C code of the rhs")] = False,
     out: Annotated[Path | None, typer.Option(help="Write to this file instead of stdout")] = None,
+    model_name: ModelOpt = None,
 ) -> None:
-    """Print the equations of motion: kinematics (eq. 19) and Appell equations (eq. 51)."""
+    """Print a model's equations of motion: kinematics (eq. 19) and Appell equations (eq. 51).
+
+    A model in implicit form (the Whipple bicycle) prints its kinematic equations, constraints
+    and generalized active forces (its mass matrix is assembled numerically).
+    """
+    from appell.models.registry import model_class
     from appell.report import equations_c, equations_latex, equations_text
 
     if sum([latex, text, c]) > 1:
         raise InvalidInputError("choose one of --latex, --text, --c")
-    body = equations_latex() if latex else equations_c() if c else equations_text()
+    cls = model_class(model_name) if model_name is not None else None
+    body = equations_latex(cls) if latex else equations_c(cls) if c else equations_text(cls)
     if out is not None:
         _check_target(out)
         _write_text_atomic(out, body)
@@ -680,6 +702,8 @@ def study(
 
     The paper studies resume; `lane-change` runs the ISO 3888-1 lane change over (speed, torque
     limit, lateral offset) on Dask (appell.maneuver.studies.lane_change_study).
+    `appell study NAME --help` lists that study's own options and their defaults; an option a
+    study does not take is refused.
     """
     import inspect
 
@@ -742,6 +766,75 @@ def study(
 #: Keyword of a study that ``--grid`` sets (points per axis of its default grid).
 _GRID_KEYWORDS = ("n", "grid")
 
+#: The study-specific options: keyword -> (option, what it sets).
+_STUDY_OPTIONS = {
+    "grid": ("--grid INTEGER", "points per axis of the study's default grid"),
+    "offsets": ("--offsets INTEGER", "lateral offsets of the contact point per cell, evenly in +-5 cm"),
+    "torque_limit": ("--torque-limit FLOAT", "torque limit of every motor (N m)"),
+    "flywheel_rate_limit": ("--flywheel-rate-limit FLOAT", "top flywheel speed of the motors with one (rad/s)"),
+}
+
+
+def _study_help(name: str, study: Any) -> str:
+    """The help of one study: what it computes, the options it takes and their defaults."""
+    import inspect
+
+    params = inspect.signature(study).parameters
+    import re
+
+    doc = (inspect.getdoc(study) or "").split("\n\n")[0].replace("\n", " ")
+    doc = re.sub(r":\w+:`~?([^`]+)`", r"\1", doc)  # Sphinx roles as plain names
+    rows = [
+        ("--out PATH", f"output folder (default studies/{name})"),
+        ("--fine", "the shipped sweep files' resolution (for a cluster)"),
+        ("--scheduler TEXT", "Dask scheduler tcp://HOST:PORT (default: a local cluster)"),
+        ("--workers INTEGER", "worker processes of the local cluster (default: the cores)"),
+        ("--progress / --no-progress", "show progress bars (default: show)"),
+    ]
+    if name == "lane-change":
+        from appell.maneuver.studies import DEFAULT_GRID
+
+        (v0, v1), (t0, t1) = DEFAULT_GRID["speed"], DEFAULT_GRID["torque_limit"]
+        coarse, fine = DEFAULT_GRID["coarse"], DEFAULT_GRID["fine"]
+        rows[1] = ("--fine", f"the {fine['n']} x {fine['n']} x {fine['offsets']} grid (speeds x limits x offsets)")
+        texts = {
+            "grid": f"speeds {v0:g}-{v1:g} m/s and torque limits {t0:g}-{t1:g} N m, this many each "
+            f"(default {coarse['n']}; {fine['n']} with --fine)",
+            "offsets": f"lateral offsets of the contact point per cell, evenly in +-5 cm (default "
+            f"{coarse['offsets']}, i.e. 0 m; {fine['offsets']} with --fine)",
+        }
+    else:
+        texts = {}
+    for key, (option, text) in _STUDY_OPTIONS.items():
+        keyword = next((k for k in _GRID_KEYWORDS if k in params), key) if key == "grid" else key
+        if keyword not in params:
+            continue
+        default = params[keyword].default
+        shown = "default: none" if default is None else f"default {default!r}"
+        rows.append((option, texts.get(key, f"{text} ({shown})")))
+    width = max(len(o) for o, _ in rows) + 2
+    others = [o.split()[0] for k, (o, _) in _STUDY_OPTIONS.items() if all(o != r[0] for r in rows)]
+    lines = [f"Usage: appell study {name} [OPTIONS]", "", doc, "", "Options:"]
+    lines += [f"  {o.ljust(width)}{t}" for o, t in rows]
+    lines.append(f"  {'--help'.ljust(width)}show this message and exit")
+    if others:
+        lines += ["", f"{name} does not take {', '.join(others)} (refused)."]
+    return "\n".join(lines) + "\n"
+
+
+def _print_study_help(args: list[str]) -> bool:
+    """``appell study NAME --help``: print that study's own help; False when the call is not that."""
+    if len(args) < 3 or args[0] != "study" or "--help" not in args[2:]:
+        return False
+    from appell.maneuver.studies import STUDIES as MANEUVER_STUDIES
+    from appell.papers import all_studies
+
+    studies = {**all_studies(), **MANEUVER_STUDIES}
+    if args[1] not in studies:
+        return False
+    sys.stdout.write(_study_help(args[1], studies[args[1]]))
+    return True
+
 
 def _study_options(name: str, accepted: Any, **given: Any) -> dict[str, Any]:
     """The keywords of ``appell study`` options that were given, checked against the study's signature.
@@ -790,6 +883,8 @@ def main(argv: list[str] | None = None) -> None:
     args = list(sys.argv[1:] if argv is None else argv)
     if not args:
         args = ["--help"]
+    if _print_study_help(args):
+        return
     try:
         rc = app(args=args, prog_name="appell", standalone_mode=False)
     except AppellError as exc:

@@ -605,7 +605,10 @@ def equations_text(model: Any = None) -> str:
     """
     import sympy as sm
 
-    sym = _model_class(model).symbolic()
+    cls = _model_class(model)
+    sym = cls.symbolic()
+    if sym.implicit is not None and sym.mass_matrix is None:
+        return _implicit_text(cls.name, sym)
     n = len(sym.sigma)
     lines = [
         f"# det of the kinematic system (eq. 18), rows sigma1..{n} then the constraints: "
@@ -630,11 +633,70 @@ def equations_text(model: Any = None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _implicit_intro(name: str, sym: Any) -> list[str]:
+    imp = sym.implicit
+    n_dep = len(imp.u) - imp.n_ind_u
+    return [
+        f"{name}: implicit form. The equations of motion are assembled numerically at each state from the "
+        "pieces below (appell.mechanics.implicit): the kinematic equations, the velocity constraints "
+        f"A_c(q) u = 0 ({n_dep} dependent speeds), the configuration constraints f_h(q) = 0 and the "
+        "generalized active forces f; the inertia terms come from each body's mass, inertia and "
+        "partial velocities.",
+        f"independent coordinates: {', '.join(map(str, imp.q[: imp.n_ind_q]))}; "
+        f"dependent: {', '.join(map(str, imp.q[imp.n_ind_q :])) or 'none'}",
+        f"independent speeds: {', '.join(map(str, imp.u[: imp.n_ind_u]))}; "
+        f"dependent: {', '.join(map(str, imp.u[imp.n_ind_u :])) or 'none'}",
+        f"bodies: {', '.join(b.name for b in imp.bodies)}",
+    ]
+
+
+def _implicit_text(name: str, sym: Any) -> str:
+    """:func:`equations_text` of a model in implicit form (no closed-form mass matrix)."""
+    import sympy as sm
+
+    imp = sym.implicit
+    lines = [f"# {line}" for line in _implicit_intro(name, sym)]
+    lines += ["", "# Kinematic equations q' = q'(q, u)"]
+    lines += [f"d{q}/dt = {sm.sstr(e)}" for q, e in zip(imp.q, imp.qdot, strict=True)]
+    lines += ["", "# Velocity constraints A_c(q) u = 0"]
+    for i in range(imp.constraint_matrix.shape[0]):
+        row = sum((imp.constraint_matrix[i, j] * u for j, u in enumerate(imp.u)), sm.Integer(0))
+        lines.append(f"0 = {sm.sstr(row)}")
+    lines += ["", "# Configuration constraints f_h(q) = 0"]
+    lines += [f"0 = {sm.sstr(e)}" for e in imp.configuration_constraints]
+    lines += ["", "# Generalized active forces f (linear in the inputs)"]
+    lines += [f"f[{u}] = {sm.sstr(e)}" for u, e in zip(imp.u, imp.active_forces, strict=True)]
+    return "\n".join(lines) + "\n"
+
+
+def _implicit_latex(name: str, sym: Any) -> str:
+    """:func:`equations_latex` of a model in implicit form."""
+    import sympy as sm
+
+    imp = sym.implicit
+    out = [f"% {line}" for line in _implicit_intro(name, sym)]
+    out += ["% Kinematic equations", r"\begin{align}"]
+    out.append(" \\\\\n".join(rf"\dot{{{sm.latex(q)}}} &= {sm.latex(e)}" for q, e in zip(imp.q, imp.qdot, strict=True)))
+    out += [r"\end{align}", "% Velocity constraints A_c(q) u = 0", r"\begin{equation}"]
+    out.append(rf"A_c(q) = {sm.latex(imp.constraint_matrix)}")
+    out += [r"\end{equation}", "% Configuration constraints f_h(q) = 0", r"\begin{align}"]
+    out.append(" \\\\\n".join(rf"0 &= {sm.latex(e)}" for e in imp.configuration_constraints))
+    out += [r"\end{align}", "% Generalized active forces", r"\begin{align}"]
+    out.append(
+        " \\\\\n".join(rf"f_{{{sm.latex(u)}}} &= {sm.latex(e)}" for u, e in zip(imp.u, imp.active_forces, strict=True))
+    )
+    out.append(r"\end{align}")
+    return "\n".join(out) + "\n"
+
+
 def equations_latex(model: Any = None) -> str:
     """The equations of :func:`equations_text` as LaTeX (``align`` environments)."""
     import sympy as sm
 
-    sym = _model_class(model).symbolic()
+    cls = _model_class(model)
+    sym = cls.symbolic()
+    if sym.implicit is not None and sym.mass_matrix is None:
+        return _implicit_latex(cls.name, sym)
     out = ["% Kinematic equations (eq. 19)", r"\begin{align}"]
     rows = [rf"\dot{{{sm.latex(q)}}} &= {sm.latex(e)}" for q, e in zip(sym.q, sym.qdot, strict=True)]
     out.append(" \\\\\n".join(rows))
@@ -672,6 +734,11 @@ def equations_c(model: Any = None) -> str:
 
     cls = _model_class(model)
     sym = cls.symbolic()
+    if sym.mass_matrix is None:
+        raise InvalidInputError(
+            f"{cls.name}'s equations are in implicit form (the mass matrix is assembled numerically from "
+            "per-body pieces), so there is no closed-form M, F to print as C; use --text or --latex"
+        )
     printer = C99CodePrinter()
     exprs = list(sym.mass_matrix) + list(sym.forcing) + list(sym.qdot)
     reps, reduced = sm.cse(exprs, symbols=sm.numbered_symbols("c"))

@@ -544,7 +544,10 @@ def lane_change_study(
     progress: Any = None,
     **options: Any,
 ) -> LaneChangeStudy:
-    """The lane-change study: :func:`lane_change_sweep` on the grid of :func:`lane_change_grid`.
+    """The scaled ISO 3888-1 lane change over cruise speeds x torque limits x lateral offsets.
+
+    :func:`lane_change_sweep` on the grid of :func:`lane_change_grid`; a run succeeds when it
+    finishes and passes every gate.
 
     Parameters
     ----------
