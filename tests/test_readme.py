@@ -61,3 +61,17 @@ def test_readme_snippets_run_as_written_and_print_what_they_show(tmp_path, monke
             exec(compile(code, f"README.md block {k}", "exec"), namespace)
         assert buf.getvalue().splitlines() == expected_output(code), f"README block {k}:\n{code}"
     assert (tmp_path / "run.csv").exists() and (tmp_path / "run.npz").exists()
+
+
+def test_every_shipped_scenario_is_named_in_the_readme_with_its_file():
+    """The README's table of shipped scenarios lists each one (by name) and where its file is."""
+    from appell.scenario import shipped_scenarios
+
+    text = README.read_text()
+    table = text.split("### Shipped scenarios", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in table.splitlines() if line.startswith("| `")]
+    for name, path in shipped_scenarios().items():
+        row = next((r for r in rows if f"`{name}`" in r.split("|")[1]), None)
+        assert row is not None, f"{name} is not in the README's table of shipped scenarios"
+        folder = Path(path).resolve().parent.relative_to(README.parent.resolve()).as_posix()
+        assert f"`{folder}/" in row, f"{name}: the row does not name {folder}/"
