@@ -250,7 +250,7 @@ def controllability(
         raise InvalidInputError(f"controllability needs A (n, n) and B (n, m); got A {A.shape} and B {B.shape}.")
     n = A.shape[0]
     V = _orth(B, tol)
-    while True:
+    for _ in range(n + 1):  # each pass that goes on adds a dimension: at most n passes
         W = _orth(np.hstack([V, A @ V]), tol)
         if W.shape[1] == V.shape[1] or W.shape[1] == n:
             V = W
