@@ -61,7 +61,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from appell._validate import check_memory, format_bytes
+from appell._validate import check_budget, check_memory
 from appell.errors import AppellError, ScenarioError
 from appell.models.base import Model
 from appell.scenario import (
@@ -505,14 +505,8 @@ class SweepSpec(_Strict):
         n_runs *= float(self.samples or 1)
         # the design (one float per axis and run, plus the mesh and a copy while it is built) and run ids
         need = n_runs * 8.0 * (3 * len(self.axes) + 1)
-        if n_runs > MAX_RUNS:
-            raise _KeyedError(
-                "axes",
-                f"the sweep has {n_runs:.3g} runs (about {format_bytes(need)} for its design alone), more than "
-                f"{MAX_RUNS:.0e}; use fewer grid points or samples",
-            )
         try:
-            check_memory(f"the sweep's design ({n_runs:.3g} runs)", need, "use fewer grid points or samples")
+            check_budget("the sweep's design", n_runs, MAX_RUNS, "runs", "use fewer grid points or samples", need=need)
         except AppellError as exc:
             raise _KeyedError("axes", str(exc).rstrip(".")) from None
 
