@@ -80,6 +80,15 @@ def test_equations_of_the_default_and_an_explicit_model(capsys):
     assert code == 0 and out == equations_text("rolling_disc") and "F[1] = " in out
 
 
+@pytest.mark.parametrize("name", ["tyre_unicycle_lag", "tyre_unicycle_mf_lag"])
+def test_equations_of_a_model_with_lag_states(capsys, name):
+    code, out, err = run(capsys, "equations", "--model", name)
+    assert code == 0, err
+    assert "\ndkappa_lag/dt = " in out and "\nds_y_lag/dt = " in out and "\ndbeta/dt = " in out
+    code, tex, err = run(capsys, "equations", "--model", name, "--latex")
+    assert code == 0 and r"\dot{\kappa_{lag}} &= " in tex, err
+
+
 def test_equations_c_of_an_implicit_model_says_what_works(capsys):
     code, out, err = run(capsys, "equations", "--model", "whipple", "--c")
     assert code == 2 and not out

@@ -616,7 +616,7 @@ def equations_text(model: Any = None) -> str:
         "",
         "# Kinematic equations q' = W(q) sigma (eq. 19)",
     ]
-    for q, e in zip(sym.q, sym.qdot, strict=True):
+    for q, e in zip(_rate_names(sym), sym.qdot, strict=True):
         lines.append(f"d{q}/dt = {sm.sstr(e)}")
     lines.append("")
     lines.append("# Pseudo-forces Pi (eq. 49)")
@@ -631,6 +631,17 @@ def equations_text(model: Any = None) -> str:
     for i in range(n):
         lines.append(f"F[{i + 1}] = {sm.sstr(sym.forcing[i])}")
     return "\n".join(lines) + "\n"
+
+
+def _rate_names(sym: Any) -> list[Any]:
+    """The states whose rates ``sym.qdot`` gives.
+
+    The coordinates, and any further state that is not a pseudo-velocity (a tyre's lag states).
+    """
+    if len(sym.qdot) == len(sym.q):
+        return list(sym.q)
+    speeds = set(sym.sigma)
+    return [x for x in sym.state if x not in speeds]
 
 
 def _implicit_intro(name: str, sym: Any) -> list[str]:
@@ -698,7 +709,7 @@ def equations_latex(model: Any = None) -> str:
     if sym.implicit is not None and sym.mass_matrix is None:
         return _implicit_latex(cls.name, sym)
     out = ["% Kinematic equations (eq. 19)", r"\begin{align}"]
-    rows = [rf"\dot{{{sm.latex(q)}}} &= {sm.latex(e)}" for q, e in zip(sym.q, sym.qdot, strict=True)]
+    rows = [rf"\dot{{{sm.latex(q)}}} &= {sm.latex(e)}" for q, e in zip(_rate_names(sym), sym.qdot, strict=True)]
     out.append(" \\\\\n".join(rows))
     out += [r"\end{align}", "% Pseudo-forces (eq. 49)", r"\begin{align}"]
     out.append(" \\\\\n".join(rf"\Pi_{{{i + 1}}} &= {sm.latex(e)}" for i, e in enumerate(sym.pseudo_forces)))
