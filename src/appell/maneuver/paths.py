@@ -627,6 +627,13 @@ class SpeedProfile:
         Largest lateral acceleration ``v^2 kappa`` (m/s^2).
     spacing : float
         Grid spacing (m).
+
+    Raises
+    ------
+    PathError
+        A bad value, or a profile too large to build: more than :data:`MAX_PROFILE_POINTS`
+        grid points or longer than :data:`MAX_PROFILE_DURATION` (refused before it is built,
+        with the estimate).
     """
 
     def __init__(
