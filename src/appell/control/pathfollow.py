@@ -525,7 +525,8 @@ class PathFollower(Controller):
 
         for name, value in (("spacing", self.spacing), ("window", self.window), ("t_pad", self.t_pad)):
             if not (math.isfinite(value) and (value > 0 if name == "spacing" else value >= 0)):
-                raise InvalidInputError(f"PathFollower {name}={value!r} must be a finite number > 0 (>= 0 for t_pad).")
+                bound = "> 0" if name == "spacing" else ">= 0"
+                raise InvalidInputError(f"PathFollower {name}={value!r} must be a finite number {bound} (m, s).")
         run_out = self.t_pad * max(self.speed.v_end, 0.5) + 2 * self.window
         path_samples = (self.path.length + run_out) / self.spacing + 2
         time_samples = (self.speed.duration + self.t_pad) / 0.02 + 2
