@@ -47,9 +47,7 @@ def test_path_follower_refuses_tables_too_large_before_designing():
     model = create_model("unicycle")
     with pytest.raises(InvalidInputError, match=r"reference table .* t_pad = 1e\+06 s.*5e\+07 samples.*than 1e\+07"):
         PathFollower(path, speed, t_pad=1e6, spacing=1.0).bind(model)
-    with pytest.raises(
-        InvalidInputError, match=r"path table .*2e\+09 m of run-out.*shorten the path or t_pad"
-    ):
+    with pytest.raises(InvalidInputError, match=r"path table .*2e\+09 m of run-out.*shorten the path or t_pad"):
         PathFollower(path, speed, t_pad=1e9).bind(model)
     with pytest.raises(InvalidInputError, match=r"path table .* spacing = 1e-09 m.*raise spacing"):
         PathFollower(path, speed, spacing=1e-9).bind(model)
