@@ -51,8 +51,8 @@ def test_path_follower_refuses_tables_too_large_before_designing():
         PathFollower(path, speed, t_pad=1e9).bind(model)
     with pytest.raises(InvalidInputError, match=r"path table .* spacing = 1e-09 m.*raise spacing"):
         PathFollower(path, speed, spacing=1e-9).bind(model)
-    with pytest.raises(InvalidInputError, match=r"spacing=0\.0"):
-        PathFollower(path, speed, spacing=0.0).bind(model)
+    with pytest.raises(InvalidInputError, match=r"spacing=0 must be positive"):
+        PathFollower(path, speed, spacing=0.0)  # refused where it enters, before any bind
 
 
 def test_lane_change_study_too_large_is_refused_before_anything_is_written(tmp_path, monkeypatch):

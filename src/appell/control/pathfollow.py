@@ -555,10 +555,7 @@ class PathFollower(Controller):
         """
         from appell._validate import check_budget
 
-        for name, value in (("spacing", self.spacing), ("window", self.window), ("t_pad", self.t_pad)):
-            if not (math.isfinite(value) and (value > 0 if name == "spacing" else value >= 0)):
-                bound = "> 0" if name == "spacing" else ">= 0"
-                raise InvalidInputError(f"PathFollower {name}={value!r} must be a finite number {bound} (m, s).")
+        # spacing, window and t_pad were checked finite and in range where they entered (__init__)
         run_out = self.t_pad * max(self.speed.v_end, 0.5) + 2 * self.window
         path_samples = (self.path.length + run_out) / self.spacing + 2
         time_samples = (self.speed.duration + self.t_pad) / 0.02 + 2
