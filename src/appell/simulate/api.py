@@ -144,10 +144,11 @@ def prepare(
     event = FallEvent.from_model(model, fall_angle)
     solver = get_solver(method, rtol=rtol, atol=atol)
     ctrl = as_controller(controller, model, u)
-    if getattr(ctrl, "hold_input", False) and type(solver).__name__ != "RK4":
+    if getattr(ctrl, "hold_input", False) and not getattr(solver, "holds_input", False):
         raise InvalidInputError(
             f"method={method!r}: {ctrl.describe() if hasattr(ctrl, 'describe') else type(ctrl).__name__} holds its "
-            "input over each fixed step (hold_input=True), which needs the RK4 solver; use method='rk4', or "
+            "input over each fixed step (hold_input=True), which needs a fixed-step Runge–Kutta solver; use "
+            "method='rk4', or "
             "hold_input=False (scenario files: [controller] hold_input = false) for an adaptive solver."
         )
     reference = solver.reference

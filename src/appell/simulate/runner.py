@@ -344,13 +344,14 @@ def run_reference(
     calls = [0]
     held: list[np.ndarray] = []
     hold = bool(getattr(controller, "hold_input", False))
+    stages = int(getattr(solver, "stages", 4))
 
     def field(t: float, x: np.ndarray) -> np.ndarray:
         if not hold:
             return rhs(x, law(t, x))
-        # RK4 calls the field four times a step, the first at the step's start (prepare
-        # admits held inputs only with RK4): that call's input is held over the step
-        if calls[0] % 4 == 0:
+        # a fixed-step Runge-Kutta method calls the field once per stage, the first at the
+        # step's start (prepare admits held inputs only with those): that input is held
+        if calls[0] % stages == 0:
             held[:] = [np.asarray(law(t, x), dtype=float)]
         calls[0] += 1
         return rhs(x, held[0])

@@ -31,6 +31,7 @@ else the reference), ``"<name>-compiled"`` and ``"<name>-<reference>"``
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -48,6 +49,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "ADAPTIVE_KERNELS",
     "BATCH_KERNEL",
+    "ENTRY_POINT_GROUP",
     "FIELD_KERNELS",
     "METHODS",
     "METRICS_KERNEL",
@@ -55,6 +57,8 @@ __all__ = [
     "Solver",
     "VectorField",
     "get_solver",
+    "load_plugins",
+    "method_names",
     "register",
 ]
 
@@ -233,6 +237,9 @@ class Solver:
     #: Numba source of ``solve_lanes`` over blocks of runs (see :mod:`appell.simulate.jit.lanes`);
     #: empty when the solver has no lane kernel (batches then run ``solve_batch``).
     lane_kernel_source: ClassVar[str] = ""
+    #: Whether each instance generates its kernel from its data (a tableau) rather than the
+    #: class holding :attr:`kernel_source`.
+    generates_kernel: ClassVar[bool] = False
 
     def __post_init__(self) -> None:
         if self.backend not in self.backends:
@@ -324,22 +331,100 @@ SOLVERS: dict[str, type[Solver]] = {}
 #: Method name -> (solver class, backend).
 METHODS: dict[str, tuple[type[Solver], str]] = {}
 
-S = TypeVar("S", bound=type[Solver])
+#: Solvers registered as instances (a tableau: :class:`~appell.simulate.solvers.tableau.ExplicitRungeKutta`), by name.
+_PROTOTYPES: dict[str, Solver] = {}
+
+#: Entry-point group through which installed packages add solvers: each entry point names a
+#: :class:`Solver` instance (a tableau) or subclass, registered on first use.
+ENTRY_POINT_GROUP = "appell.solvers"
+
+S = TypeVar("S", bound="type[Solver] | Solver")
 
 
-def register(cls: S) -> S:
-    """Class decorator: make a solver available by name.
+def register(solver: S) -> S:
+    """Make a solver available by name: a :class:`Solver` subclass (decorator) or an instance.
 
-    The solver is then reachable as ``"<name>"``, ``"<name>-compiled"`` and
-    ``"<name>-<reference>"`` (see :data:`METHODS`).
+    An instance is a solver given by its data, such as an
+    :class:`~appell.simulate.solvers.tableau.ExplicitRungeKutta` tableau; ``get_solver``
+    then returns copies of it with the method's backend and options. The solver is
+    reachable as ``"<name>"``, ``"<name>-compiled"`` and ``"<name>-<reference>"`` (see
+    :data:`METHODS`) from ``simulate``, scenario files (``[solver] method``) and sweeps.
+
+    Raises
+    ------
+    InvalidInputError
+        For something that is not a solver, or a solver without a name.
     """
-    name = cls.name if isinstance(cls.name, str) and cls.name else cls.__name__.lower()
-    SOLVERS[name] = cls
-    METHODS[name] = (cls, "auto")
-    if cls.kernel_source:
-        METHODS[f"{name}-compiled"] = (cls, "compiled")
-    METHODS[f"{name}-{cls.reference}"] = (cls, cls.reference)
-    return cls
+    if isinstance(solver, Solver):
+        cls: type[Solver] = type(solver)
+        name = solver.name
+        if not (isinstance(name, str) and name):
+            raise InvalidInputError(f"register({solver!r}): the solver has no name; give it name='...'.")
+        has_kernel = bool(solver.kernel_source)
+    elif isinstance(solver, type) and issubclass(solver, Solver):
+        cls = solver
+        name = cls.name if isinstance(cls.name, str) and cls.name else cls.__name__.lower()
+        has_kernel = bool(cls.kernel_source) or cls.generates_kernel
+    else:
+        raise InvalidInputError(
+            f"register({solver!r}): a solver is a subclass or an instance of appell.simulate.Solver "
+            "(e.g. appell.simulate.solvers.ExplicitRungeKutta(name=..., c=..., a=..., b=..., order=...))."
+        )
+    key = name.lower()
+    if not key.replace("_", "").replace("-", "").isalnum():
+        raise InvalidInputError(f"solver name {name!r} must be a word (letters, digits, '_' or '-').")
+    for old in [k for k, (_, backend) in METHODS.items() if _solver_name(k, backend) == key]:
+        METHODS.pop(old)  # a re-registration replaces every method name of the old one
+    SOLVERS[key] = cls
+    if isinstance(solver, Solver):
+        _PROTOTYPES[key] = solver
+    else:
+        _PROTOTYPES.pop(key, None)
+    _default_solvers.clear()
+    METHODS[key] = (cls, "auto")
+    if has_kernel:
+        METHODS[f"{key}-compiled"] = (cls, "compiled")
+    METHODS[f"{key}-{cls.reference}"] = (cls, cls.reference)
+    return solver
+
+
+def _solver_name(method: str, backend: str) -> str:
+    # the solver name of a method name ("rk4-python" -> "rk4")
+    return method if backend == "auto" else method.rsplit("-", 1)[0]
+
+
+def load_plugins() -> None:
+    """Register the solvers of installed packages (entry-point group ``appell.solvers``), once.
+
+    A plug-in that does not import, or names something that is not a solver, is reported
+    when its name is asked for (:func:`get_solver`), not here.
+    """
+    for ep in _solver_entry_points().values():
+        if ep.name.lower() in SOLVERS or ep.name in _plugin_errors:
+            continue
+        try:
+            register(ep.load())
+        except Exception as exc:  # a broken plug-in must not break the built-in solvers
+            _plugin_errors[ep.name] = f"{type(exc).__name__}: {exc}"
+
+
+_plugin_errors: dict[str, str] = {}
+
+
+@functools.cache
+def _solver_entry_points() -> dict[str, Any]:
+    from importlib.metadata import entry_points
+
+    try:
+        return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    except Exception:  # pragma: no cover - broken metadata of some other package
+        return {}
+
+
+def method_names() -> list[str]:
+    """Every method name a scenario or ``simulate`` accepts (plug-ins included)."""
+    load_plugins()
+    return list(METHODS)
 
 
 def get_solver(method: str | Solver, **options: Any) -> Solver:
@@ -352,6 +437,11 @@ def get_solver(method: str | Solver, **options: Any) -> Solver:
         return method
     key = str(method).lower()
     if key not in METHODS:
+        load_plugins()
+    if key not in METHODS:
+        broken = _plugin_errors.get(_solver_name(key, "compiled")) or _plugin_errors.get(key)
+        if broken is not None:
+            raise InvalidInputError(f"method={method!r}: the solver plug-in {method!r} does not load ({broken}).")
         raise InvalidInputError(f"method={method!r} is not a known solver; choose one of {', '.join(METHODS)}.")
     cls, backend = METHODS[key]
     if not any(v is not None for v in options.values()):  # the defaults: one frozen instance per method
@@ -359,8 +449,14 @@ def get_solver(method: str | Solver, **options: Any) -> Solver:
         if known is not None and type(known) is cls:
             return known
     accepted = {f.name for f in dataclasses.fields(cls)}
+    prototype = _PROTOTYPES.get(_solver_name(key, backend))
+    if not (prototype if prototype is not None else cls).adaptive:
+        accepted -= {"rtol", "atol", "max_steps"}  # a fixed-step method has no tolerances
     opts = {k: v for k, v in options.items() if v is not None and k in accepted}
-    solver = cls(name=key, backend=backend, **opts)
+    if prototype is not None:
+        solver = dataclasses.replace(prototype, name=key, backend=backend, **opts)
+    else:
+        solver = cls(name=key, backend=backend, **opts)
     if not opts:
         _default_solvers[key] = solver
     return solver

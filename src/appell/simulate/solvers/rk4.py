@@ -1,9 +1,11 @@
 """Classical fourth-order Runge–Kutta with a fixed step (the paper's choice, section 4.3).
 
-Tableau ``c = (0, 1/2, 1/2, 1)``, ``b = (1, 2, 2, 1) / 6``. The Python reference
-(:meth:`RK4.step` in the loop of :meth:`Solver.reference_run`) and the numba kernel take
-the same steps, save the same samples and stop on the same step of the fall event, so the
-two agree to rounding (1e-10 over thousands of steps).
+Tableau ``c = (0, 1/2, 1/2, 1)``, ``b = (1, 2, 2, 1) / 6``: an
+:class:`~appell.simulate.solvers.tableau.ExplicitRungeKutta` whose scalar kernel is the
+shared fixed-step loop generated for this tableau. The Python reference
+(:meth:`ExplicitRungeKutta.step` in the loop of :meth:`Solver.reference_run`) and the numba
+kernel take the same steps, save the same samples and stop on the same step of the fall
+event, so the two agree to rounding (1e-10 over thousands of steps).
 """
 
 from __future__ import annotations
@@ -11,113 +13,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-import numpy as np
-
-from appell.simulate.solvers.base import Solver, VectorField, register
+from appell.simulate.solvers.base import register
+from appell.simulate.solvers.tableau import ExplicitRungeKutta
 
 __all__ = ["RK4"]
 
-_KERNEL = '''
-@njit(**_JIT)
-def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, store,
-                T, X, U, xf, uf, xdf, istat, fstat, peak, metrics):
-    """Fixed-step classical RK4 of the closed loop with the fall event; returns #saved."""
-    n = N_STATES
-    m = N_INPUTS
-    n_steps = np.int64(opts[0])
-    x = x0.copy()
-    xn = np.empty(n)
-    tmp = np.empty(n)
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    u = np.empty(m)
-    c = np.empty(m)
-    pw = np.zeros(2)
-    h2 = dt / 2
-    h6 = dt / 6
-    status = 0
-    done = 0
-    nfev = 0
-    t_end = 0.0
-    for i in range(fstat.shape[0]):
-        fstat[i] = 0.0
-    control(0.0, x, p, g, u)
-    fresh = True  # u holds control(t, x) at the current (t, x): the next stage 1 reuses it
-    until_save = save_every
-    j = 0
-    if store:
-        j = _store(j, 0.0, x, u, T, X, U)
-    if metrics:
-        for i in range(peak.shape[0]):
-            peak[i] = 0.0
-        _update_metrics(x, u, p, c, peak, 0.0, pw, fstat)
-    for k in range(1, n_steps + 1):
-        t_prev = (k - 1) * dt
-        if not fresh:
-            control(t_prev, x, p, g, u)
-        fresh = False
-        rhs(x, u, p, k1)
-        for i in range(n):
-            tmp[i] = x[i] + h2 * k1[i]
-        if not HOLD_INPUT:  # a compile-time constant: a held input skips the stage calls
-            control(t_prev + h2, tmp, p, g, u)
-        rhs(tmp, u, p, k2)
-        for i in range(n):
-            tmp[i] = x[i] + h2 * k2[i]
-        if not HOLD_INPUT:
-            control(t_prev + h2, tmp, p, g, u)
-        rhs(tmp, u, p, k3)
-        for i in range(n):
-            tmp[i] = x[i] + dt * k3[i]
-        if not HOLD_INPUT:
-            control(t_prev + dt, tmp, p, g, u)
-        rhs(tmp, u, p, k4)
-        nfev += 4
-        acc = 0.0
-        for i in range(n):
-            v = x[i] + h6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
-            xn[i] = v
-            acc += v - v
-        t_new = k * dt
-        if not (acc == 0.0):  # a NaN or an infinity in the new state
-            status = 2
-            if store and T[j - 1] != t_prev:
-                j = _save(j, t_prev, x, p, g, u, T, X, U)
-            break
-        for i in range(n):
-            x[i] = xn[i]
-        done = k
-        t_end = t_new
-        if metrics:
-            control(t_new, x, p, g, u)
-            fresh = True
-            _update_metrics(x, u, p, c, peak, dt, pw, fstat)
-        fell = _fell(x, fall_idx, fall)
-        until_save -= 1  # a countdown, not k % save_every: no integer division per step
-        if store and (fell or until_save == 0 or k == n_steps):
-            if not fresh:
-                control(t_new, x, p, g, u)
-                fresh = True
-            j = _store(j, t_new, x, u, T, X, U)
-        if until_save == 0:
-            until_save = save_every
-        if fell:
-            status = 1
-            break
-    _finish(t_end, x, p, g, xf, uf, xdf)
-    istat[0] = status
-    istat[1] = done
-    istat[2] = 0
-    istat[3] = nfev
-    istat[4] = 0
-    fstat[0] = t_end
-    return j
-'''
 
-
-#: Lane kernel: :data:`~appell.simulate.jit.lanes.LANES` runs of the RK4 loop above at once.
+#: Lane kernel: :data:`~appell.simulate.jit.lanes.LANES` runs of the RK4 loop at once.
 #: Each lane takes the scalar kernel's operations in the same order (with the vectorizable
 #: trigonometry of :mod:`appell.simulate.jit.vmath`, an ulp from libm's), so a lane run
 #: agrees with ``solver_core`` to rounding; runs that diverge, fall or pad the block are
@@ -363,8 +265,11 @@ def solve_lanes(X0, P, G, dt, n_steps, fall_idx, fall, settle_idx, band, settle_
 
 @register
 @dataclass(frozen=True)
-class RK4(Solver):
-    """Classical fourth-order Runge–Kutta with a fixed step.
+class RK4(ExplicitRungeKutta):
+    """Classical fourth-order Runge–Kutta with a fixed step: its tableau on the shared loop.
+
+    The scalar kernel is the fixed-step loop of :mod:`.tableau` generated for this tableau;
+    batches of final states also run the hand-written lane kernel above.
 
     Parameters
     ----------
@@ -376,25 +281,14 @@ class RK4(Solver):
 
     name: str = "rk4"
     backend: str = "auto"
-    order: ClassVar[int] = 4
-    adaptive: ClassVar[bool] = False
+    c: tuple[float, ...] = (0.0, 0.5, 0.5, 1.0)
+    a: tuple[tuple[float, ...], ...] = ((), (0.5,), (0.0, 0.5), (0.0, 0.0, 1.0))
+    b: tuple[float, ...] = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
+    order: int = 4
     reference: ClassVar[str] = "python"
-    kernel_source: ClassVar[str] = _KERNEL
     lane_kernel_source: ClassVar[str] = _LANE_KERNEL
-    #: Butcher tableau.
-    c: ClassVar[tuple[float, ...]] = (0.0, 0.5, 0.5, 1.0)
-    b: ClassVar[tuple[float, ...]] = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
 
     @staticmethod
     def lane_rows(n: int, m: int) -> tuple[tuple[str, int], ...]:
         """Block-buffer rows of the lane kernel (state, slopes, new state, lane mask, peaks)."""
         return (("X", n), ("K1", n), ("K2", n), ("K3", n), ("XN", n), ("MK", n + m), ("PK", n + m))
-
-    @staticmethod
-    def step(f: VectorField, t: float, x: np.ndarray, dt: float) -> np.ndarray:
-        """One step of size ``dt`` from ``(t, x)``."""
-        k1 = f(t, x)
-        k2 = f(t + dt / 2, x + dt / 2 * k1)
-        k3 = f(t + dt / 2, x + dt / 2 * k2)
-        k4 = f(t + dt, x + dt * k3)
-        return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)

@@ -1,0 +1,753 @@
+"""Explicit Runge–Kutta methods declared by their Butcher tableau (the manner of diffrax).
+
+:class:`ExplicitRungeKutta` is a solver made of its tableau ``c``, ``a``, ``b`` (and, for an
+embedded pair, the error weights ``b_error = b - b_low``): the integration loops are written
+once here — the fixed-step loop (saving every k-th step, the fall event, the divergence
+stop, the run metrics, a held input) and the adaptive loop of an embedded pair (the error
+norm and step-size rule of scipy's ``RungeKutta``, saving on the time grid and the fall
+located by bisection on a cubic Hermite interpolant) — and numba source is generated for a
+given tableau with its stages unrolled, so a tableau solver runs at the speed of a
+hand-written kernel. The classical RK4 (:mod:`.rk4`) is this with its tableau.
+
+A tableau solver from anywhere (a script, or a package through the entry-point group
+``appell.solvers``) is registered with :func:`~appell.simulate.solvers.base.register`::
+
+    from appell.simulate import register
+    from appell.simulate.solvers import ExplicitRungeKutta
+
+    register(ExplicitRungeKutta(name="ralston", c=(0, 2 / 3), a=((), (2 / 3,)), b=(1 / 4, 3 / 4), order=2))
+
+Coefficients that are exact binary images of small fractions (``1/6``, ``2/3``) are
+written into the kernel as ``(dt / d) * (n_1 k_1 + n_2 k_2 + ...)`` with integer ``n_j``
+(the classical RK4 is then the hand-written kernel operation for operation), others as
+float literals ``dt * (b_1 k_1 + ...)``.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from fractions import Fraction
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+
+from appell.errors import InvalidInputError
+from appell.simulate.solution import FELL, FINISHED, NON_FINITE
+from appell.simulate.solvers.base import ADAPTIVE_KERNELS, Solver, VectorField, check_tolerance
+
+if TYPE_CHECKING:  # pragma: no cover
+    from appell.simulate.events import FallEvent
+    from appell.simulate.saving import SaveAt
+
+__all__ = ["ExplicitRungeKutta", "adaptive_kernel", "fixed_step_kernel"]
+
+#: Largest common denominator written as ``dt / d`` with integer weights.
+_MAX_DENOMINATOR = 100_000
+
+Row = tuple[float, ...]
+
+
+def _rational(values: Row) -> tuple[int, list[int]] | None:
+    """``(d, [n_j])`` with ``values[j] == n_j / d`` exactly in binary, or None."""
+    fracs = [Fraction(v).limit_denominator(_MAX_DENOMINATOR) for v in values]
+    if any(float(f) != float(v) for f, v in zip(fracs, values)):
+        return None
+    d = math.lcm(*(f.denominator for f in fracs)) if fracs else 1
+    if d > _MAX_DENOMINATOR:
+        return None
+    return d, [int(f * d) for f in fracs]
+
+
+class _Coefficients:
+    """Names the step fractions ``dt / d`` a kernel needs and writes its linear combinations."""
+
+    def __init__(self) -> None:
+        self.factors: dict[int, str] = {}
+
+    def factor(self, d: int) -> str:
+        if d == 1:
+            return "dt"
+        return self.factors.setdefault(d, f"h_{d}")
+
+    def prelude(self, indent: str) -> str:
+        return "".join(f"{indent}{name} = dt / {d}\n" for d, name in sorted(self.factors.items()))
+
+    def combination(self, weights: Row, names: list[str]) -> str | None:
+        """``dt * sum_j weights[j] names[j][i]`` as kernel source, None when all weights are 0."""
+        terms = [(w, nm) for w, nm in zip(weights, names) if w != 0.0]
+        if not terms:
+            return None
+        exact = _rational(tuple(w for w, _ in terms))
+        if exact is not None:
+            d, nums = exact
+            parts = []
+            for k, (num, (_, nm)) in enumerate(zip(nums, terms)):
+                mag = abs(num)
+                term = f"{nm}[i]" if mag == 1 else f"{mag} * {nm}[i]"
+                if k == 0:
+                    parts.append(term if num > 0 else f"-{term}")
+                else:
+                    parts.append(f" + {term}" if num > 0 else f" - {term}")
+            body = "".join(parts)
+            if len(terms) == 1 and nums[0] == 1:
+                return f"{self.factor(d)} * {body}"
+            return f"{self.factor(d)} * ({body})"
+        body = " + ".join(f"{w!r} * {nm}[i]" for w, nm in terms)
+        return f"dt * ({body})"
+
+    def time(self, c: float, base: str) -> str:
+        """``base + c dt`` as kernel source."""
+        if c == 0.0:
+            return base
+        exact = _rational((c,))
+        if exact is not None:
+            d, (num,) = exact
+            h = self.factor(d)
+            return f"{base} + {h}" if num == 1 else f"{base} + {num} * {h}"
+        return f"{base} + {c!r} * dt"
+
+
+def _stage_lines(
+    coef: _Coefficients, a: tuple[Row, ...], c: Row, t0: str, y: str, ks: list[str], hold: bool, indent: str
+) -> str:
+    """Stages 2..s of a step from (t0, y): ``tmp = y + dt sum a_sj k_j``, then control and rhs."""
+    out = []
+    for s in range(1, len(c)):
+        combo = coef.combination(a[s], ks[:s])
+        out.append(f"{indent}for i in range(n):\n")
+        out.append(f"{indent}    tmp[i] = {y}[i] + {combo}\n" if combo else f"{indent}    tmp[i] = {y}[i]\n")
+        call = f"control({coef.time(c[s], t0)}, tmp, p, g, u)\n"
+        if hold:
+            out.append(f"{indent}if not HOLD_INPUT:  # a compile-time constant: a held input skips the stage calls\n")
+            out.append(f"{indent}    {call}")
+        else:
+            out.append(f"{indent}{call}")
+        out.append(f"{indent}rhs(tmp, u, p, {ks[s]})\n")
+    return "".join(out)
+
+
+@functools.cache
+def fixed_step_kernel(c: Row, a: tuple[Row, ...], b: Row) -> str:
+    """Numba source of ``solver_core`` for the fixed-step method of a tableau (stages unrolled).
+
+    The loop is the one every fixed-step solver shares: the input of the step's start is
+    reused from the last sample or metrics call, a held input (``HOLD_INPUT``) skips the
+    stage calls of ``control``, a non-finite new state stops the run (``status = 2``, the
+    last finite state saved), and the fall event, the samples every ``save_every`` steps
+    and the metrics follow each step.
+    """
+    coef = _Coefficients()
+    s = len(b)
+    ks = [f"k{j + 1}" for j in range(s)]
+    stages = _stage_lines(coef, a, c, "t_prev", "x", ks, True, " " * 8)
+    update = coef.combination(b, ks) or "0.0"
+    allocs = "".join(f"    {k} = np.empty(n)\n" for k in ks)
+    return f'''
+@njit(**_JIT)
+def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, store,
+                T, X, U, xf, uf, xdf, istat, fstat, peak, metrics):
+    """Fixed-step explicit Runge-Kutta ({s} stages) of the closed loop with the fall event; returns #saved."""
+    n = N_STATES
+    m = N_INPUTS
+    n_steps = np.int64(opts[0])
+    x = x0.copy()
+    xn = np.empty(n)
+    tmp = np.empty(n)
+{allocs}    u = np.empty(m)
+    c = np.empty(m)
+    pw = np.zeros(2)
+{coef.prelude("    ")}    status = 0
+    done = 0
+    nfev = 0
+    t_end = 0.0
+    for i in range(fstat.shape[0]):
+        fstat[i] = 0.0
+    control(0.0, x, p, g, u)
+    fresh = True  # u holds control(t, x) at the current (t, x): the next stage 1 reuses it
+    until_save = save_every
+    j = 0
+    if store:
+        j = _store(j, 0.0, x, u, T, X, U)
+    if metrics:
+        for i in range(peak.shape[0]):
+            peak[i] = 0.0
+        _update_metrics(x, u, p, c, peak, 0.0, pw, fstat)
+    for k in range(1, n_steps + 1):
+        t_prev = (k - 1) * dt
+        if not fresh:
+            control(t_prev, x, p, g, u)
+        fresh = False
+        rhs(x, u, p, k1)
+{stages}        nfev += {s}
+        acc = 0.0
+        for i in range(n):
+            v = x[i] + {update}
+            xn[i] = v
+            acc += v - v
+        t_new = k * dt
+        if not (acc == 0.0):  # a NaN or an infinity in the new state
+            status = 2
+            if store and T[j - 1] != t_prev:
+                j = _save(j, t_prev, x, p, g, u, T, X, U)
+            break
+        for i in range(n):
+            x[i] = xn[i]
+        done = k
+        t_end = t_new
+        if metrics:
+            control(t_new, x, p, g, u)
+            fresh = True
+            _update_metrics(x, u, p, c, peak, dt, pw, fstat)
+        fell = _fell(x, fall_idx, fall)
+        until_save -= 1  # a countdown, not k % save_every: no integer division per step
+        if store and (fell or until_save == 0 or k == n_steps):
+            if not fresh:
+                control(t_new, x, p, g, u)
+                fresh = True
+            j = _store(j, t_new, x, u, T, X, U)
+        if until_save == 0:
+            until_save = save_every
+        if fell:
+            status = 1
+            break
+    _finish(t_end, x, p, g, xf, uf, xdf)
+    istat[0] = status
+    istat[1] = done
+    istat[2] = 0
+    istat[3] = nfev
+    istat[4] = 0
+    fstat[0] = t_end
+    return j
+'''
+
+
+@functools.cache
+def adaptive_kernel(c: Row, a: tuple[Row, ...], b: Row, b_error: Row, error_order: int) -> str:
+    """Numba source of ``solver_core`` for the adaptive method of an embedded pair.
+
+    Step control as scipy's ``RungeKutta`` (``solve_ivp(method="RK45")``): the error
+    ``h sum_j b_error[j] k_j`` in the RMS norm scaled by ``atol + max(|y|, |y_new|) rtol``,
+    the factor ``0.9 err^(-1/(error_order + 1))`` clipped to [0.2, 10] (no growth right
+    after a rejection), and the initial step of Hairer–Nørsett–Wanner II.4. The samples on
+    the grid and the located fall come from the cubic Hermite interpolant of the step's
+    ends (``f`` at the new state is one extra evaluation, reused by the next step).
+    """
+    coef = _Coefficients()
+    s = len(b)
+    ks = [f"k{j + 1}" for j in range(s)]
+    stages = _stage_lines(coef, a, c, "t", "y", ks, False, " " * 12)
+    update = coef.combination(b, ks) or "0.0"
+    error = coef.combination(b_error, ks) or "0.0"
+    step_fractions = coef.prelude(" " * 12)  # dt / d of this step (dt is rebound to the step h)
+    allocs = "".join(f"    {k} = np.empty(n)\n" for k in ks[1:])
+    return (
+        ADAPTIVE_KERNELS
+        + f'''
+
+@njit(**_JIT)
+def _rms_scaled(a, y, atol, rtol):
+    s = 0.0
+    for i in range(N_STATES):
+        v = a[i] / (atol + abs(y[i]) * rtol)
+        s += v * v
+    return sqrt(s / N_STATES)
+
+
+@njit(**_JIT)
+def _hermite(y, f, ynew, fnew, h, s, out):
+    """Cubic Hermite interpolant of the step at the fraction s of it."""
+    s2 = s * s
+    h00 = 2 * s2 * s - 3 * s2 + 1
+    h10 = s2 * s - 2 * s2 + s
+    h01 = -2 * s2 * s + 3 * s2
+    h11 = s2 * s - s2
+    for i in range(N_STATES):
+        out[i] = h00 * y[i] + h10 * h * f[i] + h01 * ynew[i] + h11 * h * fnew[i]
+
+
+@njit(**_JIT)
+def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, store,
+                T, X, U, xf, uf, xdf, istat, fstat, peak, metrics):
+    """Adaptive explicit Runge-Kutta pair ({s} stages, error order {error_order}); opts = (rtol, atol, max_steps)."""
+    n = N_STATES
+    m = N_INPUTS
+    rtol = opts[0]
+    atol = opts[1]
+    max_steps = np.int64(opts[2])
+    y = x0.copy()
+    ynew = np.empty(n)
+    f = np.empty(n)
+    fnew = np.empty(n)
+    tmp = np.empty(n)
+    yk = np.empty(n)
+    k1 = f
+{allocs}    u = np.empty(m)
+    c = np.empty(m)
+    pw = np.zeros(2)
+    status = 0
+    reason = 0
+    n_acc = 0
+    n_rej = 0
+    nfev = 0
+    t = 0.0
+    n_grid = grid.shape[0]
+    j, jg = _adaptive_start(y, p, g, u, c, peak, pw, fstat, metrics, grid, store, T, X, U)
+    control(0.0, y, p, g, u)
+    rhs(y, u, p, f)
+    nfev += 1
+    interval = t_final
+    d0 = _rms_scaled(y, y, atol, rtol)
+    d1 = _rms_scaled(f, y, atol, rtol)
+    if d0 < 1e-5 or d1 < 1e-5:
+        h0 = 1e-6
+    else:
+        h0 = 0.01 * d0 / d1
+    h0 = min(h0, interval)
+    for i in range(n):
+        tmp[i] = y[i] + h0 * f[i]
+    control(h0, tmp, p, g, u)
+    rhs(tmp, u, p, fnew)
+    nfev += 1
+    for i in range(n):
+        yk[i] = fnew[i] - f[i]
+    d2 = _rms_scaled(yk, y, atol, rtol) / h0
+    if d1 <= 1e-15 and d2 <= 1e-15:
+        h1 = max(1e-6, h0 * 1e-3)
+    else:
+        h1 = (0.01 / max(d1, d2)) ** (1.0 / {error_order + 1}.0)
+    h_abs = min(100 * h0, h1, interval)
+    exponent = -1.0 / {error_order + 1}.0
+    while t < t_final:
+        if n_acc >= max_steps:
+            status = 2
+            reason = 2
+            break
+        min_step = 10 * abs(np.nextafter(t, np.inf) - t)
+        if h_abs < min_step:
+            h_abs = min_step
+        accepted = False
+        rejected = False
+        h = 0.0
+        t_new = t
+        while not accepted:
+            if h_abs < min_step:
+                break
+            t_new = t + h_abs
+            if t_new > t_final:
+                t_new = t_final
+            h = t_new - t
+            h_abs = abs(h)
+            dt = h
+{step_fractions}{stages}            for i in range(n):
+                ynew[i] = y[i] + {update}
+            control(t_new, ynew, p, g, u)
+            rhs(ynew, u, p, fnew)
+            nfev += {s}
+            err2 = 0.0
+            for i in range(n):
+                e = ({error}) / (atol + max(abs(y[i]), abs(ynew[i])) * rtol)
+                err2 += e * e
+            err = sqrt(err2 / n)
+            if err < 1.0:
+                if err == 0.0:
+                    factor = 10.0
+                else:
+                    factor = min(10.0, 0.9 * err ** exponent)
+                if rejected:
+                    factor = min(1.0, factor)
+                h_abs *= factor
+                accepted = True
+            elif err >= 1.0:
+                factor = 0.9 * err ** exponent
+                if not (factor > 0.2):
+                    factor = 0.2
+                h_abs *= factor
+                rejected = True
+                n_rej += 1
+            else:  # a NaN error: the new state is not finite, the run stops below
+                accepted = True
+        if not accepted:
+            status = 2
+            reason = 1
+            break
+        n_acc += 1
+        finite = True
+        for i in range(n):
+            if not (ynew[i] - ynew[i] == 0.0):
+                finite = False
+        if not finite:
+            status = 2
+            break
+        fell = _fell(ynew, fall_idx, fall)
+        s_ev = 1.0
+        if fell:
+            lo = 0.0
+            hi = 1.0
+            for _ in range(200):
+                mid = 0.5 * (lo + hi)
+                if mid <= lo or mid >= hi:
+                    break
+                _hermite(y, f, ynew, fnew, h, mid, tmp)
+                if _fell(tmp, fall_idx, fall):
+                    hi = mid
+                else:
+                    lo = mid
+            s_ev = hi
+        t_stop = t + s_ev * h if fell else t_new
+        while jg < n_grid and grid[jg] <= t_stop:
+            if store:
+                if grid[jg] == t_new:
+                    for i in range(n):
+                        yk[i] = ynew[i]
+                else:
+                    _hermite(y, f, ynew, fnew, h, (grid[jg] - t) / h, yk)
+                j = _save(j, grid[jg], yk, p, g, u, T, X, U)
+            jg += 1
+        if fell:
+            if s_ev < 1.0:
+                _hermite(y, f, ynew, fnew, h, s_ev, tmp)
+                for i in range(n):
+                    ynew[i] = tmp[i]
+            j = _adaptive_fall(j, t_stop, ynew, s_ev * h, p, g, u, c, peak, pw, fstat, metrics, store, T, X, U)
+            for i in range(n):
+                y[i] = ynew[i]
+            t = t_stop
+            status = 1
+            break
+        if metrics:
+            control(t_new, ynew, p, g, u)
+            _update_metrics(ynew, u, p, c, peak, h, pw, fstat)
+        t = t_new
+        for i in range(n):
+            y[i] = ynew[i]
+            f[i] = fnew[i]
+    return _adaptive_end(status, reason, n_acc, n_rej, nfev, j, jg, grid, t, y, p, g, u, store, T, X, U,
+                         xf, uf, xdf, istat, fstat)
+'''
+    )
+
+
+def _as_row(name: str, values: Any) -> Row:
+    try:
+        row = tuple(float(v) for v in values)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name}={values!r} must be a sequence of numbers.") from None
+    for j, v in enumerate(row):
+        if not math.isfinite(v):
+            raise InvalidInputError(f"{name}[{j}] = {v} must be a finite number.")
+    return row
+
+
+@dataclass(frozen=True)
+class ExplicitRungeKutta(Solver):
+    """An explicit Runge–Kutta method given by its Butcher tableau.
+
+    Parameters
+    ----------
+    name : str
+        Method name (``simulate(method=name)``, scenario ``[solver] method``).
+    c : sequence of float
+        Nodes ``c_1 = 0, c_2, ..., c_s``.
+    a : sequence of sequences of float
+        The strictly lower triangle: row ``i`` holds ``a_i1 .. a_i(i-1)`` (the first row
+        empty; full square rows are accepted when zero on and above the diagonal).
+    b : sequence of float
+        Weights of the solution that is propagated.
+    order : int
+        Order of accuracy of ``b``.
+    b_error : sequence of float, optional
+        Error weights ``b - b_low`` of an embedded pair: the method is then adaptive.
+    b_low : sequence of float, optional
+        The embedded (lower-order) weights instead of ``b_error``.
+    error_order : int, optional
+        Order of the error estimate (the lower order of the pair; sets the step-size rule's
+        exponent ``-1 / (error_order + 1)``). Required with ``b_error`` or ``b_low``.
+    backend : {"auto", "compiled", "python"}
+        Compiled loop where available (``"auto"``), always compiled, or the NumPy loop.
+    rtol, atol : float
+        Tolerances of an adaptive pair.
+    max_steps : int
+        Limit on accepted steps of an adaptive pair.
+    """
+
+    name: str = ""
+    backend: str = "auto"
+    c: Row = ()
+    a: tuple[Row, ...] = ()
+    b: Row = ()
+    order: int = 0  # type: ignore[misc]  # a field here, a class constant of the hand-written solvers
+    b_error: Row | None = None
+    b_low: Row | None = None
+    error_order: int | None = None
+    rtol: float = 1e-10
+    atol: float = 1e-12
+    max_steps: int = 10_000_000
+    generates_kernel: ClassVar[bool] = True
+
+    def __post_init__(self) -> None:
+        label = f"ExplicitRungeKutta {self.name!r}" if self.name else "ExplicitRungeKutta"
+        c, a, b = _as_row("c", self.c), tuple(_as_row(f"a[{i}]", r) for i, r in enumerate(self.a)), _as_row("b", self.b)
+        s = len(b)
+        if s == 0:
+            raise InvalidInputError(f"{label}: b is empty; give the weights of at least one stage.")
+        if len(c) != s or len(a) != s:
+            raise InvalidInputError(
+                f"{label}: c has {len(c)} nodes, a {len(a)} rows and b {s} weights; all three need one per stage."
+            )
+        lower = []
+        for i, row in enumerate(a):
+            if len(row) > i and any(v != 0.0 for v in row[i:]):
+                raise InvalidInputError(
+                    f"{label}: a[{i}] = {row} has a non-zero entry on or above the diagonal; an explicit method "
+                    "uses only the earlier stages (row i holds a_i1 .. a_i(i-1))."
+                )
+            lower.append(tuple(row[:i]) + (0.0,) * max(0, i - len(row)))
+            if abs(sum(lower[-1]) - c[i]) > 1e-12 * max(1.0, abs(c[i])):
+                raise InvalidInputError(
+                    f"{label}: c[{i}] = {c[i]!r} is not the sum of a[{i}] ({sum(lower[-1])!r}); the stage times "
+                    "must match the rows of a."
+                )
+        if not (isinstance(self.order, int) and not isinstance(self.order, bool) and self.order >= 1):
+            raise InvalidInputError(f"{label}: order={self.order!r} must be a positive integer.")
+        if self.b_error is not None and self.b_low is not None:
+            raise InvalidInputError(f"{label}: give b_error or b_low, not both.")
+        b_err = None
+        if self.b_error is not None:
+            b_err = _as_row("b_error", self.b_error)
+        elif self.b_low is not None:
+            low = _as_row("b_low", self.b_low)
+            if len(low) != s:
+                raise InvalidInputError(f"{label}: b_low has {len(low)} weights, b has {s}.")
+            b_err = tuple(x - y for x, y in zip(b, low))
+        if b_err is not None:
+            if len(b_err) != s:
+                raise InvalidInputError(f"{label}: b_error has {len(b_err)} weights, b has {s}.")
+            eo = self.error_order
+            if not (isinstance(eo, int) and not isinstance(eo, bool) and eo >= 1):
+                raise InvalidInputError(
+                    f"{label}: error_order={eo!r} must be a positive integer (the lower order of the pair)."
+                )
+            check_tolerance("rtol", self.rtol)
+            check_tolerance("atol", self.atol)
+            if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
+                raise InvalidInputError(f"max_steps={self.max_steps!r} must be an integer >= 1.")
+        elif self.error_order is not None:
+            raise InvalidInputError(f"{label}: error_order needs b_error or b_low (an embedded pair).")
+        # normalised tableau, the adaptivity and the generated kernel (instance constants)
+        object.__setattr__(self, "_tableau", (c, tuple(lower), b, b_err))
+        object.__setattr__(self, "adaptive", b_err is not None)
+        if b_err is None:
+            source = fixed_step_kernel(c, tuple(lower), b)
+        else:
+            source = adaptive_kernel(c, tuple(lower), b, b_err, int(self.error_order or 1))
+        object.__setattr__(self, "kernel_source", source)
+        super().__post_init__()
+
+    @property
+    def stages(self) -> int:
+        """Number of stages (evaluations of the field per step)."""
+        return len(self.b)
+
+    @property
+    def holds_input(self) -> bool:
+        """Whether a controller may hold its input over each step (fixed-step methods)."""
+        return not self.adaptive
+
+    @property
+    def backends(self) -> tuple[str, ...]:
+        """The backends this solver offers (every tableau has its generated kernel)."""
+        return ("auto", "compiled", self.reference)
+
+    def kernel_options(self, t_final: float, dt: float) -> np.ndarray:
+        """``[number of fixed steps]``, or ``[rtol, atol, max_steps]`` for an embedded pair."""
+        if self.adaptive:
+            return np.array([self.rtol, self.atol, float(self.max_steps)])
+        return super().kernel_options(t_final, dt)
+
+    # ------------------------------------------------------------------ reference
+    def step(self, f: VectorField, t: float, x: np.ndarray, dt: float) -> np.ndarray:  # type: ignore[override]
+        """One step of size ``dt`` from ``(t, x)``: the kernel's arithmetic in NumPy."""
+        return self._step(f, t, x, dt)[0]
+
+    def _step(
+        self, f: VectorField, t: float, x: np.ndarray, dt: float, f0: np.ndarray | None = None
+    ) -> tuple[np.ndarray, list[np.ndarray]]:
+        """The new state and the stages; ``f0`` is ``f(t, x)`` when known (an adaptive step)."""
+        c, a, b, _ = self._tableau  # type: ignore[attr-defined]
+        ks: list[np.ndarray] = []
+        for s in range(len(b)):
+            if s == 0 and f0 is not None:
+                ks.append(f0)
+                continue
+            xs = x if s == 0 else x + _np_combination(a[s][:s], ks, dt)
+            ks.append(np.asarray(f(t + _np_time(c[s], dt), xs), dtype=float))
+        return x + _np_combination(b, ks, dt), ks
+
+    def reference_run(
+        self, field: VectorField, x0: np.ndarray, t_final: float, dt: float, save: SaveAt, event: FallEvent
+    ) -> tuple[np.ndarray, np.ndarray, str, str]:
+        """The fixed-step reference loop (:meth:`Solver.reference_run`) or, for a pair, the adaptive one."""
+        if not self.adaptive:
+            return super().reference_run(field, x0, t_final, dt, save, event)
+        return _adaptive_reference(self, field, x0, t_final, dt, save, event)
+
+
+def _np_combination(weights: Row, ks: list[np.ndarray], dt: float) -> Any:
+    """``dt sum_j w_j k_j`` with the grouping of the generated kernel (:class:`_Coefficients`)."""
+    terms = [(w, k) for w, k in zip(weights, ks) if w != 0.0]
+    if not terms:
+        return 0.0
+    exact = _rational(tuple(w for w, _ in terms))
+    if exact is None:
+        acc = terms[0][0] * terms[0][1]
+        for w, k in terms[1:]:
+            acc = acc + w * k
+        return dt * acc
+    d, nums = exact
+    factor = dt if d == 1 else dt / d
+    acc = None
+    for num, (_, k) in zip(nums, terms):
+        term = k if abs(num) == 1 else abs(num) * k
+        if acc is None:
+            acc = term if num > 0 else -term
+        else:
+            acc = acc + term if num > 0 else acc - term
+    return factor * acc
+
+
+def _np_time(c: float, dt: float) -> float:
+    if c == 0.0:
+        return 0.0
+    exact = _rational((c,))
+    if exact is None:
+        return c * dt
+    d, (num,) = exact
+    h = dt if d == 1 else dt / d
+    return h if num == 1 else num * h
+
+
+def _adaptive_reference(
+    solver: ExplicitRungeKutta,
+    field: VectorField,
+    x0: np.ndarray,
+    t_final: float,
+    dt: float,
+    save: SaveAt,
+    event: FallEvent,
+) -> tuple[np.ndarray, np.ndarray, str, str]:
+    """The adaptive loop of :func:`adaptive_kernel` in NumPy (same steps, grid samples and fall)."""
+    from appell.simulate.events import status_message
+
+    _, _, _, b_err = solver._tableau  # type: ignore[attr-defined]
+    rtol, atol, eo = solver.rtol, solver.atol, int(solver.error_order or 1)
+    grid = save.grid(t_final, dt)
+    n = len(x0)
+
+    def rms(v: np.ndarray, y: np.ndarray) -> float:
+        return float(np.sqrt(np.sum((v / (atol + np.abs(y) * rtol)) ** 2) / n))
+
+    def hermite(y: np.ndarray, f: np.ndarray, ynew: np.ndarray, fnew: np.ndarray, h: float, s: float) -> np.ndarray:
+        s2 = s * s
+        return (
+            (2 * s2 * s - 3 * s2 + 1) * y
+            + (s2 * s - 2 * s2 + s) * h * f
+            + (-2 * s2 * s + 3 * s2) * ynew
+            + (s2 * s - s2) * h * fnew
+        )
+
+    ts: list[float] = []
+    xs: list[np.ndarray] = []
+    y = np.array(x0, dtype=float)
+    jg = 0
+    while jg < len(grid) and grid[jg] <= 0.0:
+        ts.append(float(grid[jg]))
+        xs.append(y.copy())
+        jg += 1
+    status = FINISHED
+    t = 0.0
+    with np.errstate(all="ignore"):
+        f = np.asarray(field(0.0, y), dtype=float)
+        d0, d1 = rms(y, y), rms(f, y)
+        h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+        h0 = min(h0, t_final)
+        d2 = rms(np.asarray(field(h0, y + h0 * f)) - f, y) / h0
+        h1 = max(1e-6, h0 * 1e-3) if d1 <= 1e-15 and d2 <= 1e-15 else (0.01 / max(d1, d2)) ** (1.0 / (eo + 1))
+        h_abs = min(100 * h0, h1, t_final)
+        exponent = -1.0 / (eo + 1)
+        n_acc = 0
+        message = ""
+        while t < t_final:
+            if n_acc >= solver.max_steps:
+                status, message = NON_FINITE, f"the adaptive solver reached max_steps = {solver.max_steps}"
+                break
+            min_step = 10 * abs(np.nextafter(t, np.inf) - t)
+            h_abs = max(h_abs, min_step)
+            accepted, rejected = False, False
+            h, t_new = 0.0, t
+            ynew, fnew = y, f
+            while not accepted:
+                if h_abs < min_step:
+                    break
+                t_new = min(t + h_abs, t_final)
+                h = t_new - t
+                h_abs = abs(h)
+                ynew, ks = solver._step(field, t, y, h, f)
+                fnew = np.asarray(field(t_new, ynew), dtype=float)
+                e = _np_combination(b_err, ks, h) / (atol + np.maximum(np.abs(y), np.abs(ynew)) * rtol)
+                err = float(np.sqrt(np.sum(e * e) / n))
+                if err < 1.0:
+                    factor = 10.0 if err == 0.0 else min(10.0, 0.9 * err**exponent)
+                    h_abs *= min(1.0, factor) if rejected else factor
+                    accepted = True
+                elif err >= 1.0:
+                    h_abs *= max(0.2, 0.9 * err**exponent)
+                    rejected = True
+                else:
+                    accepted = True
+            if not accepted:
+                status, message = NON_FINITE, "the adaptive solver's step fell below the smallest step"
+                break
+            n_acc += 1
+            if not np.all(np.isfinite(ynew)):
+                status = NON_FINITE
+                break
+            fell = event.fell(ynew)
+            s_ev = 1.0
+            if fell:
+                lo, hi = 0.0, 1.0
+                for _ in range(200):
+                    mid = 0.5 * (lo + hi)
+                    if mid <= lo or mid >= hi:
+                        break
+                    if event.fell(hermite(y, f, ynew, fnew, h, mid)):
+                        hi = mid
+                    else:
+                        lo = mid
+                s_ev = hi
+            t_stop = t + s_ev * h if fell else t_new
+            while jg < len(grid) and grid[jg] <= t_stop:
+                g = float(grid[jg])
+                ts.append(g)
+                xs.append(ynew.copy() if g == t_new else hermite(y, f, ynew, fnew, h, (g - t) / h))
+                jg += 1
+            if fell:
+                y = hermite(y, f, ynew, fnew, h, s_ev) if s_ev < 1.0 else ynew
+                t = t_stop
+                ts.append(t)
+                xs.append(y.copy())
+                status = FELL
+                break
+            t, y, f = t_new, ynew, fnew
+    if status == FINISHED:
+        while jg < len(grid):
+            ts.append(float(grid[jg]))
+            xs.append(y.copy())
+            jg += 1
+    if not ts:
+        ts, xs = [0.0], [np.array(x0, dtype=float)]
+    code = (FINISHED, FELL, NON_FINITE).index(status)
+    if not message:
+        message = status_message(code, 0, t, t_final, event)
+    return np.array(ts), np.array(xs), status, message
