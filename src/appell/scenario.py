@@ -78,7 +78,7 @@ import math
 import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, field_validator, model_validator
 
@@ -172,7 +172,7 @@ def _radians(values: dict[str, Any], name: str) -> float | None:
 class ControllerSection(_Strict):
     """The feedback law: the model's PD law, its default controller, or none."""
 
-    type: Literal["pd", "default", "none", "path"] = "pd"
+    type: str = Field("pd", description='"pd", "default", "none", "path" or a registered controller')
     gains: tuple[SFloat, ...] | None = Field(None, description="PD gains (p_1, d_1, p_2, d_2, ...); model default")
     preview: float | None = Field(None, ge=0, description="path follower: curvature preview time (s)")
     speed_gain: float | None = Field(None, ge=0, description="path follower: along-track gain (1/s)")
@@ -180,6 +180,16 @@ class ControllerSection(_Strict):
     hold_input: bool | None = Field(
         None, description="path follower: hold the input over each RK4 step (1/dt sampling; default false)"
     )
+
+    @field_validator("type")
+    @classmethod
+    def _known_type(cls, v: str) -> str:
+        from appell.control.registry import available_controllers
+
+        names = available_controllers()  # the built-in types, then registered ones (appell.controllers plug-ins)
+        if v not in names:
+            raise ValueError(f"unknown controller type {v!r}; choose one of {', '.join(names)}")
+        return v
 
     @field_validator("gains")
     @classmethod
@@ -193,12 +203,22 @@ class ControllerSection(_Strict):
 class SolverSection(_Strict):
     """Integration method, step and duration."""
 
-    method: Literal["rk4", "dop853", "radau", "rk4-python", "dop853-scipy", "radau-scipy"] = "rk4"
+    method: str = Field("rk4", description="a registered solver (appell.simulate.METHODS, appell.solvers plug-ins)")
     dt: SFloat = Field(1e-3, gt=0, description="step / sample spacing (s)")
     t_final: SFloat = Field(20.0, gt=0, description="duration (s)")
     rtol: SFloat | None = Field(None, gt=0)
     atol: SFloat | None = Field(None, gt=0)
     save_every: SInt = Field(1, ge=1, le=MAX_SAVE_EVERY)
+
+    @field_validator("method")
+    @classmethod
+    def _known_method(cls, v: str) -> str:
+        from appell.simulate.solvers import method_names
+
+        names = method_names()  # the registered solvers, plug-ins (entry points appell.solvers) included
+        if v not in names:
+            raise ValueError(f"unknown method {v!r}; choose one of {', '.join(names)}")
+        return v
 
     @model_validator(mode="after")
     def _dt_fits(self) -> SolverSection:
@@ -407,6 +427,10 @@ class Scenario(_Strict):
             return None
         if kind == "default":
             law = model.default_controller()
+        elif kind != "pd":  # a registered controller: its factory(model, gains)
+            from appell.control.registry import controller_factory
+
+            law = controller_factory(kind)(model, self.controller.gains)
         else:
             from appell.control import PD
 

@@ -403,7 +403,10 @@ def load_plugins() -> None:
         if ep.name.lower() in SOLVERS or ep.name in _plugin_errors:
             continue
         try:
-            register(ep.load())
+            solver = ep.load()
+            if isinstance(solver, Solver) and solver.name != ep.name:  # the entry point's name is the method name
+                solver = dataclasses.replace(solver, name=ep.name)
+            register(solver)
         except Exception as exc:  # a broken plug-in must not break the built-in solvers
             _plugin_errors[ep.name] = f"{type(exc).__name__}: {exc}"
 
