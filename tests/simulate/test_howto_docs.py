@@ -173,3 +173,36 @@ def test_add_a_controller_example(capsys, tmp_path):
     assert lines[1] == "finished; peak |u| = 2.000 N m"  # the torque limit is reached and the run recovers
     numbers = [float(v) for v in re.findall(r"(\d\.\d+e[-+]\d+)", lines[2])]
     assert len(numbers) == 2 and max(numbers) < 1e-10, lines
+
+
+_SWEEP = """
+import json, sys, tomllib
+from appell.sweep import spec_from_dict
+from appell.sweep.rows import evaluate
+
+base = tomllib.loads(open("scenario.toml").read())
+base["solver"]["method"] = sys.argv[1]
+spec = spec_from_dict({"name": "plug", "kind": "simulate", "base": base,
+                       "axes": {"initial.theta_deg": {"values": [2.0, 6.0]}}})
+df = evaluate(spec, threads=1)
+print(json.dumps(df.to_dict(orient="list"), default=float))
+"""
+
+
+def test_a_solver_plugin_runs_in_a_sweep(tmp_path):
+    """A sweep whose base scenario names the plug-in solver computes its rows (what a sweep worker does)."""
+    install_plugin("add-a-solver.md", tmp_path / "site")
+    env = os.environ | {"PYTHONPATH": os.pathsep.join([str(tmp_path / "site"), str(SRC)])}
+    rows = {}
+    for method in ("classic4", "rk4"):
+        done = subprocess.run(
+            [sys.executable, "-c", _SWEEP, method], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900
+        )
+        assert done.returncode == 0, done.stderr
+        rows[method] = json.loads(done.stdout.strip().splitlines()[-1])
+    mine, builtin = rows["classic4"], rows["rk4"]
+    assert mine["status"] == builtin["status"] == ["finished", "finished"]
+    assert set(mine) == set(builtin) and "peak_theta_deg" in mine
+    for column in set(mine) - {"status"}:
+        # the built-in RK4 batch runs on the lane kernels (vectorized trigonometry, an ulp from libm's)
+        np.testing.assert_allclose(mine[column], builtin[column], rtol=1e-9, atol=1e-12, err_msg=column)
