@@ -284,7 +284,7 @@ class RK4(ExplicitRungeKutta):
     c: tuple[float, ...] = (0.0, 0.5, 0.5, 1.0)
     a: tuple[tuple[float, ...], ...] = ((), (0.5,), (0.0, 0.5), (0.0, 0.0, 1.0))
     b: tuple[float, ...] = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
-    order: int = 4
+    order: int = 4  # type: ignore[misc]  # a field of ExplicitRungeKutta
     reference: ClassVar[str] = "python"
     lane_kernel_source: ClassVar[str] = _LANE_KERNEL
 

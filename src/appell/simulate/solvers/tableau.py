@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from fractions import Fraction
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -41,7 +42,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from appell.simulate.events import FallEvent
     from appell.simulate.saving import SaveAt
 
-__all__ = ["ExplicitRungeKutta", "adaptive_kernel", "fixed_step_kernel"]
+__all__ = ["ExplicitRungeKutta", "adaptive_kernel", "embedded_pair_helpers", "fixed_step_kernel"]
 
 #: Largest common denominator written as ``dt / d`` with integer weights.
 _MAX_DENOMINATOR = 100_000
@@ -63,8 +64,9 @@ def _rational(values: Row) -> tuple[int, list[int]] | None:
 class _Coefficients:
     """Names the step fractions ``dt / d`` a kernel needs and writes its linear combinations."""
 
-    def __init__(self) -> None:
+    def __init__(self, rational: bool = True) -> None:
         self.factors: dict[int, str] = {}
+        self.rational = rational
 
     def factor(self, d: int) -> str:
         if d == 1:
@@ -74,18 +76,21 @@ class _Coefficients:
     def prelude(self, indent: str) -> str:
         return "".join(f"{indent}{name} = dt / {d}\n" for d, name in sorted(self.factors.items()))
 
-    def combination(self, weights: Row, names: list[str]) -> str | None:
-        """``dt * sum_j weights[j] names[j][i]`` as kernel source, None when all weights are 0."""
+    def combination(self, weights: Row, names: list[str], index: str = "[i]") -> str | None:
+        """``dt * sum_j weights[j] names[j][i]`` as kernel source, None when all weights are 0.
+
+        ``names[j] + index`` is the element ``i`` of stage ``j`` (``k1[i]``, ``Ks[0, i]``).
+        """
         terms = [(w, nm) for w, nm in zip(weights, names) if w != 0.0]
         if not terms:
             return None
-        exact = _rational(tuple(w for w, _ in terms))
+        exact = _rational(tuple(w for w, _ in terms)) if self.rational else None
         if exact is not None:
             d, nums = exact
             parts = []
             for k, (num, (_, nm)) in enumerate(zip(nums, terms)):
                 mag = abs(num)
-                term = f"{nm}[i]" if mag == 1 else f"{mag} * {nm}[i]"
+                term = f"{nm}{index}" if mag == 1 else f"{mag} * {nm}{index}"
                 if k == 0:
                     parts.append(term if num > 0 else f"-{term}")
                 else:
@@ -94,14 +99,17 @@ class _Coefficients:
             if len(terms) == 1 and nums[0] == 1:
                 return f"{self.factor(d)} * {body}"
             return f"{self.factor(d)} * ({body})"
-        body = " + ".join(f"{w!r} * {nm}[i]" for w, nm in terms)
+        body = "".join(
+            (f"{w!r} * {nm}{index}" if k == 0 else f" {'-' if w < 0 else '+'} {abs(w)!r} * {nm}{index}")
+            for k, (w, nm) in enumerate(terms)
+        )
         return f"dt * ({body})"
 
     def time(self, c: float, base: str) -> str:
         """``base + c dt`` as kernel source."""
         if c == 0.0:
             return base
-        exact = _rational((c,))
+        exact = _rational((c,)) if self.rational else None
         if exact is not None:
             d, (num,) = exact
             h = self.factor(d)
@@ -109,23 +117,50 @@ class _Coefficients:
         return f"{base} + {c!r} * dt"
 
 
+def _accumulated(weights: Row, ks: list[str], index: str, indent: str, last: str) -> str:
+    """``acc = sum_j k_j w_j`` term by term, zero weights included, then the line ``last``.
+
+    The order of operations of a loop ``acc += K[r, i] * W[r]`` over constant arrays (how
+    DOP853's kernel was written), so that a tableau written this way keeps its numbers.
+    """
+    terms = "".join(f"{indent}acc += {k}{index} * {w!r}\n" for w, k in zip(weights, ks))
+    return f"{indent}acc = 0.0\n{terms}{indent}{last}\n"
+
+
 def _stage_lines(
-    coef: _Coefficients, a: tuple[Row, ...], c: Row, t0: str, y: str, ks: list[str], hold: bool, indent: str
+    coef: _Coefficients,
+    a: tuple[Row, ...],
+    c: Row,
+    t0: str,
+    y: str,
+    ks: list[str],
+    hold: bool,
+    indent: str,
+    index: str = "[i]",
+    out: Callable[[int], str] | None = None,
+    accumulate: bool = False,
 ) -> str:
-    """Stages 2..s of a step from (t0, y): ``tmp = y + dt sum a_sj k_j``, then control and rhs."""
-    out = []
+    """Stages 2..s of a step from (t0, y): ``tmp = y + dt sum a_sj k_j``, then control and rhs.
+
+    ``out(j)`` names the array stage ``j`` is written to (default ``ks[j]``); ``accumulate``
+    writes the sums as :func:`_accumulated` does.
+    """
+    lines = []
     for s in range(1, len(c)):
-        combo = coef.combination(a[s], ks[:s])
-        out.append(f"{indent}for i in range(n):\n")
-        out.append(f"{indent}    tmp[i] = {y}[i] + {combo}\n" if combo else f"{indent}    tmp[i] = {y}[i]\n")
+        lines.append(f"{indent}for i in range(n):\n")
+        if accumulate:
+            lines.append(_accumulated(a[s][:s], ks, index, f"{indent}    ", f"tmp[i] = {y}[i] + acc * dt"))
+        else:
+            combo = coef.combination(a[s], ks[:s], index)
+            lines.append(f"{indent}    tmp[i] = {y}[i] + {combo}\n" if combo else f"{indent}    tmp[i] = {y}[i]\n")
         call = f"control({coef.time(c[s], t0)}, tmp, p, g, u)\n"
         if hold:
-            out.append(f"{indent}if not HOLD_INPUT:  # a compile-time constant: a held input skips the stage calls\n")
-            out.append(f"{indent}    {call}")
+            lines.append(f"{indent}if not HOLD_INPUT:  # a compile-time constant: a held input skips the stage calls\n")
+            lines.append(f"{indent}    {call}")
         else:
-            out.append(f"{indent}{call}")
-        out.append(f"{indent}rhs(tmp, u, p, {ks[s]})\n")
-    return "".join(out)
+            lines.append(f"{indent}{call}")
+        lines.append(f"{indent}rhs(tmp, u, p, {out(s) if out else ks[s]})\n")
+    return "".join(lines)
 
 
 @functools.cache
@@ -223,28 +258,95 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
 '''
 
 
-@functools.cache
-def adaptive_kernel(c: Row, a: tuple[Row, ...], b: Row, b_error: Row, error_order: int) -> str:
-    """Numba source of ``solver_core`` for the adaptive method of an embedded pair.
+def embedded_pair_helpers(b_error: Row, rational: bool = True) -> str:
+    """``_step_error``, ``_dense_prepare`` and ``_dense_eval`` of an embedded pair (the defaults).
 
-    Step control as scipy's ``RungeKutta`` (``solve_ivp(method="RK45")``): the error
-    ``h sum_j b_error[j] k_j`` in the RMS norm scaled by ``atol + max(|y|, |y_new|) rtol``,
-    the factor ``0.9 err^(-1/(error_order + 1))`` clipped to [0.2, 10] (no growth right
-    after a rejection), and the initial step of Hairer–Nørsett–Wanner II.4. The samples on
-    the grid and the located fall come from the cubic Hermite interpolant of the step's
-    ends (``f`` at the new state is one extra evaluation, reused by the next step).
+    The error ``h sum_j b_error[j] k_j`` in the RMS norm scaled by ``atol + max(|y|,
+    |y_new|) rtol`` (scipy's ``RungeKutta``), and the cubic Hermite interpolant of the step's
+    ends as dense output (no extra evaluation: ``f`` at both ends is known).
     """
-    coef = _Coefficients()
+    coef = _Coefficients(rational)
+    error = coef.combination(b_error, [f"Ks[{j}" for j in range(len(b_error))], index=", i]") or "0.0"
+    return f"""
+
+@njit(**_JIT)
+def _step_error(Ks, y, ynew, dt, atol, rtol):
+    \"\"\"RMS norm of the embedded error estimate, scaled by the tolerances.\"\"\"
+{coef.prelude("    ")}    s = 0.0
+    for i in range(N_STATES):
+        e = ({error}) / (atol + max(abs(y[i]), abs(ynew[i])) * rtol)
+        s += e * e
+    return sqrt(s / N_STATES)
+
+
+@njit(**_JIT)
+def _dense_prepare(t, y, ynew, fnew, h, p, g, u, Ks, tmp, Fd):
+    \"\"\"Cubic Hermite dense output of the step: Fd = (y_new - y, h f, h f_new).\"\"\"
+    for i in range(N_STATES):
+        Fd[0, i] = ynew[i] - y[i]
+        Fd[1, i] = h * Ks[0, i]
+        Fd[2, i] = h * fnew[i]
+
+
+@njit(**_JIT)
+def _dense_eval(Fd, y, s, out):
+    \"\"\"The interpolant at the fraction s of the step.\"\"\"
+    s2 = s * s
+    s3 = s2 * s
+    w0 = -2 * s3 + 3 * s2
+    w1 = s3 - 2 * s2 + s
+    w2 = s3 - s2
+    for i in range(N_STATES):
+        out[i] = y[i] + w0 * Fd[0, i] + w1 * Fd[1, i] + w2 * Fd[2, i]
+"""
+
+
+#: Rows of ``Fd`` and extra field evaluations of the default dense output (Hermite).
+HERMITE_ROWS = 3
+
+
+@functools.cache
+def adaptive_kernel(
+    c: Row,
+    a: tuple[Row, ...],
+    b: Row,
+    error_order: int,
+    helpers: str,
+    k_rows: int = 0,
+    dense_rows: int = HERMITE_ROWS,
+    dense_fev: int = 0,
+    accumulate: bool = False,
+) -> str:
+    """Numba source of ``solver_core`` for an adaptive explicit Runge–Kutta method.
+
+    The loop every adaptive explicit method shares (DOP853's of scipy): the initial step of
+    Hairer–Nørsett–Wanner II.4, the stages (unrolled from the tableau; ``Ks[j]`` holds stage
+    ``j + 1`` and ``Ks[s]`` the field at the new state, reused by the next step), the factor
+    ``0.9 err^(-1/(error_order + 1))`` clipped to [0.2, 10] (no growth right after a
+    rejection), the samples on the grid and the fall located by bisection on the dense
+    output, the divergence and step-limit stops. ``helpers`` defines the method's
+    ``_step_error(Ks, y, ynew, h, atol, rtol)``, ``_dense_prepare(t, y, ynew, fnew, h, p, g,
+    u, Ks, tmp, Fd)`` (``dense_fev`` more evaluations, into ``Ks`` rows beyond ``s``) and
+    ``_dense_eval(Fd, y, s, out)`` (:func:`embedded_pair_helpers`: the embedded error and a
+    Hermite interpolant; DOP853 its own). ``k_rows`` (at least ``s + 1``) and ``dense_rows``
+    size ``Ks`` and ``Fd``. ``accumulate`` writes the stage sums term by term with float
+    literals (:func:`_accumulated`), else as :class:`_Coefficients` combinations.
+    """
+    coef = _Coefficients(not accumulate)
     s = len(b)
-    ks = [f"k{j + 1}" for j in range(s)]
-    stages = _stage_lines(coef, a, c, "t", "y", ks, False, " " * 12)
-    update = coef.combination(b, ks) or "0.0"
-    error = coef.combination(b_error, ks) or "0.0"
+    ks = [f"Ks[{j}" for j in range(s)]
+    stages = _stage_lines(
+        coef, a, c, "t", "y", ks, False, " " * 12, index=", i]", out=lambda j: f"Ks[{j}]", accumulate=accumulate
+    )
+    if accumulate:
+        update = _accumulated(b, ks, ", i]", " " * 16, "ynew[i] = y[i] + dt * acc")
+    else:
+        update = f"{' ' * 16}ynew[i] = y[i] + {coef.combination(b, ks, index=', i]') or '0.0'}\n"
     step_fractions = coef.prelude(" " * 12)  # dt / d of this step (dt is rebound to the step h)
-    allocs = "".join(f"    {k} = np.empty(n)\n" for k in ks[1:])
     return (
         ADAPTIVE_KERNELS
-        + f'''
+        + helpers
+        + f"""
 
 @njit(**_JIT)
 def _rms_scaled(a, y, atol, rtol):
@@ -256,21 +358,13 @@ def _rms_scaled(a, y, atol, rtol):
 
 
 @njit(**_JIT)
-def _hermite(y, f, ynew, fnew, h, s, out):
-    """Cubic Hermite interpolant of the step at the fraction s of it."""
-    s2 = s * s
-    h00 = 2 * s2 * s - 3 * s2 + 1
-    h10 = s2 * s - 2 * s2 + s
-    h01 = -2 * s2 * s + 3 * s2
-    h11 = s2 * s - s2
-    for i in range(N_STATES):
-        out[i] = h00 * y[i] + h10 * h * f[i] + h01 * ynew[i] + h11 * h * fnew[i]
-
-
-@njit(**_JIT)
 def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, store,
                 T, X, U, xf, uf, xdf, istat, fstat, peak, metrics):
-    """Adaptive explicit Runge-Kutta pair ({s} stages, error order {error_order}); opts = (rtol, atol, max_steps)."""
+    \"\"\"Adaptive explicit Runge-Kutta ({s} stages, error order {error_order}); opts = (rtol, atol, max_steps).
+
+    States are saved at the times ``grid`` (from the dense output, or exact where a step ends
+    on them); the fall event is located on the dense output by bisection. Returns #saved.
+    \"\"\"
     n = N_STATES
     m = N_INPUTS
     rtol = opts[0]
@@ -282,8 +376,9 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
     fnew = np.empty(n)
     tmp = np.empty(n)
     yk = np.empty(n)
-    k1 = f
-{allocs}    u = np.empty(m)
+    Ks = np.empty(({max(k_rows, s + 1)}, n))
+    Fd = np.empty(({dense_rows}, n))
+    u = np.empty(m)
     c = np.empty(m)
     pw = np.zeros(2)
     status = 0
@@ -297,6 +392,7 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
     control(0.0, y, p, g, u)
     rhs(y, u, p, f)
     nfev += 1
+    # initial step (Hairer, Norsett, Wanner II.4, as scipy's select_initial_step)
     interval = t_final
     d0 = _rms_scaled(y, y, atol, rtol)
     d1 = _rms_scaled(f, y, atol, rtol)
@@ -340,16 +436,15 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
             h = t_new - t
             h_abs = abs(h)
             dt = h
-{step_fractions}{stages}            for i in range(n):
-                ynew[i] = y[i] + {update}
-            control(t_new, ynew, p, g, u)
+{step_fractions}            for i in range(n):
+                Ks[0, i] = f[i]
+{stages}            for i in range(n):
+{update}            control(t + h, ynew, p, g, u)
             rhs(ynew, u, p, fnew)
-            nfev += {s}
-            err2 = 0.0
             for i in range(n):
-                e = ({error}) / (atol + max(abs(y[i]), abs(ynew[i])) * rtol)
-                err2 += e * e
-            err = sqrt(err2 / n)
+                Ks[{s}, i] = fnew[i]
+            nfev += {s}
+            err = _step_error(Ks, y, ynew, h, atol, rtol)
             if err < 1.0:
                 if err == 0.0:
                     factor = 10.0
@@ -359,15 +454,13 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
                     factor = min(1.0, factor)
                 h_abs *= factor
                 accepted = True
-            elif err >= 1.0:
+            else:  # too large, or NaN: a smaller step (a diverged run ends at the smallest one)
                 factor = 0.9 * err ** exponent
                 if not (factor > 0.2):
                     factor = 0.2
                 h_abs *= factor
                 rejected = True
                 n_rej += 1
-            else:  # a NaN error: the new state is not finite, the run stops below
-                accepted = True
         if not accepted:
             status = 2
             reason = 1
@@ -381,15 +474,19 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
             status = 2
             break
         fell = _fell(ynew, fall_idx, fall)
+        dense = False
         s_ev = 1.0
         if fell:
+            _dense_prepare(t, y, ynew, fnew, h, p, g, u, Ks, tmp, Fd)
+            nfev += {dense_fev}
+            dense = True
             lo = 0.0
             hi = 1.0
             for _ in range(200):
                 mid = 0.5 * (lo + hi)
                 if mid <= lo or mid >= hi:
                     break
-                _hermite(y, f, ynew, fnew, h, mid, tmp)
+                _dense_eval(Fd, y, mid, tmp)
                 if _fell(tmp, fall_idx, fall):
                     hi = mid
                 else:
@@ -402,14 +499,16 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
                     for i in range(n):
                         yk[i] = ynew[i]
                 else:
-                    _hermite(y, f, ynew, fnew, h, (grid[jg] - t) / h, yk)
+                    if not dense:
+                        _dense_prepare(t, y, ynew, fnew, h, p, g, u, Ks, tmp, Fd)
+                        nfev += {dense_fev}
+                        dense = True
+                    _dense_eval(Fd, y, (grid[jg] - t) / h, yk)
                 j = _save(j, grid[jg], yk, p, g, u, T, X, U)
             jg += 1
         if fell:
             if s_ev < 1.0:
-                _hermite(y, f, ynew, fnew, h, s_ev, tmp)
-                for i in range(n):
-                    ynew[i] = tmp[i]
+                _dense_eval(Fd, y, s_ev, ynew)
             j = _adaptive_fall(j, t_stop, ynew, s_ev * h, p, g, u, c, peak, pw, fstat, metrics, store, T, X, U)
             for i in range(n):
                 y[i] = ynew[i]
@@ -425,7 +524,7 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
             f[i] = fnew[i]
     return _adaptive_end(status, reason, n_acc, n_rej, nfev, j, jg, grid, t, y, p, g, u, store, T, X, U,
                          xf, uf, xdf, istat, fstat)
-'''
+"""
     )
 
 
@@ -541,9 +640,13 @@ class ExplicitRungeKutta(Solver):
         if b_err is None:
             source = fixed_step_kernel(c, tuple(lower), b)
         else:
-            source = adaptive_kernel(c, tuple(lower), b, b_err, int(self.error_order or 1))
+            source = self._adaptive_source(c, tuple(lower), b, b_err, int(self.error_order or 1))
         object.__setattr__(self, "kernel_source", source)
         super().__post_init__()
+
+    def _adaptive_source(self, c: Row, a: tuple[Row, ...], b: Row, b_err: Row, error_order: int) -> str:
+        """The adaptive kernel: the shared loop with the embedded error and a Hermite dense output."""
+        return adaptive_kernel(c, a, b, error_order, embedded_pair_helpers(b_err))
 
     @property
     def stages(self) -> int:
@@ -650,12 +753,8 @@ def _adaptive_reference(
 
     def hermite(y: np.ndarray, f: np.ndarray, ynew: np.ndarray, fnew: np.ndarray, h: float, s: float) -> np.ndarray:
         s2 = s * s
-        return (
-            (2 * s2 * s - 3 * s2 + 1) * y
-            + (s2 * s - 2 * s2 + s) * h * f
-            + (-2 * s2 * s + 3 * s2) * ynew
-            + (s2 * s - s2) * h * fnew
-        )
+        s3 = s2 * s
+        return y + (-2 * s3 + 3 * s2) * (ynew - y) + (s3 - 2 * s2 + s) * (h * f) + (s3 - s2) * (h * fnew)
 
     ts: list[float] = []
     xs: list[np.ndarray] = []
@@ -694,18 +793,17 @@ def _adaptive_reference(
                 h = t_new - t
                 h_abs = abs(h)
                 ynew, ks = solver._step(field, t, y, h, f)
-                fnew = np.asarray(field(t_new, ynew), dtype=float)
+                fnew = np.asarray(field(t + h, ynew), dtype=float)
                 e = _np_combination(b_err, ks, h) / (atol + np.maximum(np.abs(y), np.abs(ynew)) * rtol)
                 err = float(np.sqrt(np.sum(e * e) / n))
                 if err < 1.0:
                     factor = 10.0 if err == 0.0 else min(10.0, 0.9 * err**exponent)
                     h_abs *= min(1.0, factor) if rejected else factor
                     accepted = True
-                elif err >= 1.0:
-                    h_abs *= max(0.2, 0.9 * err**exponent)
+                else:  # too large, or NaN (then 0.2, as the kernel's "not (factor > 0.2)")
+                    factor = 0.9 * err**exponent
+                    h_abs *= factor if factor > 0.2 else 0.2
                     rejected = True
-                else:
-                    accepted = True
             if not accepted:
                 status, message = NON_FINITE, "the adaptive solver's step fell below the smallest step"
                 break
