@@ -6,6 +6,8 @@
   numbers (what a plug-in package does).
 * A tableau of another method (Ralston's, order 2) runs compiled, agrees with its
   reference, and converges with its order.
+* DOP853, now its tableau on the generated adaptive loop with its own error norm and dense
+  output, reproduces its hand-written kernel (kept below) bit for bit.
 * An embedded pair (Bogacki–Shampine 3(2)) runs adaptively: it meets its tolerance against
   a fine RK4 reference, agrees with its NumPy reference, and locates a fall.
 * Bad tableaux are refused with a message naming the entry.
