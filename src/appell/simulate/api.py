@@ -154,9 +154,10 @@ def prepare(
     reference = solver.reference
     if solver.backend == reference:
         if compiled_only:
+            base = solver.name.removesuffix(f"-{reference}")  # the solver's name ("rk4-python" -> "rk4")
             raise InvalidInputError(
                 f"method={solver.name!r}: batched runs use the compiled solvers; choose one of "
-                f"{type(solver).__name__.lower()!r} or {type(solver).__name__.lower() + '-compiled'!r}."
+                f"{base!r} or {base + '-compiled'!r}."
             )
         return Prepared(model, solver, ctrl, event, save, t_final, dt, reference, "")
     reason = compiled_reason(model, solver, ctrl)

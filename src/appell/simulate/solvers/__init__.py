@@ -5,7 +5,8 @@
   and generated for the tableau; register an instance with :func:`register`.
 * :class:`RK4` (:mod:`.rk4`) — the paper's fixed-step classical Runge–Kutta (section 4.3),
   the classical tableau.
-* :class:`DOP853` (:mod:`.dop853`) — adaptive Dormand–Prince 8(5,3) as scipy's.
+* :class:`DOP853` (:mod:`.dop853`) — adaptive Dormand–Prince 8(5,3) as scipy's: its tableau on
+  the shared adaptive loop, with its own error norm and dense output.
 * :class:`Radau` (:mod:`.radau`) — implicit Radau IIA of order 5 (RADAU5, as scipy's
   ``Radau``) for stiff models such as the tyre-contact unicycle.
 

@@ -2,8 +2,10 @@
 
 A solver is one module of this package holding its tableau, its Python reference and its
 compiled kernel (the manner of diffrax: the vector field, the solver, the saving and the
-event are separate objects, combined by :mod:`appell.simulate.runner`). A new solver is a
-subclass of :class:`Solver` decorated with :func:`register`:
+event are separate objects, combined by :mod:`appell.simulate.runner`). An explicit
+Runge–Kutta method is its tableau (:class:`~appell.simulate.solvers.tableau.ExplicitRungeKutta`
+instance passed to :func:`register`: the loops are generated); any other solver is a subclass
+of :class:`Solver` decorated with :func:`register`:
 
 * ``kernel_source`` — numba source of ``solver_core(x0, p, g, t_final, dt, grid,
   save_every, opts, fall_idx, fall, store, T, X, U, xf, uf, xdf, istat, fstat, peak,
@@ -105,10 +107,11 @@ def _store(j, t, x, u, T, X, U):
     return j + 1
 '''
 
-#: What the adaptive kernels (DOP853, Radau) share around their steps: the start (metrics, the
-#: samples at t = 0), the stop at a located fall, and the end (the grid times left, ``_finish``,
-#: the statistics). The solver's own parts (the stages, the dense output that locates the
-#: event and fills the grid) stay in its kernel.
+#: What the adaptive kernels (the generated explicit loop of :mod:`.tableau`, which DOP853 uses,
+#: and Radau) share around their steps: the start (metrics, the samples at t = 0), the stop at a
+#: located fall, and the end (the grid times left, ``_finish``, the statistics). The solver's
+#: own parts (the stages, the dense output that locates the event and fills the grid) stay in
+#: its kernel.
 ADAPTIVE_KERNELS = '''
 
 @njit(**_JIT)
