@@ -459,6 +459,8 @@ def get_solver(method: str | Solver, **options: Any) -> Solver:
     if not (prototype if prototype is not None else cls).adaptive:
         accepted -= {"rtol", "atol", "max_steps"}  # a fixed-step method has no tolerances
     opts = {k: v for k, v in options.items() if v is not None and k in accepted}
+    if not opts and type(_default_solvers.get(key)) is cls:  # only options this solver does not take
+        return _default_solvers[key]
     if prototype is not None:
         solver = dataclasses.replace(prototype, name=key, backend=backend, **opts)
     else:
