@@ -21,7 +21,8 @@ import numpy as np
 from appell.errors import InvalidInputError
 from appell.simulate.solution import FELL, FINISHED, NON_FINITE
 from appell.simulate.solvers.base import Solver, VectorField, check_tolerance, register
-from appell.simulate.solvers.tableau import ExplicitRungeKutta, Row, adaptive_kernel
+from appell.simulate.solvers.loops import Row, adaptive_kernel
+from appell.simulate.solvers.tableau import ExplicitRungeKutta
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.simulate.events import FallEvent
@@ -162,7 +163,7 @@ def _dop_tableau() -> tuple[Row, tuple[Row, ...], Row, Row]:
 class DOP853(ExplicitRungeKutta):
     """Adaptive Dormand–Prince 8(5,3) with the step control of Hairer's DOP853.
 
-    The tableau on the shared adaptive loop (:func:`~appell.simulate.solvers.tableau.adaptive_kernel`),
+    The tableau on the shared adaptive loop (:func:`~appell.simulate.solvers.loops.adaptive_kernel`),
     with DOP853's own error norm (the 5th- and 3rd-order estimates) and 7th-order dense
     output (three more stages).
 
