@@ -203,6 +203,5 @@ def test_a_solver_plugin_runs_in_a_sweep(tmp_path):
     mine, builtin = rows["classic4"], rows["rk4"]
     assert mine["status"] == builtin["status"] == ["finished", "finished"]
     assert set(mine) == set(builtin) and "peak_theta_deg" in mine
-    for column in set(mine) - {"status"}:
-        # the built-in RK4 batch runs on the lane kernels (vectorized trigonometry, an ulp from libm's)
-        np.testing.assert_allclose(mine[column], builtin[column], rtol=1e-9, atol=1e-12, err_msg=column)
+    for column in set(mine) - {"status"}:  # the same tableau on the same (lane) kernels: the same numbers
+        np.testing.assert_array_equal(mine[column], builtin[column], err_msg=column)

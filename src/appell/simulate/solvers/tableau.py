@@ -35,6 +35,8 @@ from appell.simulate.solvers.loops import (
     adaptive_kernel,
     embedded_pair_helpers,
     fixed_step_kernel,
+    lane_kernel,
+    lane_rows,
     rational_weights,
 )
 
@@ -156,6 +158,7 @@ class ExplicitRungeKutta(Solver):
         object.__setattr__(self, "adaptive", b_err is not None)
         if b_err is None:
             source = fixed_step_kernel(c, tuple(lower), b)
+            object.__setattr__(self, "lane_kernel_source", lane_kernel(c, tuple(lower), b))
         else:
             source = self._adaptive_source(c, tuple(lower), b, b_err, int(self.error_order or 1))
         object.__setattr__(self, "kernel_source", source)
@@ -164,6 +167,10 @@ class ExplicitRungeKutta(Solver):
     def _adaptive_source(self, c: Row, a: tuple[Row, ...], b: Row, b_err: Row, error_order: int) -> str:
         """The adaptive kernel: the shared loop with the embedded error and a Hermite dense output."""
         return adaptive_kernel(c, a, b, error_order, embedded_pair_helpers(b_err))
+
+    def lane_rows(self, n: int, m: int) -> tuple[tuple[str, int], ...]:  # type: ignore[override]
+        """Block-buffer rows of the lane kernel (state, slopes, new state, lane mask, peaks)."""
+        return lane_rows(self.stages, n, m)
 
     @property
     def stages(self) -> int:
