@@ -103,3 +103,32 @@ def test_controller_names_are_checked():
         controllers.register("mine", 3)  # type: ignore[arg-type]
     with pytest.raises(InvalidInputError, match="not known; choose one of pd"):
         controllers.controller_factory("nothing_here")
+
+
+def test_a_sweep_over_the_gains_of_a_plugin_controller_uses_each_runs_gains():
+    """A plug-in controller is built per batch: runs with other gains must not share the first run's law."""
+    from appell.sweep import spec_from_dict
+    from appell.sweep.rows import evaluate
+
+    controllers.register("pd_plugin", lambda model, gains: PD(*gains))
+    try:
+        base = {
+            "initial": {"theta_deg": 6.0, "psi_deg": 6.0},
+            "controller": {"type": "pd", "gains": [15.0, 15.0, 30.0, 15.0, 15.0, 15.0]},
+            "solver": {"t_final": 0.5},
+        }
+        axes = {"controller.gains[2]": {"values": [20.0, 30.0, 45.0]}}
+        rows = {}
+        for kind in ("pd", "pd_plugin"):
+            base["controller"]["type"] = kind
+            spec = spec_from_dict({"name": f"gains-{kind}", "kind": "simulate", "base": base, "axes": axes})
+            rows[kind] = evaluate(spec, threads=1)
+    finally:
+        controllers._registered.pop("pd_plugin", None)
+    mine, builtin = rows["pd_plugin"], rows["pd"]
+    torque = mine["peak_M_b"].to_numpy()  # the motor the gain acts through
+    assert len(set(torque.tolist())) == 3, torque  # three gains, three different runs
+    for column in [c for c in builtin.columns if c != "status"]:
+        np.testing.assert_allclose(
+            mine[column].to_numpy(float), builtin[column].to_numpy(float), rtol=1e-12, err_msg=column
+        )

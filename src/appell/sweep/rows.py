@@ -212,10 +212,13 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
         # one batch per model class: a tyre axis may change the law family (relaxation_length > 0
         # adds lag states); the law's values are run-time parameters, shared by one kernel
         extra = (sc.model_class().name, s.save_every if tyre_cols else 1)
-        groups.setdefault(key + (_limits_key(sc), *extra), []).append(i)
+        # a PD law's gains are per-run rows of one batch; any other controller (a plug-in) is built
+        # once per batch, so runs with other gains (a controller.gains axis) make another batch
+        gains = None if sc.controller.type == "pd" else sc.controller.gains
+        groups.setdefault(key + (_limits_key(sc), *extra, gains), []).append(i)
     band = math.radians(spec.settle_band_deg)
     want_samples = spec.needs_trajectories
-    for (ctype, method, dt, t_final, rtol, atol, fall, _, _, every_saved), members in groups.items():
+    for (ctype, method, dt, t_final, rtol, atol, fall, _, _, every_saved, _), members in groups.items():
         built = _build_all([scenarios[i] for i in members])
         model = built[0][0]
         from appell.control.limits import limits_arrays
