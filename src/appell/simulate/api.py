@@ -144,18 +144,20 @@ def prepare(
     event = FallEvent.from_model(model, fall_angle)
     solver = get_solver(method, rtol=rtol, atol=atol)
     ctrl = as_controller(controller, model, u)
-    if getattr(ctrl, "hold_input", False) and type(solver).__name__ != "RK4":
+    if getattr(ctrl, "hold_input", False) and not getattr(solver, "holds_input", False):
         raise InvalidInputError(
             f"method={method!r}: {ctrl.describe() if hasattr(ctrl, 'describe') else type(ctrl).__name__} holds its "
-            "input over each fixed step (hold_input=True), which needs the RK4 solver; use method='rk4', or "
+            "input over each fixed step (hold_input=True), which needs a fixed-step Runge–Kutta solver; use "
+            "method='rk4', or "
             "hold_input=False (scenario files: [controller] hold_input = false) for an adaptive solver."
         )
     reference = solver.reference
     if solver.backend == reference:
         if compiled_only:
+            base = solver.name.removesuffix(f"-{reference}")  # the solver's name ("rk4-python" -> "rk4")
             raise InvalidInputError(
                 f"method={solver.name!r}: batched runs use the compiled solvers; choose one of "
-                f"{type(solver).__name__.lower()!r} or {type(solver).__name__.lower() + '-compiled'!r}."
+                f"{base!r} or {base + '-compiled'!r}."
             )
         return Prepared(model, solver, ctrl, event, save, t_final, dt, reference, "")
     reason = compiled_reason(model, solver, ctrl)
