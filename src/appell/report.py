@@ -5,7 +5,7 @@ objects (id, title, HTML body, sub-sections, the figure files it wrote). Where t
 from:
 
 * by default, from the paper packages that report on the model
-  (:func:`appell.papers.papers_for`): each contributes a :class:`ReportPart` (page title,
+  (:func:`appell.registry.papers_for`): each contributes a :class:`ReportPart` (page title,
   heading, introduction and a generator of sections, with progress steps). For the
   unicycle this is the seed paper, :mod:`appell.papers.cao2024.report` (every table and
   figure labelled with the equation/figure it reproduces, the paper's printed value
@@ -496,7 +496,7 @@ def render_page(sections: Sequence[Section], *, title: str, heading: str, intro:
 
 # --------------------------------------------------------------------- write_report
 def _parts_for(model: str, animations: bool) -> list[ReportPart]:
-    from appell.papers import PAPERS, papers_for
+    from appell.registry import PAPERS, papers_for
 
     packages = papers_for(model)
     if not packages:
@@ -527,7 +527,7 @@ def write_report(
         Folder to write into (created).
     model : str
         Registry name of the model; without ``sections``, the sections of every paper
-        package that reports on it (:func:`appell.papers.papers_for`): for the unicycle,
+        package that reports on it (:func:`appell.registry.papers_for`): for the unicycle,
         the seed paper's sections (equations, Appendix B, eigenvalues, Figs. 3–7, ...).
     sections : sequence of Section or ReportPart, optional
         The report's content instead: finished sections, or parts to build into ``out``.

@@ -720,10 +720,10 @@ def shipped_scenarios() -> dict[str, Path]:
     """Scenario files shipped with the package, by name.
 
     Those of ``appell/scenarios/`` and of every paper package's ``scenarios/`` folder
-    (:func:`appell.papers.shipped_files`), e.g. ``table3-set2`` of
+    (:func:`appell.registry.shipped_files`), e.g. ``table3-set2`` of
     :mod:`appell.papers.cao2024`.
     """
-    from appell.papers import shipped_files
+    from appell.registry import shipped_files
 
     return shipped_files("scenarios")
 

@@ -30,13 +30,6 @@ def cluster():
         yield c
 
 
-def test_old_import_path_is_the_same_module():
-    import appell.sweep.studies as old
-
-    assert old.basin is basin and old.TABLE3_SETS_DEG == TABLE3_SETS_DEG
-    assert set(old.__all__) >= {"basin", "robustness", "stability_map", "run_study", "STUDIES"}
-
-
 @pytest.mark.slow
 def test_stability_map_boundary_is_the_critical_speed(tmp_path, cluster):
     from appell.analysis import critical_speed

@@ -25,6 +25,7 @@ import numpy as np
 from appell._atomic import atomic_open
 from appell.errors import InvalidInputError, InvalidStateError
 from appell.models.base import Model
+from appell.registry import load_plugins
 
 __all__ = [
     "NEUTRAL",
@@ -68,10 +69,6 @@ def register_analysis(
 
 
 def _load_plugins(model: Model) -> None:
-    try:
-        from appell.papers import load_plugins
-    except ImportError:  # pragma: no cover - the papers index is optional
-        return
     load_plugins(type(model).name)
 
 

@@ -7,7 +7,9 @@
   manifest, and an interrupted sweep resumes where it stopped.
 * :func:`load` — the results as a pandas DataFrame, one row per run.
 * the studies built on sweeps belong to a paper: :mod:`appell.papers.cao2024.studies`
-  (stability map, basin, robustness of the seed paper; :mod:`appell.sweep.studies` is an alias).
+  (stability map, basin, robustness of the seed paper; the alias ``appell.sweep.studies`` is gone:
+  it made the sweep layer import the paper packages above it), and the lane-change study of
+  the maneuver layer is :mod:`appell.sweep.lane_change`.
 """
 
 from __future__ import annotations

@@ -835,9 +835,9 @@ def shipped_sweeps() -> dict[str, Path]:
     """Sweep files shipped with the package, by name.
 
     Those of ``appell/sweeps/`` and of every paper package's ``sweeps/`` folder
-    (:func:`appell.papers.shipped_files`).
+    (:func:`appell.registry.shipped_files`).
     """
-    from appell.papers import shipped_files
+    from appell.registry import shipped_files
 
     return shipped_files("sweeps")
 

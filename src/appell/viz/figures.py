@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from appell._atomic import atomic_open
+from appell.registry import load_plugins
 
 __all__ = ["STYLE", "new_figure", "pyplot", "register_run_figures", "run_figure", "run_figures", "save_figure"]
 
@@ -121,12 +122,7 @@ def run_figures(solutions: Sequence[Any], labels: Sequence[str] | None = None) -
     from appell.viz.animation import model_for
 
     name = type(model_for(solutions[0])).name
-    try:
-        from appell.papers import load_plugins
-    except ImportError:  # pragma: no cover - the papers index is optional
-        pass
-    else:
-        load_plugins(name)
+    load_plugins(name)
     fn = _RUN_FIGURES.get(name)
     if fn is not None:
         return dict(fn(solutions, labels))
