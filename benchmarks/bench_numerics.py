@@ -149,7 +149,7 @@ def c_source(model: Unicycle, solve: str) -> str:
                 body.append(f"    const double M_{i}_{j} = {pr.doprint(m_expr[(i, j)])};")
         for i in range(n_s):
             body.append(f"    const double F_{i} = {pr.doprint(f_expr[i])};")
-        from appell.simulate.jit.emit import sparse_ldlt_statements
+        from appell.codegen.emit import sparse_ldlt_statements
 
         names = {"M": "M", "F": "F", "L": "L", "d": "d", "i": "i", "y": "y", "s": "s"}
         for target, expr in sparse_ldlt_statements(n_s, nz, set(range(n_s)), names):

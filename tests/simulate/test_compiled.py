@@ -21,11 +21,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from appell.codegen import emit
 from appell.control import PD, StateFeedback
 from appell.errors import InvalidInputError
 from appell.models.unicycle import Unicycle
 from appell.simulate import BatchResult, CompiledModel, simulate, simulate_batch
-from appell.simulate.jit import emit, module
+from appell.simulate.jit import module
 
 ROOT = Path(__file__).resolve().parents[2]
 DEG = math.pi / 180

@@ -4,7 +4,7 @@
 (matched by name: ``sympy.Symbol("<state name>")``), its parameters, named gains and
 optionally the time ``t``. Binding it to a model emits, once, the numba kernel
 ``control(t, x, p, g, u)`` and a vectorised NumPy reference with the exact Jacobian
-``du/dx`` (by :mod:`appell.simulate.jit.emit`); the gains are the run-time array ``g``, so
+``du/dx`` (by :mod:`appell.codegen.emit`); the gains are the run-time array ``g``, so
 another gain set compiles nothing. The generated sources are cached on disk with the
 model's derivation (:func:`law_sources`), so a warm process imports no sympy to run a
 compiled law. The PD law of eq. 67 (:class:`~appell.control.pd.PD`) is built this way.
@@ -52,7 +52,7 @@ def law_sources(
     known = _by_identity.get((model_cls, identity))
     if known is not None:  # the digest below costs ~5 us a call: once per process
         return known
-    from appell.simulate.jit.emit import sympy_kernel
+    from appell.codegen.emit import sympy_kernel
 
     key = cache.digest("appell-law", _LAW_FORMAT, model_cls.cache_key(), identity, sympy_kernel.__doc__ or "")
     hit = _memo.get(key)
@@ -65,7 +65,7 @@ def law_sources(
         return stored
     import sympy as sm
 
-    from appell.simulate.jit.emit import sympy_numpy
+    from appell.codegen.emit import sympy_numpy
 
     exprs, gains, time = build()
     sym = model_cls.symbolic()

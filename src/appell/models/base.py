@@ -1052,7 +1052,7 @@ class Model:
 
         Explicit models: the generated ``M``, ``F``, ``q'`` with the unrolled sparse LDL^T
         solve (symmetric ``M``) or a dense pivoting elimination, written by
-        :func:`appell.simulate.jit.emit.rhs_source`. Implicit models: the numeric
+        :func:`appell.codegen.emit.rhs_source`. Implicit models: the numeric
         assembly of :func:`appell.mechanics._implicit_runtime.implicit_kernel_source`.
         The source uses ``np``, ``njit`` and ``_JIT`` of the module it is pasted into.
         """
@@ -1074,7 +1074,7 @@ class Model:
 
             out = (implicit_kernel_source(code), "implicit")
         else:
-            from appell.simulate.jit.emit import rhs_source
+            from appell.codegen.emit import rhs_source
 
             out = rhs_source(cls)
         cls._loaded[cls.cache_key() + ".kernel"] = out

@@ -369,7 +369,7 @@ class TyreUnicycle(Model):
 
         ``M - pi n^T`` is not symmetric, so the unrolled LDL^T of the explicit models does
         not apply: the generated ``M``, ``F``, ``q'`` are solved by the dense elimination with
-        partial pivoting of :func:`appell.simulate.jit.emit.emit_rhs_dense` (8 x 8), written
+        partial pivoting of :func:`appell.codegen.emit.emit_rhs_dense` (8 x 8), written
         in the base layer's order ``[sigma'; q'; lag']``, and permuted into this model's
         order (:data:`_PERM`, the same map as :meth:`_assemble`).
         """
@@ -386,7 +386,7 @@ class TyreUnicycle(Model):
         memo = cls._loaded.get(key)
         if memo is not None:
             return memo
-        from appell.simulate.jit.emit import emit_rhs_dense
+        from appell.codegen.emit import emit_rhs_dense
 
         n = len(cls.state_names)
         n_sigma = len(cls.sigma_names)

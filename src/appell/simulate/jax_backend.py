@@ -213,7 +213,7 @@ def translate_kernel(
 def _dense_rhs(model_cls: type[Model], constants: dict[str, Any]) -> Callable[..., Any]:
     """Rhs of a model with a non-symmetric ``M``: the numba kernel's pivoting elimination."""
     from appell.mechanics.codegen import namespace_source  # noqa: F401 - the layout is the codegen's
-    from appell.simulate.jit.parse import RE_DEF
+    from appell.codegen.parse import RE_DEF
 
     jax = _jax()
     jnp = jax.numpy
@@ -257,7 +257,7 @@ def _dense_rhs(model_cls: type[Model], constants: dict[str, Any]) -> Callable[..
 
 def _model_functions(model_cls: type[Model]) -> tuple[Callable[..., Any], Callable[..., Any] | None]:
     """JAX ``rhs(x, u, p, out)`` and ``power_coeffs(x, p, out)`` (``None``: no input power)."""
-    from appell.simulate.jit.emit import power_source
+    from appell.codegen.emit import power_source
 
     constants = {
         "N_STATES": len(model_cls.state_names),

@@ -1,8 +1,8 @@
 """Code generation for the compiled numerics (numba).
 
-* :mod:`.parse` — parser of the scalar code written by the engine's code generator;
-* :mod:`.emit` — emitters of the rhs (sparse LDL^T / dense solve), the input power and
-  sympy laws;
+* the kernel sources it compiles come from :mod:`appell.codegen` (the parser and the
+  emitters of the rhs, the input power and sympy laws; ``.parse`` and ``.emit`` here are
+  their old import paths);
 * :mod:`.module` — writing, verifying and importing the generated module files (and
   numba's on-disk cache of their machine code).
 """

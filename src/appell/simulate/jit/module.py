@@ -6,7 +6,7 @@ Two kinds of module file live under ``appell.mechanics.cache.cache_dir() / "jit"
   ``model_cls.rhs_kernel_source()`` when the model class overrides
   :meth:`~appell.models.base.Model.rhs_kernel_source` (an implicit model such as the
   Whipple bicycle supplies its own), else from the explicit LDL^T / dense emitter of
-  :mod:`appell.simulate.jit.emit` — with ``rhs_checked``, the parallel ``rhs_many``,
+  :mod:`appell.codegen.emit` — with ``rhs_checked``, the parallel ``rhs_many``,
   ``power_coeffs`` and the size constants ``N_STATES``, ``N_INPUTS``, ...;
 * a **run module** (one per model, solver and controller kernel): it imports the model
   module's kernels and holds the controller's ``control(t, x, p, g, u)``, the fall event,
@@ -118,7 +118,9 @@ def _numba_version() -> str:
 
 
 def _package_sources() -> bytes:
-    parts = [p.read_bytes() for p in sorted(_HERE.glob("*.py"))]
+    # the emitters of appell.codegen write much of the module: their sources key it too
+    files = [*sorted(_HERE.glob("*.py")), *sorted((_HERE.parent.parent / "codegen").glob("*.py"))]
+    parts = [p.read_bytes() for p in files]
     return b"\n".join(parts)
 
 
@@ -300,7 +302,7 @@ def _prelude() -> str:
 
 
 def _model_body(cls: type[Model]) -> str:
-    from appell.simulate.jit.emit import power_source
+    from appell.codegen.emit import power_source
 
     rhs, variant = cls.rhs_kernel_source(), cls.rhs_kernel_variant()
     power, has_power = power_source(cls)
