@@ -219,11 +219,12 @@ def test_conjugate_members_always_share_labels(unicycle, seed):
 def test_stability_map_has_no_island_from_labelling(unicycle):
     """The map's colour (tilt_max_re) and its classification (tilt_stable) agree at every point,
     and at each spin rate the tilt is stable on one interval of speeds above v*_cr."""
+    from appell.analysis import linear_metrics
     from appell.analysis.stability import NEUTRAL_TOLERANCE
 
     speeds = np.linspace(0.0, 10.0, 101)
     for w in np.linspace(0.0, 100.0, 11):
-        d = unicycle.linear_metrics(speeds, omega_b=w, omega_s=w)
+        d = linear_metrics(unicycle, speeds, omega_b=w, omega_s=w)
         # unstable is painted red (Re > 0), stable blue or white (Re <= neutral)
         assert (d["tilt_max_re"][~d["tilt_stable"]] > 0).all(), w
         assert (d["tilt_max_re"][d["tilt_stable"]] <= NEUTRAL_TOLERANCE * 1e3).all(), w

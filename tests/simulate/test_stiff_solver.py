@@ -232,8 +232,8 @@ def test_compiled_radau_follows_scipys_radau_reference_backend():
 
 
 def test_agrees_with_the_independent_plain_newton_radau(textbook):
-    # appell.models.stiff.radau5: the untransformed 3n Newton system and step doubling
-    from appell.models.stiff import radau5
+    # appell.simulate.stiff.radau5: the untransformed 3n Newton system and step doubling
+    from appell.simulate.stiff import radau5
 
     lam = np.array([[-1e5, 1.0], [0.0, -0.5]])
     A = np.zeros((4, 4))

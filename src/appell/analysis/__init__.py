@@ -25,6 +25,7 @@ from appell.analysis.linear import (
     eigen_analysis,
     open_loop_polynomial,
 )
+from appell.analysis.metrics import linear_metrics
 from appell.analysis.stability import (
     RootLocus,
     critical_speed,
@@ -56,6 +57,7 @@ __all__ = [
     "critical_speed",
     "critical_speed_closed_form",
     "eigen_analysis",
+    "linear_metrics",
     "open_loop_polynomial",
     "pitch_tilt_pairs",
     "plot_bicycle_eigenvalues",

@@ -11,6 +11,7 @@ from the engine's linearization of the nonlinear model (``model.linearize(speed)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -26,6 +27,7 @@ __all__ = [
     "BicycleEigenAnalysis",
     "bicycle_eigen_analysis",
     "bicycle_eigenvalues",
+    "bicycle_linear_metrics",
     "plot_bicycle_eigenvalues",
     "self_stable_speeds",
 ]
@@ -188,3 +190,52 @@ def plot_bicycle_eigenvalues(model: Model, speeds: Any = None, ax: Any = None) -
     ax.set_title("Whipple bicycle: lean/steer eigenvalues (cf. Meijaard 2007, Fig. 3)")
     ax.legend(loc="lower left", fontsize="small")
     return fig
+
+
+def bicycle_linear_metrics(
+    model: Model, speeds: Any, controllers: Any = None, **operating_point: float
+) -> dict[str, np.ndarray]:
+    """Linear-sweep columns over ``speeds``: the lean/steer modes and the self-stable range.
+
+    ``weave_speed`` and ``capsize_speed`` (m/s) bound the self-stable range of this
+    parameter set (Meijaard 2007, section 6; NaN when no speed up to 10 m/s is
+    self-stable, inf when the capsize mode stays stable); they do not depend on the row's
+    speed. Per speed: ``weave_max_re`` (real part of the weave pair, NaN where all four
+    eigenvalues are real), ``capsize_re`` (the capsize eigenvalue), ``lean_steer_stable``,
+    and the generic ``open_max_re``, ``n_unstable`` of the four lean/steer eigenvalues of
+    eq. 5.3 (the structural zeros of the yaw, wheel, contact and speed coordinates left
+    out). The bicycle declares no feedback law: ``closed_max_re`` is NaN. These are the Whipple
+    bicycle's columns of :func:`appell.analysis.linear_metrics`.
+
+    Parameters
+    ----------
+    model : WhippleBicycle
+    speeds : array_like, shape (K,)
+        Forward speeds (m/s).
+    controllers : sequence, optional
+        Ignored (the bicycle is analysed uncontrolled).
+    **operating_point : float
+        No further keywords are declared; an unknown one is an error.
+    """
+    model.operating_point_values(**operating_point)
+    v = np.atleast_1d(np.asarray(speeds, dtype=float))
+    try:
+        weave, capsize = self_stable_speeds(model, v_max=10.0, step=0.1)
+    except InvalidInputError:
+        weave, capsize = math.nan, math.nan
+    out = {k: np.full(len(v), np.nan) for k in (*model.mode_metric_names, "open_max_re", "n_unstable")}
+    out["closed_max_re"] = np.full(len(v), np.nan)
+    out["weave_speed"][:] = weave
+    out["capsize_speed"][:] = capsize
+    for k, speed in enumerate(v):
+        ea = bicycle_eigen_analysis(model, float(speed))
+        ev = ea.eigenvalues
+        scale = max(1.0, float(np.max(np.abs(ev))))
+        if len(ea.of("weave")):
+            out["weave_max_re"][k] = float(np.max(ea.of("weave").real))
+        if len(ea.of("capsize")):
+            out["capsize_re"][k] = float(ea.of("capsize")[0].real)
+        out["lean_steer_stable"][k] = float(ea.stable)
+        out["open_max_re"][k] = float(np.max(ev.real))
+        out["n_unstable"][k] = float(np.sum(ev.real > 1e-9 * scale))
+    return out

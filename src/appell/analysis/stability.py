@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from appell._atomic import atomic_open
-from appell.analysis.linear import LATERAL_LONGITUDINAL, _finite
+from appell.analysis.linear import LATERAL_LONGITUDINAL, _finite, closed_loop_eigenvalues, closed_loop_matrix
 from appell.errors import InvalidInputError
 
 if TYPE_CHECKING:  # pragma: no cover - types only (no import cycle at run time)
@@ -25,6 +25,7 @@ __all__ = [
     "root_locus",
     "tilt_eigenvalues",
     "tilt_unstable",
+    "unicycle_linear_metrics",
 ]
 
 #: Relative tolerance below which a real part counts as neutral (critical_speed, sweeps).
@@ -267,3 +268,51 @@ def root_locus(
     except InvalidInputError:
         vcr = float("nan")
     return RootLocus(speeds, pitch, tilt, omega_b, omega_s, vcr)
+
+
+def unicycle_linear_metrics(
+    model: Model, speeds: Any, controllers: Any = None, omega_b: float = 0.0, omega_s: float = 0.0, **_: float
+) -> dict[str, np.ndarray]:
+    """Pitch and tilt columns (eqs. 62-66) and the closed loop's spectrum (eq. 71) over ``speeds``.
+
+    The pitch/tilt split and the neutral-stability tolerance are those of
+    :func:`appell.analysis.critical_speed`; ``tilt_max_re`` is the largest real part
+    once the pitch root (the most unstable) is set aside, so that ``tilt_stable`` is
+    exactly ``tilt_max_re <= tolerance`` and no labelling of the modes enters the
+    map; ``closed_max_re`` is the largest real part
+    of the six roots of p(lambda) for each given controller. These are the unicycle's
+    columns of :func:`appell.analysis.linear_metrics`.
+
+    Parameters
+    ----------
+    model : Unicycle
+    speeds : array_like, shape (K,)
+        Forward speeds (m/s).
+    controllers : sequence, optional
+        One controller or ``None`` per speed.
+    omega_b, omega_s : float
+        Flywheel rates of the operating point (rad/s).
+    """
+    v = np.atleast_1d(np.asarray(speeds, dtype=float))
+    pitch, tilt = pitch_tilt_pairs(model, v, omega_b, omega_s)
+    scale = np.maximum(1.0, np.max(np.abs(pitch), axis=1))
+    roots = np.concatenate([pitch, tilt], axis=1).real
+    out = {
+        "pitch_max_re": np.max(pitch.real, axis=1),
+        # the largest real part after the pitch root's (the second largest of the four):
+        # the quantity tilt_stable thresholds, so the map's colour and its classification
+        # agree even where the spinning flywheels mix the modes and a split of the roots
+        # into a pitch and a tilt pair would call a stable conjugate pair "tilt"
+        "tilt_max_re": np.sort(roots, axis=1)[:, -2],
+        "tilt_freq_hz": np.max(np.abs(tilt.imag), axis=1) / (2 * math.pi),
+        # the tilt is stable when only the pitch root is unstable (as critical_speed counts)
+        "tilt_stable": ~tilt_unstable(pitch, tilt, NEUTRAL_TOLERANCE * scale[:, None]),
+        "open_max_re": np.maximum(np.max(pitch.real, axis=1), np.max(tilt.real, axis=1)),
+        "n_unstable": np.sum(roots > NEUTRAL_TOLERANCE * scale[:, None], axis=1).astype(float),
+        "closed_max_re": np.full(len(v), np.nan),
+    }
+    for k, ctrl in enumerate(controllers if controllers is not None else [None] * len(v)):
+        if ctrl is not None:
+            A_bar = closed_loop_matrix(model, ctrl, float(v[k]), omega_b, omega_s)
+            out["closed_max_re"][k] = float(np.max(closed_loop_eigenvalues(A_bar, model).real))
+    return out

@@ -153,7 +153,6 @@ def stiff_limit_table(
         :func:`slow_eigenvalue_error`), ``fast_mode`` (the fastest eigenvalue's real part at
         the first speed) and ``trajectory_error`` (rad; NaN without ``trajectory``).
     """
-    from appell.control import PD
     from appell.models.tyre import LinearTyre
     from appell.models.tyre_unicycle import TyreUnicycle
     from appell.models.unicycle import Unicycle
@@ -165,7 +164,7 @@ def stiff_limit_table(
     if trajectory:
         x0 = ref.initial_state(**SET2)
         t_eval = np.linspace(0.0, t_final, 501)
-        _, x_ref = stiff_reference(ref, x0, t_final, PD(), t_eval=t_eval)
+        _, x_ref = stiff_reference(ref, x0, t_final, ref.default_controller(), t_eval=t_eval)  # PD (72)
     rows = []
     for k in factors:
         model = TyreUnicycle(tyre=base.scaled(k), **params)
@@ -179,7 +178,7 @@ def stiff_limit_table(
         row["fast_mode"] = fastest
         row["trajectory_error"] = np.nan
         if trajectory:
-            _, x = stiff_reference(model, model.from_no_slip(x0), t_final, PD(), t_eval=t_eval)
+            _, x = stiff_reference(model, model.from_no_slip(x0), t_final, model.default_controller(), t_eval=t_eval)
             row["trajectory_error"] = float(np.max(np.abs(x[:, 6:9] - x_ref[:, 6:9])))
         rows.append(row)
     return rows

@@ -13,6 +13,7 @@ import numpy as np
 from appell.control.base import Controller, ControllerKernel
 from appell.control.pd import PD
 from appell.errors import InvalidInputError
+from appell.simulate.jit.lanes import register_lane_control
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
@@ -29,6 +30,26 @@ def control(t, x, p, g, u):
             s += (x[j] - g[nk + j]) * g[i * N_STATES + j]
         u[i] = g[nk + N_STATES + i] - s
 """
+
+
+#: The kernel's hand-written form on the lanes of a batch (:func:`register_lane_control`).
+_LANES = '''@njit(**_JIT)
+def control_lanes(t, S):
+    """Full-state feedback u = u* - K (x - x*) per lane; g = (K row-major, x*, u*)."""
+    nk = N_INPUTS * N_STATES
+    for i in range(N_INPUTS):
+        for l in range(LANES):
+            S[O_W + l] = 0.0
+        for j in range(N_STATES):
+            for l in range(LANES):
+                S[O_W + l] += (S[O_XS + j * LANES + l] - S[O_G + (nk + j) * LANES + l]) * S[
+                    O_G + (i * N_STATES + j) * LANES + l
+                ]
+        for l in range(LANES):
+            S[O_U + i * LANES + l] = S[O_G + (nk + N_STATES + i) * LANES + l] - S[O_W + l]
+'''
+
+register_lane_control(_KERNEL, _LANES)
 
 
 class StateFeedback(Controller):

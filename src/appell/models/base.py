@@ -25,6 +25,7 @@ from appell.errors import (
 )
 from appell.mechanics import cache
 from appell.models.protocol import FallCondition, Parameter
+from appell.registry import controller
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.geometry import Scene
@@ -173,7 +174,8 @@ class Model:
     derived_columns(x, u)
         Extra named output columns of a run (e.g. the unicycle's speed ``R phi'``).
     default_controller()
-        A controller that stabilises the model's operating point, or ``None``.
+        A controller that stabilises the model's operating point, or ``None``; by default
+        the controller named by :attr:`default_controller_name`.
     geometry()
         Bodies as primitives placed from the state, for the 3D viewer (``None``:
         the model cannot be drawn).
@@ -219,6 +221,9 @@ class Model:
     mode_metric_names: ClassVar[tuple[str, ...]] = ()
     metric_groups: ClassVar[dict[str, tuple[str, ...]]] = {}
     citation: ClassVar[str] = ""
+    #: The name (:data:`appell.registry.CONTROLLERS`) of the default controller, or ``None``;
+    #: a name, so that a model declares its controller without importing appell.control.
+    default_controller_name: ClassVar[str | None] = None
 
     _loaded: ClassVar[dict[str, Any]] = {}
 
@@ -809,9 +814,9 @@ class Model:
             ctrl = controllers[k] if controllers is not None else None
             K = None
             if ctrl is not None:
-                from appell.control.base import Controller
-
-                if isinstance(ctrl, Controller):  # a law such as PD reads the model it is bound to
+                # a law such as PD reads the model it is bound to (Controller.bind; the protocol
+                # lives in appell.simulate, above the models, so it is recognised by its method)
+                if callable(getattr(ctrl, "bind", None)):
                     ctrl = ctrl.bind(self)
                 K = np.asarray(ctrl.jacobian(x), dtype=float)
             keep, zero_tol = _reduced_rows(A, None if K is None else B @ K, cyclic)
@@ -907,8 +912,13 @@ class Model:
         return {f"{self.state_names[i]}_dot": xdot[:, i] for i in coords}
 
     def default_controller(self) -> Any:
-        """A controller that stabilises the model's operating point, or ``None``."""
-        return None
+        """A controller that stabilises the model's operating point, or ``None``.
+
+        A new instance of the controller registered as :attr:`default_controller_name`
+        (:func:`appell.registry.controller`), ``None`` without one.
+        """
+        name = type(self).default_controller_name
+        return None if name is None else controller(name)
 
     def geometry(self) -> Scene | None:
         """Viewer geometry (bodies as primitives placed from the state), or ``None``.

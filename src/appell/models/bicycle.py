@@ -450,52 +450,6 @@ class WhippleBicycle(Model):
         """Holonomic constraint residual: height of the front contact above the ground (m)."""
         return self.configuration_residual(x)[..., 0]
 
-    def linear_metrics(self, speeds: Any, controllers: Any = None, **operating_point: float) -> dict[str, np.ndarray]:
-        """Linear-sweep columns over ``speeds``: the lean/steer modes and the self-stable range.
-
-        ``weave_speed`` and ``capsize_speed`` (m/s) bound the self-stable range of this
-        parameter set (Meijaard 2007, section 6; NaN when no speed up to 10 m/s is
-        self-stable, inf when the capsize mode stays stable); they do not depend on the row's
-        speed. Per speed: ``weave_max_re`` (real part of the weave pair, NaN where all four
-        eigenvalues are real), ``capsize_re`` (the capsize eigenvalue), ``lean_steer_stable``,
-        and the generic ``open_max_re``, ``n_unstable`` of the four lean/steer eigenvalues of
-        eq. 5.3 (the structural zeros of the yaw, wheel, contact and speed coordinates left
-        out). The bicycle declares no feedback law: ``closed_max_re`` is NaN.
-
-        Parameters
-        ----------
-        speeds : array_like, shape (K,)
-            Forward speeds (m/s).
-        controllers : sequence, optional
-            Ignored (the bicycle is analysed uncontrolled).
-        **operating_point : float
-            No further keywords are declared; an unknown one is an error.
-        """
-        from appell.analysis.bicycle import bicycle_eigen_analysis, self_stable_speeds
-
-        self.operating_point_values(**operating_point)
-        v = np.atleast_1d(np.asarray(speeds, dtype=float))
-        try:
-            weave, capsize = self_stable_speeds(self, v_max=10.0, step=0.1)
-        except InvalidInputError:
-            weave, capsize = math.nan, math.nan
-        out = {k: np.full(len(v), np.nan) for k in (*self.mode_metric_names, "open_max_re", "n_unstable")}
-        out["closed_max_re"] = np.full(len(v), np.nan)
-        out["weave_speed"][:] = weave
-        out["capsize_speed"][:] = capsize
-        for k, speed in enumerate(v):
-            ea = bicycle_eigen_analysis(self, float(speed))
-            ev = ea.eigenvalues
-            scale = max(1.0, float(np.max(np.abs(ev))))
-            if len(ea.of("weave")):
-                out["weave_max_re"][k] = float(np.max(ea.of("weave").real))
-            if len(ea.of("capsize")):
-                out["capsize_re"][k] = float(ea.of("capsize")[0].real)
-            out["lean_steer_stable"][k] = float(ea.stable)
-            out["open_max_re"][k] = float(np.max(ev.real))
-            out["n_unstable"][k] = float(np.sum(ev.real > 1e-9 * scale))
-        return out
-
     def geometry(self) -> Scene:
         """Viewer geometry: the four bodies of Meijaard 2007, Fig. 1, placed from the state.
 

@@ -146,6 +146,8 @@ class TyreUnicycle(Model):
     final_outputs: ClassVar[dict[str, str]] = {"final_speed": "speed"}
     pd_channels = (("w", "M_w", "gamma"), ("b", "M_b", "theta"), ("s", "M_s", "psi"))
     pd_default_gains = (15.0, 15.0, 30.0, 15.0, 15.0, 15.0)
+    #: the paper's PD law (eqs. 67-68) with the gains (72); it reads states 0–8 only
+    default_controller_name = "pd"
     citation = (
         "X. Cao, D. C. Bui, D. Takács, G. Orosz, Autonomous Unicycle (Appellian approach), with the "
         "tyre contact of H. B. Pacejka, Tire and Vehicle Dynamics, 3rd ed., 2012."
@@ -598,12 +600,6 @@ class TyreUnicycle(Model):
         from appell.models.unicycle import Unicycle
 
         return Unicycle(**{p.name: self.params[p.name] for p in _PARAMETERS})
-
-    def default_controller(self) -> Any:
-        """The paper's PD law (eqs. 67-68) with the gains (72); it reads states 0–8 only."""
-        from appell.control import PD
-
-        return PD()
 
     def geometry(self) -> Scene:
         """The unicycle's scene (states are looked up by name)."""

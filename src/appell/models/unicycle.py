@@ -294,6 +294,8 @@ class Unicycle(Model):
     motor_coordinates: ClassVar[dict[str, str]] = {"M_b": "alpha", "M_s": "beta"}
     #: the gains (72)
     pd_default_gains = (15.0, 15.0, 30.0, 15.0, 15.0, 15.0)
+    #: the paper's PD law (eqs. 67-68) with the gains (72)
+    default_controller_name = "pd"
     mode_metric_names = ("pitch_max_re", "tilt_max_re", "tilt_freq_hz", "tilt_stable")
     metric_groups: ClassVar[dict[str, tuple[str, ...]]] = {
         "final_flywheel_rates": ("final_omega_b", "final_omega_s"),
@@ -426,56 +428,6 @@ class Unicycle(Model):
         out = super().derived_columns(x, u)
         out["speed"] = self.params["R"] * out["phi_dot"]
         return out
-
-    def linear_metrics(
-        self, speeds: Any, controllers: Any = None, omega_b: float = 0.0, omega_s: float = 0.0, **_: float
-    ) -> dict[str, np.ndarray]:
-        """Pitch and tilt columns (eqs. 62-66) and the closed loop's spectrum (eq. 71) over ``speeds``.
-
-        The pitch/tilt split and the neutral-stability tolerance are those of
-        :func:`appell.analysis.critical_speed`; ``tilt_max_re`` is the largest real part
-        once the pitch root (the most unstable) is set aside, so that ``tilt_stable`` is
-        exactly ``tilt_max_re <= tolerance`` and no labelling of the modes enters the
-        map; ``closed_max_re`` is the largest real part
-        of the six roots of p(lambda) for each given controller.
-        """
-        from appell.analysis import (
-            closed_loop_eigenvalues,
-            closed_loop_matrix,
-            pitch_tilt_pairs,
-            tilt_unstable,
-        )
-        from appell.analysis.stability import NEUTRAL_TOLERANCE
-
-        v = np.atleast_1d(np.asarray(speeds, dtype=float))
-        pitch, tilt = pitch_tilt_pairs(self, v, omega_b, omega_s)
-        scale = np.maximum(1.0, np.max(np.abs(pitch), axis=1))
-        roots = np.concatenate([pitch, tilt], axis=1).real
-        out = {
-            "pitch_max_re": np.max(pitch.real, axis=1),
-            # the largest real part after the pitch root's (the second largest of the four):
-            # the quantity tilt_stable thresholds, so the map's colour and its classification
-            # agree even where the spinning flywheels mix the modes and a split of the roots
-            # into a pitch and a tilt pair would call a stable conjugate pair "tilt"
-            "tilt_max_re": np.sort(roots, axis=1)[:, -2],
-            "tilt_freq_hz": np.max(np.abs(tilt.imag), axis=1) / (2 * math.pi),
-            # the tilt is stable when only the pitch root is unstable (as critical_speed counts)
-            "tilt_stable": ~tilt_unstable(pitch, tilt, NEUTRAL_TOLERANCE * scale[:, None]),
-            "open_max_re": np.maximum(np.max(pitch.real, axis=1), np.max(tilt.real, axis=1)),
-            "n_unstable": np.sum(roots > NEUTRAL_TOLERANCE * scale[:, None], axis=1).astype(float),
-            "closed_max_re": np.full(len(v), np.nan),
-        }
-        for k, ctrl in enumerate(controllers if controllers is not None else [None] * len(v)):
-            if ctrl is not None:
-                A_bar = closed_loop_matrix(self, ctrl, float(v[k]), omega_b, omega_s)
-                out["closed_max_re"][k] = float(np.max(closed_loop_eigenvalues(A_bar, self).real))
-        return out
-
-    def default_controller(self) -> Any:
-        """The paper's PD law (eqs. 67-68) with the gains (72)."""
-        from appell.control import PD
-
-        return PD()
 
     def contact_point_velocity(self, x: Any) -> np.ndarray:
         """Velocity of the wheel's material contact point P in F0 (eq. 5); zero by eq. 9.

@@ -18,8 +18,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from appell.control.base import Controller, as_controller
 from appell.errors import InvalidInputError, InvalidParameterError, InvalidStateError
+from appell.simulate.controller import Controller, as_controller
 from appell.simulate.events import (
     Divergence,
     FallEvent,

@@ -43,8 +43,8 @@ import numpy as np
 from appell.errors import InvalidInputError
 
 if TYPE_CHECKING:  # pragma: no cover
-    from appell.control.base import Controller
     from appell.models.base import Model
+    from appell.simulate.controller import Controller
     from appell.simulate.solution import BatchResult
 
 __all__ = ["EXACT_OPTIONS", "available", "jax_devices", "simulate_batch_jax", "translate_kernel"]
@@ -212,8 +212,8 @@ def translate_kernel(
 
 def _dense_rhs(model_cls: type[Model], constants: dict[str, Any]) -> Callable[..., Any]:
     """Rhs of a model with a non-symmetric ``M``: the numba kernel's pivoting elimination."""
-    from appell.mechanics.codegen import namespace_source  # noqa: F401 - the layout is the codegen's
     from appell.codegen.parse import RE_DEF
+    from appell.mechanics.codegen import namespace_source  # noqa: F401 - the layout is the codegen's
 
     jax = _jax()
     jnp = jax.numpy

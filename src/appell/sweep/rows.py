@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from appell.analysis.metrics import linear_metrics
 from appell.models.base import Model
 from appell.sweep.spec import (
     SETTLE_DT,
@@ -465,7 +466,7 @@ def _linear_rows(spec: SweepSpec, scenarios: list[Any]) -> dict[str, Any]:
             [scenarios[i].operating_point.values().get("speed", declared.get("speed", 0.0)) for i in members]
         )
         controllers = [scenarios[i].controller_for(model) for i in members] if closed else None
-        got = model.linear_metrics(speeds, controllers, **dict(others))
+        got = linear_metrics(model, speeds, controllers, **dict(others))
         for c, v in got.items():
             if c in cols:
                 cols[c][idx] = v

@@ -5,7 +5,7 @@ self-stable between the weave speed 4.29238 m/s and the capsize speed 6.02426 m/
 :func:`self_stable_range` runs a ``kind = "linear"`` sweep (:func:`appell.sweep.run_sweep`,
 on a local Dask cluster unless a scheduler is given; resumable) over the rear body mass
 ``mB`` and the trail ``c``, whose rows carry each parameter set's weave and capsize speeds
-(:meth:`appell.models.bicycle.WhippleBicycle.linear_metrics`), and maps them
+(:func:`appell.analysis.bicycle.bicycle_linear_metrics`), and maps them
 (:func:`appell.papers.meijaard2007.figures.stability_range_figure`). Built only on appell's
 public API.
 """

@@ -317,22 +317,6 @@ def control_lane_form(control_source: str, name: str = "control_lanes") -> tuple
     return src.replace("def control_lanes(", f"def {name}(", 1), n_work
 
 
-_STATE_FEEDBACK_LANES = '''@njit(**_JIT)
-def control_lanes(t, S):
-    """Full-state feedback u = u* - K (x - x*) per lane; g = (K row-major, x*, u*)."""
-    nk = N_INPUTS * N_STATES
-    for i in range(N_INPUTS):
-        for l in range(LANES):
-            S[O_W + l] = 0.0
-        for j in range(N_STATES):
-            for l in range(LANES):
-                S[O_W + l] += (S[O_XS + j * LANES + l] - S[O_G + (nk + j) * LANES + l]) * S[
-                    O_G + (i * N_STATES + j) * LANES + l
-                ]
-        for l in range(LANES):
-            S[O_U + i * LANES + l] = S[O_G + (nk + N_STATES + i) * LANES + l] - S[O_W + l]
-'''
-
 _NO_POWER_LANES = '''@njit(**_JIT)
 def power_lanes_s(S):
     """The model has no input power: NaN rates (as its scalar power_coeffs)."""
@@ -356,10 +340,9 @@ _builtins_registered: list[bool] = []
 def _builtin_controls() -> None:
     if _builtins_registered:  # once (other forms may be registered before: _LANE_CONTROLS says nothing)
         return
-    from appell.control.base import OpenLoop
-    from appell.control.laws import _KERNEL as state_feedback
+    # the laws of appell.control register their own forms (the state feedback's on import)
+    from appell.simulate.controller import OpenLoop
 
-    register_lane_control(state_feedback, _STATE_FEEDBACK_LANES)
     register_lane_control(OpenLoop(None, 1).kernel().source, _OPEN_LOOP_LANES)
     _builtins_registered.append(True)
 

@@ -1,4 +1,4 @@
-"""The Radau IIA reference integrator of appell.models.stiff (issue #14, item 4 draft)."""
+"""The Radau IIA reference integrator of appell.simulate.stiff (issue #14, item 4 draft)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from appell.errors import InvalidInputError
-from appell.models.stiff import RADAU_A, RADAU_C, radau5
+from appell.simulate.stiff import RADAU_A, RADAU_C, radau5
 
 
 def test_butcher_tableau_is_radau_iia():
