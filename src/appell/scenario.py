@@ -322,8 +322,8 @@ class Scenario(_Strict):
 
     def reference(self) -> tuple[Any, Any, Any]:
         """``(path, speed profile, route or None)`` of the ``[path]`` section."""
-        from appell.maneuver.paths import path_from_dict, speed_profile_from_dict
         from appell.maneuver.routes import route
+        from appell.motion.paths import path_from_dict, speed_profile_from_dict
 
         table = dict(self.path or {})
         if "route" in table:

@@ -16,8 +16,8 @@ import pytest
 from appell.control.pathfollow import HEADER, PathFollower, start_state
 from appell.errors import InvalidInputError
 from appell.maneuver import route
-from appell.maneuver.trim import turn_spec
 from appell.models.unicycle import Unicycle
+from appell.motion.trim import turn_spec
 from appell.simulate import simulate
 
 

@@ -34,8 +34,8 @@ def test_small_study_agrees_with_single_runs(tmp_path):
     from appell.control.pathfollow import PathFollower, start_state
     from appell.maneuver import route
     from appell.maneuver.routes import gates_passed
-    from appell.maneuver.trim import contact_point
     from appell.models.unicycle import Unicycle
+    from appell.motion.trim import contact_point
     from appell.simulate import simulate
     from appell.sweep import local_cluster
 

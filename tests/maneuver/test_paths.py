@@ -12,7 +12,8 @@ from scipy.integrate import quad
 from scipy.special import fresnel
 
 from appell.errors import ScenarioError
-from appell.maneuver.paths import (
+from appell.maneuver.routes import ISO_3888_1, ROUTES, gates_passed, iso_lane_change, route
+from appell.motion.paths import (
     Arc,
     Clothoid,
     Line,
@@ -25,7 +26,6 @@ from appell.maneuver.paths import (
     speed_profile_from_dict,
     wrap_angle,
 )
-from appell.maneuver.routes import ISO_3888_1, ROUTES, gates_passed, iso_lane_change, route
 
 #: line - clothoid - arc - clothoids - line, continuous curvature, minimum radius 10 m
 TRACK = Path(

@@ -86,8 +86,8 @@ from appell.control.limits import PyJit, limits_arrays, motor_rates_source
 from appell.errors import InvalidInputError
 
 if TYPE_CHECKING:  # pragma: no cover
-    from appell.maneuver.paths import Path, SpeedProfile
     from appell.models.base import Model
+    from appell.motion.paths import Path, SpeedProfile
 
 __all__ = ["HEADER", "PathFollower", "limits_arrays", "start_state"]  # limits_arrays re-exported
 
@@ -534,7 +534,7 @@ class PathFollower(Controller):
         return out
 
     def _design(self, model: Model) -> None:
-        from appell.maneuver.trim import turn_spec
+        from appell.motion.trim import turn_spec
 
         spec = turn_spec(model)
         names = tuple(model.state_names)
@@ -669,7 +669,7 @@ class PathFollower(Controller):
     ) -> np.ndarray:
         import control as ct
 
-        from appell.maneuver.trim import steady_turn
+        from appell.motion.trim import steady_turn
 
         names = tuple(model.state_names)
         m = model.n_inputs
@@ -855,7 +855,7 @@ def start_state(model: Model, path: Path, speed: float, *, lateral: float = 0.0,
     ``heading`` (rad); G is placed so that the contact point ``P = G - R z2`` (eq. 8) lies
     ``lateral`` (m, to the left) off the path's start.
     """
-    from appell.maneuver.trim import steady_turn, turn_spec
+    from appell.motion.trim import steady_turn, turn_spec
 
     spec = turn_spec(model)
     names = tuple(model.state_names)

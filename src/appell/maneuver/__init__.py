@@ -1,19 +1,27 @@
 """Maneuvering along a path: steady turns, paths and shipped routes (issue #13).
 
-* :mod:`appell.maneuver.trim` — steady turns as equilibria of the reduced system of the
+* :mod:`appell.motion.trim` — steady turns as equilibria of the reduced system of the
   non-cyclic states (:func:`steady_turn`, :func:`trim_family`), their linearization
   and stability, the lean figure;
-* :mod:`appell.maneuver.paths` — lines, arcs, clothoids, waypoint splines, Frenet
+* :mod:`appell.motion.paths` — lines, arcs, clothoids, waypoint splines, Frenet
   errors, speed profiles and parsing of a ``[path]`` table;
 * :mod:`appell.maneuver.routes` — route data (ISO 3888-1 lane change scaled to the
   unicycle, figure-eight, clothoid entry, a delivery route) and gate passing.
+
+The paths and the steady turns live in :mod:`appell.motion`, below the controllers (the
+path follower uses them); ``appell.maneuver.paths`` and ``appell.maneuver.trim`` still
+import them. The lane-change study is :mod:`appell.sweep.lane_change`.
 """
 
 from __future__ import annotations
 
+import sys
+
 from appell.maneuver.follow import follow, follower_for
 from appell.maneuver.metrics import closure_error, path_metrics, saturation_fractions
-from appell.maneuver.paths import (
+from appell.maneuver.routes import ROUTES, Gate, Route, gates_passed, route, route_decorations
+from appell.motion import paths, trim
+from appell.motion.paths import (
     Arc,
     Clothoid,
     Line,
@@ -25,8 +33,7 @@ from appell.maneuver.paths import (
     path_from_dict,
     speed_profile_from_dict,
 )
-from appell.maneuver.routes import ROUTES, Gate, Route, gates_passed, route, route_decorations
-from appell.maneuver.trim import (
+from appell.motion.trim import (
     Trim,
     TrimFamily,
     TurnSpec,
@@ -39,6 +46,10 @@ from appell.maneuver.trim import (
     turn_spec,
     turn_stability,
 )
+
+# the former import paths of the two modules (``from appell.maneuver.trim import steady_turn``)
+sys.modules[f"{__name__}.paths"] = paths
+sys.modules[f"{__name__}.trim"] = trim
 
 __all__ = [
     "ROUTES",

@@ -16,8 +16,8 @@ from appell.maneuver.routes import Route
 from appell.maneuver.routes import route as shipped_route
 
 if TYPE_CHECKING:  # pragma: no cover
-    from appell.maneuver.paths import Path, SpeedProfile
     from appell.models.base import Model
+    from appell.motion.paths import Path, SpeedProfile
     from appell.simulate.solution import Solution
 
 __all__ = ["follow", "follower_for"]

@@ -1,8 +1,8 @@
 """Metrics of a path-following run, computed from the saved trajectory alone.
 
 Nothing here reads the controller's own bookkeeping: the contact point is recomputed
-from the saved states (eq. 8, :func:`~appell.maneuver.trim.contact_point`), the Frenet
-errors by :func:`~appell.maneuver.paths.frenet` (searched near the reference arc length
+from the saved states (eq. 8, :func:`~appell.motion.trim.contact_point`), the Frenet
+errors by :func:`~appell.motion.paths.frenet` (searched near the reference arc length
 ``s_ref(t)`` of the speed profile, which disambiguates self-crossing paths), the gates by
 :func:`~appell.maneuver.routes.gates_passed` on the contact trace, and the saturation
 from the saved inputs against the limits.
@@ -15,8 +15,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from appell.maneuver.paths import Path, SpeedProfile, frenet
-from appell.maneuver.trim import contact_point, turn_spec
+from appell.motion.paths import Path, SpeedProfile, frenet
+from appell.motion.trim import contact_point, turn_spec
 from appell.simulate.settle import SATURATION_RTOL
 
 if TYPE_CHECKING:  # pragma: no cover

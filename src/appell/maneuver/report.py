@@ -20,7 +20,7 @@ def trajectory_figure(runs: list[tuple[str, Any, Any, Any, Any]]) -> Any:
     ----------
     runs : list of (name, model, solution, path, route or None)
     """
-    from appell.maneuver.trim import contact_point
+    from appell.motion.trim import contact_point
     from appell.viz.figures import pyplot
 
     plt = pyplot()

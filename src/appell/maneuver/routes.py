@@ -54,7 +54,7 @@ from typing import Any
 
 import numpy as np
 
-from appell.maneuver.paths import (
+from appell.motion.paths import (
     Clothoid,
     Path,
     PathError,

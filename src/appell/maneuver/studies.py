@@ -95,8 +95,8 @@ def lane_change_chunk(
     """
     from appell.control.pathfollow import PathFollower, start_state
     from appell.maneuver.routes import gates_passed, route
-    from appell.maneuver.trim import contact_point
     from appell.models.registry import create_model
+    from appell.motion.trim import contact_point
     from appell.simulate import simulate_batch
     from appell.sweep import actuator_row
 
