@@ -1,10 +1,10 @@
 """The 1,000-run lane-change study on a local Dask cluster, and the cost of the actuator columns.
 
 * **lane change** — ``appell study lane-change --fine``
-  (:func:`appell.maneuver.studies.lane_change_study`: 10 speeds 2–4.5 m/s x 10 torque limits
+  (:func:`appell.sweep.lane_change.lane_change_study`: 10 speeds 2–4.5 m/s x 10 torque limits
   1–8 N m x 10 lateral offsets +-5 cm, 1,000 runs of the path-following LQR) on a local
   cluster (one worker process per core). Baseline measured in the same run: one speed's
-  100 runs computed in this process (:func:`~appell.maneuver.studies.lane_change_chunk`,
+  100 runs computed in this process (:func:`~appell.sweep.lane_change.lane_change_chunk`,
   warm), times the 10 speeds — the serial cost. Reported: the study's wall time, its ratio
   to the serial cost, the success fraction and how many runs fell.
 * **actuator columns** — a 200-run basin chunk (20 s runs from +-10 degrees of the PD law (72) under 5 N m
@@ -104,8 +104,8 @@ def actuator_overhead(n_runs: int = 200) -> dict[str, Any]:
 
 def lane_change(workers: int | None) -> dict[str, Any]:
     """The 1,000-run study on a local cluster, and its serial baseline."""
-    from appell.maneuver.studies import lane_change_chunk, lane_change_grid, lane_change_study
     from appell.sweep import local_cluster
+    from appell.sweep.lane_change import lane_change_chunk, lane_change_grid, lane_change_study
 
     g = lane_change_grid(fine=True)
     lane_change_chunk("unicycle", g["speeds"][0], g["torque_limits"][:1], g["offsets"][:1])  # warm

@@ -11,7 +11,7 @@
   cost per control call above the PD law's (the continuous law is called four times a
   step: the first stage reuses the saved sample's input);
 * ``--sweep N``: a lane-change sweep of about N runs over (speed, torque limit, offset) on a
-  local Dask cluster (:func:`appell.maneuver.studies.lane_change_sweep`), wall time and
+  local Dask cluster (:func:`appell.sweep.lane_change.lane_change_sweep`), wall time and
   success fraction.
 
 Run from the repository root::
@@ -129,7 +129,7 @@ def main() -> None:
         f"{result['extra_ns_per_call']:.0f} ns per control call above PD"
     )
     if args.sweep:
-        from appell.maneuver.studies import lane_change_sweep
+        from appell.sweep.lane_change import lane_change_sweep
 
         n_side = max(2, round(args.sweep ** (1 / 3)))
         speeds = np.linspace(2.0, 4.5, n_side)

@@ -267,7 +267,7 @@ def _fake_rows(speed: float, limit: float, offset: float, status: str) -> list[d
 
 def _prepared_study(out: Path) -> tuple[list[float], list[float]]:
     """A lane-change folder whose every task is already done (no cluster is started)."""
-    from appell.maneuver.studies import CHUNK_DIR, _chunk_key, _store_chunk
+    from appell.sweep.lane_change import CHUNK_DIR, _chunk_key, _store_chunk
 
     speeds, limits = [3.0, 3.4], [5.0]
     (out / CHUNK_DIR).mkdir(parents=True)
@@ -278,7 +278,7 @@ def _prepared_study(out: Path) -> tuple[list[float], list[float]]:
 
 
 def test_a_study_replaces_planted_links_and_writes_through_none(tmp_path):
-    from appell.maneuver.studies import lane_change_sweep
+    from appell.sweep.lane_change import lane_change_sweep
 
     out = tmp_path / "lc"
     speeds, limits = _prepared_study(out)
@@ -301,7 +301,7 @@ def test_a_study_replaces_planted_links_and_writes_through_none(tmp_path):
 def test_a_study_that_fails_mid_write_keeps_the_previous_outputs(tmp_path, monkeypatch):
     import pandas as pd
 
-    from appell.maneuver.studies import lane_change_sweep
+    from appell.sweep.lane_change import lane_change_sweep
 
     out = tmp_path / "lc"
     speeds, limits = _prepared_study(out)

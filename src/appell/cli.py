@@ -771,12 +771,12 @@ def study(
     """Built-in studies with figures (every paper package's, appell.papers.all_studies, and the lane change).
 
     The paper studies resume; `lane-change` runs the ISO 3888-1 lane change over (speed, torque
-    limit, lateral offset) on Dask (appell.maneuver.studies.lane_change_study).
+    limit, lateral offset) on Dask (appell.sweep.lane_change.lane_change_study).
     """
     import inspect
 
-    from appell.maneuver.studies import STUDIES as MANEUVER_STUDIES
     from appell.papers import all_studies
+    from appell.sweep.lane_change import STUDIES as MANEUVER_STUDIES
 
     STUDIES = {**all_studies(), **MANEUVER_STUDIES}
     if name not in STUDIES:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from appell.errors import InvalidInputError
-from appell.maneuver.studies import CHUNK_DIR, lane_change_sweep
+from appell.sweep.lane_change import CHUNK_DIR, lane_change_sweep
 from appell.sweep.spec import SweepError
 
 
@@ -56,7 +56,7 @@ def test_a_second_call_reuses_the_finished_tasks(tmp_path):
 
 
 def test_a_chunk_of_other_runs_is_not_reused(tmp_path):
-    from appell.maneuver.studies import _chunk_key, _load_chunk, _store_chunk
+    from appell.sweep.lane_change import _chunk_key, _load_chunk, _store_chunk
 
     key = _chunk_key("unicycle", 3.4, [0.3], [0.0], 1e-3, None)
     assert key == _chunk_key("unicycle", np.float64(3.4), [0.3], [-0.0], np.float64(1e-3), None)

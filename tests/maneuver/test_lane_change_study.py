@@ -16,7 +16,7 @@ import pytest
 
 from appell.cli import main
 from appell.maneuver.metrics import saturation_fractions
-from appell.maneuver.studies import lane_change_grid, lane_change_study, lane_change_sweep
+from appell.sweep.lane_change import lane_change_grid, lane_change_study, lane_change_sweep
 
 
 def run_cli(capsys, *args: str) -> tuple[int, str, str]:

@@ -7,8 +7,8 @@ import pytest
 
 from appell.control.pathfollow import PathFollower
 from appell.maneuver import route
-from appell.maneuver.studies import lane_change_chunk, lane_change_sweep
 from appell.models.unicycle import Unicycle
+from appell.sweep.lane_change import lane_change_chunk, lane_change_sweep
 
 
 def test_gain_rows_replace_the_torque_limits():

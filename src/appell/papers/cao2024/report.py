@@ -545,6 +545,6 @@ def sections(out: Path, progress: ReportProgress | None = None, *, animations: b
         yield Section("animations", "3D animations of the Table 3 runs", children=anims)
 
     # ---- beyond the paper: path following with the actuators as they are (issue #13)
-    from appell.maneuver.report import maneuvering_section
+    from appell.papers.cao2024.maneuvering import maneuvering_section
 
     yield maneuvering_section(out, progress, animations=animations)
