@@ -7,6 +7,7 @@ theme:
 nav:
   - Home: index.md
   - The report (an example): report.md
+  - "Design: layers and data flow": design.md
   - How-to:
       - Reproduce the paper: howto/reproduce-the-paper.md
       - Add a model: howto/add-a-model.md
