@@ -33,6 +33,7 @@ from typing import Any
 
 from appell._atomic import atomic_write_text
 from appell.errors import InvalidInputError
+from appell.registry import PAPERS, papers_for
 
 __all__ = [
     "CSS",
@@ -496,8 +497,6 @@ def render_page(sections: Sequence[Section], *, title: str, heading: str, intro:
 
 # --------------------------------------------------------------------- write_report
 def _parts_for(model: str, animations: bool) -> list[ReportPart]:
-    from appell.registry import PAPERS, papers_for
-
     packages = papers_for(model)
     if not packages:
         raise InvalidInputError(

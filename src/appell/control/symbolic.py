@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from appell.codegen.emit import sympy_kernel, sympy_numpy
 from appell.control.base import Controller, ControllerKernel, check_gain
 from appell.errors import InvalidInputError
 from appell.mechanics import cache
@@ -52,8 +53,6 @@ def law_sources(
     known = _by_identity.get((model_cls, identity))
     if known is not None:  # the digest below costs ~5 us a call: once per process
         return known
-    from appell.codegen.emit import sympy_kernel
-
     key = cache.digest("appell-law", _LAW_FORMAT, model_cls.cache_key(), identity, sympy_kernel.__doc__ or "")
     hit = _memo.get(key)
     if hit is not None:
@@ -64,8 +63,6 @@ def law_sources(
         _memo[key] = _by_identity[(model_cls, identity)] = stored
         return stored
     import sympy as sm
-
-    from appell.codegen.emit import sympy_numpy
 
     exprs, gains, time = build()
     sym = model_cls.symbolic()

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
+from appell.codegen.emit import rhs_source
 from appell.errors import (
     InvalidInputError,
     InvalidParameterError,
@@ -1084,8 +1085,6 @@ class Model:
 
             out = (implicit_kernel_source(code), "implicit")
         else:
-            from appell.codegen.emit import rhs_source
-
             out = rhs_source(cls)
         cls._loaded[cls.cache_key() + ".kernel"] = out
         return out

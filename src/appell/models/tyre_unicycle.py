@@ -43,6 +43,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from appell.codegen.emit import emit_rhs_dense
 from appell.errors import InvalidInputError, InvalidParameterError
 from appell.models.base import Model, SymbolicResult
 from appell.models.geometry import Scene
@@ -388,8 +389,6 @@ class TyreUnicycle(Model):
         memo = cls._loaded.get(key)
         if memo is not None:
             return memo
-        from appell.codegen.emit import emit_rhs_dense
-
         n = len(cls.state_names)
         n_sigma = len(cls.sigma_names)
         natural = emit_rhs_dense(cls.numeric_code()["core_scalar"], n_sigma, n - n_sigma)

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from appell.errors import InvalidInputError
-from appell.simulate.controller import Controller
+from appell.simulate.controller import Controller, as_controller
 from appell.simulate.events import FallEvent
 from appell.simulate.saving import SaveAt
 from appell.simulate.solvers.base import Solver
@@ -58,8 +58,6 @@ def closed_loop_field(
     ``controller`` maps states to inputs (eq. 58). Without one, ``u`` is a constant input
     vector, a callable ``u(t, x)``, or zero.
     """
-    from appell.simulate.controller import as_controller
-
     law = as_controller(controller, model, u).law
     rhs = model._rhs_unchecked
 
