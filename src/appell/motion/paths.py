@@ -14,7 +14,7 @@ lateral offset ``e_y`` is positive to the left of the path and the heading error
 
 The Frenet errors are those of whatever point is handed to :func:`frenet`; for the
 unicycle the issue asks for the wheel's contact point (the point that rolls on the
-path), obtained from a state by :func:`appell.motion.trim.contact_point`.
+path), obtained from a state by :func:`appell.maneuver.trim.contact_point`.
 """
 
 from __future__ import annotations
@@ -505,7 +505,7 @@ def frenet(
     path : Path
     x, y : array_like
         Coordinates of the points in ``F0`` (m); for the unicycle the issue's choice is
-        the wheel's contact point (:func:`appell.motion.trim.contact_point`).
+        the wheel's contact point (:func:`appell.maneuver.trim.contact_point`).
     heading : array_like, optional
         Headings of the vehicle (rad); ``e_psi`` is ``nan`` without them.
     s_guess : array_like, optional
