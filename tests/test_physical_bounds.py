@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 
 from appell.errors import InvalidInputError, InvalidParameterError, ScenarioError
-from appell.maneuver.paths import Line, PathError, SpeedProfile, Waypoints, path_from_dict
 from appell.maneuver.routes import route
 from appell.models.bicycle import BENCHMARK, WhippleBicycle
 from appell.models.protocol import MIN_RADIUS, Parameter
 from appell.models.rolling_disc import RollingDisc
 from appell.models.tyre import MAX_MU, LinearTyre, MagicFormulaTyre, tyre_from_dict
 from appell.models.unicycle import TABLE_2, Unicycle
+from appell.motion.paths import Line, PathError, SpeedProfile, Waypoints, path_from_dict
 from appell.scenario import load_scenario, shipped_scenarios
 from appell.simulate.solvers.base import get_solver
 from appell.sweep.spec import load_sweep, shipped_sweeps

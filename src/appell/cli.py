@@ -793,14 +793,14 @@ def study(
     """Built-in studies with figures (every paper package's, appell.papers.all_studies, and the lane change).
 
     The paper studies resume; `lane-change` runs the ISO 3888-1 lane change over (speed, torque
-    limit, lateral offset) on Dask (appell.maneuver.studies.lane_change_study).
+    limit, lateral offset) on Dask (appell.sweep.lane_change.lane_change_study).
     `appell study NAME --help` lists that study's own options and their defaults; an option a
     study does not take is refused.
     """
     import inspect
 
-    from appell.maneuver.studies import STUDIES as MANEUVER_STUDIES
     from appell.papers import all_studies
+    from appell.sweep.lane_change import STUDIES as MANEUVER_STUDIES
 
     STUDIES = {**all_studies(), **MANEUVER_STUDIES}
     if name not in STUDIES:
@@ -884,7 +884,7 @@ def _study_help(name: str, study: Any) -> str:
         ("--progress / --no-progress", "show progress bars (default: show)"),
     ]
     if name == "lane-change":
-        from appell.maneuver.studies import DEFAULT_GRID
+        from appell.sweep.lane_change import DEFAULT_GRID
 
         (v0, v1), (t0, t1) = DEFAULT_GRID["speed"], DEFAULT_GRID["torque_limit"]
         coarse, fine = DEFAULT_GRID["coarse"], DEFAULT_GRID["fine"]
@@ -918,8 +918,8 @@ def _print_study_help(args: list[str]) -> bool:
     """``appell study NAME --help``: print that study's own help; False when the call is not that."""
     if len(args) < 3 or args[0] != "study" or "--help" not in args[2:]:
         return False
-    from appell.maneuver.studies import STUDIES as MANEUVER_STUDIES
     from appell.papers import all_studies
+    from appell.sweep.lane_change import STUDIES as MANEUVER_STUDIES
 
     studies = {**all_studies(), **MANEUVER_STUDIES}
     if args[1] not in studies:

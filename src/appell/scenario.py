@@ -33,7 +33,7 @@ Example (the paper's Table 3, set 2)::
 Path following (issue #13): a ``[path]`` section — a shipped route by name
 (``route = "iso_lane_change"``) or an inline path table (``start``, ``heading_deg``,
 ``segments`` or ``waypoints``, and a ``[path.speed]`` sub-table; see
-:func:`appell.maneuver.paths.path_from_dict`) — with ``[controller] type = "path"``
+:func:`appell.motion.paths.path_from_dict`) — with ``[controller] type = "path"``
 (:class:`appell.control.PathFollower`). The run starts in the steady motion at the path's
 start (``[operating_point]`` does not apply; ``[initial]`` values replace states of it).
 
@@ -420,8 +420,8 @@ class Scenario(_Strict):
 
     def reference(self) -> tuple[Any, Any, Any]:
         """``(path, speed profile, route or None)`` of the ``[path]`` section."""
-        from appell.maneuver.paths import path_from_dict, speed_profile_from_dict
         from appell.maneuver.routes import route
+        from appell.motion.paths import path_from_dict, speed_profile_from_dict
 
         table = dict(self.path or {})
         if "route" in table:
@@ -866,10 +866,10 @@ def shipped_scenarios() -> dict[str, Path]:
     """Scenario files shipped with the package, by name.
 
     Those of ``appell/scenarios/`` and of every paper package's ``scenarios/`` folder
-    (:func:`appell.papers.shipped_files`), e.g. ``table3-set2`` of
+    (:func:`appell.registry.shipped_files`), e.g. ``table3-set2`` of
     :mod:`appell.papers.cao2024`.
     """
-    from appell.papers import shipped_files
+    from appell.registry import shipped_files
 
     return shipped_files("scenarios")
 

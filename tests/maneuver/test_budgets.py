@@ -6,7 +6,7 @@ import pytest
 
 from appell._validate import check_budget
 from appell.errors import InvalidInputError
-from appell.maneuver.paths import MAX_PROFILE_DURATION, Line, Path, PathError, SpeedProfile
+from appell.motion.paths import MAX_PROFILE_DURATION, Line, Path, PathError, SpeedProfile
 
 
 def test_check_budget_states_the_count_the_memory_and_the_fix(monkeypatch):
@@ -56,7 +56,7 @@ def test_path_follower_refuses_tables_too_large_before_designing():
 
 
 def test_lane_change_study_too_large_is_refused_before_anything_is_written(tmp_path, monkeypatch):
-    from appell.maneuver.studies import lane_change_grid, lane_change_sweep
+    from appell.sweep.lane_change import lane_change_grid, lane_change_sweep
 
     monkeypatch.setenv("APPELL_MEMORY_LIMIT", "4G")
     with pytest.raises(InvalidInputError, match=r"4e\+06 runs needs about 7.45 GiB.*--grid or grid=, now 2000"):

@@ -1,9 +1,9 @@
 """Path following by gain-scheduled LQR on the reduced error model, compiled into the solvers.
 
 :class:`PathFollower` drives the model's *contact point* along a planar
-:class:`~appell.maneuver.paths.Path` at the speed of a
-:class:`~appell.maneuver.paths.SpeedProfile`. It is generic: everything it needs from the
-model comes from the protocol and the model's :class:`~appell.maneuver.trim.TurnSpec`
+:class:`~appell.motion.paths.Path` at the speed of a
+:class:`~appell.motion.paths.SpeedProfile`. It is generic: everything it needs from the
+model comes from the protocol and the model's :class:`~appell.motion.trim.TurnSpec`
 (lean, heading, position pair, wheel radius) and, for the flywheel speed limits, the
 model's ``motor_coordinates`` (input -> cyclic coordinate whose rate is that motor's
 flywheel speed relative to the body).
@@ -20,7 +20,7 @@ The law (per call of the kernel, a pure function of ``(t, x, p, g)``):
 3. a speed command ``v_c = v_ref - k_s (s - s_ref)`` (speed tracking with the along-track
    error);
 4. bilinear interpolation in ``(v_c, kappa(s))`` of the tables of the steady turns
-   (:func:`~appell.maneuver.trim.steady_turn`: the non-cyclic trim states ``x*`` — lean,
+   (:func:`~appell.motion.trim.steady_turn`: the non-cyclic trim states ``x*`` — lean,
    pitch, the rates of eq. 54 — and the trim inputs ``u*``, the feed-forward) and of the
    LQR gains ``K``;
 5. ``u = u* - K e`` with ``e = (x_nc - x*, e_psi, e_y)``, then the actuator limits: each
@@ -86,8 +86,8 @@ from appell.control.limits import PyJit, limits_arrays, motor_rates_source
 from appell.errors import InvalidInputError
 
 if TYPE_CHECKING:  # pragma: no cover
-    from appell.maneuver.paths import Path, SpeedProfile
     from appell.models.base import Model
+    from appell.motion.paths import Path, SpeedProfile
 
 __all__ = ["HEADER", "MAX_TABLE_SAMPLES", "PathFollower", "limits_arrays", "start_state"]  # limits_arrays re-exported
 
@@ -603,7 +603,7 @@ class PathFollower(Controller):
         return out
 
     def _design(self, model: Model) -> None:
-        from appell.maneuver.trim import turn_spec
+        from appell.motion.trim import turn_spec
 
         spec = turn_spec(model)
         names = tuple(model.state_names)
@@ -739,7 +739,7 @@ class PathFollower(Controller):
     ) -> np.ndarray:
         import control as ct
 
-        from appell.maneuver.trim import steady_turn
+        from appell.motion.trim import steady_turn
 
         names = tuple(model.state_names)
         m = model.n_inputs
@@ -920,12 +920,12 @@ def start_state(model: Model, path: Path, speed: float, *, lateral: float = 0.0,
     """The steady motion at the path's start: its trim, with the contact point on the path.
 
     At ``speed > 0`` on a curved start the non-cyclic states are those of the steady turn
-    (:func:`~appell.maneuver.trim.steady_turn`, leaning into it); on a straight start or at
+    (:func:`~appell.motion.trim.steady_turn`, leaning into it); on a straight start or at
     rest those of eq. 57 (upright). The heading is the path's start heading plus
     ``heading`` (rad); G is placed so that the contact point ``P = G - R z2`` (eq. 8) lies
     ``lateral`` (m, to the left) off the path's start.
     """
-    from appell.maneuver.trim import steady_turn, turn_spec
+    from appell.motion.trim import steady_turn, turn_spec
 
     spec = turn_spec(model)
     names = tuple(model.state_names)
@@ -951,7 +951,7 @@ def _lqr_invariant_free(
 
     A left null vector ``w`` of ``[A B]`` (``w^T A = 0``, ``w^T B = 0``) is a conserved
     quantity no input can change (for the unicycle at the straight run: the vertical angular
-    momentum, see :mod:`appell.maneuver.trim`); the Riccati equation has no stabilising
+    momentum, see :mod:`appell.motion.trim`); the Riccati equation has no stabilising
     solution with it, and a feedback that fights it leaves a steady offset. The design is made
     on the complement ``N`` (orthonormal basis of ``w^T x = 0``, invariant under ``A``), and
     the error is first moved along an equilibrium direction ``v`` (the projection of ``w`` on

@@ -1,8 +1,8 @@
 """Metrics of a path-following run, computed from the saved trajectory alone.
 
 Nothing here reads the controller's own bookkeeping: the contact point is recomputed
-from the saved states (eq. 8, :func:`~appell.maneuver.trim.contact_point`), the Frenet
-errors by :func:`~appell.maneuver.paths.frenet` (searched near the reference arc length
+from the saved states (eq. 8, :func:`~appell.motion.trim.contact_point`), the Frenet
+errors by :func:`~appell.motion.paths.frenet` (searched near the reference arc length
 ``s_ref(t)`` of the speed profile, which disambiguates self-crossing paths), the gates by
 :func:`~appell.maneuver.routes.gates_passed` on the contact trace, and the saturation
 from the saved inputs against the limits.
@@ -15,8 +15,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from appell.maneuver.paths import Path, SpeedProfile, frenet
-from appell.maneuver.trim import contact_point, turn_spec
+from appell.motion.paths import Path, SpeedProfile, frenet
+from appell.motion.trim import contact_point, turn_spec
 from appell.simulate.settle import SATURATION_RTOL
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -165,7 +165,7 @@ def lateral_acceleration(model: Model, x: np.ndarray, u: np.ndarray, f: np.ndarr
 
     The component of the point's ground-plane acceleration normal to its velocity,
     ``a_lat = (v_x a_y - v_y a_x) / |v|``; the point is the one of the model's
-    :class:`~appell.maneuver.trim.TurnSpec` position (the mass centre G for the unicycle, whose
+    :class:`~appell.motion.trim.TurnSpec` position (the mass centre G for the unicycle, whose
     acceleration is the horizontal ground force over the mass). On a steady turn it is
     ``v^2 / rho`` of the point's circle. The velocity is the model's kinematic rows
     (``x_G'``, ``y_G'``); the acceleration their exact time derivative along the motion,

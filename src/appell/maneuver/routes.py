@@ -1,8 +1,8 @@
 """Shipped routes: reference paths, speed schedules and gates, as data.
 
 Each route is a ``[path]`` table in the format read by
-:func:`appell.maneuver.paths.path_from_dict` (with a ``speed`` sub-table for
-:func:`~appell.maneuver.paths.speed_profile_from_dict`) plus, for the lane change, the
+:func:`appell.motion.paths.path_from_dict` (with a ``speed`` sub-table for
+:func:`~appell.motion.paths.speed_profile_from_dict`) plus, for the lane change, the
 gates (pairs of cones) as data, so that a later check can count the gates a
 trajectory passes (:func:`gates_passed`). The paths are paths of the wheel's contact
 point (the point the Frenet errors use).
@@ -40,7 +40,7 @@ Routes
     10 m straight, a 10 m clothoid from 0 to 1/10 1/m, then 270 degrees of a 10 m
     circle, at 5 m/s: entry into the steady turn of the issue (about 15 degrees lean).
 ``delivery``
-    A spline through six waypoints (:class:`~appell.maneuver.paths.Waypoints`,
+    A spline through six waypoints (:class:`~appell.motion.paths.Waypoints`,
     chord-length natural cubic) with stops of 3 s at the third and fifth points;
     cruise 2 m/s, 0.5 m/s^2 up, 0.8 m/s^2 down, 1 m/s^2 lateral.
 """
@@ -55,7 +55,7 @@ from typing import Any
 
 import numpy as np
 
-from appell.maneuver.paths import (
+from appell.motion.paths import (
     Clothoid,
     Path,
     PathError,
@@ -152,7 +152,7 @@ def s_curve(length: float, shift: float) -> list[dict[str, Any]]:
     Returns
     -------
     list of dict
-        Segment tables for :func:`~appell.maneuver.paths.path_from_dict`.
+        Segment tables for :func:`~appell.motion.paths.path_from_dict`.
     """
     from scipy.optimize import fsolve
 

@@ -43,6 +43,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from appell.codegen.emit import emit_rhs_dense
 from appell.errors import InvalidInputError, InvalidParameterError
 from appell.models.base import Model, SymbolicResult
 from appell.models.geometry import Scene
@@ -146,6 +147,8 @@ class TyreUnicycle(Model):
     final_outputs: ClassVar[dict[str, str]] = {"final_speed": "speed"}
     pd_channels = (("w", "M_w", "gamma"), ("b", "M_b", "theta"), ("s", "M_s", "psi"))
     pd_default_gains = (15.0, 15.0, 30.0, 15.0, 15.0, 15.0)
+    #: the paper's PD law (eqs. 67-68) with the gains (72); it reads states 0–8 only
+    default_controller_name = "pd"
     citation = (
         "X. Cao, D. C. Bui, D. Takács, G. Orosz, Autonomous Unicycle (Appellian approach), with the "
         "tyre contact of H. B. Pacejka, Tire and Vehicle Dynamics, 3rd ed., 2012."
@@ -372,7 +375,7 @@ class TyreUnicycle(Model):
 
         ``M - pi n^T`` is not symmetric, so the unrolled LDL^T of the explicit models does
         not apply: the generated ``M``, ``F``, ``q'`` are solved by the dense elimination with
-        partial pivoting of :func:`appell.simulate.jit.emit.emit_rhs_dense` (8 x 8), written
+        partial pivoting of :func:`appell.codegen.emit.emit_rhs_dense` (8 x 8), written
         in the base layer's order ``[sigma'; q'; lag']``, and permuted into this model's
         order (:data:`_PERM`, the same map as :meth:`_assemble`).
         """
@@ -389,8 +392,6 @@ class TyreUnicycle(Model):
         memo = cls._loaded.get(key)
         if memo is not None:
             return memo
-        from appell.simulate.jit.emit import emit_rhs_dense
-
         n = len(cls.state_names)
         n_sigma = len(cls.sigma_names)
         natural = emit_rhs_dense(cls.numeric_code()["core_scalar"], n_sigma, n - n_sigma)
@@ -601,12 +602,6 @@ class TyreUnicycle(Model):
         from appell.models.unicycle import Unicycle
 
         return Unicycle(**{p.name: self.params[p.name] for p in _PARAMETERS})
-
-    def default_controller(self) -> Any:
-        """The paper's PD law (eqs. 67-68) with the gains (72); it reads states 0–8 only."""
-        from appell.control import PD
-
-        return PD()
 
     def geometry(self) -> Scene:
         """The unicycle's scene (states are looked up by name)."""

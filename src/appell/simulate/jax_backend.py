@@ -45,8 +45,8 @@ import numpy as np
 from appell.errors import InvalidInputError
 
 if TYPE_CHECKING:  # pragma: no cover
-    from appell.control.base import Controller
     from appell.models.base import Model
+    from appell.simulate.controller import Controller
     from appell.simulate.solution import BatchResult
 
 __all__ = ["EXACT_OPTIONS", "available", "jax_devices", "simulate_batch_jax", "translate_kernel"]
@@ -434,7 +434,7 @@ def translate_kernel(
 
 def _model_functions(model_cls: type[Model]) -> tuple[Callable[..., Any], Callable[..., Any] | None]:
     """JAX ``rhs(x, u, p, out)`` and ``power_coeffs(x, p, out)`` (``None``: no input power)."""
-    from appell.simulate.jit.emit import power_source
+    from appell.codegen.emit import power_source
 
     constants = {
         "N_STATES": len(model_cls.state_names),
