@@ -752,10 +752,12 @@ _PATH_CONTROLLER_KEYS = ("preview", "speed_gain", "input_weight", "hold_input")
 def _check_ignored(sc: Scenario) -> None:
     """Refuse keys the chosen combination of sections would silently ignore."""
     kind = sc.controller.type
-    if sc.controller.gains is not None and kind != "pd":
+    # the PD law and plug-in controllers (factory(model, gains)) take gains; the other built-ins ignore them
+    if sc.controller.gains is not None and kind in ("default", "none", "path"):
         raise _SectionError(
             "controller.gains",
-            f'gains are the PD law\'s (type = "pd"); type = {kind!r} ignores them: remove gains, or set type = "pd"',
+            f"gains are the PD law's (type = \"pd\") or a plug-in's; type = {kind!r} ignores them: remove gains, "
+            'or set type = "pd"',
         )
     if kind != "path":
         for key in _PATH_CONTROLLER_KEYS:

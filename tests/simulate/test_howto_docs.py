@@ -155,6 +155,8 @@ def test_a_controller_plugin_package_runs_from_a_scenario_file(tmp_path):
     try:
         spec.loader.exec_module(laws)
         text = (tmp_path / "scenario.toml").read_text().replace(f'type = "{name}"', 'type = "none"')
+        # type = "none" takes no gains (a scenario refuses what it would ignore)
+        text = "\n".join(line for line in text.splitlines() if not line.strip().startswith("gains"))
         (tmp_path / "plain.toml").write_text(text)
         sc = load_scenario(tmp_path / "plain.toml")
         model, x0, _ = sc.build()
