@@ -29,6 +29,7 @@ __all__ = [
     "closure_error",
     "flywheel_rates",
     "lateral_acceleration",
+    "mass_centre_acceleration",
     "path_metrics",
     "saturation_fractions",
 ]
@@ -160,22 +161,63 @@ def actuator_metrics(
     }
 
 
-def lateral_acceleration(model: Model, x: np.ndarray, u: np.ndarray, f: np.ndarray | None = None) -> np.ndarray:
-    """Lateral acceleration of the model's reference point at each sample (m/s^2, positive to the left).
+def mass_centre_acceleration(model: Model, x: np.ndarray, u: np.ndarray, f: np.ndarray | None = None) -> np.ndarray:
+    """Horizontal acceleration (K, 2) in ``F0`` of the whole vehicle's mass centre at each sample (m/s^2).
 
-    The component of the point's ground-plane acceleration normal to its velocity,
-    ``a_lat = (v_x a_y - v_y a_x) / |v|``; the point is the one of the model's
-    :class:`~appell.motion.trim.TurnSpec` position (the mass centre G for the unicycle, whose
-    acceleration is the horizontal ground force over the mass). On a steady turn it is
-    ``v^2 / rho`` of the point's circle. The velocity is the model's kinematic rows
-    (``x_G'``, ``y_G'``); the acceleration their exact time derivative along the motion,
-    ``(g(x + h f) - g(x - h f)) / (2 h)`` with ``h = 1e-6`` s, so it does not depend on how
-    often the run was sampled. (Speed times yaw rate, ``v psi'``, equals it only in steady
-    motion: in a transient the wheel's heading swings faster than the mass centre's path turns.)
+    The exact time derivative along the motion of :meth:`Model.mass_centre_velocity`,
+    ``(v(x + h f) - v(x - h f)) / (2 h)`` with ``h = 1e-6`` s, so it does not depend on how
+    often the run was sampled. By Newton's second law for the whole system it is the
+    horizontal ground (contact) force over the total mass. A model that does not declare its
+    mass centre gets the acceleration of its :class:`~appell.motion.trim.TurnSpec` reference
+    point instead (the velocity of its ``position`` coordinates).
 
     Parameters
     ----------
     model : Model
+        The run's model.
+    x, u : ndarray, shapes (K, n) and (K, m)
+        Saved states and inputs.
+    f : ndarray, shape (K, n), optional
+        ``model.rhs(x, u)`` if already computed.
+    """
+    X = np.asarray(x, dtype=float)
+    U = np.asarray(u, dtype=float)
+    F = model.rhs(X, U) if f is None else np.asarray(f, dtype=float)
+    h = 1e-6
+    with np.errstate(all="ignore"):  # a run that ended non-finite may hold huge states
+        ahead, behind = X + h * F, X - h * F
+        v_ahead = _horizontal_velocity(model, ahead, model.rhs(ahead, U))
+        v_behind = _horizontal_velocity(model, behind, model.rhs(behind, U))
+        return (v_ahead - v_behind) / (2 * h)
+
+
+def _horizontal_velocity(model: Model, x: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """The mass centre's horizontal velocity, or the reference point's where no mass centre is declared."""
+    v = model.mass_centre_velocity(x, f)
+    if v is not None:
+        return np.asarray(v, dtype=float)
+    spec = turn_spec(model)
+    names = tuple(model.state_names)
+    return f[:, [names.index(spec.position[0]), names.index(spec.position[1])]]
+
+
+def lateral_acceleration(model: Model, x: np.ndarray, u: np.ndarray, f: np.ndarray | None = None) -> np.ndarray:
+    """Lateral acceleration of the whole vehicle's mass centre at each sample (m/s^2, positive to the left).
+
+    The component of the mass centre's horizontal acceleration
+    (:func:`mass_centre_acceleration`) normal to its horizontal velocity,
+    ``a_lat = (v_x a_y - v_y a_x) / |v|``: the lateral ground force over the total mass, what
+    the tyre must give (for the unicycle the mass centre lies between the wheel centre G and
+    the body point B, eqs. 30 and 65). On a steady turn it is ``v^2 / rho`` of the mass
+    centre's circle. Speed times yaw rate, ``v psi'``, equals it only in steady motion: in a
+    transient the wheel's heading swings faster than the mass centre's path turns; and the
+    wheel centre's own acceleration is larger than the mass centre's when the body sways.
+
+    Parameters
+    ----------
+    model : Model
+        The run's model (without a declared mass centre: its reference point, see
+        :func:`mass_centre_acceleration`).
     x, u : ndarray, shapes (K, n) and (K, m)
         Saved states and inputs.
     f : ndarray, shape (K, n), optional
@@ -184,22 +226,17 @@ def lateral_acceleration(model: Model, x: np.ndarray, u: np.ndarray, f: np.ndarr
     Returns
     -------
     ndarray, shape (K,)
-        0 where the point is at rest (speed below 1e-9 m/s).
+        0 where the mass centre is at rest (speed below 1e-9 m/s).
     """
-    spec = turn_spec(model)
-    names = tuple(model.state_names)
-    i, j = names.index(spec.position[0]), names.index(spec.position[1])
     X = np.asarray(x, dtype=float)
     U = np.asarray(u, dtype=float)
     F = model.rhs(X, U) if f is None else np.asarray(f, dtype=float)
-    h = 1e-6
-    with np.errstate(all="ignore"):  # a run that ended non-finite may hold huge states
-        ahead, behind = model.rhs(X + h * F, U), model.rhs(X - h * F, U)
-        ax = (ahead[:, i] - behind[:, i]) / (2 * h)
-        ay = (ahead[:, j] - behind[:, j]) / (2 * h)
-        vx, vy = F[:, i], F[:, j]
+    acc = mass_centre_acceleration(model, X, U, F)
+    with np.errstate(all="ignore"):
+        vel = _horizontal_velocity(model, X, F)
+        vx, vy = vel[:, 0], vel[:, 1]
         speed = np.hypot(vx, vy)
-        return np.where(speed > 1e-9, (vx * ay - vy * ax) / np.maximum(speed, 1e-9), 0.0)
+        return np.where(speed > 1e-9, (vx * acc[:, 1] - vy * acc[:, 0]) / np.maximum(speed, 1e-9), 0.0)
 
 
 def closure_error(model: Model, solution: Solution, path: Path, speed: SpeedProfile) -> float:

@@ -912,6 +912,21 @@ class Model:
             xdot = self._rhs_unchecked(np.asarray(x, float), np.asarray(u, float))
         return {f"{self.state_names[i]}_dot": xdot[:, i] for i in coords}
 
+    def mass_centre_velocity(self, x: np.ndarray, xdot: np.ndarray) -> np.ndarray | None:
+        """Horizontal velocity (N, 2) in ``F0`` of the whole vehicle's mass centre, or ``None``.
+
+        ``x`` (N, n) are states and ``xdot`` their rates. Newton's second law for the whole
+        system makes the time derivative of this velocity, times the total mass, the
+        horizontal ground force (:func:`appell.maneuver.lateral_acceleration`). ``None``
+        (the default) where a model does not declare its mass centre.
+
+        Parameters
+        ----------
+        x, xdot : ndarray, shape (N, n)
+            States and their rates ``model.rhs(x, u)``.
+        """
+        return None
+
     def default_controller(self) -> Any:
         """A controller that stabilises the model's operating point, or ``None``.
 

@@ -49,7 +49,14 @@ from appell.models.base import Model, SymbolicResult
 from appell.models.geometry import Scene
 from appell.models.protocol import FallCondition
 from appell.models.tyre import LinearTyre, MagicFormulaTyre, TyreLaw
-from appell.models.unicycle import _OPERATING_POINT, _PARAMETERS, INPUT_NAMES, STATE_NAMES, straight_running
+from appell.models.unicycle import (
+    _OPERATING_POINT,
+    _PARAMETERS,
+    INPUT_NAMES,
+    STATE_NAMES,
+    mass_centre_velocity,
+    straight_running,
+)
 
 __all__ = [
     "SLIP_THRESHOLD",
@@ -504,6 +511,10 @@ class TyreUnicycle(Model):
     def to_no_slip(x: Any) -> np.ndarray:
         """The 14 states shared with :class:`~appell.models.unicycle.Unicycle`."""
         return np.asarray(x, dtype=float)[..., :14]
+
+    def mass_centre_velocity(self, x: np.ndarray, xdot: np.ndarray) -> np.ndarray | None:
+        """Horizontal velocity of the mass centre: the no-slip unicycle's bodies, eqs. 30 and 65."""
+        return mass_centre_velocity(self, x, xdot)
 
     def derived_columns(self, x: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
         """Coordinate rates (eq. 19), speed ``R phi'``, slips, contact forces and friction use.

@@ -28,6 +28,7 @@ __all__ = [
     "TABLE_2",
     "Unicycle",
     "UnicycleMechanics",
+    "mass_centre_velocity",
     "straight_running",
     "unicycle_mechanics",
 ]
@@ -429,6 +430,10 @@ class Unicycle(Model):
         out["speed"] = self.params["R"] * out["phi_dot"]
         return out
 
+    def mass_centre_velocity(self, x: np.ndarray, xdot: np.ndarray) -> np.ndarray | None:
+        """Horizontal velocity of the mass centre (:func:`mass_centre_velocity`, eqs. 30, 65)."""
+        return mass_centre_velocity(self, x, xdot)
+
     def contact_point_velocity(self, x: Any) -> np.ndarray:
         """Velocity of the wheel's material contact point P in F0 (eq. 5); zero by eq. 9.
 
@@ -474,6 +479,39 @@ def __getattr__(name: str) -> Any:
 
         return TyreUnicycle
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def mass_centre_velocity(model: Model, x: np.ndarray, xdot: np.ndarray) -> np.ndarray:
+    """Horizontal velocity (N, 2) in F0 of the unicycle's mass centre C, from states and rates.
+
+    The wheel's mass ``m_w`` sits at G and the body and both flywheels
+    (``m_hat = m + m_b + m_s``, eq. 65) at ``B = G + h z3`` (eq. 30), so
+    ``C = G + k z3`` with ``k = m_hat h / (m_w + m_hat)``; the horizontal components of
+    ``z3`` in F0 are ``(sin gamma cos psi + sin psi sin theta cos gamma,
+    sin gamma sin psi - sin theta cos gamma cos psi)`` (eqs. 1-2), differentiated along
+    ``(theta', gamma', psi')``. Shared by every model with the unicycle's coordinates and
+    Table 1 parameters (the tyre-contact variants too).
+
+    Parameters
+    ----------
+    model : Model
+        A unicycle (its parameters ``m_w, m, m_b, m_s, h`` and states ``theta, gamma, psi,
+        x_G, y_G``).
+    x, xdot : ndarray, shape (N, n)
+        States and their rates.
+    """
+    p = model.params
+    m_hat = p["m"] + p["m_b"] + p["m_s"]
+    k = m_hat * p["h"] / (p["m_w"] + m_hat)
+    idx = {name: model.state_index(name) for name in ("theta", "gamma", "psi", "x_G", "y_G")}
+    X = np.atleast_2d(np.asarray(x, dtype=float))
+    XD = np.atleast_2d(np.asarray(xdot, dtype=float))
+    th, ga, ps = X[:, idx["theta"]], X[:, idx["gamma"]], X[:, idx["psi"]]
+    thd, gad, psd = XD[:, idx["theta"]], XD[:, idx["gamma"]], XD[:, idx["psi"]]
+    st, ct, sg, cg, sp, cp = np.sin(th), np.cos(th), np.sin(ga), np.cos(ga), np.sin(ps), np.cos(ps)
+    dex = sp * ct * cg * thd + (cg * cp - sp * st * sg) * gad + (cp * st * cg - sg * sp) * psd
+    dey = -ct * cg * cp * thd + (cg * sp + st * sg * cp) * gad + (sg * cp + st * cg * sp) * psd
+    return np.stack([XD[:, idx["x_G"]] + k * dex, XD[:, idx["y_G"]] + k * dey], axis=-1)
 
 
 def straight_running(model: Model, speed: float, omega_b: float, omega_s: float, t: float) -> np.ndarray:

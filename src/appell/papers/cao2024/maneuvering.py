@@ -106,7 +106,7 @@ def maneuvering_section(out: Path, progress: Any = None, *, animations: bool = T
             "peak torques (N m)",
             "at the limit (%)",
             "peak flywheel (rad/s)",
-            "max lateral accel.: G / path v^2 kappa (m/s^2)",
+            "max lateral accel.: mass centre / path v^2 kappa (m/s^2)",
             "gates",
             "closure (m)",
         ],
@@ -118,10 +118,10 @@ def maneuvering_section(out: Path, progress: Any = None, *, animations: bool = T
         "non-cyclic states of eq. 54) at the steady turns of a (speed, curvature) grid, feed-forward "
         "from the trims, compiled into the solver. Every motor is limited to 5 N m, the flywheels to "
         "300 rad/s. All numbers are computed from the saved trajectories. The lateral acceleration is "
-        "that of the mass centre G (the component of its acceleration normal to its velocity: the "
-        "horizontal ground force over the mass), beside the largest <i>v</i><sub>ref</sub><sup>2</sup> "
-        "|&kappa;| the reference asks for; on the steady arcs the two agree, the peaks of G's are "
-        "the transients at curvature jumps.</p>"
+        "that of the whole vehicle's mass centre (the component of its acceleration normal to its "
+        "velocity: the lateral ground force over the total mass), beside the largest "
+        "<i>v</i><sub>ref</sub><sup>2</sup> |&kappa;| the reference asks for; on the steady arcs the "
+        "two agree, the peaks are the transients at curvature jumps.</p>"
         + table
         + embed_image(next(f for f in files if f.suffix == ".png"), "contact traces over the paths")
     )
