@@ -196,10 +196,12 @@ def test_tyre_presets_pass():
 
 
 def test_tolerances_below_one_and_only_where_they_apply():
-    assert get_solver("dop853", rtol=0.5, atol=0.5).rtol == 0.5
+    assert get_solver("dop853", rtol=0.5, atol=5e-4).rtol == 0.5
     for name in ("rtol", "atol"):
         for bad in (1.0, 10.0):
-            with pytest.raises(InvalidInputError, match=rf"{name}={bad:g} is not below 1"):
+            with pytest.raises(
+                InvalidInputError, match=rf"{name}={bad:g} is not below {1 if name == 'rtol' else 0.001}"
+            ):
                 get_solver("dop853", **{name: bad})
             with pytest.raises(InvalidInputError, match=name):
                 get_solver("radau", **{name: bad})
@@ -238,7 +240,7 @@ IGNORED = {
         r"operating_point\.speed: a path run starts",
     ),
     "rtol-with-rk4": ("[solver]\nrtol = 1e-6\n", r"solver\.rtol: rtol does not apply to method = 'rk4'"),
-    "atol-ten": ('[solver]\nmethod = "radau"\natol = 10.0\n', r"solver\.atol: atol = 10 is not below 1"),
+    "atol-ten": ('[solver]\nmethod = "radau"\natol = 10.0\n', r"solver\.atol: atol=10 is not below 0\.001"),
     "bicycle-trail": (
         '[model]\nname = "whipple"\nc = -2.0\n[controller]\ntype = "none"\n',
         r": model: parameter c=-2 m \(trail\)",

@@ -98,9 +98,10 @@ from pydantic import (
 )
 
 from appell._validate import check_memory
-from appell.errors import ScenarioError
+from appell.errors import InvalidInputError, ScenarioError
 from appell.models.base import Model
 from appell.models.registry import DEFAULT_MODEL
+from appell.simulate.solvers.base import check_tolerance
 
 __all__ = [
     "FiniteFloat",
@@ -121,8 +122,6 @@ __all__ = [
 MAX_SAVE_EVERY = 1_000_000_000
 #: Upper bound of the number of steps ``t_final / dt`` of one run.
 MAX_STEPS = 1e10
-#: Lower bound of ``rtol`` (100 times the machine precision, as scipy's solve_ivp).
-MIN_RTOL = 100 * 2.220446049250313e-16
 
 
 #: Types without lax coercion: ``true`` is not 1.0, ``"yes"`` is not a bool, ``1.5`` is not an int
@@ -136,8 +135,6 @@ FiniteFloat = Annotated[float, Strict(), AllowInfNan(False)]
 PositiveFloat = Annotated[float, Strict(), AllowInfNan(False), Field(gt=0)]
 #: A finite float >= 0 (a preview time, a gain).
 NonNegativeFloat = Annotated[float, Strict(), AllowInfNan(False), Field(ge=0)]
-#: Largest tolerance ``rtol``/``atol`` (exclusive; see :data:`appell.simulate.solvers.base.MAX_TOLERANCE`).
-MAX_TOLERANCE = 1.0
 #: Methods that take the fixed step ``dt`` (no ``rtol``/``atol``).
 FIXED_STEP_METHODS = ("rk4", "rk4-python")
 
@@ -275,27 +272,13 @@ class SolverSection(_Strict):
                 f"t_final = {self.t_final:g} s is not a whole number of steps dt = {self.dt:g} s; choose t_final "
                 "as a multiple of dt (every solver, single runs and sweeps alike, ends exactly at t_final)"
             )
-        for name in ("rtol", "atol"):
+        for name in ("rtol", "atol"):  # the library's bounds, checked once where the value enters
             value = getattr(self, name)
-            if value is not None and not math.isfinite(value):
-                raise ValueError(f"{name} = {value} must be a finite number")
-        if self.rtol is not None and self.rtol < MIN_RTOL:
-            raise ValueError(
-                f"rtol = {self.rtol:g} is below {MIN_RTOL:.3g} (100 x machine precision), which no step size can "
-                "meet; give rtol >= 1e-13"
-            )
-        if self.rtol is not None and self.rtol >= MAX_TOLERANCE:
-            raise _SectionError(
-                "solver.rtol",
-                f"rtol = {self.rtol:g} is not below 1: a relative error of 100 % or more per step is no error "
-                "control; give e.g. rtol = 1e-8",
-            )
-        if self.atol is not None and self.atol >= MAX_TOLERANCE:
-            raise _SectionError(
-                "solver.atol",
-                f"atol = {self.atol:g} is not below 1: an absolute error of 1 rad (57 deg) or 1 m per step is "
-                "larger than the states themselves (the lean angles fall near 1.4 rad); give e.g. atol = 1e-10",
-            )
+            if value is not None:
+                try:
+                    check_tolerance(name, value)
+                except InvalidInputError as exc:
+                    raise _SectionError(f"solver.{name}", str(exc).rstrip(".")) from None
         for name in ("rtol", "atol"):
             if getattr(self, name) is not None and self.method in FIXED_STEP_METHODS:
                 raise _SectionError(

@@ -494,9 +494,13 @@ def _fields(cls: type) -> set[str]:
 #: Smallest relative tolerance an adaptive solver accepts: 100 x machine precision (below it
 #: no step size can meet the tolerance and the run would only spend its step budget).
 MIN_RTOL = 100 * float(np.finfo(float).eps)
-#: Tolerances must be below this: ``rtol >= 1`` accepts any relative error, and ``atol >= 1``
-#: an absolute error as large as the states (angles in rad, which fall near 1.4 rad).
+#: ``rtol`` must be below this: ``rtol >= 1`` accepts any relative error.
 MAX_TOLERANCE = 1.0
+#: ``atol`` must be below this (SI: 1 mrad, 1 mm, 1 mm/s): the error control of a state near 0
+#: is ``atol`` alone, and the perturbations runs start from and settle to are of this order
+#: (Table 3 set 1 is 1 deg = 17 mrad); a larger ``atol`` lets the solver step over their motion
+#: (``atol = 0.9`` ends a 1 deg run 0.03 deg off, silently).
+MAX_ATOL = 1e-3
 
 
 def check_tolerance(name: str, value: Any) -> float:
@@ -508,12 +512,15 @@ def check_tolerance(name: str, value: Any) -> float:
             f"rtol={value:g} is below {MIN_RTOL:.3g} (100 x machine precision), which no step size can meet; "
             "give rtol >= 1e-13."
         )
-    if value >= MAX_TOLERANCE:
-        what = (
-            "a relative error of 100 % or more per step is no error control"
-            if name == "rtol"
-            else "an absolute error of 1 rad (57 deg) or 1 m per step is larger than the states themselves "
-            "(the lean angles fall at about 1.4 rad)"
+    if name == "rtol" and value >= MAX_TOLERANCE:
+        raise InvalidInputError(
+            f"rtol={value:g} is not below {MAX_TOLERANCE:g}: a relative error of 100 % or more per step is no "
+            "error control; give e.g. rtol=1e-8."
         )
-        raise InvalidInputError(f"{name}={value:g} is not below {MAX_TOLERANCE:g}: {what}; give e.g. {name}=1e-8.")
+    if name == "atol" and value >= MAX_ATOL:
+        raise InvalidInputError(
+            f"atol={value:g} is not below {MAX_ATOL:g}: an absolute error of 1 mrad (0.06 deg), 1 mm or 1 mm/s "
+            "per step is already the size of the perturbations a run starts from and settles to (1 deg = 17 mrad), "
+            "so a larger one lets the solver step over their motion; give e.g. atol=1e-10."
+        )
     return float(value)
