@@ -241,6 +241,10 @@ IGNORED = {
     ),
     "rtol-with-rk4": ("[solver]\nrtol = 1e-6\n", r"solver\.rtol: rtol does not apply to method = 'rk4'"),
     "atol-ten": ('[solver]\nmethod = "radau"\natol = 10.0\n', r"solver\.atol: atol=10 is not below 0\.001"),
+    "bicycle-wheel-base": (
+        '[model]\nname = "whipple"\nw = 1e-9\n[controller]\ntype = "none"\n',
+        r": model: parameter w=1e-09 m \(wheel base\).*the wheels would overlap",
+    ),
     "bicycle-trail": (
         '[model]\nname = "whipple"\nc = -2.0\n[controller]\ntype = "none"\n',
         r": model: parameter c=-2 m \(trail\)",

@@ -214,6 +214,14 @@ class WhippleBicycle(Model):
             raise InvalidParameterError(
                 f"parameter lam={values['lam']} rad must lie in (-pi/2, pi/2): the steer axis tilt from vertical."
             )
+        # upright, the wheel centres are (0, rR) and (w, rF): closer than rR + rF the wheels overlap
+        gap = math.hypot(values["w"], values["rF"] - values["rR"])
+        if gap <= values["rR"] + values["rF"]:
+            raise InvalidParameterError(
+                f"parameter w={values['w']:g} m (wheel base) with rR={values['rR']:g} m and rF={values['rF']:g} m "
+                f"puts the wheel centres {gap:.3g} m apart, less than rR + rF = {values['rR'] + values['rF']:g} m: "
+                "the wheels would overlap; give w > rR + rF (the benchmark's is 1.02 m)."
+            )
         # the front contact swings about the steer axis's ground point, w + c ahead of the rear
         # contact; over the admissible steer |delta| < pi/2 it stays ahead of the rear only if w + c > 0
         if values["w"] + values["c"] <= 0:
