@@ -198,6 +198,7 @@ SCENARIOS.update(
         "limits-fall-angle-bool": ("[limits]\nfall_angle_deg = true\n", "limits.fall_angle_deg"),
         "controller-preview-bool": (_path_option("preview = true"), "controller.preview"),
         "controller-preview-inf": (_path_option("preview = inf"), "controller.preview"),
+        "controller-preview-past-the-profile": (_path_option("preview = 1e9"), "preview=1e+09 s is longer than"),
         "controller-speed-gain-nan": (_path_option("speed_gain = nan"), "controller.speed_gain"),
         "controller-input-weight-inf": (_path_option("input_weight = inf"), "controller.input_weight"),
         "controller-hold-input-int": (_path_option("hold_input = 1"), "controller.hold_input"),

@@ -73,3 +73,14 @@ def test_lane_change_study_too_large_is_refused_before_anything_is_written(tmp_p
     with pytest.raises(InvalidInputError, match=r"one task of the lane-change study \(50 runs"):
         lane_change_sweep(out, [3.0], [1.0 + k for k in range(50)], [0.0])
     assert not out.exists()
+
+
+def test_a_preview_longer_than_the_profile_is_refused():
+    """Issue #22 review: preview = 1e9 s ran, leaning 7 deg on a straight start."""
+    from appell.control.pathfollow import PathFollower
+
+    path = Path([Line(20.0)])
+    speed = SpeedProfile(20.0, 2.0, 0.5, 0.8, v_start=2.0, v_end=2.0)
+    with pytest.raises(InvalidInputError, match=r"preview=1e\+09 s is longer than the speed profile"):
+        PathFollower(path, speed, preview=1e9)
+    assert PathFollower(path, speed, preview=0.5).preview == 0.5

@@ -524,6 +524,13 @@ class PathFollower(Controller):
             max_speed_correction=max_speed_correction,
             hold_input=hold_input,
         )
+        # the curvature is previewed v_ref * preview ahead: past the profile's end it reads the run-out
+        if preview > speed.duration:
+            raise InvalidInputError(
+                f"PathFollower preview={preview:g} s is longer than the speed profile ({speed.duration:.3g} s): the "
+                "schedule would look past the end of the path for the whole run; give a preview of a fraction of a "
+                "second (the default is 0.3 s)."
+            )
         self.projection = projection
         self.hold_input = bool(hold_input)
         self.path = path
