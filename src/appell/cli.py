@@ -567,7 +567,11 @@ def _print_actuators_and_path(sol: Any, model_cls: Any) -> None:
             n = sum(pm["gates_passed"])
             console.print(f"gates passed: {n} of {len(pm['gates_passed'])}")
         if "closure_error" in pm:
-            console.print(f"closure error: {pm['closure_error']:.4g} m")
+            closure = pm["closure_error"]
+            if math.isfinite(closure):
+                console.print(f"closure error: {closure:.4g} m")
+            else:  # no sample after 75 % of the profile: the run ended before it came back
+                console.print("closure error: none (the run ended before its return to the start)")
 
 
 @app.command()
