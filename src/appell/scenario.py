@@ -383,33 +383,42 @@ class Scenario(_Strict):
         return self
 
     def model_class(self) -> type[Model]:
-        """The model class named by ``[model] name`` (its tyre-contact variant with a ``[tyre]``)."""
-        cls = _model_class(self.model.name)
-        law = self.tyre_law()
-        if law is None:
-            return cls
-        return cls.tyre_variant(law)  # type: ignore[attr-defined]  # checked by _check_tyre
+        """The model class named by ``[model] name``, or the one its contact's section selects.
+
+        A ``[tyre]`` section on a model whose contact (:func:`~appell.models.components.contact_of`)
+        has tyre-contact variants selects the variant derived for the law.
+        """
+        return _select_model_class(self)
+
+    def component_sections(self) -> dict[str, dict[str, Any]]:
+        """The components' sections this scenario gives (e.g. ``{"tyre": {...}}``), by name."""
+        from appell.models.components import COMPONENT_SECTIONS
+
+        found = {name: getattr(self, name) for name in COMPONENT_SECTIONS}
+        return {name: dict(values) for name, values in found.items() if values is not None}
 
     def tyre_law(self) -> Any:
         """The :class:`~appell.models.tyre.TyreLaw` of the ``[tyre]`` section, or None."""
         if self.tyre is None:
             return None
-        from appell.models.tyre import tyre_from_dict
+        from appell.models.components import contact_of
 
-        return tyre_from_dict(dict(self.tyre))
+        return contact_of(self.model_class()).parse(self.tyre)
 
     def make_model(self) -> Model:
-        """The model with the ``[model]`` parameters (and the ``[tyre]`` law)."""
+        """The model with the ``[model]`` parameters (and what its contact's section gives)."""
+        from appell.models.components import contact_of
+
         cls = self.model_class()
-        law = self.tyre_law()
-        if law is None:
-            return cls(**self.model.params())
-        return cls(tyre=law, **self.model.params())  # type: ignore[call-arg]
+        contact = contact_of(cls)
+        values = self.component_sections().get(contact.section) if contact.section is not None else None
+        return contact.make(cls, values, self.model.params())
 
     def design_model(self, model: Model) -> Model:
-        """The model controllers are designed on: the no-slip model of a tyre run, else ``model``."""
-        no_slip = getattr(model, "no_slip_model", None)
-        return no_slip() if no_slip is not None and self.tyre is not None else model
+        """The model controllers are designed on: its contact's (the no-slip model of a tyre run), else ``model``."""
+        from appell.models.components import contact_of
+
+        return contact_of(model).design_model(model) if self.component_sections() else model
 
     def fall_angle(self) -> float | None:
         """The fall limit in radians (the model's default when not given; None if it cannot fall)."""
@@ -554,8 +563,10 @@ class Scenario(_Strict):
         ``slipped``, ``slip_onset_time`` (None without slip), ``slip_fraction``,
         ``min_normal_force``; see :func:`tyre_summary`) where :meth:`run` recorded them.
         """
+        from appell.models.components import COMPONENT_SECTIONS
+
         out: dict[str, Any] = dict(sol.summary())
-        for key in ("actuators", "path_metrics", "tyre"):
+        for key in ("actuators", "path_metrics", *COMPONENT_SECTIONS):
             if key in sol.meta:
                 out[key] = sol.meta[key]
         return out
@@ -566,6 +577,7 @@ class Scenario(_Strict):
 
         from appell.control.limits import limits_arrays
         from appell.maneuver.metrics import actuator_metrics, path_metrics
+        from appell.models.components import components_of
 
         torque, _, _ = limits_arrays(model, self.limits.torque_Nm, self.limits.flywheel_rate)
         if len(sol.t):
@@ -576,8 +588,12 @@ class Scenario(_Strict):
             if self.controller.type == "path":
                 path, speed, rt = self.reference()
                 sol.meta["path_metrics"] = path_metrics(model, sol, path, speed, route=rt, torque_limits=torque)
-            if self.tyre is not None:
-                sol.meta["tyre"] = tyre_summary(model, sol)
+            given = self.component_sections()
+            for component in components_of(model):  # each declared component's own report
+                if component.section in given:
+                    entry = component.summary(model, sol)
+                    if entry is not None:
+                        sol.meta[component.section] = entry
 
 
 def tyre_summary(model: Model, sol: Any, threshold: float | None = None) -> dict[str, Any]:
@@ -600,17 +616,17 @@ def tyre_summary(model: Model, sol: Any, threshold: float | None = None) -> dict
         None), ``slip_fraction``, ``slipped`` (bool), ``min_normal_force`` (N),
         ``max_abs_slip_ratio``, ``max_abs_slip_angle`` (rad).
     """
-    from appell.models.tyre_unicycle import SLIP_THRESHOLD
+    from appell.models.components import contact_of
 
-    rep = model.friction_report(  # type: ignore[attr-defined]
-        sol.t, sol.x, sol.u, threshold=SLIP_THRESHOLD if threshold is None else threshold
-    )
-    onset = rep["slip_onset_time"]
-    out: dict[str, Any] = {"law": type(model.tyre).law, "mu": float(model.params["mu"])}  # type: ignore[attr-defined]
-    out.update({k: float(v) for k, v in rep.items() if k != "slip_onset_time"})
-    out["slip_onset_time"] = None if math.isnan(onset) else float(onset)
-    out["slipped"] = not math.isnan(onset)
-    return out
+    entry = contact_of(model).summary(model, sol, threshold)
+    if entry is None:
+        from appell.errors import InvalidInputError
+
+        raise InvalidInputError(
+            f"{model.name} has no tyre contact (its contact is {type(contact_of(model)).__name__}); "
+            "a friction report needs a tyre model, e.g. a scenario with a [tyre] section."
+        )
+    return entry
 
 
 def initial_states(cls: type[Model]) -> tuple[str, ...]:
@@ -660,7 +676,7 @@ def _check_sections(sc: Scenario) -> None:
     """Validate the model-declared sections against the model's protocol."""
     from appell.errors import InvalidInputError, InvalidParameterError
 
-    cls = _check_tyre(sc)
+    cls = _select_model_class(sc)
     for section, values in (("model", sc.model.values()), ("operating_point", sc.operating_point.values())):
         for key, value in values.items():
             if key != "name" and (isinstance(value, bool) or not isinstance(value, (int, float))):
@@ -790,8 +806,7 @@ _checking_models: dict[tuple[Any, ...], Model] = {}
 
 
 def _checking_model(sc: Scenario) -> Model:
-    tyre = repr(sorted(sc.tyre.items())) if sc.tyre else None
-    key = (sc.model_class(), tuple(sorted(sc.model.values().items())), tyre)
+    key = (sc.model_class(), tuple(sorted(sc.model.values().items())), sections_key(sc))
     try:
         model = _checking_models.get(key)
     except TypeError:  # an unhashable value: no memo
@@ -804,44 +819,30 @@ def _checking_model(sc: Scenario) -> Model:
     return model
 
 
-def _check_tyre(sc: Scenario) -> type[Model]:
-    """The model class of the scenario, the ``[tyre]`` section checked against ``[model] name``."""
-    cls = _model_class(sc.model.name)
-    if sc.tyre is None:
-        return cls
-    from appell.errors import InvalidParameterError
-    from appell.errors import ScenarioError as _ScenarioError
-    from appell.models.tyre import tyre_from_dict
+def sections_key(sc: Scenario) -> str | None:
+    """A hashable key of the components' sections of ``sc`` (None without any), to share models by."""
+    given = sc.component_sections()
+    return repr(sorted((name, sorted(values.items())) for name, values in given.items())) if given else None
 
-    variant_of = getattr(cls, "tyre_variant", None)  # the protocol: a model with a tyre-contact variant
-    if variant_of is None:
-        raise _SectionError(
-            "tyre",
-            f"{cls.name} has no tyre-contact variant (it defines no tyre_variant); a [tyre] section needs "
-            'a model that has one, such as name = "unicycle"',
-        )
-    try:
-        law = tyre_from_dict(dict(sc.tyre))
-    except _ScenarioError as exc:
-        key = getattr(exc, "key", None)
-        raise _SectionError(f"tyre.{key}" if key else "tyre", str(exc).removeprefix("[tyre] ").rstrip(".")) from None
-    try:
-        variant = variant_of(law)
-    except InvalidParameterError as exc:  # pragma: no cover - tyre_from_dict builds supported laws only
-        raise _SectionError("tyre", str(exc).rstrip(".")) from None
-    named: Any = cls
-    if getattr(cls, "tyre_class", None) is not None and cls is not variant:
-        raise _SectionError(
-            "model.name",
-            f"{cls.name} is derived for {named.tyre_class.__name__}"
-            f"{' with lag states' if named.lagged else ''}, but [tyre] gives law = {type(law).law!r} with "
-            f'relaxation_length = {law.relaxation_length:g}; use {variant.name!r} or name = "unicycle"',
-        )
-    fields = set(law.field_names())
-    for key in sc.model.values():
-        if key in fields:
-            raise _SectionError(f"model.{key}", f"{key} is a tyre field; give it in the [tyre] section")
-    return variant
+
+def _select_model_class(sc: Scenario) -> type[Model]:
+    """The model class of the scenario: ``[model] name``, or what its contact's section selects."""
+    from appell.models.components import ComponentSectionError, contact_of
+
+    cls = _model_class(sc.model.name)
+    for name, values in sc.component_sections().items():
+        contact = contact_of(cls)
+        try:
+            if contact.section != name:
+                raise ComponentSectionError(
+                    name,
+                    f"{cls.name} has no {name}-contact variant (its contact is {type(contact).__name__}); "
+                    f'a [{name}] section needs a model that has one, such as name = "unicycle"',
+                )
+            cls = contact.select(cls, values, sc.model.values())
+        except ComponentSectionError as exc:
+            raise _SectionError(exc.loc, exc.msg) from None
+    return cls
 
 
 def format_validation_error(exc: ValidationError, source: str) -> str:

@@ -225,6 +225,10 @@ class Model:
     #: The name (:data:`appell.registry.CONTROLLERS`) of the default controller, or ``None``;
     #: a name, so that a model declares its controller without importing appell.control.
     default_controller_name: ClassVar[str | None] = None
+    #: The components the model declares (:mod:`appell.models.components`): its contact
+    #: (:class:`~appell.models.components.NoSlip` when none is given, or a tyre law) and any
+    #: other; the generic layers read sections, sweep axes and study columns from them.
+    components: ClassVar[tuple[Any, ...]] = ()
 
     _loaded: ClassVar[dict[str, Any]] = {}
 

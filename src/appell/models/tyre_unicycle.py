@@ -46,6 +46,7 @@ import numpy as np
 from appell.codegen.emit import emit_rhs_dense
 from appell.errors import InvalidInputError, InvalidParameterError
 from appell.models.base import Model, SymbolicResult
+from appell.models.components import TyreContact
 from appell.models.geometry import Scene
 from appell.models.protocol import FallCondition
 from appell.models.tyre import LinearTyre, MagicFormulaTyre, TyreLaw
@@ -74,6 +75,11 @@ _PERM = np.array([0, 1, 2, 3, 4, 5, 8, 9, 10, 11, 12, 13, 14, 15, 6, 7, 16, 17])
 _CONTACT_OUTPUTS = ("N", "F_x", "F_y", "kappa", "s_y", "V_cx", "M_roll", "P_slip", "P_roll")
 
 
+def _tyre_models(tyre: TyreLaw) -> type[Model]:
+    """The variant derived for the law ``tyre`` (:func:`tyre_model_class`, defined below)."""
+    return tyre_model_class(tyre)
+
+
 class TyreUnicycle(Model):
     """The unicycle with a slipping tyre contact (16 states), linear tyre law by default.
 
@@ -97,14 +103,10 @@ class TyreUnicycle(Model):
 
     name = "tyre_unicycle"
     tyre_class: ClassVar[type[TyreLaw]] = LinearTyre
-
-    @classmethod
-    def tyre_variant(cls, tyre: Any) -> type[Model]:
-        """The variant derived for the law ``tyre`` (see :func:`tyre_model_class`)."""
-        return tyre_model_class(tyre)
-
     #: whether the slips reach the force law through relaxation-length lags (2 more states)
     lagged: ClassVar[bool] = False
+    #: the tyre contact: the law family (and lag) this class is derived for, and the family's variants
+    components: ClassVar[tuple[Any, ...]] = (TyreContact(LinearTyre, lagged=False, tyre_models=_tyre_models),)
     parameters = _PARAMETERS + LinearTyre.default_parameters()
     state_names: ClassVar[tuple[str, ...]] = TYRE_STATE_NAMES
     input_names = INPUT_NAMES
@@ -615,6 +617,7 @@ class MagicFormulaTyreUnicycle(TyreUnicycle):
 
     name = "tyre_unicycle_mf"
     tyre_class: ClassVar[type[TyreLaw]] = MagicFormulaTyre
+    components: ClassVar[tuple[Any, ...]] = (TyreContact(MagicFormulaTyre, lagged=False, tyre_models=_tyre_models),)
     parameters = _PARAMETERS + MagicFormulaTyre.default_parameters()
 
 
@@ -628,6 +631,7 @@ class LaggedTyreUnicycle(TyreUnicycle):
 
     name = "tyre_unicycle_lag"
     lagged: ClassVar[bool] = True
+    components: ClassVar[tuple[Any, ...]] = (TyreContact(LinearTyre, lagged=True, tyre_models=_tyre_models),)
     parameters = _PARAMETERS + LinearTyre.default_parameters(lagged=True)
     state_names = TYRE_STATE_NAMES + LAG_STATE_NAMES
     state_units = TyreUnicycle.state_units + ("", "")
@@ -638,6 +642,7 @@ class LaggedMagicFormulaTyreUnicycle(MagicFormulaTyreUnicycle):
 
     name = "tyre_unicycle_mf_lag"
     lagged: ClassVar[bool] = True
+    components: ClassVar[tuple[Any, ...]] = (TyreContact(MagicFormulaTyre, lagged=True, tyre_models=_tyre_models),)
     parameters = _PARAMETERS + MagicFormulaTyre.default_parameters(lagged=True)
     state_names = TYRE_STATE_NAMES + LAG_STATE_NAMES
     state_units = TyreUnicycle.state_units + ("", "")

@@ -19,6 +19,7 @@ import numpy as np
 from appell._validate import finite
 from appell.errors import InvalidInputError, InvalidParameterError
 from appell.models.base import Model, Parameter
+from appell.models.components import NoSlip
 from appell.models.geometry import Scene
 from appell.models.protocol import MIN_RADIUS, RADIUS_REASON, FallCondition
 
@@ -240,6 +241,13 @@ def unicycle_mechanics(psyms: dict[str, Any]) -> UnicycleMechanics:
     )
 
 
+def _tyre_models(tyre: Any) -> type[Model]:
+    """The tyre-contact variant of the unicycle for the law ``tyre`` (imported on first use)."""
+    from appell.models.tyre_unicycle import tyre_model_class
+
+    return tyre_model_class(tyre)
+
+
 class Unicycle(Model):
     """The autonomous unicycle (seed paper, sections 2–3).
 
@@ -269,16 +277,9 @@ class Unicycle(Model):
     #: 80 degrees of tilt or pitch, before the singularity of eq. 18 at |theta| = pi/2
     fall = FallCondition(("theta", "gamma"), math.radians(80.0), "the body fell over")
 
-    @classmethod
-    def tyre_variant(cls, tyre: Any) -> type[Model]:
-        """The tyre-contact variant of this model for the law ``tyre`` (a ``[tyre]`` section).
-
-        Models without one do not define this; scenario files then refuse ``[tyre]``.
-        """
-        from appell.models.tyre_unicycle import tyre_model_class
-
-        return tyre_model_class(tyre)
-
+    #: rolling without slipping (eqs. 10-11); a ``[tyre]`` section switches to the tyre-contact
+    #: variant derived for its law (:func:`appell.models.tyre_unicycle.tyre_model_class`)
+    components: ClassVar[tuple[Any, ...]] = (NoSlip(tyre_models=_tyre_models),)
     monitored_states = ("theta", "gamma", "psi")
     operating_point_parameters = _OPERATING_POINT
     derived_units: ClassVar[dict[str, str]] = {"speed": "m/s"}

@@ -2,11 +2,13 @@
 
 :func:`evaluate` builds the runs' scenarios and computes their metric columns: for
 ``kind = "simulate"`` with the batched compiled solver (:func:`appell.simulate.simulate_batch`;
-one batch per solver setting, controller, limits and tyre-law family), the settling time,
+one batch per solver setting, controller, limits and model class), the settling time,
 peak flywheel speeds and saturated fractions tracked in the lane kernels when no other
 column needs samples; for ``kind = "linear"``, batched eigenvalues of the linearization.
 :func:`run_chunk` is the Dask task around it. The row helpers (:func:`metrics_from_solution`,
-:func:`actuator_row`, :func:`tyre_row`) read a single run the same way.
+:func:`actuator_row`, :func:`component_row`) read a single run the same way; the columns of a
+model's components (a tyre's friction report) come from the components it declares
+(:mod:`appell.models.components`).
 """
 
 from __future__ import annotations
@@ -20,9 +22,10 @@ import numpy as np
 
 from appell.analysis.metrics import linear_metrics
 from appell.models.base import Model
+from appell.models.components import FLAG_COLUMNS, components_of, contact_of
+from appell.scenario import sections_key
 from appell.sweep.spec import (
     SETTLE_DT,
-    TYRE_METRICS,
     SweepError,
     SweepSpec,
     flywheel_peak_columns,
@@ -33,6 +36,7 @@ from appell.sweep.spec import (
 __all__ = [
     "actuator_row",
     "batch_actuator_columns",
+    "component_row",
     "evaluate",
     "metrics_from_solution",
     "run_chunk",
@@ -108,33 +112,42 @@ def metrics_from_solution(sol: Any, spec: SweepSpec) -> dict[str, Any]:
     given = (sol.meta.get("actuators") or {}).get("torque_limit", {})
     torque = np.array([float(given.get(n, math.inf)) for n in cls.input_names])
     row.update(actuator_row(model, sol.x[keep], sol.u[keep], torque))
-    if spec.tyre_columns:
-        row.update(tyre_row(model, sol.t, sol.x, sol.u))
+    if spec.component_columns:
+        row.update(component_row(model, sol.t, sol.x, sol.u))
     return {k: row[k] for k in spec.metric_columns}
 
 
-def tyre_row(model: Model, t: np.ndarray, x: np.ndarray, u: np.ndarray) -> dict[str, Any]:
-    """The tyre columns of one run (:data:`~appell.sweep.spec.TYRE_METRICS`) from its samples.
-
-    :func:`appell.scenario.tyre_summary` (the friction report ``appell simulate`` prints),
-    with ``slip_onset_time`` NaN when the tyre never slid.
+def component_row(model: Model, t: np.ndarray, x: np.ndarray, u: np.ndarray) -> dict[str, Any]:
+    """The columns every declared component of ``model`` records for one run, from its samples.
 
     Parameters
     ----------
     model : Model
-        The run's model, with a tyre law (``friction_report``, ``tyre``, ``mu``).
+        The run's model (:func:`appell.models.components.components_of`).
     t, x, u : ndarray, shapes (K,), (K, n), (K, m)
         The run's samples.
     """
-    from types import SimpleNamespace
-
-    from appell.scenario import tyre_summary
-
-    rep = tyre_summary(model, SimpleNamespace(t=t, x=x, u=u))
-    onset = rep["slip_onset_time"]
-    row: dict[str, Any] = {c: rep[c] for c in TYRE_METRICS}
-    row["slip_onset_time"] = math.nan if onset is None else float(onset)
+    row: dict[str, Any] = {}
+    for component in components_of(model):
+        if component.columns:
+            row.update(component.row(model, t, x, u))
     return row
+
+
+def tyre_row(model: Model, t: np.ndarray, x: np.ndarray, u: np.ndarray) -> dict[str, Any]:
+    """The contact's columns of one run (a tyre's :data:`~appell.sweep.spec.TYRE_METRICS`), by the old name.
+
+    :meth:`appell.models.components.TyreContact.row`: the friction report ``appell simulate``
+    prints, with ``slip_onset_time`` NaN when the tyre never slid.
+
+    Parameters
+    ----------
+    model : Model
+        The run's model (its declared contact gives the columns; none for a no-slip model).
+    t, x, u : ndarray, shapes (K,), (K, n), (K, m)
+        The run's samples.
+    """
+    return contact_of(model).row(model, t, x, u)
 
 
 def actuator_row(model: Model, x: np.ndarray, u: np.ndarray, torque: Any) -> dict[str, float]:
@@ -187,11 +200,11 @@ def _scenarios(spec: SweepSpec, runs: range | np.ndarray) -> list[Any]:
 
 
 def _build_all(scenarios: list[Any]) -> list[tuple[Any, Any, Any]]:
-    """``Scenario.build()`` of each run, one model per parameter set and tyre (not per run)."""
+    """``Scenario.build()`` of each run, one model per parameter set and component sections (not per run)."""
     models: dict[tuple[Any, ...], Any] = {}
     out = []
     for sc in scenarios:
-        key = (tuple(sorted(sc.model.values().items())), repr(sorted(sc.tyre.items())) if sc.tyre else None)
+        key = (tuple(sorted(sc.model.values().items())), sections_key(sc))
         model = models.get(key)
         if model is None:
             model = models[key] = sc.make_model()
@@ -206,13 +219,13 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
     n = len(scenarios)
     cols: dict[str, np.ndarray] = {c: _empty_column(c, n) for c in spec.metric_columns}
     groups: dict[tuple[Any, ...], list[int]] = {}
-    tyre_cols = spec.tyre_columns
+    own_cols = spec.component_columns  # a component's columns (a tyre's friction report)
     for i, sc in enumerate(scenarios):
         s = sc.solver
         key = (sc.controller.type, s.method, s.dt, s.t_final, s.rtol, s.atol, sc.fall_angle())
         # one batch per model class: a tyre axis may change the law family (relaxation_length > 0
         # adds lag states); the law's values are run-time parameters, shared by one kernel
-        extra = (sc.model_class().name, s.save_every if tyre_cols else 1)
+        extra = (sc.model_class().name, s.save_every if own_cols else 1)
         # a PD law's gains are per-run rows of one batch; any other controller (a plug-in) is built
         # once per batch, so runs with other gains (a controller.gains axis) make another batch
         gains = None if sc.controller.type == "pd" else sc.controller.gains
@@ -232,7 +245,7 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
         in_kernel = (
             _SETTLE_IN_KERNEL
             and want_samples
-            and not tyre_cols
+            and not own_cols
             and set(spec.actuator_columns) <= set(flywheels.values()) | saturation
         )
         X0 = np.stack([b[1] for b in built])
@@ -246,7 +259,7 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
             kwargs["fall_angle"] = fall
         settle_every = _settle_every(dt)
         # the friction report reads the steps the single run saves: keep both sample sets
-        save_every = math.gcd(settle_every, every_saved) if tyre_cols else settle_every
+        save_every = math.gcd(settle_every, every_saved) if own_cols else settle_every
         if in_kernel:
             from appell.simulate.settle import SettleBand
 
@@ -281,8 +294,8 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
             saved_t, n_saved = np.asarray(res.t), np.asarray(res.n_saved)
             keep = [_on_steps(saved_t[i][: int(n_saved[i])], dt, settle_every) for i in range(len(members))]
         got = _batch_columns(res, band, type(model), actuators, keep)
-        if tyre_cols:
-            got.update(_tyre_columns(res, [b[0] for b in built], dt, every_saved))
+        if own_cols:
+            got.update(_component_columns(res, [b[0] for b in built], dt, every_saved, own_cols))
         idx = np.asarray(members)
         for c in cols:
             cols[c][idx] = got[c]
@@ -292,7 +305,7 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
 def _empty_column(name: str, n: int) -> np.ndarray:
     if name == "status":
         return np.empty(n, dtype=object)
-    if name == "slipped":
+    if name in FLAG_COLUMNS:  # a component's yes/no column (a tyre's ``slipped``)
         return np.zeros(n, dtype=bool)
     return np.full(n, np.nan)
 
@@ -306,16 +319,18 @@ def _on_steps(t: np.ndarray, dt: float, every: int) -> np.ndarray:
     return keep
 
 
-def _tyre_columns(res: Any, models: list[Model], dt: float, every: int) -> dict[str, np.ndarray]:
-    """The tyre columns of every run of a batch, over the steps ``[solver] save_every`` keeps (and the last)."""
+def _component_columns(
+    res: Any, models: list[Model], dt: float, every: int, columns: Sequence[str]
+) -> dict[str, np.ndarray]:
+    """The components' columns of every run of a batch, over the steps ``[solver] save_every`` keeps (and the last)."""
     n = len(models)
-    out = {c: _empty_column(c, n) for c in TYRE_METRICS}
+    out = {c: _empty_column(c, n) for c in columns}
     for i in range(n):
         k = int(res.n_saved[i])
         t = res.t[i, :k]
         m = _on_steps(t, dt, every)  # the steps a single run saves, and its last (end or fall)
-        row = tyre_row(models[i], t[m], res.x[i, :k][m], res.u[i, :k][m])
-        for c in TYRE_METRICS:
+        row = component_row(models[i], t[m], res.x[i, :k][m], res.u[i, :k][m])
+        for c in columns:
             out[c][i] = row[c]
     return out
 
@@ -458,12 +473,12 @@ def _linear_rows(spec: SweepSpec, scenarios: list[Any]) -> dict[str, Any]:
     groups: dict[tuple[Any, ...], list[int]] = {}
     for i, sc in enumerate(scenarios):
         others = tuple(sorted((k, v) for k, v in sc.operating_point.values().items() if k != "speed"))
-        tyre = repr(sorted(sc.tyre.items())) if sc.tyre is not None else None  # a tyre axis: one model each
-        groups.setdefault((tuple(sorted(sc.model.params().items())), others, tyre), []).append(i)
+        sections = sections_key(sc)  # a component's axis (a tyre law's field): one model each
+        groups.setdefault((tuple(sorted(sc.model.params().items())), others, sections), []).append(i)
     closed = "closed_max_re" in spec.metric_columns or "closed_stable" in spec.metric_columns
     declared = {p.name: p.default for p in cls.operating_point_parameters}
     for (_, others, _), members in groups.items():
-        model = scenarios[members[0]].make_model()  # its parameters and its [tyre] law
+        model = scenarios[members[0]].make_model()  # its parameters and its components' sections
         idx = np.asarray(members)
         speeds = np.array(
             [scenarios[i].operating_point.values().get("speed", declared.get("speed", 0.0)) for i in members]

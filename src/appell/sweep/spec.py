@@ -64,6 +64,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from appell._validate import check_budget, check_memory
 from appell.errors import AppellError, ScenarioError
 from appell.models.base import Model
+from appell.models.components import COMPONENT_SECTIONS, components_of, contact_of
+from appell.models.components import TYRE_METRICS as _TYRE_METRICS
 from appell.scenario import (
     FiniteFloat,
     SBool,
@@ -83,6 +85,7 @@ __all__ = [
     "FieldRef",
     "SweepError",
     "SweepSpec",
+    "component_columns",
     "flywheel_peak_columns",
     "linear_metrics",
     "load_sweep",
@@ -100,18 +103,9 @@ __all__ = [
 #: a model adds its own mode columns (:attr:`appell.models.base.Model.mode_metric_names`).
 LINEAR_METRICS = ("open_max_re", "n_unstable", "closed_max_re", "closed_stable")
 
-#: Per-run columns of a simulate sweep on a tyre model (:func:`appell.scenario.tyre_summary`):
-#: peak ``sqrt(F_x^2 + F_y^2) / (mu N)``, whether and when it reached the slip threshold, the
-#: share of the run spent there, the smallest normal force (N), the largest slips (-, rad).
-TYRE_METRICS = (
-    "max_friction_use",
-    "slipped",
-    "slip_onset_time",
-    "slip_fraction",
-    "min_normal_force",
-    "max_abs_slip_ratio",
-    "max_abs_slip_angle",
-)
+#: Per-run columns of a simulate sweep on a tyre model (the tyre contact's columns,
+#: :attr:`appell.models.components.TyreContact.columns`; kept here by its old name).
+TYRE_METRICS = _TYRE_METRICS
 
 #: Most runs one sweep may have.
 MAX_RUNS = 1e9
@@ -159,19 +153,24 @@ def simulate_metrics(model_cls: type[Model]) -> tuple[str, ...]:
     cols += list(model_cls.final_outputs)
     if model_cls.input_names:
         cols.append("energy")
-    if _is_tyre_model(model_cls):
-        cols += TYRE_METRICS
+    for component in components_of(model_cls):  # what each declared component records per run
+        cols += component.columns
     return tuple(cols)
 
 
-def _is_tyre_model(model_cls: type[Model]) -> bool:
-    """Whether ``model_cls`` has a tyre law (``tyre_class``) and a friction report."""
-    return hasattr(model_cls, "tyre_class") and hasattr(model_cls, "friction_report")
+def _component_fields(model_cls: type[Model]) -> dict[str, tuple[str, ...]]:
+    """The numeric keys of each declared component's scenario section (its sweep axes), by section."""
+    out: dict[str, tuple[str, ...]] = {}
+    for component in components_of(model_cls):
+        fields = component.section_fields()
+        if component.section is not None and fields:
+            out[component.section] = fields
+    return out
 
 
-def _tyre_fields(model_cls: type[Model]) -> tuple[str, ...]:
-    """The fields of the model's tyre law (``[tyre]`` keys besides ``law``), none without one."""
-    return tuple(model_cls.tyre_class.field_names()) if _is_tyre_model(model_cls) else ()  # type: ignore[attr-defined]
+def component_columns(model_cls: type[Model]) -> tuple[str, ...]:
+    """The per-run columns the components of ``model_cls`` record (the friction report of a tyre)."""
+    return tuple(c for component in components_of(model_cls) for c in component.columns)
 
 
 def linear_metrics(model_cls: type[Model]) -> tuple[str, ...]:
@@ -190,8 +189,10 @@ def metric_groups(model_cls: type[Model]) -> dict[str, tuple[str, ...]]:
         "peak_flywheel_rates": tuple(flywheel_peak_columns(model_cls).values()),
         "open_loop": (*model_cls.mode_metric_names, "open_max_re", "n_unstable"),
         "closed_loop": ("closed_max_re", "closed_stable"),
-        "tyre": TYRE_METRICS if _is_tyre_model(model_cls) else (),
     }
+    for component in components_of(model_cls):  # a component's columns by its section's name
+        if component.section is not None and component.columns:
+            groups[component.section] = tuple(component.columns)
     for st in model_cls.reported_states():
         groups[f"peak_{st}"] = (peak_column(model_cls, st),)
     groups.update(model_cls.metric_groups)
@@ -201,19 +202,20 @@ def metric_groups(model_cls: type[Model]) -> dict[str, tuple[str, ...]]:
 def section_fields(model_cls: type[Model]) -> dict[str, tuple[str, ...]]:
     """The numeric scenario fields an axis may address, by section, for ``model_cls``.
 
-    A tyre model's law fields are in ``tyre`` (the ``[tyre]`` section), not in ``model``.
+    A component's fields are in its own section (a tyre law's in ``tyre``, the ``[tyre]``
+    section), not in ``model``.
     """
-    tyre = _tyre_fields(model_cls)
+    owned = _component_fields(model_cls)
+    taken = {key for keys in owned.values() for key in keys}
     fields = {
-        "model": tuple(p.name for p in model_cls.parameters if p.name not in tyre),
+        "model": tuple(p.name for p in model_cls.parameters if p.name not in taken),
         "operating_point": tuple(p.name for p in model_cls.operating_point_parameters),
         "initial": initial_states(model_cls)
         + tuple(f"{a}_deg" for a in initial_states(model_cls) if a in model_cls.angle_states),
         "solver": _SOLVER_FIELDS,
         "limits": (("fall_angle_deg",) if model_cls.fall is not None else ()) + ("torque_Nm", "flywheel_rate"),
     }
-    if tyre:
-        fields["tyre"] = tyre
+    fields.update(owned)
     return fields
 
 
@@ -267,8 +269,8 @@ class FieldRef:
 
     def set(self, data: dict[str, Any], value: float) -> None:
         """Write ``value`` into a scenario dump (clearing the other unit of an angle)."""
-        if self.section == "tyre":  # a plain table: write a copy, the base dump stays as it was
-            data["tyre"] = {**(data.get("tyre") or {}), self.key: value}
+        if self.section in COMPONENT_SECTIONS:  # a plain table: write a copy, the base dump stays as it was
+            data[self.section] = {**(data.get(self.section) or {}), self.key: value}
             return
         section = data[self.section]
         if self.index is not None:
@@ -288,8 +290,8 @@ class FieldRef:
             return value
         if self.section == "model":
             return float(model_cls.parameter(self.key).default)
-        if self.section == "tyre":  # the law's own default (stiffnesses scale with the nominal load)
-            return float(getattr(model_cls.tyre_class(), self.key))  # type: ignore[attr-defined]
+        if self.section in COMPONENT_SECTIONS:  # the component's own default (a tyre law's stiffnesses)
+            return contact_of(model_cls).section_default(self.key)
         if self.section == "operating_point":
             declared = {p.name: p for p in model_cls.operating_point_parameters}
             return float(declared[self.key].default)
@@ -341,13 +343,18 @@ def resolve_path(path: str, model_cls: type[Model]) -> FieldRef:
     all_fields = section_fields(model_cls)
     fields = all_fields.get(section)
     if fields is None:
-        hint = " (tyre axes need a base scenario with a [tyre] section)" if section == "tyre" else ""
+        hint = (
+            f" ({section} axes need a base scenario with a [{section}] section)"
+            if section in COMPONENT_SECTIONS
+            else ""
+        )
         raise ValueError(
             f"unknown axis: no numeric section {section!r} (sections: controller, {', '.join(all_fields)}){hint}"
         )
     if key not in fields or index is not None:
-        if section == "model" and key in _tyre_fields(model_cls):
-            raise ValueError(f"unknown axis: {key} is a tyre field; sweep it as tyre.{key}")
+        for owner, keys in _component_fields(model_cls).items():
+            if section == "model" and key in keys:
+                raise ValueError(f"unknown axis: {key} is a {owner} field; sweep it as {owner}.{key}")
         raise ValueError(f"unknown axis: {section} has the numeric fields {', '.join(fields) or 'none'}")
     return FieldRef(section, key)
 
@@ -466,9 +473,11 @@ class SweepSpec(_Strict):
                         "the run would use one value and record both: keep one of them",
                     )
                 seen[quantity] = (path, ref.canonical)
-                if self.kind == "linear" and ref.section == "tyre":
+                if self.kind == "linear" and ref.section in COMPONENT_SECTIONS:
                     raise _KeyedError(
-                        loc, f'{target}: tyre axes need kind = "simulate" (linear sweeps of a tyre model are not built)'
+                        loc,
+                        f'{target}: {ref.section} axes need kind = "simulate" '
+                        f"(linear sweeps of a {ref.section} model are not built)",
                     )
                 if self.kind == "linear" and ref.section in _NOT_LINEAR:
                     raise _KeyedError(loc, f'{target} does not change the linearization (kind = "linear")')
@@ -569,13 +578,19 @@ class SweepSpec(_Strict):
         """Whether a chunk keeps its runs' samples every ``SETTLE_DT`` (settling time, actuator columns)."""
         cols = self.metric_columns
         return self.kind == "simulate" and (
-            "settle_time" in cols or any(c in cols for c in (*self.actuator_columns, *TYRE_METRICS))
+            "settle_time" in cols or any(c in cols for c in (*self.actuator_columns, *self.component_columns))
         )
 
     @property
+    def component_columns(self) -> tuple[str, ...]:
+        """The recorded columns of the model's components (a tyre's friction report; none without)."""
+        owned = component_columns(self.model_class)
+        return tuple(c for c in self.metric_columns if c in owned)
+
+    @property
     def tyre_columns(self) -> tuple[str, ...]:
-        """The friction-report columns recorded (:data:`TYRE_METRICS`; none off a tyre model)."""
-        return tuple(c for c in self.metric_columns if c in TYRE_METRICS)
+        """:attr:`component_columns` by its old name (the friction-report columns of a tyre model)."""
+        return self.component_columns
 
     @property
     def axis_names(self) -> tuple[str, ...]:
@@ -758,8 +773,8 @@ class SweepSpec(_Strict):
                     t_final = max(t_final, float(np.max(self._design[path])))
                 if ref.canonical == "solver.dt":
                     dt = min(dt, float(np.min(self._design[path])))
-        # the friction report reads every saved step of the run ([solver] save_every)
-        spacing = dt * self.base.solver.save_every if self.tyre_columns else SETTLE_DT
+        # a component's columns (the friction report) read every saved step of the run ([solver] save_every)
+        spacing = dt * self.base.solver.save_every if self.component_columns else SETTLE_DT
         samples = t_final / max(dt, min(spacing, SETTLE_DT)) + 2
         runs = min(self.chunk_size, self.n_runs)
         need = runs * samples * (len(cls.state_names) + len(cls.input_names) + 1) * 8.0

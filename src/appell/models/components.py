@@ -1,0 +1,391 @@
+"""Components a model declares: its contact (no-slip or a tyre law) and its motors (issue #23, item 3).
+
+A model lists its components in :attr:`appell.models.base.Model.components`, a tuple of
+typed objects. The generic layers (scenario files, sweeps, studies, the CLI) ask a model for
+them (:func:`components_of`, :func:`contact_of`, :func:`motors_of`) and use what each one
+contributes — never probe a model for attribute names:
+
+* its scenario section (:attr:`Component.section`, e.g. ``[tyre]``) and the numeric keys of
+  that section a sweep may set (:meth:`Component.section_fields`);
+* its run-summary entry (:meth:`Component.summary`, stored under the section's name) and
+  its per-run study columns (:attr:`Component.columns`, :meth:`Component.row`).
+
+A :class:`Contact` also says which model class a scenario's section selects
+(:meth:`Contact.select`), how that model is built from the section (:meth:`Contact.make`) and
+which model controllers are designed on (:meth:`Contact.design_model`).
+
+Examples
+--------
+>>> from appell.models.components import contact_of, motors_of
+>>> from appell.models.unicycle import Unicycle
+>>> contact_of(Unicycle).section, dict(motors_of(Unicycle).flywheels)
+('tyre', {'M_b': 'alpha', 'M_s': 'beta'})
+>>> from appell.models.tyre_unicycle import MagicFormulaTyreUnicycle
+>>> contact_of(MagicFormulaTyreUnicycle).law_class.__name__
+'MagicFormulaTyre'
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
+
+if TYPE_CHECKING:
+    from appell.models.base import Model
+    from appell.models.tyre import TyreLaw
+
+__all__ = [
+    "COMPONENT_SECTIONS",
+    "FLAG_COLUMNS",
+    "TYRE_METRICS",
+    "Component",
+    "ComponentSectionError",
+    "Contact",
+    "Motors",
+    "NoSlip",
+    "TyreContact",
+    "components_of",
+    "contact_of",
+    "motors_of",
+]
+
+#: Per-run columns of a tyre contact (:meth:`TyreContact.row`, the friction report of
+#: :meth:`TyreContact.summary`): peak ``sqrt(F_x^2 + F_y^2) / (mu N)``, whether and when it
+#: reached the slip threshold, the share of the run spent there, the smallest normal force (N),
+#: the largest slips (-, rad).
+TYRE_METRICS = (
+    "max_friction_use",
+    "slipped",
+    "slip_onset_time",
+    "slip_fraction",
+    "min_normal_force",
+    "max_abs_slip_ratio",
+    "max_abs_slip_angle",
+)
+
+
+class ComponentSectionError(ValueError):
+    """A problem with one key of a component's scenario section (its location is ``loc``).
+
+    The scenario layer turns it into its own one-line section error.
+    """
+
+    def __init__(self, loc: str, msg: str) -> None:
+        super().__init__(f"{loc}: {msg}")
+        self.loc = loc
+        self.msg = msg
+
+
+@runtime_checkable
+class Component(Protocol):
+    """What a declared component contributes to the generic layers."""
+
+    @property
+    def section(self) -> str | None:
+        """The scenario section this component reads (``"tyre"``), or None."""
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """Per-run study columns this component adds to a simulate sweep (none by default)."""
+
+    def section_fields(self) -> tuple[str, ...]:
+        """The numeric keys of :attr:`section` on this model class (the sweep axes it opens)."""
+
+    def summary(self, model: Model, sol: Any, threshold: float | None = None) -> dict[str, Any] | None:
+        """The run-summary entry of a run (JSON-ready), or None when it reports nothing."""
+
+    def row(self, model: Model, t: Any, x: Any, u: Any) -> dict[str, Any]:
+        """The study columns (:attr:`columns`) of one run from its samples."""
+
+
+class Contact:
+    """Base of the contact components: how the wheel meets the ground.
+
+    A model has exactly one (:func:`contact_of`; :class:`NoSlip` when it declares none).
+    """
+
+    #: the scenario section a contact reads, when it reads one
+    section: str | None = None
+    columns: tuple[str, ...] = ()
+
+    def section_fields(self) -> tuple[str, ...]:
+        """The numeric keys of the contact's section on this model class."""
+        return ()
+
+    def section_default(self, key: str) -> float:
+        """The value a sweep axis on ``<section>.<key>`` starts from when the base leaves it unset."""
+        raise KeyError(key)
+
+    def select(self, owner: type[Model], values: Mapping[str, Any], model_values: Mapping[str, Any]) -> type[Model]:
+        """The model class a scenario of ``owner`` with this contact's section ``values`` runs.
+
+        Raises
+        ------
+        ComponentSectionError
+            The section does not apply to ``owner`` or holds a bad value.
+        """
+        raise ComponentSectionError(
+            str(self.section),
+            f"{owner.name} has no {self.section}-contact variant (its contact is {type(self).__name__})",
+        )
+
+    def parse(self, values: Mapping[str, Any]) -> Any:
+        """The object the section ``values`` describe (a tyre law), passed to :meth:`make`."""
+        return None
+
+    def make(self, cls: type[Model], values: Mapping[str, Any] | None, params: Mapping[str, float]) -> Model:
+        """The model of class ``cls`` with ``params`` (and what the section ``values`` give)."""
+        return cls(**params)
+
+    def design_model(self, model: Model) -> Model:
+        """The model controllers are designed on (the model itself by default)."""
+        return model
+
+    def summary(self, model: Model, sol: Any, threshold: float | None = None) -> dict[str, Any] | None:
+        """No run-summary entry by default."""
+        return None
+
+    def row(self, model: Model, t: Any, x: Any, u: Any) -> dict[str, Any]:
+        """No study columns by default."""
+        return {}
+
+
+@dataclass(frozen=True)
+class NoSlip(Contact):
+    """Rolling without slipping: the model's own constraints (the default contact).
+
+    Parameters
+    ----------
+    tyre_models : callable, optional
+        ``law -> model class``: the tyre-contact variants a ``[tyre]`` section switches this
+        model to (e.g. :func:`appell.models.tyre_unicycle.tyre_model_class` for the
+        unicycle). None: the model has none, and a ``[tyre]`` section is refused.
+    """
+
+    tyre_models: Callable[[TyreLaw], type[Model]] | None = None
+
+    @property
+    def section(self) -> str | None:  # type: ignore[override]
+        """``"tyre"`` when the model has tyre-contact variants, else None."""
+        return TyreContact.section if self.tyre_models is not None else None
+
+    def select(self, owner: type[Model], values: Mapping[str, Any], model_values: Mapping[str, Any]) -> type[Model]:
+        """The tyre-contact variant for the law of the ``[tyre]`` section."""
+        if self.tyre_models is None:
+            raise ComponentSectionError(
+                TyreContact.section,
+                f"{owner.name} has no tyre-contact variant (its contact is NoSlip without tyre models); "
+                'a [tyre] section needs a model that has one, such as name = "unicycle"',
+            )
+        return _tyre_variant(self.tyre_models, values, model_values)
+
+
+@dataclass(frozen=True)
+class TyreContact(Contact):
+    """A slipping tyre contact whose forces come from a tyre law (:mod:`appell.models.tyre`).
+
+    Parameters
+    ----------
+    law_class : type of TyreLaw
+        The law family the model is derived for (:class:`~appell.models.tyre.LinearTyre`,
+        :class:`~appell.models.tyre.MagicFormulaTyre`); the law's values are run-time
+        parameters of the generated code.
+    lagged : bool
+        Whether the slips reach the law through relaxation-length lags (2 more states).
+    tyre_models : callable
+        ``law -> model class``: the variant derived for a law (one per family and lag).
+    """
+
+    section: ClassVar[str] = "tyre"  # type: ignore[misc]
+    columns: ClassVar[tuple[str, ...]] = TYRE_METRICS  # type: ignore[misc]
+    law_class: type[TyreLaw]
+    lagged: bool = False
+    tyre_models: Callable[[TyreLaw], type[Model]] | None = field(default=None, compare=False)
+
+    def section_fields(self) -> tuple[str, ...]:
+        """The fields of the law (``[tyre]`` keys besides ``law``)."""
+        return tuple(self.law_class.field_names())
+
+    def section_default(self, key: str) -> float:
+        """The law's own default (its stiffnesses scale with the nominal load)."""
+        return float(getattr(self.law_class(), key))
+
+    def select(self, owner: type[Model], values: Mapping[str, Any], model_values: Mapping[str, Any]) -> type[Model]:
+        """``owner`` itself, when it is the variant derived for the section's law."""
+        if self.tyre_models is None:  # pragma: no cover - every shipped tyre model names its family
+            return owner
+        variant = _tyre_variant(self.tyre_models, values, model_values, check_fields=False)
+        if owner is not variant:
+            law = self.parse(values)
+            raise ComponentSectionError(
+                "model.name",
+                f"{owner.name} is derived for {self.law_class.__name__}"
+                f"{' with lag states' if self.lagged else ''}, but [tyre] gives law = {type(law).law!r} with "
+                f'relaxation_length = {law.relaxation_length:g}; use {variant.name!r} or name = "unicycle"',
+            )
+        _check_no_law_fields(self.parse(values), model_values)
+        return variant
+
+    def parse(self, values: Mapping[str, Any]) -> TyreLaw:
+        """The :class:`~appell.models.tyre.TyreLaw` of a ``[tyre]`` section."""
+        return _parse_law(values)
+
+    def make(self, cls: type[Model], values: Mapping[str, Any] | None, params: Mapping[str, float]) -> Model:
+        """``cls(tyre=law, **params)`` (the law's defaults without a section)."""
+        if values is None:
+            return cls(**params)
+        return cls(tyre=self.parse(values), **params)  # type: ignore[call-arg]
+
+    def design_model(self, model: Model) -> Model:
+        """The no-slip model with the same Table 2 parameters (``model.no_slip_model()``)."""
+        return model.no_slip_model()  # type: ignore[attr-defined, no-any-return]
+
+    def summary(self, model: Model, sol: Any, threshold: float | None = None) -> dict[str, Any]:
+        """The friction report of a tyre run, JSON-ready (``slip_onset_time`` None when it never slides).
+
+        Parameters
+        ----------
+        model : TyreUnicycle
+            The run's model.
+        sol : Solution
+            The run (anything with ``t``, ``x``, ``u``).
+        threshold : float, optional
+            Friction use taken as sliding (default
+            :data:`appell.models.tyre_unicycle.SLIP_THRESHOLD`).
+
+        Returns
+        -------
+        dict
+            ``law``, ``mu``, ``threshold``, ``max_friction_use``, ``slip_onset_time`` (s or
+            None), ``slip_fraction``, ``slipped`` (bool), ``min_normal_force`` (N),
+            ``max_abs_slip_ratio``, ``max_abs_slip_angle`` (rad).
+        """
+        from appell.models.tyre_unicycle import SLIP_THRESHOLD
+
+        rep = model.friction_report(  # type: ignore[attr-defined]
+            sol.t, sol.x, sol.u, threshold=SLIP_THRESHOLD if threshold is None else threshold
+        )
+        onset = rep["slip_onset_time"]
+        out: dict[str, Any] = {"law": type(model.tyre).law, "mu": float(model.params["mu"])}  # type: ignore[attr-defined]
+        out.update({k: float(v) for k, v in rep.items() if k != "slip_onset_time"})
+        out["slip_onset_time"] = None if math.isnan(onset) else float(onset)
+        out["slipped"] = not math.isnan(onset)
+        return out
+
+    def row(self, model: Model, t: Any, x: Any, u: Any) -> dict[str, Any]:
+        """:data:`TYRE_METRICS` of one run: :meth:`summary` with ``slip_onset_time`` NaN without slip."""
+        from types import SimpleNamespace
+
+        rep = self.summary(model, SimpleNamespace(t=t, x=x, u=u))
+        onset = rep["slip_onset_time"]
+        row: dict[str, Any] = {c: rep[c] for c in TYRE_METRICS}
+        row["slip_onset_time"] = math.nan if onset is None else float(onset)
+        return row
+
+
+@dataclass(frozen=True)
+class Motors:
+    """The motors of a model: its inputs, and the flywheel coordinate each one drives.
+
+    Parameters
+    ----------
+    inputs : tuple of str
+        The model's input names (motor torques).
+    flywheels : mapping
+        Input name -> coordinate of the flywheel it drives (``motor_coordinates``; its rate
+        is limited by ``[limits] flywheel_rate`` and reported as ``peak_<coordinate>_dot``).
+    """
+
+    inputs: tuple[str, ...] = ()
+    flywheels: Mapping[str, str] = field(default_factory=dict)
+    section: ClassVar[None] = None
+    columns: ClassVar[tuple[str, ...]] = ()
+
+    def section_fields(self) -> tuple[str, ...]:
+        """None: the motor limits live in ``[limits]``."""
+        return ()
+
+    def summary(self, model: Model, sol: Any, threshold: float | None = None) -> dict[str, Any] | None:
+        """None: the actuator report is the scenario's own (``actuators``)."""
+        return None
+
+    def row(self, model: Model, t: Any, x: Any, u: Any) -> dict[str, Any]:
+        """None: the actuator columns are the sweep's own."""
+        return {}
+
+
+#: The scenario sections that belong to components (each a ``[section]`` table of a scenario file).
+COMPONENT_SECTIONS: tuple[str, ...] = (TyreContact.section,)
+#: Boolean study columns among the components' columns (an empty row is False, not NaN).
+FLAG_COLUMNS: frozenset[str] = frozenset({"slipped"})
+
+
+def components_of(model: Model | type[Model]) -> tuple[Any, ...]:
+    """The components ``model`` (an instance or a class) declares, its contact and motors first.
+
+    The contact defaults to :class:`NoSlip` and the motors to the model's inputs with its
+    ``motor_coordinates``, so every model has both.
+    """
+    declared = tuple(getattr(model, "components", ()))
+    contact = next((c for c in declared if isinstance(c, Contact)), None)
+    motors = next((c for c in declared if isinstance(c, Motors)), None)
+    rest = tuple(c for c in declared if c is not contact and c is not motors)
+    if contact is None:
+        contact = NoSlip()
+    if motors is None:
+        motors = Motors(tuple(model.input_names), dict(getattr(model, "motor_coordinates", {}) or {}))
+    return (contact, motors, *rest)
+
+
+def contact_of(model: Model | type[Model]) -> Contact:
+    """The contact ``model`` declares (:class:`NoSlip` when it declares none)."""
+    contact = components_of(model)[0]
+    assert isinstance(contact, Contact)
+    return contact
+
+
+def motors_of(model: Model | type[Model]) -> Motors:
+    """The motors ``model`` declares (its inputs and flywheel coordinates)."""
+    motors = components_of(model)[1]
+    assert isinstance(motors, Motors)
+    return motors
+
+
+def _parse_law(values: Mapping[str, Any]) -> TyreLaw:
+    from appell.errors import ScenarioError
+    from appell.models.tyre import tyre_from_dict
+
+    try:
+        return tyre_from_dict(dict(values))
+    except ScenarioError as exc:
+        key = getattr(exc, "key", None)
+        raise ComponentSectionError(
+            f"tyre.{key}" if key else "tyre", str(exc).removeprefix("[tyre] ").rstrip(".")
+        ) from None
+
+
+def _tyre_variant(
+    tyre_models: Callable[[TyreLaw], type[Model]],
+    values: Mapping[str, Any],
+    model_values: Mapping[str, Any],
+    check_fields: bool = True,
+) -> type[Model]:
+    from appell.errors import InvalidParameterError
+
+    law = _parse_law(values)
+    try:
+        variant = tyre_models(law)
+    except InvalidParameterError as exc:  # pragma: no cover - tyre_from_dict builds supported laws only
+        raise ComponentSectionError("tyre", str(exc).rstrip(".")) from None
+    if check_fields:
+        _check_no_law_fields(law, model_values)
+    return variant
+
+
+def _check_no_law_fields(law: TyreLaw, model_values: Mapping[str, Any]) -> None:
+    fields = set(law.field_names())
+    for key in model_values:
+        if key in fields:
+            raise ComponentSectionError(f"model.{key}", f"{key} is a tyre field; give it in the [tyre] section")
