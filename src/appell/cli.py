@@ -509,27 +509,18 @@ def simulate(
             + ", ".join(f"{k} = {v:.4g} {cls.unit(k)}".rstrip() for k, v in summary["peak_inputs"].items())
         )
     _print_actuators_and_path(sol, cls)
-    _print_tyre(summary)
+    _print_components(model, summary)
     console.print(f"written to {out}/")
 
 
-def _print_tyre(summary: dict[str, Any]) -> None:
-    """Friction use of a tyre run (issue #14): peak, slip onset, time sliding, smallest normal force."""
-    ty = summary.get("tyre")
-    if not ty:
-        return
-    onset = ty["slip_onset_time"]
-    slip = (
-        f"[red]slips[/red]: first at t = {onset:.3f} s, {100 * ty['slip_fraction']:.1f} % of the time"
-        if onset is not None
-        else "[green]no slip[/green]"
-    )
-    console.print(
-        f"tyre ({ty['law']}, mu = {ty['mu']:g}): peak friction use {ty['max_friction_use']:.3f} "
-        f"(sqrt(F_x^2 + F_y^2) / (mu N); sliding at >= {ty['threshold']:g}); {slip}; "
-        f"min normal force {ty['min_normal_force']:.4g} N",
-        highlight=False,
-    )
+def _print_components(model: Any, summary: dict[str, Any]) -> None:
+    """The summary line of each component the model declares (a tyre run's friction use)."""
+    from appell.models.components import components_of
+
+    for component in components_of(model):
+        line = component.summary_line(summary.get(component.section)) if component.section else None
+        if line:
+            console.print(line, highlight=False)
 
 
 def _print_actuators_and_path(sol: Any, model_cls: Any) -> None:

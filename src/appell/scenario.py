@@ -391,7 +391,7 @@ class Scenario(_Strict):
         return _select_model_class(self)
 
     def component_sections(self) -> dict[str, dict[str, Any]]:
-        """The components' sections this scenario gives (e.g. ``{"tyre": {...}}``), by name."""
+        """The components' sections this scenario gives (e.g. its ``[tyre]`` table), by section name."""
         from appell.models.components import COMPONENT_SECTIONS
 
         found = {name: getattr(self, name) for name in COMPONENT_SECTIONS}

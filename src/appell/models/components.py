@@ -99,6 +99,9 @@ class Component(Protocol):
     def row(self, model: Model, t: Any, x: Any, u: Any) -> dict[str, Any]:
         """The study columns (:attr:`columns`) of one run from its samples."""
 
+    def summary_line(self, entry: Mapping[str, Any] | None) -> str | None:
+        """The line ``appell simulate`` prints for the :meth:`summary` entry (rich markup), or None."""
+
 
 class Contact:
     """Base of the contact components: how the wheel meets the ground.
@@ -109,6 +112,8 @@ class Contact:
     #: the scenario section a contact reads, when it reads one
     section: str | None = None
     columns: tuple[str, ...] = ()
+    #: whether the contact can slide (then :meth:`slip_flags` answers)
+    can_slide: bool = False
 
     def section_fields(self) -> tuple[str, ...]:
         """The numeric keys of the contact's section on this model class."""
@@ -150,6 +155,14 @@ class Contact:
     def row(self, model: Model, t: Any, x: Any, u: Any) -> dict[str, Any]:
         """No study columns by default."""
         return {}
+
+    def summary_line(self, entry: Mapping[str, Any] | None) -> str | None:
+        """The line ``appell simulate`` prints for the :meth:`summary` entry (rich markup), or None."""
+        return None
+
+    def slip_flags(self, model: Model, x: Any, u: Any) -> Any:
+        """Whether the contact slides at each state (K,), or None for a contact that cannot slide."""
+        return None
 
 
 @dataclass(frozen=True)
@@ -200,6 +213,7 @@ class TyreContact(Contact):
 
     section: ClassVar[str] = "tyre"  # type: ignore[misc]
     columns: ClassVar[tuple[str, ...]] = TYRE_METRICS  # type: ignore[misc]
+    can_slide: ClassVar[bool] = True  # type: ignore[misc]
     law_class: type[TyreLaw]
     lagged: bool = False
     tyre_models: Callable[[TyreLaw], type[Model]] | None = field(default=None, compare=False)
@@ -284,6 +298,26 @@ class TyreContact(Contact):
         row["slip_onset_time"] = math.nan if onset is None else float(onset)
         return row
 
+    def summary_line(self, entry: Mapping[str, Any] | None) -> str | None:
+        """Friction use of a tyre run (issue #14): peak, slip onset, time sliding, smallest normal force."""
+        if not entry:
+            return None
+        onset = entry["slip_onset_time"]
+        slip = (
+            f"[red]slips[/red]: first at t = {onset:.3f} s, {100 * entry['slip_fraction']:.1f} % of the time"
+            if onset is not None
+            else "[green]no slip[/green]"
+        )
+        return (
+            f"tyre ({entry['law']}, mu = {entry['mu']:g}): peak friction use {entry['max_friction_use']:.3f} "
+            f"(sqrt(F_x^2 + F_y^2) / (mu N); sliding at >= {entry['threshold']:g}); {slip}; "
+            f"min normal force {entry['min_normal_force']:.4g} N"
+        )
+
+    def slip_flags(self, model: Model, x: Any, u: Any) -> Any:
+        """``model.slip_flags(x, u)``: friction use at or above the slip threshold (the viewer's red trace)."""
+        return model.slip_flags(x, u)  # type: ignore[attr-defined]
+
 
 @dataclass(frozen=True)
 class Motors:
@@ -314,6 +348,10 @@ class Motors:
     def row(self, model: Model, t: Any, x: Any, u: Any) -> dict[str, Any]:
         """None: the actuator columns are the sweep's own."""
         return {}
+
+    def summary_line(self, entry: Mapping[str, Any] | None) -> str | None:
+        """None: ``appell simulate`` prints the actuator report itself."""
+        return None
 
 
 #: The scenario sections that belong to components (each a ``[section]`` table of a scenario file).

@@ -402,19 +402,23 @@ SLIP_COLOR = "#e8000b"
 def _slip_frames(
     solution: Any, model: Model | None, keep: np.ndarray, t: np.ndarray, tf: np.ndarray
 ) -> NDArray[np.bool_] | None:
-    """Per frame, whether any saved sample since the previous frame slid (``model.slip_flags``).
+    """Per frame, whether any saved sample since the previous frame slid (the contact's ``slip_flags``).
 
-    ``None`` for a model that cannot slide (it declares no ``slip_flags``, e.g. rolling
-    without slipping) or a run without the inputs the contact forces need.
+    ``None`` for a model whose declared contact cannot slide (rolling without slipping,
+    :mod:`appell.models.components`) or a run without the inputs the contact forces need.
     """
-    flags_of = getattr(model, "slip_flags", None)
-    if flags_of is None or model is None:
+    if model is None:
+        return None
+    from appell.models.components import contact_of
+
+    contact = contact_of(model)
+    if not contact.can_slide:
         return None
     x = np.asarray(solution.x, dtype=float)
     u = np.asarray(getattr(solution, "u", np.zeros((len(x), 0))), dtype=float)
     if x.ndim != 2 or x.shape[1] != model.n_states or u.ndim != 2 or u.shape != (len(x), model.n_inputs):
         return None
-    flags = np.asarray(flags_of(x[keep], u[keep]), dtype=bool)
+    flags = np.asarray(contact.slip_flags(model, x[keep], u[keep]), dtype=bool)
     # samples in (tf[k-1], tf[k]] belong to frame k (frame 0: those up to tf[0])
     last = np.searchsorted(t, tf, side="right")
     count = np.concatenate([[0], np.cumsum(flags)])
