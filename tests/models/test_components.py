@@ -146,3 +146,11 @@ def test_a_tyre_section_on_a_model_without_tyre_variants_is_refused_from_its_con
         "f.toml: tyre: rolling_disc has no tyre-contact variant (its contact is NoSlip); "
         'a [tyre] section needs a model that has one, such as name = "unicycle"'
     )
+
+
+def test_a_friction_report_of_a_no_slip_model_is_refused_by_its_contact():
+    from appell.errors import InvalidInputError
+    from appell.scenario import tyre_summary
+
+    with pytest.raises(InvalidInputError, match=r"unicycle has no tyre contact \(its contact is NoSlip\)"):
+        tyre_summary(Unicycle(), None)

@@ -22,6 +22,7 @@ import numpy as np
 
 from appell.control.base import Controller, ControllerKernel
 from appell.errors import InvalidInputError, ModelDefinitionError
+from appell.models.components import motors_of
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
@@ -74,7 +75,8 @@ def motor_coordinates(model: Model | type[Model]) -> Mapping[str, str]:
         A declared coordinate that is not a coordinate state of the model (unknown, or a
         pseudo-velocity): its rate could not be found by name.
     """
-    coords: Mapping[str, str] = getattr(model, "motor_coordinates", {}) or {}
+    # the declared Motors component (by default the model's ``motor_coordinates``)
+    coords: Mapping[str, str] = motors_of(model).flywheels
     for inp, c in coords.items():
         if c not in model.state_names or c in model.sigma_names:
             raise ModelDefinitionError(

@@ -250,7 +250,7 @@ class TyreContact(Contact):
         """``cls(tyre=law, **params)`` (the law's defaults without a section)."""
         if values is None:
             return cls(**params)
-        return cls(tyre=self.parse(values), **params)  # type: ignore[call-arg]
+        return cls(tyre=self.parse(values), **params)  # type: ignore[call-arg, arg-type]
 
     def design_model(self, model: Model) -> Model:
         """The no-slip model with the same Table 2 parameters (``model.no_slip_model()``)."""

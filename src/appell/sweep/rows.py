@@ -22,7 +22,7 @@ import numpy as np
 
 from appell.analysis.metrics import linear_metrics
 from appell.models.base import Model
-from appell.models.components import FLAG_COLUMNS, components_of, contact_of
+from appell.models.components import FLAG_COLUMNS, components_of, contact_of, motors_of
 from appell.scenario import sections_key
 from appell.sweep.spec import (
     SETTLE_DT,
@@ -268,7 +268,7 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
                 type(model).reported_states(),
                 band,
                 settle_every,
-                rates=tuple(model.motor_coordinates[inp] for inp in flywheels) if spec.actuator_columns else (),
+                rates=tuple(motors_of(model).flywheels[inp] for inp in flywheels) if spec.actuator_columns else (),
                 torque_limits=limited if set(spec.actuator_columns) & saturation else {},
             )
         samples = want_samples and not in_kernel
