@@ -192,7 +192,10 @@ class NoSlip(Contact):
                 f"{owner.name} has no tyre-contact variant (its contact is NoSlip without tyre models); "
                 'a [tyre] section needs a model that has one, such as name = "unicycle"',
             )
-        return _tyre_variant(self.tyre_models, values, model_values)
+        law = _parse_law(values)
+        variant = _variant_for(self.tyre_models, law)
+        _check_no_law_fields(law, model_values)
+        return variant
 
 
 @dataclass(frozen=True)
@@ -230,16 +233,16 @@ class TyreContact(Contact):
         """``owner`` itself, when it is the variant derived for the section's law."""
         if self.tyre_models is None:  # pragma: no cover - every shipped tyre model names its family
             return owner
-        variant = _tyre_variant(self.tyre_models, values, model_values, check_fields=False)
+        law = self.parse(values)
+        variant = _variant_for(self.tyre_models, law)
         if owner is not variant:
-            law = self.parse(values)
             raise ComponentSectionError(
                 "model.name",
                 f"{owner.name} is derived for {self.law_class.__name__}"
                 f"{' with lag states' if self.lagged else ''}, but [tyre] gives law = {type(law).law!r} with "
                 f'relaxation_length = {law.relaxation_length:g}; use {variant.name!r} or name = "unicycle"',
             )
-        _check_no_law_fields(self.parse(values), model_values)
+        _check_no_law_fields(law, model_values)
         return variant
 
     def parse(self, values: Mapping[str, Any]) -> TyreLaw:
@@ -404,22 +407,13 @@ def _parse_law(values: Mapping[str, Any]) -> TyreLaw:
         ) from None
 
 
-def _tyre_variant(
-    tyre_models: Callable[[TyreLaw], type[Model]],
-    values: Mapping[str, Any],
-    model_values: Mapping[str, Any],
-    check_fields: bool = True,
-) -> type[Model]:
+def _variant_for(tyre_models: Callable[[TyreLaw], type[Model]], law: TyreLaw) -> type[Model]:
     from appell.errors import InvalidParameterError
 
-    law = _parse_law(values)
     try:
-        variant = tyre_models(law)
+        return tyre_models(law)
     except InvalidParameterError as exc:  # pragma: no cover - tyre_from_dict builds supported laws only
         raise ComponentSectionError("tyre", str(exc).rstrip(".")) from None
-    if check_fields:
-        _check_no_law_fields(law, model_values)
-    return variant
 
 
 def _check_no_law_fields(law: TyreLaw, model_values: Mapping[str, Any]) -> None:
