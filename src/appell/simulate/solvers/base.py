@@ -484,7 +484,7 @@ _default_solvers: dict[str, Solver] = {}
 def _adaptive(name: str, cls: type, backend: str) -> bool:
     """Whether the solver registered as ``name`` steps adaptively (a tableau decides by its pair)."""
     prototype = _PROTOTYPES.get(_solver_name(name, backend))
-    return bool((prototype if prototype is not None else cls).adaptive)
+    return bool(prototype.adaptive if prototype is not None else getattr(cls, "adaptive", False))
 
 
 def _fields(cls: type) -> set[str]:
