@@ -48,7 +48,8 @@ def run(out: Path, t_final: float = 5.0, repeat: int = 3) -> dict[str, Any]:
     import numpy as np
 
     from appell.scenario import Scenario, load_scenario, shipped_scenarios, tyre_summary
-    from appell.viz.animation import _prepare, write_html
+    from appell.viz.animation import write_html
+    from appell.viz.clip import _prepare
 
     def scenario(name: str) -> Scenario:
         import tomllib
@@ -69,7 +70,7 @@ def run(out: Path, t_final: float = 5.0, repeat: int = 3) -> dict[str, Any]:
         t_html = _best(lambda: write_html(sol, Path(tmp) / "ice.html", fps=60), repeat)
     clip = _prepare(sol, model=None, scene=None, params=None, fps=60)
     assert clip.slip is not None
-    from appell.viz.animation import _slip_frames
+    from appell.viz.clip import _slip_frames
 
     keep = np.arange(len(sol.t))
     t_flags = _best(lambda: _slip_frames(sol, model, keep, np.asarray(sol.t), clip.t), repeat)

@@ -334,9 +334,9 @@ def test_gif_of_a_fall_ends_on_the_fall(tmp_path: Path) -> None:
 
 
 def test_mp4_without_ffmpeg_is_a_clear_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import appell.viz.animation as animation
+    import appell.viz.video as video  # where write_video looks ffmpeg up
 
-    monkeypatch.setattr(animation, "ffmpeg_path", lambda: None)
+    monkeypatch.setattr(video, "ffmpeg_path", lambda: None)
     with pytest.raises(InvalidInputError, match=r"ffmpeg.*--gif"):
         write_video(synthetic_run(0.2), tmp_path / "run.mp4")
     assert not (tmp_path / "run.mp4").exists()

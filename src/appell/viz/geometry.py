@@ -1,4 +1,4 @@
-"""Rotation helpers for drawing, re-exported from :mod:`appell.models.geometry`.
+"""Rotation helpers for drawing, re-exported from :mod:`appell.models.rotations`.
 
 Models declare what they look like with the vocabulary of :mod:`appell.models.geometry`
 (primitives in body frames, a :class:`~appell.models.geometry.Scene` placing them from the
@@ -7,7 +7,7 @@ state); the viewer only draws it. This module keeps the generic helpers at their
 
 from __future__ import annotations
 
-from appell.models.geometry import (
+from appell.models.rotations import (
     rotation_to_quaternion,
     rotation_x,
     rotation_y,
