@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from rich.console import Console
 
-import appell.cli as cli
 from appell.cli import main
 from appell.progress import PlainProgress, make_progress
 
@@ -105,10 +104,12 @@ def test_animate_gif_shows_progress_when_piped(capsys, tmp_path, monkeypatch):
 
     run_file = tmp_path / "run.npz"
     synthetic_run(1.0).to_npz(run_file)
-    monkeypatch.setattr(cli, "console", Console(file=io.StringIO(), width=100))
+    from appell.cli import commands  # where the animate command finds its console
+
+    monkeypatch.setattr(commands, "console", Console(file=io.StringIO(), width=100))
     code, _, err = run(capsys, "animate", str(run_file), "--gif", "--fps", "10")
     assert code == 0, err
-    lines = cli.console.file.getvalue().splitlines()
+    lines = commands.console.file.getvalue().splitlines()
     frames = [ln for ln in lines if ln.startswith("rendering run.gif frames:")]
     assert frames and frames[-1].startswith("rendering run.gif frames: 11/11"), lines
     assert lines[-1].startswith("written: ") and (tmp_path / "run.gif").exists()
