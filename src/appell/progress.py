@@ -53,7 +53,19 @@ class PlainProgress:
         return None
 
     def add_task(self, description: str, total: float | None = None, completed: float = 0, **fields: Any) -> int:
-        """A new task, ``completed`` steps of it already done (a resumed sweep); prints its description."""
+        """A new task, ``completed`` steps of it already done (a resumed sweep); prints its description.
+
+        Parameters
+        ----------
+        description : str
+            Text printed before the count.
+        total : float, optional
+            Number of steps; ``None`` when unknown.
+        completed : float, optional
+            Steps already done.
+        **fields
+            Extra fields of the rich API (ignored).
+        """
         key = len(self._tasks)
         self._tasks[key] = {"description": description, "total": total, "completed": float(completed), "printed": -1.0}
         self._print(key)
@@ -69,7 +81,23 @@ class PlainProgress:
         total: float | None = None,
         **fields: Any,
     ) -> None:
-        """Change a task's description, progress or total (extra rich fields are ignored)."""
+        """Change a task's description, progress or total (extra rich fields are ignored).
+
+        Parameters
+        ----------
+        task : int
+            The task's key (from :meth:`add_task`).
+        description : str, optional
+            New description.
+        advance : float, optional
+            Steps to add to those done.
+        completed : float, optional
+            Steps done in all (replaces the count).
+        total : float, optional
+            New number of steps.
+        **fields
+            Extra fields of the rich API (ignored).
+        """
         t = self._tasks[task]
         changed = description is not None and description != t["description"]
         if description is not None:
@@ -84,7 +112,15 @@ class PlainProgress:
             self._print(task)
 
     def advance(self, task: int, advance: float = 1) -> None:
-        """Count ``advance`` steps of ``task`` as done."""
+        """Count ``advance`` steps of ``task`` as done.
+
+        Parameters
+        ----------
+        task : int
+            The task's key (from :meth:`add_task`).
+        advance : float, optional
+            Steps to add to those done.
+        """
         self.update(task, advance=advance)
 
     def _due(self, t: dict[str, Any]) -> bool:

@@ -125,6 +125,13 @@ class ReportProgress:
 
     Section builders call :meth:`describe` when a step starts and :meth:`advance` when it
     ends.
+
+    Parameters
+    ----------
+    progress : rich.progress.Progress, optional
+        The progress display; ``None`` shows nothing.
+    task : rich.progress.TaskID, optional
+        The task of ``progress`` that the steps advance.
     """
 
     def __init__(self, progress: Any = None, task: Any = None) -> None:
@@ -341,7 +348,15 @@ def format_number(x: float, digits: int = 4, *, significant: bool = False) -> st
 
 
 def data_links(paths: Iterable[Path], label: str = "data") -> str:
-    """``<p>`` with links to data files written beside the report (CSV, NPZ, SVG, ...)."""
+    """``<p>`` with links to data files written beside the report (CSV, NPZ, SVG, ...).
+
+    Parameters
+    ----------
+    paths : iterable of Path
+        The data files, beside the report (linked by file name).
+    label : str, optional
+        Text before the links.
+    """
     links = ", ".join(f'<a href="{html.escape(Path(p).name)}" download>{html.escape(Path(p).name)}</a>' for p in paths)
     return f'<p class="note">{html.escape(label)}: {links}</p>'
 
@@ -383,7 +398,15 @@ def embed_figure(svg: Path, caption: str, *, files: Sequence[Path] = (), command
 
 
 def embed_page(page: Path, title: str) -> str:
-    """Another HTML page (e.g. a 3D viewer of :func:`appell.viz.write_html`) embedded as ``<iframe srcdoc>``."""
+    """Another HTML page (e.g. a 3D viewer of :func:`appell.viz.write_html`) embedded as ``<iframe srcdoc>``.
+
+    Parameters
+    ----------
+    page : Path
+        The HTML page to embed.
+    title : str
+        The frame's title (for screen readers).
+    """
     text = Path(page).read_text(encoding="utf-8")
     return (
         f'<iframe title="{html.escape(title, quote=True)}" srcdoc="{html.escape(text, quote=True)}" '
@@ -424,7 +447,15 @@ def check_mark(ok: bool) -> str:
 
 
 def embed_image(path: Path, caption: str) -> str:
-    """A ``<figure>`` embedding the PNG ``path`` as a data URL, with its caption and file name."""
+    """A ``<figure>`` embedding the PNG ``path`` as a data URL, with its caption and file name.
+
+    Parameters
+    ----------
+    path : Path
+        The PNG file.
+    caption : str
+        The figure's caption (also its ``alt`` text).
+    """
     data = base64.b64encode(Path(path).read_bytes()).decode()
     return (
         f'<figure><img alt="{html.escape(caption)}" src="data:image/png;base64,{data}">'

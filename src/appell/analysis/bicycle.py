@@ -70,7 +70,15 @@ def _lean_steer(model: Model, A: np.ndarray) -> np.ndarray:
 
 
 def bicycle_eigenvalues(model: Model, speeds: Any) -> np.ndarray:
-    """Lean/steer eigenvalues at each speed, shape ``(len(speeds), 4)`` (decreasing real part)."""
+    """Lean/steer eigenvalues at each speed, shape ``(len(speeds), 4)`` (decreasing real part).
+
+    Parameters
+    ----------
+    model : Model
+        A bicycle model with lean and steer states (e.g. the Whipple bicycle).
+    speeds : array_like
+        Forward speeds, a finite 1-d sequence (m/s).
+    """
     vs = np.atleast_1d(np.asarray(speeds, dtype=float))
     if vs.ndim != 1 or not np.all(np.isfinite(vs)):
         raise InvalidInputError(f"speeds={speeds!r} must be a finite 1-d sequence of speeds (m/s).")
@@ -123,6 +131,17 @@ def self_stable_speeds(
     The largest real part of the lean/steer eigenvalues is scanned over ``[step, v_max]``; the
     first change of sign from unstable to stable is the weave speed, the next change back is the
     capsize speed; both are refined by Brent's method to ``xtol``.
+
+    Parameters
+    ----------
+    model : Model
+        A bicycle model with lean and steer states (e.g. the Whipple bicycle).
+    v_max : float, optional
+        Highest speed of the scan (m/s), positive.
+    step : float, optional
+        Speed step of the scan (m/s), positive.
+    xtol : float, optional
+        Absolute tolerance of Brent's refinement of each speed (m/s).
 
     Raises
     ------

@@ -105,6 +105,17 @@ def appendix_b_closed_loop(
     """Closed-loop entries of Appendix B (eq. B7) for the PD gains of eq. 67.
 
     ``gains`` has keys p_w, d_w, p_b, d_b, p_s, d_s.
+
+    Parameters
+    ----------
+    gains : mapping
+        PD gains ``p_w, d_w, p_b, d_b, p_s, d_s`` of eq. 67 (N m/rad, N m s/rad), numbers or
+        sympy expressions.
+    params : mapping, optional
+        Parameter values by name (SI units); ``None`` keeps them symbolic.
+    **op
+        Operating-point keywords of :func:`appendix_b` (``speed`` in m/s, ``omega_b``,
+        ``omega_s`` in rad/s).
     """
     b = appendix_b(params, **op)
     p = _symbols(params)

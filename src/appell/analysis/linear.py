@@ -153,6 +153,13 @@ def open_loop_polynomial(A: np.ndarray, model: Model) -> np.ndarray:
     ``det(lambda I - A) = quartic(lambda) lambda^10``; the quartic is the
     characteristic polynomial of the closed block (sigma1, sigma3, sigma4, theta,
     gamma) divided by its one zero root.
+
+    Parameters
+    ----------
+    A : ndarray
+        The open-loop state matrix of the model's full state (1/s entries).
+    model : Model
+        The model whose lateral/longitudinal block (its state names) is taken from ``A``.
     """
     idx = _block(model, LATERAL_LONGITUDINAL)
     c = np.real(np.poly(A[np.ix_(idx, idx)]))
@@ -228,13 +235,28 @@ def closed_loop_polynomial(A_bar: np.ndarray, model: Model) -> np.ndarray:
     """Coefficients of p(lambda) of eq. 71 / (B9).
 
     ``det(lambda I - A_bar) = p(lambda) lambda^8``.
+
+    Parameters
+    ----------
+    A_bar : ndarray
+        The closed-loop state matrix ``A - B K`` of the model's full state (1/s entries).
+    model : Model
+        The model whose closed-loop block (its state names) is taken from ``A_bar``.
     """
     idx = _block(model, CLOSED_LOOP_BLOCK)
     return np.real(np.poly(A_bar[np.ix_(idx, idx)]))
 
 
 def closed_loop_eigenvalues(A_bar: np.ndarray, model: Model) -> np.ndarray:
-    """The six nonzero closed-loop eigenvalues (roots of p(lambda)), sorted by real part."""
+    """The six nonzero closed-loop eigenvalues (roots of p(lambda)), sorted by real part.
+
+    Parameters
+    ----------
+    A_bar : ndarray
+        The closed-loop state matrix ``A - B K`` of the model's full state (1/s entries).
+    model : Model
+        The model whose closed-loop block (its state names) is taken from ``A_bar``.
+    """
     idx = _block(model, CLOSED_LOOP_BLOCK)
     w = np.linalg.eigvals(A_bar[np.ix_(idx, idx)])
     return w[np.lexsort((w.imag, w.real))]
@@ -252,7 +274,16 @@ class Controllability:
     uncontrollable_directions: np.ndarray
 
     def describe_directions(self, state_names: tuple[str, ...], threshold: float = 0.05) -> list[str]:
-        """Each uncontrollable direction as a readable combination of states."""
+        """Each uncontrollable direction as a readable combination of states.
+
+        Parameters
+        ----------
+        state_names : tuple of str
+            Names of the states, in the order of the rows of the directions.
+        threshold : float, optional
+            Smallest magnitude of a coefficient that is shown, relative to the largest (which is
+            scaled to 1); dimensionless.
+        """
         out = []
         for k in range(self.uncontrollable_directions.shape[1]):
             v = self.uncontrollable_directions[:, k]
@@ -283,6 +314,17 @@ def controllability(
     Returns its dimension (the rank of the controllability matrix), an orthonormal
     basis, the eigenvalues of the uncontrollable part, and the states that have no
     component in the controllable subspace.
+
+    Parameters
+    ----------
+    A : ndarray
+        State matrix, shape ``(n, n)``.
+    B : ndarray
+        Input matrix, shape ``(n, m)``.
+    state_names : tuple of str, optional
+        Names of the ``n`` states, used to report the states outside the controllable subspace.
+    tol : float, optional
+        Relative tolerance of the rank decisions of the Krylov iteration (dimensionless).
     """
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float)

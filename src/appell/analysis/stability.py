@@ -111,12 +111,32 @@ def pitch_tilt_pairs(
 
 
 def tilt_unstable(pitch: np.ndarray, tilt: np.ndarray, tol: Any = NEUTRAL_TOLERANCE) -> np.ndarray:
-    """Whether the tilt is unstable at each speed (more than the one pitch root unstable)."""
+    """Whether the tilt is unstable at each speed (more than the one pitch root unstable).
+
+    Parameters
+    ----------
+    pitch : ndarray
+        Pitch eigenvalues at each speed, shape ``(n, 2)`` (1/s).
+    tilt : ndarray
+        Tilt/yaw eigenvalues at each speed, shape ``(n, 2)`` (1/s).
+    tol : float, optional
+        Real part (1/s) below which a root counts as stable (the neutral band).
+    """
     return _tilt_unstable(pitch, tilt, tol)
 
 
 def tilt_eigenvalues(model: Model, speed: float, omega_b: float = 0.0, omega_s: float = 0.0) -> np.ndarray:
-    """The tilt/yaw pair lambda_{3,4} at one speed."""
+    """The tilt/yaw pair lambda_{3,4} at one speed.
+
+    Parameters
+    ----------
+    model : Model
+        The unicycle model.
+    speed : float
+        Forward speed of the straight run (m/s).
+    omega_b, omega_s : float, optional
+        Steady rates of the balance and steering flywheels (rad/s).
+    """
     blocks = _block_polys(model, np.array([_finite("speed", speed)]), omega_b, omega_s)
     return _split_modes(model, blocks)[1][0]
 
@@ -256,7 +276,19 @@ def root_locus(
     v_max: float = 10.0,
     n: int = 201,
 ) -> RootLocus:
-    """Pitch and tilt eigenvalues for ``n`` speeds in ``[v_min, v_max]`` (Figs. 3–5)."""
+    """Pitch and tilt eigenvalues for ``n`` speeds in ``[v_min, v_max]`` (Figs. 3–5).
+
+    Parameters
+    ----------
+    model : Model
+        The unicycle model (pitch and tilt blocks of eqs. 62/66).
+    omega_b, omega_s : float, optional
+        Steady rates of the balance and steering flywheels (rad/s).
+    v_min, v_max : float, optional
+        Range of the forward speed (m/s); ``v_max > v_min``.
+    n : int, optional
+        Number of speeds, at least 2.
+    """
     omega_b, omega_s = _finite("omega_b", omega_b), _finite("omega_s", omega_s)
     v_min, v_max = _finite("v_min", v_min), _finite("v_max", v_max)
     if not (v_max > v_min) or n < 2:

@@ -100,6 +100,13 @@ def slow_eigenvalue_error(slipping: np.ndarray, no_slip: np.ndarray) -> tuple[fl
     The ``len(no_slip)`` slowest slipping eigenvalues are paired with the no-slip ones by
     an optimal assignment; the rest are the fast tyre modes.
 
+    Parameters
+    ----------
+    slipping : ndarray
+        Eigenvalues of the slipping (tyre) model (1/s).
+    no_slip : ndarray
+        Eigenvalues of the no-slip model, fewer than ``slipping`` (1/s).
+
     Returns
     -------
     error : float

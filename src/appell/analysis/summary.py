@@ -116,6 +116,14 @@ def nonzero_eigenvalues(A: np.ndarray, tol: float = 1e-6) -> tuple[np.ndarray, n
     The kinematic rows of cyclic coordinates give exact zero eigenvalues (in Jordan
     chains, which numerically spread to about ``sqrt(eps)``); those below ``tol`` times
     the spectral scale are dropped.
+
+    Parameters
+    ----------
+    A : ndarray
+        Square state matrix (1/s entries).
+    tol : float, optional
+        Magnitude below which an eigenvalue is a structural zero, relative to the spectral scale
+        ``max(1, max |lambda|)`` (dimensionless).
     """
     w, V = np.linalg.eig(A)
     scale = max(1.0, float(np.max(np.abs(w)))) if len(w) else 1.0
@@ -286,6 +294,17 @@ def _generic_locus(model: Model, v_max: float, n: int, **op: float) -> SpeedLocu
 
 def speed_locus(model: Model, v_max: float = 10.0, n: int = 401, **operating_point: float) -> Any:
     """Eigenvalues against the speed in ``[0, v_max]`` (model-specific where registered).
+
+    Parameters
+    ----------
+    model : Model
+        A model that declares a ``speed`` operating-point keyword.
+    v_max : float, optional
+        Highest speed (m/s), positive.
+    n : int, optional
+        Number of speeds, from 2 to 100000.
+    **operating_point : float
+        The model's other operating-point keywords (SI units, e.g. ``omega_b`` in rad/s).
 
     Raises
     ------

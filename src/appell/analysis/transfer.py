@@ -90,6 +90,17 @@ def transfer_functions(
     """Transfer functions of Appendix D from the state space, with cancellations removed.
 
     Returns a dict keyed by ``(input, output)``.
+
+    Parameters
+    ----------
+    model : Model
+        The unicycle model.
+    speed : float, optional
+        Forward speed of the steady motion (m/s).
+    omega_b, omega_s : float, optional
+        Steady rates of the balance and steering flywheels (rad/s).
+    tol : float, optional
+        Relative distance below which a pole and a zero cancel (dimensionless).
     """
     import control
 
@@ -110,7 +121,15 @@ def transfer_functions(
 
 
 def transfer_functions_closed_form(model: Model, speed: float = 0.0) -> dict[tuple[str, str], TransferFunctionInfo]:
-    """Appendix D's closed forms (non-spinning flywheels) with the entries A_ij, B_ij."""
+    """Appendix D's closed forms (non-spinning flywheels) with the entries A_ij, B_ij.
+
+    Parameters
+    ----------
+    model : Model
+        The unicycle model.
+    speed : float, optional
+        Forward speed of the straight run (m/s).
+    """
     import control
 
     A, B = model.linearize(speed, 0.0, 0.0)

@@ -48,6 +48,17 @@ def sparse_ldlt_statements(
     ``L`` keeps track of the fill-in, so the zeros of M (the decoupled flywheel rows of eq. 52,
     for instance) cost nothing. ``names`` maps ``"M", "F", "L", "d", "i", "y", "s"`` to the
     variable prefixes of the target language (``{prefix}_{i}_{j}`` / ``{prefix}_{i}``).
+
+    Parameters
+    ----------
+    n : int
+        Size of the system.
+    m_nonzero : set of (int, int)
+        Structural nonzeros ``(i, j)`` of ``M`` (both triangles or the lower one).
+    f_nonzero : set of int
+        Structural nonzeros of ``F``.
+    names : dict
+        Variable prefixes of ``"M", "F", "L", "d", "i", "y", "s"`` in the target language.
     """
     M, F, L, d, inv, y, sol = (names[k] for k in ("M", "F", "L", "d", "i", "y", "s"))
     out: list[tuple[str, str]] = []
@@ -79,6 +90,15 @@ def emit_rhs_ldlt(parsed: ParsedFunction, n_sigma: int, n_q: int) -> str | None:
 
     Returns ``None`` when the parsed function is not the ``(M, F, qd)`` core or ``M`` is not
     (textually) symmetric with a full diagonal.
+
+    Parameters
+    ----------
+    parsed : ParsedFunction
+        The generated scalar core, parsed (:func:`appell.codegen.parse.parse_generated`).
+    n_sigma : int
+        Number of pseudo-velocities (the size of ``M``).
+    n_q : int
+        Number of coordinates (the length of ``qd``).
     """
     if parsed.args != ("x", "u", "p") or set(parsed.shapes) != {"M", "F", "qd"}:
         return None
@@ -114,7 +134,17 @@ def emit_rhs_ldlt(parsed: ParsedFunction, n_sigma: int, n_q: int) -> str | None:
 
 
 def emit_rhs_dense(source: str, n_sigma: int, n_q: int) -> str:
-    """Rhs calling the generated function unchanged and a pivoting Gaussian elimination."""
+    """Rhs calling the generated function unchanged and a pivoting Gaussian elimination.
+
+    Parameters
+    ----------
+    source : str
+        The generated scalar core ``def <name>(x, u, p, M, F, qd)`` (Python source).
+    n_sigma : int
+        Number of pseudo-velocities (the size of ``M``).
+    n_q : int
+        Number of coordinates (the length of ``qd``).
+    """
     name = RE_DEF.match(source.split("\n", 1)[0])
     fname = name.group(1) if name else "core_scalar"
     return (
@@ -273,5 +303,16 @@ def sympy_numpy(
     The reference (Python) form of a law emitted by :func:`sympy_kernel`; a ``time`` symbol
     adds a last argument ``tv`` holding ``[t]``. Execute it with
     :func:`appell.mechanics.codegen.compile_source`.
+
+    Parameters
+    ----------
+    name : str
+        Name of the generated function.
+    outputs : mapping
+        Output name -> sympy matrix (or expression) to return, in order.
+    arguments : mapping
+        Argument name -> sequence of the sympy symbols it holds, in order.
+    time : sympy.Symbol, optional
+        The time symbol, passed in a last argument ``tv`` (``[t]``, s).
     """
     return _generate(name, outputs, arguments, time, scalar=False)

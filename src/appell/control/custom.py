@@ -101,7 +101,15 @@ class CompiledFunction(Controller):
         return self
 
     def law(self, t: float, x: np.ndarray) -> np.ndarray:
-        """Inputs at time ``t`` and state ``x``, the form the solvers evaluate."""
+        """Inputs at time ``t`` and state ``x``, the form the solvers evaluate.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        x : ndarray
+            State, shape ``(n_states,)``, in the model's units (m, rad, m/s, rad/s).
+        """
         return np.asarray(self.py_func(t, np.asarray(x, dtype=float), self.params), dtype=float)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:

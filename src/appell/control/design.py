@@ -230,6 +230,18 @@ def place_full_state(
 
     ``poles`` must have as many entries as the controllable subspace has dimensions;
     the uncontrollable modes (which no feedback moves) are reported.
+
+    Parameters
+    ----------
+    model : Model
+        The model to stabilise (linearised at its operating point).
+    poles : sequence of complex
+        Closed-loop poles (1/s), as many as the controllable subspace has dimensions; complex
+        ones in conjugate pairs.
+    speed : float, optional
+        Forward speed of the operating point (m/s).
+    omega_b, omega_s : float, optional
+        Steady rates of the balance and steering flywheels (rad/s).
     """
     import control
 

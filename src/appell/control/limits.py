@@ -311,7 +311,15 @@ class Saturated(Controller):
         return r
 
     def law(self, t: float, x: np.ndarray) -> np.ndarray:
-        """The inner law's inputs at ``(t, x)``, limited."""
+        """The inner law's inputs at ``(t, x)``, limited.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        x : ndarray
+            State, shape ``(n_states,)``, in the model's units (m, rad, m/s, rad/s).
+        """
         if self.model is None:
             raise InvalidInputError("this Saturated controller is not bound: use Saturated(...).bind(model).")
         u = np.clip(np.asarray(self.inner.law(t, x), dtype=float), -self.torque_limits, self.torque_limits)

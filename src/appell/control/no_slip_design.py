@@ -54,6 +54,15 @@ def shared_state_indices(inner: Controller, source: str, gains: np.ndarray) -> l
     indices of its header (``g[9:13]``) and its non-cyclic states (``g[24:24 + nr - 2]``),
     through which its kernel reads every other state (``x[int(g[...])]``). A kernel that
     indexes ``x`` any other way, or loops over ``N_STATES``, gives ``None``.
+
+    Parameters
+    ----------
+    inner : Controller
+        The controller designed on the no-slip model.
+    source : str
+        The source of its compiled kernel (``control(t, x, p, g, u)``).
+    gains : ndarray
+        Its run-time array ``g`` (for a path follower: the header with the state indices).
     """
     from appell.control.pathfollow import HEADER, PathFollower
 
@@ -119,7 +128,16 @@ class NoSlipDesign(Controller):
         return self.law(0.0, x)
 
     def law(self, t: float, x: np.ndarray) -> np.ndarray:
-        """The inner law at time ``t`` on the shared states of ``x``."""
+        """The inner law at time ``t`` on the shared states of ``x``.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        x : ndarray
+            State of the model it drives, shape ``(..., n_states)``; the inner law reads its first
+            ``n_shared`` entries, the states shared with the no-slip model.
+        """
         return np.asarray(self.inner.law(t, np.asarray(x, dtype=float)[..., : self.n_shared]), dtype=float)
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:

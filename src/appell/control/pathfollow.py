@@ -477,7 +477,15 @@ class PathFollower(Controller):
         return self._g, self._source
 
     def law(self, t: float, x: np.ndarray) -> np.ndarray:
-        """Inputs at time ``t`` and state ``x`` (the kernel's source run as Python)."""
+        """Inputs at time ``t`` and state ``x`` (the kernel's source run as Python).
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        x : ndarray
+            State, shape ``(n_states,)``, in the model's units (m, rad, m/s, rad/s).
+        """
         g, src = self._bound()
         assert self.model is not None
         if self._py is None:
@@ -506,6 +514,13 @@ class PathFollower(Controller):
         The arc length of the contact point's nearest point on the sampled path (m), its
         lateral offset (m, left positive), the heading error (rad) and the reference arc length
         ``s_ref(t)`` (m), by this controller's projection (``"fast"`` or ``"window"``).
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        x : ndarray
+            State ``(n_states,)`` or states ``(n, n_states)``, in the model's units.
         """
         g, src = self._bound()
         assert self.model is not None
@@ -610,6 +625,19 @@ def start_state(model: Model, path: Path, speed: float, *, lateral: float = 0.0,
     rest those of eq. 57 (upright). The heading is the path's start heading plus
     ``heading`` (rad); G is placed so that the contact point ``P = G - R z2`` (eq. 8) lies
     ``lateral`` (m, to the left) off the path's start.
+
+    Parameters
+    ----------
+    model : Model
+        The model to start (with a :class:`~appell.motion.trim.TurnSpec`).
+    path : Path
+        The reference path.
+    speed : float
+        Start speed (m/s), >= 0.
+    lateral : float, optional
+        Offset of the contact point from the path's start, to the left (m).
+    heading : float, optional
+        Heading relative to the path's start heading (rad).
     """
     from appell.motion.trim import steady_turn, turn_spec
 

@@ -32,7 +32,24 @@ def follower_for(
     flywheel_rate_limit: Any = None,
     **options: Any,
 ) -> Any:
-    """The bound :class:`~appell.control.pathfollow.PathFollower` of ``model`` for a reference."""
+    """The bound :class:`~appell.control.pathfollow.PathFollower` of ``model`` for a reference.
+
+    Parameters
+    ----------
+    model : Model
+        The model to drive.
+    path : Path
+        The reference path.
+    speed : SpeedProfile
+        The speed profile along it.
+    torque_limit : float, sequence or mapping, optional
+        Torque saturation per motor (N m); see :func:`~appell.control.limits.limits_arrays`.
+    flywheel_rate_limit : float or mapping, optional
+        Top flywheel speeds relative to the body (rad/s).
+    **options
+        Other options of :class:`~appell.control.pathfollow.PathFollower` (weights, window,
+        spacing, projection, ...).
+    """
     from appell.control.pathfollow import PathFollower
 
     return PathFollower(

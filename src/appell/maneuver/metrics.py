@@ -207,6 +207,17 @@ def closure_error(model: Model, solution: Solution, path: Path, speed: SpeedProf
 
     The smallest distance between the path's start point and the contact point over the
     samples after 75 % of the speed profile's duration (the run's return to its start).
+
+    Parameters
+    ----------
+    model : Model
+        The model of the run (its contact point, eq. 8).
+    solution : Solution
+        The run.
+    path : Path
+        The closed reference path.
+    speed : SpeedProfile
+        The speed profile along it (its duration in s).
     """
     xp, yp = contact_point(model, solution.x)
     x0, y0 = (float(np.asarray(a).reshape(-1)[0]) for a in path.position(np.array([0.0])))

@@ -149,6 +149,13 @@ def s_curve(length: float, shift: float) -> list[dict[str, Any]]:
     the S-curve advances ``length`` (m) along its start heading and ends ``shift`` (m) to
     the left (negative: right) with the start heading and zero curvature.
 
+    Parameters
+    ----------
+    length : float
+        Distance advanced along the start heading (m), positive.
+    shift : float
+        Lateral shift at the end, to the left (m; negative: to the right).
+
     Returns
     -------
     list of dict
@@ -385,6 +392,15 @@ def route_decorations(path: Path, route: Route | None = None, spacing: float = 0
 
     Returns :class:`appell.models.geometry.Decoration` objects in ``F0`` (on the ground,
     ``z = 0``) for :func:`appell.viz.animation.write_html` (``decorations=``).
+
+    Parameters
+    ----------
+    path : Path
+        The reference path.
+    route : Route, optional
+        A route whose gates' cones are drawn as markers.
+    spacing : float, optional
+        Sampling step of the polyline along the path (m).
     """
     from appell.models.geometry import Decoration
 

@@ -50,7 +50,15 @@ def _path(key: str, kind: str) -> Path:
 
 
 def load(key: str, kind: str) -> bytes | None:
-    """Payload of the entry, or ``None`` when it is missing, corrupted or stale."""
+    """Payload of the entry, or ``None`` when it is missing, corrupted or stale.
+
+    Parameters
+    ----------
+    key : str
+        The entry's key (a hex digest, :func:`digest`).
+    kind : str
+        The kind of entry (a file-name suffix, e.g. ``"sym"``).
+    """
     path = _path(key, kind)
     try:
         raw = path.read_bytes()
@@ -75,7 +83,17 @@ def load(key: str, kind: str) -> bytes | None:
 
 
 def store(key: str, kind: str, payload: bytes) -> Path:
-    """Write an entry atomically (temporary file + rename) and return its path."""
+    """Write an entry atomically (temporary file + rename) and return its path.
+
+    Parameters
+    ----------
+    key : str
+        The entry's key (a hex digest, :func:`digest`).
+    kind : str
+        The kind of entry (a file-name suffix).
+    payload : bytes
+        The bytes to store.
+    """
     directory = cache_dir()
     directory.mkdir(parents=True, exist_ok=True)
     header = json.dumps({"format": _FORMAT, "key": key, "sha256": hashlib.sha256(payload).hexdigest()}).encode()
@@ -84,7 +102,15 @@ def store(key: str, kind: str, payload: bytes) -> Path:
 
 
 def load_pickle(key: str, kind: str) -> Any | None:
-    """Unpickled payload, or ``None`` if missing, corrupted, stale or unreadable."""
+    """Unpickled payload, or ``None`` if missing, corrupted, stale or unreadable.
+
+    Parameters
+    ----------
+    key : str
+        The entry's key (a hex digest, :func:`digest`).
+    kind : str
+        The kind of entry (a file-name suffix).
+    """
     payload = load(key, kind)
     if payload is None:
         return None
@@ -95,5 +121,15 @@ def load_pickle(key: str, kind: str) -> Any | None:
 
 
 def store_pickle(key: str, kind: str, obj: Any) -> Path:
-    """Pickle ``obj`` and store it."""
+    """Pickle ``obj`` and store it.
+
+    Parameters
+    ----------
+    key : str
+        The entry's key (a hex digest, :func:`digest`).
+    kind : str
+        The kind of entry (a file-name suffix).
+    obj : object
+        Any picklable object.
+    """
     return store(key, kind, pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))

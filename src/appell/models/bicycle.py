@@ -480,7 +480,15 @@ class WhippleBicycle(Model):
         return bicycle_scene(self.params)
 
     def derived_columns(self, x: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
-        """Forward speed, the dependent speeds (yaw, pitch, front wheel rates) and the contact residual."""
+        """Forward speed, the dependent speeds (yaw, pitch, front wheel rates) and the contact residual.
+
+        Parameters
+        ----------
+        x : ndarray
+            States, shape ``(n, n_states)``, in the model's units (m, rad, m/s, rad/s).
+        u : ndarray
+            Inputs, shape ``(n, n_inputs)`` (N m).
+        """
         return _derived_columns(self, x, u)
 
 
@@ -509,6 +517,13 @@ def canonical_matrices(model: WhippleBicycle, speed: float = 1.0) -> dict[str, n
     ``M = (B_{qq})^-1`` (the lean/steer block of B for the torques ``T_phi, T_delta``),
     ``K(v) = -M A_{q''q}``, ``C(v) = -M A_{q''q'}``; then ``K0 = K(0) / g``,
     ``K2 = (K(v) - K(0)) / v^2`` and ``C1 = C(v) / v``.
+
+    Parameters
+    ----------
+    model : WhippleBicycle
+        The bicycle.
+    speed : float, optional
+        Forward speed of the second linearisation (m/s), nonzero.
 
     Returns
     -------

@@ -135,5 +135,13 @@ def model_class(name: str) -> type[Model]:
 
 
 def create_model(name: str, **params: float) -> Model:
-    """An instance of the model ``name`` with the given parameters (SI units)."""
+    """An instance of the model ``name`` with the given parameters (SI units).
+
+    Parameters
+    ----------
+    name : str
+        A registered model name (:func:`available_models`).
+    **params : float
+        Parameter values by name (SI units); the others keep their defaults.
+    """
     return model_class(name)(**params)

@@ -233,6 +233,19 @@ class TyreLaw:
 
         Works on NumPy arrays (``lib`` = NumPy) and on sympy symbols (``lib`` = sympy),
         which is how the model gets it as generated code.
+
+        Parameters
+        ----------
+        kappa : array_like or sympy expression
+            Practical longitudinal slip (dimensionless).
+        s_y : array_like or sympy expression
+            Lateral slip ``tan alpha`` (dimensionless).
+        camber : array_like or sympy expression
+            Camber (lean) angle of the wheel (rad).
+        p : dict
+            The law's parameters by name (SI units).
+        lib : module, optional
+            Supplies ``sin``, ``atan``, ``sqrt``, ``tanh``: NumPy (default) or sympy.
         """
         raise NotImplementedError  # pragma: no cover
 
@@ -253,12 +266,30 @@ class TyreLaw:
         return N * fx, N * fy
 
     def slips(self, v_sx: Any, v_sy: Any, v_cx: Any) -> tuple[Any, Any]:
-        """Practical slips ``(kappa, tan alpha)`` from slip velocities and forward speed (Pacejka §2.2)."""
+        """Practical slips ``(kappa, tan alpha)`` from slip velocities and forward speed (Pacejka §2.2).
+
+        Parameters
+        ----------
+        v_sx, v_sy : array_like
+            Longitudinal and lateral slip velocities of the contact point (m/s).
+        v_cx : array_like
+            Forward speed of the wheel centre (m/s).
+        """
         v_ref = np.sqrt(np.asarray(v_cx, float) ** 2 + self.low_speed**2)
         return -np.asarray(v_sx, float) / v_ref, -np.asarray(v_sy, float) / v_ref
 
     def rolling_moment(self, load: Any, radius: float, rolling_speed: Any) -> Any:
-        """Rolling-resistance moment ``-f_r R N tanh(V_r / low_speed)`` (N m) about the axle."""
+        """Rolling-resistance moment ``-f_r R N tanh(V_r / low_speed)`` (N m) about the axle.
+
+        Parameters
+        ----------
+        load : array_like
+            Normal force ``N`` (N).
+        radius : float
+            Wheel radius ``R`` (m).
+        rolling_speed : array_like
+            Rolling speed ``V_r`` (m/s).
+        """
         return (
             -self.rolling_resistance
             * radius
@@ -322,7 +353,22 @@ class LinearTyre(TyreLaw):
 
     @classmethod
     def coefficients(cls, kappa: Any, s_y: Any, camber: Any, p: dict[str, Any], lib: Any = _NP) -> tuple[Any, Any]:
-        """``(K_x kappa, K_y s_y + K_g camber) / F_z0``."""
+        """``(K_x kappa, K_y s_y + K_g camber) / F_z0``.
+
+        Parameters
+        ----------
+        kappa : array_like or sympy expression
+            Practical longitudinal slip (dimensionless).
+        s_y : array_like or sympy expression
+            Lateral slip ``tan alpha`` (dimensionless).
+        camber : array_like or sympy expression
+            Camber (lean) angle of the wheel (rad).
+        p : dict
+            The law's parameters by name (SI units: N for loads and stiffnesses per unit slip,
+            N/rad for the camber stiffness).
+        lib : module, optional
+            Supplies ``sin``, ``atan``, ``sqrt``, ``tanh``: NumPy (default) or sympy.
+        """
         fz0 = p["nominal_load"]
         return (
             p["longitudinal_stiffness"] / fz0 * kappa,
@@ -369,7 +415,22 @@ class MagicFormulaTyre(TyreLaw):
 
     @classmethod
     def coefficients(cls, kappa: Any, s_y: Any, camber: Any, p: dict[str, Any], lib: Any = _NP) -> tuple[Any, Any]:
-        """``mu g(lambda) (a, b) / lambda`` (see the class docstring)."""
+        """``mu g(lambda) (a, b) / lambda`` (see the class docstring).
+
+        Parameters
+        ----------
+        kappa : array_like or sympy expression
+            Practical longitudinal slip (dimensionless).
+        s_y : array_like or sympy expression
+            Lateral slip ``tan alpha`` (dimensionless).
+        camber : array_like or sympy expression
+            Camber (lean) angle of the wheel (rad).
+        p : dict
+            The law's parameters by name (SI units; ``mu``, ``shape_factor``,
+            ``curvature_factor`` dimensionless).
+        lib : module, optional
+            Supplies ``sin``, ``atan``, ``sqrt``, ``tanh``: NumPy (default) or sympy.
+        """
         mu, fz0, C, E = p["mu"], p["nominal_load"], p["shape_factor"], p["curvature_factor"]
         a = p["longitudinal_stiffness"] * kappa / (mu * fz0)
         b = (p["cornering_stiffness"] * s_y + p["camber_stiffness"] * camber) / (mu * fz0)

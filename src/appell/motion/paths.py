@@ -100,7 +100,16 @@ class Path:
 
     @classmethod
     def from_waypoints(cls, points: Any, **options: Any) -> Path:
-        """A path of one :class:`Waypoints` segment, placed at its own first point."""
+        """A path of one :class:`Waypoints` segment, placed at its own first point.
+
+        Parameters
+        ----------
+        points : array_like
+            The waypoints ``[[x, y], ...]`` in ``F0`` (m).
+        **options
+            The other arguments of :class:`~appell.motion.segments.Waypoints` (``closed``,
+            ``heading_start``, ``heading_end``, ...).
+        """
         wp = Waypoints(points, **options)
         x, y, h = wp.start_pose
         return cls([wp], (x, y), h)
@@ -528,6 +537,13 @@ def path_from_dict(table: Mapping[str, Any], where: str = "[path]") -> Path:
     a spline through points. A ``speed`` sub-table is read by
     :func:`speed_profile_from_dict`, not here.
 
+    Parameters
+    ----------
+    table : mapping
+        The ``[path]`` table.
+    where : str, optional
+        Where the table was found, for the error messages (e.g. ``"[path]"``).
+
     Raises
     ------
     PathError
@@ -570,6 +586,15 @@ def speed_profile_from_dict(table: Mapping[str, Any], path: Path, where: str = "
     Keys: ``cruise`` (m/s), ``accel``, ``decel`` (m/s^2), ``stops`` (arc lengths, m),
     ``v_start``, ``v_end`` (m/s, default 0), ``dwell`` (s), ``lateral_accel`` (m/s^2),
     ``spacing`` (m).
+
+    Parameters
+    ----------
+    table : mapping
+        The ``[path.speed]`` table.
+    path : Path
+        The path the profile runs along.
+    where : str, optional
+        Where the table was found, for the error messages.
     """
     if not isinstance(table, Mapping):
         raise PathError(f"{where} = {table!r} is not a table; give cruise, accel and decel.")

@@ -122,7 +122,15 @@ class Arc(Segment):
 
     @classmethod
     def from_angle(cls, radius: float, angle: float) -> Arc:
-        """Arc of ``radius`` (m) sweeping ``angle`` (rad, > 0) in the direction of the radius' sign."""
+        """Arc of ``radius`` (m) sweeping ``angle`` (rad, > 0) in the direction of the radius' sign.
+
+        Parameters
+        ----------
+        radius : float
+            Signed radius (m): positive turns left, negative right.
+        angle : float
+            Angle swept (rad), positive.
+        """
         a = _positive("arc angle", angle, "rad")
         return cls(radius, abs(_finite("arc radius", radius, " in metres (positive to the left)")) * a)
 

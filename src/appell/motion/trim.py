@@ -679,7 +679,15 @@ def contact_point(model: Model, x: Any) -> tuple[np.ndarray, np.ndarray]:
 
 # ----------------------------------------------------------------------------- linearization
 def reduced_state_names(model: Model, keep: Sequence[str] = ()) -> tuple[str, ...]:
-    """Names of the reduced states: the non-cyclic states in model order, then ``keep``."""
+    """Names of the reduced states: the non-cyclic states in model order, then ``keep``.
+
+    Parameters
+    ----------
+    model : Model
+        The model (its cyclic coordinates).
+    keep : sequence of str, optional
+        Cyclic coordinates to keep as states, appended in the given order.
+    """
     cyclic = set(model.cyclic_coordinates)
     for k in keep:
         if k not in cyclic:
@@ -721,6 +729,13 @@ def turn_stability(model: Model, trim: Trim) -> np.ndarray:
 
     Zero eigenvalues are structural (e.g. the flywheel rates ``sigma5, sigma6`` of the
     unicycle, whose rows are zero at zero input by eq. 52).
+
+    Parameters
+    ----------
+    model : Model
+        The model.
+    trim : Trim
+        A steady motion of it (:func:`~appell.motion.trim.steady_turn`).
     """
     A, _ = reduced_linearization(model, trim)
     w = np.linalg.eigvals(A)

@@ -120,6 +120,29 @@ def prepare(
 ) -> Prepared:
     """Check the options of a run (or batch) once and choose its backend.
 
+    Parameters
+    ----------
+    model : Model
+        The model to run.
+    t_final : float
+        Duration (s), > 0.
+    dt : float
+        Step of the fixed-step solver and spacing of the saved samples (s), ``0 < dt <= t_final``.
+    controller : Controller or callable or None
+        Feedback law (see :func:`simulate`).
+    method : str or Solver
+        A registered solver's name or a solver.
+    u : array_like or callable, optional
+        Open-loop input (constant or ``u(t, x)``, N m) when no controller is given.
+    fall_angle : float, optional
+        Limit of the model's fall condition (rad); ``None``: the model's.
+    save : SaveAt
+        Which samples to keep.
+    rtol, atol : float, optional
+        Tolerances of an adaptive solver; ``None``: its defaults.
+    compiled_only : bool, optional
+        Refuse a case the compiled kernels cannot run (batches).
+
     Raises
     ------
     InvalidInputError

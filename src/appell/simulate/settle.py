@@ -177,7 +177,15 @@ def settle_time(t: Any, values: Any, band: float, finished: bool) -> float:
 
 
 def saturated_fractions(u: Any, thresholds: np.ndarray) -> np.ndarray:
-    """Fraction of the samples ``u`` (shape (K, m)) with ``|u_j| >= thresholds[j]`` (0 where NaN)."""
+    """Fraction of the samples ``u`` (shape (K, m)) with ``|u_j| >= thresholds[j]`` (0 where NaN).
+
+    Parameters
+    ----------
+    u : array_like
+        Input samples, shape ``(K, m)`` (N m).
+    thresholds : ndarray
+        Saturation level of each input, shape ``(m,)`` (N m).
+    """
     U = np.abs(np.asarray(u, dtype=float))
     if not len(U):
         return np.zeros(len(thresholds))

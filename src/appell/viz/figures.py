@@ -72,6 +72,13 @@ def new_figure(nrows: int = 1, ncols: int = 1, **kwargs: Any) -> tuple[Any, Any]
     """A figure and its axes (``pyplot().subplots``) in appell's :data:`STYLE`.
 
     Every figure of the report and of the CLI is made here, so fonts and sizes agree.
+
+    Parameters
+    ----------
+    nrows, ncols : int, optional
+        Grid of axes.
+    **kwargs
+        Other arguments of ``matplotlib.pyplot.subplots`` (``figsize`` in inches, ...).
     """
     return pyplot().subplots(nrows, ncols, **kwargs)
 
@@ -84,6 +91,13 @@ def register_run_figures(model_name: str, function: Any) -> None:
 
     ``function(solutions, labels) -> {file suffix: figure}``; :func:`run_figures` uses it
     instead of the generic :func:`run_figure` for runs of ``model_name``.
+
+    Parameters
+    ----------
+    model_name : str
+        Registered name of the model whose runs get these figures.
+    function : callable
+        ``function(solutions, labels) -> {file suffix: figure}``.
     """
     _RUN_FIGURES[model_name] = function
 
@@ -93,6 +107,13 @@ def run_figure(solutions: Sequence[Any], labels: Sequence[str] | None = None) ->
 
     Generic over models: the panels come from the run's model declaration (its
     ``reported_states()`` and inputs; angles in degrees).
+
+    Parameters
+    ----------
+    solutions : sequence of Solution
+        Runs of one model, drawn on shared axes.
+    labels : sequence of str, optional
+        Legend entry of each run (default ``run 1``, ``run 2``, ...).
     """
     from appell.viz.animation import model_for
 
@@ -118,7 +139,15 @@ def run_figure(solutions: Sequence[Any], labels: Sequence[str] | None = None) ->
 
 
 def run_figures(solutions: Sequence[Any], labels: Sequence[str] | None = None) -> dict[str, Any]:
-    """The figures of a run: a paper's styles where registered for its model, else :func:`run_figure`."""
+    """The figures of a run: a paper's styles where registered for its model, else :func:`run_figure`.
+
+    Parameters
+    ----------
+    solutions : sequence of Solution
+        Runs of one model, drawn on shared axes.
+    labels : sequence of str, optional
+        Legend entry of each run (default ``run 1``, ``run 2``, ...).
+    """
     from appell.viz.animation import model_for
 
     name = type(model_for(solutions[0])).name

@@ -42,6 +42,17 @@ def stream_store(typingctx: Any, array: Any, index: Any, value: Any) -> Any:
     ``array`` is a writable 1-D float64 array, ``index`` an integer, ``value`` a real number
     (converted to float64). No bounds check and no negative-index wraparound: the caller's index is in range
     (the kernels' saved-sample counters, below the capacity they were given).
+
+    Parameters
+    ----------
+    typingctx : numba.core.typing.Context
+        Numba's typing context (passed by ``@intrinsic``).
+    array : numba type
+        Type of the destination array.
+    index : numba type
+        Type of the index.
+    value : numba type
+        Type of the value.
     """
     if not (
         isinstance(array, types.Array)

@@ -192,7 +192,15 @@ def module_path(model: Model | type[Model]) -> Path:
 
 
 def verify_module_file(path: Path, key: str) -> bool:
-    """True when ``path`` holds a module written for ``key`` whose body hashes as recorded."""
+    """True when ``path`` holds a module written for ``key`` whose body hashes as recorded.
+
+    Parameters
+    ----------
+    path : Path
+        The module file.
+    key : str
+        The key it must have been written for (:func:`module_key`).
+    """
     try:
         raw = path.read_bytes()
     except OSError:
@@ -458,6 +466,15 @@ def call(mod: ModuleType, fname: str, *args: Any) -> Any:
     model module it imports are removed, both modules imported afresh (so the kernels are
     compiled again), the call is retried once, and one line says so (``logging``, logger
     ``appell``).
+
+    Parameters
+    ----------
+    mod : module
+        A compiled model or run module (:func:`model_module`, :func:`run_module`).
+    fname : str
+        Name of the kernel in it.
+    *args
+        The kernel's arguments.
     """
     fn = getattr(mod, fname)
     tag = (mod.__name__, fname)
