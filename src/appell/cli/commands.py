@@ -81,8 +81,8 @@ def equations(
     A model in implicit form (the Whipple bicycle) prints its kinematic equations, constraints
     and generalized active forces (its mass matrix is assembled numerically).
     """
+    from appell.equations import equations_c, equations_latex, equations_text
     from appell.models.registry import model_class
-    from appell.report import equations_c, equations_latex, equations_text
 
     if sum([latex, text, c]) > 1:
         raise InvalidInputError("choose one of --latex, --text, --c")
