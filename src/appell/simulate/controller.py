@@ -60,7 +60,15 @@ PYTHON_NOTE = (
 
 
 def check_gain(name: str, value: Any) -> float:
-    """A gain as a finite float, else an error naming it (the one check of every gain)."""
+    """A gain as a finite float, else an error naming it (the one check of every gain).
+
+    Parameters
+    ----------
+    name : str
+        The gain's name, for the error message.
+    value : float
+        The gain.
+    """
     return finite(f"gain {name}", value)
 
 
@@ -108,7 +116,15 @@ class Controller:
         raise NotImplementedError
 
     def law(self, t: float, x: np.ndarray) -> np.ndarray:
-        """Inputs at time ``t`` (time-invariant laws ignore it)."""
+        """Inputs at time ``t`` (time-invariant laws ignore it).
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        x : ndarray
+            State, shape ``(n_states,)``, in the model's units.
+        """
         return np.asarray(self(x), dtype=float)
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
@@ -180,7 +196,15 @@ class PythonLaw(Controller):
         return np.asarray(self.function(x), dtype=float)
 
     def law(self, t: float, x: np.ndarray) -> np.ndarray:
-        """Inputs at time ``t`` and state ``x``, the form the solvers evaluate."""
+        """Inputs at time ``t`` and state ``x``, the form the solvers evaluate.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        x : ndarray
+            State, shape ``(n_states,)``, in the model's units.
+        """
         return np.asarray(self.function(t, x) if self.time_varying else self.function(x), dtype=float)
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:

@@ -108,6 +108,13 @@ class FallEvent:
     def from_model(cls, model: Model, limit: float | None = None) -> FallEvent:
         """The event of ``model.fall`` with ``limit`` (rad) in place of the declared one.
 
+        Parameters
+        ----------
+        model : Model
+            The model (its fall condition, ``model.fall``).
+        limit : float, optional
+            The limit (rad for angle states) in place of the declared one.
+
         Raises
         ------
         InvalidInputError
@@ -155,7 +162,17 @@ class FallEvent:
         return self.limit - float(np.max(np.abs(x[self.indices])))
 
     def check_initial(self, X0: np.ndarray, names: tuple[str, ...], what: str = "x0") -> None:
-        """Refuse initial states already at or beyond the limit (one row or many)."""
+        """Refuse initial states already at or beyond the limit (one row or many).
+
+        Parameters
+        ----------
+        X0 : ndarray
+            Initial state ``(n,)`` or states ``(N, n)``.
+        names : tuple of str
+            The model's state names, for the message.
+        what : str, optional
+            How the message calls the initial state(s).
+        """
         if not len(self.indices):
             return
         if X0.ndim == 1 and len(X0) > int(self.indices.max()):  # one state: no array temporaries
@@ -356,7 +373,23 @@ def divergence_candidates(
     dt: float | None,
     fall_indices: Any = (),
 ) -> np.ndarray:
-    """Rows of a batch that :func:`find_divergence` must look at (a vectorized screen of its rule)."""
+    """Rows of a batch that :func:`find_divergence` must look at (a vectorized screen of its rule).
+
+    Parameters
+    ----------
+    model : Model
+        The batch's model (state names, angle states, cyclic coordinates).
+    X, XD : ndarray
+        Final states and their closed-loop rates, shape ``(N, n)``.
+    codes : ndarray
+        Status code of each run (index into ``STATUS_NAMES``; 2 is NaN/inf in a step).
+    reasons : ndarray
+        The kernels' reason code of each run (0: none recorded).
+    dt : float or None
+        The fixed step (s); ``None`` for an adaptive solver.
+    fall_indices : sequence of int, optional
+        Indices of the fall condition's states.
+    """
     X = np.atleast_2d(np.asarray(X, dtype=float))
     XD = np.atleast_2d(np.asarray(XD, dtype=float))
     codes = np.asarray(codes)

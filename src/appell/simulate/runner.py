@@ -57,6 +57,15 @@ def closed_loop_field(
 
     ``controller`` maps states to inputs (eq. 58). Without one, ``u`` is a constant input
     vector, a callable ``u(t, x)``, or zero.
+
+    Parameters
+    ----------
+    model : Model
+        The model.
+    controller : Controller or callable or None
+        Feedback law ``u = k(x)``.
+    u : array_like or callable, optional
+        Open-loop input without a controller (N m).
     """
     law = as_controller(controller, model, u).law
     rhs = model._rhs_unchecked
@@ -68,7 +77,17 @@ def closed_loop_field(
 
 
 def compiled_reason(model: Model, solver: Solver, controller: Controller) -> str | None:
-    """``None`` when the compiled kernels can run this case, else why not (one line)."""
+    """``None`` when the compiled kernels can run this case, else why not (one line).
+
+    Parameters
+    ----------
+    model : Model
+        The model.
+    solver : Solver
+        The solver.
+    controller : Controller
+        The bound controller.
+    """
     from appell.simulate.jit.module import model_reason
 
     if not solver.kernel_source:
@@ -79,7 +98,17 @@ def compiled_reason(model: Model, solver: Solver, controller: Controller) -> str
 
 
 def run_module_of(model: Model, solver: Solver, controller: Controller) -> ModuleType:
-    """The compiled run module of this model, solver and (bound, compilable) controller."""
+    """The compiled run module of this model, solver and (bound, compilable) controller.
+
+    Parameters
+    ----------
+    model : Model
+        The model.
+    solver : Solver
+        A solver with a compiled kernel.
+    controller : Controller
+        The bound controller (with a compiled kernel).
+    """
     from appell.simulate.jit.module import run_module
 
     kernel = controller.kernel()
@@ -94,6 +123,17 @@ def lane_reason_of(model: Model, solver: Solver, controller: Controller, save: S
     The lane kernels (:mod:`appell.simulate.jit.lanes`) run fixed-step solvers that declare
     one (:attr:`Solver.lane_kernel_source`, RK4), final states only (``save="final"``), a
     straight-line model rhs and a controller kernel with a lane form.
+
+    Parameters
+    ----------
+    model : Model
+        The batch's model.
+    solver : Solver
+        The solver.
+    controller : Controller
+        The bound controller.
+    save : SaveAt
+        Which samples the batch keeps.
     """
     from appell.simulate.jit.lanes import lane_reason
 
@@ -108,7 +148,17 @@ def lane_reason_of(model: Model, solver: Solver, controller: Controller, save: S
 
 
 def lane_module_of(model: Model, solver: Solver, controller: Controller) -> ModuleType:
-    """The lane module (:func:`appell.simulate.jit.lanes.lane_module`) of a batch case."""
+    """The lane module (:func:`appell.simulate.jit.lanes.lane_module`) of a batch case.
+
+    Parameters
+    ----------
+    model : Model
+        The batch's model.
+    solver : Solver
+        A solver with a lane kernel.
+    controller : Controller
+        The bound controller (with a compiled kernel).
+    """
     from appell.simulate.jit.lanes import lane_module
 
     kernel = controller.kernel()
@@ -336,7 +386,27 @@ def run_reference(
     dt: float,
     x0: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, str, str, float]:
-    """One run with the solver's Python reference: ``(t, x, u, status, message, wall)``."""
+    """One run with the solver's Python reference: ``(t, x, u, status, message, wall)``.
+
+    Parameters
+    ----------
+    model : Model
+        The model.
+    solver : Solver
+        The solver (its Python reference).
+    controller : Controller
+        The bound controller.
+    event : FallEvent
+        The fall event that ends the run.
+    save : SaveAt
+        Which samples to keep.
+    t_final : float
+        Duration (s).
+    dt : float
+        Fixed step, or the spacing of the saved samples (s).
+    x0 : ndarray
+        Initial state, shape ``(n,)``.
+    """
     rhs = model._rhs_unchecked
     law = controller.law
     calls = [0]

@@ -20,7 +20,15 @@ __all__ = ["SaveAt", "fixed_steps", "save_grid"]
 
 
 def fixed_steps(t_final: float, dt: float) -> int:
-    """Number of fixed steps for ``t_final`` (round, else ceil)."""
+    """Number of fixed steps for ``t_final`` (round, else ceil).
+
+    Parameters
+    ----------
+    t_final : float
+        Duration (s).
+    dt : float
+        Step (s).
+    """
     n_steps = int(round(t_final / dt))
     if abs(n_steps * dt - t_final) > 1e-9 * t_final:
         n_steps = math.ceil(t_final / dt)
@@ -28,7 +36,15 @@ def fixed_steps(t_final: float, dt: float) -> int:
 
 
 def save_grid(t_final: float, save_dt: float) -> np.ndarray:
-    """Multiples of ``save_dt`` up to ``t_final``, always ending on ``t_final``."""
+    """Multiples of ``save_dt`` up to ``t_final``, always ending on ``t_final``.
+
+    Parameters
+    ----------
+    t_final : float
+        Duration (s).
+    save_dt : float
+        Spacing of the saved samples (s).
+    """
     n = int(round(t_final / save_dt))
     grid = np.linspace(0.0, n * save_dt, n + 1)
     grid = grid[grid <= t_final + 1e-12]
@@ -70,7 +86,15 @@ class SaveAt:
         return not self.final
 
     def grid(self, t_final: float, dt: float) -> np.ndarray:
-        """Save times of an adaptive solver."""
+        """Save times of an adaptive solver.
+
+        Parameters
+        ----------
+        t_final : float
+            Duration of the run (s).
+        dt : float
+            The fixed step; the samples are ``every`` steps apart (s).
+        """
         if self.final:
             return save_grid(t_final, t_final)
         if self.ts is not None:
@@ -80,7 +104,17 @@ class SaveAt:
         return save_grid(t_final, dt * self.every)
 
     def capacity(self, adaptive: bool, t_final: float, dt: float) -> int:
-        """Samples a run saves at most (t = 0, the saves, the end or the event)."""
+        """Samples a run saves at most (t = 0, the saves, the end or the event).
+
+        Parameters
+        ----------
+        adaptive : bool
+            Whether the solver is adaptive (it saves on :meth:`grid`).
+        t_final : float
+            Duration of the run (s).
+        dt : float
+            Fixed step, or the spacing of the saved samples (s).
+        """
         if adaptive:
             return len(self.grid(t_final, dt)) + 1
         n_steps = fixed_steps(t_final, dt)

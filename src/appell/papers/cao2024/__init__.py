@@ -29,7 +29,15 @@ CITATION = "Cao, Bui, Takács, Orosz (2024): Autonomous Unicycle: Modeling, Dyna
 
 
 def report_part(*, model: str = "unicycle", animations: bool = True) -> Any:
-    """This paper's part of the report (:func:`appell.papers.cao2024.report.report_part`)."""
+    """This paper's part of the report (:func:`appell.papers.cao2024.report.report_part`).
+
+    Parameters
+    ----------
+    model : str, optional
+        Registered name of the model reported on.
+    animations : bool, optional
+        Embed the 3D animations of the runs (``False``: a lighter page).
+    """
     module = importlib.import_module("appell.papers.cao2024.report")
     return module.report_part(model=model, animations=animations)
 

@@ -18,7 +18,15 @@ __all__ = ["flywheel_figure", "locus_title", "root_locus_figure", "save_figure",
 
 
 def locus_title(omega_b: float, omega_s: float, figure_number: int | None = None) -> str:
-    r"""Title of a root-locus figure in math text, e.g. ``Fig. 4: $\\omega_b^* = \\omega_s^* = 30$ rad/s``."""
+    r"""Title of a root-locus figure in math text, e.g. ``Fig. 4: $\\omega_b^* = \\omega_s^* = 30$ rad/s``.
+
+    Parameters
+    ----------
+    omega_b, omega_s : float
+        Steady rates of the balance and steering flywheels (rad/s).
+    figure_number : int, optional
+        The paper's figure number, put in front (``Fig. 4: ...``).
+    """
     if omega_b == omega_s:
         rates = f"$\\omega_b^* = \\omega_s^* = {omega_b:g}$ rad/s"
     else:

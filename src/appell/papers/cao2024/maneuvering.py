@@ -45,6 +45,15 @@ def trajectory_figure(runs: list[tuple[str, Any, Any, Any, Any]]) -> Any:
 def maneuvering_section(out: Path, progress: Any = None, *, animations: bool = True) -> Any:
     """Run the shipped path scenarios, write their figure (and the lane change's animation).
 
+    Parameters
+    ----------
+    out : Path
+        Folder of the report: the figure and the animation are written there.
+    progress : appell.report.ReportProgress, optional
+        Progress of the report (one step per run).
+    animations : bool, optional
+        Write and embed the lane change's 3D animation.
+
     Returns
     -------
     appell.report.Section

@@ -33,7 +33,17 @@ MODEL = "unicycle"
 
 
 def linear_summary(model: Model, controller: Any = None, **op: float) -> LinearSummary:
-    """Eigenvalues and modes (eqs. 62–66), critical speed (eq. 64), controllability, p(lambda) (eq. 71)."""
+    """Eigenvalues and modes (eqs. 62–66), critical speed (eq. 64), controllability, p(lambda) (eq. 71).
+
+    Parameters
+    ----------
+    model : Model
+        The unicycle.
+    controller : PD, optional
+        PD law whose closed loop is summarised too (eq. 71).
+    **op : float
+        Operating-point keywords ``speed`` (m/s), ``omega_b``, ``omega_s`` (rad/s).
+    """
     values = model.operating_point_values(**op)
     speed, omega_b, omega_s = values["speed"], values["omega_b"], values["omega_s"]
     ea = eigen_analysis(model, speed, omega_b, omega_s)
@@ -98,13 +108,33 @@ class PaperLocus:
 
 
 def speed_locus(model: Model, v_max: float, n: int, **op: float) -> PaperLocus:
-    """The root locus of Figs. 3–5 over ``[0, v_max]``."""
+    """The root locus of Figs. 3–5 over ``[0, v_max]``.
+
+    Parameters
+    ----------
+    model : Model
+        The unicycle.
+    v_max : float
+        Highest speed (m/s).
+    n : int
+        Number of speeds.
+    **op : float
+        Operating-point keywords ``omega_b``, ``omega_s`` (rad/s).
+    """
     values = model.operating_point_values(**op)
     return PaperLocus(root_locus(model, values["omega_b"], values["omega_s"], v_max=v_max, n=n))
 
 
 def run_figures(solutions: Any, labels: Any = None) -> dict[str, Any]:
-    """Figs. 6 and 7 (section 4.3) of a run of the unicycle: ``{"fig6": ..., "fig7": ...}``."""
+    """Figs. 6 and 7 (section 4.3) of a run of the unicycle: ``{"fig6": ..., "fig7": ...}``.
+
+    Parameters
+    ----------
+    solutions : sequence of Solution
+        Runs of the unicycle.
+    labels : sequence of str, optional
+        Legend entry of each run.
+    """
     from appell.papers.cao2024.figures import flywheel_figure, simulation_figure
 
     return {"fig6": simulation_figure(solutions, labels), "fig7": flywheel_figure(solutions, labels)}

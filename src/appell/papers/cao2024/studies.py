@@ -106,7 +106,15 @@ def _run(spec: SweepSpec, out: Path, options: dict[str, Any]) -> Any:
 
 # ============================================================================ stability map
 def stability_map_spec(*, fine: bool = False, n_speed: int = 201, n_omega: int = 51) -> SweepSpec:
-    """The stability-map sweep: the shipped ``stability-map.toml`` (``fine``) or a coarser grid."""
+    """The stability-map sweep: the shipped ``stability-map.toml`` (``fine``) or a coarser grid.
+
+    Parameters
+    ----------
+    fine : bool, optional
+        Return the shipped file (201 x 1001 points).
+    n_speed, n_omega : int, optional
+        Points of the coarse grid in speed and in the flywheel rate.
+    """
     spec = load_sweep("stability-map")
     if fine:
         return spec
@@ -247,6 +255,15 @@ def basin_specs(*, fine: bool = False, n: int = 41, t_final: float = 20.0) -> di
     """The basin sweeps ``theta-gamma`` (psi0 = 0) and ``theta-psi`` (gamma0 = 0).
 
     ``fine`` returns the shipped files; otherwise ``n`` points per axis and ``t_final``.
+
+    Parameters
+    ----------
+    fine : bool, optional
+        Return the shipped files' grids.
+    n : int, optional
+        Points per axis of the coarse grids.
+    t_final : float, optional
+        Duration of each run of the coarse grids (s).
     """
     out = {}
     for key in ("theta-gamma", "theta-psi"):
@@ -435,7 +452,17 @@ def _label(path: str) -> str:
 
 # ============================================================================ robustness
 def robustness_spec(*, fine: bool = False, samples: int = 200, seed: int | None = None) -> SweepSpec:
-    """The robustness sweep: the shipped ``robustness.toml`` (``fine``) or ``samples`` draws."""
+    """The robustness sweep: the shipped ``robustness.toml`` (``fine``) or ``samples`` draws.
+
+    Parameters
+    ----------
+    fine : bool, optional
+        Return the shipped file.
+    samples : int, optional
+        Number of random draws otherwise.
+    seed : int, optional
+        Seed of the draws; ``None`` keeps the file's.
+    """
     spec = load_sweep("robustness")
     if fine:
         return spec
@@ -552,7 +579,15 @@ def _robustness_figure(df: Any, spec: SweepSpec, params: list[str], set_col: str
 
 # ============================================================================ registry
 def tyre_friction(out: str | Path, **options: Any) -> StudyResult:
-    """Set 3 on a slipping tyre over mu x v* (issue #14); see :mod:`appell.papers.cao2024.tyre_studies`."""
+    """Set 3 on a slipping tyre over mu x v* (issue #14); see :mod:`appell.papers.cao2024.tyre_studies`.
+
+    Parameters
+    ----------
+    out : str or Path
+        Output folder.
+    **options
+        The keywords of :func:`appell.papers.cao2024.tyre_studies.tyre_friction`.
+    """
     from appell.papers.cao2024.tyre_studies import tyre_friction as study
 
     result: StudyResult = study(out, **options)
@@ -569,6 +604,15 @@ STUDIES: dict[str, Callable[..., StudyResult]] = {
 
 def run_study(name: str, out: str | Path, **options: Any) -> StudyResult:
     """Run a built-in study by name (``stability-map``, ``basin``, ``robustness``).
+
+    Parameters
+    ----------
+    name : str
+        The study (``stability-map``, ``basin``, ``robustness``, ``tyre-friction``).
+    out : str or Path
+        Output folder.
+    **options
+        The study's keywords (see each study's function).
 
     Raises
     ------

@@ -265,7 +265,19 @@ def _rows(sweep: Any) -> Any:
 
 
 def tyre_friction_figure(df: Any, stem: Path, *, t_final: float, angle_deg: float) -> list[Path]:
-    """Map of the peak friction use over (v*, mu); S: slid, X: fell."""
+    """Map of the peak friction use over (v*, mu); S: slid, X: fell.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        The rows of the sweep (columns ``mu``, ``speed``, the friction use and the status).
+    stem : Path
+        Path of the figure without suffix (``.png`` and ``.svg`` are written).
+    t_final : float
+        Duration of each run (s), for the title.
+    angle_deg : float
+        Initial theta0 = gamma0 = psi0 (deg), for the title.
+    """
     from appell.viz.figures import pyplot, save_figure
 
     plt = pyplot()
@@ -299,7 +311,25 @@ def _edges(c: np.ndarray) -> np.ndarray:
 def friction_study_result(
     df: Any, out: Path, mu_grid: list[float], v_grid: list[float], duration: float, angle_deg: float, law: str
 ) -> Any:
-    """Write the rows (CSV, Parquet), the map and ``summary.json`` of a friction study; its result."""
+    """Write the rows (CSV, Parquet), the map and ``summary.json`` of a friction study; its result.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        The rows of the sweep (one per run).
+    out : Path
+        Output folder.
+    mu_grid : list of float
+        Friction coefficients of the map.
+    v_grid : list of float
+        Forward speeds of the map (m/s).
+    duration : float
+        Duration of each run (s).
+    angle_deg : float
+        Initial theta0 = gamma0 = psi0 (deg).
+    law : str
+        Name of the tyre law.
+    """
     from appell.papers.cao2024.studies import StudyResult, _write_summary
 
     with atomic_open(out / "rows.csv", newline="") as fh:

@@ -37,7 +37,15 @@ CITATION = (
 
 
 def report_part(*, model: str = "whipple", animations: bool = True) -> Any:
-    """This paper's part of the report (:func:`appell.papers.meijaard2007.report.report_part`)."""
+    """This paper's part of the report (:func:`appell.papers.meijaard2007.report.report_part`).
+
+    Parameters
+    ----------
+    model : str, optional
+        Registered name of the model reported on.
+    animations : bool, optional
+        Embed the 3D animations of the runs (``False``: a lighter page).
+    """
     module = importlib.import_module("appell.papers.meijaard2007.report")
     return module.report_part(model=model, animations=animations)
 

@@ -34,6 +34,13 @@ def stable_range(model: Model, v_max: float = 10.0) -> tuple[float, float]:
     """``(weave speed, capsize speed)`` in m/s, or ``(nan, nan)`` when no speed up to ``v_max`` is stable.
 
     The self-stable range of Meijaard 2007, section 6 (:func:`appell.analysis.self_stable_speeds`).
+
+    Parameters
+    ----------
+    model : Model
+        The Whipple bicycle.
+    v_max : float, optional
+        Highest speed scanned (m/s).
     """
     try:
         return self_stable_speeds(model, v_max=v_max)
@@ -134,7 +141,19 @@ class BicycleLocus:
 
 
 def speed_locus(model: Model, v_max: float, n: int, **op: float) -> BicycleLocus:
-    """Fig. 3 of Meijaard 2007 over ``[0, v_max]`` with ``n`` speeds."""
+    """Fig. 3 of Meijaard 2007 over ``[0, v_max]`` with ``n`` speeds.
+
+    Parameters
+    ----------
+    model : Model
+        The Whipple bicycle.
+    v_max : float
+        Highest speed (m/s).
+    n : int
+        Number of speeds.
+    **op : float
+        Operating-point keywords (the bicycle declares only ``speed``; any other is refused).
+    """
     model.operating_point_values(**op)  # no keyword but speed: an unknown one is an error
     speeds = np.linspace(0.0, v_max, n)
     weave, capsize = stable_range(model, v_max=V_MAX)
@@ -142,7 +161,15 @@ def speed_locus(model: Model, v_max: float, n: int, **op: float) -> BicycleLocus
 
 
 def run_figures(solutions: Any, labels: Any = None) -> dict[str, Any]:
-    """Lean, steer and speed of a run of the bicycle: ``{"run": figure}``."""
+    """Lean, steer and speed of a run of the bicycle: ``{"run": figure}``.
+
+    Parameters
+    ----------
+    solutions : sequence of Solution
+        Runs of the bicycle.
+    labels : sequence of str, optional
+        Legend entry of each run.
+    """
     from appell.papers.meijaard2007.figures import run_figure
 
     return {"run": run_figure(solutions, labels)}

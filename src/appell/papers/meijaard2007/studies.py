@@ -51,6 +51,13 @@ def self_stable_range_spec(*, fine: bool = False, n_mass: int = 7, n_trail: int 
 
     The coarse grids keep the file's ranges (mB in [40, 130] kg, c in [0.02, 0.14] m); odd
     counts keep the benchmark point (85 kg, 0.08 m) on the grid.
+
+    Parameters
+    ----------
+    fine : bool, optional
+        Return the shipped file.
+    n_mass, n_trail : int, optional
+        Points of the coarse grid in the rear-frame mass and in the trail, 2 to 1000.
     """
     spec = load_sweep("self-stable-range")
     if fine:
@@ -163,6 +170,15 @@ STUDIES: dict[str, Callable[..., StudyResult]] = {"self-stable-range": self_stab
 
 def run_study(name: str, out: str | Path, **options: Any) -> StudyResult:
     """Run this paper's study by name (``self-stable-range``).
+
+    Parameters
+    ----------
+    name : str
+        The study (``self-stable-range``).
+    out : str or Path
+        Output folder.
+    **options
+        The study's keywords (:func:`self_stable_range`).
 
     Raises
     ------

@@ -294,6 +294,13 @@ def register_lane_control(scalar_source: str, lane_source: str | Callable[[], tu
     the first row from ``O_W`` as scratch space, no more. It may instead be a builder ``() -> (source, rows)``,
     called once a lane module needs it, whose form uses ``rows`` scratch rows from ``O_W``
     (and may raise :class:`LaneFormatError`).
+
+    Parameters
+    ----------
+    scalar_source : str
+        Source of the controller kernel ``control(t, x, p, g, u)``.
+    lane_source : str or callable
+        Source of its lane form ``control_lanes(t, S)``, or a builder of ``(source, rows)``.
     """
     _LANE_CONTROLS[scalar_source] = lane_source
 
@@ -303,6 +310,13 @@ def control_lane_form(control_source: str, name: str = "control_lanes") -> tuple
 
     A registered form (:func:`register_lane_control`) renamed, else the rewrite of the
     straight-line kernel by :func:`lane_function`.
+
+    Parameters
+    ----------
+    control_source : str
+        Source of the controller kernel ``control(t, x, p, g, u)``.
+    name : str, optional
+        Name of the lane function.
 
     Raises
     ------
@@ -456,7 +470,17 @@ _lane_modules: dict[tuple[Any, ...], ModuleType] = {}
 
 
 def lane_reason(model: Model, solver_source: str, control_source: str) -> str | None:
-    """``None`` when the lane kernels can run this model, solver and controller, else why not."""
+    """``None`` when the lane kernels can run this model, solver and controller, else why not.
+
+    Parameters
+    ----------
+    model : Model
+        The batch's model.
+    solver_source : str
+        The solver's lane kernel source (empty: none).
+    control_source : str
+        Source of the controller kernel.
+    """
     if not solver_source:
         return "the solver has no lane kernel"
     key = (f"{type(model).__module__}.{type(model).__qualname__}", control_source)
@@ -474,6 +498,21 @@ def lane_module(
     It imports the scalar run module (:func:`appell.simulate.jit.module.run_module`) of the
     same solver and controller for ``rhs``, ``control``, ``_fell`` and ``_finish``, so a lane
     run ends with the scalar kernels' code.
+
+    Parameters
+    ----------
+    model : Model
+        The batch's model.
+    solver : Solver
+        A solver with a lane kernel.
+    solver_name : str
+        The solver's name (in the module's name).
+    control_source : str
+        Source of the controller kernel.
+    control_tag : str
+        The controller kernel's tag (names the module).
+    control_gains : int
+        Length of the controller's run-time array ``g``.
 
     Raises
     ------

@@ -262,7 +262,15 @@ class Solver:
         return self.kernel_source
 
     def kernel_options(self, t_final: float, dt: float) -> np.ndarray:
-        """Float array ``opts`` of the kernel (default: ``[number of fixed steps]``)."""
+        """Float array ``opts`` of the kernel (default: ``[number of fixed steps]``).
+
+        Parameters
+        ----------
+        t_final : float
+            Duration of the run (s).
+        dt : float
+            Fixed step (s).
+        """
         from appell.simulate.saving import fixed_steps
 
         return np.array([float(fixed_steps(t_final, dt))])
@@ -273,13 +281,32 @@ class Solver:
 
         ``n`` states, ``m`` inputs; the lane kernel reads them as ``S[O_<name> + ...]``
         (see :mod:`appell.simulate.jit.lanes`).
+
+        Parameters
+        ----------
+        n : int
+            Number of states.
+        m : int
+            Number of inputs.
         """
         return ()
 
     # ------------------------------------------------------------------ reference
     @staticmethod
     def step(f: VectorField, t: float, x: np.ndarray, dt: float) -> np.ndarray:  # pragma: no cover - abstract
-        """One step of size ``dt`` from ``(t, x)`` (fixed-step methods)."""
+        """One step of size ``dt`` from ``(t, x)`` (fixed-step methods).
+
+        Parameters
+        ----------
+        f : VectorField
+            The vector field ``f(t, x)``.
+        t : float
+            Time at the start of the step (s).
+        x : ndarray
+            State at ``t``.
+        dt : float
+            Step (s).
+        """
         raise NotImplementedError
 
     def reference_run(
@@ -289,6 +316,21 @@ class Solver:
 
         The default is the fixed-step loop over :meth:`step` with the same step sequence,
         saving and fall event as the compiled kernels.
+
+        Parameters
+        ----------
+        field : VectorField
+            The closed-loop vector field ``f(t, x)``.
+        x0 : ndarray
+            Initial state, shape ``(n,)``.
+        t_final : float
+            Duration (s).
+        dt : float
+            Fixed step, or the spacing of the saved samples of an adaptive solver (s).
+        save : SaveAt
+            Which samples to keep.
+        event : FallEvent
+            The fall event that ends the run.
         """
         from appell.simulate.events import status_message
         from appell.simulate.saving import fixed_steps
@@ -438,6 +480,13 @@ def get_solver(method: str | Solver, **options: Any) -> Solver:
 
     ``options`` (e.g. ``rtol``, ``atol``; ``None`` values are ignored) go to the solvers
     that take them.
+
+    Parameters
+    ----------
+    method : str or Solver
+        A registered method name, or a solver (returned as it is).
+    **options
+        Solver options (``rtol``, ``atol``, ...); ``None`` values are ignored.
     """
     if isinstance(method, Solver):
         return method

@@ -138,13 +138,37 @@ class AdaptiveSolver(Solver):
         super().__post_init__()
 
     def kernel_options(self, t_final: float, dt: float) -> np.ndarray:
-        """``[rtol, atol, max_steps]``."""
+        """``[rtol, atol, max_steps]``.
+
+        Parameters
+        ----------
+        t_final : float
+            Duration of the run (s).
+        dt : float
+            Fixed step (s).
+        """
         return np.array([self.rtol, self.atol, float(self.max_steps)])
 
     def reference_run(
         self, field: VectorField, x0: np.ndarray, t_final: float, dt: float, save: SaveAt, event: FallEvent
     ) -> tuple[np.ndarray, np.ndarray, str, str]:
-        """``scipy.integrate.solve_ivp(method=scipy_method)`` on the save grid, with the event."""
+        """``scipy.integrate.solve_ivp(method=scipy_method)`` on the save grid, with the event.
+
+        Parameters
+        ----------
+        field : VectorField
+            The closed-loop vector field ``f(t, x)``.
+        x0 : ndarray
+            Initial state, shape ``(n,)``.
+        t_final : float
+            Duration (s).
+        dt : float
+            Fixed step, or the spacing of the saved samples of an adaptive solver (s).
+        save : SaveAt
+            Which samples to keep.
+        event : FallEvent
+            The fall event that ends the run.
+        """
         return scipy_reference_run(self.scipy_method, field, x0, t_final, dt, save, event, self.rtol, self.atol)
 
 
@@ -210,7 +234,23 @@ class DOP853(ExplicitRungeKutta):
     def reference_run(
         self, field: VectorField, x0: np.ndarray, t_final: float, dt: float, save: SaveAt, event: FallEvent
     ) -> tuple[np.ndarray, np.ndarray, str, str]:
-        """``scipy.integrate.solve_ivp(method="DOP853")`` on the save grid, with the event."""
+        """``scipy.integrate.solve_ivp(method="DOP853")`` on the save grid, with the event.
+
+        Parameters
+        ----------
+        field : VectorField
+            The closed-loop vector field ``f(t, x)``.
+        x0 : ndarray
+            Initial state, shape ``(n,)``.
+        t_final : float
+            Duration (s).
+        dt : float
+            Fixed step, or the spacing of the saved samples of an adaptive solver (s).
+        save : SaveAt
+            Which samples to keep.
+        event : FallEvent
+            The fall event that ends the run.
+        """
         return scipy_reference_run(self.scipy_method, field, x0, t_final, dt, save, event, self.rtol, self.atol)
 
 
@@ -229,6 +269,25 @@ def scipy_reference_run(
 
     The reference backend of the adaptive solvers (``"dop853-scipy"``, ``"radau-scipy"``):
     ``(t, x, status, message)`` as :meth:`Solver.reference_run`.
+
+    Parameters
+    ----------
+    method : str
+        The ``solve_ivp`` method (``"DOP853"``, ``"Radau"``).
+    field : VectorField
+        The closed-loop vector field ``f(t, x)``.
+    x0 : ndarray
+        Initial state, shape ``(n,)``.
+    t_final : float
+        Duration (s).
+    dt : float
+        Fixed step, or the spacing of the saved samples of an adaptive solver (s).
+    save : SaveAt
+        Which samples to keep.
+    event : FallEvent
+        The fall event that ends the run.
+    rtol, atol : float
+        Relative and absolute tolerances.
     """
     from scipy.integrate import solve_ivp
 

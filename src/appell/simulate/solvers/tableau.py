@@ -169,7 +169,15 @@ class ExplicitRungeKutta(Solver):
         return adaptive_kernel(c, a, b, error_order, embedded_pair_helpers(b_err))
 
     def lane_rows(self, n: int, m: int) -> tuple[tuple[str, int], ...]:  # type: ignore[override]
-        """Block-buffer rows of the lane kernel (state, slopes, new state, lane mask, peaks)."""
+        """Block-buffer rows of the lane kernel (state, slopes, new state, lane mask, peaks).
+
+        Parameters
+        ----------
+        n : int
+            Number of states.
+        m : int
+            Number of inputs.
+        """
         return lane_rows(self.stages, n, m)
 
     @property
@@ -188,14 +196,34 @@ class ExplicitRungeKutta(Solver):
         return ("auto", "compiled", self.reference)
 
     def kernel_options(self, t_final: float, dt: float) -> np.ndarray:
-        """``[number of fixed steps]``, or ``[rtol, atol, max_steps]`` for an embedded pair."""
+        """``[number of fixed steps]``, or ``[rtol, atol, max_steps]`` for an embedded pair.
+
+        Parameters
+        ----------
+        t_final : float
+            Duration of the run (s).
+        dt : float
+            Fixed step (s).
+        """
         if self.adaptive:
             return np.array([self.rtol, self.atol, float(self.max_steps)])
         return super().kernel_options(t_final, dt)
 
     # ------------------------------------------------------------------ reference
     def step(self, f: VectorField, t: float, x: np.ndarray, dt: float) -> np.ndarray:  # type: ignore[override]
-        """One step of size ``dt`` from ``(t, x)``: the kernel's arithmetic in NumPy."""
+        """One step of size ``dt`` from ``(t, x)``: the kernel's arithmetic in NumPy.
+
+        Parameters
+        ----------
+        f : VectorField
+            The vector field ``f(t, x)``.
+        t : float
+            Time at the start of the step (s).
+        x : ndarray
+            State at ``t``.
+        dt : float
+            Step (s).
+        """
         return self._step(f, t, x, dt)[0]
 
     def _step(
@@ -215,7 +243,23 @@ class ExplicitRungeKutta(Solver):
     def reference_run(
         self, field: VectorField, x0: np.ndarray, t_final: float, dt: float, save: SaveAt, event: FallEvent
     ) -> tuple[np.ndarray, np.ndarray, str, str]:
-        """The fixed-step reference loop (:meth:`Solver.reference_run`) or, for a pair, the adaptive one."""
+        """The fixed-step reference loop (:meth:`Solver.reference_run`) or, for a pair, the adaptive one.
+
+        Parameters
+        ----------
+        field : VectorField
+            The closed-loop vector field ``f(t, x)``.
+        x0 : ndarray
+            Initial state, shape ``(n,)``.
+        t_final : float
+            Duration (s).
+        dt : float
+            Fixed step, or the spacing of the saved samples of an adaptive solver (s).
+        save : SaveAt
+            Which samples to keep.
+        event : FallEvent
+            The fall event that ends the run.
+        """
         if not self.adaptive:
             return super().reference_run(field, x0, t_final, dt, save, event)
         return _adaptive_reference(self, field, x0, t_final, dt, save, event)
