@@ -428,6 +428,14 @@ def lane_change_figure(df: Any, stem: str | Path) -> list[Path]:
 
     Each cell's colour is the fraction of its runs (one per lateral offset) that finish and
     pass every gate; the number written in a cell is how many of its runs fell.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        The rows of the lane-change study (columns ``speed``, ``torque_limit``, ``success``,
+        ``status``).
+    stem : str or Path
+        Path of the figure without suffix (``.png`` and ``.svg`` are written).
     """
     from appell.viz.figures import pyplot, save_figure
 

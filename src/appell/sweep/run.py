@@ -129,6 +129,15 @@ def sweep_client(scheduler: str | None = None, n_workers: int | None = None, cli
     """A Dask client for sweeps: ``client`` itself, one connected to ``scheduler``, or a local cluster's.
 
     The client (and the local cluster) are closed on exit unless ``client`` was given.
+
+    Parameters
+    ----------
+    scheduler : str, optional
+        Address of a Dask scheduler to connect to.
+    n_workers : int, optional
+        Workers of the local cluster (``None``: Dask's default).
+    client : distributed.Client, optional
+        A client to use as it is (not closed on exit).
     """
     if client is not None:
         yield client

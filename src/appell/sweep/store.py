@@ -51,7 +51,15 @@ _FORMAT = 1
 
 
 def chunk_path(out: str | Path, chunk: int) -> Path:
-    """Path of the Parquet file of one chunk."""
+    """Path of the Parquet file of one chunk.
+
+    Parameters
+    ----------
+    out : str or Path
+        The sweep's folder.
+    chunk : int
+        The chunk id.
+    """
     return Path(out) / RUNS_DIR / f"chunk-{chunk:06d}.parquet"
 
 
@@ -197,6 +205,13 @@ def check_chunks(out: str | Path, spec: SweepSpec | None = None) -> tuple[set[in
     sweep's spec hash and its own chunk id in its metadata, and its run ids are those of the
     chunk.
 
+    Parameters
+    ----------
+    out : str or Path
+        The sweep's folder.
+    spec : SweepSpec, optional
+        The sweep; ``None`` reads it from the folder's manifest.
+
     Returns
     -------
     done : set of int
@@ -230,12 +245,28 @@ def check_chunks(out: str | Path, spec: SweepSpec | None = None) -> tuple[set[in
 
 
 def completed_chunks(out: str | Path, spec: SweepSpec | None = None) -> set[int]:
-    """Chunk ids whose Parquet file is present and valid (see :func:`check_chunks`)."""
+    """Chunk ids whose Parquet file is present and valid (see :func:`check_chunks`).
+
+    Parameters
+    ----------
+    out : str or Path
+        The sweep's folder.
+    spec : SweepSpec, optional
+        The sweep; ``None`` reads it from the folder's manifest.
+    """
     return check_chunks(out, spec)[0]
 
 
 def quarantine(out: str | Path, chunks: Sequence[int]) -> list[Path]:
-    """Move the files of ``chunks`` aside into ``out/quarantine/`` (kept for inspection, never read)."""
+    """Move the files of ``chunks`` aside into ``out/quarantine/`` (kept for inspection, never read).
+
+    Parameters
+    ----------
+    out : str or Path
+        The sweep's folder.
+    chunks : sequence of int
+        The chunk ids whose files are moved.
+    """
     out = Path(out)
     qdir = out / QUARANTINE_DIR
     moved = []
