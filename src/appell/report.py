@@ -129,10 +129,10 @@ class ReportProgress:
 
     Parameters
     ----------
-    progress : rich.progress.Progress, optional
-        The progress display; ``None`` shows nothing.
-    task : rich.progress.TaskID, optional
-        The task of ``progress`` that the steps advance.
+    progress : rich.progress.Progress or appell.progress.PlainProgress, optional
+        The progress display (:func:`appell.progress.make_progress`); ``None`` shows nothing.
+    task : int, optional
+        The task of ``progress`` that the steps advance (from its ``add_task``).
     """
 
     def __init__(self, progress: Any = None, task: Any = None) -> None:

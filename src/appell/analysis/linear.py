@@ -239,7 +239,7 @@ def closed_loop_polynomial(A_bar: np.ndarray, model: Model) -> np.ndarray:
     Parameters
     ----------
     A_bar : ndarray
-        The closed-loop state matrix ``A - B K`` of the model's full state (1/s entries).
+        The closed-loop matrix ``A_bar = A + B dk/dx`` of eqs. 69–70 (:func:`closed_loop_matrix`).
     model : Model
         The model whose closed-loop block (its state names) is taken from ``A_bar``.
     """
@@ -253,7 +253,7 @@ def closed_loop_eigenvalues(A_bar: np.ndarray, model: Model) -> np.ndarray:
     Parameters
     ----------
     A_bar : ndarray
-        The closed-loop state matrix ``A - B K`` of the model's full state (1/s entries).
+        The closed-loop matrix ``A_bar = A + B dk/dx`` of eqs. 69–70 (:func:`closed_loop_matrix`).
     model : Model
         The model whose closed-loop block (its state names) is taken from ``A_bar``.
     """

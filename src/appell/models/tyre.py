@@ -364,8 +364,9 @@ class LinearTyre(TyreLaw):
         camber : array_like or sympy expression
             Camber (lean) angle of the wheel (rad).
         p : dict
-            The law's parameters by name (SI units: N for loads and stiffnesses per unit slip,
-            N/rad for the camber stiffness).
+            The law's parameters by name (SI units: ``nominal_load`` and
+            ``longitudinal_stiffness`` in N, ``cornering_stiffness`` and ``camber_stiffness``
+            in N/rad).
         lib : module, optional
             Supplies ``sin``, ``atan``, ``sqrt``, ``tanh``: NumPy (default) or sympy.
         """
