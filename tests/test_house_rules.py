@@ -2,12 +2,15 @@
 
 * No module under ``src/appell`` is longer than 800 lines (split by concept instead).
 * Every public function and method with more than one argument (besides ``self``/``cls``)
-  has a numpydoc ``Parameters`` section. Public: named in ``__all__`` of a public module
-  (no path component starting with ``_``), a name re-exported there checked where it is
-  defined; of a public class, its public methods and its constructor (the class docstring
-  or ``__init__``'s documents the constructor's parameters, numpydoc's convention). The
-  commands of :mod:`appell.cli` are exempt: their docstring is the ``--help`` text and each
-  option carries its own help (``typer.Option(help=...)``).
+  has a numpydoc ``Parameters`` section that describes each of its arguments (``a, b : float``
+  describes both; ``_``-prefixed arguments, unused by convention, need none).
+
+Public: named in ``__all__`` of a public module (no path component starting with ``_``), a
+name re-exported there checked where it is defined; of a public class, its public methods
+and its constructor (the class docstring or ``__init__``'s documents the constructor's
+parameters, numpydoc's convention). The commands of :mod:`appell.cli` are exempt: their
+docstring is the ``--help`` text and each option carries its own help
+(``typer.Option(help=...)``).
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ _UNDOCUMENTED_PENDING: set[str] = {
     "appell.models.base:Model.jacobian",
     "appell.models.base:Model.jacobian_batch",
     "appell.models.base:Model.linearize",
+    "appell.models.base:Model.operating_point",
     "appell.models.tyre_unicycle:TyreUnicycle.contact",
     "appell.models.tyre_unicycle:TyreUnicycle.derived_columns",
     "appell.models.tyre_unicycle:TyreUnicycle.friction_use",
@@ -134,13 +138,7 @@ def _definition(path: Path, name: str, depth: int = 0) -> tuple[Path, ast.AST] |
 
 
 def _n_arguments(fn: ast.FunctionDef | ast.AsyncFunctionDef, *, method: bool) -> int:
-    a = fn.args
-    names = [x.arg for x in [*a.posonlyargs, *a.args, *a.kwonlyargs]]
-    names += [x.arg for x in (a.vararg, a.kwarg) if x is not None]
-    is_static = any(isinstance(d, ast.Name) and d.id == "staticmethod" for d in fn.decorator_list)
-    if method and not is_static and names and names[0] in ("self", "cls"):
-        names = names[1:]
-    return len(names)
+    return len(_arguments(fn, method=method))
 
 
 def _is_property_like(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
@@ -157,9 +155,37 @@ def _is_cli_command(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
     return any(ast.unparse(d).startswith(("app.command", "app.callback")) for d in fn.decorator_list)
 
 
-def _documents_parameters(node: ast.AST) -> bool:
+def _documented_names(node: ast.AST) -> set[str] | None:
+    """The names a numpydoc ``Parameters`` section describes (``a, b : float`` gives both), or None."""
     doc = ast.get_docstring(node, clean=True)  # type: ignore[arg-type]
-    return bool(doc) and bool(_PARAMETERS.search(doc or ""))
+    match = _PARAMETERS.search(doc or "")
+    if doc is None or match is None:
+        return None
+    lines = doc[match.end() :].splitlines()
+    names: set[str] = set()
+    for i, line in enumerate(lines):
+        if i + 1 < len(lines) and lines[i + 1].strip() and set(lines[i + 1].strip()) == {"-"}:
+            break  # the next section
+        if line and not line[0].isspace():
+            names.update(n.strip().lstrip("*") for n in line.split(" : ", 1)[0].split(","))
+    return names
+
+
+def _arguments(fn: ast.FunctionDef | ast.AsyncFunctionDef, *, method: bool) -> list[str]:
+    """The arguments a docstring must describe (not ``self``/``cls``, not ``_``-prefixed ones)."""
+    a = fn.args
+    names = [x.arg for x in [*a.posonlyargs, *a.args, *a.kwonlyargs]]
+    names += [x.arg for x in (a.vararg, a.kwarg) if x is not None]
+    is_static = any(isinstance(d, ast.Name) and d.id == "staticmethod" for d in fn.decorator_list)
+    if method and not is_static and names and names[0] in ("self", "cls"):
+        names = names[1:]
+    return names
+
+
+def _documents_parameters(fn: ast.FunctionDef | ast.AsyncFunctionDef, *docs: ast.AST, method: bool) -> bool:
+    """Whether one of ``docs`` has a Parameters section naming every argument of ``fn``."""
+    wanted = {n for n in _arguments(fn, method=method) if not n.startswith("_")}
+    return any((names := _documented_names(d)) is not None and wanted <= names for d in docs)
 
 
 def _public_callables() -> Iterator[tuple[str, bool]]:
@@ -178,7 +204,7 @@ def _public_callables() -> Iterator[tuple[str, bool]]:
                 key = f"{module}:{node.name}"
                 if key not in seen and _n_arguments(node, method=False) > 1 and not _is_cli_command(node):
                     seen.add(key)
-                    yield key, _documents_parameters(node)
+                    yield key, _documents_parameters(node, node, method=False)
             elif isinstance(node, ast.ClassDef):
                 for item in node.body:
                     if not isinstance(item, (ast.FunctionDef, ast.AsyncFunctionDef)) or _is_property_like(item):
@@ -189,10 +215,8 @@ def _public_callables() -> Iterator[tuple[str, bool]]:
                     if key in seen or _n_arguments(item, method=True) <= 1:
                         continue
                     seen.add(key)
-                    documented = _documents_parameters(item)
-                    if item.name == "__init__":
-                        documented = documented or _documents_parameters(node)
-                    yield key, documented
+                    docs = (item, node) if item.name == "__init__" else (item,)
+                    yield key, _documents_parameters(item, *docs, method=True)
 
 
 def test_no_module_is_over_800_lines() -> None:
@@ -218,6 +242,14 @@ def test_the_checks_see_what_they_should() -> None:
     assert "appell.models.rotations:frame_rotations" in keys
     assert _PARAMETERS.search("Do.\n\n    Parameters\n    ----------\n    x : float\n")
     assert not _PARAMETERS.search("Do.\n\n    Parameters: x\n")
+    # every argument must be described: a section naming only some of them is not enough
+    fn = ast.parse(
+        'def f(a, b, *, c=1, **kw):\n    """F.\n\n    Parameters\n    ----------\n    a, b : float\n'
+        '        The two.\n    **kw\n        More.\n\n    Returns\n    -------\n    c : int\n    """\n'
+    ).body[0]
+    assert isinstance(fn, ast.FunctionDef)
+    assert _documented_names(fn) == {"a", "b", "kw"}
+    assert not _documents_parameters(fn, fn, method=False)  # c is not described
 
 
 @pytest.mark.parametrize("rule", ["documented", "pending"])
@@ -225,7 +257,8 @@ def test_public_multi_argument_callables_have_a_parameters_section(rule: str) ->
     found = dict(_public_callables())
     if rule == "documented":
         missing = sorted(k for k, ok in found.items() if not ok and k not in _UNDOCUMENTED_PENDING)
-        assert not missing, "public callables without a numpydoc Parameters section:\n" + "\n".join(missing)
+        why = "public callables without a numpydoc Parameters section describing every argument:\n"
+        assert not missing, why + "\n".join(missing)
     else:
         done = sorted(k for k in _UNDOCUMENTED_PENDING if found.get(k, True))
         assert not done, "documented (or gone) now: remove from _UNDOCUMENTED_PENDING:\n" + "\n".join(done)

@@ -229,7 +229,10 @@ class OpenLoop(Controller):
     Parameters
     ----------
     u : array_like, shape (m,), optional
-        The input.
+        The input (N m).
+    n_inputs : int, optional
+        Number of inputs of a zero input before the law is bound to a model (which then
+        gives it).
     """
 
     name = "open loop"

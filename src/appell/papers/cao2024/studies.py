@@ -322,6 +322,10 @@ def basin(
         Points per axis of the default grids (-78..78 deg; psi -180..180 deg).
     t_final : float
         Duration of each run (s) of the default grids.
+    torque_limit : float, optional
+        Torque saturation of every motor (N m); ``None``: not limited.
+    flywheel_rate_limit : float, optional
+        Top flywheel speed relative to the body (rad/s); ``None``: not limited.
     **options
         Passed to :func:`~appell.sweep.run_sweep`.
 
