@@ -73,6 +73,15 @@ class ComponentSectionError(ValueError):
     """
 
     def __init__(self, loc: str, msg: str) -> None:
+        """The error, at ``loc``, with its message.
+
+        Parameters
+        ----------
+        loc : str
+            The scenario key at fault (``tyre.mu``).
+        msg : str
+            Why it is wrong and how to fix it.
+        """
         super().__init__(f"{loc}: {msg}")
         self.loc = loc
         self.msg = msg
@@ -94,10 +103,32 @@ class Component(Protocol):
         """The numeric keys of :attr:`section` on this model class (the sweep axes it opens)."""
 
     def summary(self, model: Model, sol: Any, threshold: float | None = None) -> dict[str, Any] | None:
-        """The run-summary entry of a run (JSON-ready), or None when it reports nothing."""
+        """The run-summary entry of a run (JSON-ready), or None when it reports nothing.
+
+        Parameters
+        ----------
+        model : Model
+            The run's model.
+        sol : Solution
+            The run (its ``t``, ``x``, ``u``).
+        threshold : float, optional
+            Friction use at or above which the contact slides (the model's default).
+        """
 
     def row(self, model: Model, t: Any, x: Any, u: Any) -> dict[str, Any]:
-        """The study columns (:attr:`columns`) of one run from its samples."""
+        """The study columns (:attr:`columns`) of one run from its samples.
+
+        Parameters
+        ----------
+        model : Model
+            The run's model.
+        t : ndarray, shape (K,)
+            Saved times (s).
+        x : ndarray, shape (K, n)
+            States.
+        u : ndarray, shape (K, m)
+            Inputs (N m).
+        """
 
     def summary_line(self, entry: Mapping[str, Any] | None) -> str | None:
         """The line ``appell simulate`` prints for the :meth:`summary` entry (rich markup), or None."""
@@ -130,6 +161,15 @@ class Contact:
         ------
         ComponentSectionError
             The section does not apply to ``owner`` or holds a bad value.
+
+        Parameters
+        ----------
+        owner : type[Model]
+            The model class the scenario names.
+        values : mapping
+            The component's scenario section (``None``: none given).
+        model_values : mapping
+            The scenario's ``[model]`` table.
         """
         raise ComponentSectionError(
             str(self.section),
@@ -141,7 +181,17 @@ class Contact:
         return None
 
     def make(self, cls: type[Model], values: Mapping[str, Any] | None, params: Mapping[str, float]) -> Model:
-        """The model of class ``cls`` with ``params`` (and what the section ``values`` give)."""
+        """The model of class ``cls`` with ``params`` (and what the section ``values`` give).
+
+        Parameters
+        ----------
+        cls : type[Model]
+            The model class to make.
+        values : mapping
+            The component's scenario section (``None``: none given).
+        params : mapping
+            Parameter values (SI units).
+        """
         return cls(**params)
 
     def design_model(self, model: Model) -> Model:
@@ -149,11 +199,33 @@ class Contact:
         return model
 
     def summary(self, model: Model, sol: Any, threshold: float | None = None) -> dict[str, Any] | None:
-        """No run-summary entry by default."""
+        """No run-summary entry by default.
+
+        Parameters
+        ----------
+        model : Model
+            The run's model.
+        sol : Solution
+            The run (its ``t``, ``x``, ``u``).
+        threshold : float, optional
+            Friction use at or above which the contact slides (the model's default).
+        """
         return None
 
     def row(self, model: Model, t: Any, x: Any, u: Any) -> dict[str, Any]:
-        """No study columns by default."""
+        """No study columns by default.
+
+        Parameters
+        ----------
+        model : Model
+            The run's model.
+        t : ndarray, shape (K,)
+            Saved times (s).
+        x : ndarray, shape (K, n)
+            States.
+        u : ndarray, shape (K, m)
+            Inputs (N m).
+        """
         return {}
 
     def summary_line(self, entry: Mapping[str, Any] | None) -> str | None:
@@ -161,7 +233,17 @@ class Contact:
         return None
 
     def slip_flags(self, model: Model, x: Any, u: Any) -> Any:
-        """Whether the contact slides at each state (K,), or None for a contact that cannot slide."""
+        """Whether the contact slides at each state (K,), or None for a contact that cannot slide.
+
+        Parameters
+        ----------
+        model : Model
+            The run's model.
+        x : ndarray, shape (K, n)
+            States.
+        u : ndarray, shape (K, m)
+            Inputs (N m).
+        """
         return None
 
 
@@ -185,7 +267,17 @@ class NoSlip(Contact):
         return TyreContact.section if self.tyre_models is not None else None
 
     def select(self, owner: type[Model], values: Mapping[str, Any], model_values: Mapping[str, Any]) -> type[Model]:
-        """The tyre-contact variant for the law of the ``[tyre]`` section."""
+        """The tyre-contact variant for the law of the ``[tyre]`` section.
+
+        Parameters
+        ----------
+        owner : type[Model]
+            The model class the scenario names.
+        values : mapping
+            The component's scenario section (``None``: none given).
+        model_values : mapping
+            The scenario's ``[model]`` table.
+        """
         if self.tyre_models is None:
             raise ComponentSectionError(
                 TyreContact.section,
@@ -230,7 +322,17 @@ class TyreContact(Contact):
         return float(getattr(self.law_class(), key))
 
     def select(self, owner: type[Model], values: Mapping[str, Any], model_values: Mapping[str, Any]) -> type[Model]:
-        """``owner`` itself, when it is the variant derived for the section's law."""
+        """``owner`` itself, when it is the variant derived for the section's law.
+
+        Parameters
+        ----------
+        owner : type[Model]
+            The model class the scenario names.
+        values : mapping
+            The component's scenario section (``None``: none given).
+        model_values : mapping
+            The scenario's ``[model]`` table.
+        """
         if self.tyre_models is None:  # pragma: no cover - every shipped tyre model names its family
             return owner
         law = self.parse(values)
@@ -250,7 +352,17 @@ class TyreContact(Contact):
         return _parse_law(values)
 
     def make(self, cls: type[Model], values: Mapping[str, Any] | None, params: Mapping[str, float]) -> Model:
-        """``cls(tyre=law, **params)`` (the law's defaults without a section)."""
+        """``cls(tyre=law, **params)`` (the law's defaults without a section).
+
+        Parameters
+        ----------
+        cls : type[Model]
+            The model class to make.
+        values : mapping
+            The component's scenario section (``None``: none given).
+        params : mapping
+            Parameter values (SI units).
+        """
         if values is None:
             return cls(**params)
         return cls(tyre=self.parse(values), **params)  # type: ignore[call-arg, arg-type]
@@ -292,7 +404,19 @@ class TyreContact(Contact):
         return out
 
     def row(self, model: Model, t: Any, x: Any, u: Any) -> dict[str, Any]:
-        """:data:`TYRE_METRICS` of one run: :meth:`summary` with ``slip_onset_time`` NaN without slip."""
+        """:data:`TYRE_METRICS` of one run: :meth:`summary` with ``slip_onset_time`` NaN without slip.
+
+        Parameters
+        ----------
+        model : Model
+            The run's model.
+        t : ndarray, shape (K,)
+            Saved times (s).
+        x : ndarray, shape (K, n)
+            States.
+        u : ndarray, shape (K, m)
+            Inputs (N m).
+        """
         from types import SimpleNamespace
 
         rep = self.summary(model, SimpleNamespace(t=t, x=x, u=u))
@@ -318,7 +442,17 @@ class TyreContact(Contact):
         )
 
     def slip_flags(self, model: Model, x: Any, u: Any) -> Any:
-        """``model.slip_flags(x, u)``: friction use at or above the slip threshold (the viewer's red trace)."""
+        """``model.slip_flags(x, u)``: friction use at or above the slip threshold (the viewer's red trace).
+
+        Parameters
+        ----------
+        model : Model
+            The run's model.
+        x : ndarray, shape (K, n)
+            States.
+        u : ndarray, shape (K, m)
+            Inputs (N m).
+        """
         return model.slip_flags(x, u)  # type: ignore[attr-defined]
 
 
@@ -345,11 +479,33 @@ class Motors:
         return ()
 
     def summary(self, model: Model, sol: Any, threshold: float | None = None) -> dict[str, Any] | None:
-        """None: the actuator report is the scenario's own (``actuators``)."""
+        """None: the actuator report is the scenario's own (``actuators``).
+
+        Parameters
+        ----------
+        model : Model
+            The run's model.
+        sol : Solution
+            The run (its ``t``, ``x``, ``u``).
+        threshold : float, optional
+            Friction use at or above which the contact slides (the model's default).
+        """
         return None
 
     def row(self, model: Model, t: Any, x: Any, u: Any) -> dict[str, Any]:
-        """None: the actuator columns are the sweep's own."""
+        """None: the actuator columns are the sweep's own.
+
+        Parameters
+        ----------
+        model : Model
+            The run's model.
+        t : ndarray, shape (K,)
+            Saved times (s).
+        x : ndarray, shape (K, n)
+            States.
+        u : ndarray, shape (K, m)
+            Inputs (N m).
+        """
         return {}
 
     def summary_line(self, entry: Mapping[str, Any] | None) -> str | None:

@@ -515,7 +515,15 @@ class TyreUnicycle(Model):
         return np.asarray(x, dtype=float)[..., :14]
 
     def mass_centre_velocity(self, x: np.ndarray, xdot: np.ndarray) -> np.ndarray | None:
-        """Horizontal velocity of the mass centre: the no-slip unicycle's bodies, eqs. 30 and 65."""
+        """Horizontal velocity of the mass centre: the no-slip unicycle's bodies, eqs. 30 and 65.
+
+        Parameters
+        ----------
+        x : ndarray, shape (K, n)
+            States.
+        xdot : ndarray, shape (K, n)
+            The states' rates ``model.rhs(x, u)``.
+        """
         return mass_centre_velocity(self, x, xdot)
 
     def derived_columns(self, x: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:

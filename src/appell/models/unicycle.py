@@ -432,7 +432,15 @@ class Unicycle(Model):
         return out
 
     def mass_centre_velocity(self, x: np.ndarray, xdot: np.ndarray) -> np.ndarray | None:
-        """Horizontal velocity of the mass centre (:func:`mass_centre_velocity`, eqs. 30, 65)."""
+        """Horizontal velocity of the mass centre (:func:`mass_centre_velocity`, eqs. 30, 65).
+
+        Parameters
+        ----------
+        x : ndarray, shape (K, n)
+            States.
+        xdot : ndarray, shape (K, n)
+            The states' rates ``model.rhs(x, u)``.
+        """
         return mass_centre_velocity(self, x, xdot)
 
     def contact_point_velocity(self, x: Any) -> np.ndarray:
