@@ -508,10 +508,10 @@ _WRITERS = {
 _OS_WRITERS = {"replace", "rename", "open"}
 #: Raw writer calls allowed outside :mod:`appell._atomic`: (file, function, call) -> why.
 ALLOWED = {
-    ("cli.py", "_commit_stage", "os.replace"): "moves files that were written atomically into the stage",
+    ("cli/_shared.py", "_commit_stage", "os.replace"): "moves files that were written atomically into the stage",
     ("sweep/store.py", "quarantine", "os.replace"): "moves a rejected chunk file aside (a new, unique name)",
-    ("cli.py", "simulate", "to_csv"): "Solution.to_csv (atomic) into the stage",
-    ("cli.py", "locus", "to_csv"): "the locus' to_csv (atomic) into the stage",
+    ("cli/commands.py", "simulate", "to_csv"): "Solution.to_csv (atomic) into the stage",
+    ("cli/commands.py", "locus", "to_csv"): "the locus' to_csv (atomic) into the stage",
     ("analysis/stability.py", "to_csv", "savetxt"): "a file object the caller passed",
     ("papers/cao2024/plugins.py", "to_csv", "to_csv"): "delegates to RootLocus.to_csv (atomic)",
     ("papers/cao2024/report.py", "sections", "to_csv"): "RootLocus / Solution .to_csv (atomic)",
