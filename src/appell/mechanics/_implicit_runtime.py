@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from appell.errors import InvalidStateError
-from appell.mechanics._runtime import namespace_source
+from appell.mechanics._runtime import compile_source
 
 __all__ = [
     "ImplicitFunctions",
@@ -31,8 +31,6 @@ __all__ = [
     "implicit_rhs",
 ]
 
-_EXTRA_NAMESPACE = "from numpy import result_type\n"
-
 
 class ImplicitFunctions:
     """The compiled generated functions of an implicit model and their layout."""
@@ -45,9 +43,8 @@ class ImplicitFunctions:
 
 
 def _compile(source: str, name: str) -> Callable[..., Any]:
-    namespace: dict[str, Any] = {}
-    exec(compile(namespace_source(False) + _EXTRA_NAMESPACE + source, f"<appell-implicit {name}>", "exec"), namespace)
-    return namespace[name]  # type: ignore[no-any-return]
+    # the one compiler of generated code, complex-safe (the complex step differentiates it)
+    return compile_source(source, name, complex_safe=True)  # type: ignore[no-any-return]
 
 
 def _speeds(fn: ImplicitFunctions, x: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:

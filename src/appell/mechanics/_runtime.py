@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 __all__ = ["compile_source", "namespace_source"]
 
 _NAMESPACE_SRC = (
@@ -20,9 +22,27 @@ def namespace_source(scalar: bool) -> str:
     return _SCALAR_NAMESPACE_SRC if scalar else _NAMESPACE_SRC
 
 
-def compile_source(source: str, name: str, *, scalar: bool = False) -> object:
-    """Execute generated source in its namespace and return the named function."""
-    namespace: dict[str, object] = {}
-    code = namespace_source(scalar) + source
-    exec(compile(code, f"<appell-generated {name}>", "exec"), namespace)
+_COMPLEX_SAFE_SRC = "from numpy import result_type\n"
+
+
+def compile_source(source: str, name: str, *, scalar: bool = False, complex_safe: bool = False) -> Any:
+    """Execute generated source in its namespace and return the named function.
+
+    Parameters
+    ----------
+    source : str
+        The generated ``def name(...)``.
+    name : str
+        Its name.
+    scalar : bool, optional
+        Scalar code (``math`` functions) instead of array code.
+    complex_safe : bool, optional
+        Array code whose outputs take the arguments' dtype (written with ``dtype_of``, it
+        needs ``result_type``): the implicit pieces and the complex-step linearization.
+    """
+    namespace: dict[str, Any] = {}
+    extra = _COMPLEX_SAFE_SRC if complex_safe else ""
+    label = "appell-implicit" if complex_safe else "appell-generated"
+    code = namespace_source(scalar) + extra + source
+    exec(compile(code, f"<{label} {name}>", "exec"), namespace)
     return namespace[name]

@@ -28,7 +28,6 @@ either form (complex step on the generated code).
 
 from __future__ import annotations
 
-import random
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
@@ -39,91 +38,12 @@ import sympy.physics.mechanics as me
 from sympy.physics.vector import Vector
 
 from appell.errors import ModelDefinitionError, SingularKinematicsError
+from appell.mechanics._gibbs import BodyGibbs, _constant_rotated, _tan_form
+from appell.mechanics._speeds import _FORMS, AUTO_EXPLICIT_MAX_BODIES  # noqa: F401 - documented here
 
 __all__ = ["AppellMethod", "BodyGibbs"]
 
 _t = me.dynamicsymbols._t
-
-_FORMS = ("auto", "explicit", "implicit")
-
-#: ``form="auto"`` chooses the explicit form up to this many bodies (without dependent speeds).
-AUTO_EXPLICIT_MAX_BODIES = 4
-
-
-def _is_dynamic(expr: sm.Expr) -> bool:
-    return bool(me.find_dynamicsymbols(expr))
-
-
-def _tan_form(expr: sm.Expr) -> sm.Expr:
-    """Write ``sin(a)/cos(a)`` as ``tan(a)`` where ``1/cos(a)`` occurs (the paper's eq. 19)."""
-    angles = {p.base.args[0] for p in expr.atoms(sm.Pow) if isinstance(p.base, sm.cos) and p.exp.is_negative}
-    for a in angles:
-        expr = expr.subs(sm.sin(a), sm.tan(a) * sm.cos(a))
-    return expr
-
-
-def _constant_rotated(D: sm.Matrix, J: sm.Matrix, trials: int = 3) -> bool:
-    """Whether ``D J D^T`` is free of the time-dependent symbols (checked at random values).
-
-    A numeric test is much cheaper than simplifying the product and decides whether an
-    inertia matrix stays constant under a rotation (e.g. a disc about its axis).
-    """
-    dyn = sorted(me.find_dynamicsymbols(D) | me.find_dynamicsymbols(J), key=str)
-    if not dyn:
-        return True
-    free = sorted((D.free_symbols | J.free_symbols) - {_t}, key=str)
-    rng = random.Random(12345)
-    base = {s: sm.Float(rng.uniform(0.5, 1.5)) for s in free}
-    first = None
-    for _ in range(trials):
-        point = dict(base)
-        point.update({d: sm.Float(rng.uniform(-3, 3)) for d in dyn})
-        Dn = np.array(D.xreplace(point).evalf(), dtype=float)
-        Jn = np.array(J.xreplace(point).evalf(), dtype=float)
-        value = Dn @ Jn @ Dn.T
-        if first is None:
-            first = value
-        elif np.max(np.abs(value - first)) > 1e-9 * (1 + np.max(np.abs(first))):
-            return False
-    return True
-
-
-class BodyGibbs:
-    """Kinematic quantities and acceleration energy of one body.
-
-    Attributes
-    ----------
-    name : str
-        Name of the sympy body.
-    frame : ReferenceFrame or None
-        Frame in which the vectors below are resolved (one in which the body's
-        inertia is constant, e.g. F2 for the wheel as in eq. 21).
-    velocity, angular_velocity, acceleration, angular_acceleration : Matrix
-        Column matrices (3x1) resolved in ``frame``, in terms of q, sigma and sigma'
-        (eqs. 22–25, 28–32, 35–36).
-    gibbs : Expr
-        The full acceleration energy of the body.
-    """
-
-    def __init__(
-        self,
-        name: str,
-        frame: Any,
-        velocity: sm.Matrix,
-        angular_velocity: sm.Matrix,
-        acceleration: sm.Matrix,
-        angular_acceleration: sm.Matrix,
-        gibbs: sm.Expr,
-        kinetic_energy: sm.Expr,
-    ) -> None:
-        self.name = name
-        self.frame = frame
-        self.velocity = velocity
-        self.angular_velocity = angular_velocity
-        self.acceleration = acceleration
-        self.angular_acceleration = angular_acceleration
-        self.gibbs = gibbs
-        self.kinetic_energy = kinetic_energy
 
 
 class AppellMethod:
@@ -310,153 +230,39 @@ class AppellMethod:
             With ``form`` set. Implicit: :attr:`implicit` holds the pieces, :attr:`qdot` the
             kinematic equations; ``mass_matrix``/``forcing`` are not formed.
         """
-        if form not in _FORMS:
-            raise ModelDefinitionError(f"form={form!r} is not one of {', '.join(map(repr, _FORMS))}.")
+        from appell.mechanics._speeds import init_from_speeds
+
         self = cls.__new__(cls)
-        if not isinstance(frame, me.ReferenceFrame):
-            raise ModelDefinitionError(
-                f"frame={frame!r} is not a sympy ReferenceFrame; pass the inertial frame of the system."
-            )
-        self.frame = frame
-        self.q = sm.Matrix(list(q_ind))
-        self.q_dependent = sm.Matrix(list(q_dependent))
-        self.u = sm.Matrix(list(u_ind))
-        self.sigma = self.u
-        self.u_dependent = sm.Matrix(list(u_dependent))
-        self.q_all = sm.Matrix([*self.q, *self.q_dependent])
-        self.u_all = sm.Matrix([*self.u, *self.u_dependent])
-        self.n_ind_q = len(self.q)
-        self.n_ind_u = len(self.u)
-        self.inputs = sm.Matrix(list(inputs))
-        self.bodies = list(bodies)
-        self.loads = [self._check_load(load) for load in loads]
-        self._simplify = False
-        self._expression_frames = dict(expression_frames or {})
-        self._potential_energy = potential_energy
-        self.timings = {}
-        for name, group in (
-            ("q_ind", self.q),
-            ("q_dependent", self.q_dependent),
-            ("u_ind", self.u),
-            ("u_dependent", self.u_dependent),
-        ):
-            for sym in group:
-                if not (isinstance(sym, sm.core.function.AppliedUndef) and sym.args == (_t,)):
-                    raise ModelDefinitionError(
-                        f"{name} entry {sym!r} is not a dynamicsymbol of time; create it with "
-                        "sympy.physics.mechanics.dynamicsymbols."
-                    )
-        seen = [*self.q_all, *self.u_all]
-        if len(set(seen)) != len(seen):
-            raise ModelDefinitionError(f"a symbol appears twice among the coordinates and speeds: {seen}.")
-        for body in self.bodies:
-            if not isinstance(body, (me.RigidBody, me.Particle)):
-                raise ModelDefinitionError(f"body {body!r} is not a sympy RigidBody or Particle.")
-        if len(configuration_constraints) != len(self.q_dependent):
-            raise ModelDefinitionError(
-                f"{len(configuration_constraints)} configuration constraints for {len(self.q_dependent)} "
-                "dependent coordinates; give one holonomic constraint per dependent coordinate."
-            )
-        if len(velocity_constraints) != len(self.u_dependent):
-            raise ModelDefinitionError(
-                f"{len(velocity_constraints)} velocity constraints for {len(self.u_dependent)} dependent "
-                "speeds; give one per dependent speed (including the velocity form of each holonomic one)."
-            )
-        small = not len(self.u_dependent) and not len(self.q_dependent)
-        if form == "auto":
-            form = "explicit" if small and len(self.bodies) <= AUTO_EXPLICIT_MAX_BODIES else "implicit"
-        if form == "explicit" and not small:
-            raise ModelDefinitionError(
-                "form='explicit' cannot eliminate dependent speeds or coordinates without the symbolic "
-                "solves that do not scale; use form='implicit' (or 'auto')."
-            )
-        self.form = form
-        default_state = [*self.q_all, *self.u]
-        self.state = sm.Matrix(list(state)) if state is not None else sm.Matrix(default_state)
-        if set(self.state) != set(default_state) or len(self.state) != len(default_state):
-            raise ModelDefinitionError(
-                f"state={list(self.state)} must list every coordinate (independent and dependent) and "
-                "every independent speed exactly once."
-            )
-        from appell.mechanics.implicit import _solve_kd
-
-        t0 = time.perf_counter()
-        kin = _solve_kd(kd_eqs, list(self.q_all))
-        self.qdot = sm.Matrix([kin[s.diff(_t)] for s in self.q_all])
-        self.kdes = sm.Matrix([s.diff(_t) for s in self.q_all]) - self.qdot
-        self.timings["kinematics"] = time.perf_counter() - t0
-        if form == "explicit":
-            self._dep_subs = {}
-            self._kin_subs = dict(kin)
-            self.kinematic_matrix = self.qdot.jacobian(self.u)
-            self.kinematic_system = sm.eye(len(self.q))
-            self.kinematic_determinant = sm.S.One
-            t0 = time.perf_counter()
-            self._gibbs_functions()
-            self.timings["gibbs"] = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            self._pseudo_forces()
-            self.timings["pseudo_forces"] = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            self._appell_equations()
-            self.timings["appell"] = time.perf_counter() - t0
-            return self
-        from appell.mechanics.implicit import derive_implicit
-
-        t0 = time.perf_counter()
-        self.implicit = derive_implicit(
+        init_from_speeds(
             self,
-            kd_eqs=kd_eqs,
-            velocity_constraints=velocity_constraints,
+            frame,
+            q_ind,
+            u_ind,
+            kd_eqs,
+            bodies,
+            loads,
+            q_dependent=q_dependent,
             configuration_constraints=configuration_constraints,
+            u_dependent=u_dependent,
+            velocity_constraints=velocity_constraints,
+            inputs=inputs,
+            state=state,
             potential_energy=potential_energy,
+            expression_frames=expression_frames,
+            form=form,
         )
-        self.timings["pieces"] = time.perf_counter() - t0
         return self
 
     # ------------------------------------------------------------------ linearization
     def _numeric(self) -> dict[str, Any]:
-        """Generated complex-safe numeric code of this system in plain symbols (memoized)."""
+        """The :func:`~appell.mechanics.codegen.method_numerics` of this system (memoized)."""
         cached = getattr(self, "_numeric_memo", None)
         if cached is not None:
             return cached
-        from appell.mechanics.codegen import generate_source
+        from appell.mechanics.codegen import method_numerics
 
-        plain = {s: sm.Symbol(f"_x{i}") for i, s in enumerate(self.state)}
-        inputs = [sm.Symbol(f"_u{i}") for i in range(len(self.inputs))]
-        to_plain = dict(plain)
-        to_plain.update(zip(self.inputs, inputs))
-        if self.form == "implicit":
-            exprs: list[Any] = [self.implicit.qdot, self.implicit.constraint_matrix, self.implicit.active_forces]
-            exprs += [b.partial_velocity for b in self.implicit.bodies] + [b.inertia for b in self.implicit.bodies]
-            exprs += [b.mass for b in self.implicit.bodies] + [self.implicit.configuration_constraints]
-        else:
-            exprs = [self.mass_matrix, self.forcing, self.qdot]
-        free: set[sm.Symbol] = set()
-        for e in exprs:
-            free |= {s for s in sm.sympify(e).free_symbols if s != _t}
-        params = sorted(free - set(inputs) - set(self.inputs), key=str)
-        memo: dict[str, Any] = {"state": list(self.state), "params": params, "plain": to_plain}
-        if self.form == "implicit":
-            from appell.mechanics._implicit_runtime import ImplicitFunctions
-            from appell.mechanics.implicit import generate_implicit
-
-            dyn = dict(to_plain)
-            pieces = self.implicit.xreplace(dyn)
-            code = generate_implicit(pieces, [plain[s] for s in self.state], inputs, params)
-            memo["implicit"] = ImplicitFunctions(code)
-        else:
-            from appell.mechanics._implicit_runtime import _compile
-
-            outputs = {
-                "M": self.mass_matrix.xreplace(to_plain),
-                "F": self.forcing.xreplace(to_plain),
-                "qd": self.qdot.xreplace(to_plain),
-            }
-            args = {"x": [plain[s] for s in self.state], "u": inputs, "p": params}
-            memo["core"] = _compile(generate_source("core", outputs, args, dtype_of=("x", "u", "p")).source, "core")
-        self._numeric_memo = memo
-        return memo
+        self._numeric_memo = method_numerics(self)
+        return self._numeric_memo
 
     def numeric_rhs(self, x: Any, params: Mapping[Any, float], inputs: Any = None) -> np.ndarray:
         """``x' = f(x, u)`` evaluated by the generated numeric code (either form).
@@ -470,8 +276,6 @@ class AppellMethod:
         inputs : array_like, optional
             Inputs in the order of :attr:`inputs` (zero by default).
         """
-        from appell.mechanics import _implicit_runtime as rt
-
         num = self._numeric()
         missing = [s for s in num["params"] if s not in params]
         if missing:
@@ -479,18 +283,9 @@ class AppellMethod:
         p = np.array([float(params[s]) for s in num["params"]], dtype=float)
         X = np.asarray(x)
         U = np.zeros(X.shape[:-1] + (len(self.inputs),)) if inputs is None else np.asarray(inputs)
-        if self.form == "implicit":
-            return rt.implicit_rhs(num["implicit"], X, U, p)
-        return self._explicit_rhs(num["core"], X, U, p)
-
-    def _explicit_rhs(self, core: Any, X: np.ndarray, U: np.ndarray, p: np.ndarray) -> np.ndarray:
-        U = np.broadcast_to(U, X.shape[:-1] + U.shape[-1:])
-        index = {s: i for i, s in enumerate(self.state)}
-        M, F, qd = core(X, U, p)
-        out = np.empty(X.shape, dtype=np.result_type(X, U, p))
-        out[..., [index[s] for s in self.u]] = np.linalg.solve(M, F[..., None])[..., 0]
-        out[..., [index[s] for s in self.q]] = qd
-        return out
+        if self.form != "implicit":
+            U = np.broadcast_to(U, X.shape[:-1] + U.shape[-1:])
+        return num["equations"].rhs(X, U, p)  # type: ignore[no-any-return]
 
     def linearize(
         self,
@@ -528,8 +323,6 @@ class AppellMethod:
         B : ndarray, shape (n, m)
             In the order of :attr:`state` and :attr:`inputs`.
         """
-        from appell.mechanics import _implicit_runtime as rt
-
         num = self._numeric()
         params = dict(params or {})
         missing = [s for s in num["params"] if s not in params]
@@ -546,22 +339,12 @@ class AppellMethod:
             )
         x = np.array([float(op_point.get(s, 0.0)) for s in self.state])
         u = np.array([float((inputs or {}).get(s, 0.0)) for s in self.inputs])
+        eq = num["equations"]
         if self.form == "implicit":
-            fn = num["implicit"]
-            x = rt.complete_configuration(fn, x, p)
-
-            def f(X: np.ndarray, U: np.ndarray) -> np.ndarray:
-                return rt.implicit_rhs(fn, X, U, p)
-
-        else:
-            core = num["core"]
-
-            def f(X: np.ndarray, U: np.ndarray) -> np.ndarray:
-                return self._explicit_rhs(core, X, U, p)
-
-        A, B = rt.complex_step_jacobian(f, x, u)
-        if constrained and self.form == "implicit" and num["implicit"].layout["n_h"]:
-            A = rt.fold_dependent(num["implicit"], A, x, p)
+            x = eq.complete_configuration(x, p)
+        A, B = eq.jacobian(x, u, p)  # the complex step on the generated code, in either form
+        if constrained and eq.n_holonomic:
+            A = eq.fold_dependent(A, x, p)
         return A, B
 
     # ------------------------------------------------------------------ validation

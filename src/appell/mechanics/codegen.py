@@ -13,14 +13,18 @@ from __future__ import annotations
 import keyword
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
+import numpy as np
 import sympy as sm
+from sympy.physics.vector import dynamicsymbols
 from sympy.printing.numpy import NumPyPrinter
 
 __all__ = [
     "GeneratedFunction",
     "compile_source",
     "generate_source",
+    "method_numerics",
     "namespace_source",
     "operation_count",
 ]
@@ -203,6 +207,77 @@ def generate_source(
                 lines.append(f"    {key}{index} = {printer.doprint(expr)}")
     lines.append(f"    return ({', '.join(key for key, _, _ in layout)},)")
     return GeneratedFunction(name, "\n".join(lines) + "\n", before, after)
+
+
+def method_numerics(method: Any) -> dict[str, Any]:
+    """Generated complex-safe numeric code of an :class:`~appell.mechanics.AppellMethod`.
+
+    The method's own states and inputs become plain symbols ``_x<i>``, ``_u<i>``; the other
+    free symbols are the parameters (sorted by name). The explicit form's ``M``, ``F``, ``q'``
+    are written by :func:`generate_source` with complex-safe outputs, the implicit form's
+    pieces by :func:`appell.mechanics.implicit.generate_implicit`: the pipeline the models use.
+
+    Parameters
+    ----------
+    method : AppellMethod
+        A derived method (either form).
+
+    Returns
+    -------
+    dict
+        ``state`` (the method's state), ``params`` (the parameter symbols in the order of
+        the parameter vector), ``plain`` (dynamic symbol -> plain symbol) and ``equations``
+        (:class:`~appell.mechanics.numeric.NumericEquations`).
+    """
+    from appell.mechanics._implicit_runtime import ImplicitFunctions
+    from appell.mechanics.numeric import ExplicitEquations, ImplicitEquations
+
+    t = dynamicsymbols._t
+    plain = {s: sm.Symbol(f"_x{i}") for i, s in enumerate(method.state)}
+    inputs = [sm.Symbol(f"_u{i}") for i in range(len(method.inputs))]
+    to_plain = dict(plain)
+    to_plain.update(zip(method.inputs, inputs))
+    implicit = method.form == "implicit"
+    if implicit:
+        exprs: list[Any] = [method.implicit.qdot, method.implicit.constraint_matrix, method.implicit.active_forces]
+        exprs += [b.partial_velocity for b in method.implicit.bodies] + [b.inertia for b in method.implicit.bodies]
+        exprs += [b.mass for b in method.implicit.bodies] + [method.implicit.configuration_constraints]
+    else:
+        exprs = [method.mass_matrix, method.forcing, method.qdot]
+    free: set[sm.Symbol] = set()
+    for e in exprs:
+        free |= {s for s in sm.sympify(e).free_symbols if s != t}
+    params = sorted(free - set(inputs) - set(method.inputs), key=str)
+    memo: dict[str, Any] = {"state": list(method.state), "params": params, "plain": to_plain}
+    x_plain = [plain[s] for s in method.state]
+    if implicit:
+        from appell.mechanics.implicit import generate_implicit
+
+        code = generate_implicit(method.implicit.xreplace(dict(to_plain)), x_plain, inputs, params)
+        memo["equations"] = ImplicitEquations(ImplicitFunctions(code))
+        return memo
+    outputs = {
+        "M": method.mass_matrix.xreplace(to_plain),
+        "F": method.forcing.xreplace(to_plain),
+        "qd": method.qdot.xreplace(to_plain),
+    }
+    args = {"x": x_plain, "u": inputs, "p": params}
+    core = compile_source(
+        generate_source("core", outputs, args, dtype_of=("x", "u", "p")).source, "core", complex_safe=True
+    )
+    index = {s: i for i, s in enumerate(method.state)}
+    sigma_idx = [index[s] for s in method.u]
+    q_idx = [index[s] for s in method.q]
+    n = len(method.state)
+
+    def assemble(sigma_dot: Any, qd: Any) -> Any:
+        out = np.empty(sigma_dot.shape[:-1] + (n,), dtype=np.result_type(sigma_dot, qd))
+        out[..., sigma_idx] = sigma_dot
+        out[..., q_idx] = qd
+        return out
+
+    memo["equations"] = ExplicitEquations(core, assemble, len(sigma_idx), len(inputs))
+    return memo
 
 
 # the runtime half (no sympy) lives in _runtime so that warm processes skip importing sympy

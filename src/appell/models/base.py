@@ -10,21 +10,21 @@ importing sympy until something symbolic is asked for).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from appell.codegen.emit import rhs_source
+from appell.codegen.kernel import model_kernel
 from appell.errors import (
     InvalidInputError,
     InvalidParameterError,
     InvalidStateError,
-    ModelDefinitionError,
     SingularKinematicsError,
 )
-from appell.mechanics import cache
+from appell.mechanics.numeric import NumericEquations, numeric_equations
+from appell.models.parts import derivation
+from appell.models.parts.derivation import SymbolicResult
 from appell.models.protocol import FallCondition, Parameter
 from appell.registry import controller
 
@@ -32,77 +32,6 @@ if TYPE_CHECKING:  # pragma: no cover
     from appell.models.geometry import Scene
 
 __all__ = ["FallCondition", "Model", "Parameter", "SymbolicResult"]
-
-_CACHE_FORMAT = "3"
-_GENERATED = ("core", "core_scalar", "energy", "jacobians")
-_IMPLICIT_GENERATED = ("constraint", "constraint_scalar", "pieces", "pieces_scalar", "config", "layout")
-
-
-@dataclass
-class SymbolicResult:
-    """The symbolic equations of motion in plain sympy symbols.
-
-    Attributes
-    ----------
-    state, inputs, params : list of Symbol
-        Plain symbols for the state (model order), the inputs and the parameters.
-    sigma, q : list of Symbol
-        Pseudo-velocities and independent coordinates (plain symbols).
-    mass_matrix, forcing : Matrix
-        Appell equations ``mass_matrix @ sigma' = forcing`` (eq. 51).
-    qdot : Matrix
-        Kinematic equations ``q' = W(q) sigma`` (eq. 19).
-    kinematic_matrix : Matrix
-        ``W(q)``.
-    kinematic_determinant : Expr
-        Determinant of the kinematic system of eq. 18.
-    pseudo_forces : Matrix
-        ``Pi`` (eq. 49).
-    energy, input_power : Expr
-        Total mechanical energy and the power of the inputs.
-    extras : dict
-        Model-specific expressions (e.g. reduced Gibbs functions for display).
-    form : str
-        ``"explicit"`` (the fields above are formed) or ``"implicit"`` (``mass_matrix``,
-        ``forcing``, ``kinematic_matrix``, ``pseudo_forces``, ``input_power`` are ``None``;
-        :attr:`implicit` holds the per-body pieces, see :mod:`appell.mechanics.implicit`).
-    implicit : ImplicitPieces or None
-        The implicit form's pieces in plain symbols.
-    """
-
-    state: list[Any]
-    inputs: list[Any]
-    params: list[Any]
-    sigma: list[Any]
-    q: list[Any]
-    mass_matrix: Any
-    forcing: Any
-    qdot: Any
-    kinematic_matrix: Any
-    kinematic_determinant: Any
-    pseudo_forces: Any
-    energy: Any
-    input_power: Any
-    extras: dict[str, Any]
-    form: str = "explicit"
-    implicit: Any = None
-
-    def symbol(self, name: str) -> Any:
-        """The plain symbol (state, input or parameter) called ``name``."""
-        for s in [*self.state, *self.inputs, *self.params]:
-            if s.name == name:
-                return s
-        raise KeyError(name)
-
-
-def _source_fingerprint(paths: Sequence[Path]) -> str:
-    parts = []
-    for path in paths:
-        try:
-            parts.append(path.read_bytes())
-        except OSError:
-            parts.append(b"")
-    return cache.digest(*parts)
 
 
 def _check_finite_jacobian(A: np.ndarray, B: np.ndarray, where: str) -> None:
@@ -308,152 +237,37 @@ class Model:
         files = [
             *own,
             here / "base.py",
+            here / "parts" / "derivation.py",
             mech / "appell.py",
+            mech / "_gibbs.py",
+            mech / "_speeds.py",
             mech / "codegen.py",
             mech / "implicit.py",
             mech / "_implicit_runtime.py",
         ]
         return files
 
-    # ----------------------------------------------------------- derivation cache
+    # ----------------------------------------------------------- derivation (appell.models.parts.derivation)
     @classmethod
     def cache_key(cls) -> str:
         """Key of the cached derivation: model name, sources and library versions."""
-        memo = cls._loaded.get(f"key:{cls.__module__}.{cls.__qualname__}")
-        if memo is not None:
-            return memo
-        import numpy
-
-        try:
-            from importlib.metadata import version
-
-            sympy_version = version("sympy")
-        except Exception:  # pragma: no cover
-            sympy_version = "unknown"
-        key = cache.digest(
-            _CACHE_FORMAT,
-            cls.__name__,
-            sympy_version,
-            numpy.__version__,
-            _source_fingerprint(cls._source_files()),
-        )
-        cls._loaded[f"key:{cls.__module__}.{cls.__qualname__}"] = key
-        return key
+        return derivation.cache_key(cls)
 
     @classmethod
     def derive(cls) -> SymbolicResult:
         """Derive the equations of motion symbolically (no cache)."""
-        import sympy as sm
-
-        method, psyms = cls.build()
-        dyn = list(method.state)
-        cls._check_state_order(method)
-        plain = {s: sm.Symbol(cls.state_names[i]) for i, s in enumerate(dyn)}
-        to_plain_map = dict(plain)
-
-        def to_plain(expr: Any) -> Any:
-            # xreplace: exact replacement of the dynamicsymbols, much faster than subs
-            return sm.sympify(expr).xreplace(to_plain_map) if expr is not None else None
-
-        for s, name in zip(method.inputs, cls.input_names):
-            if not isinstance(s, sm.Symbol):  # dynamicsymbol input
-                to_plain_map[s] = sm.Symbol(name)
-        inputs = [to_plain_map.get(s, s) for s in method.inputs]
-        if getattr(method, "form", "explicit") == "implicit":
-            for s in method.u_all:
-                to_plain_map.setdefault(s, sm.Symbol(str(s.func)))
-            pieces = method.implicit.xreplace(to_plain_map)
-            # input power w . (df/du_in) u_in; kept when it needs only the state (the compiled
-            # solvers' motor-energy metrics), e.g. T_phi phi' + T_delta delta' + T_R theta_R'
-            power = None
-            if inputs:
-                u_in = sm.Matrix(inputs)
-                power = (sm.Matrix(pieces.u).T * pieces.active_forces.jacobian(u_in) * u_in)[0]
-                if power.free_symbols & (set(pieces.u) - set(plain.values())):
-                    power = None
-            result = SymbolicResult(
-                state=[plain[s] for s in dyn],
-                inputs=list(inputs),
-                params=[psyms[p.name] for p in cls.parameters],
-                sigma=[plain[s] for s in method.u],
-                q=[plain[s] for s in method.q_all],
-                mass_matrix=None,
-                forcing=None,
-                qdot=pieces.qdot,
-                kinematic_matrix=None,
-                kinematic_determinant=None,
-                pseudo_forces=None,
-                energy=None,
-                input_power=power,
-                extras=cls._extras(method, to_plain),
-                form="implicit",
-                implicit=pieces,
-            )
-            result.extras.setdefault("timings", dict(method.timings))
-            return result
-        result = SymbolicResult(
-            state=[plain[s] for s in dyn],
-            inputs=list(inputs),
-            params=[psyms[p.name] for p in cls.parameters],
-            sigma=[plain[s] for s in method.u],
-            q=[plain[s] for s in method.q],
-            mass_matrix=to_plain(method.mass_matrix),
-            forcing=to_plain(method.forcing),
-            qdot=to_plain(method.qdot),
-            kinematic_matrix=to_plain(method.kinematic_matrix),
-            kinematic_determinant=to_plain(method.kinematic_determinant),
-            pseudo_forces=to_plain(method.pseudo_forces),
-            energy=to_plain(method.energy),
-            input_power=to_plain(method.input_power()),
-            extras=cls._extras(method, to_plain),
-        )
-        result.extras.setdefault("timings", dict(method.timings))
-        return result
+        return derivation.derive(cls)
 
     @classmethod
     def _check_state_order(cls, method: Any) -> None:
-        """The model's :attr:`state_names` must be the method's state, in its order (note item 7).
-
-        The explicit numeric layer puts the pseudo-velocities first (eq. 54), so an explicit
-        method must have ``state = [*sigma, *q]``; an implicit one may use any order.
-        """
-        names = [str(getattr(s, "func", s)) for s in method.state]
+        """The model's :attr:`state_names` must be the method's state, in its order (note item 7)."""
         # a model that overrides _assemble lays out its own state (e.g. the tyre unicycle's lags)
-        custom_layout = cls._assemble is not Model._assemble
-        if names != list(cls.state_names) and not custom_layout:
-            raise ModelDefinitionError(
-                f"{cls.__name__}.state_names = {list(cls.state_names)} does not match the state of the method "
-                f"{names}; pass state=[...] to the method in the order of state_names (or fix state_names)."
-            )
-        sigma = [str(s.func) for s in method.u]
-        if sigma != list(cls.sigma_names):
-            raise ModelDefinitionError(
-                f"{cls.__name__}.sigma_names = {list(cls.sigma_names)} does not match the method's pseudo-velocities "
-                f"{sigma}; list them in the same order."
-            )
-        explicit = getattr(method, "form", "explicit") != "implicit"
-        if explicit and not custom_layout and list(method.state) != [*method.u, *method.q]:
-            raise ModelDefinitionError(
-                f"{cls.__name__}: the explicit form needs the state [*sigma, *q] = "
-                f"{[str(s.func) for s in [*method.u, *method.q]]} (eq. 54), got {names}; pass that order as state=."
-            )
+        derivation.check_state_order(cls, method, custom_layout=cls._assemble is not Model._assemble)
 
     @classmethod
     def symbolic(cls) -> SymbolicResult:
         """The symbolic equations, loaded from the disk cache or derived and stored."""
-        key = cls.cache_key()
-        memo = cls._loaded.get(key + ".sym")
-        if memo is not None:
-            return memo
-        result = cache.load_pickle(key, "sym")
-        if not isinstance(result, SymbolicResult):
-            result = cls.derive()
-            try:
-                cache.store_pickle(key, "sym", result)
-            except OSError:  # a read-only cache directory must not stop the work
-                pass
-        cls._loaded[key + ".sym"] = result
-        return result
+        return derivation.symbolic(cls)
 
     @classmethod
     def _residual(cls, sym: SymbolicResult, sdot: Any) -> Any:
@@ -462,77 +276,12 @@ class Model:
 
     @classmethod
     def _generate(cls) -> dict[str, Any]:
-        import sympy as sm
-
-        from appell.mechanics.codegen import generate_source
-
-        sym = cls.symbolic()
-        x, u, p = sym.state, sym.inputs, sym.params
-        if sym.form == "implicit":
-            from appell.mechanics.implicit import generate_implicit
-
-            code = generate_implicit(sym.implicit, x, u, p)
-            code["form"] = "implicit"
-            return code
-        args = {"x": x, "u": u, "p": p}
-        n_s = len(sym.sigma)
-        sdot = sm.Matrix(sm.symbols(f"_sd0:{n_s}"))
-        core_outputs = {"M": sym.mass_matrix, "F": sym.forcing, "qd": sym.qdot}
-        core = generate_source("core", core_outputs, args)
-        core_scalar = generate_source("core_scalar", core_outputs, args, scalar=True)
-        energy = generate_source("energy", {"E": sm.Matrix([sym.energy]), "P": sm.Matrix([sym.input_power])}, args)
-        residual = cls._residual(sym, sdot)
-        xs = sm.Matrix(x)
-        jac = generate_source(
-            "jacobians",
-            {
-                "M": sym.mass_matrix,
-                "dr_dx": residual.jacobian(xs),
-                "dF_du": sym.forcing.jacobian(sm.Matrix(u)) if u else sm.zeros(n_s, 0),
-                "dqd_dx": sym.qdot.jacobian(xs),
-            },
-            {"x": x, "u": u, "s": list(sdot), "p": p},
-        )
-        return {
-            "core": core.source,
-            "core_scalar": core_scalar.source,
-            "energy": energy.source,
-            "jacobians": jac.source,
-            "ops": {
-                "core": [core.ops_before_cse, core.ops_after_cse],
-                "energy": [energy.ops_before_cse, energy.ops_after_cse],
-                "jacobians": [jac.ops_before_cse, jac.ops_after_cse],
-            },
-        }
+        return derivation.generate(cls)
 
     @classmethod
     def numeric_code(cls) -> dict[str, Any]:
         """Generated numeric source (cached on disk)."""
-        key = cls.cache_key()
-        memo = cls._loaded.get(key + ".num")
-        if memo is not None:
-            return memo
-        code = cache.load_pickle(key, "num")
-        needed = _IMPLICIT_GENERATED if isinstance(code, dict) and code.get("form") == "implicit" else _GENERATED
-        if not (isinstance(code, dict) and set(needed) | {"ops"} <= set(code)):
-            code = cls._generate()
-            try:
-                cache.store_pickle(key, "num", code)
-            except OSError:
-                pass
-        from appell.mechanics._runtime import compile_source
-
-        code = dict(code)
-        if code.get("form") == "implicit":
-            from appell.mechanics._implicit_runtime import ImplicitFunctions
-
-            code["functions"] = {"implicit": ImplicitFunctions(code)}
-        else:
-            code["functions"] = {
-                name: compile_source(code[name], name, scalar=name.endswith("_scalar")) for name in _GENERATED
-            }
-        cls._loaded[key + ".num"] = code
-        return code
+        return derivation.numeric_code(cls)
 
     # ----------------------------------------------------------- array checking
     def _check_state(self, x: Any, name: str = "x") -> np.ndarray:
@@ -572,6 +321,19 @@ class Model:
             self.__dict__["_funcs"] = funcs
         return funcs
 
+    @property
+    def equations(self) -> NumericEquations:
+        """The numeric equations of motion (:mod:`appell.mechanics.numeric`), explicit or implicit.
+
+        Built once per model from the generated functions; the explicit form lays out
+        ``x'`` with :meth:`_assemble` (the model's state order).
+        """
+        eq = self.__dict__.get("_equations")
+        if eq is None:
+            eq = numeric_equations(self._functions(), self._assemble, len(self.sigma_names), self.n_inputs)
+            self.__dict__["_equations"] = eq
+        return eq
+
     # ----------------------------------------------------------- public numerics
     def rhs(self, x: Any, u: Any = None) -> np.ndarray:
         """Time derivative of the state, ``x' = f(x, u)`` (eqs. 51 and 19).
@@ -600,22 +362,10 @@ class Model:
     @property
     def form(self) -> str:
         """``"explicit"`` or ``"implicit"`` (see :class:`~appell.mechanics.AppellMethod`)."""
-        return "implicit" if self._implicit() is not None else "explicit"
+        return self.equations.form
 
     def _rhs_unchecked(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        fn = self._implicit()
-        if fn is not None:
-            from appell.mechanics._implicit_runtime import implicit_rhs
-
-            return implicit_rhs(fn, x, u, self.p)
-        if x.ndim == 1 and u.ndim == 1:
-            M, F, qd = self._functions()["core_scalar"](x, u, self.p)
-            return self._assemble(np.linalg.solve(M, F), qd)
-        if x.ndim == 1 and u.ndim == 2:
-            x = np.broadcast_to(x, u.shape[:-1] + x.shape)
-        M, F, qd = self._functions()["core"](x, u, self.p)
-        sigma_dot = np.linalg.solve(M, F[..., None])[..., 0]
-        return self._assemble(sigma_dot, qd)
+        return self.equations.rhs(x, u, self.p)
 
     def _assemble(self, sigma_dot: np.ndarray, qd: np.ndarray) -> np.ndarray:
         n_s = sigma_dot.shape[-1]
@@ -625,40 +375,19 @@ class Model:
     def energy(self, x: Any) -> np.ndarray | float:
         """Total mechanical energy ``T + V`` of the state(s) (J)."""
         xs = self._check_state(x)
-        fn = self._implicit()
-        if fn is not None:
-            from appell.mechanics._implicit_runtime import implicit_energy
-
-            out = implicit_energy(fn, xs, np.zeros(xs.shape[:-1] + (self.n_inputs,)), self.p)[0]
-            return float(out) if out.ndim == 0 else out
-        E, _ = self._functions()["energy"](xs, np.zeros(xs.shape[:-1] + (self.n_inputs,)), self.p)
-        out = E[..., 0]
+        out = self.equations.energy(xs, np.zeros(xs.shape[:-1] + (self.n_inputs,)), self.p)[0]
         return float(out) if out.ndim == 0 else out
 
     def input_power(self, x: Any, u: Any) -> np.ndarray | float:
         """Power delivered by the inputs (W); equals dE/dt for ideal rolling."""
         xs = self._check_state(x)
         us = self._check_input(u, xs)
-        fn = self._implicit()
-        if fn is not None:
-            from appell.mechanics._implicit_runtime import implicit_energy
-
-            out = implicit_energy(fn, xs, us, self.p)[1]
-            return float(out) if out.ndim == 0 else out
-        _, P = self._functions()["energy"](xs, us, self.p)
-        out = P[..., 0]
+        out = self.equations.energy(xs, us, self.p)[1]
         return float(out) if out.ndim == 0 else out
 
     def mass_matrix(self, x: Any) -> np.ndarray:
         """Numeric mass matrix ``M(q)`` of the Appell equations."""
-        xs = self._check_state(x)
-        fn = self._implicit()
-        if fn is not None:
-            from appell.mechanics._implicit_runtime import implicit_mass_matrix
-
-            return implicit_mass_matrix(fn, xs, self.p)
-        M, _, _ = self._functions()["core"](xs, np.zeros(xs.shape[:-1] + (self.n_inputs,)), self.p)
-        return M
+        return self.equations.mass_matrix(self._check_state(x), self.p)
 
     def state_index(self, name: str) -> int:
         """Index of a state variable by name."""
@@ -672,39 +401,17 @@ class Model:
     def jacobian(self, x: Any, u: Any = None) -> tuple[np.ndarray, np.ndarray]:
         """Exact Jacobians ``(df/dx, df/du)`` of the nonlinear rhs at one state.
 
-        Uses the generated derivatives of the Appell equations:
+        Explicit models use the generated derivatives of the Appell equations:
         ``dsigma'/dx = M^-1 d(F - M s)/dx`` at ``s = sigma'(x, u)``, which is
         correct at operating points with nonzero pseudo-velocities and at states
-        that are not equilibria.
+        that are not equilibria; implicit models the complex step on the assembly.
         """
         xs = self._check_state(x)
         if xs.ndim != 1:
             raise InvalidStateError("jacobian takes one state of shape (n,).")
         us = self._check_input(u, xs)
         self.check_configuration(xs)
-        if self._implicit() is not None:
-            A, B = self._complex_step(xs, us)
-            _check_finite_jacobian(A, B, "this state")
-            return A, B
-        f = self._functions()
-        try:
-            with np.errstate(all="ignore"):
-                M, F, _qd = f["core"](xs, us, self.p)
-                s = np.linalg.solve(M, F)
-                M2, dr_dx, dF_du, dqd_dx = f["jacobians"](xs, us, s, self.p)
-                A_s = np.linalg.solve(M2, dr_dx)
-                B_s = np.linalg.solve(M2, dF_du)
-        except np.linalg.LinAlgError:
-            _check_finite_jacobian(np.array([np.nan]), np.zeros(0), "this state")
-            raise
-        n_s = len(s)
-        A = np.zeros((self.n_states, self.n_states))
-        B = np.zeros((self.n_states, self.n_inputs))
-        A[:n_s] = A_s
-        A[n_s:] = dqd_dx
-        B[:n_s] = B_s
-        _check_finite_jacobian(A, B, "this state")
-        return A, B
+        return self._checked_jacobian(self.equations.jacobian, xs, us, "this state")
 
     def jacobian_batch(self, X: Any, U: Any = None) -> tuple[np.ndarray, np.ndarray]:
         """Exact Jacobians at many states at once: arrays ``(N, n, n)`` and ``(N, n, m)``."""
@@ -715,28 +422,17 @@ class Model:
         self.check_configuration(xs, "X")
         if us.ndim == 1:
             us = np.broadcast_to(us, xs.shape[:-1] + us.shape)
-        if self._implicit() is not None:
-            pairs = [self._complex_step(xi, ui) for xi, ui in zip(xs, us)]
-            A = np.array([a for a, _ in pairs]).reshape(len(xs), self.n_states, self.n_states)
-            B = np.array([b for _, b in pairs]).reshape(len(xs), self.n_states, self.n_inputs)
-            _check_finite_jacobian(A, B, "one of these states")
-            return A, B
-        f = self._functions()
+        return self._checked_jacobian(self.equations.jacobian_batch, xs, us, "one of these states")
+
+    def _checked_jacobian(self, jac: Any, xs: np.ndarray, us: np.ndarray, where: str) -> tuple[np.ndarray, np.ndarray]:
+        # a singular solve or an overflow means the state is beyond double precision: say so
         try:
             with np.errstate(all="ignore"):
-                M, F, _qd = f["core"](xs, us, self.p)
-                s = np.linalg.solve(M, F[..., None])[..., 0]
-                M2, dr_dx, dF_du, dqd_dx = f["jacobians"](xs, us, s, self.p)
-                n_s = s.shape[-1]
-                A = np.zeros((len(xs), self.n_states, self.n_states))
-                B = np.zeros((len(xs), self.n_states, self.n_inputs))
-                A[:, :n_s] = np.linalg.solve(M2, dr_dx)
-                A[:, n_s:] = dqd_dx
-                B[:, :n_s] = np.linalg.solve(M2, dF_du)
+                A, B = jac(xs, us, self.p)
         except np.linalg.LinAlgError:
-            _check_finite_jacobian(np.array([np.nan]), np.zeros(0), "one of these states")
+            _check_finite_jacobian(np.array([np.nan]), np.zeros(0), where)
             raise
-        _check_finite_jacobian(A, B, "one of these states")
+        _check_finite_jacobian(A, B, where)
         return A, B
 
     # ----------------------------------------------------------- the protocol
@@ -932,17 +628,6 @@ class Model:
         """
         return None
 
-    def _complex_step(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        from appell.mechanics._implicit_runtime import complex_step_jacobian, implicit_rhs
-
-        fn = self._implicit()
-        with np.errstate(all="ignore"):
-            try:
-                return complex_step_jacobian(lambda X, U: implicit_rhs(fn, X, U, self.p), x, u)
-            except np.linalg.LinAlgError:
-                _check_finite_jacobian(np.array([np.nan]), np.zeros(0), "this state")
-                raise
-
     # ----------------------------------------------------------- holonomic constraints
     def complete_configuration(self, x: Any) -> np.ndarray:
         """The state(s) with the dependent coordinates solved from the holonomic constraints.
@@ -957,23 +642,11 @@ class Model:
         InvalidStateError
             When Newton's method does not converge from this starting point.
         """
-        xs = self._check_state(x)
-        fn = self._implicit()
-        if fn is None:
-            return np.array(xs, copy=True)
-        from appell.mechanics._implicit_runtime import complete_configuration
-
-        return complete_configuration(fn, xs, self.p)
+        return self.equations.complete_configuration(self._check_state(x), self.p)
 
     def configuration_residual(self, x: Any) -> np.ndarray:
         """Residuals ``f_h(q)`` of the holonomic constraints, shape ``(..., n_h)`` (empty if none)."""
-        xs = self._check_state(x)
-        fn = self._implicit()
-        if fn is None:
-            return np.zeros(xs.shape[:-1] + (0,))
-        from appell.mechanics._implicit_runtime import configuration_residual
-
-        return configuration_residual(fn, xs, self.p)
+        return self.equations.configuration_residual(self._check_state(x), self.p)
 
     #: Largest |f_h(q)| an initial state may have (units of the constraint, e.g. m):
     #: :meth:`complete_configuration` reaches 1e-13, a hand-set state misses by far more.
@@ -1001,29 +674,28 @@ class Model:
             Naming the first state whose residual exceeds :attr:`configuration_tolerance`,
             the residual, and how to complete the state.
         """
-        fn = self._implicit()
-        if fn is None or fn.layout["n_h"] == 0:
+        eq = self.equations
+        n_h = eq.n_holonomic
+        if n_h == 0:
             return
-        from appell.mechanics._implicit_runtime import configuration_residual
-
         if params is None or np.all(params == self.p):
-            residual = configuration_residual(fn, x, self.p)
+            residual = eq.configuration_residual(x, self.p)
         else:  # one evaluation per distinct parameter set (a sweep over e.g. rF)
             rows = np.atleast_2d(x)
             P = np.broadcast_to(params, (max(len(rows), len(params)), params.shape[-1]))
             rows = np.broadcast_to(rows, (len(P), rows.shape[-1]))
-            residual = np.zeros((len(P), fn.layout["n_h"]))
+            residual = np.zeros((len(P), n_h))
             unique, which = np.unique(P, axis=0, return_inverse=True)
             for k, p in enumerate(unique):
                 members = np.flatnonzero(which.reshape(-1) == k)
-                residual[members] = configuration_residual(fn, rows[members], np.ascontiguousarray(p))
+                residual[members] = eq.configuration_residual(rows[members], np.ascontiguousarray(p))
         bad = ~(np.abs(residual) <= self.configuration_tolerance).all(axis=-1)
         if not bad.any():
             return
         first = int(np.flatnonzero(bad.reshape(-1))[0])
         row = residual if residual.ndim == 1 else residual.reshape(-1, residual.shape[-1])[first]
         where = name if residual.ndim == 1 else f"{name}[{first}]"
-        dependent = ", ".join(self.state_names[i] for i in np.atleast_1d(fn.layout["q_dep_idx"]))
+        dependent = ", ".join(self.state_names[i] for i in eq.dependent_coordinates)
         raise InvalidStateError(
             f"{where} does not satisfy the configuration constraints of {self.name}: "
             f"{self.describe_configuration_residual(row)}, beyond the tolerance {self.configuration_tolerance:g}; "
@@ -1033,13 +705,7 @@ class Model:
 
     def dependent_speeds(self, x: Any) -> np.ndarray:
         """All speeds, independent then dependent (``u_dep = -A_d^-1 A_i sigma``), at ``x``."""
-        xs = self._check_state(x)
-        fn = self._implicit()
-        if fn is None:
-            return np.array(xs[..., : len(self.sigma_names)], copy=True)
-        from appell.mechanics._implicit_runtime import dependent_speeds
-
-        return dependent_speeds(fn, xs, self.p)
+        return self.equations.dependent_speeds(self._check_state(x), self.p)
 
     def constrained_jacobian(self, x: Any, u: Any = None) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`jacobian` on the constraint manifold (dependent coordinates folded in).
@@ -1049,12 +715,9 @@ class Model:
         constraints.
         """
         A, B = self.jacobian(x, u)
-        fn = self._implicit()
-        if fn is None:
+        if self.equations.form == "explicit":
             return A, B
-        from appell.mechanics._implicit_runtime import fold_dependent
-
-        return fold_dependent(fn, A, self._check_state(x), self.p), B
+        return self.equations.fold_dependent(A, self._check_state(x), self.p), B
 
     # ----------------------------------------------------------- compiled kernel hook
     @classmethod
@@ -1076,18 +739,8 @@ class Model:
 
     @classmethod
     def _rhs_kernel(cls) -> tuple[str, str]:
-        memo = cls._loaded.get(cls.cache_key() + ".kernel")
-        if memo is not None:
-            return memo
-        code = cls.numeric_code()
-        if code.get("form") == "implicit":
-            from appell.mechanics._implicit_runtime import implicit_kernel_source
-
-            out = (implicit_kernel_source(code), "implicit")
-        else:
-            out = rhs_source(cls)
-        cls._loaded[cls.cache_key() + ".kernel"] = out
-        return out
+        kernel = model_kernel(cls)
+        return kernel.source, kernel.variant
 
     def describe_parameters(self) -> list[tuple[str, float, str, str]]:
         """Rows (name, value, unit, description) of the parameter table."""
