@@ -23,7 +23,7 @@ from appell.errors import (
     SingularKinematicsError,
 )
 from appell.mechanics.numeric import NumericEquations, numeric_equations
-from appell.models.parts import derivation
+from appell.models.parts import derivation, linear
 from appell.models.parts.derivation import SymbolicResult
 from appell.models.protocol import FallCondition, Parameter
 from appell.registry import controller
@@ -502,30 +502,7 @@ class Model:
         **operating_point : float
             The other operating-point keywords.
         """
-        v = np.atleast_1d(np.asarray(speeds, dtype=float))
-        out = {k: np.full(len(v), np.nan) for k in ("open_max_re", "n_unstable", "closed_max_re")}
-        cyclic = [self.state_names.index(c) for c in type(self).cyclic_coordinates if c in self.state_names]
-        for k, speed in enumerate(v):
-            x = self.operating_point(speed=float(speed), **operating_point)
-            A, B = self.jacobian(x, np.zeros(self.n_inputs))
-            ctrl = controllers[k] if controllers is not None else None
-            K = None
-            if ctrl is not None:
-                # a law such as PD reads the model it is bound to (Controller.bind; the protocol
-                # lives in appell.simulate, above the models, so it is recognised by its method)
-                if callable(getattr(ctrl, "bind", None)):
-                    ctrl = ctrl.bind(self)
-                K = np.asarray(ctrl.jacobian(x), dtype=float)
-            keep, zero_tol = _reduced_rows(A, None if K is None else B @ K, cyclic)
-            w = _nonzero_roots(A[np.ix_(keep, keep)], zero_tol)
-            scale = max(1.0, float(np.max(np.abs(w)))) if len(w) else 1.0
-            out["open_max_re"][k] = float(np.max(w.real)) if len(w) else 0.0
-            out["n_unstable"][k] = float(np.sum(w.real > 1e-9 * scale))
-            if K is not None:
-                Acl = A + B @ K
-                wc = _nonzero_roots(Acl[np.ix_(keep, keep)], zero_tol)
-                out["closed_max_re"][k] = float(np.max(wc.real)) if len(wc) else 0.0
-        return out
+        return linear.linear_metrics(self, speeds, controllers, **operating_point)
 
     def operating_point_values(self, **keywords: Any) -> dict[str, float]:
         """Validated operating-point keywords (defaults filled in).
@@ -753,31 +730,3 @@ class Model:
 
     def _default(self, name: str) -> float:
         return next(p.default for p in self.parameters if p.name == name)
-
-
-def _reduced_rows(A: np.ndarray, BK: np.ndarray | None, cyclic: list[int]) -> tuple[list[int], float]:
-    """States of the reduced system and the tolerance of its structural zero roots.
-
-    A cyclic coordinate whose column of ``A`` (and of ``B K``) is zero contributes a zero root
-    and nothing else, so it is left out before the eigenvalues are taken: its Jordan chains
-    (a wheel angle integrating a neutral speed) would otherwise scatter roots by
-    ~sqrt(eps) ||A||, which for a stiff model (tyre forces) reaches slow physical roots. The
-    reduced system's remaining zeros are simple (to ~eps ||A||); without declared cyclic
-    coordinates the former relative tolerance 1e-6 stays.
-    """
-    n = A.shape[0]
-    scale = max(1.0, float(np.max(np.abs(A))))
-    cols = [i for i in cyclic if np.max(np.abs(A[:, i])) <= 1e-12 * scale]
-    if BK is not None:
-        cols = [i for i in cols if np.max(np.abs(BK[:, i])) <= 1e-12 * scale]
-    if not cols:
-        return list(range(n)), 1e-6
-    return [i for i in range(n) if i not in cols], 1e-9
-
-
-def _nonzero_roots(A: np.ndarray, tol: float) -> np.ndarray:
-    w = np.linalg.eigvals(A)
-    if not len(w):
-        return w
-    scale = max(1.0, float(np.max(np.abs(w))))
-    return w[np.abs(w) > tol * scale]
