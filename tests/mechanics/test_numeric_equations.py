@@ -54,7 +54,7 @@ def test_explicit_equations_without_generated_jacobians_use_the_complex_step() -
     """
     from appell.mechanics.codegen import method_numerics
 
-    method, psyms = RollingDisc.build()
+    method, _psyms = RollingDisc.build()
     num = method_numerics(method)
     eq = num["equations"]
     assert isinstance(eq, ExplicitEquations) and eq.jacobians is None
