@@ -340,8 +340,7 @@ class AppellMethod:
         x = np.array([float(op_point.get(s, 0.0)) for s in self.state])
         u = np.array([float((inputs or {}).get(s, 0.0)) for s in self.inputs])
         eq = num["equations"]
-        if self.form == "implicit":
-            x = eq.complete_configuration(x, p)
+        x = eq.complete_configuration(x, p)  # the dependent coordinates (none in the explicit form)
         A, B = eq.jacobian(x, u, p)  # the complex step on the generated code, in either form
         if constrained and eq.n_holonomic:
             A = eq.fold_dependent(A, x, p)

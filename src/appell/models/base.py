@@ -1,10 +1,19 @@
-"""Common numeric layer of the models: parameters, cached derivation, compiled rhs.
+"""The model class: declarations, with the derivation, the numerics and the kernel as parts.
 
 A model subclass describes its mechanics once (:meth:`Model.build`) with every
 parameter kept as a sympy symbol. The derivation by :class:`~appell.mechanics.AppellMethod`
 is cached on disk together with the generated numeric code, keyed by the source of
 the model and the engine, so a later process loads it without deriving (and without
 importing sympy until something symbolic is asked for).
+
+:class:`Model` holds the declarations and checks its arguments; it delegates the rest:
+
+* the derivation and its cache to :mod:`appell.models.parts.derivation`;
+* the numeric equations (rhs, Jacobians, energy, constraint solves) to
+  :attr:`Model.equations`, a :class:`~appell.mechanics.numeric.NumericEquations` of the
+  explicit or the implicit form;
+* the kernel source to :func:`appell.codegen.kernel.model_kernel`;
+* the linear-sweep metrics to :mod:`appell.models.parts.linear`.
 """
 
 from __future__ import annotations
