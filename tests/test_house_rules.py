@@ -29,8 +29,6 @@ MAX_LINES = 800
 #: Modules still over the limit, being split in parallel work (a shrinking list: remove a
 #: module once it is split; the test fails while a listed module is already short enough).
 _LONG_PENDING = {
-    "mechanics/appell.py",
-    "models/base.py",
     "scenario.py",
     "sweep/spec.py",
 }
@@ -39,8 +37,6 @@ _LONG_PENDING = {
 #: list: document one, remove it here; the test fails while a listed one is documented. These
 #: are in modules being reworked in parallel (the model's parts, the tyre as a component).
 _UNDOCUMENTED_PENDING: set[str] = {
-    "appell.mechanics._runtime:compile_source",
-    "appell.mechanics.appell:BodyGibbs.__init__",
     "appell.models.base:Model.check_configuration",
     "appell.models.base:Model.constrained_jacobian",
     "appell.models.base:Model.derived_columns",

@@ -49,9 +49,9 @@ def _constant_rotated(D: sm.Matrix, J: sm.Matrix, trials: int = 3) -> bool:
 
 
 class BodyGibbs:
-    """Kinematic quantities and acceleration energy of one body.
+    """Kinematic quantities and acceleration energy of one body (each kept as an attribute).
 
-    Attributes
+    Parameters
     ----------
     name : str
         Name of the sympy body.
@@ -63,6 +63,8 @@ class BodyGibbs:
         (eqs. 22–25, 28–32, 35–36).
     gibbs : Expr
         The full acceleration energy of the body.
+    kinetic_energy : Expr
+        The body's kinetic energy ``T`` (for the energy balance).
     """
 
     def __init__(

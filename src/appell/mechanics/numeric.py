@@ -46,23 +46,71 @@ class NumericEquations(ABC):
 
     @abstractmethod
     def rhs(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """``x' = f(x, u)`` at one state or a batch."""
+        """``x' = f(x, u)`` at one state or a batch.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        u : ndarray, shape (m,) or (N, m)
+            Inputs (N m), one row per state.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
 
     @abstractmethod
     def jacobian(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(df/dx, df/du)`` at one state, shapes ``(n, n)`` and ``(n, m)``."""
+        """``(df/dx, df/du)`` at one state, shapes ``(n, n)`` and ``(n, m)``.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        u : ndarray, shape (m,) or (N, m)
+            Inputs (N m), one row per state.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
 
     @abstractmethod
     def jacobian_batch(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(df/dx, df/du)`` at states ``(N, n)`` with inputs ``(N, m)``."""
+        """``(df/dx, df/du)`` at states ``(N, n)`` with inputs ``(N, m)``.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        u : ndarray, shape (m,) or (N, m)
+            Inputs (N m), one row per state.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
 
     @abstractmethod
     def energy(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Total mechanical energy ``T + V`` and the power of the inputs, shape ``x.shape[:-1]``."""
+        """Total mechanical energy ``T + V`` and the power of the inputs, shape ``x.shape[:-1]``.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        u : ndarray, shape (m,) or (N, m)
+            Inputs (N m), one row per state.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
 
     @abstractmethod
     def mass_matrix(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """The mass matrix ``M(q)`` of eq. 51."""
+        """The mass matrix ``M(q)`` of eq. 51.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
 
     # ----------------------------------------------------------- holonomic constraints
     @property
@@ -76,19 +124,53 @@ class NumericEquations(ABC):
         return []
 
     def complete_configuration(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """The state(s) with the dependent coordinates solved from ``f_h(q) = 0``."""
+        """The state(s) with the dependent coordinates solved from ``f_h(q) = 0``.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
         return np.array(x, copy=True)
 
     def configuration_residual(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """Residuals ``f_h(q)``, shape ``(..., n_h)``."""
+        """Residuals ``f_h(q)``, shape ``(..., n_h)``.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
         return np.zeros(x.shape[:-1] + (0,))
 
     def dependent_speeds(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """All speeds, independent then dependent."""
+        """All speeds, independent then dependent.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
         raise NotImplementedError  # pragma: no cover - each form defines it
 
     def fold_dependent(self, A: np.ndarray, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """``A`` on the constraint manifold (dependent-coordinate columns folded in)."""
+        """``A`` on the constraint manifold (dependent-coordinate columns folded in).
+
+        Parameters
+        ----------
+        A : ndarray, shape (n, n)
+            A matrix over the states (e.g. the Jacobian ``df/dx``).
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
         return A
 
 
@@ -136,7 +218,17 @@ class ExplicitEquations(NumericEquations):
         self.n_inputs = n_inputs
 
     def rhs(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """See :meth:`NumericEquations.rhs`."""
+        """See :meth:`NumericEquations.rhs`.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        u : ndarray, shape (m,) or (N, m)
+            Inputs (N m), one row per state.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
         if x.ndim == 1 and u.ndim == 1 and self.core_scalar is not None:
             M, F, qd = self.core_scalar(x, u, p)
             return self.assemble(np.linalg.solve(M, F), qd)
@@ -151,6 +243,15 @@ class ExplicitEquations(NumericEquations):
 
         Correct at operating points with nonzero pseudo-velocities and at states that are not
         equilibria; the rows are ``[sigma'; q']`` (the default layout).
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        u : ndarray, shape (m,) or (N, m)
+            Inputs (N m), one row per state.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
         """
         if self.jacobians is None:
             return rt.complex_step_jacobian(lambda X, U: self.rhs(X, U, p), x, u)
@@ -168,7 +269,17 @@ class ExplicitEquations(NumericEquations):
         return A, B
 
     def jacobian_batch(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """See :meth:`NumericEquations.jacobian_batch`."""
+        """See :meth:`NumericEquations.jacobian_batch`.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        u : ndarray, shape (m,) or (N, m)
+            Inputs (N m), one row per state.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
         if self.jacobians is None:
             pairs = [self.jacobian(xi, ui, p) for xi, ui in zip(x, u)]
             return np.array([a for a, _ in pairs]), np.array([b for _, b in pairs])
@@ -185,19 +296,45 @@ class ExplicitEquations(NumericEquations):
         return A, B
 
     def energy(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """See :meth:`NumericEquations.energy`."""
+        """See :meth:`NumericEquations.energy`.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        u : ndarray, shape (m,) or (N, m)
+            Inputs (N m), one row per state.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
         if self.energy_function is None:
             raise NotImplementedError("these explicit equations were generated without the energy.")
         E, P = self.energy_function(x, u, p)
         return E[..., 0], P[..., 0]
 
     def mass_matrix(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """See :meth:`NumericEquations.mass_matrix`."""
+        """See :meth:`NumericEquations.mass_matrix`.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
         M, _, _ = self.core(x, np.zeros(x.shape[:-1] + (self.n_inputs,)), p)
         return M  # type: ignore[no-any-return]
 
     def dependent_speeds(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """See :meth:`NumericEquations.dependent_speeds`."""
+        """See :meth:`NumericEquations.dependent_speeds`.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
         return np.array(x[..., : self.n_sigma], copy=True)
 
 
@@ -217,15 +354,45 @@ class ImplicitEquations(NumericEquations):
         self.functions = functions
 
     def rhs(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """See :meth:`NumericEquations.rhs`."""
+        """See :meth:`NumericEquations.rhs`.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        u : ndarray, shape (m,) or (N, m)
+            Inputs (N m), one row per state.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
         return rt.implicit_rhs(self.functions, x, u, p)
 
     def jacobian(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Exact to round-off by the complex step on the assembly."""
+        """Exact to round-off by the complex step on the assembly.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        u : ndarray, shape (m,) or (N, m)
+            Inputs (N m), one row per state.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
         return rt.complex_step_jacobian(lambda X, U: rt.implicit_rhs(self.functions, X, U, p), x, u)
 
     def jacobian_batch(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """See :meth:`NumericEquations.jacobian_batch`."""
+        """See :meth:`NumericEquations.jacobian_batch`.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        u : ndarray, shape (m,) or (N, m)
+            Inputs (N m), one row per state.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
         pairs = [self.jacobian(xi, ui, p) for xi, ui in zip(x, u)]
         n, m = x.shape[-1], u.shape[-1]
         A = np.array([a for a, _ in pairs]).reshape(len(x), n, n)
@@ -233,11 +400,29 @@ class ImplicitEquations(NumericEquations):
         return A, B
 
     def energy(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """See :meth:`NumericEquations.energy`."""
+        """See :meth:`NumericEquations.energy`.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        u : ndarray, shape (m,) or (N, m)
+            Inputs (N m), one row per state.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
         return rt.implicit_energy(self.functions, x, u, p)
 
     def mass_matrix(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """See :meth:`NumericEquations.mass_matrix`."""
+        """See :meth:`NumericEquations.mass_matrix`.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
         return rt.implicit_mass_matrix(self.functions, x, p)
 
     @property
@@ -251,19 +436,53 @@ class ImplicitEquations(NumericEquations):
         return [int(i) for i in np.atleast_1d(self.functions.layout["q_dep_idx"])]
 
     def complete_configuration(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """See :meth:`NumericEquations.complete_configuration`."""
+        """See :meth:`NumericEquations.complete_configuration`.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
         return rt.complete_configuration(self.functions, x, p)
 
     def configuration_residual(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """See :meth:`NumericEquations.configuration_residual`."""
+        """See :meth:`NumericEquations.configuration_residual`.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
         return rt.configuration_residual(self.functions, x, p)
 
     def dependent_speeds(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """See :meth:`NumericEquations.dependent_speeds`."""
+        """See :meth:`NumericEquations.dependent_speeds`.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
         return rt.dependent_speeds(self.functions, x, p)
 
     def fold_dependent(self, A: np.ndarray, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """See :meth:`NumericEquations.fold_dependent`."""
+        """See :meth:`NumericEquations.fold_dependent`.
+
+        Parameters
+        ----------
+        A : ndarray, shape (n, n)
+            A matrix over the states (e.g. the Jacobian ``df/dx``).
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in the owner's state order.
+        p : ndarray, shape (n_p,)
+            Parameter values in the owner's parameter order (SI units).
+        """
         return rt.fold_dependent(self.functions, A, x, p)
 
 

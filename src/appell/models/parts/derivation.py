@@ -210,6 +210,15 @@ def check_state_order(cls: type[Model], method: Any, custom_layout: bool) -> Non
 
     The explicit numeric layer puts the pseudo-velocities first (eq. 54), so an explicit
     method must have ``state = [*sigma, *q]``; an implicit one may use any order.
+
+    Parameters
+    ----------
+    cls : type[Model]
+        The model class.
+    method : AppellMethod or ImplicitAppellMethod
+        Its derived equations.
+    custom_layout : bool
+        Whether the model assembles its own state layout (then any order is allowed).
     """
     names = [str(getattr(s, "func", s)) for s in method.state]
     if names != list(cls.state_names) and not custom_layout:
