@@ -225,7 +225,7 @@ def lane_change_sweep(
     """
     import pandas as pd
 
-    from appell.sweep.run import _sweep_lock, sweep_client
+    from appell.sweep.run import _cancel_outstanding, _sweep_lock, sweep_client
     from appell.sweep.spec import SweepError
 
     started = time.perf_counter()
@@ -266,11 +266,15 @@ def lane_change_sweep(
                     c.submit(lane_change_chunk, model_name, v, lims, offs, dt, 10, flywheel_rate_limit, pure=False): k
                     for k, v, lims in todo
                 }
-                for fut in as_completed(futures, loop=c.loop):
-                    rows_k = fut.result()
-                    _store_chunk(chunks, futures[fut], rows_k)  # kept at once: an interrupted study resumes
-                    found[futures[fut]] = rows_k
-                    bar.advance(task, len(rows_k))
+                try:
+                    for fut in as_completed(futures, loop=c.loop):
+                        rows_k = fut.result()
+                        _store_chunk(chunks, futures[fut], rows_k)  # kept at once: an interrupted study resumes
+                        found[futures[fut]] = rows_k
+                        bar.advance(task, len(rows_k))
+                except BaseException:
+                    _cancel_outstanding(c, list(futures))  # Ctrl-C: no task runs on
+                    raise
         rows = [r for k in keys for r in found[k] or ()]
         wall = time.perf_counter() - started
         df = pd.DataFrame(rows).sort_values(["speed", "torque_limit", "offset"]).reset_index(drop=True)

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
+import threading
 import time
 import uuid
 from collections import Counter
@@ -44,6 +46,12 @@ __all__ = ["SCHEDULER_TIMEOUT", "SweepResult", "local_cluster", "run_sweep", "sw
 
 #: How long a client waits for ``--scheduler`` to answer.
 SCHEDULER_TIMEOUT = "10s"
+
+#: Seconds that closing the client, and then the local cluster, may take.
+CLOSE_TIMEOUT = 10.0
+
+#: Seconds an interrupted local worker may take to stop before its process is killed.
+WORKER_STOP_TIMEOUT = 0.5
 
 
 @dataclass
@@ -128,7 +136,11 @@ def local_cluster(n_workers: int | None = None, **kwargs: Any) -> Any:
 def sweep_client(scheduler: str | None = None, n_workers: int | None = None, client: Any = None) -> Iterator[Any]:
     """A Dask client for sweeps: ``client`` itself, one connected to ``scheduler``, or a local cluster's.
 
-    The client (and the local cluster) are closed on exit unless ``client`` was given.
+    The client (and the local cluster) are closed on exit unless ``client`` was given, each
+    within :data:`CLOSE_TIMEOUT` seconds. The local cluster starts with SIGINT held back
+    (:func:`_sigint_held`): its threads and worker processes never take a Ctrl-C, which
+    interrupts this (the main) thread alone; an interruption while it starts takes effect once
+    it is up (seconds), and one while the client and cluster close is dropped.
 
     Parameters
     ----------
@@ -144,20 +156,104 @@ def sweep_client(scheduler: str | None = None, n_workers: int | None = None, cli
         return
     from distributed import Client
 
-    if scheduler:
-        try:
-            c = Client(scheduler, set_as_default=False, timeout=SCHEDULER_TIMEOUT)
-        except (OSError, TimeoutError, ValueError) as exc:
-            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise SweepError(
-                f"--scheduler {scheduler}: cannot connect within {SCHEDULER_TIMEOUT} ({first[:160]}); "
-                "start the scheduler or check the address"
-            ) from None
-        with c:
-            yield c
-        return
-    with local_cluster(n_workers) as cluster, Client(cluster, set_as_default=False) as c:
+    stack = ExitStack()
+    cluster = None
+    try:
+        if scheduler:
+            try:
+                c = Client(scheduler, set_as_default=False, timeout=SCHEDULER_TIMEOUT)
+            except (OSError, TimeoutError, ValueError) as exc:
+                first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                raise SweepError(
+                    f"--scheduler {scheduler}: cannot connect within {SCHEDULER_TIMEOUT} ({first[:160]}); "
+                    "start the scheduler or check the address"
+                ) from None
+        else:
+            with _sigint_held():
+                cluster = local_cluster(n_workers)
+                stack.callback(cluster.close, timeout=CLOSE_TIMEOUT)
+                c = Client(cluster, set_as_default=False)
+        stack.callback(c.close, timeout=CLOSE_TIMEOUT)
         yield c
+    except BaseException:
+        # interrupted or failed: closing must neither be interrupted again nor replace the
+        # exception the caller reports (a cluster that cannot close in time is left to exit)
+        with _sigint_held(drop=True):
+            try:
+                if cluster is not None:
+                    _stop_workers(cluster)
+                stack.close()
+            except Exception:
+                logging.getLogger(__name__).debug("closing the Dask client failed", exc_info=True)
+        raise
+    with _sigint_held():
+        stack.close()
+
+
+def _stop_workers(cluster: Any) -> None:
+    """Stop the local cluster's workers at once, their running chunks abandoned.
+
+    A nanny closing a worker waits seconds for the chunk it computes (the kernels cannot be
+    interrupted) before killing the process; an interrupted sweep does not want that chunk.
+    """
+    import asyncio
+
+    async def close_all() -> None:
+        workers = list(cluster.workers.values())
+        await asyncio.gather(*(w.close(timeout=WORKER_STOP_TIMEOUT) for w in workers), return_exceptions=True)
+
+    cluster.sync(close_all, callback_timeout=CLOSE_TIMEOUT)
+
+
+def _can_hold_sigint() -> bool:
+    return hasattr(signal, "pthread_sigmask") and threading.current_thread() is threading.main_thread()
+
+
+@contextmanager
+def _sigint_held(drop: bool = False) -> Iterator[None]:
+    """Block SIGINT in this thread inside the block: what it starts there never takes a Ctrl-C.
+
+    Threads and processes inherit the signal mask of the thread that starts them, so Dask's
+    event-loop thread, the nannies' threads and the worker processes they spawn (also the
+    ones restarted later) keep SIGINT blocked: a Ctrl-C of the terminal (sent to the whole
+    process group) no longer kills the workers with tracebacks of their own while their nanny
+    restarts them and the sweep runs on, and a ``kill -INT`` lands on the main thread alone,
+    as a :class:`KeyboardInterrupt` out of its wait. A SIGINT that arrives inside the block
+    is delivered on leaving it, or dropped with ``drop`` (an interruption is being handled).
+    Outside the main thread, or without ``pthread_sigmask``, nothing is blocked.
+    """
+    if not _can_hold_sigint():
+        yield
+        return
+    # multiprocessing starts its resource tracker with SIGINT blocked and then *unblocks* it
+    # (CPython 3.11), in whichever thread first needs the tracker: started here first, it
+    # cannot undo the block below
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        if drop and signal.SIGINT in signal.sigpending():
+            signal.sigwait({signal.SIGINT})  # consumes the pending one
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+def _cancel_outstanding(client: Any, futures: list[Any]) -> None:
+    """Cancel the futures not yet done in one call (a remote cluster stops their tasks).
+
+    Called while an interruption or a failure propagates: a second Ctrl-C is dropped, and a
+    client that cannot answer any more does not hide the original exception.
+    """
+    pending = [f for f in futures if not f.done()]
+    if not pending:
+        return
+    with _sigint_held(drop=True):
+        try:
+            client.cancel(pending)
+        except Exception:
+            logging.getLogger(__name__).debug("cancelling the sweep's tasks failed", exc_info=True)
 
 
 def _progress(progress: Any, spec: SweepSpec) -> Any:
@@ -349,6 +445,7 @@ def _drive(
     counts: Counter[str] = Counter()
     failures = 0
     key_of: dict[str, int] = {}
+    outstanding: dict[str, Any] = {}
 
     from appell.models.registry import runtime_registered
 
@@ -357,6 +454,7 @@ def _drive(
     def submit(k: int) -> Any:
         fut = client.submit(run_chunk, spec_json, k, spec_hash, model, key=f"appell-sweep-{token}-{k:06d}", pure=False)
         key_of[fut.key] = k
+        outstanding[fut.key] = fut
         return fut
 
     initial = [submit(queue.pop(0)) for _ in range(min(window, len(queue)))]
@@ -364,6 +462,7 @@ def _drive(
     try:
         for fut in stream:
             k = key_of.pop(fut.key)
+            outstanding.pop(fut.key, None)
             try:
                 df = fut.result()
             except Exception as exc:
@@ -383,7 +482,6 @@ def _drive(
             if queue:
                 stream.add(submit(queue.pop(0)))
     except BaseException:
-        for f in list(stream.futures):
-            f.cancel()
+        _cancel_outstanding(client, list(outstanding.values()))
         raise
     return counts
