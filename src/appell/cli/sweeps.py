@@ -66,7 +66,12 @@ def sweep(
         from appell.sweep import completed_chunks
 
         done = len(completed_chunks(target, sw)) if (target / "manifest.json").exists() else 0
-        err_console.print(f"interrupted: {done} of {sw.n_chunks} chunks are saved in {target}; run again to resume")
+        err_console.print(
+            f"interrupted: {done} of {sw.n_chunks} chunks are saved in {target}; run again to resume",
+            highlight=False,
+            soft_wrap=True,  # one line, however long the path
+            markup=False,
+        )
         raise SystemExit(130) from None
     if not progress:
         for line in res.notes:
@@ -145,7 +150,12 @@ def study(
             target, fine=fine, scheduler=scheduler, n_workers=workers, progress=console if progress else False, **extra
         )
     except KeyboardInterrupt:
-        err_console.print(f"interrupted: the finished chunks are kept in {target}; run again to resume")
+        err_console.print(
+            f"interrupted: the finished chunks are kept in {target}; run again to resume",
+            highlight=False,
+            soft_wrap=True,  # one line, however long the path
+            markup=False,
+        )
         raise SystemExit(130) from None
     s = res.summary
     if name == "stability-map":
