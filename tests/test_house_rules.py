@@ -28,10 +28,7 @@ MAX_LINES = 800
 
 #: Modules still over the limit, being split in parallel work (a shrinking list: remove a
 #: module once it is split; the test fails while a listed module is already short enough).
-_LONG_PENDING = {
-    "scenario.py",
-    "sweep/spec.py",
-}
+_LONG_PENDING: set[str] = set()
 
 #: Public callables still without a Parameters section (``module:qualname``), a shrinking
 #: list: document one, remove it here; the test fails while a listed one is documented. These
@@ -59,13 +56,13 @@ _UNDOCUMENTED_PENDING: set[str] = {
     "appell.models.unicycle:Unicycle.derived_columns",
     "appell.models.unicycle:Unicycle.initial_state",
     "appell.models.unicycle:straight_running",
-    "appell.scenario:format_validation_error",
+    "appell.scenario.files:format_validation_error",
+    "appell.sweep.columns:peak_column",
+    "appell.sweep.fields:FieldRef.base_value",
+    "appell.sweep.fields:FieldRef.set",
+    "appell.sweep.fields:resolve_path",
     "appell.sweep.spec:Axis.sample",
-    "appell.sweep.spec:FieldRef.base_value",
-    "appell.sweep.spec:FieldRef.set",
     "appell.sweep.spec:SweepSpec.values_for",
-    "appell.sweep.spec:peak_column",
-    "appell.sweep.spec:resolve_path",
     "appell.sweep.spec:spec_from_dict",
 }
 

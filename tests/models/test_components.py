@@ -30,8 +30,8 @@ from appell.sweep.spec import metric_groups, resolve_path, section_fields, simul
 
 SRC = Path(__file__).resolve().parents[2] / "src" / "appell"
 #: The generic layers: they learn what a model has from its declared components only.
-GENERIC = [SRC / "scenario.py", SRC / "report.py"] + [
-    p for d in ("cli", "sweep", "analysis", "viz") for p in sorted((SRC / d).rglob("*.py"))
+GENERIC = [SRC / "report.py"] + [
+    p for d in ("scenario", "cli", "sweep", "analysis", "viz") for p in sorted((SRC / d).rglob("*.py"))
 ]
 #: What a generic layer must not do to find tyre (or other contact) support: probe the model
 #: for attribute names, test its class, or import the tyre model to compare with.

@@ -53,7 +53,6 @@ import json
 import math
 import re
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 from typing import Any, Literal
@@ -64,19 +63,29 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from appell._validate import check_budget, check_memory
 from appell.errors import AppellError, ScenarioError
 from appell.models.base import Model
-from appell.models.components import COMPONENT_SECTIONS, components_of, contact_of
-from appell.models.components import TYRE_METRICS as _TYRE_METRICS
+from appell.models.components import COMPONENT_SECTIONS
 from appell.scenario import (
     FiniteFloat,
     SBool,
     Scenario,
     SInt,
     format_validation_error,
-    initial_states,
     load_scenario,
     read_toml,
     resolve_input_file,
 )
+from appell.sweep.columns import (
+    LINEAR_METRICS,
+    TYRE_METRICS,
+    component_columns,
+    flywheel_peak_columns,
+    linear_metrics,
+    metric_groups,
+    peak_column,
+    saturation_column,
+    simulate_metrics,
+)
+from appell.sweep.fields import FieldRef, resolve_path, section_fields
 
 __all__ = [
     "LINEAR_METRICS",
@@ -99,124 +108,13 @@ __all__ = [
     "spec_from_dict",
 ]
 
-#: Generic per-run columns of a ``kind = "linear"`` sweep (eigenvalues of the linearization);
-#: a model adds its own mode columns (:attr:`appell.models.base.Model.mode_metric_names`).
-LINEAR_METRICS = ("open_max_re", "n_unstable", "closed_max_re", "closed_stable")
-
-#: Per-run columns of a simulate sweep on a tyre model (the tyre contact's columns,
-#: :attr:`appell.models.components.TyreContact.columns`; kept here by its old name).
-TYRE_METRICS = _TYRE_METRICS
-
 #: Most runs one sweep may have.
 MAX_RUNS = 1e9
 #: Spacing (s) of the samples a simulate sweep keeps to read the settling time from.
 SETTLE_DT = 0.01
 
-_SOLVER_FIELDS = ("dt", "t_final", "rtol", "atol")
 #: Sections whose fields do not change the linearization (rejected on ``kind = "linear"``).
 _NOT_LINEAR = ("initial", "solver", "limits")
-_PATH = re.compile(r"^([a-z_]+)\.([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
-
-
-def peak_column(model_cls: type[Model], name: str) -> str:
-    """Column of the peak magnitude of a state or input: ``peak_<angle>_deg`` or ``peak_<name>``."""
-    return f"peak_{name}_deg" if name in model_cls.angle_states else f"peak_{name}"
-
-
-def saturation_column(input_name: str) -> str:
-    """Column of the fraction of a run's saved samples at which motor ``input_name`` is at its torque limit."""
-    return f"saturated_fraction_{input_name}"
-
-
-def flywheel_peak_columns(model_cls: type[Model]) -> dict[str, str]:
-    """Input name -> column of its flywheel's peak speed, ``peak_<coordinate>_dot`` (rad/s).
-
-    One per motor the model declares a flywheel for (``motor_coordinates``; for the
-    unicycle ``peak_alpha_dot`` and ``peak_beta_dot``, the rates of eq. 19).
-    """
-    from appell.control.limits import motor_coordinates
-
-    # by name: the rate of coordinate c, whatever the model appends to eq. 54's states
-    return {inp: f"peak_{c}_dot" for inp, c in motor_coordinates(model_cls).items()}
-
-
-def simulate_metrics(model_cls: type[Model]) -> tuple[str, ...]:
-    """Per-run columns of a ``kind = "simulate"`` sweep of ``model_cls`` (units in the names or SI).
-
-    The ``saturated_fraction_<input>`` columns of the limited motors depend on the sweep's
-    limits and are added by :attr:`SweepSpec.all_metrics`.
-    """
-    cols = ["status", "t_end", "settle_time"]
-    cols += [peak_column(model_cls, s) for s in model_cls.reported_states()]
-    cols += [peak_column(model_cls, u) for u in model_cls.input_names]
-    cols += list(flywheel_peak_columns(model_cls).values())
-    cols += list(model_cls.final_outputs)
-    if model_cls.input_names:
-        cols.append("energy")
-    for component in components_of(model_cls):  # what each declared component records per run
-        cols += component.columns
-    return tuple(cols)
-
-
-def _component_fields(model_cls: type[Model]) -> dict[str, tuple[str, ...]]:
-    """The numeric keys of each declared component's scenario section (its sweep axes), by section."""
-    out: dict[str, tuple[str, ...]] = {}
-    for component in components_of(model_cls):
-        fields = component.section_fields()
-        if component.section is not None and fields:
-            out[component.section] = fields
-    return out
-
-
-def component_columns(model_cls: type[Model]) -> tuple[str, ...]:
-    """The per-run columns the components of ``model_cls`` record (the friction report of a tyre)."""
-    return tuple(c for component in components_of(model_cls) for c in component.columns)
-
-
-def linear_metrics(model_cls: type[Model]) -> tuple[str, ...]:
-    """Per-run columns of a ``kind = "linear"`` sweep of ``model_cls``."""
-    return tuple(model_cls.mode_metric_names) + LINEAR_METRICS
-
-
-def metric_groups(model_cls: type[Model]) -> dict[str, tuple[str, ...]]:
-    """Names accepted in ``metrics = [...]`` besides single column names."""
-    angles = tuple(peak_column(model_cls, s) for s in model_cls.reported_states() if s in model_cls.angle_states)
-    groups: dict[str, tuple[str, ...]] = {
-        "peak_angles": angles,
-        "peak_inputs": tuple(peak_column(model_cls, u) for u in model_cls.input_names),
-        "peak_torques": tuple(peak_column(model_cls, u) for u in model_cls.input_names),
-        "final_outputs": tuple(model_cls.final_outputs),
-        "peak_flywheel_rates": tuple(flywheel_peak_columns(model_cls).values()),
-        "open_loop": (*model_cls.mode_metric_names, "open_max_re", "n_unstable"),
-        "closed_loop": ("closed_max_re", "closed_stable"),
-    }
-    for component in components_of(model_cls):  # a component's columns by its section's name
-        if component.section is not None and component.columns:
-            groups[component.section] = tuple(component.columns)
-    for st in model_cls.reported_states():
-        groups[f"peak_{st}"] = (peak_column(model_cls, st),)
-    groups.update(model_cls.metric_groups)
-    return {k: v for k, v in groups.items() if v}
-
-
-def section_fields(model_cls: type[Model]) -> dict[str, tuple[str, ...]]:
-    """The numeric scenario fields an axis may address, by section, for ``model_cls``.
-
-    A component's fields are in its own section (a tyre law's in ``tyre``, the ``[tyre]``
-    section), not in ``model``.
-    """
-    owned = _component_fields(model_cls)
-    taken = {key for keys in owned.values() for key in keys}
-    fields = {
-        "model": tuple(p.name for p in model_cls.parameters if p.name not in taken),
-        "operating_point": tuple(p.name for p in model_cls.operating_point_parameters),
-        "initial": initial_states(model_cls)
-        + tuple(f"{a}_deg" for a in initial_states(model_cls) if a in model_cls.angle_states),
-        "solver": _SOLVER_FIELDS,
-        "limits": (("fall_angle_deg",) if model_cls.fall is not None else ()) + ("torque_Nm", "flywheel_rate"),
-    }
-    fields.update(owned)
-    return fields
 
 
 class SweepError(AppellError, RuntimeError):
@@ -230,133 +128,6 @@ class _KeyedError(ValueError):
         super().__init__(f"{loc}: {msg}")
         self.loc = loc
         self.msg = msg
-
-
-@dataclass(frozen=True)
-class FieldRef:
-    """A numeric scenario field addressed by an axis path.
-
-    Attributes
-    ----------
-    section, key : str
-        Scenario section and field (``"controller"``, ``"gains"``).
-    index : int or None
-        Element of ``controller.gains``.
-    """
-
-    section: str
-    key: str
-    index: int | None = None
-
-    @property
-    def quantity(self) -> str:
-        """The physical quantity written, whatever the unit: ``initial.<angle>`` for ``initial.<angle>_deg``."""
-        if self.section == "initial":
-            return f"initial.{self.key.removesuffix('_deg')}"
-        return self.canonical
-
-    @property
-    def canonical(self) -> str:
-        """``section.key`` or ``controller.gains[i]``."""
-        return f"{self.section}.{self.key}" + (f"[{self.index}]" if self.index is not None else "")
-
-    def get(self, data: Mapping[str, Any]) -> float | None:
-        """The field's value in a scenario dump (``None`` when unset)."""
-        value: Any = (data[self.section] or {}).get(self.key)
-        if self.index is not None:
-            value = value[self.index]
-        return None if value is None else float(value)
-
-    def set(self, data: dict[str, Any], value: float) -> None:
-        """Write ``value`` into a scenario dump (clearing the other unit of an angle)."""
-        if self.section in COMPONENT_SECTIONS:  # a plain table: write a copy, the base dump stays as it was
-            data[self.section] = {**(data.get(self.section) or {}), self.key: value}
-            return
-        section = data[self.section]
-        if self.index is not None:
-            gains = list(section[self.key])
-            gains[self.index] = value
-            section[self.key] = gains
-            return
-        section[self.key] = value
-        if self.section == "initial":  # the axis overrides the base angle in either unit
-            other = self.key.removesuffix("_deg") if self.key.endswith("_deg") else f"{self.key}_deg"
-            section.pop(other, None)
-
-    def base_value(self, data: Mapping[str, Any], model_cls: type[Model]) -> float:
-        """The value in the base scenario, with the model's default for unset fields."""
-        value = self.get(data)
-        if value is not None:
-            return value
-        if self.section == "model":
-            return float(model_cls.parameter(self.key).default)
-        if self.section in COMPONENT_SECTIONS:  # the component's own default (a tyre law's stiffnesses)
-            return contact_of(model_cls).section_default(self.key)
-        if self.section == "operating_point":
-            declared = {p.name: p for p in model_cls.operating_point_parameters}
-            return float(declared[self.key].default)
-        if self.section == "controller" and self.index is not None:
-            return float(model_cls.pd_default_gains[self.index])
-        if self.section == "initial":
-            name = self.key.removesuffix("_deg")
-            other = data["initial"].get(name if self.key.endswith("_deg") else f"{name}_deg")
-            if other is None:
-                return 0.0
-            return math.degrees(other) if self.key.endswith("_deg") else math.radians(other)
-        if self.section == "limits" and model_cls.fall is not None:
-            return math.degrees(model_cls.fall.limit)
-        return 0.0
-
-
-def _examples(model_cls: type[Model]) -> str:
-    fields = section_fields(model_cls)
-    ex = [f"{sec}.{names[0]}" for sec, names in fields.items() if names]
-    if model_cls.gain_names():
-        ex.append(f"controller.{model_cls.gain_names()[0]}")
-    return "e.g. " + ", ".join(ex)
-
-
-def resolve_path(path: str, model_cls: type[Model]) -> FieldRef:
-    """The scenario field named by an axis path, for a scenario of ``model_cls``.
-
-    Raises
-    ------
-    ValueError
-        If the path does not name a numeric scenario field of that model.
-    """
-    m = _PATH.match(path.strip())
-    if m is None:
-        raise ValueError(f"unknown axis (write section.field, {_examples(model_cls)})")
-    section, key, index = m.group(1), m.group(2), m.group(3)
-    gains = model_cls.gain_names()
-    if section == "controller":
-        if key in gains and index is None:
-            return FieldRef("controller", "gains", gains.index(key))
-        if key == "gains" and index is not None and gains:
-            i = int(index)
-            if not 0 <= i < len(gains):
-                raise ValueError(f"unknown axis: controller.gains has indices 0..{len(gains) - 1}")
-            return FieldRef("controller", "gains", i)
-        if not gains:
-            raise ValueError(f"unknown axis: {model_cls.name} declares no PD gains")
-        raise ValueError(f"unknown axis: controller fields are gains[0..{len(gains) - 1}] or " + ", ".join(gains))
-    all_fields = section_fields(model_cls)
-    fields = all_fields.get(section)
-    if fields is None:
-        hint = (
-            f" ({section} axes need a base scenario with a [{section}] section)"
-            if section in COMPONENT_SECTIONS
-            else ""
-        )
-        raise ValueError(
-            f"unknown axis: no numeric section {section!r} (sections: controller, {', '.join(all_fields)}){hint}"
-        )
-    if key not in fields or index is not None:
-        for owner, keys in _component_fields(model_cls).items():
-            if section == "model" and key in keys:
-                raise ValueError(f"unknown axis: {key} is a {owner} field; sweep it as {owner}.{key}")
-        raise ValueError(f"unknown axis: {section} has the numeric fields {', '.join(fields) or 'none'}")
-    return FieldRef(section, key)
 
 
 class _Strict(BaseModel):

@@ -1,0 +1,222 @@
+"""The checks across sections: a scenario's values against its model and against each other."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+from appell._validate import check_memory
+from appell.errors import InvalidInputError
+from appell.models.base import Model
+from appell.scenario.sections import _SectionError
+
+if TYPE_CHECKING:
+    from appell.scenario.core import Scenario
+
+
+def initial_states(cls: type[Model]) -> tuple[str, ...]:
+    """The states an ``[initial]`` section (and a sweep's ``initial.`` axes) may set.
+
+    Those :meth:`Model.initial_state` accepts: every state when it takes ``**keywords``
+    (the base class), else the states among its named parameters.
+    """
+    known = _initial_states.get(cls)
+    if known is not None:
+        return known
+    import inspect
+
+    params = inspect.signature(cls.initial_state).parameters.values()
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
+        names = tuple(cls.state_names)
+    else:
+        named = {p.name for p in params}
+        names = tuple(n for n in cls.state_names if n in named)
+    _initial_states[cls] = names  # a sweep asks once per run
+    return names
+
+
+_initial_states: dict[type, tuple[str, ...]] = {}
+
+
+def _model_class(name: str) -> type[Model]:
+    from appell.models.registry import model_class
+
+    try:
+        return model_class(name)
+    except InvalidInputError as exc:
+        raise _SectionError("model.name", str(exc).rstrip(".")) from None
+
+
+def _check_sections(sc: Scenario) -> None:
+    """Validate the model-declared sections against the model's protocol."""
+    from appell.errors import InvalidParameterError
+
+    cls = _select_model_class(sc)
+    for section, values in (("model", sc.model.values()), ("operating_point", sc.operating_point.values())):
+        for key, value in values.items():
+            if key != "name" and (isinstance(value, bool) or not isinstance(value, (int, float))):
+                raise _SectionError(f"{section}.{key}", f"must be a number (got {value!r})")
+    for key, value in sc.model.values().items():
+        try:
+            cls.parameter(key).check(value)
+        except InvalidParameterError as exc:
+            if key not in {p.name for p in cls.parameters}:
+                names = ", ".join(p.name for p in cls.parameters)
+                raise _SectionError(f"model.{key}", f"unknown key (parameters of {cls.name}: {names})") from None
+            raise _SectionError(f"model.{key}", str(exc).rstrip(".")) from None
+    try:  # the parameter set as a whole (e.g. a bicycle's trail against its wheel base)
+        _checking_model(sc)
+    except InvalidParameterError as exc:
+        raise _SectionError("model", str(exc).rstrip(".")) from None
+    declared = {p.name: p for p in cls.operating_point_parameters}
+    for key, value in sc.operating_point.values().items():
+        if key not in declared:
+            names = ", ".join(declared) or "none"
+            raise _SectionError(f"operating_point.{key}", f"unknown key (keywords of {cls.name}: {names})")
+        try:
+            declared[key].check(value, error=InvalidInputError)
+        except InvalidInputError as exc:
+            raise _SectionError(f"operating_point.{key}", str(exc).rstrip(".")) from None
+    given = sc.initial.values()
+    for key, value in given.items():
+        name = key.removesuffix("_deg") if key.endswith("_deg") else key
+        settable = initial_states(cls)
+        if name not in settable or (key.endswith("_deg") and name not in cls.angle_states):
+            angles = ", ".join(f"{a}_deg" for a in settable if a in cls.angle_states)
+            raise _SectionError(
+                f"initial.{key}",
+                f"unknown key (initial states of {cls.name}: {', '.join(settable)}; in degrees: {angles})",
+            )
+        if name != key and name in given:
+            raise _SectionError(f"initial.{key}", f"give either {name} (rad) or {key} (deg), not both")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise _SectionError(f"initial.{key}", f"must be a finite number (got {value!r})")
+    if sc.controller.type == "pd":
+        gain_names = cls.gain_names()
+        if not gain_names:
+            raise _SectionError("controller.type", f'{cls.name} declares no PD law; use type = "none" or "default"')
+        if sc.controller.gains is not None and len(sc.controller.gains) != len(gain_names):
+            raise _SectionError(
+                "controller.gains",
+                f"{cls.name}'s PD law has {len(gain_names)} gains ({', '.join(gain_names)}); "
+                f"got {len(sc.controller.gains)}",
+            )
+    _check_ignored(sc)
+    if sc.controller.type == "path" and sc.path is None:
+        raise _SectionError("controller.type", 'type = "path" needs a [path] section (a route or a path table)')
+    if sc.path is not None and sc.controller.type != "path":
+        raise _SectionError("path", f'a [path] needs [controller] type = "path" (got {sc.controller.type!r})')
+    if sc.path is not None:
+        from appell.errors import ScenarioError as _ScenarioError
+
+        try:
+            sc.reference()
+        except _ScenarioError as exc:
+            raise _SectionError("path", str(exc).rstrip(".")) from None
+    if sc.limits.has_actuator_limits():
+        from appell.control.limits import limits_arrays
+
+        try:
+            limits_arrays(_checking_model(sc), sc.limits.torque_Nm, sc.limits.flywheel_rate)
+        except (InvalidInputError, TypeError, ValueError) as exc:
+            raise _SectionError("limits", str(exc).rstrip(".")) from None
+    if sc.limits.fall_angle_deg is not None and cls.fall is None:
+        raise _SectionError("limits.fall_angle_deg", f"{cls.name} declares no fall condition")
+    need = sc.solver.n_saved * (len(cls.state_names) + len(cls.input_names) + 1) * 8.0 * 2
+    try:
+        fix = "use a larger dt or save_every, or a shorter t_final"
+        check_memory(f"the solution ({sc.solver.n_saved:.3g} samples)", need, fix)
+    except InvalidInputError as exc:
+        raise _SectionError("solver", str(exc).rstrip(".")) from None
+    # the model's own checks of the initial state (e.g. the singularity of eq. 18)
+    try:
+        model = _checking_model(sc)
+        model.initial_state(**sc.operating_point.values(), **sc.initial.all_radians(cls.state_names))
+    except (InvalidInputError, InvalidParameterError) as exc:
+        raise _SectionError("initial", str(exc).rstrip(".")) from None
+
+
+#: The ``[controller]`` keys of the path follower (``type = "path"``).
+_PATH_CONTROLLER_KEYS = ("preview", "speed_gain", "input_weight", "hold_input")
+
+
+def _check_ignored(sc: Scenario) -> None:
+    """Refuse keys the chosen combination of sections would silently ignore."""
+    kind = sc.controller.type
+    # the PD law and plug-in controllers (factory(model, gains)) take gains; the other built-ins ignore them
+    if sc.controller.gains is not None and kind in ("default", "none", "path"):
+        raise _SectionError(
+            "controller.gains",
+            f"gains are the PD law's (type = \"pd\") or a plug-in's; type = {kind!r} ignores them: remove gains, "
+            'or set type = "pd"',
+        )
+    if kind != "path":
+        for key in _PATH_CONTROLLER_KEYS:
+            if getattr(sc.controller, key) is not None:
+                raise _SectionError(
+                    f"controller.{key}",
+                    f'{key} is an option of the path follower (type = "path"); type = {kind!r} ignores it: '
+                    'remove it, or set type = "path" with a [path] section',
+                )
+    if sc.limits.has_actuator_limits() and (
+        kind == "none" or (kind == "default" and _checking_model(sc).default_controller() is None)
+    ):
+        key = "torque_Nm" if sc.limits.torque_Nm is not None else "flywheel_rate"
+        what = "applies none" if kind == "none" else f"is none for {sc.model_class().name}"
+        raise _SectionError(
+            f"limits.{key}",
+            f"actuator limits bound the controller's torques, but type = {kind!r} {what}: remove {key}, or "
+            "choose a controller",
+        )
+    if kind == "path" and sc.operating_point.values():
+        key = next(iter(sc.operating_point.values()))
+        raise _SectionError(
+            f"operating_point.{key}",
+            "a path run starts in the steady motion at the path's start (its speed profile sets the speed), "
+            "so [operating_point] does not apply: remove it ([initial] may still set states)",
+        )
+
+
+#: Models the checks of :func:`_check_sections` use, by (name, parameters, tyre): a sweep
+#: validates thousands of scenarios that share one parameter set. Never handed out.
+_checking_models: dict[tuple[Any, ...], Model] = {}
+
+
+def _checking_model(sc: Scenario) -> Model:
+    key = (sc.model_class(), tuple(sorted(sc.model.values().items())), sections_key(sc))
+    try:
+        model = _checking_models.get(key)
+    except TypeError:  # an unhashable value: no memo
+        return sc.make_model()
+    if model is None:
+        model = sc.make_model()
+        if len(_checking_models) >= 64:
+            _checking_models.clear()
+        _checking_models[key] = model
+    return model
+
+
+def sections_key(sc: Scenario) -> str | None:
+    """A hashable key of the components' sections of ``sc`` (None without any), to share models by."""
+    given = sc.component_sections()
+    return repr(sorted((name, sorted(values.items())) for name, values in given.items())) if given else None
+
+
+def _select_model_class(sc: Scenario) -> type[Model]:
+    """The model class of the scenario: ``[model] name``, or what its contact's section selects."""
+    from appell.models.components import ComponentSectionError, contact_of
+
+    cls = _model_class(sc.model.name)
+    for name, values in sc.component_sections().items():
+        contact = contact_of(cls)
+        try:
+            if contact.section != name:
+                raise ComponentSectionError(
+                    name,
+                    f"{cls.name} has no {name}-contact variant (its contact is {type(contact).__name__}); "
+                    f'a [{name}] section needs a model that has one, such as name = "unicycle"',
+                )
+            cls = contact.select(cls, values, sc.model.values())
+        except ComponentSectionError as exc:
+            raise _SectionError(exc.loc, exc.msg) from None
+    return cls

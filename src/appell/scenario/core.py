@@ -1,0 +1,292 @@
+"""The :class:`Scenario`: a whole file's sections, and the model, controller and run they make."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from pydantic import (
+    model_validator,
+)
+
+from appell.models.base import Model
+from appell.scenario.checks import _check_sections, _select_model_class
+from appell.scenario.sections import (
+    ControllerSection,
+    Initial,
+    Limits,
+    ModelSection,
+    OperatingPoint,
+    OutputSection,
+    SolverSection,
+    _SectionError,
+    _Strict,
+)
+
+__all__ = ["Scenario", "tyre_summary"]
+
+
+class Scenario(_Strict):
+    """A complete simulation scenario."""
+
+    model: ModelSection = ModelSection()
+    operating_point: OperatingPoint = OperatingPoint()
+    initial: Initial = Initial()
+    controller: ControllerSection = ControllerSection()
+    solver: SolverSection = SolverSection()
+    limits: Limits = Limits()
+    output: OutputSection = OutputSection()
+    path: dict[str, Any] | None = None
+    tyre: dict[str, Any] | None = None
+    description: str = ""
+
+    @model_validator(mode="after")
+    def _check_against_model(self) -> Scenario:
+        _check_sections(self)
+        return self
+
+    def model_class(self) -> type[Model]:
+        """The model class named by ``[model] name``, or the one its contact's section selects.
+
+        A ``[tyre]`` section on a model whose contact (:func:`~appell.models.components.contact_of`)
+        has tyre-contact variants selects the variant derived for the law.
+        """
+        return _select_model_class(self)
+
+    def component_sections(self) -> dict[str, dict[str, Any]]:
+        """The components' sections this scenario gives (e.g. its ``[tyre]`` table), by section name."""
+        from appell.models.components import COMPONENT_SECTIONS
+
+        found = {name: getattr(self, name) for name in COMPONENT_SECTIONS}
+        return {name: dict(values) for name, values in found.items() if values is not None}
+
+    def tyre_law(self) -> Any:
+        """The :class:`~appell.models.tyre.TyreLaw` of the ``[tyre]`` section, or None."""
+        if self.tyre is None:
+            return None
+        from appell.models.components import contact_of
+
+        return contact_of(self.model_class()).parse(self.tyre)
+
+    def make_model(self) -> Model:
+        """The model with the ``[model]`` parameters (and what its contact's section gives)."""
+        from appell.models.components import contact_of
+
+        cls = self.model_class()
+        contact = contact_of(cls)
+        values = self.component_sections().get(contact.section) if contact.section is not None else None
+        return contact.make(cls, values, self.model.params())
+
+    def design_model(self, model: Model) -> Model:
+        """The model controllers are designed on: its contact's (the no-slip model of a tyre run), else ``model``."""
+        from appell.models.components import contact_of
+
+        return contact_of(model).design_model(model) if self.component_sections() else model
+
+    def fall_angle(self) -> float | None:
+        """The fall limit in radians (the model's default when not given; None if it cannot fall)."""
+        cls = self.model_class()
+        if self.limits.fall_angle_deg is not None:
+            return math.radians(self.limits.fall_angle_deg)
+        return cls.fall.limit if cls.fall is not None else None
+
+    def reference(self) -> tuple[Any, Any, Any]:
+        """``(path, speed profile, route or None)`` of the ``[path]`` section."""
+        from appell.maneuver.routes import route
+        from appell.motion.paths import path_from_dict, speed_profile_from_dict
+
+        table = dict(self.path or {})
+        if "route" in table:
+            name = table.pop("route")
+            cruise = table.pop("cruise", None)
+            if table:
+                raise _SectionError(
+                    f"path.{next(iter(table))}",
+                    "a route takes only cruise (m/s) besides its name; give route or a path",
+                )
+            rt = route(name, cruise)  # route() checks the name is one (3 is not "3")
+            return rt.path, rt.speed, rt
+        speed = table.pop("speed", None)
+        if speed is None:
+            raise _SectionError("path.speed", "missing (give a [path.speed] table with cruise, accel, decel)")
+        path = path_from_dict(table)
+        return path, speed_profile_from_dict(speed, path), None
+
+    def build(self, model: Model | None = None) -> tuple[Model, Any, Any]:
+        """``(model, x0, controller)`` of the scenario.
+
+        ``model`` is this scenario's :meth:`make_model` when the caller has made it already
+        (a sweep shares one model among the runs of a parameter set); by default it is made here.
+        """
+        import numpy as np
+
+        cls = self.model_class()
+        model = self.make_model() if model is None else model
+        initial = self.initial.all_radians(cls.state_names)
+        if self.controller.type == "path":
+            from appell.control.pathfollow import start_state
+
+            path, speed, _ = self.reference()
+            design = self.design_model(model)
+            x0 = start_state(design, path, speed.v_start)
+            if design is not model:
+                x0 = np.asarray(model.from_no_slip(x0), dtype=float)  # type: ignore[attr-defined]
+            for name, value in initial.items():
+                x0[cls.state_names.index(name)] = value
+        else:
+            x0 = model.initial_state(**self.operating_point.values(), **initial)
+        return model, x0, self.controller_for(model)
+
+    def controller_for(self, model: Model) -> Any:
+        """The controller of the ``[controller]`` section for ``model`` (None for ``"none"``).
+
+        With actuator limits in ``[limits]`` the PD and default laws are wrapped in
+        :class:`appell.control.limits.Saturated`; the path follower applies them itself.
+        With a ``[tyre]`` section the path follower is designed on the no-slip model and
+        applied to the shared states (:class:`~appell.control.no_slip_design.NoSlipDesign`);
+        the PD law reads the states of eq. 54 by name, which the tyre model keeps.
+        """
+        design = self.design_model(model) if self.controller.type == "path" else model
+        law = self._controller_for(design)
+        if design is model or law is None:
+            return law
+        from appell.control.no_slip_design import NoSlipDesign
+
+        return NoSlipDesign(law, tuple(design.state_names))
+
+    def _controller_for(self, model: Model) -> Any:
+        kind = self.controller.type
+        limits = self.limits.actuator_limits()
+        if kind == "path":
+            from appell.control.pathfollow import PathFollower
+
+            path, speed, _ = self.reference()
+            c = self.controller
+            options: dict[str, Any] = {
+                k: v
+                for k, v in (
+                    ("preview", c.preview),
+                    ("speed_gain", c.speed_gain),
+                    ("input_weight", c.input_weight),
+                    ("hold_input", c.hold_input),
+                )
+                if v is not None
+            }
+            return PathFollower(path, speed, **limits, **options).bind(model)
+        if kind == "none":
+            return None
+        if kind == "default":
+            law = model.default_controller()
+        elif kind != "pd":  # a registered controller: its factory(model, gains)
+            from appell.control.registry import controller_factory
+
+            law = controller_factory(kind)(model, self.controller.gains)
+        else:
+            from appell.control import PD
+
+            gains = self.controller.gains
+            law = PD(*(gains if gains is not None else type(model).pd_default_gains))
+        if self.limits.has_actuator_limits():
+            from appell.control.limits import Saturated
+
+            return Saturated(law, **limits).bind(model)
+        return law
+
+    def run(self) -> Any:
+        """Simulate the scenario and return the :class:`~appell.simulate.Solution`."""
+        from appell.simulate import simulate
+
+        model, x0, controller = self.build()
+        s = self.solver
+        extra: dict[str, Any] = {}
+        fall = self.fall_angle()
+        if fall is not None:
+            extra["fall_angle"] = fall
+        sol = simulate(
+            model,
+            x0,
+            s.t_final,
+            s.dt,
+            controller=controller,
+            method=s.method,
+            save_every=s.save_every,
+            rtol=s.rtol,
+            atol=s.atol,
+            **extra,
+        )
+        sol.meta["scenario"] = self.output.name
+        self._report(model, controller, sol)
+        return sol
+
+    def summary(self, sol: Any) -> dict[str, Any]:
+        """The run summary: :meth:`Solution.summary` plus what this scenario measured.
+
+        Adds ``actuators`` (saturation fractions, peak flywheel speeds), ``path_metrics``
+        (a path run) and ``tyre`` (a run with a ``[tyre]`` section: peak friction use,
+        ``slipped``, ``slip_onset_time`` (None without slip), ``slip_fraction``,
+        ``min_normal_force``; see :func:`tyre_summary`) where :meth:`run` recorded them.
+        """
+        from appell.models.components import COMPONENT_SECTIONS
+
+        out: dict[str, Any] = dict(sol.summary())
+        for key in ("actuators", "path_metrics", *COMPONENT_SECTIONS):
+            if key in sol.meta:
+                out[key] = sol.meta[key]
+        return out
+
+    def _report(self, model: Model, controller: Any, sol: Any) -> None:
+        """Actuator use (saturation fractions, peak flywheel speeds) and, with a path, its metrics."""
+        import numpy as np
+
+        from appell.control.limits import limits_arrays
+        from appell.maneuver.metrics import actuator_metrics, path_metrics
+        from appell.models.components import components_of
+
+        torque, _, _ = limits_arrays(model, self.limits.torque_Nm, self.limits.flywheel_rate)
+        if len(sol.t):
+            sol.meta["actuators"] = {
+                "torque_limit": {n: float(v) for n, v in zip(model.input_names, torque)},
+                **actuator_metrics(model, np.asarray(sol.x), np.asarray(sol.u), torque),
+            }
+            if self.controller.type == "path":
+                path, speed, rt = self.reference()
+                sol.meta["path_metrics"] = path_metrics(model, sol, path, speed, route=rt, torque_limits=torque)
+            given = self.component_sections()
+            for component in components_of(model):  # each declared component's own report
+                if component.section in given:
+                    entry = component.summary(model, sol)
+                    if entry is not None:
+                        sol.meta[component.section] = entry
+
+
+def tyre_summary(model: Model, sol: Any, threshold: float | None = None) -> dict[str, Any]:
+    """The friction report of a tyre run, JSON-ready (``slip_onset_time`` None when it never slides).
+
+    Parameters
+    ----------
+    model : TyreUnicycle
+        The run's model.
+    sol : Solution
+        The run.
+    threshold : float, optional
+        Friction use taken as sliding (default
+        :data:`appell.models.tyre_unicycle.SLIP_THRESHOLD`).
+
+    Returns
+    -------
+    dict
+        ``law``, ``mu``, ``threshold``, ``max_friction_use``, ``slip_onset_time`` (s or
+        None), ``slip_fraction``, ``slipped`` (bool), ``min_normal_force`` (N),
+        ``max_abs_slip_ratio``, ``max_abs_slip_angle`` (rad).
+    """
+    from appell.models.components import contact_of
+
+    entry = contact_of(model).summary(model, sol, threshold)
+    if entry is None:
+        from appell.errors import InvalidInputError
+
+        raise InvalidInputError(
+            f"{model.name} has no tyre contact (its contact is {type(contact_of(model)).__name__}); "
+            "a friction report needs a tyre model, e.g. a scenario with a [tyre] section."
+        )
+    return entry
