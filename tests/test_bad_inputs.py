@@ -424,6 +424,11 @@ def _malformed_runs() -> dict[str, tuple[dict[str, object], str]]:
         "params-unknown": ({"meta": _unicycle_meta(params={"mass": 3.0})}, "names 'mass', not a parameter of"),
         "params-negative": ({"meta": _unicycle_meta(params={"m": -1.0})}, "m=-1.0 must be positive"),
         "status-unknown": ({"status": "exploded"}, "status 'exploded' is not one of finished, fell"),
+        # a step that gives NaN ends a run "non-finite": a finished run with NaN states is damaged
+        "finished-with-nan": (
+            {"x": np.where(np.arange(21)[:, None] >= 10, np.nan, np.zeros((21, 14)))},
+            "status 'finished' but x[10, 0] (sigma1 at t = 0.1 s) is nan",
+        ),
     }
 
 
@@ -775,8 +780,8 @@ def test_solution_load_still_reads_good_and_foreign_runs(tmp_path):
     good = Solution.load(tmp_path / "good.npz")
     assert good.x.shape == (21, 14) and good.u.shape == (21, 3) and good.t[-1] == pytest.approx(0.2)
     x = np.zeros((21, 14))
-    x[10:] = np.nan  # a run's states may end non-finite; the animation skips those samples
-    _tiny_npz(tmp_path / "nan.npz", x=x)
+    x[10:] = np.nan  # a run that blew up may end non-finite; the animation skips those samples
+    _tiny_npz(tmp_path / "nan.npz", x=x, status="non-finite")
     assert np.isnan(Solution.load(tmp_path / "nan.npz").x[-1]).all()
     _tiny_npz(tmp_path / "mine.npz", meta={"model": "MyVehicle", "params": {"k": 2.0}})
     assert Solution.load(tmp_path / "mine.npz").meta["params"] == {"k": 2.0}

@@ -395,6 +395,14 @@ def _checked(path: Path, sol: Solution) -> Solution:
         raise InvalidInputError(
             f"{where}: status {sol.status!r} is not one of {', '.join(STATUS_NAMES)}; the file is damaged."
         )
+    if sol.status == FINISHED and x.size and not np.all(np.isfinite(x)):
+        # a step that gives NaN/inf ends the run "non-finite": a finished run's states are all finite
+        k, j = (int(i[0]) for i in np.nonzero(~np.isfinite(x)))
+        raise InvalidInputError(
+            f"{where}: the run says status 'finished' but x[{k}, {j}] ({sol.state_names[j]} at t = {float(t[k]):g} s) "
+            f"is {float(x[k, j])}; a run that finished has finite states (one that blew up is 'non-finite'): "
+            "the file is damaged."
+        )
     meta = sol.meta
     if not isinstance(meta, Mapping):
         raise InvalidInputError(
