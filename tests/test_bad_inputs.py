@@ -258,6 +258,8 @@ SWEEPS: dict[str, tuple[str, str]] = {
     "invalid-toml": ("[axes\n", "invalid TOML"),
     "empty": ("", "axes"),
     "no-axes": ('name = "x"\n', "axes"),
+    # every offending key is named, not just the first (issue #22 review: "(and 1 more)")
+    "no-axes-and-unknown-key": ('kind = "linear"\nnam = 3\n', "axes: Field required (and 1 more: nam unknown key)"),
     "empty-axes": ("[axes]\n", "axes"),
     "unknown-axis": ('[axes."initial.lean"]\nvalues = [1.0]\n', "unknown axis"),
     "unknown-section": ('[axes."modle.m_w"]\nvalues = [1.0]\n', "unknown axis"),

@@ -56,7 +56,6 @@ _UNDOCUMENTED_PENDING: set[str] = {
     "appell.models.unicycle:Unicycle.derived_columns",
     "appell.models.unicycle:Unicycle.initial_state",
     "appell.models.unicycle:straight_running",
-    "appell.scenario.files:format_validation_error",
     "appell.sweep.columns:peak_column",
     "appell.sweep.fields:FieldRef.base_value",
     "appell.sweep.fields:FieldRef.set",

@@ -88,7 +88,7 @@ from appell.scenario.checks import _select_model_class as _select_model_class
 from appell.scenario.checks import initial_states as initial_states
 from appell.scenario.checks import sections_key as sections_key
 from appell.scenario.core import Scenario, tyre_summary
-from appell.scenario.files import format_validation_error, load_scenario, shipped_scenarios
+from appell.scenario.files import format_validation_error, load_scenario, more_errors, shipped_scenarios
 from appell.scenario.files import read_toml as read_toml
 from appell.scenario.files import resolve_input_file as resolve_input_file
 from appell.scenario.sections import FIXED_STEP_METHODS as FIXED_STEP_METHODS
@@ -114,6 +114,7 @@ __all__ = [
     "Scenario",
     "format_validation_error",
     "load_scenario",
+    "more_errors",
     "shipped_scenarios",
     "tyre_summary",
 ]

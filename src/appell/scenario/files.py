@@ -18,12 +18,40 @@ from appell.scenario.sections import _SectionError
 __all__ = ["format_validation_error", "load_scenario", "shipped_scenarios"]
 
 
+def more_errors(exc: ValidationError) -> str:
+    """`` (and 2 more: a.b missing, c unknown key)``: the keys of the errors after the first, for one line.
+
+    Parameters
+    ----------
+    exc : ValidationError
+        pydantic's error, all of whose entries the line should name.
+    """
+    rest = exc.errors()[1:]
+    if not rest:
+        return ""
+    named = []
+    for err in rest[:5]:
+        loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        what = {"missing": "missing", "extra_forbidden": "unknown key"}.get(err["type"], "invalid")
+        named.append(f"{loc} {what}")
+    tail = ", ..." if len(rest) > 5 else ""
+    return f" (and {len(rest)} more: {', '.join(named)}{tail})"
+
+
 def format_validation_error(exc: ValidationError, source: str) -> str:
-    """One line naming the first offending key and the problem."""
+    """One line naming the first offending key and the problem, and the keys of the others.
+
+    Parameters
+    ----------
+    exc : ValidationError
+        pydantic's error.
+    source : str
+        The file (or name) the values came from, said first.
+    """
     err = exc.errors()[0]
     inner = (err.get("ctx") or {}).get("error")
+    more = more_errors(exc)
     if isinstance(inner, _SectionError):
-        more = f" (and {len(exc.errors()) - 1} more)" if len(exc.errors()) > 1 else ""
         return f"{source}: {inner.loc}: {inner.msg}{more}"
     loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
     msg = str(err["msg"]).removeprefix("Value error, ")
@@ -32,7 +60,6 @@ def format_validation_error(exc: ValidationError, source: str) -> str:
     elif "input" in err and err["type"] not in ("missing",) and not isinstance(err["input"], dict):
         shown = repr(err["input"])
         msg = f"{msg} (got {shown if len(shown) <= 80 else shown[:77] + '...'})"
-    more = f" (and {len(exc.errors()) - 1} more)" if len(exc.errors()) > 1 else ""
     return f"{source}: {loc}: {msg}{more}"
 
 

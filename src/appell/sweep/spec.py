@@ -71,6 +71,7 @@ from appell.scenario import (
     SInt,
     format_validation_error,
     load_scenario,
+    more_errors,
     read_toml,
     resolve_input_file,
 )
@@ -597,8 +598,7 @@ def _format(exc: ValidationError, source: str) -> str:
     err = exc.errors()[0]
     inner = (err.get("ctx") or {}).get("error")
     if isinstance(inner, _KeyedError):
-        more = f" (and {len(exc.errors()) - 1} more)" if len(exc.errors()) > 1 else ""
-        return f"{source}: {inner.loc}: {inner.msg}{more}"
+        return f"{source}: {inner.loc}: {inner.msg}{more_errors(exc)}"
     return format_validation_error(exc, source)
 
 
