@@ -33,10 +33,12 @@ Examples
 
 from __future__ import annotations
 
+import functools
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import resources
+from importlib.metadata import entry_points
 from pathlib import Path
 from types import ModuleType
 from typing import Any, Literal
@@ -44,11 +46,17 @@ from typing import Any, Literal
 from appell.errors import InvalidInputError
 
 __all__ = [
+    "BUILTIN_CONTROLLERS",
     "CONTROLLERS",
+    "CONTROLLER_ENTRY_POINT_GROUP",
     "PAPERS",
+    "SCENARIO_CONTROLLER_KEYWORDS",
+    "ControllerFactory",
     "PaperEntry",
     "all_studies",
+    "available_controllers",
     "controller",
+    "controller_factory",
     "load_plugins",
     "paper",
     "papers_for",
@@ -175,51 +183,155 @@ def shipped_files(kind: Literal["scenarios", "sweeps"]) -> dict[str, Path]:
     return out
 
 
-#: Controllers by name: the ``"module:attribute"`` path of a factory (a class, or a function
-#: returning a controller), or the factory itself. A model declares its default controller
-#: by one of these names (:meth:`appell.models.base.Model.default_controller`).
-CONTROLLERS: dict[str, str | Callable[..., Any]] = {
-    "pd": "appell.control.pd:PD",
+#: Entry-point group through which installed packages add controllers.
+CONTROLLER_ENTRY_POINT_GROUP = "appell.controllers"
+
+#: The ``[controller] type`` values a scenario resolves itself (they name no factory).
+SCENARIO_CONTROLLER_KEYWORDS = ("default", "none", "path")
+
+#: The built-in ``[controller] type`` values: ``"pd"`` (a factory of :data:`CONTROLLERS`)
+#: and the scenario's keywords.
+BUILTIN_CONTROLLERS = ("pd", *SCENARIO_CONTROLLER_KEYWORDS)
+
+#: A controller factory: ``factory(model, gains)`` gets a model and a tuple of gains (or
+#: ``None``: the law's own defaults, as for a model's default controller) and returns a new
+#: controller (an :class:`appell.control.Controller` or any callable ``k(x)``).
+ControllerFactory = Callable[[Any, "tuple[float, ...] | None"], Any]
+
+#: Controllers by name: the ``"module:attribute"`` path of a factory ``factory(model, gains)``,
+#: or the factory itself (:func:`register_controller` adds one). A model declares its default
+#: controller by one of these names (:meth:`appell.models.base.Model.default_controller`), a
+#: scenario runs one with ``[controller] type = "<name>"``; installed packages add more through
+#: the entry-point group ``appell.controllers`` (:func:`controller_factory` reads it).
+CONTROLLERS: dict[str, str | ControllerFactory] = {
+    "pd": "appell.control.pd:pd_factory",
 }
 
+#: Factories imported from a path of :data:`CONTROLLERS` or an entry point, by (name, path).
+_loaded: dict[tuple[str, str], ControllerFactory] = {}
 
-def register_controller(name: str, factory: str | Callable[..., Any]) -> None:
+
+@functools.cache
+def _controller_entry_points() -> dict[str, Any]:
+    # read once per process (scanning the installed distributions costs tens of ms)
+    try:
+        return {ep.name: ep for ep in entry_points(group=CONTROLLER_ENTRY_POINT_GROUP)}
+    except Exception:  # pragma: no cover - broken metadata of some other package
+        return {}
+
+
+def register_controller(name: str, factory: str | ControllerFactory) -> str | ControllerFactory:
     """Add (or replace) the controller factory ``name``: a ``"module:attribute"`` path or a callable.
 
     Parameters
     ----------
     name : str
-        The name models and files use.
+        The name models and scenario files use (a word: letters, digits, ``_`` or ``-``; not
+        one of the scenario's keywords ``"pd"``, ``"default"``, ``"none"``, ``"path"``).
     factory : str or callable
-        What :func:`controller` calls.
+        ``factory(model, gains)`` returning a new controller, or its ``"module:attribute"``
+        path (imported when first asked for).
+
+    Returns
+    -------
+    str or callable
+        ``factory`` (so that registering fits on one line).
+
+    Raises
+    ------
+    InvalidInputError
+        For a name that is not a word or is built in, or a factory that is neither callable nor
+        a ``"module:attribute"`` path.
     """
-    if not isinstance(name, str) or not name:
-        raise InvalidInputError(f"a controller name must be a non-empty string, got {name!r}.")
+    if not (isinstance(name, str) and name and name.replace("_", "").replace("-", "").isalnum()):
+        raise InvalidInputError(
+            f"controller name {name!r} must be a non-empty string, a word (letters, digits, '_' or '-')."
+        )
+    if name in BUILTIN_CONTROLLERS:
+        raise InvalidInputError(f"controller name {name!r} is a built-in type; choose another name.")
+    is_path = isinstance(factory, str) and ":" in factory
+    if not (is_path or callable(factory)):
+        raise InvalidInputError(
+            f"register_controller({name!r}, {factory!r}): the factory must be callable as factory(model, gains) "
+            "or a 'module:attribute' path to one."
+        )
     CONTROLLERS[name] = factory
+    return factory
 
 
-def controller(name: str, *args: Any, **kwargs: Any) -> Any:
-    """A new controller from the factory registered as ``name``, called with ``args``, ``kwargs``.
+def available_controllers() -> list[str]:
+    """Every ``[controller] type`` a scenario accepts: the built-in ones, then the others sorted."""
+    extra = sorted((set(_controller_entry_points()) | set(CONTROLLERS)) - set(BUILTIN_CONTROLLERS))
+    return [*BUILTIN_CONTROLLERS, *extra]
+
+
+def _find_factory(name: str) -> ControllerFactory | None:
+    """The factory ``name`` (registered, or from an installed package), ``None`` when there is none."""
+    registered = CONTROLLERS.get(name)
+    if callable(registered):
+        return registered
+    if isinstance(registered, str):
+        where, load = registered, lambda: _import_path(registered)
+    else:
+        ep = _controller_entry_points().get(name)
+        if ep is None:
+            return None
+        where, load = ep.value, ep.load
+    if (name, where) in _loaded:
+        return _loaded[name, where]
+    try:
+        factory = load()
+    except Exception as exc:
+        raise InvalidInputError(
+            f"the controller plug-in {name!r} ({where}) does not load: {type(exc).__name__}: {exc}"
+        ) from exc
+    if not callable(factory):
+        raise InvalidInputError(f"the controller plug-in {name!r} ({where}) is not callable as factory(model, gains).")
+    _loaded[name, where] = factory
+    return factory
+
+
+def _import_path(path: str) -> Any:
+    module, _, attribute = path.partition(":")
+    return getattr(importlib.import_module(module), attribute)
+
+
+def controller_factory(name: str) -> ControllerFactory:
+    """The factory ``factory(model, gains)`` registered as ``name`` (here or by an installed package).
+
+    Raises
+    ------
+    InvalidInputError
+        For an unknown name (listing the available ``[controller] type`` values) or a plug-in
+        that does not load.
+    """
+    factory = _find_factory(name)
+    if factory is None:
+        raise InvalidInputError(
+            f"controller type {name!r} is not known; choose one of {', '.join(available_controllers())}."
+        )
+    return factory
+
+
+def controller(name: str, model: Any = None, gains: tuple[float, ...] | None = None) -> Any:
+    """A new controller from the factory registered as ``name``: ``factory(model, gains)``.
 
     Parameters
     ----------
     name : str
-        A key of :data:`CONTROLLERS` (e.g. ``"pd"``).
-    *args, **kwargs
-        Passed to the factory.
+        A key of :data:`CONTROLLERS` (e.g. ``"pd"``) or an installed package's controller.
+    model : Model, optional
+        The model it is for (a model's default controller is made for the model itself).
+    gains : tuple of float, optional
+        ``None`` (the default): the law's own defaults.
 
     Raises
     ------
     InvalidInputError
         For a name that is not registered.
     """
-    try:
-        factory = CONTROLLERS[name]
-    except KeyError:
-        raise InvalidInputError(
-            f"unknown controller {name!r}; registered controllers: {', '.join(sorted(CONTROLLERS))}."
-        ) from None
-    if isinstance(factory, str):
-        module, _, attribute = factory.partition(":")
-        factory = getattr(importlib.import_module(module), attribute)
-    return factory(*args, **kwargs)
+    factory = _find_factory(name)
+    if factory is None:
+        registered = sorted(set(CONTROLLERS) | set(_controller_entry_points()))
+        raise InvalidInputError(f"unknown controller {name!r}; registered controllers: {', '.join(registered)}.")
+    return factory(model, gains)

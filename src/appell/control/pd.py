@@ -28,7 +28,7 @@ from appell.errors import InvalidInputError
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
-__all__ = ["PD"]
+__all__ = ["PD", "pd_factory"]
 
 
 def _gain_names(channels: Sequence[tuple[str, str, str]]) -> tuple[str, ...]:
@@ -162,6 +162,25 @@ class PD(Controller):
 
     def __repr__(self) -> str:
         return self.describe()
+
+
+def pd_factory(model: Model | None, gains: tuple[float, ...] | None) -> PD:
+    """The PD law as a registered controller (``"pd"`` of :data:`appell.registry.CONTROLLERS`).
+
+    Parameters
+    ----------
+    model : Model or None
+        The model it is for (bound when it is simulated, so unused here).
+    gains : tuple of float or None
+        The gains in the model's channel order; ``None``: the model's
+        :attr:`~appell.models.base.Model.pd_default_gains`, filled in when the law is bound.
+
+    Returns
+    -------
+    PD
+        A new, unbound law.
+    """
+    return PD() if gains is None else PD(*gains)
 
 
 def resolve_gains(

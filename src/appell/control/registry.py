@@ -1,7 +1,10 @@
 """Controllers by name: what a scenario's ``[controller] type`` names beyond the built-in laws.
 
-The built-in types (``"pd"``, ``"default"``, ``"none"``, ``"path"``) are resolved by
-:mod:`appell.scenario`; further ones come from
+The one controller registry is :mod:`appell.registry` (low in the stack, so that a model
+names its default controller without importing :mod:`appell.control`); this module
+re-exports its scenario-facing part under the names the how-to uses. The built-in types
+(``"pd"``, a registered factory, and the scenario keywords ``"default"``, ``"none"``,
+``"path"``) are resolved by :mod:`appell.scenario`; further ones come from
 
 1. installed packages, through the entry-point group ``appell.controllers`` — a package adds
    a controller with, in its ``pyproject.toml``::
@@ -20,96 +23,17 @@ runs it with ``[controller] type = "<name>"``, and sweeps over such scenarios to
 
 from __future__ import annotations
 
-import functools
-from collections.abc import Callable
-from typing import Any
+from appell.registry import BUILTIN_CONTROLLERS as BUILTIN_TYPES
+from appell.registry import CONTROLLER_ENTRY_POINT_GROUP as ENTRY_POINT_GROUP
+from appell.registry import CONTROLLERS as _registered  # noqa: F401 - the registry's own dict (tests pop from it)
+from appell.registry import ControllerFactory, available_controllers, controller_factory
+from appell.registry import register_controller as register
 
-from appell.errors import InvalidInputError
-
-__all__ = ["BUILTIN_TYPES", "ENTRY_POINT_GROUP", "available_controllers", "controller_factory", "register"]
-
-#: Entry-point group through which installed packages add controllers.
-ENTRY_POINT_GROUP = "appell.controllers"
-
-#: The ``[controller] type`` values appell resolves itself.
-BUILTIN_TYPES = ("pd", "default", "none", "path")
-
-ControllerFactory = Callable[[Any, "tuple[float, ...] | None"], Any]
-
-_registered: dict[str, ControllerFactory] = {}
-_loaded: dict[str, ControllerFactory] = {}
-
-
-@functools.cache
-def _entry_points() -> dict[str, Any]:
-    # read once per process (scanning the installed distributions costs tens of ms)
-    from importlib.metadata import entry_points
-
-    try:
-        return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
-    except Exception:  # pragma: no cover - broken metadata of some other package
-        return {}
-
-
-def register(name: str, factory: ControllerFactory) -> ControllerFactory:
-    """Make ``factory`` available as ``[controller] type = name``.
-
-    Parameters
-    ----------
-    name : str
-        The controller type (a word; not one of :data:`BUILTIN_TYPES`).
-    factory : callable
-        ``factory(model, gains)`` returning the controller (see the module docstring).
-
-    Returns
-    -------
-    callable
-        ``factory`` (so that ``register`` can be used in one line).
-    """
-    if not (isinstance(name, str) and name and name.replace("_", "").replace("-", "").isalnum()):
-        raise InvalidInputError(f"controller name {name!r} must be a non-empty word (letters, digits, '_' or '-').")
-    if name in BUILTIN_TYPES:
-        raise InvalidInputError(f"controller name {name!r} is a built-in type; choose another name.")
-    if not callable(factory):
-        raise InvalidInputError(
-            f"register({name!r}, {factory!r}): the factory must be callable as factory(model, gains)."
-        )
-    _registered[name] = factory
-    return factory
-
-
-def available_controllers() -> list[str]:
-    """Every ``[controller] type`` a scenario accepts: the built-in ones, then the others sorted."""
-    extra = sorted((set(_entry_points()) | set(_registered)) - set(BUILTIN_TYPES))
-    return [*BUILTIN_TYPES, *extra]
-
-
-def controller_factory(name: str) -> ControllerFactory:
-    """The factory registered as ``name`` (at run time or by an installed package).
-
-    Raises
-    ------
-    InvalidInputError
-        For an unknown name (listing the available ones) or a plug-in that does not load.
-    """
-    if name in _registered:
-        return _registered[name]
-    if name in _loaded:
-        return _loaded[name]
-    ep = _entry_points().get(name)
-    if ep is None:
-        raise InvalidInputError(
-            f"controller type {name!r} is not known; choose one of {', '.join(available_controllers())}."
-        )
-    try:
-        factory = ep.load()
-    except Exception as exc:
-        raise InvalidInputError(
-            f"the controller plug-in {name!r} ({ep.value}) does not load: {type(exc).__name__}: {exc}"
-        ) from exc
-    if not callable(factory):
-        raise InvalidInputError(
-            f"the controller plug-in {name!r} ({ep.value}) is not callable as factory(model, gains)."
-        )
-    _loaded[name] = factory
-    return factory
+__all__ = [
+    "BUILTIN_TYPES",
+    "ENTRY_POINT_GROUP",
+    "ControllerFactory",
+    "available_controllers",
+    "controller_factory",
+    "register",
+]

@@ -617,10 +617,11 @@ class Model:
         """A controller that stabilises the model's operating point, or ``None``.
 
         A new instance of the controller registered as :attr:`default_controller_name`
-        (:func:`appell.registry.controller`), ``None`` without one.
+        (:func:`appell.registry.controller`), made by its factory ``factory(self, None)`` (the
+        law's own default gains), ``None`` without one.
         """
         name = type(self).default_controller_name
-        return None if name is None else controller(name)
+        return None if name is None else controller(name, self, None)
 
     def geometry(self) -> Scene | None:
         """Viewer geometry (bodies as primitives placed from the state), or ``None``.

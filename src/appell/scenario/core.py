@@ -10,6 +10,7 @@ from pydantic import (
 )
 
 from appell.models.base import Model
+from appell.registry import controller_factory
 from appell.scenario.checks import _check_sections, _select_model_class
 from appell.scenario.sections import (
     ControllerSection,
@@ -177,15 +178,8 @@ class Scenario(_Strict):
             return None
         if kind == "default":
             law = model.default_controller()
-        elif kind != "pd":  # a registered controller: its factory(model, gains)
-            from appell.control.registry import controller_factory
-
+        else:  # "pd" or another registered controller: its factory(model, gains)
             law = controller_factory(kind)(model, self.controller.gains)
-        else:
-            from appell.control import PD
-
-            gains = self.controller.gains
-            law = PD(*(gains if gains is not None else type(model).pd_default_gains))
         if self.limits.has_actuator_limits():
             from appell.control.limits import Saturated
 

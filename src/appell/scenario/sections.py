@@ -18,6 +18,7 @@ from pydantic import (
 
 from appell.errors import InvalidInputError
 from appell.models.registry import DEFAULT_MODEL
+from appell.registry import available_controllers
 from appell.simulate.solvers.base import check_tolerance
 
 __all__ = [
@@ -140,8 +141,6 @@ class ControllerSection(_Strict):
     @field_validator("type")
     @classmethod
     def _known_type(cls, v: str) -> str:
-        from appell.control.registry import available_controllers
-
         names = available_controllers()  # the built-in types, then registered ones (appell.controllers plug-ins)
         if v not in names:
             raise ValueError(f"unknown controller type {v!r}; choose one of {', '.join(names)}")
