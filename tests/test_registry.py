@@ -38,6 +38,10 @@ def test_register_controller_by_path_and_unknown_names(monkeypatch):
         registry.controller("nope")
     with pytest.raises(InvalidInputError, match="non-empty string"):
         registry.register_controller("", PD)
+    with pytest.raises(InvalidInputError, match="built-in type"):
+        registry.register_controller("pd", "appell.control.pd:pd_factory")
+    with pytest.raises(InvalidInputError, match=r"callable as factory\(model, gains\) or a 'module:attribute' path"):
+        registry.register_controller("mine", "no_colon")
 
 
 def test_one_controller_registry_for_models_scenarios_and_entry_points(monkeypatch):
