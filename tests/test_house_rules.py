@@ -180,6 +180,19 @@ def _documents_parameters(fn: ast.FunctionDef | ast.AsyncFunctionDef, *docs: ast
     return any((names := _documented_names(d)) is not None and wanted <= names for d in docs)
 
 
+def _inherited(path: Path, cls: ast.ClassDef, name: str, depth: int = 0) -> list[ast.AST]:
+    """The method ``name`` of ``cls``'s base classes defined in the same module (an override inherits its docs)."""
+    out: list[ast.AST] = []
+    classes = {n.name: n for n in _tree(path).body if isinstance(n, ast.ClassDef)}
+    for base in cls.bases:
+        parent = classes.get(ast.unparse(base))
+        if parent is None or depth > 8:
+            continue
+        out += [m for m in parent.body if isinstance(m, (ast.FunctionDef, ast.AsyncFunctionDef)) and m.name == name]
+        out += _inherited(path, parent, name, depth + 1)
+    return out
+
+
 def _public_callables() -> Iterator[tuple[str, bool]]:
     """``("module:qualname", documented)`` of every public callable with more than one argument."""
     seen: set[str] = set()
@@ -207,7 +220,7 @@ def _public_callables() -> Iterator[tuple[str, bool]]:
                     if key in seen or _n_arguments(item, method=True) <= 1:
                         continue
                     seen.add(key)
-                    docs = (item, node) if item.name == "__init__" else (item,)
+                    docs = (item, node) if item.name == "__init__" else (item, *_inherited(where, node, item.name))
                     yield key, _documents_parameters(item, *docs, method=True)
 
 

@@ -218,17 +218,7 @@ class ExplicitEquations(NumericEquations):
         self.n_inputs = n_inputs
 
     def rhs(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """See :meth:`NumericEquations.rhs`.
-
-        Parameters
-        ----------
-        x : ndarray, shape (n,) or (N, n)
-            State(s) in the owner's state order.
-        u : ndarray, shape (m,) or (N, m)
-            Inputs (N m), one row per state.
-        p : ndarray, shape (n_p,)
-            Parameter values in the owner's parameter order (SI units).
-        """
+        """See :meth:`NumericEquations.rhs`."""
         if x.ndim == 1 and u.ndim == 1 and self.core_scalar is not None:
             M, F, qd = self.core_scalar(x, u, p)
             return self.assemble(np.linalg.solve(M, F), qd)
@@ -243,15 +233,6 @@ class ExplicitEquations(NumericEquations):
 
         Correct at operating points with nonzero pseudo-velocities and at states that are not
         equilibria; the rows are ``[sigma'; q']`` (the default layout).
-
-        Parameters
-        ----------
-        x : ndarray, shape (n,) or (N, n)
-            State(s) in the owner's state order.
-        u : ndarray, shape (m,) or (N, m)
-            Inputs (N m), one row per state.
-        p : ndarray, shape (n_p,)
-            Parameter values in the owner's parameter order (SI units).
         """
         if self.jacobians is None:
             return rt.complex_step_jacobian(lambda X, U: self.rhs(X, U, p), x, u)
@@ -269,17 +250,7 @@ class ExplicitEquations(NumericEquations):
         return A, B
 
     def jacobian_batch(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """See :meth:`NumericEquations.jacobian_batch`.
-
-        Parameters
-        ----------
-        x : ndarray, shape (n,) or (N, n)
-            State(s) in the owner's state order.
-        u : ndarray, shape (m,) or (N, m)
-            Inputs (N m), one row per state.
-        p : ndarray, shape (n_p,)
-            Parameter values in the owner's parameter order (SI units).
-        """
+        """See :meth:`NumericEquations.jacobian_batch`."""
         if self.jacobians is None:
             pairs = [self.jacobian(xi, ui, p) for xi, ui in zip(x, u)]
             return np.array([a for a, _ in pairs]), np.array([b for _, b in pairs])
@@ -296,45 +267,19 @@ class ExplicitEquations(NumericEquations):
         return A, B
 
     def energy(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """See :meth:`NumericEquations.energy`.
-
-        Parameters
-        ----------
-        x : ndarray, shape (n,) or (N, n)
-            State(s) in the owner's state order.
-        u : ndarray, shape (m,) or (N, m)
-            Inputs (N m), one row per state.
-        p : ndarray, shape (n_p,)
-            Parameter values in the owner's parameter order (SI units).
-        """
+        """See :meth:`NumericEquations.energy`."""
         if self.energy_function is None:
             raise NotImplementedError("these explicit equations were generated without the energy.")
         E, P = self.energy_function(x, u, p)
         return E[..., 0], P[..., 0]
 
     def mass_matrix(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """See :meth:`NumericEquations.mass_matrix`.
-
-        Parameters
-        ----------
-        x : ndarray, shape (n,) or (N, n)
-            State(s) in the owner's state order.
-        p : ndarray, shape (n_p,)
-            Parameter values in the owner's parameter order (SI units).
-        """
+        """See :meth:`NumericEquations.mass_matrix`."""
         M, _, _ = self.core(x, np.zeros(x.shape[:-1] + (self.n_inputs,)), p)
         return M  # type: ignore[no-any-return]
 
     def dependent_speeds(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """See :meth:`NumericEquations.dependent_speeds`.
-
-        Parameters
-        ----------
-        x : ndarray, shape (n,) or (N, n)
-            State(s) in the owner's state order.
-        p : ndarray, shape (n_p,)
-            Parameter values in the owner's parameter order (SI units).
-        """
+        """See :meth:`NumericEquations.dependent_speeds`."""
         return np.array(x[..., : self.n_sigma], copy=True)
 
 
@@ -354,45 +299,15 @@ class ImplicitEquations(NumericEquations):
         self.functions = functions
 
     def rhs(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """See :meth:`NumericEquations.rhs`.
-
-        Parameters
-        ----------
-        x : ndarray, shape (n,) or (N, n)
-            State(s) in the owner's state order.
-        u : ndarray, shape (m,) or (N, m)
-            Inputs (N m), one row per state.
-        p : ndarray, shape (n_p,)
-            Parameter values in the owner's parameter order (SI units).
-        """
+        """See :meth:`NumericEquations.rhs`."""
         return rt.implicit_rhs(self.functions, x, u, p)
 
     def jacobian(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Exact to round-off by the complex step on the assembly.
-
-        Parameters
-        ----------
-        x : ndarray, shape (n,) or (N, n)
-            State(s) in the owner's state order.
-        u : ndarray, shape (m,) or (N, m)
-            Inputs (N m), one row per state.
-        p : ndarray, shape (n_p,)
-            Parameter values in the owner's parameter order (SI units).
-        """
+        """Exact to round-off by the complex step on the assembly."""
         return rt.complex_step_jacobian(lambda X, U: rt.implicit_rhs(self.functions, X, U, p), x, u)
 
     def jacobian_batch(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """See :meth:`NumericEquations.jacobian_batch`.
-
-        Parameters
-        ----------
-        x : ndarray, shape (n,) or (N, n)
-            State(s) in the owner's state order.
-        u : ndarray, shape (m,) or (N, m)
-            Inputs (N m), one row per state.
-        p : ndarray, shape (n_p,)
-            Parameter values in the owner's parameter order (SI units).
-        """
+        """See :meth:`NumericEquations.jacobian_batch`."""
         pairs = [self.jacobian(xi, ui, p) for xi, ui in zip(x, u)]
         n, m = x.shape[-1], u.shape[-1]
         A = np.array([a for a, _ in pairs]).reshape(len(x), n, n)
@@ -400,29 +315,11 @@ class ImplicitEquations(NumericEquations):
         return A, B
 
     def energy(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """See :meth:`NumericEquations.energy`.
-
-        Parameters
-        ----------
-        x : ndarray, shape (n,) or (N, n)
-            State(s) in the owner's state order.
-        u : ndarray, shape (m,) or (N, m)
-            Inputs (N m), one row per state.
-        p : ndarray, shape (n_p,)
-            Parameter values in the owner's parameter order (SI units).
-        """
+        """See :meth:`NumericEquations.energy`."""
         return rt.implicit_energy(self.functions, x, u, p)
 
     def mass_matrix(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """See :meth:`NumericEquations.mass_matrix`.
-
-        Parameters
-        ----------
-        x : ndarray, shape (n,) or (N, n)
-            State(s) in the owner's state order.
-        p : ndarray, shape (n_p,)
-            Parameter values in the owner's parameter order (SI units).
-        """
+        """See :meth:`NumericEquations.mass_matrix`."""
         return rt.implicit_mass_matrix(self.functions, x, p)
 
     @property
@@ -436,53 +333,19 @@ class ImplicitEquations(NumericEquations):
         return [int(i) for i in np.atleast_1d(self.functions.layout["q_dep_idx"])]
 
     def complete_configuration(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """See :meth:`NumericEquations.complete_configuration`.
-
-        Parameters
-        ----------
-        x : ndarray, shape (n,) or (N, n)
-            State(s) in the owner's state order.
-        p : ndarray, shape (n_p,)
-            Parameter values in the owner's parameter order (SI units).
-        """
+        """See :meth:`NumericEquations.complete_configuration`."""
         return rt.complete_configuration(self.functions, x, p)
 
     def configuration_residual(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """See :meth:`NumericEquations.configuration_residual`.
-
-        Parameters
-        ----------
-        x : ndarray, shape (n,) or (N, n)
-            State(s) in the owner's state order.
-        p : ndarray, shape (n_p,)
-            Parameter values in the owner's parameter order (SI units).
-        """
+        """See :meth:`NumericEquations.configuration_residual`."""
         return rt.configuration_residual(self.functions, x, p)
 
     def dependent_speeds(self, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """See :meth:`NumericEquations.dependent_speeds`.
-
-        Parameters
-        ----------
-        x : ndarray, shape (n,) or (N, n)
-            State(s) in the owner's state order.
-        p : ndarray, shape (n_p,)
-            Parameter values in the owner's parameter order (SI units).
-        """
+        """See :meth:`NumericEquations.dependent_speeds`."""
         return rt.dependent_speeds(self.functions, x, p)
 
     def fold_dependent(self, A: np.ndarray, x: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """See :meth:`NumericEquations.fold_dependent`.
-
-        Parameters
-        ----------
-        A : ndarray, shape (n, n)
-            A matrix over the states (e.g. the Jacobian ``df/dx``).
-        x : ndarray, shape (n,) or (N, n)
-            State(s) in the owner's state order.
-        p : ndarray, shape (n_p,)
-            Parameter values in the owner's parameter order (SI units).
-        """
+        """See :meth:`NumericEquations.fold_dependent`."""
         return rt.fold_dependent(self.functions, A, x, p)
 
 

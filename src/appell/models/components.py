@@ -267,17 +267,7 @@ class NoSlip(Contact):
         return TyreContact.section if self.tyre_models is not None else None
 
     def select(self, owner: type[Model], values: Mapping[str, Any], model_values: Mapping[str, Any]) -> type[Model]:
-        """The tyre-contact variant for the law of the ``[tyre]`` section.
-
-        Parameters
-        ----------
-        owner : type[Model]
-            The model class the scenario names.
-        values : mapping
-            The component's scenario section (``None``: none given).
-        model_values : mapping
-            The scenario's ``[model]`` table.
-        """
+        """The tyre-contact variant for the law of the ``[tyre]`` section."""
         if self.tyre_models is None:
             raise ComponentSectionError(
                 TyreContact.section,
@@ -322,17 +312,7 @@ class TyreContact(Contact):
         return float(getattr(self.law_class(), key))
 
     def select(self, owner: type[Model], values: Mapping[str, Any], model_values: Mapping[str, Any]) -> type[Model]:
-        """``owner`` itself, when it is the variant derived for the section's law.
-
-        Parameters
-        ----------
-        owner : type[Model]
-            The model class the scenario names.
-        values : mapping
-            The component's scenario section (``None``: none given).
-        model_values : mapping
-            The scenario's ``[model]`` table.
-        """
+        """``owner`` itself, when it is the variant derived for the section's law."""
         if self.tyre_models is None:  # pragma: no cover - every shipped tyre model names its family
             return owner
         law = self.parse(values)
@@ -352,17 +332,7 @@ class TyreContact(Contact):
         return _parse_law(values)
 
     def make(self, cls: type[Model], values: Mapping[str, Any] | None, params: Mapping[str, float]) -> Model:
-        """``cls(tyre=law, **params)`` (the law's defaults without a section).
-
-        Parameters
-        ----------
-        cls : type[Model]
-            The model class to make.
-        values : mapping
-            The component's scenario section (``None``: none given).
-        params : mapping
-            Parameter values (SI units).
-        """
+        """``cls(tyre=law, **params)`` (the law's defaults without a section)."""
         if values is None:
             return cls(**params)
         return cls(tyre=self.parse(values), **params)  # type: ignore[call-arg, arg-type]
@@ -372,25 +342,7 @@ class TyreContact(Contact):
         return model.no_slip_model()  # type: ignore[attr-defined, no-any-return]
 
     def summary(self, model: Model, sol: Any, threshold: float | None = None) -> dict[str, Any]:
-        """The friction report of a tyre run, JSON-ready (``slip_onset_time`` None when it never slides).
-
-        Parameters
-        ----------
-        model : TyreUnicycle
-            The run's model.
-        sol : Solution
-            The run (anything with ``t``, ``x``, ``u``).
-        threshold : float, optional
-            Friction use taken as sliding (default
-            :data:`appell.models.tyre_unicycle.SLIP_THRESHOLD`).
-
-        Returns
-        -------
-        dict
-            ``law``, ``mu``, ``threshold``, ``max_friction_use``, ``slip_onset_time`` (s or
-            None), ``slip_fraction``, ``slipped`` (bool), ``min_normal_force`` (N),
-            ``max_abs_slip_ratio``, ``max_abs_slip_angle`` (rad).
-        """
+        """The friction report of a tyre run, JSON-ready (``slip_onset_time`` None when it never slides)."""
         from appell.models.tyre_unicycle import SLIP_THRESHOLD
 
         rep = model.friction_report(  # type: ignore[attr-defined]
@@ -404,19 +356,7 @@ class TyreContact(Contact):
         return out
 
     def row(self, model: Model, t: Any, x: Any, u: Any) -> dict[str, Any]:
-        """:data:`TYRE_METRICS` of one run: :meth:`summary` with ``slip_onset_time`` NaN without slip.
-
-        Parameters
-        ----------
-        model : Model
-            The run's model.
-        t : ndarray, shape (K,)
-            Saved times (s).
-        x : ndarray, shape (K, n)
-            States.
-        u : ndarray, shape (K, m)
-            Inputs (N m).
-        """
+        """:data:`TYRE_METRICS` of one run: :meth:`summary` with ``slip_onset_time`` NaN without slip."""
         from types import SimpleNamespace
 
         rep = self.summary(model, SimpleNamespace(t=t, x=x, u=u))
@@ -442,17 +382,7 @@ class TyreContact(Contact):
         )
 
     def slip_flags(self, model: Model, x: Any, u: Any) -> Any:
-        """``model.slip_flags(x, u)``: friction use at or above the slip threshold (the viewer's red trace).
-
-        Parameters
-        ----------
-        model : Model
-            The run's model.
-        x : ndarray, shape (K, n)
-            States.
-        u : ndarray, shape (K, m)
-            Inputs (N m).
-        """
+        """``model.slip_flags(x, u)``: friction use at or above the slip threshold (the viewer's red trace)."""
         return model.slip_flags(x, u)  # type: ignore[attr-defined]
 
 
