@@ -134,7 +134,45 @@ class Component(Protocol):
         """The line ``appell simulate`` prints for the :meth:`summary` entry (rich markup), or None."""
 
 
-class Contact:
+class _NoReport:
+    """The defaults of a component that adds no run-summary entry, line or study column."""
+
+    def summary(self, model: Model, sol: Any, threshold: float | None = None) -> dict[str, Any] | None:
+        """No run-summary entry by default.
+
+        Parameters
+        ----------
+        model : Model
+            The run's model.
+        sol : Solution
+            The run (its ``t``, ``x``, ``u``).
+        threshold : float, optional
+            Friction use at or above which the contact slides (the model's default).
+        """
+        return None
+
+    def row(self, model: Model, t: Any, x: Any, u: Any) -> dict[str, Any]:
+        """No study columns by default.
+
+        Parameters
+        ----------
+        model : Model
+            The run's model.
+        t : ndarray, shape (K,)
+            Saved times (s).
+        x : ndarray, shape (K, n)
+            States.
+        u : ndarray, shape (K, m)
+            Inputs (N m).
+        """
+        return {}
+
+    def summary_line(self, entry: Mapping[str, Any] | None) -> str | None:
+        """The line ``appell simulate`` prints for the :meth:`summary` entry (rich markup), or None."""
+        return None
+
+
+class Contact(_NoReport):
     """Base of the contact components: how the wheel meets the ground.
 
     A model has exactly one (:func:`contact_of`; :class:`NoSlip` when it declares none).
@@ -197,40 +235,6 @@ class Contact:
     def design_model(self, model: Model) -> Model:
         """The model controllers are designed on (the model itself by default)."""
         return model
-
-    def summary(self, model: Model, sol: Any, threshold: float | None = None) -> dict[str, Any] | None:
-        """No run-summary entry by default.
-
-        Parameters
-        ----------
-        model : Model
-            The run's model.
-        sol : Solution
-            The run (its ``t``, ``x``, ``u``).
-        threshold : float, optional
-            Friction use at or above which the contact slides (the model's default).
-        """
-        return None
-
-    def row(self, model: Model, t: Any, x: Any, u: Any) -> dict[str, Any]:
-        """No study columns by default.
-
-        Parameters
-        ----------
-        model : Model
-            The run's model.
-        t : ndarray, shape (K,)
-            Saved times (s).
-        x : ndarray, shape (K, n)
-            States.
-        u : ndarray, shape (K, m)
-            Inputs (N m).
-        """
-        return {}
-
-    def summary_line(self, entry: Mapping[str, Any] | None) -> str | None:
-        """The line ``appell simulate`` prints for the :meth:`summary` entry (rich markup), or None."""
-        return None
 
     def slip_flags(self, model: Model, x: Any, u: Any) -> Any:
         """Whether the contact slides at each state (K,), or None for a contact that cannot slide.
@@ -387,7 +391,7 @@ class TyreContact(Contact):
 
 
 @dataclass(frozen=True)
-class Motors:
+class Motors(_NoReport):
     """The motors of a model: its inputs, and the flywheel coordinate each one drives.
 
     Parameters
@@ -407,40 +411,6 @@ class Motors:
     def section_fields(self) -> tuple[str, ...]:
         """None: the motor limits live in ``[limits]``."""
         return ()
-
-    def summary(self, model: Model, sol: Any, threshold: float | None = None) -> dict[str, Any] | None:
-        """None: the actuator report is the scenario's own (``actuators``).
-
-        Parameters
-        ----------
-        model : Model
-            The run's model.
-        sol : Solution
-            The run (its ``t``, ``x``, ``u``).
-        threshold : float, optional
-            Friction use at or above which the contact slides (the model's default).
-        """
-        return None
-
-    def row(self, model: Model, t: Any, x: Any, u: Any) -> dict[str, Any]:
-        """None: the actuator columns are the sweep's own.
-
-        Parameters
-        ----------
-        model : Model
-            The run's model.
-        t : ndarray, shape (K,)
-            Saved times (s).
-        x : ndarray, shape (K, n)
-            States.
-        u : ndarray, shape (K, m)
-            Inputs (N m).
-        """
-        return {}
-
-    def summary_line(self, entry: Mapping[str, Any] | None) -> str | None:
-        """None: ``appell simulate`` prints the actuator report itself."""
-        return None
 
 
 #: The scenario sections that belong to components (each a ``[section]`` table of a scenario file).
