@@ -39,7 +39,7 @@ _WRAPPER = '''
 def control(t, x, p, g, u):
     """The inner law, then torque saturation and flywheel speed limits; g = (inner g, limits, offset)."""
     o = int(g[g.shape[0] - 1])
-    _inner_control(t, x, p, g, u)
+    _inner_control(t, x, p, g[:o], u)  # the inner law sees its own array (wrappers nest)
     for i in range(N_INPUTS):
         lim = g[o + i]
         if u[i] > lim:

@@ -17,6 +17,15 @@ re-export it. Every controller of :mod:`appell.control` is a :class:`Controller`
   readable tag. The solvers inline it into their loops; ``None`` means the controller runs
   on the Python reference solver only.
 
+Wrappers and memory. A law that wraps another (``Saturated``, the sampled, estimated and
+motor-driven loops) appends its own block to the inner array: ``g = inner g ++ block ++
+[len(inner g)]``; its kernel finds its block at ``g[int(g[-1]) : -1]`` and calls the inner law
+(its ``control`` renamed to a name of the wrapper's own, helpers prefixed likewise, so that
+wrappers nest) with the view ``g[:int(g[-1])]``. A stateful kernel keeps its memory in its
+block: ``solve_batch`` hands each run its own row of ``g`` (a row shared by the runs of a
+batch is copied per run; a single run's row is written in place, so the caller can read back
+what the kernel logged), and the kernel re-initialises its memory on the first call of a run.
+
 A plain Python callable ``k(x)`` still works: :func:`as_controller` wraps it in
 :class:`PythonLaw`, which has no kernel, so the run uses the reference solver — every
 step then calls Python, roughly a hundred times slower than the compiled loop (the note is

@@ -204,7 +204,10 @@ def solve_batch(X0, P, G, t_final, dt, grid, save_every, opts, fall_idx, fall, s
         ip = i if P.shape[0] > 1 else np.int64(0)
         ig = i if G.shape[0] > 1 else np.int64(0)
         js = i if store else np.int64(0)
-        NS[i] = solver_core(X0[ix], P[ip], G[ig], t_final, dt, grid, save_every, opts, fall_idx,
+        # a stateful controller keeps per-run memory after its gains in g: a shared row is copied,
+        # a run's own row (one run, or one row per run) is written in place for the caller to read
+        g = G[ig] if G.shape[0] > 1 or XF.shape[0] == 1 else G[ig].copy()
+        NS[i] = solver_core(X0[ix], P[ip], g, t_final, dt, grid, save_every, opts, fall_idx,
                             fall, store, T[js], X[js], U[js], XF[i], UF[i], XDF[i], IST[i],
                             FST[i], PEAK[i], metrics)
 '''
