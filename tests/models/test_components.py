@@ -99,7 +99,9 @@ def test_the_unicycle_rolls_without_slipping_and_offers_the_tyre_variants():
     contact, motors = components_of(Unicycle)[:2]
     assert isinstance(contact, NoSlip) and contact.section == "tyre" and not contact.can_slide
     assert contact.tyre_models is not None and contact.tyre_models(MagicFormulaTyre()) is MagicFormulaTyreUnicycle
-    assert motors == Motors(("M_w", "M_b", "M_s"), {"M_b": "alpha", "M_s": "beta"})
+    assert motors == Motors(("M_w", "M_b", "M_s"), {"M_b": "alpha", "M_s": "beta"}, {"M_w": ("phi", "gamma")})
+    # the wheel motor sits between the wheel and the body: its shaft turns at phi' - gamma'
+    assert motors.shaft_coordinates("M_w") == ("phi", "gamma") and motors.shaft_coordinates("M_b") == ("alpha", None)
     assert "tyre" not in section_fields(Unicycle)
     assert not set(TYRE_METRICS) & set(simulate_metrics(Unicycle))
 

@@ -401,16 +401,37 @@ class Motors(_NoReport):
     flywheels : mapping
         Input name -> coordinate of the flywheel it drives (``motor_coordinates``; its rate
         is limited by ``[limits] flywheel_rate`` and reported as ``peak_<coordinate>_dot``).
+    relative_rates : mapping
+        Input name -> ``(driven, reference)`` coordinates of a motor that drives no flywheel:
+        its shaft turns at ``driven' - reference'`` (eq. 19), e.g. a wheel motor between the
+        wheel and the body whose pitch is measured from the same axis. A DC motor model
+        (:class:`appell.actuators.DCMotor`) takes its back-EMF speed from here or from
+        ``flywheels``.
     """
 
     inputs: tuple[str, ...] = ()
     flywheels: Mapping[str, str] = field(default_factory=dict)
+    relative_rates: Mapping[str, tuple[str, str]] = field(default_factory=dict)
     section: ClassVar[None] = None
     columns: ClassVar[tuple[str, ...]] = ()
 
     def section_fields(self) -> tuple[str, ...]:
         """None: the motor limits live in ``[limits]``."""
         return ()
+
+    def shaft_coordinates(self, name: str) -> tuple[str, str | None] | None:
+        """``(driven, reference or None)``: the coordinates whose rates give input ``name``'s shaft speed.
+
+        A flywheel motor turns at its flywheel coordinate's rate (relative to the body by
+        construction, eq. 19); a motor declared in :attr:`relative_rates` at the difference
+        of two rates; None for an input the model declares neither for.
+        """
+        if name in self.flywheels:
+            return self.flywheels[name], None
+        if name in self.relative_rates:
+            driven, reference = self.relative_rates[name]
+            return driven, reference
+        return None
 
 
 #: The scenario sections that belong to components (each a ``[section]`` table of a scenario file).

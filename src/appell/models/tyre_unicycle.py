@@ -54,6 +54,7 @@ from appell.models.unicycle import (
     _OPERATING_POINT,
     _PARAMETERS,
     INPUT_NAMES,
+    MOTORS,
     STATE_NAMES,
     mass_centre_velocity,
     straight_running,
@@ -113,7 +114,7 @@ class TyreUnicycle(Model):
     #: whether the slips reach the force law through relaxation-length lags (2 more states)
     lagged: ClassVar[bool] = False
     #: the tyre contact: the law family (and lag) this class is derived for, and the family's variants
-    components: ClassVar[tuple[Any, ...]] = (TyreContact(LinearTyre, lagged=False, tyre_models=_tyre_models),)
+    components: ClassVar[tuple[Any, ...]] = (TyreContact(LinearTyre, lagged=False, tyre_models=_tyre_models), MOTORS)
     parameters = _PARAMETERS + LinearTyre.default_parameters()
     state_names: ClassVar[tuple[str, ...]] = TYRE_STATE_NAMES
     input_names = INPUT_NAMES
@@ -636,7 +637,7 @@ class MagicFormulaTyreUnicycle(TyreUnicycle):
 
     name = "tyre_unicycle_mf"
     tyre_class: ClassVar[type[TyreLaw]] = MagicFormulaTyre
-    components: ClassVar[tuple[Any, ...]] = (TyreContact(MagicFormulaTyre, lagged=False, tyre_models=_tyre_models),)
+    components: ClassVar[tuple[Any, ...]] = (TyreContact(MagicFormulaTyre, lagged=False, tyre_models=_tyre_models), MOTORS)
     parameters = _PARAMETERS + MagicFormulaTyre.default_parameters()
 
 
@@ -650,7 +651,7 @@ class LaggedTyreUnicycle(TyreUnicycle):
 
     name = "tyre_unicycle_lag"
     lagged: ClassVar[bool] = True
-    components: ClassVar[tuple[Any, ...]] = (TyreContact(LinearTyre, lagged=True, tyre_models=_tyre_models),)
+    components: ClassVar[tuple[Any, ...]] = (TyreContact(LinearTyre, lagged=True, tyre_models=_tyre_models), MOTORS)
     parameters = _PARAMETERS + LinearTyre.default_parameters(lagged=True)
     state_names = TYRE_STATE_NAMES + LAG_STATE_NAMES
     state_units = TyreUnicycle.state_units + ("", "")
@@ -661,7 +662,7 @@ class LaggedMagicFormulaTyreUnicycle(MagicFormulaTyreUnicycle):
 
     name = "tyre_unicycle_mf_lag"
     lagged: ClassVar[bool] = True
-    components: ClassVar[tuple[Any, ...]] = (TyreContact(MagicFormulaTyre, lagged=True, tyre_models=_tyre_models),)
+    components: ClassVar[tuple[Any, ...]] = (TyreContact(MagicFormulaTyre, lagged=True, tyre_models=_tyre_models), MOTORS)
     parameters = _PARAMETERS + MagicFormulaTyre.default_parameters(lagged=True)
     state_names = TYRE_STATE_NAMES + LAG_STATE_NAMES
     state_units = TyreUnicycle.state_units + ("", "")

@@ -19,12 +19,13 @@ import numpy as np
 from appell._validate import finite
 from appell.errors import InvalidInputError, InvalidParameterError
 from appell.models.base import Model, Parameter
-from appell.models.components import NoSlip
+from appell.models.components import Motors, NoSlip
 from appell.models.geometry import Scene
 from appell.models.protocol import MIN_RADIUS, RADIUS_REASON, FallCondition
 
 __all__ = [
     "INPUT_NAMES",
+    "MOTORS",
     "STATE_NAMES",
     "TABLE_2",
     "Unicycle",
@@ -242,6 +243,12 @@ def unicycle_mechanics(psyms: dict[str, Any]) -> UnicycleMechanics:
     )
 
 
+#: The unicycle's motors: the flywheel motors turn at alpha' and beta' (relative to the body by
+#: construction, eq. 19); the wheel motor sits between the wheel (angle phi about y2) and the
+#: body (pitch gamma about the same axis), so its shaft turns at phi' - gamma' (eq. 40, 47).
+MOTORS = Motors(INPUT_NAMES, {"M_b": "alpha", "M_s": "beta"}, relative_rates={"M_w": ("phi", "gamma")})
+
+
 def _tyre_models(tyre: Any) -> type[Model]:
     """The tyre-contact variant of the unicycle for the law ``tyre`` (imported on first use)."""
     from appell.models.tyre_unicycle import tyre_model_class
@@ -280,7 +287,7 @@ class Unicycle(Model):
 
     #: rolling without slipping (eqs. 10-11); a ``[tyre]`` section switches to the tyre-contact
     #: variant derived for its law (:func:`appell.models.tyre_unicycle.tyre_model_class`)
-    components: ClassVar[tuple[Any, ...]] = (NoSlip(tyre_models=_tyre_models),)
+    components: ClassVar[tuple[Any, ...]] = (NoSlip(tyre_models=_tyre_models), MOTORS)
     monitored_states = ("theta", "gamma", "psi")
     operating_point_parameters = _OPERATING_POINT
     derived_units: ClassVar[dict[str, str]] = {"speed": "m/s"}

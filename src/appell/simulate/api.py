@@ -327,6 +327,7 @@ def simulate(
     sol = Solution(t, x, inputs, status, message, tuple(model.state_names), tuple(model.input_names), meta)
     if len(t):
         sol.meta["derived"] = LazyColumns(lambda: model.derived_columns(x, inputs))
+        run.controller.annotate(sol)  # e.g. the motor columns of an Actuated law
     return sol
 
 

@@ -177,6 +177,14 @@ class Controller:
             check_gain(names[c], arr[r, c])
         return np.ascontiguousarray(arr)
 
+    def annotate(self, sol: Any) -> None:
+        """Add what this controller knows of a finished run (columns, reports) to ``sol``; none by default.
+
+        :func:`~appell.simulate.simulate` calls it on every run it returns; a wrapper calls its
+        inner law's first (e.g. :class:`appell.actuators.Actuated` adds its motor columns).
+        """
+        return None
+
     def describe(self) -> str:
         """One-line description."""
         return type(self).__name__
