@@ -18,6 +18,8 @@ from appell.actuators.motors import (
     motor_columns,
     motor_report,
     motor_summary_line,
+    shaft_speeds,
+    write_motor_csv,
 )
 
 __all__ = [
@@ -27,4 +29,6 @@ __all__ = [
     "motor_columns",
     "motor_report",
     "motor_summary_line",
+    "shaft_speeds",
+    "write_motor_csv",
 ]

@@ -55,7 +55,16 @@ from appell.simulate.controller import Controller, ControllerKernel
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
-__all__ = ["MOTOR_COLUMNS", "Actuated", "DCMotor", "motor_columns", "motor_report", "motor_summary_line"]
+__all__ = [
+    "MOTOR_COLUMNS",
+    "Actuated",
+    "DCMotor",
+    "motor_columns",
+    "motor_report",
+    "motor_summary_line",
+    "shaft_speeds",
+    "write_motor_csv",
+]
 
 #: The per-motor columns a run with motors gains (``<input>_<suffix>``): the winding current (A),
 #: the voltage the drive applies (V), the delivered and the commanded torque (N m).
@@ -589,3 +598,29 @@ def motor_summary_line(name: str, entry: Mapping[str, Any]) -> str:
     if entry.get("quasi_static") is False:
         slow = f"; L/R = {1e3 * entry['electrical_time_constant']:.3g} ms exceeds the step (quasi-static current)"
     return head + sat + slow
+
+
+def write_motor_csv(sol: Any, path: Any) -> Any:
+    """Write ``t`` and the motor columns of a run (``<input>_current``, ...) as CSV; returns the path.
+
+    Parameters
+    ----------
+    sol : Solution
+        A run through :class:`Actuated` (its ``meta["motors"]`` names the motors).
+    path : str or Path
+        The file to write (atomically).
+    """
+    import csv
+    from pathlib import Path
+
+    from appell._atomic import atomic_open
+
+    target = Path(path)
+    names = [f"{m}_{c}" for m in sol.meta.get("motors", {}) for c in MOTOR_COLUMNS]
+    table = np.column_stack([sol.t, *(sol[n] for n in names)]) if names else np.asarray(sol.t)[:, None]
+    with atomic_open(target, "w", encoding=None, newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["t", *names])
+        for row in table:
+            writer.writerow([repr(float(v)) for v in row])
+    return target

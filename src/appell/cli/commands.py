@@ -163,6 +163,10 @@ def simulate(
             sol.to_csv(stage / f"{name}.csv")
         if sc.output.npz:
             sol.to_npz(stage / f"{name}.npz")
+        if sc.motors and sc.output.csv:
+            from appell.actuators import write_motor_csv
+
+            write_motor_csv(sol, stage / f"{name}_motors.csv")
         if sc.output.figures:
             for suffix, fig in run_figures([sol], [name]).items():
                 save_figure(fig, stage / f"{name}_{suffix}")
@@ -195,6 +199,11 @@ def simulate(
         )
     _print_actuators_and_path(sol, cls)
     _print_components(model, summary)
+    if summary.get("motors"):
+        from appell.actuators import motor_summary_line
+
+        for motor, entry in summary["motors"].items():
+            console.print(motor_summary_line(motor, entry), highlight=False)
     console.print(f"written to {out}/")
 
 

@@ -120,6 +120,8 @@ def _check_sections(sc: Scenario) -> None:
             limits_arrays(_checking_model(sc), sc.limits.torque_Nm, sc.limits.flywheel_rate)
         except (InvalidInputError, TypeError, ValueError) as exc:
             raise _SectionError("limits", str(exc).rstrip(".")) from None
+    if sc.motors:
+        _check_motors(sc, cls)
     if sc.limits.fall_angle_deg is not None and cls.fall is None:
         raise _SectionError("limits.fall_angle_deg", f"{cls.name} declares no fall condition")
     need = sc.solver.n_saved * (len(cls.state_names) + len(cls.input_names) + 1) * 8.0 * 2
@@ -134,6 +136,21 @@ def _check_sections(sc: Scenario) -> None:
         model.initial_state(**sc.operating_point.values(), **sc.initial.all_radians(cls.state_names))
     except (InvalidInputError, InvalidParameterError) as exc:
         raise _SectionError("initial", str(exc).rstrip(".")) from None
+
+
+def _check_motors(sc: Scenario, cls: type[Model]) -> None:
+    """Each ``[motors.<input>]`` names an input whose shaft speed the model declares (its Motors component)."""
+    from appell.actuators.motors import _shaft_coordinates
+
+    for name in sc.motors or {}:
+        if name not in cls.input_names:
+            raise _SectionError(
+                f"motors.{name}", f"{cls.name} has inputs {', '.join(cls.input_names)}; name one of them"
+            )
+        try:
+            _shaft_coordinates(cls, name)
+        except InvalidInputError as exc:
+            raise _SectionError(f"motors.{name}", str(exc).rstrip(".")) from None
 
 
 #: The ``[controller]`` keys of the path follower (``type = "path"``).
@@ -167,6 +184,13 @@ def _check_ignored(sc: Scenario) -> None:
             f"limits.{key}",
             f"actuator limits bound the controller's torques, but type = {kind!r} {what}: remove {key}, or "
             "choose a controller",
+        )
+    if sc.motors and (kind == "none" or (kind == "default" and _checking_model(sc).default_controller() is None)):
+        what = "applies none" if kind == "none" else f"is none for {sc.model_class().name}"
+        raise _SectionError(
+            f"motors.{next(iter(sc.motors))}",
+            f"the motors deliver the torque the controller commands, but type = {kind!r} {what}: remove [motors], "
+            "or choose a controller",
         )
     if kind == "path" and sc.operating_point.values():
         key = next(iter(sc.operating_point.values()))

@@ -17,6 +17,7 @@ from appell.scenario.sections import (
     Initial,
     Limits,
     ModelSection,
+    MotorSection,
     OperatingPoint,
     OutputSection,
     SolverSection,
@@ -36,6 +37,7 @@ class Scenario(_Strict):
     controller: ControllerSection = ControllerSection()
     solver: SolverSection = SolverSection()
     limits: Limits = Limits()
+    motors: dict[str, MotorSection] | None = None
     output: OutputSection = OutputSection()
     path: dict[str, Any] | None = None
     tyre: dict[str, Any] | None = None
@@ -143,17 +145,23 @@ class Scenario(_Strict):
 
         With actuator limits in ``[limits]`` the PD and default laws are wrapped in
         :class:`appell.control.limits.Saturated`; the path follower applies them itself.
+        With a ``[motors]`` section the law is wrapped last in
+        :class:`appell.actuators.Actuated` (the motors deliver what it commands).
         With a ``[tyre]`` section the path follower is designed on the no-slip model and
         applied to the shared states (:class:`~appell.control.no_slip_design.NoSlipDesign`);
         the PD law reads the states of eq. 54 by name, which the tyre model keeps.
         """
         design = self.design_model(model) if self.controller.type == "path" else model
         law = self._controller_for(design)
-        if design is model or law is None:
-            return law
-        from appell.control.no_slip_design import NoSlipDesign
+        if design is not model and law is not None:
+            from appell.control.no_slip_design import NoSlipDesign
 
-        return NoSlipDesign(law, tuple(design.state_names))
+            law = NoSlipDesign(law, tuple(design.state_names))
+        if self.motors and law is not None:  # outermost: the motors deliver what the loop commands
+            from appell.actuators import Actuated
+
+            law = Actuated(law, self.motor_models()).bind(model)
+        return law
 
     def _controller_for(self, model: Model) -> Any:
         kind = self.controller.type
@@ -186,6 +194,12 @@ class Scenario(_Strict):
             return Saturated(law, **limits).bind(model)
         return law
 
+    def motor_models(self) -> dict[str, Any]:
+        """The ``[motors]`` section as :class:`appell.actuators.DCMotor` objects by input (empty without one)."""
+        from appell.actuators import DCMotor
+
+        return {name: DCMotor(**table.model_dump()) for name, table in (self.motors or {}).items()}
+
     def run(self) -> Any:
         """Simulate the scenario and return the :class:`~appell.simulate.Solution`."""
         from appell.simulate import simulate
@@ -215,7 +229,8 @@ class Scenario(_Strict):
     def summary(self, sol: Any) -> dict[str, Any]:
         """The run summary: :meth:`Solution.summary` plus what this scenario measured.
 
-        Adds ``actuators`` (saturation fractions, peak flywheel speeds), ``path_metrics``
+        Adds ``actuators`` (saturation fractions, peak flywheel speeds), ``motors`` (with a
+        ``[motors]`` section: when and which motor saturated, :func:`appell.actuators.motor_report`), ``path_metrics``
         (a path run) and ``tyre`` (a run with a ``[tyre]`` section: peak friction use,
         ``slipped``, ``slip_onset_time`` (None without slip), ``slip_fraction``,
         ``min_normal_force``; see :func:`tyre_summary`) where :meth:`run` recorded them.
@@ -223,7 +238,7 @@ class Scenario(_Strict):
         from appell.models.components import COMPONENT_SECTIONS
 
         out: dict[str, Any] = dict(sol.summary())
-        for key in ("actuators", "path_metrics", *COMPONENT_SECTIONS):
+        for key in ("actuators", "motors", "path_metrics", *COMPONENT_SECTIONS):
             if key in sol.meta:
                 out[key] = sol.meta[key]
         return out

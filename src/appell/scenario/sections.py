@@ -256,6 +256,23 @@ class Limits(_Strict):
         return self.torque_Nm is not None or self.flywheel_rate is not None
 
 
+class MotorSection(_Strict):
+    """One ``[motors.<input>]`` table: a DC motor on that input (:class:`appell.actuators.DCMotor`).
+
+    Every key is required (SI units): ``resistance`` (ohm), ``inductance`` (H, may be 0),
+    ``torque_constant`` (N m/A, also the back-EMF constant), ``gear_ratio``, ``rotor_inertia``
+    (kg m^2, may be 0), ``voltage_limit`` (V), ``current_limit`` (A).
+    """
+
+    resistance: PositiveFloat
+    inductance: NonNegativeFloat
+    torque_constant: PositiveFloat
+    gear_ratio: PositiveFloat
+    rotor_inertia: NonNegativeFloat
+    voltage_limit: PositiveFloat
+    current_limit: PositiveFloat
+
+
 class OutputSection(_Strict):
     """What to write."""
 

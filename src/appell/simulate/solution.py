@@ -285,8 +285,8 @@ class Solution:
         )
 
     def summary(self) -> dict[str, Any]:
-        """Final state, peak absolute inputs and status."""
-        return {
+        """Final state, peak absolute inputs, status; ``motors`` (which motor saturated when) for a motor run."""
+        out = {
             "status": self.status,
             "message": self.message,
             "t_final": self.t_final,
@@ -295,6 +295,9 @@ class Solution:
             if len(self.u)
             else {},
         }
+        if "motors" in self.meta:
+            out["motors"] = self.meta["motors"]
+        return out
 
 
 #: The entries of a run's ``.npz`` (:meth:`Solution.to_npz`).
