@@ -253,6 +253,43 @@ SCENARIOS.update(
     }
 )
 
+#: Issue #24 item 5: a [motors.<input>] table (DC motors): every key strict, finite, of its sign.
+_MOTOR = (
+    "resistance = 0.6\ninductance = 3e-4\ntorque_constant = 0.05\ngear_ratio = 4.0\nrotor_inertia = 1e-5\n"
+    "voltage_limit = 24.0\ncurrent_limit = 25.0\n"
+)
+
+
+def _motor(key: str, value: str, motor: str = "M_b") -> str:
+    """A ``[motors.<motor>]`` table with ``key = value`` in place of the good value (or added)."""
+    lines = [line for line in _MOTOR.splitlines() if not line.startswith(f"{key} =")]
+    return f"[motors.{motor}]\n" + "\n".join([*lines, f"{key} = {value}"]) + "\n"
+
+
+SCENARIOS.update(
+    {
+        "motors-resistance-negative": (_motor("resistance", "-0.6"), "motors.M_b.resistance"),
+        "motors-resistance-zero": (_motor("resistance", "0.0"), "motors.M_b.resistance"),
+        "motors-resistance-nan": (_motor("resistance", "nan"), "motors.M_b.resistance"),
+        "motors-inductance-negative": (_motor("inductance", "-1e-4"), "motors.M_b.inductance"),
+        "motors-torque-constant-inf": (_motor("torque_constant", "inf"), "motors.M_b.torque_constant"),
+        "motors-gear-ratio-bool": (_motor("gear_ratio", "true"), "motors.M_b.gear_ratio"),
+        "motors-rotor-inertia-negative": (_motor("rotor_inertia", "-1e-5"), "motors.M_b.rotor_inertia"),
+        "motors-voltage-limit-negative": (_motor("voltage_limit", "-24.0"), "motors.M_b.voltage_limit"),
+        "motors-current-limit-inf": (_motor("current_limit", "inf"), "motors.M_b.current_limit"),
+        "motors-current-limit-string": (_motor("current_limit", '"25"'), "motors.M_b.current_limit"),
+        "motors-unknown-key": (_motor("friction", "0.1"), "motors.M_b.friction: unknown key"),
+        "motors-missing-key": ("[motors.M_b]\nresistance = 0.6\n", "motors.M_b.inductance"),
+        "motors-unknown-input": (_motor("resistance", "0.6", motor="M_x"), "motors.M_x: unicycle has inputs"),
+        "motors-not-a-table": ("[motors]\nM_b = 5.0\n", "motors.M_b"),
+        "motors-without-shaft-speed": (
+            _WHIPPLE + _motor("resistance", "0.6", motor="T_delta"),
+            "motors.T_delta: a DCMotor on input 'T_delta': 'whipple' declares no flywheel or relative rate",
+        ),
+        "motors-without-controller": (_NO_CONTROL + _motor("resistance", "0.6"), "type = 'none' applies none"),
+    }
+)
+
 #: Bad sweep files.
 SWEEPS: dict[str, tuple[str, str]] = {
     "invalid-toml": ("[axes\n", "invalid TOML"),

@@ -91,6 +91,8 @@ def _check_sections(sc: Scenario) -> None:
             raise _SectionError(f"initial.{key}", f"give either {name} (rad) or {key} (deg), not both")
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise _SectionError(f"initial.{key}", f"must be a finite number (got {value!r})")
+    if sc.motors:  # the motors' inputs before the controller that drives them
+        _check_motors(sc, cls)
     if sc.controller.type == "pd":
         gain_names = cls.gain_names()
         if not gain_names:
@@ -120,8 +122,6 @@ def _check_sections(sc: Scenario) -> None:
             limits_arrays(_checking_model(sc), sc.limits.torque_Nm, sc.limits.flywheel_rate)
         except (InvalidInputError, TypeError, ValueError) as exc:
             raise _SectionError("limits", str(exc).rstrip(".")) from None
-    if sc.motors:
-        _check_motors(sc, cls)
     if sc.limits.fall_angle_deg is not None and cls.fall is None:
         raise _SectionError("limits.fall_angle_deg", f"{cls.name} declares no fall condition")
     need = sc.solver.n_saved * (len(cls.state_names) + len(cls.input_names) + 1) * 8.0 * 2
