@@ -236,10 +236,14 @@ def _shaft_coordinates(model: Model | type[Model], name: str) -> tuple[str, str 
     found = motors.shaft_coordinates(name)
     if found is None:
         declared = sorted({*motors.flywheels, *motors.relative_rates})
+        where = (
+            f"put motors on {', '.join(declared)} (the inputs its Motors component gives a shaft speed)"
+            if declared
+            else "its Motors component gives no input a shaft speed, so leave its inputs ideal"
+        )
         raise InvalidInputError(
             f"a DCMotor on input {name!r}: {model.name!r} declares no flywheel or relative rate for it, so its "
-            f"back-EMF speed is unknown; put motors on {', '.join(declared) or 'none of its inputs'} (the model's "
-            "Motors component), or leave this input ideal."
+            f"back-EMF speed is unknown; {where}."
         )
     return found
 

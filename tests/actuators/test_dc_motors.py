@@ -1,0 +1,162 @@
+"""DC motors between the law and the unicycle (issue #24, item 5).
+
+The torque-speed envelope of one motor against its closed form; the compiled kernel against
+the Python reference; the wheel motor's shaft speed is the relative rate the model declares;
+Table 3 set 2 through generous motors keeps its peak torques; an undersized balancing-flywheel
+motor (no-load speed 120 rad/s) makes it fall, and the summary says that the motor saturated.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from appell.actuators import Actuated, DCMotor, shaft_speeds
+from appell.cli import main
+from appell.control import PD
+from appell.errors import InvalidInputError, InvalidParameterError
+from appell.scenario import load_scenario
+from appell.simulate import simulate, simulate_batch
+
+SET2 = "table3-set2"
+#: The undersized balancing-flywheel motor of the issue: 24 V through N k_t = 0.2 N m/A, no-load 120 rad/s.
+SMALL = {
+    "resistance": 0.6,
+    "inductance": 3e-4,
+    "torque_constant": 0.05,
+    "gear_ratio": 4.0,
+    "rotor_inertia": 1e-5,
+    "voltage_limit": 24.0,
+    "current_limit": 25.0,
+}
+
+
+@pytest.fixture(scope="module")
+def set2():
+    """Table 3 set 2 (model, x0, PD law) and its plain 20 s run."""
+    sc = load_scenario(SET2)
+    model, x0, law = sc.build()
+    return model, x0, law, simulate(model, x0, 20.0, 1e-3, controller=law, method="rk4")
+
+
+def test_the_motor_delivers_its_torque_speed_envelope():
+    m = DCMotor(**SMALL)
+    gk = 4.0 * 0.05
+    assert m.no_load_speed == pytest.approx(24.0 / gk) and m.stall_torque == pytest.approx(gk * 25.0)
+    assert m.electrical_time_constant == pytest.approx(3e-4 / 0.6) and m.reflected_inertia == pytest.approx(16e-5)
+    speeds = np.linspace(-150.0, 150.0, 61)
+    # the largest torque at each speed: current limit, or what the supply drives through R against the back-EMF
+    ceiling = gk * np.minimum(25.0, (24.0 - gk * speeds) / 0.6)
+    floor = gk * np.maximum(-25.0, (-24.0 - gk * speeds) / 0.6)
+    assert np.allclose(m.deliver(1e3, speeds), ceiling) and np.allclose(m.deliver(-1e3, speeds), floor)
+    # inside the envelope the command goes through unchanged
+    assert np.allclose(m.deliver(0.5, np.array([0.0, 50.0, -100.0])), 0.5)
+    # at the no-load speed no positive torque is left; past it the back-EMF brakes whatever is asked
+    assert m.deliver(1.0, m.no_load_speed) == pytest.approx(0.0, abs=1e-12)
+    assert m.deliver(1.0, 1.5 * m.no_load_speed) < 0.0
+
+
+def test_the_wheel_motor_turns_at_the_relative_rate_the_model_declares(unicycle):
+    x = unicycle.initial_state(speed=5.0)
+    w = shaft_speeds(unicycle, x)
+    names = list(unicycle.input_names)
+    f = unicycle.rhs(x)
+    idx = {n: i for i, n in enumerate(unicycle.state_names)}
+    # rolling upright at v: the wheel spins at v / R relative to the body, which does not pitch
+    assert w[names.index("M_w")] == pytest.approx(5.0 / unicycle.params["R"])
+    assert w[names.index("M_w")] == pytest.approx(f[idx["phi"]] - f[idx["gamma"]])
+    assert w[names.index("M_b")] == pytest.approx(f[idx["alpha"]])
+
+
+def test_the_compiled_kernel_is_the_python_reference(unicycle):
+    x0 = unicycle.initial_state(speed=5.0, theta=math.radians(8), gamma=math.radians(8), psi=math.radians(8))
+    motors = {"M_b": DCMotor(**SMALL), "M_w": DCMotor(0.3, 1e-4, 0.05, 10.0, 1e-5, 48.0, 3.0)}
+    law = Actuated(PD(), motors).bind(unicycle)
+    sol = simulate(unicycle, x0, 0.3, 1e-3, controller=law, method="rk4")
+    ref = simulate(unicycle, x0, 0.3, 1e-3, controller=law, method="rk4-python")
+    assert sol.meta["backend"] == "compiled" and ref.meta["backend"] != "compiled"
+    assert np.max(np.abs(sol.x - ref.x)) < 1e-10 and np.max(np.abs(sol.u - ref.u)) < 1e-10
+    # the wheel motor's 3 A limit (1.5 N m) bit: delivered is the clipped command, and the report says so
+    assert sol.meta["motors"]["M_w"]["first_limit"] == "current"
+    assert np.max(np.abs(sol["M_w_delivered"])) == pytest.approx(10.0 * 0.05 * 3.0)
+    assert np.max(np.abs(sol["M_w_cmd"])) > 1.5
+    # the columns satisfy the motor's equations: V = R i + N k_t omega, tau = N k_t i
+    w = shaft_speeds(unicycle, sol.x)[:, 0]
+    assert np.allclose(sol["M_w_voltage"], 0.3 * sol["M_w_current"] + 0.5 * w)
+    assert np.allclose(sol["M_w_delivered"], 0.5 * sol["M_w_current"])
+    # a batch runs the same kernel (each run its own row)
+    batch = simulate_batch(unicycle, np.stack([x0, x0]), 0.3, 1e-3, controller=law)
+    assert np.max(np.abs(batch.x_final - sol.x[-1])) < 1e-12
+
+
+def test_generous_motors_change_the_peak_torques_of_set_2_by_under_10_percent(set2):
+    model, x0, law, plain = set2
+    peaks = np.max(np.abs(plain.u), axis=0)
+    speeds = np.max(np.abs(shaft_speeds(model, plain.x)), axis=0)
+    gk, r = 0.25, 0.2
+    motors = {}
+    for k, name in enumerate(model.input_names):  # twice the torque and the voltage the plain run needs
+        current = 2.0 * peaks[k] / gk
+        motors[name] = DCMotor(r, 1e-4, 0.05, 5.0, 1e-5, 2.0 * (r * current + gk * speeds[k]), current)
+    sol = simulate(model, x0, 20.0, 1e-3, controller=Actuated(law, motors))
+    assert plain.status == sol.status == "finished"
+    change = np.abs(np.max(np.abs(sol.u), axis=0) - peaks) / peaks
+    assert np.all(change < 0.10), change
+    assert not any(entry["saturated"] for entry in sol.meta["motors"].values())
+    assert all(entry["quasi_static"] for entry in sol.meta["motors"].values())  # L/R = 0.5 ms < dt
+
+
+def test_an_undersized_flywheel_motor_makes_set_2_fall_and_says_it_saturated(set2):
+    model, x0, law, plain = set2
+    motor = DCMotor(**SMALL)
+    # the plain run winds the balancing flywheel up past this motor's no-load speed: nothing limits it
+    alpha = np.abs(shaft_speeds(model, plain.x)[:, list(model.input_names).index("M_b")])
+    assert plain.status == "finished" and alpha.max() > motor.no_load_speed
+    crossing = float(plain.t[np.argmax(alpha > motor.no_load_speed)])
+    sol = simulate(model, x0, 20.0, 1e-3, controller=Actuated(law, {"M_b": motor}))
+    entry = sol.summary()["motors"]["M_b"]
+    assert sol.status == "fell" and 6.0 < sol.t_final < 10.0  # the issue: "falls at about 8 s"
+    assert entry["saturated"] and entry["first_limit"] == "voltage"
+    # it saturates before its flywheel could reach the no-load speed the plain run passes, then falls
+    assert entry["first_saturation_time"] <= crossing < sol.t_final
+    assert entry["peak_shaft_speed"] <= motor.no_load_speed
+    assert entry["voltage_limit_fraction"] > 0.0
+
+
+def test_appell_simulate_says_which_motor_saturated_when(tmp_path, capsys):
+    table = "".join(f"{k} = {v!r}\n" for k, v in SMALL.items())
+    body = (
+        '[model]\nname = "unicycle"\n[operating_point]\nspeed = 5.0\n[initial]\ntheta_deg = 8.0\ngamma_deg = 8.0\n'
+        'psi_deg = 8.0\n[controller]\ntype = "pd"\n[solver]\nmethod = "rk4"\ndt = 1e-3\nt_final = 9.0\n'
+        f'[motors.M_b]\n{table}[output]\nname = "small"\nfigures = false\n'
+    )
+    path = tmp_path / "small.toml"
+    path.write_text(body)
+    main(["simulate", str(path), "--out", str(tmp_path / "out")])
+    out = " ".join(capsys.readouterr().out.split())
+    sol = load_scenario(str(path)).run()
+    entry = sol.meta["motors"]["M_b"]
+    assert f"saturated first at t = {entry['first_saturation_time']:.3f} s (voltage limit)" in out
+    assert "motor M_b (no-load 120 rad/s" in out
+    written = np.genfromtxt(tmp_path / "out" / "small_motors.csv", delimiter=",", names=True)
+    assert written.dtype.names == ("t", "M_b_current", "M_b_voltage", "M_b_delivered", "M_b_cmd")
+    assert np.allclose(written["M_b_current"], sol["M_b_current"])
+
+
+def test_bad_motors_are_refused_naming_the_value(unicycle):
+    for key, bad in (("resistance", -0.6), ("voltage_limit", math.inf), ("current_limit", math.nan)):
+        with pytest.raises(InvalidParameterError, match=f"DCMotor {key}="):
+            DCMotor(**{**SMALL, key: bad})
+    with pytest.raises(InvalidParameterError, match="inductance=True is not a number"):
+        DCMotor(**{**SMALL, "inductance": True})
+    with pytest.raises(InvalidInputError, match="has inputs M_w, M_b, M_s"):
+        Actuated(PD(), {"M_x": DCMotor(**SMALL)}).bind(unicycle)
+    with pytest.raises(InvalidInputError, match="one Actuated"):
+        Actuated(Actuated(PD(), {"M_b": DCMotor(**SMALL)}), {"M_w": DCMotor(**SMALL)})
+    from appell.models.registry import model_class
+
+    whipple = model_class("whipple")()
+    with pytest.raises(InvalidInputError, match="no flywheel or relative rate"):
+        Actuated(PD(), {"T_delta": DCMotor(**SMALL)}).bind(whipple)
