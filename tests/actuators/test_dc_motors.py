@@ -8,7 +8,9 @@ motor (no-load speed 120 rad/s) makes it fall, and the summary says that the mot
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,16 +23,8 @@ from appell.scenario import load_scenario
 from appell.simulate import simulate, simulate_batch
 
 SET2 = "table3-set2"
-#: The undersized balancing-flywheel motor of the issue: 24 V through N k_t = 0.2 N m/A, no-load 120 rad/s.
-SMALL = {
-    "resistance": 0.6,
-    "inductance": 3e-4,
-    "torque_constant": 0.05,
-    "gear_ratio": 4.0,
-    "rotor_inertia": 1e-5,
-    "voltage_limit": 24.0,
-    "current_limit": 25.0,
-}
+#: The undersized balancing-flywheel motor of the shipped scenario (24 V through N k_t = 0.2 N m/A).
+SMALL = dataclasses.asdict(load_scenario("table3-set2-small-motor").motor_models()["M_b"])
 
 
 @pytest.fixture(scope="module")
@@ -126,14 +120,15 @@ def test_an_undersized_flywheel_motor_makes_set_2_fall_and_says_it_saturated(set
 
 
 def test_appell_simulate_says_which_motor_saturated_when(tmp_path, capsys):
-    table = "".join(f"{k} = {v!r}\n" for k, v in SMALL.items())
-    body = (
-        '[model]\nname = "unicycle"\n[operating_point]\nspeed = 5.0\n[initial]\ntheta_deg = 8.0\ngamma_deg = 8.0\n'
-        'psi_deg = 8.0\n[controller]\ntype = "pd"\n[solver]\nmethod = "rk4"\ndt = 1e-3\nt_final = 9.0\n'
-        f'[motors.M_b]\n{table}[output]\nname = "small"\nfigures = false\n'
-    )
+    from appell.scenario import shipped_scenarios
+
+    text = Path(shipped_scenarios()["table3-set2-small-motor"]).read_text()
+    assert SMALL["voltage_limit"] / (SMALL["gear_ratio"] * SMALL["torque_constant"]) == pytest.approx(120.0)
     path = tmp_path / "small.toml"
-    path.write_text(body)
+    path.write_text(
+        text.replace("t_final = 20.0", "t_final = 9.0").replace('"table3-set2-small-motor"', '"small"')
+        + "figures = false\n"
+    )
     main(["simulate", str(path), "--out", str(tmp_path / "out")])
     out = " ".join(capsys.readouterr().out.split())
     sol = load_scenario(str(path)).run()

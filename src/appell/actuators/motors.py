@@ -356,7 +356,8 @@ class Actuated(Controller):
         for name in self.motors:
             if name not in model.input_names:
                 raise InvalidInputError(
-                    f"a DCMotor on {name!r}: {model.name!r} has inputs {', '.join(model.input_names)}; name one of them."
+                    f"a DCMotor on {name!r}: {model.name!r} has inputs {', '.join(model.input_names)}; "
+                    "name one of them."
                 )
             _shaft_coordinates(model, name)
         out = Actuated(self.inner.bind(model), self.motors)
@@ -588,7 +589,8 @@ def motor_summary_line(name: str, entry: Mapping[str, Any]) -> str:
     """
     head = (
         f"motor {name} (no-load {entry['no_load_speed']:.4g} rad/s, stall {entry['stall_torque']:.4g} N m): "
-        f"peak {entry['peak_current']:.4g} A, {entry['peak_voltage']:.4g} V, shaft {entry['peak_shaft_speed']:.4g} rad/s"
+        f"peak {entry['peak_current']:.4g} A, {entry['peak_voltage']:.4g} V, "
+        f"shaft {entry['peak_shaft_speed']:.4g} rad/s"
     )
     if entry["saturated"]:
         sat = (

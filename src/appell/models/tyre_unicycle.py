@@ -637,7 +637,10 @@ class MagicFormulaTyreUnicycle(TyreUnicycle):
 
     name = "tyre_unicycle_mf"
     tyre_class: ClassVar[type[TyreLaw]] = MagicFormulaTyre
-    components: ClassVar[tuple[Any, ...]] = (TyreContact(MagicFormulaTyre, lagged=False, tyre_models=_tyre_models), MOTORS)
+    components: ClassVar[tuple[Any, ...]] = (
+        TyreContact(MagicFormulaTyre, lagged=False, tyre_models=_tyre_models),
+        MOTORS,
+    )
     parameters = _PARAMETERS + MagicFormulaTyre.default_parameters()
 
 
@@ -662,7 +665,10 @@ class LaggedMagicFormulaTyreUnicycle(MagicFormulaTyreUnicycle):
 
     name = "tyre_unicycle_mf_lag"
     lagged: ClassVar[bool] = True
-    components: ClassVar[tuple[Any, ...]] = (TyreContact(MagicFormulaTyre, lagged=True, tyre_models=_tyre_models), MOTORS)
+    components: ClassVar[tuple[Any, ...]] = (
+        TyreContact(MagicFormulaTyre, lagged=True, tyre_models=_tyre_models),
+        MOTORS,
+    )
     parameters = _PARAMETERS + MagicFormulaTyre.default_parameters(lagged=True)
     state_names = TYRE_STATE_NAMES + LAG_STATE_NAMES
     state_units = TyreUnicycle.state_units + ("", "")
