@@ -80,12 +80,13 @@ def control(t, x, p, g, u):
     """The inner law's torque through each motor: current and supply limits at the shaft speed."""
     o = int(g[g.shape[0] - 1])
     _motor_inner(t, x, p, g[:o], u)  # the inner law sees its own array (wrappers nest)
+    w = _motor_shaft_rates(t, x, p)
     for k in range(N_INPUTS):
         b = o + 6 * k
         if g[b] > 0.5:
             gk = g[b + 1] * g[b + 2]  # N k_t: output torque per ampere, back-EMF per rad/s
             r = g[b + 3]
-            e = gk * _motor_shaft_rate(t, x, p, k)
+            e = gk * w[k]
             i = u[k] / gk
             lim = g[b + 5]
             if i > lim:
@@ -100,11 +101,6 @@ def control(t, x, p, g, u):
                 i = lo
             u[k] = gk * i
 '''
-
-_NO_SHAFT_RATES = """@njit(**_JIT)
-def _motor_shaft_rate(t, x, p, k):
-    return 0.0
-"""
 
 
 def _positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
@@ -248,12 +244,12 @@ def _shaft_coordinates(model: Model | type[Model], name: str) -> tuple[str, str 
     return found
 
 
-def shaft_rates_source(model: Model) -> str:
-    """Numba source of ``_motor_shaft_rate(t, x, p, k)``: input ``k``'s output shaft speed (eq. 19), 0 without one."""
+def _shaft_law(model: Model) -> tuple[str, str] | None:
+    """``(kernel, numpy)`` sources of the shaft speeds as a law ``u[k] = omega_k`` (eq. 19), or None."""
     motors = motors_of(model)
     pairs = {n: motors.shaft_coordinates(n) for n in model.input_names}
     if not any(pairs.values()):
-        return _NO_SHAFT_RATES
+        return None
     from appell.control.symbolic import law_sources
 
     cls = type(model)
@@ -273,17 +269,30 @@ def shaft_rates_source(model: Model) -> str:
             exprs.append(rate - coordinate_rate(cls, pair[1]) if pair[1] is not None else rate)
         return exprs, [], None
 
-    law = law_sources(cls, f"motor-shaft-rates:{sorted(pairs.items())!r}", build)[0]
-    lines = []
-    for line in law.splitlines():
-        m = re.match(r"^    u\[(\d+)\] = (.*)$", line)
-        if m:
-            lines += [f"    if k == {m.group(1)}:", f"        return {m.group(2)}"]
+    return law_sources(cls, f"motor-shaft-rates:{sorted(pairs.items())!r}", build)
+
+
+def shaft_rates_source(model: Model) -> str:
+    """Numba source of ``_motor_shaft_rates(t, x, p)``: every input's output shaft speed (eq. 19) as a tuple.
+
+    One evaluation of the (common-subexpression) rates per call; 0 for an input without a shaft speed.
+    """
+    law = _shaft_law(model)
+    m = model.n_inputs
+    if law is None:
+        zeros = ", ".join(["0.0"] * m)
+        return f"@njit(**_JIT)\ndef _motor_shaft_rates(t, x, p):\n    return ({zeros},)\n"
+    lines, values = [], ["0.0"] * m
+    for line in law[0].splitlines():
+        found = re.match(r"^    u\[(\d+)\] = (.*)$", line)
+        if found:
+            values[int(found.group(1))] = f"_motor_w{found.group(1)}"
+            lines.append(f"    _motor_w{found.group(1)} = {found.group(2)}")
         elif line.startswith("def control("):
-            lines.append("def _motor_shaft_rate(t, x, p, k):")
+            lines.append("def _motor_shaft_rates(t, x, p):")
         else:
             lines.append(line)
-    return "\n".join([*lines, "    return 0.0", ""])
+    return "\n".join([*lines, f"    return ({', '.join(values)},)", ""])
 
 
 def shaft_speeds(model: Model, x: Any) -> np.ndarray:
@@ -297,19 +306,21 @@ def shaft_speeds(model: Model, x: Any) -> np.ndarray:
         States.
     """
     X = np.asarray(x, dtype=float)
-    # the kinematic rows q' = W(q) sigma do not depend on the inputs
-    f = np.asarray(model.rhs(X, np.zeros(X.shape[:-1] + (model.n_inputs,))), dtype=float)
-    names = tuple(model.state_names)
-    motors = motors_of(model)
-    out = np.zeros(X.shape[:-1] + (model.n_inputs,))
-    for k, inp in enumerate(model.input_names):
-        pair = motors.shaft_coordinates(inp)
-        if pair is None:
-            continue
-        out[..., k] = f[..., names.index(pair[0])]
-        if pair[1] is not None:
-            out[..., k] -= f[..., names.index(pair[1])]
-    return out
+    law = _shaft_law(model)
+    if law is None:
+        return np.zeros(X.shape[:-1] + (model.n_inputs,))
+    fn = _numpy_laws.get(law[1])
+    if fn is None:
+        from appell.mechanics.codegen import compile_source
+
+        fn = _numpy_laws[law[1]] = compile_source(law[1], "law")
+    with np.errstate(all="ignore"):
+        w, _ = fn(X, model.p, np.zeros(0))
+    return np.asarray(w, dtype=float).reshape(X.shape[:-1] + (model.n_inputs,))
+
+
+#: The NumPy shaft-speed functions by source (compiled once per process).
+_numpy_laws: dict[str, Any] = {}
 
 
 class Actuated(Controller):
@@ -451,9 +462,9 @@ class Actuated(Controller):
 
 def _commands(inner: Controller, sol: Any) -> np.ndarray:
     """The commanded torques at the saved samples: a logged ``<input>_cmd`` column, else the inner law."""
-    derived = sol.meta.get("derived", {})
     names = tuple(sol.input_names)
-    if all(f"{n}_cmd" in derived for n in names):
+    derived = sol.meta.get("derived", {}) if inner.hold_input else {}  # only a held (sampled) law logs them
+    if derived and all(f"{n}_cmd" in derived for n in names):
         return np.column_stack([np.asarray(derived[f"{n}_cmd"], dtype=float) for n in names])
     if type(inner).law is Controller.law:  # a time-invariant law: all samples at once
         return np.asarray(inner(np.asarray(sol.x, dtype=float)), dtype=float).reshape(np.shape(sol.u))
