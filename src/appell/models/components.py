@@ -402,7 +402,8 @@ class Motors(_NoReport):
         Input name -> coordinate of the flywheel it drives (``motor_coordinates``; its rate
         is limited by ``[limits] flywheel_rate`` and reported as ``peak_<coordinate>_dot``).
     relative_rates : mapping
-        Input name -> ``(driven, reference)`` coordinates of a motor that drives no flywheel:
+        Input name -> ``(driven, reference)`` coordinates (``motor_relative_rates``) of a motor
+        that drives no flywheel:
         its shaft turns at ``driven' - reference'`` (eq. 19), e.g. a wheel motor between the
         wheel and the body whose pitch is measured from the same axis. A DC motor model
         (:class:`appell.actuators.DCMotor`) takes its back-EMF speed from here or from
@@ -444,7 +445,7 @@ def components_of(model: Model | type[Model]) -> tuple[Any, ...]:
     """The components ``model`` (an instance or a class) declares, its contact and motors first.
 
     The contact defaults to :class:`NoSlip` and the motors to the model's inputs with its
-    ``motor_coordinates``, so every model has both.
+    ``motor_coordinates`` and ``motor_relative_rates``, so every model has both.
     """
     declared = tuple(getattr(model, "components", ()))
     contact = next((c for c in declared if isinstance(c, Contact)), None)
@@ -453,7 +454,11 @@ def components_of(model: Model | type[Model]) -> tuple[Any, ...]:
     if contact is None:
         contact = NoSlip()
     if motors is None:
-        motors = Motors(tuple(model.input_names), dict(getattr(model, "motor_coordinates", {}) or {}))
+        motors = Motors(
+            tuple(model.input_names),
+            dict(getattr(model, "motor_coordinates", {}) or {}),
+            dict(getattr(model, "motor_relative_rates", {}) or {}),
+        )
     return (contact, motors, *rest)
 
 

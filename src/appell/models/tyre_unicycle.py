@@ -54,8 +54,8 @@ from appell.models.unicycle import (
     _OPERATING_POINT,
     _PARAMETERS,
     INPUT_NAMES,
-    MOTORS,
     STATE_NAMES,
+    WHEEL_MOTOR_RATES,
     mass_centre_velocity,
     straight_running,
 )
@@ -114,7 +114,7 @@ class TyreUnicycle(Model):
     #: whether the slips reach the force law through relaxation-length lags (2 more states)
     lagged: ClassVar[bool] = False
     #: the tyre contact: the law family (and lag) this class is derived for, and the family's variants
-    components: ClassVar[tuple[Any, ...]] = (TyreContact(LinearTyre, lagged=False, tyre_models=_tyre_models), MOTORS)
+    components: ClassVar[tuple[Any, ...]] = (TyreContact(LinearTyre, lagged=False, tyre_models=_tyre_models),)
     parameters = _PARAMETERS + LinearTyre.default_parameters()
     state_names: ClassVar[tuple[str, ...]] = TYRE_STATE_NAMES
     input_names = INPUT_NAMES
@@ -136,6 +136,8 @@ class TyreUnicycle(Model):
     cyclic_coordinates = ("psi", "x_G", "y_G", "phi", "alpha", "beta")
     #: the flywheel each motor drives (for the flywheel-speed limit), as in the no-slip model
     motor_coordinates: ClassVar[dict[str, str]] = {"M_b": "alpha", "M_s": "beta"}
+    #: the wheel motor turns at phi' - gamma', as in the no-slip model
+    motor_relative_rates: ClassVar[dict[str, tuple[str, str]]] = WHEEL_MOTOR_RATES
     fall = FallCondition(("theta", "gamma"), math.radians(80.0), "the body fell over")
     monitored_states = ("theta", "gamma", "psi")
     operating_point_parameters = _OPERATING_POINT
@@ -637,10 +639,7 @@ class MagicFormulaTyreUnicycle(TyreUnicycle):
 
     name = "tyre_unicycle_mf"
     tyre_class: ClassVar[type[TyreLaw]] = MagicFormulaTyre
-    components: ClassVar[tuple[Any, ...]] = (
-        TyreContact(MagicFormulaTyre, lagged=False, tyre_models=_tyre_models),
-        MOTORS,
-    )
+    components: ClassVar[tuple[Any, ...]] = (TyreContact(MagicFormulaTyre, lagged=False, tyre_models=_tyre_models),)
     parameters = _PARAMETERS + MagicFormulaTyre.default_parameters()
 
 
@@ -654,7 +653,7 @@ class LaggedTyreUnicycle(TyreUnicycle):
 
     name = "tyre_unicycle_lag"
     lagged: ClassVar[bool] = True
-    components: ClassVar[tuple[Any, ...]] = (TyreContact(LinearTyre, lagged=True, tyre_models=_tyre_models), MOTORS)
+    components: ClassVar[tuple[Any, ...]] = (TyreContact(LinearTyre, lagged=True, tyre_models=_tyre_models),)
     parameters = _PARAMETERS + LinearTyre.default_parameters(lagged=True)
     state_names = TYRE_STATE_NAMES + LAG_STATE_NAMES
     state_units = TyreUnicycle.state_units + ("", "")
@@ -665,10 +664,7 @@ class LaggedMagicFormulaTyreUnicycle(MagicFormulaTyreUnicycle):
 
     name = "tyre_unicycle_mf_lag"
     lagged: ClassVar[bool] = True
-    components: ClassVar[tuple[Any, ...]] = (
-        TyreContact(MagicFormulaTyre, lagged=True, tyre_models=_tyre_models),
-        MOTORS,
-    )
+    components: ClassVar[tuple[Any, ...]] = (TyreContact(MagicFormulaTyre, lagged=True, tyre_models=_tyre_models),)
     parameters = _PARAMETERS + MagicFormulaTyre.default_parameters(lagged=True)
     state_names = TYRE_STATE_NAMES + LAG_STATE_NAMES
     state_units = TyreUnicycle.state_units + ("", "")

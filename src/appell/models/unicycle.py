@@ -19,15 +19,15 @@ import numpy as np
 from appell._validate import finite
 from appell.errors import InvalidInputError, InvalidParameterError
 from appell.models.base import Model, Parameter
-from appell.models.components import Motors, NoSlip
+from appell.models.components import NoSlip
 from appell.models.geometry import Scene
 from appell.models.protocol import MIN_RADIUS, RADIUS_REASON, FallCondition
 
 __all__ = [
     "INPUT_NAMES",
-    "MOTORS",
     "STATE_NAMES",
     "TABLE_2",
+    "WHEEL_MOTOR_RATES",
     "Unicycle",
     "UnicycleMechanics",
     "mass_centre_velocity",
@@ -243,10 +243,9 @@ def unicycle_mechanics(psyms: dict[str, Any]) -> UnicycleMechanics:
     )
 
 
-#: The unicycle's motors: the flywheel motors turn at alpha' and beta' (relative to the body by
-#: construction, eq. 19); the wheel motor sits between the wheel (angle phi about y2) and the
-#: body (pitch gamma about the same axis), so its shaft turns at phi' - gamma' (eq. 40, 47).
-MOTORS = Motors(INPUT_NAMES, {"M_b": "alpha", "M_s": "beta"}, relative_rates={"M_w": ("phi", "gamma")})
+#: The wheel motor sits between the wheel (angle phi about y2) and the body (pitch gamma about the
+#: same axis, eqs. 40, 47): its shaft turns at phi' - gamma' (the Motors component's relative rate).
+WHEEL_MOTOR_RATES: dict[str, tuple[str, str]] = {"M_w": ("phi", "gamma")}
 
 
 def _tyre_models(tyre: Any) -> type[Model]:
@@ -287,7 +286,7 @@ class Unicycle(Model):
 
     #: rolling without slipping (eqs. 10-11); a ``[tyre]`` section switches to the tyre-contact
     #: variant derived for its law (:func:`appell.models.tyre_unicycle.tyre_model_class`)
-    components: ClassVar[tuple[Any, ...]] = (NoSlip(tyre_models=_tyre_models), MOTORS)
+    components: ClassVar[tuple[Any, ...]] = (NoSlip(tyre_models=_tyre_models),)
     monitored_states = ("theta", "gamma", "psi")
     operating_point_parameters = _OPERATING_POINT
     derived_units: ClassVar[dict[str, str]] = {"speed": "m/s"}
@@ -301,6 +300,9 @@ class Unicycle(Model):
     #: each flywheel motor and the coordinate whose rate (relative to the body, eq. 19) is its
     #: flywheel speed: the flywheel speed limits of issue 13 apply to these
     motor_coordinates: ClassVar[dict[str, str]] = {"M_b": "alpha", "M_s": "beta"}
+    #: the motors between two bodies other than a flywheel and the body, and the coordinates whose
+    #: rate difference their shafts turn at (the back-EMF speed of a DC motor, appell.actuators)
+    motor_relative_rates: ClassVar[dict[str, tuple[str, str]]] = WHEEL_MOTOR_RATES
     #: the gains (72)
     pd_default_gains = (15.0, 15.0, 30.0, 15.0, 15.0, 15.0)
     #: the paper's PD law (eqs. 67-68) with the gains (72)
