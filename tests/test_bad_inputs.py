@@ -282,6 +282,7 @@ SCENARIOS.update(
         "motors-missing-key": ("[motors.M_b]\nresistance = 0.6\n", "motors.M_b.inductance"),
         "motors-unknown-input": (_motor("resistance", "0.6", motor="M_x"), "motors.M_x: unicycle has inputs"),
         "motors-not-a-table": ("[motors]\nM_b = 5.0\n", "motors.M_b"),
+        "motors-empty": ("[motors]\n", "motors: an empty [motors] section puts a motor on no input"),
         "motors-without-shaft-speed": (
             _WHIPPLE + _motor("resistance", "0.6", motor="T_delta"),
             "motors.T_delta: a DCMotor on input 'T_delta': 'whipple' declares no flywheel or relative rate",

@@ -57,6 +57,13 @@ and acts on the 14 states the two models share
 ``Scenario.summary(solution)["tyre"]``) holds the friction report: peak friction use, slip
 onset, time fraction sliding, smallest normal force (:func:`tyre_summary`).
 
+Motors (issue #24): one ``[motors.<input>]`` table per input puts a DC motor
+(:class:`appell.actuators.DCMotor`; keys ``resistance``, ``inductance``, ``torque_constant``,
+``gear_ratio``, ``rotor_inertia``, ``voltage_limit``, ``current_limit``, all required) between
+the controller and that input; the controller is wrapped last in
+:class:`appell.actuators.Actuated`, the run gains the motor columns and ``meta["motors"]`` says
+which motor saturated when (docs/prototype.md).
+
 Every section whose keys belong to a model (``[model]``, ``[operating_point]``,
 ``[initial]``, the number of PD gains) is validated against the protocol the model
 declares (:class:`appell.models.base.Model`): an unknown key or an out-of-range value

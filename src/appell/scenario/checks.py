@@ -91,7 +91,7 @@ def _check_sections(sc: Scenario) -> None:
             raise _SectionError(f"initial.{key}", f"give either {name} (rad) or {key} (deg), not both")
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise _SectionError(f"initial.{key}", f"must be a finite number (got {value!r})")
-    if sc.motors:  # the motors' inputs before the controller that drives them
+    if sc.motors is not None:  # the motors' inputs before the controller that drives them
         _check_motors(sc, cls)
     if sc.controller.type == "pd":
         gain_names = cls.gain_names()
@@ -142,7 +142,13 @@ def _check_motors(sc: Scenario, cls: type[Model]) -> None:
     """Each ``[motors.<input>]`` names an input whose shaft speed the model declares (its Motors component)."""
     from appell.actuators.motors import _shaft_coordinates
 
-    for name in sc.motors or {}:
+    if not sc.motors:
+        raise _SectionError(
+            "motors",
+            f"an empty [motors] section puts a motor on no input; add a [motors.<input>] table (inputs of "
+            f"{cls.name}: {', '.join(cls.input_names)}) or remove the section",
+        )
+    for name in sc.motors:
         if name not in cls.input_names:
             raise _SectionError(
                 f"motors.{name}", f"{cls.name} has inputs {', '.join(cls.input_names)}; name one of them"
