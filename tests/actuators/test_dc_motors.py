@@ -155,3 +155,17 @@ def test_bad_motors_are_refused_naming_the_value(unicycle):
     whipple = model_class("whipple")()
     with pytest.raises(InvalidInputError, match="no flywheel or relative rate"):
         Actuated(PD(), {"T_delta": DCMotor(**SMALL)}).bind(whipple)
+
+
+def test_a_winding_slower_than_the_step_is_said_not_hidden(unicycle):
+    from appell.actuators import motor_report, motor_summary_line
+
+    slow = DCMotor(**{**SMALL, "inductance": 6e-3})  # L/R = 10 ms against a 1 ms step
+    x = np.stack([unicycle.initial_state(speed=5.0)] * 3)
+    u = np.zeros((3, 3))
+    entry = motor_report(unicycle, {"M_b": slow}, np.array([0.0, 1e-3, 2e-3]), x, u, dt=1e-3)["M_b"]
+    assert entry["quasi_static"] is False and entry["electrical_time_constant"] == pytest.approx(0.01)
+    assert "L/R = 10 ms exceeds the step" in motor_summary_line("M_b", entry)
+    assert not entry["saturated"] and "never saturated" in motor_summary_line("M_b", entry)
+    fast = motor_report(unicycle, {"M_b": DCMotor(**SMALL)}, np.zeros(3), x, u, dt=1e-3)["M_b"]
+    assert fast["quasi_static"] is True and "exceeds" not in motor_summary_line("M_b", fast)

@@ -466,9 +466,18 @@ def _commands(inner: Controller, sol: Any) -> np.ndarray:
     derived = sol.meta.get("derived", {}) if inner.hold_input else {}  # only a held (sampled) law logs them
     if derived and all(f"{n}_cmd" in derived for n in names):
         return np.column_stack([np.asarray(derived[f"{n}_cmd"], dtype=float) for n in names])
-    if type(inner).law is Controller.law:  # a time-invariant law: all samples at once
+    if _time_invariant(inner):  # all samples at once
         return np.asarray(inner(np.asarray(sol.x, dtype=float)), dtype=float).reshape(np.shape(sol.u))
     return np.array([np.asarray(inner.law(float(t), x), dtype=float) for t, x in zip(sol.t, sol.x)])
+
+
+def _time_invariant(law: Controller) -> bool:
+    """Whether ``law(x)`` on all saved states at once gives its command (a law of the state alone)."""
+    from appell.control.limits import Saturated
+
+    if isinstance(law, Saturated):  # limits of the state, around its inner law
+        return _time_invariant(law.inner)
+    return type(law).law is Controller.law
 
 
 def _add_columns(sol: Any, columns: Mapping[str, np.ndarray]) -> None:
