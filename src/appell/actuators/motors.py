@@ -341,8 +341,10 @@ class Actuated(Controller):
     >>> from appell.models.unicycle import Unicycle
     >>> m = DCMotor(0.6, 3e-4, 0.05, 4.0, 1e-5, 24.0, 25.0)
     >>> law = Actuated(PD(), {"M_b": m}).bind(Unicycle())
-    >>> round(m.no_load_speed, 6), law.describe()
-    (120.0, 'Actuated(PD, motors on M_b)')
+    >>> round(m.no_load_speed, 6), round(m.stall_torque, 6)
+    (120.0, 5.0)
+    >>> law.describe()
+    'Actuated(PD(p_w=15, d_w=15, p_b=30, d_b=15, p_s=15, d_s=15), motors on M_b)'
     """
 
     name = "Actuated"
