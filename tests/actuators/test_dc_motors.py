@@ -62,6 +62,13 @@ def test_the_wheel_motor_turns_at_the_relative_rate_the_model_declares(unicycle)
     assert w[names.index("M_w")] == pytest.approx(5.0 / unicycle.params["R"])
     assert w[names.index("M_w")] == pytest.approx(f[idx["phi"]] - f[idx["gamma"]])
     assert w[names.index("M_b")] == pytest.approx(f[idx["alpha"]])
+    # the tyre-contact variants declare the same shaft speeds
+    from appell.models.components import motors_of
+    from appell.models.tyre_unicycle import LaggedMagicFormulaTyreUnicycle, TyreUnicycle
+
+    for cls in (TyreUnicycle, LaggedMagicFormulaTyreUnicycle):
+        assert motors_of(cls).shaft_coordinates("M_w") == ("phi", "gamma")
+        assert motors_of(cls).shaft_coordinates("M_s") == ("beta", None)
 
 
 def test_the_compiled_kernel_is_the_python_reference(unicycle):
