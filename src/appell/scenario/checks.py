@@ -91,6 +91,8 @@ def _check_sections(sc: Scenario) -> None:
             raise _SectionError(f"initial.{key}", f"give either {name} (rad) or {key} (deg), not both")
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise _SectionError(f"initial.{key}", f"must be a finite number (got {value!r})")
+    if sc.motors is not None:  # the motors' inputs before the controller that drives them
+        _check_motors(sc, cls)
     if sc.controller.type == "pd":
         gain_names = cls.gain_names()
         if not gain_names:
@@ -136,6 +138,27 @@ def _check_sections(sc: Scenario) -> None:
         raise _SectionError("initial", str(exc).rstrip(".")) from None
 
 
+def _check_motors(sc: Scenario, cls: type[Model]) -> None:
+    """Each ``[motors.<input>]`` names an input whose shaft speed the model declares (its Motors component)."""
+    from appell.actuators.motors import _shaft_coordinates
+
+    if not sc.motors:
+        raise _SectionError(
+            "motors",
+            f"an empty [motors] section puts a motor on no input; add a [motors.<input>] table (inputs of "
+            f"{cls.name}: {', '.join(cls.input_names)}) or remove the section",
+        )
+    for name in sc.motors:
+        if name not in cls.input_names:
+            raise _SectionError(
+                f"motors.{name}", f"{cls.name} has inputs {', '.join(cls.input_names)}; name one of them"
+            )
+        try:
+            _shaft_coordinates(cls, name)
+        except InvalidInputError as exc:
+            raise _SectionError(f"motors.{name}", str(exc).rstrip(".")) from None
+
+
 #: The ``[controller]`` keys of the path follower (``type = "path"``).
 _PATH_CONTROLLER_KEYS = ("preview", "speed_gain", "input_weight", "hold_input")
 
@@ -167,6 +190,13 @@ def _check_ignored(sc: Scenario) -> None:
             f"limits.{key}",
             f"actuator limits bound the controller's torques, but type = {kind!r} {what}: remove {key}, or "
             "choose a controller",
+        )
+    if sc.motors and (kind == "none" or (kind == "default" and _checking_model(sc).default_controller() is None)):
+        what = "applies none" if kind == "none" else f"is none for {sc.model_class().name}"
+        raise _SectionError(
+            f"motors.{next(iter(sc.motors))}",
+            f"the motors deliver the torque the controller commands, but type = {kind!r} {what}: remove [motors], "
+            "or choose a controller",
         )
     if kind == "path" and sc.operating_point.values():
         key = next(iter(sc.operating_point.values()))
