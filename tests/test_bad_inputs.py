@@ -253,6 +253,37 @@ SCENARIOS.update(
     }
 )
 
+#: Issue #24: the [sampling] section (sampled-data control), strict like the others.
+SCENARIOS.update(
+    {
+        "sampling-rate-zero": ("[sampling]\nrate_hz = 0.0\n", "sampling.rate_hz"),
+        "sampling-rate-negative": ("[sampling]\nrate_hz = -500.0\n", "sampling.rate_hz"),
+        "sampling-rate-inf": ("[sampling]\nrate_hz = inf\n", "sampling.rate_hz"),
+        "sampling-rate-nan": ("[sampling]\nrate_hz = nan\n", "sampling.rate_hz"),
+        "sampling-rate-string": ('[sampling]\nrate_hz = "500"\n', "sampling.rate_hz"),
+        "sampling-rate-bool": ("[sampling]\nrate_hz = true\n", "sampling.rate_hz"),
+        "sampling-rate-missing": ("[sampling]\ndelay_samples = 1\n", "sampling.rate_hz: Field required"),
+        "sampling-delay-negative": ("[sampling]\nrate_hz = 500.0\ndelay_samples = -1\n", "sampling.delay_samples"),
+        "sampling-delay-float": ("[sampling]\nrate_hz = 500.0\ndelay_samples = 1.0\n", "sampling.delay_samples"),
+        "sampling-delay-bool": ("[sampling]\nrate_hz = 500.0\ndelay_samples = true\n", "sampling.delay_samples"),
+        "sampling-unknown-key": ("[sampling]\nrate_hz = 500.0\nrate = 1\n", "sampling.rate: unknown key"),
+        "sampling-not-a-table": ("sampling = 500.0\n", "sampling"),
+        "sampling-dt-does-not-divide": (
+            "[solver]\ndt = 1e-3\nt_final = 0.05\n[sampling]\nrate_hz = 300.0\n",
+            "solver.dt: dt = 0.001 s does not divide the sample period",
+        ),
+        "sampling-adaptive-method": (
+            '[solver]\nmethod = "dop853"\n[sampling]\nrate_hz = 500.0\n',
+            "solver.method: [sampling] holds the command",
+        ),
+        "sampling-python-method": ('[solver]\nmethod = "rk4-python"\n[sampling]\nrate_hz = 500.0\n', "solver.method"),
+        "sampling-without-controller": (
+            _NO_CONTROL + "[sampling]\nrate_hz = 500.0\n",
+            "sampling.rate_hz: [sampling] samples the controller, but type = 'none'",
+        ),
+    }
+)
+
 #: Bad sweep files.
 SWEEPS: dict[str, tuple[str, str]] = {
     "invalid-toml": ("[axes\n", "invalid TOML"),

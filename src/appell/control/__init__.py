@@ -8,6 +8,7 @@
 * :class:`CompiledFunction` — your numba-compilable ``law(t, x, params)``.
 * :class:`SymbolicController` — your sympy expressions of the states.
 * :class:`PathFollower` — gain-scheduled LQR path following of the contact point.
+* :class:`Sampled` — any compiled law sampled at a rate, held, and applied samples late.
 * :func:`place_pd` — structured pole placement for the PD gains.
 * :func:`place_full_state`, :func:`lqr_full_state` — python-control ``place``/``lqr``
   on the controllable part of the linearization (the LQR leaves out the cyclic
@@ -31,6 +32,7 @@ from appell.control.design import (
 from appell.control.laws import StateFeedback
 from appell.control.pathfollow import PathFollower
 from appell.control.pd import PD
+from appell.control.sampled import Sampled
 from appell.control.symbolic import SymbolicController
 
 __all__ = [
@@ -42,6 +44,7 @@ __all__ = [
     "PathFollower",
     "PolePlacementError",
     "PythonLaw",
+    "Sampled",
     "StateFeedback",
     "SymbolicController",
     "as_controller",

@@ -168,12 +168,46 @@ def _check_ignored(sc: Scenario) -> None:
             f"actuator limits bound the controller's torques, but type = {kind!r} {what}: remove {key}, or "
             "choose a controller",
         )
+    if sc.sampling is not None and (
+        kind == "none" or (kind == "default" and _checking_model(sc).default_controller() is None)
+    ):
+        raise _SectionError(
+            "sampling.rate_hz",
+            f"[sampling] samples the controller, but type = {kind!r} gives none: remove [sampling], or choose a "
+            "controller",
+        )
+    if sc.sampling is not None:
+        _check_sampled_step(sc)
     if kind == "path" and sc.operating_point.values():
         key = next(iter(sc.operating_point.values()))
         raise _SectionError(
             f"operating_point.{key}",
             "a path run starts in the steady motion at the path's start (its speed profile sets the speed), "
             "so [operating_point] does not apply: remove it ([initial] may still set states)",
+        )
+
+
+def _check_sampled_step(sc: Scenario) -> None:
+    """A sampled run needs a fixed-step compiled solver whose step divides the sample period."""
+    assert sc.sampling is not None
+    rate, s = sc.sampling.rate_hz, sc.solver
+    from appell.simulate.solvers import get_solver
+
+    solver = get_solver(s.method)
+    if solver.adaptive or solver.backend == solver.reference:
+        raise _SectionError(
+            "solver.method",
+            f"[sampling] holds the command between samples on the compiled fixed-step loop; method = "
+            f'{s.method!r} cannot run it: use method = "rk4"',
+        )
+    ratio = 1.0 / (rate * s.dt)
+    if abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio) or round(ratio) < 1:
+        from appell.control.sampled import step_for_rate
+
+        raise _SectionError(
+            "solver.dt",
+            f"dt = {s.dt:g} s does not divide the sample period 1/rate_hz = {1.0 / rate:g} s; use dt = "
+            f"{step_for_rate(rate, min(s.dt, 1e-3)):.10g} (or leave dt out to have it chosen)",
         )
 
 

@@ -19,6 +19,7 @@ from appell.scenario.sections import (
     ModelSection,
     OperatingPoint,
     OutputSection,
+    SamplingSection,
     SolverSection,
     _SectionError,
     _Strict,
@@ -36,10 +37,27 @@ class Scenario(_Strict):
     controller: ControllerSection = ControllerSection()
     solver: SolverSection = SolverSection()
     limits: Limits = Limits()
+    sampling: SamplingSection | None = None
     output: OutputSection = OutputSection()
     path: dict[str, Any] | None = None
     tyre: dict[str, Any] | None = None
     description: str = ""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _sampled_step(cls, data: Any) -> Any:
+        """A sampled run without ``[solver] dt`` takes a step that divides the sample period."""
+        if not isinstance(data, dict):
+            return data
+        sampling, solver = data.get("sampling"), data.get("solver", {})
+        if not isinstance(sampling, dict) or not isinstance(solver, dict) or "dt" in solver:
+            return data
+        rate = sampling.get("rate_hz")
+        if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not (math.isfinite(rate) and rate > 0):
+            return data  # the section's own validation names the key
+        from appell.control.sampled import step_for_rate
+
+        return {**data, "solver": {**solver, "dt": step_for_rate(float(rate))}}
 
     @model_validator(mode="after")
     def _check_against_model(self) -> Scenario:
@@ -149,11 +167,20 @@ class Scenario(_Strict):
         """
         design = self.design_model(model) if self.controller.type == "path" else model
         law = self._controller_for(design)
-        if design is model or law is None:
-            return law
-        from appell.control.no_slip_design import NoSlipDesign
+        if design is not model and law is not None:
+            from appell.control.no_slip_design import NoSlipDesign
 
-        return NoSlipDesign(law, tuple(design.state_names))
+            law = NoSlipDesign(law, tuple(design.state_names))
+        return self._sampled(model, law)
+
+    def _sampled(self, model: Model, law: Any) -> Any:
+        """The law wrapped in :class:`~appell.control.sampled.Sampled` when ``[sampling]`` is given."""
+        if self.sampling is None or law is None:
+            return law
+        from appell.control.sampled import Sampled
+
+        s = self.sampling
+        return Sampled(law, s.rate_hz, s.delay_samples).bind(model)
 
     def _controller_for(self, model: Model) -> Any:
         kind = self.controller.type

@@ -256,6 +256,24 @@ class Limits(_Strict):
         return self.torque_Nm is not None or self.flywheel_rate is not None
 
 
+class SamplingSection(_Strict):
+    """Sampled-data control (:class:`appell.control.sampled.Sampled`): the law runs at ``rate_hz``.
+
+    ``rate_hz``: sample rate (Hz, finite, > 0); ``delay_samples``: whole samples of computation
+    delay (>= 0). Without ``[solver] dt`` the run takes the largest step <= 1 ms that divides
+    the sample period; a ``dt`` that does not divide it is refused.
+    """
+
+    rate_hz: PositiveFloat = Field(description="sample rate of the controller (Hz)")
+    delay_samples: SInt = Field(0, ge=0, le=1_000_000, description="samples of computation delay")
+
+    def step(self) -> float:
+        """The fixed step a sampled run takes when ``[solver] dt`` is not given (s)."""
+        from appell.control.sampled import step_for_rate
+
+        return step_for_rate(self.rate_hz)
+
+
 class OutputSection(_Strict):
     """What to write."""
 

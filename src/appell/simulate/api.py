@@ -167,6 +167,9 @@ def prepare(
     event = FallEvent.from_model(model, fall_angle)
     solver = get_solver(method, rtol=rtol, atol=atol)
     ctrl = as_controller(controller, model, u)
+    check_run = getattr(ctrl, "check_run", None)  # a loop with its own demands (Sampled: rk4, dt fits)
+    if check_run is not None:
+        check_run(solver, dt, t_final)
     if getattr(ctrl, "hold_input", False) and not getattr(solver, "holds_input", False):
         raise InvalidInputError(
             f"method={method!r}: {ctrl.describe() if hasattr(ctrl, 'describe') else type(ctrl).__name__} holds its "
@@ -287,12 +290,16 @@ def simulate(
     model.check_configuration(x0, "x0")
     model.check_constraints(x0, "x0")
     extra: dict[str, Any] = {}
+    logged: dict[str, np.ndarray] = {}
     if run.backend == "compiled":
         kernel = run.controller.kernel()
         assert kernel is not None
+        # a controller that logs (Sampled) gets a row with room for its log, written in place
+        logging = getattr(run.controller, "logging_gains", None)
+        gains = logging(run.t_final) if logging is not None else kernel.gains
         out = run_compiled(
             model, run.solver, run.controller, run.event, save, run.t_final, run.dt,
-            x0[None, :], model.p[None, :], kernel.gains[None, :],
+            x0[None, :], model.p[None, :], gains[None, :],
         )  # fmt: skip
         k = int(out.n_saved[0])
         code, reason = int(out.istat[0, 0]), int(out.istat[0, 4])
@@ -304,6 +311,8 @@ def simulate(
         )
         wall = out.wall
         extra = {"n_steps": int(out.istat[0, 1]), "n_rejected": int(out.istat[0, 2]), "n_fev": int(out.istat[0, 3])}
+        if logging is not None:
+            logged = run.controller.log_columns(gains, t)  # type: ignore[attr-defined]
     else:
         t, x, inputs, status, message, wall = run_reference(
             model, run.solver, run.controller, run.event, save, run.t_final, run.dt, x0
@@ -326,7 +335,7 @@ def simulate(
         meta["backend_reason"] = run.reason
     sol = Solution(t, x, inputs, status, message, tuple(model.state_names), tuple(model.input_names), meta)
     if len(t):
-        sol.meta["derived"] = LazyColumns(lambda: model.derived_columns(x, inputs))
+        sol.meta["derived"] = LazyColumns(lambda: {**model.derived_columns(x, inputs), **logged})
     return sol
 
 

@@ -651,6 +651,11 @@ def simulate_batch_jax(
     run = prepare(
         model, t_final, dt, controller, "rk4", u=u, fall_angle=fall_angle, save=SaveAt(final=True), compiled_only=True
     )
+    refused = getattr(run.controller, "lanes_refused", None)  # per-run memory (Sampled): not a pure map
+    if refused:
+        raise InvalidInputError(
+            f"the JAX backend cannot run {run.controller.describe()}: {refused}; use simulate_batch."
+        )
     kernel = run.controller.kernel()
     assert kernel is not None  # compiled_only refuses a controller without one
     n, m = model.n_states, model.n_inputs

@@ -141,6 +141,9 @@ def lane_reason_of(model: Model, solver: Solver, controller: Controller, save: S
         return "the lane kernels keep final states only (save='final')"
     if solver.adaptive or not solver.lane_kernel_source:
         return f"{type(solver).__name__} has no lane kernel"
+    refused = getattr(controller, "lanes_refused", None)  # a controller with per-run memory (Sampled)
+    if refused:
+        return str(refused)
     kernel = controller.kernel()
     if kernel is None:
         return f"controller {controller.describe()} has no compiled form"
