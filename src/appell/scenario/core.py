@@ -6,6 +6,7 @@ import math
 from typing import Any
 
 from pydantic import (
+    PrivateAttr,
     model_validator,
 )
 
@@ -43,21 +44,38 @@ class Scenario(_Strict):
     tyre: dict[str, Any] | None = None
     description: str = ""
 
-    @model_validator(mode="before")
-    @classmethod
-    def _sampled_step(cls, data: Any) -> Any:
-        """A sampled run without ``[solver] dt`` takes a step that divides the sample period."""
-        if not isinstance(data, dict):
-            return data
-        sampling, solver = data.get("sampling"), data.get("solver", {})
-        if not isinstance(sampling, dict) or not isinstance(solver, dict) or "dt" in solver:
-            return data
-        rate = sampling.get("rate_hz")
-        if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not (math.isfinite(rate) and rate > 0):
-            return data  # the section's own validation names the key
-        from appell.control.sampled import step_for_rate
+    #: Whether the run's step was chosen for ``[sampling] rate_hz`` (``[solver] dt`` not given).
+    _step_chosen: bool = PrivateAttr(False)
 
-        return {**data, "solver": {**solver, "dt": step_for_rate(float(rate))}}
+    @model_validator(mode="wrap")
+    @classmethod
+    def _sampled_step(cls, data: Any, handler: Any) -> Any:
+        """A sampled run without ``[solver] dt`` takes a step that divides the sample period."""
+        chosen = False
+        if isinstance(data, dict):
+            sampling, solver = data.get("sampling"), data.get("solver", {})
+            rate = sampling.get("rate_hz") if isinstance(sampling, dict) else None
+            # a bad rate is left to the section's own validation, which names the key
+            if (
+                isinstance(solver, dict)
+                and "dt" not in solver
+                and isinstance(rate, (int, float))
+                and not isinstance(rate, bool)
+                and math.isfinite(rate)
+                and rate > 0
+            ):
+                from appell.control.sampled import step_for_rate
+
+                data = {**data, "solver": {**solver, "dt": step_for_rate(float(rate))}}
+                chosen = True
+        out = handler(data)
+        out._step_chosen = chosen
+        return out
+
+    @property
+    def step_chosen(self) -> bool:
+        """Whether ``[solver] dt`` was chosen for the ``[sampling]`` rate (not given in the file)."""
+        return bool(self._step_chosen)
 
     @model_validator(mode="after")
     def _check_against_model(self) -> Scenario:

@@ -43,6 +43,7 @@ def section_fields(model_cls: type[Model]) -> dict[str, tuple[str, ...]]:
         + tuple(f"{a}_deg" for a in initial_states(model_cls) if a in model_cls.angle_states),
         "solver": _SOLVER_FIELDS,
         "limits": (("fall_angle_deg",) if model_cls.fall is not None else ()) + ("torque_Nm", "flywheel_rate"),
+        "sampling": ("rate_hz", "delay_samples"),
     }
     fields.update(owned)
     return fields
@@ -87,6 +88,11 @@ class FieldRef:
         """Write ``value`` into a scenario dump (clearing the other unit of an angle)."""
         if self.section in COMPONENT_SECTIONS:  # a plain table: write a copy, the base dump stays as it was
             data[self.section] = {**(data.get(self.section) or {}), self.key: value}
+            return
+        if self.section == "sampling":  # a base without [sampling] gains one; a delay is a whole number
+            data["sampling"] = {**(data.get("sampling") or {})}
+            whole = self.key == "delay_samples" and float(value).is_integer()
+            data["sampling"][self.key] = int(value) if whole else value
             return
         section = data[self.section]
         if self.index is not None:

@@ -336,9 +336,10 @@ def _component_columns(
 
 
 def _limits_key(sc: Any) -> str:
-    """What else a batch shares: the actuator limits and the path (one controller per group)."""
+    """What else a batch shares: the actuator limits, the path and the sampling (one controller per group)."""
     lim = sc.limits
-    return json.dumps([lim.torque_Nm, lim.flywheel_rate, sc.path], sort_keys=True, default=str)
+    sampling = None if sc.sampling is None else [sc.sampling.rate_hz, sc.sampling.delay_samples]
+    return json.dumps([lim.torque_Nm, lim.flywheel_rate, sc.path, sampling], sort_keys=True, default=str)
 
 
 def _batch_columns(

@@ -115,7 +115,19 @@ MAX_RUNS = 1e9
 SETTLE_DT = 0.01
 
 #: Sections whose fields do not change the linearization (rejected on ``kind = "linear"``).
-_NOT_LINEAR = ("initial", "solver", "limits")
+_NOT_LINEAR = ("initial", "solver", "limits", "sampling")
+
+
+def _resample_step(base: Scenario, data: dict[str, Any]) -> None:
+    """A sampled base whose step was chosen for its rate: each run's rate chooses its own.
+
+    The base took the largest step <= 1 ms dividing its sample period (``[solver] dt`` not
+    given); an axis over ``sampling.rate_hz`` then leaves ``dt`` out so that every run takes
+    the step of its own rate. A ``dt`` the base file gives is kept (and must fit every rate).
+    """
+    solver = data.get("solver")
+    if base.step_chosen and isinstance(solver, dict):
+        data["solver"] = {k: v for k, v in solver.items() if k != "dt"}
 
 
 class SweepError(AppellError, RuntimeError):
@@ -455,6 +467,7 @@ class SweepSpec(_Strict):
                     # a gain axis over a base that leaves the gains to the model: start from its defaults
                     data["controller"]["gains"] = list(self.model_class.pd_default_gains)
                 ref.set(data, v)
+        _resample_step(self.base, data)
         return data
 
     def scenario(self, run: int) -> Scenario:
@@ -482,7 +495,7 @@ class SweepSpec(_Strict):
             trials += [(f"axes.{p}", {p: lo[p]}), (f"axes.{p}", {p: hi[p]})]
         for p, axis in self.axes.items():
             # solver axes: every value, since t_final must be a whole number of steps dt
-            if any(ref.section == "solver" for ref in self.refs[p]) and not axis.is_random:
+            if any(ref.section in ("solver", "sampling") for ref in self.refs[p]) and not axis.is_random:
                 trials += [(f"axes.{p}", {p: float(v)}) for v in np.unique(d[p])[:10_000]]
         if len(self.axes) > 1:
             trials += [("axes", lo), ("axes", hi)]
