@@ -1,7 +1,9 @@
 """Linear analysis of steady motions (paper section 4, Appendices B–D).
 
 Linearization, eigenvalues and modes, critical speed, root loci, transfer functions,
-controllability and the closed loop; generic summaries for any model in :mod:`.summary`;
+controllability and the closed loop, its exact discretization with a hold and a delay
+(:mod:`.sampled`: :func:`sampled_stability`, :func:`minimum_sample_rate`); generic summaries
+for any model in :mod:`.summary`;
 the Whipple bicycle's eigenvalues against speed and self-stable speeds (Meijaard 2007).
 """
 
@@ -26,6 +28,7 @@ from appell.analysis.linear import (
     open_loop_polynomial,
 )
 from appell.analysis.metrics import linear_metrics
+from appell.analysis.sampled import minimum_sample_rate, sampled_stability
 from appell.analysis.stability import (
     RootLocus,
     critical_speed,
@@ -58,10 +61,12 @@ __all__ = [
     "critical_speed_closed_form",
     "eigen_analysis",
     "linear_metrics",
+    "minimum_sample_rate",
     "open_loop_polynomial",
     "pitch_tilt_pairs",
     "plot_bicycle_eigenvalues",
     "root_locus",
+    "sampled_stability",
     "self_stable_speeds",
     "tilt_eigenvalues",
     "tilt_unstable",

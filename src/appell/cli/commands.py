@@ -66,6 +66,25 @@ def report(
     console.print(f"[green]report written:[/green] {out / index.name} ({size:.1f} MB)", highlight=False)
 
 
+def _print_sampled(model: Any, pd: Any, rate: float | None, delay: int, values: dict[str, float]) -> None:
+    """The sampled loop's spectral radius at ``rate`` (when given) and the lowest stable rate."""
+    from appell.analysis.sampled import minimum_sample_rate, sampled_stability
+    from appell.control import PD
+
+    law = pd if pd is not None else PD()
+    late = f", {delay} sample{'s' if delay != 1 else ''} of delay"
+    if rate is not None:
+        rho = sampled_stability(model, law, rate, delay, **values)
+        verdict = "[green]stable[/green]" if rho < 1.0 else "[red]unstable[/red]"
+        console.print(f"sampled at {rate:g} Hz{late}: spectral radius [bold]{rho:.6f}[/bold] ({verdict})")
+    try:
+        lowest = minimum_sample_rate(model, law, delay, **values)
+    except InvalidInputError as exc:  # a continuous loop that is not stable: no rate helps
+        console.print(f"minimum sample rate{late}: none ({exc})")
+        return
+    console.print(f"minimum sample rate{late}: [bold]{lowest:.1f}[/bold] Hz (exact zero-order-hold discretization)")
+
+
 @app.command()
 def equations(
     latex: Annotated[bool, typer.Option("--latex", help="LaTeX")] = False,
@@ -108,13 +127,30 @@ def analyze(
     op: OpOpt = None,
     gains: Annotated[str | None, typer.Option(help="PD gains, comma-separated, in the model's order")] = None,
     param: ParamOpt = None,
+    rate: Annotated[
+        float | None, typer.Option("--rate", help="Sample rate (Hz) of the law: the sampled loop's spectral radius")
+    ] = None,
+    delay: Annotated[
+        int | None, typer.Option("--delay", help="Samples of delay of the sampled law (default 0 with --rate)")
+    ] = None,
 ) -> None:
-    """Eigenvalues and modes of the linearization at a steady motion, and the closed loop for given gains."""
+    """Eigenvalues and modes of the linearization at a steady motion, and the closed loop for given gains.
+
+    With ``--rate`` and/or ``--delay``: the exactly discretized loop of the law (the PD law with
+    ``--gains``, else the model's gains) sampled at ``--rate`` Hz and applied ``--delay`` samples
+    late (spectral radius, stable below 1), and the lowest stable sample rate.
+    """
     from appell.analysis.summary import linear_summary
 
     model = _model(param, model_name)
     values = _operating_point(model, {"speed": speed, "omega_b": omega_b, "omega_s": omega_s}, op)
     pd = _gains(gains, model)
+    if rate is not None and not (math.isfinite(rate) and rate > 0):
+        raise InvalidInputError(f"--rate {rate:g}: give a positive finite sample rate in Hz")
+    if delay is not None and not 0 <= delay <= 1000:
+        raise InvalidInputError(f"--delay {delay}: give a whole number of samples from 0 to 1000")
+    if (rate is not None or delay is not None) and pd is None and not type(model).gain_names():
+        raise InvalidInputError(f"--rate/--delay: {type(model).name} declares no PD law to sample; leave them out")
     summary = linear_summary(model, pd, **values)
     table = Table(title=summary.title)
     table.add_column("mode")
@@ -134,6 +170,8 @@ def analyze(
         console.print(f"closed-loop eigenvalues ({pd.describe()}) [1/s]: " + ", ".join(_fmt(z) for z in lam))
         stable = bool(lam) and max(z.real for z in lam) < 0
         console.print("closed loop is " + ("[green]stable[/green]" if stable else "[red]unstable[/red]"))
+    if rate is not None or delay is not None:
+        _print_sampled(model, pd, rate, delay or 0, values)
 
 
 @app.command()
