@@ -75,11 +75,13 @@ def _sampled_take(k, x, p, g, o, b):
     xs = a + 2 * m  # what the law sees
     ring = xs + n
     n_log = int(g[b + 7])
+    est = int(g[b + 6])
+    width = 1 + m + n_log + (n if est >= 0 else 0)  # t_k, the held command, [the estimate, its log]
     cap = int(g[b + 3])
     count = int(g[b + 4])
     row = -1
     if count < cap:
-        row = int(g[b + 5]) + count * (1 + n + m + n_log)
+        row = int(g[b + 5]) + count * width
 {estimate}
     _sampled_inner(tk, g[xs : xs + n], p, g[:o], g[c : c + m])
     if d == 0:
@@ -93,10 +95,11 @@ def _sampled_take(k, x, p, g, o, b):
     g[b + 2] = k
     if row >= 0:
         g[row] = tk
-        for i in range(n):
-            g[row + 1 + i] = g[xs + i]
         for i in range(m):
-            g[row + 1 + n + i] = g[a + i]
+            g[row + 1 + i] = g[a + i]
+        if est >= 0:
+            for i in range(n):
+                g[row + 1 + m + i] = g[xs + i]
         g[b + 4] = count + 1
 
 
@@ -119,8 +122,7 @@ _TRUE_STATE = """    for i in range(n):
         g[xs + i] = x[i]
 """
 
-_ESTIMATE = """    est = int(g[b + 6])
-    lg = row + 1 + n + m if row >= 0 else -1
+_ESTIMATE = """    lg = row + 1 + m + n if row >= 0 else -1
     estimate(tk, k, x, p, g, est, g[a : a + m], g[xs : xs + n], lg)
 """
 
@@ -322,9 +324,16 @@ class Sampled(Controller):
                 [self.rate_hz, float(self.delay_samples), -1.0, float(log_rows), 0.0, 0.0, -1.0, float(n_log)],
                 np.zeros(arrays),
                 est_block,
-                np.zeros(log_rows * (1 + n + m + n_log)),
+                np.zeros(log_rows * self._log_width()),
             ]
         )
+
+    def _log_width(self) -> int:
+        """Floats per logged sample: ``t_k``, the held command, and with an estimator its estimate and log."""
+        assert self.model is not None
+        n, m = self.model.n_states, self.model.n_inputs
+        est = self._estimator_kernel
+        return 1 + m + (0 if est is None else n + len(est.log_names))
 
     def _gains(self, inner_gains: np.ndarray, log_rows: int) -> np.ndarray:
         """``inner g ++ block ++ [len(inner g)]`` with the absolute offsets of the estimator and the log."""
@@ -403,7 +412,10 @@ class Sampled(Controller):
         return () if self._estimator_kernel is None else tuple(self._estimator_kernel.log_names)
 
     def sample_log(self, g: np.ndarray) -> dict[str, np.ndarray]:
-        """The per-sample log a run wrote into its row ``g``: ``t``, ``xs``, ``cmd``, ``log``.
+        """The per-sample log a run wrote into its row ``g``: ``t``, ``cmd``, ``xs``, ``log``.
+
+        ``xs`` (what the law saw) and ``log`` (the measurements) are kept with an estimator
+        only (without one the law sees the saved true state).
 
         Parameters
         ----------
@@ -415,14 +427,14 @@ class Sampled(Controller):
         n, m = self.model.n_states, self.model.n_inputs
         g = np.asarray(g, dtype=float)
         b = int(g[-1])
-        count, start, n_log = int(g[b + 4]), int(g[b + 5]), int(g[b + 7])
-        width = 1 + n + m + n_log
+        count, start = int(g[b + 4]), int(g[b + 5])
+        width = self._log_width()
         rows = g[start : start + count * width].reshape(count, width)
         return {
             "t": rows[:, 0],
-            "xs": rows[:, 1 : 1 + n],
-            "cmd": rows[:, 1 + n : 1 + n + m],
-            "log": rows[:, 1 + n + m :],
+            "cmd": rows[:, 1 : 1 + m],
+            "xs": rows[:, 1 + m : 1 + m + n] if self._estimator_kernel is not None else np.zeros((count, 0)),
+            "log": rows[:, 1 + m + n :] if self._estimator_kernel is not None else np.zeros((count, 0)),
         }
 
     def log_columns(self, g: np.ndarray, t: np.ndarray) -> dict[str, np.ndarray]:
@@ -444,9 +456,8 @@ class Sampled(Controller):
         t = np.asarray(t, dtype=float)
         if len(log["t"]) == 0:
             return {}
-        # the sample at or before each save time (t_k = k / rate, compared with the same rounding)
-        idx = np.searchsorted(log["t"], t + 1e-9 / self.rate_hz, side="right") - 1
-        idx = np.clip(idx, 0, len(log["t"]) - 1)
+        # the sample at or before each save time: row k is sample k (t_k = k / rate, the kernel's rounding)
+        idx = np.clip(np.floor(t * self.rate_hz + 1e-6).astype(np.int64), 0, len(log["t"]) - 1)
         out = {f"{name}_cmd": log["cmd"][idx, i] for i, name in enumerate(self.model.input_names)}
         if self._estimator_kernel is not None:
             out.update({f"{name}_est": log["xs"][idx, i] for i, name in enumerate(self.model.state_names)})

@@ -1,0 +1,126 @@
+"""Cost of the prototype's loop (issue #24): sampled control (and, as they land, sensors, estimator, motors).
+
+Every row is one 20 s run of Table 3 set 2 (v* = 5 m/s, theta0 = gamma0 = psi0 = 8 deg, the
+PD gains (72)) with RK4 at dt = 1e-3, compiled and warm (the kernels loaded beforehand),
+timed beside the continuous PD run in the same process, interleaved, best of ``--repeat``:
+
+* ``pd`` — the continuous PD law (the reference, called at every RK4 stage);
+* ``sampled-500-d1`` — :class:`appell.control.Sampled` ``(PD(), 500 Hz, delay_samples=1)``:
+  the law every second step, its command held and applied one sample late, the per-sample
+  log kept (``<input>_cmd`` columns) — target: within 1.5x of the PD run;
+* ``sampled-1000`` — the same at 1 kHz without delay (the law at every step);
+* ``sampled-500-d1-batch`` — 64 such runs in one ``simulate_batch`` (per-run kernels; the
+  lanes refuse a controller with memory), per run, against 64 PD runs on the per-run kernel.
+
+Targets are reported, not asserted. Run from the repository root::
+
+    PYTHONPATH=src python3 benchmarks/bench_prototype.py       # --repeat 7
+
+Results: ``benchmarks/results/prototype.json`` and ``prototype.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from _machine import RESULTS, ROOT, machine_info
+
+#: The issue's target: a sampled run costs at most this many PD runs.
+TARGET_RATIO = 1.5
+
+
+def _interleaved(runs: dict[str, Callable[[], Any]], repeat: int) -> dict[str, float]:
+    """Best wall time of each run, the runs taken in turn ``repeat`` times (shared-machine noise)."""
+    best = {k: math.inf for k in runs}
+    for _ in range(repeat):
+        for key, fn in runs.items():
+            t = time.perf_counter()
+            fn()
+            best[key] = min(best[key], time.perf_counter() - t)
+    return best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--batch", type=int, default=64, help="runs of the batch rows")
+    args = ap.parse_args()
+
+    from appell._atomic import atomic_write_text
+    from appell.control import PD, Sampled
+    from appell.models.unicycle import Unicycle
+    from appell.simulate import simulate, simulate_batch
+
+    model = Unicycle()
+    deg = math.radians(8.0)
+    x0 = model.initial_state(speed=5.0, theta=deg, gamma=deg, psi=deg)
+    X0 = np.repeat(x0[None], args.batch, axis=0)
+    controllers = {
+        "pd": PD().bind(model),
+        "sampled-500-d1": Sampled(PD(), 500.0, 1).bind(model),
+        "sampled-1000": Sampled(PD(), 1000.0).bind(model),
+    }
+    runs: dict[str, Callable[[], Any]] = {
+        key: (lambda c=c: simulate(model, x0, 20.0, 1e-3, controller=c)) for key, c in controllers.items()
+    }
+    runs["pd-batch"] = lambda: simulate_batch(model, X0, 20.0, 1e-3, controller=controllers["pd"], lanes=False)
+    runs["sampled-500-d1-batch"] = lambda: simulate_batch(
+        model, X0, 20.0, 1e-3, controller=controllers["sampled-500-d1"]
+    )
+    status = {key: fn() for key, fn in runs.items()}  # warm-up: compile or load every kernel
+    wall = _interleaved(runs, args.repeat)
+    rows = {
+        "pd": ("continuous PD law (72), at every RK4 stage", wall["pd"], wall["pd"]),
+        "sampled-500-d1": ("Sampled(PD(), 500 Hz, 1 sample of delay)", wall["sampled-500-d1"], wall["pd"]),
+        "sampled-1000": ("Sampled(PD(), 1 kHz)", wall["sampled-1000"], wall["pd"]),
+        "sampled-500-d1-batch": (
+            f"{args.batch} x Sampled(PD(), 500 Hz, 1 delay), per run (vs {args.batch} PD runs, per-run kernel)",
+            wall["sampled-500-d1-batch"],
+            wall["pd-batch"],
+        ),
+    }
+    result: dict[str, Any] = {
+        **machine_info(ROOT),
+        "repeat": args.repeat,
+        "batch": args.batch,
+        "target_ratio": TARGET_RATIO,
+        "rows": {
+            key: {
+                "label": label,
+                "wall_s": t,
+                "reference_s": ref,
+                "ratio": t / ref,
+                "status": getattr(status[key], "status", None)
+                if not key.endswith("batch")
+                else dict(status[key].counts()),
+            }
+            for key, (label, t, ref) in rows.items()
+        },
+    }
+    md = [
+        "# The prototype's loop: cost against the continuous PD run (benchmarks/bench_prototype.py)",
+        "",
+        f"commit {result['commit'][:10]}, {result['machine']}, Python {result['python']}; "
+        f"best of {args.repeat}, interleaved",
+        "",
+        "| 20 s run of Table 3 set 2 (RK4, dt = 1e-3) | wall (ms) | / PD |",
+        "|---|---|---|",
+    ]
+    for row in result["rows"].values():
+        md.append(f"| {row['label']} | {row['wall_s'] * 1e3:.2f} | {row['ratio']:.2f} |")
+    md += ["", f"target: a sampled run within {TARGET_RATIO}x of the PD run (reported, not asserted)", ""]
+    out = RESULTS / "prototype.json"
+    atomic_write_text(out, json.dumps(result, indent=2) + "\n")
+    atomic_write_text(out.with_suffix(".md"), "\n".join(md))
+    print("\n".join(md))
+    print(f"written {out} (and .md)")
+
+
+if __name__ == "__main__":
+    main()
