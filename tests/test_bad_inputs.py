@@ -707,6 +707,30 @@ COMMANDS: dict[str, tuple[list[str], str]] = {
         ["study", "robustness", "--grid", "3", "--out", "{tmp}/st"],
         "--grid: the study 'robustness' does not take this option",
     ),
+    "study-sample-rate-delays-text": (
+        ["study", "sample-rate", "--delays", "x", "--out", "{tmp}/st"],
+        "--delays 'x': 'x' is not a number",
+    ),
+    "study-sample-rate-delays-negative": (
+        ["study", "sample-rate", "--delays", "0,-1", "--out", "{tmp}/st"],
+        "-1 is not a delay from 0 to 1000",
+    ),
+    "study-sample-rate-noise-zero": (
+        ["study", "sample-rate", "--noise-scales", "0", "--out", "{tmp}/st"],
+        "--noise-scales '0': 0 is not a positive finite scale",
+    ),
+    "study-sample-rate-noise-without-sensors": (
+        ["study", "sample-rate", "--noise-scales", "1,2", "--out", "{tmp}/st"],
+        "noise scale 2 multiplies the sensors' noise, but the scenario has no [sensors]",
+    ),
+    "study-sample-rate-bad-scenario": (
+        ["study", "sample-rate", "--scenario", "no-such-scenario", "--out", "{tmp}/st"],
+        "no-such-scenario",
+    ),
+    "study-basin-delays": (
+        ["study", "basin", "--delays", "1", "--out", "{tmp}/st"],
+        "--delays: the study 'basin' does not take this option",
+    ),
     "study-lane-change-torque-limit": (
         ["study", "lane-change", "--torque-limit", "3", "--out", "{tmp}/st"],
         "--torque-limit: the study 'lane-change' does not take this option",

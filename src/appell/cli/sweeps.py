@@ -90,7 +90,7 @@ def study(
         str,
         typer.Argument(
             help=(
-                "stability-map, basin, robustness, tyre-friction, lane-change (cao2024),"
+                "stability-map, basin, robustness, tyre-friction, sample-rate, lane-change (cao2024),"
                 " self-stable-range (meijaard2007)"
             )
         ),
@@ -115,6 +115,16 @@ def study(
     flywheel_rate_limit: Annotated[
         float | None,
         typer.Option("--flywheel-rate-limit", help="basin, lane-change: top flywheel speed (rad/s)"),
+    ] = None,
+    scenario: Annotated[
+        str | None, typer.Option(help="sample-rate: scenario file or shipped name (default table3-set2)")
+    ] = None,
+    delays: Annotated[
+        str | None, typer.Option(help="sample-rate: samples of delay, comma-separated (default 0,1,2)")
+    ] = None,
+    noise_scales: Annotated[
+        str | None,
+        typer.Option("--noise-scales", help="sample-rate: sensor-noise scales, comma-separated (default 1)"),
     ] = None,
 ) -> None:
     """Built-in studies with figures (every paper package's, appell.papers.all_studies, and the lane change).
@@ -142,6 +152,9 @@ def study(
         offsets=offsets,
         torque_limit=torque_limit,
         flywheel_rate_limit=flywheel_rate_limit,
+        scenario=scenario,
+        delays=delays,
+        noise_scales=noise_scales,
     )
     target = out or Path("studies") / name
     _check_out_folder(target)
@@ -197,7 +210,14 @@ _STUDY_OPTIONS = {
     "offsets": ("--offsets INTEGER", "lateral offsets of the contact point per cell, evenly in +-5 cm"),
     "torque_limit": ("--torque-limit FLOAT", "torque limit of every motor (N m)"),
     "flywheel_rate_limit": ("--flywheel-rate-limit FLOAT", "top flywheel speed of the motors with one (rad/s)"),
+    "scenario": ("--scenario TEXT", "scenario file or shipped name"),
+    "delays": ("--delays TEXT", "samples of delay, comma-separated"),
+    "noise_scales": ("--noise-scales TEXT", "sensor-noise scales, comma-separated (1: as the scenario gives)"),
 }
+
+
+#: Options only the sample-rate study takes (not listed as refused in the other studies' help).
+_ONE_STUDY_OPTIONS = ("scenario", "delays", "noise_scales")
 
 
 def _study_help(name: str, study: Any) -> str:
@@ -238,7 +258,12 @@ def _study_help(name: str, study: Any) -> str:
         shown = "default: none" if default is None else f"default {default!r}"
         rows.append((option, texts.get(key, f"{text} ({shown})")))
     width = max(len(o) for o, _ in rows) + 2
-    others = [o.split()[0] for k, (o, _) in _STUDY_OPTIONS.items() if all(o != r[0] for r in rows)]
+    # the options of one study only (sample-rate's) are not listed as refused by every other
+    others = [
+        o.split()[0]
+        for k, (o, _) in _STUDY_OPTIONS.items()
+        if k not in _ONE_STUDY_OPTIONS and all(o != r[0] for r in rows)
+    ]
     lines = [f"Usage: appell study {name} [OPTIONS]", "", doc, "", "Options:"]
     lines += [f"  {o.ljust(width)}{t}" for o, t in rows]
     lines.append(f"  {'--help'.ljust(width)}show this message and exit")
@@ -275,11 +300,16 @@ def _study_options(name: str, accepted: Any, **given: Any) -> dict[str, Any]:
         "offsets": "--offsets",
         "torque_limit": "--torque-limit",
         "flywheel_rate_limit": "--flywheel-rate-limit",
+        "scenario": "--scenario",
+        "delays": "--delays",
+        "noise_scales": "--noise-scales",
     }
     for key, value in given.items():
         if value is None:
             continue
         flag = flags[key]
+        if key in ("delays", "noise_scales"):
+            value = _number_list(flag, value, integer=key == "delays")
         if key in ("grid", "offsets") and value < 1:
             raise InvalidInputError(f"{flag} {value}: need at least one point per axis")
         if key in ("torque_limit", "flywheel_rate_limit") and not (math.isfinite(value) and value > 0):
@@ -292,3 +322,23 @@ def _study_options(name: str, accepted: Any, **given: Any) -> dict[str, Any]:
             raise InvalidInputError(f"{flag}: the study {name!r} does not take this option; leave it out")
         out[keyword] = value
     return out
+
+
+def _number_list(flag: str, text: str, integer: bool) -> tuple[Any, ...]:
+    """``"0,1,2"`` as numbers: whole samples >= 0 (``integer``), else positive finite scales."""
+    parts = [p for p in text.replace(",", " ").split() if p]
+    if not parts:
+        raise InvalidInputError(f"{flag} {text!r}: give at least one value, comma-separated")
+    out: list[Any] = []
+    for p in parts:
+        try:
+            value = int(p) if integer else float(p)
+        except ValueError:
+            what = "whole numbers of samples" if integer else "numbers"
+            raise InvalidInputError(f"{flag} {text!r}: {p!r} is not a number; give {what}, comma-separated") from None
+        if integer and not 0 <= value <= 1000:
+            raise InvalidInputError(f"{flag} {text!r}: {value} is not a delay from 0 to 1000 samples")
+        if not integer and not (math.isfinite(value) and value > 0):
+            raise InvalidInputError(f"{flag} {text!r}: {p} is not a positive finite scale")
+        out.append(value)
+    return tuple(out)

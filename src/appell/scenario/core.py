@@ -7,6 +7,7 @@ from typing import Any
 
 from pydantic import (
     PrivateAttr,
+    model_serializer,
     model_validator,
 )
 
@@ -71,6 +72,14 @@ class Scenario(_Strict):
         out = handler(data)
         out._step_chosen = chosen
         return out
+
+    @model_serializer(mode="wrap")
+    def _leave_the_chosen_step_out(self, handler: Any) -> Any:
+        """A dump re-validates to this scenario: a step chosen for the rate is chosen again (for its rate)."""
+        data = handler(self)
+        if self._step_chosen and isinstance(data, dict) and isinstance(data.get("solver"), dict):
+            data["solver"] = {k: v for k, v in data["solver"].items() if k != "dt"}
+        return data
 
     @property
     def step_chosen(self) -> bool:

@@ -118,18 +118,6 @@ SETTLE_DT = 0.01
 _NOT_LINEAR = ("initial", "solver", "limits", "sampling")
 
 
-def _resample_step(base: Scenario, data: dict[str, Any]) -> None:
-    """A sampled base whose step was chosen for its rate: each run's rate chooses its own.
-
-    The base took the largest step <= 1 ms dividing its sample period (``[solver] dt`` not
-    given); an axis over ``sampling.rate_hz`` then leaves ``dt`` out so that every run takes
-    the step of its own rate. A ``dt`` the base file gives is kept (and must fit every rate).
-    """
-    solver = data.get("solver")
-    if base.step_chosen and isinstance(solver, dict):
-        data["solver"] = {k: v for k, v in solver.items() if k != "dt"}
-
-
 class SweepError(AppellError, RuntimeError):
     """A sweep cannot run or be read: mismatched output folder, failed chunk, missing data."""
 
@@ -467,7 +455,7 @@ class SweepSpec(_Strict):
                     # a gain axis over a base that leaves the gains to the model: start from its defaults
                     data["controller"]["gains"] = list(self.model_class.pd_default_gains)
                 ref.set(data, v)
-        _resample_step(self.base, data)
+        # a base whose step was chosen for its rate leaves dt out of the dump: each run's rate chooses its own
         return data
 
     def scenario(self, run: int) -> Scenario:

@@ -19,6 +19,9 @@ sized for a cluster. Built only on appell's public API (:mod:`appell.sweep`,
   (:mod:`appell.papers.cao2024.tyre_studies`).
 * :func:`robustness` — Monte Carlo over +-20 % uniform uncertainty of the Table 1
   parameters, from the Table 3 sets: success rate and worst cases.
+* :func:`sample_rate` — the law sampled (issue #24) over (rate, delay samples, sensor-noise
+  scale): success, settling time and the linear minimum rate
+  (:mod:`appell.papers.cao2024.sampling_study`).
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ import numpy as np
 
 from appell._atomic import atomic_open, atomic_write_text
 from appell.errors import InvalidInputError
+from appell.papers.cao2024.sampling_study import sample_rate
 from appell.sweep import SweepSpec, load, load_sweep, run_sweep
 
 __all__ = [
@@ -46,6 +50,7 @@ __all__ = [
     "robustness",
     "robustness_spec",
     "run_study",
+    "sample_rate",
     "stability_map",
     "stability_map_spec",
     "success",
@@ -603,6 +608,7 @@ STUDIES: dict[str, Callable[..., StudyResult]] = {
     "basin": basin,
     "robustness": robustness,
     "tyre-friction": tyre_friction,
+    "sample-rate": sample_rate,
 }
 
 
@@ -612,7 +618,7 @@ def run_study(name: str, out: str | Path, **options: Any) -> StudyResult:
     Parameters
     ----------
     name : str
-        The study (``stability-map``, ``basin``, ``robustness``, ``tyre-friction``).
+        The study (``stability-map``, ``basin``, ``robustness``, ``tyre-friction``, ``sample-rate``).
     out : str or Path
         Output folder.
     **options
