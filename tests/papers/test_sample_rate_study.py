@@ -48,9 +48,7 @@ def test_each_rate_takes_its_own_step():
 def test_a_noise_scale_needs_noise_to_scale():
     spec = sample_rate_spec(rates=[500.0], delays=(0,))
     assert noise_scaled(spec.base, 1.0) is spec.base
-    with pytest.raises(
-        InvalidInputError, match=r"noise scale 2 multiplies the sensors' noise, but the scenario has no"
-    ):
+    with pytest.raises(InvalidInputError, match=r"noise scale 2 multiplies the sensors' noise, but"):
         sample_rate_spec(rates=[500.0], delays=(0,), noise_scale=2.0)
     for bad in (0.0, -1.0, float("inf"), float("nan"), True):
         with pytest.raises(InvalidInputError, match="positive finite"):
