@@ -232,6 +232,13 @@ def simulate(
             + ", ".join(f"{k} = {v:.4g} {cls.unit(k)}".rstrip() for k, v in summary["peak_inputs"].items())
         )
     _print_actuators_and_path(sol, cls)
+    sampled = summary.get("sampling")
+    if sampled:
+        d = sampled["delay_samples"]
+        console.print(
+            f"controller sampled at {sampled['rate_hz']:g} Hz, {d} sample{'s' if d != 1 else ''} of delay "
+            "(held commands: the <input>_cmd columns)"
+        )
     _print_components(model, summary)
     console.print(f"written to {out}/")
 

@@ -263,6 +263,8 @@ class Scenario(_Strict):
             **extra,
         )
         sol.meta["scenario"] = self.output.name
+        if self.sampling is not None:
+            sol.meta["sampling"] = {"rate_hz": self.sampling.rate_hz, "delay_samples": self.sampling.delay_samples}
         self._report(model, controller, sol)
         return sol
 
@@ -270,14 +272,14 @@ class Scenario(_Strict):
         """The run summary: :meth:`Solution.summary` plus what this scenario measured.
 
         Adds ``actuators`` (saturation fractions, peak flywheel speeds), ``path_metrics``
-        (a path run) and ``tyre`` (a run with a ``[tyre]`` section: peak friction use,
+        (a path run), ``sampling`` (a sampled law: rate and delay) and ``tyre`` (a run with a ``[tyre]`` section: peak friction use,
         ``slipped``, ``slip_onset_time`` (None without slip), ``slip_fraction``,
         ``min_normal_force``; see :func:`tyre_summary`) where :meth:`run` recorded them.
         """
         from appell.models.components import COMPONENT_SECTIONS
 
         out: dict[str, Any] = dict(sol.summary())
-        for key in ("actuators", "path_metrics", *COMPONENT_SECTIONS):
+        for key in ("actuators", "path_metrics", "sampling", *COMPONENT_SECTIONS):
             if key in sol.meta:
                 out[key] = sol.meta[key]
         return out
