@@ -272,8 +272,8 @@ class Scenario(_Strict):
         """The run summary: :meth:`Solution.summary` plus what this scenario measured.
 
         Adds ``actuators`` (saturation fractions, peak flywheel speeds), ``path_metrics``
-        (a path run), ``sampling`` (a sampled law: rate and delay) and ``tyre`` (a run with a ``[tyre]`` section: peak friction use,
-        ``slipped``, ``slip_onset_time`` (None without slip), ``slip_fraction``,
+        (a path run), ``sampling`` (a sampled law: rate and delay) and ``tyre`` (a run with a
+        ``[tyre]`` section: peak friction use, ``slipped``, ``slip_onset_time`` (None without slip), ``slip_fraction``,
         ``min_normal_force``; see :func:`tyre_summary`) where :meth:`run` recorded them.
         """
         from appell.models.components import COMPONENT_SECTIONS

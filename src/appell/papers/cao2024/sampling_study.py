@@ -22,11 +22,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from appell.errors import InvalidInputError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from appell.papers.cao2024.studies import StudyResult
 
 __all__ = ["DEFAULT_DELAYS", "default_rates", "noise_scaled", "sample_rate", "sample_rate_spec"]
 
@@ -160,7 +163,7 @@ def sample_rate(
     fine: bool = False,
     t_final: float | None = None,
     **options: Any,
-) -> Any:
+) -> StudyResult:
     """Success and settling time over (sample rate, delay samples, sensor-noise scale) on Dask.
 
     Parameters

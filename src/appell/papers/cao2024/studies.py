@@ -31,7 +31,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -608,7 +608,7 @@ STUDIES: dict[str, Callable[..., StudyResult]] = {
     "basin": basin,
     "robustness": robustness,
     "tyre-friction": tyre_friction,
-    "sample-rate": sample_rate,
+    "sample-rate": cast("Callable[..., StudyResult]", sample_rate),
 }
 
 
