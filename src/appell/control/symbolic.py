@@ -20,17 +20,41 @@ import numpy as np
 from appell.codegen.emit import sympy_kernel, sympy_numpy
 from appell.control.base import Controller, ControllerKernel, check_gain
 from appell.errors import InvalidInputError
-from appell.mechanics import cache
+from appell.mechanics import cache, shipped
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
-__all__ = ["SymbolicController", "law_sources"]
+__all__ = ["SymbolicController", "law_shipped_key", "law_sources", "laws_made"]
 
 _LAW_FORMAT = "1"
 _memo: dict[str, tuple[str, str]] = {}
 _by_identity: dict[tuple[type, str], tuple[str, str]] = {}
 _functions: dict[str, Any] = {}
+
+
+def law_shipped_key(model_cls: type[Model], identity: str) -> str:
+    """Portable key of a law's shipped sources (:mod:`appell.mechanics.shipped`).
+
+    Parameters
+    ----------
+    model_cls : type of Model
+        The model (its :func:`~appell.models.parts.derivation.shipped_key` is part of the key).
+    identity : str
+        What determines the expressions (as for :func:`law_sources`).
+    """
+    from appell.models.parts.derivation import shipped_key
+
+    return cache.digest("appell-law", _LAW_FORMAT, shipped_key(model_cls), identity, sympy_kernel.__doc__ or "")
+
+
+def laws_made() -> list[tuple[type[Model], str, tuple[str, str]]]:
+    """``(model class, identity, sources)`` of every law this process has made or loaded."""
+    return [(cls, identity, sources) for (cls, identity), sources in _by_identity.items()]
+
+
+def _law_entry(stored: Any) -> bool:
+    return isinstance(stored, tuple) and len(stored) == 2 and all(isinstance(s, str) for s in stored)
 
 
 def law_sources(
@@ -59,7 +83,9 @@ def law_sources(
         _by_identity[(model_cls, identity)] = hit
         return hit
     stored = cache.load_pickle(key, "law")
-    if isinstance(stored, tuple) and len(stored) == 2 and all(isinstance(s, str) for s in stored):
+    if not _law_entry(stored):  # the shipped sources, if the model's sources are these
+        stored = shipped.load_pickle(law_shipped_key(model_cls, identity), "law")
+    if _law_entry(stored):
         _memo[key] = _by_identity[(model_cls, identity)] = stored
         return stored
     import sympy as sm

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from appell.errors import ModelDefinitionError
-from appell.mechanics import cache
+from appell.mechanics import cache, shipped
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
@@ -35,6 +35,7 @@ __all__ = [
     "derive",
     "generate",
     "numeric_code",
+    "shipped_key",
     "source_fingerprint",
 ]
 
@@ -132,6 +133,20 @@ def cache_key(cls: type[Model]) -> str:
         source_fingerprint(cls._source_files()),
     )
     cls._loaded[f"key:{cls.__module__}.{cls.__qualname__}"] = key
+    return key
+
+
+def shipped_key(cls: type[Model]) -> str:
+    """Portable key of a model's shipped derivation: name and sources, no library versions.
+
+    A shipped entry (:mod:`appell.mechanics.shipped`) serves any installed sympy and numpy;
+    an edited source file changes the key, so a stale shipped derivation is never used.
+    """
+    memo = cls._loaded.get(f"shipped:{cls.__module__}.{cls.__qualname__}")
+    if memo is not None:
+        return memo
+    key = cache.digest("appell-shipped", _CACHE_FORMAT, cls.__name__, source_fingerprint(cls._source_files()))
+    cls._loaded[f"shipped:{cls.__module__}.{cls.__qualname__}"] = key
     return key
 
 
@@ -247,7 +262,11 @@ def symbolic(cls: type[Model]) -> SymbolicResult:
     if memo is not None:
         return memo
     result = cache.load_pickle(key, "sym")
-    if not isinstance(result, SymbolicResult):
+    if not isinstance(result, SymbolicResult):  # the shipped derivation, if its sources are these
+        result = shipped.load_pickle(shipped_key(cls), "sym")
+        if isinstance(result, SymbolicResult):
+            cls._loaded[key + ".sym"] = result
+            return result
         result = cls.derive()
         try:
             cache.store_pickle(key, "sym", result)
@@ -303,6 +322,14 @@ def generate(cls: type[Model]) -> dict[str, Any]:
     }
 
 
+def _complete(code: Any) -> bool:
+    """Whether a loaded ``.num`` entry holds every generated source its form needs."""
+    if not isinstance(code, dict):
+        return False
+    needed = _IMPLICIT_GENERATED if code.get("form") == "implicit" else _GENERATED
+    return set(needed) | {"ops"} <= set(code)
+
+
 def numeric_code(cls: type[Model]) -> dict[str, Any]:
     """Generated numeric source (cached on disk)."""
     key = cls.cache_key()
@@ -310,8 +337,9 @@ def numeric_code(cls: type[Model]) -> dict[str, Any]:
     if memo is not None:
         return memo
     code = cache.load_pickle(key, "num")
-    needed = _IMPLICIT_GENERATED if isinstance(code, dict) and code.get("form") == "implicit" else _GENERATED
-    if not (isinstance(code, dict) and set(needed) | {"ops"} <= set(code)):
+    if not _complete(code):
+        code = shipped.load_pickle(shipped_key(cls), "num")
+    if not _complete(code):
         code = cls._generate()
         try:
             cache.store_pickle(key, "num", code)

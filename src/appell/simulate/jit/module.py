@@ -254,10 +254,30 @@ def _ensure(path: Path, key: str, make_body: Any, owner: str) -> Path:
             return path
         except OSError:  # a read-only cache directory: a private per-user temporary one
             alt = private_fallback_dir() / path.name
+            _say_where_compiled_code_goes(path.parent, alt.parent)
             if not (verify_module_file(alt, key) and _owned_private_file(alt)):
                 alt.unlink(missing_ok=True)
                 _write(alt, key, body, owner)
             return alt
+
+
+_told: set[str] = set()
+
+
+def _say_where_compiled_code_goes(wanted: Path, used: Path) -> None:
+    """One line per process (logger ``appell``): the cache cannot be written, code goes to ``used``."""
+    if str(used) in _told:
+        return
+    _told.add(str(used))
+    import logging
+
+    logging.getLogger("appell").warning(
+        "appell: the cache directory %s cannot be written; compiled code goes to %s (kept until the system "
+        "clears it; set APPELL_CACHE_DIR to a writable directory to keep it). The derivations of the shipped "
+        "models come with the package.",
+        wanted,
+        used,
+    )
 
 
 def private_fallback_dir() -> Path:

@@ -1,0 +1,76 @@
+"""Write the shipped derivations: ``python -m appell.cli.build_shipped``.
+
+Derives, in a fresh temporary cache, every built-in model (its symbolic result and its
+generated numeric source), the PD and actuator-rate laws of each and the laws that the
+shipped scenarios bind, then
+writes them to ``appell/mechanics/shipped/`` under their portable keys
+(:mod:`appell.mechanics.shipped`). Run it after editing a model or the engine:
+``tests/mechanics/test_shipped.py`` fails while a built-in model's sources have no shipped
+derivation.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+__all__ = ["build_shipped", "main"]
+
+
+def build_shipped(directory: Path | None = None) -> Path:
+    """Derive the built-in models and the shipped scenarios' laws; write them; the manifest's path.
+
+    Parameters
+    ----------
+    directory : Path, optional
+        Where to write (default :data:`appell.mechanics.shipped.SHIPPED_DIR`).
+    """
+    from appell.control.limits import motor_rates_source
+    from appell.control.pd import PD
+    from appell.control.symbolic import law_shipped_key, laws_made
+    from appell.mechanics import shipped
+    from appell.models.parts.derivation import shipped_key
+    from appell.models.registry import _BUILTIN, model_class
+    from appell.scenario import load_scenario
+    from appell.scenario.files import shipped_scenarios
+
+    entries: dict[tuple[str, str], tuple[Any, str]] = {}
+    previous = os.environ.get("APPELL_CACHE_DIR")
+    with tempfile.TemporaryDirectory(prefix="appell-build-shipped-") as fresh:
+        os.environ["APPELL_CACHE_DIR"] = fresh  # derive, never read another cache
+        try:
+            for name in _BUILTIN:
+                cls = model_class(name)
+                code = dict(cls.numeric_code())
+                code.pop("functions", None)  # compiled in the user's process
+                entries[(shipped_key(cls), "sym")] = (cls.symbolic(), cls.__name__)
+                entries[(shipped_key(cls), "num")] = (code, cls.__name__)
+                model = cls()
+                motor_rates_source(model)  # the actuator report's law
+                if cls.pd_channels:
+                    PD().bind(model)
+            for path in shipped_scenarios().values():
+                model, _, law = load_scenario(path).build()
+                if hasattr(law, "bind"):  # as simulate binds it: its symbolic laws
+                    law.bind(model)
+            for cls, identity, sources in laws_made():
+                if cls.__module__.startswith("appell."):
+                    entries[(law_shipped_key(cls, identity), "law")] = (sources, cls.__name__)
+        finally:
+            if previous is None:
+                os.environ.pop("APPELL_CACHE_DIR", None)
+            else:
+                os.environ["APPELL_CACHE_DIR"] = previous
+    return shipped.write(entries, directory)
+
+
+def main() -> None:
+    """Entry point of ``python -m appell.cli.build_shipped``."""
+    path = build_shipped()
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
