@@ -13,7 +13,7 @@ compiled law. The PD law of eq. 67 (:class:`~appell.control.pd.PD`) is built thi
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeGuard
 
 import numpy as np
 
@@ -53,7 +53,7 @@ def laws_made() -> list[tuple[type[Model], str, tuple[str, str]]]:
     return [(cls, identity, sources) for (cls, identity), sources in _by_identity.items()]
 
 
-def _law_entry(stored: Any) -> bool:
+def _law_entry(stored: Any) -> TypeGuard[tuple[str, str]]:
     return isinstance(stored, tuple) and len(stored) == 2 and all(isinstance(s, str) for s in stored)
 
 

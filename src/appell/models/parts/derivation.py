@@ -20,7 +20,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeGuard
 
 from appell.errors import ModelDefinitionError
 from appell.mechanics import cache, shipped
@@ -322,7 +322,7 @@ def generate(cls: type[Model]) -> dict[str, Any]:
     }
 
 
-def _complete(code: Any) -> bool:
+def _complete(code: Any) -> TypeGuard[dict[str, Any]]:
     """Whether a loaded ``.num`` entry holds every generated source its form needs."""
     if not isinstance(code, dict):
         return False
