@@ -102,7 +102,6 @@ def test_a_damaged_or_unlisted_shipped_entry_is_never_used(tmp_path, monkeypatch
     copy = tmp_path / "shipped"
     shutil.copytree(shipped.SHIPPED_DIR, copy)
     monkeypatch.setattr(shipped, "SHIPPED_DIR", copy)
-    shipped.manifest.cache_clear()
     try:
         key = shipped_key(model_class("unicycle"))
         assert shipped.load_pickle(key, "sym") is not None
@@ -114,10 +113,10 @@ def test_a_damaged_or_unlisted_shipped_entry_is_never_used(tmp_path, monkeypatch
         data = json.loads((copy / "manifest.json").read_text())
         data["entries"].pop(f"{key}.num")
         (copy / "manifest.json").write_text(json.dumps(data))
-        shipped.manifest.cache_clear()
+        shipped._manifest_of.cache_clear()
         assert shipped.load(key, "num") is None  # present, but not listed: unused
     finally:
-        shipped.manifest.cache_clear()
+        shipped._manifest_of.cache_clear()
 
 
 def test_an_unwritable_cache_says_once_where_compiled_code_goes(unwritable_cache, monkeypatch, caplog):
@@ -132,3 +131,10 @@ def test_an_unwritable_cache_says_once_where_compiled_code_goes(unwritable_cache
     assert len(said) == 1
     assert str(first.parent) in said[0] and "cannot be written" in said[0]
     assert first.parent == unwritable_cache / "tmp" / f"appell-jit-{__import__('os').getuid()}"
+
+
+def test_no_shipped_sets_the_shipped_derivations_aside(monkeypatch):
+    key = shipped_key(model_class("unicycle"))
+    assert shipped.load(key, "sym") is not None
+    monkeypatch.setenv("APPELL_NO_SHIPPED", "1")
+    assert shipped.load(key, "sym") is None

@@ -244,8 +244,12 @@ def cache_dir(
     monkeypatch: pytest.MonkeyPatch,
     good_entries: tuple[SymbolicResult, dict[str, Any]],
 ) -> Path:
-    """An APPELL_CACHE_DIR holding valid entries, with an empty in-process memo."""
+    """An APPELL_CACHE_DIR holding valid entries, with an empty in-process memo.
+
+    The shipped derivations (issue #27) are set aside: these tests are about the user's cache.
+    """
     monkeypatch.setenv("APPELL_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("APPELL_NO_SHIPPED", "1")
     monkeypatch.setattr(Model, "_loaded", {})
     sym, code = good_entries
     key = Unicycle.cache_key()

@@ -37,9 +37,10 @@ def build_shipped(directory: Path | None = None) -> Path:
     from appell.scenario.files import shipped_scenarios
 
     entries: dict[tuple[str, str], tuple[Any, str]] = {}
-    previous = os.environ.get("APPELL_CACHE_DIR")
+    previous = {name: os.environ.get(name) for name in ("APPELL_CACHE_DIR", "APPELL_NO_SHIPPED")}
     with tempfile.TemporaryDirectory(prefix="appell-build-shipped-") as fresh:
-        os.environ["APPELL_CACHE_DIR"] = fresh  # derive, never read another cache
+        os.environ["APPELL_CACHE_DIR"] = fresh  # derive from the sources: no cache, no shipped entry
+        os.environ["APPELL_NO_SHIPPED"] = "1"
         try:
             for name in _BUILTIN:
                 cls = model_class(name)
@@ -59,10 +60,11 @@ def build_shipped(directory: Path | None = None) -> Path:
                 if cls.__module__.startswith("appell."):
                     entries[(law_shipped_key(cls, identity), "law")] = (sources, cls.__name__)
         finally:
-            if previous is None:
-                os.environ.pop("APPELL_CACHE_DIR", None)
-            else:
-                os.environ["APPELL_CACHE_DIR"] = previous
+            for name, value in previous.items():
+                if value is None:
+                    os.environ.pop(name, None)
+                else:
+                    os.environ[name] = value
     return shipped.write(entries, directory)
 
 

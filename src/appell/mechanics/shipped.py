@@ -12,7 +12,8 @@ belongs to. They are written by ``python -m appell.cli.build_shipped`` and
 An entry is keyed by a *portable* key: the model's name and the fingerprint of its sources,
 without the library versions of the user's cache keys (a shipped derivation serves any
 sympy). A file whose hash differs from both its header and the manifest is never used: the
-caller derives again, as on any cache miss. Nothing here is machine code: the payloads are
+caller derives again, as on any cache miss. ``APPELL_NO_SHIPPED=1`` sets them aside (every
+miss derives). Nothing here is machine code: the payloads are
 sympy expressions and Python source text, compiled in the user's process.
 """
 
@@ -21,6 +22,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
+import os
 import pickle
 from pathlib import Path
 from typing import Any
@@ -36,11 +38,15 @@ _FORMAT = 1
 _MANIFEST = "manifest.json"
 
 
-@functools.cache
 def manifest() -> dict[str, Any]:
     """The manifest (``{"format", "entries": {"<key>.<kind>": {"sha256", "model"}}}``); empty if absent."""
+    return _manifest_of(SHIPPED_DIR)
+
+
+@functools.cache
+def _manifest_of(folder: Path) -> dict[str, Any]:
     try:
-        data = json.loads((SHIPPED_DIR / _MANIFEST).read_text(encoding="utf-8"))
+        data = json.loads((folder / _MANIFEST).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return {"format": _FORMAT, "entries": {}}
     if not isinstance(data, dict) or data.get("format") != _FORMAT or not isinstance(data.get("entries"), dict):
@@ -58,6 +64,8 @@ def load(key: str, kind: str) -> bytes | None:
     kind : str
         The kind of entry (``"sym"``, ``"num"``, ``"law"``).
     """
+    if os.environ.get("APPELL_NO_SHIPPED"):  # derive from the sources (build_shipped, cache tests)
+        return None
     name = f"{key}.{kind}"
     listed = manifest()["entries"].get(name)
     if not isinstance(listed, dict):
@@ -126,5 +134,5 @@ def write(entries: dict[tuple[str, str], tuple[Any, str]], directory: Path | Non
             old.unlink()
     text = json.dumps({"format": _FORMAT, "entries": listed}, indent=1, sort_keys=True) + "\n"
     path = atomic_write_text(folder / _MANIFEST, text)
-    manifest.cache_clear()
+    _manifest_of.cache_clear()
     return path
