@@ -31,6 +31,7 @@ _LAW_FORMAT = "1"
 _memo: dict[str, tuple[str, str]] = {}
 _by_identity: dict[tuple[type, str], tuple[str, str]] = {}
 _functions: dict[str, Any] = {}
+_emitter_fingerprint: dict[str, str] = {}
 
 
 def law_shipped_key(model_cls: type[Model], identity: str) -> str:
@@ -43,9 +44,17 @@ def law_shipped_key(model_cls: type[Model], identity: str) -> str:
     identity : str
         What determines the expressions (as for :func:`law_sources`).
     """
-    from appell.models.parts.derivation import shipped_key
+    from pathlib import Path
 
-    return cache.digest("appell-law", _LAW_FORMAT, shipped_key(model_cls), identity, sympy_kernel.__doc__ or "")
+    from appell.codegen import emit
+    from appell.models.parts.derivation import shipped_key, source_fingerprint
+
+    # the emitter's source too: a shipped law is the emitter's output, served to every user
+    emitter = _emitter_fingerprint.get("")
+    if emitter is None:
+        here = Path(emit.__file__)
+        emitter = _emitter_fingerprint[""] = source_fingerprint([here, here.with_name("parse.py")])
+    return cache.digest("appell-law", _LAW_FORMAT, shipped_key(model_cls), identity, emitter)
 
 
 def laws_made() -> list[tuple[type[Model], str, tuple[str, str]]]:
