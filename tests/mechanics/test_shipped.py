@@ -138,3 +138,15 @@ def test_no_shipped_sets_the_shipped_derivations_aside(monkeypatch):
     assert shipped.load(key, "sym") is not None
     monkeypatch.setenv("APPELL_NO_SHIPPED", "1")
     assert shipped.load(key, "sym") is None
+
+
+@pytest.mark.slow
+def test_build_shipped_writes_what_the_package_ships(tmp_path):
+    """The build script derives every built-in model afresh and lists the same entries."""
+    from appell.cli.build_shipped import build_shipped
+
+    path = build_shipped(tmp_path / "shipped")
+    written = json.loads(path.read_text())["entries"]
+    assert set(written) == set(shipped.manifest()["entries"])
+    for name, listed in written.items():
+        assert hashlib.sha256((tmp_path / "shipped" / name).read_bytes()).hexdigest() == listed["sha256"]
