@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from appell.models.tyre import LinearTyre, scale_stiffness
-from appell.models.tyre_unicycle import TyreUnicycle
+from appell.models.tyre_unicycle import LaggedTyreUnicycle, TyreUnicycle
 
 
 def _random_states(model: TyreUnicycle, rng: np.random.Generator, count: int) -> np.ndarray:
@@ -57,12 +57,17 @@ def test_compiled_rhs_equals_model_rhs(factor):
 
 
 def test_the_kernel_writes_every_state_in_the_model_order():
-    source = TyreUnicycle.rhs_kernel_source()
-    from appell.models.tyre_unicycle import _PERM
+    from appell.mechanics.numeric import state_layout
 
+    source = TyreUnicycle.rhs_kernel_source()
+    # the layout follows from the names: [sigma1..6, v_sx, v_sy; q'] solved, slips stored last
+    layout = state_layout(TyreUnicycle.state_names, TyreUnicycle.sigma_names)
+    assert layout.tolist() == [0, 1, 2, 3, 4, 5, 8, 9, 10, 11, 12, 13, 14, 15, 6, 7]
     for k in range(16):
-        assert f"    out[{k}] = buf[{int(_PERM[k])}]" in source
-    assert sorted(_PERM[:16].tolist()) == list(range(16))  # a permutation: nothing lost or doubled
+        assert f"    out[{k}] = buf[{int(layout[k])}]" in source
+    assert sorted(layout.tolist()) == list(range(16))  # a permutation: nothing lost or doubled
+    lagged = state_layout(LaggedTyreUnicycle.state_names, LaggedTyreUnicycle.sigma_names)
+    assert lagged.tolist()[16:] == [16, 17]  # the lag rates follow the coordinates' rates
 
 
 @pytest.mark.parametrize(("method", "reference"), [("rk4", "rk4-python"), ("dop853", "dop853-scipy")])

@@ -8,6 +8,11 @@ the form picks the emitter in one place:
 * implicit: the numeric assembly of the per-body pieces
   (:func:`appell.mechanics._implicit_runtime.implicit_kernel_source`).
 
+An explicit model whose state does not list its pseudo-velocities first (a contact's slip
+speeds appended after the coordinates, :func:`appell.mechanics.numeric.state_layout`) gets
+the kernel in the solved order ``[sigma'; q']`` wrapped by a copy into its own order
+(:func:`in_state_order`).
+
 The source uses ``np``, ``njit`` and ``_JIT`` of the module it is pasted into
 (:mod:`appell.simulate.jit.module`).
 """
@@ -19,8 +24,9 @@ from typing import Any
 
 from appell.codegen.emit import rhs_source
 from appell.mechanics._implicit_runtime import implicit_kernel_source
+from appell.mechanics.numeric import state_layout
 
-__all__ = ["KernelSource", "model_kernel"]
+__all__ = ["KernelSource", "in_state_order", "model_kernel"]
 
 
 @dataclass(frozen=True)
@@ -55,6 +61,27 @@ def model_kernel(model_cls: Any) -> KernelSource:
     if code.get("form") == "implicit":
         out = KernelSource(implicit_kernel_source(code), "implicit")
     else:
-        out = KernelSource(*rhs_source(model_cls))
+        source, variant = rhs_source(model_cls)
+        layout = state_layout(model_cls.state_names, model_cls.sigma_names)
+        out = KernelSource(source if layout is None else in_state_order(source, layout), variant)
     model_cls._loaded[key] = out
     return out
+
+
+def in_state_order(source: str, layout: Any) -> str:
+    """``rhs(x, u, p, out)`` that writes ``out[k] = solved[layout[k]]`` around a kernel in solved order.
+
+    Parameters
+    ----------
+    source : str
+        The kernel ``rhs(x, u, p, out)`` writing ``[sigma'; q']``.
+    layout : sequence of int
+        :func:`appell.mechanics.numeric.state_layout` of the model.
+    """
+    n = len(layout)
+    natural = source.replace("def rhs(x, u, p, out):", "def _rhs_base_order(x, u, p, out):", 1)
+    moves = "".join(f"    out[{k}] = buf[{int(j)}]\n" for k, j in enumerate(layout))
+    return (
+        f"{natural}\n\n@njit(**_JIT)\ndef rhs(x, u, p, out):\n"
+        f"    buf = np.empty({n})\n    _rhs_base_order(x, u, p, buf)\n{moves}"
+    )

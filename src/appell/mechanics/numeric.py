@@ -20,18 +20,38 @@ code without it).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from appell.mechanics import _implicit_runtime as rt
 
-__all__ = ["ExplicitEquations", "ImplicitEquations", "NumericEquations", "numeric_equations"]
+__all__ = ["ExplicitEquations", "ImplicitEquations", "NumericEquations", "numeric_equations", "state_layout"]
 
 #: ``assemble(sigma_dot, qd) -> x'``: the state layout of the owner (pseudo-velocities first
 #: for a model, eq. 54, unless it overrides the layout).
 Assembler = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+def state_layout(state_names: Sequence[str], sigma_names: Sequence[str]) -> np.ndarray | None:
+    """Where each state's rate sits in the solved order ``[sigma'; q']``, or None when in place.
+
+    The explicit form solves for the pseudo-velocities' rates and appends the coordinates'
+    (and any added states') rates in their state order; a model whose state lists some
+    pseudo-velocities after coordinates (the tyre unicycle's slip velocities, appended so
+    that index-based laws keep working) reads ``x'[k] = solved[layout[k]]``.
+
+    Parameters
+    ----------
+    state_names : sequence of str
+        The model's state order.
+    sigma_names : sequence of str
+        Its pseudo-velocities, in the order of the solved ``sigma'``.
+    """
+    solved = [*sigma_names, *(n for n in state_names if n not in sigma_names)]
+    layout = np.array([solved.index(n) for n in state_names], dtype=np.intp)
+    return None if np.array_equal(layout, np.arange(len(layout))) else layout
 
 
 class NumericEquations(ABC):
@@ -194,6 +214,9 @@ class ExplicitEquations(NumericEquations):
         Jacobians are taken by the complex step of :meth:`rhs` (``core`` must be complex-safe).
     energy : callable, optional
         ``energy(x, u, p) -> (E, P)``.
+    layout : ndarray of int, optional
+        The owner's state order over the assembled ``[sigma'; q']`` (:func:`state_layout`):
+        the rates and the Jacobians' rows are taken in that order; None keeps them.
     """
 
     form = "explicit"
@@ -208,7 +231,9 @@ class ExplicitEquations(NumericEquations):
         core_scalar: Callable[..., Any] | None = None,
         jacobians: Callable[..., Any] | None = None,
         energy: Callable[..., Any] | None = None,
+        layout: np.ndarray | None = None,
     ) -> None:
+        self.layout = layout
         self.core = core
         self.core_scalar = core_scalar
         self.jacobians = jacobians
@@ -221,12 +246,15 @@ class ExplicitEquations(NumericEquations):
         """See :meth:`NumericEquations.rhs`."""
         if x.ndim == 1 and u.ndim == 1 and self.core_scalar is not None:
             M, F, qd = self.core_scalar(x, u, p)
-            return self.assemble(np.linalg.solve(M, F), qd)
+            return self._in_state_order(self.assemble(np.linalg.solve(M, F), qd))
         if x.ndim == 1 and u.ndim == 2:
             x = np.broadcast_to(x, u.shape[:-1] + x.shape)
         M, F, qd = self.core(x, u, p)
         sigma_dot = np.linalg.solve(M, F[..., None])[..., 0]
-        return self.assemble(sigma_dot, qd)
+        return self._in_state_order(self.assemble(sigma_dot, qd))
+
+    def _in_state_order(self, xdot: np.ndarray) -> np.ndarray:
+        return xdot if self.layout is None else xdot[..., self.layout]
 
     def jacobian(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The generated derivatives: ``dsigma'/dx = M^-1 d(F - M s)/dx`` at ``s = sigma'(x, u)``.
@@ -247,6 +275,8 @@ class ExplicitEquations(NumericEquations):
         A[:n_s] = A_s
         A[n_s:] = dqd_dx
         B[:n_s] = B_s
+        if self.layout is not None:
+            return A[self.layout], B[self.layout]
         return A, B
 
     def jacobian_batch(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -264,6 +294,8 @@ class ExplicitEquations(NumericEquations):
         A[:, :n_s] = np.linalg.solve(M2, dr_dx)
         A[:, n_s:] = dqd_dx
         B[:, :n_s] = np.linalg.solve(M2, dF_du)
+        if self.layout is not None:
+            return A[:, self.layout], B[:, self.layout]
         return A, B
 
     def energy(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -350,7 +382,11 @@ class ImplicitEquations(NumericEquations):
 
 
 def numeric_equations(
-    functions: Mapping[str, Any], assemble: Assembler, n_sigma: int, n_inputs: int
+    functions: Mapping[str, Any],
+    assemble: Assembler,
+    n_sigma: int,
+    n_inputs: int,
+    layout: np.ndarray | None = None,
 ) -> NumericEquations:
     """The equations of a generated function set: the one choice between the two forms.
 
@@ -363,6 +399,8 @@ def numeric_equations(
         The explicit form's state layout, ``assemble(sigma_dot, qd) -> x'``.
     n_sigma, n_inputs : int
         Numbers of pseudo-velocities and of inputs.
+    layout : ndarray of int, optional
+        The explicit form's state order over ``[sigma'; q']`` (:func:`state_layout`).
     """
     implicit = functions.get("implicit")
     if implicit is not None:
@@ -375,4 +413,5 @@ def numeric_equations(
         core_scalar=functions.get("core_scalar"),
         jacobians=functions.get("jacobians"),
         energy=functions.get("energy"),
+        layout=layout,
     )

@@ -31,7 +31,7 @@ from appell.errors import (
     InvalidStateError,
     SingularKinematicsError,
 )
-from appell.mechanics.numeric import NumericEquations, numeric_equations
+from appell.mechanics.numeric import NumericEquations, numeric_equations, state_layout
 from appell.models.parts import derivation, linear
 from appell.models.parts.derivation import SymbolicResult
 from appell.models.protocol import FallCondition, Parameter
@@ -65,8 +65,9 @@ class Model:
         source of scenario ``[model]`` keys, sweep axes ``model.<name>``, the CLI's
         ``--param NAME=VALUE`` and the report's parameter table.
     state_names, input_names, sigma_names : tuple of str
-        State order (pseudo-velocities first unless :meth:`_assemble` is overridden),
-        inputs, and the pseudo-velocities among the states.
+        State order (pseudo-velocities first, or anywhere among coordinates kept in the
+        method's order: :func:`~appell.mechanics.numeric.state_layout`), inputs, and the
+        pseudo-velocities among the states.
     build() : classmethod
         Returns ``(AppellMethod, {parameter name: symbol})``.
     operating_point(**keywords) : method
@@ -241,14 +242,24 @@ class Model:
     def _source_files(cls) -> list[Path]:
         import inspect
 
+        from appell.models.components import contact_of
+
         here = Path(__file__).resolve().parent
         mech = here.parent / "mechanics"
-        try:
-            own = [Path(inspect.getfile(cls))]
-        except (TypeError, OSError):  # a class defined interactively: no source file to key on
-            own = []
+        own = []
+        # the model's module and those of the models it extends (a tyre variant's build is the unicycle's)
+        for klass in cls.__mro__:
+            if not (isinstance(klass, type) and issubclass(klass, Model)) or klass is Model:
+                continue
+            try:
+                path = Path(inspect.getfile(klass))
+            except (TypeError, OSError):  # a class defined interactively: no source file to key on
+                continue
+            if path not in own:
+                own.append(path)
         files = [
             *own,
+            *contact_of(cls).source_files(),
             here / "base.py",
             here / "parts" / "derivation.py",
             mech / "appell.py",
@@ -274,7 +285,7 @@ class Model:
     @classmethod
     def _check_state_order(cls, method: Any) -> None:
         """The model's :attr:`state_names` must be the method's state, in its order (note item 7)."""
-        # a model that overrides _assemble lays out its own state (e.g. the tyre unicycle's lags)
+        # a model that overrides _assemble lays out its own state
         derivation.check_state_order(cls, method, custom_layout=cls._assemble is not Model._assemble)
 
     @classmethod
@@ -339,11 +350,14 @@ class Model:
         """The numeric equations of motion (:mod:`appell.mechanics.numeric`), explicit or implicit.
 
         Built once per model from the generated functions; the explicit form lays out
-        ``x'`` with :meth:`_assemble` (the model's state order).
+        ``x'`` with :meth:`_assemble` in the model's state order
+        (:func:`~appell.mechanics.numeric.state_layout`: pseudo-velocities a contact appends
+        after the coordinates, such as the tyre's slip speeds, are moved there).
         """
         eq = self.__dict__.get("_equations")
         if eq is None:
-            eq = numeric_equations(self._functions(), self._assemble, len(self.sigma_names), self.n_inputs)
+            layout = state_layout(self.state_names, self.sigma_names)
+            eq = numeric_equations(self._functions(), self._assemble, len(self.sigma_names), self.n_inputs, layout)
             self.__dict__["_equations"] = eq
         return eq
 

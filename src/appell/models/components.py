@@ -30,10 +30,24 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
+
+from appell.models.parts.contact import (
+    LAG_STATE_NAMES,
+    ContactTerms,
+    WheelGround,
+    close_tyre_derivation,
+    factored_residual,
+    no_slip_terms,
+    tyre_contact_source,
+    tyre_extras,
+    tyre_terms,
+)
 
 if TYPE_CHECKING:
     from appell.models.base import Model
+    from appell.models.parts.derivation import SymbolicResult
     from appell.models.tyre import TyreLaw
 
 __all__ = [
@@ -183,10 +197,80 @@ class Contact(_NoReport):
     columns: tuple[str, ...] = ()
     #: whether the contact can slide (then :meth:`slip_flags` answers)
     can_slide: bool = False
+    #: functions the contact adds to the model's generated code (compiled with it, array code)
+    generated: tuple[str, ...] = ()
 
     def section_fields(self) -> tuple[str, ...]:
         """The numeric keys of the contact's section on this model class."""
         return ()
+
+    # ------------------------------------------------ what the contact gives the derivation
+    def terms(self, wheel: WheelGround) -> ContactTerms:
+        """The constraints, slip speeds and loads this contact adds to the model's method.
+
+        The model builds its :class:`~appell.mechanics.AppellMethod` with them from its
+        mechanics' wheel-ground interface; by default the interface's no-slip constraints.
+
+        Parameters
+        ----------
+        wheel : WheelGround
+            The wheel-ground interface of the model's mechanics.
+        """
+        return no_slip_terms(wheel)
+
+    def added_states(self) -> tuple[str, ...]:
+        """States the contact appends after the method's state (e.g. a tyre's lags); none by default."""
+        return ()
+
+    def derivation_extras(self, method: Any, to_plain: Any) -> dict[str, Any]:
+        """Symbolic extras the contact stores with the derivation (none by default).
+
+        Parameters
+        ----------
+        method : AppellMethod
+            The derived method, its :class:`ContactTerms` as ``method.contact_terms``.
+        to_plain : callable
+            Dynamicsymbols to the model's plain symbols.
+        """
+        return {}
+
+    def close_derivation(self, model_cls: type[Model], sym: SymbolicResult) -> None:
+        """The contact's last step of the derivation, in place (nothing by default).
+
+        Parameters
+        ----------
+        model_cls : type[Model]
+            The model derived.
+        sym : SymbolicResult
+            Its derivation in plain symbols.
+        """
+
+    def residual(self, sym: SymbolicResult, sdot: Any) -> Any:
+        """``F - M sigma'`` for the Jacobians in a form of the contact's, or None (the model's).
+
+        Parameters
+        ----------
+        sym : SymbolicResult
+            The closed derivation.
+        sdot : Matrix
+            The ``sigma'`` symbols.
+        """
+        return None
+
+    def generate(self, sym: SymbolicResult) -> dict[str, str]:
+        """Sources of the :attr:`generated` functions, by name.
+
+        Parameters
+        ----------
+        sym : SymbolicResult
+            The closed derivation.
+        """
+        return {}
+
+    def source_files(self) -> list[Path]:
+        """The files whose contents shape what the contact contributes (the derivation's cache key)."""
+        here = Path(__file__).resolve().parent
+        return [here / "components.py", here / "parts" / "contact.py"]
 
     def section_default(self, key: str) -> float:
         """The value a sweep axis on ``<section>.<key>`` starts from when the base leaves it unset."""
@@ -303,9 +387,39 @@ class TyreContact(Contact):
     section: ClassVar[str] = "tyre"  # type: ignore[misc]
     columns: ClassVar[tuple[str, ...]] = TYRE_METRICS  # type: ignore[misc]
     can_slide: ClassVar[bool] = True  # type: ignore[misc]
+    generated: ClassVar[tuple[str, ...]] = ("contact",)  # type: ignore[misc]
     law_class: type[TyreLaw]
     lagged: bool = False
     tyre_models: Callable[[TyreLaw], type[Model]] | None = field(default=None, compare=False)
+
+    # ------------------------------------------------ the derivation (appell.models.parts.contact)
+    def terms(self, wheel: WheelGround) -> ContactTerms:
+        """Slip velocities ``v_sx, v_sy`` of the contact point instead of eqs. 10-11, and the tyre loads."""
+        return tyre_terms(wheel)
+
+    def added_states(self) -> tuple[str, ...]:
+        """The lagged slips ``kappa_lag, s_y_lag`` of a law with relaxation length."""
+        return LAG_STATE_NAMES if self.lagged else ()
+
+    def derivation_extras(self, method: Any, to_plain: Any) -> dict[str, Any]:
+        """The normal force's momentum balance, the contact centre's speed, the rolling rate."""
+        return tyre_extras(method, method.contact_terms.wheel, to_plain)
+
+    def close_derivation(self, model_cls: type[Model], sym: SymbolicResult) -> None:
+        """The law inserted (its values parameters), the lag states added, N eliminated."""
+        close_tyre_derivation(sym, self.law_class, self.lagged, [p.name for p in model_cls.parameters])
+
+    def residual(self, sym: SymbolicResult, sdot: Any) -> Any:
+        """The factored ``F0 - M0 s + pi N(s)`` (shorter to differentiate)."""
+        return factored_residual(sym, sdot)
+
+    def generate(self, sym: SymbolicResult) -> dict[str, str]:
+        """``contact(x, u, s, p)``: normal force, tyre forces, slips, powers at ``sigma' = s``."""
+        return {"contact": tyre_contact_source(sym)}
+
+    def source_files(self) -> list[Path]:
+        """The component's files and the tyre laws' module."""
+        return [*super().source_files(), Path(__file__).resolve().parent / "tyre.py"]
 
     def section_fields(self) -> tuple[str, ...]:
         """The fields of the law (``[tyre]`` keys besides ``law``)."""

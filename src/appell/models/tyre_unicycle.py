@@ -38,26 +38,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 
-from appell.codegen.emit import emit_rhs_dense
 from appell.errors import InvalidInputError, InvalidParameterError
-from appell.models.base import Model, SymbolicResult
+from appell.models.base import Model
 from appell.models.components import TyreContact
-from appell.models.geometry import Scene
-from appell.models.protocol import FallCondition
+from appell.models.parts.contact import CONTACT_OUTPUTS, LAG_STATE_NAMES
 from appell.models.tyre import LinearTyre, MagicFormulaTyre, TyreLaw
-from appell.models.unicycle import (
-    _OPERATING_POINT,
-    _PARAMETERS,
-    INPUT_NAMES,
-    STATE_NAMES,
-    mass_centre_velocity,
-    straight_running,
-)
+from appell.models.unicycle import _PARAMETERS, STATE_NAMES, Unicycle
 
 __all__ = [
     "SLIP_THRESHOLD",
@@ -75,11 +65,6 @@ SLIP_THRESHOLD = 0.99
 #: State order: eq. 54, then the slip velocities of the contact point.
 TYRE_STATE_NAMES = (*STATE_NAMES, "v_sx", "v_sy")
 _SIGMA_NAMES = (*TYRE_STATE_NAMES[:6], "v_sx", "v_sy")
-#: the lag states of a tyre with relaxation length (Pacejka 2012, ch. 7)
-LAG_STATE_NAMES = ("kappa_lag", "s_y_lag")
-#: rows of the base layer's [sigma'; q'; lag'] in this model's state order
-_PERM = np.array([0, 1, 2, 3, 4, 5, 8, 9, 10, 11, 12, 13, 14, 15, 6, 7, 16, 17])
-_CONTACT_OUTPUTS = ("N", "F_x", "F_y", "kappa", "s_y", "V_cx", "M_roll", "P_slip", "P_roll")
 
 
 def _tyre_models(tyre: TyreLaw) -> type[Model]:
@@ -87,7 +72,7 @@ def _tyre_models(tyre: TyreLaw) -> type[Model]:
     return tyre_model_class(tyre)
 
 
-class TyreUnicycle(Model):
+class TyreUnicycle(Unicycle):
     """The unicycle with a slipping tyre contact (16 states), linear tyre law by default.
 
     Parameters
@@ -108,6 +93,8 @@ class TyreUnicycle(Model):
     (16,)
     """
 
+    # the unicycle's bodies, motors, PD law and fall condition (inherited), with a tyre contact:
+    # its slip speeds, loads, lag states and generated contact forces come from the component
     name = "tyre_unicycle"
     tyre_class: ClassVar[type[TyreLaw]] = LinearTyre
     #: whether the slips reach the force law through relaxation-length lags (2 more states)
@@ -116,7 +103,6 @@ class TyreUnicycle(Model):
     components: ClassVar[tuple[Any, ...]] = (TyreContact(LinearTyre, lagged=False, tyre_models=_tyre_models),)
     parameters = _PARAMETERS + LinearTyre.default_parameters()
     state_names: ClassVar[tuple[str, ...]] = TYRE_STATE_NAMES
-    input_names = INPUT_NAMES
     sigma_names = _SIGMA_NAMES
     state_units: ClassVar[tuple[str, ...]] = ("rad/s",) * 6 + (
         "rad",
@@ -130,14 +116,6 @@ class TyreUnicycle(Model):
         "m/s",
         "m/s",
     )
-    input_units = ("N m", "N m", "N m")
-    angle_states = ("theta", "gamma", "psi", "phi", "alpha", "beta")
-    cyclic_coordinates = ("psi", "x_G", "y_G", "phi", "alpha", "beta")
-    #: the flywheel each motor drives (for the flywheel-speed limit), as in the no-slip model
-    motor_coordinates: ClassVar[dict[str, str]] = {"M_b": "alpha", "M_s": "beta"}
-    fall = FallCondition(("theta", "gamma"), math.radians(80.0), "the body fell over")
-    monitored_states = ("theta", "gamma", "psi")
-    operating_point_parameters = _OPERATING_POINT
     derived_units: ClassVar[dict[str, str]] = {
         "speed": "m/s",
         "V_cx": "m/s",
@@ -154,10 +132,9 @@ class TyreUnicycle(Model):
         "P_roll": "W",
     }
     final_outputs: ClassVar[dict[str, str]] = {"final_speed": "speed"}
-    pd_channels = (("w", "M_w", "gamma"), ("b", "M_b", "theta"), ("s", "M_s", "psi"))
-    pd_default_gains = (15.0, 15.0, 30.0, 15.0, 15.0, 15.0)
-    #: the paper's PD law (eqs. 67-68) with the gains (72); it reads states 0–8 only
-    default_controller_name = "pd"
+    # the unicycle's linear mode columns and flywheel-rate group are not reported for a tyre
+    mode_metric_names = ()
+    metric_groups: ClassVar[dict[str, tuple[str, ...]]] = {}
     citation = (
         "X. Cao, D. C. Bui, D. Takács, G. Orosz, Autonomous Unicycle (Appellian approach), with the "
         "tyre contact of H. B. Pacejka, Tire and Vehicle Dynamics, 3rd ed., 2012."
@@ -201,237 +178,6 @@ class TyreUnicycle(Model):
     def __reduce__(self) -> Any:
         return (_rebuild, (type(self), self.tyre, {p.name: self.params[p.name] for p in _PARAMETERS}))
 
-    # ----------------------------------------------------------- derivation
-    @classmethod
-    def _source_files(cls) -> list[Path]:
-        here = Path(__file__).resolve().parent
-        return [*super()._source_files(), here / "tyre.py", here / "unicycle.py"]
-
-    @classmethod
-    def build(cls) -> tuple[Any, dict[str, Any]]:
-        """The unicycle of eqs. 1–49 without eqs. 10–11, slip velocities as pseudo-velocities.
-
-        Returns
-        -------
-        tuple
-            ``(AppellMethod, {parameter name: symbol})``; the contact loads carry the
-            plain symbols ``F_x_c``, ``F_y_c`` (N, along x1, y1 at P) and ``M_roll_c``
-            (N m about y1 on the wheel), replaced by the tyre law in :meth:`derive`.
-        """
-        import sympy as sm
-        import sympy.physics.mechanics as me
-
-        from appell.mechanics import AppellMethod
-        from appell.models.unicycle import unicycle_mechanics
-
-        psyms = {p.name: sm.Symbol(p.name, positive=True) if p.positive else sm.Symbol(p.name) for p in cls.parameters}
-        R = psyms["R"]
-        u = unicycle_mechanics(psyms)  # the same bodies, frames and motor loads as the no-slip model
-        F0, F1, F2, origin, G, P = u.F0, u.F1, u.F2, u.origin, u.G, u.P
-        v_sx, v_sy = me.dynamicsymbols("v_sx v_sy")
-        F_x, F_y, M_roll = sm.symbols("F_x_c F_y_c M_roll_c")
-        v_P = P.vel(F0)
-        w_wheel = u.wheel_frame.ang_vel_in(F0)
-        # slip velocities replace the constraints of eqs. 10-11
-        definitions = [*u.definitions, v_P.dot(F1.x), v_P.dot(F1.y)]
-        loads = [
-            *u.loads,
-            (P, F_x * F1.x + F_y * F1.y),  # tyre force at the material contact point
-            (u.wheel_frame, M_roll * F1.y),  # rolling resistance (normal force ahead of P)
-        ]
-        method = AppellMethod(
-            F0,
-            u.q,
-            [*u.sigma, v_sx, v_sy],
-            definitions,
-            u.bodies,
-            loads,
-            q_dependent=[u.z_G],
-            holonomic=[u.z_G - R * sm.cos(u.theta)],
-            inputs=u.inputs,
-            state=[*u.sigma, *u.q, v_sx, v_sy],
-        )
-        # quantities the tyre law and the energy balance need, in sigma form
-        C = G.locatenew("C", -R * F2.z)  # geometric contact point (moves with the frame F2)
-        v_C = C.pos_from(origin).dt(F0)
-        method.tyre_extras = {
-            "V_cx": method._trig_linear(method._to_sigma(v_C.dot(F1.x))),
-            "omega_roll": method._trig_linear(method._to_sigma(w_wheel.dot(F1.y))),
-        }
-        return method, psyms
-
-    @classmethod
-    def _extras(cls, method: Any, to_plain: Any) -> dict[str, Any]:
-        import sympy as sm
-
-        z0 = method.frame.z
-        vertical = sm.S.Zero
-        for bg, body in zip(method.body_gibbs, method.bodies):
-            z_ef = sm.Matrix([z0.dot(bg.frame.x), z0.dot(bg.frame.y), z0.dot(bg.frame.z)])
-            vertical += body.mass * (bg.acceleration.T * z_ef)[0]
-        return {
-            "vertical_momentum_rate": to_plain(vertical),
-            "sigmadot_symbols": list(method._sd),
-            "V_cx": to_plain(method.tyre_extras["V_cx"]),
-            "omega_roll": to_plain(method.tyre_extras["omega_roll"]),
-            "input_power_matrix": to_plain(method.pseudo_forces.jacobian(method.inputs)),
-            "qdot_order": [str(s.func) for s in method.q],
-        }
-
-    @classmethod
-    def derive(cls) -> SymbolicResult:
-        """Derive once with generic contact loads, then insert the tyre law and eliminate N.
-
-        The law's coefficients are the model parameters (symbols), so changing a law value
-        changes only the parameter vector of the generated code.
-        """
-        import sympy as sm
-
-        sym = super().derive()
-        ex = sym.extras
-        P = {p.name: sym.params[i] for i, p in enumerate(cls.parameters)}
-        st = {s.name: s for s in sym.state}
-        F_x, F_y, M_roll = sm.symbols("F_x_c F_y_c M_roll_c")
-        N = sm.Symbol("N_c")
-        sd = ex.pop("sigmadot_symbols")
-
-        V_cx = ex["V_cx"]
-        V_ref = sm.sqrt(V_cx**2 + P["low_speed"] ** 2)
-        kappa = -st["v_sx"] / V_ref
-        s_y = -st["v_sy"] / V_ref
-        camber = -st["theta"]
-        if cls.lagged:
-            # first-order lags sigma s_lag' + V_ref s_lag = V_ref s (Pacejka 2012, ch. 7)
-            lag = [sm.Symbol(n) for n in LAG_STATE_NAMES]
-            sym.state = [*sym.state, *lag]
-            sigma_r = P["relaxation_length"]
-            rates = [(-st["v_sx"] - V_ref * lag[0]) / sigma_r, (-st["v_sy"] - V_ref * lag[1]) / sigma_r]
-            sym.qdot = sm.Matrix([*sym.qdot, *rates])
-            fx, fy = cls.tyre_class.coefficients(lag[0], lag[1], camber, P, lib=sm)
-        else:
-            fx, fy = cls.tyre_class.coefficients(kappa, s_y, camber, P, lib=sm)
-        m_roll = -P["rolling_resistance"] * P["R"] * sm.tanh(P["R"] * st["sigma2"] / P["low_speed"])
-        load = {F_x: N * fx, F_y: N * fy, M_roll: N * m_roll}
-        forcing = sym.forcing.xreplace(load)
-        pi = forcing.diff(N)
-        f0 = forcing.xreplace({N: 0})
-        m_tot = P["m_w"] + P["m"] + P["m_b"] + P["m_s"]
-        vert = ex.pop("vertical_momentum_rate")
-        n_row = sm.Matrix([[vert.diff(d) for d in sd]])
-        n0 = m_tot * P["g"] + vert.xreplace({d: 0 for d in sd})
-        # kept factored for the Jacobian: F - M s = F0 - M0 s + pi N(s)
-        ex["factored"] = {"M0": sym.mass_matrix, "F0": f0, "pi": pi, "n_row": n_row, "n0": n0}
-        sym.mass_matrix = sym.mass_matrix - pi * n_row
-        sym.forcing = f0 + pi * n0
-        sym.pseudo_forces = sym.pseudo_forces.xreplace(load)
-        s = sm.Matrix(sm.symbols(f"_sd0:{len(sd)}"))
-        N_expr = n0 + (n_row * s)[0]
-        F_x_e, F_y_e, M_roll_e = N_expr * fx, N_expr * fy, N_expr * m_roll
-        ex["contact"] = {
-            "N": N_expr,
-            "F_x": F_x_e,
-            "F_y": F_y_e,
-            "kappa": kappa,
-            "s_y": s_y,
-            "V_cx": V_cx,
-            "M_roll": M_roll_e,
-            "P_slip": F_x_e * st["v_sx"] + F_y_e * st["v_sy"],
-            "P_roll": M_roll_e * ex["omega_roll"],
-        }
-        ex["contact_args"] = list(s)
-        return sym
-
-    @classmethod
-    def _generate(cls) -> dict[str, Any]:
-        import sympy as sm
-
-        from appell.mechanics.codegen import generate_source
-
-        sym = cls.symbolic()
-        code = super()._generate()
-        c = sym.extras["contact"]
-        gen = generate_source(
-            "contact",
-            {k: sm.Matrix([c[k]]) for k in _CONTACT_OUTPUTS},
-            {"x": sym.state, "u": sym.inputs, "s": sym.extras["contact_args"], "p": sym.params},
-        )
-        code["contact"] = gen.source
-        return code
-
-    @classmethod
-    def _residual(cls, sym: SymbolicResult, sdot: Any) -> Any:
-        """``F - M s`` in factored form, shorter to differentiate than with the eliminated ``M - pi n^T``.
-
-        ``F0 - M0 s + pi (n0 + n.s)`` equals ``F - M s`` (the normal force eliminated).
-        """
-        fac = sym.extras["factored"]
-        normal = fac["n0"] + (fac["n_row"] * sdot)[0]
-        return fac["F0"] - fac["M0"] * sdot + fac["pi"] * normal
-
-    @classmethod
-    def numeric_code(cls) -> dict[str, Any]:
-        """Generated numeric source (cached on disk), with the contact-force function."""
-        code = super().numeric_code()
-        if "contact" not in code["functions"]:
-            from appell.mechanics._runtime import compile_source
-
-            code["functions"]["contact"] = compile_source(code["contact"], "contact")
-        return code
-
-    @classmethod
-    def rhs_kernel_source(cls) -> str:
-        """Numba ``rhs(x, u, p, out)`` in this model's state order, for the compiled solvers.
-
-        ``M - pi n^T`` is not symmetric, so the unrolled LDL^T of the explicit models does
-        not apply: the generated ``M``, ``F``, ``q'`` are solved by the dense elimination with
-        partial pivoting of :func:`appell.codegen.emit.emit_rhs_dense` (8 x 8), written
-        in the base layer's order ``[sigma'; q'; lag']``, and permuted into this model's
-        order (:data:`_PERM`, the same map as :meth:`_assemble`).
-        """
-        return cls._tyre_kernel()[0]
-
-    @classmethod
-    def rhs_kernel_variant(cls) -> str:
-        """``"dense"``: the pivoting solve of the non-symmetric ``M - pi n^T``."""
-        return cls._tyre_kernel()[1]
-
-    @classmethod
-    def _tyre_kernel(cls) -> tuple[str, str]:
-        key = cls.cache_key() + ".tyre_kernel"
-        memo = cls._loaded.get(key)
-        if memo is not None:
-            return memo
-        n = len(cls.state_names)
-        n_sigma = len(cls.sigma_names)
-        natural = emit_rhs_dense(cls.numeric_code()["core_scalar"], n_sigma, n - n_sigma)
-        natural = natural.replace("def rhs(x, u, p, out):", "def _rhs_base_order(x, u, p, out):", 1)
-        perm = _PERM[:n]
-        moves = "".join(f"    out[{k}] = buf[{int(j)}]\n" for k, j in enumerate(perm))
-        source = (
-            f"{natural}\n\n@njit(**_JIT)\ndef rhs(x, u, p, out):\n"
-            f"    buf = np.empty({n})\n    _rhs_base_order(x, u, p, buf)\n{moves}"
-        )
-        out = (source, "dense")
-        cls._loaded[key] = out
-        return out
-
-    # ----------------------------------------------------------- numerics in this state order
-    def _assemble(self, sigma_dot: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        # qd holds the 8 coordinate rates, then the lag rates of a lagged model
-        return np.concatenate([sigma_dot[..., :6], qd[..., :8], sigma_dot[..., 6:], qd[..., 8:]], axis=-1)
-
-    def jacobian(self, x: Any, u: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """Exact Jacobians ``(df/dx, df/du)`` (n x n, n x 3) in this model's state order."""
-        A, B = super().jacobian(x, u)
-        perm = _PERM[: self.n_states]
-        return A[perm], B[perm]
-
-    def jacobian_batch(self, X: Any, U: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """Exact Jacobians at many states, ``(N, n, n)`` and ``(N, n, 3)``."""
-        A, B = super().jacobian_batch(X, U)
-        perm = _PERM[: self.n_states]
-        return A[:, perm], B[:, perm]
-
     def contact(self, x: Any, u: Any = None) -> dict[str, np.ndarray]:
         """Contact quantities at states ``x`` (n,) or (N, n) and inputs ``u``.
 
@@ -453,7 +199,7 @@ class TyreUnicycle(Model):
             M, F, _ = f["core"](x2, u2, self.p)
             s = np.linalg.solve(M, F[..., None])[..., 0]
             out = f["contact"](x2, u2, s, self.p)
-        res = {k: np.asarray(v)[..., 0] for k, v in zip(_CONTACT_OUTPUTS, out)}
+        res = {k: np.asarray(v)[..., 0] for k, v in zip(CONTACT_OUTPUTS, out)}
         if xs.ndim == 1:
             res = {k: v[0] for k, v in res.items()}
         return res
@@ -462,46 +208,6 @@ class TyreUnicycle(Model):
         """Terms of ``dE/dt = P_motor + P_slip + P_roll`` (W) at states ``x``."""
         c = self.contact(x, u)
         return {"P_motor": np.asarray(self.input_power(x, u)), "P_slip": c["P_slip"], "P_roll": c["P_roll"]}
-
-    # ----------------------------------------------------------- protocol helpers
-    def operating_point(
-        self, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0, t: float = 0.0
-    ) -> np.ndarray:
-        """Straight running upright along x0 without slip (eq. 57 with ``v_sx = v_sy = 0``).
-
-        With rolling resistance this is not an equilibrium (the wheel slows down); the
-        linearization there is still exact (see :meth:`Model.jacobian`).
-        """
-        return straight_running(self, speed, omega_b, omega_s, t)
-
-    def initial_state(
-        self,
-        speed: float = 0.0,
-        theta: float = 0.0,
-        gamma: float = 0.0,
-        psi: float = 0.0,
-        omega_b: float = 0.0,
-        omega_s: float = 0.0,
-    ) -> np.ndarray:
-        """Initial condition of eq. 73 (no slip at t = 0); angles in radians."""
-        return super().initial_state(speed=speed, omega_b=omega_b, omega_s=omega_s, theta=theta, gamma=gamma, psi=psi)
-
-    def _check_initial_value(self, name: str, value: Any) -> float:
-        from appell._validate import finite
-
-        v = finite(name, value)
-        if name in ("theta", "gamma") and abs(v) >= np.pi / 2:
-            raise InvalidInputError(
-                f"{name}={v} rad is at or beyond the singularity |angle| = pi/2 of eq. 18; "
-                "give an angle of magnitude below pi/2."
-            )
-        return v
-
-    def linearize(
-        self, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Linearization ``(A, B)`` (16 x 16, 16 x 3) about straight running (eq. 57, no slip)."""
-        return super().linearize(speed=speed, omega_b=omega_b, omega_s=omega_s)
 
     @classmethod
     def from_no_slip(cls, x: Any) -> np.ndarray:
@@ -513,18 +219,6 @@ class TyreUnicycle(Model):
     def to_no_slip(x: Any) -> np.ndarray:
         """The 14 states shared with :class:`~appell.models.unicycle.Unicycle`."""
         return np.asarray(x, dtype=float)[..., :14]
-
-    def mass_centre_velocity(self, x: np.ndarray, xdot: np.ndarray) -> np.ndarray | None:
-        """Horizontal velocity of the mass centre: the no-slip unicycle's bodies, eqs. 30 and 65.
-
-        Parameters
-        ----------
-        x : ndarray, shape (K, n)
-            States.
-        xdot : ndarray, shape (K, n)
-            The states' rates ``model.rhs(x, u)``.
-        """
-        return mass_centre_velocity(self, x, xdot)
 
     def derived_columns(self, x: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
         """Coordinate rates (eq. 19), speed ``R phi'``, slips, contact forces and friction use.
@@ -623,12 +317,6 @@ class TyreUnicycle(Model):
         from appell.models.unicycle import Unicycle
 
         return Unicycle(**{p.name: self.params[p.name] for p in _PARAMETERS})
-
-    def geometry(self) -> Scene:
-        """The unicycle's scene (states are looked up by name)."""
-        from appell.models.unicycle_geometry import unicycle_scene
-
-        return unicycle_scene(self.params)
 
 
 class MagicFormulaTyreUnicycle(TyreUnicycle):

@@ -19,8 +19,9 @@ import numpy as np
 from appell._validate import finite
 from appell.errors import InvalidInputError, InvalidParameterError
 from appell.models.base import Model, Parameter
-from appell.models.components import NoSlip
+from appell.models.components import NoSlip, contact_of
 from appell.models.geometry import Scene
+from appell.models.parts.contact import WheelGround
 from appell.models.protocol import MIN_RADIUS, RADIUS_REASON, FallCondition
 
 __all__ = [
@@ -311,6 +312,11 @@ class Unicycle(Model):
     def build(cls) -> tuple[Any, dict[str, Any]]:
         """Describe the unicycle with sympy.physics.mechanics and derive it.
 
+        The wheel meets the ground through the model's contact component
+        (:func:`~appell.models.components.contact_of`): rolling without slipping adds the
+        constraints of eqs. 10-11; a tyre contact adds the slip velocities of the contact
+        point as pseudo-velocities (after the coordinates in the state) and its loads.
+
         Returns
         -------
         tuple
@@ -320,21 +326,34 @@ class Unicycle(Model):
 
         from appell.mechanics import AppellMethod
 
-        psyms = {p.name: sm.Symbol(p.name, positive=True) for p in _PARAMETERS}
+        psyms = {p.name: sm.Symbol(p.name, positive=True) if p.positive else sm.Symbol(p.name) for p in cls.parameters}
         u = unicycle_mechanics(psyms)
+        wheel = WheelGround(
+            ground=u.F0,
+            origin=u.origin,
+            heading=u.F1,
+            wheel_plane=u.F2,
+            wheel=u.wheel_frame,
+            centre=u.G,
+            contact_point=u.P,
+            radius=psyms["R"],
+            no_slip=u.nonholonomic,
+        )
+        terms = contact_of(cls).terms(wheel)
         method = AppellMethod(
             u.F0,
             u.q,
-            u.sigma,
-            u.definitions,
+            [*u.sigma, *terms.speeds],
+            [*u.definitions, *terms.definitions],
             u.bodies,
-            u.loads,
+            [*u.loads, *terms.loads],
             q_dependent=[u.z_G],
             holonomic=[u.z_G - psyms["R"] * sm.cos(u.theta)],
-            nonholonomic=u.nonholonomic,
+            nonholonomic=terms.nonholonomic,
             inputs=u.inputs,
-            state=[*u.sigma, *u.q],
+            state=[*u.sigma, *u.q, *terms.speeds],
         )
+        method.contact_terms = terms  # the contact's symbolic extras read its interface from here
         return method, psyms
 
     @classmethod

@@ -11,8 +11,14 @@ subclass still overrides a step by overriding the classmethod):
 * :func:`generate` and :func:`numeric_code` — the numeric source of one code-generation
   pipeline (:func:`appell.mechanics.codegen.generate_source`), cached, and compiled.
 
+The model's contact component (:func:`appell.models.components.contact_of`) takes part in
+each step through its hooks: its symbolic extras and closing step in :func:`derive` (a tyre
+law inserted, the normal force eliminated), the states it adds in :func:`check_state_order`,
+its residual and its extra generated functions in :func:`generate` and :func:`numeric_code`.
+The model class overrides none of these steps for its contact.
+
 The cache is keyed by :func:`cache_key`: the model's name, the sources that shape the result
-(``Model._source_files``) and the library versions.
+(``Model._source_files``, the contact's source files included) and the library versions.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 
 from appell.errors import ModelDefinitionError
 from appell.mechanics import cache
+from appell.models.components import contact_of
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
@@ -140,6 +147,7 @@ def derive(cls: type[Model]) -> SymbolicResult:
     import sympy as sm
 
     method, psyms = cls.build()
+    contact = contact_of(cls)
     dyn = list(method.state)
     cls._check_state_order(method)
     plain = {s: sm.Symbol(cls.state_names[i]) for i, s in enumerate(dyn)}
@@ -179,7 +187,7 @@ def derive(cls: type[Model]) -> SymbolicResult:
             pseudo_forces=None,
             energy=None,
             input_power=power,
-            extras=cls._extras(method, to_plain),
+            extras={**cls._extras(method, to_plain), **contact.derivation_extras(method, to_plain)},
             form="implicit",
             implicit=pieces,
         )
@@ -199,17 +207,21 @@ def derive(cls: type[Model]) -> SymbolicResult:
         pseudo_forces=to_plain(method.pseudo_forces),
         energy=to_plain(method.energy),
         input_power=to_plain(method.input_power()),
-        extras=cls._extras(method, to_plain),
+        extras={**cls._extras(method, to_plain), **contact.derivation_extras(method, to_plain)},
     )
     result.extras.setdefault("timings", dict(method.timings))
+    contact.close_derivation(cls, result)
     return result
 
 
 def check_state_order(cls: type[Model], method: Any, custom_layout: bool) -> None:
     """The model's :attr:`state_names` must be the method's state, in its order (note item 7).
 
-    The explicit numeric layer puts the pseudo-velocities first (eq. 54), so an explicit
-    method must have ``state = [*sigma, *q]``; an implicit one may use any order.
+    The states the contact adds (:meth:`~appell.models.components.Contact.added_states`)
+    follow the method's. The explicit numeric layer solves ``[sigma'; q']`` (eq. 54), so an
+    explicit method's coordinates must keep that order in the state (its pseudo-velocities
+    may sit anywhere: :func:`appell.mechanics.numeric.state_layout`); an implicit one may use
+    any order.
 
     Parameters
     ----------
@@ -220,7 +232,8 @@ def check_state_order(cls: type[Model], method: Any, custom_layout: bool) -> Non
     custom_layout : bool
         Whether the model assembles its own state layout (then any order is allowed).
     """
-    names = [str(getattr(s, "func", s)) for s in method.state]
+    added = list(contact_of(cls).added_states())
+    names = [*(str(getattr(s, "func", s)) for s in method.state), *added]
     if names != list(cls.state_names) and not custom_layout:
         raise ModelDefinitionError(
             f"{cls.__name__}.state_names = {list(cls.state_names)} does not match the state of the method "
@@ -232,8 +245,14 @@ def check_state_order(cls: type[Model], method: Any, custom_layout: bool) -> Non
             f"{cls.__name__}.sigma_names = {list(cls.sigma_names)} does not match the method's pseudo-velocities "
             f"{sigma}; list them in the same order."
         )
-    explicit = getattr(method, "form", "explicit") != "implicit"
-    if explicit and not custom_layout and list(method.state) != [*method.u, *method.q]:
+    if getattr(method, "form", "explicit") == "implicit" or custom_layout:
+        return
+    # the explicit form solves [sigma'; q'; added']: the coordinates (and the contact's added
+    # states) keep that order in the state, the pseudo-velocities may sit anywhere
+    # (appell.mechanics.numeric.state_layout, e.g. the tyre's slip speeds after the coordinates)
+    solved = [*sigma, *(str(s.func) for s in method.q), *added]
+    coordinates = [n for n in names if n not in sigma]
+    if sorted(names) != sorted(solved) or coordinates != solved[len(sigma) :]:
         raise ModelDefinitionError(
             f"{cls.__name__}: the explicit form needs the state [*sigma, *q] = "
             f"{[str(s.func) for s in [*method.u, *method.q]]} (eq. 54), got {names}; pass that order as state=."
@@ -278,7 +297,10 @@ def generate(cls: type[Model]) -> dict[str, Any]:
     core = generate_source("core", core_outputs, args)
     core_scalar = generate_source("core_scalar", core_outputs, args, scalar=True)
     energy = generate_source("energy", {"E": sm.Matrix([sym.energy]), "P": sm.Matrix([sym.input_power])}, args)
-    residual = cls._residual(sym, sdot)
+    contact = contact_of(cls)
+    residual = contact.residual(sym, sdot)
+    if residual is None:
+        residual = cls._residual(sym, sdot)
     xs = sm.Matrix(x)
     jac = generate_source(
         "jacobians",
@@ -300,6 +322,7 @@ def generate(cls: type[Model]) -> dict[str, Any]:
             "energy": [energy.ops_before_cse, energy.ops_after_cse],
             "jacobians": [jac.ops_before_cse, jac.ops_after_cse],
         },
+        **contact.generate(sym),
     }
 
 
@@ -310,7 +333,9 @@ def numeric_code(cls: type[Model]) -> dict[str, Any]:
     if memo is not None:
         return memo
     code = cache.load_pickle(key, "num")
-    needed = _IMPLICIT_GENERATED if isinstance(code, dict) and code.get("form") == "implicit" else _GENERATED
+    extra = contact_of(cls).generated
+    implicit = isinstance(code, dict) and code.get("form") == "implicit"
+    needed = _IMPLICIT_GENERATED if implicit else (*_GENERATED, *extra)
     if not (isinstance(code, dict) and set(needed) | {"ops"} <= set(code)):
         code = cls._generate()
         try:
@@ -328,5 +353,7 @@ def numeric_code(cls: type[Model]) -> dict[str, Any]:
         code["functions"] = {
             name: compile_source(code[name], name, scalar=name.endswith("_scalar")) for name in _GENERATED
         }
+        # the contact's functions (e.g. the tyre's contact forces), array code
+        code["functions"].update({name: compile_source(code[name], name) for name in extra})
     cls._loaded[key + ".num"] = code
     return code
