@@ -154,3 +154,54 @@ def test_a_friction_report_of_a_no_slip_model_is_refused_by_its_contact():
 
     with pytest.raises(InvalidInputError, match=r"unicycle has no tyre contact \(its contact is NoSlip\)"):
         tyre_summary(Unicycle(), None)
+
+
+_VARIANTS = (TyreUnicycle, MagicFormulaTyreUnicycle, LaggedTyreUnicycle, LaggedMagicFormulaTyreUnicycle)
+#: the steps of a model's derivation, numerics and kernel that a contact must not need overridden
+_STEPS = {"build", "derive", "symbolic", "numeric_code", "rhs_kernel_source", "rhs_kernel_variant", "jacobian"}
+
+
+def _private_methods(*classes: type) -> set[str]:
+    return {n for k in classes for n in vars(k) if n.startswith("_") and not (n.startswith("__") and n.endswith("__"))}
+
+
+@pytest.mark.parametrize("cls", _VARIANTS, ids=lambda c: c.name)
+def test_a_tyre_unicycle_is_the_unicycle_with_a_tyre_component_and_only_declares(cls):
+    import inspect
+
+    from appell.models.base import Model
+    from appell.models.tyre_model import TyreContactModel
+
+    assert issubclass(cls, Unicycle)
+    own = vars(cls)
+    # its body: declarations only (components, parameters, names, units), no method of any kind
+    methods = [
+        n for n, v in own.items() if inspect.isfunction(v) or isinstance(v, (classmethod, staticmethod, property))
+    ]
+    assert methods == []
+    assert not set(own) & (_private_methods(Model, Unicycle) | _STEPS)
+    # the tyre-model face it shares overrides no private method and no step of the derivation either
+    assert not set(vars(TyreContactModel)) & (_private_methods(Model, Unicycle) | _STEPS)
+    # every class between it and Model that defines a step is the unicycle or Model itself
+    for step in _STEPS | {"_assemble", "_residual", "_generate", "_extras", "_source_files"}:
+        owner = next(k for k in cls.__mro__ if step in vars(k))
+        assert owner in (Unicycle, Model), (step, owner)
+    contact = contact_of(cls)
+    assert (cls.tyre_class, cls.lagged) == (contact.law_class, contact.lagged)
+    assert cls.state_names == (*Unicycle.state_names, "v_sx", "v_sy", *contact.added_states())
+
+
+def test_the_contact_gives_the_derivation_its_slip_speeds_and_the_unicycle_its_constraints():
+    from appell.mechanics.numeric import state_layout
+
+    tyre = TyreUnicycle.symbolic()
+    plain = Unicycle.symbolic()
+    # the same bodies: the tyre's sigma are the unicycle's and the contact's two slip speeds
+    assert [s.name for s in tyre.sigma] == [*(s.name for s in plain.sigma), "v_sx", "v_sy"]
+    assert tyre.mass_matrix.shape == (8, 8) and plain.mass_matrix.shape == (6, 6)
+    # the contact's closing step ran: the law's symbols are in the forcing, the placeholders are gone
+    names = {s.name for s in tyre.forcing.free_symbols}
+    assert {"cornering_stiffness", "low_speed"} <= names and not names & {"F_x_c", "F_y_c", "M_roll_c", "N_c"}
+    assert state_layout(Unicycle.state_names, Unicycle.sigma_names) is None
+    lag = LaggedTyreUnicycle.symbolic()
+    assert [s.name for s in lag.state][-2:] == ["kappa_lag", "s_y_lag"] and lag.qdot.shape == (10, 1)

@@ -32,6 +32,7 @@ from appell.errors import (
     SingularKinematicsError,
 )
 from appell.mechanics.numeric import NumericEquations, numeric_equations, state_layout
+from appell.models.components import contact_of
 from appell.models.parts import derivation, linear
 from appell.models.parts.derivation import SymbolicResult
 from appell.models.protocol import FallCondition, Parameter
@@ -241,8 +242,6 @@ class Model:
     @classmethod
     def _source_files(cls) -> list[Path]:
         import inspect
-
-        from appell.models.components import contact_of
 
         here = Path(__file__).resolve().parent
         mech = here.parent / "mechanics"
@@ -603,9 +602,12 @@ class Model:
         """Extra output columns of a run at saved states ``x`` (N, n) and inputs ``u`` (N, m).
 
         The default gives the rate ``<name>_dot`` of every coordinate (from the kinematic
-        equations, eq. 19); models add their own (override and extend).
+        equations, eq. 19; not of the states a contact adds); models add their own (override
+        and extend).
         """
-        coords = [i for i, name in enumerate(self.state_names) if name not in self.sigma_names]
+        # the coordinates: neither pseudo-velocities nor states a contact adds (a tyre's lags)
+        added = contact_of(self).added_states()
+        coords = [i for i, n in enumerate(self.state_names) if n not in self.sigma_names and n not in added]
         if not len(x):
             return {f"{self.state_names[i]}_dot": np.zeros(0) for i in coords}
         with np.errstate(all="ignore"):  # a run that ended non-finite may hold huge states

@@ -32,21 +32,29 @@ Appell equations (eq. 51) with the normal force eliminated in closed form are
 
 a linear system of the same size, solved per step by the generic numeric layer. The
 ``mass_matrix`` of this model is that (non-symmetric) matrix.
+
+Composition
+-----------
+Each variant is the :class:`~appell.models.unicycle.Unicycle` with a
+:class:`~appell.models.components.TyreContact` declared in ``components``: the unicycle's
+``build`` asks its contact for the slip speeds and loads, the derivation part asks it for the
+normal-force balance, the law's insertion and the generated contact forces
+(:mod:`appell.models.parts.contact`), and the numerics and the kernel read the state layout
+from the names (:func:`appell.mechanics.numeric.state_layout`). The classes below only
+declare (contact, parameters, names, units); what a user asks a tyre model (``contact``,
+``friction_report``, ``no_slip_model``, ...) is :class:`~appell.models.tyre_model.TyreContactModel`.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from typing import Any, ClassVar
 
-import numpy as np
-
-from appell.errors import InvalidInputError, InvalidParameterError
+from appell.errors import InvalidParameterError
 from appell.models.base import Model
 from appell.models.components import TyreContact
-from appell.models.parts.contact import CONTACT_OUTPUTS, LAG_STATE_NAMES
+from appell.models.parts.contact import LAG_STATE_NAMES
 from appell.models.tyre import LinearTyre, MagicFormulaTyre, TyreLaw
+from appell.models.tyre_model import SLIP_THRESHOLD, TyreContactModel
 from appell.models.unicycle import _PARAMETERS, STATE_NAMES, Unicycle
 
 __all__ = [
@@ -59,9 +67,6 @@ __all__ = [
     "tyre_model_class",
 ]
 
-#: Friction use ``sqrt(F_x^2 + F_y^2) / (mu N)`` from which the contact counts as sliding.
-SLIP_THRESHOLD = 0.99
-
 #: State order: eq. 54, then the slip velocities of the contact point.
 TYRE_STATE_NAMES = (*STATE_NAMES, "v_sx", "v_sy")
 _SIGMA_NAMES = (*TYRE_STATE_NAMES[:6], "v_sx", "v_sy")
@@ -72,7 +77,7 @@ def _tyre_models(tyre: TyreLaw) -> type[Model]:
     return tyre_model_class(tyre)
 
 
-class TyreUnicycle(Unicycle):
+class TyreUnicycle(TyreContactModel, Unicycle):
     """The unicycle with a slipping tyre contact (16 states), linear tyre law by default.
 
     Parameters
@@ -96,9 +101,6 @@ class TyreUnicycle(Unicycle):
     # the unicycle's bodies, motors, PD law and fall condition (inherited), with a tyre contact:
     # its slip speeds, loads, lag states and generated contact forces come from the component
     name = "tyre_unicycle"
-    tyre_class: ClassVar[type[TyreLaw]] = LinearTyre
-    #: whether the slips reach the force law through relaxation-length lags (2 more states)
-    lagged: ClassVar[bool] = False
     #: the tyre contact: the law family (and lag) this class is derived for, and the family's variants
     components: ClassVar[tuple[Any, ...]] = (TyreContact(LinearTyre, lagged=False, tyre_models=_tyre_models),)
     parameters = _PARAMETERS + LinearTyre.default_parameters()
@@ -140,190 +142,11 @@ class TyreUnicycle(Unicycle):
         "tyre contact of H. B. Pacejka, Tire and Vehicle Dynamics, 3rd ed., 2012."
     )
 
-    def __new__(cls, tyre: TyreLaw | None = None, **params: float) -> TyreUnicycle:
-        """Pick the variant derived for ``type(tyre)`` (one derivation per law family)."""
-        if tyre is None or (type(tyre) is cls.tyre_class and (tyre.relaxation_length > 0) == cls.lagged):
-            return super().__new__(cls)
-        for variant in _VARIANTS:
-            if type(tyre) is variant.tyre_class and (tyre.relaxation_length > 0) == variant.lagged:
-                if not issubclass(variant, cls):
-                    raise InvalidParameterError(
-                        f"{cls.__name__} is derived for {cls.tyre_class.__name__}, not "
-                        f"{type(tyre).__name__}; use TyreUnicycle(tyre=...)."
-                    )
-                return super().__new__(variant)
-        raise InvalidParameterError(
-            f"tyre={tyre!r} is not a supported tyre law; give a LinearTyre or a MagicFormulaTyre (appell.models.tyre)."
-        )
-
-    def __init__(self, tyre: TyreLaw | None = None, **params: float) -> None:
-        law = self.tyre_class() if tyre is None else tyre
-        if tyre is None and self.lagged:
-            # the relaxation length the lagged model declares (a default law has none)
-            law = dataclasses.replace(law, relaxation_length=self._default("relaxation_length"))
-        tyre_fields = set(law.field_names())
-        overrides = {k: v for k, v in params.items() if k in tyre_fields}
-        if overrides:
-            law = dataclasses.replace(law, **overrides)
-        if (law.relaxation_length > 0) != self.lagged:
-            raise InvalidParameterError(
-                f"relaxation_length={law.relaxation_length} m does not fit {type(self).__name__}, "
-                f"which is derived {'with' if self.lagged else 'without'} lag states; create the model "
-                "as TyreUnicycle(tyre=...), which picks the variant."
-            )
-        rest = {k: v for k, v in params.items() if k not in tyre_fields}
-        super().__init__(**{**law.values(self.lagged), **rest})
-        self.tyre = law
-
-    def __reduce__(self) -> Any:
-        return (_rebuild, (type(self), self.tyre, {p.name: self.params[p.name] for p in _PARAMETERS}))
-
-    def contact(self, x: Any, u: Any = None) -> dict[str, np.ndarray]:
-        """Contact quantities at states ``x`` (n,) or (N, n) and inputs ``u``.
-
-        Returns
-        -------
-        dict
-            ``N`` (normal force, N), ``F_x``, ``F_y`` (tyre force along x1, y1, N),
-            ``kappa``, ``s_y`` (slip ratio and tan of the slip angle), ``V_cx`` (forward
-            speed of the contact centre), ``M_roll`` (rolling-resistance moment, N m),
-            ``P_slip`` and ``P_roll`` (power of the tyre force on the sliding contact point
-            and of the rolling resistance, W; both <= 0).
-        """
-        xs = self._check_state(x)
-        us = self._check_input(u, xs)
-        x2 = np.atleast_2d(xs)
-        u2 = np.broadcast_to(us, x2.shape[:-1] + (self.n_inputs,)) if us.ndim == 1 else us
-        f = self._functions()
-        with np.errstate(all="ignore"):
-            M, F, _ = f["core"](x2, u2, self.p)
-            s = np.linalg.solve(M, F[..., None])[..., 0]
-            out = f["contact"](x2, u2, s, self.p)
-        res = {k: np.asarray(v)[..., 0] for k, v in zip(CONTACT_OUTPUTS, out)}
-        if xs.ndim == 1:
-            res = {k: v[0] for k, v in res.items()}
-        return res
-
-    def power_balance(self, x: Any, u: Any = None) -> dict[str, np.ndarray]:
-        """Terms of ``dE/dt = P_motor + P_slip + P_roll`` (W) at states ``x``."""
-        c = self.contact(x, u)
-        return {"P_motor": np.asarray(self.input_power(x, u)), "P_slip": c["P_slip"], "P_roll": c["P_roll"]}
-
-    @classmethod
-    def from_no_slip(cls, x: Any) -> np.ndarray:
-        """A state of :class:`~appell.models.unicycle.Unicycle` (14) with zero slip (and lags)."""
-        x = np.asarray(x, dtype=float)
-        return np.concatenate([x, np.zeros(x.shape[:-1] + (len(cls.state_names) - 14,))], axis=-1)
-
-    @staticmethod
-    def to_no_slip(x: Any) -> np.ndarray:
-        """The 14 states shared with :class:`~appell.models.unicycle.Unicycle`."""
-        return np.asarray(x, dtype=float)[..., :14]
-
-    def derived_columns(self, x: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
-        """Coordinate rates (eq. 19), speed ``R phi'``, slips, contact forces and friction use.
-
-        ``friction_use = sqrt(F_x^2 + F_y^2) / (mu N)`` (1: the tyre is at its friction limit).
-        """
-        x = np.asarray(x, dtype=float)
-        u = np.asarray(u, dtype=float)
-        names = self.state_names[6:14]
-        if not len(x):
-            keys = [f"{n}_dot" for n in names] + list(self.derived_units)
-            return {k: np.zeros(0) for k in keys}
-        with np.errstate(all="ignore"):
-            xdot = self._rhs_unchecked(x, u)
-            c = self.contact(x, u)
-        out = {f"{n}_dot": xdot[:, 6 + i] for i, n in enumerate(names)}
-        out["speed"] = self.params["R"] * out["phi_dot"]
-        out["V_cx"] = c["V_cx"]
-        out["slip_velocity_x"] = x[:, 14]
-        out["slip_velocity_y"] = x[:, 15]
-        out["slip_ratio"] = c["kappa"]
-        out["slip_angle"] = np.arctan(c["s_y"])
-        for k in ("F_x", "F_y", "N", "M_roll", "P_slip", "P_roll"):
-            out[k] = c[k]
-        with np.errstate(all="ignore"):
-            out["friction_use"] = np.hypot(c["F_x"], c["F_y"]) / (self.params["mu"] * c["N"])
-        return out
-
-    def friction_report(self, t: Any, x: Any, u: Any, threshold: float = SLIP_THRESHOLD) -> dict[str, float]:
-        """Friction use along a run: its peak, the slip onset, the time spent sliding, the largest slips.
-
-        Parameters
-        ----------
-        t : array_like, shape (K,)
-            Saved times (s).
-        x, u : array_like, shapes (K, n), (K, 3)
-            States and inputs of the run (e.g. ``solution.x``, ``solution.u``).
-        threshold : float
-            Friction use ``sqrt(F_x^2 + F_y^2) / (mu N)`` taken as the onset of sliding.
-
-        Returns
-        -------
-        dict
-            ``max_friction_use``, ``slip_onset_time`` (s; NaN when never reached),
-            ``slip_fraction`` (share of the run's duration with friction use at or above
-            ``threshold``, each sample weighted by its time step), ``max_abs_slip_ratio``,
-            ``max_abs_slip_angle`` (rad), ``min_normal_force`` (N) and ``threshold``.
-        """
-        threshold = _check_threshold(threshold)
-        t = np.asarray(t, dtype=float)
-        d = self.derived_columns(np.asarray(x, dtype=float), np.asarray(u, dtype=float))
-        if len(t) != len(d["friction_use"]):
-            raise InvalidInputError(
-                f"t has {len(t)} samples but x has {len(d['friction_use'])}; give one time per state."
-            )
-        if not len(t):
-            raise InvalidInputError("the run has no samples; a friction report needs at least one state.")
-        use = d["friction_use"]
-        sliding = use >= threshold
-        hit = np.nonzero(sliding)[0]
-        return {
-            "max_friction_use": float(np.max(use)),
-            "slip_onset_time": float(t[hit[0]]) if len(hit) else math.nan,
-            "slip_fraction": _time_fraction(t, sliding),
-            "max_abs_slip_ratio": float(np.max(np.abs(d["slip_ratio"]))),
-            "max_abs_slip_angle": float(np.max(np.abs(d["slip_angle"]))),
-            "min_normal_force": float(np.min(d["N"])),
-            "threshold": threshold,
-        }
-
-    def friction_use(self, x: Any, u: Any) -> np.ndarray:
-        """``sqrt(F_x^2 + F_y^2) / (mu N)`` at states ``x`` (K, n) and inputs ``u`` (K, 3)."""
-        x2 = np.atleast_2d(np.asarray(x, dtype=float))
-        u2 = np.atleast_2d(np.asarray(u, dtype=float))
-        if not len(x2):
-            return np.zeros(0)
-        c = self.contact(x2, u2)
-        with np.errstate(all="ignore"):
-            return np.asarray(np.hypot(c["F_x"], c["F_y"]) / (self.params["mu"] * c["N"]), dtype=float)
-
-    def slip_flags(self, x: Any, u: Any, threshold: float = SLIP_THRESHOLD) -> np.ndarray:
-        """Whether the contact slides (friction use at or above ``threshold``) at each state.
-
-        The viewer (:func:`appell.viz.animation.write_html`) colours the contact trace with
-        these flags.
-        """
-        threshold = _check_threshold(threshold)
-        return np.asarray(self.friction_use(x, u) >= threshold, dtype=bool)
-
-    def no_slip_model(self) -> Any:
-        """The :class:`~appell.models.unicycle.Unicycle` with this model's Table 2 parameters.
-
-        Controllers designed on it (the PD law (72), the path follower) act on the first
-        14 states, which the two models share (:meth:`to_no_slip`).
-        """
-        from appell.models.unicycle import Unicycle
-
-        return Unicycle(**{p.name: self.params[p.name] for p in _PARAMETERS})
-
 
 class MagicFormulaTyreUnicycle(TyreUnicycle):
     """:class:`TyreUnicycle` derived for :class:`~appell.models.tyre.MagicFormulaTyre`."""
 
     name = "tyre_unicycle_mf"
-    tyre_class: ClassVar[type[TyreLaw]] = MagicFormulaTyre
     components: ClassVar[tuple[Any, ...]] = (TyreContact(MagicFormulaTyre, lagged=False, tyre_models=_tyre_models),)
     parameters = _PARAMETERS + MagicFormulaTyre.default_parameters()
 
@@ -337,7 +160,6 @@ class LaggedTyreUnicycle(TyreUnicycle):
     """
 
     name = "tyre_unicycle_lag"
-    lagged: ClassVar[bool] = True
     components: ClassVar[tuple[Any, ...]] = (TyreContact(LinearTyre, lagged=True, tyre_models=_tyre_models),)
     parameters = _PARAMETERS + LinearTyre.default_parameters(lagged=True)
     state_names = TYRE_STATE_NAMES + LAG_STATE_NAMES
@@ -348,7 +170,6 @@ class LaggedMagicFormulaTyreUnicycle(MagicFormulaTyreUnicycle):
     """:class:`MagicFormulaTyreUnicycle` with relaxation-length lags of the slips (18 states)."""
 
     name = "tyre_unicycle_mf_lag"
-    lagged: ClassVar[bool] = True
     components: ClassVar[tuple[Any, ...]] = (TyreContact(MagicFormulaTyre, lagged=True, tyre_models=_tyre_models),)
     parameters = _PARAMETERS + MagicFormulaTyre.default_parameters(lagged=True)
     state_names = TYRE_STATE_NAMES + LAG_STATE_NAMES
@@ -361,10 +182,6 @@ _VARIANTS: tuple[type[TyreUnicycle], ...] = (
     LaggedTyreUnicycle,
     LaggedMagicFormulaTyreUnicycle,
 )
-
-
-def _rebuild(cls: type[TyreUnicycle], tyre: TyreLaw, params: dict[str, float]) -> TyreUnicycle:
-    return cls(tyre=tyre, **params)
 
 
 def tyre_model_class(tyre: TyreLaw) -> type[TyreUnicycle]:
@@ -381,17 +198,3 @@ def tyre_model_class(tyre: TyreLaw) -> type[TyreUnicycle]:
     raise InvalidParameterError(
         f"tyre={tyre!r} is not a supported tyre law; give a LinearTyre or a MagicFormulaTyre (appell.models.tyre)."
     )
-
-
-def _check_threshold(threshold: Any) -> float:
-    if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not 0 < threshold <= 1:
-        raise InvalidInputError(f"threshold={threshold!r} must be a number in (0, 1]; {SLIP_THRESHOLD} marks sliding.")
-    return float(threshold)
-
-
-def _time_fraction(t: np.ndarray, flags: np.ndarray) -> float:
-    """Share of ``[t_0, t_end]`` during which ``flags`` hold (sample k stands for ``[t_k, t_k+1)``)."""
-    if len(t) < 2 or t[-1] <= t[0]:
-        return float(np.mean(flags)) if len(flags) else 0.0
-    dt = np.diff(t)
-    return float(np.sum(dt * flags[:-1]) / (t[-1] - t[0]))
