@@ -108,6 +108,13 @@ class TyreContactModel(Model):
     def contact(self, x: Any, u: Any = None) -> dict[str, np.ndarray]:
         """Contact quantities at states ``x`` (n,) or (N, n) and inputs ``u``.
 
+        Parameters
+        ----------
+        x : array_like, shape (n,) or (N, n)
+            State(s) in :attr:`state_names` order.
+        u : array_like, shape (m,) or (N, m), optional
+            Inputs (N m); zero when omitted.
+
         Returns
         -------
         dict
@@ -132,7 +139,15 @@ class TyreContactModel(Model):
         return res
 
     def power_balance(self, x: Any, u: Any = None) -> dict[str, np.ndarray]:
-        """Terms of ``dE/dt = P_motor + P_slip + P_roll`` (W) at states ``x``."""
+        """Terms of ``dE/dt = P_motor + P_slip + P_roll`` (W) at states ``x``.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,) or (N, n)
+            State(s) in :attr:`state_names` order.
+        u : array_like, shape (m,) or (N, m), optional
+            Inputs (N m); zero when omitted.
+        """
         c = self.contact(x, u)
         return {"P_motor": np.asarray(self.input_power(x, u)), "P_slip": c["P_slip"], "P_roll": c["P_roll"]}
 
@@ -140,6 +155,13 @@ class TyreContactModel(Model):
         """The no-slip model's columns, then slips, contact forces and friction use.
 
         ``friction_use = sqrt(F_x^2 + F_y^2) / (mu N)`` (1: the tyre is at its friction limit).
+
+        Parameters
+        ----------
+        x : ndarray, shape (N, n)
+            Saved states.
+        u : ndarray, shape (N, m)
+            Their inputs (N m).
         """
         x = np.asarray(x, dtype=float)
         u = np.asarray(u, dtype=float)
@@ -204,7 +226,15 @@ class TyreContactModel(Model):
         }
 
     def friction_use(self, x: Any, u: Any) -> np.ndarray:
-        """``sqrt(F_x^2 + F_y^2) / (mu N)`` at states ``x`` (K, n) and inputs ``u`` (K, m)."""
+        """``sqrt(F_x^2 + F_y^2) / (mu N)`` at states ``x`` (K, n) and inputs ``u`` (K, m).
+
+        Parameters
+        ----------
+        x : array_like, shape (K, n)
+            States.
+        u : array_like, shape (K, m)
+            Inputs (N m).
+        """
         x2 = np.atleast_2d(np.asarray(x, dtype=float))
         u2 = np.atleast_2d(np.asarray(u, dtype=float))
         if not len(x2):
@@ -218,6 +248,15 @@ class TyreContactModel(Model):
 
         The viewer (:func:`appell.viz.animation.write_html`) colours the contact trace with
         these flags.
+
+        Parameters
+        ----------
+        x : array_like, shape (K, n)
+            States.
+        u : array_like, shape (K, m)
+            Inputs (N m).
+        threshold : float
+            Friction use taken as sliding, in (0, 1].
         """
         threshold = _check_threshold(threshold)
         return np.asarray(self.friction_use(x, u) >= threshold, dtype=bool)

@@ -268,11 +268,11 @@ class Unicycle(Model):
     """
 
     name = "unicycle"
-    parameters = _PARAMETERS
-    state_names = STATE_NAMES
+    parameters: ClassVar[tuple[Parameter, ...]] = _PARAMETERS
+    state_names: ClassVar[tuple[str, ...]] = STATE_NAMES
     input_names = INPUT_NAMES
-    sigma_names = STATE_NAMES[:6]
-    state_units = ("rad/s",) * 6 + ("rad", "rad", "rad", "m", "m", "rad", "rad", "rad")
+    sigma_names: ClassVar[tuple[str, ...]] = STATE_NAMES[:6]
+    state_units: ClassVar[tuple[str, ...]] = ("rad/s",) * 6 + ("rad", "rad", "rad", "m", "m", "rad", "rad", "rad")
     input_units = ("N m", "N m", "N m")
     angle_states = ("theta", "gamma", "psi", "phi", "alpha", "beta")
     cyclic_coordinates = ("psi", "x_G", "y_G", "phi", "alpha", "beta")
@@ -299,7 +299,7 @@ class Unicycle(Model):
     pd_default_gains = (15.0, 15.0, 30.0, 15.0, 15.0, 15.0)
     #: the paper's PD law (eqs. 67-68) with the gains (72)
     default_controller_name = "pd"
-    mode_metric_names = ("pitch_max_re", "tilt_max_re", "tilt_freq_hz", "tilt_stable")
+    mode_metric_names: ClassVar[tuple[str, ...]] = ("pitch_max_re", "tilt_max_re", "tilt_freq_hz", "tilt_stable")
     metric_groups: ClassVar[dict[str, tuple[str, ...]]] = {
         "final_flywheel_rates": ("final_omega_b", "final_omega_s"),
     }
