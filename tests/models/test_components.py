@@ -205,3 +205,21 @@ def test_the_contact_gives_the_derivation_its_slip_speeds_and_the_unicycle_its_c
     assert state_layout(Unicycle.state_names, Unicycle.sigma_names) is None
     lag = LaggedTyreUnicycle.symbolic()
     assert [s.name for s in lag.state][-2:] == ["kappa_lag", "s_y_lag"] and lag.qdot.shape == (10, 1)
+
+
+def test_a_tyre_unicycle_sweeps_its_own_linearization_not_the_no_slip_modes():
+    """Analysis computes the unicycle's pitch and tilt columns for the no-slip states only.
+
+    A tyre variant extends the unicycle, so it declares the generic columns (its 16 states'
+    eigenvalues) instead of inheriting the unicycle's mode columns.
+    """
+    import numpy as np
+
+    from appell.analysis.metrics import linear_metrics
+
+    model = TyreUnicycle()
+    cols = linear_metrics(model, [3.0])
+    assert set(cols) == {"open_max_re", "n_unstable", "closed_max_re"}
+    A, _ = model.linearize(speed=3.0)
+    assert A.shape == (16, 16)
+    assert cols["open_max_re"][0] == pytest.approx(np.max(np.linalg.eigvals(A).real), rel=1e-9)

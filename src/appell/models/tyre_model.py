@@ -57,6 +57,10 @@ class TyreContactModel(Model):
     tyre_class: ClassVar[type[TyreLaw]]
     lagged: ClassVar[bool] = False
     tyre: TyreLaw
+    #: the generic linear-sweep columns: those analysis computes for the no-slip model (the
+    #: unicycle's pitch and tilt, :data:`appell.analysis.metrics.MODEL_LINEAR_METRICS`) read
+    #: its own state layout
+    linear_metrics = Model.linear_metrics
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         """The family and lag a subclass is derived for, read from its declared contact."""
