@@ -268,9 +268,12 @@ class Contact(_NoReport):
         return {}
 
     def source_files(self) -> list[Path]:
-        """The files whose contents shape what the contact contributes (the derivation's cache key)."""
-        here = Path(__file__).resolve().parent
-        return [here / "components.py", here / "parts" / "contact.py"]
+        """The files whose contents shape what the contact contributes (the derivation's cache key).
+
+        The default hooks change nothing but the no-slip constraints of
+        :mod:`appell.models.parts.contact`; a contact that contributes more adds its files.
+        """
+        return [Path(__file__).resolve().parent / "parts" / "contact.py"]
 
     def section_default(self, key: str) -> float:
         """The value a sweep axis on ``<section>.<key>`` starts from when the base leaves it unset."""
@@ -418,8 +421,9 @@ class TyreContact(Contact):
         return {"contact": tyre_contact_source(sym)}
 
     def source_files(self) -> list[Path]:
-        """The component's files and the tyre laws' module."""
-        return [*super().source_files(), Path(__file__).resolve().parent / "tyre.py"]
+        """The component's own module, its steps' and the tyre laws' module."""
+        here = Path(__file__).resolve().parent
+        return [*super().source_files(), here / "components.py", here / "tyre.py"]
 
     def section_fields(self) -> tuple[str, ...]:
         """The fields of the law (``[tyre]`` keys besides ``law``)."""
