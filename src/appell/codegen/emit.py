@@ -5,7 +5,8 @@
   equations (the Hessian of the Gibbs function in the pseudo-accelerations, eq. 51), so its
   entries are kept in locals and an unrolled LDL^T factorisation that skips the structural
   zeros of ``M`` is emitted (:func:`sparse_ldlt_statements`); otherwise the generated
-  function is called unchanged and a dense Gaussian elimination with partial pivoting solves.
+  function is called unchanged and the LU with partial pivoting of
+  :mod:`appell.mechanics.linsolve` solves.
   This is the default of :meth:`appell.models.base.Model.rhs_kernel_source`.
 * :func:`power_source` — ``power_coeffs(x, p, out)``: ``dP/du_j`` of the input power, the
   rate each input drives (for the motor energy of batch runs).
@@ -23,6 +24,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from appell.codegen.parse import RE_DEF, GeneratedFormatError, ParsedFunction, parse_generated
+from appell.mechanics.linsolve import LU_SOURCE
 
 # ``model_cls`` below is a model class (appell.models.base.Model), typed ``Any``: this layer
 # sits below appell.models and reads only its declarations (numeric_code(), symbolic(),
@@ -134,7 +136,11 @@ def emit_rhs_ldlt(parsed: ParsedFunction, n_sigma: int, n_q: int) -> str | None:
 
 
 def emit_rhs_dense(source: str, n_sigma: int, n_q: int) -> str:
-    """Rhs calling the generated function unchanged and a pivoting Gaussian elimination.
+    """Rhs calling the generated function unchanged and the pivoting solve of ``M sigma' = F``.
+
+    The solve is the one LU with partial pivoting of the kernels
+    (:data:`appell.mechanics.linsolve.LU_SOURCE`, pasted in), on the generated core's own
+    ``M`` and ``F`` (fresh arrays of each call).
 
     Parameters
     ----------
@@ -150,42 +156,18 @@ def emit_rhs_dense(source: str, n_sigma: int, n_q: int) -> str:
     return (
         "@njit(**_JIT)\n"
         + source.replace(f"def {fname}(", "def _generated_core(", 1)
+        + LU_SOURCE
         + f"""
 
 @njit(**_JIT)
 def rhs(x, u, p, out):
     M, F, qd = _generated_core(x, u, p)
     n = {n_sigma}
-    A = M.copy()
-    b = F.copy()
-    for k in range(n):
-        piv = k
-        best = abs(A[k, k])
-        for i in range(k + 1, n):
-            v = abs(A[i, k])
-            if v > best:
-                best = v
-                piv = i
-        if piv != k:
-            for j in range(k, n):
-                tmp = A[k, j]
-                A[k, j] = A[piv, j]
-                A[piv, j] = tmp
-            tmp = b[k]
-            b[k] = b[piv]
-            b[piv] = tmp
-        inv = 1.0 / A[k, k]
-        for i in range(k + 1, n):
-            fac = A[i, k] * inv
-            if fac != 0.0:
-                for j in range(k + 1, n):
-                    A[i, j] -= fac * A[k, j]
-                b[i] -= fac * b[k]
-    for i in range(n - 1, -1, -1):
-        s = b[i]
-        for j in range(i + 1, n):
-            s -= A[i, j] * out[j]
-        out[i] = s / A[i, i]
+    piv = np.empty(n, dtype=np.int64)
+    _lu_factor(M, piv)
+    _lu_solve(M, piv, F)
+    for i in range(n):
+        out[i] = F[i]
     for i in range({n_q}):
         out[n + i] = qd[i]
 """

@@ -17,6 +17,7 @@ import numpy as np
 
 from appell.errors import InvalidStateError
 from appell.mechanics._runtime import compile_source
+from appell.mechanics.linsolve import LU_SOURCE
 
 __all__ = [
     "ImplicitFunctions",
@@ -215,8 +216,9 @@ def implicit_kernel_source(code: Mapping[str, Any]) -> str:
 
     Pasted into :mod:`appell.simulate.compiled`'s module, which provides ``np``, ``njit``,
     ``_JIT`` and the ``math`` names of :func:`appell.mechanics._runtime.namespace_source`.
-    The assembly is the numeric half of the implicit form (module docstring) with small
-    pivoting Gaussian eliminations for ``A_d`` and ``M``.
+    The assembly is the numeric half of the implicit form (module docstring); ``A_d`` (once,
+    for both of its right-hand sides) and ``M`` are solved by the one LU with partial
+    pivoting of the kernels (:data:`appell.mechanics.linsolve.LU_SOURCE`, pasted in).
     """
     lay = code["layout"]
     ns, nd, nb, nq = lay["n_sigma"], lay["n_dep"], lay["n_bodies"], lay["n_q"]
@@ -226,47 +228,10 @@ def implicit_kernel_source(code: Mapping[str, Any]) -> str:
     parts = [
         "@njit(**_JIT)\n" + _rename(code["constraint_scalar"], "constraint_scalar", "_impl_constraint"),
         "@njit(**_JIT)\n" + _rename(code["pieces_scalar"], "pieces_scalar", "_impl_pieces"),
+        LU_SOURCE,
         f"""
 _IMPL_Q_IDX = np.array([{q_idx}], dtype=np.int64)
 _IMPL_S_IDX = np.array([{s_idx}], dtype=np.int64)
-
-
-@njit(**_JIT)
-def _impl_solve(A, B):
-    \"\"\"Solve A X = B in place (B holds X on return); partial pivoting, A is overwritten.\"\"\"
-    n = A.shape[0]
-    k_rhs = B.shape[1]
-    for k in range(n):
-        piv = k
-        best = abs(A[k, k])
-        for i in range(k + 1, n):
-            v = abs(A[i, k])
-            if v > best:
-                best = v
-                piv = i
-        if piv != k:
-            for j in range(n):
-                tmp = A[k, j]
-                A[k, j] = A[piv, j]
-                A[piv, j] = tmp
-            for j in range(k_rhs):
-                tmp = B[k, j]
-                B[k, j] = B[piv, j]
-                B[piv, j] = tmp
-        inv = 1.0 / A[k, k]
-        for i in range(k + 1, n):
-            fac = A[i, k] * inv
-            if fac != 0.0:
-                for j in range(k + 1, n):
-                    A[i, j] -= fac * A[k, j]
-                for j in range(k_rhs):
-                    B[i, j] -= fac * B[k, j]
-    for j in range(k_rhs):
-        for i in range(n - 1, -1, -1):
-            s = B[i, j]
-            for c in range(i + 1, n):
-                s -= A[i, c] * B[c, j]
-            B[i, j] = s / A[i, i]
 
 
 @njit(**_JIT)
@@ -285,13 +250,20 @@ def rhs(x, u, p, out):
         (Ac,) = _impl_constraint(x, p)
         Ad = np.empty((nd, nd))
         X = np.empty((nd, ns))
+        piv_d = np.empty(nd, dtype=np.int64)
+        col = np.empty(nd)
         for i in range(nd):
             for j in range(nd):
                 Ad[i, j] = Ac[i, ns + j]
             for j in range(ns):
                 X[i, j] = Ac[i, j]
-        Ad2 = Ad.copy()
-        _impl_solve(Ad, X)
+        _lu_factor(Ad, piv_d)  # once: for the columns of X here and for bc below
+        for j in range(ns):
+            for i in range(nd):
+                col[i] = X[i, j]
+            _lu_solve(Ad, piv_d, col)
+            for i in range(nd):
+                X[i, j] = col[i]
         for i in range(nd):
             s = 0.0
             for j in range(ns):
@@ -300,18 +272,17 @@ def rhs(x, u, p, out):
             w[ns + i] = s
     qd, bc, fu, V, W, a0, al0, J, m = _impl_pieces(x, w, u, p)
     if nd > 0:
-        rb = np.empty((nd, 1))
         for i in range(nd):
-            rb[i, 0] = bc[i]
-        _impl_solve(Ad2, rb)
+            col[i] = bc[i]
+        _lu_solve(Ad, piv_d, col)
         for i in range(nd):
-            t0[ns + i] = -rb[i, 0]
+            t0[ns + i] = -col[i]
     M = np.zeros((ns, ns))
-    F = np.zeros((ns, 1))
+    F = np.zeros(ns)
     for i in range(nu):
         fi = fu[i]
         for s in range(ns):
-            F[s, 0] += T[i, s] * fi
+            F[s] += T[i, s] * fi
     VT = np.zeros((3, ns))
     WT = np.zeros((3, ns))
     ar = np.zeros(3)
@@ -354,7 +325,7 @@ def rhs(x, u, p, out):
             acc = 0.0
             for r in range(3):
                 acc += mb * VT[r, s] * ar[r] + WT[r, s] * rest[r]
-            F[s, 0] -= acc
+            F[s] -= acc
             for t in range(s, ns):
                 acc = 0.0
                 for r in range(3):
@@ -366,11 +337,13 @@ def rhs(x, u, p, out):
                 M[s, t] += acc
                 if t != s:
                     M[t, s] += acc
-    _impl_solve(M, F)
+    piv = np.empty(ns, dtype=np.int64)
+    _lu_factor(M, piv)
+    _lu_solve(M, piv, F)
     for i in range({nq}):
         out[_IMPL_Q_IDX[i]] = qd[i]
     for i in range(ns):
-        out[_IMPL_S_IDX[i]] = F[i, 0]
+        out[_IMPL_S_IDX[i]] = F[i]
 """,
     ]
     return "\n\n".join(parts)

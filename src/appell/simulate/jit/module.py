@@ -118,8 +118,10 @@ def _numba_version() -> str:
 
 
 def _package_sources() -> bytes:
-    # the emitters of appell.codegen write much of the module: their sources key it too
-    files = [*sorted(_HERE.glob("*.py")), *sorted((_HERE.parent.parent / "codegen").glob("*.py"))]
+    # the emitters of appell.codegen and the one pivoting solve write much of the module:
+    # their sources key it too
+    root = _HERE.parent.parent
+    files = [*sorted(_HERE.glob("*.py")), *sorted((root / "codegen").glob("*.py")), root / "mechanics" / "linsolve.py"]
     parts = [p.read_bytes() for p in files]
     return b"\n".join(parts)
 

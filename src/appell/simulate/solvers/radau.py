@@ -10,7 +10,8 @@ step size and the step follows the slow motion only. The kernel is the algorithm
 * the stage equations are solved by simplified Newton iterations in the transformed
   variables ``W = T^-1 Z`` — one real n x n system ``(mu_r/h I - J)`` and one complex
   n x n system ``(mu_c/h I - J)`` instead of the plain 3n x 3n one, each factorised once
-  by an LU with partial pivoting and reused across iterations, steps and rejections;
+  by the kernels' one LU with partial pivoting (:mod:`appell.mechanics.linsolve`) and
+  reused across iterations, steps and rejections;
 * the embedded error estimate ``(mu_r/h I - J)^-1 (f + (E Z)/h)`` (with one more filtered
   evaluation after a rejection), the predictive (Gustafsson) step-size controller and
   scipy's rule for keeping ``h`` (and the LU) when the change would be below 20 %;
@@ -39,6 +40,7 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
+from appell.mechanics.linsolve import LU_SOURCE
 from appell.simulate.solvers.base import ADAPTIVE_KERNELS, register
 from appell.simulate.solvers.dop853 import AdaptiveSolver
 
@@ -126,62 +128,6 @@ def radau_constants_source() -> str:
 _KERNEL = '''
 
 @njit(**_JIT)
-def _rad_lu(A, piv):
-    """In-place LU with partial pivoting, P A = L U (real or complex A); False when singular.
-
-    The factors are kept and reused by _rad_solve across Newton iterations and steps,
-    which a one-shot elimination cannot do.
-    """
-    n = A.shape[0]
-    for k in range(n):
-        q = k
-        best = np.abs(A[k, k])  # the module's abs is math.fabs (real only)
-        for i in range(k + 1, n):
-            v = np.abs(A[i, k])
-            if v > best:
-                best = v
-                q = i
-        piv[k] = q
-        if best == 0.0:
-            return False
-        if q != k:
-            for j in range(n):
-                tmp = A[k, j]
-                A[k, j] = A[q, j]
-                A[q, j] = tmp
-        inv = 1.0 / A[k, k]
-        for i in range(k + 1, n):
-            fac = A[i, k] * inv
-            A[i, k] = fac
-            if fac != 0.0:
-                for j in range(k + 1, n):
-                    A[i, j] -= fac * A[k, j]
-    return True
-
-
-@njit(**_JIT)
-def _rad_solve(LU, piv, b):
-    """Solve (P^T L U) x = b in place with the factors of _rad_lu."""
-    n = LU.shape[0]
-    for k in range(n):
-        q = piv[k]
-        if q != k:
-            tmp = b[k]
-            b[k] = b[q]
-            b[q] = tmp
-    for i in range(n):
-        s = b[i]
-        for j in range(i):
-            s -= LU[i, j] * b[j]
-        b[i] = s
-    for i in range(n - 1, -1, -1):
-        s = b[i]
-        for j in range(i + 1, n):
-            s -= LU[i, j] * b[j]
-        b[i] = s / LU[i, i]
-
-
-@njit(**_JIT)
 def _rad_norm(v, scale):
     s = 0.0
     for i in range(v.shape[0]):
@@ -219,9 +165,9 @@ def _rad_factor(J, h, LUr, pr, LUc, pc):
             LUc[i, j] = -J[i, j]
         LUr[i, i] += mr
         LUc[i, i] += mc
-    ok_r = _rad_lu(LUr, pr)
-    ok_c = _rad_lu(LUc, pc)
-    return ok_r and ok_c
+    _lu_factor(LUr, pr)
+    _lu_factor(LUc, pc)
+    return not (_lu_singular(LUr) or _lu_singular(LUc))
 
 
 @njit(**_JIT)
@@ -258,8 +204,8 @@ def _rad_newton(t, y, h, Z, W, F, dW, scale, tol, LUr, pr, LUc, pc, p, g, u, tmp
             re = RAD_TI[1, 0] * F[0, i] + RAD_TI[1, 1] * F[1, i] + RAD_TI[1, 2] * F[2, i]
             im = RAD_TI[2, 0] * F[0, i] + RAD_TI[2, 1] * F[1, i] + RAD_TI[2, 2] * F[2, i]
             bc[i] = complex(re, im) - mc * complex(W[1, i], W[2, i])
-        _rad_solve(LUr, pr, br)
-        _rad_solve(LUc, pc, bc)
+        _lu_solve(LUr, pr, br)
+        _lu_solve(LUc, pc, bc)
         s = 0.0
         for i in range(n):
             dW[0, i] = br[i]
@@ -464,7 +410,7 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
                 ynew[i] = y[i] + Z[2, i]
                 ze[i] = (RAD_E[0] * Z[0, i] + RAD_E[1] * Z[1, i] + RAD_E[2] * Z[2, i]) / h
                 err_v[i] = f[i] + ze[i]
-            _rad_solve(LUr, pr, err_v)
+            _lu_solve(LUr, pr, err_v)
             for i in range(n):
                 scale[i] = atol + max(abs(y[i]), abs(ynew[i])) * rtol
             err_norm = _rad_norm(err_v, scale)
@@ -478,7 +424,7 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
                 nfev += 1
                 for i in range(n):
                     err_v[i] = ftmp[i] + ze[i]
-                _rad_solve(LUr, pr, err_v)
+                _lu_solve(LUr, pr, err_v)
                 err_norm = _rad_norm(err_v, scale)
             if not (err_norm <= 1.0):
                 if not (err_norm - err_norm == 0.0):
@@ -612,5 +558,5 @@ class Radau(AdaptiveSolver):
     kernel_source: ClassVar[str] = _KERNEL
 
     def kernel(self) -> str:
-        """The kernel source with the method's constants and the shared adaptive helpers prepended."""
-        return radau_constants_source() + ADAPTIVE_KERNELS + self.kernel_source
+        """The kernel source with the method's constants, the shared adaptive helpers and the LU prepended."""
+        return radau_constants_source() + ADAPTIVE_KERNELS + LU_SOURCE + self.kernel_source

@@ -1,0 +1,96 @@
+"""The one pivoting solve of the compiled kernels: numba source of an LU with partial pivoting.
+
+Every generated kernel that solves a small dense system pastes :data:`LU_SOURCE` into its
+module and calls its three functions, so there is one elimination to read, test and keep
+right:
+
+* ``_lu_factor(A, piv)`` — ``P A = L U`` in place (Doolittle, row pivoting on the largest
+  modulus, ties to the upper row), real or complex ``A``; the unit lower ``L`` below the
+  diagonal, ``U`` on and above it, the row chosen at step ``k`` in ``piv[k]``. A column
+  with no nonzero pivot is left uneliminated (no division by zero, which numba refuses for
+  complex numbers); :func:`_lu_singular` tells;
+* ``_lu_solve(LU, piv, b)`` — ``A x = b`` in place with the factors (``b`` a vector; a
+  matrix right-hand side is solved column by column), so the factors of a Newton matrix
+  are reused across iterations (the Radau kernel) and one factorisation serves several
+  right-hand sides (the implicit kernel's constraint block);
+* ``_lu_singular(LU)`` — whether a pivot is zero (the matrix is singular).
+
+Zero multipliers are skipped (structural zeros of ``M`` cost nothing). The operations are
+those of the elimination with the right-hand side carried along (the dense rhs of
+:func:`appell.codegen.emit.emit_rhs_dense` and the implicit kernel of
+:mod:`appell.mechanics._implicit_runtime` before issue #23): each entry of ``b`` sees the
+same multipliers in the same order. The source is straight-line numba (no early return,
+no value returned by a function that writes its arguments), so the JAX backend translates
+it too (:func:`appell.simulate.jax_backend.translate_kernel`).
+
+The module that pastes it provides ``np``, ``njit`` and ``_JIT``
+(:mod:`appell.simulate.jit.module`).
+"""
+
+from __future__ import annotations
+
+__all__ = ["LU_SOURCE"]
+
+#: Numba source of ``_lu_factor``, ``_lu_solve`` and ``_lu_singular`` (module docstring).
+LU_SOURCE = '''
+
+@njit(**_JIT)
+def _lu_factor(A, piv):
+    """P A = L U in place with partial pivoting (real or complex A); the pivot rows in piv."""
+    n = A.shape[0]
+    for k in range(n):
+        q = k
+        best = np.abs(A[k, k])  # np.abs: a module's abs may be math.fabs (real only)
+        for i in range(k + 1, n):
+            v = np.abs(A[i, k])
+            if v > best:
+                best = v
+                q = i
+        piv[k] = q
+        if q != k:
+            for j in range(n):
+                tmp = A[k, j]
+                A[k, j] = A[q, j]
+                A[q, j] = tmp
+        if best != 0.0:  # else a zero column: singular (_lu_singular), nothing to eliminate
+            inv = 1.0 / A[k, k]
+            for i in range(k + 1, n):
+                fac = A[i, k] * inv
+                A[i, k] = fac
+                if fac != 0.0:
+                    for j in range(k + 1, n):
+                        A[i, j] -= fac * A[k, j]
+
+
+@njit(**_JIT)
+def _lu_solve(LU, piv, b):
+    """Solve A x = b in place (b holds x on return) with the factors of _lu_factor."""
+    n = LU.shape[0]
+    for k in range(n):
+        q = piv[k]
+        if q != k:
+            tmp = b[k]
+            b[k] = b[q]
+            b[q] = tmp
+    for i in range(n):
+        s = b[i]
+        for j in range(i):
+            fac = LU[i, j]
+            if fac != 0.0:
+                s -= fac * b[j]
+        b[i] = s
+    for i in range(n - 1, -1, -1):
+        s = b[i]
+        for j in range(i + 1, n):
+            s -= LU[i, j] * b[j]
+        b[i] = s / LU[i, i]
+
+
+@njit(**_JIT)
+def _lu_singular(LU):
+    """Whether a pivot of the factors of _lu_factor is zero (the matrix is singular)."""
+    for k in range(LU.shape[0]):
+        if LU[k, k] == 0.0:
+            return True
+    return False
+'''
