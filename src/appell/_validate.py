@@ -9,6 +9,7 @@ from appell.errors import InvalidInputError
 
 __all__ = [
     "DEFAULT_MEMORY_BUDGET",
+    "CheckedValues",
     "check_budget",
     "check_memory",
     "finite",
@@ -26,6 +27,17 @@ def finite(name: str, value: Any) -> float:
     if not math.isfinite(v):
         raise InvalidInputError(f"{name}={v} is not finite; give a finite number.")
     return v
+
+
+class CheckedValues(tuple):  # type: ignore[type-arg]
+    """A tuple of numbers checked where they entered (a scenario file's gains): trusted below.
+
+    Validate once, at the boundary: the layer that checked the values hands them on in this
+    type, and a constructor that would check them again (``pd_factory``) takes them as they
+    are. A plain tuple is checked as always.
+    """
+
+    __slots__ = ()
 
 
 #: Default budget (bytes) for the arrays a scenario, a sweep or a locus allocates up front.

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from appell._validate import CheckedValues
 from appell.control.base import Controller, ControllerKernel, check_gain
 from appell.control.symbolic import CompiledLaw, law_sources
 from appell.errors import InvalidInputError
@@ -60,11 +61,24 @@ class PD(Controller):
     name = "PD"
 
     def __init__(self, *gains: float, model: Model | None = None, **named: float) -> None:
-        self._positional = tuple(check_gain(f"#{i + 1}", g) for i, g in enumerate(gains))
+        positional = tuple(check_gain(f"#{i + 1}", g) for i, g in enumerate(gains))
         for key in named:
             if not (key.startswith(("p_", "d_")) and len(key) > 2):
                 raise InvalidInputError(f"PD gain {key!r} is not of the form p_<channel> or d_<channel>.")
-        self._named = {k: check_gain(k, v) for k, v in named.items()}
+        self._setup(positional, {k: check_gain(k, v) for k, v in named.items()}, model)
+
+    @classmethod
+    def _from_checked(
+        cls, positional: tuple[float, ...], named: dict[str, float] | None = None, model: Model | None = None
+    ) -> PD:
+        """The law of gains already checked (by a scenario file, or by the law they come from)."""
+        law = cls.__new__(cls)
+        law._setup(tuple(float(g) for g in positional), dict(named or {}), model)
+        return law
+
+    def _setup(self, positional: tuple[float, ...], named: dict[str, float], model: Model | None) -> None:
+        self._positional = positional
+        self._named = named
         self.model = model
         self._bound: CompiledLaw | None = None
         self._values: tuple[float, ...] | None = None
@@ -97,7 +111,8 @@ class PD(Controller):
         last = self._last_bound
         if last is not None and last.model is model:  # a law reads the model's parameters at each call
             return last
-        bound = self._last_bound = PD(*self._positional, model=model, **self._named)
+        # its gains were checked when this law was made
+        bound = self._last_bound = PD._from_checked(self._positional, self._named, model)
         return bound
 
     def _law(self) -> CompiledLaw:
@@ -180,7 +195,11 @@ def pd_factory(model: Model | None, gains: tuple[float, ...] | None) -> PD:
     PD
         A new, unbound law.
     """
-    return PD() if gains is None else PD(*gains)
+    if gains is None:
+        return PD()
+    if isinstance(gains, CheckedValues):  # checked where they entered (a scenario's [controller] gains)
+        return PD._from_checked(tuple(gains))
+    return PD(*gains)
 
 
 def resolve_gains(

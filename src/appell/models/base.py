@@ -34,7 +34,7 @@ from appell.errors import (
 from appell.mechanics.numeric import NumericEquations, numeric_equations
 from appell.models.parts import derivation, linear
 from appell.models.parts.derivation import SymbolicResult
-from appell.models.protocol import FallCondition, Parameter
+from appell.models.protocol import FallCondition, Parameter, check_value, checked_operating_point, checked_parameters
 from appell.registry import controller
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -177,8 +177,10 @@ class Model:
             raise InvalidParameterError(
                 f"unknown parameter {unknown[0]!r} for {type(self).__name__}; valid names are {', '.join(names)}."
             )
-        values = {p.name: p.check(params.get(p.name, p.default)) for p in self.parameters}
-        self._check_parameters(values)
+        checked = checked_parameters()  # None, or the values checked where they entered (a scenario file)
+        values = {p.name: check_value(p, params, checked) for p in self.parameters}
+        if checked is None:  # else the set was checked with those values
+            self._check_parameters(values)
         self.params: dict[str, float] = values
         self.p = np.array([values[n] for n in names], dtype=float)
         self.n_states = len(self.state_names)
@@ -532,7 +534,8 @@ class Model:
             raise InvalidInputError(
                 f"unknown operating-point keyword {unknown[0]!r} for {type(self).__name__}; valid keywords: {valid}."
             )
-        return {n: p.check(keywords.get(n, p.default), error=InvalidInputError) for n, p in declared.items()}
+        checked = checked_operating_point()  # None, or the keywords checked where they entered (a scenario)
+        return {n: check_value(p, keywords, checked, error=InvalidInputError) for n, p in declared.items()}
 
     def operating_point(self, *args: Any, **keywords: Any) -> np.ndarray:  # pragma: no cover - abstract
         """A steady motion of the model as a full state vector (override).

@@ -27,7 +27,9 @@ Nothing here knows any model by name.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -38,7 +40,101 @@ from appell.errors import InvalidInputError, InvalidParameterError, InvalidState
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
-__all__ = ["MIN_RADIUS", "FallCondition", "Parameter", "coordinate_rate", "coordinates"]
+__all__ = [
+    "MIN_RADIUS",
+    "FallCondition",
+    "Parameter",
+    "check_value",
+    "checked_operating_point",
+    "checked_parameters",
+    "coordinate_rate",
+    "coordinates",
+    "operating_point_checked",
+    "parameters_checked",
+]
+
+#: The parameter values a caller checked where they entered, while it builds its models
+#: (:func:`parameters_checked`); None otherwise.
+_CHECKED: ContextVar[Mapping[str, Any] | None] = ContextVar("appell_parameters_checked", default=None)
+
+
+@contextmanager
+def parameters_checked(values: Mapping[str, Any]) -> Iterator[None]:
+    """Models built inside take these parameter values (and the declared defaults) as checked.
+
+    Validate once, at the boundary: a scenario file's ``[model]`` table is checked key by
+    key (:meth:`Parameter.check`) and as a set (``Model._check_parameters``) when the file
+    is validated, so the models the scenario builds from it afterwards skip both checks
+    for these values. A value not among them (one a component derives, such as a tyre
+    law's) is checked as always, and so is every value of a model built from Python
+    (``Unicycle(m_w=...)``) outside this context.
+
+    Parameters
+    ----------
+    values : mapping
+        Parameter name -> the value that was checked.
+    """
+    token = _CHECKED.set(values)
+    try:
+        yield
+    finally:
+        _CHECKED.reset(token)
+
+
+def checked_parameters() -> Mapping[str, Any] | None:
+    """The values of :func:`parameters_checked` in force, or None (every value is checked)."""
+    return _CHECKED.get()
+
+
+_CHECKED_OPERATING_POINT: ContextVar[Mapping[str, Any] | None] = ContextVar(
+    "appell_operating_point_checked", default=None
+)
+
+
+@contextmanager
+def operating_point_checked(values: Mapping[str, Any]) -> Iterator[None]:
+    """``model.operating_point_values`` inside takes these keywords as checked (as :func:`parameters_checked`).
+
+    Parameters
+    ----------
+    values : mapping
+        Operating-point keyword -> the value that was checked (a scenario's ``[operating_point]``).
+    """
+    token = _CHECKED_OPERATING_POINT.set(values)
+    try:
+        yield
+    finally:
+        _CHECKED_OPERATING_POINT.reset(token)
+
+
+def checked_operating_point() -> Mapping[str, Any] | None:
+    """The keywords of :func:`operating_point_checked` in force, or None (every keyword is checked)."""
+    return _CHECKED_OPERATING_POINT.get()
+
+
+def check_value(p: Parameter, given: Mapping[str, Any], checked: Mapping[str, Any] | None, **options: Any) -> float:
+    """``given[p.name]`` (or the declared default) checked by ``p``, unless it is among ``checked``.
+
+    Parameters
+    ----------
+    p : Parameter
+        The declared parameter (or operating-point keyword).
+    given : mapping
+        The values given, by name (a missing one takes ``p.default``).
+    checked : mapping or None
+        The values checked where they entered (:func:`checked_parameters`,
+        :func:`checked_operating_point`); with None every value is checked, and otherwise
+        a default is taken as declared.
+    **options
+        Passed to :meth:`Parameter.check` (``error=``).
+    """
+    if checked is not None:
+        if p.name not in given:
+            return float(p.default)  # declared by the model
+        if p.name in checked and checked[p.name] == given[p.name]:
+            return float(given[p.name])
+    return p.check(given.get(p.name, p.default), **options)
+
 
 #: Smallest wheel or flywheel radius (m) a model accepts: below 1 mm the time scale
 #: ``sqrt(R / g)`` of the rolling motion (10 ms at 1 mm) falls below any usable step and the

@@ -47,8 +47,12 @@ def _model_class(name: str) -> type[Model]:
         raise _SectionError("model.name", str(exc).rstrip(".")) from None
 
 
-def _check_sections(sc: Scenario) -> None:
-    """Validate the model-declared sections against the model's protocol."""
+def _check_sections(sc: Scenario) -> tuple[Model, Any]:
+    """Validate the model-declared sections against the model's protocol.
+
+    Returns the model the checks used (shared, never handed out) and the initial state
+    they computed on it (what :meth:`Scenario.build` starts from).
+    """
     from appell.errors import InvalidParameterError
 
     cls = _select_model_class(sc)
@@ -128,12 +132,17 @@ def _check_sections(sc: Scenario) -> None:
         check_memory(f"the solution ({sc.solver.n_saved:.3g} samples)", need, fix)
     except InvalidInputError as exc:
         raise _SectionError("solver", str(exc).rstrip(".")) from None
-    # the model's own checks of the initial state (e.g. the singularity of eq. 18)
+    # the model's own checks of the initial state (e.g. the singularity of eq. 18); the
+    # operating-point keywords were checked above. The state is kept for build().
+    from appell.models.protocol import operating_point_checked
+
     try:
         model = _checking_model(sc)
-        model.initial_state(**sc.operating_point.values(), **sc.initial.all_radians(cls.state_names))
+        with operating_point_checked(sc.operating_point.values()):
+            x0 = model.initial_state(**sc.operating_point.values(), **sc.initial.all_radians(cls.state_names))
     except (InvalidInputError, InvalidParameterError) as exc:
         raise _SectionError("initial", str(exc).rstrip(".")) from None
+    return model, x0
 
 
 #: The ``[controller]`` keys of the path follower (``type = "path"``).
@@ -183,16 +192,24 @@ _checking_models: dict[tuple[Any, ...], Model] = {}
 
 
 def _checking_model(sc: Scenario) -> Model:
+    # called once each value of [model] has been checked: the set is checked here, once
     key = (sc.model_class(), tuple(sorted(sc.model.values().items())), sections_key(sc))
     try:
         model = _checking_models.get(key)
     except TypeError:  # an unhashable value: no memo
-        return sc.make_model()
+        return _checked_set(sc)
     if model is None:
-        model = sc.make_model()
+        model = _checked_set(sc)
         if len(_checking_models) >= 64:
             _checking_models.clear()
         _checking_models[key] = model
+    return model
+
+
+def _checked_set(sc: Scenario) -> Model:
+    """The model of ``sc`` (each value checked by :func:`_check_sections`), its set checked."""
+    model = sc._make_model(checked=True)
+    model._check_parameters(model.params)  # the relations among the values (a bicycle's trail ...)
     return model
 
 

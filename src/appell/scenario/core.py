@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
+import weakref
+from dataclasses import dataclass
 from typing import Any
 
-from pydantic import (
-    model_validator,
-)
+from pydantic import model_validator
 
+from appell._validate import CheckedValues
 from appell.models.base import Model
 from appell.registry import controller_factory
 from appell.scenario.checks import _check_sections, _select_model_class
@@ -27,6 +28,29 @@ from appell.scenario.sections import (
 __all__ = ["Scenario", "tyre_summary"]
 
 
+@dataclass(frozen=True)
+class _Validated:
+    """What the validation of one scenario object checked (its sections) and computed."""
+
+    model_section: Any
+    operating_point: Any
+    initial: Any
+    model_class: type
+    params: dict[str, float]
+    x0: Any
+
+
+#: Per validated scenario object (by id, dropped with the object): the sections checked,
+#: so the models made from them trust their values, and the initial state computed. Kept
+#: outside the pydantic model: private attributes would enter its equality.
+_VALIDATED: dict[int, _Validated] = {}
+
+
+def _remember(sc: Scenario, done: _Validated) -> None:
+    _VALIDATED[id(sc)] = done
+    weakref.finalize(sc, _VALIDATED.pop, id(sc), None)
+
+
 class Scenario(_Strict):
     """A complete simulation scenario."""
 
@@ -43,7 +67,8 @@ class Scenario(_Strict):
 
     @model_validator(mode="after")
     def _check_against_model(self) -> Scenario:
-        _check_sections(self)
+        model, x0 = _check_sections(self)
+        _remember(self, _Validated(self.model, self.operating_point, self.initial, type(model), dict(model.params), x0))
         return self
 
     def model_class(self) -> type[Model]:
@@ -70,13 +95,26 @@ class Scenario(_Strict):
         return contact_of(self.model_class()).parse(self.tyre)
 
     def make_model(self) -> Model:
-        """The model with the ``[model]`` parameters (and what its contact's section gives)."""
+        """The model with the ``[model]`` parameters (and what its contact's section gives).
+
+        The parameter values were checked when the file was validated, so the model takes
+        them as they are (validate once, at the boundary).
+        """
+        done = _VALIDATED.get(id(self))
+        return self._make_model(checked=done is not None and done.model_section is self.model)
+
+    def _make_model(self, checked: bool) -> Model:
         from appell.models.components import contact_of
+        from appell.models.protocol import parameters_checked
 
         cls = self.model_class()
         contact = contact_of(cls)
         values = self.component_sections().get(contact.section) if contact.section is not None else None
-        return contact.make(cls, values, self.model.params())
+        params = self.model.params()
+        if not checked:
+            return contact.make(cls, values, params)
+        with parameters_checked(params):
+            return contact.make(cls, values, params)
 
     def design_model(self, model: Model) -> Model:
         """The model controllers are designed on: its contact's (the no-slip model of a tyre run), else ``model``."""
@@ -135,8 +173,19 @@ class Scenario(_Strict):
             for name, value in initial.items():
                 x0[cls.state_names.index(name)] = value
         else:
-            x0 = model.initial_state(**self.operating_point.values(), **initial)
+            x0 = self._checked_initial_state(model)
+            if x0 is None:
+                x0 = model.initial_state(**self.operating_point.values(), **initial)
         return model, x0, self.controller_for(model)
+
+    def _checked_initial_state(self, model: Model) -> Any:
+        """A copy of the initial state the validation computed, if it is ``model``'s (else None)."""
+        done = _VALIDATED.get(id(self))
+        if done is None or not (type(model) is done.model_class and model.params == done.params):
+            return None  # not validated here, or another model: computed (and checked) again
+        if done.operating_point is not self.operating_point or done.initial is not self.initial:
+            return None
+        return done.x0.copy()
 
     def controller_for(self, model: Model) -> Any:
         """The controller of the ``[controller]`` section for ``model`` (None for ``"none"``).
@@ -179,7 +228,8 @@ class Scenario(_Strict):
         if kind == "default":
             law = model.default_controller()
         else:  # "pd" or another registered controller: its factory(model, gains)
-            law = controller_factory(kind)(model, self.controller.gains)
+            gains = self.controller.gains  # checked by the section: handed on as checked
+            law = controller_factory(kind)(model, None if gains is None else CheckedValues(gains))
         if self.limits.has_actuator_limits():
             from appell.control.limits import Saturated
 

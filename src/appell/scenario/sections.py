@@ -62,6 +62,14 @@ def _finite(v: float) -> float:
     return v
 
 
+def _check_gains(gains: tuple[float, ...]) -> tuple[float, ...]:
+    # the one check of a scenario's gains: the laws made from them take them as checked
+    for i, g in enumerate(gains):
+        if not math.isfinite(g):
+            raise ValueError(f"gains[{i}] = {g} must be a finite number")
+    return gains
+
+
 class _SectionError(ValueError):
     """A problem with one key of a model-declared section (its location is ``loc``)."""
 
@@ -149,10 +157,7 @@ class ControllerSection(_Strict):
     @field_validator("gains")
     @classmethod
     def _finite_gains(cls, v: tuple[float, ...] | None) -> tuple[float, ...] | None:
-        for i, g in enumerate(v or ()):
-            if not math.isfinite(g):
-                raise ValueError(f"gains[{i}] = {g} must be a finite number")
-        return v
+        return None if v is None else _check_gains(v)
 
 
 class SolverSection(_Strict):

@@ -1,0 +1,142 @@
+"""Validate once, at the boundary (issue #23, item 6).
+
+A value of a scenario file is checked where it enters (the scenario's pydantic model) and
+then trusted on the way to the kernel: the model made from the file does not check its
+parameters again, the PD law made from its gains does not check them again (nor when it is
+bound), and the run starts from the initial state the validation computed. The checks are
+counted by wrapping every helper that could check the value. Called from Python, the same
+constructors check every value as before.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import appell._validate as validate
+import appell.simulate.controller as controller_module
+from appell.errors import InvalidInputError, InvalidParameterError
+from appell.models.protocol import Parameter
+
+_GAINS = [15.0, 15.0, 30.0, 15.0, 15.0, 15.0]
+_FILE = f"""
+[model]
+m_w = 2.0
+[operating_point]
+speed = 5.0
+[initial]
+theta_deg = 5.0
+[controller]
+type = "pd"
+gains = {_GAINS}
+[solver]
+method = "rk4"
+dt = 0.01
+t_final = 0.05
+"""
+
+
+@pytest.fixture
+def counted(monkeypatch: pytest.MonkeyPatch) -> Counter[str]:
+    """Counts of the checks each traced value meets (whichever helper does it)."""
+    counts: Counter[str] = Counter()
+    traced = {"m_w", "speed", "theta"}
+    parameter_check = Parameter.check
+    finite = validate.finite
+    check_gain = controller_module.check_gain
+
+    def counting_parameter_check(self: Parameter, value: object, **options: object) -> float:
+        if self.name in traced:
+            counts[self.name] += 1
+        return parameter_check(self, value, **options)  # type: ignore[arg-type]
+
+    def counting_finite(name: str, value: object) -> float:
+        key = {"gain #1": "gain", "gain p_w": "gain"}.get(name, name)
+        if key in traced or key == "gain":
+            counts[key] += 1
+        return finite(name, value)
+
+    def counting_check_gain(name: str, value: object) -> float:
+        if name in ("#1", "p_w"):
+            counts["gain"] += 1
+        return finite(f"gain {name}", value)  # the helper's own check, not counted twice
+
+    import appell.scenario.sections as sections
+
+    check_gains = getattr(sections, "_check_gains", None)
+
+    def counting_check_gains(gains: tuple[float, ...]) -> tuple[float, ...]:
+        counts["gain"] += 1  # the section checks gains[0] (p_w) among the others
+        assert check_gains is not None
+        return check_gains(gains)  # type: ignore[no-any-return]
+
+    monkeypatch.setattr(Parameter, "check", counting_parameter_check)
+    monkeypatch.setattr(sections, "_check_gains", counting_check_gains, raising=False)
+    for module in list(sys.modules.values()):
+        if getattr(module, "finite", None) is finite:
+            monkeypatch.setattr(module, "finite", counting_finite)
+        if getattr(module, "check_gain", None) is check_gain:
+            monkeypatch.setattr(module, "check_gain", counting_check_gain)
+    return counts
+
+
+def test_a_scenario_value_is_checked_once_on_its_way_to_the_kernel(counted: Counter[str], tmp_path: Path) -> None:
+    from appell.scenario import load_scenario
+
+    path = tmp_path / "once.toml"
+    path.write_text(_FILE)
+    sc = load_scenario(path)
+    sol = sc.run()
+    assert sol.status == "finished"
+    # a parameter, an operating-point keyword, an initial state and a gain: one check each
+    assert dict(counted) == {"m_w": 1, "speed": 1, "theta": 1, "gain": 1}
+
+
+def test_the_trusted_path_runs_what_the_python_api_runs(tmp_path: Path) -> None:
+    from appell.control import PD
+    from appell.models.unicycle import Unicycle
+    from appell.scenario import load_scenario
+    from appell.simulate import simulate
+
+    path = tmp_path / "once.toml"
+    path.write_text(_FILE)
+    sol = load_scenario(path).run()
+    model = Unicycle(m_w=2.0)
+    x0 = model.initial_state(speed=5.0, theta=np.radians(5.0))
+    ref = simulate(model, x0, 0.05, 0.01, PD(*_GAINS), method="rk4", fall_angle=model.fall.limit)
+    np.testing.assert_array_equal(sol.x, ref.x)
+    np.testing.assert_array_equal(sol.u, ref.u)
+
+
+def test_python_callers_are_still_checked() -> None:
+    from appell._validate import CheckedValues
+    from appell.control import PD
+    from appell.control.pd import pd_factory
+    from appell.models.unicycle import Unicycle
+
+    with pytest.raises(InvalidParameterError, match="m_w"):
+        Unicycle(m_w=-1.0)
+    with pytest.raises(InvalidInputError, match="gain #2"):
+        PD(1.0, float("nan"))
+    with pytest.raises(InvalidInputError, match="gain #1"):
+        pd_factory(None, (float("inf"),) * 6)  # a plain tuple is not trusted
+    assert pd_factory(None, CheckedValues(_GAINS)).gains == tuple(_GAINS)
+
+
+def test_a_copy_with_another_model_section_is_checked_again() -> None:
+    from appell.scenario import ModelSection, Scenario
+
+    sc = Scenario.model_validate({"model": {"m_w": 2.0}})
+    assert sc.make_model().params["m_w"] == 2.0
+    # model_copy does not validate: the section it brings was never checked, so it is here
+    bad = sc.model_copy(update={"model": ModelSection(m_w=-1.0)})
+    with pytest.raises(InvalidParameterError, match="m_w"):
+        bad.make_model()
+    # and a copy starts from its own initial state, not the one validated for the original
+    moved = sc.model_copy(update={"initial": type(sc.initial)(theta=0.2)})
+    _, x0, _ = moved.build()
+    assert x0[moved.model_class().state_names.index("theta")] == 0.2
