@@ -31,39 +31,9 @@ MAX_LINES = 800
 _LONG_PENDING: set[str] = set()
 
 #: Public callables still without a Parameters section (``module:qualname``), a shrinking
-#: list: document one, remove it here; the test fails while a listed one is documented. These
-#: are in modules being reworked in parallel (the model's parts, the tyre as a component).
-_UNDOCUMENTED_PENDING: set[str] = {
-    "appell.models.base:Model.check_configuration",
-    "appell.models.base:Model.constrained_jacobian",
-    "appell.models.base:Model.derived_columns",
-    "appell.models.base:Model.initial_state",
-    "appell.models.base:Model.input_power",
-    "appell.models.base:Model.jacobian",
-    "appell.models.base:Model.jacobian_batch",
-    "appell.models.base:Model.linearize",
-    "appell.models.base:Model.operating_point",
-    "appell.models.tyre_unicycle:TyreUnicycle.contact",
-    "appell.models.tyre_unicycle:TyreUnicycle.derived_columns",
-    "appell.models.tyre_unicycle:TyreUnicycle.friction_use",
-    "appell.models.tyre_unicycle:TyreUnicycle.initial_state",
-    "appell.models.tyre_unicycle:TyreUnicycle.jacobian",
-    "appell.models.tyre_unicycle:TyreUnicycle.jacobian_batch",
-    "appell.models.tyre_unicycle:TyreUnicycle.linearize",
-    "appell.models.tyre_unicycle:TyreUnicycle.operating_point",
-    "appell.models.tyre_unicycle:TyreUnicycle.power_balance",
-    "appell.models.tyre_unicycle:TyreUnicycle.slip_flags",
-    "appell.models.unicycle:Unicycle.derived_columns",
-    "appell.models.unicycle:Unicycle.initial_state",
-    "appell.models.unicycle:straight_running",
-    "appell.sweep.columns:peak_column",
-    "appell.sweep.fields:FieldRef.base_value",
-    "appell.sweep.fields:FieldRef.set",
-    "appell.sweep.fields:resolve_path",
-    "appell.sweep.spec:Axis.sample",
-    "appell.sweep.spec:SweepSpec.values_for",
-    "appell.sweep.spec:spec_from_dict",
-}
+#: list kept for work in parallel: document one, remove it here; the test fails while a
+#: listed one is documented. Empty: every public callable is documented.
+_UNDOCUMENTED_PENDING: set[str] = set()
 
 _PARAMETERS = re.compile(r"^\s*Parameters\s*\n\s*-{10,}\s*$", re.MULTILINE)
 

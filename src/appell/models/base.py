@@ -24,13 +24,9 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
+from appell._validate import finite
 from appell.codegen.kernel import model_kernel
-from appell.errors import (
-    InvalidInputError,
-    InvalidParameterError,
-    InvalidStateError,
-    SingularKinematicsError,
-)
+from appell.errors import InvalidInputError, InvalidParameterError, InvalidStateError, SingularKinematicsError
 from appell.mechanics.numeric import NumericEquations, numeric_equations
 from appell.models.parts import derivation, linear
 from appell.models.parts.derivation import SymbolicResult
@@ -211,6 +207,13 @@ class Model:
 
     def check_configuration(self, x: np.ndarray, name: str = "x") -> None:
         """Refuse states at a singular configuration (:meth:`singular`).
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in :attr:`state_names` order.
+        name : str
+            The argument's name, for the message.
 
         Raises
         ------
@@ -394,7 +397,13 @@ class Model:
         return float(out) if out.ndim == 0 else out
 
     def input_power(self, x: Any, u: Any) -> np.ndarray | float:
-        """Power delivered by the inputs (W); equals dE/dt for ideal rolling."""
+        """Power delivered by the inputs (W); equals dE/dt for ideal rolling.
+
+        Parameters
+        ----------
+        x, u : array_like
+            State(s) ``(n,)`` or ``(N, n)`` and input(s) ``(m,)`` or ``(N, m)`` (N m).
+        """
         xs = self._check_state(x)
         us = self._check_input(u, xs)
         out = self.equations.energy(xs, us, self.p)[1]
@@ -420,6 +429,11 @@ class Model:
         ``dsigma'/dx = M^-1 d(F - M s)/dx`` at ``s = sigma'(x, u)``, which is
         correct at operating points with nonzero pseudo-velocities and at states
         that are not equilibria; implicit models the complex step on the assembly.
+
+        Parameters
+        ----------
+        x, u : array_like
+            One state ``(n,)`` and input ``(m,)`` (N m); ``u=None`` is zero input.
         """
         xs = self._check_state(x)
         if xs.ndim != 1:
@@ -429,7 +443,13 @@ class Model:
         return self._checked_jacobian(self.equations.jacobian, xs, us, "this state")
 
     def jacobian_batch(self, X: Any, U: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """Exact Jacobians at many states at once: arrays ``(N, n, n)`` and ``(N, n, m)``."""
+        """Exact Jacobians at many states at once: arrays ``(N, n, n)`` and ``(N, n, m)``.
+
+        Parameters
+        ----------
+        X, U : array_like
+            States ``(N, n)`` and inputs ``(N, m)`` or one ``(m,)`` for all (``None``: zero input).
+        """
         xs = self._check_state(X, "X")
         if xs.ndim != 2:
             raise InvalidStateError("jacobian_batch takes states of shape (N, n).")
@@ -542,9 +562,9 @@ class Model:
 
         Parameters
         ----------
-        **keywords : float
+        *args, **keywords : float
             The model's :attr:`operating_point_parameters` (and ``t``, the time at which
-            cyclic coordinates are evaluated).
+            cyclic coordinates are evaluated), by name or in the order the model declares.
         """
         raise NotImplementedError(f"{type(self).__name__} declares no operating point.")
 
@@ -554,6 +574,11 @@ class Model:
         Keywords that are operating-point parameters select the steady motion; keywords
         that are state names set that state (radians for angles), e.g.
         ``model.initial_state(speed=5.0, theta=0.14)``.
+
+        Parameters
+        ----------
+        *args, **keywords : float
+            Operating-point keywords (as :meth:`operating_point` takes them) and states by name.
         """
         op = {k: v for k, v in keywords.items() if k not in self.state_names}
         x = self.operating_point(*args, **op)
@@ -564,12 +589,16 @@ class Model:
 
     def _check_initial_value(self, name: str, value: Any) -> float:
         """Validate one initial state value (override for model limits)."""
-        from appell._validate import finite
-
         return finite(name, value)
 
     def linearize(self, *args: Any, **keywords: Any) -> tuple[np.ndarray, np.ndarray]:
-        """Exact linearization ``(A, B)`` at ``operating_point(*args, **keywords)`` with zero input."""
+        """Exact linearization ``(A, B)`` at ``operating_point(*args, **keywords)`` with zero input.
+
+        Parameters
+        ----------
+        *args, **keywords : float
+            The operating point's keywords (:meth:`operating_point`).
+        """
         x = self.operating_point(*args, **keywords)
         return self.jacobian(x, np.zeros(self.n_inputs))
 
@@ -589,10 +618,12 @@ class Model:
         )
 
     def derived_columns(self, x: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
-        """Extra output columns of a run at saved states ``x`` (N, n) and inputs ``u`` (N, m).
+        """Extra output columns of a run (the default: ``<name>_dot`` of each coordinate, eq. 19).
 
-        The default gives the rate ``<name>_dot`` of every coordinate (from the kinematic
-        equations, eq. 19); models add their own (override and extend).
+        Parameters
+        ----------
+        x, u : ndarray
+            Saved states (N, n) and inputs (N, m); models add their own columns (override and extend).
         """
         coords = [i for i, name in enumerate(self.state_names) if name not in self.sigma_names]
         if not len(x):
@@ -722,6 +753,11 @@ class Model:
         ``A[:, ind] += A[:, dep] dq_dep/dq_ind`` with ``dq_dep/dq_ind = -(df/dq_dep)^-1 df/dq_ind``,
         then the dependent columns are zero; the same as :meth:`jacobian` without holonomic
         constraints.
+
+        Parameters
+        ----------
+        x, u : array_like
+            One state ``(n,)`` and input ``(m,)`` (N m); ``u=None`` is zero input.
         """
         A, B = self.jacobian(x, u)
         if self.equations.form == "explicit":

@@ -421,19 +421,37 @@ class TyreUnicycle(Model):
         return np.concatenate([sigma_dot[..., :6], qd[..., :8], sigma_dot[..., 6:], qd[..., 8:]], axis=-1)
 
     def jacobian(self, x: Any, u: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """Exact Jacobians ``(df/dx, df/du)`` (n x n, n x 3) in this model's state order."""
+        """Exact Jacobians ``(df/dx, df/du)`` (n x n, n x 3) in this model's state order.
+
+        Parameters
+        ----------
+        x, u : array_like
+            One state ``(n,)`` and input ``(3,)`` (N m); ``u=None`` is zero input.
+        """
         A, B = super().jacobian(x, u)
         perm = _PERM[: self.n_states]
         return A[perm], B[perm]
 
     def jacobian_batch(self, X: Any, U: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """Exact Jacobians at many states, ``(N, n, n)`` and ``(N, n, 3)``."""
+        """Exact Jacobians at many states, ``(N, n, n)`` and ``(N, n, 3)``.
+
+        Parameters
+        ----------
+        X, U : array_like
+            States ``(N, n)`` and inputs ``(N, 3)`` or one ``(3,)`` for all (``None``: zero input).
+        """
         A, B = super().jacobian_batch(X, U)
         perm = _PERM[: self.n_states]
         return A[:, perm], B[:, perm]
 
     def contact(self, x: Any, u: Any = None) -> dict[str, np.ndarray]:
         """Contact quantities at states ``x`` (n,) or (N, n) and inputs ``u``.
+
+        Parameters
+        ----------
+        x, u : array_like
+            State(s) ``(n,)`` or ``(N, n)`` in this model's order and input(s) ``(3,)`` or
+            ``(N, 3)`` (N m); ``u=None`` is zero input.
 
         Returns
         -------
@@ -459,7 +477,14 @@ class TyreUnicycle(Model):
         return res
 
     def power_balance(self, x: Any, u: Any = None) -> dict[str, np.ndarray]:
-        """Terms of ``dE/dt = P_motor + P_slip + P_roll`` (W) at states ``x``."""
+        """Terms of ``dE/dt = P_motor + P_slip + P_roll`` (W) at states ``x``.
+
+        Parameters
+        ----------
+        x, u : array_like
+            State(s) ``(n,)`` or ``(N, n)`` in this model's order and input(s) ``(3,)`` or
+            ``(N, 3)`` (N m); ``u=None`` is zero input.
+        """
         c = self.contact(x, u)
         return {"P_motor": np.asarray(self.input_power(x, u)), "P_slip": c["P_slip"], "P_roll": c["P_roll"]}
 
@@ -471,6 +496,15 @@ class TyreUnicycle(Model):
 
         With rolling resistance this is not an equilibrium (the wheel slows down); the
         linearization there is still exact (see :meth:`Model.jacobian`).
+
+        Parameters
+        ----------
+        speed : float
+            Forward speed ``R phi'`` (m/s).
+        omega_b, omega_s : float
+            Balancing and steering flywheel rates (rad/s).
+        t : float
+            Time (s) at which the rolling angle ``phi`` is evaluated.
         """
         return straight_running(self, speed, omega_b, omega_s, t)
 
@@ -483,7 +517,17 @@ class TyreUnicycle(Model):
         omega_b: float = 0.0,
         omega_s: float = 0.0,
     ) -> np.ndarray:
-        """Initial condition of eq. 73 (no slip at t = 0); angles in radians."""
+        """Initial condition of eq. 73 (no slip at t = 0); angles in radians.
+
+        Parameters
+        ----------
+        speed : float
+            Forward speed ``R phi'`` (m/s).
+        theta, gamma, psi : float
+            Pitch, tilt and yaw (rad).
+        omega_b, omega_s : float
+            Balancing and steering flywheel rates (rad/s).
+        """
         return super().initial_state(speed=speed, omega_b=omega_b, omega_s=omega_s, theta=theta, gamma=gamma, psi=psi)
 
     def _check_initial_value(self, name: str, value: Any) -> float:
@@ -500,7 +544,15 @@ class TyreUnicycle(Model):
     def linearize(
         self, speed: float = 0.0, omega_b: float = 0.0, omega_s: float = 0.0
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Linearization ``(A, B)`` (16 x 16, 16 x 3) about straight running (eq. 57, no slip)."""
+        """Linearization ``(A, B)`` (16 x 16, 16 x 3) about straight running (eq. 57, no slip).
+
+        Parameters
+        ----------
+        speed : float
+            Forward speed ``R phi'`` (m/s).
+        omega_b, omega_s : float
+            Balancing and steering flywheel rates (rad/s).
+        """
         return super().linearize(speed=speed, omega_b=omega_b, omega_s=omega_s)
 
     @classmethod
@@ -530,6 +582,11 @@ class TyreUnicycle(Model):
         """Coordinate rates (eq. 19), speed ``R phi'``, slips, contact forces and friction use.
 
         ``friction_use = sqrt(F_x^2 + F_y^2) / (mu N)`` (1: the tyre is at its friction limit).
+
+        Parameters
+        ----------
+        x, u : ndarray
+            Saved states (N, n) and inputs (N, 3) of a run.
         """
         x = np.asarray(x, dtype=float)
         u = np.asarray(u, dtype=float)
@@ -596,7 +653,13 @@ class TyreUnicycle(Model):
         }
 
     def friction_use(self, x: Any, u: Any) -> np.ndarray:
-        """``sqrt(F_x^2 + F_y^2) / (mu N)`` at states ``x`` (K, n) and inputs ``u`` (K, 3)."""
+        """``sqrt(F_x^2 + F_y^2) / (mu N)`` at states ``x`` (K, n) and inputs ``u`` (K, 3).
+
+        Parameters
+        ----------
+        x, u : array_like
+            States (K, n) or one (n,), and inputs (K, 3) or one (3,) (N m).
+        """
         x2 = np.atleast_2d(np.asarray(x, dtype=float))
         u2 = np.atleast_2d(np.asarray(u, dtype=float))
         if not len(x2):
@@ -610,6 +673,13 @@ class TyreUnicycle(Model):
 
         The viewer (:func:`appell.viz.animation.write_html`) colours the contact trace with
         these flags.
+
+        Parameters
+        ----------
+        x, u : array_like
+            States (K, n) and inputs (K, 3) (N m).
+        threshold : float
+            Friction use taken as sliding, in (0, 1] (default :data:`SLIP_THRESHOLD`).
         """
         threshold = _check_threshold(threshold)
         return np.asarray(self.friction_use(x, u) >= threshold, dtype=bool)

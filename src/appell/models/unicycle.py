@@ -374,6 +374,15 @@ class Unicycle(Model):
         """Initial condition of eq. 73: upright rolling at ``speed`` with perturbed angles.
 
         Angles are in radians; the flywheel rates default to zero as in the paper.
+
+        Parameters
+        ----------
+        speed : float
+            Forward speed v* (m/s).
+        theta, gamma, psi : float
+            Initial pitch, tilt and yaw (rad), each of magnitude below pi/2 for pitch and tilt.
+        omega_b, omega_s : float
+            Spin rates of the balancing and steering flywheels (rad/s).
         """
         return super().initial_state(speed=speed, omega_b=omega_b, omega_s=omega_s, theta=theta, gamma=gamma, psi=psi)
 
@@ -426,7 +435,13 @@ class Unicycle(Model):
         return super().linearize(speed=speed, omega_b=omega_b, omega_s=omega_s)
 
     def derived_columns(self, x: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
-        """Angle rates (eq. 19), the speed ``R phi'`` of Fig. 6(h) and the flywheel rates of Fig. 7."""
+        """Angle rates (eq. 19), the speed ``R phi'`` of Fig. 6(h) and the flywheel rates of Fig. 7.
+
+        Parameters
+        ----------
+        x, u : ndarray
+            Saved states (N, 14) and inputs (N, 3) of a run.
+        """
         out = super().derived_columns(x, u)
         out["speed"] = self.params["R"] * out["phi_dot"]
         return out
@@ -527,6 +542,17 @@ def straight_running(model: Model, speed: float, omega_b: float, omega_s: float,
     """Eq. 57 for a model with the unicycle's state layout (further states, such as slips, zero).
 
     Shared by :class:`Unicycle` and the tyre-contact variant, whose first 14 states are these.
+
+    Parameters
+    ----------
+    model : Model
+        The model (its ``R`` and operating-point keywords).
+    speed : float
+        Forward speed v* (m/s).
+    omega_b, omega_s : float
+        Spin rates of the balancing and steering flywheels (rad/s).
+    t : float
+        Time at which the cyclic coordinates are evaluated (s).
     """
     from appell._validate import finite
 

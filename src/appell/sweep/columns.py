@@ -28,7 +28,15 @@ TYRE_METRICS = _TYRE_METRICS
 
 
 def peak_column(model_cls: type[Model], name: str) -> str:
-    """Column of the peak magnitude of a state or input: ``peak_<angle>_deg`` or ``peak_<name>``."""
+    """Column of the peak magnitude of a state or input: ``peak_<angle>_deg`` or ``peak_<name>``.
+
+    Parameters
+    ----------
+    model_cls : type[Model]
+        The model class (which of its states are angles).
+    name : str
+        A state or input name.
+    """
     return f"peak_{name}_deg" if name in model_cls.angle_states else f"peak_{name}"
 
 

@@ -84,7 +84,15 @@ class FieldRef:
         return None if value is None else float(value)
 
     def set(self, data: dict[str, Any], value: float) -> None:
-        """Write ``value`` into a scenario dump (clearing the other unit of an angle)."""
+        """Write ``value`` into a scenario dump (clearing the other unit of an angle).
+
+        Parameters
+        ----------
+        data : dict
+            A scenario as ``Scenario.model_dump()`` gives it (written in place).
+        value : float
+            The field's new value, in the unit the path names.
+        """
         if self.section in COMPONENT_SECTIONS:  # a plain table: write a copy, the base dump stays as it was
             data[self.section] = {**(data.get(self.section) or {}), self.key: value}
             return
@@ -100,7 +108,15 @@ class FieldRef:
             section.pop(other, None)
 
     def base_value(self, data: Mapping[str, Any], model_cls: type[Model]) -> float:
-        """The value in the base scenario, with the model's default for unset fields."""
+        """The value in the base scenario, with the model's default for unset fields.
+
+        Parameters
+        ----------
+        data : mapping
+            The base scenario as ``Scenario.model_dump()`` gives it.
+        model_cls : type[Model]
+            Its model class (the defaults of unset fields).
+        """
         value = self.get(data)
         if value is not None:
             return value
@@ -134,6 +150,14 @@ def _examples(model_cls: type[Model]) -> str:
 
 def resolve_path(path: str, model_cls: type[Model]) -> FieldRef:
     """The scenario field named by an axis path, for a scenario of ``model_cls``.
+
+    Parameters
+    ----------
+    path : str
+        The axis path, e.g. ``"model.m_w"``, ``"initial.theta_deg"``, ``"controller.p_w"``
+        or ``"controller.gains[2]"``.
+    model_cls : type[Model]
+        The model class of the sweep's scenarios.
 
     Raises
     ------

@@ -198,7 +198,15 @@ class Axis(_Strict):
         raise ValueError("a random axis has no grid")
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        """``n`` draws (raw, before ``relative`` scaling)."""
+        """``n`` draws (raw, before ``relative`` scaling).
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            The sweep's generator (seeded by ``seed``).
+        n : int
+            Number of draws.
+        """
         if self.distribution == "uniform":
             return rng.uniform(float(self.low), float(self.high), n)  # type: ignore[arg-type]
         return rng.normal(float(self.mean), float(self.std), n)  # type: ignore[arg-type]
@@ -433,7 +441,15 @@ class SweepSpec(_Strict):
         return {k: np.array(v[idx]) for k, v in d.items()}
 
     def values_for(self, path: str, value: float) -> Iterator[tuple[FieldRef, float]]:
-        """The (field, value) writes of one axis value (links included, relative applied)."""
+        """The (field, value) writes of one axis value (links included, relative applied).
+
+        Parameters
+        ----------
+        path : str
+            The axis (a key of :attr:`axes`).
+        value : float
+            One value of that axis (a factor of the base value for a ``relative`` axis).
+        """
         axis = self.axes[path]
         refs = self.refs[path]
         if not axis.relative:  # the common case: no base values needed (a sweep asks per run)
@@ -627,6 +643,15 @@ def _resolve_base(value: Any, root: Path, source: str) -> Any:
 
 def spec_from_dict(data: Mapping[str, Any], source: str = "sweep", root: Path | None = None) -> SweepSpec:
     """Validate a parsed sweep (TOML tables as dicts); ``base`` may be a name or path.
+
+    Parameters
+    ----------
+    data : mapping
+        The sweep's tables (``base``, ``axes``, ...), as read from TOML.
+    source : str
+        Where they come from, for the messages (a file name).
+    root : Path, optional
+        Folder against which a relative ``base`` path is resolved (default: the working folder).
 
     Raises
     ------
