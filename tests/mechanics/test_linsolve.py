@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from appell.mechanics.linsolve import LU_SOURCE
+from appell.mechanics.linsolve import LU_SOURCE, lu_source
 
 _SRC = Path(__file__).resolve().parents[2] / "src" / "appell"
 
@@ -119,7 +119,7 @@ def lu():
     # the kernels' options (FMA contraction included), without the on-disk cache
     options = {**JIT_OPTIONS, "cache": False}
     namespace = {"np": np, "njit": njit, "_JIT": options, "abs": math.fabs}  # a module's abs
-    exec(compile(LU_SOURCE + _LEGACY, "<lu>", "exec"), namespace)
+    exec(compile(LU_SOURCE + lu_source(5) + _LEGACY, "<lu>", "exec"), namespace)
     return namespace
 
 
@@ -185,10 +185,28 @@ def test_the_kernels_paste_the_one_solve():
     from appell.simulate.solvers.radau import Radau
 
     core = "def core_scalar(x, u, p):\n    return (M, F, qd,)\n"
-    assert LU_SOURCE in emit_rhs_dense(core, 2, 1)
+    dense = emit_rhs_dense(core, 2, 1)
+    assert lu_source(2) in dense and "_lu_factor_2(M, piv)" in dense
     assert LU_SOURCE in Radau().kernel()
     runtime = (_SRC / "mechanics" / "_implicit_runtime.py").read_text()
-    assert "LU_SOURCE," in runtime and "_lu_factor(M, piv)" in runtime
+    assert "lu_source(n)" in runtime and "_lu_factor_{ns}(M, piv)" in runtime
+
+
+def test_one_size_is_the_same_solve(lu):
+    """lu_source(n): constant loop bounds, the same operations as the generic source, bit for bit."""
+    rng = np.random.default_rng(6)
+    for A, b in _systems(rng, float, 400):
+        if len(b) != 5:
+            continue
+        LU0, p0, x0 = A.copy(), np.zeros(5, dtype=np.int64), b.copy()
+        lu["_lu_factor"](LU0, p0)
+        lu["_lu_solve"](LU0, p0, x0)
+        LU1, p1, x1 = A.copy(), np.zeros(5, dtype=np.int64), b.copy()
+        lu["_lu_factor_5"](LU1, p1)
+        lu["_lu_solve_5"](LU1, p1, x1)
+        assert LU0.tobytes() == LU1.tobytes() and x0.tobytes() == x1.tobytes()
+    with pytest.raises(ValueError, match="positive integer"):
+        lu_source(0)
 
 
 def _systems(rng: np.random.Generator, dtype: type, count: int):

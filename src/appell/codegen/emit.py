@@ -24,7 +24,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from appell.codegen.parse import RE_DEF, GeneratedFormatError, ParsedFunction, parse_generated
-from appell.mechanics.linsolve import LU_SOURCE
+from appell.mechanics.linsolve import lu_source
 
 # ``model_cls`` below is a model class (appell.models.base.Model), typed ``Any``: this layer
 # sits below appell.models and reads only its declarations (numeric_code(), symbolic(),
@@ -139,8 +139,8 @@ def emit_rhs_dense(source: str, n_sigma: int, n_q: int) -> str:
     """Rhs calling the generated function unchanged and the pivoting solve of ``M sigma' = F``.
 
     The solve is the one LU with partial pivoting of the kernels
-    (:data:`appell.mechanics.linsolve.LU_SOURCE`, pasted in), on the generated core's own
-    ``M`` and ``F`` (fresh arrays of each call).
+    (:func:`appell.mechanics.linsolve.lu_source` of size ``n_sigma``, pasted in), on the
+    generated core's own ``M`` and ``F`` (fresh arrays of each call).
 
     Parameters
     ----------
@@ -156,7 +156,7 @@ def emit_rhs_dense(source: str, n_sigma: int, n_q: int) -> str:
     return (
         "@njit(**_JIT)\n"
         + source.replace(f"def {fname}(", "def _generated_core(", 1)
-        + LU_SOURCE
+        + lu_source(n_sigma)
         + f"""
 
 @njit(**_JIT)
@@ -164,8 +164,8 @@ def rhs(x, u, p, out):
     M, F, qd = _generated_core(x, u, p)
     n = {n_sigma}
     piv = np.empty(n, dtype=np.int64)
-    _lu_factor(M, piv)
-    _lu_solve(M, piv, F)
+    _lu_factor_{n_sigma}(M, piv)
+    _lu_solve_{n_sigma}(M, piv, F)
     for i in range(n):
         out[i] = F[i]
     for i in range({n_q}):

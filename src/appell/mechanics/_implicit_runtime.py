@@ -17,7 +17,7 @@ import numpy as np
 
 from appell.errors import InvalidStateError
 from appell.mechanics._runtime import compile_source
-from appell.mechanics.linsolve import LU_SOURCE
+from appell.mechanics.linsolve import lu_source
 
 __all__ = [
     "ImplicitFunctions",
@@ -218,17 +218,18 @@ def implicit_kernel_source(code: Mapping[str, Any]) -> str:
     ``_JIT`` and the ``math`` names of :func:`appell.mechanics._runtime.namespace_source`.
     The assembly is the numeric half of the implicit form (module docstring); ``A_d`` (once,
     for both of its right-hand sides) and ``M`` are solved by the one LU with partial
-    pivoting of the kernels (:data:`appell.mechanics.linsolve.LU_SOURCE`, pasted in).
+    pivoting of the kernels (:func:`appell.mechanics.linsolve.lu_source` of each size, pasted in).
     """
     lay = code["layout"]
     ns, nd, nb, nq = lay["n_sigma"], lay["n_dep"], lay["n_bodies"], lay["n_q"]
     nu = ns + nd
+    nd_lu = max(nd, 1)  # the size of the A_d solve's functions (typed, not run, without constraints)
     q_idx = ", ".join(str(i) for i in lay["q_idx"]) + ","
     s_idx = ", ".join(str(i) for i in lay["sigma_idx"]) + ","
     parts = [
         "@njit(**_JIT)\n" + _rename(code["constraint_scalar"], "constraint_scalar", "_impl_constraint"),
         "@njit(**_JIT)\n" + _rename(code["pieces_scalar"], "pieces_scalar", "_impl_pieces"),
-        LU_SOURCE,
+        *(lu_source(n) for n in sorted({ns, nd_lu})),
         f"""
 _IMPL_Q_IDX = np.array([{q_idx}], dtype=np.int64)
 _IMPL_S_IDX = np.array([{s_idx}], dtype=np.int64)
@@ -257,11 +258,11 @@ def rhs(x, u, p, out):
                 Ad[i, j] = Ac[i, ns + j]
             for j in range(ns):
                 X[i, j] = Ac[i, j]
-        _lu_factor(Ad, piv_d)  # once: for the columns of X here and for bc below
+        _lu_factor_{nd_lu}(Ad, piv_d)  # once: for the columns of X here and for bc below
         for j in range(ns):
             for i in range(nd):
                 col[i] = X[i, j]
-            _lu_solve(Ad, piv_d, col)
+            _lu_solve_{nd_lu}(Ad, piv_d, col)
             for i in range(nd):
                 X[i, j] = col[i]
         for i in range(nd):
@@ -274,7 +275,7 @@ def rhs(x, u, p, out):
     if nd > 0:
         for i in range(nd):
             col[i] = bc[i]
-        _lu_solve(Ad, piv_d, col)
+        _lu_solve_{nd_lu}(Ad, piv_d, col)
         for i in range(nd):
             t0[ns + i] = -col[i]
     M = np.zeros((ns, ns))
@@ -338,8 +339,8 @@ def rhs(x, u, p, out):
                 if t != s:
                     M[t, s] += acc
     piv = np.empty(ns, dtype=np.int64)
-    _lu_factor(M, piv)
-    _lu_solve(M, piv, F)
+    _lu_factor_{ns}(M, piv)
+    _lu_solve_{ns}(M, piv, F)
     for i in range({nq}):
         out[_IMPL_Q_IDX[i]] = qd[i]
     for i in range(ns):

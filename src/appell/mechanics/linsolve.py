@@ -1,8 +1,8 @@
 """The one pivoting solve of the compiled kernels: numba source of an LU with partial pivoting.
 
-Every generated kernel that solves a small dense system pastes :data:`LU_SOURCE` into its
-module and calls its three functions, so there is one elimination to read, test and keep
-right:
+Every generated kernel that solves a small dense system pastes :data:`LU_SOURCE` (or
+:func:`lu_source` of its size) into its module and calls its three functions, so there is
+one elimination to read, test and keep right:
 
 * ``_lu_factor(A, piv)`` — ``P A = L U`` in place (Doolittle, row pivoting on the largest
   modulus, ties to the upper row), real or complex ``A``; the unit lower ``L`` below the
@@ -23,21 +23,22 @@ same multipliers in the same order. The source is straight-line numba (no early 
 no value returned by a function that writes its arguments), so the JAX backend translates
 it too (:func:`appell.simulate.jax_backend.translate_kernel`).
 
-The module that pastes it provides ``np``, ``njit`` and ``_JIT``
+:func:`lu_source` gives the same three functions for one size (constant loop bounds,
+suffixed names ``_lu_factor_<n>``, ...), as the rhs kernels paste them. The module that
+pastes it provides ``np``, ``njit`` and ``_JIT``
 (:mod:`appell.simulate.jit.module`).
 """
 
 from __future__ import annotations
 
-__all__ = ["LU_SOURCE"]
+__all__ = ["LU_SOURCE", "lu_source"]
 
-#: Numba source of ``_lu_factor``, ``_lu_solve`` and ``_lu_singular`` (module docstring).
-LU_SOURCE = '''
+_TEMPLATE = '''
 
 @njit(**_JIT)
-def _lu_factor(A, piv):
+def _lu_factor{S}(A, piv):
     """P A = L U in place with partial pivoting (real or complex A); the pivot rows in piv."""
-    n = A.shape[0]
+    n = {N_A}
     for k in range(n):
         q = k
         best = np.abs(A[k, k])  # np.abs: a module's abs may be math.fabs (real only)
@@ -52,7 +53,7 @@ def _lu_factor(A, piv):
                 tmp = A[k, j]
                 A[k, j] = A[q, j]
                 A[q, j] = tmp
-        if best != 0.0:  # else a zero column: singular (_lu_singular), nothing to eliminate
+        if best != 0.0:  # else a zero column: singular (_lu_singular{S}), nothing to eliminate
             inv = 1.0 / A[k, k]
             for i in range(k + 1, n):
                 fac = A[i, k] * inv
@@ -63,9 +64,9 @@ def _lu_factor(A, piv):
 
 
 @njit(**_JIT)
-def _lu_solve(LU, piv, b):
-    """Solve A x = b in place (b holds x on return) with the factors of _lu_factor."""
-    n = LU.shape[0]
+def _lu_solve{S}(LU, piv, b):
+    """Solve A x = b in place (b holds x on return) with the factors of _lu_factor{S}."""
+    n = {N_LU}
     for k in range(n):
         q = piv[k]
         if q != k:
@@ -87,10 +88,36 @@ def _lu_solve(LU, piv, b):
 
 
 @njit(**_JIT)
-def _lu_singular(LU):
-    """Whether a pivot of the factors of _lu_factor is zero (the matrix is singular)."""
-    for k in range(LU.shape[0]):
+def _lu_singular{S}(LU):
+    """Whether a pivot of the factors of _lu_factor{S} is zero (the matrix is singular)."""
+    for k in range({N_LU}):
         if LU[k, k] == 0.0:
             return True
     return False
 '''
+
+
+def lu_source(size: int | None = None) -> str:
+    """The numba source of the one LU: generic (``size=None``) or for ``size`` x ``size`` systems.
+
+    Generic, the functions are ``_lu_factor``, ``_lu_solve`` and ``_lu_singular`` and read
+    the size from the matrix (the Radau kernel's ``N_STATES`` systems, real and complex);
+    for one size they are ``_lu_factor_<size>``, ... with the loop bounds constant, which
+    lets the compiler unroll them (the rhs kernels, where the solve is a good part of a
+    call). The operations are the same either way.
+
+    Parameters
+    ----------
+    size : int, optional
+        The size of the systems (a positive integer), or None for any size.
+    """
+    if size is None:
+        return _TEMPLATE.format(S="", N_A="A.shape[0]", N_LU="LU.shape[0]")
+    n = int(size)
+    if n != size or n < 1:
+        raise ValueError(f"size={size!r} must be a positive integer (the order of the systems solved).")
+    return _TEMPLATE.format(S=f"_{n}", N_A=str(n), N_LU=str(n))
+
+
+#: Numba source of ``_lu_factor``, ``_lu_solve`` and ``_lu_singular`` for systems of any size.
+LU_SOURCE = lu_source()
