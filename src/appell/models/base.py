@@ -24,18 +24,15 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
+from appell._validate import finite
 from appell.codegen.kernel import model_kernel
-from appell.errors import (
-    InvalidInputError,
-    InvalidParameterError,
-    InvalidStateError,
-    SingularKinematicsError,
-)
+from appell.errors import InvalidInputError, InvalidParameterError, InvalidStateError, SingularKinematicsError
 from appell.mechanics.numeric import NumericEquations, numeric_equations, state_layout
 from appell.models.components import contact_of
 from appell.models.parts import derivation, linear
+from appell.models.parts.constraints import check_constraints
 from appell.models.parts.derivation import SymbolicResult
-from appell.models.protocol import FallCondition, Parameter
+from appell.models.protocol import FallCondition, Parameter, check_value, checked_operating_point, checked_parameters
 from appell.registry import controller
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -179,8 +176,10 @@ class Model:
             raise InvalidParameterError(
                 f"unknown parameter {unknown[0]!r} for {type(self).__name__}; valid names are {', '.join(names)}."
             )
-        values = {p.name: p.check(params.get(p.name, p.default)) for p in self.parameters}
-        self._check_parameters(values)
+        checked = checked_parameters()  # None, or the values checked where they entered (a scenario file)
+        values = {p.name: check_value(p, params, checked) for p in self.parameters}
+        if checked is None:  # else the set was checked with those values
+            self._check_parameters(values)
         self.params: dict[str, float] = values
         self.p = np.array([values[n] for n in names], dtype=float)
         self.n_states = len(self.state_names)
@@ -211,6 +210,13 @@ class Model:
 
     def check_configuration(self, x: np.ndarray, name: str = "x") -> None:
         """Refuse states at a singular configuration (:meth:`singular`).
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (N, n)
+            State(s) in :attr:`state_names` order.
+        name : str
+            The argument's name, for the message.
 
         Raises
         ------
@@ -405,7 +411,13 @@ class Model:
         return float(out) if out.ndim == 0 else out
 
     def input_power(self, x: Any, u: Any) -> np.ndarray | float:
-        """Power delivered by the inputs (W); equals dE/dt for ideal rolling."""
+        """Power delivered by the inputs (W); equals dE/dt for ideal rolling.
+
+        Parameters
+        ----------
+        x, u : array_like
+            State(s) ``(n,)`` or ``(N, n)`` and input(s) ``(m,)`` or ``(N, m)`` (N m).
+        """
         xs = self._check_state(x)
         us = self._check_input(u, xs)
         out = self.equations.energy(xs, us, self.p)[1]
@@ -431,6 +443,11 @@ class Model:
         ``dsigma'/dx = M^-1 d(F - M s)/dx`` at ``s = sigma'(x, u)``, which is
         correct at operating points with nonzero pseudo-velocities and at states
         that are not equilibria; implicit models the complex step on the assembly.
+
+        Parameters
+        ----------
+        x, u : array_like
+            One state ``(n,)`` and input ``(m,)`` (N m); ``u=None`` is zero input.
         """
         xs = self._check_state(x)
         if xs.ndim != 1:
@@ -440,7 +457,13 @@ class Model:
         return self._checked_jacobian(self.equations.jacobian, xs, us, "this state")
 
     def jacobian_batch(self, X: Any, U: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """Exact Jacobians at many states at once: arrays ``(N, n, n)`` and ``(N, n, m)``."""
+        """Exact Jacobians at many states at once: arrays ``(N, n, n)`` and ``(N, n, m)``.
+
+        Parameters
+        ----------
+        X, U : array_like
+            States ``(N, n)`` and inputs ``(N, m)`` or one ``(m,)`` for all (``None``: zero input).
+        """
         xs = self._check_state(X, "X")
         if xs.ndim != 2:
             raise InvalidStateError("jacobian_batch takes states of shape (N, n).")
@@ -545,16 +568,17 @@ class Model:
             raise InvalidInputError(
                 f"unknown operating-point keyword {unknown[0]!r} for {type(self).__name__}; valid keywords: {valid}."
             )
-        return {n: p.check(keywords.get(n, p.default), error=InvalidInputError) for n, p in declared.items()}
+        checked = checked_operating_point()  # None, or the keywords checked where they entered (a scenario)
+        return {n: check_value(p, keywords, checked, error=InvalidInputError) for n, p in declared.items()}
 
     def operating_point(self, *args: Any, **keywords: Any) -> np.ndarray:  # pragma: no cover - abstract
         """A steady motion of the model as a full state vector (override).
 
         Parameters
         ----------
-        **keywords : float
+        *args, **keywords : float
             The model's :attr:`operating_point_parameters` (and ``t``, the time at which
-            cyclic coordinates are evaluated).
+            cyclic coordinates are evaluated), by name or in the order the model declares.
         """
         raise NotImplementedError(f"{type(self).__name__} declares no operating point.")
 
@@ -564,6 +588,11 @@ class Model:
         Keywords that are operating-point parameters select the steady motion; keywords
         that are state names set that state (radians for angles), e.g.
         ``model.initial_state(speed=5.0, theta=0.14)``.
+
+        Parameters
+        ----------
+        *args, **keywords : float
+            Operating-point keywords (as :meth:`operating_point` takes them) and states by name.
         """
         op = {k: v for k, v in keywords.items() if k not in self.state_names}
         x = self.operating_point(*args, **op)
@@ -574,12 +603,16 @@ class Model:
 
     def _check_initial_value(self, name: str, value: Any) -> float:
         """Validate one initial state value (override for model limits)."""
-        from appell._validate import finite
-
         return finite(name, value)
 
     def linearize(self, *args: Any, **keywords: Any) -> tuple[np.ndarray, np.ndarray]:
-        """Exact linearization ``(A, B)`` at ``operating_point(*args, **keywords)`` with zero input."""
+        """Exact linearization ``(A, B)`` at ``operating_point(*args, **keywords)`` with zero input.
+
+        Parameters
+        ----------
+        *args, **keywords : float
+            The operating point's keywords (:meth:`operating_point`).
+        """
         x = self.operating_point(*args, **keywords)
         return self.jacobian(x, np.zeros(self.n_inputs))
 
@@ -599,11 +632,14 @@ class Model:
         )
 
     def derived_columns(self, x: np.ndarray, u: np.ndarray) -> dict[str, np.ndarray]:
-        """Extra output columns of a run at saved states ``x`` (N, n) and inputs ``u`` (N, m).
+        """Extra output columns of a run (the default: ``<name>_dot`` of each coordinate, eq. 19).
 
-        The default gives the rate ``<name>_dot`` of every coordinate (from the kinematic
-        equations, eq. 19; not of the states a contact adds); models add their own (override
-        and extend).
+        Not of the states a contact adds; models add their own (override and extend).
+
+        Parameters
+        ----------
+        x, u : ndarray
+            Saved states (N, n) and inputs (N, m).
         """
         # the coordinates: neither pseudo-velocities nor states a contact adds (a tyre's lags)
         added = contact_of(self).added_states()
@@ -696,34 +732,7 @@ class Model:
             Naming the first state whose residual exceeds :attr:`configuration_tolerance`,
             the residual, and how to complete the state.
         """
-        eq = self.equations
-        n_h = eq.n_holonomic
-        if n_h == 0:
-            return
-        if params is None or np.all(params == self.p):
-            residual = eq.configuration_residual(x, self.p)
-        else:  # one evaluation per distinct parameter set (a sweep over e.g. rF)
-            rows = np.atleast_2d(x)
-            P = np.broadcast_to(params, (max(len(rows), len(params)), params.shape[-1]))
-            rows = np.broadcast_to(rows, (len(P), rows.shape[-1]))
-            residual = np.zeros((len(P), n_h))
-            unique, which = np.unique(P, axis=0, return_inverse=True)
-            for k, p in enumerate(unique):
-                members = np.flatnonzero(which.reshape(-1) == k)
-                residual[members] = eq.configuration_residual(rows[members], np.ascontiguousarray(p))
-        bad = ~(np.abs(residual) <= self.configuration_tolerance).all(axis=-1)
-        if not bad.any():
-            return
-        first = int(np.flatnonzero(bad.reshape(-1))[0])
-        row = residual if residual.ndim == 1 else residual.reshape(-1, residual.shape[-1])[first]
-        where = name if residual.ndim == 1 else f"{name}[{first}]"
-        dependent = ", ".join(self.state_names[i] for i in eq.dependent_coordinates)
-        raise InvalidStateError(
-            f"{where} does not satisfy the configuration constraints of {self.name}: "
-            f"{self.describe_configuration_residual(row)}, beyond the tolerance {self.configuration_tolerance:g}; "
-            f"solve the dependent coordinate(s) {dependent} with model.complete_configuration({name}), "
-            "or build the state with model.initial_state(...), which does."
-        )
+        check_constraints(self, x, name, params)
 
     def dependent_speeds(self, x: Any) -> np.ndarray:
         """All speeds, independent then dependent (``u_dep = -A_d^-1 A_i sigma``), at ``x``."""
@@ -735,6 +744,11 @@ class Model:
         ``A[:, ind] += A[:, dep] dq_dep/dq_ind`` with ``dq_dep/dq_ind = -(df/dq_dep)^-1 df/dq_ind``,
         then the dependent columns are zero; the same as :meth:`jacobian` without holonomic
         constraints.
+
+        Parameters
+        ----------
+        x, u : array_like
+            One state ``(n,)`` and input ``(m,)`` (N m); ``u=None`` is zero input.
         """
         A, B = self.jacobian(x, u)
         if self.equations.form == "explicit":
