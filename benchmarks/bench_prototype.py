@@ -2,7 +2,9 @@
 
 Every row is one 20 s run of Table 3 set 2 (v* = 5 m/s, theta0 = gamma0 = psi0 = 8 deg, the
 PD gains (72)) with RK4 at dt = 1e-3, compiled and warm (the kernels loaded beforehand),
-timed beside the continuous PD run in the same process, interleaved, best of ``--repeat``:
+timed beside the continuous PD run in the same process, interleaved, best of ``--repeat``, in
+process CPU time (the ratios; a shared machine's wall clock counts the waits for a core) and
+wall time:
 
 * ``pd`` — the continuous PD law (the reference, called at every RK4 stage);
 * ``sampled-500-d1`` — :class:`appell.control.Sampled` ``(PD(), 500 Hz, delay_samples=1)``:
@@ -35,15 +37,21 @@ from _machine import RESULTS, ROOT, machine_info
 TARGET_RATIO = 1.5
 
 
-def _interleaved(runs: dict[str, Callable[[], Any]], repeat: int) -> dict[str, float]:
-    """Best wall time of each run, the runs taken in turn ``repeat`` times (shared-machine noise)."""
-    best = {k: math.inf for k in runs}
+def _interleaved(runs: dict[str, Callable[[], Any]], repeat: int) -> tuple[dict[str, float], dict[str, float]]:
+    """Best wall and process CPU time of each run, the runs taken in turn ``repeat`` times.
+
+    On a shared machine the wall clock counts the time the process waits for a core; the CPU
+    time (``time.process_time``) does not, so the ratios are taken from it.
+    """
+    wall = {k: math.inf for k in runs}
+    cpu = {k: math.inf for k in runs}
     for _ in range(repeat):
         for key, fn in runs.items():
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             fn()
-            best[key] = min(best[key], time.perf_counter() - t)
-    return best
+            wall[key] = min(wall[key], time.perf_counter() - t)
+            cpu[key] = min(cpu[key], time.process_time() - c)
+    return wall, cpu
 
 
 def main() -> None:
@@ -74,15 +82,15 @@ def main() -> None:
         model, X0, 20.0, 1e-3, controller=controllers["sampled-500-d1"]
     )
     status = {key: fn() for key, fn in runs.items()}  # warm-up: compile or load every kernel
-    wall = _interleaved(runs, args.repeat)
-    rows = {
-        "pd": ("continuous PD law (72), at every RK4 stage", wall["pd"], wall["pd"]),
-        "sampled-500-d1": ("Sampled(PD(), 500 Hz, 1 sample of delay)", wall["sampled-500-d1"], wall["pd"]),
-        "sampled-1000": ("Sampled(PD(), 1 kHz)", wall["sampled-1000"], wall["pd"]),
+    wall, cpu = _interleaved(runs, args.repeat)
+    rows = {  # label, the run, its reference
+        "pd": ("continuous PD law (72), at every RK4 stage", "pd", "pd"),
+        "sampled-500-d1": ("Sampled(PD(), 500 Hz, 1 sample of delay)", "sampled-500-d1", "pd"),
+        "sampled-1000": ("Sampled(PD(), 1 kHz)", "sampled-1000", "pd"),
         "sampled-500-d1-batch": (
-            f"{args.batch} x Sampled(PD(), 500 Hz, 1 delay), per run (vs {args.batch} PD runs, per-run kernel)",
-            wall["sampled-500-d1-batch"],
-            wall["pd-batch"],
+            f"{args.batch} x Sampled(PD(), 500 Hz, 1 delay) (vs {args.batch} PD runs, per-run kernel)",
+            "sampled-500-d1-batch",
+            "pd-batch",
         ),
     }
     result: dict[str, Any] = {
@@ -93,14 +101,17 @@ def main() -> None:
         "rows": {
             key: {
                 "label": label,
-                "wall_s": t,
-                "reference_s": ref,
-                "ratio": t / ref,
+                "wall_s": wall[run],
+                "cpu_s": cpu[run],
+                "reference_wall_s": wall[ref],
+                "reference_cpu_s": cpu[ref],
+                "ratio": cpu[run] / cpu[ref],
+                "wall_ratio": wall[run] / wall[ref],
                 "status": getattr(status[key], "status", None)
                 if not key.endswith("batch")
                 else dict(status[key].counts()),
             }
-            for key, (label, t, ref) in rows.items()
+            for key, (label, run, ref) in rows.items()
         },
     }
     md = [
@@ -109,12 +120,19 @@ def main() -> None:
         f"commit {result['commit'][:10]}, {result['machine']}, Python {result['python']}; "
         f"best of {args.repeat}, interleaved",
         "",
-        "| 20 s run of Table 3 set 2 (RK4, dt = 1e-3) | wall (ms) | / PD |",
-        "|---|---|---|",
+        "| 20 s run of Table 3 set 2 (RK4, dt = 1e-3) | CPU (ms) | / PD (CPU) | wall (ms) | / PD (wall) |",
+        "|---|---|---|---|---|",
     ]
     for row in result["rows"].values():
-        md.append(f"| {row['label']} | {row['wall_s'] * 1e3:.2f} | {row['ratio']:.2f} |")
-    md += ["", f"target: a sampled run within {TARGET_RATIO}x of the PD run (reported, not asserted)", ""]
+        md.append(
+            f"| {row['label']} | {row['cpu_s'] * 1e3:.2f} | {row['ratio']:.2f} | {row['wall_s'] * 1e3:.2f} | "
+            f"{row['wall_ratio']:.2f} |"
+        )
+    md += [
+        "",
+        f"target: a sampled run within {TARGET_RATIO}x of the PD run (the CPU-time ratio; reported, not asserted)",
+        "",
+    ]
     out = RESULTS / "prototype.json"
     atomic_write_text(out, json.dumps(result, indent=2) + "\n")
     atomic_write_text(out.with_suffix(".md"), "\n".join(md))

@@ -63,16 +63,15 @@ def _sampled_reset(g, b):
 
 
 @njit(**_JIT)
-def _sampled_take(k, x, p, g, o, b):
-    """Sample k: what the law sees, the inner law on it, the delay line, the log row."""
+def _sampled_take(k, x, p, g, o, b, u):
+    """Sample k: what the law sees, the inner law on it (into u), the delay line, the log row."""
     m = N_INPUTS
     n = N_STATES
     rate = g[b]
     tk = k / rate
     d = int(g[b + 1])
     a = b + {header}  # the held command
-    c = a + m  # the inner law's new command
-    xs = a + 2 * m  # what the law sees
+    xs = a + 2 * m  # what the law sees (with an estimator)
     ring = xs + n
     n_log = int(g[b + 7])
     est = int(g[b + 6])
@@ -83,15 +82,14 @@ def _sampled_take(k, x, p, g, o, b):
     if count < cap:
         row = int(g[b + 5]) + count * width
 {estimate}
-    _sampled_inner(tk, g[xs : xs + n], p, g[:o], g[c : c + m])
     if d == 0:
         for i in range(m):
-            g[a + i] = g[c + i]
+            g[a + i] = u[i]
     else:
         s = ring + (k % d) * m  # holds the command of sample k - d (zero before it exists)
         for i in range(m):
             g[a + i] = g[s + i]
-            g[s + i] = g[c + i]
+            g[s + i] = u[i]
     g[b + 2] = k
     if row >= 0:
         g[row] = tk
@@ -112,18 +110,20 @@ def control(t, x, p, g, u):
         _sampled_reset(g, b)
     k = int(np.floor(t * g[b] + 1e-6))
     if k > int(g[b + 2]):
-        _sampled_take(k, x, p, g, o, b)
+        _sampled_take(k, x, p, g, o, b, u)
     a = b + {header}
     for i in range(N_INPUTS):
         u[i] = g[a + i]
 '''
 
-_TRUE_STATE = """    for i in range(n):
-        g[xs + i] = x[i]
+#: Without an estimator the law sees the true state (and writes its command into u: no views
+#: of g but the inner law's own, whose reference counting costs more than the rest of a sample).
+_TRUE_STATE = """    _sampled_inner(tk, x, p, g[:o], u)
 """
 
 _ESTIMATE = """    lg = row + 1 + m + n if row >= 0 else -1
     estimate(tk, k, x, p, g, est, g[a : a + m], g[xs : xs + n], lg)
+    _sampled_inner(tk, g[xs : xs + n], p, g[:o], u)
 """
 
 
