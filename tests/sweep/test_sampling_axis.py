@@ -48,3 +48,18 @@ def test_a_given_step_that_does_not_divide_a_rate_on_the_axis_is_refused():
 def test_a_sampling_axis_is_not_a_linear_axis():
     with pytest.raises(ScenarioError, match="sampling"):
         spec_from_dict({"kind": "linear", "axes": {"sampling.rate_hz": {"values": [100.0, 200.0]}}})
+
+
+def test_a_chosen_step_survives_copies_and_a_spec_built_from_a_scenario():
+    from appell.scenario import Scenario
+
+    sc = Scenario.model_validate({"sampling": {"rate_hz": 300.0}, "solver": {"t_final": 1.0}})
+    assert sc.step_chosen and "dt" not in sc.model_dump()["solver"]
+    assert Scenario.model_validate(sc) is sc and sc.step_chosen  # an instance is kept as it is
+    assert sc.model_copy().step_chosen
+    spec = spec_from_dict({"kind": "simulate", "base": sc, "axes": {"sampling.rate_hz": {"values": [300.0, 700.0]}}})
+    assert spec.base.step_chosen
+    steps = [spec.scenario(i).solver.dt for i in range(2)]
+    assert steps == pytest.approx([1 / 1200, 1 / 1400])
+    given = Scenario.model_validate({"sampling": {"rate_hz": 500.0}, "solver": {"dt": 1e-3, "t_final": 1.0}})
+    assert not given.step_chosen and given.model_dump()["solver"]["dt"] == 1e-3

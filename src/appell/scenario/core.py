@@ -52,23 +52,24 @@ class Scenario(_Strict):
     @classmethod
     def _sampled_step(cls, data: Any, handler: Any) -> Any:
         """A sampled run without ``[solver] dt`` takes a step that divides the sample period."""
+        if not isinstance(data, dict):  # a Scenario already (kept as it is, its step_chosen with it)
+            return handler(data)
         chosen = False
-        if isinstance(data, dict):
-            sampling, solver = data.get("sampling"), data.get("solver", {})
-            rate = sampling.get("rate_hz") if isinstance(sampling, dict) else None
-            # a bad rate is left to the section's own validation, which names the key
-            if (
-                isinstance(solver, dict)
-                and "dt" not in solver
-                and isinstance(rate, (int, float))
-                and not isinstance(rate, bool)
-                and math.isfinite(rate)
-                and rate > 0
-            ):
-                from appell.control.sampled import step_for_rate
+        sampling, solver = data.get("sampling"), data.get("solver", {})
+        rate = sampling.get("rate_hz") if isinstance(sampling, dict) else None
+        # a bad rate is left to the section's own validation, which names the key
+        if (
+            isinstance(solver, dict)
+            and "dt" not in solver
+            and isinstance(rate, (int, float))
+            and not isinstance(rate, bool)
+            and math.isfinite(rate)
+            and rate > 0
+        ):
+            from appell.control.sampled import step_for_rate
 
-                data = {**data, "solver": {**solver, "dt": step_for_rate(float(rate))}}
-                chosen = True
+            data = {**data, "solver": {**solver, "dt": step_for_rate(float(rate))}}
+            chosen = True
         out = handler(data)
         out._step_chosen = chosen
         return out
