@@ -18,10 +18,18 @@ memory). ``Sampled(...)(x)`` is the inner law at a sample instant and
 :meth:`Sampled.jacobian` the inner law's, which :func:`appell.analysis.sampled_stability`
 discretizes exactly.
 
-Log of a stored run, per sample: ``t_k``, what the law saw (the estimate), the held command
-and the estimator's measurements; :meth:`Sampled.log_columns` turns it into the Solution
-columns ``<input>_cmd`` and, with an estimator, ``<state>_est`` and the measurement names, on
-the save grid by zero-order hold.
+Log of a stored run, per sample: ``t_k``, the held command and, with an estimator, what the
+law saw (the estimate) and the estimator's measurements; :meth:`Sampled.log_columns` turns it
+into the Solution columns ``<input>_cmd`` and, with an estimator, ``<state>_est`` and the
+measurement names, on the save grid by zero-order hold.
+
+The hooks :func:`appell.simulate.simulate` and the batch runners look for (duck-typed, so that
+:mod:`appell.simulate` imports nothing from here): ``check_run(solver, dt, t_final)`` (refuse a
+run the loop cannot take), ``logging_gains(t_final)`` (the row ``g`` of a single stored run,
+with room for the log) and ``log_columns(g, t)`` (the columns from that row after the run),
+``lanes_refused`` (why the lane kernels and JAX do not run it). A wrapper around a ``Sampled``
+law (the motors) forwards them: its ``logging_gains`` is the inner's with its own block
+appended, its ``log_columns(g, t)`` the inner's of ``g[:int(g[-1])]`` with its own.
 """
 
 from __future__ import annotations
