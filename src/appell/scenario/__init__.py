@@ -57,6 +57,16 @@ and acts on the 14 states the two models share
 ``Scenario.summary(solution)["tyre"]``) holds the friction report: peak friction use, slip
 onset, time fraction sliding, smallest normal force (:func:`tyre_summary`).
 
+Sampled-data control (issue #24): a ``[sampling]`` section runs the law as a digital
+controller (:class:`appell.control.sampled.Sampled`, around the law and its ``[limits]``)::
+
+    [sampling]
+    rate_hz = 500.0        # the law's sample rate (Hz)
+    delay_samples = 1      # samples of computation delay (default 0)
+
+It needs ``method = "rk4"`` and a step ``dt`` that divides the sample period; without ``[solver]
+dt`` the run takes the largest step <= 1 ms that does.
+
 Every section whose keys belong to a model (``[model]``, ``[operating_point]``,
 ``[initial]``, the number of PD gains) is validated against the protocol the model
 declares (:class:`appell.models.base.Model`): an unknown key or an out-of-range value
