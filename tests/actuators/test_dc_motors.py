@@ -176,3 +176,24 @@ def test_a_winding_slower_than_the_step_is_said_not_hidden(unicycle):
     assert not entry["saturated"] and "never saturated" in motor_summary_line("M_b", entry)
     fast = motor_report(unicycle, {"M_b": DCMotor(**SMALL)}, np.zeros(3), x, u, dt=1e-3)["M_b"]
     assert fast["quasi_static"] is True and "exceeds" not in motor_summary_line("M_b", fast)
+
+
+def test_motors_around_a_sampled_loop_forward_its_demands_and_its_log(unicycle):
+    """Actuated(Sampled(PD)) runs the sampled loop (its dt check, its log) with the motors outside."""
+    from appell.control.sampled import Sampled
+    from appell.errors import InvalidInputError as Refused
+
+    x0 = unicycle.initial_state(speed=5.0, theta=math.radians(8), gamma=math.radians(8), psi=math.radians(8))
+    generous = {"M_b": DCMotor(0.6, 3e-4, 0.05, 4.0, 1e-5, 48.0, 50.0)}
+    plain = simulate(unicycle, x0, controller=Sampled(PD(), 500.0, 1), t_final=1.0, dt=1e-3, method="rk4")
+    driven = simulate(
+        unicycle, x0, controller=Actuated(Sampled(PD(), 500.0, 1), generous), t_final=1.0, dt=1e-3, method="rk4"
+    )
+    # a generous motor delivers the held command: the same run, and the sampled log read back through it
+    assert driven.status == plain.status == "finished"
+    assert np.abs(driven.x - plain.x).max() < 1e-9
+    assert np.abs(driven["M_b_cmd"] - plain["M_b_cmd"]).max() < 1e-12
+    assert driven.meta["motors"]["M_b"]["saturated"] is False
+    # the sampled loop's own demand (a step that divides the sample period) still holds outside it
+    with pytest.raises((Refused, ValueError), match="dt"):
+        simulate(unicycle, x0, controller=Actuated(Sampled(PD(), 300.0), generous), t_final=0.1, dt=1e-3)

@@ -437,6 +437,39 @@ class Actuated(Controller):
         source = src + "\n\n" + shaft_rates_source(self.model) + "\n" + _KERNEL
         return ControllerKernel(source, np.ascontiguousarray(g), f"motors-{inner.tag}")
 
+    # the hooks of a loop with per-run memory (appell.control.sampled), forwarded from the inner law:
+    # absent (None) when the inner has none, so simulate sees exactly what it would see on the inner
+    @property
+    def check_run(self) -> Any:
+        """The inner law's ``check_run(solver, dt, t_final)`` (a sampled loop's demands), or ``None``."""
+        return getattr(self.inner, "check_run", None)
+
+    @property
+    def lanes_refused(self) -> Any:
+        """Why the lane kernels do not run the inner law (per-run memory), or ``None``."""
+        return getattr(self.inner, "lanes_refused", None)
+
+    @property
+    def logging_gains(self) -> Any:
+        """``logging_gains(t_final)``: the inner's row with room for its log, the motor blocks appended."""
+        inner = getattr(self.inner, "logging_gains", None)
+        if inner is None:
+            return None
+
+        def gains(t_final: float) -> np.ndarray:
+            row = np.asarray(inner(t_final), dtype=float)
+            return np.ascontiguousarray(np.concatenate([row, self._tail(), [float(len(row))]]))
+
+        return gains
+
+    @property
+    def log_columns(self) -> Any:
+        """``log_columns(g, t)``: the inner's columns, read from its part ``g[:int(g[-1])]`` of the row."""
+        inner = getattr(self.inner, "log_columns", None)
+        if inner is None:
+            return None
+        return lambda g, t: inner(g[: int(g[-1])], t)
+
     def compiled_reason(self) -> str | None:
         """Why this controller has no kernel: its inner law's reason (``None`` when it has one)."""
         return None if self.kernel() is not None else self.inner.compiled_reason()
