@@ -198,7 +198,11 @@ class Plan:
 
 
 def _interval_function(model: Model, problem: Problem, steps: int) -> Any:
-    """``F(x, u, p, T) -> x_next`` over one interval of ``T / N`` (ONE function, mapped N times)."""
+    """``F(x, u, p, T) -> (x_next, x_inner)`` over one interval of ``T / N``: ONE function, mapped N times.
+
+    ``x_inner`` holds the states after each substep but the last (``n x (steps - 1)``), so
+    that state limits hold between the nodes too, not only at them.
+    """
     import casadi as ca
 
     from appell.optimal.bridge import casadi_rhs, interval_integrator
@@ -206,20 +210,25 @@ def _interval_function(model: Model, problem: Problem, steps: int) -> Any:
     n, m = model.n_states, model.n_inputs
     n_p = len(model.parameters)
     X, U, P, T = ca.MX.sym("x", n), ca.MX.sym("u", m), ca.MX.sym("p", n_p), ca.MX.sym("T")
-    if not problem.free_time:  # the bridge's interval integrator over the fixed interval
-        F = interval_integrator(model, problem.t_final / problem.intervals, steps)
-        return ca.Function("interval", [X, U, P, T], [F(X, U, P)])
-    # the duration is a variable: the same RK4 substeps of the bridge's rhs with h = T / (N steps)
-    f = casadi_rhs(model)
-    h = T / (problem.intervals * steps)
+    inner = []
     x = X
-    for _ in range(steps):
-        k1 = f(x, U, P)
-        k2 = f(x + h / 2 * k1, U, P)
-        k3 = f(x + h / 2 * k2, U, P)
-        k4 = f(x + h * k3, U, P)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function("interval", [X, U, P, T], [x])
+    if not problem.free_time:  # the bridge's integrator over one substep of the fixed interval
+        step = interval_integrator(model, problem.t_final / (problem.intervals * steps), 1)
+        for _ in range(steps):
+            x = step(x, U, P)
+            inner.append(x)
+    else:  # the duration is a variable: the same RK4 on the bridge's rhs with h = T / (N steps)
+        f = casadi_rhs(model)
+        h = T / (problem.intervals * steps)
+        for _ in range(steps):
+            k1 = f(x, U, P)
+            k2 = f(x + h / 2 * k1, U, P)
+            k3 = f(x + h / 2 * k2, U, P)
+            k4 = f(x + h * k3, U, P)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            inner.append(x)
+    x_inner = ca.horzcat(*inner[:-1]) if steps > 1 else ca.MX(n, 0)
+    return ca.Function("interval", [X, U, P, T], [x, x_inner])
 
 
 @dataclass
@@ -275,8 +284,16 @@ def _build(model: Model, problem: Problem, rp: ResolvedProblem, *, elastic: bool
         T = ca.MX.sym("T")
         w.append(T)
     P = ca.repmat(ca.DM(p), 1, N)
-    g = [ca.vec(F(Xs[:, :N], Us, P, ca.repmat(T, 1, N)) - Xs[:, 1:])]
+    x_next, x_inner = F(Xs[:, :N], Us, P, ca.repmat(T, 1, N))
+    g = [ca.vec(x_next - Xs[:, 1:])]
     lbg, ubg = [np.zeros(n * N)], [np.zeros(n * N)]
+    bounded = [i for i in range(n) if np.isfinite(rp.state_lower[i]) or np.isfinite(rp.state_upper[i])]
+    if bounded and problem.substeps > 1:  # the lean and fall limits between the nodes as well
+        k = N * (problem.substeps - 1)
+        for i in bounded:
+            g.append(x_inner[i, :].T)
+            lbg.append(np.full(k, rp.state_lower[i]))
+            ubg.append(np.full(k, rp.state_upper[i]))
     if rp.flywheel:  # the flywheel's speed relative to the body, at every node
         rates = casadi_rhs(model).map(N)(Xs[:, :N], Us, P)
         for _, j, limit in rp.flywheel:

@@ -1,7 +1,8 @@
 """Replaying a plan on the nonlinear model with a time-varying LQR tracking law (issue #25, item 2).
 
-The design. Along the plan's RK4 substep grid ``t_j`` (step ``h``) the model's exact
-Jacobians ``A_j, B_j = model.jacobian_batch(x_j, u_j)`` are discretised for a zero-order
+The design. On the law's sampling grid ``t_j`` (step ``h``: the replay's RK4 step, a whole
+fraction of the plan's substep; the plan is refined onto it by :func:`reference`) the model's
+exact Jacobians ``A_j, B_j = model.jacobian_batch(x_j, u_j)`` are discretised for a zero-order
 hold over ``h`` (the matrix exponential of ``[[A, B], [0, 0]] h``), and the discrete Riccati
 equation is run backwards from ``P_K = Q``:
 ``K_j = (R + B_d' P B_d)^-1 B_d' P A_d``, ``P <- Q + A_d' P (A_d - B_d K_j)``. The law is
@@ -16,7 +17,7 @@ The law has a compiled kernel, so :func:`replay` runs ``simulate`` on the compil
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,7 +29,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from appell.optimal.plan import Plan
     from appell.simulate.solution import Solution
 
-__all__ = ["PlanTracker", "replay", "replay_error", "tracking_gains"]
+__all__ = ["PlanTracker", "reference", "replay", "replay_error", "tracking_gains"]
 
 _KERNEL = """@njit(**_JIT)
 def control(t, x, p, g, u):
@@ -86,8 +87,62 @@ def _weights(model: Model) -> tuple[np.ndarray, np.ndarray]:
     return np.diag(q), np.eye(model.n_inputs)
 
 
-def tracking_gains(model: Model, plan: Plan, Q: np.ndarray | None = None, R: np.ndarray | None = None) -> np.ndarray:
-    """The time-varying LQR gains ``K_j`` along the plan's grid (module docstring).
+def _factor(plan: Plan, dt: float | None) -> int:
+    """How many steps ``dt`` make one step of the plan's grid (a whole number, else an error)."""
+    h = float(plan.t[1] - plan.t[0])
+    if dt is None:
+        return 1
+    ratio = h / float(dt)
+    if not (dt > 0 and round(ratio) >= 1 and abs(ratio - round(ratio)) < 1e-9 * max(1.0, ratio)):
+        raise InvalidInputError(
+            f"dt = {dt!r} s does not divide the plan's substep {h:g} s (interval {plan.interval:g} s over "
+            f"{plan.substeps} substeps); give substep / k for a whole k >= 1."
+        )
+    return round(ratio)
+
+
+def reference(model: Model, plan: Plan, dt: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The plan on a grid ``dt`` (a whole fraction of its substep): ``(t, x, u)``.
+
+    Each step of the plan's grid is cut into steps ``dt`` by RK4 on the model's ``rhs`` from
+    its start, with the plan's input held.
+
+    Parameters
+    ----------
+    model : Model
+        The model the plan is of.
+    plan : Plan
+        The plan.
+    dt : float, optional
+        The grid's step (default the plan's substep: the plan's own grid).
+    """
+    r = _factor(plan, dt)
+    if r == 1:
+        return plan.t, plan.x, plan.u
+    h = float(plan.t[1] - plan.t[0]) / r
+    K = len(plan.t) - 1
+    x = np.empty((K * r + 1, plan.x.shape[1]))
+    x[0] = plan.x[0]
+    for j in range(K):
+        y, u = plan.x[j].copy(), plan.u[j]
+        for i in range(r):
+            a = model.rhs(y, u)
+            b = model.rhs(y + h / 2 * a, u)
+            c = model.rhs(y + h / 2 * b, u)
+            d = model.rhs(y + h * c, u)
+            y = y + h / 6 * (a + 2 * b + 2 * c + d)
+            x[j * r + i + 1] = y
+    return np.linspace(0.0, plan.t_final, K * r + 1), x, np.repeat(plan.u, r, axis=0)[: K * r + 1]
+
+
+def tracking_gains(
+    model: Model,
+    plan: Plan,
+    Q: np.ndarray | None = None,
+    R: np.ndarray | None = None,
+    dt: float | None = None,
+) -> np.ndarray:
+    """The time-varying LQR gains ``K_j`` along the plan on the grid ``dt`` (module docstring).
 
     Parameters
     ----------
@@ -97,11 +152,14 @@ def tracking_gains(model: Model, plan: Plan, Q: np.ndarray | None = None, R: np.
         The plan.
     Q, R : ndarray, optional
         State and input weights (default: the module docstring's).
+    dt : float, optional
+        The step the law is sampled at (a whole fraction of the plan's substep; default the
+        substep): the Riccati recursion runs on that grid, so the gains fit the sampling.
 
     Returns
     -------
     ndarray, shape (K, m, n)
-        ``u = u_plan + K_j (x_plan - x)`` at each grid time.
+        ``u = u_plan + K_j (x_plan - x)`` at each time of :func:`reference`'s grid.
     """
     from scipy.linalg import expm
 
@@ -111,12 +169,13 @@ def tracking_gains(model: Model, plan: Plan, Q: np.ndarray | None = None, R: np.
     n, m = model.n_states, model.n_inputs
     if Q.shape != (n, n) or R.shape != (m, m):
         raise InvalidInputError(f"Q has shape {Q.shape} and R {R.shape}; expected ({n}, {n}) and ({m}, {m}).")
-    A, B = model.jacobian_batch(plan.x, plan.u)
-    h = float(plan.t[1] - plan.t[0])
-    K = np.zeros((len(plan.t), m, n))
+    t, x, u = reference(model, plan, dt)
+    A, B = model.jacobian_batch(x, u)
+    h = float(t[1] - t[0])
+    K = np.zeros((len(t), m, n))
     P = Q.copy()
     block = np.zeros((n + m, n + m))
-    for j in range(len(plan.t) - 1, -1, -1):
+    for j in range(len(t) - 1, -1, -1):
         block[:n, :n], block[:n, n:] = A[j] * h, B[j] * h
         E = expm(block)
         Ad, Bd = E[:n, :n], E[:n, n:]
@@ -137,19 +196,24 @@ class PlanTracker(Controller):
     plan : Plan
         The plan to track.
     gains : ndarray, shape (K, m, n), optional
-        Gains on the plan's grid (default :func:`tracking_gains`).
+        Gains on the grid ``dt`` (default :func:`tracking_gains`).
+    dt : float, optional
+        The sampling step of the law (a whole fraction of the plan's substep; default the
+        substep).
     """
 
     name = "PlanTracker"
     #: sampled and held over each solver step, as the plan holds its inputs
     hold_input = True
 
-    def __init__(self, model: Model, plan: Plan, gains: np.ndarray | None = None) -> None:
+    def __init__(self, model: Model, plan: Plan, gains: np.ndarray | None = None, dt: float | None = None) -> None:
         self.plan = plan
-        self.gains = tracking_gains(model, plan) if gains is None else np.asarray(gains, float)
-        if self.gains.shape != (len(plan.t), model.n_inputs, model.n_states):
+        self.t_ref, self.x_ref, _ = reference(model, plan, dt)
+        self.gains = tracking_gains(model, plan, dt=dt) if gains is None else np.asarray(gains, float)
+        if self.gains.shape != (len(self.t_ref), model.n_inputs, model.n_states):
             raise InvalidInputError(
-                f"gains has shape {self.gains.shape}; expected ({len(plan.t)}, {model.n_inputs}, {model.n_states})."
+                f"gains has shape {self.gains.shape}; expected ({len(self.t_ref)}, {model.n_inputs}, "
+                f"{model.n_states}) on the grid of {len(self.t_ref)} times."
             )
         limit = plan.limits.get("torque_Nm")
         lim = np.full(model.n_inputs, np.inf)
@@ -181,12 +245,12 @@ class PlanTracker(Controller):
             State.
         """
         p = self.plan
-        h = float(p.t[1] - p.t[0])
+        h = float(self.t_ref[1] - self.t_ref[0])
         s = t / h
-        j = int(np.clip(int(s), 0, len(p.t) - 2))
+        j = int(np.clip(int(s), 0, len(self.t_ref) - 2))
         a = float(np.clip(s - j, 0.0, 1.0))
         k = int(np.clip(int(t / p.interval + 1e-9), 0, p.intervals - 1))
-        x_ref = (1 - a) * p.x[j] + a * p.x[j + 1]
+        x_ref = (1 - a) * self.x_ref[j] + a * self.x_ref[j + 1]
         K = (1 - a) * self.gains[j] + a * self.gains[j + 1]
         return np.clip(p.u_intervals[k] + K @ (x_ref - np.asarray(x, float)), -self.limit, self.limit)
 
@@ -201,17 +265,24 @@ class PlanTracker(Controller):
     def kernel(self) -> ControllerKernel:
         """The compiled form (:class:`ControllerKernel`): the plan's tables in ``g``."""
         p = self.plan
-        head = [len(p.t), float(p.t[1] - p.t[0]), p.intervals, p.interval]
-        g = np.concatenate([head, p.x.ravel(), self.gains.ravel(), p.u_intervals.ravel(), self.limit])
+        head = [len(self.t_ref), float(self.t_ref[1] - self.t_ref[0]), p.intervals, p.interval]
+        g = np.concatenate([head, self.x_ref.ravel(), self.gains.ravel(), p.u_intervals.ravel(), self.limit])
         return ControllerKernel(HOLD_INPUT_SOURCE + _KERNEL, np.ascontiguousarray(g, dtype=float), "plantrack")
 
     def describe(self) -> str:
         """One-line description."""
-        return f"PlanTracker({self.plan.objective_name} plan, {len(self.plan.t)} grid points)"
+        return f"PlanTracker({self.plan.objective_name} plan, {len(self.t_ref)} grid points)"
 
 
-def replay(model: Model, plan: Plan, *, dt: float | None = None, gains: np.ndarray | None = None) -> Solution:
-    """The plan replayed on the nonlinear model by :func:`~appell.simulate.simulate` under :class:`PlanTracker`.
+def replay(
+    model: Model,
+    plan: Plan,
+    *,
+    dt: float | None = None,
+    gains: np.ndarray | None = None,
+    x0: np.ndarray | None = None,
+) -> Solution:
+    """The plan replayed on the nonlinear model by ``simulate`` (compiled RK4) under :class:`PlanTracker`.
 
     Parameters
     ----------
@@ -220,10 +291,13 @@ def replay(model: Model, plan: Plan, *, dt: float | None = None, gains: np.ndarr
     plan : Plan
         The plan.
     dt : float, optional
-        Step of the fixed-step RK4 (s); a whole fraction of the plan's interval. Default:
-        the plan's substep.
+        Step of the fixed-step RK4 and of the law (s); a whole fraction of the plan's substep. Default:
+        half the plan's substep, so the replay's grid is not the plan's and the comparison
+        also checks the plan's own integration.
     gains : ndarray, optional
-        Tracking gains (default :func:`tracking_gains`).
+        Tracking gains on the grid ``dt`` (default :func:`tracking_gains` for that grid).
+    x0 : ndarray, optional
+        Start of the replay (default the plan's; a perturbed start shows the law at work).
 
     Returns
     -------
@@ -232,15 +306,11 @@ def replay(model: Model, plan: Plan, *, dt: float | None = None, gains: np.ndarr
     """
     from appell.simulate import simulate
 
-    h = float(plan.t[1] - plan.t[0])
-    step = h if dt is None else float(dt)
-    ratio = plan.interval / step
-    if not (step > 0 and abs(ratio - round(ratio)) < 1e-9 * max(1.0, ratio)):
-        raise InvalidInputError(
-            f"dt = {dt!r} s does not divide the plan's interval {plan.interval:g} s; give interval / k for a whole k."
-        )
-    tracker = PlanTracker(model, plan, gains)
-    sol = simulate(model, plan.x[0], plan.t_final, dt=step, controller=tracker, method="rk4")
+    step = float(plan.t[1] - plan.t[0]) / 2 if dt is None else float(dt)
+    _factor(plan, step)
+    tracker = PlanTracker(model, plan, gains, dt=step)
+    start = plan.x[0] if x0 is None else np.asarray(x0, dtype=float)
+    sol = simulate(model, start, plan.t_final, dt=step, controller=tracker, method="rk4")
     sol.meta["replay_error"] = replay_error(plan, sol)
     return sol
 
