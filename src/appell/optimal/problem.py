@@ -214,8 +214,9 @@ def _split(model: Model, values: dict[str, float], where: str) -> tuple[dict[str
         elif name in model.state_names and (not degrees or model.unit(name) == "rad"):
             states[model.state_index(name)] = math.radians(value) if degrees else float(value)
         else:
+            known = ", ".join(sorted(keywords)) or "none"
             raise InvalidInputError(
-                f"plan.{where}: {key!r} is neither an operating-point keyword ({', '.join(sorted(keywords)) or 'none'}) "
+                f"plan.{where}: {key!r} is neither an operating-point keyword ({known}) "
                 f"nor a state of {model.name!r} ({', '.join(model.state_names)}; angles also with _deg); "
                 "fix the key's name."
             )
