@@ -253,6 +253,75 @@ SCENARIOS.update(
     }
 )
 
+#: A plan file (``appell plan``, issue #25): the lane change of the issue, with ``{plan}``,
+#: ``{end}`` and ``{limits}`` lines added to its sections.
+_PLAN = """[model]
+name = "unicycle"
+{model}
+[plan]
+t_final = 6.0
+{plan}
+[plan.start]
+speed = 5.0
+[plan.end]
+y_G = 3.5
+{end}
+[limits]
+torque_Nm = 5.0
+{limits}
+{extra}
+"""
+
+
+def _plan(model: str = "", plan: str = "", end: str = "", limits: str = "", extra: str = "") -> str:
+    return _PLAN.format(model=model, plan=plan, end=end, limits=limits, extra=extra)
+
+
+#: Bad plan files: (file body, fragment of the error line).
+PLANS: dict[str, tuple[str, str]] = {
+    "empty": ("", "the plan file is empty"),
+    "invalid-toml": ("[plan\n", "invalid TOML"),
+    "no-plan-section": ("[limits]\ntorque_Nm = 5.0\n", "plan: Field required"),
+    "unknown-section": (_plan(extra="[solver]\ndt = 1e-3"), "solver: unknown key"),
+    "unknown-plan-key": (_plan(plan="horizon = 3.0"), "plan.horizon: unknown key"),
+    "objective": (_plan(plan='objective = "speed"'), "plan.objective"),
+    "t-final-missing": ("[plan]\n[plan.end]\ny_G = 3.5\n", "plan.t_final: Field required"),
+    "t-final-bool": (_plan().replace("t_final = 6.0", "t_final = true"), "plan.t_final"),
+    "t-final-nan": (_plan().replace("t_final = 6.0", "t_final = nan"), "plan.t_final"),
+    "intervals-float": (_plan(plan="intervals = 10.5"), "plan.intervals"),
+    "intervals-two": (_plan(plan="intervals = 2"), "plan.intervals"),
+    "substeps-zero": (_plan(plan="substeps = 0"), "plan.substeps"),
+    "end-unknown-state": (_plan(end="lateral = 3.5"), "'lateral' is neither an operating-point keyword"),
+    "end-deg-of-length": (_plan(end="x_G_deg = 3.5"), "'x_G_deg' is neither"),
+    "end-string": (_plan(end='psi = "left"'), "plan.end.psi"),
+    "start-nan": (_plan().replace("speed = 5.0", "speed = nan", 1), "plan.start.speed"),
+    "start-beyond-lean": (
+        _plan(limits="lean_deg = 20.0").replace("speed = 5.0", "speed = 5.0\ntheta_deg = 30.0", 1),
+        "outside its bound",
+    ),
+    "torque-negative": (_plan().replace("torque_Nm = 5.0", "torque_Nm = -1.0"), "limits.torque_Nm"),
+    "torque-unknown-input": (
+        _plan().replace("torque_Nm = 5.0", "torque_Nm = { M_x = 1.0 }"),
+        "'M_x' is not one of the inputs",
+    ),
+    "lean-90": (_plan(limits="lean_deg = 90.0"), "limits.lean_deg"),
+    "limits-unknown-key": (_plan(limits="lean = 20.0"), "limits.lean: unknown key"),
+    "weighted-nothing": (
+        _plan(plan='objective = "weighted"\ntime_weight = 0.0\neffort_weight = 0.0'),
+        "nothing to minimise",
+    ),
+    "model-unknown": (_plan().replace('name = "unicycle"', 'name = "bike"'), "model.name"),
+    "model-parameter-string": (_plan(model='m = "heavy"'), "model.m"),
+    "model-parameter-unknown": (_plan(model="mass = 2.0"), "model: unknown parameter 'mass'"),
+    "replay-dt-negative": (_plan(extra="[replay]\ndt = -1.0"), "replay.dt"),
+    "output-figures-int": (_plan(extra="[output]\nfigures = 1"), "output.figures"),
+    # an impossible lane change ends with the limits that bind, not a traceback
+    "infeasible": (
+        _plan(plan="intervals = 12\nsubsteps = 2").replace("torque_Nm = 5.0", "torque_Nm = 0.02"),
+        "the plan is infeasible",
+    ),
+}
+
 #: Bad sweep files.
 SWEEPS: dict[str, tuple[str, str]] = {
     "invalid-toml": ("[axes\n", "invalid TOML"),
@@ -475,6 +544,8 @@ def _files(tmp: Path) -> None:
         (tmp / f"sc-{name}.toml").write_text(body)
     for name, (body, _) in SWEEPS.items():
         (tmp / f"sw-{name}.toml").write_text(body)
+    for name, (body, _) in PLANS.items():
+        (tmp / f"pl-{name}.toml").write_text(body)
 
 
 #: Command lines: (arguments with {tmp}, fragment of the error line).
@@ -690,6 +761,9 @@ for _name, (_body, _fragment) in SCENARIOS.items():
     COMMANDS[f"scenario-{_name}"] = (["simulate", f"{{tmp}}/sc-{_name}.toml", "--out", "{tmp}/out"], _fragment)
 for _name, (_body, _fragment) in SWEEPS.items():
     COMMANDS[f"sweep-file-{_name}"] = (["sweep", f"{{tmp}}/sw-{_name}.toml", "--out", "{tmp}/sw"], _fragment)
+for _name, (_body, _fragment) in PLANS.items():
+    COMMANDS[f"plan-file-{_name}"] = (["plan", f"{{tmp}}/pl-{_name}.toml", "--out", "{tmp}/pl"], _fragment)
+COMMANDS["plan-no-such-file"] = (["plan", "{tmp}/nothing.toml", "--out", "{tmp}/pl"], "no such plan file")
 for _name, (_entries, _fragment) in MALFORMED_RUNS.items():
     COMMANDS[f"animate-run-{_name}"] = (["animate", f"{{tmp}}/bad-{_name}.npz", "--out", "{tmp}/a.html"], _fragment)
 

@@ -94,6 +94,9 @@ def load_plan_file(path: str | Path) -> tuple[Any, PlanFile]:
             raise ScenarioError(f"{p}: model.{key}: must be a finite number in SI units (got {value!r})")
     try:
         model = create_model(name, **{k: float(v) for k, v in params.items()})
+    except AppellError as exc:
+        raise ScenarioError(f"{p}: model: {exc}") from None
+    try:
         spec.problem().resolve(model)  # the start, end and limits checked against the model now
     except AppellError as exc:
         raise ScenarioError(f"{p}: {exc}") from None
