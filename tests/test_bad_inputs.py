@@ -312,8 +312,13 @@ PLANS: dict[str, tuple[str, str]] = {
     ),
     "model-unknown": (_plan().replace('name = "unicycle"', 'name = "bike"'), "model.name"),
     "model-parameter-string": (_plan(model='m = "heavy"'), "model.m"),
+    "model-implicit": (
+        '[model]\nname = "whipple"\n[plan]\nt_final = 2.0\n[plan.end]\nspeed = 5.0\n',
+        "has implicit equations of motion",
+    ),
     "model-parameter-unknown": (_plan(model="mass = 2.0"), "model: unknown parameter 'mass'"),
     "replay-dt-negative": (_plan(extra="[replay]\ndt = -1.0"), "replay.dt"),
+    "replay-dt-not-dividing": (_plan(extra="[replay]\ndt = 0.007"), "does not divide the plan's substep 0.025 s"),
     "output-figures-int": (_plan(extra="[output]\nfigures = 1"), "output.figures"),
     # an impossible lane change ends with the limits that bind, not a traceback
     "infeasible": (

@@ -100,6 +100,15 @@ def load_plan_file(path: str | Path) -> tuple[Any, PlanFile]:
         spec.problem().resolve(model)  # the start, end and limits checked against the model now
     except AppellError as exc:
         raise ScenarioError(f"{p}: {exc}") from None
+    dt, plan = spec.replay.dt, spec.plan
+    if dt is not None and plan.objective == "effort":  # a fixed horizon: the substep is known now
+        substep = plan.t_final / (plan.intervals * plan.substeps)
+        ratio = substep / dt
+        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise ScenarioError(
+                f"{p}: replay.dt: {dt:g} s does not divide the plan's substep {substep:g} s "
+                f"(t_final / (intervals * substeps)); give substep / k for a whole k >= 1"
+            )
     return model, spec
 
 

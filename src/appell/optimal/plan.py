@@ -388,10 +388,6 @@ def plan(model: Model, problem: Problem | dict[str, Any]) -> Plan:
     """
     if not isinstance(problem, Problem):
         problem = _validated(problem)
-    if getattr(model, "form", "explicit") != "explicit":
-        raise InvalidInputError(
-            f"{model.name!r} has implicit equations of motion; plan() needs an explicit model (the unicycle's kin)."
-        )
     rp = problem.resolve(model)
     cpu0, wall0 = time.process_time(), time.perf_counter()
     program = _build(model, problem, rp)

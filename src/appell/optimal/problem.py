@@ -241,6 +241,11 @@ def _per_input(model: Model, value: float | dict[str, float] | None, what: str, 
 
 
 def _resolve(problem: Problem, model: Model) -> ResolvedProblem:
+    if getattr(model, "form", "explicit") != "explicit":
+        raise InvalidInputError(
+            f"model {model.name!r} has implicit equations of motion; plan() needs an explicit model "
+            "(the unicycle and its kin)."
+        )
     problem.weights()  # refuses a weighted objective with nothing to minimise
     ops_start, states_start = _split(model, problem.start, "start")
     ops_end, states_end = _split(model, problem.end, "end")
