@@ -332,7 +332,7 @@ def _build(model: Model, problem: Problem, rp: ResolvedProblem, *, elastic: bool
         lbx.append(np.zeros(2 * n_slack))
         ubx.append(np.full(2 * n_slack, np.inf))
         x0 = np.append(x0, np.zeros(2 * n_slack))
-    options = {
+    options: dict[str, Any] = {
         "ipopt.print_level": 0,
         "ipopt.sb": "yes",
         "print_time": 0,
