@@ -26,6 +26,7 @@ nav:
       - Analysis: api/analysis.md
       - Models: api/models.md
       - Seed paper (cao2024): api/cao2024.md
+      - Optimal maneuvers: api/optimal.md
       - Command line: api/cli.md
 markdown_extensions:
   - admonition
