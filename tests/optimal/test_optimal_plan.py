@@ -134,3 +134,15 @@ def test_bad_problems_are_refused_before_solving(unicycle, problem, fragment):
     with pytest.raises(InvalidInputError) as info:
         plan(unicycle, problem)
     assert fragment in str(info.value)
+
+
+@pytest.mark.slow
+def test_a_flywheel_speed_limit_holds_along_the_plan(unicycle, effort_plan):
+    ibeta = unicycle.state_index("beta")
+    free_peak = float(np.max(np.abs(unicycle.rhs(effort_plan.x, effort_plan.u)[:, ibeta])))
+    limit = 0.5 * free_peak  # half what the unlimited plan spins the steering flywheel to
+    p = plan(unicycle, Problem(**LANE, limits={"torque_Nm": 5.0, "flywheel_rate": {"M_s": limit}}))
+    rates = unicycle.rhs(p.x, p.u)[:-1, ibeta]  # at every node and substep (the last input repeats)
+    assert np.max(np.abs(rates)) <= limit * (1 + 1e-6)
+    assert np.max(np.abs(rates)) > 0.99 * limit  # it binds
+    assert p.objective > effort_plan.objective  # and costs effort

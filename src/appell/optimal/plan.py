@@ -294,12 +294,18 @@ def _build(model: Model, problem: Problem, rp: ResolvedProblem, *, elastic: bool
             g.append(x_inner[i, :].T)
             lbg.append(np.full(k, rp.state_lower[i]))
             ubg.append(np.full(k, rp.state_upper[i]))
-    if rp.flywheel:  # the flywheel's speed relative to the body, at every node
-        rates = casadi_rhs(model).map(N)(Xs[:, :N], Us, P)
+    if rp.flywheel:  # the flywheel's speed relative to the body, at every node and substep
+        f = casadi_rhs(model)
+        rates = [f.map(N)(Xs[:, :N], Us, P)]
+        inner = problem.substeps - 1
+        if inner:
+            held = ca.mtimes(Us, ca.DM(np.kron(np.eye(N), np.ones((1, inner)))))
+            rates.append(f.map(N * inner)(x_inner, held, ca.repmat(ca.DM(p), 1, N * inner)))
+        all_rates = ca.horzcat(*rates)
         for _, j, limit in rp.flywheel:
-            g.append(rates[j, :].T)
-            lbg.append(np.full(N, -limit))
-            ubg.append(np.full(N, limit))
+            g.append(all_rates[j, :].T)
+            lbg.append(np.full(all_rates.shape[1], -limit))
+            ubg.append(np.full(all_rates.shape[1], limit))
     w_t, w_e = problem.weights()
     effort = ca.sumsqr(Us) * T / N
     J = w_t * T + w_e * effort

@@ -287,9 +287,9 @@ def _resolve(problem: Problem, model: Model) -> ResolvedProblem:
 def _flywheel_limits(model: Model, value: float | dict[str, float] | None) -> list[tuple[int, int, float]]:
     if value is None:
         return []
-    from appell.control.limits import motor_coordinates
+    from appell.models.components import motors_of  # the declared motors (below this layer)
 
-    coords = motor_coordinates(model)
+    coords = {m: c for m, c in motors_of(model).flywheels.items() if c in model.state_names}
     motors = tuple(coords)
     if not motors:
         raise InvalidInputError(
