@@ -1,12 +1,12 @@
-"""The ``appell`` command line: report, equations, analyze, simulate, locus, animate, sweep, study.
+"""The ``appell`` command line: report, equations, analyze, simulate, locus, animate, plan, sweep, study.
 
 A thin layer: it parses and validates, calls library functions, and turns every
 domain error into one line on stderr with exit code 2.
 
 The code lives by concept: :mod:`appell.cli._shared` (the app, the consoles, the staged
 output, option parsing), :mod:`appell.cli.commands` (the commands of one model or one run)
-and :mod:`appell.cli.sweeps` (sweep and study); this module holds :func:`main`, the entry
-point, and re-exports ``app`` and :func:`staged_output`.
+and :mod:`appell.cli.sweeps` (sweep and study), :mod:`appell.cli.planning` (plan); this
+module holds :func:`main`, the entry point, and re-exports ``app`` and :func:`staged_output`.
 """
 
 from __future__ import annotations

@@ -510,7 +510,7 @@ def _diagnose(model: Model, problem: Problem, rp: ResolvedProblem, status: str) 
         )
     return (
         f"the plan is infeasible (IPOPT: {status}): under the limits within {horizon} it cannot reach "
-        f"{'; '.join(missed)}{limits}; raise that limit, lengthen t_final or ask for less."
+        f"{'; '.join(missed)}{limits}; raise one of these limits, lengthen t_final or ask for less."
     )
 
 
