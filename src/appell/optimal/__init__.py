@@ -1,19 +1,17 @@
-"""Optimal control built from the symbolic equations: CasADi functions, optimal maneuvers (issue #25).
+"""Optimal control on appell's own equations, through CasADi (the ``appell[optimal]`` extra).
 
-Needs the optional extra ``appell[optimal]`` (CasADi, with IPOPT bundled).
+:mod:`appell.optimal.bridge` crosses a model's symbolic equations into CasADi functions:
+the right-hand side (:func:`casadi_rhs`), the residual of the Appell equations
+(:func:`casadi_residual`, also for implicit models) and the one-interval RK4 integrator
+(:func:`interval_integrator`) that multiple shooting and the NMPC call once per interval.
 
-* :mod:`appell.optimal.bridge` — a model's right-hand side as CasADi functions
-  (``casadi_rhs``, ``interval_integrator``);
-* :func:`plan` — an optimal maneuver (:class:`Problem`: start, end, limits, objective) by
-  multiple shooting, returned as a :class:`Plan`;
-* :func:`replay` — the plan on the nonlinear model under the time-varying LQR
-  :class:`PlanTracker`.
+On it (issue #25, item 2): :func:`plan` finds an optimal maneuver (:class:`Problem`: start,
+end, limits, objective) by multiple shooting with IPOPT and returns a :class:`Plan`;
+:func:`replay` runs the plan on the nonlinear model under the time-varying LQR
+:class:`PlanTracker`.
 """
 
-from __future__ import annotations
-
-from typing import Any
-
+from appell.optimal.bridge import casadi_residual, casadi_rhs, import_casadi, interval_integrator, to_casadi
 from appell.optimal.plan import Plan, PlanInfeasibleError, plan
 from appell.optimal.problem import PlanLimits, PlanSection, Problem
 from appell.optimal.tracking import PlanTracker, replay, replay_error, tracking_gains
@@ -25,19 +23,13 @@ __all__ = [
     "PlanSection",
     "PlanTracker",
     "Problem",
+    "casadi_residual",
     "casadi_rhs",
+    "import_casadi",
     "interval_integrator",
     "plan",
     "replay",
     "replay_error",
+    "to_casadi",
     "tracking_gains",
 ]
-
-
-def __getattr__(name: str) -> Any:
-    """The bridge's functions, imported on first use (they need CasADi)."""
-    if name in ("casadi_rhs", "interval_integrator"):
-        from appell.optimal import bridge
-
-        return getattr(bridge, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

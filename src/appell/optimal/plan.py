@@ -203,9 +203,9 @@ def _interval_function(model: Model, problem: Problem, steps: int) -> Any:
     ``x_inner`` holds the states after each substep but the last (``n x (steps - 1)``), so
     that state limits hold between the nodes too, not only at them.
     """
-    import casadi as ca
+    from appell.optimal.bridge import casadi_rhs, import_casadi, interval_integrator
 
-    from appell.optimal.bridge import casadi_rhs, interval_integrator
+    ca = import_casadi()
 
     n, m = model.n_states, model.n_inputs
     n_p = len(model.parameters)
@@ -270,9 +270,9 @@ def _guess(model: Model, problem: Problem, rp: ResolvedProblem) -> np.ndarray:
 
 
 def _build(model: Model, problem: Problem, rp: ResolvedProblem, *, elastic: bool = False) -> _Program:
-    import casadi as ca
+    from appell.optimal.bridge import casadi_rhs, import_casadi
 
-    from appell.optimal.bridge import casadi_rhs
+    ca = import_casadi()
 
     n, m, N = _layout(model, problem)
     F = _interval_function(model, problem, problem.substeps).map(N)
