@@ -306,6 +306,10 @@ PLANS: dict[str, tuple[str, str]] = {
     ),
     "lean-90": (_plan(limits="lean_deg = 90.0"), "limits.lean_deg"),
     "limits-unknown-key": (_plan(limits="lean = 20.0"), "limits.lean: unknown key"),
+    "corridor-reversed": (_plan(extra="[limits.states]\ny_G = [4.0, -1.0]"), "limits.states: y_G: the lower bound 4"),
+    "corridor-not-a-pair": (_plan(extra="[limits.states]\ny_G = 4.0"), "limits.states.y_G"),
+    "corridor-unknown-state": (_plan(extra="[limits.states]\nlane = [0.0, 4.0]"), "'lane' is not a state"),
+    "corridor-excludes-end": (_plan(extra="[limits.states]\ny_G = [-1.0, 3.0]"), "plan.end: y_G = 3.5 m lies outside"),
     "weighted-nothing": (
         _plan(plan='objective = "weighted"\ntime_weight = 0.0\neffort_weight = 0.0'),
         "nothing to minimise",

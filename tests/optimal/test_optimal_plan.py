@@ -128,6 +128,9 @@ def test_an_impossible_lane_change_names_the_limits_that_bind(unicycle):
         ({**LANE, "start": {"speed": 5.0, "theta_deg": 30.0}, "limits": {"lean_deg": 20.0}}, "outside its bound"),
         ({**LANE, "objective": "weighted", "time_weight": 0.0, "effort_weight": 0.0}, "nothing to minimise"),
         ({**LANE, "limits": {"flywheel_rate": {"M_w": 10.0}}}, "'M_w' is not one of the inputs"),
+        ({**LANE, "limits": {"states": {"lateral": [0.0, 1.0]}}}, "'lateral' is not a state"),
+        ({**LANE, "limits": {"states": {"y_G": [1.0, 0.0]}}}, "must be below the upper bound"),
+        ({**LANE, "limits": {"states": {"y_G": [-1.0, 3.0]}}}, "y_G = 3.5 m lies outside its bounds [-1, 3] m"),
     ],
 )
 def test_bad_problems_are_refused_before_solving(unicycle, problem, fragment):
@@ -146,3 +149,15 @@ def test_a_flywheel_speed_limit_holds_along_the_plan(unicycle, effort_plan):
     assert np.max(np.abs(rates)) <= limit * (1 + 1e-6)
     assert np.max(np.abs(rates)) > 0.99 * limit  # it binds
     assert p.objective > effort_plan.objective  # and costs effort
+
+
+def test_a_corridor_holds_along_the_plan(unicycle, effort_plan):
+    ix = unicycle.state_index("x_G")
+    free_end = float(effort_plan.x[-1, ix])  # the unlimited plan runs about 29.7 m in 6 s
+    corridor = {"x_G": [-1.0, free_end - 2.0], "y_G": [-0.05, 3.55]}
+    p = plan(unicycle, Problem(**LANE, limits={"torque_Nm": 5.0, "states": corridor}))
+    assert np.max(p.x[:, ix]) <= free_end - 2.0 + 1e-6  # between the nodes too
+    iy = unicycle.state_index("y_G")
+    assert np.min(p.x[:, iy]) >= -0.05 - 1e-6 and np.max(p.x[:, iy]) <= 3.55 + 1e-6
+    assert np.max(p.x[:, ix]) > free_end - 2.0 - 1e-3  # it binds: the plan brakes and speeds up again
+    assert p.objective > effort_plan.objective

@@ -524,13 +524,20 @@ def _binding(model: Model, rp: ResolvedProblem, X: np.ndarray, U: np.ndarray) ->
             if share > 0:
                 out.append((share, f"|{name}| <= {limit:g} N m (at its limit {share:.0%} of the horizon)"))
     for i, name in enumerate(model.state_names):
-        bound = rp.state_upper[i]
-        if np.isfinite(bound):
-            share = float(np.mean(np.abs(X[:, i]) >= _AT_LIMIT * bound))
-            if share > 0:
-                out.append(
-                    (share, f"|{name}| <= {math.degrees(bound):.4g} deg (at its limit {share:.0%} of the horizon)")
-                )
+        lo, hi = rp.state_lower[i], rp.state_upper[i]
+        if not (np.isfinite(lo) or np.isfinite(hi)):
+            continue
+        # within 1 % of the bound (of the half-width of a corridor, of the bound's size when one-sided)
+        finite = [abs(b) for b in (lo, hi) if np.isfinite(b)]
+        half = (hi - lo) / 2 if len(finite) == 2 else max(finite + [1e-9])
+        margin = (1 - _AT_LIMIT) * half
+        share = float(np.mean((X[:, i] >= hi - margin) | (X[:, i] <= lo + margin)))
+        if share > 0:
+            if model.unit(name) == "rad":
+                text = f"{math.degrees(lo):.4g} deg <= {name} <= {math.degrees(hi):.4g} deg"
+            else:
+                text = f"{lo:.4g} <= {name} <= {hi:.4g} {model.unit(name)}"
+            out.append((share, f"{text} (at its limit {share:.0%} of the horizon)"))
     if rp.flywheel:
         rates = np.array([model.rhs(X[k], U[k]) for k in range(len(U))])
         for j, i, limit in rp.flywheel:

@@ -71,11 +71,23 @@ class PlanLimits(_Strict):
     lean_deg : float, optional
         ``|lean| <= limit`` (degrees, below 90): the first angle of the model's fall
         condition (the unicycle's tilt ``theta``).
+    states : dict, optional
+        ``lower <= state <= upper`` along the whole plan, by state name (metres and radians,
+        or degrees with ``_deg``): a corridor such as ``{"y_G": [-0.5, 4.0]}``.
     """
 
     torque_Nm: float | dict[str, float] | None = None
     flywheel_rate: float | dict[str, float] | None = None
     lean_deg: _Positive | None = Field(None, lt=90)
+    states: dict[str, tuple[_Finite, _Finite]] = Field(default_factory=dict)
+
+    @field_validator("states")
+    @classmethod
+    def _ordered(cls, v: dict[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:
+        for name, (lower, upper) in v.items():
+            if not lower < upper:
+                raise ValueError(f"{name}: the lower bound {lower:g} must be below the upper bound {upper:g}")
+        return v
 
     @field_validator("torque_Nm", "flywheel_rate", mode="before")
     @classmethod
@@ -277,6 +289,20 @@ def _resolve(problem: Problem, model: Model) -> ResolvedProblem:
         i = model.state_index(fall.states[0])
         lean = math.radians(problem.limits.lean_deg)
         lower[i], upper[i] = max(lower[i], -lean), min(upper[i], lean)
+    for key, (lo, hi) in problem.limits.states.items():  # corridors: bounds along the whole plan
+        name, degrees = (key[:-4], True) if key.endswith("_deg") else (key, False)
+        if name not in model.state_names or (degrees and model.unit(name) != "rad"):
+            raise InvalidInputError(
+                f"limits.states: {key!r} is not a state of {model.name!r} ({', '.join(model.state_names)}; "
+                "angles also with _deg); fix the name."
+            )
+        i = model.state_index(name)
+        lo, hi = (math.radians(lo), math.radians(hi)) if degrees else (lo, hi)
+        lower[i], upper[i] = max(lower[i], lo), min(upper[i], hi)
+        if not lower[i] < upper[i]:
+            raise InvalidInputError(
+                f"limits.states: {key!r} leaves no room beside the lean or fall limit; widen its bounds."
+            )
     flywheel = _flywheel_limits(model, problem.limits.flywheel_rate)
     _check_inside(model, x_start, lower, upper, "start")
     _check_inside(model, np.array([end.get(i, np.nan) for i in range(model.n_states)]), lower, upper, "end")
@@ -309,8 +335,13 @@ def _check_inside(model: Model, x: np.ndarray, lower: np.ndarray, upper: np.ndar
     for i, v in enumerate(x):
         if np.isfinite(v) and not lower[i] <= v <= upper[i]:
             name = model.state_names[i]
+            if model.unit(name) == "rad":
+                shown = f"{math.degrees(v):.4g} deg"
+                bounds = f"[{math.degrees(lower[i]):.4g}, {math.degrees(upper[i]):.4g}] deg"
+            else:
+                unit = model.unit(name)
+                shown, bounds = f"{v:.4g} {unit}", f"[{lower[i]:.4g}, {upper[i]:.4g}] {unit}"
             raise InvalidInputError(
-                f"plan.{where}: {name} = {math.degrees(v):.4g} deg lies outside its bound "
-                f"+-{math.degrees(upper[i]):.4g} deg (limits.lean_deg or the fall angle); "
-                f"start and end inside the limits."
+                f"plan.{where}: {name} = {shown} lies outside its bounds {bounds} (limits.lean_deg, "
+                "limits.states or the fall angle); start and end inside the limits."
             )
