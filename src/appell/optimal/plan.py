@@ -428,7 +428,7 @@ def plan(model: Model, problem: Problem | dict[str, Any]) -> Plan:
         },
         state_names=tuple(model.state_names),
         input_names=tuple(model.input_names),
-        limits=problem.limits.model_dump(exclude_none=True),
+        limits=problem.limits.model_dump(exclude_defaults=True),
         meta={"model": type(model).__name__, "model_name": model.name, "params": dict(model.params)},
     )
 
