@@ -19,7 +19,7 @@ nav:
       - Maneuvering (steady turns, paths): maneuver.md
       - Tyre contact: tyre.md
       - "Nonlinear control: optimal maneuvers, NMPC": nonlinear-control.md
-      - Towards a prototype (motors): prototype.md
+      - "Building a prototype: sampling, motors": prototype.md
       - Failure modes: failure-modes.md
   - API reference:
       - Report: api/report.md

@@ -6,6 +6,8 @@ import math
 from typing import Any
 
 from pydantic import (
+    PrivateAttr,
+    model_serializer,
     model_validator,
 )
 
@@ -20,6 +22,7 @@ from appell.scenario.sections import (
     MotorSection,
     OperatingPoint,
     OutputSection,
+    SamplingSection,
     SolverSection,
     _SectionError,
     _Strict,
@@ -38,10 +41,52 @@ class Scenario(_Strict):
     solver: SolverSection = SolverSection()
     limits: Limits = Limits()
     motors: dict[str, MotorSection] | None = None
+    sampling: SamplingSection | None = None
     output: OutputSection = OutputSection()
     path: dict[str, Any] | None = None
     tyre: dict[str, Any] | None = None
     description: str = ""
+
+    #: Whether the run's step was chosen for ``[sampling] rate_hz`` (``[solver] dt`` not given).
+    _step_chosen: bool = PrivateAttr(False)
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _sampled_step(cls, data: Any, handler: Any) -> Any:
+        """A sampled run without ``[solver] dt`` takes a step that divides the sample period."""
+        chosen = False
+        if isinstance(data, dict):
+            sampling, solver = data.get("sampling"), data.get("solver", {})
+            rate = sampling.get("rate_hz") if isinstance(sampling, dict) else None
+            # a bad rate is left to the section's own validation, which names the key
+            if (
+                isinstance(solver, dict)
+                and "dt" not in solver
+                and isinstance(rate, (int, float))
+                and not isinstance(rate, bool)
+                and math.isfinite(rate)
+                and rate > 0
+            ):
+                from appell.control.sampled import step_for_rate
+
+                data = {**data, "solver": {**solver, "dt": step_for_rate(float(rate))}}
+                chosen = True
+        out = handler(data)
+        out._step_chosen = chosen
+        return out
+
+    @model_serializer(mode="wrap")
+    def _leave_the_chosen_step_out(self, handler: Any) -> Any:
+        """A dump re-validates to this scenario: a step chosen for the rate is chosen again (for its rate)."""
+        data = handler(self)
+        if self._step_chosen and isinstance(data, dict) and isinstance(data.get("solver"), dict):
+            data["solver"] = {k: v for k, v in data["solver"].items() if k != "dt"}
+        return data
+
+    @property
+    def step_chosen(self) -> bool:
+        """Whether ``[solver] dt`` was chosen for the ``[sampling]`` rate (not given in the file)."""
+        return bool(self._step_chosen)
 
     @model_validator(mode="after")
     def _check_against_model(self) -> Scenario:
@@ -157,11 +202,21 @@ class Scenario(_Strict):
             from appell.control.no_slip_design import NoSlipDesign
 
             law = NoSlipDesign(law, tuple(design.state_names))
+        law = self._sampled(model, law)
         if self.motors and law is not None:  # outermost: the motors deliver what the loop commands
             from appell.actuators import Actuated
 
             law = Actuated(law, self.motor_models()).bind(model)
         return law
+
+    def _sampled(self, model: Model, law: Any) -> Any:
+        """The law wrapped in :class:`~appell.control.sampled.Sampled` when ``[sampling]`` is given."""
+        if self.sampling is None or law is None:
+            return law
+        from appell.control.sampled import Sampled
+
+        s = self.sampling
+        return Sampled(law, s.rate_hz, s.delay_samples).bind(model)
 
     def _controller_for(self, model: Model) -> Any:
         kind = self.controller.type
@@ -223,6 +278,8 @@ class Scenario(_Strict):
             **extra,
         )
         sol.meta["scenario"] = self.output.name
+        if self.sampling is not None:
+            sol.meta["sampling"] = {"rate_hz": self.sampling.rate_hz, "delay_samples": self.sampling.delay_samples}
         self._report(model, controller, sol)
         return sol
 
@@ -231,14 +288,14 @@ class Scenario(_Strict):
 
         Adds ``actuators`` (saturation fractions, peak flywheel speeds), ``motors`` (with a
         ``[motors]`` section: when and which motor saturated, :func:`appell.actuators.motor_report`), ``path_metrics``
-        (a path run) and ``tyre`` (a run with a ``[tyre]`` section: peak friction use,
-        ``slipped``, ``slip_onset_time`` (None without slip), ``slip_fraction``,
+        (a path run), ``sampling`` (a sampled law: rate and delay) and ``tyre`` (a run with a
+        ``[tyre]`` section: peak friction use, ``slipped``, ``slip_onset_time`` (None without slip), ``slip_fraction``,
         ``min_normal_force``; see :func:`tyre_summary`) where :meth:`run` recorded them.
         """
         from appell.models.components import COMPONENT_SECTIONS
 
         out: dict[str, Any] = dict(sol.summary())
-        for key in ("actuators", "motors", "path_metrics", *COMPONENT_SECTIONS):
+        for key in ("actuators", "motors", "path_metrics", "sampling", *COMPONENT_SECTIONS):
             if key in sol.meta:
                 out[key] = sol.meta[key]
         return out

@@ -115,7 +115,7 @@ MAX_RUNS = 1e9
 SETTLE_DT = 0.01
 
 #: Sections whose fields do not change the linearization (rejected on ``kind = "linear"``).
-_NOT_LINEAR = ("initial", "solver", "limits")
+_NOT_LINEAR = ("initial", "solver", "limits", "sampling")
 
 
 class SweepError(AppellError, RuntimeError):
@@ -455,6 +455,7 @@ class SweepSpec(_Strict):
                     # a gain axis over a base that leaves the gains to the model: start from its defaults
                     data["controller"]["gains"] = list(self.model_class.pd_default_gains)
                 ref.set(data, v)
+        # a base whose step was chosen for its rate leaves dt out of the dump: each run's rate chooses its own
         return data
 
     def scenario(self, run: int) -> Scenario:
@@ -482,7 +483,7 @@ class SweepSpec(_Strict):
             trials += [(f"axes.{p}", {p: lo[p]}), (f"axes.{p}", {p: hi[p]})]
         for p, axis in self.axes.items():
             # solver axes: every value, since t_final must be a whole number of steps dt
-            if any(ref.section == "solver" for ref in self.refs[p]) and not axis.is_random:
+            if any(ref.section in ("solver", "sampling") for ref in self.refs[p]) and not axis.is_random:
                 trials += [(f"axes.{p}", {p: float(v)}) for v in np.unique(d[p])[:10_000]]
         if len(self.axes) > 1:
             trials += [("axes", lo), ("axes", hi)]
