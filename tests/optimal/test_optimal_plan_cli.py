@@ -8,9 +8,9 @@ import pytest
 
 pytest.importorskip("casadi")
 
-from appell.cli import main  # noqa: E402
-from appell.optimal import Plan  # noqa: E402
-from appell.simulate import Solution  # noqa: E402
+from appell.cli import main
+from appell.optimal import Plan
+from appell.simulate import Solution
 
 #: The minimal file of issue #25, verbatim.
 MINIMAL = """\
