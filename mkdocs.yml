@@ -18,6 +18,7 @@ nav:
       - The 3D viewer: viewer.md
       - Maneuvering (steady turns, paths): maneuver.md
       - Tyre contact: tyre.md
+      - "Nonlinear control: optimal maneuvers, NMPC": nonlinear-control.md
       - "Building a prototype: sampling, motors": prototype.md
       - Failure modes: failure-modes.md
   - API reference:
@@ -26,6 +27,7 @@ nav:
       - Analysis: api/analysis.md
       - Models: api/models.md
       - Seed paper (cao2024): api/cao2024.md
+      - Optimal maneuvers: api/optimal.md
       - Command line: api/cli.md
 markdown_extensions:
   - admonition
