@@ -205,6 +205,7 @@ ControllerFactory = Callable[[Any, "tuple[float, ...] | None"], Any]
 #: the entry-point group ``appell.controllers`` (:func:`controller_factory` reads it).
 CONTROLLERS: dict[str, str | ControllerFactory] = {
     "pd": "appell.control.pd:pd_factory",
+    "nmpc": "appell.control.nmpc:nmpc_factory",
 }
 
 #: Factories imported from a path of :data:`CONTROLLERS` or an entry point, by (name, path).

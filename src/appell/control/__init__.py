@@ -8,6 +8,9 @@
 * :class:`CompiledFunction` — your numba-compilable ``law(t, x, params)``.
 * :class:`SymbolicController` — your sympy expressions of the states.
 * :class:`PathFollower` — gain-scheduled LQR path following of the contact point.
+* :class:`NMPC` — nonlinear MPC on the model's own equations (CasADi, the ``appell[optimal]``
+  extra): compiled interval functions, real-time iteration or converged SQP, torque limits as
+  constraints.
 * :func:`place_pd` — structured pole placement for the PD gains.
 * :func:`place_full_state`, :func:`lqr_full_state` — python-control ``place``/``lqr``
   on the controllable part of the linearization (the LQR leaves out the cyclic
@@ -29,11 +32,13 @@ from appell.control.design import (
     place_pd,
 )
 from appell.control.laws import StateFeedback
+from appell.control.nmpc import NMPC
 from appell.control.pathfollow import PathFollower
 from appell.control.pd import PD
 from appell.control.symbolic import SymbolicController
 
 __all__ = [
+    "NMPC",
     "PD",
     "CompiledFunction",
     "Controller",

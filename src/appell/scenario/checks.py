@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 from appell._validate import check_memory
 from appell.errors import InvalidInputError
 from appell.models.base import Model
-from appell.scenario.sections import _SectionError
+from appell.scenario.sections import FIXED_STEP_METHODS, _SectionError
 
 if TYPE_CHECKING:
     from appell.scenario.core import Scenario
@@ -138,13 +138,50 @@ def _check_sections(sc: Scenario) -> None:
 
 #: The ``[controller]`` keys of the path follower (``type = "path"``).
 _PATH_CONTROLLER_KEYS = ("preview", "speed_gain", "input_weight", "hold_input")
+#: The ``[controller]`` keys of the NMPC (``type = "nmpc"``).
+_NMPC_CONTROLLER_KEYS = ("horizon_s", "intervals", "rate_hz", "mode")
+
+
+def _check_nmpc(sc: Scenario) -> None:
+    """The NMPC's own keys and what it needs of the other sections."""
+    kind = sc.controller.type
+    if kind != "nmpc":
+        for key in _NMPC_CONTROLLER_KEYS:
+            if getattr(sc.controller, key) is not None:
+                raise _SectionError(
+                    f"controller.{key}",
+                    f'{key} is an option of the NMPC (type = "nmpc"); type = {kind!r} ignores it: remove it, '
+                    'or set type = "nmpc"',
+                )
+        return
+    if sc.limits.flywheel_rate is not None:
+        raise _SectionError(
+            "limits.flywheel_rate",
+            "the NMPC's constraints are the torque limits only; remove flywheel_rate, or use the PD law or the "
+            "path follower, which apply it",
+        )
+    if sc.solver.method not in FIXED_STEP_METHODS:
+        raise _SectionError(
+            "solver.method",
+            f"the NMPC holds its input between samples, which needs a fixed-step solver; got {sc.solver.method!r}, "
+            f"use one of {', '.join(FIXED_STEP_METHODS)}",
+        )
+    rate = sc.controller.rate_hz or 50.0
+    steps = 1.0 / (rate * sc.solver.dt)
+    if steps < 1 - 1e-9 or abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+        raise _SectionError(
+            "controller.rate_hz",
+            f"the control period 1/rate_hz = {1.0 / rate:g} s is not a whole number of solver steps dt = "
+            f"{sc.solver.dt:g} s; choose rate_hz so that 1/(rate_hz dt) is a whole number (50 Hz at dt = 1e-3)",
+        )
 
 
 def _check_ignored(sc: Scenario) -> None:
     """Refuse keys the chosen combination of sections would silently ignore."""
     kind = sc.controller.type
+    _check_nmpc(sc)
     # the PD law and plug-in controllers (factory(model, gains)) take gains; the other built-ins ignore them
-    if sc.controller.gains is not None and kind in ("default", "none", "path"):
+    if sc.controller.gains is not None and kind in ("default", "none", "path", "nmpc"):
         raise _SectionError(
             "controller.gains",
             f"gains are the PD law's (type = \"pd\") or a plug-in's; type = {kind!r} ignores them: remove gains, "

@@ -174,6 +174,23 @@ class Scenario(_Strict):
                 if v is not None
             }
             return PathFollower(path, speed, **limits, **options).bind(model)
+        if kind == "nmpc":
+            from appell.control.nmpc import NMPC
+
+            c = self.controller
+            nmpc_options: dict[str, Any] = {
+                k: v
+                for k, v in (
+                    ("horizon_s", c.horizon_s),
+                    ("intervals", c.intervals),
+                    ("rate_hz", c.rate_hz),
+                    ("mode", c.mode),
+                )
+                if v is not None
+            }
+            # the [limits] torques are the problem's constraints (no clipping wrapper)
+            torque = None if self.limits.torque_Nm is None else {"torque": self.limits.torque_Nm}
+            return NMPC(model, limits=torque, reference=self.operating_point.values(), **nmpc_options)
         if kind == "none":
             return None
         if kind == "default":

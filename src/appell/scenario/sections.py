@@ -137,6 +137,17 @@ class ControllerSection(_Strict):
     hold_input: SBool | None = Field(
         None, description="path follower: hold the input over each RK4 step (1/dt sampling; default false)"
     )
+    horizon_s: PositiveFloat | None = Field(None, le=60, description="nmpc: prediction horizon (s; default 1)")
+    intervals: SInt | None = Field(None, ge=1, le=400, description="nmpc: shooting intervals (default 50)")
+    rate_hz: PositiveFloat | None = Field(None, le=1e5, description="nmpc: control rate (Hz; default 50)")
+    mode: str | None = Field(None, description='nmpc: "rti" (one SQP iteration per sample, default) or "converged"')
+
+    @field_validator("mode")
+    @classmethod
+    def _known_mode(cls, v: str | None) -> str | None:
+        if v is not None and v not in ("rti", "converged"):
+            raise ValueError(f'unknown NMPC mode {v!r}; choose "rti" or "converged"')
+        return v
 
     @field_validator("type")
     @classmethod

@@ -324,6 +324,9 @@ def simulate(
     meta = run.meta() | {"params": dict(model.params), "wall_time": wall, **extra}
     if run.reason:
         meta["backend_reason"] = run.reason
+    recorded = run.controller.run_meta() if hasattr(run.controller, "run_meta") else None
+    if recorded:  # e.g. the NMPC's solve time per control step
+        meta.update(recorded)
     sol = Solution(t, x, inputs, status, message, tuple(model.state_names), tuple(model.input_names), meta)
     if len(t):
         sol.meta["derived"] = LazyColumns(lambda: model.derived_columns(x, inputs))

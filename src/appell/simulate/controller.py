@@ -177,6 +177,14 @@ class Controller:
             check_gain(names[c], arr[r, c])
         return np.ascontiguousarray(arr)
 
+    def run_meta(self) -> dict[str, Any] | None:
+        """What the controller recorded during the last run, merged into ``Solution.meta`` (or ``None``).
+
+        A law with run memory (the NMPC's solve times) reports it here; ``simulate`` asks the
+        bound controller after a run on the reference solver.
+        """
+        return None
+
     def describe(self) -> str:
         """One-line description."""
         return type(self).__name__
