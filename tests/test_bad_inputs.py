@@ -253,6 +253,34 @@ SCENARIOS.update(
     }
 )
 
+#: The NMPC's keys (issue #25): a [controller] type = "nmpc" section with ``extra`` lines.
+_NMPC = '[controller]\ntype = "nmpc"\n'
+SCENARIOS.update(
+    {
+        "nmpc-horizon-under-pd": ("[controller]\nhorizon_s = 1.0\n", "controller.horizon_s: horizon_s is an option"),
+        "nmpc-mode-under-default": ('[controller]\ntype = "default"\nmode = "rti"\n', "controller.mode"),
+        "nmpc-mode-unknown": (_NMPC + 'mode = "fast"\n', "controller.mode"),
+        "nmpc-mode-number": (_NMPC + "mode = 1\n", "controller.mode"),
+        "nmpc-horizon-zero": (_NMPC + "horizon_s = 0.0\n", "controller.horizon_s"),
+        "nmpc-horizon-inf": (_NMPC + "horizon_s = inf\n", "controller.horizon_s"),
+        "nmpc-horizon-huge": (_NMPC + "horizon_s = 1e6\n", "controller.horizon_s"),
+        "nmpc-intervals-float": (_NMPC + "intervals = 50.5\n", "controller.intervals"),
+        "nmpc-intervals-zero": (_NMPC + "intervals = 0\n", "controller.intervals"),
+        "nmpc-intervals-huge": (_NMPC + "intervals = 100000\n", "controller.intervals"),
+        "nmpc-rate-bool": (_NMPC + "rate_hz = true\n", "controller.rate_hz"),
+        "nmpc-rate-negative": (_NMPC + "rate_hz = -50.0\n", "controller.rate_hz"),
+        "nmpc-rate-not-whole-steps": (_NMPC + "rate_hz = 30.0\n", "controller.rate_hz: the control period"),
+        "nmpc-rate-above-solver": (_NMPC + "rate_hz = 5000.0\n", "controller.rate_hz"),
+        "nmpc-gains": (_NMPC + "gains = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\n", "type = 'nmpc' ignores them"),
+        "nmpc-adaptive-solver": (
+            _NMPC + '[solver]\nmethod = "dop853"\nt_final = 0.05\n',
+            "solver.method: the NMPC holds its input",
+        ),
+        "nmpc-flywheel-limit": (_NMPC + "[limits]\nflywheel_rate = 100.0\n", "limits.flywheel_rate: the NMPC"),
+        "nmpc-unknown-key": (_NMPC + "horizon = 1.0\n", "controller.horizon: unknown key"),
+    }
+)
+
 #: Bad sweep files.
 SWEEPS: dict[str, tuple[str, str]] = {
     "invalid-toml": ("[axes\n", "invalid TOML"),

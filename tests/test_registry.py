@@ -68,7 +68,7 @@ def test_one_controller_registry_for_models_scenarios_and_entry_points(monkeypat
     assert seen == [("Declares", None), ("Unicycle", (1.0, 2.0, 3.0, 4.0, 5.0, 6.0))]
     # the built-in "pd" is a factory of the same registry; the scenario keywords are not
     assert registry.controller_factory("pd") is scenario_controllers.controller_factory("pd")
-    with pytest.raises(InvalidInputError, match="not known; choose one of pd, default, none, path, pd_mine"):
+    with pytest.raises(InvalidInputError, match="not known; choose one of pd, default, none, path, nmpc, pd_mine"):
         registry.controller_factory("path")
 
 
@@ -82,5 +82,5 @@ def test_an_installed_controller_is_found_by_the_low_registry(monkeypatch):
     monkeypatch.setattr(registry, "_controller_entry_points", lambda: {"ep_pd": EntryPoint()})
     assert "ep_pd" in registry.available_controllers()
     assert registry.controller("ep_pd", Unicycle()).describe() == "PD(7)"
-    with pytest.raises(InvalidInputError, match=r"unknown controller 'nope'; registered controllers: ep_pd, pd"):
+    with pytest.raises(InvalidInputError, match=r"unknown controller 'nope'; registered controllers: ep_pd, nmpc, pd"):
         registry.controller("nope")
