@@ -93,7 +93,7 @@ def _limits(model: Model, limits: Any) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 
 class NMPC(Controller):
-    """Nonlinear MPC of straight running (see the module docstring).
+    """Nonlinear MPC of straight running or of a path (see the module docstring).
 
     Parameters
     ----------
@@ -113,6 +113,11 @@ class NMPC(Controller):
         One SQP iteration per sample (real-time iteration) or iterations to convergence.
     reference : mapping, optional
         Operating-point keywords of the straight run to hold (the model's defaults).
+    path, speed : Path and SpeedProfile, optional
+        Track a path (:mod:`appell.motion.paths`) with its speed profile instead: the reference
+        of node ``k`` is the straight run at the profile's speed, placed at the path's point
+        ``s_ref(t + k h)`` with its heading (time-indexed position tracking; past the profile's
+        end the path continues straight). The problem then keeps the position states too.
     weights : mapping, optional
         State weights by name (``Q = diag``), for the states the problem keeps; others take the
         defaults: ``1/0.02^2`` on angles, ``1/100^2`` on the flywheel rates, ``1`` on other rates.
@@ -144,6 +149,8 @@ class NMPC(Controller):
         mode: str = "rti",
         *,
         reference: Mapping[str, float] | None = None,
+        path: Any = None,
+        speed: Any = None,
         weights: Mapping[str, float] | None = None,
         input_weight: float | None = None,
         substeps: int = 1,
@@ -168,6 +175,12 @@ class NMPC(Controller):
         self.mode = mode
         self.limits = limits
         self.reference = dict(reference or {})
+        if (path is None) != (speed is None):
+            raise InvalidInputError("NMPC: give a path with its speed profile (path=..., speed=...), or neither.")
+        if path is not None and reference:
+            raise InvalidInputError("NMPC: a path sets the speed (its profile); leave reference out with a path.")
+        self.path = path
+        self.speed = speed
         self.weights = {str(k): _positive(f"weight {k}", v) for k, v in (weights or {}).items()}
         self.input_weight = None if input_weight is None else _positive("input_weight", input_weight)
         self.tol = _positive("tol", tol)
@@ -185,6 +198,8 @@ class NMPC(Controller):
             "limits": self.limits,
             "mode": self.mode,
             "reference": self.reference,
+            "path": self.path,
+            "speed": self.speed,
             "weights": self.weights,
             "input_weight": self.input_weight,
             "substeps": self.substeps,
@@ -212,14 +227,23 @@ class NMPC(Controller):
         torque, _, _ = _limits(model, self.limits)
         cyclic = set(model.cyclic_coordinates)
         monitored = set(model.reported_states())
-        keep = [i for i, n in enumerate(names) if n not in cyclic or n in monitored]
+        tracked: set[str] = set()
+        if self.path is not None:
+            from appell.motion.trim import turn_spec
+
+            spec = turn_spec(model)
+            tracked = {spec.heading, *spec.position}
+            self._d_spec = spec
+        keep = [i for i, n in enumerate(names) if n not in cyclic or n in monitored or n in tracked]
         kept = tuple(names[i] for i in keep)
         unknown = [k for k in self.weights if k not in kept]
         if unknown:
             raise InvalidInputError(
                 f"NMPC weight {unknown[0]!r} is not a state of the problem; valid: {', '.join(kept)}."
             )
-        x_ref_full = model.operating_point(**self.reference)
+        x_ref_full = (
+            model.operating_point(**self.reference) if self.path is None else _rest_at(model, self.speed.v_start)
+        )
         N, nx, nu = self.intervals, len(keep), model.n_inputs
         h = self.horizon_s / N
         fj = _interval_jacobians(model, keep, x_ref_full, h, self.substeps, self.compile)
@@ -245,6 +269,8 @@ class NMPC(Controller):
         self._d_P = P
         self._d_torque = torque
         self._d_qp = _StagewiseQP(ca, N, nx, nu, q, R, P)
+        self._d_h = h
+        self._d_table = None if self.path is None else _ReferenceTable(model, self.path, self.speed, keep, self._d_spec)
         self.torque_limits = torque
         self.model = model
 
@@ -256,6 +282,10 @@ class NMPC(Controller):
             n = names[i]
             if n in self.weights:
                 out.append(self.weights[n])
+            elif self.path is not None and n in self._d_spec.position:
+                out.append(1.0 / 0.05**2)
+            elif self.path is not None and n == self._d_spec.lean:
+                out.append(1.0 / 0.2**2)  # a turn leans: the lean follows the path, not zero
             elif n in model.angle_states:
                 out.append(1.0 / 0.02**2)
             elif n in flywheel:
@@ -274,6 +304,7 @@ class NMPC(Controller):
         self._t0 = 0.0
         self._last_t = -math.inf
         self._held = np.zeros(nu)
+        self._sample_time = 0.0
         self._log_t: list[float] = []
         self._log_u: list[np.ndarray] = []
         self._times: list[float] = []
@@ -307,6 +338,7 @@ class NMPC(Controller):
         if not self._started:
             self._t0, self._started, self._next_sample = t, True, 0
         if t >= self._t0 + self._next_sample * period - 1e-9 * period:
+            self._sample_time = t
             self._held = self._sample(np.asarray(x, dtype=float))
             self._log_t.append(t)
             self._log_u.append(self._held.copy())
@@ -321,28 +353,35 @@ class NMPC(Controller):
         out = []
         for row in rows:
             S, U = self._cold(row[self._d_keep])
-            S, U, _, _ = self._sqp(row[self._d_keep], S, U, self.max_iter)
+            S, U, _, _ = self._sqp(row[self._d_keep], S, U, self.max_iter, self._reference(0.0))
             out.append(np.clip(U[:, 0], -self._d_torque, self._d_torque))
         arr = np.asarray(out)
         return arr[0] if X.ndim == 1 else arr
 
-    def _cold(self, xr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        N, nu = self.intervals, len(self._d_R)
+    def _reference(self, t: float) -> np.ndarray:
+        """The reference of the nodes ``t + k h``, shape ``(nx, N + 1)``."""
+        if self._d_table is None:
+            return np.repeat(self._d_xref[:, None], self.intervals + 1, axis=1)
+        return np.asarray(self._d_table(t + self._d_h * np.arange(self.intervals + 1)))
+
+    def _cold(self, xr: np.ndarray, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        nu = len(self._d_R)
         # the reference run as the first guess, starting from the measured state
-        S = np.repeat(self._d_xref[:, None], N + 1, axis=1)
+        S = self._reference(t)
         S[:, 0] = xr
-        return S, np.zeros((nu, N))
+        return S, np.zeros((nu, self.intervals))
 
     def _sample(self, x: np.ndarray) -> np.ndarray:
         xr = x[self._d_keep]
         if not np.all(np.isfinite(xr)):
             self._status["non-finite state"] += 1
             return self._held
+        t = self._sample_time
         if not self._log_t:
-            self._S, self._U = self._cold(xr)
+            self._S, self._U = self._cold(xr, t)
         started = time.perf_counter()
         iters = 1 if self.mode == "rti" else self.max_iter
-        S, U, n_iter, status = self._sqp(xr, self._S, self._U, iters)
+        S, U, n_iter, status = self._sqp(xr, self._S, self._U, iters, self._reference(t))
         self._times.append(time.perf_counter() - started)
         self._iters.append(n_iter)
         self._status[status] += 1
@@ -354,7 +393,9 @@ class NMPC(Controller):
         self._S, self._U = _shift(S, U, shift)
         return u
 
-    def _sqp(self, xr: np.ndarray, S: np.ndarray, U: np.ndarray, iters: int) -> tuple[np.ndarray, np.ndarray, int, str]:
+    def _sqp(
+        self, xr: np.ndarray, S: np.ndarray, U: np.ndarray, iters: int, ref: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, int, str]:
         """Gauss–Newton SQP iterations from the guess ``(S, U)`` with ``x_0 = xr``."""
         status = "success"
         assert self.model is not None
@@ -366,7 +407,7 @@ class NMPC(Controller):
                 np.asarray(A),
                 np.asarray(B),
                 np.asarray(nxt) - S[:, 1:],
-                S - self._d_xref[:, None],
+                S - ref,
                 U,
                 xr - S[:, 0],
                 self._d_torque,
@@ -409,6 +450,48 @@ class NMPC(Controller):
             f"NMPC({self.mode}, horizon {self.horizon_s:g} s, {self.intervals} intervals, {self.rate_hz:g} Hz, "
             f"limits={self.limits})"
         )
+
+
+def _rest_at(model: Model, v: float) -> np.ndarray:
+    """The straight run at speed ``v`` (the model's operating point with only its speed set)."""
+    return np.asarray(model.operating_point(speed=float(v)), dtype=float)
+
+
+class _ReferenceTable:
+    """Node references of path tracking: the straight run at ``v_ref(t)`` placed on the path at ``s_ref(t)``."""
+
+    def __init__(self, model: Model, path: Any, speed: Any, keep: list[int], spec: Any) -> None:
+        names = tuple(model.state_names)
+        dt = 0.01
+        T = float(speed.duration)
+        tt = np.arange(0.0, T + dt, dt)
+        s_ref = np.asarray(speed.s_at(tt), dtype=float)
+        v_ref = np.asarray(speed.speed(s_ref), dtype=float)
+        px, py, ph, _ = (np.asarray(a, dtype=float) for a in path.evaluate(np.clip(s_ref, 0.0, path.length)))
+        self.t, self.px, self.py, self.ph, self.v = tt, px, py, np.unwrap(ph), v_ref
+        self.T, self.v_end = T, float(speed.v_end)
+        # the straight run at a grid of speeds, interpolated (its rates scale with the speed)
+        self.v_grid = np.linspace(0.0, max(float(np.max(v_ref)), self.v_end, 1e-3), 9)
+        self.rest = np.stack([_rest_at(model, v)[keep] for v in self.v_grid], axis=0)
+        kept = [names[i] for i in keep]
+        self.i_x, self.i_y = kept.index(spec.position[0]), kept.index(spec.position[1])
+        self.i_h = kept.index(spec.heading)
+
+    def __call__(self, times: np.ndarray) -> np.ndarray:
+        t = np.asarray(times, dtype=float)
+        inside = np.clip(t, 0.0, self.T)
+        x = np.interp(inside, self.t, self.px)
+        y = np.interp(inside, self.t, self.py)
+        h = np.interp(inside, self.t, self.ph)
+        v = np.interp(inside, self.t, self.v)
+        past = t > self.T  # after the profile: straight on along the end tangent at the end speed
+        extra = (t - self.T) * self.v_end
+        x = np.where(past, self.px[-1] + extra * math.cos(self.ph[-1]), x)
+        y = np.where(past, self.py[-1] + extra * math.sin(self.ph[-1]), y)
+        v = np.where(past, self.v_end, v)
+        out = np.stack([np.interp(v, self.v_grid, self.rest[:, j]) for j in range(self.rest.shape[1])], axis=0)
+        out[self.i_x], out[self.i_y], out[self.i_h] = x, y, h
+        return out
 
 
 def _shift(S: np.ndarray, U: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:

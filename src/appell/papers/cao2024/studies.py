@@ -34,6 +34,7 @@ import numpy as np
 
 from appell._atomic import atomic_open, atomic_write_text
 from appell.errors import InvalidInputError
+from appell.papers.cao2024.nmpc_study import nmpc_basin
 from appell.sweep import SweepSpec, load, load_sweep, run_sweep
 
 __all__ = [
@@ -603,6 +604,7 @@ STUDIES: dict[str, Callable[..., StudyResult]] = {
     "basin": basin,
     "robustness": robustness,
     "tyre-friction": tyre_friction,
+    "nmpc-basin": nmpc_basin,
 }
 
 
