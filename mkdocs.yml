@@ -18,6 +18,7 @@ nav:
       - The 3D viewer: viewer.md
       - Maneuvering (steady turns, paths): maneuver.md
       - Tyre contact: tyre.md
+      - "Nonlinear control: optimal maneuvers, NMPC": nonlinear-control.md
       - Failure modes: failure-modes.md
   - API reference:
       - Report: api/report.md

@@ -692,6 +692,19 @@ COMMANDS: dict[str, tuple[list[str], str]] = {
     "study-workers-zero": (["study", "basin", "--workers", "0", "--out", "{tmp}/st"], "--workers 0"),
     "study-scheduler-garbage": (["study", "basin", "--scheduler", "localhost", "--out", "{tmp}/st"], "--scheduler"),
     "study-no-argument": (["study"], "Missing argument"),
+    "study-nmpc-basin-workers": (
+        ["study", "nmpc-basin", "--workers", "2", "--out", "{tmp}/st"],
+        "leave --scheduler and --workers out",
+    ),
+    "study-nmpc-basin-flywheel": (
+        ["study", "nmpc-basin", "--flywheel-rate-limit", "100", "--out", "{tmp}/st"],
+        "--flywheel-rate-limit: the study 'nmpc-basin' does not take this option",
+    ),
+    "study-nmpc-basin-grid-one": (["study", "nmpc-basin", "--grid", "1", "--out", "{tmp}/st"], "n = 1 points"),
+    "study-nmpc-basin-torque-zero": (
+        ["study", "nmpc-basin", "--torque-limit", "0", "--out", "{tmp}/st"],
+        "--torque-limit 0 N m",
+    ),
     "study-grid-not-taken": (
         ["study", "robustness", "--grid", "3", "--out", "{tmp}/st"],
         "--grid: the study 'robustness' does not take this option",

@@ -90,7 +90,7 @@ def study(
         str,
         typer.Argument(
             help=(
-                "stability-map, basin, robustness, tyre-friction, lane-change (cao2024),"
+                "stability-map, basin, robustness, tyre-friction, nmpc-basin, lane-change (cao2024),"
                 " self-stable-range (meijaard2007)"
             )
         ),

@@ -19,6 +19,9 @@ sized for a cluster. Built only on appell's public API (:mod:`appell.sweep`,
   (:mod:`appell.papers.cao2024.tyre_studies`).
 * :func:`robustness` — Monte Carlo over +-20 % uniform uncertainty of the Table 1
   parameters, from the Table 3 sets: success rate and worst cases.
+* :func:`~appell.papers.cao2024.nmpc_study.nmpc_basin` — the basin of straight running under
+  5 N m limits for the saturated PD law, the path follower's LQR and the NMPC, and the lane
+  change under tightening limits (issue #25; Python-level runs, no sweep).
 """
 
 from __future__ import annotations
