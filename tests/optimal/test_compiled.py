@@ -72,5 +72,5 @@ def test_no_compiler_is_a_clear_error(fresh_cache, monkeypatch):
     monkeypatch.setenv("CC", "/nonexistent/cc")
     from appell.errors import InvalidInputError
 
-    with pytest.raises((InvalidInputError, OSError)):
+    with pytest.raises(InvalidInputError, match="could not be run"):
         compiled.compiled_functions([_function()], "tiny")

@@ -127,13 +127,18 @@ def compiled_functions(functions: Sequence[Any], name: str) -> dict[str, Any]:
         folder.mkdir(parents=True, exist_ok=True)
         lib = folder / f"{name}-{key[:24]}.so"
         if not verify_library(lib, key):
-            with atomic_path(lib, suffix=".so", permissions=0o600) as out:
-                done = subprocess.run(
-                    [cc, *_FLAGS, "-o", str(out), str(source_path), "-lm"],
-                    capture_output=True,
-                    text=True,
-                    check=False,
-                )
+            with atomic_path(lib, suffix=".so", permissions=0o600) as tmp_lib:
+                try:
+                    done = subprocess.run(
+                        [cc, *_FLAGS, "-o", str(tmp_lib), str(source_path), "-lm"],
+                        capture_output=True,
+                        text=True,
+                        check=False,
+                    )
+                except OSError as exc:
+                    raise InvalidInputError(
+                        f"the C compiler {cc} could not be run ({exc.strerror or exc}); install one or set $CC."
+                    ) from None
                 if done.returncode != 0:
                     raise InvalidInputError(
                         f"the C compiler {cc} failed on the generated code of {name}: "
@@ -143,6 +148,6 @@ def compiled_functions(functions: Sequence[Any], name: str) -> dict[str, Any]:
             record = {"format": _FORMAT, "key": key, "sha256": digest, "functions": [f.name() for f in functions]}
             atomic_write_text(_record_path(lib), json.dumps(record) + "\n", permissions=0o600)
             _builds[name] = _builds.get(name, 0) + 1
-    out = {f.name(): ca.external(f.name(), str(lib)) for f in functions}
-    _loaded[key] = out
-    return out
+    loaded = {f.name(): ca.external(f.name(), str(lib)) for f in functions}
+    _loaded[key] = loaded
+    return loaded
