@@ -23,7 +23,14 @@ def test_papers_for_finds_the_seed_paper_for_the_unicycle_only():
     assert [m.__name__ for m in papers_for("whipple")] == ["appell.papers.meijaard2007"]
     for key, entry in PAPERS.items():  # the index agrees with the packages it names
         assert paper(key).MODELS == entry.models, key
-    assert set(all_studies()) == {"stability-map", "basin", "robustness", "tyre-friction", "self-stable-range"}
+    assert set(all_studies()) == {
+        "stability-map",
+        "basin",
+        "robustness",
+        "tyre-friction",
+        "nmpc-basin",
+        "self-stable-range",
+    }
     with pytest.raises(InvalidInputError, match="unknown paper 'nope'"):
         paper("nope")
 
