@@ -16,8 +16,8 @@ Two comparisons on the unicycle, built on appell's public API:
 
 The NMPC runs at Python level (a solve per control sample on the reference solver, a few
 seconds a run), so the grid is small by default: ``n = 7`` points per angle over
-+-``angle_max_deg`` = 21 deg (49 runs a controller, a few minutes in all); ``fine=True``
-takes 15. The runs are made in this process (no Dask): ``scheduler`` and ``n_workers`` are
++-``angle_max_deg`` = 42 deg (14 deg apart; 49 runs a controller, about 6 minutes in all on
+a loaded 2-core machine, most of it the NMPC's); ``fine=True`` takes 15. The runs are made in this process (no Dask): ``scheduler`` and ``n_workers`` are
 refused.
 """
 
@@ -108,12 +108,12 @@ def nmpc_basin(
     *,
     fine: bool = False,
     n: int = 7,
-    angle_max_deg: float = 21.0,
+    angle_max_deg: float = 42.0,
     t_final: float = 5.0,
     torque_limit: float = 5.0,
     band_deg: float = 1.0,
     lane_speed: float = 4.0,
-    lane_limits: tuple[float, ...] = (2.0, 1.0, 0.5, 0.25, 0.12, 0.06),
+    lane_limits: tuple[float, ...] = (8.0, 4.0, 2.0, 1.0, 0.5, 0.25, 0.12, 0.06),
     scheduler: str | None = None,
     n_workers: int | None = None,
     progress: Any = False,
