@@ -17,8 +17,8 @@ Two comparisons on the unicycle, built on appell's public API:
 The NMPC runs at Python level (a solve per control sample on the reference solver, a few
 seconds a run), so the grid is small by default: ``n = 7`` points per angle over
 +-``angle_max_deg`` = 42 deg (14 deg apart; 49 runs a controller, about 6 minutes in all on
-a loaded 2-core machine, most of it the NMPC's); ``fine=True`` takes 15. The runs are made in this process (no Dask): ``scheduler`` and ``n_workers`` are
-refused.
+a loaded 2-core machine, most of it the NMPC's); ``fine=True`` takes 15. The runs are made
+in this process (no Dask): ``scheduler`` and ``n_workers`` are refused.
 """
 
 from __future__ import annotations
