@@ -283,6 +283,10 @@ SCENARIOS.update(
 
 #: Bad sweep files.
 SWEEPS: dict[str, tuple[str, str]] = {
+    "nmpc-base": (
+        'kind = "simulate"\n[base.controller]\ntype = "nmpc"\n[axes."initial.theta_deg"]\nvalues = [1.0, 2.0]\n',
+        "base.controller.type: the NMPC",
+    ),
     "invalid-toml": ("[axes\n", "invalid TOML"),
     "empty": ("", "axes"),
     "no-axes": ('name = "x"\n', "axes"),

@@ -224,6 +224,13 @@ class SweepSpec(_Strict):
 
     @model_validator(mode="after")
     def _semantics(self) -> SweepSpec:
+        if self.kind == "simulate" and self.base.controller.type == "nmpc":
+            # the NMPC is a Python-level law: the compiled batches of a sweep cannot run it
+            raise _KeyedError(
+                "base.controller.type",
+                'the NMPC (type = "nmpc") runs at Python level, and a sweep runs compiled batches; loop over '
+                "simulate (as appell study nmpc-basin does) or sweep a compiled controller",
+            )
         seen: dict[str, tuple[str, str]] = {}
         base = self.base.model_dump()
         cls = self.model_class
