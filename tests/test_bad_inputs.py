@@ -276,7 +276,7 @@ SCENARIOS.update(
             _NMPC + '[solver]\nmethod = "dop853"\nt_final = 0.05\n',
             "solver.method: the NMPC holds its input",
         ),
-        "nmpc-flywheel-limit": (_NMPC + "[limits]\nflywheel_rate = 100.0\n", "limits.flywheel_rate: the NMPC"),
+        "nmpc-flywheel-limit-negative": (_NMPC + "[limits]\nflywheel_rate = -100.0\n", "limits.flywheel_rate"),
         "nmpc-unknown-key": (_NMPC + "horizon = 1.0\n", "controller.horizon: unknown key"),
     }
 )

@@ -72,6 +72,20 @@ def test_converged_mode_iterates_and_keeps_the_limits(unicycle):
     assert np.abs(x[-1, idx]).max() < np.abs(x[0, idx]).max() / 2
 
 
+def test_flywheel_speed_limits_are_constraints(unicycle):
+    # unlimited, the steering flywheel reaches 23 rad/s from this start; limited to 12 it stays there
+    ctrl = NMPC(unicycle, 1.0, 50, 50.0, limits={"torque": 5.0, "flywheel_rate": 12.0}, reference={"speed": 5.0})
+    x0 = unicycle.initial_state(speed=5.0, theta=math.radians(8), gamma=math.radians(8), psi=math.radians(8))
+    sol = simulate(unicycle, x0, 4.0, 1e-3, ctrl, method="rk4")
+    d = unicycle.derived_columns(np.asarray(sol.x), np.asarray(sol.u))
+    # enforced at the nodes, linearized: between them it may overshoot a little
+    assert np.abs(d["beta_dot"]).max() <= 12.0 * 1.02
+    assert np.abs(d["beta_dot"]).max() > 11.0
+    assert np.max(np.abs(np.asarray(sol.u))) <= 5.0 + 1e-9
+    idx = [unicycle.state_names.index(s) for s in ANGLES]
+    assert np.degrees(np.abs(np.asarray(sol.x)[-1, idx]).max()) < 0.5
+
+
 def test_the_registry_and_the_scenario_build_it(unicycle, tmp_path):
     c = controller("nmpc", unicycle)
     assert isinstance(c, NMPC) and c.horizon_s == 1.0 and c.intervals == 50 and c.mode == "rti"
@@ -82,7 +96,7 @@ def test_the_registry_and_the_scenario_build_it(unicycle, tmp_path):
     path = tmp_path / "nmpc.toml"
     path.write_text(
         '[operating_point]\nspeed = 4.0\n[controller]\ntype = "nmpc"\nhorizon_s = 0.8\nintervals = 40\n'
-        'rate_hz = 25.0\nmode = "converged"\n[limits]\ntorque_Nm = 4.0\n[solver]\nt_final = 0.1\n'
+        'rate_hz = 25.0\nmode = "converged"\n[limits]\ntorque_Nm = 4.0\nflywheel_rate = 50.0\n[solver]\nt_final = 0.1\n'
         '[output]\nname = "n"\nfigures = false\n'
     )
     sc = load_scenario(path)
@@ -90,6 +104,7 @@ def test_the_registry_and_the_scenario_build_it(unicycle, tmp_path):
     assert isinstance(law, NMPC)
     assert (law.horizon_s, law.intervals, law.rate_hz, law.mode) == (0.8, 40, 25.0, "converged")
     assert np.allclose(law.torque_limits, 4.0)  # the [limits] torques are its constraints, no wrapper
+    assert law._d_rate_limit.tolist() == [50.0, 50.0]  # and the flywheel speeds (M_b's and M_s's)
     assert law.reference == {"speed": 4.0}
 
 
@@ -102,7 +117,8 @@ def test_the_registry_and_the_scenario_build_it(unicycle, tmp_path):
         ({"intervals": 0}, "intervals"),
         ({"intervals": 2.5}, "intervals"),
         ({"rate_hz": -1.0}, "rate_hz"),
-        ({"limits": {"torque": 5.0, "flywheel_rate": 100.0}}, "flywheel_rate"),
+        ({"limits": {"torque": 5.0, "flywheel_rate": -1.0}}, "flywheel_rate"),
+        ({"limits": {"torque": 5.0, "flywheel_rate": {"M_w": 10.0}}}, "flywheel"),
         ({"limits": {"voltage": 5.0}}, "voltage"),
         ({"limits": -1.0}, "positive"),
         ({"weights": {"x_G": 1.0}}, "x_G"),

@@ -9,7 +9,7 @@ intervals of length ``h``:
 .. math::
 
     \min \sum_{k=0}^{N-1} \|x_k - x^*\|_Q^2 + \|u_k\|_R^2 + \|x_N - x^*\|_P^2
-    \quad \text{s.t.}\quad x_{k+1} = F(x_k, u_k),\; x_0 = x(t),\; |u_{k,i}| \le M_i
+    \quad \text{s.t.}\quad x_{k+1} = F(x_k, u_k),\; x_0 = x(t),\; |u_{k,i}| \le M_i,\; |r_i(x_k)| \le W_i
 
 * ``F`` is one RK4 interval of the model (:func:`appell.optimal.interval_integrator`) on the
   states that matter: the cyclic coordinates drop out of the right-hand side, so they are
@@ -74,7 +74,7 @@ def _positive(name: str, value: Any, upper: float = math.inf) -> float:
 
 
 def _limits(model: Model, limits: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Torque limits per input (``inf`` where none) from a number or a mapping."""
+    """Torque limits, flywheel rate limits and their flags per input (:func:`limits_arrays`)."""
     if limits is None:
         return limits_arrays(model)
     if isinstance(limits, Mapping):
@@ -83,12 +83,7 @@ def _limits(model: Model, limits: Any) -> tuple[np.ndarray, np.ndarray, np.ndarr
             raise InvalidInputError(
                 f"NMPC limits key {unknown[0]!r} is not known; give 'torque' (N m) and/or 'flywheel_rate' (rad/s)."
             )
-        if limits.get("flywheel_rate") is not None:
-            raise InvalidInputError(
-                "NMPC limits: flywheel_rate is not a constraint of the NMPC yet (only the torque limits are); "
-                "leave it out, or use the PD law or the path follower, which apply it."
-            )
-        return limits_arrays(model, limits.get("torque"))
+        return limits_arrays(model, limits.get("torque"), limits.get("flywheel_rate"))
     return limits_arrays(model, limits)
 
 
@@ -107,8 +102,10 @@ class NMPC(Controller):
         Control rate: the problem is solved every ``1 / rate_hz`` s, the input held between.
         Runs should use a solver step that divides the period (1 ms at 50 Hz).
     limits : float, sequence or mapping, optional
-        Torque limits, the constraints of the problem: one value for every motor (N m), one
-        per input, or ``{"torque": ...}`` (a number, a sequence or ``{input: limit}``).
+        The constraints of the problem: torque limits, one value for every motor (N m), one per
+        input, or ``{"torque": ..., "flywheel_rate": ...}`` (each as for
+        :func:`~appell.control.limits.limits_arrays`; the flywheel speeds, rad/s, are bounded at
+        the nodes 1..N through their linearization).
     mode : {"rti", "converged"}
         One SQP iteration per sample (real-time iteration) or iterations to convergence.
     reference : mapping, optional
@@ -224,7 +221,7 @@ class NMPC(Controller):
 
         ca = import_casadi()
         names = tuple(model.state_names)
-        torque, _, _ = _limits(model, self.limits)
+        torque, rate_limit, rate_flag = _limits(model, self.limits)
         cyclic = set(model.cyclic_coordinates)
         monitored = set(model.reported_states())
         tracked: set[str] = set()
@@ -268,7 +265,10 @@ class NMPC(Controller):
         self._d_R = R
         self._d_P = P
         self._d_torque = torque
-        self._d_qp = _StagewiseQP(ca, N, nx, nu, q, R, P)
+        rated = [i for i in range(nu) if rate_flag[i] > 0.5]
+        self._d_rate_limit = rate_limit[rated]
+        self._d_rates = _flywheel_rates(model, keep, x_ref_full, rated, N)
+        self._d_qp = _StagewiseQP(ca, N, nx, nu, q, R, P, len(rated))
         self._d_h = h
         self._d_table = None if self.path is None else _ReferenceTable(model, self.path, self.speed, keep, self._d_spec)
         self.torque_limits = torque
@@ -403,6 +403,10 @@ class NMPC(Controller):
         n = 0
         for n in range(1, iters + 1):
             nxt, A, B = self._d_map(S[:, :-1], U, p)
+            rates = None
+            if self._d_rates is not None:
+                r, J = self._d_rates(S, p)
+                rates = (np.asarray(r), np.asarray(J), self._d_rate_limit)
             ok, dS, dU, code = self._d_qp.solve(
                 np.asarray(A),
                 np.asarray(B),
@@ -411,6 +415,7 @@ class NMPC(Controller):
                 U,
                 xr - S[:, 0],
                 self._d_torque,
+                rates,
             )
             if not ok:
                 return S, U, n, "failed"
@@ -565,6 +570,29 @@ def _interval_jacobians(
     return compiled_functions([fj], f"nmpc-{model.name}")["nmpc_fj"]
 
 
+def _flywheel_rates(model: Model, keep: list[int], x_fill: np.ndarray, rated: list[int], N: int) -> Any:
+    """``(r, dr/dx)`` at the ``N + 1`` nodes: the rates of the rate-limited motors' flywheels (eq. 19)."""
+    if not rated:
+        return None
+    from appell.control.limits import motor_coordinates
+    from appell.optimal import casadi_rhs, import_casadi
+
+    ca = import_casadi()
+    coords = motor_coordinates(model)
+    names = tuple(model.state_names)
+    xr = ca.SX.sym("x", len(keep))
+    p = ca.SX.sym("p", len(model.p))
+    full = ca.SX(model.n_states, 1)
+    for i in range(model.n_states):
+        full[i] = float(x_fill[i])
+    for k, i in enumerate(keep):
+        full[i] = xr[k]
+    # q' = W(q) sigma does not depend on the inputs
+    xdot = casadi_rhs(model)(full, ca.DM.zeros(model.n_inputs), p)
+    r = ca.vertcat(*[xdot[names.index(coords[model.input_names[i]])] for i in rated])
+    return ca.Function("nmpc_rates", [xr, p], [r, ca.jacobian(r, xr)]).map(N + 1)
+
+
 class _StagewiseQP:
     """The Gauss–Newton QP of multiple shooting in stage order, solved by HPIPM.
 
@@ -573,27 +601,46 @@ class _StagewiseQP:
     deviation; box bounds on the inputs.
     """
 
-    def __init__(self, ca: Any, N: int, nx: int, nu: int, q: np.ndarray, R: np.ndarray, P: np.ndarray) -> None:
+    def __init__(
+        self, ca: Any, N: int, nx: int, nu: int, q: np.ndarray, R: np.ndarray, P: np.ndarray, nr: int = 0
+    ) -> None:
         import scipy.sparse as sp
 
-        self.ca, self.N, self.nx, self.nu = ca, N, nx, nu
+        self.ca, self.N, self.nx, self.nu, self.nr = ca, N, nx, nu, nr
         stride = nx + nu
         self.ix = np.array([k * stride + np.arange(nx) for k in range(N + 1)])
         self.iu = np.array([k * stride + nx + np.arange(nu) for k in range(N)])
         nv = (N + 1) * nx + N * nu
         self.nv = nv
+        # rows in HPIPM's order [gap_0, gap_1, rate_1, ..., gap_{N-1}, rate_{N-1}, rate_N]: the
+        # flywheel rates of node k (k >= 1; node 0 is the measured state) follow gap_k
+        gap_at, rate_at, off = [], [0], 0
+        for k in range(N):
+            gap_at.append(off)
+            off += nx
+            if k >= 1:
+                rate_at.append(off)
+                off += nr
+        rate_at.append(off)
+        n_rows = off + nr
+        self.gap_rows = np.concatenate([g + np.arange(nx) for g in gap_at])
+        self.rate_rows = np.concatenate([rate_at[k] + np.arange(nr) for k in range(1, N + 1)]) if nr else None
         rows, cols = [], []
         for k in range(N):
             for i in range(nx):
-                r = k * nx + i
-                rows += [r] * (stride + 1)
+                rows += [gap_at[k] + i] * (stride + 1)
                 cols += [*self.ix[k], *self.iu[k], self.ix[k + 1][i]]
-        a = sp.csc_matrix((np.arange(1, len(rows) + 1, dtype=float), (rows, cols)), shape=(N * nx, nv))
+        for k in range(1, N + 1):
+            for j in range(nr):
+                rows += [rate_at[k] + j] * nx
+                cols += list(self.ix[k])
+        a = sp.csc_matrix((np.arange(1, len(rows) + 1, dtype=float), (rows, cols)), shape=(n_rows, nv))
         a.sort_indices()
-        # where each (row-major) entry lands among the CSC nonzeros
+        # where each entry (in the order above) lands among the CSC nonzeros
         self.a_perm = np.empty(len(rows), dtype=np.int64)
         self.a_perm[a.data.astype(np.int64) - 1] = np.arange(len(rows))
-        self.a_sp = ca.Sparsity(N * nx, nv, a.indptr.tolist(), a.indices.tolist())
+        self.n_rows = n_rows
+        self.a_sp = ca.Sparsity(n_rows, nv, a.indptr.tolist(), a.indices.tolist())
         H = np.zeros((nv, nv))
         for k in range(N):
             H[np.ix_(self.ix[k], self.ix[k])] = np.diag(q)
@@ -613,7 +660,7 @@ class _StagewiseQP:
                 "N": N,
                 "nx": [nx] * (N + 1),
                 "nu": [nu] * N + [0],
-                "ng": [0] * (N + 1),
+                "ng": [0] + [nr] * N,
                 "inf": _INF,
                 "error_on_fail": False,
                 "hpipm": {"iter_max": 30, "mode": "speed_abs"},
@@ -630,6 +677,7 @@ class _StagewiseQP:
         U: np.ndarray,
         dx0: np.ndarray,
         torque: np.ndarray,
+        rates: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> tuple[bool, np.ndarray, np.ndarray, str]:
         """One QP: ``(ok, dS, dU, status)``.
 
@@ -647,13 +695,27 @@ class _StagewiseQP:
             The measured state minus ``s_0``.
         torque : ndarray
             Torque limits (``inf`` where none).
+        rates : tuple, optional
+            ``(r, J, limit)``: the flywheel rates ``nr x (N + 1)`` at the nodes, their Jacobians
+            ``nr x ((N + 1) nx)`` and the limits ``(nr,)``; ``|r + J dx| <= limit`` at nodes 1..N.
         """
         N, nx, nu = self.N, self.nx, self.nu
         blocks = np.concatenate(
             [A.reshape(nx, N, nx).transpose(1, 0, 2), B.reshape(nx, N, nu).transpose(1, 0, 2), self.minus_one], axis=2
         )
         values = np.empty(self.a_perm.shape[0])
-        values[self.a_perm] = blocks.ravel()
+        lba = np.empty(self.n_rows)
+        uba = np.empty(self.n_rows)
+        lba[self.gap_rows] = uba[self.gap_rows] = -gaps.T.ravel()
+        if self.nr:
+            assert rates is not None and self.rate_rows is not None
+            r, J, limit = rates
+            C = J.reshape(self.nr, N + 1, nx).transpose(1, 0, 2)[1:]
+            values[self.a_perm] = np.concatenate([blocks.ravel(), C.ravel()])
+            lba[self.rate_rows] = (-limit[None, :] - r[:, 1:].T).ravel()
+            uba[self.rate_rows] = (limit[None, :] - r[:, 1:].T).ravel()
+        else:
+            values[self.a_perm] = blocks.ravel()
         g = np.zeros(self.nv)
         g[self.ix[:N].ravel()] = (self.q[None, :] * dev[:, :N].T).ravel()
         g[self.ix[N]] = self.P @ dev[:, N]
@@ -664,8 +726,7 @@ class _StagewiseQP:
         lim = np.where(np.isfinite(torque), torque, _INF)
         lbx[self.iu.ravel()] = (-lim[None, :] - U.T).ravel()
         ubx[self.iu.ravel()] = (lim[None, :] - U.T).ravel()
-        c = -gaps.T.ravel()
-        sol = self.solver(h=self.H, g=g, a=self.ca.DM(self.a_sp, values), lba=c, uba=c, lbx=lbx, ubx=ubx)
+        sol = self.solver(h=self.H, g=g, a=self.ca.DM(self.a_sp, values), lba=lba, uba=uba, lbx=lbx, ubx=ubx)
         z = np.asarray(sol["x"]).ravel()
         stats = self.solver.stats()
         if not np.all(np.isfinite(z)):

@@ -154,12 +154,6 @@ def _check_nmpc(sc: Scenario) -> None:
                     'or set type = "nmpc"',
                 )
         return
-    if sc.limits.flywheel_rate is not None:
-        raise _SectionError(
-            "limits.flywheel_rate",
-            "the NMPC's constraints are the torque limits only; remove flywheel_rate, or use the PD law or the "
-            "path follower, which apply it",
-        )
     if sc.solver.method not in FIXED_STEP_METHODS:
         raise _SectionError(
             "solver.method",

@@ -188,9 +188,9 @@ class Scenario(_Strict):
                 )
                 if v is not None
             }
-            # the [limits] torques are the problem's constraints (no clipping wrapper)
-            torque = None if self.limits.torque_Nm is None else {"torque": self.limits.torque_Nm}
-            return NMPC(model, limits=torque, reference=self.operating_point.values(), **nmpc_options)
+            # the [limits] torques and flywheel speeds are the problem's constraints (no clipping wrapper)
+            bounds = {"torque": self.limits.torque_Nm, "flywheel_rate": self.limits.flywheel_rate}
+            return NMPC(model, limits=bounds, reference=self.operating_point.values(), **nmpc_options)
         if kind == "none":
             return None
         if kind == "default":
