@@ -9,8 +9,8 @@
 * :class:`SymbolicController` — your sympy expressions of the states.
 * :class:`PathFollower` — gain-scheduled LQR path following of the contact point.
 * :class:`NMPC` — nonlinear MPC on the model's own equations (CasADi, the ``appell[optimal]``
-  extra): compiled interval functions, real-time iteration or converged SQP, torque limits as
-  constraints.
+  extra): compiled interval functions, real-time iteration or converged SQP, torque and flywheel-speed limits
+  as constraints; straight running or a path.
 * :func:`place_pd` — structured pole placement for the PD gains.
 * :func:`place_full_state`, :func:`lqr_full_state` — python-control ``place``/``lqr``
   on the controllable part of the linearization (the LQR leaves out the cyclic
