@@ -132,3 +132,24 @@ def test_bad_options_are_refused(unicycle, kwargs, fragment):
 def test_an_unbound_nmpc_says_so():
     with pytest.raises(InvalidInputError, match="not bound"):
         NMPC().law(0.0, np.zeros(14))
+
+
+def test_appell_simulate_runs_an_nmpc_scenario_and_reports_its_solve_times(tmp_path, capsys):
+    from appell.cli import main
+    from appell.simulate import Solution
+
+    path = tmp_path / "nmpc.toml"
+    path.write_text(
+        '[operating_point]\nspeed = 5.0\n[initial]\ntheta_deg = 3.0\n[controller]\ntype = "nmpc"\n'
+        '[limits]\ntorque_Nm = 5.0\n[solver]\nt_final = 0.2\n[output]\nname = "n"\nfigures = false\n'
+    )
+    try:
+        main(["simulate", str(path), "--out", str(tmp_path / "out")])
+        code = 0
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    out = " ".join(capsys.readouterr().out.split())
+    assert code == 0
+    assert "NMPC (rti, 50 Hz): 11 control steps" in out and "QP status: success 11" in out
+    sol = Solution.load(tmp_path / "out" / "n.npz")
+    assert len(sol.meta["nmpc"]["solve_time_s"]) == 11

@@ -233,6 +233,15 @@ def _print_actuators_and_path(sol: Any, model_cls: Any) -> None:
             peaks = act["peak_flywheel_rate"].items()
             rates = ", ".join(f"{coords[k] + '_dot' if k in coords else k} {v:.4g} rad/s" for k, v in peaks)
             console.print(f"peak flywheel speeds: {rates}")
+    nm = sol.meta.get("nmpc")
+    if nm and nm.get("solve_time_s"):
+        statuses = ", ".join(f"{k} {v}" for k, v in nm["status_counts"].items())
+        console.print(
+            f"NMPC ({nm['mode']}, {nm['rate_hz']:g} Hz): {len(nm['solve_time_s'])} control steps, solve time median "
+            f"{1e3 * nm['median_solve_time_s']:.2f} ms, 99th percentile {1e3 * nm['p99_solve_time_s']:.2f} ms; "
+            f"QP status: {statuses}",
+            highlight=False,
+        )
     pm = sol.meta.get("path_metrics")
     if pm:
         console.print(
