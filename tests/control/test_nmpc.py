@@ -153,3 +153,11 @@ def test_appell_simulate_runs_an_nmpc_scenario_and_reports_its_solve_times(tmp_p
     assert "NMPC (rti, 50 Hz): 11 control steps" in out and "QP status: success 11" in out
     sol = Solution.load(tmp_path / "out" / "n.npz")
     assert len(sol.meta["nmpc"]["solve_time_s"]) == 11
+
+
+def test_the_uncompiled_functions_give_the_same_inputs(unicycle):
+    x = unicycle.initial_state(speed=5.0, theta=0.05, gamma=-0.03, psi=0.02)
+    compiled = NMPC(unicycle, 0.5, 25, 50.0, limits=5.0, reference={"speed": 5.0})
+    virtual = NMPC(unicycle, 0.5, 25, 50.0, limits=5.0, reference={"speed": 5.0}, compile=False)
+    a, b = compiled(x), virtual(x)
+    assert np.allclose(a, b, rtol=1e-8, atol=1e-10) and np.abs(a).max() > 0.1

@@ -51,7 +51,7 @@ def _compiler() -> str:
     if not cc:
         raise InvalidInputError(
             "no C compiler found (cc, gcc or clang on PATH, or $CC) to compile the generated CasADi code; "
-            "install one (e.g. apt-get install gcc)."
+            "install one (e.g. apt-get install gcc), or evaluate the functions uncompiled (NMPC(..., compile=False))."
         )
     return cc
 
