@@ -160,7 +160,20 @@ def _check_nmpc(sc: Scenario) -> None:
             f"the NMPC holds its input between samples, which needs a fixed-step solver; got {sc.solver.method!r}, "
             f"use one of {', '.join(FIXED_STEP_METHODS)}",
         )
-    rate = sc.controller.rate_hz or 50.0
+    # a [sampling] section (where the scenario has one) gives the NMPC its rate; it samples itself
+    sampling = getattr(sc, "sampling", None)
+    if sampling is not None:
+        if sc.controller.rate_hz is not None:
+            raise _SectionError(
+                "controller.rate_hz",
+                "[sampling] rate_hz already sets the NMPC's rate: give the rate in one place (remove one of them)",
+            )
+        if getattr(sampling, "delay_samples", 0):
+            raise _SectionError(
+                "sampling.delay_samples",
+                "the NMPC applies each solution at its sample (no computation delay is modelled): remove delay_samples",
+            )
+    rate = sc.controller.rate_hz or (sampling.rate_hz if sampling is not None else 50.0)
     steps = 1.0 / (rate * sc.solver.dt)
     if steps < 1 - 1e-9 or abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
         raise _SectionError(

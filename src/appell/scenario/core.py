@@ -188,6 +188,9 @@ class Scenario(_Strict):
                 )
                 if v is not None
             }
+            sampling = getattr(self, "sampling", None)  # [sampling] rate_hz, where the scenario has one
+            if sampling is not None:
+                nmpc_options["rate_hz"] = sampling.rate_hz
             # the [limits] torques and flywheel speeds are the problem's constraints (no clipping wrapper)
             bounds = {"torque": self.limits.torque_Nm, "flywheel_rate": self.limits.flywheel_rate}
             return NMPC(model, limits=bounds, reference=self.operating_point.values(), **nmpc_options)
