@@ -263,8 +263,8 @@ class Scenario(_Strict):
 
     def _sampled(self, model: Model, law: Any) -> Any:
         """The law wrapped in :class:`~appell.control.sampled.Sampled` when ``[sampling]`` is given."""
-        if self.sampling is None or law is None:
-            return law
+        if self.sampling is None or law is None or self.controller.type == "nmpc":
+            return law  # the NMPC samples itself at [sampling] rate_hz (it has no compiled kernel)
         from appell.control.sampled import Sampled
 
         s = self.sampling
@@ -289,6 +289,26 @@ class Scenario(_Strict):
                 if v is not None
             }
             return PathFollower(path, speed, **limits, **options).bind(model)
+        if kind == "nmpc":
+            from appell.control.nmpc import NMPC
+
+            c = self.controller
+            nmpc_options: dict[str, Any] = {
+                k: v
+                for k, v in (
+                    ("horizon_s", c.horizon_s),
+                    ("intervals", c.intervals),
+                    ("rate_hz", c.rate_hz),
+                    ("mode", c.mode),
+                )
+                if v is not None
+            }
+            sampling = getattr(self, "sampling", None)  # [sampling] rate_hz, where the scenario has one
+            if sampling is not None:
+                nmpc_options["rate_hz"] = sampling.rate_hz
+            # the [limits] torques and flywheel speeds are the problem's constraints (no clipping wrapper)
+            bounds = {"torque": self.limits.torque_Nm, "flywheel_rate": self.limits.flywheel_rate}
+            return NMPC(model, limits=bounds, reference=self.operating_point.values(), **nmpc_options)
         if kind == "none":
             return None
         if kind == "default":

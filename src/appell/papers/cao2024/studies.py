@@ -22,6 +22,9 @@ sized for a cluster. Built only on appell's public API (:mod:`appell.sweep`,
 * :func:`sample_rate` — the law sampled (issue #24) over (rate, delay samples, sensor-noise
   scale): success, settling time and the linear minimum rate
   (:mod:`appell.papers.cao2024.sampling_study`).
+* :func:`~appell.papers.cao2024.nmpc_study.nmpc_basin` — the basin of straight running under
+  5 N m limits for the saturated PD law, the path follower's LQR and the NMPC, and the lane
+  change under tightening limits (issue #25; Python-level runs, no sweep).
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ import numpy as np
 
 from appell._atomic import atomic_open, atomic_write_text
 from appell.errors import InvalidInputError
+from appell.papers.cao2024.nmpc_study import nmpc_basin
 from appell.papers.cao2024.sampling_study import sample_rate
 from appell.sweep import SweepSpec, load, load_sweep, run_sweep
 
@@ -609,6 +613,7 @@ STUDIES: dict[str, Callable[..., StudyResult]] = {
     "robustness": robustness,
     "tyre-friction": tyre_friction,
     "sample-rate": cast("Callable[..., StudyResult]", sample_rate),
+    "nmpc-basin": nmpc_basin,
 }
 
 
