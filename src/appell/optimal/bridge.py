@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from appell.errors import InvalidInputError, ModelDefinitionError
+from appell.mechanics.numeric import state_layout
 
 __all__ = [
     "casadi_residual",
@@ -203,12 +204,10 @@ def _explicit_parts(model: Any, x: Any, u: Any, p: Any) -> tuple[Any, Any, Any, 
     F = ca.vertcat(*to_casadi(list(sym.forcing), mapping))
     qd = ca.vertcat(*to_casadi(list(sym.qdot), mapping))
     n_s, n_q = len(sym.sigma), len(sym.qdot)
-    # where the model puts sigma' and q' in x' (Model._assemble, e.g. the tyre unicycle's lags):
-    # assemble the positions themselves
-    layout = np.asarray(
-        model._assemble(np.arange(n_s, dtype=float)[None, :], n_s + np.arange(n_q, dtype=float)[None, :])
-    )[0]
-    layout = layout.astype(int)
+    # where the model puts sigma' and q' in x' (the tyre unicycle lists its slip speeds last):
+    # x'[k] is solved[layout[k]] in the solved order [sigma'; q']
+    found = state_layout(model.state_names, model.sigma_names)
+    layout = np.arange(n_s + n_q) if found is None else np.asarray(found)
     sigma_at = [int(np.flatnonzero(layout == k)[0]) for k in range(n_s)]
     q_at = [int(np.flatnonzero(layout == n_s + k)[0]) for k in range(n_q)]
     return M, F, qd, sigma_at, q_at
