@@ -1,0 +1,20 @@
+"""Controllers as plain C for the board, and the C run back in the loop (software in the loop).
+
+* :func:`export_c` — a model's compiled controller (PD, state feedback and LQR, ``Saturated``,
+  ``Actuated`` motors, the path follower, symbolic laws) as ``appell_controller.h`` and
+  ``appell_controller.c``: C99, no dynamic allocation, no global mutable state, only
+  ``math.h`` and ``stdint.h`` (:mod:`appell.export.c`); ``appell export c SCENARIO --out DIR``
+  from the command line.
+* :func:`load_c` — those files built with the system C compiler into a shared library (cached
+  by the sources' hash) and wrapped as a :class:`CController` that
+  :func:`~appell.simulate.simulate` runs in the loop, one call per step (:mod:`appell.export.build`).
+
+See docs/export.md.
+"""
+
+from __future__ import annotations
+
+from appell.export.build import CController, compile_library, load_c
+from appell.export.c import HEADER, SOURCE, ExportedC, export_c
+
+__all__ = ["HEADER", "SOURCE", "CController", "ExportedC", "compile_library", "export_c", "load_c"]

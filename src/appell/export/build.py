@@ -1,0 +1,250 @@
+"""Software in the loop: the exported C built into a shared library and run as a controller.
+
+:func:`load_c` compiles ``appell_controller.c`` of an export folder with the system C compiler
+(``$CC``, else ``cc``/``gcc``; ``-std=c99 -O2 -fPIC -ffp-contract=off``: no fused
+multiply-adds, so the C rounds as NumPy does) into a shared library cached by the hash of the
+two sources, and wraps it as a :class:`CController`. :func:`~appell.simulate.simulate` runs it
+on the reference solver as a law with a held input (one C call per step, at the step's start:
+with ``dt`` the sample period, exactly what the board does), so it needs ``method="rk4"``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import shutil
+import subprocess
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from appell._atomic import atomic_path, atomic_write_text
+from appell.errors import InvalidInputError
+from appell.export.c import HEADER, SOURCE, source_digest
+from appell.mechanics import cache
+from appell.simulate.controller import Controller
+
+if TYPE_CHECKING:  # pragma: no cover
+    from appell.models.base import Model
+
+__all__ = ["CFLAGS", "CController", "compile_library", "find_compiler", "load_c"]
+
+#: Flags of the software-in-the-loop build (``-ffp-contract=off``: the C rounds as NumPy does).
+CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-ffp-contract=off")
+
+#: A C file compiled beside the export: the size of its state struct, for ctypes.
+_SHIM = f"""#include <stdint.h>
+#include "{HEADER}"
+int64_t appell_sil_state_size(void);
+int64_t appell_sil_state_size(void) {{ return (int64_t)sizeof(appell_control_state); }}
+"""
+
+_libraries: dict[str, ctypes.CDLL] = {}
+
+
+def find_compiler() -> str:
+    """The C compiler: ``$CC`` or the first of ``cc``, ``gcc``, ``clang`` on the path.
+
+    Raises
+    ------
+    InvalidInputError
+        No C compiler is installed.
+    """
+    for name in [os.environ.get("CC", ""), "cc", "gcc", "clang"]:
+        if name and shutil.which(name):
+            return str(shutil.which(name))
+    raise InvalidInputError("no C compiler found (tried $CC, cc, gcc, clang); install gcc or set CC to build the export.")
+
+
+def _check_folder(folder: Path) -> None:
+    if not folder.is_dir():
+        raise InvalidInputError(
+            f"export folder {str(folder)!r} is not a folder; give the folder appell export c wrote ({HEADER}, {SOURCE})."
+        )
+    for name in (HEADER, SOURCE):
+        if not (folder / name).is_file():
+            raise InvalidInputError(f"export folder {str(folder)!r} has no {name}; run appell export c into it first.")
+
+
+def compile_library(folder: str | os.PathLike[str]) -> Path:
+    """The shared library of an export folder, built once per content (cached by the sources' hash).
+
+    Parameters
+    ----------
+    folder : str or Path
+        A folder :func:`~appell.export.export_c` wrote.
+
+    Returns
+    -------
+    Path
+        The library in appell's cache (``$APPELL_CACHE_DIR/export``).
+
+    Raises
+    ------
+    InvalidInputError
+        No such folder or files, no compiler, or a compiler error (its first line).
+    """
+    folder = Path(folder)
+    _check_folder(folder)
+    compiler = find_compiler()
+    key = cache.digest("appell-export-c", source_digest(folder), " ".join(CFLAGS), _SHIM, compiler)
+    target_dir = cache.cache_dir() / "export"
+    target = target_dir / f"appell_controller_{key[:24]}.so"
+    if target.is_file():
+        return target
+    target_dir.mkdir(parents=True, exist_ok=True)
+    build = target_dir / f"build_{key[:24]}_{os.getpid()}"
+    build.mkdir(parents=True, exist_ok=True)
+    try:
+        for name in (HEADER, SOURCE):
+            atomic_write_text(build / name, (folder / name).read_text())
+        atomic_write_text(build / "appell_sil.c", _SHIM)
+        with atomic_path(target, suffix=".so", permissions=0o700) as tmp:
+            cmd = [compiler, *CFLAGS, "-o", str(tmp), str(build / SOURCE), str(build / "appell_sil.c"), "-lm"]
+            done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+            if done.returncode != 0:
+                first = (done.stderr.strip().splitlines() or ["(no message)"])[0]
+                raise InvalidInputError(f"the C compiler failed on {str(folder / SOURCE)!r}: {first}")
+    finally:
+        shutil.rmtree(build, ignore_errors=True)
+    return target
+
+
+def load_c(folder: str | os.PathLike[str]) -> CController:
+    """The exported C of ``folder`` built and wrapped as a controller for :func:`~appell.simulate.simulate`.
+
+    Parameters
+    ----------
+    folder : str or Path
+        A folder :func:`~appell.export.export_c` (or ``appell export c``) wrote.
+
+    Returns
+    -------
+    CController
+        A held-input law: one call of ``appell_control_step`` per fixed step (``method="rk4"``).
+    """
+    path = compile_library(folder)
+    lib = _libraries.get(str(path))
+    if lib is None:
+        lib = ctypes.CDLL(str(path))
+        dbl = ctypes.POINTER(ctypes.c_double)
+        lib.appell_control_init.argtypes = [ctypes.c_void_p]
+        lib.appell_control_init.restype = None
+        lib.appell_control_step.argtypes = [ctypes.c_void_p, ctypes.c_double, dbl, dbl]
+        lib.appell_control_step.restype = None
+        lib.appell_sil_state_size.argtypes = []
+        lib.appell_sil_state_size.restype = ctypes.c_int64
+        _libraries[str(path)] = lib
+    header = (Path(folder) / HEADER).read_text()
+    sizes = {}
+    for key in ("APPELL_N_Y", "APPELL_N_U"):
+        line = next((ln for ln in header.splitlines() if ln.startswith(f"#define {key} ")), None)
+        if line is None:
+            raise InvalidInputError(f"{str(Path(folder) / HEADER)!r} does not define {key}; export it again.")
+        sizes[key] = int(line.split()[2])
+    return CController(lib, sizes["APPELL_N_Y"], sizes["APPELL_N_U"], str(Path(folder)))
+
+
+class CController(Controller):
+    """An exported C controller in the loop: ``appell_control_step`` once per step, input held.
+
+    Made by :func:`load_c`. :meth:`bind` returns a fresh controller with its own state
+    (``appell_control_init``), so every run starts as the board does. The input is held over
+    each fixed step (:attr:`hold_input`): run it with ``method="rk4"`` and ``dt`` the sample
+    period. Calls at a time already stepped (the solver recomputing the saved inputs after the
+    run) return the command of that step without stepping the C code again.
+
+    Parameters
+    ----------
+    library : ctypes.CDLL
+        The built library.
+    n_y, n_u : int
+        Lengths of ``y`` and ``u``.
+    folder : str
+        The export folder (for :meth:`describe`).
+    """
+
+    name = "CController"
+    hold_input = True
+
+    def __init__(self, library: ctypes.CDLL, n_y: int, n_u: int, folder: str) -> None:
+        self.library = library
+        self.n_y = n_y
+        self.n_u = n_u
+        self.folder = folder
+        self._state = ctypes.create_string_buffer(int(library.appell_sil_state_size()))
+        self._log: dict[float, np.ndarray] = {}
+        self.reset()
+
+    def reset(self) -> None:
+        """Start again: ``appell_control_init`` on the state, the record of steps cleared."""
+        self.library.appell_control_init(self._state)
+        self._log.clear()
+
+    def bind(self, model: Model) -> CController:
+        """A fresh controller (its own initialised state) for ``model``, sizes checked."""
+        if model.n_states != self.n_y or model.n_inputs != self.n_u:
+            raise InvalidInputError(
+                f"the C controller of {self.folder!r} takes y[{self.n_y}] and gives u[{self.n_u}]; "
+                f"{type(model).__name__} has {model.n_states} states and {model.n_inputs} inputs: export it for this model."
+            )
+        return CController(self.library, self.n_y, self.n_u, self.folder)
+
+    def step(self, t: float, y: Any) -> np.ndarray:
+        """One call of ``appell_control_step`` (advances the C state).
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        y : array_like, shape (n_y,)
+            What the law sees (the state, in the model's order and units).
+        """
+        yv = np.ascontiguousarray(y, dtype=float).reshape(-1)
+        if yv.shape != (self.n_y,):
+            raise InvalidInputError(f"y has shape {yv.shape}; the C controller takes ({self.n_y},).")
+        u = np.zeros(self.n_u)
+        dbl = ctypes.POINTER(ctypes.c_double)
+        self.library.appell_control_step(self._state, float(t), yv.ctypes.data_as(dbl), u.ctypes.data_as(dbl))
+        return u
+
+    def law(self, t: float, x: np.ndarray) -> np.ndarray:
+        """The command at time ``t`` (s) and state ``x``: one C step, or the one already taken at ``t``.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        x : ndarray
+            State, shape ``(n_states,)``, in the model's units.
+        """
+        known = self._log.get(float(t))
+        if known is not None:
+            return known.copy()
+        u = self.step(t, x)
+        self._log[float(t)] = u
+        return u.copy()
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Inputs for the state(s) ``x`` at ``t = 0`` from a fresh state each (a stateless law's value)."""
+        X = np.asarray(x, dtype=float)
+        rows = X.reshape(-1, X.shape[-1])
+        out = np.empty((rows.shape[0], self.n_u))
+        state = ctypes.create_string_buffer(len(self._state.raw))
+        dbl = ctypes.POINTER(ctypes.c_double)
+        for i, row in enumerate(rows):
+            self.library.appell_control_init(state)
+            yv = np.ascontiguousarray(row)
+            u = np.zeros(self.n_u)
+            self.library.appell_control_step(state, 0.0, yv.ctypes.data_as(dbl), u.ctypes.data_as(dbl))
+            out[i] = u
+        return out.reshape(X.shape[:-1] + (self.n_u,))
+
+    def compiled_reason(self) -> str:
+        """Why it runs on the reference solver: each step calls the C library through ctypes."""
+        return f"the exported C controller of {self.folder!r} runs through ctypes, one call per step"
+
+    def describe(self) -> str:
+        """One-line description."""
+        return f"CController({self.folder!r})"
