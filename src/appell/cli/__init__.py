@@ -1,4 +1,4 @@
-"""The ``appell`` command line: report, equations, analyze, simulate, locus, animate, sweep, study.
+"""The ``appell`` command line: report, equations, analyze, simulate, locus, animate, export, sweep, study.
 
 A thin layer: it parses and validates, calls library functions, and turns every
 domain error into one line on stderr with exit code 2.
@@ -19,6 +19,7 @@ import typer
 # the commands register themselves on ``app`` when imported, in this order (the order of the
 # help screen): the single-run commands first, then sweep and study
 import appell.cli.commands
+import appell.cli.exporting
 import appell.cli.sweeps  # noqa: F401
 from appell.cli._shared import _fail, _os_reason, app, console, err_console, staged_output
 from appell.cli.sweeps import _print_study_help

@@ -658,6 +658,7 @@ class _Function:
             args = [self._scalar(a, I) for a in self._range(s)]
             lo, hi, step = ("0", args[0], "1") if len(args) == 1 else (args[0], args[1], args[2] if len(args) == 3 else "1")
             v = _cname(s.target.id)  # type: ignore[attr-defined]
+            self.emitted.add(s.target.id)  # type: ignore[attr-defined]
             negative = step.startswith("-") or step.startswith("(-")
             cmp = ">" if negative else "<"
             self._w(depth, f"for ({v} = {lo}; {v} {cmp} {hi}; {v} += {step}) {{")

@@ -104,7 +104,8 @@ def compile_library(folder: str | os.PathLike[str]) -> Path:
             cmd = [compiler, *CFLAGS, "-o", str(tmp), str(build / SOURCE), str(build / "appell_sil.c"), "-lm"]
             done = subprocess.run(cmd, capture_output=True, text=True, check=False)
             if done.returncode != 0:
-                first = (done.stderr.strip().splitlines() or ["(no message)"])[0]
+                lines = done.stderr.strip().splitlines() or ["(no message)"]
+                first = next((ln for ln in lines if "error" in ln), lines[0])
                 raise InvalidInputError(f"the C compiler failed on {str(folder / SOURCE)!r}: {first}")
     finally:
         shutil.rmtree(build, ignore_errors=True)

@@ -203,6 +203,11 @@ def render_c(model: Model, controller: Any, *, origin: str = "") -> tuple[str, s
     origin : str, optional
         Where the law comes from, for the header.
     """
+    if controller is None:
+        raise InvalidInputError(
+            "controller=None: there is no law to export (a scenario with [controller] type = \"none\" runs open "
+            "loop); give a compiled controller such as PD()."
+        )
     if not isinstance(controller, Controller):
         what = getattr(controller, "__name__", type(controller).__name__)
         raise InvalidInputError(
