@@ -478,6 +478,7 @@ MALFORMED_RUNS = _malformed_runs()
 def _files(tmp: Path) -> None:
     """Input files shared by the cases, and an earlier run's outputs that nothing may change."""
     (tmp / "good.toml").write_text(GOOD_SCENARIO)
+    (tmp / "open-loop.toml").write_text(GOOD_SCENARIO + '[controller]\ntype = "none"\n')
     (tmp / "sweep.toml").write_text(GOOD_SWEEP)
     (tmp / "afile").write_text("a regular file")
     (tmp / "adir.toml").mkdir()
@@ -600,6 +601,14 @@ COMMANDS: dict[str, tuple[list[str], str]] = {
     "simulate-binary": (["simulate", "{tmp}/binary.toml", "--out", "{tmp}/out"], "not a text file"),
     "simulate-long-name": (["simulate", "{tmp}/" + LONG + ".toml", "--out", "{tmp}/out"], "longer than 255"),
     "simulate-out-file": (["simulate", "{tmp}/good.toml", "--out", "{tmp}/afile"], "is not a folder"),
+    # --- export c (issue #26)
+    "export-out-file": (["export", "c", "{tmp}/good.toml", "--out", "{tmp}/afile"], "exists and is not a folder"),
+    "export-out-in-file": (["export", "c", "{tmp}/good.toml", "--out", "{tmp}/afile/c"], "is a file, not a folder"),
+    "export-missing": (["export", "c", "{tmp}/missing.toml", "--out", "{tmp}/ex"], "no such scenario file"),
+    "export-unknown-name": (["export", "c", "table9", "--out", "{tmp}/ex"], "shipped scenarios"),
+    "export-open-loop": (["export", "c", "{tmp}/open-loop.toml", "--out", "{tmp}/ex"], "there is no law to export"),
+    "export-unknown-language": (["export", "rust", "{tmp}/good.toml"], "No such command"),
+    "export-no-scenario": (["export", "c"], "Missing argument"),
     "simulate-out-in-file": (["simulate", "{tmp}/good.toml", "--out", "{tmp}/afile/o"], "is a file, not a folder"),
     "simulate-no-argument": (["simulate"], "Missing argument"),
     "simulate-bad-option": (["simulate", "{tmp}/good.toml", "--fast"], "No such option"),

@@ -56,11 +56,16 @@ _MATH1 = {
 _MATH2 = {"arctan2": "atan2", "atan2": "atan2", "hypot": "hypot", "power": "pow", "pow": "pow"}
 _CONSTANTS = {"pi": math.pi, "e": math.e}
 #: Names a C variable may not have (keywords, math.h, stdint.h), renamed with a trailing ``_``.
-_RESERVED = set(
-    "auto break case char const continue default do double else enum extern float for goto if inline int long "
-    "register restrict return short signed sizeof static struct switch typedef union unsigned void volatile while "
-    "_Bool _Complex _Imaginary bool main errno y0 y1 yn j0 j1 jn gamma signgam NAN INFINITY HUGE_VAL".split()
-) | set(_MATH1.values()) | set(_MATH2.values()) | {"fmin", "fmax", "round", "trunc", "remainder", "fmod"}
+_RESERVED = (
+    set(
+        "auto break case char const continue default do double else enum extern float for goto if inline int long "
+        "register restrict return short signed sizeof static struct switch typedef union unsigned void volatile while "
+        "_Bool _Complex _Imaginary bool main errno y0 y1 yn j0 j1 jn gamma signgam NAN INFINITY HUGE_VAL".split()
+    )
+    | set(_MATH1.values())
+    | set(_MATH2.values())
+    | {"fmin", "fmax", "round", "trunc", "remainder", "fmod"}
+)
 
 F, I, B = "double", "int64_t", "int"  # scalar kinds (B: a truth value)
 
@@ -104,8 +109,10 @@ class CUnit:
 def _refuse(node: ast.AST | None, why: str) -> InvalidInputError:
     line = getattr(node, "lineno", None)
     where = f" (kernel line {line}: {ast.unparse(node)[:80]!r})" if node is not None and line else ""
-    return InvalidInputError(f"cannot export this controller to C: {why}{where}; only compiled laws written in the "
-                             "kernel subset (scalars, arrays, range loops, if/while, math functions) export.")
+    return InvalidInputError(
+        f"cannot export this controller to C: {why}{where}; only compiled laws written in the "
+        "kernel subset (scalars, arrays, range loops, if/while, math functions) export."
+    )
 
 
 def _cname(name: str) -> str:
@@ -147,7 +154,7 @@ class _Module:
                 self.functions[node.name] = node
             elif isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
                 try:
-                    self.values[node.targets[0].id] = eval(  # noqa: S307 - constants of appell's own kernels
+                    self.values[node.targets[0].id] = eval(  # constants of appell's own kernels
                         compile(ast.Expression(node.value), "<kernel>", "eval"), {"__builtins__": {}}, dict(self.values)
                     )
                 except Exception:
@@ -302,8 +309,10 @@ class _Function:
                     self.returns = self.returns if kind is None else kind
                 elif isinstance(self.returns, str) and isinstance(kind, str):
                     self.returns = _join(self.returns, kind)
-                elif isinstance(self.returns, Tup) and isinstance(kind, Tup) and len(kind.kinds) == len(
-                    self.returns.kinds
+                elif (
+                    isinstance(self.returns, Tup)
+                    and isinstance(kind, Tup)
+                    and len(kind.kinds) == len(self.returns.kinds)
                 ):
                     self.returns = Tup(tuple(_join(a, b) for a, b in zip(self.returns.kinds, kind.kinds)))
                 else:
@@ -331,8 +340,9 @@ class _Function:
         if len(it.args) == 3:
             step = it.args[2]
             value = self.module.values.get(step.id) if isinstance(step, ast.Name) else None
-            if isinstance(step, ast.UnaryOp) and isinstance(step.op, ast.USub) and isinstance(step.operand, ast.Constant):
-                value = -step.operand.value
+            negative = isinstance(step, ast.UnaryOp) and isinstance(step.op, ast.USub)
+            if negative and isinstance(step.operand, ast.Constant):  # type: ignore[attr-defined]
+                value = -step.operand.value  # type: ignore[attr-defined]
             elif isinstance(step, ast.Constant):
                 value = step.value
             if not isinstance(value, int) or value == 0:
@@ -596,7 +606,9 @@ class _Function:
             ret = "void"
         else:
             ret = rt if rt is not None else "void"
-        self.param_kinds = [Arr(p in self.writes) if isinstance(k, Arr) else k for p, k in zip(self.params, self.param_kinds)]
+        self.param_kinds = [
+            Arr(p in self.writes) if isinstance(k, Arr) else k for p, k in zip(self.params, self.param_kinds)
+        ]
         lines = [f"static {ret} {self.cname}({', '.join(head_params) or 'void'})", "{"]
         for n, k in self.kinds.items():
             if n in self.params or (n not in self.reads and n not in self.emitted):
@@ -656,7 +668,10 @@ class _Function:
                 self._w(depth, f"{target} {sym}= {value};")
         elif isinstance(s, ast.For):
             args = [self._scalar(a, I) for a in self._range(s)]
-            lo, hi, step = ("0", args[0], "1") if len(args) == 1 else (args[0], args[1], args[2] if len(args) == 3 else "1")
+            if len(args) == 1:
+                lo, hi, step = "0", args[0], "1"
+            else:
+                lo, hi, step = args[0], args[1], (args[2] if len(args) == 3 else "1")
             v = _cname(s.target.id)  # type: ignore[attr-defined]
             self.emitted.add(s.target.id)  # type: ignore[attr-defined]
             negative = step.startswith("-") or step.startswith("(-")

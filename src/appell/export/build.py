@@ -54,13 +54,16 @@ def find_compiler() -> str:
     for name in [os.environ.get("CC", ""), "cc", "gcc", "clang"]:
         if name and shutil.which(name):
             return str(shutil.which(name))
-    raise InvalidInputError("no C compiler found (tried $CC, cc, gcc, clang); install gcc or set CC to build the export.")
+    raise InvalidInputError(
+        "no C compiler found (tried $CC, cc, gcc, clang); install gcc or set CC to build the export."
+    )
 
 
 def _check_folder(folder: Path) -> None:
     if not folder.is_dir():
         raise InvalidInputError(
-            f"export folder {str(folder)!r} is not a folder; give the folder appell export c wrote ({HEADER}, {SOURCE})."
+            f"export folder {str(folder)!r} is not a folder; give the folder appell export c wrote "
+            f"({HEADER}, {SOURCE})."
         )
     for name in (HEADER, SOURCE):
         if not (folder / name).is_file():
@@ -188,7 +191,8 @@ class CController(Controller):
         if model.n_states != self.n_y or model.n_inputs != self.n_u:
             raise InvalidInputError(
                 f"the C controller of {self.folder!r} takes y[{self.n_y}] and gives u[{self.n_u}]; "
-                f"{type(model).__name__} has {model.n_states} states and {model.n_inputs} inputs: export it for this model."
+                f"{type(model).__name__} has {model.n_states} states and {model.n_inputs} inputs: export it for "
+                "this model."
             )
         return CController(self.library, self.n_y, self.n_u, self.folder)
 

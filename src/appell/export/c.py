@@ -205,7 +205,7 @@ def render_c(model: Model, controller: Any, *, origin: str = "") -> tuple[str, s
     """
     if controller is None:
         raise InvalidInputError(
-            "controller=None: there is no law to export (a scenario with [controller] type = \"none\" runs open "
+            'controller=None: there is no law to export (a scenario with [controller] type = "none" runs open '
             "loop); give a compiled controller such as PD()."
         )
     if not isinstance(controller, Controller):
@@ -265,7 +265,7 @@ def _header(
     n, m = model.n_states, model.n_inputs
     doc = [
         f"{HEADER}: {description}",
-        f"for the model {cls.__name__}" + (f" (from {origin})" if origin else "") + f", exported by appell {__version__}.",
+        f"for the model {cls.__name__}" + (f" (from {origin})" if origin else "") + f", by appell {__version__}.",
         "",
         "C99; no dynamic allocation, no global mutable state; needs only math.h and stdint.h.",
         "Call appell_control_init once, then appell_control_step once per sample:",
@@ -303,9 +303,7 @@ def _header(
         f"Run-time array: {len(g)} doubles (appell_k_g in {SOURCE})"
         + ("; the law keeps memory in it, so the state holds a copy." if stateful else ", read-only (flash).")
     ]
-    state_fields = (
-        [f"    double g[{len(g)}]; /* the law's array: gains, tables and its memory */"] if stateful else []
-    )
+    state_fields = [f"    double g[{len(g)}]; /* the law's array: gains, tables and its memory */"] if stateful else []
     guard = "APPELL_CONTROLLER_H"
     return "\n".join(
         [
