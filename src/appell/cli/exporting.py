@@ -9,7 +9,7 @@ import typer
 
 from appell.cli._shared import _check_out_folder, app, console
 
-__all__ = ["export_app", "export_c_command"]
+__all__ = ["export_app"]
 
 export_app = typer.Typer(
     help="Export a scenario's controller as code for the board (appell export c SCENARIO --out DIR).",

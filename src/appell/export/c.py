@@ -45,6 +45,19 @@ SOURCE = "appell_controller.c"
 class ExportedC:
     """What :func:`export_c` wrote.
 
+    Parameters
+    ----------
+    folder : Path
+        The output folder.
+    n_y, n_u : int
+        Lengths of ``y`` and ``u``.
+    stateful : bool
+        Whether the kernel keeps memory in ``appell_control_state``.
+    sample_rate_hz : float or None
+        The law's sample rate (Hz); ``None`` for a continuous law.
+    description : str
+        The controller's one-line description.
+
     Attributes
     ----------
     folder : Path
