@@ -19,6 +19,7 @@ nav:
       - Maneuvering (steady turns, paths): maneuver.md
       - Tyre contact: tyre.md
       - Towards a prototype (motors): prototype.md
+      - Code for the board (C export): export.md
       - Failure modes: failure-modes.md
   - API reference:
       - Report: api/report.md

@@ -99,10 +99,10 @@ class _Function:
                     raise _refuse(s, "an assignment to an attribute")
             elif isinstance(s, ast.AugAssign):
                 if isinstance(s.target, ast.Name):
-                    k = self.kinds.get(s.target.id)
-                    if k is None:
+                    before: Any = self.kinds.get(s.target.id)
+                    if before is None:
                         raise _refuse(s, f"{s.target.id} is updated before it is assigned")
-                    self._bind(s.target.id, self._binop(s.op, k, self.kind(s.value), s), s)
+                    self._bind(s.target.id, self._binop(s.op, before, self.kind(s.value), s), s)
             elif isinstance(s, ast.For):
                 self._range(s)
                 self._bind(s.target.id, I, s)  # type: ignore[attr-defined]
@@ -156,10 +156,10 @@ class _Function:
                 raise _refuse(s, "range(...) of a float")
         if len(it.args) == 3:
             step = it.args[2]
-            value = self.module.values.get(step.id) if isinstance(step, ast.Name) else None
+            value: Any = self.module.values.get(step.id) if isinstance(step, ast.Name) else None
             negative = isinstance(step, ast.UnaryOp) and isinstance(step.op, ast.USub)
             if negative and isinstance(step.operand, ast.Constant):  # type: ignore[attr-defined]
-                value = -step.operand.value  # type: ignore[attr-defined]
+                value = -step.operand.value  # type: ignore[attr-defined,operator]
             elif isinstance(step, ast.Constant):
                 value = step.value
             if not isinstance(value, int) or value == 0:
@@ -216,13 +216,13 @@ class _Function:
         if isinstance(e, ast.Compare):
             terms = [self.expr(e.left)] + [self.expr(c) for c in e.comparators]
             ops = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!="}
-            parts = []
-            for i, op in enumerate(e.ops):
-                sym = ops.get(type(op))
+            pieces: list[str] = []
+            for i, cmp_op in enumerate(e.ops):
+                sym = ops.get(type(cmp_op))
                 if sym is None or not isinstance(terms[i][1], str) or not isinstance(terms[i + 1][1], str):
-                    raise _refuse(e, f"the comparison {type(op).__name__}")
-                parts.append(f"({terms[i][0]} {sym} {terms[i + 1][0]})")
-            return ("(" + " && ".join(parts) + ")" if len(parts) > 1 else parts[0]), B
+                    raise _refuse(e, f"the comparison {type(cmp_op).__name__}")
+                pieces.append(f"({terms[i][0]} {sym} {terms[i + 1][0]})")
+            return ("(" + " && ".join(pieces) + ")" if len(pieces) > 1 else pieces[0]), B
         if isinstance(e, ast.IfExp):
             c, _ = self.expr(e.test)
             a, ka = self.expr(e.body)
@@ -282,8 +282,13 @@ class _Function:
         return f"({a} {sym} {b})", kind
 
     def _index(self, e: ast.expr, length: str) -> str:
-        if isinstance(e, ast.UnaryOp) and isinstance(e.op, ast.USub) and isinstance(e.operand, ast.Constant):
-            return f"{length} - {e.operand.value}"  # a negative constant index counts from the end, as in Python
+        if (
+            isinstance(e, ast.UnaryOp)
+            and isinstance(e.op, ast.USub)
+            and isinstance(e.operand, ast.Constant)
+            and isinstance(e.operand.value, int)
+        ):
+            return f"{length} - {int(e.operand.value)}"  # a negative constant index counts from the end, as in Python
         text, kind = self.expr(e)
         if kind == F or not isinstance(kind, str):
             raise _refuse(e, "an index that is not an integer")
