@@ -132,10 +132,10 @@ def load_c(folder: str | os.PathLike[str]) -> CController:
     lib = _libraries.get(str(path))
     if lib is None:
         lib = ctypes.CDLL(str(path))
-        dbl = ctypes.POINTER(ctypes.c_double)
         lib.appell_control_init.argtypes = [ctypes.c_void_p]
         lib.appell_control_init.restype = None
-        lib.appell_control_step.argtypes = [ctypes.c_void_p, ctypes.c_double, dbl, dbl]
+        # addresses as plain integers: no ctypes pointer object built per call
+        lib.appell_control_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p]
         lib.appell_control_step.restype = None
         lib.appell_sil_state_size.argtypes = []
         lib.appell_sil_state_size.restype = ctypes.c_int64
@@ -210,8 +210,7 @@ class CController(Controller):
         if yv.shape != (self.n_y,):
             raise InvalidInputError(f"y has shape {yv.shape}; the C controller takes ({self.n_y},).")
         u = np.zeros(self.n_u)
-        dbl = ctypes.POINTER(ctypes.c_double)
-        self.library.appell_control_step(self._state, float(t), yv.ctypes.data_as(dbl), u.ctypes.data_as(dbl))
+        self.library.appell_control_step(self._state, float(t), yv.ctypes.data, u.ctypes.data)
         return u
 
     def law(self, t: float, x: np.ndarray) -> np.ndarray:
@@ -237,12 +236,11 @@ class CController(Controller):
         rows = X.reshape(-1, X.shape[-1])
         out = np.empty((rows.shape[0], self.n_u))
         state = ctypes.create_string_buffer(len(self._state.raw))
-        dbl = ctypes.POINTER(ctypes.c_double)
         for i, row in enumerate(rows):
             self.library.appell_control_init(state)
             yv = np.ascontiguousarray(row)
             u = np.zeros(self.n_u)
-            self.library.appell_control_step(state, 0.0, yv.ctypes.data_as(dbl), u.ctypes.data_as(dbl))
+            self.library.appell_control_step(state, 0.0, yv.ctypes.data, u.ctypes.data)
             out[i] = u
         return out.reshape(X.shape[:-1] + (self.n_u,))
 
