@@ -291,6 +291,37 @@ SCENARIOS.update(
     }
 )
 
+#: Issue #24: the [sampling] section (sampled-data control), strict like the others.
+SCENARIOS.update(
+    {
+        "sampling-rate-zero": ("[sampling]\nrate_hz = 0.0\n", "sampling.rate_hz"),
+        "sampling-rate-negative": ("[sampling]\nrate_hz = -500.0\n", "sampling.rate_hz"),
+        "sampling-rate-inf": ("[sampling]\nrate_hz = inf\n", "sampling.rate_hz"),
+        "sampling-rate-nan": ("[sampling]\nrate_hz = nan\n", "sampling.rate_hz"),
+        "sampling-rate-string": ('[sampling]\nrate_hz = "500"\n', "sampling.rate_hz"),
+        "sampling-rate-bool": ("[sampling]\nrate_hz = true\n", "sampling.rate_hz"),
+        "sampling-rate-missing": ("[sampling]\ndelay_samples = 1\n", "sampling.rate_hz: Field required"),
+        "sampling-delay-negative": ("[sampling]\nrate_hz = 500.0\ndelay_samples = -1\n", "sampling.delay_samples"),
+        "sampling-delay-float": ("[sampling]\nrate_hz = 500.0\ndelay_samples = 1.0\n", "sampling.delay_samples"),
+        "sampling-delay-bool": ("[sampling]\nrate_hz = 500.0\ndelay_samples = true\n", "sampling.delay_samples"),
+        "sampling-unknown-key": ("[sampling]\nrate_hz = 500.0\nrate = 1\n", "sampling.rate: unknown key"),
+        "sampling-not-a-table": ("sampling = 500.0\n", "sampling"),
+        "sampling-dt-does-not-divide": (
+            "[solver]\ndt = 1e-3\nt_final = 0.05\n[sampling]\nrate_hz = 300.0\n",
+            "solver.dt: dt = 0.001 s does not divide the sample period",
+        ),
+        "sampling-adaptive-method": (
+            '[solver]\nmethod = "dop853"\n[sampling]\nrate_hz = 500.0\n',
+            "solver.method: [sampling] holds the command",
+        ),
+        "sampling-python-method": ('[solver]\nmethod = "rk4-python"\n[sampling]\nrate_hz = 500.0\n', "solver.method"),
+        "sampling-without-controller": (
+            _NO_CONTROL + "[sampling]\nrate_hz = 500.0\n",
+            "sampling.rate_hz: [sampling] samples the controller, but type = 'none'",
+        ),
+    }
+)
+
 #: Bad sweep files.
 SWEEPS: dict[str, tuple[str, str]] = {
     "invalid-toml": ("[axes\n", "invalid TOML"),
@@ -547,6 +578,14 @@ COMMANDS: dict[str, tuple[list[str], str]] = {
     "analyze-omega-s-huge": (["analyze", "--omega-s", "1e300"], "--omega-s"),
     "analyze-op-unknown": (["analyze", "--op", "velocity=1"], "no operating-point keyword"),
     "analyze-op-no-value": (["analyze", "--op", "speed"], "NAME=VALUE"),
+    "analyze-rate-zero": (["analyze", "--rate", "0"], "--rate 0: give a positive finite sample rate"),
+    "analyze-rate-negative": (["analyze", "--rate", "-100"], "--rate -100"),
+    "analyze-rate-nan": (["analyze", "--rate", "nan"], "--rate nan"),
+    "analyze-rate-inf": (["analyze", "--rate", "inf"], "--rate inf"),
+    "analyze-rate-text": (["analyze", "--rate", "fast"], "--rate"),
+    "analyze-delay-negative": (["analyze", "--delay", "-1"], "--delay -1: give a whole number of samples"),
+    "analyze-delay-float": (["analyze", "--delay", "1.5"], "--delay"),
+    "analyze-delay-huge": (["analyze", "--delay", "100000"], "--delay 100000: give a whole number"),
     "analyze-op-text": (["analyze", "--op", "speed=fast"], "is not a number"),
     "analyze-param-zero": (["analyze", "--param", "m_w=0"], "--param m_w=0"),
     "analyze-param-negative": (["analyze", "--param", "R=-1"], "--param R=-1"),
@@ -714,6 +753,30 @@ COMMANDS: dict[str, tuple[list[str], str]] = {
     "study-grid-not-taken": (
         ["study", "robustness", "--grid", "3", "--out", "{tmp}/st"],
         "--grid: the study 'robustness' does not take this option",
+    ),
+    "study-sample-rate-delays-text": (
+        ["study", "sample-rate", "--delays", "x", "--out", "{tmp}/st"],
+        "--delays 'x': 'x' is not a number",
+    ),
+    "study-sample-rate-delays-negative": (
+        ["study", "sample-rate", "--delays", "0,-1", "--out", "{tmp}/st"],
+        "-1 is not a delay from 0 to 1000",
+    ),
+    "study-sample-rate-noise-zero": (
+        ["study", "sample-rate", "--noise-scales", "0", "--out", "{tmp}/st"],
+        "--noise-scales '0': 0 is not a positive finite scale",
+    ),
+    "study-sample-rate-noise-without-sensors": (
+        ["study", "sample-rate", "--noise-scales", "1,2", "--out", "{tmp}/st"],
+        "noise scale 2 multiplies the sensors' noise, but the scenario has no [sensors]",
+    ),
+    "study-sample-rate-bad-scenario": (
+        ["study", "sample-rate", "--scenario", "no-such-scenario", "--out", "{tmp}/st"],
+        "no-such-scenario",
+    ),
+    "study-basin-delays": (
+        ["study", "basin", "--delays", "1", "--out", "{tmp}/st"],
+        "--delays: the study 'basin' does not take this option",
     ),
     "study-lane-change-torque-limit": (
         ["study", "lane-change", "--torque-limit", "3", "--out", "{tmp}/st"],
