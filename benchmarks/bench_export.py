@@ -1,7 +1,7 @@
 """The exported C controllers (issue #26): flash and RAM from ``size``, and the step time on this machine.
 
 For each law (the PD law (72) of Table 3 set 2, the same with torque and flywheel limits, the
-LQR state feedback at 5 m/s, the DC motors of ``table3-set2-small-motor`` and the
+LQR state feedback at 5 m/s, the PD law sampled at 500 Hz with one sample of delay, the DC motors of ``table3-set2-small-motor`` and the
 gain-scheduled path follower of ``lane-change`` with its tables):
 
 * the time ``export_c`` takes (translation and writing) and the time ``gcc -std=c99 -O2 -c``
@@ -10,7 +10,7 @@ gain-scheduled path follower of ``lane-change`` with its tables):
   (code and the ``static const`` tables), ``data + bss`` the static RAM (zero: no mutable
   globals); ``sizeof(appell_control_state)`` is the RAM the caller owns;
 * the step time: a C harness (``-O2``) calls ``appell_control_step`` over 1,000 states of the
-  law's own run, ``--repeat`` passes, best pass, in ns per call; beside it one call through
+  run (the sampled law: a sample taken at every call, 500 Hz with one sample of delay), ``--repeat`` passes, best pass, in ns per call; beside it one call through
   ``ctypes`` (:meth:`appell.export.CController.step`), what the software-in-the-loop run pays.
 
 Run from the repository root::
@@ -83,6 +83,7 @@ def _laws() -> dict[str, tuple[object, object, np.ndarray, np.ndarray]]:
     """(model, law, times, states) per row: the states of the law's own run (1,000 of them)."""
     from appell.control import PD, lqr_full_state
     from appell.control.limits import Saturated
+    from appell.control.sampled import Sampled
     from appell.scenario import load_scenario
 
     rows = {}
@@ -90,6 +91,7 @@ def _laws() -> dict[str, tuple[object, object, np.ndarray, np.ndarray]]:
         ("pd_set2", "table3-set2", None),
         ("saturated_pd", "table3-set2", "sat"),
         ("lqr", "table3-set2", "lqr"),
+        ("sampled_pd_500hz_delay1", "table3-set2", "sampled"),
         ("motors_small", "table3-set2-small-motor", None),
         ("path_follower_lane_change", "lane-change", None),
     ):
@@ -99,6 +101,8 @@ def _laws() -> dict[str, tuple[object, object, np.ndarray, np.ndarray]]:
             law = Saturated(PD(), torque_limit=10.0, flywheel_rate_limit=150.0).bind(model)
         elif wrap == "lqr":
             law = lqr_full_state(model, speed=5.0).controller
+        elif wrap == "sampled":
+            law = Sampled(law, 500.0, delay_samples=1).bind(model)
         sol = sc.run()
         t = np.asarray(sol.t)
         pick = np.linspace(0, len(t) - 1, 1000).astype(int)

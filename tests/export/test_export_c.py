@@ -167,6 +167,25 @@ def test_software_in_the_loop_matches_python_on_the_first_seconds(tmp_path):
     assert np.max(np.abs(np.asarray(ref.u))) > 1.0
 
 
+def test_sampled_pd_with_a_sample_of_delay_in_the_loop_matches_the_compiled_run(tmp_path):
+    """Sampled (500 Hz, one sample late): the hold, the delay line and the reset live in the C state."""
+    from appell.control.sampled import Sampled
+    from appell.simulate import simulate
+
+    m, x0, law = load_scenario("table3-set2").build()
+    sampled = Sampled(law, 500.0, delay_samples=1).bind(m)
+    done = export_c(m, sampled, out=tmp_path / "sampled")
+    header = _check_files(done.folder)
+    assert done.stateful and done.sample_rate_hz == 500.0
+    assert "Sample rate: 500 Hz" in header and "delay 1 sample(s)" in header and "double g[" in header
+    sil = simulate(m, x0, 3.0, 1e-3, controller=load_c(done.folder), method="rk4")
+    compiled = simulate(m, x0, 3.0, 1e-3, controller=sampled, method="rk4")
+    assert compiled.meta["backend"] == "compiled" and sil.status == compiled.status == "finished"
+    np.testing.assert_allclose(np.asarray(sil.x), np.asarray(compiled.x), rtol=0, atol=1e-9)
+    u = np.asarray(sil.u)
+    assert np.all(u[:2] == 0.0) and np.any(u[2] != 0.0)  # nothing before the first command arrives
+
+
 @pytest.mark.slow
 def test_software_in_the_loop_runs_table3_set2_as_python(tmp_path):
     sil, ref = _software_in_the_loop(tmp_path, 20.0)
