@@ -1,8 +1,9 @@
 """The exported C controllers (issue #26): flash and RAM from ``size``, and the step time on this machine.
 
 For each law (the PD law (72) of Table 3 set 2, the same with torque and flywheel limits, the
-LQR state feedback at 5 m/s, the PD law sampled at 500 Hz with one sample of delay, the DC motors of ``table3-set2-small-motor`` and the
-gain-scheduled path follower of ``lane-change`` with its tables):
+LQR state feedback at 5 m/s, the PD law sampled at 500 Hz with one sample of delay, the DC
+motors of ``table3-set2-small-motor`` and the gain-scheduled path follower of ``lane-change``
+with its tables):
 
 * the time ``export_c`` takes (translation and writing) and the time ``gcc -std=c99 -O2 -c``
   takes;
@@ -10,8 +11,9 @@ gain-scheduled path follower of ``lane-change`` with its tables):
   (code and the ``static const`` tables), ``data + bss`` the static RAM (zero: no mutable
   globals); ``sizeof(appell_control_state)`` is the RAM the caller owns;
 * the step time: a C harness (``-O2``) calls ``appell_control_step`` over 1,000 states of the
-  run (the sampled law: a sample taken at every call, 500 Hz with one sample of delay), ``--repeat`` passes, best pass, in ns per call; beside it one call through
-  ``ctypes`` (:meth:`appell.export.CController.step`), what the software-in-the-loop run pays.
+  run (the sampled law takes a sample at every call), ``--repeat`` passes, best pass, in ns per
+  call; beside it one call through ``ctypes`` (:meth:`appell.export.CController.step`), what
+  the software-in-the-loop run pays.
 
 Run from the repository root::
 

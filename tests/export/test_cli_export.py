@@ -47,3 +47,17 @@ def test_a_plain_python_law_does_not_export_one_line_exit_2(tmp_path, capsys, mo
     assert code == 2 and len(lines) == 1, io.err
     assert lines[0].startswith("error: cannot export controller") and "no compiled form" in lines[0]
     assert not (tmp_path / "x").exists()
+
+
+def test_a_sampled_scenario_exports_with_its_rate_and_delay(tmp_path, capsys):
+    scenario = tmp_path / "sampled.toml"
+    scenario.write_text(
+        '[operating_point]\nspeed = 5.0\n[initial]\ntheta_deg = 8.0\n[controller]\ntype = "pd"\n'
+        "[limits]\ntorque_Nm = 20.0\n[sampling]\nrate_hz = 500.0\ndelay_samples = 1\n"
+        '[solver]\nmethod = "rk4"\nt_final = 1.0\n'
+    )
+    code, io = _run(["export", "c", str(scenario), "--out", str(tmp_path / "board")], capsys)
+    assert code == 0, io.err
+    header = (tmp_path / "board" / HEADER).read_text()
+    assert "#define APPELL_SAMPLE_RATE_HZ 500.0" in header and "delay 1 sample(s)" in header
+    assert "|M_b| <= 20.0 N m" in header and "Sampled(" in header
