@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 import shutil
 import subprocess
@@ -10,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from appell.control import PD, PythonLaw, lqr_full_state
+from appell.control import PD, CompiledFunction, PythonLaw, SymbolicController, lqr_full_state
 from appell.control.limits import Saturated
 from appell.errors import InvalidInputError
 from appell.export import HEADER, SOURCE, CController, export_c, load_c
@@ -121,6 +122,35 @@ def test_path_follower_and_motors_equal_python(scenario, tmp_path):
     got = np.array([c.step(t, x) for t, x in zip(T, X)])
     assert np.std(ref) > 0.05
     np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
+
+
+def _clipped_balance(t, x, params):
+    """A law of one's own (CompiledFunction): the balancing channel clipped, with a time term."""
+    limit = params[0]
+    m_b = 30.0 * x[6] + 15.0 * x[0] + 0.1 * math.sin(3.0 * t)
+    return np.array([0.0, min(max(m_b, -limit), limit), -2.0 * x[8]])
+
+
+def test_laws_of_ones_own_export_compiled_function_and_symbolic(model, tmp_path):
+    import sympy as sm
+
+    theta, sigma1, t, k = sm.symbols("theta sigma1 t k")
+    laws = {
+        "function": CompiledFunction(_clipped_balance, [4.0], names=["limit"]),
+        "symbolic": SymbolicController([0, k * theta + 15 * sigma1 * sm.cos(t), 0], gains={"k": 30.0}),
+    }
+    X = _states(model, 300, seed=7)
+    T = np.linspace(0.0, 3.0, 300)
+    for name, law in laws.items():
+        done = export_c(model, law, out=tmp_path / name)
+        _check_files(done.folder)
+        c = load_c(done.folder).bind(model)
+        bound = law.bind(model)
+        ref = np.array([bound.law(ti, x) for ti, x in zip(T, X)])
+        got = np.array([c.step(ti, x) for ti, x in zip(T, X)])
+        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
+        if name == "function":
+            assert np.any(np.abs(ref[:, 1]) == 4.0) and np.any(np.abs(ref[:, 1]) < 4.0)
 
 
 class _Held:

@@ -26,6 +26,24 @@ if TYPE_CHECKING:  # pragma: no cover
     from appell.export._translate import _Module
 
 
+def _items(e: ast.expr) -> list[ast.expr] | None:
+    """The entries of a tuple, a list or ``np.array([...])`` of scalars, else None."""
+    if isinstance(e, (ast.Tuple, ast.List)):
+        return list(e.elts)
+    if (
+        isinstance(e, ast.Call)
+        and isinstance(e.func, ast.Attribute)
+        and isinstance(e.func.value, ast.Name)
+        and e.func.value.id in ("np", "numpy")
+        and e.func.attr == "array"
+        and len(e.args) == 1
+        and not e.keywords
+        and isinstance(e.args[0], (ast.List, ast.Tuple))
+    ):
+        return list(e.args[0].elts)
+    return None
+
+
 class _Function:
     """One kernel function in C: parameter kinds from its call site, locals' kinds by inference."""
 
@@ -234,10 +252,13 @@ class _Function:
             return self._subscript(e)
         if isinstance(e, ast.Call):
             return self._call(e)
-        if isinstance(e, ast.Tuple):
-            parts = [self.expr(v) for v in e.elts]
+        items = _items(e)
+        if items is not None:
+            parts = [self.expr(v) for v in items]
             if any(not isinstance(k, str) for _, k in parts):
                 raise _refuse(e, "a tuple of arrays")
+            if not isinstance(e, ast.Tuple):  # np.array([...]) or a list: float64 entries, as NumPy makes them
+                return "", Tup(tuple(F for _ in parts))
             return "", Tup(tuple(k for _, k in parts))
         raise _refuse(e, f"the expression {type(e).__name__}")
 
@@ -332,6 +353,8 @@ class _Function:
         return None
 
     def _call(self, e: ast.Call) -> tuple[str, Any]:
+        if _items(e) is not None:
+            return self.expr(ast.List(elts=_items(e), ctx=ast.Load()))
         if e.keywords:
             raise _refuse(e, "a call with keyword arguments")
         f = e.func
@@ -562,8 +585,8 @@ class _Function:
                         raise _refuse(s, "a tuple of mixed kinds held in one name")
                     self._w(depth, self._call_with_outs(call, outs) + ";")
                     return
-                if isinstance(value, ast.Tuple):
-                    for i, v in enumerate(value.elts):
+                if _items(value) is not None:
+                    for i, v in enumerate(_items(value) or []):
                         self._w(depth, f"{name}[{i}] = {self._scalar(v, F if F in kind.kinds else I)};")
                     return
                 raise _refuse(s, "a tuple assignment")
@@ -589,8 +612,8 @@ class _Function:
         if s.value is None:
             self._w(depth, "return;")
         elif isinstance(rt, Tup):
-            if isinstance(s.value, ast.Tuple):
-                for i, (v, k) in enumerate(zip(s.value.elts, rt.kinds)):
+            if _items(s.value) is not None:
+                for i, (v, k) in enumerate(zip(_items(s.value) or [], rt.kinds)):
                     self._w(depth, f"*{PREFIX}r{i} = {self._scalar(v, k)};")
             elif isinstance(s.value, ast.Call) and self._is_helper(s.value):
                 call = self.expr(s.value)
