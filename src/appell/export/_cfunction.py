@@ -353,8 +353,9 @@ class _Function:
         return None
 
     def _call(self, e: ast.Call) -> tuple[str, Any]:
-        if _items(e) is not None:
-            return self.expr(ast.List(elts=_items(e), ctx=ast.Load()))
+        entries = _items(e)
+        if entries is not None:
+            return self.expr(ast.List(elts=entries, ctx=ast.Load()))
         if e.keywords:
             raise _refuse(e, "a call with keyword arguments")
         f = e.func
