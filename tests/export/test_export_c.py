@@ -111,7 +111,12 @@ def test_path_follower_and_motors_equal_python(scenario, tmp_path):
     sc = load_scenario(scenario)
     m, x0, law = sc.build()
     done = export_c(m, law, out=tmp_path / "law")
-    _check_files(done.folder)
+    header = _check_files(done.folder)
+    if scenario == "lane-change":  # its limits, and no misnamed gains (its array starts with a header)
+        assert "|M_b| <= 5.0 N m; no torque that spins its flywheel past 300.0 rad/s" in header
+        assert "Gains:" not in header
+    else:
+        assert "M_b: DCMotor(resistance=0.6," in header and "voltage_limit=24.0, current_limit=25.0" in header
     c = load_c(done.folder).bind(m)
     rng = np.random.default_rng(3)
     T = rng.uniform(0.0, 6.0, 300)

@@ -132,7 +132,12 @@ def _sample_rate(layers: list[Any]) -> tuple[float | None, int]:
 def _gain_lines(controller: Any, g: np.ndarray) -> list[str]:
     names = tuple(getattr(controller, "gain_names", ()) or ())
     if names and len(g) >= len(names):
-        return [f"{n} = {float(v)!r}" for n, v in zip(names, g[: len(names)])]
+        try:  # the named gains lead the array only where a batch's gain row of them rebuilds it
+            leading = np.array_equal(np.asarray(controller.gain_rows(g[: len(names)]))[0], g)
+        except Exception:
+            leading = False
+        if leading:
+            return [f"{n} = {float(v)!r}" for n, v in zip(names, g[: len(names)])]
     K = getattr(controller, "K", None)
     if isinstance(K, np.ndarray):
         return [f"K ({K.shape[0]} x {K.shape[1]}, row-major in appell_k_g[0 .. {K.size - 1}]), x* and u* after it"]
