@@ -9,7 +9,8 @@ with its tables):
   takes;
 * ``size`` of the object built with ``-Os`` and with ``-O2``: ``text`` is what goes to flash
   (code and the ``static const`` tables), ``data + bss`` the static RAM (zero: no mutable
-  globals); ``sizeof(appell_control_state)`` is the RAM the caller owns;
+  globals); ``sizeof(appell_control_state)`` is the RAM the caller owns; ``-fstack-usage``
+  gives each function's frame, whose sum bounds the step's stack;
 * the step time: a C harness (``-O2``) calls ``appell_control_step`` over 1,000 states of the
   run (the sampled law takes a sample at every call), ``--repeat`` passes, best pass, in ns per
   call; beside it one call through ``ctypes`` (:meth:`appell.export.CController.step`), what
@@ -130,7 +131,11 @@ def main() -> None:
             started = time.perf_counter()
             subprocess.run([gcc, "-std=c99", "-O2", "-c", SOURCE, "-o", "o2.o"], cwd=folder, check=True)
             compile_s = time.perf_counter() - started
-            subprocess.run([gcc, "-std=c99", "-Os", "-c", SOURCE, "-o", "os.o"], cwd=folder, check=True)
+            subprocess.run(
+                [gcc, "-std=c99", "-Os", "-fstack-usage", "-c", SOURCE, "-o", "os.o"], cwd=folder, check=True
+            )
+            # every function's frame added up: a bound on the deepest call chain's stack
+            stack = sum(int(line.split("\t")[1]) for line in (folder / "os.su").read_text().splitlines() if line)
             (folder / "harness.c").write_text(_HARNESS)
             subprocess.run(
                 [gcc, "-O2", "-o", "harness", "harness.c", SOURCE, "-lm"], cwd=folder, check=True, capture_output=True
@@ -155,6 +160,7 @@ def main() -> None:
                 "size_Os": _size(folder / "os.o"),
                 "size_O2": _size(folder / "o2.o"),
                 "state_struct_bytes": int(line[1]),
+                "stack_bytes_Os_bound": stack,
                 "step_ns": float(line[0]),
                 "ctypes_step_ns": ctypes_ns,
             }
@@ -164,14 +170,16 @@ def main() -> None:
     lines = [
         f"# Exported C controllers ({cpu_name()}, gcc -O2 harness, best of {args.repeat})",
         "",
-        "| law | C lines | flash -Os (B) | flash -O2 (B) | static RAM (B) | state (B) | step (ns) | via ctypes (ns) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| law | C lines | flash -Os (B) | flash -O2 (B) | static RAM (B) | state (B) | stack -Os (B, bound) "
+        "| step (ns) | via ctypes (ns) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for name, r in results.items():
         os_, o2 = r["size_Os"], r["size_O2"]
         lines.append(
             f"| {name} | {r['source_lines']} | {os_['text']} | {o2['text']} | {os_['data'] + os_['bss']} | "  # type: ignore[index]
-            f"{r['state_struct_bytes']} | {r['step_ns']:.0f} | {r['ctypes_step_ns']:.0f} |"
+            f"{r['state_struct_bytes']} | {r['stack_bytes_Os_bound']} | {r['step_ns']:.0f} | "
+            f"{r['ctypes_step_ns']:.0f} |"
         )
     text = "\n".join(lines) + "\n"
     (RESULTS / "export.md").write_text(text)
