@@ -26,6 +26,12 @@ if TYPE_CHECKING:  # pragma: no cover
     from appell.export._translate import _Module
 
 
+#: The builtins and NumPy functions of scalars the translation knows (besides the math functions).
+_BUILTINS = frozenset(
+    "len int int64 uint64 int32 intp float float64 bool abs fabs absolute min max minimum maximum sign".split()
+)
+
+
 def _items(e: ast.expr) -> list[ast.expr] | None:
     """The entries of a tuple, a list or ``np.array([...])`` of scalars, else None."""
     if isinstance(e, (ast.Tuple, ast.List)):
@@ -367,6 +373,8 @@ class _Function:
             raise _refuse(e, "a call of a method")
         if name in self.module.functions:
             return self._helper(name, e)
+        if name not in _BUILTINS and name not in _MATH1 and name not in _MATH2:
+            raise _refuse(e, f"the function {name}: neither a kernel helper nor a math function")
         args = [self.expr(a) for a in e.args]
         if any(not isinstance(k, str) for _, k in args):
             if name == "len" and len(e.args) == 1:
@@ -398,7 +406,7 @@ class _Function:
             return f"{_MATH1[name]}({texts[0]})", F
         if name in _MATH2 and len(args) == 2:
             return f"{_MATH2[name]}({texts[0]}, {texts[1]})", F
-        raise _refuse(e, f"the function {name}")
+        raise _refuse(e, f"the function {name} with {len(args)} argument(s)")
 
     def _helper(self, name: str, e: ast.Call) -> tuple[str, Any]:
         kinds: list[Any] = []
