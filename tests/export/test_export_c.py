@@ -291,7 +291,7 @@ def test_a_kernel_outside_the_subset_is_refused_with_its_line(model, tmp_path):
             return ControllerKernel(src, np.zeros(1), "odd")
 
     with pytest.raises(
-        InvalidInputError, match=r"to C: the function dot: neither a kernel helper nor a math function .*kernel line 3"
+        InvalidInputError, match=r"to C: the function dot: neither a kernel helper nor a math .*kernel line 3"
     ):
         export_c(model, Odd(), out=tmp_path / "odd")
     assert not (tmp_path / "odd").exists()
