@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+import subprocess
 
 import numpy as np
 import pytest
@@ -89,6 +90,9 @@ def test_every_construct_of_the_subset_computes_what_python_does(tmp_path):
     law = _Everything()
     done = export_c(model, law, out=tmp_path / "all")
     assert not done.stateful
+    strict = ["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-c", "appell_controller.c"]
+    done_cc = subprocess.run(strict, cwd=done.folder, capture_output=True, text=True)
+    assert done_cc.returncode == 0, done_cc.stderr
     c = load_c(done.folder).bind(model)
     rng = np.random.default_rng(11)
     X = rng.uniform(-3.0, 3.0, size=(500, 14))
@@ -124,3 +128,62 @@ def test_what_is_outside_the_subset_is_refused_with_its_line(body, fragment):
 def test_a_kernel_without_control_is_refused():
     with pytest.raises(InvalidInputError, match=r"defines no control\(t, x, p, g, u\)"):
         translate("@njit(**_JIT)\ndef law(t, x, p, g, u):\n    u[0] = 1.0\n", {})
+
+
+#: Local arrays of constant size: a workspace a helper fills, a result returned as a whole array.
+_ARRAYS = """
+_TA_N = 4
+
+
+@njit(**_JIT)
+def _ta_fill(w, v):
+    for i in range(w.shape[0]):
+        w[i] = v * (i + 1)
+
+
+@njit(**_JIT)
+def _ta_law(t, x):
+    out = np.zeros(3)
+    w = np.empty(_TA_N + 1)
+    _ta_fill(w, x[0])
+    for i in range(3):
+        out[i] = w[i + 1] + x[i + 1] * t
+    ones = np.ones(2)
+    out[2] += ones[0] + ones[1] + len(w)
+    return out
+
+
+@njit(**_JIT)
+def control(t, x, p, g, u):
+    r = _ta_law(t, x)
+    for i in range(N_INPUTS):
+        u[i] = r[i] * g[0]
+"""
+
+
+def test_local_arrays_of_constant_size_are_c_arrays(tmp_path):
+    class Arrays(Controller):
+        def kernel(self) -> ControllerKernel:
+            return ControllerKernel(_ARRAYS, np.array([2.0]), "arrays")
+
+    model = Unicycle()
+    done = export_c(model, Arrays(), out=tmp_path / "arrays")
+    source = (done.folder / "appell_controller.c").read_text()
+    assert "double w[5] = {0};" in source and "double out[3] = {0};" in source
+    strict = ["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-c", "appell_controller.c"]
+    done_cc = subprocess.run(strict, cwd=done.folder, capture_output=True, text=True)
+    assert done_cc.returncode == 0, done_cc.stderr
+    c = load_c(done.folder).bind(model)
+    space = {"njit": PyJit(), "_JIT": {}, "N_INPUTS": 3, "np": np}
+    exec(_ARRAYS, space)
+    rng = np.random.default_rng(2)
+    for t, x in zip(rng.uniform(0, 1, 50), rng.normal(size=(50, 14))):
+        ref = np.zeros(3)
+        space["control"](t, x, None, np.array([2.0]), ref)
+        np.testing.assert_allclose(c.step(t, x), ref, rtol=1e-14, atol=1e-14)
+
+
+def test_a_local_array_of_a_run_time_size_is_refused():
+    source = "@njit(**_JIT)\ndef control(t, x, p, g, u):\n    w = np.zeros(int(g[0]))\n    u[0] = w[0]\n"
+    with pytest.raises(InvalidInputError, match="of a size that is not a constant"):
+        translate(source, {"N_INPUTS": 3})

@@ -32,6 +32,11 @@ _BUILTINS = frozenset(
 )
 
 
+def _length(base: str, kind: Arr) -> str:
+    """The C length of an array: its constant size, or the length passed beside the pointer."""
+    return str(kind.size) if kind.size is not None else base + "_n"
+
+
 def _items(e: ast.expr) -> list[ast.expr] | None:
     """The entries of a tuple, a list or ``np.array([...])`` of scalars, else None."""
     if isinstance(e, (ast.Tuple, ast.List)):
@@ -98,8 +103,8 @@ class _Function:
             self.kinds[name] = _join(old, kind)
         elif isinstance(old, Tup) and isinstance(kind, Tup) and len(old.kinds) == len(kind.kinds):
             self.kinds[name] = Tup(tuple(_join(a, b) for a, b in zip(old.kinds, kind.kinds)))
-        elif isinstance(old, Arr) and isinstance(kind, Arr):
-            self.kinds[name] = Arr(old.writable or kind.writable)
+        elif isinstance(old, Arr) and isinstance(kind, Arr) and old.size == kind.size:
+            self.kinds[name] = Arr(old.writable or kind.writable, old.size)
         else:
             raise _refuse(node, f"{name} holds values of different kinds (a scalar and an array or a tuple)")
 
@@ -144,8 +149,10 @@ class _Function:
                     kind = None
                 else:
                     kind = self.kind(s.value)
-                    if isinstance(kind, Arr):
-                        raise _refuse(s, "a helper returning an array")
+                    if isinstance(kind, Arr) and kind.size is not None:
+                        kind = Tup(tuple(F for _ in range(kind.size)))  # returned through pointers
+                    elif isinstance(kind, Arr):
+                        raise _refuse(s, "a helper returning an array argument")
                 if self.returns is None or kind is None:
                     self.returns = self.returns if kind is None else kind
                 elif isinstance(self.returns, str) and isinstance(kind, str):
@@ -324,14 +331,15 @@ class _Function:
     def _subscript(self, e: ast.Subscript) -> tuple[str, Any]:
         v = e.value
         if isinstance(v, ast.Attribute) and v.attr == "shape" and isinstance(v.value, ast.Name):
-            if isinstance(self.kinds.get(v.value.id), Arr) and isinstance(e.slice, ast.Constant) and e.slice.value == 0:
-                return _cname(v.value.id) + "_n", I
+            kind = self.kinds.get(v.value.id)
+            if isinstance(kind, Arr) and isinstance(e.slice, ast.Constant) and e.slice.value == 0:
+                return (str(kind.size) if kind.size is not None else _cname(v.value.id) + "_n"), I
             raise _refuse(e, "a shape that is not an array's length")
         base, kind = self.expr(e.value)
         if isinstance(kind, Arr):
             if isinstance(e.slice, ast.Slice):
                 raise _refuse(e, "a slice outside a call argument")
-            return f"{base}[{self._index(e.slice, base + '_n')}]", F
+            return f"{base}[{self._index(e.slice, _length(base, kind))}]", F
         if isinstance(kind, Tup):
             idx = e.slice
             if isinstance(idx, ast.Constant) and isinstance(idx.value, int):
@@ -344,7 +352,7 @@ class _Function:
     def _array_arg(self, e: ast.expr) -> tuple[str, str, str] | None:
         """``(pointer, length, root array)`` of an array argument (a name or a slice of one), else None."""
         if isinstance(e, ast.Name) and isinstance(self.kinds.get(e.id), Arr):
-            return _cname(e.id), _cname(e.id) + "_n", e.id
+            return _cname(e.id), _length(_cname(e.id), self.kinds[e.id]), e.id
         if isinstance(e, ast.Subscript) and isinstance(e.slice, ast.Slice):
             inner = self._array_arg(e.value)
             if inner is None:
@@ -362,6 +370,9 @@ class _Function:
         entries = _items(e)
         if entries is not None:
             return self.expr(ast.List(elts=entries, ctx=ast.Load()))
+        size = self._new_array_size(e)
+        if size is not None:
+            return "", Arr(False, size)
         if e.keywords:
             raise _refuse(e, "a call with keyword arguments")
         f = e.func
@@ -407,6 +418,29 @@ class _Function:
         if name in _MATH2 and len(args) == 2:
             return f"{_MATH2[name]}({texts[0]}, {texts[1]})", F
         raise _refuse(e, f"the function {name} with {len(args)} argument(s)")
+
+    def _new_array_size(self, e: ast.Call) -> int | None:
+        """The size of ``np.zeros(n)`` / ``np.empty(n)`` / ``np.ones(n)`` with ``n`` a constant, else None."""
+        f = e.func
+        if not (
+            isinstance(f, ast.Attribute)
+            and isinstance(f.value, ast.Name)
+            and f.value.id in ("np", "numpy")
+            and f.attr in ("zeros", "empty", "ones")
+            and len(e.args) == 1
+        ):
+            return None
+        if any(k.arg != "dtype" for k in e.keywords):
+            raise _refuse(e, f"np.{f.attr}(...) with options other than dtype")
+        try:
+            size = eval(  # the constants of the kernel module only
+                compile(ast.Expression(e.args[0]), "<kernel>", "eval"), {"__builtins__": {}}, dict(self.module.values)
+            )
+        except Exception:
+            raise _refuse(e, f"np.{f.attr}(...) of a size that is not a constant (a C array's is fixed)") from None
+        if not isinstance(size, int) or isinstance(size, bool) or not 0 < size <= 100_000:
+            raise _refuse(e, f"np.{f.attr}({size!r}): a local array needs a constant size from 1 to 100000")
+        return size
 
     def _helper(self, name: str, e: ast.Call) -> tuple[str, Any]:
         kinds: list[Any] = []
@@ -472,6 +506,8 @@ class _Function:
                 lines.append(f"    {kind} {_cname(n)}[{len(k.kinds)}] = {{0}};")
             elif isinstance(k, str):
                 lines.append(f"    {k} {_cname(n)} = 0;")
+            elif isinstance(k, Arr) and k.size is not None:
+                lines.append(f"    double {_cname(n)}[{k.size}] = {{0}};")
             else:
                 raise _refuse(self.node, f"the local array {n}")
         text = "\n".join(body_lines)
@@ -584,6 +620,15 @@ class _Function:
         if isinstance(target, ast.Name):
             kind = self.kinds[target.id]
             name = _cname(target.id)
+            if isinstance(kind, Arr):
+                if not (isinstance(value, ast.Call) and self._new_array_size(value) is not None):
+                    raise _refuse(s, f"{target.id} names another array (only np.zeros/empty/ones of a constant size)")
+                self.emitted.add(target.id)
+                fill = "1.0" if value.func.attr == "ones" else "0.0"  # type: ignore[attr-defined]
+                self._w(depth, f"for (int64_t {PREFIX}i = 0; {PREFIX}i < {kind.size}; ++{PREFIX}i) {{")
+                self._w(depth + 1, f"{name}[{PREFIX}i] = {fill};")
+                self._w(depth, "}")
+                return
             if isinstance(kind, Tup):
                 self.emitted.add(target.id)
                 if isinstance(value, ast.Call) and self._is_helper(value):
@@ -612,7 +657,7 @@ class _Function:
             base, kind = self.expr(target.value)
             if not isinstance(kind, Arr):
                 raise _refuse(s, "an item assignment to something that is not an array")
-            self._w(depth, f"{base}[{self._index(target.slice, base + '_n')}] = {self._scalar(value, F)};")
+            self._w(depth, f"{base}[{self._index(target.slice, _length(base, kind))}] = {self._scalar(value, F)};")
             return
         raise _refuse(s, "an assignment to this target")
 
@@ -624,6 +669,9 @@ class _Function:
             if _items(s.value) is not None:
                 for i, (v, k) in enumerate(zip(_items(s.value) or [], rt.kinds)):
                     self._w(depth, f"*{PREFIX}r{i} = {self._scalar(v, k)};")
+            elif isinstance(s.value, ast.Name) and isinstance(self.kinds.get(s.value.id), Arr):
+                for i in range(len(rt.kinds)):
+                    self._w(depth, f"*{PREFIX}r{i} = {_cname(s.value.id)}[{i}];")
             elif isinstance(s.value, ast.Call) and self._is_helper(s.value):
                 call = self.expr(s.value)
                 self._w(depth, self._call_with_outs(call, [f"{PREFIX}r{i}" for i in range(len(rt.kinds))]) + ";")

@@ -53,9 +53,14 @@ F, I, B = "double", "int64_t", "int"  # scalar kinds (B: a truth value)
 
 @dataclass(frozen=True)
 class Arr:
-    """An array: a pointer and its length (``writable``: the function writes through it)."""
+    """An array: a pointer and its length (``writable``: the function writes through it).
+
+    ``size`` is the length of a local array of constant size (``np.zeros(3)``: a C array on the
+    stack); ``None`` for an argument, whose length is passed beside it.
+    """
 
     writable: bool = False
+    size: int | None = None
 
 
 @dataclass(frozen=True)
