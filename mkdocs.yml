@@ -25,6 +25,7 @@ nav:
       - Report: api/report.md
       - Figures and animations: api/viz.md
       - Analysis: api/analysis.md
+      - Export to C: api/export.md
       - Models: api/models.md
       - Seed paper (cao2024): api/cao2024.md
       - Command line: api/cli.md
