@@ -333,3 +333,18 @@ def test_an_output_folder_that_is_a_file_is_refused(model, tmp_path):
 def test_an_estimator_is_refused_until_it_exports(model, tmp_path):
     with pytest.raises(InvalidInputError, match="exporting an estimator to C is not available yet"):
         export_c(model, PD(), estimator=object(), out=tmp_path / "x")
+
+
+def test_a_read_only_cache_still_builds(model, tmp_path, monkeypatch):
+    import os
+
+    if os.geteuid() == 0:  # root writes through a read-only mode: stand in a file for the cache folder
+        blocked = tmp_path / "cache-is-a-file"
+        blocked.write_text("")
+    else:
+        blocked = tmp_path / "ro"
+        blocked.mkdir(mode=0o500)
+    monkeypatch.setenv("APPELL_CACHE_DIR", str(blocked))
+    c = load_c(export_c(model, PD(), out=tmp_path / "pd").folder).bind(model)
+    x = _states(model, 1, seed=9)[0]
+    np.testing.assert_allclose(c.step(0.0, x), PD().bind(model)(x), rtol=1e-12, atol=1e-12)

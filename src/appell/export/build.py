@@ -14,6 +14,7 @@ import ctypes
 import os
 import shutil
 import subprocess
+import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -81,7 +82,8 @@ def compile_library(folder: str | os.PathLike[str]) -> Path:
     Returns
     -------
     Path
-        The library in appell's cache (``$APPELL_CACHE_DIR/export``).
+        The library in appell's cache (``$APPELL_CACHE_DIR/export``; in a temporary folder when
+        the cache cannot be written).
 
     Raises
     ------
@@ -96,9 +98,15 @@ def compile_library(folder: str | os.PathLike[str]) -> Path:
     target = target_dir / f"appell_controller_{key[:24]}.so"
     if target.is_file():
         return target
-    target_dir.mkdir(parents=True, exist_ok=True)
-    build = target_dir / f"build_{key[:24]}_{os.getpid()}"
-    build.mkdir(parents=True, exist_ok=True)
+    try:
+        target_dir.mkdir(parents=True, exist_ok=True)
+        build = target_dir / f"build_{key[:24]}_{os.getpid()}"
+        build.mkdir(parents=True, exist_ok=True)
+    except OSError:  # a read-only cache: build in a private temporary folder, not cached
+        target_dir = Path(tempfile.mkdtemp(prefix="appell-export-"))
+        target = target_dir / target.name
+        build = target_dir / "build"
+        build.mkdir()
     try:
         for name in (HEADER, SOURCE):
             atomic_write_text(build / name, (folder / name).read_text())
