@@ -302,7 +302,11 @@ def _header(
             "at rate f behaves as appell's held-input run with dt = 1/f (rk4, hold_input).",
         ]
     else:
-        doc += [f"Sample rate: {rate:g} Hz (call once per sample, t = k / rate), delay {delay} sample(s)."]
+        doc += [
+            f"Sample rate: {rate:g} Hz (call once per sample, t = k / rate), delay {delay} sample(s).",
+            "t is the time since the start (s): sample k is taken when t reaches k / rate, the command",
+            "is held in between; a call at t = 0 starts the loop afresh (as appell_control_init).",
+        ]
     limits = _limits_lines(model, layers)
     doc += ["", "Limits:"] + ([f"  {line}" for line in limits] or ["  none (the law's torques are not clipped)"])
     doc += ["", "Parameters baked in (model parameters, SI units):"]
