@@ -18,10 +18,18 @@ memory). ``Sampled(...)(x)`` is the inner law at a sample instant and
 :meth:`Sampled.jacobian` the inner law's, which :func:`appell.analysis.sampled_stability`
 discretizes exactly.
 
-Log of a stored run, per sample: ``t_k``, what the law saw (the estimate), the held command
-and the estimator's measurements; :meth:`Sampled.log_columns` turns it into the Solution
-columns ``<input>_cmd`` and, with an estimator, ``<state>_est`` and the measurement names, on
-the save grid by zero-order hold.
+Log of a stored run, per sample: ``t_k``, the held command and, with an estimator, what the
+law saw (the estimate) and the estimator's measurements; :meth:`Sampled.log_columns` turns it
+into the Solution columns ``<input>_cmd`` and, with an estimator, ``<state>_est`` and the
+measurement names, on the save grid by zero-order hold.
+
+The hooks :func:`appell.simulate.simulate` and the batch runners look for (duck-typed, so that
+:mod:`appell.simulate` imports nothing from here): ``check_run(solver, dt, t_final)`` (refuse a
+run the loop cannot take), ``logging_gains(t_final)`` (the row ``g`` of a single stored run,
+with room for the log) and ``log_columns(g, t)`` (the columns from that row after the run),
+``lanes_refused`` (why the lane kernels and JAX do not run it). A wrapper around a ``Sampled``
+law (the motors) forwards them: its ``logging_gains`` is the inner's with its own block
+appended, its ``log_columns(g, t)`` the inner's of ``g[:int(g[-1])]`` with its own.
 """
 
 from __future__ import annotations
@@ -63,16 +71,15 @@ def _sampled_reset(g, b):
 
 
 @njit(**_JIT)
-def _sampled_take(k, x, p, g, o, b):
-    """Sample k: what the law sees, the inner law on it, the delay line, the log row."""
+def _sampled_take(k, x, p, g, o, b, u):
+    """Sample k: what the law sees, the inner law on it (into u), the delay line, the log row."""
     m = N_INPUTS
     n = N_STATES
     rate = g[b]
     tk = k / rate
     d = int(g[b + 1])
     a = b + {header}  # the held command
-    c = a + m  # the inner law's new command
-    xs = a + 2 * m  # what the law sees
+    xs = a + 2 * m  # what the law sees (with an estimator)
     ring = xs + n
     n_log = int(g[b + 7])
     est = int(g[b + 6])
@@ -83,15 +90,14 @@ def _sampled_take(k, x, p, g, o, b):
     if count < cap:
         row = int(g[b + 5]) + count * width
 {estimate}
-    _sampled_inner(tk, g[xs : xs + n], p, g[:o], g[c : c + m])
     if d == 0:
         for i in range(m):
-            g[a + i] = g[c + i]
+            g[a + i] = u[i]
     else:
         s = ring + (k % d) * m  # holds the command of sample k - d (zero before it exists)
         for i in range(m):
             g[a + i] = g[s + i]
-            g[s + i] = g[c + i]
+            g[s + i] = u[i]
     g[b + 2] = k
     if row >= 0:
         g[row] = tk
@@ -112,18 +118,20 @@ def control(t, x, p, g, u):
         _sampled_reset(g, b)
     k = int(np.floor(t * g[b] + 1e-6))
     if k > int(g[b + 2]):
-        _sampled_take(k, x, p, g, o, b)
+        _sampled_take(k, x, p, g, o, b, u)
     a = b + {header}
     for i in range(N_INPUTS):
         u[i] = g[a + i]
 '''
 
-_TRUE_STATE = """    for i in range(n):
-        g[xs + i] = x[i]
+#: Without an estimator the law sees the true state (and writes its command into u: no views
+#: of g but the inner law's own, whose reference counting costs more than the rest of a sample).
+_TRUE_STATE = """    _sampled_inner(tk, x, p, g[:o], u)
 """
 
 _ESTIMATE = """    lg = row + 1 + m + n if row >= 0 else -1
     estimate(tk, k, x, p, g, est, g[a : a + m], g[xs : xs + n], lg)
+    _sampled_inner(tk, g[xs : xs + n], p, g[:o], u)
 """
 
 
