@@ -348,3 +348,17 @@ def test_a_read_only_cache_still_builds(model, tmp_path, monkeypatch):
     c = load_c(export_c(model, PD(), out=tmp_path / "pd").folder).bind(model)
     x = _states(model, 1, seed=9)[0]
     np.testing.assert_allclose(c.step(0.0, x), PD().bind(model)(x), rtol=1e-12, atol=1e-12)
+
+
+def test_a_sampled_loop_with_an_estimator_is_refused_in_one_line(model, tmp_path):
+    from appell.control.sampled import EstimatorKernel, Sampled
+
+    class Estimator:
+        def kernel(self, model, rate_hz):
+            source = "@njit(**_JIT)\ndef estimate(t, k, x, p, g, o, u_prev, xs, lg):\n    for i in range(N_STATES):\n"
+            return EstimatorKernel(source + "        xs[i] = x[i]\n", np.zeros(1), "copy")
+
+    law = Sampled(PD(), 500.0, estimator=Estimator()).bind(model)
+    with pytest.raises(InvalidInputError, match="its estimator Estimator does not export to C yet") as info:
+        export_c(model, law, out=tmp_path / "x")
+    assert "\n" not in str(info.value) and not (tmp_path / "x").exists()

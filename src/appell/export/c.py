@@ -240,6 +240,14 @@ def render_c(model: Model, controller: Any, *, origin: str = "") -> tuple[str, s
             f"({bound.compiled_reason() or 'it runs in Python only'}); export a compiled law (PD, StateFeedback, "
             "Saturated, PathFollower, SymbolicController)."
         )
+    for layer in _layers(bound):
+        estimator = getattr(layer, "estimator", None)
+        if estimator is not None:  # its kernel simulates the sensors from the true state: not a board's code
+            raise InvalidInputError(
+                f"cannot export controller {bound.describe()}: its estimator {type(estimator).__name__} does not "
+                "export to C yet (on the board it must read the sensors, not simulate them); export the loop "
+                "without [estimator] and run your estimator before appell_control_step."
+            )
     cls = type(model)
     constants = {
         "N_STATES": len(cls.state_names),
