@@ -362,3 +362,10 @@ def test_a_sampled_loop_with_an_estimator_is_refused_in_one_line(model, tmp_path
     with pytest.raises(InvalidInputError, match="its estimator Estimator does not export to C yet") as info:
         export_c(model, law, out=tmp_path / "x")
     assert "\n" not in str(info.value) and not (tmp_path / "x").exists()
+
+
+def test_a_description_cannot_end_the_header_comment(model, tmp_path, monkeypatch):
+    monkeypatch.setattr(PD, "describe", lambda self: "PD */ int broken; /* of one's own")
+    done = export_c(model, PD(), out=tmp_path / "pd")
+    _check_files(done.folder)  # compiles strictly: the comment still holds the description
+    assert "PD * / int broken; / * of one's own" in (done.folder / HEADER).read_text()
