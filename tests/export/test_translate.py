@@ -22,6 +22,7 @@ _KERNEL = '''
 HOLD_INPUT = True
 _TK_TABLE = (3, -2, 7)
 _TK_SCALE = 0.25
+_TK_IDX = np.array([2, 0, 1], dtype=np.int64)
 
 
 @njit(**_JIT)
@@ -69,7 +70,7 @@ def control(t, x, p, g, u):
         c = np.tanh(x[12]) if flag else np.cos(x[13]) ** 2
     u[0] = a + n + k + s
     u[1] = q + w + c + _TK_TABLE[int(abs(x[0])) % 3] + g[-1]
-    u[2] = (1.0 if lo and flag else -1.0) * t + float(k) / 3
+    u[2] = (1.0 if lo and flag else -1.0) * t + float(k) / 3 + x[_TK_IDX[int(abs(x[1])) % 3]]
 '''
 
 

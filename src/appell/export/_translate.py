@@ -51,6 +51,21 @@ class CUnit:
     writes: dict[str, bool] = field(default_factory=dict)
 
 
+class _ConstantNumpy:
+    """What a module constant may use of NumPy: ``np.array([...], dtype=...)`` of numbers (a tuple here)."""
+
+    int64 = int32 = intp = int
+    float64 = float
+
+    @staticmethod
+    def array(values: Any, dtype: Any = None) -> tuple[Any, ...]:
+        """The entries of a 1-D array of numbers, converted by ``dtype``."""
+        items = tuple(values)
+        if any(isinstance(v, (list, tuple)) for v in items):
+            raise ValueError("only 1-D constant arrays export")
+        return tuple(dtype(v) for v in items) if dtype is not None else items
+
+
 class _Module:
     """The kernel module: its constants and functions, translated on demand from ``control``."""
 
@@ -67,7 +82,9 @@ class _Module:
             elif isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
                 try:
                     self.values[node.targets[0].id] = eval(  # constants of appell's own kernels
-                        compile(ast.Expression(node.value), "<kernel>", "eval"), {"__builtins__": {}}, dict(self.values)
+                        compile(ast.Expression(node.value), "<kernel>", "eval"),
+                        {"__builtins__": {}, "np": _ConstantNumpy, "numpy": _ConstantNumpy},
+                        dict(self.values),
                     )
                 except Exception:
                     raise _refuse(node, "a module-level value that is not a constant") from None
