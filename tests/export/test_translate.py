@@ -188,3 +188,41 @@ def test_a_local_array_of_a_run_time_size_is_refused():
     source = "@njit(**_JIT)\ndef control(t, x, p, g, u):\n    w = np.zeros(int(g[0]))\n    u[0] = w[0]\n"
     with pytest.raises(InvalidInputError, match="of a size that is not a constant"):
         translate(source, {"N_INPUTS": 3})
+
+
+def test_loops_keep_python_semantics_where_c_would_differ(tmp_path):
+    """The name keeps its last value after the loop; a body that assigns it or the bound does not
+    change the iteration (the bounds are evaluated once)."""
+    source = """
+@njit(**_JIT)
+def control(t, x, p, g, u):
+    n = 4
+    s = 0.0
+    for i in range(n):
+        s += x[i]
+        n = 1
+        i = 10
+    last = -1
+    for j in range(3):
+        last = j
+    u[0] = s + i
+    u[1] = j + last
+    for k in range(0):
+        s = 100.0
+    u[2] = s
+"""
+
+    class Loops(Controller):
+        def kernel(self) -> ControllerKernel:
+            return ControllerKernel(source, np.zeros(1), "loops")
+
+    model = Unicycle()
+    done = export_c(model, Loops(), out=tmp_path / "loops")
+    c = load_c(done.folder).bind(model)
+    space = {"njit": PyJit(), "_JIT": {}}
+    exec(source, space)
+    x = np.arange(14.0) * 0.5
+    ref = np.zeros(3)
+    space["control"](0.0, x, None, np.zeros(1), ref)
+    assert ref.tolist() == [13.0, 4.0, 3.0]
+    np.testing.assert_array_equal(c.step(0.0, x), ref)

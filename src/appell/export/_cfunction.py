@@ -562,12 +562,26 @@ class _Function:
                 lo, hi, step = "0", args[0], "1"
             else:
                 lo, hi, step = args[0], args[1], (args[2] if len(args) == 3 else "1")
-            v = _cname(s.target.id)  # type: ignore[attr-defined]
-            self.emitted.add(s.target.id)  # type: ignore[attr-defined]
+            name = s.target.id  # type: ignore[attr-defined]
+            v = _cname(name)
+            self.emitted.add(name)
             negative = step.startswith("-") or step.startswith("(-")
             cmp = ">" if negative else "<"
-            self._w(depth, f"for ({v} = {lo}; {v} {cmp} {hi}; {v} += {step}) {{")
-            self._block(s.body, depth + 1)
+            if self._plain_loop(s, name):
+                self._w(depth, f"for ({v} = {lo}; {v} {cmp} {hi}; {v} += {step}) {{")
+                self._block(s.body, depth + 1)
+                self._w(depth, "}")
+                return
+            # Python's semantics exactly: the bounds evaluated once, a hidden counter, the name set
+            # from it at each pass (so it keeps the last value after the loop, and a body that
+            # assigns it does not change the iteration)
+            k, end = f"{PREFIX}i{depth}", f"{PREFIX}end{depth}"
+            self._w(depth, "{")
+            self._w(depth + 1, f"const int64_t {end} = {hi};")
+            self._w(depth + 1, f"for (int64_t {k} = {lo}; {k} {cmp} {end}; {k} += {step}) {{")
+            self._w(depth + 2, f"{v} = {k};")
+            self._block(s.body, depth + 2)
+            self._w(depth + 1, "}")
             self._w(depth, "}")
         elif isinstance(s, ast.While):
             self._w(depth, f"while ({self.expr(s.test)[0]}) {{")
@@ -594,6 +608,21 @@ class _Function:
             return
         else:  # pragma: no cover - refused by the inference pass
             raise _refuse(s, f"the statement {type(s).__name__}")
+
+    def _plain_loop(self, s: ast.For, name: str) -> bool:
+        """Whether ``for (i = lo; i < hi; ...)`` is Python's loop.
+
+        It is when nothing in the body assigns the name or what the bounds read, and nothing
+        outside the loop reads the name.
+        """
+        stored = {n.id for b in s.body for n in ast.walk(b) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
+        bounds = {n.id for a in s.iter.args for n in ast.walk(a) if isinstance(n, ast.Name)}  # type: ignore[attr-defined]
+        inside = {id(n) for b in s.body for n in ast.walk(b)}
+        read_outside = any(
+            isinstance(n, ast.Name) and n.id == name and isinstance(n.ctx, ast.Load) and id(n) not in inside
+            for n in ast.walk(self.node)
+        )
+        return name not in stored and not (bounds & stored) and not read_outside
 
     def _is_helper(self, call: ast.Call) -> bool:
         return isinstance(call.func, ast.Name) and call.func.id in self.module.functions
