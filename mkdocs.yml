@@ -18,6 +18,7 @@ nav:
       - The 3D viewer: viewer.md
       - Maneuvering (steady turns, paths): maneuver.md
       - Tyre contact: tyre.md
+      - "Nonlinear control: optimal maneuvers, NMPC": nonlinear-control.md
       - "Building a prototype: sampling, motors": prototype.md
       - Code for the board (C export): export.md
       - Failure modes: failure-modes.md
@@ -28,6 +29,7 @@ nav:
       - Export to C: api/export.md
       - Models: api/models.md
       - Seed paper (cao2024): api/cao2024.md
+      - Optimal maneuvers: api/optimal.md
       - Command line: api/cli.md
 markdown_extensions:
   - admonition
