@@ -369,3 +369,26 @@ def test_a_description_cannot_end_the_header_comment(model, tmp_path, monkeypatc
     done = export_c(model, PD(), out=tmp_path / "pd")
     _check_files(done.folder)  # compiles strictly: the comment still holds the description
     assert "PD * / int broken; / * of one's own" in (done.folder / HEADER).read_text()
+
+
+def test_the_tracker_of_a_planned_maneuver_exports(model, tmp_path):
+    """appell plan's replay law (time-varying LQR on the plan's grid, clipped) runs on the board too."""
+    pytest.importorskip("casadi")
+    from appell.optimal.plan import plan
+    from appell.optimal.problem import Problem
+    from appell.optimal.tracking import PlanTracker
+
+    p = plan(
+        model, Problem(t_final=2.0, start={"speed": 5.0}, end={"y_G": 0.5, "speed": 5.0}, limits={"torque_Nm": 5.0})
+    )
+    tracker = PlanTracker(model, p)
+    done = export_c(model, tracker, out=tmp_path / "track")
+    _check_files(done.folder)
+    c = load_c(done.folder).bind(model)
+    rng = np.random.default_rng(4)
+    T = rng.uniform(0.0, 2.0, 300)
+    X = p.x[rng.integers(0, len(p.x), 300)] + rng.normal(scale=0.01, size=(300, model.n_states))
+    ref = np.array([tracker.law(t, x) for t, x in zip(T, X)])
+    got = np.array([c.step(t, x) for t, x in zip(T, X)])
+    assert np.any(np.abs(ref) == 5.0) and np.any(np.abs(ref) < 5.0)
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
