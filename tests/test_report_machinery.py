@@ -24,7 +24,7 @@ def test_papers_for_finds_the_seed_paper_for_the_unicycle_only():
     for key, entry in PAPERS.items():  # the index agrees with the packages it names
         assert paper(key).MODELS == entry.models, key
     assert set(all_studies()) == {
-        "stability-map", "basin", "robustness", "tyre-friction", "sample-rate", "self-stable-range"
+        "stability-map", "basin", "robustness", "tyre-friction", "sample-rate", "nmpc-basin", "self-stable-range"
     }  # fmt: skip
     with pytest.raises(InvalidInputError, match="unknown paper 'nope'"):
         paper("nope")
