@@ -392,3 +392,13 @@ def test_the_tracker_of_a_planned_maneuver_exports(model, tmp_path):
     got = np.array([c.step(t, x) for t, x in zip(T, X)])
     assert np.any(np.abs(ref) == 5.0) and np.any(np.abs(ref) < 5.0)
     np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
+
+
+def test_nmpc_is_refused_in_one_line(model, tmp_path):
+    pytest.importorskip("casadi")
+    from appell.control.nmpc import NMPC
+
+    with pytest.raises(InvalidInputError, match=r"cannot export controller NMPC\(rti.*has no compiled kernel") as info:
+        export_c(model, NMPC(model, horizon_s=0.2, intervals=5, compile=False), out=tmp_path / "x")
+    assert "\n" not in str(info.value) and str(info.value).count("NMPC(rti") == 1
+    assert not (tmp_path / "x").exists()

@@ -237,10 +237,13 @@ def render_c(model: Model, controller: Any, *, origin: str = "") -> tuple[str, s
     bound = as_controller(controller, model)
     kernel = bound.kernel()
     if kernel is None:
+        what = bound.describe()
+        reason = bound.compiled_reason() or ""
+        why = f" ({reason})" if reason and what not in reason else ""  # the default reason only repeats the name
         raise InvalidInputError(
-            f"cannot export controller {bound.describe()}: it has no compiled kernel to translate to C "
-            f"({bound.compiled_reason() or 'it runs in Python only'}); export a compiled law (PD, StateFeedback, "
-            "Saturated, PathFollower, SymbolicController)."
+            f"cannot export controller {what}: it has no compiled kernel to translate to C{why}; export a compiled "
+            "law (PD, StateFeedback, Saturated, PathFollower, PlanTracker, SymbolicController; an NMPC solves its "
+            "problem in Python at each sample)."
         )
     for layer in _layers(bound):
         estimator = getattr(layer, "estimator", None)
