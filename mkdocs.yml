@@ -20,11 +20,13 @@ nav:
       - Tyre contact: tyre.md
       - "Nonlinear control: optimal maneuvers, NMPC": nonlinear-control.md
       - "Building a prototype: sampling, motors": prototype.md
+      - Code for the board (C export): export.md
       - Failure modes: failure-modes.md
   - API reference:
       - Report: api/report.md
       - Figures and animations: api/viz.md
       - Analysis: api/analysis.md
+      - Export to C: api/export.md
       - Models: api/models.md
       - Seed paper (cao2024): api/cao2024.md
       - Optimal maneuvers: api/optimal.md
