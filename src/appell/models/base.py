@@ -167,6 +167,13 @@ class Model:
     #: (:class:`~appell.models.components.NoSlip` when none is given, or a tyre law) and any
     #: other; the generic layers read sections, sweep axes and study columns from them.
     components: ClassVar[tuple[Any, ...]] = ()
+    #: Bodies (``RigidBody.name`` in :meth:`build`) that can carry an IMU, the main body first,
+    #: and the angle each encoder reads (a state expression); they make the model's
+    #: :class:`~appell.models.components.SensorMounts` (:mod:`appell.sensors`).
+    sensor_bodies: ClassVar[tuple[str, ...]] = ()
+    encoder_angles: ClassVar[dict[str, str]] = {}
+    #: ``(parameter, direction)`` of gravity in the inertial frame (what an accelerometer subtracts).
+    gravity_direction: ClassVar[tuple[str, tuple[float, float, float]]] = ("g", (0.0, 0.0, -1.0))
 
     _loaded: ClassVar[dict[str, Any]] = {}
 

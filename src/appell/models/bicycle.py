@@ -152,6 +152,11 @@ class WhippleBicycle(Model):
     #: steer, no longer held by the ground, spins up and the equations turn stiff
     fall = FallCondition(("phi",), math.radians(60.0), "the bicycle fell over")
     monitored_states = ("phi", "delta")
+    #: an IMU on the rear frame (or the front frame); encoders on the wheels (each relative to
+    #: its frame) and on the steer (z is down: gravity along +z)
+    sensor_bodies = ("rear_body", "front_frame")
+    encoder_angles: ClassVar[dict[str, str]] = {"rear_wheel": "theta_R", "front_wheel": "theta_F", "steer": "delta"}
+    gravity_direction = ("g", (0.0, 0.0, 1.0))
     operating_point_parameters = (
         Parameter(
             "speed", 5.0, "m/s", "forward speed v (Meijaard 2007, section 5)", positive=False, lower=-1e3, upper=1e3

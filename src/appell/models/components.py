@@ -45,10 +45,12 @@ __all__ = [
     "Contact",
     "Motors",
     "NoSlip",
+    "SensorMounts",
     "TyreContact",
     "components_of",
     "contact_of",
     "motors_of",
+    "sensor_mounts_of",
 ]
 
 #: Per-run columns of a tyre contact (:meth:`TyreContact.row`, the friction report of
@@ -413,6 +415,37 @@ class Motors(_NoReport):
         return ()
 
 
+@dataclass(frozen=True)
+class SensorMounts(_NoReport):
+    """Where sensors can sit on a model (issue #24): the bodies an IMU mounts on, the encoders.
+
+    Parameters
+    ----------
+    bodies : tuple of str
+        Names of the rigid bodies of the model's mechanics (``RigidBody.name`` in
+        :meth:`~appell.models.base.Model.build`) that can carry an IMU; the first is the main
+        body (the default IMU's).
+    encoders : mapping
+        Encoder name -> the angle it reads, an expression in the model's state names (a
+        motor's encoder reads its rotor relative to the body that carries the motor, e.g.
+        ``"phi - gamma"`` for the unicycle's wheel).
+    gravity : tuple
+        ``(parameter name, (x, y, z))``: the gravitational acceleration's magnitude (a model
+        parameter) and its direction in the inertial frame (the accelerometer reads the
+        mount point's acceleration minus gravity).
+    """
+
+    bodies: tuple[str, ...] = ()
+    encoders: Mapping[str, str] = field(default_factory=dict)
+    gravity: tuple[str, tuple[float, float, float]] = ("g", (0.0, 0.0, -1.0))
+    section: ClassVar[None] = None
+    columns: ClassVar[tuple[str, ...]] = ()
+
+    def section_fields(self) -> tuple[str, ...]:
+        """None: the sensors' values live in ``[sensors]``, read by :mod:`appell.sensors`."""
+        return ()
+
+
 #: The scenario sections that belong to components (each a ``[section]`` table of a scenario file).
 COMPONENT_SECTIONS: tuple[str, ...] = (TyreContact.section,)
 #: Boolean study columns among the components' columns (an empty row is False, not NaN).
@@ -423,17 +456,25 @@ def components_of(model: Model | type[Model]) -> tuple[Any, ...]:
     """The components ``model`` (an instance or a class) declares, its contact and motors first.
 
     The contact defaults to :class:`NoSlip` and the motors to the model's inputs with its
-    ``motor_coordinates``, so every model has both.
+    ``motor_coordinates``, so every model has both; its :class:`SensorMounts` (third) default
+    to the model's ``sensor_bodies`` and ``encoder_angles`` (none: no sensors).
     """
     declared = tuple(getattr(model, "components", ()))
     contact = next((c for c in declared if isinstance(c, Contact)), None)
     motors = next((c for c in declared if isinstance(c, Motors)), None)
-    rest = tuple(c for c in declared if c is not contact and c is not motors)
+    mounts = next((c for c in declared if isinstance(c, SensorMounts)), None)
+    rest = tuple(c for c in declared if c is not contact and c is not motors and c is not mounts)
     if contact is None:
         contact = NoSlip()
     if motors is None:
         motors = Motors(tuple(model.input_names), dict(getattr(model, "motor_coordinates", {}) or {}))
-    return (contact, motors, *rest)
+    if mounts is None:
+        mounts = SensorMounts(
+            tuple(getattr(model, "sensor_bodies", ()) or ()),
+            dict(getattr(model, "encoder_angles", {}) or {}),
+            tuple(getattr(model, "gravity_direction", ("g", (0.0, 0.0, -1.0)))),  # type: ignore[arg-type]
+        )
+    return (contact, motors, mounts, *rest)
 
 
 def contact_of(model: Model | type[Model]) -> Contact:
@@ -448,6 +489,13 @@ def motors_of(model: Model | type[Model]) -> Motors:
     motors = components_of(model)[1]
     assert isinstance(motors, Motors)
     return motors
+
+
+def sensor_mounts_of(model: Model | type[Model]) -> SensorMounts:
+    """Where sensors can sit on ``model`` (:class:`SensorMounts`; no bodies: no sensors)."""
+    mounts = components_of(model)[2]
+    assert isinstance(mounts, SensorMounts)
+    return mounts
 
 
 def _parse_law(values: Mapping[str, Any]) -> TyreLaw:

@@ -113,6 +113,9 @@ class TyreUnicycle(Model):
     #: whether the slips reach the force law through relaxation-length lags (2 more states)
     lagged: ClassVar[bool] = False
     #: the tyre contact: the law family (and lag) this class is derived for, and the family's variants
+    #: the no-slip unicycle's sensor bodies and encoders (the same mechanics)
+    sensor_bodies = ("body", "balance", "steer", "wheel")
+    encoder_angles: ClassVar[dict[str, str]] = {"wheel": "phi - gamma", "balance": "alpha", "steer": "beta"}
     components: ClassVar[tuple[Any, ...]] = (TyreContact(LinearTyre, lagged=False, tyre_models=_tyre_models),)
     parameters = _PARAMETERS + LinearTyre.default_parameters()
     state_names: ClassVar[tuple[str, ...]] = TYRE_STATE_NAMES

@@ -281,6 +281,10 @@ class Unicycle(Model):
     #: rolling without slipping (eqs. 10-11); a ``[tyre]`` section switches to the tyre-contact
     #: variant derived for its law (:func:`appell.models.tyre_unicycle.tyre_model_class`)
     components: ClassVar[tuple[Any, ...]] = (NoSlip(tyre_models=_tyre_models),)
+    #: an IMU on the body (F3); encoders on the wheel motor (the wheel relative to the body) and
+    #: on the flywheel motors (eqs. 1-4)
+    sensor_bodies = ("body", "balance", "steer", "wheel")
+    encoder_angles: ClassVar[dict[str, str]] = {"wheel": "phi - gamma", "balance": "alpha", "steer": "beta"}
     monitored_states = ("theta", "gamma", "psi")
     operating_point_parameters = _OPERATING_POINT
     derived_units: ClassVar[dict[str, str]] = {"speed": "m/s"}
