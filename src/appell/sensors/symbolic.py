@@ -33,7 +33,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["MeasurementSources", "emit_writer", "measurement_sources"]
 
-_FORMAT = "1"
+_FORMAT = "2"
 _memo: dict[str, MeasurementSources] = {}
 
 
@@ -50,7 +50,8 @@ class MeasurementSources:
         explicit model).
     kernel : str
         Numba ``_ekf_h(x, s, p, c, y, Hx, Hs)`` writing ``y`` ``(ny,)``, ``Hx`` ``(ny, n)``
-        and ``Hs`` ``(ny, n_sigma)`` (explicit models; empty for implicit ones).
+        and ``Hs`` ``(ny, n_sigma)``, and ``_ekf_y(x, s, p, c, y)`` writing ``y`` only
+        (explicit models; empty for implicit ones).
     rhs_jacobian : str
         Numba ``_ekf_fjac(x, u, s, p, A)`` writing ``A = df/dx`` ``(n, n)`` of the explicit
         equations (eqs. 51, 19) at ``s = sigma'``: ``M dsigma'/dx = d(F - M s)/dx``, solved
@@ -202,8 +203,12 @@ def _build(model_cls: type[Model], imus: Sequence[str], encoders: Sequence[tuple
     if sym.form == "implicit":
         return out
     kargs = {"x": x, "s": s_syms[:n_sigma], "p": list(sym.params), "c": consts}
-    out["kernel"] = emit_writer(
-        "_ekf_h", {"y": h, "Hx": h.jacobian(sm.Matrix(x)), "Hs": h.jacobian(sm.Matrix(s_syms[:n_sigma]))}, kargs
+    out["kernel"] = (
+        emit_writer("_ekf_y", {"y": h}, kargs)
+        + "\n\n"
+        + emit_writer(
+            "_ekf_h", {"y": h, "Hx": h.jacobian(sm.Matrix(x)), "Hs": h.jacobian(sm.Matrix(s_syms[:n_sigma]))}, kargs
+        )
     )
     sdot = sm.Matrix(s_syms[:n_sigma])
     residual = model_cls._residual(sym, sdot)
