@@ -170,6 +170,19 @@ class EKF:
         """
         return (*self.bound_sensors(model).names, NIS_NAME)
 
+    def filter_states(self, model: Model | None = None) -> tuple[int, ...]:
+        """The states the covariance is carried over: all but the cyclic coordinates no reading depends on.
+
+        Parameters
+        ----------
+        model : Model, optional
+            The model (default: the EKF's).
+        """
+        m = self._model(model)
+        reads = set(self.bound_sensors(m).sources.reads)
+        dropped = {c for c in m.cyclic_coordinates if c not in reads}
+        return tuple(i for i, name in enumerate(m.state_names) if name not in dropped)
+
     def settings(self, model: Model | None = None, rate_hz: float | None = None) -> dict[str, np.ndarray]:
         """The filter's numbers at the rate: ``R``, ``Q`` (per sample), ``P0``, and the sensors' table.
 
@@ -198,7 +211,8 @@ class EKF:
         P0 = np.concatenate(
             [np.full(ns, self.initial_std[0] ** 2), np.full(n - ns, self.initial_std[1] ** 2), bias_std**2]
         )
-        return {"R": R, "Q": Q, "P0": P0, "T": np.array([T]), **tab}
+        keep = np.r_[np.array(self.filter_states(m), dtype=int), n + np.arange(nb)]
+        return {"R": R, "Q": Q[keep], "P0": P0[keep], "T": np.array([T]), "keep": keep, **tab}
 
     def block(self, model: Model | None = None, rate_hz: float | None = None) -> np.ndarray:
         """The estimator's block (:data:`appell.estimation.kernel.BLOCK_LAYOUT`), memory zeroed.
@@ -215,7 +229,7 @@ class EKF:
         st = self.settings(m, rate_hz)
         c = bound.constants()
         ny, nb = len(bound.names), bound.n_bias
-        offsets, size = block_offsets(len(c), ny, nb, m.n_states + nb)
+        offsets, size = block_offsets(len(c), ny, nb, len(st["keep"]), m.n_states + nb)
         out = np.zeros(size)
         values = {
             "seed": [float(bound.sensors.seed)],
@@ -256,6 +270,7 @@ class EKF:
             len(bound.names),
             len(bound.constants()),
             self.substeps,
+            self.filter_states(m),
         )
         return EstimatorKernel(source, self.block(m, rate_hz), f"ekf{len(bound.names)}", self.log_names(m))
 
@@ -357,6 +372,9 @@ class EKFReference:
             The input over the last interval.
         """
         s, n, nb = self.s, self.n, self.nb
+        keep = s["keep"]  # the filter states, then the biases (indices into [x, b])
+        fs = keep[keep < n]
+        nf = len(fs)
         x = np.asarray(x, dtype=float)
         u = np.asarray(u_prev, dtype=float)
         T = float(s["T"][0])
@@ -377,23 +395,25 @@ class EKFReference:
         if k > 0:
             zx = self._propagate(zx, u, T)
             A, _ = self.model.jacobian(zx, u)
-            AT = A * T
-            Phi = np.eye(n) + AT + AT @ AT / 2
-            Pa = np.eye(n + nb)
-            Pa[:n, :n] = Phi
-            self.P = Pa @ self.P @ Pa.T + np.diag(s["Q"])
-            self.P = 0.5 * (self.P + self.P.T)
+            AT = A[np.ix_(fs, fs)] * T
+            Pa = np.eye(nf + nb)
+            Pa[:nf, :nf] = np.eye(nf) + AT + AT @ AT / 2
+            self.P = Pa @ self.P @ Pa.T
+            self.P = 0.5 * (self.P + self.P.T) + np.diag(s["Q"])
         yh, Hs = self.sensors.exact(zx, u)
-        H = np.zeros((len(y), n + nb))
-        H[:, :n] = Hs
-        H[:nb, n:] = np.eye(nb)
+        H = np.zeros((len(y), nf + nb))
+        H[:, :nf] = Hs[:, fs]
+        H[:nb, nf:] = np.eye(nb)
         yh[:nb] += self.z[n:]
         Hu = H[use]
         S = Hu @ self.P @ Hu.T + np.diag(s["R"][use])
         nu = (y - yh)[use]
         K = np.linalg.solve(S, Hu @ self.P).T
         nis = float(nu @ np.linalg.solve(S, nu))
-        self.z = np.r_[zx, self.z[n:]] + K @ nu
+        dz = K @ nu
+        self.z = np.r_[zx, self.z[n:]]
+        self.z[fs] += dz[:nf]
+        self.z[n:] += dz[nf:]
         self.P = self.P - K @ (Hu @ self.P)
         self.P = 0.5 * (self.P + self.P.T)
         return self.z[:n].copy(), np.r_[y, nis]

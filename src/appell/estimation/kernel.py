@@ -15,6 +15,12 @@ One call per sample ``k``:
    range is not used), ``K = P H^T S^-1``, ``P = P - K H P`` (symmetrized); the normalized innovation
    squared ``nu^T S^-1 nu`` is logged after the readings.
 
+The covariance is carried over the *filter states* and the biases: every state but the cyclic
+coordinates that no reading depends on (the unicycle's ``psi``, ``x_G``, ``y_G``). Neither the
+rhs nor the readings depend on those, so their rows of ``Phi`` and columns of ``H`` vanish
+and the other states' estimates are exactly the full filter's; they are predicted and never
+corrected (their uncertainty grows without bound: nothing measures them).
+
 The block ``g[o:]`` holds the settings and the filter's memory (:data:`BLOCK_LAYOUT`); the
 memory is (re)initialised at ``k == 0``: the estimate starts at the true state with zero
 biases and ``P0``, and numba's generator is seeded from the block.
@@ -25,7 +31,8 @@ from __future__ import annotations
 __all__ = ["BLOCK_LAYOUT", "block_offsets", "estimator_source"]
 
 #: The entries of the estimator's block in order: ``(name, length)`` with the lengths in terms
-#: of NC (constants), NY (channels), NB (biases), NZ (filter states).
+#: of NC (constants), NY (channels), NB (biases), NZ (covariance states: the filter states and
+#: the biases), NX (the means: every state and the biases).
 BLOCK_LAYOUT = (
     ("seed", "1"),
     ("dt", "1"),
@@ -39,20 +46,21 @@ BLOCK_LAYOUT = (
     ("Q", "NZ"),
     ("P0", "NZ"),
     ("bias_true", "NB"),
-    ("z", "NZ"),
+    ("z", "NX"),
     ("P", "NZ * NZ"),
 )
 
 
-def block_offsets(nc: int, ny: int, nb: int, nz: int) -> tuple[dict[str, int], int]:
+def block_offsets(nc: int, ny: int, nb: int, nz: int, nx: int) -> tuple[dict[str, int], int]:
     """Offset of each entry of :data:`BLOCK_LAYOUT` in the block, and the block's length.
 
     Parameters
     ----------
-    nc, ny, nb, nz : int
-        Numbers of constants, channels, bias states and filter states.
+    nc, ny, nb, nz, nx : int
+        Numbers of constants, channels, bias states, covariance states (filter states and
+        biases) and estimated means (all states and biases).
     """
-    sizes = {"1": 1, "NC": nc, "NY": ny, "NB": nb, "NZ": nz, "NZ * NZ": nz * nz}
+    sizes = {"1": 1, "NC": nc, "NY": ny, "NB": nb, "NZ": nz, "NX": nx, "NZ * NZ": nz * nz}
     out: dict[str, int] = {}
     pos = 0
     for name, size in BLOCK_LAYOUT:
@@ -69,9 +77,19 @@ _EKF_NZ = @NZ@
 _EKF_NY = @NY@
 _EKF_NC = @NC@
 _EKF_NSUB = @NSUB@
+_EKF_FI = np.array(@FI@, dtype=np.int64)  # the filter states (the others: the mean only)
+_EKF_NF = @NF@
+# reassociation lets LLVM vectorize the dot products of the covariance algebra (rounding only)
+_EKF_JIT = dict(_JIT, fastmath={"contract", "reassoc"})
+# one workspace per call (allocations cost more than this step's arithmetic)
+_EKF_NW = (
+    _EKF_NC + _EKF_NB + 2 * (_EKF_N + _EKF_NB) + 4 * _EKF_NZ * _EKF_NZ + 3 * _EKF_NY + _EKF_NS
+    + 9 * _EKF_N + _EKF_NS * _EKF_NS + _EKF_NS * _EKF_N + _EKF_N * _EKF_N
+    + 2 * _EKF_NF * _EKF_NF + _EKF_NY * (_EKF_N + _EKF_NS + _EKF_NZ + 2 * (_EKF_NZ + 1) + _EKF_NY)
+)
 
 
-@njit(**_JIT)
+@njit(**_EKF_JIT)
 def _ekf_solve(A, B, n, m):
     """Solve ``A X = B`` in place (partial pivoting; ``A`` n x n, ``B`` n x m overwritten by X)."""
     for k in range(n):
@@ -99,129 +117,171 @@ def _ekf_solve(A, B, n, m):
                 for j in range(m):
                     B[i, j] -= f * B[k, j]
     for i in range(n - 1, -1, -1):
+        inv = 1.0 / A[i, i]
+        for l in range(i + 1, n):
+            a = A[i, l]
+            if a != 0.0:
+                for j in range(m):
+                    B[i, j] -= a * B[l, j]
         for j in range(m):
-            v = B[i, j]
-            for l in range(i + 1, n):
-                v -= A[i, l] * B[l, j]
-            B[i, j] = v / A[i, i]
+            B[i, j] *= inv
 
 
-@njit(**_JIT)
-def _ekf_jacobian(x, u, p, A, sd):
-    """``A = df/dx`` (exact, eqs. 51 and 19) at ``(x, u)``; ``sd`` gets ``sigma'``."""
-    xd = np.empty(_EKF_N)
+@njit(**_EKF_JIT)
+def _ekf_jacobian(x, u, p, A, sd, W):
+    """``A = df/dx`` (exact, eqs. 51 and 19) at ``(x, u)``; ``sd`` gets ``sigma'``; ``W`` scratch."""
+    n = _EKF_N
+    ns = _EKF_NS
+    xd = W[0:n]
+    M = W[n : n + ns * ns].reshape((ns, ns))
+    dr = W[n + ns * ns : n + ns * ns + ns * n].reshape((ns, n))
+    dqd = A[ns:, :]
     rhs(x, u, p, xd)
-    for i in range(_EKF_NS):
+    for i in range(ns):
         sd[i] = xd[i]
-    M = np.empty((_EKF_NS, _EKF_NS))
-    dr = np.empty((_EKF_NS, _EKF_N))
-    dqd = np.empty((_EKF_N - _EKF_NS, _EKF_N))
     _ekf_fjac_pieces(x, u, sd, p, M, dr, dqd)
-    _ekf_solve(M, dr, _EKF_NS, _EKF_N)
-    for i in range(_EKF_NS):
-        for j in range(_EKF_N):
+    _ekf_solve(M, dr, ns, n)
+    for i in range(ns):
+        for j in range(n):
             A[i, j] = dr[i, j]
-    for i in range(_EKF_N - _EKF_NS):
-        for j in range(_EKF_N):
-            A[_EKF_NS + i, j] = dqd[i, j]
 
 
-@njit(**_JIT)
-def _ekf_propagate(x, u, p, T):
-    """The state after ``T`` by ``_EKF_NSUB`` RK4 substeps of the rhs with the input held."""
+@njit(**_EKF_JIT)
+def _ekf_propagate(y, u, p, T, W):
+    """``y`` carried over ``T`` by ``_EKF_NSUB`` RK4 substeps of the rhs with the input held."""
+    n = _EKF_N
     h = T / _EKF_NSUB
-    y = x.copy()
-    k1 = np.empty(_EKF_N)
-    k2 = np.empty(_EKF_N)
-    k3 = np.empty(_EKF_N)
-    k4 = np.empty(_EKF_N)
-    w = np.empty(_EKF_N)
+    k1 = W[0:n]
+    k2 = W[n : 2 * n]
+    k3 = W[2 * n : 3 * n]
+    k4 = W[3 * n : 4 * n]
+    w = W[4 * n : 5 * n]
     for _ in range(_EKF_NSUB):
         rhs(y, u, p, k1)
-        for i in range(_EKF_N):
+        for i in range(n):
             w[i] = y[i] + 0.5 * h * k1[i]
         rhs(w, u, p, k2)
-        for i in range(_EKF_N):
+        for i in range(n):
             w[i] = y[i] + 0.5 * h * k2[i]
         rhs(w, u, p, k3)
-        for i in range(_EKF_N):
+        for i in range(n):
             w[i] = y[i] + h * k3[i]
         rhs(w, u, p, k4)
-        for i in range(_EKF_N):
+        for i in range(n):
             y[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-    return y
 
 
-@njit(**_JIT)
-def _ekf_transition(A, T):
-    """``Phi = I + A T + (A T)^2 / 2`` over the model's states."""
-    n = _EKF_N
-    Phi = np.eye(n)
-    term = np.eye(n)
-    for order in range(1, 3):
-        nxt = np.zeros((n, n))
-        for i in range(n):
-            for l in range(n):
-                a = term[i, l]
-                if a != 0.0:
-                    for j in range(n):
-                        nxt[i, j] += a * A[l, j]
-        for i in range(n):
-            for j in range(n):
-                nxt[i, j] *= T / order
-                Phi[i, j] += nxt[i, j]
-        term = nxt
-    return Phi
+@njit(**_EKF_JIT)
+def _ekf_transition(A, T, Af, Phi):
+    """``Phi = I + Af T + (Af T)^2 / 2`` over the filter states (``Af``: ``A`` on them)."""
+    n = _EKF_NF
+    for i in range(n):
+        for j in range(n):
+            Af[i, j] = A[_EKF_FI[i], _EKF_FI[j]] * T
+            Phi[i, j] = Af[i, j]
+        Phi[i, i] += 1.0
+    for i in range(n):
+        for l in range(n):
+            a = 0.5 * Af[i, l]
+            if a != 0.0:
+                for j in range(n):
+                    Phi[i, j] += a * Af[l, j]
 
 
-@njit(**_JIT)
+@njit(**_EKF_JIT)
 def estimate(t, k, x, p, g, o, u_prev, xs, lg):
     """One EKF step at sample ``k`` (see appell.estimation.kernel); writes the estimate into ``xs``."""
+    N = _EKF_N
+    NB = _EKF_NB
+    NS = _EKF_NS
+    NZ = _EKF_NZ
+    NF = _EKF_NF
+    NY = _EKF_NY
+    NX = N + NB
     T = g[o + @O_dt@]
-    c = np.empty(_EKF_NC)
+    W = np.empty(_EKF_NW)
+    q = 0
+    c = W[q : q + _EKF_NC]
+    q += _EKF_NC
+    bt = W[q : q + NB]
+    q += NB
+    z = W[q : q + NX]
+    q += NX
+    zx = W[q : q + NX]
+    q += NX
+    P = W[q : q + NZ * NZ].reshape((NZ, NZ))
+    q += NZ * NZ
+    tmp = W[q : q + NZ * NZ].reshape((NZ, NZ))
+    q += NZ * NZ
+    tmpT = W[q : q + NZ * NZ].reshape((NZ, NZ))
+    q += NZ * NZ
+    Pn = W[q : q + NZ * NZ].reshape((NZ, NZ))
+    q += NZ * NZ
+    ym = W[q : q + NY]
+    q += NY
+    yh = W[q : q + NY]
+    q += NY
+    use = W[q : q + NY]
+    q += NY
+    sd = W[q : q + NS]
+    q += NS
+    xd = W[q : q + N]
+    q += N
+    scratch = W[q : q + 8 * N + NS * NS + NS * N]
+    q += 8 * N + NS * NS + NS * N
+    A = W[q : q + N * N].reshape((N, N))
+    q += N * N
+    Af = W[q : q + NF * NF].reshape((NF, NF))
+    q += NF * NF
+    Phi = W[q : q + NF * NF].reshape((NF, NF))
+    q += NF * NF
+    Hx = W[q : q + NY * N].reshape((NY, N))
+    q += NY * N
+    Hs = W[q : q + NY * NS].reshape((NY, NS))
+    q += NY * NS
+    H = W[q : q + NY * NZ].reshape((NY, NZ))
+    q += NY * NZ
+    HP = W[q : q + NY * (NZ + 1)].reshape((NY, NZ + 1))  # H P, the innovation last
+    q += NY * (NZ + 1)
+    KT = W[q : q + NY * (NZ + 1)].reshape((NY, NZ + 1))  # S^-1 H P = K^T, S^-1 nu last
+    q += NY * (NZ + 1)
+    S = W[q : q + NY * NY].reshape((NY, NY))
     for i in range(_EKF_NC):
         c[i] = g[o + @O_c@ + i]
-    bt = np.empty(_EKF_NB)
-    z = np.empty(_EKF_NZ)
-    P = np.empty((_EKF_NZ, _EKF_NZ))
-    for i in range(_EKF_NB):
-        bt[i] = g[o + @O_bias_true@ + i]
-    for i in range(_EKF_NZ):
-        z[i] = g[o + @O_z@ + i]
-        for j in range(_EKF_NZ):
-            P[i, j] = g[o + @O_P@ + i * _EKF_NZ + j]
     if k == 0:
         np.random.seed(int(g[o + @O_seed@]))
-        for j in range(_EKF_NB):
+        for j in range(NB):
             bt[j] = g[o + @O_bias0@ + j]
-        for i in range(_EKF_N):
+        for i in range(N):
             z[i] = x[i]
-        for i in range(_EKF_N, _EKF_NZ):
+        for i in range(N, NX):
             z[i] = 0.0
-        for i in range(_EKF_NZ):
-            for j in range(_EKF_NZ):
+        for i in range(NZ):
+            for j in range(NZ):
                 P[i, j] = 0.0
             P[i, i] = g[o + @O_P0@ + i]
     else:
-        for j in range(_EKF_NB):
-            bt[j] += g[o + @O_walk@ + j] * np.random.standard_normal()
+        for j in range(NB):
+            bt[j] = g[o + @O_bias_true@ + j] + g[o + @O_walk@ + j] * np.random.standard_normal()
+        for i in range(NX):
+            z[i] = g[o + @O_z@ + i]
+        for i in range(NZ):
+            for j in range(NZ):
+                P[i, j] = g[o + @O_P@ + i * NZ + j]
     # the sensors read the true state (the input of the last interval acts at t_k-)
-    sd = np.empty(_EKF_NS)
-    xd = np.empty(_EKF_N)
     rhs(x, u_prev, p, xd)
-    for i in range(_EKF_NS):
+    for i in range(NS):
         sd[i] = xd[i]
-    ym = np.empty(_EKF_NY)
     _ekf_y(x, sd, p, c, ym)
-    use = np.ones(_EKF_NY)
-    for j in range(_EKF_NY):
+    for j in range(NY):
         v = ym[j]
-        if j < _EKF_NB:
+        if j < NB:
             v += bt[j] + g[o + @O_noise@ + j] * np.random.standard_normal()
         res = g[o + @O_resolution@ + j]
         if res > 0.0:
             v = np.round(v / res) * res
         lim = g[o + @O_range@ + j]
+        use[j] = 1.0
         if v >= lim:
             v = lim
             use[j] = 0.0
@@ -229,141 +289,143 @@ def estimate(t, k, x, p, g, o, u_prev, xs, lg):
             v = -lim
             use[j] = 0.0
         ym[j] = v
-    # predict
-    zx = np.empty(_EKF_N)
-    for i in range(_EKF_N):
+    # predict: the mean over all states, the covariance over the filter states and biases
+    for i in range(NX):
         zx[i] = z[i]
-    A = np.empty((_EKF_N, _EKF_N))
     if k > 0:
-        zx = _ekf_propagate(zx, u_prev, p, T)
-        _ekf_jacobian(zx, u_prev, p, A, sd)
-        Phi = _ekf_transition(A, T)
-        Pn = np.zeros((_EKF_NZ, _EKF_NZ))
-        tmp = np.zeros((_EKF_NZ, _EKF_NZ))
-        for i in range(_EKF_NZ):  # tmp = Phi_aug P (Phi_aug: Phi on the states, I on the biases)
-            for j in range(_EKF_NZ):
-                if i < _EKF_N:
-                    v = 0.0
-                    for l in range(_EKF_N):
-                        a = Phi[i, l]
-                        if a != 0.0:
-                            v += a * P[l, j]
-                    tmp[i, j] = v
-                else:
-                    tmp[i, j] = P[i, j]
-        for i in range(_EKF_NZ):  # Pn = tmp Phi_aug^T + Q
-            for j in range(_EKF_NZ):
-                if j < _EKF_N:
-                    v = 0.0
-                    for l in range(_EKF_N):
-                        a = Phi[j, l]
-                        if a != 0.0:
-                            v += tmp[i, l] * a
-                    Pn[i, j] = v
-                else:
-                    Pn[i, j] = tmp[i, j]
-            Pn[i, i] += g[o + @O_Q@ + i]
-        for i in range(_EKF_NZ):
-            for j in range(_EKF_NZ):
+        _ekf_propagate(zx, u_prev, p, T, scratch)
+    _ekf_jacobian(zx, u_prev, p, A, sd, scratch)
+    if k > 0:
+        _ekf_transition(A, T, Af, Phi)
+        for i in range(NF):  # tmp = Phi_aug P (Phi on the filter states, I on the biases)
+            for j in range(NZ):
+                tmp[i, j] = 0.0
+            for l in range(NF):
+                a = Phi[i, l]
+                if a != 0.0:
+                    for j in range(NZ):
+                        tmp[i, j] += a * P[l, j]
+        for i in range(NF, NZ):
+            for j in range(NZ):
+                tmp[i, j] = P[i, j]
+        for i in range(NZ):
+            for j in range(NZ):
+                tmpT[i, j] = tmp[j, i]
+        for i in range(NF):  # Pn = Phi_aug tmp^T = (tmp Phi_aug^T)^T
+            for j in range(NZ):
+                Pn[i, j] = 0.0
+            for l in range(NF):
+                a = Phi[i, l]
+                if a != 0.0:
+                    for j in range(NZ):
+                        Pn[i, j] += a * tmpT[l, j]
+        for i in range(NF, NZ):
+            for j in range(NZ):
+                Pn[i, j] = tmpT[i, j]
+        for i in range(NZ):
+            for j in range(NZ):
                 P[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
-    else:
-        _ekf_jacobian(zx, u_prev, p, A, sd)
-    # predicted readings and their exact Jacobian
-    yh = np.empty(_EKF_NY)
-    Hx = np.empty((_EKF_NY, _EKF_N))
-    Hs = np.empty((_EKF_NY, _EKF_NS))
+            P[i, i] += g[o + @O_Q@ + i]
+    # predicted readings and their exact Jacobian over the filter states
     _ekf_h(zx, sd, p, c, yh, Hx, Hs)
-    H = np.zeros((_EKF_NY, _EKF_NZ))
-    for i in range(_EKF_NY):
-        for j in range(_EKF_N):
-            v = Hx[i, j]
-            for l in range(_EKF_NS):
-                v += Hs[i, l] * A[l, j]
-            H[i, j] = v
-        if i < _EKF_NB:
-            H[i, _EKF_N + i] = 1.0
-            yh[i] += z[_EKF_N + i]
-    PHt = np.zeros((_EKF_NZ, _EKF_NY))
-    for i in range(_EKF_NZ):
-        for j in range(_EKF_NY):
-            v = 0.0
-            for l in range(_EKF_NZ):
-                v += P[i, l] * H[j, l]
-            PHt[i, j] = v
-    S = np.zeros((_EKF_NY, _EKF_NY))
-    nu = np.zeros((_EKF_NY, 1))
-    for i in range(_EKF_NY):
-        for j in range(_EKF_NY):
-            v = 0.0
-            if use[i] > 0.5 and use[j] > 0.5:
-                for l in range(_EKF_NZ):
-                    v += H[i, l] * PHt[l, j]
-            S[i, j] = v
+    for i in range(NY):
+        for f in range(NZ):
+            H[i, f] = 0.0
         if use[i] > 0.5:
-            S[i, i] += g[o + @O_R@ + i]
-            nu[i, 0] = ym[i] - yh[i]
-        else:
-            S[i, i] = 1.0
-    # K^T = S^-1 (P H^T)^T; nis = nu^T S^-1 nu
-    KT = np.empty((_EKF_NY, _EKF_NZ + 1))
-    for i in range(_EKF_NY):
-        for j in range(_EKF_NZ):
-            KT[i, j] = PHt[j, i] * use[i]
-        KT[i, _EKF_NZ] = nu[i, 0]
-    S2 = S.copy()
-    _ekf_solve(S2, KT, _EKF_NY, _EKF_NZ + 1)
-    nis = 0.0
-    for i in range(_EKF_NY):
-        nis += nu[i, 0] * KT[i, _EKF_NZ]
-    for i in range(_EKF_NZ):
-        v = zx[i] if i < _EKF_N else z[i]
-        for j in range(_EKF_NY):
-            v += KT[j, i] * nu[j, 0]
-        z[i] = v
-    # P = P - K (H P) = P - K (P H^T)^T, symmetrized
-    Pn2 = P.copy()
-    for i in range(_EKF_NZ):
-        for j in range(_EKF_NZ):
+            for f in range(NF):
+                col = _EKF_FI[f]
+                v = Hx[i, col]
+                for l in range(NS):
+                    v += Hs[i, l] * A[l, col]
+                H[i, f] = v
+            if i < NB:
+                H[i, NF + i] = 1.0
+        if i < NB:
+            yh[i] += z[N + i]
+    for i in range(NY):
+        for j in range(NZ):
+            HP[i, j] = 0.0
+        for l in range(NZ):
+            a = H[i, l]
+            if a != 0.0:
+                for j in range(NZ):
+                    HP[i, j] += a * P[l, j]
+        HP[i, NZ] = (ym[i] - yh[i]) * use[i]
+    for i in range(NY):
+        for j in range(NY):
             v = 0.0
-            for l in range(_EKF_NY):
-                v += KT[l, i] * PHt[j, l]
-            Pn2[i, j] -= v
-    for i in range(_EKF_NZ):
-        for j in range(_EKF_NZ):
-            P[i, j] = 0.5 * (Pn2[i, j] + Pn2[j, i])
-    for i in range(_EKF_NB):
+            for l in range(NZ):
+                v += HP[i, l] * H[j, l]
+            S[i, j] = v
+        S[i, i] += g[o + @O_R@ + i] if use[i] > 0.5 else 1.0
+    for i in range(NY):
+        for j in range(NZ + 1):
+            KT[i, j] = HP[i, j]
+    _ekf_solve(S, KT, NY, NZ + 1)
+    nis = 0.0
+    for i in range(NY):
+        nis += HP[i, NZ] * KT[i, NZ]
+    for f in range(NZ):
+        v = 0.0
+        for j in range(NY):
+            v += KT[j, f] * HP[j, NZ]
+        if f < NF:
+            zx[_EKF_FI[f]] += v
+        else:
+            zx[N + f - NF] += v
+    for i in range(NZ):  # P = P - K H P
+        for l in range(NY):
+            a = KT[l, i]
+            if a != 0.0:
+                for j in range(NZ):
+                    P[i, j] -= a * HP[l, j]
+    for i in range(NB):
         g[o + @O_bias_true@ + i] = bt[i]
-    for i in range(_EKF_NZ):
-        g[o + @O_z@ + i] = z[i]
-        for j in range(_EKF_NZ):
-            g[o + @O_P@ + i * _EKF_NZ + j] = P[i, j]
-    for i in range(_EKF_N):
-        xs[i] = z[i]
+    for i in range(NX):
+        g[o + @O_z@ + i] = zx[i]
+    for i in range(N):
+        xs[i] = zx[i]
+    for i in range(NZ):
+        for j in range(NZ):
+            g[o + @O_P@ + i * NZ + j] = 0.5 * (P[i, j] + P[j, i])
     if lg >= 0:
-        for j in range(_EKF_NY):
+        for j in range(NY):
             g[lg + j] = ym[j]
-        g[lg + _EKF_NY] = nis
+        g[lg + NY] = nis
 '''
 
 
 def estimator_source(
-    measurement_kernel: str, rhs_jacobian: str, n: int, n_sigma: int, nb: int, ny: int, nc: int, substeps: int
+    measurement_kernel: str,
+    rhs_jacobian: str,
+    n: int,
+    n_sigma: int,
+    nb: int,
+    ny: int,
+    nc: int,
+    substeps: int,
+    filter_states: tuple[int, ...],
 ) -> str:
-    """The full estimator source: the generated pieces and the EKF step (:data:`_TEMPLATE`).
+    """The full estimator source: the generated pieces and the EKF step.
 
     Parameters
     ----------
     measurement_kernel, rhs_jacobian : str
-        ``_ekf_h`` and ``_ekf_fjac_pieces`` (:class:`appell.sensors.symbolic.MeasurementSources`).
+        ``_ekf_y``, ``_ekf_h`` and ``_ekf_fjac_pieces``
+        (:class:`appell.sensors.symbolic.MeasurementSources`).
     n, n_sigma, nb, ny, nc : int
         States, pseudo-velocities, bias states, channels, constants.
     substeps : int
         RK4 substeps per sample of the prediction.
+    filter_states : tuple of int
+        The states whose covariance the filter carries (the others are cyclic coordinates no
+        reading depends on: the prediction carries them, nothing corrects them).
     """
-    nz = n + nb
-    offsets, _ = block_offsets(nc, ny, nb, nz)
+    nz = len(filter_states) + nb
+    offsets, _ = block_offsets(nc, ny, nb, nz, n + nb)
     src = _TEMPLATE
-    values = {"N": n, "NS": n_sigma, "NB": nb, "NZ": nz, "NY": ny, "NC": nc, "NSUB": substeps}
+    values: dict[str, object] = {"N": n, "NS": n_sigma, "NB": nb, "NZ": nz, "NY": ny, "NC": nc, "NSUB": substeps}
+    values.update({"FI": list(filter_states), "NF": len(filter_states)})
     values.update({f"O_{k}": v for k, v in offsets.items()})
     for key, value in values.items():
         src = src.replace(f"@{key}@", str(value))

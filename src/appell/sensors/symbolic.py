@@ -33,7 +33,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["MeasurementSources", "emit_writer", "measurement_sources"]
 
-_FORMAT = "2"
+_FORMAT = "3"
 _memo: dict[str, MeasurementSources] = {}
 
 
@@ -58,6 +58,8 @@ class MeasurementSources:
         in the kernel; empty for implicit models.
     n_dependent : int
         Number of dependent speeds ``w`` (0 for an explicit model).
+    reads : tuple of str
+        The states the readings depend on directly (besides through ``sigma'``).
     """
 
     names: tuple[str, ...]
@@ -65,6 +67,7 @@ class MeasurementSources:
     kernel: str
     rhs_jacobian: str
     n_dependent: int
+    reads: tuple[str, ...] = ()
 
 
 def emit_writer(name: str, outputs: dict[str, Any], arguments: dict[str, Sequence[Any]]) -> str:
@@ -184,8 +187,10 @@ def _build(model_cls: type[Model], imus: Sequence[str], encoders: Sequence[tuple
     x = list(sym.state)
     n_sigma = len(model_cls.sigma_names)
     args = {"x": x, "w": w_syms, "s": s_syms, "p": list(sym.params), "c": consts}
+    free = h.free_symbols
     out = {
         "names": tuple(names),
+        "reads": tuple(str(v) for v in x if v in free),
         "n_dependent": len(u_dep),
         "numpy": generate_source(
             "measure",
@@ -241,7 +246,8 @@ def measurement_sources(
     if hit is not None:
         return hit
     stored = cache.load_pickle(key, "sensors")
-    if not isinstance(stored, dict) or set(stored) != {"names", "n_dependent", "numpy", "kernel", "rhs_jacobian"}:
+    fields = {"names", "reads", "n_dependent", "numpy", "kernel", "rhs_jacobian"}
+    if not isinstance(stored, dict) or set(stored) != fields:
         stored = _build(model_cls, imus, encoders)
         try:
             cache.store_pickle(key, "sensors", stored)
@@ -253,6 +259,7 @@ def measurement_sources(
         stored["kernel"],
         stored["rhs_jacobian"],
         int(stored["n_dependent"]),
+        tuple(stored["reads"]),
     )
     _memo[key] = out
     return out
