@@ -293,18 +293,18 @@ class EKF:
         return f"EKF({rate}, process_noise={self.process_noise:g})"
 
 
-def estimable_reason(model: Model) -> str | None:
+def estimable_reason(model: Model | type[Model]) -> str | None:
     """Why the compiled EKF cannot run on ``model`` (``None`` when it can).
 
     Parameters
     ----------
-    model : Model
-        The model.
+    model : Model or type of Model
+        The model (or its class).
     """
     from appell.models.components import sensor_mounts_of
 
     ns = len(model.sigma_names)
-    if model.equations.form != "explicit":
+    if model.numeric_code().get("form", "explicit") != "explicit":
         return (
             f"the EKF runs on explicit models (the unicycle); {model.name} is derived in the implicit form, whose "
             "readings need the dependent speeds solved numerically at each sample: its sensors read in NumPy "

@@ -12,6 +12,7 @@ from pydantic import (
 from appell.models.base import Model
 from appell.registry import controller_factory
 from appell.scenario.checks import _check_sections, _select_model_class
+from appell.scenario.estimation import EstimatorSection, SensorsSection, check_estimation, estimator_for
 from appell.scenario.sections import (
     ControllerSection,
     Initial,
@@ -39,12 +40,24 @@ class Scenario(_Strict):
     output: OutputSection = OutputSection()
     path: dict[str, Any] | None = None
     tyre: dict[str, Any] | None = None
+    sensors: SensorsSection | None = None
+    estimator: EstimatorSection | None = None
     description: str = ""
 
     @model_validator(mode="after")
     def _check_against_model(self) -> Scenario:
         _check_sections(self)
+        check_estimation(self, self.model_class())
         return self
+
+    def estimator_for(self, model: Model) -> Any:
+        """The estimator of ``[estimator]`` on the ``[sensors]`` for ``model`` (None without one).
+
+        The sampled controller (``[sampling]``) hands what it makes of the readings to the law.
+        """
+        sampling = getattr(self, "sampling", None)
+        rate = getattr(sampling, "rate_hz", None) if sampling is not None else None
+        return estimator_for(self.estimator, self.sensors, model, rate)
 
     def model_class(self) -> type[Model]:
         """The model class named by ``[model] name``, or the one its contact's section selects.
