@@ -87,7 +87,12 @@ class EKF:
     initial_std : (float, float)
         Standard deviations of the initial estimate: pseudo-velocities, coordinates.
     gyro_bias_std, accel_bias_std : float
-        Standard deviations of the initial bias estimates (zero): rad/s, m/s^2.
+        Standard deviations of the initial bias estimates: rad/s, m/s^2.
+    calibrated_bias : bool
+        Start the bias estimates from the IMU's initial biases (what a still-stand calibration
+        before the run measures; only the bias walk is left to track) instead of zero. Nothing
+        measures the heading, so an untracked gyro bias about the vertical turns into heading
+        drift.
     """
 
     name = "ekf"
@@ -97,13 +102,14 @@ class EKF:
         model: Model | None = None,
         sensors: SensorSet | None = None,
         rate_hz: float | None = None,
-        process_noise: float = 0.5,
+        process_noise: float = 0.05,
         *,
         coordinate_noise: float = 1e-3,
         substeps: int = 1,
         initial_std: Sequence[float] = (0.05, 0.01),
         gyro_bias_std: float = 0.02,
         accel_bias_std: float = 0.2,
+        calibrated_bias: bool = False,
     ) -> None:
         if sensors is not None and not isinstance(sensors, SensorSet):
             raise InvalidInputError(
@@ -125,6 +131,9 @@ class EKF:
         self.initial_std = (_check("initial_std", std[0]), _check("initial_std", std[1]))
         self.gyro_bias_std = _check("gyro_bias_std", gyro_bias_std)
         self.accel_bias_std = _check("accel_bias_std", accel_bias_std)
+        if not isinstance(calibrated_bias, (bool, np.bool_)):
+            raise InvalidInputError(f"EKF calibrated_bias = {calibrated_bias!r} must be true or false.")
+        self.calibrated_bias = bool(calibrated_bias)
 
     # ------------------------------------------------------------------ binding
     def _model(self, model: Model | None) -> Model:
@@ -171,7 +180,13 @@ class EKF:
         return (*self.bound_sensors(model).names, NIS_NAME)
 
     def filter_states(self, model: Model | None = None) -> tuple[int, ...]:
-        """The states the covariance is carried over: all but the cyclic coordinates no reading depends on.
+        """The states the covariance is carried over (all but the unmonitored cyclic coordinates no reading needs).
+
+        A cyclic coordinate that no reading depends on and that the model does not monitor (the
+        unicycle's ``x_G``, ``y_G``) is carried by the prediction only: neither the dynamics nor
+        the readings depend on it, so the other states' estimates are exactly the full
+        filter's. A monitored one (the unicycle's heading ``psi``, which the PD law steers) keeps
+        its covariance: its cross-covariances carry the corrections of the rates into it.
 
         Parameters
         ----------
@@ -180,7 +195,7 @@ class EKF:
         """
         m = self._model(model)
         reads = set(self.bound_sensors(m).sources.reads)
-        dropped = {c for c in m.cyclic_coordinates if c not in reads}
+        dropped = {c for c in m.cyclic_coordinates if c not in reads and c not in m.monitored_states}
         return tuple(i for i, name in enumerate(m.state_names) if name not in dropped)
 
     def settings(self, model: Model | None = None, rate_hz: float | None = None) -> dict[str, np.ndarray]:
@@ -212,7 +227,9 @@ class EKF:
             [np.full(ns, self.initial_std[0] ** 2), np.full(n - ns, self.initial_std[1] ** 2), bias_std**2]
         )
         keep = np.r_[np.array(self.filter_states(m), dtype=int), n + np.arange(nb)]
-        return {"R": R, "Q": Q[keep], "P0": P0[keep], "T": np.array([T]), "keep": keep, **tab}
+        bias_est0 = tab["bias0"] if self.calibrated_bias else np.zeros(nb)
+        out = {"R": R, "Q": Q[keep], "P0": P0[keep], "T": np.array([T]), "keep": keep, "bias_est0": bias_est0}
+        return {**out, **tab}
 
     def block(self, model: Model | None = None, rate_hz: float | None = None) -> np.ndarray:
         """The estimator's block (:data:`appell.estimation.kernel.BLOCK_LAYOUT`), memory zeroed.
@@ -243,6 +260,7 @@ class EKF:
             "R": st["R"],
             "Q": st["Q"],
             "P0": st["P0"],
+            "bias_est0": st["bias_est0"],
         }
         for name, v in values.items():
             out[offsets[name] : offsets[name] + len(v)] = v
@@ -381,7 +399,7 @@ class EKFReference:
         if k == 0:
             self.rng = np.random.default_rng(self.sensors.sensors.seed)
             self.bias = s["bias0"].copy()
-            self.z = np.r_[x, np.zeros(nb)]
+            self.z = np.r_[x, s["bias_est0"]]
             self.P = np.diag(s["P0"])
         else:
             self.bias = self.bias + s["bias_walk"] * self.rng.standard_normal(nb)

@@ -16,14 +16,15 @@ One call per sample ``k``:
    squared ``nu^T S^-1 nu`` is logged after the readings.
 
 The covariance is carried over the *filter states* and the biases: every state but the cyclic
-coordinates that no reading depends on (the unicycle's ``psi``, ``x_G``, ``y_G``). Neither the
-rhs nor the readings depend on those, so their rows of ``Phi`` and columns of ``H`` vanish
-and the other states' estimates are exactly the full filter's; they are predicted and never
-corrected (their uncertainty grows without bound: nothing measures them).
+coordinates that no reading depends on and the model does not monitor (the unicycle's ``x_G``,
+``y_G``). Neither the rhs nor the readings depend on those, so their columns of ``Phi`` and
+``H`` vanish and the other states' estimates are exactly the full filter's; they are predicted
+and never corrected (nothing measures them).
 
 The block ``g[o:]`` holds the settings and the filter's memory (:data:`BLOCK_LAYOUT`); the
-memory is (re)initialised at ``k == 0``: the estimate starts at the true state with zero
-biases and ``P0``, and numba's generator is seeded from the block.
+memory is (re)initialised at ``k == 0``: the estimate starts at the true state with the bias
+estimates ``bias_est0`` (zero, or a still-stand calibration's) and ``P0``, and numba's
+generator is seeded from the block.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ BLOCK_LAYOUT = (
     ("R", "NY"),
     ("Q", "NZ"),
     ("P0", "NZ"),
+    ("bias_est0", "NB"),
     ("bias_true", "NB"),
     ("z", "NX"),
     ("P", "NZ * NZ"),
@@ -255,7 +257,7 @@ def estimate(t, k, x, p, g, o, u_prev, xs, lg):
         for i in range(N):
             z[i] = x[i]
         for i in range(N, NX):
-            z[i] = 0.0
+            z[i] = g[o + @O_bias_est0@ + i - N]
         for i in range(NZ):
             for j in range(NZ):
                 P[i, j] = 0.0

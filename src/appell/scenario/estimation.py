@@ -86,6 +86,9 @@ class EstimatorSection(_Strict):
     )
     gyro_bias_std: NonNegativeFloat = Field(0.02, description="initial gyro-bias standard deviation (rad/s)")
     accel_bias_std: NonNegativeFloat = Field(0.2, description="initial accelerometer-bias standard deviation (m/s^2)")
+    calibrated_bias: bool = Field(
+        False, strict=True, description="start from the IMU's initial biases (a still-stand calibration)"
+    )
 
     @field_validator("type")
     @classmethod
@@ -120,7 +123,9 @@ def sensor_set(section: SensorsSection | None, model: Model) -> Any:
     for i, name in enumerate(names):
         if name not in mounts.encoders:
             known = ", ".join(mounts.encoders) or "none"
-            raise _SectionError(f"sensors.encoders[{i}]", f"{model.name} has no encoder {name!r}; its encoders: {known}")
+            raise _SectionError(
+                f"sensors.encoders[{i}]", f"{model.name} has no encoder {name!r}; its encoders: {known}"
+            )
     imus: tuple[Any, ...] = ()
     if not sec.no_imu:
         given = {k: v for k, v in (sec.imu.model_dump() if sec.imu else {}).items() if v is not None}
@@ -196,6 +201,7 @@ def estimator_for(
         initial_std=e.initial_std,
         gyro_bias_std=e.gyro_bias_std,
         accel_bias_std=e.accel_bias_std,
+        calibrated_bias=e.calibrated_bias,
     )
 
 

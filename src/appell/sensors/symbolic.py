@@ -33,7 +33,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["MeasurementSources", "emit_writer", "measurement_sources"]
 
-_FORMAT = "3"
+_FORMAT = "4"
 _memo: dict[str, MeasurementSources] = {}
 
 
@@ -187,10 +187,8 @@ def _build(model_cls: type[Model], imus: Sequence[str], encoders: Sequence[tuple
     x = list(sym.state)
     n_sigma = len(model_cls.sigma_names)
     args = {"x": x, "w": w_syms, "s": s_syms, "p": list(sym.params), "c": consts}
-    free = h.free_symbols
     out = {
         "names": tuple(names),
-        "reads": tuple(str(v) for v in x if v in free),
         "n_dependent": len(u_dep),
         "numpy": generate_source(
             "measure",
@@ -205,6 +203,7 @@ def _build(model_cls: type[Model], imus: Sequence[str], encoders: Sequence[tuple
         "kernel": "",
         "rhs_jacobian": "",
     }
+    out["reads"] = _reads(model_cls, out["numpy"], h, x, len(w_syms), len(s_syms), len(consts))
     if sym.form == "implicit":
         return out
     kargs = {"x": x, "s": s_syms[:n_sigma], "p": list(sym.params), "c": consts}
@@ -224,6 +223,30 @@ def _build(model_cls: type[Model], imus: Sequence[str], encoders: Sequence[tuple
         {"x": x, "u": list(sym.inputs), "s": s_syms[:n_sigma], "p": list(sym.params)},
     )
     return out
+
+
+def _reads(model_cls: type[Model], numpy_source: str, h: Any, x: Sequence[Any], nw: int, ns: int, nc: int) -> tuple:
+    """The states the readings depend on: free in ``h`` and with a nonzero derivative somewhere.
+
+    A body-frame reading of a yaw-invariant system holds the yaw symbolically (rotated into the
+    inertial frame and back) but does not depend on it; the exact derivative, evaluated at a few
+    random states, shows it (the filter then need not carry that coordinate's covariance).
+    """
+    import numpy as np
+
+    from appell.mechanics._runtime import compile_source
+
+    measure = compile_source(numpy_source, "measure")
+    free = h.free_symbols
+    p = np.array([prm.default for prm in model_cls.parameters], dtype=float)
+    rng = np.random.default_rng(0)
+    seen = np.zeros(len(x))
+    for _ in range(4):
+        xs = rng.uniform(-0.7, 0.7, len(x))
+        _y, Hx, _Hw, _Hs = measure(xs, rng.uniform(-1, 1, nw), rng.uniform(-1, 1, ns), p, rng.uniform(-0.2, 0.2, nc))
+        seen = np.maximum(seen, np.abs(np.asarray(Hx, dtype=float).reshape(-1, len(x))).max(axis=0))
+    scale = max(float(seen.max()), 1.0)
+    return tuple(str(v) for i, v in enumerate(x) if v in free and seen[i] > 1e-10 * scale)
 
 
 def measurement_sources(
