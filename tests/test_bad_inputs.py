@@ -253,6 +253,31 @@ SCENARIOS.update(
     }
 )
 
+#: Issue #24 items 3-4: [sensors] and [estimator] (noise densities, counts, rates, names).
+_EKF = '[estimator]\ntype = "ekf"\n'
+SCENARIOS.update(
+    {
+        "sensors-gyro-noise-negative": ("[sensors.imu]\ngyro_noise = -1e-4\n" + _EKF, "sensors.imu.gyro_noise"),
+        "sensors-accel-noise-nan": ("[sensors.imu]\naccel_noise = nan\n" + _EKF, "sensors.imu.accel_noise"),
+        "sensors-bias-walk-inf": ("[sensors.imu]\ngyro_bias_walk = inf\n" + _EKF, "sensors.imu.gyro_bias_walk"),
+        "sensors-range-zero": ("[sensors.imu]\naccel_range = 0.0\n" + _EKF, "sensors.imu.accel_range"),
+        "sensors-position-two": ("[sensors.imu]\nposition = [0.0, 0.1]\n" + _EKF, "sensors.imu.position"),
+        "sensors-counts-zero": ("[sensors]\ncounts_per_rev = 0\n" + _EKF, "sensors.counts_per_rev"),
+        "sensors-counts-float": ("[sensors]\ncounts_per_rev = 4096.5\n" + _EKF, "sensors.counts_per_rev"),
+        "sensors-seed-negative": ("[sensors]\nseed = -1\n" + _EKF, "sensors.seed"),
+        "sensors-noise-scale-negative": ("[sensors]\nnoise_scale = -1.0\n" + _EKF, "sensors.noise_scale"),
+        "sensors-unknown-key": ("[sensors]\nmagnetometer = true\n" + _EKF, "sensors.magnetometer: unknown key"),
+        "sensors-unknown-encoder": ('[sensors]\nencoders = ["pedal"]\n' + _EKF, "sensors.encoders[0]"),
+        "sensors-unknown-body": ('[sensors.imu]\nbody = "saddle"\n' + _EKF, "sensors.imu.body"),
+        "sensors-without-estimator": ("[sensors]\n", "sensors: the readings reach the controller"),
+        "estimator-type": ('[estimator]\ntype = "ukf"\n', "estimator.type: unknown estimator type"),
+        "estimator-process-noise-negative": (_EKF + "process_noise = -0.1\n", "estimator.process_noise"),
+        "estimator-process-noise-inf": (_EKF + "process_noise = inf\n", "estimator.process_noise"),
+        "estimator-substeps-zero": (_EKF + "substeps = 0\n", "estimator.substeps"),
+        "estimator-without-sampling": (_EKF, "estimator: the EKF steps once per sample"),
+    }
+)
+
 #: Bad sweep files.
 SWEEPS: dict[str, tuple[str, str]] = {
     "invalid-toml": ("[axes\n", "invalid TOML"),

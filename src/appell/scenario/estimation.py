@@ -224,6 +224,7 @@ def check_estimation(scenario: Any, model_cls: type[Model]) -> None:
     rate = getattr(sampling, "rate_hz", None) if sampling is not None else None
     if scenario.estimator is None and scenario.sensors is None:
         return
+    sensor_set(scenario.sensors, model_cls)  # names and values first: they need no other section
     if scenario.estimator is not None and rate is None:
         raise _SectionError("estimator", "the EKF steps once per sample; give [sampling] rate_hz (e.g. 500.0)")
     if scenario.estimator is None:
@@ -233,4 +234,3 @@ def check_estimation(scenario: Any, model_cls: type[Model]) -> None:
     reason = estimable_reason(model_cls)
     if reason is not None:
         raise _SectionError("estimator.type", reason.rstrip("."))
-    sensor_set(scenario.sensors, model_cls)
