@@ -11,9 +11,12 @@ One call per sample ``k``:
    ``Phi = I + A T + (A T)^2 / 2`` (the matrix exponential to second order),
    ``A = df/dx`` exact (``_ekf_fjac_pieces``: ``M dsigma'/dx = d(F - M s)/dx``, eq. 51) at
    the predicted estimate; the bias states are constant (their walk enters ``Q``);
-3. update: ``H = [dh/dx + dh/ds dsigma'/dx, I_bias]``, ``S = H P H^T + R`` (a channel at its
-   range is not used), ``K = P H^T S^-1``, ``P = P - K H P`` (symmetrized); the normalized innovation
-   squared ``nu^T S^-1 nu`` is logged after the readings.
+3. update: ``H = [dh/dx + dh/ds dsigma'/dx, I_bias]``; with ``R`` diagonal the channels are
+   taken one at a time (``s = h P h^T + r``, ``k = P h^T / s``, ``P = P - k s k^T``, each
+   innovation against the estimate the earlier channels corrected), which is the batch update
+   ``K = P H^T S^-1`` without the solve; a channel at its range is not used. The normalized
+   innovation squared (the sum of ``nu^2 / s``, equal to ``nu^T S^-1 nu``) is logged after the
+   readings.
 
 The covariance is carried over the *filter states* and the biases: every state but the cyclic
 coordinates that no reading depends on and the model does not monitor (the unicycle's ``x_G``,
@@ -85,9 +88,9 @@ _EKF_NF = @NF@
 _EKF_JIT = dict(_JIT, fastmath={"contract", "reassoc"})
 # one workspace per call (allocations cost more than this step's arithmetic)
 _EKF_NW = (
-    _EKF_NC + _EKF_NB + 2 * (_EKF_N + _EKF_NB) + 4 * _EKF_NZ * _EKF_NZ + 3 * _EKF_NY + _EKF_NS
+    _EKF_NC + _EKF_NB + 2 * (_EKF_N + _EKF_NB) + 2 * _EKF_NZ * _EKF_NZ + 2 * _EKF_NZ + 3 * _EKF_NY + _EKF_NS
     + 9 * _EKF_N + _EKF_NS * _EKF_NS + _EKF_NS * _EKF_N + _EKF_N * _EKF_N
-    + 2 * _EKF_NF * _EKF_NF + _EKF_NY * (_EKF_N + _EKF_NS + _EKF_NZ + 2 * (_EKF_NZ + 1) + _EKF_NY)
+    + 2 * _EKF_NF * _EKF_NF + _EKF_NY * (_EKF_N + _EKF_NS + _EKF_NZ)
 )
 
 
@@ -215,10 +218,10 @@ def estimate(t, k, x, p, g, o, u_prev, xs, lg):
     q += NZ * NZ
     tmp = W[q : q + NZ * NZ].reshape((NZ, NZ))
     q += NZ * NZ
-    tmpT = W[q : q + NZ * NZ].reshape((NZ, NZ))
-    q += NZ * NZ
-    Pn = W[q : q + NZ * NZ].reshape((NZ, NZ))
-    q += NZ * NZ
+    dz = W[q : q + NZ]
+    q += NZ
+    ph = W[q : q + NZ]
+    q += NZ
     ym = W[q : q + NY]
     q += NY
     yh = W[q : q + NY]
@@ -242,12 +245,6 @@ def estimate(t, k, x, p, g, o, u_prev, xs, lg):
     Hs = W[q : q + NY * NS].reshape((NY, NS))
     q += NY * NS
     H = W[q : q + NY * NZ].reshape((NY, NZ))
-    q += NY * NZ
-    HP = W[q : q + NY * (NZ + 1)].reshape((NY, NZ + 1))  # H P, the innovation last
-    q += NY * (NZ + 1)
-    KT = W[q : q + NY * (NZ + 1)].reshape((NY, NZ + 1))  # S^-1 H P = K^T, S^-1 nu last
-    q += NY * (NZ + 1)
-    S = W[q : q + NY * NY].reshape((NY, NY))
     for i in range(_EKF_NC):
         c[i] = g[o + @O_c@ + i]
     if k == 0:
@@ -310,23 +307,16 @@ def estimate(t, k, x, p, g, o, u_prev, xs, lg):
         for i in range(NF, NZ):
             for j in range(NZ):
                 tmp[i, j] = P[i, j]
-        for i in range(NZ):
-            for j in range(NZ):
-                tmpT[i, j] = tmp[j, i]
-        for i in range(NF):  # Pn = Phi_aug tmp^T = (tmp Phi_aug^T)^T
-            for j in range(NZ):
-                Pn[i, j] = 0.0
-            for l in range(NF):
-                a = Phi[i, l]
-                if a != 0.0:
-                    for j in range(NZ):
-                        Pn[i, j] += a * tmpT[l, j]
-        for i in range(NF, NZ):
-            for j in range(NZ):
-                Pn[i, j] = tmpT[i, j]
-        for i in range(NZ):
-            for j in range(NZ):
-                P[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
+        for i in range(NZ):  # P = tmp Phi_aug^T + Q, the upper triangle, mirrored
+            for jj in range(i, NZ):
+                if jj < NF:
+                    v = 0.0
+                    for l in range(NF):
+                        v += tmp[i, l] * Phi[jj, l]
+                else:
+                    v = tmp[i, jj]
+                P[i, jj] = v
+                P[jj, i] = v
             P[i, i] += g[o + @O_Q@ + i]
     # predicted readings and their exact Jacobian over the filter states
     _ekf_h(zx, sd, p, c, yh, Hx, Hs)
@@ -344,43 +334,39 @@ def estimate(t, k, x, p, g, o, u_prev, xs, lg):
                 H[i, NF + i] = 1.0
         if i < NB:
             yh[i] += z[N + i]
+    # the channels one at a time (R is diagonal): the same update as the batch form, no solve;
+    # each innovation against the estimate corrected by the channels before it
+    for f in range(NZ):
+        dz[f] = 0.0
+    nis = 0.0
     for i in range(NY):
-        for j in range(NZ):
-            HP[i, j] = 0.0
+        if use[i] < 0.5:
+            continue
+        for f in range(NZ):
+            ph[f] = 0.0
+        nu = ym[i] - yh[i]
         for l in range(NZ):
             a = H[i, l]
             if a != 0.0:
-                for j in range(NZ):
-                    HP[i, j] += a * P[l, j]
-        HP[i, NZ] = (ym[i] - yh[i]) * use[i]
-    for i in range(NY):
-        for j in range(NY):
-            v = 0.0
-            for l in range(NZ):
-                v += HP[i, l] * H[j, l]
-            S[i, j] = v
-        S[i, i] += g[o + @O_R@ + i] if use[i] > 0.5 else 1.0
-    for i in range(NY):
-        for j in range(NZ + 1):
-            KT[i, j] = HP[i, j]
-    _ekf_solve(S, KT, NY, NZ + 1)
-    nis = 0.0
-    for i in range(NY):
-        nis += HP[i, NZ] * KT[i, NZ]
+                nu -= a * dz[l]
+                for f in range(NZ):
+                    ph[f] += a * P[l, f]  # (P h)_f, P symmetric
+        sv = g[o + @O_R@ + i]
+        for l in range(NZ):
+            sv += H[i, l] * ph[l]
+        inv = 1.0 / sv
+        nis += nu * nu * inv
+        for f in range(NZ):
+            dz[f] += ph[f] * (nu * inv)
+        for a in range(NZ):
+            ka = ph[a] * inv
+            for b in range(NZ):
+                P[a, b] -= ka * ph[b]
     for f in range(NZ):
-        v = 0.0
-        for j in range(NY):
-            v += KT[j, f] * HP[j, NZ]
         if f < NF:
-            zx[_EKF_FI[f]] += v
+            zx[_EKF_FI[f]] += dz[f]
         else:
-            zx[N + f - NF] += v
-    for i in range(NZ):  # P = P - K H P
-        for l in range(NY):
-            a = KT[l, i]
-            if a != 0.0:
-                for j in range(NZ):
-                    P[i, j] -= a * HP[l, j]
+            zx[N + f - NF] += dz[f]
     for i in range(NB):
         g[o + @O_bias_true@ + i] = bt[i]
     for i in range(NX):
