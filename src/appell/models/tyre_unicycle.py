@@ -55,6 +55,7 @@ from appell.models.unicycle import (
     _PARAMETERS,
     INPUT_NAMES,
     STATE_NAMES,
+    WHEEL_MOTOR_RATES,
     mass_centre_velocity,
     straight_running,
 )
@@ -138,6 +139,8 @@ class TyreUnicycle(Model):
     cyclic_coordinates = ("psi", "x_G", "y_G", "phi", "alpha", "beta")
     #: the flywheel each motor drives (for the flywheel-speed limit), as in the no-slip model
     motor_coordinates: ClassVar[dict[str, str]] = {"M_b": "alpha", "M_s": "beta"}
+    #: the wheel motor turns at phi' - gamma', as in the no-slip model
+    motor_relative_rates: ClassVar[dict[str, tuple[str, str]]] = WHEEL_MOTOR_RATES
     fall = FallCondition(("theta", "gamma"), math.radians(80.0), "the body fell over")
     monitored_states = ("theta", "gamma", "psi")
     operating_point_parameters = _OPERATING_POINT

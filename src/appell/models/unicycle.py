@@ -27,6 +27,7 @@ __all__ = [
     "INPUT_NAMES",
     "STATE_NAMES",
     "TABLE_2",
+    "WHEEL_MOTOR_RATES",
     "Unicycle",
     "UnicycleMechanics",
     "mass_centre_velocity",
@@ -242,6 +243,11 @@ def unicycle_mechanics(psyms: dict[str, Any]) -> UnicycleMechanics:
     )
 
 
+#: The wheel motor sits between the wheel (angle phi about y2) and the body (pitch gamma about the
+#: same axis, eqs. 40, 47): its shaft turns at phi' - gamma' (the Motors component's relative rate).
+WHEEL_MOTOR_RATES: dict[str, tuple[str, str]] = {"M_w": ("phi", "gamma")}
+
+
 def _tyre_models(tyre: Any) -> type[Model]:
     """The tyre-contact variant of the unicycle for the law ``tyre`` (imported on first use)."""
     from appell.models.tyre_unicycle import tyre_model_class
@@ -298,6 +304,9 @@ class Unicycle(Model):
     #: each flywheel motor and the coordinate whose rate (relative to the body, eq. 19) is its
     #: flywheel speed: the flywheel speed limits of issue 13 apply to these
     motor_coordinates: ClassVar[dict[str, str]] = {"M_b": "alpha", "M_s": "beta"}
+    #: the motors between two bodies other than a flywheel and the body, and the coordinates whose
+    #: rate difference their shafts turn at (the back-EMF speed of a DC motor, appell.actuators)
+    motor_relative_rates: ClassVar[dict[str, tuple[str, str]]] = WHEEL_MOTOR_RATES
     #: the gains (72)
     pd_default_gains = (15.0, 15.0, 30.0, 15.0, 15.0, 15.0)
     #: the paper's PD law (eqs. 67-68) with the gains (72)

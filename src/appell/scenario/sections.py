@@ -256,6 +256,41 @@ class Limits(_Strict):
         return self.torque_Nm is not None or self.flywheel_rate is not None
 
 
+class MotorSection(_Strict):
+    """One ``[motors.<input>]`` table: a DC motor on that input (:class:`appell.actuators.DCMotor`).
+
+    Every key is required (SI units): ``resistance`` (ohm), ``inductance`` (H, may be 0),
+    ``torque_constant`` (N m/A, also the back-EMF constant), ``gear_ratio``, ``rotor_inertia``
+    (kg m^2, may be 0), ``voltage_limit`` (V), ``current_limit`` (A).
+    """
+
+    resistance: PositiveFloat
+    inductance: NonNegativeFloat
+    torque_constant: PositiveFloat
+    gear_ratio: PositiveFloat
+    rotor_inertia: NonNegativeFloat
+    voltage_limit: PositiveFloat
+    current_limit: PositiveFloat
+
+
+class SamplingSection(_Strict):
+    """Sampled-data control (:class:`appell.control.sampled.Sampled`): the law runs at ``rate_hz``.
+
+    ``rate_hz``: sample rate (Hz, finite, > 0); ``delay_samples``: whole samples of computation
+    delay (>= 0). Without ``[solver] dt`` the run takes the largest step <= 1 ms that divides
+    the sample period; a ``dt`` that does not divide it is refused.
+    """
+
+    rate_hz: PositiveFloat = Field(description="sample rate of the controller (Hz)")
+    delay_samples: SInt = Field(0, ge=0, le=1_000_000, description="samples of computation delay")
+
+    def step(self) -> float:
+        """The fixed step a sampled run takes when ``[solver] dt`` is not given (s)."""
+        from appell.control.sampled import step_for_rate
+
+        return step_for_rate(self.rate_hz)
+
+
 class OutputSection(_Strict):
     """What to write."""
 
