@@ -9,6 +9,9 @@ timed beside the continuous PD run in the same process, interleaved, best of ``-
   the law every second step, its command held and applied one sample late, the per-sample
   log kept (``<input>_cmd`` columns) — target: within 1.5x of the PD run;
 * ``sampled-1000`` — the same at 1 kHz without delay (the law at every step);
+* ``ekf-500-d1`` / ``ekf-1000-d1`` — the same sampled law on the estimate of
+  :class:`appell.estimation.EKF` (the default IMU and encoders, issue #24 item 4; its step
+  compiled into the kernel) — target: within 5x of the PD run;
 * ``sampled-500-d1-batch`` — 64 such runs in one ``simulate_batch`` (per-run kernels; the
   lanes refuse a controller with memory), per run, against 64 PD runs on the per-run kernel.
 
@@ -33,6 +36,8 @@ from _machine import RESULTS, ROOT, machine_info
 
 #: The issue's target: a sampled run costs at most this many PD runs.
 TARGET_RATIO = 1.5
+#: ... and a sampled run on the EKF at most this many (issue #24, "compiled").
+EKF_TARGET_RATIO = 5.0
 
 
 def _interleaved(runs: dict[str, Callable[[], Any]], repeat: int) -> dict[str, float]:
@@ -54,6 +59,7 @@ def main() -> None:
 
     from appell._atomic import atomic_write_text
     from appell.control import PD, Sampled
+    from appell.estimation import EKF
     from appell.models.unicycle import Unicycle
     from appell.simulate import simulate, simulate_batch
 
@@ -65,6 +71,8 @@ def main() -> None:
         "pd": PD().bind(model),
         "sampled-500-d1": Sampled(PD(), 500.0, 1).bind(model),
         "sampled-1000": Sampled(PD(), 1000.0).bind(model),
+        "ekf-500-d1": Sampled(PD(), 500.0, 1, estimator=EKF(model)).bind(model),
+        "ekf-1000-d1": Sampled(PD(), 1000.0, 1, estimator=EKF(model)).bind(model),
     }
     runs: dict[str, Callable[[], Any]] = {
         key: (lambda c=c: simulate(model, x0, 20.0, 1e-3, controller=c)) for key, c in controllers.items()
@@ -79,6 +87,8 @@ def main() -> None:
         "pd": ("continuous PD law (72), at every RK4 stage", wall["pd"], wall["pd"]),
         "sampled-500-d1": ("Sampled(PD(), 500 Hz, 1 sample of delay)", wall["sampled-500-d1"], wall["pd"]),
         "sampled-1000": ("Sampled(PD(), 1 kHz)", wall["sampled-1000"], wall["pd"]),
+        "ekf-500-d1": ("Sampled(PD(), 500 Hz, 1 delay) on an EKF (IMU, 3 encoders)", wall["ekf-500-d1"], wall["pd"]),
+        "ekf-1000-d1": ("Sampled(PD(), 1 kHz, 1 delay) on an EKF (IMU, 3 encoders)", wall["ekf-1000-d1"], wall["pd"]),
         "sampled-500-d1-batch": (
             f"{args.batch} x Sampled(PD(), 500 Hz, 1 delay), per run (vs {args.batch} PD runs, per-run kernel)",
             wall["sampled-500-d1-batch"],
@@ -114,7 +124,12 @@ def main() -> None:
     ]
     for row in result["rows"].values():
         md.append(f"| {row['label']} | {row['wall_s'] * 1e3:.2f} | {row['ratio']:.2f} |")
-    md += ["", f"target: a sampled run within {TARGET_RATIO}x of the PD run (reported, not asserted)", ""]
+    md += [
+        "",
+        f"targets: a sampled run within {TARGET_RATIO}x of the PD run, with the EKF within {EKF_TARGET_RATIO}x "
+        "(reported, not asserted)",
+        "",
+    ]
     out = RESULTS / "prototype.json"
     atomic_write_text(out, json.dumps(result, indent=2) + "\n")
     atomic_write_text(out.with_suffix(".md"), "\n".join(md))

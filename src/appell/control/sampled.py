@@ -27,13 +27,13 @@ the save grid by zero-order hold.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from appell.control.base import HOLD_INPUT_SOURCE, Controller, ControllerKernel
 from appell.errors import InvalidInputError
+from appell.estimation.ekf import EstimatorKernel  # the one contract of an estimator
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
@@ -125,32 +125,6 @@ _TRUE_STATE = """    for i in range(n):
 _ESTIMATE = """    lg = row + 1 + m + n if row >= 0 else -1
     estimate(tk, k, x, p, g, est, g[a : a + m], g[xs : xs + n], lg)
 """
-
-
-@dataclass(frozen=True)
-class EstimatorKernel:
-    """The compiled form of an estimator, as :class:`Sampled` calls it once per sample.
-
-    Attributes
-    ----------
-    source : str
-        Numba source defining ``@njit(**_JIT) def estimate(t, k, x, p, g, o, u_prev, xs, lg)``:
-        from the true state ``x`` at sample ``k`` (time ``t``) and the command ``u_prev`` held
-        over the previous sample interval, it writes what the controller sees into ``xs`` (the
-        model's state order) and, when ``lg >= 0``, ``len(log_names)`` floats into
-        ``g[lg : lg + len(log_names)]``; its own block starts at ``g[o]``.
-    block : ndarray
-        The estimator's block of ``g`` (parameters and memory), appended inside Sampled's.
-    tag : str
-        Readable part of the kernel module's name.
-    log_names : tuple of str
-        Names of the logged measurements (Solution columns).
-    """
-
-    source: str
-    block: np.ndarray
-    tag: str
-    log_names: tuple[str, ...] = ()
 
 
 def _rate(rate_hz: Any) -> float:

@@ -53,7 +53,7 @@ class EstimatorKernel:
     source: str
     block: np.ndarray
     tag: str
-    log_names: tuple[str, ...]
+    log_names: tuple[str, ...] = ()
 
 
 def _check(name: str, value: Any, positive: bool = False) -> float:

@@ -229,7 +229,7 @@ class Scenario(_Strict):
         from appell.control.sampled import Sampled
 
         s = self.sampling
-        return Sampled(law, s.rate_hz, s.delay_samples).bind(model)
+        return Sampled(law, s.rate_hz, s.delay_samples, self.estimator_for(model)).bind(model)
 
     def _controller_for(self, model: Model) -> Any:
         kind = self.controller.type
