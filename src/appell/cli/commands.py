@@ -243,6 +243,10 @@ def simulate(
             f"controller sampled at {sampled['rate_hz']:g} Hz, {d} sample{'s' if d != 1 else ''} of delay "
             "(held commands: the <input>_cmd columns)"
         )
+    if summary.get("estimator"):
+        from appell.estimation import estimator_summary_line
+
+        console.print(estimator_summary_line(summary["estimator"]), highlight=False)
     _print_components(model, summary)
     if summary.get("motors"):
         from appell.actuators import motor_summary_line

@@ -7,6 +7,22 @@ runs inside the sampled controller's kernel, and :func:`consistency` reads the n
 innovation squared it logs.
 """
 
-from appell.estimation.ekf import EKF, EKFReference, EstimatorKernel, consistency, estimable_reason
+from appell.estimation.ekf import (
+    EKF,
+    EKFReference,
+    EstimatorKernel,
+    consistency,
+    estimable_reason,
+    estimator_summary,
+    estimator_summary_line,
+)
 
-__all__ = ["EKF", "EKFReference", "EstimatorKernel", "consistency", "estimable_reason"]
+__all__ = [
+    "EKF",
+    "EKFReference",
+    "EstimatorKernel",
+    "consistency",
+    "estimable_reason",
+    "estimator_summary",
+    "estimator_summary_line",
+]

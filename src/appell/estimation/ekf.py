@@ -27,7 +27,7 @@ from appell.sensors.devices import BoundSensors, SensorSet, default_sensors
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
-__all__ = ["EKF", "EKFReference", "EstimatorKernel", "consistency"]
+__all__ = ["EKF", "EKFReference", "EstimatorKernel", "consistency", "estimator_summary", "estimator_summary_line"]
 
 #: Name of the logged normalized innovation squared (after the readings).
 NIS_NAME = "ekf_nis"
@@ -471,3 +471,49 @@ def consistency(nis: Any, n_channels: int, confidence: float = 0.95) -> dict[str
         "upper": float(hi),
         "inside": inside,
     }
+
+
+def estimator_summary(model: Model, sol: Any, channels: int) -> dict[str, Any]:
+    """How well a run's estimator did: RMS estimate error per monitored state, and the NIS.
+
+    Parameters
+    ----------
+    model : Model
+        The run's model.
+    sol : Solution
+        A run with the ``<state>_est`` columns and the logged ``ekf_nis`` (a sampled run on
+        an :class:`EKF`).
+    channels : int
+        Readings per sample (the NIS's degrees of freedom).
+
+    Returns
+    -------
+    dict
+        ``rms_error`` (state -> RMS of ``<state>_est - <state>`` in the state's units, over the
+        saved samples after the first estimate), ``channels`` (readings per sample) and the
+        :func:`consistency` report of ``ekf_nis``.
+    """
+    t = np.asarray(sol.t, dtype=float)
+    nis = np.asarray(sol[NIS_NAME], dtype=float)
+    first = np.nonzero(np.isfinite(nis))[0]
+    start = int(first[0]) + 1 if len(first) else len(t)  # the first sample has no prediction
+    rms: dict[str, float] = {}
+    for name in model.monitored_states:
+        err = np.asarray(sol[f"{name}_est"], dtype=float)[start:] - np.asarray(sol[name], dtype=float)[start:]
+        rms[name] = float(np.sqrt(np.mean(err**2))) if len(err) else math.nan
+    return {"rms_error": rms, "channels": int(channels), **consistency(nis[start:], int(channels))}
+
+
+def estimator_summary_line(entry: dict[str, Any]) -> str:
+    """The line ``appell simulate`` prints for :func:`estimator_summary` (angles in degrees).
+
+    Parameters
+    ----------
+    entry : dict
+        The summary entry.
+    """
+    errs = ", ".join(f"{k} {math.degrees(v):.3f} deg" for k, v in entry["rms_error"].items())
+    return (
+        f"estimator EKF: RMS estimate error {errs}; NIS mean {entry['mean_nis']:.2f} ({entry['expected']:g} "
+        f"expected), {100 * entry['inside']:.0f} % of samples inside the 95 % bounds"
+    )

@@ -293,6 +293,11 @@ class Scenario(_Strict):
         sol.meta["scenario"] = self.output.name
         if self.sampling is not None:
             sol.meta["sampling"] = {"rate_hz": self.sampling.rate_hz, "delay_samples": self.sampling.delay_samples}
+        if self.estimator is not None and len(sol.t):
+            from appell.estimation import estimator_summary
+
+            channels = len(self.estimator_for(model).log_names(model)) - 1  # the readings, not the NIS
+            sol.meta["estimator"] = estimator_summary(model, sol, channels)
         self._report(model, controller, sol)
         return sol
 
@@ -301,14 +306,15 @@ class Scenario(_Strict):
 
         Adds ``actuators`` (saturation fractions, peak flywheel speeds), ``motors`` (with a
         ``[motors]`` section: when and which motor saturated, :func:`appell.actuators.motor_report`), ``path_metrics``
-        (a path run), ``sampling`` (a sampled law: rate and delay) and ``tyre`` (a run with a
+        (a path run), ``sampling`` (a sampled law: rate and delay), ``estimator`` (with an
+        ``[estimator]``: RMS estimate errors and the NIS consistency, :func:`appell.estimation.estimator_summary`) and ``tyre`` (a run with a
         ``[tyre]`` section: peak friction use, ``slipped``, ``slip_onset_time`` (None without slip), ``slip_fraction``,
         ``min_normal_force``; see :func:`tyre_summary`) where :meth:`run` recorded them.
         """
         from appell.models.components import COMPONENT_SECTIONS
 
         out: dict[str, Any] = dict(sol.summary())
-        for key in ("actuators", "motors", "path_metrics", "sampling", *COMPONENT_SECTIONS):
+        for key in ("actuators", "motors", "path_metrics", "sampling", "estimator", *COMPONENT_SECTIONS):
             if key in sol.meta:
                 out[key] = sol.meta[key]
         return out
