@@ -305,11 +305,13 @@ class Scenario(_Strict):
         """The run summary: :meth:`Solution.summary` plus what this scenario measured.
 
         Adds ``actuators`` (saturation fractions, peak flywheel speeds), ``motors`` (with a
-        ``[motors]`` section: when and which motor saturated, :func:`appell.actuators.motor_report`), ``path_metrics``
-        (a path run), ``sampling`` (a sampled law: rate and delay), ``estimator`` (with an
-        ``[estimator]``: RMS estimate errors and the NIS consistency, :func:`appell.estimation.estimator_summary`) and ``tyre`` (a run with a
-        ``[tyre]`` section: peak friction use, ``slipped``, ``slip_onset_time`` (None without slip), ``slip_fraction``,
-        ``min_normal_force``; see :func:`tyre_summary`) where :meth:`run` recorded them.
+        ``[motors]`` section: when and which motor saturated,
+        :func:`appell.actuators.motor_report`), ``path_metrics`` (a path run), ``sampling`` (a
+        sampled law: rate and delay), ``estimator`` (with an ``[estimator]``: RMS estimate errors
+        and the NIS consistency, :func:`appell.estimation.estimator_summary`) and ``tyre`` (a run
+        with a ``[tyre]`` section: peak friction use, ``slipped``, ``slip_onset_time`` (None
+        without slip), ``slip_fraction``, ``min_normal_force``; see :func:`tyre_summary`) where
+        :meth:`run` recorded them.
         """
         from appell.models.components import COMPONENT_SECTIONS
 
