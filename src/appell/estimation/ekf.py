@@ -27,7 +27,22 @@ from appell.sensors.devices import BoundSensors, SensorSet, default_sensors
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
-__all__ = ["EKF", "EKFReference", "EstimatorKernel", "consistency", "estimator_summary", "estimator_summary_line"]
+__all__ = [
+    "CALIBRATED_BIAS_STD",
+    "EKF",
+    "UNCALIBRATED_BIAS_STD",
+    "EKFReference",
+    "EstimatorKernel",
+    "consistency",
+    "estimator_summary",
+    "estimator_summary_line",
+]
+
+#: Initial bias standard deviations (gyro rad/s, accelerometer m/s^2) of an uncalibrated IMU
+#: (the estimates start at zero; consumer MEMS offsets are of the order of 1 deg/s and 20 mg) ...
+UNCALIBRATED_BIAS_STD = (0.02, 0.2)
+#: ... and of one calibrated at a still stand before the run (the estimates start at its biases).
+CALIBRATED_BIAS_STD = (1e-4, 0.01)
 
 #: Name of the logged normalized innovation squared (after the readings).
 NIS_NAME = "ekf_nis"
@@ -86,13 +101,15 @@ class EKF:
         RK4 substeps of the prediction over one sample.
     initial_std : (float, float)
         Standard deviations of the initial estimate: pseudo-velocities, coordinates.
-    gyro_bias_std, accel_bias_std : float
-        Standard deviations of the initial bias estimates: rad/s, m/s^2.
+    gyro_bias_std, accel_bias_std : float, optional
+        Standard deviations of the initial bias estimates (rad/s, m/s^2); default
+        :data:`UNCALIBRATED_BIAS_STD`, or :data:`CALIBRATED_BIAS_STD` with ``calibrated_bias``.
     calibrated_bias : bool
         Start the bias estimates from the IMU's initial biases (what a still-stand calibration
-        before the run measures; only the bias walk is left to track) instead of zero. Nothing
-        measures the heading, so an untracked gyro bias about the vertical turns into heading
-        drift.
+        before the run measures, to about 0.006 deg/s and 1 mg; then the bias walk is left to
+        track) instead of zero. Nothing measures the heading: an uncalibrated gyro bias about
+        the body's z axis is only weakly observable (through the coupling of yaw rate and lean
+        at speed), and its residual turns into heading drift (docs/prototype.md).
     """
 
     name = "ekf"
@@ -107,8 +124,8 @@ class EKF:
         coordinate_noise: float = 1e-3,
         substeps: int = 1,
         initial_std: Sequence[float] = (0.05, 0.01),
-        gyro_bias_std: float = 0.02,
-        accel_bias_std: float = 0.2,
+        gyro_bias_std: float | None = None,
+        accel_bias_std: float | None = None,
         calibrated_bias: bool = False,
     ) -> None:
         if sensors is not None and not isinstance(sensors, SensorSet):
@@ -129,11 +146,12 @@ class EKF:
                 f"EKF initial_std = {initial_std!r} needs 2 values (pseudo-velocities, coordinates)."
             )
         self.initial_std = (_check("initial_std", std[0]), _check("initial_std", std[1]))
-        self.gyro_bias_std = _check("gyro_bias_std", gyro_bias_std)
-        self.accel_bias_std = _check("accel_bias_std", accel_bias_std)
         if not isinstance(calibrated_bias, (bool, np.bool_)):
             raise InvalidInputError(f"EKF calibrated_bias = {calibrated_bias!r} must be true or false.")
         self.calibrated_bias = bool(calibrated_bias)
+        gyro_default, accel_default = CALIBRATED_BIAS_STD if self.calibrated_bias else UNCALIBRATED_BIAS_STD
+        self.gyro_bias_std = _check("gyro_bias_std", gyro_default if gyro_bias_std is None else gyro_bias_std)
+        self.accel_bias_std = _check("accel_bias_std", accel_default if accel_bias_std is None else accel_bias_std)
 
     # ------------------------------------------------------------------ binding
     def _model(self, model: Model | None) -> Model:

@@ -73,6 +73,16 @@ class SensorsSection(_Strict):
     counts_per_rev: SInt = Field(4096, gt=0, description="counts per revolution of every encoder")
     noise_scale: NonNegativeFloat = Field(1.0, description="factor on every noise density, bias and bias walk")
 
+    def noise_scaled(self, scale: float) -> SensorsSection:
+        """This section with its noise (densities, biases, walks) multiplied by ``scale`` (the sample-rate study).
+
+        Parameters
+        ----------
+        scale : float
+            Factor (>= 0) on :attr:`noise_scale`.
+        """
+        return self.model_copy(update={"noise_scale": self.noise_scale * float(scale)})
+
 
 class EstimatorSection(_Strict):
     """``[estimator]``: ``type = "ekf"`` and the filter's tuning."""
@@ -84,8 +94,12 @@ class EstimatorSection(_Strict):
     initial_std: tuple[NonNegativeFloat, NonNegativeFloat] = Field(
         (0.05, 0.01), description="initial standard deviations: pseudo-velocities, coordinates"
     )
-    gyro_bias_std: NonNegativeFloat = Field(0.02, description="initial gyro-bias standard deviation (rad/s)")
-    accel_bias_std: NonNegativeFloat = Field(0.2, description="initial accelerometer-bias standard deviation (m/s^2)")
+    gyro_bias_std: NonNegativeFloat | None = Field(
+        None, description="initial gyro-bias standard deviation (rad/s); default 0.02, calibrated 1e-4"
+    )
+    accel_bias_std: NonNegativeFloat | None = Field(
+        None, description="initial accelerometer-bias standard deviation (m/s^2); default 0.2, calibrated 0.01"
+    )
     calibrated_bias: bool = Field(
         False, strict=True, description="start from the IMU's initial biases (a still-stand calibration)"
     )
