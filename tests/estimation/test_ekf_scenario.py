@@ -82,7 +82,7 @@ def _settle(sol) -> float:
 
 @pytest.mark.slow
 def test_done_when_500_hz_one_sample_of_delay_lean_estimate_within_a_quarter_degree(tmp_path):
-    """Issue #24: set 2 at 500 Hz, one sample of delay, IMU + encoders + EKF (uncalibrated too): finished, RMS <= 0.25 deg."""
+    """Issue #24: set 2 at 500 Hz, one sample of delay, IMU, encoders, EKF (calibrated or not): RMS <= 0.25 deg."""
     for calibrated in (True, False):
         sol = _scenario(tmp_path, 20.0, estimator={"calibrated_bias": calibrated}).run()
         assert sol.status == "finished"
