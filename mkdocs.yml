@@ -18,7 +18,7 @@ nav:
       - The 3D viewer: viewer.md
       - Maneuvering (steady turns, paths): maneuver.md
       - Tyre contact: tyre.md
-      - "Building a prototype: sampling, motors": prototype.md
+      - "Building a prototype: sampling, sensors and the estimator, motors": prototype.md
       - Failure modes: failure-modes.md
   - API reference:
       - Report: api/report.md
