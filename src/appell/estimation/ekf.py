@@ -266,7 +266,7 @@ class EKF:
         ny, nb = len(bound.names), bound.n_bias
         offsets, size = block_offsets(len(c), ny, nb, len(st["keep"]), m.n_states + nb)
         out = np.zeros(size)
-        values = {
+        values: dict[str, Any] = {
             "seed": [float(bound.sensors.seed)],
             "dt": st["T"],
             "c": c,

@@ -112,7 +112,7 @@ class EstimatorSection(_Strict):
         return v
 
 
-def sensor_set(section: SensorsSection | None, model: Model) -> Any:
+def sensor_set(section: SensorsSection | None, model: Model | type[Model]) -> Any:
     """The :class:`~appell.sensors.SensorSet` of a ``[sensors]`` section on ``model`` (checked against it).
 
     Parameters
@@ -168,7 +168,10 @@ def sensor_set(section: SensorsSection | None, model: Model) -> Any:
 
 
 def estimator_for(
-    estimator: EstimatorSection | None, sensors: SensorsSection | None, model: Model, rate_hz: float | None
+    estimator: EstimatorSection | None,
+    sensors: SensorsSection | None,
+    model: Model | type[Model],
+    rate_hz: float | None,
 ) -> Any:
     """The estimator of the ``[estimator]`` and ``[sensors]`` sections for ``model``, or None.
 
@@ -204,6 +207,8 @@ def estimator_for(
     reason = estimable_reason(model)
     if reason is not None:
         raise _SectionError("estimator.type", reason.rstrip("."))
+    if isinstance(model, type):  # a class only checks the sections (the EKF needs the parameters)
+        return None
     e = estimator
     return EKF(
         model,

@@ -353,16 +353,16 @@ class BoundSensors:
         dict
             Channel name -> readings ``(K,)``; ``"bias"`` -> the true biases ``(K, n_bias)``.
         """
-        t = np.asarray(t, dtype=float)
+        times = np.asarray(t, dtype=float)
         X = np.atleast_2d(np.asarray(x, dtype=float))
         U = np.atleast_2d(np.asarray(u, dtype=float))
-        rate = 1.0 / float(t[1] - t[0]) if len(t) > 1 else 1.0
+        rate = 1.0 / float(times[1] - times[0]) if len(times) > 1 else 1.0
         tab = self.channel_table(rate)
         rng = np.random.default_rng(self.sensors.seed)
         bias = tab["bias0"].copy()
-        out = np.zeros((len(t), len(self.names)))
-        biases = np.zeros((len(t), self.n_bias))
-        for k in range(len(t)):
+        out = np.zeros((len(times), len(self.names)))
+        biases = np.zeros((len(times), self.n_bias))
+        for k in range(len(times)):
             if k:
                 bias = bias + tab["bias_walk"] * rng.standard_normal(self.n_bias)
             y, _ = self.exact(X[k], U[k])

@@ -20,7 +20,7 @@ h(x, w, s)`` with ``w`` the dependent speeds and ``s`` the derivatives of all sp
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -70,7 +70,7 @@ class MeasurementSources:
     reads: tuple[str, ...] = ()
 
 
-def emit_writer(name: str, outputs: dict[str, Any], arguments: dict[str, Sequence[Any]]) -> str:
+def emit_writer(name: str, outputs: Mapping[str, Any], arguments: Mapping[str, Sequence[Any]]) -> str:
     """Numba source of ``name(<arguments>, <outputs>)`` writing each output array in place.
 
     Parameters
@@ -187,7 +187,7 @@ def _build(model_cls: type[Model], imus: Sequence[str], encoders: Sequence[tuple
     x = list(sym.state)
     n_sigma = len(model_cls.sigma_names)
     args = {"x": x, "w": w_syms, "s": s_syms, "p": list(sym.params), "c": consts}
-    out = {
+    out: dict[str, Any] = {
         "names": tuple(names),
         "n_dependent": len(u_dep),
         "numpy": generate_source(
@@ -225,7 +225,9 @@ def _build(model_cls: type[Model], imus: Sequence[str], encoders: Sequence[tuple
     return out
 
 
-def _reads(model_cls: type[Model], numpy_source: str, h: Any, x: Sequence[Any], nw: int, ns: int, nc: int) -> tuple:
+def _reads(
+    model_cls: type[Model], numpy_source: str, h: Any, x: Sequence[Any], nw: int, ns: int, nc: int
+) -> tuple[str, ...]:
     """The states the readings depend on: free in ``h`` and with a nonzero derivative somewhere.
 
     A body-frame reading of a yaw-invariant system holds the yaw symbolically (rotated into the
