@@ -102,3 +102,17 @@ def test_done_when_1_khz_settles_within_twice_the_true_state_run(tmp_path):
     truth = simulate(model, x0, 20.0, 1e-3, controller=Sampled(PD(), 1000.0, 1), fall_angle=math.radians(80))
     assert sol.status == "finished" and truth.status == "finished"
     assert _settle(sol) <= 2.0 * _settle(truth)
+
+
+def test_the_sample_rate_study_scales_the_sensors_noise(unicycle):
+    from appell.papers.cao2024.sampling_study import noise_scaled
+    from appell.scenario.estimation import sensor_set
+    from appell.sensors import IMU
+
+    base = load_scenario("table3-set2-ekf")
+    scaled = noise_scaled(base, 2.0)
+    assert scaled.sensors.noise_scale == 2.0
+    imu = sensor_set(scaled.sensors, unicycle).imus[0]
+    assert imu.gyro_noise == pytest.approx(2 * IMU().gyro_noise)
+    assert imu.accel_bias == pytest.approx(tuple(2 * b for b in IMU().accel_bias))
+    assert sensor_set(base.sensors, unicycle).imus[0].gyro_noise == pytest.approx(IMU().gyro_noise)
