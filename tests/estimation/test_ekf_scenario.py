@@ -116,3 +116,21 @@ def test_the_sample_rate_study_scales_the_sensors_noise(unicycle):
     assert imu.gyro_noise == pytest.approx(2 * IMU().gyro_noise)
     assert imu.accel_bias == pytest.approx(tuple(2 * b for b in IMU().accel_bias))
     assert sensor_set(base.sensors, unicycle).imus[0].gyro_noise == pytest.approx(IMU().gyro_noise)
+
+
+def test_the_estimator_composes_with_motors(tmp_path):
+    """[motors] outermost, the sampled law on the EKF inside (the contract's composition order)."""
+    motor = {
+        "resistance": 0.6,
+        "inductance": 3e-4,
+        "torque_constant": 0.05,
+        "gear_ratio": 4.0,
+        "rotor_inertia": 1e-5,
+        "voltage_limit": 48.0,
+        "current_limit": 50.0,
+    }
+    sc = _scenario(tmp_path, 0.5, **{"motors.M_b": motor})
+    sol = sc.run()
+    assert sol.status == "finished"
+    assert "Actuated" in sol.meta["controller"] and "estimator=EKF" in sol.meta["controller"]
+    assert len(sol["theta_est"]) == len(sol.t) and len(sol["M_b_current"]) == len(sol.t)

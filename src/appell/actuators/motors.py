@@ -441,6 +441,37 @@ class Actuated(Controller):
         """Why this controller has no kernel: its inner law's reason (``None`` when it has one)."""
         return None if self.kernel() is not None else self.inner.compiled_reason()
 
+    def logging_gains(self, t_final: float) -> np.ndarray:
+        """The row ``g`` of a single stored run: the inner law's logging row (a sampled loop's log) and the motors.
+
+        Parameters
+        ----------
+        t_final : float
+            Duration of the run (s).
+        """
+        kernel = self.kernel()
+        assert kernel is not None
+        inner_logging = getattr(self.inner, "logging_gains", None)
+        if inner_logging is None:
+            return kernel.gains
+        inner = np.asarray(inner_logging(t_final), dtype=float)
+        return np.ascontiguousarray(np.concatenate([inner, self._tail(), [float(len(inner))]]))
+
+    def log_columns(self, g: np.ndarray, t: np.ndarray) -> dict[str, np.ndarray]:
+        """The inner law's logged columns (a sampled loop's ``<input>_cmd``, ``<state>_est``, readings).
+
+        Parameters
+        ----------
+        g : ndarray
+            The run's row (:meth:`logging_gains`) after the run.
+        t : ndarray
+            The saved times (s).
+        """
+        inner_columns = getattr(self.inner, "log_columns", None)
+        if inner_columns is None:
+            return {}
+        return dict(inner_columns(g[: int(g[-1])], t))
+
     def annotate(self, sol: Any) -> None:
         """Add the motor columns and the saturation report (``meta["motors"]``) to a finished run.
 

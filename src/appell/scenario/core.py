@@ -293,7 +293,7 @@ class Scenario(_Strict):
         sol.meta["scenario"] = self.output.name
         if self.sampling is not None:
             sol.meta["sampling"] = {"rate_hz": self.sampling.rate_hz, "delay_samples": self.sampling.delay_samples}
-        if self.estimator is not None and len(sol.t):
+        if self.estimator is not None and len(sol.t) and "ekf_nis" in sol.meta.get("derived", {}):
             from appell.estimation import estimator_summary
 
             channels = len(self.estimator_for(model).log_names(model)) - 1  # the readings, not the NIS
