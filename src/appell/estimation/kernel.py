@@ -260,8 +260,9 @@ def estimate(t, k, x, p, g, o, u_prev, xs, lg):
                 P[i, j] = 0.0
             P[i, i] = g[o + @O_P0@ + i]
     else:
+        walk = np.random.standard_normal(NB)  # one draw per call: cheaper than one per entry
         for j in range(NB):
-            bt[j] = g[o + @O_bias_true@ + j] + g[o + @O_walk@ + j] * np.random.standard_normal()
+            bt[j] = g[o + @O_bias_true@ + j] + g[o + @O_walk@ + j] * walk[j]
         for i in range(NX):
             z[i] = g[o + @O_z@ + i]
         for i in range(NZ):
@@ -272,10 +273,11 @@ def estimate(t, k, x, p, g, o, u_prev, xs, lg):
     for i in range(NS):
         sd[i] = xd[i]
     _ekf_y(x, sd, p, c, ym)
+    white = np.random.standard_normal(NB)
     for j in range(NY):
         v = ym[j]
         if j < NB:
-            v += bt[j] + g[o + @O_noise@ + j] * np.random.standard_normal()
+            v += bt[j] + g[o + @O_noise@ + j] * white[j]
         res = g[o + @O_resolution@ + j]
         if res > 0.0:
             v = np.round(v / res) * res
@@ -345,12 +347,14 @@ def estimate(t, k, x, p, g, o, u_prev, xs, lg):
         for f in range(NZ):
             ph[f] = 0.0
         nu = ym[i] - yh[i]
-        for l in range(NZ):
+        for l in range(NZ):  # (P h)_f from the upper triangle of the symmetric P
             a = H[i, l]
             if a != 0.0:
                 nu -= a * dz[l]
-                for f in range(NZ):
-                    ph[f] += a * P[l, f]  # (P h)_f, P symmetric
+                for f in range(l):
+                    ph[f] += a * P[f, l]
+                for f in range(l, NZ):
+                    ph[f] += a * P[l, f]
         sv = g[o + @O_R@ + i]
         for l in range(NZ):
             sv += H[i, l] * ph[l]
@@ -358,9 +362,9 @@ def estimate(t, k, x, p, g, o, u_prev, xs, lg):
         nis += nu * nu * inv
         for f in range(NZ):
             dz[f] += ph[f] * (nu * inv)
-        for a in range(NZ):
+        for a in range(NZ):  # the upper triangle only; mirrored once after the last channel
             ka = ph[a] * inv
-            for b in range(NZ):
+            for b in range(a, NZ):
                 P[a, b] -= ka * ph[b]
     for f in range(NZ):
         if f < NF:
@@ -373,9 +377,10 @@ def estimate(t, k, x, p, g, o, u_prev, xs, lg):
         g[o + @O_z@ + i] = zx[i]
     for i in range(N):
         xs[i] = zx[i]
-    for i in range(NZ):
-        for j in range(NZ):
-            g[o + @O_P@ + i * NZ + j] = 0.5 * (P[i, j] + P[j, i])
+    for i in range(NZ):  # the upper triangle is P (the update wrote only it)
+        for j in range(i, NZ):
+            g[o + @O_P@ + i * NZ + j] = P[i, j]
+            g[o + @O_P@ + j * NZ + i] = P[i, j]
     if lg >= 0:
         for j in range(NY):
             g[lg + j] = ym[j]
