@@ -109,7 +109,7 @@ def loop_module(model: Any, control_source: str, estimator_source: str) -> Any:
     key = hashlib.sha256(body.encode()).hexdigest()[:16]
     if key in _loaded:
         return _loaded[key]
-    directory = cache_dir() / "h4_ekf_loops"
+    directory = cache_dir() / "ekf_test_loops"
     directory.mkdir(parents=True, exist_ok=True)
     path = directory / f"ekf_loop_{key}.py"
     if not path.exists():
