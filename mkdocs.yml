@@ -19,7 +19,7 @@ nav:
       - Maneuvering (steady turns, paths): maneuver.md
       - Tyre contact: tyre.md
       - "Nonlinear control: optimal maneuvers, NMPC": nonlinear-control.md
-      - "Building a prototype: sampling, motors": prototype.md
+      - "Building a prototype: sampling, sensors and the estimator, motors": prototype.md
       - Code for the board (C export): export.md
       - Failure modes: failure-modes.md
   - API reference:

@@ -1,0 +1,425 @@
+"""The numba source of the EKF step, ``estimate(t, k, x, p, g, o, u_prev, xs, lg)``.
+
+It is pasted into the run module of a sampled controller (which imports the model's
+``rhs(x, u, p, out)``); every helper carries the ``_ekf_`` prefix (controller wrappers nest).
+One call per sample ``k``:
+
+1. the sensors (the truth): the biases walk, the exact readings ``h(x, sigma'(x, u_prev))``
+   (``_ekf_h``, generated from the model) get bias, white noise, quantization and the range;
+2. predict (``k > 0``): the estimate is carried over the sample interval ``T`` by ``NSUB`` RK4
+   substeps of the model's rhs with ``u_prev``; the covariance by ``Phi P Phi^T + Q T`` with
+   ``Phi = I + A T + (A T)^2 / 2`` (the matrix exponential to second order),
+   ``A = df/dx`` exact (``_ekf_fjac_pieces``: ``M dsigma'/dx = d(F - M s)/dx``, eq. 51) at
+   the predicted estimate; the bias states are constant (their walk enters ``Q``);
+3. update: ``H = [dh/dx + dh/ds dsigma'/dx, I_bias]``; with ``R`` diagonal the channels are
+   taken one at a time (``s = h P h^T + r``, ``k = P h^T / s``, ``P = P - k s k^T``, each
+   innovation against the estimate the earlier channels corrected), which is the batch update
+   ``K = P H^T S^-1`` without the solve; a channel at its range is not used. The normalized
+   innovation squared (the sum of ``nu^2 / s``, equal to ``nu^T S^-1 nu``) is logged after the
+   readings.
+
+The covariance is carried over the *filter states* and the biases: every state but the cyclic
+coordinates that no reading depends on and the model does not monitor (the unicycle's ``x_G``,
+``y_G``). Neither the rhs nor the readings depend on those, so their columns of ``Phi`` and
+``H`` vanish and the other states' estimates are exactly the full filter's; they are predicted
+and never corrected (nothing measures them).
+
+The block ``g[o:]`` holds the settings and the filter's memory (:data:`BLOCK_LAYOUT`); the
+memory is (re)initialised at ``k == 0``: the estimate starts at the true state with the bias
+estimates ``bias_est0`` (zero, or a still-stand calibration's) and ``P0``, and numba's
+generator is seeded from the block.
+"""
+
+from __future__ import annotations
+
+__all__ = ["BLOCK_LAYOUT", "block_offsets", "estimator_source"]
+
+#: The entries of the estimator's block in order: ``(name, length)`` with the lengths in terms
+#: of NC (constants), NY (channels), NB (biases), NZ (covariance states: the filter states and
+#: the biases), NX (the means: every state and the biases).
+BLOCK_LAYOUT = (
+    ("seed", "1"),
+    ("dt", "1"),
+    ("c", "NC"),
+    ("noise", "NY"),
+    ("range", "NY"),
+    ("resolution", "NY"),
+    ("bias0", "NB"),
+    ("walk", "NB"),
+    ("R", "NY"),
+    ("Q", "NZ"),
+    ("P0", "NZ"),
+    ("bias_est0", "NB"),
+    ("bias_true", "NB"),
+    ("z", "NX"),
+    ("P", "NZ * NZ"),
+)
+
+
+def block_offsets(nc: int, ny: int, nb: int, nz: int, nx: int) -> tuple[dict[str, int], int]:
+    """Offset of each entry of :data:`BLOCK_LAYOUT` in the block, and the block's length.
+
+    Parameters
+    ----------
+    nc, ny, nb, nz, nx : int
+        Numbers of constants, channels, bias states, covariance states (filter states and
+        biases) and estimated means (all states and biases).
+    """
+    sizes = {"1": 1, "NC": nc, "NY": ny, "NB": nb, "NZ": nz, "NX": nx, "NZ * NZ": nz * nz}
+    out: dict[str, int] = {}
+    pos = 0
+    for name, size in BLOCK_LAYOUT:
+        out[name] = pos
+        pos += sizes[size]
+    return out, pos
+
+
+_TEMPLATE = '''
+_EKF_N = @N@
+_EKF_NS = @NS@
+_EKF_NB = @NB@
+_EKF_NZ = @NZ@
+_EKF_NY = @NY@
+_EKF_NC = @NC@
+_EKF_NSUB = @NSUB@
+_EKF_FI = np.array(@FI@, dtype=np.int64)  # the filter states (the others: the mean only)
+_EKF_NF = @NF@
+# reassociation lets LLVM vectorize the dot products of the covariance algebra (rounding only)
+_EKF_JIT = dict(_JIT, fastmath={"contract", "reassoc"})
+# one workspace per call (allocations cost more than this step's arithmetic)
+_EKF_NW = (
+    _EKF_NC + _EKF_NB + 2 * (_EKF_N + _EKF_NB) + 2 * _EKF_NZ * _EKF_NZ + 2 * _EKF_NZ + 3 * _EKF_NY + _EKF_NS
+    + 9 * _EKF_N + _EKF_NS * _EKF_NS + _EKF_NS * _EKF_N + _EKF_N * _EKF_N
+    + 2 * _EKF_NF * _EKF_NF + _EKF_NY * (_EKF_N + _EKF_NS + _EKF_NZ)
+)
+
+
+@njit(**_EKF_JIT)
+def _ekf_solve(A, B, n, m):
+    """Solve ``A X = B`` in place (partial pivoting; ``A`` n x n, ``B`` n x m overwritten by X)."""
+    for k in range(n):
+        piv = k
+        best = abs(A[k, k])
+        for i in range(k + 1, n):
+            if abs(A[i, k]) > best:
+                best = abs(A[i, k])
+                piv = i
+        if piv != k:
+            for j in range(n):
+                tmp = A[k, j]
+                A[k, j] = A[piv, j]
+                A[piv, j] = tmp
+            for j in range(m):
+                tmp = B[k, j]
+                B[k, j] = B[piv, j]
+                B[piv, j] = tmp
+        inv = 1.0 / A[k, k]
+        for i in range(k + 1, n):
+            f = A[i, k] * inv
+            if f != 0.0:
+                for j in range(k + 1, n):
+                    A[i, j] -= f * A[k, j]
+                for j in range(m):
+                    B[i, j] -= f * B[k, j]
+    for i in range(n - 1, -1, -1):
+        inv = 1.0 / A[i, i]
+        for l in range(i + 1, n):
+            a = A[i, l]
+            if a != 0.0:
+                for j in range(m):
+                    B[i, j] -= a * B[l, j]
+        for j in range(m):
+            B[i, j] *= inv
+
+
+@njit(**_EKF_JIT)
+def _ekf_jacobian(x, u, p, A, sd, W):
+    """``A = df/dx`` (exact, eqs. 51 and 19) at ``(x, u)``; ``sd`` gets ``sigma'``; ``W`` scratch."""
+    n = _EKF_N
+    ns = _EKF_NS
+    xd = W[0:n]
+    M = W[n : n + ns * ns].reshape((ns, ns))
+    dr = W[n + ns * ns : n + ns * ns + ns * n].reshape((ns, n))
+    dqd = A[ns:, :]
+    rhs(x, u, p, xd)
+    for i in range(ns):
+        sd[i] = xd[i]
+    _ekf_fjac_pieces(x, u, sd, p, M, dr, dqd)
+    _ekf_solve(M, dr, ns, n)
+    for i in range(ns):
+        for j in range(n):
+            A[i, j] = dr[i, j]
+
+
+@njit(**_EKF_JIT)
+def _ekf_propagate(y, u, p, T, W):
+    """``y`` carried over ``T`` by ``_EKF_NSUB`` RK4 substeps of the rhs with the input held."""
+    n = _EKF_N
+    h = T / _EKF_NSUB
+    k1 = W[0:n]
+    k2 = W[n : 2 * n]
+    k3 = W[2 * n : 3 * n]
+    k4 = W[3 * n : 4 * n]
+    w = W[4 * n : 5 * n]
+    for _ in range(_EKF_NSUB):
+        rhs(y, u, p, k1)
+        for i in range(n):
+            w[i] = y[i] + 0.5 * h * k1[i]
+        rhs(w, u, p, k2)
+        for i in range(n):
+            w[i] = y[i] + 0.5 * h * k2[i]
+        rhs(w, u, p, k3)
+        for i in range(n):
+            w[i] = y[i] + h * k3[i]
+        rhs(w, u, p, k4)
+        for i in range(n):
+            y[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@njit(**_EKF_JIT)
+def _ekf_transition(A, T, Af, Phi):
+    """``Phi = I + Af T + (Af T)^2 / 2`` over the filter states (``Af``: ``A`` on them)."""
+    n = _EKF_NF
+    for i in range(n):
+        for j in range(n):
+            Af[i, j] = A[_EKF_FI[i], _EKF_FI[j]] * T
+            Phi[i, j] = Af[i, j]
+        Phi[i, i] += 1.0
+    for i in range(n):
+        for l in range(n):
+            a = 0.5 * Af[i, l]
+            if a != 0.0:
+                for j in range(n):
+                    Phi[i, j] += a * Af[l, j]
+
+
+@njit(**_EKF_JIT)
+def estimate(t, k, x, p, g, o, u_prev, xs, lg):
+    """One EKF step at sample ``k`` (see appell.estimation.kernel); writes the estimate into ``xs``."""
+    N = _EKF_N
+    NB = _EKF_NB
+    NS = _EKF_NS
+    NZ = _EKF_NZ
+    NF = _EKF_NF
+    NY = _EKF_NY
+    NX = N + NB
+    T = g[o + @O_dt@]
+    W = np.empty(_EKF_NW)
+    q = 0
+    c = W[q : q + _EKF_NC]
+    q += _EKF_NC
+    bt = W[q : q + NB]
+    q += NB
+    z = W[q : q + NX]
+    q += NX
+    zx = W[q : q + NX]
+    q += NX
+    P = W[q : q + NZ * NZ].reshape((NZ, NZ))
+    q += NZ * NZ
+    tmp = W[q : q + NZ * NZ].reshape((NZ, NZ))
+    q += NZ * NZ
+    dz = W[q : q + NZ]
+    q += NZ
+    ph = W[q : q + NZ]
+    q += NZ
+    ym = W[q : q + NY]
+    q += NY
+    yh = W[q : q + NY]
+    q += NY
+    use = W[q : q + NY]
+    q += NY
+    sd = W[q : q + NS]
+    q += NS
+    xd = W[q : q + N]
+    q += N
+    scratch = W[q : q + 8 * N + NS * NS + NS * N]
+    q += 8 * N + NS * NS + NS * N
+    A = W[q : q + N * N].reshape((N, N))
+    q += N * N
+    Af = W[q : q + NF * NF].reshape((NF, NF))
+    q += NF * NF
+    Phi = W[q : q + NF * NF].reshape((NF, NF))
+    q += NF * NF
+    Hx = W[q : q + NY * N].reshape((NY, N))
+    q += NY * N
+    Hs = W[q : q + NY * NS].reshape((NY, NS))
+    q += NY * NS
+    H = W[q : q + NY * NZ].reshape((NY, NZ))
+    for i in range(_EKF_NC):
+        c[i] = g[o + @O_c@ + i]
+    if k == 0:
+        np.random.seed(int(g[o + @O_seed@]))
+        for j in range(NB):
+            bt[j] = g[o + @O_bias0@ + j]
+        for i in range(N):
+            z[i] = x[i]
+        for i in range(N, NX):
+            z[i] = g[o + @O_bias_est0@ + i - N]
+        for i in range(NZ):
+            for j in range(NZ):
+                P[i, j] = 0.0
+            P[i, i] = g[o + @O_P0@ + i]
+    else:
+        walk = np.random.standard_normal(NB)  # one draw per call: cheaper than one per entry
+        for j in range(NB):
+            bt[j] = g[o + @O_bias_true@ + j] + g[o + @O_walk@ + j] * walk[j]
+        for i in range(NX):
+            z[i] = g[o + @O_z@ + i]
+        for i in range(NZ):
+            for j in range(NZ):
+                P[i, j] = g[o + @O_P@ + i * NZ + j]
+    # the sensors read the true state (the input of the last interval acts at t_k-)
+    rhs(x, u_prev, p, xd)
+    for i in range(NS):
+        sd[i] = xd[i]
+    _ekf_y(x, sd, p, c, ym)
+    white = np.random.standard_normal(NB)
+    for j in range(NY):
+        v = ym[j]
+        if j < NB:
+            v += bt[j] + g[o + @O_noise@ + j] * white[j]
+        res = g[o + @O_resolution@ + j]
+        if res > 0.0:
+            v = np.round(v / res) * res
+        lim = g[o + @O_range@ + j]
+        use[j] = 1.0
+        if v >= lim:
+            v = lim
+            use[j] = 0.0
+        if v <= -lim:
+            v = -lim
+            use[j] = 0.0
+        ym[j] = v
+    # predict: the mean over all states, the covariance over the filter states and biases
+    for i in range(NX):
+        zx[i] = z[i]
+    if k > 0:
+        _ekf_propagate(zx, u_prev, p, T, scratch)
+    _ekf_jacobian(zx, u_prev, p, A, sd, scratch)
+    if k > 0:
+        _ekf_transition(A, T, Af, Phi)
+        for i in range(NF):  # tmp = Phi_aug P (Phi on the filter states, I on the biases)
+            for j in range(NZ):
+                tmp[i, j] = 0.0
+            for l in range(NF):
+                a = Phi[i, l]
+                if a != 0.0:
+                    for j in range(NZ):
+                        tmp[i, j] += a * P[l, j]
+        for i in range(NF, NZ):
+            for j in range(NZ):
+                tmp[i, j] = P[i, j]
+        for i in range(NZ):  # P = tmp Phi_aug^T + Q, the upper triangle, mirrored
+            for jj in range(i, NZ):
+                if jj < NF:
+                    v = 0.0
+                    for l in range(NF):
+                        v += tmp[i, l] * Phi[jj, l]
+                else:
+                    v = tmp[i, jj]
+                P[i, jj] = v
+                P[jj, i] = v
+            P[i, i] += g[o + @O_Q@ + i]
+    # predicted readings and their exact Jacobian over the filter states
+    _ekf_h(zx, sd, p, c, yh, Hx, Hs)
+    for i in range(NY):
+        for f in range(NZ):
+            H[i, f] = 0.0
+        if use[i] > 0.5:
+            for f in range(NF):
+                col = _EKF_FI[f]
+                v = Hx[i, col]
+                for l in range(NS):
+                    v += Hs[i, l] * A[l, col]
+                H[i, f] = v
+            if i < NB:
+                H[i, NF + i] = 1.0
+        if i < NB:
+            yh[i] += z[N + i]
+    # the channels one at a time (R is diagonal): the same update as the batch form, no solve;
+    # each innovation against the estimate corrected by the channels before it
+    for f in range(NZ):
+        dz[f] = 0.0
+    nis = 0.0
+    for i in range(NY):
+        if use[i] < 0.5:
+            continue
+        for f in range(NZ):
+            ph[f] = 0.0
+        nu = ym[i] - yh[i]
+        for l in range(NZ):  # (P h)_f from the upper triangle of the symmetric P
+            a = H[i, l]
+            if a != 0.0:
+                nu -= a * dz[l]
+                for f in range(l):
+                    ph[f] += a * P[f, l]
+                for f in range(l, NZ):
+                    ph[f] += a * P[l, f]
+        sv = g[o + @O_R@ + i]
+        for l in range(NZ):
+            sv += H[i, l] * ph[l]
+        inv = 1.0 / sv
+        nis += nu * nu * inv
+        for f in range(NZ):
+            dz[f] += ph[f] * (nu * inv)
+        for a in range(NZ):  # the upper triangle only; mirrored once after the last channel
+            ka = ph[a] * inv
+            for b in range(a, NZ):
+                P[a, b] -= ka * ph[b]
+    for f in range(NZ):
+        if f < NF:
+            zx[_EKF_FI[f]] += dz[f]
+        else:
+            zx[N + f - NF] += dz[f]
+    for i in range(NB):
+        g[o + @O_bias_true@ + i] = bt[i]
+    for i in range(NX):
+        g[o + @O_z@ + i] = zx[i]
+    for i in range(N):
+        xs[i] = zx[i]
+    for i in range(NZ):  # the upper triangle is P (the update wrote only it)
+        for j in range(i, NZ):
+            g[o + @O_P@ + i * NZ + j] = P[i, j]
+            g[o + @O_P@ + j * NZ + i] = P[i, j]
+    if lg >= 0:
+        for j in range(NY):
+            g[lg + j] = ym[j]
+        g[lg + NY] = nis
+'''
+
+
+def estimator_source(
+    measurement_kernel: str,
+    rhs_jacobian: str,
+    n: int,
+    n_sigma: int,
+    nb: int,
+    ny: int,
+    nc: int,
+    substeps: int,
+    filter_states: tuple[int, ...],
+) -> str:
+    """The full estimator source: the generated pieces and the EKF step.
+
+    Parameters
+    ----------
+    measurement_kernel, rhs_jacobian : str
+        ``_ekf_y``, ``_ekf_h`` and ``_ekf_fjac_pieces``
+        (:class:`appell.sensors.symbolic.MeasurementSources`).
+    n, n_sigma, nb, ny, nc : int
+        States, pseudo-velocities, bias states, channels, constants.
+    substeps : int
+        RK4 substeps per sample of the prediction.
+    filter_states : tuple of int
+        The states whose covariance the filter carries (the others are cyclic coordinates no
+        reading depends on: the prediction carries them, nothing corrects them).
+    """
+    nz = len(filter_states) + nb
+    offsets, _ = block_offsets(nc, ny, nb, nz, n + nb)
+    src = _TEMPLATE
+    values: dict[str, object] = {"N": n, "NS": n_sigma, "NB": nb, "NZ": nz, "NY": ny, "NC": nc, "NSUB": substeps}
+    values.update({"FI": list(filter_states), "NF": len(filter_states)})
+    values.update({f"O_{k}": v for k, v in offsets.items()})
+    for key, value in values.items():
+        src = src.replace(f"@{key}@", str(value))
+    return measurement_kernel + "\n\n" + rhs_jacobian + "\n\n" + src
