@@ -181,14 +181,23 @@ def test_refusals(unicycle):
         simulate_batch_jax(unicycle, unicycle.initial_state(5.0), t_final=0.1005, dt=1e-3)
 
 
-def test_refuses_branching_kernels(unicycle):
-    """A controller kernel that branches on run-time values (torque limits) is refused by name."""
+def test_saturated_agrees_with_numba(unicycle):
+    """Issue #27 item 5: ``Saturated`` on JAX: its branches as selects, its layout offset a constant.
+
+    The kernel reads the offset of its limits as ``int(g[-1])`` and slices ``g`` for the inner
+    law; the backend once refused it ("branch or loop on run-time values"). Both limits bind
+    here (the torque peaks at the limit in both backends) and the runs agree to 1e-12.
+    """
     from appell.control import PD
     from appell.control.limits import Saturated
 
-    limited = Saturated(PD(), torque_limit=1.0)
-    with pytest.raises(InvalidInputError, match="branch or loop on run-time values"):
-        simulate_batch_jax(unicycle, unicycle.initial_state(5.0), t_final=0.01, dt=1e-3, controller=limited)
+    X0, kw = _random_set2_runs(unicycle, seed=5, n_runs=6, tilt_deg=8.0, gain_range=(0.8, 1.2))
+    limited = Saturated(PD(), torque_limit=1.5, flywheel_rate_limit=20.0)
+    ref = simulate_batch(unicycle, X0, 0.5, 1e-3, limited, method="rk4", save="final", lanes=False, **kw)
+    got = simulate_batch_jax(unicycle, X0, t_final=0.5, dt=1e-3, controller=limited, **kw)
+    _assert_same_runs(ref, got)
+    assert np.max(ref.peak_abs_u) == pytest.approx(1.5, abs=0)  # the torque limit binds
+    assert np.max(got.peak_abs_u) == pytest.approx(1.5, abs=0)
 
 
 def test_missing_jax_is_a_domain_error(monkeypatch):
@@ -222,12 +231,18 @@ def _short_runs(model, n_runs: int = 3):
     )
 
 
-def _agreement_on_short_runs(name: str, t_final: float = 0.2) -> None:
+def _agreement_on_short_runs(name: str, t_final: float = 0.2, torque_limit: float | None = None) -> None:
     from appell.models.registry import create_model
 
     model = create_model(name)
     X0 = _short_runs(model)
     controller = model.default_controller()
+    if torque_limit is not None:
+        from appell.control.limits import Saturated
+
+        if controller is None or model.n_inputs == 0:
+            pytest.skip(f"{name} has no controller to saturate")
+        controller = Saturated(controller, torque_limit=torque_limit)
     ref = simulate_batch(model, X0, t_final, 1e-3, controller, method="rk4", save="final", lanes=False)
     got = simulate_batch_jax(model, X0, t_final=t_final, dt=1e-3, controller=controller)
     assert np.all(ref.status == "finished"), ref.status
@@ -280,6 +295,13 @@ def test_divergence_is_reported_as_the_numba_kernels_report_it():
 def test_every_shipped_model_agrees_with_numba(name):
     """Every model of the ``appell.models`` entry points (bicycle and rolling disc included)."""
     _agreement_on_short_runs(name)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", _shipped_models())
+def test_every_shipped_model_saturated_agrees_with_numba(name):
+    """Issue #27 item 5: ``Saturated`` around each shipped model's default law, JAX vs numba to 1e-12."""
+    _agreement_on_short_runs(name, torque_limit=0.2)
 
 
 def test_translate_kernel_branches_and_mutating_calls():

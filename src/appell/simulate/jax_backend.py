@@ -61,6 +61,8 @@ _programs: dict[tuple[Any, ...], Callable[..., Any]] = {}
 EXACT_OPTIONS: dict[str, Any] = {"xla_backend_optimization_level": 0}
 
 _power_known: dict[tuple[str, str, str], bool] = {}
+#: (model, controller source, gains) -> the indices of g its kernel reads as integers (_gain_layout).
+_layout_reads: dict[tuple[Any, ...], tuple[int, ...]] = {}
 
 #: Names of the math functions the generated scalar code imports (``math`` / ``numpy``).
 _MATH = (
@@ -224,6 +226,21 @@ class _Stores(ast.NodeTransformer):
         node.orelse = [s for stmt in node.orelse for s in self._statements(stmt)]
         return node
 
+    def visit_Call(self, node: ast.Call) -> Any:
+        self.generic_visit(node)
+        # int(g[i]): an offset or size read from the run-time array (a wrapper's layout), the
+        # same for every run of a batch: its value at trace time (see _Gains)
+        if (
+            isinstance(node.func, ast.Name)
+            and node.func.id == "int"
+            and len(node.args) == 1
+            and isinstance(node.args[0], ast.Subscript)
+            and isinstance(node.args[0].value, ast.Name)
+        ):
+            sub = node.args[0]
+            return ast.Call(ast.Name("_jx_int_of", ast.Load()), [sub.value, sub.slice], [])
+        return node
+
     def visit_BoolOp(self, node: ast.BoolOp) -> Any:
         self.generic_visit(node)
         helper = "_jx_and" if isinstance(node.op, ast.And) else "_jx_or"
@@ -286,6 +303,58 @@ class _Stores(ast.NodeTransformer):
         return [assign(cond, test), ast.If(concrete, [plain], traced)]
 
 
+class _Gains:
+    """A controller's run-time array ``g`` while tracing, with the values its integers take.
+
+    A wrapper controller (``Saturated``) stores the layout of its array in it (the offset of
+    its limits, read as ``int(g[-1])``) and slices it for the law it wraps; that layout is the
+    same for every run of a batch. ``int(g[i])`` reads ``static`` at trace time (where it is
+    known: :func:`_integer_reads` finds the indices first) and records the index in ``reads``;
+    everything else is the traced array.
+    """
+
+    def __init__(self, traced: Any, static: np.ndarray, reads: set[int], offset: int = 0) -> None:
+        self.traced = traced
+        self.static = static
+        self.reads = reads
+        self.offset = offset
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(self.traced.shape)
+
+    def __len__(self) -> int:
+        return int(self.traced.shape[0])
+
+    def __getitem__(self, idx: Any) -> Any:
+        if isinstance(idx, slice) and all(isinstance(v, (int, type(None))) for v in (idx.start, idx.stop, idx.step)):
+            start, _, step = idx.indices(self.static.shape[0])
+            if step == 1:
+                return _Gains(self.traced[idx], self.static[idx], self.reads, self.offset + start)
+        return self.traced[idx]
+
+    def integer(self, idx: Any) -> int:
+        if not isinstance(idx, (int, np.integer)):
+            raise InvalidInputError("a kernel reads an integer from g at a run-time index")
+        i = int(idx) % self.static.shape[0]
+        self.reads.add(self.offset + i)
+        value = self.static[i]
+        if not math.isfinite(value):
+            raise _IntegerUnknown(self.offset + i)
+        return int(value)
+
+
+class _IntegerUnknown(Exception):
+    """An integer of ``g`` read at trace time whose value is not yet supplied."""
+
+
+def _int_of(a: Any, idx: Any) -> int:
+    """``int(a[idx])`` of a kernel: a concrete value, or a layout integer of ``g`` (see _Gains)."""
+    if isinstance(a, _Gains):
+        return a.integer(idx)
+    return int(a[idx])
+
+
 class _Unbound:
     """A name not yet bound before a branch (it takes the value of the branch that binds it)."""
 
@@ -322,6 +391,7 @@ def _branch_helpers(jnp: Any, tracer: type) -> dict[str, Any]:
         "_jx_and": logical(jnp.logical_and, lambda a, b: a and b),
         "_jx_or": logical(jnp.logical_or, lambda a, b: a or b),
         "_jx_not": lambda v: (not v) if concrete(v) else jnp.logical_not(v),
+        "_jx_int_of": _int_of,
         "_jx_ifexp": lambda c, a, b: (a() if c else b()) if concrete(c) else jnp.where(c, a(), b()),
     }
 
@@ -458,11 +528,77 @@ def _model_key(model_cls: type[Model]) -> tuple[str, str, str]:
     return (model_cls.__module__, model_cls.__qualname__, model_cls.cache_key())
 
 
+def _control_function(model_cls: type[Model], control_source: str) -> Callable[..., Any]:
+    """The translated ``control(t, x, p, g, u)`` of a controller kernel."""
+    n, m = len(model_cls.state_names), len(model_cls.input_names)
+    constants = {"N_STATES": n, "N_INPUTS": m, "N_SIGMA": len(model_cls.sigma_names)}
+    try:
+        return translate_kernel(control_source, ("control",), {"control": "u"}, constants)["control"]
+    except SyntaxError as exc:  # pragma: no cover - kernels are generated
+        raise InvalidInputError(f"the controller kernel does not parse: {exc}") from None
+
+
+def _gain_layout(model_cls: type[Model], control_source: str, G: np.ndarray) -> tuple[tuple[int, float], ...]:
+    """The integers the kernel reads from ``g`` (a wrapper's offsets): ``((index, value), ...)``.
+
+    Found by tracing the law abstractly, supplying each integer it asks for from the first
+    run's array; every run of the batch must hold the same values there (they are the
+    controller's layout, not gains), else the batch is refused.
+    """
+    memo = (*_model_key(model_cls), control_source, G.shape[1])
+    with _lock:
+        known = _layout_reads.get(memo)
+    if known is None:
+        known = _layout_reads[memo] = _integer_reads(model_cls, control_source, G[0])
+    layout = tuple((i, float(G[0, i])) for i in known)
+    for i, v in layout:
+        if not np.all(G[:, i] == v):
+            raise InvalidInputError(
+                f"the gain sets differ at g[{i}], which the controller kernel reads as an integer (its layout): "
+                "every run of a JAX batch needs the same controller structure; split the batch."
+            )
+    return layout
+
+
+def _integer_reads(model_cls: type[Model], control_source: str, g0: np.ndarray) -> tuple[int, ...]:
+    """The indices of ``g`` the kernel reads as integers, found by abstract tracing with ``g0``."""
+    jax = _jax()
+    n, m = len(model_cls.state_names), len(model_cls.input_names)
+    k = len(model_cls.parameters)
+    control_k = _control_function(model_cls, control_source)
+    n_g = g0.shape[0]
+    static = np.full(n_g, math.nan)
+    reads: set[int] = set()
+    f64 = jax.numpy.float64
+    for _ in range(n_g + 1):
+
+        def law(t: Any, x: Any, p: Any, g: Any) -> Any:
+            return control_k(t, x, p, _Gains(g, static, reads), jax.numpy.zeros(m))
+
+        try:
+            jax.eval_shape(law, *(jax.ShapeDtypeStruct(s, f64) for s in ((), (n,), (k,), (max(n_g, 1),))))
+            break
+        except _IntegerUnknown as exc:
+            i = int(exc.args[0])
+            static[i] = g0[i]
+    return tuple(sorted(reads))
+
+
 def _program(
-    model_cls: type[Model], control_source: str, n_steps: int, metrics: bool, exact: bool
+    model_cls: type[Model],
+    control_source: str,
+    n_steps: int,
+    metrics: bool,
+    exact: bool,
+    layout: tuple[tuple[int, float], ...] = (),
+    n_gains: int = 0,
 ) -> Callable[..., Any]:
-    """The jitted batch program ``(X0, P, G, dt, fall_idx_mask, fall) -> outputs``."""
-    key = (*_model_key(model_cls), control_source, n_steps, metrics, exact)
+    """The jitted batch program ``(X0, P, G, dt, fall_idx_mask, fall) -> outputs``.
+
+    ``layout``: the integers the controller reads from ``g`` (:func:`_gain_layout`), constants
+    of the program.
+    """
+    key = (*_model_key(model_cls), control_source, n_steps, metrics, exact, layout, n_gains)
     with _lock:
         prog = _programs.get(key)
         if prog is not None:
@@ -472,14 +608,14 @@ def _program(
     lax = jax.lax
     n, m = len(model_cls.state_names), len(model_cls.input_names)
     rhs_k, power_k = _model_functions(model_cls)
-    constants = {"N_STATES": n, "N_INPUTS": m, "N_SIGMA": len(model_cls.sigma_names)}
-    try:
-        control_k = translate_kernel(control_source, ("control",), {"control": "u"}, constants)["control"]
-    except SyntaxError as exc:  # pragma: no cover - kernels are generated
-        raise InvalidInputError(f"the controller kernel does not parse: {exc}") from None
+    control_k = _control_function(model_cls, control_source)
+    static = np.full(max(n_gains, 1), math.nan)
+    for i, v in layout:
+        static[i] = v
 
     def control(t: Any, x: Any, p: Any, g: Any) -> Any:
-        return control_k(t, x, p, g, jnp.zeros(m))
+        gains = _Gains(g, static, set()) if layout else g
+        return control_k(t, x, p, gains, jnp.zeros(m))
 
     def rhs(x: Any, u: Any, p: Any) -> Any:
         return rhs_k(x, u, p, jnp.zeros(n))
@@ -670,11 +806,14 @@ def simulate_batch_jax(
         exact = False
     wall0 = time.perf_counter()
     with jax.enable_x64(True):
-        prog = _program(type(model), kernel.source, int(n_steps), bool(metrics), bool(exact))
         args = [np.asarray(a, dtype=np.float64) for a in (X, P, G)]
-        if device is not None:
-            args = [jax.device_put(a, device) for a in args]
         try:
+            layout = _gain_layout(type(model), kernel.source, args[2])
+            prog = _program(
+                type(model), kernel.source, int(n_steps), bool(metrics), bool(exact), layout, int(args[2].shape[1])
+            )
+            if device is not None:
+                args = [jax.device_put(a, device) for a in args]
             res = prog(*args, float(run.dt), mask, fall)
         except _tracing_errors(jax) as exc:
             raise InvalidInputError(
