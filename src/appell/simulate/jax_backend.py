@@ -43,6 +43,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from appell.errors import InvalidInputError
+from appell.simulate._jax_gains import _Gains, _int_of, gain_layout
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
@@ -61,8 +62,6 @@ _programs: dict[tuple[Any, ...], Callable[..., Any]] = {}
 EXACT_OPTIONS: dict[str, Any] = {"xla_backend_optimization_level": 0}
 
 _power_known: dict[tuple[str, str, str], bool] = {}
-#: (model, controller source, gains) -> the indices of g its kernel reads as integers (_gain_layout).
-_layout_reads: dict[tuple[Any, ...], tuple[int, ...]] = {}
 
 #: Names of the math functions the generated scalar code imports (``math`` / ``numpy``).
 _MATH = (
@@ -303,58 +302,6 @@ class _Stores(ast.NodeTransformer):
         return [assign(cond, test), ast.If(concrete, [plain], traced)]
 
 
-class _Gains:
-    """A controller's run-time array ``g`` while tracing, with the values its integers take.
-
-    A wrapper controller (``Saturated``) stores the layout of its array in it (the offset of
-    its limits, read as ``int(g[-1])``) and slices it for the law it wraps; that layout is the
-    same for every run of a batch. ``int(g[i])`` reads ``static`` at trace time (where it is
-    known: :func:`_integer_reads` finds the indices first) and records the index in ``reads``;
-    everything else is the traced array.
-    """
-
-    def __init__(self, traced: Any, static: np.ndarray, reads: set[int], offset: int = 0) -> None:
-        self.traced = traced
-        self.static = static
-        self.reads = reads
-        self.offset = offset
-
-    @property
-    def shape(self) -> tuple[int, ...]:
-        return tuple(self.traced.shape)
-
-    def __len__(self) -> int:
-        return int(self.traced.shape[0])
-
-    def __getitem__(self, idx: Any) -> Any:
-        if isinstance(idx, slice) and all(isinstance(v, (int, type(None))) for v in (idx.start, idx.stop, idx.step)):
-            start, _, step = idx.indices(self.static.shape[0])
-            if step == 1:
-                return _Gains(self.traced[idx], self.static[idx], self.reads, self.offset + start)
-        return self.traced[idx]
-
-    def integer(self, idx: Any) -> int:
-        if not isinstance(idx, (int, np.integer)):
-            raise InvalidInputError("a kernel reads an integer from g at a run-time index")
-        i = int(idx) % self.static.shape[0]
-        self.reads.add(self.offset + i)
-        value = self.static[i]
-        if not math.isfinite(value):
-            raise _IntegerUnknown(self.offset + i)
-        return int(value)
-
-
-class _IntegerUnknown(Exception):
-    """An integer of ``g`` read at trace time whose value is not yet supplied."""
-
-
-def _int_of(a: Any, idx: Any) -> int:
-    """``int(a[idx])`` of a kernel: a concrete value, or a layout integer of ``g`` (see _Gains)."""
-    if isinstance(a, _Gains):
-        return a.integer(idx)
-    return int(a[idx])
-
-
 class _Unbound:
     """A name not yet bound before a branch (it takes the value of the branch that binds it)."""
 
@@ -538,52 +485,6 @@ def _control_function(model_cls: type[Model], control_source: str) -> Callable[.
         raise InvalidInputError(f"the controller kernel does not parse: {exc}") from None
 
 
-def _gain_layout(model_cls: type[Model], control_source: str, G: np.ndarray) -> tuple[tuple[int, float], ...]:
-    """The integers the kernel reads from ``g`` (a wrapper's offsets): ``((index, value), ...)``.
-
-    Found by tracing the law abstractly, supplying each integer it asks for from the first
-    run's array; every run of the batch must hold the same values there (they are the
-    controller's layout, not gains), else the batch is refused.
-    """
-    memo = (*_model_key(model_cls), control_source, G.shape[1])
-    with _lock:
-        known = _layout_reads.get(memo)
-    if known is None:
-        known = _layout_reads[memo] = _integer_reads(model_cls, control_source, G[0])
-    layout = tuple((i, float(G[0, i])) for i in known)
-    for i, v in layout:
-        if not np.all(G[:, i] == v):
-            raise InvalidInputError(
-                f"the gain sets differ at g[{i}], which the controller kernel reads as an integer (its layout): "
-                "every run of a JAX batch needs the same controller structure; split the batch."
-            )
-    return layout
-
-
-def _integer_reads(model_cls: type[Model], control_source: str, g0: np.ndarray) -> tuple[int, ...]:
-    """The indices of ``g`` the kernel reads as integers, found by abstract tracing with ``g0``."""
-    jax = _jax()
-    n, m = len(model_cls.state_names), len(model_cls.input_names)
-    k = len(model_cls.parameters)
-    control_k = _control_function(model_cls, control_source)
-    n_g = g0.shape[0]
-    static = np.full(n_g, math.nan)
-    reads: set[int] = set()
-    f64 = jax.numpy.float64
-    for _ in range(n_g + 1):
-
-        def law(t: Any, x: Any, p: Any, g: Any) -> Any:
-            return control_k(t, x, p, _Gains(g, static, reads), jax.numpy.zeros(m))
-
-        try:
-            jax.eval_shape(law, *(jax.ShapeDtypeStruct(s, f64) for s in ((), (n,), (k,), (max(n_g, 1),))))
-            break
-        except _IntegerUnknown as exc:
-            i = int(exc.args[0])
-            static[i] = g0[i]
-    return tuple(sorted(reads))
-
-
 def _program(
     model_cls: type[Model],
     control_source: str,
@@ -595,8 +496,8 @@ def _program(
 ) -> Callable[..., Any]:
     """The jitted batch program ``(X0, P, G, dt, fall_idx_mask, fall) -> outputs``.
 
-    ``layout``: the integers the controller reads from ``g`` (:func:`_gain_layout`), constants
-    of the program.
+    ``layout``: the integers the controller reads from ``g``
+    (:func:`~appell.simulate._jax_gains.gain_layout`), constants of the program.
     """
     key = (*_model_key(model_cls), control_source, n_steps, metrics, exact, layout, n_gains)
     with _lock:
@@ -808,7 +709,7 @@ def simulate_batch_jax(
     with jax.enable_x64(True):
         args = [np.asarray(a, dtype=np.float64) for a in (X, P, G)]
         try:
-            layout = _gain_layout(type(model), kernel.source, args[2])
+            layout = gain_layout(type(model), kernel.source, args[2])
             prog = _program(
                 type(model), kernel.source, int(n_steps), bool(metrics), bool(exact), layout, int(args[2].shape[1])
             )
