@@ -101,6 +101,39 @@ def _agreement(ref: Any, got: Any) -> dict[str, Any]:
     }
 
 
+def _controller_rows(model: Unicycle, t_final: float, repeat: int, steps: int) -> list[dict[str, Any]]:
+    """Rows of the branching controllers: numba batch vs JAX (fused), agreement recorded."""
+    from appell.control import PD
+    from appell.control.limits import Saturated
+
+    law = Saturated(PD(), torque_limit=1.5, flywheel_rate_limit=20.0)
+    rows: list[dict[str, Any]] = []
+    for n in (16, 1024):
+        X0 = _runs(model, n)
+        _, t_nb, ref, _ = _timed(lambda X0=X0: simulate_batch(model, X0, t_final, DT, controller=law), repeat)
+        first, best, got, _ = _timed(
+            lambda X0=X0: simulate_batch_jax(model, X0, t_final=t_final, dt=DT, controller=law), repeat
+        )
+        for label, t, res, extra in (
+            ("numba (all cores)", t_nb, ref, None),
+            ("jax cpu, fused", best, got, first - best),
+        ):
+            row = {
+                "batch": n,
+                "controller": "Saturated(PD)",
+                "backend": label,
+                "seconds": t,
+                "runs_per_s": n / t,
+                "ratio_to_numba": t / t_nb,
+                "first_call_extra_s": extra,
+                "ns_per_step": t / (n * steps) * 1e9,
+            }
+            if res is not ref:
+                row.update(_agreement(ref, res))
+            rows.append(row)
+    return rows
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run the benchmark; print a table; write ``jax.json`` and ``jax.md``."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -108,6 +141,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--t-final", type=float, default=1.0, help="duration of each run (s), default 1")
     ap.add_argument("--repeat", type=int, default=2, help="timed calls after the first, default 2")
     ap.add_argument("--huge", action="store_true", help="also N = 100,000 (timed once after the first call)")
+    ap.add_argument(
+        "--controllers-only",
+        action="store_true",
+        help="only the controller rows (Saturated); keep the PD rows of the last results",
+    )
     args = ap.parse_args(argv)
     import jax
 
@@ -119,11 +157,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     steps = round(args.t_final / DT)
     simulate_batch(model, _runs(model, 2), t_final=0.01, dt=DT)  # numba kernels loaded
     simulate_batch(model, _runs(model, 16), t_final=0.01, dt=DT)  # and the lane kernels
-    single = single_run_kernel(args.t_final, 20)
+    single = {} if args.controllers_only else single_run_kernel(args.t_final, 20)
     rows: list[dict[str, Any]] = []
     gpus = [d for d in jax.devices() if d.platform == "gpu"]
     cpu = jax.devices("cpu")[0]
-    for n in sizes:
+    for n in [] if args.controllers_only else sizes:
         X0 = _runs(model, n)
         repeat = args.repeat if n <= 10_000 else 1
         _, t_nb, ref, c_nb = _timed(lambda X0=X0: simulate_batch(model, X0, args.t_final, DT), repeat)
@@ -160,6 +198,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             if got is not ref:
                 row.update(_agreement(ref, got))
             rows.append(row)
+    if args.controllers_only:  # the PD rows of the last full run, as measured then
+        last = json.loads((RESULTS / "jax.json").read_text())
+        rows, single, machine_pd = last["rows"], last["single_run_kernel"], last["machine"]
+    else:
+        machine_pd = machine
+    controller_rows = _controller_rows(model, args.t_final, args.repeat, steps)
     result = {
         "benchmark": "jax",
         "run": f"unicycle, Table 3 set 2 +-8 deg random angles, PD gains (72), RK4 dt={DT}, t_final={args.t_final} s",
@@ -169,6 +213,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "gpu_note": None if gpus else "no GPU visible to JAX on this machine: no GPU figure",
         "single_run_kernel": single,
         "rows": rows,
+        "pd_rows_machine": machine_pd,
+        "controller_rows": controller_rows,
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "jax.json").write_text(json.dumps(result, indent=2) + "\n")
@@ -198,6 +244,26 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             f"| {r['batch']} | {r['backend']} | {r['runs_per_s']:.1f} | {r['seconds']:.3f} | "
             f"{r['ratio_to_numba']:.2f} | {extra} | {r['ns_per_step']:.0f} | {r['cpu_ns_per_step']:.0f} | "
             f"{r['per_core_vs_single_run']:.2f}x | {r['peak_rss_mb']:.0f} | {diff} | {same} |"
+        )
+    lines += [
+        "",
+        "## Branching controllers (issue #27 item 5)",
+        "",
+        "The same runs closed by `Saturated(PD(), torque_limit=1.5, flywheel_rate_limit=20)` (its clips and "
+        "flywheel blocking as selects on JAX; the offset of its limits a trace-time constant). "
+        "`PathFollower` and `Sampled` are refused by the JAX backend (see docs/failure-modes.md).",
+        "",
+        "| batch | controller | backend | runs/s | time (s) | ratio to numba | first call +s | ns/step "
+        "| max rel. diff | bitwise equal |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in controller_rows:
+        diff = f"{r['max_rel_diff_x_final']:.2g}" if "max_rel_diff_x_final" in r else "—"
+        same = f"{r['bitwise_equal_fraction']:.0%}" if "bitwise_equal_fraction" in r else "—"
+        extra = f"{r['first_call_extra_s']:.1f}" if r["first_call_extra_s"] is not None else "—"
+        lines.append(
+            f"| {r['batch']} | {r['controller']} | {r['backend']} | {r['runs_per_s']:.1f} | {r['seconds']:.3f} | "
+            f"{r['ratio_to_numba']:.2f} | {extra} | {r['ns_per_step']:.0f} | {diff} | {same} |"
         )
     text = "\n".join(lines) + "\n"
     (RESULTS / "jax.md").write_text(text)

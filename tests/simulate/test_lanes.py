@@ -11,8 +11,9 @@
   the same statuses, end times and step counts, every float to 1e-14 relative, for a batch
   that is not a multiple of the block size, with runs that fall early, varied parameters
   and gains.
-* The automatic choice, the ``lanes=`` switch and its errors; a controller without a lane
-  form falls back with a reason; straight-line code only is rewritten.
+* The automatic choice, the ``lanes=`` switch and its errors; straight-line code only is
+  rewritten; a kernel that is not (a tyre model's rhs, the path follower) runs on the lanes
+  by its scalar kernel lane by lane, bit for bit the per-run kernel's results.
 * On x86-64 the rhs lane loop is vectorized (packed-double instructions in its machine code).
 """
 
@@ -172,11 +173,14 @@ def test_lane_switch_and_fallbacks(unicycle):
     from appell.maneuver import route
 
     rt = route("iso_lane_change")
-    follower = PathFollower(rt.path, rt.speed, torque_limit=5.0)  # branches: no lane form
+    # branches, no registered lane form: its scalar kernel lane by lane (issue #27 item 4), the
+    # per-run results bit for bit (the unicycle's rhs on the lanes is the straight-line form)
+    follower = PathFollower(rt.path, rt.speed, torque_limit=5.0)
     res = simulate_batch(unicycle, x0, 0.1, 1e-3, controller=follower)
-    assert res.meta["kernel"] == "per-run" and "lane form" in res.meta["lanes_reason"]
+    assert res.meta["kernel"] == "lanes"
     forced = simulate_batch(unicycle, x0, 0.1, 1e-3, controller=follower, lanes=False)
-    assert np.array_equal(res.x_final, forced.x_final)
+    assert forced.meta["kernel"] == "per-run"
+    assert _rel(res.x_final, forced.x_final) < 1e-14 and np.array_equal(res.u_final, forced.u_final)
     few = simulate_batch(unicycle, x0[:3], 0.1, 1e-3)  # below LANE_MIN_RUNS: one run at a time
     assert few.meta["kernel"] == "per-run" and "below 4" in few.meta["lanes_reason"]
     one = simulate_batch(unicycle, x0[:1], 0.1, 1e-3, lanes=True)  # forced: a block with 7 padding lanes
@@ -284,3 +288,25 @@ def test_a_saturated_law_inside_another_is_refused():
 
     with pytest.raises(InvalidInputError, match=r"Saturated\(Saturated\(\.\.\.\)\): give the torque"):
         Saturated(Saturated(PD(), torque_limit=1.0), torque_limit=2.0)
+
+
+@pytest.mark.parametrize("name", ["tyre_unicycle", "tyre_unicycle_mf_lag"])
+def test_tyre_models_on_the_lanes_equal_the_per_run_kernel(name):
+    """Issue #27 item 4: the tyre models run on the lane kernels, bit for bit the per-run kernel.
+
+    Their rhs is not straight-line code (the tyre component's scratch arrays); the lanes once
+    refused them ("the model's rhs is not straight-line code") and the batch ran per run.
+    The lanes call the model's own scalar kernel lane by lane.
+    """
+    from appell.models.registry import create_model
+
+    model = create_model(name)
+    X0 = np.stack([model.operating_point(speed=4.0)] * 11)  # not a multiple of LANES: a padded block
+    X0[:, model.state_index("theta")] = np.linspace(-0.06, 0.06, 11)
+    lanes = simulate_batch(model, X0, 0.3, 1e-3)
+    per_run = simulate_batch(model, X0, 0.3, 1e-3, lanes=False)
+    assert lanes.meta["kernel"] == "lanes" and per_run.meta["kernel"] == "per-run"
+    assert list(lanes.status) == list(per_run.status)
+    np.testing.assert_array_equal(lanes.n_steps, per_run.n_steps)
+    for name_ in ("x_final", "u_final", "xdot_final", "peak_abs_x", "peak_abs_u", "energy_abs", "energy_net"):
+        np.testing.assert_array_equal(getattr(lanes, name_), getattr(per_run, name_), err_msg=name_)

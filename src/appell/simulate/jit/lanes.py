@@ -339,6 +339,64 @@ def power_lanes_s(S):
             S[O_C + i * LANES + l] = np.nan
 '''
 
+#: Lane functions that call the scalar kernels of the run module once per lane: any kernel
+#: runs on the lanes (the solver's stage arithmetic vectorized across the block, the kernel
+#: itself not), with the per-run kernel's results bit for bit. They gather a lane's rows
+#: into scratch arrays (allocated once per call, not per lane) and scatter the result back.
+_PER_LANE_RHS = '''@njit(**_JIT)
+def rhs_lanes_s(S):
+    """The model's scalar rhs, lane by lane (its kernel is not straight-line code)."""
+    x = np.empty(N_STATES)
+    u = np.empty(N_INPUTS)
+    p = np.empty(N_PARAMS)
+    out = np.empty(N_STATES)
+    for l in range(LANES):
+        for i in range(N_STATES):
+            x[i] = S[O_XS + i * LANES + l]
+        for i in range(N_INPUTS):
+            u[i] = S[O_U + i * LANES + l]
+        for i in range(N_PARAMS):
+            p[i] = S[O_P + i * LANES + l]
+        rhs(x, u, p, out)
+        for i in range(N_STATES):
+            S[O_K + i * LANES + l] = out[i]
+'''
+
+_PER_LANE_POWER = '''@njit(**_JIT)
+def power_lanes_s(S):
+    """The model's scalar input-power rates, lane by lane."""
+    x = np.empty(N_STATES)
+    p = np.empty(N_PARAMS)
+    out = np.empty(N_INPUTS)
+    for l in range(LANES):
+        for i in range(N_STATES):
+            x[i] = S[O_XS + i * LANES + l]
+        for i in range(N_PARAMS):
+            p[i] = S[O_P + i * LANES + l]
+        power_coeffs(x, p, out)
+        for i in range(N_INPUTS):
+            S[O_C + i * LANES + l] = out[i]
+'''
+
+_PER_LANE_CONTROL = '''@njit(**_JIT)
+def control_lanes(t, S):
+    """The scalar controller kernel, lane by lane (it has no lane form)."""
+    x = np.empty(N_STATES)
+    p = np.empty(N_PARAMS)
+    g = np.empty(N_GAINS)
+    u = np.empty(N_INPUTS)
+    for l in range(LANES):
+        for i in range(N_STATES):
+            x[i] = S[O_XS + i * LANES + l]
+        for i in range(N_PARAMS):
+            p[i] = S[O_P + i * LANES + l]
+        for i in range(N_GAINS):
+            g[i] = S[O_G + i * LANES + l]
+        control(t, x, p, g, u)
+        for i in range(N_INPUTS):
+            S[O_U + i * LANES + l] = u[i]
+'''
+
 _OPEN_LOOP_LANES = '''@njit(**_JIT)
 def control_lanes(t, S):
     """Constant open-loop input per lane."""
@@ -384,21 +442,24 @@ def lane_sources(model: Model, control_source: str) -> tuple[str, int] | str:
     try:
         src, n_work = lane_function(_scalar_source(base, "rhs"), "rhs_lanes_s", _RHS_ROWS)
         parts.append(src)
-    except (LaneFormatError, OSError, TypeError) as exc:
-        return f"the model's rhs is not straight-line code ({exc})"
+    except (LaneFormatError, OSError, TypeError):
+        # not straight-line code (a tyre component's scratch arrays, a pivoting solve): the
+        # model's own scalar kernel, lane by lane (bit for bit the per-run kernel)
+        parts.append(_PER_LANE_RHS)
     if getattr(base, "HAS_POWER", False):
         try:
             src, nw = lane_function(_scalar_source(base, "power_coeffs"), "power_lanes_s", _POWER_ROWS)
-        except (LaneFormatError, OSError, TypeError) as exc:
-            return f"the model's input power is not straight-line code ({exc})"
+            n_work = max(n_work, nw)
+        except (LaneFormatError, OSError, TypeError):
+            src = _PER_LANE_POWER
         parts.append(src)
-        n_work = max(n_work, nw)
     else:  # as the scalar fallback: no power, NaN rates
         parts.append(_NO_POWER_LANES)
     try:
         src, nw = control_lane_form(control_source)
-    except LaneFormatError as exc:
-        return f"the controller kernel has no lane form ({exc}); see register_lane_control"
+    except LaneFormatError:
+        # no lane form (branches, loops: the path follower): the scalar kernel lane by lane
+        src, nw = _PER_LANE_CONTROL, 1
     parts.append(src)
     n_work = max(n_work, nw)
     return "\n\n".join(parts), n_work
