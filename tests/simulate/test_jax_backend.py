@@ -200,6 +200,17 @@ def test_saturated_agrees_with_numba(unicycle):
     assert np.max(got.peak_abs_u) == pytest.approx(1.5, abs=0)
 
 
+def test_refuses_looping_kernels(unicycle):
+    """A kernel that loops while a run-time condition holds (the path follower's projection) is refused."""
+    from appell.control.pathfollow import PathFollower
+    from appell.maneuver import route
+
+    rt = route("iso_lane_change")
+    follower = PathFollower(rt.path, rt.speed, torque_limit=5.0)
+    with pytest.raises(InvalidInputError, match="branch or loop on run-time values.*simulate_batch"):
+        simulate_batch_jax(unicycle, unicycle.initial_state(3.0), t_final=0.01, dt=1e-3, controller=follower)
+
+
 def test_missing_jax_is_a_domain_error(monkeypatch):
     """Without jax the error names the extra to install."""
     import sys
