@@ -207,7 +207,7 @@ def test_refuses_looping_kernels(unicycle):
 
     rt = route("iso_lane_change")
     follower = PathFollower(rt.path, rt.speed, torque_limit=5.0)
-    with pytest.raises(InvalidInputError, match="branch or loop on run-time values.*simulate_batch"):
+    with pytest.raises(InvalidInputError, match=r"branch or loop on run-time values.*simulate_batch"):
         simulate_batch_jax(unicycle, unicycle.initial_state(3.0), t_final=0.01, dt=1e-3, controller=follower)
 
 
