@@ -310,3 +310,27 @@ def test_tyre_models_on_the_lanes_equal_the_per_run_kernel(name):
     np.testing.assert_array_equal(lanes.n_steps, per_run.n_steps)
     for name_ in ("x_final", "u_final", "xdot_final", "peak_abs_x", "peak_abs_u", "energy_abs", "energy_net"):
         np.testing.assert_array_equal(getattr(lanes, name_), getattr(per_run, name_), err_msg=name_)
+
+
+def test_path_follower_on_the_lanes_with_gains_per_run(unicycle):
+    """Issue #27 item 4: a lane-change batch (torque limits per run) on the lanes = the per-run kernel.
+
+    The follower's run-time array holds its tables; the lanes copy each lane's array once per
+    block (not at every call), so each lane must see its own limits: the runs that differ
+    only in their torque limit end apart, and each equals its per-run twin.
+    """
+    from appell.control.pathfollow import PathFollower, start_state
+    from appell.maneuver import route
+
+    rt = route("iso_lane_change")
+    follower = PathFollower(rt.path, rt.speed, flywheel_rate_limit=300.0).bind(unicycle)
+    limits = np.linspace(0.001, 0.01, 11)  # N m, 11 runs: a full block and a padded one
+    X0 = np.stack([start_state(unicycle, rt.path, rt.speed.v_start, lateral=0.02)] * len(limits))
+    G = np.repeat(limits[:, None], unicycle.n_inputs, axis=1)
+    lanes = simulate_batch(unicycle, X0, 0.5, 1e-3, controller=follower, gains=G)
+    per_run = simulate_batch(unicycle, X0, 0.5, 1e-3, controller=follower, gains=G, lanes=False)
+    assert lanes.meta["kernel"] == "lanes" and per_run.meta["kernel"] == "per-run"
+    assert list(lanes.status) == list(per_run.status)
+    assert _rel(lanes.x_final, per_run.x_final) < 1e-13 and _rel(lanes.u_final, per_run.u_final) < 1e-13
+    assert np.ptp(per_run.peak_abs_u[:, 0]) > 1e-3  # the limits bind differently run by run
+    np.testing.assert_allclose(np.max(lanes.peak_abs_u, axis=1), np.max(per_run.peak_abs_u, axis=1), rtol=1e-13)

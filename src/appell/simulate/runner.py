@@ -122,7 +122,8 @@ def lane_reason_of(model: Model, solver: Solver, controller: Controller, save: S
 
     The lane kernels (:mod:`appell.simulate.jit.lanes`) run fixed-step solvers that declare
     one (:attr:`Solver.lane_kernel_source`, RK4), final states only (``save="final"``), a
-    straight-line model rhs and a controller kernel with a lane form.
+    compiled model and controller kernel without per-run memory (straight-line kernels are
+    rewritten for SIMD, others run lane by lane: :mod:`appell.simulate.jit.lanes`).
 
     Parameters
     ----------

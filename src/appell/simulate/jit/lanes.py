@@ -32,6 +32,12 @@ scalar sin/cos are faster than the polynomials when nothing is vectorized. Runs 
 fall, diverge or pad the last block are masked: their state is frozen, their lanes compute
 on and are ignored.
 
+A kernel that is not straight-line code — the rhs of a model whose kernel calls helpers with
+scratch arrays (the tyre models), a controller that branches and loops (the path follower)
+— runs on the lanes through its scalar kernel, called lane by lane on the block's rows
+(``_PER_LANE_*``): the solver's stage arithmetic stays vectorized, the kernel does not, and
+the results are the per-run kernel's bit for bit.
+
 Why numba rather than generated C with ``#pragma omp simd``: numba is already the
 compiled backend of every solver (the lane module imports the scalar run module's
 ``rhs``, ``control`` and fall test, so a lane run ends with the same final-state code),
@@ -380,19 +386,26 @@ def power_lanes_s(S):
 
 _PER_LANE_CONTROL = '''@njit(**_JIT)
 def control_lanes(t, S):
-    """The scalar controller kernel, lane by lane (it has no lane form)."""
+    """The scalar controller kernel, lane by lane (it has no lane form).
+
+    Each lane's gains are copied once per block into contiguous rows (O_GL, lane-major; the
+    flag at O_GF says when): a path follower's array holds its tables (tens of thousands of
+    values), too many to gather at every call.
+    """
+    if S[O_GF] == 0.0:
+        for l in range(LANES):
+            for i in range(N_GAINS):
+                S[O_GL + l * N_GAINS + i] = S[O_G + i * LANES + l]
+        S[O_GF] = 1.0
     x = np.empty(N_STATES)
     p = np.empty(N_PARAMS)
-    g = np.empty(N_GAINS)
     u = np.empty(N_INPUTS)
     for l in range(LANES):
         for i in range(N_STATES):
             x[i] = S[O_XS + i * LANES + l]
         for i in range(N_PARAMS):
             p[i] = S[O_P + i * LANES + l]
-        for i in range(N_GAINS):
-            g[i] = S[O_G + i * LANES + l]
-        control(t, x, p, g, u)
+        control(t, x, p, S[O_GL + l * N_GAINS : O_GL + (l + 1) * N_GAINS], u)
         for i in range(N_INPUTS):
             S[O_U + i * LANES + l] = u[i]
 '''
@@ -595,8 +608,15 @@ def lane_module(
     assert not isinstance(got, str)
     body_src, n_work = got
     n_g = control_gains
+    per_lane = _PER_LANE_CONTROL in body_src  # its gains, lane-major, and the flag saying they are copied
+    gain_rows = (("GL", n_g if per_lane else 0), ("GF", 1 if per_lane else 0))
     layout = block_layout(
-        model.n_states, model.n_inputs, len(model.p), n_g, n_work, solver.lane_rows(model.n_states, model.n_inputs)
+        model.n_states,
+        model.n_inputs,
+        len(model.p),
+        n_g,
+        n_work,
+        (*solver.lane_rows(model.n_states, model.n_inputs), *gain_rows),
     )
     scalar = jm.run_module(model, solver.kernel(), solver_name, control_source, control_tag)
     cls = type(model)
