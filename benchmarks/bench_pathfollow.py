@@ -95,6 +95,16 @@ def main() -> None:
     }
     wall = {k: _best(f, args.repeat) for k, f in runs.items()}
     cpu = {k: _best_cpu(f, args.repeat) for k, f in runs.items()}
+    # a lane-change batch (16 runs, offsets +-5 cm, final states): on the lanes and per run
+    from appell.simulate import simulate_batch
+
+    X_batch = np.stack([start_state(model, rt.path, rt.speed.v_start, lateral=o) for o in np.linspace(-0.05, 0.05, 16)])
+    batch_runs = {
+        "batch_lanes": lambda: simulate_batch(model, X_batch, 20.0, 1e-3, controller=cont, lanes=True),
+        "batch_per_run": lambda: simulate_batch(model, X_batch, 20.0, 1e-3, controller=cont, lanes=False),
+    }
+    got_batch = {k: f() for k, f in batch_runs.items()}  # warm-up (compile) and the agreement
+    batch_cpu = {k: _best_cpu(f, max(1, args.repeat // 2)) for k, f in batch_runs.items()}
     t_path, t_pd = wall["path"], wall["pd"]
     calls = 4 * 20000  # the continuous law: four RK4 stages a step
     result = {
@@ -117,6 +127,11 @@ def main() -> None:
         "held_minus_continuous_max_abs": float(np.max(np.abs(sol.x[:, :3] - sol_cont.x[:, :3]))),
         "extra_ns_per_call": 1e9 * (wall["continuous"] - t_pd) / calls,
         "fast_equals_window_run": bool(np.max(np.abs(sol_cont.x - sol_ref.x)) <= 1e-9),
+        "batch_16_cpu_s": batch_cpu,
+        "batch_lanes_vs_per_run_max_abs": float(
+            np.max(np.abs(got_batch["batch_lanes"].x_final - got_batch["batch_per_run"].x_final))
+        ),
+        "batch_kernels": {k: r.meta["kernel"] for k, r in got_batch.items()},
     }
     print(f"design (trims, LQR tables): {design:.2f} s")
     print(
@@ -187,6 +202,16 @@ def main() -> None:
             f"{cpu[key] / cpu['pd']:.2f} |"
         )
     md += ["", f"target: PathFollower / PD <= 1.5; above PD: {result['extra_ns_per_call']:.0f} ns per control call", ""]
+    md += [
+        "| 16 lane-change runs x 20 s, default law, final states | CPU (ms) | / per run |",
+        "|---|---|---|",
+        f"| per-run kernels | {batch_cpu['batch_per_run'] * 1e3:.1f} | 1.00 |",
+        f"| lane kernels (the follower's scalar kernel lane by lane) | {batch_cpu['batch_lanes'] * 1e3:.1f} | "
+        f"{batch_cpu['batch_lanes'] / batch_cpu['batch_per_run']:.2f} |",
+        "",
+        f"lanes vs per run: max |x_final difference| {result['batch_lanes_vs_per_run_max_abs']:.1e}",
+        "",
+    ]
     out.with_suffix(".md").write_text("\n".join(md))
     print(f"written {out} (and .md)")
 
