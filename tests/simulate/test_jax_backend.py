@@ -211,6 +211,15 @@ def test_refuses_looping_kernels(unicycle):
         simulate_batch_jax(unicycle, unicycle.initial_state(3.0), t_final=0.01, dt=1e-3, controller=follower)
 
 
+def test_refuses_sampled(unicycle):
+    """``Sampled`` keeps per-run memory in its array (samples, delay line): refused, naming why and what runs it."""
+    from appell.control import PD, Sampled
+
+    law = Sampled(PD(), rate_hz=500.0, delay_samples=1)
+    with pytest.raises(InvalidInputError, match=r"cannot run Sampled.*per-run memory.*use simulate_batch"):
+        simulate_batch_jax(unicycle, unicycle.initial_state(5.0), t_final=0.01, dt=1e-3, controller=law)
+
+
 def test_missing_jax_is_a_domain_error(monkeypatch):
     """Without jax the error names the extra to install."""
     import sys
