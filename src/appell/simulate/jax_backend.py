@@ -43,6 +43,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from appell.errors import InvalidInputError
+from appell.simulate._jax_gains import _Gains, _int_of, gain_layout
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
@@ -224,6 +225,21 @@ class _Stores(ast.NodeTransformer):
         node.orelse = [s for stmt in node.orelse for s in self._statements(stmt)]
         return node
 
+    def visit_Call(self, node: ast.Call) -> Any:
+        self.generic_visit(node)
+        # int(g[i]): an offset or size read from the run-time array (a wrapper's layout), the
+        # same for every run of a batch: its value at trace time (see _Gains)
+        if (
+            isinstance(node.func, ast.Name)
+            and node.func.id == "int"
+            and len(node.args) == 1
+            and isinstance(node.args[0], ast.Subscript)
+            and isinstance(node.args[0].value, ast.Name)
+        ):
+            sub = node.args[0]
+            return ast.Call(ast.Name("_jx_int_of", ast.Load()), [sub.value, sub.slice], [])
+        return node
+
     def visit_BoolOp(self, node: ast.BoolOp) -> Any:
         self.generic_visit(node)
         helper = "_jx_and" if isinstance(node.op, ast.And) else "_jx_or"
@@ -322,6 +338,7 @@ def _branch_helpers(jnp: Any, tracer: type) -> dict[str, Any]:
         "_jx_and": logical(jnp.logical_and, lambda a, b: a and b),
         "_jx_or": logical(jnp.logical_or, lambda a, b: a or b),
         "_jx_not": lambda v: (not v) if concrete(v) else jnp.logical_not(v),
+        "_jx_int_of": _int_of,
         "_jx_ifexp": lambda c, a, b: (a() if c else b()) if concrete(c) else jnp.where(c, a(), b()),
     }
 
@@ -458,11 +475,31 @@ def _model_key(model_cls: type[Model]) -> tuple[str, str, str]:
     return (model_cls.__module__, model_cls.__qualname__, model_cls.cache_key())
 
 
+def _control_function(model_cls: type[Model], control_source: str) -> Callable[..., Any]:
+    """The translated ``control(t, x, p, g, u)`` of a controller kernel."""
+    n, m = len(model_cls.state_names), len(model_cls.input_names)
+    constants = {"N_STATES": n, "N_INPUTS": m, "N_SIGMA": len(model_cls.sigma_names)}
+    try:
+        return translate_kernel(control_source, ("control",), {"control": "u"}, constants)["control"]
+    except SyntaxError as exc:  # pragma: no cover - kernels are generated
+        raise InvalidInputError(f"the controller kernel does not parse: {exc}") from None
+
+
 def _program(
-    model_cls: type[Model], control_source: str, n_steps: int, metrics: bool, exact: bool
+    model_cls: type[Model],
+    control_source: str,
+    n_steps: int,
+    metrics: bool,
+    exact: bool,
+    layout: tuple[tuple[int, float], ...] = (),
+    n_gains: int = 0,
 ) -> Callable[..., Any]:
-    """The jitted batch program ``(X0, P, G, dt, fall_idx_mask, fall) -> outputs``."""
-    key = (*_model_key(model_cls), control_source, n_steps, metrics, exact)
+    """The jitted batch program ``(X0, P, G, dt, fall_idx_mask, fall) -> outputs``.
+
+    ``layout``: the integers the controller reads from ``g``
+    (:func:`~appell.simulate._jax_gains.gain_layout`), constants of the program.
+    """
+    key = (*_model_key(model_cls), control_source, n_steps, metrics, exact, layout, n_gains)
     with _lock:
         prog = _programs.get(key)
         if prog is not None:
@@ -472,14 +509,14 @@ def _program(
     lax = jax.lax
     n, m = len(model_cls.state_names), len(model_cls.input_names)
     rhs_k, power_k = _model_functions(model_cls)
-    constants = {"N_STATES": n, "N_INPUTS": m, "N_SIGMA": len(model_cls.sigma_names)}
-    try:
-        control_k = translate_kernel(control_source, ("control",), {"control": "u"}, constants)["control"]
-    except SyntaxError as exc:  # pragma: no cover - kernels are generated
-        raise InvalidInputError(f"the controller kernel does not parse: {exc}") from None
+    control_k = _control_function(model_cls, control_source)
+    static = np.full(max(n_gains, 1), math.nan)
+    for i, v in layout:
+        static[i] = v
 
     def control(t: Any, x: Any, p: Any, g: Any) -> Any:
-        return control_k(t, x, p, g, jnp.zeros(m))
+        gains = _Gains(g, static, set()) if layout else g
+        return control_k(t, x, p, gains, jnp.zeros(m))
 
     def rhs(x: Any, u: Any, p: Any) -> Any:
         return rhs_k(x, u, p, jnp.zeros(n))
@@ -670,11 +707,14 @@ def simulate_batch_jax(
         exact = False
     wall0 = time.perf_counter()
     with jax.enable_x64(True):
-        prog = _program(type(model), kernel.source, int(n_steps), bool(metrics), bool(exact))
         args = [np.asarray(a, dtype=np.float64) for a in (X, P, G)]
-        if device is not None:
-            args = [jax.device_put(a, device) for a in args]
         try:
+            layout = gain_layout(type(model), kernel.source, args[2])
+            prog = _program(
+                type(model), kernel.source, int(n_steps), bool(metrics), bool(exact), layout, int(args[2].shape[1])
+            )
+            if device is not None:
+                args = [jax.device_put(a, device) for a in args]
             res = prog(*args, float(run.dt), mask, fall)
         except _tracing_errors(jax) as exc:
             raise InvalidInputError(

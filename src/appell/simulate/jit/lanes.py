@@ -32,6 +32,12 @@ scalar sin/cos are faster than the polynomials when nothing is vectorized. Runs 
 fall, diverge or pad the last block are masked: their state is frozen, their lanes compute
 on and are ignored.
 
+A kernel that is not straight-line code — the rhs of a model whose kernel calls helpers with
+scratch arrays (the tyre models), a controller that branches and loops (the path follower)
+— runs on the lanes through its scalar kernel, called lane by lane on the block's rows
+(``_PER_LANE_*``): the solver's stage arithmetic stays vectorized, the kernel does not, and
+the results are the per-run kernel's bit for bit.
+
 Why numba rather than generated C with ``#pragma omp simd``: numba is already the
 compiled backend of every solver (the lane module imports the scalar run module's
 ``rhs``, ``control`` and fall test, so a lane run ends with the same final-state code),
@@ -339,6 +345,71 @@ def power_lanes_s(S):
             S[O_C + i * LANES + l] = np.nan
 '''
 
+#: Lane functions that call the scalar kernels of the run module once per lane: any kernel
+#: runs on the lanes (the solver's stage arithmetic vectorized across the block, the kernel
+#: itself not), with the per-run kernel's results bit for bit. They gather a lane's rows
+#: into scratch arrays (allocated once per call, not per lane) and scatter the result back.
+_PER_LANE_RHS = '''@njit(**_JIT)
+def rhs_lanes_s(S):
+    """The model's scalar rhs, lane by lane (its kernel is not straight-line code)."""
+    x = np.empty(N_STATES)
+    u = np.empty(N_INPUTS)
+    p = np.empty(N_PARAMS)
+    out = np.empty(N_STATES)
+    for l in range(LANES):
+        for i in range(N_STATES):
+            x[i] = S[O_XS + i * LANES + l]
+        for i in range(N_INPUTS):
+            u[i] = S[O_U + i * LANES + l]
+        for i in range(N_PARAMS):
+            p[i] = S[O_P + i * LANES + l]
+        rhs(x, u, p, out)
+        for i in range(N_STATES):
+            S[O_K + i * LANES + l] = out[i]
+'''
+
+_PER_LANE_POWER = '''@njit(**_JIT)
+def power_lanes_s(S):
+    """The model's scalar input-power rates, lane by lane."""
+    x = np.empty(N_STATES)
+    p = np.empty(N_PARAMS)
+    out = np.empty(N_INPUTS)
+    for l in range(LANES):
+        for i in range(N_STATES):
+            x[i] = S[O_XS + i * LANES + l]
+        for i in range(N_PARAMS):
+            p[i] = S[O_P + i * LANES + l]
+        power_coeffs(x, p, out)
+        for i in range(N_INPUTS):
+            S[O_C + i * LANES + l] = out[i]
+'''
+
+_PER_LANE_CONTROL = '''@njit(**_JIT)
+def control_lanes(t, S):
+    """The scalar controller kernel, lane by lane (it has no lane form).
+
+    Each lane's gains are copied once per block into contiguous rows (O_GL, lane-major; the
+    flag at O_GF says when): a path follower's array holds its tables (tens of thousands of
+    values), too many to gather at every call.
+    """
+    if S[O_GF] == 0.0:
+        for l in range(LANES):
+            for i in range(N_GAINS):
+                S[O_GL + l * N_GAINS + i] = S[O_G + i * LANES + l]
+        S[O_GF] = 1.0
+    x = np.empty(N_STATES)
+    p = np.empty(N_PARAMS)
+    u = np.empty(N_INPUTS)
+    for l in range(LANES):
+        for i in range(N_STATES):
+            x[i] = S[O_XS + i * LANES + l]
+        for i in range(N_PARAMS):
+            p[i] = S[O_P + i * LANES + l]
+        control(t, x, p, S[O_GL + l * N_GAINS : O_GL + (l + 1) * N_GAINS], u)
+        for i in range(N_INPUTS):
+            S[O_U + i * LANES + l] = u[i]
+'''
+
 _OPEN_LOOP_LANES = '''@njit(**_JIT)
 def control_lanes(t, S):
     """Constant open-loop input per lane."""
@@ -384,21 +455,24 @@ def lane_sources(model: Model, control_source: str) -> tuple[str, int] | str:
     try:
         src, n_work = lane_function(_scalar_source(base, "rhs"), "rhs_lanes_s", _RHS_ROWS)
         parts.append(src)
-    except (LaneFormatError, OSError, TypeError) as exc:
-        return f"the model's rhs is not straight-line code ({exc})"
+    except (LaneFormatError, OSError, TypeError):
+        # not straight-line code (a tyre component's scratch arrays, a pivoting solve): the
+        # model's own scalar kernel, lane by lane (bit for bit the per-run kernel)
+        parts.append(_PER_LANE_RHS)
     if getattr(base, "HAS_POWER", False):
         try:
             src, nw = lane_function(_scalar_source(base, "power_coeffs"), "power_lanes_s", _POWER_ROWS)
-        except (LaneFormatError, OSError, TypeError) as exc:
-            return f"the model's input power is not straight-line code ({exc})"
+            n_work = max(n_work, nw)
+        except (LaneFormatError, OSError, TypeError):
+            src = _PER_LANE_POWER
         parts.append(src)
-        n_work = max(n_work, nw)
     else:  # as the scalar fallback: no power, NaN rates
         parts.append(_NO_POWER_LANES)
     try:
         src, nw = control_lane_form(control_source)
-    except LaneFormatError as exc:
-        return f"the controller kernel has no lane form ({exc}); see register_lane_control"
+    except LaneFormatError:
+        # no lane form (branches, loops: the path follower): the scalar kernel lane by lane
+        src, nw = _PER_LANE_CONTROL, 1
     parts.append(src)
     n_work = max(n_work, nw)
     return "\n\n".join(parts), n_work
@@ -534,8 +608,15 @@ def lane_module(
     assert not isinstance(got, str)
     body_src, n_work = got
     n_g = control_gains
+    per_lane = _PER_LANE_CONTROL in body_src  # its gains, lane-major, and the flag saying they are copied
+    gain_rows = (("GL", n_g if per_lane else 0), ("GF", 1 if per_lane else 0))
     layout = block_layout(
-        model.n_states, model.n_inputs, len(model.p), n_g, n_work, solver.lane_rows(model.n_states, model.n_inputs)
+        model.n_states,
+        model.n_inputs,
+        len(model.p),
+        n_g,
+        n_work,
+        (*solver.lane_rows(model.n_states, model.n_inputs), *gain_rows),
     )
     scalar = jm.run_module(model, solver.kernel(), solver_name, control_source, control_tag)
     cls = type(model)
