@@ -160,8 +160,8 @@ def resolve_path(path: str, model_cls: type[Model]) -> FieldRef:
     Parameters
     ----------
     path : str
-        The axis path, e.g. ``"model.m_w"``, ``"initial.theta_deg"``, ``"controller.p_w"``
-        or ``"controller.gains[2]"``.
+        The axis path: ``"model.<parameter>"``, ``"initial.<state>_deg"``,
+        ``"controller.<gain>"`` or ``"controller.gains[2]"``.
     model_cls : type[Model]
         The model class of the sweep's scenarios.
 
