@@ -11,6 +11,9 @@ wall time:
   the law every second step, its command held and applied one sample late, the per-sample
   log kept (``<input>_cmd`` columns) — target: within 1.5x of the PD run;
 * ``sampled-1000`` — the same at 1 kHz without delay (the law at every step);
+* ``ekf-500-d1`` / ``ekf-1000-d1`` — the same sampled law on the estimate of
+  :class:`appell.estimation.EKF` (the default IMU and encoders, issue #24 item 4; its step
+  compiled into the kernel) — target: within 5x of the PD run;
 * ``sampled-500-d1-batch`` — 64 such runs in one ``simulate_batch`` (per-run kernels; the
   lanes refuse a controller with memory), per run, against 64 PD runs on the per-run kernel.
 
@@ -35,6 +38,8 @@ from _machine import RESULTS, ROOT, machine_info
 
 #: The issue's target: a sampled run costs at most this many PD runs.
 TARGET_RATIO = 1.5
+#: ... and a sampled run on the EKF at most this many (issue #24, "compiled").
+EKF_TARGET_RATIO = 5.0
 
 
 def _interleaved(runs: dict[str, Callable[[], Any]], repeat: int) -> tuple[dict[str, float], dict[str, float]]:
@@ -62,6 +67,7 @@ def main() -> None:
 
     from appell._atomic import atomic_write_text
     from appell.control import PD, Sampled
+    from appell.estimation import EKF
     from appell.models.unicycle import Unicycle
     from appell.simulate import simulate, simulate_batch
 
@@ -73,6 +79,8 @@ def main() -> None:
         "pd": PD().bind(model),
         "sampled-500-d1": Sampled(PD(), 500.0, 1).bind(model),
         "sampled-1000": Sampled(PD(), 1000.0).bind(model),
+        "ekf-500-d1": Sampled(PD(), 500.0, 1, estimator=EKF(model)).bind(model),
+        "ekf-1000-d1": Sampled(PD(), 1000.0, 1, estimator=EKF(model)).bind(model),
     }
     runs: dict[str, Callable[[], Any]] = {
         key: (lambda c=c: simulate(model, x0, 20.0, 1e-3, controller=c)) for key, c in controllers.items()
@@ -87,6 +95,8 @@ def main() -> None:
         "pd": ("continuous PD law (72), at every RK4 stage", "pd", "pd"),
         "sampled-500-d1": ("Sampled(PD(), 500 Hz, 1 sample of delay)", "sampled-500-d1", "pd"),
         "sampled-1000": ("Sampled(PD(), 1 kHz)", "sampled-1000", "pd"),
+        "ekf-500-d1": ("Sampled(PD(), 500 Hz, 1 delay) on an EKF (IMU, 3 encoders)", "ekf-500-d1", "pd"),
+        "ekf-1000-d1": ("Sampled(PD(), 1 kHz, 1 delay) on an EKF (IMU, 3 encoders)", "ekf-1000-d1", "pd"),
         "sampled-500-d1-batch": (
             f"{args.batch} x Sampled(PD(), 500 Hz, 1 delay) (vs {args.batch} PD runs, per-run kernel)",
             "sampled-500-d1-batch",
@@ -130,7 +140,8 @@ def main() -> None:
         )
     md += [
         "",
-        f"target: a sampled run within {TARGET_RATIO}x of the PD run (the CPU-time ratio; reported, not asserted)",
+        f"targets: a sampled run within {TARGET_RATIO}x of the PD run, with the EKF within {EKF_TARGET_RATIO}x "
+        "(the CPU-time ratio; reported, not asserted)",
         "",
     ]
     out = RESULTS / "prototype.json"

@@ -17,6 +17,7 @@ from appell._validate import CheckedValues
 from appell.models.base import Model
 from appell.registry import controller_factory
 from appell.scenario.checks import _check_sections, _select_model_class
+from appell.scenario.estimation import EstimatorSection, SensorsSection, check_estimation, estimator_for
 from appell.scenario.sections import (
     ControllerSection,
     Initial,
@@ -71,6 +72,8 @@ class Scenario(_Strict):
     output: OutputSection = OutputSection()
     path: dict[str, Any] | None = None
     tyre: dict[str, Any] | None = None
+    sensors: SensorsSection | None = None
+    estimator: EstimatorSection | None = None
     description: str = ""
 
     #: Whether the run's step was chosen for ``[sampling] rate_hz`` (``[solver] dt`` not given).
@@ -119,7 +122,17 @@ class Scenario(_Strict):
     def _check_against_model(self) -> Scenario:
         model, x0 = _check_sections(self)
         _remember(self, _Validated(self.model, self.operating_point, self.initial, type(model), dict(model.params), x0))
+        check_estimation(self, type(model))
         return self
+
+    def estimator_for(self, model: Model) -> Any:
+        """The estimator of ``[estimator]`` on the ``[sensors]`` for ``model`` (None without one).
+
+        The sampled controller (``[sampling]``) hands what it makes of the readings to the law.
+        """
+        sampling = getattr(self, "sampling", None)
+        rate = getattr(sampling, "rate_hz", None) if sampling is not None else None
+        return estimator_for(self.estimator, self.sensors, model, rate)
 
     def model_class(self) -> type[Model]:
         """The model class named by ``[model] name``, or the one its contact's section selects.
@@ -268,7 +281,7 @@ class Scenario(_Strict):
         from appell.control.sampled import Sampled
 
         s = self.sampling
-        return Sampled(law, s.rate_hz, s.delay_samples).bind(model)
+        return Sampled(law, s.rate_hz, s.delay_samples, self.estimator_for(model)).bind(model)
 
     def _controller_for(self, model: Model) -> Any:
         kind = self.controller.type
@@ -353,6 +366,11 @@ class Scenario(_Strict):
         sol.meta["scenario"] = self.output.name
         if self.sampling is not None:
             sol.meta["sampling"] = {"rate_hz": self.sampling.rate_hz, "delay_samples": self.sampling.delay_samples}
+        if self.estimator is not None and len(sol.t) and "ekf_nis" in sol.meta.get("derived", {}):
+            from appell.estimation import estimator_summary
+
+            channels = len(self.estimator_for(model).log_names(model)) - 1  # the readings, not the NIS
+            sol.meta["estimator"] = estimator_summary(model, sol, channels)
         self._report(model, controller, sol)
         return sol
 
@@ -360,15 +378,18 @@ class Scenario(_Strict):
         """The run summary: :meth:`Solution.summary` plus what this scenario measured.
 
         Adds ``actuators`` (saturation fractions, peak flywheel speeds), ``motors`` (with a
-        ``[motors]`` section: when and which motor saturated, :func:`appell.actuators.motor_report`), ``path_metrics``
-        (a path run), ``sampling`` (a sampled law: rate and delay) and ``tyre`` (a run with a
-        ``[tyre]`` section: peak friction use, ``slipped``, ``slip_onset_time`` (None without slip), ``slip_fraction``,
-        ``min_normal_force``; see :func:`tyre_summary`) where :meth:`run` recorded them.
+        ``[motors]`` section: when and which motor saturated,
+        :func:`appell.actuators.motor_report`), ``path_metrics`` (a path run), ``sampling`` (a
+        sampled law: rate and delay), ``estimator`` (with an ``[estimator]``: RMS estimate errors
+        and the NIS consistency, :func:`appell.estimation.estimator_summary`) and ``tyre`` (a run
+        with a ``[tyre]`` section: peak friction use, ``slipped``, ``slip_onset_time`` (None
+        without slip), ``slip_fraction``, ``min_normal_force``; see :func:`tyre_summary`) where
+        :meth:`run` recorded them.
         """
         from appell.models.components import COMPONENT_SECTIONS
 
         out: dict[str, Any] = dict(sol.summary())
-        for key in ("actuators", "motors", "path_metrics", "sampling", *COMPONENT_SECTIONS):
+        for key in ("actuators", "motors", "path_metrics", "sampling", "estimator", *COMPONENT_SECTIONS):
             if key in sol.meta:
                 out[key] = sol.meta[key]
         return out
