@@ -2,7 +2,9 @@
 
 It is pasted into the run module of a sampled controller (which imports the model's
 ``rhs(x, u, p, out)``); every helper carries the ``_ekf_`` prefix (controller wrappers nest).
-One call per sample ``k``:
+One call per sample ``k``, ``estimate`` = ``_ekf_measure`` (the sensors, from the truth: step 1)
+then ``_ekf_filter`` (the filter, from the readings alone: steps 2 and 3; what runs on a board,
+:mod:`appell.export`):
 
 1. the sensors (the truth): the biases walk, the exact readings ``h(x, sigma'(x, u_prev))``
    (``_ekf_h``, generated from the model) get bias, white noise, quantization and the range;
@@ -194,8 +196,61 @@ def _ekf_transition(A, T, Af, Phi):
 
 
 @njit(**_EKF_JIT)
-def estimate(t, k, x, p, g, o, u_prev, xs, lg):
-    """One EKF step at sample ``k`` (see appell.estimation.kernel); writes the estimate into ``xs``."""
+def _ekf_measure(t, k, x, p, g, o, u_prev, ym):
+    """The sensors at sample ``k`` from the TRUE state ``x``: the readings into ``ym`` (``_EKF_NY``).
+
+    The biases walk, the exact readings get bias, white noise, quantization and the range
+    (a reading at its range is clipped to it); numba's generator is seeded at ``k == 0``.
+    """
+    N = _EKF_N
+    NB = _EKF_NB
+    NS = _EKF_NS
+    NY = _EKF_NY
+    W = np.empty(_EKF_NC + NB + NS + N)
+    c = W[0:_EKF_NC]
+    bt = W[_EKF_NC : _EKF_NC + NB]
+    sd = W[_EKF_NC + NB : _EKF_NC + NB + NS]
+    xd = W[_EKF_NC + NB + NS : _EKF_NC + NB + NS + N]
+    for i in range(_EKF_NC):
+        c[i] = g[o + @O_c@ + i]
+    if k == 0:
+        np.random.seed(int(g[o + @O_seed@]))
+        for j in range(NB):
+            bt[j] = g[o + @O_bias0@ + j]
+    else:
+        walk = np.random.standard_normal(NB)  # one draw per call: cheaper than one per entry
+        for j in range(NB):
+            bt[j] = g[o + @O_bias_true@ + j] + g[o + @O_walk@ + j] * walk[j]
+    # the sensors read the true state (the input of the last interval acts at t_k-)
+    rhs(x, u_prev, p, xd)
+    for i in range(NS):
+        sd[i] = xd[i]
+    _ekf_y(x, sd, p, c, ym)
+    white = np.random.standard_normal(NB)
+    for j in range(NY):
+        v = ym[j]
+        if j < NB:
+            v += bt[j] + g[o + @O_noise@ + j] * white[j]
+        res = g[o + @O_resolution@ + j]
+        if res > 0.0:
+            v = np.round(v / res) * res
+        lim = g[o + @O_range@ + j]
+        if v >= lim:
+            v = lim
+        if v <= -lim:
+            v = -lim
+        ym[j] = v
+    for i in range(NB):
+        g[o + @O_bias_true@ + i] = bt[i]
+
+
+@njit(**_EKF_JIT)
+def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
+    """The filter at sample ``k`` on the readings ``ym``: the estimate into ``xs``; returns the NIS.
+
+    At ``k == 0`` the estimate starts at ``x0`` (the loop's initial state); a reading at its
+    range (``|ym| >= range``) is not used.
+    """
     N = _EKF_N
     NB = _EKF_NB
     NS = _EKF_NS
@@ -208,8 +263,6 @@ def estimate(t, k, x, p, g, o, u_prev, xs, lg):
     q = 0
     c = W[q : q + _EKF_NC]
     q += _EKF_NC
-    bt = W[q : q + NB]
-    q += NB
     z = W[q : q + NX]
     q += NX
     zx = W[q : q + NX]
@@ -222,16 +275,12 @@ def estimate(t, k, x, p, g, o, u_prev, xs, lg):
     q += NZ
     ph = W[q : q + NZ]
     q += NZ
-    ym = W[q : q + NY]
-    q += NY
     yh = W[q : q + NY]
     q += NY
     use = W[q : q + NY]
     q += NY
     sd = W[q : q + NS]
     q += NS
-    xd = W[q : q + N]
-    q += N
     scratch = W[q : q + 8 * N + NS * NS + NS * N]
     q += 8 * N + NS * NS + NS * N
     A = W[q : q + N * N].reshape((N, N))
@@ -248,11 +297,8 @@ def estimate(t, k, x, p, g, o, u_prev, xs, lg):
     for i in range(_EKF_NC):
         c[i] = g[o + @O_c@ + i]
     if k == 0:
-        np.random.seed(int(g[o + @O_seed@]))
-        for j in range(NB):
-            bt[j] = g[o + @O_bias0@ + j]
         for i in range(N):
-            z[i] = x[i]
+            z[i] = x0[i]
         for i in range(N, NX):
             z[i] = g[o + @O_bias_est0@ + i - N]
         for i in range(NZ):
@@ -260,36 +306,16 @@ def estimate(t, k, x, p, g, o, u_prev, xs, lg):
                 P[i, j] = 0.0
             P[i, i] = g[o + @O_P0@ + i]
     else:
-        walk = np.random.standard_normal(NB)  # one draw per call: cheaper than one per entry
-        for j in range(NB):
-            bt[j] = g[o + @O_bias_true@ + j] + g[o + @O_walk@ + j] * walk[j]
         for i in range(NX):
             z[i] = g[o + @O_z@ + i]
         for i in range(NZ):
             for j in range(NZ):
                 P[i, j] = g[o + @O_P@ + i * NZ + j]
-    # the sensors read the true state (the input of the last interval acts at t_k-)
-    rhs(x, u_prev, p, xd)
-    for i in range(NS):
-        sd[i] = xd[i]
-    _ekf_y(x, sd, p, c, ym)
-    white = np.random.standard_normal(NB)
-    for j in range(NY):
-        v = ym[j]
-        if j < NB:
-            v += bt[j] + g[o + @O_noise@ + j] * white[j]
-        res = g[o + @O_resolution@ + j]
-        if res > 0.0:
-            v = np.round(v / res) * res
+    for j in range(NY):  # a reading at its range (clipped by the sensor) is not used
         lim = g[o + @O_range@ + j]
         use[j] = 1.0
-        if v >= lim:
-            v = lim
+        if ym[j] >= lim or ym[j] <= -lim:
             use[j] = 0.0
-        if v <= -lim:
-            v = -lim
-            use[j] = 0.0
-        ym[j] = v
     # predict: the mean over all states, the covariance over the filter states and biases
     for i in range(NX):
         zx[i] = z[i]
@@ -371,8 +397,6 @@ def estimate(t, k, x, p, g, o, u_prev, xs, lg):
             zx[_EKF_FI[f]] += dz[f]
         else:
             zx[N + f - NF] += dz[f]
-    for i in range(NB):
-        g[o + @O_bias_true@ + i] = bt[i]
     for i in range(NX):
         g[o + @O_z@ + i] = zx[i]
     for i in range(N):
@@ -381,10 +405,19 @@ def estimate(t, k, x, p, g, o, u_prev, xs, lg):
         for j in range(i, NZ):
             g[o + @O_P@ + i * NZ + j] = P[i, j]
             g[o + @O_P@ + j * NZ + i] = P[i, j]
+    return nis
+
+
+@njit(**_EKF_JIT)
+def estimate(t, k, x, p, g, o, u_prev, xs, lg):
+    """One EKF step at sample ``k`` (see appell.estimation.kernel); writes the estimate into ``xs``."""
+    ym = np.empty(_EKF_NY)
+    _ekf_measure(t, k, x, p, g, o, u_prev, ym)
+    nis = _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x)
     if lg >= 0:
-        for j in range(NY):
+        for j in range(_EKF_NY):
             g[lg + j] = ym[j]
-        g[lg + NY] = nis
+        g[lg + _EKF_NY] = nis
 '''
 
 
