@@ -164,6 +164,7 @@ def export_c(
     out: str | os.PathLike[str] = "appell_c",
     *,
     origin: str = "",
+    x0: Any = None,
 ) -> ExportedC:
     """Write ``controller`` for ``model`` as C99: ``appell_controller.h`` and ``appell_controller.c`` in ``out``.
 
@@ -174,13 +175,18 @@ def export_c(
     controller : Controller
         A law with a compiled kernel (PD, StateFeedback, LQR, Saturated, Actuated,
         PathFollower, SymbolicController, ...); bound to ``model`` here.
-    estimator : object, optional
-        An estimator to export before the law (``y`` then the measurements). Not yet
-        exportable: anything but ``None`` is refused.
+    estimator : EKF, optional
+        An estimator to export before the law: ``y`` is then the measurement vector (the
+        sensors' channels) and the filter runs before the law on its estimate. ``controller``
+        is then a ``Sampled`` law without an estimator (or a law, sampled at the EKF's rate);
+        a ``Sampled`` law that has an estimator exports it without this argument.
     out : str or Path
         Output folder (created; the two files in it are replaced).
     origin : str, optional
         Where the law comes from (e.g. the scenario's name), for the header.
+    x0 : array_like, optional
+        With an estimator: its initial estimate baked in (the run's initial state; zero when
+        not given; ``appell_control_set_initial_state`` changes it on the board).
 
     Returns
     -------
@@ -200,18 +206,38 @@ def export_c(
             f"{HEADER} and {SOURCE} in."
         )
     if estimator is not None:
-        raise InvalidInputError(
-            f"estimator={estimator!r}: exporting an estimator to C is not available yet; export the law on the "
-            "state (estimator=None) and run your estimator before appell_control_step."
-        )
-    header, source, info = render_c(model, controller, origin=origin)
+        controller = _with_estimator(controller, estimator)
+    header, source, info = render_c(model, controller, origin=origin, x0=x0)
     folder.mkdir(parents=True, exist_ok=True)
     atomic_write_text(folder / HEADER, header)
     atomic_write_text(folder / SOURCE, source)
     return ExportedC(folder, *info)
 
 
-def render_c(model: Model, controller: Any, *, origin: str = "") -> tuple[str, str, tuple[Any, ...]]:
+def _with_estimator(controller: Any, estimator: Any) -> Any:
+    """``controller`` as a ``Sampled`` law with ``estimator`` (the law sampled at the EKF's rate if it is not)."""
+    from appell.control.sampled import Sampled
+
+    if not hasattr(estimator, "kernel") or not hasattr(estimator, "bound_sensors"):
+        raise InvalidInputError(
+            f"estimator={estimator!r} does not export to C; give appell.estimation.EKF(...) or estimator=None."
+        )
+    if isinstance(controller, Sampled):
+        if controller.estimator is not None:
+            raise InvalidInputError(
+                f"controller {controller.describe()} already has an estimator; give estimator=None to export it."
+            )
+        return Sampled(controller.inner, controller.rate_hz, controller.delay_samples, estimator)
+    rate = getattr(estimator, "rate_hz", None)
+    if rate is None:
+        raise InvalidInputError(
+            f"estimator {estimator.describe()} has no rate and the law is not sampled; give EKF(..., rate_hz=...) "
+            "or a Sampled law."
+        )
+    return Sampled(controller, float(rate), 0, estimator)
+
+
+def render_c(model: Model, controller: Any, *, origin: str = "", x0: Any = None) -> tuple[str, str, tuple[Any, ...]]:
     """``(header text, source text, (n_y, n_u, stateful, rate, description))`` of a controller's C export.
 
     Parameters
@@ -222,6 +248,8 @@ def render_c(model: Model, controller: Any, *, origin: str = "") -> tuple[str, s
         The law (see :func:`export_c`).
     origin : str, optional
         Where the law comes from, for the header.
+    x0 : array_like, optional
+        The initial estimate of an exported estimator (zero when not given).
     """
     if controller is None:
         raise InvalidInputError(
@@ -245,14 +273,16 @@ def render_c(model: Model, controller: Any, *, origin: str = "") -> tuple[str, s
             "law (PD, StateFeedback, Saturated, PathFollower, PlanTracker, SymbolicController; an NMPC solves its "
             "problem in Python at each sample)."
         )
-    for layer in _layers(bound):
-        estimator = getattr(layer, "estimator", None)
-        if estimator is not None:  # its kernel simulates the sensors from the true state: not a board's code
-            raise InvalidInputError(
-                f"cannot export controller {bound.describe()}: its estimator {type(estimator).__name__} does not "
-                "export to C yet (on the board it must read the sensors, not simulate them); export the loop "
-                "without [estimator] and run your estimator before appell_control_step."
-            )
+    for depth, layer in enumerate(_layers(bound)):
+        if getattr(layer, "estimator", None) is not None:
+            if depth > 0:  # a wrapper outside the sampled loop (motors) would need the filter's y too
+                raise InvalidInputError(
+                    f"cannot export controller {bound.describe()}: an estimator exports only in the outermost "
+                    "Sampled loop (no [motors] around it); export the loop without [motors]."
+                )
+            from appell.export._estimator_c import render_estimator_c
+
+            return render_estimator_c(model, layer, origin, np.zeros(model.n_states) if x0 is None else x0)
     cls = type(model)
     constants = {
         "N_STATES": len(cls.state_names),
