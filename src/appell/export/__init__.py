@@ -8,13 +8,26 @@
 * :func:`load_c` — those files built with the system C compiler into a shared library (cached
   by the sources' hash) and wrapped as a :class:`CController` that
   :func:`~appell.simulate.simulate` runs in the loop, one call per step (:mod:`appell.export.build`).
+* A sampled loop with an EKF exports too: its ``y`` is then the sensors' readings;
+  :func:`simulated_readings` gives load_c the readings of the same seed for software in the loop.
 
 See docs/export.md.
 """
 
 from __future__ import annotations
 
+from appell.export._ekf import SimulatedReadings, simulated_readings
 from appell.export.build import CController, compile_library, load_c
 from appell.export.c import HEADER, SOURCE, ExportedC, export_c
 
-__all__ = ["HEADER", "SOURCE", "CController", "ExportedC", "compile_library", "export_c", "load_c"]
+__all__ = [
+    "HEADER",
+    "SOURCE",
+    "CController",
+    "ExportedC",
+    "SimulatedReadings",
+    "compile_library",
+    "export_c",
+    "load_c",
+    "simulated_readings",
+]

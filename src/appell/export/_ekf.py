@@ -32,7 +32,7 @@ from appell.export._translate import _HELPERS, _Module, translate
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
-__all__ = ["SimulatedReadings", "channel_unit", "render_ekf_parts"]
+__all__ = ["SimulatedReadings", "channel_unit", "render_ekf_parts", "simulated_readings"]
 
 
 def channel_unit(name: str) -> str:
@@ -635,3 +635,32 @@ class SimulatedReadings:
         uv = np.ascontiguousarray(u_prev, dtype=float)
         call(self.module, "_ekf_measure", float(t), int(k), xv, self.p, self._g, 0, uv, y)
         return y
+
+
+def simulated_readings(model: Model, controller: Any) -> SimulatedReadings:
+    """The sensors of a sampled EKF loop for software in the loop (:func:`appell.export.load_c`).
+
+    Parameters
+    ----------
+    model : Model
+        The model.
+    controller : Controller
+        The loop that was exported: a ``Sampled`` law with an ``EKF`` (bound to ``model`` here).
+
+    Returns
+    -------
+    SimulatedReadings
+        The readings the compiled Python run of ``controller`` reads (same seed, same noise).
+    """
+    from appell.simulate.controller import as_controller
+
+    bound = as_controller(controller, model)
+    layer = bound
+    while layer is not None and getattr(layer, "estimator", None) is None:
+        layer = getattr(layer, "inner", None)
+    if layer is None:
+        raise InvalidInputError(
+            f"controller {bound.describe()} has no estimator: its C reads the state, no readings are needed; "
+            "call load_c(folder) alone."
+        )
+    return SimulatedReadings(model, layer)

@@ -123,13 +123,18 @@ def compile_library(folder: str | os.PathLike[str]) -> Path:
     return target
 
 
-def load_c(folder: str | os.PathLike[str]) -> CController:
+def load_c(folder: str | os.PathLike[str], readings: Any = None) -> CController:
     """The exported C of ``folder`` built and wrapped as a controller for :func:`~appell.simulate.simulate`.
 
     Parameters
     ----------
     folder : str or Path
         A folder :func:`~appell.export.export_c` (or ``appell export c``) wrote.
+    readings : SimulatedReadings, optional
+        For an export with an estimator (its ``y`` is the sensors' readings): the sensors that
+        produce them from the simulated true state each sample
+        (:func:`appell.export.simulated_readings` of the same loop: the readings of the
+        compiled Python run). Required for such an export, refused for one without.
 
     Returns
     -------
@@ -147,6 +152,9 @@ def load_c(folder: str | os.PathLike[str]) -> CController:
         lib.appell_control_step.restype = None
         lib.appell_sil_state_size.argtypes = []
         lib.appell_sil_state_size.restype = ctypes.c_int64
+        if hasattr(lib, "appell_control_set_initial_state"):
+            lib.appell_control_set_initial_state.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+            lib.appell_control_set_initial_state.restype = None
         _libraries[str(path)] = lib
     header = (Path(folder) / HEADER).read_text()
     sizes = {}
@@ -155,6 +163,29 @@ def load_c(folder: str | os.PathLike[str]) -> CController:
         if line is None:
             raise InvalidInputError(f"{str(Path(folder) / HEADER)!r} does not define {key}; export it again.")
         sizes[key] = int(line.split()[2])
+    rows = [ln.split() for ln in header.splitlines() if ln.startswith("#define APPELL_")]
+    defines = {r[1]: r[2] for r in rows if len(r) >= 3}
+    estimating = "APPELL_HAS_ESTIMATOR" in defines
+    if estimating and readings is None:
+        raise InvalidInputError(
+            f"the C controller of {str(folder)!r} has an estimator: it reads the sensors (y[{sizes['APPELL_N_Y']}]), "
+            "not the state; give load_c(folder, readings=appell.export.simulated_readings(model, controller))."
+        )
+    if readings is not None and not estimating:
+        raise InvalidInputError(
+            f"readings= given, but the C controller of {str(folder)!r} has no estimator (it reads the state); "
+            "give load_c(folder) alone."
+        )
+    if estimating:
+        return CController(
+            lib,
+            sizes["APPELL_N_Y"],
+            sizes["APPELL_N_U"],
+            str(Path(folder)),
+            n_states=int(defines["APPELL_N_STATES"]),
+            readings=readings,
+            rate_hz=float(defines["APPELL_SAMPLE_RATE_HZ"]),
+        )
     return CController(lib, sizes["APPELL_N_Y"], sizes["APPELL_N_U"], str(Path(folder)))
 
 
@@ -175,18 +206,39 @@ class CController(Controller):
         Lengths of ``y`` and ``u``.
     folder : str
         The export folder (for :meth:`describe`).
+    n_states : int, optional
+        With an estimator: the model's number of states (``y`` is then the readings).
+    readings : SimulatedReadings, optional
+        With an estimator: the sensors that read the true state at each sample.
+    rate_hz : float, optional
+        With an estimator: the sample rate (a new sample's readings when ``k = floor(t rate)`` grows).
     """
 
     name = "CController"
     hold_input = True
 
-    def __init__(self, library: ctypes.CDLL, n_y: int, n_u: int, folder: str) -> None:
+    def __init__(
+        self,
+        library: ctypes.CDLL,
+        n_y: int,
+        n_u: int,
+        folder: str,
+        n_states: int | None = None,
+        readings: Any = None,
+        rate_hz: float = 0.0,
+    ) -> None:
         self.library = library
         self.n_y = n_y
         self.n_u = n_u
         self.folder = folder
+        self.n_states = n_y if n_states is None else int(n_states)
+        self.readings = None if readings is None else readings.fresh()
+        self.rate_hz = float(rate_hz)
         self._state = ctypes.create_string_buffer(int(library.appell_sil_state_size()))
         self._log: dict[float, np.ndarray] = {}
+        self._last = -1
+        self._held = np.zeros(n_u)
+        self._y = np.zeros(n_y)
         self.reset()
 
     def reset(self) -> None:
@@ -196,13 +248,13 @@ class CController(Controller):
 
     def bind(self, model: Model) -> CController:
         """A fresh controller (its own initialised state) for ``model``, sizes checked."""
-        if model.n_states != self.n_y or model.n_inputs != self.n_u:
+        if model.n_states != self.n_states or model.n_inputs != self.n_u:
             raise InvalidInputError(
-                f"the C controller of {self.folder!r} takes y[{self.n_y}] and gives u[{self.n_u}]; "
+                f"the C controller of {self.folder!r} is for {self.n_states} states and gives u[{self.n_u}]; "
                 f"{type(model).__name__} has {model.n_states} states and {model.n_inputs} inputs: export it for "
                 "this model."
             )
-        return CController(self.library, self.n_y, self.n_u, self.folder)
+        return CController(self.library, self.n_y, self.n_u, self.folder, self.n_states, self.readings, self.rate_hz)
 
     def step(self, t: float, y: Any) -> np.ndarray:
         """One call of ``appell_control_step`` (advances the C state).
@@ -234,9 +286,28 @@ class CController(Controller):
         known = self._log.get(float(t))
         if known is not None:
             return known.copy()
-        u = self.step(t, x)
+        if self.readings is None:
+            u = self.step(t, x)
+        else:  # the sensors read the true state at each new sample; the C filter reads them
+            u = self.step(t, self._read(t, x))
+            self._held = u.copy()
         self._log[float(t)] = u
         return u.copy()
+
+    def _read(self, t: float, x: np.ndarray) -> np.ndarray:
+        """The readings at ``t``: a new sample's (from the true ``x``), else the last (the C ignores them)."""
+        assert self.readings is not None
+        if t == 0.0:  # a run starts: the loop resets, the filter starts at the true state (as appell's)
+            self.readings = self.readings.fresh()
+            self._last = -1
+            self._held = np.zeros(self.n_u)
+            x0 = np.ascontiguousarray(x, dtype=float)
+            self.library.appell_control_set_initial_state(self._state, x0.ctypes.data)
+        k = int(np.floor(t * self.rate_hz + 1e-6))
+        if k > self._last:
+            self._y = self.readings.read(k / self.rate_hz, k, x, self._held)
+            self._last = k
+        return self._y
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Inputs for the state(s) ``x`` at ``t = 0`` from a fresh state each (a stateless law's value)."""
