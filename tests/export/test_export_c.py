@@ -330,9 +330,10 @@ def test_an_output_folder_that_is_a_file_is_refused(model, tmp_path):
     assert target.read_text() == "keep me"
 
 
-def test_an_estimator_is_refused_until_it_exports(model, tmp_path):
-    with pytest.raises(InvalidInputError, match="exporting an estimator to C is not available yet"):
+def test_an_estimator_that_is_not_an_ekf_is_refused(model, tmp_path):
+    with pytest.raises(InvalidInputError, match="does not export to C; give appell.estimation.EKF"):
         export_c(model, PD(), estimator=object(), out=tmp_path / "x")
+    assert not (tmp_path / "x").exists()
 
 
 def test_a_read_only_cache_still_builds(model, tmp_path, monkeypatch):
@@ -350,7 +351,7 @@ def test_a_read_only_cache_still_builds(model, tmp_path, monkeypatch):
     np.testing.assert_allclose(c.step(0.0, x), PD().bind(model)(x), rtol=1e-12, atol=1e-12)
 
 
-def test_a_sampled_loop_with_an_estimator_is_refused_in_one_line(model, tmp_path):
+def test_a_sampled_loop_with_an_estimator_not_an_ekf_is_refused_in_one_line(model, tmp_path):
     from appell.control.sampled import EstimatorKernel, Sampled
 
     class Estimator:
@@ -359,7 +360,7 @@ def test_a_sampled_loop_with_an_estimator_is_refused_in_one_line(model, tmp_path
             return EstimatorKernel(source + "        xs[i] = x[i]\n", np.zeros(1), "copy")
 
     law = Sampled(PD(), 500.0, estimator=Estimator()).bind(model)
-    with pytest.raises(InvalidInputError, match="its estimator Estimator does not export to C yet") as info:
+    with pytest.raises(InvalidInputError, match="its estimator Estimator does not export to C") as info:
         export_c(model, law, out=tmp_path / "x")
     assert "\n" not in str(info.value) and not (tmp_path / "x").exists()
 

@@ -29,15 +29,17 @@ def export_c_command(
 
     No dynamic allocation, no global mutable state, only math.h and stdint.h; the header
     documents the order and units of y and u, the sample rate, the limits and the parameters
-    baked in. appell.export.load_c(DIR) runs the files back in the loop.
+    baked in. With [sensors] and [estimator] (table3-set2-ekf) y is the sensors' readings and the
+    EKF runs before the law. appell.export.load_c(DIR) runs the files back in the loop.
     """
     from appell.export import export_c
     from appell.scenario import load_scenario
 
     _check_out_folder(out)
     sc = load_scenario(scenario)
-    model, _, controller = sc.build()
-    done = export_c(model, controller, out=out, origin=f"scenario {sc.output.name}")
+    model, x0, controller = sc.build()
+    # with [estimator] the filter's initial estimate is the scenario's initial state
+    done = export_c(model, controller, out=out, origin=f"scenario {sc.output.name}", x0=x0)
     console.print(
         f"[green]exported:[/green] {done.header} and {done.source} — {done.description}; "
         f"y[{done.n_y}] -> u[{done.n_u}]",

@@ -483,6 +483,12 @@ def render_ekf_parts(model: Model, sampled: Any, x0: Any) -> dict[str, Any]:
     from appell.estimation.kernel import block_offsets
 
     ekf = sampled.estimator
+    if not all(hasattr(ekf, a) for a in ("bound_sensors", "filter_states", "substeps")):
+        raise InvalidInputError(
+            f"cannot export controller {sampled.describe()}: its estimator {type(ekf).__name__} does not export to C "
+            "(appell.estimation.EKF does); export the loop without it and run your estimator before "
+            "appell_control_step."
+        )
     cls = type(model)
     n, m, ns = model.n_states, model.n_inputs, len(cls.sigma_names)
     rate = float(sampled.rate_hz)
