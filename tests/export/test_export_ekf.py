@@ -60,7 +60,7 @@ def loop(tmp_path_factory):
 
 
 def test_the_ekf_export_compiles_strictly_without_allocation_and_documents_y(loop):
-    model, _, law, done = loop
+    done = loop[3]
     for name in (HEADER, SOURCE):
         includes = re.findall(r"#include\s*[<\"]([^>\"]+)", (done.folder / name).read_text())
         assert set(includes) <= {"math.h", "stdint.h", HEADER}, includes
