@@ -2,8 +2,9 @@
 
 For each law (the PD law (72) of Table 3 set 2, the same with torque and flywheel limits, the
 LQR state feedback at 5 m/s, the PD law sampled at 500 Hz with one sample of delay, the DC
-motors of ``table3-set2-small-motor`` and the gain-scheduled path follower of ``lane-change``
-with its tables):
+motors of ``table3-set2-small-motor``, the gain-scheduled path follower of ``lane-change``
+with its tables, and the PD law at 500 Hz with one sample of delay on the EKF of an IMU and
+three encoders, ``table3-set2-ekf``, whose ``y`` is the sensors' readings):
 
 * the time ``export_c`` takes (translation and writing) and the time ``gcc -std=c99 -O2 -c``
   takes;
@@ -12,7 +13,9 @@ with its tables):
   globals); ``sizeof(appell_control_state)`` is the RAM the caller owns; ``-fstack-usage``
   gives each function's frame, whose sum bounds the step's stack;
 * the step time: a C harness (``-O2``) calls ``appell_control_step`` over 1,000 states of the
-  run (the sampled law takes a sample at every call), ``--repeat`` passes, best pass, in ns per
+  run (the sampled law takes a sample at every call; the EKF loop gets the readings of the
+  first 1,000 samples of its run, each call one filter step and one law step), ``--repeat``
+  passes, best pass, in ns per
   call; beside it one call through ``ctypes`` (:meth:`appell.export.CController.step`), what
   the software-in-the-loop run pays.
 
@@ -110,7 +113,26 @@ def _laws() -> dict[str, tuple[object, object, np.ndarray, np.ndarray]]:
         t = np.asarray(sol.t)
         pick = np.linspace(0, len(t) - 1, 1000).astype(int)
         rows[name] = (model, law, t[pick], np.asarray(sol.x)[pick])
+    rows["ekf_pd_500hz_delay1"] = _ekf_row()
     return rows
+
+
+def _ekf_row() -> tuple[object, object, np.ndarray, np.ndarray]:
+    """The EKF loop: the readings of its first 1,000 samples (from its own compiled run)."""
+    from appell.export import simulated_readings
+    from appell.scenario import load_scenario
+    from appell.simulate import simulate
+
+    model, x0, law = load_scenario("table3-set2-ekf").build()
+    law = law.bind(model)
+    dt, n = 1e-3, 1000
+    sol = simulate(model, x0, 2 * n * dt, dt, controller=law, method="rk4")
+    X = np.asarray(sol.x)
+    U = np.column_stack([np.asarray(sol[name]) for name in model.input_names])
+    sensors = simulated_readings(model, law)
+    t = np.arange(n) / law.rate_hz
+    Y = np.array([sensors.read(t[k], k, X[2 * k], U[2 * k - 1] if k else np.zeros(3)) for k in range(n)])
+    return model, (law, x0, sensors), t, Y
 
 
 def main() -> None:
@@ -125,8 +147,14 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for name, (model, law, t, X) in _laws().items():
             folder = Path(tmp) / name
-            started = time.perf_counter()
-            done = export_c(model, law, out=folder)
+            readings = None
+            if isinstance(law, tuple):  # the EKF loop: its initial estimate and its sensors
+                law, x0, readings = law
+                started = time.perf_counter()
+                done = export_c(model, law, out=folder, x0=x0)
+            else:
+                started = time.perf_counter()
+                done = export_c(model, law, out=folder)
             export_s = time.perf_counter() - started
             started = time.perf_counter()
             subprocess.run([gcc, "-std=c99", "-O2", "-c", SOURCE, "-o", "o2.o"], cwd=folder, check=True)
@@ -147,7 +175,7 @@ def main() -> None:
                 text=True,
                 check=True,
             ).stdout.split()
-            c = load_c(folder).bind(model)
+            c = load_c(folder, readings=readings).bind(model)
             started = time.perf_counter()
             for tk, xk in zip(t, X):
                 c.step(tk, xk)
@@ -171,15 +199,15 @@ def main() -> None:
         f"# Exported C controllers ({cpu_name()}, gcc -O2 harness, best of {args.repeat})",
         "",
         "| law | C lines | flash -Os (B) | flash -O2 (B) | static RAM (B) | state (B) | stack -Os (B, bound) "
-        "| step (ns) | via ctypes (ns) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| step (ns) | via ctypes (ns) | export (s) | gcc -O2 -c (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, r in results.items():
         os_, o2 = r["size_Os"], r["size_O2"]
         lines.append(
             f"| {name} | {r['source_lines']} | {os_['text']} | {o2['text']} | {os_['data'] + os_['bss']} | "  # type: ignore[index]
             f"{r['state_struct_bytes']} | {r['stack_bytes_Os_bound']} | {r['step_ns']:.0f} | "
-            f"{r['ctypes_step_ns']:.0f} |"
+            f"{r['ctypes_step_ns']:.0f} | {r['export_s']:.2f} | {r['compile_O2_s']:.2f} |"
         )
     text = "\n".join(lines) + "\n"
     (RESULTS / "export.md").write_text(text)

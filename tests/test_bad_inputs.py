@@ -645,6 +645,11 @@ def _files(tmp: Path) -> None:
     """Input files shared by the cases, and an earlier run's outputs that nothing may change."""
     (tmp / "good.toml").write_text(GOOD_SCENARIO)
     (tmp / "open-loop.toml").write_text(GOOD_SCENARIO + '[controller]\ntype = "none"\n')
+    (tmp / "ekf-motors.toml").write_text(  # issue #26: an EKF loop inside the motors does not export
+        GOOD_SCENARIO + '[sampling]\nrate_hz = 500.0\n[sensors]\n[estimator]\ntype = "ekf"\n[motors.M_b]\n'
+        "resistance = 0.6\ninductance = 3e-4\ntorque_constant = 0.05\ngear_ratio = 4.0\nrotor_inertia = 1e-5\n"
+        "voltage_limit = 24.0\ncurrent_limit = 25.0\n"
+    )
     (tmp / "sweep.toml").write_text(GOOD_SWEEP)
     (tmp / "afile").write_text("a regular file")
     (tmp / "adir.toml").mkdir()
@@ -783,6 +788,10 @@ COMMANDS: dict[str, tuple[list[str], str]] = {
     "export-missing": (["export", "c", "{tmp}/missing.toml", "--out", "{tmp}/ex"], "no such scenario file"),
     "export-unknown-name": (["export", "c", "table9", "--out", "{tmp}/ex"], "shipped scenarios"),
     "export-open-loop": (["export", "c", "{tmp}/open-loop.toml", "--out", "{tmp}/ex"], "there is no law to export"),
+    "export-ekf-in-motors": (
+        ["export", "c", "{tmp}/ekf-motors.toml", "--out", "{tmp}/ex"],
+        "an estimator exports only in the outermost Sampled loop",
+    ),
     "export-unknown-language": (["export", "rust", "{tmp}/good.toml"], "No such command"),
     "export-no-scenario": (["export", "c"], "Missing argument"),
     "simulate-out-in-file": (["simulate", "{tmp}/good.toml", "--out", "{tmp}/afile/o"], "is a file, not a folder"),

@@ -61,3 +61,19 @@ def test_a_sampled_scenario_exports_with_its_rate_and_delay(tmp_path, capsys):
     header = (tmp_path / "board" / HEADER).read_text()
     assert "#define APPELL_SAMPLE_RATE_HZ 500.0" in header and "delay 1 sample(s)" in header
     assert "|M_b| <= 20.0 N m" in header and "Sampled(" in header
+
+
+def test_export_c_of_the_ekf_scenario_takes_the_readings(tmp_path, capsys):
+    out = tmp_path / "board"
+    code, io = _run(["export", "c", "table3-set2-ekf", "--out", str(out)], capsys)
+    assert code == 0, io.err
+    assert "y[9] -> u[3]" in io.out
+    header = (out / HEADER).read_text()
+    assert "y[6] enc_wheel (rad)" in header and "estimator=EKF" in header
+    # the scenario's initial state (8 degrees of lean) is the filter's initial estimate
+    x0 = (out / SOURCE).read_text().split("appell_ekf_x0[14] = {")[1].split("}")[0]
+    assert float(x0.split(",")[6]) == pytest.approx(np.radians(8.0), rel=1e-15)
+    done = subprocess.run(
+        ["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-c", SOURCE], cwd=out, capture_output=True
+    )
+    assert done.returncode == 0, done.stderr

@@ -331,7 +331,7 @@ def test_an_output_folder_that_is_a_file_is_refused(model, tmp_path):
 
 
 def test_an_estimator_that_is_not_an_ekf_is_refused(model, tmp_path):
-    with pytest.raises(InvalidInputError, match="does not export to C; give appell.estimation.EKF"):
+    with pytest.raises(InvalidInputError, match="does not export to C; give appell"):
         export_c(model, PD(), estimator=object(), out=tmp_path / "x")
     assert not (tmp_path / "x").exists()
 
