@@ -661,7 +661,7 @@ def simulated_readings(model: Model, controller: Any) -> SimulatedReadings:
     from appell.simulate.controller import as_controller
 
     bound = as_controller(controller, model)
-    layer = bound
+    layer: Any = bound
     while layer is not None and getattr(layer, "estimator", None) is None:
         layer = getattr(layer, "inner", None)
     if layer is None:
