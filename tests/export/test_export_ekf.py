@@ -168,6 +168,9 @@ def test_an_estimator_export_needs_the_readings_and_a_state_export_refuses_them(
     with pytest.raises(InvalidInputError, match="has no estimator: its C reads the state"):
         simulated_readings(model, PD())
     assert isinstance(simulated_readings(model, law), SimulatedReadings)
+    c = load_c(done.folder, readings=simulated_readings(model, law)).bind(model)
+    with pytest.raises(InvalidInputError, match="has no value at a state alone"):
+        c(np.zeros(model.n_states))
 
 
 def test_export_c_with_estimator_samples_the_law_at_the_ekf_rate(loop, tmp_path):
@@ -181,3 +184,30 @@ def test_export_c_with_estimator_samples_the_law_at_the_ekf_rate(loop, tmp_path)
     assert (a.folder / SOURCE).read_text() == (b.folder / SOURCE).read_text()
     with pytest.raises(InvalidInputError, match="already has an estimator"):
         export_c(model, law, estimator=bound.estimator, out=tmp_path / "c")
+
+
+def test_estimate_is_measure_then_filter_bit_for_bit(loop):
+    """The seam the export stands on: ``estimate`` = ``_ekf_measure`` (truth -> y) then ``_ekf_filter``."""
+    model, x0, law, _ = loop
+    sensors = simulated_readings(model, law)
+    mod, p, block = sensors.module, sensors.p, sensors.block
+    n_log = sensors.n_y + 1
+    rng = np.random.default_rng(7)
+    xs_seq = [np.array(x0, dtype=float) + rng.normal(0.0, 0.05, model.n_states) for _ in range(40)]
+    us = [rng.normal(0.0, 1.0, model.n_inputs) for _ in range(40)]
+    g1 = np.concatenate([block, np.zeros(n_log)])
+    one = []
+    for k, (x, u) in enumerate(zip(xs_seq, us)):
+        xs = np.zeros(model.n_states)
+        mod.estimate(k / 500.0, k, x, p, g1, 0, u, xs, len(block))
+        one.append((xs, g1.copy()))
+    g2 = block.copy()
+    for k, (x, u) in enumerate(zip(xs_seq, us)):
+        ym, xs = np.zeros(sensors.n_y), np.zeros(model.n_states)
+        mod._ekf_measure(k / 500.0, k, x, p, g2, 0, u, ym)
+        nis = mod._ekf_filter(k / 500.0, k, ym, p, g2, 0, u, xs, xs_seq[0])
+        xs1, g1k = one[k]
+        np.testing.assert_array_equal(xs, xs1)
+        np.testing.assert_array_equal(g2, g1k[: len(block)])
+        np.testing.assert_array_equal(ym, g1k[len(block) : len(block) + sensors.n_y])
+        assert nis == g1k[-1] and nis > 0.0

@@ -311,6 +311,11 @@ class CController(Controller):
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Inputs for the state(s) ``x`` at ``t = 0`` from a fresh state each (a stateless law's value)."""
+        if self.readings is not None:
+            raise InvalidInputError(
+                f"the C controller of {self.folder!r} has an estimator: it has no value at a state alone (it reads "
+                "the sensors over a run); run it with simulate, or call step(t, y) with the readings."
+            )
         X = np.asarray(x, dtype=float)
         rows = X.reshape(-1, X.shape[-1])
         out = np.empty((rows.shape[0], self.n_u))
