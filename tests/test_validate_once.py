@@ -74,6 +74,30 @@ def counted(monkeypatch: pytest.MonkeyPatch) -> Counter[str]:
         assert check_gains is not None
         return check_gains(gains)  # type: ignore[no-any-return]
 
+    # the run's times and tolerances: the [solver] section's checks and simulate's
+    import appell.simulate.api as api
+    import appell.simulate.solvers.base as solvers_base
+
+    positive = api._positive
+    section_finite = sections._finite
+    check_tolerance = solvers_base.check_tolerance
+    times = {0.01: "dt", 0.05: "t_final"}  # the values of the files below, by what they are
+
+    def counting_positive(name: str, value: object) -> float:
+        counts[name] += 1
+        return positive(name, value)
+
+    def counting_section_finite(value: float) -> float:
+        if value in times:
+            counts[times[value]] += 1
+        return section_finite(value)
+
+    def counting_check_tolerance(name: str, value: object) -> float:
+        counts[name] += 1
+        return check_tolerance(name, value)
+
+    monkeypatch.setattr(api, "_positive", counting_positive)
+    monkeypatch.setattr(sections, "_finite", counting_section_finite)
     monkeypatch.setattr(Parameter, "check", counting_parameter_check)
     monkeypatch.setattr(sections, "_check_gains", counting_check_gains, raising=False)
     for module in list(sys.modules.values()):
@@ -81,6 +105,8 @@ def counted(monkeypatch: pytest.MonkeyPatch) -> Counter[str]:
             monkeypatch.setattr(module, "finite", counting_finite)
         if getattr(module, "check_gain", None) is check_gain:
             monkeypatch.setattr(module, "check_gain", counting_check_gain)
+        if getattr(module, "check_tolerance", None) is check_tolerance:
+            monkeypatch.setattr(module, "check_tolerance", counting_check_tolerance)
     return counts
 
 
@@ -92,8 +118,47 @@ def test_a_scenario_value_is_checked_once_on_its_way_to_the_kernel(counted: Coun
     sc = load_scenario(path)
     sol = sc.run()
     assert sol.status == "finished"
-    # a parameter, an operating-point keyword, an initial state and a gain: one check each
-    assert dict(counted) == {"m_w": 1, "speed": 1, "theta": 1, "gain": 1}
+    # a parameter, an operating-point keyword, an initial state, a gain and the times: one check each
+    assert dict(counted) == {"m_w": 1, "speed": 1, "theta": 1, "gain": 1, "dt": 1, "t_final": 1}
+
+
+def test_an_adaptive_run_checks_its_times_and_tolerances_once(counted: Counter[str], tmp_path: Path) -> None:
+    from appell.scenario import load_scenario
+
+    path = tmp_path / "adaptive.toml"
+    path.write_text(_FILE.replace('method = "rk4"', 'method = "dop853"\nrtol = 1e-8\natol = 1e-10'))
+    sol = load_scenario(path).run()
+    assert sol.status == "finished"
+    assert sol.meta["method"] == "dop853"
+    assert {k: counted[k] for k in ("dt", "t_final", "rtol", "atol")} == {"dt": 1, "t_final": 1, "rtol": 1, "atol": 1}
+
+
+def test_simulate_from_python_still_checks_times_and_tolerances() -> None:
+    from appell._validate import values_checked
+    from appell.models.unicycle import Unicycle
+    from appell.simulate import simulate
+
+    model = Unicycle()
+    x0 = model.initial_state(speed=5.0, theta=0.05)
+    with pytest.raises(InvalidInputError, match="dt=-0.01 must be a positive"):
+        simulate(model, x0, 0.05, -0.01)
+    with pytest.raises(InvalidInputError, match="rtol=1e-20 is below"):
+        simulate(model, x0, 0.05, 0.01, method="dop853", rtol=1e-20)
+    # trusted are the very objects a boundary checked, not another value (nor an equal pair of others)
+    dt, t_final = 0.01, 0.05
+    with values_checked(dt=dt, t_final=t_final), pytest.raises(InvalidInputError, match="larger than t_final"):
+        simulate(model, x0, dt, t_final)
+    with values_checked(rtol=1e-8), pytest.raises(InvalidInputError, match="atol=2 is not below"):
+        simulate(model, x0, 0.05, 0.01, method="dop853", rtol=1e-8, atol=2.0)
+
+
+def test_a_scenario_with_an_unvalidated_solver_section_is_checked_by_simulate() -> None:
+    from appell.scenario import Scenario, SolverSection
+
+    sc = Scenario.model_validate({"solver": {"method": "rk4", "dt": 0.01, "t_final": 0.05}})
+    bad = sc.model_copy(update={"solver": SolverSection.model_construct(method="rk4", dt=0.01, t_final=0.055)})
+    with pytest.raises(InvalidInputError, match="not a whole number of steps"):
+        bad.run()
 
 
 def test_the_trusted_path_runs_what_the_python_api_runs(tmp_path: Path) -> None:

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from typing import Any
 
 from appell.errors import InvalidInputError
@@ -14,7 +17,9 @@ __all__ = [
     "check_memory",
     "finite",
     "format_bytes",
+    "is_checked",
     "memory_budget",
+    "values_checked",
 ]
 
 
@@ -38,6 +43,46 @@ class CheckedValues(tuple):  # type: ignore[type-arg]
     """
 
     __slots__ = ()
+
+
+#: The values a caller checked where they entered, by name, while it runs (:func:`values_checked`).
+_CHECKED: ContextVar[dict[str, Any] | None] = ContextVar("appell_values_checked", default=None)
+
+
+@contextmanager
+def values_checked(**values: Any) -> Iterator[None]:
+    """Inside, a check of one of these values (the very object given) is skipped: it was checked.
+
+    Validate once, at the boundary: a scenario's ``[solver]`` section checks ``dt``,
+    ``t_final``, ``rtol`` and ``atol`` when the file is validated, and a sweep spec its gain
+    rows; the layer that checked them runs ``simulate`` inside this context, and the checks
+    below (:func:`is_checked`) trust those objects. Any other object, a copy or a value
+    given from Python outside the context is checked as always.
+
+    Parameters
+    ----------
+    **values
+        Name (``"dt"``, ``"t_final"``, ``"rtol"``, ``"atol"``, ``"gains"``) -> the checked object.
+    """
+    token = _CHECKED.set({**(_CHECKED.get() or {}), **values})
+    try:
+        yield
+    finally:
+        _CHECKED.reset(token)
+
+
+def is_checked(name: str, value: Any) -> bool:
+    """Whether ``value`` is the very object checked as ``name`` (:func:`values_checked`); identity, not equality.
+
+    Parameters
+    ----------
+    name : str
+        The value's name, as given to :func:`values_checked`.
+    value : object
+        The value about to be checked again.
+    """
+    checked = _CHECKED.get()
+    return value is not None and checked is not None and checked.get(name) is value
 
 
 #: Default budget (bytes) for the arrays a scenario, a sweep or a locus allocates up front.

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import weakref
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from typing import Any
 
@@ -13,7 +14,7 @@ from pydantic import (
     model_validator,
 )
 
-from appell._validate import CheckedValues
+from appell._validate import CheckedValues, values_checked
 from appell.models.base import Model
 from appell.registry import controller_factory
 from appell.scenario.checks import _check_sections, _select_model_class
@@ -44,6 +45,7 @@ class _Validated:
     model_class: type
     params: dict[str, float]
     x0: Any
+    solver: Any = None
 
 
 #: Per validated scenario object (by id, dropped with the object): the sections checked,
@@ -118,7 +120,12 @@ class Scenario(_Strict):
     @model_validator(mode="after")
     def _check_against_model(self) -> Scenario:
         model, x0 = _check_sections(self)
-        _remember(self, _Validated(self.model, self.operating_point, self.initial, type(model), dict(model.params), x0))
+        _remember(
+            self,
+            _Validated(
+                self.model, self.operating_point, self.initial, type(model), dict(model.params), x0, self.solver
+            ),
+        )
         return self
 
     def model_class(self) -> type[Model]:
@@ -328,6 +335,19 @@ class Scenario(_Strict):
 
         return {name: DCMotor(**table.model_dump()) for name, table in (self.motors or {}).items()}
 
+    def solver_checked(self) -> AbstractContextManager[None]:
+        """A context in which ``simulate`` trusts this scenario's ``[solver]`` ``dt``, ``t_final``, ``rtol``, ``atol``.
+
+        The section checked them when the file was validated (validate once, at the
+        boundary); a section this scenario did not validate (a ``model_copy`` update) is
+        checked by ``simulate`` as a Python call is.
+        """
+        done = _VALIDATED.get(id(self))
+        if done is None or done.solver is not self.solver:
+            return nullcontext()
+        s = self.solver
+        return values_checked(dt=s.dt, t_final=s.t_final, rtol=s.rtol, atol=s.atol)
+
     def run(self) -> Any:
         """Simulate the scenario and return the :class:`~appell.simulate.Solution`."""
         from appell.simulate import simulate
@@ -338,18 +358,19 @@ class Scenario(_Strict):
         fall = self.fall_angle()
         if fall is not None:
             extra["fall_angle"] = fall
-        sol = simulate(
-            model,
-            x0,
-            s.t_final,
-            s.dt,
-            controller=controller,
-            method=s.method,
-            save_every=s.save_every,
-            rtol=s.rtol,
-            atol=s.atol,
-            **extra,
-        )
+        with self.solver_checked():
+            sol = simulate(
+                model,
+                x0,
+                s.t_final,
+                s.dt,
+                controller=controller,
+                method=s.method,
+                save_every=s.save_every,
+                rtol=s.rtol,
+                atol=s.atol,
+                **extra,
+            )
         sol.meta["scenario"] = self.output.name
         if self.sampling is not None:
             sol.meta["sampling"] = {"rate_hz": self.sampling.rate_hz, "delay_samples": self.sampling.delay_samples}

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from appell._validate import is_checked
 from appell.errors import InvalidInputError, InvalidParameterError, InvalidStateError
 from appell.simulate.controller import Controller, as_controller
 from appell.simulate.events import (
@@ -74,6 +75,32 @@ def _positive(name: str, value: Any) -> float:
     if not math.isfinite(v) or v <= 0:
         raise InvalidInputError(f"{name}={v} must be a positive finite number (seconds).")
     return v
+
+
+def _check_times(t_final: Any, dt: Any) -> tuple[float, float]:
+    """``t_final`` and ``dt`` as floats, refused unless positive, ``dt <= t_final`` and whole steps.
+
+    A pair checked where it entered (a scenario's ``[solver]`` section, run inside
+    :func:`appell._validate.values_checked`) is taken as it is: validate once, at the boundary.
+    """
+    if is_checked("t_final", t_final) and is_checked("dt", dt):
+        return float(t_final), float(dt)
+    t_final = _positive("t_final", t_final)
+    dt = _positive("dt", dt)
+    if dt > t_final:
+        raise InvalidInputError(f"dt={dt} is larger than t_final={t_final}; choose dt <= t_final.")
+    n_steps = t_final / dt
+    if not math.isfinite(n_steps) or n_steps > MAX_STEPS:
+        raise InvalidInputError(
+            f"t_final / dt = {t_final:g} / {dt:g} = {n_steps:.3g} steps, more than {MAX_STEPS:.0e} per run; "
+            "use a larger dt or a shorter t_final."
+        )
+    if abs(n_steps - round(n_steps)) > 1e-9 * max(1.0, n_steps):
+        raise InvalidInputError(
+            f"t_final={t_final:g} s is not a whole number of steps dt={dt:g} s; choose t_final as a "
+            "multiple of dt so that every solver ends exactly at t_final."
+        )
+    return t_final, dt
 
 
 @dataclass(frozen=True)
@@ -149,21 +176,7 @@ def prepare(
         Bad times, solver, saving, fall limit or controller; with ``compiled_only`` (batches)
         a case the compiled kernels cannot run.
     """
-    t_final = _positive("t_final", t_final)
-    dt = _positive("dt", dt)
-    if dt > t_final:
-        raise InvalidInputError(f"dt={dt} is larger than t_final={t_final}; choose dt <= t_final.")
-    n_steps = t_final / dt
-    if not math.isfinite(n_steps) or n_steps > MAX_STEPS:
-        raise InvalidInputError(
-            f"t_final / dt = {t_final:g} / {dt:g} = {n_steps:.3g} steps, more than {MAX_STEPS:.0e} per run; "
-            "use a larger dt or a shorter t_final."
-        )
-    if abs(n_steps - round(n_steps)) > 1e-9 * max(1.0, n_steps):
-        raise InvalidInputError(
-            f"t_final={t_final:g} s is not a whole number of steps dt={dt:g} s; choose t_final as a "
-            "multiple of dt so that every solver ends exactly at t_final."
-        )
+    t_final, dt = _check_times(t_final, dt)
     event = FallEvent.from_model(model, fall_angle)
     solver = get_solver(method, rtol=rtol, atol=atol)
     ctrl = as_controller(controller, model, u)

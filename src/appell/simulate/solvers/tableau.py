@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
+from appell._validate import is_checked
 from appell.errors import InvalidInputError
 from appell.simulate.solution import FELL, FINISHED, NON_FINITE
 from appell.simulate.solvers.base import Solver, VectorField, check_tolerance
@@ -147,8 +148,9 @@ class ExplicitRungeKutta(Solver):
                 raise InvalidInputError(
                     f"{label}: error_order={eo!r} must be a positive integer (the lower order of the pair)."
                 )
-            check_tolerance("rtol", self.rtol)
-            check_tolerance("atol", self.atol)
+            for name in ("rtol", "atol"):  # unless checked where they entered (a scenario's [solver])
+                if not is_checked(name, getattr(self, name)):
+                    check_tolerance(name, getattr(self, name))
             if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
                 raise InvalidInputError(f"max_steps={self.max_steps!r} must be an integer >= 1.")
         elif self.error_order is not None:
