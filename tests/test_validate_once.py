@@ -96,6 +96,13 @@ def counted(monkeypatch: pytest.MonkeyPatch) -> Counter[str]:
         counts[name] += 1
         return check_tolerance(name, value)
 
+    check_gain_rows = controller_module.check_gain_rows
+
+    def counting_check_gain_rows(names: object, rows: object) -> None:
+        counts["gain"] += 1  # a batch's gain rows (p_w among them)
+        return check_gain_rows(names, rows)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(controller_module, "check_gain_rows", counting_check_gain_rows)
     monkeypatch.setattr(api, "_positive", counting_positive)
     monkeypatch.setattr(sections, "_finite", counting_section_finite)
     monkeypatch.setattr(Parameter, "check", counting_parameter_check)
@@ -133,6 +140,38 @@ def test_an_adaptive_run_checks_its_times_and_tolerances_once(counted: Counter[s
     assert {k: counted[k] for k in ("dt", "t_final", "rtol", "atol")} == {"dt": 1, "t_final": 1, "rtol": 1, "atol": 1}
 
 
+def test_a_sweep_run_checks_its_gains_times_and_tolerances_once(counted: Counter[str]) -> None:
+    from appell.sweep.rows import evaluate
+    from appell.sweep.spec import spec_from_dict
+
+    base = {
+        "controller": {"type": "pd", "gains": _GAINS},
+        "operating_point": {"speed": 5.0},
+        "initial": {"theta_deg": 5.0},
+        "solver": {"method": "dop853", "dt": 0.01, "t_final": 0.05, "rtol": 1e-8, "atol": 1e-10},
+    }
+    spec = spec_from_dict({"base": base, "axes": {"controller.p_b": {"values": [30.0]}}}, "once.toml")
+    counted.clear()  # the spec's own checks of its design's extremes are the client's; count a worker's run
+    df = evaluate(spec, threads=1)
+    assert list(df["status"]) == ["finished"]
+    # the scenario of the run checks each value once; the batch (gain rows, times, solver) trusts them
+    assert {k: counted[k] for k in ("gain", "dt", "t_final", "rtol", "atol")} == dict.fromkeys(
+        ("gain", "dt", "t_final", "rtol", "atol"), 1
+    )
+
+
+def test_gain_rows_from_python_are_still_checked() -> None:
+    from appell.control import PD
+    from appell.models.unicycle import Unicycle
+    from appell.simulate import simulate_batch
+
+    model = Unicycle()
+    x0 = model.initial_state(speed=5.0, theta=0.05)
+    rows = np.array([_GAINS, [*_GAINS[:2], np.nan, *_GAINS[3:]]])
+    with pytest.raises(InvalidInputError, match="p_b"):
+        simulate_batch(model, x0, 0.05, 0.01, PD(), gains=rows)
+
+
 def test_simulate_from_python_still_checks_times_and_tolerances() -> None:
     from appell._validate import values_checked
     from appell.models.unicycle import Unicycle
@@ -140,7 +179,7 @@ def test_simulate_from_python_still_checks_times_and_tolerances() -> None:
 
     model = Unicycle()
     x0 = model.initial_state(speed=5.0, theta=0.05)
-    with pytest.raises(InvalidInputError, match="dt=-0.01 must be a positive"):
+    with pytest.raises(InvalidInputError, match=r"dt=-0\.01 must be a positive"):
         simulate(model, x0, 0.05, -0.01)
     with pytest.raises(InvalidInputError, match="rtol=1e-20 is below"):
         simulate(model, x0, 0.05, 0.01, method="dop853", rtol=1e-20)

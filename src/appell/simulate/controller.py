@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from appell._validate import finite
+from appell._validate import finite, is_checked
 from appell.errors import InvalidInputError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -58,6 +58,7 @@ __all__ = [
     "PythonLaw",
     "as_controller",
     "check_gain",
+    "check_gain_rows",
 ]
 
 #: Why a plain Python law is not compiled, and what it costs.
@@ -66,6 +67,22 @@ PYTHON_NOTE = (
     "100x slower than the compiled loop); wrap it in appell.control.CompiledFunction or "
     "SymbolicController to compile it"
 )
+
+
+def check_gain_rows(names: Sequence[str], rows: np.ndarray) -> None:
+    """Refuse the first non-finite gain of ``rows`` ``(N, k)`` by its name (:func:`check_gain`).
+
+    Parameters
+    ----------
+    names : sequence of str
+        The controller's gain names (the columns).
+    rows : ndarray, shape (N, k)
+        The gain sets.
+    """
+    bad = np.argwhere(~np.isfinite(rows))
+    if len(bad):
+        r, c = (int(v) for v in bad[0])
+        check_gain(names[c], rows[r, c])
 
 
 def check_gain(name: str, value: Any) -> float:
@@ -171,10 +188,8 @@ class Controller:
                 f"gains has shape {np.shape(values)}; expected ({len(names)},) or (N, {len(names)}) in the "
                 f"order {', '.join(names)}."
             )
-        bad = np.argwhere(~np.isfinite(arr))
-        if len(bad):
-            r, c = (int(v) for v in bad[0])
-            check_gain(names[c], arr[r, c])
+        if not is_checked("gains", values):  # a sweep's rows were checked where they entered
+            check_gain_rows(names, arr)
         return np.ascontiguousarray(arr)
 
     def annotate(self, sol: Any) -> None:

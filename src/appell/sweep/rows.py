@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from appell._validate import values_checked
 from appell.analysis.metrics import linear_metrics
 from appell.models.base import Model
 from appell.models.components import FLAG_COLUMNS, components_of, contact_of, motors_of
@@ -272,22 +273,24 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
                 torque_limits=limited if set(spec.actuator_columns) & saturation else {},
             )
         samples = want_samples and not in_kernel
-        res = simulate_batch(
-            model,
-            X0,
-            t_final,
-            dt,
-            controller=built[0][2],
-            method=method.removesuffix("-python").removesuffix("-scipy"),
-            save="all" if samples else "final",
-            params=P,
-            save_every=save_every if samples else 1,
-            rtol=rtol,
-            atol=atol,
-            threads=threads,
-            memory_limit=math.inf,
-            **kwargs,
-        )
+        # validate once: the group's [solver] values and its gain rows were checked with the sweep's scenarios
+        with scenarios[members[0]].solver_checked(), values_checked(gains=kwargs.get("gains")):
+            res = simulate_batch(
+                model,
+                X0,
+                t_final,
+                dt,
+                controller=built[0][2],
+                method=method.removesuffix("-python").removesuffix("-scipy"),
+                save="all" if samples else "final",
+                params=P,
+                save_every=save_every if samples else 1,
+                rtol=rtol,
+                atol=atol,
+                threads=threads,
+                memory_limit=math.inf,
+                **kwargs,
+            )
         actuators = (torque, [b[0] for b in built]) if spec.actuator_columns else None
         keep = None
         if want_samples and save_every != settle_every and res.t is not None and res.n_saved is not None:
