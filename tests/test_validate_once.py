@@ -44,7 +44,7 @@ t_final = 0.05
 def counted(monkeypatch: pytest.MonkeyPatch) -> Counter[str]:
     """Counts of the checks each traced value meets (whichever helper does it)."""
     counts: Counter[str] = Counter()
-    traced = {"m_w", "speed", "theta"}
+    traced = {"m_w", "speed", "theta", "mu", "cornering_stiffness"}
     parameter_check = Parameter.check
     finite = validate.finite
     check_gain = controller_module.check_gain
@@ -105,6 +105,9 @@ def counted(monkeypatch: pytest.MonkeyPatch) -> Counter[str]:
     monkeypatch.setattr(controller_module, "check_gain_rows", counting_check_gain_rows)
     monkeypatch.setattr(api, "_positive", counting_positive)
     monkeypatch.setattr(sections, "_finite", counting_section_finite)
+    import appell.models.components as components
+
+    monkeypatch.setattr(components, "_parsed_laws", {}, raising=False)  # laws parsed by earlier tests
     monkeypatch.setattr(Parameter, "check", counting_parameter_check)
     monkeypatch.setattr(sections, "_check_gains", counting_check_gains, raising=False)
     for module in list(sys.modules.values()):
@@ -170,6 +173,30 @@ def test_gain_rows_from_python_are_still_checked() -> None:
     rows = np.array([_GAINS, [*_GAINS[:2], np.nan, *_GAINS[3:]]])
     with pytest.raises(InvalidInputError, match="p_b"):
         simulate_batch(model, x0, 0.05, 0.01, PD(), gains=rows)
+
+
+def test_a_tyre_law_value_is_checked_once_on_its_way_to_the_kernel(counted: Counter[str], tmp_path: Path) -> None:
+    from appell.scenario import load_scenario
+
+    path = tmp_path / "tyre.toml"
+    path.write_text(_FILE + '[tyre]\nlaw = "linear"\nmu = 0.9\ncornering_stiffness = 600.0\n')
+    sc = load_scenario(path)
+    sol = sc.run()
+    assert sol.status == "finished"
+    assert sc.make_model().params["mu"] == 0.9
+    # by the law where the [tyre] section enters; the model made from it (every time) trusts it
+    assert (counted["mu"], counted["cornering_stiffness"]) == (1, 1)
+
+
+def test_tyre_values_from_python_are_still_checked() -> None:
+    from appell.models.tyre import LinearTyre
+    from appell.models.tyre_unicycle import TyreUnicycle
+
+    with pytest.raises(InvalidParameterError, match="mu"):
+        LinearTyre(mu=-0.5)
+    with pytest.raises(InvalidParameterError, match="mu"):
+        TyreUnicycle(mu=-0.5)  # a field given to the model is checked (by the law it makes)
+    assert TyreUnicycle(tyre=LinearTyre(mu=0.4)).params["mu"] == 0.4
 
 
 def test_simulate_from_python_still_checks_times_and_tolerances() -> None:

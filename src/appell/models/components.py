@@ -594,17 +594,35 @@ def motors_of(model: Model | type[Model]) -> Motors:
     return motors
 
 
+#: The laws of the ``[tyre]`` sections parsed so far, by content (the values with their types):
+#: a law is checked once where its section enters, and a scenario asks for it many times (its
+#: model class, its checks, the run's model). Laws are frozen, so one is shared safely.
+_parsed_laws: dict[tuple[Any, ...], TyreLaw] = {}
+
+
 def _parse_law(values: Mapping[str, Any]) -> TyreLaw:
     from appell.errors import ScenarioError
     from appell.models.tyre import tyre_from_dict
 
     try:
-        return tyre_from_dict(dict(values))
+        key: tuple[Any, ...] | None = tuple(sorted((k, type(v).__name__, v) for k, v in values.items()))
+        known = _parsed_laws.get(key)  # type: ignore[arg-type]
+    except TypeError:  # unhashable or unsortable values: parsed (and refused) as they are
+        key = known = None
+    if known is not None:
+        return known
+    try:
+        law = tyre_from_dict(dict(values))
     except ScenarioError as exc:
-        key = getattr(exc, "key", None)
+        bad = getattr(exc, "key", None)
         raise ComponentSectionError(
-            f"tyre.{key}" if key else "tyre", str(exc).removeprefix("[tyre] ").rstrip(".")
+            f"tyre.{bad}" if bad else "tyre", str(exc).removeprefix("[tyre] ").rstrip(".")
         ) from None
+    if key is not None:
+        if len(_parsed_laws) >= 256:
+            _parsed_laws.clear()
+        _parsed_laws[key] = law
+    return law
 
 
 def _variant_for(tyre_models: Callable[[TyreLaw], type[Model]], law: TyreLaw) -> type[Model]:

@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from appell._validate import is_checked
 from appell.errors import InvalidInputError, InvalidParameterError, InvalidStateError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -128,6 +129,8 @@ def check_value(p: Parameter, given: Mapping[str, Any], checked: Mapping[str, An
     **options
         Passed to :meth:`Parameter.check` (``error=``).
     """
+    if p.name in given and is_checked(p.name, given[p.name]):
+        return float(given[p.name])  # a component's value its own constructor checked (a tyre law's)
     if checked is not None:
         if p.name not in given:
             return float(p.default)  # declared by the model

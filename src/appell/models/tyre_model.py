@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
+from appell._validate import values_checked
 from appell.errors import InvalidInputError, InvalidParameterError
 from appell.models.base import Model
 from appell.models.components import NoSlip, TyreContact, contact_of
@@ -101,7 +102,9 @@ class TyreContactModel(Model):
                 f"as {_family_root(type(self)).__name__}(tyre=...), which picks the variant."
             )
         rest = {k: v for k, v in params.items() if k not in tyre_fields}
-        super().__init__(**{**law.values(self.lagged), **rest})
+        own = law.values(self.lagged)
+        with values_checked(**own):  # the law checked its fields when it was made: the model trusts them
+            super().__init__(**{**own, **rest})
         self.tyre = law
 
     def __reduce__(self) -> Any:
