@@ -105,6 +105,32 @@ def counted(monkeypatch: pytest.MonkeyPatch) -> Counter[str]:
     monkeypatch.setattr(controller_module, "check_gain_rows", counting_check_gain_rows)
     monkeypatch.setattr(api, "_positive", counting_positive)
     monkeypatch.setattr(sections, "_finite", counting_section_finite)
+    # the sampled loop's rate, delay and step, and a DC motor's values
+    import appell.actuators.motors as motors
+    import appell.control.sampled as sampled
+
+    rate, delay, divides, motor_value = sampled._rate, sampled._delay, sampled.divides_period, motors._positive
+
+    def counting_rate(value: object) -> float:
+        counts["rate_hz"] += 1
+        return rate(value)
+
+    def counting_delay(value: object) -> int:
+        counts["delay_samples"] += 1
+        return delay(value)
+
+    def counting_divides(rate_hz: float, dt: float) -> bool:
+        counts["sample step"] += 1
+        return divides(rate_hz, dt)
+
+    def counting_motor_value(name: str, value: object, **options: bool) -> float:
+        counts[f"motor {name}"] += 1
+        return motor_value(name, value, **options)
+
+    monkeypatch.setattr(sampled, "_rate", counting_rate)
+    monkeypatch.setattr(sampled, "_delay", counting_delay)
+    monkeypatch.setattr(sampled, "divides_period", counting_divides)
+    monkeypatch.setattr(motors, "_positive", counting_motor_value)
     import appell.models.components as components
 
     monkeypatch.setattr(components, "_parsed_laws", {}, raising=False)  # laws parsed by earlier tests
@@ -186,6 +212,54 @@ def test_a_tyre_law_value_is_checked_once_on_its_way_to_the_kernel(counted: Coun
     assert sc.make_model().params["mu"] == 0.9
     # by the law where the [tyre] section enters; the model made from it (every time) trusts it
     assert (counted["mu"], counted["cornering_stiffness"]) == (1, 1)
+
+
+_MOTOR = (
+    "resistance = 0.6\ninductance = 3e-4\ntorque_constant = 0.05\ngear_ratio = 4.0\nrotor_inertia = 1e-5\n"
+    "voltage_limit = 24.0\ncurrent_limit = 25.0\n"
+)
+
+
+def test_sampling_and_motor_values_are_checked_once_by_their_sections(counted: Counter[str], tmp_path: Path) -> None:
+    from appell.scenario import load_scenario
+
+    path = tmp_path / "loop.toml"
+    path.write_text(_FILE + "[sampling]\nrate_hz = 50.0\ndelay_samples = 1\n[motors.M_b]\n" + _MOTOR)
+    sc = load_scenario(path)
+    sol = sc.run()
+    assert sol.status == "finished"
+    assert sol.meta["sampling"] == {"rate_hz": 50.0, "delay_samples": 1}
+    assert sc.motor_models()["M_b"].resistance == 0.6
+    # the [sampling] and [motors.M_b] sections check rate, delay and each motor value (their types
+    # and bounds); the Sampled loop, its binding and the DC motors trust them: no second check.
+    # The step's fit to the sample period is checked once, by the scenario
+    mine = ("rate_hz", "delay_samples", "sample step", "dt", "t_final", "gain")
+    assert {k: v for k, v in counted.items() if k in mine or k.startswith("motor ")} == {
+        "sample step": 1,
+        "dt": 1,
+        "t_final": 1,
+        "gain": 1,
+    }
+
+
+def test_sampling_and_motor_values_from_python_are_still_checked() -> None:
+    from appell.actuators import DCMotor
+    from appell.control import PD
+    from appell.control.sampled import Sampled
+    from appell.models.unicycle import Unicycle
+    from appell.simulate import simulate
+
+    with pytest.raises(InvalidInputError, match="rate_hz=-5"):
+        Sampled(PD(), rate_hz=-5.0)
+    with pytest.raises(InvalidInputError, match="delay_samples=-1"):
+        Sampled(PD(), rate_hz=50.0, delay_samples=-1)
+    with pytest.raises(InvalidParameterError, match="resistance"):
+        DCMotor(-0.6, 3e-4, 0.05, 4.0, 1e-5, 24.0, 25.0)
+    model = Unicycle()
+    law = Sampled(PD(), rate_hz=30.0).bind(model)
+    assert (law.rate_hz, law.delay_samples) == (30.0, 0)
+    with pytest.raises(InvalidInputError, match="does not divide the sample period"):
+        simulate(model, model.initial_state(speed=5.0, theta=0.05), 0.05, 0.01, law)
 
 
 def test_tyre_values_from_python_are_still_checked() -> None:

@@ -48,6 +48,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from appell._validate import is_checked
 from appell.errors import InvalidInputError, InvalidParameterError
 from appell.models.components import motors_of
 from appell.simulate.controller import Controller, ControllerKernel
@@ -103,6 +104,12 @@ def control(t, x, p, g, u):
 '''
 
 
+#: The DC motor values that may be 0 (no winding inductance, a rotor inertia neglected); the others are > 0.
+_POSITIVE_ORDER = ("resistance", "torque_constant", "gear_ratio", "voltage_limit", "current_limit")
+_MAY_BE_ZERO_ORDER = ("inductance", "rotor_inertia")
+_MAY_BE_ZERO = frozenset(_MAY_BE_ZERO_ORDER)
+
+
 def _positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
     """``value`` as a finite float > 0 (>= 0 with ``allow_zero``), else an error naming ``name``."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
@@ -153,10 +160,13 @@ class DCMotor:
     current_limit: float
 
     def __post_init__(self) -> None:
-        for name in ("resistance", "torque_constant", "gear_ratio", "voltage_limit", "current_limit"):
-            object.__setattr__(self, name, _positive(name, getattr(self, name)))
-        for name in ("inductance", "rotor_inertia"):
-            object.__setattr__(self, name, _positive(name, getattr(self, name), allow_zero=True))
+        # the constants and limits > 0 first, then those that may be 0 (the order of the messages)
+        for name in (*_POSITIVE_ORDER, *_MAY_BE_ZERO_ORDER):
+            value = getattr(self, name)
+            if is_checked(name, value):  # checked where it entered (a scenario's [motors.<input>] table)
+                object.__setattr__(self, name, float(value))
+            else:
+                object.__setattr__(self, name, _positive(name, value, allow_zero=name in _MAY_BE_ZERO))
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> DCMotor:

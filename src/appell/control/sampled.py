@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from appell._validate import is_checked, values_checked
 from appell.control.base import HOLD_INPUT_SOURCE, Controller, ControllerKernel
 from appell.errors import InvalidInputError
 
@@ -47,7 +48,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
     from appell.simulate.solvers.base import Solver
 
-__all__ = ["SAMPLED_HEADER", "EstimatorKernel", "Sampled", "step_for_rate"]
+__all__ = ["SAMPLED_HEADER", "EstimatorKernel", "Sampled", "divides_period", "step_for_rate"]
 
 #: Slots of the wrapper's block before its arrays: rate, delay, last sample index, log capacity
 #: (rows), log rows written, log start, estimator block start (-1: none), logged measurements.
@@ -180,6 +181,20 @@ def _delay(delay_samples: Any) -> int:
     return int(delay_samples)
 
 
+def divides_period(rate_hz: float, dt: float) -> bool:
+    """Whether the step ``dt`` divides the sample period ``1 / rate_hz`` (a whole number >= 1 of steps).
+
+    Parameters
+    ----------
+    rate_hz : float
+        Sample rate (Hz).
+    dt : float
+        The run's fixed step (s).
+    """
+    ratio = 1.0 / (rate_hz * dt)
+    return not (abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio) or round(ratio) < 1)
+
+
 def step_for_rate(rate_hz: float, max_step: float = DEFAULT_MAX_STEP) -> float:
     """The largest step ``<= max_step`` that divides the sample period ``1 / rate_hz``.
 
@@ -232,8 +247,9 @@ class Sampled(Controller):
         if isinstance(inner, Sampled):  # its kernel would define the same names twice
             raise InvalidInputError("Sampled(Sampled(...)): give one rate and delay to one Sampled around the law.")
         self.inner = inner
-        self.rate_hz = _rate(rate_hz)
-        self.delay_samples = _delay(delay_samples)
+        # unless checked where they entered ([sampling], or the Sampled being bound)
+        self.rate_hz = float(rate_hz) if is_checked("rate_hz", rate_hz) else _rate(rate_hz)
+        self.delay_samples = int(delay_samples) if is_checked("delay_samples", delay_samples) else _delay(delay_samples)
         self.estimator = estimator
         self.model: Model | None = None
         self.gain_names = tuple(inner.gain_names)
@@ -242,7 +258,8 @@ class Sampled(Controller):
     # ------------------------------------------------------------------ binding
     def bind(self, model: Model) -> Sampled:
         """Bind the inner law (and the estimator's kernel) to ``model``."""
-        out = Sampled(self.inner.bind(model), self.rate_hz, self.delay_samples, self.estimator)
+        with values_checked(rate_hz=self.rate_hz, delay_samples=self.delay_samples):  # checked by this one
+            out = Sampled(self.inner.bind(model), self.rate_hz, self.delay_samples, self.estimator)
         out.model = model
         out.gain_names = tuple(out.inner.gain_names)
         if self.estimator is not None:
@@ -311,8 +328,9 @@ class Sampled(Controller):
                 f"{self.describe()} runs compiled only, and {why}; wrap a law with a compiled form (PD, "
                 "CompiledFunction, SymbolicController)."
             )
-        ratio = 1.0 / (self.rate_hz * dt)
-        if abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio) or round(ratio) < 1:
+        trusted = is_checked("dt", dt) and is_checked("rate_hz", self.rate_hz)  # a scenario checked the pair
+        if not trusted and not divides_period(self.rate_hz, dt):
+            ratio = 1.0 / (self.rate_hz * dt)
             raise InvalidInputError(
                 f"dt={dt:g} s does not divide the sample period 1/{self.rate_hz:g} Hz = {1.0 / self.rate_hz:g} s "
                 f"(1/(rate_hz dt) = {ratio:.6g} is not a whole number of steps); use dt="

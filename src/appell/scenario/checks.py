@@ -283,8 +283,9 @@ def _check_sampled_step(sc: Scenario) -> None:
             f"[sampling] holds the command between samples on the compiled fixed-step loop; method = "
             f'{s.method!r} cannot run it: use method = "rk4"',
         )
-    ratio = 1.0 / (rate * s.dt)
-    if abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio) or round(ratio) < 1:
+    from appell.control.sampled import divides_period
+
+    if not divides_period(rate, s.dt):
         from appell.control.sampled import step_for_rate
 
         raise _SectionError(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import weakref
-from contextlib import AbstractContextManager, nullcontext
+from contextlib import nullcontext
 from dataclasses import dataclass
 from typing import Any
 
@@ -46,6 +46,8 @@ class _Validated:
     params: dict[str, float]
     x0: Any
     solver: Any = None
+    sampling: Any = None
+    motors: Any = None
 
 
 #: Per validated scenario object (by id, dropped with the object): the sections checked,
@@ -123,7 +125,15 @@ class Scenario(_Strict):
         _remember(
             self,
             _Validated(
-                self.model, self.operating_point, self.initial, type(model), dict(model.params), x0, self.solver
+                self.model,
+                self.operating_point,
+                self.initial,
+                type(model),
+                dict(model.params),
+                x0,
+                self.solver,
+                self.sampling,
+                self.motors,
             ),
         )
         return self
@@ -275,7 +285,8 @@ class Scenario(_Strict):
         from appell.control.sampled import Sampled
 
         s = self.sampling
-        return Sampled(law, s.rate_hz, s.delay_samples).bind(model)
+        with values_checked(**self.checked_values()):  # checked by the section
+            return Sampled(law, s.rate_hz, s.delay_samples).bind(model)
 
     def _controller_for(self, model: Model) -> Any:
         kind = self.controller.type
@@ -333,20 +344,35 @@ class Scenario(_Strict):
         """The ``[motors]`` section as :class:`appell.actuators.DCMotor` objects by input (empty without one)."""
         from appell.actuators import DCMotor
 
-        return {name: DCMotor(**table.model_dump()) for name, table in (self.motors or {}).items()}
+        done = _VALIDATED.get(id(self))
+        trusted = done is not None and done.motors is self.motors  # checked by the sections: trusted
+        out: dict[str, Any] = {}
+        for name, table in (self.motors or {}).items():
+            values = {key: getattr(table, key) for key in type(table).model_fields}
+            with values_checked(**values) if trusted else nullcontext():
+                out[name] = DCMotor(**values)
+        return out
 
-    def solver_checked(self) -> AbstractContextManager[None]:
-        """A context in which ``simulate`` trusts this scenario's ``[solver]`` ``dt``, ``t_final``, ``rtol``, ``atol``.
+    def checked_values(self) -> dict[str, Any]:
+        """The run's values this scenario's validation checked, for :func:`appell._validate.values_checked`.
 
-        The section checked them when the file was validated (validate once, at the
-        boundary); a section this scenario did not validate (a ``model_copy`` update) is
-        checked by ``simulate`` as a Python call is.
+        ``[solver]`` ``dt``, ``t_final``, ``rtol``, ``atol`` and ``[sampling]`` ``rate_hz``,
+        ``delay_samples`` (with the step's fit to the sample period): checked when the file
+        was validated (validate once, at the boundary), so ``simulate`` and ``Sampled`` run
+        inside ``values_checked(**sc.checked_values())`` take them as they are. A section this
+        scenario did not validate (a ``model_copy`` update) is left out: checked as a Python
+        call is.
         """
         done = _VALIDATED.get(id(self))
-        if done is None or done.solver is not self.solver:
-            return nullcontext()
-        s = self.solver
-        return values_checked(dt=s.dt, t_final=s.t_final, rtol=s.rtol, atol=s.atol)
+        out: dict[str, Any] = {}
+        if done is None:
+            return out
+        if done.solver is self.solver:
+            s = self.solver
+            out.update(dt=s.dt, t_final=s.t_final, rtol=s.rtol, atol=s.atol)
+        if self.sampling is not None and done.sampling is self.sampling and done.solver is self.solver:
+            out.update(rate_hz=self.sampling.rate_hz, delay_samples=self.sampling.delay_samples)
+        return out
 
     def run(self) -> Any:
         """Simulate the scenario and return the :class:`~appell.simulate.Solution`."""
@@ -358,7 +384,7 @@ class Scenario(_Strict):
         fall = self.fall_angle()
         if fall is not None:
             extra["fall_angle"] = fall
-        with self.solver_checked():
+        with values_checked(**self.checked_values()):
             sol = simulate(
                 model,
                 x0,

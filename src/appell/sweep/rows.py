@@ -274,7 +274,7 @@ def _simulate_rows(spec: SweepSpec, scenarios: list[Any], threads: int | None = 
             )
         samples = want_samples and not in_kernel
         # validate once: the group's [solver] values and its gain rows were checked with the sweep's scenarios
-        with scenarios[members[0]].solver_checked(), values_checked(gains=kwargs.get("gains")):
+        with values_checked(**scenarios[members[0]].checked_values(), gains=kwargs.get("gains")):
             res = simulate_batch(
                 model,
                 X0,
