@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import weakref
+from contextlib import nullcontext
 from dataclasses import dataclass
 from typing import Any
 
@@ -13,7 +14,7 @@ from pydantic import (
     model_validator,
 )
 
-from appell._validate import CheckedValues
+from appell._validate import CheckedValues, values_checked
 from appell.models.base import Model
 from appell.registry import controller_factory
 from appell.scenario.checks import _check_sections, _select_model_class
@@ -45,6 +46,9 @@ class _Validated:
     model_class: type
     params: dict[str, float]
     x0: Any
+    solver: Any = None
+    sampling: Any = None
+    motors: Any = None
 
 
 #: Per validated scenario object (by id, dropped with the object): the sections checked,
@@ -121,7 +125,20 @@ class Scenario(_Strict):
     @model_validator(mode="after")
     def _check_against_model(self) -> Scenario:
         model, x0 = _check_sections(self)
-        _remember(self, _Validated(self.model, self.operating_point, self.initial, type(model), dict(model.params), x0))
+        _remember(
+            self,
+            _Validated(
+                self.model,
+                self.operating_point,
+                self.initial,
+                type(model),
+                dict(model.params),
+                x0,
+                self.solver,
+                self.sampling,
+                self.motors,
+            ),
+        )
         check_estimation(self, type(model))
         return self
 
@@ -281,7 +298,8 @@ class Scenario(_Strict):
         from appell.control.sampled import Sampled
 
         s = self.sampling
-        return Sampled(law, s.rate_hz, s.delay_samples, self.estimator_for(model)).bind(model)
+        with values_checked(**self.checked_values()):  # checked by the section
+            return Sampled(law, s.rate_hz, s.delay_samples, self.estimator_for(model)).bind(model)
 
     def _controller_for(self, model: Model) -> Any:
         kind = self.controller.type
@@ -339,7 +357,35 @@ class Scenario(_Strict):
         """The ``[motors]`` section as :class:`appell.actuators.DCMotor` objects by input (empty without one)."""
         from appell.actuators import DCMotor
 
-        return {name: DCMotor(**table.model_dump()) for name, table in (self.motors or {}).items()}
+        done = _VALIDATED.get(id(self))
+        trusted = done is not None and done.motors is self.motors  # checked by the sections: trusted
+        out: dict[str, Any] = {}
+        for name, table in (self.motors or {}).items():
+            values = {key: getattr(table, key) for key in type(table).model_fields}
+            with values_checked(**values) if trusted else nullcontext():
+                out[name] = DCMotor(**values)
+        return out
+
+    def checked_values(self) -> dict[str, Any]:
+        """The run's values this scenario's validation checked, for :func:`appell._validate.values_checked`.
+
+        ``[solver]`` ``dt``, ``t_final``, ``rtol``, ``atol`` and ``[sampling]`` ``rate_hz``,
+        ``delay_samples`` (with the step's fit to the sample period): checked when the file
+        was validated (validate once, at the boundary), so ``simulate`` and ``Sampled`` run
+        inside ``values_checked(**sc.checked_values())`` take them as they are. A section this
+        scenario did not validate (a ``model_copy`` update) is left out: checked as a Python
+        call is.
+        """
+        done = _VALIDATED.get(id(self))
+        out: dict[str, Any] = {}
+        if done is None:
+            return out
+        if done.solver is self.solver:
+            s = self.solver
+            out.update(dt=s.dt, t_final=s.t_final, rtol=s.rtol, atol=s.atol)
+        if self.sampling is not None and done.sampling is self.sampling and done.solver is self.solver:
+            out.update(rate_hz=self.sampling.rate_hz, delay_samples=self.sampling.delay_samples)
+        return out
 
     def run(self) -> Any:
         """Simulate the scenario and return the :class:`~appell.simulate.Solution`."""
@@ -351,18 +397,19 @@ class Scenario(_Strict):
         fall = self.fall_angle()
         if fall is not None:
             extra["fall_angle"] = fall
-        sol = simulate(
-            model,
-            x0,
-            s.t_final,
-            s.dt,
-            controller=controller,
-            method=s.method,
-            save_every=s.save_every,
-            rtol=s.rtol,
-            atol=s.atol,
-            **extra,
-        )
+        with values_checked(**self.checked_values()):
+            sol = simulate(
+                model,
+                x0,
+                s.t_final,
+                s.dt,
+                controller=controller,
+                method=s.method,
+                save_every=s.save_every,
+                rtol=s.rtol,
+                atol=s.atol,
+                **extra,
+            )
         sol.meta["scenario"] = self.output.name
         if self.sampling is not None:
             sol.meta["sampling"] = {"rate_hz": self.sampling.rate_hz, "delay_samples": self.sampling.delay_samples}
