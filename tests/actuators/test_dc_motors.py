@@ -197,3 +197,31 @@ def test_motors_around_a_sampled_loop_forward_its_demands_and_its_log(unicycle):
     # the sampled loop's own demand (a step that divides the sample period) still holds outside it
     with pytest.raises((Refused, ValueError), match="dt"):
         simulate(unicycle, x0, controller=Actuated(Sampled(PD(), 300.0), generous), t_final=0.1, dt=1e-3)
+
+
+def test_motors_around_a_sampled_loop_read_its_log_without_the_derived_columns(unicycle, monkeypatch):
+    """The motor columns of Actuated(Sampled(PD)) come from the logged commands: the model's
+    derived columns (an rhs per saved row, several times the run's own cost) stay uncomputed
+    until asked for, and then hold the same values as before."""
+    from appell.control.sampled import Sampled
+
+    x0 = unicycle.initial_state(speed=5.0, theta=math.radians(8), gamma=math.radians(8), psi=math.radians(8))
+    generous = {"M_b": DCMotor(0.6, 3e-4, 0.05, 4.0, 1e-5, 48.0, 50.0)}
+    calls: list[int] = []
+    original = type(unicycle).derived_columns
+
+    def counted(self, x, u):  # type: ignore[no-untyped-def]
+        calls.append(len(x))
+        return original(self, x, u)
+
+    monkeypatch.setattr(type(unicycle), "derived_columns", counted)
+    law = Actuated(Sampled(PD(), 500.0, 1), generous)
+    sol = simulate(unicycle, x0, controller=law, t_final=0.5, dt=1e-3, method="rk4")
+    assert sol.status == "finished" and calls == []  # the run and its motor columns: none computed
+    assert "M_b_cmd" in sol.meta["derived"] and calls == []
+    cmd, current = sol["M_b_cmd"], sol["M_b_current"]
+    assert calls == [] and np.abs(cmd).max() > 0.0 and np.abs(current).max() > 0.0
+    derived = original(unicycle, sol.x, sol.u)  # the model's own columns, then, as they were
+    name = next(iter(derived))
+    assert np.allclose(sol[name], derived[name]) and calls == [len(sol.t)]
+    assert np.array_equal(sol["M_b_cmd"], cmd)  # the logged column wins over a computed one

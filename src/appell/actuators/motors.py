@@ -499,7 +499,8 @@ def _commands(inner: Controller, sol: Any) -> np.ndarray:
     """The commanded torques at the saved samples: a logged ``<input>_cmd`` column, else the inner law."""
     names = tuple(sol.input_names)
     derived = sol.meta.get("derived", {}) if inner.hold_input else {}  # only a held (sampled) law logs them
-    if derived and all(f"{n}_cmd" in derived for n in names):
+    # the logged columns are known without computing the model's derived ones (a run's cost)
+    if names and all(f"{n}_cmd" in derived for n in names):
         return np.column_stack([np.asarray(derived[f"{n}_cmd"], dtype=float) for n in names])
     if _time_invariant(inner):  # all samples at once
         return np.asarray(inner(np.asarray(sol.x, dtype=float)), dtype=float).reshape(np.shape(sol.u))
@@ -520,8 +521,8 @@ def _add_columns(sol: Any, columns: Mapping[str, np.ndarray]) -> None:
     from appell.simulate.solution import LazyColumns
 
     before = sol.meta.get("derived", {})
-    extra = dict(columns)
-    sol.meta["derived"] = LazyColumns(lambda: {**dict(before), **extra})
+    known = {**getattr(before, "known", {}), **dict(columns)}
+    sol.meta["derived"] = LazyColumns(lambda: dict(before), known=known)
 
 
 def motor_columns(

@@ -338,7 +338,7 @@ def simulate(
         meta.update(recorded)
     sol = Solution(t, x, inputs, status, message, tuple(model.state_names), tuple(model.input_names), meta)
     if len(t):
-        sol.meta["derived"] = LazyColumns(lambda: {**model.derived_columns(x, inputs), **logged})
+        sol.meta["derived"] = LazyColumns(lambda: model.derived_columns(x, inputs), known=logged)
         run.controller.annotate(sol)  # e.g. the motor columns of an Actuated law
     return sol
 

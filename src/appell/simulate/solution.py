@@ -37,20 +37,32 @@ STATUS_NAMES = (FINISHED, FELL, NON_FINITE)
 
 
 class LazyColumns(Mapping[str, np.ndarray]):
-    """Named columns computed on first access (the model's derived columns of a run)."""
+    """Named columns computed on first access (the model's derived columns of a run).
 
-    def __init__(self, compute: Callable[[], Mapping[str, np.ndarray]]) -> None:
+    ``known`` columns are at hand already (e.g. a sampled loop's log): reading one of them, or
+    asking whether it is there, computes nothing; they win over computed ones of the same name.
+    """
+
+    def __init__(
+        self, compute: Callable[[], Mapping[str, np.ndarray]], known: Mapping[str, np.ndarray] | None = None
+    ) -> None:
         self._compute: Callable[[], Mapping[str, np.ndarray]] | None = compute
         self._values: Mapping[str, np.ndarray] = {}
+        self.known: dict[str, np.ndarray] = dict(known or {})
 
     def _get(self) -> Mapping[str, np.ndarray]:
         if self._compute is not None:
-            self._values = dict(self._compute())
+            self._values = {**dict(self._compute()), **self.known}
             self._compute = None
         return self._values
 
     def __getitem__(self, key: str) -> np.ndarray:
+        if key in self.known:
+            return self.known[key]
         return self._get()[key]
+
+    def __contains__(self, key: object) -> bool:
+        return key in self.known or key in self._get()
 
     def __iter__(self) -> Iterator[str]:
         return iter(self._get())
