@@ -14,6 +14,11 @@ wall time:
 * ``ekf-500-d1`` / ``ekf-1000-d1`` — the same sampled law on the estimate of
   :class:`appell.estimation.EKF` (the default IMU and encoders, issue #24 item 4; its step
   compiled into the kernel) — target: within 5x of the PD run;
+* ``ekf-motors-500-d1`` — the shipped ``table3-set2-ekf`` scenario (500 Hz, one sample of
+  delay, the EKF on the default sensors, calibrated biases) plus a ``[motors]`` table of
+  generous DC motors on all three inputs (:data:`MOTORS`: none saturates), built from the
+  scenario as ``appell simulate`` builds it; its post-run motor columns and report included —
+  target: within 5x of the PD run;
 * ``sampled-500-d1-batch`` — 64 such runs in one ``simulate_batch`` (per-run kernels; the
   lanes refuse a controller with memory), per run, against 64 PD runs on the per-run kernel.
 
@@ -40,6 +45,34 @@ from _machine import RESULTS, ROOT, machine_info
 TARGET_RATIO = 1.5
 #: ... and a sampled run on the EKF at most this many (issue #24, "compiled").
 EKF_TARGET_RATIO = 5.0
+
+
+#: The ``[motors]`` table of the ``ekf-motors`` row: bench_motors.py's generous motors.
+MOTORS = {
+    name: {
+        "resistance": 0.2,
+        "inductance": 1e-4,
+        "torque_constant": 0.05,
+        "gear_ratio": 5.0,
+        "rotor_inertia": 1e-5,
+        "voltage_limit": volts,
+        "current_limit": 40.0,
+    }
+    for name, volts in (("M_w", 48.0), ("M_b", 96.0), ("M_s", 48.0))
+}
+
+
+def _ekf_motors_scenario() -> tuple[Any, Any, Any]:
+    """The shipped ``table3-set2-ekf`` scenario with :data:`MOTORS` as its ``[motors]`` table, built."""
+    import tomllib
+
+    from appell.scenario.core import Scenario
+    from appell.scenario.files import resolve_input_file, shipped_scenarios
+
+    path = resolve_input_file("table3-set2-ekf", shipped_scenarios(), "scenario")
+    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    data["motors"] = MOTORS
+    return Scenario.model_validate(data).build()
 
 
 def _interleaved(runs: dict[str, Callable[[], Any]], repeat: int) -> tuple[dict[str, float], dict[str, float]]:
@@ -85,6 +118,8 @@ def main() -> None:
     runs: dict[str, Callable[[], Any]] = {
         key: (lambda c=c: simulate(model, x0, 20.0, 1e-3, controller=c)) for key, c in controllers.items()
     }
+    m_model, m_x0, m_law = _ekf_motors_scenario()
+    runs["ekf-motors-500-d1"] = lambda: simulate(m_model, m_x0, 20.0, 1e-3, controller=m_law)
     runs["pd-batch"] = lambda: simulate_batch(model, X0, 20.0, 1e-3, controller=controllers["pd"], lanes=False)
     runs["sampled-500-d1-batch"] = lambda: simulate_batch(
         model, X0, 20.0, 1e-3, controller=controllers["sampled-500-d1"]
@@ -97,6 +132,11 @@ def main() -> None:
         "sampled-1000": ("Sampled(PD(), 1 kHz)", "sampled-1000", "pd"),
         "ekf-500-d1": ("Sampled(PD(), 500 Hz, 1 delay) on an EKF (IMU, 3 encoders)", "ekf-500-d1", "pd"),
         "ekf-1000-d1": ("Sampled(PD(), 1 kHz, 1 delay) on an EKF (IMU, 3 encoders)", "ekf-1000-d1", "pd"),
+        "ekf-motors-500-d1": (
+            "sampled + EKF + motors: table3-set2-ekf (500 Hz, 1 delay) with [motors] on all three inputs",
+            "ekf-motors-500-d1",
+            "pd",
+        ),
         "sampled-500-d1-batch": (
             f"{args.batch} x Sampled(PD(), 500 Hz, 1 delay) (vs {args.batch} PD runs, per-run kernel)",
             "sampled-500-d1-batch",
@@ -108,6 +148,7 @@ def main() -> None:
         "repeat": args.repeat,
         "batch": args.batch,
         "target_ratio": TARGET_RATIO,
+        "ekf_target_ratio": EKF_TARGET_RATIO,
         "rows": {
             key: {
                 "label": label,
