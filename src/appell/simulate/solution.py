@@ -41,6 +41,13 @@ class LazyColumns(Mapping[str, np.ndarray]):
 
     ``known`` columns are at hand already (e.g. a sampled loop's log): reading one of them, or
     asking whether it is there, computes nothing; they win over computed ones of the same name.
+
+    Parameters
+    ----------
+    compute : callable
+        ``compute() -> {name: column}``, called once, on the first access to a column not known.
+    known : mapping of str to ndarray, optional
+        The columns at hand already.
     """
 
     def __init__(
