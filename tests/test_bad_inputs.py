@@ -425,6 +425,10 @@ SCENARIOS.update(
         ),
         "nmpc-flywheel-limit-negative": (_NMPC + "[limits]\nflywheel_rate = -100.0\n", "limits.flywheel_rate"),
         "nmpc-unknown-key": (_NMPC + "horizon = 1.0\n", "controller.horizon: unknown key"),
+        "nmpc-plan-missing": (_NMPC + 'plan = "no-plan.npz"\n', "controller.plan: 'no-plan.npz': no such file"),
+        "nmpc-plan-number": (_NMPC + "plan = 3\n", "controller.plan"),
+        "nmpc-plan-under-pd": ('[controller]\nplan = "plan.npz"\n', "controller.plan: plan is an option of the NMPC"),
+        "nmpc-plan-not-a-plan": (_NMPC + 'plan = "."\n', "controller.plan: '.': no such file (or not a file)"),
     }
 )
 

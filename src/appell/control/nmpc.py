@@ -47,6 +47,7 @@ import numpy as np
 
 from appell.control.base import Controller
 from appell.control.limits import limits_arrays
+from appell.control.nmpc_reference import PlanReference, check_plan_fits, split_reference
 from appell.errors import InvalidInputError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -108,8 +109,13 @@ class NMPC(Controller):
         the nodes 1..N through their linearization).
     mode : {"rti", "converged"}
         One SQP iteration per sample (real-time iteration) or iterations to convergence.
-    reference : mapping, optional
-        Operating-point keywords of the straight run to hold (the model's defaults).
+    reference : mapping or Plan, optional
+        Operating-point keywords of the straight run to hold (the model's defaults), or a
+        :class:`~appell.optimal.Plan` of this model to track: the reference of node ``k`` is
+        the plan's state at ``t + k h`` (linear interpolation; the plan's time is the run's
+        time) and its input the feed-forward (the cost is ``|u_k - u_plan|_R^2``); after the
+        plan's end, its final straight running (the states held, the position carried on at
+        the final velocity, the final input). The problem then keeps the position states.
     path, speed : Path and SpeedProfile, optional
         Track a path (:mod:`appell.motion.paths`) with its speed profile instead: the reference
         of node ``k`` is the straight run at the profile's speed, placed at the path's point
@@ -145,7 +151,7 @@ class NMPC(Controller):
         limits: Any = None,
         mode: str = "rti",
         *,
-        reference: Mapping[str, float] | None = None,
+        reference: Mapping[str, float] | Any = None,
         path: Any = None,
         speed: Any = None,
         weights: Mapping[str, float] | None = None,
@@ -171,6 +177,7 @@ class NMPC(Controller):
             raise InvalidInputError(f"NMPC mode={mode!r} is not one of {', '.join(map(repr, MODES))}.")
         self.mode = mode
         self.limits = limits
+        self.plan, reference = split_reference(reference, path)
         self.reference = dict(reference or {})
         if (path is None) != (speed is None):
             raise InvalidInputError("NMPC: give a path with its speed profile (path=..., speed=...), or neither.")
@@ -194,7 +201,7 @@ class NMPC(Controller):
             "rate_hz": self.rate_hz,
             "limits": self.limits,
             "mode": self.mode,
-            "reference": self.reference,
+            "reference": self.plan if self.plan is not None else self.reference,
             "path": self.path,
             "speed": self.speed,
             "weights": self.weights,
@@ -231,6 +238,13 @@ class NMPC(Controller):
             spec = turn_spec(model)
             tracked = {spec.heading, *spec.position}
             self._d_spec = spec
+        if self.plan is not None:
+            from appell.motion.trim import turn_spec
+
+            check_plan_fits(model, self.plan)
+            spec = turn_spec(model)
+            tracked = {spec.heading, *spec.position}
+            self._d_spec = spec
         keep = [i for i, n in enumerate(names) if n not in cyclic or n in monitored or n in tracked]
         kept = tuple(names[i] for i in keep)
         unknown = [k for k in self.weights if k not in kept]
@@ -238,9 +252,12 @@ class NMPC(Controller):
             raise InvalidInputError(
                 f"NMPC weight {unknown[0]!r} is not a state of the problem; valid: {', '.join(kept)}."
             )
-        x_ref_full = (
-            model.operating_point(**self.reference) if self.path is None else _rest_at(model, self.speed.v_start)
-        )
+        if self.plan is not None:  # linearized at the plan's start (straight running)
+            x_ref_full = np.asarray(self.plan.x[0], dtype=float)
+        elif self.path is None:
+            x_ref_full = model.operating_point(**self.reference)
+        else:
+            x_ref_full = _rest_at(model, self.speed.v_start)
         N, nx, nu = self.intervals, len(keep), model.n_inputs
         h = self.horizon_s / N
         fj = _interval_jacobians(model, keep, x_ref_full, h, self.substeps, self.compile)
@@ -254,7 +271,8 @@ class NMPC(Controller):
         R = np.full(nu, rw)
         # the terminal cost: the cost-to-go of a Riccati recursion over 5 s at the reference
         xr = x_ref_full[keep]
-        _, A, B = (np.asarray(v) for v in fj(xr, np.zeros(nu), model.p))
+        u_lin = np.asarray(self.plan.u[0], dtype=float) if self.plan is not None else np.zeros(nu)
+        _, A, B = (np.asarray(v) for v in fj(xr, u_lin, model.p))
         P = _riccati(A, B, np.diag(q), np.diag(R), max(1, int(round(5.0 / h))))
         self._d_keep = keep
         self._d_kept = kept
@@ -271,6 +289,7 @@ class NMPC(Controller):
         self._d_qp = _StagewiseQP(ca, N, nx, nu, q, R, P, len(rated))
         self._d_h = h
         self._d_table = None if self.path is None else _ReferenceTable(model, self.path, self.speed, keep, self._d_spec)
+        self._d_plan = None if self.plan is None else PlanReference(model, self.plan, keep, self._d_spec)
         self.torque_limits = torque
         self.model = model
 
@@ -282,7 +301,7 @@ class NMPC(Controller):
             n = names[i]
             if n in self.weights:
                 out.append(self.weights[n])
-            elif self.path is not None and n in self._d_spec.position:
+            elif (self.path is not None or self.plan is not None) and n in self._d_spec.position:
                 out.append(1.0 / 0.05**2)
             elif self.path is not None and n == self._d_spec.lean:
                 out.append(1.0 / 0.2**2)  # a turn leans: the lean follows the path, not zero
@@ -353,23 +372,34 @@ class NMPC(Controller):
         out = []
         for row in rows:
             S, U = self._cold(row[self._d_keep])
-            S, U, _, _ = self._sqp(row[self._d_keep], S, U, self.max_iter, self._reference(0.0))
+            S, U, _, _ = self._sqp(
+                row[self._d_keep], S, U, self.max_iter, self._reference(0.0), self._input_reference(0.0)
+            )
             out.append(np.clip(U[:, 0], -self._d_torque, self._d_torque))
         arr = np.asarray(out)
         return arr[0] if X.ndim == 1 else arr
 
     def _reference(self, t: float) -> np.ndarray:
         """The reference of the nodes ``t + k h``, shape ``(nx, N + 1)``."""
+        if self._d_plan is not None:
+            return self._d_plan.states(t + self._d_h * np.arange(self.intervals + 1))
         if self._d_table is None:
             return np.repeat(self._d_xref[:, None], self.intervals + 1, axis=1)
         return np.asarray(self._d_table(t + self._d_h * np.arange(self.intervals + 1)))
+
+    def _input_reference(self, t: float) -> np.ndarray | None:
+        """The plan's feed-forward over the intervals ``[t + k h, t + (k + 1) h)``, ``(nu, N)``; None without a plan."""
+        if self._d_plan is None:
+            return None
+        return self._d_plan.inputs(t + self._d_h * (np.arange(self.intervals) + 0.5))
 
     def _cold(self, xr: np.ndarray, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         nu = len(self._d_R)
         # the reference run as the first guess, starting from the measured state
         S = self._reference(t)
         S[:, 0] = xr
-        return S, np.zeros((nu, self.intervals))
+        u_ref = self._input_reference(t)
+        return S, (np.zeros((nu, self.intervals)) if u_ref is None else u_ref)
 
     def _sample(self, x: np.ndarray) -> np.ndarray:
         xr = x[self._d_keep]
@@ -381,7 +411,7 @@ class NMPC(Controller):
             self._S, self._U = self._cold(xr, t)
         started = time.perf_counter()
         iters = 1 if self.mode == "rti" else self.max_iter
-        S, U, n_iter, status = self._sqp(xr, self._S, self._U, iters, self._reference(t))
+        S, U, n_iter, status = self._sqp(xr, self._S, self._U, iters, self._reference(t), self._input_reference(t))
         self._times.append(time.perf_counter() - started)
         self._iters.append(n_iter)
         self._status[status] += 1
@@ -394,7 +424,13 @@ class NMPC(Controller):
         return u
 
     def _sqp(
-        self, xr: np.ndarray, S: np.ndarray, U: np.ndarray, iters: int, ref: np.ndarray
+        self,
+        xr: np.ndarray,
+        S: np.ndarray,
+        U: np.ndarray,
+        iters: int,
+        ref: np.ndarray,
+        u_ref: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, int, str]:
         """Gauss–Newton SQP iterations from the guess ``(S, U)`` with ``x_0 = xr``."""
         status = "success"
@@ -416,6 +452,7 @@ class NMPC(Controller):
                 xr - S[:, 0],
                 self._d_torque,
                 rates,
+                u_ref,
             )
             if not ok:
                 return S, U, n, "failed"
@@ -678,6 +715,7 @@ class _StagewiseQP:
         dx0: np.ndarray,
         torque: np.ndarray,
         rates: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+        u_ref: np.ndarray | None = None,
     ) -> tuple[bool, np.ndarray, np.ndarray, str]:
         """One QP: ``(ok, dS, dU, status)``.
 
@@ -698,6 +736,8 @@ class _StagewiseQP:
         rates : tuple, optional
             ``(r, J, limit)``: the flywheel rates ``nr x (N + 1)`` at the nodes, their Jacobians
             ``nr x ((N + 1) nx)`` and the limits ``(nr,)``; ``|r + J dx| <= limit`` at nodes 1..N.
+        u_ref : ndarray, optional
+            ``nu x N``: the feed-forward the inputs are weighed against (zero when absent).
         """
         N, nx, nu = self.N, self.nx, self.nu
         blocks = np.concatenate(
@@ -719,7 +759,8 @@ class _StagewiseQP:
         g = np.zeros(self.nv)
         g[self.ix[:N].ravel()] = (self.q[None, :] * dev[:, :N].T).ravel()
         g[self.ix[N]] = self.P @ dev[:, N]
-        g[self.iu.ravel()] = (self.R[None, :] * U.T).ravel()
+        du_ref = U if u_ref is None else U - u_ref
+        g[self.iu.ravel()] = (self.R[None, :] * du_ref.T).ravel()
         lbx = np.full(self.nv, -_INF)
         ubx = np.full(self.nv, _INF)
         lbx[self.ix[0]] = ubx[self.ix[0]] = dx0

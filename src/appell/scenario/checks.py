@@ -171,7 +171,7 @@ def _check_motors(sc: Scenario, cls: type[Model]) -> None:
 #: The ``[controller]`` keys of the path follower (``type = "path"``).
 _PATH_CONTROLLER_KEYS = ("preview", "speed_gain", "input_weight", "hold_input")
 #: The ``[controller]`` keys of the NMPC (``type = "nmpc"``).
-_NMPC_CONTROLLER_KEYS = ("horizon_s", "intervals", "rate_hz", "mode")
+_NMPC_CONTROLLER_KEYS = ("horizon_s", "intervals", "rate_hz", "mode", "plan")
 
 
 def _check_nmpc(sc: Scenario) -> None:
@@ -204,6 +204,16 @@ def _check_nmpc(sc: Scenario) -> None:
             raise _SectionError(
                 "sampling.delay_samples",
                 "the NMPC applies each solution at its sample (no computation delay is modelled): remove delay_samples",
+            )
+    if sc.controller.plan is not None:
+        from pathlib import Path
+
+        where = Path(sc.controller.plan)
+        if not where.is_file():
+            raise _SectionError(
+                "controller.plan",
+                f"{sc.controller.plan!r}: no such file (or not a file); give the plan.npz that "
+                "`appell plan FILE.toml --out DIR` wrote (relative to the working folder)",
             )
     rate = sc.controller.rate_hz or (sampling.rate_hz if sampling is not None else 50.0)
     steps = 1.0 / (rate * sc.solver.dt)

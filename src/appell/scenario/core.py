@@ -308,6 +308,8 @@ class Scenario(_Strict):
                 nmpc_options["rate_hz"] = sampling.rate_hz
             # the [limits] torques and flywheel speeds are the problem's constraints (no clipping wrapper)
             bounds = {"torque": self.limits.torque_Nm, "flywheel_rate": self.limits.flywheel_rate}
+            if c.plan is not None:  # track the plan (its own start and end) instead of straight running
+                return NMPC(model, limits=bounds, reference=_load_plan(c.plan, model), **nmpc_options)
             return NMPC(model, limits=bounds, reference=self.operating_point.values(), **nmpc_options)
         if kind == "none":
             return None
@@ -429,3 +431,18 @@ def tyre_summary(model: Model, sol: Any, threshold: float | None = None) -> dict
             "a friction report needs a tyre model, e.g. a scenario with a [tyre] section."
         )
     return entry
+
+
+def _load_plan(path: str, model: Model) -> Any:
+    """The :class:`~appell.optimal.Plan` of ``[controller] plan``, checked against ``model`` (one-line errors)."""
+    from appell.control.nmpc_reference import check_plan_fits
+    from appell.errors import AppellError, ScenarioError
+    from appell.optimal.plan import Plan
+    from appell.simulate.solution import Solution
+
+    try:
+        plan = Plan.from_solution(Solution.load(path))
+        check_plan_fits(model, plan)
+    except (AppellError, OSError, ValueError, KeyError) as exc:
+        raise ScenarioError(f"controller.plan: {path}: {str(exc).rstrip('.')}") from None
+    return plan

@@ -149,6 +149,9 @@ class ControllerSection(_Strict):
     intervals: SInt | None = Field(None, ge=1, le=400, description="nmpc: shooting intervals (default 50)")
     rate_hz: PositiveFloat | None = Field(None, le=1e5, description="nmpc: control rate (Hz; default 50)")
     mode: str | None = Field(None, description='nmpc: "rti" (one SQP iteration per sample, default) or "converged"')
+    plan: str | None = Field(
+        None, description="nmpc: a plan.npz written by appell plan to track (relative to the working folder)"
+    )
 
     @field_validator("mode")
     @classmethod
