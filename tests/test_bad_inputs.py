@@ -278,6 +278,7 @@ def _plan(model: str = "", plan: str = "", end: str = "", limits: str = "", extr
 
 
 #: Bad plan files: (file body, fragment of the error line).
+_G = "[[plan.gates]]\n"
 PLANS: dict[str, tuple[str, str]] = {
     "empty": ("", "the plan file is empty"),
     "invalid-toml": ("[plan\n", "invalid TOML"),
@@ -324,6 +325,19 @@ PLANS: dict[str, tuple[str, str]] = {
     "replay-dt-negative": (_plan(extra="[replay]\ndt = -1.0"), "replay.dt"),
     "replay-dt-not-dividing": (_plan(extra="[replay]\ndt = 0.007"), "does not divide the plan's substep 0.025 s"),
     "output-figures-int": (_plan(extra="[output]\nfigures = 1"), "output.figures"),
+    # [[plan.gates]]: a lateral window at a position along x (issue #25, item 2); _G opens a gate
+    "gate-empty-window": (_plan(extra=_G + "x = 10.0\ny_min = 1.0\ny_max = 0.5"), "plan.gates.0.y_max: the window"),
+    "gate-unknown-key": (_plan(extra=_G + "x = 10.0\ny_min = 0.0\ny_max = 1.0\nwidth = 2.0"), "gates.0.width: unknown"),
+    "gate-missing-x": (_plan(extra=_G + "y_min = 0.0\ny_max = 1.0"), "plan.gates.0.x: Field required"),
+    "gate-x-bool": (_plan(extra=_G + "x = true\ny_min = 0.0\ny_max = 1.0"), "plan.gates.0.x"),
+    "gate-y-inf": (_plan(extra=_G + "x = 10.0\ny_min = -inf\ny_max = 1.0"), "plan.gates.0.y_min"),
+    "gates-not-a-list": (_plan(plan="gates = 3"), "plan.gates"),
+    "gate-beyond-reach": (_plan(extra=_G + "x = 100.0\ny_min = 0.0\ny_max = 1.0"), "beyond the run's reach"),
+    "gate-at-start": (_plan(extra=_G + "x = 0.1\ny_min = -1.0\ny_max = 1.0"), "is at the start"),
+    "gates-on-one-node": (
+        _plan(extra=_G + "x = 10.0\ny_min = 0.0\ny_max = 2.0\n" + _G + "x = 10.1\ny_min = 0.0\ny_max = 2.0"),
+        "falls on the same shooting node as gate 0",
+    ),
     # an impossible lane change ends with the limits that bind, not a traceback
     "infeasible": (
         _plan(plan="intervals = 12\nsubsteps = 2").replace("torque_Nm = 5.0", "torque_Nm = 0.02"),

@@ -13,11 +13,12 @@ end, limits, objective) by multiple shooting with IPOPT and returns a :class:`Pl
 
 from appell.optimal.bridge import casadi_residual, casadi_rhs, import_casadi, interval_integrator, to_casadi
 from appell.optimal.plan import Plan, PlanInfeasibleError, plan
-from appell.optimal.problem import PlanLimits, PlanSection, Problem
+from appell.optimal.problem import PlanGate, PlanLimits, PlanSection, Problem
 from appell.optimal.tracking import PlanTracker, replay, replay_error, tracking_gains
 
 __all__ = [
     "Plan",
+    "PlanGate",
     "PlanInfeasibleError",
     "PlanLimits",
     "PlanSection",

@@ -266,6 +266,8 @@ def _guess(model: Model, problem: Problem, rp: ResolvedProblem) -> np.ndarray:
             X[:, i] = rp.x_start[i] + (rp.end[i] - rp.x_start[i]) * blend
         elif not np.isfinite(steady[0, i]):
             X[:, i] = rp.x_start[i]
+        else:  # the steady motion from the start's own value (a start placed elsewhere, x_G = -1.7)
+            X[:, i] += rp.x_start[i] - steady[0, i]
     return np.concatenate([X.T.ravel(order="F"), np.zeros(m * N)])
 
 
@@ -306,6 +308,11 @@ def _build(model: Model, problem: Problem, rp: ResolvedProblem, *, elastic: bool
             g.append(all_rates[j, :].T)
             lbg.append(np.full(all_rates.shape[1], -limit))
             ubg.append(np.full(all_rates.shape[1], limit))
+    if problem.gates:
+        gate_g, gate_lb, gate_ub = _gate_constraints(model, problem, _guess(model, problem, rp), Xs)
+        g += gate_g
+        lbg += gate_lb
+        ubg += gate_ub
     w_t, w_e = problem.weights()
     effort = ca.sumsqr(Us) * T / N
     J = w_t * T + w_e * effort
@@ -356,6 +363,68 @@ def _build(model: Model, problem: Problem, rp: ResolvedProblem, *, elastic: bool
         x0,
         n_slack,
     )
+
+
+def _gate_nodes(model: Model, problem: Problem, guess: np.ndarray) -> list[int]:
+    """The shooting node of each gate: the one whose initial-guess contact point is nearest the gate's x."""
+    from appell.motion.trim import contact_point
+
+    n, _, N = _layout(model, problem)
+    X = guess[: n * (N + 1)].reshape(N + 1, n)
+    xp, _ = contact_point(model, X)
+    step = float(np.max(np.abs(np.diff(xp)))) if N else 0.0
+    nodes: list[int] = []
+    for j, gate in enumerate(problem.gates):
+        if not xp.min() - step / 2 <= gate.x <= xp.max() + step / 2:
+            raise InvalidInputError(
+                f"plan.gates[{j}]: x = {gate.x:g} m is beyond the run's reach: at the planned pace the contact "
+                f"point runs from x = {xp[0]:.4g} m to {xp[-1]:.4g} m over t_final = {problem.t_final:g} s; "
+                "move the gate, or lengthen t_final."
+            )
+        k = int(np.argmin(np.abs(xp - gate.x)))
+        if k == 0:
+            raise InvalidInputError(
+                f"plan.gates[{j}]: x = {gate.x:g} m is at the start (node 0, fixed by plan.start); "
+                "place the gate further along."
+            )
+        if k in nodes:
+            raise InvalidInputError(
+                f"plan.gates[{j}]: x = {gate.x:g} m falls on the same shooting node as gate {nodes.index(k)} "
+                f"(an interval runs about {step:.3g} m); raise plan.intervals or move the gates apart."
+            )
+        nodes.append(k)
+    return nodes
+
+
+def _gate_constraints(
+    model: Model, problem: Problem, guess: np.ndarray, Xs: Any
+) -> tuple[list[Any], list[np.ndarray], list[np.ndarray]]:
+    """``x_P = x_gate`` and ``y_min <= y_P <= y_max`` of the contact point P (eq. 8) at each gate's node."""
+    from appell.motion.trim import turn_spec
+    from appell.optimal.bridge import import_casadi
+
+    ca = import_casadi()
+    try:
+        spec = turn_spec(model)
+    except (InvalidInputError, ValueError, AttributeError) as exc:
+        raise InvalidInputError(
+            f"plan.gates: {model.name!r} has no ground position to pass gates with ({exc}); leave gates out."
+        ) from None
+    if spec.wheel_radius is None or spec.wheel_radius not in model.params:
+        raise InvalidInputError(
+            f"plan.gates: {model.name!r} declares no wheel radius, so its contact point is unknown; leave gates out."
+        )
+    nodes = _gate_nodes(model, problem, guess)
+    R = float(model.params[spec.wheel_radius])
+    i_lean, i_psi = model.state_index(spec.lean), model.state_index(spec.heading)
+    i_x, i_y = (model.state_index(s) for s in spec.position)
+    g, lb, ub = [], [], []
+    for k, gate in zip(nodes, problem.gates, strict=True):
+        lean, psi = Xs[i_lean, k], Xs[i_psi, k]
+        g.append(ca.vertcat(Xs[i_x, k] - R * ca.sin(lean) * ca.sin(psi), Xs[i_y, k] + R * ca.sin(lean) * ca.cos(psi)))
+        lb.append(np.array([gate.x, gate.y_min]))
+        ub.append(np.array([gate.x, gate.y_max]))
+    return g, lb, ub
 
 
 def _solve(program: _Program) -> tuple[np.ndarray, float, dict[str, Any]]:
@@ -429,7 +498,12 @@ def plan(model: Model, problem: Problem | dict[str, Any]) -> Plan:
         state_names=tuple(model.state_names),
         input_names=tuple(model.input_names),
         limits=problem.limits.model_dump(exclude_defaults=True),
-        meta={"model": type(model).__name__, "model_name": model.name, "params": dict(model.params)},
+        meta={
+            "model": type(model).__name__,
+            "model_name": model.name,
+            "params": dict(model.params),
+            **({"gates": [gate.model_dump() for gate in problem.gates]} if problem.gates else {}),
+        },
     )
 
 

@@ -28,7 +28,7 @@ from appell.errors import AppellError, InvalidInputError
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
-__all__ = ["PlanLimits", "PlanSection", "Problem", "ResolvedProblem"]
+__all__ = ["PlanGate", "PlanLimits", "PlanSection", "Problem", "ResolvedProblem"]
 
 #: Strict, finite numbers (the scenario file's types; :mod:`appell.scenario` sits above this layer).
 _Finite = Annotated[float, Strict(), AllowInfNan(False)]
@@ -95,6 +95,32 @@ class PlanLimits(_Strict):
         return _check_limit(v, "N m" if info.field_name == "torque_Nm" else "rad/s")
 
 
+class PlanGate(_Strict):
+    """A gate of a plan (``[[plan.gates]]``): the contact point passes ``x`` with ``y_min <= y <= y_max``.
+
+    Attributes
+    ----------
+    x : float
+        The gate's position along ``x`` in the ground frame (m).
+    y_min, y_max : float
+        The lateral window the contact point must pass through (m), ``y_min < y_max``; a
+        vehicle of width ``b`` between cones at ``y_r < y_l`` has the window
+        ``[y_r + b/2, y_l - b/2]``.
+    """
+
+    x: _Finite
+    y_min: _Finite
+    y_max: _Finite
+
+    @field_validator("y_max")
+    @classmethod
+    def _window(cls, v: float, info: Any) -> float:
+        lower = info.data.get("y_min")
+        if lower is not None and not lower < v:
+            raise ValueError(f"the window [y_min, y_max] = [{lower:g}, {v:g}] m is empty; give y_min < y_max")
+        return v
+
+
 class PlanSection(_Strict):
     """The ``[plan]`` section: objective, horizon, discretisation, start and end.
 
@@ -115,6 +141,10 @@ class PlanSection(_Strict):
         Operating-point keywords and states by name (see the module's docstring).
     time_weight, effort_weight : float, optional
         Weights of the ``weighted`` objective (1/s and 1/(N^2 m^2 s)).
+    gates : list of PlanGate
+        Gates the contact point passes through: each is a constraint at the shooting node
+        whose initial-guess position is nearest the gate's ``x`` (the contact point's ``x``
+        equals the gate's there, its ``y`` lies in the window).
     tolerance : float
         IPOPT's convergence tolerance.
     max_iterations : int
@@ -129,6 +159,7 @@ class PlanSection(_Strict):
     end: dict[str, _Finite] = Field(default_factory=dict)
     time_weight: _NonNegative | None = None
     effort_weight: _NonNegative | None = None
+    gates: list[PlanGate] = Field(default_factory=list, max_length=1000)
     tolerance: _Positive = Field(1e-8, lt=1.0)
     max_iterations: _Int = Field(1000, ge=1, le=100000)
 
