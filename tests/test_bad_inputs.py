@@ -338,6 +338,11 @@ PLANS: dict[str, tuple[str, str]] = {
         _plan(extra=_G + "x = 10.0\ny_min = 0.0\ny_max = 2.0\n" + _G + "x = 10.1\ny_min = 0.0\ny_max = 2.0"),
         "falls on the same shooting node as gate 0",
     ),
+    # limits.friction_use: a tyre model's |F| / (mu N) (issue #25, item 2)
+    "friction-use-no-tyre": (_plan(limits="friction_use = 0.5"), "limits.friction_use: model 'unicycle' has no tyre"),
+    "friction-use-negative": (_plan(limits="friction_use = -0.5"), "limits.friction_use"),
+    "friction-use-bool": (_plan(limits="friction_use = true"), "limits.friction_use"),
+    "friction-use-huge": (_plan(limits="friction_use = 100.0"), "limits.friction_use"),
     # an impossible lane change ends with the limits that bind, not a traceback
     "infeasible": (
         _plan(plan="intervals = 12\nsubsteps = 2").replace("torque_Nm = 5.0", "torque_Nm = 0.02"),

@@ -11,7 +11,14 @@ end, limits, objective) by multiple shooting with IPOPT and returns a :class:`Pl
 :class:`PlanTracker`.
 """
 
-from appell.optimal.bridge import casadi_residual, casadi_rhs, import_casadi, interval_integrator, to_casadi
+from appell.optimal.bridge import (
+    casadi_friction_use,
+    casadi_residual,
+    casadi_rhs,
+    import_casadi,
+    interval_integrator,
+    to_casadi,
+)
 from appell.optimal.plan import Plan, PlanInfeasibleError, plan
 from appell.optimal.problem import PlanGate, PlanLimits, PlanSection, Problem
 from appell.optimal.tracking import PlanTracker, replay, replay_error, tracking_gains
@@ -24,6 +31,7 @@ __all__ = [
     "PlanSection",
     "PlanTracker",
     "Problem",
+    "casadi_friction_use",
     "casadi_residual",
     "casadi_rhs",
     "import_casadi",

@@ -12,6 +12,8 @@ From that graph:
   equations (:mod:`appell.mechanics._implicit_runtime`, written in CasADi operations);
 * :func:`casadi_residual` — ``r(x, xdot, u, p) = [M sigma' - F; q' - qd]``, zero exactly
   when ``xdot = f(x, u, p)``: the form an implicit model is integrated or collocated in;
+* :func:`casadi_friction_use` — ``|F| / (mu N)`` of a tyre model's contact (the
+  ``contact`` expressions of its derivation at ``sigma' = f``), for friction-use limits;
 * :func:`interval_integrator` — ``F(x, u, p) -> x(t + dt)`` by ``steps`` classical RK4
   substeps with the input held: the one interval function a multiple-shooting problem or an
   NMPC calls ``N`` times (generating code for a whole NLP as one graph does not finish).
@@ -33,6 +35,7 @@ from appell.errors import InvalidInputError, ModelDefinitionError
 from appell.mechanics.numeric import state_layout
 
 __all__ = [
+    "casadi_friction_use",
     "casadi_residual",
     "casadi_rhs",
     "import_casadi",
@@ -398,3 +401,55 @@ def interval_integrator(model: Any, dt: float, steps: int = 1) -> Any:
     F = ca.Function("F", [x, u, p], [ca.cse(xk)], ["x", "u", "p"], ["x_next"])
     _memo[key] = F
     return F
+
+
+def casadi_friction_use(model: Any, squared: bool = False) -> Any:
+    """A tyre model's friction use ``sqrt(F_x^2 + F_y^2) / (mu N)`` as a CasADi function.
+
+    The tyre forces and the normal force are the contact expressions of the model's own
+    derivation (those ``model.contact`` evaluates), at the accelerations ``sigma'`` of
+    :func:`casadi_rhs`; they agree with :meth:`TyreContactModel.friction_use` to round-off.
+
+    Parameters
+    ----------
+    model : appell.models.base.Model
+        A model whose contact is a tyre (the ``tyre_unicycle`` family).
+    squared : bool
+        Return the square of the friction use instead: smooth where the tyre force vanishes
+        (the square root's derivative is infinite there), the form a constraint takes.
+
+    Returns
+    -------
+    casadi.Function
+        ``Function('friction_use', [x, u, p], [use])`` (or its square).
+
+    Raises
+    ------
+    InvalidInputError
+        A model without tyre-contact expressions (a no-slip contact has no friction use).
+    """
+    key = _key(model, "friction_use", str(bool(squared)))
+    if key in _memo:
+        return _memo[key]
+    sym = model.symbolic()
+    contact = getattr(sym, "extras", {}).get("contact")
+    if not contact or "mu" not in model.params or not {"N", "F_x", "F_y"} <= set(contact):
+        raise InvalidInputError(
+            f"model {model.name!r} has no tyre contact (its contact rolls without slip), so it has no friction "
+            "use to limit; plan on a tyre model (e.g. tyre_unicycle) or leave friction_use out."
+        )
+    ca = import_casadi()
+    x, u, p = _symbols_of(model)
+    xdot = casadi_rhs(model)(x, u, p)
+    found = state_layout(model.state_names, model.sigma_names)  # where x' holds each sigma' (as in the rhs)
+    layout = np.arange(model.n_states) if found is None else np.asarray(found)
+    mapping = _symbols(sym, x, u, p)
+    for k, s in enumerate(sym.extras["contact_args"]):  # sigma' in the derivation's order
+        mapping[s] = xdot[int(np.flatnonzero(layout == k)[0])]
+    N, Fx, Fy = to_casadi([contact["N"], contact["F_x"], contact["F_y"]], mapping)
+    mu = p[[q.name for q in model.parameters].index("mu")]
+    square = (Fx**2 + Fy**2) / (mu * N) ** 2
+    out = square if squared else ca.sqrt(square)
+    f = ca.Function("friction_use", [x, u, p], [ca.cse(out)], ["x", "u", "p"], ["use"])
+    _memo[key] = f
+    return f

@@ -308,6 +308,19 @@ def _build(model: Model, problem: Problem, rp: ResolvedProblem, *, elastic: bool
             g.append(all_rates[j, :].T)
             lbg.append(np.full(all_rates.shape[1], -limit))
             ubg.append(np.full(all_rates.shape[1], limit))
+    if rp.friction_use is not None:  # the tyre's |F| / (mu N) at every node and substep
+        from appell.optimal.bridge import casadi_friction_use
+
+        use = casadi_friction_use(model, squared=True)  # smooth where the force vanishes (the sqrt is not)
+        uses = [use.map(N)(Xs[:, :N], Us, P)]
+        inner = problem.substeps - 1
+        if inner:
+            held = ca.mtimes(Us, ca.DM(np.kron(np.eye(N), np.ones((1, inner)))))
+            uses.append(use.map(N * inner)(x_inner, held, ca.repmat(ca.DM(p), 1, N * inner)))
+        all_uses = ca.horzcat(*uses)
+        g.append(all_uses.T)
+        lbg.append(np.full(all_uses.shape[1], -np.inf))
+        ubg.append(np.full(all_uses.shape[1], rp.friction_use**2))
     if problem.gates:
         gate_g, gate_lb, gate_ub = _gate_constraints(model, problem, _guess(model, problem, rp), Xs)
         g += gate_g
@@ -612,6 +625,11 @@ def _binding(model: Model, rp: ResolvedProblem, X: np.ndarray, U: np.ndarray) ->
             else:
                 text = f"{lo:.4g} <= {name} <= {hi:.4g} {model.unit(name)}"
             out.append((share, f"{text} (at its limit {share:.0%} of the horizon)"))
+    if rp.friction_use is not None:
+        use = np.asarray(model.friction_use(X[:-1], U))  # type: ignore[attr-defined]
+        share = float(np.mean(use >= _AT_LIMIT * rp.friction_use))
+        if share > 0:
+            out.append((share, f"friction use <= {rp.friction_use:g} (at its limit {share:.0%} of the horizon)"))
     if rp.flywheel:
         rates = np.array([model.rhs(X[k], U[k]) for k in range(len(U))])
         for j, i, limit in rp.flywheel:

@@ -71,6 +71,10 @@ class PlanLimits(_Strict):
     lean_deg : float, optional
         ``|lean| <= limit`` (degrees, below 90): the first angle of the model's fall
         condition (the unicycle's tilt ``theta``).
+    friction_use : float, optional
+        ``sqrt(F_x^2 + F_y^2) / (mu N) <= limit`` of a tyre model's contact (the
+        ``tyre_unicycle`` family) at every node and substep: the share of the friction the
+        tyre may use (1: at the friction limit).
     states : dict, optional
         ``lower <= state <= upper`` along the whole plan, by state name (metres and radians,
         or degrees with ``_deg``): a corridor such as ``{"y_G": [-0.5, 4.0]}``.
@@ -79,6 +83,7 @@ class PlanLimits(_Strict):
     torque_Nm: float | dict[str, float] | None = None
     flywheel_rate: float | dict[str, float] | None = None
     lean_deg: _Positive | None = Field(None, lt=90)
+    friction_use: _Positive | None = Field(None, le=10)
     states: dict[str, tuple[_Finite, _Finite]] = Field(default_factory=dict)
 
     @field_validator("states")
@@ -233,6 +238,8 @@ class ResolvedProblem:
         ``(input index, state index of its coordinate, rate limit)``.
     speed : float or None
         The end's ``speed`` keyword when the model has one (the guess's pace).
+    friction_use : float or None
+        The tyre's friction-use limit (None: none).
     """
 
     x_start: np.ndarray
@@ -243,6 +250,7 @@ class ResolvedProblem:
     state_upper: np.ndarray
     flywheel: list[tuple[int, int, float]] = field(default_factory=list)
     speed: float | None = None
+    friction_use: float | None = None
 
 
 def _split(model: Model, values: dict[str, float], where: str) -> tuple[dict[str, float], dict[int, float]]:
@@ -338,7 +346,20 @@ def _resolve(problem: Problem, model: Model) -> ResolvedProblem:
     _check_inside(model, x_start, lower, upper, "start")
     _check_inside(model, np.array([end.get(i, np.nan) for i in range(model.n_states)]), lower, upper, "end")
     speed = ops_end.get("speed", ops_start.get("speed"))
-    return ResolvedProblem(x_start, end, x_end, torque, lower, upper, flywheel, speed)
+    use = problem.limits.friction_use
+    if use is not None:
+        _check_friction_use(model, x_start)
+    return ResolvedProblem(x_start, end, x_end, torque, lower, upper, flywheel, speed, use)
+
+
+def _check_friction_use(model: Model, x_start: np.ndarray) -> None:
+    """A friction-use limit needs a tyre: the contact expressions of the model's derivation."""
+    from appell.optimal.bridge import casadi_friction_use
+
+    try:
+        casadi_friction_use(model)
+    except InvalidInputError as exc:
+        raise InvalidInputError(f"limits.friction_use: {exc}") from None
 
 
 def _flywheel_limits(model: Model, value: float | dict[str, float] | None) -> list[tuple[int, int, float]]:
