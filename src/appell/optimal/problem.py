@@ -348,11 +348,11 @@ def _resolve(problem: Problem, model: Model) -> ResolvedProblem:
     speed = ops_end.get("speed", ops_start.get("speed"))
     use = problem.limits.friction_use
     if use is not None:
-        _check_friction_use(model, x_start)
+        _check_friction_use(model)
     return ResolvedProblem(x_start, end, x_end, torque, lower, upper, flywheel, speed, use)
 
 
-def _check_friction_use(model: Model, x_start: np.ndarray) -> None:
+def _check_friction_use(model: Model) -> None:
     """A friction-use limit needs a tyre: the contact expressions of the model's derivation."""
     from appell.optimal.bridge import casadi_friction_use
 
