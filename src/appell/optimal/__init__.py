@@ -11,18 +11,27 @@ end, limits, objective) by multiple shooting with IPOPT and returns a :class:`Pl
 :class:`PlanTracker`.
 """
 
-from appell.optimal.bridge import casadi_residual, casadi_rhs, import_casadi, interval_integrator, to_casadi
+from appell.optimal.bridge import (
+    casadi_friction_use,
+    casadi_residual,
+    casadi_rhs,
+    import_casadi,
+    interval_integrator,
+    to_casadi,
+)
 from appell.optimal.plan import Plan, PlanInfeasibleError, plan
-from appell.optimal.problem import PlanLimits, PlanSection, Problem
+from appell.optimal.problem import PlanGate, PlanLimits, PlanSection, Problem
 from appell.optimal.tracking import PlanTracker, replay, replay_error, tracking_gains
 
 __all__ = [
     "Plan",
+    "PlanGate",
     "PlanInfeasibleError",
     "PlanLimits",
     "PlanSection",
     "PlanTracker",
     "Problem",
+    "casadi_friction_use",
     "casadi_residual",
     "casadi_rhs",
     "import_casadi",

@@ -28,7 +28,7 @@ from appell.errors import AppellError, InvalidInputError
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
-__all__ = ["PlanLimits", "PlanSection", "Problem", "ResolvedProblem"]
+__all__ = ["PlanGate", "PlanLimits", "PlanSection", "Problem", "ResolvedProblem"]
 
 #: Strict, finite numbers (the scenario file's types; :mod:`appell.scenario` sits above this layer).
 _Finite = Annotated[float, Strict(), AllowInfNan(False)]
@@ -71,6 +71,10 @@ class PlanLimits(_Strict):
     lean_deg : float, optional
         ``|lean| <= limit`` (degrees, below 90): the first angle of the model's fall
         condition (the unicycle's tilt ``theta``).
+    friction_use : float, optional
+        ``sqrt(F_x^2 + F_y^2) / (mu N) <= limit`` of a tyre model's contact (the
+        ``tyre_unicycle`` family) at every node and substep: the share of the friction the
+        tyre may use (1: at the friction limit).
     states : dict, optional
         ``lower <= state <= upper`` along the whole plan, by state name (metres and radians,
         or degrees with ``_deg``): a corridor such as ``{"y_G": [-0.5, 4.0]}``.
@@ -79,6 +83,7 @@ class PlanLimits(_Strict):
     torque_Nm: float | dict[str, float] | None = None
     flywheel_rate: float | dict[str, float] | None = None
     lean_deg: _Positive | None = Field(None, lt=90)
+    friction_use: _Positive | None = Field(None, le=10)
     states: dict[str, tuple[_Finite, _Finite]] = Field(default_factory=dict)
 
     @field_validator("states")
@@ -93,6 +98,32 @@ class PlanLimits(_Strict):
     @classmethod
     def _limit(cls, v: Any, info: Any) -> Any:
         return _check_limit(v, "N m" if info.field_name == "torque_Nm" else "rad/s")
+
+
+class PlanGate(_Strict):
+    """A gate of a plan (``[[plan.gates]]``): the contact point passes ``x`` with ``y_min <= y <= y_max``.
+
+    Attributes
+    ----------
+    x : float
+        The gate's position along ``x`` in the ground frame (m).
+    y_min, y_max : float
+        The lateral window the contact point must pass through (m), ``y_min < y_max``; a
+        vehicle of width ``b`` between cones at ``y_r < y_l`` has the window
+        ``[y_r + b/2, y_l - b/2]``.
+    """
+
+    x: _Finite
+    y_min: _Finite
+    y_max: _Finite
+
+    @field_validator("y_max")
+    @classmethod
+    def _window(cls, v: float, info: Any) -> float:
+        lower = info.data.get("y_min")
+        if lower is not None and not lower < v:
+            raise ValueError(f"the window [y_min, y_max] = [{lower:g}, {v:g}] m is empty; give y_min < y_max")
+        return v
 
 
 class PlanSection(_Strict):
@@ -115,6 +146,10 @@ class PlanSection(_Strict):
         Operating-point keywords and states by name (see the module's docstring).
     time_weight, effort_weight : float, optional
         Weights of the ``weighted`` objective (1/s and 1/(N^2 m^2 s)).
+    gates : list of PlanGate
+        Gates the contact point passes through: each is a constraint at the shooting node
+        whose initial-guess position is nearest the gate's ``x`` (the contact point's ``x``
+        equals the gate's there, its ``y`` lies in the window).
     tolerance : float
         IPOPT's convergence tolerance.
     max_iterations : int
@@ -129,6 +164,7 @@ class PlanSection(_Strict):
     end: dict[str, _Finite] = Field(default_factory=dict)
     time_weight: _NonNegative | None = None
     effort_weight: _NonNegative | None = None
+    gates: list[PlanGate] = Field(default_factory=list, max_length=1000)
     tolerance: _Positive = Field(1e-8, lt=1.0)
     max_iterations: _Int = Field(1000, ge=1, le=100000)
 
@@ -202,6 +238,8 @@ class ResolvedProblem:
         ``(input index, state index of its coordinate, rate limit)``.
     speed : float or None
         The end's ``speed`` keyword when the model has one (the guess's pace).
+    friction_use : float or None
+        The tyre's friction-use limit (None: none).
     """
 
     x_start: np.ndarray
@@ -212,6 +250,7 @@ class ResolvedProblem:
     state_upper: np.ndarray
     flywheel: list[tuple[int, int, float]] = field(default_factory=list)
     speed: float | None = None
+    friction_use: float | None = None
 
 
 def _split(model: Model, values: dict[str, float], where: str) -> tuple[dict[str, float], dict[int, float]]:
@@ -307,7 +346,20 @@ def _resolve(problem: Problem, model: Model) -> ResolvedProblem:
     _check_inside(model, x_start, lower, upper, "start")
     _check_inside(model, np.array([end.get(i, np.nan) for i in range(model.n_states)]), lower, upper, "end")
     speed = ops_end.get("speed", ops_start.get("speed"))
-    return ResolvedProblem(x_start, end, x_end, torque, lower, upper, flywheel, speed)
+    use = problem.limits.friction_use
+    if use is not None:
+        _check_friction_use(model)
+    return ResolvedProblem(x_start, end, x_end, torque, lower, upper, flywheel, speed, use)
+
+
+def _check_friction_use(model: Model) -> None:
+    """A friction-use limit needs a tyre: the contact expressions of the model's derivation."""
+    from appell.optimal.bridge import casadi_friction_use
+
+    try:
+        casadi_friction_use(model)
+    except InvalidInputError as exc:
+        raise InvalidInputError(f"limits.friction_use: {exc}") from None
 
 
 def _flywheel_limits(model: Model, value: float | dict[str, float] | None) -> list[tuple[int, int, float]]:
