@@ -44,5 +44,6 @@ def export_c_command(
         f"[green]exported:[/green] {done.header} and {done.source} — {done.description}; "
         f"y[{done.n_y}] -> u[{done.n_u}]",
         highlight=False,
+        soft_wrap=True,  # paths whole, whatever the terminal's width
     )
-    console.print(f"compile: gcc -std=c99 -O2 -c {done.source}", highlight=False)
+    console.print(f"compile: gcc -std=c99 -O2 -c {done.source}", highlight=False, soft_wrap=True)
