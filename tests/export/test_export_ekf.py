@@ -155,6 +155,35 @@ def test_software_in_the_loop_of_the_ekf_loop_matches_the_compiled_run(loop):
     np.testing.assert_array_equal(np.asarray(again["theta"]), np.asarray(sil["theta"])[:201])
 
 
+def _sil_and_twin(loop, t_final):
+    from appell.export import python_twin
+
+    model, x0, law, done = loop
+    c = load_c(done.folder, readings=simulated_readings(model, law))
+    twin = simulate(model, x0, t_final, 1e-3, controller=python_twin(model, law), method="rk4")
+    sil = simulate(model, x0, t_final, 1e-3, controller=c, method="rk4")
+    return model, twin, sil
+
+
+def test_the_ekf_loop_in_c_equals_its_ieee_twin_step_for_step(loop):
+    """The C and the compiled law rounded as the C (the twin), on the same loop: the same run, to the bit."""
+    _, twin, sil = _sil_and_twin(loop, 2.0)
+    assert twin.status == sil.status == "finished"
+    np.testing.assert_array_equal(sil.x, twin.x)
+    np.testing.assert_array_equal(sil.u, twin.u)
+
+
+@pytest.mark.slow
+def test_software_in_the_loop_of_table3_set2_with_the_ekf_matches_the_python_run_over_20_s(loop):
+    """Issue #26: the EKF + PD loop in C against the Python run (its IEEE twin) over Table 3 set 2."""
+    model, twin, sil = _sil_and_twin(loop, 20.0)
+    assert twin.status == sil.status == "finished"
+    assert np.abs(sil.x - twin.x).max() <= 1e-9
+    assert np.abs(sil.u - twin.u).max() <= 1e-9
+    theta = np.abs(sil.x[:, model.state_names.index("theta")])
+    assert theta[-1] < np.radians(0.5) < theta.max()  # leans from set 2's start and recovers
+
+
 def test_an_estimator_export_needs_the_readings_and_a_state_export_refuses_them(loop, tmp_path):
     model, _, law, done = loop
     with pytest.raises(InvalidInputError, match="has an estimator: it reads the sensors") as info:

@@ -88,6 +88,8 @@ _EKF_FI = np.array(@FI@, dtype=np.int64)  # the filter states (the others: the m
 _EKF_NF = @NF@
 # reassociation lets LLVM vectorize the dot products of the covariance algebra (rounding only)
 _EKF_JIT = dict(_JIT, fastmath={"contract", "reassoc"})
+# the filter's model (the plant's rhs; appell.export's bit-reproducible twin pastes a strict copy)
+_ekf_frhs = rhs
 # one workspace per call (allocations cost more than this step's arithmetic)
 _EKF_NW = (
     _EKF_NC + _EKF_NB + 2 * (_EKF_N + _EKF_NB) + 2 * _EKF_NZ * _EKF_NZ + 2 * _EKF_NZ + 3 * _EKF_NY + _EKF_NS
@@ -143,7 +145,7 @@ def _ekf_jacobian(x, u, p, A, sd, W):
     M = W[n : n + ns * ns].reshape((ns, ns))
     dr = W[n + ns * ns : n + ns * ns + ns * n].reshape((ns, n))
     dqd = A[ns:, :]
-    rhs(x, u, p, xd)
+    _ekf_frhs(x, u, p, xd)
     for i in range(ns):
         sd[i] = xd[i]
     _ekf_fjac_pieces(x, u, sd, p, M, dr, dqd)
@@ -164,16 +166,16 @@ def _ekf_propagate(y, u, p, T, W):
     k4 = W[3 * n : 4 * n]
     w = W[4 * n : 5 * n]
     for _ in range(_EKF_NSUB):
-        rhs(y, u, p, k1)
+        _ekf_frhs(y, u, p, k1)
         for i in range(n):
             w[i] = y[i] + 0.5 * h * k1[i]
-        rhs(w, u, p, k2)
+        _ekf_frhs(w, u, p, k2)
         for i in range(n):
             w[i] = y[i] + 0.5 * h * k2[i]
-        rhs(w, u, p, k3)
+        _ekf_frhs(w, u, p, k3)
         for i in range(n):
             w[i] = y[i] + h * k3[i]
-        rhs(w, u, p, k4)
+        _ekf_frhs(w, u, p, k4)
         for i in range(n):
             y[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 

@@ -9,7 +9,8 @@
   by the sources' hash) and wrapped as a :class:`CController` that
   :func:`~appell.simulate.simulate` runs in the loop, one call per step (:mod:`appell.export.build`).
 * A sampled loop with an EKF exports too: its ``y`` is then the sensors' readings;
-  :func:`simulated_readings` gives load_c the readings of the same seed for software in the loop.
+  :func:`simulated_readings` gives load_c the readings of the same seed for software in the loop,
+  and :func:`python_twin` the compiled law with the C's rounding, stepped by the same loop.
 
 See docs/export.md.
 """
@@ -19,15 +20,19 @@ from __future__ import annotations
 from appell.export._ekf import SimulatedReadings, simulated_readings
 from appell.export.build import CController, compile_library, load_c
 from appell.export.c import HEADER, SOURCE, ExportedC, export_c
+from appell.export.twin import PythonTwin, ieee_source, python_twin
 
 __all__ = [
     "HEADER",
     "SOURCE",
     "CController",
     "ExportedC",
+    "PythonTwin",
     "SimulatedReadings",
     "compile_library",
     "export_c",
+    "ieee_source",
     "load_c",
+    "python_twin",
     "simulated_readings",
 ]

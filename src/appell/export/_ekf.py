@@ -609,7 +609,10 @@ class SimulatedReadings:
         ker = sampled.estimator.kernel(model, self.rate_hz)
         self.block = np.ascontiguousarray(ker.block, dtype=float)
         self.n_y = len(ker.log_names) - 1  # the readings (the NIS is the filter's)
-        self.module = run_module(model, "", "sensors", ker.source, f"sil_{ker.tag}")
+        from appell.export.twin import ieee_source
+
+        # the readings as the IEEE twin reads them (appell.export.twin): the C and the twin read alike
+        self.module = run_module(model, "", "sensors", ieee_source(model, ker.source), f"sil_{ker.tag}")
         self._g = self.block.copy()
         self.p = np.ascontiguousarray(model.p, dtype=float)
 
