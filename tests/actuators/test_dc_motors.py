@@ -225,3 +225,35 @@ def test_motors_around_a_sampled_loop_read_its_log_without_the_derived_columns(u
     name = next(iter(derived))
     assert np.allclose(sol[name], derived[name]) and calls == [len(sol.t)]
     assert np.array_equal(sol["M_b_cmd"], cmd)  # the logged column wins over a computed one
+
+
+def test_the_columns_and_the_report_take_the_shaft_speeds_computed_once(unicycle, monkeypatch):
+    # the post-run work computes the shaft speeds once and hands them to both (a run's cost)
+    from appell.actuators import motor_columns, motor_report
+    from appell.actuators import motors as motors_module
+
+    rng = np.random.default_rng(3)
+    x0 = unicycle.initial_state(speed=5.0)
+    x = x0 + 0.1 * rng.standard_normal((5, unicycle.n_states))
+    u = rng.standard_normal((5, unicycle.n_inputs))
+    motors = {"M_b": DCMotor(**SMALL), "M_w": DCMotor(**SMALL)}
+    w = shaft_speeds(unicycle, x)
+    cols, report = motor_columns(unicycle, motors, x, u, u), motor_report(unicycle, motors, np.arange(5.0), x, u)
+    calls = []
+    monkeypatch.setattr(motors_module, "shaft_speeds", lambda *a: calls.append(a) or w)
+    shared = motor_columns(unicycle, motors, x, u, u, speeds=w)
+    assert shared.keys() == cols.keys() and all(np.array_equal(shared[k], cols[k]) for k in cols)
+    assert motor_report(unicycle, motors, np.arange(5.0), x, u, speeds=w) == report
+    assert calls == []  # given the speeds, neither recomputes them
+    assert report["M_b"]["peak_shaft_speed"] == pytest.approx(float(np.max(np.abs(w[:, 1]))))
+
+
+def test_a_run_computes_its_shaft_speeds_once_after_the_run(unicycle, monkeypatch):
+    from appell.actuators import motors as motors_module
+
+    real, calls = motors_module.shaft_speeds, []
+    monkeypatch.setattr(motors_module, "shaft_speeds", lambda *a: calls.append(1) or real(*a))
+    law = Actuated(PD(), {"M_b": DCMotor(**SMALL)}).bind(unicycle)
+    sol = simulate(unicycle, unicycle.initial_state(speed=5.0, theta=0.1), 0.05, 1e-3, controller=law, method="rk4")
+    assert len(calls) == 1 and sol.meta["motors"]["M_b"]["peak_shaft_speed"] > 0.0
+    assert np.allclose(sol["M_b_voltage"], 0.6 * sol["M_b_current"] + 0.2 * real(unicycle, sol.x)[:, 1])

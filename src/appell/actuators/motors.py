@@ -496,9 +496,12 @@ class Actuated(Controller):
             return
         self.inner.annotate(sol)  # a wrapped sampled loop adds its <input>_cmd columns first
         cmd = _commands(self.inner, sol)
-        columns = motor_columns(self.model, self.motors, sol.x, sol.u, cmd)
+        speeds = shaft_speeds(self.model, sol.x)  # once for the columns and the report
+        columns = motor_columns(self.model, self.motors, sol.x, sol.u, cmd, speeds=speeds)
         _add_columns(sol, columns)
-        sol.meta["motors"] = motor_report(self.model, self.motors, sol.t, sol.x, sol.u, dt=sol.meta.get("dt"))
+        sol.meta["motors"] = motor_report(
+            self.model, self.motors, sol.t, sol.x, sol.u, dt=sol.meta.get("dt"), speeds=speeds
+        )
 
     def describe(self) -> str:
         """One-line description."""
@@ -536,7 +539,13 @@ def _add_columns(sol: Any, columns: Mapping[str, np.ndarray]) -> None:
 
 
 def motor_columns(
-    model: Model, motors: Mapping[str, DCMotor], x: Any, delivered: Any, command: Any
+    model: Model,
+    motors: Mapping[str, DCMotor],
+    x: Any,
+    delivered: Any,
+    command: Any,
+    *,
+    speeds: Any = None,
 ) -> dict[str, np.ndarray]:
     """``<input>_current``, ``_voltage``, ``_delivered`` and ``_cmd`` of every motor at the saved samples.
 
@@ -552,8 +561,10 @@ def motor_columns(
         The torques the motors delivered (the run's inputs, N m).
     command : ndarray, shape (K, m)
         The torques the controller commanded (N m).
+    speeds : ndarray, shape (K, m), optional
+        :func:`shaft_speeds` at ``x``, when the caller has them (else computed here).
     """
-    w = shaft_speeds(model, x)
+    w = shaft_speeds(model, x) if speeds is None else np.asarray(speeds, dtype=float)
     u = np.asarray(delivered, dtype=float)
     c = np.asarray(command, dtype=float)
     out: dict[str, np.ndarray] = {}
@@ -574,7 +585,14 @@ def _first(t: np.ndarray, flags: np.ndarray) -> float | None:
 
 
 def motor_report(
-    model: Model, motors: Mapping[str, DCMotor], t: Any, x: Any, delivered: Any, dt: float | None = None
+    model: Model,
+    motors: Mapping[str, DCMotor],
+    t: Any,
+    x: Any,
+    delivered: Any,
+    dt: float | None = None,
+    *,
+    speeds: Any = None,
 ) -> dict[str, dict[str, Any]]:
     """When and which motor saturated, and its peaks, JSON-ready (one entry per motor).
 
@@ -595,6 +613,8 @@ def motor_report(
         The run's inputs (the delivered torques, N m).
     dt : float, optional
         The run's step (s), against which ``L / R`` is checked (``quasi_static``).
+    speeds : ndarray, shape (K, m), optional
+        :func:`shaft_speeds` at ``x``, when the caller has them (else computed here).
 
     Returns
     -------
@@ -608,7 +628,7 @@ def motor_report(
         None without a step), ``reflected_inertia`` (kg m^2).
     """
     T = np.asarray(t, dtype=float)
-    w = shaft_speeds(model, x)
+    w = shaft_speeds(model, x) if speeds is None else np.asarray(speeds, dtype=float)
     u = np.asarray(delivered, dtype=float)
     report: dict[str, dict[str, Any]] = {}
     for k, name in enumerate(model.input_names):

@@ -90,7 +90,7 @@ _EKF_NF = @NF@
 _EKF_JIT = dict(_JIT, fastmath={"contract", "reassoc"})
 # one workspace per call (allocations cost more than this step's arithmetic)
 _EKF_NW = (
-    _EKF_NC + _EKF_NB + 2 * (_EKF_N + _EKF_NB) + 2 * _EKF_NZ * _EKF_NZ + 2 * _EKF_NZ + 3 * _EKF_NY + _EKF_NS
+    _EKF_NC + _EKF_NB + 2 * (_EKF_N + _EKF_NB) + _EKF_NZ * _EKF_NZ + 2 * _EKF_NZ + 3 * _EKF_NY + _EKF_NS
     + 9 * _EKF_N + _EKF_NS * _EKF_NS + _EKF_NS * _EKF_N + _EKF_N * _EKF_N
     + 2 * _EKF_NF * _EKF_NF + _EKF_NY * (_EKF_N + _EKF_NS + _EKF_NZ)
 )
@@ -260,6 +260,8 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
     NX = N + NB
     T = g[o + @O_dt@]
     W = np.empty(_EKF_NW)
+    # the covariance is updated in place in the block (no copy in and out)
+    P = g[o + @O_P@ : o + @O_P@ + NZ * NZ].reshape((NZ, NZ))
     q = 0
     c = W[q : q + _EKF_NC]
     q += _EKF_NC
@@ -267,9 +269,7 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
     q += NX
     zx = W[q : q + NX]
     q += NX
-    P = W[q : q + NZ * NZ].reshape((NZ, NZ))
-    q += NZ * NZ
-    tmp = W[q : q + NZ * NZ].reshape((NZ, NZ))
+    tmp = W[q : q + NF * NZ].reshape((NF, NZ))
     q += NZ * NZ
     dz = W[q : q + NZ]
     q += NZ
@@ -308,9 +308,6 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
     else:
         for i in range(NX):
             z[i] = g[o + @O_z@ + i]
-        for i in range(NZ):
-            for j in range(NZ):
-                P[i, j] = g[o + @O_P@ + i * NZ + j]
     for j in range(NY):  # a reading at its range (clipped by the sensor) is not used
         lim = g[o + @O_range@ + j]
         use[j] = 1.0
@@ -324,7 +321,9 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
     _ekf_jacobian(zx, u_prev, p, A, sd, scratch)
     if k > 0:
         _ekf_transition(A, T, Af, Phi)
-        for i in range(NF):  # tmp = Phi_aug P (Phi on the filter states, I on the biases)
+        # Phi_aug = [[Phi, 0], [0, I]] (the biases are constant): only the filter states' rows
+        # of P change; tmp = Phi P on them, then P = tmp Phi_aug^T + Q (the upper triangle)
+        for i in range(NF):
             for j in range(NZ):
                 tmp[i, j] = 0.0
             for l in range(NF):
@@ -332,19 +331,15 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
                 if a != 0.0:
                     for j in range(NZ):
                         tmp[i, j] += a * P[l, j]
-        for i in range(NF, NZ):
-            for j in range(NZ):
-                tmp[i, j] = P[i, j]
-        for i in range(NZ):  # P = tmp Phi_aug^T + Q, the upper triangle, mirrored
-            for jj in range(i, NZ):
-                if jj < NF:
-                    v = 0.0
-                    for l in range(NF):
-                        v += tmp[i, l] * Phi[jj, l]
-                else:
-                    v = tmp[i, jj]
+        for i in range(NF):
+            for jj in range(i, NF):
+                v = 0.0
+                for l in range(NF):
+                    v += tmp[i, l] * Phi[jj, l]
                 P[i, jj] = v
-                P[jj, i] = v
+            for jj in range(NF, NZ):
+                P[i, jj] = tmp[i, jj]
+        for i in range(NZ):
             P[i, i] += g[o + @O_Q@ + i]
     # predicted readings and their exact Jacobian over the filter states
     _ekf_h(zx, sd, p, c, yh, Hx, Hs)
@@ -401,10 +396,9 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
         g[o + @O_z@ + i] = zx[i]
     for i in range(N):
         xs[i] = zx[i]
-    for i in range(NZ):  # the upper triangle is P (the update wrote only it)
-        for j in range(i, NZ):
-            g[o + @O_P@ + i * NZ + j] = P[i, j]
-            g[o + @O_P@ + j * NZ + i] = P[i, j]
+    for i in range(NZ):  # the upper triangle is P (the update wrote only it): mirrored
+        for j in range(i + 1, NZ):
+            P[j, i] = P[i, j]
     return nis
 
 

@@ -224,7 +224,8 @@ static double appell_ekf_filter(appell_control_state *s, int64_t k, const double
 {
     int64_t i, j, jj, l, f, a, b;
     double v, nis, nu, sv, inv, ka, av, lim;
-    double z[EKF_NX], zx[EKF_NX], P[EKF_NZ * EKF_NZ], tmp[EKF_NZ * EKF_NZ];
+    double z[EKF_NX], zx[EKF_NX], tmp[EKF_NF * EKF_NZ];
+    double *P = s->P; /* the covariance, updated in place */
     double dz[EKF_NZ], ph[EKF_NZ], yh[EKF_NY], use[EKF_NY], sd[EKF_NS];
     double scratch[8 * EKF_N + EKF_NS * EKF_NS + EKF_NS * EKF_N];
     double A[EKF_N * EKF_N], Af[EKF_NF * EKF_NF], Phi[EKF_NF * EKF_NF];
@@ -247,9 +248,6 @@ static double appell_ekf_filter(appell_control_state *s, int64_t k, const double
         for (i = 0; i < EKF_NX; ++i) {
             z[i] = s->z[i];
         }
-        for (i = 0; i < EKF_NZ * EKF_NZ; ++i) {
-            P[i] = s->P[i];
-        }
     }
     for (j = 0; j < EKF_NY; ++j) { /* a reading at its range (clipped by the sensor) is not used */
         lim = appell_ekf_range[j];
@@ -268,7 +266,8 @@ static double appell_ekf_filter(appell_control_state *s, int64_t k, const double
     appell_ekf_jacobian(zx, u_prev, A, sd, scratch);
     if (k > 0) {
         appell_ekf_transition(A, T, Af, Phi);
-        for (i = 0; i < EKF_NF; ++i) { /* tmp = Phi_aug P */
+        /* Phi_aug = [[Phi, 0], [0, I]]: only the filter states' rows of P change */
+        for (i = 0; i < EKF_NF; ++i) { /* tmp = Phi P on them */
             for (j = 0; j < EKF_NZ; ++j) {
                 tmp[i * EKF_NZ + j] = 0.0;
             }
@@ -281,24 +280,19 @@ static double appell_ekf_filter(appell_control_state *s, int64_t k, const double
                 }
             }
         }
-        for (i = EKF_NF; i < EKF_NZ; ++i) {
-            for (j = 0; j < EKF_NZ; ++j) {
-                tmp[i * EKF_NZ + j] = P[i * EKF_NZ + j];
-            }
-        }
-        for (i = 0; i < EKF_NZ; ++i) { /* P = tmp Phi_aug^T + Q, the upper triangle, mirrored */
-            for (jj = i; jj < EKF_NZ; ++jj) {
-                if (jj < EKF_NF) {
-                    v = 0.0;
-                    for (l = 0; l < EKF_NF; ++l) {
-                        v += tmp[i * EKF_NZ + l] * Phi[jj * EKF_NF + l];
-                    }
-                } else {
-                    v = tmp[i * EKF_NZ + jj];
+        for (i = 0; i < EKF_NF; ++i) { /* P = tmp Phi_aug^T + Q, the upper triangle */
+            for (jj = i; jj < EKF_NF; ++jj) {
+                v = 0.0;
+                for (l = 0; l < EKF_NF; ++l) {
+                    v += tmp[i * EKF_NZ + l] * Phi[jj * EKF_NF + l];
                 }
                 P[i * EKF_NZ + jj] = v;
-                P[jj * EKF_NZ + i] = v;
             }
+            for (jj = EKF_NF; jj < EKF_NZ; ++jj) {
+                P[i * EKF_NZ + jj] = tmp[i * EKF_NZ + jj];
+            }
+        }
+        for (i = 0; i < EKF_NZ; ++i) {
             P[i * EKF_NZ + i] += appell_ekf_Q[i];
         }
     }
@@ -360,7 +354,7 @@ static double appell_ekf_filter(appell_control_state *s, int64_t k, const double
         for (f = 0; f < EKF_NZ; ++f) {
             dz[f] += ph[f] * (nu * inv);
         }
-        for (a = 0; a < EKF_NZ; ++a) { /* the upper triangle only; mirrored when stored */
+        for (a = 0; a < EKF_NZ; ++a) { /* the upper triangle only; mirrored after the last channel */
             ka = ph[a] * inv;
             for (b = a; b < EKF_NZ; ++b) {
                 P[a * EKF_NZ + b] -= ka * ph[b];
@@ -380,10 +374,9 @@ static double appell_ekf_filter(appell_control_state *s, int64_t k, const double
     for (i = 0; i < EKF_N; ++i) {
         xs[i] = zx[i];
     }
-    for (i = 0; i < EKF_NZ; ++i) {
-        for (j = i; j < EKF_NZ; ++j) {
-            s->P[i * EKF_NZ + j] = P[i * EKF_NZ + j];
-            s->P[j * EKF_NZ + i] = P[i * EKF_NZ + j];
+    for (i = 0; i < EKF_NZ; ++i) { /* the update wrote the upper triangle: mirrored */
+        for (j = i + 1; j < EKF_NZ; ++j) {
+            P[j * EKF_NZ + i] = P[i * EKF_NZ + j];
         }
     }
     return nis;
