@@ -217,20 +217,23 @@ def _ekf_measure(t, k, x, p, g, o, u_prev, ym):
         np.random.seed(int(g[o + @O_seed@]))
         for j in range(NB):
             bt[j] = g[o + @O_bias0@ + j]
+        draw = np.random.standard_normal(NB)  # the white noise
+        ow = 0
     else:
-        walk = np.random.standard_normal(NB)  # one draw per call: cheaper than one per entry
+        # one call for the walk's draws and then the white noise's (the same stream as two)
+        draw = np.random.standard_normal(2 * NB)
         for j in range(NB):
-            bt[j] = g[o + @O_bias_true@ + j] + g[o + @O_walk@ + j] * walk[j]
+            bt[j] = g[o + @O_bias_true@ + j] + g[o + @O_walk@ + j] * draw[j]
+        ow = NB
     # the sensors read the true state (the input of the last interval acts at t_k-)
     rhs(x, u_prev, p, xd)
     for i in range(NS):
         sd[i] = xd[i]
     _ekf_y(x, sd, p, c, ym)
-    white = np.random.standard_normal(NB)
     for j in range(NY):
         v = ym[j]
         if j < NB:
-            v += bt[j] + g[o + @O_noise@ + j] * white[j]
+            v += bt[j] + g[o + @O_noise@ + j] * draw[ow + j]
         res = g[o + @O_resolution@ + j]
         if res > 0.0:
             v = np.round(v / res) * res
