@@ -34,6 +34,8 @@ generator is seeded from the block.
 
 from __future__ import annotations
 
+from appell.mechanics.linsolve import lu_source
+
 __all__ = ["BLOCK_LAYOUT", "block_offsets", "estimator_source"]
 
 #: The entries of the estimator's block in order: ``(name, length)`` with the lengths in terms
@@ -100,40 +102,16 @@ _EKF_NW = (
 
 @njit(**_EKF_JIT)
 def _ekf_solve(A, B, n, m):
-    """Solve ``A X = B`` in place (partial pivoting; ``A`` n x n, ``B`` n x m overwritten by X)."""
-    for k in range(n):
-        piv = k
-        best = abs(A[k, k])
-        for i in range(k + 1, n):
-            if abs(A[i, k]) > best:
-                best = abs(A[i, k])
-                piv = i
-        if piv != k:
-            for j in range(n):
-                tmp = A[k, j]
-                A[k, j] = A[piv, j]
-                A[piv, j] = tmp
-            for j in range(m):
-                tmp = B[k, j]
-                B[k, j] = B[piv, j]
-                B[piv, j] = tmp
-        inv = 1.0 / A[k, k]
-        for i in range(k + 1, n):
-            f = A[i, k] * inv
-            if f != 0.0:
-                for j in range(k + 1, n):
-                    A[i, j] -= f * A[k, j]
-                for j in range(m):
-                    B[i, j] -= f * B[k, j]
-    for i in range(n - 1, -1, -1):
-        inv = 1.0 / A[i, i]
-        for l in range(i + 1, n):
-            a = A[i, l]
-            if a != 0.0:
-                for j in range(m):
-                    B[i, j] -= a * B[l, j]
-        for j in range(m):
-            B[i, j] *= inv
+    """Solve ``A X = B`` in place with the one LU of the kernels (``A`` n x n, ``B`` n x m -> X)."""
+    piv = np.empty(_EKF_NS, dtype=np.int64)
+    b = np.empty(_EKF_NS)
+    _lu_factor_@NS@(A, piv)
+    for j in range(m):
+        for i in range(n):
+            b[i] = B[i, j]
+        _lu_solve_@NS@(A, piv, b)
+        for i in range(n):
+            B[i, j] = b[i]
 
 
 @njit(**_EKF_JIT)
@@ -454,4 +432,4 @@ def estimator_source(
     values.update({f"O_{k}": v for k, v in offsets.items()})
     for key, value in values.items():
         src = src.replace(f"@{key}@", str(value))
-    return measurement_kernel + "\n\n" + rhs_jacobian + "\n\n" + src
+    return lu_source(n_sigma) + "\n\n" + measurement_kernel + "\n\n" + rhs_jacobian + "\n\n" + src

@@ -88,55 +88,73 @@ def _array(name: str, values: Any, kind: str = "double") -> str:
 _FILTER = """
 static void appell_ekf_solve(double *A, double *B, int64_t n, int64_t m)
 {
-    /* A X = B in place (partial pivoting; A n x n, B n x m overwritten by X) */
-    int64_t k, i, j, l, piv;
-    double best, tmp, inv, f, a;
+    /* A X = B in place: the one LU of appell's kernels (mechanics.linsolve), the same operations */
+    int64_t k, i, j, c, q;
+    int64_t piv[EKF_NS];
+    double best, v, tmp, inv, fac, s;
+    double b[EKF_NS];
     for (k = 0; k < n; ++k) {
-        piv = k;
+        q = k;
         best = fabs(A[k * n + k]);
         for (i = k + 1; i < n; ++i) {
-            if (fabs(A[i * n + k]) > best) {
-                best = fabs(A[i * n + k]);
-                piv = i;
+            v = fabs(A[i * n + k]);
+            if (v > best) {
+                best = v;
+                q = i;
             }
         }
-        if (piv != k) {
+        piv[k] = q;
+        if (q != k) {
             for (j = 0; j < n; ++j) {
                 tmp = A[k * n + j];
-                A[k * n + j] = A[piv * n + j];
-                A[piv * n + j] = tmp;
-            }
-            for (j = 0; j < m; ++j) {
-                tmp = B[k * m + j];
-                B[k * m + j] = B[piv * m + j];
-                B[piv * m + j] = tmp;
+                A[k * n + j] = A[q * n + j];
+                A[q * n + j] = tmp;
             }
         }
-        inv = 1.0 / A[k * n + k];
-        for (i = k + 1; i < n; ++i) {
-            f = A[i * n + k] * inv;
-            if (f != 0.0) {
-                for (j = k + 1; j < n; ++j) {
-                    A[i * n + j] -= f * A[k * n + j];
-                }
-                for (j = 0; j < m; ++j) {
-                    B[i * m + j] -= f * B[k * m + j];
+        if (best != 0.0) {
+            inv = 1.0 / A[k * n + k];
+            for (i = k + 1; i < n; ++i) {
+                fac = A[i * n + k] * inv;
+                A[i * n + k] = fac;
+                if (fac != 0.0) {
+                    for (j = k + 1; j < n; ++j) {
+                        A[i * n + j] -= fac * A[k * n + j];
+                    }
                 }
             }
         }
     }
-    for (i = n - 1; i >= 0; --i) {
-        inv = 1.0 / A[i * n + i];
-        for (l = i + 1; l < n; ++l) {
-            a = A[i * n + l];
-            if (a != 0.0) {
-                for (j = 0; j < m; ++j) {
-                    B[i * m + j] -= a * B[l * m + j];
-                }
+    for (c = 0; c < m; ++c) {
+        for (i = 0; i < n; ++i) {
+            b[i] = B[i * m + c];
+        }
+        for (k = 0; k < n; ++k) {
+            q = piv[k];
+            if (q != k) {
+                tmp = b[k];
+                b[k] = b[q];
+                b[q] = tmp;
             }
         }
-        for (j = 0; j < m; ++j) {
-            B[i * m + j] *= inv;
+        for (i = 0; i < n; ++i) {
+            s = b[i];
+            for (j = 0; j < i; ++j) {
+                fac = A[i * n + j];
+                if (fac != 0.0) {
+                    s -= fac * b[j];
+                }
+            }
+            b[i] = s;
+        }
+        for (i = n - 1; i >= 0; --i) {
+            s = b[i];
+            for (j = i + 1; j < n; ++j) {
+                s -= A[i * n + j] * b[j];
+            }
+            b[i] = s / A[i * n + i];
+        }
+        for (i = 0; i < n; ++i) {
+            B[i * m + c] = b[i];
         }
     }
 }
