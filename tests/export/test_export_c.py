@@ -395,11 +395,11 @@ def test_the_tracker_of_a_planned_maneuver_exports(model, tmp_path):
     np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
 
 
-def test_nmpc_is_refused_in_one_line(model, tmp_path):
-    pytest.importorskip("casadi")
+def test_an_nmpc_exports_its_interval_functions_not_a_controller_step(model, tmp_path):
+    """Issue #26: "NMPC exports its generated interval functions"; its QP solve is not C (no step function)."""
     from appell.control.nmpc import NMPC
+    from appell.export.nmpc import INTERVALS_SOURCE, ExportedIntervals
 
-    with pytest.raises(InvalidInputError, match=r"cannot export controller NMPC\(rti.*has no compiled kernel") as info:
-        export_c(model, NMPC(model, horizon_s=0.2, intervals=5, compile=False), out=tmp_path / "x")
-    assert "\n" not in str(info.value) and str(info.value).count("NMPC(rti") == 1
-    assert not (tmp_path / "x").exists()
+    done = export_c(model, NMPC(model, horizon_s=0.2, intervals=5, compile=False), out=tmp_path / "x")
+    assert isinstance(done, ExportedIntervals)
+    assert (tmp_path / "x" / INTERVALS_SOURCE).is_file() and not (tmp_path / "x" / SOURCE).exists()

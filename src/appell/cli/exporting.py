@@ -33,6 +33,7 @@ def export_c_command(
     EKF runs before the law. appell.export.load_c(DIR) runs the files back in the loop.
     """
     from appell.export import export_c
+    from appell.export.nmpc import ExportedIntervals
     from appell.scenario import load_scenario
 
     _check_out_folder(out)
@@ -40,6 +41,15 @@ def export_c_command(
     model, x0, controller = sc.build()
     # with [estimator] the filter's initial estimate is the scenario's initial state
     done = export_c(model, controller, out=out, origin=f"scenario {sc.output.name}", x0=x0)
+    if isinstance(done, ExportedIntervals):  # an NMPC: its interval functions (its QP solve stays on the host)
+        console.print(
+            f"[green]exported:[/green] {done.header} and {done.source} — the interval functions of "
+            f"{done.description} (x[{len(done.states)}]: {', '.join(done.states)}); the QP solve is not exported",
+            highlight=False,
+            soft_wrap=True,
+        )
+        console.print(f"compile: gcc -std=c99 -O2 -c {done.source}", highlight=False, soft_wrap=True)
+        return
     console.print(
         f"[green]exported:[/green] {done.header} and {done.source} — {done.description}; "
         f"y[{done.n_y}] -> u[{done.n_u}]",

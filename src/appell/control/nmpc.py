@@ -275,6 +275,7 @@ class NMPC(Controller):
         _, A, B = (np.asarray(v) for v in fj(xr, u_lin, model.p))
         P = _riccati(A, B, np.diag(q), np.diag(R), max(1, int(round(5.0 / h))))
         self._d_keep = keep
+        self._d_xfill = x_ref_full  # the cyclic states' values the interval function fills in
         self._d_kept = kept
         self._d_xref = xr
         self._d_fj = fj

@@ -30,6 +30,7 @@ import numpy as np
 from appell._atomic import atomic_write_text
 from appell.errors import InvalidInputError
 from appell.export._translate import CUnit, translate
+from appell.export.nmpc import ExportedIntervals, export_nmpc_intervals, is_nmpc
 from appell.simulate.controller import Controller, as_controller
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -165,8 +166,12 @@ def export_c(
     *,
     origin: str = "",
     x0: Any = None,
-) -> ExportedC:
+) -> ExportedC | ExportedIntervals:
     """Write ``controller`` for ``model`` as C99: ``appell_controller.h`` and ``appell_controller.c`` in ``out``.
+
+    An :class:`appell.control.NMPC` exports its interval functions instead
+    (:func:`appell.export.nmpc.export_nmpc_intervals`: ``appell_nmpc_intervals.{c,h}``; its QP
+    solve is not exported) and the result is an :class:`~appell.export.nmpc.ExportedIntervals`.
 
     Parameters
     ----------
@@ -205,6 +210,8 @@ def export_c(
             f"export folder {str(folder)!r} exists and is not a folder; give a folder to write "
             f"{HEADER} and {SOURCE} in."
         )
+    if is_nmpc(controller):  # its QP solve stays on the host: its interval functions go to the board
+        return export_nmpc_intervals(model, controller, folder, origin=origin)
     if estimator is not None:
         controller = _with_estimator(controller, estimator)
     header, source, info = render_c(model, controller, origin=origin, x0=x0)
