@@ -27,6 +27,7 @@ def build_shipped(directory: Path | None = None) -> Path:
     directory : Path, optional
         Where to write (default :data:`appell.mechanics.shipped.SHIPPED_DIR`).
     """
+    from appell.control import symbolic
     from appell.control.limits import motor_rates_source
     from appell.control.pd import PD
     from appell.control.symbolic import law_shipped_key, laws_made
@@ -38,6 +39,9 @@ def build_shipped(directory: Path | None = None) -> Path:
 
     entries: dict[tuple[str, str], tuple[Any, str]] = {}
     previous = {name: os.environ.get(name) for name in ("APPELL_CACHE_DIR", "APPELL_NO_SHIPPED")}
+    # only the laws the build itself makes (a process that made others before, e.g. a test run, keeps them)
+    made_before = dict(symbolic._by_identity)
+    symbolic._by_identity.clear()
     with tempfile.TemporaryDirectory(prefix="appell-build-shipped-") as fresh:
         os.environ["APPELL_CACHE_DIR"] = fresh  # derive from the sources: no cache, no shipped entry
         os.environ["APPELL_NO_SHIPPED"] = "1"
@@ -60,6 +64,7 @@ def build_shipped(directory: Path | None = None) -> Path:
                 if cls.__module__.startswith("appell."):
                     entries[(law_shipped_key(cls, identity), "law")] = (sources, cls.__name__)
         finally:
+            symbolic._by_identity.update(made_before)
             for name, value in previous.items():
                 if value is None:
                     os.environ.pop(name, None)
