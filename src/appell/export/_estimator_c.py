@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from appell.export._ekf import channel_unit, render_ekf_parts
-from appell.export.c import HEADER, SOURCE, _comment, _layers, _limits_lines, _table
+from appell.export.c import HEADER, _comment, _layers, _limits_lines, source_preamble
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
@@ -112,19 +112,5 @@ def render_estimator_c(model: Model, sampled: Any, origin: str, x0: Any) -> tupl
             "",
         ]
     )
-    params = ", ".join(getattr(q, "name", str(q)) for q in cls.parameters)
-    source = "\n".join(
-        [
-            f"/* {SOURCE}: {_comment([description])[3:]} ({cls.__name__}); by appell.export, see {HEADER}. */",
-            "#include <math.h>",
-            "#include <stdint.h>",
-            "",
-            f'#include "{HEADER}"',
-            "",
-            f"/* model parameters: {params} */",
-            _table("appell_k_p", p),
-            "",
-            parts["source"],
-        ]
-    )
+    source = "\n".join([*source_preamble(description, cls, p), parts["source"]])
     return header, source, (ny, m, True, rate, description)

@@ -158,6 +158,32 @@ def _table(name: str, values: np.ndarray, kind: str = "double") -> str:
     return f"static const {kind} {name}[{max(len(items), 1)}] = {{\n    {body}\n}};"
 
 
+def source_preamble(description: str, cls: type, p: np.ndarray) -> list[str]:
+    """The first lines of ``appell_controller.c``: its comment, includes and the model's parameters.
+
+    Parameters
+    ----------
+    description : str
+        The controller's one-line description.
+    cls : type
+        The model class (its name and parameter names).
+    p : ndarray
+        The parameter values baked in.
+    """
+    params = ", ".join(getattr(q, "name", str(q)) for q in cls.parameters)
+    return [
+        f"/* {SOURCE}: {_comment([description])[3:]} ({cls.__name__}); by appell.export, see {HEADER}. */",
+        "#include <math.h>",
+        "#include <stdint.h>",
+        "",
+        f'#include "{HEADER}"',
+        "",
+        f"/* model parameters: {params} */",
+        _table("appell_k_p", p),
+        "",
+    ]
+
+
 def export_c(
     model: Model,
     controller: Any,
@@ -413,7 +439,6 @@ def _source(
     unit: CUnit, g: np.ndarray, p: np.ndarray, stateful: bool, n: int, m: int, model: Model, description: str
 ) -> str:
     cls = type(model)
-    params = ", ".join(getattr(q, "name", str(q)) for q in cls.parameters)
     g_arg = "s->g" if stateful else "appell_k_g"
     init = (
         ["    int64_t i;", f"    for (i = 0; i < {len(g)}; ++i) {{", "        s->g[i] = appell_k_g[i];", "    }"]
@@ -422,15 +447,7 @@ def _source(
     )
     return "\n".join(
         [
-            f"/* {SOURCE}: {_comment([description])[3:]} ({cls.__name__}); by appell.export, see {HEADER}. */",
-            "#include <math.h>",
-            "#include <stdint.h>",
-            "",
-            f'#include "{HEADER}"',
-            "",
-            f"/* model parameters: {params} */",
-            _table("appell_k_p", p),
-            "",
+            *source_preamble(description, cls, p),
             "/* the law's run-time array (gains, limits, tables) */",
             _table("appell_k_g", g),
             "",
