@@ -158,7 +158,7 @@ def _table(name: str, values: np.ndarray, kind: str = "double") -> str:
     return f"static const {kind} {name}[{max(len(items), 1)}] = {{\n    {body}\n}};"
 
 
-def source_preamble(description: str, cls: type, p: np.ndarray) -> list[str]:
+def source_preamble(description: str, cls: type[Model], p: np.ndarray) -> list[str]:
     """The first lines of ``appell_controller.c``: its comment, includes and the model's parameters.
 
     Parameters
