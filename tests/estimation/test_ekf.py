@@ -65,8 +65,9 @@ def test_the_rhs_jacobian_of_the_step_is_exact(unicycle):
     x = unicycle.initial_state(speed=4.0, theta=0.2, gamma=-0.1, psi=0.3)
     x[:6] += [0.3, -0.2, 0.1, 0.4, 0.2, -0.1]
     u = np.array([0.4, -0.2, 0.3])
-    A = np.zeros((14, 14))
-    mod._ekf_jacobian(x, u, unicycle.p, A, np.zeros(6), np.zeros(1000))
+    A_flat = np.zeros(14 * 14)  # the step's matrices are flat, row-major
+    mod._ekf_jacobian(x, u, unicycle.p, A_flat, np.zeros(6), np.zeros(1000))
+    A = A_flat.reshape(14, 14)
     A_ref, _ = unicycle.jacobian(x, u)
     assert np.allclose(A, A_ref, rtol=1e-10, atol=1e-10)
     eps = 1e-6
@@ -133,3 +134,21 @@ def test_bad_ekf_values_are_refused(unicycle, kwargs, word):
 def test_rate_mismatch_with_the_loop_is_refused(unicycle):
     with pytest.raises(InvalidInputError, match="500 Hz"):
         EKF(unicycle, rate_hz=500.0).kernel(unicycle, 1000.0)
+
+
+def test_the_step_solves_only_the_jacobian_columns_that_can_be_nonzero(unicycle):
+    """The solved columns cover every nonzero column of the exact df/dx's sigma rows; unknown stores give all."""
+    from appell.estimation.kernel import jacobian_columns
+
+    bound = EKF(unicycle, rate_hz=500.0).bound_sensors(unicycle)
+    cols = jacobian_columns(bound.sources.rhs_jacobian, 14)
+    assert 0 < len(cols) < 14  # the cyclic coordinates' columns are not solved
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        x = unicycle.initial_state(speed=4.0, theta=0.2, gamma=-0.1, psi=0.3)
+        x += rng.uniform(-0.3, 0.3, 14)
+        A_ref, _ = unicycle.jacobian(x, rng.uniform(-1, 1, 3))
+        nonzero = set(np.nonzero(np.abs(A_ref[:6]).max(axis=0) > 0)[0])
+        assert nonzero <= set(cols)
+    assert jacobian_columns("    for k in range(3):\n        dr[0, k] = 1.0\n", 14) == tuple(range(14))
+    assert jacobian_columns("    dr[1, 4] = x[0]\n    dr[0, 2] += 1.0\n", 14) == (2, 4)

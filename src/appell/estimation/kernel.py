@@ -13,6 +13,8 @@ then ``_ekf_filter`` (the filter, from the readings alone: steps 2 and 3; what r
    ``Phi = I + A T + (A T)^2 / 2`` (the matrix exponential to second order),
    ``A = df/dx`` exact (``_ekf_fjac_pieces``: ``M dsigma'/dx = d(F - M s)/dx``, eq. 51) at
    the predicted estimate; the bias states are constant (their walk enters ``Q``);
+   only the columns of ``d(F - M s)/dx`` the generated Jacobian writes are solved for
+   (:func:`jacobian_columns`; the others are zero, and so are their solutions);
 3. update: ``H = [dh/dx + dh/ds dsigma'/dx, I_bias]``; with ``R`` diagonal the channels are
    taken one at a time (``s = h P h^T + r``, ``k = P h^T / s``, ``P = P - k s k^T``, each
    innovation against the estimate the earlier channels corrected), which is the batch update
@@ -26,6 +28,10 @@ coordinates that no reading depends on and the model does not monitor (the unicy
 ``H`` vanish and the other states' estimates are exactly the full filter's; they are predicted
 and never corrected (nothing measures them).
 
+Every matrix is a flat row-major slice of one workspace (``P[i * NZ + j]``, as the C of
+:mod:`appell.export` writes it): numba's ``reshape`` of a slice costs more than this step's
+arithmetic, and the generated pieces are flattened alike (:func:`flatten_indices`).
+
 The block ``g[o:]`` holds the settings and the filter's memory (:data:`BLOCK_LAYOUT`); the
 memory is (re)initialised at ``k == 0``: the estimate starts at the true state with the bias
 estimates ``bias_est0`` (zero, or a still-stand calibration's) and ``P0``, and numba's
@@ -34,9 +40,11 @@ generator is seeded from the block.
 
 from __future__ import annotations
 
+import re
+
 from appell.mechanics.linsolve import lu_source
 
-__all__ = ["BLOCK_LAYOUT", "block_offsets", "estimator_source"]
+__all__ = ["BLOCK_LAYOUT", "block_offsets", "estimator_source", "flatten_indices", "jacobian_columns"]
 
 #: The entries of the estimator's block in order: ``(name, length)`` with the lengths in terms
 #: of NC (constants), NY (channels), NB (biases), NZ (covariance states: the filter states and
@@ -88,49 +96,57 @@ _EKF_NC = @NC@
 _EKF_NSUB = @NSUB@
 _EKF_FI = np.array(@FI@, dtype=np.int64)  # the filter states (the others: the mean only)
 _EKF_NF = @NF@
+# the columns of d(F - M s)/dx the generated Jacobian can write (the others are zero: not solved)
+_EKF_JC = np.array(@JC@, dtype=np.int64)
+_EKF_NJC = @NJC@
 # reassociation lets LLVM vectorize the dot products of the covariance algebra (rounding only)
 _EKF_JIT = dict(_JIT, fastmath={"contract", "reassoc"})
 # the filter's model (the plant's rhs; appell.export's bit-reproducible twin pastes a strict copy)
 _ekf_frhs = rhs
-# one workspace per call (allocations cost more than this step's arithmetic)
+# one flat workspace per call, matrices row-major (a reshape costs more than this step's arithmetic)
+_EKF_NSCR = 8 * _EKF_N + _EKF_NS * _EKF_NS + _EKF_NS * _EKF_N + _EKF_NS
 _EKF_NW = (
-    _EKF_NC + _EKF_NB + 2 * (_EKF_N + _EKF_NB) + _EKF_NZ * _EKF_NZ + 2 * _EKF_NZ + 3 * _EKF_NY + _EKF_NS
-    + 9 * _EKF_N + _EKF_NS * _EKF_NS + _EKF_NS * _EKF_N + _EKF_N * _EKF_N
-    + 2 * _EKF_NF * _EKF_NF + _EKF_NY * (_EKF_N + _EKF_NS + _EKF_NZ)
+    _EKF_NC + 2 * (_EKF_N + _EKF_NB) + _EKF_NZ * _EKF_NZ + 2 * _EKF_NZ + 2 * _EKF_NY + _EKF_NS
+    + _EKF_NSCR + _EKF_N * _EKF_N + 2 * _EKF_NF * _EKF_NF + _EKF_NY * (_EKF_N + _EKF_NS + _EKF_NZ)
 )
 
 
 @njit(**_EKF_JIT)
-def _ekf_solve(A, B, n, m):
-    """Solve ``A X = B`` in place with the one LU of the kernels (``A`` n x n, ``B`` n x m -> X)."""
+def _ekf_solve(A, B, m, b):
+    """``A X = B`` in place (``A`` NS x NS, ``B`` NS x m, flat) on the columns ``_EKF_JC`` of ``B``.
+
+    The one LU of the kernels; a column of ``B`` outside ``_EKF_JC`` is zero, and so is its
+    solution (left as it is). ``b``: scratch of NS.
+    """
+    n = _EKF_NS
     piv = np.empty(_EKF_NS, dtype=np.int64)
-    b = np.empty(_EKF_NS)
-    _lu_factor_@NS@(A, piv)
-    for j in range(m):
+    _ekf_lu_factor_@NS@(A, piv)
+    for c in range(_EKF_NJC):
+        j = _EKF_JC[c]
         for i in range(n):
-            b[i] = B[i, j]
-        _lu_solve_@NS@(A, piv, b)
+            b[i] = B[i * m + j]
+        _ekf_lu_solve_@NS@(A, piv, b)
         for i in range(n):
-            B[i, j] = b[i]
+            B[i * m + j] = b[i]
 
 
 @njit(**_EKF_JIT)
 def _ekf_jacobian(x, u, p, A, sd, W):
-    """``A = df/dx`` (exact, eqs. 51 and 19) at ``(x, u)``; ``sd`` gets ``sigma'``; ``W`` scratch."""
+    """``A = df/dx`` (exact, eqs. 51 and 19; N x N flat) at ``(x, u)``; ``sd`` gets ``sigma'``."""
     n = _EKF_N
     ns = _EKF_NS
     xd = W[0:n]
-    M = W[n : n + ns * ns].reshape((ns, ns))
-    dr = W[n + ns * ns : n + ns * ns + ns * n].reshape((ns, n))
-    dqd = A[ns:, :]
+    M = W[n : n + ns * ns]
+    dr = W[n + ns * ns : n + ns * ns + ns * n]
+    b = W[n + ns * ns + ns * n : n + ns * ns + ns * n + ns]
+    dqd = A[ns * n : n * n]
     _ekf_frhs(x, u, p, xd)
     for i in range(ns):
         sd[i] = xd[i]
     _ekf_fjac_pieces(x, u, sd, p, M, dr, dqd)
-    _ekf_solve(M, dr, ns, n)
-    for i in range(ns):
-        for j in range(n):
-            A[i, j] = dr[i, j]
+    _ekf_solve(M, dr, n, b)
+    for i in range(ns * n):
+        A[i] = dr[i]
 
 
 @njit(**_EKF_JIT)
@@ -160,19 +176,20 @@ def _ekf_propagate(y, u, p, T, W):
 
 @njit(**_EKF_JIT)
 def _ekf_transition(A, T, Af, Phi):
-    """``Phi = I + Af T + (Af T)^2 / 2`` over the filter states (``Af``: ``A`` on them)."""
+    """``Phi = I + Af T + (Af T)^2 / 2`` over the filter states (``Af``: ``A`` on them; flat)."""
     n = _EKF_NF
+    N = _EKF_N
     for i in range(n):
         for j in range(n):
-            Af[i, j] = A[_EKF_FI[i], _EKF_FI[j]] * T
-            Phi[i, j] = Af[i, j]
-        Phi[i, i] += 1.0
+            Af[i * n + j] = A[_EKF_FI[i] * N + _EKF_FI[j]] * T
+            Phi[i * n + j] = Af[i * n + j]
+        Phi[i * n + i] += 1.0
     for i in range(n):
         for l in range(n):
-            a = 0.5 * Af[i, l]
+            a = 0.5 * Af[i * n + l]
             if a != 0.0:
                 for j in range(n):
-                    Phi[i, j] += a * Af[l, j]
+                    Phi[i * n + j] += a * Af[l * n + j]
 
 
 @njit(**_EKF_JIT)
@@ -232,7 +249,7 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
     """The filter at sample ``k`` on the readings ``ym``: the estimate into ``xs``; returns the NIS.
 
     At ``k == 0`` the estimate starts at ``x0`` (the loop's initial state); a reading at its
-    range (``|ym| >= range``) is not used.
+    range (``|ym| >= range``) is not used. Matrices are flat, row-major (``P[i * NZ + j]``).
     """
     N = _EKF_N
     NB = _EKF_NB
@@ -244,7 +261,7 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
     T = g[o + @O_dt@]
     W = np.empty(_EKF_NW)
     # the covariance is updated in place in the block (no copy in and out)
-    P = g[o + @O_P@ : o + @O_P@ + NZ * NZ].reshape((NZ, NZ))
+    P = g[o + @O_P@ : o + @O_P@ + NZ * NZ]
     q = 0
     c = W[q : q + _EKF_NC]
     q += _EKF_NC
@@ -252,7 +269,7 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
     q += NX
     zx = W[q : q + NX]
     q += NX
-    tmp = W[q : q + NF * NZ].reshape((NF, NZ))
+    tmp = W[q : q + NF * NZ]
     q += NZ * NZ
     dz = W[q : q + NZ]
     q += NZ
@@ -264,19 +281,19 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
     q += NY
     sd = W[q : q + NS]
     q += NS
-    scratch = W[q : q + 8 * N + NS * NS + NS * N]
-    q += 8 * N + NS * NS + NS * N
-    A = W[q : q + N * N].reshape((N, N))
+    scratch = W[q : q + _EKF_NSCR]
+    q += _EKF_NSCR
+    A = W[q : q + N * N]
     q += N * N
-    Af = W[q : q + NF * NF].reshape((NF, NF))
+    Af = W[q : q + NF * NF]
     q += NF * NF
-    Phi = W[q : q + NF * NF].reshape((NF, NF))
+    Phi = W[q : q + NF * NF]
     q += NF * NF
-    Hx = W[q : q + NY * N].reshape((NY, N))
+    Hx = W[q : q + NY * N]
     q += NY * N
-    Hs = W[q : q + NY * NS].reshape((NY, NS))
+    Hs = W[q : q + NY * NS]
     q += NY * NS
-    H = W[q : q + NY * NZ].reshape((NY, NZ))
+    H = W[q : q + NY * NZ]
     for i in range(_EKF_NC):
         c[i] = g[o + @O_c@ + i]
     if k == 0:
@@ -286,8 +303,8 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
             z[i] = g[o + @O_bias_est0@ + i - N]
         for i in range(NZ):
             for j in range(NZ):
-                P[i, j] = 0.0
-            P[i, i] = g[o + @O_P0@ + i]
+                P[i * NZ + j] = 0.0
+            P[i * NZ + i] = g[o + @O_P0@ + i]
     else:
         for i in range(NX):
             z[i] = g[o + @O_z@ + i]
@@ -308,36 +325,36 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
         # of P change; tmp = Phi P on them, then P = tmp Phi_aug^T + Q (the upper triangle)
         for i in range(NF):
             for j in range(NZ):
-                tmp[i, j] = 0.0
+                tmp[i * NZ + j] = 0.0
             for l in range(NF):
-                a = Phi[i, l]
+                a = Phi[i * NF + l]
                 if a != 0.0:
                     for j in range(NZ):
-                        tmp[i, j] += a * P[l, j]
+                        tmp[i * NZ + j] += a * P[l * NZ + j]
         for i in range(NF):
             for jj in range(i, NF):
                 v = 0.0
                 for l in range(NF):
-                    v += tmp[i, l] * Phi[jj, l]
-                P[i, jj] = v
+                    v += tmp[i * NZ + l] * Phi[jj * NF + l]
+                P[i * NZ + jj] = v
             for jj in range(NF, NZ):
-                P[i, jj] = tmp[i, jj]
+                P[i * NZ + jj] = tmp[i * NZ + jj]
         for i in range(NZ):
-            P[i, i] += g[o + @O_Q@ + i]
+            P[i * NZ + i] += g[o + @O_Q@ + i]
     # predicted readings and their exact Jacobian over the filter states
     _ekf_h(zx, sd, p, c, yh, Hx, Hs)
     for i in range(NY):
         for f in range(NZ):
-            H[i, f] = 0.0
+            H[i * NZ + f] = 0.0
         if use[i] > 0.5:
             for f in range(NF):
                 col = _EKF_FI[f]
-                v = Hx[i, col]
+                v = Hx[i * N + col]
                 for l in range(NS):
-                    v += Hs[i, l] * A[l, col]
-                H[i, f] = v
+                    v += Hs[i * NS + l] * A[l * N + col]
+                H[i * NZ + f] = v
             if i < NB:
-                H[i, NF + i] = 1.0
+                H[i * NZ + NF + i] = 1.0
         if i < NB:
             yh[i] += z[N + i]
     # the channels one at a time (R is diagonal): the same update as the batch form, no solve;
@@ -352,16 +369,16 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
             ph[f] = 0.0
         nu = ym[i] - yh[i]
         for l in range(NZ):  # (P h)_f from the upper triangle of the symmetric P
-            a = H[i, l]
+            a = H[i * NZ + l]
             if a != 0.0:
                 nu -= a * dz[l]
                 for f in range(l):
-                    ph[f] += a * P[f, l]
+                    ph[f] += a * P[f * NZ + l]
                 for f in range(l, NZ):
-                    ph[f] += a * P[l, f]
+                    ph[f] += a * P[l * NZ + f]
         sv = g[o + @O_R@ + i]
         for l in range(NZ):
-            sv += H[i, l] * ph[l]
+            sv += H[i * NZ + l] * ph[l]
         inv = 1.0 / sv
         nis += nu * nu * inv
         for f in range(NZ):
@@ -369,7 +386,7 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
         for a in range(NZ):  # the upper triangle only; mirrored once after the last channel
             ka = ph[a] * inv
             for b in range(a, NZ):
-                P[a, b] -= ka * ph[b]
+                P[a * NZ + b] -= ka * ph[b]
     for f in range(NZ):
         if f < NF:
             zx[_EKF_FI[f]] += dz[f]
@@ -381,7 +398,7 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
         xs[i] = zx[i]
     for i in range(NZ):  # the upper triangle is P (the update wrote only it): mirrored
         for j in range(i + 1, NZ):
-            P[j, i] = P[i, j]
+            P[j * NZ + i] = P[i * NZ + j]
     return nis
 
 
@@ -429,7 +446,58 @@ def estimator_source(
     src = _TEMPLATE
     values: dict[str, object] = {"N": n, "NS": n_sigma, "NB": nb, "NZ": nz, "NY": ny, "NC": nc, "NSUB": substeps}
     values.update({"FI": list(filter_states), "NF": len(filter_states)})
+    columns = jacobian_columns(rhs_jacobian, n)
+    values.update({"JC": list(columns), "NJC": len(columns)})
     values.update({f"O_{k}": v for k, v in offsets.items()})
     for key, value in values.items():
         src = src.replace(f"@{key}@", str(value))
-    return lu_source(n_sigma) + "\n\n" + measurement_kernel + "\n\n" + rhs_jacobian + "\n\n" + src
+    lu = flatten_indices(lu_source(n_sigma), {"A": n_sigma, "LU": n_sigma}).replace("def _lu_", "def _ekf_lu_")
+    generated = flatten_indices(
+        measurement_kernel + "\n\n" + rhs_jacobian, {"Hx": n, "Hs": n_sigma, "M": n_sigma, "dr": n, "dqd": n}
+    )
+    return lu + "\n\n" + generated + "\n\n" + src
+
+
+def flatten_indices(source: str, columns: dict[str, int]) -> str:
+    """``A[i, j]`` -> ``A[(i) * cols + (j)]`` for the 2-D arrays named in ``columns`` (row-major, flat).
+
+    Parameters
+    ----------
+    source : str
+        Numba (or C-bound) source indexing the arrays as ``name[i, j]`` (no nested brackets).
+    columns : dict of str to int
+        The arrays' names and their numbers of columns.
+    """
+
+    def one(m: re.Match[str]) -> str:
+        name = m.group(1)
+        if name not in columns:
+            return m.group(0)
+        return f"{name}[({m.group(2)}) * {columns[name]} + ({m.group(3)})]"
+
+    return re.sub(r"\b(\w+)\[([^\[\],]+), ([^\[\],]+)\]", one, source)
+
+
+def jacobian_columns(rhs_jacobian: str, n: int) -> tuple[int, ...]:
+    """The columns of ``dr`` (``d(F - M s)/dx``) the generated ``_ekf_fjac_pieces`` writes.
+
+    The others stay zero (the zeroing loop), and so do their solutions: the step solves only
+    these. A store the pattern does not recognise (a loop index, an expression) gives all ``n``.
+
+    Parameters
+    ----------
+    rhs_jacobian : str
+        Source of ``_ekf_fjac_pieces``.
+    n : int
+        Number of states (the columns of ``dr``).
+    """
+    stores = re.findall(r"\bdr\[([^\[\]]+)\]\s*(?:[-+*/]?=)", rhs_jacobian)
+    cols: set[int] = set()
+    for index in stores:
+        parts = [part.strip() for part in index.split(",")]
+        if len(parts) == 2 and parts[0] == "_i" and parts[1] == "_j":
+            continue  # the zeroing loop
+        if len(parts) != 2 or not parts[1].isdigit():
+            return tuple(range(n))
+        cols.add(int(parts[1]))
+    return tuple(sorted(cols))

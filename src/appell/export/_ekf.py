@@ -20,12 +20,12 @@ exactly what the compiled Python run read.
 
 from __future__ import annotations
 
-import re
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from appell.errors import InvalidInputError
+from appell.estimation.kernel import flatten_indices
 from appell.export._ckinds import Arr
 from appell.export._translate import _HELPERS, _Module, translate
 
@@ -46,18 +46,6 @@ def channel_unit(name: str) -> str:
     return "-"
 
 
-def _flatten(source: str, columns: dict[str, int]) -> str:
-    """``A[i, j]`` -> ``A[(i) * cols + (j)]`` for the 2-D arrays named in ``columns``."""
-
-    def one(m: re.Match[str]) -> str:
-        name = m.group(1)
-        if name not in columns:
-            return m.group(0)
-        return f"{name}[({m.group(2)}) * {columns[name]} + ({m.group(3)})]"
-
-    return re.sub(r"\b(\w+)\[([^\[\],]+), ([^\[\],]+)\]", one, source)
-
-
 def _generated_c(model: Model, ekf: Any) -> tuple[list[str], list[str]]:
     """C of the model's rhs, ``_ekf_h`` and ``_ekf_fjac_pieces`` (constants, functions)."""
     cls = type(model)
@@ -69,7 +57,7 @@ def _generated_c(model: Model, ekf: Any) -> tuple[list[str], list[str]]:
             "(an implicit model); export the law without [estimator]."
         )
     text = "\n\n".join([src.kernel, src.rhs_jacobian, cls.rhs_kernel_source()])
-    text = _flatten(text, {"Hx": n, "Hs": ns, "M": ns, "dr": n, "dqd": n})
+    text = flatten_indices(text, {"Hx": n, "Hs": ns, "M": ns, "dr": n, "dqd": n})
     keep = [ln for ln in text.splitlines() if not ln.startswith(("@njit", "from ", "import "))]
     module = _Module("\n".join(keep), {})
     for name, nargs in (("rhs", 4), ("_ekf_h", 7), ("_ekf_fjac_pieces", 7)):
@@ -88,8 +76,9 @@ def _array(name: str, values: Any, kind: str = "double") -> str:
 _FILTER = """
 static void appell_ekf_solve(double *A, double *B, int64_t n, int64_t m)
 {
-    /* A X = B in place: the one LU of appell's kernels (mechanics.linsolve), the same operations */
-    int64_t k, i, j, c, q;
+    /* A X = B in place: the one LU of appell's kernels (mechanics.linsolve), the same operations;
+     * on the columns appell_ekf_jc of B (the others are zero, and so are their solutions) */
+    int64_t k, i, j, c, q, col;
     int64_t piv[EKF_NS];
     double best, v, tmp, inv, fac, s;
     double b[EKF_NS];
@@ -124,9 +113,10 @@ static void appell_ekf_solve(double *A, double *B, int64_t n, int64_t m)
             }
         }
     }
-    for (c = 0; c < m; ++c) {
+    for (c = 0; c < EKF_NJC; ++c) {
+        col = appell_ekf_jc[c];
         for (i = 0; i < n; ++i) {
-            b[i] = B[i * m + c];
+            b[i] = B[i * m + col];
         }
         for (k = 0; k < n; ++k) {
             q = piv[k];
@@ -154,7 +144,7 @@ static void appell_ekf_solve(double *A, double *B, int64_t n, int64_t m)
             b[i] = s / A[i * n + i];
         }
         for (i = 0; i < n; ++i) {
-            B[i * m + c] = b[i];
+            B[i * m + col] = b[i];
         }
     }
 }
@@ -491,7 +481,7 @@ def render_ekf_parts(model: Model, sampled: Any, x0: Any) -> dict[str, Any]:
         ``source`` (the C after the parameter table), ``state_fields`` (the struct's members),
         ``names`` (the channels), ``defines`` and the inner law's description.
     """
-    from appell.estimation.kernel import block_offsets
+    from appell.estimation.kernel import block_offsets, jacobian_columns
 
     ekf = sampled.estimator
     if not all(hasattr(ekf, a) for a in ("bound_sensors", "filter_states", "substeps")):
@@ -510,6 +500,7 @@ def render_ekf_parts(model: Model, sampled: Any, x0: Any) -> dict[str, Any]:
     fi = tuple(ekf.filter_states(model))
     nf = len(fi)
     nz, nx = nf + nb, n + nb
+    jc = jacobian_columns(bound.sources.rhs_jacobian, n)
     block = np.asarray(ekf.kernel(model, rate).block, dtype=float).ravel()
     off, _ = block_offsets(nc, ny, nb, nz, nx)
 
@@ -539,6 +530,7 @@ def render_ekf_parts(model: Model, sampled: Any, x0: Any) -> dict[str, Any]:
         "EKF_NY": ny,
         "EKF_NC": nc,
         "EKF_NF": nf,
+        "EKF_NJC": len(jc),
         "EKF_NZ": nz,
         "EKF_NX": nx,
         "EKF_NSUB": int(ekf.substeps),
@@ -548,6 +540,7 @@ def render_ekf_parts(model: Model, sampled: Any, x0: Any) -> dict[str, Any]:
     }
     tables = [
         _array("appell_ekf_fi", fi, "int64_t"),
+        _array("appell_ekf_jc", jc, "int64_t"),
         _array("appell_ekf_c", part("c", nc)),
         _array("appell_ekf_range", part("range", ny)),
         _array("appell_ekf_R", part("R", ny)),
