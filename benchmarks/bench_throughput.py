@@ -20,7 +20,8 @@ steps per second in the batch than alone). The machine code of the lane rhs is i
 for packed-double (SIMD) instructions.
 
 Run ``PYTHONPATH=src python3 benchmarks/bench_throughput.py`` (``--quick``: N <= 1,000 and
-2 s runs; ``--huge``: add N = 100,000). Writes ``benchmarks/results/throughput.json`` and
+2 s runs; ``--huge``: add N = 100,000; ``--baseline-src OTHER/src``: the batches of 1,000 runs and
+more also run from another checkout, interleaved, and the CPU ratios reported). Writes ``benchmarks/results/throughput.json`` and
 ``throughput.md``. The targets (issue 15: <= 150 ns per step per core, at least 2x the
 single-run kernel per core, peak memory < 1 GB for 10,000 runs) are reported, not asserted.
 """
@@ -36,6 +37,7 @@ import re
 import subprocess
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -64,8 +66,8 @@ print(json.dumps({"n_runs": N, "wall": wall, "cpu": cpu, "steps": int(res.n_step
 """
 
 
-def child(n_runs: int, t_final: float, path: str) -> dict[str, Any]:
-    env = dict(os.environ, PYTHONPATH=str(SRC))
+def child(n_runs: int, t_final: float, path: str, src: Path = SRC) -> dict[str, Any]:
+    env = dict(os.environ, PYTHONPATH=str(src))
     proc = subprocess.run(
         [sys.executable, "-c", CHILD, str(n_runs), str(t_final), path],
         capture_output=True,
@@ -143,6 +145,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="N <= 1,000 and 2 s runs")
     ap.add_argument("--huge", action="store_true", help="also N = 100,000")
     ap.add_argument("--render", action="store_true", help="only rewrite throughput.md from throughput.json")
+    ap.add_argument(
+        "--baseline-src",
+        type=Path,
+        default=None,
+        help="another checkout's src/: its N = 1,000 and 10,000 batches measured beside ours (CPU ratios)",
+    )
     args = ap.parse_args(argv)
     if args.render:
         result = json.loads((RESULTS / "throughput.json").read_text())
@@ -184,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         r["efficiency_vs_single_run"] = single_best / r["ns_per_step_core"]
     simd = simd_report()
+    baseline = None if args.baseline_src is None else against_baseline(args.baseline_src, t_final, sizes)
     result = {
         "quick": args.quick,
         "t_final": t_final,
@@ -198,6 +207,7 @@ def main(argv: list[str] | None = None) -> int:
         "single_run_kernel": {"before": single, "after": single_after, "best_ns_per_step": single_best},
         "batches": rows,
         "simd": simd,
+        "baseline": baseline,
         "benchmark_wall": time.perf_counter() - started,
     }
     _targets(result)
@@ -206,6 +216,34 @@ def main(argv: list[str] | None = None) -> int:
     (RESULTS / "throughput.md").write_text(markdown(result))
     print((RESULTS / "throughput.md").read_text())
     return 0
+
+
+def against_baseline(baseline_src: Path, t_final: float, sizes: list[int], repeat: int = 3) -> dict[str, Any]:
+    """CPU ns per step of the large batches here and in ``baseline_src``, interleaved, best of ``repeat``.
+
+    Parameters
+    ----------
+    baseline_src : Path
+        The ``src`` folder of the other checkout (its kernels compile into the same cache).
+    t_final : float
+        Duration of each run (s).
+    sizes : list of int
+        The batch sizes of this run (those of 1,000 runs and more are compared).
+    repeat : int
+        Times each batch is run on each side.
+    """
+    rows = []
+    for n_runs in [n for n in sizes if n >= 1000]:
+        for path in ("per-run", "lanes"):
+            child(min(n_runs, 10), 0.01, path, baseline_src)  # compile the baseline's kernels first
+            best = {"ours": math.inf, "baseline": math.inf}
+            for _ in range(repeat):
+                for side, src in (("ours", SRC), ("baseline", baseline_src)):
+                    r = child(n_runs, t_final, path, src)
+                    best[side] = min(best[side], r["cpu"] / r["steps"] * 1e9)
+            rows.append({"n_runs": n_runs, "path": path, **best, "ratio": best["ours"] / best["baseline"]})
+            print(f"[throughput] vs baseline N={n_runs} {path}: {rows[-1]['ratio']:.3f}")
+    return {"src": str(baseline_src), "repeat": repeat, "rows": rows}
 
 
 def _targets(result: dict[str, Any]) -> None:
@@ -334,6 +372,22 @@ def markdown(r: dict[str, Any]) -> str:
             f"| `{name}` | {c['packed_double_ymm']} | {c['packed_double_zmm']} | {c['packed_double_xmm']} | "
             f"{c['scalar_double']} | {c['calls']} |"
         )
+    base = r.get("baseline")
+    if base:
+        lines += [
+            "",
+            "## Against a baseline checkout",
+            "",
+            f"The same batches run from `{base['src']}` (`--baseline-src`), interleaved with ours, best of "
+            f"{base['repeat']}, process CPU ns per RK4 step (ratio above 1: ours slower).",
+            "",
+            "| N | path | ours (CPU ns/step) | baseline (CPU ns/step) | ours / baseline |",
+            "|---|---|---|---|---|",
+        ]
+        for b in base["rows"]:
+            lines.append(
+                f"| {b['n_runs']:,} | {b['path']} | {b['ours']:.0f} | {b['baseline']:.0f} | {b['ratio']:.3f} |"
+            )
     lines += ["", f"Benchmark wall time {r['benchmark_wall']:.0f} s.", ""]
     return "\n".join(lines)
 
