@@ -101,36 +101,63 @@ def _agreement(ref: Any, got: Any) -> dict[str, Any]:
     }
 
 
-def _controller_rows(model: Unicycle, t_final: float, repeat: int, steps: int) -> list[dict[str, Any]]:
-    """Rows of the branching controllers: numba batch vs JAX (fused), agreement recorded."""
-    from appell.control import PD
-    from appell.control.limits import Saturated
+def _follower_runs(model: Unicycle, follower: Any, n: int, seed: int = 0) -> np.ndarray:
+    """``n`` starts on the ISO lane change: its start trim, lean and heading off by up to 1 deg."""
+    from appell.control.pathfollow import start_state
 
-    law = Saturated(PD(), torque_limit=1.5, flywheel_rate_limit=20.0)
+    x0 = start_state(model, follower.path, float(follower.speed.v[0]))
+    rng = np.random.default_rng(seed)
+    X0 = np.tile(x0, (n, 1))
+    for name in ("theta", "psi"):
+        X0[:, model.state_names.index(name)] += np.radians(rng.uniform(-1.0, 1.0, n))
+    return X0
+
+
+def _controller_rows(
+    model: Unicycle, t_final: float, repeat: int, steps: int, sizes: tuple[int, ...] = (16, 1024)
+) -> list[dict[str, Any]]:
+    """Rows of the branching controllers: numba batch vs JAX (fused), agreement recorded."""
+    from appell.control import PD, Sampled
+    from appell.control.limits import Saturated
+    from appell.control.pathfollow import PathFollower
+    from appell.maneuver import route
+
+    saturated = Saturated(PD(), torque_limit=1.5, flywheel_rate_limit=20.0)
+    rt = route("iso_lane_change")
+    follower = PathFollower(rt.path, rt.speed, torque_limit=5.0).bind(model)
+    laws = [
+        ("Saturated(PD)", saturated, _runs),
+        ("Sampled(PD, 500 Hz, 1 late)", Sampled(PD(), rate_hz=500.0, delay_samples=1), _runs),
+        ("Sampled(Saturated(PD), 500 Hz)", Sampled(saturated, rate_hz=500.0), _runs),
+        ("PathFollower (ISO lane change)", follower, lambda m, n: _follower_runs(m, follower, n)),
+    ]
     rows: list[dict[str, Any]] = []
-    for n in (16, 1024):
-        X0 = _runs(model, n)
-        _, t_nb, ref, _ = _timed(lambda X0=X0: simulate_batch(model, X0, t_final, DT, controller=law), repeat)
-        first, best, got, _ = _timed(
-            lambda X0=X0: simulate_batch_jax(model, X0, t_final=t_final, dt=DT, controller=law), repeat
-        )
-        for label, t, res, extra in (
-            ("numba (all cores)", t_nb, ref, None),
-            ("jax cpu, fused", best, got, first - best),
-        ):
-            row = {
-                "batch": n,
-                "controller": "Saturated(PD)",
-                "backend": label,
-                "seconds": t,
-                "runs_per_s": n / t,
-                "ratio_to_numba": t / t_nb,
-                "first_call_extra_s": extra,
-                "ns_per_step": t / (n * steps) * 1e9,
-            }
-            if res is not ref:
-                row.update(_agreement(ref, res))
-            rows.append(row)
+    for name, law, starts in laws:
+        for n in sizes:
+            X0 = starts(model, n)
+            _, t_nb, ref, _ = _timed(
+                lambda X0=X0, law=law: simulate_batch(model, X0, t_final, DT, controller=law), repeat
+            )
+            first, best, got, _ = _timed(
+                lambda X0=X0, law=law: simulate_batch_jax(model, X0, t_final=t_final, dt=DT, controller=law), repeat
+            )
+            for label, t, res, extra in (
+                ("numba (all cores)", t_nb, ref, None),
+                ("jax cpu, fused", best, got, first - best),
+            ):
+                row = {
+                    "batch": n,
+                    "controller": name,
+                    "backend": label,
+                    "seconds": t,
+                    "runs_per_s": n / t,
+                    "ratio_to_numba": t / t_nb,
+                    "first_call_extra_s": extra,
+                    "ns_per_step": t / (n * steps) * 1e9,
+                }
+                if res is not ref:
+                    row.update(_agreement(ref, res))
+                rows.append(row)
     return rows
 
 
@@ -144,7 +171,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument(
         "--controllers-only",
         action="store_true",
-        help="only the controller rows (Saturated); keep the PD rows of the last results",
+        help="only the controller rows (Saturated, Sampled, the path follower); keep the PD rows of the last results",
+    )
+    ap.add_argument(
+        "--controller-sizes",
+        default="16,1024",
+        help="batch sizes of the controller rows, comma-separated (default 16,1024)",
     )
     args = ap.parse_args(argv)
     import jax
@@ -203,7 +235,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         rows, single, machine_pd = last["rows"], last["single_run_kernel"], last["machine"]
     else:
         machine_pd = machine
-    controller_rows = _controller_rows(model, args.t_final, args.repeat, steps)
+    controller_sizes = tuple(int(v) for v in args.controller_sizes.split(","))
+    controller_rows = _controller_rows(model, args.t_final, args.repeat, steps, controller_sizes)
     result = {
         "benchmark": "jax",
         "run": f"unicycle, Table 3 set 2 +-8 deg random angles, PD gains (72), RK4 dt={DT}, t_final={args.t_final} s",
@@ -250,8 +283,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "## Branching controllers (issue #27 item 5)",
         "",
         "The same runs closed by `Saturated(PD(), torque_limit=1.5, flywheel_rate_limit=20)` (its clips and "
-        "flywheel blocking as selects on JAX; the offset of its limits a trace-time constant). "
-        "`PathFollower` and `Sampled` are refused by the JAX backend (see docs/failure-modes.md).",
+        "flywheel blocking as selects on JAX; the offset of its limits a trace-time constant), by `Sampled` "
+        "around PD and around that `Saturated` (the sample counter, held command and delay line carried per "
+        "run through the scan), and the path follower on the ISO lane change (`PathFollower(torque_limit=5)`, "
+        "the lean and heading of its start trim off by up to 1 deg; its loops on run-time values as "
+        "`lax.while_loop`). `Sampled` with an estimator stays refused by the JAX backend (see "
+        "docs/failure-modes.md). Controller rows measured at batch sizes "
+        f"{', '.join(str(n) for n in controller_sizes)}"
+        + (" (the PD rows above are those of the last full run, on its machine)." if args.controllers_only else "."),
         "",
         "| batch | controller | backend | runs/s | time (s) | ratio to numba | first call +s | ns/step "
         "| max rel. diff | bitwise equal |",

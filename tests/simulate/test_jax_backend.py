@@ -200,24 +200,23 @@ def test_saturated_agrees_with_numba(unicycle):
     assert np.max(got.peak_abs_u) == pytest.approx(1.5, abs=0)
 
 
-def test_refuses_looping_kernels(unicycle):
-    """A kernel that loops while a run-time condition holds (the path follower's projection) is refused."""
-    from appell.control.pathfollow import PathFollower
+@pytest.mark.slow
+def test_path_follower_runs_on_jax(unicycle):
+    """Issue #27 item 5: the path follower, once refused ("branch or loop on run-time values"), runs.
+
+    Its projection steps with a ``break``, falls back to a window search over run-time bounds
+    and walks its cell indices in ``while`` loops: all ``lax.while_loop`` with flags on JAX
+    (tests/simulate/test_jax_control.py compares it with numba on every model and mode).
+    """
+    from appell.control.pathfollow import PathFollower, start_state
     from appell.maneuver import route
 
     rt = route("iso_lane_change")
-    follower = PathFollower(rt.path, rt.speed, torque_limit=5.0)
-    with pytest.raises(InvalidInputError, match=r"branch or loop on run-time values.*simulate_batch"):
-        simulate_batch_jax(unicycle, unicycle.initial_state(3.0), t_final=0.01, dt=1e-3, controller=follower)
-
-
-def test_refuses_sampled(unicycle):
-    """``Sampled`` keeps per-run memory in its array (samples, delay line): refused, naming why and what runs it."""
-    from appell.control import PD, Sampled
-
-    law = Sampled(PD(), rate_hz=500.0, delay_samples=1)
-    with pytest.raises(InvalidInputError, match=r"cannot run Sampled.*per-run memory.*use simulate_batch"):
-        simulate_batch_jax(unicycle, unicycle.initial_state(5.0), t_final=0.01, dt=1e-3, controller=law)
+    follower = PathFollower(rt.path, rt.speed, torque_limit=5.0).bind(unicycle)
+    x0 = start_state(unicycle, rt.path, float(rt.speed.v[0]))
+    ref = simulate_batch(unicycle, x0, 0.2, 1e-3, follower, method="rk4", save="final", lanes=False)
+    got = simulate_batch_jax(unicycle, x0, t_final=0.2, dt=1e-3, controller=follower)
+    _assert_same_runs(ref, got)
 
 
 def test_missing_jax_is_a_domain_error(monkeypatch):

@@ -460,6 +460,11 @@ class Actuated(Controller):
         return getattr(self.inner, "lanes_refused", None)
 
     @property
+    def jax_refused(self) -> Any:
+        """Why the JAX backend does not run the inner law (a sampled law's estimator), or ``None``."""
+        return getattr(self.inner, "jax_refused", None)
+
+    @property
     def logging_gains(self) -> Any:
         """``logging_gains(t_final)``: the inner's row with room for its log, the motor blocks appended."""
         inner = getattr(self.inner, "logging_gains", None)

@@ -27,7 +27,8 @@ The hooks :func:`appell.simulate.simulate` and the batch runners look for (duck-
 :mod:`appell.simulate` imports nothing from here): ``check_run(solver, dt, t_final)`` (refuse a
 run the loop cannot take), ``logging_gains(t_final)`` (the row ``g`` of a single stored run,
 with room for the log) and ``log_columns(g, t)`` (the columns from that row after the run),
-``lanes_refused`` (why the lane kernels and JAX do not run it). A wrapper around a ``Sampled``
+``lanes_refused`` (why the lane kernels do not run it) and ``jax_refused`` (why the JAX backend does
+not: an estimator; else ``None``). A wrapper around a ``Sampled``
 law (the motors) forwards them: its ``logging_gains`` is the inner's with its own block
 appended, its ``log_columns(g, t)`` the inner's of ``g[:int(g[-1])]`` with its own.
 """
@@ -212,6 +213,16 @@ class Sampled(Controller):
     lanes_refused = (
         "a Sampled controller keeps per-run memory (its samples and delay line), which the lane kernels do not"
     )
+
+    @property
+    def jax_refused(self) -> str | None:
+        """Why the JAX backend does not run it (an estimator), else ``None`` (its memory is carried there)."""
+        if self.estimator is None:
+            return None
+        return (
+            "its estimator draws the sensor noise with numba's random generator inside the kernel, which JAX "
+            "cannot reproduce (nor its draws match); Sampled without an estimator runs on JAX"
+        )
 
     def __init__(self, inner: Controller, rate_hz: float, delay_samples: int = 0, estimator: Any = None) -> None:
         if not isinstance(inner, Controller):

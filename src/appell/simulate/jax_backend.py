@@ -18,12 +18,17 @@ and ``power_coeffs(x, p, out)`` of the input power — are translated statement 
 into JAX functions (:func:`translate_kernel`): an in-place store ``out[i] = v`` becomes
 ``out = out.at[i].set(v)``, a function writing its argument arrays returns them (its call
 statements rebind them), loops over constant ranges unroll, a branch on a run-time value
-becomes a select of the values either branch assigns, the math functions are
-:mod:`jax.numpy`'s. The arithmetic is therefore the numba kernel's, operation for
+becomes a select of the values either branch assigns, a loop on run-time values (a
+``while``, a ``range`` with run-time bounds, a ``break``) a :func:`jax.lax.while_loop` with
+flags (:mod:`~appell.simulate._jax_flow`), the math functions are :mod:`jax.numpy`'s. A
+controller with memory in its run-time array (``Sampled``) has that array carried from step
+to step, per run, called where the numba loop calls it (:mod:`~appell.simulate._jax_state`).
+The arithmetic is therefore the numba kernel's, operation for
 operation, up to where each compiler fuses a multiply and an add into one FMA instruction
 (both do, each where it chooses), and the final states agree with the numba path to
-rounding (1e-12 on runs that stay up). A kernel that needs a run-time value as a Python
-integer (an offset read from the gains) is refused with the reason.
+rounding (1e-12 on runs that stay up). A kernel that needs a run-time value where Python
+needs a constant (a loop's step, a slice bound, a return inside a branch on a run-time
+value) is refused with the reason.
 
 Precision: every array is float64. JAX defaults to float32; this module does not change the
 global setting (``jax.config.update("jax_enable_x64", True)``) but traces and runs under the
@@ -43,7 +48,17 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from appell.errors import InvalidInputError
+from appell.simulate._jax_flow import (
+    assigned_names,
+    eliminate_breaks,
+    flow_helpers,
+    has_return,
+    path_reset,
+    range_for_statements,
+    while_statements,
+)
 from appell.simulate._jax_gains import _Gains, _int_of, gain_layout
+from appell.simulate._jax_state import check_memory, program
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
@@ -134,6 +149,8 @@ def _written_arguments(tree: ast.Module) -> dict[str, list[int]]:
                 elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in writes:
                     for i in writes[node.func.id]:
                         arg = node.args[i] if i < len(node.args) else None
+                        if isinstance(arg, ast.Subscript) and isinstance(arg.value, ast.Name):
+                            arg = arg.value  # a view of the array: writing it writes the array
                         if isinstance(arg, ast.Name):
                             names.add(arg.id)
             found = sorted(args.index(n) for n in names if n in args)
@@ -167,7 +184,7 @@ class _Stores(ast.NodeTransformer):
         node.body = [s for stmt in body for s in self._statements(stmt)] or [ast.Pass()]
         written = self._returns.get(node.name, [])
         if written:
-            if any(isinstance(n, ast.Return) for n in ast.walk(node)):
+            if has_return(node.body):
                 raise InvalidInputError(
                     f"cannot translate the kernel {node.name} to JAX: it both returns a value and writes its arguments."
                 )
@@ -209,21 +226,38 @@ class _Stores(ast.NodeTransformer):
         if not written:
             return node
         targets: list[ast.expr] = []
+        before: list[ast.stmt] = []
+        after: list[ast.stmt] = []
         for i in written:
             arg = call.args[i] if i < len(call.args) else None
+            if isinstance(arg, ast.Subscript) and isinstance(arg.slice, ast.Slice) and _stored_name(arg):
+                # a view written by the call (a wrapper's law on g[:o]): the slice, then stored back
+                self._uid += 1
+                view = f"_jx_view{self._uid}"
+                before.append(ast.Assign([ast.Name(view, ast.Store())], arg))
+                after.append(self._store(ast.Subscript(arg.value, arg.slice, ast.Store()), ast.Name(view, ast.Load())))
+                call.args[i] = ast.Name(view, ast.Load())
+                arg = call.args[i]
             if not isinstance(arg, ast.Name):
                 raise InvalidInputError(
                     f"cannot translate the call {ast.unparse(call)!r} to JAX: the array it writes must be a name."
                 )
             targets.append(ast.Name(arg.id, ast.Store()))
         target = targets[0] if len(targets) == 1 else ast.Tuple(targets, ast.Store())
-        return ast.Assign([target], call)
+        return [*before, ast.Assign([target], call), *after]
 
     def visit_For(self, node: ast.For) -> Any:
         node.iter = self.visit(node.iter)
         node.body = [s for stmt in node.body for s in self._statements(stmt)]
         node.orelse = [s for stmt in node.orelse for s in self._statements(stmt)]
-        return node
+        self._uid += 1  # a range with run-time bounds counts in a lax.while_loop (_jax_flow)
+        return range_for_statements(node, node.body, self._uid) or node
+
+    def visit_While(self, node: ast.While) -> Any:
+        test = self.visit(node.test)
+        body = [s for stmt in node.body for s in self._statements(stmt)] or [ast.Pass()]
+        self._uid += 1
+        return while_statements(test, body, self._uid)
 
     def visit_Call(self, node: ast.Call) -> Any:
         self.generic_visit(node)
@@ -238,6 +272,8 @@ class _Stores(ast.NodeTransformer):
         ):
             sub = node.args[0]
             return ast.Call(ast.Name("_jx_int_of", ast.Load()), [sub.value, sub.slice], [])
+        if isinstance(node.func, ast.Name) and node.func.id == "int" and len(node.args) == 1:
+            return ast.Call(ast.Name("_jx_int", ast.Load()), node.args, [])  # a run-time value: converted
         return node
 
     def visit_BoolOp(self, node: ast.BoolOp) -> Any:
@@ -264,15 +300,7 @@ class _Stores(ast.NodeTransformer):
         cond = f"_jx_c{self._uid}"
         loop_targets = [n.target for s in [*body, *orelse] for n in ast.walk(s) if isinstance(n, ast.For)]
         loops = {t.id for target in loop_targets for t in ast.walk(target) if isinstance(t, ast.Name)}
-        assigned = sorted(
-            {
-                n.id
-                for s in [*body, *orelse]
-                for n in ast.walk(s)
-                if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store) and not n.id.startswith("_jx_")
-            }
-            - loops
-        )
+        assigned = sorted(set(assigned_names([*body, *orelse])) - loops)
 
         def peek(name: str) -> ast.expr:  # the name's value, or the sentinel where it is not yet bound
             locs = ast.Call(ast.Name("locals", ast.Load()), [], [])
@@ -281,11 +309,20 @@ class _Stores(ast.NodeTransformer):
         def assign(name: str, value: ast.expr) -> ast.Assign:
             return ast.Assign([ast.Name(name, ast.Store())], value)
 
+        def path(take: bool) -> ast.stmt:  # the conditions leading here, for the loops inside (_jax_flow)
+            return ast.Expr(
+                ast.Call(ast.Name("_jx_push", ast.Load()), [ast.Name(cond, ast.Load()), ast.Constant(take)], [])
+            )
+
+        pop = ast.Expr(ast.Call(ast.Name("_jx_pop", ast.Load()), [], []))
         traced: list[ast.stmt] = [assign(f"{cond}_before_{v}", peek(v)) for v in assigned]
-        traced += body
+        if has_return([*body, *orelse]):
+            why = ast.Constant("a return inside a branch on a run-time value")
+            traced.append(ast.Expr(ast.Call(ast.Name("_jx_refuse", ast.Load()), [why], [])))
+        traced += [path(True), *body, pop]
         traced += [assign(f"{cond}_then_{v}", peek(v)) for v in assigned]
         traced += [assign(v, ast.Name(f"{cond}_before_{v}", ast.Load())) for v in assigned]
-        traced += orelse
+        traced += [path(False), *orelse, pop]
         traced += [
             assign(
                 v,
@@ -320,6 +357,8 @@ def _branch_helpers(jnp: Any, tracer: type) -> dict[str, Any]:
             return b
         if b is _UNBOUND:
             return a
+        if isinstance(a, _Gains) or isinstance(b, _Gains):  # a controller's array with memory (Sampled)
+            return _Gains.select(jnp, c, a, b)
         return jnp.where(c, a, b)
 
     def logical(op: Callable[[Any, Any], Any], py: Callable[[Any, Any], Any]) -> Callable[..., Any]:
@@ -354,7 +393,7 @@ class _NumpyShim:
             return lambda shape, dtype=None: self._jnp.zeros(shape, dtype=self._dtype(dtype))
         if name in ("array", "asarray"):
             return lambda obj, dtype=None: self._jnp.asarray(obj, dtype=None if dtype is None else self._dtype(dtype))
-        if name in ("int64", "intp", "int32"):
+        if name in ("int64", "intp", "int32", "uint64", "uint32"):
             return _IntCast(self._jnp)
         if name == "float64":
             return lambda v: self._jnp.asarray(v, self._jnp.float64)
@@ -402,13 +441,15 @@ def _namespace(constants: dict[str, Any]) -> dict[str, Any]:
             "max": jnp.maximum,
         }
     )
-    ns.update(_branch_helpers(jnp, jax.core.Tracer))
+    helpers = _branch_helpers(jnp, jax.core.Tracer)
+    ns.update(helpers)
+    ns.update(flow_helpers(jnp, jax.lax, helpers["_jx_concrete"], _Gains))
     ns.update(constants)
     return ns
 
 
 def translate_kernel(
-    source: str, names: tuple[str, ...], returns: dict[str, str], constants: dict[str, Any]
+    source: str, names: tuple[str, ...], returns: dict[str, str | tuple[str, ...]], constants: dict[str, Any]
 ) -> dict[str, Callable[..., Any]]:
     """JAX functions from the numba source of straight-line kernels.
 
@@ -420,8 +461,9 @@ def translate_kernel(
     names : tuple of str
         The functions to return.
     returns : dict
-        Function name -> the argument it writes (``{"rhs": "out", "control": "u"}``): the
-        translated function returns that array, updated functionally.
+        Function name -> the argument it writes (``{"rhs": "out", "control": "u"}``), or a
+        tuple of them (returned as a tuple, in the order of the arguments): the translated
+        function returns them, updated functionally.
     constants : dict
         Module constants the source uses (``N_STATES``, ``N_INPUTS``, ...).
 
@@ -430,15 +472,16 @@ def translate_kernel(
     dict of str to callable
         Pure functions of JAX arrays, with the arithmetic of the source in the same order.
     """
-    tree = ast.parse(textwrap.dedent(source))
+    tree = eliminate_breaks(ast.parse(textwrap.dedent(source)))
     written = _written_arguments(tree)
     for node in tree.body:
         if isinstance(node, ast.FunctionDef) and node.name in returns:
             args = [a.arg for a in node.args.args]
-            target = returns[node.name]
-            if target not in args:
-                raise InvalidInputError(f"kernel {node.name} has no argument {target!r} to return.")
-            written[node.name] = [args.index(target)]
+            targets = (returns[node.name],) if isinstance(returns[node.name], str) else returns[node.name]
+            for target in targets:
+                if target not in args:
+                    raise InvalidInputError(f"kernel {node.name} has no argument {target!r} to return.")
+            written[node.name] = sorted(args.index(target) for target in targets)
     tree = _Stores(written).visit(tree)
     ast.fix_missing_locations(tree)
     ns = _namespace(constants)
@@ -446,7 +489,17 @@ def translate_kernel(
     missing = [n for n in names if n not in ns]
     if missing:
         raise InvalidInputError(f"the kernel source defines no function {missing[0]!r}.")
-    return {n: ns[n] for n in names}
+    return {n: _traced_entry(ns[n]) for n in names}
+
+
+def _traced_entry(f: Callable[..., Any]) -> Callable[..., Any]:
+    """A translated kernel as called from outside: its trace starts outside every branch."""
+
+    def entry(*args: Any) -> Any:
+        path_reset()
+        return f(*args)
+
+    return entry
 
 
 def _model_functions(model_cls: type[Model]) -> tuple[Callable[..., Any], Callable[..., Any] | None]:
@@ -475,125 +528,27 @@ def _model_key(model_cls: type[Model]) -> tuple[str, str, str]:
     return (model_cls.__module__, model_cls.__qualname__, model_cls.cache_key())
 
 
-def _control_function(model_cls: type[Model], control_source: str) -> Callable[..., Any]:
-    """The translated ``control(t, x, p, g, u)`` of a controller kernel."""
+def _control_function(model_cls: type[Model], control_source: str) -> tuple[Callable[..., Any], dict[str, bool]]:
+    """The translated ``control(t, x, p, g, u)`` of a controller kernel, and how the loop calls it.
+
+    ``{"writes_g": ..., "hold": ...}``: a kernel with memory in ``g`` (``Sampled``) returns
+    ``(g, u)`` instead of ``u``; a held input (``HOLD_INPUT = True`` in its source) is
+    evaluated once per step, as the numba loop skips its stage calls.
+    """
     n, m = len(model_cls.state_names), len(model_cls.input_names)
     constants = {"N_STATES": n, "N_INPUTS": m, "N_SIGMA": len(model_cls.sigma_names)}
     try:
-        return translate_kernel(control_source, ("control",), {"control": "u"}, constants)["control"]
+        tree = ast.parse(textwrap.dedent(control_source))
     except SyntaxError as exc:  # pragma: no cover - kernels are generated
         raise InvalidInputError(f"the controller kernel does not parse: {exc}") from None
-
-
-def _program(
-    model_cls: type[Model],
-    control_source: str,
-    n_steps: int,
-    metrics: bool,
-    exact: bool,
-    layout: tuple[tuple[int, float], ...] = (),
-    n_gains: int = 0,
-) -> Callable[..., Any]:
-    """The jitted batch program ``(X0, P, G, dt, fall_idx_mask, fall) -> outputs``.
-
-    ``layout``: the integers the controller reads from ``g``
-    (:func:`~appell.simulate._jax_gains.gain_layout`), constants of the program.
-    """
-    key = (*_model_key(model_cls), control_source, n_steps, metrics, exact, layout, n_gains)
-    with _lock:
-        prog = _programs.get(key)
-        if prog is not None:
-            return prog
-    jax = _jax()
-    jnp = jax.numpy
-    lax = jax.lax
-    n, m = len(model_cls.state_names), len(model_cls.input_names)
-    rhs_k, power_k = _model_functions(model_cls)
-    control_k = _control_function(model_cls, control_source)
-    static = np.full(max(n_gains, 1), math.nan)
-    for i, v in layout:
-        static[i] = v
-
-    def control(t: Any, x: Any, p: Any, g: Any) -> Any:
-        gains = _Gains(g, static, set()) if layout else g
-        return control_k(t, x, p, gains, jnp.zeros(m))
-
-    def rhs(x: Any, u: Any, p: Any) -> Any:
-        return rhs_k(x, u, p, jnp.zeros(n))
-
-    def update_metrics(x: Any, u: Any, p: Any, peak: Any, dt: Any, pw: Any, energy: Any) -> tuple[Any, Any, Any]:
-        # _update_metrics of the numba kernels: peaks of |x|, |u|, trapezoidal input work
-        v = jnp.abs(jnp.concatenate([x, u]))
-        peak = jnp.where(v > peak, v, peak)
-        if power_k is None:
-            return peak, pw, energy
-        c = power_k(x, p, jnp.zeros(m))
-        pa = 0.0
-        pn = 0.0
-        for j in range(m):
-            w = u[j] * c[j]
-            pa = pa + jnp.abs(w)
-            pn = pn + w
-        energy = jnp.stack([energy[0] + 0.5 * dt * (pw[0] + pa), energy[1] + 0.5 * dt * (pw[1] + pn)])
-        return peak, jnp.stack([pa, pn]), energy
-
-    def one_run(x0: Any, p: Any, g: Any, dt: Any, mask: Any, fall: Any) -> dict[str, Any]:
-        h2 = dt / 2
-        h6 = dt / 6
-        peak0 = jnp.zeros(n + m)
-        pw0 = jnp.zeros(2)
-        en0 = jnp.zeros(2)
-        if metrics:
-            peak0, pw0, en0 = update_metrics(x0, control(0.0, x0, p, g), p, peak0, 0.0, pw0, en0)
-        carry0 = (x0, jnp.int32(0), jnp.int64(0), jnp.float64(0.0), jnp.bool_(True), peak0, pw0, en0)
-
-        def step(carry: Any, k: Any) -> tuple[Any, None]:
-            x, status, done, t_end, active, peak, pw, en = carry
-            t_prev = (k - 1).astype(jnp.float64) * dt
-            # the stages of RK4 (solvers/rk4.py), operation for operation
-            k1 = rhs(x, control(t_prev, x, p, g), p)
-            tmp = x + h2 * k1
-            k2 = rhs(tmp, control(t_prev + h2, tmp, p, g), p)
-            tmp = x + h2 * k2
-            k3 = rhs(tmp, control(t_prev + h2, tmp, p, g), p)
-            tmp = x + dt * k3
-            k4 = rhs(tmp, control(t_prev + dt, tmp, p, g), p)
-            xn = x + h6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            finite = jnp.all(jnp.isfinite(xn))
-            ok = active & finite
-            x = jnp.where(ok, xn, x)
-            t_new = k.astype(jnp.float64) * dt
-            done = jnp.where(ok, k, done)
-            t_end = jnp.where(ok, t_new, t_end)
-            if metrics:
-                pk, pw2, en2 = update_metrics(x, control(t_new, x, p, g), p, peak, dt, pw, en)
-                peak = jnp.where(ok, pk, peak)
-                pw = jnp.where(ok, pw2, pw)
-                en = jnp.where(ok, en2, en)
-            fell = jnp.any(mask & (jnp.abs(x) >= fall))
-            status = jnp.where(active & ~finite, 2, jnp.where(ok & fell, 1, status))
-            active = ok & ~fell
-            return (x, status, done, t_end, active, peak, pw, en), None
-
-        ks = jnp.arange(1, n_steps + 1, dtype=jnp.int64)
-        (x, status, done, t_end, _, peak, _, en), _ = lax.scan(step, carry0, ks)
-        uf = control(t_end, x, p, g)
-        return {
-            "x": x,
-            "u": uf,
-            "xdot": rhs(x, uf, p),
-            "status": status,
-            "done": done,
-            "t_end": t_end,
-            "peak": peak,
-            "energy": en,
-        }
-
-    options = dict(EXACT_OPTIONS) if exact else {}
-    batched = jax.jit(jax.vmap(one_run, in_axes=(0, 0, 0, None, None, None)), compiler_options=options)
-    with _lock:
-        _programs[key] = batched
-    return batched
+    writes_g = 3 in _written_arguments(tree).get("control", [])
+    hold = False  # the numba module's default, which the controller's source may set
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "HOLD_INPUT" for t in node.targets):
+            hold = bool(ast.literal_eval(node.value))
+    returns: dict[str, str | tuple[str, ...]] = {"control": ("g", "u") if writes_g else "u"}
+    control = translate_kernel(control_source, ("control",), returns, constants)["control"]
+    return control, {"writes_g": writes_g, "hold": hold}
 
 
 def _tracing_errors(jax: Any) -> tuple[type[BaseException], ...]:
@@ -641,9 +596,9 @@ def simulate_batch_jax(
     params : array_like (N, k) or (k,), or mapping, optional
         Parameter sets in the order of ``model.parameters`` (as :func:`simulate_batch`).
     controller : Controller or None, optional
-        A controller with a compiled kernel (PD, StateFeedback, SymbolicController, open
-        loop, ...); the model's default controller when omitted, open loop with ``u`` for
-        ``None``.
+        A controller with a compiled kernel (PD, StateFeedback, SymbolicController,
+        ``Saturated``, ``Sampled`` without an estimator, the path follower, open loop, ...);
+        the model's default controller when omitted, open loop with ``u`` for ``None``.
     gains : array_like (N, g) or (g,), optional
         Run-time gain sets (``controller.gain_names``).
     u : array_like, optional
@@ -672,7 +627,8 @@ def simulate_batch_jax(
     ------
     InvalidInputError
         jax not installed, bad shapes or options, a controller without a compiled kernel,
-        or kernels that need run-time values as Python integers or loop bounds.
+        a ``Sampled`` law with an estimator, or kernels that need run-time values where
+        the translation needs constants (array sizes, slice bounds, loop steps).
     InvalidStateError
         Initial states at or beyond the fall limit, or of the wrong shape.
     """
@@ -688,7 +644,7 @@ def simulate_batch_jax(
     run = prepare(
         model, t_final, dt, controller, "rk4", u=u, fall_angle=fall_angle, save=SaveAt(final=True), compiled_only=True
     )
-    refused = getattr(run.controller, "lanes_refused", None)  # per-run memory (Sampled): not a pure map
+    refused = getattr(run.controller, "jax_refused", None)  # what a controller says the translation cannot keep
     if refused:
         raise InvalidInputError(
             f"the JAX backend cannot run {run.controller.describe()}: {refused}; use simulate_batch."
@@ -709,21 +665,23 @@ def simulate_batch_jax(
     with jax.enable_x64(True):
         args = [np.asarray(a, dtype=np.float64) for a in (X, P, G)]
         try:
-            layout = gain_layout(type(model), kernel.source, args[2])
-            prog = _program(
-                type(model), kernel.source, int(n_steps), bool(metrics), bool(exact), layout, int(args[2].shape[1])
-            )
+            layout, dirty = gain_layout(type(model), kernel.source, args[2])
+            n_g = int(args[2].shape[1])
+            prog = program(type(model), kernel.source, int(n_steps), bool(metrics), bool(exact), layout, n_g, dirty)
             if device is not None:
                 args = [jax.device_put(a, device) for a in args]
             res = prog(*args, float(run.dt), mask, fall)
         except _tracing_errors(jax) as exc:
             raise InvalidInputError(
-                f"the kernels of {type(model).__name__} with {run.controller.describe()} branch or loop on "
-                "run-time values, which the JAX backend does not translate (it maps straight-line kernels: "
-                f"PD, StateFeedback, symbolic laws, open loop); use simulate_batch. ({type(exc).__name__})"
+                f"the kernels of {type(model).__name__} with {run.controller.describe()} need a run-time value "
+                "where the JAX translation needs a constant (an array size, a slice bound or a loop step taken "
+                "from the state or from memory the kernel writes), which the JAX backend does not translate; "
+                f"use simulate_batch. ({type(exc).__name__})"
             ) from None
         res = {k: np.asarray(v) for k, v in jax.block_until_ready(res).items()}
     wall = time.perf_counter() - wall0
+    if "g" in res:  # a kernel with memory (Sampled): it kept to the part of g it writes
+        check_memory(G, res["g"], dirty, run.controller.describe())
     codes = res["status"].astype(np.int8)
     t_end = res["t_end"].astype(float)
     x_final = np.ascontiguousarray(res["x"], dtype=float)
