@@ -187,6 +187,8 @@ def test_path_follower_agrees_with_numba(name, options):
     from appell.motion.trim import turn_spec
 
     model = create_model(name)
+    if model.n_inputs == 0:
+        pytest.skip(f"{name} has no inputs to steer")
     rt = route("iso_lane_change")
     try:
         follower = PathFollower(rt.path, rt.speed, torque_limit=5.0, **options).bind(model)

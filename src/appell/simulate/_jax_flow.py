@@ -272,7 +272,7 @@ def flow_helpers(jnp: Any, lax: Any, concrete: Callable[[Any], bool], gains: typ
         wrapped = {k: x for k, x in v.items() if isinstance(x, gains)}
         out = {}
         for k, x in v.items():
-            x = x.traced if isinstance(x, gains) else x
+            x = getattr(x, "traced") if isinstance(x, gains) else x  # noqa: B009 - a class given at run time
             if isinstance(x, bool):
                 x = jnp.asarray(x, dtype=jnp.bool_)
             out[k] = lax.convert_element_type(jnp.asarray(x), jnp.asarray(x).dtype)
@@ -301,7 +301,7 @@ def flow_helpers(jnp: Any, lax: Any, concrete: Callable[[Any], bool], gains: typ
             out = body(rewrap(w, wrapped))
             res = {}
             for k, x in w.items():
-                y = out[k].traced if isinstance(out[k], gains) else out[k]
+                y = getattr(out[k], "traced") if isinstance(out[k], gains) else out[k]  # noqa: B009
                 res[k] = lax.convert_element_type(jnp.asarray(y), x.dtype)
             return res
 

@@ -477,7 +477,8 @@ def translate_kernel(
     for node in tree.body:
         if isinstance(node, ast.FunctionDef) and node.name in returns:
             args = [a.arg for a in node.args.args]
-            targets = (returns[node.name],) if isinstance(returns[node.name], str) else returns[node.name]
+            wanted = returns[node.name]
+            targets: tuple[str, ...] = (wanted,) if isinstance(wanted, str) else wanted
             for target in targets:
                 if target not in args:
                     raise InvalidInputError(f"kernel {node.name} has no argument {target!r} to return.")
