@@ -38,13 +38,16 @@ def program(
     layout: tuple[tuple[int, float], ...] = (),
     n_gains: int = 0,
     dirty: frozenset[int] = frozenset(),
+    shared: bool = False,
 ) -> Callable[..., Any]:
     """The jitted batch program ``(X0, P, G, dt, fall_idx_mask, fall) -> outputs``.
 
     ``layout``: the integers the controller reads from ``g``
     (:func:`~appell.simulate._jax_gains.gain_layout`), constants of the program; ``dirty``:
     the indices its kernel writes (its memory). The outputs hold ``"g"``, each run's array
-    after the run, when the kernel writes it.
+    after the run, when the kernel writes it. ``shared``: ``G`` is one row for every run
+    (``(1, n_gains)``), read by all of them rather than copied per run (the path follower's
+    path and gain tables: 32,000 floats a run).
     """
     from appell.simulate.jax_backend import (
         EXACT_OPTIONS,
@@ -56,7 +59,7 @@ def program(
         _programs,
     )
 
-    key = (*_model_key(model_cls), control_source, n_steps, metrics, exact, layout, n_gains, dirty)
+    key = (*_model_key(model_cls), control_source, n_steps, metrics, exact, layout, n_gains, dirty, shared)
     with _lock:
         prog = _programs.get(key)
         if prog is not None:
@@ -169,7 +172,10 @@ def program(
         return out
 
     options = dict(EXACT_OPTIONS) if exact else {}
-    batched = jax.jit(jax.vmap(one_run, in_axes=(0, 0, 0, None, None, None)), compiler_options=options)
+    mapped = jax.vmap(one_run, in_axes=(0, 0, None if shared else 0, None, None, None))
+    batched = jax.jit(
+        mapped if not shared else lambda X, P, G, *rest: mapped(X, P, G[0], *rest), compiler_options=options
+    )
     with _lock:
         _programs[key] = batched
     return batched

@@ -668,7 +668,13 @@ def simulate_batch_jax(
         try:
             layout, dirty = gain_layout(type(model), kernel.source, args[2])
             n_g = int(args[2].shape[1])
-            prog = program(type(model), kernel.source, int(n_steps), bool(metrics), bool(exact), layout, n_g, dirty)
+            # one array for every run (a path follower's path and gain tables): shared, not copied per run
+            shared = not dirty and N > 1 and bool(np.all(args[2] == args[2][:1]))
+            prog = program(
+                type(model), kernel.source, int(n_steps), bool(metrics), bool(exact), layout, n_g, dirty, shared
+            )
+            if shared:
+                args[2] = args[2][:1]
             if device is not None:
                 args = [jax.device_put(a, device) for a in args]
             res = prog(*args, float(run.dt), mask, fall)
