@@ -47,15 +47,16 @@ def test_sampled_agrees_with_numba(unicycle):
 
     rng = np.random.default_rng(4)
     X0 = np.stack([unicycle.initial_state(speed=5.0, theta=a, gamma=-a) for a in rng.uniform(-0.1, 0.1, 4)])
+    gains = np.array(unicycle.pd_default_gains) * rng.uniform(0.8, 1.2, size=(4, 6))  # each run its own
     law = Sampled(PD(), rate_hz=500.0, delay_samples=1)
-    ref = simulate_batch(unicycle, X0, 0.3, 1e-3, law, method="rk4", save="final", lanes=False)
-    got = simulate_batch_jax(unicycle, X0, t_final=0.3, dt=1e-3, controller=law)
+    ref = simulate_batch(unicycle, X0, 0.3, 1e-3, law, method="rk4", save="final", lanes=False, gains=gains)
+    got = simulate_batch_jax(unicycle, X0, t_final=0.3, dt=1e-3, controller=law, gains=gains)
     assert np.all(ref.status == "finished")
     _assert_same_runs(ref, got)
-    continuous = simulate_batch_jax(unicycle, X0, t_final=0.3, dt=1e-3, controller=PD())
+    continuous = simulate_batch_jax(unicycle, X0, t_final=0.3, dt=1e-3, controller=PD(), gains=gains)
     assert np.max(np.abs(continuous.x_final - got.x_final)) > 1e-6
     # without the metrics the loop calls the law elsewhere (at each step's start): the same runs
-    bare = simulate_batch_jax(unicycle, X0, t_final=0.3, dt=1e-3, controller=law, metrics=False)
+    bare = simulate_batch_jax(unicycle, X0, t_final=0.3, dt=1e-3, controller=law, metrics=False, gains=gains)
     np.testing.assert_allclose(bare.x_final, ref.x_final, rtol=1e-12, atol=1e-12)
 
 
@@ -154,6 +155,25 @@ def test_memory_outside_the_written_part_is_refused():
     check_memory(G, G + np.array([0.0, 5.0, 0.0]), frozenset({1}), "Law()")  # its own memory: fine
     with pytest.raises(InvalidInputError, match=r"Law\(\) wrote its run-time array at g\[2\]"):
         check_memory(G, G + np.array([0.0, 5.0, 1.0]), frozenset({1}), "Law()")
+
+
+@pytest.mark.slow
+def test_motors_around_a_sampled_law_agree_with_numba(unicycle):
+    """``Actuated(Sampled(PD()))``: the sampled law writes its memory through the view ``g[:o]`` the
+    motors pass it (stored back into ``g`` on JAX); the motors' current limit binds."""
+    from appell.actuators import Actuated, DCMotor
+    from appell.control import PD, Sampled
+
+    rng = np.random.default_rng(6)
+    X0 = np.stack([unicycle.initial_state(speed=5.0, theta=a, gamma=-a) for a in rng.uniform(-0.1, 0.1, 4)])
+    sampled = Sampled(PD(), rate_hz=500.0, delay_samples=1)
+    weak = DCMotor(0.6, 3e-4, 0.05, 4.0, 1e-5, 24.0, 0.5)  # 0.5 A: 0.1 N m at the wheel
+    law = Actuated(sampled, {"M_b": weak})
+    ref = simulate_batch(unicycle, X0, 0.3, 1e-3, law, method="rk4", save="final", lanes=False)
+    got = simulate_batch_jax(unicycle, X0, t_final=0.3, dt=1e-3, controller=law)
+    _assert_same_runs(ref, got)
+    alone = simulate_batch_jax(unicycle, X0, t_final=0.3, dt=1e-3, controller=sampled)
+    assert np.max(np.abs(alone.x_final - got.x_final)) > 1e-6  # the motor changed the runs
 
 
 # ---------------------------------------------------------------------------- every shipped model

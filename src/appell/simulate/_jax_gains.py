@@ -103,7 +103,7 @@ class _Gains:
 
 
 class _GainsAt:
-    """``g.at[idx]`` of :class:`_Gains`: ``.set(v)`` records the index written."""
+    """``g.at[idx]`` of :class:`_Gains`: ``.set(v)`` records the indices written."""
 
     def __init__(self, gains: _Gains) -> None:
         self._gains = gains
@@ -111,21 +111,27 @@ class _GainsAt:
     def __getitem__(self, idx: Any) -> Any:
         gains = self._gains
         n = gains.static.shape[0]
+        indices: list[int] = []
         if isinstance(idx, (int, np.integer)):
-            gains.written.add(gains.offset + int(idx) % n)
+            indices = [gains.offset + int(idx) % n]
         elif isinstance(idx, slice) and all(isinstance(v, (int, type(None))) for v in (idx.start, idx.stop)):
-            gains.written.update(gains.offset + i for i in range(*idx.indices(n)))
+            indices = [gains.offset + i for i in range(*idx.indices(n))]
         # a run-time index: the final check of the run (unchanged outside the written part) covers it
-        return _GainsSet(gains, gains.traced.at[idx])
+        return _GainsSet(gains, gains.traced.at[idx], indices)
 
 
 class _GainsSet:
-    def __init__(self, gains: _Gains, at: Any) -> None:
+    def __init__(self, gains: _Gains, at: Any, indices: list[int]) -> None:
         self._gains = gains
         self._at = at
+        self._indices = indices
 
     def set(self, value: Any) -> _Gains:
-        return self._gains.like(self._at.set(value.traced if isinstance(value, _Gains) else value))
+        if isinstance(value, _Gains) and value.written is self._gains.written:
+            # a view stored back after a call wrote it (a wrapper's law on g[:o]): its writes are recorded
+            return self._gains.like(self._at.set(value.traced))
+        self._gains.written.update(self._indices)
+        return self._gains.like(self._at.set(value))
 
 
 def _converted(value: Any) -> Any:
