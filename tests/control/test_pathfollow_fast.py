@@ -167,3 +167,17 @@ def test_projection_option_is_checked():
     rt = route("iso_lane_change")
     with pytest.raises(InvalidInputError, match=r"projection='nearest'.*'fast'"):
         PathFollower(rt.path, rt.speed, projection="nearest")
+
+
+def test_a_path_a_speed_profile_and_a_model_with_inputs_are_required():
+    """A float for the speed, a bare segment for the path, a model with nothing to steer: domain errors."""
+    from appell.maneuver import Line
+    from appell.models.registry import create_model
+
+    rt = route("iso_lane_change")
+    with pytest.raises(InvalidInputError, match=r"speed=3\.0 is not a SpeedProfile"):
+        PathFollower(rt.path, 3.0)
+    with pytest.raises(InvalidInputError, match=r"path=Line\(.*is not a Path"):
+        PathFollower(Line(10.0), rt.speed)
+    with pytest.raises(InvalidInputError, match=r"cannot steer 'rolling_disc': the model has no inputs"):
+        PathFollower(rt.path, rt.speed).bind(create_model("rolling_disc"))

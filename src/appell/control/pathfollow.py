@@ -210,6 +210,19 @@ class PathFollower(Controller):
             max_speed_correction=max_speed_correction,
             hold_input=hold_input,
         )
+        from appell.motion.paths import Path, SpeedProfile
+
+        if not isinstance(path, Path):
+            raise InvalidInputError(
+                f"PathFollower path={path!r} is not a Path; build one from segments, e.g. "
+                "Path([Line(50.0), Arc(10.0, 1.57)]), or take a shipped route's: route('iso_lane_change').path."
+            )
+        if not isinstance(speed, SpeedProfile):
+            raise InvalidInputError(
+                f"PathFollower speed={speed!r} is not a SpeedProfile; give one over the path's length, e.g. "
+                "SpeedProfile(path.length, cruise=3.0, accel=1.0, decel=1.0), "
+                "or a route's: route('iso_lane_change').speed."
+            )
         # the curvature is previewed v_ref * preview ahead: past the profile's end it reads the run-out
         if preview > speed.duration:
             raise InvalidInputError(
@@ -298,6 +311,11 @@ class PathFollower(Controller):
     def _design(self, model: Model) -> None:
         from appell.motion.trim import turn_spec
 
+        if model.n_inputs == 0:
+            raise InvalidInputError(
+                f"PathFollower cannot steer {model.name!r}: the model has no inputs; follow a path with a model "
+                "that has torques to command (e.g. 'unicycle')."
+            )
         spec = turn_spec(model)
         names = tuple(model.state_names)
         if spec.wheel_radius is None or spec.wheel_radius not in model.params:
