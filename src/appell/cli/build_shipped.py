@@ -27,6 +27,7 @@ def build_shipped(directory: Path | None = None) -> Path:
     directory : Path, optional
         Where to write (default :data:`appell.mechanics.shipped.SHIPPED_DIR`).
     """
+    from appell.codegen.emit import power_source
     from appell.control import symbolic
     from appell.control.limits import motor_rates_source
     from appell.control.pd import PD
@@ -36,6 +37,7 @@ def build_shipped(directory: Path | None = None) -> Path:
     from appell.models.registry import _BUILTIN, model_class
     from appell.scenario import load_scenario
     from appell.scenario.files import shipped_scenarios
+    from appell.simulate.jit.module import power_shipped_key
 
     entries: dict[tuple[str, str], tuple[Any, str]] = {}
     previous = {name: os.environ.get(name) for name in ("APPELL_CACHE_DIR", "APPELL_NO_SHIPPED")}
@@ -52,6 +54,8 @@ def build_shipped(directory: Path | None = None) -> Path:
                 code.pop("functions", None)  # compiled in the user's process
                 entries[(shipped_key(cls), "sym")] = (cls.symbolic(), cls.__name__)
                 entries[(shipped_key(cls), "num")] = (code, cls.__name__)
+                # the input-power kernel: writing the model module then imports no sympy
+                entries[(power_shipped_key(cls), "pow")] = (power_source(cls), cls.__name__)
                 model = cls()
                 motor_rates_source(model)  # the actuator report's law
                 if cls.pd_channels:

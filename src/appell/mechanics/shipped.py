@@ -1,7 +1,7 @@
 """Derivations shipped inside the package: integrity-checked data that serves a cache miss.
 
-The symbolic derivation of a model (``.sym``), its generated numeric source (``.num``) and
-the sources of its symbolic laws (``.law``) are slow to make (seconds to a minute of
+The symbolic derivation of a model (``.sym``), its generated numeric source (``.num``), the
+generated source of its input power (``.pow``) and the sources of its symbolic laws (``.law``) are slow to make (seconds to a minute of
 sympy) and the same for every user of one release. The shipped ones live in
 ``appell/mechanics/shipped/``: one file per entry in the format of
 :mod:`appell.mechanics.cache` (a JSON header with the payload's SHA-256, then the payload)
@@ -62,7 +62,7 @@ def load(key: str, kind: str) -> bytes | None:
     key : str
         The entry's portable key.
     kind : str
-        The kind of entry (``"sym"``, ``"num"``, ``"law"``).
+        The kind of entry (``"sym"``, ``"num"``, ``"law"``, ``"pow"``).
     """
     if os.environ.get("APPELL_NO_SHIPPED"):  # derive from the sources (build_shipped, cache tests)
         return None
@@ -130,7 +130,7 @@ def write(entries: dict[tuple[str, str], tuple[Any, str]], directory: Path | Non
         atomic_write_bytes(folder / f"{key}.{kind}", raw)
         listed[f"{key}.{kind}"] = {"sha256": hashlib.sha256(raw).hexdigest(), "model": owner}
     for old in folder.iterdir():  # entries of sources that changed are not shipped any more
-        if old.name != _MANIFEST and old.name not in listed and old.suffix in (".sym", ".num", ".law"):
+        if old.name != _MANIFEST and old.name not in listed and old.suffix in (".sym", ".num", ".law", ".pow"):
             old.unlink()
     text = json.dumps({"format": _FORMAT, "entries": listed}, indent=1, sort_keys=True) + "\n"
     path = atomic_write_text(folder / _MANIFEST, text)

@@ -72,7 +72,7 @@ REASONS = {
 
 #: Numba source of the event test ``|x_i| >= fall`` for ``i`` in ``fall_idx``.
 FALL_KERNEL = """
-@njit(**_JIT)
+@njit(**(_JIT | _INNER))
 def _fell(x, fall_idx, fall):
     for ii in range(fall_idx.shape[0]):
         if abs(x[fall_idx[ii]]) >= fall:

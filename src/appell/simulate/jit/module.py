@@ -30,6 +30,7 @@ import hashlib
 import importlib.util
 import json
 import os
+import re
 import stat
 import sys
 import tempfile
@@ -58,6 +59,8 @@ __all__ = [
     "model_reason",
     "module_key",
     "module_path",
+    "model_power_source",
+    "power_shipped_key",
     "run_module",
     "verify_module_file",
 ]
@@ -81,7 +84,15 @@ _run_names: dict[tuple[Any, ...], str] = {}
 #: default (``-ffp-contract=fast``), and 7-9 % of the unicycle's RK4 step.
 JIT_OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy", "nogil": True, "fastmath": {"contract"}}
 
-_OPTION_LINES = f"_JIT = {JIT_OPTIONS!r}\n_JIT_PARALLEL = {JIT_OPTIONS | {'parallel': True}!r}\n"
+#: added (``_JIT | _INNER``) to the options of a helper that only other kernels call (the
+#: solvers' stages, saving, metrics; a model's pieces): no CPython or C wrapper to lower and
+#: emit, and no cache entry of its own (the cached code of its callers holds it), which is
+#: 0.05-0.2 s of CPU per helper on a first run.
+INNER_OPTIONS: dict[str, Any] = {"cache": False, "no_cpython_wrapper": True, "no_cfunc_wrapper": True}
+
+_OPTION_LINES = (
+    f"_JIT = {JIT_OPTIONS!r}\n_JIT_PARALLEL = {JIT_OPTIONS | {'parallel': True}!r}\n_INNER = {INNER_OPTIONS!r}\n"
+)
 _PRELUDE = "import numpy as np\n{namespace}from numba import njit, prange\n\n" + _OPTION_LINES.replace(
     "{", "{{"
 ).replace("}", "}}")
@@ -326,16 +337,68 @@ def _owned_private_file(path: Path) -> bool:
 
 
 def _prelude() -> str:
-    from appell.mechanics.codegen import namespace_source
+    from appell.mechanics._runtime import namespace_source  # the same lines, without importing sympy
 
     return _PRELUDE.format(namespace=namespace_source(True))
 
 
-def _model_body(cls: type[Model]) -> str:
-    from appell.codegen.emit import power_source
+_HELPER_DECORATOR = re.compile(r"^@njit\(\*\*_JIT\)\n(?=def _)", re.MULTILINE)
 
-    rhs, variant = cls.rhs_kernel_source(), cls.rhs_kernel_variant()
-    power, has_power = power_source(cls)
+
+def _inner_helpers(source: str) -> str:
+    """The model's private kernels (``def _name``: its pieces, LU solves) as helpers (``_INNER``)."""
+    return _HELPER_DECORATOR.sub("@njit(**(_JIT | _INNER))\n", source)
+
+
+_power_emitter: list[str] = []
+
+
+def power_shipped_key(cls: type[Model]) -> str:
+    """Portable key of a model's shipped input-power kernel (:mod:`appell.mechanics.shipped`, kind ``"pow"``).
+
+    The model's :func:`~appell.models.parts.derivation.shipped_key` with the fingerprint of
+    the emitter that wrote it (:func:`appell.codegen.emit.power_source` and its parser).
+
+    Parameters
+    ----------
+    cls : type
+        The model class.
+    """
+    from appell.codegen import emit
+    from appell.models.parts.derivation import shipped_key, source_fingerprint
+
+    if not _power_emitter:
+        here = Path(emit.__file__)
+        _power_emitter.append(source_fingerprint([here, here.with_name("parse.py")]))
+    return cache.digest("appell-power", str(_FORMAT), shipped_key(cls), _power_emitter[0])
+
+
+def model_power_source(cls: type[Model]) -> tuple[str, bool]:
+    """:func:`~appell.codegen.emit.power_source` of a model, the shipped one when there is one.
+
+    A built-in model's input-power kernel ships with its derivation, so writing its model
+    module on a first run imports no sympy (0.3-0.5 s of CPU); any other model derives it.
+
+    Parameters
+    ----------
+    cls : type
+        The model class.
+    """
+    from appell.codegen.emit import power_source
+    from appell.mechanics import shipped
+
+    try:
+        entry = shipped.load_pickle(power_shipped_key(cls), "pow")
+    except Exception:  # a class without source files: nothing shipped
+        entry = None
+    if isinstance(entry, tuple) and len(entry) == 2 and isinstance(entry[0], str) and isinstance(entry[1], bool):
+        return entry
+    return power_source(cls)
+
+
+def _model_body(cls: type[Model]) -> str:
+    rhs, variant = _inner_helpers(cls.rhs_kernel_source()), cls.rhs_kernel_variant()
+    power, has_power = model_power_source(cls)
     return "".join(
         [
             f'"""numba kernels of {cls.__name__} written by appell.simulate.jit (rewritten when stale)."""\n',

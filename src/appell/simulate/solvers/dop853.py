@@ -56,7 +56,7 @@ def _tableau_source() -> str:
 
 _HELPERS = '''
 
-@njit(**_JIT)
+@njit(**(_JIT | _INNER))
 def _step_error(Ks, y, ynew, h, atol, rtol):
     """Error norm of the 5th- and 3rd-order estimates (Hairer's DOP853, as scipy)."""
     n = N_STATES
@@ -78,7 +78,7 @@ def _step_error(Ks, y, ynew, h, atol, rtol):
     return abs(h) * e5s / sqrt((e5s + 0.01 * e3s) * n)
 
 
-@njit(**_JIT)
+@njit(**(_JIT | _INNER))
 def _dense_eval(Fd, y, s, out):
     for i in range(N_STATES):
         acc = 0.0
@@ -91,7 +91,7 @@ def _dense_eval(Fd, y, s, out):
         out[i] = acc + y[i]
 
 
-@njit(**_JIT)
+@njit(**(_JIT | _INNER))
 def _dense_prepare(t, y, ynew, fnew, h, p, g, u, Ks, tmp, Fd):
     """Coefficients of the 7th-order continuous extension over the last step."""
     n = N_STATES

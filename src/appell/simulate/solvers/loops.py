@@ -157,7 +157,7 @@ def embedded_pair_helpers(b_error: Row, rational: bool = True) -> str:
     error = coef.combination(b_error, [f"Ks[{j}" for j in range(len(b_error))], index=", i]") or "0.0"
     return f"""
 
-@njit(**_JIT)
+@njit(**(_JIT | _INNER))
 def _step_error(Ks, y, ynew, dt, atol, rtol):
     \"\"\"RMS norm of the embedded error estimate, scaled by the tolerances.\"\"\"
 {coef.prelude("    ")}    s = 0.0
@@ -167,7 +167,7 @@ def _step_error(Ks, y, ynew, dt, atol, rtol):
     return sqrt(s / N_STATES)
 
 
-@njit(**_JIT)
+@njit(**(_JIT | _INNER))
 def _dense_prepare(t, y, ynew, fnew, h, p, g, u, Ks, tmp, Fd):
     \"\"\"Cubic Hermite dense output of the step: Fd = (y_new - y, h f, h f_new).\"\"\"
     for i in range(N_STATES):
@@ -176,7 +176,7 @@ def _dense_prepare(t, y, ynew, fnew, h, p, g, u, Ks, tmp, Fd):
         Fd[2, i] = h * fnew[i]
 
 
-@njit(**_JIT)
+@njit(**(_JIT | _INNER))
 def _dense_eval(Fd, y, s, out):
     \"\"\"The interpolant at the fraction s of the step.\"\"\"
     s2 = s * s
@@ -257,7 +257,7 @@ def adaptive_kernel(
         + helpers
         + f"""
 
-@njit(**_JIT)
+@njit(**(_JIT | _INNER))
 def _rms_scaled(a, y, atol, rtol):
     s = 0.0
     for i in range(N_STATES):

@@ -127,7 +127,7 @@ def radau_constants_source() -> str:
 
 _KERNEL = '''
 
-@njit(**_JIT)
+@njit(**(_JIT | _INNER))
 def _rad_norm(v, scale):
     s = 0.0
     for i in range(v.shape[0]):
@@ -136,7 +136,7 @@ def _rad_norm(v, scale):
     return sqrt(s / v.shape[0])
 
 
-@njit(**_JIT)
+@njit(**(_JIT | _INNER))
 def _rad_jacobian(t, y, f0, p, g, u, J, tmp, ftmp):
     """Forward-difference Jacobian of the closed loop at (t, y) (f0 = its field there)."""
     n = N_STATES
@@ -153,7 +153,7 @@ def _rad_jacobian(t, y, f0, p, g, u, J, tmp, ftmp):
         tmp[j] = yj
 
 
-@njit(**_JIT)
+@njit(**(_JIT | _INNER))
 def _rad_factor(J, h, LUr, pr, LUc, pc):
     """LU factors of mu_r/h I - J and mu_c/h I - J; False when one is singular."""
     n = N_STATES
@@ -170,7 +170,7 @@ def _rad_factor(J, h, LUr, pr, LUc, pc):
     return not (_lu_singular(LUr) or _lu_singular(LUc))
 
 
-@njit(**_JIT)
+@njit(**(_JIT | _INNER))
 def _rad_newton(t, y, h, Z, W, F, dW, scale, tol, LUr, pr, LUc, pc, p, g, u, tmp, br, bc):
     """Simplified Newton for the collocation system (scipy's solve_collocation_system).
 
@@ -232,21 +232,21 @@ def _rad_newton(t, y, h, Z, W, F, dW, scale, tol, LUr, pr, LUc, pc, p, g, u, tmp
     return converged, k + 1, rate
 
 
-@njit(**_JIT)
+@njit(**(_JIT | _INNER))
 def _rad_eval(Q, y, s, out):
     """Collocation polynomial of the last step at fraction s: y + Q [s, s^2, s^3]."""
     for i in range(N_STATES):
         out[i] = y[i] + s * (Q[i, 0] + s * (Q[i, 1] + s * Q[i, 2]))
 
 
-@njit(**_JIT)
+@njit(**(_JIT | _INNER))
 def _rad_dense(Z, Q):
     for i in range(N_STATES):
         for k in range(3):
             Q[i, k] = Z[0, i] * RAD_P[0, k] + Z[1, i] * RAD_P[1, k] + Z[2, i] * RAD_P[2, k]
 
 
-@njit(**_JIT)
+@njit(**(_JIT | _INNER))
 def _rad_factor_of(h_abs, h_abs_old, err, err_old):
     """Predictive step-size factor (Gustafsson), as scipy's predict_factor; err_old < 0: none."""
     if err_old < 0.0 or h_abs_old < 0.0 or err == 0.0:
