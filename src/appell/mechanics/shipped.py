@@ -1,9 +1,9 @@
 """Derivations shipped inside the package: integrity-checked data that serves a cache miss.
 
 The symbolic derivation of a model (``.sym``), its generated numeric source (``.num``), the
-generated source of its input power (``.pow``) and the sources of its symbolic laws (``.law``) are slow to make (seconds to a minute of
-sympy) and the same for every user of one release. The shipped ones live in
-``appell/mechanics/shipped/``: one file per entry in the format of
+kernel of its input power (``.pow``) and the sources of its symbolic laws (``.law``) are slow
+to make (seconds to a minute of sympy) and the same for every user of one release. The
+shipped ones live in ``appell/mechanics/shipped/``: one file per entry in the format of
 :mod:`appell.mechanics.cache` (a JSON header with the payload's SHA-256, then the payload)
 and ``manifest.json``, which lists every entry with the SHA-256 of its file and the model it
 belongs to. They are written by ``python -m appell.cli.build_shipped`` and

@@ -124,7 +124,7 @@ def _adaptive_start(y, p, g, u, c, peak, pw, fstat, metrics, grid, store, T, X, 
         for i in range(peak.shape[0]):
             peak[i] = 0.0
         _update_metrics(y, u, p, c, peak, 0.0, pw, fstat)
-    j = 0
+    j = np.int64(0)  # not a literal 0: one compiled _save, not one more for the literal
     jg = 0
     while jg < grid.shape[0] and grid[jg] <= 0.0:
         if store:

@@ -83,7 +83,7 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
     control(0.0, x, p, g, u)
     fresh = True  # u holds control(t, x) at the current (t, x): the next stage 1 reuses it
     until_save = save_every
-    j = 0
+    j = np.int64(0)  # not a literal 0: one compiled _store, not one more for the literal
     if store:
         j = _store(j, 0.0, x, u, T, X, U)
     if metrics:
