@@ -90,8 +90,16 @@ JIT_OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy", "nogil": T
 #: 0.05-0.2 s of CPU per helper on a first run.
 INNER_OPTIONS: dict[str, Any] = {"cache": False, "no_cpython_wrapper": True, "no_cfunc_wrapper": True}
 
+#: added too (``_JIT | _INNER | _ONCE``) to a small helper called from one place that calls
+#: the model's rhs (``field``, the adaptive loops' start, fall stop and end): typed in its
+#: caller, so no library of its own into which the large rhs is linked and optimised once
+#: more (0.5 s of the Whipple bicycle's first DOP853 run). Not ``_finish``: inlined in the
+#: RK4 loop it cost 2 % of the step.
+ONCE_OPTIONS: dict[str, Any] = {"inline": "always"}
+
 _OPTION_LINES = (
     f"_JIT = {JIT_OPTIONS!r}\n_JIT_PARALLEL = {JIT_OPTIONS | {'parallel': True}!r}\n_INNER = {INNER_OPTIONS!r}\n"
+    f"_ONCE = {ONCE_OPTIONS!r}\n"
 )
 _PRELUDE = "import numpy as np\n{namespace}from numba import njit, prange\n\n" + _OPTION_LINES.replace(
     "{", "{{"

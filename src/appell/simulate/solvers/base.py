@@ -72,7 +72,7 @@ VectorField = Callable[[float, np.ndarray], np.ndarray]
 FIELD_KERNELS = '''
 from appell.simulate.jit.intrinsics import store_fence, stream_store
 
-@njit(**(_JIT | _INNER))
+@njit(**(_JIT | _INNER | _ONCE))
 def field(t, x, p, g, u, out):
     """Closed-loop vector field x' = f(x, k(t, x)) (eq. 59)."""
     control(t, x, p, g, u)
@@ -114,7 +114,7 @@ def _store(j, t, x, u, T, X, U):
 #: its kernel.
 ADAPTIVE_KERNELS = '''
 
-@njit(**(_JIT | _INNER))
+@njit(**(_JIT | _INNER | _ONCE))
 def _adaptive_start(y, p, g, u, c, peak, pw, fstat, metrics, grid, store, T, X, U):
     """Zero the statistics, start the metrics and save the grid times <= 0; returns (j, jg)."""
     for i in range(fstat.shape[0]):
@@ -133,7 +133,7 @@ def _adaptive_start(y, p, g, u, c, peak, pw, fstat, metrics, grid, store, T, X, 
     return j, jg
 
 
-@njit(**(_JIT | _INNER))
+@njit(**(_JIT | _INNER | _ONCE))
 def _adaptive_fall(j, t_stop, y_stop, h_stop, p, g, u, c, peak, pw, fstat, metrics, store, T, X, U):
     """The run stops at the located fall (t_stop, y_stop), h_stop after the step's start; returns j."""
     control(t_stop, y_stop, p, g, u)
@@ -144,7 +144,7 @@ def _adaptive_fall(j, t_stop, y_stop, h_stop, p, g, u, c, peak, pw, fstat, metri
     return j
 
 
-@njit(**(_JIT | _INNER))
+@njit(**(_JIT | _INNER | _ONCE))
 def _adaptive_end(status, reason, n_acc, n_rej, nfev, j, jg, grid, t, y, p, g, u, store, T, X, U,
                   xf, uf, xdf, istat, fstat):
     """Save the grid times that round to t_final (a finished run), finish, write the statistics; returns j."""
