@@ -7,7 +7,9 @@ Two kinds of module file live under ``appell.mechanics.cache.cache_dir() / "jit"
   :meth:`~appell.models.base.Model.rhs_kernel_source` (an implicit model such as the
   Whipple bicycle supplies its own), else from the explicit LDL^T / dense emitter of
   :mod:`appell.codegen.emit` — with ``rhs_checked``, the parallel ``rhs_many``,
-  ``power_coeffs`` and the size constants ``N_STATES``, ``N_INPUTS``, ...;
+  ``power_coeffs`` and the size constants ``N_STATES``, ``N_INPUTS``, ...; its private
+  kernels (``def _name``: the generated pieces, the LU solves) are helpers of ``rhs``
+  (``_JIT | _INNER``: no Python wrapper, no cache entry of their own);
 * a **run module** (one per model, solver and controller kernel): it imports the model
   module's kernels and holds the controller's ``control(t, x, p, g, u)``, the fall event,
   the run metrics, the solver's ``solver_core`` and the parallel ``solve_batch`` over it
