@@ -7,7 +7,9 @@ Two kinds of module file live under ``appell.mechanics.cache.cache_dir() / "jit"
   :meth:`~appell.models.base.Model.rhs_kernel_source` (an implicit model such as the
   Whipple bicycle supplies its own), else from the explicit LDL^T / dense emitter of
   :mod:`appell.codegen.emit` — with ``rhs_checked``, the parallel ``rhs_many``,
-  ``power_coeffs`` and the size constants ``N_STATES``, ``N_INPUTS``, ...;
+  ``power_coeffs`` and the size constants ``N_STATES``, ``N_INPUTS``, ...; its private
+  kernels (``def _name``: the generated pieces, the LU solves) are helpers of ``rhs``
+  (``_JIT | _INNER``: no Python wrapper, no cache entry of their own);
 * a **run module** (one per model, solver and controller kernel): it imports the model
   module's kernels and holds the controller's ``control(t, x, p, g, u)``, the fall event,
   the run metrics, the solver's ``solver_core`` and the parallel ``solve_batch`` over it
@@ -30,6 +32,7 @@ import hashlib
 import importlib.util
 import json
 import os
+import re
 import stat
 import sys
 import tempfile
@@ -55,9 +58,11 @@ __all__ = [
     "compile_stats",
     "ensure_module_file",
     "model_module",
+    "model_power_source",
     "model_reason",
     "module_key",
     "module_path",
+    "power_shipped_key",
     "run_module",
     "verify_module_file",
 ]
@@ -81,7 +86,23 @@ _run_names: dict[tuple[Any, ...], str] = {}
 #: default (``-ffp-contract=fast``), and 7-9 % of the unicycle's RK4 step.
 JIT_OPTIONS: dict[str, Any] = {"cache": True, "error_model": "numpy", "nogil": True, "fastmath": {"contract"}}
 
-_OPTION_LINES = f"_JIT = {JIT_OPTIONS!r}\n_JIT_PARALLEL = {JIT_OPTIONS | {'parallel': True}!r}\n"
+#: added (``_JIT | _INNER``) to the options of a helper that only other kernels call (the
+#: solvers' stages, saving, metrics; a model's pieces): no CPython or C wrapper to lower and
+#: emit, and no cache entry of its own (the cached code of its callers holds it), which is
+#: 0.05-0.2 s of CPU per helper on a first run.
+INNER_OPTIONS: dict[str, Any] = {"cache": False, "no_cpython_wrapper": True, "no_cfunc_wrapper": True}
+
+#: added too (``_JIT | _INNER | _ONCE``) to a small helper called from one place that calls
+#: the model's rhs (``field``, the adaptive loops' start, fall stop and end): typed in its
+#: caller, so no library of its own into which the large rhs is linked and optimised once
+#: more (0.5 s of the Whipple bicycle's first DOP853 run). Not ``_finish``: inlined in the
+#: RK4 loop it cost 2 % of the step.
+ONCE_OPTIONS: dict[str, Any] = {"inline": "always"}
+
+_OPTION_LINES = (
+    f"_JIT = {JIT_OPTIONS!r}\n_JIT_PARALLEL = {JIT_OPTIONS | {'parallel': True}!r}\n_INNER = {INNER_OPTIONS!r}\n"
+    f"_ONCE = {ONCE_OPTIONS!r}\n"
+)
 _PRELUDE = "import numpy as np\n{namespace}from numba import njit, prange\n\n" + _OPTION_LINES.replace(
     "{", "{{"
 ).replace("}", "}}")
@@ -326,16 +347,68 @@ def _owned_private_file(path: Path) -> bool:
 
 
 def _prelude() -> str:
-    from appell.mechanics.codegen import namespace_source
+    from appell.mechanics._runtime import namespace_source  # the same lines, without importing sympy
 
     return _PRELUDE.format(namespace=namespace_source(True))
 
 
-def _model_body(cls: type[Model]) -> str:
-    from appell.codegen.emit import power_source
+_HELPER_DECORATOR = re.compile(r"^@njit\(\*\*_JIT\)\n(?=def _)", re.MULTILINE)
 
-    rhs, variant = cls.rhs_kernel_source(), cls.rhs_kernel_variant()
-    power, has_power = power_source(cls)
+
+def _inner_helpers(source: str) -> str:
+    """The model's private kernels (``def _name``: its pieces, LU solves) as helpers (``_INNER``)."""
+    return _HELPER_DECORATOR.sub("@njit(**(_JIT | _INNER))\n", source)
+
+
+_power_emitter: list[str] = []
+
+
+def power_shipped_key(cls: type[Model]) -> str:
+    """Portable key of a model's shipped input-power kernel (:mod:`appell.mechanics.shipped`, kind ``"pow"``).
+
+    The model's :func:`~appell.models.parts.derivation.shipped_key` with the fingerprint of
+    the emitter that wrote it (:func:`appell.codegen.emit.power_source` and its parser).
+
+    Parameters
+    ----------
+    cls : type
+        The model class.
+    """
+    from appell.codegen import emit
+    from appell.models.parts.derivation import shipped_key, source_fingerprint
+
+    if not _power_emitter:
+        here = Path(emit.__file__)
+        _power_emitter.append(source_fingerprint([here, here.with_name("parse.py")]))
+    return cache.digest("appell-power", str(_FORMAT), shipped_key(cls), _power_emitter[0])
+
+
+def model_power_source(cls: type[Model]) -> tuple[str, bool]:
+    """:func:`~appell.codegen.emit.power_source` of a model, the shipped one when there is one.
+
+    A built-in model's input-power kernel ships with its derivation, so writing its model
+    module on a first run imports no sympy (0.3-0.5 s of CPU); any other model derives it.
+
+    Parameters
+    ----------
+    cls : type
+        The model class.
+    """
+    from appell.codegen.emit import power_source
+    from appell.mechanics import shipped
+
+    try:
+        entry = shipped.load_pickle(power_shipped_key(cls), "pow")
+    except Exception:  # a class without source files: nothing shipped
+        entry = None
+    if isinstance(entry, tuple) and len(entry) == 2 and isinstance(entry[0], str) and isinstance(entry[1], bool):
+        return entry
+    return power_source(cls)
+
+
+def _model_body(cls: type[Model]) -> str:
+    rhs, variant = _inner_helpers(cls.rhs_kernel_source()), cls.rhs_kernel_variant()
+    power, has_power = model_power_source(cls)
     return "".join(
         [
             f'"""numba kernels of {cls.__name__} written by appell.simulate.jit (rewritten when stale)."""\n',
