@@ -20,6 +20,12 @@ if TYPE_CHECKING:  # pragma: no cover
 #: Segment steps of the O(1) projection before it falls back to the window search.
 _STEPS = 8
 
+#: Most nodes of the schedule's speed grid (0, the lateral speed and six up to the top speed)
+#: and its curvature grid: the kernel's cell search counts the interior nodes over these
+#: constant ranges (rows padded with +inf).
+V_NODES = 8
+K_NODES = 7
+
 
 def _kernel_source(model: Model, spec: Any, nc: Sequence[int], i_R: int) -> str:
     """The kernel's source for ``model``: its sizes and state indices as constants, the law generated.
@@ -46,6 +52,8 @@ def _kernel_source(model: Model, spec: Any, nc: Sequence[int], i_R: int) -> str:
         f"PF_Y = {names.index(spec.position[1])}\n"
         f"PF_IR = {int(i_R)}\n"
         f"PF_STEPS = {_STEPS}\n"
+        f"PF_NV = {V_NODES}\n"
+        f"PF_NK = {K_NODES}\n"
     ) + _with_frenet(_KERNEL.replace("    #: LAW\n", _law_source(nc, m, motors)))
 
 
@@ -81,9 +89,10 @@ def _law_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
     nK = m * nr
 
     def lerp(q: int) -> str:
+        # the cell's polynomial A + dv (B + dk D) + dk C: three multiply-adds, no weights;
         # unsigned indices: numba then skips its negative-index wraparound on each of these reads
         u = f"np.uint64({q})"
-        return f"(c00 * g[b00 + {u}] + c01 * g[b01 + {u}] + c10 * g[b10 + {u}] + c11 * g[b11 + {u}])"
+        return f"(g[bA + {u}] + dv * (g[bB + {u}] + dk * g[bD + {u}]) + dk * g[bC + {u}])"
 
     lines: list[str] = []
     lines += [f"    e{j} = x[{int(nc[j])}] - {lerp(nK + j)}" for j in range(n_nc)]
@@ -109,12 +118,14 @@ def _law_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
 
 _KERNEL = '''
 @njit(**_JIT)
-def _pf_seg(xp, yp, ax, ay, ex, ey):
-    """Projection of P on the segment from (ax, ay) to (ex, ey): (squared distance, clamped tau, raw tau)."""
+def _pf_seg(xp, yp, ax, ay, ex, ey, inv):
+    """Projection of P on the segment from (ax, ay) to (ex, ey): (squared distance, clamped tau, raw tau).
+
+    ``inv`` is the tabulated ``1 / |e - a|^2`` (0 for a segment of length 0): no division per call.
+    """
     bx = ex - ax
     by = ey - ay
-    L2 = bx * bx + by * by
-    tr = ((xp - ax) * bx + (yp - ay) * by) / L2 if L2 > 0.0 else 0.0
+    tr = ((xp - ax) * bx + (yp - ay) * by) * inv
     tau = tr
     if tau < 0.0:
         tau = 0.0
@@ -123,21 +134,6 @@ def _pf_seg(xp, yp, ax, ay, ex, ey):
     dx = xp - ax - tau * bx
     dy = yp - ay - tau * by
     return dx * dx + dy * dy, tau, tr
-
-
-@njit(**_JIT)
-def _pf_window(xp, yp, g, o_px, o_py, j0, j1):
-    """Nearest point of P on the segments j0 .. j1 - 1 (the brute-force reference): (j, tau)."""
-    ja = j0
-    wa = 0.0
-    best = 1e300
-    for jj in range(j0, j1):
-        d, tau, tr = _pf_seg(xp, yp, g[o_px + jj], g[o_py + jj], g[o_px + jj + 1], g[o_py + jj + 1])
-        if d < best:
-            best = d
-            ja = jj
-            wa = tau
-    return ja, wa
 
 
 @njit(**_JIT)
@@ -163,6 +159,11 @@ def control(t, x, p, g, u):
     o_vg = o_tv + n_t
     o_kg = o_vg + n_v
     o_tab = o_kg + n_k
+    n_ck = n_k - 1 if n_k > 1 else 1
+    # after the cell tables: 1 / |segment|^2 of the path, the padded interior nodes of the grids
+    o_pi = o_tab + (n_v - 1 if n_v > 1 else 1) * n_ck * 4 * PF_BLK
+    o_vi = o_pi + n_s
+    o_ki = o_vi + PF_NV - 2
     # contact point P = G - R z2 (eq. 8)
     rs = R * np.sin(x[PF_LEAN])
     ps = x[PF_HEAD]
@@ -188,9 +189,10 @@ def control(t, x, p, g, u):
         j1 = n_s - 1
     if j0 > j1 - 1:
         j0 = j1 - 1
-    if g[16] > 0.5:
-        ja, wa = _pf_window(xp, yp, g, o_px, o_py, j0, j1)
-    else:
+    ja = j0
+    wa = 0.0
+    ok = False
+    if g[16] <= 0.5:
         # O(1): segment steps from the segment at s_ref (on a straight one the first step lands),
         # then the neighbour on the near side; the window search where that gives no local
         # minimum within the uniqueness radius g[17]
@@ -222,11 +224,13 @@ def control(t, x, p, g, u):
                 break  # back and forth over one vertex: that vertex is the nearest point
             jprev = j
             j = jn
-        d, wa, tr = _pf_seg(xp, yp, g[o_px + j], g[o_py + j], g[o_px + j + 1], g[o_py + j + 1])
+        d, wa, tr = _pf_seg(xp, yp, g[o_px + j], g[o_py + j], g[o_px + j + 1], g[o_py + j + 1], g[o_pi + j])
         ja = j
         jb = j - 1 if wa < 0.5 else j + 1
         if jb >= j0 and jb <= j1 - 1:
-            db, wb, tb = _pf_seg(xp, yp, g[o_px + jb], g[o_py + jb], g[o_px + jb + 1], g[o_py + jb + 1])
+            db, wb, tb = _pf_seg(
+                xp, yp, g[o_px + jb], g[o_py + jb], g[o_px + jb + 1], g[o_py + jb + 1], g[o_pi + jb]
+            )
             if db < d or (db == d and jb < j):
                 d = db
                 ja = jb
@@ -239,8 +243,20 @@ def control(t, x, p, g, u):
             ok = False
         if wa == 1.0 and ja == hi and hi < j1 - 1:
             ok = False
-        if not ok:
-            ja, wa = _pf_window(xp, yp, g, o_px, o_py, j0, j1)
+    if not ok:
+        # the brute-force search of the window (projection="window", and the O(1) steps' fallback),
+        # inline: a call that takes g would cost its reference counts (atomic operations) on every call
+        best = 1e300
+        ja = j0
+        wa = 0.0
+        for jj in range(j0, j1):
+            d, tau, tr = _pf_seg(
+                xp, yp, g[o_px + jj], g[o_py + jj], g[o_px + jj + 1], g[o_py + jj + 1], g[o_pi + jj]
+            )
+            if d < best:
+                best = d
+                ja = jj
+                wa = tau
     j2 = ja + 1
     s = (ja + wa) * ds
     hx = g[o_px + ja] * (1.0 - wa) + g[o_px + j2] * wa
@@ -285,50 +301,35 @@ def control(t, x, p, g, u):
     if dv < -g[15]:
         dv = -g[15]
     v_c = v_ref + dv
-    # bilinear weights in (v, kappa): the cells guessed by index arithmetic, then exact
+    # the cell in (v, kappa): the interior grid nodes below the point, counted over rows padded
+    # with +inf to the most nodes a grid has (a constant range, no search, no branch)
     iv = 0
-    if v_c > g[18]:  # the uniform part of the speed grid
-        iv = int(g[20]) + int((v_c - g[18]) * g[19])
-        if iv > n_v - 2:
-            iv = n_v - 2
-        if iv < 0:
-            iv = 0
-    # the index walks move one way each, at most n_v - 2 (n_k - 2) steps (a NaN stops at once)
-    while iv > 0 and v_c <= g[o_vg + iv]:
-        iv -= 1
-    while iv < n_v - 2 and v_c > g[o_vg + iv + 1]:
-        iv += 1
-    wv = (v_c - g[o_vg + iv]) / (g[o_vg + iv + 1] - g[o_vg + iv]) if n_v > 1 else 0.0
-    if wv < 0.0:
-        wv = 0.0
-    if wv > 1.0:
-        wv = 1.0
+    for k in range(PF_NV - 2):
+        iv += 1 if v_c > g[o_vi + k] else 0
     ik = 0
-    if n_k > 2:  # the uniform curvature grid
-        ik = int((kap - g[o_kg]) / (g[o_kg + 1] - g[o_kg]))
-        if ik < 0:
-            ik = 0
-        if ik > n_k - 2:
-            ik = n_k - 2
-    while ik > 0 and kap <= g[o_kg + ik]:
-        ik -= 1
-    while ik < n_k - 2 and kap > g[o_kg + ik + 1]:
-        ik += 1
-    wk = (kap - g[o_kg + ik]) / (g[o_kg + ik + 1] - g[o_kg + ik]) if n_k > 1 else 0.0
-    if wk < 0.0:
-        wk = 0.0
-    if wk > 1.0:
-        wk = 1.0
-    # the cell's four corner blocks lie side by side (see _cell_tables): one contiguous read
-    n_ck = n_k - 1 if n_k > 1 else 1
-    b00 = np.uint64(o_tab + (iv * n_ck + ik) * 4 * PF_BLK)
-    b01 = b00 + np.uint64(PF_BLK)
-    b10 = b00 + np.uint64(2 * PF_BLK)
-    b11 = b00 + np.uint64(3 * PF_BLK)
-    c00 = (1.0 - wv) * (1.0 - wk)
-    c01 = (1.0 - wv) * wk
-    c10 = wv * (1.0 - wk)
-    c11 = wv * wk
+    for k in range(PF_NK - 2):
+        ik += 1 if kap > g[o_ki + k] else 0
+    # the offsets in the cell, clamped to it (the bilinear weights times the cell's sides)
+    v0 = g[o_vg + iv]
+    hv = g[o_vg + iv + 1] - v0 if n_v > 1 else 0.0
+    dv = v_c - v0
+    if dv < 0.0:
+        dv = 0.0
+    if dv > hv:
+        dv = hv
+    k0 = g[o_kg + ik]
+    hk = g[o_kg + ik + 1] - k0 if n_k > 1 else 0.0
+    dk = kap - k0
+    if dk < 0.0:
+        dk = 0.0
+    if dk > hk:
+        dk = hk
+    # the cell's bilinear polynomials f = A + dv B + dk C + dv dk D, their four coefficient blocks
+    # side by side (see _cell_polynomials): one contiguous read
+    bA = np.uint64(o_tab + (iv * n_ck + ik) * 4 * PF_BLK)
+    bB = bA + np.uint64(PF_BLK)
+    bC = bA + np.uint64(2 * PF_BLK)
+    bD = bA + np.uint64(3 * PF_BLK)
     # u = u* - K e, then the actuator limits: generated for the model's sizes (see _law_source)
     #: LAW
 '''

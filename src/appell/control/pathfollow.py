@@ -82,7 +82,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from appell.control._pathfollow_kernel import _kernel_source
+from appell.control._pathfollow_kernel import K_NODES, V_NODES, _kernel_source
 from appell.control.base import HOLD_INPUT_SOURCE, Controller, ControllerKernel
 from appell.control.limits import PyJit, limits_arrays, motor_rates_source
 from appell.errors import InvalidInputError
@@ -399,7 +399,10 @@ class PathFollower(Controller):
                 v_ref,
                 v_grid,
                 k_grid,
-                _cell_tables(tables).ravel(),
+                _cell_polynomials(tables, v_grid, k_grid).ravel(),
+                _inverse_lengths(px, py),
+                _interior_nodes(v_grid, V_NODES),
+                _interior_nodes(k_grid, K_NODES),
             ]
         )
         self._g = np.ascontiguousarray(g)
@@ -594,8 +597,7 @@ def _cell_tables(tables: np.ndarray) -> np.ndarray:
     """The node tables ``(n_v, n_k, blk)`` regrouped by cell: ``(cells_v, cells_k, 4, blk)``.
 
     Cell ``(i, k)`` holds the blocks of its corners ``(i, k), (i, k+1), (i+1, k), (i+1, k+1)``
-    side by side, so that the kernel's bilinear interpolation reads one contiguous stretch
-    (a single grid line keeps one cell of repeated nodes).
+    side by side (a single grid line keeps one cell of repeated nodes).
     """
     n_v, n_k = tables.shape[:2]
     iv = np.arange(max(n_v - 1, 1))
@@ -604,6 +606,52 @@ def _cell_tables(tables: np.ndarray) -> np.ndarray:
     ik2 = np.minimum(ik + 1, n_k - 1)
     corners = [tables[np.ix_(a, b)] for a, b in ((iv, ik), (iv, ik2), (iv2, ik), (iv2, ik2))]
     return np.ascontiguousarray(np.stack(corners, axis=2))
+
+
+def _cell_sides(grid: np.ndarray) -> np.ndarray:
+    """Side of every cell of a grid as the kernel computes it (``grid[i + 1] - grid[i]``; 0 for one node)."""
+    return np.diff(grid) if len(grid) > 1 else np.zeros(1)
+
+
+def _cell_polynomials(tables: np.ndarray, v_grid: np.ndarray, k_grid: np.ndarray) -> np.ndarray:
+    """The bilinear interpolant of every cell as a polynomial: ``(cells_v, cells_k, 4, blk)``.
+
+    In cell ``(i, k)`` with offsets ``dv = v - v_i`` in ``[0, hv]`` and ``dk = kappa - kappa_k``
+    in ``[0, hk]``, the bilinear interpolant of the corner values ``f00, f01, f10, f11`` is
+    ``A + dv B + dk C + dv dk D`` with ``A = f00``, ``B = (f10 - f00) / hv``,
+    ``C = (f01 - f00) / hk`` and ``D = (f11 - f10 - f01 + f00) / (hv hk)`` (``B``, ``D`` = 0 on
+    a single speed line, ``C``, ``D`` = 0 on a single curvature line). The kernel evaluates it
+    with three multiply-adds per entry: no weights, no division.
+    """
+    corners = _cell_tables(tables)
+    f00, f01, f10, f11 = (corners[:, :, q, :] for q in range(4))
+    hv = _cell_sides(v_grid)[:, None, None]
+    hk = _cell_sides(k_grid)[None, :, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv_v = np.where(hv > 0, 1.0 / np.where(hv > 0, hv, 1.0), 0.0)
+        inv_k = np.where(hk > 0, 1.0 / np.where(hk > 0, hk, 1.0), 0.0)
+    B = (f10 - f00) * inv_v
+    C = (f01 - f00) * inv_k
+    D = ((f11 - f10) - (f01 - f00)) * inv_v * inv_k
+    return np.ascontiguousarray(np.stack([f00, B, C, D], axis=2))
+
+
+def _interior_nodes(grid: np.ndarray, most: int) -> np.ndarray:
+    """The interior nodes ``grid[1:-1]`` padded with ``+inf`` to ``most - 2`` (the kernel's cell count)."""
+    inner = np.asarray(grid[1:-1], dtype=float)
+    if len(grid) > most:  # pragma: no cover - the design builds at most `most` nodes
+        raise InvalidInputError(f"a PathFollower grid has {len(grid)} nodes, more than the kernel's {most}.")
+    return np.concatenate([inner, np.full(most - 2 - len(inner), np.inf)])
+
+
+def _inverse_lengths(px: np.ndarray, py: np.ndarray) -> np.ndarray:
+    """``1 / |segment|^2`` of the sampled path's segments, 0 for a zero length (and a last pad entry)."""
+    bx = np.diff(px)
+    by = np.diff(py)
+    L2 = bx * bx + by * by
+    with np.errstate(divide="ignore"):
+        inv = np.where(L2 > 0, 1.0 / np.where(L2 > 0, L2, 1.0), 0.0)
+    return np.concatenate([inv, [0.0]])
 
 
 def _uniform_tail(grid: np.ndarray) -> tuple[float, float, int]:
