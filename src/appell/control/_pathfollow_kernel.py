@@ -54,7 +54,7 @@ def _kernel_source(model: Model, spec: Any, nc: Sequence[int], i_R: int) -> str:
         f"PF_STEPS = {_STEPS}\n"
         f"PF_NV = {V_NODES}\n"
         f"PF_NK = {K_NODES}\n"
-    ) + _with_frenet(_KERNEL.replace("    #: LAW\n", _law_source(nc, m, motors)))
+    ) + _with_schedule(_with_frenet(_KERNEL.replace("    #: LAW\n", _law_source(nc, m, motors))), m * nr + nr + m)
 
 
 def _with_frenet(src: str) -> str:
@@ -70,6 +70,37 @@ def _with_frenet(src: str) -> str:
     return src + "\n\n" + head + "    out[0] = s\n    out[1] = e_y\n    out[2] = e_psi\n    out[3] = s_ref\n"
 
 
+def _with_schedule(src: str, blk: int) -> str:
+    """The kernel source and ``schedule(v_c, kap, g, out)``: the kernel's cell lookup at ``(v_c, kap)``.
+
+    ``out[q]`` is the interpolated entry ``q`` of the gain block (``K`` row by row, ``x*``,
+    ``u*``), by the kernel's own lines; the tests compare it with the bilinear formula.
+    """
+    start = src.index("@njit(**_JIT)\ndef control(")
+    offsets = src[src.index("    n_s = int(g[0])\n", start) : src.index("    # contact point P", start)]
+    offsets = offsets.replace("    R = p[PF_IR]\n", "", 1)
+    lookup = src[src.index("    # the cell in (v, kappa)", start) : src.index("    # u = u* - K e", start)]
+    body = "".join(f"    out[{q}] = {_lerp(q)}\n" for q in range(blk))
+    return (
+        src
+        + "\n\n@njit(**_JIT)\ndef schedule(v_c, kap, g, out):\n"
+        + '    """The gain schedule at (v_c, kap): out[q] = entry q of the gain block, interpolated."""\n'
+        + offsets
+        + lookup
+        + body
+    )
+
+
+def _lerp(q: int) -> str:
+    """Entry ``q`` of the gain block in the kernel's cell: ``A + dv (B + dk D) + dk C``.
+
+    Three multiply-adds, no weights; the indices are unsigned (numba then skips its
+    negative-index wraparound on each of these reads).
+    """
+    u = f"np.uint64({q})"
+    return f"(g[bA + {u}] + dv * (g[bB + {u}] + dk * g[bD + {u}]) + dk * g[bC + {u}])"
+
+
 def _law_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
     """Kernel lines of ``u = u* - K e`` with ``(x*, u*, K)`` bilinear in the cell, then the limits.
 
@@ -79,27 +110,23 @@ def _law_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
     stays in a register (a loop that updates ``u[i]`` in place must go through memory, as
     ``u`` might alias ``g``),
     and the flywheel rates are evaluated side by side so that their common terms (the
-    trigonometric functions of eq. 19) are computed once. The operations are those of the
-    loop ``u_i = u*_i; u_i -= K_ij e_j (j = 0, 1, ...)``, in that order, then the torque
-    clip to ``[-M_max, M_max]`` and, for a flywheel at its top speed, no torque that spins
-    it further.
+    trigonometric functions of eq. 19) are computed once. ``u_i = u*_i - sum_j K_ij e_j``
+    with the sum taken pairwise (a chain of ``nr`` dependent multiply-adds was the longest
+    latency of the call), then the torque clip to ``[-M_max, M_max]`` and, for a flywheel at
+    its top speed, no torque that spins it further.
     """
     n_nc = len(nc)
     nr = n_nc + 2
     nK = m * nr
 
-    def lerp(q: int) -> str:
-        # the cell's polynomial A + dv (B + dk D) + dk C: three multiply-adds, no weights;
-        # unsigned indices: numba then skips its negative-index wraparound on each of these reads
-        u = f"np.uint64({q})"
-        return f"(g[bA + {u}] + dv * (g[bB + {u}] + dk * g[bD + {u}]) + dk * g[bC + {u}])"
-
+    lerp = _lerp
     lines: list[str] = []
     lines += [f"    e{j} = x[{int(nc[j])}] - {lerp(nK + j)}" for j in range(n_nc)]
     lines += [f"    e{n_nc} = e_psi", f"    e{n_nc + 1} = e_y"]
     for i in range(m):
-        lines.append(f"    u{i} = {lerp(nK + nr + i)}")
-        lines += [f"    u{i} -= {lerp(i * nr + j)} * e{j}" for j in range(nr)]
+        # K e summed pairwise (a tree of depth log2(nr), not a chain of nr dependent multiply-adds)
+        lines += [f"    k{i}_{j} = {lerp(i * nr + j)} * e{j}" for j in range(nr)]
+        lines.append(f"    u{i} = {lerp(nK + nr + i)} - {_pairwise([f'k{i}_{j}' for j in range(nr)])}")
     lines += [f"    r{k} = _motor_rate(t, x, p, {k})" for k in motors]
     # branch-free (min, max, non-short-circuit & |): the branches keep numba from pruning the
     # reference counts of the kernel's arrays, which then cost two atomic operations each per call
@@ -114,6 +141,14 @@ def _law_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
             ]
     lines += [f"    u[{i}] = u{i}" for i in range(m)]
     return "\n".join(lines) + "\n"
+
+
+def _pairwise(terms: Sequence[str]) -> str:
+    """``terms`` summed as a balanced tree: ``((a + b) + (c + d)) + ...``."""
+    if len(terms) == 1:
+        return terms[0]
+    half = (len(terms) + 1) // 2
+    return f"({_pairwise(terms[:half])} + {_pairwise(terms[half:])})"
 
 
 _KERNEL = '''
@@ -147,6 +182,8 @@ def control(t, x, p, g, u):
     win = g[7]
     k_s = g[8]
     R = p[PF_IR]
+    # the reads of g at computed offsets below are unsigned (never negative): numba then skips its
+    # negative-index wraparound, a compare and a select ahead of each dependent load
     o_lim = 24 + PF_NNC
     o_px = o_lim + 3 * N_INPUTS
     o_py = o_px + n_s
@@ -178,8 +215,8 @@ def control(t, x, p, g, u):
         it = n_t - 2
         ft = n_t - 1.0
     wt = ft - it
-    s_ref = g[o_ts + it] * (1.0 - wt) + g[o_ts + it + 1] * wt
-    v_ref = g[o_tv + it] * (1.0 - wt) + g[o_tv + it + 1] * wt
+    s_ref = g[np.uint64(o_ts + it)] * (1.0 - wt) + g[np.uint64(o_ts + it + 1)] * wt
+    v_ref = g[np.uint64(o_tv + it)] * (1.0 - wt) + g[np.uint64(o_tv + it + 1)] * wt
     # nearest point of the sampled path on the segments j0 .. j1 - 1 of the window around s_ref
     j0 = int((s_ref - win) * g[22])
     j1 = int((s_ref + win) * g[22]) + 1
@@ -205,9 +242,9 @@ def control(t, x, p, g, u):
         ok = False
         for _it in range(PF_STEPS):
             # the step needs tau only roughly: the chord length is ds (to 1e-5), no division
-            ax = g[o_px + j]
-            ay = g[o_py + j]
-            tq = ((xp - ax) * (g[o_px + j + 1] - ax) + (yp - ay) * (g[o_py + j + 1] - ay)) * g[23]
+            ax = g[np.uint64(o_px + j)]
+            ay = g[np.uint64(o_py + j)]
+            tq = ((xp - ax) * (g[np.uint64(o_px + j + 1)] - ax) + (yp - ay) * (g[np.uint64(o_py + j + 1)] - ay)) * g[23]
             if tq < 0.0 and j > j0:
                 jn = j + int(np.floor(tq))
                 if jn < j0:
@@ -224,12 +261,26 @@ def control(t, x, p, g, u):
                 break  # back and forth over one vertex: that vertex is the nearest point
             jprev = j
             j = jn
-        d, wa, tr = _pf_seg(xp, yp, g[o_px + j], g[o_py + j], g[o_px + j + 1], g[o_py + j + 1], g[o_pi + j])
+        d, wa, tr = _pf_seg(
+            xp,
+            yp,
+            g[np.uint64(o_px + j)],
+            g[np.uint64(o_py + j)],
+            g[np.uint64(o_px + j + 1)],
+            g[np.uint64(o_py + j + 1)],
+            g[np.uint64(o_pi + j)],
+        )
         ja = j
         jb = j - 1 if wa < 0.5 else j + 1
         if jb >= j0 and jb <= j1 - 1:
             db, wb, tb = _pf_seg(
-                xp, yp, g[o_px + jb], g[o_py + jb], g[o_px + jb + 1], g[o_py + jb + 1], g[o_pi + jb]
+                xp,
+                yp,
+                g[np.uint64(o_px + jb)],
+                g[np.uint64(o_py + jb)],
+                g[np.uint64(o_px + jb + 1)],
+                g[np.uint64(o_py + jb + 1)],
+                g[np.uint64(o_pi + jb)],
             )
             if db < d or (db == d and jb < j):
                 d = db
@@ -251,7 +302,13 @@ def control(t, x, p, g, u):
         wa = 0.0
         for jj in range(j0, j1):
             d, tau, tr = _pf_seg(
-                xp, yp, g[o_px + jj], g[o_py + jj], g[o_px + jj + 1], g[o_py + jj + 1], g[o_pi + jj]
+                xp,
+                yp,
+                g[np.uint64(o_px + jj)],
+                g[np.uint64(o_py + jj)],
+                g[np.uint64(o_px + jj + 1)],
+                g[np.uint64(o_py + jj + 1)],
+                g[np.uint64(o_pi + jj)],
             )
             if d < best:
                 best = d
@@ -259,10 +316,10 @@ def control(t, x, p, g, u):
                 wa = tau
     j2 = ja + 1
     s = (ja + wa) * ds
-    hx = g[o_px + ja] * (1.0 - wa) + g[o_px + j2] * wa
-    hy = g[o_py + ja] * (1.0 - wa) + g[o_py + j2] * wa
-    h0 = g[o_ph + ja]
-    hh = h0 * (1.0 - wa) + g[o_ph + j2] * wa
+    hx = g[np.uint64(o_px + ja)] * (1.0 - wa) + g[np.uint64(o_px + j2)] * wa
+    hy = g[np.uint64(o_py + ja)] * (1.0 - wa) + g[np.uint64(o_py + j2)] * wa
+    h0 = g[np.uint64(o_ph + ja)]
+    hh = h0 * (1.0 - wa) + g[np.uint64(o_ph + j2)] * wa
     # sin, cos of the heading: the sample's tabulated values turned by a = hh - h0 (Taylor series,
     # exact to rounding for |a| < 0.05: a sample spacing times the curvature)
     a = hh - h0
@@ -270,8 +327,8 @@ def control(t, x, p, g, u):
         a2 = a * a
         sa = a * (1.0 - a2 * (1.0 / 6.0) * (1.0 - a2 * (1.0 / 20.0) * (1.0 - a2 * (1.0 / 42.0))))
         ca = 1.0 - a2 * 0.5 * (1.0 - a2 * (1.0 / 12.0) * (1.0 - a2 * (1.0 / 30.0) * (1.0 - a2 * (1.0 / 56.0))))
-        c0 = g[o_pc + ja]
-        s0 = g[o_pn + ja]
+        c0 = g[np.uint64(o_pc + ja)]
+        s0 = g[np.uint64(o_pn + ja)]
         sh = s0 * ca + c0 * sa
         ch = c0 * ca - s0 * sa
     else:
@@ -290,7 +347,7 @@ def control(t, x, p, g, u):
         wp = 1.0
     if wp < 0.0:
         wp = 0.0
-    kap = g[o_pk + jp] * (1.0 - wp) + g[o_pk + jp + 1] * wp
+    kap = g[np.uint64(o_pk + jp)] * (1.0 - wp) + g[np.uint64(o_pk + jp + 1)] * wp
     e_y = -(xp - hx) * sh + (yp - hy) * ch
     e_psi = ps - hh
     e_psi = e_psi - 2.0 * np.pi * np.floor((e_psi + np.pi) * (0.5 / np.pi))
@@ -305,20 +362,20 @@ def control(t, x, p, g, u):
     # with +inf to the most nodes a grid has (a constant range, no search, no branch)
     iv = 0
     for k in range(PF_NV - 2):
-        iv += 1 if v_c > g[o_vi + k] else 0
+        iv += 1 if v_c > g[np.uint64(o_vi + k)] else 0
     ik = 0
     for k in range(PF_NK - 2):
-        ik += 1 if kap > g[o_ki + k] else 0
+        ik += 1 if kap > g[np.uint64(o_ki + k)] else 0
     # the offsets in the cell, clamped to it (the bilinear weights times the cell's sides)
-    v0 = g[o_vg + iv]
-    hv = g[o_vg + iv + 1] - v0 if n_v > 1 else 0.0
+    v0 = g[np.uint64(o_vg + iv)]
+    hv = g[np.uint64(o_vg + iv + 1)] - v0 if n_v > 1 else 0.0
     dv = v_c - v0
     if dv < 0.0:
         dv = 0.0
     if dv > hv:
         dv = hv
-    k0 = g[o_kg + ik]
-    hk = g[o_kg + ik + 1] - k0 if n_k > 1 else 0.0
+    k0 = g[np.uint64(o_kg + ik)]
+    hk = g[np.uint64(o_kg + ik + 1)] - k0 if n_k > 1 else 0.0
     dk = kap - k0
     if dk < 0.0:
         dk = 0.0

@@ -237,6 +237,8 @@ class PathFollower(Controller):
         self._source: str | None = None
         self._py: Any = None
         self._frenet: Any = None
+        self._schedule_fn: Any = None
+        self.node_tables = np.zeros((0, 0, 0))
 
     # ------------------------------------------------------------------ design
     def _check_tables(self) -> None:
@@ -355,6 +357,7 @@ class PathFollower(Controller):
         self.v_grid, self.k_grid = v_grid, k_grid
         nr = len(nc) + 2
         tables = self._gain_tables(model, spec, nc, v_grid, k_grid)
+        self.node_tables = tables  # (n_v, n_k, block): K row by row, x* (nr entries), u* at the nodes
         i_R = list(model.params).index(spec.wheel_radius)
         header = np.zeros(HEADER)
         header[:24] = [
@@ -412,6 +415,7 @@ class PathFollower(Controller):
         self.model = model
         self._py = None
         self._frenet = None
+        self._schedule_fn = None
 
     def _weights(self, names: Sequence[str], spec: Any) -> np.ndarray:
         q = []
@@ -554,6 +558,29 @@ class PathFollower(Controller):
             return np.stack([self.frenet(t, xi) for xi in X])
         out = np.zeros(4)
         self._frenet(float(t), np.ascontiguousarray(X), self.model.p, g, out)
+        return out
+
+    def _schedule(self, v: float, kappa: float) -> np.ndarray:
+        """The compiled kernel's gain block at speed ``v`` and curvature ``kappa`` (its cell lookup)."""
+        g, src = self._bound()
+        assert self.model is not None
+        if self._schedule_fn is None:
+            from numba import njit
+
+            from appell.mechanics._runtime import namespace_source
+            from appell.simulate.jit.module import JIT_OPTIONS
+
+            ns: dict[str, Any] = {
+                "np": np,
+                "njit": njit,
+                "_JIT": {k: v for k, v in JIT_OPTIONS.items() if k != "cache"},  # as the kernel
+                "N_STATES": self.model.n_states,
+                "N_INPUTS": self.model.n_inputs,
+            }
+            exec(compile(namespace_source(True) + src, "<PathFollower.schedule>", "exec"), ns)
+            self._schedule_fn = ns["schedule"]
+        out = np.zeros(self.node_tables.shape[-1])
+        self._schedule_fn(float(v), float(kappa), g, out)
         return out
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
