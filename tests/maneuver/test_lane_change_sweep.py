@@ -48,3 +48,36 @@ def test_sweep_on_local_cluster(tmp_path):
     assert df.loc[df["torque_limit"] == 5.0, "success"].all()
     assert not df.loc[df["torque_limit"] == 0.3, "success"].any()
     assert (tmp_path / "lane_change.png").exists() and (tmp_path / "lane_change.csv").exists()
+
+
+def test_chunk_on_the_lanes_reports_what_the_per_run_kernels_report():
+    """A lane-change chunk runs on the lane kernels (saving its samples there): the same rows (issue #27)."""
+    args = ("unicycle", 4.0, [1.0, 8.0], [-0.05, 0.05], 1e-3, 10, 300.0)
+    on_lanes = lane_change_chunk(*args)
+    per_run = lane_change_chunk(*args, lanes=False)
+    assert {r["status"] for r in per_run} == {"fell", "finished"}  # runs that fall and runs that pass
+    assert len({r["gates_passed"] for r in per_run}) >= 2
+    for a, b in zip(on_lanes, per_run, strict=True):
+        assert a.keys() == b.keys()
+        for key, value in b.items():
+            if isinstance(value, float) and not isinstance(value, bool):
+                assert abs(a[key] - value) <= 1e-12 * max(1.0, abs(value)), (key, a[key], value)
+            else:
+                assert a[key] == value, key
+
+
+def test_chunk_asks_for_the_lanes(monkeypatch):
+    import appell.simulate as sim
+
+    seen = []
+    real = sim.simulate_batch
+
+    def spy(*args, **kwargs):
+        res = real(*args, **kwargs)
+        seen.append((kwargs.get("lanes"), res.meta["kernel"]))
+        return res
+
+    monkeypatch.setattr(sim, "simulate_batch", spy)
+    lane_change_chunk("unicycle", 4.0, [1.0, 8.0], [-0.05, 0.05], 1e-3, 10)
+    lane_change_chunk("unicycle", 4.0, [1.0], [0.0], 1e-3, 10)  # one run: the per-run kernel
+    assert seen == [(True, "lanes"), (False, "per-run")]

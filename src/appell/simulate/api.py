@@ -546,7 +546,9 @@ def simulate_batch(
         ``save="final"``, a model rhs and controller with a lane form (PD, state feedback,
         open loop, symbolic laws) — and the per-run kernel otherwise; ``False`` forces the
         per-run kernel (the path before lanes); ``True`` requires the lanes (an error says
-        why they do not apply). ``meta["kernel"]`` records ``"lanes"`` or ``"per-run"``.
+        why they do not apply) and also runs ``save="all"`` on them (the samples of the
+        per-run kernel, every ``save_every``-th step, the last, the fall). ``meta["kernel"]``
+        records ``"lanes"`` or ``"per-run"``.
     settle : SettleBand, optional
         Also compute each run's settling time (:attr:`BatchResult.settle_time`): the first
         sample time after which ``max |x_i|`` over ``settle.states`` stays within
@@ -601,6 +603,10 @@ def simulate_batch(
         lane_why: str | None = "lanes=False"
     elif lanes is None and N < LANE_MIN_RUNS:
         lane_why = f"{N} run(s): below {LANE_MIN_RUNS} the per-run kernel is faster than a block of lanes"
+    elif lanes is None and saving.store:
+        # the lanes save trajectories too, but agree with the per-run kernels to ~1e-15, not bit for
+        # bit: a trajectory batch keeps the per-run kernels unless it asks for the lanes
+        lane_why = "save='all' runs on the per-run kernels unless lanes=True"
     else:
         lane_why = lane_reason_of(model, run.solver, run.controller, saving)
     if lanes is True and lane_why is not None:

@@ -121,8 +121,8 @@ def lane_reason_of(model: Model, solver: Solver, controller: Controller, save: S
     """``None`` when a batch of this case can run on the lane kernels, else why not (one line).
 
     The lane kernels (:mod:`appell.simulate.jit.lanes`) run fixed-step solvers that declare
-    one (:attr:`Solver.lane_kernel_source`, RK4), final states only (``save="final"``), a
-    compiled model and controller kernel without per-run memory (straight-line kernels are
+    one (:attr:`Solver.lane_kernel_source`, RK4; they save every ``save.every``-th step as the
+    per-run loop does), a compiled model and controller kernel without per-run memory (straight-line kernels are
     rewritten for SIMD, others run lane by lane: :mod:`appell.simulate.jit.lanes`).
 
     Parameters
@@ -138,8 +138,6 @@ def lane_reason_of(model: Model, solver: Solver, controller: Controller, save: S
     """
     from appell.simulate.jit.lanes import lane_reason
 
-    if save.store:
-        return "the lane kernels keep final states only (save='final')"
     if solver.adaptive or not solver.lane_kernel_source:
         return f"{type(solver).__name__} has no lane kernel"
     refused = getattr(controller, "lanes_refused", None)  # a controller with per-run memory (Sampled)
@@ -241,7 +239,9 @@ def run_compiled(
     from appell.simulate.jit.module import call
 
     if lanes:
-        return _run_lanes(model, solver, controller, event, t_final, dt, X0, P, G, metrics, threads, chunksize, settle)
+        return _run_lanes(
+            model, solver, controller, event, t_final, dt, X0, P, G, metrics, threads, chunksize, settle, save, fill
+        )
     mod = run_module_of(model, solver, controller)
     n, m = model.n_states, model.n_inputs
     N = max(X0.shape[0], P.shape[0], G.shape[0])
@@ -302,8 +302,14 @@ def _run_lanes(
     threads: int | None,
     chunksize: int,
     settle: tuple[np.ndarray, float, int, np.ndarray, np.ndarray] | None = None,
+    save: SaveAt | None = None,
+    fill: float | None = None,
 ) -> RunArrays:
-    """A final-state batch on the lane kernels (blocks of ``LANES`` runs, threads across blocks)."""
+    """A batch on the lane kernels (blocks of ``LANES`` runs, threads across blocks).
+
+    With ``save.store`` the lanes save the samples the per-run fixed-step loop saves
+    (``save.every``) into ``T, X, U`` (``n_saved`` of them per run).
+    """
     from appell.simulate.jit.lanes import LANES
     from appell.simulate.jit.module import call
     from appell.simulate.saving import fixed_steps
@@ -329,26 +335,32 @@ def _run_lanes(
         )
     RPEAK = np.full((N, len(band_of[3])), np.nan)
     SAT = np.full((N, len(band_of[4])), np.nan)
+    store = save is not None and save.store
+    capacity = save.capacity(False, t_final, dt) if save is not None and store else 1
+    rows = N if store else 1
+    alloc = np.empty if fill is None else (lambda shape: np.full(shape, fill))
+    T, XS, US = alloc((rows, capacity)), alloc((rows, capacity, n)), alloc((rows, capacity, m))
+    NS = np.zeros(N, dtype=np.int64)
+    saving = (int(save.every) if save is not None and store else 0, T, XS, US, NS)
 
     def work() -> None:
         import numba
 
         if N <= LANES:  # one block: no thread pool (its launch costs more than a short block)
             call(mod, "_lane_block", X0, P, G, 0, float(dt), n_steps, event.indices, float(event.limit),
-                 bool(metrics), *band_of, XF, UF, XDF, IST, FST, PEAK, SETTLE, RPEAK, SAT)  # fmt: skip
+                 bool(metrics), *band_of, XF, UF, XDF, IST, FST, PEAK, SETTLE, RPEAK, SAT, *saving)  # fmt: skip
             return
         if threads is not None:
             numba.set_num_threads(int(threads))
         with numba.parallel_chunksize(chunksize):
             call(mod, "solve_lanes", X0, P, G, float(dt), n_steps, event.indices, float(event.limit),
-                 *band_of, XF, UF, XDF, IST, FST, PEAK, SETTLE, RPEAK, SAT, bool(metrics))  # fmt: skip
+                 *band_of, XF, UF, XDF, IST, FST, PEAK, SETTLE, RPEAK, SAT, bool(metrics), *saving)  # fmt: skip
 
     started = time.perf_counter()
     interruptible(work)
     wall = time.perf_counter() - started
-    T, XS, US = np.empty((1, 1)), np.empty((1, 1, n)), np.empty((1, 1, m))
     got = (SETTLE, RPEAK, SAT if len(band_of[4]) else None) if settle is not None else (None, None, None)
-    return RunArrays(T, XS, US, np.zeros(N, dtype=np.int64), XF, UF, XDF, IST, FST, PEAK, wall, *got)
+    return RunArrays(T, XS, US, NS, XF, UF, XDF, IST, FST, PEAK, wall, *got)
 
 
 def interruptible(work: Callable[[], None]) -> None:

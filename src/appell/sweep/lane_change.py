@@ -67,6 +67,7 @@ def lane_change_chunk(
     dt: float = 1e-3,
     save_every: int = 10,
     flywheel_rate_limit: float | None = None,
+    lanes: bool = True,
 ) -> list[dict[str, Any]]:
     """Run one speed's runs (every torque limit x offset) and return one row per run.
 
@@ -86,6 +87,10 @@ def lane_change_chunk(
         Steps between saved samples (the gates and the actuator columns are read from them).
     flywheel_rate_limit : float, optional
         Top flywheel speed (rad/s) of the motors with a flywheel.
+    lanes : bool
+        Run the batch on the lane kernels (blocks of runs, saving the samples in the kernel) where
+        they apply (:func:`~appell.simulate.simulate_batch`, ``lanes=True``); ``False`` runs
+        the per-run kernels (the reference: the same rows, to ~1e-15 in the trajectories).
 
     Returns
     -------
@@ -98,6 +103,7 @@ def lane_change_chunk(
     from appell.models.registry import create_model
     from appell.motion.trim import contact_point
     from appell.simulate import simulate_batch
+    from appell.simulate.api import LANE_MIN_RUNS
     from appell.sweep import actuator_row
 
     model = create_model(model_name)
@@ -108,8 +114,9 @@ def lane_change_chunk(
     G = np.array([[L] * model.n_inputs for L, _ in pairs])
     t_final = math.ceil((rt.speed.duration + 2.0) / (dt * save_every)) * dt * save_every
     res = simulate_batch(
-        model, X0, t_final, dt, controller=ctrl, gains=G, save="all", save_every=save_every, memory_limit=math.inf
-    )
+        model, X0, t_final, dt, controller=ctrl, gains=G, save="all", save_every=save_every, memory_limit=math.inf,
+        lanes=lanes and len(pairs) >= LANE_MIN_RUNS,
+    )  # fmt: skip
     rows = []
     for i, (L, o) in enumerate(pairs):
         k = int(res.n_saved[i]) if res.n_saved is not None else 0
