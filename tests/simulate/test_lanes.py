@@ -161,8 +161,10 @@ def test_lane_batch_with_state_feedback_and_open_loop(unicycle):
 
 def test_lane_switch_and_fallbacks(unicycle):
     x0 = np.tile(unicycle.initial_state(5.0, 0.1, 0.1, 0.1), (4, 1))
-    with pytest.raises(InvalidInputError, match="save='final'"):
-        simulate_batch(unicycle, x0, 0.1, 1e-3, save="all", lanes=True)
+    # trajectories: on the lanes when asked (issue #27), the per-run kernels when left to choose
+    kept = simulate_batch(unicycle, x0, 0.1, 1e-3, save="all", lanes=True)
+    assert kept.meta["kernel"] == "lanes" and np.array_equal(kept.n_saved, [101] * 4)
+    assert simulate_batch(unicycle, x0, 0.1, 1e-3, save="all").meta["kernel"] == "per-run"
     with pytest.raises(InvalidInputError, match="no lane kernel"):
         simulate_batch(unicycle, x0, 0.1, 1e-3, method="dop853", lanes=True)
     with pytest.raises(InvalidInputError, match="lanes="):
