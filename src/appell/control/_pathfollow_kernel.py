@@ -17,6 +17,9 @@ if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
 
+#: The kernel's decorator: the module's options with reassociation (its ``K e`` loop then vectorizes).
+_PF_DECORATOR = '@njit(**{**_JIT, "fastmath": {"contract", "reassoc"}})\n'
+
 #: Segment steps of the O(1) projection before it falls back to the window search.
 _STEPS = 8
 
@@ -62,7 +65,7 @@ def _with_frenet(src: str) -> str:
 
     ``out = (s, e_y, e_psi, s_ref)``; the tests compare it with a brute-force projection.
     """
-    start = src.index("@njit(**_JIT)\ndef control(")
+    start = src.index(_PF_DECORATOR + "def control(")
     head = src[start : src.index("    # speed command with the along-track error\n")]
     head = head.replace("def control(t, x, p, g, u):", "def frenet(t, x, p, g, out):", 1)
     doc = head.splitlines()[2]
@@ -76,7 +79,7 @@ def _with_schedule(src: str, blk: int) -> str:
     ``out[q]`` is the interpolated entry ``q`` of the gain block (``K`` row by row, ``x*``,
     ``u*``), by the kernel's own lines; the tests compare it with the bilinear formula.
     """
-    start = src.index("@njit(**_JIT)\ndef control(")
+    start = src.index(_PF_DECORATOR + "def control(")
     offsets = src[src.index("    n_s = int(g[0])\n", start) : src.index("    # contact point P", start)]
     offsets = offsets.replace("    R = p[PF_IR]\n", "", 1)
     lookup = src[src.index("    # the cell in (v, kappa)", start) : src.index("    # u = u* - K e", start)]
@@ -91,42 +94,45 @@ def _with_schedule(src: str, blk: int) -> str:
     )
 
 
-def _lerp(q: int) -> str:
+def _lerp(q: int | str) -> str:
     """Entry ``q`` of the gain block in the kernel's cell: ``A + dv (B + dk D) + dk C``.
 
-    Three multiply-adds, no weights; the indices are unsigned (numba then skips its
-    negative-index wraparound on each of these reads).
+    Three multiply-adds, no weights; ``q`` an entry or an unsigned index expression (numba
+    then skips its negative-index wraparound on each of these reads).
     """
-    u = f"np.uint64({q})"
+    u = f"np.uint64({q})" if isinstance(q, int) else q
     return f"(g[bA + {u}] + dv * (g[bB + {u}] + dk * g[bD + {u}]) + dk * g[bC + {u}])"
 
 
 def _law_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
     """Kernel lines of ``u = u* - K e`` with ``(x*, u*, K)`` bilinear in the cell, then the limits.
 
-    Generated straight-line for the model's sizes (``nc``: the non-cyclic states, ``m``
-    inputs, ``motors``: the inputs with a flywheel) into the kernel's body (a function
-    taking the arrays would cost their reference counting on every call): every product
-    stays in a register (a loop that updates ``u[i]`` in place must go through memory, as
-    ``u`` might alias ``g``),
+    Generated for the model's sizes (``nc``: the non-cyclic states, ``m`` inputs,
+    ``motors``: the inputs with a flywheel) into the kernel's body (a function taking the
+    arrays would cost their reference counting on every call). ``K e`` over the non-cyclic
+    states is one loop over a constant range with an accumulator per input (the kernel is
+    compiled with reassociation, so LLVM vectorizes it across the states: a fifth of the
+    call's time), then the heading and lateral terms; every product stays in a register (a
+    loop that updates ``u[i]`` in place must go through memory, as ``u`` might alias ``g``),
     and the flywheel rates are evaluated side by side so that their common terms (the
-    trigonometric functions of eq. 19) are computed once. ``u_i = u*_i - sum_j K_ij e_j``
-    with the sum taken pairwise (a chain of ``nr`` dependent multiply-adds was the longest
-    latency of the call), then the torque clip to ``[-M_max, M_max]`` and, for a flywheel at
-    its top speed, no torque that spins it further.
+    trigonometric functions of eq. 19) are computed once. Then the torque clip to
+    ``[-M_max, M_max]`` and, for a flywheel at its top speed, no torque that spins it further.
     """
     n_nc = len(nc)
     nr = n_nc + 2
     nK = m * nr
 
     lerp = _lerp
-    lines: list[str] = []
-    lines += [f"    e{j} = x[{int(nc[j])}] - {lerp(nK + j)}" for j in range(n_nc)]
-    lines += [f"    e{n_nc} = e_psi", f"    e{n_nc + 1} = e_y"]
+    lines: list[str] = [f"    acc{i} = 0.0" for i in range(m)]
+    lines += [
+        "    for j in range(PF_NNC):",
+        "        q = np.uint64(j)",
+        f"        e = x[PF_NC[j]] - {lerp(f'np.uint64({nK}) + q')}",
+    ]
+    lines += [f"        acc{i} += {lerp(f'np.uint64({i * nr}) + q')} * e" for i in range(m)]
     for i in range(m):
-        # K e summed pairwise (a tree of depth log2(nr), not a chain of nr dependent multiply-adds)
-        lines += [f"    k{i}_{j} = {lerp(i * nr + j)} * e{j}" for j in range(nr)]
-        lines.append(f"    u{i} = {lerp(nK + nr + i)} - {_pairwise([f'k{i}_{j}' for j in range(nr)])}")
+        psi, y = lerp(i * nr + n_nc), lerp(i * nr + n_nc + 1)
+        lines.append(f"    u{i} = {lerp(nK + nr + i)} - (acc{i} + {psi} * e_psi + {y} * e_y)")
     lines += [f"    r{k} = _motor_rate(t, x, p, {k})" for k in motors]
     # branch-free (min, max, non-short-circuit & |): the branches keep numba from pruning the
     # reference counts of the kernel's arrays, which then cost two atomic operations each per call
@@ -141,14 +147,6 @@ def _law_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
             ]
     lines += [f"    u[{i}] = u{i}" for i in range(m)]
     return "\n".join(lines) + "\n"
-
-
-def _pairwise(terms: Sequence[str]) -> str:
-    """``terms`` summed as a balanced tree: ``((a + b) + (c + d)) + ...``."""
-    if len(terms) == 1:
-        return terms[0]
-    half = (len(terms) + 1) // 2
-    return f"({_pairwise(terms[:half])} + {_pairwise(terms[half:])})"
 
 
 _KERNEL = '''
@@ -171,7 +169,8 @@ def _pf_seg(xp, yp, ax, ay, ex, ey, inv):
     return dx * dx + dy * dy, tau, tr
 
 
-@njit(**_JIT)
+# the law compiles with reassociation (its K e loop vectorizes); the helpers keep the module's options
+@njit(**{**_JIT, "fastmath": {"contract", "reassoc"}})
 def control(t, x, p, g, u):
     """Gain-scheduled LQR path following; g = header, limits, path, time table, gain tables."""
     n_s = int(g[0])
