@@ -10,6 +10,9 @@
   projection (``projection="window"``, the reference the O(1) projection reproduces); the
   cost per control call above the PD law's (the continuous law is called four times a
   step: the first stage reuses the saved sample's input);
+* one task of the lane-change study: its batch (20 runs over torque limit x offset at
+  4 m/s, samples every 10 steps) on the lane kernels (which save the samples in the kernel)
+  and on the per-run kernels, CPU time, and the study's rows both ways;
 * ``--sweep N``: a lane-change sweep of about N runs over (speed, torque limit, offset) on a
   local Dask cluster (:func:`appell.sweep.lane_change.lane_change_sweep`), wall time and
   success fraction.
@@ -56,6 +59,51 @@ def _best_cpu(fn, repeat: int) -> float:
         fn()
         times.append(time.process_time() - t)
     return min(times)
+
+
+def _study_chunk(model, repeat: int) -> dict:
+    """The batch of one lane-change study task, on the lanes and per run, and its rows both ways."""
+    from appell.control.pathfollow import PathFollower, start_state
+    from appell.maneuver import route
+    from appell.simulate import simulate_batch
+    from appell.sweep.lane_change import lane_change_chunk
+
+    speed, limits, offsets, save_every = 4.0, np.linspace(1.0, 8.0, 5), np.linspace(-0.05, 0.05, 4), 10
+    rt = route("iso_lane_change", cruise=speed)
+    ctrl = PathFollower(rt.path, rt.speed).bind(model)
+    pairs = [(float(L), float(o)) for L in limits for o in offsets]
+    X0 = np.stack([start_state(model, rt.path, rt.speed.v_start, lateral=o) for _, o in pairs])
+    G = np.array([[L] * model.n_inputs for L, _ in pairs])
+    t_final = math.ceil((rt.speed.duration + 2.0) / (1e-3 * save_every)) * 1e-3 * save_every
+
+    def batch(lanes: bool):
+        return simulate_batch(
+            model, X0, t_final, 1e-3, controller=ctrl, gains=G, save="all", save_every=save_every,
+            memory_limit=math.inf, lanes=lanes,
+        )  # fmt: skip
+
+    cpu = {}
+    for key, lanes in (("lanes", True), ("per_run", False)):
+        batch(lanes)  # warm-up (compile)
+        cpu[key] = _best_cpu(lambda lanes=lanes: batch(lanes), max(1, repeat // 2))
+    chunk = ("unicycle", speed, limits.tolist(), offsets.tolist(), 1e-3, save_every, None)
+    a, b = lane_change_chunk(*chunk), lane_change_chunk(*chunk, lanes=False)
+    worst, same = 0.0, True
+    for ra, rb in zip(a, b):
+        for k, v in rb.items():
+            if isinstance(v, float) and not isinstance(v, bool):
+                worst = max(worst, abs(ra[k] - v) / max(1.0, abs(v)))
+            else:
+                same = same and ra[k] == v
+    return {
+        "runs": len(pairs),
+        "speed": speed,
+        "save_every": save_every,
+        "cpu_s": cpu,
+        "rows_max_rel": worst,
+        "rows_identical": same,
+        "fell": sum(r["status"] == "fell" for r in b),
+    }
 
 
 def main() -> None:
@@ -105,6 +153,7 @@ def main() -> None:
     }
     got_batch = {k: f() for k, f in batch_runs.items()}  # warm-up (compile) and the agreement
     batch_cpu = {k: _best_cpu(f, max(1, args.repeat // 2)) for k, f in batch_runs.items()}
+    study = _study_chunk(model, args.repeat)
     t_path, t_pd = wall["path"], wall["pd"]
     calls = 4 * 20000  # the continuous law: four RK4 stages a step
     result = {
@@ -132,6 +181,7 @@ def main() -> None:
             np.max(np.abs(got_batch["batch_lanes"].x_final - got_batch["batch_per_run"].x_final))
         ),
         "batch_kernels": {k: r.meta["kernel"] for k, r in got_batch.items()},
+        "study_chunk": study,
     }
     print(f"design (trims, LQR tables): {design:.2f} s")
     print(
@@ -210,6 +260,16 @@ def main() -> None:
         f"{batch_cpu['batch_lanes'] / batch_cpu['batch_per_run']:.2f} |",
         "",
         f"lanes vs per run: max |x_final difference| {result['batch_lanes_vs_per_run_max_abs']:.1e}",
+        "",
+        f"| lane-change study chunk ({study['runs']} runs at {study['speed']:g} m/s, samples every "
+        f"{study['save_every']} steps, save='all') | CPU (ms) | / per run |",
+        "|---|---|---|",
+        f"| per-run kernels | {study['cpu_s']['per_run'] * 1e3:.1f} | 1.00 |",
+        f"| lane kernels (saving in the kernel) | {study['cpu_s']['lanes'] * 1e3:.1f} | "
+        f"{study['cpu_s']['lanes'] / study['cpu_s']['per_run']:.2f} |",
+        "",
+        f"the study's rows (lane_change_chunk) on the lanes vs per run: largest relative difference "
+        f"{study['rows_max_rel']:.1e}, statuses and gates identical: {study['rows_identical']}",
         "",
     ]
     out.with_suffix(".md").write_text("\n".join(md))
