@@ -390,7 +390,8 @@ def control_lanes(t, S):
 
     Each lane's gains are copied once per block into contiguous rows (O_GL, lane-major; the
     flag at O_GF says when): a path follower's array holds its tables (tens of thousands of
-    values), too many to gather at every call.
+    values), too many to gather at every call. Masked lanes are skipped (a block whose runs
+    fall early would otherwise run the whole law for them to its end).
     """
     if S[O_GF] == 0.0:
         for l in range(LANES):
@@ -401,6 +402,8 @@ def control_lanes(t, S):
     p = np.empty(N_PARAMS)
     u = np.empty(N_INPUTS)
     for l in range(LANES):
+        if S[O_MK + l] == 0.0:
+            continue  # a masked lane (fallen, non-finite, padding): frozen, its input unused
         for i in range(N_STATES):
             x[i] = S[O_XS + i * LANES + l]
         for i in range(N_PARAMS):
