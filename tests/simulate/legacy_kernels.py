@@ -137,8 +137,32 @@ def _settle_lanes(S, k, settle_idx, band, active, last_out):
 
 
 @njit(**_JIT)
+def _store_lanes(S, t, which, start, js, TS, XS, US):
+    """Save sample js[l] (time, state and the input in U) of every lane l with which[l]; clears which."""
+    for l in range(LANES):
+        if which[l]:
+            r = start + l
+            j = js[l]
+            TS[r, j] = t
+            for i in range(N_STATES):
+                XS[r, j, i] = S[O_X + i * LANES + l]
+            for i in range(N_INPUTS):
+                US[r, j, i] = S[O_U + i * LANES + l]
+            js[l] = j + 1
+            which[l] = False
+
+
+@njit(**_JIT)
+def _control_at_state(t, S):
+    """U = control(t, X) for every lane (XS = X): what a sample saves and the next stage 1 reuses."""
+    for j in range(N_STATES * LANES):
+        S[O_XS + j] = S[O_X + j]
+    control_lanes(t, S)
+
+
+@njit(**_JIT)
 def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, settle_idx, band, settle_every, rate_idx,
-                sat_thr, XF, UF, XDF, IST, FST, PEAK, SETTLE, RPEAK, SAT):
+                sat_thr, XF, UF, XDF, IST, FST, PEAK, SETTLE, RPEAK, SAT, save_every, TS, XS, US, NS):
     n = N_STATES
     m = N_INPUTS
     L = LANES
@@ -187,6 +211,20 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, settle_id
     sampled = settle and track  # the state at the step's start is a sample: stage 1 has its rhs and input
     if settle:
         _settle_lanes(S, 0, settle_idx, band, active, last_out)
+    # samples (save_every > 0): t = 0, every save_every-th step, the last step, the step a lane
+    # fell at and the last finite state before a non-finite step, as the scalar loop saves them
+    store = save_every > 0
+    js = np.zeros(L, dtype=np.int64)
+    save_now = np.zeros(L, dtype=np.bool_)
+    fell_now = np.zeros(L, dtype=np.bool_)
+    until_save = save_every
+    if store:
+        if not fresh:
+            _control_at_state(0.0, S)
+            fresh = True
+        for l in range(nl):
+            save_now[l] = True
+        _store_lanes(S, 0.0, save_now, start, js, TS, XS, US)
     for k in range(1, n_steps + 1):
         t_prev = (k - 1) * dt
         if not fresh:
@@ -240,6 +278,13 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, settle_id
                     status[l] = 2
                     _deactivate(S, active, l)
                     n_active -= 1
+                    save_now[l] = store and l < nl and TS[start + l, js[l] - 1] != t_prev
+            n_last = 0
+            for l in range(L):
+                n_last += save_now[l]
+            if n_last > 0:  # X still holds the state at t_prev (the update below comes after)
+                _control_at_state(t_prev, S)
+                _store_lanes(S, t_prev, save_now, start, js, TS, XS, US)
         for j in range(nL):
             S[O_X + j] = S[O_XN + j] if S[O_MK + j] != 0.0 else S[O_X + j]
         for l in range(L):
@@ -256,7 +301,24 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, settle_id
                         status[l] = 1
                         _deactivate(S, active, l)
                         n_active -= 1
+                        fell_now[l] = True
                         break
+        if store:
+            until_save -= 1  # a countdown, as the scalar loop's
+            due = until_save == 0 or k == n_steps
+            n_save = 0
+            for l in range(nl):
+                save_now[l] = (active[l] and due) or fell_now[l]
+                n_save += save_now[l]
+            if n_save > 0:
+                if not fresh:
+                    _control_at_state(t_new, S)
+                    fresh = True
+                _store_lanes(S, t_new, save_now, start, js, TS, XS, US)
+            if until_save == 0:
+                until_save = save_every
+        for l in range(L):
+            fell_now[l] = False
         if settle:  # the samples at steps 0, every, 2 every, ... and the last (a countdown)
             until_settle -= 1
             if until_settle == 0 or k == n_steps:
@@ -275,6 +337,7 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, settle_id
             xl[i] = S[O_X + i * L + l]
         _finish(t_end[l], xl, P[ip], G[ig], XF[r], UF[r], XDF[r])
         IST[r, 0] = status[l]
+        NS[r] = js[l]
         IST[r, 1] = done[l]
         IST[r, 2] = 0
         IST[r, 3] = 4 * (done[l] + (1 if status[l] == 2 else 0))
@@ -338,17 +401,19 @@ def _metrics_lanes(S, t, dt, pw, en, active):
 
 @njit(**_JIT_PARALLEL)
 def solve_lanes(X0, P, G, dt, n_steps, fall_idx, fall, settle_idx, band, settle_every, rate_idx, sat_thr, XF, UF,
-                XDF, IST, FST, PEAK, SETTLE, RPEAK, SAT, metrics):
+                XDF, IST, FST, PEAK, SETTLE, RPEAK, SAT, metrics, save_every, TS, XS, US, NS):
     """Blocks of LANES runs in parallel (rows of X0, P, G broadcast when they have one).
 
     settle_every > 0 tracks the settling time of |x[settle_idx]| within band (SETTLE, s),
     the peaks of |x'[rate_idx]| (RPEAK) and the fractions with |u_j| >= sat_thr[j] (SAT)
-    over the samples at steps 0, every, ... and the last.
+    over the samples at steps 0, every, ... and the last. save_every > 0 saves the samples
+    of the scalar loop's save_every into TS, XS, US (NS of them per run).
     """
     n_blocks = (XF.shape[0] + LANES - 1) // LANES
     for b in prange(n_blocks):
         _lane_block(X0, P, G, np.int64(b) * LANES, dt, n_steps, fall_idx, fall, metrics, settle_idx, band,
-                    settle_every, rate_idx, sat_thr, XF, UF, XDF, IST, FST, PEAK, SETTLE, RPEAK, SAT)
+                    settle_every, rate_idx, sat_thr, XF, UF, XDF, IST, FST, PEAK, SETTLE, RPEAK, SAT, save_every,
+                    TS, XS, US, NS)
 '''
 
 

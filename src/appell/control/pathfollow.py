@@ -57,16 +57,24 @@ without changing the law:
   tests and the benchmark compare with: the same runs to rounding);
 * **the heading's sine and cosine** from tabulated ``cos, sin`` of the samples turned by
   the small interpolated angle (Taylor series, exact to rounding below 0.05 rad);
-* **the gain law generated straight-line** for the model's sizes
-  (:func:`appell.control._pathfollow_kernel._law_source`):
-  the interpolated products stay in registers (a loop updating ``u[i]`` goes through
-  memory), the flywheel rates share their trigonometric terms, the gain tables are regrouped
-  by cell (the four corner blocks side by side) and indexed unsigned (no wraparound
-  checks), the cells are found by index arithmetic, and divisions by constants are
-  multiplications by header reciprocals;
-* **no reference counting per call**: the limits are branch-free (``min``/``max``), which
-  lets numba prune the increments and decrements of the arrays' reference counts (two
-  atomic operations per array and call otherwise).
+* **the gain law generated** for the model's sizes
+  (:func:`appell.control._pathfollow_kernel._law_source`): each cell's bilinear interpolant
+  stored as a polynomial ``A + dv B + dk C + dv dk D`` (three multiply-adds per entry, no
+  weights, no division; equal to the bilinear formula to 1e-12), the cell found by counting
+  the interior grid nodes below the point over constant ranges (no search loop), ``K e`` one
+  loop that LLVM vectorizes (the kernel compiles with reassociation), the flywheel rates
+  sharing their trigonometric terms, the segments' ``1 / |L|^2`` tabulated, and the reads of
+  ``g`` at computed offsets unsigned (no wraparound checks);
+* **no reference counting per call**: no helper takes an array (the window search is inline)
+  and the limits are branch-free (``min``/``max``), which lets numba prune the increments and
+  decrements of the arrays' reference counts (two atomic operations per array and call
+  otherwise: the window search as a helper cost a fifth of the call).
+
+Issue #27 measured the default law (every RK4 stage) at 3.2x a PD run; these cuts bring it
+to about 2.0x (CPU time, ``benchmarks/results/pathfollow.md``), 130 -> 70 ns a call. What is
+left is the contact point's and the flywheel rates' trigonometry (~15 ns), the projection
+(~15 ns), the interpolated law (~13 ns) and the time table, lookup and limits: a 1.5x run
+needs about 35 ns a call, below what these pieces cost unless the law itself changes.
 
 A sampled-data law (a zero-order hold at, e.g., 1 kHz) would cut the calls further, but it
 needs the held input as solver state: the kernel protocol ``control(t, x, p, g, u)`` is a

@@ -22,8 +22,8 @@ __all__ = ["lane_kernel", "lane_rows"]
 #: or pad the block are masked (their state frozen), and the block stops when no lane is
 #: active. With ``save_every > 0`` each lane saves the samples ``solver_core`` saves (``t = 0``,
 #: every ``save_every``-th step, the last step, the step it fell at, the last finite state
-#: before a non-finite step). With ``settle_every > 0`` each lane also keeps the last sample step (steps ``0,
-#: every, ...`` and the last) at which some ``|x[settle_idx]|`` exceeded ``band``, for the
+#: before a non-finite step). With ``settle_every > 0`` each lane also keeps the last sample
+#: step (steps ``0, every, ...`` and the last) at which some ``|x[settle_idx]|`` exceeded ``band``, for the
 #: settling time of :class:`~appell.simulate.settle.SettleBand`. ``@PRELUDE@``, ``@STAGES@``,
 #: ``@UPDATE@`` and ``@N_STAGES@`` are filled from the tableau.
 _LANE_TEMPLATE = '''
