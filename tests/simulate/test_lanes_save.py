@@ -73,3 +73,21 @@ def test_lanes_refuse_an_adaptive_trajectory_batch(unicycle: Unicycle) -> None:
     X0 = np.tile(unicycle.initial_state(speed=5.0, theta=0.05), (4, 1))
     with pytest.raises(InvalidInputError, match="no lane kernel"):
         simulate_batch(unicycle, X0, 0.1, 1e-3, controller=PD(), method="dop853", save="all", lanes=True)
+
+
+def test_one_lane_module_serves_every_path_follower_design(unicycle: Unicycle) -> None:
+    """The path follower's array grows with its path and profile; its lane module does not (no compile per speed)."""
+    from appell.control.pathfollow import PathFollower
+    from appell.maneuver import route
+    from appell.simulate.runner import lane_module_of
+    from appell.simulate.solvers.rk4 import RK4
+
+    designs = [
+        PathFollower(route("iso_lane_change", cruise=v).path, route("iso_lane_change", cruise=v).speed)
+        for v in (2.5, 4.0)
+    ]
+    bound = [d.bind(unicycle) for d in designs]
+    sizes = {len(b.kernel().gains) for b in bound}
+    assert len(sizes) == 2  # two array sizes...
+    mods = {lane_module_of(unicycle, RK4(), b).__name__ for b in bound}
+    assert len(mods) == 1  # ...one module

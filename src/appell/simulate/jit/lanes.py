@@ -388,15 +388,19 @@ _PER_LANE_CONTROL = '''@njit(**_JIT)
 def control_lanes(t, S):
     """The scalar controller kernel, lane by lane (it has no lane form).
 
-    Each lane's gains are copied once per block into contiguous rows (O_GL, lane-major; the
-    flag at O_GF says when): a path follower's array holds its tables (tens of thousands of
-    values), too many to gather at every call. Masked lanes are skipped (a block whose runs
-    fall early would otherwise run the whole law for them to its end).
+    Each lane's gains are copied once per block into contiguous rows (lane-major, after the
+    gain rows; the flag at O_GF says when): a path follower's array holds its tables (tens of
+    thousands of values), too many to gather at every call. Their number is the block's, not
+    the module's (the gain rows come last: one module serves every path and speed profile).
+    Masked lanes are skipped (a block whose runs fall early would otherwise run the whole law
+    for them to its end).
     """
+    n_g = (S.shape[0] // LANES - N_ROWS) // 2
+    o_gl = O_G + n_g * LANES
     if S[O_GF] == 0.0:
         for l in range(LANES):
-            for i in range(N_GAINS):
-                S[O_GL + l * N_GAINS + i] = S[O_G + i * LANES + l]
+            for i in range(n_g):
+                S[o_gl + l * n_g + i] = S[O_G + i * LANES + l]
         S[O_GF] = 1.0
     x = np.empty(N_STATES)
     p = np.empty(N_PARAMS)
@@ -408,7 +412,7 @@ def control_lanes(t, S):
             x[i] = S[O_XS + i * LANES + l]
         for i in range(N_PARAMS):
             p[i] = S[O_P + i * LANES + l]
-        control(t, x, p, S[O_GL + l * N_GAINS : O_GL + (l + 1) * N_GAINS], u)
+        control(t, x, p, S[o_gl + l * n_g : o_gl + (l + 1) * n_g], u)
         for i in range(N_INPUTS):
             S[O_U + i * LANES + l] = u[i]
 '''
@@ -481,15 +485,25 @@ def lane_sources(model: Model, control_source: str) -> tuple[str, int] | str:
     return "\n\n".join(parts), n_work
 
 
-def block_layout(n: int, m: int, k: int, n_g: int, n_work: int, extra: tuple[tuple[str, int], ...]) -> str:
-    """Constants ``O_<NAME>`` (offsets in the block buffer) and ``N_ROWS`` (its rows)."""
-    rows = [("XS", n), ("U", m), ("P", k), ("G", max(n_g, 1)), ("K", n), ("C", max(m, 1)), ("W", n_work), *extra]
+def block_layout(n: int, m: int, k: int, n_g: int | None, n_work: int, extra: tuple[tuple[str, int], ...]) -> str:
+    """Constants ``O_<NAME>`` (offsets in the block buffer), ``N_ROWS`` (its rows) and ``G_RUNTIME_ROWS``.
+
+    ``n_g=None``: the gain rows come last and are sized per block (``G_RUNTIME_ROWS`` rows
+    per gain: the gains and their lane-major copy), ``N_ROWS`` counting the rows before them.
+    """
+    rows = [("XS", n), ("U", m), ("P", k), ("G", max(n_g or 0, 1)), ("K", n), ("C", max(m, 1)), ("W", n_work)]
+    if n_g is None:
+        rows = [r for r in rows if r[0] != "G"]
+    rows += list(extra)
     lines = []
     at = 0
     for name, size in rows:
         lines.append(f"O_{name} = {at * LANES}")
         at += size
+    if n_g is None:
+        lines.append(f"O_G = {at * LANES}")
     lines.append(f"N_ROWS = {at}")
+    lines.append(f"G_RUNTIME_ROWS = {2 if n_g is None else 0}")
     return "\n".join(lines) + "\n"
 
 
@@ -533,7 +547,7 @@ def power_lanes(X, P, C):
 @njit(**_JIT)
 def control_lanes_checked(t, X, P, G, U):
     """The controller for LANES runs: G (n_gains, LANES) -> U (N_INPUTS, LANES)."""
-    S = np.zeros(N_ROWS * LANES)
+    S = np.zeros((N_ROWS + G_RUNTIME_ROWS * G.shape[0]) * LANES)
     _to_rows(S, O_XS, X)
     _to_rows(S, O_P, P)
     _to_rows(S, O_G, G)
@@ -610,9 +624,11 @@ def lane_module(
     got = lane_sources(model, control_source)
     assert not isinstance(got, str)
     body_src, n_work = got
-    n_g = control_gains
     per_lane = _PER_LANE_CONTROL in body_src  # its gains, lane-major, and the flag saying they are copied
-    gain_rows = (("GL", n_g if per_lane else 0), ("GF", 1 if per_lane else 0))
+    # a kernel run lane by lane takes its gains' number from the block (a path follower's array
+    # grows with its path and profile: one module for all of them, not one compile per design)
+    n_g: int | None = None if per_lane else control_gains
+    gain_rows = (("GF", 1),) if per_lane else ()
     layout = block_layout(
         model.n_states,
         model.n_inputs,
@@ -642,7 +658,7 @@ def lane_module(
                     "from appell.simulate.jit.vmath import sin, cos, tan  # arithmetic: they vectorize\n",
                     f"from {scalar.__name__} import rhs, control, power_coeffs, _fell, _finish, "
                     "N_STATES, N_SIGMA, N_INPUTS, N_PARAMS\n\n",
-                    f"LANES = {LANES}\nN_WORK = {n_work}\nN_GAINS = {n_g}\n",
+                    f"LANES = {LANES}\nN_WORK = {n_work}\nN_GAINS = {-1 if n_g is None else n_g}\n",
                     layout,
                     "\n\n",
                     body_src,

@@ -79,7 +79,8 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, settle_id
     nL = N_STATES * LANES
     N = XF.shape[0]
     nl = min(L, N - start)
-    S = np.zeros(N_ROWS * L)
+    n_g = G.shape[1] if G_RUNTIME_ROWS > 0 else N_GAINS  # gains sized per block (run lane by lane)
+    S = np.zeros((N_ROWS + G_RUNTIME_ROWS * n_g) * L)
     pw = np.zeros((2, L))
     en = np.zeros((2, L))
     active = np.zeros(L, dtype=np.bool_)
@@ -95,7 +96,7 @@ def _lane_block(X0, P, G, start, dt, n_steps, fall_idx, fall, metrics, settle_id
             S[O_X + i * L + l] = X0[ix, i]
         for i in range(N_PARAMS):
             S[O_P + i * L + l] = P[ip, i]
-        for i in range(N_GAINS):
+        for i in range(n_g):
             S[O_G + i * L + l] = G[ig, i]
         active[l] = True
         for i in range(n + m):
