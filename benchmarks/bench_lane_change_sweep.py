@@ -57,7 +57,7 @@ def actuator_overhead(n_runs: int = 200) -> dict[str, Any]:
     spec = spec.with_overrides(base=spec.base.model_copy(update={"limits": lim}), axes=axes, chunk_size=n_runs)
     n_runs = spec.n_runs
     runs = range(n_runs)
-    evaluate(spec, range(2), threads=1)  # warm: compile the kernels
+    evaluate(spec, range(16), threads=1)  # warm: compile the kernels (16 runs: the lane kernels too)
     t = time.perf_counter()
     df = evaluate(spec, runs, threads=1)
     t_eval = time.perf_counter() - t
@@ -108,7 +108,8 @@ def lane_change(workers: int | None) -> dict[str, Any]:
     from appell.sweep.lane_change import lane_change_chunk, lane_change_grid, lane_change_study
 
     g = lane_change_grid(fine=True)
-    lane_change_chunk("unicycle", g["speeds"][0], g["torque_limits"][:1], g["offsets"][:1])  # warm
+    # warm: 9 runs, so that the lane kernels' parallel loop is compiled too (a task runs on the lanes)
+    lane_change_chunk("unicycle", g["speeds"][0], g["torque_limits"][:3], g["offsets"][:3])
     t = time.perf_counter()
     lane_change_chunk("unicycle", g["speeds"][len(g["speeds"]) // 2], g["torque_limits"], g["offsets"])
     t_chunk = time.perf_counter() - t
