@@ -17,8 +17,17 @@ if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
 
+#: The kernel's decorator: the module's options with reassociation (its ``K e`` loop then vectorizes).
+_PF_DECORATOR = '@njit(**{**_JIT, "fastmath": {"contract", "reassoc"}})\n'
+
 #: Segment steps of the O(1) projection before it falls back to the window search.
 _STEPS = 8
+
+#: Most nodes of the schedule's speed grid (0, the lateral speed and six up to the top speed)
+#: and its curvature grid: the kernel's cell search counts the interior nodes over these
+#: constant ranges (rows padded with +inf).
+V_NODES = 8
+K_NODES = 7
 
 
 def _kernel_source(model: Model, spec: Any, nc: Sequence[int], i_R: int) -> str:
@@ -46,7 +55,9 @@ def _kernel_source(model: Model, spec: Any, nc: Sequence[int], i_R: int) -> str:
         f"PF_Y = {names.index(spec.position[1])}\n"
         f"PF_IR = {int(i_R)}\n"
         f"PF_STEPS = {_STEPS}\n"
-    ) + _with_frenet(_KERNEL.replace("    #: LAW\n", _law_source(nc, m, motors)))
+        f"PF_NV = {V_NODES}\n"
+        f"PF_NK = {K_NODES}\n"
+    ) + _with_schedule(_with_frenet(_KERNEL.replace("    #: LAW\n", _law_source(nc, m, motors))), m * nr + nr + m)
 
 
 def _with_frenet(src: str) -> str:
@@ -54,7 +65,7 @@ def _with_frenet(src: str) -> str:
 
     ``out = (s, e_y, e_psi, s_ref)``; the tests compare it with a brute-force projection.
     """
-    start = src.index("@njit(**_JIT)\ndef control(")
+    start = src.index(_PF_DECORATOR + "def control(")
     head = src[start : src.index("    # speed command with the along-track error\n")]
     head = head.replace("def control(t, x, p, g, u):", "def frenet(t, x, p, g, out):", 1)
     doc = head.splitlines()[2]
@@ -62,35 +73,66 @@ def _with_frenet(src: str) -> str:
     return src + "\n\n" + head + "    out[0] = s\n    out[1] = e_y\n    out[2] = e_psi\n    out[3] = s_ref\n"
 
 
+def _with_schedule(src: str, blk: int) -> str:
+    """The kernel source and ``schedule(v_c, kap, g, out)``: the kernel's cell lookup at ``(v_c, kap)``.
+
+    ``out[q]`` is the interpolated entry ``q`` of the gain block (``K`` row by row, ``x*``,
+    ``u*``), by the kernel's own lines; the tests compare it with the bilinear formula.
+    """
+    start = src.index(_PF_DECORATOR + "def control(")
+    offsets = src[src.index("    n_s = int(g[0])\n", start) : src.index("    # contact point P", start)]
+    offsets = offsets.replace("    R = p[PF_IR]\n", "", 1)
+    lookup = src[src.index("    # the cell in (v, kappa)", start) : src.index("    # u = u* - K e", start)]
+    body = "".join(f"    out[{q}] = {_lerp(q)}\n" for q in range(blk))
+    return (
+        src
+        + "\n\n@njit(**_JIT)\ndef schedule(v_c, kap, g, out):\n"
+        + '    """The gain schedule at (v_c, kap): out[q] = entry q of the gain block, interpolated."""\n'
+        + offsets
+        + lookup
+        + body
+    )
+
+
+def _lerp(q: int | str) -> str:
+    """Entry ``q`` of the gain block in the kernel's cell: ``A + dv (B + dk D) + dk C``.
+
+    Three multiply-adds, no weights; ``q`` an entry or an unsigned index expression (numba
+    then skips its negative-index wraparound on each of these reads).
+    """
+    u = f"np.uint64({q})" if isinstance(q, int) else q
+    return f"(g[bA + {u}] + dv * (g[bB + {u}] + dk * g[bD + {u}]) + dk * g[bC + {u}])"
+
+
 def _law_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
     """Kernel lines of ``u = u* - K e`` with ``(x*, u*, K)`` bilinear in the cell, then the limits.
 
-    Generated straight-line for the model's sizes (``nc``: the non-cyclic states, ``m``
-    inputs, ``motors``: the inputs with a flywheel) into the kernel's body (a function
-    taking the arrays would cost their reference counting on every call): every product
-    stays in a register (a loop that updates ``u[i]`` in place must go through memory, as
-    ``u`` might alias ``g``),
+    Generated for the model's sizes (``nc``: the non-cyclic states, ``m`` inputs,
+    ``motors``: the inputs with a flywheel) into the kernel's body (a function taking the
+    arrays would cost their reference counting on every call). ``K e`` over the non-cyclic
+    states is one loop over a constant range with an accumulator per input (the kernel is
+    compiled with reassociation, so LLVM vectorizes it across the states: a fifth of the
+    call's time), then the heading and lateral terms; every product stays in a register (a
+    loop that updates ``u[i]`` in place must go through memory, as ``u`` might alias ``g``),
     and the flywheel rates are evaluated side by side so that their common terms (the
-    trigonometric functions of eq. 19) are computed once. The operations are those of the
-    loop ``u_i = u*_i; u_i -= K_ij e_j (j = 0, 1, ...)``, in that order, then the torque
-    clip to ``[-M_max, M_max]`` and, for a flywheel at its top speed, no torque that spins
-    it further.
+    trigonometric functions of eq. 19) are computed once. Then the torque clip to
+    ``[-M_max, M_max]`` and, for a flywheel at its top speed, no torque that spins it further.
     """
     n_nc = len(nc)
     nr = n_nc + 2
     nK = m * nr
 
-    def lerp(q: int) -> str:
-        # unsigned indices: numba then skips its negative-index wraparound on each of these reads
-        u = f"np.uint64({q})"
-        return f"(c00 * g[b00 + {u}] + c01 * g[b01 + {u}] + c10 * g[b10 + {u}] + c11 * g[b11 + {u}])"
-
-    lines: list[str] = []
-    lines += [f"    e{j} = x[{int(nc[j])}] - {lerp(nK + j)}" for j in range(n_nc)]
-    lines += [f"    e{n_nc} = e_psi", f"    e{n_nc + 1} = e_y"]
+    lerp = _lerp
+    lines: list[str] = [f"    acc{i} = 0.0" for i in range(m)]
+    lines += [
+        "    for j in range(PF_NNC):",
+        "        q = np.uint64(j)",
+        f"        e = x[PF_NC[j]] - {lerp(f'np.uint64({nK}) + q')}",
+    ]
+    lines += [f"        acc{i} += {lerp(f'np.uint64({i * nr}) + q')} * e" for i in range(m)]
     for i in range(m):
-        lines.append(f"    u{i} = {lerp(nK + nr + i)}")
-        lines += [f"    u{i} -= {lerp(i * nr + j)} * e{j}" for j in range(nr)]
+        psi, y = lerp(i * nr + n_nc), lerp(i * nr + n_nc + 1)
+        lines.append(f"    u{i} = {lerp(nK + nr + i)} - (acc{i} + {psi} * e_psi + {y} * e_y)")
     lines += [f"    r{k} = _motor_rate(t, x, p, {k})" for k in motors]
     # branch-free (min, max, non-short-circuit & |): the branches keep numba from pruning the
     # reference counts of the kernel's arrays, which then cost two atomic operations each per call
@@ -109,12 +151,14 @@ def _law_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
 
 _KERNEL = '''
 @njit(**_JIT)
-def _pf_seg(xp, yp, ax, ay, ex, ey):
-    """Projection of P on the segment from (ax, ay) to (ex, ey): (squared distance, clamped tau, raw tau)."""
+def _pf_seg(xp, yp, ax, ay, ex, ey, inv):
+    """Projection of P on the segment from (ax, ay) to (ex, ey): (squared distance, clamped tau, raw tau).
+
+    ``inv`` is the tabulated ``1 / |e - a|^2`` (0 for a segment of length 0): no division per call.
+    """
     bx = ex - ax
     by = ey - ay
-    L2 = bx * bx + by * by
-    tr = ((xp - ax) * bx + (yp - ay) * by) / L2 if L2 > 0.0 else 0.0
+    tr = ((xp - ax) * bx + (yp - ay) * by) * inv
     tau = tr
     if tau < 0.0:
         tau = 0.0
@@ -125,22 +169,8 @@ def _pf_seg(xp, yp, ax, ay, ex, ey):
     return dx * dx + dy * dy, tau, tr
 
 
-@njit(**_JIT)
-def _pf_window(xp, yp, g, o_px, o_py, j0, j1):
-    """Nearest point of P on the segments j0 .. j1 - 1 (the brute-force reference): (j, tau)."""
-    ja = j0
-    wa = 0.0
-    best = 1e300
-    for jj in range(j0, j1):
-        d, tau, tr = _pf_seg(xp, yp, g[o_px + jj], g[o_py + jj], g[o_px + jj + 1], g[o_py + jj + 1])
-        if d < best:
-            best = d
-            ja = jj
-            wa = tau
-    return ja, wa
-
-
-@njit(**_JIT)
+# the law compiles with reassociation (its K e loop vectorizes); the helpers keep the module's options
+@njit(**{**_JIT, "fastmath": {"contract", "reassoc"}})
 def control(t, x, p, g, u):
     """Gain-scheduled LQR path following; g = header, limits, path, time table, gain tables."""
     n_s = int(g[0])
@@ -151,6 +181,8 @@ def control(t, x, p, g, u):
     win = g[7]
     k_s = g[8]
     R = p[PF_IR]
+    # the reads of g at computed offsets below are unsigned (never negative): numba then skips its
+    # negative-index wraparound, a compare and a select ahead of each dependent load
     o_lim = 24 + PF_NNC
     o_px = o_lim + 3 * N_INPUTS
     o_py = o_px + n_s
@@ -163,6 +195,11 @@ def control(t, x, p, g, u):
     o_vg = o_tv + n_t
     o_kg = o_vg + n_v
     o_tab = o_kg + n_k
+    n_ck = n_k - 1 if n_k > 1 else 1
+    # after the cell tables: 1 / |segment|^2 of the path, the padded interior nodes of the grids
+    o_pi = o_tab + (n_v - 1 if n_v > 1 else 1) * n_ck * 4 * PF_BLK
+    o_vi = o_pi + n_s
+    o_ki = o_vi + PF_NV - 2
     # contact point P = G - R z2 (eq. 8)
     rs = R * np.sin(x[PF_LEAN])
     ps = x[PF_HEAD]
@@ -177,8 +214,8 @@ def control(t, x, p, g, u):
         it = n_t - 2
         ft = n_t - 1.0
     wt = ft - it
-    s_ref = g[o_ts + it] * (1.0 - wt) + g[o_ts + it + 1] * wt
-    v_ref = g[o_tv + it] * (1.0 - wt) + g[o_tv + it + 1] * wt
+    s_ref = g[np.uint64(o_ts + it)] * (1.0 - wt) + g[np.uint64(o_ts + it + 1)] * wt
+    v_ref = g[np.uint64(o_tv + it)] * (1.0 - wt) + g[np.uint64(o_tv + it + 1)] * wt
     # nearest point of the sampled path on the segments j0 .. j1 - 1 of the window around s_ref
     j0 = int((s_ref - win) * g[22])
     j1 = int((s_ref + win) * g[22]) + 1
@@ -188,9 +225,10 @@ def control(t, x, p, g, u):
         j1 = n_s - 1
     if j0 > j1 - 1:
         j0 = j1 - 1
-    if g[16] > 0.5:
-        ja, wa = _pf_window(xp, yp, g, o_px, o_py, j0, j1)
-    else:
+    ja = j0
+    wa = 0.0
+    ok = False
+    if g[16] <= 0.5:
         # O(1): segment steps from the segment at s_ref (on a straight one the first step lands),
         # then the neighbour on the near side; the window search where that gives no local
         # minimum within the uniqueness radius g[17]
@@ -203,9 +241,9 @@ def control(t, x, p, g, u):
         ok = False
         for _it in range(PF_STEPS):
             # the step needs tau only roughly: the chord length is ds (to 1e-5), no division
-            ax = g[o_px + j]
-            ay = g[o_py + j]
-            tq = ((xp - ax) * (g[o_px + j + 1] - ax) + (yp - ay) * (g[o_py + j + 1] - ay)) * g[23]
+            ax = g[np.uint64(o_px + j)]
+            ay = g[np.uint64(o_py + j)]
+            tq = ((xp - ax) * (g[np.uint64(o_px + j + 1)] - ax) + (yp - ay) * (g[np.uint64(o_py + j + 1)] - ay)) * g[23]
             if tq < 0.0 and j > j0:
                 jn = j + int(np.floor(tq))
                 if jn < j0:
@@ -222,11 +260,27 @@ def control(t, x, p, g, u):
                 break  # back and forth over one vertex: that vertex is the nearest point
             jprev = j
             j = jn
-        d, wa, tr = _pf_seg(xp, yp, g[o_px + j], g[o_py + j], g[o_px + j + 1], g[o_py + j + 1])
+        d, wa, tr = _pf_seg(
+            xp,
+            yp,
+            g[np.uint64(o_px + j)],
+            g[np.uint64(o_py + j)],
+            g[np.uint64(o_px + j + 1)],
+            g[np.uint64(o_py + j + 1)],
+            g[np.uint64(o_pi + j)],
+        )
         ja = j
         jb = j - 1 if wa < 0.5 else j + 1
         if jb >= j0 and jb <= j1 - 1:
-            db, wb, tb = _pf_seg(xp, yp, g[o_px + jb], g[o_py + jb], g[o_px + jb + 1], g[o_py + jb + 1])
+            db, wb, tb = _pf_seg(
+                xp,
+                yp,
+                g[np.uint64(o_px + jb)],
+                g[np.uint64(o_py + jb)],
+                g[np.uint64(o_px + jb + 1)],
+                g[np.uint64(o_py + jb + 1)],
+                g[np.uint64(o_pi + jb)],
+            )
             if db < d or (db == d and jb < j):
                 d = db
                 ja = jb
@@ -239,14 +293,32 @@ def control(t, x, p, g, u):
             ok = False
         if wa == 1.0 and ja == hi and hi < j1 - 1:
             ok = False
-        if not ok:
-            ja, wa = _pf_window(xp, yp, g, o_px, o_py, j0, j1)
+    if not ok:
+        # the brute-force search of the window (projection="window", and the O(1) steps' fallback),
+        # inline: a call that takes g would cost its reference counts (atomic operations) on every call
+        best = 1e300
+        ja = j0
+        wa = 0.0
+        for jj in range(j0, j1):
+            d, tau, tr = _pf_seg(
+                xp,
+                yp,
+                g[np.uint64(o_px + jj)],
+                g[np.uint64(o_py + jj)],
+                g[np.uint64(o_px + jj + 1)],
+                g[np.uint64(o_py + jj + 1)],
+                g[np.uint64(o_pi + jj)],
+            )
+            if d < best:
+                best = d
+                ja = jj
+                wa = tau
     j2 = ja + 1
     s = (ja + wa) * ds
-    hx = g[o_px + ja] * (1.0 - wa) + g[o_px + j2] * wa
-    hy = g[o_py + ja] * (1.0 - wa) + g[o_py + j2] * wa
-    h0 = g[o_ph + ja]
-    hh = h0 * (1.0 - wa) + g[o_ph + j2] * wa
+    hx = g[np.uint64(o_px + ja)] * (1.0 - wa) + g[np.uint64(o_px + j2)] * wa
+    hy = g[np.uint64(o_py + ja)] * (1.0 - wa) + g[np.uint64(o_py + j2)] * wa
+    h0 = g[np.uint64(o_ph + ja)]
+    hh = h0 * (1.0 - wa) + g[np.uint64(o_ph + j2)] * wa
     # sin, cos of the heading: the sample's tabulated values turned by a = hh - h0 (Taylor series,
     # exact to rounding for |a| < 0.05: a sample spacing times the curvature)
     a = hh - h0
@@ -254,8 +326,8 @@ def control(t, x, p, g, u):
         a2 = a * a
         sa = a * (1.0 - a2 * (1.0 / 6.0) * (1.0 - a2 * (1.0 / 20.0) * (1.0 - a2 * (1.0 / 42.0))))
         ca = 1.0 - a2 * 0.5 * (1.0 - a2 * (1.0 / 12.0) * (1.0 - a2 * (1.0 / 30.0) * (1.0 - a2 * (1.0 / 56.0))))
-        c0 = g[o_pc + ja]
-        s0 = g[o_pn + ja]
+        c0 = g[np.uint64(o_pc + ja)]
+        s0 = g[np.uint64(o_pn + ja)]
         sh = s0 * ca + c0 * sa
         ch = c0 * ca - s0 * sa
     else:
@@ -274,7 +346,7 @@ def control(t, x, p, g, u):
         wp = 1.0
     if wp < 0.0:
         wp = 0.0
-    kap = g[o_pk + jp] * (1.0 - wp) + g[o_pk + jp + 1] * wp
+    kap = g[np.uint64(o_pk + jp)] * (1.0 - wp) + g[np.uint64(o_pk + jp + 1)] * wp
     e_y = -(xp - hx) * sh + (yp - hy) * ch
     e_psi = ps - hh
     e_psi = e_psi - 2.0 * np.pi * np.floor((e_psi + np.pi) * (0.5 / np.pi))
@@ -285,50 +357,35 @@ def control(t, x, p, g, u):
     if dv < -g[15]:
         dv = -g[15]
     v_c = v_ref + dv
-    # bilinear weights in (v, kappa): the cells guessed by index arithmetic, then exact
+    # the cell in (v, kappa): the interior grid nodes below the point, counted over rows padded
+    # with +inf to the most nodes a grid has (a constant range, no search, no branch)
     iv = 0
-    if v_c > g[18]:  # the uniform part of the speed grid
-        iv = int(g[20]) + int((v_c - g[18]) * g[19])
-        if iv > n_v - 2:
-            iv = n_v - 2
-        if iv < 0:
-            iv = 0
-    # the index walks move one way each, at most n_v - 2 (n_k - 2) steps (a NaN stops at once)
-    while iv > 0 and v_c <= g[o_vg + iv]:
-        iv -= 1
-    while iv < n_v - 2 and v_c > g[o_vg + iv + 1]:
-        iv += 1
-    wv = (v_c - g[o_vg + iv]) / (g[o_vg + iv + 1] - g[o_vg + iv]) if n_v > 1 else 0.0
-    if wv < 0.0:
-        wv = 0.0
-    if wv > 1.0:
-        wv = 1.0
+    for k in range(PF_NV - 2):
+        iv += 1 if v_c > g[np.uint64(o_vi + k)] else 0
     ik = 0
-    if n_k > 2:  # the uniform curvature grid
-        ik = int((kap - g[o_kg]) / (g[o_kg + 1] - g[o_kg]))
-        if ik < 0:
-            ik = 0
-        if ik > n_k - 2:
-            ik = n_k - 2
-    while ik > 0 and kap <= g[o_kg + ik]:
-        ik -= 1
-    while ik < n_k - 2 and kap > g[o_kg + ik + 1]:
-        ik += 1
-    wk = (kap - g[o_kg + ik]) / (g[o_kg + ik + 1] - g[o_kg + ik]) if n_k > 1 else 0.0
-    if wk < 0.0:
-        wk = 0.0
-    if wk > 1.0:
-        wk = 1.0
-    # the cell's four corner blocks lie side by side (see _cell_tables): one contiguous read
-    n_ck = n_k - 1 if n_k > 1 else 1
-    b00 = np.uint64(o_tab + (iv * n_ck + ik) * 4 * PF_BLK)
-    b01 = b00 + np.uint64(PF_BLK)
-    b10 = b00 + np.uint64(2 * PF_BLK)
-    b11 = b00 + np.uint64(3 * PF_BLK)
-    c00 = (1.0 - wv) * (1.0 - wk)
-    c01 = (1.0 - wv) * wk
-    c10 = wv * (1.0 - wk)
-    c11 = wv * wk
+    for k in range(PF_NK - 2):
+        ik += 1 if kap > g[np.uint64(o_ki + k)] else 0
+    # the offsets in the cell, clamped to it (the bilinear weights times the cell's sides)
+    v0 = g[np.uint64(o_vg + iv)]
+    hv = g[np.uint64(o_vg + iv + 1)] - v0 if n_v > 1 else 0.0
+    dv = v_c - v0
+    if dv < 0.0:
+        dv = 0.0
+    if dv > hv:
+        dv = hv
+    k0 = g[np.uint64(o_kg + ik)]
+    hk = g[np.uint64(o_kg + ik + 1)] - k0 if n_k > 1 else 0.0
+    dk = kap - k0
+    if dk < 0.0:
+        dk = 0.0
+    if dk > hk:
+        dk = hk
+    # the cell's bilinear polynomials f = A + dv B + dk C + dv dk D, their four coefficient blocks
+    # side by side (see _cell_polynomials): one contiguous read
+    bA = np.uint64(o_tab + (iv * n_ck + ik) * 4 * PF_BLK)
+    bB = bA + np.uint64(PF_BLK)
+    bC = bA + np.uint64(2 * PF_BLK)
+    bD = bA + np.uint64(3 * PF_BLK)
     # u = u* - K e, then the actuator limits: generated for the model's sizes (see _law_source)
     #: LAW
 '''

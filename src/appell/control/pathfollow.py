@@ -57,16 +57,24 @@ without changing the law:
   tests and the benchmark compare with: the same runs to rounding);
 * **the heading's sine and cosine** from tabulated ``cos, sin`` of the samples turned by
   the small interpolated angle (Taylor series, exact to rounding below 0.05 rad);
-* **the gain law generated straight-line** for the model's sizes
-  (:func:`appell.control._pathfollow_kernel._law_source`):
-  the interpolated products stay in registers (a loop updating ``u[i]`` goes through
-  memory), the flywheel rates share their trigonometric terms, the gain tables are regrouped
-  by cell (the four corner blocks side by side) and indexed unsigned (no wraparound
-  checks), the cells are found by index arithmetic, and divisions by constants are
-  multiplications by header reciprocals;
-* **no reference counting per call**: the limits are branch-free (``min``/``max``), which
-  lets numba prune the increments and decrements of the arrays' reference counts (two
-  atomic operations per array and call otherwise).
+* **the gain law generated** for the model's sizes
+  (:func:`appell.control._pathfollow_kernel._law_source`): each cell's bilinear interpolant
+  stored as a polynomial ``A + dv B + dk C + dv dk D`` (three multiply-adds per entry, no
+  weights, no division; equal to the bilinear formula to 1e-12), the cell found by counting
+  the interior grid nodes below the point over constant ranges (no search loop), ``K e`` one
+  loop that LLVM vectorizes (the kernel compiles with reassociation), the flywheel rates
+  sharing their trigonometric terms, the segments' ``1 / |L|^2`` tabulated, and the reads of
+  ``g`` at computed offsets unsigned (no wraparound checks);
+* **no reference counting per call**: no helper takes an array (the window search is inline)
+  and the limits are branch-free (``min``/``max``), which lets numba prune the increments and
+  decrements of the arrays' reference counts (two atomic operations per array and call
+  otherwise: the window search as a helper cost a fifth of the call).
+
+Issue #27 measured the default law (every RK4 stage) at 3.2x a PD run; these cuts bring it
+to about 2.0x (CPU time, ``benchmarks/results/pathfollow.md``), 130 -> 70 ns a call. What is
+left is the contact point's and the flywheel rates' trigonometry (~15 ns), the projection
+(~15 ns), the interpolated law (~13 ns) and the time table, lookup and limits: a 1.5x run
+needs about 35 ns a call, below what these pieces cost unless the law itself changes.
 
 A sampled-data law (a zero-order hold at, e.g., 1 kHz) would cut the calls further, but it
 needs the held input as solver state: the kernel protocol ``control(t, x, p, g, u)`` is a
@@ -82,7 +90,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from appell.control._pathfollow_kernel import _kernel_source
+from appell.control._pathfollow_kernel import K_NODES, V_NODES, _kernel_source
 from appell.control.base import HOLD_INPUT_SOURCE, Controller, ControllerKernel
 from appell.control.limits import PyJit, limits_arrays, motor_rates_source
 from appell.errors import InvalidInputError
@@ -250,6 +258,8 @@ class PathFollower(Controller):
         self._source: str | None = None
         self._py: Any = None
         self._frenet: Any = None
+        self._schedule_fn: Any = None
+        self.node_tables = np.zeros((0, 0, 0))
 
     # ------------------------------------------------------------------ design
     def _check_tables(self) -> None:
@@ -373,6 +383,7 @@ class PathFollower(Controller):
         self.v_grid, self.k_grid = v_grid, k_grid
         nr = len(nc) + 2
         tables = self._gain_tables(model, spec, nc, v_grid, k_grid)
+        self.node_tables = tables  # (n_v, n_k, block): K row by row, x* (nr entries), u* at the nodes
         i_R = list(model.params).index(spec.wheel_radius)
         header = np.zeros(HEADER)
         header[:24] = [
@@ -417,7 +428,10 @@ class PathFollower(Controller):
                 v_ref,
                 v_grid,
                 k_grid,
-                _cell_tables(tables).ravel(),
+                _cell_polynomials(tables, v_grid, k_grid).ravel(),
+                _inverse_lengths(px, py),
+                _interior_nodes(v_grid, V_NODES),
+                _interior_nodes(k_grid, K_NODES),
             ]
         )
         self._g = np.ascontiguousarray(g)
@@ -427,6 +441,7 @@ class PathFollower(Controller):
         self.model = model
         self._py = None
         self._frenet = None
+        self._schedule_fn = None
 
     def _weights(self, names: Sequence[str], spec: Any) -> np.ndarray:
         q = []
@@ -571,6 +586,29 @@ class PathFollower(Controller):
         self._frenet(float(t), np.ascontiguousarray(X), self.model.p, g, out)
         return out
 
+    def _schedule(self, v: float, kappa: float) -> np.ndarray:
+        """The compiled kernel's gain block at speed ``v`` and curvature ``kappa`` (its cell lookup)."""
+        g, src = self._bound()
+        assert self.model is not None
+        if self._schedule_fn is None:
+            from numba import njit
+
+            from appell.mechanics._runtime import namespace_source
+            from appell.simulate.jit.module import JIT_OPTIONS
+
+            ns: dict[str, Any] = {
+                "np": np,
+                "njit": njit,
+                "_JIT": {k: v for k, v in JIT_OPTIONS.items() if k != "cache"},  # as the kernel
+                "N_STATES": self.model.n_states,
+                "N_INPUTS": self.model.n_inputs,
+            }
+            exec(compile(namespace_source(True) + src, "<PathFollower.schedule>", "exec"), ns)
+            self._schedule_fn = ns["schedule"]
+        out = np.zeros(self.node_tables.shape[-1])
+        self._schedule_fn(float(v), float(kappa), g, out)
+        return out
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Inputs at ``t = 0`` for the state(s) ``x``."""
         return self.law(0.0, x)
@@ -612,8 +650,7 @@ def _cell_tables(tables: np.ndarray) -> np.ndarray:
     """The node tables ``(n_v, n_k, blk)`` regrouped by cell: ``(cells_v, cells_k, 4, blk)``.
 
     Cell ``(i, k)`` holds the blocks of its corners ``(i, k), (i, k+1), (i+1, k), (i+1, k+1)``
-    side by side, so that the kernel's bilinear interpolation reads one contiguous stretch
-    (a single grid line keeps one cell of repeated nodes).
+    side by side (a single grid line keeps one cell of repeated nodes).
     """
     n_v, n_k = tables.shape[:2]
     iv = np.arange(max(n_v - 1, 1))
@@ -622,6 +659,52 @@ def _cell_tables(tables: np.ndarray) -> np.ndarray:
     ik2 = np.minimum(ik + 1, n_k - 1)
     corners = [tables[np.ix_(a, b)] for a, b in ((iv, ik), (iv, ik2), (iv2, ik), (iv2, ik2))]
     return np.ascontiguousarray(np.stack(corners, axis=2))
+
+
+def _cell_sides(grid: np.ndarray) -> np.ndarray:
+    """Side of every cell of a grid as the kernel computes it (``grid[i + 1] - grid[i]``; 0 for one node)."""
+    return np.diff(grid) if len(grid) > 1 else np.zeros(1)
+
+
+def _cell_polynomials(tables: np.ndarray, v_grid: np.ndarray, k_grid: np.ndarray) -> np.ndarray:
+    """The bilinear interpolant of every cell as a polynomial: ``(cells_v, cells_k, 4, blk)``.
+
+    In cell ``(i, k)`` with offsets ``dv = v - v_i`` in ``[0, hv]`` and ``dk = kappa - kappa_k``
+    in ``[0, hk]``, the bilinear interpolant of the corner values ``f00, f01, f10, f11`` is
+    ``A + dv B + dk C + dv dk D`` with ``A = f00``, ``B = (f10 - f00) / hv``,
+    ``C = (f01 - f00) / hk`` and ``D = (f11 - f10 - f01 + f00) / (hv hk)`` (``B``, ``D`` = 0 on
+    a single speed line, ``C``, ``D`` = 0 on a single curvature line). The kernel evaluates it
+    with three multiply-adds per entry: no weights, no division.
+    """
+    corners = _cell_tables(tables)
+    f00, f01, f10, f11 = (corners[:, :, q, :] for q in range(4))
+    hv = _cell_sides(v_grid)[:, None, None]
+    hk = _cell_sides(k_grid)[None, :, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv_v = np.where(hv > 0, 1.0 / np.where(hv > 0, hv, 1.0), 0.0)
+        inv_k = np.where(hk > 0, 1.0 / np.where(hk > 0, hk, 1.0), 0.0)
+    B = (f10 - f00) * inv_v
+    C = (f01 - f00) * inv_k
+    D = ((f11 - f10) - (f01 - f00)) * inv_v * inv_k
+    return np.ascontiguousarray(np.stack([f00, B, C, D], axis=2))
+
+
+def _interior_nodes(grid: np.ndarray, most: int) -> np.ndarray:
+    """The interior nodes ``grid[1:-1]`` padded with ``+inf`` to ``most - 2`` (the kernel's cell count)."""
+    inner = np.asarray(grid[1:-1], dtype=float)
+    if len(grid) > most:  # pragma: no cover - the design builds at most `most` nodes
+        raise InvalidInputError(f"a PathFollower grid has {len(grid)} nodes, more than the kernel's {most}.")
+    return np.concatenate([inner, np.full(most - 2 - len(inner), np.inf)])
+
+
+def _inverse_lengths(px: np.ndarray, py: np.ndarray) -> np.ndarray:
+    """``1 / |segment|^2`` of the sampled path's segments, 0 for a zero length (and a last pad entry)."""
+    bx = np.diff(px)
+    by = np.diff(py)
+    L2 = bx * bx + by * by
+    with np.errstate(divide="ignore"):
+        inv = np.where(L2 > 0, 1.0 / np.where(L2 > 0, L2, 1.0), 0.0)
+    return np.concatenate([inv, [0.0]])
 
 
 def _uniform_tail(grid: np.ndarray) -> tuple[float, float, int]:
