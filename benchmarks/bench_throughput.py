@@ -22,8 +22,9 @@ for packed-double (SIMD) instructions.
 Run ``PYTHONPATH=src python3 benchmarks/bench_throughput.py`` (``--quick``: N <= 1,000 and
 2 s runs; ``--huge``: add N = 100,000; ``--baseline-src OTHER/src``: the batches of 1,000 runs and
 more also run from another checkout, interleaved, and the CPU ratios reported). Writes
-``benchmarks/results/throughput.json`` and ``throughput.md``. The targets (issue 15: <= 150 ns per step per core, at least 2x the
-single-run kernel per core, peak memory < 1 GB for 10,000 runs) are reported, not asserted.
+``benchmarks/results/throughput.json`` and ``throughput.md``. The targets (issue 15: <= 150 ns
+per step per core, at least 2x the single-run kernel per core, peak memory < 1 GB for 10,000
+runs) are reported, not asserted.
 """
 
 from __future__ import annotations
