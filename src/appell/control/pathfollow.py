@@ -76,10 +76,9 @@ left is the contact point's and the flywheel rates' trigonometry (~15 ns), the p
 (~15 ns), the interpolated law (~13 ns) and the time table, lookup and limits: a 1.5x run
 needs about 35 ns a call, below what these pieces cost unless the law itself changes.
 
-A sampled-data law (a zero-order hold at, e.g., 1 kHz) would cut the calls further, but it
-needs the held input as solver state: the kernel protocol ``control(t, x, p, g, u)`` is a
-pure function of the stage's state, which cannot know the state at the last sample
-instant, so it is not offered here.
+A sampled-data law cuts the calls further: ``hold_input=True`` evaluates the law once per
+RK4 step and holds it over the step (1.2x PD), and :class:`appell.control.Sampled` samples
+it at any rate with a delay.
 """
 
 from __future__ import annotations
