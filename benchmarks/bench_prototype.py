@@ -34,9 +34,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import time
 from collections.abc import Callable
 from typing import Any
+
+# OpenMP's idle workers spin after the batch row; in process CPU time they would count in the
+# rows timed next (set before numba loads its threading layer)
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numpy as np
 from _machine import RESULTS, ROOT, machine_info
