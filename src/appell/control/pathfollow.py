@@ -561,23 +561,10 @@ class PathFollower(Controller):
         x : ndarray
             State ``(n_states,)`` or states ``(n, n_states)``, in the model's units.
         """
-        g, src = self._bound()
+        g, _ = self._bound()
         assert self.model is not None
         if self._frenet is None:
-            from numba import njit
-
-            from appell.mechanics._runtime import namespace_source
-            from appell.simulate.jit.module import JIT_OPTIONS
-
-            ns: dict[str, Any] = {
-                "np": np,
-                "njit": njit,
-                "_JIT": {k: v for k, v in JIT_OPTIONS.items() if k != "cache"},  # as the kernel
-                "N_STATES": self.model.n_states,
-                "N_INPUTS": self.model.n_inputs,
-            }
-            exec(compile(namespace_source(True) + src, "<PathFollower.frenet>", "exec"), ns)
-            self._frenet = ns["frenet"]
+            self._frenet = self._kernel_function("frenet")
         X = np.asarray(x, dtype=float)
         if X.ndim == 2:
             return np.stack([self.frenet(t, xi) for xi in X])
@@ -585,25 +572,30 @@ class PathFollower(Controller):
         self._frenet(float(t), np.ascontiguousarray(X), self.model.p, g, out)
         return out
 
+    def _kernel_function(self, name: str) -> Any:
+        """``name`` of the controller's kernel source, compiled as the kernel is (not cached on disk)."""
+        from numba import njit
+
+        from appell.mechanics._runtime import namespace_source
+        from appell.simulate.jit.module import JIT_OPTIONS
+
+        _, src = self._bound()
+        assert self.model is not None
+        ns: dict[str, Any] = {
+            "np": np,
+            "njit": njit,
+            "_JIT": {k: v for k, v in JIT_OPTIONS.items() if k != "cache"},  # as the kernel
+            "N_STATES": self.model.n_states,
+            "N_INPUTS": self.model.n_inputs,
+        }
+        exec(compile(namespace_source(True) + src, f"<PathFollower.{name}>", "exec"), ns)
+        return ns[name]
+
     def _schedule(self, v: float, kappa: float) -> np.ndarray:
         """The compiled kernel's gain block at speed ``v`` and curvature ``kappa`` (its cell lookup)."""
-        g, src = self._bound()
-        assert self.model is not None
+        g, _ = self._bound()
         if self._schedule_fn is None:
-            from numba import njit
-
-            from appell.mechanics._runtime import namespace_source
-            from appell.simulate.jit.module import JIT_OPTIONS
-
-            ns: dict[str, Any] = {
-                "np": np,
-                "njit": njit,
-                "_JIT": {k: v for k, v in JIT_OPTIONS.items() if k != "cache"},  # as the kernel
-                "N_STATES": self.model.n_states,
-                "N_INPUTS": self.model.n_inputs,
-            }
-            exec(compile(namespace_source(True) + src, "<PathFollower.schedule>", "exec"), ns)
-            self._schedule_fn = ns["schedule"]
+            self._schedule_fn = self._kernel_function("schedule")
         out = np.zeros(self.node_tables.shape[-1])
         self._schedule_fn(float(v), float(kappa), g, out)
         return out
