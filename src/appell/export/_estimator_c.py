@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from appell.export._ekf import channel_unit, render_ekf_parts
-from appell.export.c import HEADER, _comment, _layers, _limits_lines, source_preamble
+from appell.export.c import HEADER, _layers, _limits_lines, header_text, source_preamble
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
@@ -76,41 +76,23 @@ def render_estimator_c(model: Model, sampled: Any, origin: str, x0: Any) -> tupl
         unit_text = f" {row[2]}" if row and row[2] else ""
         doc.append(f"  {pname} = {float(value)!r}{unit_text}")
     doc += ["Controller:", *[f"  {layer.describe()}" for layer in _layers(sampled)]]
-    guard = "APPELL_CONTROLLER_H"
-    header = "\n".join(
+    header = header_text(
+        doc,
         [
-            "/*",
-            _comment(doc),
-            " */",
-            f"#ifndef {guard}",
-            f"#define {guard}",
-            "",
-            "#include <stdint.h>",
-            "",
             f"#define APPELL_N_Y {ny}",
             f"#define APPELL_N_U {m}",
             f"#define APPELL_N_STATES {n}",
             "#define APPELL_HAS_ESTIMATOR 1",
             f"#define APPELL_SAMPLE_RATE_HZ {float(rate)!r}",
-            "",
-            "/* The controller's memory (the filter's and the loop's): fixed size, owned by the caller. */",
-            "typedef struct appell_control_state {",
-            *parts["state_fields"],
-            "    uint64_t steps; /* calls of appell_control_step since appell_control_init */",
-            "} appell_control_state;",
-            "",
-            "/* Set the state to its start (call before the first step). */",
-            "void appell_control_init(appell_control_state *s);",
-            "",
+        ],
+        "The controller's memory (the filter's and the loop's)",
+        parts["state_fields"],
+        [
             "/* The initial estimate x0[APPELL_N_STATES] (after appell_control_init, before the first step). */",
             "void appell_control_set_initial_state(appell_control_state *s, const double *x0);",
             "",
-            "/* One call per sample: the inputs u[APPELL_N_U] for the time t (s) and the readings y[APPELL_N_Y]. */",
-            "void appell_control_step(appell_control_state *s, double t, const double *y, double *u);",
-            "",
-            f"#endif /* {guard} */",
-            "",
-        ]
+        ],
+        "One call per sample: the inputs u[APPELL_N_U] for the time t (s) and the readings y[APPELL_N_Y].",
     )
     source = "\n".join([*source_preamble(description, cls, p), parts["source"]])
     return header, source, (ny, m, True, rate, description)

@@ -158,6 +158,63 @@ def _table(name: str, values: np.ndarray, kind: str = "double") -> str:
     return f"static const {kind} {name}[{max(len(items), 1)}] = {{\n    {body}\n}};"
 
 
+def header_text(
+    doc: list[str],
+    defines: list[str],
+    memory: str,
+    state_fields: list[str],
+    declarations: list[str],
+    step_comment: str,
+) -> str:
+    """``appell_controller.h``: the comment, the sizes, the state struct and the entry points.
+
+    Parameters
+    ----------
+    doc : list of str
+        Lines of the leading comment.
+    defines : list of str
+        The ``#define`` lines (sizes, rate).
+    memory : str
+        What the state struct holds, for its comment (``"The controller's memory"``).
+    state_fields : list of str
+        The struct's members before ``steps``.
+    declarations : list of str
+        Lines declared between ``appell_control_init`` and ``appell_control_step``.
+    step_comment : str
+        The comment of ``appell_control_step``.
+    """
+    guard = "APPELL_CONTROLLER_H"
+    return "\n".join(
+        [
+            "/*",
+            _comment(doc),
+            " */",
+            f"#ifndef {guard}",
+            f"#define {guard}",
+            "",
+            "#include <stdint.h>",
+            "",
+            *defines,
+            "",
+            f"/* {memory}: fixed size, owned by the caller. */",
+            "typedef struct appell_control_state {",
+            *state_fields,
+            "    uint64_t steps; /* calls of appell_control_step since appell_control_init */",
+            "} appell_control_state;",
+            "",
+            "/* Set the state to its start (call before the first step). */",
+            "void appell_control_init(appell_control_state *s);",
+            "",
+            *declarations,
+            f"/* {step_comment} */",
+            "void appell_control_step(appell_control_state *s, double t, const double *y, double *u);",
+            "",
+            f"#endif /* {guard} */",
+            "",
+        ]
+    )
+
+
 def source_preamble(description: str, cls: type[Model], p: np.ndarray) -> list[str]:
     """The first lines of ``appell_controller.c``: its comment, includes and the model's parameters.
 
@@ -402,36 +459,17 @@ def _header(
         + ("; the law keeps memory in it, so the state holds a copy." if stateful else ", read-only (flash).")
     ]
     state_fields = [f"    double g[{len(g)}]; /* the law's array: gains, tables and its memory */"] if stateful else []
-    guard = "APPELL_CONTROLLER_H"
-    return "\n".join(
+    return header_text(
+        doc,
         [
-            "/*",
-            _comment(doc),
-            " */",
-            f"#ifndef {guard}",
-            f"#define {guard}",
-            "",
-            "#include <stdint.h>",
-            "",
             f"#define APPELL_N_Y {n}",
             f"#define APPELL_N_U {m}",
             f"#define APPELL_SAMPLE_RATE_HZ {float(rate or 0.0)!r} /* 0: a continuous law */",
-            "",
-            "/* The controller's memory: fixed size, owned by the caller. */",
-            "typedef struct appell_control_state {",
-            *state_fields,
-            "    uint64_t steps; /* calls of appell_control_step since appell_control_init */",
-            "} appell_control_state;",
-            "",
-            "/* Set the state to its start (call before the first step). */",
-            "void appell_control_init(appell_control_state *s);",
-            "",
-            "/* One sample: the inputs u[APPELL_N_U] for the time t (s) and the state y[APPELL_N_Y]. */",
-            "void appell_control_step(appell_control_state *s, double t, const double *y, double *u);",
-            "",
-            f"#endif /* {guard} */",
-            "",
-        ]
+        ],
+        "The controller's memory",
+        state_fields,
+        [],
+        "One sample: the inputs u[APPELL_N_U] for the time t (s) and the state y[APPELL_N_Y].",
     )
 
 
