@@ -80,7 +80,11 @@ def test_lane_functions_against_scalar_kernels(unicycle, which):
     lanes = lane_module_of(unicycle, RK4(), ctrl)
     scalar = run_module_of(unicycle, RK4(), ctrl)
     g = ctrl.kernel().gains
-    same_trig = {name: _with_vmath(getattr(scalar, name)) for name in ("rhs", "control", "power_coeffs")}
+    # the numba kernels the lanes are generated from (on the C tier, rhs and power_coeffs call C)
+    base = model_module(unicycle)
+    numba_kernels = {n: getattr(base, f"{n}_numba", None) or getattr(scalar, n) for n in ("rhs", "power_coeffs")}
+    numba_kernels["control"] = scalar.control
+    same_trig = {name: _with_vmath(fn) for name, fn in numba_kernels.items()}
     for _ in range(4):
         x, u, p = _random(unicycle, rng, LANES)
         out, uo, co = np.empty((14, LANES)), np.empty((3, LANES)), np.empty((3, LANES))
@@ -118,7 +122,7 @@ def test_lane_rhs_of_another_model():
     out = np.empty((disc.n_states, LANES))
     lanes.rhs_lanes(_lanes(x), _lanes(u), _lanes(p), out)
     assert _rel(out.T, ref) < 1e-13
-    exact = _with_vmath(base.rhs)
+    exact = _with_vmath(getattr(base, "rhs_numba", None) or base.rhs)  # the lanes' source (C tier: rhs is C)
     for i in range(LANES):
         exact(x[i], u[i], p[i], ref[i])
     assert np.array_equal(out.T, ref)
@@ -142,8 +146,10 @@ def test_lane_batch_agrees_with_per_run_batch(unicycle):
     assert np.all(lanes.t_end[fell] < 1.5) and np.all(lanes.t_end[~fell] == 1.5)
     for name in ("status_code", "t_end", "n_steps", "n_fev", "n_rejected"):
         assert np.array_equal(getattr(lanes, name), getattr(per_run, name)), name
+    # per run the rhs is C (the C tier), on the lanes numba's straight-line form: the same arithmetic
+    # compiled twice (other FMA contractions), an ulp a step, larger in the falling runs' rates
     for name in ("x_final", "u_final", "xdot_final", "peak_abs_x", "peak_abs_u", "energy_abs", "energy_net"):
-        assert _rel(getattr(lanes, name), getattr(per_run, name)) < 1e-14, name
+        assert _rel(getattr(lanes, name), getattr(per_run, name)) < 1e-12, name
     assert lanes.meta["messages"] == per_run.meta["messages"]
 
 
@@ -176,13 +182,14 @@ def test_lane_switch_and_fallbacks(unicycle):
 
     rt = route("iso_lane_change")
     # branches, no registered lane form: its scalar kernel lane by lane (issue #27 item 4), the
-    # per-run results bit for bit (the unicycle's rhs on the lanes is the straight-line form)
+    # per-run results to rounding (the unicycle's rhs on the lanes is numba's straight-line form,
+    # per run the C tier's)
     follower = PathFollower(rt.path, rt.speed, torque_limit=5.0)
     res = simulate_batch(unicycle, x0, 0.1, 1e-3, controller=follower)
     assert res.meta["kernel"] == "lanes"
     forced = simulate_batch(unicycle, x0, 0.1, 1e-3, controller=follower, lanes=False)
     assert forced.meta["kernel"] == "per-run"
-    assert _rel(res.x_final, forced.x_final) < 1e-14 and np.array_equal(res.u_final, forced.u_final)
+    assert _rel(res.x_final, forced.x_final) < 1e-13 and _rel(res.u_final, forced.u_final) < 1e-13
     few = simulate_batch(unicycle, x0[:3], 0.1, 1e-3)  # below LANE_MIN_RUNS: one run at a time
     assert few.meta["kernel"] == "per-run" and "below 4" in few.meta["lanes_reason"]
     one = simulate_batch(unicycle, x0[:1], 0.1, 1e-3, lanes=True)  # forced: a block with 7 padding lanes

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from appell._atomic import atomic_path, atomic_write_text
+from appell._cc import find_compiler
 from appell.errors import InvalidInputError
 from appell.export.c import HEADER, SOURCE, source_digest
 from appell.mechanics import cache
@@ -42,22 +43,6 @@ int64_t appell_sil_state_size(void) {{ return (int64_t)sizeof(appell_control_sta
 """
 
 _libraries: dict[str, ctypes.CDLL] = {}
-
-
-def find_compiler() -> str:
-    """The C compiler: ``$CC`` or the first of ``cc``, ``gcc``, ``clang`` on the path.
-
-    Raises
-    ------
-    InvalidInputError
-        No C compiler is installed.
-    """
-    for name in [os.environ.get("CC", ""), "cc", "gcc", "clang"]:
-        if name and shutil.which(name):
-            return str(shutil.which(name))
-    raise InvalidInputError(
-        "no C compiler found (tried $CC, cc, gcc, clang); install gcc or set CC to build the export."
-    )
 
 
 def _check_folder(folder: Path) -> None:

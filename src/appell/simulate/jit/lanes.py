@@ -440,7 +440,9 @@ def _builtin_controls() -> None:
 
 
 def _scalar_source(mod: ModuleType, name: str) -> str:
-    return inspect.getsource(getattr(mod, name).py_func)
+    # the numba kernel (a model module on the C tier binds ``name`` to a call of C)
+    fn = getattr(mod, f"{name}_numba", None) or getattr(mod, name)
+    return inspect.getsource(fn.py_func)
 
 
 #: Rows of the block buffer read and written by the lane functions (scalar argument -> rows).

@@ -194,11 +194,18 @@ def module_key(model: Model | type[Model]) -> str:
             str(_FORMAT),
             cls.cache_key(),
             _package_sources(),
+            _tier(),
             _numba_version(),
             f"{sys.version_info[0]}.{sys.version_info[1]}",
         )
         _keys[memo] = key
     return key
+
+
+def _tier() -> str:
+    from appell.simulate.jit.ctier import tier
+
+    return tier()
 
 
 def _module_name(cls: type[Model]) -> str:
@@ -406,9 +413,70 @@ def model_power_source(cls: type[Model]) -> tuple[str, bool]:
     return power_source(cls)
 
 
+#: The C tier's lines of a model module (:mod:`appell.simulate.jit.ctier`): the C kernels
+#: bound as ``rhs`` / ``power_coeffs`` when their library loads, else the numba ones.
+_C_TIER_LINES = """
+
+from numba import types as _nbt
+from appell.simulate.jit.ctier import load as _load_c
+
+_C_SOURCE = r'''{c_source}'''
+_c_rhs = _nbt.ExternalFunction("{prefix}_rhs", _nbt.void(_nbt.voidptr, _nbt.voidptr, _nbt.voidptr, _nbt.voidptr))
+
+
+@njit(**_JIT)
+def rhs_c(x, u, p, out):
+    _c_rhs(x.ctypes, u.ctypes, p.ctypes, out.ctypes)
+
+{power}
+C_TIER = _load_c(__file__, _C_SOURCE)
+rhs = rhs_c if C_TIER else rhs_numba
+"""
+
+_C_TIER_POWER = """
+_c_power = _nbt.ExternalFunction("{prefix}_power_coeffs", _nbt.void(_nbt.voidptr, _nbt.voidptr, _nbt.voidptr))
+
+
+@njit(**_JIT)
+def power_coeffs_c(x, p, out):
+    _c_power(x.ctypes, p.ctypes, out.ctypes)
+
+"""
+
+
+def _c_tier_lines(cls: type[Model], rhs: str, power: str, has_power: bool) -> tuple[str, str, str]:
+    """``(rhs, power, lines)``: the numba kernels renamed ``*_numba`` and the C tier's lines, or unchanged.
+
+    Unchanged (numba only) when the tier is off or the source leaves the C dialect.
+    """
+    from appell.simulate.jit import ctier
+    from appell.simulate.jit.ctranslate import Untranslatable, translate_kernels
+
+    if ctier.tier() == "numba":
+        return rhs, power, ""
+    prefix = ctier.symbol_prefix(_module_name(cls))
+    entries = {"rhs": 4} | ({"power_coeffs": 3} if has_power else {})
+    try:
+        c_source = translate_kernels(rhs + "\n\n" + (power if has_power else ""), entries, prefix)
+    except Untranslatable:
+        return rhs, power, ""
+    if "'''" in c_source or "\\" in c_source:  # pragma: no cover (the translation writes neither)
+        return rhs, power, ""
+    rhs = re.sub(r"^def rhs\(", "def rhs_numba(", rhs, count=1, flags=re.MULTILINE)
+    power_lines = ""
+    if has_power:
+        power = re.sub(r"^def power_coeffs\(", "def power_coeffs_numba(", power, count=1, flags=re.MULTILINE)
+        power_lines = _C_TIER_POWER.format(prefix=prefix)
+    lines = _C_TIER_LINES.format(c_source=c_source, prefix=prefix, power=power_lines)
+    if has_power:
+        lines += "power_coeffs = power_coeffs_c if C_TIER else power_coeffs_numba\n"
+    return rhs, power, lines
+
+
 def _model_body(cls: type[Model]) -> str:
     rhs, variant = _inner_helpers(cls.rhs_kernel_source()), cls.rhs_kernel_variant()
     power, has_power = model_power_source(cls)
+    rhs, power, c_lines = _c_tier_lines(cls, rhs, power, has_power)
     return "".join(
         [
             f'"""numba kernels of {cls.__name__} written by appell.simulate.jit (rewritten when stale)."""\n',
@@ -420,6 +488,7 @@ def _model_body(cls: type[Model]) -> str:
             rhs,
             "\n\n",
             power,
+            c_lines if c_lines else "\nC_TIER = False\n",
             _MODEL_KERNELS,
         ]
     )

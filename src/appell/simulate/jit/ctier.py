@@ -1,0 +1,136 @@
+"""The C tier of a model module: its rhs and power kernels built by the system C compiler.
+
+Numba types and lowers a model's generated code in Python: 0.7 s of CPU for the unicycle's
+``rhs``, 3 s for the Whipple bicycle's, most of a first run (issue #27). A C compiler builds
+the same code in 0.05-0.25 s, and it runs as fast (the unicycle's RK4 step 0.8x numba's).
+So when a C compiler is on the path, the model module's ``rhs(x, u, p, out)`` and
+``power_coeffs(x, p, out)`` call C translated from their numba source
+(:mod:`appell.simulate.jit.ctranslate`) through numba's ``ExternalFunction``: a symbol
+looked up by name, so the callers' cached machine code stays valid in later processes once
+the library is loaded (the model module loads it on import, before any kernel). The numba
+kernels stay in the module as ``rhs_numba`` and ``power_coeffs_numba``: the lane kernels are
+generated from their source, and they serve when the C cannot be built.
+
+The library lies beside the module file, ``<module>.<hash>.so``, the hash over the C source,
+the compiler, its flags and the host CPU (``-march=native``, as numba compiles for the host):
+a cache directory shared by other machines gets a library per machine. ``APPELL_C_TIER=0``
+(or ``off``, ``no``, ``false``) keeps the numba kernels; the choice is part of the model
+module's key (:func:`tier`).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import logging
+import os
+import stat
+import subprocess
+from pathlib import Path
+
+from appell._atomic import atomic_path
+
+__all__ = ["CFLAGS", "ENV", "load", "symbol_prefix", "tier"]
+
+#: Environment variable that turns the C tier off (``0``, ``off``, ``no``, ``false``).
+ENV = "APPELL_C_TIER"
+#: The compiler's flags: optimised for the host like numba's code; ``-fno-math-errno`` lets
+#: ``sqrt`` be one instruction (nothing reads ``errno``); IEEE arithmetic otherwise (no fast-math).
+CFLAGS = ("-O2", "-march=native", "-fPIC", "-shared", "-fno-math-errno")
+_OFF = ("0", "off", "no", "false")
+
+
+@functools.lru_cache(maxsize=1)
+def _compiler() -> str | None:
+    from appell._cc import find_compiler
+    from appell.errors import InvalidInputError
+
+    try:
+        return find_compiler()
+    except InvalidInputError:
+        return None
+
+
+@functools.lru_cache(maxsize=1)
+def _host() -> str:
+    import llvmlite.binding as llvm
+
+    return f"{llvm.get_host_cpu_name()} {llvm.get_host_cpu_features().flatten()}"
+
+
+def tier() -> str:
+    """``"numba"``, or ``"c <compiler>"`` when the model modules call C (part of their key)."""
+    if os.environ.get(ENV, "").strip().lower() in _OFF:
+        return "numba"
+    cc = _compiler()
+    return "numba" if cc is None else f"c {cc}"
+
+
+def symbol_prefix(module_name: str) -> str:
+    """The exported symbols' prefix of a model module (unique: one process loads many)."""
+    return f"appell_{module_name}"
+
+
+def _library(module_file: Path, c_source: str, compiler: str) -> Path:
+    key = hashlib.sha256("\0".join([c_source, compiler, " ".join(CFLAGS), _host()]).encode()).hexdigest()
+    return module_file.with_name(f"{module_file.stem}.{key[:16]}.so")
+
+
+def _trusted(path: Path) -> bool:
+    """A regular file of this user's that no one else can write (it is loaded into the process)."""
+    try:
+        info = os.lstat(path)
+    except OSError:
+        return False
+    mine = not hasattr(os, "getuid") or info.st_uid == os.getuid()
+    return stat.S_ISREG(info.st_mode) and mine and not info.st_mode & 0o022
+
+
+_told: list[str] = []
+
+
+def load(module_file: str, c_source: str) -> bool:
+    """Build (once per source, compiler and host) and load the C kernels of a model module.
+
+    Returns False (and says why once, logger ``appell``) when the library cannot be built or
+    loaded: the module then binds its numba kernels.
+
+    Parameters
+    ----------
+    module_file : str
+        The model module's file (the library goes beside it).
+    c_source : str
+        The C of its kernels (:func:`appell.simulate.jit.ctranslate.translate_kernels`).
+    """
+    import llvmlite.binding as llvm
+
+    compiler = _compiler()
+    if compiler is None:
+        return _fail(module_file, "no C compiler on the path")
+    target = _library(Path(module_file), c_source, compiler)
+    try:
+        if not _trusted(target):
+            target.unlink(missing_ok=True)
+            with atomic_path(target, suffix=".so", permissions=0o700) as tmp:
+                cmd = [compiler, *CFLAGS, "-x", "c", "-", "-o", str(tmp), "-lm"]
+                done = subprocess.run(cmd, input=c_source, capture_output=True, text=True, check=False)
+                if done.returncode != 0:
+                    lines = done.stderr.strip().splitlines() or ["(no message)"]
+                    raise OSError(next((ln for ln in lines if "error" in ln), lines[0]))
+        llvm.load_library_permanently(str(target))
+    except (OSError, RuntimeError) as exc:
+        return _fail(module_file, f"{type(exc).__name__}: {exc}")
+    return True
+
+
+def _fail(module_file: str, why: str) -> bool:
+    if module_file not in _told:
+        _told.append(module_file)
+        logging.getLogger("appell").warning(
+            "appell: the C kernels of %s could not be built (%s); its numba kernels are used (set %s=0 to skip "
+            "the C tier).",
+            Path(module_file).stem,
+            why,
+            ENV,
+        )
+    return False

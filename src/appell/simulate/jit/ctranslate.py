@@ -1,0 +1,746 @@
+"""C of a model module's kernels: the numba dialect of the generated rhs, translated for the C tier.
+
+The model module's ``rhs(x, u, p, out)`` and ``power_coeffs(x, p, out)`` (eqs. 51 and 19, as
+:mod:`appell.codegen.emit` and :func:`appell.mechanics._implicit_runtime.implicit_kernel_source`
+write them) use a small part of Python: scalar arithmetic and the math functions, 1-D and 2-D
+float arrays of constant shape (``np.zeros``, ``np.empty``, sympy's ``zeros(() + shape)``),
+integer pivot arrays, ``range`` loops, ``if``, module constants (``np.array`` of numbers)
+and helpers that take arrays and return a scalar, nothing or a tuple of the arrays they
+allocate. :func:`translate_kernels` writes that as C99: every array a fixed-size local or a
+pointer, 2-D indices row-major, a helper's returned arrays passed in by its caller, Python's
+true division kept (``int / int`` is a double). Anything else raises :class:`Untranslatable`,
+and the model keeps its numba kernels (:mod:`appell.simulate.jit.ctier`).
+"""
+
+from __future__ import annotations
+
+import ast
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = ["Untranslatable", "translate_kernels"]
+
+D = "double"
+I = "int64_t"
+
+#: One-argument math functions (``math``'s names as the module prelude imports them, NumPy's).
+_MATH1 = {
+    "sin": "sin",
+    "cos": "cos",
+    "tan": "tan",
+    "sqrt": "sqrt",
+    "exp": "exp",
+    "log": "log",
+    "fabs": "fabs",
+    "arcsin": "asin",
+    "asin": "asin",
+    "arccos": "acos",
+    "acos": "acos",
+    "arctan": "atan",
+    "atan": "atan",
+    "sinh": "sinh",
+    "cosh": "cosh",
+    "tanh": "tanh",
+    "floor": "floor",
+    "ceil": "ceil",
+}
+_MATH2 = {"arctan2": "atan2", "atan2": "atan2", "hypot": "hypot", "power": "pow", "pow": "pow"}
+_ALLOC = ("zeros", "empty")
+_PREFIX = "k_"
+
+
+class Untranslatable(Exception):
+    """The source uses something the C tier does not translate (the numba kernels are used)."""
+
+
+@dataclass(frozen=True)
+class ArrayKind:
+    """An array: element type and shape (``None``: a 1-D parameter of unknown length)."""
+
+    dtype: str
+    shape: tuple[int, ...] | None
+
+    @property
+    def size(self) -> int:
+        return math.prod(self.shape) if self.shape else 0
+
+
+@dataclass
+class _Signature:
+    params: list[str]
+    kinds: list[ArrayKind]
+    returns: str | None = None  # scalar C type, or None (void)
+    out_arrays: list[ArrayKind] = field(default_factory=list)  # a tuple of allocated arrays, as out-params
+
+
+def _join(a: str | None, b: str) -> str:
+    return b if a is None or a == b else D
+
+
+def _stores(node: ast.AST) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for n in ast.walk(node):
+        if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store):
+            out[n.id] = out.get(n.id, 0) + 1
+        elif isinstance(n, ast.AugAssign) and isinstance(n.target, ast.Name):
+            out[n.target.id] = out.get(n.target.id, 0) + 2
+    return out
+
+
+def _number(value: Any) -> tuple[str, str]:
+    if isinstance(value, bool):
+        return ("1" if value else "0"), I
+    if isinstance(value, int):
+        return str(value), I
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "NAN", D
+        if math.isinf(value):
+            return ("INFINITY" if value > 0 else "-INFINITY"), D
+        return repr(value), D
+    raise Untranslatable(f"constant {value!r}")
+
+
+class _Rename(ast.NodeTransformer):
+    def __init__(self, old: str, new: str) -> None:
+        self.old, self.new = old, new
+
+    def visit_Name(self, node: ast.Name) -> ast.Name:
+        return ast.Name(id=self.new, ctx=node.ctx) if node.id == self.old else node
+
+
+def _rename_loop_variables(body: list[ast.stmt], stores: dict[str, int]) -> None:
+    """A loop variable whose name the function also assigns elsewhere gets a name of its own in its loop.
+
+    Python's names are dynamically typed (``s = 0.0`` then ``for s in range(n)``); C's are not.
+    After the loop the old name holds the loop's last value, as in Python (see ``_stmt``).
+    """
+    loops = [n for s in body for n in ast.walk(s) if isinstance(n, ast.For) and isinstance(n.target, ast.Name)]
+    for k, loop in enumerate(loops):
+        name = loop.target.id  # type: ignore[attr-defined]
+        if stores.get(name, 0) > 1:
+            new = f"{name}_l{k}"
+            loop.target = ast.Name(id=new, ctx=ast.Store())
+            loop.body = [_Rename(name, new).visit(b) for b in loop.body]
+            loop.appell_name = name  # type: ignore[attr-defined]  # it holds the last value after the loop
+
+
+class _Unit:
+    """The module: its constants and the functions translated so far (in dependency order)."""
+
+    def __init__(self, source: str) -> None:
+        tree = ast.parse(source)
+        self.functions: dict[str, ast.FunctionDef] = {}
+        self.constants: dict[str, tuple[str, Any]] = {}  # name -> (C type, value or tuple of values)
+        for node in tree.body:
+            if isinstance(node, ast.FunctionDef):
+                self.functions[node.name] = node
+            elif isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
+                self.constants[node.targets[0].id] = self._constant(node.value)
+            elif isinstance(node, (ast.Import, ast.ImportFrom)) or (
+                isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant)
+            ):
+                continue
+            else:
+                raise Untranslatable(f"module statement {ast.unparse(node)[:60]!r}")
+        self.signatures: dict[str, _Signature] = {}
+        self.texts: list[str] = []
+        self.used_constants: dict[str, str] = {}
+        self.active: set[str] = set()
+
+    @staticmethod
+    def _constant(value: ast.expr) -> tuple[str, Any]:
+        if isinstance(value, ast.Constant):
+            return _number(value.value)[1], value.value
+        if (
+            isinstance(value, ast.Call)
+            and ast.unparse(value.func) in ("np.array", "numpy.array")
+            and len(value.args) == 1
+            and isinstance(value.args[0], (ast.List, ast.Tuple))
+        ):
+            items = [e.value if isinstance(e, ast.Constant) else None for e in value.args[0].elts]
+            if any(v is None or isinstance(v, bool) for v in items):
+                raise Untranslatable("a constant array of something other than numbers")
+            dtype = next((k.value for k in value.keywords if k.arg == "dtype"), None)
+            ints = all(isinstance(v, int) for v in items)
+            if dtype is not None and ast.unparse(dtype) in ("np.int64", "np.intp", "int"):
+                return I, tuple(int(v) for v in items)  # type: ignore[arg-type]
+            return (I if ints and dtype is None else D), tuple(items)
+        raise Untranslatable(f"module value {ast.unparse(value)[:60]!r}")
+
+    def constant(self, name: str) -> tuple[str, str, bool]:
+        """C name, type, and whether it is an array."""
+        kind, value = self.constants[name]
+        cname = "c_" + name
+        if isinstance(value, tuple):
+            body = ", ".join(_number(float(v) if kind == D else v)[0] for v in value) or "0"
+            self.used_constants[name] = f"static const {kind} {cname}[{max(len(value), 1)}] = {{{body}}};"
+            return cname, kind, True
+        self.used_constants[name] = f"static const {kind} {cname} = {_number(value)[0]};"
+        return cname, kind, False
+
+    def signature(self, name: str, kinds: list[ArrayKind]) -> _Signature:
+        sig = self.signatures.get(name)
+        if sig is not None:
+            if sig.kinds != kinds:
+                raise Untranslatable(f"{name} called with arrays of different shapes")
+            return sig
+        if name in self.active:
+            raise Untranslatable(f"{name} is recursive")
+        if name not in self.functions:
+            raise Untranslatable(f"call of {name}")
+        self.active.add(name)
+        fn = _Function(self, self.functions[name], kinds)
+        self.signatures[name] = fn.sig
+        self.texts.append(fn.emit())
+        self.active.discard(name)
+        return fn.sig
+
+
+class _Function:
+    """One function: folded integer constants, its arrays, its scalars' types, then C."""
+
+    def __init__(self, unit: _Unit, node: ast.FunctionDef, kinds: list[ArrayKind]) -> None:
+        a = node.args
+        if a.vararg or a.kwarg or a.kwonlyargs or a.defaults or a.posonlyargs:
+            raise Untranslatable(f"{node.name} has default, keyword or variadic arguments")
+        self.unit = unit
+        self.node = node
+        self.params = [x.arg for x in a.args]
+        if len(self.params) != len(kinds):
+            raise Untranslatable(f"{node.name} takes {len(self.params)} arguments")
+        self.body = [s for s in node.body if not (isinstance(s, ast.Expr) and isinstance(s.value, ast.Constant))]
+        _rename_loop_variables(self.body, _stores(node))
+        stores = _stores(node)
+        for p in self.params:
+            if stores.get(p):
+                raise Untranslatable(f"{node.name} reassigns its argument {p}")
+        self.fold: dict[str, int] = {}
+        for s in self.body:
+            if (
+                isinstance(s, ast.Assign)
+                and len(s.targets) == 1
+                and isinstance(s.targets[0], ast.Name)
+                and isinstance(s.value, ast.Constant)
+                and type(s.value.value) is int
+                and stores.get(s.targets[0].id) == 1
+            ):
+                self.fold[s.targets[0].id] = s.value.value
+        self.arrays: dict[str, ArrayKind] = dict(zip(self.params, kinds))
+        self.scalars: dict[str, str] = {}
+        self.loop_ends = 0
+        self.sig = _Signature(self.params, list(kinds))
+        self._arrays(self.body)
+        self._returns()
+        for _ in range(6):  # types only widen (int -> double): a few passes reach the fixpoint
+            before = dict(self.scalars), self.sig.returns
+            self._infer(self.body)
+            if (dict(self.scalars), self.sig.returns) == before:
+                break
+        else:  # pragma: no cover
+            raise Untranslatable(f"{node.name}: the types do not settle")
+
+    # ------------------------------------------------------------------ arrays and returns
+    def _shape(self, e: ast.expr) -> tuple[int, ...]:
+        if isinstance(e, ast.BinOp) and isinstance(e.op, ast.Add):
+            return self._shape(e.left) + self._shape(e.right)
+        if isinstance(e, ast.Tuple):
+            return tuple(self._int_constant(x) for x in e.elts)
+        return (self._int_constant(e),)
+
+    def _int_constant(self, e: ast.expr) -> int:
+        if isinstance(e, ast.Constant) and type(e.value) is int:
+            return e.value
+        if isinstance(e, ast.Name) and e.id in self.fold:
+            return self.fold[e.id]
+        if isinstance(e, ast.Name) and e.id in self.unit.constants and self.unit.constants[e.id][0] == I:
+            value = self.unit.constants[e.id][1]
+            if isinstance(value, int):
+                return value
+        if isinstance(e, ast.UnaryOp) and isinstance(e.op, ast.USub):
+            return -self._int_constant(e.operand)
+        if isinstance(e, ast.BinOp) and isinstance(e.op, (ast.Add, ast.Sub, ast.Mult)):
+            a, b = self._int_constant(e.left), self._int_constant(e.right)
+            return a + b if isinstance(e.op, ast.Add) else a - b if isinstance(e.op, ast.Sub) else a * b
+        raise Untranslatable(f"an array size that is not a constant: {ast.unparse(e)!r}")
+
+    def _allocation(self, e: ast.expr) -> ArrayKind | None:
+        if not isinstance(e, ast.Call):
+            return None
+        f = ast.unparse(e.func)
+        if f.split(".")[-1] not in _ALLOC or f not in ("zeros", "np.zeros", "np.empty", "numpy.zeros", "numpy.empty"):
+            return None
+        if len(e.args) != 1:
+            raise Untranslatable(f"{f} with {len(e.args)} arguments")
+        dtype = D
+        for k in e.keywords:
+            text = ast.unparse(k.value)
+            if k.arg != "dtype" or text not in ("np.int64", "np.intp", "np.float64", "float", "int"):
+                raise Untranslatable(f"{f}(..., {k.arg}={text})")
+            dtype = I if text in ("np.int64", "np.intp", "int") else D
+        return ArrayKind(dtype, self._shape(e.args[0]))
+
+    def _bind_array(self, name: str, kind: ArrayKind) -> None:
+        old = self.arrays.get(name)
+        if old is not None and old != kind:
+            raise Untranslatable(f"{name} holds arrays of different shapes")
+        if name in self.scalars:
+            raise Untranslatable(f"{name} is a scalar and an array")
+        self.arrays[name] = kind
+
+    def _helper_call(self, e: ast.expr) -> tuple[str, _Signature, list[str]] | None:
+        """A call of a module function: its name, signature and array arguments."""
+        if not (isinstance(e, ast.Call) and isinstance(e.func, ast.Name) and e.func.id in self.unit.functions):
+            return None
+        if e.keywords:
+            raise Untranslatable(f"keywords in the call of {e.func.id}")
+        names = []
+        for arg in e.args:
+            if not (isinstance(arg, ast.Name) and arg.id in self.arrays):
+                raise Untranslatable(f"{e.func.id} called with {ast.unparse(arg)!r} (the C tier passes arrays only)")
+            names.append(arg.id)
+        sig = self.unit.signature(e.func.id, [self.arrays[n] for n in names])
+        return e.func.id, sig, names
+
+    def _arrays(self, body: list[ast.stmt]) -> None:
+        for s in body:
+            if isinstance(s, ast.Assign):
+                if len(s.targets) != 1:
+                    raise Untranslatable("a chained assignment")
+                t = s.targets[0]
+                alloc = self._allocation(s.value)
+                call = self._helper_call(s.value)
+                if alloc is not None:
+                    if not isinstance(t, ast.Name):
+                        raise Untranslatable("an allocation into something that is not a name")
+                    self._bind_array(t.id, alloc)
+                elif call is not None and call[1].out_arrays:
+                    targets = t.elts if isinstance(t, ast.Tuple) else [t]
+                    if len(targets) != len(call[1].out_arrays) or not all(isinstance(x, ast.Name) for x in targets):
+                        raise Untranslatable(f"the arrays of {call[0]} unpacked into something else")
+                    for x, kind in zip(targets, call[1].out_arrays):
+                        self._bind_array(x.id, kind)  # type: ignore[attr-defined]
+                elif isinstance(t, ast.Name) and isinstance(s.value, ast.Name) and s.value.id in self.arrays:
+                    raise Untranslatable(f"array alias {t.id} = {s.value.id}")
+            elif isinstance(s, ast.Expr):
+                call = self._helper_call(s.value)
+                if call is not None and call[1].out_arrays:
+                    raise Untranslatable(f"the arrays of {call[0]} are dropped")
+            for child in ("body", "orelse"):
+                inner = getattr(s, child, None)
+                if isinstance(inner, list) and not isinstance(s, ast.FunctionDef):
+                    self._arrays(inner)
+
+    def _returns(self) -> None:
+        returns = [n for n in ast.walk(self.node) if isinstance(n, ast.Return)]
+        last = self.body[-1] if self.body else None
+        for r in returns:
+            v = r.value
+            items = v.elts if isinstance(v, ast.Tuple) else None
+            if items is not None and items and all(isinstance(x, ast.Name) and x.id in self.arrays for x in items):
+                if r is not last or len(returns) != 1:
+                    raise Untranslatable(f"{self.node.name} returns its arrays other than at its end")
+                for x in items:
+                    if x.id in self.params:  # type: ignore[attr-defined]
+                        raise Untranslatable(f"{self.node.name} returns its argument")
+                self.out_names = [x.id for x in items]  # type: ignore[attr-defined]
+                self.sig.out_arrays = [self.arrays[n] for n in self.out_names]
+            elif items is not None:
+                raise Untranslatable(f"{self.node.name} returns a tuple of scalars")
+        if not self.sig.out_arrays:
+            self.out_names = []
+
+    # ------------------------------------------------------------------ scalar types
+    def kind(self, e: ast.expr) -> str:
+        if isinstance(e, ast.Constant):
+            return _number(e.value)[1]
+        if isinstance(e, ast.Name):
+            if e.id in self.fold:
+                return I
+            if e.id in self.scalars:
+                return self.scalars[e.id]
+            if e.id in self.unit.constants and not isinstance(self.unit.constants[e.id][1], tuple):
+                return self.unit.constants[e.id][0]
+            if e.id in ("pi", "True", "False"):
+                return D if e.id == "pi" else I
+            if e.id in self.arrays:
+                raise Untranslatable(f"the array {e.id} used as a number")
+            return D  # assigned later in the source order (a loop): widened by the next pass
+        if isinstance(e, ast.Attribute) and ast.unparse(e) in ("np.pi", "math.pi"):
+            return D
+        if isinstance(e, ast.Subscript):
+            return self._array_of(e)[1].dtype
+        if isinstance(e, ast.BinOp):
+            a, b = self.kind(e.left), self.kind(e.right)
+            if isinstance(e.op, (ast.Div, ast.Pow)):
+                return D
+            if isinstance(e.op, (ast.FloorDiv, ast.Mod)):
+                if a != I or b != I:
+                    raise Untranslatable("// or % of floats")
+                return I
+            if isinstance(e.op, (ast.Add, ast.Sub, ast.Mult)):
+                return I if a == b == I else D
+            raise Untranslatable(f"operator {type(e.op).__name__}")
+        if isinstance(e, ast.UnaryOp):
+            return I if isinstance(e.op, ast.Not) else self.kind(e.operand)
+        if isinstance(e, (ast.Compare, ast.BoolOp)):
+            for x in [e.left, *e.comparators] if isinstance(e, ast.Compare) else e.values:
+                self.kind(x)
+            return I
+        if isinstance(e, ast.IfExp):
+            self.kind(e.test)
+            return _join(self.kind(e.body), self.kind(e.orelse))
+        if isinstance(e, ast.Call):
+            call = self._helper_call(e)
+            if call is not None:
+                if call[1].out_arrays or call[1].returns is None:
+                    raise Untranslatable(f"{call[0]} used as a number")
+                return call[1].returns
+            f = ast.unparse(e.func).removeprefix("np.").removeprefix("math.")
+            kinds = [self.kind(x) for x in e.args]
+            if f in ("int", "int64"):
+                return I
+            if f in ("float", "float64"):
+                return D
+            if f in ("abs", "absolute", "min", "max", "minimum", "maximum", "sign") and kinds:
+                return I if all(k == I for k in kinds) and f != "abs" else D
+            if f in _MATH1 or f in _MATH2:
+                return D
+            raise Untranslatable(f"call of {f}")
+        raise Untranslatable(f"expression {ast.unparse(e)[:60]!r}")
+
+    def _array_of(self, e: ast.Subscript) -> tuple[str, ArrayKind, list[ast.expr]]:
+        if not isinstance(e.value, ast.Name):
+            raise Untranslatable(f"subscript of {ast.unparse(e.value)!r}")
+        name = e.value.id
+        index = e.slice
+        idx = list(index.elts) if isinstance(index, ast.Tuple) else [index]
+        if any(isinstance(x, ast.Slice) for x in idx):
+            raise Untranslatable(f"a slice of {name}")
+        if name in self.arrays:
+            return name, self.arrays[name], idx
+        if name in self.unit.constants and isinstance(self.unit.constants[name][1], tuple):
+            kind, value = self.unit.constants[name]
+            return name, ArrayKind(kind, (len(value),)), idx
+        raise Untranslatable(f"{name} indexed but not an array")
+
+    def _bind_scalar(self, name: str, kind: str) -> None:
+        if name in self.arrays:
+            raise Untranslatable(f"{name} is an array and a scalar")
+        if name in self.fold:
+            return
+        self.scalars[name] = _join(self.scalars.get(name), kind)
+
+    def _infer(self, body: list[ast.stmt]) -> None:
+        for s in body:
+            if isinstance(s, ast.Assign):
+                t = s.targets[0]
+                if self._allocation(s.value) is not None:
+                    continue
+                call = self._helper_call(s.value)
+                if call is not None and call[1].out_arrays:
+                    continue
+                kind = self.kind(s.value)
+                if isinstance(t, ast.Name):
+                    self._bind_scalar(t.id, kind)
+                elif isinstance(t, ast.Subscript):
+                    self._array_of(t)
+                else:
+                    raise Untranslatable(f"assignment to {ast.unparse(t)!r}")
+            elif isinstance(s, ast.AugAssign):
+                kind = self.kind(s.value)
+                if isinstance(s.target, ast.Name):
+                    self._bind_scalar(s.target.id, D if isinstance(s.op, ast.Div) else kind)
+            elif isinstance(s, ast.For):
+                if not isinstance(s.target, ast.Name) or s.orelse:
+                    raise Untranslatable("a for loop that is not over a name (or has else)")
+                self._range(s.iter)
+                if _stores(ast.Module(body=s.body, type_ignores=[])).get(s.target.id):
+                    raise Untranslatable(f"the loop variable {s.target.id} is assigned in the loop")
+                self._bind_scalar(s.target.id, I)
+                self._infer(s.body)
+            elif isinstance(s, ast.If):
+                self.kind(s.test)
+                self._infer(s.body)
+                self._infer(s.orelse)
+            elif isinstance(s, ast.Return):
+                if s.value is not None and not self.out_names:
+                    self.sig.returns = _join(self.sig.returns, self.kind(s.value))
+            elif isinstance(s, ast.Expr):
+                if self._helper_call(s.value) is None:
+                    raise Untranslatable(f"statement {ast.unparse(s)[:60]!r}")
+            elif not isinstance(s, ast.Pass):
+                raise Untranslatable(f"statement {type(s).__name__}")
+
+    def _range(self, e: ast.expr) -> list[ast.expr]:
+        if not (isinstance(e, ast.Call) and isinstance(e.func, ast.Name) and e.func.id == "range"):
+            raise Untranslatable("a for loop not over range(...)")
+        if not 1 <= len(e.args) <= 3 or e.keywords:
+            raise Untranslatable("range with other arguments")
+        for x in e.args:
+            if self.kind(x) != I:
+                raise Untranslatable("range of a float")
+        if len(e.args) == 3 and self._int_constant(e.args[2]) == 0:
+            raise Untranslatable("range with a step of 0")
+        return list(e.args)
+
+    # ------------------------------------------------------------------ C
+    def expr(self, e: ast.expr) -> str:
+        if isinstance(e, ast.Constant):
+            return _number(e.value)[0]
+        if isinstance(e, ast.Name):
+            if e.id in self.fold:
+                return str(self.fold[e.id])
+            if e.id == "pi":
+                return repr(math.pi)
+            if e.id in ("True", "False"):
+                return "1" if e.id == "True" else "0"
+            if e.id in self.unit.constants and e.id not in self.scalars:
+                return self.unit.constant(e.id)[0]
+            return e.id
+        if isinstance(e, ast.Attribute):
+            return repr(math.pi)  # np.pi, math.pi (kind() refused the others)
+        if isinstance(e, ast.Subscript):
+            name, kind, idx = self._array_of(e)
+            cname = self.unit.constant(name)[0] if name not in self.arrays else name
+            return f"{cname}[{self._index(name, kind, idx)}]"
+        if isinstance(e, ast.BinOp):
+            a, b = self.expr(e.left), self.expr(e.right)
+            ka, kb = self.kind(e.left), self.kind(e.right)
+            if isinstance(e.op, ast.Div):
+                return f"((double)({a}) / (double)({b}))"
+            if isinstance(e.op, ast.Pow):
+                return f"pow((double)({a}), (double)({b}))"
+            if isinstance(e.op, ast.FloorDiv):
+                return f"appell_floordiv({a}, {b})"
+            if isinstance(e.op, ast.Mod):
+                return f"appell_mod({a}, {b})"
+            op = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*"}[type(e.op)]
+            if ka != kb:  # int with double: the int converted (as Python does)
+                a = f"(double)({a})" if ka == I else a
+                b = f"(double)({b})" if kb == I else b
+            return f"({a} {op} {b})"
+        if isinstance(e, ast.UnaryOp):
+            sign = {ast.USub: "-", ast.UAdd: "+", ast.Not: "!"}.get(type(e.op))
+            if sign is None:
+                raise Untranslatable("operator ~")
+            return f"({sign}{self.expr(e.operand)})"
+        if isinstance(e, ast.Compare):
+            ops = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!="}
+            parts, left = [], e.left
+            for op_node, right in zip(e.ops, e.comparators):
+                rel = ops.get(type(op_node))
+                if rel is None:
+                    raise Untranslatable(f"comparison {type(op_node).__name__}")
+                parts.append(f"({self.expr(left)} {rel} {self.expr(right)})")
+                left = right
+            return "(" + " && ".join(parts) + ")"
+        if isinstance(e, ast.BoolOp):
+            op = " && " if isinstance(e.op, ast.And) else " || "
+            return "(" + op.join(self.expr(x) for x in e.values) + ")"
+        if isinstance(e, ast.IfExp):
+            return f"({self.expr(e.test)} ? {self.expr(e.body)} : {self.expr(e.orelse)})"
+        if isinstance(e, ast.Call):
+            call = self._helper_call(e)
+            if call is not None:
+                return f"{_PREFIX}{call[0]}({', '.join(call[2])})"
+            f = ast.unparse(e.func).removeprefix("np.").removeprefix("math.")
+            args = [self.expr(x) for x in e.args]
+            kinds = [self.kind(x) for x in e.args]
+            if f in ("int", "int64") and len(args) == 1:
+                return f"((int64_t)({args[0]}))"
+            if f in ("float", "float64") and len(args) == 1:
+                return f"((double)({args[0]}))"
+            if f in ("abs", "absolute") and len(args) == 1:
+                return f"fabs((double)({args[0]}))" if kinds[0] == D else f"appell_iabs({args[0]})"
+            if f in ("min", "max", "minimum", "maximum") and len(args) == 2:
+                pick = "<" if f.startswith("min") else ">"
+                return (
+                    f"appell_{'min' if pick == '<' else 'max'}{'i' if kinds == [I, I] else 'd'}({args[0]}, {args[1]})"
+                )
+            if f == "sign" and len(args) == 1:
+                return f"appell_sign((double)({args[0]}))"
+            if f in _MATH1 and len(args) == 1:
+                return f"{_MATH1[f]}((double)({args[0]}))"
+            if f in _MATH2 and len(args) == 2:
+                return f"{_MATH2[f]}((double)({args[0]}), (double)({args[1]}))"
+            raise Untranslatable(f"call of {f}")
+        raise Untranslatable(f"expression {ast.unparse(e)[:60]!r}")
+
+    def _index(self, name: str, kind: ArrayKind, idx: list[ast.expr]) -> str:
+        for x in idx:
+            if self.kind(x) != I:
+                raise Untranslatable(f"a float index of {name}")
+            if isinstance(x, ast.UnaryOp) and isinstance(x.op, ast.USub):
+                raise Untranslatable(f"a negative index of {name}")
+        parts = [self.expr(x) for x in idx]
+        if len(parts) == 1 and (kind.shape is None or len(kind.shape) == 1):
+            return parts[0]
+        if kind.shape is None or len(kind.shape) != len(parts):
+            raise Untranslatable(f"{len(parts)} indices of {name}")
+        flat = parts[0]
+        for p, n in zip(parts[1:], kind.shape[1:]):
+            flat = f"({flat}) * {n} + ({p})"
+        return flat
+
+    def emit(self) -> str:
+        sig = self.sig
+        params = [f"{k.dtype} *{n}" for n, k in zip(self.params, sig.kinds)]
+        params += [f"{k.dtype} *{n}" for n, k in zip(self.out_names, sig.out_arrays)]
+        ret = sig.returns or "void"
+        lines = [f"static {ret} {_PREFIX}{self.node.name}({', '.join(params) or 'void'})", "{"]
+        for name, k in self.arrays.items():
+            if name not in self.params and name not in self.out_names:
+                lines.append(f"    {k.dtype} {name}[{max(k.size, 1)}];")
+        for name, t in self.scalars.items():
+            lines.append(f"    {t} {name} = 0;")
+        self.out: list[str] = []
+        self._block(self.body, 1)
+        if self.loop_ends:
+            lines.append("    int64_t " + ", ".join(f"_end{i}, _it{i}" for i in range(self.loop_ends)) + ";")
+        return "\n".join([*lines, *self.out, "}"])
+
+    def _w(self, depth: int, text: str) -> None:
+        self.out.append("    " * depth + text)
+
+    def _block(self, body: list[ast.stmt], depth: int) -> None:
+        for s in body:
+            self._stmt(s, depth)
+
+    def _stmt(self, s: ast.stmt, depth: int) -> None:
+        if isinstance(s, ast.Assign):
+            t = s.targets[0]
+            alloc = self._allocation(s.value)
+            if alloc is not None:
+                if isinstance(s.value, ast.Call) and ast.unparse(s.value.func).endswith("zeros"):
+                    name = t.id  # type: ignore[attr-defined]
+                    self._w(depth, f"for (int64_t _z = 0; _z < {alloc.size}; _z++) {name}[_z] = 0;")
+                return
+            call = self._helper_call(s.value)
+            if call is not None and call[1].out_arrays:
+                targets = t.elts if isinstance(t, ast.Tuple) else [t]
+                args = call[2] + [x.id for x in targets]  # type: ignore[attr-defined]
+                self._w(depth, f"{_PREFIX}{call[0]}({', '.join(args)});")
+                return
+            if isinstance(t, ast.Name):
+                if t.id in self.fold:
+                    return
+                value = self.expr(s.value)
+                if self.scalars[t.id] == D and self.kind(s.value) == I:
+                    value = f"(double)({value})"
+                self._w(depth, f"{t.id} = {value};")
+            else:
+                assert isinstance(t, ast.Subscript)
+                name, kind, idx = self._array_of(t)
+                if name not in self.arrays:
+                    raise Untranslatable(f"a store into the constant {name}")
+                self._w(depth, f"{name}[{self._index(name, kind, idx)}] = {self.expr(s.value)};")
+        elif isinstance(s, ast.AugAssign):
+            op = {ast.Add: "+=", ast.Sub: "-=", ast.Mult: "*="}.get(type(s.op))
+            target = self.expr(s.target)
+            value = self.expr(s.value)
+            if op is None:
+                if isinstance(s.op, ast.Div):
+                    self._w(depth, f"{target} = (double)({target}) / (double)({value});")
+                    return
+                raise Untranslatable(f"augmented {type(s.op).__name__}")
+            if (
+                isinstance(s.target, ast.Subscript)
+                and self._array_of(s.target)[1].dtype == I
+                and self.kind(s.value) == D
+            ):
+                raise Untranslatable("a float added into an integer array")
+            self._w(depth, f"{target} {op} {value};")
+        elif isinstance(s, ast.For):
+            args = [self.expr(x) for x in self._range(s.iter)]
+            start, stop, step = ("0", args[0], 1) if len(args) == 1 else (args[0], args[1], 1)
+            if len(args) == 3:
+                step = self._int_constant(s.iter.args[2])  # type: ignore[attr-defined]
+            end, it = f"_end{self.loop_ends}", f"_it{self.loop_ends}"
+            self.loop_ends += 1
+            v = s.target.id  # type: ignore[attr-defined]
+            cmp = "<" if step > 0 else ">"
+            # Python's range: the bound evaluated once, the variable the last value after the loop
+            # (untouched when the loop does not run): a counter of its own, copied in each pass
+            self._w(depth, f"{end} = {stop};")
+            self._w(depth, f"for ({it} = {start}; {it} {cmp} {end}; {it} += {step}) {{")
+            self._w(depth + 1, f"{v} = {it};")
+            old = getattr(s, "appell_name", None)
+            if old is not None and old in self.scalars:
+                self._w(depth + 1, f"{old} = {it};")
+            self._block(s.body, depth + 1)
+            self._w(depth, "}")
+        elif isinstance(s, ast.If):
+            self._w(depth, f"if ({self.expr(s.test)}) {{")
+            self._block(s.body, depth + 1)
+            if s.orelse:
+                self._w(depth, "} else {")
+                self._block(s.orelse, depth + 1)
+            self._w(depth, "}")
+        elif isinstance(s, ast.Return):
+            if self.out_names:
+                return  # the arrays are the caller's (out-params)
+            if s.value is None:
+                self._w(depth, "return;")
+            else:
+                self._w(depth, f"return {self.expr(s.value)};")
+        elif isinstance(s, ast.Expr):
+            self._w(depth, self.expr(s.value) + ";")
+        elif isinstance(s, ast.Pass):
+            return
+        else:  # pragma: no cover (refused by _infer)
+            raise Untranslatable(f"statement {type(s).__name__}")
+
+
+_HELPERS = """static int64_t appell_floordiv(int64_t a, int64_t b)
+{
+    int64_t q = a / b;
+    return (q * b != a && ((a < 0) != (b < 0))) ? q - 1 : q;
+}
+static int64_t appell_mod(int64_t a, int64_t b)
+{
+    return a - appell_floordiv(a, b) * b;
+}
+static int64_t appell_iabs(int64_t a) { return a < 0 ? -a : a; }
+static double appell_mind(double a, double b) { return b < a ? b : a; }
+static double appell_maxd(double a, double b) { return b > a ? b : a; }
+static int64_t appell_mini(int64_t a, int64_t b) { return b < a ? b : a; }
+static int64_t appell_maxi(int64_t a, int64_t b) { return b > a ? b : a; }
+static double appell_sign(double a) { return a > 0.0 ? 1.0 : (a < 0.0 ? -1.0 : a); }
+"""
+
+
+def translate_kernels(source: str, entries: dict[str, int], symbol_prefix: str) -> str:
+    """C99 of the entry functions of a model module's numba source, each exported as ``<prefix>_<name>``.
+
+    Parameters
+    ----------
+    source : str
+        The numba source (decorators and imports are ignored; module constants are kept).
+    entries : dict of str to int
+        The functions to export and their number of array arguments (float64, 1-D).
+    symbol_prefix : str
+        The exported symbols' prefix (unique per model module: the symbols share one process).
+
+    Raises
+    ------
+    Untranslatable
+        Where the source leaves the dialect (the caller keeps the numba kernels).
+    """
+    try:
+        unit = _Unit(source)
+        exports = []
+        for name, nargs in entries.items():
+            sig = unit.signature(name, [ArrayKind(D, None)] * nargs)
+            if sig.returns is not None or sig.out_arrays:
+                raise Untranslatable(f"{name} returns something")
+            params = ", ".join(f"double *a{i}" for i in range(nargs))
+            call = ", ".join(f"a{i}" for i in range(nargs))
+            exports.append(f"void {symbol_prefix}_{name}({params})\n{{\n    {_PREFIX}{name}({call});\n}}")
+    except (SyntaxError, RecursionError, KeyError, AttributeError) as exc:
+        raise Untranslatable(f"{type(exc).__name__}: {exc}") from None
+    head = "/* written by appell.simulate.jit.ctranslate from the model module's numba kernels */\n"
+    head += "#include <math.h>\n#include <stdint.h>\n\n"
+    parts = ["\n".join(unit.used_constants.values()), _HELPERS, *unit.texts, *exports]
+    return head + "\n\n".join(parts) + "\n"
