@@ -495,6 +495,13 @@ def time_at(points: list[dict[str, Any]], target: float) -> dict[str, Any]:
     return {"time": t, "how": "interpolated"}
 
 
+def _tier_label() -> str:
+    from appell.simulate.jit.ctier import tier
+
+    which = tier()
+    return "numba too (APPELL_C_TIER=0 or no compiler)" if which == "numba" else f"on the C tier ({which[2:]})"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer points, small batch")
@@ -882,7 +889,8 @@ def markdown(r: dict[str, Any]) -> str:
         "",
         "| implementation | time (ms) | ratio to ours |",
         "|---|---|---|",
-        f"| appell compiled RK4 (numba kernel) | {rk['appell_compiled_kernel'] * 1e3:.2f} | 1 |",
+        f"| appell compiled RK4 (numba kernel; the model's rhs {_tier_label()}) | "
+        f"{rk['appell_compiled_kernel'] * 1e3:.2f} | 1 |",
     ]
     for k, label in (
         ("ldlt", "C, same sparse LDL^T solve"),

@@ -2,7 +2,7 @@
 
 Numba types and lowers a model's generated code in Python: 0.7 s of CPU for the unicycle's
 ``rhs``, 3 s for the Whipple bicycle's, most of a first run (issue #27). A C compiler builds
-the same code in 0.05-0.25 s, and it runs as fast (the unicycle's RK4 step 0.8x numba's).
+the same code in 0.05-0.25 s, and it runs faster (see :data:`CFLAGS`).
 So when a C compiler is on the path, the model module's ``rhs(x, u, p, out)`` and
 ``power_coeffs(x, p, out)`` call C translated from their numba source
 (:mod:`appell.simulate.jit.ctranslate`) through numba's ``ExternalFunction``: a symbol
@@ -36,7 +36,11 @@ __all__ = ["CFLAGS", "ENV", "load", "symbol_prefix", "tier"]
 ENV = "APPELL_C_TIER"
 #: The compiler's flags: optimised for the host like numba's code; ``-fno-math-errno`` lets
 #: ``sqrt`` be one instruction (nothing reads ``errno``); IEEE arithmetic otherwise (no fast-math).
-CFLAGS = ("-O2", "-march=native", "-fPIC", "-shared", "-fno-math-errno")
+#: No vectorizer: on the straight-line expressions of a model it packs a few lanes at the cost of
+#: shuffles. Measured (20 s runs, CPU, against the numba kernels): the unicycle's RK4 run 0.92x
+#: (0.93x at -O1, 1.04x with the vectorizer), the Magic Formula tyre's 0.59x, the bicycle's
+#: DOP853 0.68x.
+CFLAGS = ("-O2", "-fno-tree-vectorize", "-march=native", "-fPIC", "-shared", "-fno-math-errno")
 _OFF = ("0", "off", "no", "false")
 
 

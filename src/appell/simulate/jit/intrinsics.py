@@ -1,4 +1,4 @@
-"""Two LLVM intrinsics for the generated kernels: streaming stores and a store fence.
+"""LLVM intrinsics for the generated kernels: streaming stores, a store fence, an array's data pointer.
 
 A saved trajectory is written once by a kernel and read, if at all, by Python after the
 run. Written with ordinary stores, each new cache line is first read into the cache (a
@@ -14,7 +14,12 @@ Non-temporal stores are weakly ordered, so a kernel that streams ends with
 :func:`store_fence` (``sfence`` on x86-64, LLVM's ``fence seq_cst`` elsewhere) before
 another thread reads the arrays.
 
-Both are numba ``@intrinsic`` functions, callable from ``@njit`` code only. Numba inlines
+:func:`data_pointer` is an array's data pointer for a call of C (the C tier of
+:mod:`appell.simulate.jit.ctier`): ``array.ctypes`` would hold a reference to the array,
+whose atomic increment and decrement around every call of the model's rhs cost a quarter
+of a sampled run.
+
+They are numba ``@intrinsic`` functions, callable from ``@njit`` code only. Numba inlines
 them into the cached machine code; the generated modules' keys hash every source of
 :mod:`appell.simulate.jit`, this one included, so a change here recompiles them.
 """
@@ -29,7 +34,7 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-__all__ = ["store_fence", "stream_store"]
+__all__ = ["data_pointer", "store_fence", "stream_store"]
 
 _I64 = ir.IntType(64)
 _X86_64 = platform.machine().lower() in ("x86_64", "amd64")
@@ -91,5 +96,27 @@ def store_fence(typingctx: Any) -> Any:
         else:
             builder.fence("seq_cst")
         return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def data_pointer(typingctx: Any, array: Any) -> Any:
+    """The address of ``array``'s first element as ``void *`` (no reference held; the caller's array lives on).
+
+    Parameters
+    ----------
+    typingctx : numba.core.typing.Context
+        Numba's typing context (passed by ``@intrinsic``).
+    array : numba type
+        Type of the array (C-contiguous: the C reads it as a flat row-major block).
+    """
+    if not (isinstance(array, types.Array) and array.layout == "C"):
+        return None  # numba then raises a TypingError naming the argument type
+    sig = types.voidptr(array)
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        return builder.bitcast(ary.data, cgutils.voidptr_t)
 
     return sig, codegen

@@ -419,6 +419,7 @@ _C_TIER_LINES = """
 
 from numba import types as _nbt
 from appell.simulate.jit.ctier import load as _load_c
+from appell.simulate.jit.intrinsics import data_pointer as _ptr
 
 _C_SOURCE = r'''{c_source}'''
 _c_rhs = _nbt.ExternalFunction("{prefix}_rhs", _nbt.void(_nbt.voidptr, _nbt.voidptr, _nbt.voidptr, _nbt.voidptr))
@@ -426,7 +427,7 @@ _c_rhs = _nbt.ExternalFunction("{prefix}_rhs", _nbt.void(_nbt.voidptr, _nbt.void
 
 @njit(**_JIT)
 def rhs_c(x, u, p, out):
-    _c_rhs(x.ctypes, u.ctypes, p.ctypes, out.ctypes)
+    _c_rhs(_ptr(x), _ptr(u), _ptr(p), _ptr(out))
 
 {power}
 C_TIER = _load_c(__file__, _C_SOURCE)
@@ -439,7 +440,7 @@ _c_power = _nbt.ExternalFunction("{prefix}_power_coeffs", _nbt.void(_nbt.voidptr
 
 @njit(**_JIT)
 def power_coeffs_c(x, p, out):
-    _c_power(x.ctypes, p.ctypes, out.ctypes)
+    _c_power(_ptr(x), _ptr(p), _ptr(out))
 
 """
 

@@ -21,7 +21,7 @@ import functools
 
 from appell.simulate.solvers.base import ADAPTIVE_KERNELS
 from appell.simulate.solvers.lane_loops import lane_kernel, lane_rows
-from appell.simulate.solvers.stages import Row, _accumulated, _Coefficients, _stage_lines, rational_weights
+from appell.simulate.solvers.stages import Row, _Coefficients, _stage_lines, rational_weights
 
 __all__ = [
     "HERMITE_ROWS",
@@ -193,6 +193,36 @@ def _dense_eval(Fd, y, s, out):
 HERMITE_ROWS = 3
 
 
+#: Stages 2..s of an adaptive step over the tableau's arrays (``_RK_A``, ``_RK_C``; loop body indent).
+_TABLEAU_STAGES = """            for st in range(1, {s}):
+                for i in range(n):
+                    acc = 0.0
+                    for r in range(st):
+                        acc += Ks[r, i] * _RK_A[st, r]
+                    tmp[i] = y[i] + acc * dt
+                control(t + _RK_C[st] * dt, tmp, p, g, u)
+                rhs(tmp, u, p, Ks[st])
+"""
+#: The propagated solution's sum over ``_RK_B`` (inside the loop over the states).
+_TABLEAU_UPDATE = """                acc = 0.0
+                for r in range({s}):
+                    acc += Ks[r, i] * _RK_B[r]
+                ynew[i] = y[i] + dt * acc
+"""
+
+
+def _tableau_arrays(c: Row, a: tuple[Row, ...], b: Row) -> str:
+    """Module constants ``_RK_A`` (s x s, the strict lower triangle), ``_RK_C`` and ``_RK_B``."""
+    s = len(b)
+    rows = [[float(v) for v in a[i][:i]] + [0.0] * (s - i) for i in range(s)]
+    flat = ", ".join(repr(v) for row in rows for v in row)
+    return (
+        f"\n\n_RK_A = np.array([{flat}]).reshape(({s}, {s}))\n"
+        f"_RK_C = np.array([{', '.join(repr(float(v)) for v in c)}])\n"
+        f"_RK_B = np.array([{', '.join(repr(float(v)) for v in b)}])\n"
+    )
+
+
 @functools.cache
 def adaptive_kernel(
     c: Row,
@@ -217,8 +247,9 @@ def adaptive_kernel(
     u, Ks, tmp, Fd)`` (``dense_fev`` more evaluations, into ``Ks`` rows beyond ``s``) and
     ``_dense_eval(Fd, y, s, out)`` (:func:`embedded_pair_helpers`: the embedded error and a
     Hermite interpolant; DOP853 its own). ``k_rows`` (at least ``s + 1``) and ``dense_rows``
-    size ``Ks`` and ``Fd``. ``accumulate`` writes the stage sums term by term with float
-    literals (:func:`_accumulated`), else as :class:`_Coefficients` combinations.
+    size ``Ks`` and ``Fd``. ``accumulate`` writes the stage sums as loops over the tableau
+    (constant arrays; the term-by-term order, zero weights included), else as
+    :class:`_Coefficients` combinations unrolled.
 
     Parameters
     ----------
@@ -239,22 +270,26 @@ def adaptive_kernel(
     dense_fev : int, optional
         Evaluations of the field the dense output needs beyond the step's.
     accumulate : bool, optional
-        Write the stage sums term by term with float literals.
+        Write the stage sums as loops over the tableau's arrays (DOP853).
     """
     coef = _Coefficients(not accumulate)
     s = len(b)
     ks = [f"Ks[{j}" for j in range(s)]
-    stages = _stage_lines(
-        coef, a, c, "t", "y", ks, False, " " * 12, index=", i]", out=lambda j: f"Ks[{j}]", accumulate=accumulate
-    )
+    tableau = ""
     if accumulate:
-        update = _accumulated(b, ks, ", i]", " " * 16, "ynew[i] = y[i] + dt * acc")
+        # loops over the tableau as constant arrays: the operations of the term-by-term sums
+        # (zero weights included, in order), a twelfth of the code to type and lower on a first run
+        tableau = _tableau_arrays(c, a, b)
+        stages = _TABLEAU_STAGES.format(s=s)
+        update = _TABLEAU_UPDATE.format(s=s)
     else:
+        stages = _stage_lines(coef, a, c, "t", "y", ks, False, " " * 12, index=", i]", out=lambda j: f"Ks[{j}]")
         update = f"{' ' * 16}ynew[i] = y[i] + {coef.combination(b, ks, index=', i]') or '0.0'}\n"
     step_fractions = coef.prelude(" " * 12)  # dt / d of this step (dt is rebound to the step h)
     return (
         ADAPTIVE_KERNELS
         + helpers
+        + tableau
         + f"""
 
 @njit(**(_JIT | _INNER))
