@@ -73,7 +73,9 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
     tmp = np.empty(n)
 {allocs}    u = np.empty(m)
     c = np.empty(m)
-    pw = np.zeros(2)
+    pw = np.empty(2)  # one allocation form compiled (np.zeros is a second overload)
+    pw[0] = 0.0
+    pw[1] = 0.0
 {coef.prelude("    ")}    status = 0
     done = 0
     nfev = 0
@@ -324,7 +326,9 @@ def solver_core(x0, p, g, t_final, dt, grid, save_every, opts, fall_idx, fall, s
     Fd = np.empty(({dense_rows}, n))
     u = np.empty(m)
     c = np.empty(m)
-    pw = np.zeros(2)
+    pw = np.empty(2)  # one allocation form compiled (np.zeros is a second overload)
+    pw[0] = 0.0
+    pw[1] = 0.0
     status = 0
     reason = 0
     n_acc = 0
