@@ -445,7 +445,7 @@ class Actuated(Controller):
         src = inner.source.replace("def control(", "def _motor_inner(", 1)
         g = np.concatenate([inner.gains, self._tail(), [float(len(inner.gains))]])
         source = src + "\n\n" + shaft_rates_source(self.model) + "\n" + _KERNEL
-        return ControllerKernel(source, np.ascontiguousarray(g), f"motors-{inner.tag}")
+        return ControllerKernel(source, np.ascontiguousarray(g), f"motors-{inner.tag}", inner.allocation_free)
 
     # the hooks of a loop with per-run memory (appell.control.sampled), forwarded from the inner law:
     # absent (None) when the inner has none, so simulate sees exactly what it would see on the inner

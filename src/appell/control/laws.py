@@ -108,7 +108,7 @@ class StateFeedback(Controller):
     def kernel(self) -> ControllerKernel:
         """The compiled form of the law, which the solvers inline (:class:`ControllerKernel`)."""
         g = np.concatenate([self.K.ravel(), self.x_ref, self.u_ref])
-        return ControllerKernel(_KERNEL, np.ascontiguousarray(g), "sf")
+        return ControllerKernel(_KERNEL, np.ascontiguousarray(g), "sf", allocation_free=True)
 
     def describe(self) -> str:
         """One-line description."""

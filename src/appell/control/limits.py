@@ -346,7 +346,7 @@ class Saturated(Controller):
 
         inner_source, rates_law, m = inner.source, _motor_rates_law(self.model), self.model.n_inputs
         register_lane_control(source, lambda: _saturated_lanes(inner_source, rates_law, m))
-        return ControllerKernel(source, np.ascontiguousarray(g), f"sat-{inner.tag}")
+        return ControllerKernel(source, np.ascontiguousarray(g), f"sat-{inner.tag}", inner.allocation_free)
 
     def describe(self) -> str:
         """One-line description."""

@@ -630,7 +630,7 @@ class PathFollower(Controller):
         g, src = self._bound()
         if self.hold_input:
             src = HOLD_INPUT_SOURCE + src
-        return ControllerKernel(src, g, "path-held" if self.hold_input else "path")
+        return ControllerKernel(src, g, "path-held" if self.hold_input else "path", allocation_free=True)
 
     def describe(self) -> str:
         """One-line description."""

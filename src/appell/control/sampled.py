@@ -377,7 +377,10 @@ class Sampled(Controller):
             parts.append(est.source)
         parts.append(body)
         tag = f"sampled-{inner.tag}" if est is None else f"sampled-{est.tag}-{inner.tag}"
-        return ControllerKernel("\n".join(parts), self._gains(inner.gains, 0), tag)
+        free = est is None and inner.allocation_free
+        if free:  # no reference counting in the loop (40 % of a sampled run); the EKF allocates
+            parts[-1] = body.replace("@njit(**_JIT)\n", "@njit(**(_JIT | _NORC))\n")
+        return ControllerKernel("\n".join(parts), self._gains(inner.gains, 0), tag, free)
 
     def compiled_reason(self) -> str | None:
         """Why this controller has no kernel (an inner law without one), else ``None``."""

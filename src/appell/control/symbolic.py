@@ -12,6 +12,7 @@ compiled law. The PD law of eq. 67 (:class:`~appell.control.pd.PD`) is built thi
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any, TypeGuard
 
@@ -26,6 +27,10 @@ if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
 __all__ = ["SymbolicController", "law_shipped_key", "law_sources", "laws_made"]
+
+#: A call in a kernel that creates an array (or a matrix product): such a law needs numba's
+#: reference counting (:attr:`ControllerKernel.allocation_free`).
+_ALLOCATES = re.compile(r"\b(zeros|empty|ones|full|array|asarray|copy|arange|linspace|concatenate|dot)\s*\(|\s@\s")
 
 _LAW_FORMAT = "1"
 _memo: dict[str, tuple[str, str]] = {}
@@ -164,7 +169,9 @@ class CompiledLaw(Controller):
         return self.evaluate(0.0, x)[1]
 
     def kernel(self) -> ControllerKernel:
-        return ControllerKernel(self.sources[0], self.gains, self.tag)
+        # sympy's printed law: scalar assignments; free of allocations unless a call creates an array
+        source = self.sources[0]
+        return ControllerKernel(source, self.gains, self.tag, _ALLOCATES.search(source) is None)
 
     def describe(self) -> str:
         return self.label

@@ -116,11 +116,16 @@ class ControllerKernel:
         The run-time array ``g`` (1-D float).
     tag : str
         Readable part of the kernel module's name (its identity is the source's hash).
+    allocation_free : bool
+        The source (and every law it wraps) creates no array and keeps none beyond a call, so
+        a wrapper around it may be compiled without reference counting
+        (:data:`appell.simulate.jit.module.NO_REFCOUNT_OPTIONS`). False unless a law says so.
     """
 
     source: str
     gains: np.ndarray
     tag: str
+    allocation_free: bool = False
 
 
 class Controller:

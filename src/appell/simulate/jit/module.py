@@ -99,9 +99,18 @@ INNER_OPTIONS: dict[str, Any] = {"cache": False, "no_cpython_wrapper": True, "no
 #: RK4 loop it cost 2 % of the step.
 ONCE_OPTIONS: dict[str, Any] = {"inline": "always"}
 
+#: added (``_JIT | _NORC``) to the functions of ``Sampled``'s loop around an allocation-free law
+#: (:attr:`~appell.simulate.controller.ControllerKernel.allocation_free`; numba compiles the
+#: callees with the caller's setting, so the law must create no array): no reference counting.
+#: Numba increments and decrements the count of every array argument of a function it does
+#: not inline (atomic operations), and cannot prune them across the wrapper's branches: 40 %
+#: of a sampled run. The views of ``g`` it hands the inner law stay valid (the caller owns ``g``
+#: for the whole run; the inner law, compiled without counting too, takes no reference).
+NO_REFCOUNT_OPTIONS: dict[str, Any] = {"_nrt": False}
+
 _OPTION_LINES = (
     f"_JIT = {JIT_OPTIONS!r}\n_JIT_PARALLEL = {JIT_OPTIONS | {'parallel': True}!r}\n_INNER = {INNER_OPTIONS!r}\n"
-    f"_ONCE = {ONCE_OPTIONS!r}\n"
+    f"_ONCE = {ONCE_OPTIONS!r}\n_NORC = {NO_REFCOUNT_OPTIONS!r}\n"
 )
 _PRELUDE = "import numpy as np\n{namespace}from numba import njit, prange\n\n" + _OPTION_LINES.replace(
     "{", "{{"
