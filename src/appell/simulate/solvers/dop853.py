@@ -22,7 +22,7 @@ from appell._validate import is_checked
 from appell.errors import InvalidInputError
 from appell.simulate.solution import FELL, FINISHED, NON_FINITE
 from appell.simulate.solvers.base import Solver, VectorField, check_tolerance, register
-from appell.simulate.solvers.loops import Row, adaptive_kernel
+from appell.simulate.solvers.loops import Row, adaptive_kernel, tableau_stages
 from appell.simulate.solvers.tableau import ExplicitRungeKutta
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -95,15 +95,7 @@ def _dense_eval(Fd, y, s, out):
 def _dense_prepare(t, y, ynew, fnew, h, p, g, u, Ks, tmp, Fd):
     """Coefficients of the 7th-order continuous extension over the last step."""
     n = N_STATES
-    for s in range(13, 16):
-        for i in range(n):
-            acc = 0.0
-            for r in range(s):
-                acc += Ks[r, i] * DOP_A[s, r]
-            tmp[i] = y[i] + acc * h
-        control(t + DOP_C[s] * h, tmp, p, g, u)
-        rhs(tmp, u, p, Ks[s])
-    for i in range(n):
+@STAGES@    for i in range(n):
         dy = ynew[i] - y[i]
         Fd[0, i] = dy
         Fd[1, i] = h * Ks[0, i] - dy
@@ -114,6 +106,7 @@ def _dense_prepare(t, y, ynew, fnew, h, p, g, u, Ks, tmp, Fd):
                 acc += DOP_D[q, r] * Ks[r, i]
             Fd[3 + q, i] = h * acc
 '''
+_HELPERS = _HELPERS.replace("@STAGES@", tableau_stages("DOP_A", "DOP_C", 13, 16, "h", "    "))
 
 
 @dataclass(frozen=True)

@@ -195,16 +195,35 @@ def _dense_eval(Fd, y, s, out):
 HERMITE_ROWS = 3
 
 
-#: Stages 2..s of an adaptive step over the tableau's arrays (``_RK_A``, ``_RK_C``; loop body indent).
-_TABLEAU_STAGES = """            for st in range(1, {s}):
-                for i in range(n):
-                    acc = 0.0
-                    for r in range(st):
-                        acc += Ks[r, i] * _RK_A[st, r]
-                    tmp[i] = y[i] + acc * dt
-                control(t + _RK_C[st] * dt, tmp, p, g, u)
-                rhs(tmp, u, p, Ks[st])
+def tableau_stages(a: str, c: str, first: int, stop: int, h: str, indent: str) -> str:
+    """Stages ``first .. stop - 1`` from ``(t, y)`` over a tableau held as constant arrays ``a``, ``c``.
+
+    ``tmp = y + h sum_r Ks[r] a[s, r]`` (the sum in stage order, zero weights included), then
+    the field into ``Ks[s]``: the loop of DOP853's steps and of its dense output's extra stages.
+
+    Parameters
+    ----------
+    a, c : str
+        Names of the kernel's ``A`` (2-D) and ``C`` arrays.
+    first, stop : int
+        The stages written (``range(first, stop)``).
+    h : str
+        Name of the step.
+    indent : str
+        Indentation of the loop.
+    """
+    body = f"""for s in range({first}, {stop}):
+    for i in range(n):
+        acc = 0.0
+        for r in range(s):
+            acc += Ks[r, i] * {a}[s, r]
+        tmp[i] = y[i] + acc * {h}
+    control(t + {c}[s] * {h}, tmp, p, g, u)
+    rhs(tmp, u, p, Ks[s])
 """
+    return "".join(f"{indent}{line}\n" for line in body.splitlines())
+
+
 #: The propagated solution's sum over ``_RK_B`` (inside the loop over the states).
 _TABLEAU_UPDATE = """                acc = 0.0
                 for r in range({s}):
@@ -282,7 +301,7 @@ def adaptive_kernel(
         # loops over the tableau as constant arrays: the operations of the term-by-term sums
         # (zero weights included, in order), a twelfth of the code to type and lower on a first run
         tableau = _tableau_arrays(c, a, b)
-        stages = _TABLEAU_STAGES.format(s=s)
+        stages = tableau_stages("_RK_A", "_RK_C", 1, s, "dt", " " * 12)
         update = _TABLEAU_UPDATE.format(s=s)
     else:
         stages = _stage_lines(coef, a, c, "t", "y", ks, False, " " * 12, index=", i]", out=lambda j: f"Ks[{j}]")
