@@ -24,11 +24,11 @@ import functools
 import hashlib
 import logging
 import os
-import stat
 import subprocess
 from pathlib import Path
 
 from appell._atomic import atomic_path
+from appell.simulate.jit.module import _owned_private_file
 
 __all__ = ["CFLAGS", "ENV", "load", "symbol_prefix", "tier"]
 
@@ -80,16 +80,6 @@ def _library(module_file: Path, c_source: str, compiler: str) -> Path:
     return module_file.with_name(f"{module_file.stem}.{key[:16]}.so")
 
 
-def _trusted(path: Path) -> bool:
-    """A regular file of this user's that no one else can write (it is loaded into the process)."""
-    try:
-        info = os.lstat(path)
-    except OSError:
-        return False
-    mine = not hasattr(os, "getuid") or info.st_uid == os.getuid()
-    return stat.S_ISREG(info.st_mode) and mine and not info.st_mode & 0o022
-
-
 _told: list[str] = []
 
 
@@ -113,7 +103,7 @@ def load(module_file: str, c_source: str) -> bool:
         return _fail(module_file, "no C compiler on the path")
     target = _library(Path(module_file), c_source, compiler)
     try:
-        if not _trusted(target):
+        if not _owned_private_file(target):  # loaded into the process: the modules' own check
             target.unlink(missing_ok=True)
             with atomic_path(target, suffix=".so", permissions=0o700) as tmp:
                 cmd = [compiler, *CFLAGS, "-x", "c", "-", "-o", str(tmp), "-lm"]
