@@ -8,33 +8,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from appell.errors import InvalidInputError
+from appell.simulate.jit.ctranslate import MATH1, MATH2
 
 #: The C name of a kernel function or constant (file scope: no leading underscore there).
 PREFIX = "appell_k_"
 
-_MATH1 = {
-    "sin": "sin",
-    "cos": "cos",
-    "tan": "tan",
-    "arcsin": "asin",
-    "asin": "asin",
-    "arccos": "acos",
-    "acos": "acos",
-    "arctan": "atan",
-    "atan": "atan",
-    "sinh": "sinh",
-    "cosh": "cosh",
-    "tanh": "tanh",
-    "sqrt": "sqrt",
-    "exp": "exp",
-    "log": "log",
-    "log1p": "log1p",
-    "expm1": "expm1",
-    "floor": "floor",
-    "ceil": "ceil",
-    "fabs": "fabs",
-}
-_MATH2 = {"arctan2": "atan2", "atan2": "atan2", "hypot": "hypot", "power": "pow", "pow": "pow"}
+# the math functions of C99 a kernel may call: the one table of appell's translations to C
+_MATH1, _MATH2 = MATH1, MATH2
 _CONSTANTS = {"pi": math.pi, "e": math.e}
 #: Names a C variable may not have (keywords, math.h, stdint.h), renamed with a trailing ``_``.
 _RESERVED = (

@@ -19,13 +19,14 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["Untranslatable", "translate_kernels"]
+__all__ = ["MATH1", "MATH2", "Untranslatable", "translate_kernels"]
 
 D = "double"
 I = "int64_t"
 
-#: One-argument math functions (``math``'s names as the module prelude imports them, NumPy's).
-_MATH1 = {
+#: One-argument math functions of C99 by their Python names (``math``'s as the module prelude
+#: imports them, NumPy's); also the table of :mod:`appell.export`'s translation.
+MATH1 = {
     "sin": "sin",
     "cos": "cos",
     "tan": "tan",
@@ -44,8 +45,11 @@ _MATH1 = {
     "tanh": "tanh",
     "floor": "floor",
     "ceil": "ceil",
+    "log1p": "log1p",
+    "expm1": "expm1",
 }
-_MATH2 = {"arctan2": "atan2", "atan2": "atan2", "hypot": "hypot", "power": "pow", "pow": "pow"}
+#: Two-argument ones.
+MATH2 = {"arctan2": "atan2", "atan2": "atan2", "hypot": "hypot", "power": "pow", "pow": "pow"}
 _ALLOC = ("zeros", "empty")
 _PREFIX = "k_"
 
@@ -405,7 +409,7 @@ class _Function:
                 return D
             if f in ("abs", "absolute", "min", "max", "minimum", "maximum", "sign") and kinds:
                 return I if all(k == I for k in kinds) and f != "abs" else D
-            if f in _MATH1 or f in _MATH2:
+            if f in MATH1 or f in MATH2:
                 return D
             raise Untranslatable(f"call of {f}")
         raise Untranslatable(f"expression {ast.unparse(e)[:60]!r}")
@@ -561,10 +565,10 @@ class _Function:
                 )
             if f == "sign" and len(args) == 1:
                 return f"appell_sign((double)({args[0]}))"
-            if f in _MATH1 and len(args) == 1:
-                return f"{_MATH1[f]}((double)({args[0]}))"
-            if f in _MATH2 and len(args) == 2:
-                return f"{_MATH2[f]}((double)({args[0]}), (double)({args[1]}))"
+            if f in MATH1 and len(args) == 1:
+                return f"{MATH1[f]}((double)({args[0]}))"
+            if f in MATH2 and len(args) == 2:
+                return f"{MATH2[f]}((double)({args[0]}), (double)({args[1]}))"
             raise Untranslatable(f"call of {f}")
         raise Untranslatable(f"expression {ast.unparse(e)[:60]!r}")
 
