@@ -21,7 +21,7 @@ needs_cc = pytest.mark.skipif(ctier.tier() == "numba", reason="no C compiler (or
 
 
 def _load(c_source: str, tmp_path, name: str):
-    """The exported ``<prefix>_<name>`` of ``c_source`` built and loaded, as a numba callable."""
+    """``c_source`` built into a library beside a stand-in module file and loaded into the process."""
     stem = tmp_path / f"unit_{name}_{abs(hash(c_source)) % 10**8}.py"
     stem.write_text("")
     assert ctier.load(str(stem), c_source)
@@ -180,3 +180,17 @@ def test_off_switch_and_a_broken_compiler_fall_back_to_numba(tmp_path):
     assert not list((tmp_path / "off" / "cache" / "jit").glob("*.so"))
     x_on, x_off = (float(s.split("x_end ")[1].split()[0]) for s in (on, off))
     assert abs(x_on - x_off) < 1e-12 and "status finished" in on.replace("'", "")
+
+
+@needs_cc
+def test_a_library_others_can_write_is_rebuilt_before_it_is_loaded(tmp_path):
+    c = translate_kernels(_DIALECT, {"rhs": 4}, "appell_unit_trust")
+    module_file = tmp_path / "unit_trust.py"
+    module_file.write_text("")
+    assert ctier.load(str(module_file), c)
+    (library,) = tmp_path.glob("unit_trust.*.so")
+    assert library.stat().st_mode & 0o777 == 0o700
+    library.chmod(0o666)  # writable by others: never loaded as it is
+    assert ctier.load(str(module_file), c)
+    (rebuilt,) = tmp_path.glob("unit_trust.*.so")
+    assert rebuilt == library and rebuilt.stat().st_mode & 0o777 == 0o700

@@ -104,7 +104,6 @@ def load(module_file: str, c_source: str) -> bool:
     target = _library(Path(module_file), c_source, compiler)
     try:
         if not _owned_private_file(target):  # loaded into the process: the modules' own check
-            target.unlink(missing_ok=True)
             with atomic_path(target, suffix=".so", permissions=0o700) as tmp:
                 cmd = [compiler, *CFLAGS, "-x", "c", "-", "-o", str(tmp), "-lm"]
                 done = subprocess.run(cmd, input=c_source, capture_output=True, text=True, check=False)
