@@ -3,7 +3,7 @@
 Coefficients that are exact binary images of small fractions (``1/6``, ``2/3``) are written
 as ``(dt / d) * (n_1 k_1 + n_2 k_2 + ...)`` with integer ``n_j`` (:func:`rational_weights`;
 the classical RK4 is then the hand-written kernel operation for operation), others as float
-literals ``dt * (b_1 k_1 + ...)``, or term by term (``accumulate``). Used by the loops of
+literals ``dt * (b_1 k_1 + ...)`` (DOP853's loops over its tableau: :mod:`.loops`). Used by the loops of
 :mod:`appell.simulate.solvers.loops` and :mod:`appell.simulate.solvers.lane_loops`.
 """
 
@@ -89,16 +89,6 @@ class _Coefficients:
         return f"{base} + {c!r} * dt"
 
 
-def _accumulated(weights: Row, ks: list[str], index: str, indent: str, last: str) -> str:
-    """``acc = sum_j k_j w_j`` term by term, zero weights included, then the line ``last``.
-
-    The order of operations of a loop ``acc += K[r, i] * W[r]`` over constant arrays (how
-    DOP853's kernel was written), so that a tableau written this way keeps its numbers.
-    """
-    terms = "".join(f"{indent}acc += {k}{index} * {w!r}\n" for w, k in zip(weights, ks))
-    return f"{indent}acc = 0.0\n{terms}{indent}{last}\n"
-
-
 def _stage_lines(
     coef: _Coefficients,
     a: tuple[Row, ...],
@@ -110,21 +100,16 @@ def _stage_lines(
     indent: str,
     index: str = "[i]",
     out: Callable[[int], str] | None = None,
-    accumulate: bool = False,
 ) -> str:
     """Stages 2..s of a step from (t0, y): ``tmp = y + dt sum a_sj k_j``, then control and rhs.
 
-    ``out(j)`` names the array stage ``j`` is written to (default ``ks[j]``); ``accumulate``
-    writes the sums as :func:`_accumulated` does.
+    ``out(j)`` names the array stage ``j`` is written to (default ``ks[j]``).
     """
     lines = []
     for s in range(1, len(c)):
         lines.append(f"{indent}for i in range(n):\n")
-        if accumulate:
-            lines.append(_accumulated(a[s][:s], ks, index, f"{indent}    ", f"tmp[i] = {y}[i] + acc * dt"))
-        else:
-            combo = coef.combination(a[s], ks[:s], index)
-            lines.append(f"{indent}    tmp[i] = {y}[i] + {combo}\n" if combo else f"{indent}    tmp[i] = {y}[i]\n")
+        combo = coef.combination(a[s], ks[:s], index)
+        lines.append(f"{indent}    tmp[i] = {y}[i] + {combo}\n" if combo else f"{indent}    tmp[i] = {y}[i]\n")
         call = f"control({coef.time(c[s], t0)}, tmp, p, g, u)\n"
         if hold:
             lines.append(f"{indent}if not HOLD_INPUT:  # a compile-time constant: a held input skips the stage calls\n")
