@@ -216,3 +216,24 @@ def test_a_sampling_section_wraps_the_law_and_picks_a_step():
     c = limited.build()[2]
     assert type(c.inner).__name__ == "Saturated"
     assert np.max(np.abs(limited.run().u)) <= 0.5
+
+
+def test_the_loop_counts_no_references_around_an_allocation_free_law_and_estimator(unicycle):
+    """Sampled PD, with and without the EKF, compiles without numba's counting; an allocating stand-in keeps it."""
+    from appell.estimation import EKF
+    from appell.simulate.jit.module import model_module
+    from appell.simulate.runner import run_module_of
+    from appell.simulate.solvers import RK4
+
+    assert model_module(unicycle).RHS_ALLOCATION_FREE is True
+    cases = {
+        "pd": (Sampled(PD(), 500.0, 1), False),
+        "ekf": (Sampled(PD(), 500.0, 1, estimator=EKF(unicycle)), False),
+        "own estimator": (Sampled(PD(), 500.0, 1, estimator=_OffsetEstimator(0.01)), True),  # no flag: counted
+    }
+    for name, (law, counted) in cases.items():
+        mod = run_module_of(unicycle, RK4(), law.bind(unicycle))
+        nrt = mod.control.targetoptions.get("_nrt", True)
+        assert nrt is counted, name
+    # the EKF declares it: its workspace is the last entry of its block
+    assert EKF(unicycle).kernel(unicycle, 500.0).allocation_free

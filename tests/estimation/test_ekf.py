@@ -66,7 +66,7 @@ def test_the_rhs_jacobian_of_the_step_is_exact(unicycle):
     x[:6] += [0.3, -0.2, 0.1, 0.4, 0.2, -0.1]
     u = np.array([0.4, -0.2, 0.3])
     A_flat = np.zeros(14 * 14)  # the step's matrices are flat, row-major
-    mod._ekf_jacobian(x, u, unicycle.p, A_flat, np.zeros(6), np.zeros(1000))
+    mod._ekf_jacobian(x, u, unicycle.p, A_flat, np.zeros(6), np.zeros(1000), np.zeros(6))
     A = A_flat.reshape(14, 14)
     A_ref, _ = unicycle.jacobian(x, u)
     assert np.allclose(A, A_ref, rtol=1e-10, atol=1e-10)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from appell.errors import InvalidInputError
-from appell.estimation.kernel import block_offsets
+from appell.estimation.kernel import block_offsets, workspace_length
 from appell.export import HEADER, SOURCE, SimulatedReadings, export_c, load_c, simulated_readings
 from appell.scenario import load_scenario
 from appell.simulate import simulate
@@ -224,6 +224,11 @@ def test_estimate_is_measure_then_filter_bit_for_bit(loop):
     rng = np.random.default_rng(7)
     xs_seq = [np.array(x0, dtype=float) + rng.normal(0.0, 0.05, model.n_states) for _ in range(40)]
     us = [rng.normal(0.0, 1.0, model.n_inputs) for _ in range(40)]
+    ekf = law.bind(model).estimator
+    bound = ekf.bound_sensors(model)
+    nb, ny, nf = bound.n_bias, len(bound.names), len(ekf.filter_states(model))
+    _, nw = workspace_length(model.n_states, len(type(model).sigma_names), nb, ny, len(bound.constants()), nf)
+    memory = len(block) - nw  # the settings and the memory (the workspace, the last entry, is scratch)
     g1 = np.concatenate([block, np.zeros(n_log)])
     one = []
     for k, (x, u) in enumerate(zip(xs_seq, us)):
@@ -237,6 +242,6 @@ def test_estimate_is_measure_then_filter_bit_for_bit(loop):
         nis = mod._ekf_filter(k / 500.0, k, ym, p, g2, 0, u, xs, xs_seq[0])
         xs1, g1k = one[k]
         np.testing.assert_array_equal(xs, xs1)
-        np.testing.assert_array_equal(g2, g1k[: len(block)])
+        np.testing.assert_array_equal(g2[:memory], g1k[:memory])
         np.testing.assert_array_equal(ym, g1k[len(block) : len(block) + sensors.n_y])
         assert nis == g1k[-1] and nis > 0.0

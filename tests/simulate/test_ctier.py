@@ -131,6 +131,7 @@ def test_every_shipped_model_runs_on_the_c_tier_and_agrees_with_its_numba_kernel
     mod = model_module(model)
     assert mod.C_TIER is True, f"{name}'s kernels are not on the C tier"
     assert mod.rhs.py_func.__name__ == "rhs_c"
+    assert mod.RHS_ALLOCATION_FREE is True  # the C rhs creates no array
     rng = np.random.default_rng(7)
     n, m = model.n_states, model.n_inputs
     p = np.ascontiguousarray(model.p, dtype=float)

@@ -20,6 +20,7 @@ Every emitted function is decorated ``@njit(**_JIT)``; the module writer
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -31,6 +32,7 @@ from appell.mechanics.linsolve import lu_source
 # sigma_names, state_names, input_names)
 
 __all__ = [
+    "allocates",
     "emit_rhs_dense",
     "emit_rhs_ldlt",
     "power_source",
@@ -39,6 +41,23 @@ __all__ = [
     "sympy_kernel",
     "sympy_numpy",
 ]
+
+#: A call in a kernel that creates an array (or a matrix product): a kernel that has one needs
+#: numba's reference counting (a caller compiled without it cannot call the kernel).
+_ALLOCATING_CALL = re.compile(
+    r"\b(zeros|empty|ones|full|array|asarray|copy|arange|linspace|concatenate|dot)\s*\(|\s@\s"
+)
+
+
+def allocates(source: str) -> bool:
+    """Whether numba source creates an array (``np.empty``, ``.copy()``, ``@``, ...).
+
+    Parameters
+    ----------
+    source : str
+        Kernel source (a generated rhs, a printed sympy law).
+    """
+    return _ALLOCATING_CALL.search(source) is not None
 
 
 def sparse_ldlt_statements(

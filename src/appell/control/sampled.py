@@ -378,8 +378,12 @@ class Sampled(Controller):
         parts.append(body)
         tag = f"sampled-{inner.tag}" if est is None else f"sampled-{est.tag}-{inner.tag}"
         free = est is None and inner.allocation_free
-        if free:  # no reference counting in the loop (40 % of a sampled run); the EKF allocates
+        if free:  # no reference counting in the loop (40 % of a sampled run)
             parts[-1] = body.replace("@njit(**_JIT)\n", "@njit(**(_JIT | _NORC))\n")
+        elif est is not None and inner.allocation_free and est.allocation_free:
+            # the estimator calls the model's rhs: without counting when that creates no array
+            # either (decided when the module loads: the C tier's rhs never does)
+            parts[-1] = body.replace("@njit(**_JIT)\n", "@njit(**(_JIT | (_NORC if RHS_ALLOCATION_FREE else {})))\n")
         return ControllerKernel("\n".join(parts), self._gains(inner.gains, 0), tag, free)
 
     def compiled_reason(self) -> str | None:

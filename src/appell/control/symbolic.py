@@ -12,13 +12,12 @@ compiled law. The PD law of eq. 67 (:class:`~appell.control.pd.PD`) is built thi
 
 from __future__ import annotations
 
-import re
 from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any, TypeGuard
 
 import numpy as np
 
-from appell.codegen.emit import sympy_kernel, sympy_numpy
+from appell.codegen.emit import allocates, sympy_kernel, sympy_numpy
 from appell.control.base import Controller, ControllerKernel, check_gain
 from appell.errors import InvalidInputError
 from appell.mechanics import cache, shipped
@@ -28,9 +27,6 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["SymbolicController", "law_shipped_key", "law_sources", "laws_made"]
 
-#: A call in a kernel that creates an array (or a matrix product): such a law needs numba's
-#: reference counting (:attr:`ControllerKernel.allocation_free`).
-_ALLOCATES = re.compile(r"\b(zeros|empty|ones|full|array|asarray|copy|arange|linspace|concatenate|dot)\s*\(|\s@\s")
 
 _LAW_FORMAT = "1"
 _memo: dict[str, tuple[str, str]] = {}
@@ -171,7 +167,7 @@ class CompiledLaw(Controller):
     def kernel(self) -> ControllerKernel:
         # sympy's printed law: scalar assignments; free of allocations unless a call creates an array
         source = self.sources[0]
-        return ControllerKernel(source, self.gains, self.tag, _ALLOCATES.search(source) is None)
+        return ControllerKernel(source, self.gains, self.tag, not allocates(source))  # see allocation_free
 
     def describe(self) -> str:
         return self.label

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from appell.errors import InvalidInputError
-from appell.estimation.kernel import block_offsets, estimator_source
+from appell.estimation.kernel import block_offsets, estimator_source, workspace_length
 from appell.sensors.devices import BoundSensors, SensorSet, default_sensors
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -63,12 +63,16 @@ class EstimatorKernel:
         Readable part of the kernel module's name.
     log_names : tuple of str
         The floats written at ``g[lg:]`` per sample: the readings, then ``ekf_nis``.
+    allocation_free : bool
+        Whether ``estimate`` creates no array (beyond what the model's ``rhs`` does): the
+        sampled loop around it may then be compiled without reference counting.
     """
 
     source: str
     block: np.ndarray
     tag: str
     log_names: tuple[str, ...] = ()
+    allocation_free: bool = False
 
 
 def _check(name: str, value: Any, positive: bool = False) -> float:
@@ -264,7 +268,9 @@ class EKF:
         st = self.settings(m, rate_hz)
         c = bound.constants()
         ny, nb = len(bound.names), bound.n_bias
-        offsets, size = block_offsets(len(c), ny, nb, len(st["keep"]), m.n_states + nb)
+        nf = len(st["keep"]) - nb
+        _, nw = workspace_length(m.n_states, len(m.sigma_names), nb, ny, len(c), nf)
+        offsets, size = block_offsets(len(c), ny, nb, len(st["keep"]), m.n_states + nb, nw)
         out = np.zeros(size)
         values: dict[str, Any] = {
             "seed": [float(bound.sensors.seed)],
@@ -308,7 +314,7 @@ class EKF:
             self.substeps,
             self.filter_states(m),
         )
-        return EstimatorKernel(source, self.block(m, rate_hz), f"ekf{len(bound.names)}", self.log_names(m))
+        return EstimatorKernel(source, self.block(m, rate_hz), f"ekf{len(bound.names)}", self.log_names(m), True)
 
     def reference(self, model: Model | None = None, rate_hz: float | None = None) -> EKFReference:
         """The same step in NumPy (:class:`EKFReference`).

@@ -30,9 +30,11 @@ and never corrected (nothing measures them).
 
 Every matrix is a flat row-major slice of one workspace (``P[i * NZ + j]``, as the C of
 :mod:`appell.export` writes it): numba's ``reshape`` of a slice costs more than this step's
-arithmetic, and the generated pieces are flattened alike (:func:`flatten_indices`).
+arithmetic, and the generated pieces are flattened alike (:func:`flatten_indices`). The
+workspace is the block's last entry: the step allocates nothing (numba's generator draws one
+number at a time), so a sampled loop around it can be compiled without reference counting.
 
-The block ``g[o:]`` holds the settings and the filter's memory (:data:`BLOCK_LAYOUT`); the
+The block ``g[o:]`` holds the settings, the filter's memory and the workspace (:data:`BLOCK_LAYOUT`); the
 memory is (re)initialised at ``k == 0``: the estimate starts at the true state with the bias
 estimates ``bias_est0`` (zero, or a still-stand calibration's) and ``P0``, and numba's
 generator is seeded from the block.
@@ -44,7 +46,14 @@ import re
 
 from appell.mechanics.linsolve import lu_source
 
-__all__ = ["BLOCK_LAYOUT", "block_offsets", "estimator_source", "flatten_indices", "jacobian_columns"]
+__all__ = [
+    "BLOCK_LAYOUT",
+    "block_offsets",
+    "estimator_source",
+    "flatten_indices",
+    "jacobian_columns",
+    "workspace_length",
+]
 
 #: The entries of the estimator's block in order: ``(name, length)`` with the lengths in terms
 #: of NC (constants), NY (channels), NB (biases), NZ (covariance states: the filter states and
@@ -65,10 +74,30 @@ BLOCK_LAYOUT = (
     ("bias_true", "NB"),
     ("z", "NX"),
     ("P", "NZ * NZ"),
+    ("work", "NW"),
 )
 
 
-def block_offsets(nc: int, ny: int, nb: int, nz: int, nx: int) -> tuple[dict[str, int], int]:
+def workspace_length(n: int, n_sigma: int, nb: int, ny: int, nc: int, nf: int) -> tuple[int, int]:
+    """Floats of the step's workspace: ``(filter, all)`` (the filter's, then the sensors' and the readings).
+
+    The workspace lives in the block (not allocated per call): the step then creates no array,
+    and the sampled loop around it is compiled without reference counting.
+
+    Parameters
+    ----------
+    n, n_sigma, nb, ny, nc, nf : int
+        States, pseudo-velocities, bias states, channels, constants, filter states.
+    """
+    nz = nf + nb
+    scratch = 8 * n + n_sigma * n_sigma + n_sigma * n + n_sigma
+    filt = nc + 2 * (n + nb) + nz * nz + 2 * nz + 2 * ny + n_sigma + scratch + n * n + 2 * nf * nf
+    filt += ny * (n + n_sigma + nz) + n_sigma  # the last: the LU's pivots
+    sensors = nc + nb + n_sigma + n + 2 * nb
+    return filt, filt + sensors + ny
+
+
+def block_offsets(nc: int, ny: int, nb: int, nz: int, nx: int, nw: int = 0) -> tuple[dict[str, int], int]:
     """Offset of each entry of :data:`BLOCK_LAYOUT` in the block, and the block's length.
 
     Parameters
@@ -76,8 +105,11 @@ def block_offsets(nc: int, ny: int, nb: int, nz: int, nx: int) -> tuple[dict[str
     nc, ny, nb, nz, nx : int
         Numbers of constants, channels, bias states, covariance states (filter states and
         biases) and estimated means (all states and biases).
+    nw : int
+        Length of the workspace (the last entry; :func:`workspace_length`), 0 when only the
+        offsets are wanted.
     """
-    sizes = {"1": 1, "NC": nc, "NY": ny, "NB": nb, "NZ": nz, "NX": nx, "NZ * NZ": nz * nz}
+    sizes = {"1": 1, "NC": nc, "NY": ny, "NB": nb, "NZ": nz, "NX": nx, "NZ * NZ": nz * nz, "NW": nw}
     out: dict[str, int] = {}
     pos = 0
     for name, size in BLOCK_LAYOUT:
@@ -103,23 +135,23 @@ _EKF_NJC = @NJC@
 _EKF_JIT = dict(_JIT, fastmath={"contract", "reassoc"})
 # the filter's model (the plant's rhs; appell.export's bit-reproducible twin pastes a strict copy)
 _ekf_frhs = rhs
-# one flat workspace per call, matrices row-major (a reshape costs more than this step's arithmetic)
+# one flat workspace, matrices row-major (a reshape costs more than this step's arithmetic)
 _EKF_NSCR = 8 * _EKF_N + _EKF_NS * _EKF_NS + _EKF_NS * _EKF_N + _EKF_NS
-_EKF_NW = (
-    _EKF_NC + 2 * (_EKF_N + _EKF_NB) + _EKF_NZ * _EKF_NZ + 2 * _EKF_NZ + 2 * _EKF_NY + _EKF_NS
-    + _EKF_NSCR + _EKF_N * _EKF_N + 2 * _EKF_NF * _EKF_NF + _EKF_NY * (_EKF_N + _EKF_NS + _EKF_NZ)
-)
+# the workspace is the block's last entry (workspace_length): the filter's, the sensors', the readings
+_EKF_OW = @O_work@
+_EKF_NW = @NWF@
+_EKF_OM = _EKF_OW + _EKF_NW
+_EKF_OY = _EKF_OM + _EKF_NC + 3 * _EKF_NB + _EKF_NS + _EKF_N
 
 
 @njit(**_EKF_JIT)
-def _ekf_solve(A, B, m, b):
+def _ekf_solve(A, B, m, b, piv):
     """``A X = B`` in place (``A`` NS x NS, ``B`` NS x m, flat) on the columns ``_EKF_JC`` of ``B``.
 
     The one LU of the kernels; a column of ``B`` outside ``_EKF_JC`` is zero, and so is its
-    solution (left as it is). ``b``: scratch of NS.
+    solution (left as it is). ``b``: scratch of NS; ``piv``: the pivots (NS floats).
     """
     n = _EKF_NS
-    piv = np.empty(_EKF_NS, dtype=np.int64)
     _ekf_lu_factor_@NS@(A, piv)
     for c in range(_EKF_NJC):
         j = _EKF_JC[c]
@@ -131,7 +163,7 @@ def _ekf_solve(A, B, m, b):
 
 
 @njit(**_EKF_JIT)
-def _ekf_jacobian(x, u, p, A, sd, W):
+def _ekf_jacobian(x, u, p, A, sd, W, piv):
     """``A = df/dx`` (exact, eqs. 51 and 19; N x N flat) at ``(x, u)``; ``sd`` gets ``sigma'``."""
     n = _EKF_N
     ns = _EKF_NS
@@ -144,7 +176,7 @@ def _ekf_jacobian(x, u, p, A, sd, W):
     for i in range(ns):
         sd[i] = xd[i]
     _ekf_fjac_pieces(x, u, sd, p, M, dr, dqd)
-    _ekf_solve(M, dr, n, b)
+    _ekf_solve(M, dr, n, b, piv)
     for i in range(ns * n):
         A[i] = dr[i]
 
@@ -203,22 +235,24 @@ def _ekf_measure(t, k, x, p, g, o, u_prev, ym):
     NB = _EKF_NB
     NS = _EKF_NS
     NY = _EKF_NY
-    W = np.empty(_EKF_NC + NB + NS + N)
+    W = g[o + _EKF_OM : o + _EKF_OY]
     c = W[0:_EKF_NC]
     bt = W[_EKF_NC : _EKF_NC + NB]
     sd = W[_EKF_NC + NB : _EKF_NC + NB + NS]
     xd = W[_EKF_NC + NB + NS : _EKF_NC + NB + NS + N]
+    draw = W[_EKF_NC + NB + NS + N : _EKF_NC + 3 * NB + NS + N]
     for i in range(_EKF_NC):
         c[i] = g[o + @O_c@ + i]
     if k == 0:
         np.random.seed(int(g[o + @O_seed@]))
         for j in range(NB):
             bt[j] = g[o + @O_bias0@ + j]
-        draw = np.random.standard_normal(NB)  # the white noise
+        for j in range(NB):  # the white noise (scalar draws: numba's array draw is these, in order)
+            draw[j] = np.random.standard_normal()
         ow = 0
     else:
-        # one call for the walk's draws and then the white noise's (the same stream as two)
-        draw = np.random.standard_normal(2 * NB)
+        for j in range(2 * NB):  # the walk's draws and then the white noise's
+            draw[j] = np.random.standard_normal()
         for j in range(NB):
             bt[j] = g[o + @O_bias_true@ + j] + g[o + @O_walk@ + j] * draw[j]
         ow = NB
@@ -259,7 +293,7 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
     NY = _EKF_NY
     NX = N + NB
     T = g[o + @O_dt@]
-    W = np.empty(_EKF_NW)
+    W = g[o + _EKF_OW : o + _EKF_OM]
     # the covariance is updated in place in the block (no copy in and out)
     P = g[o + @O_P@ : o + @O_P@ + NZ * NZ]
     q = 0
@@ -294,6 +328,8 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
     Hs = W[q : q + NY * NS]
     q += NY * NS
     H = W[q : q + NY * NZ]
+    q += NY * NZ
+    piv = W[q : q + NS]
     for i in range(_EKF_NC):
         c[i] = g[o + @O_c@ + i]
     if k == 0:
@@ -318,7 +354,7 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
         zx[i] = z[i]
     if k > 0:
         _ekf_propagate(zx, u_prev, p, T, scratch)
-    _ekf_jacobian(zx, u_prev, p, A, sd, scratch)
+    _ekf_jacobian(zx, u_prev, p, A, sd, scratch, piv)
     if k > 0:
         _ekf_transition(A, T, Af, Phi)
         # Phi_aug = [[Phi, 0], [0, I]] (the biases are constant): only the filter states' rows
@@ -405,7 +441,7 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
 @njit(**_EKF_JIT)
 def estimate(t, k, x, p, g, o, u_prev, xs, lg):
     """One EKF step at sample ``k`` (see appell.estimation.kernel); writes the estimate into ``xs``."""
-    ym = np.empty(_EKF_NY)
+    ym = g[o + _EKF_OY : o + _EKF_OY + _EKF_NY]
     _ekf_measure(t, k, x, p, g, o, u_prev, ym)
     nis = _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x)
     if lg >= 0:
@@ -442,16 +478,18 @@ def estimator_source(
         reading depends on: the prediction carries them, nothing corrects them).
     """
     nz = len(filter_states) + nb
-    offsets, _ = block_offsets(nc, ny, nb, nz, n + nb)
+    nw_filter, nw = workspace_length(n, n_sigma, nb, ny, nc, len(filter_states))
+    offsets, _ = block_offsets(nc, ny, nb, nz, n + nb, nw)
     src = _TEMPLATE
     values: dict[str, object] = {"N": n, "NS": n_sigma, "NB": nb, "NZ": nz, "NY": ny, "NC": nc, "NSUB": substeps}
-    values.update({"FI": list(filter_states), "NF": len(filter_states)})
+    values.update({"FI": list(filter_states), "NF": len(filter_states), "NWF": nw_filter})
     columns = jacobian_columns(rhs_jacobian, n)
     values.update({"JC": list(columns), "NJC": len(columns)})
     values.update({f"O_{k}": v for k, v in offsets.items()})
     for key, value in values.items():
         src = src.replace(f"@{key}@", str(value))
     lu = flatten_indices(lu_source(n_sigma), {"A": n_sigma, "LU": n_sigma}).replace("def _lu_", "def _ekf_lu_")
+    lu = lu.replace("q = piv[k]", "q = int(piv[k])")  # the pivots are floats of the block
     generated = flatten_indices(
         measurement_kernel + "\n\n" + rhs_jacobian, {"Hx": n, "Hs": n_sigma, "M": n_sigma, "dr": n, "dqd": n}
     )

@@ -484,6 +484,8 @@ def _c_tier_lines(cls: type[Model], rhs: str, power: str, has_power: bool) -> tu
 
 
 def _model_body(cls: type[Model]) -> str:
+    from appell.codegen.emit import allocates
+
     rhs, variant = _inner_helpers(cls.rhs_kernel_source()), cls.rhs_kernel_variant()
     power, has_power = model_power_source(cls)
     rhs, power, c_lines = _c_tier_lines(cls, rhs, power, has_power)
@@ -499,6 +501,8 @@ def _model_body(cls: type[Model]) -> str:
             "\n\n",
             power,
             c_lines if c_lines else "\nC_TIER = False\n",
+            # whether the bound rhs creates no array (a caller compiled without counting may call it)
+            f"RHS_ALLOCATION_FREE = C_TIER or {not allocates(rhs)!r}\n",
             _MODEL_KERNELS,
         ]
     )
@@ -613,7 +617,8 @@ def run_module(
                     '(written by appell.simulate.jit; rewritten when stale)."""\n',
                     "# ruff: noqa\n",
                     _prelude(),
-                    f"from {base.__name__} import rhs, power_coeffs, N_STATES, N_SIGMA, N_INPUTS, N_PARAMS\n\n",
+                    f"from {base.__name__} import rhs, power_coeffs, N_STATES, N_SIGMA, N_INPUTS, N_PARAMS, "
+                    "RHS_ALLOCATION_FREE\n\n",
                     "HOLD_INPUT = False  # a controller that holds its input over each step sets it True\n\n\n",
                     control_source,
                     "\n\n",
