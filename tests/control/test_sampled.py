@@ -219,7 +219,9 @@ def test_a_sampling_section_wraps_the_law_and_picks_a_step():
 
 
 def test_the_loop_counts_no_references_around_an_allocation_free_law_and_estimator(unicycle):
-    """Sampled PD, with and without the EKF, compiles without numba's counting; an allocating stand-in keeps it."""
+    """Sampled PD (with the EKF too), Saturated and motors compile without numba's counting; a stand-in keeps it."""
+    from appell.actuators import Actuated, DCMotor
+    from appell.control.limits import Saturated
     from appell.estimation import EKF
     from appell.simulate.jit.module import model_module
     from appell.simulate.runner import run_module_of
@@ -230,6 +232,14 @@ def test_the_loop_counts_no_references_around_an_allocation_free_law_and_estimat
         "pd": (Sampled(PD(), 500.0, 1), False),
         "ekf": (Sampled(PD(), 500.0, 1, estimator=EKF(unicycle)), False),
         "own estimator": (Sampled(PD(), 500.0, 1, estimator=_OffsetEstimator(0.01)), True),  # no flag: counted
+        "saturated": (Saturated(PD(), torque_limit=5.0), False),
+        "motors on the ekf": (
+            Actuated(
+                Sampled(PD(), 500.0, 1, estimator=EKF(unicycle)),
+                {"M_b": DCMotor(0.2, 1e-4, 0.05, 5.0, 1e-5, 96.0, 40.0)},
+            ),
+            False,
+        ),
     }
     for name, (law, counted) in cases.items():
         mod = run_module_of(unicycle, RK4(), law.bind(unicycle))

@@ -51,7 +51,7 @@ import numpy as np
 from appell._validate import is_checked
 from appell.errors import InvalidInputError, InvalidParameterError
 from appell.models.components import motors_of
-from appell.simulate.controller import Controller, ControllerKernel
+from appell.simulate.controller import Controller, ControllerKernel, without_counting
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
@@ -444,8 +444,10 @@ class Actuated(Controller):
             return None
         src = inner.source.replace("def control(", "def _motor_inner(", 1)
         g = np.concatenate([inner.gains, self._tail(), [float(len(inner.gains))]])
-        source = src + "\n\n" + shaft_rates_source(self.model) + "\n" + _KERNEL
-        return ControllerKernel(source, np.ascontiguousarray(g), f"motors-{inner.tag}", inner.allocation_free)
+        body = without_counting(shaft_rates_source(self.model) + "\n" + _KERNEL, inner.allocation_free, inner.calls_rhs)
+        return ControllerKernel(
+            src + "\n\n" + body, np.ascontiguousarray(g), f"motors-{inner.tag}", inner.allocation_free, inner.calls_rhs
+        )
 
     # the hooks of a loop with per-run memory (appell.control.sampled), forwarded from the inner law:
     # absent (None) when the inner has none, so simulate sees exactly what it would see on the inner

@@ -23,6 +23,7 @@ import numpy as np
 from appell.control.base import Controller, ControllerKernel
 from appell.errors import InvalidInputError, ModelDefinitionError
 from appell.models.components import motors_of
+from appell.simulate.controller import without_counting
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
@@ -341,12 +342,17 @@ class Saturated(Controller):
             return None
         src = inner.source.replace("def control(", "def _inner_control(", 1)
         g = np.concatenate([inner.gains, self._tail(), [float(len(inner.gains))]])
-        source = motor_rates_source(self.model) + "\n" + src + "\n" + _WRAPPER
+        wrapper = without_counting(
+            motor_rates_source(self.model) + "\n" + _WRAPPER, inner.allocation_free, inner.calls_rhs
+        )
+        source = src + "\n" + wrapper
         from appell.simulate.jit.lanes import register_lane_control
 
         inner_source, rates_law, m = inner.source, _motor_rates_law(self.model), self.model.n_inputs
         register_lane_control(source, lambda: _saturated_lanes(inner_source, rates_law, m))
-        return ControllerKernel(source, np.ascontiguousarray(g), f"sat-{inner.tag}", inner.allocation_free)
+        return ControllerKernel(
+            source, np.ascontiguousarray(g), f"sat-{inner.tag}", inner.allocation_free, inner.calls_rhs
+        )
 
     def describe(self) -> str:
         """One-line description."""

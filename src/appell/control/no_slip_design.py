@@ -181,7 +181,8 @@ class NoSlipDesign(Controller):
             return None, f"{self.describe()} runs in Python (its kernel loops over N_STATES of the design model)"
         src = inner.source.replace("def control(", "def _inner_control(", 1)
         wrapped = src + "\n" + _WRAPPER.format(n=self.n_shared)
-        return ControllerKernel(wrapped, inner.gains, f"noslip{self.n_shared}-{inner.tag}", inner.allocation_free), None
+        tag = f"noslip{self.n_shared}-{inner.tag}"
+        return ControllerKernel(wrapped, inner.gains, tag, inner.allocation_free, inner.calls_rhs), None
 
     def compiled_reason(self) -> str | None:
         """Why it runs on the reference solver (``None`` when it has a kernel)."""

@@ -44,6 +44,7 @@ from appell._validate import is_checked, values_checked
 from appell.control.base import HOLD_INPUT_SOURCE, Controller, ControllerKernel
 from appell.errors import InvalidInputError
 from appell.estimation.ekf import EstimatorKernel  # the one contract of an estimator
+from appell.simulate.controller import without_counting
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
@@ -377,14 +378,12 @@ class Sampled(Controller):
             parts.append(est.source)
         parts.append(body)
         tag = f"sampled-{inner.tag}" if est is None else f"sampled-{est.tag}-{inner.tag}"
-        free = est is None and inner.allocation_free
-        if free:  # no reference counting in the loop (40 % of a sampled run)
-            parts[-1] = body.replace("@njit(**_JIT)\n", "@njit(**(_JIT | _NORC))\n")
-        elif est is not None and inner.allocation_free and est.allocation_free:
-            # the estimator calls the model's rhs: without counting when that creates no array
-            # either (decided when the module loads: the C tier's rhs never does)
-            parts[-1] = body.replace("@njit(**_JIT)\n", "@njit(**(_JIT | (_NORC if RHS_ALLOCATION_FREE else {})))\n")
-        return ControllerKernel("\n".join(parts), self._gains(inner.gains, 0), tag, free)
+        # no reference counting in the loop (40 % of a sampled run) around an allocation-free law
+        # and estimator; the estimator calls the model's rhs (the C tier's never allocates)
+        free = inner.allocation_free and (est is None or est.allocation_free)
+        calls_rhs = inner.calls_rhs or est is not None
+        parts[-1] = without_counting(body, free, calls_rhs)
+        return ControllerKernel("\n".join(parts), self._gains(inner.gains, 0), tag, free, calls_rhs)
 
     def compiled_reason(self) -> str | None:
         """Why this controller has no kernel (an inner law without one), else ``None``."""

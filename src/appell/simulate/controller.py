@@ -59,6 +59,7 @@ __all__ = [
     "as_controller",
     "check_gain",
     "check_gain_rows",
+    "without_counting",
 ]
 
 #: Why a plain Python law is not compiled, and what it costs.
@@ -120,12 +121,38 @@ class ControllerKernel:
         The source (and every law it wraps) creates no array and keeps none beyond a call, so
         a wrapper around it may be compiled without reference counting
         (:data:`appell.simulate.jit.module.NO_REFCOUNT_OPTIONS`). False unless a law says so.
+    calls_rhs : bool
+        The source calls the model's ``rhs`` (an estimator's prediction): an allocation-free
+        law is then compiled without counting only where that rhs creates no array either
+        (``RHS_ALLOCATION_FREE`` of the model module, known when the run module loads).
     """
 
     source: str
     gains: np.ndarray
     tag: str
     allocation_free: bool = False
+    calls_rhs: bool = False
+
+
+def without_counting(body: str, allocation_free: bool, calls_rhs: bool = False) -> str:
+    """A wrapper's source compiled without reference counting where the law it wraps allows it.
+
+    Numba compiles the callees with the caller's setting, so the ``@njit(**_JIT)`` functions
+    of ``body`` get ``_NORC`` around an allocation-free law (``_NORC_RHS``, the same where the
+    model's rhs creates no array, when the law calls the rhs), else stay as they are.
+
+    Parameters
+    ----------
+    body : str
+        The wrapper's own source (its functions decorated ``@njit(**_JIT)``).
+    allocation_free, calls_rhs : bool
+        :attr:`ControllerKernel.allocation_free` and :attr:`ControllerKernel.calls_rhs` of
+        what the wrapper calls.
+    """
+    if not allocation_free:
+        return body
+    options = "_NORC_RHS" if calls_rhs else "_NORC"
+    return body.replace("@njit(**_JIT)\n", f"@njit(**(_JIT | {options}))\n")
 
 
 class Controller:

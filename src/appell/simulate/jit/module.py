@@ -618,7 +618,8 @@ def run_module(
                     "# ruff: noqa\n",
                     _prelude(),
                     f"from {base.__name__} import rhs, power_coeffs, N_STATES, N_SIGMA, N_INPUTS, N_PARAMS, "
-                    "RHS_ALLOCATION_FREE\n\n",
+                    "RHS_ALLOCATION_FREE\n",
+                    "_NORC_RHS = _NORC if RHS_ALLOCATION_FREE else {}  # laws calling the rhs\n\n",
                     "HOLD_INPUT = False  # a controller that holds its input over each step sets it True\n\n\n",
                     control_source,
                     "\n\n",
