@@ -190,6 +190,13 @@ def test_lane_switch_and_fallbacks(unicycle):
     forced = simulate_batch(unicycle, x0, 0.1, 1e-3, controller=follower, lanes=False)
     assert forced.meta["kernel"] == "per-run"
     assert _rel(res.x_final, forced.x_final) < 1e-13 and _rel(res.u_final, forced.u_final) < 1e-13
+    # called lane by lane without numba's counting (the follower creates no array), its arguments
+    # in the workspace rows; a law that allocates keeps the counting
+    per_lane = lane_module_of(unicycle, RK4(), follower.bind(unicycle))
+    assert per_lane.control_lanes.targetoptions.get("_nrt", True) is False
+    from appell.simulate.jit.lanes import _per_lane_control
+
+    assert "_NORC_RHS" in _per_lane_control(True) and "_NORC" not in _per_lane_control(False)
     few = simulate_batch(unicycle, x0[:3], 0.1, 1e-3)  # below LANE_MIN_RUNS: one run at a time
     assert few.meta["kernel"] == "per-run" and "below 4" in few.meta["lanes_reason"]
     one = simulate_batch(unicycle, x0[:1], 0.1, 1e-3, lanes=True)  # forced: a block with 7 padding lanes

@@ -402,9 +402,10 @@ def control_lanes(t, S):
             for i in range(n_g):
                 S[o_gl + l * n_g + i] = S[O_G + i * LANES + l]
         S[O_GF] = 1.0
-    x = np.empty(N_STATES)
-    p = np.empty(N_PARAMS)
-    u = np.empty(N_INPUTS)
+    # the law's arguments in the workspace rows (no array created: the law may be uncounted)
+    x = S[O_W : O_W + N_STATES]
+    p = S[O_W + N_STATES : O_W + N_STATES + N_PARAMS]
+    u = S[O_W + N_STATES + N_PARAMS : O_W + N_STATES + N_PARAMS + N_INPUTS]
     for l in range(LANES):
         if S[O_MK + l] == 0.0:
             continue  # a masked lane (fallen, non-finite, padding): frozen, its input unused
@@ -416,6 +417,19 @@ def control_lanes(t, S):
         for i in range(N_INPUTS):
             S[O_U + i * LANES + l] = u[i]
 '''
+
+
+def _per_lane_control(allocation_free: bool) -> str:
+    """:data:`_PER_LANE_CONTROL`, without reference counting around a law that creates no array.
+
+    Numba counts every array argument of a call it does not inline (two atomic operations) and
+    compiles the callees with the caller's setting; a law that calls the model's rhs stays
+    counted where that rhs creates arrays (``_NORC_RHS`` of the run module).
+    """
+    from appell.simulate.controller import without_counting
+
+    return without_counting(_PER_LANE_CONTROL, allocation_free, calls_rhs=True)
+
 
 _OPEN_LOOP_LANES = '''@njit(**_JIT)
 def control_lanes(t, S):
@@ -456,6 +470,7 @@ def lane_sources(model: Model, control_source: str) -> tuple[str, int] | str:
 
     ``rhs_lanes_s(S)``, ``power_lanes_s(S)`` and ``control_lanes(t, S)`` on the block buffer.
     """
+    from appell.codegen.emit import allocates
     from appell.simulate.jit.module import model_module
 
     base = model_module(model)
@@ -480,8 +495,11 @@ def lane_sources(model: Model, control_source: str) -> tuple[str, int] | str:
     try:
         src, nw = control_lane_form(control_source)
     except LaneFormatError:
-        # no lane form (branches, loops: the path follower): the scalar kernel lane by lane
-        src, nw = _PER_LANE_CONTROL, 1
+        # no lane form (branches, loops: the path follower): the scalar kernel lane by lane, its
+        # arguments in the workspace rows, without reference counting around a law that creates no
+        # array (two atomic operations per array argument of every call otherwise)
+        src = _per_lane_control(not allocates(control_source))
+        nw = -(-(model.n_states + len(model.p) + model.n_inputs) // LANES)
     parts.append(src)
     n_work = max(n_work, nw)
     return "\n\n".join(parts), n_work
@@ -626,7 +644,8 @@ def lane_module(
     got = lane_sources(model, control_source)
     assert not isinstance(got, str)
     body_src, n_work = got
-    per_lane = _PER_LANE_CONTROL in body_src  # its gains, lane-major, and the flag saying they are copied
+    # its gains lane-major, and the flag saying they are copied
+    per_lane = any(_per_lane_control(free) in body_src for free in (False, True))
     # a kernel run lane by lane takes its gains' number from the block (a path follower's array
     # grows with its path and profile: one module for all of them, not one compile per design)
     n_g: int | None = None if per_lane else control_gains
@@ -659,7 +678,7 @@ def lane_module(
                     jm._prelude(),
                     "from appell.simulate.jit.vmath import sin, cos, tan  # arithmetic: they vectorize\n",
                     f"from {scalar.__name__} import rhs, control, power_coeffs, _fell, _finish, "
-                    "N_STATES, N_SIGMA, N_INPUTS, N_PARAMS\n\n",
+                    "N_STATES, N_SIGMA, N_INPUTS, N_PARAMS, _NORC_RHS\n\n",
                     f"LANES = {LANES}\nN_WORK = {n_work}\nN_GAINS = {-1 if n_g is None else n_g}\n",
                     layout,
                     "\n\n",
