@@ -227,3 +227,24 @@ def test_register_refuses_what_is_not_a_solver():
         register(object())  # type: ignore[arg-type]
     with pytest.raises(InvalidInputError, match="no name"):
         register(ExplicitRungeKutta(**RALSTON))
+
+
+def test_dop853_coefficients_are_scipys_without_importing_scipy_integrate():
+    """The tableau is read from scipy's coefficient module alone (its package init costs 0.3 s a run)."""
+    import subprocess
+    import sys
+
+    from scipy.integrate._ivp import dop853_coefficients as ref
+
+    from appell.simulate.solvers.dop853 import _coefficients
+
+    dc = _coefficients()
+    for name in ("A", "B", "C", "E3", "E5", "D"):
+        np.testing.assert_array_equal(getattr(dc, name), getattr(ref, name))
+    assert dc.N_STAGES == ref.N_STAGES == 12
+    code = (
+        "import sys\nfrom appell.simulate.solvers import DOP853\nDOP853()\n"
+        "print('scipy.integrate' in sys.modules)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
+    assert done.stdout.strip() == "False", done.stdout + done.stderr

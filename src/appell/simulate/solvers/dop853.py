@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
 from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
@@ -38,8 +40,36 @@ def _array_literal(name: str, arr: np.ndarray) -> str:
 
 
 @functools.cache
+def _coefficients() -> ModuleType:
+    """The module ``dop853_coefficients`` of scipy (plain numpy arrays), without importing ``scipy.integrate``.
+
+    The package's ``__init__`` imports all of scipy.integrate and scipy.special (0.3 s, every
+    DOP853 run of a fresh process); the module itself needs numpy only. Loaded from its file,
+    or by the normal import where that fails (another layout of scipy).
+    """
+    import importlib.util
+
+    try:
+        spec = importlib.util.find_spec("scipy")
+        locations = list(spec.submodule_search_locations or []) if spec is not None else []
+        path = Path(locations[0], "integrate", "_ivp", "dop853_coefficients.py")
+        file_spec = importlib.util.spec_from_file_location("appell._scipy_dop853_coefficients", path)
+        if file_spec is None or file_spec.loader is None:
+            raise ImportError(path)
+        module = importlib.util.module_from_spec(file_spec)
+        file_spec.loader.exec_module(module)
+        if not all(hasattr(module, name) for name in ("A", "B", "C", "E3", "E5", "D", "N_STAGES")):
+            raise ImportError(path)
+        return module
+    except (ImportError, OSError, IndexError, SyntaxError):
+        from scipy.integrate._ivp import dop853_coefficients
+
+        return dop853_coefficients
+
+
+@functools.cache
 def _tableau_source() -> str:
-    from scipy.integrate._ivp import dop853_coefficients as dc
+    dc = _coefficients()
 
     return "".join(
         _array_literal(name, arr)
@@ -170,7 +200,7 @@ class AdaptiveSolver(Solver):
 @functools.cache
 def _dop_tableau() -> tuple[Row, tuple[Row, ...], Row, Row]:
     """``(c, a, b, e5)`` of the 12 stages (scipy's coefficients, loaded when first used)."""
-    from scipy.integrate._ivp import dop853_coefficients as dc
+    dc = _coefficients()
 
     n = dc.N_STAGES
     rows = tuple(tuple(float(v) for v in dc.A[i, :i]) for i in range(n))
