@@ -242,9 +242,6 @@ def test_dop853_coefficients_are_scipys_without_importing_scipy_integrate():
     for name in ("A", "B", "C", "E3", "E5", "D"):
         np.testing.assert_array_equal(getattr(dc, name), getattr(ref, name))
     assert dc.N_STAGES == ref.N_STAGES == 12
-    code = (
-        "import sys\nfrom appell.simulate.solvers import DOP853\nDOP853()\n"
-        "print('scipy.integrate' in sys.modules)\n"
-    )
+    code = "import sys\nfrom appell.simulate.solvers import DOP853\nDOP853()\nprint('scipy.integrate' in sys.modules)\n"
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
     assert done.stdout.strip() == "False", done.stdout + done.stderr
