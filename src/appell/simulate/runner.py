@@ -166,7 +166,8 @@ def lane_module_of(model: Model, solver: Solver, controller: Controller) -> Modu
     kernel = controller.kernel()
     if kernel is None:  # pragma: no cover - callers check lane_reason_of first
         raise InvalidInputError(f"controller {controller.describe()} has no compiled form.")
-    return lane_module(model, solver, type(solver).__name__, kernel.source, kernel.tag, len(kernel.gains))
+    name = type(solver).__name__
+    return lane_module(model, solver, name, kernel.source, kernel.tag, len(kernel.gains), kernel.allocation_free)
 
 
 @dataclass

@@ -465,12 +465,12 @@ _POWER_ROWS = {"x": "O_XS", "p": "O_P", "out": "O_C"}
 _CONTROL_ROWS = {"x": "O_XS", "p": "O_P", "g": "O_G", "u": "O_U"}
 
 
-def lane_sources(model: Model, control_source: str) -> tuple[str, int] | str:
+def lane_sources(model: Model, control_source: str, allocation_free: bool = False) -> tuple[str, int] | str:
     """The lane functions of a model and a controller kernel and their workspace rows, or why not.
 
-    ``rhs_lanes_s(S)``, ``power_lanes_s(S)`` and ``control_lanes(t, S)`` on the block buffer.
+    ``rhs_lanes_s(S)``, ``power_lanes_s(S)`` and ``control_lanes(t, S)`` on the block buffer;
+    ``allocation_free``: the kernel's flag (a kernel run lane by lane is then uncounted).
     """
-    from appell.codegen.emit import allocates
     from appell.simulate.jit.module import model_module
 
     base = model_module(model)
@@ -498,7 +498,7 @@ def lane_sources(model: Model, control_source: str) -> tuple[str, int] | str:
         # no lane form (branches, loops: the path follower): the scalar kernel lane by lane, its
         # arguments in the workspace rows, without reference counting around a law that creates no
         # array (two atomic operations per array argument of every call otherwise)
-        src = _per_lane_control(not allocates(control_source))
+        src = _per_lane_control(allocation_free)
         nw = -(-(model.n_states + len(model.p) + model.n_inputs) // LANES)
     parts.append(src)
     n_work = max(n_work, nw)
@@ -602,7 +602,13 @@ def lane_reason(model: Model, solver_source: str, control_source: str) -> str | 
 
 
 def lane_module(
-    model: Model, solver: Solver, solver_name: str, control_source: str, control_tag: str, control_gains: int
+    model: Model,
+    solver: Solver,
+    solver_name: str,
+    control_source: str,
+    control_tag: str,
+    control_gains: int,
+    allocation_free: bool = False,
 ) -> ModuleType:
     """The lane module of a model, a solver with a lane kernel and a controller kernel.
 
@@ -624,6 +630,9 @@ def lane_module(
         The controller kernel's tag (names the module).
     control_gains : int
         Length of the controller's run-time array ``g``.
+    allocation_free : bool
+        The kernel's :attr:`~appell.simulate.controller.ControllerKernel.allocation_free`: a
+        kernel run lane by lane is then called without reference counting.
 
     Raises
     ------
@@ -634,14 +643,15 @@ def lane_module(
     from appell.mechanics import cache
     from appell.simulate.jit import module as jm
 
-    memo = (type(model), solver.lane_kernel_source, solver.kernel(), control_source, control_tag, control_gains)
+    kernel_id = (control_source, control_tag, control_gains, allocation_free)
+    memo = (type(model), solver.lane_kernel_source, solver.kernel(), *kernel_id)
     hit = _lane_modules.get(memo)
     if hit is not None and jm._modules.get(hit.__name__) is hit:
         return hit
     reason = lane_reason(model, solver.lane_kernel_source, control_source)
     if reason is not None:
         raise InvalidInputError(f"no lane kernel for this case: {reason}.")
-    got = lane_sources(model, control_source)
+    got = lane_sources(model, control_source, allocation_free)
     assert not isinstance(got, str)
     body_src, n_work = got
     # its gains lane-major, and the flag saying they are copied
