@@ -185,9 +185,12 @@ def test_batch_equals_one_at_a_time(unicycle):
         for i in range(3):
             model = Unicycle(h=params[i, 3])
             sol = simulate(model, X0[i], t_final, 1e-3, PD(*gains[i]), method=method, save_every=10)
-            np.testing.assert_array_equal(res.x_final[i], sol.x[-1])
-            np.testing.assert_array_equal(res.solution(i).x, sol.x)
-            np.testing.assert_array_equal(res.solution(i).u, sol.u)
+            # a single run is the run module's loop in C (the C tier), a batch its numba kernel:
+            # the same operations, rounded apart by the two compilers' FMA choices only
+            tight = {"rtol": 1e-12, "atol": 1e-12}
+            np.testing.assert_allclose(res.x_final[i], sol.x[-1], **tight)
+            np.testing.assert_allclose(res.solution(i).x, sol.x, **tight)
+            np.testing.assert_allclose(res.solution(i).u, sol.u, rtol=1e-12, atol=1e-11)  # N m: gains x states
             assert res.t_end[i] == sol.t[-1]
     # final-only runs keep no trajectories but the same final states and metrics
     fin = simulate_batch(unicycle, X0, t_final, 1e-3, params=params, gains=gains)

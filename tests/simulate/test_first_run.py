@@ -42,39 +42,53 @@ print(json.dumps({
     "sympy": "sympy" in sys.modules,
     "cached": cached,
     "store_signatures": len(run._store.signatures),
+    "core_signatures": len(run.solver_core.signatures),
+    "c_loop": len(list(Path(run.__file__).parent.glob(run.__name__ + ".*.so"))),
     "status": sol.status,
 }))
 """
 
 
-@pytest.fixture(scope="module")
-def first_run(tmp_path_factory):
-    """What a fresh process with an empty cache compiled and imported for one run."""
+@pytest.fixture(scope="module", params=["c", "numba"])
+def first_run(request, tmp_path_factory):
+    """What a fresh process with an empty cache compiled and imported for one run (C tier, numba only)."""
+    from appell.simulate.jit import ctier
+
+    if request.param == "c" and ctier.tier() == "numba":
+        pytest.skip("no C compiler (or APPELL_C_TIER=0)")
     cache = tmp_path_factory.mktemp("first-run-cache")
     env = dict(os.environ, PYTHONPATH=str(SRC), APPELL_CACHE_DIR=str(cache))
+    if request.param == "numba":
+        env["APPELL_C_TIER"] = "0"
     env.pop("NUMBA_CACHE_DIR", None)
     env.pop("APPELL_NO_SHIPPED", None)
     done = subprocess.run(
         [sys.executable, "-c", _FIRST_RUN], env=env, capture_output=True, text=True, timeout=600, check=False
     )
     assert done.returncode == 0, done.stderr[-3000:]
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    return request.param, json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def test_a_first_run_of_a_shipped_model_imports_no_sympy(first_run):
-    assert first_run["status"] == "finished"
-    assert first_run["sympy"] is False
+    assert first_run[1]["status"] == "finished"
+    assert first_run[1]["sympy"] is False
 
 
 def test_only_the_entry_points_of_a_run_module_have_cache_entries(first_run):
+    tier, got = first_run
+    if tier == "c":  # the loop is C (appell.simulate.jit.crun): numba compiles nothing of it
+        assert got["c_loop"] == 1 and got["cached"] == [] and got["core_signatures"] == 0, got
+        return
     # solver_core is what Python calls; the helpers live inside its cached code
-    assert "solver_core" in first_run["cached"]
+    assert got["c_loop"] == 0 and got["core_signatures"] == 1
+    assert "solver_core" in got["cached"]
     helpers = {"field", "_finish", "_save", "_store", "_update_metrics", "_fell"}
-    assert helpers.isdisjoint(first_run["cached"]), first_run["cached"]
+    assert helpers.isdisjoint(got["cached"]), got["cached"]
 
 
 def test_the_first_sample_compiles_no_second_store(first_run):
-    assert first_run["store_signatures"] == 1
+    tier, got = first_run
+    assert got["store_signatures"] == (0 if tier == "c" else 1)
 
 
 @pytest.mark.parametrize("name", sorted(_BUILTIN))

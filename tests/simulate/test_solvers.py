@@ -131,11 +131,11 @@ def test_a_registered_solver_runs_compiled_and_as_reference(unicycle, heun):
     exact = simulate(unicycle, x0, 0.2, 1e-4, PD(), method="rk4").x[-1]
     errs = [np.max(np.abs(simulate(unicycle, x0, 0.2, dt, PD(), method="heun").x[-1] - exact)) for dt in (1e-3, 5e-4)]
     assert 3.0 < errs[0] / errs[1] < 5.0, errs
-    # and batches take it too, bit for bit as single runs
+    # and batches take it too, as single runs (those in C on the C tier: to rounding)
     X0 = np.stack([x0, unicycle.initial_state(5.0, -3 * DEG, 2 * DEG, 0.0)])
     res = simulate_batch(unicycle, X0, 0.2, 1e-3, method="heun")
     one = simulate(unicycle, X0[1], 0.2, 1e-3, PD(), method="heun")
-    np.testing.assert_array_equal(res.x_final[1], one.x[-1])
+    np.testing.assert_allclose(res.x_final[1], one.x[-1], rtol=1e-13, atol=1e-13)
 
 
 def test_unknown_method_names_the_registered_ones(unicycle, heun):

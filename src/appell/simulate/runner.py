@@ -260,12 +260,14 @@ def run_compiled(
     opts = np.ascontiguousarray(solver.kernel_options(t_final, dt), dtype=float)
     scalars = (float(t_final), float(dt), grid, int(save.every), opts, event.indices, float(event.limit), store)
     if N == 1:
+        args = (X0[0], P[0], G[0], *scalars, T[0], XS[0], US[0], XF[0], UF[0], XDF[0], IST[0], FST[0], PEAK[0])
+        core = _c_solver(mod, n, m, args)
 
         def work() -> None:
-            NS[0] = call(
-                mod, "solver_core", X0[0], P[0], G[0], *scalars, T[0], XS[0], US[0], XF[0], UF[0], XDF[0], IST[0],
-                FST[0], PEAK[0], bool(metrics),
-            )  # fmt: skip
+            if core is not None:  # the loop in C (the C tier): nothing for numba to compile
+                NS[0] = core(*args, bool(metrics))
+            else:
+                NS[0] = call(mod, "solver_core", *args, bool(metrics))
 
     else:
 
@@ -362,6 +364,16 @@ def _run_lanes(
     wall = time.perf_counter() - started
     got = (SETTLE, RPEAK, SAT if len(band_of[4]) else None) if settle is not None else (None, None, None)
     return RunArrays(T, XS, US, NS, XF, UF, XDF, IST, FST, PEAK, wall, *got)
+
+
+def _c_solver(mod: Any, n: int, m: int, args: tuple[Any, ...]) -> Callable[..., int] | None:
+    """The run module's ``solver_core`` in C (:mod:`appell.simulate.jit.crun`) where it takes ``args``."""
+    from appell.simulate.jit import crun
+
+    core = crun.solver_of(mod, n, m)
+    if core is None or not crun.accepts(crun.entry_kinds(n, m), (*args, False)):
+        return None
+    return core
 
 
 def interruptible(work: Callable[[], None]) -> None:

@@ -30,7 +30,7 @@ from pathlib import Path
 from appell._atomic import atomic_path
 from appell.simulate.jit.module import _owned_private_file
 
-__all__ = ["CFLAGS", "ENV", "load", "symbol_prefix", "tier"]
+__all__ = ["CFLAGS", "ENV", "build", "load", "symbol_prefix", "tier"]
 
 #: Environment variable that turns the C tier off (``0``, ``off``, ``no``, ``false``).
 ENV = "APPELL_C_TIER"
@@ -75,8 +75,8 @@ def symbol_prefix(module_name: str) -> str:
     return f"appell_{module_name}"
 
 
-def _library(module_file: Path, c_source: str, compiler: str) -> Path:
-    key = hashlib.sha256("\0".join([c_source, compiler, " ".join(CFLAGS), _host()]).encode()).hexdigest()
+def _library(module_file: Path, c_source: str, compiler: str, flags: tuple[str, ...] = CFLAGS) -> Path:
+    key = hashlib.sha256("\0".join([c_source, compiler, " ".join(flags), _host()]).encode()).hexdigest()
     return module_file.with_name(f"{module_file.stem}.{key[:16]}.so")
 
 
@@ -101,19 +101,41 @@ def load(module_file: str, c_source: str) -> bool:
     compiler = _compiler()
     if compiler is None:
         return _fail(module_file, "no C compiler on the path")
-    target = _library(Path(module_file), c_source, compiler)
     try:
-        if not _owned_private_file(target):  # loaded into the process: the modules' own check
-            with atomic_path(target, suffix=".so", permissions=0o700) as tmp:
-                cmd = [compiler, *CFLAGS, "-x", "c", "-", "-o", str(tmp), "-lm"]
-                done = subprocess.run(cmd, input=c_source, capture_output=True, text=True, check=False)
-                if done.returncode != 0:
-                    lines = done.stderr.strip().splitlines() or ["(no message)"]
-                    raise OSError(next((ln for ln in lines if "error" in ln), lines[0]))
-        llvm.load_library_permanently(str(target))
+        llvm.load_library_permanently(str(build(module_file, c_source, compiler)))
     except (OSError, RuntimeError) as exc:
         return _fail(module_file, f"{type(exc).__name__}: {exc}")
     return True
+
+
+def build(module_file: str, c_source: str, compiler: str, flags: tuple[str, ...] = CFLAGS) -> Path:
+    """The library of ``c_source`` beside ``module_file``, built (``flags``) unless a trusted one is there.
+
+    Parameters
+    ----------
+    module_file : str
+        The module the library belongs to (it goes beside it, named by the hash of the rest).
+    c_source : str
+        The C.
+    compiler : str
+        The C compiler (:func:`appell._cc.find_compiler`).
+    flags : tuple of str
+        Its flags (:data:`CFLAGS` by default).
+
+    Raises
+    ------
+    OSError
+        The compiler failed (its first error line).
+    """
+    target = _library(Path(module_file), c_source, compiler, flags)
+    if not _owned_private_file(target):  # loaded into the process: the modules' own check
+        with atomic_path(target, suffix=".so", permissions=0o700) as tmp:
+            cmd = [compiler, *flags, "-x", "c", "-", "-o", str(tmp), "-lm"]
+            done = subprocess.run(cmd, input=c_source, capture_output=True, text=True, check=False)
+            if done.returncode != 0:
+                lines = done.stderr.strip().splitlines() or ["(no message)"]
+                raise OSError(next((ln for ln in lines if "error" in ln), lines[0]))
+    return target
 
 
 def _fail(module_file: str, why: str) -> bool:

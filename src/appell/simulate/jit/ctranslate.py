@@ -16,196 +16,35 @@ from __future__ import annotations
 
 import ast
 import math
-from dataclasses import dataclass, field
-from typing import Any
 
-__all__ = ["MATH1", "MATH2", "Untranslatable", "translate_kernels"]
+from appell.simulate.jit.cdialect import (
+    _ALLOC,
+    _EXTERNAL,
+    _HELPERS,
+    _INTRINSICS,
+    _PREFIX,
+    MATH1,
+    MATH2,
+    ArrayKind,
+    D,
+    I,
+    Kind,
+    Untranslatable,
+    _join,
+    _number,
+    _rename_loop_variables,
+    _Signature,
+    _stores,
+    _Unit,
+)
 
-D = "double"
-I = "int64_t"
-
-#: One-argument math functions of C99 by their Python names (``math``'s as the module prelude
-#: imports them, NumPy's); also the table of :mod:`appell.export`'s translation.
-MATH1 = {
-    "sin": "sin",
-    "cos": "cos",
-    "tan": "tan",
-    "sqrt": "sqrt",
-    "exp": "exp",
-    "log": "log",
-    "fabs": "fabs",
-    "arcsin": "asin",
-    "asin": "asin",
-    "arccos": "acos",
-    "acos": "acos",
-    "arctan": "atan",
-    "atan": "atan",
-    "sinh": "sinh",
-    "cosh": "cosh",
-    "tanh": "tanh",
-    "floor": "floor",
-    "ceil": "ceil",
-    "log1p": "log1p",
-    "expm1": "expm1",
-}
-#: Two-argument ones.
-MATH2 = {"arctan2": "atan2", "atan2": "atan2", "hypot": "hypot", "power": "pow", "pow": "pow"}
-_ALLOC = ("zeros", "empty")
-_PREFIX = "k_"
-
-
-class Untranslatable(Exception):
-    """The source uses something the C tier does not translate (the numba kernels are used)."""
-
-
-@dataclass(frozen=True)
-class ArrayKind:
-    """An array: element type and shape (``None``: a 1-D parameter of unknown length)."""
-
-    dtype: str
-    shape: tuple[int, ...] | None
-
-    @property
-    def size(self) -> int:
-        return math.prod(self.shape) if self.shape else 0
-
-
-@dataclass
-class _Signature:
-    params: list[str]
-    kinds: list[ArrayKind]
-    returns: str | None = None  # scalar C type, or None (void)
-    out_arrays: list[ArrayKind] = field(default_factory=list)  # a tuple of allocated arrays, as out-params
-
-
-def _join(a: str | None, b: str) -> str:
-    return b if a is None or a == b else D
-
-
-def _stores(node: ast.AST) -> dict[str, int]:
-    out: dict[str, int] = {}
-    for n in ast.walk(node):
-        if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store):
-            out[n.id] = out.get(n.id, 0) + 1
-        elif isinstance(n, ast.AugAssign) and isinstance(n.target, ast.Name):
-            out[n.target.id] = out.get(n.target.id, 0) + 2
-    return out
-
-
-def _number(value: Any) -> tuple[str, str]:
-    if isinstance(value, bool):
-        return ("1" if value else "0"), I
-    if isinstance(value, int):
-        return str(value), I
-    if isinstance(value, float):
-        if math.isnan(value):
-            return "NAN", D
-        if math.isinf(value):
-            return ("INFINITY" if value > 0 else "-INFINITY"), D
-        return repr(value), D
-    raise Untranslatable(f"constant {value!r}")
-
-
-class _Rename(ast.NodeTransformer):
-    def __init__(self, old: str, new: str) -> None:
-        self.old, self.new = old, new
-
-    def visit_Name(self, node: ast.Name) -> ast.Name:
-        return ast.Name(id=self.new, ctx=node.ctx) if node.id == self.old else node
-
-
-def _rename_loop_variables(body: list[ast.stmt], stores: dict[str, int]) -> None:
-    """A loop variable whose name the function also assigns elsewhere gets a name of its own in its loop.
-
-    Python's names are dynamically typed (``s = 0.0`` then ``for s in range(n)``); C's are not.
-    After the loop the old name holds the loop's last value, as in Python (see ``_stmt``).
-    """
-    loops = [n for s in body for n in ast.walk(s) if isinstance(n, ast.For) and isinstance(n.target, ast.Name)]
-    for k, loop in enumerate(loops):
-        name = loop.target.id  # type: ignore[attr-defined]
-        if stores.get(name, 0) > 1:
-            new = f"{name}_l{k}"
-            loop.target = ast.Name(id=new, ctx=ast.Store())
-            loop.body = [_Rename(name, new).visit(b) for b in loop.body]
-            loop.appell_name = name  # type: ignore[attr-defined]  # it holds the last value after the loop
-
-
-class _Unit:
-    """The module: its constants and the functions translated so far (in dependency order)."""
-
-    def __init__(self, source: str) -> None:
-        tree = ast.parse(source)
-        self.functions: dict[str, ast.FunctionDef] = {}
-        self.constants: dict[str, tuple[str, Any]] = {}  # name -> (C type, value or tuple of values)
-        for node in tree.body:
-            if isinstance(node, ast.FunctionDef):
-                self.functions[node.name] = node
-            elif isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
-                self.constants[node.targets[0].id] = self._constant(node.value)
-            elif isinstance(node, (ast.Import, ast.ImportFrom)) or (
-                isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant)
-            ):
-                continue
-            else:
-                raise Untranslatable(f"module statement {ast.unparse(node)[:60]!r}")
-        self.signatures: dict[str, _Signature] = {}
-        self.texts: list[str] = []
-        self.used_constants: dict[str, str] = {}
-        self.active: set[str] = set()
-
-    @staticmethod
-    def _constant(value: ast.expr) -> tuple[str, Any]:
-        if isinstance(value, ast.Constant):
-            return _number(value.value)[1], value.value
-        if (
-            isinstance(value, ast.Call)
-            and ast.unparse(value.func) in ("np.array", "numpy.array")
-            and len(value.args) == 1
-            and isinstance(value.args[0], (ast.List, ast.Tuple))
-        ):
-            items = [e.value if isinstance(e, ast.Constant) else None for e in value.args[0].elts]
-            if any(v is None or isinstance(v, bool) for v in items):
-                raise Untranslatable("a constant array of something other than numbers")
-            dtype = next((k.value for k in value.keywords if k.arg == "dtype"), None)
-            ints = all(isinstance(v, int) for v in items)
-            if dtype is not None and ast.unparse(dtype) in ("np.int64", "np.intp", "int"):
-                return I, tuple(int(v) for v in items)  # type: ignore[arg-type]
-            return (I if ints and dtype is None else D), tuple(items)
-        raise Untranslatable(f"module value {ast.unparse(value)[:60]!r}")
-
-    def constant(self, name: str) -> tuple[str, str, bool]:
-        """C name, type, and whether it is an array."""
-        kind, value = self.constants[name]
-        cname = "c_" + name
-        if isinstance(value, tuple):
-            body = ", ".join(_number(float(v) if kind == D else v)[0] for v in value) or "0"
-            self.used_constants[name] = f"static const {kind} {cname}[{max(len(value), 1)}] = {{{body}}};"
-            return cname, kind, True
-        self.used_constants[name] = f"static const {kind} {cname} = {_number(value)[0]};"
-        return cname, kind, False
-
-    def signature(self, name: str, kinds: list[ArrayKind]) -> _Signature:
-        sig = self.signatures.get(name)
-        if sig is not None:
-            if sig.kinds != kinds:
-                raise Untranslatable(f"{name} called with arrays of different shapes")
-            return sig
-        if name in self.active:
-            raise Untranslatable(f"{name} is recursive")
-        if name not in self.functions:
-            raise Untranslatable(f"call of {name}")
-        self.active.add(name)
-        fn = _Function(self, self.functions[name], kinds)
-        self.signatures[name] = fn.sig
-        self.texts.append(fn.emit())
-        self.active.discard(name)
-        return fn.sig
+__all__ = ["MATH1", "MATH2", "ArrayKind", "D", "I", "Kind", "Untranslatable", "translate_kernels"]
 
 
 class _Function:
     """One function: folded integer constants, its arrays, its scalars' types, then C."""
 
-    def __init__(self, unit: _Unit, node: ast.FunctionDef, kinds: list[ArrayKind]) -> None:
+    def __init__(self, unit: _Unit, node: ast.FunctionDef, kinds: list[Kind]) -> None:
         a = node.args
         if a.vararg or a.kwarg or a.kwonlyargs or a.defaults or a.posonlyargs:
             raise Untranslatable(f"{node.name} has default, keyword or variadic arguments")
@@ -217,8 +56,8 @@ class _Function:
         self.body = [s for s in node.body if not (isinstance(s, ast.Expr) and isinstance(s.value, ast.Constant))]
         _rename_loop_variables(self.body, _stores(node))
         stores = _stores(node)
-        for p in self.params:
-            if stores.get(p):
+        for p, k in zip(self.params, kinds):
+            if stores.get(p) and isinstance(k, ArrayKind):
                 raise Untranslatable(f"{node.name} reassigns its argument {p}")
         self.fold: dict[str, int] = {}
         for s in self.body:
@@ -226,13 +65,18 @@ class _Function:
                 isinstance(s, ast.Assign)
                 and len(s.targets) == 1
                 and isinstance(s.targets[0], ast.Name)
-                and isinstance(s.value, ast.Constant)
-                and type(s.value.value) is int
                 and stores.get(s.targets[0].id) == 1
+                and s.targets[0].id not in self.params
             ):
-                self.fold[s.targets[0].id] = s.value.value
-        self.arrays: dict[str, ArrayKind] = dict(zip(self.params, kinds))
-        self.scalars: dict[str, str] = {}
+                value = s.value
+                if isinstance(value, ast.Name) and value.id in unit.constants:  # n = N_STATES
+                    value = ast.Constant(unit.constants[value.id][1])
+                if isinstance(value, ast.Constant) and type(value.value) is int:
+                    self.fold[s.targets[0].id] = value.value
+        self.arrays: dict[str, ArrayKind] = {p: k for p, k in zip(self.params, kinds) if isinstance(k, ArrayKind)}
+        #: the scalar parameters (by value in C: the function may assign them)
+        self.scalar_params: dict[str, str] = {p: k for p, k in zip(self.params, kinds) if isinstance(k, str)}
+        self.scalars: dict[str, str] = dict(self.scalar_params)
         self.loop_ends = 0
         self.sig = _Signature(self.params, list(kinds))
         self._arrays(self.body)
@@ -272,6 +116,12 @@ class _Function:
     def _allocation(self, e: ast.expr) -> ArrayKind | None:
         if not isinstance(e, ast.Call):
             return None
+        copied = self._copied(e)
+        if copied is not None:
+            kind = self.arrays[copied]
+            if kind.shape is None or kind.runtime_dims or kind.view:
+                raise Untranslatable(f"a copy of {copied}, whose size is not a constant")
+            return kind
         f = ast.unparse(e.func)
         if f.split(".")[-1] not in _ALLOC or f not in ("zeros", "np.zeros", "np.empty", "numpy.zeros", "numpy.empty"):
             return None
@@ -293,19 +143,88 @@ class _Function:
             raise Untranslatable(f"{name} is a scalar and an array")
         self.arrays[name] = kind
 
+    def _copied(self, e: ast.Call) -> str | None:
+        """``name`` of ``name.copy()`` (an array of the function), else None."""
+        f = e.func
+        if isinstance(f, ast.Attribute) and f.attr == "copy" and not e.args and isinstance(f.value, ast.Name):
+            return f.value.id if f.value.id in self.arrays else None
+        return None
+
+    def _row(self, e: ast.expr) -> tuple[str, ArrayKind] | None:
+        """``A[i]`` of a two-dimensional array ``A``: a pointer to the row (C) and its kind (a view)."""
+        if not (isinstance(e, ast.Subscript) and isinstance(e.value, ast.Name) and e.value.id in self.arrays):
+            return None
+        kind = self.arrays[e.value.id]
+        if kind.shape is None or len(kind.shape) != 2 or isinstance(e.slice, (ast.Tuple, ast.Slice)):
+            return None
+        cols = kind.shape[1]
+        if cols is None:
+            raise Untranslatable(f"a row of {e.value.id}, whose row length is not a constant")
+        return f"({e.value.id} + ({self.expr(e.slice)}) * {cols})", ArrayKind(kind.dtype, (cols,), view=True)
+
+    def _argument(self, arg: ast.expr, callee: str) -> tuple[str, Kind]:
+        """One argument of a call: ``(C text, kind)``; an array passes its pointer and run-time sizes.
+
+        In a run module a helper's array parameter has a first dimension known at run time
+        (numba compiles one function for every length): the caller passes its length.
+        """
+        row = self._row(arg)
+        if isinstance(arg, ast.Name) and arg.id in self.arrays:
+            kind, text = self.arrays[arg.id], arg.id
+        elif row is not None:
+            text, kind = row
+        else:
+            if self._is_array(arg):
+                raise Untranslatable(f"{callee} called with {ast.unparse(arg)!r}")
+            return self.expr(arg), self.kind(arg)
+        if not self.unit.run or kind.shape is None:
+            return ", ".join([text, *(f"{text}_s{k}" for k in kind.runtime_dims)]), kind
+        if kind.view and row is None:
+            raise Untranslatable(f"{callee} called with the row {arg.id} (its length is not known)")  # type: ignore[attr-defined]
+        first = kind.shape[0]
+        size = f"{arg.id}_s0" if first is None else str(first)  # type: ignore[attr-defined]
+        extra = [f"{arg.id}_s{k}" for k in kind.runtime_dims if k > 0]  # type: ignore[attr-defined]
+        return ", ".join([text, size, *extra]), ArrayKind(kind.dtype, (None, *kind.shape[1:]))
+        if self._is_array(arg):
+            raise Untranslatable(f"{callee} called with {ast.unparse(arg)!r}")
+        return self.expr(arg), self.kind(arg)
+
+    def _is_array(self, e: ast.expr) -> bool:
+        return isinstance(e, ast.Name) and (
+            e.id in self.arrays or (e.id in self.unit.constants and isinstance(self.unit.constants[e.id][1], tuple))
+        )
+
     def _helper_call(self, e: ast.expr) -> tuple[str, _Signature, list[str]] | None:
-        """A call of a module function: its name, signature and array arguments."""
+        """A call of a module function: its name, signature and arguments (C text)."""
         if not (isinstance(e, ast.Call) and isinstance(e.func, ast.Name) and e.func.id in self.unit.functions):
             return None
         if e.keywords:
             raise Untranslatable(f"keywords in the call of {e.func.id}")
-        names = []
+        texts, kinds = [], []
         for arg in e.args:
-            if not (isinstance(arg, ast.Name) and arg.id in self.arrays):
-                raise Untranslatable(f"{e.func.id} called with {ast.unparse(arg)!r} (the C tier passes arrays only)")
-            names.append(arg.id)
-        sig = self.unit.signature(e.func.id, [self.arrays[n] for n in names])
-        return e.func.id, sig, names
+            text, kind = self._argument(arg, e.func.id)
+            texts.append(text)
+            kinds.append(kind)
+        sig = self.unit.signature(e.func.id, kinds)
+        for want, got in zip(sig.kinds, kinds):
+            if isinstance(want, ArrayKind) and want != got:
+                raise Untranslatable(f"{e.func.id} called with arrays of different shapes")
+        return e.func.id, sig, texts
+
+    def _external_call(self, e: ast.expr) -> tuple[str, list[str]] | None:
+        """A call of a function of another library (the model's rhs): its pointer and array arguments."""
+        if not (isinstance(e, ast.Call) and isinstance(e.func, ast.Name) and e.func.id in self.unit.externals):
+            return None
+        texts = []
+        for arg in e.args:
+            row = self._row(arg)
+            if row is not None:
+                texts.append(row[0])
+            elif isinstance(arg, ast.Name) and arg.id in self.arrays:
+                texts.append(arg.id)
+            else:
+                raise Untranslatable(f"{e.func.id} called with {ast.unparse(arg)!r}")
+        return f"{_EXTERNAL}{e.func.id}", texts
 
     def _arrays(self, body: list[ast.stmt]) -> None:
         for s in body:
@@ -314,8 +233,15 @@ class _Function:
                     raise Untranslatable("a chained assignment")
                 t = s.targets[0]
                 alloc = self._allocation(s.value)
-                call = self._helper_call(s.value)
-                if alloc is not None:
+                # a helper called with arrays only may return arrays; its signature is fixed here
+                arrays_only = isinstance(s.value, ast.Call) and all(
+                    isinstance(a, ast.Name) and a.id in self.arrays for a in s.value.args
+                )
+                call = self._helper_call(s.value) if arrays_only else None
+                row = self._row(s.value) if isinstance(t, ast.Name) else None
+                if row is not None:  # a name bound to rows (of any length): a pointer, no size
+                    self._bind_array(t.id, ArrayKind(row[1].dtype, (None,), view=True))  # type: ignore[attr-defined]
+                elif alloc is not None:
                     if not isinstance(t, ast.Name):
                         raise Untranslatable("an allocation into something that is not a name")
                     self._bind_array(t.id, alloc)
@@ -327,10 +253,9 @@ class _Function:
                         self._bind_array(x.id, kind)  # type: ignore[attr-defined]
                 elif isinstance(t, ast.Name) and isinstance(s.value, ast.Name) and s.value.id in self.arrays:
                     raise Untranslatable(f"array alias {t.id} = {s.value.id}")
-            elif isinstance(s, ast.Expr):
-                call = self._helper_call(s.value)
-                if call is not None and call[1].out_arrays:
-                    raise Untranslatable(f"the arrays of {call[0]} are dropped")
+            elif isinstance(s, ast.Expr) and isinstance(s.value, ast.Call):
+                if all(isinstance(a, ast.Name) and a.id in self.arrays for a in s.value.args):
+                    self._helper_call(s.value)  # its signature fixed in source order, as the calls above
             for child in ("body", "orelse"):
                 inner = getattr(s, child, None)
                 if isinstance(inner, list) and not isinstance(s, ast.FunctionDef):
@@ -351,7 +276,11 @@ class _Function:
                 self.out_names = [x.id for x in items]  # type: ignore[attr-defined]
                 self.sig.out_arrays = [self.arrays[n] for n in self.out_names]
             elif items is not None:
-                raise Untranslatable(f"{self.node.name} returns a tuple of scalars")
+                if not self.unit.run:
+                    raise Untranslatable(f"{self.node.name} returns a tuple of scalars")
+                if self.sig.out_scalars and len(self.sig.out_scalars) != len(items):
+                    raise Untranslatable(f"{self.node.name} returns tuples of different lengths")
+                self.sig.out_scalars = [I] * len(items)  # widened by the inference (int -> double)
         if not self.sig.out_arrays:
             self.out_names = []
 
@@ -371,9 +300,11 @@ class _Function:
             if e.id in self.arrays:
                 raise Untranslatable(f"the array {e.id} used as a number")
             return D  # assigned later in the source order (a loop): widened by the next pass
-        if isinstance(e, ast.Attribute) and ast.unparse(e) in ("np.pi", "math.pi"):
+        if isinstance(e, ast.Attribute) and ast.unparse(e) in ("np.pi", "math.pi", "np.inf", "math.inf"):
             return D
         if isinstance(e, ast.Subscript):
+            if self._shape_of(e) is not None:
+                return I
             return self._array_of(e)[1].dtype
         if isinstance(e, ast.BinOp):
             a, b = self.kind(e.left), self.kind(e.right)
@@ -407,6 +338,8 @@ class _Function:
                 return I
             if f in ("float", "float64"):
                 return D
+            if f == "nextafter":
+                return D
             if f in ("abs", "absolute", "min", "max", "minimum", "maximum", "sign") and kinds:
                 return I if all(k == I for k in kinds) and f != "abs" else D
             if f in MATH1 or f in MATH2:
@@ -426,8 +359,22 @@ class _Function:
             return name, self.arrays[name], idx
         if name in self.unit.constants and isinstance(self.unit.constants[name][1], tuple):
             kind, value = self.unit.constants[name]
-            return name, ArrayKind(kind, (len(value),)), idx
+            return name, ArrayKind(kind, self.unit.shapes.get(name, (len(value),))), idx
         raise Untranslatable(f"{name} indexed but not an array")
+
+    def _shape_of(self, e: ast.Subscript) -> str | None:
+        """C of ``a.shape[k]`` (a constant, or the size the function takes), else None."""
+        v = e.value
+        if not (isinstance(v, ast.Attribute) and v.attr == "shape" and isinstance(v.value, ast.Name)):
+            return None
+        kind = self.arrays.get(v.value.id)
+        if kind is None or kind.shape is None or kind.view:
+            raise Untranslatable(f"the shape of {v.value.id}")
+        k = self._int_constant(e.slice)
+        if not 0 <= k < len(kind.shape):
+            raise Untranslatable(f"{v.value.id}.shape[{k}]")
+        d = kind.shape[k]
+        return f"{v.value.id}_s{k}" if d is None else str(d)
 
     def _bind_scalar(self, name: str, kind: str) -> None:
         if name in self.arrays:
@@ -440,10 +387,16 @@ class _Function:
         for s in body:
             if isinstance(s, ast.Assign):
                 t = s.targets[0]
-                if self._allocation(s.value) is not None:
-                    continue
+                if self._allocation(s.value) is not None or (isinstance(t, ast.Name) and t.id in self.arrays):
+                    continue  # an allocation, a copy or a row bound by _arrays
                 call = self._helper_call(s.value)
                 if call is not None and call[1].out_arrays:
+                    continue
+                if call is not None and isinstance(t, ast.Tuple):
+                    if len(call[1].out_scalars) != len(t.elts) or not all(isinstance(x, ast.Name) for x in t.elts):
+                        raise Untranslatable(f"the results of {call[0]} unpacked into something else")
+                    for x, k in zip(t.elts, call[1].out_scalars):
+                        self._bind_scalar(x.id, k)  # type: ignore[attr-defined]
                     continue
                 kind = self.kind(s.value)
                 if isinstance(t, ast.Name):
@@ -464,18 +417,36 @@ class _Function:
                     raise Untranslatable(f"the loop variable {s.target.id} is assigned in the loop")
                 self._bind_scalar(s.target.id, I)
                 self._infer(s.body)
-            elif isinstance(s, ast.If):
+            elif isinstance(s, ast.If) or (isinstance(s, ast.While) and not s.orelse and self.unit.run):
                 self.kind(s.test)
                 self._infer(s.body)
                 self._infer(s.orelse)
             elif isinstance(s, ast.Return):
-                if s.value is not None and not self.out_names:
+                if s.value is not None and self.sig.out_scalars and isinstance(s.value, ast.Tuple):
+                    outs = self.sig.out_scalars
+                    self.sig.out_scalars = [_join(k, self.kind(x)) for k, x in zip(outs, s.value.elts)]
+                elif s.value is not None and not self.out_names:
                     self.sig.returns = _join(self.sig.returns, self.kind(s.value))
             elif isinstance(s, ast.Expr):
-                if self._helper_call(s.value) is None:
+                call = self._helper_call(s.value)
+                if call is not None and call[1].out_arrays:
+                    raise Untranslatable(f"the arrays of {call[0]} are dropped")
+                if call is None and self._external_call(s.value) is None and self._intrinsic(s.value) is None:
                     raise Untranslatable(f"statement {ast.unparse(s)[:60]!r}")
-            elif not isinstance(s, ast.Pass):
+            elif not (isinstance(s, ast.Pass) or (isinstance(s, (ast.Break, ast.Continue)) and self.unit.run)):
                 raise Untranslatable(f"statement {type(s).__name__}")
+
+    def _intrinsic(self, e: ast.expr) -> str | None:
+        """C of a call of an intrinsic of the run modules (a plain store, a fence), else None."""
+        if not (isinstance(e, ast.Call) and isinstance(e.func, ast.Name) and e.func.id in _INTRINSICS):
+            return None
+        template, arity = _INTRINSICS[e.func.id]
+        if len(e.args) != arity:
+            raise Untranslatable(f"{e.func.id} with {len(e.args)} arguments")
+        if arity:
+            name, kind, idx = self._array_of(ast.Subscript(value=e.args[0], slice=e.args[1], ctx=ast.Load()))
+            return template.format(name, self._index(name, kind, idx), self.expr(e.args[2]))
+        return template
 
     def _range(self, e: ast.expr) -> list[ast.expr]:
         if not (isinstance(e, ast.Call) and isinstance(e.func, ast.Name) and e.func.id == "range"):
@@ -504,8 +475,11 @@ class _Function:
                 return self.unit.constant(e.id)[0]
             return e.id
         if isinstance(e, ast.Attribute):
-            return repr(math.pi)  # np.pi, math.pi (kind() refused the others)
+            return "INFINITY" if e.attr == "inf" else repr(math.pi)  # np.pi, np.inf (kind() refused the others)
         if isinstance(e, ast.Subscript):
+            shape = self._shape_of(e)
+            if shape is not None:
+                return shape
             name, kind, idx = self._array_of(e)
             cname = self.unit.constant(name)[0] if name not in self.arrays else name
             return f"{cname}[{self._index(name, kind, idx)}]"
@@ -558,11 +532,14 @@ class _Function:
                 return f"((double)({args[0]}))"
             if f in ("abs", "absolute") and len(args) == 1:
                 return f"fabs((double)({args[0]}))" if kinds[0] == D else f"appell_iabs({args[0]})"
-            if f in ("min", "max", "minimum", "maximum") and len(args) == 2:
-                pick = "<" if f.startswith("min") else ">"
-                return (
-                    f"appell_{'min' if pick == '<' else 'max'}{'i' if kinds == [I, I] else 'd'}({args[0]}, {args[1]})"
-                )
+            if f in ("min", "max", "minimum", "maximum") and len(args) >= 2:
+                which = f"appell_{f[:3]}{'i' if all(k == I for k in kinds) else 'd'}"
+                text = args[0]
+                for a in args[1:]:  # Python's min(a, b, c): pairwise from the left
+                    text = f"{which}({text}, {a})"
+                return text
+            if f == "nextafter" and len(args) == 2:
+                return f"nextafter((double)({args[0]}), (double)({args[1]}))"
             if f == "sign" and len(args) == 1:
                 return f"appell_sign((double)({args[0]}))"
             if f in MATH1 and len(args) == 1:
@@ -590,15 +567,26 @@ class _Function:
 
     def emit(self) -> str:
         sig = self.sig
-        params = [f"{k.dtype} *{n}" for n, k in zip(self.params, sig.kinds)]
+        params = []
+        for n, k in zip(self.params, sig.kinds):
+            if isinstance(k, str):
+                if self.scalars[n] != k:
+                    raise Untranslatable(f"{self.node.name} assigns a float to its integer argument {n}")
+                params.append(f"{k} {n}")
+            else:
+                params += [f"{k.dtype} *{n}", *(f"{I} {n}_s{d}" for d in k.runtime_dims)]
         params += [f"{k.dtype} *{n}" for n, k in zip(self.out_names, sig.out_arrays)]
+        params += [f"{k} *_r{i}" for i, k in enumerate(sig.out_scalars)]
         ret = sig.returns or "void"
         lines = [f"static {ret} {_PREFIX}{self.node.name}({', '.join(params) or 'void'})", "{"]
         for name, k in self.arrays.items():
-            if name not in self.params and name not in self.out_names:
+            if k.view:
+                lines.append(f"    {k.dtype} *{name} = 0;")
+            elif name not in self.params and name not in self.out_names:
                 lines.append(f"    {k.dtype} {name}[{max(k.size, 1)}];")
         for name, t in self.scalars.items():
-            lines.append(f"    {t} {name} = 0;")
+            if name not in self.scalar_params:
+                lines.append(f"    {t} {name} = 0;")
         self.out: list[str] = []
         self._block(self.body, 1)
         if self.loop_ends:
@@ -617,14 +605,25 @@ class _Function:
             t = s.targets[0]
             alloc = self._allocation(s.value)
             if alloc is not None:
-                if isinstance(s.value, ast.Call) and ast.unparse(s.value.func).endswith("zeros"):
-                    name = t.id  # type: ignore[attr-defined]
+                name = t.id  # type: ignore[attr-defined]
+                copied = self._copied(s.value)  # type: ignore[arg-type]
+                if copied is not None:
+                    self._w(depth, f"for (int64_t _z = 0; _z < {alloc.size}; _z++) {name}[_z] = {copied}[_z];")
+                elif isinstance(s.value, ast.Call) and ast.unparse(s.value.func).endswith("zeros"):
                     self._w(depth, f"for (int64_t _z = 0; _z < {alloc.size}; _z++) {name}[_z] = 0;")
+                return
+            row = self._row(s.value) if isinstance(t, ast.Name) else None
+            if row is not None:
+                self._w(depth, f"{t.id} = {row[0]};")  # type: ignore[attr-defined]
                 return
             call = self._helper_call(s.value)
             if call is not None and call[1].out_arrays:
                 targets = t.elts if isinstance(t, ast.Tuple) else [t]
                 args = call[2] + [x.id for x in targets]  # type: ignore[attr-defined]
+                self._w(depth, f"{_PREFIX}{call[0]}({', '.join(args)});")
+                return
+            if call is not None and isinstance(t, ast.Tuple):
+                args = call[2] + [f"&{x.id}" for x in t.elts]  # type: ignore[attr-defined]
                 self._w(depth, f"{_PREFIX}{call[0]}({', '.join(args)});")
                 return
             if isinstance(t, ast.Name):
@@ -675,6 +674,12 @@ class _Function:
                 self._w(depth + 1, f"{old} = {it};")
             self._block(s.body, depth + 1)
             self._w(depth, "}")
+        elif isinstance(s, ast.While):
+            self._w(depth, f"while ({self.expr(s.test)}) {{")
+            self._block(s.body, depth + 1)
+            self._w(depth, "}")
+        elif isinstance(s, (ast.Break, ast.Continue)):
+            self._w(depth, "break;" if isinstance(s, ast.Break) else "continue;")
         elif isinstance(s, ast.If):
             self._w(depth, f"if ({self.expr(s.test)}) {{")
             self._block(s.body, depth + 1)
@@ -685,34 +690,27 @@ class _Function:
         elif isinstance(s, ast.Return):
             if self.out_names:
                 return  # the arrays are the caller's (out-params)
-            if s.value is None:
+            if self.sig.out_scalars and isinstance(s.value, ast.Tuple):
+                for k, x in enumerate(s.value.elts):
+                    self._w(depth, f"*_r{k} = {self.expr(x)};")
+                self._w(depth, "return;")
+            elif s.value is None:
                 self._w(depth, "return;")
             else:
                 self._w(depth, f"return {self.expr(s.value)};")
         elif isinstance(s, ast.Expr):
-            self._w(depth, self.expr(s.value) + ";")
+            external = self._external_call(s.value)
+            intrinsic = self._intrinsic(s.value) if external is None else None
+            if external is not None:
+                self._w(depth, f"{external[0]}({', '.join(external[1])});")
+            elif intrinsic is not None:
+                self._w(depth, intrinsic + ";")
+            else:
+                self._w(depth, self.expr(s.value) + ";")
         elif isinstance(s, ast.Pass):
             return
         else:  # pragma: no cover (refused by _infer)
             raise Untranslatable(f"statement {type(s).__name__}")
-
-
-_HELPERS = """static int64_t appell_floordiv(int64_t a, int64_t b)
-{
-    int64_t q = a / b;
-    return (q * b != a && ((a < 0) != (b < 0))) ? q - 1 : q;
-}
-static int64_t appell_mod(int64_t a, int64_t b)
-{
-    return a - appell_floordiv(a, b) * b;
-}
-static int64_t appell_iabs(int64_t a) { return a < 0 ? -a : a; }
-static double appell_mind(double a, double b) { return b < a ? b : a; }
-static double appell_maxd(double a, double b) { return b > a ? b : a; }
-static int64_t appell_mini(int64_t a, int64_t b) { return b < a ? b : a; }
-static int64_t appell_maxi(int64_t a, int64_t b) { return b > a ? b : a; }
-static double appell_sign(double a) { return a > 0.0 ? 1.0 : (a < 0.0 ? -1.0 : a); }
-"""
 
 
 def translate_kernels(source: str, entries: dict[str, int], symbol_prefix: str) -> str:
@@ -733,7 +731,7 @@ def translate_kernels(source: str, entries: dict[str, int], symbol_prefix: str) 
         Where the source leaves the dialect (the caller keeps the numba kernels).
     """
     try:
-        unit = _Unit(source)
+        unit = _Unit(source, _Function)
         exports = []
         for name, nargs in entries.items():
             sig = unit.signature(name, [ArrayKind(D, None)] * nargs)

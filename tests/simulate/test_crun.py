@@ -1,0 +1,213 @@
+"""Issue 27, item 1: a single run's loop in C (``appell.simulate.jit.crun``) against its numba kernel.
+
+The run module's ``solver_core`` (the solver, the law, the saving, the metrics, the fall
+event) translated to C and built by the system compiler must do what the numba kernel of
+the same source does: the same samples, statuses and statistics, the states to rounding
+(the two compilers contract multiply-adds differently). Checked on the unicycle (RK4 with PD,
+metrics, a fall), the Whipple bicycle (DOP853 on a save grid, dense output) and the Magic
+Formula tyre model; a loop that leaves the dialect (the sampled law) keeps numba.
+"""
+
+from __future__ import annotations
+
+import math
+import textwrap
+
+import numpy as np
+import pytest
+
+import appell.simulate.runner as runner
+from appell.control import PD, Sampled
+from appell.models.registry import create_model
+from appell.simulate import simulate
+from appell.simulate.jit import crun, ctier
+from appell.simulate.jit.cdialect import ArrayKind, D, I, Untranslatable, _Unit
+from appell.simulate.jit.ctranslate import _Function
+
+needs_cc = pytest.mark.skipif(ctier.tier() == "numba", reason="no C compiler (or APPELL_C_TIER=0)")
+DEG = math.pi / 180
+
+
+def _both(monkeypatch, run):
+    """``run()`` with the C loop and with the numba kernel; whether the C loop served the first."""
+    used = []
+    original = runner._c_solver
+
+    def spy(*args):
+        core = original(*args)
+        used.append(core is not None)
+        return core
+
+    monkeypatch.setattr(runner, "_c_solver", spy)
+    in_c = run()
+    monkeypatch.setattr(runner, "_c_solver", lambda *args: None)
+    in_numba = run()
+    return in_c, in_numba, used == [True]
+
+
+def _same(a, b, x_tol=1e-11):
+    assert a.status == b.status
+    np.testing.assert_array_equal(a.t, b.t)
+    np.testing.assert_allclose(a.x, b.x, rtol=x_tol, atol=x_tol)
+    np.testing.assert_allclose(a.u, b.u, rtol=1e-10, atol=1e-10)
+    for key in ("n_steps", "n_fev", "n_rejected"):
+        assert a.meta.get(key) == b.meta.get(key), key
+
+
+@needs_cc
+@pytest.mark.parametrize("fall", [None, 30.0 * DEG])
+def test_the_unicycle_rk4_loop_in_c_is_the_numba_loop(monkeypatch, fall):
+    model = create_model("unicycle")
+    x0 = model.initial_state(5.0, 8 * DEG, 8 * DEG, 8 * DEG)
+    gains = (15.0, 15.0, 30.0, 15.0, 15.0, 15.0) if fall is None else (0.0,) * 6  # uncontrolled: it falls
+
+    def run():
+        return simulate(model, x0, 3.0, 1e-3, PD(*gains), method="rk4", fall_angle=fall, save_every=3)
+
+    c, nb, used = _both(monkeypatch, run)
+    assert used
+    _same(c, nb)
+    assert c.status == ("fell" if fall else "finished")
+
+
+@needs_cc
+def test_the_bicycle_dop853_loop_in_c_is_the_numba_loop(monkeypatch):
+    model = create_model("whipple")
+    x0 = np.zeros(model.n_states)
+    x0[model.state_names.index("phi")] = 0.05
+    speed = [i for i, s in enumerate(model.state_names) if s.endswith("_dot") and "R" in s]
+    x0[speed[0]] = -4.6 / 0.3  # the rear wheel's rate at about 4.6 m/s
+
+    def run():
+        return simulate(model, x0, 3.0, 1e-2, method="dop853", rtol=1e-9, atol=1e-11)
+
+    c, nb, used = _both(monkeypatch, run)
+    assert used
+    _same(c, nb, x_tol=1e-10)
+    assert c.meta["n_rejected"] is not None and len(c.t) == 301  # the grid, from the dense output
+
+
+@needs_cc
+def test_the_tyre_model_loop_in_c_is_the_numba_loop(monkeypatch):
+    model = create_model("tyre_unicycle_mf")
+    x0 = model.initial_state(5.0, 4 * DEG, 4 * DEG, 4 * DEG)
+
+    def run():
+        return simulate(model, x0, 0.5, 1e-3, model.default_controller(), method="rk4")
+
+    c, nb, used = _both(monkeypatch, run)
+    assert used
+    _same(c, nb)
+
+
+@needs_cc
+def test_a_loop_outside_the_dialect_keeps_its_numba_kernel(monkeypatch):
+    model = create_model("unicycle")
+    x0 = model.initial_state(5.0, 4 * DEG, 4 * DEG, 4 * DEG)
+    _, _, used = _both(monkeypatch, lambda: simulate(model, x0, 0.2, 1e-3, Sampled(PD(), 500.0), method="rk4"))
+    assert not used
+
+
+def test_the_entry_refuses_arrays_it_cannot_pass():
+    kinds = crun.entry_kinds(2, 1)
+    good = [np.zeros(2), np.zeros(3), np.zeros(4), 1.0, 1e-3, np.zeros(1), 1, np.zeros(3)]
+    good += [np.zeros(1, dtype=np.int64), 0.5, True, np.zeros(5), np.zeros((5, 2)), np.zeros((5, 1))]
+    good += [np.zeros(2), np.zeros(1), np.zeros(2), np.zeros(5, dtype=np.int64), np.zeros(4), np.zeros(3), False]
+    assert crun.accepts(kinds, tuple(good))
+    for k, bad in [(0, np.zeros(3)), (12, np.zeros((5, 3))), (17, np.zeros(5)), (2, np.zeros((4, 2))[:, 0])]:
+        args = list(good)
+        args[k] = bad
+        assert not crun.accepts(kinds, tuple(args)), k
+
+
+_RUN_DIALECT = """
+TAB = np.array([1.0, -2.0, 0.5, -0.25]).reshape((2, 2))
+FLAG = False
+
+
+def _pair(a, n):
+    s = 0.0
+    k = 0
+    while k < n:
+        if a[k] < 0.0:
+            k += 1
+            continue
+        s += a[k]
+        if s > 10.0:
+            break
+        k += 1
+    return s, k
+
+
+def _put(row, j, v):
+    stream_store(row, j, v)
+
+
+def solver_core(x0, p, X, t, nsteps, out):
+    y = x0.copy()
+    tot, last = _pair(p, p.shape[0])
+    for j in range(X.shape[0]):
+        for i in range(3):
+            _put(X[j], i, y[i] * TAB[i % 2, j % 2] + tot)
+    m = min(tot, 3.0, t * 2)
+    if not FLAG:
+        out[0] = m + np.nextafter(1.0, np.inf) - 1.0
+    out[1] = last
+    return X.shape[0] + nsteps
+"""
+
+
+def _python_run(x0, p, X, t, nsteps, out):
+    namespace = {"np": np, "stream_store": lambda a, j, v: a.__setitem__(j, v)}
+    exec(textwrap.dedent(_RUN_DIALECT), namespace)
+    return namespace["solver_core"](x0, p, X, t, nsteps, out)
+
+
+@needs_cc
+def test_the_run_dialect_in_c_agrees_with_python(tmp_path):
+    """while / continue / break, tuples of scalars, rows of 2-D arrays, run-time sizes, reshaped constants."""
+    import ctypes
+
+    kinds = [ArrayKind(D, (3,)), ArrayKind(D, (None,)), ArrayKind(D, (None, 3)), D, I, ArrayKind(D, (None,))]
+    unit = _Unit(_RUN_DIALECT, _Function, constants={}, externals={})
+    sig = unit.signature("solver_core", kinds)
+    assert sig.returns == I
+    body = "\n\n".join(["#include <math.h>\n#include <stdint.h>", *unit.used_constants.values()])
+    from appell.simulate.jit.cdialect import _HELPERS, STREAM_HELPERS
+
+    c = "\n\n".join([body, _HELPERS, STREAM_HELPERS, *unit.texts])
+    c += (
+        "\nint64_t entry(double *x0, double *p, int64_t p_s0, double *X, int64_t X_s0, double t, int64_t n,"
+        " double *out, int64_t out_s0)\n{ return k_solver_core(x0, p, p_s0, X, X_s0, t, n, out, out_s0); }\n"
+    )
+    stem = tmp_path / "unit_run_dialect.py"
+    stem.write_text("")
+    lib = ctypes.CDLL(str(ctier.build(str(stem), c, ctier._compiler())))
+    entry = lib.entry
+    entry.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64]
+    entry.argtypes += [ctypes.c_double, ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64]
+    entry.restype = ctypes.c_int64
+    for p in (np.array([1.0, -1.0, 4.0, 8.0, 2.0]), np.array([-1.0, -2.0])):
+        x0, X, out = np.array([0.3, -0.7, 1.1]), np.zeros((4, 3)), np.zeros(2)
+        Xr, outr = X.copy(), out.copy()
+        got = entry(x0.ctypes.data, p.ctypes.data, len(p), X.ctypes.data, 4, 0.9, 7, out.ctypes.data, 2)
+        want = _python_run(x0, p, Xr, 0.9, 7, outr)
+        assert got == want
+        np.testing.assert_array_equal(X, Xr)
+        np.testing.assert_array_equal(out, outr)
+
+
+@pytest.mark.parametrize(
+    "body, why",
+    [
+        ("    i = 0\n    while i < 3:\n        i += 1\n    else:\n        i = 0\n    return i\n", "While"),
+        ("    r = x0\n    return 0\n", "alias"),
+        ("    y = p.copy()\n    return 0\n", "copy of p"),
+        ("    v = X[0]\n    _f(v)\n    return 0\n\n\ndef _f(a):\n    a[0] = 1.0\n", "row v"),
+    ],
+)
+def test_what_leaves_the_run_dialect_is_refused(body, why):
+    source = "def solver_core(x0, p, X):\n" + body
+    kinds = [ArrayKind(D, (3,)), ArrayKind(D, (None,)), ArrayKind(D, (None, 3))]
+    with pytest.raises(Untranslatable, match=why):
+        _Unit(source, _Function, constants={}, externals={}).signature("solver_core", kinds)
