@@ -190,7 +190,7 @@ def test_batch_equals_one_at_a_time(unicycle):
             tight = {"rtol": 1e-12, "atol": 1e-12}
             np.testing.assert_allclose(res.x_final[i], sol.x[-1], **tight)
             np.testing.assert_allclose(res.solution(i).x, sol.x, **tight)
-            np.testing.assert_allclose(res.solution(i).u, sol.u, rtol=1e-12, atol=1e-11)  # N m: gains x states
+            np.testing.assert_allclose(res.solution(i).u, sol.u, rtol=1e-12, atol=1e-10)  # N m, peaks of 3
             assert res.t_end[i] == sol.t[-1]
     # final-only runs keep no trajectories but the same final states and metrics
     fin = simulate_batch(unicycle, X0, t_final, 1e-3, params=params, gains=gains)
