@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from appell.simulate.jit import ctier
-from appell.simulate.jit.cdialect import ArrayKind, D, I, Kind, Untranslatable, _Unit
+from appell.simulate.jit.cdialect import _HELPERS, STREAM_HELPERS, ArrayKind, D, I, Kind, Untranslatable, _Unit
 from appell.simulate.jit.ctranslate import _Function
 
 __all__ = ["ENTRY", "accepts", "entry_kinds", "solver_of", "translate_run"]
@@ -129,8 +129,6 @@ def translate_run(source: str, constants: dict[str, Any], kinds: list[Kind], sym
         + "}"
     )
     export = f"{I} {symbol_prefix}_{ENTRY}({', '.join(params)})\n{{\n    return k_{ENTRY}({', '.join(call)});\n}}"
-    from appell.simulate.jit.cdialect import _HELPERS, STREAM_HELPERS
-
     head = "/* written by appell.simulate.jit.crun from the run module's numba source */\n"
     head += "#include <math.h>\n#include <stdint.h>\n\n"
     parts = [pointers, "\n".join(unit.used_constants.values()), _HELPERS, STREAM_HELPERS, *unit.texts, bind, export]

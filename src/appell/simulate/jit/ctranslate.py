@@ -185,9 +185,6 @@ class _Function:
         size = f"{arg.id}_s0" if first is None else str(first)  # type: ignore[attr-defined]
         extra = [f"{arg.id}_s{k}" for k in kind.runtime_dims if k > 0]  # type: ignore[attr-defined]
         return ", ".join([text, size, *extra]), ArrayKind(kind.dtype, (None, *kind.shape[1:]))
-        if self._is_array(arg):
-            raise Untranslatable(f"{callee} called with {ast.unparse(arg)!r}")
-        return self.expr(arg), self.kind(arg)
 
     def _is_array(self, e: ast.expr) -> bool:
         return isinstance(e, ast.Name) and (
