@@ -106,6 +106,11 @@ def test_a_loop_outside_the_dialect_keeps_its_numba_kernel(monkeypatch):
     x0 = model.initial_state(5.0, 4 * DEG, 4 * DEG, 4 * DEG)
     _, _, used = _both(monkeypatch, lambda: simulate(model, x0, 0.2, 1e-3, Sampled(PD(), 500.0), method="rk4"))
     assert not used
+    # the refusal is remembered beside the module: the next process does not translate it again
+    monkeypatch.setattr(crun, "_solvers", {})
+    monkeypatch.setattr(crun, "translate_run", lambda *args: pytest.fail("translated again"))
+    _, _, used = _both(monkeypatch, lambda: simulate(model, x0, 0.2, 1e-3, Sampled(PD(), 500.0), method="rk4"))
+    assert not used
 
 
 def test_the_entry_refuses_arrays_it_cannot_pass():
@@ -211,3 +216,20 @@ def test_what_leaves_the_run_dialect_is_refused(body, why):
     kinds = [ArrayKind(D, (3,)), ArrayKind(D, (None,)), ArrayKind(D, (None, 3))]
     with pytest.raises(Untranslatable, match=why):
         _Unit(source, _Function, constants={}, externals={}).signature("solver_core", kinds)
+
+
+@needs_cc
+def test_a_built_loop_is_found_again_without_translating(monkeypatch):
+    """The library is named by the run module's source and the translator: a warm run translates nothing."""
+    model = create_model("unicycle")
+    x0 = model.initial_state(5.0, 4 * DEG, 4 * DEG, 4 * DEG)
+    first = simulate(model, x0, 0.2, 1e-3, PD(), method="rk4")
+    monkeypatch.setattr(crun, "_solvers", {})  # a new process, as far as the loop is concerned
+
+    def refuse(*args):
+        raise AssertionError("translated again")
+
+    monkeypatch.setattr(crun, "translate_run", refuse)
+    again = simulate(model, x0, 0.2, 1e-3, PD(), method="rk4")
+    assert any(fn is not None for fn in crun._solvers.values())
+    np.testing.assert_array_equal(first.x, again.x)

@@ -20,6 +20,8 @@ the compiler, its flags and the host CPU, as the model libraries.
 from __future__ import annotations
 
 import ctypes
+import functools
+import hashlib
 import logging
 import sys
 from collections.abc import Callable
@@ -172,11 +174,30 @@ def _build(mod: ModuleType, n: int, m: int) -> Callable[..., int] | None:
     prefix = ctier.symbol_prefix(mod.__name__)
     try:
         source = Path(str(mod.__file__)).read_text()
-        c_source = translate_run(source, {c: getattr(mod, c) for c in _CONSTANTS}, kinds, prefix)
-    except (Untranslatable, OSError, AttributeError):
+        constants = {c: getattr(mod, c) for c in _CONSTANTS}
+    except (OSError, AttributeError):
         return None
+    # the library is named by what determines its C (the source, the translator): a warm run
+    # finds it without translating; a source the dialect refuses is remembered the same way
+    key = "\0".join([source, repr(sorted(constants.items())), repr(kinds), prefix, _translator()])
+    refused = Path(str(mod.__file__)).with_name(f"{Path(str(mod.__file__)).stem}.{_digest(key)}.untranslatable")
+    if refused.is_file():
+        return None
+
+    def c_source() -> str:
+        try:
+            return translate_run(source, constants, kinds, prefix)
+        except Untranslatable:
+            try:
+                refused.touch()
+            except OSError:
+                pass
+            raise
+
     try:
-        library = ctypes.CDLL(str(ctier.build(str(mod.__file__), c_source, compiler, CFLAGS)))
+        library = ctypes.CDLL(str(ctier.build(str(mod.__file__), c_source, compiler, CFLAGS, key=key)))
+    except Untranslatable:
+        return None
     except OSError as exc:
         if mod.__name__ not in _told:
             _told.append(mod.__name__)
@@ -206,6 +227,19 @@ def _build(mod: ModuleType, n: int, m: int) -> Callable[..., int] | None:
 
     solver_core.library = library  # type: ignore[attr-defined]  # kept loaded with the callable
     return solver_core
+
+
+@functools.lru_cache(maxsize=1)
+def _translator() -> str:
+    """A fingerprint of the translator's own sources (a new translator writes new libraries)."""
+    from appell.simulate.jit import cdialect, ctranslate
+
+    files = (__file__, cdialect.__file__, ctranslate.__file__)
+    return hashlib.sha256(b"".join(Path(str(f)).read_bytes() for f in files)).hexdigest()
+
+
+def _digest(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def accepts(kinds: list[Kind], args: tuple[Any, ...]) -> bool:

@@ -25,6 +25,7 @@ import hashlib
 import logging
 import os
 import subprocess
+from collections.abc import Callable
 from pathlib import Path
 
 from appell._atomic import atomic_path
@@ -108,30 +109,41 @@ def load(module_file: str, c_source: str) -> bool:
     return True
 
 
-def build(module_file: str, c_source: str, compiler: str, flags: tuple[str, ...] = CFLAGS) -> Path:
+def build(
+    module_file: str,
+    c_source: str | Callable[[], str],
+    compiler: str,
+    flags: tuple[str, ...] = CFLAGS,
+    key: str | None = None,
+) -> Path:
     """The library of ``c_source`` beside ``module_file``, built (``flags``) unless a trusted one is there.
 
     Parameters
     ----------
     module_file : str
         The module the library belongs to (it goes beside it, named by the hash of the rest).
-    c_source : str
-        The C.
+    c_source : str or callable
+        The C, or what writes it (called only when the library is built: ``key`` names it).
     compiler : str
         The C compiler (:func:`appell._cc.find_compiler`).
     flags : tuple of str
         Its flags (:data:`CFLAGS` by default).
+    key : str, optional
+        What determines the C (hashed into the library's name instead of the C itself).
 
     Raises
     ------
     OSError
         The compiler failed (its first error line).
     """
-    target = _library(Path(module_file), c_source, compiler, flags)
+    if key is None and not isinstance(c_source, str):
+        raise TypeError("a C source given as a callable needs the key that names its library")
+    target = _library(Path(module_file), key if key is not None else str(c_source), compiler, flags)
     if not _owned_private_file(target):  # loaded into the process: the modules' own check
+        text = c_source if isinstance(c_source, str) else c_source()
         with atomic_path(target, suffix=".so", permissions=0o700) as tmp:
             cmd = [compiler, *flags, "-x", "c", "-", "-o", str(tmp), "-lm"]
-            done = subprocess.run(cmd, input=c_source, capture_output=True, text=True, check=False)
+            done = subprocess.run(cmd, input=text, capture_output=True, text=True, check=False)
             if done.returncode != 0:
                 lines = done.stderr.strip().splitlines() or ["(no message)"]
                 raise OSError(next((ln for ln in lines if "error" in ln), lines[0]))
