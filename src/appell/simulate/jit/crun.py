@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from appell._atomic import atomic_write_text
 from appell.simulate.jit import ctier
 from appell.simulate.jit.cdialect import _HELPERS, STREAM_HELPERS, ArrayKind, D, I, Kind, Untranslatable, _Unit
 from appell.simulate.jit.ctranslate import _Function
@@ -189,7 +190,7 @@ def _build(mod: ModuleType, n: int, m: int) -> Callable[..., int] | None:
             return translate_run(source, constants, kinds, prefix)
         except Untranslatable:
             try:
-                refused.touch()
+                atomic_write_text(refused, "the run dialect refuses this module's source\n")
             except OSError:
                 pass
             raise
