@@ -94,7 +94,9 @@ def test_batch_runs_each_keep_their_own_memory(unicycle):
     for i, row in enumerate(gains):
         one = simulate(unicycle, x0, 1.0, 1e-3, controller=Sampled(PD(*row), 250.0, 1))
         k = int(res.n_saved[i])
-        np.testing.assert_allclose(res.x[i, :k], one.x, rtol=1e-12, atol=1e-14)
+        # the single run's loop is C, the batch's numba: the same arithmetic to rounding (the
+        # compilers contract multiply-adds differently), which the flywheels' rates carry to 1e-11
+        np.testing.assert_allclose(res.x[i, :k], one.x, rtol=1e-10, atol=1e-10)
     with pytest.raises(InvalidInputError, match="lane kernels"):
         simulate_batch(unicycle, np.stack([x0] * 8), 0.1, 1e-3, controller=c, lanes=True)
     # a final-state batch of 8 (the lanes' default) falls back to the per-run kernel

@@ -5,7 +5,8 @@ event) translated to C and built by the system compiler must do what the numba k
 the same source does: the same samples, statuses and statistics, the states to rounding
 (the two compilers contract multiply-adds differently). Checked on the unicycle (RK4 with PD,
 metrics, a fall), the Whipple bicycle (DOP853 on a save grid, dense output) and the Magic
-Formula tyre model; a loop that leaves the dialect (the sampled law) keeps numba.
+Formula tyre model, the sampled law, the motors and the path follower; a loop that leaves the
+dialect (the estimator's, which draws numba's random numbers) keeps numba.
 """
 
 from __future__ import annotations
@@ -101,15 +102,71 @@ def test_the_tyre_model_loop_in_c_is_the_numba_loop(monkeypatch):
 
 
 @needs_cc
-def test_a_loop_outside_the_dialect_keeps_its_numba_kernel(monkeypatch):
+@pytest.mark.parametrize("delay", [0, 1])
+def test_the_sampled_loop_in_c_is_the_numba_loop(monkeypatch, delay):
+    """The zero-order hold and the delay line (``Sampled``, issue #24) in C: the same samples and inputs."""
     model = create_model("unicycle")
-    x0 = model.initial_state(5.0, 4 * DEG, 4 * DEG, 4 * DEG)
-    _, _, used = _both(monkeypatch, lambda: simulate(model, x0, 0.2, 1e-3, Sampled(PD(), 500.0), method="rk4"))
+    x0 = model.initial_state(5.0, 8 * DEG, 8 * DEG, 8 * DEG)
+
+    def run():
+        return simulate(model, x0, 3.0, 1e-3, Sampled(PD(), 250.0, delay), method="rk4")
+
+    c, nb, used = _both(monkeypatch, run)
+    assert used
+    _same(c, nb)
+    held = c.u[1:8, 0]  # at 250 Hz and dt = 1e-3 the input holds for four steps
+    assert np.ptp(held[:3]) == 0.0 and held[3] != held[2]
+
+
+@needs_cc
+def test_the_motor_loop_in_c_is_the_numba_loop(monkeypatch):
+    """``Actuated`` (the DC motors' current and voltage limits at the shaft speed) in C: the same run."""
+    from appell.scenario import shipped_scenarios
+    from appell.scenario.files import load_scenario
+
+    sc = load_scenario(shipped_scenarios()["table3-set2-small-motor"])
+    model, x0, ctrl = sc.build()
+
+    def run():
+        return simulate(model, x0, 10.0, 1e-3, ctrl, method="rk4", fall_angle=sc.fall_angle())
+
+    c, nb, used = _both(monkeypatch, run)
+    assert used
+    _same(c, nb)
+    assert c.status == "fell"  # the undersized flywheel motor: the run the scenario shows
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["lane-change", "tyre-lane-change"])
+def test_the_path_follower_loop_in_c_is_the_numba_loop(monkeypatch, name):
+    """The path follower (projection, schedule, limits; issue #27 item 4) in C: the same lane change."""
+    from appell.scenario import shipped_scenarios
+    from appell.scenario.files import load_scenario
+
+    model, x0, ctrl = load_scenario(shipped_scenarios()[name]).build()
+    c, nb, used = _both(monkeypatch, lambda: simulate(model, x0, 6.0, 1e-3, ctrl, method="rk4"))
+    assert used
+    _same(c, nb)
+    assert c.status == "finished"
+
+
+@needs_cc
+def test_a_loop_outside_the_dialect_keeps_its_numba_kernel(monkeypatch):
+    """The estimator's loop draws numba's random numbers: it keeps its numba kernel."""
+    from appell.scenario import shipped_scenarios
+    from appell.scenario.files import load_scenario
+
+    model, x0, ctrl = load_scenario(shipped_scenarios()["table3-set2-ekf"]).build()
+
+    def run():
+        return simulate(model, x0, 0.2, 1e-3, ctrl, method="rk4")
+
+    _, _, used = _both(monkeypatch, run)
     assert not used
     # the refusal is remembered beside the module: the next process does not translate it again
     monkeypatch.setattr(crun, "_solvers", {})
     monkeypatch.setattr(crun, "translate_run", lambda *args: pytest.fail("translated again"))
-    _, _, used = _both(monkeypatch, lambda: simulate(model, x0, 0.2, 1e-3, Sampled(PD(), 500.0), method="rk4"))
+    _, _, used = _both(monkeypatch, run)
     assert not used
 
 
@@ -128,6 +185,18 @@ def test_the_entry_refuses_arrays_it_cannot_pass():
 _RUN_DIALECT = """
 TAB = np.array([1.0, -2.0, 0.5, -0.25]).reshape((2, 2))
 FLAG = False
+IDX = (2, 0, 1)
+
+
+def _three(t):
+    return (t, 2.0 * t, -t)
+
+
+def _total(a):
+    s = 0.0
+    for k in range(a.shape[0]):
+        s += a[np.uint64(k)]
+    return s
 
 
 def _pair(a, n):
@@ -158,6 +227,12 @@ def solver_core(x0, p, X, t, nsteps, out):
     if not FLAG:
         out[0] = m + np.nextafter(1.0, np.inf) - 1.0
     out[1] = last
+    w = _three(t)
+    both = 0
+    for k in range(3):
+        both += ((w[k] > 0.0) & (y[IDX[k]] < 0.0)) | (w[k] < -1.0)
+    out[2] = both + w[IDX[0]]
+    out[3] = _total(p[:nsteps - 5]) + 10.0 * _total(p[:nsteps])  # numba's slice: clipped to the array
     return X.shape[0] + nsteps
 """
 
@@ -170,7 +245,9 @@ def _python_run(x0, p, X, t, nsteps, out):
 
 @needs_cc
 def test_the_run_dialect_in_c_agrees_with_python(tmp_path):
-    """while / continue / break, tuples of scalars, rows of 2-D arrays, run-time sizes, reshaped constants."""
+    """while / continue / break, tuples of scalars (unpacked, or indexed as ``w[k]``), rows of 2-D arrays,
+    run-time sizes, reshaped constants, tuple constants, ``np.uint64`` indices, ``&`` and ``|`` of
+    truth values, prefix slices ``a[:n]`` passed to a helper."""
     import ctypes
 
     kinds = [ArrayKind(D, (3,)), ArrayKind(D, (None,)), ArrayKind(D, (None, 3)), D, I, ArrayKind(D, (None,))]
@@ -193,9 +270,9 @@ def test_the_run_dialect_in_c_agrees_with_python(tmp_path):
     entry.argtypes += [ctypes.c_double, ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64]
     entry.restype = ctypes.c_int64
     for p in (np.array([1.0, -1.0, 4.0, 8.0, 2.0]), np.array([-1.0, -2.0])):
-        x0, X, out = np.array([0.3, -0.7, 1.1]), np.zeros((4, 3)), np.zeros(2)
+        x0, X, out = np.array([0.3, -0.7, 1.1]), np.zeros((4, 3)), np.zeros(4)
         Xr, outr = X.copy(), out.copy()
-        got = entry(x0.ctypes.data, p.ctypes.data, len(p), X.ctypes.data, 4, 0.9, 7, out.ctypes.data, 2)
+        got = entry(x0.ctypes.data, p.ctypes.data, len(p), X.ctypes.data, 4, 0.9, 7, out.ctypes.data, 4)
         want = _python_run(x0, p, Xr, 0.9, 7, outr)
         assert got == want
         np.testing.assert_array_equal(X, Xr)

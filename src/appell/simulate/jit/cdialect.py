@@ -230,6 +230,11 @@ class _Unit:
     def _constant(self, value: ast.expr, name: str) -> tuple[str, Any]:
         if isinstance(value, ast.Constant):
             return _number(value.value)[1], value.value
+        if isinstance(value, ast.Tuple):  # a tuple of integers (state indices): a constant index array
+            items = [_literal(e) for e in value.elts]
+            if not all(type(v) is int for v in items):
+                raise Untranslatable(f"the tuple {name} holds something other than integers")
+            return I, tuple(items)
         if (
             isinstance(value, ast.Call)
             and isinstance(value.func, ast.Attribute)

@@ -6,12 +6,16 @@ most), where gcc builds the same loop in a few tenths of a second. So when the m
 calls C (:mod:`appell.simulate.jit.ctier`), a single run translates the run module's numba
 source to C (:mod:`appell.simulate.jit.ctranslate`: the run modules' dialect adds scalar
 arguments, sizes known at run time, ``while``, rows of two-dimensional arrays, tuples of
-scalars returned) and calls it through :mod:`ctypes` (which releases the GIL, as the numba
-kernels do: Ctrl-C works the same). The model's rhs and input power are called through
-pointers to the model library's own functions, set when the library is loaded. Batches,
-lanes and everything else keep their numba kernels; a run module whose source leaves the
-dialect (the sampled loop, the estimator, the path follower: they call numba's own functions)
-keeps its numba ``solver_core``, and so does every run with ``APPELL_C_TIER=0``.
+scalars returned (unpacked, or bound to a name and indexed), prefix slices ``g[:o]`` passed to
+a helper (a wrapper's inner law), tuple constants, ``np.uint64`` indices and ``&``/``|`` of
+truth values) and calls it through :mod:`ctypes` (which releases the GIL, as the numba
+kernels do: Ctrl-C works the same). So the PD and state-feedback laws, ``Saturated``,
+``Sampled`` (without an estimator), the ``Actuated`` motors and the path follower run in C.
+The model's rhs and input power are called through pointers to the model library's own
+functions, set when the library is loaded. Batches, lanes and everything else keep their
+numba kernels; a run module whose source leaves the dialect (the estimator's loop: it draws
+numba's random numbers) keeps its numba ``solver_core``, and so does every run with
+``APPELL_C_TIER=0``.
 
 The library lies beside the run module, ``<module>.<hash>.so``, the hash over the C source,
 the compiler, its flags and the host CPU, as the model libraries.

@@ -74,6 +74,8 @@ class _Function:
                 if isinstance(value, ast.Constant) and type(value.value) is int:
                     self.fold[s.targets[0].id] = value.value
         self.arrays: dict[str, ArrayKind] = {p: k for p, k in zip(self.params, kinds) if isinstance(k, ArrayKind)}
+        #: names bound to a helper's tuple of scalars (``w = f(...)``, then ``w[k]``): a local array in C
+        self.tuples: set[str] = set()
         #: the scalar parameters (by value in C: the function may assign them)
         self.scalar_params: dict[str, str] = {p: k for p, k in zip(self.params, kinds) if isinstance(k, str)}
         self.scalars: dict[str, str] = dict(self.scalar_params)
@@ -168,6 +170,9 @@ class _Function:
         In a run module a helper's array parameter has a first dimension known at run time
         (numba compiles one function for every length): the caller passes its length.
         """
+        prefix = self._prefix(arg) if self.unit.run else None
+        if prefix is not None:  # a[:n] of a run-time length: its pointer and the slice's length
+            return prefix
         row = self._row(arg)
         if isinstance(arg, ast.Name) and arg.id in self.arrays:
             kind, text = self.arrays[arg.id], arg.id
@@ -185,6 +190,27 @@ class _Function:
         size = f"{arg.id}_s0" if first is None else str(first)  # type: ignore[attr-defined]
         extra = [f"{arg.id}_s{k}" for k in kind.runtime_dims if k > 0]  # type: ignore[attr-defined]
         return ", ".join([text, size, *extra]), ArrayKind(kind.dtype, (None, *kind.shape[1:]))
+
+    def _prefix(self, e: ast.expr) -> tuple[str, Kind] | None:
+        """``a[:n]`` of a one-dimensional array whose length the C takes: ``(a, length)``, or None.
+
+        The length as numba's slice has it, ``n`` clipped to ``[0, len(a)]``.
+        """
+        if not (
+            isinstance(e, ast.Subscript)
+            and isinstance(e.value, ast.Name)
+            and isinstance(e.slice, ast.Slice)
+            and e.slice.lower is None
+            and e.slice.step is None
+            and e.slice.upper is not None
+        ):
+            return None
+        kind = self.arrays.get(e.value.id)
+        if kind is None or kind.shape != (None,) or kind.view or self.kind(e.slice.upper) != I:
+            raise Untranslatable(f"the slice {ast.unparse(e)!r}")
+        name = e.value.id
+        size = f"appell_maxi(appell_mini({self.expr(e.slice.upper)}, {name}_s0), 0)"
+        return f"{name}, {size}", ArrayKind(kind.dtype, (None,))
 
     def _is_array(self, e: ast.expr) -> bool:
         return isinstance(e, ast.Name) and (
@@ -250,6 +276,8 @@ class _Function:
                         self._bind_array(x.id, kind)  # type: ignore[attr-defined]
                 elif isinstance(t, ast.Name) and isinstance(s.value, ast.Name) and s.value.id in self.arrays:
                     raise Untranslatable(f"array alias {t.id} = {s.value.id}")
+                elif isinstance(t, ast.Name) and self._returns_a_tuple(s.value):
+                    self._bind_tuple(t.id, s.value)
             elif isinstance(s, ast.Expr) and isinstance(s.value, ast.Call):
                 if all(isinstance(a, ast.Name) and a.id in self.arrays for a in s.value.args):
                     self._helper_call(s.value)  # its signature fixed in source order, as the calls above
@@ -257,6 +285,24 @@ class _Function:
                 inner = getattr(s, child, None)
                 if isinstance(inner, list) and not isinstance(s, ast.FunctionDef):
                     self._arrays(inner)
+
+    def _returns_a_tuple(self, e: ast.expr) -> bool:
+        """Whether ``e`` calls a module function whose returns are all tuples (of scalars, or arrays)."""
+        if not (isinstance(e, ast.Call) and isinstance(e.func, ast.Name) and e.func.id in self.unit.functions):
+            return False
+        returns = [n.value for n in ast.walk(self.unit.functions[e.func.id]) if isinstance(n, ast.Return)]
+        return bool(returns) and all(isinstance(v, ast.Tuple) for v in returns)
+
+    def _bind_tuple(self, name: str, e: ast.expr) -> None:
+        """``name = f(...)`` of a tuple of scalars: a local array the call fills through pointers."""
+        call = self._helper_call(e)
+        if call is None or call[1].out_arrays or not call[1].out_scalars:
+            return  # the arrays of a helper: bound by the caller's branch for them
+        kinds = set(call[1].out_scalars)
+        if len(kinds) != 1:
+            raise Untranslatable(f"{name} holds the integers and floats of {call[0]}")
+        self._bind_array(name, ArrayKind(kinds.pop(), (len(call[1].out_scalars),)))
+        self.tuples.add(name)
 
     def _returns(self) -> None:
         returns = [n for n in ast.walk(self.node) if isinstance(n, ast.Return)]
@@ -313,6 +359,10 @@ class _Function:
                 return I
             if isinstance(e.op, (ast.Add, ast.Sub, ast.Mult)):
                 return I if a == b == I else D
+            if isinstance(e.op, (ast.BitAnd, ast.BitOr)):  # non-short-circuit logic of truth values
+                if a != I or b != I:
+                    raise Untranslatable("& or | of floats")
+                return I
             raise Untranslatable(f"operator {type(e.op).__name__}")
         if isinstance(e, ast.UnaryOp):
             return I if isinstance(e.op, ast.Not) else self.kind(e.operand)
@@ -331,7 +381,7 @@ class _Function:
                 return call[1].returns
             f = ast.unparse(e.func).removeprefix("np.").removeprefix("math.")
             kinds = [self.kind(x) for x in e.args]
-            if f in ("int", "int64"):
+            if f in ("int", "int64", "uint64"):  # uint64: numba's index without wraparound; C has none
                 return I
             if f in ("float", "float64"):
                 return D
@@ -491,7 +541,7 @@ class _Function:
                 return f"appell_floordiv({a}, {b})"
             if isinstance(e.op, ast.Mod):
                 return f"appell_mod({a}, {b})"
-            op = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*"}[type(e.op)]
+            op = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.BitAnd: "&", ast.BitOr: "|"}[type(e.op)]
             if ka != kb:  # int with double: the int converted (as Python does)
                 a = f"(double)({a})" if ka == I else a
                 b = f"(double)({b})" if kb == I else b
@@ -523,7 +573,7 @@ class _Function:
             f = ast.unparse(e.func).removeprefix("np.").removeprefix("math.")
             args = [self.expr(x) for x in e.args]
             kinds = [self.kind(x) for x in e.args]
-            if f in ("int", "int64") and len(args) == 1:
+            if f in ("int", "int64", "uint64") and len(args) == 1:
                 return f"((int64_t)({args[0]}))"
             if f in ("float", "float64") and len(args) == 1:
                 return f"((double)({args[0]}))"
@@ -617,6 +667,10 @@ class _Function:
             if call is not None and call[1].out_arrays:
                 targets = t.elts if isinstance(t, ast.Tuple) else [t]
                 args = call[2] + [x.id for x in targets]  # type: ignore[attr-defined]
+                self._w(depth, f"{_PREFIX}{call[0]}({', '.join(args)});")
+                return
+            if call is not None and isinstance(t, ast.Name) and t.id in self.tuples:
+                args = call[2] + [f"&{t.id}[{k}]" for k in range(len(call[1].out_scalars))]
                 self._w(depth, f"{_PREFIX}{call[0]}({', '.join(args)});")
                 return
             if call is not None and isinstance(t, ast.Tuple):
