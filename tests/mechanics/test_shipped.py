@@ -86,6 +86,26 @@ def test_an_unwritable_cache_never_derives_a_shipped_model(name, unwritable_cach
     assert not (unwritable_cache / "file" / "cache").exists()
 
 
+def test_the_shipped_estimator_scenario_derives_no_sensor_layout(unwritable_cache, monkeypatch):
+    """table3-set2-ekf's IMU and encoders (7 s of sympy on a cold cache before) come shipped."""
+    from appell.scenario import shipped_scenarios
+    from appell.scenario.files import load_scenario
+    from appell.sensors import symbolic as sensor_sources
+
+    _no_sympy_work(monkeypatch)
+    monkeypatch.setattr(sensor_sources, "_memo", {})
+    monkeypatch.setattr(sensor_sources, "_by_identity", {})
+    stale = "a sensor layout was derived again: run python -m appell.cli.build_shipped"
+    monkeypatch.setattr(sensor_sources, "_build", lambda *a: pytest.fail(stale))
+    model, _, _ = load_scenario(shipped_scenarios()["table3-set2-ekf"]).build()
+    (cls, identity, stored), *_ = sensor_sources.sensors_made()
+    assert cls is type(model)
+    assert f"{sensor_sources.sensors_shipped_key(cls, identity)}.sensors" in shipped.manifest()["entries"]
+    assert stored["names"][:6] == tuple(f"{k}_{a}" for k in ("gyro", "accel") for a in "xyz")
+    assert "def _ekf_h(" in stored["kernel"] and "def _ekf_fjac_pieces(" in stored["rhs_jacobian"]
+    assert not (unwritable_cache / "file" / "cache").exists()
+
+
 def test_a_shipped_model_gives_the_same_equations_as_a_fresh_derivation(tmp_path, monkeypatch):
     monkeypatch.setenv("APPELL_CACHE_DIR", str(tmp_path / "cache"))
     cls = model_class("unicycle")

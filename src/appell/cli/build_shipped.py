@@ -1,8 +1,8 @@
 """Write the shipped derivations: ``python -m appell.cli.build_shipped``.
 
 Derives, in a fresh temporary cache, every built-in model (its symbolic result and its
-generated numeric source), the PD and actuator-rate laws of each and the laws that the
-shipped scenarios bind, then
+generated numeric source), the PD and actuator-rate laws of each, the laws that the
+shipped scenarios bind and the sensor layouts of their estimators, then
 writes them to ``appell/mechanics/shipped/`` under their portable keys
 (:mod:`appell.mechanics.shipped`). Run it after editing a model or the engine:
 ``tests/mechanics/test_shipped.py`` fails while a built-in model's sources have no shipped
@@ -20,7 +20,7 @@ __all__ = ["build_shipped", "main"]
 
 
 def build_shipped(directory: Path | None = None) -> Path:
-    """Derive the built-in models and the shipped scenarios' laws; write them; the manifest's path.
+    """Derive the built-in models, the shipped scenarios' laws and sensor layouts; write them; the manifest's path.
 
     Parameters
     ----------
@@ -37,6 +37,8 @@ def build_shipped(directory: Path | None = None) -> Path:
     from appell.models.registry import _BUILTIN, model_class
     from appell.scenario import load_scenario
     from appell.scenario.files import shipped_scenarios
+    from appell.sensors import symbolic as sensor_sources
+    from appell.sensors.symbolic import sensors_made, sensors_shipped_key
     from appell.simulate.jit.module import power_shipped_key
 
     entries: dict[tuple[str, str], tuple[Any, str]] = {}
@@ -44,6 +46,9 @@ def build_shipped(directory: Path | None = None) -> Path:
     # only the laws the build itself makes (a process that made others before, e.g. a test run, keeps them)
     made_before = dict(symbolic._by_identity)
     symbolic._by_identity.clear()
+    sensors_before = dict(sensor_sources._by_identity)
+    sensor_sources._by_identity.clear()
+    sensor_sources._memo.clear()
     with tempfile.TemporaryDirectory(prefix="appell-build-shipped-") as fresh:
         os.environ["APPELL_CACHE_DIR"] = fresh  # derive from the sources: no cache, no shipped entry
         os.environ["APPELL_NO_SHIPPED"] = "1"
@@ -67,8 +72,12 @@ def build_shipped(directory: Path | None = None) -> Path:
             for cls, identity, sources in laws_made():
                 if cls.__module__.startswith("appell."):
                     entries[(law_shipped_key(cls, identity), "law")] = (sources, cls.__name__)
+            for cls, identity, stored in sensors_made():  # the estimators' sensor layouts (table3-set2-ekf)
+                if cls.__module__.startswith("appell."):
+                    entries[(sensors_shipped_key(cls, identity), "sensors")] = (stored, cls.__name__)
         finally:
             symbolic._by_identity.update(made_before)
+            sensor_sources._by_identity.update(sensors_before)
             for name, value in previous.items():
                 if value is None:
                     os.environ.pop(name, None)

@@ -1,7 +1,8 @@
 """Derivations shipped inside the package: integrity-checked data that serves a cache miss.
 
 The symbolic derivation of a model (``.sym``), its generated numeric source (``.num``), the
-kernel of its input power (``.pow``) and the sources of its symbolic laws (``.law``) are slow
+kernel of its input power (``.pow``), the sources of its symbolic laws (``.law``) and the
+measurement functions of the shipped scenarios' sensor layouts (``.sensors``) are slow
 to make (seconds to a minute of sympy) and the same for every user of one release. The
 shipped ones live in ``appell/mechanics/shipped/``: one file per entry in the format of
 :mod:`appell.mechanics.cache` (a JSON header with the payload's SHA-256, then the payload)

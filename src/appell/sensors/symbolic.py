@@ -22,19 +22,50 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeGuard
 
 from appell.codegen.parse import parse_generated
 from appell.errors import InvalidInputError
-from appell.mechanics import cache
+from appell.mechanics import cache, shipped
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
-__all__ = ["MeasurementSources", "emit_writer", "measurement_sources"]
+__all__ = ["MeasurementSources", "emit_writer", "measurement_sources", "sensors_made", "sensors_shipped_key"]
 
 _FORMAT = "4"
 _memo: dict[str, MeasurementSources] = {}
+#: ``(model class, identity) -> stored fields`` of every layout this process made or loaded
+_by_identity: dict[tuple[type, str], dict[str, Any]] = {}
+_FIELDS = frozenset({"names", "reads", "n_dependent", "numpy", "kernel", "rhs_jacobian"})
+
+
+def sensors_shipped_key(model_cls: type[Model], identity: str) -> str:
+    """Portable key of a sensor layout's shipped sources (:mod:`appell.mechanics.shipped`).
+
+    Parameters
+    ----------
+    model_cls : type of Model
+        The model (its :func:`~appell.models.parts.derivation.shipped_key` is part of the key).
+    identity : str
+        The layout: the IMUs' bodies and the encoders (as :func:`measurement_sources` names it).
+    """
+    from pathlib import Path
+
+    from appell.codegen import emit
+    from appell.mechanics import codegen
+    from appell.models import components
+    from appell.models.parts.derivation import shipped_key, source_fingerprint
+
+    # what writes the sources: this module, the generators, the mounts' declarations
+    here = Path(emit.__file__)
+    files = [Path(__file__), Path(codegen.__file__), here, here.with_name("parse.py"), Path(components.__file__)]
+    return cache.digest("appell-sensors", _FORMAT, shipped_key(model_cls), identity, source_fingerprint(files))
+
+
+def sensors_made() -> list[tuple[type[Model], str, dict[str, Any]]]:
+    """``(model class, layout identity, stored fields)`` of every sensor layout this process made or loaded."""
+    return [(cls, identity, stored) for (cls, identity), stored in _by_identity.items()]
 
 
 @dataclass(frozen=True)
@@ -251,6 +282,10 @@ def _reads(
     return tuple(str(v) for i, v in enumerate(x) if v in free and seen[i] > 1e-10 * scale)
 
 
+def _entry(stored: Any) -> TypeGuard[dict[str, Any]]:
+    return isinstance(stored, dict) and set(stored) == _FIELDS
+
+
 def measurement_sources(
     model_cls: type[Model], imus: Sequence[str], encoders: Sequence[tuple[str, str]]
 ) -> MeasurementSources:
@@ -271,13 +306,20 @@ def measurement_sources(
     if hit is not None:
         return hit
     stored = cache.load_pickle(key, "sensors")
-    fields = {"names", "reads", "n_dependent", "numpy", "kernel", "rhs_jacobian"}
-    if not isinstance(stored, dict) or set(stored) != fields:
+    if not _entry(stored):  # the shipped sources (the shipped scenarios' layouts), if the sources are these
+        stored = shipped.load_pickle(sensors_shipped_key(model_cls, identity), "sensors")
+        if _entry(stored):
+            try:
+                cache.store_pickle(key, "sensors", stored)
+            except OSError:  # a read-only cache must not stop the work
+                pass
+    if not _entry(stored):
         stored = _build(model_cls, imus, encoders)
         try:
             cache.store_pickle(key, "sensors", stored)
         except OSError:  # a read-only cache must not stop the work
             pass
+    _by_identity[(model_cls, identity)] = stored
     out = MeasurementSources(
         tuple(stored["names"]),
         stored["numpy"],

@@ -294,3 +294,11 @@ class _Unit:
         self.texts.append(fn.emit())
         self.active.discard(name)
         return fn.sig
+
+
+def _returns_a_tuple(functions: dict[str, ast.FunctionDef], e: ast.expr) -> bool:
+    """Whether ``e`` calls one of ``functions`` whose returns are all tuples (of scalars, or arrays)."""
+    if not (isinstance(e, ast.Call) and isinstance(e.func, ast.Name) and e.func.id in functions):
+        return False
+    returns = [n.value for n in ast.walk(functions[e.func.id]) if isinstance(n, ast.Return)]
+    return bool(returns) and all(isinstance(v, ast.Tuple) for v in returns)

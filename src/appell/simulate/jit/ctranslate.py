@@ -33,6 +33,7 @@ from appell.simulate.jit.cdialect import (
     _join,
     _number,
     _rename_loop_variables,
+    _returns_a_tuple,
     _Signature,
     _stores,
     _Unit,
@@ -192,25 +193,29 @@ class _Function:
         return ", ".join([text, size, *extra]), ArrayKind(kind.dtype, (None, *kind.shape[1:]))
 
     def _prefix(self, e: ast.expr) -> tuple[str, Kind] | None:
-        """``a[:n]`` of a one-dimensional array whose length the C takes: ``(a, length)``, or None.
+        """``a[lo:hi]`` of a one-dimensional array whose length the C takes: ``(a + lo, length)``, or None.
 
-        The length as numba's slice has it, ``n`` clipped to ``[0, len(a)]``.
+        Bounds that are not negative (the run modules' offsets), clipped to ``len(a)`` as
+        numba's slice clips them.
         """
         if not (
             isinstance(e, ast.Subscript)
             and isinstance(e.value, ast.Name)
             and isinstance(e.slice, ast.Slice)
-            and e.slice.lower is None
             and e.slice.step is None
             and e.slice.upper is not None
         ):
             return None
-        kind = self.arrays.get(e.value.id)
-        if kind is None or kind.shape != (None,) or kind.view or self.kind(e.slice.upper) != I:
+        kind, lower = self.arrays.get(e.value.id), e.slice.lower
+        bounds = [self.kind(b) for b in (lower, e.slice.upper) if b is not None]
+        if kind is None or kind.shape != (None,) or kind.view or any(b != I for b in bounds):
             raise Untranslatable(f"the slice {ast.unparse(e)!r}")
         name = e.value.id
-        size = f"appell_maxi(appell_mini({self.expr(e.slice.upper)}, {name}_s0), 0)"
-        return f"{name}, {size}", ArrayKind(kind.dtype, (None,))
+        hi = f"appell_mini({self.expr(e.slice.upper)}, {name}_s0)"
+        if lower is None:
+            return f"{name}, appell_maxi({hi}, 0)", ArrayKind(kind.dtype, (None,))
+        lo = f"appell_mini({self.expr(lower)}, {name}_s0)"
+        return f"({name} + {lo}), appell_maxi({hi} - {lo}, 0)", ArrayKind(kind.dtype, (None,))
 
     def _is_array(self, e: ast.expr) -> bool:
         return isinstance(e, ast.Name) and (
@@ -276,7 +281,7 @@ class _Function:
                         self._bind_array(x.id, kind)  # type: ignore[attr-defined]
                 elif isinstance(t, ast.Name) and isinstance(s.value, ast.Name) and s.value.id in self.arrays:
                     raise Untranslatable(f"array alias {t.id} = {s.value.id}")
-                elif isinstance(t, ast.Name) and self._returns_a_tuple(s.value):
+                elif isinstance(t, ast.Name) and _returns_a_tuple(self.unit.functions, s.value):
                     self._bind_tuple(t.id, s.value)
             elif isinstance(s, ast.Expr) and isinstance(s.value, ast.Call):
                 if all(isinstance(a, ast.Name) and a.id in self.arrays for a in s.value.args):
@@ -285,13 +290,6 @@ class _Function:
                 inner = getattr(s, child, None)
                 if isinstance(inner, list) and not isinstance(s, ast.FunctionDef):
                     self._arrays(inner)
-
-    def _returns_a_tuple(self, e: ast.expr) -> bool:
-        """Whether ``e`` calls a module function whose returns are all tuples (of scalars, or arrays)."""
-        if not (isinstance(e, ast.Call) and isinstance(e.func, ast.Name) and e.func.id in self.unit.functions):
-            return False
-        returns = [n.value for n in ast.walk(self.unit.functions[e.func.id]) if isinstance(n, ast.Return)]
-        return bool(returns) and all(isinstance(v, ast.Tuple) for v in returns)
 
     def _bind_tuple(self, name: str, e: ast.expr) -> None:
         """``name = f(...)`` of a tuple of scalars: a local array the call fills through pointers."""
