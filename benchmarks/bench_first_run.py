@@ -1,7 +1,7 @@
 """The first run of a fresh install against the same command run warm (issue #27, item 1).
 
 For each command (``appell simulate table3-set2``, ``whipple-self-stable``,
-``table3-set3-ice``): a fresh, empty cache directory (``APPELL_CACHE_DIR``; numba's machine
+``table3-set3-ice``, the issue's three; ``lane-change`` and ``table3-set2-ekf`` beside them): a fresh, empty cache directory (``APPELL_CACHE_DIR``; numba's machine
 code goes beside the generated modules in it), the command once (the **first run**), then
 ``--repeat`` more times (the **warm** runs, median). Each number is CPU time — user +
 system of the command's process and its children (``resource.getrusage(RUSAGE_CHILDREN)``
@@ -32,7 +32,8 @@ from typing import Any
 
 from _machine import RESULTS, ROOT, SRC, cpu_name, machine_info
 
-COMMANDS = ("table3-set2", "whipple-self-stable", "table3-set3-ice")
+#: The issue's three commands, then the path follower's and the estimator's scenarios (their loops in C too).
+COMMANDS = ("table3-set2", "whipple-self-stable", "table3-set3-ice", "lane-change", "table3-set2-ekf")
 FIRST_RUN_EXCESS_TARGET_S = 2.0
 WARM_TARGET_S = 3.0
 

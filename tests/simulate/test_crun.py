@@ -5,14 +5,16 @@ event) translated to C and built by the system compiler must do what the numba k
 the same source does: the same samples, statuses and statistics, the states to rounding
 (the two compilers contract multiply-adds differently). Checked on the unicycle (RK4 with PD,
 metrics, a fall), the Whipple bicycle (DOP853 on a save grid, dense output) and the Magic
-Formula tyre model, the sampled law, the motors and the path follower; a loop that leaves the
-dialect (the estimator's, which draws numba's random numbers) keeps numba.
+Formula tyre model, the sampled law, the motors, the path follower and the estimator (its
+random numbers numba's stream); a loop that leaves the dialect keeps numba.
 """
 
 from __future__ import annotations
 
 import math
+import tempfile
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -151,15 +153,71 @@ def test_the_path_follower_loop_in_c_is_the_numba_loop(monkeypatch, name):
 
 
 @needs_cc
-def test_a_loop_outside_the_dialect_keeps_its_numba_kernel(monkeypatch):
-    """The estimator's loop draws numba's random numbers: it keeps its numba kernel."""
+def test_the_estimator_loop_in_c_is_the_numba_loop(monkeypatch):
+    """The EKF (issue #24) in C: the same draws, readings and estimates, the same run to rounding.
+
+    The quantized encoders make the closed loop carry a difference of rounding into whole
+    counts later in a run (a 20 s run of table3-set2-ekf: the lean within 1e-4 rad of the
+    numba run's, the balancing flywheel's angle within radians); over its first half
+    second the two agree to rounding.
+    """
     from appell.scenario import shipped_scenarios
     from appell.scenario.files import load_scenario
 
     model, x0, ctrl = load_scenario(shipped_scenarios()["table3-set2-ekf"]).build()
+    c, nb, used = _both(monkeypatch, lambda: simulate(model, x0, 0.4, 1e-3, ctrl, method="rk4"))
+    assert used
+    _same(c, nb)
+    assert c.status == "finished" and np.ptp(c.u[:, 1]) > 0.0
+
+
+@needs_cc
+@pytest.mark.parametrize("seed", [7, 12345, 2**32 + 5])
+def test_the_c_random_stream_is_numbas(seed):
+    """``np.random.seed`` and ``standard_normal()`` in C draw numba's stream bit for bit (the EKF's noise)."""
+    import ctypes
+
+    from numba import njit
+
+    from appell.simulate.jit.cdialect import RNG_HELPERS
+
+    @njit
+    def draws(seed, n):
+        np.random.seed(seed)  # noqa: NPY002 - numba's legacy stream is what the C draws
+        out = np.empty(n)
+        for i in range(n):
+            out[i] = np.random.standard_normal()  # noqa: NPY002
+        return out
+
+    c = "#include <math.h>\n#include <stdint.h>\n" + RNG_HELPERS
+    c += "void draws(int64_t s, int64_t n, double *out)\n{\n    appell_rng_seed((uint32_t)s);\n"
+    c += "    for (int64_t i = 0; i < n; i++) out[i] = appell_rng_normal();\n}\n"
+    with tempfile.TemporaryDirectory() as tmp:
+        stem = Path(tmp) / "rng.py"
+        stem.write_text("")
+        lib = ctypes.CDLL(str(ctier.build(str(stem), c, ctier._compiler())))
+    lib.draws.argtypes = [ctypes.c_int64, ctypes.c_int64, ctypes.c_void_p]
+    n = 1500  # past a reshuffle of the twister's 624 words
+    got = np.empty(n)
+    lib.draws(seed, n, got.ctypes.data)
+    np.testing.assert_array_equal(got, draws(seed % 2**32, n))
+
+
+@needs_cc
+def test_a_loop_outside_the_dialect_keeps_its_numba_kernel(monkeypatch):
+    """A source the translation refuses runs on its numba kernel, and the refusal is remembered."""
+    model = create_model("unicycle")
+    x0 = model.initial_state(5.0, 4 * DEG, 4 * DEG, 4 * DEG)
+    monkeypatch.setattr(crun, "_solvers", {})
+    monkeypatch.setattr(crun, "_translator", lambda: f"a refusing translator {id(monkeypatch)}")
+
+    def refuse(*args):
+        raise Untranslatable("a construct the dialect leaves out")
+
+    monkeypatch.setattr(crun, "translate_run", refuse)
 
     def run():
-        return simulate(model, x0, 0.2, 1e-3, ctrl, method="rk4")
+        return simulate(model, x0, 0.2, 1e-3, PD(), method="rk4")
 
     _, _, used = _both(monkeypatch, run)
     assert not used
@@ -186,6 +244,7 @@ _RUN_DIALECT = """
 TAB = np.array([1.0, -2.0, 0.5, -0.25]).reshape((2, 2))
 FLAG = False
 IDX = (2, 0, 1)
+LAST = 2 * 1 + 0  # folded: an integer expression of constants
 
 
 def _three(t):
@@ -231,7 +290,7 @@ def solver_core(x0, p, X, t, nsteps, out):
     both = 0
     for k in range(3):
         both += ((w[k] > 0.0) & (y[IDX[k]] < 0.0)) | (w[k] < -1.0)
-    out[2] = both + w[IDX[0]]
+    out[2] = both + w[IDX[LAST - 2]] + np.round(2.5) + 10.0 * np.round(t * 5.0)  # half to even: 2, 4
     out[3] = _total(p[:nsteps - 5]) + 10.0 * _total(p[:nsteps])  # numba's slice: clipped to the array
     return X.shape[0] + nsteps
 """
@@ -246,8 +305,8 @@ def _python_run(x0, p, X, t, nsteps, out):
 @needs_cc
 def test_the_run_dialect_in_c_agrees_with_python(tmp_path):
     """while / continue / break, tuples of scalars (unpacked, or indexed as ``w[k]``), rows of 2-D arrays,
-    run-time sizes, reshaped constants, tuple constants, ``np.uint64`` indices, ``&`` and ``|`` of
-    truth values, prefix slices ``a[:n]`` passed to a helper."""
+    run-time sizes, reshaped constants, tuple constants, folded integer constants, ``np.uint64``
+    indices, ``&`` and ``|`` of truth values, prefix slices ``a[:n]`` passed to a helper, ``np.round``."""
     import ctypes
 
     kinds = [ArrayKind(D, (3,)), ArrayKind(D, (None,)), ArrayKind(D, (None, 3)), D, I, ArrayKind(D, (None,))]

@@ -50,6 +50,10 @@ _PREFIX = "k_"
 _EXTERNAL = "x_"  # the pointer to an external function
 #: Calls of :mod:`appell.simulate.jit.intrinsics` by the run modules: (C of the arguments, arity).
 _INTRINSICS = {"stream_store": ("appell_stream(&{0}[{1}], {2})", 3), "store_fence": ("appell_fence()", 0)}
+#: numba's legacy NumPy random numbers in the run dialect: ``np.random.seed(n)`` (a statement)
+#: and ``np.random.standard_normal()`` (a number), drawn as numba draws them (:data:`RNG_HELPERS`).
+RANDOM_SEED = "random.seed"
+RANDOM_NORMAL = "random.standard_normal"
 #: Their C: non-temporal stores (x86-64's ``movnti``; a plain store elsewhere), the fence after them.
 STREAM_HELPERS = """#if defined(__x86_64__)
 #include <immintrin.h>
@@ -64,6 +68,68 @@ static inline void appell_fence(void) { _mm_sfence(); }
 static inline void appell_stream(double *a, double v) { *a = v; }
 static inline void appell_fence(void) { __atomic_thread_fence(__ATOMIC_SEQ_CST); }
 #endif
+"""
+#: numba's ``np.random`` stream (its ``_random.c`` and ``randomimpl.py``): a Mersenne Twister per
+#: thread, seeded by Knuth's generator from a 32-bit seed, doubles of 53 bits from two draws,
+#: normal numbers by Marsaglia's polar method keeping the pair's second for the next call. The
+#: squares of ``r2`` are rounded apart (``volatile``): numba does not fuse them into a multiply-add.
+RNG_HELPERS = """static __thread struct { uint32_t mt[624]; int32_t index, has_gauss; double gauss; } appell_rng;
+static void appell_rng_seed(uint32_t seed)
+{
+    for (uint32_t pos = 0; pos < 624; pos++) {
+        appell_rng.mt[pos] = seed;
+        seed = 1812433253U * (seed ^ (seed >> 30)) + pos + 1;
+    }
+    appell_rng.index = 624;
+    appell_rng.has_gauss = 0;
+    appell_rng.gauss = 0.0;
+}
+static uint32_t appell_rng_int32(void)
+{
+    uint32_t *mt = appell_rng.mt, y;
+    if (appell_rng.index >= 624) {
+        int i;
+        for (i = 0; i < 624 - 397; i++) {
+            y = (mt[i] & 0x80000000U) | (mt[i + 1] & 0x7fffffffU);
+            mt[i] = mt[i + 397] ^ (y >> 1) ^ (-(int32_t)(y & 1) & 0x9908b0dfU);
+        }
+        for (; i < 623; i++) {
+            y = (mt[i] & 0x80000000U) | (mt[i + 1] & 0x7fffffffU);
+            mt[i] = mt[i + 397 - 624] ^ (y >> 1) ^ (-(int32_t)(y & 1) & 0x9908b0dfU);
+        }
+        y = (mt[623] & 0x80000000U) | (mt[0] & 0x7fffffffU);
+        mt[623] = mt[396] ^ (y >> 1) ^ (-(int32_t)(y & 1) & 0x9908b0dfU);
+        appell_rng.index = 0;
+    }
+    y = mt[appell_rng.index++];
+    y ^= y >> 11;
+    y ^= (y << 7) & 0x9d2c5680U;
+    y ^= (y << 15) & 0xefc60000U;
+    return y ^ (y >> 18);
+}
+static double appell_rng_double(void)
+{
+    uint32_t a = appell_rng_int32() >> 5, b = appell_rng_int32() >> 6;
+    return ((double)b + (double)a * 67108864.0) / 9007199254740992.0;
+}
+static double appell_rng_normal(void)
+{
+    if (appell_rng.has_gauss) {
+        appell_rng.has_gauss = 0;
+        return appell_rng.gauss;
+    }
+    double x1, x2, r2;
+    do {
+        x1 = 2.0 * appell_rng_double() - 1.0;
+        x2 = 2.0 * appell_rng_double() - 1.0;
+        volatile double s1 = x1 * x1, s2 = x2 * x2;
+        r2 = s1 + s2;
+    } while (!(r2 < 1.0 && r2 != 0.0));
+    double f = sqrt(-2.0 * log(r2) / r2);
+    appell_rng.gauss = f * x1;
+    appell_rng.has_gauss = 1;
+    return 0.0 + 1.0 * (f * x2);
+}
 """
 
 
@@ -210,6 +276,14 @@ class _Unit:
         for node in tree.body:
             if isinstance(node, ast.FunctionDef):
                 self.functions[node.name] = node
+            elif (
+                isinstance(node, ast.Assign)
+                and len(node.targets) == 1
+                and isinstance(node.targets[0], ast.Name)
+                and isinstance(node.value, ast.Name)
+                and node.value.id in self.externals
+            ):  # another name of an external function (the filter's model: ``_ekf_frhs = rhs``)
+                self.externals[node.targets[0].id] = self.externals[node.value.id]
             elif isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
                 try:
                     self.constants[node.targets[0].id] = self._constant(node.value, node.targets[0].id)
@@ -230,6 +304,10 @@ class _Unit:
     def _constant(self, value: ast.expr, name: str) -> tuple[str, Any]:
         if isinstance(value, ast.Constant):
             return _number(value.value)[1], value.value
+        if isinstance(value, (ast.BinOp, ast.Name)):  # integer arithmetic of earlier constants: folded
+            folded = self._integer(value)
+            if folded is not None:
+                return I, folded
         if isinstance(value, ast.Tuple):  # a tuple of integers (state indices): a constant index array
             items = [_literal(e) for e in value.elts]
             if not all(type(v) is int for v in items):
@@ -263,6 +341,20 @@ class _Unit:
                 return I, tuple(int(v) for v in items)  # type: ignore[arg-type]
             return (I if ints and dtype is None else D), tuple(items)
         raise Untranslatable(f"module value {ast.unparse(value)[:60]!r}")
+
+    def _integer(self, e: ast.expr) -> int | None:
+        """The value of an integer expression of literals and earlier integer constants, else None."""
+        if isinstance(e, ast.Constant) and type(e.value) is int:
+            return e.value
+        if isinstance(e, ast.Name):
+            known = self.constants.get(e.id)
+            return known[1] if known is not None and type(known[1]) is int else None
+        if isinstance(e, ast.BinOp) and isinstance(e.op, (ast.Add, ast.Sub, ast.Mult)):
+            a, b = self._integer(e.left), self._integer(e.right)
+            if a is None or b is None:
+                return None
+            return a + b if isinstance(e.op, ast.Add) else a - b if isinstance(e.op, ast.Sub) else a * b
+        return None
 
     def constant(self, name: str) -> tuple[str, str, bool]:
         """C name, type, and whether it is an array."""
@@ -302,3 +394,56 @@ def _returns_a_tuple(functions: dict[str, ast.FunctionDef], e: ast.expr) -> bool
         return False
     returns = [n.value for n in ast.walk(functions[e.func.id]) if isinstance(n, ast.Return)]
     return bool(returns) and all(isinstance(v, ast.Tuple) for v in returns)
+
+
+def _is_slice(e: ast.expr) -> bool:
+    """``name[lo:hi]`` or ``name[:hi]`` (no step): a slice the run dialect passes as pointer and length."""
+    return (
+        isinstance(e, ast.Subscript)
+        and isinstance(e.value, ast.Name)
+        and isinstance(e.slice, ast.Slice)
+        and e.slice.step is None
+        and e.slice.upper is not None
+    )
+
+
+# the run dialect's forms, for ctranslate's ``_Function`` (``fn``: the function being translated)
+
+
+def slice_argument(fn: Any, e: ast.expr) -> tuple[str, Kind] | None:
+    """``a[lo:hi]`` as an argument: ``("pointer, length", kind)``, or None (see :func:`slice_parts`)."""
+    parts = slice_parts(fn, e)
+    return None if parts is None else (f"{parts[0]}, {parts[1]}", parts[2])
+
+
+def slice_parts(fn: Any, e: ast.expr) -> tuple[str, str, ArrayKind] | None:
+    """``a[lo:hi]`` of a one-dimensional array whose length the C takes: ``(a + lo, length, kind)``, or None.
+
+    Bounds that are not negative (the run modules' offsets), clipped to ``len(a)`` as
+    numba's slice clips them.
+    """
+    if not _is_slice(e):
+        return None
+    assert isinstance(e, ast.Subscript) and isinstance(e.slice, ast.Slice) and isinstance(e.value, ast.Name)
+    kind, lower = fn.arrays.get(e.value.id), e.slice.lower
+    bounds = [fn.kind(b) for b in (lower, e.slice.upper) if b is not None]
+    if kind is None or kind.shape != (None,) or kind.view or any(b != I for b in bounds):
+        raise Untranslatable(f"the slice {ast.unparse(e)!r}")
+    name = e.value.id
+    hi = f"appell_mini({fn.expr(e.slice.upper)}, {name}_s0)"  # type: ignore[arg-type]
+    if lower is None:
+        return name, f"appell_maxi({hi}, 0)", ArrayKind(kind.dtype, (None,))
+    lo = f"appell_mini({fn.expr(lower)}, {name}_s0)"
+    return f"({name} + {lo})", f"appell_maxi({hi} - {lo}, 0)", ArrayKind(kind.dtype, (None,))
+
+
+def bind_tuple(fn: Any, name: str, e: ast.expr) -> None:
+    """``name = f(...)`` of a tuple of scalars: a local array the call fills through pointers."""
+    call = fn._helper_call(e)
+    if call is None or call[1].out_arrays or not call[1].out_scalars:
+        return  # the arrays of a helper: bound by the caller's branch for them
+    kinds = set(call[1].out_scalars)
+    if len(kinds) != 1:
+        raise Untranslatable(f"{name} holds the integers and floats of {call[0]}")
+    fn._bind_array(name, ArrayKind(kinds.pop(), (len(call[1].out_scalars),)))
+    fn.tuples.add(name)

@@ -7,15 +7,18 @@ calls C (:mod:`appell.simulate.jit.ctier`), a single run translates the run modu
 source to C (:mod:`appell.simulate.jit.ctranslate`: the run modules' dialect adds scalar
 arguments, sizes known at run time, ``while``, rows of two-dimensional arrays, tuples of
 scalars returned (unpacked, or bound to a name and indexed), prefix slices ``g[:o]`` passed to
-a helper (a wrapper's inner law), tuple constants, ``np.uint64`` indices and ``&``/``|`` of
-truth values) and calls it through :mod:`ctypes` (which releases the GIL, as the numba
-kernels do: Ctrl-C works the same). So the PD and state-feedback laws, ``Saturated``,
-``Sampled`` (without an estimator), the ``Actuated`` motors and the path follower run in C.
-The model's rhs and input power are called through pointers to the model library's own
-functions, set when the library is loaded. Batches, lanes and everything else keep their
-numba kernels; a run module whose source leaves the dialect (the estimator's loop: it draws
-numba's random numbers) keeps its numba ``solver_core``, and so does every run with
-``APPELL_C_TIER=0``.
+a helper (a wrapper's inner law) or bound to a name, tuple constants, folded integer
+constants, ``np.uint64`` indices, ``&``/``|`` of truth values, ``np.round``, and numba's
+``np.random.seed``/``standard_normal()`` stream, drawn bit for bit as numba draws it) and calls
+it through :mod:`ctypes` (which releases the GIL, as the numba kernels do: Ctrl-C works the
+same). So the PD and state-feedback laws, ``Saturated``, ``Sampled`` with or without the
+EKF, the ``Actuated`` motors and the path follower run in C. The model's rhs and input power
+are called through pointers to the model library's own functions, set when the library is
+loaded. Batches, lanes and everything else keep their numba kernels; a run module whose
+source leaves the dialect keeps its numba ``solver_core``, and so does every run with
+``APPELL_C_TIER=0``. A single run and the same run in a batch then agree to rounding; with an
+estimator the quantized encoders carry that rounding into whole counts later in the run (the
+two agree to rounding over the first half second, to the noise's level after).
 
 The library lies beside the run module, ``<module>.<hash>.so``, the hash over the C source,
 the compiler, its flags and the host CPU, as the model libraries.
@@ -37,7 +40,17 @@ import numpy as np
 
 from appell._atomic import atomic_write_text
 from appell.simulate.jit import ctier
-from appell.simulate.jit.cdialect import _HELPERS, STREAM_HELPERS, ArrayKind, D, I, Kind, Untranslatable, _Unit
+from appell.simulate.jit.cdialect import (
+    _HELPERS,
+    RNG_HELPERS,
+    STREAM_HELPERS,
+    ArrayKind,
+    D,
+    I,
+    Kind,
+    Untranslatable,
+    _Unit,
+)
 from appell.simulate.jit.ctranslate import _Function
 
 __all__ = ["ENTRY", "accepts", "entry_kinds", "solver_of", "translate_run"]
@@ -138,7 +151,8 @@ def translate_run(source: str, constants: dict[str, Any], kinds: list[Kind], sym
     export = f"{I} {symbol_prefix}_{ENTRY}({', '.join(params)})\n{{\n    return k_{ENTRY}({', '.join(call)});\n}}"
     head = "/* written by appell.simulate.jit.crun from the run module's numba source */\n"
     head += "#include <math.h>\n#include <stdint.h>\n\n"
-    parts = [pointers, "\n".join(unit.used_constants.values()), _HELPERS, STREAM_HELPERS, *unit.texts, bind, export]
+    helpers = [_HELPERS, STREAM_HELPERS, RNG_HELPERS]
+    parts = [pointers, "\n".join(unit.used_constants.values()), *helpers, *unit.texts, bind, export]
     return head + "\n\n".join(parts) + "\n"
 
 

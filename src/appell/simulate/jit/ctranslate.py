@@ -25,11 +25,14 @@ from appell.simulate.jit.cdialect import (
     _PREFIX,
     MATH1,
     MATH2,
+    RANDOM_NORMAL,
+    RANDOM_SEED,
     ArrayKind,
     D,
     I,
     Kind,
     Untranslatable,
+    _is_slice,
     _join,
     _number,
     _rename_loop_variables,
@@ -37,6 +40,9 @@ from appell.simulate.jit.cdialect import (
     _Signature,
     _stores,
     _Unit,
+    bind_tuple,
+    slice_argument,
+    slice_parts,
 )
 
 __all__ = ["MATH1", "MATH2", "ArrayKind", "D", "I", "Kind", "Untranslatable", "translate_kernels"]
@@ -77,6 +83,8 @@ class _Function:
         self.arrays: dict[str, ArrayKind] = {p: k for p, k in zip(self.params, kinds) if isinstance(k, ArrayKind)}
         #: names bound to a helper's tuple of scalars (``w = f(...)``, then ``w[k]``): a local array in C
         self.tuples: set[str] = set()
+        #: names bound to slices ``a[lo:hi]`` (run modules): a pointer and a length ``<name>_s0``
+        self.slices: set[str] = set()
         #: the scalar parameters (by value in C: the function may assign them)
         self.scalar_params: dict[str, str] = {p: k for p, k in zip(self.params, kinds) if isinstance(k, str)}
         self.scalars: dict[str, str] = dict(self.scalar_params)
@@ -171,7 +179,7 @@ class _Function:
         In a run module a helper's array parameter has a first dimension known at run time
         (numba compiles one function for every length): the caller passes its length.
         """
-        prefix = self._prefix(arg) if self.unit.run else None
+        prefix = slice_argument(self, arg) if self.unit.run else None
         if prefix is not None:  # a[:n] of a run-time length: its pointer and the slice's length
             return prefix
         row = self._row(arg)
@@ -191,31 +199,6 @@ class _Function:
         size = f"{arg.id}_s0" if first is None else str(first)  # type: ignore[attr-defined]
         extra = [f"{arg.id}_s{k}" for k in kind.runtime_dims if k > 0]  # type: ignore[attr-defined]
         return ", ".join([text, size, *extra]), ArrayKind(kind.dtype, (None, *kind.shape[1:]))
-
-    def _prefix(self, e: ast.expr) -> tuple[str, Kind] | None:
-        """``a[lo:hi]`` of a one-dimensional array whose length the C takes: ``(a + lo, length)``, or None.
-
-        Bounds that are not negative (the run modules' offsets), clipped to ``len(a)`` as
-        numba's slice clips them.
-        """
-        if not (
-            isinstance(e, ast.Subscript)
-            and isinstance(e.value, ast.Name)
-            and isinstance(e.slice, ast.Slice)
-            and e.slice.step is None
-            and e.slice.upper is not None
-        ):
-            return None
-        kind, lower = self.arrays.get(e.value.id), e.slice.lower
-        bounds = [self.kind(b) for b in (lower, e.slice.upper) if b is not None]
-        if kind is None or kind.shape != (None,) or kind.view or any(b != I for b in bounds):
-            raise Untranslatable(f"the slice {ast.unparse(e)!r}")
-        name = e.value.id
-        hi = f"appell_mini({self.expr(e.slice.upper)}, {name}_s0)"
-        if lower is None:
-            return f"{name}, appell_maxi({hi}, 0)", ArrayKind(kind.dtype, (None,))
-        lo = f"appell_mini({self.expr(lower)}, {name}_s0)"
-        return f"({name} + {lo}), appell_maxi({hi} - {lo}, 0)", ArrayKind(kind.dtype, (None,))
 
     def _is_array(self, e: ast.expr) -> bool:
         return isinstance(e, ast.Name) and (
@@ -252,7 +235,7 @@ class _Function:
                 texts.append(arg.id)
             else:
                 raise Untranslatable(f"{e.func.id} called with {ast.unparse(arg)!r}")
-        return f"{_EXTERNAL}{e.func.id}", texts
+        return f"{_EXTERNAL}{self.unit.externals[e.func.id]}", texts
 
     def _arrays(self, body: list[ast.stmt]) -> None:
         for s in body:
@@ -282,7 +265,13 @@ class _Function:
                 elif isinstance(t, ast.Name) and isinstance(s.value, ast.Name) and s.value.id in self.arrays:
                     raise Untranslatable(f"array alias {t.id} = {s.value.id}")
                 elif isinstance(t, ast.Name) and _returns_a_tuple(self.unit.functions, s.value):
-                    self._bind_tuple(t.id, s.value)
+                    bind_tuple(self, t.id, s.value)
+                elif isinstance(t, ast.Name) and self.unit.run and _is_slice(s.value):
+                    base = self.arrays.get(s.value.value.id)  # type: ignore[attr-defined]
+                    if base is None or base.shape != (None,) or base.view:
+                        raise Untranslatable(f"the slice {ast.unparse(s.value)!r}")
+                    self._bind_array(t.id, ArrayKind(base.dtype, (None,)))  # a pointer and its length
+                    self.slices.add(t.id)
             elif isinstance(s, ast.Expr) and isinstance(s.value, ast.Call):
                 if all(isinstance(a, ast.Name) and a.id in self.arrays for a in s.value.args):
                     self._helper_call(s.value)  # its signature fixed in source order, as the calls above
@@ -290,17 +279,6 @@ class _Function:
                 inner = getattr(s, child, None)
                 if isinstance(inner, list) and not isinstance(s, ast.FunctionDef):
                     self._arrays(inner)
-
-    def _bind_tuple(self, name: str, e: ast.expr) -> None:
-        """``name = f(...)`` of a tuple of scalars: a local array the call fills through pointers."""
-        call = self._helper_call(e)
-        if call is None or call[1].out_arrays or not call[1].out_scalars:
-            return  # the arrays of a helper: bound by the caller's branch for them
-        kinds = set(call[1].out_scalars)
-        if len(kinds) != 1:
-            raise Untranslatable(f"{name} holds the integers and floats of {call[0]}")
-        self._bind_array(name, ArrayKind(kinds.pop(), (len(call[1].out_scalars),)))
-        self.tuples.add(name)
 
     def _returns(self) -> None:
         returns = [n for n in ast.walk(self.node) if isinstance(n, ast.Return)]
@@ -381,6 +359,10 @@ class _Function:
             kinds = [self.kind(x) for x in e.args]
             if f in ("int", "int64", "uint64"):  # uint64: numba's index without wraparound; C has none
                 return I
+            if f == RANDOM_NORMAL and self.unit.run and not e.args and not e.keywords:
+                return D
+            if ast.unparse(e.func) == "np.round" and len(e.args) == 1 and not e.keywords:
+                return D  # numba's np.round of a float: half to even (llvm.rint), C's rint
             if f in ("float", "float64"):
                 return D
             if f == "nextafter":
@@ -482,7 +464,11 @@ class _Function:
                 raise Untranslatable(f"statement {type(s).__name__}")
 
     def _intrinsic(self, e: ast.expr) -> str | None:
-        """C of a call of an intrinsic of the run modules (a plain store, a fence), else None."""
+        """C of a call of an intrinsic of the run modules (a plain store, a fence, a seed), else None."""
+        if self.unit.run and isinstance(e, ast.Call) and ast.unparse(e.func).removeprefix("np.") == RANDOM_SEED:
+            if len(e.args) != 1 or e.keywords or self.kind(e.args[0]) != I:
+                raise Untranslatable("np.random.seed of something other than one integer")
+            return f"appell_rng_seed((uint32_t)({self.expr(e.args[0])}))"  # numba's seed: the low 32 bits
         if not (isinstance(e, ast.Call) and isinstance(e.func, ast.Name) and e.func.id in _INTRINSICS):
             return None
         template, arity = _INTRINSICS[e.func.id]
@@ -571,6 +557,10 @@ class _Function:
             f = ast.unparse(e.func).removeprefix("np.").removeprefix("math.")
             args = [self.expr(x) for x in e.args]
             kinds = [self.kind(x) for x in e.args]
+            if f == RANDOM_NORMAL and self.unit.run and not args:
+                return "appell_rng_normal()"
+            if ast.unparse(e.func) == "np.round" and len(args) == 1 and not e.keywords:
+                return f"rint((double)({args[0]}))"
             if f in ("int", "int64", "uint64") and len(args) == 1:
                 return f"((int64_t)({args[0]}))"
             if f in ("float", "float64") and len(args) == 1:
@@ -625,7 +615,9 @@ class _Function:
         ret = sig.returns or "void"
         lines = [f"static {ret} {_PREFIX}{self.node.name}({', '.join(params) or 'void'})", "{"]
         for name, k in self.arrays.items():
-            if k.view:
+            if name in self.slices:
+                lines.append(f"    {k.dtype} *{name} = 0;\n    {I} {name}_s0 = 0;")
+            elif k.view:
                 lines.append(f"    {k.dtype} *{name} = 0;")
             elif name not in self.params and name not in self.out_names:
                 lines.append(f"    {k.dtype} {name}[{max(k.size, 1)}];")
@@ -660,6 +652,11 @@ class _Function:
             row = self._row(s.value) if isinstance(t, ast.Name) else None
             if row is not None:
                 self._w(depth, f"{t.id} = {row[0]};")  # type: ignore[attr-defined]
+                return
+            if isinstance(t, ast.Name) and t.id in self.slices:
+                pointer, length, _ = slice_parts(self, s.value)  # type: ignore[misc]
+                dtype = self.arrays[t.id].dtype  # both from the old binding (the base may be the name)
+                self._w(depth, f"{{ {dtype} *_v = {pointer}; {I} _n = {length}; {t.id} = _v; {t.id}_s0 = _n; }}")
                 return
             call = self._helper_call(s.value)
             if call is not None and call[1].out_arrays:
