@@ -186,8 +186,9 @@ def test_batch_equals_one_at_a_time(unicycle):
             model = Unicycle(h=params[i, 3])
             sol = simulate(model, X0[i], t_final, 1e-3, PD(*gains[i]), method=method, save_every=10)
             # a single run is the run module's loop in C (the C tier), a batch its numba kernel:
-            # the same operations, rounded apart by the two compilers' FMA choices only
-            tight = {"rtol": 1e-12, "atol": 1e-12}
+            # the same operations, rounded apart by the two compilers' FMA and vector choices only
+            # (DOP853's dense output carries that to 1e-11 relative)
+            tight = {"rtol": 1e-10, "atol": 1e-11}
             np.testing.assert_allclose(res.x_final[i], sol.x[-1], **tight)
             np.testing.assert_allclose(res.solution(i).x, sol.x, **tight)
             np.testing.assert_allclose(res.solution(i).u, sol.u, rtol=1e-12, atol=1e-10)  # N m, peaks of 3
