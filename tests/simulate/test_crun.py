@@ -292,6 +292,8 @@ def solver_core(x0, p, X, t, nsteps, out):
         both += ((w[k] > 0.0) & (y[IDX[k]] < 0.0)) | (w[k] < -1.0)
     out[2] = both + w[IDX[LAST - 2]] + np.round(2.5) + 10.0 * np.round(t * 5.0)  # half to even: 2, 4
     out[3] = _total(p[:nsteps - 5]) + 10.0 * _total(p[:nsteps])  # numba's slice: clipped to the array
+    tail = p[-2:]  # from the end, as Python counts
+    out[3] += 100.0 * _total(tail) + 1000.0 * _total(p[3 - nsteps : -1]) + 1e4 * tail.shape[0]
     return X.shape[0] + nsteps
 """
 
@@ -314,9 +316,9 @@ def test_the_run_dialect_in_c_agrees_with_python(tmp_path):
     sig = unit.signature("solver_core", kinds)
     assert sig.returns == I
     body = "\n\n".join(["#include <math.h>\n#include <stdint.h>", *unit.used_constants.values()])
-    from appell.simulate.jit.cdialect import _HELPERS, STREAM_HELPERS
+    from appell.simulate.jit.cdialect import _HELPERS, SLICE_HELPERS, STREAM_HELPERS
 
-    c = "\n\n".join([body, _HELPERS, STREAM_HELPERS, *unit.texts])
+    c = "\n\n".join([body, _HELPERS, STREAM_HELPERS, SLICE_HELPERS, *unit.texts])
     c += (
         "\nint64_t entry(double *x0, double *p, int64_t p_s0, double *X, int64_t X_s0, double t, int64_t n,"
         " double *out, int64_t out_s0)\n{ return k_solver_core(x0, p, p_s0, X, X_s0, t, n, out, out_s0); }\n"

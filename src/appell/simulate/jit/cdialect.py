@@ -69,6 +69,15 @@ static inline void appell_stream(double *a, double v) { *a = v; }
 static inline void appell_fence(void) { __atomic_thread_fence(__ATOMIC_SEQ_CST); }
 #endif
 """
+#: A slice bound of an array of length ``n`` as Python's slice takes it: from the end if
+#: negative, clipped to ``[0, n]`` (the run dialect's ``a[lo:hi]``).
+SLICE_HELPERS = """static inline int64_t appell_bound(int64_t v, int64_t n)
+{
+    if (v < 0)
+        v += n;
+    return v < 0 ? 0 : (v > n ? n : v);
+}
+"""
 #: numba's ``np.random`` stream (its ``_random.c`` and ``randomimpl.py``): a Mersenne Twister per
 #: thread, seeded by Knuth's generator from a 32-bit seed, doubles of 53 bits from two draws,
 #: normal numbers by Marsaglia's polar method keeping the pair's second for the next call. The
@@ -397,13 +406,12 @@ def _returns_a_tuple(functions: dict[str, ast.FunctionDef], e: ast.expr) -> bool
 
 
 def _is_slice(e: ast.expr) -> bool:
-    """``name[lo:hi]`` or ``name[:hi]`` (no step): a slice the run dialect passes as pointer and length."""
+    """``name[lo:hi]``, either bound left out (no step): a slice the run dialect passes as pointer and length."""
     return (
         isinstance(e, ast.Subscript)
         and isinstance(e.value, ast.Name)
         and isinstance(e.slice, ast.Slice)
         and e.slice.step is None
-        and e.slice.upper is not None
     )
 
 
@@ -419,8 +427,8 @@ def slice_argument(fn: Any, e: ast.expr) -> tuple[str, Kind] | None:
 def slice_parts(fn: Any, e: ast.expr) -> tuple[str, str, ArrayKind] | None:
     """``a[lo:hi]`` of a one-dimensional array whose length the C takes: ``(a + lo, length, kind)``, or None.
 
-    Bounds that are not negative (the run modules' offsets), clipped to ``len(a)`` as
-    numba's slice clips them.
+    The bounds as Python's and numba's slices take them (:data:`SLICE_HELPERS`): a negative
+    one counts from the end, both are clipped to ``[0, len(a)]``, an empty slice has length 0.
     """
     if not _is_slice(e):
         return None
@@ -430,10 +438,11 @@ def slice_parts(fn: Any, e: ast.expr) -> tuple[str, str, ArrayKind] | None:
     if kind is None or kind.shape != (None,) or kind.view or any(b != I for b in bounds):
         raise Untranslatable(f"the slice {ast.unparse(e)!r}")
     name = e.value.id
-    hi = f"appell_mini({fn.expr(e.slice.upper)}, {name}_s0)"  # type: ignore[arg-type]
+    upper = e.slice.upper
+    hi = f"{name}_s0" if upper is None else f"appell_bound({fn.expr(upper)}, {name}_s0)"
     if lower is None:
-        return name, f"appell_maxi({hi}, 0)", ArrayKind(kind.dtype, (None,))
-    lo = f"appell_mini({fn.expr(lower)}, {name}_s0)"
+        return name, hi, ArrayKind(kind.dtype, (None,))
+    lo = f"appell_bound({fn.expr(lower)}, {name}_s0)"
     return f"({name} + {lo})", f"appell_maxi({hi} - {lo}, 0)", ArrayKind(kind.dtype, (None,))
 
 

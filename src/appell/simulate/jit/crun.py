@@ -43,6 +43,7 @@ from appell.simulate.jit import ctier
 from appell.simulate.jit.cdialect import (
     _HELPERS,
     RNG_HELPERS,
+    SLICE_HELPERS,
     STREAM_HELPERS,
     ArrayKind,
     D,
@@ -155,7 +156,7 @@ def translate_run(source: str, constants: dict[str, Any], kinds: list[Kind], sym
     export = f"{I} {symbol_prefix}_{ENTRY}({', '.join(params)})\n{{\n    return k_{ENTRY}({', '.join(call)});\n}}"
     head = "/* written by appell.simulate.jit.crun from the run module's numba source */\n"
     head += "#include <math.h>\n#include <stdint.h>\n\n"
-    helpers = [_HELPERS, STREAM_HELPERS, RNG_HELPERS]
+    helpers = [_HELPERS, STREAM_HELPERS, SLICE_HELPERS, RNG_HELPERS]
     parts = [pointers, "\n".join(unit.used_constants.values()), *helpers, *unit.texts, bind, export]
     return head + "\n\n".join(parts) + "\n"
 
