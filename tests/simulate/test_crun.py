@@ -192,10 +192,14 @@ def test_the_c_random_stream_is_numbas(seed):
     c = "#include <math.h>\n#include <stdint.h>\n" + RNG_HELPERS
     c += "void draws(int64_t s, int64_t n, double *out)\n{\n    appell_rng_seed((uint32_t)s);\n"
     c += "    for (int64_t i = 0; i < n; i++) out[i] = appell_rng_normal();\n}\n"
+    c += "double unseeded(void)\n{\n    return appell_rng_normal();\n}\n"
     with tempfile.TemporaryDirectory() as tmp:
         stem = Path(tmp) / "rng.py"
         stem.write_text("")
         lib = ctypes.CDLL(str(ctier.build(str(stem), c, ctier._compiler())))
+    lib.unseeded.restype = ctypes.c_double
+    # a draw before any seed (in this library, on this thread) does not hang: the reference seed
+    assert lib.unseeded() == draws(5489, 1)[0]
     lib.draws.argtypes = [ctypes.c_int64, ctypes.c_int64, ctypes.c_void_p]
     n = 1500  # past a reshuffle of the twister's 624 words
     got = np.empty(n)
@@ -347,6 +351,11 @@ def test_the_run_dialect_in_c_agrees_with_python(tmp_path):
         ("    r = x0\n    return 0\n", "alias"),
         ("    y = p.copy()\n    return 0\n", "copy of p"),
         ("    v = X[0]\n    _f(v)\n    return 0\n\n\ndef _f(a):\n    a[0] = 1.0\n", "row v"),
+        # C evaluates a call's arguments and an operator's operands in no fixed order
+        ("    s = np.random.standard_normal() - np.random.standard_normal()\n    return 0\n", "random draw"),
+        ("    s = max(np.random.standard_normal(), 0.0)\n    return 0\n", "random draw"),
+        ("    random.seed(7)\n    return 0\n", "statement"),  # the standard library's, not numba's NumPy stream
+        ("    w = p[_g(p):]\n    return 0\n\n\ndef _g(a):\n    a[0] = 1.0\n    return 1\n", "side effect"),
     ],
 )
 def test_what_leaves_the_run_dialect_is_refused(body, why):

@@ -3,8 +3,13 @@
 What a translated function's values are (:class:`ArrayKind`, a scalar's C type), the math
 functions by their Python names (:data:`MATH1`, :data:`MATH2`, also the C export's table),
 the C helpers every translation starts with (Python's floor division and modulo, ``min``,
-``max``, ``sign``) and the run modules' non-temporal stores, and the small syntax-tree
-utilities of the translators.
+``max``, ``sign``) and the run modules' non-temporal stores, slice bounds and random stream,
+and the small syntax-tree utilities of the translators.
+
+The dialect assumes what the generated modules guarantee: an index computed at run time is
+not negative (numba would count it from the end; C reads before the array) and
+``np.uint64(i)`` converts a non-negative integer (numba's wraparound of a negative one is
+not reproduced). A literal negative index is refused.
 """
 
 from __future__ import annotations
@@ -14,7 +19,21 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["MATH1", "MATH2", "STREAM_HELPERS", "ArrayKind", "D", "I", "Kind", "Untranslatable"]
+__all__ = [
+    "MATH1",
+    "MATH2",
+    "RNG_HELPERS",
+    "SLICE_HELPERS",
+    "STREAM_HELPERS",
+    "ArrayKind",
+    "D",
+    "I",
+    "Kind",
+    "Untranslatable",
+    "bind_tuple",
+    "slice_argument",
+    "slice_parts",
+]
 
 D = "double"
 I = "int64_t"
@@ -52,8 +71,35 @@ _EXTERNAL = "x_"  # the pointer to an external function
 _INTRINSICS = {"stream_store": ("appell_stream(&{0}[{1}], {2})", 3), "store_fence": ("appell_fence()", 0)}
 #: numba's legacy NumPy random numbers in the run dialect: ``np.random.seed(n)`` (a statement)
 #: and ``np.random.standard_normal()`` (a number), drawn as numba draws them (:data:`RNG_HELPERS`).
-RANDOM_SEED = "random.seed"
-RANDOM_NORMAL = "random.standard_normal"
+RANDOM_SEED = ("np.random.seed", "numpy.random.seed")
+RANDOM_NORMAL = ("np.random.standard_normal", "numpy.random.standard_normal")
+
+
+def _is_draw(e: ast.AST) -> bool:
+    """``np.random.standard_normal()``: a call with a side effect (the stream moves on)."""
+    return isinstance(e, ast.Call) and ast.unparse(e.func) in RANDOM_NORMAL
+
+
+def _check_draws(s: ast.stmt) -> None:
+    """A draw only as the whole value of an assignment, so that C draws in the source's order.
+
+    C leaves the order of a call's arguments (and of an operator's operands) unspecified:
+    two draws in one expression, or a draw beside a call, could come out swapped.
+    """
+    own: list[ast.AST]
+    if isinstance(s, (ast.For,)):
+        own = [s.iter]
+    elif isinstance(s, (ast.If, ast.While)):
+        own = [s.test]
+    elif isinstance(s, (ast.FunctionDef,)):
+        own = []
+    else:
+        own = [s]
+    draws = sum(_is_draw(n) for node in own for n in ast.walk(node))
+    if draws and not (draws == 1 and isinstance(s, ast.Assign) and _is_draw(s.value)):
+        raise Untranslatable("a random draw inside an expression (C's order of evaluation is not the source's)")
+
+
 #: Their C: non-temporal stores (x86-64's ``movnti``; a plain store elsewhere), the fence after them.
 STREAM_HELPERS = """#if defined(__x86_64__)
 #include <immintrin.h>
@@ -82,9 +128,14 @@ SLICE_HELPERS = """static inline int64_t appell_bound(int64_t v, int64_t n)
 #: thread, seeded by Knuth's generator from a 32-bit seed, doubles of 53 bits from two draws,
 #: normal numbers by Marsaglia's polar method keeping the pair's second for the next call. The
 #: squares of ``r2`` are rounded apart (``volatile``): numba does not fuse them into a multiply-add.
-RNG_HELPERS = """static __thread struct { uint32_t mt[624]; int32_t index, has_gauss; double gauss; } appell_rng;
+RNG_HELPERS = """static __thread struct {
+    uint32_t mt[624];
+    int32_t index, has_gauss, seeded;
+    double gauss;
+} appell_rng;
 static void appell_rng_seed(uint32_t seed)
 {
+    appell_rng.seeded = 1;
     for (uint32_t pos = 0; pos < 624; pos++) {
         appell_rng.mt[pos] = seed;
         seed = 1812433253U * (seed ^ (seed >> 30)) + pos + 1;
@@ -96,6 +147,8 @@ static void appell_rng_seed(uint32_t seed)
 static uint32_t appell_rng_int32(void)
 {
     uint32_t *mt = appell_rng.mt, y;
+    if (!appell_rng.seeded)  /* a draw before any seed (numba seeds from the OS): the reference seed */
+        appell_rng_seed(5489U);
     if (appell_rng.index >= 624) {
         int i;
         for (i = 0; i < 624 - 397; i++) {
@@ -419,7 +472,15 @@ def _is_slice(e: ast.expr) -> bool:
 
 
 def slice_argument(fn: Any, e: ast.expr) -> tuple[str, Kind] | None:
-    """``a[lo:hi]`` as an argument: ``("pointer, length", kind)``, or None (see :func:`slice_parts`)."""
+    """``a[lo:hi]`` as an argument: ``("pointer, length", kind)``, or None (see :func:`slice_parts`).
+
+    Parameters
+    ----------
+    fn : ctranslate._Function
+        The function being translated (its arrays, kinds and expressions).
+    e : ast.expr
+        The subscript.
+    """
     parts = slice_parts(fn, e)
     return None if parts is None else (f"{parts[0]}, {parts[1]}", parts[2])
 
@@ -429,11 +490,22 @@ def slice_parts(fn: Any, e: ast.expr) -> tuple[str, str, ArrayKind] | None:
 
     The bounds as Python's and numba's slices take them (:data:`SLICE_HELPERS`): a negative
     one counts from the end, both are clipped to ``[0, len(a)]``, an empty slice has length 0.
+
+    Parameters
+    ----------
+    fn : ctranslate._Function
+        The function being translated (its arrays, kinds and expressions).
+    e : ast.expr
+        The subscript.
     """
     if not _is_slice(e):
         return None
     assert isinstance(e, ast.Subscript) and isinstance(e.slice, ast.Slice) and isinstance(e.value, ast.Name)
     kind, lower = fn.arrays.get(e.value.id), e.slice.lower
+    for b in (lower, e.slice.upper):
+        calls = [n for n in ast.walk(b) if isinstance(n, ast.Call)] if b is not None else []
+        if any(_is_draw(c) or (isinstance(c.func, ast.Name) and c.func.id in fn.unit.functions) for c in calls):
+            raise Untranslatable(f"the slice {ast.unparse(e)!r}: a bound with a side effect (the C reads it twice)")
     bounds = [fn.kind(b) for b in (lower, e.slice.upper) if b is not None]
     if kind is None or kind.shape != (None,) or kind.view or any(b != I for b in bounds):
         raise Untranslatable(f"the slice {ast.unparse(e)!r}")
@@ -447,7 +519,17 @@ def slice_parts(fn: Any, e: ast.expr) -> tuple[str, str, ArrayKind] | None:
 
 
 def bind_tuple(fn: Any, name: str, e: ast.expr) -> None:
-    """``name = f(...)`` of a tuple of scalars: a local array the call fills through pointers."""
+    """``name = f(...)`` of a tuple of scalars: a local array the call fills through pointers.
+
+    Parameters
+    ----------
+    fn : ctranslate._Function
+        The function being translated.
+    name : str
+        The name bound.
+    e : ast.expr
+        The call.
+    """
     call = fn._helper_call(e)
     if call is None or call[1].out_arrays or not call[1].out_scalars:
         return  # the arrays of a helper: bound by the caller's branch for them

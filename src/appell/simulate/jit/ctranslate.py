@@ -32,6 +32,7 @@ from appell.simulate.jit.cdialect import (
     I,
     Kind,
     Untranslatable,
+    _check_draws,
     _is_slice,
     _join,
     _number,
@@ -359,7 +360,7 @@ class _Function:
             kinds = [self.kind(x) for x in e.args]
             if f in ("int", "int64", "uint64"):  # uint64: numba's index without wraparound; C has none
                 return I
-            if f == RANDOM_NORMAL and self.unit.run and not e.args and not e.keywords:
+            if ast.unparse(e.func) in RANDOM_NORMAL and self.unit.run and not e.args and not e.keywords:
                 return D
             if ast.unparse(e.func) == "np.round" and len(e.args) == 1 and not e.keywords:
                 return D  # numba's np.round of a float: half to even (llvm.rint), C's rint
@@ -412,6 +413,7 @@ class _Function:
 
     def _infer(self, body: list[ast.stmt]) -> None:
         for s in body:
+            _check_draws(s)
             if isinstance(s, ast.Assign):
                 t = s.targets[0]
                 if self._allocation(s.value) is not None or (isinstance(t, ast.Name) and t.id in self.arrays):
@@ -465,7 +467,7 @@ class _Function:
 
     def _intrinsic(self, e: ast.expr) -> str | None:
         """C of a call of an intrinsic of the run modules (a plain store, a fence, a seed), else None."""
-        if self.unit.run and isinstance(e, ast.Call) and ast.unparse(e.func).removeprefix("np.") == RANDOM_SEED:
+        if self.unit.run and isinstance(e, ast.Call) and ast.unparse(e.func) in RANDOM_SEED:
             if len(e.args) != 1 or e.keywords or self.kind(e.args[0]) != I:
                 raise Untranslatable("np.random.seed of something other than one integer")
             return f"appell_rng_seed((uint32_t)({self.expr(e.args[0])}))"  # numba's seed: the low 32 bits
@@ -557,7 +559,7 @@ class _Function:
             f = ast.unparse(e.func).removeprefix("np.").removeprefix("math.")
             args = [self.expr(x) for x in e.args]
             kinds = [self.kind(x) for x in e.args]
-            if f == RANDOM_NORMAL and self.unit.run and not args:
+            if ast.unparse(e.func) in RANDOM_NORMAL and self.unit.run and not args:
                 return "appell_rng_normal()"
             if ast.unparse(e.func) == "np.round" and len(args) == 1 and not e.keywords:
                 return f"rint((double)({args[0]}))"
@@ -656,7 +658,9 @@ class _Function:
             if isinstance(t, ast.Name) and t.id in self.slices:
                 pointer, length, _ = slice_parts(self, s.value)  # type: ignore[misc]
                 dtype = self.arrays[t.id].dtype  # both from the old binding (the base may be the name)
-                self._w(depth, f"{{ {dtype} *_v = {pointer}; {I} _n = {length}; {t.id} = _v; {t.id}_s0 = _n; }}")
+                # temporaries with the helpers' prefix (no generated source names one appell_*)
+                text = f"{dtype} *appell_p = {pointer}; {I} appell_n = {length};"
+                self._w(depth, f"{{ {text} {t.id} = appell_p; {t.id}_s0 = appell_n; }}")
                 return
             call = self._helper_call(s.value)
             if call is not None and call[1].out_arrays:
