@@ -477,9 +477,9 @@ def slice_argument(fn: Any, e: ast.expr) -> tuple[str, Kind] | None:
     Parameters
     ----------
     fn : ctranslate._Function
-        The function being translated (its arrays, kinds and expressions).
+        The caller being translated.
     e : ast.expr
-        The subscript.
+        The argument (None unless a slice).
     """
     parts = slice_parts(fn, e)
     return None if parts is None else (f"{parts[0]}, {parts[1]}", parts[2])
