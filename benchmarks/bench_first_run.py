@@ -1,7 +1,8 @@
 """The first run of a fresh install against the same command run warm (issue #27, item 1).
 
 For each command (``appell simulate table3-set2``, ``whipple-self-stable``,
-``table3-set3-ice``, the issue's three; ``lane-change`` and ``table3-set2-ekf`` beside them): a fresh, empty cache directory (``APPELL_CACHE_DIR``; numba's machine
+``table3-set3-ice``, the issue's three; ``lane-change`` and ``table3-set2-ekf`` beside
+them): a fresh, empty cache directory (``APPELL_CACHE_DIR``; numba's machine
 code goes beside the generated modules in it), the command once (the **first run**), then
 ``--repeat`` more times (the **warm** runs, median). Each number is CPU time — user +
 system of the command's process and its children (``resource.getrusage(RUSAGE_CHILDREN)``
