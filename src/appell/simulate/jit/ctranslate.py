@@ -181,7 +181,7 @@ class _Function:
         (numba compiles one function for every length): the caller passes its length.
         """
         prefix = slice_argument(self, arg) if self.unit.run else None
-        if prefix is not None:  # a[:n] of a run-time length: its pointer and the slice's length
+        if prefix is not None:  # a[lo:hi]: its pointer and the slice's length
             return prefix
         row = self._row(arg)
         if isinstance(arg, ast.Name) and arg.id in self.arrays:
