@@ -29,7 +29,7 @@ def build_shipped(directory: Path | None = None) -> Path:
     """
     from appell.codegen.emit import power_source
     from appell.control import symbolic
-    from appell.control.limits import motor_rates_source
+    from appell.control.limits import motor_rate_bounds_source, motor_rates_source
     from appell.control.pd import PD
     from appell.control.symbolic import law_shipped_key, laws_made
     from appell.mechanics import shipped
@@ -63,6 +63,7 @@ def build_shipped(directory: Path | None = None) -> Path:
                 entries[(power_shipped_key(cls), "pow")] = (power_source(cls), cls.__name__)
                 model = cls()
                 motor_rates_source(model)  # the actuator report's law
+                motor_rate_bounds_source(model)  # the limits' skip of the rates (Saturated, PathFollower)
                 if cls.pd_channels:
                     PD().bind(model)
             for path in shipped_scenarios().values():

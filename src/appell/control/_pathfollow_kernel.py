@@ -10,6 +10,7 @@ in :mod:`appell.control.pathfollow`.
 
 from __future__ import annotations
 
+import ast
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -36,13 +37,14 @@ def _kernel_source(model: Model, spec: Any, nc: Sequence[int], i_R: int) -> str:
     They depend on the model only (one source, hence one compiled module, for every path and
     speed profile of a model); as compile-time constants they let numba unroll the gain loops.
     """
-    from appell.control.limits import motor_coordinates
+    from appell.control.limits import _motor_rates_law, motor_coordinates
 
     names = tuple(model.state_names)
     m = model.n_inputs
     nr = len(nc) + 2
     coords = motor_coordinates(model)
     motors = [i for i, n in enumerate(model.input_names) if coords.get(n)]
+    rates = (_motor_rates_law(model), _motor_rates_law(model, bounds=True)) if motors else None
     return (
         "\n"
         f"PF_NC = {tuple(int(i) for i in nc)!r}\n"
@@ -57,7 +59,9 @@ def _kernel_source(model: Model, spec: Any, nc: Sequence[int], i_R: int) -> str:
         f"PF_STEPS = {_STEPS}\n"
         f"PF_NV = {V_NODES}\n"
         f"PF_NK = {K_NODES}\n"
-    ) + _with_schedule(_with_frenet(_KERNEL.replace("    #: LAW\n", _law_source(nc, m, motors))), m * nr + nr + m)
+    ) + _with_schedule(
+        _with_frenet(_KERNEL.replace("    #: LAW\n", _law_source(nc, m, motors, rates))), m * nr + nr + m
+    )
 
 
 def _with_frenet(src: str) -> str:
@@ -104,7 +108,9 @@ def _lerp(q: int | str) -> str:
     return f"(g[bA + {u}] + dv * (g[bB + {u}] + dk * g[bD + {u}]) + dk * g[bC + {u}])"
 
 
-def _law_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
+def _law_source(
+    nc: Sequence[int], m: int, motors: Sequence[int], rates: tuple[str | None, str | None] | None = None
+) -> str:
     """Kernel lines of ``u = u* - K e`` with ``(x*, u*, K)`` bilinear in the cell, then the limits.
 
     Generated for the model's sizes (``nc``: the non-cyclic states, ``m`` inputs,
@@ -114,9 +120,13 @@ def _law_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
     compiled with reassociation, so LLVM vectorizes it across the states: a fifth of the
     call's time), then the heading and lateral terms; every product stays in a register (a
     loop that updates ``u[i]`` in place must go through memory, as ``u`` might alias ``g``),
-    and the flywheel rates are evaluated side by side so that their common terms (the
-    trigonometric functions of eq. 19) are computed once. Then the torque clip to
-    ``[-M_max, M_max]`` and, for a flywheel at its top speed, no torque that spins it further.
+    then the torque clip to ``[-M_max, M_max]`` and, for a flywheel at its top speed, no torque
+    that spins it further. ``rates``: the straight-line laws of the flywheel rates and of
+    their trig-free bounds (:func:`~appell.control.limits._motor_rates_law`), inlined
+    (:func:`_inlined`): the rates, side by side (their sines and cosines of eq. 19 once), only
+    where a bound reaches its limit; below every limit no rate can reach it, and the limits'
+    tests come out as they would with the rates (a lane change never evaluates them: a fifth
+    of its call).
     """
     n_nc = len(nc)
     nr = n_nc + 2
@@ -133,7 +143,17 @@ def _law_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
     for i in range(m):
         psi, y = lerp(i * nr + n_nc), lerp(i * nr + n_nc + 1)
         lines.append(f"    u{i} = {lerp(nK + nr + i)} - (acc{i} + {psi} * e_psi + {y} * e_y)")
-    lines += [f"    r{k} = _motor_rate(t, x, p, {k})" for k in motors]
+    lines += [f"    r{k} = 0.0" for k in motors]
+    if motors and rates is not None and rates[0] is not None and rates[1] is not None:
+        bound_lines, bounds = _inlined(rates[1], "_mb_")
+        rate_lines, rate = _inlined(rates[0], "_mr_")
+        lines += [f"    {line}" for line in bound_lines]
+        # branch-free: away from every limit the sines and cosines take 0 (libm's fast path) and
+        # the rates are 0 (a branch would keep numba from pruning the arrays' reference counts)
+        near = " | ".join(f"({bounds[k]} >= g[o_lim + {m + k}])" for k in motors)
+        lines.append(f"    near = {near}")
+        lines += [f"    {_at_zero_unless(line, 'near')}" for line in rate_lines]
+        lines += [f"    r{k} = ({rate[k]}) if near else 0.0" for k in motors]
     # branch-free (min, max, non-short-circuit & |): the branches keep numba from pruning the
     # reference counts of the kernel's arrays, which then cost two atomic operations each per call
     for i in range(m):
@@ -147,6 +167,49 @@ def _law_source(nc: Sequence[int], m: int, motors: Sequence[int]) -> str:
             ]
     lines += [f"    u[{i}] = u{i}" for i in range(m)]
     return "\n".join(lines) + "\n"
+
+
+def _at_zero_unless(line: str, flag: str) -> str:
+    """``line`` with the argument of each ``sin(...)``/``cos(...)`` call replaced by 0 unless ``flag``."""
+    tree = ast.parse(line)
+
+    class _Zero(ast.NodeTransformer):
+        def visit_Call(self, node: ast.Call) -> ast.Call:
+            self.generic_visit(node)
+            if isinstance(node.func, ast.Name) and node.func.id in ("sin", "cos") and len(node.args) == 1:
+                node.args = [ast.IfExp(ast.Name(flag, ast.Load()), node.args[0], ast.Constant(0.0))]
+            return node
+
+    return ast.unparse(_Zero().visit(tree))
+
+
+def _inlined(law: str, prefix: str) -> tuple[list[str], dict[int, str]]:
+    """A straight-line law ``control(t, x, p, g, u)`` as kernel lines: ``(lines, {k: u[k]'s expression})``.
+
+    Its local names get ``prefix`` (no clash with the kernel's); the lines assign them, the
+    expressions use them; a line whose name nothing reads is left out.
+    """
+    fn = ast.parse(law).body[0]
+    assert isinstance(fn, ast.FunctionDef)
+    local = {t.id for st in fn.body if isinstance(st, ast.Assign) for t in st.targets if isinstance(t, ast.Name)}
+
+    class _Prefix(ast.NodeTransformer):
+        def visit_Name(self, node: ast.Name) -> ast.Name:
+            return ast.Name(prefix + node.id, node.ctx) if node.id in local else node
+
+    kept: list[ast.Assign] = []
+    outputs: dict[int, str] = {}
+    used: set[str] = set()
+    for st in reversed([_Prefix().visit(st) for st in fn.body if isinstance(st, ast.Assign)]):
+        target = st.targets[0]
+        if isinstance(target, ast.Subscript) and isinstance(target.value, ast.Name) and target.value.id == "u":
+            outputs[int(ast.literal_eval(target.slice))] = ast.unparse(st.value)
+        elif not (isinstance(target, ast.Name) and target.id not in used):
+            kept.append(st)
+        else:
+            continue  # a name nothing after it reads (the law's unused state and parameter reads)
+        used |= {n.id for n in ast.walk(st.value) if isinstance(n, ast.Name)}
+    return [ast.unparse(st) for st in reversed(kept)], outputs
 
 
 _KERNEL = '''

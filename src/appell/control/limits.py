@@ -10,6 +10,8 @@ drive the flywheel past the limit (the motor is then back-driven), which is phys
 with these limits in its kernel; :class:`~appell.control.pathfollow.PathFollower` applies
 them itself. The model-specific part (which coordinate is which motor's flywheel) is the
 model's ``motor_coordinates`` mapping, e.g. ``{"M_b": "<balancing flywheel angle>", ...}``.
+Both kernels take a rate (its sines and cosines) only where its trig-free bound
+(:func:`rate_bound`, :func:`motor_rate_bounds_source`) reaches the limit.
 """
 
 from __future__ import annotations
@@ -28,12 +30,23 @@ from appell.simulate.controller import without_counting
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
-__all__ = ["PyJit", "Saturated", "limits_arrays", "motor_coordinates", "motor_rates_source"]
+__all__ = [
+    "PyJit",
+    "Saturated",
+    "limits_arrays",
+    "motor_coordinates",
+    "motor_rate_bounds_source",
+    "motor_rates_source",
+    "rate_bound",
+]
 
 NO_RATES = """@njit(**_JIT)
 def _motor_rate(t, x, p, k):
     return 0.0
 """
+
+#: :data:`NO_RATES` for the bounds (:func:`motor_rate_bounds_source`).
+NO_BOUNDS = NO_RATES.replace("_motor_rate", "_motor_rate_bound")
 
 _WRAPPER = '''
 @njit(**_JIT)
@@ -47,8 +60,9 @@ def control(t, x, p, g, u):
             u[i] = lim
         if u[i] < -lim:
             u[i] = -lim
-        if g[o + 2 * N_INPUTS + i] > 0.5:
-            rl = g[o + N_INPUTS + i]
+        rl = g[o + N_INPUTS + i]
+        # the rate (its sines and cosines) only where its trig-free bound reaches the limit
+        if g[o + 2 * N_INPUTS + i] > 0.5 and _motor_rate_bound(t, x, p, i) >= rl:
             r = _motor_rate(t, x, p, i)
             if r >= rl and u[i] > 0.0:
                 u[i] = 0.0
@@ -168,26 +182,78 @@ def limits_arrays(
 
 def motor_rates_source(model: Model) -> str:
     """Numba source of ``_motor_rate(t, x, p, k)``: motor ``k``'s flywheel rate (eq. 19), 0 without one."""
-    src = _motor_rates_law(model)
+    return _as_function(_motor_rates_law(model), "_motor_rate", NO_RATES)
+
+
+def motor_rate_bounds_source(model: Model) -> str:
+    """Numba source of ``_motor_rate_bound(t, x, p, k)``: a bound of ``|_motor_rate(t, x, p, k)|``.
+
+    The bound has no trigonometric function (:func:`rate_bound`), so a kernel can skip a
+    rate's sines and cosines wherever the bound stays below the rate limit: the rate cannot
+    reach the limit there, and the limit's test comes out as it would with the rate. A rate
+    that has no such bound gets ``1e300`` (always evaluated).
+    """
+    return _as_function(_motor_rates_law(model, bounds=True), "_motor_rate_bound", NO_BOUNDS)
+
+
+def _as_function(src: str | None, name: str, empty: str) -> str:
+    """A straight-line law's ``u[k] = ...`` lines as ``name(t, x, p, k)`` returning entry ``k``."""
     if src is None:
-        return NO_RATES
+        return empty
     lines = []
     for line in src.splitlines():
         m = re.match(r"^    u\[(\d+)\] = (.*)$", line)
         if m:
             lines += [f"    if k == {m.group(1)}:", f"        return {m.group(2)}"]
         elif line.startswith("def control("):
-            lines.append("def _motor_rate(t, x, p, k):")
+            lines.append(f"def {name}(t, x, p, k):")
         else:
             lines.append(line)
     return "\n".join([*lines, "    return 0.0", ""])
 
 
-def _motor_rates_law(model: Model) -> str | None:
+#: Version of :func:`rate_bound`'s construction, part of the bounds' cache key (raise it when
+#: the construction changes: a cached bound of the old one is then derived anew).
+_BOUND_FORMAT = 1
+
+
+def rate_bound(expr: Any) -> Any:
+    """An upper bound of ``|expr|`` without trigonometric functions, or ``None``.
+
+    Every term of the expanded expression is ``c * (product of sines and cosines to positive
+    integer powers) * rest``, and ``|term| <= |c * rest|`` (each sine and cosine is at most 1
+    in magnitude); the bound is the sum of those, times ``1 + 1e-12`` (so that its rounding
+    stays above the rate's). ``None`` where a term holds a sine or cosine otherwise (in a
+    denominator, under a root): no such bound then.
+
+    Parameters
+    ----------
+    expr : sympy.Expr
+        The rate (for a flywheel of the unicycle ``sin(gamma) sigma3 - cos(gamma) sigma1 +
+        sigma5``, eq. 19: the bound ``|sigma1| + |sigma3| + |sigma5|``).
+    """
+    import sympy as sm
+
+    total = sm.Integer(0)
+    for term in sm.Add.make_args(sm.expand(expr)):
+        rest = []
+        for factor in sm.Mul.make_args(term):
+            base, power = factor.as_base_exp()
+            if isinstance(base, (sm.sin, sm.cos)) and power.is_Integer and power > 0:
+                continue
+            if factor.has(sm.sin, sm.cos):
+                return None
+            rest.append(factor)
+        total += sm.Abs(sm.Mul(*rest))
+    return total * sm.Float(1.0 + 1e-12)
+
+
+def _motor_rates_law(model: Model, *, bounds: bool = False) -> str | None:
     """The flywheel rates as a straight-line law ``control(t, x, p, g, u)``, or ``None``.
 
     It writes motor ``k``'s rate to ``u[k]`` (0 for a motor without a flywheel); ``None`` for
-    a model without any.
+    a model without any. ``bounds``: their :func:`rate_bound` instead (``1e300`` for a rate
+    that has none).
     """
     coords = motor_coordinates(model)
     if not coords:
@@ -204,9 +270,12 @@ def _motor_rates_law(model: Model) -> str | None:
         # by the coordinate's name (eq. 19), never by an offset: a model may append states
         # after eq. 54's (the tyre unicycle's slip speeds)
         exprs = [coordinate_rate(cls, coords[inp]) if coords.get(inp) else sm.Integer(0) for inp in cls.input_names]
+        if bounds:
+            exprs = [b if (b := rate_bound(e)) is not None else sm.Float(1e300) for e in exprs]
         return exprs, [], None
 
-    return law_sources(cls, f"motor_rates-by-name:{sorted(coords.items())!r}", build)[0]
+    kind = f"motor_rate_bounds-{_BOUND_FORMAT}" if bounds else "motor_rates"
+    return law_sources(cls, f"{kind}-by-name:{sorted(coords.items())!r}", build, linearized=not bounds)[0]
 
 
 #: The lane form of :data:`_WRAPPER` after the inner law's and the rates' lane forms: the same
@@ -343,7 +412,9 @@ class Saturated(Controller):
         src = inner.source.replace("def control(", "def _inner_control(", 1)
         g = np.concatenate([inner.gains, self._tail(), [float(len(inner.gains))]])
         wrapper = without_counting(
-            motor_rates_source(self.model) + "\n" + _WRAPPER, inner.allocation_free, inner.calls_rhs
+            motor_rates_source(self.model) + motor_rate_bounds_source(self.model) + "\n" + _WRAPPER,
+            inner.allocation_free,
+            inner.calls_rhs,
         )
         source = src + "\n" + wrapper
         from appell.simulate.jit.lanes import register_lane_control

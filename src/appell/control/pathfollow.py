@@ -68,13 +68,20 @@ without changing the law:
 * **no reference counting per call**: no helper takes an array (the window search is inline)
   and the limits are branch-free (``min``/``max``), which lets numba prune the increments and
   decrements of the arrays' reference counts (two atomic operations per array and call
-  otherwise: the window search as a helper cost a fifth of the call).
+  otherwise: the window search as a helper cost a fifth of the call);
+* **the flywheel rates only near their limits**: a rate's sines and cosines (eq. 19) are
+  taken only where a bound of it without them
+  (:func:`~appell.control.limits.rate_bound`) reaches the rate limit; below, the rate
+  cannot reach the limit and the limit's test comes out as with the rate (elsewhere the
+  sines and cosines take 0, libm's fast path: branch-free). A lane change never needs them.
 
 Issue #27 measured the default law (every RK4 stage) at 3.2x a PD run; these cuts bring it
-to about 2.0x (CPU time, ``benchmarks/results/pathfollow.md``), 130 -> 70 ns a call. What is
-left is the contact point's and the flywheel rates' trigonometry (~15 ns), the projection
-(~15 ns), the interpolated law (~13 ns) and the time table, lookup and limits: a 1.5x run
-needs about 35 ns a call, below what these pieces cost unless the law itself changes.
+to about 1.75x (CPU time, ``benchmarks/results/pathfollow.md``), 130 -> 50 ns a call (the
+flywheel rates' trigonometry was 13 ns of it). What is left is the contact point's
+trigonometry, the projection, the interpolated law and the time table, lookup and limits:
+a 1.5x run needs about 33 ns a call. Measured without a gain (the same law to rounding):
+inline series for the sines and cosines, the cell by an early exit, ``K e`` expanded in
+the curvature offset.
 
 A sampled-data law cuts the calls further: ``hold_input=True`` evaluates the law once per
 RK4 step and holds it over the step (1.2x PD), and :class:`appell.control.Sampled` samples
@@ -91,7 +98,7 @@ import numpy as np
 
 from appell.control._pathfollow_kernel import K_NODES, V_NODES, _kernel_source
 from appell.control.base import HOLD_INPUT_SOURCE, Controller, ControllerKernel
-from appell.control.limits import PyJit, limits_arrays, motor_rates_source
+from appell.control.limits import PyJit, limits_arrays
 from appell.errors import InvalidInputError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -436,7 +443,7 @@ class PathFollower(Controller):
         self._g = np.ascontiguousarray(g)
         self._limit_offset = HEADER + len(nc)
         self.gain_names = tuple(f"torque_max_{n}" for n in model.input_names)
-        self._source = motor_rates_source(model) + _kernel_source(model, spec, nc, i_R)
+        self._source = _kernel_source(model, spec, nc, i_R)
         self.model = model
         self._py = None
         self._frenet = None

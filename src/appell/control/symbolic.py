@@ -71,6 +71,8 @@ def law_sources(
     model_cls: type[Model],
     identity: str,
     build: Callable[[], tuple[Sequence[Any], Sequence[Any], Any]],
+    *,
+    linearized: bool = True,
 ) -> tuple[str, str]:
     """``(kernel source, numpy source)`` of a law, cached on disk by model and ``identity``.
 
@@ -83,6 +85,9 @@ def law_sources(
     build : callable
         ``() -> (expressions, gain symbols, time symbol or None)`` in the model's plain
         symbols; called only when the sources are not cached.
+    linearized : bool, optional
+        The numpy source also returns the law's Jacobian ``K = du/dx`` (the default); without
+        it, for expressions that have none everywhere (the bounds of ``abs`` terms).
     """
     known = _by_identity.get((model_cls, identity))
     if known is not None:  # the digest below costs ~5 us a call: once per process
@@ -105,7 +110,8 @@ def law_sources(
     args = {"x": sym.state, "p": sym.params, "g": list(gains)}
     U = sm.Matrix(list(exprs))
     kernel = sympy_kernel("control", list(exprs), args, time=time)
-    numpy_src = sympy_numpy("law", {"u": U, "K": U.jacobian(sm.Matrix(sym.state))}, args, time=time)
+    outputs = {"u": U, "K": U.jacobian(sm.Matrix(sym.state))} if linearized else {"u": U}
+    numpy_src = sympy_numpy("law", outputs, args, time=time)
     out = (kernel, numpy_src)
     try:
         cache.store_pickle(key, "law", out)
