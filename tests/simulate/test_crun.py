@@ -104,6 +104,24 @@ def test_the_tyre_model_loop_in_c_is_the_numba_loop(monkeypatch):
 
 
 @needs_cc
+def test_a_model_without_inputs_runs_its_loop_in_c(monkeypatch):
+    """The rolling disc has no input power function: the loop binds its own (no coefficients)."""
+    model = create_model("rolling_disc")
+    assert model.n_inputs == 0
+    x0 = np.array(model.operating_point(speed=2.0), dtype=float)
+    lean = model.state_names.index("theta")
+    x0[lean] += 0.05  # off the steady rolling: its lean oscillates
+
+    def run():
+        return simulate(model, x0, 2.0, 1e-3, method="rk4")
+
+    c, nb, used = _both(monkeypatch, run)
+    assert used
+    _same(c, nb)
+    assert np.ptp(c.x[:, lean]) > 0.01  # a run that moved (a test that cannot fail otherwise)
+
+
+@needs_cc
 @pytest.mark.parametrize("delay", [0, 1])
 def test_the_sampled_loop_in_c_is_the_numba_loop(monkeypatch, delay):
     """The zero-order hold and the delay line (``Sampled``, issue #24) in C: the same samples and inputs."""

@@ -113,7 +113,8 @@ def translate_run(source: str, constants: dict[str, Any], kinds: list[Kind], sym
     """C99 of a run module's ``solver_core``, exported as ``<prefix>_solver_core``.
 
     ``<prefix>_bind(rhs, power_coeffs)`` sets the pointers to the model library's functions
-    (called once, before the loop).
+    (called once, before the loop; ``power_coeffs`` NULL for a model without an input power:
+    NaN coefficients then, as its numba kernel's, none without inputs).
 
     Parameters
     ----------
@@ -148,10 +149,18 @@ def translate_run(source: str, constants: dict[str, Any], kinds: list[Kind], sym
             params += [f"{kind.dtype} *{name}", *(f"{I} {d}" for d in dims)]
             call += [name, *dims]
     pointers = "\n".join(f"static void (*x_{f})({', '.join(['double *'] * k)});" for f, k in EXTERNALS.items())
+    # a model without an input power (no inputs, or a power not linear in them) has no such
+    # function in its library: its numba kernel's NaN coefficients (none without inputs)
+    pointers += (
+        "\nstatic void appell_no_power(double *x, double *p, double *out)\n{\n    (void)x;\n    (void)p;\n"
+        f"    for (int64_t i = 0; i < {int(constants['N_INPUTS'])}; i++) {{\n        out[i] = NAN;\n    }}\n}}"
+    )
+    casts = {f: f"(void (*)({', '.join(['double *'] * k)}))" for f, k in EXTERNALS.items()}
     bind = (
         f"void {symbol_prefix}_bind(void *rhs, void *power_coeffs)\n{{\n"
-        + "".join(f"    x_{f} = (void (*)({', '.join(['double *'] * k)})){f};\n" for f, k in EXTERNALS.items())
-        + "}"
+        f"    x_rhs = {casts['rhs']}rhs;\n"
+        f"    x_power_coeffs = power_coeffs ? {casts['power_coeffs']}power_coeffs : appell_no_power;\n"
+        "}"
     )
     export = f"{I} {symbol_prefix}_{ENTRY}({', '.join(params)})\n{{\n    return k_{ENTRY}({', '.join(call)});\n}}"
     head = "/* written by appell.simulate.jit.crun from the run module's numba source */\n"
@@ -231,7 +240,7 @@ def _build(mod: ModuleType, n: int, m: int) -> Callable[..., int] | None:
         return None
     model_prefix = ctier.symbol_prefix(model.__name__)
     addresses = [llvm.address_of_symbol(f"{model_prefix}_{f}") for f in EXTERNALS]
-    if not all(addresses):
+    if not addresses[0]:  # the rhs (a model without an input power binds NULL: see translate_run)
         return None
     bind = library[f"{prefix}_bind"]  # (indexing a library makes a new function object each time)
     bind.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
