@@ -106,6 +106,23 @@ def test_the_shipped_estimator_scenario_derives_no_sensor_layout(unwritable_cach
     assert not (unwritable_cache / "file" / "cache").exists()
 
 
+@pytest.mark.parametrize("scenario", ["lane-change", "tyre-lane-change"])
+def test_the_path_follower_and_the_limits_derive_no_law(scenario, unwritable_cache, monkeypatch):
+    """The flywheel rates and their trig-free bounds (both kernels' limits) come shipped."""
+    from appell.control.limits import Saturated
+    from appell.scenario import shipped_scenarios
+    from appell.scenario.files import load_scenario
+
+    _no_sympy_work(monkeypatch)
+    stale = "a law was generated again: run python -m appell.cli.build_shipped"
+    monkeypatch.setattr(law_module, "sympy_numpy", lambda *a, **k: pytest.fail(stale))
+    model, _, law = load_scenario(shipped_scenarios()[scenario]).build()
+    source = law.bind(model).kernel().source
+    assert "near = " in source and "_mb_" in source  # the bounds, inlined
+    assert "_motor_rate_bound(" in Saturated(PD(), flywheel_rate_limit=300.0).bind(model).kernel().source
+    assert not (unwritable_cache / "file" / "cache").exists()
+
+
 def test_a_shipped_model_gives_the_same_equations_as_a_fresh_derivation(tmp_path, monkeypatch):
     monkeypatch.setenv("APPELL_CACHE_DIR", str(tmp_path / "cache"))
     cls = model_class("unicycle")
