@@ -10,6 +10,7 @@ out as a law that always evaluates the rates gives them: below, at and beyond th
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -56,6 +57,9 @@ def test_the_bound_of_a_sum_of_trigonometric_terms_and_where_there_is_none() -> 
     )
     assert rate_bound(s / sm.cos(g)) is None  # 1 / cos is not at most 1
     assert rate_bound(sm.sqrt(1 - sm.sin(g) ** 2) * s) is None
+    assert rate_bound(sm.sin(g) * (s + w)) is None  # not written expanded: its rounding is not the sum's
+    positive = sm.Symbol("m", positive=True)
+    assert rate_bound(positive * sm.sin(g) * s) is None  # Abs would drop the sign a run may give it
 
 
 def _at_rate(model, x, target: float, inp: str = "M_b") -> np.ndarray:
@@ -68,8 +72,10 @@ def _at_rate(model, x, target: float, inp: str = "M_b") -> np.ndarray:
 
 def _states_around_the_limit(model, x0):
     # far below, below with a bound above the limit (pitch nonzero), at and beyond, both signs
-    rates = [0.5 * LIMIT, LIMIT * (1 - 1e-9), LIMIT, LIMIT * (1 + 1e-9), 1.5 * LIMIT]
-    out = []
+    rates = [0.5 * LIMIT, LIMIT * (1 - 1e-9), np.nextafter(LIMIT, 0.0), LIMIT, LIMIT * (1 + 1e-9), 1.5 * LIMIT]
+    nan = np.array(x0, dtype=float)
+    nan[model.state_names.index("sigma1")] = np.nan  # a state that is not a number: no block either way
+    out = [nan]
     for sign in (1.0, -1.0):
         for r in rates:
             for pitch in (0.0, 0.4):
@@ -92,11 +98,28 @@ def _expected(model, u_free: np.ndarray, x: np.ndarray) -> np.ndarray:
     return u
 
 
-def test_the_path_follower_limits_as_with_the_rates() -> None:
+def _without_bounds(monkeypatch) -> None:
+    """The models' rates as having no trig-free bound (-1): the kernels must evaluate them always."""
+    from appell.control import limits
+
+    real = limits._motor_rates_law
+
+    def no_bounds(model, *, bounds=False):
+        src = real(model, bounds=bounds)
+        return re.sub(r"^(    u\[\d+\] = ).*$", r"\g<1>-1.0", src, flags=re.M) if bounds and src else src
+
+    monkeypatch.setattr(limits, "_motor_rates_law", no_bounds)
+
+
+@pytest.mark.parametrize("bounds", [True, False])
+def test_the_path_follower_limits_as_with_the_rates(bounds, monkeypatch) -> None:
+    if not bounds:
+        _without_bounds(monkeypatch)
     model = Unicycle()
     rt = route("iso_lane_change")
     limited = PathFollower(rt.path, rt.speed, torque_limit=5.0, flywheel_rate_limit=LIMIT).bind(model)
     free = PathFollower(rt.path, rt.speed, torque_limit=5.0).bind(model)
+    assert ("b1 = -1.0" in limited.kernel().source) != bounds  # without bounds: always the rates
     control = limited._kernel_function("control")  # numba, as the batches run it
     g = limited.kernel().gains
     x0 = start_state(model, rt.path, rt.speed.v_start)
@@ -111,9 +134,13 @@ def test_the_path_follower_limits_as_with_the_rates() -> None:
     assert blocked >= 4  # the limit engaged at and beyond it (a test that cannot fail otherwise)
 
 
-def test_saturated_limits_as_with_the_rates() -> None:
+@pytest.mark.parametrize("bounds", [True, False])
+def test_saturated_limits_as_with_the_rates(bounds, monkeypatch) -> None:
+    if not bounds:
+        _without_bounds(monkeypatch)
     model = Unicycle()
     sat = Saturated(PD(), torque_limit=50.0, flywheel_rate_limit=LIMIT).bind(model)
+    assert ("b < 0.0" in sat.kernel().source) and (("-1.0" in sat.kernel().source) != bounds)
     kernel = sat.kernel()
     assert kernel is not None
     ns = {"np": np, "njit": njit, "_JIT": {}, "_NORC": {}, "_NORC_RHS": {}}

@@ -144,13 +144,17 @@ def _law_source(
         psi, y = lerp(i * nr + n_nc), lerp(i * nr + n_nc + 1)
         lines.append(f"    u{i} = {lerp(nK + nr + i)} - (acc{i} + {psi} * e_psi + {y} * e_y)")
     lines += [f"    r{k} = 0.0" for k in motors]
-    if motors and rates is not None and rates[0] is not None and rates[1] is not None:
+    if motors:
+        if rates is None or rates[0] is None or rates[1] is None:
+            raise ValueError("the follower's law needs the flywheel rates and their bounds of the model's motors")
         bound_lines, bounds = _inlined(rates[1], "_mb_")
         rate_lines, rate = _inlined(rates[0], "_mr_")
         lines += [f"    {line}" for line in bound_lines]
         # branch-free: away from every limit the sines and cosines take 0 (libm's fast path) and
         # the rates are 0 (a branch would keep numba from pruning the arrays' reference counts)
-        near = " | ".join(f"({bounds[k]} >= g[o_lim + {m + k}])" for k in motors)
+        lines += [f"    b{k} = {bounds[k]}" for k in motors]
+        # a bound of -1: the rate has none (always evaluated)
+        near = " | ".join(f"(b{k} < 0.0) | (b{k} >= g[o_lim + {m + k}])" for k in motors)
         lines.append(f"    near = {near}")
         lines += [f"    {_at_zero_unless(line, 'near')}" for line in rate_lines]
         lines += [f"    r{k} = ({rate[k]}) if near else 0.0" for k in motors]
@@ -200,10 +204,15 @@ def _inlined(law: str, prefix: str) -> tuple[list[str], dict[int, str]]:
     kept: list[ast.Assign] = []
     outputs: dict[int, str] = {}
     used: set[str] = set()
+    if any(not isinstance(st, ast.Assign) or len(st.targets) != 1 for st in fn.body):
+        raise ValueError(f"{fn.name} is not a straight-line law (one assignment a line): it cannot be inlined")
     for st in reversed([_Prefix().visit(st) for st in fn.body if isinstance(st, ast.Assign)]):
         target = st.targets[0]
         if isinstance(target, ast.Subscript) and isinstance(target.value, ast.Name) and target.value.id == "u":
-            outputs[int(ast.literal_eval(target.slice))] = ast.unparse(st.value)
+            k = int(ast.literal_eval(target.slice))
+            if k in outputs:
+                raise ValueError(f"{fn.name} writes u[{k}] twice: it cannot be inlined")
+            outputs[k] = ast.unparse(st.value)
         elif not (isinstance(target, ast.Name) and target.id not in used):
             kept.append(st)
         else:

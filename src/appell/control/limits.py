@@ -60,14 +60,16 @@ def control(t, x, p, g, u):
             u[i] = lim
         if u[i] < -lim:
             u[i] = -lim
-        rl = g[o + N_INPUTS + i]
-        # the rate (its sines and cosines) only where its trig-free bound reaches the limit
-        if g[o + 2 * N_INPUTS + i] > 0.5 and _motor_rate_bound(t, x, p, i) >= rl:
-            r = _motor_rate(t, x, p, i)
-            if r >= rl and u[i] > 0.0:
-                u[i] = 0.0
-            if r <= -rl and u[i] < 0.0:
-                u[i] = 0.0
+        if g[o + 2 * N_INPUTS + i] > 0.5:
+            rl = g[o + N_INPUTS + i]
+            # the rate (its sines and cosines) only where its trig-free bound (-1: none) reaches the limit
+            b = _motor_rate_bound(t, x, p, i)
+            if b < 0.0 or b >= rl:
+                r = _motor_rate(t, x, p, i)
+                if r >= rl and u[i] > 0.0:
+                    u[i] = 0.0
+                if r <= -rl and u[i] < 0.0:
+                    u[i] = 0.0
 '''
 
 
@@ -191,7 +193,8 @@ def motor_rate_bounds_source(model: Model) -> str:
     The bound has no trigonometric function (:func:`rate_bound`), so a kernel can skip a
     rate's sines and cosines wherever the bound stays below the rate limit: the rate cannot
     reach the limit there, and the limit's test comes out as it would with the rate. A rate
-    that has no such bound gets ``1e300`` (always evaluated).
+    that has no such bound gets ``-1`` (a kernel evaluates the rate where the bound is not in
+    ``[0, limit)``).
     """
     return _as_function(_motor_rates_law(model, bounds=True), "_motor_rate_bound", NO_BOUNDS)
 
@@ -214,17 +217,21 @@ def _as_function(src: str | None, name: str, empty: str) -> str:
 
 #: Version of :func:`rate_bound`'s construction, part of the bounds' cache key (raise it when
 #: the construction changes: a cached bound of the old one is then derived anew).
-_BOUND_FORMAT = 1
+_BOUND_FORMAT = 2
 
 
 def rate_bound(expr: Any) -> Any:
-    """An upper bound of ``|expr|`` without trigonometric functions, or ``None``.
+    """An upper bound of ``|expr|`` without sines and cosines, or ``None``.
 
     Every term of the expanded expression is ``c * (product of sines and cosines to positive
     integer powers) * rest``, and ``|term| <= |c * rest|`` (each sine and cosine is at most 1
-    in magnitude); the bound is the sum of those, times ``1 + 1e-12`` (so that its rounding
-    stays above the rate's). ``None`` where a term holds a sine or cosine otherwise (in a
-    denominator, under a root): no such bound then.
+    in magnitude); the bound is the sum of those, times ``1 + 1e-12``. The kernels evaluate the
+    rate as written, so the bound is given only for a rate written as such a sum (no factors
+    whose expansion could cancel: then the rate's rounding, at most a few ulps of the sum of
+    its terms' magnitudes for up to 1,000 terms, stays below the margin). ``None`` where a
+    term holds a sine or cosine otherwise (in a denominator, under a root), where ``rest``
+    holds a symbol with a sign assumption (``Abs`` would use it, and a run may give such a
+    parameter any value), or for a rate not written expanded.
 
     Parameters
     ----------
@@ -234,8 +241,12 @@ def rate_bound(expr: Any) -> Any:
     """
     import sympy as sm
 
+    expr = sm.sympify(expr)
+    terms = sm.Add.make_args(expr)
+    if sm.expand(expr) != expr or len(terms) > 1000:
+        return None
     total = sm.Integer(0)
-    for term in sm.Add.make_args(sm.expand(expr)):
+    for term in terms:
         rest = []
         for factor in sm.Mul.make_args(term):
             base, power = factor.as_base_exp()
@@ -244,7 +255,10 @@ def rate_bound(expr: Any) -> Any:
             if factor.has(sm.sin, sm.cos):
                 return None
             rest.append(factor)
-        total += sm.Abs(sm.Mul(*rest))
+        kept = sm.Mul(*rest)
+        if any(s.is_nonnegative is not None or s.is_nonpositive is not None for s in kept.free_symbols):
+            return None
+        total += sm.Abs(kept)
     return total * sm.Float(1.0 + 1e-12)
 
 
@@ -252,8 +266,8 @@ def _motor_rates_law(model: Model, *, bounds: bool = False) -> str | None:
     """The flywheel rates as a straight-line law ``control(t, x, p, g, u)``, or ``None``.
 
     It writes motor ``k``'s rate to ``u[k]`` (0 for a motor without a flywheel); ``None`` for
-    a model without any. ``bounds``: their :func:`rate_bound` instead (``1e300`` for a rate
-    that has none).
+    a model without any. ``bounds``: their :func:`rate_bound` instead (``-1`` for a rate
+    that has none: the kernels then always evaluate it).
     """
     coords = motor_coordinates(model)
     if not coords:
@@ -271,7 +285,7 @@ def _motor_rates_law(model: Model, *, bounds: bool = False) -> str | None:
         # after eq. 54's (the tyre unicycle's slip speeds)
         exprs = [coordinate_rate(cls, coords[inp]) if coords.get(inp) else sm.Integer(0) for inp in cls.input_names]
         if bounds:
-            exprs = [b if (b := rate_bound(e)) is not None else sm.Float(1e300) for e in exprs]
+            exprs = [b if (b := rate_bound(e)) is not None else sm.Integer(-1) for e in exprs]
         return exprs, [], None
 
     kind = f"motor_rate_bounds-{_BOUND_FORMAT}" if bounds else "motor_rates"

@@ -87,7 +87,8 @@ def law_sources(
         symbols; called only when the sources are not cached.
     linearized : bool, optional
         The numpy source also returns the law's Jacobian ``K = du/dx`` (the default); without
-        it, for expressions that have none everywhere (the bounds of ``abs`` terms).
+        it, for expressions that have none everywhere (the bounds of ``abs`` terms). Not part
+        of the cache key: an ``identity`` is made with one setting.
     """
     known = _by_identity.get((model_cls, identity))
     if known is not None:  # the digest below costs ~5 us a call: once per process

@@ -240,7 +240,8 @@ def _build(mod: ModuleType, n: int, m: int) -> Callable[..., int] | None:
         return None
     model_prefix = ctier.symbol_prefix(model.__name__)
     addresses = [llvm.address_of_symbol(f"{model_prefix}_{f}") for f in EXTERNALS]
-    if not addresses[0]:  # the rhs (a model without an input power binds NULL: see translate_run)
+    # the rhs must be there; the input power only where the model has one (else NULL: the stub)
+    if not addresses[0] or (not addresses[1] and getattr(model, "HAS_POWER", True)):
         return None
     bind = library[f"{prefix}_bind"]  # (indexing a library makes a new function object each time)
     bind.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
