@@ -77,7 +77,8 @@ def test_private_fallback_directory_is_created_0700_and_used(unwritable_cache):
 @pytest.mark.slow
 def test_a_damaged_numba_cache_is_purged_and_rebuilt_once(tmp_path, caplog):
     """Truncating the numba index of a compiled module heals itself on the next process."""
-    env = dict(os.environ, APPELL_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=str(SRC))
+    # numba's tier (a single run's loop goes to C, which writes no numba cache)
+    env = dict(os.environ, APPELL_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=str(SRC), APPELL_C_TIER="0")
     env.pop("NUMBA_CACHE_DIR", None)  # numba's cache beside the generated modules, where appell heals it
     script = (
         "from appell.models.rolling_disc import RollingDisc\n"
