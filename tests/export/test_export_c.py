@@ -123,10 +123,18 @@ def test_path_follower_and_motors_equal_python(scenario, tmp_path):
     X = x0 + rng.normal(scale=0.02, size=(300, m.n_states))
     if scenario == "lane-change":  # positions along the route, so that the projection works
         X[:, m.state_names.index("x_G")] += 3.4 * T
+        # and the balancing flywheel about its 300 rad/s limit: its rate taken, torques blocked
+        near = np.repeat(X[:100], 2, axis=0)
+        near[:, m.state_names.index("sigma1")] += rng.uniform(-60.0, 60.0, 200)
+        near[:, m.state_names.index("sigma5")] += rng.choice([-1.0, 1.0], 200) * rng.uniform(250.0, 350.0, 200)
+        X = np.vstack([X, near])
+        T = np.concatenate([T, np.repeat(T[:100], 2)])
     ref = np.array([law.law(t, x) for t, x in zip(T, X)])
     got = np.array([c.step(t, x) for t, x in zip(T, X)])
     assert np.std(ref) > 0.05
     np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
+    if scenario == "lane-change":
+        assert np.sum(ref[-200:, 1] == 0.0) >= 2  # the limit engaged (a test that cannot fail otherwise)
 
 
 def _clipped_balance(t, x, params):
