@@ -132,7 +132,7 @@ RNG_HELPERS = """static __thread struct {
     uint32_t mt[624];
     int32_t index, has_gauss, seeded;
     double gauss;
-} appell_rng;
+} appell_rng = {.index = 624};
 static void appell_rng_seed(uint32_t seed)
 {
     appell_rng.seeded = 1;
@@ -144,26 +144,32 @@ static void appell_rng_seed(uint32_t seed)
     appell_rng.has_gauss = 0;
     appell_rng.gauss = 0.0;
 }
-static uint32_t appell_rng_int32(void)
+static void appell_rng_twist(void)
 {
     uint32_t *mt = appell_rng.mt, y;
+    int i;
     if (!appell_rng.seeded)  /* a draw before any seed (numba seeds from the OS): the reference seed */
         appell_rng_seed(5489U);
-    if (appell_rng.index >= 624) {
-        int i;
-        for (i = 0; i < 624 - 397; i++) {
-            y = (mt[i] & 0x80000000U) | (mt[i + 1] & 0x7fffffffU);
-            mt[i] = mt[i + 397] ^ (y >> 1) ^ (-(int32_t)(y & 1) & 0x9908b0dfU);
-        }
-        for (; i < 623; i++) {
-            y = (mt[i] & 0x80000000U) | (mt[i + 1] & 0x7fffffffU);
-            mt[i] = mt[i + 397 - 624] ^ (y >> 1) ^ (-(int32_t)(y & 1) & 0x9908b0dfU);
-        }
-        y = (mt[623] & 0x80000000U) | (mt[0] & 0x7fffffffU);
-        mt[623] = mt[396] ^ (y >> 1) ^ (-(int32_t)(y & 1) & 0x9908b0dfU);
-        appell_rng.index = 0;
+    for (i = 0; i < 624 - 397; i++) {
+        y = (mt[i] & 0x80000000U) | (mt[i + 1] & 0x7fffffffU);
+        mt[i] = mt[i + 397] ^ (y >> 1) ^ (-(int32_t)(y & 1) & 0x9908b0dfU);
     }
-    y = mt[appell_rng.index++];
+    for (; i < 623; i++) {
+        y = (mt[i] & 0x80000000U) | (mt[i + 1] & 0x7fffffffU);
+        mt[i] = mt[i + 397 - 624] ^ (y >> 1) ^ (-(int32_t)(y & 1) & 0x9908b0dfU);
+    }
+    y = (mt[623] & 0x80000000U) | (mt[0] & 0x7fffffffU);
+    mt[623] = mt[396] ^ (y >> 1) ^ (-(int32_t)(y & 1) & 0x9908b0dfU);
+    appell_rng.index = 0;
+}
+/* inline, the twist (every 624 draws, and the first draw of an unseeded stream) apart: the
+   thread-local state is then looked up once per normal, not once per 32-bit draw */
+static inline uint32_t appell_rng_int32(void)
+{
+    uint32_t y;
+    if (__builtin_expect(appell_rng.index >= 624, 0))
+        appell_rng_twist();
+    y = appell_rng.mt[appell_rng.index++];
     y ^= y >> 11;
     y ^= (y << 7) & 0x9d2c5680U;
     y ^= (y << 15) & 0xefc60000U;
