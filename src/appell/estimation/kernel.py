@@ -419,9 +419,11 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
         nis += nu * nu * inv
         for f in range(NZ):
             dz[f] += ph[f] * (nu * inv)
-        for a in range(NZ):  # the upper triangle only; mirrored once after the last channel
+        # whole rows (a fixed length: vectorized, no triangular loop control); only the upper
+        # triangle is read, so it is the same update, mirrored once after the last channel
+        for a in range(NZ):
             ka = ph[a] * inv
-            for b in range(a, NZ):
+            for b in range(NZ):
                 P[a * NZ + b] -= ka * ph[b]
     for f in range(NZ):
         if f < NF:
