@@ -108,9 +108,7 @@ def _lerp(q: int | str) -> str:
     return f"(g[bA + {u}] + dv * (g[bB + {u}] + dk * g[bD + {u}]) + dk * g[bC + {u}])"
 
 
-def _law_source(
-    nc: Sequence[int], m: int, motors: Sequence[int], rates: tuple[str | None, str | None] | None = None
-) -> str:
+def _law_source(nc: Sequence[int], m: int, motors: Sequence[int], rates: tuple[str | None, str | None] | None) -> str:
     """Kernel lines of ``u = u* - K e`` with ``(x*, u*, K)`` bilinear in the cell, then the limits.
 
     Generated for the model's sizes (``nc``: the non-cyclic states, ``m`` inputs,
