@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections import ChainMap
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -323,7 +324,10 @@ def shaft_speeds(model: Model, x: Any) -> np.ndarray:
     if fn is None:
         from appell.mechanics.codegen import compile_source
 
-        fn = _numpy_laws[law[1]] = compile_source(law[1], "law")
+        # the rates alone: the law's Jacobian K (an array of n_saved x m x n) is not needed here
+        rates = "\n".join(ln for ln in law[1].splitlines() if not re.match(r"\s+K(\[| = )", ln))
+        rates = rates.replace("return (u, K,)", "return (u, None,)")
+        fn = _numpy_laws[law[1]] = compile_source(law[1] if re.search(r"\bK\b", rates) else rates, "law")
     with np.errstate(all="ignore"):
         w, _ = fn(X, model.p, np.zeros(0))
     return np.asarray(w, dtype=float).reshape(X.shape[:-1] + (model.n_inputs,))
@@ -376,6 +380,8 @@ class Actuated(Controller):
 
     def bind(self, model: Model) -> Actuated:
         """The inner law bound to ``model``, each motor checked against its inputs and shaft speeds."""
+        if self.model is model:  # bound to it already (a run binds its controller again)
+            return self
         for name in self.motors:
             if name not in model.input_names:
                 raise InvalidInputError(
@@ -541,7 +547,8 @@ def _add_columns(sol: Any, columns: Mapping[str, np.ndarray]) -> None:
     from appell.simulate.solution import LazyColumns
 
     before = sol.meta.get("derived", {})
-    known = {**getattr(before, "known", {}), **dict(columns)}
+    # the new columns first, then those known before (a sampled log's stay lazy: ChainMap reads on demand)
+    known = ChainMap(dict(columns), getattr(before, "known", {}))
     sol.meta["derived"] = LazyColumns(lambda: dict(before), known=known)
 
 

@@ -36,6 +36,7 @@ appended, its ``log_columns(g, t)`` the inner's of ``g[:int(g[-1])]`` with its o
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -45,6 +46,7 @@ from appell.control.base import HOLD_INPUT_SOURCE, Controller, ControllerKernel
 from appell.errors import InvalidInputError
 from appell.estimation.ekf import EstimatorKernel  # the one contract of an estimator
 from appell.simulate.controller import without_counting
+from appell.simulate.solution import GatheredColumns
 
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
@@ -244,6 +246,8 @@ class Sampled(Controller):
     # ------------------------------------------------------------------ binding
     def bind(self, model: Model) -> Sampled:
         """Bind the inner law (and the estimator's kernel) to ``model``."""
+        if self.model is model:  # bound to it already (a run binds its controller again)
+            return self
         with values_checked(rate_hz=self.rate_hz, delay_samples=self.delay_samples):  # checked by this one
             out = Sampled(self.inner.bind(model), self.rate_hz, self.delay_samples, self.estimator)
         out.model = model
@@ -324,7 +328,8 @@ class Sampled(Controller):
             )
 
     # ------------------------------------------------------------------ kernel and memory
-    def _block(self, log_rows: int) -> np.ndarray:
+    def _block(self) -> np.ndarray:
+        """The wrapper's header, its memory zeroed and the estimator's block (the log follows it in ``g``)."""
         assert self.model is not None
         n, m = self.model.n_states, self.model.n_inputs
         est = self._estimator_kernel
@@ -333,10 +338,9 @@ class Sampled(Controller):
         arrays = 2 * m + n + self.delay_samples * m
         return np.concatenate(
             [
-                [self.rate_hz, float(self.delay_samples), -1.0, float(log_rows), 0.0, 0.0, -1.0, float(n_log)],
+                [self.rate_hz, float(self.delay_samples), -1.0, 0.0, 0.0, 0.0, -1.0, float(n_log)],
                 np.zeros(arrays),
                 est_block,
-                np.zeros(log_rows * self._log_width()),
             ]
         )
 
@@ -348,18 +352,24 @@ class Sampled(Controller):
         return 1 + m + (0 if est is None else n + len(est.log_names))
 
     def _gains(self, inner_gains: np.ndarray, log_rows: int) -> np.ndarray:
-        """``inner g ++ block ++ [len(inner g)]`` with the absolute offsets of the estimator and the log."""
+        """``inner g ++ block ++ log ++ [len(inner g)]`` with the absolute offsets of the estimator and the log."""
         assert self.model is not None
         o = len(inner_gains)
-        block = self._block(log_rows)
+        block = self._block()
         n, m = self.model.n_states, self.model.n_inputs
         start = o + SAMPLED_HEADER + 2 * m + n + self.delay_samples * m
         est = self._estimator_kernel
         if est is not None:
             block[6] = float(start)
             start += len(np.asarray(est.block).ravel())
+        block[3] = float(log_rows)
         block[5] = float(start)
-        return np.ascontiguousarray(np.concatenate([np.asarray(inner_gains, dtype=float), block, [float(o)]]))
+        # one zeroed allocation (the log's pages are mapped as the run writes them), no concatenation
+        out = np.zeros(o + len(block) + log_rows * self._log_width() + 1)
+        out[:o] = np.asarray(inner_gains, dtype=float)
+        out[o : o + len(block)] = block
+        out[-1] = float(o)
+        return out
 
     def _check_bound(self) -> None:
         if self.model is None:
@@ -429,7 +439,7 @@ class Sampled(Controller):
         return () if self._estimator_kernel is None else tuple(self._estimator_kernel.log_names)
 
     def sample_log(self, g: np.ndarray) -> dict[str, np.ndarray]:
-        """The per-sample log a run wrote into its row ``g``: ``t``, ``cmd``, ``xs``, ``log``.
+        """The per-sample log a run wrote into its row ``g``: ``t``, ``cmd``, ``xs``, ``log``, and ``rows`` (all).
 
         ``xs`` (what the law saw) and ``log`` (the measurements) are kept with an estimator
         only (without one the law sees the saved true state).
@@ -448,13 +458,14 @@ class Sampled(Controller):
         width = self._log_width()
         rows = g[start : start + count * width].reshape(count, width)
         return {
+            "rows": rows,
             "t": rows[:, 0],
             "cmd": rows[:, 1 : 1 + m],
             "xs": rows[:, 1 + m : 1 + m + n] if self._estimator_kernel is not None else np.zeros((count, 0)),
             "log": rows[:, 1 + m + n :] if self._estimator_kernel is not None else np.zeros((count, 0)),
         }
 
-    def log_columns(self, g: np.ndarray, t: np.ndarray) -> dict[str, np.ndarray]:
+    def log_columns(self, g: np.ndarray, t: np.ndarray) -> Mapping[str, np.ndarray]:
         """The Solution columns of a run's log on its save times ``t`` (zero-order hold).
 
         ``<input>_cmd`` (the held command); with an estimator ``<state>_est`` (what the law
@@ -475,11 +486,11 @@ class Sampled(Controller):
             return {}
         # the sample at or before each save time: row k is sample k (t_k = k / rate, the kernel's rounding)
         idx = np.clip(np.floor(t * self.rate_hz + 1e-6).astype(np.int64), 0, len(log["t"]) - 1)
-        out = {f"{name}_cmd": log["cmd"][idx, i] for i, name in enumerate(self.model.input_names)}
+        names = [f"{name}_cmd" for name in self.model.input_names]
         if self._estimator_kernel is not None:
-            out.update({f"{name}_est": log["xs"][idx, i] for i, name in enumerate(self.model.state_names)})
-            out.update({name: log["log"][idx, i] for i, name in enumerate(self.log_names)})
-        return out
+            names += [f"{name}_est" for name in self.model.state_names] + list(self.log_names)
+        # the log's rows (t_k, cmd, xs, log) as columns, each gathered at the save times when read
+        return GatheredColumns(names, log["rows"][:, 1 : 1 + len(names)].T, idx)
 
     def describe(self) -> str:
         """One-line description."""

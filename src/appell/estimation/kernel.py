@@ -42,6 +42,7 @@ generator is seeded from the block.
 
 from __future__ import annotations
 
+import functools
 import re
 
 from appell.mechanics.linsolve import lu_source
@@ -131,6 +132,9 @@ _EKF_NF = @NF@
 # the columns of d(F - M s)/dx the generated Jacobian can write (the others are zero: not solved)
 _EKF_JC = np.array(@JC@, dtype=np.int64)
 _EKF_NJC = @NJC@
+# the span of those columns (a column between them is zero: solved, it stays zero)
+_EKF_JLO = @JLO@
+_EKF_JHI = @JHI@
 # reassociation lets LLVM vectorize the dot products of the covariance algebra (rounding only)
 _EKF_JIT = dict(_JIT, fastmath={"contract", "reassoc"})
 # the filter's model (the plant's rhs; appell.export's bit-reproducible twin pastes a strict copy)
@@ -146,20 +150,27 @@ _EKF_OY = _EKF_OM + _EKF_NC + 3 * _EKF_NB + _EKF_NS + _EKF_N
 
 @njit(**_EKF_JIT)
 def _ekf_solve(A, B, m, b, piv):
-    """``A X = B`` in place (``A`` NS x NS, ``B`` NS x m, flat) on the columns ``_EKF_JC`` of ``B``.
+    """``A X = B`` in place (``A`` NS x NS, ``B`` NS x m, flat) on the columns ``_EKF_JLO:_EKF_JHI`` of ``B``.
 
     The one LU of the kernels; a column of ``B`` outside ``_EKF_JC`` is zero, and so is its
-    solution (left as it is). ``b``: scratch of NS; ``piv``: the pivots (NS floats).
+    solution (left as it is). The substitutions run over the rows of ``B``, every column at
+    once in a register of its own (the columns' chains side by side, none through memory),
+    each entry by the operations of ``_ekf_lu_solve_@NS@`` in its order.
+    ``b``: unused; ``piv``: the pivots (NS floats).
     """
     n = _EKF_NS
     _ekf_lu_factor_@NS@(A, piv)
-    for c in range(_EKF_NJC):
-        j = _EKF_JC[c]
-        for i in range(n):
-            b[i] = B[i * m + j]
-        _ekf_lu_solve_@NS@(A, piv, b)
-        for i in range(n):
-            B[i * m + j] = b[i]
+    for k in range(n):  # the pivoting's row swaps
+        q = int(piv[k])
+        if q != k:
+            for c in range(_EKF_JLO, _EKF_JHI):
+                v = B[k * m + c]
+                B[k * m + c] = B[q * m + c]
+                B[q * m + c] = v
+    for i in range(n):  # L y = P b
+@SOLVE_FORWARD@
+    for i in range(n - 1, -1, -1):  # U x = y
+@SOLVE_BACK@
 
 
 @njit(**_EKF_JIT)
@@ -208,7 +219,10 @@ def _ekf_propagate(y, u, p, T, W):
 
 @njit(**_EKF_JIT)
 def _ekf_transition(A, T, Af, Phi):
-    """``Phi = I + Af T + (Af T)^2 / 2`` over the filter states (``Af``: ``A`` on them; flat)."""
+    """``Phi = I + Af T + (Af T)^2 / 2`` over the filter states (``Af``: ``A`` on them; flat).
+
+    A row of ``Phi`` is summed in registers (one a column, each the products in ``l``'s order).
+    """
     n = _EKF_NF
     N = _EKF_N
     for i in range(n):
@@ -217,11 +231,7 @@ def _ekf_transition(A, T, Af, Phi):
             Phi[i * n + j] = Af[i * n + j]
         Phi[i * n + i] += 1.0
     for i in range(n):
-        for l in range(n):
-            a = 0.5 * Af[i * n + l]
-            if a != 0.0:
-                for j in range(n):
-                    Phi[i * n + j] += a * Af[l * n + j]
+@TRANSITION_ROW@
 
 
 @njit(**_EKF_JIT)
@@ -358,37 +368,29 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
     if k > 0:
         _ekf_transition(A, T, Af, Phi)
         # Phi_aug = [[Phi, 0], [0, I]] (the biases are constant): only the filter states' rows
-        # of P change; tmp = Phi P on them, then P = tmp Phi_aug^T + Q (the upper triangle)
+        # of P change; tmp = Phi P on them, then P = tmp Phi_aug^T + Q (the upper triangle is
+        # read). Each row is summed in registers, one per column (a sum through memory waits on
+        # its own store at every term); Phi^T in Af (free after the transition) reads by rows
         for i in range(NF):
-            for j in range(NZ):
-                tmp[i * NZ + j] = 0.0
-            for l in range(NF):
-                a = Phi[i * NF + l]
-                if a != 0.0:
-                    for j in range(NZ):
-                        tmp[i * NZ + j] += a * P[l * NZ + j]
+@COV_PHI_P@
+        for l in range(NF):
+            for j in range(NF):
+                Af[l * NF + j] = Phi[j * NF + l]
         for i in range(NF):
-            for jj in range(i, NF):
-                v = 0.0
-                for l in range(NF):
-                    v += tmp[i * NZ + l] * Phi[jj * NF + l]
-                P[i * NZ + jj] = v
-            for jj in range(NF, NZ):
-                P[i * NZ + jj] = tmp[i * NZ + jj]
+@COV_P_PHIT@
+            for j in range(NF, NZ):
+                P[i * NZ + j] = tmp[i * NZ + j]
         for i in range(NZ):
             P[i * NZ + i] += g[o + @O_Q@ + i]
     # predicted readings and their exact Jacobian over the filter states
     _ekf_h(zx, sd, p, c, yh, Hx, Hs)
+    # H = Hx + Hs dsigma'/dx on the filter states, a row in registers (each entry Hx's, then
+    # the products in l's order)
     for i in range(NY):
         for f in range(NZ):
             H[i * NZ + f] = 0.0
         if use[i] > 0.5:
-            for f in range(NF):
-                col = _EKF_FI[f]
-                v = Hx[i * N + col]
-                for l in range(NS):
-                    v += Hs[i * NS + l] * A[l * N + col]
-                H[i * NZ + f] = v
+@H_ROW@
             if i < NB:
                 H[i * NZ + NF + i] = 1.0
         if i < NB:
@@ -401,20 +403,9 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
     for i in range(NY):
         if use[i] < 0.5:
             continue
-        for f in range(NZ):
-            ph[f] = 0.0
+        # P h in registers, from the upper triangle of the symmetric P (the only part kept)
         nu = ym[i] - yh[i]
-        for l in range(NZ):  # (P h)_f from the upper triangle of the symmetric P
-            a = H[i * NZ + l]
-            if a != 0.0:
-                nu -= a * dz[l]
-                for f in range(l):
-                    ph[f] += a * P[f * NZ + l]
-                for f in range(l, NZ):
-                    ph[f] += a * P[l * NZ + f]
-        sv = g[o + @O_R@ + i]
-        for l in range(NZ):
-            sv += H[i * NZ + l] * ph[l]
+@PH@
         inv = 1.0 / sv
         nis += nu * nu * inv
         for f in range(NZ):
@@ -434,7 +425,7 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
         g[o + @O_z@ + i] = zx[i]
     for i in range(N):
         xs[i] = zx[i]
-    for i in range(NZ):  # the upper triangle is P (the update wrote only it): mirrored
+    for i in range(NZ):  # the upper triangle is P (only it is read): mirrored
         for j in range(i + 1, NZ):
             P[j * NZ + i] = P[i * NZ + j]
     return nis
@@ -453,6 +444,7 @@ def estimate(t, k, x, p, g, o, u_prev, xs, lg):
 '''
 
 
+@functools.lru_cache(maxsize=32)  # a run binds its loop anew: the regex passes cost ~3 ms a run
 def estimator_source(
     measurement_kernel: str,
     rhs_jacobian: str,
@@ -486,8 +478,13 @@ def estimator_source(
     values: dict[str, object] = {"N": n, "NS": n_sigma, "NB": nb, "NZ": nz, "NY": ny, "NC": nc, "NSUB": substeps}
     values.update({"FI": list(filter_states), "NF": len(filter_states), "NWF": nw_filter})
     columns = jacobian_columns(rhs_jacobian, n)
-    values.update({"JC": list(columns), "NJC": len(columns)})
+    values.update(
+        {"JC": list(columns), "NJC": len(columns), "JLO": min(columns, default=0), "JHI": max(columns, default=-1) + 1}
+    )
     values.update({f"O_{k}": v for k, v in offsets.items()})
+    spans = (values["JLO"], values["JHI"])
+    for key, text in _register_sums(len(filter_states), tuple(filter_states), nz, n_sigma, n, spans).items():
+        src = src.replace(f"@{key}@", text)
     for key, value in values.items():
         src = src.replace(f"@{key}@", str(value))
     lu = flatten_indices(lu_source(n_sigma), {"A": n_sigma, "LU": n_sigma}).replace("def _lu_", "def _ekf_lu_")
@@ -496,6 +493,93 @@ def estimator_source(
         measurement_kernel + "\n\n" + rhs_jacobian, {"Hx": n, "Hs": n_sigma, "M": n_sigma, "dr": n, "dqd": n}
     )
     return lu + "\n\n" + generated + "\n\n" + src
+
+
+def _register_sums(
+    n: int, fi: tuple[int, ...], nz: int, n_sigma: int, n_state: int, columns: tuple[int, int]
+) -> dict[str, str]:
+    """The step's row sums with one register per column, generated for the model's sizes.
+
+    A row of ``Phi``, ``Phi P``, ``(Phi P) Phi^T``, ``H``, ``P h`` and of the substitutions is
+    summed in named scalars (``r0, r1, ...``) instead of in the array: a sum in memory waits
+    on its own store at every term, a sum in a register only on its multiply-add, and the
+    columns' sums run side by side (the compiler packs them into vectors). Each entry keeps
+    the terms and the order of the loops it replaces, so the numbers are the same.
+
+    Parameters
+    ----------
+    n : int
+        Filter states (``NF``).
+    fi : tuple of int
+        The filter states' indices among the states (``_EKF_FI``).
+    nz : int
+        Covariance states (``NZ``: the filter states and the biases).
+    n_sigma, n_state : int
+        Pseudo-velocities and states (the rows and columns of ``A = df/dx``).
+    columns : tuple of int
+        The span ``(lo, hi)`` of the solved columns of ``d(F - M s)/dx``.
+    """
+
+    def block(indent: int, lines: list[str]) -> str:
+        return "\n".join(" " * indent + line for line in lines)
+
+    lo, hi = columns
+    cols = range(lo, hi)
+    out: dict[str, str] = {}
+    out["SOLVE_FORWARD"] = block(
+        8,
+        [f"s{c} = B[i * m + {c}]" for c in cols]
+        + ["for j in range(i):", "    fac = A[i * n + j]", "    if fac != 0.0:"]
+        + [f"        s{c} -= fac * B[j * m + {c}]" for c in cols]
+        + [f"B[i * m + {c}] = s{c}" for c in cols],
+    )
+    out["SOLVE_BACK"] = block(
+        8,
+        [f"s{c} = B[i * m + {c}]" for c in cols]
+        + ["for j in range(i + 1, n):", "    fac = A[i * n + j]"]
+        + [f"    s{c} -= fac * B[j * m + {c}]" for c in cols]
+        + ["d = A[i * n + i]"]
+        + [f"B[i * m + {c}] = s{c} / d" for c in cols],
+    )
+    out["TRANSITION_ROW"] = block(
+        8,
+        [f"r{j} = Phi[i * n + {j}]" for j in range(n)]
+        + ["for l in range(n):", "    a = 0.5 * Af[i * n + l]", "    if a != 0.0:"]
+        + [f"        r{j} += a * Af[l * n + {j}]" for j in range(n)]
+        + [f"Phi[i * n + {j}] = r{j}" for j in range(n)],
+    )
+    out["COV_PHI_P"] = block(
+        12,
+        [f"r{j} = 0.0" for j in range(nz)]
+        + ["for l in range(NF):", "    a = Phi[i * NF + l]", "    if a != 0.0:"]
+        + [f"        r{j} += a * P[l * NZ + {j}]" for j in range(nz)]
+        + [f"tmp[i * NZ + {j}] = r{j}" for j in range(nz)],
+    )
+    out["COV_P_PHIT"] = block(
+        12,
+        [f"r{j} = 0.0" for j in range(n)]
+        + ["for l in range(NF):", "    a = tmp[i * NZ + l]"]
+        + [f"    r{j} += a * Af[l * NF + {j}]" for j in range(n)]
+        + [f"P[i * NZ + {j}] = r{j}" for j in range(n)],
+    )
+    out["H_ROW"] = block(
+        12,
+        [f"r{f} = Hx[i * N + {c}]" for f, c in enumerate(fi)]
+        + ["for l in range(NS):", "    a = Hs[i * NS + l]"]
+        + [f"    r{f} += a * A[l * N + {c}]" for f, c in enumerate(fi)]
+        + [f"H[i * NZ + {f}] = r{f}" for f in range(n)],
+    )
+    out["PH"] = block(
+        8,
+        [f"r{f} = 0.0" for f in range(nz)]
+        + ["for l in range(NZ):", "    a = H[i * NZ + l]", "    if a != 0.0:", "        nu -= a * dz[l]"]
+        # the index selected, not the load: one load, no branch
+        + [f"        r{f} += a * P[({f} * NZ + l) if {f} < l else (l * NZ + {f})]" for f in range(nz)]
+        + [f"ph[{f}] = r{f}" for f in range(nz)]
+        + ["sv = g[o + @O_R@ + i]"]
+        + [f"sv += H[i * NZ + {f}] * r{f}" for f in range(nz)],
+    )
+    return out
 
 
 def flatten_indices(source: str, columns: dict[str, int]) -> str:

@@ -14,7 +14,7 @@ import csv
 import json
 import math
 import zipfile
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -27,13 +27,62 @@ from appell.errors import InvalidInputError
 if TYPE_CHECKING:  # pragma: no cover
     from appell.models.base import Model
 
-__all__ = ["FELL", "FINISHED", "NON_FINITE", "STATUS_NAMES", "BatchResult", "LazyColumns", "Solution"]
+__all__ = [
+    "FELL",
+    "FINISHED",
+    "NON_FINITE",
+    "STATUS_NAMES",
+    "BatchResult",
+    "GatheredColumns",
+    "LazyColumns",
+    "Solution",
+]
 
 FINISHED = "finished"
 FELL = "fell"
 NON_FINITE = "non-finite"
 #: Status codes of the solvers (index -> status string).
 STATUS_NAMES = (FINISHED, FELL, NON_FINITE)
+
+
+class GatheredColumns(Mapping[str, np.ndarray]):
+    """Named columns of a table read at row indices, each gathered on its first read (a run's sample log).
+
+    ``table[j]`` is the column of ``names[j]`` at the table's rows; the run's column is
+    ``table[j][rows]`` (a zero-order hold: the sample at or before each save time). A run with
+    an estimator logs some 30 columns of which a study reads a few: gathering them all at the
+    end of every run costs about a tenth of an EKF run.
+
+    Parameters
+    ----------
+    names : sequence of str
+        The columns' names, one per row of ``table``.
+    table : ndarray, shape (len(names), k)
+        The columns at the table's rows (a view: a strided gather costs about what a contiguous one does).
+    rows : ndarray of int
+        The table's row of each saved sample.
+    """
+
+    def __init__(self, names: Sequence[str], table: np.ndarray, rows: np.ndarray) -> None:
+        self._index = {name: j for j, name in enumerate(names)}
+        self._table = table
+        self._rows = np.asarray(rows, dtype=np.int64)
+        self._done: dict[str, np.ndarray] = {}
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        column = self._done.get(key)
+        if column is None:
+            column = self._done[key] = self._table[self._index[key]][self._rows]
+        return column
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._index
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._index)
+
+    def __len__(self) -> int:
+        return len(self._index)
 
 
 class LazyColumns(Mapping[str, np.ndarray]):
@@ -47,7 +96,8 @@ class LazyColumns(Mapping[str, np.ndarray]):
     compute : callable
         ``compute() -> {name: column}``, called once, on the first access to a column not known.
     known : mapping of str to ndarray, optional
-        The columns at hand already.
+        The columns at hand already (kept as given: a mapping that gathers its columns on
+        their first read, :class:`GatheredColumns`, stays lazy).
     """
 
     def __init__(
@@ -55,7 +105,7 @@ class LazyColumns(Mapping[str, np.ndarray]):
     ) -> None:
         self._compute: Callable[[], Mapping[str, np.ndarray]] | None = compute
         self._values: Mapping[str, np.ndarray] = {}
-        self.known: dict[str, np.ndarray] = dict(known or {})
+        self.known: Mapping[str, np.ndarray] = known if known is not None else {}
 
     def _get(self) -> Mapping[str, np.ndarray]:
         if self._compute is not None:
