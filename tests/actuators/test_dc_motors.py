@@ -257,3 +257,23 @@ def test_a_run_computes_its_shaft_speeds_once_after_the_run(unicycle, monkeypatc
     sol = simulate(unicycle, unicycle.initial_state(speed=5.0, theta=0.1), 0.05, 1e-3, controller=law, method="rk4")
     assert len(calls) == 1 and sol.meta["motors"]["M_b"]["peak_shaft_speed"] > 0.0
     assert np.allclose(sol["M_b_voltage"], 0.6 * sol["M_b_current"] + 0.2 * real(unicycle, sol.x)[:, 1])
+
+
+def test_the_motor_columns_are_computed_when_read_and_the_report_at_once(unicycle, monkeypatch):
+    """A run's report (the summary's) is there after the run; its current and voltage columns
+    are computed on the first read, equal to motor_columns of the saved run."""
+    from appell.actuators import motor_columns
+    from appell.actuators import motors as motors_module
+
+    real, calls = motors_module.motor_columns, []
+    monkeypatch.setattr(motors_module, "motor_columns", lambda *a, **k: calls.append(1) or real(*a, **k))
+    law = Actuated(PD(), {"M_b": DCMotor(**SMALL)}).bind(unicycle)
+    sol = simulate(unicycle, unicycle.initial_state(speed=5.0, theta=0.1), 0.05, 1e-3, controller=law, method="rk4")
+    assert calls == [] and "M_b" in sol.meta["motors"]
+    assert "M_b_voltage" in sol.meta["derived"] and calls == []
+    eager = motor_columns(unicycle, law.motors, sol.x, sol.u, sol.u)
+    np.testing.assert_array_equal(sol["M_b_current"], eager["M_b_current"])
+    np.testing.assert_array_equal(sol["M_b_voltage"], eager["M_b_voltage"])
+    assert calls == [1]  # once, for all four columns
+    sol["M_b_delivered"]
+    assert calls == [1]

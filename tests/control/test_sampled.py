@@ -249,3 +249,38 @@ def test_the_loop_counts_no_references_around_an_allocation_free_law_and_estimat
         assert nrt is counted, name
     # the EKF declares it: its workspace is the last entry of its block
     assert EKF(unicycle).kernel(unicycle, 500.0).allocation_free
+
+
+def test_the_log_columns_are_gathered_when_read_and_equal_the_zero_order_hold(unicycle, monkeypatch):
+    """A run's log columns cost nothing until read (a study reads a few of ~30); read, they are the
+    sample at or before each save time, as an eager gather gives them."""
+    from appell.simulate import solution as solution_module
+
+    c = Sampled(PD(), 100.0, 0, estimator=_OffsetEstimator(0.01)).bind(unicycle)
+    assert c.bind(unicycle) is c  # a run binds its controller again: nothing is rebuilt
+    reads: list[str] = []
+    real = solution_module.GatheredColumns.__getitem__
+    monkeypatch.setattr(solution_module.GatheredColumns, "__getitem__", lambda s, k: reads.append(k) or real(s, k))
+    sol = simulate(unicycle, _x0(unicycle), 0.3, 1e-3, controller=c)
+    assert reads == []  # the run and its summary gathered none
+    assert "theta_est" in sol.meta["derived"] and reads == []
+    row = c.logging_gains(0.3)
+    assert len(row) == len(c.kernel().gains) + c._log_width() * c.log_rows(0.3)  # the log's room, zeroed
+    theta = sol["theta_est"]
+    assert reads == ["theta_est"]
+    # against the hold computed here: the sample k = floor(t * rate) of the true lean, plus the offset
+    k = np.floor(sol.t * 100.0 + 1e-6).astype(int)
+    samples = sol["theta"][np.searchsorted(sol.t, k / 100.0 - 1e-12)]
+    np.testing.assert_allclose(theta, samples + 0.01, rtol=0, atol=1e-15)
+    assert sol["theta_est"] is theta  # gathered once
+
+
+def test_a_wrappers_row_is_allocated_with_the_log_and_equals_the_concatenation(unicycle):
+    from appell.actuators import Actuated, DCMotor
+
+    motor = DCMotor(0.6, 3e-4, 0.05, 4.0, 1e-5, 48.0, 50.0)
+    law = Actuated(Sampled(PD(), 500.0, 1), {"M_b": motor}).bind(unicycle)
+    row = law.inner.logging_gains(2.0)
+    joined = np.concatenate([row, law._tail(), [float(len(row))]])
+    np.testing.assert_array_equal(law.logging_gains(2.0), joined)
+    assert law.bind(unicycle) is law

@@ -152,3 +152,26 @@ def test_the_step_solves_only_the_jacobian_columns_that_can_be_nonzero(unicycle)
         assert nonzero <= set(cols)
     assert jacobian_columns("    for k in range(3):\n        dr[0, k] = 1.0\n", 14) == tuple(range(14))
     assert jacobian_columns("    dr[1, 4] = x[0]\n    dr[0, 2] += 1.0\n", 14) == (2, 4)
+
+
+def test_the_innovation_variance_is_a_balanced_tree_the_export_sums_alike():
+    """h P h^T is summed as a tree split at n // 2 (depth log2 n, not a chain on the channels'
+    critical path); the exported C's recursion splits the same way, so the two round alike."""
+    from appell.estimation.kernel import innovation_tree
+
+    assert innovation_tree(1, lambda f: f"t{f}") == "t0"
+    assert innovation_tree(5, lambda f: f"t{f}") == "((t0 + t1) + (t2 + (t3 + t4)))"
+
+    def depth(n: int) -> int:
+        return 0 if n == 1 else 1 + max(depth(n // 2), depth(n - n // 2))
+
+    assert depth(18) == 5
+    rng = np.random.default_rng(1)
+    terms = rng.standard_normal(18) * 10.0 ** rng.integers(-8, 8, 18)
+    tree = eval(innovation_tree(18, lambda f: f"terms[{f}]"))  # our own generated sum
+
+    def c_tree(a: np.ndarray) -> float:  # appell_ekf_tree of appell.export, in Python
+        return float(a[0]) if len(a) == 1 else c_tree(a[: len(a) // 2]) + c_tree(a[len(a) // 2 :])
+
+    assert tree == c_tree(terms)
+    assert abs(tree - math.fsum(terms)) <= 1e-14 * float(np.abs(terms).sum())

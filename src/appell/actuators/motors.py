@@ -293,6 +293,9 @@ def shaft_rates_source(model: Model) -> str:
     if law is None:
         zeros = ", ".join(["0.0"] * m)
         return f"@njit(**_JIT)\ndef _motor_shaft_rates(t, x, p):\n    return ({zeros},)\n"
+    known = _rate_sources.get((law[0], m))
+    if known is not None:  # a run builds its kernel's source anew (three times)
+        return known
     lines, values = [], ["0.0"] * m
     for line in law[0].splitlines():
         found = re.match(r"^    u\[(\d+)\] = (.*)$", line)
@@ -303,7 +306,12 @@ def shaft_rates_source(model: Model) -> str:
             lines.append("def _motor_shaft_rates(t, x, p):")
         else:
             lines.append(line)
-    return "\n".join([*lines, f"    return ({', '.join(values)},)", ""])
+    out = _rate_sources[(law[0], m)] = "\n".join([*lines, f"    return ({', '.join(values)},)", ""])
+    return out
+
+
+#: :func:`shaft_rates_source` by the rates' law source and the number of inputs.
+_rate_sources: dict[tuple[str, int], str] = {}
 
 
 def shaft_speeds(model: Model, x: Any) -> np.ndarray:
@@ -480,6 +488,10 @@ class Actuated(Controller):
             return None
 
         def gains(t_final: float) -> np.ndarray:
+            from appell.control.sampled import Sampled
+
+            if isinstance(self.inner, Sampled):  # the row with the motor blocks, in one allocation
+                return self.inner.logging_gains(t_final, tail=self._tail())
             row = np.asarray(inner(t_final), dtype=float)
             return np.ascontiguousarray(np.concatenate([row, self._tail(), [float(len(row))]]))
 
@@ -508,13 +520,15 @@ class Actuated(Controller):
         if self.model is None or not len(sol.t):
             return
         self.inner.annotate(sol)  # a wrapped sampled loop adds its <input>_cmd columns first
-        cmd = _commands(self.inner, sol)
-        speeds = shaft_speeds(self.model, sol.x)  # once for the columns and the report
-        columns = motor_columns(self.model, self.motors, sol.x, sol.u, cmd, speeds=speeds)
-        _add_columns(sol, columns)
-        sol.meta["motors"] = motor_report(
-            self.model, self.motors, sol.t, sol.x, sol.u, dt=sol.meta.get("dt"), speeds=speeds
-        )
+        from appell.simulate.solution import DeclaredColumns
+
+        model, motors, x, u = self.model, self.motors, sol.x, sol.u
+        cmd = _commands(self.inner, sol)  # (read from the run's columns before the motors' join them)
+        speeds = shaft_speeds(model, x)  # once for the report and the columns
+        # the columns when read (a study reads the report), the report now (the run summary's)
+        names = [f"{name}_{suffix}" for name in model.input_names if name in motors for suffix in MOTOR_COLUMNS]
+        _add_columns(sol, DeclaredColumns(names, lambda: motor_columns(model, motors, x, u, cmd, speeds=speeds)))
+        sol.meta["motors"] = motor_report(model, motors, sol.t, x, u, dt=sol.meta.get("dt"), speeds=speeds)
 
     def describe(self) -> str:
         """One-line description."""
@@ -547,8 +561,8 @@ def _add_columns(sol: Any, columns: Mapping[str, np.ndarray]) -> None:
     from appell.simulate.solution import LazyColumns
 
     before = sol.meta.get("derived", {})
-    # the new columns first, then those known before (a sampled log's stay lazy: ChainMap reads on demand)
-    known = ChainMap(dict(columns), getattr(before, "known", {}))
+    # the new columns first, then those known before (lazy ones stay lazy: ChainMap reads on demand)
+    known = ChainMap(columns, getattr(before, "known", {}))  # type: ignore[arg-type]
     sol.meta["derived"] = LazyColumns(lambda: dict(before), known=known)
 
 

@@ -351,8 +351,12 @@ class Sampled(Controller):
         est = self._estimator_kernel
         return 1 + m + (0 if est is None else n + len(est.log_names))
 
-    def _gains(self, inner_gains: np.ndarray, log_rows: int) -> np.ndarray:
-        """``inner g ++ block ++ log ++ [len(inner g)]`` with the absolute offsets of the estimator and the log."""
+    def _gains(self, inner_gains: np.ndarray, log_rows: int, tail: np.ndarray | None = None) -> np.ndarray:
+        """``inner g ++ block ++ log ++ [len(inner g)]`` with the absolute offsets of the estimator and the log.
+
+        With ``tail``: that row, then ``tail`` and the row's length (a wrapper's own block
+        after its inner's row, :class:`appell.actuators.Actuated`), in the same allocation.
+        """
         assert self.model is not None
         o = len(inner_gains)
         block = self._block()
@@ -364,11 +368,17 @@ class Sampled(Controller):
             start += len(np.asarray(est.block).ravel())
         block[3] = float(log_rows)
         block[5] = float(start)
-        # one zeroed allocation (the log's pages are mapped as the run writes them), no concatenation
-        out = np.zeros(o + len(block) + log_rows * self._log_width() + 1)
+        # one zeroed allocation (the log's pages are mapped as the run writes them): a copy of
+        # the log's zeros would map each of its pages twice (a millisecond of an EKF run)
+        n_row = o + len(block) + log_rows * self._log_width() + 1
+        extra = np.zeros(0) if tail is None else np.asarray(tail, dtype=float).ravel()
+        out = np.zeros(n_row + (0 if tail is None else len(extra) + 1))
         out[:o] = np.asarray(inner_gains, dtype=float)
         out[o : o + len(block)] = block
-        out[-1] = float(o)
+        out[n_row - 1] = float(o)
+        if tail is not None:
+            out[n_row : n_row + len(extra)] = extra
+            out[-1] = float(n_row)
         return out
 
     def _check_bound(self) -> None:
@@ -420,18 +430,21 @@ class Sampled(Controller):
         """
         return int(math.floor(t_final * self.rate_hz + 1e-6)) + 1
 
-    def logging_gains(self, t_final: float) -> np.ndarray:
+    def logging_gains(self, t_final: float, tail: np.ndarray | None = None) -> np.ndarray:
         """The row ``g`` of a single stored run: the kernel's with room for the per-sample log.
 
         Parameters
         ----------
         t_final : float
             Duration of the run (s).
+        tail : ndarray, optional
+            A wrapper's block: the row is then followed by it and by the row's length (the
+            layout of a wrapper's ``g``), allocated at once.
         """
         self._check_bound()
         inner = self.inner.kernel()
         assert inner is not None
-        return self._gains(inner.gains, self.log_rows(t_final))
+        return self._gains(inner.gains, self.log_rows(t_final), tail)
 
     @property
     def log_names(self) -> tuple[str, ...]:

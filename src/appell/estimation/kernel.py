@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import functools
 import re
+from collections.abc import Callable
 
 from appell.mechanics.linsolve import lu_source
 
@@ -316,9 +317,7 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
     tmp = W[q : q + NF * NZ]
     q += NZ * NZ
     dz = W[q : q + NZ]
-    q += NZ
-    ph = W[q : q + NZ]
-    q += NZ
+    q += 2 * NZ  # (and the room of P h, now summed in registers)
     yh = W[q : q + NY]
     q += NY
     use = W[q : q + NY]
@@ -403,19 +402,12 @@ def _ekf_filter(t, k, ym, p, g, o, u_prev, xs, x0):
     for i in range(NY):
         if use[i] < 0.5:
             continue
-        # P h in registers, from the upper triangle of the symmetric P (the only part kept)
+        # P h in registers, from the upper triangle of the symmetric P (the only part kept),
+        # then the gain, the correction and P - k s k^T on the upper triangle (rows from the
+        # vector block of the diagonal: straight-line, no loop control; the rest is mirrored
+        # once after the last channel)
         nu = ym[i] - yh[i]
-@PH@
-        inv = 1.0 / sv
-        nis += nu * nu * inv
-        for f in range(NZ):
-            dz[f] += ph[f] * (nu * inv)
-        # whole rows (a fixed length: vectorized, no triangular loop control); only the upper
-        # triangle is read, so it is the same update, mirrored once after the last channel
-        for a in range(NZ):
-            ka = ph[a] * inv
-            for b in range(NZ):
-                P[a * NZ + b] -= ka * ph[b]
+@UPDATE@
     for f in range(NZ):
         if f < NF:
             zx[_EKF_FI[f]] += dz[f]
@@ -478,11 +470,9 @@ def estimator_source(
     values: dict[str, object] = {"N": n, "NS": n_sigma, "NB": nb, "NZ": nz, "NY": ny, "NC": nc, "NSUB": substeps}
     values.update({"FI": list(filter_states), "NF": len(filter_states), "NWF": nw_filter})
     columns = jacobian_columns(rhs_jacobian, n)
-    values.update(
-        {"JC": list(columns), "NJC": len(columns), "JLO": min(columns, default=0), "JHI": max(columns, default=-1) + 1}
-    )
+    spans = (min(columns, default=0), max(columns, default=-1) + 1)
+    values.update({"JC": list(columns), "NJC": len(columns), "JLO": spans[0], "JHI": spans[1]})
     values.update({f"O_{k}": v for k, v in offsets.items()})
-    spans = (values["JLO"], values["JHI"])
     for key, text in _register_sums(len(filter_states), tuple(filter_states), nz, n_sigma, n, spans).items():
         src = src.replace(f"@{key}@", text)
     for key, value in values.items():
@@ -493,6 +483,32 @@ def estimator_source(
         measurement_kernel + "\n\n" + rhs_jacobian, {"Hx": n, "Hs": n_sigma, "M": n_sigma, "dr": n, "dqd": n}
     )
     return lu + "\n\n" + generated + "\n\n" + src
+
+
+def innovation_tree(n: int, term: Callable[[int], str], lo: int = 0) -> str:
+    """The sum of ``term(lo) .. term(lo + n - 1)`` as a balanced tree, split at ``lo + n // 2``.
+
+    The channel update's ``h P h^T`` (:func:`_register_sums`); the C of :mod:`appell.export`
+    adds in the same tree (``appell_ekf_tree``), so the two round alike.
+
+    Parameters
+    ----------
+    n : int
+        Number of terms (at least 1).
+    term : callable
+        ``term(f)`` the source of term ``f``.
+    lo : int
+        The first term's index.
+    """
+    if n == 1:
+        return term(lo)
+    half = n // 2
+    return f"({innovation_tree(half, term, lo)} + {innovation_tree(n - half, term, lo + half)})"
+
+
+#: Doubles of a vector register the channel update's rows start on (AVX2); the entries left of the
+#: diagonal it updates are never read (the upper triangle is P).
+_VECTOR = 4
 
 
 def _register_sums(
@@ -569,15 +585,27 @@ def _register_sums(
         + [f"    r{f} += a * A[l * N + {c}]" for f, c in enumerate(fi)]
         + [f"H[i * NZ + {f}] = r{f}" for f in range(n)],
     )
-    out["PH"] = block(
+    out["UPDATE"] = block(
         8,
         [f"r{f} = 0.0" for f in range(nz)]
-        + ["for l in range(NZ):", "    a = H[i * NZ + l]", "    if a != 0.0:", "        nu -= a * dz[l]"]
-        # the index selected, not the load: one load, no branch
-        + [f"        r{f} += a * P[({f} * NZ + l) if {f} < l else (l * NZ + {f})]" for f in range(nz)]
-        + [f"ph[{f}] = r{f}" for f in range(nz)]
-        + ["sv = g[o + @O_R@ + i]"]
-        + [f"sv += H[i * NZ + {f}] * r{f}" for f in range(nz)],
+        # over l unrolled too: every entry of the upper triangle at a constant offset
+        + [
+            line
+            for l in range(nz)
+            for line in [f"a = H[i * NZ + {l}]", "if a != 0.0:", f"    nu -= a * dz[{l}]"]
+            + [f"    r{f} += a * P[{min(f, l) * nz + max(f, l)}]" for f in range(nz)]
+        ]
+        # s = r + h P h^T as a balanced tree of the products (depth 5, not a chain of 18 on the
+        # channels' critical path; appell.export's C sums the same tree)
+        + [f"sv = g[o + @O_R@ + i] + {innovation_tree(nz, lambda f: f'H[i * NZ + {f}] * r{f}')}"]
+        + ["inv = 1.0 / sv", "nis += nu * nu * inv", "gain = nu * inv"]
+        + [f"dz[{f}] += r{f} * gain" for f in range(nz)]
+        + [
+            line
+            for a in range(nz)
+            for line in [f"ka = r{a} * inv"]
+            + [f"P[{a * nz + b}] -= ka * r{b}" for b in range(_VECTOR * (a // _VECTOR), nz)]
+        ],
     )
     return out
 

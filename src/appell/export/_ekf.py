@@ -74,6 +74,15 @@ def _array(name: str, values: Any, kind: str = "double") -> str:
 
 
 _FILTER = """
+static double appell_ekf_tree(const double *h, const double *p, int64_t n)
+{
+    /* sum of h[f] p[f] as a balanced tree split at n / 2: the kernel's innovation_tree */
+    if (n == 1) {
+        return h[0] * p[0];
+    }
+    return appell_ekf_tree(h, p, n / 2) + appell_ekf_tree(h + n / 2, p + n / 2, n - n / 2);
+}
+
 static void appell_ekf_solve(double *A, double *B, int64_t n, int64_t m)
 {
     /* A X = B in place: the one LU of appell's kernels (mechanics.linsolve), the same operations;
@@ -353,10 +362,7 @@ static double appell_ekf_filter(appell_control_state *s, int64_t k, const double
                 }
             }
         }
-        sv = appell_ekf_R[i];
-        for (l = 0; l < EKF_NZ; ++l) {
-            sv += H[i * EKF_NZ + l] * ph[l];
-        }
+        sv = appell_ekf_R[i] + appell_ekf_tree(H + i * EKF_NZ, ph, EKF_NZ);
         inv = 1.0 / sv;
         nis += nu * nu * inv;
         for (f = 0; f < EKF_NZ; ++f) {

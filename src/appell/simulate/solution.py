@@ -33,6 +33,7 @@ __all__ = [
     "NON_FINITE",
     "STATUS_NAMES",
     "BatchResult",
+    "DeclaredColumns",
     "GatheredColumns",
     "LazyColumns",
     "Solution",
@@ -83,6 +84,42 @@ class GatheredColumns(Mapping[str, np.ndarray]):
 
     def __len__(self) -> int:
         return len(self._index)
+
+
+class DeclaredColumns(Mapping[str, np.ndarray]):
+    """Columns whose names are known at once and whose values are computed together on the first read.
+
+    Unlike :class:`LazyColumns`, asking whether a name is there computes nothing (the names
+    are declared), so a merge of the run's columns stays lazy (a motor's current and voltage).
+
+    Parameters
+    ----------
+    names : sequence of str
+        The columns' names (``compute`` returns these).
+    compute : callable
+        ``compute() -> {name: column}``, called once, on the first read.
+    """
+
+    def __init__(self, names: Sequence[str], compute: Callable[[], Mapping[str, np.ndarray]]) -> None:
+        self._names = tuple(names)
+        self._compute: Callable[[], Mapping[str, np.ndarray]] | None = compute
+        self._values: Mapping[str, np.ndarray] = {}
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        if key not in self._names:
+            raise KeyError(key)
+        if self._compute is not None:
+            self._values, self._compute = dict(self._compute()), None
+        return self._values[key]
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._names
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
 
 
 class LazyColumns(Mapping[str, np.ndarray]):
