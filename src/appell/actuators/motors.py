@@ -384,6 +384,8 @@ class Actuated(Controller):
         }
         self.model: Model | None = None
         self.hold_input = bool(inner.hold_input)
+        # the kernel's source by the inner law's (a run asks for the kernel three times)
+        self._source: tuple[tuple[bool, bool, str], str] | None = None
         self.gain_names = tuple(inner.gain_names)
 
     def bind(self, model: Model) -> Actuated:
@@ -456,11 +458,15 @@ class Actuated(Controller):
         inner = self.inner.kernel()
         if inner is None or self.model is None:
             return None
-        src = inner.source.replace("def control(", "def _motor_inner(", 1)
         g = np.concatenate([inner.gains, self._tail(), [float(len(inner.gains))]])
-        body = without_counting(shaft_rates_source(self.model) + "\n" + _KERNEL, inner.allocation_free, inner.calls_rhs)
+        key = (inner.allocation_free, inner.calls_rhs, inner.source)  # (the same string object: compared at once)
+        if self._source is None or self._source[0] != key:
+            src = inner.source.replace("def control(", "def _motor_inner(", 1)
+            rates = shaft_rates_source(self.model)
+            body = without_counting(rates + "\n" + _KERNEL, inner.allocation_free, inner.calls_rhs)
+            self._source = (key, src + "\n\n" + body)
         return ControllerKernel(
-            src + "\n\n" + body, np.ascontiguousarray(g), f"motors-{inner.tag}", inner.allocation_free, inner.calls_rhs
+            self._source[1], np.ascontiguousarray(g), f"motors-{inner.tag}", inner.allocation_free, inner.calls_rhs
         )
 
     # the hooks of a loop with per-run memory (appell.control.sampled), forwarded from the inner law:

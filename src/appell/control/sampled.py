@@ -242,6 +242,8 @@ class Sampled(Controller):
         self.model: Model | None = None
         self.gain_names = tuple(inner.gain_names)
         self._estimator_kernel: EstimatorKernel | None = None
+        # the kernel's source by the inner law's (a run asks for the kernel three times)
+        self._source: tuple[tuple[bool, bool, str], str] | None = None
 
     # ------------------------------------------------------------------ binding
     def bind(self, model: Model) -> Sampled:
@@ -391,19 +393,21 @@ class Sampled(Controller):
         if inner is None or self.model is None:
             return None
         est = self._estimator_kernel
-        body = _KERNEL.format(header=SAMPLED_HEADER, estimate=_TRUE_STATE if est is None else _ESTIMATE)
-        inner_src = inner.source.replace("def control(", "def _sampled_inner(", 1)
-        parts = [HOLD_INPUT_SOURCE, inner_src]
-        if est is not None:
-            parts.append(est.source)
-        parts.append(body)
         tag = f"sampled-{inner.tag}" if est is None else f"sampled-{est.tag}-{inner.tag}"
         # no reference counting in the loop (40 % of a sampled run) around an allocation-free law
         # and estimator; the estimator calls the model's rhs (the C tier's never allocates)
         free = inner.allocation_free and (est is None or est.allocation_free)
         calls_rhs = inner.calls_rhs or est is not None
-        parts[-1] = without_counting(body, free, calls_rhs)
-        return ControllerKernel("\n".join(parts), self._gains(inner.gains, 0), tag, free, calls_rhs)
+        key = (free, calls_rhs, inner.source)
+        if self._source is None or self._source[0] != key:
+            body = _KERNEL.format(header=SAMPLED_HEADER, estimate=_TRUE_STATE if est is None else _ESTIMATE)
+            inner_src = inner.source.replace("def control(", "def _sampled_inner(", 1)
+            parts = [HOLD_INPUT_SOURCE, inner_src]
+            if est is not None:
+                parts.append(est.source)
+            parts.append(without_counting(body, free, calls_rhs))
+            self._source = (key, "\n".join(parts))
+        return ControllerKernel(self._source[1], self._gains(inner.gains, 0), tag, free, calls_rhs)
 
     def compiled_reason(self) -> str | None:
         """Why this controller has no kernel (an inner law without one), else ``None``."""

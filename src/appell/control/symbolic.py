@@ -143,6 +143,7 @@ class CompiledLaw(Controller):
         self.timed = timed
         self.label = label
         self._fn: Any = None
+        self._allocation_free: bool | None = None  # (a scan of the source, asked at every run)
 
     def _numpy(self) -> Any:
         if self._fn is None:
@@ -174,7 +175,9 @@ class CompiledLaw(Controller):
     def kernel(self) -> ControllerKernel:
         # sympy's printed law: scalar assignments; free of allocations unless a call creates an array
         source = self.sources[0]
-        return ControllerKernel(source, self.gains, self.tag, not allocates(source))  # see allocation_free
+        if self._allocation_free is None:
+            self._allocation_free = not allocates(source)  # see allocation_free
+        return ControllerKernel(source, self.gains, self.tag, self._allocation_free)
 
     def describe(self) -> str:
         return self.label
