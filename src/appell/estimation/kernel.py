@@ -44,7 +44,8 @@ from __future__ import annotations
 
 import functools
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from typing import Any
 
 from appell.mechanics.linsolve import lu_source
 
@@ -539,52 +540,54 @@ def _register_sums(
     def block(indent: int, lines: list[str]) -> str:
         return "\n".join(" " * indent + line for line in lines)
 
+    def row_sum(
+        indent: int,
+        reg: str,
+        pairs: Sequence[tuple[int, Any]],
+        init: str,
+        head: list[str],
+        term: str,
+        store: str,
+        between: Sequence[str] = (),
+    ) -> str:
+        # ``reg{k} = init``; the loop ``head`` with ``reg{k} (op)= term`` inside; ``between``;
+        # ``store``; ``{k}`` the register, ``{c}`` its column (str.format), the terms at the head's depth
+        depth = " " * (4 * sum(line.rstrip().endswith(":") for line in head))
+        lines = [f"{reg}{k} = " + init.format(k=k, c=c) for k, c in pairs] + head
+        lines += [depth + f"{reg}{k} " + term.format(k=k, c=c) for k, c in pairs]
+        return block(indent, lines + list(between) + [store.format(k=k, c=c, r=f"{reg}{k}") for k, c in pairs])
+
     lo, hi = columns
-    cols = range(lo, hi)
+    cols = [(c, c) for c in range(lo, hi)]
     out: dict[str, str] = {}
-    out["SOLVE_FORWARD"] = block(
+    fwd = ["for j in range(i):", "    fac = A[i * n + j]", "    if fac != 0.0:"]
+    out["SOLVE_FORWARD"] = row_sum(
+        8, "s", cols, "B[i * m + {c}]", fwd, "-= fac * B[j * m + {c}]", "B[i * m + {c}] = {r}"
+    )
+    back = ["for j in range(i + 1, n):", "    fac = A[i * n + j]"]
+    out["SOLVE_BACK"] = row_sum(
         8,
-        [f"s{c} = B[i * m + {c}]" for c in cols]
-        + ["for j in range(i):", "    fac = A[i * n + j]", "    if fac != 0.0:"]
-        + [f"        s{c} -= fac * B[j * m + {c}]" for c in cols]
-        + [f"B[i * m + {c}] = s{c}" for c in cols],
+        "s",
+        cols,
+        "B[i * m + {c}]",
+        back,
+        "-= fac * B[j * m + {c}]",
+        "B[i * m + {c}] = {r} / d",
+        ["d = A[i * n + i]"],
     )
-    out["SOLVE_BACK"] = block(
-        8,
-        [f"s{c} = B[i * m + {c}]" for c in cols]
-        + ["for j in range(i + 1, n):", "    fac = A[i * n + j]"]
-        + [f"    s{c} -= fac * B[j * m + {c}]" for c in cols]
-        + ["d = A[i * n + i]"]
-        + [f"B[i * m + {c}] = s{c} / d" for c in cols],
+    diag = [(j, j) for j in range(n)]
+    head = ["for l in range(n):", "    a = 0.5 * Af[i * n + l]", "    if a != 0.0:"]
+    out["TRANSITION_ROW"] = row_sum(
+        8, "r", diag, "Phi[i * n + {c}]", head, "+= a * Af[l * n + {c}]", "Phi[i * n + {c}] = {r}"
     )
-    out["TRANSITION_ROW"] = block(
-        8,
-        [f"r{j} = Phi[i * n + {j}]" for j in range(n)]
-        + ["for l in range(n):", "    a = 0.5 * Af[i * n + l]", "    if a != 0.0:"]
-        + [f"        r{j} += a * Af[l * n + {j}]" for j in range(n)]
-        + [f"Phi[i * n + {j}] = r{j}" for j in range(n)],
-    )
-    out["COV_PHI_P"] = block(
-        12,
-        [f"r{j} = 0.0" for j in range(nz)]
-        + ["for l in range(NF):", "    a = Phi[i * NF + l]", "    if a != 0.0:"]
-        + [f"        r{j} += a * P[l * NZ + {j}]" for j in range(nz)]
-        + [f"tmp[i * NZ + {j}] = r{j}" for j in range(nz)],
-    )
-    out["COV_P_PHIT"] = block(
-        12,
-        [f"r{j} = 0.0" for j in range(n)]
-        + ["for l in range(NF):", "    a = tmp[i * NZ + l]"]
-        + [f"    r{j} += a * Af[l * NF + {j}]" for j in range(n)]
-        + [f"P[i * NZ + {j}] = r{j}" for j in range(n)],
-    )
-    out["H_ROW"] = block(
-        12,
-        [f"r{f} = Hx[i * N + {c}]" for f, c in enumerate(fi)]
-        + ["for l in range(NS):", "    a = Hs[i * NS + l]"]
-        + [f"    r{f} += a * A[l * N + {c}]" for f, c in enumerate(fi)]
-        + [f"H[i * NZ + {f}] = r{f}" for f in range(n)],
-    )
+    head = ["for l in range(NF):", "    a = Phi[i * NF + l]", "    if a != 0.0:"]
+    wide = [(j, j) for j in range(nz)]
+    out["COV_PHI_P"] = row_sum(12, "r", wide, "0.0", head, "+= a * P[l * NZ + {c}]", "tmp[i * NZ + {c}] = {r}")
+    head = ["for l in range(NF):", "    a = tmp[i * NZ + l]"]
+    out["COV_P_PHIT"] = row_sum(12, "r", diag, "0.0", head, "+= a * Af[l * NF + {c}]", "P[i * NZ + {c}] = {r}")
+    head = ["for l in range(NS):", "    a = Hs[i * NS + l]"]
+    gathered = list(enumerate(fi))
+    out["H_ROW"] = row_sum(12, "r", gathered, "Hx[i * N + {c}]", head, "+= a * A[l * N + {c}]", "H[i * NZ + {k}] = {r}")
     out["UPDATE"] = block(
         8,
         [f"r{f} = 0.0" for f in range(nz)]
