@@ -175,3 +175,49 @@ def test_the_innovation_variance_is_a_balanced_tree_the_export_sums_alike():
 
     assert tree == c_tree(terms)
     assert abs(tree - math.fsum(terms)) <= 1e-14 * float(np.abs(terms).sum())
+
+
+def test_a_bound_loop_binds_once_but_a_retuned_filter_or_rate_binds_anew(unicycle):
+    """simulate binds its controller again: a bound loop is itself (its kernel kept), unless the
+    EKF's settings, the rate or the motors changed since, which then take effect."""
+    from appell.actuators import Actuated, DCMotor
+    from appell.control import Sampled
+    from appell.simulate import simulate
+
+    ekf = EKF(unicycle)
+    c = Sampled(PD(), 500.0, 1, estimator=ekf).bind(unicycle)
+    assert c.bind(unicycle) is c
+    x0 = unicycle.initial_state(speed=5.0, theta=0.14, gamma=0.14, psi=0.14)
+    first = simulate(unicycle, x0, 0.4, 1e-3, controller=c)
+    ekf.process_noise = 5.0  # a user tunes the filter and reruns the same bound loop
+    assert c.bind(unicycle) is not c
+    second = simulate(unicycle, x0, 0.4, 1e-3, controller=c)
+    assert not np.array_equal(first["theta_est"], second["theta_est"])
+    assert np.array_equal(
+        second["theta_est"],
+        simulate(
+            unicycle, x0, 0.4, 1e-3, controller=Sampled(PD(), 500.0, 1, estimator=EKF(unicycle, process_noise=5.0))
+        )["theta_est"],
+    )
+    motor = DCMotor(0.6, 3e-4, 0.05, 4.0, 1e-5, 48.0, 50.0)
+    law = Actuated(Sampled(PD(), 500.0, 1), {"M_b": motor}).bind(unicycle)
+    assert law.bind(unicycle) is law
+    law.motors["M_w"] = motor
+    assert law.bind(unicycle) is not law
+
+
+def test_the_estimator_source_takes_a_list_and_a_jacobian_without_solved_columns(unicycle):
+    import ast
+    import re
+
+    from appell.estimation.kernel import estimator_source
+
+    ekf = EKF(unicycle, rate_hz=500.0)
+    bound = ekf.bound_sensors(unicycle)
+    src = bound.sources
+    sizes = (14, 6, bound.n_bias, len(bound.names), len(bound.constants()), 1)
+    states = list(ekf.filter_states(unicycle))
+    full = estimator_source(src.kernel, src.rhs_jacobian, *sizes, states)
+    assert full == estimator_source(src.kernel, src.rhs_jacobian, *sizes, tuple(states))
+    none = re.sub(r"^(\s+)dr\[[^\]]*\] [-+*/]?= .*$", r"\1pass", src.rhs_jacobian, flags=re.M)
+    ast.parse(estimator_source(src.kernel, none, *sizes, states))  # valid source, nothing substituted

@@ -386,12 +386,18 @@ class Actuated(Controller):
         self.hold_input = bool(inner.hold_input)
         # the kernel's source by the inner law's (a run asks for the kernel three times)
         self._source: tuple[tuple[bool, bool, str], str] | None = None
+        self._bound_from: Any = None
         self.gain_names = tuple(inner.gain_names)
 
     def bind(self, model: Model) -> Actuated:
-        """The inner law bound to ``model``, each motor checked against its inputs and shaft speeds."""
-        if self.model is model:  # bound to it already (a run binds its controller again)
-            return self
+        """The inner law bound to ``model``, each motor checked against its inputs and shaft speeds.
+
+        Bound to ``model`` already, it is itself (a run binds its controller again) unless its
+        motors or the inner law's binding changed since.
+        """
+        if self.model is model and self._bound_from == sorted(self.motors.items()):
+            if self.inner.bind(model) is self.inner:
+                return self
         for name in self.motors:
             if name not in model.input_names:
                 raise InvalidInputError(
@@ -401,6 +407,7 @@ class Actuated(Controller):
             _shaft_coordinates(model, name)
         out = Actuated(self.inner.bind(model), self.motors)
         out.model = model
+        out._bound_from = sorted(out.motors.items())
         return out
 
     def _tail(self) -> np.ndarray:

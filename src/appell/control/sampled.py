@@ -244,12 +244,27 @@ class Sampled(Controller):
         self._estimator_kernel: EstimatorKernel | None = None
         # the kernel's source by the inner law's (a run asks for the kernel three times)
         self._source: tuple[tuple[bool, bool, str], str] | None = None
+        self._bound_from: Any = None
 
     # ------------------------------------------------------------------ binding
+    def _binding(self) -> Any:
+        """What a binding is made of: the rate, the delay and the estimator's settings (its attributes)."""
+        est = self.estimator
+        return (self.rate_hz, self.delay_samples, id(est), None if est is None else tuple(sorted(vars(est).items())))
+
     def bind(self, model: Model) -> Sampled:
-        """Bind the inner law (and the estimator's kernel) to ``model``."""
-        if self.model is model:  # bound to it already (a run binds its controller again)
-            return self
+        """Bind the inner law (and the estimator's kernel) to ``model``.
+
+        A loop bound to ``model`` already is itself (a run binds its controller again) unless
+        its rate, its delay, the estimator's settings or the inner law's binding changed since.
+        """
+        if self.model is model and self._bound_from is not None:
+            try:
+                same = bool(self._bound_from == self._binding())
+            except (TypeError, ValueError):  # a setting that does not compare (an array): bind anew
+                same = False
+            if same and self.inner.bind(model) is self.inner:
+                return self
         with values_checked(rate_hz=self.rate_hz, delay_samples=self.delay_samples):  # checked by this one
             out = Sampled(self.inner.bind(model), self.rate_hz, self.delay_samples, self.estimator)
         out.model = model
@@ -262,6 +277,7 @@ class Sampled(Controller):
                     "appell.estimation.EKF."
                 )
             out._estimator_kernel = make(model, self.rate_hz)
+        out._bound_from = out._binding()
         return out
 
     # ------------------------------------------------------------------ the law at a sample

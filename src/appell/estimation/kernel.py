@@ -437,7 +437,6 @@ def estimate(t, k, x, p, g, o, u_prev, xs, lg):
 '''
 
 
-@functools.lru_cache(maxsize=32)  # a run binds its loop anew: the regex passes cost ~3 ms a run
 def estimator_source(
     measurement_kernel: str,
     rhs_jacobian: str,
@@ -447,7 +446,7 @@ def estimator_source(
     ny: int,
     nc: int,
     substeps: int,
-    filter_states: tuple[int, ...],
+    filter_states: Sequence[int],
 ) -> str:
     """The full estimator source: the generated pieces and the EKF step.
 
@@ -460,10 +459,26 @@ def estimator_source(
         States, pseudo-velocities, bias states, channels, constants.
     substeps : int
         RK4 substeps per sample of the prediction.
-    filter_states : tuple of int
+    filter_states : sequence of int
         The states whose covariance the filter carries (the others are cyclic coordinates no
         reading depends on: the prediction carries them, nothing corrects them).
     """
+    sizes = (int(n), int(n_sigma), int(nb), int(ny), int(nc), int(substeps))
+    return _estimator_source(measurement_kernel, rhs_jacobian, *sizes, tuple(int(i) for i in filter_states))
+
+
+@functools.lru_cache(maxsize=32)  # a run binds its loop anew: the regex passes cost ~3 ms a run
+def _estimator_source(
+    measurement_kernel: str,
+    rhs_jacobian: str,
+    n: int,
+    n_sigma: int,
+    nb: int,
+    ny: int,
+    nc: int,
+    substeps: int,
+    filter_states: tuple[int, ...],
+) -> str:
     nz = len(filter_states) + nb
     nw_filter, nw = workspace_length(n, n_sigma, nb, ny, nc, len(filter_states))
     offsets, _ = block_offsets(nc, ny, nb, nz, n + nb, nw)
@@ -575,6 +590,8 @@ def _register_sums(
         "B[i * m + {c}] = {r} / d",
         ["d = A[i * n + i]"],
     )
+    if not cols:  # no solved column (no sigma row of the Jacobian written): nothing to substitute
+        out["SOLVE_FORWARD"] = out["SOLVE_BACK"] = block(8, ["pass"])
     diag = [(j, j) for j in range(n)]
     head = ["for l in range(n):", "    a = 0.5 * Af[i * n + l]", "    if a != 0.0:"]
     out["TRANSITION_ROW"] = row_sum(
