@@ -464,21 +464,13 @@ def estimator_source(
         reading depends on: the prediction carries them, nothing corrects them).
     """
     sizes = (int(n), int(n_sigma), int(nb), int(ny), int(nc), int(substeps))
-    return _estimator_source(measurement_kernel, rhs_jacobian, *sizes, tuple(int(i) for i in filter_states))
+    return _estimator_source((measurement_kernel, rhs_jacobian, *sizes, tuple(int(i) for i in filter_states)))
 
 
 @functools.lru_cache(maxsize=32)  # a run binds its loop anew: the regex passes cost ~3 ms a run
-def _estimator_source(
-    measurement_kernel: str,
-    rhs_jacobian: str,
-    n: int,
-    n_sigma: int,
-    nb: int,
-    ny: int,
-    nc: int,
-    substeps: int,
-    filter_states: tuple[int, ...],
-) -> str:
+def _estimator_source(arguments: tuple[Any, ...]) -> str:
+    """:func:`estimator_source` of its arguments as one hashable tuple (filter states a tuple)."""
+    measurement_kernel, rhs_jacobian, n, n_sigma, nb, ny, nc, substeps, filter_states = arguments
     nz = len(filter_states) + nb
     nw_filter, nw = workspace_length(n, n_sigma, nb, ny, nc, len(filter_states))
     offsets, _ = block_offsets(nc, ny, nb, nz, n + nb, nw)
